@@ -1,0 +1,293 @@
+"""``sensor_msgs/JointState`` ⇄ numpy, matched by joint name.
+
+The id_node converts every joint state of every arm at up to 1 kHz, so the per-message
+path is a cached name → index look-up, one gather per field into preallocated arrays and a
+vectorised range check; nothing is rebuilt while the publisher keeps its name list.
+"""
+from __future__ import annotations
+
+import math
+import sys
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from sensor_msgs.msg import JointState
+
+from msg_adapters._arrays import as_f64, to_f64_array
+from msg_adapters.errors import InvalidJointState, InvalidTime
+from msg_adapters.time import StampLike, from_time_msg, to_time_msg
+
+#: Default plausibility bounds; a value beyond them is a corrupt message, not a robot state.
+MAX_ABS_POSITION = 1e3  # rad (or m for prismatic joints)
+MAX_ABS_VELOCITY = 1e4  # rad/s (or m/s)
+
+_NAME_PREVIEW = 8  # how many message names an error message lists
+
+
+def _preview(names: Sequence[Any]) -> str:
+    shown = ", ".join(repr(n) for n in list(names)[:_NAME_PREVIEW])
+    return f"[{shown}{', ...' if len(names) > _NAME_PREVIEW else ''}]"
+
+
+class JointStateMapper:
+    """Converts ``sensor_msgs/JointState`` messages into arrays over a fixed joint list.
+
+    Build one per subscription (per arm) with the joint names in configured order; then
+    ``convert(msg)`` per message. The message may list the joints in any order and may
+    carry extra joints (ignored, and not validated). The name → index map is cached per
+    distinct name tuple (the last one is compared first, then a small dictionary), so a
+    publisher that keeps its name list pays no look-up cost.
+
+    Arrays returned by ``convert`` are, by default, this mapper's own buffers (``q``,
+    ``dq``, ``effort`` attributes): they are updated in place by the next *successful*
+    ``convert`` and left untouched by a failing one, so they always hold the last valid
+    state. Pass ``copy=True`` (or copy them) to keep a snapshot.
+
+    Args:
+        joint_names: the joints to extract, in the order of the output arrays.
+        max_abs_position: |position| above this (rad) is rejected as corrupt.
+        max_abs_velocity: |velocity| above this (rad/s) is rejected as corrupt.
+        cache_size: how many distinct message name lists to remember.
+
+    Raises:
+        ValueError: empty or duplicate ``joint_names``; TypeError: a name is not a str.
+    """
+
+    __slots__ = (
+        "joint_names",
+        "max_abs_position",
+        "max_abs_velocity",
+        "q",
+        "dq",
+        "effort",
+        "_n",
+        "_sq",
+        "_sdq",
+        "_seff",
+        "_pos_sq_bound",
+        "_vel_sq_bound",
+        "_last_key",
+        "_last_index",
+        "_cache",
+        "_cache_size",
+    )
+
+    def __init__(
+        self,
+        joint_names: Sequence[str],
+        *,
+        max_abs_position: float = MAX_ABS_POSITION,
+        max_abs_velocity: float = MAX_ABS_VELOCITY,
+        cache_size: int = 8,
+    ) -> None:
+        names = tuple(joint_names)
+        if not names:
+            raise ValueError("JointStateMapper needs at least one joint name")
+        for name in names:
+            if not isinstance(name, str):
+                raise TypeError(f"joint name {name!r} is not a str")
+        if len(set(names)) != len(names):
+            dup = next(n for n in names if names.count(n) > 1)
+            raise ValueError(f"joint name {dup!r} is listed more than once")
+        if not (max_abs_position > 0 and max_abs_velocity > 0):
+            raise ValueError("max_abs_position and max_abs_velocity must be positive")
+        n = len(names)
+        self.joint_names: tuple[str, ...] = names
+        self.max_abs_position = float(max_abs_position)
+        self.max_abs_velocity = float(max_abs_velocity)
+        self._n = n
+        #: Last valid joint positions (rad), velocities (rad/s), efforts (N·m), config order.
+        self.q = np.zeros(n)
+        self.dq = np.zeros(n)
+        self.effort = np.zeros(n)
+        self._sq = np.zeros(n)
+        self._sdq = np.zeros(n)
+        self._seff = np.zeros(n)
+        # Fast accept: sum(x²) <= b² implies every |x| <= b (and that all are finite).
+        # (Kept finite so that an infinite bound still sends Inf to the exact check.)
+        self._pos_sq_bound = min(self.max_abs_position**2, sys.float_info.max)
+        self._vel_sq_bound = min(self.max_abs_velocity**2, sys.float_info.max)
+        self._last_key: tuple[Any, ...] | None = None
+        self._last_index: np.ndarray | None = None
+        self._cache: dict[tuple[str, ...], np.ndarray] = {}
+        self._cache_size = max(1, int(cache_size))
+
+    def __repr__(self) -> str:
+        return f"JointStateMapper({list(self.joint_names)!r})"
+
+    # ------------------------------------------------------------------ per message
+    def convert(
+        self, msg: JointState, copy: bool = False
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, float]:
+        """Joint positions, velocities, efforts and stamp of a message, in configured order.
+
+        Args:
+            msg: the ``sensor_msgs/JointState``.
+            copy: return fresh arrays instead of this mapper's buffers.
+
+        Returns:
+            ``(q, dq, effort, stamp)``: ``q`` (n,) rad, ``dq`` (n,) rad/s, ``effort`` (n,)
+            N·m or ``None`` when the message carries no efforts, ``stamp`` =
+            ``header.stamp`` in float seconds (0.0 if unset).
+
+        Raises:
+            InvalidJointState: with ``.field`` one of
+              ``"name"`` — empty message, non-string or duplicate names, or a configured
+              joint missing (``.joint`` says which);
+              ``"position"`` / ``"velocity"`` / ``"effort"`` — length differs from
+              ``name`` (``velocity`` empty is an error too: this mapper needs velocities;
+              ``effort`` may be empty), or a used value is NaN/Inf or beyond the bound
+              (``.joint`` says which);
+              ``"header.stamp"`` — nanosec outside [0, 1e9).
+        """
+        names = msg.name
+        if type(names) is not list:
+            if not isinstance(names, (list, tuple)):
+                raise InvalidJointState("name", f"expected a list of joint names, got {type(names).__name__}")
+        m = len(names)
+        if m == 0:
+            raise InvalidJointState("name", "empty message: no joint names")
+        key = tuple(names)
+        if key == self._last_key:
+            idx = self._last_index
+        else:
+            idx = self._lookup(key)
+
+        pos = msg.position
+        vel = msg.velocity
+        eff = msg.effort
+        if len(pos) != m:
+            raise InvalidJointState("position", f"{len(pos)} positions for {m} names")
+        lv = len(vel)
+        if lv != m:
+            if lv == 0:
+                raise InvalidJointState(
+                    "velocity", "no velocities in the message; this mapper needs joint velocities"
+                )
+            raise InvalidJointState("velocity", f"{lv} velocities for {m} names")
+        le = len(eff)
+        if le != 0 and le != m:
+            raise InvalidJointState("effort", f"{le} efforts for {m} names (0 or {m} expected)")
+
+        try:
+            stamp_msg = msg.header.stamp
+            stamp = from_time_msg(stamp_msg)
+        except InvalidTime as exc:
+            raise InvalidJointState("header.stamp", exc.reason) from None
+
+        sq = self._sq
+        sdq = self._sdq
+        np.take(as_f64(pos), idx, out=sq)
+        np.take(as_f64(vel), idx, out=sdq)
+        # One dot product each accepts every sane state; NaN, Inf and anything that might
+        # exceed the bound fall through to the exact per-joint check.
+        if not sq.dot(sq) <= self._pos_sq_bound:
+            self._check_values("position", sq, self.max_abs_position)
+        if not sdq.dot(sdq) <= self._vel_sq_bound:
+            self._check_values("velocity", sdq, self.max_abs_velocity)
+        have_effort = le != 0
+        if have_effort:
+            seff = self._seff
+            np.take(as_f64(eff), idx, out=seff)
+            if not math.isfinite(seff.dot(seff)):
+                self._check_values("effort", seff, math.inf)
+
+        if copy:
+            return sq.copy(), sdq.copy(), (self._seff.copy() if have_effort else None), stamp
+        np.copyto(self.q, sq)
+        np.copyto(self.dq, sdq)
+        if have_effort:
+            np.copyto(self.effort, self._seff)
+            return self.q, self.dq, self.effort, stamp
+        return self.q, self.dq, None, stamp
+
+    # ------------------------------------------------------------------ slow paths
+    def _lookup(self, key: tuple[Any, ...]) -> np.ndarray:
+        try:
+            idx = self._cache.get(key)
+        except TypeError:  # unhashable entries: not a list of strings
+            raise InvalidJointState("name", "joint names must be strings") from None
+        if idx is None:
+            idx = self._build_index(key)
+            if len(self._cache) >= self._cache_size:
+                del self._cache[next(iter(self._cache))]  # drop the oldest
+            self._cache[key] = idx
+        self._last_key = key
+        self._last_index = idx
+        return idx
+
+    def _build_index(self, key: tuple[Any, ...]) -> np.ndarray:
+        position_of: dict[str, int] = {}
+        for i, name in enumerate(key):
+            if not isinstance(name, str):
+                raise InvalidJointState("name", f"joint name {name!r} at index {i} is not a string", index=i)
+            if name in position_of:
+                raise InvalidJointState("name", "joint listed more than once in the message", joint=name, index=i)
+            position_of[name] = i
+        idx = np.empty(self._n, dtype=np.intp)
+        for k, joint in enumerate(self.joint_names):
+            i = position_of.get(joint)
+            if i is None:
+                raise InvalidJointState(
+                    "name", f"configured joint missing from the message, which names {_preview(key)}",
+                    joint=joint,
+                )
+            idx[k] = i
+        idx.setflags(write=False)
+        return idx
+
+    def _check_values(self, field: str, values: np.ndarray, bound: float) -> None:
+        for k in range(self._n):
+            v = float(values[k])
+            if not math.isfinite(v):
+                raise InvalidJointState(field, f"value {v!r} is not finite", joint=self.joint_names[k])
+            if abs(v) > bound:
+                unit = "rad" if field == "position" else "rad/s"
+                raise InvalidJointState(
+                    field, f"|{v:g}| {unit} exceeds the plausibility bound {bound:g}",
+                    joint=self.joint_names[k],
+                )
+
+
+def joint_state_msg(
+    names: Sequence[str],
+    q: Any,
+    dq: Any = None,
+    effort: Any = None,
+    stamp: StampLike = None,
+    frame_id: str = "",
+) -> JointState:
+    """A ``sensor_msgs/JointState`` (e.g. for plant_node).
+
+    Args:
+        names: joint names, in the order of the arrays.
+        q: positions (n,) rad.
+        dq: velocities (n,) rad/s, or ``None`` for none.
+        effort: efforts (n,) N·m, or ``None`` for none.
+        stamp: float seconds, ``builtin_interfaces/Time``, ``rclpy.time.Time``, or ``None`` (0).
+        frame_id: ``header.frame_id`` (usually empty for joint states).
+
+    Raises:
+        InvalidJointState: an array is not 1-D of length n, or holds NaN/Inf (``.field`` is
+            ``"position"``, ``"velocity"`` or ``"effort"``; ``.joint`` names the joint).
+        InvalidTime: a bad stamp.
+    """
+    names = list(names)
+    n = len(names)
+    msg = JointState()
+    msg.header.stamp = to_time_msg(stamp)
+    msg.header.frame_id = frame_id
+    msg.name = names
+    for field, values in (("position", q), ("velocity", dq), ("effort", effort)):
+        if values is None:
+            continue
+        a = np.asarray(values, dtype=np.float64)
+        if a.shape != (n,):
+            raise InvalidJointState(field, f"shape {a.shape} does not match {n} joint names")
+        ok = np.isfinite(a)
+        if not ok.all():
+            k = int(np.flatnonzero(~ok)[0])
+            raise InvalidJointState(field, f"value {a[k]!r} is not finite", joint=names[k])
+        setattr(msg, field, to_f64_array(a))
+    return msg
