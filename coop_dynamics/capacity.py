@@ -1,0 +1,190 @@
+"""Dynamic load carrying capacity (DLCC) with the motors' torque-speed envelopes (paper eq. 36).
+
+Each motor's envelope at joint rate dq is
+
+    tau_max = tau_s - (tau_s / w_s) dq,    tau_min = -tau_s - (tau_s / w_s) dq
+
+The DLCC of a method is the largest payload for which every joint torque stays inside its
+envelope along the whole (fixed) joint trajectory. For both linear distributions the torque is
+affine in the payload mass m (Y is linear in m and K_c ~ m for an object of fixed geometry; a
+point mass at C adds m [a_C - g; 0]), so with
+
+    tau(m) = tau(0) + m (tau(1) - tau(0))
+
+every sample and joint bounds m by a linear inequality, and the capacity is the smallest upper
+bound: an exact closed form (:func:`load_capacity`). :func:`load_capacity_bisection` finds the
+same number the usual way, re-solving the inverse dynamics for growing loads, as a cross-check.
+"""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from typing import Sequence
+
+import numpy as np
+
+from .closed_chain import chain_terms
+from .distribution import inverse_dynamics
+from .model import System
+
+
+def torque_envelope(system: System, dq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(tau_min, tau_max) of every motor at joint rates ``dq`` ``(..., N)`` (eq. 36), N m."""
+    ts = system.stall_torques
+    slope = ts / system.no_load_speeds
+    dq = np.asarray(dq, dtype=float)
+    return -ts - slope * dq, ts - slope * dq
+
+
+@dataclass
+class CapacityResult:
+    """The DLCC of one method along one trajectory.
+
+    Attributes:
+        capacity_kg: largest feasible payload, kg (``nan`` when none is feasible).
+        method: distribution method.
+        payload: ``"object"`` (object mass, geometry fixed) or ``"point"`` (added at C).
+        feasible: whether any payload in ``[0, capacity]`` satisfies the envelopes.
+        limiting_joint: the joint whose envelope binds at the capacity.
+        limiting_time_s: when it binds.
+        limiting_bound: ``"max"`` or ``"min"`` (which side of the envelope).
+        minimum_kg: smallest feasible payload (> 0 when the arms need some load to stay inside).
+        weights: joint weights used (optimal).
+        reason: text when infeasible.
+    """
+
+    capacity_kg: float
+    method: str
+    payload: str
+    feasible: bool
+    limiting_joint: str | None
+    limiting_time_s: float | None
+    limiting_bound: str | None
+    minimum_kg: float
+    weights: list[float] | None = None
+    reason: str = ""
+
+    def to_dict(self) -> dict:
+        out = asdict(self)
+        for k, v in out.items():
+            if isinstance(v, float) and not np.isfinite(v):
+                out[k] = None
+        return out
+
+
+def payload_torque_terms(system: System, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray, method: str,
+                         weights: Sequence[float] | None = None, payload: str | None = None,
+                         shares: Sequence[float] | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """``(tau(0), dtau/dm)`` along a trajectory: ``tau(m) = tau(0) + m dtau/dm``, each ``(T, N)``.
+
+    The kinematic and arm terms are computed once; only the object changes between the two
+    solves (they are exactly affine, see the module docstring).
+    """
+    payload = payload or system.payload
+    base = system.obj
+    if payload == "object":
+        unit = base.with_mass(1.0, "object")
+        zero = base.with_mass(0.0, "object")
+    else:
+        unit = base.with_mass(1.0, "point")
+        zero = base
+    terms0 = chain_terms(system.with_object(zero), q, dq)
+    tau0 = inverse_dynamics(system.with_object(zero), q, dq, ddq, method, weights, shares, terms0).tau
+    # the arm terms do not depend on the object: reuse them, recompute only the object's
+    from .closed_chain import ChainTerms
+    from .object_dynamics import object_bias_wrench, object_mass_matrix
+
+    rows = list(system.task_rows)
+    m6 = object_mass_matrix(unit, terms0.object_rotation)
+    h6 = object_bias_wrench(unit, terms0.object_rotation, terms0.omega, system.gravity)
+    terms1 = ChainTerms(**{**terms0.__dict__, "object_mass": m6[..., rows, :][..., rows], "object_bias": h6[..., rows]})
+    tau1 = inverse_dynamics(system.with_object(unit), q, dq, ddq, method, weights, shares, terms1).tau
+    return tau0, tau1 - tau0
+
+
+def load_capacity(system: System, t: np.ndarray, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray,
+                  method: str = "zero_internal", weights: Sequence[float] | None = None,
+                  payload: str | None = None, shares: Sequence[float] | None = None) -> CapacityResult:
+    """Exact DLCC of a method along a joint trajectory (eq. 36, closed form).
+
+    Args:
+        t: ``(T,)`` sample times; q, dq, ddq: ``(T, N)`` the joint trajectory (loop closed).
+        method: ``"zero_internal"`` or ``"optimal"``; weights: Q's diagonal for ``optimal``.
+        payload: ``"object"`` or ``"point"`` (default: the system's).
+    """
+    payload = payload or system.payload
+    a, b = payload_torque_terms(system, q, dq, ddq, method, weights, payload, shares)
+    lo_env, hi_env = torque_envelope(system, dq)
+    return _capacity_from_affine(system, np.asarray(t), a, b, lo_env, hi_env, method, payload, weights)
+
+
+def _capacity_from_affine(system: System, t: np.ndarray, a: np.ndarray, b: np.ndarray, lo_env: np.ndarray,
+                          hi_env: np.ndarray, method: str, payload: str, weights) -> CapacityResult:
+    names = system.joint_names
+    w_list = None if weights is None else [float(x) for x in weights]
+    eps = 1e-12
+    with np.errstate(divide="ignore", invalid="ignore"):
+        up_hi = np.where(b > eps, (hi_env - a) / b, np.inf)  # tau <= max
+        up_lo = np.where(b < -eps, (lo_env - a) / b, np.inf)  # tau >= min, b < 0
+        low_hi = np.where(b < -eps, (hi_env - a) / b, -np.inf)
+        low_lo = np.where(b > eps, (lo_env - a) / b, -np.inf)
+    flat = np.abs(b) <= eps
+    # samples whose torque does not depend on m must already be inside
+    bad_flat = flat & ((a > hi_env) | (a < lo_env))
+    upper = np.minimum(up_hi, up_lo)
+    lower = np.maximum(np.maximum(low_hi, low_lo), 0.0)
+    cap = float(np.min(upper)) if upper.size else np.inf
+    minimum = float(np.max(lower)) if lower.size else 0.0
+    if np.any(bad_flat):
+        k, j = np.argwhere(bad_flat)[0]
+        return CapacityResult(float("nan"), method, payload, False, names[j], float(t[k]), None, float("nan"), w_list,
+                              f"{names[j]} leaves its envelope at t = {t[k]:.4f} s whatever the payload")
+    if cap < minimum or cap < 0:
+        k, j = np.unravel_index(int(np.argmin(upper)), upper.shape)
+        return CapacityResult(float("nan"), method, payload, False, names[j], float(t[k]), None, float("nan"), w_list,
+                              f"no payload keeps every motor inside its envelope (first bound: {names[j]} at t = {t[k]:.4f} s)")
+    if not np.isfinite(cap):
+        return CapacityResult(float("inf"), method, payload, True, None, None, None, minimum, w_list,
+                              "the torques do not grow with the payload")
+    k, j = np.unravel_index(int(np.argmin(upper)), upper.shape)
+    side = "max" if up_hi[k, j] <= up_lo[k, j] else "min"
+    return CapacityResult(cap, method, payload, True, names[j], float(t[k]), side, minimum, w_list)
+
+
+def envelope_violation(system: System, tau: np.ndarray, dq: np.ndarray) -> np.ndarray:
+    """How far each torque lies outside its envelope (<= 0 inside), ``(..., N)``, N m."""
+    lo, hi = torque_envelope(system, dq)
+    return np.maximum(tau - hi, lo - tau)
+
+
+def load_capacity_bisection(system: System, t: np.ndarray, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray,
+                            method: str = "zero_internal", weights: Sequence[float] | None = None,
+                            payload: str | None = None, tolerance: float = 1e-7,
+                            upper_start: float = 1.0) -> float:
+    """DLCC by re-solving the inverse dynamics with growing loads and bisecting (the usual method).
+
+    Independent of the affine decomposition used by :func:`load_capacity`: each trial builds the
+    system with that payload and solves the full inverse dynamics. Returns kg (nan if m = 0 is
+    already infeasible).
+    """
+    payload = payload or system.payload
+
+    def feasible(m: float) -> bool:
+        obj = system.obj.with_mass(m, payload)
+        sysm = system.with_object(obj)
+        tau = inverse_dynamics(sysm, q, dq, ddq, method, weights).tau
+        return bool(np.all(envelope_violation(sysm, tau, dq) <= 0.0))
+
+    if not feasible(0.0):
+        return float("nan")
+    lo, hi = 0.0, upper_start
+    while feasible(hi):
+        lo, hi = hi, hi * 2.0
+        if hi > 1e9:
+            return float("inf")
+    while hi - lo > tolerance:
+        mid = 0.5 * (lo + hi)
+        if feasible(mid):
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)

@@ -1,0 +1,171 @@
+"""Inverse dynamics of the redundant closed chain: how the arms share the load (paper eqs. 28-35).
+
+For a joint trajectory that keeps the loop closed, the stacked arm equations (eq. 28)
+
+    I ddq = Re + tau - J^T F,      W F = Y      (Y: the object's Newton-Euler wrench, eq. 11)
+
+leave the grasp wrenches F free in the null space of W: ``F = W^+ Y + V F_I`` (eq. 8), so
+
+    tau = tau_0 + G F_I,   tau_0 = I ddq - Re + J^T W^+ Y,   G = J^T V.
+
+Methods (the names used by the CLI, the nodes and the JSON):
+
+* ``zero_internal`` (eq. 30): F_I = 0 - the arms only move the object, never squeeze,
+  stretch or twist it. Optional per-arm load shares replace W^+ by ``[a_1 W_1^-1; ...; a_r W_r^-1]``
+  (sum a_m = 1); with unequal shares the internal wrench (measured with the paper's equal-share
+  W^+) is no longer zero.
+* ``optimal`` (eqs. 31-35): minimise 1/2 tau^T Q tau, Q = diag(weights) (a larger weight gives
+  that joint a smaller share; a passive joint gets a very large weight). In the null-space form
+  ``F_I = -(G^T Q G)^-1 G^T Q tau_0``, which equals the paper's Lagrange-multiplier form
+  ``tau = Q^-1 A^T lambda`` (tested) and stays valid for redundant arms.
+
+Every function takes arrays ``(..., N)`` so a whole trajectory is solved in one vectorised call;
+:class:`InverseDynamicsSolver` keeps scratch state for the node's per-message path.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+from .closed_chain import ChainTerms, chain_terms
+from .errors import SingularConfigurationError
+from .kinematics import grasp_null_space, grasp_pseudo_inverse
+from .model import System
+
+METHODS = ("zero_internal", "optimal")
+
+
+@dataclass
+class InverseDynamicsResult:
+    """Torques for a motion and the wrenches they put on the object (batched ``(...)``).
+
+    Attributes:
+        tau: joint torques ``(..., N)``, N m.
+        grasp_wrenches: F_m on the object at each grasp point, world axes, ``(..., r, d)``.
+        internal_wrench: F_I, ``(..., (r-1) d)`` (eq. 8; zero for ``zero_internal``).
+        object_wrench: Y at C, ``(..., d)``.
+        object_acceleration: ``[a_C; dw]`` reduced, ``(..., d)``.
+        method: the method used.
+    """
+
+    tau: np.ndarray
+    grasp_wrenches: np.ndarray
+    internal_wrench: np.ndarray
+    object_wrench: np.ndarray
+    object_acceleration: np.ndarray
+    method: str
+
+
+def validate_weights(system: System, weights: Sequence[float] | np.ndarray | None) -> np.ndarray:
+    """The diagonal of Q as an array of N positive finite numbers (default: all ones).
+
+    Raises:
+        ValueError: wrong length, non-finite or non-positive entries (message names the entry).
+    """
+    if weights is None:
+        return np.ones(system.dof)
+    w = np.asarray(weights, dtype=float).reshape(-1)
+    if w.shape != (system.dof,):
+        raise ValueError(f"joint_weights: expected {system.dof} values (one per joint), got {w.size}")
+    bad = np.flatnonzero(~np.isfinite(w) | (w <= 0))
+    if bad.size:
+        k = int(bad[0])
+        raise ValueError(f"joint_weights[{k}] ({system.joint_names[k]}) must be finite and > 0, got {w[k]}")
+    return w
+
+
+def validate_shares(system: System, shares: Sequence[float] | None) -> np.ndarray | None:
+    """Per-arm load shares (>= 0, summing to 1), or None for the paper's equal split."""
+    if shares is None:
+        return None
+    a = np.asarray(shares, dtype=float).reshape(-1)
+    r = len(system.arms)
+    if a.shape != (r,) or not np.all(np.isfinite(a)) or np.any(a < 0) or abs(a.sum() - 1.0) > 1e-9:
+        raise ValueError(f"load shares: expected {r} non-negative numbers summing to 1, got {list(a)}")
+    return a
+
+
+def object_motion_wrench(system: System, terms: ChainTerms, ddq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Object acceleration (from arm 1, eq. 13) and Y (eq. 11) for joint accelerations ``ddq``."""
+    s1 = system.arm_slices[0]
+    acc = np.einsum("...ij,...j->...i", terms.jc, np.asarray(ddq)[..., s1]) + terms.c1
+    y = np.einsum("...ij,...j->...i", terms.object_mass, acc) + terms.object_bias
+    return acc, y
+
+
+def _stack_jt(system: System, terms: ChainTerms) -> np.ndarray:
+    """J^T = blockdiag(J_m^T), ``(..., N, r d)``."""
+    d = system.task_dim
+    batch = terms.c1.shape[:-1]
+    jt = np.zeros(batch + (system.dof, len(system.arms) * d))
+    for k, sl in enumerate(system.arm_slices):
+        jt[..., sl, k * d : (k + 1) * d] = np.swapaxes(terms.jacobians[k], -1, -2)
+    return jt
+
+
+def inverse_dynamics(system: System, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray,
+                     method: str = "zero_internal", weights: Sequence[float] | np.ndarray | None = None,
+                     shares: Sequence[float] | None = None, terms: ChainTerms | None = None) -> InverseDynamicsResult:
+    """Joint torques that produce the motion ``(q, dq, ddq)`` of the closed chain.
+
+    Args:
+        system: the system.
+        q, dq, ddq: joint angles, rates, accelerations ``(..., N)``; the motion must keep the loop closed.
+        method: ``"zero_internal"`` (eq. 30) or ``"optimal"`` (eqs. 31-35).
+        weights: diagonal of Q for ``optimal`` (N positive numbers; default ones).
+        shares: per-arm load shares for ``zero_internal`` (default: equal, the paper's W^+).
+        terms: precomputed :func:`~coop_dynamics.closed_chain.chain_terms` at ``(q, dq)``.
+
+    Raises:
+        ValueError: unknown method, bad weights or shares.
+        SingularConfigurationError: G^T Q G is singular (arms at a singularity).
+    """
+    if method not in METHODS:
+        raise ValueError(f"unknown distribution method {method!r}; expected one of {', '.join(METHODS)}")
+    w = validate_weights(system, weights)
+    a = validate_shares(system, shares)
+    if terms is None:
+        terms = chain_terms(system, q, dq)
+    ddq = np.asarray(ddq, dtype=float)
+    d, r = system.task_dim, len(system.arms)
+    acc, y = object_motion_wrench(system, terms, ddq)
+    tau_arm = np.empty(ddq.shape)
+    for arm_terms, sl in zip(terms.arms, system.arm_slices):
+        tau_arm[..., sl] = np.einsum("...ij,...j->...i", arm_terms.inertia, ddq[..., sl]) - arm_terms.remaining
+    w_plus = grasp_pseudo_inverse(system, terms.s)
+    v = grasp_null_space(system, terms.s)
+    if a is not None:
+        split = np.repeat(a * r, d)  # (1/r) * (a_m r) = a_m on each block
+        f0 = np.einsum("...ij,...j->...i", w_plus * split[:, None], y)
+    else:
+        f0 = np.einsum("...ij,...j->...i", w_plus, y)
+    jt = _stack_jt(system, terms)
+    tau0 = tau_arm + np.einsum("...ij,...j->...i", jt, f0)
+    if method == "zero_internal":
+        f = f0
+        tau = tau0
+    else:
+        g = jt @ v  # (..., N, (r-1) d)
+        gtq = np.swapaxes(g, -1, -2) * w  # G^T Q
+        gqg = gtq @ g
+        try:
+            f_i = -np.linalg.solve(gqg, np.einsum("...ij,...j->...i", gtq, tau0)[..., None])[..., 0]
+        except np.linalg.LinAlgError:
+            raise SingularConfigurationError("G^T Q G (optimal distribution)", float("inf")) from None
+        f = f0 + np.einsum("...ij,...j->...i", v, f_i)
+        tau = tau0 + np.einsum("...ij,...j->...i", g, f_i)
+    # the internal wrench in the paper's convention (eq. 8, equal-share W^+)
+    basis = np.concatenate([w_plus, v], -1)
+    coords = np.linalg.solve(basis, f[..., None])[..., 0]
+    f_int = coords[..., d:]
+    return InverseDynamicsResult(tau, f.reshape(f.shape[:-1] + (r, d)), f_int, y, acc, method)
+
+
+def energy_cost(tau: np.ndarray, t: np.ndarray, weights: np.ndarray | None = None) -> float:
+    """The paper's energy measure: the time integral of 1/2 tau^T Q tau (trapezoidal), J-like units."""
+    tau = np.asarray(tau, dtype=float)
+    q = np.ones(tau.shape[-1]) if weights is None else np.asarray(weights, dtype=float)
+    integrand = 0.5 * np.sum(q * tau * tau, -1)
+    return float(np.trapezoid(integrand, t)) if len(t) > 1 else 0.0

@@ -1,0 +1,58 @@
+"""Exception classes of coop_dynamics.
+
+Every error raised on purpose by the library is one of these, with a message that
+names the offending key, field or quantity, so that command-line tools and nodes can
+print one clear line instead of a traceback.
+"""
+from __future__ import annotations
+
+
+class CoopDynamicsError(Exception):
+    """Base class of every error raised on purpose by coop_dynamics."""
+
+
+class ConfigError(CoopDynamicsError, ValueError):
+    """A system description (YAML file or dict) is missing a key or holds a bad value.
+
+    Attributes:
+        key: dotted path of the offending key, e.g. ``arms[1].links[0].mass``.
+        source: file the description came from, if any.
+    """
+
+    def __init__(self, key: str, message: str, source: str | None = None) -> None:
+        self.key = key
+        self.source = source
+        where = f"{source}: " if source else ""
+        super().__init__(f"{where}{key}: {message}")
+
+
+class SingularConfigurationError(CoopDynamicsError, ArithmeticError):
+    """A matrix that must be inverted is singular (or too ill-conditioned) at a state.
+
+    Attributes:
+        what: name of the matrix (e.g. ``"J[arm1]"``).
+        condition_number: its 2-norm condition number (``inf`` when exactly singular).
+        sample: index of the trajectory sample, when a whole trajectory was processed.
+    """
+
+    def __init__(self, what: str, condition_number: float, sample: int | None = None) -> None:
+        self.what = what
+        self.condition_number = float(condition_number)
+        self.sample = sample
+        at = f" at sample {sample}" if sample is not None else ""
+        super().__init__(
+            f"{what} is singular{at} (condition number {self.condition_number:.3g}); "
+            "the configuration is at or near a kinematic singularity"
+        )
+
+
+class LoopClosureError(CoopDynamicsError, ValueError):
+    """Joint positions do not close the kinematic loop through the object."""
+
+
+class TrajectoryError(CoopDynamicsError, ValueError):
+    """A trajectory (CSV, reference or joint path) is malformed or cannot be followed."""
+
+
+class InfeasiblePayloadError(CoopDynamicsError):
+    """No payload at all keeps every joint inside its torque-speed envelope."""

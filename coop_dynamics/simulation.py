@@ -1,0 +1,164 @@
+"""Integrators of the closed-chain forward model for offline runs and the plant node.
+
+The state is ``(q, dq)`` of all joints; the accelerations come from
+:func:`coop_dynamics.closed_chain.forward_dynamics`. A classical fixed-step RK4 step is
+followed by a projection back onto the constraint manifold (positions by Gauss-Newton on the
+loop residual, rates by the I~-weighted projection onto ``Lambda dq = 0``), so the loop stays
+closed to ~1e-12 m however long the run.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable, Sequence, Union
+
+import numpy as np
+
+from .closed_chain import forward_dynamics, project_position, project_velocity
+from .errors import CoopDynamicsError
+from .model import System
+
+TorqueInput = Union[np.ndarray, Sequence[float], Callable[[float, np.ndarray, np.ndarray], np.ndarray]]
+
+
+class SimulationDiverged(CoopDynamicsError):
+    """The integration produced non-finite values or an energy blow-up."""
+
+
+@dataclass
+class Trajectory:
+    """A joint trajectory of the closed chain sampled at times ``t``.
+
+    Attributes:
+        t: ``(T,)`` s.
+        q, dq, ddq: ``(T, N)`` rad, rad/s, rad/s^2.
+        tau: ``(T, N)`` the torques applied (N m), if known.
+        grasp_wrenches: ``(T, r, d)`` from the forward model, if known.
+        joint_names: the N joint names, config order.
+    """
+
+    t: np.ndarray
+    q: np.ndarray
+    dq: np.ndarray
+    ddq: np.ndarray
+    joint_names: tuple[str, ...]
+    tau: np.ndarray | None = None
+    grasp_wrenches: np.ndarray | None = None
+
+    def __len__(self) -> int:
+        return len(self.t)
+
+
+def _torque_function(system: System, torques: TorqueInput | None, dt_out: float) -> Callable[[float, np.ndarray, np.ndarray], np.ndarray]:
+    if torques is None:
+        const = np.array(system.constant_torques, dtype=float)
+        return lambda t, q, dq: const
+    if callable(torques):
+        return torques
+    arr = np.asarray(torques, dtype=float)
+    if arr.ndim == 1:
+        if arr.shape != (system.dof,):
+            raise ValueError(f"torques: expected {system.dof} values, got {arr.shape[0]}")
+        return lambda t, q, dq: arr
+    if arr.ndim == 2 and arr.shape[1] == system.dof:
+        # zero-order hold on the output grid
+        def held(t: float, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
+            k = min(int(np.floor(t / dt_out + 1e-9)), arr.shape[0] - 1)
+            return arr[k]
+
+        return held
+    raise ValueError(f"torques: expected shape ({system.dof},) or (T, {system.dof}), got {arr.shape}")
+
+
+class Integrator:
+    """Fixed-step RK4 of the closed chain with projection onto the constraints.
+
+    Keeps its state; ``step(tau)`` advances by ``dt`` with the torques held constant over the
+    step (what a motor command does). Used by :func:`simulate` and by the plant node.
+    """
+
+    def __init__(self, system: System, q0: np.ndarray, dq0: np.ndarray, dt: float, project: bool = True) -> None:
+        if not dt > 0:
+            raise ValueError(f"dt must be > 0, got {dt}")
+        self.system = system
+        self.dt = float(dt)
+        self.project = project
+        self.t = 0.0
+        self.q = np.array(q0, dtype=float)
+        self.dq = np.array(dq0, dtype=float)
+        if project:
+            self.q = project_position(system, self.q)
+            self.dq = project_velocity(system, self.q, self.dq)
+        self.last = forward_dynamics(system, self.q, self.dq, np.zeros(system.dof))
+
+    def accelerations(self, q: np.ndarray, dq: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        return forward_dynamics(self.system, q, dq, tau).ddq
+
+    def step(self, tau: np.ndarray, torque_fn: Callable | None = None) -> None:
+        """Advance one step of ``dt``. ``torque_fn(t, q, dq)``, if given, is evaluated at each stage."""
+        h = self.dt
+        q, dq, t = self.q, self.dq, self.t
+        f = (lambda tt, qq, vv: torque_fn(tt, qq, vv)) if torque_fn is not None else (lambda tt, qq, vv: tau)
+        k1v = self.accelerations(q, dq, f(t, q, dq))
+        k1q = dq
+        q2, v2 = q + 0.5 * h * k1q, dq + 0.5 * h * k1v
+        k2v = self.accelerations(q2, v2, f(t + 0.5 * h, q2, v2))
+        q3, v3 = q + 0.5 * h * v2, dq + 0.5 * h * k2v
+        k3v = self.accelerations(q3, v3, f(t + 0.5 * h, q3, v3))
+        q4, v4 = q + h * v3, dq + h * k3v
+        k4v = self.accelerations(q4, v4, f(t + h, q4, v4))
+        q_new = q + h / 6.0 * (k1q + 2 * v2 + 2 * v3 + v4)
+        dq_new = dq + h / 6.0 * (k1v + 2 * k2v + 2 * k3v + k4v)
+        if not (np.all(np.isfinite(q_new)) and np.all(np.isfinite(dq_new))):
+            raise SimulationDiverged(f"non-finite state at t = {t + h:.6f} s")
+        if self.project:
+            q_new = project_position(self.system, q_new)
+            dq_new = project_velocity(self.system, q_new, dq_new)
+        self.q, self.dq, self.t = q_new, dq_new, t + h
+
+
+def simulate(system: System, torques: TorqueInput | None = None, duration: float = 2.0, dt: float = 1e-3,
+             substeps: int = 1, q0: np.ndarray | None = None, dq0: np.ndarray | None = None,
+             project: bool = True, progress: Callable[[float], None] | None = None) -> Trajectory:
+    """Forward simulation of the closed chain (eqs. 26-27) from rest or a given state.
+
+    Args:
+        system: the system.
+        torques: ``None`` (the config's constant torques), a constant ``(N,)`` vector, a
+            ``(T, N)`` array held over each output step, or ``f(t, q, dq) -> (N,)``.
+        duration: s. Rows run from t = 0 to ``duration`` inclusive.
+        dt: output step, s. The integrator takes ``substeps`` RK4 steps per output step.
+        q0, dq0: initial state (default: the config's).
+        project: keep the loop closed by projection after every step.
+        progress: called with the fraction done (0..1) now and then.
+
+    Returns:
+        A :class:`Trajectory` with ``ddq``, ``tau`` and ``grasp_wrenches`` at every row.
+    """
+    if not duration >= 0 or not dt > 0:
+        raise ValueError("duration must be >= 0 and dt > 0")
+    n_out = int(round(duration / dt)) + 1
+    tau_fn = _torque_function(system, torques, dt)
+    q0 = system.initial_positions if q0 is None else q0
+    dq0 = system.initial_velocities if dq0 is None else dq0
+    integ = Integrator(system, q0, dq0, dt / substeps, project)
+    n = system.dof
+    t = np.arange(n_out) * dt
+    qs, dqs, ddqs, taus = (np.empty((n_out, n)) for _ in range(4))
+    wrenches = np.empty((n_out, len(system.arms), system.task_dim))
+    callable_torque = callable(torques)
+    for k in range(n_out):
+        tau_k = np.asarray(tau_fn(integ.t, integ.q, integ.dq), dtype=float)
+        fd = forward_dynamics(system, integ.q, integ.dq, tau_k)
+        qs[k], dqs[k], ddqs[k], taus[k] = integ.q, integ.dq, fd.ddq, tau_k
+        wrenches[k] = fd.grasp_wrenches
+        if k == n_out - 1:
+            break
+        for _ in range(substeps):
+            integ.step(np.asarray(tau_fn(integ.t, integ.q, integ.dq), dtype=float),
+                       tau_fn if callable_torque else None)
+        integ.t = (k + 1) * dt  # no drift of the output grid
+        if progress is not None and (k % 100 == 0):
+            progress(k / max(n_out - 1, 1))
+    if progress is not None:
+        progress(1.0)
+    return Trajectory(t, qs, dqs, ddqs, system.joint_names, taus, wrenches)
