@@ -1,0 +1,6 @@
+"""``python -m coop_dynamics`` runs the command line."""
+import sys
+
+from .cli import main
+
+sys.exit(main())

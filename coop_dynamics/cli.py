@@ -1,0 +1,217 @@
+"""The ``coop-dynamics`` command line (also ``python -m coop_dynamics``).
+
+    coop-dynamics simulate --config config/paper.yaml --duration 2.0 --dt 0.001 --out run.csv
+    coop-dynamics inverse  --config config/paper.yaml --trajectory run.csv --method zero_internal|optimal \
+                           [--weights w1,w2,...] --out torques.csv
+    coop-dynamics capacity --config config/paper.yaml --trajectory run.csv --method zero_internal|optimal \
+                           [--weights ...] [--payload object|point] [--json]
+    coop-dynamics paper    [--out DIR]      # the paper's example end to end, our numbers beside the paper's
+    coop-dynamics plot     run.mcap|run.csv --out figures/
+    coop-dynamics bag info|recover ...
+
+Errors in the input (config, CSV, arguments) print one line naming what is wrong and exit 2.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from .errors import CoopDynamicsError
+from .model import System, default_config_path, load_system
+
+
+class Progress:
+    """A small text progress bar on stderr (no dependency); silent when ``enabled`` is false."""
+
+    def __init__(self, label: str, enabled: bool = True) -> None:
+        self.label, self.enabled, self.start, self.last = label, enabled, time.monotonic(), -1.0
+
+    def __call__(self, fraction: float) -> None:
+        if not self.enabled:
+            return
+        now = time.monotonic()
+        if fraction < 1.0 and now - self.last < 0.2:
+            return
+        self.last = now
+        width = 30
+        filled = int(round(width * fraction))
+        elapsed = now - self.start
+        sys.stderr.write(f"\r{self.label} [{'#' * filled}{'.' * (width - filled)}] {100 * fraction:5.1f}% {elapsed:6.1f} s")
+        if fraction >= 1.0:
+            sys.stderr.write("\n")
+        sys.stderr.flush()
+
+
+def _parse_weights(text: str | None, system: System) -> np.ndarray | None:
+    if text is None:
+        return None
+    try:
+        vals = [float(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise ValueError(f"--weights: expected comma-separated numbers, got {text!r}") from None
+    from .distribution import validate_weights
+
+    return validate_weights(system, vals)
+
+
+def _load(args: argparse.Namespace) -> System:
+    path = args.config or default_config_path()
+    return load_system(path)
+
+
+def cmd_simulate(args: argparse.Namespace) -> int:
+    from .csvio import read_torques, write_trajectory
+    from .simulation import simulate
+
+    system = _load(args)
+    torques = None
+    if args.torques:
+        _, torques = read_torques(args.torques, system.joint_names)
+    if not args.duration >= 0 or not args.dt > 0:
+        raise ValueError("--duration must be >= 0 and --dt > 0")
+    traj = simulate(system, torques, args.duration, args.dt, substeps=args.substeps,
+                    progress=Progress("simulate", not args.quiet))
+    write_trajectory(args.out, traj)
+    from .kinematics import loop_closure_error
+
+    print(f"wrote {args.out}: {len(traj)} rows, t = 0..{traj.t[-1]:g} s, "
+          f"loop-closure error {loop_closure_error(system, traj.q):.2e}")
+    return 0
+
+
+def cmd_inverse(args: argparse.Namespace) -> int:
+    from .csvio import read_trajectory, write_torques
+    from .distribution import energy_cost, inverse_dynamics
+    from .kinematics import check_loop_closure
+
+    system = _load(args)
+    traj = read_trajectory(args.trajectory, system.joint_names)
+    check_loop_closure(system, traj.q, args.loop_tolerance)
+    weights = _parse_weights(args.weights, system)
+    res = inverse_dynamics(system, traj.q, traj.dq, traj.ddq, args.method, weights)
+    write_torques(args.out, traj.t, res.tau, system.joint_names)
+    print(f"wrote {args.out}: {args.method}, energy (integral of 1/2 tau^T Q tau) = "
+          f"{energy_cost(res.tau, traj.t, weights):.6g}, max |internal wrench| = {np.max(np.abs(res.internal_wrench)):.3g}")
+    return 0
+
+
+def capacity_report(system: System, traj, method: str, weights, payload: str | None) -> dict:
+    """The JSON document of ``coop-dynamics capacity --json`` (also served by the id_node)."""
+    from .capacity import load_capacity
+
+    res = load_capacity(system, traj.t, traj.q, traj.dq, traj.ddq, method, weights, payload)
+    out = res.to_dict()
+    out["object_mass_kg"] = system.obj.mass
+    out["samples"] = int(len(traj.t))
+    out["duration_s"] = float(traj.t[-1] - traj.t[0]) if len(traj.t) else 0.0
+    out["config"] = system.source
+    return out
+
+
+def cmd_capacity(args: argparse.Namespace) -> int:
+    from .csvio import read_trajectory
+    from .kinematics import check_loop_closure
+
+    system = _load(args)
+    traj = read_trajectory(args.trajectory, system.joint_names)
+    check_loop_closure(system, traj.q, args.loop_tolerance)
+    weights = _parse_weights(args.weights, system)
+    report = capacity_report(system, traj, args.method, weights, args.payload)
+    if args.json:
+        print(json.dumps(report, sort_keys=True))
+    elif report["feasible"]:
+        print(f"capacity ({args.method}, payload = {report['payload']}): {report['capacity_kg']:.4f} kg; "
+              f"{report['limiting_joint']} reaches its {report['limiting_bound']} torque at t = {report['limiting_time_s']:.4f} s")
+    else:
+        print(f"capacity ({args.method}): no feasible payload: {report['reason']}")
+    return 0
+
+
+def cmd_paper(args: argparse.Namespace) -> int:
+    from .paper import reproduce
+
+    reproduce(Path(args.out) if args.out else None, progress=not args.quiet, config=args.config)
+    return 0
+
+
+def cmd_plot(args: argparse.Namespace) -> int:
+    try:
+        from .plotting import plot_main
+    except ImportError as exc:  # pragma: no cover - plotting is optional
+        raise CoopDynamicsError(f"plotting is unavailable: {exc}") from None
+    return plot_main(args)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="coop-dynamics", description="Closed-chain dynamics of cooperating arms.")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    def common(sp: argparse.ArgumentParser) -> None:
+        sp.add_argument("--config", help="system YAML (default: the installed config/paper.yaml)")
+        sp.add_argument("--quiet", action="store_true", help="no progress bar")
+
+    sp = sub.add_parser("simulate", help="forward dynamics under given torques -> joint trajectory CSV")
+    common(sp)
+    sp.add_argument("--duration", type=float, default=2.0, help="s (default 2.0)")
+    sp.add_argument("--dt", type=float, default=0.001, help="output step, s (default 0.001)")
+    sp.add_argument("--substeps", type=int, default=1, help="RK4 steps per output step (default 1)")
+    sp.add_argument("--torques", help="CSV t,tau.<joint>... held over each step (default: the config's constant torques)")
+    sp.add_argument("--out", required=True)
+    sp.set_defaults(func=cmd_simulate)
+
+    for name, func, helptext in (("inverse", cmd_inverse, "inverse dynamics of a joint trajectory -> torque CSV"),
+                                 ("capacity", cmd_capacity, "dynamic load carrying capacity of a joint trajectory")):
+        sp = sub.add_parser(name, help=helptext)
+        common(sp)
+        sp.add_argument("--trajectory", required=True, help="CSV t,q.*,dq.*,ddq.*")
+        sp.add_argument("--method", choices=("zero_internal", "optimal"), default="zero_internal")
+        sp.add_argument("--weights", help="joint weights for optimal, comma-separated (one per joint)")
+        sp.add_argument("--loop-tolerance", type=float, default=1e-6, help="accepted loop-closure error (m/rad)")
+        if name == "inverse":
+            sp.add_argument("--out", required=True)
+        else:
+            sp.add_argument("--payload", choices=("object", "point"), default=None)
+            sp.add_argument("--json", action="store_true", help="print one JSON object")
+        sp.set_defaults(func=func)
+
+    sp = sub.add_parser("paper", help="reproduce the paper's example: forward run, both distributions, capacities")
+    common(sp)
+    sp.add_argument("--out", help="folder for CSVs and a summary JSON")
+    sp.set_defaults(func=cmd_paper)
+
+    sp = sub.add_parser("plot", help="figures like the paper's from a bag or CSV")
+    sp.add_argument("source", help="bag folder, .mcap or trajectory .csv")
+    sp.add_argument("--out", required=True, help="output folder for PNGs")
+    sp.add_argument("--config", help="system YAML (default: the installed config/paper.yaml)")
+    sp.set_defaults(func=cmd_plot)
+
+    try:
+        from .recording_cli import add_bag_subcommands
+    except ImportError:
+        add_bag_subcommands = None
+    if add_bag_subcommands is not None:
+        add_bag_subcommands(sub)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except (CoopDynamicsError, ValueError, FileNotFoundError) as exc:
+        print(f"coop-dynamics {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,107 @@
+"""Object-level computed-torque control: reference tracking through the closed-chain kinematics.
+
+The id_node's per-message computation, free of ROS:
+
+1. the object's pose and twist from arm 1's kinematics (eq. 13),
+2. the commanded object acceleration: feed-forward from the reference plus task-space PD,
+   ``a_cmd = a_ref + K_d (v_ref - v) + K_p e`` with ``e = [p_ref - p; log(R_ref R^T)]``,
+3. the joint accelerations that give every arm that object acceleration (eq. 16, 24):
+   ``J_m ddq_m = W_m^T a_cmd - beta_m - Jdot_m dq_m``,
+4. the torques by the chosen distribution (:mod:`coop_dynamics.distribution`).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .closed_chain import ChainTerms, chain_terms
+from .distribution import InverseDynamicsResult, inverse_dynamics
+from .errors import SingularConfigurationError
+from .model import System
+from .rotations import rotation_log
+
+
+@dataclass
+class ObjectState:
+    """Pose and twist of the object's centre C (world frame)."""
+
+    position: np.ndarray
+    rotation: np.ndarray
+    velocity: np.ndarray  # (6,) [v_C; w]
+
+
+def object_state(system: System, terms: ChainTerms) -> ObjectState:
+    """The object's pose and 6-D twist through arm 1, from precomputed :func:`chain_terms`."""
+    a1 = terms.arms[0]
+    s1 = terms.s[..., 0, :]
+    pos = a1.frames.ee_position + s1
+    v_e = a1.ee_velocity
+    w = v_e[..., 3:]
+    v = np.concatenate([v_e[..., :3] + np.cross(w, s1), w], -1)
+    return ObjectState(pos, terms.object_rotation, v)
+
+
+def pose_error(p_ref: np.ndarray, r_ref: np.ndarray, p: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """6-D pose error ``[p_ref - p; log(R_ref R^T)]`` (world axes), m and rad."""
+    return np.concatenate([np.asarray(p_ref) - p, rotation_log(np.asarray(r_ref) @ np.swapaxes(r, -1, -2))], -1)
+
+
+def commanded_acceleration(ref_acc: np.ndarray, ref_vel: np.ndarray, vel: np.ndarray, error: np.ndarray,
+                           kp: np.ndarray, kd: np.ndarray) -> np.ndarray:
+    """``a_ref + K_d (v_ref - v) + K_p e`` (6-D; gains per axis, 1/s^2 and 1/s)."""
+    return np.asarray(ref_acc) + np.asarray(kd) * (np.asarray(ref_vel) - vel) + np.asarray(kp) * error
+
+
+def joint_accelerations(system: System, terms: ChainTerms, dq: np.ndarray, object_acceleration: np.ndarray,
+                        max_condition: float = 1e8) -> np.ndarray:
+    """Joint accelerations giving the object the 6-D acceleration ``[a_C; dw]`` (eqs. 16, 24).
+
+    Each arm solves ``J_m ddq_m = W_m^T a - beta_m - Jdot_m dq_m`` in the task space (least
+    squares, minimum norm, for redundant arms).
+
+    Raises:
+        SingularConfigurationError: a Jacobian's condition number exceeds ``max_condition``.
+    """
+    rows = list(system.task_rows)
+    a = np.asarray(object_acceleration, dtype=float)[..., rows]
+    ddq = np.empty(np.shape(dq))
+    for k, sl in enumerate(system.arm_slices):
+        jac = terms.jacobians[k]
+        wt = np.swapaxes(terms.grasp[..., k, :, :], -1, -2)
+        rhs = np.einsum("...ij,...j->...i", wt, a) - terms.beta[..., k, :] - terms.jdot_qdot[k]
+        cond = np.linalg.cond(jac)
+        if not np.all(cond < max_condition):
+            raise SingularConfigurationError(f"J[{system.arms[k].name}]", float(np.max(cond)))
+        if jac.shape[-1] == jac.shape[-2]:
+            ddq[..., sl] = np.linalg.solve(jac, rhs[..., None])[..., 0]
+        else:
+            ddq[..., sl] = np.einsum("...ij,...j->...i", np.linalg.pinv(jac), rhs)
+    return ddq
+
+
+@dataclass
+class ControlOutput:
+    """What one control step produces."""
+
+    result: InverseDynamicsResult
+    ddq: np.ndarray
+    object_acceleration: np.ndarray
+    error: np.ndarray
+    object: ObjectState
+    jacobian_condition: float
+
+
+def control_step(system: System, q: np.ndarray, dq: np.ndarray, ref_position: np.ndarray, ref_rotation: np.ndarray,
+                 ref_velocity: np.ndarray, ref_acceleration: np.ndarray, kp: np.ndarray, kd: np.ndarray,
+                 method: str = "zero_internal", weights: np.ndarray | None = None,
+                 max_condition: float = 1e8) -> ControlOutput:
+    """One computed-torque step: joint state + object reference in, torques out (all 6-D world-frame refs)."""
+    terms = chain_terms(system, q, dq)
+    obj = object_state(system, terms)
+    err = pose_error(ref_position, ref_rotation, obj.position, obj.rotation)
+    acc = commanded_acceleration(ref_acceleration, ref_velocity, obj.velocity, err, kp, kd)
+    ddq = joint_accelerations(system, terms, dq, acc, max_condition)
+    res = inverse_dynamics(system, q, dq, ddq, method, weights, terms=terms)
+    cond = max(float(np.linalg.cond(j)) for j in terms.jacobians)
+    return ControlOutput(res, ddq, acc, err, obj, cond)
