@@ -105,3 +105,49 @@ def control_step(system: System, q: np.ndarray, dq: np.ndarray, ref_position: np
     res = inverse_dynamics(system, q, dq, ddq, method, weights, terms=terms)
     cond = max(float(np.linalg.cond(j)) for j in terms.jacobians)
     return ControlOutput(res, ddq, acc, err, obj, cond)
+
+
+class Controller:
+    """Per-message computed-torque controller for one system (what id_node calls at each state).
+
+    Holds the system and the settings; :meth:`step` is the hot path. Settings are plain
+    attributes validated by :meth:`configure`, so a node can refuse a bad parameter and keep
+    the old value.
+    """
+
+    def __init__(self, system: System, method: str = "zero_internal", weights: np.ndarray | None = None,
+                 kp: np.ndarray | float = 0.0, kd: np.ndarray | float = 0.0, max_condition: float = 1e8) -> None:
+        self.system = system
+        self.method = "zero_internal"
+        self.weights = np.ones(system.dof)
+        self.kp = np.zeros(6)
+        self.kd = np.zeros(6)
+        self.max_condition = float(max_condition)
+        self.configure(method=method, weights=weights, kp=kp, kd=kd)
+
+    def configure(self, method: str | None = None, weights=None, kp=None, kd=None) -> None:
+        """Validate and apply new settings atomically; on error nothing changes (ValueError names it)."""
+        from .distribution import METHODS, validate_weights
+
+        new_method = self.method if method is None else method
+        if new_method not in METHODS:
+            raise ValueError(f"distribution must be one of {', '.join(METHODS)}, got {new_method!r}")
+        new_w = self.weights if weights is None else validate_weights(self.system, weights)
+        gains = []
+        for name, val, old in (("kp", kp, self.kp), ("kd", kd, self.kd)):
+            if val is None:
+                gains.append(old)
+                continue
+            g = np.broadcast_to(np.asarray(val, dtype=float), (6,)).copy() if np.ndim(val) == 0 else np.asarray(val, dtype=float)
+            if g.shape != (6,):
+                raise ValueError(f"{name} must be a number or 6 numbers (x, y, z, rx, ry, rz), got {np.size(g)}")
+            if not np.all(np.isfinite(g)) or np.any(g < 0):
+                raise ValueError(f"{name} must be finite and >= 0, got {list(g)}")
+            gains.append(g)
+        self.method, self.weights, self.kp, self.kd = new_method, new_w, gains[0], gains[1]
+
+    def step(self, q: np.ndarray, dq: np.ndarray, ref_position: np.ndarray, ref_rotation: np.ndarray,
+             ref_velocity: np.ndarray, ref_acceleration: np.ndarray) -> ControlOutput:
+        """Torques for joint state ``(q, dq)`` tracking the given object reference sample."""
+        return control_step(self.system, q, dq, ref_position, ref_rotation, ref_velocity, ref_acceleration,
+                            self.kp, self.kd, self.method, self.weights, self.max_condition)
