@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
@@ -161,25 +162,25 @@ class System:
     source: str | None = None
     notes: Mapping[str, str] = field(default_factory=dict)
 
-    @property
+    @cached_property
     def dof(self) -> int:
         """Total number of joints N."""
         return sum(arm.dof for arm in self.arms)
 
-    @property
+    @cached_property
     def task_dim(self) -> int:
         """d: 3 in the plane, 6 in space."""
         return len(TASK_ROWS[self.workspace])
 
-    @property
+    @cached_property
     def task_rows(self) -> tuple[int, ...]:
         return TASK_ROWS[self.workspace]
 
-    @property
+    @cached_property
     def joint_names(self) -> tuple[str, ...]:
         return tuple(n for arm in self.arms for n in arm.joint_names)
 
-    @property
+    @cached_property
     def arm_slices(self) -> tuple[slice, ...]:
         """Slice of each arm's joints in the stacked joint vector."""
         out, start = [], 0
@@ -188,15 +189,15 @@ class System:
             start += arm.dof
         return tuple(out)
 
-    @property
+    @cached_property
     def motors(self) -> tuple[Motor, ...]:
         return tuple(m for arm in self.arms for m in arm.motors)
 
-    @property
+    @cached_property
     def stall_torques(self) -> np.ndarray:
         return np.array([m.stall_torque for m in self.motors])
 
-    @property
+    @cached_property
     def no_load_speeds(self) -> np.ndarray:
         return np.array([m.no_load_speed for m in self.motors])
 
@@ -224,7 +225,14 @@ class _Reader:
     def child(self, key: str | int) -> "_Reader":
         if isinstance(key, int):
             return _Reader(self.data[key], f"{self.path}[{key}]", self.source)
-        return _Reader(self.data[key], f"{self.path}.{key}" if self.path else key, self.source)
+        return _Reader(self.get(key), f"{self.path}.{key}" if self.path else key, self.source)
+
+    def check_keys(self, allowed: Sequence[str]) -> None:
+        """Reject keys not in ``allowed`` (a typo must not be silently ignored)."""
+        self.require_mapping()
+        for k in self.data:
+            if k not in allowed:
+                raise self.error(f"unknown key (expected one of {', '.join(sorted(allowed))})", str(k))
 
     def has(self, key: str) -> bool:
         return isinstance(self.data, Mapping) and key in self.data
@@ -351,8 +359,15 @@ def _angles(r: _Reader, key: str, n: int) -> np.ndarray | None:
     return None
 
 
+_ARM_KEYS = ("name", "base", "joints", "links", "tool", "motors", "initial_positions", "initial_positions_deg",
+             "initial_velocities", "initial_velocities_deg", "constant_torques", "grasp")
+_LINK_KEYS = ("length", "origin", "axis", "box", "density", "mass", "com", "inertia")
+_MOTOR_KEYS = ("stall_torque", "no_load_speed")
+_OBJECT_KEYS = ("box", "density", "mass", "com", "inertia")
+
+
 def _arm(r: _Reader, density: float | None, names_seen: set[str]) -> tuple[Arm, np.ndarray, np.ndarray, np.ndarray, bool]:
-    r.require_mapping()
+    r.check_keys(_ARM_KEYS)
     name = r.string("name")
     if not name.replace("_", "").isalnum() or not name[0].isalpha():
         raise r.error(f"must be a valid ROS name (letters, digits, _; starting with a letter), got {name!r}", "name")
@@ -371,7 +386,7 @@ def _arm(r: _Reader, density: float | None, names_seen: set[str]) -> tuple[Arm, 
     prev_length: float | None = None
     for i in range(n):
         lr = links_r.child(i)
-        lr.require_mapping()
+        lr.check_keys(_LINK_KEYS)
         length = lr.number("length", positive=True) if lr.has("length") else None
         if lr.has("origin"):
             op, orot = _pose(lr, "origin")
@@ -404,6 +419,7 @@ def _arm(r: _Reader, density: float | None, names_seen: set[str]) -> tuple[Arm, 
     motors = []
     for i in range(n):
         mr = motors_r.child(i)
+        mr.check_keys(_MOTOR_KEYS)
         motors.append(Motor(mr.number("stall_torque", positive=True), mr.number("no_load_speed", positive=True)))
     q0 = _angles(r, "initial_positions", n)
     if q0 is None:
@@ -456,6 +472,7 @@ def system_from_dict(data: Mapping[str, Any], source: str | None = None, loop_to
         taus.append(tau)
         derives.append(derive)
     obj_r = r.child("object")
+    obj_r.check_keys(_OBJECT_KEYS)
     mass, com, inertia, box = _mass_properties(obj_r, density, None)
     if np.linalg.norm(com) > 0:
         raise obj_r.error("the object frame is at its centre of mass; com must be [0, 0, 0]", "com")
