@@ -195,11 +195,15 @@ class System:
 
     @cached_property
     def stall_torques(self) -> np.ndarray:
-        return np.array([m.stall_torque for m in self.motors])
+        out = np.array([m.stall_torque for m in self.motors])
+        out.setflags(write=False)
+        return out
 
     @cached_property
     def no_load_speeds(self) -> np.ndarray:
-        return np.array([m.no_load_speed for m in self.motors])
+        out = np.array([m.no_load_speed for m in self.motors])
+        out.setflags(write=False)
+        return out
 
     def with_object(self, obj: RigidObject) -> "System":
         """The same system holding another object (e.g. a different payload)."""

@@ -13,7 +13,7 @@ from typing import Callable, Sequence, Union
 
 import numpy as np
 
-from .closed_chain import forward_dynamics, project_position, project_velocity
+from .closed_chain import chain_terms, constraint_jacobian, forward_dynamics, project_position, project_velocity
 from .errors import CoopDynamicsError
 from .model import System
 
@@ -74,31 +74,56 @@ class Integrator:
 
     Keeps its state; ``step(tau)`` advances by ``dt`` with the torques held constant over the
     step (what a motor command does). Used by :func:`simulate` and by the plant node.
+
+    After each step the loop residual and the velocity-constraint violation are read off the
+    chain terms of the new state (which the next step's first RK4 stage reuses); only when they
+    exceed ``tolerance`` are positions and rates projected back onto the constraint manifold.
     """
 
-    def __init__(self, system: System, q0: np.ndarray, dq0: np.ndarray, dt: float, project: bool = True) -> None:
+    def __init__(self, system: System, q0: np.ndarray, dq0: np.ndarray, dt: float, project: bool = True,
+                 tolerance: float = 1e-12) -> None:
         if not dt > 0:
             raise ValueError(f"dt must be > 0, got {dt}")
         self.system = system
         self.dt = float(dt)
         self.project = project
+        self.tolerance = float(tolerance)
         self.t = 0.0
         self.q = np.array(q0, dtype=float)
         self.dq = np.array(dq0, dtype=float)
+        self.projections = 0
         if project:
             self.q = project_position(system, self.q)
             self.dq = project_velocity(system, self.q, self.dq)
-        self.last = forward_dynamics(system, self.q, self.dq, np.zeros(system.dof))
+        self._terms = chain_terms(system, self.q, self.dq)
 
     def accelerations(self, q: np.ndarray, dq: np.ndarray, tau: np.ndarray) -> np.ndarray:
         return forward_dynamics(self.system, q, dq, tau).ddq
+
+    def current(self, tau: np.ndarray):
+        """Closed-chain forward dynamics at the current state (reuses the cached chain terms)."""
+        return forward_dynamics(self.system, self.q, self.dq, tau, self._terms)
+
+    def _violation(self, terms) -> float:
+        """Largest loop residual (position, m; rotation, Frobenius) and velocity-constraint violation."""
+        s = self.system
+        lam, _ = constraint_jacobian(s, terms, self.dq)
+        worst = float(np.max(np.abs(lam @ self.dq))) if lam.size else 0.0
+        a0 = terms.arms[0]
+        p0 = a0.frames.ee_position + terms.s[0]
+        r0 = a0.frames.ee_rotation @ s.arms[0].grasp_rotation
+        for k in range(1, len(s.arms)):
+            ak = terms.arms[k]
+            worst = max(worst, float(np.max(np.abs(ak.frames.ee_position + terms.s[k] - p0))),
+                        float(np.max(np.abs(ak.frames.ee_rotation @ s.arms[k].grasp_rotation - r0))))
+        return worst
 
     def step(self, tau: np.ndarray, torque_fn: Callable | None = None) -> None:
         """Advance one step of ``dt``. ``torque_fn(t, q, dq)``, if given, is evaluated at each stage."""
         h = self.dt
         q, dq, t = self.q, self.dq, self.t
         f = (lambda tt, qq, vv: torque_fn(tt, qq, vv)) if torque_fn is not None else (lambda tt, qq, vv: tau)
-        k1v = self.accelerations(q, dq, f(t, q, dq))
+        k1v = forward_dynamics(self.system, q, dq, f(t, q, dq), self._terms).ddq
         k1q = dq
         q2, v2 = q + 0.5 * h * k1q, dq + 0.5 * h * k1v
         k2v = self.accelerations(q2, v2, f(t + 0.5 * h, q2, v2))
@@ -110,10 +135,14 @@ class Integrator:
         dq_new = dq + h / 6.0 * (k1v + 2 * k2v + 2 * k3v + k4v)
         if not (np.all(np.isfinite(q_new)) and np.all(np.isfinite(dq_new))):
             raise SimulationDiverged(f"non-finite state at t = {t + h:.6f} s")
-        if self.project:
-            q_new = project_position(self.system, q_new)
-            dq_new = project_velocity(self.system, q_new, dq_new)
         self.q, self.dq, self.t = q_new, dq_new, t + h
+        terms = chain_terms(self.system, q_new, dq_new)
+        if self.project and self._violation(terms) > self.tolerance:
+            self.q = project_position(self.system, q_new)
+            self.dq = project_velocity(self.system, self.q, dq_new)
+            terms = chain_terms(self.system, self.q, self.dq)
+            self.projections += 1
+        self._terms = terms
 
 
 def simulate(system: System, torques: TorqueInput | None = None, duration: float = 2.0, dt: float = 1e-3,
@@ -148,7 +177,7 @@ def simulate(system: System, torques: TorqueInput | None = None, duration: float
     callable_torque = callable(torques)
     for k in range(n_out):
         tau_k = np.asarray(tau_fn(integ.t, integ.q, integ.dq), dtype=float)
-        fd = forward_dynamics(system, integ.q, integ.dq, tau_k)
+        fd = integ.current(tau_k)
         qs[k], dqs[k], ddqs[k], taus[k] = integ.q, integ.dq, fd.ddq, tau_k
         wrenches[k] = fd.grasp_wrenches
         if k == n_out - 1:
