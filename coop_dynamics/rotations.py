@@ -91,29 +91,32 @@ def quaternion_to_matrix(quat: np.ndarray) -> np.ndarray:
 
 
 def rotation_log(rot: np.ndarray) -> np.ndarray:
-    """Rotation vector (axis * angle, rad) of rotation matrices ``(..., 3, 3)``; inverse of :func:`rotation_exp`."""
+    """Rotation vector (axis * angle, rad) of rotation matrices ``(..., 3, 3)``; inverse of :func:`rotation_exp`.
+
+    With ``vee(R - R^T) = 2 sin(a) k`` and ``tr R = 1 + 2 cos(a)``, the angle is
+    ``atan2(|vee| / 2, cos a)`` (accurate on the whole of [0, pi], unlike ``arccos`` near 0 and pi).
+    Beyond 2 pi / 3 the axis comes from the symmetric part ``(R + R^T) / 2 - cos(a) I = (1 - cos a) k k^T``
+    (well conditioned up to pi), its sign from ``vee``; at exactly pi either sign is the same rotation.
+    """
     rot = np.asarray(rot, dtype=float)
-    cos = np.clip((np.trace(rot, axis1=-2, axis2=-1) - 1.0) / 2.0, -1.0, 1.0)
-    angle = np.arccos(cos)
     vee = np.stack(
         [rot[..., 2, 1] - rot[..., 1, 2], rot[..., 0, 2] - rot[..., 2, 0], rot[..., 1, 0] - rot[..., 0, 1]], -1
     )
-    sin = np.sin(angle)
-    small = sin < 1e-8
-    scale = np.where(small, 0.5, angle / (2.0 * np.where(small, 1.0, sin)))
+    vnorm = np.linalg.norm(vee, axis=-1)  # 2 sin(angle)
+    cos = (np.trace(rot, axis1=-2, axis2=-1) - 1.0) / 2.0
+    angle = np.arctan2(0.5 * vnorm, cos)
+    nonzero = vnorm > 1e-300
+    scale = np.where(nonzero, angle / np.where(nonzero, vnorm, 1.0), 0.5)
     out = vee * scale[..., None]
-    # near pi: recover the axis from the symmetric part
-    near_pi = (angle > np.pi - 1e-6)
-    if np.any(near_pi):
-        flat_r = rot.reshape(-1, 3, 3)
-        flat_o = out.reshape(-1, 3)
-        flat_a = angle.reshape(-1)
-        for k in np.flatnonzero(near_pi.reshape(-1)):
-            b = (flat_r[k] + np.eye(3)) / 2.0
-            axis = b[np.argmax(np.diag(b))]
-            axis = axis / np.linalg.norm(axis)
-            flat_o[k] = axis * flat_a[k]
-        out = flat_o.reshape(out.shape)
+    far = cos < -0.5
+    if np.any(far):
+        sym = 0.5 * (rot + np.swapaxes(rot, -1, -2)) - cos[..., None, None] * np.eye(3)
+        diag = np.diagonal(sym, axis1=-2, axis2=-1)
+        col = np.take_along_axis(sym, np.argmax(diag, axis=-1)[..., None, None], axis=-1)[..., 0]
+        norm = np.linalg.norm(col, axis=-1, keepdims=True)
+        axis = col / np.where(norm > 0.0, norm, 1.0)  # norm > 0 wherever far
+        axis = np.where(np.sum(axis * vee, -1, keepdims=True) < 0.0, -axis, axis)
+        out = np.where(far[..., None], axis * angle[..., None], out)
     return out
 
 
