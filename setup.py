@@ -1,0 +1,97 @@
+"""Build script of the coop_dynamics ament_python package.
+
+Used both by ``colcon build`` (ROS install or the venv made by scripts/setup.sh) and by
+``pip install [-e] .``.  Data files are globbed when the build runs, so a new config file
+or a new bag folder under ``bags/`` is picked up without editing this file.
+"""
+
+import os
+from glob import glob
+
+from setuptools import find_packages, setup
+
+PACKAGE_NAME = 'coop_dynamics'
+HERE = os.path.dirname(os.path.abspath(__file__))
+
+
+def _relative(path):
+    """Return ``path`` relative to this file's folder (setup.py runs with cwd there)."""
+    return os.path.relpath(path, HERE)
+
+
+def _config_files():
+    """Every config/*.yaml, installed to share/coop_dynamics/config."""
+    files = sorted(glob(os.path.join(HERE, 'config', '*.yaml')))
+    if not files:
+        return []
+    return [(os.path.join('share', PACKAGE_NAME, 'config'), [_relative(f) for f in files])]
+
+
+def _bag_files():
+    """Every file below bags/, keeping its folder: bags/<name>/x -> share/.../bags/<name>/x.
+
+    A rosbag2 bag is a folder (``<name>/metadata.yaml`` + ``<name>/<name>_0.mcap``).
+    A missing or empty bags/ folder gives no entries.
+    """
+    root = os.path.join(HERE, 'bags')
+    entries = []
+    for dirpath, dirnames, filenames in os.walk(root):
+        dirnames[:] = sorted(d for d in dirnames if not d.startswith('.'))
+        files = sorted(
+            os.path.join(dirpath, f) for f in filenames
+            if not f.startswith('.') and os.path.isfile(os.path.join(dirpath, f)))
+        if not files:
+            continue
+        rel_dir = os.path.relpath(dirpath, root)
+        target = os.path.join('share', PACKAGE_NAME, 'bags')
+        if rel_dir != os.curdir:
+            target = os.path.join(target, rel_dir)
+        entries.append((target, [_relative(f) for f in files]))
+    return entries
+
+
+setup(
+    name=PACKAGE_NAME,
+    version='0.1.0',
+    packages=find_packages(
+        where=HERE,
+        include=['coop_dynamics', 'coop_dynamics.*', 'msg_adapters', 'msg_adapters.*'],
+        exclude=['test*', 'benchmarks*'],
+    ),
+    package_data={'coop_dynamics': ['py.typed'], 'msg_adapters': ['py.typed']},
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE_NAME]),
+        ('share/' + PACKAGE_NAME, ['package.xml']),
+        *_config_files(),
+        *_bag_files(),
+    ],
+    python_requires='>=3.10',
+    # rclpy and the message packages are deliberately absent: they come from the ROS
+    # wheels (requirements/ros.txt) or from the ROS installation.
+    install_requires=[
+        'numpy',
+        'scipy',
+        'pyyaml',
+        'matplotlib',
+        'mcap',
+        'mcap-ros2-support',
+        'rosbags',
+    ],
+    zip_safe=True,
+    maintainer='coop_dynamics developers',
+    maintainer_email='coop_dynamics@example.invalid',
+    description='Closed-chain dynamics and load-carrying capacity of cooperating manipulators, '
+                'with ROS 2 nodes.',
+    license='Apache-2.0',
+    tests_require=['pytest'],
+    entry_points={
+        'console_scripts': [
+            'coop-dynamics = coop_dynamics.cli:main',
+            'id_node = coop_dynamics.nodes.id_node:main',
+            'plant_node = coop_dynamics.nodes.plant_node:main',
+            'reference_node = coop_dynamics.nodes.reference_node:main',
+            'recorder_node = coop_dynamics.nodes.recorder_node:main',
+            'demo = coop_dynamics.nodes.demo:main',
+        ],
+    },
+)
