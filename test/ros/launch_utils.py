@@ -1,0 +1,543 @@
+"""Helpers for tests that start ROS 2 processes and talk to them.
+
+There is no launch_testing on PyPI, so this is the project's small replacement. The fixtures in
+``test/ros/conftest.py`` wrap it; tests may also import it directly (``import launch_utils``;
+test/conftest.py puts this folder on sys.path).
+
+Isolation (set up by test/conftest.py before any ``rclpy.init``): every test process holds its
+own ``ROS_DOMAIN_ID`` in 1..101 (:func:`allocate_domain_id`, a lock file per id, so parallel
+pytest workers and parallel pytest runs on one machine never share one; 0 is left to people),
+``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` and a private ``ROS_LOG_DIR``. Started processes
+inherit them.
+
+Waiting: discovery of a late joiner can take 2.5 s or more, so never sleep a fixed time: wait
+for matching (:func:`wait_for_subscriber`, :func:`wait_for_publisher`,
+:func:`wait_for_service`) and for data (:func:`wait_for`), which spin an executor with
+``spin_once(timeout_sec=0.05)``. ``spin_until_future_complete`` leaks in rclpy 7.1.6: never
+use it; :func:`call_service` is the replacement.
+
+Nothing here imports rclpy at module level: the domain allocation runs without ROS.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import os
+import re
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any, Callable, Mapping, Optional, Sequence
+
+PACKAGE = 'coop_dynamics'
+REPO_ROOT = Path(__file__).resolve().parents[2]
+
+#: ROS domain ids handed to test processes; 0 (everybody's default) is never used.
+DOMAIN_ID_MIN = 1
+DOMAIN_ID_MAX = 101
+
+#: Default timeouts, seconds. Discovery of a late joiner takes up to ~2.6 s on these machines.
+DISCOVERY_TIMEOUT = 10.0
+STOP_TIMEOUT = 10.0
+
+
+# --------------------------------------------------------------------------------------------
+# Where the installed package is
+# --------------------------------------------------------------------------------------------
+
+def install_prefix() -> Path:
+    """The colcon install prefix of coop_dynamics.
+
+    ``$COOP_INSTALL_PREFIX`` (exported by scripts/env.sh), else ``<repo>/install/coop_dynamics``.
+    """
+    env = os.environ.get('COOP_INSTALL_PREFIX')
+    return Path(env) if env else REPO_ROOT / 'install' / PACKAGE
+
+
+def executable_path(name: str) -> Path:
+    """``<install prefix>/lib/coop_dynamics/<name>``: what ``ros2 run coop_dynamics <name>`` runs."""
+    return install_prefix() / 'lib' / PACKAGE / name
+
+
+def share_path(*parts: str) -> Path:
+    """``<install prefix>/share/coop_dynamics/<parts...>`` (config/, bags/, package.xml)."""
+    return install_prefix().joinpath('share', PACKAGE, *parts)
+
+
+# --------------------------------------------------------------------------------------------
+# ROS domain ids: one per test process, machine-wide
+# --------------------------------------------------------------------------------------------
+
+_held_domain_locks: dict[int, int] = {}
+
+
+def domain_lock_dir() -> Path:
+    """Folder of the per-domain lock files (``$COOP_ROS_DOMAIN_LOCK_DIR`` overrides)."""
+    env = os.environ.get('COOP_ROS_DOMAIN_LOCK_DIR')
+    return Path(env) if env else Path(tempfile.gettempdir()) / 'coop_dynamics_ros_domains'
+
+
+def allocate_domain_id(start: Optional[int] = None) -> int:
+    """Reserve a ROS domain id in [DOMAIN_ID_MIN, DOMAIN_ID_MAX] for this process.
+
+    The id is held by an exclusive ``flock`` on ``<lock dir>/<id>.lock`` until
+    :func:`release_domain_id` or the end of the process, so no other process using this
+    function (another xdist worker, another pytest run on the machine) gets it meanwhile.
+
+    Args:
+        start: where to begin the search (default: derived from the pid and the xdist worker).
+
+    Returns:
+        The domain id.
+
+    Raises:
+        RuntimeError: every id in the range is held.
+    """
+    lock_dir = domain_lock_dir()
+    lock_dir.mkdir(parents=True, exist_ok=True)
+    span = DOMAIN_ID_MAX - DOMAIN_ID_MIN + 1
+    if start is None:
+        worker = os.environ.get('PYTEST_XDIST_WORKER', 'gw0')
+        worker_index = int(worker[2:]) if worker[2:].isdigit() else 0
+        start = os.getpid() + 37 * worker_index
+    for k in range(span):
+        domain_id = DOMAIN_ID_MIN + (start + k) % span
+        if domain_id in _held_domain_locks:
+            continue
+        fd = os.open(lock_dir / f'{domain_id}.lock', os.O_RDWR | os.O_CREAT, 0o666)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            os.close(fd)
+            continue
+        os.ftruncate(fd, 0)
+        os.write(fd, f'{os.getpid()}\n'.encode())
+        _held_domain_locks[domain_id] = fd
+        return domain_id
+    raise RuntimeError(
+        f'all ROS domain ids {DOMAIN_ID_MIN}..{DOMAIN_ID_MAX} are held by other test processes '
+        f'(lock files in {lock_dir})')
+
+
+def release_domain_id(domain_id: int) -> None:
+    """Give back an id from :func:`allocate_domain_id` (no-op if this process does not hold it)."""
+    fd = _held_domain_locks.pop(domain_id, None)
+    if fd is not None:
+        fcntl.flock(fd, fcntl.LOCK_UN)
+        os.close(fd)
+
+
+def held_domain_ids() -> list[int]:
+    """The domain ids this process holds."""
+    return sorted(_held_domain_locks)
+
+
+# --------------------------------------------------------------------------------------------
+# Processes
+# --------------------------------------------------------------------------------------------
+
+def fastdds_shm_clean() -> None:
+    """Run ``fastdds shm clean``: removes shared-memory segments left by killed processes."""
+    candidate = Path(sys.executable).parent / 'fastdds'
+    exe = str(candidate) if candidate.exists() else shutil.which('fastdds')
+    if not exe:
+        return
+    try:
+        subprocess.run([exe, 'shm', 'clean'], stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                       stderr=subprocess.DEVNULL, timeout=30, check=False)
+    except (OSError, subprocess.TimeoutExpired):
+        pass
+
+
+def _killpg(pgid: int, sig: int) -> bool:
+    """Signal a process group; False if it has no process left."""
+    try:
+        os.killpg(pgid, sig)
+        return True
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+
+
+def _tail(text: str, lines: int) -> str:
+    parts = text.splitlines()
+    if len(parts) > lines:
+        parts = [f'... ({len(parts) - lines} lines before)'] + parts[-lines:]
+    return '\n'.join(parts)
+
+
+def format_ros_value(value: Any) -> str:
+    """A Python value as a ``-p name:=value`` parameter value (YAML syntax)."""
+    if isinstance(value, bool):
+        return 'true' if value else 'false'
+    if isinstance(value, (list, tuple)):
+        return '[' + ','.join(format_ros_value(v) for v in value) + ']'
+    if isinstance(value, str):
+        return value
+    return repr(value)
+
+
+class NodeProcess:
+    """A process started by :class:`ProcessLauncher` in its own session (process group).
+
+    stdout and stderr go to files (``stdout_path``, ``stderr_path``); read them with
+    :meth:`stdout`, :meth:`stderr`, and :meth:`describe` for a failure message.
+    """
+
+    def __init__(self, name: str, cmd: Sequence[str], popen: subprocess.Popen,
+                 stdout_path: Path, stderr_path: Path) -> None:
+        self.name = name
+        self.cmd = list(cmd)
+        self.popen = popen
+        self.stdout_path = stdout_path
+        self.stderr_path = stderr_path
+        self.killed = False  # True once stop() had to SIGKILL something
+
+    @property
+    def pid(self) -> int:
+        return self.popen.pid
+
+    @property
+    def returncode(self) -> Optional[int]:
+        """Exit code (negative: killed by that signal), None while running."""
+        return self.popen.poll()
+
+    def is_running(self) -> bool:
+        return self.popen.poll() is None
+
+    def stdout(self) -> str:
+        return self.stdout_path.read_text(errors='replace') if self.stdout_path.exists() else ''
+
+    def stderr(self) -> str:
+        return self.stderr_path.read_text(errors='replace') if self.stderr_path.exists() else ''
+
+    def wait_for_output(self, text: str, timeout: float = DISCOVERY_TIMEOUT,
+                        stream: str = 'any') -> bool:
+        """Wait until ``text`` appears in stdout/stderr ('stdout', 'stderr' or 'any').
+
+        Returns False on timeout, or as soon as the process has exited without printing it.
+        """
+        def seen() -> bool:
+            out = ''
+            if stream in ('stdout', 'any'):
+                out += self.stdout()
+            if stream in ('stderr', 'any'):
+                out += self.stderr()
+            return text in out
+
+        wait_for(lambda: seen() or not self.is_running(), timeout)
+        return seen()
+
+    def describe(self, lines: int = 40) -> str:
+        """Name, command, status and the tails of stdout/stderr, for assertion messages."""
+        rc = self.returncode
+        status = 'running' if rc is None else f'exited with {rc}'
+        if self.killed:
+            status += ' (SIGKILLed by the harness)'
+        return (f'process {self.name!r} (pid {self.pid}) {status}\n'
+                f'  command: {" ".join(self.cmd)}\n'
+                f'--- stdout ({self.stdout_path}) ---\n{_tail(self.stdout(), lines)}\n'
+                f'--- stderr ({self.stderr_path}) ---\n{_tail(self.stderr(), lines)}')
+
+    def assert_running(self) -> None:
+        """Raise AssertionError with the process output if it has exited."""
+        if not self.is_running():
+            raise AssertionError(self.describe())
+
+    def send_signal(self, sig: int) -> None:
+        """Send ``sig`` to the whole process group."""
+        _killpg(self.pid, sig)
+
+    def stop(self, timeout: float = STOP_TIMEOUT) -> Optional[int]:
+        """SIGINT to the process group, wait up to ``timeout``, then SIGKILL.
+
+        Also kills what is left of the group after the leader exits, and runs
+        ``fastdds shm clean`` when anything had to be killed (or died of a signal other than
+        SIGINT), since Fast DDS then leaves segments in /dev/shm.
+
+        Returns:
+            The exit code (0 for a clean shutdown on SIGINT).
+        """
+        pgid = self.pid
+        if self.popen.poll() is None:
+            _killpg(pgid, signal.SIGINT)
+            try:
+                self.popen.wait(timeout=timeout)
+            except subprocess.TimeoutExpired:
+                _killpg(pgid, signal.SIGKILL)
+                self.killed = True
+                try:
+                    self.popen.wait(timeout=5)
+                except subprocess.TimeoutExpired:
+                    pass
+        # Children of the leader that outlived it (they share its process group).
+        if _killpg(pgid, 0):
+            _killpg(pgid, signal.SIGKILL)
+            self.killed = True
+        rc = self.popen.poll()
+        if self.killed or (rc is not None and rc < 0 and rc != -signal.SIGINT):
+            fastdds_shm_clean()
+        return rc
+
+
+class ProcessLauncher:
+    """Starts processes for one test and stops them all at its end (see conftest's fixtures).
+
+    Args:
+        log_dir: where the stdout/stderr files go (the fixture uses the test's tmp_path).
+    """
+
+    def __init__(self, log_dir: Path) -> None:
+        self.log_dir = Path(log_dir)
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        self.processes: list[NodeProcess] = []
+
+    def start_process(self, cmd: Sequence[str], *, name: Optional[str] = None,
+                      env: Optional[Mapping[str, Optional[str]]] = None,
+                      cwd: Optional[os.PathLike] = None) -> NodeProcess:
+        """Start ``cmd`` in its own session with this test's environment.
+
+        Args:
+            cmd: the command (e.g. ``[sys.executable, '-c', SCRIPT]``).
+            name: label for logs (default: the basename of cmd[0]).
+            env: variables to set on top of os.environ (which already holds the test's
+                ROS_DOMAIN_ID etc.); a value of None removes the variable.
+            cwd: working directory (default: the current one).
+        """
+        name = name or Path(cmd[0]).name
+        label = re.sub(r'[^A-Za-z0-9_.-]', '_', name)
+        index = len(self.processes)
+        stdout_path = self.log_dir / f'{index:02d}_{label}.stdout.txt'
+        stderr_path = self.log_dir / f'{index:02d}_{label}.stderr.txt'
+        full_env = dict(os.environ)
+        full_env['PYTHONUNBUFFERED'] = '1'
+        full_env.setdefault('RCUTILS_COLORIZED_OUTPUT', '0')
+        for key, value in (env or {}).items():
+            if value is None:
+                full_env.pop(key, None)
+            else:
+                full_env[key] = str(value)
+        with open(stdout_path, 'wb') as out, open(stderr_path, 'wb') as err:
+            popen = subprocess.Popen(
+                [str(c) for c in cmd], stdin=subprocess.DEVNULL, stdout=out, stderr=err,
+                env=full_env, cwd=cwd, start_new_session=True)
+        proc = NodeProcess(name, [str(c) for c in cmd], popen, stdout_path, stderr_path)
+        self.processes.append(proc)
+        return proc
+
+    def start_node(self, executable_name: str, args: Sequence[str] = (),
+                   ros_args: Sequence[str] = (), *,
+                   parameters: Optional[Mapping[str, Any]] = None,
+                   remappings: Optional[Mapping[str, str]] = None,
+                   env: Optional[Mapping[str, Optional[str]]] = None,
+                   name: Optional[str] = None) -> NodeProcess:
+        """Start the INSTALLED executable ``<install prefix>/lib/coop_dynamics/<executable_name>``.
+
+        The command is ``<exe> *args [--ros-args *ros_args -p k:=v... -r from:=to...]``.
+
+        Args:
+            executable_name: e.g. 'id_node' (as in ``ros2 run coop_dynamics id_node``).
+            args: arguments before ``--ros-args``.
+            ros_args: raw ROS arguments (e.g. ``['--params-file', path, '-p', 'rate:=100.0']``).
+            parameters: convenience: each becomes ``-p name:=value``.
+            remappings: convenience: each becomes ``-r from:=to``.
+            env: extra environment (see :meth:`start_process`).
+            name: label for logs (default: executable_name).
+
+        Raises:
+            FileNotFoundError: the executable is not installed (run scripts/setup.sh).
+        """
+        exe = executable_path(executable_name)
+        if not exe.exists():
+            raise FileNotFoundError(
+                f'{exe} does not exist: build and install the package with scripts/setup.sh '
+                f'(install prefix from COOP_INSTALL_PREFIX={os.environ.get("COOP_INSTALL_PREFIX")!r})')
+        ros = list(ros_args)
+        for key, value in (parameters or {}).items():
+            ros += ['-p', f'{key}:={format_ros_value(value)}']
+        for src, dst in (remappings or {}).items():
+            ros += ['-r', f'{src}:={dst}']
+        cmd = [str(exe), *args]
+        if ros:
+            cmd += ['--ros-args', *ros]
+        return self.start_process(cmd, name=name or executable_name, env=env)
+
+    def stop_all(self, timeout: float = STOP_TIMEOUT, report: bool = True) -> None:
+        """Stop every process (newest first). With ``report``, print each one's output; pytest
+        shows it under "Captured stdout teardown" when the test failed."""
+        for proc in reversed(self.processes):
+            try:
+                proc.stop(timeout=timeout)
+            finally:
+                if report:
+                    print(proc.describe())
+
+
+# --------------------------------------------------------------------------------------------
+# Waiting (spinning an executor)
+# --------------------------------------------------------------------------------------------
+
+#: The executor wait_for spins when none is given; set by :class:`RosTestNode`.
+_default_executor: Any = None
+
+
+def wait_for(predicate: Callable[[], bool], timeout: float = DISCOVERY_TIMEOUT, *,
+             executor: Any = None, period: float = 0.05) -> bool:
+    """Spin until ``predicate()`` is true or ``timeout`` seconds pass.
+
+    Spins ``executor`` (default: the one of the current ``ros_node`` fixture) with
+    ``spin_once(timeout_sec=period)``, so subscription callbacks run meanwhile; with no
+    executor at all it sleeps ``period`` between checks.
+
+    Returns:
+        True if the predicate became true, False on timeout (``assert wait_for(...), msg``).
+    """
+    ex = executor if executor is not None else _default_executor
+    deadline = time.monotonic() + timeout
+    while True:
+        if predicate():
+            return True
+        remaining = deadline - time.monotonic()
+        if remaining <= 0:
+            return False
+        if ex is not None:
+            ex.spin_once(timeout_sec=min(period, remaining))
+        else:
+            time.sleep(min(period, remaining))
+
+
+def wait_for_subscriber(pub: Any, n: int = 1, timeout: float = DISCOVERY_TIMEOUT, *,
+                        executor: Any = None) -> bool:
+    """Wait until publisher ``pub`` is matched by at least ``n`` subscriptions."""
+    return wait_for(lambda: pub.get_subscription_count() >= n, timeout, executor=executor)
+
+
+def wait_for_publisher(sub: Any, n: int = 1, timeout: float = DISCOVERY_TIMEOUT, *,
+                       executor: Any = None) -> bool:
+    """Wait until subscription ``sub`` is matched by at least ``n`` publishers."""
+    return wait_for(lambda: sub.get_publisher_count() >= n, timeout, executor=executor)
+
+
+def wait_for_service(client: Any, timeout: float = DISCOVERY_TIMEOUT, *,
+                     executor: Any = None) -> bool:
+    """Wait until the service of ``client`` is available."""
+    return wait_for(client.service_is_ready, timeout, executor=executor)
+
+
+def call_service(client: Any, request: Any, timeout: float = DISCOVERY_TIMEOUT, *,
+                 executor: Any = None) -> Any:
+    """Call a service and spin until the answer (instead of spin_until_future_complete).
+
+    Raises:
+        TimeoutError: no answer within ``timeout`` seconds.
+    """
+    future = client.call_async(request)
+    if not wait_for(future.done, timeout, executor=executor):
+        try:
+            client.remove_pending_request(future)
+        except Exception:  # noqa: BLE001 - best effort clean-up
+            pass
+        raise TimeoutError(f'no answer from service {client.srv_name!r} within {timeout} s')
+    return future.result()
+
+
+# --------------------------------------------------------------------------------------------
+# The test's own node
+# --------------------------------------------------------------------------------------------
+
+class RosTestNode:
+    """An rclpy context + node + SingleThreadedExecutor for a test (the ``ros_node`` fixture).
+
+    Attributes of the rclpy node are available directly (``ros_node.create_subscription``).
+    While it exists, :func:`wait_for` and friends spin its executor by default.
+
+    Args:
+        name: node name.
+        domain_id: ROS domain (default: ``$ROS_DOMAIN_ID``, i.e. the test process's own).
+    """
+
+    def __init__(self, name: str = 'coop_test', domain_id: Optional[int] = None) -> None:
+        global _default_executor
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.signals import SignalHandlerOptions
+
+        self.context = rclpy.Context()
+        # No rclpy signal handlers: Ctrl-C must reach pytest, not shut the context.
+        rclpy.init(args=[], context=self.context, domain_id=domain_id,
+                   signal_handler_options=SignalHandlerOptions.NO)
+        self.node = rclpy.create_node(_node_name(name), context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self._previous_default = _default_executor
+        if domain_id is None:
+            _default_executor = self.executor
+
+    def __getattr__(self, item: str) -> Any:
+        return getattr(self.node, item)
+
+    def wait_for(self, predicate: Callable[[], bool], timeout: float = DISCOVERY_TIMEOUT) -> bool:
+        return wait_for(predicate, timeout, executor=self.executor)
+
+    def wait_for_subscriber(self, pub: Any, n: int = 1, timeout: float = DISCOVERY_TIMEOUT) -> bool:
+        return wait_for_subscriber(pub, n, timeout, executor=self.executor)
+
+    def wait_for_publisher(self, sub: Any, n: int = 1, timeout: float = DISCOVERY_TIMEOUT) -> bool:
+        return wait_for_publisher(sub, n, timeout, executor=self.executor)
+
+    def wait_for_service(self, client: Any, timeout: float = DISCOVERY_TIMEOUT) -> bool:
+        return wait_for_service(client, timeout, executor=self.executor)
+
+    def call_service(self, client: Any, request: Any, timeout: float = DISCOVERY_TIMEOUT) -> Any:
+        return call_service(client, request, timeout, executor=self.executor)
+
+    def collect(self, msg_type: Any, topic: str, qos: Any = 10) -> tuple[list, Any]:
+        """Subscribe to ``topic``; every message received is appended to the returned list.
+
+        Returns:
+            ``(messages, subscription)``; e.g. ``msgs, sub = ros_node.collect(String, 'chatter')``
+            then ``ros_node.wait_for_publisher(sub)`` and ``ros_node.wait_for(lambda: msgs)``.
+        """
+        received: list = []
+        sub = self.node.create_subscription(msg_type, topic, received.append, qos)
+        return received, sub
+
+    def shutdown(self) -> None:
+        """Destroy the node and shut the context down (the fixture's teardown)."""
+        global _default_executor
+        if _default_executor is self.executor:
+            _default_executor = self._previous_default
+        try:
+            self.executor.shutdown(timeout_sec=1.0)
+        finally:
+            try:
+                self.node.destroy_node()
+            finally:
+                self.context.try_shutdown()
+
+
+def _node_name(text: str) -> str:
+    """A valid ROS node name made from ``text`` (e.g. a test name)."""
+    name = re.sub(r'[^A-Za-z0-9_]', '_', text).strip('_') or 'coop_test'
+    if not re.match(r'[A-Za-z_]', name[0]):
+        name = 'n_' + name
+    return name[:60]
+
+
+def sanitize_topic(text: str) -> str:
+    """A valid topic token from ``text`` (letters, digits, underscores)."""
+    return _node_name(text)
+
+
+__all__ = [
+    'DISCOVERY_TIMEOUT', 'DOMAIN_ID_MAX', 'DOMAIN_ID_MIN', 'NodeProcess', 'ProcessLauncher',
+    'REPO_ROOT', 'RosTestNode', 'allocate_domain_id', 'call_service', 'executable_path',
+    'fastdds_shm_clean', 'format_ros_value', 'held_domain_ids', 'install_prefix',
+    'release_domain_id', 'sanitize_topic', 'share_path', 'wait_for', 'wait_for_publisher',
+    'wait_for_service', 'wait_for_subscriber',
+]
