@@ -124,6 +124,13 @@ class Controller:
         self.kd = np.zeros(6)
         self.max_condition = float(max_condition)
         self.configure(method=method, weights=weights, kp=kp, kd=kd)
+        from .planar import planar_constants
+        from .planar_sample import PlanarSample
+
+        self._scalar = PlanarSample.for_system(system)
+        if self._scalar is not None:
+            consts = planar_constants(system)
+            self._object_z = float(consts.ee_z[0] + consts.grasp_z[0])
 
     def configure(self, method: str | None = None, weights=None, kp=None, kd=None) -> None:
         """Validate and apply new settings atomically; on error nothing changes (ValueError names it)."""
@@ -149,5 +156,41 @@ class Controller:
     def step(self, q: np.ndarray, dq: np.ndarray, ref_position: np.ndarray, ref_rotation: np.ndarray,
              ref_velocity: np.ndarray, ref_acceleration: np.ndarray) -> ControlOutput:
         """Torques for joint state ``(q, dq)`` tracking the given object reference sample."""
+        if self._scalar is not None:
+            return self._step_planar(q, dq, ref_position, ref_rotation, ref_velocity, ref_acceleration)
         return control_step(self.system, q, dq, ref_position, ref_rotation, ref_velocity, ref_acceleration,
                             self.kp, self.kd, self.method, self.weights, self.max_condition)
+
+    def _step_planar(self, q, dq, ref_position, ref_rotation, ref_velocity, ref_acceleration) -> ControlOutput:
+        """:func:`control_step` for planar systems on the scalar path (the same equations, tested equal)."""
+        import math
+
+        ps = self._scalar
+        ql = [float(v) for v in q]
+        dql = [float(v) for v in dq]
+        t = ps.terms(ql, dql)
+        (ex, ey), (sx, sy), phi_e = t[0][6], t[0][5], t[0][7]
+        vx, vy, w = t[0][4]
+        yaw = phi_e + ps.arms[0].grasp_yaw
+        pos = np.array([ex + sx, ey + sy, self._object_z])
+        c, s_ = math.cos(yaw), math.sin(yaw)
+        rot = np.array([[c, -s_, 0.0], [s_, c, 0.0], [0.0, 0.0, 1.0]])
+        vel = np.array([vx - sy * w, vy + sx * w, 0.0, 0.0, 0.0, w])
+        ref_position = np.asarray(ref_position, dtype=float)
+        ref_rotation = np.asarray(ref_rotation, dtype=float)
+        yaw_ref = math.atan2(ref_rotation[1, 0], ref_rotation[0, 0])
+        dyaw = math.atan2(math.sin(yaw_ref - yaw), math.cos(yaw_ref - yaw))
+        err = np.array([ref_position[0] - pos[0], ref_position[1] - pos[1], ref_position[2] - pos[2], 0.0, 0.0, dyaw])
+        acc = commanded_acceleration(ref_acceleration, ref_velocity, vel, err, self.kp, self.kd)
+        cond = 0.0
+        for k in range(ps.r):
+            jx, jy, jw = t[k][2]
+            ck = float(np.linalg.cond(np.array([jx, jy, jw])))
+            cond = max(cond, ck)
+            if not ck < self.max_condition:
+                raise SingularConfigurationError(f"J[{self.system.arms[k].name}]", ck)
+        ddq = ps.joint_accelerations(t, dql, (acc[0], acc[1], acc[5]))
+        tau, forces, internal, y, a = ps.inverse_dynamics(ql, dql, ddq, self.method, self.weights, t)
+        res = InverseDynamicsResult(np.array(tau), np.array(forces), np.array(internal), np.array(y), np.array(a),
+                                    self.method)
+        return ControlOutput(res, np.array(ddq), acc, err, ObjectState(pos, rot, vel), cond)

@@ -95,17 +95,38 @@ class Integrator:
         if project:
             self.q = project_position(system, self.q)
             self.dq = project_velocity(system, self.q, self.dq)
-        self._terms = chain_terms(system, self.q, self.dq)
+        # planar systems take the scalar per-sample path (same equations, no numpy overhead)
+        from .planar_sample import PlanarSample
+
+        self._scalar = PlanarSample.for_system(system)
+        self._terms = self._chain_terms(self.q, self.dq)
+
+    def _chain_terms(self, q: np.ndarray, dq: np.ndarray):
+        if self._scalar is not None:
+            return self._scalar.terms(q.tolist(), dq.tolist())
+        return chain_terms(self.system, q, dq)
+
+    def _fd(self, q: np.ndarray, dq: np.ndarray, tau: np.ndarray, terms=None) -> tuple[np.ndarray, np.ndarray]:
+        """(ddq, grasp wrenches) of the closed-chain forward dynamics."""
+        if self._scalar is not None:
+            ddq, wr = self._scalar.forward_dynamics(q.tolist(), dq.tolist(), np.asarray(tau, float).tolist(), terms)
+            return np.array(ddq), np.array(wr)
+        fd = forward_dynamics(self.system, q, dq, tau, terms)
+        return fd.ddq, fd.grasp_wrenches
 
     def accelerations(self, q: np.ndarray, dq: np.ndarray, tau: np.ndarray) -> np.ndarray:
-        return forward_dynamics(self.system, q, dq, tau).ddq
+        return self._fd(q, dq, tau)[0]
 
-    def current(self, tau: np.ndarray):
-        """Closed-chain forward dynamics at the current state (reuses the cached chain terms)."""
-        return forward_dynamics(self.system, self.q, self.dq, tau, self._terms)
+    def current(self, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(ddq, grasp wrenches) at the current state (reuses the cached chain terms)."""
+        return self._fd(self.q, self.dq, tau, self._terms)
 
     def _violation(self, terms) -> float:
         """Largest loop residual (position, m; rotation, Frobenius) and velocity-constraint violation."""
+        if self._scalar is not None:
+            from .planar_sample import loop_violation_planar
+
+            return loop_violation_planar(self._scalar, terms)
         s = self.system
         lam, _ = constraint_jacobian(s, terms, self.dq)
         worst = float(np.max(np.abs(lam @ self.dq))) if lam.size else 0.0
@@ -123,7 +144,7 @@ class Integrator:
         h = self.dt
         q, dq, t = self.q, self.dq, self.t
         f = (lambda tt, qq, vv: torque_fn(tt, qq, vv)) if torque_fn is not None else (lambda tt, qq, vv: tau)
-        k1v = forward_dynamics(self.system, q, dq, f(t, q, dq), self._terms).ddq
+        k1v = self._fd(q, dq, f(t, q, dq), self._terms)[0]
         k1q = dq
         q2, v2 = q + 0.5 * h * k1q, dq + 0.5 * h * k1v
         k2v = self.accelerations(q2, v2, f(t + 0.5 * h, q2, v2))
@@ -136,11 +157,11 @@ class Integrator:
         if not (np.all(np.isfinite(q_new)) and np.all(np.isfinite(dq_new))):
             raise SimulationDiverged(f"non-finite state at t = {t + h:.6f} s")
         self.q, self.dq, self.t = q_new, dq_new, t + h
-        terms = chain_terms(self.system, q_new, dq_new)
+        terms = self._chain_terms(q_new, dq_new)
         if self.project and self._violation(terms) > self.tolerance:
             self.q = project_position(self.system, q_new)
             self.dq = project_velocity(self.system, self.q, dq_new)
-            terms = chain_terms(self.system, self.q, self.dq)
+            terms = self._chain_terms(self.q, self.dq)
             self.projections += 1
         self._terms = terms
 
@@ -177,9 +198,9 @@ def simulate(system: System, torques: TorqueInput | None = None, duration: float
     callable_torque = callable(torques)
     for k in range(n_out):
         tau_k = np.asarray(tau_fn(integ.t, integ.q, integ.dq), dtype=float)
-        fd = integ.current(tau_k)
-        qs[k], dqs[k], ddqs[k], taus[k] = integ.q, integ.dq, fd.ddq, tau_k
-        wrenches[k] = fd.grasp_wrenches
+        ddq_k, wrench_k = integ.current(tau_k)
+        qs[k], dqs[k], ddqs[k], taus[k] = integ.q, integ.dq, ddq_k, tau_k
+        wrenches[k] = wrench_k
         if k == n_out - 1:
             break
         for _ in range(substeps):
