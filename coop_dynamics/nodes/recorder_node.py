@@ -1,0 +1,361 @@
+"""recorder_node: record the system's topics into one rosbag2 bag (MCAP), like ``ros2 bag record``.
+
+Parameters (all read once at start):
+    output (string): bag folder to create; default ``recordings/run_<YYYYmmdd_HHMMSS>``.
+    topics (string[]): topics to record; default: the system's topics (architecture.md) for
+        the arms of ``config``: ``/<arm>/joint_states``, ``/<arm>/effort_commands``,
+        ``/object/reference``, ``/object/internal_wrench``, ``/object/state``,
+        ``/diagnostics``, ``/clock``.
+    config (string): system YAML whose arm names give the per-arm topics; default
+        :func:`coop_dynamics.model.default_config_path`.
+    record_all (bool, false): also record every other topic that appears (hidden ones excepted).
+    compression (string, ``zstd``): chunk compression, ``zstd`` or ``none``.
+    qos_depth (int, 1000): history depth of the subscriptions.
+    chunk_size (int, 1048576): MCAP chunk size, bytes.
+    flush_interval (double, 1.0): seconds between forced chunk flushes (bounds what a SIGKILL
+        loses; 0 = only when a chunk is full).
+    discovery_period (double, 0.1): seconds between polls of the ROS graph.
+
+Each topic is subscribed once a publisher of it is discovered, with the publisher's type and a
+QoS adapted to its offer (reliable, or best-effort if a publisher is; transient-local when every
+publisher is, as the latched ``/object/reference``), like ``ros2 bag record``. Messages are taken
+as CDR bytes (``raw=True``) and written without decoding; ``log_time`` = receive time on the
+node clock, ``publish_time`` = the DDS source timestamp.
+SIGINT/SIGTERM stop the spin loop; what has already arrived is taken, then the bag is closed
+cleanly (while the ROS context is still up) and the per-topic counts are logged. A bad
+``output`` or ``config`` gives one error line and exit code 1. The recording logic is
+:mod:`coop_dynamics.recording`; :class:`BagRecorder` / :func:`record_to_bag` attach it to any
+node (the one-process demo records that way).
+"""
+from __future__ import annotations
+
+import importlib
+import signal
+import sys
+import time
+from pathlib import Path
+from typing import Any, Callable, Iterable, Mapping
+
+import rclpy
+from rclpy.clock import Clock, ClockType
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+
+from coop_dynamics.errors import CoopDynamicsError
+from coop_dynamics.recording import BagWriter, RecordingError
+
+NODE_NAME = "recorder_node"
+
+#: per-arm topics of the system and their types (architecture.md, "ROS interface")
+ARM_TOPICS = {
+    "joint_states": "sensor_msgs/msg/JointState",
+    "effort_commands": "std_msgs/msg/Float64MultiArray",
+}
+#: system-wide topics and their types
+SYSTEM_TOPICS = {
+    "/object/reference": "trajectory_msgs/msg/MultiDOFJointTrajectory",
+    "/object/internal_wrench": "geometry_msgs/msg/WrenchStamped",
+    "/object/state": "nav_msgs/msg/Odometry",
+    "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
+    "/clock": "rosgraph_msgs/msg/Clock",
+}
+def system_topics(arm_names: Iterable[str]) -> dict[str, str]:
+    """Topic -> type of every topic of the system, for the given arm names (config order)."""
+    topics = {f"/{arm}/{suffix}": msgtype for arm in arm_names for suffix, msgtype in ARM_TOPICS.items()}
+    topics.update(SYSTEM_TOPICS)
+    return topics
+
+
+def message_class(msgtype: str) -> type:
+    """Import the Python class of ``pkg/msg/Type``."""
+    pkg, ns, name = msgtype.split("/")  # ValueError for other forms
+    return getattr(importlib.import_module(f"{pkg}.{ns}"), name)
+
+
+def _is_hidden(topic: str) -> bool:
+    return any(part.startswith("_") for part in topic.split("/"))
+
+
+class BagRecorder:
+    """Record topics of a node's ROS graph into a :class:`BagWriter` (``ros2 bag record``-like).
+
+    A topic is subscribed as soon as a publisher of it is discovered (a timer polls the graph
+    every ``discovery_period`` seconds on the steady clock): its type is taken from the graph,
+    the request QoS is adapted to the publishers' offers as rosbag2 does (reliable unless some
+    publisher is best-effort; transient-local when every publisher is, so latched topics such
+    as ``/object/reference`` deliver what they published before), and its MCAP channel is
+    registered then with the publishers' offered QoS. Subscribing only once the publisher is
+    known also means the new reader matches it at once, so nothing a reliable publisher sends
+    after its ``get_subscription_count()`` reaches 1 is missed. Messages are received as CDR
+    bytes (``raw=True``) and written undecoded: ``log_time`` = the node clock on receipt,
+    ``publish_time`` = the DDS source timestamp. A second timer flushes the bag every
+    ``flush_interval`` seconds, so a SIGKILL loses at most that much (see ``recording.recover``).
+
+    Args:
+        node: the node that owns subscriptions and timers (spin it as usual).
+        writer: an open bag.
+        topics: ``{topic: expected type or None}`` to record.
+        record_all: also record every other (non-hidden) topic that appears.
+        qos_depth: history depth of the subscriptions.
+        discovery_period: seconds between graph polls (> 0).
+        flush_interval: seconds between forced flushes (0: only full chunks are written).
+    """
+
+    def __init__(
+        self,
+        node: Node,
+        writer: BagWriter,
+        topics: Mapping[str, str | None] = {},
+        *,
+        record_all: bool = False,
+        qos_depth: int = 1000,
+        discovery_period: float = 0.1,
+        flush_interval: float = 1.0,
+    ) -> None:
+        self.node = node
+        self.writer = writer
+        self.record_all = bool(record_all)
+        self.qos_depth = int(qos_depth)
+        self.counts: dict[str, int] = {}
+        self.types: dict[str, str] = {}
+        self._wanted: dict[str, str | None] = dict(topics)
+        self._subs: dict[str, Any] = {}
+        self._skipped: set[str] = set()
+        steady = Clock(clock_type=ClockType.STEADY_TIME)  # timers run even under sim time
+        self._timers = [node.create_timer(max(float(discovery_period), 0.01), self.discover, clock=steady)]
+        if flush_interval > 0:
+            self._timers.append(node.create_timer(float(flush_interval), self.flush, clock=steady))
+        self.discover()
+
+    @property
+    def waiting(self) -> list[str]:
+        """Wanted topics that have no publisher yet."""
+        return [t for t in self._wanted if t not in self._subs and t not in self._skipped]
+
+    def _request_qos(self, offers: list[Any]) -> QoSProfile:
+        """rosbag2's ``adapt_request_to_offers``: every offer must allow what is requested."""
+        reliable = all(o.reliability == ReliabilityPolicy.RELIABLE for o in offers)
+        transient = bool(offers) and all(o.durability == DurabilityPolicy.TRANSIENT_LOCAL for o in offers)
+        return QoSProfile(
+            history=HistoryPolicy.KEEP_LAST,
+            depth=self.qos_depth,
+            reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+            durability=DurabilityPolicy.TRANSIENT_LOCAL if transient else DurabilityPolicy.VOLATILE,
+        )
+
+    def discover(self) -> list[str]:
+        """Subscribe to every wanted (or, with ``record_all``, any new) topic that now has a
+        publisher. Returns the topics subscribed in this pass."""
+        if self.writer.closed or (not self.record_all and not self.waiting):
+            return []
+        added = []
+        for topic, types in self.node.get_topic_names_and_types():
+            if topic in self._subs or topic in self._skipped or not types:
+                continue
+            if topic not in self._wanted and not (self.record_all and not _is_hidden(topic)):
+                continue
+            expected = self._wanted.get(topic)
+            offers = [i.qos_profile for i in self.node.get_publishers_info_by_topic(topic)]
+            if not offers:
+                continue  # only subscribers so far
+            msgtype = expected if expected in types else types[0]
+            if expected and msgtype != expected:
+                self.node.get_logger().warning(f"{topic} has type {msgtype}, not {expected}; recording it as {msgtype}")
+            try:
+                cls = message_class(msgtype)
+            except (ImportError, AttributeError, ValueError):
+                self.node.get_logger().warning(f"not recording {topic}: message type {msgtype} is not installed")
+                self._skipped.add(topic)
+                continue
+            self.writer.add_topic(topic, msgtype, qos=offers)
+            self.types[topic] = msgtype
+            self.counts[topic] = 0
+            qos = self._request_qos(offers)
+            self._subs[topic] = self.node.create_subscription(cls, topic, self._callback_for(topic), qos, raw=True)
+            added.append(topic)
+            self.node.get_logger().info(
+                f"recording {topic} ({msgtype}, {qos.reliability.name.lower()}, {qos.durability.name.lower()})"
+            )
+        return added
+
+    def _callback_for(self, topic: str) -> Callable[[bytes, Mapping[str, Any]], None]:
+        write = self.writer.write
+        clock = self.node.get_clock()
+        counts = self.counts
+
+        def callback(data: bytes, info: Mapping[str, Any]) -> None:
+            now = clock.now().nanoseconds
+            write(topic, data, now, info.get("source_timestamp") or now, info.get("publication_sequence_number") or 0)
+            counts[topic] += 1
+
+        return callback
+
+    def flush(self) -> None:
+        """Write the chunk in progress (timer callback)."""
+        if not self.writer.closed:
+            self.writer.flush()
+
+    def close(self) -> dict[str, int]:
+        """Stop the timers and subscriptions, close the bag, return the per-topic counts."""
+        for timer in self._timers:
+            self.node.destroy_timer(timer)
+        self._timers.clear()
+        for sub in self._subs.values():
+            self.node.destroy_subscription(sub)
+        self._subs.clear()
+        self.writer.close()
+        return dict(self.counts)
+
+
+def record_to_bag(
+    node: Node,
+    writer: BagWriter,
+    topics: Mapping[str, str | None] | Iterable[str],
+    **options: Any,
+) -> BagRecorder:
+    """Record ``topics`` into ``writer`` from ``node``: subscriptions and timers live on that node.
+
+    Args:
+        node: any node; spin it (or its executor) as usual.
+        writer: an open :class:`BagWriter`.
+        topics: ``{topic: "pkg/msg/Type"}`` (or type None), or just topic names; each is
+            subscribed once a publisher of it is discovered, with the publisher's type.
+        **options: ``record_all``, ``qos_depth``, ``discovery_period``, ``flush_interval`` of
+            :class:`BagRecorder`.
+
+    Returns:
+        The :class:`BagRecorder`; call its ``close()`` at the end (it closes the bag and
+        returns the per-topic counts).
+    """
+    if not isinstance(topics, Mapping):
+        topics = {t: None for t in topics}
+    return BagRecorder(node, writer, topics, **options)
+
+
+class RecorderNode(Node):
+    """``recorder_node``: reads its parameters, opens the bag, records with a :class:`BagRecorder`.
+
+    Raises (from the constructor):
+        RecordingError: the bag cannot be created, or a parameter is invalid.
+        ConfigError: the ``config`` file is unreadable or invalid.
+    """
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(NODE_NAME, **kwargs)
+        stamp = time.strftime("%Y%m%d_%H%M%S")
+        output = str(self.declare_parameter("output", f"recordings/run_{stamp}").value)
+        self.declare_parameter("topics", Parameter.Type.STRING_ARRAY)
+        config = str(self.declare_parameter("config", "").value)
+        record_all = bool(self.declare_parameter("record_all", False).value)
+        compression = str(self.declare_parameter("compression", "zstd").value)
+        qos_depth = int(self.declare_parameter("qos_depth", 1000).value)
+        chunk_size = int(self.declare_parameter("chunk_size", 1024 * 1024).value)
+        flush_interval = float(self.declare_parameter("flush_interval", 1.0).value)
+        discovery_period = float(self.declare_parameter("discovery_period", 0.1).value)
+        for name, value, ok in (("qos_depth", qos_depth, qos_depth >= 1),
+                                ("flush_interval", flush_interval, flush_interval >= 0),
+                                ("discovery_period", discovery_period, discovery_period > 0)):
+            if not ok:
+                raise RecordingError(output, f"parameter {name} has a bad value: {value}")
+
+        topics = self._topics_parameter(config)
+        self.writer = BagWriter(output, compression=compression, chunk_size=chunk_size)
+        self.recorder = record_to_bag(
+            self, self.writer, topics, record_all=record_all, qos_depth=qos_depth,
+            discovery_period=discovery_period, flush_interval=flush_interval,
+        )
+        waiting = self.recorder.waiting
+        self.get_logger().info(
+            f"recording into {self.writer.path}"
+            + (f"; waiting for publishers of {', '.join(waiting)}" if waiting else "")
+            + ("; and of any other topic" if record_all else "")
+        )
+
+    def _topics_parameter(self, config: str) -> dict[str, str | None]:
+        try:
+            names = list(self.get_parameter("topics").value or [])
+        except Exception:  # declared without a value: the system's topics
+            names = []
+        if not names:
+            return dict(self._system_topics(config))
+        return {t: SYSTEM_TOPICS.get(t) or ARM_TOPICS.get(t.rsplit("/", 1)[-1]) for t in names}
+
+    @staticmethod
+    def _system_topics(config: str) -> dict[str, str]:
+        from coop_dynamics import model
+
+        path = Path(config) if config else model.default_config_path()
+        return system_topics(arm.name for arm in model.load_system(path).arms)
+
+    def close(self) -> dict[str, int]:
+        """Close the bag and log the per-topic message counts."""
+        counts = self.recorder.close()
+        lines = ", ".join(f"{t}: {n}" for t, n in counts.items()) or "no topic had a publisher"
+        self.get_logger().info(f"closed {self.writer.path}: {sum(counts.values())} messages ({lines})")
+        return counts
+
+
+class _StopSignals:
+    """SIGINT/SIGTERM set a flag (the spin loop then closes the bag while ROS is still up);
+    a second signal raises KeyboardInterrupt to leave anything stuck."""
+
+    def __init__(self) -> None:
+        self.stop = False
+        self._previous = {sig: signal.signal(sig, self._handle) for sig in (signal.SIGINT, signal.SIGTERM)}
+
+    def _handle(self, signum: int, frame: Any) -> None:
+        if self.stop:
+            raise KeyboardInterrupt
+        self.stop = True
+
+    def restore(self) -> None:
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
+
+
+def _drain(executor: SingleThreadedExecutor, node: RecorderNode, limit_s: float = 2.0) -> None:
+    """Take what has already arrived (e.g. acknowledged reliable samples) before closing."""
+    deadline = time.monotonic() + limit_s
+    idle = 0
+    while rclpy.ok() and time.monotonic() < deadline and idle < 3:  # 3 spins without a message
+        before = sum(node.recorder.counts.values())
+        executor.spin_once(timeout_sec=0.02)
+        idle = idle + 1 if sum(node.recorder.counts.values()) == before else 0
+
+
+def main(args: list[str] | None = None) -> int:
+    """Run the recorder until SIGINT/SIGTERM; 0 on a clean close, 1 on an error (one line)."""
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    signals = _StopSignals()
+    node: RecorderNode | None = None
+    status = 0
+    try:
+        node = RecorderNode()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        while not signals.stop and rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
+        _drain(executor, node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (CoopDynamicsError, FileNotFoundError) as exc:
+        print(f"{NODE_NAME}: error: {exc}", file=sys.stderr, flush=True)
+        status = 1
+    finally:
+        if node is not None:
+            try:
+                node.close()
+            except CoopDynamicsError as exc:
+                print(f"{NODE_NAME}: error: {exc}", file=sys.stderr, flush=True)
+                status = 1
+            node.destroy_node()
+        rclpy.try_shutdown()
+        signals.restore()
+    return status
+
+
+if __name__ == "__main__":
+    sys.exit(main())
