@@ -89,6 +89,24 @@ def angular_velocity_fd(rot_fn, h: float = 1e-6) -> np.ndarray:
     return rotation_log(rot_fn(h) @ np.swapaxes(rot_fn(-h), -1, -2)) / (2 * h)
 
 
+def derivatives_fd(f, h: float = 1e-3) -> tuple[np.ndarray, np.ndarray]:
+    """(f'(0), f''(0)) of a vector function of time by 5-point central differences (error O(h^4))."""
+    f0, f1, fm1, f2, fm2 = (np.asarray(f(t), dtype=float) for t in (0.0, h, -h, 2 * h, -2 * h))
+    first = (8.0 * (f1 - fm1) - (f2 - fm2)) / (12.0 * h)
+    second = (16.0 * (f1 + fm1) - (f2 + fm2) - 30.0 * f0) / (12.0 * h * h)
+    return first, second
+
+
+def rotation_derivatives_fd(rot_fn, h: float = 1e-3) -> tuple[np.ndarray, np.ndarray]:
+    """(w, alpha) in world axes of a rotation-valued function of time at t = 0.
+
+    With ``X(s) = log(R(s) R(0)^T)``: ``X(0) = 0``, ``X'(0) = w`` and ``X''(0) = alpha``
+    (from ``R'' R^T = [alpha]x + [w]x^2 = [X'']x + [X']x^2``).
+    """
+    r0t = np.swapaxes(np.asarray(rot_fn(0.0)), -1, -2)
+    return derivatives_fd(lambda s: rotation_log(rot_fn(s) @ r0t), h)
+
+
 def rot_z(angle: float) -> np.ndarray:
     c, s = np.cos(angle), np.sin(angle)
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
