@@ -1,0 +1,37 @@
+# Parameters of id_node (ROS 2 parameter file):
+#   ros2 run coop_dynamics id_node --ros-args --params-file config/id_node.yaml
+# (installed as share/coop_dynamics/config/id_node.yaml). Every value here is the default.
+id_node:
+  ros__parameters:
+    # System YAML (arms, object, motors). Read-only: read once at start. Left out here, it
+    # defaults to the installed share/coop_dynamics/config/paper.yaml (the paper's example).
+    # config: /path/to/system.yaml
+
+    # Force distribution among the arms: zero_internal (no squeeze, eq. 30) | optimal (min
+    # tau^T Q tau, eqs. 31-35).
+    distribution: zero_internal
+    # Diagonal of Q for optimal: one number > 0 per joint, config order (paper: 6 joints).
+    joint_weights: [1.0, 1.0, 1.0, 1.0, 1.0, 1.0]
+
+    # Task-space feedback on the object (world axes x, y, z, rx, ry, rz): one number for all
+    # axes or a list of 6. 0 = pure feed-forward. kp 100 / kd 20 is critically damped at
+    # 10 rad/s. For the paper's arms (0.55 N m motors at joint 1, about 6.6 N m per m/s^2 of
+    # object acceleration along x) a position error above about 0.8 mm asks for more torque
+    # than the motors have; lower kp (e.g. 25, kd 10) if the plant starts far off the reference.
+    kp: 100.0   # 1/s^2
+    kd: 20.0    # 1/s
+
+    # s: joint states of one set whose stamps differ by more than this are not combined; an
+    # arm silent for longer is reported stale on /diagnostics.
+    input_timeout: 0.1
+    # Arm Jacobian condition number above which a state counts as singular (no torques).
+    max_condition: 1.0e+8
+    # What the capacity service calls payload: object (its own mass, geometry fixed) | point.
+    payload: object
+    # Object reference topic (latched, reliable + transient-local). Read-only.
+    reference_topic: /object/reference
+    # Effort commands published when an input or a computation is rejected:
+    # hold_last (the last valid command set again) | zero | stop (nothing).
+    on_invalid_input: hold_last
+    # s between /diagnostics messages. Read-only.
+    diagnostics_period: 0.5

@@ -1,0 +1,711 @@
+"""id_node: closed-chain inverse dynamics of the arm team, one command set per joint-state set.
+
+Subscribes to every arm's ``/<arm>/joint_states`` and to the object reference; each time every
+arm has delivered a fresh joint state since the last command, it runs
+:meth:`coop_dynamics.control.Controller.step` (object-level computed torque + the chosen
+distribution) and publishes the torques, the internal wrench and, from a timer, diagnostics.
+No math here: the physics is :mod:`coop_dynamics.control`, the message glue :mod:`msg_adapters`.
+
+Parameters (``ros2 run coop_dynamics id_node --ros-args --params-file config/id_node.yaml``):
+    config (string, read-only): system YAML; default
+        :func:`coop_dynamics.model.default_config_path` (the installed paper.yaml).
+    distribution (string, ``zero_internal``): ``zero_internal`` | ``optimal``.
+    joint_weights (double[N], all ones): diagonal of Q for ``optimal`` (one per joint, > 0).
+    kp (double or double[6], 100.0): task-space stiffness, 1/s^2, axes x, y, z, rx, ry, rz
+        (world frame); 0 = pure feed-forward.
+    kd (double or double[6], 20.0): task-space damping, 1/s (critically damped with kp 100).
+    input_timeout (double, 0.1 s): joint states of one set whose stamps differ by more than
+        this are not combined (the older ones are dropped as ``stale``); an arm whose last
+        message is older than this (node clock) is reported stale on /diagnostics.
+    max_condition (double, 1e8): arm Jacobian condition number above which a state is
+        treated as singular (no torques computed; counted as ``singular``).
+    payload (string, from the config): ``object`` | ``point``, for the capacity service.
+    reference_topic (string, read-only, ``/object/reference``).
+    on_invalid_input (string, ``hold_last``): what to publish on ``/<arm>/effort_commands``
+        when an input or a computation is rejected: ``hold_last`` (the last valid command
+        set again, nothing if there is none yet), ``zero`` (zeros), ``stop`` (nothing).
+    diagnostics_period (double, read-only, 0.5 s).
+Runtime changes (``ros2 param set``) go through one validating callback; a refused change
+keeps the old value and the reason says why.
+
+Topics:
+    /<arm>/joint_states (sensor_msgs/JointState, in; reliable, depth 10): matched by joint
+        name (any order, extra joints ignored); positions and velocities required.
+    <reference_topic> (trajectory_msgs/MultiDOFJointTrajectory, in; reliable,
+        transient-local, depth 1): one point = a setpoint; more = a trajectory, sampled by time.
+    /<arm>/effort_commands (std_msgs/Float64MultiArray, out): configured joint order.
+    /object/internal_wrench (geometry_msgs/WrenchStamped, out): the first internal wrench
+        F_I (eq. 8; for two arms (W_2 F_2 - W_1 F_1) / 2), world axes, frame ``world``;
+        planar: force x, y and torque z. For r > 2 arms all of F_I is on /diagnostics.
+    /diagnostics (diagnostic_msgs/DiagnosticArray, out): every diagnostics_period.
+Service ``~/query_capacity`` (std_srvs/Trigger): ``message`` is the JSON of
+``coop-dynamics capacity --json --config <config> --method <distribution>
+--weights <joint_weights> --payload <payload>`` for the IK joint trajectory of the current
+whole-trajectory reference (``success`` False if there is none).
+
+Time base of a trajectory reference: it is sampled at ``t_ref = t_js - t0`` on its
+``time_from_start`` axis, where ``t_js`` is the newest header stamp of the joint-state set
+(the node clock's now if that stamp is zero) and ``t0`` is the reference's ``header.stamp``
+if non-zero, else ``t_js`` of the first set computed after the reference was accepted (so
+an unstamped trajectory starts at its first point). A trajectory is accepted once its
+closed-chain IK has succeeded; until then (and if it fails) the previous reference stays.
+Before any reference: the object pose of the first complete joint-state set is held as a
+setpoint (zero twist, zero acceleration).
+
+Lockstep: exactly one command per arm per complete set of fresh joint states (plus, with
+``hold_last``/``zero``, one per rejected input); nothing is published without new input.
+"""
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time
+from dataclasses import dataclass
+from typing import Any, Sequence
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from geometry_msgs.msg import WrenchStamped
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+from std_srvs.srv import Trigger
+from trajectory_msgs.msg import MultiDOFJointTrajectory
+
+from coop_dynamics.cli import capacity_report
+from coop_dynamics.control import Controller
+from coop_dynamics.errors import CoopDynamicsError
+from coop_dynamics.kinematics import object_pose
+from coop_dynamics.model import System, default_config_path, load_system
+from coop_dynamics.rotations import quaternion_to_matrix
+from coop_dynamics.simulation import Trajectory
+from coop_dynamics.trajectory import ObjectPath, closed_chain_ik
+from msg_adapters import (
+    InvalidJointState,
+    InvalidReference,
+    JointStateMapper,
+    ObjectReference,
+    diagnostic_array,
+    diagnostic_status,
+    effort_command_msg,
+    reference_from_msg,
+    to_time_msg,
+)
+
+NODE_NAME = 'id_node'
+POLICIES = ('hold_last', 'zero', 'stop')
+PAYLOADS = ('object', 'point')
+DEFAULT_KP = 100.0
+DEFAULT_KD = 20.0
+#: compute times kept for the p50/p99 on /diagnostics
+TIMING_WINDOW = 2000
+
+_RELIABLE_10 = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                          durability=DurabilityPolicy.VOLATILE, history=HistoryPolicy.KEEP_LAST)
+#: like reference_node's publisher (and /robot_description): a late joiner still gets it
+LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL, history=HistoryPolicy.KEEP_LAST)
+
+
+class StartupError(CoopDynamicsError):
+    """The node cannot start (bad config file or parameter); the message is one line."""
+
+
+# ------------------------------------------------------------------------------- helpers
+def object_path_of(ref: ObjectReference) -> ObjectPath:
+    """The :class:`ObjectPath` (what :func:`closed_chain_ik` follows) of a reference's points."""
+    return ObjectPath(
+        np.array(ref.t), np.array(ref.position), quaternion_to_matrix(ref.quaternion),
+        np.hstack([ref.linear_velocity, ref.angular_velocity]),
+        np.hstack([ref.linear_acceleration, ref.angular_acceleration]))
+
+
+def _numbers(name: str, value: Any) -> float | list[float]:
+    """A parameter value that must be a number or a list of numbers, as floats."""
+    if isinstance(value, bool) or value is None or isinstance(value, str):
+        raise ValueError(f'{name} must be a number or a list of numbers, got {value!r}')
+    if isinstance(value, (int, float)):
+        return float(value)
+    try:
+        out = [float(v) for v in value if not isinstance(v, (bool, str))]
+    except TypeError:
+        raise ValueError(f'{name} must be a number or a list of numbers, got {value!r}') from None
+    if len(out) != len(value):
+        raise ValueError(f'{name} must hold numbers only, got {list(value)!r}')
+    return out
+
+
+def _positive(name: str, value: Any, minimum: float = 0.0) -> float:
+    v = _numbers(name, value)
+    if isinstance(v, list) or not (math.isfinite(v) and v > minimum):
+        raise ValueError(f'{name} must be one finite number > {minimum:g}, got {value!r}')
+    return v
+
+
+def _choice(name: str, value: Any, choices: Sequence[str]) -> str:
+    if value not in choices:
+        raise ValueError(f'{name} must be one of {", ".join(choices)}, got {value!r}')
+    return value
+
+
+@dataclass(frozen=True)
+class Settings:
+    """The validated runtime settings (replaced as a whole on a parameter change)."""
+
+    method: str
+    weights: np.ndarray
+    kp: np.ndarray
+    kd: np.ndarray
+    input_timeout: float
+    max_condition: float
+    payload: str
+    on_invalid_input: str
+
+
+@dataclass
+class _Reference:
+    """A reference as the control path uses it.
+
+    ``fixed`` holds (position, rotation, twist, acceleration) for a setpoint or the initial
+    hold; a trajectory is sampled from ``ref``; ``trajectory`` is its IK joint trajectory.
+    """
+
+    kind: str  # 'hold' | 'setpoint' | 'trajectory'
+    ref: ObjectReference | None = None
+    stamp: float = 0.0
+    fixed: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
+    trajectory: Trajectory | None = None
+    ik_seconds: float = 0.0
+
+
+# ---------------------------------------------------------------------------------- node
+class IdNode(Node):
+    """The inverse-dynamics node (see the module docstring)."""
+
+    def __init__(self) -> None:
+        super().__init__(NODE_NAME)
+        try:
+            self._setup()
+        except BaseException:
+            self.destroy_node()
+            raise
+
+    # ------------------------------------------------------------------ set-up
+    def _declare(self, name: str, default: Any, description: str, *, read_only: bool = False,
+                 dynamic: bool = False, constraints: str = '') -> Any:
+        descriptor = ParameterDescriptor(description=description, read_only=read_only,
+                                         dynamic_typing=dynamic, additional_constraints=constraints)
+        try:
+            return self.declare_parameter(name, default, descriptor).value
+        except Exception as exc:  # rclpy's InvalidParameterTypeException and friends
+            raise StartupError(f'parameter {name}: {exc}') from None
+
+    def _setup(self) -> None:
+        try:
+            default_config = str(default_config_path())
+        except FileNotFoundError:
+            default_config = ''
+        config = self._declare('config', default_config,
+                               'system YAML file (arms, object, motors); read at start only',
+                               read_only=True)
+        if not config:
+            raise StartupError("no system config: set the 'config' parameter to a YAML file")
+        try:
+            system = load_system(config)
+        except CoopDynamicsError as exc:
+            raise StartupError(f'config: {exc}') from None
+        self.system: System = system
+        self.config_path = config
+        n = system.dof
+
+        values = {
+            'distribution': self._declare(
+                'distribution', 'zero_internal', 'force distribution among the arms',
+                constraints='zero_internal | optimal'),
+            'joint_weights': self._declare(
+                'joint_weights', [1.0] * n, 'diagonal of Q for optimal, one per joint (config order), > 0',
+                dynamic=True, constraints=f'{n} numbers > 0'),
+            'kp': self._declare(
+                'kp', DEFAULT_KP, 'task-space stiffness 1/s^2 (x, y, z, rx, ry, rz, world axes); 0 = feed-forward',
+                dynamic=True, constraints='one number or 6 numbers >= 0'),
+            'kd': self._declare(
+                'kd', DEFAULT_KD, 'task-space damping 1/s (x, y, z, rx, ry, rz, world axes)',
+                dynamic=True, constraints='one number or 6 numbers >= 0'),
+            'input_timeout': self._declare(
+                'input_timeout', 0.1, 's: max stamp spread within a joint-state set; older input is stale',
+                dynamic=True, constraints='> 0'),
+            'max_condition': self._declare(
+                'max_condition', 1e8, 'arm Jacobian condition number treated as singular',
+                dynamic=True, constraints='> 1'),
+            'payload': self._declare(
+                'payload', system.payload, 'what the capacity service calls payload',
+                constraints='object | point'),
+            'on_invalid_input': self._declare(
+                'on_invalid_input', 'hold_last', 'effort commands published when an input is rejected',
+                constraints='hold_last | zero | stop'),
+        }
+        reference_topic = self._declare(
+            'reference_topic', '/object/reference', 'object reference topic (latched)', read_only=True)
+        diagnostics_period = self._declare(
+            'diagnostics_period', 0.5, 's between /diagnostics messages', read_only=True, dynamic=True)
+        try:
+            diagnostics_period = _positive('diagnostics_period', diagnostics_period)
+            self._controller = Controller(system)
+            self._settings = self._validate(values)
+        except ValueError as exc:
+            raise StartupError(f'parameter {exc}') from None
+        self._param_values = values
+
+        # --- control-path state (owned by the default callback group) ---------------------
+        arms = system.arms
+        self._r = len(arms)
+        self._mappers = [JointStateMapper(arm.joint_names) for arm in arms]
+        self._q = np.zeros(n)
+        self._dq = np.zeros(n)
+        self._q_views = [self._q[sl] for sl in system.arm_slices]
+        self._dq_views = [self._dq[sl] for sl in system.arm_slices]
+        self._slices = system.arm_slices
+        self._fresh = [False] * self._r
+        self._n_fresh = 0
+        self._stamps = [0.0] * self._r
+        self._rx = [0] * self._r
+        self._rx_time = [0.0] * self._r  # node clock, s
+        self._ref: _Reference | None = None
+        self._ref_source: _Reference | None = None
+        self._t0 = 0.0
+        self._t_ref = float('nan')
+        self._q_last: np.ndarray | None = None
+        self._last_tau = np.zeros(n)
+        self._have_command = False
+        self._rejected: dict[str, int] = {}
+        self._sets = 0
+        self._commands = 0
+        self._held = 0
+        self._saturated_sets = 0
+        self._last_saturated = np.zeros(n, dtype=bool)
+        self._last_out: Any = None
+        self._times = np.zeros(TIMING_WINDOW)
+        self._step_times = np.zeros(TIMING_WINDOW)
+        self._n_times = 0
+        self._stall = system.stall_torques
+        self._slope = self._stall / system.no_load_speeds
+        self._task_rows = list(system.task_rows)
+        self._d = system.task_dim
+        self._wrench6 = np.zeros(6)
+        self._diag_prev = (time.monotonic(), [0] * self._r, 0, 0)
+
+        # --- reference / capacity state (owned by the service callback group) -------------
+        self._latest_ref: _Reference | None = None  # the accepted reference; read by control
+        self._ref_rejected: dict[str, int] = {}
+        self._ref_received = 0
+        self._ik_running = False
+        self._ik_error = ''
+        self._capacity_status: DiagnosticStatus | None = None
+
+        # --- interfaces ----------------------------------------------------------------------
+        self._service_group = MutuallyExclusiveCallbackGroup()
+        self._cmd_msgs: list[Float64MultiArray] = []
+        self._cmd_pubs = []
+        for arm in arms:
+            self._cmd_pubs.append(self.create_publisher(
+                Float64MultiArray, f'/{arm.name}/effort_commands', _RELIABLE_10))
+            self._cmd_msgs.append(effort_command_msg(np.zeros(arm.dof)))
+        self._zero_msgs = [effort_command_msg(np.zeros(arm.dof)) for arm in arms]
+        self._wrench_pub = self.create_publisher(WrenchStamped, '/object/internal_wrench', _RELIABLE_10)
+        self._wrench_msg = WrenchStamped()
+        self._wrench_msg.header.frame_id = 'world'
+        self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', _RELIABLE_10)
+        # control path: the default (mutually exclusive) group, shared with the parameter
+        # services and the diagnostics timer, so settings never change mid-step
+        for k, arm in enumerate(arms):
+            self.create_subscription(
+                JointState, f'/{arm.name}/joint_states',
+                lambda msg, k=k: self._on_joint_state(k, msg), _RELIABLE_10)
+        self.create_subscription(MultiDOFJointTrajectory, reference_topic, self._on_reference,
+                                 LATCHED, callback_group=self._service_group)
+        self.create_service(Trigger, '~/query_capacity', self._on_query_capacity,
+                            callback_group=self._service_group)
+        self.create_timer(diagnostics_period, self._publish_diagnostics)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        s = self._settings
+        self.get_logger().info(
+            f'ready: {system.name} ({self._r} arms, {n} joints, {system.workspace}) from {config}; '
+            f'distribution {s.method}, kp {s.kp.tolist()}, kd {s.kd.tolist()}; '
+            f'joint states on {", ".join(f"/{a.name}/joint_states" for a in arms)}, reference on '
+            f'{reference_topic}; holding the current object pose until a reference arrives')
+
+    # ------------------------------------------------------------------ parameters
+    def _validate(self, values: dict[str, Any]) -> Settings:
+        """Settings from parameter values; applies the controller part atomically.
+
+        Raises:
+            ValueError: the first bad value, its message naming the parameter.
+        """
+        policy = _choice('on_invalid_input', values['on_invalid_input'], POLICIES)
+        payload = _choice('payload', values['payload'], PAYLOADS)
+        timeout = _positive('input_timeout', values['input_timeout'])
+        max_cond = _positive('max_condition', values['max_condition'], 1.0)
+        kp = _numbers('kp', values['kp'])
+        kd = _numbers('kd', values['kd'])
+        weights = _numbers('joint_weights', values['joint_weights'])
+        if not isinstance(weights, list):
+            weights = [weights]
+        method = values['distribution']
+        if not isinstance(method, str):
+            raise ValueError(f'distribution must be a string, got {method!r}')
+        c = self._controller
+        c.configure(method=method, weights=weights, kp=kp, kd=kd)  # atomic; ValueError names it
+        c.max_condition = max_cond
+        return Settings(c.method, c.weights, c.kp, c.kd, timeout, max_cond, payload, policy)
+
+    def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
+        values = dict(self._param_values)
+        for p in params:
+            if p.name in ('config', 'reference_topic', 'diagnostics_period'):
+                return SetParametersResult(
+                    successful=False, reason=f'{p.name} is read-only at runtime: restart the node to change it')
+            if p.name in values:
+                if p.type_ == Parameter.Type.NOT_SET:
+                    return SetParametersResult(successful=False, reason=f'{p.name} cannot be undeclared')
+                values[p.name] = p.value
+        try:
+            settings = self._validate(values)
+        except ValueError as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        old = self._settings
+        self._settings = settings
+        self._param_values = values
+        changed = ', '.join(p.name for p in params)
+        if settings.method != old.method or not np.array_equal(settings.kp, old.kp) \
+                or not np.array_equal(settings.kd, old.kd):
+            self.get_logger().info(
+                f'{changed} set: distribution {settings.method}, kp {settings.kp.tolist()}, kd {settings.kd.tolist()}')
+        return SetParametersResult(successful=True)
+
+    # ------------------------------------------------------------------ control path
+    def _on_joint_state(self, k: int, msg: JointState) -> None:
+        t_start = time.perf_counter()
+        self._rx[k] += 1
+        now = self.get_clock().now().nanoseconds * 1e-9
+        self._rx_time[k] = now
+        try:
+            q, dq, _, stamp = self._mappers[k].convert(msg)
+        except InvalidJointState as exc:
+            if self._fresh[k]:
+                self._fresh[k] = False
+                self._n_fresh -= 1
+            self._reject('joint_state.' + exc.field, f'{self.system.arms[k].name}: {exc}')
+            return
+        np.copyto(self._q_views[k], q)
+        np.copyto(self._dq_views[k], dq)
+        self._stamps[k] = stamp if stamp != 0.0 else now
+        if not self._fresh[k]:
+            self._fresh[k] = True
+            self._n_fresh += 1
+            if self._n_fresh == self._r:
+                self._compute(t_start)
+
+    def _compute(self, t_start: float) -> None:
+        """One control step on the complete set in ``self._q``, ``self._dq``."""
+        stamps = self._stamps
+        t_js = max(stamps)
+        self._fresh = [False] * self._r
+        self._n_fresh = 0
+        if t_js - min(stamps) > self._settings.input_timeout:
+            self._reject('stale', 'joint states of one set are more than input_timeout apart '
+                         f'(stamps {stamps}); waiting for a consistent set')
+            return
+        self._sets += 1
+        q, dq = self._q, self._dq
+        accepted = self._latest_ref
+        if accepted is not self._ref_source or self._ref is None:
+            self._switch_reference(accepted, q, t_js)
+        ref = self._ref
+        if ref.fixed is not None:
+            pos, rot, vel, acc = ref.fixed
+        else:
+            t_ref = t_js - self._t0
+            self._t_ref = t_ref
+            v = ref.ref.sample(t_ref).vector
+            pos, rot, vel, acc = v[0:3], quaternion_to_matrix(v[3:7]), v[7:13], v[13:19]
+        t_step = time.perf_counter()
+        try:
+            out = self._controller.step(q, dq, pos, rot, vel, acc)
+        except (CoopDynamicsError, ArithmeticError, np.linalg.LinAlgError) as exc:
+            self._reject('singular' if isinstance(exc, ArithmeticError) else 'core_error', str(exc))
+            return
+        t_step = time.perf_counter() - t_step
+        res = out.result
+        tau = res.tau
+        if not np.isfinite(tau).all():
+            self._reject('non_finite_torque', f'the step gave non-finite torques {tau.tolist()}')
+            return
+        # --- publish ---------------------------------------------------------------------
+        stamp_msg = to_time_msg(t_js)
+        for msg, pub, sl in zip(self._cmd_msgs, self._cmd_pubs, self._slices):
+            msg.data = tau[sl].tolist()
+            pub.publish(msg)
+        w6 = self._wrench6
+        iw = res.internal_wrench
+        if iw.size and np.isfinite(iw).all():
+            w6[self._task_rows] = iw[:self._d]
+            wm = self._wrench_msg
+            wm.header.stamp = stamp_msg
+            f, m = wm.wrench.force, wm.wrench.torque
+            f.x, f.y, f.z, m.x, m.y, m.z = w6.tolist()
+            self._wrench_pub.publish(wm)
+        # --- book-keeping (no allocation beyond the copies kept for diagnostics) -------------
+        self._commands += 1
+        self._have_command = True
+        np.copyto(self._last_tau, tau)
+        self._q_last = q.copy()
+        self._last_out = out
+        hi = self._stall - self._slope * dq
+        sat = (tau > hi) | (tau < hi - 2.0 * self._stall)
+        if sat.any():
+            self._saturated_sets += 1
+        self._last_saturated = sat
+        i = self._n_times % TIMING_WINDOW
+        self._step_times[i] = t_step
+        self._times[i] = time.perf_counter() - t_start
+        self._n_times += 1
+
+    def _switch_reference(self, accepted: _Reference | None, q: np.ndarray, t_js: float) -> None:
+        """Make ``accepted`` the active reference (or the initial hold, if None) at this set."""
+        self._ref_source = accepted
+        if accepted is None:
+            pos, rot = object_pose(self.system, q)
+            self._ref = _Reference('hold', fixed=(np.array(pos), np.array(rot), np.zeros(6), np.zeros(6)))
+            return
+        self._ref = accepted
+        self._t0 = accepted.stamp if accepted.stamp != 0.0 else t_js
+
+    def _reject(self, reason: str, text: str) -> None:
+        """Count, warn (throttled) and apply the on_invalid_input policy."""
+        self._rejected[reason] = self._rejected.get(reason, 0) + 1
+        self.get_logger().warn(f'rejected input ({reason}): {text}', throttle_duration_sec=1.0)
+        policy = self._settings.on_invalid_input
+        if policy == 'stop':
+            return
+        if policy == 'zero':
+            msgs = self._zero_msgs
+        elif self._have_command:
+            msgs = self._cmd_msgs  # still hold the last valid command
+        else:
+            return
+        for msg, pub in zip(msgs, self._cmd_pubs):
+            pub.publish(msg)
+        self._held += 1
+
+    # ------------------------------------------------------------------ reference (service group)
+    def _on_reference(self, msg: MultiDOFJointTrajectory) -> None:
+        self._ref_received += 1
+        try:
+            ref = reference_from_msg(msg)
+        except InvalidReference as exc:
+            key = 'reference.' + exc.field
+            self._ref_rejected[key] = self._ref_rejected.get(key, 0) + 1
+            self.get_logger().warn(f'rejected reference: {exc}; keeping the previous reference',
+                                   throttle_duration_sec=1.0)
+            return
+        if len(ref) == 1:
+            fixed = (ref.position[0].copy(), quaternion_to_matrix(ref.quaternion[0]),
+                     np.concatenate([ref.linear_velocity[0], ref.angular_velocity[0]]),
+                     np.concatenate([ref.linear_acceleration[0], ref.angular_acceleration[0]]))
+            self._latest_ref = _Reference('setpoint', ref, ref.stamp, fixed)
+            self.get_logger().info(f'setpoint reference: position {fixed[0].tolist()}')
+            return
+        q_start = self._q_last if self._q_last is not None else self.system.initial_positions
+        self._ik_running = True
+        t = time.perf_counter()
+        try:
+            traj = closed_chain_ik(self.system, object_path_of(ref), q_start,
+                                   max_condition=self._settings.max_condition)
+        except (CoopDynamicsError, ValueError, np.linalg.LinAlgError) as exc:
+            self._ik_error = str(exc)
+            self._ref_rejected['reference.ik'] = self._ref_rejected.get('reference.ik', 0) + 1
+            self.get_logger().error(
+                f'reference trajectory of {len(ref)} points rejected, closed-chain IK failed: {exc}; '
+                'keeping the previous reference')
+            self._diag_pub.publish(diagnostic_array(
+                [self._reference_status()], self.get_clock().now()))
+            return
+        finally:
+            self._ik_running = False
+        seconds = time.perf_counter() - t
+        self._ik_error = ''
+        self._latest_ref = _Reference('trajectory', ref, ref.stamp, None, traj, seconds)
+        self.get_logger().info(
+            f'trajectory reference: {len(ref)} points over {ref.duration:.3f} s '
+            f'(t0 = {"header stamp " + format(ref.stamp, ".9f") if ref.stamp else "first joint-state set"}), '
+            f'IK in {seconds:.2f} s')
+
+    def _on_query_capacity(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        ref = self._latest_ref
+        if ref is None or ref.trajectory is None:
+            what = 'no reference has arrived' if ref is None else 'the current reference is a one-point setpoint'
+            response.success = False
+            response.message = (f'no whole-trajectory reference yet ({what}): publish a trajectory '
+                                f'of two or more points on the reference topic')
+            return response
+        s = self._settings
+        try:
+            report = capacity_report(self.system, ref.trajectory, s.method, s.weights, s.payload)
+        except (CoopDynamicsError, ValueError, ArithmeticError) as exc:
+            response.success = False
+            response.message = f'capacity computation failed: {exc}'
+            return response
+        response.success = True
+        response.message = json.dumps(report, sort_keys=True)
+        cap = report.get('capacity_kg')
+        if report.get('feasible') and cap is not None:
+            level, text = 'OK', (f"{cap:.6g} kg ({s.method}, payload {s.payload}), limited by "
+                                 f"{report.get('limiting_joint')} at t = {report.get('limiting_time_s')} s")
+        elif report.get('feasible'):
+            level, text = 'OK', f'unbounded ({s.method}): {report.get("reason", "")}'
+        else:
+            level, text = 'WARN', f'no feasible payload ({s.method}): {report.get("reason", "")}'
+        status = diagnostic_status(f'{NODE_NAME}: capacity', level, text, {'json': response.message})
+        self._capacity_status = status
+        self._diag_pub.publish(diagnostic_array([status], self.get_clock().now()))
+        return response
+
+    # ------------------------------------------------------------------ diagnostics
+    def _reference_status(self) -> DiagnosticStatus:
+        acc = self._latest_ref
+        active = self._ref
+        values: dict[str, Any] = {
+            'active': active.kind if active is not None else 'none (no joint states yet)',
+            'accepted': acc.kind if acc is not None else 'none',
+            'received': self._ref_received,
+            'ik_running': self._ik_running,
+        }
+        if acc is not None and acc.ref is not None:
+            values['points'] = len(acc.ref)
+            values['duration_s'] = acc.ref.duration
+            values['header_stamp_s'] = acc.stamp
+        if active is not None and active.kind == 'trajectory':
+            values['t0_s'] = self._t0
+            values['t_ref_s'] = self._t_ref
+        if acc is not None and acc.kind == 'trajectory':
+            values['ik_seconds'] = acc.ik_seconds
+        for key, count in sorted(dict(self._ref_rejected).items()):
+            values[f'rejected.{key}'] = count
+        if self._ik_error:
+            values['ik_error'] = self._ik_error
+            return diagnostic_status(f'{NODE_NAME}: reference', 'ERROR',
+                                     f'last trajectory rejected: {self._ik_error}', values)
+        return diagnostic_status(f'{NODE_NAME}: reference', 'OK',
+                                 values['active'] if active is not None else 'waiting for joint states', values)
+
+    def _publish_diagnostics(self) -> None:
+        now_mono = time.monotonic()
+        now = self.get_clock().now()
+        now_s = now.nanoseconds * 1e-9
+        s = self._settings
+        prev_t, prev_rx, prev_cmds, prev_sets = self._diag_prev
+        dt = max(now_mono - prev_t, 1e-9)
+        self._diag_prev = (now_mono, list(self._rx), self._commands, self._sets)
+
+        # inputs
+        values: dict[str, Any] = {}
+        stale = []
+        for k, arm in enumerate(self.system.arms):
+            values[f'{arm.name}.rate_hz'] = (self._rx[k] - prev_rx[k]) / dt
+            values[f'{arm.name}.received'] = self._rx[k]
+            age = now_s - self._rx_time[k] if self._rx[k] else float('inf')
+            values[f'{arm.name}.age_s'] = age
+            if age > s.input_timeout:
+                stale.append(arm.name)
+        values['sets_computed'] = self._sets
+        values['command_rate_hz'] = (self._commands - prev_cmds) / dt
+        values['commands'] = self._commands
+        values['policy_publishes'] = self._held
+        rejected = dict(self._rejected)
+        values['rejected'] = sum(rejected.values())
+        for key, count in sorted(rejected.items()):
+            values[f'rejected.{key}'] = count
+        if stale:
+            level, text = 'WARN', f'stale input from {", ".join(stale)} (older than input_timeout {s.input_timeout:g} s)'
+        elif rejected:
+            level, text = 'OK', f'{sum(rejected.values())} inputs rejected so far'
+        else:
+            level, text = 'OK', 'all inputs fresh'
+        inputs = diagnostic_status(f'{NODE_NAME}: inputs', level, text, values)
+
+        # control
+        values = {'distribution': s.method, 'kp': s.kp, 'kd': s.kd,
+                  'on_invalid_input': s.on_invalid_input}
+        n = min(self._n_times, TIMING_WINDOW)
+        if n:
+            last = (self._n_times - 1) % TIMING_WINDOW
+            times = self._times[:n] * 1e6
+            steps = self._step_times[:n] * 1e6
+            values['compute_us.last'] = float(times[last])
+            values['compute_us.p50'] = float(np.percentile(times, 50))
+            values['compute_us.p99'] = float(np.percentile(times, 99))
+            values['compute_us.max'] = float(times.max())
+            values['step_us.p50'] = float(np.percentile(steps, 50))
+            values['step_us.p99'] = float(np.percentile(steps, 99))
+            values['timing_window'] = n
+        out = self._last_out
+        level, text = 'OK', 'no command computed yet'
+        if out is not None:
+            err = out.error
+            values['jacobian_condition'] = out.jacobian_condition
+            values['tracking_error'] = err
+            values['position_error_m'] = float(np.linalg.norm(err[:3]))
+            values['rotation_error_rad'] = float(np.linalg.norm(err[3:]))
+            values['tau'] = self._last_tau
+            values['internal_wrench'] = out.result.internal_wrench
+            sat = self._last_saturated
+            names = [j for j, flag in zip(self.system.joint_names, sat) if flag]
+            values['saturated_joints'] = ', '.join(names) if names else 'none'
+            values['saturated_commands'] = self._saturated_sets
+            values['max_torque_ratio'] = float(np.max(np.abs(self._last_tau) / self._stall))
+            level, text = 'OK', f'{s.method}, position error {values["position_error_m"]:.3g} m'
+            if names:
+                level, text = 'WARN', f'torque outside the motor envelope at {", ".join(names)}'
+            elif out.jacobian_condition > s.max_condition / 100.0:
+                level, text = 'WARN', f'near a singularity (Jacobian condition {out.jacobian_condition:.3g})'
+        control = diagnostic_status(f'{NODE_NAME}: control', level, text, values)
+        statuses = [inputs, control, self._reference_status()]
+        if self._capacity_status is not None:
+            statuses.append(self._capacity_status)
+        self._diag_pub.publish(diagnostic_array(statuses, now))
+
+
+def main(args: list[str] | None = None) -> int:
+    """Run id_node until SIGINT/SIGTERM; 0 on a clean stop, 1 (one error line) if it cannot start."""
+    rclpy.init(args=args)
+    # The capacity service and the reference IK run in the second executor thread; a short
+    # GIL switch interval keeps them from delaying the joint-state callbacks by up to 5 ms.
+    sys.setswitchinterval(0.0005)
+    node: IdNode | None = None
+    status = 0
+    try:
+        node = IdNode()
+        executor = MultiThreadedExecutor(num_threads=2)
+        executor.add_node(node)
+        executor.spin()
+    except StartupError as exc:
+        print(f'{NODE_NAME}: error: {exc}', file=sys.stderr, flush=True)
+        status = 1
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return status
+
+
+if __name__ == '__main__':
+    sys.exit(main())
