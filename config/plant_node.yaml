@@ -1,0 +1,17 @@
+# plant_node parameters (ROS parameter file: plant_node --ros-args --params-file config/plant_node.yaml).
+# Every parameter is read once at start (read-only). See coop_dynamics/nodes/plant_node.py.
+plant_node:
+  ros__parameters:
+    config: ""                # system YAML; "" = the installed config/paper.yaml
+    dt: 0.001                 # integration step, s (whole nanoseconds)
+    rate_factor: 1.0          # free-running: sim s per wall s; 0.0 = as fast as possible
+    lockstep: false           # true: publish state k, step only after a new command from every arm
+    saturate: false           # clip torques to the motor torque-speed envelope
+    # initial_positions: [...] # joint angles at t = 0, rad, config order; unset = the config's
+    start_time: 0.0           # sim time of the initial state, s
+    duration: 0.0             # sim s after which the node exits 0; 0.0 = run forever
+    republish_period: 0.2     # lockstep: wall s between republications of state 0 until the first command
+    wait_for_subscribers: 0   # lockstep: hold state 0 back until each joint-state topic has this many subscribers
+    diagnostics_period: 0.5   # wall s between /diagnostics (and energy checks)
+    max_joint_speed: 1000.0   # rad/s; faster = diverged
+    energy_tolerance: 1.0     # J; energy balance tolerance (plus 1e-3 of the energy turnover)
