@@ -1,0 +1,362 @@
+"""reference_node: publishes the object's reference trajectory on the latched ``/object/reference``.
+
+The whole trajectory goes out once as one ``trajectory_msgs/MultiDOFJointTrajectory``
+(:func:`msg_adapters.reference_msg`: one transform + world-frame twist + acceleration of the
+object's centre C per point, ``joint_names = ['object']``, ``header.frame_id = 'world'``) on a
+reliable, transient-local, keep-last-1 publisher, like ``/robot_description``: a subscriber that
+starts later still gets it. Whenever a parameter changes (``ros2 param set``), the trajectory
+is rebuilt and published again (a bad value is refused with the reason; nothing changes).
+
+Parameters:
+    config (string, ``""`` = the installed paper.yaml): system YAML.
+    mode (string, ``point_to_point``): ``point_to_point`` or ``paper_forward``.
+    displacement (double[3], [0.0, -0.01, 0.0]): point_to_point: move of C, m, world axes.
+        The defaults keep every motor of the paper's arms inside its torque-speed envelope
+        (DLCC about 21 kg zero_internal, 126 kg optimal, object 18.84 kg).
+    rotation (double[3], [0.0, 0.0, 0.05]): point_to_point: rotation vector, rad, world axes;
+        the final orientation is ``exp([rotation]x) R0``.
+    move_duration (double, 1.0): point_to_point: s, quintic in pose (zero velocity and
+        acceleration at both ends, :func:`coop_dynamics.trajectory.quintic_path`).
+    hold (double, 0.5): point_to_point: s at rest at the goal after the move.
+    sample_dt (double, 0.01): s between points (both modes).
+    duration (double, 2.0): paper_forward: s of the paper's forward run (the config's
+        constant torques from rest, RK4 at 1 ms), whose object path
+        (:func:`coop_dynamics.trajectory.object_path_from_joints`) becomes the reference;
+        cached in ``cache_dir`` under a key hashing the config file and these numbers.
+    cache_dir (string, ``""`` = ``<tmp>/coop_dynamics_cache``): where paper_forward paths are kept.
+    start_time (double, 0.0): ``header.stamp``, s; 0 = "start when the controller first sees it".
+
+Both modes start at the object's pose at the config's initial joint angles
+(:func:`coop_dynamics.kinematics.object_pose`). In a planar workspace the displacement's z and
+the rotation's x, y must be zero.
+"""
+from __future__ import annotations
+
+import hashlib
+import math
+import os
+import sys
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+import rclpy
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from trajectory_msgs.msg import MultiDOFJointTrajectory
+
+from coop_dynamics.errors import CoopDynamicsError
+from coop_dynamics.kinematics import object_pose
+from coop_dynamics.model import System, default_config_path, load_system
+from coop_dynamics.rotations import matrix_to_quaternion, rotation_exp
+from coop_dynamics.trajectory import ObjectPath, object_path_from_joints, quintic_path
+from msg_adapters import ObjectReference, reference_msg
+
+NODE_NAME = "reference_node"
+TOPIC = "/object/reference"
+MODES = ("point_to_point", "paper_forward")
+#: Latched: reliable, transient-local, keep the last one.
+LATCHED_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST, depth=1,
+    reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
+#: Integration step of the paper_forward run, s.
+PAPER_FORWARD_DT = 1e-3
+_CACHE_VERSION = "paper_forward-v1"
+
+DEFAULTS: dict[str, Any] = {
+    "config": "",
+    "mode": "point_to_point",
+    "displacement": [0.0, -0.01, 0.0],
+    "rotation": [0.0, 0.0, 0.05],
+    "move_duration": 1.0,
+    "hold": 0.5,
+    "sample_dt": 0.01,
+    "duration": 2.0,
+    "cache_dir": "",
+    "start_time": 0.0,
+}
+DESCRIPTIONS = {
+    "config": "system YAML ('' = the installed config/paper.yaml)",
+    "mode": "point_to_point | paper_forward",
+    "displacement": "point_to_point: move of the object's centre, m, world axes [dx, dy, dz]",
+    "rotation": "point_to_point: rotation vector, rad, world axes [rx, ry, rz]",
+    "move_duration": "point_to_point: duration of the quintic move, s",
+    "hold": "point_to_point: time at rest at the goal, s",
+    "sample_dt": "time between trajectory points, s",
+    "duration": "paper_forward: length of the forward run, s",
+    "cache_dir": "paper_forward cache folder ('' = <tmp>/coop_dynamics_cache)",
+    "start_time": "header.stamp, s (0 = start when the controller first sees it)",
+}
+
+
+class ReferenceParameterError(CoopDynamicsError, ValueError):
+    """A reference parameter is unusable (the message names it)."""
+
+
+# ---------------------------------------------------------------------- ROS-free building
+def initial_object_pose(system: System) -> tuple[np.ndarray, np.ndarray]:
+    """Pose (C position m, rotation) of the object at the config's initial joint angles."""
+    p0, r0 = object_pose(system, system.initial_positions)
+    return np.asarray(p0, float), np.asarray(r0, float)
+
+
+def point_to_point_path(system: System, displacement: Any, rotation: Any, move_duration: float,
+                        hold: float, sample_dt: float) -> ObjectPath:
+    """The point_to_point reference: a quintic move from the initial pose by ``displacement``
+    (m, world) and ``rotation`` (rotation vector, rad, world: ``R1 = exp(rotation) R0``).
+
+    Raises:
+        ReferenceParameterError: bad numbers, or motion out of a planar workspace.
+    """
+    d = _vector3("displacement", displacement)
+    rot = _vector3("rotation", rotation)
+    _positive("move_duration", move_duration)
+    _positive("sample_dt", sample_dt)
+    if not (math.isfinite(hold) and hold >= 0):
+        raise ReferenceParameterError(f"parameter hold: {hold!r} must be >= 0")
+    if system.workspace == "planar" and (d[2] != 0.0 or rot[0] != 0.0 or rot[1] != 0.0):
+        raise ReferenceParameterError(
+            f"{system.name} moves in a plane (x, y, rotation about z): displacement z and rotation x, y "
+            f"must be 0, got displacement {d.tolist()}, rotation {rot.tolist()}")
+    p0, r0 = initial_object_pose(system)
+    return quintic_path(p0, r0, p0 + d, rotation_exp(rot) @ r0, float(move_duration), float(sample_dt),
+                        hold=float(hold))
+
+
+def default_cache_dir() -> Path:
+    """``<tmp>/coop_dynamics_cache`` (``$COOP_DYNAMICS_CACHE`` overrides)."""
+    env = os.environ.get("COOP_DYNAMICS_CACHE")
+    return Path(env) if env else Path(tempfile.gettempdir()) / "coop_dynamics_cache"
+
+
+def paper_forward_cache_key(config_path: str | os.PathLike[str], duration: float, sample_dt: float) -> str:
+    """Hex key of a paper_forward path: the config file's bytes and the run's numbers."""
+    h = hashlib.sha256()
+    h.update(_CACHE_VERSION.encode())
+    h.update(Path(config_path).read_bytes())
+    h.update(repr((float(duration), float(sample_dt), PAPER_FORWARD_DT)).encode())
+    return h.hexdigest()[:32]
+
+
+def paper_forward_cache_file(config_path: str | os.PathLike[str], duration: float, sample_dt: float,
+                             cache_dir: str | os.PathLike[str] | None = None) -> Path:
+    """Where :func:`paper_forward_path` keeps (or finds) the path for these inputs."""
+    folder = Path(cache_dir) if cache_dir else default_cache_dir()
+    return folder / f"paper_forward_{paper_forward_cache_key(config_path, duration, sample_dt)}.npz"
+
+
+def paper_forward_path(system: System, config_path: str | os.PathLike[str], duration: float, sample_dt: float,
+                       cache_dir: str | os.PathLike[str] | None = None) -> ObjectPath:
+    """Object path of the paper's forward run (constant config torques from rest), cached.
+
+    The run is :func:`coop_dynamics.simulation.simulate` at ``PAPER_FORWARD_DT`` steps with
+    output every ``sample_dt``; the path is :func:`object_path_from_joints` of it.
+    """
+    from coop_dynamics.simulation import simulate
+
+    _positive("duration", duration)
+    _positive("sample_dt", sample_dt)
+    # output every sample_dt; RK4 steps of PAPER_FORWARD_DT inside (or of sample_dt if finer)
+    substeps = max(1, int(round(sample_dt / PAPER_FORWARD_DT)))
+    if substeps > 1 and abs(substeps * PAPER_FORWARD_DT - sample_dt) > 1e-12:
+        raise ReferenceParameterError(
+            f"parameter sample_dt: {sample_dt!r} s must be a multiple of {PAPER_FORWARD_DT} s in paper_forward mode")
+    file = paper_forward_cache_file(config_path, duration, sample_dt, cache_dir)
+    folder = file.parent
+    names = ("t", "position", "rotation", "velocity", "acceleration")
+    if file.is_file():
+        try:
+            with np.load(file) as data:
+                return ObjectPath(*(np.array(data[n]) for n in names))
+        except (OSError, KeyError, ValueError):
+            pass  # a damaged cache entry: compute again
+    traj = simulate(system, None, duration=float(duration), dt=float(sample_dt), substeps=substeps)
+    path = object_path_from_joints(system, traj)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        tmp = file.with_suffix(f".{os.getpid()}.tmp.npz")
+        np.savez(tmp, **{n: getattr(path, n) for n in names})
+        os.replace(tmp, file)
+    except OSError:
+        pass  # no cache: still a valid path
+    return path
+
+
+def object_reference(path: ObjectPath, stamp: float = 0.0) -> ObjectReference:
+    """The :class:`msg_adapters.ObjectReference` of an object path (world frame, joint 'object')."""
+    return ObjectReference(
+        np.asarray(path.t, float), path.position, matrix_to_quaternion(path.rotation),
+        path.velocity[:, :3], path.velocity[:, 3:], path.acceleration[:, :3], path.acceleration[:, 3:],
+        stamp=float(stamp), frame_id="world", joint_name="object",
+    )
+
+
+@dataclass(frozen=True)
+class BuiltReference:
+    """What :func:`build_reference` makes: the reference, its system and a one-line summary."""
+
+    reference: ObjectReference
+    system: System
+    summary: str
+
+
+def build_reference(values: Mapping[str, Any], system: System | None = None) -> BuiltReference:
+    """The reference for a set of parameter values (missing ones take ``DEFAULTS``).
+
+    Args:
+        values: parameter name -> value.
+        system: a system already loaded (reused when it came from the same file).
+
+    Raises:
+        ReferenceParameterError, ConfigError, FileNotFoundError: the message names the culprit.
+    """
+    v = {**DEFAULTS, **{k: val for k, val in values.items() if val is not None}}
+    config = str(v["config"] or default_config_path())
+    if system is None or system.source != config:
+        system = load_system(config)
+    mode = v["mode"]
+    if mode == "point_to_point":
+        path = point_to_point_path(system, v["displacement"], v["rotation"], _number("move_duration", v),
+                                   _number("hold", v), _number("sample_dt", v))
+        summary = (f"point_to_point by {np.asarray(v['displacement'], float).tolist()} m, "
+                   f"{np.asarray(v['rotation'], float).tolist()} rad")
+    elif mode == "paper_forward":
+        duration, sample_dt = _number("duration", v), _number("sample_dt", v)
+        _positive("duration", duration)
+        _positive("sample_dt", sample_dt)
+        file = paper_forward_cache_file(config, duration, sample_dt, v["cache_dir"] or None)
+        cached = file.is_file()
+        path = paper_forward_path(system, config, duration, sample_dt, v["cache_dir"] or None)
+        summary = f"paper_forward over {duration:g} s ({'from the cache' if cached else 'computed, cached in'} {file})"
+    else:
+        raise ReferenceParameterError(f"parameter mode: {mode!r} is not one of {', '.join(MODES)}")
+    start = _number("start_time", v)
+    if not (math.isfinite(start) and start >= 0):
+        raise ReferenceParameterError(f"parameter start_time: {start!r} must be >= 0")
+    return BuiltReference(object_reference(path, start), system, summary)
+
+
+def _number(name: str, values: Mapping[str, Any]) -> float:
+    value = values[name]
+    if isinstance(value, bool):
+        raise ReferenceParameterError(f"parameter {name}: {value!r} is not a number")
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        raise ReferenceParameterError(f"parameter {name}: {value!r} is not a number") from None
+
+
+def _vector3(name: str, value: Any) -> np.ndarray:
+    try:
+        a = np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ReferenceParameterError(f"parameter {name}: {value!r} is not 3 numbers") from None
+    if a.shape != (3,) or not np.all(np.isfinite(a)):
+        raise ReferenceParameterError(f"parameter {name}: expected 3 finite numbers, got {np.ravel(a).tolist()}")
+    return a
+
+
+def _positive(name: str, value: float) -> None:
+    if not (math.isfinite(value) and value > 0):
+        raise ReferenceParameterError(f"parameter {name}: {value!r} must be > 0")
+
+
+# ---------------------------------------------------------------------- node
+class ReferenceNode(Node):
+    """``reference_node``: builds the reference from its parameters and publishes it, latched.
+
+    Attributes:
+        built: the :class:`BuiltReference` last published (``reference``, ``system`` as properties).
+        publish_count: how many times it was published (1 + accepted parameter changes).
+
+    Raises:
+        ReferenceParameterError / ConfigError / FileNotFoundError: bad parameters at start.
+    """
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(NODE_NAME, **kwargs)
+        for name, default in DEFAULTS.items():
+            # dynamic typing: 1 and 1.0 (or [0, 0, 0.1]) are both accepted; build_reference checks values
+            self.declare_parameter(name, default, ParameterDescriptor(
+                description=DESCRIPTIONS[name], dynamic_typing=name not in ("config", "mode", "cache_dir")))
+        self.built = build_reference(self._values())
+        self._pending: BuiltReference | None = None
+        self.publish_count = 0
+        self.publisher = self.create_publisher(MultiDOFJointTrajectory, TOPIC, LATCHED_QOS)
+        self.add_on_set_parameters_callback(self._validate)
+        self.add_post_set_parameters_callback(self._apply)
+        self._publish()
+
+    def _values(self, overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
+        values = {name: self.get_parameter(name).value for name in DEFAULTS}
+        values.update(overrides or {})
+        return values
+
+    def _validate(self, params: list[Any]) -> SetParametersResult:
+        overrides = {p.name: p.value for p in params if p.name in DEFAULTS}
+        if not overrides:
+            return SetParametersResult(successful=True)
+        try:
+            self._pending = build_reference(self._values(overrides), self.built.system)
+        except (CoopDynamicsError, ValueError, TypeError, FileNotFoundError) as exc:
+            self._pending = None
+            return SetParametersResult(successful=False, reason=str(exc))
+        return SetParametersResult(successful=True)
+
+    def _apply(self, params: list[Any]) -> None:
+        if self._pending is None:
+            return
+        self.built = self._pending
+        self._pending = None
+        self._publish()
+
+    @property
+    def reference(self) -> ObjectReference:
+        """The reference last published."""
+        return self.built.reference
+
+    @property
+    def system(self) -> System:
+        return self.built.system
+
+    def _publish(self) -> None:
+        ref = self.reference
+        self.publisher.publish(reference_msg(ref))
+        self.publish_count += 1
+        self.get_logger().info(
+            f"published {TOPIC}: {self.built.summary}; {len(ref)} points over {ref.duration:g} s, "
+            f"header stamp {ref.stamp:g} s")
+
+
+def main(args: list[str] | None = None) -> int:
+    """Publish the reference and keep serving it (and parameter changes) until SIGINT/SIGTERM.
+
+    Exit codes: 0 on SIGINT/SIGTERM, 2 on bad parameters or config (one line on stderr).
+    """
+    rclpy.init(args=args)
+    node: ReferenceNode | None = None
+    try:
+        try:
+            node = ReferenceNode()
+        except (CoopDynamicsError, ValueError, FileNotFoundError) as exc:
+            print(f"{NODE_NAME}: error: {exc}", file=sys.stderr, flush=True)
+            return 2
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
