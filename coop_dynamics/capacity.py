@@ -159,7 +159,7 @@ def envelope_violation(system: System, tau: np.ndarray, dq: np.ndarray) -> np.nd
 def load_capacity_bisection(system: System, t: np.ndarray, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray,
                             method: str = "zero_internal", weights: Sequence[float] | None = None,
                             payload: str | None = None, tolerance: float = 1e-7,
-                            upper_start: float = 1.0) -> float:
+                            upper_start: float = 1.0, **method_options) -> float:
     """DLCC by re-solving the inverse dynamics with growing loads and bisecting (the usual method).
 
     Independent of the affine decomposition used by :func:`load_capacity`: each trial builds the
@@ -171,7 +171,7 @@ def load_capacity_bisection(system: System, t: np.ndarray, q: np.ndarray, dq: np
     def feasible(m: float) -> bool:
         obj = system.obj.with_mass(m, payload)
         sysm = system.with_object(obj)
-        tau = inverse_dynamics(sysm, q, dq, ddq, method, weights).tau
+        tau = inverse_dynamics(sysm, q, dq, ddq, method, weights, **method_options).tau
         return bool(np.all(envelope_violation(sysm, tau, dq) <= 0.0))
 
     if not feasible(0.0):
@@ -188,3 +188,72 @@ def load_capacity_bisection(system: System, t: np.ndarray, q: np.ndarray, dq: np
         else:
             hi = mid
     return 0.5 * (lo + hi)
+
+
+def best_capacity(system: System, t: np.ndarray, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray,
+                  payload: str | None = None, force_bound: float | None = None,
+                  moment_bound: float | None = None, return_torques: bool = False):
+    """The largest payload that *any* distribution could carry along the trajectory (beyond the paper).
+
+    Every distribution is ``tau = tau_0(m) + G z_t`` with ``tau_0(m) = tau_0(0) + m dtau_0/dm`` (the
+    zero-internal solution, affine in the payload m) and a free internal wrench z_t per sample
+    (eq. 8). One sparse linear programme over ``(m, z_1, ..., z_T)``:
+
+        maximise m   s.t.   tau_min(t) <= tau_0(t, m) + G_t z_t <= tau_max(t),   |z_t| <= bounds,  m >= 0
+
+    solved by HiGHS (``scipy.optimize.linprog``). With both bounds 0 it equals the
+    ``zero_internal`` capacity; it is never below any named method's capacity.
+
+    Returns:
+        :class:`CapacityResult` with ``method = "best"``; with ``return_torques`` also the
+        ``(T, N)`` torques of a distribution achieving it (or None when infeasible).
+    """
+    from scipy import sparse
+    from scipy.optimize import linprog
+
+    from .bounded import internal_bounds
+    from .distribution import internal_wrench_map
+
+    payload = payload or system.payload
+    t = np.asarray(t, dtype=float)
+    a, b = payload_torque_terms(system, q, dq, ddq, "zero_internal", None, payload)
+    g = internal_wrench_map(system, chain_terms(system, q, dq))  # (T, N, nz)
+    lo, hi = torque_envelope(system, dq)
+    n_t, n = a.shape
+    nz = g.shape[-1]
+    zb = internal_bounds(system, force_bound, moment_bound)
+    # rows: (t, j) upper, then (t, j) lower; columns: m, then z_t blocks
+    rows_t = np.repeat(np.arange(n_t), n)
+    base_row = np.arange(n_t * n)
+    m_col = sparse.csr_matrix(b.reshape(-1, 1))
+    blocks = sparse.csr_matrix((g.reshape(-1), (np.repeat(base_row, nz), (rows_t[:, None] * nz + np.arange(nz)).reshape(-1))),
+                               shape=(n_t * n, n_t * nz))
+    upper = sparse.hstack([m_col, blocks])
+    a_ub = sparse.vstack([upper, -upper]).tocsr()
+    b_ub = np.concatenate([(hi - a).reshape(-1), (a - lo).reshape(-1)])
+    bounds = [(0.0, None)] + [(-zb[k], zb[k]) if np.isfinite(zb[k]) else (None, None) for k in range(nz)] * n_t
+    cost = np.zeros(1 + n_t * nz)
+    cost[0] = -1.0
+    res = linprog(cost, A_ub=a_ub, b_ub=b_ub, bounds=bounds, method="highs",
+                  options={"primal_feasibility_tolerance": 1e-10, "dual_feasibility_tolerance": 1e-10})
+    names = system.joint_names
+    if res.status == 2:
+        out = CapacityResult(float("nan"), "best", payload, False, None, None, None, float("nan"), None,
+                             "no distribution keeps every motor inside its envelope, whatever the payload")
+        return (out, None) if return_torques else out
+    if res.status == 3:
+        out = CapacityResult(float("inf"), "best", payload, True, None, None, None, 0.0, None, "unbounded")
+        return (out, None) if return_torques else out
+    if res.status != 0:
+        raise RuntimeError(f"best capacity LP failed: {res.message}")
+    cap = float(res.x[0])
+    duals = np.abs(res.ineqlin.marginals)
+    k = int(np.argmax(duals))
+    side = "max" if k < n_t * n else "min"
+    k %= n_t * n
+    i, j = divmod(k, n)
+    out = CapacityResult(cap, "best", payload, True, names[j], float(t[i]), side, 0.0, None)
+    if not return_torques:
+        return out
+    z = res.x[1:].reshape(n_t, nz)
+    return out, a + cap * b + np.einsum("tij,tj->ti", g, z)

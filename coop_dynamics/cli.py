@@ -94,18 +94,34 @@ def cmd_inverse(args: argparse.Namespace) -> int:
     traj = read_trajectory(args.trajectory, system.joint_names)
     check_loop_closure(system, traj.q, args.loop_tolerance)
     weights = _parse_weights(args.weights, system)
-    res = inverse_dynamics(system, traj.q, traj.dq, traj.ddq, args.method, weights)
+    res = inverse_dynamics(system, traj.q, traj.dq, traj.ddq, args.method, weights,
+                           internal_force_bound=args.force_bound, internal_moment_bound=args.moment_bound)
     write_torques(args.out, traj.t, res.tau, system.joint_names)
     print(f"wrote {args.out}: {args.method}, energy (integral of 1/2 tau^T Q tau) = "
           f"{energy_cost(res.tau, traj.t, weights):.6g}, max |internal wrench| = {np.max(np.abs(res.internal_wrench)):.3g}")
     return 0
 
 
-def capacity_report(system: System, traj, method: str, weights, payload: str | None) -> dict:
-    """The JSON document of ``coop-dynamics capacity --json`` (also served by the id_node)."""
-    from .capacity import load_capacity
+def capacity_report(system: System, traj, method: str, weights, payload: str | None,
+                    force_bound: float | None = None, moment_bound: float | None = None) -> dict:
+    """The JSON document of ``coop-dynamics capacity --json`` (also served by the id_node).
 
-    res = load_capacity(system, traj.t, traj.q, traj.dq, traj.ddq, method, weights, payload)
+    ``method``: a distribution (closed form; ``bounded`` by bisection, its torques not being
+    affine in the payload) or ``best`` (the largest payload any distribution could carry).
+    """
+    from .capacity import best_capacity, load_capacity, load_capacity_bisection
+
+    if method == "best":
+        res = best_capacity(system, traj.t, traj.q, traj.dq, traj.ddq, payload, force_bound, moment_bound)
+    elif method == "bounded":
+        res = load_capacity(system, traj.t, traj.q, traj.dq, traj.ddq, "zero_internal", weights, payload)
+        cap = load_capacity_bisection(system, traj.t, traj.q, traj.dq, traj.ddq, "bounded", weights, payload,
+                                      tolerance=1e-6, upper_start=max(res.capacity_kg, 1.0) if res.feasible else 1.0,
+                                      internal_force_bound=force_bound, internal_moment_bound=moment_bound)
+        res.capacity_kg, res.method, res.feasible = cap, "bounded", bool(np.isfinite(cap))
+        res.limiting_joint = res.limiting_time_s = res.limiting_bound = None
+    else:
+        res = load_capacity(system, traj.t, traj.q, traj.dq, traj.ddq, method, weights, payload)
     out = res.to_dict()
     out["object_mass_kg"] = system.obj.mass
     out["samples"] = int(len(traj.t))
@@ -122,14 +138,37 @@ def cmd_capacity(args: argparse.Namespace) -> int:
     traj = read_trajectory(args.trajectory, system.joint_names)
     check_loop_closure(system, traj.q, args.loop_tolerance)
     weights = _parse_weights(args.weights, system)
-    report = capacity_report(system, traj, args.method, weights, args.payload)
+    report = capacity_report(system, traj, args.method, weights, args.payload, args.force_bound, args.moment_bound)
     if args.json:
         print(json.dumps(report, sort_keys=True))
     elif report["feasible"]:
-        print(f"capacity ({args.method}, payload = {report['payload']}): {report['capacity_kg']:.4f} kg; "
-              f"{report['limiting_joint']} reaches its {report['limiting_bound']} torque at t = {report['limiting_time_s']:.4f} s")
+        where = (f"; {report['limiting_joint']} reaches its {report['limiting_bound']} torque at "
+                 f"t = {report['limiting_time_s']:.4f} s" if report["limiting_joint"] else "")
+        print(f"capacity ({args.method}, payload = {report['payload']}): {report['capacity_kg']:.4f} kg{where}")
     else:
         print(f"capacity ({args.method}): no feasible payload: {report['reason']}")
+    return 0
+
+
+def cmd_weights(args: argparse.Namespace) -> int:
+    from .csvio import read_trajectory
+    from .kinematics import check_loop_closure
+    from .weights import optimise_weights
+
+    system = _load(args)
+    traj = read_trajectory(args.trajectory, system.joint_names)
+    check_loop_closure(system, traj.q, args.loop_tolerance)
+    res = optimise_weights(system, traj.t, traj.q, traj.dq, traj.ddq, args.payload)
+    report = {"weights": dict(zip(system.joint_names, res.weights.tolist())),
+              "capacity_kg": res.capacity.capacity_kg, "baseline_capacity_kg": res.baseline.capacity_kg,
+              "gain_kg": res.gain_kg, "limiting_joint": res.capacity.limiting_joint, "evaluations": res.evaluations}
+    if args.json:
+        print(json.dumps(report, sort_keys=True))
+    else:
+        print("weights: " + ", ".join(f"{k} {v:.4g}" for k, v in report["weights"].items()))
+        print(f"optimal capacity {res.baseline.capacity_kg:.4f} kg with equal weights -> {res.capacity.capacity_kg:.4f} kg "
+              f"(+{res.gain_kg:.4f} kg); now {res.capacity.limiting_joint} limits")
+        print("--weights " + ",".join(f"{w:.6g}" for w in res.weights))
     return 0
 
 
@@ -170,7 +209,12 @@ def build_parser() -> argparse.ArgumentParser:
         sp = sub.add_parser(name, help=helptext)
         common(sp)
         sp.add_argument("--trajectory", required=True, help="CSV t,q.*,dq.*,ddq.*")
-        sp.add_argument("--method", choices=("zero_internal", "optimal"), default="zero_internal")
+        sp.add_argument("--method", choices=("zero_internal", "optimal", "zero_internal_inertial", "bounded")
+                        + (("best",) if name == "capacity" else ()), default="zero_internal")
+        sp.add_argument("--force-bound", type=float, default=None,
+                        help="bounded/best: largest internal force per component, N (default unbounded)")
+        sp.add_argument("--moment-bound", type=float, default=None,
+                        help="bounded/best: largest internal moment per component, N m (default unbounded)")
         sp.add_argument("--weights", help="joint weights for optimal, comma-separated (one per joint)")
         sp.add_argument("--loop-tolerance", type=float, default=1e-6, help="accepted loop-closure error (m/rad)")
         if name == "inverse":
@@ -179,6 +223,14 @@ def build_parser() -> argparse.ArgumentParser:
             sp.add_argument("--payload", choices=("object", "point"), default=None)
             sp.add_argument("--json", action="store_true", help="print one JSON object")
         sp.set_defaults(func=func)
+
+    sp = sub.add_parser("weights", help="joint weights that maximise the optimal method's capacity")
+    common(sp)
+    sp.add_argument("--trajectory", required=True, help="CSV t,q.*,dq.*,ddq.*")
+    sp.add_argument("--payload", choices=("object", "point"), default=None)
+    sp.add_argument("--loop-tolerance", type=float, default=1e-6)
+    sp.add_argument("--json", action="store_true")
+    sp.set_defaults(func=cmd_weights)
 
     sp = sub.add_parser("paper", help="reproduce the paper's example: forward run, both distributions, capacities")
     common(sp)

@@ -95,14 +95,14 @@ class ControlOutput:
 def control_step(system: System, q: np.ndarray, dq: np.ndarray, ref_position: np.ndarray, ref_rotation: np.ndarray,
                  ref_velocity: np.ndarray, ref_acceleration: np.ndarray, kp: np.ndarray, kd: np.ndarray,
                  method: str = "zero_internal", weights: np.ndarray | None = None,
-                 max_condition: float = 1e8) -> ControlOutput:
+                 max_condition: float = 1e8, **method_options) -> ControlOutput:
     """One computed-torque step: joint state + object reference in, torques out (all 6-D world-frame refs)."""
     terms = chain_terms(system, q, dq)
     obj = object_state(system, terms)
     err = pose_error(ref_position, ref_rotation, obj.position, obj.rotation)
     acc = commanded_acceleration(ref_acceleration, ref_velocity, obj.velocity, err, kp, kd)
     ddq = joint_accelerations(system, terms, dq, acc, max_condition)
-    res = inverse_dynamics(system, q, dq, ddq, method, weights, terms=terms)
+    res = inverse_dynamics(system, q, dq, ddq, method, weights, terms=terms, **method_options)
     cond = max(float(np.linalg.cond(j)) for j in terms.jacobians)
     return ControlOutput(res, ddq, acc, err, obj, cond)
 
@@ -123,6 +123,8 @@ class Controller:
         self.kp = np.zeros(6)
         self.kd = np.zeros(6)
         self.max_condition = float(max_condition)
+        self.internal_force_bound: float | None = None
+        self.internal_moment_bound: float | None = None
         self.configure(method=method, weights=weights, kp=kp, kd=kd)
         from .planar import planar_constants
         from .planar_sample import PlanarSample
@@ -132,8 +134,25 @@ class Controller:
             consts = planar_constants(system)
             self._object_z = float(consts.ee_z[0] + consts.grasp_z[0])
 
-    def configure(self, method: str | None = None, weights=None, kp=None, kd=None) -> None:
-        """Validate and apply new settings atomically; on error nothing changes (ValueError names it)."""
+    def configure(self, method: str | None = None, weights=None, kp=None, kd=None, internal_force_bound=...,
+                  internal_moment_bound=...) -> None:
+        """Validate and apply new settings atomically; on error nothing changes (ValueError names it).
+
+        ``internal_force_bound`` / ``internal_moment_bound`` (N, N m; None = unbounded) are used by
+        the ``bounded`` method.
+        """
+        bounds = []
+        for name, val, old in (("internal_force_bound", internal_force_bound, self.internal_force_bound),
+                               ("internal_moment_bound", internal_moment_bound, self.internal_moment_bound)):
+            if val is ...:
+                bounds.append(old)
+            elif val is None:
+                bounds.append(None)
+            else:
+                v = float(val)
+                if not v >= 0:
+                    raise ValueError(f"{name} must be >= 0 (or unset), got {val!r}")
+                bounds.append(v)
         from .distribution import METHODS, validate_weights
 
         new_method = self.method if method is None else method
@@ -152,14 +171,19 @@ class Controller:
                 raise ValueError(f"{name} must be finite and >= 0, got {list(g)}")
             gains.append(g)
         self.method, self.weights, self.kp, self.kd = new_method, new_w, gains[0], gains[1]
+        self.internal_force_bound, self.internal_moment_bound = bounds
 
     def step(self, q: np.ndarray, dq: np.ndarray, ref_position: np.ndarray, ref_rotation: np.ndarray,
              ref_velocity: np.ndarray, ref_acceleration: np.ndarray) -> ControlOutput:
         """Torques for joint state ``(q, dq)`` tracking the given object reference sample."""
-        if self._scalar is not None:
+        if self._scalar is not None and self.method in ("zero_internal", "optimal"):
             return self._step_planar(q, dq, ref_position, ref_rotation, ref_velocity, ref_acceleration)
+        options = {}
+        if self.method == "bounded":
+            options = {"internal_force_bound": self.internal_force_bound,
+                       "internal_moment_bound": self.internal_moment_bound}
         return control_step(self.system, q, dq, ref_position, ref_rotation, ref_velocity, ref_acceleration,
-                            self.kp, self.kd, self.method, self.weights, self.max_condition)
+                            self.kp, self.kd, self.method, self.weights, self.max_condition, **options)
 
     def _step_planar(self, q, dq, ref_position, ref_rotation, ref_velocity, ref_acceleration) -> ControlOutput:
         """:func:`control_step` for planar systems on the scalar path (the same equations, tested equal)."""

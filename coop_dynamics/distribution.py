@@ -14,6 +14,16 @@ Methods (the names used by the CLI, the nodes and the JSON):
   stretch or twist it. Optional per-arm load shares replace W^+ by ``[a_1 W_1^-1; ...; a_r W_r^-1]``
   (sum a_m = 1); with unequal shares the internal wrench (measured with the paper's equal-share
   W^+) is no longer zero.
+* ``zero_internal_inertial`` (beyond the paper; Walker-Freeman-Marcus, Erhart-Hirche): the
+  object's wrench is split by the inertia-weighted right inverse ``F = M* W^T (W M* W^T)^-1 Y``,
+  ``M* = blockdiag(M_C / r)``: each grasp carries an equal part of the object's mass and inertia
+  placed at its grasp point. The paper's W^+ makes every arm apply 1/r of the *moment* about C,
+  whatever the lever arms; when a long object turns (e.g. a bar rotating about C) its ends
+  accelerate sideways, and producing that motion with grasp moments alone bends the object.
+  The inertial split produces the rotation with opposite tangential forces at the grasps
+  instead (a couple), which moves each part of the object rigidly: no squeeze in the
+  Erhart-Hirche sense (:func:`inertial_internal_wrench` is zero), though the paper's F_I is not.
+  For pure translation both splits coincide.
 * ``optimal`` (eqs. 31-35): minimise 1/2 tau^T Q tau, Q = diag(weights) (a larger weight gives
   that joint a smaller share; a passive joint gets a very large weight). In the null-space form
   ``F_I = -(G^T Q G)^-1 G^T Q tau_0``, which equals the paper's Lagrange-multiplier form
@@ -34,7 +44,7 @@ from .errors import SingularConfigurationError
 from .kinematics import grasp_null_space, grasp_pseudo_inverse
 from .model import System
 
-METHODS = ("zero_internal", "optimal")
+METHODS = ("zero_internal", "optimal", "zero_internal_inertial", "bounded")
 
 
 @dataclass
@@ -105,9 +115,16 @@ def _stack_jt(system: System, terms: ChainTerms) -> np.ndarray:
     return jt
 
 
+def internal_wrench_map(system: System, terms: ChainTerms) -> np.ndarray:
+    """G = J^T V ``(..., N, (r-1) d)``: the joint torques of a unit internal wrench (they do not move the object)."""
+    return _stack_jt(system, terms) @ grasp_null_space(system, terms.s)
+
+
 def inverse_dynamics(system: System, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray,
                      method: str = "zero_internal", weights: Sequence[float] | np.ndarray | None = None,
-                     shares: Sequence[float] | None = None, terms: ChainTerms | None = None) -> InverseDynamicsResult:
+                     shares: Sequence[float] | None = None, terms: ChainTerms | None = None,
+                     internal_force_bound: float | None = None, internal_moment_bound: float | None = None,
+                     envelope: bool = True) -> InverseDynamicsResult:
     """Joint torques that produce the motion ``(q, dq, ddq)`` of the closed chain.
 
     Args:
@@ -117,6 +134,8 @@ def inverse_dynamics(system: System, q: np.ndarray, dq: np.ndarray, ddq: np.ndar
         weights: diagonal of Q for ``optimal`` (N positive numbers; default ones).
         shares: per-arm load shares for ``zero_internal`` (default: equal, the paper's W^+).
         terms: precomputed :func:`~coop_dynamics.closed_chain.chain_terms` at ``(q, dq)``.
+        internal_force_bound, internal_moment_bound, envelope: for ``bounded``
+            (:func:`coop_dynamics.bounded.bounded_distribution`).
 
     Raises:
         ValueError: unknown method, bad weights or shares.
@@ -126,6 +145,10 @@ def inverse_dynamics(system: System, q: np.ndarray, dq: np.ndarray, ddq: np.ndar
         raise ValueError(f"unknown distribution method {method!r}; expected one of {', '.join(METHODS)}")
     w = validate_weights(system, weights)
     a = validate_shares(system, shares)
+    if method == "bounded":
+        from .bounded import bounded_distribution
+
+        return bounded_distribution(system, q, dq, ddq, w, internal_force_bound, internal_moment_bound, envelope, terms)
     if terms is None:
         terms = chain_terms(system, q, dq)
     ddq = np.asarray(ddq, dtype=float)
@@ -146,6 +169,9 @@ def inverse_dynamics(system: System, q: np.ndarray, dq: np.ndarray, ddq: np.ndar
     if method == "zero_internal":
         f = f0
         tau = tau0
+    elif method == "zero_internal_inertial":
+        f = inertial_split(system, terms, y, a)
+        tau = tau_arm + np.einsum("...ij,...j->...i", jt, f)
     else:
         g = jt @ v  # (..., N, (r-1) d)
         gtq = np.swapaxes(g, -1, -2) * w  # G^T Q
@@ -161,6 +187,37 @@ def inverse_dynamics(system: System, q: np.ndarray, dq: np.ndarray, ddq: np.ndar
     coords = np.linalg.solve(basis, f[..., None])[..., 0]
     f_int = coords[..., d:]
     return InverseDynamicsResult(tau, f.reshape(f.shape[:-1] + (r, d)), f_int, y, acc, method)
+
+
+def _virtual_inertias(system: System, terms: ChainTerms, shares: np.ndarray | None) -> np.ndarray:
+    """M*_m = delta_m M_C for each grasp, ``(..., r, d, d)`` (delta_m = 1/r or the load shares)."""
+    r = len(system.arms)
+    delta = np.full(r, 1.0 / r) if shares is None else np.asarray(shares, dtype=float)
+    return terms.object_mass[..., None, :, :] * delta[:, None, None]
+
+
+def inertial_split(system: System, terms: ChainTerms, y: np.ndarray, shares: np.ndarray | None = None) -> np.ndarray:
+    """Grasp wrenches ``F = M* W^T (W M* W^T)^-1 Y`` (the non-squeezing inertial split), ``(..., r d)``."""
+    mstar = _virtual_inertias(system, terms, shares)
+    wt = np.swapaxes(terms.grasp, -1, -2)
+    mwt = mstar @ wt  # (..., r, d, d)
+    a = np.sum(terms.grasp @ mwt, axis=-3)
+    x = np.linalg.solve(a, y[..., None])  # (..., d, 1)
+    f = (mwt @ x[..., None, :, :])[..., 0]  # (..., r, d)
+    return f.reshape(f.shape[:-2] + (-1,))
+
+
+def inertial_internal_wrench(system: System, terms: ChainTerms, grasp_wrenches: np.ndarray,
+                             shares: np.ndarray | None = None) -> np.ndarray:
+    """Erhart-Hirche internal wrench ``(I - G_M W) F`` of grasp wrenches ``(..., r, d)``, same shape.
+
+    ``G_M = M* W^T (W M* W^T)^-1`` is the non-squeezing inverse; the result is zero exactly when
+    the wrenches move every part of the object rigidly (no squeezing or bending).
+    """
+    f = np.asarray(grasp_wrenches, dtype=float)
+    flat = f.reshape(f.shape[:-2] + (-1,))
+    total = np.einsum("...kij,...kj->...i", terms.grasp, f)
+    return (flat - inertial_split(system, terms, total, shares)).reshape(f.shape)
 
 
 def energy_cost(tau: np.ndarray, t: np.ndarray, weights: np.ndarray | None = None) -> float:

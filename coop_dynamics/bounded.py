@@ -1,0 +1,138 @@
+"""Torque-limit-aware distribution with a bound on the internal wrench (beyond the paper).
+
+Between the paper's two extremes - no internal wrench at all (``zero_internal``) and the
+unconstrained minimum of 1/2 tau^T Q tau (``optimal``) - this solves, per sample, the small QP
+
+    minimise   1/2 tau^T Q tau,      tau = tau_0 + G z    (z = F_I, the internal wrench, eq. 8)
+    subject to tau_min(dq) <= tau <= tau_max(dq)          (each motor's torque-speed envelope, eq. 36)
+               |z_force| <= force_bound, |z_moment| <= moment_bound   (what the object tolerates)
+
+With both bounds 0 it returns ``zero_internal``; with no bounds and the envelope inactive it
+returns ``optimal`` (tested to 1e-8).
+
+The QP has only (r-1) d unknowns, so it is solved exactly with no external solver: with
+``H = G^T Q G = R^T R`` (Cholesky) and ``w = R z + R^-T c`` it becomes the least-distance
+problem ``min |w| s.t. E w >= h`` (Lawson and Hanson, *Solving Least Squares Problems*, ch. 23),
+which is one non-negative least-squares problem (``scipy.optimize.nnls``, an exact active-set
+method). An infeasible sample (no z keeps every motor inside its envelope within the bounds)
+is reported, and the envelope is then dropped for that sample so the torques still produce
+the motion with the internal wrench inside its bound.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import nnls
+
+from .capacity import torque_envelope
+from .closed_chain import ChainTerms, chain_terms
+from .distribution import InverseDynamicsResult, internal_wrench_map, inverse_dynamics, validate_weights
+from .kinematics import grasp_null_space
+from .model import System
+
+
+def least_distance_qp(h_mat: np.ndarray, c: np.ndarray, a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, bool]:
+    """Exact solution of ``min 1/2 z^T H z + c^T z  s.t.  A z <= b`` for positive definite H.
+
+    Returns:
+        (z, feasible). When infeasible, z is the unconstrained minimiser.
+    """
+    # H = R^T R; the matrices are tiny ((r-1) d square), so explicit inverses are cheapest
+    r_up = np.linalg.cholesky(h_mat).T
+    r_inv = np.linalg.inv(r_up)
+    # w = R z + R^-T c ; z = R^-1 (w - R^-T c)
+    rt_c = r_inv.T @ c
+    z_free = -(r_inv @ rt_c)
+    if a.shape[0] == 0 or np.all(a @ z_free <= b):
+        return z_free, True
+    e = -(a @ r_inv)  # E w >= h
+    h = -(b + a @ (r_inv @ rt_c))
+    n = len(c)
+    e_mat = np.vstack([e.T, h[None, :]])
+    f = np.zeros(n + 1)
+    f[-1] = 1.0
+    u, _ = nnls(e_mat, f, maxiter=50 * e_mat.shape[1])
+    res = e_mat @ u - f
+    if abs(res[-1]) < 1e-12:
+        return z_free, False
+    w = -res[:n] / res[-1]
+    z = r_inv @ (w - rt_c)
+    feasible = bool(np.all(a @ z <= b + 1e-9 * (1.0 + np.abs(b))))
+    return z, feasible
+
+
+@dataclass
+class BoundedResult(InverseDynamicsResult):
+    """:class:`InverseDynamicsResult` plus, per sample, whether the envelope could be kept."""
+
+    feasible: np.ndarray | None = None
+
+
+def internal_bounds(system: System, force_bound: float | None, moment_bound: float | None) -> np.ndarray:
+    """Bound on each internal-wrench coordinate ((r-1) d of them)."""
+    rows = system.task_rows
+    per = np.array([force_bound if k < 3 else moment_bound for k in rows], dtype=float)
+    per = np.where(np.isnan(per), np.inf, per)
+    return np.tile(per, len(system.arms) - 1)
+
+
+def bounded_distribution(system: System, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray,
+                         weights=None, force_bound: float | None = None, moment_bound: float | None = None,
+                         envelope: bool = True, terms: ChainTerms | None = None) -> BoundedResult:
+    """Torques of minimum 1/2 tau^T Q tau within the motor envelopes and the internal-wrench bounds.
+
+    Args:
+        q, dq, ddq: ``(N,)`` or ``(T, N)``.
+        weights: Q's diagonal (default ones).
+        force_bound: largest |internal force| per component, N (None: unbounded).
+        moment_bound: largest |internal moment| per component, N m (None: unbounded).
+        envelope: keep every torque inside its torque-speed envelope.
+    """
+    fb = None if force_bound is None else float(force_bound)
+    mb = None if moment_bound is None else float(moment_bound)
+    for name, v in (("force_bound", fb), ("moment_bound", mb)):
+        if v is not None and not (v >= 0):
+            raise ValueError(f"{name} must be >= 0, got {v}")
+    w = validate_weights(system, weights)
+    q = np.asarray(q, dtype=float)
+    single = q.ndim == 1
+    q2, dq2, ddq2 = (np.atleast_2d(np.asarray(x, dtype=float)) for x in (q, dq, ddq))
+    if terms is None:
+        terms = chain_terms(system, q2, dq2)
+    base = inverse_dynamics(system, q2, dq2, ddq2, "zero_internal", terms=terms)
+    d, r = system.task_dim, len(system.arms)
+    v = grasp_null_space(system, terms.s)
+    g = internal_wrench_map(system, terms)
+    zb = internal_bounds(system, fb, mb)
+    lo, hi = torque_envelope(system, dq2)
+    n_t = q2.shape[0]
+    nz = g.shape[-1]
+    z_all = np.zeros((n_t, nz))
+    feasible = np.ones(n_t, dtype=bool)
+    box_rows = np.isfinite(zb)
+    a_box = np.vstack([np.eye(nz)[box_rows], -np.eye(nz)[box_rows]])
+    b_box = np.concatenate([zb[box_rows], zb[box_rows]])
+    for i in range(n_t):
+        gi = g[i]
+        tau0 = base.tau[i]
+        hq = gi.T @ (w[:, None] * gi)
+        c = gi.T @ (w * tau0)
+        if envelope:
+            a_mat = np.vstack([gi, -gi, a_box])
+            b_vec = np.concatenate([hi[i] - tau0, tau0 - lo[i], b_box])
+        else:
+            a_mat, b_vec = a_box, b_box
+        z, ok = least_distance_qp(hq, c, a_mat, b_vec)
+        if not ok and envelope:
+            z, _ = least_distance_qp(hq, c, a_box, b_box)
+        z_all[i] = z
+        feasible[i] = ok
+    tau = base.tau + np.einsum("...ij,...j->...i", g, z_all)
+    f = base.grasp_wrenches.reshape(n_t, -1) + np.einsum("...ij,...j->...i", v, z_all)
+    out = BoundedResult(tau, f.reshape(n_t, r, d), z_all, base.object_wrench, base.object_acceleration, "bounded",
+                        feasible)
+    if single:
+        out = BoundedResult(out.tau[0], out.grasp_wrenches[0], out.internal_wrench[0], out.object_wrench[0],
+                            out.object_acceleration[0], "bounded", out.feasible[:1])
+    return out
