@@ -62,6 +62,8 @@ SYSTEM_TOPICS = {
     "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
     "/clock": "rosgraph_msgs/msg/Clock",
 }
+
+
 def system_topics(arm_names: Iterable[str]) -> dict[str, str]:
     """Topic -> type of every topic of the system, for the given arm names (config order)."""
     topics = {f"/{arm}/{suffix}": msgtype for arm in arm_names for suffix, msgtype in ARM_TOPICS.items()}
@@ -102,26 +104,29 @@ class BagRecorder:
         qos_depth: history depth of the subscriptions.
         discovery_period: seconds between graph polls (> 0).
         flush_interval: seconds between forced flushes (0: only full chunks are written).
+        batch: at most this many queued messages of one topic are taken per executor wake-up.
     """
 
     def __init__(
         self,
         node: Node,
         writer: BagWriter,
-        topics: Mapping[str, str | None] = {},
+        topics: Mapping[str, str | None] | None = None,
         *,
         record_all: bool = False,
         qos_depth: int = 1000,
         discovery_period: float = 0.1,
         flush_interval: float = 1.0,
+        batch: int = 256,
     ) -> None:
         self.node = node
+        self.batch = max(1, int(batch))
         self.writer = writer
         self.record_all = bool(record_all)
         self.qos_depth = int(qos_depth)
         self.counts: dict[str, int] = {}
         self.types: dict[str, str] = {}
-        self._wanted: dict[str, str | None] = dict(topics)
+        self._wanted: dict[str, str | None] = dict(topics or {})
         self._subs: dict[str, Any] = {}
         self._skipped: set[str] = set()
         steady = Clock(clock_type=ClockType.STEADY_TIME)  # timers run even under sim time
@@ -185,11 +190,33 @@ class BagRecorder:
         write = self.writer.write
         clock = self.node.get_clock()
         counts = self.counts
+        batch = self.batch
 
-        def callback(data: bytes, info: Mapping[str, Any]) -> None:
-            now = clock.now().nanoseconds
+        def record(data: bytes, info: Mapping[str, Any], sim_time: bool) -> None:
+            # receive time on the node clock: the middleware's reception stamp is that reading
+            # (system time) unless sim time is active, where the clock is read on taking
+            now = (None if sim_time else info.get("received_timestamp")) or clock.now().nanoseconds
             write(topic, data, now, info.get("source_timestamp") or now, info.get("publication_sequence_number") or 0)
             counts[topic] += 1
+
+        def callback(data: bytes, info: Mapping[str, Any]) -> None:
+            sim_time = clock.ros_time_is_active
+            record(data, info, sim_time)
+            # One executor wake-up per message costs far more than the write (rclpy 7.1.6
+            # rebuilds its wait set each time): take what else is queued on this subscription,
+            # up to `batch` messages so that the other topics and the timers keep their turn.
+            sub = self._subs.get(topic)
+            if sub is None or batch <= 1:
+                return
+            for _ in range(batch - 1):
+                try:
+                    with sub.handle:
+                        taken = sub.handle.take_message(sub.msg_type, True)
+                except Exception:  # destroyed meanwhile, or an rclpy without this handle API
+                    return
+                if taken is None:
+                    return
+                record(taken[0], taken[1], sim_time)
 
         return callback
 

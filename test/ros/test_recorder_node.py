@@ -295,3 +295,32 @@ def test_bad_output_path_one_error_line(recorders, tmp_path):
     lines = [ln for ln in err.splitlines() if ln.strip()]
     assert len(lines) == 1, rec.describe()
     assert str(a_file / "bag") in lines[0] and "Not a directory" in lines[0]
+
+
+def test_topics_parameter_and_record_all(ros, recorders, tmp_path):
+    """A topic outside the system's list is recorded with its discovered type; record_all
+    picks up any other topic; hidden topics are not."""
+    from std_msgs.msg import String, UInt32
+
+    node, executor = ros
+    bag = tmp_path / "bag_all"
+    rec = recorders(["-p", f"output:={bag}", "-p", "topics:=[/custom/text]", "-p", "record_all:=true"])
+    qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+    text = node.create_publisher(String, "/custom/text", qos)
+    other = node.create_publisher(UInt32, "/other/count", qos)
+    hidden = node.create_publisher(UInt32, "/_hidden/count", qos)
+    assert spin_until(executor, lambda: text.get_subscription_count() >= 1 and other.get_subscription_count() >= 1, 20.0), rec.describe()
+    for i in range(20):
+        text.publish(String(data=f"hello {i}"))
+        other.publish(UInt32(data=i))
+        hidden.publish(UInt32(data=i))
+    assert text.wait_for_all_acked(Duration(seconds=20)) and other.wait_for_all_acked(Duration(seconds=20))
+    assert rec.stop() == 0, rec.describe()
+    got = {}
+    for m in recording.read_messages(bag, topics=["/custom/text", "/other/count"]):
+        got.setdefault(m.topic, []).append(m.data.data)
+    assert got["/custom/text"] == [f"hello {i}" for i in range(20)]
+    assert got["/other/count"] == list(range(20))
+    topics = recording.bag_info(bag)["topics"]
+    assert not any(t.startswith("/_hidden") for t in topics)  # /rosout etc. may be there, as with `ros2 bag record -a`
+    assert topics["/custom/text"]["type"] == "std_msgs/msg/String"
