@@ -22,10 +22,10 @@ MCAP file ``<name>_0.mcap`` laid out as rosbag2 jazzy's MCAP storage plugin lays
 Why ``mcap.writer.Writer`` and not ``rosbags.rosbag2.Writer(..., StoragePlugin.MCAP)``:
 rosbags 0.11.9's MCAP writer (``rosbags/rosbag2/storage_mcap.py``) names the file
 ``<name>.mcap`` instead of ``<name>_0.mcap``, writes no ``topic_type_hash`` channel metadata,
-sets ``publish_time`` = ``log_time``, has a fixed 1 MiB chunk size and no chunk CRCs, cannot
-flush a partial chunk (so nothing survives a SIGKILL of a short recording), and generates the
-schema text from its typestore (comments and blank lines stripped), which is not what rosbag2
-writes. The ``mcap`` writer does chunking, compression, CRCs, indexes, statistics, metadata
+sets ``publish_time`` = ``log_time``, has a fixed 1 MiB chunk size and no chunk CRCs, and
+cannot flush a partial chunk (so nothing survives a SIGKILL of a short recording); its schema
+text, unless passed in, is generated from its typestore with comments and blank lines stripped,
+which is not what rosbag2 writes. The ``mcap`` writer does chunking, compression, CRCs, indexes, statistics, metadata
 records and flushing well, so this module only adds the rosbag2 conventions on top of it.
 rosbags is still used where it helps: its typestore decodes CDR in :func:`read_messages` and is
 the fallback for definitions and type hashes of types whose ``.msg``/``.json`` files are not
@@ -101,6 +101,8 @@ class RecordingError(CoopDynamicsError, OSError):
             text += f" ({os.strerror(err)})"
         super().__init__(text)
         self.errno = err
+        self.strerror = os.strerror(err) if err is not None else None
+        self.filename = self.path
 
     def __str__(self) -> str:  # OSError's __str__ would print "[Errno ...]" forms
         return self.args[0]
@@ -1041,6 +1043,8 @@ def recover(
 
     Every message of every complete, CRC-valid chunk is copied with its times, sequence, topic
     QoS metadata, type hash and schema; reading stops at the first truncated or corrupt record.
+    (A topic that had no message at all is lost: ``mcap`` writes its channel record only into
+    the first chunk holding a message, or into the summary.)
 
     Args:
         src: the damaged ``.mcap`` file, or a bag folder (its ``*.mcap`` files are read in order).

@@ -230,6 +230,48 @@ def test_schema_text_concatenates_nested_definitions():
         assert section == f"MSG: {name}\n" + share_text(f"{pkg}/msg/{typ}")
 
 
+def _fake_share(root: Path, files: dict[str, str]) -> Path:
+    for rel, text in files.items():
+        f = root / "share" / rel
+        f.parent.mkdir(parents=True, exist_ok=True)
+        f.write_text(text)
+    return root
+
+
+def test_definition_matches_rosbag2s_own_expectations(tmp_path):
+    """The cases of rosbag2_cpp's test_local_message_definition_source.cpp, byte for byte."""
+    prefix = _fake_share(tmp_path, {
+        "rosbag2_test_msgdefs/msg/BasicMsg.msg": "float32 c\n",
+        "rosbag2_test_msgdefs/msg/ComplexMsg.msg": "rosbag2_test_msgdefs/BasicMsg b\n",
+        "rosbag2_test_msgdefs/msg/BasicIdl.idl":
+            "module rosbag2_test_msgdefs {\n  module msg {\n    struct BasicIdl {\n        float x;\n    };\n  };\n};\n",
+        "rosbag2_test_msgdefs/msg/ComplexIdl.idl":
+            '#include "rosbag2_test_msgdefs/msg/BasicIdl.idl"\n\nmodule rosbag2_test_msgdefs {\n  module msg {\n'
+            "    struct ComplexIdl {\n      rosbag2_test_msgdefs::msg::BasicIdl a;\n    };\n  };\n};\n",
+    })
+    assert recording._message_definition("rosbag2_test_msgdefs/ComplexMsg", (prefix,)) == (
+        "ros2msg",
+        "rosbag2_test_msgdefs/BasicMsg b\n"
+        "\n"
+        "================================================================================\n"
+        "MSG: rosbag2_test_msgdefs/BasicMsg\n"
+        "float32 c\n")
+    encoding, text = recording._message_definition("rosbag2_test_msgdefs/msg/ComplexIdl", (prefix,))
+    assert encoding == "ros2idl"
+    assert text == (
+        "================================================================================\n"
+        "IDL: rosbag2_test_msgdefs/msg/ComplexIdl\n"
+        '#include "rosbag2_test_msgdefs/msg/BasicIdl.idl"\n'
+        "\n"
+        "module rosbag2_test_msgdefs {\n  module msg {\n    struct ComplexIdl {\n"
+        "      rosbag2_test_msgdefs::msg::BasicIdl a;\n    };\n  };\n};\n"
+        "\n"
+        "================================================================================\n"
+        "IDL: rosbag2_test_msgdefs/msg/BasicIdl\n"
+        "module rosbag2_test_msgdefs {\n  module msg {\n    struct BasicIdl {\n        float x;\n    };\n  };\n};\n")
+    assert recording._message_definition("rosbag2_test_msgdefs/action/BasicAction_SetGoal_Request", (prefix,))[0] == "unknown"
+
+
 def test_definition_and_hash_fallbacks(monkeypatch, tmp_path):
     # no installed share/ at all: rosbags' jazzy definitions and hashes stand in
     monkeypatch.setattr(recording, "share_prefixes", lambda: [tmp_path])
