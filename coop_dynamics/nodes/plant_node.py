@@ -33,8 +33,9 @@ Parameters (read once at start; all read-only):
     republish_period (double, 0.2): lockstep: wall period at which the initial state is
         published again until the first valid command arrives; 0 = never.
     wait_for_subscribers (int, 0): lockstep: state 0 is held back until every
-        ``/<arm>/joint_states`` has at least this many subscriptions (e.g. controller + a
-        recorder, so that nobody misses the start of a run); 0 = publish at once.
+        ``/<arm>/joint_states`` has at least this many subscriptions and ``/object/state`` and
+        ``/clock`` at least one (e.g. 2 = controller + recorder: nobody misses the start of a
+        run); 0 = publish at once.
     diagnostics_period (double, 0.5): wall seconds between diagnostics (and energy checks).
     max_joint_speed (double, 1000.0): rad/s; a faster joint means the integration diverged.
     energy_tolerance (double, 1.0): J; divergence when the energy balance error
@@ -54,7 +55,8 @@ Lockstep protocol (``lockstep: true``):
        controller that answers each state exactly once per arm the run is deterministic.
     4. Until the first valid command arrives, state 0 is published again every
        ``republish_period`` s, so a controller that starts (or is discovered) late still gets
-       a state to answer. Later states are published once.
+       a state to answer. Later states are published once. With ``wait_for_subscribers`` > 0
+       state 0 is instead held back until the subscribers are there, and published once.
     When ``duration`` is reached the final state is published and the node exits 0.
 
 Free-running (``lockstep: false``): a wall timer steps the integrator so that sim time follows
@@ -169,13 +171,15 @@ class PlantNode(Node):
     Args:
         keep_history: keep ``(t, q, dq, tau)`` of every published state in :attr:`history`
             (the in-process demo uses it; the executable does not).
+        hold_start: lockstep: publish nothing until :meth:`release` is called (in-process
+            users that check their own subscriptions first).
         **kwargs: passed to :class:`rclpy.node.Node` (e.g. ``parameter_overrides``, ``context``).
 
     Raises:
         PlantSetupError / ConfigError / LoopClosureError: bad parameters or initial state.
     """
 
-    def __init__(self, *, keep_history: bool = False, **kwargs: Any) -> None:
+    def __init__(self, *, keep_history: bool = False, hold_start: bool = False, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, **kwargs)
         ro = {"read_only": True}
         config = self._param("config", "", "system YAML ('' = the installed config/paper.yaml)", **ro)
@@ -257,11 +261,13 @@ class PlantNode(Node):
         self._republish_timer = None
         self._step_timer = None
         self._wait_timer = None
-        self.released = not (self.lockstep and self.wait_for_subscribers > 0)  # state 0 may go out
+        self.released = not (self.lockstep and (self.wait_for_subscribers > 0 or hold_start))  # state 0 may go out
         if self.lockstep:
-            if republish > 0:
+            # republishing state 0 is for controllers that join late; with a start that waits
+            # for the subscribers it could only make a slow controller answer state 0 twice
+            if republish > 0 and self.released:
                 self._republish_timer = self.create_timer(republish, self._republish, callback_group=group)
-            if not self.released:
+            if not self.released and not hold_start:
                 self._wait_timer = self.create_timer(0.02, self._check_subscribers, callback_group=group)
         else:
             period = 1e-4 if rate_factor == 0 else max(min(dt / rate_factor, 0.05), 1e-4)
@@ -364,13 +370,14 @@ class PlantNode(Node):
     def _command_callback(self, i: int):
         arm = self.arm_names[i]
         n = self.arm_dofs[i]
+        logger = self.get_logger().get_child(arm)  # throttled per arm
 
         def callback(msg: Float64MultiArray) -> None:
             try:
                 cmd = effort_from_msg(msg, n)
             except AdapterError as exc:
                 self.stats.rejected[arm] += 1
-                self.get_logger().warning(
+                logger.warning(
                     f"rejected effort command for {arm} ({self.stats.rejected[arm]} so far): {exc}; "
                     "holding the last valid command", throttle_duration_sec=1.0)
                 return
@@ -384,12 +391,24 @@ class PlantNode(Node):
 
         return callback
 
+    def subscribers_ready(self, n: int) -> bool:
+        """Every ``/<arm>/joint_states`` has ``n`` subscriptions, ``/object/state`` and ``/clock`` one."""
+        return (all(pub.get_subscription_count() >= n for pub in self.joint_pubs)
+                and self.object_pub.get_subscription_count() >= min(n, 1)
+                and self.clock_pub.get_subscription_count() >= min(n, 1))
+
+    def release(self) -> None:
+        """Publish state 0 now and start the lockstep protocol (if it was held back)."""
+        if self.released:
+            return
+        self.released = True
+        if self._wait_timer is not None:
+            self._wait_timer.cancel()
+        self._publish_state()
+
     def _check_subscribers(self) -> None:
-        if all(pub.get_subscription_count() >= self.wait_for_subscribers for pub in self.joint_pubs):
-            self.released = True
-            if self._wait_timer is not None:
-                self._wait_timer.cancel()
-            self._publish_state()
+        if self.subscribers_ready(self.wait_for_subscribers):
+            self.release()
 
     def _republish(self) -> None:
         if not self.released:
