@@ -64,6 +64,8 @@ class Recorder:
     def __init__(self, ros_args: list[str], log_dir: Path) -> None:
         log_dir.mkdir(parents=True, exist_ok=True)
         env = dict(os.environ)
+        # the wheels' bootstrap guard must not cross venvs (the installed executable may use another)
+        env.pop("_ROS_WHEELS_BOOTSTRAP_COMPLETE", None)
         env.update(
             ROS_DOMAIN_ID=str(domain_id()),
             ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
