@@ -33,5 +33,9 @@ id_node:
     # Effort commands published when an input or a computation is rejected:
     # hold_last (the last valid command set again) | zero | stop (nothing).
     on_invalid_input: hold_last
+    # true: publish nothing until a reference is accepted, instead of holding the object's
+    # current pose. With a lockstep plant this makes a run reproducible: the plant waits in
+    # state 0 while the trajectory's IK runs, and an unstamped trajectory starts at state 0.
+    wait_for_reference: false
     # s between /diagnostics messages. Read-only.
     diagnostics_period: 0.5

@@ -24,6 +24,8 @@ Parameters (``ros2 run coop_dynamics id_node --ros-args --params-file config/id_
     on_invalid_input (string, ``hold_last``): what to publish on ``/<arm>/effort_commands``
         when an input or a computation is rejected: ``hold_last`` (the last valid command
         set again, nothing if there is none yet), ``zero`` (zeros), ``stop`` (nothing).
+    wait_for_reference (bool, false): compute nothing until a reference has been accepted
+        (instead of holding the current pose); for deterministic lockstep runs, see below.
     diagnostics_period (double, read-only, 0.5 s).
 Runtime changes (``ros2 param set``) go through one validating callback; a refused change
 keeps the old value and the reason says why.
@@ -54,12 +56,27 @@ setpoint (zero twist, zero acceleration).
 
 Lockstep: exactly one command per arm per complete set of fresh joint states (plus, with
 ``hold_last``/``zero``, one per rejected input); nothing is published without new input.
+A trajectory becomes active only after its IK (about 3 ms per point, in a worker process), so
+with ``wait_for_reference: false`` a lockstep plant advances under the initial hold for a
+wall-time-dependent number of steps first. For a reproducible run set
+``wait_for_reference: true``: the node stays silent (the plant keeps republishing state 0)
+until the trajectory is accepted, and an unstamped trajectory then starts at state 0's stamp.
+
+The closed-chain IK of a trajectory and the capacity computation run in one worker process
+(``python -c ... worker_main()``, started at the first trajectory, in the node's process
+group), so they do not hold this process's GIL while joint states are being served; if the
+worker cannot start they run in the service thread.
 """
 from __future__ import annotations
 
 import json
 import math
+import os
+import pickle
+import signal
+import subprocess
 import sys
+import threading
 import time
 from dataclasses import dataclass
 from typing import Any, Sequence
@@ -119,6 +136,90 @@ class StartupError(CoopDynamicsError):
 
 
 # ------------------------------------------------------------------------------- helpers
+def _ik_job(system: System, path: ObjectPath, q_start: np.ndarray, max_condition: float) -> Trajectory:
+    return closed_chain_ik(system, path, q_start, max_condition=max_condition)
+
+
+_JOBS = {'ik': _ik_job, 'capacity': capacity_report}
+
+
+def _run_job(name: str, *args: Any) -> tuple[bool, Any]:
+    """``(True, result)`` or ``(False, message)``: exceptions travel as text (some of the
+    library's exception classes do not survive pickling)."""
+    try:
+        return True, _JOBS[name](*args)
+    except (CoopDynamicsError, ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
+        return False, str(exc)
+
+
+def worker_main() -> None:
+    """The job worker process: pickled ``(name, args)`` on stdin -> pickled result on stdout.
+
+    Started by :class:`_Worker` with SIGINT ignored (the node ends it) and at nice +10 (below
+    the control path on a machine with few cores); exits at end of input. Anything the
+    library prints goes to stderr, so stdout carries only results.
+    """
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    results = os.fdopen(os.dup(1), 'wb')
+    os.dup2(2, 1)
+    jobs = sys.stdin.buffer
+    while True:
+        try:
+            name, args = pickle.load(jobs)
+        except EOFError:
+            return
+        pickle.dump(_run_job(name, *args), results, protocol=pickle.HIGHEST_PROTOCOL)
+        results.flush()
+
+
+class _Worker:
+    """One long-lived child process running :func:`worker_main` (started on first use)."""
+
+    COMMAND = ('import os, signal; signal.signal(signal.SIGINT, signal.SIG_IGN); os.nice(10); '
+               'from coop_dynamics.nodes.id_node import worker_main; worker_main()')
+
+    def __init__(self) -> None:
+        self._proc: subprocess.Popen | None = None
+        self._lock = threading.Lock()
+        self.closed = False
+
+    def call(self, name: str, *args: Any) -> tuple[bool, Any]:
+        """Run a job; raises OSError/EOFError/pickle errors if the worker cannot run it."""
+        with self._lock:
+            if self.closed:
+                raise EOFError('the node is shutting down')
+            if self._proc is None or self._proc.poll() is not None:
+                self._proc = subprocess.Popen(
+                    [sys.executable, '-c', self.COMMAND], stdin=subprocess.PIPE,
+                    stdout=subprocess.PIPE, close_fds=True)
+            proc = self._proc
+        pickle.dump((name, args), proc.stdin, protocol=pickle.HIGHEST_PROTOCOL)
+        proc.stdin.flush()
+        return pickle.load(proc.stdout)
+
+    def close(self) -> None:
+        """End the worker now (a running job is abandoned)."""
+        self.closed = True
+        proc = self._proc
+        if proc is None:
+            return
+        try:
+            proc.stdin.close()
+        except OSError:
+            pass
+        if proc.poll() is None:
+            proc.terminate()
+        try:
+            proc.wait(timeout=2.0)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
+class JobError(Exception):
+    """A reference or capacity job failed; the message is the library's."""
+
+
 def object_path_of(ref: ObjectReference) -> ObjectPath:
     """The :class:`ObjectPath` (what :func:`closed_chain_ik` follows) of a reference's points."""
     return ObjectPath(
@@ -167,6 +268,7 @@ class Settings:
     max_condition: float
     payload: str
     on_invalid_input: str
+    wait_for_reference: bool
 
 
 @dataclass
@@ -250,6 +352,8 @@ class IdNode(Node):
             'on_invalid_input': self._declare(
                 'on_invalid_input', 'hold_last', 'effort commands published when an input is rejected',
                 constraints='hold_last | zero | stop'),
+            'wait_for_reference': self._declare(
+                'wait_for_reference', False, 'publish nothing until a reference is accepted (no initial hold)'),
         }
         reference_topic = self._declare(
             'reference_topic', '/object/reference', 'object reference topic (latched)', read_only=True)
@@ -286,6 +390,7 @@ class IdNode(Node):
         self._have_command = False
         self._rejected: dict[str, int] = {}
         self._sets = 0
+        self._waiting = 0
         self._commands = 0
         self._held = 0
         self._saturated_sets = 0
@@ -308,6 +413,8 @@ class IdNode(Node):
         self._ik_running = False
         self._ik_error = ''
         self._capacity_status: DiagnosticStatus | None = None
+        self._worker = _Worker()
+        self._worker_failed = False
 
         # --- interfaces ----------------------------------------------------------------------
         self._service_group = MutuallyExclusiveCallbackGroup()
@@ -349,6 +456,9 @@ class IdNode(Node):
             ValueError: the first bad value, its message naming the parameter.
         """
         policy = _choice('on_invalid_input', values['on_invalid_input'], POLICIES)
+        wait = values['wait_for_reference']
+        if not isinstance(wait, bool):
+            raise ValueError(f'wait_for_reference must be true or false, got {wait!r}')
         payload = _choice('payload', values['payload'], PAYLOADS)
         timeout = _positive('input_timeout', values['input_timeout'])
         max_cond = _positive('max_condition', values['max_condition'], 1.0)
@@ -363,7 +473,7 @@ class IdNode(Node):
         c = self._controller
         c.configure(method=method, weights=weights, kp=kp, kd=kd)  # atomic; ValueError names it
         c.max_condition = max_cond
-        return Settings(c.method, c.weights, c.kp, c.kd, timeout, max_cond, payload, policy)
+        return Settings(c.method, c.weights, c.kp, c.kd, timeout, max_cond, payload, policy, wait)
 
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
         values = dict(self._param_values)
@@ -422,9 +532,12 @@ class IdNode(Node):
             self._reject('stale', 'joint states of one set are more than input_timeout apart '
                          f'(stamps {stamps}); waiting for a consistent set')
             return
-        self._sets += 1
         q, dq = self._q, self._dq
         accepted = self._latest_ref
+        if accepted is None and self._settings.wait_for_reference:
+            self._waiting += 1
+            return
+        self._sets += 1
         if accepted is not self._ref_source or self._ref is None:
             self._switch_reference(accepted, q, t_js)
         ref = self._ref
@@ -526,9 +639,11 @@ class IdNode(Node):
         self._ik_running = True
         t = time.perf_counter()
         try:
-            traj = closed_chain_ik(self.system, object_path_of(ref), q_start,
-                                   max_condition=self._settings.max_condition)
-        except (CoopDynamicsError, ValueError, np.linalg.LinAlgError) as exc:
+            traj = self._job('ik', self.system, object_path_of(ref), np.array(q_start),
+                             self._settings.max_condition)
+        except JobError as exc:
+            if self._worker.closed:
+                return
             self._ik_error = str(exc)
             self._ref_rejected['reference.ik'] = self._ref_rejected.get('reference.ik', 0) + 1
             self.get_logger().error(
@@ -557,8 +672,8 @@ class IdNode(Node):
             return response
         s = self._settings
         try:
-            report = capacity_report(self.system, ref.trajectory, s.method, s.weights, s.payload)
-        except (CoopDynamicsError, ValueError, ArithmeticError) as exc:
+            report = self._job('capacity', self.system, ref.trajectory, s.method, s.weights, s.payload)
+        except JobError as exc:
             response.success = False
             response.message = f'capacity computation failed: {exc}'
             return response
@@ -576,6 +691,31 @@ class IdNode(Node):
         self._capacity_status = status
         self._diag_pub.publish(diagnostic_array([status], self.get_clock().now()))
         return response
+
+    def _job(self, name: str, *args: Any) -> Any:
+        """Run a job in the worker process (in this thread if it cannot start); JobError on failure."""
+        worker = self._worker
+        if self._worker_failed:
+            ok, result = _run_job(name, *args)
+        else:
+            try:
+                ok, result = worker.call(name, *args)
+            except (OSError, EOFError, pickle.PickleError) as exc:
+                if worker.closed:
+                    raise JobError('the node is shutting down') from None
+                self._worker_failed = True
+                self.get_logger().warn(
+                    f'worker process failed ({exc!r}); IK and capacity now run in the service thread')
+                ok, result = _run_job(name, *args)
+        if not ok:
+            raise JobError(result)
+        return result
+
+    def destroy_node(self) -> None:
+        worker = getattr(self, '_worker', None)
+        if worker is not None:
+            worker.close()
+        super().destroy_node()
 
     # ------------------------------------------------------------------ diagnostics
     def _reference_status(self) -> DiagnosticStatus:
@@ -625,6 +765,7 @@ class IdNode(Node):
             if age > s.input_timeout:
                 stale.append(arm.name)
         values['sets_computed'] = self._sets
+        values['sets_waiting_for_reference'] = self._waiting
         values['command_rate_hz'] = (self._commands - prev_cmds) / dt
         values['commands'] = self._commands
         values['policy_publishes'] = self._held
@@ -642,7 +783,7 @@ class IdNode(Node):
 
         # control
         values = {'distribution': s.method, 'kp': s.kp, 'kd': s.kd,
-                  'on_invalid_input': s.on_invalid_input}
+                  'on_invalid_input': s.on_invalid_input, 'commands': self._commands}
         n = min(self._n_times, TIMING_WINDOW)
         if n:
             last = (self._n_times - 1) % TIMING_WINDOW

@@ -34,6 +34,7 @@ from std_msgs.msg import Float64MultiArray  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 from trajectory_msgs.msg import MultiDOFJointTrajectory  # noqa: E402
 
+from coop_dynamics.capacity import torque_envelope  # noqa: E402
 from coop_dynamics.closed_chain import project_velocity  # noqa: E402
 from coop_dynamics.control import Controller  # noqa: E402
 from coop_dynamics.csvio import write_trajectory  # noqa: E402
@@ -403,10 +404,17 @@ def test_distribution_switch_and_invalid_parameters(id_node, system, defaults):
     np.testing.assert_allclose(tau2, tau, rtol=0, atol=1e-12)
 
     assert id_node.set_parameter('distribution', 'zero_internal').successful
-    _, w = one_set()
+    tau, w = one_set()
     assert squeeze(w) <= 1e-9
-    control = id_node.status('control', lambda v: v.get('distribution') == 'zero_internal')
-    assert int(control['saturated_commands']) >= 0
+    # diagnostics: the joints whose torque leaves the motor envelope (the hold pose with
+    # moving joints asks for more than these weak motors give)
+    n_commands = sum(id_node.command_counts()) // 2
+    control = id_node.status('control', lambda v: v.get('distribution') == 'zero_internal'
+                             and int(v.get('commands', 0)) >= n_commands)
+    lo, hi = torque_envelope(system, dq)
+    outside = [j for j, t, a, b in zip(system.joint_names, tau, lo, hi) if not a <= t <= b]
+    assert control['saturated_joints'] == (', '.join(outside) or 'none'), control
+    assert float(control['jacobian_condition']) > 1.0
 
 
 @pytest.mark.timeout(90)
@@ -456,6 +464,33 @@ def test_capacity_service_matches_cli(id_node, system, tmp_path, paths):
         tau = id_node.wait_commands(before)
         expected_tau = ctrl.step(q, dq, *sample_args(sent, t_js - 50.0)).result.tau
         np.testing.assert_allclose(tau, expected_tau, rtol=0, atol=1e-9)
+
+
+def test_wait_for_reference_then_unstamped_trajectory_starts_at_first_set(
+        start_node, ros_node, system, paths, defaults):
+    """wait_for_reference: silent until a reference is accepted; an unstamped trajectory then
+    starts (t_ref = 0) at the first set computed, as a lockstep plant's state 0 would."""
+    proc = start_node('id_node', ros_args=['--params-file', str(paths['params']),
+                                           '-p', f'config:={paths["paper"]}', '-p', 'wait_for_reference:=true'])
+    client = IdNodeClient(ros_node, system, proc)
+    client.wait_connected()
+    q = system.initial_positions
+    dq = consistent_rates(system, seed=7)
+    client.publish_set(q, dq, stamp=7.0)
+    client.status('inputs', lambda v: int(v.get('sets_waiting_for_reference', 0)) >= 1)
+    client.ros.wait_for(lambda: False, 0.3)  # grace period for a (wrong) command in flight
+    assert client.command_counts() == [0, 0]
+
+    sent = reference_from_msg(client.publish_reference(
+        trajectory_reference(system, duration=1.0, dt=0.05)))
+    client.status('reference', lambda v: v.get('accepted') == 'trajectory', timeout=30.0)
+    ctrl = oracle(system, defaults)
+    for t_js in (7.0, 7.0, 7.15, 7.5):  # state 0 republished once, then steps
+        before = client.command_counts()
+        client.publish_set(q, dq, stamp=t_js)
+        tau = client.wait_commands(before)
+        np.testing.assert_allclose(tau, ctrl.step(q, dq, *sample_args(sent, t_js - 7.0)).result.tau,
+                                   rtol=0, atol=1e-9, err_msg=f't_js = {t_js}')
 
 
 def test_bad_config_exits_with_one_line(start_node, tmp_path):
