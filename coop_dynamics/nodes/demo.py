@@ -14,6 +14,11 @@ the dynamic load carrying capacity of both distributions along the closed-loop j
 (ROS-free core calls), and what it left behind (``--out``/run_<stamp>/: ``bag/``,
 ``figures/`` (from :mod:`coop_dynamics.plotting`), ``summary.json``).
 
+Discovery: ``ROS_AUTOMATIC_DISCOVERY_RANGE`` is set to ``LOCALHOST`` if unset, so ``ros2 topic
+echo`` on this machine (same ``ROS_DOMAIN_ID``) can watch; another process publishing the same
+topics on the same domain would disturb the lockstep, so two demos at once need different
+domains, or ``--isolated`` (range ``OFF``: the nodes of this process still talk to each other).
+
 Order of start, for a deterministic run: reference_node and id_node first; the plant is created
 only once id_node reports (on ``/diagnostics``) that it accepted the whole trajectory, so its
 very first command already tracks the reference from its first point.
@@ -59,10 +64,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--config", help="system YAML (default: the installed config/paper.yaml)")
     p.add_argument("--no-record", action="store_true", help="do not write the bag")
     p.add_argument("--no-figures", action="store_true", help="do not draw the figures")
+    p.add_argument("--isolated", action="store_true",
+                   help="no discovery outside this process (ROS_AUTOMATIC_DISCOVERY_RANGE=OFF): safe beside other "
+                        "ROS 2 processes on the same domain, but nothing outside can watch")
     return p
 
 
-def _prepare_environment(out: Path) -> None:
+def _prepare_environment(isolated: bool) -> None:
+    if isolated:
+        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "OFF"
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     if not os.environ.get("ROS_LOG_DIR") and not os.environ.get("HOME"):
         os.environ["ROS_LOG_DIR"] = tempfile.mkdtemp(prefix="coop_dynamics_demo_log_")
@@ -375,7 +385,7 @@ def report(summary: dict[str, Any]) -> str:
 def main(argv: Sequence[str] | None = None) -> int:
     """Console script ``demo``: 0 on success, 1 with one error line otherwise."""
     args = build_parser().parse_args(argv)
-    _prepare_environment(Path(args.out))
+    _prepare_environment(args.isolated)
     try:
         summary = run(args)
     except KeyboardInterrupt:

@@ -187,10 +187,13 @@ class PlantNode(Node):
         rate_factor = float(self._param("rate_factor", 1.0, "free-running: sim s per wall s; 0 = as fast as possible", **ro))
         self.lockstep = bool(self._param("lockstep", False, "step only when every arm sent a new command", **ro))
         self.saturate = bool(self._param("saturate", False, "clip torques to the motor torque-speed envelope", **ro))
-        q0 = self.declare_parameter(
-            "initial_positions", Parameter.Type.DOUBLE_ARRAY,
-            ParameterDescriptor(description="joint angles at t = 0, rad, config order (unset = the config's)",
-                                read_only=True)).value
+        try:
+            q0 = self.declare_parameter(
+                "initial_positions", Parameter.Type.DOUBLE_ARRAY,
+                ParameterDescriptor(description="joint angles at t = 0, rad, config order (unset = the config's)",
+                                    read_only=True)).value
+        except Exception as exc:  # e.g. integers given: [1, 2, ...]
+            raise PlantSetupError(f"parameter initial_positions: {exc} (give floats, e.g. [1.0, 0.5, ...])") from None
         start_time = float(self._param("start_time", 0.0, "sim time of the initial state, s", **ro))
         duration = float(self._param("duration", 0.0, "sim s after which the node exits 0; 0 = forever", **ro))
         republish = float(self._param("republish_period", 0.2, "lockstep: wall s between republications of state 0", **ro))
@@ -289,8 +292,19 @@ class PlantNode(Node):
 
     # ------------------------------------------------------------------ parameters
     def _param(self, name: str, default: Any, description: str, read_only: bool = False) -> Any:
-        return self.declare_parameter(
-            name, default, ParameterDescriptor(description=description, read_only=read_only)).value
+        """Declare a parameter; a number parameter takes ints and floats alike (1 or 1.0)."""
+        number = isinstance(default, (int, float)) and not isinstance(default, bool)
+        try:
+            value = self.declare_parameter(name, default, ParameterDescriptor(
+                description=description, read_only=read_only, dynamic_typing=number)).value
+        except Exception as exc:  # rclpy's InvalidParameterTypeException and friends
+            raise PlantSetupError(f"parameter {name}: {exc}") from None
+        if number:
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise PlantSetupError(f"parameter {name}: expected a number, got {value!r}")
+            if isinstance(default, int) and (not float(value).is_integer()):
+                raise PlantSetupError(f"parameter {name}: expected a whole number, got {value!r}")
+        return value
 
     # ------------------------------------------------------------------ state
     @property

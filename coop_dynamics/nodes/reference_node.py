@@ -64,6 +64,8 @@ LATCHED_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST, depth=1,
     reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL,
 )
+#: Most points one published trajectory may have.
+MAX_POINTS = 100_000
 #: Integration step of the paper_forward run, s.
 PAPER_FORWARD_DT = 1e-3
 _CACHE_VERSION = "paper_forward-v1"
@@ -123,6 +125,7 @@ def point_to_point_path(system: System, displacement: Any, rotation: Any, move_d
         raise ReferenceParameterError(
             f"{system.name} moves in a plane (x, y, rotation about z): displacement z and rotation x, y "
             f"must be 0, got displacement {d.tolist()}, rotation {rot.tolist()}")
+    _max_points(float(move_duration) + float(hold), float(sample_dt))
     p0, r0 = initial_object_pose(system)
     return quintic_path(p0, r0, p0 + d, rotation_exp(rot) @ r0, float(move_duration), float(sample_dt),
                         hold=float(hold))
@@ -161,6 +164,7 @@ def paper_forward_path(system: System, config_path: str | os.PathLike[str], dura
 
     _positive("duration", duration)
     _positive("sample_dt", sample_dt)
+    _max_points(float(duration), float(sample_dt))
     # output every sample_dt; RK4 steps of PAPER_FORWARD_DT inside (or of sample_dt if finer)
     substeps = max(1, int(round(sample_dt / PAPER_FORWARD_DT)))
     if substeps > 1 and abs(substeps * PAPER_FORWARD_DT - sample_dt) > 1e-12:
@@ -261,6 +265,13 @@ def _vector3(name: str, value: Any) -> np.ndarray:
     return a
 
 
+def _max_points(span: float, sample_dt: float) -> None:
+    n = int(round(span / sample_dt)) + 1
+    if n > MAX_POINTS:
+        raise ReferenceParameterError(
+            f"parameter sample_dt: {sample_dt!r} s over {span:g} s gives {n} points, more than {MAX_POINTS}")
+
+
 def _positive(name: str, value: float) -> None:
     if not (math.isfinite(value) and value > 0):
         raise ReferenceParameterError(f"parameter {name}: {value!r} must be > 0")
@@ -282,8 +293,11 @@ class ReferenceNode(Node):
         super().__init__(NODE_NAME, **kwargs)
         for name, default in DEFAULTS.items():
             # dynamic typing: 1 and 1.0 (or [0, 0, 0.1]) are both accepted; build_reference checks values
-            self.declare_parameter(name, default, ParameterDescriptor(
-                description=DESCRIPTIONS[name], dynamic_typing=name not in ("config", "mode", "cache_dir")))
+            try:
+                self.declare_parameter(name, default, ParameterDescriptor(
+                    description=DESCRIPTIONS[name], dynamic_typing=name not in ("config", "mode", "cache_dir")))
+            except Exception as exc:  # rclpy's InvalidParameterTypeException and friends
+                raise ReferenceParameterError(f"parameter {name}: {exc}") from None
         self.built = build_reference(self._values())
         self._pending: BuiltReference | None = None
         self.publish_count = 0
