@@ -7,6 +7,8 @@ reader ignores the layout, as ``forward_command_controller`` does, and checks on
 """
 from __future__ import annotations
 
+import sys
+from math import hypot
 from typing import Any
 
 import numpy as np
@@ -29,9 +31,10 @@ def effort_command_msg(values: Any) -> Float64MultiArray:
     a = np.asarray(values, dtype=np.float64)
     if a.ndim != 1 or a.size == 0:
         raise InvalidCommand("data", f"expected a non-empty 1-D array of efforts, got shape {a.shape}")
-    k = first_nonfinite(a)
-    if k is not None:
-        raise InvalidCommand("data", f"effort {a[k]!r} is not finite", index=k)
+    if not hypot(*a.tolist()) <= sys.float_info.max:
+        k = first_nonfinite(a)
+        if k is not None:
+            raise InvalidCommand("data", f"effort {a[k]!r} is not finite", index=k)
     n = int(a.size)
     msg = Float64MultiArray()
     msg.layout.dim = [MultiArrayDimension(label="joints", size=n, stride=n)]
@@ -57,15 +60,16 @@ def effort_from_msg(
         InvalidCommand: ``len(data) != expected_len`` or a NaN/Inf in ``data``
             (``.field == "data"``; ``.index`` = element for non-finite values).
     """
-    data = as_f64(msg.data)
-    if data.size != expected_len:
-        raise InvalidCommand("data", f"{data.size} efforts, expected {expected_len}")
-    if out is None:
-        out = data.copy()
-    else:
-        np.copyto(out, data)
-    if not np.isfinite(out.dot(out)):
-        k = first_nonfinite(out)
+    data = msg.data
+    if len(data) != expected_len:
+        raise InvalidCommand("data", f"{len(data)} efforts, expected {expected_len}")
+    # hypot is finite exactly when every element is (it neither overflows nor warns).
+    if not hypot(*data) <= sys.float_info.max:
+        values = as_f64(data)
+        k = first_nonfinite(values)
         if k is not None:
-            raise InvalidCommand("data", f"effort {out[k]!r} is not finite", index=k)
+            raise InvalidCommand("data", f"effort {values[k]!r} is not finite", index=k)
+    if out is None:
+        return np.array(data, dtype=np.float64)
+    out[:] = data
     return out

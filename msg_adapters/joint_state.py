@@ -8,13 +8,15 @@ from __future__ import annotations
 
 import math
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from math import hypot
+from operator import itemgetter
 from typing import Any
 
 import numpy as np
 from sensor_msgs.msg import JointState
 
-from msg_adapters._arrays import as_f64, to_f64_array
+from msg_adapters._arrays import to_f64_array
 from msg_adapters.errors import InvalidJointState, InvalidTime
 from msg_adapters.time import StampLike, from_time_msg, to_time_msg
 
@@ -62,11 +64,10 @@ class JointStateMapper:
         "dq",
         "effort",
         "_n",
-        "_sq",
-        "_sdq",
-        "_seff",
-        "_pos_sq_bound",
-        "_vel_sq_bound",
+        "_state2",
+        "_state3",
+        "_pos_fast_bound",
+        "_vel_fast_bound",
         "_last_key",
         "_last_index",
         "_cache",
@@ -97,20 +98,22 @@ class JointStateMapper:
         self.max_abs_position = float(max_abs_position)
         self.max_abs_velocity = float(max_abs_velocity)
         self._n = n
+        # Output buffers: rows q, dq, effort of one (3, n) array, filled in one assignment.
+        state = np.zeros((3, n))
         #: Last valid joint positions (rad), velocities (rad/s), efforts (N·m), config order.
-        self.q = np.zeros(n)
-        self.dq = np.zeros(n)
-        self.effort = np.zeros(n)
-        self._sq = np.zeros(n)
-        self._sdq = np.zeros(n)
-        self._seff = np.zeros(n)
-        # Fast accept: sum(x²) <= b² implies every |x| <= b (and that all are finite).
-        # (Kept finite so that an infinite bound still sends Inf to the exact check.)
-        self._pos_sq_bound = min(self.max_abs_position**2, sys.float_info.max)
-        self._vel_sq_bound = min(self.max_abs_velocity**2, sys.float_info.max)
+        self.q: np.ndarray = state[0]
+        self.dq: np.ndarray = state[1]
+        self.effort: np.ndarray = state[2]
+        self._state3 = state.reshape(-1)
+        self._state2 = self._state3[: 2 * n]
+        # Fast accept: hypot(x) <= b implies every |x| <= b and all finite (hypot is NaN
+        # for NaN, inf for Inf, and never overflows or warns). Kept finite so that an
+        # infinite bound still sends Inf to the exact check.
+        self._pos_fast_bound = min(self.max_abs_position, sys.float_info.max)
+        self._vel_fast_bound = min(self.max_abs_velocity, sys.float_info.max)
         self._last_key: tuple[Any, ...] | None = None
-        self._last_index: np.ndarray | None = None
-        self._cache: dict[tuple[str, ...], np.ndarray] = {}
+        self._last_index: tuple[Callable[[Any], tuple[float, ...]], ...] | None = None
+        self._cache: dict[tuple[str, ...], tuple[Callable[[Any], tuple[float, ...]], ...]] = {}
         self._cache_size = max(1, int(cache_size))
 
     def __repr__(self) -> str:
@@ -142,17 +145,13 @@ class JointStateMapper:
               ``"header.stamp"`` — nanosec outside [0, 1e9).
         """
         names = msg.name
-        if type(names) is not list:
-            if not isinstance(names, (list, tuple)):
-                raise InvalidJointState("name", f"expected a list of joint names, got {type(names).__name__}")
+        if type(names) is not list and not isinstance(names, (list, tuple)):
+            raise InvalidJointState("name", f"expected a list of joint names, got {type(names).__name__}")
         m = len(names)
         if m == 0:
             raise InvalidJointState("name", "empty message: no joint names")
         key = tuple(names)
-        if key == self._last_key:
-            idx = self._last_index
-        else:
-            idx = self._lookup(key)
+        entry = self._last_index if key == self._last_key else self._lookup(key)
 
         pos = msg.position
         vel = msg.velocity
@@ -167,49 +166,67 @@ class JointStateMapper:
                 )
             raise InvalidJointState("velocity", f"{lv} velocities for {m} names")
         le = len(eff)
-        if le != 0 and le != m:
+        have_effort = le != 0
+        if have_effort and le != m:
             raise InvalidJointState("effort", f"{le} efforts for {m} names (0 or {m} expected)")
 
-        try:
-            stamp_msg = msg.header.stamp
-            stamp = from_time_msg(stamp_msg)
-        except InvalidTime as exc:
-            raise InvalidJointState("header.stamp", exc.reason) from None
+        stamp_msg = msg.header.stamp
+        sec = stamp_msg.sec
+        nanosec = stamp_msg.nanosec
+        if (
+            type(sec) is not int
+            or type(nanosec) is not int
+            or not 0 <= nanosec < 1_000_000_000
+            or not -2147483648 <= sec <= 2147483647
+        ):
+            try:
+                from_time_msg(stamp_msg)
+            except InvalidTime as exc:
+                raise InvalidJointState("header.stamp", exc.reason) from None
+        stamp = sec + nanosec / 1e9
 
-        sq = self._sq
-        sdq = self._sdq
-        np.take(as_f64(pos), idx, out=sq)
-        np.take(as_f64(vel), idx, out=sdq)
-        # One dot product each accepts every sane state; NaN, Inf and anything that might
-        # exceed the bound fall through to the exact per-joint check.
-        if not sq.dot(sq) <= self._pos_sq_bound:
-            self._check_values("position", sq, self.max_abs_position)
-        if not sdq.dot(sdq) <= self._vel_sq_bound:
-            self._check_values("velocity", sdq, self.max_abs_velocity)
-        have_effort = le != 0
-        if have_effort:
-            seff = self._seff
-            np.take(as_f64(eff), idx, out=seff)
-            if not math.isfinite(seff.dot(seff)):
-                self._check_values("effort", seff, math.inf)
+        # One gather for all fields: the message's arrays laid end to end, picked by the
+        # cached itemgetter (configured joint -> message slot, per field). For a handful
+        # of joints this beats numpy's frombuffer + take by its per-call overhead.
+        try:
+            flat = pos + vel + eff if have_effort else pos + vel  # array.array concatenation
+        except TypeError:  # mixed sequence types (only possible with field checks off)
+            flat = list(pos) + list(vel) + (list(eff) if have_effort else [])
+        values = entry[1](flat) if have_effort else entry[0](flat)
+
+        # One hypot per field accepts every sane state; NaN, Inf and anything that might
+        # exceed the bound fall through to the exact per-joint check. Outputs are written
+        # only after every check passed.
+        n = self._n
+        if not hypot(*values[:n]) <= self._pos_fast_bound:
+            self._check_values("position", values[:n], self.max_abs_position)
+        if not hypot(*values[n : 2 * n]) <= self._vel_fast_bound:
+            self._check_values("velocity", values[n : 2 * n], self.max_abs_velocity)
+        if have_effort and not hypot(*values[2 * n :]) <= sys.float_info.max:
+            self._check_values("effort", values[2 * n :], math.inf)
 
         if copy:
-            return sq.copy(), sdq.copy(), (self._seff.copy() if have_effort else None), stamp
-        np.copyto(self.q, sq)
-        np.copyto(self.dq, sdq)
+            out = np.array(values)
+            return out[:n], out[n : 2 * n], (out[2 * n :] if have_effort else None), stamp
         if have_effort:
-            np.copyto(self.effort, self._seff)
+            self._state3[:] = values
             return self.q, self.dq, self.effort, stamp
+        self._state2[:] = values
         return self.q, self.dq, None, stamp
 
     # ------------------------------------------------------------------ slow paths
-    def _lookup(self, key: tuple[Any, ...]) -> np.ndarray:
+    def _lookup(self, key: tuple[Any, ...]) -> tuple[Callable[[Any], tuple[float, ...]], ...]:
         try:
             idx = self._cache.get(key)
         except TypeError:  # unhashable entries: not a list of strings
             raise InvalidJointState("name", "joint names must be strings") from None
         if idx is None:
-            idx = self._build_index(key)
+            base = self._build_index(key)
+            m = len(key)
+            # Getters of [position | velocity (| effort)] laid end to end (>= 2 indices, so
+            # itemgetter always returns a tuple).
+            slots = base + [i + m for i in base]
+            idx = (itemgetter(*slots), itemgetter(*(slots + [i + 2 * m for i in base])))
             if len(self._cache) >= self._cache_size:
                 del self._cache[next(iter(self._cache))]  # drop the oldest
             self._cache[key] = idx
@@ -217,7 +234,7 @@ class JointStateMapper:
         self._last_index = idx
         return idx
 
-    def _build_index(self, key: tuple[Any, ...]) -> np.ndarray:
+    def _build_index(self, key: tuple[Any, ...]) -> list[int]:
         position_of: dict[str, int] = {}
         for i, name in enumerate(key):
             if not isinstance(name, str):
@@ -225,21 +242,19 @@ class JointStateMapper:
             if name in position_of:
                 raise InvalidJointState("name", "joint listed more than once in the message", joint=name, index=i)
             position_of[name] = i
-        idx = np.empty(self._n, dtype=np.intp)
-        for k, joint in enumerate(self.joint_names):
+        idx: list[int] = []
+        for joint in self.joint_names:
             i = position_of.get(joint)
             if i is None:
                 raise InvalidJointState(
                     "name", f"configured joint missing from the message, which names {_preview(key)}",
                     joint=joint,
                 )
-            idx[k] = i
-        idx.setflags(write=False)
+            idx.append(i)
         return idx
 
-    def _check_values(self, field: str, values: np.ndarray, bound: float) -> None:
-        for k in range(self._n):
-            v = float(values[k])
+    def _check_values(self, field: str, values: list[float], bound: float) -> None:
+        for k, v in enumerate(values):
             if not math.isfinite(v):
                 raise InvalidJointState(field, f"value {v!r} is not finite", joint=self.joint_names[k])
             if abs(v) > bound:

@@ -45,30 +45,48 @@ _LINEAR_COLUMNS = np.r_[0:3, 7:19]  # interpolated linearly
 _WIDTH = 19
 
 
-@dataclass(slots=True)
 class ReferenceSample:
     """The object reference at one time (or, from ``sample(array)``, at many times).
 
-    Shapes are ``(3,)`` / ``(4,)`` for one time and ``(N, 3)`` / ``(N, 4)`` for N times;
-    frames and units as in ``ObjectReference``. The arrays are views of ``vector``
-    (``(19,)`` or ``(N, 19)``: position, quaternion xyzw, linear velocity, angular
-    velocity, linear acceleration, angular acceleration), fresh for every call.
+    ``vector`` is ``(19,)`` (or ``(N, 19)``): position (3) m, quaternion x, y, z, w (4),
+    linear velocity (3) m/s, angular velocity (3) rad/s, linear acceleration (3) m/s²,
+    angular acceleration (3) rad/s², all in the reference's world frame. The named
+    attributes are views of it (``(3,)`` / ``(4,)``, or ``(N, 3)`` / ``(N, 4)``); every
+    ``sample`` call returns a fresh vector, so a sample may be kept or modified freely.
     """
 
-    t: float | np.ndarray
-    position: np.ndarray
-    quaternion: np.ndarray
-    linear_velocity: np.ndarray
-    angular_velocity: np.ndarray
-    linear_acceleration: np.ndarray
-    angular_acceleration: np.ndarray
-    vector: np.ndarray
+    __slots__ = ("t", "vector")
 
+    def __init__(self, t: float | np.ndarray, vector: np.ndarray) -> None:
+        self.t = t
+        self.vector = vector
 
-def _sample_from_vector(t: float | np.ndarray, v: np.ndarray) -> ReferenceSample:
-    return ReferenceSample(
-        t, v[..., _POS], v[..., _QUAT], v[..., _LV], v[..., _AV], v[..., _LA], v[..., _AA], v
-    )
+    @property
+    def position(self) -> np.ndarray:
+        return self.vector[..., 0:3]
+
+    @property
+    def quaternion(self) -> np.ndarray:
+        return self.vector[..., 3:7]
+
+    @property
+    def linear_velocity(self) -> np.ndarray:
+        return self.vector[..., 7:10]
+
+    @property
+    def angular_velocity(self) -> np.ndarray:
+        return self.vector[..., 10:13]
+
+    @property
+    def linear_acceleration(self) -> np.ndarray:
+        return self.vector[..., 13:16]
+
+    @property
+    def angular_acceleration(self) -> np.ndarray:
+        return self.vector[..., 16:19]
+
+    def __repr__(self) -> str:
+        return f"ReferenceSample(t={self.t!r}, vector={self.vector!r})"
 
 
 def _check_rows_finite(values: np.ndarray, error_field: str) -> None:
@@ -279,8 +297,9 @@ class ObjectReference:
         Raises:
             InvalidReference: ``t`` is NaN (``.field == "t"``).
         """
-        if np.ndim(t) != 0:
-            return self._sample_many(np.asarray(t, dtype=np.float64))
+        if not isinstance(t, (float, int)):  # fast path for Python floats; np.float64 is one
+            if np.ndim(t) != 0:
+                return self._sample_many(np.asarray(t, dtype=np.float64))
         tq = float(t)
         tl = self._tl
         if tq > tl[0]:
@@ -294,11 +313,11 @@ class ObjectReference:
                     so = self._sin_omega[i]
                     c0 = math.sin((1.0 - s) * om) / so
                     c1 = math.sin(s * om) / so
-                return _sample_from_vector(tq, np.array((1.0, s, c0, c1)) @ self._basis[i])
-            return _sample_from_vector(tq, self._last.copy())
+                return ReferenceSample(tq, np.array((1.0, s, c0, c1)).dot(self._basis[i]))
+            return ReferenceSample(tq, self._last.copy())
         if tq != tq:
             raise InvalidReference("t", "sample time is NaN")
-        return _sample_from_vector(tq, self._first.copy())
+        return ReferenceSample(tq, self._first.copy())
 
     def _sample_many(self, ts: np.ndarray) -> ReferenceSample:
         if np.isnan(ts).any():
@@ -322,7 +341,7 @@ class ObjectReference:
             out[ts <= knot_t[0]] = self._first
             out[ts >= knot_t[-1]] = self._last
         out = out.reshape(shape + (_WIDTH,))
-        return _sample_from_vector(ts.reshape(shape), out)
+        return ReferenceSample(ts.reshape(shape), out)
 
 
 # ---------------------------------------------------------------------- messages
