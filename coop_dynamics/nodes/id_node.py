@@ -14,9 +14,9 @@ Parameters (``ros2 run coop_dynamics id_node --ros-args --params-file config/id_
     kp (double or double[6], 100.0): task-space stiffness, 1/s^2, axes x, y, z, rx, ry, rz
         (world frame); 0 = pure feed-forward.
     kd (double or double[6], 20.0): task-space damping, 1/s (critically damped with kp 100).
-    input_timeout (double, 0.1 s): joint states of one set whose stamps differ by more than
-        this are not combined (the older ones are dropped as ``stale``); an arm whose last
-        message is older than this (node clock) is reported stale on /diagnostics.
+    input_timeout (double, 0.1 s): a set whose joint-state stamps differ by more than this
+        is dropped (``stale``; the on_invalid_input policy applies); an arm whose last
+        message arrived longer ago than this (wall clock) is reported stale on /diagnostics.
     max_condition (double, 1e8): arm Jacobian condition number above which a state is
         treated as singular (no torques computed; counted as ``singular``).
     payload (string, from the config): ``object`` | ``point``, for the capacity service.
@@ -47,9 +47,11 @@ whole-trajectory reference (``success`` False if there is none).
 
 Time base of a trajectory reference: it is sampled at ``t_ref = t_js - t0`` on its
 ``time_from_start`` axis, where ``t_js`` is the newest header stamp of the joint-state set
-(the node clock's now if that stamp is zero) and ``t0`` is the reference's ``header.stamp``
-if non-zero, else ``t_js`` of the first set computed after the reference was accepted (so
-an unstamped trajectory starts at its first point). A trajectory is accepted once its
+(always the stamp, also when it is 0: a plant's sim time starts there; publishers must
+stamp their joint states) and ``t0`` is the reference's ``header.stamp`` if non-zero, else
+``t_js`` of the first set computed after the reference was accepted (so an unstamped
+trajectory starts at its first point). The node clock (``use_sim_time`` follows /clock)
+stamps /diagnostics; input ages and rates are wall-clock (``time.monotonic``). A trajectory is accepted once its
 closed-chain IK has succeeded; until then (and if it fails) the previous reference stays.
 Before any reference: the object pose of the first complete joint-state set is held as a
 setpoint (zero twist, zero acceleration).
@@ -380,7 +382,7 @@ class IdNode(Node):
         self._n_fresh = 0
         self._stamps = [0.0] * self._r
         self._rx = [0] * self._r
-        self._rx_time = [0.0] * self._r  # node clock, s
+        self._rx_time = [0.0] * self._r  # time.monotonic() of the last message, s
         self._ref: _Reference | None = None
         self._ref_source: _Reference | None = None
         self._t0 = 0.0
@@ -503,8 +505,7 @@ class IdNode(Node):
     def _on_joint_state(self, k: int, msg: JointState) -> None:
         t_start = time.perf_counter()
         self._rx[k] += 1
-        now = self.get_clock().now().nanoseconds * 1e-9
-        self._rx_time[k] = now
+        self._rx_time[k] = time.monotonic()
         try:
             q, dq, _, stamp = self._mappers[k].convert(msg)
         except InvalidJointState as exc:
@@ -515,7 +516,7 @@ class IdNode(Node):
             return
         np.copyto(self._q_views[k], q)
         np.copyto(self._dq_views[k], dq)
-        self._stamps[k] = stamp if stamp != 0.0 else now
+        self._stamps[k] = stamp
         if not self._fresh[k]:
             self._fresh[k] = True
             self._n_fresh += 1
@@ -748,7 +749,6 @@ class IdNode(Node):
     def _publish_diagnostics(self) -> None:
         now_mono = time.monotonic()
         now = self.get_clock().now()
-        now_s = now.nanoseconds * 1e-9
         s = self._settings
         prev_t, prev_rx, prev_cmds, prev_sets = self._diag_prev
         dt = max(now_mono - prev_t, 1e-9)
@@ -760,7 +760,7 @@ class IdNode(Node):
         for k, arm in enumerate(self.system.arms):
             values[f'{arm.name}.rate_hz'] = (self._rx[k] - prev_rx[k]) / dt
             values[f'{arm.name}.received'] = self._rx[k]
-            age = now_s - self._rx_time[k] if self._rx[k] else float('inf')
+            age = now_mono - self._rx_time[k] if self._rx[k] else float('inf')
             values[f'{arm.name}.age_s'] = age
             if age > s.input_timeout:
                 stale.append(arm.name)
