@@ -38,9 +38,8 @@ from typing import Any, Sequence
 
 import numpy as np
 
-#: Sim time of the plant's first state, s. Not 0: id_node reads a zero joint-state stamp as
-#: "unstamped" (node clock's now), which would mix wall and sim time at the first state.
-PLANT_START_TIME = 1.0
+#: Sim time of the plant's first state, s (the reference starts there).
+PLANT_START_TIME = 0.0
 IK_TIMEOUT_S = 120.0
 RUN_TIMEOUT_S = 900.0
 

@@ -7,8 +7,8 @@ effort command, every joint state).
 
 Start order, which makes the run deterministic: reference_node, then id_node; once id_node
 reports on /diagnostics that it accepted the trajectory, the plant (lockstep, holding state 0
-back until both id_node and this test subscribe to every joint-state topic). The plant starts
-at sim time 1.0 s: id_node reads a zero joint-state stamp as "unstamped".
+back until both id_node and this test subscribe to every joint-state topic). Sim time starts
+at ``START`` (a parameter of the plant); the unstamped reference starts at the first state.
 """
 from __future__ import annotations
 
@@ -36,7 +36,7 @@ LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=Relia
 DEPTH = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 TIMEOUT = 15.0
 MOVE, HOLD = 0.3, 0.1
-START = 1.0
+START = 0.0
 DT_NS = 1_000_000
 STEPS = int(round((MOVE + HOLD) / 1e-3))
 
