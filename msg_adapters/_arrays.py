@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import array
-import math
 from typing import Any
 
 import numpy as np
@@ -28,13 +27,3 @@ def first_nonfinite(values: np.ndarray) -> int | None:
     """Index of the first NaN/Inf in a 1-D array, or None."""
     bad = np.flatnonzero(~np.isfinite(values))
     return int(bad[0]) if bad.size else None
-
-
-def vector3(v: Any) -> tuple[float, float, float]:
-    """(x, y, z) floats of a ``geometry_msgs/Vector3`` or ``Point``."""
-    return (v.x, v.y, v.z)
-
-
-def is_finite_tuple(values: tuple[float, ...]) -> bool:
-    """True when every float of a small tuple is finite (cheaper than numpy for a few)."""
-    return all(map(math.isfinite, values))

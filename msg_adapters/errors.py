@@ -35,7 +35,7 @@ class AdapterError(ValueError):
         self.reason = reason
         where = field
         if index is not None:
-            where += f" (point/element {index})"
+            where += f" (index {index})"
         if joint is not None:
             where += f" (joint {joint!r})"
         super().__init__(f"{where}: {reason}")

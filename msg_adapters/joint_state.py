@@ -1,8 +1,9 @@
 """``sensor_msgs/JointState`` ⇄ numpy, matched by joint name.
 
 The id_node converts every joint state of every arm at up to 1 kHz, so the per-message
-path is a cached name → index look-up, one gather per field into preallocated arrays and a
-vectorised range check; nothing is rebuilt while the publisher keeps its name list.
+path is a cached name → slot look-up, one gather of all fields, one ``math.hypot`` range
+check per field and one write into preallocated arrays; nothing is rebuilt while the
+publisher keeps its name list.
 """
 from __future__ import annotations
 
@@ -69,7 +70,7 @@ class JointStateMapper:
         "_pos_fast_bound",
         "_vel_fast_bound",
         "_last_key",
-        "_last_index",
+        "_last_entry",
         "_cache",
         "_cache_size",
     )
@@ -112,7 +113,7 @@ class JointStateMapper:
         self._pos_fast_bound = min(self.max_abs_position, sys.float_info.max)
         self._vel_fast_bound = min(self.max_abs_velocity, sys.float_info.max)
         self._last_key: tuple[Any, ...] | None = None
-        self._last_index: tuple[Callable[[Any], tuple[float, ...]], ...] | None = None
+        self._last_entry: tuple[Callable[[Any], tuple[float, ...]], ...] | None = None
         self._cache: dict[tuple[str, ...], tuple[Callable[[Any], tuple[float, ...]], ...]] = {}
         self._cache_size = max(1, int(cache_size))
 
@@ -151,7 +152,7 @@ class JointStateMapper:
         if m == 0:
             raise InvalidJointState("name", "empty message: no joint names")
         key = tuple(names)
-        entry = self._last_index if key == self._last_key else self._lookup(key)
+        entry = self._last_entry if key == self._last_key else self._lookup(key)
 
         pos = msg.position
         vel = msg.velocity
@@ -231,7 +232,7 @@ class JointStateMapper:
                 del self._cache[next(iter(self._cache))]  # drop the oldest
             self._cache[key] = idx
         self._last_key = key
-        self._last_index = idx
+        self._last_entry = idx
         return idx
 
     def _build_index(self, key: tuple[Any, ...]) -> list[int]:
@@ -253,7 +254,7 @@ class JointStateMapper:
             idx.append(i)
         return idx
 
-    def _check_values(self, field: str, values: list[float], bound: float) -> None:
+    def _check_values(self, field: str, values: Sequence[float], bound: float) -> None:
         for k, v in enumerate(values):
             if not math.isfinite(v):
                 raise InvalidJointState(field, f"value {v!r} is not finite", joint=self.joint_names[k])

@@ -163,16 +163,16 @@ def test_joint_state_mapper_caches_index_per_name_tuple():
     order_a = ["arm1_j1", "arm1_j2", "arm1_j3"]
     order_b = ["arm1_j3", "arm1_j2", "arm1_j1"]
     mapper.convert(make_js(order_a, [1, 2, 3], [0, 0, 0]))
-    idx_a = mapper._last_index
+    idx_a = mapper._last_entry
     mapper.convert(make_js(list(order_a), [4, 5, 6], [0, 0, 0]))  # equal names, new list
-    assert mapper._last_index is idx_a
+    assert mapper._last_entry is idx_a
     q, _, _, _ = mapper.convert(make_js(order_b, [3, 2, 1], [0, 0, 0]))
     np.testing.assert_array_equal(q, [1, 2, 3])
-    idx_b = mapper._last_index
+    idx_b = mapper._last_entry
     mapper.convert(make_js(order_a, [1, 2, 3], [0, 0, 0]))
-    assert mapper._last_index is idx_a  # reused from the cache, not rebuilt
+    assert mapper._last_entry is idx_a  # reused from the cache, not rebuilt
     mapper.convert(make_js(order_b, [1, 2, 3], [0, 0, 0]))
-    assert mapper._last_index is idx_b
+    assert mapper._last_entry is idx_b
     assert len(mapper._cache) == 2
 
 
