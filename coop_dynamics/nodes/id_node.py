@@ -50,11 +50,11 @@ Time base of a trajectory reference: it is sampled at ``t_ref = t_js - t0`` on i
 (always the stamp, also when it is 0: a plant's sim time starts there; publishers must
 stamp their joint states) and ``t0`` is the reference's ``header.stamp`` if non-zero, else
 ``t_js`` of the first set computed after the reference was accepted (so an unstamped
-trajectory starts at its first point). The node clock (``use_sim_time`` follows /clock)
-stamps /diagnostics; input ages and rates are wall-clock (``time.monotonic``). A trajectory is accepted once its
-closed-chain IK has succeeded; until then (and if it fails) the previous reference stays.
-Before any reference: the object pose of the first complete joint-state set is held as a
-setpoint (zero twist, zero acceleration).
+trajectory starts at its first point). A trajectory is accepted once its closed-chain IK has
+succeeded; until then (and if it fails) the previous reference stays. Before any reference
+the object pose of the first complete joint-state set is held as a setpoint (zero twist and
+acceleration). The node clock (``use_sim_time`` follows /clock) stamps /diagnostics; input
+ages and rates are wall-clock (``time.monotonic``). /object/internal_wrench carries ``t_js``.
 
 Lockstep: exactly one command per arm per complete set of fresh joint states (plus, with
 ``hold_last``/``zero``, one per rejected input); nothing is published without new input.
@@ -249,6 +249,13 @@ def _positive(name: str, value: Any, minimum: float = 0.0) -> float:
     v = _numbers(name, value)
     if isinstance(v, list) or not (math.isfinite(v) and v > minimum):
         raise ValueError(f'{name} must be one finite number > {minimum:g}, got {value!r}')
+    return v
+
+
+def _gains(name: str, value: Any) -> float | list[float]:
+    v = _numbers(name, value)
+    if not all(math.isfinite(x) and x >= 0.0 for x in (v if isinstance(v, list) else [v])):
+        raise ValueError(f'{name} must be finite and >= 0, got {v!r}')
     return v
 
 
@@ -448,7 +455,8 @@ class IdNode(Node):
             f'ready: {system.name} ({self._r} arms, {n} joints, {system.workspace}) from {config}; '
             f'distribution {s.method}, kp {s.kp.tolist()}, kd {s.kd.tolist()}; '
             f'joint states on {", ".join(f"/{a.name}/joint_states" for a in arms)}, reference on '
-            f'{reference_topic}; holding the current object pose until a reference arrives')
+            f'{reference_topic}; until a reference arrives: '
+            f'{"no output" if s.wait_for_reference else "holding the current object pose"}')
 
     # ------------------------------------------------------------------ parameters
     def _validate(self, values: dict[str, Any]) -> Settings:
@@ -464,8 +472,8 @@ class IdNode(Node):
         payload = _choice('payload', values['payload'], PAYLOADS)
         timeout = _positive('input_timeout', values['input_timeout'])
         max_cond = _positive('max_condition', values['max_condition'], 1.0)
-        kp = _numbers('kp', values['kp'])
-        kd = _numbers('kd', values['kd'])
+        kp = _gains('kp', values['kp'])
+        kd = _gains('kd', values['kd'])
         weights = _numbers('joint_weights', values['joint_weights'])
         if not isinstance(weights, list):
             weights = [weights]
