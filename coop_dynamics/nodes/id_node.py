@@ -834,9 +834,6 @@ class IdNode(Node):
 def main(args: list[str] | None = None) -> int:
     """Run id_node until SIGINT/SIGTERM; 0 on a clean stop, 1 (one error line) if it cannot start."""
     rclpy.init(args=args)
-    # The capacity service and the reference IK run in the second executor thread; a short
-    # GIL switch interval keeps them from delaying the joint-state callbacks by up to 5 ms.
-    sys.setswitchinterval(0.0005)
     node: IdNode | None = None
     status = 0
     try:
