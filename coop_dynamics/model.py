@@ -371,6 +371,10 @@ _OBJECT_KEYS = ("box", "density", "mass", "com", "inertia")
 
 
 def _arm(r: _Reader, density: float | None, names_seen: set[str]) -> tuple[Arm, np.ndarray, np.ndarray, np.ndarray, bool]:
+    if r.has("urdf"):  # links, tool and motors from a URDF file (relative to the YAML's folder)
+        from .urdf import arm_entry  # local: urdf imports model
+
+        return arm_entry(r, names_seen)
     r.check_keys(_ARM_KEYS)
     name = r.string("name")
     if not name.replace("_", "").isalnum() or not name[0].isalpha():
