@@ -257,7 +257,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except (CoopDynamicsError, ValueError, FileNotFoundError) as exc:
+    except (CoopDynamicsError, ValueError, OSError) as exc:  # OSError: unreadable input, unwritable --out
         print(f"coop-dynamics {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
