@@ -6,6 +6,7 @@ Radians (relative joint angles), seconds, newton-metres.
 """
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 from typing import Sequence
 
@@ -45,7 +46,9 @@ def _read(path: str | Path) -> tuple[list[str], np.ndarray]:
     try:
         with path.open(encoding="utf-8") as fh:
             header = [h.strip() for h in fh.readline().strip().split(",")]
-            data = np.loadtxt(fh, delimiter=",", ndmin=2)
+            with warnings.catch_warnings():  # numpy warns on a header-only file; reported below as "no rows"
+                warnings.simplefilter("ignore", UserWarning)
+                data = np.loadtxt(fh, delimiter=",", ndmin=2)
     except OSError as exc:
         raise TrajectoryError(f"{path}: cannot read ({exc.strerror or exc})") from None
     except ValueError as exc:
