@@ -104,14 +104,14 @@ def test_non_finite_value_names_the_row(tmp_path, bad):
         read_trajectory(path, NAMES)
 
 
-@pytest.mark.parametrize("t2", ["0.05", "0.0"], ids=["decreasing", "repeated"])
+@pytest.mark.parametrize("t2", ["0.05", "0.2"], ids=["decreasing", "repeated"])
 def test_time_must_increase(tmp_path, t2):
     path = tmp_path / "run.csv"
     traj = _random_trajectory()
     traj.t[:] = np.arange(len(traj.t)) * 0.1
     write_trajectory(path, traj)
     header, rows = _table(path)
-    rows[3][0] = t2  # t = 0, 0.1, 0.2, <0.05 or 0.0>, 0.4, ...
+    rows[3][0] = t2  # t = 0, 0.1, 0.2, <0.05 or 0.2>, 0.4, ...
     _write_table(path, header, rows)
     with pytest.raises(TrajectoryError, match=r"time must increase \(row 4\)"):
         read_trajectory(path, NAMES)
