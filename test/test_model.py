@@ -232,7 +232,7 @@ def test_inertia_violating_the_triangle_inequality():
     link.update({"mass": 7.5, "com": [0.3, 0, 0], "inertia": [1.0, 1.0, 3.0]})  # 1 + 1 < 3
     _expect_config_error(d, "arms[0].links[0].inertia", "triangle")
     link["inertia"] = [1.0, 2.0, 3.0, 0.0, 0.0, 5.0]  # not positive semi-definite
-    _expect_config_error(d, "arms[0].links[0].inertia")
+    _expect_config_error(d, "arms[0].links[0].inertia", "positive semi-definite")
     link["inertia"] = [1.0, 1.0, 2.0]  # the limit (a flat plate) is allowed
     system_from_dict(d)
 
