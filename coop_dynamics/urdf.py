@@ -1,0 +1,408 @@
+"""Arms from URDF files: a serial chain of revolute joints between two links (ROS-free).
+
+A system YAML may describe an arm by a URDF file instead of ``links``/``motors``::
+
+    arms:
+      - name: left
+        urdf: {file: urdf/arm6.urdf, base_link: base_link, tip_link: tool0, joint_prefix: left_}
+        base: {xyz: [0.0, 0.35, 0.0]}          # pose of base_link in the world
+        initial_positions_deg: [...]
+        grasp: ...                              # optional, as for any arm
+
+(a relative ``file`` is found beside the YAML). :func:`arm_from_urdf` does the same from Python.
+
+What is read, in the URDF's own convention, which is the model's (``T_child = T_parent *
+origin * Rot(axis, q)``, see :mod:`coop_dynamics.model`):
+
+* the joints from ``base_link`` down to ``tip_link``: ``revolute`` and ``continuous`` joints
+  become :class:`~coop_dynamics.model.Link` s with the joint's ``<origin>`` as ``origin`` and its
+  ``<axis>`` (default ``1 0 0``, normalised) as ``axis``; ``fixed`` joints are folded into the
+  next joint's origin (or into the tool transform after the last moving joint); any other type
+  (``prismatic``, ``floating``, ``planar``) is a :class:`~coop_dynamics.errors.ConfigError`
+  naming the joint;
+* each link's ``<inertial>``: mass, centre of mass (``origin xyz``) and the inertia tensor
+  about it, given in the frame ``origin rpy`` and rotated here into the link frame
+  (``R I R^T``); links rigidly attached to a chain link (fixed joints, and joints off the chain,
+  which are held at 0) add their mass and inertia to it (parallel-axis theorem); what hangs
+  from ``base_link`` itself is carried by the ground and ignored;
+* ``tip_link``'s frame is the end effector: the fixed joints after the last moving joint give
+  the ``tool`` transform;
+* each joint's ``<limit effort= velocity=>`` gives its motor (stall torque = effort, no-load
+  speed = velocity: at the velocity limit no torque is left, a conservative reading) unless
+  motors are given; ``lower``/``upper`` are kept in :class:`UrdfChain` (``+-inf`` for
+  ``continuous`` joints).
+
+Parsed with the standard library's ``xml.etree`` (the kinematic and inertial elements are all
+that is needed; no mesh, no ROS, no extra dependency). Units: SI, as in URDF.
+"""
+from __future__ import annotations
+
+import math
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from .errors import ConfigError
+from .model import Arm, Link, Motor, _angles, _pose, _Reader
+from .rotations import rpy_to_matrix
+
+MOVING = ("revolute", "continuous")
+
+
+@dataclass(frozen=True)
+class UrdfChain:
+    """The serial chain between two links of a URDF, in the model's terms.
+
+    Attributes:
+        source: the URDF file.
+        base_link, tip_link: the chain's ends.
+        joint_names: the moving joints, base to tip (URDF names).
+        links: one :class:`~coop_dynamics.model.Link` per moving joint (masses folded in).
+        tool_position, tool_rotation: ``tip_link``'s frame in the last moving joint's frame.
+        lower, upper: position limits, rad (``-inf``/``inf`` for continuous joints).
+        effort, velocity: ``<limit>`` values, N m and rad/s (``nan`` where absent).
+    """
+
+    source: str
+    base_link: str
+    tip_link: str
+    joint_names: tuple[str, ...]
+    links: tuple[Link, ...]
+    tool_position: np.ndarray
+    tool_rotation: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+    effort: np.ndarray
+    velocity: np.ndarray
+
+
+@dataclass
+class _Body:
+    """Mass, centre of mass and inertia about it, in one frame (accumulated)."""
+
+    mass: float = 0.0
+    first_moment: np.ndarray | None = None  # sum m_i c_i
+    second: np.ndarray | None = None  # sum (R I R^T + m (|c|^2 E - c c^T)) about the frame origin
+
+    def add(self, mass: float, com: np.ndarray, inertia: np.ndarray) -> None:
+        if self.first_moment is None:
+            self.first_moment, self.second = np.zeros(3), np.zeros((3, 3))
+        self.mass += mass
+        self.first_moment = self.first_moment + mass * com
+        self.second = self.second + inertia + mass * (float(com @ com) * np.eye(3) - np.outer(com, com))
+
+    def about_com(self) -> tuple[float, np.ndarray, np.ndarray]:
+        if self.mass <= 0.0 or self.first_moment is None:
+            return 0.0, np.zeros(3), np.zeros((3, 3)) if self.second is None else self.second
+        c = self.first_moment / self.mass
+        inertia = self.second - self.mass * (float(c @ c) * np.eye(3) - np.outer(c, c))
+        return self.mass, c, 0.5 * (inertia + inertia.T)
+
+
+def _floats(text: str | None, n: int, default: Sequence[float], what: str, source: str) -> np.ndarray:
+    if text is None:
+        return np.array(default, dtype=float)
+    parts = text.split()
+    try:
+        vals = [float(p) for p in parts]
+    except ValueError:
+        raise ConfigError(what, f"must be {n} numbers, got {text!r}", source) from None
+    if len(vals) != n or not all(math.isfinite(v) for v in vals):
+        raise ConfigError(what, f"must be {n} finite numbers, got {text!r}", source)
+    return np.array(vals)
+
+
+def _origin(elem: ET.Element | None, what: str, source: str) -> tuple[np.ndarray, np.ndarray]:
+    """(rotation, position) of an ``<origin xyz rpy>`` (identity when absent)."""
+    if elem is None:
+        return np.eye(3), np.zeros(3)
+    xyz = _floats(elem.get("xyz"), 3, (0.0, 0.0, 0.0), f"{what} <origin xyz>", source)
+    rpy = _floats(elem.get("rpy"), 3, (0.0, 0.0, 0.0), f"{what} <origin rpy>", source)
+    return rpy_to_matrix(rpy), xyz
+
+
+def _number(elem: ET.Element, attr: str, what: str, source: str, default: float | None = None) -> float:
+    text = elem.get(attr)
+    if text is None:
+        if default is None:
+            raise ConfigError(what, f"missing attribute {attr!r}", source)
+        return default
+    try:
+        value = float(text)
+    except ValueError:
+        raise ConfigError(what, f"{attr} must be a number, got {text!r}", source) from None
+    if not math.isfinite(value):
+        raise ConfigError(what, f"{attr} must be finite, got {text!r}", source)
+    return value
+
+
+def _inertial(link: ET.Element, source: str) -> tuple[float, np.ndarray, np.ndarray] | None:
+    """(mass, com, inertia about the com in the link frame) of a ``<link>``, None if it has no ``<inertial>``."""
+    name = link.get("name")
+    inertial = link.find("inertial")
+    if inertial is None:
+        return None
+    what = f"link {name!r} <inertial>"
+    rot, com = _origin(inertial.find("origin"), what, source)
+    mass_el = inertial.find("mass")
+    mass = 0.0 if mass_el is None else _number(mass_el, "value", f"{what} <mass>", source)
+    if mass < 0:
+        raise ConfigError(f"{what} <mass>", f"must be >= 0, got {mass}", source)
+    i_el = inertial.find("inertia")
+    if i_el is None:
+        tensor = np.zeros((3, 3))
+    else:
+        v = {k: _number(i_el, k, f"{what} <inertia>", source, 0.0) for k in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")}
+        tensor = np.array([[v["ixx"], v["ixy"], v["ixz"]], [v["ixy"], v["iyy"], v["iyz"]], [v["ixz"], v["iyz"], v["izz"]]])
+    eig = np.linalg.eigvalsh(tensor)
+    scale = max(1e-12, float(np.max(np.abs(eig))))
+    if eig[0] < -1e-9 * scale:
+        raise ConfigError(f"{what} <inertia>", "is not positive semi-definite", source)
+    if eig[0] + eig[1] < eig[2] - 1e-6 * scale:
+        raise ConfigError(f"{what} <inertia>", "violates the triangle inequality of principal moments (physically impossible)",
+                          source)
+    return mass, com, rot @ tensor @ rot.T
+
+
+def read_urdf_chain(path: str | Path, base_link: str, tip_link: str) -> UrdfChain:
+    """Read the serial chain ``base_link -> tip_link`` of a URDF file.
+
+    Raises:
+        ConfigError: unreadable or malformed file, unknown links, no chain between them (a
+            broken chain), a joint type other than revolute/continuous/fixed on it, bad inertia.
+    """
+    path = Path(path)
+    source = str(path)
+    try:
+        root = ET.parse(path).getroot()
+    except OSError as exc:
+        raise ConfigError("<file>", f"cannot read the URDF ({exc.strerror or exc})", source) from None
+    except ET.ParseError as exc:
+        raise ConfigError("<file>", f"is not valid XML ({exc})", source) from None
+    if root.tag != "robot":
+        raise ConfigError("<root>", f"a URDF's root element is <robot>, got <{root.tag}>", source)
+    links: dict[str, ET.Element] = {}
+    for link in root.findall("link"):
+        name = link.get("name")
+        if not name:
+            raise ConfigError("<link>", "a link without a name", source)
+        if name in links:
+            raise ConfigError(f"link {name!r}", "defined twice", source)
+        links[name] = link
+    parent_joint: dict[str, ET.Element] = {}
+    children: dict[str, list[ET.Element]] = {}
+    for joint in root.findall("joint"):
+        jn = joint.get("name")
+        what = f"joint {jn!r}"
+        par, chi = joint.find("parent"), joint.find("child")
+        if par is None or chi is None or not par.get("link") or not chi.get("link"):
+            raise ConfigError(what, "needs <parent link=...> and <child link=...>", source)
+        p, c = par.get("link"), chi.get("link")
+        for end in (p, c):
+            if end not in links:
+                raise ConfigError(what, f"refers to link {end!r}, which the file does not define (broken chain)", source)
+        if c in parent_joint:
+            raise ConfigError(what, f"link {c!r} already has parent joint {parent_joint[c].get('name')!r} (not a tree)",
+                              source)
+        parent_joint[c] = joint
+        children.setdefault(p, []).append(joint)
+    for name, what in ((base_link, "base_link"), (tip_link, "tip_link")):
+        if name not in links:
+            raise ConfigError(what, f"link {name!r} is not in the file (links: {', '.join(sorted(links))})", source)
+    # walk up from the tip to the base
+    chain: list[ET.Element] = []
+    link = tip_link
+    seen = {link}
+    while link != base_link:
+        joint = parent_joint.get(link)
+        if joint is None:
+            raise ConfigError("base_link", f"no chain from {base_link!r} to {tip_link!r}: going up from {tip_link!r} "
+                              f"ends at the root link {link!r} (broken chain)", source)
+        chain.append(joint)
+        link = joint.find("parent").get("link")
+        if link in seen:
+            raise ConfigError(f"joint {joint.get('name')!r}", "closes a cycle (not a tree)", source)
+        seen.add(link)
+    chain.reverse()
+    on_chain = {j.get("name") for j in chain}
+    for joint in chain:
+        jtype = joint.get("type")
+        if jtype not in MOVING + ("fixed",):
+            raise ConfigError(f"joint {joint.get('name')!r}", f"type {jtype!r} is not supported: an arm's chain may hold "
+                              "revolute, continuous and fixed joints only", source)
+
+    bodies: list[_Body] = []
+    body: _Body | None = None  # None: rigid with the base (carried by the ground)
+
+    def attach(link_name: str, rot: np.ndarray, pos: np.ndarray) -> None:
+        """Add a link (placed at (rot, pos) in the current body frame) and its off-chain subtree."""
+        props = _inertial(links[link_name], source)
+        if body is not None and props is not None:
+            m, c, inertia = props
+            body.add(m, pos + rot @ c, rot @ inertia @ rot.T)
+        for j in children.get(link_name, []):
+            if j.get("name") in on_chain:
+                continue
+            r_o, p_o = _origin(j.find("origin"), f"joint {j.get('name')!r}", source)
+            attach(j.find("child").get("link"), rot @ r_o, pos + rot @ p_o)  # off-chain joints held at 0
+
+    out_links, names, lower, upper, effort, velocity = [], [], [], [], [], []
+    pend_r, pend_p = np.eye(3), np.zeros(3)
+    attach(base_link, pend_r, pend_p)
+    for joint in chain:
+        jn = joint.get("name")
+        what = f"joint {jn!r}"
+        r_o, p_o = _origin(joint.find("origin"), what, source)
+        pend_p, pend_r = pend_p + pend_r @ p_o, pend_r @ r_o
+        if joint.get("type") in MOVING:
+            axis_el = joint.find("axis")
+            axis = _floats(None if axis_el is None else axis_el.get("xyz"), 3, (1.0, 0.0, 0.0), f"{what} <axis xyz>", source)
+            norm = float(np.linalg.norm(axis))
+            if norm < 1e-12:
+                raise ConfigError(f"{what} <axis xyz>", "must be non-zero", source)
+            lim = joint.find("limit")
+            if joint.get("type") == "revolute":
+                if lim is None:
+                    raise ConfigError(what, "a revolute joint needs a <limit> (URDF)", source)
+                lo, hi = _number(lim, "lower", f"{what} <limit>", source, 0.0), _number(lim, "upper", f"{what} <limit>", source, 0.0)
+                if lo > hi:
+                    raise ConfigError(f"{what} <limit>", f"lower {lo} > upper {hi}", source)
+            else:
+                lo, hi = -math.inf, math.inf
+            eff = _number(lim, "effort", f"{what} <limit>", source, math.nan) if lim is not None else math.nan
+            vel = _number(lim, "velocity", f"{what} <limit>", source, math.nan) if lim is not None else math.nan
+            names.append(jn)
+            lower.append(lo)
+            upper.append(hi)
+            effort.append(eff)
+            velocity.append(vel)
+            out_links.append((jn, pend_p, pend_r, axis / norm))
+            body = _Body()
+            bodies.append(body)
+            pend_r, pend_p = np.eye(3), np.zeros(3)
+        attach(joint.find("child").get("link"), pend_r, pend_p)
+    if not out_links:
+        raise ConfigError("tip_link", f"no revolute or continuous joint between {base_link!r} and {tip_link!r}", source)
+    model_links = []
+    for (jn, p, r, axis), b in zip(out_links, bodies):
+        mass, com, inertia = b.about_com()
+        model_links.append(Link(jn, p, r, axis, mass, com, inertia))
+    return UrdfChain(source, base_link, tip_link, tuple(names), tuple(model_links), pend_p, pend_r,
+                     np.array(lower), np.array(upper), np.array(effort), np.array(velocity))
+
+
+def motors_from_limits(chain: UrdfChain) -> tuple[Motor, ...]:
+    """One motor per joint from ``<limit effort velocity>`` (stall torque, no-load speed).
+
+    Raises:
+        ConfigError: a joint without a positive effort or velocity limit (naming it).
+    """
+    out = []
+    for name, eff, vel in zip(chain.joint_names, chain.effort, chain.velocity):
+        if not (eff > 0 and vel > 0):
+            raise ConfigError(f"joint {name!r} <limit>", f"needs effort > 0 and velocity > 0 for its motor (got effort={eff}, "
+                              f"velocity={vel}); or give the arm's motors explicitly", chain.source)
+        out.append(Motor(float(eff), float(vel)))
+    return tuple(out)
+
+
+def arm_from_urdf(path: str | Path, base_link: str, tip_link: str, name: str, motors: Sequence[Motor] | None = None,
+                  base_position: np.ndarray | None = None, base_rotation: np.ndarray | None = None,
+                  joint_prefix: str = "", grasp_position: np.ndarray | None = None,
+                  grasp_rotation: np.ndarray | None = None) -> Arm:
+    """An :class:`~coop_dynamics.model.Arm` from the chain ``base_link -> tip_link`` of a URDF file.
+
+    Args:
+        path: the URDF file.
+        base_link, tip_link: the chain's first and last links (``tip_link``'s frame is the end effector).
+        name: the arm's name.
+        motors: one :class:`~coop_dynamics.model.Motor` per moving joint (default: from the
+            joints' ``<limit effort velocity>``).
+        base_position, base_rotation: ``base_link``'s pose in the world (default: identity).
+        joint_prefix: prepended to every joint name (two arms from one file need different ones).
+        grasp_position, grasp_rotation: the object's frame in the end-effector frame (default identity;
+            a system file derives it from the initial configuration when not given).
+
+    Raises:
+        ConfigError: see :func:`read_urdf_chain`; wrong number of motors.
+    """
+    chain = read_urdf_chain(path, base_link, tip_link)
+    if motors is None:
+        motors = motors_from_limits(chain)
+    motors = tuple(motors)
+    if len(motors) != len(chain.links):
+        raise ConfigError("motors", f"expected {len(chain.links)} motors (one per joint of {base_link} -> {tip_link}), "
+                          f"got {len(motors)}", chain.source)
+    links = tuple(Link(joint_prefix + lk.joint_name, lk.origin_position, lk.origin_rotation, lk.axis, lk.mass, lk.com,
+                       lk.inertia) for lk in chain.links)
+    return Arm(name,
+               np.zeros(3) if base_position is None else np.asarray(base_position, float),
+               np.eye(3) if base_rotation is None else np.asarray(base_rotation, float),
+               links, chain.tool_position, chain.tool_rotation, motors,
+               np.zeros(3) if grasp_position is None else np.asarray(grasp_position, float),
+               np.eye(3) if grasp_rotation is None else np.asarray(grasp_rotation, float))
+
+
+# --------------------------------------------------------------------------- system YAML entry
+
+_URDF_ARM_KEYS = ("name", "urdf", "base", "motors", "initial_positions", "initial_positions_deg", "initial_velocities",
+                  "initial_velocities_deg", "constant_torques", "grasp")
+_URDF_KEYS = ("file", "base_link", "tip_link", "joint_prefix")
+
+
+def arm_entry(r: _Reader, names_seen: set[str]) -> tuple[Arm, np.ndarray, np.ndarray, np.ndarray, bool]:
+    """An arm entry of a system YAML with ``urdf:`` instead of ``links``/``motors`` (called by the model's loader).
+
+    Returns what ``coop_dynamics.model._arm`` returns: (arm, q0, dq0, constant torques, derive grasp).
+    """
+    r.require_mapping()
+    for k in r.data:
+        if k not in _URDF_ARM_KEYS:
+            hint = " (a URDF arm takes its links from the file)" if k in ("links", "joints", "tool") else ""
+            raise r.error(f"unknown key{hint} (expected one of {', '.join(sorted(_URDF_ARM_KEYS))})", str(k))
+    name = r.string("name")
+    if not name.replace("_", "").isalnum() or not name[0].isalpha():
+        raise r.error(f"must be a valid ROS name (letters, digits, _; starting with a letter), got {name!r}", "name")
+    u = r.child("urdf")
+    u.check_keys(_URDF_KEYS)
+    file = Path(u.string("file"))
+    if not file.is_absolute() and r.source:
+        file = Path(r.source).resolve().parent / file
+    base_p, base_r = _pose(r, "base")
+    motors = None
+    if r.has("motors"):
+        mr = r.child("motors")
+        if not isinstance(mr.data, list):
+            raise mr.error("must be a list of motors (one per joint)")
+        motors = []
+        for i in range(len(mr.data)):
+            m = mr.child(i)
+            m.check_keys(("stall_torque", "no_load_speed"))
+            motors.append(Motor(m.number("stall_torque", positive=True), m.number("no_load_speed", positive=True)))
+    try:
+        arm = arm_from_urdf(file, u.string("base_link"), u.string("tip_link"), name, motors, base_p, base_r,
+                            u.string("joint_prefix", ""))
+    except ConfigError as exc:  # name the YAML entry too, keep the URDF file and its element
+        text = str(exc)
+        prefix = (f"{exc.source}: " if exc.source else "") + f"{exc.key}: "
+        message = text[len(prefix):] if text.startswith(prefix) else text
+        raise ConfigError(exc.key, f"{message} (arm entry {u.path} of {r.source or 'the system description'})",
+                          exc.source) from None
+    for jn in arm.joint_names:
+        if jn in names_seen:
+            raise u.error(f"joint name {jn!r} is used twice (give each arm from the same file its own joint_prefix)",
+                          "joint_prefix")
+        names_seen.add(jn)
+    n = arm.dof
+    q0 = _angles(r, "initial_positions", n)
+    dq0 = _angles(r, "initial_velocities", n)
+    tau = r.vector("constant_torques", n, [0.0] * n)
+    derive = not r.has("grasp")
+    if not derive:
+        gp, gr = _pose(r, "grasp")
+        arm = Arm(arm.name, arm.base_position, arm.base_rotation, arm.links, arm.tool_position, arm.tool_rotation,
+                  arm.motors, gp, gr)
+    return arm, np.zeros(n) if q0 is None else q0, np.zeros(n) if dq0 is None else dq0, tau, derive
