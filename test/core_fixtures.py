@@ -13,7 +13,8 @@ The systems:
 * :func:`gravity_plane_system` - the same arms with gravity *in* the plane (``[0, -9.81, 0]``),
   so that potential energy changes and gravity does work.
 * :func:`three_arm_system` - a planar triangle of three 3R arms holding a plate, grasps derived
-  by ``grasps: midpoint`` (r = 3: exercises the general-r formulation beyond the paper's text).
+  by ``grasps: midpoint`` (r = 3: exercises the general-r formulation beyond the paper's text),
+  in a tilted plane (gravity has x, y and z components).
 * :func:`spatial_pair_system` - two random spatial 6R arms (random origins, rpy, axes, COMs and
   inertias) holding a box, gravity along -z, grasps derived (d = 6).
 * :func:`random_spatial_arm` - a random 6R :class:`~coop_dynamics.model.Arm` built from the
@@ -161,7 +162,7 @@ def three_arm_dict() -> dict:
     return {
         "name": "three_planar_arms",
         "workspace": "planar",
-        "gravity": [0.0, 0.0, -9.81],
+        "gravity": [1.2, -2.5, -9.4],  # a tilted plane: both in-plane components and one borne by the bearings
         "density": 2700.0,
         "arms": arms,
         "object": {"box": [0.25, 0.25, 0.02]},
