@@ -20,11 +20,14 @@ def _relative(path):
 
 
 def _config_files():
-    """Every config/*.yaml, installed to share/coop_dynamics/config."""
-    files = sorted(glob(os.path.join(HERE, 'config', '*.yaml')))
-    if not files:
-        return []
-    return [(os.path.join('share', PACKAGE_NAME, 'config'), [_relative(f) for f in files])]
+    """Every config/*.yaml (and the URDF files they use, config/urdf/*), installed to share/coop_dynamics/config."""
+    out = []
+    for sub, pattern in (('', '*.yaml'), ('urdf', '*')):
+        files = sorted(f for f in glob(os.path.join(HERE, 'config', sub, pattern)) if os.path.isfile(f))
+        if files:
+            out.append((os.path.join('share', PACKAGE_NAME, 'config', sub).rstrip(os.sep),
+                        [_relative(f) for f in files]))
+    return out
 
 
 def _bag_files():

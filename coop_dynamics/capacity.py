@@ -76,34 +76,43 @@ def payload_torque_terms(system: System, q: np.ndarray, dq: np.ndarray, ddq: np.
                          shares: Sequence[float] | None = None) -> tuple[np.ndarray, np.ndarray]:
     """``(tau(0), dtau/dm)`` along a trajectory: ``tau(m) = tau(0) + m dtau/dm``, each ``(T, N)``.
 
-    The kinematic and arm terms are computed once; only the object changes between the two
-    solves (they are exactly affine, see the module docstring).
+    The torques are solved at two payloads (1 and 2 kg for ``object``: the inertia-weighted
+    split is undefined for a massless object; 0 and 1 kg added for ``point``) and extrapolated,
+    which is exact for every distribution that is affine in the payload (see the module
+    docstring). The kinematic and arm terms are computed once; only the object's change.
+
+    Raises:
+        ValueError: ``zero_internal_inertial`` with a point payload (not affine: use bisection).
     """
-    payload = payload or system.payload
-    base = system.obj
-    if payload == "object":
-        unit = base.with_mass(1.0, "object")
-        zero = base.with_mass(0.0, "object")
-    else:
-        unit = base.with_mass(1.0, "point")
-        zero = base
-    terms0 = chain_terms(system.with_object(zero), q, dq)
-    tau0 = inverse_dynamics(system.with_object(zero), q, dq, ddq, method, weights, shares, terms0).tau
-    # the arm terms do not depend on the object: reuse them, recompute only the object's
     from .closed_chain import ChainTerms
     from .object_dynamics import object_bias_wrench, object_mass_matrix
 
+    payload = payload or system.payload
+    if method == "zero_internal_inertial" and payload == "point":
+        raise ValueError("zero_internal_inertial is not affine in a point payload; use load_capacity_bisection")
+    base = system.obj
+    if payload == "object":
+        (m_a, obj_a), (m_b, obj_b) = ((m, base.with_mass(m, "object")) for m in (1.0, 2.0))
+    else:
+        (m_a, obj_a), (m_b, obj_b) = ((m, base.with_mass(m, "point")) for m in (0.0, 1.0))
+    terms = chain_terms(system.with_object(obj_a), q, dq)
     rows = list(system.task_rows)
-    m6 = object_mass_matrix(unit, terms0.object_rotation)
-    h6 = object_bias_wrench(unit, terms0.object_rotation, terms0.omega, system.gravity)
-    terms1 = ChainTerms(**{**terms0.__dict__, "object_mass": m6[..., rows, :][..., rows], "object_bias": h6[..., rows]})
-    tau1 = inverse_dynamics(system.with_object(unit), q, dq, ddq, method, weights, shares, terms1).tau
-    return tau0, tau1 - tau0
+    taus = []
+    for obj in (obj_a, obj_b):
+        m6 = object_mass_matrix(obj, terms.object_rotation)
+        h6 = object_bias_wrench(obj, terms.object_rotation, terms.omega, system.gravity)
+        terms_m = ChainTerms(**{**terms.__dict__, "object_mass": m6[..., rows, :][..., rows],
+                                "object_bias": h6[..., rows]})
+        taus.append(inverse_dynamics(system.with_object(obj), q, dq, ddq, method, weights, shares, terms_m).tau)
+    slope = (taus[1] - taus[0]) / (m_b - m_a)
+    return taus[0] - m_a * slope, slope
 
 
 def load_capacity(system: System, t: np.ndarray, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray,
                   method: str = "zero_internal", weights: Sequence[float] | None = None,
-                  payload: str | None = None, shares: Sequence[float] | None = None) -> CapacityResult:
+                  payload: str | None = None, shares: Sequence[float] | None = None,
+                  internal_force_bound: float | None = None,
+                  internal_moment_bound: float | None = None) -> CapacityResult:
     """Exact DLCC of a method along a joint trajectory (eq. 36, closed form).
 
     Args:
@@ -112,6 +121,19 @@ def load_capacity(system: System, t: np.ndarray, q: np.ndarray, dq: np.ndarray, 
         payload: ``"object"`` or ``"point"`` (default: the system's).
     """
     payload = payload or system.payload
+    if method == "bounded":
+        # the bounded QP is feasible exactly when some internal wrench within the bounds keeps
+        # every motor inside its envelope: its capacity is the LP's with the same bounds
+        res = best_capacity(system, t, q, dq, ddq, payload, internal_force_bound, internal_moment_bound)
+        res.method = "bounded"
+        res.weights = None if weights is None else [float(x) for x in weights]
+        return res
+    if method == "zero_internal_inertial" and payload == "point":
+        cap = load_capacity_bisection(system, t, q, dq, ddq, method, weights, payload, tolerance=1e-9)
+        feasible = bool(np.isfinite(cap))
+        return CapacityResult(cap, method, payload, feasible, None, None, None, 0.0 if feasible else float("nan"),
+                              None if weights is None else [float(x) for x in weights],
+                              "" if feasible else "no payload keeps every motor inside its envelope")
     a, b = payload_torque_terms(system, q, dq, ddq, method, weights, payload, shares)
     lo_env, hi_env = torque_envelope(system, dq)
     return _capacity_from_affine(system, np.asarray(t), a, b, lo_env, hi_env, method, payload, weights)
@@ -172,7 +194,8 @@ def load_capacity_bisection(system: System, t: np.ndarray, q: np.ndarray, dq: np
         obj = system.obj.with_mass(m, payload)
         sysm = system.with_object(obj)
         tau = inverse_dynamics(sysm, q, dq, ddq, method, weights, **method_options).tau
-        return bool(np.all(envelope_violation(sysm, tau, dq) <= 0.0))
+        # 1e-9 N m: the bounded QP puts torques exactly on the envelope, up to rounding
+        return bool(np.all(envelope_violation(sysm, tau, dq) <= 1e-9))
 
     if not feasible(0.0):
         return float("nan")

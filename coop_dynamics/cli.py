@@ -109,17 +109,13 @@ def capacity_report(system: System, traj, method: str, weights, payload: str | N
     ``method``: a distribution (closed form; ``bounded`` by bisection, its torques not being
     affine in the payload) or ``best`` (the largest payload any distribution could carry).
     """
-    from .capacity import best_capacity, load_capacity, load_capacity_bisection
+    from .capacity import best_capacity, load_capacity
 
     if method == "best":
         res = best_capacity(system, traj.t, traj.q, traj.dq, traj.ddq, payload, force_bound, moment_bound)
     elif method == "bounded":
-        res = load_capacity(system, traj.t, traj.q, traj.dq, traj.ddq, "zero_internal", weights, payload)
-        cap = load_capacity_bisection(system, traj.t, traj.q, traj.dq, traj.ddq, "bounded", weights, payload,
-                                      tolerance=1e-6, upper_start=max(res.capacity_kg, 1.0) if res.feasible else 1.0,
-                                      internal_force_bound=force_bound, internal_moment_bound=moment_bound)
-        res.capacity_kg, res.method, res.feasible = cap, "bounded", bool(np.isfinite(cap))
-        res.limiting_joint = res.limiting_time_s = res.limiting_bound = None
+        res = load_capacity(system, traj.t, traj.q, traj.dq, traj.ddq, "bounded", weights, payload,
+                            internal_force_bound=force_bound, internal_moment_bound=moment_bound)
     else:
         res = load_capacity(system, traj.t, traj.q, traj.dq, traj.ddq, method, weights, payload)
     out = res.to_dict()

@@ -20,10 +20,12 @@ Methods (the names used by the CLI, the nodes and the JSON):
   placed at its grasp point. The paper's W^+ makes every arm apply 1/r of the *moment* about C,
   whatever the lever arms; when a long object turns (e.g. a bar rotating about C) its ends
   accelerate sideways, and producing that motion with grasp moments alone bends the object.
-  The inertial split produces the rotation with opposite tangential forces at the grasps
-  instead (a couple), which moves each part of the object rigidly: no squeeze in the
-  Erhart-Hirche sense (:func:`inertial_internal_wrench` is zero), though the paper's F_I is not.
-  For pure translation both splits coincide.
+  The inertial split produces the rotation largely with opposite tangential forces at the
+  grasps (a couple): zero internal wrench in the Erhart-Hirche lumped-mass sense
+  (:func:`inertial_internal_wrench`), though the paper's F_I is not zero, and for a real
+  uniform bar the mid-section shear is about half of W^+'s rather than zero (tested). For a
+  translation along the line of the grasps both splits coincide; across it, W^+ adds equal
+  and opposite grasp moments s x f that the inertial split does not.
 * ``optimal`` (eqs. 31-35): minimise 1/2 tau^T Q tau, Q = diag(weights) (a larger weight gives
   that joint a smaller share; a passive joint gets a very large weight). In the null-space form
   ``F_I = -(G^T Q G)^-1 G^T Q tau_0``, which equals the paper's Lagrange-multiplier form
@@ -197,7 +199,12 @@ def _virtual_inertias(system: System, terms: ChainTerms, shares: np.ndarray | No
 
 
 def inertial_split(system: System, terms: ChainTerms, y: np.ndarray, shares: np.ndarray | None = None) -> np.ndarray:
-    """Grasp wrenches ``F = M* W^T (W M* W^T)^-1 Y`` (the non-squeezing inertial split), ``(..., r d)``."""
+    """Grasp wrenches ``F = M* W^T (W M* W^T)^-1 Y`` (the non-squeezing inertial split), ``(..., r d)``.
+
+    A massless object (payload 0) carries no wrench: F = 0.
+    """
+    if system.obj.mass <= 0.0:
+        return np.zeros(np.shape(y)[:-1] + (len(system.arms) * system.task_dim,))
     mstar = _virtual_inertias(system, terms, shares)
     wt = np.swapaxes(terms.grasp, -1, -2)
     mwt = mstar @ wt  # (..., r, d, d)

@@ -334,9 +334,6 @@ def test_bounded_capacity_equals_best_capacity_with_the_same_bounds(system, run)
     assert abs(lo - best.capacity_kg) <= 2e-6 * best.capacity_kg
 
 
-@pytest.mark.xfail(strict=False, reason="coop_dynamics.capacity.load_capacity_bisection tests the bounded torques with "
-                   "'violation <= 0.0': on the envelope the QP's torques exceed it by ~1e-16, so the bisection stops "
-                   "where the envelope first binds (the optimal capacity) instead of the bounded capacity")
 def test_cli_bounded_capacity_equals_best_capacity(system, run):
     from coop_dynamics.cli import capacity_report
 
@@ -586,8 +583,15 @@ def test_both_splits_balance_the_object_and_produce_the_motion(system, move, req
         assert_close(fd.grasp_wrenches, res.grasp_wrenches, 1e-8, f"{res.method}: the torques realise its grasp wrenches")
 
 
-@pytest.mark.xfail(strict=False, reason="coop_dynamics.capacity.payload_torque_terms evaluates the split at payload 0, "
-                   "where the inertial split's W M* W^T = 0 is singular (numpy LinAlgError)")
 def test_zero_internal_inertial_has_a_capacity(system, run):
+    """Closed form (affine in an object payload) = bisection re-solving the split; point payload by bisection."""
+    from coop_dynamics.capacity import load_capacity_bisection
+
     res = load_capacity(system, run.t, run.q, run.dq, run.ddq, "zero_internal_inertial")
     assert res.feasible and res.capacity_kg > 0
+    bis = load_capacity_bisection(system, run.t, run.q, run.dq, run.ddq, "zero_internal_inertial", tolerance=1e-8)
+    assert abs(res.capacity_kg - bis) < 1e-6
+    point = load_capacity(system, run.t, run.q, run.dq, run.ddq, "zero_internal_inertial", payload="point")
+    bis_p = load_capacity_bisection(system, run.t, run.q, run.dq, run.ddq, "zero_internal_inertial", payload="point",
+                                    tolerance=1e-8)
+    assert point.feasible and abs(point.capacity_kg - bis_p) < 1e-6
