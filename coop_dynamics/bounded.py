@@ -98,7 +98,7 @@ def bounded_distribution(system: System, q: np.ndarray, dq: np.ndarray, ddq: np.
     q = np.asarray(q, dtype=float)
     single = q.ndim == 1
     q2, dq2, ddq2 = (np.atleast_2d(np.asarray(x, dtype=float)) for x in (q, dq, ddq))
-    if terms is None:
+    if terms is None or terms.c1.ndim != 2:  # the per-sample loop below works on a (T, ...) batch
         terms = chain_terms(system, q2, dq2)
     base = inverse_dynamics(system, q2, dq2, ddq2, "zero_internal", terms=terms)
     d, r = system.task_dim, len(system.arms)

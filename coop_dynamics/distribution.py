@@ -151,6 +151,17 @@ def inverse_dynamics(system: System, q: np.ndarray, dq: np.ndarray, ddq: np.ndar
         from .bounded import bounded_distribution
 
         return bounded_distribution(system, q, dq, ddq, w, internal_force_bound, internal_moment_bound, envelope, terms)
+    if terms is None and a is None and method in ("zero_internal", "optimal") and np.ndim(q) == 1:
+        # one sample of a planar system: the scalar path (same equations, tested equal)
+        from .planar_sample import PlanarSample
+
+        ps = PlanarSample.cached(system)
+        if ps is not None:
+            tau, forces, internal, y, acc = ps.inverse_dynamics(np.asarray(q, float).tolist(),
+                                                                np.asarray(dq, float).tolist(),
+                                                                np.asarray(ddq, float).tolist(), method, w)
+            return InverseDynamicsResult(np.array(tau), np.array(forces), np.array(internal), np.array(y),
+                                         np.array(acc), method)
     if terms is None:
         terms = chain_terms(system, q, dq)
     ddq = np.asarray(ddq, dtype=float)

@@ -24,9 +24,31 @@ from .model import System
 from .planar import planar_constants
 
 
+def _solve3(a: list[list[float]], b: list[list[float]], what: str) -> list[list[float]]:
+    """``a x = b`` for a 3 x 3 ``a`` by its adjugate (the common case: three-joint planar arms)."""
+    (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = a
+    c00 = a11 * a22 - a12 * a21
+    c01 = a12 * a20 - a10 * a22
+    c02 = a10 * a21 - a11 * a20
+    det = a00 * c00 + a01 * c01 + a02 * c02
+    scale = max(abs(a00), abs(a01), abs(a02), abs(a10), abs(a11), abs(a12), abs(a20), abs(a21), abs(a22))
+    if not abs(det) > 1e-13 * scale * scale * scale:
+        raise SingularConfigurationError(what, float("inf"))
+    inv = 1.0 / det
+    i00, i01, i02 = c00 * inv, (a02 * a21 - a01 * a22) * inv, (a01 * a12 - a02 * a11) * inv
+    i10, i11, i12 = c01 * inv, (a00 * a22 - a02 * a20) * inv, (a02 * a10 - a00 * a12) * inv
+    i20, i21, i22 = c02 * inv, (a01 * a20 - a00 * a21) * inv, (a00 * a11 - a01 * a10) * inv
+    b0, b1, b2 = b
+    return [[i00 * x + i01 * y + i02 * z for x, y, z in zip(b0, b1, b2)],
+            [i10 * x + i11 * y + i12 * z for x, y, z in zip(b0, b1, b2)],
+            [i20 * x + i21 * y + i22 * z for x, y, z in zip(b0, b1, b2)]]
+
+
 def _solve(a: list[list[float]], b: list[list[float]], what: str) -> list[list[float]]:
     """Solve ``a x = b`` (b: rows of several right-hand sides) by Gaussian elimination, partial pivoting."""
     n = len(a)
+    if n == 3:
+        return _solve3(a, b, what)
     m = [row[:] + brow[:] for row, brow in zip(a, b)]
     width = len(m[0])
     scale = max(abs(v) for row in a for v in row) or 1.0
@@ -55,6 +77,9 @@ def _solve(a: list[list[float]], b: list[list[float]], what: str) -> list[list[f
                 acc -= row[k] * x[k][c]
             xr[c] = acc * inv
     return x
+
+
+_SAMPLES: dict[int, tuple] = {}
 
 
 class _ArmConsts:
@@ -107,6 +132,19 @@ class PlanarSample:
     @classmethod
     def for_system(cls, system: System) -> "PlanarSample | None":
         return cls(system) if planar_constants(system) is not None else None
+
+    @classmethod
+    def cached(cls, system: System) -> "PlanarSample | None":
+        """A shared evaluator for ``system``'s arms (built once), set to ``system``'s object."""
+        hit = _SAMPLES.get(id(system.arms))
+        if hit is None or hit[0] is not system.arms:
+            hit = (system.arms, cls.for_system(system))
+            _SAMPLES[id(system.arms)] = hit
+        ps = hit[1]
+        if ps is not None:
+            ps.gravity = (float(system.gravity[0]), float(system.gravity[1]))
+            ps.set_object(system.obj.mass, float(system.obj.inertia[2, 2]))
+        return ps
 
     # ------------------------------------------------------------------ arm terms
 

@@ -39,7 +39,8 @@ def test_inverse_dynamics_equal(system, method):
         q = system.initial_positions + rng.normal(size=system.dof) * 0.2
         dq, ddq = rng.normal(size=system.dof), rng.normal(size=system.dof)
         weights = rng.uniform(0.2, 5.0, size=system.dof)
-        ref = inverse_dynamics(system, q, dq, ddq, method, weights)
+        # terms given: the vectorised modules (a bare single sample would take the scalar path itself)
+        ref = inverse_dynamics(system, q, dq, ddq, method, weights, terms=chain_terms(system, q, dq))
         tau, forces, internal, y, acc = ps.inverse_dynamics(list(q), list(dq), list(ddq), method, weights)
         np.testing.assert_allclose(tau, ref.tau, atol=1e-10)
         np.testing.assert_allclose(np.array(forces), ref.grasp_wrenches, atol=1e-10)
@@ -79,6 +80,21 @@ def test_loop_violation_detects_open_loop(system):
     dq = np.zeros(system.dof)
     dq[0] = 1e-3  # one arm moving alone breaks the velocity constraint
     assert loop_violation_planar(ps, ps.terms(list(q), list(dq))) > 1e-4
+
+
+@pytest.mark.parametrize("method", ["zero_internal", "optimal"])
+def test_single_sample_inverse_dynamics_takes_the_scalar_path_and_agrees(system, method):
+    rng = np.random.default_rng(4)
+    q = system.initial_positions + rng.normal(size=system.dof) * 0.1
+    dq, ddq = rng.normal(size=system.dof), rng.normal(size=system.dof)
+    fast = inverse_dynamics(system, q, dq, ddq, method)
+    slow = inverse_dynamics(system, q, dq, ddq, method, terms=chain_terms(system, q, dq))
+    np.testing.assert_allclose(fast.tau, slow.tau, atol=1e-10)
+    np.testing.assert_allclose(fast.grasp_wrenches, slow.grasp_wrenches, atol=1e-10)
+    heavy = system.with_object(system.obj.with_mass(50.0))  # the cached evaluator follows the object
+    np.testing.assert_allclose(inverse_dynamics(heavy, q, dq, ddq, method).tau,
+                               inverse_dynamics(heavy, q, dq, ddq, method, terms=chain_terms(heavy, q, dq)).tau,
+                               atol=1e-9)
 
 
 def test_spatial_system_has_no_scalar_path():
