@@ -95,15 +95,30 @@ def payload_torque_terms(system: System, q: np.ndarray, dq: np.ndarray, ddq: np.
         (m_a, obj_a), (m_b, obj_b) = ((m, base.with_mass(m, "object")) for m in (1.0, 2.0))
     else:
         (m_a, obj_a), (m_b, obj_b) = ((m, base.with_mass(m, "point")) for m in (0.0, 1.0))
+    from .distribution import arm_torques, distribute, object_motion_wrench, validate_shares, validate_weights
+
     terms = chain_terms(system.with_object(obj_a), q, dq)
     rows = list(system.task_rows)
-    taus = []
+    ddq = np.asarray(ddq, dtype=float)
+    ys = []
     for obj in (obj_a, obj_b):
         m6 = object_mass_matrix(obj, terms.object_rotation)
         h6 = object_bias_wrench(obj, terms.object_rotation, terms.omega, system.gravity)
         terms_m = ChainTerms(**{**terms.__dict__, "object_mass": m6[..., rows, :][..., rows],
                                 "object_bias": h6[..., rows]})
-        taus.append(inverse_dynamics(system.with_object(obj), q, dq, ddq, method, weights, shares, terms_m).tau)
+        ys.append(object_motion_wrench(system, terms_m, ddq)[1])
+    w = validate_weights(system, weights)
+    sh = validate_shares(system, shares)
+    if method == "zero_internal_inertial":
+        taus = []
+        for obj, y in zip((obj_a, obj_b), ys):
+            sys_m = system.with_object(obj)
+            m6 = object_mass_matrix(obj, terms.object_rotation)
+            terms_m = ChainTerms(**{**terms.__dict__, "object_mass": m6[..., rows, :][..., rows]})
+            taus.append(distribute(sys_m, terms_m, arm_torques(system, terms, ddq), y, method, w, sh)[0])
+    else:
+        # both payloads in one call: the distribution's matrices are shared
+        taus = distribute(system, terms, arm_torques(system, terms, ddq), np.stack(ys), method, w, sh)[0]
     slope = (taus[1] - taus[0]) / (m_b - m_a)
     return taus[0] - m_a * slope, slope
 

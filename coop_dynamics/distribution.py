@@ -167,39 +167,60 @@ def inverse_dynamics(system: System, q: np.ndarray, dq: np.ndarray, ddq: np.ndar
     ddq = np.asarray(ddq, dtype=float)
     d, r = system.task_dim, len(system.arms)
     acc, y = object_motion_wrench(system, terms, ddq)
-    tau_arm = np.empty(ddq.shape)
+    tau_arm = arm_torques(system, terms, ddq)
+    tau, f = distribute(system, terms, tau_arm, y, method, w, a)
+    f = f.reshape(f.shape[:-1] + (r, d))
+    return InverseDynamicsResult(tau, f, internal_wrench_of(system, terms, f), y, acc, method)
+
+
+def arm_torques(system: System, terms: ChainTerms, ddq: np.ndarray) -> np.ndarray:
+    """``I_m ddq_m - Re_m`` of every arm (eq. 28 without the grasp wrenches), ``(..., N)``."""
+    tau_arm = np.empty(np.shape(ddq))
     for arm_terms, sl in zip(terms.arms, system.arm_slices):
         tau_arm[..., sl] = np.einsum("...ij,...j->...i", arm_terms.inertia, ddq[..., sl]) - arm_terms.remaining
+    return tau_arm
+
+
+def internal_wrench_of(system: System, terms: ChainTerms, grasp_wrenches: np.ndarray) -> np.ndarray:
+    """F_I (eq. 8, equal-share W^+) of grasp wrenches ``(..., r, d)``: ``W_k F_k - F_C / r`` for k = 2..r.
+
+    From ``F = W^+ F_C + V F_I``: block k >= 2 of ``V F_I`` is ``W_k^-1 F_I,k``, so
+    ``W_k F_k = F_C / r + F_I,k``. Returns ``(..., (r-1) d)``.
+    """
+    wf = np.einsum("...kij,...kj->...ki", terms.grasp, grasp_wrenches)
+    fc = wf.mean(axis=-2, keepdims=True)
+    out = wf[..., 1:, :] - fc
+    return out.reshape(out.shape[:-2] + (-1,))
+
+
+def distribute(system: System, terms: ChainTerms, tau_arm: np.ndarray, y: np.ndarray, method: str,
+               weights: np.ndarray, shares: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Torques and stacked grasp wrenches ``(..., N)``, ``(..., r d)`` for arm torques and object wrench Y.
+
+    ``tau_arm`` and ``y`` may carry extra leading dimensions beyond the terms' (they broadcast),
+    so several payloads are distributed at the cost of one.
+    """
+    d, r = system.task_dim, len(system.arms)
     w_plus = grasp_pseudo_inverse(system, terms.s)
-    v = grasp_null_space(system, terms.s)
-    if a is not None:
-        split = np.repeat(a * r, d)  # (1/r) * (a_m r) = a_m on each block
-        f0 = np.einsum("...ij,...j->...i", w_plus * split[:, None], y)
-    else:
-        f0 = np.einsum("...ij,...j->...i", w_plus, y)
+    if shares is not None:
+        w_plus = w_plus * np.repeat(shares * r, d)[:, None]  # (1/r) * (a_m r) = a_m on each block
+    f0 = np.einsum("...ij,...j->...i", w_plus, y)
     jt = _stack_jt(system, terms)
-    tau0 = tau_arm + np.einsum("...ij,...j->...i", jt, f0)
     if method == "zero_internal":
-        f = f0
-        tau = tau0
-    elif method == "zero_internal_inertial":
-        f = inertial_split(system, terms, y, a)
-        tau = tau_arm + np.einsum("...ij,...j->...i", jt, f)
-    else:
-        g = jt @ v  # (..., N, (r-1) d)
-        gtq = np.swapaxes(g, -1, -2) * w  # G^T Q
-        gqg = gtq @ g
-        try:
-            f_i = -np.linalg.solve(gqg, np.einsum("...ij,...j->...i", gtq, tau0)[..., None])[..., 0]
-        except np.linalg.LinAlgError:
-            raise SingularConfigurationError("G^T Q G (optimal distribution)", float("inf")) from None
-        f = f0 + np.einsum("...ij,...j->...i", v, f_i)
-        tau = tau0 + np.einsum("...ij,...j->...i", g, f_i)
-    # the internal wrench in the paper's convention (eq. 8, equal-share W^+)
-    basis = np.concatenate([w_plus, v], -1)
-    coords = np.linalg.solve(basis, f[..., None])[..., 0]
-    f_int = coords[..., d:]
-    return InverseDynamicsResult(tau, f.reshape(f.shape[:-1] + (r, d)), f_int, y, acc, method)
+        return tau_arm + np.einsum("...ij,...j->...i", jt, f0), f0
+    if method == "zero_internal_inertial":
+        f = inertial_split(system, terms, y, shares)
+        return tau_arm + np.einsum("...ij,...j->...i", jt, f), f
+    tau0 = tau_arm + np.einsum("...ij,...j->...i", jt, f0)
+    v = grasp_null_space(system, terms.s)
+    g = jt @ v  # (..., N, (r-1) d)
+    gtq = np.swapaxes(g, -1, -2) * weights  # G^T Q
+    gqg = gtq @ g
+    try:
+        f_i = -np.linalg.solve(gqg, np.einsum("...ij,...j->...i", gtq, tau0)[..., None])[..., 0]
+    except np.linalg.LinAlgError:
+        raise SingularConfigurationError("G^T Q G (optimal distribution)", float("inf")) from None
+    return tau0 + np.einsum("...ij,...j->...i", g, f_i), f0 + np.einsum("...ij,...j->...i", v, f_i)
 
 
 def _virtual_inertias(system: System, terms: ChainTerms, shares: np.ndarray | None) -> np.ndarray:
