@@ -1,0 +1,570 @@
+"""Shared helpers of the ROS benchmarks (bench_nodes.py, bench_recorder.py, soak_id_node.py).
+
+Also a small command line for the helper processes the benchmarks start (run with the venv's
+python; every mode prints one JSON line ``{"ready": ...}`` when its graph is matched):
+
+    _bench_ros.py echo --prefix /echo_st --executor single
+        bare rclpy echo node: subscribes ``<prefix>/<arm>/joint_states`` of every arm and,
+        each time every arm has delivered a fresh message, publishes one
+        ``std_msgs/Float64MultiArray`` on every ``<prefix>/<arm>/effort_commands`` (the
+        message pattern of id_node, no computation).
+    _bench_ros.py publish --rate 1000 --duration 10
+        publishes every control topic of the paper's system at ``rate`` Hz (reliable, depth
+        ``--depth``) once every topic has a matched subscription, then waits until everything
+        is acknowledged and prints ``{"published": {topic: n}, ...}``.
+
+Isolation: a benchmark takes a ROS domain id in 80..101 with an exclusive ``flock`` on
+``<tmp>/coop_dynamics_ros_domains/<id>.lock`` (the lock files the test harness uses, so a
+benchmark never shares a domain with a running test or another benchmark), sets
+``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` and a private ``ROS_LOG_DIR``, and starts the
+installed executables in their own sessions; :class:`Processes` stops them (SIGINT to the
+group, then SIGKILL and ``fastdds shm clean``) on every way out.
+"""
+from __future__ import annotations
+
+import argparse
+import atexit
+import fcntl
+import json
+import math
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any, Callable, Iterable, Sequence
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGE = "coop_dynamics"
+DOMAIN_MIN, DOMAIN_MAX = 80, 101
+DISCOVERY_TIMEOUT = 15.0
+_CLK_TCK = os.sysconf("SC_CLK_TCK")
+
+
+class BenchError(RuntimeError):
+    """A benchmark cannot run (missing install, a node that does not start, ...)."""
+
+
+# ------------------------------------------------------------------------------ install
+def install_prefix() -> Path:
+    env = os.environ.get("COOP_INSTALL_PREFIX")
+    return Path(env) if env else ROOT / "install" / PACKAGE
+
+
+def executable(name: str) -> Path:
+    """``<install>/lib/coop_dynamics/<name>``; BenchError with the fix if it is not there."""
+    path = install_prefix() / "lib" / PACKAGE / name
+    if not (path.is_file() and os.access(path, os.X_OK)):
+        raise BenchError(
+            f"installed executable {path} not found: build the package first "
+            f"(scripts/setup.sh, then source scripts/env.sh)")
+    return path
+
+
+def installed_config(name: str = "paper.yaml") -> Path:
+    path = install_prefix() / "share" / PACKAGE / "config" / name
+    if not path.is_file():
+        raise BenchError(f"installed config {path} not found: run scripts/setup.sh")
+    return path
+
+
+# ------------------------------------------------------------------------------ isolation
+_domain_fds: dict[int, int] = {}
+
+
+def acquire_domain(requested: int | None = None) -> int:
+    """Lock and return a ROS domain id (``requested``, or the first free one in 80..101)."""
+    lock_dir = Path(os.environ.get("COOP_ROS_DOMAIN_LOCK_DIR") or Path(tempfile.gettempdir()) / "coop_dynamics_ros_domains")
+    lock_dir.mkdir(parents=True, exist_ok=True)
+    candidates = [requested] if requested is not None else list(range(DOMAIN_MIN, DOMAIN_MAX + 1))
+    for d in candidates:
+        if not 0 <= d <= 101:
+            raise BenchError(f"--domain {d}: use 0..101 (80..101 for benchmarks)")
+        fd = os.open(lock_dir / f"{d}.lock", os.O_RDWR | os.O_CREAT, 0o666)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            os.close(fd)
+            continue
+        os.ftruncate(fd, 0)
+        os.write(fd, f"{os.getpid()} benchmark\n".encode())
+        _domain_fds[d] = fd
+        return d
+    raise BenchError(f"ROS domain {'id ' + str(requested) if requested is not None else 'ids 80..101'} "
+                     f"held by another process (lock files in {lock_dir})")
+
+
+def setup_environment(domain: int) -> Path:
+    """Environment of this process and its children; returns the log folder (ROS_LOG_DIR)."""
+    os.environ["ROS_DOMAIN_ID"] = str(domain)
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    os.environ.pop("ROS_STATIC_PEERS", None)
+    os.environ.setdefault("AMENT_PREFIX_PATH", sys.prefix)
+    os.environ.setdefault("RCUTILS_COLORIZED_OUTPUT", "0")
+    os.environ["PYTHONUNBUFFERED"] = "1"
+    log_dir = Path(tempfile.mkdtemp(prefix="coop_bench_"))
+    os.environ["ROS_LOG_DIR"] = str(log_dir / "ros_log")
+    return log_dir
+
+
+def cleanup(log_dir: Path, keep: bool) -> None:
+    """Remove a benchmark's log folder (kept, and named, when asked or after a failure)."""
+    if keep:
+        print(f"logs kept in {log_dir}")
+    else:
+        shutil.rmtree(log_dir, ignore_errors=True)
+
+
+def shm_clean() -> None:
+    exe = Path(sys.executable).parent / "fastdds"
+    exe_s = str(exe) if exe.exists() else shutil.which("fastdds")
+    if exe_s:
+        subprocess.run([exe_s, "shm", "clean"], stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                       stderr=subprocess.DEVNULL, timeout=30, check=False)
+
+
+# ------------------------------------------------------------------------------ processes
+def _killpg(pgid: int, sig: int) -> bool:
+    try:
+        os.killpg(pgid, sig)
+        return True
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+
+
+class Proc:
+    """One process in its own session (process group); output in ``<log_dir>/<name>.{out,err}``."""
+
+    def __init__(self, name: str, cmd: Sequence[Any], log_dir: Path) -> None:
+        self.name = name
+        self.cmd = [str(c) for c in cmd]
+        self.out_path = log_dir / f"{name}.out"
+        self.err_path = log_dir / f"{name}.err"
+        env = dict(os.environ)
+        # the wheels' bootstrap re-executes the child with LD_LIBRARY_PATH set (same pid)
+        env.pop("_ROS_WHEELS_BOOTSTRAP_COMPLETE", None)
+        with open(self.out_path, "wb") as out, open(self.err_path, "wb") as err:
+            self.popen = subprocess.Popen(self.cmd, stdin=subprocess.DEVNULL, stdout=out, stderr=err,
+                                          env=env, start_new_session=True, cwd=str(ROOT))
+        self.killed = False
+        self.rc: int | None = None
+
+    @property
+    def pid(self) -> int:
+        return self.popen.pid
+
+    def running(self) -> bool:
+        return self.popen.poll() is None
+
+    def stdout(self) -> str:
+        return self.out_path.read_text(errors="replace") if self.out_path.exists() else ""
+
+    def stderr(self) -> str:
+        return self.err_path.read_text(errors="replace") if self.err_path.exists() else ""
+
+    def describe(self, lines: int = 15) -> str:
+        rc = self.popen.poll()
+        tail = "\n".join(self.stderr().splitlines()[-lines:])
+        return f"{self.name} (pid {self.pid}, {'running' if rc is None else f'exit {rc}'}): stderr tail:\n{tail}"
+
+    def wait_exit(self, timeout: float) -> int | None:
+        try:
+            return self.popen.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            return None
+
+    def stop(self, timeout: float = 10.0) -> int | None:
+        """SIGINT to the group, wait, SIGKILL what is left (leader or its children)."""
+        pgid = self.pid
+        if self.popen.poll() is None:
+            _killpg(pgid, signal.SIGINT)
+            if self.wait_exit(timeout) is None:
+                _killpg(pgid, signal.SIGKILL)
+                self.killed = True
+                self.wait_exit(5.0)
+        deadline = time.monotonic() + 2.0
+        while _killpg(pgid, 0) and time.monotonic() < deadline:  # children still exiting
+            time.sleep(0.05)
+        if _killpg(pgid, 0):
+            _killpg(pgid, signal.SIGKILL)
+            self.killed = True
+        self.rc = self.popen.poll()
+        if self.killed or (self.rc is not None and self.rc < 0 and self.rc != -signal.SIGINT):
+            shm_clean()
+        return self.rc
+
+
+class Processes:
+    """Context manager: processes started through it are all stopped on exit (any exit)."""
+
+    def __init__(self, log_dir: Path) -> None:
+        self.log_dir = log_dir
+        self.procs: list[Proc] = []
+        atexit.register(self.stop_all)
+
+    def start(self, name: str, cmd: Sequence[Any]) -> Proc:
+        proc = Proc(name, cmd, self.log_dir)
+        self.procs.append(proc)
+        return proc
+
+    def stop_all(self) -> None:
+        while self.procs:
+            self.procs.pop().stop()
+
+    def __enter__(self) -> "Processes":
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.stop_all()
+
+
+def exit_on_sigterm() -> None:
+    """SIGTERM/SIGHUP raise SystemExit, so ``finally`` blocks stop the started processes."""
+    def handler(signum: int, frame: Any) -> None:
+        raise SystemExit(128 + signum)
+    signal.signal(signal.SIGTERM, handler)
+    signal.signal(signal.SIGHUP, handler)
+
+
+def cpu_seconds(pid: int) -> float:
+    """utime + stime of a process, s (NaN if it is gone)."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return math.nan
+    return (int(fields[11]) + int(fields[12])) / _CLK_TCK
+
+
+def rss_mb(pid: int) -> float:
+    """VmRSS of a process, MB (NaN if it is gone)."""
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024.0
+    except OSError:
+        pass
+    return math.nan
+
+
+def children_of(pid: int) -> list[int]:
+    try:
+        return [int(p) for p in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
+    except OSError:
+        return []
+
+
+def uptime_line() -> str:
+    try:
+        return subprocess.run(["uptime"], capture_output=True, text=True, timeout=5).stdout.strip()
+    except (OSError, subprocess.TimeoutExpired):
+        load = os.getloadavg()
+        return f"load average: {load[0]:.2f}, {load[1]:.2f}, {load[2]:.2f}"
+
+
+# ------------------------------------------------------------------------------ ROS helpers
+def qos(depth: int = 10, latched: bool = False):
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth, reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
+
+
+def spin_until(executor: Any, predicate: Callable[[], bool], timeout: float, step: float = 0.02) -> bool:
+    """Spin ``executor`` until ``predicate()`` (True) or ``timeout`` s (False). No futures."""
+    deadline = time.monotonic() + timeout
+    while True:
+        if predicate():
+            return True
+        left = deadline - time.monotonic()
+        if left <= 0:
+            return predicate()
+        executor.spin_once(timeout_sec=min(step, left))
+
+
+def batched_subscription(node: Any, msg_type: Any, topic: str, callback: Callable[[Any], None], qos_profile: Any,
+                         batch: int = 64) -> Any:
+    """A subscription whose callback also takes up to ``batch - 1`` more queued messages.
+
+    One rclpy executor wake-up per message (it rebuilds its wait set every time) costs more
+    than the callback itself; taking what is already queued keeps the benchmark's own receive
+    side cheap (the recorder_node does the same). Falls back to one message per wake-up if
+    this rclpy has no ``handle.take_message``.
+    """
+    holder: list[Any] = []
+
+    def cb(msg: Any) -> None:
+        callback(msg)
+        sub = holder[0] if holder else None
+        if sub is None:
+            return
+        for _ in range(batch - 1):
+            try:
+                with sub.handle:
+                    taken = sub.handle.take_message(sub.msg_type, sub.raw)
+            except Exception:
+                return
+            if taken is None:
+                return
+            callback(taken[0])
+
+    sub = node.create_subscription(msg_type, topic, cb, qos_profile)
+    holder.append(sub)
+    return sub
+
+
+def wait_matched(executor: Any, pubs: Iterable[Any] = (), subs: Iterable[Any] = (), timeout: float = DISCOVERY_TIMEOUT,
+                 procs: Iterable[Proc] = (), what: str = "") -> None:
+    """Wait until every publisher has a matched subscription and every subscription a publisher."""
+    pubs, subs, procs = list(pubs), list(subs), list(procs)
+
+    def ok() -> bool:
+        for p in procs:
+            if not p.running():
+                raise BenchError(f"{what}: process exited before matching: {p.describe()}")
+        return all(p.get_subscription_count() > 0 for p in pubs) and all(s.get_publisher_count() > 0 for s in subs)
+
+    if not spin_until(executor, ok, timeout):
+        missing = [p.topic_name for p in pubs if p.get_subscription_count() == 0]
+        missing += [s.topic_name for s in subs if s.get_publisher_count() == 0]
+        raise BenchError(f"{what}: not matched within {timeout:g} s: {', '.join(missing)}")
+
+
+# ------------------------------------------------------------------------------ statistics / output
+def stats(values: Sequence[float], scale: float = 1.0) -> dict[str, float]:
+    import numpy as np
+    if len(values) == 0:
+        return {"n": 0, "p50": math.nan, "p99": math.nan, "max": math.nan, "mean": math.nan}
+    a = np.asarray(values, float) * scale
+    return {"n": int(a.size), "p50": float(np.percentile(a, 50)), "p99": float(np.percentile(a, 99)),
+            "max": float(a.max()), "mean": float(a.mean())}
+
+
+def fmt(v: Any, digits: int = 3) -> str:
+    if isinstance(v, float):
+        if math.isnan(v):
+            return "–"
+        if v != 0 and (abs(v) >= 1e5 or abs(v) < 10 ** -digits):
+            return f"{v:.{digits}g}"
+        return f"{v:.{digits}g}" if abs(v) < 1 else f"{v:,.{max(digits - len(str(int(abs(v)))), 0)}f}".replace(",", "")
+    return str(v)
+
+
+def table(headers: Sequence[str], rows: Iterable[Sequence[Any]]) -> str:
+    """A Markdown pipe table (prints well in a terminal and pastes into README.md)."""
+    rows = [[fmt(c) for c in r] for r in rows]
+    widths = [max(len(h), *(len(r[i]) for r in rows)) if rows else len(h) for i, h in enumerate(headers)]
+    line = lambda cells: "| " + " | ".join(c.ljust(w) for c, w in zip(cells, widths)) + " |"  # noqa: E731
+    return "\n".join([line(headers), "|" + "|".join("-" * (w + 2) for w in widths) + "|", *map(line, rows)])
+
+
+def write_json(path: str | None, data: Any) -> None:
+    if path:
+        Path(path).write_text(json.dumps(data, indent=2, sort_keys=True, default=str) + "\n")
+        print(f"wrote {path}")
+
+
+def diagnostic_values(msg: Any) -> dict[str, dict[str, str]]:
+    """``{status name: {key: value}}`` of a DiagnosticArray."""
+    return {s.name: {kv.key: kv.value for kv in s.values} for s in msg.status}
+
+
+# ------------------------------------------------------------------------------ paper inputs
+def paper_inputs(config: Path, n_velocities: int = 256, seed: int = 1, scale: float = 0.05):
+    """(system, q (dof,), list of loop-consistent dq (dof,)) for the driver's joint states."""
+    import numpy as np
+    from coop_dynamics.closed_chain import project_velocity
+    from coop_dynamics.model import load_system
+    system = load_system(config)
+    q = np.array(system.initial_positions, float)
+    rng = np.random.default_rng(seed)
+    dqs = [project_velocity(system, q, scale * rng.standard_normal(system.dof)) for _ in range(n_velocities)]
+    return system, q, dqs
+
+
+def reference_message(system: Any, move_duration: float = 1.0, hold: float = 0.5, sample_dt: float = 0.01,
+                      bad_quaternion: bool = False):
+    """A whole-trajectory MultiDOFJointTrajectory like reference_node's default (quintic move)."""
+    from coop_dynamics.nodes.reference_node import object_reference, point_to_point_path
+    from msg_adapters import reference_msg
+    path = point_to_point_path(system, [0.0, -0.01, 0.0], [0.0, 0.0, 0.05], move_duration, hold, sample_dt)
+    msg = reference_msg(object_reference(path))
+    if bad_quaternion:
+        rot = msg.points[len(msg.points) // 2].transforms[0].rotation
+        rot.w *= 1.5  # norm well off 1
+    return msg
+
+
+# ------------------------------------------------------------------------------ helper processes
+def _echo_main(argv: Sequence[str]) -> int:
+    p = argparse.ArgumentParser(prog="_bench_ros.py echo")
+    p.add_argument("--prefix", default="/echo")
+    p.add_argument("--arms", default="arm1,arm2")
+    p.add_argument("--dof", type=int, default=3)
+    p.add_argument("--executor", choices=("single", "multi"), default="single")
+    a = p.parse_args(argv)
+    import rclpy
+    from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray
+
+    rclpy.init()
+    node = rclpy.create_node(f"bench_echo_{a.executor}")
+    arms = a.arms.split(",")
+    pubs = [node.create_publisher(Float64MultiArray, f"{a.prefix}/{arm}/effort_commands", qos(10)) for arm in arms]
+    out = [Float64MultiArray(data=[0.0] * a.dof) for _ in arms]
+    fresh = [False] * len(arms)
+
+    def callback(k: int):
+        def cb(msg: JointState) -> None:
+            fresh[k] = True
+            if all(fresh):
+                for i, (pub, m) in enumerate(zip(pubs, out)):
+                    fresh[i] = False
+                    pub.publish(m)
+        return cb
+
+    for k, arm in enumerate(arms):
+        node.create_subscription(JointState, f"{a.prefix}/{arm}/joint_states", callback(k), qos(10))
+    executor = MultiThreadedExecutor(num_threads=2) if a.executor == "multi" else SingleThreadedExecutor()
+    executor.add_node(node)
+    print(json.dumps({"ready": node.get_name()}), flush=True)
+    try:
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+CONTROL_TOPICS = ("/arm1/joint_states", "/arm2/joint_states", "/arm1/effort_commands", "/arm2/effort_commands",
+                  "/object/internal_wrench", "/object/state", "/clock")
+
+
+def _publish_main(argv: Sequence[str]) -> int:
+    p = argparse.ArgumentParser(prog="_bench_ros.py publish")
+    p.add_argument("--rate", type=float, default=1000.0)
+    p.add_argument("--duration", type=float, default=10.0)
+    p.add_argument("--depth", type=int, default=1000)
+    p.add_argument("--match-timeout", type=float, default=30.0)
+    a = p.parse_args(argv)
+    import numpy as np
+    import rclpy
+    from rclpy.duration import Duration
+    from rclpy.executors import SingleThreadedExecutor
+    from geometry_msgs.msg import WrenchStamped
+    from nav_msgs.msg import Odometry
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray
+
+    rclpy.init()
+    node = rclpy.create_node("bench_publisher")
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    types = {"/arm1/joint_states": JointState, "/arm2/joint_states": JointState,
+             "/arm1/effort_commands": Float64MultiArray, "/arm2/effort_commands": Float64MultiArray,
+             "/object/internal_wrench": WrenchStamped, "/object/state": Odometry, "/clock": Clock}
+    pubs = {t: node.create_publisher(types[t], t, qos(a.depth)) for t in CONTROL_TOPICS}
+    counts = {t: 0 for t in CONTROL_TOPICS}
+    try:
+        wait_matched(executor, pubs.values(), timeout=a.match_timeout, what="publisher")
+        print(json.dumps({"ready": sorted(pubs)}), flush=True)
+        rng = np.random.default_rng(0)
+        js = {arm: JointState(name=[f"{arm}_joint{i}" for i in (1, 2, 3)]) for arm in ("arm1", "arm2")}
+        n = int(round(a.rate * a.duration))
+        period = 1.0 / a.rate
+        t0 = time.perf_counter()
+        late = 0
+        for k in range(n):
+            target = t0 + k * period
+            now = time.perf_counter()
+            if target > now:
+                time.sleep(target - now)
+            elif now - target > 0.005:
+                late += 1
+            sec, nsec = divmod(k * 1_000_000, 1_000_000_000)  # stamp = k ms
+            v = rng.standard_normal(6).tolist()
+            for arm, m in js.items():
+                m.header.stamp.sec, m.header.stamp.nanosec = sec, nsec
+                m.position, m.velocity, m.effort = v[:3], v[3:], v[:3]
+                pubs[f"/{arm}/joint_states"].publish(m)
+                counts[f"/{arm}/joint_states"] += 1
+            for arm in ("arm1", "arm2"):
+                pubs[f"/{arm}/effort_commands"].publish(Float64MultiArray(data=v[:3]))
+                counts[f"/{arm}/effort_commands"] += 1
+            w = WrenchStamped()
+            w.header.stamp.sec, w.header.stamp.nanosec = sec, nsec
+            w.header.frame_id = "world"
+            w.wrench.force.x, w.wrench.force.y, w.wrench.torque.z = v[:3]
+            pubs["/object/internal_wrench"].publish(w)
+            counts["/object/internal_wrench"] += 1
+            o = Odometry()
+            o.header.stamp.sec, o.header.stamp.nanosec = sec, nsec
+            o.header.frame_id, o.child_frame_id = "world", "object"
+            o.pose.pose.position.x, o.pose.pose.orientation.w = v[0], 1.0
+            pubs["/object/state"].publish(o)
+            counts["/object/state"] += 1
+            c = Clock()
+            c.clock.sec, c.clock.nanosec = sec, nsec
+            pubs["/clock"].publish(c)
+            counts["/clock"] += 1
+        wall = time.perf_counter() - t0
+        acked = all(pub.wait_for_all_acked(Duration(seconds=10.0)) for pub in pubs.values())
+        print(json.dumps({"published": counts, "wall_s": wall, "late_ticks": late, "all_acked": acked,
+                          "achieved_rate_hz": n / wall if wall > 0 else 0.0}), flush=True)
+        return 0
+    except BenchError as exc:
+        print(json.dumps({"error": str(exc), "published": counts}), flush=True)
+        return 1
+    except KeyboardInterrupt:
+        print(json.dumps({"error": "interrupted", "published": counts}), flush=True)
+        return 130
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+
+
+def read_json_lines(text: str) -> list[dict[str, Any]]:
+    out = []
+    for line in text.splitlines():
+        line = line.strip()
+        if line.startswith("{"):
+            try:
+                out.append(json.loads(line))
+            except json.JSONDecodeError:
+                pass
+    return out
+
+
+def wait_ready(proc: Proc, timeout: float = DISCOVERY_TIMEOUT) -> dict[str, Any]:
+    """Wait for a helper process's ``{"ready": ...}`` line."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        for obj in read_json_lines(proc.stdout()):
+            if "ready" in obj:
+                return obj
+            if "error" in obj:
+                raise BenchError(f"{proc.name}: {obj['error']}")
+        if not proc.running():
+            break
+        time.sleep(0.05)
+    raise BenchError(f"{proc.name} did not get ready within {timeout:g} s: {proc.describe()}")
+
+
+def helper_cmd(mode: str, *args: Any) -> list[str]:
+    return [sys.executable, str(Path(__file__).resolve()), mode, *map(str, args)]
+
+
+if __name__ == "__main__":
+    sys.path.insert(0, str(ROOT))
+    modes = {"echo": _echo_main, "publish": _publish_main}
+    if len(sys.argv) < 2 or sys.argv[1] not in modes:
+        print(f"usage: {sys.argv[0]} {{{','.join(modes)}}} [options]", file=sys.stderr)
+        sys.exit(2)
+    sys.exit(modes[sys.argv[1]](sys.argv[2:]))

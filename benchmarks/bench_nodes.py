@@ -1,0 +1,458 @@
+"""Node speed benchmark (issue 3): id_node latency and rate beside a bare rclpy echo node;
+plant_node real-time factor.
+
+Run (after ``scripts/setup.sh``; ``source scripts/env.sh`` or call the venv's python):
+
+    .venv/bin/python benchmarks/bench_nodes.py [--domain 87] [--json out.json]
+    .venv/bin/python benchmarks/bench_nodes.py --quick          # shorter, for a smoke check
+
+What it does, all in one run (absolute times on a shared 2-core machine are noisy: compare
+the ratios, which are measured side by side):
+
+1. Starts the INSTALLED ``id_node`` (paper config) and two echo processes
+   (``_bench_ros.py echo``, single- and multi-threaded executor, on ``/echo_st/...`` and
+   ``/echo_mt/...``), publishes a whole-trajectory reference (the reference_node default:
+   quintic move, 151 points) latched on /object/reference and waits until id_node's
+   /diagnostics says the trajectory was accepted.
+2. Latency, one in flight (ping-pong): this process publishes arm1's then arm2's
+   ``JointState`` (initial positions, loop-consistent random velocities, stamps +1 ms per
+   set) and measures from just before publishing arm2's message to the receipt of both
+   ``effort_commands``; at most one set per ms; a set unanswered after 1 s is lost. Blocks of ``--block-seconds`` alternate
+   between the targets (id_node, echo_st, echo_mt) ``--blocks`` times, so drift in the
+   machine load hits all of them alike.
+3. Rate, open loop: for every rate of ``--rates`` the driver publishes sets on a fixed
+   schedule for ``--rate-seconds`` and counts the answered sets (min over the arms) and the
+   answer rate; the echo nodes show what the driver + rclpy + machine can do at all.
+4. plant_node: ``lockstep:=true`` answered by a zero-torque controller in this process, and
+   ``rate_factor:=0`` free-running with no subscribers on its state topics (wall time from
+   its own log stamps: ready line -> "reached t = ..." line), ``--plant-sim`` s at dt 1 ms.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import re
+import sys
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+sys.path.insert(0, str(HERE.parent))
+
+import _bench_ros as br  # noqa: E402
+
+TARGETS = ("id_node", "echo_st", "echo_mt")
+PREFIX = {"id_node": "", "echo_st": "/echo_st", "echo_mt": "/echo_mt"}
+ARMS = ("arm1", "arm2")
+
+
+class Driver:
+    """This process's node: joint-state publishers and effort subscriptions for every target."""
+
+    def __init__(self, node, executor, system, q, dqs) -> None:
+        from sensor_msgs.msg import JointState
+        from std_msgs.msg import Float64MultiArray
+        self.node, self.executor = node, executor
+        self.pubs = {t: [node.create_publisher(JointState, f"{PREFIX[t]}/{a}/joint_states", br.qos(100))
+                         for a in ARMS] for t in TARGETS}
+        self.count = {t: [0, 0] for t in TARGETS}
+        self.t_recv = {t: [0.0, 0.0] for t in TARGETS}
+        self.nonfinite = 0
+        self.subs = {t: [br.batched_subscription(node, Float64MultiArray, f"{PREFIX[t]}/{a}/effort_commands",
+                                                 self._cb(t, i), br.qos(1000)) for i, a in enumerate(ARMS)]
+                     for t in TARGETS}
+        slices = system.arm_slices
+        names = [list(arm.joint_names) for arm in system.arms]
+        qs = [q[sl].tolist() for sl in slices]
+        self.msgs = []  # per velocity sample: (msg arm1, msg arm2), positions fixed
+        for dq in dqs:
+            pair = []
+            for k in range(2):
+                m = JointState(name=names[k], position=qs[k], velocity=dq[slices[k]].tolist())
+                pair.append(m)
+            self.msgs.append(pair)
+        self.k = 0  # sets sent in total (the stamp is k ms)
+        self.pids: dict[str, int] = {}  # target -> pid, for CPU time per set
+
+    def _cpu(self, target: str) -> tuple[float, float]:
+        import os
+        return br.cpu_seconds(self.pids.get(target, -1)), br.cpu_seconds(os.getpid())
+
+    def _cb(self, target: str, i: int):
+        count, t_recv = self.count[target], self.t_recv[target]
+        perf = time.perf_counter
+
+        def cb(msg) -> None:
+            t_recv[i] = perf()
+            count[i] += 1
+            if not all(math.isfinite(x) for x in msg.data):
+                self.nonfinite += 1
+        return cb
+
+    def _next_pair(self):
+        pair = self.msgs[self.k % len(self.msgs)]
+        sec, nsec = divmod(self.k * 1_000_000, 1_000_000_000)
+        for m in pair:
+            m.header.stamp.sec, m.header.stamp.nanosec = sec, nsec
+        self.k += 1
+        return pair
+
+    # ---------------------------------------------------------------- ping-pong
+    def pingpong(self, target: str, seconds: float, period: float = 1e-3, timeout: float = 1.0):
+        pubs, count, t_recv = self.pubs[target], self.count[target], self.t_recv[target]
+        spin = self.executor.spin_once
+        perf = time.perf_counter
+        lat, lost = [], 0
+        cpu0 = self._cpu(target)
+        t_end = perf() + seconds
+        t_next = perf()
+        while perf() < t_end:
+            now = perf()
+            if now < t_next:
+                time.sleep(t_next - now)
+            m1, m2 = self._next_pair()
+            c1, c2 = count
+            pubs[0].publish(m1)
+            t0 = perf()
+            pubs[1].publish(m2)
+            t_next = t0 + period
+            deadline = t0 + timeout
+            while (count[0] == c1 or count[1] == c2) and perf() < deadline:
+                spin(timeout_sec=max(deadline - perf(), 0.0))
+            if count[0] > c1 and count[1] > c2:
+                lat.append(max(t_recv) - t0)
+            else:
+                lost += 1
+                drain_end = perf() + 0.05  # a late answer must not count for the next ping
+                while perf() < drain_end:
+                    spin(timeout_sec=0.01)
+        cpu1 = self._cpu(target)
+        return lat, lost, cpu1[0] - cpu0[0], cpu1[1] - cpu0[1]
+
+    # ---------------------------------------------------------------- open loop
+    def openloop(self, target: str, rate: float, seconds: float, grace: float = 0.3):
+        pubs, count, t_recv = self.pubs[target], self.count[target], self.t_recv[target]
+        spin = self.executor.spin_once
+        perf = time.perf_counter
+        c0 = list(count)
+        cpu0 = self._cpu(target)
+        period = 1.0 / rate
+        n = int(round(rate * seconds))
+        t_start = perf()
+        behind_max = 0.0
+        for j in range(n):
+            t_due = t_start + j * period
+            while True:
+                now = perf()
+                if now >= t_due:
+                    break
+                spin(timeout_sec=t_due - now)
+            behind_max = max(behind_max, now - t_due)
+            m1, m2 = self._next_pair()
+            pubs[0].publish(m1)
+            pubs[1].publish(m2)
+        t_sent = perf()
+        grace_end = t_sent + grace
+        while perf() < grace_end and min(count[0] - c0[0], count[1] - c0[1]) < n:
+            spin(timeout_sec=0.01)
+        answered = min(count[0] - c0[0], count[1] - c0[1])
+        cpu1 = self._cpu(target)
+        t_last = max(t_recv)
+        span = max(t_last - t_start, 1e-9) if answered else math.nan
+        return {"target": target, "rate_hz": rate, "sent": n, "send_rate_hz": n / (t_sent - t_start),
+                "answered": answered, "fraction": answered / n, "answer_rate_hz": answered / span if answered else 0.0,
+                "driver_behind_max_ms": 1e3 * behind_max,
+                "target_cpu_pct": 100 * (cpu1[0] - cpu0[0]) / (t_sent - t_start + grace),
+                "target_cpu_ms_per_answer": 1e3 * (cpu1[0] - cpu0[0]) / answered if answered else math.nan,
+                "driver_cpu_pct": 100 * (cpu1[1] - cpu0[1]) / (t_sent - t_start + grace)}
+
+    def drain(self, seconds: float = 0.2) -> None:
+        end = time.perf_counter() + seconds
+        while time.perf_counter() < end:
+            self.executor.spin_once(timeout_sec=0.01)
+
+
+def wait_reference_accepted(node, executor, proc, timeout: float) -> dict:
+    """Wait for id_node's /diagnostics 'id_node: reference' status with accepted: trajectory."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    seen: dict = {}
+
+    def cb(msg) -> None:
+        vals = br.diagnostic_values(msg)
+        if "id_node: reference" in vals:
+            seen.update(vals["id_node: reference"])
+
+    sub = node.create_subscription(DiagnosticArray, "/diagnostics", cb, br.qos(50))
+    try:
+        def ok() -> bool:
+            if not proc.running():
+                raise br.BenchError(f"id_node exited: {proc.describe()}")
+            return seen.get("accepted") == "trajectory"
+        if not br.spin_until(executor, ok, timeout):
+            raise br.BenchError(f"id_node did not accept the reference trajectory within {timeout:g} s "
+                                f"(last reference status {seen}); {proc.describe()}")
+    finally:
+        node.destroy_subscription(sub)
+    return dict(seen)
+
+
+# -------------------------------------------------------------------------------- plant
+def parse_log_times(text: str, node: str = "plant_node") -> list[tuple[float, str]]:
+    return [(float(m.group(1)), m.group(2)) for m in re.finditer(
+        rf"\[(\d+\.\d+)\] \[{node}\]: (.*)", text)]
+
+
+def plant_lockstep(node, executor, procs: br.Processes, exe: Path, config: Path, sim: float, dt: float) -> dict:
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray
+    from diagnostic_msgs.msg import DiagnosticArray
+    final_ns = int(round(sim * 1e9))
+    stamps = [None, None]
+    answered: set[int] = set()
+    st = {"first": None, "last": None, "answers": 0, "final_seen": False, "ready": False}
+    diag: dict = {}
+    pubs = [node.create_publisher(Float64MultiArray, f"/{a}/effort_commands", br.qos(10)) for a in ARMS]
+    zero = Float64MultiArray(data=[0.0, 0.0, 0.0])
+
+    def cb(i: int):
+        def f(msg) -> None:
+            t = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+            now = time.perf_counter()
+            stamps[i] = t
+            # answer only once our command publishers are matched (a lost answer to state 0
+            # would be harmless, since the plant republishes it, but must not be marked done)
+            if st["ready"] and stamps[0] == stamps[1] and t not in answered:
+                if st["first"] is None:
+                    st["first"] = now
+                answered.add(t)
+                st["last"] = now
+                if t >= final_ns:
+                    st["final_seen"] = True
+                    return
+                for p in pubs:
+                    p.publish(zero)
+                st["answers"] += 1
+        return f
+
+    def dcb(msg) -> None:
+        v = br.diagnostic_values(msg).get("plant_node: simulation")
+        if v:
+            diag.setdefault("all", []).append(v)
+
+    subs = [node.create_subscription(JointState, f"/{a}/joint_states", cb(i), br.qos(10)) for i, a in enumerate(ARMS)]
+    dsub = node.create_subscription(DiagnosticArray, "/diagnostics", dcb, br.qos(50))
+    proc = procs.start("plant_lockstep", [exe, "--ros-args", "-p", f"config:={config}", "-p", "lockstep:=true",
+                                          "-p", f"dt:={dt}", "-p", f"duration:={sim}"])
+    try:
+        br.wait_matched(executor, pubs, subs, procs=[proc], what="plant_node lockstep")
+        st["ready"] = True
+        timeout = 30.0 + 200.0 * sim
+        if not br.spin_until(executor, lambda: st["final_seen"] or not proc.running(), timeout, step=0.05):
+            raise br.BenchError(f"plant_node lockstep did not reach t = {sim} s within {timeout:g} s "
+                                f"({st['answers']} steps answered); {proc.describe()}")
+        br.spin_until(executor, lambda: not proc.running(), 10.0, step=0.05)
+        rc = proc.wait_exit(5.0)
+    finally:
+        proc.stop()
+        for s in (*subs, dsub):
+            node.destroy_subscription(s)
+        for p in pubs:
+            node.destroy_publisher(p)
+    wall = st["last"] - st["first"]
+    steps = st["answers"]
+    step_ms = [float(v["step_time_mean_ms"]) for v in diag.get("all", []) if float(v.get("steps", 0)) > 0
+               and float(v["step_time_mean_ms"]) > 0]
+    return {"mode": "lockstep + zero-torque controller", "sim_s": steps * dt, "wall_s": wall,
+            "rtf": steps * dt / wall, "steps": steps, "wall_per_step_ms": 1e3 * wall / max(steps, 1),
+            "core_step_ms": (sum(step_ms) / len(step_ms)) if step_ms else math.nan, "exit_code": rc}
+
+
+def plant_free(procs: br.Processes, exe: Path, config: Path, sim: float, dt: float) -> dict:
+    proc = procs.start("plant_free", [exe, "--ros-args", "-p", f"config:={config}", "-p", "lockstep:=false",
+                                      "-p", "rate_factor:=0.0", "-p", f"dt:={dt}", "-p", f"duration:={sim}"])
+    try:
+        rc = proc.wait_exit(30.0 + 200.0 * sim)
+        if rc is None:
+            raise br.BenchError(f"plant_node free-running did not finish: {proc.describe()}")
+    finally:
+        proc.stop()
+    lines = parse_log_times(proc.stderr())
+    start = next((t for t, text in lines if "free-running" in text), None)
+    end = next((t for t, text in lines if text.startswith("reached t =")), None)
+    m = next((re.search(r"after (\d+) steps", text) for t, text in lines if text.startswith("reached t =")), None)
+    if start is None or end is None:
+        raise br.BenchError(f"plant_node free-running: no start/finish log lines; {proc.describe()}")
+    steps = int(m.group(1)) if m else int(round(sim / dt))
+    wall = end - start
+    return {"mode": "free-running, rate_factor 0, no subscribers", "sim_s": steps * dt, "wall_s": wall,
+            "rtf": steps * dt / wall, "steps": steps, "wall_per_step_ms": 1e3 * wall / max(steps, 1),
+            "core_step_ms": math.nan, "exit_code": rc}
+
+
+# -------------------------------------------------------------------------------- main
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--domain", type=int, default=None, help="ROS domain id (default: a free one in 80..101)")
+    ap.add_argument("--blocks", type=int, default=4, help="latency blocks per target (interleaved)")
+    ap.add_argument("--block-seconds", type=float, default=3.0)
+    ap.add_argument("--rates", default="250,500,1000,2000", help="open-loop rates, Hz")
+    ap.add_argument("--rate-seconds", type=float, default=3.0)
+    ap.add_argument("--plant-sim", type=float, default=1.0, help="sim seconds per plant run")
+    ap.add_argument("--dt", type=float, default=1e-3)
+    ap.add_argument("--skip-plant", action="store_true")
+    ap.add_argument("--skip-id", action="store_true")
+    ap.add_argument("--quick", action="store_true", help="1 block of 1.5 s, 1.5 s per rate, 0.5 s of plant sim")
+    ap.add_argument("--keep-logs", action="store_true", help="keep the processes' logs (removed after a clean run)")
+    ap.add_argument("--json", help="write the results here")
+    a = ap.parse_args(argv)
+    if a.quick:
+        a.blocks, a.block_seconds, a.rate_seconds, a.plant_sim = 1, 1.5, 1.5, 0.5
+    rates = [float(r) for r in a.rates.split(",") if r]
+
+    try:
+        id_exe, plant_exe = br.executable("id_node"), br.executable("plant_node")
+        config = br.installed_config()
+        domain = br.acquire_domain(a.domain)
+    except br.BenchError as exc:
+        print(f"bench_nodes: error: {exc}", file=sys.stderr)
+        return 2
+    log_dir = br.setup_environment(domain)
+    br.exit_on_sigterm()
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from trajectory_msgs.msg import MultiDOFJointTrajectory
+
+    results: dict = {"domain": domain, "uptime_before": br.uptime_line(), "log_dir": str(log_dir)}
+    print(f"domain {domain}, logs in {log_dir}\n{results['uptime_before']}", flush=True)
+    rclpy.init()
+    node = rclpy.create_node("bench_nodes_driver")
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    procs = br.Processes(log_dir)
+    status = 0
+    try:
+        if not a.skip_id:
+            system, q, dqs = br.paper_inputs(config)
+            idp = procs.start("id_node", [id_exe, "--ros-args", "-p", f"config:={config}"])
+            echo = {t: procs.start(t, br.helper_cmd("echo", "--prefix", PREFIX[t], "--executor",
+                                                    "single" if t == "echo_st" else "multi"))
+                    for t in ("echo_st", "echo_mt")}
+            ref_pub = node.create_publisher(MultiDOFJointTrajectory, "/object/reference", br.qos(1, latched=True))
+            ref_pub.publish(br.reference_message(system))
+            drv = Driver(node, executor, system, q, dqs)
+            drv.pids = {"id_node": idp.pid, **{t: p.pid for t, p in echo.items()}}
+            all_pubs = [p for t in TARGETS for p in drv.pubs[t]] + [ref_pub]
+            all_subs = [s for t in TARGETS for s in drv.subs[t]]
+            br.wait_matched(executor, all_pubs, all_subs, procs=[idp, *echo.values()], what="id_node/echo")
+            t = time.monotonic()
+            ref_status = wait_reference_accepted(node, executor, idp, 60.0)
+            print(f"reference accepted by id_node ({ref_status.get('points')} points, "
+                  f"IK {float(ref_status.get('ik_seconds', 'nan')):.2f} s), waited {time.monotonic() - t:.1f} s", flush=True)
+            for tgt in TARGETS:  # warm-up (caches, first-use allocations)
+                drv.pingpong(tgt, 0.5)
+            drv.drain()
+
+            lat = {tgt: [] for tgt in TARGETS}
+            lost = {tgt: 0 for tgt in TARGETS}
+            cpu = {tgt: 0.0 for tgt in TARGETS}
+            for b in range(a.blocks):
+                order = TARGETS[b % 3:] + TARGETS[:b % 3]
+                for tgt in order:
+                    l, n_lost, c_target, _ = drv.pingpong(tgt, a.block_seconds)
+                    lat[tgt] += l
+                    lost[tgt] += n_lost
+                    cpu[tgt] += c_target
+                    drv.drain(0.05)
+                print(f"latency block {b + 1}/{a.blocks} done", flush=True)
+            lat_stats = {tgt: br.stats(lat[tgt], 1e6) for tgt in TARGETS}
+            for tgt in TARGETS:
+                lat_stats[tgt]["lost"] = lost[tgt]
+                lat_stats[tgt]["over_5ms"] = sum(1 for x in lat[tgt] if x > 5e-3)
+                lat_stats[tgt]["cpu_ms_per_set"] = 1e3 * cpu[tgt] / max(len(lat[tgt]), 1)
+            results["latency_us"] = lat_stats
+
+            rate_rows = []
+            for rate in rates:
+                for tgt in TARGETS:
+                    r = drv.openloop(tgt, rate, a.rate_seconds)
+                    rate_rows.append(r)
+                    drv.drain(0.1)
+                print(f"rate {rate:g} Hz done", flush=True)
+            results["rate"] = rate_rows
+            results["nonfinite_effort_values"] = drv.nonfinite
+            results["id_node_running_at_end"] = idp.running()
+            for p in (idp, *echo.values()):
+                rc = p.stop()
+                if rc not in (0, -2, None) or p.killed:
+                    results.setdefault("stop_problems", []).append(f"{p.name}: exit {rc}, killed={p.killed}")
+            for p in drv.pubs.values():
+                for x in p:
+                    node.destroy_publisher(x)
+            for s in drv.subs.values():
+                for x in s:
+                    node.destroy_subscription(x)
+            node.destroy_publisher(ref_pub)
+
+        if not a.skip_plant:
+            results["plant"] = [plant_lockstep(node, executor, procs, plant_exe, config, a.plant_sim, a.dt),
+                                plant_free(procs, plant_exe, config, a.plant_sim, a.dt)]
+    except br.BenchError as exc:
+        print(f"bench_nodes: error: {exc}", file=sys.stderr)
+        status = 1
+    except KeyboardInterrupt:
+        print("bench_nodes: interrupted", file=sys.stderr)
+        status = 130
+    finally:
+        procs.stop_all()
+        node.destroy_node()
+        rclpy.try_shutdown()
+    results["uptime_after"] = br.uptime_line()
+    report(results, a)
+    br.write_json(a.json, results)
+    br.cleanup(log_dir, a.keep_logs or status != 0)
+    return status
+
+
+def report(res: dict, a) -> None:
+    print()
+    if "latency_us" in res:
+        ls = res["latency_us"]
+        echo = ls["echo_st"]
+        print(f"id_node latency, one set in flight, publish of arm2's JointState -> both effort_commands "
+              f"(µs; {a.blocks} interleaved blocks of {a.block_seconds:g} s per target)")
+        rows = []
+        for t in TARGETS:
+            s = ls[t]
+            rows.append([t, s["n"], s["lost"], s["over_5ms"], s["p50"], s["p99"], s["max"], s["cpu_ms_per_set"],
+                         s["p50"] / echo["p50"] if echo["n"] else math.nan,
+                         s["p99"] / echo["p99"] if echo["n"] else math.nan])
+        print(br.table(["target", "sets", "lost (> 1 s)", "> 5 ms", "p50 µs", "p99 µs", "max µs", "CPU ms/set", "p50 / echo_st", "p99 / echo_st"], rows))
+        p99r = ls["id_node"]["p99"] / echo["p99"] if echo["n"] else math.nan
+        print(f"goal id_node p99 <= 2x echo p99: {'met' if p99r <= 2 else 'NOT met'} ({p99r:.2f}x)\n")
+    if "rate" in res:
+        print(f"open-loop rate, {a.rate_seconds:g} s per rate and target (answered = min over arms of effort_commands)")
+        rows = [[r["target"], r["rate_hz"], r["sent"], r["send_rate_hz"], r["answered"], 100 * r["fraction"],
+                 r["answer_rate_hz"], r["target_cpu_pct"], r["target_cpu_ms_per_answer"], r["driver_cpu_pct"],
+                 r["driver_behind_max_ms"]] for r in res["rate"]]
+        print(br.table(["target", "rate Hz", "sets sent", "sent/s", "answered", "answered %", "answers/s",
+                        "target CPU %", "target CPU ms/answer", "driver CPU %", "driver late max ms"], rows))
+        ok = [r["rate_hz"] for r in res["rate"] if r["target"] == "id_node" and r["fraction"] >= 0.99]
+        best = max(ok) if ok else 0.0
+        print(f"highest id_node rate with >= 99 % answered: {best:g} Hz "
+              f"(goal >= 1000 Hz sustained: {'met' if best >= 1000 else 'NOT met'}); "
+              f"non-finite effort values seen: {res.get('nonfinite_effort_values')}\n")
+    if "plant" in res:
+        print(f"plant_node real-time factor, {a.plant_sim:g} s sim at dt {a.dt:g} s")
+        rows = [[p["mode"], p["steps"], p["sim_s"], p["wall_s"], p["rtf"], p["wall_per_step_ms"], p["core_step_ms"],
+                 p["exit_code"]] for p in res["plant"]]
+        print(br.table(["mode", "steps", "sim s", "wall s", "sim/wall", "wall ms/step", "core RK4 ms/step (diag)",
+                        "exit"], rows))
+        print(f"goal >= 20x real time: {'met' if min(p['rtf'] for p in res['plant']) >= 20 else 'NOT met'}\n")
+    if res.get("stop_problems"):
+        print("stop problems:", "; ".join(res["stop_problems"]))
+    print(f"before: {res.get('uptime_before')}\nafter:  {res.get('uptime_after')}")
+
+
+if __name__ == "__main__":
+    sys.exit(main())
