@@ -1,0 +1,74 @@
+"""The installed ``demo`` executable (the README's first command) runs end to end and leaves its products.
+
+Short runs keep CI fast: the paper's example, and the two URDF 6-joint arms carrying a box
+(the spatial case through the nodes).
+"""
+from __future__ import annotations
+
+import json
+import subprocess
+from pathlib import Path
+
+import pytest
+
+import launch_utils
+from coop_dynamics.recording import bag_info
+
+pytestmark = [pytest.mark.ros]
+
+
+def _run_demo(tmp_path: Path, *args: str) -> dict:
+    exe = launch_utils.executable_path("demo")
+    proc = subprocess.run([str(exe), "--out", str(tmp_path), "--isolated", *args], capture_output=True, text=True,
+                          timeout=240)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    assert "Traceback" not in proc.stderr
+    runs = sorted(tmp_path.glob("run_*"))
+    assert len(runs) == 1, proc.stdout
+    summary = json.loads((runs[0] / "summary.json").read_text())
+    summary["_stdout"] = proc.stdout
+    summary["_run"] = runs[0]
+    return summary
+
+
+@pytest.mark.timeout(300)
+def test_demo_paper_example(tmp_path):
+    s = _run_demo(tmp_path, "--duration", "0.3", "--hold", "0.1")
+    out = s["_stdout"]
+    for text in ("object tracking error", "dynamic load carrying capacity", "zero_internal", "optimal", "left behind"):
+        assert text in out, out
+    assert s["tracking"]["position_max_m"] < 1e-3
+    cap = s["capacity"]
+    assert set(cap) == {"zero_internal", "optimal"}
+    # a 0.3 s move is fast for 0.55 N m motors: whatever is feasible, optimal carries at least as much
+    if cap["zero_internal"]["feasible"]:
+        assert cap["optimal"]["feasible"]
+        assert cap["optimal"]["capacity_kg"] >= cap["zero_internal"]["capacity_kg"]
+    else:
+        assert cap["zero_internal"]["reason"]
+    info = bag_info(s["_run"] / "bag")
+    assert info["complete"]
+    counts = {t: v["message_count"] for t, v in info["topics"].items()}
+    assert counts["/arm1/joint_states"] == counts["/arm2/joint_states"] == 401
+    assert counts["/arm1/effort_commands"] >= 400
+    figures = sorted(p.name for p in (s["_run"] / "figures").glob("*.png"))
+    assert figures == ["envelopes.png", "joints.png", "object.png", "torque_norm_cost.png", "torques.png"]
+
+
+@pytest.mark.timeout(300)
+def test_demo_urdf_spatial_arms(tmp_path):
+    config = launch_utils.share_path("config", "urdf_two_arms.yaml")
+    s = _run_demo(tmp_path, "--config", str(config), "--duration", "0.1", "--hold", "0.02", "--no-figures")
+    assert s["tracking"]["position_max_m"] < 1e-3
+    assert bag_info(s["_run"] / "bag")["complete"]
+
+
+def test_demo_bad_config_is_one_line(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("arms: [1, 2\n")
+    exe = launch_utils.executable_path("demo")
+    proc = subprocess.run([str(exe), "--config", str(bad), "--out", str(tmp_path), "--isolated"], capture_output=True,
+                          text=True, timeout=120)
+    assert proc.returncode != 0
+    assert "Traceback" not in proc.stderr
+    assert "bad.yaml" in proc.stderr
