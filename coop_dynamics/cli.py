@@ -168,6 +168,34 @@ def cmd_weights(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_capacity_curve(args: argparse.Namespace) -> int:
+    from .capacity import load_capacity
+    from .capacity_curve import capacity_curve, plot_capacity_curve
+    from .csvio import read_trajectory
+    from .kinematics import check_loop_closure
+
+    system = _load(args)
+    traj = read_trajectory(args.trajectory, system.joint_names)
+    check_loop_closure(system, traj.q, args.loop_tolerance)
+    try:
+        bounds = [float(x) for x in args.force_bounds.split(",") if x.strip()] + [float("inf")]
+    except ValueError:
+        raise ValueError(f"--force-bounds: expected comma-separated numbers, got {args.force_bounds!r}") from None
+    curve = capacity_curve(system, traj.t, traj.q, traj.dq, traj.ddq, bounds, args.moment_per_force, args.payload)
+    named = {}
+    for method in ("zero_internal", "optimal"):
+        res = load_capacity(system, traj.t, traj.q, traj.dq, traj.ddq, method, None, args.payload)
+        if res.feasible:
+            named[method] = res.capacity_kg
+    for f, m, cap in curve:
+        print(f"internal force <= {f:g} N, moment <= {m:g} N m: best capacity {cap:.4f} kg")
+    print("named methods: " + ", ".join(f"{k} {v:.4f} kg" for k, v in named.items()))
+    if args.out:
+        plot_capacity_curve(curve, named, args.out)
+        print(f"wrote {args.out}")
+    return 0
+
+
 def cmd_paper(args: argparse.Namespace) -> int:
     from .paper import reproduce
 
@@ -227,6 +255,18 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--loop-tolerance", type=float, default=1e-6)
     sp.add_argument("--json", action="store_true")
     sp.set_defaults(func=cmd_weights)
+
+    sp = sub.add_parser("capacity-curve", help="best capacity as a function of the allowed internal wrench")
+    common(sp)
+    sp.add_argument("--trajectory", required=True, help="CSV t,q.*,dq.*,ddq.*")
+    sp.add_argument("--force-bounds", default="0,0.25,0.5,1,2,4,8,16",
+                    help="allowed internal force per component, N, comma-separated (unbounded is added)")
+    sp.add_argument("--moment-per-force", type=float, default=0.2,
+                    help="moment bound = force bound x this length, m (default 0.2: half the paper's bar)")
+    sp.add_argument("--payload", choices=("object", "point"), default=None)
+    sp.add_argument("--loop-tolerance", type=float, default=1e-6)
+    sp.add_argument("--out", help="PNG of the curve")
+    sp.set_defaults(func=cmd_capacity_curve)
 
     sp = sub.add_parser("paper", help="reproduce the paper's example: forward run, both distributions, capacities")
     common(sp)
