@@ -182,22 +182,27 @@ class PlanarSample:
             apx[i] = apx[i - 1] - w2 * (px[i] - px[i - 1])
             apy[i] = apy[i - 1] - w2 * (py[i] - py[i - 1])
         mass = a.mass
-        # COM partials jv[i][j] (j <= i), inertia and Re
+        # COM partials d a_ci / d ddq_j = sigma_j z x (c_i - p_j) = (-sigma_j dy, sigma_j dx), j <= i;
+        # I += m_i Jv_i^T Jv_i (upper triangle, mirrored below), Re -= m_i Jv_i^T a_ci|ddq=0
         m_ = [row[:] for row in a.izz]
         re = [0.0] * n
         for i in range(n):
             w2 = ws[i] * ws[i]
-            acx = apx[i] - w2 * (cxs[i] - px[i]) - gxw
-            acy = apy[i] - w2 * (cys[i] - py[i]) - gyw
+            cxi, cyi = cxs[i], cys[i]
+            acx = apx[i] - w2 * (cxi - px[i]) - gxw
+            acy = apy[i] - w2 * (cyi - py[i]) - gyw
             mi = mass[i]
-            vx_i = [-sig[j] * (cys[i] - py[j]) for j in range(i + 1)]
-            vy_i = [sig[j] * (cxs[i] - px[j]) for j in range(i + 1)]
+            u = [sig[j] * (cxi - px[j]) for j in range(i + 1)]
+            v = [sig[j] * (cyi - py[j]) for j in range(i + 1)]
             for j in range(i + 1):
-                mvx, mvy = mi * vx_i[j], mi * vy_i[j]
-                re[j] -= mvx * acx + mvy * acy
+                uj, vj = mi * u[j], mi * v[j]
+                re[j] += vj * acx - uj * acy
                 row = m_[j]
-                for k in range(i + 1):
-                    row[k] += mvx * vx_i[k] + mvy * vy_i[k]
+                for k in range(j, i + 1):
+                    row[k] += uj * u[k] + vj * v[k]
+        for j in range(n):
+            for k in range(j + 1, n):
+                m_[k][j] = m_[j][k] + (a.izz[k][j] - a.izz[j][k])
         w2 = ws[-1] * ws[-1]
         aex = apx[-1] - w2 * (ex - px[-1])
         aey = apy[-1] - w2 * (ey - py[-1])
