@@ -3,8 +3,9 @@
 Also a small command line for the helper processes the benchmarks start (run with the venv's
 python; every mode prints one JSON line ``{"ready": ...}`` when its graph is matched):
 
-    _bench_ros.py echo --prefix /echo_st --executor single
-        bare rclpy echo node: subscribes ``<prefix>/<arm>/joint_states`` of every arm and,
+    _bench_ros.py echo --prefix /echo_st --executor single|multi|events
+        bare rclpy echo node (SingleThreadedExecutor, MultiThreadedExecutor(num_threads=2) as
+        id_node uses, or rclpy.experimental.EventsExecutor): subscribes ``<prefix>/<arm>/joint_states`` of every arm and,
         each time every arm has delivered a fresh message, publishes one
         ``std_msgs/Float64MultiArray`` on every ``<prefix>/<arm>/effort_commands`` (the
         message pattern of id_node, no computation).
@@ -252,10 +253,42 @@ def rss_mb(pid: int) -> float:
 
 
 def children_of(pid: int) -> list[int]:
+    """Child processes of ``pid``, started from any of its threads."""
+    kids: list[int] = []
+    for task in Path(f"/proc/{pid}/task").glob("*"):
+        try:
+            kids += [int(p) for p in (task / "children").read_text().split()]
+        except OSError:
+            pass
+    return sorted(set(kids))
+
+
+def install_fingerprint() -> dict[str, Any]:
+    """What was measured: git HEAD (+ dirty flag) and the installed nodes' sources (sha256, mtime)."""
+    import hashlib
+    out: dict[str, Any] = {}
     try:
-        return [int(p) for p in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
-    except OSError:
-        return []
+        out["git_head"] = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"], capture_output=True,
+                                         text=True, timeout=10).stdout.strip()
+        dirty = subprocess.run(["git", "-C", str(ROOT), "status", "--porcelain", "--untracked-files=no", "--",
+                                "coop_dynamics", "msg_adapters"], capture_output=True, text=True, timeout=10).stdout
+        out["work_tree_dirty"] = bool(dirty.strip())
+    except (OSError, subprocess.TimeoutExpired):
+        pass
+    site = list((install_prefix() / "lib").glob("python3*/site-packages"))
+    for name in ("id_node", "plant_node", "recorder_node"):
+        for base in site:
+            f = base / PACKAGE / "nodes" / f"{name}.py"
+            if f.is_file():
+                out[name] = {"sha256": hashlib.sha256(f.read_bytes()).hexdigest()[:12],
+                             "mtime": time.strftime("%Y-%m-%d %H:%M:%S", time.localtime(f.stat().st_mtime))}
+    return out
+
+
+def fingerprint_line(fp: dict[str, Any]) -> str:
+    nodes = ", ".join(f"{k} {v['sha256']} ({v['mtime']})" for k, v in fp.items() if isinstance(v, dict))
+    return (f"measured: git {fp.get('git_head', '?')}{' + uncommitted changes' if fp.get('work_tree_dirty') else ''}; "
+            f"installed {nodes}")
 
 
 def uptime_line() -> str:
@@ -285,19 +318,24 @@ def spin_until(executor: Any, predicate: Callable[[], bool], timeout: float, ste
         executor.spin_once(timeout_sec=min(step, left))
 
 
-def batched_subscription(node: Any, msg_type: Any, topic: str, callback: Callable[[Any], None], qos_profile: Any,
-                         batch: int = 64) -> Any:
+def batched_subscription(node: Any, msg_type: Any, topic: str, callback: Callable[..., None], qos_profile: Any,
+                         batch: int = 64, with_info: bool = False) -> Any:
     """A subscription whose callback also takes up to ``batch - 1`` more queued messages.
 
     One rclpy executor wake-up per message (it rebuilds its wait set every time) costs more
     than the callback itself; taking what is already queued keeps the benchmark's own receive
     side cheap (the recorder_node does the same). Falls back to one message per wake-up if
-    this rclpy has no ``handle.take_message``.
+    this rclpy has no ``handle.take_message``. With ``with_info`` the callback gets
+    ``(msg, info)``: rclpy's message info dict (``received_timestamp``, ``source_timestamp``:
+    ns on the system clock, set by the middleware on reception / by the publisher).
     """
     holder: list[Any] = []
 
-    def cb(msg: Any) -> None:
-        callback(msg)
+    def cb(msg: Any, info: Any) -> None:
+        if with_info:
+            callback(msg, info)
+        else:
+            callback(msg)
         sub = holder[0] if holder else None
         if sub is None:
             return
@@ -309,7 +347,10 @@ def batched_subscription(node: Any, msg_type: Any, topic: str, callback: Callabl
                 return
             if taken is None:
                 return
-            callback(taken[0])
+            if with_info:
+                callback(taken[0], taken[1])
+            else:
+                callback(taken[0])
 
     sub = node.create_subscription(msg_type, topic, cb, qos_profile)
     holder.append(sub)
@@ -404,7 +445,7 @@ def _echo_main(argv: Sequence[str]) -> int:
     p.add_argument("--prefix", default="/echo")
     p.add_argument("--arms", default="arm1,arm2")
     p.add_argument("--dof", type=int, default=3)
-    p.add_argument("--executor", choices=("single", "multi"), default="single")
+    p.add_argument("--executor", choices=("single", "multi", "events"), default="single")
     a = p.parse_args(argv)
     import rclpy
     from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
@@ -429,7 +470,11 @@ def _echo_main(argv: Sequence[str]) -> int:
 
     for k, arm in enumerate(arms):
         node.create_subscription(JointState, f"{a.prefix}/{arm}/joint_states", callback(k), qos(10))
-    executor = MultiThreadedExecutor(num_threads=2) if a.executor == "multi" else SingleThreadedExecutor()
+    if a.executor == "events":  # rclpy's experimental C++ events executor (rclpy >= 7.1)
+        from rclpy.experimental import EventsExecutor
+        executor = EventsExecutor()
+    else:
+        executor = MultiThreadedExecutor(num_threads=2) if a.executor == "multi" else SingleThreadedExecutor()
     executor.add_node(node)
     print(json.dumps({"ready": node.get_name()}), flush=True)
     try:

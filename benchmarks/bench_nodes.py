@@ -10,8 +10,9 @@ What it does, all in one run (absolute times on a shared 2-core machine are nois
 the ratios, which are measured side by side):
 
 1. Starts the INSTALLED ``id_node`` (paper config) and two echo processes
-   (``_bench_ros.py echo``, single- and multi-threaded executor, on ``/echo_st/...`` and
-   ``/echo_mt/...``), publishes a whole-trajectory reference (the reference_node default:
+   (``_bench_ros.py echo`` on ``/echo_st/...`` and ``/echo_mt/...``): the same bare node
+   under rclpy's SingleThreadedExecutor and under MultiThreadedExecutor(num_threads=2), which
+   is what id_node spins, publishes a whole-trajectory reference (the reference_node default:
    quintic move, 151 points) latched on /object/reference and waits until id_node's
    /diagnostics says the trajectory was accepted.
 2. Latency, one in flight (ping-pong): this process publishes arm1's then arm2's
@@ -44,6 +45,9 @@ import _bench_ros as br  # noqa: E402
 
 TARGETS = ("id_node", "echo_st", "echo_mt")
 PREFIX = {"id_node": "", "echo_st": "/echo_st", "echo_mt": "/echo_mt"}
+#: echo targets and their executors (``events`` exists too, but rclpy 7.1.6's experimental
+#: EventsExecutor answered nothing at 100 % CPU in a trial on this machine: not measured)
+EXECUTOR = {"echo_st": "single", "echo_mt": "multi"}
 ARMS = ("arm1", "arm2")
 
 
@@ -58,9 +62,11 @@ class Driver:
                          for a in ARMS] for t in TARGETS}
         self.count = {t: [0, 0] for t in TARGETS}
         self.t_recv = {t: [0.0, 0.0] for t in TARGETS}
+        self.t_recv_ns = {t: [0, 0] for t in TARGETS}  # middleware reception stamps, system clock
         self.nonfinite = 0
         self.subs = {t: [br.batched_subscription(node, Float64MultiArray, f"{PREFIX[t]}/{a}/effort_commands",
-                                                 self._cb(t, i), br.qos(1000)) for i, a in enumerate(ARMS)]
+                                                 self._cb(t, i), br.qos(1000), with_info=True)
+                         for i, a in enumerate(ARMS)]
                      for t in TARGETS}
         slices = system.arm_slices
         names = [list(arm.joint_names) for arm in system.arms]
@@ -80,11 +86,12 @@ class Driver:
         return br.cpu_seconds(self.pids.get(target, -1)), br.cpu_seconds(os.getpid())
 
     def _cb(self, target: str, i: int):
-        count, t_recv = self.count[target], self.t_recv[target]
+        count, t_recv, t_recv_ns = self.count[target], self.t_recv[target], self.t_recv_ns[target]
         perf = time.perf_counter
 
-        def cb(msg) -> None:
+        def cb(msg, info) -> None:
             t_recv[i] = perf()
+            t_recv_ns[i] = info.get("received_timestamp") or time.time_ns()
             count[i] += 1
             if not all(math.isfinite(x) for x in msg.data):
                 self.nonfinite += 1
@@ -101,9 +108,10 @@ class Driver:
     # ---------------------------------------------------------------- ping-pong
     def pingpong(self, target: str, seconds: float, period: float = 1e-3, timeout: float = 1.0):
         pubs, count, t_recv = self.pubs[target], self.count[target], self.t_recv[target]
+        t_recv_ns = self.t_recv_ns[target]
         spin = self.executor.spin_once
         perf = time.perf_counter
-        lat, lost = [], 0
+        lat, lat_cb, lost = [], [], 0
         cpu0 = self._cpu(target)
         t_end = perf() + seconds
         t_next = perf()
@@ -115,20 +123,22 @@ class Driver:
             c1, c2 = count
             pubs[0].publish(m1)
             t0 = perf()
+            t0_ns = time.time_ns()
             pubs[1].publish(m2)
             t_next = t0 + period
             deadline = t0 + timeout
             while (count[0] == c1 or count[1] == c2) and perf() < deadline:
                 spin(timeout_sec=max(deadline - perf(), 0.0))
             if count[0] > c1 and count[1] > c2:
-                lat.append(max(t_recv) - t0)
+                lat.append(1e-9 * (max(t_recv_ns) - t0_ns))
+                lat_cb.append(max(t_recv) - t0)
             else:
                 lost += 1
                 drain_end = perf() + 0.05  # a late answer must not count for the next ping
                 while perf() < drain_end:
                     spin(timeout_sec=0.01)
         cpu1 = self._cpu(target)
-        return lat, lost, cpu1[0] - cpu0[0], cpu1[1] - cpu0[1]
+        return lat, lost, cpu1[0] - cpu0[0], cpu1[1] - cpu0[1], lat_cb
 
     # ---------------------------------------------------------------- open loop
     def openloop(self, target: str, rate: float, seconds: float, grace: float = 0.3):
@@ -195,6 +205,48 @@ def wait_reference_accepted(node, executor, proc, timeout: float) -> dict:
     finally:
         node.destroy_subscription(sub)
     return dict(seen)
+
+
+# -------------------------------------------------------------------------------- restarts
+def restart_rounds(node, executor, procs: br.Processes, id_exe: Path, config: Path, rounds: int,
+                   rates: tuple[float, ...] = (100.0, 250.0), seconds: float = 3.0) -> list[dict]:
+    """Each round starts id_node, echo_mt and echo_st afresh, one at a time, and runs the open-loop
+    test at low rates: shows whether a slow run is the node's code or its executor's state."""
+    from trajectory_msgs.msg import MultiDOFJointTrajectory
+    system, q, dqs = br.paper_inputs(config)
+    drv = Driver(node, executor, system, q, dqs)
+    ref_pub = node.create_publisher(MultiDOFJointTrajectory, "/object/reference", br.qos(1, latched=True))
+    ref_pub.publish(br.reference_message(system))
+    rows = []
+    try:
+        for rnd in range(rounds):
+            for tgt in TARGETS:
+                if tgt == "id_node":
+                    cmd = [id_exe, "--ros-args", "-p", f"config:={config}"]
+                else:
+                    cmd = br.helper_cmd("echo", "--prefix", PREFIX[tgt], "--executor", EXECUTOR[tgt])
+                proc = procs.start(f"{tgt}_round{rnd}", cmd)
+                try:
+                    br.wait_matched(executor, drv.pubs[tgt] + ([ref_pub] if tgt == "id_node" else []), drv.subs[tgt],
+                                    procs=[proc], what=tgt)
+                    if tgt == "id_node":
+                        wait_reference_accepted(node, executor, proc, 60.0)
+                    drv.pids[tgt] = proc.pid
+                    for rate in rates:
+                        r = drv.openloop(tgt, rate, seconds)
+                        r["round"] = rnd
+                        rows.append(r)
+                        drv.drain(0.2)
+                finally:
+                    proc.stop()
+                    procs.procs.remove(proc)
+            print(f"restart round {rnd + 1}/{rounds} done", flush=True)
+    finally:
+        for x in (*[p for t in TARGETS for p in drv.pubs[t]], ref_pub):
+            node.destroy_publisher(x)
+        for x in (s for t in TARGETS for s in drv.subs[t]):
+            node.destroy_subscription(x)
+    return rows
 
 
 # -------------------------------------------------------------------------------- plant
@@ -300,6 +352,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--rate-seconds", type=float, default=3.0)
     ap.add_argument("--plant-sim", type=float, default=1.0, help="sim seconds per plant run")
     ap.add_argument("--dt", type=float, default=1e-3)
+    ap.add_argument("--restarts", type=int, default=0, metavar="N",
+                    help="also N rounds of fresh id_node/echo_mt/echo_st processes at 100 and 250 Hz")
     ap.add_argument("--skip-plant", action="store_true")
     ap.add_argument("--skip-id", action="store_true")
     ap.add_argument("--quick", action="store_true", help="1 block of 1.5 s, 1.5 s per rate, 0.5 s of plant sim")
@@ -323,8 +377,10 @@ def main(argv: list[str] | None = None) -> int:
     from rclpy.executors import SingleThreadedExecutor
     from trajectory_msgs.msg import MultiDOFJointTrajectory
 
-    results: dict = {"domain": domain, "uptime_before": br.uptime_line(), "log_dir": str(log_dir)}
-    print(f"domain {domain}, logs in {log_dir}\n{results['uptime_before']}", flush=True)
+    results: dict = {"domain": domain, "uptime_before": br.uptime_line(), "log_dir": str(log_dir),
+                     "fingerprint": br.install_fingerprint()}
+    print(f"domain {domain}, logs in {log_dir}\n{results['uptime_before']}\n{br.fingerprint_line(results['fingerprint'])}",
+          flush=True)
     rclpy.init()
     node = rclpy.create_node("bench_nodes_driver")
     executor = SingleThreadedExecutor()
@@ -335,9 +391,8 @@ def main(argv: list[str] | None = None) -> int:
         if not a.skip_id:
             system, q, dqs = br.paper_inputs(config)
             idp = procs.start("id_node", [id_exe, "--ros-args", "-p", f"config:={config}"])
-            echo = {t: procs.start(t, br.helper_cmd("echo", "--prefix", PREFIX[t], "--executor",
-                                                    "single" if t == "echo_st" else "multi"))
-                    for t in ("echo_st", "echo_mt")}
+            echo = {t: procs.start(t, br.helper_cmd("echo", "--prefix", PREFIX[t], "--executor", EXECUTOR[t]))
+                    for t in EXECUTOR}
             ref_pub = node.create_publisher(MultiDOFJointTrajectory, "/object/reference", br.qos(1, latched=True))
             ref_pub.publish(br.reference_message(system))
             drv = Driver(node, executor, system, q, dqs)
@@ -356,11 +411,13 @@ def main(argv: list[str] | None = None) -> int:
             lat = {tgt: [] for tgt in TARGETS}
             lost = {tgt: 0 for tgt in TARGETS}
             cpu = {tgt: 0.0 for tgt in TARGETS}
+            lat_cb = {tgt: [] for tgt in TARGETS}
             for b in range(a.blocks):
-                order = TARGETS[b % 3:] + TARGETS[:b % 3]
+                order = TARGETS[b % len(TARGETS):] + TARGETS[:b % len(TARGETS)]
                 for tgt in order:
-                    l, n_lost, c_target, _ = drv.pingpong(tgt, a.block_seconds)
+                    l, n_lost, c_target, _, l_cb = drv.pingpong(tgt, a.block_seconds)
                     lat[tgt] += l
+                    lat_cb[tgt] += l_cb
                     lost[tgt] += n_lost
                     cpu[tgt] += c_target
                     drv.drain(0.05)
@@ -369,6 +426,7 @@ def main(argv: list[str] | None = None) -> int:
             for tgt in TARGETS:
                 lat_stats[tgt]["lost"] = lost[tgt]
                 lat_stats[tgt]["over_5ms"] = sum(1 for x in lat[tgt] if x > 5e-3)
+                lat_stats[tgt]["to_driver_callback_us"] = br.stats(lat_cb[tgt], 1e6)
                 lat_stats[tgt]["cpu_ms_per_set"] = 1e3 * cpu[tgt] / max(len(lat[tgt]), 1)
             results["latency_us"] = lat_stats
 
@@ -394,6 +452,8 @@ def main(argv: list[str] | None = None) -> int:
                     node.destroy_subscription(x)
             node.destroy_publisher(ref_pub)
 
+        if a.restarts > 0:
+            results["restarts"] = restart_rounds(node, executor, procs, id_exe, config, a.restarts)
         if not a.skip_plant:
             results["plant"] = [plant_lockstep(node, executor, procs, plant_exe, config, a.plant_sim, a.dt),
                                 plant_free(procs, plant_exe, config, a.plant_sim, a.dt)]
@@ -419,8 +479,8 @@ def report(res: dict, a) -> None:
     if "latency_us" in res:
         ls = res["latency_us"]
         echo = ls["echo_st"]
-        print(f"id_node latency, one set in flight, publish of arm2's JointState -> both effort_commands "
-              f"(µs; {a.blocks} interleaved blocks of {a.block_seconds:g} s per target)")
+        print(f"id_node latency, one set in flight, publish of arm2's JointState -> both effort_commands received "
+              f"(middleware reception stamps; µs; {a.blocks} interleaved blocks of {a.block_seconds:g} s per target)")
         rows = []
         for t in TARGETS:
             s = ls[t]
@@ -429,7 +489,10 @@ def report(res: dict, a) -> None:
                          s["p99"] / echo["p99"] if echo["n"] else math.nan])
         print(br.table(["target", "sets", "lost (> 1 s)", "> 5 ms", "p50 µs", "p99 µs", "max µs", "CPU ms/set", "p50 / echo_st", "p99 / echo_st"], rows))
         p99r = ls["id_node"]["p99"] / echo["p99"] if echo["n"] else math.nan
-        print(f"goal id_node p99 <= 2x echo p99: {'met' if p99r <= 2 else 'NOT met'} ({p99r:.2f}x)\n")
+        print(f"goal id_node p99 <= 2x echo p99: {'met' if p99r <= 2 else 'NOT met'} ({p99r:.2f}x); to the driver's "
+              "callback instead (adds this process's executor): " + ", ".join(
+                  f"{t} p50 {ls[t]['to_driver_callback_us']['p50']:.0f} / p99 {ls[t]['to_driver_callback_us']['p99']:.0f} µs"
+                  for t in TARGETS) + "\n")
     if "rate" in res:
         print(f"open-loop rate, {a.rate_seconds:g} s per rate and target (answered = min over arms of effort_commands)")
         rows = [[r["target"], r["rate_hz"], r["sent"], r["send_rate_hz"], r["answered"], 100 * r["fraction"],
@@ -442,6 +505,16 @@ def report(res: dict, a) -> None:
         print(f"highest id_node rate with >= 99 % answered: {best:g} Hz "
               f"(goal >= 1000 Hz sustained: {'met' if best >= 1000 else 'NOT met'}); "
               f"non-finite effort values seen: {res.get('nonfinite_effort_values')}\n")
+    if res.get("restarts"):
+        print("fresh processes per round, open loop (answered % / target CPU %)")
+        rates = sorted({r["rate_hz"] for r in res["restarts"]})
+        rows = []
+        for rnd in sorted({r["round"] for r in res["restarts"]}):
+            for t in TARGETS:
+                cells = [f"{100 * r['fraction']:.0f} % / {r['target_cpu_pct']:.0f} %" for rate in rates
+                         for r in res["restarts"] if r["round"] == rnd and r["target"] == t and r["rate_hz"] == rate]
+                rows.append([rnd, t, *cells])
+        print(br.table(["round", "target", *[f"{x:g} Hz" for x in rates]], rows) + "\n")
     if "plant" in res:
         print(f"plant_node real-time factor, {a.plant_sim:g} s sim at dt {a.dt:g} s")
         rows = [[p["mode"], p["steps"], p["sim_s"], p["wall_s"], p["rtf"], p["wall_per_step_ms"], p["core_step_ms"],
@@ -451,6 +524,7 @@ def report(res: dict, a) -> None:
         print(f"goal >= 20x real time: {'met' if min(p['rtf'] for p in res['plant']) >= 20 else 'NOT met'}\n")
     if res.get("stop_problems"):
         print("stop problems:", "; ".join(res["stop_problems"]))
+    print(br.fingerprint_line(res.get("fingerprint", {})))
     print(f"before: {res.get('uptime_before')}\nafter:  {res.get('uptime_after')}")
 
 

@@ -58,8 +58,10 @@ def main(argv: list[str] | None = None) -> int:
     from coop_dynamics.recording import bag_info, read_messages
 
     bag = log_dir / "bag"
-    res: dict = {"domain": domain, "duration_s": a.duration, "rate_hz": a.rate, "uptime_before": br.uptime_line()}
-    print(f"domain {domain}, logs in {log_dir}\n{res['uptime_before']}", flush=True)
+    res: dict = {"domain": domain, "duration_s": a.duration, "rate_hz": a.rate, "uptime_before": br.uptime_line(),
+                 "fingerprint": br.install_fingerprint()}
+    print(f"domain {domain}, logs in {log_dir}\n{res['uptime_before']}\n{br.fingerprint_line(res['fingerprint'])}",
+          flush=True)
     status = 0
     with br.Processes(log_dir) as procs:
         try:
@@ -164,6 +166,7 @@ def report(res: dict) -> None:
     if res["extra_topics_in_bag"]:
         print(f"other topics in the bag: {res['extra_topics_in_bag']}")
     print(f"recorder: {res.get('recorder_closing_line')}")
+    print(br.fingerprint_line(res.get("fingerprint", {})))
     print(f"before: {res['uptime_before']}\nafter:  {res['uptime_after']}")
 
 

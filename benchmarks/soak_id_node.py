@@ -16,9 +16,9 @@ one bad message, drawn evenly from:
     wrong_length                 one position fewer than names     (joint_state.position)
     duplicate_names              a name listed twice               (joint_state.name)
     empty                        JointState() with nothing in it   (joint_state.name)
-    stamp_skew                   one arm stamped 0.5 s behind      (stale, per set)
-    stamp_backwards              both arms stamped 0.5 s before the previous set (no check
-                                 expected; reported: is it answered or rejected?)
+    stamp_skew                   one arm stamped 0.5 s behind      (joint_state.header.stamp)
+    stamp_backwards              both arms stamped 0.5 s before the previous set
+                                                                   (joint_state.header.stamp, x2)
 
 and every ``--ref-period`` s a new reference trajectory whose middle point has a non-unit
 quaternion (norm 1.5; expected: reference.points.transforms.rotation) is published.
@@ -49,10 +49,16 @@ import _bench_ros as br  # noqa: E402
 ARMS = ("arm1", "arm2")
 BAD_KINDS = ("nan_position", "inf_position", "missing_joint", "wrong_length", "duplicate_names", "empty",
              "stamp_skew", "stamp_backwards")
-EXPECTED_KEY = {"nan_position": "rejected.joint_state.position", "inf_position": "rejected.joint_state.position",
-                "wrong_length": "rejected.joint_state.position", "missing_joint": "rejected.joint_state.name",
-                "duplicate_names": "rejected.joint_state.name", "empty": "rejected.joint_state.name",
-                "stamp_skew": "rejected.stale", "stamp_backwards": None}
+#: bad kind -> (the id_node /diagnostics counter it should raise, messages rejected per bad set), as
+#: id_node's docstring describes it: a stamp earlier than the arm's previous message is refused per
+#: message (``header.stamp``), so a skewed arm counts once and a set stamped backwards twice.
+EXPECTED_KEY = {"nan_position": ("rejected.joint_state.position", 1),
+                "inf_position": ("rejected.joint_state.position", 1),
+                "wrong_length": ("rejected.joint_state.position", 1),
+                "missing_joint": ("rejected.joint_state.name", 1),
+                "duplicate_names": ("rejected.joint_state.name", 1), "empty": ("rejected.joint_state.name", 1),
+                "stamp_skew": ("rejected.joint_state.header.stamp", 1),
+                "stamp_backwards": ("rejected.joint_state.header.stamp", 2)}
 REF_KEY = "rejected.reference.points.transforms.rotation"
 
 
@@ -91,8 +97,10 @@ def main(argv: list[str] | None = None) -> int:
     from std_msgs.msg import Float64MultiArray
     from trajectory_msgs.msg import MultiDOFJointTrajectory
 
-    res: dict = {"domain": domain, "duration_s": a.duration, "rate_hz": a.rate, "uptime_before": br.uptime_line()}
-    print(f"domain {domain}, logs in {log_dir}\n{res['uptime_before']}", flush=True)
+    res: dict = {"domain": domain, "duration_s": a.duration, "rate_hz": a.rate, "uptime_before": br.uptime_line(),
+                 "fingerprint": br.install_fingerprint()}
+    print(f"domain {domain}, logs in {log_dir}\n{res['uptime_before']}\n{br.fingerprint_line(res['fingerprint'])}",
+          flush=True)
     system, q, dqs = br.paper_inputs(config)
     rng = np.random.default_rng(a.seed)
     rclpy.init()
@@ -127,8 +135,8 @@ def main(argv: list[str] | None = None) -> int:
                         st["nonfinite_examples"].append((ARMS[i], list(msg.data)))
             return cb
 
-        def wrench_cb(msg) -> None:
-            now = perf()
+        def wrench_cb(msg, info) -> None:
+            now = 1e-9 * (info.get("received_timestamp") or time.time_ns())  # middleware reception, system clock
             st["wrench"] += 1
             f, m = msg.wrench.force, msg.wrench.torque
             if not all(math.isfinite(x) for x in (f.x, f.y, f.z, m.x, m.y, m.z)):
@@ -155,7 +163,8 @@ def main(argv: list[str] | None = None) -> int:
 
         subs = [br.batched_subscription(node, Float64MultiArray, f"/{arm}/effort_commands", effort_cb(i), br.qos(1000))
                 for i, arm in enumerate(ARMS)]
-        subs.append(br.batched_subscription(node, WrenchStamped, "/object/internal_wrench", wrench_cb, br.qos(1000)))
+        subs.append(br.batched_subscription(node, WrenchStamped, "/object/internal_wrench", wrench_cb, br.qos(1000),
+                                            with_info=True))
         subs.append(node.create_subscription(DiagnosticArray, "/diagnostics", diag_cb, br.qos(100)))
         br.wait_matched(executor, [*js_pubs, ref_pub], subs, procs=[idp], what="id_node")
 
@@ -205,6 +214,7 @@ def main(argv: list[str] | None = None) -> int:
         last_stamp = 0
         for k in range(n_total):
             due = t_start + k / a.rate
+            spin(timeout_sec=0.0)  # take answers every cycle, also when behind schedule
             while True:
                 now = perf()
                 if now >= due:
@@ -248,7 +258,7 @@ def main(argv: list[str] | None = None) -> int:
                 msgs[i] = bad_message(kind, i, pair[i])
             if kind is None:
                 kind_of[k] = -1
-                t_first[k] = perf()
+                t_first[k] = 1e-9 * time.time_ns()
             else:
                 kind_of[k] = BAD_KINDS.index(kind)
                 sent[kind] += 1
@@ -290,9 +300,8 @@ def main(argv: list[str] | None = None) -> int:
         ref_rejected = {k: int(v) for k, v in refst.items() if k.startswith("rejected.")}
         expected: dict[str, int] = {}
         for kind, n in sent.items():
-            key = EXPECTED_KEY[kind]
-            if key:
-                expected[key] = expected.get(key, 0) + n
+            key, per_set = EXPECTED_KEY[kind]
+            expected[key] = expected.get(key, 0) + n * per_set
         commands = int(inputs.get("commands", control.get("commands", -1)))
         policy = int(inputs.get("policy_publishes", -1))
         window = int(round(a.rss_period * a.rate))
@@ -364,23 +373,23 @@ def report(r: dict, a) -> None:
     rows = []
     keys = sorted(set(r["expected_rejected"]) | set(r["diag_rejected"]))
     for key in keys:
-        kinds = [k for k, v in EXPECTED_KEY.items() if v == key]
+        kinds = [(k, v[1]) for k, v in EXPECTED_KEY.items() if v[0] == key]
         exp = r["expected_rejected"].get(key, 0)
-        rows.append([key, ", ".join(f"{k} {r['bad_sent'][k]}" for k in kinds) or "–", exp,
+        rows.append([key, ", ".join(f"{k} {r['bad_sent'][k]}{' x' + str(m) if m > 1 else ''}" for k, m in kinds) or "–", exp,
                      exp * r["received_fraction"], r["diag_rejected"].get(key, 0)])
     rows.append([REF_KEY.replace("rejected.", "rejected.(ref) "), f"bad-quaternion reference {r['bad_reference_sent']}",
                  r["bad_reference_sent"], r["bad_reference_sent"], r["diag_reference_rejected"].get(REF_KEY, 0)])
-    rows.append(["(no counter)", f"stamp_backwards {r['bad_sent']['stamp_backwards']}", "–", "–",
-                 f"answered {r['bad_sets_answered']['stamp_backwards']}"])
     print(br.table(["/diagnostics counter", "bad inputs sent", "expected", "expected x taken fraction",
                     "id_node counted"], rows))
     print(f"bad sets answered anyway (wrench with their stamp): {r['bad_sets_answered']}")
     print(f"messages: sent per arm {r['sent_messages']}, id_node received {r['diag_received']}; "
           f"effort_commands received {r['effort_messages']} = commands {r['diag_commands']} + policy (hold_last) "
-          f"publishes {r['diag_policy_publishes']}?; internal_wrench {r['wrench_messages']}; "
+          f"publishes {r['diag_policy_publishes']} "
+          f"({'consistent' if all(e == r['diag_commands'] + r['diag_policy_publishes'] for e in r['effort_messages']) else 'MISMATCH'}); internal_wrench {r['wrench_messages']}; "
           f"id_node compute p50/p99 {r['compute_us_p50']}/{r['compute_us_p99']} µs")
     print(f"id_node running at the end: {r['id_node_running_at_end']}, exit {r['id_node_exit']}, "
           f"killed {r['id_node_killed']}; error lines: {r['id_node_error_lines'] or 'none'}")
+    print(br.fingerprint_line(r.get("fingerprint", {})))
     print(f"before: {r['uptime_before']}\nafter:  {r['uptime_after']}")
 
 
