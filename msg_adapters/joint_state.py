@@ -47,11 +47,18 @@ class JointStateMapper:
     ``convert`` and left untouched by a failing one, so they always hold the last valid
     state. Pass ``copy=True`` (or copy them) to keep a snapshot.
 
+    With ``monotonic=True`` a message stamped earlier than the last accepted one is rejected
+    (``.field == "header.stamp"``; an equal stamp is accepted, e.g. a lockstep plant
+    republishing its state); :meth:`reset_stamp` forgets the last stamp (a stream that
+    restarts its clock, e.g. a restarted simulator). ``last_stamp`` is the stamp of the
+    last successful ``convert`` (``None`` before the first), tracked in either mode.
+
     Args:
         joint_names: the joints to extract, in the order of the output arrays.
         max_abs_position: |position| above this (rad) is rejected as corrupt.
         max_abs_velocity: |velocity| above this (rad/s) is rejected as corrupt.
         cache_size: how many distinct message name lists to remember.
+        monotonic: reject stamps that go backwards (see above).
 
     Raises:
         ValueError: empty or duplicate ``joint_names``; TypeError: a name is not a str.
@@ -61,6 +68,8 @@ class JointStateMapper:
         "joint_names",
         "max_abs_position",
         "max_abs_velocity",
+        "monotonic",
+        "last_stamp",
         "q",
         "dq",
         "effort",
@@ -82,6 +91,7 @@ class JointStateMapper:
         max_abs_position: float = MAX_ABS_POSITION,
         max_abs_velocity: float = MAX_ABS_VELOCITY,
         cache_size: int = 8,
+        monotonic: bool = False,
     ) -> None:
         names = tuple(joint_names)
         if not names:
@@ -98,6 +108,9 @@ class JointStateMapper:
         self.joint_names: tuple[str, ...] = names
         self.max_abs_position = float(max_abs_position)
         self.max_abs_velocity = float(max_abs_velocity)
+        self.monotonic = bool(monotonic)
+        #: header stamp (s) of the last successful convert, None before the first.
+        self.last_stamp: float | None = None
         self._n = n
         # Output buffers: rows q, dq, effort of one (3, n) array, filled in one assignment.
         state = np.zeros((3, n))
@@ -119,6 +132,10 @@ class JointStateMapper:
 
     def __repr__(self) -> str:
         return f"JointStateMapper({list(self.joint_names)!r})"
+
+    def reset_stamp(self) -> None:
+        """Forget the last accepted stamp: the next message may start a new time base."""
+        self.last_stamp = None
 
     # ------------------------------------------------------------------ per message
     def convert(
@@ -143,7 +160,8 @@ class JointStateMapper:
               ``name`` (``velocity`` empty is an error too: this mapper needs velocities;
               ``effort`` may be empty), or a used value is NaN/Inf or beyond the bound
               (``.joint`` says which);
-              ``"header.stamp"`` — nanosec outside [0, 1e9).
+              ``"header.stamp"`` — nanosec outside [0, 1e9), or (``monotonic``) earlier
+              than the last accepted stamp; checked after the fields above.
         """
         names = msg.name
         if type(names) is not list and not isinstance(names, (list, tuple)):
@@ -205,6 +223,12 @@ class JointStateMapper:
             self._check_values("velocity", values[n : 2 * n], self.max_abs_velocity)
         if have_effort and not hypot(*values[2 * n :]) <= sys.float_info.max:
             self._check_values("effort", values[2 * n :], math.inf)
+        last = self.last_stamp
+        if self.monotonic and last is not None and stamp < last:
+            raise InvalidJointState(
+                "header.stamp", f"went backwards: {stamp:.9f} s, after a message stamped {last:.9f} s"
+            )
+        self.last_stamp = stamp
 
         if copy:
             out = np.array(values)
