@@ -452,6 +452,11 @@ class BagWriter:
         return self._closed or self._failed is not None
 
     @property
+    def failed(self) -> "RecordingError | None":
+        """The error of the OS failure that closed the bag (disk full, ...), or None."""
+        return self._failed
+
+    @property
     def message_count(self) -> int:
         """Messages written so far."""
         return self._count

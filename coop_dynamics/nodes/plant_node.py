@@ -98,6 +98,7 @@ from coop_dynamics.closed_chain import kinetic_energy, potential_energy
 from coop_dynamics.errors import CoopDynamicsError
 from coop_dynamics.kinematics import arm_frames, end_effector_jacobian, loop_closure_error
 from coop_dynamics.model import System, default_config_path, load_system
+from coop_dynamics.nodes._startup import init_ros
 from coop_dynamics.rotations import matrix_to_quaternion
 from coop_dynamics.simulation import Integrator, SimulationDiverged
 from msg_adapters import (
@@ -121,6 +122,7 @@ _MAX_CATCH_UP_STEPS = 5
 
 class PlantSetupError(CoopDynamicsError):
     """A parameter or the initial state is unusable (the message names it)."""
+
 
 
 def sim_time_msg(t_ns: int) -> Time:
@@ -551,9 +553,13 @@ class PlantNode(Node):
 def main(args: list[str] | None = None) -> int:
     """Run the plant until ``duration`` (exit 0), divergence (exit 1) or SIGINT/SIGTERM.
 
-    Exit codes: 0 done or interrupted, 1 diverged, 2 bad parameters or config (one line on stderr).
+    Exit codes: 0 done or interrupted, 1 diverged, 2 bad parameters, config or ROS arguments (one
+    line on stderr).
     """
-    rclpy.init(args=args)
+    error = init_ros(args)
+    if error is not None:
+        print(f"{NODE_NAME}: error: {error}", file=sys.stderr, flush=True)
+        return 2
     node: PlantNode | None = None
     status = 0
     try:
@@ -569,6 +575,11 @@ def main(args: list[str] | None = None) -> int:
         node.flush()
         status = node.exit_code
     except (KeyboardInterrupt, ExternalShutdownException):
+        status = node.exit_code if node is not None else 0
+    except Exception:
+        if rclpy.ok():
+            raise
+        # SIGINT/SIGTERM shut the context while a callback was publishing: a normal stop
         status = node.exit_code if node is not None else 0
     finally:
         if node is not None:

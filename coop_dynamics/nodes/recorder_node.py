@@ -1,6 +1,6 @@
 """recorder_node: record the system's topics into one rosbag2 bag (MCAP), like ``ros2 bag record``.
 
-Parameters (all read once at start):
+Parameters (all read once at start; read-only: a runtime change is refused):
     output (string): bag folder to create; default ``recordings/run_<YYYYmmdd_HHMMSS>``.
     topics (string[]): topics to record; default: the system's topics (architecture.md) for
         the arms of ``config``: ``/<arm>/joint_states``, ``/<arm>/effort_commands``,
@@ -23,7 +23,10 @@ as CDR bytes (``raw=True``) and written without decoding; ``log_time`` = receive
 node clock, ``publish_time`` = the DDS source timestamp.
 SIGINT/SIGTERM stop the spin loop; what has already arrived is taken, then the bag is closed
 cleanly (while the ROS context is still up) and the per-topic counts are logged. A bad
-``output`` or ``config`` gives one error line and exit code 1. The recording logic is
+``output``, ``config``, parameter or ROS argument gives one error line and exit code 1. When a
+write fails while recording (disk full, file-size limit, ...), recording stops: one error line
+names the file and the OS error and says how to recover what is on disk (every complete chunk:
+``coop-dynamics bag recover <file> <new bag>``), and the node exits 1. The recording logic is
 :mod:`coop_dynamics.recording`; :class:`BagRecorder` / :func:`record_to_bag` attach it to any
 node (the one-process demo records that way).
 """
@@ -37,6 +40,7 @@ from pathlib import Path
 from typing import Any, Callable, Iterable, Mapping
 
 import rclpy
+from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
@@ -45,6 +49,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.signals import SignalHandlerOptions
 
 from coop_dynamics.errors import CoopDynamicsError
+from coop_dynamics.nodes._startup import init_ros
 from coop_dynamics.recording import BagWriter, RecordingError
 
 NODE_NAME = "recorder_node"
@@ -62,6 +67,11 @@ SYSTEM_TOPICS = {
     "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
     "/clock": "rosgraph_msgs/msg/Clock",
 }
+
+
+class RecorderParameterError(CoopDynamicsError):
+    """A recorder parameter has the wrong type or value (the message names it)."""
+
 
 
 def system_topics(arm_names: Iterable[str]) -> dict[str, str]:
@@ -273,15 +283,15 @@ class RecorderNode(Node):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, **kwargs)
         stamp = time.strftime("%Y%m%d_%H%M%S")
-        output = str(self.declare_parameter("output", f"recordings/run_{stamp}").value)
-        self.declare_parameter("topics", Parameter.Type.STRING_ARRAY)
-        config = str(self.declare_parameter("config", "").value)
-        record_all = bool(self.declare_parameter("record_all", False).value)
-        compression = str(self.declare_parameter("compression", "zstd").value)
-        qos_depth = int(self.declare_parameter("qos_depth", 1000).value)
-        chunk_size = int(self.declare_parameter("chunk_size", 1024 * 1024).value)
-        flush_interval = float(self.declare_parameter("flush_interval", 1.0).value)
-        discovery_period = float(self.declare_parameter("discovery_period", 0.1).value)
+        output = str(self._declare("output", f"recordings/run_{stamp}"))
+        self._declare("topics", Parameter.Type.STRING_ARRAY)
+        config = str(self._declare("config", ""))
+        record_all = bool(self._declare("record_all", False))
+        compression = str(self._declare("compression", "zstd"))
+        qos_depth = int(self._declare("qos_depth", 1000))
+        chunk_size = int(self._declare("chunk_size", 1024 * 1024))
+        flush_interval = float(self._declare("flush_interval", 1.0))
+        discovery_period = float(self._declare("discovery_period", 0.1))
         for name, value, ok in (("qos_depth", qos_depth, qos_depth >= 1),
                                 ("flush_interval", flush_interval, flush_interval >= 0),
                                 ("discovery_period", discovery_period, discovery_period > 0)):
@@ -300,6 +310,13 @@ class RecorderNode(Node):
             + (f"; waiting for publishers of {', '.join(waiting)}" if waiting else "")
             + ("; and of any other topic" if record_all else "")
         )
+
+    def _declare(self, name: str, default: Any) -> Any:
+        """Declare a read-only parameter; a value of the wrong type is one clear error."""
+        try:
+            return self.declare_parameter(name, default, ParameterDescriptor(read_only=True)).value
+        except Exception as exc:  # rclpy's InvalidParameterTypeException and friends
+            raise RecorderParameterError(f"parameter {name}: {exc}") from None
 
     def _topics_parameter(self, config: str) -> dict[str, str | None]:
         try:
@@ -321,8 +338,15 @@ class RecorderNode(Node):
         """Close the bag and log the per-topic message counts."""
         counts = self.recorder.close()
         lines = ", ".join(f"{t}: {n}" for t, n in counts.items()) or "no topic had a publisher"
-        self.get_logger().info(f"closed {self.writer.path}: {sum(counts.values())} messages ({lines})")
+        what = "stopped after the failed write" if self.writer.failed is not None else "closed"
+        self.get_logger().info(f"{what} {self.writer.path}: {sum(counts.values())} messages ({lines})")
         return counts
+
+
+def recovery_hint(writer: BagWriter) -> str:
+    """How to get back what a failed bag holds on disk."""
+    return (f"every complete chunk on disk is readable: coop-dynamics bag recover {writer.mcap_path} "
+            f"<new bag folder>")
 
 
 class _StopSignals:
@@ -355,7 +379,10 @@ def _drain(executor: SingleThreadedExecutor, node: RecorderNode, limit_s: float 
 
 def main(args: list[str] | None = None) -> int:
     """Run the recorder until SIGINT/SIGTERM; 0 on a clean close, 1 on an error (one line)."""
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    error = init_ros(args, signal_handler_options=SignalHandlerOptions.NO)
+    if error is not None:
+        print(f"{NODE_NAME}: error: {error}", file=sys.stderr, flush=True)
+        return 1
     signals = _StopSignals()
     node: RecorderNode | None = None
     status = 0
@@ -369,7 +396,9 @@ def main(args: list[str] | None = None) -> int:
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (CoopDynamicsError, FileNotFoundError) as exc:
-        print(f"{NODE_NAME}: error: {exc}", file=sys.stderr, flush=True)
+        failed = node is not None and node.writer.failed is not None
+        print(f"{NODE_NAME}: error: {exc}" + (f"; {recovery_hint(node.writer)}" if failed else ""),
+              file=sys.stderr, flush=True)
         status = 1
     finally:
         if node is not None:

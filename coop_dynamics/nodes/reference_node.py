@@ -52,6 +52,7 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 from coop_dynamics.errors import CoopDynamicsError
 from coop_dynamics.kinematics import object_pose
 from coop_dynamics.model import System, default_config_path, load_system
+from coop_dynamics.nodes._startup import init_ros
 from coop_dynamics.rotations import matrix_to_quaternion, rotation_exp
 from coop_dynamics.trajectory import ObjectPath, object_path_from_joints, quintic_path
 from msg_adapters import ObjectReference, reference_msg
@@ -98,6 +99,7 @@ DESCRIPTIONS = {
 
 class ReferenceParameterError(CoopDynamicsError, ValueError):
     """A reference parameter is unusable (the message names it)."""
+
 
 
 # ---------------------------------------------------------------------- ROS-free building
@@ -350,9 +352,13 @@ class ReferenceNode(Node):
 def main(args: list[str] | None = None) -> int:
     """Publish the reference and keep serving it (and parameter changes) until SIGINT/SIGTERM.
 
-    Exit codes: 0 on SIGINT/SIGTERM, 2 on bad parameters or config (one line on stderr).
+    Exit codes: 0 on SIGINT/SIGTERM, 2 on bad parameters, config or ROS arguments (one line on
+    stderr).
     """
-    rclpy.init(args=args)
+    error = init_ros(args)
+    if error is not None:
+        print(f"{NODE_NAME}: error: {error}", file=sys.stderr, flush=True)
+        return 2
     node: ReferenceNode | None = None
     try:
         try:
