@@ -16,9 +16,20 @@ Parameters (``ros2 run coop_dynamics id_node --ros-args --params-file config/id_
     kd (double or double[6], 20.0): task-space damping, 1/s (critically damped with kp 100).
     input_timeout (double, 0.1 s): a set whose joint-state stamps differ by more than this
         is dropped (``stale``; the on_invalid_input policy applies); an arm whose last
-        message arrived longer ago than this (wall clock) is reported stale on /diagnostics.
+        message arrived longer ago than this (wall clock) is stale (see "Bad input" below).
     max_condition (double, 1e8): arm Jacobian condition number above which a state is
-        treated as singular (no torques computed; counted as ``singular``).
+        treated as singular (no torques computed; counted as ``singular``; the condition
+        number is logged and reported on /diagnostics). There is no damped solution: a
+        singular state is refused and on_invalid_input applies.
+    loop_tolerance (double, 1e-3): largest loop-closure error of a joint-state set (object
+        pose through each arm against arm 1's, m and rad; velocities not included); beyond it
+        the set is refused (``loop_closure``; on_invalid_input applies). 0 = no check.
+    envelope_policy (string, ``report``): torques outside the motor torque-speed envelope
+        (:func:`coop_dynamics.capacity.torque_envelope` at the joint rates): ``report``
+        (published as computed, counted and listed on /diagnostics), ``saturate`` (each torque
+        clipped into the envelope, then published; /object/internal_wrench stays that of the
+        computed torques) or ``refuse`` (nothing computed is published: ``envelope``,
+        on_invalid_input applies).
     payload (string, from the config): ``object`` | ``point``, for the capacity service.
     reference_topic (string, read-only, ``/object/reference``).
     on_invalid_input (string, ``hold_last``): what to publish on ``/<arm>/effort_commands``
@@ -29,6 +40,28 @@ Parameters (``ros2 run coop_dynamics id_node --ros-args --params-file config/id_
     diagnostics_period (double, read-only, 0.5 s).
 Runtime changes (``ros2 param set``) go through one validating callback; a refused change
 keeps the old value and the reason says why.
+
+Bad input never stops the node and never makes it publish a non-finite value. Every rejected
+input is logged (a warning, at most one line per second per reason), counted on /diagnostics
+(``id_node: inputs``: ``rejected.<reason>``) and answered by ``on_invalid_input``:
+    joint states (``rejected.joint_state.<field>``, see
+        :meth:`msg_adapters.JointStateMapper.convert`): empty message, missing, duplicate or
+        non-string names (``name``: a message that lacks a configured joint is refused, names
+        of other joints are ignored), position/velocity/effort lengths that differ from the
+        names, NaN/Inf or implausible values (|q| > 1e3 rad, |dq| > 1e4 rad/s), a bad stamp
+        or one earlier than the arm's previous message (``header.stamp``; after more than
+        input_timeout of silence an arm may restart its clock);
+    sets (``rejected.stale``, ``rejected.loop_closure``, ``rejected.singular``,
+        ``rejected.envelope``, ``rejected.core_error``, ``rejected.non_finite_torque``).
+Not rejections, but counted per arm on /diagnostics: ``<arm>.unpaired`` (a joint state replaced
+by the same arm's next one before every other arm had sent one: only one command per complete
+set is computed; logged, throttled) and ``<arm>.input_timeouts`` (the arm sent nothing for more
+than input_timeout while the node was running, checked every 50 ms: logged once per silence;
+``zero`` publishes one zero command set, ``hold_last`` and ``stop`` publish nothing, so the
+drivers keep the last command). References (``id_node: reference``: ``rejected.reference.<field>``:
+non-unit or NaN quaternions, no points, non-increasing times, a bad header, or
+``reference.ik`` when the closed-chain IK of a trajectory or setpoint fails) are refused before
+they are used; the previous reference stays.
 
 Topics:
     /<arm>/joint_states (sensor_msgs/JointState, in; reliable, depth 10): matched by joint
@@ -43,18 +76,22 @@ Topics:
 Service ``~/query_capacity`` (std_srvs/Trigger): ``message`` is the JSON of
 ``coop-dynamics capacity --json --config <config> --method <distribution>
 --weights <joint_weights> --payload <payload>`` for the IK joint trajectory of the current
-whole-trajectory reference (``success`` False if there is none).
+whole-trajectory reference (``success`` False if there is none). Answers are cached per
+(reference, distribution, joint_weights, payload); a query that arrives while a new reference's
+IK runs is answered once it is done, for the reference accepted then. The service's request
+queue holds 100 queries (reliable, keep-last 100).
 
 Time base of a trajectory reference: it is sampled at ``t_ref = t_js - t0`` on its
 ``time_from_start`` axis, where ``t_js`` is the newest header stamp of the joint-state set
 (always the stamp, also when it is 0: a plant's sim time starts there; publishers must
 stamp their joint states) and ``t0`` is the reference's ``header.stamp`` if non-zero, else
 ``t_js`` of the first set computed after the reference was accepted (so an unstamped
-trajectory starts at its first point). A trajectory is accepted once its closed-chain IK has
-succeeded; until then (and if it fails) the previous reference stays. Before any reference
-the object pose of the first complete joint-state set is held as a setpoint (zero twist and
-acceleration). The node clock (``use_sim_time`` follows /clock) stamps /diagnostics; input
-ages and rates are wall-clock (``time.monotonic``). /object/internal_wrench carries ``t_js``.
+trajectory starts at its first point). A reference (trajectory or setpoint) is accepted once
+its closed-chain IK has succeeded; until then (and if it fails) the previous reference stays.
+Before any reference the object pose of the first complete joint-state set is held as a
+setpoint (zero twist and acceleration). The node clock (``use_sim_time`` follows /clock) stamps
+/diagnostics; input ages and rates are wall-clock (``time.monotonic``).
+/object/internal_wrench carries ``t_js``.
 
 Lockstep: exactly one command per arm per complete set of fresh joint states (plus, with
 ``hold_last``/``zero``, one per rejected input); nothing is published without new input.
@@ -63,11 +100,19 @@ with ``wait_for_reference: false`` a lockstep plant advances under the initial h
 wall-time-dependent number of steps first. For a reproducible run set
 ``wait_for_reference: true``: the node stays silent (the plant keeps republishing state 0)
 until the trajectory is accepted, and an unstamped trajectory then starts at state 0's stamp.
+(With ``on_invalid_input: zero`` the stale-input zeros described above can step a lockstep
+plant whose states come more than input_timeout apart; use ``hold_last`` there.)
 
-The closed-chain IK of a trajectory and the capacity computation run in one worker process
-(``python -c ... worker_main()``, started at the first trajectory, in the node's process
+The closed-chain IK of a reference and the capacity computation run in one worker process
+(``python -c ... worker_main()``, started at the first reference, in the node's process
 group), so they do not hold this process's GIL while joint states are being served; if the
-worker cannot start they run in the service thread.
+worker cannot start they run in a job thread of this process.
+
+Executor: one SingleThreadedExecutor runs every callback (rclpy 7.1.6's MultiThreadedExecutor
+adds tens of milliseconds of latency to a 1 kHz stream and now and then seconds). The reference
+subscription and the capacity service are coroutines in their own mutually exclusive callback
+group: each hands its job to a job thread (which waits for the worker process) and awaits it,
+so the executor keeps serving joint states, parameters and timers meanwhile.
 """
 from __future__ import annotations
 
@@ -80,6 +125,7 @@ import subprocess
 import sys
 import threading
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any, Sequence
 
@@ -89,20 +135,24 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.task import Future
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
+from coop_dynamics.capacity import torque_envelope
 from coop_dynamics.cli import capacity_report
 from coop_dynamics.control import Controller
-from coop_dynamics.errors import CoopDynamicsError
-from coop_dynamics.kinematics import object_pose
+from coop_dynamics.errors import CoopDynamicsError, SingularConfigurationError
+from coop_dynamics.kinematics import loop_closure_error, object_pose
 from coop_dynamics.model import System, default_config_path, load_system
+from coop_dynamics.nodes._startup import init_ros
+from coop_dynamics.planar_sample import PlanarSample, loop_violation_planar
 from coop_dynamics.rotations import quaternion_to_matrix
 from coop_dynamics.simulation import Trajectory
 from coop_dynamics.trajectory import ObjectPath, closed_chain_ik
@@ -120,6 +170,9 @@ from msg_adapters import (
 
 NODE_NAME = 'id_node'
 POLICIES = ('hold_last', 'zero', 'stop')
+ENVELOPE_POLICIES = ('report', 'saturate', 'refuse')
+#: s between the checks for silent arms (input_timeout)
+WATCHDOG_PERIOD = 0.05
 PAYLOADS = ('object', 'point')
 DEFAULT_KP = 100.0
 DEFAULT_KD = 20.0
@@ -131,10 +184,14 @@ _RELIABLE_10 = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
 #: like reference_node's publisher (and /robot_description): a late joiner still gets it
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL, history=HistoryPolicy.KEEP_LAST)
+#: the capacity service: a burst of queries waits in the queue instead of being dropped
+SERVICE_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.VOLATILE, history=HistoryPolicy.KEEP_LAST)
 
 
 class StartupError(CoopDynamicsError):
     """The node cannot start (bad config file or parameter); the message is one line."""
+
 
 
 # ------------------------------------------------------------------------------- helpers
@@ -259,6 +316,13 @@ def _gains(name: str, value: Any) -> float | list[float]:
     return v
 
 
+def _nonnegative(name: str, value: Any) -> float:
+    v = _numbers(name, value)
+    if isinstance(v, list) or not (math.isfinite(v) and v >= 0.0):
+        raise ValueError(f'{name} must be one finite number >= 0, got {value!r}')
+    return v
+
+
 def _choice(name: str, value: Any, choices: Sequence[str]) -> str:
     if value not in choices:
         raise ValueError(f'{name} must be one of {", ".join(choices)}, got {value!r}')
@@ -278,6 +342,8 @@ class Settings:
     payload: str
     on_invalid_input: str
     wait_for_reference: bool
+    loop_tolerance: float
+    envelope_policy: str
 
 
 @dataclass
@@ -363,6 +429,12 @@ class IdNode(Node):
                 constraints='hold_last | zero | stop'),
             'wait_for_reference': self._declare(
                 'wait_for_reference', False, 'publish nothing until a reference is accepted (no initial hold)'),
+            'loop_tolerance': self._declare(
+                'loop_tolerance', 1e-3, 'largest loop-closure error (m, rad) of a joint-state set; 0 = no check',
+                dynamic=True, constraints='>= 0'),
+            'envelope_policy': self._declare(
+                'envelope_policy', 'report', 'torques outside the motor envelope: report, saturate or refuse',
+                constraints='report | saturate | refuse'),
         }
         reference_topic = self._declare(
             'reference_topic', '/object/reference', 'object reference topic (latched)', read_only=True)
@@ -379,7 +451,7 @@ class IdNode(Node):
         # --- control-path state (owned by the default callback group) ---------------------
         arms = system.arms
         self._r = len(arms)
-        self._mappers = [JointStateMapper(arm.joint_names) for arm in arms]
+        self._mappers = [JointStateMapper(arm.joint_names, monotonic=True) for arm in arms]
         self._q = np.zeros(n)
         self._dq = np.zeros(n)
         self._q_views = [self._q[sl] for sl in system.arm_slices]
@@ -390,6 +462,9 @@ class IdNode(Node):
         self._stamps = [0.0] * self._r
         self._rx = [0] * self._r
         self._rx_time = [0.0] * self._r  # time.monotonic() of the last message, s
+        self._silent = [False] * self._r  # input_timeout passed since the arm's last message
+        self._timeouts = [0] * self._r
+        self._unpaired = [0] * self._r
         self._ref: _Reference | None = None
         self._ref_source: _Reference | None = None
         self._t0 = 0.0
@@ -398,6 +473,7 @@ class IdNode(Node):
         self._last_tau = np.zeros(n)
         self._have_command = False
         self._rejected: dict[str, int] = {}
+        self._warned: dict[str, tuple[float, int]] = {}  # key -> (time of the last line, lines held back)
         self._sets = 0
         self._waiting = 0
         self._commands = 0
@@ -405,11 +481,18 @@ class IdNode(Node):
         self._saturated_sets = 0
         self._last_saturated = np.zeros(n, dtype=bool)
         self._last_out: Any = None
+        self._last_singular: SingularConfigurationError | None = None
+        self._last_loop_error = float('nan')
+        planar = PlanarSample.for_system(system)
+        if planar is not None:  # the scalar path: pose through every arm (zero rates: pose only)
+            zero_rates = [0.0] * n
+            self._loop_error = lambda q: loop_violation_planar(planar, planar.terms(q.tolist(), zero_rates))
+        else:
+            self._loop_error = lambda q: loop_closure_error(system, q)
         self._times = np.zeros(TIMING_WINDOW)
         self._step_times = np.zeros(TIMING_WINDOW)
         self._n_times = 0
         self._stall = system.stall_torques
-        self._slope = self._stall / system.no_load_speeds
         self._task_rows = list(system.task_rows)
         self._d = system.task_dim
         self._wrench6 = np.zeros(6)
@@ -422,8 +505,10 @@ class IdNode(Node):
         self._ik_running = False
         self._ik_error = ''
         self._capacity_status: DiagnosticStatus | None = None
+        self._capacity_cache: tuple[Any, tuple[Any, ...], str] | None = None  # (reference, settings, JSON)
         self._worker = _Worker()
         self._worker_failed = False
+        self._job_thread = ThreadPoolExecutor(max_workers=1, thread_name_prefix='id_node_jobs')
 
         # --- interfaces ----------------------------------------------------------------------
         self._service_group = MutuallyExclusiveCallbackGroup()
@@ -447,8 +532,9 @@ class IdNode(Node):
         self.create_subscription(MultiDOFJointTrajectory, reference_topic, self._on_reference,
                                  LATCHED, callback_group=self._service_group)
         self.create_service(Trigger, '~/query_capacity', self._on_query_capacity,
-                            callback_group=self._service_group)
+                            qos_profile=SERVICE_QOS, callback_group=self._service_group)
         self.create_timer(diagnostics_period, self._publish_diagnostics)
+        self.create_timer(WATCHDOG_PERIOD, self._watchdog)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         s = self._settings
         self.get_logger().info(
@@ -480,10 +566,13 @@ class IdNode(Node):
         method = values['distribution']
         if not isinstance(method, str):
             raise ValueError(f'distribution must be a string, got {method!r}')
+        loop_tolerance = _nonnegative('loop_tolerance', values['loop_tolerance'])
+        envelope = _choice('envelope_policy', values['envelope_policy'], ENVELOPE_POLICIES)
         c = self._controller
         c.configure(method=method, weights=weights, kp=kp, kd=kd)  # atomic; ValueError names it
         c.max_condition = max_cond
-        return Settings(c.method, c.weights, c.kp, c.kd, timeout, max_cond, payload, policy, wait)
+        return Settings(c.method, c.weights, c.kp, c.kd, timeout, max_cond, payload, policy, wait,
+                        loop_tolerance, envelope)
 
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
         values = dict(self._param_values)
@@ -512,8 +601,12 @@ class IdNode(Node):
     # ------------------------------------------------------------------ control path
     def _on_joint_state(self, k: int, msg: JointState) -> None:
         t_start = time.perf_counter()
+        now = time.monotonic()
+        if self._silent[k] or (self._rx[k] and now - self._rx_time[k] > self._settings.input_timeout):
+            self._silent[k] = False
+            self._mappers[k].reset_stamp()  # after a silence the stream may restart its clock
         self._rx[k] += 1
-        self._rx_time[k] = time.monotonic()
+        self._rx_time[k] = now
         try:
             q, dq, _, stamp = self._mappers[k].convert(msg)
         except InvalidJointState as exc:
@@ -530,6 +623,13 @@ class IdNode(Node):
             self._n_fresh += 1
             if self._n_fresh == self._r:
                 self._compute(t_start)
+        else:
+            self._unpaired[k] += 1
+            arms = self.system.arms
+            waiting = [arms[j].name for j in range(self._r) if not self._fresh[j]]
+            self._warn(f'unpaired.{k}',
+                       f'{arms[k].name}: joint state replaced by the next one before {", ".join(waiting)} sent one '
+                       f'({self._unpaired[k]} so far); one command per complete set')
 
     def _compute(self, t_start: float) -> None:
         """One control step on the complete set in ``self._q``, ``self._dq``."""
@@ -546,6 +646,13 @@ class IdNode(Node):
         if accepted is None and self._settings.wait_for_reference:
             self._waiting += 1
             return
+        tol = self._settings.loop_tolerance
+        if tol > 0.0:
+            err = self._last_loop_error = self._loop_error(q)
+            if not err <= tol:
+                self._reject('loop_closure', f'the joint states do not close the loop through the object: '
+                             f'error {err:.3g} (m, rad) > loop_tolerance {tol:g} (stamp {t_js:.9f} s)')
+                return
         self._sets += 1
         if accepted is not self._ref_source or self._ref is None:
             self._switch_reference(accepted, q, t_js)
@@ -561,6 +668,8 @@ class IdNode(Node):
         try:
             out = self._controller.step(q, dq, pos, rot, vel, acc)
         except (CoopDynamicsError, ArithmeticError, np.linalg.LinAlgError) as exc:
+            if isinstance(exc, SingularConfigurationError):
+                self._last_singular = exc
             self._reject('singular' if isinstance(exc, ArithmeticError) else 'core_error', str(exc))
             return
         t_step = time.perf_counter() - t_step
@@ -569,6 +678,19 @@ class IdNode(Node):
         if not np.isfinite(tau).all():
             self._reject('non_finite_torque', f'the step gave non-finite torques {tau.tolist()}')
             return
+        lo, hi = torque_envelope(self.system, dq)
+        sat = (tau > hi) | (tau < lo)
+        if sat.any():
+            self._saturated_sets += 1
+            envelope = self._settings.envelope_policy
+            if envelope != 'report':
+                if envelope == 'refuse':
+                    self._last_saturated = sat
+                    names = [j for j, flag in zip(self.system.joint_names, sat) if flag]
+                    self._reject('envelope', f'torques outside the motor envelope at {", ".join(names)} '
+                                 f'(envelope_policy refuse): {tau[sat].tolist()} N m')
+                    return
+                tau = np.clip(tau, lo, hi)
         # --- publish ---------------------------------------------------------------------
         stamp_msg = to_time_msg(t_js)
         for msg, pub, sl in zip(self._cmd_msgs, self._cmd_pubs, self._slices):
@@ -589,10 +711,6 @@ class IdNode(Node):
         np.copyto(self._last_tau, tau)
         self._q_last = q.copy()
         self._last_out = out
-        hi = self._stall - self._slope * dq
-        sat = (tau > hi) | (tau < hi - 2.0 * self._stall)
-        if sat.any():
-            self._saturated_sets += 1
         self._last_saturated = sat
         i = self._n_times % TIMING_WINDOW
         self._step_times[i] = t_step
@@ -609,10 +727,21 @@ class IdNode(Node):
         self._ref = accepted
         self._t0 = accepted.stamp if accepted.stamp != 0.0 else t_js
 
+    def _warn(self, key: str, text: str) -> None:
+        """A warning, at most one per second per ``key`` (the others are counted into the next)."""
+        now = time.monotonic()
+        last = self._warned.get(key)
+        if last is not None and now - last[0] < 1.0:
+            self._warned[key] = (last[0], last[1] + 1)
+            return
+        self._warned[key] = (now, 0)
+        more = f' [{last[1]} more since the last such line]' if last is not None and last[1] else ''
+        self.get_logger().warn(text + more)
+
     def _reject(self, reason: str, text: str) -> None:
         """Count, warn (throttled) and apply the on_invalid_input policy."""
         self._rejected[reason] = self._rejected.get(reason, 0) + 1
-        self.get_logger().warn(f'rejected input ({reason}): {text}', throttle_duration_sec=1.0)
+        self._warn(reason, f'rejected input ({reason}): {text}')
         policy = self._settings.on_invalid_input
         if policy == 'stop':
             return
@@ -626,37 +755,59 @@ class IdNode(Node):
             pub.publish(msg)
         self._held += 1
 
+    def _watchdog(self) -> None:
+        """Report every arm that has been silent for more than input_timeout (once per silence)."""
+        now = time.monotonic()
+        timeout = self._settings.input_timeout
+        arms = self.system.arms
+        quiet = [not self._rx[k] or now - self._rx_time[k] > timeout for k in range(self._r)]
+        for k in range(self._r):
+            if self._silent[k] or not self._rx[k] or not quiet[k]:
+                continue
+            self._silent[k] = True
+            self._timeouts[k] += 1
+            if self._fresh[k]:  # its last state no longer belongs to a set
+                self._fresh[k] = False
+                self._n_fresh -= 1
+            alive = [arms[j].name for j in range(self._r) if not quiet[j]]
+            policy = self._settings.on_invalid_input
+            self._warn(f'timeout.{k}',
+                       f'{arms[k].name}: no joint state for {now - self._rx_time[k]:.3f} s '
+                       f'(input_timeout {timeout:g} s)'
+                       + (f' while {", ".join(alive)} still send' if alive else '')
+                       + '; no command until it resumes'
+                       + ('; publishing zero torques (on_invalid_input zero)' if policy == 'zero' else ''))
+            if policy == 'zero':
+                for msg, pub in zip(self._zero_msgs, self._cmd_pubs):
+                    pub.publish(msg)
+                self._held += 1
+
     # ------------------------------------------------------------------ reference (service group)
-    def _on_reference(self, msg: MultiDOFJointTrajectory) -> None:
+    async def _on_reference(self, msg: MultiDOFJointTrajectory) -> None:
         self._ref_received += 1
         try:
             ref = reference_from_msg(msg)
         except InvalidReference as exc:
             key = 'reference.' + exc.field
             self._ref_rejected[key] = self._ref_rejected.get(key, 0) + 1
-            self.get_logger().warn(f'rejected reference: {exc}; keeping the previous reference',
-                                   throttle_duration_sec=1.0)
+            self._warn(key, f'rejected reference: {exc}; keeping the previous reference')
             return
-        if len(ref) == 1:
-            fixed = (ref.position[0].copy(), quaternion_to_matrix(ref.quaternion[0]),
-                     np.concatenate([ref.linear_velocity[0], ref.angular_velocity[0]]),
-                     np.concatenate([ref.linear_acceleration[0], ref.angular_acceleration[0]]))
-            self._latest_ref = _Reference('setpoint', ref, ref.stamp, fixed)
-            self.get_logger().info(f'setpoint reference: position {fixed[0].tolist()}')
-            return
+        # a setpoint's pose, like every point of a trajectory, must be reachable: closed-chain IK
+        # (in the worker) before it is accepted, so an unreachable reference is refused up front
         q_start = self._q_last if self._q_last is not None else self.system.initial_positions
         self._ik_running = True
         t = time.perf_counter()
         try:
-            traj = self._job('ik', self.system, object_path_of(ref), np.array(q_start),
-                             self._settings.max_condition)
+            traj = await self._job_async('ik', self.system, object_path_of(ref), np.array(q_start),
+                                         self._settings.max_condition)
         except JobError as exc:
             if self._worker.closed:
                 return
             self._ik_error = str(exc)
             self._ref_rejected['reference.ik'] = self._ref_rejected.get('reference.ik', 0) + 1
+            what = 'setpoint' if len(ref) == 1 else f'trajectory of {len(ref)} points'
             self.get_logger().error(
-                f'reference trajectory of {len(ref)} points rejected, closed-chain IK failed: {exc}; '
+                f'reference {what} rejected, closed-chain IK failed: {exc}; '
                 'keeping the previous reference')
             self._diag_pub.publish(diagnostic_array(
                 [self._reference_status()], self.get_clock().now()))
@@ -665,13 +816,20 @@ class IdNode(Node):
             self._ik_running = False
         seconds = time.perf_counter() - t
         self._ik_error = ''
+        if len(ref) == 1:
+            fixed = (ref.position[0].copy(), quaternion_to_matrix(ref.quaternion[0]),
+                     np.concatenate([ref.linear_velocity[0], ref.angular_velocity[0]]),
+                     np.concatenate([ref.linear_acceleration[0], ref.angular_acceleration[0]]))
+            self._latest_ref = _Reference('setpoint', ref, ref.stamp, fixed, None, seconds)
+            self.get_logger().info(f'setpoint reference: position {fixed[0].tolist()}')
+            return
         self._latest_ref = _Reference('trajectory', ref, ref.stamp, None, traj, seconds)
         self.get_logger().info(
             f'trajectory reference: {len(ref)} points over {ref.duration:.3f} s '
             f'(t0 = {"header stamp " + format(ref.stamp, ".9f") if ref.stamp else "first joint-state set"}), '
             f'IK in {seconds:.2f} s')
 
-    def _on_query_capacity(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+    async def _on_query_capacity(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         ref = self._latest_ref
         if ref is None or ref.trajectory is None:
             what = 'no reference has arrived' if ref is None else 'the current reference is a one-point setpoint'
@@ -680,14 +838,22 @@ class IdNode(Node):
                                 f'of two or more points on the reference topic')
             return response
         s = self._settings
+        key = (s.method, tuple(s.weights.tolist()), s.payload)
+        cached = self._capacity_cache
+        if cached is not None and cached[0] is ref and cached[1] == key:
+            response.success = True
+            response.message = cached[2]
+            return response
         try:
-            report = self._job('capacity', self.system, ref.trajectory, s.method, s.weights, s.payload)
+            report = await self._job_async('capacity', self.system, ref.trajectory, s.method, s.weights,
+                                           s.payload)
         except JobError as exc:
             response.success = False
             response.message = f'capacity computation failed: {exc}'
             return response
         response.success = True
         response.message = json.dumps(report, sort_keys=True)
+        self._capacity_cache = (ref, key, response.message)
         cap = report.get('capacity_kg')
         if report.get('feasible') and cap is not None:
             level, text = 'OK', (f"{cap:.6g} kg ({s.method}, payload {s.payload}), limited by "
@@ -714,16 +880,40 @@ class IdNode(Node):
                     raise JobError('the node is shutting down') from None
                 self._worker_failed = True
                 self.get_logger().warn(
-                    f'worker process failed ({exc!r}); IK and capacity now run in the service thread')
+                    f'worker process failed ({exc!r}); IK and capacity now run in a thread of this process')
                 ok, result = _run_job(name, *args)
         if not ok:
             raise JobError(result)
         return result
 
+    def _job_async(self, name: str, *args: Any) -> Future:
+        """:meth:`_job` in the job thread; a Future to await (the executor is woken when it is done)."""
+        executor = self.executor
+        future = Future(executor=executor)
+
+        def run() -> None:
+            try:
+                future.set_result(self._job(name, *args))
+            except JobError as exc:
+                future.set_exception(exc)
+            except Exception as exc:  # noqa: BLE001 - a bug must not end the node: the job fails
+                future.set_exception(JobError(f'unexpected {type(exc).__name__}: {exc}'))
+            if executor is not None:
+                try:
+                    executor.wake()
+                except Exception:  # noqa: BLE001 - the executor is gone (shutdown)
+                    pass
+
+        self._job_thread.submit(run)
+        return future
+
     def destroy_node(self) -> None:
         worker = getattr(self, '_worker', None)
         if worker is not None:
             worker.close()
+        jobs = getattr(self, '_job_thread', None)
+        if jobs is not None:
+            jobs.shutdown(wait=False, cancel_futures=True)
         super().destroy_node()
 
     # ------------------------------------------------------------------ diagnostics
@@ -770,6 +960,8 @@ class IdNode(Node):
             values[f'{arm.name}.received'] = self._rx[k]
             age = now_mono - self._rx_time[k] if self._rx[k] else float('inf')
             values[f'{arm.name}.age_s'] = age
+            values[f'{arm.name}.input_timeouts'] = self._timeouts[k]
+            values[f'{arm.name}.unpaired'] = self._unpaired[k]
             if age > s.input_timeout:
                 stale.append(arm.name)
         values['sets_computed'] = self._sets
@@ -791,7 +983,13 @@ class IdNode(Node):
 
         # control
         values = {'distribution': s.method, 'kp': s.kp, 'kd': s.kd,
-                  'on_invalid_input': s.on_invalid_input, 'commands': self._commands}
+                  'on_invalid_input': s.on_invalid_input, 'envelope_policy': s.envelope_policy,
+                  'loop_tolerance': s.loop_tolerance, 'loop_closure_error': self._last_loop_error,
+                  'commands': self._commands}
+        singular = self._last_singular
+        if singular is not None:
+            values['singular.last_matrix'] = singular.what
+            values['singular.last_condition'] = singular.condition_number
         n = min(self._n_times, TIMING_WINDOW)
         if n:
             last = (self._n_times - 1) % TIMING_WINDOW
@@ -817,11 +1015,12 @@ class IdNode(Node):
             sat = self._last_saturated
             names = [j for j, flag in zip(self.system.joint_names, sat) if flag]
             values['saturated_joints'] = ', '.join(names) if names else 'none'
-            values['saturated_commands'] = self._saturated_sets
+            values['saturated_commands'] = self._saturated_sets  # sets outside the envelope, any policy
             values['max_torque_ratio'] = float(np.max(np.abs(self._last_tau) / self._stall))
             level, text = 'OK', f'{s.method}, position error {values["position_error_m"]:.3g} m'
             if names:
-                level, text = 'WARN', f'torque outside the motor envelope at {", ".join(names)}'
+                done = {'report': '', 'saturate': ' (saturated)', 'refuse': ' (refused)'}[s.envelope_policy]
+                level, text = 'WARN', f'torque outside the motor envelope at {", ".join(names)}{done}'
             elif out.jacobian_condition > s.max_condition / 100.0:
                 level, text = 'WARN', f'near a singularity (Jacobian condition {out.jacobian_condition:.3g})'
         control = diagnostic_status(f'{NODE_NAME}: control', level, text, values)
@@ -833,12 +1032,15 @@ class IdNode(Node):
 
 def main(args: list[str] | None = None) -> int:
     """Run id_node until SIGINT/SIGTERM; 0 on a clean stop, 1 (one error line) if it cannot start."""
-    rclpy.init(args=args)
+    error = init_ros(args)
+    if error is not None:
+        print(f'{NODE_NAME}: error: {error}', file=sys.stderr, flush=True)
+        return 1
     node: IdNode | None = None
     status = 0
     try:
         node = IdNode()
-        executor = MultiThreadedExecutor(num_threads=2)
+        executor = SingleThreadedExecutor()
         executor.add_node(node)
         executor.spin()
     except StartupError as exc:
