@@ -766,9 +766,8 @@ class IdNode(Node):
                 continue
             self._silent[k] = True
             self._timeouts[k] += 1
-            if self._fresh[k]:  # its last state no longer belongs to a set
-                self._fresh[k] = False
-                self._n_fresh -= 1
+            # (its last state still pairs with the others' if their stamps agree: sets are
+            # judged by stamps, see input_timeout)
             alive = [arms[j].name for j in range(self._r) if not quiet[j]]
             policy = self._settings.on_invalid_input
             self._warn(f'timeout.{k}',
