@@ -8,7 +8,7 @@ or a new bag folder under ``bags/`` is picked up without editing this file.
 import os
 from glob import glob
 
-from setuptools import find_packages, setup
+from setuptools import Extension, find_packages, setup
 
 PACKAGE_NAME = 'coop_dynamics'
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -53,6 +53,16 @@ def _bag_files():
     return entries
 
 
+# The compiled RK4 step of planar closed chains (coop_dynamics/compiled_kernel.py). Optional:
+# without a C compiler the build goes on and the package uses its pure-Python path.
+PLANAR_KERNEL = Extension(
+    'coop_dynamics._planar_kernel',
+    sources=['coop_dynamics/_planar_kernel.c'],
+    # (-Wno-maybe-uninitialized: every size is checked against the constants before use)
+    extra_compile_args=['-O2', '-std=c99', '-Wno-maybe-uninitialized'],
+    optional=True,
+)
+
 setup(
     name=PACKAGE_NAME,
     version='0.1.0',
@@ -68,6 +78,7 @@ setup(
         *_config_files(),
         *_bag_files(),
     ],
+    ext_modules=[PLANAR_KERNEL],
     python_requires='>=3.10',
     # rclpy and the message packages are deliberately absent: they come from the ROS
     # wheels (requirements/ros.txt) or from the ROS installation.
@@ -80,7 +91,7 @@ setup(
         'mcap-ros2-support',
         'rosbags',
     ],
-    zip_safe=True,
+    zip_safe=False,
     maintainer='coop_dynamics developers',
     maintainer_email='coop_dynamics@example.invalid',
     description='Closed-chain dynamics and load-carrying capacity of cooperating manipulators, '

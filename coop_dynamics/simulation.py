@@ -1,7 +1,8 @@
 """Integrators of the closed-chain forward model for offline runs and the plant node.
 
 The state is ``(q, dq)`` of all joints; the accelerations come from
-:func:`coop_dynamics.closed_chain.forward_dynamics`. A classical fixed-step RK4 step is
+:func:`coop_dynamics.closed_chain.forward_dynamics` (planar systems: the same equations in
+:mod:`coop_dynamics.planar_sample`, or compiled in :mod:`coop_dynamics.compiled_kernel`). A classical fixed-step RK4 step is
 followed by a projection back onto the constraint manifold (positions by Gauss-Newton on the
 loop residual, rates by the I~-weighted projection onto ``Lambda dq = 0``), so the loop stays
 closed to ~1e-12 m however long the run.
@@ -95,11 +96,24 @@ class Integrator:
         if project:
             self.q = project_position(system, self.q)
             self.dq = project_velocity(system, self.q, self.dq)
-        # planar systems take the scalar per-sample path (same equations, no numpy overhead)
+        # planar systems take the compiled RK4 step when the extension is built
+        # (coop_dynamics.compiled_kernel), else the scalar per-sample path; same equations
+        from .compiled_kernel import CompiledPlanar
         from .planar_sample import PlanarSample
 
+        self._compiled = CompiledPlanar.for_system(system)
         self._scalar = PlanarSample.for_system(system)
-        self._terms = self._chain_terms(self.q, self.dq)
+        self._terms = None if self._compiled is not None else self._chain_terms(self.q, self.dq)
+
+    @property
+    def compiled(self) -> bool:
+        """True when the steps run in the compiled kernel."""
+        return self._compiled is not None
+
+    @property
+    def kernel(self):
+        """The :class:`~coop_dynamics.compiled_kernel.CompiledPlanar` the steps run in, or None."""
+        return self._compiled
 
     def _chain_terms(self, q: np.ndarray, dq: np.ndarray):
         if self._scalar is not None:
@@ -108,6 +122,11 @@ class Integrator:
 
     def _fd(self, q: np.ndarray, dq: np.ndarray, tau: np.ndarray, terms=None) -> tuple[np.ndarray, np.ndarray]:
         """(ddq, grasp wrenches) of the closed-chain forward dynamics."""
+        if self._compiled is not None:
+            try:
+                return self._compiled.forward_dynamics(q, dq, tau)
+            except FloatingPointError as exc:
+                raise SimulationDiverged(str(exc)) from None
         if self._scalar is not None:
             ddq, wr = self._scalar.forward_dynamics(q.tolist(), dq.tolist(), np.asarray(tau, float).tolist(), terms)
             return np.array(ddq), np.array(wr)
@@ -143,6 +162,17 @@ class Integrator:
         """Advance one step of ``dt``. ``torque_fn(t, q, dq)``, if given, is evaluated at each stage."""
         h = self.dt
         q, dq, t = self.q, self.dq, self.t
+        if self._compiled is not None and torque_fn is None:
+            try:
+                q_new, dq_new, violation = self._compiled.rk4_step(q, dq, tau, h)
+            except FloatingPointError:
+                raise SimulationDiverged(f"non-finite state at t = {t + h:.6f} s") from None
+            self.q, self.dq, self.t = q_new, dq_new, t + h
+            if self.project and violation > self.tolerance:
+                self.q = project_position(self.system, q_new)
+                self.dq = project_velocity(self.system, self.q, dq_new)
+                self.projections += 1
+            return
         f = (lambda tt, qq, vv: torque_fn(tt, qq, vv)) if torque_fn is not None else (lambda tt, qq, vv: tau)
         k1v = self._fd(q, dq, f(t, q, dq), self._terms)[0]
         k1q = dq

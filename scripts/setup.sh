@@ -9,8 +9,9 @@
 #      install/coop_dynamics/lib/coop_dynamics/<executable>; skipped while no build input
 #      (setup.py, setup.cfg, package.xml, resource/, coop_dynamics/, msg_adapters/, config/,
 #      bags/) changed (hash in build/)
-#   4. pip install -e . into the venv, so .venv/bin/coop-dynamics runs the source tree;
-#      skipped while setup.py/setup.cfg/package.xml are unchanged
+#   4. pip install -e . into the venv, so .venv/bin/coop-dynamics runs the source tree (this
+#      also compiles the optional C kernel in place); skipped while setup.py/setup.cfg/
+#      package.xml/coop_dynamics/*.c are unchanged and the compiled kernel is there
 #
 # Idempotent, safe to run again (and concurrently: a lock serialises runs). Afterwards:
 #   source scripts/env.sh
@@ -114,10 +115,16 @@ else
 fi
 
 # --- 4. the package itself in the venv ----------------------------------------------------
-editable_hash="$( { echo "$req_hash"; cat setup.py setup.cfg package.xml; } | sha)"
+# (the editable install also compiles the C kernel in place, coop_dynamics/_planar_kernel*.so,
+# so a changed C source redoes it)
+editable_hash="$( { echo "$req_hash"; cat setup.py setup.cfg package.xml coop_dynamics/*.c; } | sha)"
 editable_stamp="$VENV/.coop_editable.sha256"
+kernel_ok=1
+if command -v "${CC:-gcc}" >/dev/null 2>&1 && ! ls coop_dynamics/_planar_kernel*.so >/dev/null 2>&1; then
+    kernel_ok=0
+fi
 if [ "$FORCE" != 1 ] && [ -x "$VENV/bin/coop-dynamics" ] && [ -f "$editable_stamp" ] \
-        && [ "$(cat "$editable_stamp")" = "$editable_hash" ]; then
+        && [ "$(cat "$editable_stamp")" = "$editable_hash" ] && [ "$kernel_ok" = 1 ]; then
     log "pip: coop_dynamics already installed in the venv (editable), skipping"
 else
     t="$(now)"

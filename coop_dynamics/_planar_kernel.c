@@ -1,0 +1,545 @@
+/*
+ * Compiled per-step path of a planar closed chain: the plant's RK4 step in C.
+ *
+ * The same equations as coop_dynamics/planar_sample.py (PlanarSample._arm, _object and
+ * forward_dynamics), written out over C arrays so that one RK4 step of the paper's two
+ * three-joint arms costs microseconds instead of the ~0.7 ms of the Python scalar path:
+ *
+ *   - arm terms by the planar recursive Gibbs-Appell recursion: running sums of angles,
+ *     joint positions and centripetal accelerations; I_m = sum m_i Jv_i^T Jv_i + Izz terms,
+ *     Re_m = -sum m_i Jv_i^T a_ci|ddq=0 (paper eqs. 11-16 specialised to the plane),
+ *   - the object merged into arm 1 (eqs. 20-23) and the grasp constraints Lambda ddq = gamma
+ *     of the other arms (eqs. 24-25), solved by the Schur complement of the block-diagonal
+ *     merged inertia (eqs. 26-27),
+ *   - classical RK4 with the torques held over the step, then the loop-closure violation of
+ *     the new state (largest disagreement of the arms on the object's pose and twist).
+ *
+ * No numpy headers: every array is a C-contiguous float64 buffer (numpy arrays pass as they
+ * are). The constants are one flat buffer built by coop_dynamics/compiled_kernel.py:
+ *   [n, r, gravity_x, gravity_y, object_mass, object_izz,
+ *    then per arm: psi, base_x, base_y, tool_x, tool_y, tool_yaw, grasp_x, grasp_y, grasp_yaw,
+ *                  gamma[n], sigma[n], origin_x[n], origin_y[n], com_x[n], com_y[n], mass[n],
+ *                  izz_matrix[n*n]]
+ * The test test/test_compiled_kernel.py holds every output equal to the Python path (1e-12).
+ */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#include <math.h>
+#include <string.h>
+
+#define MAXN 16            /* joints per arm */
+#define MAXR 8             /* arms */
+#define MAXC (3 * (MAXR - 1))
+#define HEADER 6
+
+enum { OK = 0, SINGULAR_BLOCK = 1, SINGULAR_SCHUR = 2, BAD_SIZES = 3, NON_FINITE = 4 };
+
+typedef struct {
+    double m[MAXN][MAXN];  /* I_m */
+    double re[MAXN];       /* Re_m */
+    double jx[MAXN], jy[MAXN];
+    const double *jw;      /* = sigma */
+    double aex, aey;       /* end-effector bias acceleration */
+    double vx, vy, w;      /* end-effector twist */
+    double sx, sy;         /* end effector -> grasp point (object reference) */
+    double ex, ey, phi_e;  /* end-effector pose */
+} ArmTerms;
+
+typedef struct {
+    int n, r;
+    double gx, gy, m_obj, izz_obj;
+    const double *arm[MAXR];
+} Consts;
+
+static int arm_block(int n) { return 9 + 7 * n + n * n; }
+
+static int unpack(const double *c, Py_ssize_t len, Consts *k)
+{
+    if (len < HEADER) return BAD_SIZES;
+    k->n = (int)c[0];
+    k->r = (int)c[1];
+    if (k->n < 1 || k->n > MAXN || k->r < 1 || k->r > MAXR) return BAD_SIZES;
+    if (len != HEADER + (Py_ssize_t)k->r * arm_block(k->n)) return BAD_SIZES;
+    k->gx = c[2];
+    k->gy = c[3];
+    k->m_obj = c[4];
+    k->izz_obj = c[5];
+    for (int a = 0; a < k->r; a++) k->arm[a] = c + HEADER + a * arm_block(k->n);
+    return OK;
+}
+
+/* PlanarSample._arm */
+static void arm_terms(const Consts *k, const double *ac, const double *q, const double *dq, ArmTerms *t)
+{
+    const int n = k->n;
+    const double psi = ac[0], tx = ac[3], ty = ac[4], tool_yaw = ac[5], gxp = ac[6], gyp = ac[7];
+    const double *gamma = ac + 9, *sig = gamma + n, *ox = sig + n, *oy = ox + n, *cx = oy + n, *cy = cx + n,
+                 *mass = cy + n, *izz = mass + n;
+    double px[MAXN], py[MAXN], cxs[MAXN], cys[MAXN], ws[MAXN], apx[MAXN], apy[MAXN], u[MAXN], v[MAXN];
+    double prev = psi, x = ac[1], y = ac[2], w = 0.0;
+    for (int i = 0; i < n; i++) {
+        double cp = cos(prev), sp = sin(prev);
+        x += cp * ox[i] - sp * oy[i];
+        y += sp * ox[i] + cp * oy[i];
+        prev = prev + gamma[i] + sig[i] * q[i];
+        double ci = cos(prev), si = sin(prev);
+        px[i] = x;
+        py[i] = y;
+        cxs[i] = x + ci * cx[i] - si * cy[i];
+        cys[i] = y + si * cx[i] + ci * cy[i];
+        w += sig[i] * dq[i];
+        ws[i] = w;
+    }
+    double cn = cos(prev), sn = sin(prev);
+    double ex = x + cn * tx - sn * ty, ey = y + sn * tx + cn * ty;
+    t->ex = ex;
+    t->ey = ey;
+    t->phi_e = prev + tool_yaw;
+    for (int j = 0; j < n; j++) {
+        t->jx[j] = -sig[j] * (ey - py[j]);
+        t->jy[j] = sig[j] * (ex - px[j]);
+    }
+    t->jw = sig;
+    apx[0] = apy[0] = 0.0;
+    for (int i = 1; i < n; i++) {
+        double w2 = ws[i - 1] * ws[i - 1];
+        apx[i] = apx[i - 1] - w2 * (px[i] - px[i - 1]);
+        apy[i] = apy[i - 1] - w2 * (py[i] - py[i - 1]);
+    }
+    for (int j = 0; j < n; j++) {
+        memcpy(t->m[j], izz + j * n, sizeof(double) * n);
+        t->re[j] = 0.0;
+    }
+    for (int i = 0; i < n; i++) {
+        double w2 = ws[i] * ws[i];
+        double cxi = cxs[i], cyi = cys[i];
+        double acx = apx[i] - w2 * (cxi - px[i]) - k->gx;
+        double acy = apy[i] - w2 * (cyi - py[i]) - k->gy;
+        double mi = mass[i];
+        for (int j = 0; j <= i; j++) {
+            u[j] = sig[j] * (cxi - px[j]);
+            v[j] = sig[j] * (cyi - py[j]);
+        }
+        for (int j = 0; j <= i; j++) {
+            double uj = mi * u[j], vj = mi * v[j];
+            t->re[j] += vj * acx - uj * acy;
+            for (int l = j; l <= i; l++) t->m[j][l] += uj * u[l] + vj * v[l];
+        }
+    }
+    for (int j = 0; j < n; j++)
+        for (int l = j + 1; l < n; l++) t->m[l][j] = t->m[j][l] + (izz[l * n + j] - izz[j * n + l]);
+    double w2 = ws[n - 1] * ws[n - 1];
+    t->aex = apx[n - 1] - w2 * (ex - px[n - 1]);
+    t->aey = apy[n - 1] - w2 * (ey - py[n - 1]);
+    double vx = 0.0, vy = 0.0;
+    for (int j = 0; j < n; j++) {
+        vx += t->jx[j] * dq[j];
+        vy += t->jy[j] * dq[j];
+    }
+    t->vx = vx;
+    t->vy = vy;
+    t->w = ws[n - 1];
+    double ce = cos(t->phi_e), se = sin(t->phi_e);
+    t->sx = ce * gxp - se * gyp;
+    t->sy = se * gxp + ce * gyp;
+}
+
+/* Solve a x = b in place (a: n x n row-major with stride lda, b: n x m with stride ldb) by
+ * Gaussian elimination with partial pivoting; a and b are overwritten, x ends in b. */
+static int solve(int n, double *a, int lda, double *b, int m, int ldb)
+{
+    double scale = 0.0;
+    for (int i = 0; i < n; i++)
+        for (int j = 0; j < n; j++) scale = fmax(scale, fabs(a[i * lda + j]));
+    if (scale == 0.0) scale = 1.0;
+    for (int col = 0; col < n; col++) {
+        int piv = col;
+        for (int r = col + 1; r < n; r++)
+            if (fabs(a[r * lda + col]) > fabs(a[piv * lda + col])) piv = r;
+        if (!(fabs(a[piv * lda + col]) > 1e-14 * scale)) return 1;
+        if (piv != col) {
+            for (int j = 0; j < n; j++) {
+                double tmp = a[col * lda + j];
+                a[col * lda + j] = a[piv * lda + j];
+                a[piv * lda + j] = tmp;
+            }
+            for (int j = 0; j < m; j++) {
+                double tmp = b[col * ldb + j];
+                b[col * ldb + j] = b[piv * ldb + j];
+                b[piv * ldb + j] = tmp;
+            }
+        }
+        double inv = 1.0 / a[col * lda + col];
+        for (int r = col + 1; r < n; r++) {
+            double f = a[r * lda + col] * inv;
+            if (f != 0.0) {
+                for (int j = col; j < n; j++) a[r * lda + j] -= f * a[col * lda + j];
+                for (int j = 0; j < m; j++) b[r * ldb + j] -= f * b[col * ldb + j];
+            }
+        }
+    }
+    for (int r = n - 1; r >= 0; r--) {
+        double inv = 1.0 / a[r * lda + r];
+        for (int j = 0; j < m; j++) {
+            double acc = b[r * ldb + j];
+            for (int l = r + 1; l < n; l++) acc -= a[r * lda + l] * b[l * ldb + j];
+            b[r * ldb + j] = acc * inv;
+        }
+    }
+    return 0;
+}
+
+/* PlanarSample.forward_dynamics: ddq (N) and, if wrenches != NULL, the grasp wrenches (r x 3). */
+static int forward_dynamics(const Consts *k, const double *q, const double *dq, const double *tau,
+                            ArmTerms *t, int have_terms, double *ddq, double *wrenches)
+{
+    const int n = k->n, r = k->r, nc = 3 * (r - 1);
+    for (int i = 0; i < n * r; i++)
+        if (!(isfinite(q[i]) && isfinite(dq[i]) && isfinite(tau[i]))) return NON_FINITE;
+    if (!have_terms)
+        for (int a = 0; a < r; a++) arm_terms(k, k->arm[a], q + a * n, dq + a * n, &t[a]);
+    const ArmTerms *t0 = &t[0];
+    /* object kinematics through arm 1: J_c, c1, omega */
+    double jc0[MAXN], jc1[MAXN];
+    const double *jc2 = t0->jw;
+    for (int j = 0; j < n; j++) {
+        jc0[j] = t0->jx[j] - t0->sy * jc2[j];
+        jc1[j] = t0->jy[j] + t0->sx * jc2[j];
+    }
+    const double w = t0->w, w2 = w * w;
+    const double c1x = t0->aex - w2 * t0->sx, c1y = t0->aey - w2 * t0->sy, c1z = 0.0;
+    const double m = k->m_obj, izz = k->izz_obj;
+    const double hc0 = -m * k->gx, hc1 = -m * k->gy;
+    const double u0 = m * c1x + hc0, u1 = m * c1y + hc1, u2 = izz * c1z;
+    /* per arm: [block | rhs | Lambda^T rows] solved in place */
+    double blk[MAXR][MAXN][MAXN];
+    double sol[MAXR][MAXN][1 + MAXC];
+    double lt[MAXR][MAXN][MAXC];
+    double gam[MAXC];
+    for (int a = 0; a < r; a++) {
+        for (int i = 0; i < n; i++) {
+            for (int j = 0; j < n; j++) blk[a][i][j] = t[a].m[i][j];
+            double rhs = t[a].re[i] + tau[a * n + i];
+            if (a == 0) {
+                for (int j = 0; j < n; j++) blk[a][i][j] += m * (jc0[i] * jc0[j] + jc1[i] * jc1[j]) + izz * jc2[i] * jc2[j];
+                rhs -= jc0[i] * u0 + jc1[i] * u1 + jc2[i] * u2;
+            }
+            sol[a][i][0] = rhs;
+            for (int c = 0; c < nc; c++) lt[a][i][c] = 0.0;
+        }
+    }
+    for (int a = 1; a < r; a++) {
+        const ArmTerms *ta = &t[a];
+        const int base = 3 * (a - 1);
+        for (int i = 0; i < n; i++) {
+            lt[0][i][base] = -(jc0[i] + ta->sy * jc2[i]);
+            lt[0][i][base + 1] = -(jc1[i] - ta->sx * jc2[i]);
+            lt[0][i][base + 2] = -jc2[i];
+            lt[a][i][base] = ta->jx[i];
+            lt[a][i][base + 1] = ta->jy[i];
+            lt[a][i][base + 2] = ta->jw[i];
+        }
+        gam[base] = c1x + ta->sy * c1z + w2 * ta->sx - ta->aex;
+        gam[base + 1] = c1y - ta->sx * c1z + w2 * ta->sy - ta->aey;
+        gam[base + 2] = c1z;
+    }
+    for (int a = 0; a < r; a++) {
+        for (int i = 0; i < n; i++)
+            for (int c = 0; c < nc; c++) sol[a][i][1 + c] = lt[a][i][c];
+        if (solve(n, &blk[a][0][0], MAXN, &sol[a][0][0], 1 + nc, 1 + MAXC)) return SINGULAR_BLOCK;
+    }
+    double f[MAXC];
+    if (nc > 0) {
+        double s_mat[MAXC][MAXC], s_rhs[MAXC][1];
+        for (int c = 0; c < nc; c++) {
+            s_rhs[c][0] = -gam[c];
+            for (int d = 0; d < nc; d++) s_mat[c][d] = 0.0;
+        }
+        for (int a = 0; a < r; a++)
+            for (int i = 0; i < n; i++) {
+                const double xr = sol[a][i][0];
+                for (int c = 0; c < nc; c++) {
+                    const double la = lt[a][i][c];
+                    if (la != 0.0) {
+                        s_rhs[c][0] += la * xr;
+                        for (int d = 0; d < nc; d++) s_mat[c][d] += la * sol[a][i][1 + d];
+                    }
+                }
+            }
+        if (solve(nc, &s_mat[0][0], MAXC, &s_rhs[0][0], 1, 1)) return SINGULAR_SCHUR;
+        for (int c = 0; c < nc; c++) f[c] = s_rhs[c][0];
+    }
+    for (int a = 0; a < r; a++)
+        for (int i = 0; i < n; i++) {
+            double acc = sol[a][i][0];
+            for (int c = 0; c < nc; c++) acc -= sol[a][i][1 + c] * f[c];
+            ddq[a * n + i] = acc;
+        }
+    if (wrenches != NULL) {
+        double acc0 = c1x, acc1 = c1y, acc2 = c1z;
+        for (int j = 0; j < n; j++) {
+            acc0 += jc0[j] * ddq[j];
+            acc1 += jc1[j] * ddq[j];
+            acc2 += jc2[j] * ddq[j];
+        }
+        double tot0 = m * acc0 + hc0, tot1 = m * acc1 + hc1, tot2 = izz * acc2;
+        for (int a = 1; a < r; a++) {
+            const double fx = f[3 * (a - 1)], fy = f[3 * (a - 1) + 1], fz = f[3 * (a - 1) + 2];
+            wrenches[3 * a] = fx;
+            wrenches[3 * a + 1] = fy;
+            wrenches[3 * a + 2] = fz;
+            tot0 -= fx;
+            tot1 -= fy;
+            tot2 -= t[a].sy * fx - t[a].sx * fy + fz;
+        }
+        wrenches[0] = tot0;
+        wrenches[1] = tot1;
+        wrenches[2] = -t0->sy * tot0 + t0->sx * tot1 + tot2;
+    }
+    return OK;
+}
+
+/* loop_violation_planar */
+static double loop_violation(const Consts *k, const ArmTerms *t)
+{
+    double worst = 0.0, ref[6] = {0};
+    for (int a = 0; a < k->r; a++) {
+        const ArmTerms *ta = &t[a];
+        const double grasp_yaw = k->arm[a][8];
+        const double pose[3] = {ta->ex + ta->sx, ta->ey + ta->sy, ta->phi_e + grasp_yaw};
+        const double vel[3] = {ta->vx - ta->sy * ta->w, ta->vy + ta->sx * ta->w, ta->w};
+        if (a == 0) {
+            memcpy(ref, pose, sizeof pose);
+            memcpy(ref + 3, vel, sizeof vel);
+            continue;
+        }
+        const double dphi = pose[2] - ref[2];
+        const double cand[7] = {fabs(pose[0] - ref[0]), fabs(pose[1] - ref[1]), fabs(sin(dphi)), 1.0 - cos(dphi),
+                                fabs(vel[0] - ref[3]), fabs(vel[1] - ref[4]), fabs(vel[2] - ref[5])};
+        for (int i = 0; i < 7; i++) worst = fmax(worst, cand[i]);
+    }
+    return worst;
+}
+
+/* One classical RK4 step with tau held (Integrator.step), then the new state's loop violation. */
+static int rk4_step(const Consts *k, const double *q, const double *dq, const double *tau, double h,
+                    double *q_out, double *dq_out, double *violation)
+{
+    const int N = k->n * k->r;
+    ArmTerms t[MAXR];
+    double k1[MAXN * MAXR], k2[MAXN * MAXR], k3[MAXN * MAXR], k4[MAXN * MAXR];
+    double q2[MAXN * MAXR], v2[MAXN * MAXR], q3[MAXN * MAXR], v3[MAXN * MAXR], q4[MAXN * MAXR], v4[MAXN * MAXR];
+    int rc;
+    if ((rc = forward_dynamics(k, q, dq, tau, t, 0, k1, NULL))) return rc;
+    for (int i = 0; i < N; i++) {
+        q2[i] = q[i] + 0.5 * h * dq[i];
+        v2[i] = dq[i] + 0.5 * h * k1[i];
+    }
+    if ((rc = forward_dynamics(k, q2, v2, tau, t, 0, k2, NULL))) return rc;
+    for (int i = 0; i < N; i++) {
+        q3[i] = q[i] + 0.5 * h * v2[i];
+        v3[i] = dq[i] + 0.5 * h * k2[i];
+    }
+    if ((rc = forward_dynamics(k, q3, v3, tau, t, 0, k3, NULL))) return rc;
+    for (int i = 0; i < N; i++) {
+        q4[i] = q[i] + h * v3[i];
+        v4[i] = dq[i] + h * k3[i];
+    }
+    if ((rc = forward_dynamics(k, q4, v4, tau, t, 0, k4, NULL))) return rc;
+    for (int i = 0; i < N; i++) {
+        q_out[i] = q[i] + h / 6.0 * (dq[i] + 2 * v2[i] + 2 * v3[i] + v4[i]);
+        dq_out[i] = dq[i] + h / 6.0 * (k1[i] + 2 * k2[i] + 2 * k3[i] + k4[i]);
+        if (!(isfinite(q_out[i]) && isfinite(dq_out[i]))) return NON_FINITE;
+    }
+    for (int a = 0; a < k->r; a++) arm_terms(k, k->arm[a], q_out + a * k->n, dq_out + a * k->n, &t[a]);
+    *violation = loop_violation(k, t);
+    return OK;
+}
+
+/* ------------------------------------------------------------------ Python glue */
+
+typedef struct {
+    Py_buffer view;
+    int held;
+} Buf;
+
+static int get_buffer(PyObject *obj, Buf *b, Py_ssize_t want, int writable, const char *what)
+{
+    b->held = 0;
+    if (PyObject_GetBuffer(obj, &b->view, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0)) < 0)
+        return -1;
+    b->held = 1;
+    if (b->view.itemsize != 8 || b->view.format == NULL || strcmp(b->view.format, "d") != 0) {
+        PyErr_Format(PyExc_TypeError, "%s: expected a C-contiguous float64 buffer", what);
+        return -1;
+    }
+    if (want >= 0 && b->view.len / 8 != want) {
+        PyErr_Format(PyExc_ValueError, "%s: expected %zd values, got %zd", what, want, b->view.len / 8);
+        return -1;
+    }
+    return 0;
+}
+
+static void release(Buf *bufs, int count)
+{
+    for (int i = 0; i < count; i++)
+        if (bufs[i].held) PyBuffer_Release(&bufs[i].view);
+}
+
+static PyObject *status_error(int rc)
+{
+    switch (rc) {
+    case SINGULAR_BLOCK: PyErr_SetString(PyExc_ArithmeticError, "singular:I~ (merged inertia)"); break;
+    case SINGULAR_SCHUR: PyErr_SetString(PyExc_ArithmeticError, "singular:Lambda I~^-1 Lambda^T (grasp constraint)"); break;
+    case NON_FINITE: PyErr_SetString(PyExc_ArithmeticError, "non-finite:state"); break;
+    default: PyErr_SetString(PyExc_ValueError, "constants: bad sizes"); break;
+    }
+    return NULL;
+}
+
+/* forward_dynamics(consts, q, dq, tau, ddq_out, wrenches_out) -> None */
+static PyObject *py_forward_dynamics(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    if (nargs != 6) {
+        PyErr_SetString(PyExc_TypeError, "forward_dynamics(consts, q, dq, tau, ddq_out, wrenches_out)");
+        return NULL;
+    }
+    Buf b[6];
+    memset(b, 0, sizeof b);
+    Consts k;
+    PyObject *result = NULL;
+    if (get_buffer(args[0], &b[0], -1, 0, "consts") < 0) goto done;
+    if (unpack((const double *)b[0].view.buf, b[0].view.len / 8, &k)) { status_error(BAD_SIZES); goto done; }
+    {
+        const Py_ssize_t N = (Py_ssize_t)k.n * k.r;
+        if (get_buffer(args[1], &b[1], N, 0, "q") < 0 || get_buffer(args[2], &b[2], N, 0, "dq") < 0
+            || get_buffer(args[3], &b[3], N, 0, "tau") < 0 || get_buffer(args[4], &b[4], N, 1, "ddq_out") < 0
+            || get_buffer(args[5], &b[5], 3 * (Py_ssize_t)k.r, 1, "wrenches_out") < 0)
+            goto done;
+        ArmTerms t[MAXR];
+        int rc = forward_dynamics(&k, b[1].view.buf, b[2].view.buf, b[3].view.buf, t, 0, b[4].view.buf, b[5].view.buf);
+        if (rc) { status_error(rc); goto done; }
+        result = Py_None;
+        Py_INCREF(result);
+    }
+done:
+    release(b, 6);
+    return result;
+}
+
+/* rk4_step(consts, q, dq, tau, h, q_out, dq_out) -> loop violation of the new state (float) */
+static PyObject *py_rk4_step(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    if (nargs != 7) {
+        PyErr_SetString(PyExc_TypeError, "rk4_step(consts, q, dq, tau, h, q_out, dq_out)");
+        return NULL;
+    }
+    Buf b[6];
+    memset(b, 0, sizeof b);
+    Consts k;
+    PyObject *result = NULL;
+    double h = PyFloat_AsDouble(args[4]);
+    if (h == -1.0 && PyErr_Occurred()) return NULL;
+    if (get_buffer(args[0], &b[0], -1, 0, "consts") < 0) goto done;
+    if (unpack((const double *)b[0].view.buf, b[0].view.len / 8, &k)) { status_error(BAD_SIZES); goto done; }
+    {
+        const Py_ssize_t N = (Py_ssize_t)k.n * k.r;
+        if (get_buffer(args[1], &b[1], N, 0, "q") < 0 || get_buffer(args[2], &b[2], N, 0, "dq") < 0
+            || get_buffer(args[3], &b[3], N, 0, "tau") < 0 || get_buffer(args[5], &b[4], N, 1, "q_out") < 0
+            || get_buffer(args[6], &b[5], N, 1, "dq_out") < 0)
+            goto done;
+        double violation = 0.0;
+        int rc = rk4_step(&k, b[1].view.buf, b[2].view.buf, b[3].view.buf, h, b[4].view.buf, b[5].view.buf, &violation);
+        if (rc) { status_error(rc); goto done; }
+        result = PyFloat_FromDouble(violation);
+    }
+done:
+    release(b, 6);
+    return result;
+}
+
+/* loop_violation(consts, q, dq) -> float */
+static PyObject *py_loop_violation(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    if (nargs != 3) {
+        PyErr_SetString(PyExc_TypeError, "loop_violation(consts, q, dq)");
+        return NULL;
+    }
+    Buf b[3];
+    memset(b, 0, sizeof b);
+    Consts k;
+    PyObject *result = NULL;
+    if (get_buffer(args[0], &b[0], -1, 0, "consts") < 0) goto done;
+    if (unpack((const double *)b[0].view.buf, b[0].view.len / 8, &k)) { status_error(BAD_SIZES); goto done; }
+    {
+        const Py_ssize_t N = (Py_ssize_t)k.n * k.r;
+        if (get_buffer(args[1], &b[1], N, 0, "q") < 0 || get_buffer(args[2], &b[2], N, 0, "dq") < 0) goto done;
+        ArmTerms t[MAXR];
+        const double *q = b[1].view.buf, *dq = b[2].view.buf;
+        for (int a = 0; a < k.r; a++) arm_terms(&k, k.arm[a], q + a * k.n, dq + a * k.n, &t[a]);
+        result = PyFloat_FromDouble(loop_violation(&k, t));
+    }
+done:
+    release(b, 3);
+    return result;
+}
+
+/* object_state(consts, q, dq, out) -> None: out = (x, y, yaw, vx, vy, wz) of the object's frame C
+ * through arm 1 (p_C = p_e + R_e s, yaw_C = yaw_e + grasp yaw, v_C = v_e + w x s_1), world frame. */
+static PyObject *py_object_state(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    if (nargs != 4) {
+        PyErr_SetString(PyExc_TypeError, "object_state(consts, q, dq, out)");
+        return NULL;
+    }
+    Buf b[4];
+    memset(b, 0, sizeof b);
+    Consts k;
+    PyObject *result = NULL;
+    if (get_buffer(args[0], &b[0], -1, 0, "consts") < 0) goto done;
+    if (unpack((const double *)b[0].view.buf, b[0].view.len / 8, &k)) { status_error(BAD_SIZES); goto done; }
+    {
+        const Py_ssize_t N = (Py_ssize_t)k.n * k.r;
+        if (get_buffer(args[1], &b[1], N, 0, "q") < 0 || get_buffer(args[2], &b[2], N, 0, "dq") < 0
+            || get_buffer(args[3], &b[3], 6, 1, "out") < 0)
+            goto done;
+        ArmTerms t;
+        arm_terms(&k, k.arm[0], b[1].view.buf, b[2].view.buf, &t);
+        double *out = b[3].view.buf;
+        out[0] = t.ex + t.sx;
+        out[1] = t.ey + t.sy;
+        out[2] = t.phi_e + k.arm[0][8];
+        out[3] = t.vx - t.sy * t.w;
+        out[4] = t.vy + t.sx * t.w;
+        out[5] = t.w;
+        result = Py_None;
+        Py_INCREF(result);
+    }
+done:
+    release(b, 4);
+    return result;
+}
+
+static PyMethodDef methods[] = {
+    {"object_state", (PyCFunction)(void (*)(void))py_object_state, METH_FASTCALL,
+     "object_state(consts, q, dq, out): the object's planar pose and world twist through arm 1"},
+    {"forward_dynamics", (PyCFunction)(void (*)(void))py_forward_dynamics, METH_FASTCALL,
+     "forward_dynamics(consts, q, dq, tau, ddq_out, wrenches_out): closed-chain forward dynamics of one sample"},
+    {"rk4_step", (PyCFunction)(void (*)(void))py_rk4_step, METH_FASTCALL,
+     "rk4_step(consts, q, dq, tau, h, q_out, dq_out) -> loop violation of the new state"},
+    {"loop_violation", (PyCFunction)(void (*)(void))py_loop_violation, METH_FASTCALL,
+     "loop_violation(consts, q, dq) -> largest disagreement of the arms on the object's pose and twist"},
+    {NULL, NULL, 0, NULL},
+};
+
+static struct PyModuleDef module = {
+    PyModuleDef_HEAD_INIT, "_planar_kernel",
+    "Compiled RK4 step and forward dynamics of planar closed chains (see coop_dynamics.compiled_kernel).",
+    -1, methods, NULL, NULL, NULL, NULL,
+};
+
+PyMODINIT_FUNC PyInit__planar_kernel(void) { return PyModule_Create(&module); }
