@@ -60,8 +60,13 @@ Lockstep protocol (``lockstep: true``):
     When ``duration`` is reached the final state is published and the node exits 0.
 
 Free-running (``lockstep: false``): a wall timer steps the integrator so that sim time follows
-``rate_factor`` x wall time (at most 5 catch-up steps per tick) with the last valid command of
-each arm held (zeros before the first); with ``rate_factor: 0`` it steps as fast as it can.
+``rate_factor`` x wall time (each tick catches up for at most 5 ms of wall time, then lets the
+commands in) with the last valid command of each arm held (zeros before the first); with
+``rate_factor: 0`` it steps as fast as it can.
+
+Speed: planar systems step in the compiled kernel (:mod:`coop_dynamics.compiled_kernel`,
+~10 µs per RK4 step); the messages are built once and refilled (:mod:`msg_adapters.reusable`),
+and a topic without subscribers is not published at all.
 
 Divergence (:class:`~coop_dynamics.simulation.SimulationDiverged`, a failed loop-closure
 projection, a singular mass matrix, a joint faster than ``max_joint_speed``, or the energy
@@ -106,9 +111,9 @@ from msg_adapters import (
     diagnostic_array,
     diagnostic_status,
     effort_from_msg,
-    joint_state_msg,
     odometry_msg,
 )
+from msg_adapters.reusable import ClockBuffer, JointStateBuffer, PlanarOdometryBuffer
 
 NODE_NAME = "plant_node"
 #: Reliable, volatile, keep-last 10: joint states, commands, object state, clock, diagnostics.
@@ -117,7 +122,8 @@ STREAM_QOS = QoSProfile(
     reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE,
 )
 _NS = 1_000_000_000
-_MAX_CATCH_UP_STEPS = 5
+#: wall seconds a free-running tick may spend stepping before it yields to the executor
+_TICK_BUDGET_S = 0.005
 
 
 class PlantSetupError(CoopDynamicsError):
@@ -237,6 +243,8 @@ class PlantNode(Node):
         self.arm_dofs = [arm.dof for arm in system.arms]
         self.arm_joint_names = [list(arm.joint_names) for arm in system.arms]
         self.commands = [np.zeros(n) for n in self.arm_dofs]  # last valid command per arm
+        self._torque: np.ndarray | None = None  # their concatenation, see _commanded_torque
+        self._arm_slices = system.arm_slices
         self.fresh = [False] * len(system.arms)
         self.got_first_command = False
         self.applied = np.zeros(system.dof)  # torque held over the step that ended at the current state
@@ -257,6 +265,18 @@ class PlantNode(Node):
         self.object_pub = self.create_publisher(Odometry, "/object/state", STREAM_QOS)
         self.clock_pub = self.create_publisher(Clock, "/clock", STREAM_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", STREAM_QOS)
+        # messages built once and refilled per step (msg_adapters.reusable); subscription counts
+        # read from the rcl handles directly (rclpy's wrapper adds ~3 µs of locking per call,
+        # not needed here: the publishers live as long as the node and one thread publishes)
+        self._subscription_counts = [pub.handle.get_subscription_count
+                                     for pub in (*self.joint_pubs, self.object_pub, self.clock_pub)]
+        self._joint_out = [JointStateBuffer(names) for names in self.arm_joint_names]
+        self._clock_out = ClockBuffer()
+        kernel = self.integrator.kernel
+        self._odometry_out = None
+        if kernel is not None:  # planar: pose and twist from the compiled kernel, height constant
+            height = float(object_pose_and_twist(system, self.integrator.q, self.integrator.dq)[0][2])
+            self._odometry_out = PlanarOdometryBuffer(height, "world", "object")
         self.command_subs = [
             self.create_subscription(Float64MultiArray, f"/{a}/effort_commands",
                                      self._command_callback(i), STREAM_QOS, callback_group=group)
@@ -323,16 +343,30 @@ class PlantNode(Node):
         return float(kinetic_energy(self.system, q, dq)), float(potential_energy(self.system, q))
 
     def _publish_state(self) -> None:
-        """Publish the current state k on every topic (joint states first, then object, clock)."""
+        """Publish the current state k on every topic (joint states first, then object, clock).
+
+        A topic nobody subscribes to is skipped (the topics are volatile: the middleware would
+        drop the message anyway), so a plant with no listeners only integrates.
+        """
         integ = self.integrator
         q, dq = integ.q, integ.dq
-        stamp = sim_time_msg(self.sim_time_ns)
+        t_ns = self.sim_time_ns
         applied = self.applied
-        for i, sl in enumerate(self.system.arm_slices):
-            self.joint_pubs[i].publish(joint_state_msg(self.arm_joint_names[i], q[sl], dq[sl], applied[sl], stamp=stamp))
-        p, r, v, w = object_pose_and_twist(self.system, q, dq)
-        self.object_pub.publish(odometry_msg(p, matrix_to_quaternion(r), v, w, "world", "object", stamp=stamp))
-        self.clock_pub.publish(Clock(clock=stamp))
+        counts = self._subscription_counts
+        for i, sl in enumerate(self._arm_slices):
+            if counts[i]():
+                self.joint_pubs[i].publish(
+                    self._joint_out[i].fill(t_ns, q[sl].tolist(), dq[sl].tolist(), applied[sl].tolist()))
+        if counts[-2]():
+            if self._odometry_out is not None:
+                x, y, yaw, vx, vy, wz = integ.kernel.object_state(q, dq).tolist()
+                msg = self._odometry_out.fill(t_ns, x, y, yaw, vx, vy, wz)
+            else:
+                p, r, v, w = object_pose_and_twist(self.system, q, dq)
+                msg = odometry_msg(p, matrix_to_quaternion(r), v, w, "world", "object", stamp=sim_time_msg(t_ns))
+            self.object_pub.publish(msg)
+        if counts[-1]():
+            self.clock_pub.publish(self._clock_out.fill(t_ns))
 
     def _remember(self) -> None:
         if self.history is not None:
@@ -358,7 +392,7 @@ class PlantNode(Node):
             self._diverge(f"integration failed at t = {self.sim_time + self.dt:.6f} s: {exc}")
             return False
         elapsed = time.perf_counter() - t0
-        speed = float(np.max(np.abs(integ.dq)))
+        speed = max(abs(v) for v in integ.dq.tolist())
         if not speed <= self.max_joint_speed:
             self._diverge(f"joint speed {speed:.4g} rad/s exceeds max_joint_speed at t = {self.sim_time + self.dt:.6f} s")
             return False
@@ -371,7 +405,7 @@ class PlantNode(Node):
         st.step_time_sum += elapsed
         st.step_time_max = max(st.step_time_max, elapsed)
         self.k += 1
-        self.applied = np.array(tau, dtype=float)
+        self.applied = tau if tau is self._torque else np.array(tau, dtype=float)  # never changed in place
         self.fresh = [False] * len(self.fresh)
         self._remember()
         self._publish_state()
@@ -380,7 +414,10 @@ class PlantNode(Node):
         return True
 
     def _commanded_torque(self) -> np.ndarray:
-        return np.concatenate(self.commands)
+        """The last valid command of every arm, stacked (rebuilt only after a new command)."""
+        if self._torque is None:
+            self._torque = np.concatenate(self.commands)
+        return self._torque
 
     # ------------------------------------------------------------------ callbacks
     def _command_callback(self, i: int):
@@ -398,6 +435,7 @@ class PlantNode(Node):
                     "holding the last valid command", throttle_duration_sec=1.0)
                 return
             self.commands[i] = cmd
+            self._torque = None
             self.got_first_command = True
             if not self.lockstep or self.finished or self.diverged or not self.released:
                 return
@@ -442,14 +480,15 @@ class PlantNode(Node):
         if self._wall_start is None:
             self._wall_start = now
             self._sim_ns_at_wall_start = self.sim_time_ns
-        if self.rate_factor == 0:
-            self._step(self._commanded_torque())
-            return
-        target_ns = self._sim_ns_at_wall_start + (now - self._wall_start) * self.rate_factor * _NS
-        for _ in range(_MAX_CATCH_UP_STEPS):
-            if self.sim_time_ns + self.dt_ns > target_ns or self.finished or self.diverged:
-                break
+        # step until sim time has caught up (rate_factor 0: without end), for at most
+        # _TICK_BUDGET_S of wall time, then let the executor deliver commands and timers
+        deadline = now + _TICK_BUDGET_S
+        target_ns = (math.inf if self.rate_factor == 0 else
+                     self._sim_ns_at_wall_start + (now - self._wall_start) * self.rate_factor * _NS)
+        while not (self.finished or self.diverged) and self.sim_time_ns + self.dt_ns <= target_ns:
             if not self._step(self._commanded_torque()):
+                break
+            if time.monotonic() >= deadline:
                 break
 
     def _diagnostics_tick(self) -> None:
