@@ -12,6 +12,10 @@
   <maintainer email="coop_dynamics@example.invalid">coop_dynamics developers</maintainer>
   <license>Apache-2.0</license>
 
+  <!-- the optional C kernel (coop_dynamics/_planar_kernel.c): Python headers and a C compiler;
+       without them the build goes on and the package runs its pure-Python path -->
+  <build_depend>python3-dev</build_depend>
+
   <exec_depend>rclpy</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>std_msgs</exec_depend>
