@@ -356,6 +356,245 @@ static int rk4_step(const Consts *k, const double *q, const double *dq, const do
     return OK;
 }
 
+/* ------------------------------------------------------------------ control step (id_node) */
+
+/* 2-norm condition number of a 3 x 3 matrix (rows jx, jy, jw) by one-sided Jacobi SVD: the
+ * columns are rotated until orthogonal; the singular values are then their norms. */
+static double cond3(const double *jx, const double *jy, const double *jw)
+{
+    double a[3][3];
+    for (int j = 0; j < 3; j++) {
+        a[0][j] = jx[j];
+        a[1][j] = jy[j];
+        a[2][j] = jw[j];
+    }
+    for (int sweep = 0; sweep < 30; sweep++) {
+        int rotated = 0;
+        for (int p = 0; p < 2; p++)
+            for (int q = p + 1; q < 3; q++) {
+                double alpha = 0.0, beta = 0.0, gamma = 0.0;
+                for (int i = 0; i < 3; i++) {
+                    alpha += a[i][p] * a[i][p];
+                    beta += a[i][q] * a[i][q];
+                    gamma += a[i][p] * a[i][q];
+                }
+                if (gamma == 0.0 || fabs(gamma) <= 1e-17 * sqrt(alpha * beta)) continue;
+                rotated = 1;
+                double zeta = (beta - alpha) / (2.0 * gamma);
+                double t = (zeta >= 0 ? 1.0 : -1.0) / (fabs(zeta) + sqrt(1.0 + zeta * zeta));
+                double c = 1.0 / sqrt(1.0 + t * t), sn = c * t;
+                for (int i = 0; i < 3; i++) {
+                    double x = a[i][p], y = a[i][q];
+                    a[i][p] = c * x - sn * y;
+                    a[i][q] = sn * x + c * y;
+                }
+            }
+        if (!rotated) break;
+    }
+    double smax = 0.0, smin = INFINITY;
+    for (int j = 0; j < 3; j++) {
+        double nrm = sqrt(a[0][j] * a[0][j] + a[1][j] * a[1][j] + a[2][j] * a[2][j]);
+        smax = fmax(smax, nrm);
+        smin = fmin(smin, nrm);
+    }
+    return smin > 0.0 ? smax / smin : INFINITY;
+}
+
+enum { ZERO_INTERNAL = 0, OPTIMAL = 1 };
+enum { SINGULAR_JACOBIAN = 5, SINGULAR_GQG = 6, UNSUPPORTED = 7 };
+
+/* Offsets into the output buffer of control_step (N joints, r arms). */
+typedef struct { int tau, forces, internal, y, acc_obj, ddq, acc, err, pos, vel, yaw, cond, size; } Layout;
+
+static Layout layout(int N, int r)
+{
+    Layout L;
+    L.tau = 0;
+    L.forces = L.tau + N;
+    L.internal = L.forces + 3 * r;
+    L.y = L.internal + 3 * (r - 1);
+    L.acc_obj = L.y + 3;
+    L.ddq = L.acc_obj + 3;
+    L.acc = L.ddq + N;
+    L.err = L.acc + 6;
+    L.pos = L.err + 6;
+    L.vel = L.pos + 2;
+    L.yaw = L.vel + 6;
+    L.cond = L.yaw + 1;
+    L.size = L.cond + 2;  /* condition number, index of the worst arm */
+    return L;
+}
+
+/* Controller._step_planar: object state through arm 1, PD + feed-forward object acceleration,
+ * joint accelerations of every arm (eqs. 16, 24), inverse dynamics by zero_internal (eq. 30)
+ * or optimal (eqs. 31-35), internal wrench (eq. 8). Three-joint arms only (J square).
+ * inp = [ref_x, ref_y, ref_z, ref_yaw, object_z, max_condition, ref_vel[6], ref_acc[6]]. */
+static int control_step(const Consts *k, const double *q, const double *dq, const double *inp, const double *kp,
+                        const double *kd, int method, const double *wq, double *out)
+{
+    const int n = k->n, r = k->r, N = n * r, nc = 3 * (r - 1);
+    if (n != 3) return UNSUPPORTED;
+    const Layout L = layout(N, r);
+    for (int i = 0; i < N; i++)
+        if (!(isfinite(q[i]) && isfinite(dq[i]))) return NON_FINITE;
+    ArmTerms t[MAXR];
+    for (int a = 0; a < r; a++) arm_terms(k, k->arm[a], q + a * n, dq + a * n, &t[a]);
+    const ArmTerms *t0 = &t[0];
+    /* object state (eq. 13) */
+    const double w = t0->w;
+    const double px = t0->ex + t0->sx, py = t0->ey + t0->sy, yaw = t0->phi_e + k->arm[0][8];
+    const double vel[6] = {t0->vx - t0->sy * w, t0->vy + t0->sx * w, 0.0, 0.0, 0.0, w};
+    const double dyaw = atan2(sin(inp[3] - yaw), cos(inp[3] - yaw));
+    const double err[6] = {inp[0] - px, inp[1] - py, inp[2] - inp[4], 0.0, 0.0, dyaw};
+    double acc[6];
+    for (int i = 0; i < 6; i++) acc[i] = inp[12 + i] + kd[i] * (inp[6 + i] - vel[i]) + kp[i] * err[i];
+    /* Jacobian conditions */
+    double worst = 0.0;
+    int worst_arm = 0;
+    for (int a = 0; a < r; a++) {
+        double c = cond3(t[a].jx, t[a].jy, t[a].jw);
+        if (!(c <= worst)) {
+            worst = c;
+            worst_arm = a;
+        }
+        if (!(c < inp[5])) {
+            out[L.cond] = c;
+            out[L.cond + 1] = a;
+            return SINGULAR_JACOBIAN;
+        }
+    }
+    /* joint accelerations: J_k ddq_k = W_k^T a - beta_k - Jdot_k dq_k (planar rows x, y, yaw) */
+    double ddq[MAXN * MAXR];
+    const double w2 = w * w, a0 = acc[0], a1 = acc[1], a2 = acc[5];
+    for (int a = 0; a < r; a++) {
+        const ArmTerms *ta = &t[a];
+        double jm[3][3], rhs[3][1];
+        for (int j = 0; j < 3; j++) {
+            jm[0][j] = ta->jx[j];
+            jm[1][j] = ta->jy[j];
+            jm[2][j] = ta->jw[j];
+        }
+        rhs[0][0] = a0 + ta->sy * a2 + w2 * ta->sx - ta->aex;
+        rhs[1][0] = a1 - ta->sx * a2 + w2 * ta->sy - ta->aey;
+        rhs[2][0] = a2;
+        if (solve(3, &jm[0][0], 3, &rhs[0][0], 1, 1)) {
+            out[L.cond] = INFINITY;
+            out[L.cond + 1] = a;
+            return SINGULAR_JACOBIAN;
+        }
+        for (int j = 0; j < 3; j++) ddq[a * 3 + j] = rhs[j][0];
+    }
+    /* inverse dynamics (PlanarSample.inverse_dynamics) */
+    double jc0[MAXN], jc1[MAXN];
+    const double *jc2 = t0->jw;
+    for (int j = 0; j < n; j++) {
+        jc0[j] = t0->jx[j] - t0->sy * jc2[j];
+        jc1[j] = t0->jy[j] + t0->sx * jc2[j];
+    }
+    const double c1x = t0->aex - w2 * t0->sx, c1y = t0->aey - w2 * t0->sy, c1z = 0.0;
+    double ao0 = c1x, ao1 = c1y, ao2 = c1z;
+    for (int j = 0; j < n; j++) {
+        ao0 += jc0[j] * ddq[j];
+        ao1 += jc1[j] * ddq[j];
+        ao2 += jc2[j] * ddq[j];
+    }
+    const double m = k->m_obj, izz = k->izz_obj, inv_r = 1.0 / r;
+    const double y0 = m * (ao0 - k->gx), y1 = m * (ao1 - k->gy), y2 = izz * ao2;
+    double tau[MAXN * MAXR], forces[MAXR][3];
+    for (int a = 0; a < r; a++) {
+        const ArmTerms *ta = &t[a];
+        forces[a][0] = inv_r * y0;
+        forces[a][1] = inv_r * y1;
+        forces[a][2] = inv_r * (-ta->sy * y0 + ta->sx * y1 + y2);
+        for (int i = 0; i < n; i++) {
+            double acc_i = 0.0;
+            for (int j = 0; j < n; j++) acc_i += ta->m[i][j] * ddq[a * n + j];
+            tau[a * n + i] = acc_i - ta->re[i] + ta->jx[i] * forces[a][0] + ta->jy[i] * forces[a][1]
+                             + ta->jw[i] * forces[a][2];
+        }
+    }
+    if (method == OPTIMAL && nc > 0) {
+        /* G = J^T V (N x nc): arm 0 rows -J_0^T W_0^-1 in every block, arm k rows J_k^T W_k^-1 in block k */
+        double g[MAXN * MAXR][MAXC];
+        for (int i = 0; i < N; i++)
+            for (int c = 0; c < nc; c++) g[i][c] = 0.0;
+        for (int a = 1; a < r; a++) {
+            const int base = 3 * (a - 1);
+            for (int i = 0; i < n; i++) {
+                const double j0[3] = {t0->jx[i] - t0->sy * t0->jw[i], t0->jy[i] + t0->sx * t0->jw[i], t0->jw[i]};
+                const ArmTerms *ta = &t[a];
+                const double jk[3] = {ta->jx[i] - ta->sy * ta->jw[i], ta->jy[i] + ta->sx * ta->jw[i], ta->jw[i]};
+                for (int c = 0; c < 3; c++) {
+                    g[i][base + c] = -j0[c];
+                    g[a * n + i][base + c] = jk[c];
+                }
+            }
+        }
+        double gqg[MAXC][MAXC], gqt[MAXC][1];
+        for (int c = 0; c < nc; c++) {
+            double acc_t = 0.0;
+            for (int i = 0; i < N; i++) acc_t += g[i][c] * wq[i] * tau[i];
+            gqt[c][0] = -acc_t;
+            for (int d = 0; d < nc; d++) {
+                double acc_g = 0.0;
+                for (int i = 0; i < N; i++) acc_g += g[i][c] * wq[i] * g[i][d];
+                gqg[c][d] = acc_g;
+            }
+        }
+        if (solve(nc, &gqg[0][0], MAXC, &gqt[0][0], 1, 1)) return SINGULAR_GQG;
+        for (int i = 0; i < N; i++) {
+            double acc_z = 0.0;
+            for (int c = 0; c < nc; c++) acc_z += g[i][c] * gqt[c][0];
+            tau[i] += acc_z;
+        }
+        for (int a = 1; a < r; a++) {
+            const double *z = &gqt[3 * (a - 1)][0];
+            const double z0 = z[0], z1 = gqt[3 * (a - 1) + 1][0], z2 = gqt[3 * (a - 1) + 2][0];
+            const int who[2] = {0, a};
+            const double sign[2] = {-1.0, 1.0};
+            for (int h = 0; h < 2; h++) {
+                const ArmTerms *tk = &t[who[h]];
+                forces[who[h]][0] += sign[h] * z0;
+                forces[who[h]][1] += sign[h] * z1;
+                forces[who[h]][2] += sign[h] * (-tk->sy * z0 + tk->sx * z1 + z2);
+            }
+        }
+    }
+    /* internal wrench (eq. 8): W_k F_k - mean */
+    double wf[MAXR][3], fc[3] = {0.0, 0.0, 0.0};
+    for (int a = 0; a < r; a++) {
+        wf[a][0] = forces[a][0];
+        wf[a][1] = forces[a][1];
+        wf[a][2] = t[a].sy * forces[a][0] - t[a].sx * forces[a][1] + forces[a][2];
+        for (int c = 0; c < 3; c++) fc[c] += wf[a][c] / r;
+    }
+    for (int i = 0; i < N; i++) {
+        out[L.tau + i] = tau[i];
+        out[L.ddq + i] = ddq[i];
+    }
+    for (int a = 0; a < r; a++)
+        for (int c = 0; c < 3; c++) out[L.forces + 3 * a + c] = forces[a][c];
+    for (int a = 1; a < r; a++)
+        for (int c = 0; c < 3; c++) out[L.internal + 3 * (a - 1) + c] = wf[a][c] - fc[c];
+    out[L.y] = y0;
+    out[L.y + 1] = y1;
+    out[L.y + 2] = y2;
+    out[L.acc_obj] = ao0;
+    out[L.acc_obj + 1] = ao1;
+    out[L.acc_obj + 2] = ao2;
+    for (int i = 0; i < 6; i++) {
+        out[L.acc + i] = acc[i];
+        out[L.err + i] = err[i];
+        out[L.vel + i] = vel[i];
+    }
+    out[L.pos] = px;
+    out[L.pos + 1] = py;
+    out[L.yaw] = yaw;
+    out[L.cond] = worst;
+    out[L.cond + 1] = worst_arm;
+    return OK;
+}
+
 /* ------------------------------------------------------------------ Python glue */
 
 typedef struct {
@@ -524,7 +763,82 @@ done:
     return result;
 }
 
+/* control_step(consts, q, dq, inp, kp, kd, method, weights, out) -> status (0 ok, 5 singular J,
+ * 6 singular G^T Q G, 7 unsupported: not three joints per arm); out as layout() */
+static PyObject *py_control_step(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    if (nargs != 9) {
+        PyErr_SetString(PyExc_TypeError, "control_step(consts, q, dq, inp, kp, kd, method, weights, out)");
+        return NULL;
+    }
+    Buf b[8];
+    memset(b, 0, sizeof b);
+    Consts k;
+    PyObject *result = NULL;
+    long method = PyLong_AsLong(args[6]);
+    if (method == -1 && PyErr_Occurred()) return NULL;
+    if (get_buffer(args[0], &b[0], -1, 0, "consts") < 0) goto done;
+    if (unpack((const double *)b[0].view.buf, b[0].view.len / 8, &k)) { status_error(BAD_SIZES); goto done; }
+    {
+        const Py_ssize_t N = (Py_ssize_t)k.n * k.r;
+        const Layout L = layout((int)N, k.r);
+        if (get_buffer(args[1], &b[1], N, 0, "q") < 0 || get_buffer(args[2], &b[2], N, 0, "dq") < 0
+            || get_buffer(args[3], &b[3], 18, 0, "inp") < 0 || get_buffer(args[4], &b[4], 6, 0, "kp") < 0
+            || get_buffer(args[5], &b[5], 6, 0, "kd") < 0 || get_buffer(args[7], &b[6], N, 0, "weights") < 0
+            || get_buffer(args[8], &b[7], L.size, 1, "out") < 0)
+            goto done;
+        int rc = control_step(&k, b[1].view.buf, b[2].view.buf, b[3].view.buf, b[4].view.buf, b[5].view.buf,
+                              (int)method, b[6].view.buf, b[7].view.buf);
+        if (rc == NON_FINITE) { status_error(rc); goto done; }
+        result = PyLong_FromLong(rc);
+    }
+done:
+    release(b, 8);
+    return result;
+}
+
+/* control_layout(N, r) -> dict of offsets into control_step's output */
+static PyObject *py_control_layout(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    if (nargs != 2) {
+        PyErr_SetString(PyExc_TypeError, "control_layout(N, r)");
+        return NULL;
+    }
+    long N = PyLong_AsLong(args[0]), r = PyLong_AsLong(args[1]);
+    if (PyErr_Occurred()) return NULL;
+    Layout L = layout((int)N, (int)r);
+    return Py_BuildValue("{si,si,si,si,si,si,si,si,si,si,si,si,si}", "tau", L.tau, "forces", L.forces,
+                         "internal", L.internal, "y", L.y, "acc_obj", L.acc_obj, "ddq", L.ddq, "acc", L.acc,
+                         "err", L.err, "pos", L.pos, "vel", L.vel, "yaw", L.yaw, "cond", L.cond, "size", L.size);
+}
+
+/* cond3(jacobian (3 x 3)) -> 2-norm condition number */
+static PyObject *py_cond3(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    if (nargs != 1) {
+        PyErr_SetString(PyExc_TypeError, "cond3(matrix)");
+        return NULL;
+    }
+    Buf b[1];
+    memset(b, 0, sizeof b);
+    PyObject *result = NULL;
+    if (get_buffer(args[0], &b[0], 9, 0, "matrix") == 0) {
+        const double *a = b[0].view.buf;
+        result = PyFloat_FromDouble(cond3(a, a + 3, a + 6));
+    }
+    release(b, 1);
+    return result;
+}
+
 static PyMethodDef methods[] = {
+    {"control_step", (PyCFunction)(void (*)(void))py_control_step, METH_FASTCALL,
+     "control_step(consts, q, dq, inp, kp, kd, method, weights, out) -> status"},
+    {"control_layout", (PyCFunction)(void (*)(void))py_control_layout, METH_FASTCALL,
+     "control_layout(N, r) -> offsets into control_step's output"},
+    {"cond3", (PyCFunction)(void (*)(void))py_cond3, METH_FASTCALL, "cond3(matrix) -> 2-norm condition number"},
     {"object_state", (PyCFunction)(void (*)(void))py_object_state, METH_FASTCALL,
      "object_state(consts, q, dq, out): the object's planar pose and world twist through arm 1"},
     {"forward_dynamics", (PyCFunction)(void (*)(void))py_forward_dynamics, METH_FASTCALL,

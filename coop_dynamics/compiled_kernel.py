@@ -119,8 +119,42 @@ class CompiledPlanar:
         _kernel.object_state(self.consts, _f64(q), _f64(dq), out)
         return out
 
+    def control_step(self, q: np.ndarray, dq: np.ndarray, inp: np.ndarray, kp: np.ndarray, kd: np.ndarray,
+                     method: str, weights: np.ndarray) -> tuple[int, np.ndarray]:
+        """The planar computed-torque step of :class:`coop_dynamics.control.Controller` in C.
+
+        Args:
+            inp: ``[ref_x, ref_y, ref_z, ref_yaw, object_z, max_condition, ref_vel (6), ref_acc (6)]``.
+            kp, kd: (6,) gains; method: ``zero_internal`` or ``optimal``; weights: (N,) Q's diagonal.
+
+        Returns:
+            ``(status, out)``: status 0 = done, 5 = a Jacobian's condition number reached
+            ``max_condition`` (``out[layout['cond']]`` is it, the next value the arm index),
+            6 = singular ``G^T Q G``, 7 = not supported (arms of other than three joints).
+            ``out`` is sliced by :attr:`layout` (tau, forces, internal, y, acc_obj, ddq, acc, err,
+            pos, vel, yaw, cond).
+        """
+        out = np.empty(self.layout["size"])
+        code = _kernel.control_step(self.consts, _f64(q), _f64(dq), inp, kp, kd, _METHODS[method], weights, out)
+        return code, out
+
+    @property
+    def layout(self) -> dict[str, int]:
+        """Offsets into :meth:`control_step`'s output."""
+        lay = self.__dict__.get("_layout")
+        if lay is None:
+            lay = self.__dict__["_layout"] = _kernel.control_layout(self.dof, self.r)
+        return lay
+
+    def condition_number(self, jacobian: np.ndarray) -> float:
+        """2-norm condition number of a 3 x 3 matrix (one-sided Jacobi SVD)."""
+        return _kernel.cond3(_f64(jacobian).ravel())
+
     def loop_violation(self, q: np.ndarray, dq: np.ndarray) -> float:
         return _kernel.loop_violation(self.consts, _f64(q), _f64(dq))
+
+
+_METHODS = {"zero_internal": 0, "optimal": 1}
 
 
 def _f64(x) -> np.ndarray:

@@ -129,10 +129,18 @@ class Controller:
         from .planar import planar_constants
         from .planar_sample import PlanarSample
 
+        from .compiled_kernel import CompiledPlanar
+
         self._scalar = PlanarSample.for_system(system)
+        self._compiled = None
         if self._scalar is not None:
             consts = planar_constants(system)
             self._object_z = float(consts.ee_z[0] + consts.grasp_z[0])
+            if consts.n == 3:
+                self._compiled = CompiledPlanar.for_system(system)
+                if self._compiled is not None:
+                    self._inp = np.zeros(18)
+                    self._inp[4] = self._object_z
 
     def configure(self, method: str | None = None, weights=None, kp=None, kd=None, internal_force_bound=...,
                   internal_moment_bound=...) -> None:
@@ -177,6 +185,8 @@ class Controller:
              ref_velocity: np.ndarray, ref_acceleration: np.ndarray) -> ControlOutput:
         """Torques for joint state ``(q, dq)`` tracking the given object reference sample."""
         if self._scalar is not None and self.method in ("zero_internal", "optimal"):
+            if self._compiled is not None:
+                return self._step_compiled(q, dq, ref_position, ref_rotation, ref_velocity, ref_acceleration)
             return self._step_planar(q, dq, ref_position, ref_rotation, ref_velocity, ref_acceleration)
         options = {}
         if self.method == "bounded":
@@ -184,6 +194,38 @@ class Controller:
                        "internal_moment_bound": self.internal_moment_bound}
         return control_step(self.system, q, dq, ref_position, ref_rotation, ref_velocity, ref_acceleration,
                             self.kp, self.kd, self.method, self.weights, self.max_condition, **options)
+
+    def _step_compiled(self, q, dq, ref_position, ref_rotation, ref_velocity, ref_acceleration) -> ControlOutput:
+        """:meth:`_step_planar` in the compiled kernel (:mod:`coop_dynamics.compiled_kernel`; tested equal)."""
+        import math
+
+        ck = self._compiled
+        inp = self._inp
+        inp[0:3] = ref_position
+        inp[3] = math.atan2(ref_rotation[1][0], ref_rotation[0][0])
+        inp[5] = self.max_condition
+        inp[6:12] = ref_velocity
+        inp[12:18] = ref_acceleration
+        code, out = ck.control_step(q, dq, inp, self.kp, self.kd, self.method, self.weights)
+        lay = ck.layout
+        if code == 5:
+            raise SingularConfigurationError(f"J[{self.system.arms[int(out[lay['cond'] + 1])].name}]",
+                                             float(out[lay['cond']]))
+        if code == 6:
+            raise SingularConfigurationError("G^T Q G (optimal distribution)", float("inf"))
+        if code != 0:  # not reached: _compiled is only set for three-joint arms
+            return self._step_planar(q, dq, ref_position, ref_rotation, ref_velocity, ref_acceleration)
+        n, r = self.system.dof, len(self.system.arms)
+        yaw = out[lay["yaw"]]
+        c, s_ = math.cos(yaw), math.sin(yaw)
+        pos = np.array([out[lay["pos"]], out[lay["pos"] + 1], self._object_z])
+        rot = np.array([[c, -s_, 0.0], [s_, c, 0.0], [0.0, 0.0, 1.0]])
+        res = InverseDynamicsResult(out[lay["tau"]:lay["tau"] + n], out[lay["forces"]:lay["forces"] + 3 * r].reshape(r, 3),
+                                    out[lay["internal"]:lay["internal"] + 3 * (r - 1)], out[lay["y"]:lay["y"] + 3],
+                                    out[lay["acc_obj"]:lay["acc_obj"] + 3], self.method)
+        return ControlOutput(res, out[lay["ddq"]:lay["ddq"] + n], out[lay["acc"]:lay["acc"] + 6],
+                             out[lay["err"]:lay["err"] + 6], ObjectState(pos, rot, out[lay["vel"]:lay["vel"] + 6]),
+                             float(out[lay["cond"]]))
 
     def _step_planar(self, q, dq, ref_position, ref_rotation, ref_velocity, ref_acceleration) -> ControlOutput:
         """:func:`control_step` for planar systems on the scalar path (the same equations, tested equal)."""

@@ -187,3 +187,75 @@ def test_integrator_divergence_is_simulation_diverged():
     assert integ.compiled
     with pytest.raises(SimulationDiverged, match="non-finite"):
         integ.step(np.full(system.dof, 1e308))
+
+
+# ---------------------------------------------------------------- the id_node's control step
+
+@needs_kernel
+@pytest.mark.parametrize("method", ["zero_internal", "optimal"])
+def test_control_step_equals_python(method):
+    from coop_dynamics.control import Controller
+    from coop_dynamics.kinematics import object_pose
+
+    for system in (paper_system(), three_arm_system()):
+        rng = np.random.default_rng(8)
+        ctl = Controller(system, method, weights=rng.uniform(0.3, 3.0, system.dof), kp=rng.uniform(0, 200, 6),
+                         kd=rng.uniform(0, 40, 6))
+        assert ctl._compiled is not None
+        for _ in range(4):
+            q = system.initial_positions
+            dq = project_velocity(system, q, rng.normal(size=system.dof))
+            p, rot = object_pose(system, q)
+            yaw = 0.3 * rng.normal()
+            rot_ref = np.array([[np.cos(yaw), -np.sin(yaw), 0], [np.sin(yaw), np.cos(yaw), 0], [0, 0, 1]]) @ rot
+            args = (q, dq, p + 0.02 * rng.normal(size=3), rot_ref, rng.normal(size=6), rng.normal(size=6))
+            got, ref = ctl.step(*args), ctl._step_planar(*args)
+            scale = max(1.0, float(np.max(np.abs(ref.result.tau))))
+            for a, b in ((got.result.tau, ref.result.tau), (got.result.grasp_wrenches, ref.result.grasp_wrenches),
+                         (got.result.internal_wrench, ref.result.internal_wrench),
+                         (got.result.object_wrench, ref.result.object_wrench),
+                         (got.result.object_acceleration, ref.result.object_acceleration), (got.ddq, ref.ddq),
+                         (got.object_acceleration, ref.object_acceleration), (got.error, ref.error),
+                         (got.object.position, ref.object.position), (got.object.rotation, ref.object.rotation),
+                         (got.object.velocity, ref.object.velocity)):
+                np.testing.assert_allclose(a, b, rtol=0, atol=1e-11 * scale)
+            assert got.jacobian_condition == pytest.approx(ref.jacobian_condition, rel=1e-12)
+            if method == "zero_internal":
+                assert np.max(np.abs(got.result.internal_wrench)) < 1e-9 * scale
+
+
+@needs_kernel
+def test_condition_number_equals_numpy():
+    ck = CompiledPlanar(paper_system())
+    rng = np.random.default_rng(9)
+    for target in (1.0, 10.0, 1e4, 1e8, 1e12):
+        u, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+        v, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+        a = u @ np.diag([1.0, np.sqrt(target), target]) @ v.T
+        assert ck.condition_number(a) == pytest.approx(np.linalg.cond(a), rel=1e-12 * max(1.0, target) + 1e-13)
+    assert ck.condition_number(np.diag([1.0, 2.0, 0.0])) == np.inf
+
+
+@needs_kernel
+def test_control_step_singular_jacobian_is_refused():
+    from coop_dynamics.control import Controller
+    from coop_dynamics.kinematics import object_pose
+
+    system = paper_system()
+    q = system.initial_positions.copy()
+    q[1] = 0.0  # arm1 elbow straight (sigma z x along the same line): its position Jacobian loses rank
+    q[2] = 0.0
+    p, rot = object_pose(system, system.initial_positions)
+    ctl = Controller(system, "zero_internal", max_condition=1e6)
+    with pytest.raises(SingularConfigurationError) as info:
+        ctl.step(q, np.zeros(6), p, rot, np.zeros(6), np.zeros(6))
+    with pytest.raises(SingularConfigurationError) as info_py:
+        ctl._step_planar(q, np.zeros(6), p, rot, np.zeros(6), np.zeros(6))
+    assert info.value.what == info_py.value.what == "J[arm1]"
+
+
+def test_controller_without_kernel_for_four_joint_arms():
+    """The compiled control step covers three-joint arms; others take the Python path (same results)."""
+    from coop_dynamics.control import Controller
+
+    assert Controller(_four_link_pair())._compiled is None
