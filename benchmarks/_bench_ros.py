@@ -4,8 +4,8 @@ Also a small command line for the helper processes the benchmarks start (run wit
 python; every mode prints one JSON line ``{"ready": ...}`` when its graph is matched):
 
     _bench_ros.py echo --prefix /echo_st --executor single|multi|events
-        bare rclpy echo node (SingleThreadedExecutor, MultiThreadedExecutor(num_threads=2) as
-        id_node uses, or rclpy.experimental.EventsExecutor): subscribes ``<prefix>/<arm>/joint_states`` of every arm and,
+        bare rclpy echo node (SingleThreadedExecutor, MultiThreadedExecutor(num_threads=2), or
+        rclpy.experimental.EventsExecutor spun by :func:`spin_events`, as id_node does): subscribes ``<prefix>/<arm>/joint_states`` of every arm and,
         each time every arm has delivered a fresh message, publishes one
         ``std_msgs/Float64MultiArray`` on every ``<prefix>/<arm>/effort_commands`` (the
         message pattern of id_node, no computation).
@@ -141,12 +141,12 @@ def _killpg(pgid: int, sig: int) -> bool:
 class Proc:
     """One process in its own session (process group); output in ``<log_dir>/<name>.{out,err}``."""
 
-    def __init__(self, name: str, cmd: Sequence[Any], log_dir: Path) -> None:
+    def __init__(self, name: str, cmd: Sequence[Any], log_dir: Path, env: dict[str, str] | None = None) -> None:
         self.name = name
         self.cmd = [str(c) for c in cmd]
         self.out_path = log_dir / f"{name}.out"
         self.err_path = log_dir / f"{name}.err"
-        env = dict(os.environ)
+        env = {**os.environ, **(env or {})}
         # the wheels' bootstrap re-executes the child with LD_LIBRARY_PATH set (same pid)
         env.pop("_ROS_WHEELS_BOOTSTRAP_COMPLETE", None)
         with open(self.out_path, "wb") as out, open(self.err_path, "wb") as err:
@@ -208,8 +208,9 @@ class Processes:
         self.procs: list[Proc] = []
         atexit.register(self.stop_all)
 
-    def start(self, name: str, cmd: Sequence[Any]) -> Proc:
-        proc = Proc(name, cmd, self.log_dir)
+    def start(self, name: str, cmd: Sequence[Any], env: dict[str, str] | None = None) -> Proc:
+        """Start ``cmd`` (this process's environment, updated with ``env``)."""
+        proc = Proc(name, cmd, self.log_dir, env)
         self.procs.append(proc)
         return proc
 
@@ -440,6 +441,21 @@ def reference_message(system: Any, move_duration: float = 1.0, hold: float = 0.5
 
 
 # ------------------------------------------------------------------------------ helper processes
+def spin_events(executor: Any, period: float = 1.0) -> None:
+    """Spin an rclpy 7.1.6 ``rclpy.experimental.EventsExecutor`` until the context shuts down.
+
+    Not ``executor.spin()``: its wait without a deadline (``RunUntil(time_point::max())``)
+    busy-loops in this build, at 100 % CPU, starving the middleware threads that queue the
+    events (nothing is answered, SIGINT included). A wait with a deadline works, and
+    ``spin_until_future_complete`` with a timeout runs every callback until then (``spin_once``
+    returns after each one). Raises ExternalShutdownException when the context is shut down.
+    """
+    from rclpy.task import Future
+    never = Future()
+    while True:
+        executor.spin_until_future_complete(never, timeout_sec=period)
+
+
 def _echo_main(argv: Sequence[str]) -> int:
     p = argparse.ArgumentParser(prog="_bench_ros.py echo")
     p.add_argument("--prefix", default="/echo")
@@ -478,7 +494,10 @@ def _echo_main(argv: Sequence[str]) -> int:
     executor.add_node(node)
     print(json.dumps({"ready": node.get_name()}), flush=True)
     try:
-        executor.spin()
+        if a.executor == "events":
+            spin_events(executor)
+        else:
+            executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

@@ -43,12 +43,25 @@ sys.path.insert(0, str(HERE.parent))
 
 import _bench_ros as br  # noqa: E402
 
-TARGETS = ("id_node", "echo_st", "echo_mt")
-PREFIX = {"id_node": "", "echo_st": "/echo_st", "echo_mt": "/echo_mt"}
-#: echo targets and their executors (``events`` exists too, but rclpy 7.1.6's experimental
-#: EventsExecutor answered nothing at 100 % CPU in a trial on this machine: not measured)
-EXECUTOR = {"echo_st": "single", "echo_mt": "multi"}
+#: every target this benchmark knows; ``--targets`` picks some (default DEFAULT_TARGETS)
+ALL_TARGETS = ("id_node", "id_st", "echo_st", "echo_ev", "echo_mt")
+DEFAULT_TARGETS = ("id_node", "echo_st", "echo_ev")
+TARGETS = DEFAULT_TARGETS  # set from --targets in main()
+PREFIX = {"id_node": "", "id_st": "/id_st", "echo_st": "/echo_st", "echo_ev": "/echo_ev", "echo_mt": "/echo_mt"}
+#: echo targets and their executors: SingleThreadedExecutor, rclpy.experimental.EventsExecutor,
+#: MultiThreadedExecutor(num_threads=2)
+ALL_EXECUTORS = {"echo_st": "single", "echo_ev": "events", "echo_mt": "multi"}
+EXECUTOR = {t: e for t, e in ALL_EXECUTORS.items() if t in TARGETS}
 ARMS = ("arm1", "arm2")
+
+
+def id_st_command(id_exe: Path, config: Path) -> list:
+    """A second installed id_node on the SingleThreadedExecutor (``COOP_ID_NODE_EXECUTOR=single``),
+    node ``id_st``, its topics remapped under /id_st (the reference stays shared)."""
+    remaps = [f"/{a}/{t}:=/id_st/{a}/{t}" for a in ARMS for t in ("joint_states", "effort_commands")]
+    remaps += ["/object/internal_wrench:=/id_st/object/internal_wrench", "/diagnostics:=/id_st/diagnostics",
+               "__node:=id_st"]
+    return [id_exe, "--ros-args", "-p", f"config:={config}", *[x for r in remaps for x in ("-r", r)]]
 
 
 class Driver:
@@ -183,7 +196,7 @@ class Driver:
             self.executor.spin_once(timeout_sec=0.01)
 
 
-def wait_reference_accepted(node, executor, proc, timeout: float) -> dict:
+def wait_reference_accepted(node, executor, proc, timeout: float, topic: str = "/diagnostics") -> dict:
     """Wait for id_node's /diagnostics 'id_node: reference' status with accepted: trajectory."""
     from diagnostic_msgs.msg import DiagnosticArray
     seen: dict = {}
@@ -193,7 +206,7 @@ def wait_reference_accepted(node, executor, proc, timeout: float) -> dict:
         if "id_node: reference" in vals:
             seen.update(vals["id_node: reference"])
 
-    sub = node.create_subscription(DiagnosticArray, "/diagnostics", cb, br.qos(50))
+    sub = node.create_subscription(DiagnosticArray, topic, cb, br.qos(50))
     try:
         def ok() -> bool:
             if not proc.running():
@@ -221,16 +234,21 @@ def restart_rounds(node, executor, procs: br.Processes, id_exe: Path, config: Pa
     try:
         for rnd in range(rounds):
             for tgt in TARGETS:
+                env = None
                 if tgt == "id_node":
                     cmd = [id_exe, "--ros-args", "-p", f"config:={config}"]
+                elif tgt == "id_st":
+                    cmd, env = id_st_command(id_exe, config), {"COOP_ID_NODE_EXECUTOR": "single"}
                 else:
                     cmd = br.helper_cmd("echo", "--prefix", PREFIX[tgt], "--executor", EXECUTOR[tgt])
-                proc = procs.start(f"{tgt}_round{rnd}", cmd)
+                proc = procs.start(f"{tgt}_round{rnd}", cmd, env=env)
+                is_id = tgt in ("id_node", "id_st")
                 try:
-                    br.wait_matched(executor, drv.pubs[tgt] + ([ref_pub] if tgt == "id_node" else []), drv.subs[tgt],
+                    br.wait_matched(executor, drv.pubs[tgt] + ([ref_pub] if is_id else []), drv.subs[tgt],
                                     procs=[proc], what=tgt)
-                    if tgt == "id_node":
-                        wait_reference_accepted(node, executor, proc, 60.0)
+                    if is_id:
+                        wait_reference_accepted(node, executor, proc, 60.0,
+                                                topic="/id_st/diagnostics" if tgt == "id_st" else "/diagnostics")
                     drv.pids[tgt] = proc.pid
                     for rate in rates:
                         r = drv.openloop(tgt, rate, seconds)
@@ -356,6 +374,9 @@ def main(argv: list[str] | None = None) -> int:
                     help="also N rounds of fresh id_node/echo_mt/echo_st processes at 100 and 250 Hz")
     ap.add_argument("--skip-plant", action="store_true")
     ap.add_argument("--skip-id", action="store_true")
+    ap.add_argument("--targets", default=",".join(DEFAULT_TARGETS),
+                    help=f"comma-separated targets of the latency/rate tests, from {', '.join(ALL_TARGETS)}; "
+                         "id_node and echo_st are always measured (the ratios are against echo_st)")
     ap.add_argument("--quick", action="store_true", help="1 block of 1.5 s, 1.5 s per rate, 0.5 s of plant sim")
     ap.add_argument("--keep-logs", action="store_true", help="keep the processes' logs (removed after a clean run)")
     ap.add_argument("--json", help="write the results here")
@@ -363,6 +384,15 @@ def main(argv: list[str] | None = None) -> int:
     if a.quick:
         a.blocks, a.block_seconds, a.rate_seconds, a.plant_sim = 1, 1.5, 1.5, 0.5
     rates = [float(r) for r in a.rates.split(",") if r]
+    global TARGETS, EXECUTOR
+    wanted = {t.strip() for t in a.targets.split(",") if t.strip()} | {"id_node", "echo_st"}
+    unknown = wanted - set(ALL_TARGETS)
+    if unknown:
+        print(f"bench_nodes: error: unknown --targets {', '.join(sorted(unknown))} (choose from {', '.join(ALL_TARGETS)})",
+              file=sys.stderr)
+        return 2
+    TARGETS = tuple(t for t in ALL_TARGETS if t in wanted)
+    EXECUTOR = {t: e for t, e in ALL_EXECUTORS.items() if t in TARGETS}
 
     try:
         id_exe, plant_exe = br.executable("id_node"), br.executable("plant_node")
@@ -393,6 +423,8 @@ def main(argv: list[str] | None = None) -> int:
             idp = procs.start("id_node", [id_exe, "--ros-args", "-p", f"config:={config}"])
             echo = {t: procs.start(t, br.helper_cmd("echo", "--prefix", PREFIX[t], "--executor", EXECUTOR[t]))
                     for t in EXECUTOR}
+            if "id_st" in TARGETS:  # not an echo, but started, stopped and timed like one
+                echo["id_st"] = procs.start("id_st", id_st_command(id_exe, config), env={"COOP_ID_NODE_EXECUTOR": "single"})
             ref_pub = node.create_publisher(MultiDOFJointTrajectory, "/object/reference", br.qos(1, latched=True))
             ref_pub.publish(br.reference_message(system))
             drv = Driver(node, executor, system, q, dqs)
@@ -402,6 +434,8 @@ def main(argv: list[str] | None = None) -> int:
             br.wait_matched(executor, all_pubs, all_subs, procs=[idp, *echo.values()], what="id_node/echo")
             t = time.monotonic()
             ref_status = wait_reference_accepted(node, executor, idp, 60.0)
+            if "id_st" in TARGETS:
+                wait_reference_accepted(node, executor, echo["id_st"], 60.0, topic="/id_st/diagnostics")
             print(f"reference accepted by id_node ({ref_status.get('points')} points, "
                   f"IK {float(ref_status.get('ik_seconds', 'nan')):.2f} s), waited {time.monotonic() - t:.1f} s", flush=True)
             for tgt in TARGETS:  # warm-up (caches, first-use allocations)
