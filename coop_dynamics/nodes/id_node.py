@@ -108,16 +108,34 @@ The closed-chain IK of a reference and the capacity computation run in one worke
 group), so they do not hold this process's GIL while joint states are being served; if the
 worker cannot start they run in a job thread of this process.
 
-Executor: one SingleThreadedExecutor runs every callback (rclpy 7.1.6's MultiThreadedExecutor
-adds tens of milliseconds of latency to a 1 kHz stream and now and then seconds). The reference
-subscription and the capacity service are coroutines in their own mutually exclusive callback
-group: each hands its job to a job thread (which waits for the worker process) and awaits it,
-so the executor keeps serving joint states, parameters and timers meanwhile.
+Executor: one single-threaded executor runs every callback: rclpy's
+``rclpy.experimental.EventsExecutor`` (C++; in a benchmark on this project's 2-core machines a
+bare echo node answers 100 % of 2 kHz joint-state sets at 0.3 ms CPU each under it, against
+56-70 % at 0.6-0.8 ms under the SingleThreadedExecutor, which rebuilds its wait set in Python
+for every message), else the ``SingleThreadedExecutor`` (if rclpy has no EventsExecutor, or
+with the environment variable ``COOP_ID_NODE_EXECUTOR=single``; rclpy 7.1.6's
+MultiThreadedExecutor adds tens of milliseconds of latency to a 1 kHz stream and now and then
+seconds). /diagnostics (``id_node: control``, ``executor``) says which one runs. The
+EventsExecutor of rclpy 7.1.6 is experimental, and the node works around what it lacks:
+    * its ``spin()`` busy-waits (a wait without deadline) and starves the middleware threads
+      (nothing is answered, SIGINT neither): the node spins it in bounded waits
+      (``spin_until_future_complete`` of a "kick" future, 1 s at a time);
+    * it calls coroutine callbacks without awaiting them (subscriptions; services even send
+      the coroutine as the response and fail), ignores callback groups, and resumes a task
+      blocked on a future only after some later event: the reference subscription and the
+      capacity service are therefore plain callbacks that start a task (:meth:`_serialized`),
+      the tasks run one after the other in arrival order (what their mutually exclusive
+      callback group did before), the capacity response is sent by its task, and whatever
+      completes a task's future (the job thread, a finished task) kicks the executor.
+Each reference or capacity task hands its job to a job thread (which waits for the worker
+process) and awaits it, so the executor keeps serving joint states, parameters and timers
+meanwhile.
 """
 from __future__ import annotations
 
 import json
 import math
+from array import array
 import os
 import pickle
 import signal
@@ -134,12 +152,12 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
-from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.exceptions import InvalidHandle
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.task import Future
+from rclpy.task import Future, Task
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
@@ -147,6 +165,7 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from coop_dynamics.capacity import torque_envelope
 from coop_dynamics.cli import capacity_report
+from coop_dynamics.compiled_kernel import CompiledPlanar
 from coop_dynamics.control import Controller
 from coop_dynamics.errors import CoopDynamicsError, SingularConfigurationError
 from coop_dynamics.kinematics import loop_closure_error, object_pose
@@ -165,7 +184,6 @@ from msg_adapters import (
     diagnostic_status,
     effort_command_msg,
     reference_from_msg,
-    to_time_msg,
 )
 
 NODE_NAME = 'id_node'
@@ -178,6 +196,14 @@ DEFAULT_KP = 100.0
 DEFAULT_KD = 20.0
 #: compute times kept for the p50/p99 on /diagnostics
 TIMING_WINDOW = 2000
+#: environment variable choosing the executor: ``events`` (default) or ``single``
+EXECUTOR_ENV = 'COOP_ID_NODE_EXECUTOR'
+EXECUTORS = ('events', 'single')
+#: s per bounded EventsExecutor wait (a kick or the context's shutdown ends one earlier)
+EVENTS_SPIN_PERIOD = 1.0
+#: joint-state messages one subscription callback takes from the arms' queues (besides its own)
+#: before it returns to the executor (timers, parameters, the reference)
+DRAIN_LIMIT = 40
 
 _RELIABLE_10 = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
                           durability=DurabilityPolicy.VOLATILE, history=HistoryPolicy.KEEP_LAST)
@@ -277,6 +303,47 @@ class _Worker:
 
 class JobError(Exception):
     """A reference or capacity job failed; the message is the library's."""
+
+
+class _Deferred:
+    """What the capacity service's callback returns: the response is sent later, by a task."""
+
+    __slots__ = ('request',)
+
+    def __init__(self, request: Any) -> None:
+        self.request = request
+
+    @classmethod
+    def marker(cls, request: Any, response: Any) -> '_Deferred':
+        """The service callback (plain: rclpy 7.1.6's EventsExecutor cannot await one)."""
+        return cls(request)
+
+
+def _defer_responses(service: Any, start: Any) -> None:
+    """Let ``service`` answer later: when its callback returns a :class:`_Deferred`, the
+    executor's ``send_response(response, header)`` (both executors call the service's
+    attribute) calls ``start(request, reply)`` instead, and ``reply(response)`` sends it."""
+    send = service.send_response
+
+    def send_response(response: Any, header: Any) -> None:
+        if isinstance(response, _Deferred):
+            start(response.request, lambda reply: send(reply, header))
+        else:
+            send(response, header)
+
+    service.send_response = send_response
+
+
+def _unit_quaternion_matrix(x: float, y: float, z: float, w: float) -> np.ndarray:
+    """:func:`coop_dynamics.rotations.quaternion_to_matrix` of one quaternion (normalised the
+    same way), on Python floats: ~3 us instead of ~100 us, once per joint-state set."""
+    n = math.sqrt(x * x + y * y + z * z + w * w)
+    if not n >= 1e-12 or not math.isfinite(n):
+        return quaternion_to_matrix(np.array([x, y, z, w]))  # raises its ValueError
+    x, y, z, w = x / n, y / n, z / n, w / n
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
 
 
 def object_path_of(ref: ObjectReference) -> ObjectPath:
@@ -460,6 +527,7 @@ class IdNode(Node):
         self._fresh = [False] * self._r
         self._n_fresh = 0
         self._stamps = [0.0] * self._r
+        self._stamp_msgs: list[Any] = [None] * self._r  # header.stamp of each arm's current state
         self._rx = [0] * self._r
         self._rx_time = [0.0] * self._r  # time.monotonic() of the last message, s
         self._silent = [False] * self._r  # input_timeout passed since the arm's last message
@@ -479,12 +547,16 @@ class IdNode(Node):
         self._commands = 0
         self._held = 0
         self._saturated_sets = 0
-        self._last_saturated = np.zeros(n, dtype=bool)
+        self._last_saturated = self._no_saturation = np.zeros(n, dtype=bool)
         self._last_out: Any = None
         self._last_singular: SingularConfigurationError | None = None
         self._last_loop_error = float('nan')
         planar = PlanarSample.for_system(system)
-        if planar is not None:  # the scalar path: pose through every arm (zero rates: pose only)
+        compiled = CompiledPlanar.for_system(system) if planar is not None else None
+        if compiled is not None:  # the C kernel's loop_violation_planar (zero rates: pose only)
+            zeros = np.zeros(n)
+            self._loop_error = lambda q: compiled.loop_violation(q, zeros)
+        elif planar is not None:  # the scalar path: pose through every arm (zero rates: pose only)
             zero_rates = [0.0] * n
             self._loop_error = lambda q: loop_violation_planar(planar, planar.terms(q.tolist(), zero_rates))
         else:
@@ -495,7 +567,8 @@ class IdNode(Node):
         self._stall = system.stall_torques
         self._task_rows = list(system.task_rows)
         self._d = system.task_dim
-        self._wrench6 = np.zeros(6)
+        self._wrench6 = [0.0] * 6
+        self._arm_bounds = [(sl.start, sl.stop) for sl in system.arm_slices]
         self._diag_prev = (time.monotonic(), [0] * self._r, 0, 0)
 
         # --- reference / capacity state (owned by the service callback group) -------------
@@ -511,7 +584,9 @@ class IdNode(Node):
         self._job_thread = ThreadPoolExecutor(max_workers=1, thread_name_prefix='id_node_jobs')
 
         # --- interfaces ----------------------------------------------------------------------
-        self._service_group = MutuallyExclusiveCallbackGroup()
+        self.executor_kind = 'single'  # set by main() / run_executor()
+        self._kick_future: Future | None = None  # EventsExecutor: done = end the current wait
+        self._serial_tail: Future | None = None  # done when the last started task has finished
         self._cmd_msgs: list[Float64MultiArray] = []
         self._cmd_pubs = []
         for arm in arms:
@@ -525,14 +600,17 @@ class IdNode(Node):
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', _RELIABLE_10)
         # control path: the default (mutually exclusive) group, shared with the parameter
         # services and the diagnostics timer, so settings never change mid-step
-        for k, arm in enumerate(arms):
-            self.create_subscription(
-                JointState, f'/{arm.name}/joint_states',
-                lambda msg, k=k: self._on_joint_state(k, msg), _RELIABLE_10)
-        self.create_subscription(MultiDOFJointTrajectory, reference_topic, self._on_reference,
-                                 LATCHED, callback_group=self._service_group)
-        self.create_service(Trigger, '~/query_capacity', self._on_query_capacity,
-                            qos_profile=SERVICE_QOS, callback_group=self._service_group)
+        self._js_subs = [
+            self.create_subscription(JointState, f'/{arm.name}/joint_states',
+                                     lambda msg, k=k: self._on_joint_states(k, msg), _RELIABLE_10)
+            for k, arm in enumerate(arms)]
+        self._drain = True  # False if this rclpy's subscriptions cannot be read directly
+        self.create_subscription(MultiDOFJointTrajectory, reference_topic,
+                                 lambda msg: self._serialized(self._on_reference, msg), LATCHED)
+        service = self.create_service(Trigger, '~/query_capacity', _Deferred.marker,
+                                      qos_profile=SERVICE_QOS)
+        _defer_responses(service, lambda request, reply: self._serialized(
+            self._answer_capacity, request, reply))
         self.create_timer(diagnostics_period, self._publish_diagnostics)
         self.create_timer(WATCHDOG_PERIOD, self._watchdog)
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -599,6 +677,43 @@ class IdNode(Node):
         return SetParametersResult(successful=True)
 
     # ------------------------------------------------------------------ control path
+    def _on_joint_states(self, k: int, msg: JointState) -> None:
+        """Subscription callback: arm ``k``'s message, then what the arms' queues already hold,
+        one message per arm in turn (at most DRAIN_LIMIT).
+
+        The EventsExecutor hands over every queued message of one subscription before the
+        next's: after a burst (a publisher that stalled) arm 1's states would all replace each
+        other before arm 2's first arrived, and one set in ten would be computed. Taking the
+        queues in turn pairs them as they were sent (as the SingleThreadedExecutor, which takes
+        one message per ready subscription per wake-up, does), and saves an executor round
+        per message. What is taken here is not delivered again (the executor's take finds an
+        empty queue).
+        """
+        self._on_joint_state(k, msg)
+        if not self._drain:
+            return
+        subs, r = self._js_subs, self._r
+        j, empty, budget = k, 0, DRAIN_LIMIT
+        while budget > 0 and empty < r:
+            j = j + 1 if j + 1 < r else 0
+            sub = subs[j]
+            try:
+                with sub.handle:
+                    taken = sub.handle.take_message(sub.msg_type, sub.raw)
+            except InvalidHandle:  # destroyed: shutting down
+                return
+            except (AttributeError, TypeError) as exc:  # another rclpy: one message per callback
+                self._drain = False
+                self.get_logger().warn(f'joint-state queues cannot be read directly ({exc!r}); '
+                                       'one message per executor callback')
+                return
+            if taken is None:
+                empty += 1
+                continue
+            empty = 0
+            budget -= 1
+            self._on_joint_state(j, taken[0])
+
     def _on_joint_state(self, k: int, msg: JointState) -> None:
         t_start = time.perf_counter()
         now = time.monotonic()
@@ -618,6 +733,7 @@ class IdNode(Node):
         np.copyto(self._q_views[k], q)
         np.copyto(self._dq_views[k], dq)
         self._stamps[k] = stamp
+        self._stamp_msgs[k] = msg.header.stamp
         if not self._fresh[k]:
             self._fresh[k] = True
             self._n_fresh += 1
@@ -663,7 +779,7 @@ class IdNode(Node):
             t_ref = t_js - self._t0
             self._t_ref = t_ref
             v = ref.ref.sample(t_ref).vector
-            pos, rot, vel, acc = v[0:3], quaternion_to_matrix(v[3:7]), v[7:13], v[13:19]
+            pos, rot, vel, acc = v[0:3], _unit_quaternion_matrix(*v[3:7].tolist()), v[7:13], v[13:19]
         t_step = time.perf_counter()
         try:
             out = self._controller.step(q, dq, pos, rot, vel, acc)
@@ -675,12 +791,14 @@ class IdNode(Node):
         t_step = time.perf_counter() - t_step
         res = out.result
         tau = res.tau
-        if not np.isfinite(tau).all():
-            self._reject('non_finite_torque', f'the step gave non-finite torques {tau.tolist()}')
+        taul = tau.tolist()  # the checks and messages on Python floats (cheaper than numpy for N ~ 6)
+        if not all(map(math.isfinite, taul)):
+            self._reject('non_finite_torque', f'the step gave non-finite torques {taul}')
             return
         lo, hi = torque_envelope(self.system, dq)
-        sat = (tau > hi) | (tau < lo)
-        if sat.any():
+        sat = self._no_saturation
+        if any(t > h or t < l for t, l, h in zip(taul, lo.tolist(), hi.tolist())):
+            sat = (tau > hi) | (tau < lo)
             self._saturated_sets += 1
             envelope = self._settings.envelope_policy
             if envelope != 'report':
@@ -691,19 +809,20 @@ class IdNode(Node):
                                  f'(envelope_policy refuse): {tau[sat].tolist()} N m')
                     return
                 tau = np.clip(tau, lo, hi)
+                taul = tau.tolist()
         # --- publish ---------------------------------------------------------------------
-        stamp_msg = to_time_msg(t_js)
-        for msg, pub, sl in zip(self._cmd_msgs, self._cmd_pubs, self._slices):
-            msg.data = tau[sl].tolist()
+        for msg, pub, (a, b) in zip(self._cmd_msgs, self._cmd_pubs, self._arm_bounds):
+            msg.data = array('d', taul[a:b])  # an array('d') is taken as is (a list is checked per item)
             pub.publish(msg)
-        w6 = self._wrench6
-        iw = res.internal_wrench
-        if iw.size and np.isfinite(iw).all():
-            w6[self._task_rows] = iw[:self._d]
+        iw = res.internal_wrench.tolist()
+        if iw and all(map(math.isfinite, iw)):
+            w6 = self._wrench6
+            for row, value in zip(self._task_rows, iw[:self._d]):
+                w6[row] = value
             wm = self._wrench_msg
-            wm.header.stamp = stamp_msg
+            wm.header.stamp = self._stamp_msgs[stamps.index(t_js)]  # the newest state's own stamp
             f, m = wm.wrench.force, wm.wrench.torque
-            f.x, f.y, f.z, m.x, m.y, m.z = w6.tolist()
+            f.x, f.y, f.z, m.x, m.y, m.z = w6
             self._wrench_pub.publish(wm)
         # --- book-keeping (no allocation beyond the copies kept for diagnostics) -------------
         self._commands += 1
@@ -828,6 +947,20 @@ class IdNode(Node):
             f'(t0 = {"header stamp " + format(ref.stamp, ".9f") if ref.stamp else "first joint-state set"}), '
             f'IK in {seconds:.2f} s')
 
+    async def _answer_capacity(self, request: Trigger.Request, reply: Any) -> None:
+        """The capacity service's task: compute (or take from the cache), then send the response."""
+        try:
+            response = await self._on_query_capacity(request, Trigger.Response())
+        except Exception as exc:  # noqa: BLE001 - the client still gets an answer
+            response = Trigger.Response(success=False,
+                                        message=f'capacity computation failed: {type(exc).__name__}: {exc}')
+            self.get_logger().error(response.message)
+        try:
+            reply(response)
+        except Exception as exc:  # noqa: BLE001 - the client is gone, or the node is shutting down
+            if self.context.ok():
+                self.get_logger().warn(f'capacity response not sent: {exc}')
+
     async def _on_query_capacity(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         ref = self._latest_ref
         if ref is None or ref.trajectory is None:
@@ -887,8 +1020,7 @@ class IdNode(Node):
 
     def _job_async(self, name: str, *args: Any) -> Future:
         """:meth:`_job` in the job thread; a Future to await (the executor is woken when it is done)."""
-        executor = self.executor
-        future = Future(executor=executor)
+        future = Future()  # no executor: nothing is scheduled on it, the awaiting task polls it
 
         def run() -> None:
             try:
@@ -897,14 +1029,51 @@ class IdNode(Node):
                 future.set_exception(exc)
             except Exception as exc:  # noqa: BLE001 - a bug must not end the node: the job fails
                 future.set_exception(JobError(f'unexpected {type(exc).__name__}: {exc}'))
-            if executor is not None:
-                try:
-                    executor.wake()
-                except Exception:  # noqa: BLE001 - the executor is gone (shutdown)
-                    pass
+            self._wake_executor()
 
         self._job_thread.submit(run)
         return future
+
+    def _wake_executor(self) -> None:
+        """Make the executor look at its blocked tasks again (any thread)."""
+        try:
+            kick = self._kick_future
+            if kick is not None:  # EventsExecutor: end the current bounded wait
+                if not kick.done():
+                    kick.set_result(None)
+                return
+            executor = self.executor
+            if executor is not None:
+                executor.wake()
+        except Exception:  # noqa: BLE001 - the executor is gone (shutdown)
+            pass
+
+    def _serialized(self, coroutine_function: Any, *args: Any) -> Task | None:
+        """Run ``coroutine_function(*args)`` as an executor task after every task started before.
+
+        The reference subscription and the capacity service go through here: a query that
+        arrives while a new reference's IK runs is answered once it is done. The task never
+        raises (an exception would stop the executor): a bug is logged.
+        """
+        executor = self.executor
+        if executor is None:
+            return None
+        previous, mine = self._serial_tail, Future()
+        self._serial_tail = mine
+
+        async def run() -> None:
+            try:
+                if previous is not None:
+                    await previous
+                await coroutine_function(*args)
+            except Exception as exc:  # noqa: BLE001 - a bug must not end the node
+                self.get_logger().error(
+                    f'{getattr(coroutine_function, "__name__", "task")} failed: {type(exc).__name__}: {exc}')
+            finally:
+                mine.set_result(None)
+                self._wake_executor()  # the next task may go on
+
+        return executor.create_task(run)
 
     def destroy_node(self) -> None:
         worker = getattr(self, '_worker', None)
@@ -984,7 +1153,7 @@ class IdNode(Node):
         values = {'distribution': s.method, 'kp': s.kp, 'kd': s.kd,
                   'on_invalid_input': s.on_invalid_input, 'envelope_policy': s.envelope_policy,
                   'loop_tolerance': s.loop_tolerance, 'loop_closure_error': self._last_loop_error,
-                  'commands': self._commands}
+                  'commands': self._commands, 'executor': self.executor_kind}
         singular = self._last_singular
         if singular is not None:
             values['singular.last_matrix'] = singular.what
@@ -1036,22 +1205,68 @@ def main(args: list[str] | None = None) -> int:
         print(f'{NODE_NAME}: error: {error}', file=sys.stderr, flush=True)
         return 1
     node: IdNode | None = None
+    executor: Any = None
     status = 0
     try:
+        choice = os.environ.get(EXECUTOR_ENV, '') or 'events'
+        if choice not in EXECUTORS:
+            raise StartupError(f'{EXECUTOR_ENV}={choice!r}: use one of {", ".join(EXECUTORS)}')
         node = IdNode()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        executor.spin()
+        executor = make_executor(node, choice)
+        run_executor(node, executor)
     except StartupError as exc:
         print(f'{NODE_NAME}: error: {exc}', file=sys.stderr, flush=True)
         status = 1
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
+        if executor is not None:
+            try:
+                executor.shutdown()  # EventsExecutor: unregisters its middleware callbacks
+            except Exception:  # noqa: BLE001 - nothing left to stop
+                pass
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
     return status
+
+
+def make_executor(node: IdNode, choice: str = 'events') -> Any:
+    """The executor for ``node`` (added to it): EventsExecutor if asked for and available."""
+    executor: Any = None
+    if choice == 'events':
+        try:
+            from rclpy.experimental import EventsExecutor
+        except ImportError:
+            node.get_logger().warn('this rclpy has no rclpy.experimental.EventsExecutor: '
+                                   'using the SingleThreadedExecutor')
+        else:
+            executor = EventsExecutor()
+            node.executor_kind = 'events'
+    if executor is None:
+        executor = SingleThreadedExecutor()
+        node.executor_kind = 'single'
+    executor.add_node(node)
+    return executor
+
+
+def run_executor(node: IdNode, executor: Any) -> None:
+    """Spin until the context shuts down (then ExternalShutdownException, or KeyboardInterrupt).
+
+    An EventsExecutor spins in bounded waits (its ``spin()`` busy-waits in rclpy 7.1.6, see
+    the module docstring): each ends after EVENTS_SPIN_PERIOD or when ``node`` kicks it, and
+    the next one starts with the tasks that were blocked.
+    """
+    if node.executor_kind != 'events':
+        executor.spin()
+        return
+    try:
+        while True:
+            kick = Future()
+            node._kick_future = kick
+            executor.spin_until_future_complete(kick, timeout_sec=EVENTS_SPIN_PERIOD)
+    finally:
+        node._kick_future = None
 
 
 if __name__ == '__main__':
