@@ -129,7 +129,9 @@ EventsExecutor of rclpy 7.1.6 is experimental, and the node works around what it
       completes a task's future (the job thread, a finished task) kicks the executor.
 Each reference or capacity task hands its job to a job thread (which waits for the worker
 process) and awaits it, so the executor keeps serving joint states, parameters and timers
-meanwhile.
+meanwhile. A joint-state callback also takes what the arms' queues already hold, one message
+per arm in turn (:meth:`IdNode._on_joint_states`): the EventsExecutor delivers a whole burst
+of one arm's messages before the other's, which would leave most of them unpaired.
 """
 from __future__ import annotations
 
