@@ -9,18 +9,21 @@ Run (after ``scripts/setup.sh``; ``source scripts/env.sh`` or call the venv's py
 What it does, all in one run (absolute times on a shared 2-core machine are noisy: compare
 the ratios, which are measured side by side):
 
-1. Starts the INSTALLED ``id_node`` (paper config) and two echo processes
-   (``_bench_ros.py echo`` on ``/echo_st/...`` and ``/echo_mt/...``): the same bare node
-   under rclpy's SingleThreadedExecutor and under MultiThreadedExecutor(num_threads=2), which
-   is what id_node spins, publishes a whole-trajectory reference (the reference_node default:
-   quintic move, 151 points) latched on /object/reference and waits until id_node's
-   /diagnostics says the trajectory was accepted.
+1. Starts the INSTALLED ``id_node`` (paper config) and the other targets of ``--targets``: bare
+   echo nodes (``_bench_ros.py echo``, prefix /<target>): ``echo_st`` on rclpy's
+   SingleThreadedExecutor (the baseline of the ratios), ``echo_ev`` on
+   rclpy.experimental.EventsExecutor (what id_node spins), optionally ``echo_mt`` on
+   MultiThreadedExecutor(num_threads=2); optionally ``id_st``, a second installed id_node with
+   ``COOP_ID_NODE_EXECUTOR=single``, and ``id_base`` (``--base-id FILE``), id_node from another
+   source file (e.g. the previous commit's) on the installed library: before/after in one run.
+   Publishes a whole-trajectory reference (the reference_node default: quintic move, 151
+   points) latched on /object/reference and waits until every id_node target's /diagnostics
+   says the trajectory was accepted.
 2. Latency, one in flight (ping-pong): this process publishes arm1's then arm2's
    ``JointState`` (initial positions, loop-consistent random velocities, stamps +1 ms per
    set) and measures from just before publishing arm2's message to the receipt of both
    ``effort_commands``; at most one set per ms; a set unanswered after 1 s is lost. Blocks of ``--block-seconds`` alternate
-   between the targets (id_node, echo_st, echo_mt) ``--blocks`` times, so drift in the
-   machine load hits all of them alike.
+   between the targets ``--blocks`` times, so drift in the machine load hits all of them alike.
 3. Rate, open loop: for every rate of ``--rates`` the driver publishes sets on a fixed
    schedule for ``--rate-seconds`` and counts the answered sets (min over the arms) and the
    answer rate; the echo nodes show what the driver + rclpy + machine can do at all.
@@ -44,10 +47,13 @@ sys.path.insert(0, str(HERE.parent))
 import _bench_ros as br  # noqa: E402
 
 #: every target this benchmark knows; ``--targets`` picks some (default DEFAULT_TARGETS)
-ALL_TARGETS = ("id_node", "id_st", "echo_st", "echo_ev", "echo_mt")
+ALL_TARGETS = ("id_node", "id_st", "id_base", "echo_st", "echo_ev", "echo_mt")
 DEFAULT_TARGETS = ("id_node", "echo_st", "echo_ev")
 TARGETS = DEFAULT_TARGETS  # set from --targets in main()
-PREFIX = {"id_node": "", "id_st": "/id_st", "echo_st": "/echo_st", "echo_ev": "/echo_ev", "echo_mt": "/echo_mt"}
+PREFIX = {"id_node": "", "id_st": "/id_st", "id_base": "/id_base", "echo_st": "/echo_st", "echo_ev": "/echo_ev",
+          "echo_mt": "/echo_mt"}
+#: the id_node targets (not echoes): each gets the reference and is waited for until it accepted it
+ID_TARGETS = ("id_node", "id_st", "id_base")
 #: echo targets and their executors: SingleThreadedExecutor, rclpy.experimental.EventsExecutor,
 #: MultiThreadedExecutor(num_threads=2)
 ALL_EXECUTORS = {"echo_st": "single", "echo_ev": "events", "echo_mt": "multi"}
@@ -55,13 +61,34 @@ EXECUTOR = {t: e for t, e in ALL_EXECUTORS.items() if t in TARGETS}
 ARMS = ("arm1", "arm2")
 
 
+def _remapped(name: str) -> list[str]:
+    """ROS arguments: node ``name``, its topics under /<name> (the reference topic stays shared)."""
+    remaps = [f"/{a}/{t}:=/{name}/{a}/{t}" for a in ARMS for t in ("joint_states", "effort_commands")]
+    remaps += [f"/object/internal_wrench:=/{name}/object/internal_wrench", f"/diagnostics:=/{name}/diagnostics",
+               f"__node:={name}"]
+    return [x for r in remaps for x in ("-r", r)]
+
+
 def id_st_command(id_exe: Path, config: Path) -> list:
     """A second installed id_node on the SingleThreadedExecutor (``COOP_ID_NODE_EXECUTOR=single``),
-    node ``id_st``, its topics remapped under /id_st (the reference stays shared)."""
-    remaps = [f"/{a}/{t}:=/id_st/{a}/{t}" for a in ARMS for t in ("joint_states", "effort_commands")]
-    remaps += ["/object/internal_wrench:=/id_st/object/internal_wrench", "/diagnostics:=/id_st/diagnostics",
-               "__node:=id_st"]
-    return [id_exe, "--ros-args", "-p", f"config:={config}", *[x for r in remaps for x in ("-r", r)]]
+    node ``id_st``, its topics remapped under /id_st."""
+    return [id_exe, "--ros-args", "-p", f"config:={config}", *_remapped("id_st")]
+
+
+def id_base_command(source: Path, log_dir: Path, config: Path) -> list:
+    """id_node from another ``id_node.py`` (``--base-id``; e.g. the last commit's, from ``git show``),
+    run against a copy of the installed package with only that file replaced (so the library,
+    physics included, is the same as the installed id_node's), node ``id_base`` under /id_base."""
+    import shutil
+    site = next((br.install_prefix() / "lib").glob("python3*/site-packages"))
+    base = log_dir / "id_base_site"
+    if not base.exists():
+        for pkg in ("coop_dynamics", "msg_adapters"):
+            shutil.copytree(site / pkg, base / pkg, ignore=shutil.ignore_patterns("__pycache__"))
+        shutil.copyfile(source, base / "coop_dynamics" / "nodes" / "id_node.py")
+    code = (f"import sys; sys.path.insert(0, {str(base)!r}); "
+            "from coop_dynamics.nodes.id_node import main; sys.exit(main())")
+    return [sys.executable, "-c", code, "--ros-args", "-p", f"config:={config}", *_remapped("id_base")]
 
 
 class Driver:
@@ -222,9 +249,10 @@ def wait_reference_accepted(node, executor, proc, timeout: float, topic: str = "
 
 # -------------------------------------------------------------------------------- restarts
 def restart_rounds(node, executor, procs: br.Processes, id_exe: Path, config: Path, rounds: int,
-                   rates: tuple[float, ...] = (100.0, 250.0), seconds: float = 3.0) -> list[dict]:
-    """Each round starts id_node, echo_mt and echo_st afresh, one at a time, and runs the open-loop
-    test at low rates: shows whether a slow run is the node's code or its executor's state."""
+                   rates: tuple[float, ...] = (100.0, 250.0), seconds: float = 3.0,
+                   base_source: Path | None = None) -> list[dict]:
+    """Each round starts every target afresh, one at a time, and runs the open-loop test at low
+    rates: shows whether a slow run is the node's code or its executor's state."""
     from trajectory_msgs.msg import MultiDOFJointTrajectory
     system, q, dqs = br.paper_inputs(config)
     drv = Driver(node, executor, system, q, dqs)
@@ -239,16 +267,17 @@ def restart_rounds(node, executor, procs: br.Processes, id_exe: Path, config: Pa
                     cmd = [id_exe, "--ros-args", "-p", f"config:={config}"]
                 elif tgt == "id_st":
                     cmd, env = id_st_command(id_exe, config), {"COOP_ID_NODE_EXECUTOR": "single"}
+                elif tgt == "id_base":
+                    cmd = id_base_command(base_source, procs.log_dir, config)
                 else:
                     cmd = br.helper_cmd("echo", "--prefix", PREFIX[tgt], "--executor", EXECUTOR[tgt])
                 proc = procs.start(f"{tgt}_round{rnd}", cmd, env=env)
-                is_id = tgt in ("id_node", "id_st")
+                is_id = tgt in ID_TARGETS
                 try:
                     br.wait_matched(executor, drv.pubs[tgt] + ([ref_pub] if is_id else []), drv.subs[tgt],
                                     procs=[proc], what=tgt)
                     if is_id:
-                        wait_reference_accepted(node, executor, proc, 60.0,
-                                                topic="/id_st/diagnostics" if tgt == "id_st" else "/diagnostics")
+                        wait_reference_accepted(node, executor, proc, 60.0, topic=f"{PREFIX[tgt]}/diagnostics")
                     drv.pids[tgt] = proc.pid
                     for rate in rates:
                         r = drv.openloop(tgt, rate, seconds)
@@ -377,6 +406,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--targets", default=",".join(DEFAULT_TARGETS),
                     help=f"comma-separated targets of the latency/rate tests, from {', '.join(ALL_TARGETS)}; "
                          "id_node and echo_st are always measured (the ratios are against echo_st)")
+    ap.add_argument("--base-id", type=Path, metavar="ID_NODE_PY",
+                    help="also measure target id_base: id_node from this id_node.py (e.g. "
+                         "`git show HEAD~1:coop_dynamics/nodes/id_node.py > /tmp/id_node_base.py`) on the installed library")
     ap.add_argument("--quick", action="store_true", help="1 block of 1.5 s, 1.5 s per rate, 0.5 s of plant sim")
     ap.add_argument("--keep-logs", action="store_true", help="keep the processes' logs (removed after a clean run)")
     ap.add_argument("--json", help="write the results here")
@@ -390,6 +422,14 @@ def main(argv: list[str] | None = None) -> int:
     if unknown:
         print(f"bench_nodes: error: unknown --targets {', '.join(sorted(unknown))} (choose from {', '.join(ALL_TARGETS)})",
               file=sys.stderr)
+        return 2
+    if a.base_id is not None:
+        if not a.base_id.is_file():
+            print(f"bench_nodes: error: --base-id {a.base_id}: no such file", file=sys.stderr)
+            return 2
+        wanted.add("id_base")
+    elif "id_base" in wanted:
+        print("bench_nodes: error: target id_base needs --base-id FILE", file=sys.stderr)
         return 2
     TARGETS = tuple(t for t in ALL_TARGETS if t in wanted)
     EXECUTOR = {t: e for t, e in ALL_EXECUTORS.items() if t in TARGETS}
@@ -423,8 +463,11 @@ def main(argv: list[str] | None = None) -> int:
             idp = procs.start("id_node", [id_exe, "--ros-args", "-p", f"config:={config}"])
             echo = {t: procs.start(t, br.helper_cmd("echo", "--prefix", PREFIX[t], "--executor", EXECUTOR[t]))
                     for t in EXECUTOR}
-            if "id_st" in TARGETS:  # not an echo, but started, stopped and timed like one
+            # the other id_node targets are not echoes, but started, stopped and timed like them
+            if "id_st" in TARGETS:
                 echo["id_st"] = procs.start("id_st", id_st_command(id_exe, config), env={"COOP_ID_NODE_EXECUTOR": "single"})
+            if "id_base" in TARGETS:
+                echo["id_base"] = procs.start("id_base", id_base_command(a.base_id, log_dir, config))
             ref_pub = node.create_publisher(MultiDOFJointTrajectory, "/object/reference", br.qos(1, latched=True))
             ref_pub.publish(br.reference_message(system))
             drv = Driver(node, executor, system, q, dqs)
@@ -434,8 +477,9 @@ def main(argv: list[str] | None = None) -> int:
             br.wait_matched(executor, all_pubs, all_subs, procs=[idp, *echo.values()], what="id_node/echo")
             t = time.monotonic()
             ref_status = wait_reference_accepted(node, executor, idp, 60.0)
-            if "id_st" in TARGETS:
-                wait_reference_accepted(node, executor, echo["id_st"], 60.0, topic="/id_st/diagnostics")
+            for other in ("id_st", "id_base"):
+                if other in TARGETS:
+                    wait_reference_accepted(node, executor, echo[other], 60.0, topic=f"{PREFIX[other]}/diagnostics")
             print(f"reference accepted by id_node ({ref_status.get('points')} points, "
                   f"IK {float(ref_status.get('ik_seconds', 'nan')):.2f} s), waited {time.monotonic() - t:.1f} s", flush=True)
             for tgt in TARGETS:  # warm-up (caches, first-use allocations)
@@ -487,7 +531,8 @@ def main(argv: list[str] | None = None) -> int:
             node.destroy_publisher(ref_pub)
 
         if a.restarts > 0:
-            results["restarts"] = restart_rounds(node, executor, procs, id_exe, config, a.restarts)
+            results["restarts"] = restart_rounds(node, executor, procs, id_exe, config, a.restarts,
+                                                 base_source=a.base_id)
         if not a.skip_plant:
             results["plant"] = [plant_lockstep(node, executor, procs, plant_exe, config, a.plant_sim, a.dt),
                                 plant_free(procs, plant_exe, config, a.plant_sim, a.dt)]
