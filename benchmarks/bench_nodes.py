@@ -75,6 +75,17 @@ def id_st_command(id_exe: Path, config: Path) -> list:
     return [id_exe, "--ros-args", "-p", f"config:={config}", *_remapped("id_st")]
 
 
+def base_env(items: list[str] | None) -> dict[str, str]:
+    """``--base-env NAME=VALUE`` items as a dict."""
+    out = {}
+    for item in items or []:
+        name, sep, value = item.partition("=")
+        if not sep or not name:
+            raise br.BenchError(f"--base-env {item!r}: expected NAME=VALUE")
+        out[name] = value
+    return out
+
+
 def id_base_command(source: Path, log_dir: Path, config: Path) -> list:
     """id_node from another ``id_node.py`` (``--base-id``; e.g. the last commit's, from ``git show``),
     run against a copy of the installed package with only that file replaced (so the library,
@@ -250,7 +261,7 @@ def wait_reference_accepted(node, executor, proc, timeout: float, topic: str = "
 # -------------------------------------------------------------------------------- restarts
 def restart_rounds(node, executor, procs: br.Processes, id_exe: Path, config: Path, rounds: int,
                    rates: tuple[float, ...] = (100.0, 250.0), seconds: float = 3.0,
-                   base_source: Path | None = None) -> list[dict]:
+                   base_source: Path | None = None, base_vars: list[str] | None = None) -> list[dict]:
     """Each round starts every target afresh, one at a time, and runs the open-loop test at low
     rates: shows whether a slow run is the node's code or its executor's state."""
     from trajectory_msgs.msg import MultiDOFJointTrajectory
@@ -268,7 +279,7 @@ def restart_rounds(node, executor, procs: br.Processes, id_exe: Path, config: Pa
                 elif tgt == "id_st":
                     cmd, env = id_st_command(id_exe, config), {"COOP_ID_NODE_EXECUTOR": "single"}
                 elif tgt == "id_base":
-                    cmd = id_base_command(base_source, procs.log_dir, config)
+                    cmd, env = id_base_command(base_source, procs.log_dir, config), base_env(base_vars)
                 else:
                     cmd = br.helper_cmd("echo", "--prefix", PREFIX[tgt], "--executor", EXECUTOR[tgt])
                 proc = procs.start(f"{tgt}_round{rnd}", cmd, env=env)
@@ -409,6 +420,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--base-id", type=Path, metavar="ID_NODE_PY",
                     help="also measure target id_base: id_node from this id_node.py (e.g. "
                          "`git show HEAD~1:coop_dynamics/nodes/id_node.py > /tmp/id_node_base.py`) on the installed library")
+    ap.add_argument("--base-env", action="append", default=[], metavar="NAME=VALUE",
+                    help="environment of id_base only (repeatable), e.g. COOP_DYNAMICS_PURE_PYTHON=1 for the "
+                         "Python physics the base code ran with")
     ap.add_argument("--quick", action="store_true", help="1 block of 1.5 s, 1.5 s per rate, 0.5 s of plant sim")
     ap.add_argument("--keep-logs", action="store_true", help="keep the processes' logs (removed after a clean run)")
     ap.add_argument("--json", help="write the results here")
@@ -467,7 +481,8 @@ def main(argv: list[str] | None = None) -> int:
             if "id_st" in TARGETS:
                 echo["id_st"] = procs.start("id_st", id_st_command(id_exe, config), env={"COOP_ID_NODE_EXECUTOR": "single"})
             if "id_base" in TARGETS:
-                echo["id_base"] = procs.start("id_base", id_base_command(a.base_id, log_dir, config))
+                echo["id_base"] = procs.start("id_base", id_base_command(a.base_id, log_dir, config),
+                                              env=base_env(a.base_env))
             ref_pub = node.create_publisher(MultiDOFJointTrajectory, "/object/reference", br.qos(1, latched=True))
             ref_pub.publish(br.reference_message(system))
             drv = Driver(node, executor, system, q, dqs)
@@ -532,7 +547,7 @@ def main(argv: list[str] | None = None) -> int:
 
         if a.restarts > 0:
             results["restarts"] = restart_rounds(node, executor, procs, id_exe, config, a.restarts,
-                                                 base_source=a.base_id)
+                                                 base_source=a.base_id, base_vars=a.base_env)
         if not a.skip_plant:
             results["plant"] = [plant_lockstep(node, executor, procs, plant_exe, config, a.plant_sim, a.dt),
                                 plant_free(procs, plant_exe, config, a.plant_sim, a.dt)]
