@@ -155,7 +155,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.exceptions import InvalidHandle
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -172,6 +172,8 @@ from coop_dynamics.control import Controller
 from coop_dynamics.errors import CoopDynamicsError, SingularConfigurationError
 from coop_dynamics.kinematics import loop_closure_error, object_pose
 from coop_dynamics.model import System, default_config_path, load_system
+from coop_dynamics.nodes._executors import executor_choice, shutdown_executor
+from coop_dynamics.nodes._executors import make_executor as _make_executor
 from coop_dynamics.nodes._startup import init_ros
 from coop_dynamics.planar_sample import PlanarSample, loop_violation_planar
 from coop_dynamics.rotations import quaternion_to_matrix
@@ -200,7 +202,6 @@ DEFAULT_KD = 20.0
 TIMING_WINDOW = 2000
 #: environment variable choosing the executor: ``events`` (default) or ``single``
 EXECUTOR_ENV = 'COOP_ID_NODE_EXECUTOR'
-EXECUTORS = ('events', 'single')
 #: s per bounded EventsExecutor wait (a kick or the context's shutdown ends one earlier)
 EVENTS_SPIN_PERIOD = 1.0
 #: joint-state messages one subscription callback takes from the arms' queues (besides its own)
@@ -1210,9 +1211,10 @@ def main(args: list[str] | None = None) -> int:
     executor: Any = None
     status = 0
     try:
-        choice = os.environ.get(EXECUTOR_ENV, '') or 'events'
-        if choice not in EXECUTORS:
-            raise StartupError(f'{EXECUTOR_ENV}={choice!r}: use one of {", ".join(EXECUTORS)}')
+        try:
+            choice = executor_choice(EXECUTOR_ENV)
+        except ValueError as exc:
+            raise StartupError(str(exc)) from None
         node = IdNode()
         executor = make_executor(node, choice)
         run_executor(node, executor)
@@ -1222,11 +1224,7 @@ def main(args: list[str] | None = None) -> int:
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        if executor is not None:
-            try:
-                executor.shutdown()  # EventsExecutor: unregisters its middleware callbacks
-            except Exception:  # noqa: BLE001 - nothing left to stop
-                pass
+        shutdown_executor(executor)
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
@@ -1235,20 +1233,7 @@ def main(args: list[str] | None = None) -> int:
 
 def make_executor(node: IdNode, choice: str = 'events') -> Any:
     """The executor for ``node`` (added to it): EventsExecutor if asked for and available."""
-    executor: Any = None
-    if choice == 'events':
-        try:
-            from rclpy.experimental import EventsExecutor
-        except ImportError:
-            node.get_logger().warn('this rclpy has no rclpy.experimental.EventsExecutor: '
-                                   'using the SingleThreadedExecutor')
-        else:
-            executor = EventsExecutor()
-            node.executor_kind = 'events'
-    if executor is None:
-        executor = SingleThreadedExecutor()
-        node.executor_kind = 'single'
-    executor.add_node(node)
+    executor, node.executor_kind = _make_executor(node, choice)
     return executor
 
 

@@ -64,6 +64,10 @@ Free-running (``lockstep: false``): a wall timer steps the integrator so that si
 commands in) with the last valid command of each arm held (zeros before the first); with
 ``rate_factor: 0`` it steps as fast as it can.
 
+Executor: rclpy's EventsExecutor (spun in bounded waits), or the SingleThreadedExecutor with
+``COOP_PLANT_EXECUTOR=single`` (see :mod:`coop_dynamics.nodes._executors`); /diagnostics
+reports which, and whether the compiled kernel runs.
+
 Speed: planar systems step in the compiled kernel (:mod:`coop_dynamics.compiled_kernel`,
 ~10 µs per RK4 step); the messages are built once and refilled (:mod:`msg_adapters.reusable`),
 and a topic without subscribers is not published at all.
@@ -90,7 +94,7 @@ from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.duration import Duration
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -103,6 +107,7 @@ from coop_dynamics.closed_chain import kinetic_energy, potential_energy
 from coop_dynamics.errors import CoopDynamicsError
 from coop_dynamics.kinematics import arm_frames, end_effector_jacobian, loop_closure_error
 from coop_dynamics.model import System, default_config_path, load_system
+from coop_dynamics.nodes._executors import executor_choice, make_executor, shutdown_executor
 from coop_dynamics.nodes._startup import init_ros
 from coop_dynamics.rotations import matrix_to_quaternion
 from coop_dynamics.simulation import Integrator, SimulationDiverged
@@ -116,6 +121,8 @@ from msg_adapters import (
 from msg_adapters.reusable import ClockBuffer, JointStateBuffer, PlanarOdometryBuffer
 
 NODE_NAME = "plant_node"
+#: environment variable choosing the executor: ``events`` (default) or ``single``
+EXECUTOR_ENV = "COOP_PLANT_EXECUTOR"
 #: Reliable, volatile, keep-last 10: joint states, commands, object state, clock, diagnostics.
 STREAM_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST, depth=10,
@@ -257,6 +264,7 @@ class PlantNode(Node):
         self._energy0 = self._energy(self.integrator.q, self.integrator.dq)
         self._last_energy: tuple[float, float] = self._energy0
         self._wall_start: float | None = None
+        self.executor_kind = "single"  # set by main(): "events" or "single"
         self._sim_ns_at_wall_start = 0
 
         group = MutuallyExclusiveCallbackGroup()  # every callback of the plant runs alone
@@ -545,6 +553,8 @@ class PlantNode(Node):
             "steps": st.steps,
             "dt_s": self.dt,
             "mode": "lockstep" if self.lockstep else "free_running",
+            "executor": self.executor_kind,
+            "compiled_kernel": self.integrator.compiled,
             "waiting_for_commands": bool(self.lockstep and not all(self.fresh)),
             "loop_closure_error": loop_closure_error(self.system, self.integrator.q),
             "kinetic_energy_J": ke,
@@ -600,15 +610,18 @@ def main(args: list[str] | None = None) -> int:
         print(f"{NODE_NAME}: error: {error}", file=sys.stderr, flush=True)
         return 2
     node: PlantNode | None = None
+    executor = None
     status = 0
     try:
         try:
+            choice = executor_choice(EXECUTOR_ENV)
             node = PlantNode()
         except (CoopDynamicsError, ValueError, FileNotFoundError) as exc:
             print(f"{NODE_NAME}: error: {exc}", file=sys.stderr, flush=True)
             return 2
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
+        executor, kind = make_executor(node, choice)
+        node.executor_kind = kind
+        # bounded waits (the EventsExecutor's spin() busy-waits in rclpy 7.1.6)
         while not node.finished:
             executor.spin_once(timeout_sec=0.1)
         node.flush()
@@ -621,6 +634,7 @@ def main(args: list[str] | None = None) -> int:
         # SIGINT/SIGTERM shut the context while a callback was publishing: a normal stop
         status = node.exit_code if node is not None else 0
     finally:
+        shutdown_executor(executor)
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()

@@ -109,6 +109,18 @@ def test_bad_config_and_parameter_files_one_line_and_non_zero_exit_for_every_exe
         assert expected[kind] in err, (exe, kind, err)
 
 
+def test_bad_executor_choice_is_one_line_and_non_zero_exit(tmp_path):
+    """COOP_ID_NODE_EXECUTOR / COOP_PLANT_EXECUTOR name the executor; a wrong name is refused."""
+    import os
+
+    for exe, var in (('id_node', 'COOP_ID_NODE_EXECUTOR'), ('plant_node', 'COOP_PLANT_EXECUTOR')):
+        proc = subprocess.run([str(launch_utils.executable_path(exe))], cwd=tmp_path, stdin=subprocess.DEVNULL,
+                              capture_output=True, text=True, timeout=60, env={**os.environ, var: 'multi'})
+        lines = [line for line in proc.stderr.splitlines() if line.strip()]
+        assert proc.returncode != 0 and 'Traceback' not in proc.stderr, (exe, proc.returncode, proc.stderr)
+        assert len(lines) == 1 and f"{var}='multi'" in lines[0] and 'events, single' in lines[0], (exe, lines)
+
+
 # ------------------------------------------------------------------------------------------
 def _value(value) -> ParameterValue:
     if isinstance(value, str):
