@@ -506,6 +506,87 @@ def _echo_main(argv: Sequence[str]) -> int:
     return 0
 
 
+def _stepper_main(argv: Sequence[str]) -> int:
+    """A bare lockstep "plant": what plant_node's lockstep protocol costs in rclpy, without physics.
+
+    Publishes state k (two JointStates, an Odometry, a Clock, stamped k * dt, messages built
+    once) and publishes state k + 1 as soon as both arms' effort commands arrived; stops after
+    state ``--steps``. State 0 is published again every 0.2 s until the first command.
+    """
+    p = argparse.ArgumentParser(prog="_bench_ros.py stepper")
+    p.add_argument("--steps", type=int, default=1000)
+    p.add_argument("--dt-ns", type=int, default=1_000_000)
+    p.add_argument("--executor", choices=("single", "events"), default="events")
+    a = p.parse_args(argv)
+    import rclpy
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from nav_msgs.msg import Odometry
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray
+
+    rclpy.init()
+    node = rclpy.create_node("bench_stepper")
+    arms = ("arm1", "arm2")
+    js_pubs = [node.create_publisher(JointState, f"/{arm}/joint_states", qos(10)) for arm in arms]
+    odom_pub = node.create_publisher(Odometry, "/object/state", qos(10))
+    clock_pub = node.create_publisher(Clock, "/clock", qos(10))
+    js = [JointState(name=[f"{arm}_joint{i}" for i in (1, 2, 3)]) for arm in arms]
+    odom, clock = Odometry(), Clock()
+    state = {"k": 0, "fresh": [False, False], "started": False, "done": False}
+
+    def publish() -> None:
+        sec, nsec = divmod(state["k"] * a.dt_ns, 1_000_000_000)
+        for pub, m in zip(js_pubs, js):
+            m.header.stamp.sec, m.header.stamp.nanosec = sec, nsec
+            m.position = m.velocity = m.effort = [0.1 * state["k"], 0.2, 0.3]
+            pub.publish(m)
+        odom.header.stamp.sec, odom.header.stamp.nanosec = sec, nsec
+        odom_pub.publish(odom)
+        clock.clock.sec, clock.clock.nanosec = sec, nsec
+        clock_pub.publish(clock)
+
+    def command(i: int):
+        def cb(msg: Float64MultiArray) -> None:
+            state["started"] = True
+            state["fresh"][i] = True
+            if all(state["fresh"]) and not state["done"]:
+                state["fresh"] = [False, False]
+                state["k"] += 1
+                publish()
+                if state["k"] >= a.steps:
+                    state["done"] = True
+        return cb
+
+    for i, arm in enumerate(arms):
+        node.create_subscription(Float64MultiArray, f"/{arm}/effort_commands", command(i), qos(10))
+    node.create_timer(0.2, lambda: None if state["started"] else publish())
+    if a.executor == "events":
+        from rclpy.experimental import EventsExecutor
+        executor = EventsExecutor()
+    else:
+        executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    print(json.dumps({"ready": node.get_name()}), flush=True)
+    try:
+        publish()
+        while not state["done"]:
+            executor.spin_once(timeout_sec=0.1)
+        for pub in (*js_pubs, odom_pub, clock_pub):  # the last state reaches the controller
+            from rclpy.duration import Duration
+            pub.wait_for_all_acked(Duration(seconds=2.0))
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        try:
+            executor.shutdown()
+        except Exception:  # noqa: BLE001
+            pass
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
 CONTROL_TOPICS = ("/arm1/joint_states", "/arm2/joint_states", "/arm1/effort_commands", "/arm2/effort_commands",
                   "/object/internal_wrench", "/object/state", "/clock")
 
@@ -627,7 +708,7 @@ def helper_cmd(mode: str, *args: Any) -> list[str]:
 
 if __name__ == "__main__":
     sys.path.insert(0, str(ROOT))
-    modes = {"echo": _echo_main, "publish": _publish_main}
+    modes = {"echo": _echo_main, "publish": _publish_main, "stepper": _stepper_main}
     if len(sys.argv) < 2 or sys.argv[1] not in modes:
         print(f"usage: {sys.argv[0]} {{{','.join(modes)}}} [options]", file=sys.stderr)
         sys.exit(2)

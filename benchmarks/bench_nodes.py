@@ -313,7 +313,10 @@ def parse_log_times(text: str, node: str = "plant_node") -> list[tuple[float, st
         rf"\[(\d+\.\d+)\] \[{node}\]: (.*)", text)]
 
 
-def plant_lockstep(node, executor, procs: br.Processes, exe: Path, config: Path, sim: float, dt: float) -> dict:
+def plant_lockstep(node, executor, procs: br.Processes, exe: Path, config: Path, sim: float, dt: float,
+                   bare: str | None = None) -> dict:
+    """plant_node in lockstep answered by a zero-torque controller in this process; with ``bare``
+    (an executor name) the same protocol against ``_bench_ros.py stepper`` (no physics) instead."""
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
     from diagnostic_msgs.msg import DiagnosticArray
@@ -352,8 +355,12 @@ def plant_lockstep(node, executor, procs: br.Processes, exe: Path, config: Path,
 
     subs = [node.create_subscription(JointState, f"/{a}/joint_states", cb(i), br.qos(10)) for i, a in enumerate(ARMS)]
     dsub = node.create_subscription(DiagnosticArray, "/diagnostics", dcb, br.qos(50))
-    proc = procs.start("plant_lockstep", [exe, "--ros-args", "-p", f"config:={config}", "-p", "lockstep:=true",
-                                          "-p", f"dt:={dt}", "-p", f"duration:={sim}"])
+    if bare is not None:
+        proc = procs.start(f"stepper_{bare}", br.helper_cmd("stepper", "--steps", int(round(sim / dt)),
+                                                            "--dt-ns", int(round(dt * 1e9)), "--executor", bare))
+    else:
+        proc = procs.start("plant_lockstep", [exe, "--ros-args", "-p", f"config:={config}", "-p", "lockstep:=true",
+                                              "-p", f"dt:={dt}", "-p", f"duration:={sim}"])
     try:
         br.wait_matched(executor, pubs, subs, procs=[proc], what="plant_node lockstep")
         st["ready"] = True
@@ -373,7 +380,8 @@ def plant_lockstep(node, executor, procs: br.Processes, exe: Path, config: Path,
     steps = st["answers"]
     step_ms = [float(v["step_time_mean_ms"]) for v in diag.get("all", []) if float(v.get("steps", 0)) > 0
                and float(v["step_time_mean_ms"]) > 0]
-    return {"mode": "lockstep + zero-torque controller", "sim_s": steps * dt, "wall_s": wall,
+    mode = "lockstep + zero-torque controller" if bare is None else f"bare stepper ({bare}), no physics, same protocol"
+    return {"mode": mode, "sim_s": steps * dt, "wall_s": wall,
             "rtf": steps * dt / wall, "steps": steps, "wall_per_step_ms": 1e3 * wall / max(steps, 1),
             "core_step_ms": (sum(step_ms) / len(step_ms)) if step_ms else math.nan, "exit_code": rc}
 
@@ -550,6 +558,8 @@ def main(argv: list[str] | None = None) -> int:
                                                  base_source=a.base_id, base_vars=a.base_env)
         if not a.skip_plant:
             results["plant"] = [plant_lockstep(node, executor, procs, plant_exe, config, a.plant_sim, a.dt),
+                                plant_lockstep(node, executor, procs, plant_exe, config, a.plant_sim, a.dt,
+                                               bare="events"),
                                 plant_free(procs, plant_exe, config, a.plant_sim, a.dt)]
     except br.BenchError as exc:
         print(f"bench_nodes: error: {exc}", file=sys.stderr)
@@ -615,7 +625,16 @@ def report(res: dict, a) -> None:
                  p["exit_code"]] for p in res["plant"]]
         print(br.table(["mode", "steps", "sim s", "wall s", "sim/wall", "wall ms/step", "core RK4 ms/step (diag)",
                         "exit"], rows))
-        print(f"goal >= 20x real time: {'met' if min(p['rtf'] for p in res['plant']) >= 20 else 'NOT met'}\n")
+        free = [p["rtf"] for p in res["plant"] if p["mode"].startswith("free-running")]
+        lock = [p for p in res["plant"] if p["mode"].startswith("lockstep")]
+        bare = [p for p in res["plant"] if p["mode"].startswith("bare stepper")]
+        if free:
+            print(f"goal >= 20x real time (as fast as it can, no subscribers): "
+                  f"{'met' if min(free) >= 20 else 'NOT met'} ({min(free):.1f}x)")
+        if lock and bare:
+            print(f"lockstep: {lock[0]['rtf']:.2f}x real time = {lock[0]['rtf'] / bare[0]['rtf']:.2f} of the bare "
+                  f"stepper's {bare[0]['rtf']:.2f}x (the rclpy round trip per step bounds it, not the physics)")
+        print()
     if res.get("stop_problems"):
         print("stop problems:", "; ".join(res["stop_problems"]))
     print(br.fingerprint_line(res.get("fingerprint", {})))
