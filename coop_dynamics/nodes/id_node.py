@@ -210,6 +210,10 @@ DRAIN_LIMIT = 40
 
 _RELIABLE_10 = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
                           durability=DurabilityPolicy.VOLATILE, history=HistoryPolicy.KEEP_LAST)
+#: publishers: a writer history of 1000 (a reliable KEEP_LAST writer drops its oldest sample when
+#: full, acknowledged or not: with 10, a recorder 10 sets behind lost commands; see plant_node)
+_RELIABLE_PUB = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+                           durability=DurabilityPolicy.VOLATILE, history=HistoryPolicy.KEEP_LAST)
 #: like reference_node's publisher (and /robot_description): a late joiner still gets it
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL, history=HistoryPolicy.KEEP_LAST)
@@ -594,10 +598,10 @@ class IdNode(Node):
         self._cmd_pubs = []
         for arm in arms:
             self._cmd_pubs.append(self.create_publisher(
-                Float64MultiArray, f'/{arm.name}/effort_commands', _RELIABLE_10))
+                Float64MultiArray, f'/{arm.name}/effort_commands', _RELIABLE_PUB))
             self._cmd_msgs.append(effort_command_msg(np.zeros(arm.dof)))
         self._zero_msgs = [effort_command_msg(np.zeros(arm.dof)) for arm in arms]
-        self._wrench_pub = self.create_publisher(WrenchStamped, '/object/internal_wrench', _RELIABLE_10)
+        self._wrench_pub = self.create_publisher(WrenchStamped, '/object/internal_wrench', _RELIABLE_PUB)
         self._wrench_msg = WrenchStamped()
         self._wrench_msg.header.frame_id = 'world'
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', _RELIABLE_10)

@@ -128,6 +128,14 @@ STREAM_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST, depth=10,
     reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE,
 )
+#: The same with a writer history of 1000: a reliable KEEP_LAST writer drops its oldest sample
+#: when the history is full, acknowledged or not, so with depth 10 a subscriber whose middleware
+#: thread fell 10 steps behind (a recorder or test process on a loaded machine; the plant runs
+#: ~1 kHz in lockstep) lost states. Depth is not part of QoS matching: subscribers are unaffected.
+PUBLISH_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST, depth=1000,
+    reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE,
+)
 _NS = 1_000_000_000
 #: wall seconds a free-running tick may spend stepping before it yields to the executor
 _TICK_BUDGET_S = 0.005
@@ -269,9 +277,9 @@ class PlantNode(Node):
 
         group = MutuallyExclusiveCallbackGroup()  # every callback of the plant runs alone
         self.group = group
-        self.joint_pubs = [self.create_publisher(JointState, f"/{a}/joint_states", STREAM_QOS) for a in self.arm_names]
-        self.object_pub = self.create_publisher(Odometry, "/object/state", STREAM_QOS)
-        self.clock_pub = self.create_publisher(Clock, "/clock", STREAM_QOS)
+        self.joint_pubs = [self.create_publisher(JointState, f"/{a}/joint_states", PUBLISH_QOS) for a in self.arm_names]
+        self.object_pub = self.create_publisher(Odometry, "/object/state", PUBLISH_QOS)
+        self.clock_pub = self.create_publisher(Clock, "/clock", PUBLISH_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", STREAM_QOS)
         # messages built once and refilled per step (msg_adapters.reusable); subscription counts
         # read from the rcl handles directly (rclpy's wrapper adds ~3 µs of locking per call,
