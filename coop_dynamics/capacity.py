@@ -100,12 +100,25 @@ def payload_torque_terms(system: System, q: np.ndarray, dq: np.ndarray, ddq: np.
     terms = chain_terms(system.with_object(obj_a), q, dq)
     rows = list(system.task_rows)
     ddq = np.asarray(ddq, dtype=float)
+    from .planar import planar_constants
+
+    planar = planar_constants(system) is not None
     ys = []
     for obj in (obj_a, obj_b):
-        m6 = object_mass_matrix(obj, terms.object_rotation)
-        h6 = object_bias_wrench(obj, terms.object_rotation, terms.omega, system.gravity)
-        terms_m = ChainTerms(**{**terms.__dict__, "object_mass": m6[..., rows, :][..., rows],
-                                "object_bias": h6[..., rows]})
+        if planar:
+            # rows x, y, yaw of the 6-D terms below for a rotation about z: the world inertia's zz
+            # element is the body's, and the gyroscopic moment has no z component
+            mass = np.zeros(terms.object_mass.shape)
+            mass[..., 0, 0] = mass[..., 1, 1] = obj.mass
+            mass[..., 2, 2] = obj.inertia[2, 2]
+            bias = np.zeros(terms.object_bias.shape)
+            bias[..., 0] = -obj.mass * system.gravity[0]
+            bias[..., 1] = -obj.mass * system.gravity[1]
+        else:
+            m6 = object_mass_matrix(obj, terms.object_rotation)
+            h6 = object_bias_wrench(obj, terms.object_rotation, terms.omega, system.gravity)
+            mass, bias = m6[..., rows, :][..., rows], h6[..., rows]
+        terms_m = ChainTerms(**{**terms.__dict__, "object_mass": mass, "object_bias": bias})
         ys.append(object_motion_wrench(system, terms_m, ddq)[1])
     w = validate_weights(system, weights)
     sh = validate_shares(system, shares)
