@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import argparse
 import atexit
-import fcntl
 import json
 import math
 import os
@@ -73,29 +72,22 @@ def installed_config(name: str = "paper.yaml") -> Path:
 
 
 # ------------------------------------------------------------------------------ isolation
-_domain_fds: dict[int, int] = {}
-
-
 def acquire_domain(requested: int | None = None) -> int:
-    """Lock and return a ROS domain id (``requested``, or the first free one in 80..101)."""
-    lock_dir = Path(os.environ.get("COOP_ROS_DOMAIN_LOCK_DIR") or Path(tempfile.gettempdir()) / "coop_dynamics_ros_domains")
-    lock_dir.mkdir(parents=True, exist_ok=True)
+    """Lock and return a ROS domain id (``requested``, or the first free one in 80..101).
+
+    The lock files are the test harness's (:mod:`coop_dynamics.domain_lock`), so a benchmark
+    never shares a domain with a running test or another benchmark.
+    """
+    from coop_dynamics import domain_lock
+
+    if requested is not None and not 0 <= requested <= 101:
+        raise BenchError(f"--domain {requested}: use 0..101 (80..101 for benchmarks)")
     candidates = [requested] if requested is not None else list(range(DOMAIN_MIN, DOMAIN_MAX + 1))
-    for d in candidates:
-        if not 0 <= d <= 101:
-            raise BenchError(f"--domain {d}: use 0..101 (80..101 for benchmarks)")
-        fd = os.open(lock_dir / f"{d}.lock", os.O_RDWR | os.O_CREAT, 0o666)
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            os.close(fd)
-            continue
-        os.ftruncate(fd, 0)
-        os.write(fd, f"{os.getpid()} benchmark\n".encode())
-        _domain_fds[d] = fd
-        return d
-    raise BenchError(f"ROS domain {'id ' + str(requested) if requested is not None else 'ids 80..101'} "
-                     f"held by another process (lock files in {lock_dir})")
+    d = domain_lock.lock_domain(candidates, "benchmark")
+    if d is None:
+        raise BenchError(f"ROS domain {'id ' + str(requested) if requested is not None else 'ids 80..101'} "
+                         f"held by another process (lock files in {domain_lock.domain_lock_dir()})")
+    return d
 
 
 def setup_environment(domain: int) -> Path:

@@ -21,17 +21,17 @@ Nothing here imports rclpy at module level: the domain allocation runs without R
 
 from __future__ import annotations
 
-import fcntl
 import os
 import re
 import shutil
 import signal
 import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 from typing import Any, Callable, Mapping, Optional, Sequence
+
+from coop_dynamics import domain_lock
 
 PACKAGE = 'coop_dynamics'
 REPO_ROOT = Path(__file__).resolve().parents[2]
@@ -72,21 +72,13 @@ def share_path(*parts: str) -> Path:
 # ROS domain ids: one per test process, machine-wide
 # --------------------------------------------------------------------------------------------
 
-_held_domain_locks: dict[int, int] = {}
-
-
-def domain_lock_dir() -> Path:
-    """Folder of the per-domain lock files (``$COOP_ROS_DOMAIN_LOCK_DIR`` overrides)."""
-    env = os.environ.get('COOP_ROS_DOMAIN_LOCK_DIR')
-    return Path(env) if env else Path(tempfile.gettempdir()) / 'coop_dynamics_ros_domains'
-
-
 def allocate_domain_id(start: Optional[int] = None) -> int:
     """Reserve a ROS domain id in [DOMAIN_ID_MIN, DOMAIN_ID_MAX] for this process.
 
-    The id is held by an exclusive ``flock`` on ``<lock dir>/<id>.lock`` until
-    :func:`release_domain_id` or the end of the process, so no other process using this
-    function (another xdist worker, another pytest run on the machine) gets it meanwhile.
+    The id is held by an exclusive ``flock`` on ``<lock dir>/<id>.lock``
+    (:mod:`coop_dynamics.domain_lock`, shared with the benchmarks) until
+    :func:`release_domain_id` or the end of the process, so no other process using it
+    (another xdist worker, another pytest run, a benchmark) gets it meanwhile.
 
     Args:
         start: where to begin the search (default: derived from the pid and the xdist worker).
@@ -97,43 +89,22 @@ def allocate_domain_id(start: Optional[int] = None) -> int:
     Raises:
         RuntimeError: every id in the range is held.
     """
-    lock_dir = domain_lock_dir()
-    lock_dir.mkdir(parents=True, exist_ok=True)
     span = DOMAIN_ID_MAX - DOMAIN_ID_MIN + 1
     if start is None:
         worker = os.environ.get('PYTEST_XDIST_WORKER', 'gw0')
         worker_index = int(worker[2:]) if worker[2:].isdigit() else 0
         start = os.getpid() + 37 * worker_index
-    for k in range(span):
-        domain_id = DOMAIN_ID_MIN + (start + k) % span
-        if domain_id in _held_domain_locks:
-            continue
-        fd = os.open(lock_dir / f'{domain_id}.lock', os.O_RDWR | os.O_CREAT, 0o666)
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            os.close(fd)
-            continue
-        os.ftruncate(fd, 0)
-        os.write(fd, f'{os.getpid()}\n'.encode())
-        _held_domain_locks[domain_id] = fd
-        return domain_id
-    raise RuntimeError(
-        f'all ROS domain ids {DOMAIN_ID_MIN}..{DOMAIN_ID_MAX} are held by other test processes '
-        f'(lock files in {lock_dir})')
+    domain_id = domain_lock.lock_domain((DOMAIN_ID_MIN + (start + k) % span for k in range(span)), 'test')
+    if domain_id is None:
+        raise RuntimeError(
+            f'all ROS domain ids {DOMAIN_ID_MIN}..{DOMAIN_ID_MAX} are held by other test processes '
+            f'(lock files in {domain_lock_dir()})')
+    return domain_id
 
 
-def release_domain_id(domain_id: int) -> None:
-    """Give back an id from :func:`allocate_domain_id` (no-op if this process does not hold it)."""
-    fd = _held_domain_locks.pop(domain_id, None)
-    if fd is not None:
-        fcntl.flock(fd, fcntl.LOCK_UN)
-        os.close(fd)
-
-
-def held_domain_ids() -> list[int]:
-    """The domain ids this process holds."""
-    return sorted(_held_domain_locks)
+release_domain_id = domain_lock.unlock_domain
+held_domain_ids = domain_lock.held_domains
+domain_lock_dir = domain_lock.domain_lock_dir
 
 
 # --------------------------------------------------------------------------------------------
