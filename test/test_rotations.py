@@ -160,3 +160,23 @@ def test_log_exp_property(axis, angle):
     assert_close(rotation_exp(back), r, 1e-13, "exp(log(R))")
     if angle < np.pi - 1e-9:
         assert_close(back, v, 1e-9, "log(exp(v))")
+
+
+def test_single_quaternion_path_equals_batch_path():
+    """quaternion_to_matrix has a float path for one quaternion (per message); same matrices, same errors."""
+    import numpy as np
+    import pytest
+
+    from coop_dynamics.rotations import quaternion_to_matrix
+
+    rng = np.random.default_rng(12)
+    quats = rng.normal(size=(50, 4)) * rng.uniform(0.01, 10.0, size=(50, 1))
+    batch = quaternion_to_matrix(quats)
+    for q, ref in zip(quats, batch):
+        got = quaternion_to_matrix(q)
+        assert got.shape == (3, 3)
+        np.testing.assert_allclose(got, ref, rtol=0, atol=1e-15)
+        np.testing.assert_allclose(got @ got.T, np.eye(3), atol=1e-14)
+    for bad in ([0.0, 0.0, 0.0, 0.0], [np.nan, 0.0, 0.0, 1.0], [np.inf, 0.0, 0.0, 1.0]):
+        with pytest.raises(ValueError, match="zero or not finite"):
+            quaternion_to_matrix(np.array(bad))
