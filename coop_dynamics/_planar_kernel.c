@@ -403,6 +403,70 @@ static double cond3(const double *jx, const double *jy, const double *jw)
 enum { ZERO_INTERNAL = 0, OPTIMAL = 1 };
 enum { SINGULAR_JACOBIAN = 5, SINGULAR_GQG = 6, UNSUPPORTED = 7 };
 
+/* Zero-internal-force inverse dynamics of one sample (eqs. 28-30, the equal-share W^+):
+ * tau (N), grasp wrenches (r x 3), object wrench Y (3) and object acceleration (3). */
+static void zero_internal_id(const Consts *k, const ArmTerms *t, const double *ddq, double *tau, double forces[][3],
+                             double *y, double *acc_obj)
+{
+    const int n = k->n, r = k->r;
+    const ArmTerms *t0 = &t[0];
+    const double w2 = t0->w * t0->w;
+    double jc0[MAXN], jc1[MAXN];
+    const double *jc2 = t0->jw;
+    for (int j = 0; j < n; j++) {
+        jc0[j] = t0->jx[j] - t0->sy * jc2[j];
+        jc1[j] = t0->jy[j] + t0->sx * jc2[j];
+    }
+    double ao0 = t0->aex - w2 * t0->sx, ao1 = t0->aey - w2 * t0->sy, ao2 = 0.0;
+    for (int j = 0; j < n; j++) {
+        ao0 += jc0[j] * ddq[j];
+        ao1 += jc1[j] * ddq[j];
+        ao2 += jc2[j] * ddq[j];
+    }
+    const double m = k->m_obj, izz = k->izz_obj, inv_r = 1.0 / r;
+    const double y0 = m * (ao0 - k->gx), y1 = m * (ao1 - k->gy), y2 = izz * ao2;
+    for (int a = 0; a < r; a++) {
+        const ArmTerms *ta = &t[a];
+        forces[a][0] = inv_r * y0;
+        forces[a][1] = inv_r * y1;
+        forces[a][2] = inv_r * (-ta->sy * y0 + ta->sx * y1 + y2);
+        for (int i = 0; i < n; i++) {
+            double acc_i = 0.0;
+            for (int j = 0; j < n; j++) acc_i += ta->m[i][j] * ddq[a * n + j];
+            tau[a * n + i] = acc_i - ta->re[i] + ta->jx[i] * forces[a][0] + ta->jy[i] * forces[a][1]
+                             + ta->jw[i] * forces[a][2];
+        }
+    }
+    y[0] = y0;
+    y[1] = y1;
+    y[2] = y2;
+    acc_obj[0] = ao0;
+    acc_obj[1] = ao1;
+    acc_obj[2] = ao2;
+}
+
+/* G = J^T V (N x 3(r-1)), the joint torques of a unit internal wrench (eq. 31): arm 0's rows
+ * -J_0^T W_0^-1 in every block, arm k's rows J_k^T W_k^-1 in block k (W^-1 = [[1,0,0],[0,1,0],[-sy,sx,1]]). */
+static void internal_wrench_map(const Consts *k, const ArmTerms *t, double g[][MAXC])
+{
+    const int n = k->n, r = k->r, N = n * r, nc = 3 * (r - 1);
+    const ArmTerms *t0 = &t[0];
+    for (int i = 0; i < N; i++)
+        for (int c = 0; c < nc; c++) g[i][c] = 0.0;
+    for (int a = 1; a < r; a++) {
+        const int base = 3 * (a - 1);
+        const ArmTerms *ta = &t[a];
+        for (int i = 0; i < n; i++) {
+            const double j0[3] = {t0->jx[i] - t0->sy * t0->jw[i], t0->jy[i] + t0->sx * t0->jw[i], t0->jw[i]};
+            const double jk[3] = {ta->jx[i] - ta->sy * ta->jw[i], ta->jy[i] + ta->sx * ta->jw[i], ta->jw[i]};
+            for (int c = 0; c < 3; c++) {
+                g[i][base + c] = -j0[c];
+                g[a * n + i][base + c] = jk[c];
+            }
+        }
+    }
+}
+
 /* Offsets into the output buffer of control_step (N joints, r arms). */
 typedef struct { int tau, forces, internal, y, acc_obj, ddq, acc, err, pos, vel, yaw, cond, size; } Layout;
 
@@ -485,51 +549,12 @@ static int control_step(const Consts *k, const double *q, const double *dq, cons
         for (int j = 0; j < 3; j++) ddq[a * 3 + j] = rhs[j][0];
     }
     /* inverse dynamics (PlanarSample.inverse_dynamics) */
-    double jc0[MAXN], jc1[MAXN];
-    const double *jc2 = t0->jw;
-    for (int j = 0; j < n; j++) {
-        jc0[j] = t0->jx[j] - t0->sy * jc2[j];
-        jc1[j] = t0->jy[j] + t0->sx * jc2[j];
-    }
-    const double c1x = t0->aex - w2 * t0->sx, c1y = t0->aey - w2 * t0->sy, c1z = 0.0;
-    double ao0 = c1x, ao1 = c1y, ao2 = c1z;
-    for (int j = 0; j < n; j++) {
-        ao0 += jc0[j] * ddq[j];
-        ao1 += jc1[j] * ddq[j];
-        ao2 += jc2[j] * ddq[j];
-    }
-    const double m = k->m_obj, izz = k->izz_obj, inv_r = 1.0 / r;
-    const double y0 = m * (ao0 - k->gx), y1 = m * (ao1 - k->gy), y2 = izz * ao2;
-    double tau[MAXN * MAXR], forces[MAXR][3];
-    for (int a = 0; a < r; a++) {
-        const ArmTerms *ta = &t[a];
-        forces[a][0] = inv_r * y0;
-        forces[a][1] = inv_r * y1;
-        forces[a][2] = inv_r * (-ta->sy * y0 + ta->sx * y1 + y2);
-        for (int i = 0; i < n; i++) {
-            double acc_i = 0.0;
-            for (int j = 0; j < n; j++) acc_i += ta->m[i][j] * ddq[a * n + j];
-            tau[a * n + i] = acc_i - ta->re[i] + ta->jx[i] * forces[a][0] + ta->jy[i] * forces[a][1]
-                             + ta->jw[i] * forces[a][2];
-        }
-    }
+    double tau[MAXN * MAXR], forces[MAXR][3], yw[3], ao[3];
+    zero_internal_id(k, t, ddq, tau, forces, yw, ao);
+    const double y0 = yw[0], y1 = yw[1], y2 = yw[2], ao0 = ao[0], ao1 = ao[1], ao2 = ao[2];
     if (method == OPTIMAL && nc > 0) {
-        /* G = J^T V (N x nc): arm 0 rows -J_0^T W_0^-1 in every block, arm k rows J_k^T W_k^-1 in block k */
         double g[MAXN * MAXR][MAXC];
-        for (int i = 0; i < N; i++)
-            for (int c = 0; c < nc; c++) g[i][c] = 0.0;
-        for (int a = 1; a < r; a++) {
-            const int base = 3 * (a - 1);
-            for (int i = 0; i < n; i++) {
-                const double j0[3] = {t0->jx[i] - t0->sy * t0->jw[i], t0->jy[i] + t0->sx * t0->jw[i], t0->jw[i]};
-                const ArmTerms *ta = &t[a];
-                const double jk[3] = {ta->jx[i] - ta->sy * ta->jw[i], ta->jy[i] + ta->sx * ta->jw[i], ta->jw[i]};
-                for (int c = 0; c < 3; c++) {
-                    g[i][base + c] = -j0[c];
-                    g[a * n + i][base + c] = jk[c];
-                }
-            }
-        }
+        internal_wrench_map(k, t, g);
         double gqg[MAXC][MAXC], gqt[MAXC][1];
         for (int c = 0; c < nc; c++) {
             double acc_t = 0.0;
@@ -763,6 +788,66 @@ done:
     return result;
 }
 
+/* id_parts(consts, q, dq, ddq, out) -> None: out = [tau0 (N), grasp wrenches (3r), G (N x nc, row-major),
+ * V (3r x nc, row-major), Y (3), object acceleration (3)]: the zero-internal torques and what a unit
+ * internal wrench adds to the torques (G) and to the grasp wrenches (V); nc = 3 (r - 1). */
+static PyObject *py_id_parts(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    if (nargs != 5) {
+        PyErr_SetString(PyExc_TypeError, "id_parts(consts, q, dq, ddq, out)");
+        return NULL;
+    }
+    Buf b[5];
+    memset(b, 0, sizeof b);
+    Consts k;
+    PyObject *result = NULL;
+    if (get_buffer(args[0], &b[0], -1, 0, "consts") < 0) goto done;
+    if (unpack((const double *)b[0].view.buf, b[0].view.len / 8, &k)) { status_error(BAD_SIZES); goto done; }
+    {
+        const int n = k.n, r = k.r, N = n * r, nc = 3 * (r - 1);
+        const Py_ssize_t size = N + 3 * r + N * nc + 3 * r * nc + 6;
+        if (get_buffer(args[1], &b[1], N, 0, "q") < 0 || get_buffer(args[2], &b[2], N, 0, "dq") < 0
+            || get_buffer(args[3], &b[3], N, 0, "ddq") < 0 || get_buffer(args[4], &b[4], size, 1, "out") < 0)
+            goto done;
+        const double *q = b[1].view.buf, *dq = b[2].view.buf, *ddq = b[3].view.buf;
+        for (int i = 0; i < N; i++)
+            if (!(isfinite(q[i]) && isfinite(dq[i]) && isfinite(ddq[i]))) { status_error(NON_FINITE); goto done; }
+        ArmTerms t[MAXR];
+        for (int a = 0; a < r; a++) arm_terms(&k, k.arm[a], q + a * n, dq + a * n, &t[a]);
+        double *out = b[4].view.buf;
+        double forces[MAXR][3], g[MAXN * MAXR][MAXC];
+        zero_internal_id(&k, t, ddq, out, forces, out + N + 3 * r + N * nc + 3 * r * nc,
+                         out + N + 3 * r + N * nc + 3 * r * nc + 3);
+        for (int a = 0; a < r; a++)
+            for (int c = 0; c < 3; c++) out[N + 3 * a + c] = forces[a][c];
+        internal_wrench_map(&k, t, g);
+        double *gout = out + N + 3 * r, *vout = gout + N * nc;
+        for (int i = 0; i < N; i++)
+            for (int c = 0; c < nc; c++) gout[i * nc + c] = g[i][c];
+        for (int i = 0; i < 3 * r * nc; i++) vout[i] = 0.0;
+        for (int a = 1; a < r; a++) {
+            const int base = 3 * (a - 1);
+            const int who[2] = {0, a};
+            const double sign[2] = {-1.0, 1.0};
+            for (int h = 0; h < 2; h++) {  /* +-W^-1 of arm who[h] in block a */
+                const ArmTerms *tk = &t[who[h]];
+                double *rows = vout + 3 * who[h] * nc;
+                rows[0 * nc + base + 0] = sign[h];
+                rows[1 * nc + base + 1] = sign[h];
+                rows[2 * nc + base + 0] = -sign[h] * tk->sy;
+                rows[2 * nc + base + 1] = sign[h] * tk->sx;
+                rows[2 * nc + base + 2] = sign[h];
+            }
+        }
+        result = Py_None;
+        Py_INCREF(result);
+    }
+done:
+    release(b, 5);
+    return result;
+}
+
 /* control_step(consts, q, dq, inp, kp, kd, method, weights, out) -> status (0 ok, 5 singular J,
  * 6 singular G^T Q G, 7 unsupported: not three joints per arm); out as layout() */
 static PyObject *py_control_step(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
@@ -836,6 +921,8 @@ static PyObject *py_cond3(PyObject *self, PyObject *const *args, Py_ssize_t narg
 static PyMethodDef methods[] = {
     {"control_step", (PyCFunction)(void (*)(void))py_control_step, METH_FASTCALL,
      "control_step(consts, q, dq, inp, kp, kd, method, weights, out) -> status"},
+    {"id_parts", (PyCFunction)(void (*)(void))py_id_parts, METH_FASTCALL,
+     "id_parts(consts, q, dq, ddq, out): zero-internal torques, grasp wrenches, G, V, Y, object acceleration"},
     {"control_layout", (PyCFunction)(void (*)(void))py_control_layout, METH_FASTCALL,
      "control_layout(N, r) -> offsets into control_step's output"},
     {"cond3", (PyCFunction)(void (*)(void))py_cond3, METH_FASTCALL, "cond3(matrix) -> 2-norm condition number"},

@@ -62,6 +62,56 @@ def least_distance_qp(h_mat: np.ndarray, c: np.ndarray, a: np.ndarray, b: np.nda
     return z, feasible
 
 
+def _sample_qp(g: np.ndarray, tau0: np.ndarray, w: np.ndarray, lo: np.ndarray, hi: np.ndarray, a_box: np.ndarray,
+               b_box: np.ndarray, envelope: bool) -> tuple[np.ndarray, bool]:
+    """The internal wrench z of one sample: min 1/2 (tau0 + G z)^T Q (tau0 + G z) within the bounds."""
+    hq = g.T @ (w[:, None] * g)
+    c = g.T @ (w * tau0)
+    if envelope:
+        a_mat = np.vstack([g, -g, a_box])
+        b_vec = np.concatenate([hi - tau0, tau0 - lo, b_box])
+    else:
+        a_mat, b_vec = a_box, b_box
+    z, ok = least_distance_qp(hq, c, a_mat, b_vec)
+    if not ok and envelope:
+        z, _ = least_distance_qp(hq, c, a_box, b_box)
+    return z, ok
+
+
+def _box(zb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``A z <= b`` of ``|z_i| <= zb_i`` (infinite bounds dropped)."""
+    nz = len(zb)
+    rows = np.isfinite(zb)
+    return np.vstack([np.eye(nz)[rows], -np.eye(nz)[rows]]), np.concatenate([zb[rows], zb[rows]])
+
+
+def _single_planar(system: System, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray, w: np.ndarray,
+                   fb: float | None, mb: float | None, envelope: bool) -> "BoundedResult | None":
+    """One planar sample through the compiled kernel (the id_node's per-message case); None if not available."""
+    from .compiled_kernel import CompiledPlanar
+
+    ck = _KERNELS.get(id(system))
+    if ck is None or ck[0] is not system:
+        ck = (system, CompiledPlanar.for_system(system), {})  # + the constraint boxes by bounds
+        _KERNELS[id(system)] = ck
+    kernel = ck[1]
+    if kernel is None:
+        return None
+    dq = np.asarray(dq, dtype=float)
+    tau0, f0, g, v, y, acc = kernel.inverse_dynamics_parts(q, dq, ddq)
+    lo, hi = torque_envelope(system, dq)
+    key = (fb, mb)
+    box = ck[2].get(key)
+    if box is None:
+        box = ck[2][key] = _box(internal_bounds(system, fb, mb))
+    z, ok = _sample_qp(g, tau0, w, lo, hi, box[0], box[1], envelope)
+    r = len(system.arms)
+    return BoundedResult(tau0 + g @ z, f0 + (v @ z).reshape(r, 3), z, y, acc, "bounded", np.array([ok]))
+
+
+_KERNELS: dict[int, tuple] = {}
+
+
 @dataclass
 class BoundedResult(InverseDynamicsResult):
     """:class:`InverseDynamicsResult` plus, per sample, whether the envelope could be kept."""
@@ -97,6 +147,10 @@ def bounded_distribution(system: System, q: np.ndarray, dq: np.ndarray, ddq: np.
     w = validate_weights(system, weights)
     q = np.asarray(q, dtype=float)
     single = q.ndim == 1
+    if single and terms is None:
+        fast = _single_planar(system, q, dq, ddq, w, fb, mb, envelope)
+        if fast is not None:
+            return fast
     q2, dq2, ddq2 = (np.atleast_2d(np.asarray(x, dtype=float)) for x in (q, dq, ddq))
     if terms is None or terms.c1.ndim != 2:  # the per-sample loop below works on a (T, ...) batch
         terms = chain_terms(system, q2, dq2)
@@ -110,24 +164,9 @@ def bounded_distribution(system: System, q: np.ndarray, dq: np.ndarray, ddq: np.
     nz = g.shape[-1]
     z_all = np.zeros((n_t, nz))
     feasible = np.ones(n_t, dtype=bool)
-    box_rows = np.isfinite(zb)
-    a_box = np.vstack([np.eye(nz)[box_rows], -np.eye(nz)[box_rows]])
-    b_box = np.concatenate([zb[box_rows], zb[box_rows]])
+    a_box, b_box = _box(zb)
     for i in range(n_t):
-        gi = g[i]
-        tau0 = base.tau[i]
-        hq = gi.T @ (w[:, None] * gi)
-        c = gi.T @ (w * tau0)
-        if envelope:
-            a_mat = np.vstack([gi, -gi, a_box])
-            b_vec = np.concatenate([hi[i] - tau0, tau0 - lo[i], b_box])
-        else:
-            a_mat, b_vec = a_box, b_box
-        z, ok = least_distance_qp(hq, c, a_mat, b_vec)
-        if not ok and envelope:
-            z, _ = least_distance_qp(hq, c, a_box, b_box)
-        z_all[i] = z
-        feasible[i] = ok
+        z_all[i], feasible[i] = _sample_qp(g[i], base.tau[i], w, lo[i], hi[i], a_box, b_box, envelope)
     tau = base.tau + np.einsum("...ij,...j->...i", g, z_all)
     f = base.grasp_wrenches.reshape(n_t, -1) + np.einsum("...ij,...j->...i", v, z_all)
     out = BoundedResult(tau, f.reshape(n_t, r, d), z_all, base.object_wrench, base.object_acceleration, "bounded",

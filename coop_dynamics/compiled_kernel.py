@@ -138,6 +138,30 @@ class CompiledPlanar:
         code = _kernel.control_step(self.consts, _f64(q), _f64(dq), inp, kp, kd, _METHODS[method], weights, out)
         return code, out
 
+    def inverse_dynamics_parts(self, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray):
+        """The zero-internal inverse dynamics of one sample and what an internal wrench adds.
+
+        Returns:
+            ``(tau0 (N,), grasp wrenches (r, 3), G (N, nc), V (3 r, nc), Y (3,), object acceleration (3,))``
+            with ``nc = 3 (r - 1)``: ``tau = tau0 + G z`` and grasp wrenches ``+ V z`` for an
+            internal wrench z (eqs. 8, 28-31; ``G = J^T V``).
+
+        Raises:
+            FloatingPointError: a non-finite input.
+        """
+        n_dof, r = self.dof, self.r
+        nc = 3 * (r - 1)
+        out = np.empty(n_dof + 3 * r + n_dof * nc + 3 * r * nc + 6)
+        try:
+            _kernel.id_parts(self.consts, _f64(q), _f64(dq), _f64(ddq), out)
+        except ArithmeticError as exc:
+            raise _error(exc) from None
+        i = n_dof + 3 * r
+        g_end = i + n_dof * nc
+        v_end = g_end + 3 * r * nc
+        return (out[:n_dof], out[n_dof:i].reshape(r, 3), out[i:g_end].reshape(n_dof, nc),
+                out[g_end:v_end].reshape(3 * r, nc), out[v_end:v_end + 3], out[v_end + 3:v_end + 6])
+
     @property
     def layout(self) -> dict[str, int]:
         """Offsets into :meth:`control_step`'s output."""

@@ -259,3 +259,52 @@ def test_controller_without_kernel_for_four_joint_arms():
     from coop_dynamics.control import Controller
 
     assert Controller(_four_link_pair())._compiled is None
+
+
+# ---------------------------------------------------------------- bounded distribution, one sample
+
+@needs_kernel
+def test_inverse_dynamics_parts_equal_general():
+    """tau0, grasp wrenches, G = J^T V and V of the kernel against the general modules."""
+    from coop_dynamics.closed_chain import chain_terms
+    from coop_dynamics.distribution import internal_wrench_map, inverse_dynamics
+    from coop_dynamics.kinematics import grasp_null_space
+
+    for system in (paper_system(), three_arm_system()):
+        ck = CompiledPlanar(system)
+        for q, dq, ddq in _states(system, 11, 3):
+            terms = chain_terms(system, q, dq)
+            ref = inverse_dynamics(system, q, dq, ddq, "zero_internal", terms=terms)
+            tau0, f0, g, v, y, acc = ck.inverse_dynamics_parts(q, dq, ddq)
+            scale = max(1.0, float(np.max(np.abs(ref.tau))))
+            np.testing.assert_allclose(tau0, ref.tau, rtol=0, atol=1e-11 * scale)
+            np.testing.assert_allclose(f0, ref.grasp_wrenches, rtol=0, atol=1e-11 * scale)
+            np.testing.assert_allclose(y, ref.object_wrench, rtol=0, atol=1e-11 * scale)
+            np.testing.assert_allclose(acc, ref.object_acceleration, rtol=0, atol=1e-11 * scale)
+            np.testing.assert_allclose(g, internal_wrench_map(system, terms), rtol=0, atol=1e-12)
+            np.testing.assert_allclose(v, grasp_null_space(system, terms.s), rtol=0, atol=1e-12)
+            # a unit internal wrench through V is internal: it sums to zero on the object
+            from coop_dynamics.kinematics import grasp_matrix
+            w_all = grasp_matrix(system, terms.s)
+            assert np.max(np.abs(w_all @ v)) < 1e-12
+
+
+@needs_kernel
+@pytest.mark.parametrize("bounds", [(0.5, 0.1, True), (None, None, True), (0.0, 0.0, True), (2.0, None, False)])
+def test_bounded_single_sample_equals_batch(bounds):
+    from coop_dynamics.bounded import bounded_distribution
+    from coop_dynamics.closed_chain import chain_terms
+
+    fb, mb, env = bounds
+    for system in (paper_system(), three_arm_system()):
+        run = simulate(system, duration=0.3, dt=1e-3)
+        for i in range(0, len(run.q), 60):
+            fast = bounded_distribution(system, run.q[i], run.dq[i], run.ddq[i], force_bound=fb, moment_bound=mb,
+                                        envelope=env)
+            batch = bounded_distribution(system, run.q[i], run.dq[i], run.ddq[i], force_bound=fb, moment_bound=mb,
+                                         envelope=env, terms=chain_terms(system, run.q[i:i + 1], run.dq[i:i + 1]))
+            assert fast.feasible[0] == batch.feasible[0]
+            for a, b in ((fast.tau, batch.tau), (fast.grasp_wrenches, batch.grasp_wrenches),
+                         (fast.internal_wrench, batch.internal_wrench), (fast.object_wrench, batch.object_wrench),
+                         (fast.object_acceleration, batch.object_acceleration)):
+                np.testing.assert_allclose(a, b, rtol=0, atol=1e-10)
