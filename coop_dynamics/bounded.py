@@ -23,6 +23,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.linalg.lapack import dpotrf, dtrtri
 from scipy.optimize import nnls
 
 from .capacity import torque_envelope
@@ -38,26 +39,33 @@ def least_distance_qp(h_mat: np.ndarray, c: np.ndarray, a: np.ndarray, b: np.nda
     Returns:
         (z, feasible). When infeasible, z is the unconstrained minimiser.
     """
-    # H = R^T R; the matrices are tiny ((r-1) d square), so explicit inverses are cheapest
-    r_up = np.linalg.cholesky(h_mat).T
-    r_inv = np.linalg.inv(r_up)
-    # w = R z + R^-T c ; z = R^-1 (w - R^-T c)
-    rt_c = r_inv.T @ c
+    # H = R^T R (Cholesky, R upper); the matrices are tiny ((r-1) d square), so the explicit
+    # inverse R^-1 is cheapest (LAPACK directly: numpy.linalg's wrappers cost 5x the work here)
+    r_up, info = dpotrf(h_mat, lower=0, clean=1)
+    if info != 0:
+        raise np.linalg.LinAlgError(f"G^T Q G is not positive definite (dpotrf info {info})")
+    r_inv, info = dtrtri(r_up, lower=0)
+    if info != 0:
+        raise np.linalg.LinAlgError(f"G^T Q G is singular (dtrtri info {info})")
+    rt_c = c @ r_inv  # R^-T c
     z_free = -(r_inv @ rt_c)
-    if a.shape[0] == 0 or np.all(a @ z_free <= b):
+    if a.shape[0] == 0:
         return z_free, True
-    e = -(a @ r_inv)  # E w >= h
-    h = -(b + a @ (r_inv @ rt_c))
+    az = a @ z_free
+    if np.all(az <= b):
+        return z_free, True
+    # w = R z + R^-T c: min |w| s.t. E w >= h with E = -A R^-1, h = A z_free - b
     n = len(c)
-    e_mat = np.vstack([e.T, h[None, :]])
+    e_mat = np.empty((n + 1, a.shape[0]))
+    e_mat[:n] = -(a @ r_inv).T
+    e_mat[n] = az - b
     f = np.zeros(n + 1)
     f[-1] = 1.0
     u, _ = nnls(e_mat, f, maxiter=50 * e_mat.shape[1])
     res = e_mat @ u - f
     if abs(res[-1]) < 1e-12:
         return z_free, False
-    w = -res[:n] / res[-1]
-    z = r_inv @ (w - rt_c)
+    z = r_inv @ (-res[:n] / res[-1] - rt_c)
     feasible = bool(np.all(a @ z <= b + 1e-9 * (1.0 + np.abs(b))))
     return z, feasible
 
@@ -65,11 +73,12 @@ def least_distance_qp(h_mat: np.ndarray, c: np.ndarray, a: np.ndarray, b: np.nda
 def _sample_qp(g: np.ndarray, tau0: np.ndarray, w: np.ndarray, lo: np.ndarray, hi: np.ndarray, a_box: np.ndarray,
                b_box: np.ndarray, envelope: bool) -> tuple[np.ndarray, bool]:
     """The internal wrench z of one sample: min 1/2 (tau0 + G z)^T Q (tau0 + G z) within the bounds."""
-    hq = g.T @ (w[:, None] * g)
-    c = g.T @ (w * tau0)
+    wg = w[:, None] * g
+    hq = g.T @ wg
+    c = tau0 @ wg
     if envelope:
-        a_mat = np.vstack([g, -g, a_box])
-        b_vec = np.concatenate([hi - tau0, tau0 - lo, b_box])
+        a_mat = np.concatenate((g, -g, a_box))
+        b_vec = np.concatenate((hi - tau0, tau0 - lo, b_box))
     else:
         a_mat, b_vec = a_box, b_box
     z, ok = least_distance_qp(hq, c, a_mat, b_vec)
