@@ -156,7 +156,7 @@ def bounded_distribution(system: System, q: np.ndarray, dq: np.ndarray, ddq: np.
     w = validate_weights(system, weights)
     q = np.asarray(q, dtype=float)
     single = q.ndim == 1
-    if single and terms is None:
+    if single and (terms is None or terms.c1.ndim != 2):  # (one sample's terms: recomputed below anyway)
         fast = _single_planar(system, q, dq, ddq, w, fb, mb, envelope)
         if fast is not None:
             return fast
