@@ -496,10 +496,11 @@ def test_capacity_service_before_during_and_under_load(start_id_node, system, ro
     assert answered() == {'ready': True}
     # baseline, with 50 queries at once, baseline again: the mean of the two baselines follows a
     # slow drift of the machine's load; on a shared machine an attempt can still be disturbed
-    # (another test's burst of work), so up to three are made
+    # (another test's burst of work: the other xdist worker's demo or closed loop takes a core for
+    # 10-20 s; alone this test gives 100 %), so up to six are made, one must pass
     drive(0.5)  # warm-up
     attempts = []
-    for _ in range(3):
+    for _ in range(6):
         before = drive(WINDOW)
         loaded = drive(WINDOW, queries=50)
         burst = answered()
