@@ -661,20 +661,32 @@ static PyObject *status_error(int rc)
     return NULL;
 }
 
+/* The common start of the functions below: the argument count, then the constants (args[0]).
+ * Clears the ``nbuf`` buffers first, so ``release(b, nbuf)`` is always safe. */
+static int open_call(PyObject *const *args, Py_ssize_t nargs, Py_ssize_t want, const char *usage, Buf *b, int nbuf,
+                     Consts *k)
+{
+    memset(b, 0, sizeof(Buf) * (size_t)nbuf);
+    if (nargs != want) {
+        PyErr_SetString(PyExc_TypeError, usage);
+        return -1;
+    }
+    if (get_buffer(args[0], &b[0], -1, 0, "consts") < 0) return -1;
+    if (unpack((const double *)b[0].view.buf, b[0].view.len / 8, k)) {
+        status_error(BAD_SIZES);
+        return -1;
+    }
+    return 0;
+}
+
 /* forward_dynamics(consts, q, dq, tau, ddq_out, wrenches_out) -> None */
 static PyObject *py_forward_dynamics(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
     (void)self;
-    if (nargs != 6) {
-        PyErr_SetString(PyExc_TypeError, "forward_dynamics(consts, q, dq, tau, ddq_out, wrenches_out)");
-        return NULL;
-    }
     Buf b[6];
-    memset(b, 0, sizeof b);
     Consts k;
     PyObject *result = NULL;
-    if (get_buffer(args[0], &b[0], -1, 0, "consts") < 0) goto done;
-    if (unpack((const double *)b[0].view.buf, b[0].view.len / 8, &k)) { status_error(BAD_SIZES); goto done; }
+    if (open_call(args, nargs, 6, "forward_dynamics(consts, q, dq, tau, ddq_out, wrenches_out)", b, 6, &k) < 0) goto done;
     {
         const Py_ssize_t N = (Py_ssize_t)k.n * k.r;
         if (get_buffer(args[1], &b[1], N, 0, "q") < 0 || get_buffer(args[2], &b[2], N, 0, "dq") < 0
@@ -696,18 +708,12 @@ done:
 static PyObject *py_rk4_step(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
     (void)self;
-    if (nargs != 7) {
-        PyErr_SetString(PyExc_TypeError, "rk4_step(consts, q, dq, tau, h, q_out, dq_out)");
-        return NULL;
-    }
     Buf b[6];
-    memset(b, 0, sizeof b);
     Consts k;
     PyObject *result = NULL;
+    if (open_call(args, nargs, 7, "rk4_step(consts, q, dq, tau, h, q_out, dq_out)", b, 6, &k) < 0) goto done;
     double h = PyFloat_AsDouble(args[4]);
-    if (h == -1.0 && PyErr_Occurred()) return NULL;
-    if (get_buffer(args[0], &b[0], -1, 0, "consts") < 0) goto done;
-    if (unpack((const double *)b[0].view.buf, b[0].view.len / 8, &k)) { status_error(BAD_SIZES); goto done; }
+    if (h == -1.0 && PyErr_Occurred()) goto done;
     {
         const Py_ssize_t N = (Py_ssize_t)k.n * k.r;
         if (get_buffer(args[1], &b[1], N, 0, "q") < 0 || get_buffer(args[2], &b[2], N, 0, "dq") < 0
@@ -728,16 +734,10 @@ done:
 static PyObject *py_loop_violation(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
     (void)self;
-    if (nargs != 3) {
-        PyErr_SetString(PyExc_TypeError, "loop_violation(consts, q, dq)");
-        return NULL;
-    }
     Buf b[3];
-    memset(b, 0, sizeof b);
     Consts k;
     PyObject *result = NULL;
-    if (get_buffer(args[0], &b[0], -1, 0, "consts") < 0) goto done;
-    if (unpack((const double *)b[0].view.buf, b[0].view.len / 8, &k)) { status_error(BAD_SIZES); goto done; }
+    if (open_call(args, nargs, 3, "loop_violation(consts, q, dq)", b, 3, &k) < 0) goto done;
     {
         const Py_ssize_t N = (Py_ssize_t)k.n * k.r;
         if (get_buffer(args[1], &b[1], N, 0, "q") < 0 || get_buffer(args[2], &b[2], N, 0, "dq") < 0) goto done;
@@ -756,16 +756,10 @@ done:
 static PyObject *py_object_state(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
     (void)self;
-    if (nargs != 4) {
-        PyErr_SetString(PyExc_TypeError, "object_state(consts, q, dq, out)");
-        return NULL;
-    }
     Buf b[4];
-    memset(b, 0, sizeof b);
     Consts k;
     PyObject *result = NULL;
-    if (get_buffer(args[0], &b[0], -1, 0, "consts") < 0) goto done;
-    if (unpack((const double *)b[0].view.buf, b[0].view.len / 8, &k)) { status_error(BAD_SIZES); goto done; }
+    if (open_call(args, nargs, 4, "object_state(consts, q, dq, out)", b, 4, &k) < 0) goto done;
     {
         const Py_ssize_t N = (Py_ssize_t)k.n * k.r;
         if (get_buffer(args[1], &b[1], N, 0, "q") < 0 || get_buffer(args[2], &b[2], N, 0, "dq") < 0
@@ -794,16 +788,10 @@ done:
 static PyObject *py_id_parts(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
     (void)self;
-    if (nargs != 5) {
-        PyErr_SetString(PyExc_TypeError, "id_parts(consts, q, dq, ddq, out)");
-        return NULL;
-    }
     Buf b[5];
-    memset(b, 0, sizeof b);
     Consts k;
     PyObject *result = NULL;
-    if (get_buffer(args[0], &b[0], -1, 0, "consts") < 0) goto done;
-    if (unpack((const double *)b[0].view.buf, b[0].view.len / 8, &k)) { status_error(BAD_SIZES); goto done; }
+    if (open_call(args, nargs, 5, "id_parts(consts, q, dq, ddq, out)", b, 5, &k) < 0) goto done;
     {
         const int n = k.n, r = k.r, N = n * r, nc = 3 * (r - 1);
         const Py_ssize_t size = N + 3 * r + N * nc + 3 * r * nc + 6;
@@ -853,18 +841,12 @@ done:
 static PyObject *py_control_step(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
     (void)self;
-    if (nargs != 9) {
-        PyErr_SetString(PyExc_TypeError, "control_step(consts, q, dq, inp, kp, kd, method, weights, out)");
-        return NULL;
-    }
     Buf b[8];
-    memset(b, 0, sizeof b);
     Consts k;
     PyObject *result = NULL;
+    if (open_call(args, nargs, 9, "control_step(consts, q, dq, inp, kp, kd, method, weights, out)", b, 8, &k) < 0) goto done;
     long method = PyLong_AsLong(args[6]);
-    if (method == -1 && PyErr_Occurred()) return NULL;
-    if (get_buffer(args[0], &b[0], -1, 0, "consts") < 0) goto done;
-    if (unpack((const double *)b[0].view.buf, b[0].view.len / 8, &k)) { status_error(BAD_SIZES); goto done; }
+    if (method == -1 && PyErr_Occurred()) goto done;
     {
         const Py_ssize_t N = (Py_ssize_t)k.n * k.r;
         const Layout L = layout((int)N, k.r);
