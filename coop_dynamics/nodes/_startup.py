@@ -1,4 +1,5 @@
-"""Start-up helpers shared by the node executables: ROS arguments checked before ``rclpy.init``.
+"""Start-up shared by the node executables: ROS arguments checked before ``rclpy.init``, and
+:func:`run_node`, the body of every node's ``main()``.
 
 rcl reports a missing or malformed ``--params-file`` (or ``-p`` rule) by raising from
 ``rclpy.init`` after logging its own error line; :func:`init_ros` checks the parameter files
@@ -9,7 +10,7 @@ from __future__ import annotations
 
 import re
 import sys
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 
 def rcl_error_text(exc: BaseException) -> str:
@@ -60,3 +61,49 @@ def init_ros(args: Sequence[str] | None = None, **kwargs: Any) -> str | None:
     except Exception as exc:  # rcl's RCLError: a bad -p rule, an unknown ROS argument, ...
         return rcl_error_text(exc)
     return None
+
+
+def run_node(name: str, make_node: Callable[[], Any], spin: Callable[[Any], int], *,
+             setup_errors: tuple[type[BaseException], ...], error_exit: int = 2,
+             args: Sequence[str] | None = None) -> int:
+    """The ``main()`` of a node executable: start ROS, build the node, spin it, always clean up.
+
+    Args:
+        name: the executable's name, first word of every error line.
+        make_node: builds the node (after ``rclpy.init``); ``setup_errors`` it raises are a bad
+            config or parameter: one line on stderr, exit ``error_exit``.
+        spin: runs the node until it is done; returns the exit code. It owns its executor (and
+            shuts it down in a ``finally``).
+        args: ROS arguments (default ``sys.argv``).
+
+    Returns:
+        The exit code: ``spin``'s; the node's ``exit_code`` attribute (0 if none) after
+        SIGINT/SIGTERM, or when the context was shut while a callback published (a normal
+        stop); ``error_exit`` if it could not start.
+    """
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+
+    error = init_ros(args)
+    if error is not None:
+        print(f"{name}: error: {error}", file=sys.stderr, flush=True)
+        return error_exit
+    node = None
+    try:
+        try:
+            node = make_node()
+        except setup_errors as exc:
+            print(f"{name}: error: {exc}", file=sys.stderr, flush=True)
+            return error_exit
+        return spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        return int(getattr(node, "exit_code", 0) or 0)
+    except Exception:
+        if rclpy.ok():
+            raise
+        # SIGINT/SIGTERM shut the context while a callback was publishing: a normal stop
+        return int(getattr(node, "exit_code", 0) or 0)
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()

@@ -150,12 +150,10 @@ from dataclasses import dataclass
 from typing import Any, Sequence
 
 import numpy as np
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.exceptions import InvalidHandle
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -174,7 +172,7 @@ from coop_dynamics.kinematics import loop_closure_error, object_pose
 from coop_dynamics.model import System, default_config_path, load_system
 from coop_dynamics.nodes._executors import executor_choice, shutdown_executor
 from coop_dynamics.nodes._executors import make_executor as _make_executor
-from coop_dynamics.nodes._startup import init_ros
+from coop_dynamics.nodes._startup import run_node
 from coop_dynamics.planar_sample import PlanarSample, loop_violation_planar
 from coop_dynamics.rotations import quaternion_to_matrix
 from coop_dynamics.simulation import Trajectory
@@ -1207,32 +1205,24 @@ class IdNode(Node):
 
 def main(args: list[str] | None = None) -> int:
     """Run id_node until SIGINT/SIGTERM; 0 on a clean stop, 1 (one error line) if it cannot start."""
-    error = init_ros(args)
-    if error is not None:
-        print(f'{NODE_NAME}: error: {error}', file=sys.stderr, flush=True)
-        return 1
-    node: IdNode | None = None
-    executor: Any = None
-    status = 0
-    try:
+    choice: list[str] = []
+
+    def make() -> IdNode:
         try:
-            choice = executor_choice(EXECUTOR_ENV)
+            choice.append(executor_choice(EXECUTOR_ENV))
         except ValueError as exc:
             raise StartupError(str(exc)) from None
-        node = IdNode()
-        executor = make_executor(node, choice)
-        run_executor(node, executor)
-    except StartupError as exc:
-        print(f'{NODE_NAME}: error: {exc}', file=sys.stderr, flush=True)
-        status = 1
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        shutdown_executor(executor)
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return status
+        return IdNode()
+
+    def spin(node: IdNode) -> int:
+        executor = make_executor(node, choice[0])
+        try:
+            run_executor(node, executor)
+        finally:
+            shutdown_executor(executor)
+        return 0
+
+    return run_node(NODE_NAME, make, spin, setup_errors=(StartupError,), error_exit=1, args=args)
 
 
 def make_executor(node: IdNode, choice: str = 'events') -> Any:

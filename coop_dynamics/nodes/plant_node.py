@@ -87,14 +87,12 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-import rclpy
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.duration import Duration
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -108,7 +106,7 @@ from coop_dynamics.errors import CoopDynamicsError
 from coop_dynamics.kinematics import arm_frames, end_effector_jacobian, loop_closure_error
 from coop_dynamics.model import System, default_config_path, load_system
 from coop_dynamics.nodes._executors import executor_choice, make_executor, shutdown_executor
-from coop_dynamics.nodes._startup import init_ros
+from coop_dynamics.nodes._startup import run_node
 from coop_dynamics.rotations import matrix_to_quaternion
 from coop_dynamics.simulation import Integrator, SimulationDiverged
 from msg_adapters import (
@@ -613,40 +611,24 @@ def main(args: list[str] | None = None) -> int:
     Exit codes: 0 done or interrupted, 1 diverged, 2 bad parameters, config or ROS arguments (one
     line on stderr).
     """
-    error = init_ros(args)
-    if error is not None:
-        print(f"{NODE_NAME}: error: {error}", file=sys.stderr, flush=True)
-        return 2
-    node: PlantNode | None = None
-    executor = None
-    status = 0
-    try:
+    choice: list[str] = []
+
+    def make() -> PlantNode:
+        choice.append(executor_choice(EXECUTOR_ENV))
+        return PlantNode()
+
+    def spin(node: PlantNode) -> int:
+        executor, node.executor_kind = make_executor(node, choice[0])
         try:
-            choice = executor_choice(EXECUTOR_ENV)
-            node = PlantNode()
-        except (CoopDynamicsError, ValueError, FileNotFoundError) as exc:
-            print(f"{NODE_NAME}: error: {exc}", file=sys.stderr, flush=True)
-            return 2
-        executor, kind = make_executor(node, choice)
-        node.executor_kind = kind
-        # bounded waits (the EventsExecutor's spin() busy-waits in rclpy 7.1.6)
-        while not node.finished:
-            executor.spin_once(timeout_sec=0.1)
-        node.flush()
-        status = node.exit_code
-    except (KeyboardInterrupt, ExternalShutdownException):
-        status = node.exit_code if node is not None else 0
-    except Exception:
-        if rclpy.ok():
-            raise
-        # SIGINT/SIGTERM shut the context while a callback was publishing: a normal stop
-        status = node.exit_code if node is not None else 0
-    finally:
-        shutdown_executor(executor)
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return status
+            # bounded waits (the EventsExecutor's spin() busy-waits in rclpy 7.1.6)
+            while not node.finished:
+                executor.spin_once(timeout_sec=0.1)
+            node.flush()
+            return node.exit_code
+        finally:
+            shutdown_executor(executor)
+
+    return run_node(NODE_NAME, make, spin, setup_errors=(CoopDynamicsError, ValueError, FileNotFoundError), args=args)
 
 
 if __name__ == "__main__":

@@ -42,9 +42,8 @@ from pathlib import Path
 from typing import Any, Mapping
 
 import numpy as np
-import rclpy
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from trajectory_msgs.msg import MultiDOFJointTrajectory
@@ -52,7 +51,8 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 from coop_dynamics.errors import CoopDynamicsError
 from coop_dynamics.kinematics import object_pose
 from coop_dynamics.model import System, default_config_path, load_system
-from coop_dynamics.nodes._startup import init_ros
+from coop_dynamics.nodes._executors import shutdown_executor
+from coop_dynamics.nodes._startup import run_node
 from coop_dynamics.rotations import matrix_to_quaternion, rotation_exp
 from coop_dynamics.trajectory import ObjectPath, object_path_from_joints, quintic_path
 from msg_adapters import ObjectReference, reference_msg
@@ -355,27 +355,17 @@ def main(args: list[str] | None = None) -> int:
     Exit codes: 0 on SIGINT/SIGTERM, 2 on bad parameters, config or ROS arguments (one line on
     stderr).
     """
-    error = init_ros(args)
-    if error is not None:
-        print(f"{NODE_NAME}: error: {error}", file=sys.stderr, flush=True)
-        return 2
-    node: ReferenceNode | None = None
-    try:
-        try:
-            node = ReferenceNode()
-        except (CoopDynamicsError, ValueError, FileNotFoundError) as exc:
-            print(f"{NODE_NAME}: error: {exc}", file=sys.stderr, flush=True)
-            return 2
+    def spin(node: ReferenceNode) -> int:
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+        try:
+            executor.spin()
+        finally:
+            shutdown_executor(executor)
+        return 0
+
+    return run_node(NODE_NAME, ReferenceNode, spin, setup_errors=(CoopDynamicsError, ValueError, FileNotFoundError),
+                    args=args)
 
 
 if __name__ == "__main__":
