@@ -202,6 +202,13 @@ class PlantNode(Node):
 
     def __init__(self, *, keep_history: bool = False, hold_start: bool = False, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, **kwargs)
+        try:
+            self._setup(keep_history, hold_start)
+        except BaseException:
+            self.destroy_node()  # a node that failed to start leaves nothing behind in rcl
+            raise
+
+    def _setup(self, keep_history: bool, hold_start: bool) -> None:
         ro = {"read_only": True}
         config = self._param("config", "", "system YAML ('' = the installed config/paper.yaml)", **ro)
         dt = float(self._param("dt", 1e-3, "integration step, s", **ro))

@@ -282,6 +282,13 @@ class RecorderNode(Node):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, **kwargs)
+        try:
+            self._setup()
+        except BaseException:
+            self.destroy_node()  # a node that failed to start leaves nothing behind in rcl
+            raise
+
+    def _setup(self) -> None:
         stamp = time.strftime("%Y%m%d_%H%M%S")
         output = str(self._declare("output", f"recordings/run_{stamp}"))
         self._declare("topics", Parameter.Type.STRING_ARRAY)

@@ -293,6 +293,13 @@ class ReferenceNode(Node):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, **kwargs)
+        try:
+            self._setup()
+        except BaseException:
+            self.destroy_node()  # a node that failed to start leaves nothing behind in rcl
+            raise
+
+    def _setup(self) -> None:
         for name, default in DEFAULTS.items():
             # dynamic typing: 1 and 1.0 (or [0, 0, 0.1]) are both accepted; build_reference checks values
             try:

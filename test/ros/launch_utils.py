@@ -401,20 +401,30 @@ def wait_for_service(client: Any, timeout: float = DISCOVERY_TIMEOUT, *,
 
 
 def call_service(client: Any, request: Any, timeout: float = DISCOVERY_TIMEOUT, *,
-                 executor: Any = None) -> Any:
+                 executor: Any = None, resend_after: float = 5.0) -> Any:
     """Call a service and spin until the answer (instead of spin_until_future_complete).
+
+    A request unanswered after ``resend_after`` seconds is sent again (every service the tests
+    call is idempotent: parameters, capacity queries): right after ``wait_for_service`` the
+    client knows the request topic is matched, but the server may not yet have matched the
+    client's response reader, and Fast DDS then drops the response ("failed to send response
+    (timeout): client will not receive response", seen once on a loaded machine).
 
     Raises:
         TimeoutError: no answer within ``timeout`` seconds.
     """
-    future = client.call_async(request)
-    if not wait_for(future.done, timeout, executor=executor):
+    deadline = time.monotonic() + timeout
+    while True:
+        future = client.call_async(request)
+        wait = max(0.0, min(resend_after, deadline - time.monotonic()))
+        if wait_for(future.done, wait, executor=executor):
+            return future.result()
         try:
             client.remove_pending_request(future)
         except Exception:  # noqa: BLE001 - best effort clean-up
             pass
-        raise TimeoutError(f'no answer from service {client.srv_name!r} within {timeout} s')
-    return future.result()
+        if time.monotonic() >= deadline:
+            raise TimeoutError(f'no answer from service {client.srv_name!r} within {timeout} s')
 
 
 # --------------------------------------------------------------------------------------------
