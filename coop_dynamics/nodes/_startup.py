@@ -107,3 +107,16 @@ def run_node(name: str, make_node: Callable[[], Any], spin: Callable[[Any], int]
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+
+
+def set_up_or_destroy(node: Any, setup: Callable[..., None], *args: Any) -> None:
+    """Run a node's ``setup(*args)`` after ``Node.__init__``; if it raises, destroy the node first.
+
+    A node that failed to start then leaves nothing behind in rcl (once a recorder_node whose
+    constructor raised printed its error line and then did not exit).
+    """
+    try:
+        setup(*args)
+    except BaseException:
+        node.destroy_node()
+        raise

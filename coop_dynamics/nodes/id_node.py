@@ -172,7 +172,7 @@ from coop_dynamics.kinematics import loop_closure_error, object_pose
 from coop_dynamics.model import System, default_config_path, load_system
 from coop_dynamics.nodes._executors import executor_choice, shutdown_executor
 from coop_dynamics.nodes._executors import make_executor as _make_executor
-from coop_dynamics.nodes._startup import run_node
+from coop_dynamics.nodes._startup import run_node, set_up_or_destroy
 from coop_dynamics.planar_sample import PlanarSample, loop_violation_planar
 from coop_dynamics.rotations import quaternion_to_matrix
 from coop_dynamics.simulation import Trajectory
@@ -440,11 +440,7 @@ class IdNode(Node):
 
     def __init__(self) -> None:
         super().__init__(NODE_NAME)
-        try:
-            self._setup()
-        except BaseException:
-            self.destroy_node()
-            raise
+        set_up_or_destroy(self, self._setup)
 
     # ------------------------------------------------------------------ set-up
     def _declare(self, name: str, default: Any, description: str, *, read_only: bool = False,

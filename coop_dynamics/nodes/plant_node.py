@@ -106,7 +106,7 @@ from coop_dynamics.errors import CoopDynamicsError
 from coop_dynamics.kinematics import arm_frames, end_effector_jacobian, loop_closure_error
 from coop_dynamics.model import System, default_config_path, load_system
 from coop_dynamics.nodes._executors import executor_choice, make_executor, shutdown_executor
-from coop_dynamics.nodes._startup import run_node
+from coop_dynamics.nodes._startup import run_node, set_up_or_destroy
 from coop_dynamics.rotations import matrix_to_quaternion
 from coop_dynamics.simulation import Integrator, SimulationDiverged
 from msg_adapters import (
@@ -202,11 +202,7 @@ class PlantNode(Node):
 
     def __init__(self, *, keep_history: bool = False, hold_start: bool = False, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, **kwargs)
-        try:
-            self._setup(keep_history, hold_start)
-        except BaseException:
-            self.destroy_node()  # a node that failed to start leaves nothing behind in rcl
-            raise
+        set_up_or_destroy(self, self._setup, keep_history, hold_start)
 
     def _setup(self, keep_history: bool, hold_start: bool) -> None:
         ro = {"read_only": True}

@@ -49,7 +49,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.signals import SignalHandlerOptions
 
 from coop_dynamics.errors import CoopDynamicsError
-from coop_dynamics.nodes._startup import init_ros
+from coop_dynamics.nodes._startup import init_ros, set_up_or_destroy
 from coop_dynamics.recording import BagWriter, RecordingError
 
 NODE_NAME = "recorder_node"
@@ -282,11 +282,7 @@ class RecorderNode(Node):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, **kwargs)
-        try:
-            self._setup()
-        except BaseException:
-            self.destroy_node()  # a node that failed to start leaves nothing behind in rcl
-            raise
+        set_up_or_destroy(self, self._setup)
 
     def _setup(self) -> None:
         stamp = time.strftime("%Y%m%d_%H%M%S")

@@ -52,7 +52,7 @@ from coop_dynamics.errors import CoopDynamicsError
 from coop_dynamics.kinematics import object_pose
 from coop_dynamics.model import System, default_config_path, load_system
 from coop_dynamics.nodes._executors import shutdown_executor
-from coop_dynamics.nodes._startup import run_node
+from coop_dynamics.nodes._startup import run_node, set_up_or_destroy
 from coop_dynamics.rotations import matrix_to_quaternion, rotation_exp
 from coop_dynamics.trajectory import ObjectPath, object_path_from_joints, quintic_path
 from msg_adapters import ObjectReference, reference_msg
@@ -293,11 +293,7 @@ class ReferenceNode(Node):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, **kwargs)
-        try:
-            self._setup()
-        except BaseException:
-            self.destroy_node()  # a node that failed to start leaves nothing behind in rcl
-            raise
+        set_up_or_destroy(self, self._setup)
 
     def _setup(self) -> None:
         for name, default in DEFAULTS.items():

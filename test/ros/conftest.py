@@ -90,3 +90,30 @@ def ros_node(request):
     harness = RosTestNode(name='test_' + request.node.name)
     yield harness
     harness.shutdown()
+
+
+# --- the installed id_node configuration (test_id_node, test_hardening_id_node, test_hardening_fuzz)
+
+@pytest.fixture(scope='module')
+def paths():
+    """Installed config files (what the node reads): ``{'paper': paper.yaml, 'params': id_node.yaml}``."""
+    paper = launch_utils.share_path('config', 'paper.yaml')
+    params = launch_utils.share_path('config', 'id_node.yaml')
+    assert paper.is_file() and params.is_file(), f'not installed: {paper}, {params} (run scripts/setup.sh)'
+    return {'paper': paper, 'params': params}
+
+
+@pytest.fixture(scope='module')
+def system(paths):
+    """The installed paper system (modules with their own ``system`` fixture override it)."""
+    from coop_dynamics.model import load_system
+
+    return load_system(str(paths['paper']))
+
+
+@pytest.fixture(scope='module')
+def defaults(paths):
+    """The parameter values of the installed config/id_node.yaml."""
+    import yaml
+
+    return yaml.safe_load(paths['params'].read_text())['id_node']['ros__parameters']

@@ -20,7 +20,6 @@ import pytest
 from hypothesis import HealthCheck, Phase, assume, given, settings
 from hypothesis import strategies as st
 
-import launch_utils
 from test_id_node import IdNodeClient, consistent_rates, oracle
 
 from sensor_msgs.msg import JointState  # noqa: E402
@@ -104,14 +103,6 @@ def malformed_joint_states(draw, arms: list[list[str]]) -> tuple[int, JointState
     msg.header.stamp.sec = sec
     msg.header.stamp.nanosec = nanosec
     return k, msg
-
-
-@pytest.fixture(scope='module')
-def paths():
-    paper = launch_utils.share_path('config', 'paper.yaml')
-    params = launch_utils.share_path('config', 'id_node.yaml')
-    assert paper.is_file() and params.is_file(), f'not installed: {paper}, {params} (run scripts/setup.sh)'
-    return {'paper': paper, 'params': params}
 
 
 @pytest.mark.timeout(300)

@@ -18,7 +18,6 @@ import time
 import numpy as np
 import pytest
 
-import launch_utils
 from test_id_node import (  # helpers only (no fixtures): the same client as the id_node tests
     IdNodeClient,
     consistent_rates,
@@ -31,7 +30,6 @@ from sensor_msgs.msg import JointState  # noqa: E402
 
 from coop_dynamics.capacity import torque_envelope  # noqa: E402
 from coop_dynamics.kinematics import object_pose  # noqa: E402
-from coop_dynamics.model import load_system  # noqa: E402
 from coop_dynamics.rotations import matrix_to_quaternion  # noqa: E402
 from msg_adapters import ObjectReference, reference_msg  # noqa: E402
 
@@ -76,25 +74,6 @@ def _stop(proc: subprocess.Popen) -> None:
     except (OSError, subprocess.TimeoutExpired):
         proc.kill()
         proc.wait()
-
-
-@pytest.fixture(scope='module')
-def paths():
-    paper = launch_utils.share_path('config', 'paper.yaml')
-    params = launch_utils.share_path('config', 'id_node.yaml')
-    assert paper.is_file() and params.is_file(), f'not installed: {paper}, {params} (run scripts/setup.sh)'
-    return {'paper': paper, 'params': params}
-
-
-@pytest.fixture(scope='module')
-def system(paths):
-    return load_system(str(paths['paper']))
-
-
-@pytest.fixture(scope='module')
-def defaults(paths):
-    import yaml
-    return yaml.safe_load(paths['params'].read_text())['id_node']['ros__parameters']
 
 
 @pytest.fixture

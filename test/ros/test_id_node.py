@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import subprocess
 import sys
 import time
@@ -19,7 +18,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import yaml
 
 import launch_utils
 
@@ -39,7 +37,6 @@ from coop_dynamics.closed_chain import project_velocity  # noqa: E402
 from coop_dynamics.control import Controller  # noqa: E402
 from coop_dynamics.csvio import write_trajectory  # noqa: E402
 from coop_dynamics.kinematics import object_pose  # noqa: E402
-from coop_dynamics.model import load_system  # noqa: E402
 from coop_dynamics.rotations import matrix_to_quaternion, quaternion_to_matrix, rotation_exp  # noqa: E402
 from coop_dynamics.trajectory import ObjectPath, closed_chain_ik, quintic_path  # noqa: E402
 from msg_adapters import (  # noqa: E402
@@ -58,25 +55,6 @@ TIMEOUT = 10.0
 # ------------------------------------------------------------------------------------------
 # fixtures and helpers
 # ------------------------------------------------------------------------------------------
-
-@pytest.fixture(scope='module')
-def paths():
-    """Installed config files (what the node reads) and the CLI to compare with."""
-    paper = launch_utils.share_path('config', 'paper.yaml')
-    params = launch_utils.share_path('config', 'id_node.yaml')
-    assert paper.is_file() and params.is_file(), f'not installed: {paper}, {params} (run scripts/setup.sh)'
-    return {'paper': paper, 'params': params}
-
-
-@pytest.fixture(scope='module')
-def system(paths):
-    return load_system(str(paths['paper']))
-
-
-@pytest.fixture(scope='module')
-def defaults(paths):
-    """The parameter values of config/id_node.yaml."""
-    return yaml.safe_load(paths['params'].read_text())['id_node']['ros__parameters']
 
 
 class IdNodeClient:
