@@ -180,7 +180,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
 
         watcher.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, 50)
         if not args.no_record:
-            from coop_dynamics.nodes.recorder_node import record_to_bag, system_topics
+            from coop_dynamics.nodes.recorder_node import drain, record_to_bag, system_topics
             from coop_dynamics.recording import BagWriter
 
             bag_path = run_dir / "bag"
@@ -231,7 +231,9 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             raise DemoError(f"the simulation diverged: {plant.diverged}")
         plant.flush()
         if recorder is not None:
-            _drain(executor, recorder, topics, len(plant.history or []))
+            # every state the plant published, then the answers to the last one
+            n_states = len(plant.history or [])
+            drain(executor, recorder.counts, {t: n_states for t in topics}, quiet_s=0.25, limit_s=10.0)
             counts = recorder.close()
         else:
             counts = {}
@@ -266,30 +268,6 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=2, sort_keys=True, default=_json))
     summary["summary"] = str(run_dir / "summary.json")
     return summary
-
-
-def _drain(executor: Any, recorder: Any, state_topics: Sequence[str], n_states: int,
-           quiet_s: float = 0.25, timeout_s: float = 10.0) -> None:
-    """Spin until the recorder holds every state the plant published, then until it is quiet.
-
-    The plant's topics (``state_topics``) must reach ``n_states`` messages each; after that the
-    answers to the last state (id_node's commands, the internal wrench, diagnostics) are taken
-    until no message arrived for ``quiet_s`` s of wall time. Both waits are counted in wall
-    time, not in executor turns: one ``spin_once`` runs one ready callback, and the other
-    nodes' callbacks (id_node answering the final state) may take several turns first (a bag
-    once missed the final state that way). Bounded by ``timeout_s``: then the bag is closed
-    with what arrived, and the test of the counts says what is missing.
-    """
-    end = time.monotonic() + timeout_s
-    counts = recorder.counts
-    while time.monotonic() < end and any(counts.get(t, 0) < n_states for t in state_topics):
-        executor.spin_once(timeout_sec=0.02)
-    total, last_change = sum(counts.values()), time.monotonic()
-    while time.monotonic() < end and time.monotonic() - last_change < quiet_s:
-        executor.spin_once(timeout_sec=0.02)
-        now_total = sum(counts.values())
-        if now_total != total:
-            total, last_change = now_total, time.monotonic()
 
 
 def closed_loop_trajectory(system: Any, history: Sequence[tuple[float, np.ndarray, np.ndarray, np.ndarray]],

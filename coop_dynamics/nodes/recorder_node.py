@@ -370,14 +370,28 @@ class _StopSignals:
             signal.signal(sig, handler)
 
 
-def _drain(executor: SingleThreadedExecutor, node: RecorderNode, limit_s: float = 2.0) -> None:
-    """Take what has already arrived (e.g. acknowledged reliable samples) before closing."""
-    deadline = time.monotonic() + limit_s
-    idle = 0
-    while rclpy.ok() and time.monotonic() < deadline and idle < 3:  # 3 spins without a message
-        before = sum(node.recorder.counts.values())
+def drain(executor: Any, counts: Mapping[str, int], expected: Mapping[str, int] | None = None,
+          quiet_s: float = 0.1, limit_s: float = 2.0, ok: Callable[[], bool] = rclpy.ok) -> None:
+    """Take what is still in flight before a bag is closed.
+
+    Spins ``executor`` until ``counts`` (the recorder's per-topic message counts, updated by its
+    callbacks) holds ``expected`` (topic -> at least that many; e.g. every state a plant
+    published), then until no message arrived for ``quiet_s`` s. Both waits are in wall time,
+    not in executor turns: one ``spin_once`` runs one ready callback, and other callbacks (a
+    timer, another node's subscriptions in the same executor) can take many turns before the
+    recorder's (the demo's bag once lost the final state that way). Bounded by ``limit_s`` and
+    by ``ok()`` (the ROS context): then the bag is closed with what arrived.
+    """
+    end = time.monotonic() + limit_s
+    wanted = dict(expected or {})
+    while ok() and time.monotonic() < end and any(counts.get(t, 0) < n for t, n in wanted.items()):
         executor.spin_once(timeout_sec=0.02)
-        idle = idle + 1 if sum(node.recorder.counts.values()) == before else 0
+    total, last_change = sum(counts.values()), time.monotonic()
+    while ok() and time.monotonic() < end and time.monotonic() - last_change < quiet_s:
+        executor.spin_once(timeout_sec=0.02)
+        now_total = sum(counts.values())
+        if now_total != total:
+            total, last_change = now_total, time.monotonic()
 
 
 def main(args: list[str] | None = None) -> int:
@@ -395,7 +409,7 @@ def main(args: list[str] | None = None) -> int:
         executor.add_node(node)
         while not signals.stop and rclpy.ok():
             executor.spin_once(timeout_sec=0.1)
-        _drain(executor, node)
+        drain(executor, node.recorder.counts)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (CoopDynamicsError, FileNotFoundError) as exc:

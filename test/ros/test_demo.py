@@ -49,8 +49,10 @@ def test_demo_paper_example(tmp_path):
     info = bag_info(s["_run"] / "bag")
     assert info["complete"]
     counts = {t: v["message_count"] for t, v in info["topics"].items()}
-    assert counts["/arm1/joint_states"] == counts["/arm2/joint_states"] == 401
-    assert counts["/arm1/effort_commands"] >= 400
+    # every state (0.4 s at 1 ms) and id_node's answer to each, the last one included
+    for topic in ("/arm1/joint_states", "/arm2/joint_states", "/object/state", "/clock",
+                  "/arm1/effort_commands", "/arm2/effort_commands", "/object/internal_wrench"):
+        assert counts[topic] == 401, (topic, counts)
     figures = sorted(p.name for p in (s["_run"] / "figures").glob("*.png"))
     assert figures == ["envelopes.png", "joints.png", "object.png", "torque_norm_cost.png", "torques.png"]
 

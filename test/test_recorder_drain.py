@@ -1,15 +1,17 @@
-"""The demo's end-of-run drain: the bag gets every state the plant published, and the answers to it.
+"""The recorder's drain before a bag is closed: every expected message, and what follows it.
 
 A stand-in executor whose ``spin_once`` runs one ready callback (as rclpy's does): the other
 nodes' callbacks come first, the recorder's messages after them. Counting idle executor turns
-closed the bag before the final state arrived (a CI run recorded 400 of 401 states); the drain
-waits for the counts, then for a quiet period in wall time.
+closed the demo's bag before the final state arrived (a CI run recorded 400 of 401 states); the
+drain waits for the counts, then for a quiet period in wall time.
 """
 from __future__ import annotations
 
 import time
 
-from coop_dynamics.nodes.demo import _drain
+import pytest
+
+recorder_node = pytest.importorskip('coop_dynamics.nodes.recorder_node', reason='needs rclpy')
 
 TOPICS = ["/arm1/joint_states", "/arm2/joint_states", "/object/state", "/clock"]
 
@@ -47,7 +49,7 @@ class _Executor:
 def test_drain_waits_past_other_callbacks_for_the_final_state():
     rec = _Recorder(401)
     ex = _Executor(rec, busy=20, answer_after_s=0.0)
-    _drain(ex, rec, TOPICS, 401, quiet_s=0.05, timeout_s=5.0)
+    recorder_node.drain(ex, rec.counts, dict.fromkeys(TOPICS, 401), ok=lambda: True, quiet_s=0.05, limit_s=5.0)
     assert all(rec.counts[t] == 401 for t in TOPICS)
     assert rec.counts["/arm1/effort_commands"] == 401
 
@@ -55,7 +57,7 @@ def test_drain_waits_past_other_callbacks_for_the_final_state():
 def test_drain_takes_an_answer_that_comes_within_the_quiet_period():
     rec = _Recorder(401)
     ex = _Executor(rec, busy=0, answer_after_s=0.1)
-    _drain(ex, rec, TOPICS, 401, quiet_s=0.25, timeout_s=5.0)
+    recorder_node.drain(ex, rec.counts, dict.fromkeys(TOPICS, 401), ok=lambda: True, quiet_s=0.25, limit_s=5.0)
     assert rec.counts["/arm1/effort_commands"] == 401
 
 
@@ -63,6 +65,21 @@ def test_drain_is_bounded_when_a_state_never_comes():
     rec = _Recorder(401)
     ex = _Executor(rec, busy=10**9, answer_after_s=0.0)
     t0 = time.monotonic()
-    _drain(ex, rec, TOPICS, 401, quiet_s=0.05, timeout_s=0.3)
+    recorder_node.drain(ex, rec.counts, dict.fromkeys(TOPICS, 401), ok=lambda: True, quiet_s=0.05, limit_s=0.3)
     assert time.monotonic() - t0 < 2.0
     assert rec.counts["/clock"] == 400
+
+
+def test_drain_without_expected_counts_waits_for_quiet():
+    rec = _Recorder(401)
+    ex = _Executor(rec, busy=5, answer_after_s=0.0)
+    recorder_node.drain(ex, rec.counts, quiet_s=0.2, ok=lambda: True)
+    assert rec.counts["/clock"] == 401 and rec.counts["/arm1/effort_commands"] == 401
+
+
+def test_drain_stops_when_ros_shuts_down():
+    rec = _Recorder(401)
+    ex = _Executor(rec, busy=10**9, answer_after_s=0.0)
+    t0 = time.monotonic()
+    recorder_node.drain(ex, rec.counts, dict.fromkeys(TOPICS, 401), limit_s=30.0, ok=lambda: ex.turns < 3)
+    assert time.monotonic() - t0 < 2.0
