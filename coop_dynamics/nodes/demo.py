@@ -231,9 +231,18 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             raise DemoError(f"the simulation diverged: {plant.diverged}")
         plant.flush()
         if recorder is not None:
-            # every state the plant published, then the answers to the last one
+            # every state the plant published; id_node's answer to the last one; then what is
+            # still in flight to the recorder. id_node and the plant leave the executor first:
+            # their timers would only report the inputs that stopped with the run.
             n_states = len(plant.history or [])
-            drain(executor, recorder.counts, {t: n_states for t in topics}, quiet_s=0.25, limit_s=10.0)
+            drain(executor, recorder.counts, {t: n_states for t in topics}, quiet_s=0.0, limit_s=10.0)
+            end = time.monotonic() + 5.0
+            while min(id_node.joint_states_received) < n_states and time.monotonic() < end:
+                executor.spin_once(timeout_sec=0.01)
+            executor.remove_node(id_node)
+            executor.remove_node(plant)
+            answers = {f"/{a.name}/effort_commands": id_node.commands_published for a in system.arms}
+            drain(executor, recorder.counts, answers, quiet_s=0.25, limit_s=10.0)
             counts = recorder.close()
         else:
             counts = {}

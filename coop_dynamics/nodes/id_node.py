@@ -1076,6 +1076,16 @@ class IdNode(Node):
 
         return executor.create_task(run)
 
+    @property
+    def joint_states_received(self) -> tuple[int, ...]:
+        """Joint-state messages taken so far, per arm (config order), valid or not."""
+        return tuple(self._rx)
+
+    @property
+    def commands_published(self) -> int:
+        """Command sets published so far (one ``effort_commands`` message per arm each)."""
+        return self._commands
+
     def destroy_node(self) -> None:
         worker = getattr(self, '_worker', None)
         if worker is not None:
