@@ -127,15 +127,34 @@ def main(argv=None) -> int:
         t_pin = best_of(lambda: [pid(q[i], dq[i], ddq[i], method) for i in range(len(q))], max(1, args.repeat // 2))
         rows_out.append({"what": f"ID of {len(q)}-sample trajectory, {method}", "ours_s": t_ours, "reference_s": t_pin,
                          "reference": "Pinocchio per-sample loop", "ratio": t_pin / t_ours, "goal": ">= 10 (speed-up)"})
+    import coop_dynamics.capacity as capacity_module
+
+    solves = [0]
+
+    def counted_inverse_dynamics(*a, **kw):
+        solves[0] += 1
+        return inverse_dynamics(*a, **kw)
+
     for method in ("zero_internal", "optimal"):
         exact = load_capacity(system, traj.t, q, dq, ddq, method).capacity_kg
         t_exact = best_of(lambda: load_capacity(system, traj.t, q, dq, ddq, method), args.repeat)
-        t0 = time.perf_counter()
-        bis = load_capacity_bisection(system, traj.t, q, dq, ddq, method, tolerance=1e-6)
-        t_bis = time.perf_counter() - t0
-        assert abs(bis - exact) < 1e-5, (exact, bis)
-        rows_out.append({"what": f"capacity, {method} ({exact:.4f} kg)", "ours_s": t_exact, "reference_s": t_bis,
-                         "reference": "bisection (re-solving ID)", "ratio": t_bis / t_exact, "goal": ">= 30 (speed-up)"})
+        t_id = best_of(lambda: inverse_dynamics(system, q, dq, ddq, method), args.repeat)
+        # the ratio is about the bisection's number of full ID solves: the closed form costs
+        # about one (the table prints both, and the bisection at its default tolerance too)
+        for tol in (1e-6, 1e-7):
+            solves[0] = 0
+            capacity_module.inverse_dynamics = counted_inverse_dynamics
+            try:
+                t0 = time.perf_counter()
+                bis = load_capacity_bisection(system, traj.t, q, dq, ddq, method, tolerance=tol)
+                t_bis = time.perf_counter() - t0
+            finally:
+                capacity_module.inverse_dynamics = inverse_dynamics
+            assert abs(bis - exact) < 1e-6, (exact, bis)  # the same answer to 1e-6 kg
+            rows_out.append({"what": f"capacity, {method} ({exact:.4f} kg), bisection to {tol:g} kg",
+                             "ours_s": t_exact, "reference_s": t_bis,
+                             "reference": f"bisection: {solves[0]} ID solves; closed form = {t_exact / t_id:.2f} ID",
+                             "ratio": t_bis / t_exact, "goal": ">= 30 (speed-up)"})
     from coop_dynamics.bounded import bounded_distribution
     from coop_dynamics.capacity import best_capacity
     from coop_dynamics.closed_chain import chain_terms

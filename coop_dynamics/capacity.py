@@ -103,23 +103,22 @@ def payload_torque_terms(system: System, q: np.ndarray, dq: np.ndarray, ddq: np.
     from .planar import planar_constants
 
     planar = planar_constants(system) is not None
+    acc = object_motion_wrench(system, terms, ddq)[0]  # the object's acceleration: payload-free
+    g = system.gravity
     ys = []
     for obj in (obj_a, obj_b):
         if planar:
-            # rows x, y, yaw of the 6-D terms below for a rotation about z: the world inertia's zz
+            # rows x, y, yaw of Y = M_C a_C + h_C for a rotation about z: the world inertia's zz
             # element is the body's, and the gyroscopic moment has no z component
-            mass = np.zeros(terms.object_mass.shape)
-            mass[..., 0, 0] = mass[..., 1, 1] = obj.mass
-            mass[..., 2, 2] = obj.inertia[2, 2]
-            bias = np.zeros(terms.object_bias.shape)
-            bias[..., 0] = -obj.mass * system.gravity[0]
-            bias[..., 1] = -obj.mass * system.gravity[1]
+            y = np.empty(acc.shape)
+            y[..., 0] = obj.mass * (acc[..., 0] - g[0])
+            y[..., 1] = obj.mass * (acc[..., 1] - g[1])
+            y[..., 2] = obj.inertia[2, 2] * acc[..., 2]
         else:
             m6 = object_mass_matrix(obj, terms.object_rotation)
             h6 = object_bias_wrench(obj, terms.object_rotation, terms.omega, system.gravity)
-            mass, bias = m6[..., rows, :][..., rows], h6[..., rows]
-        terms_m = ChainTerms(**{**terms.__dict__, "object_mass": mass, "object_bias": bias})
-        ys.append(object_motion_wrench(system, terms_m, ddq)[1])
+            y = np.einsum("...ij,...j->...i", m6[..., rows, :][..., rows], acc) + h6[..., rows]
+        ys.append(y)
     w = validate_weights(system, weights)
     sh = validate_shares(system, shares)
     if method == "zero_internal_inertial":

@@ -204,23 +204,57 @@ def distribute(system: System, terms: ChainTerms, tau_arm: np.ndarray, y: np.nda
     w_plus = grasp_pseudo_inverse(system, terms.s)
     if shares is not None:
         w_plus = w_plus * np.repeat(shares * r, d)[:, None]  # (1/r) * (a_m r) = a_m on each block
-    f0 = np.einsum("...ij,...j->...i", w_plus, y)
+    f0 = _matvec(w_plus, y)
     jt = _stack_jt(system, terms)
     if method == "zero_internal":
-        return tau_arm + np.einsum("...ij,...j->...i", jt, f0), f0
+        return tau_arm + _matvec(jt, f0), f0
     if method == "zero_internal_inertial":
         f = inertial_split(system, terms, y, shares)
-        return tau_arm + np.einsum("...ij,...j->...i", jt, f), f
-    tau0 = tau_arm + np.einsum("...ij,...j->...i", jt, f0)
+        return tau_arm + _matvec(jt, f), f
+    tau0 = tau_arm + _matvec(jt, f0)
     v = grasp_null_space(system, terms.s)
     g = jt @ v  # (..., N, (r-1) d)
     gtq = np.swapaxes(g, -1, -2) * weights  # G^T Q
     gqg = gtq @ g
     try:
-        f_i = -np.linalg.solve(gqg, np.einsum("...ij,...j->...i", gtq, tau0)[..., None])[..., 0]
+        f_i = -_solve_many(gqg, _matvec(gtq, tau0))
     except np.linalg.LinAlgError:
         raise SingularConfigurationError("G^T Q G (optimal distribution)", float("inf")) from None
-    return tau0 + np.einsum("...ij,...j->...i", g, f_i), f0 + np.einsum("...ij,...j->...i", v, f_i)
+    return tau0 + _matvec(g, f_i), f0 + _matvec(v, f_i)
+
+
+def _matvec(m: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """``m v`` for matrices ``m`` ``(..., i, j)`` and vectors ``v`` ``(E..., ..., j)``.
+
+    Leading dimensions of ``v`` beyond ``m``'s (several payloads distributed at once) are taken
+    one entry at a time: numpy's einsum broadcasting them is ~2.4x slower than one call per
+    entry for trajectory-long batches of small matrices.
+    """
+    extra = v.ndim - (m.ndim - 1)
+    if extra <= 0:
+        return np.einsum("...ij,...j->...i", m, v)
+    lead = v.shape[:extra]
+    flat = v.reshape((-1,) + v.shape[extra:])
+    out = np.stack([np.einsum("...ij,...j->...i", m, x) for x in flat])
+    return out.reshape(lead + out.shape[1:])
+
+
+def _solve_many(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a^-1 b`` for matrices ``a`` ``(..., k, k)`` and vectors ``b`` ``(E..., ..., k)``.
+
+    Leading dimensions of ``b`` beyond ``a``'s (several payloads distributed at once) become
+    right-hand-side columns, so each matrix is factorised once, not once per payload (which
+    ``np.linalg.solve`` does when it broadcasts ``a``).
+    """
+    extra = b.ndim - (a.ndim - 1)
+    if extra <= 0:
+        return np.linalg.solve(a, b[..., None])[..., 0]
+    lead = b.shape[:extra]
+    cols = np.moveaxis(b, tuple(range(extra)), tuple(range(-extra, 0)))  # (..., k, E...)
+    cols = cols.reshape(cols.shape[:a.ndim - 1] + (-1,))
+    x = np.linalg.solve(np.broadcast_to(a, cols.shape[:-2] + a.shape[-2:]), cols)
+    x = x.reshape(x.shape[:-1] + lead)
+    return np.moveaxis(x, tuple(range(-extra, 0)), tuple(range(extra)))
 
 
 def _virtual_inertias(system: System, terms: ChainTerms, shares: np.ndarray | None) -> np.ndarray:

@@ -295,3 +295,22 @@ def test_zero_internal_costs_more_energy_than_optimal(run, solutions):
     # and pointwise: the optimum is the minimum at every sample, not only on average
     c = lambda tau: 0.5 * np.sum(tau * tau, -1)  # noqa: E731
     assert np.all(c(solutions["zero_internal"].tau) >= c(solutions["optimal"].tau) - 1e-15)
+
+
+def test_stacked_payload_helpers_equal_numpy_broadcasting():
+    """distribute's several-payloads-at-once helpers give numpy's broadcast einsum / solve."""
+    from coop_dynamics.distribution import _matvec, _solve_many
+
+    rng = np.random.default_rng(3)
+    m = rng.normal(size=(40, 5, 4))
+    a = rng.normal(size=(40, 4, 4)) + 4.0 * np.eye(4)
+    for lead in ((), (2,), (3, 2)):
+        v = rng.normal(size=lead + (40, 4))
+        assert _matvec(m, v).shape == lead + (40, 5)
+        assert np.allclose(_matvec(m, v), np.einsum("...ij,...j->...i", m, v), rtol=0, atol=1e-13)
+        x = _solve_many(a, v)
+        assert x.shape == v.shape
+        assert np.allclose(np.einsum("...ij,...j->...i", a, x), v, rtol=0, atol=1e-12)
+    # a single sample (no batch) with two payloads: the payload vectors come back
+    v1 = rng.normal(size=(2, 4))
+    assert np.allclose(_solve_many(a[0], v1 @ a[0].T), v1, rtol=0, atol=1e-12)
