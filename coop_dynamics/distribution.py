@@ -217,7 +217,7 @@ def distribute(system: System, terms: ChainTerms, tau_arm: np.ndarray, y: np.nda
     gtq = np.swapaxes(g, -1, -2) * weights  # G^T Q
     gqg = gtq @ g
     try:
-        f_i = -_solve_many(gqg, _matvec(gtq, tau0))
+        f_i = -np.linalg.solve(gqg, _matvec(gtq, tau0)[..., None])[..., 0]
     except np.linalg.LinAlgError:
         raise SingularConfigurationError("G^T Q G (optimal distribution)", float("inf")) from None
     return tau0 + _matvec(g, f_i), f0 + _matvec(v, f_i)
@@ -237,24 +237,6 @@ def _matvec(m: np.ndarray, v: np.ndarray) -> np.ndarray:
     flat = v.reshape((-1,) + v.shape[extra:])
     out = np.stack([np.einsum("...ij,...j->...i", m, x) for x in flat])
     return out.reshape(lead + out.shape[1:])
-
-
-def _solve_many(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``a^-1 b`` for matrices ``a`` ``(..., k, k)`` and vectors ``b`` ``(E..., ..., k)``.
-
-    Leading dimensions of ``b`` beyond ``a``'s (several payloads distributed at once) become
-    right-hand-side columns, so each matrix is factorised once, not once per payload (which
-    ``np.linalg.solve`` does when it broadcasts ``a``).
-    """
-    extra = b.ndim - (a.ndim - 1)
-    if extra <= 0:
-        return np.linalg.solve(a, b[..., None])[..., 0]
-    lead = b.shape[:extra]
-    cols = np.moveaxis(b, tuple(range(extra)), tuple(range(-extra, 0)))  # (..., k, E...)
-    cols = cols.reshape(cols.shape[:a.ndim - 1] + (-1,))
-    x = np.linalg.solve(np.broadcast_to(a, cols.shape[:-2] + a.shape[-2:]), cols)
-    x = x.reshape(x.shape[:-1] + lead)
-    return np.moveaxis(x, tuple(range(-extra, 0)), tuple(range(extra)))
 
 
 def _virtual_inertias(system: System, terms: ChainTerms, shares: np.ndarray | None) -> np.ndarray:

@@ -298,19 +298,15 @@ def test_zero_internal_costs_more_energy_than_optimal(run, solutions):
 
 
 def test_stacked_payload_helpers_equal_numpy_broadcasting():
-    """distribute's several-payloads-at-once helpers give numpy's broadcast einsum / solve."""
-    from coop_dynamics.distribution import _matvec, _solve_many
+    """distribute's several-payloads-at-once product gives numpy's broadcast einsum."""
+    from coop_dynamics.distribution import _matvec
 
     rng = np.random.default_rng(3)
     m = rng.normal(size=(40, 5, 4))
-    a = rng.normal(size=(40, 4, 4)) + 4.0 * np.eye(4)
     for lead in ((), (2,), (3, 2)):
         v = rng.normal(size=lead + (40, 4))
         assert _matvec(m, v).shape == lead + (40, 5)
         assert np.allclose(_matvec(m, v), np.einsum("...ij,...j->...i", m, v), rtol=0, atol=1e-13)
-        x = _solve_many(a, v)
-        assert x.shape == v.shape
-        assert np.allclose(np.einsum("...ij,...j->...i", a, x), v, rtol=0, atol=1e-12)
-    # a single sample (no batch) with two payloads: the payload vectors come back
+    # a single sample (no batch) with two payloads
     v1 = rng.normal(size=(2, 4))
-    assert np.allclose(_solve_many(a[0], v1 @ a[0].T), v1, rtol=0, atol=1e-12)
+    assert np.allclose(_matvec(m[0], v1), v1 @ m[0].T, rtol=0, atol=1e-13)

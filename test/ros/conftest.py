@@ -95,6 +95,14 @@ def ros_node(request):
 # --- the installed id_node configuration (test_id_node, test_hardening_id_node, test_hardening_fuzz)
 
 @pytest.fixture(scope='module')
+def paper():
+    """The installed config/paper.yaml (plant, reference, closed-loop and recorder tests)."""
+    path = launch_utils.share_path('config', 'paper.yaml')
+    assert path.is_file(), f'{path} is not installed (run scripts/setup.sh)'
+    return path
+
+
+@pytest.fixture(scope='module')
 def paths():
     """Installed config files (what the node reads): ``{'paper': paper.yaml, 'params': id_node.yaml}``."""
     paper = launch_utils.share_path('config', 'paper.yaml')

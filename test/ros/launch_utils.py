@@ -427,6 +427,29 @@ def call_service(client: Any, request: Any, timeout: float = DISCOVERY_TIMEOUT, 
             raise TimeoutError(f'no answer from service {client.srv_name!r} within {timeout} s')
 
 
+def parameter_value(value: Any) -> Any:
+    """A Python str, float or list of floats as an ``rcl_interfaces/ParameterValue`` (SetParameters)."""
+    from rcl_interfaces.msg import ParameterType, ParameterValue
+
+    if isinstance(value, str):
+        return ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=value)
+    if isinstance(value, (list, tuple)):
+        return ParameterValue(type=ParameterType.PARAMETER_DOUBLE_ARRAY, double_array_value=[float(v) for v in value])
+    return ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=float(value))
+
+
+def plain_parameter(v: Any) -> Any:
+    """The Python value of an ``rcl_interfaces/ParameterValue`` (GetParameters); None if unset or another type."""
+    from rcl_interfaces.msg import ParameterType
+
+    return {ParameterType.PARAMETER_STRING: lambda: v.string_value,
+            ParameterType.PARAMETER_DOUBLE: lambda: v.double_value,
+            ParameterType.PARAMETER_INTEGER: lambda: v.integer_value,
+            ParameterType.PARAMETER_BOOL: lambda: v.bool_value,
+            ParameterType.PARAMETER_DOUBLE_ARRAY: lambda: list(v.double_array_value),
+            }.get(v.type, lambda: None)()
+
+
 # --------------------------------------------------------------------------------------------
 # The test's own node
 # --------------------------------------------------------------------------------------------

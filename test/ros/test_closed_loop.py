@@ -41,13 +41,6 @@ DT_NS = 1_000_000
 STEPS = int(round((MOVE + HOLD) / 1e-3))
 
 
-@pytest.fixture(scope='module')
-def paper():
-    path = launch_utils.share_path('config', 'paper.yaml')
-    assert path.is_file(), f'{path} is not installed (run scripts/setup.sh)'
-    return path
-
-
 def stamp_ns(msg) -> int:
     return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
 

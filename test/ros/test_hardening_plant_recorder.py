@@ -31,13 +31,6 @@ from msg_adapters import status_values  # noqa: E402
 TIMEOUT = 15.0
 
 
-@pytest.fixture(scope='module')
-def paper():
-    path = launch_utils.share_path('config', 'paper.yaml')
-    assert path.is_file(), f'{path} is not installed (run scripts/setup.sh)'
-    return path
-
-
 class Plant:
     def __init__(self, ros_node, proc, arms=('arm1', 'arm2')) -> None:
         self.ros, self.proc = ros_node, proc

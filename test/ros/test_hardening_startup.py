@@ -20,7 +20,6 @@ import yaml
 import launch_utils
 
 from rcl_interfaces.msg import Parameter as ParameterMsg  # noqa: E402
-from rcl_interfaces.msg import ParameterType, ParameterValue  # noqa: E402
 from rcl_interfaces.srv import GetParameters, SetParameters  # noqa: E402
 
 TIMEOUT = 15.0
@@ -122,23 +121,6 @@ def test_bad_executor_choice_is_one_line_and_non_zero_exit(tmp_path):
 
 
 # ------------------------------------------------------------------------------------------
-def _value(value) -> ParameterValue:
-    if isinstance(value, str):
-        return ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=value)
-    if isinstance(value, (list, tuple)):
-        return ParameterValue(type=ParameterType.PARAMETER_DOUBLE_ARRAY, double_array_value=[float(v) for v in value])
-    return ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=float(value))
-
-
-def _plain(v: ParameterValue):
-    return {ParameterType.PARAMETER_STRING: lambda: v.string_value,
-            ParameterType.PARAMETER_DOUBLE: lambda: v.double_value,
-            ParameterType.PARAMETER_INTEGER: lambda: v.integer_value,
-            ParameterType.PARAMETER_BOOL: lambda: v.bool_value,
-            ParameterType.PARAMETER_DOUBLE_ARRAY: lambda: list(v.double_array_value),
-            }.get(v.type, lambda: None)()
-
-
 class Params:
     """Get/set parameters of one node through its parameter services."""
 
@@ -152,12 +134,12 @@ class Params:
             assert self.ros.wait_for_service(c, timeout=TIMEOUT), self.proc.describe()
 
     def set(self, name: str, value):
-        req = SetParameters.Request(parameters=[ParameterMsg(name=name, value=_value(value))])
+        req = SetParameters.Request(parameters=[ParameterMsg(name=name, value=launch_utils.parameter_value(value))])
         return self.ros.call_service(self.set_client, req, timeout=TIMEOUT).results[0]
 
     def get(self, name: str):
         req = GetParameters.Request(names=[name])
-        return _plain(self.ros.call_service(self.get_client, req, timeout=TIMEOUT).values[0])
+        return launch_utils.plain_parameter(self.ros.call_service(self.get_client, req, timeout=TIMEOUT).values[0])
 
 
 def _same(a, b) -> bool:

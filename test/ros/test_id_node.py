@@ -22,7 +22,6 @@ import pytest
 import launch_utils
 
 from rcl_interfaces.msg import Parameter as ParameterMsg  # noqa: E402
-from rcl_interfaces.msg import ParameterType, ParameterValue  # noqa: E402
 from rcl_interfaces.srv import GetParameters, SetParameters  # noqa: E402
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
@@ -150,31 +149,17 @@ class IdNodeClient:
     # --- parameters -----------------------------------------------------------------------
     def set_parameter(self, name: str, value):
         req = SetParameters.Request()
-        req.parameters = [ParameterMsg(name=name, value=_parameter_value(value))]
+        req.parameters = [ParameterMsg(name=name, value=launch_utils.parameter_value(value))]
         res = self.ros.call_service(self.set_client, req, timeout=TIMEOUT)
         return res.results[0]
 
     def get_parameter(self, name: str):
         req = GetParameters.Request()
         req.names = [name]
-        v = self.ros.call_service(self.get_client, req, timeout=TIMEOUT).values[0]
-        return {
-            ParameterType.PARAMETER_STRING: lambda: v.string_value,
-            ParameterType.PARAMETER_DOUBLE: lambda: v.double_value,
-            ParameterType.PARAMETER_INTEGER: lambda: v.integer_value,
-            ParameterType.PARAMETER_DOUBLE_ARRAY: lambda: list(v.double_array_value),
-        }[v.type]()
+        return launch_utils.plain_parameter(self.ros.call_service(self.get_client, req, timeout=TIMEOUT).values[0])
 
     def query_capacity(self):
         return self.ros.call_service(self.capacity_client, Trigger.Request(), timeout=30.0)
-
-
-def _parameter_value(value) -> ParameterValue:
-    if isinstance(value, str):
-        return ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=value)
-    if isinstance(value, (list, tuple)):
-        return ParameterValue(type=ParameterType.PARAMETER_DOUBLE_ARRAY, double_array_value=[float(v) for v in value])
-    return ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=float(value))
 
 
 @pytest.fixture

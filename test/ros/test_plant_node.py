@@ -37,13 +37,6 @@ DT_NS = 1_000_000
 
 
 @pytest.fixture(scope='module')
-def paper():
-    path = launch_utils.share_path('config', 'paper.yaml')
-    assert path.is_file(), f'{path} is not installed (run scripts/setup.sh)'
-    return path
-
-
-@pytest.fixture(scope='module')
 def system(paper):
     return load_system(str(paper))
 

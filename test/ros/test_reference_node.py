@@ -35,13 +35,6 @@ PUBLISHED = 'published /object/reference'
 
 
 @pytest.fixture(scope='module')
-def paper():
-    path = launch_utils.share_path('config', 'paper.yaml')
-    assert path.is_file(), f'{path} is not installed (run scripts/setup.sh)'
-    return path
-
-
-@pytest.fixture(scope='module')
 def system(paper):
     return load_system(str(paper))
 
