@@ -12,8 +12,8 @@
   <maintainer email="coop_dynamics@example.invalid">coop_dynamics developers</maintainer>
   <license>Apache-2.0</license>
 
-  <!-- the optional C kernel (coop_dynamics/_planar_kernel.c): Python headers and a C compiler;
-       without them the build goes on and the package runs its pure-Python path -->
+  <!-- the optional C kernel (coop_dynamics/_chain_kernel.c): Python headers and a C compiler;
+       without them the build goes on and the package runs its numpy reference path -->
   <build_depend>python3-dev</build_depend>
 
   <exec_depend>rclpy</exec_depend>

@@ -53,13 +53,12 @@ def _bag_files():
     return entries
 
 
-# The compiled RK4 step of planar closed chains (coop_dynamics/compiled_kernel.py). Optional:
-# without a C compiler the build goes on and the package uses its pure-Python path.
-PLANAR_KERNEL = Extension(
-    'coop_dynamics._planar_kernel',
-    sources=['coop_dynamics/_planar_kernel.c'],
-    # (-Wno-maybe-uninitialized: every size is checked against the constants before use)
-    extra_compile_args=['-O2', '-std=c99', '-Wno-maybe-uninitialized'],
+# The compiled closed-chain kernel of every system (coop_dynamics/kernel.py). Optional: without
+# a C compiler the build goes on and the package uses its numpy reference path.
+CHAIN_KERNEL = Extension(
+    'coop_dynamics._chain_kernel',
+    sources=['coop_dynamics/_chain_kernel.c'],
+    extra_compile_args=['-O2', '-std=c99'],
     optional=True,
 )
 
@@ -78,7 +77,7 @@ setup(
         *_config_files(),
         *_bag_files(),
     ],
-    ext_modules=[PLANAR_KERNEL],
+    ext_modules=[CHAIN_KERNEL],
     python_requires='>=3.10',
     # rclpy and the message packages are deliberately absent: they come from the ROS
     # wheels (requirements/ros.txt) or from the ROS installation.

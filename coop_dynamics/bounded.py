@@ -94,33 +94,6 @@ def _box(zb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.vstack([np.eye(nz)[rows], -np.eye(nz)[rows]]), np.concatenate([zb[rows], zb[rows]])
 
 
-def _single_planar(system: System, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray, w: np.ndarray,
-                   fb: float | None, mb: float | None, envelope: bool) -> "BoundedResult | None":
-    """One planar sample through the compiled kernel (the id_node's per-message case); None if not available."""
-    from .compiled_kernel import CompiledPlanar
-
-    ck = _KERNELS.get(id(system))
-    if ck is None or ck[0] is not system:
-        ck = (system, CompiledPlanar.for_system(system), {})  # + the constraint boxes by bounds
-        _KERNELS[id(system)] = ck
-    kernel = ck[1]
-    if kernel is None:
-        return None
-    dq = np.asarray(dq, dtype=float)
-    tau0, f0, g, v, y, acc = kernel.inverse_dynamics_parts(q, dq, ddq)
-    lo, hi = torque_envelope(system, dq)
-    key = (fb, mb)
-    box = ck[2].get(key)
-    if box is None:
-        box = ck[2][key] = _box(internal_bounds(system, fb, mb))
-    z, ok = _sample_qp(g, tau0, w, lo, hi, box[0], box[1], envelope)
-    r = len(system.arms)
-    return BoundedResult(tau0 + g @ z, f0 + (v @ z).reshape(r, 3), z, y, acc, "bounded", np.array([ok]))
-
-
-_KERNELS: dict[int, tuple] = {}
-
-
 @dataclass
 class BoundedResult(InverseDynamicsResult):
     """:class:`InverseDynamicsResult` plus, per sample, whether the envelope could be kept."""
@@ -134,6 +107,21 @@ def internal_bounds(system: System, force_bound: float | None, moment_bound: flo
     per = np.array([force_bound if k < 3 else moment_bound for k in rows], dtype=float)
     per = np.where(np.isnan(per), np.inf, per)
     return np.tile(per, len(system.arms) - 1)
+
+
+def bounded_from_parts(system: System, tau0: np.ndarray, f0: np.ndarray, g: np.ndarray, v: np.ndarray, y: np.ndarray,
+                       acc: np.ndarray, dq: np.ndarray, weights: np.ndarray, force_bound: float | None = None,
+                       moment_bound: float | None = None, envelope: bool = True) -> BoundedResult:
+    """The bounded distribution of one sample from its inverse-dynamics parts (``tau = tau_0 + G z``, ``F = f_0 + V z``).
+
+    The parts come from :meth:`coop_dynamics.kernel.Workspace.id_parts` (or the control step's
+    ``parts`` method); ``weights`` is Q's diagonal, already validated.
+    """
+    lo, hi = torque_envelope(system, dq)
+    a_box, b_box = _box(internal_bounds(system, force_bound, moment_bound))
+    z, ok = _sample_qp(g, tau0, weights, lo, hi, a_box, b_box, envelope)
+    r, d = len(system.arms), system.task_dim
+    return BoundedResult(tau0 + g @ z, (f0 + v @ z).reshape(r, d), z, y, acc, "bounded", np.array([ok]))
 
 
 def bounded_distribution(system: System, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray,
@@ -156,17 +144,22 @@ def bounded_distribution(system: System, q: np.ndarray, dq: np.ndarray, ddq: np.
     w = validate_weights(system, weights)
     q = np.asarray(q, dtype=float)
     single = q.ndim == 1
-    if single and (terms is None or terms.c1.ndim != 2):  # (one sample's terms: recomputed below anyway)
-        fast = _single_planar(system, q, dq, ddq, w, fb, mb, envelope)
-        if fast is not None:
-            return fast
     q2, dq2, ddq2 = (np.atleast_2d(np.asarray(x, dtype=float)) for x in (q, dq, ddq))
-    if terms is None or terms.c1.ndim != 2:  # the per-sample loop below works on a (T, ...) batch
-        terms = chain_terms(system, q2, dq2)
-    base = inverse_dynamics(system, q2, dq2, ddq2, "zero_internal", terms=terms)
     d, r = system.task_dim, len(system.arms)
-    v = grasp_null_space(system, terms.s)
-    g = internal_wrench_map(system, terms)
+    from .kernel import workspace_for
+
+    batch_terms = terms is not None and terms.c1.ndim == 2  # the caller's batch of reference terms
+    ws = workspace_for(system) if not batch_terms and q2.shape == dq2.shape == ddq2.shape else None
+    if ws is not None:  # tau_0, f_0, G, V of every sample from the compiled kernel
+        tau0, f0, g, v, y, acc = ws.id_parts(q2, dq2, ddq2)
+    else:
+        if not batch_terms:  # the per-sample loop below works on a (T, ...) batch
+            terms = chain_terms(system, q2, dq2)
+        base = inverse_dynamics(system, q2, dq2, ddq2, "zero_internal", terms=terms)
+        tau0, f0 = base.tau, base.grasp_wrenches.reshape(q2.shape[0], -1)
+        y, acc = base.object_wrench, base.object_acceleration
+        v = grasp_null_space(system, terms.s)
+        g = internal_wrench_map(system, terms)
     zb = internal_bounds(system, fb, mb)
     lo, hi = torque_envelope(system, dq2)
     n_t = q2.shape[0]
@@ -175,11 +168,10 @@ def bounded_distribution(system: System, q: np.ndarray, dq: np.ndarray, ddq: np.
     feasible = np.ones(n_t, dtype=bool)
     a_box, b_box = _box(zb)
     for i in range(n_t):
-        z_all[i], feasible[i] = _sample_qp(g[i], base.tau[i], w, lo[i], hi[i], a_box, b_box, envelope)
-    tau = base.tau + np.einsum("...ij,...j->...i", g, z_all)
-    f = base.grasp_wrenches.reshape(n_t, -1) + np.einsum("...ij,...j->...i", v, z_all)
-    out = BoundedResult(tau, f.reshape(n_t, r, d), z_all, base.object_wrench, base.object_acceleration, "bounded",
-                        feasible)
+        z_all[i], feasible[i] = _sample_qp(g[i], tau0[i], w, lo[i], hi[i], a_box, b_box, envelope)
+    tau = tau0 + np.einsum("...ij,...j->...i", g, z_all)
+    f = f0 + np.einsum("...ij,...j->...i", v, z_all)
+    out = BoundedResult(tau, f.reshape(n_t, r, d), z_all, y, acc, "bounded", feasible)
     if single:
         out = BoundedResult(out.tau[0], out.grasp_wrenches[0], out.internal_wrench[0], out.object_wrench[0],
                             out.object_acceleration[0], "bounded", out.feasible[:1])

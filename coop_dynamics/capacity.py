@@ -96,31 +96,32 @@ def payload_torque_terms(system: System, q: np.ndarray, dq: np.ndarray, ddq: np.
     else:
         (m_a, obj_a), (m_b, obj_b) = ((m, base.with_mass(m, "point")) for m in (0.0, 1.0))
     from .distribution import arm_torques, distribute, object_motion_wrench, validate_shares, validate_weights
+    from .kernel import pack_payload, workspace_for
 
+    w = validate_weights(system, weights)
+    sh = validate_shares(system, shares)
+    ws = workspace_for(system) if sh is None else None
+    if ws is not None and np.ndim(q) == 2 and np.shape(q) == np.shape(dq) == np.shape(ddq):
+        # the compiled kernel: the arm and kinematic terms once per sample, both payloads distributed
+        payloads = np.stack([pack_payload(obj_a), pack_payload(obj_b)])
+        try:
+            out = ws.inverse_dynamics_raw(q, dq, ddq, method, w, payloads)
+        except FloatingPointError:  # non-finite input: the reference path carries it through
+            out = None
+        if out is not None:
+            taus = out[:, :, :system.dof]
+            slope = (taus[:, 1] - taus[:, 0]) / (m_b - m_a)
+            return taus[:, 0] - m_a * slope, slope
     terms = chain_terms(system.with_object(obj_a), q, dq)
     rows = list(system.task_rows)
     ddq = np.asarray(ddq, dtype=float)
-    from .planar import planar_constants
-
-    planar = planar_constants(system) is not None
     acc = object_motion_wrench(system, terms, ddq)[0]  # the object's acceleration: payload-free
-    g = system.gravity
     ys = []
     for obj in (obj_a, obj_b):
-        if planar:
-            # rows x, y, yaw of Y = M_C a_C + h_C for a rotation about z: the world inertia's zz
-            # element is the body's, and the gyroscopic moment has no z component
-            y = np.empty(acc.shape)
-            y[..., 0] = obj.mass * (acc[..., 0] - g[0])
-            y[..., 1] = obj.mass * (acc[..., 1] - g[1])
-            y[..., 2] = obj.inertia[2, 2] * acc[..., 2]
-        else:
-            m6 = object_mass_matrix(obj, terms.object_rotation)
-            h6 = object_bias_wrench(obj, terms.object_rotation, terms.omega, system.gravity)
-            y = np.einsum("...ij,...j->...i", m6[..., rows, :][..., rows], acc) + h6[..., rows]
+        m6 = object_mass_matrix(obj, terms.object_rotation)
+        h6 = object_bias_wrench(obj, terms.object_rotation, terms.omega, system.gravity)
+        y = np.einsum("...ij,...j->...i", m6[..., rows, :][..., rows], acc) + h6[..., rows]
         ys.append(y)
-    w = validate_weights(system, weights)
-    sh = validate_shares(system, shares)
     if method == "zero_internal_inertial":
         taus = []
         for obj, y in zip((obj_a, obj_b), ys):

@@ -68,21 +68,14 @@ class ChainTerms:
     c1: np.ndarray
 
 
-def chain_terms(system: System, q: np.ndarray, dq: np.ndarray, kernel: str = "auto") -> ChainTerms:
+def chain_terms(system: System, q: np.ndarray, dq: np.ndarray) -> ChainTerms:
     """Compute the kinematic and dynamic terms of the closed chain at ``(q, dq)``, ``(..., N)``.
 
-    Args:
-        kernel: ``"auto"`` uses the planar fast kernel (:mod:`coop_dynamics.planar`) where it
-            applies and the general spatial one otherwise; ``"general"`` forces the general one.
+    This is the readable numpy reference, vectorised over any leading batch dimensions; the
+    compiled kernel (:mod:`coop_dynamics.kernel`) computes the same terms one sample at a time.
     """
     q = np.asarray(q, dtype=float)
     dq = np.asarray(dq, dtype=float)
-    if kernel == "auto":
-        from .planar import planar_chain_terms, planar_constants
-
-        consts = planar_constants(system)
-        if consts is not None:
-            return planar_chain_terms(system, consts, q, dq)
     rows = list(system.task_rows)
     arms = [arm_dynamics(arm, q[..., sl], dq[..., sl], system.gravity) for arm, sl in zip(system.arms, system.arm_slices)]
     s = np.stack([a.frames.ee_rotation @ arm.grasp_position for a, arm in zip(arms, system.arms)], -2)

@@ -126,21 +126,19 @@ class Controller:
         self.internal_force_bound: float | None = None
         self.internal_moment_bound: float | None = None
         self.configure(method=method, weights=weights, kp=kp, kd=kd)
-        from .planar import planar_constants
-        from .planar_sample import PlanarSample
+        # the compiled kernel when it is built (coop_dynamics.kernel), else the numpy reference
+        from .kernel import control_layout, workspace_for
 
-        from .compiled_kernel import CompiledPlanar
+        self._ws = workspace_for(system)
+        if self._ws is not None:
+            self._inp = np.zeros(25)
+            self._layouts = {m: control_layout(self._ws.model, m)
+                             for m in ("zero_internal", "optimal", "zero_internal_inertial", "parts")}
 
-        self._scalar = PlanarSample.for_system(system)
-        self._compiled = None
-        if self._scalar is not None:
-            consts = planar_constants(system)
-            self._object_z = float(consts.ee_z[0] + consts.grasp_z[0])
-            if consts.n == 3:
-                self._compiled = CompiledPlanar.for_system(system)
-                if self._compiled is not None:
-                    self._inp = np.zeros(18)
-                    self._inp[4] = self._object_z
+    @property
+    def compiled(self) -> bool:
+        """True when :meth:`step` runs in the compiled kernel."""
+        return self._ws is not None
 
     def configure(self, method: str | None = None, weights=None, kp=None, kd=None, internal_force_bound=...,
                   internal_moment_bound=...) -> None:
@@ -184,10 +182,8 @@ class Controller:
     def step(self, q: np.ndarray, dq: np.ndarray, ref_position: np.ndarray, ref_rotation: np.ndarray,
              ref_velocity: np.ndarray, ref_acceleration: np.ndarray) -> ControlOutput:
         """Torques for joint state ``(q, dq)`` tracking the given object reference sample."""
-        if self._scalar is not None and self.method in ("zero_internal", "optimal"):
-            if self._compiled is not None:
-                return self._step_compiled(q, dq, ref_position, ref_rotation, ref_velocity, ref_acceleration)
-            return self._step_planar(q, dq, ref_position, ref_rotation, ref_velocity, ref_acceleration)
+        if self._ws is not None:
+            return self._step_compiled(q, dq, ref_position, ref_rotation, ref_velocity, ref_acceleration)
         options = {}
         if self.method == "bounded":
             options = {"internal_force_bound": self.internal_force_bound,
@@ -196,67 +192,40 @@ class Controller:
                             self.kp, self.kd, self.method, self.weights, self.max_condition, **options)
 
     def _step_compiled(self, q, dq, ref_position, ref_rotation, ref_velocity, ref_acceleration) -> ControlOutput:
-        """:meth:`_step_planar` in the compiled kernel (:mod:`coop_dynamics.compiled_kernel`; tested equal)."""
-        import math
+        """:func:`control_step` in the compiled kernel (:mod:`coop_dynamics.kernel`; tested equal).
 
-        ck = self._compiled
+        ``bounded``: the kernel gives tau_0, G and V, the small QP runs in :mod:`coop_dynamics.bounded`.
+        """
         inp = self._inp
         inp[0:3] = ref_position
-        inp[3] = math.atan2(ref_rotation[1][0], ref_rotation[0][0])
-        inp[5] = self.max_condition
-        inp[6:12] = ref_velocity
-        inp[12:18] = ref_acceleration
-        code, out = ck.control_step(q, dq, inp, self.kp, self.kd, self.method, self.weights)
-        lay = ck.layout
+        inp[3:12] = np.asarray(ref_rotation, dtype=float).reshape(9)
+        inp[12:18] = ref_velocity
+        inp[18:24] = ref_acceleration
+        inp[24] = self.max_condition
+        method = "parts" if self.method == "bounded" else self.method
+        lay = self._layouts[method]
+        out = np.empty(lay["size"])
+        code = self._ws.control_step(q, dq, inp, self.kp, self.kd, method, self.weights, out)
+        c = lay["cond"]
         if code == 5:
-            raise SingularConfigurationError(f"J[{self.system.arms[int(out[lay['cond'] + 1])].name}]",
-                                             float(out[lay['cond']]))
+            raise SingularConfigurationError(f"J[{self.system.arms[int(out[c + 1])].name}]", float(out[c]))
         if code == 6:
             raise SingularConfigurationError("G^T Q G (optimal distribution)", float("inf"))
-        if code != 0:  # not reached: _compiled is only set for three-joint arms
-            return self._step_planar(q, dq, ref_position, ref_rotation, ref_velocity, ref_acceleration)
-        n, r = self.system.dof, len(self.system.arms)
-        yaw = out[lay["yaw"]]
-        c, s_ = math.cos(yaw), math.sin(yaw)
-        pos = np.array([out[lay["pos"]], out[lay["pos"] + 1], self._object_z])
-        rot = np.array([[c, -s_, 0.0], [s_, c, 0.0], [0.0, 0.0, 1.0]])
-        res = InverseDynamicsResult(out[lay["tau"]:lay["tau"] + n], out[lay["forces"]:lay["forces"] + 3 * r].reshape(r, 3),
-                                    out[lay["internal"]:lay["internal"] + 3 * (r - 1)], out[lay["y"]:lay["y"] + 3],
-                                    out[lay["acc_obj"]:lay["acc_obj"] + 3], self.method)
+        system = self.system
+        n, r, d = system.dof, len(system.arms), system.task_dim
+        i = n + r * d
+        if method == "parts":
+            from .bounded import bounded_from_parts
+            from .kernel import split_parts
+
+            parts = [p[0] for p in split_parts(self._ws.model, out[None, :lay["ddq"]])]
+            res: InverseDynamicsResult = bounded_from_parts(system, *parts, dq, self.weights, self.internal_force_bound,
+                                                            self.internal_moment_bound)
+        else:
+            nc = (r - 1) * d
+            res = InverseDynamicsResult(out[:n], out[n:i].reshape(r, d), out[i:i + nc], out[i + nc:i + nc + d],
+                                        out[i + nc + d:i + nc + 2 * d], self.method)
+        obj = ObjectState(out[lay["pos"]:lay["pos"] + 3], out[lay["rot"]:lay["rot"] + 9].reshape(3, 3),
+                          out[lay["vel"]:lay["vel"] + 6])
         return ControlOutput(res, out[lay["ddq"]:lay["ddq"] + n], out[lay["acc"]:lay["acc"] + 6],
-                             out[lay["err"]:lay["err"] + 6], ObjectState(pos, rot, out[lay["vel"]:lay["vel"] + 6]),
-                             float(out[lay["cond"]]))
-
-    def _step_planar(self, q, dq, ref_position, ref_rotation, ref_velocity, ref_acceleration) -> ControlOutput:
-        """:func:`control_step` for planar systems on the scalar path (the same equations, tested equal)."""
-        import math
-
-        ps = self._scalar
-        ql = [float(v) for v in q]
-        dql = [float(v) for v in dq]
-        t = ps.terms(ql, dql)
-        (ex, ey), (sx, sy), phi_e = t[0][6], t[0][5], t[0][7]
-        vx, vy, w = t[0][4]
-        yaw = phi_e + ps.arms[0].grasp_yaw
-        pos = np.array([ex + sx, ey + sy, self._object_z])
-        c, s_ = math.cos(yaw), math.sin(yaw)
-        rot = np.array([[c, -s_, 0.0], [s_, c, 0.0], [0.0, 0.0, 1.0]])
-        vel = np.array([vx - sy * w, vy + sx * w, 0.0, 0.0, 0.0, w])
-        ref_position = np.asarray(ref_position, dtype=float)
-        ref_rotation = np.asarray(ref_rotation, dtype=float)
-        yaw_ref = math.atan2(ref_rotation[1, 0], ref_rotation[0, 0])
-        dyaw = math.atan2(math.sin(yaw_ref - yaw), math.cos(yaw_ref - yaw))
-        err = np.array([ref_position[0] - pos[0], ref_position[1] - pos[1], ref_position[2] - pos[2], 0.0, 0.0, dyaw])
-        acc = commanded_acceleration(ref_acceleration, ref_velocity, vel, err, self.kp, self.kd)
-        cond = 0.0
-        for k in range(ps.r):
-            jx, jy, jw = t[k][2]
-            ck = float(np.linalg.cond(np.array([jx, jy, jw])))
-            cond = max(cond, ck)
-            if not ck < self.max_condition:
-                raise SingularConfigurationError(f"J[{self.system.arms[k].name}]", ck)
-        ddq = ps.joint_accelerations(t, dql, (acc[0], acc[1], acc[5]))
-        tau, forces, internal, y, a = ps.inverse_dynamics(ql, dql, ddq, self.method, self.weights, t)
-        res = InverseDynamicsResult(np.array(tau), np.array(forces), np.array(internal), np.array(y), np.array(a),
-                                    self.method)
-        return ControlOutput(res, np.array(ddq), acc, err, ObjectState(pos, rot, vel), cond)
+                             out[lay["err"]:lay["err"] + 6], obj, float(out[c]))

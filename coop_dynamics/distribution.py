@@ -32,7 +32,8 @@ Methods (the names used by the CLI, the nodes and the JSON):
   ``tau = Q^-1 A^T lambda`` (tested) and stays valid for redundant arms.
 
 Every function takes arrays ``(..., N)`` so a whole trajectory is solved in one vectorised call;
-:class:`InverseDynamicsSolver` keeps scratch state for the node's per-message path.
+The compiled kernel (:mod:`coop_dynamics.kernel`) computes the same per sample; this module is
+the readable reference and the fallback without it (``terms`` given = the reference path).
 """
 from __future__ import annotations
 
@@ -151,17 +152,19 @@ def inverse_dynamics(system: System, q: np.ndarray, dq: np.ndarray, ddq: np.ndar
         from .bounded import bounded_distribution
 
         return bounded_distribution(system, q, dq, ddq, w, internal_force_bound, internal_moment_bound, envelope, terms)
-    if terms is None and a is None and method in ("zero_internal", "optimal") and np.ndim(q) == 1:
-        # one sample of a planar system: the scalar path (same equations, tested equal)
-        from .planar_sample import PlanarSample
+    if terms is None and a is None and np.ndim(q) in (1, 2) and np.shape(q) == np.shape(dq) == np.shape(ddq):
+        # one sample or a trajectory through the compiled kernel (same equations, tested equal);
+        # non-finite input goes down the reference path, which carries it through as numpy does
+        from .kernel import workspace_for
 
-        ps = PlanarSample.cached(system)
-        if ps is not None:
-            tau, forces, internal, y, acc = ps.inverse_dynamics(np.asarray(q, float).tolist(),
-                                                                np.asarray(dq, float).tolist(),
-                                                                np.asarray(ddq, float).tolist(), method, w)
-            return InverseDynamicsResult(np.array(tau), np.array(forces), np.array(internal), np.array(y),
-                                         np.array(acc), method)
+        ws = workspace_for(system)
+        if ws is not None:
+            try:
+                tau, forces, internal, y, acc = ws.inverse_dynamics(q, dq, ddq, method, w)
+            except FloatingPointError:
+                pass
+            else:
+                return InverseDynamicsResult(tau, forces, internal, y, acc, method)
     if terms is None:
         terms = chain_terms(system, q, dq)
     ddq = np.asarray(ddq, dtype=float)

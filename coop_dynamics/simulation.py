@@ -1,8 +1,8 @@
 """Integrators of the closed-chain forward model for offline runs and the plant node.
 
 The state is ``(q, dq)`` of all joints; the accelerations come from
-:func:`coop_dynamics.closed_chain.forward_dynamics` (planar systems: the same equations in
-:mod:`coop_dynamics.planar_sample`, or compiled in :mod:`coop_dynamics.compiled_kernel`). A classical fixed-step RK4 step is
+:func:`coop_dynamics.closed_chain.forward_dynamics` (the same equations compiled in
+:mod:`coop_dynamics.kernel` when the extension is built). A classical fixed-step RK4 step is
 followed by a projection back onto the constraint manifold (positions by Gauss-Newton on the
 loop residual, rates by the I~-weighted projection onto ``Lambda dq = 0``), so the loop stays
 closed to ~1e-12 m however long the run.
@@ -96,40 +96,30 @@ class Integrator:
         if project:
             self.q = project_position(system, self.q)
             self.dq = project_velocity(system, self.q, self.dq)
-        # planar systems take the compiled RK4 step when the extension is built
-        # (coop_dynamics.compiled_kernel), else the scalar per-sample path; same equations
-        from .compiled_kernel import CompiledPlanar
-        from .planar_sample import PlanarSample
+        # the compiled RK4 step when the extension is built (coop_dynamics.kernel), else the
+        # numpy reference; same equations
+        from .kernel import workspace_for
 
-        self._compiled = CompiledPlanar.for_system(system)
-        self._scalar = PlanarSample.for_system(system)
-        self._terms = None if self._compiled is not None else self._chain_terms(self.q, self.dq)
+        self._ws = workspace_for(system)
+        self._terms = None if self._ws is not None else chain_terms(system, self.q, self.dq)
 
     @property
     def compiled(self) -> bool:
         """True when the steps run in the compiled kernel."""
-        return self._compiled is not None
+        return self._ws is not None
 
     @property
     def kernel(self):
-        """The :class:`~coop_dynamics.compiled_kernel.CompiledPlanar` the steps run in, or None."""
-        return self._compiled
-
-    def _chain_terms(self, q: np.ndarray, dq: np.ndarray):
-        if self._scalar is not None:
-            return self._scalar.terms(q.tolist(), dq.tolist())
-        return chain_terms(self.system, q, dq)
+        """The :class:`~coop_dynamics.kernel.Workspace` the steps run in, or None."""
+        return self._ws
 
     def _fd(self, q: np.ndarray, dq: np.ndarray, tau: np.ndarray, terms=None) -> tuple[np.ndarray, np.ndarray]:
         """(ddq, grasp wrenches) of the closed-chain forward dynamics."""
-        if self._compiled is not None:
+        if self._ws is not None:
             try:
-                return self._compiled.forward_dynamics(q, dq, tau)
+                return self._ws.forward_dynamics(q, dq, tau)
             except FloatingPointError as exc:
                 raise SimulationDiverged(str(exc)) from None
-        if self._scalar is not None:
-            ddq, wr = self._scalar.forward_dynamics(q.tolist(), dq.tolist(), np.asarray(tau, float).tolist(), terms)
-            return np.array(ddq), np.array(wr)
         fd = forward_dynamics(self.system, q, dq, tau, terms)
         return fd.ddq, fd.grasp_wrenches
 
@@ -141,11 +131,7 @@ class Integrator:
         return self._fd(self.q, self.dq, tau, self._terms)
 
     def _violation(self, terms) -> float:
-        """Largest loop residual (position, m; rotation, Frobenius) and velocity-constraint violation."""
-        if self._scalar is not None:
-            from .planar_sample import loop_violation_planar
-
-            return loop_violation_planar(self._scalar, terms)
+        """Largest loop residual (position, m; rotation matrix entries) and velocity-constraint violation."""
         s = self.system
         lam, _ = constraint_jacobian(s, terms, self.dq)
         worst = float(np.max(np.abs(lam @ self.dq))) if lam.size else 0.0
@@ -162,9 +148,9 @@ class Integrator:
         """Advance one step of ``dt``. ``torque_fn(t, q, dq)``, if given, is evaluated at each stage."""
         h = self.dt
         q, dq, t = self.q, self.dq, self.t
-        if self._compiled is not None and torque_fn is None:
+        if self._ws is not None and torque_fn is None:
             try:
-                q_new, dq_new, violation = self._compiled.rk4_step(q, dq, tau, h)
+                q_new, dq_new, violation = self._ws.rk4_step(q, dq, tau, h)
             except FloatingPointError:
                 raise SimulationDiverged(f"non-finite state at t = {t + h:.6f} s") from None
             self.q, self.dq, self.t = q_new, dq_new, t + h
@@ -187,11 +173,17 @@ class Integrator:
         if not (np.all(np.isfinite(q_new)) and np.all(np.isfinite(dq_new))):
             raise SimulationDiverged(f"non-finite state at t = {t + h:.6f} s")
         self.q, self.dq, self.t = q_new, dq_new, t + h
-        terms = self._chain_terms(q_new, dq_new)
+        if self._ws is not None:  # a torque function with the compiled forward dynamics
+            if self.project and self._ws.violation(q_new, dq_new) > self.tolerance:
+                self.q = project_position(self.system, q_new)
+                self.dq = project_velocity(self.system, self.q, dq_new)
+                self.projections += 1
+            return
+        terms = chain_terms(self.system, q_new, dq_new)
         if self.project and self._violation(terms) > self.tolerance:
             self.q = project_position(self.system, q_new)
             self.dq = project_velocity(self.system, self.q, dq_new)
-            terms = self._chain_terms(self.q, self.dq)
+            terms = chain_terms(self.system, self.q, self.dq)
             self.projections += 1
         self._terms = terms
 

@@ -50,41 +50,58 @@ class JointStateBuffer:
         return msg
 
 
-class PlanarOdometryBuffer:
-    """One ``nav_msgs/Odometry`` of a body moving in the world x-y plane, refilled by :meth:`fill`.
+class OdometryBuffer:
+    """One ``nav_msgs/Odometry`` of a rigid body, refilled by :meth:`fill`.
 
     Same convention as :func:`msg_adapters.odometry_msg`: pose in ``frame_id``, twist rotated into
-    ``child_frame_id`` (the body frame), orientation a yaw quaternion with ``w >= 0``.
+    ``child_frame_id`` (the body frame), orientation a unit quaternion with ``w >= 0`` (the
+    branches of :func:`coop_dynamics.rotations.matrix_to_quaternion`, on Python floats).
     """
 
     __slots__ = ("msg", "_pose", "_orientation", "_linear", "_angular")
 
-    def __init__(self, height: float, frame_id: str = "world", child_frame_id: str = "object") -> None:
+    def __init__(self, frame_id: str = "world", child_frame_id: str = "object") -> None:
         msg = Odometry()
         msg.header.frame_id = frame_id
         msg.child_frame_id = child_frame_id
-        msg.pose.pose.position.z = float(height)
         self.msg = msg
         self._pose = msg.pose.pose.position
         self._orientation = msg.pose.pose.orientation
         self._linear = msg.twist.twist.linear
         self._angular = msg.twist.twist.angular
 
-    def fill(self, t_ns: int, x: float, y: float, yaw: float, vx: float, vy: float, wz: float) -> Odometry:
-        """Stamp, planar pose (m, rad) and world-frame planar twist (m/s, rad/s); returns the message."""
+    def fill(self, t_ns: int, position: Sequence[float], rotation: Sequence[float], twist: Sequence[float]) -> Odometry:
+        """Stamp, position (m), rotation matrix (9 values, row-major) and world twist ``[v; w]``; returns the message."""
         set_time(self.msg.header.stamp, t_ns)
         p = self._pose
-        p.x = x
-        p.y = y
-        half = 0.5 * math.remainder(yaw, 2.0 * math.pi)  # in [-pi/2, pi/2]: w = cos(half) >= 0
+        p.x, p.y, p.z = position
+        r00, r01, r02, r10, r11, r12, r20, r21, r22 = rotation
+        tr = r00 + r11 + r22
+        if tr > 0.0:
+            s = 2.0 * math.sqrt(tr + 1.0)
+            x, y, z, w = (r21 - r12) / s, (r02 - r20) / s, (r10 - r01) / s, 0.25 * s
+        elif r00 > r11 and r00 > r22:
+            s = 2.0 * math.sqrt(1.0 + r00 - r11 - r22)
+            x, y, z, w = 0.25 * s, (r01 + r10) / s, (r02 + r20) / s, (r21 - r12) / s
+        elif r11 > r22:
+            s = 2.0 * math.sqrt(1.0 + r11 - r00 - r22)
+            x, y, z, w = (r01 + r10) / s, 0.25 * s, (r12 + r21) / s, (r02 - r20) / s
+        else:
+            s = 2.0 * math.sqrt(1.0 + r22 - r00 - r11)
+            x, y, z, w = (r02 + r20) / s, (r12 + r21) / s, 0.25 * s, (r10 - r01) / s
+        norm = math.sqrt(x * x + y * y + z * z + w * w)
+        if w < 0.0:
+            norm = -norm
         o = self._orientation
-        o.z = math.sin(half)
-        o.w = math.cos(half)
-        c, s = math.cos(yaw), math.sin(yaw)
-        lin = self._linear
-        lin.x = c * vx + s * vy
-        lin.y = -s * vx + c * vy
-        self._angular.z = wz
+        o.x, o.y, o.z, o.w = x / norm, y / norm, z / norm, w / norm
+        vx, vy, vz, wx, wy, wz = twist
+        lin, ang = self._linear, self._angular  # R^T v, R^T w
+        lin.x = r00 * vx + r10 * vy + r20 * vz
+        lin.y = r01 * vx + r11 * vy + r21 * vz
+        lin.z = r02 * vx + r12 * vy + r22 * vz
+        ang.x = r00 * wx + r10 * wy + r20 * wz
+        ang.y = r01 * wx + r11 * wy + r21 * wz
+        ang.z = r02 * wx + r12 * wy + r22 * wz
         return self.msg
 
 

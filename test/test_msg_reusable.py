@@ -9,7 +9,7 @@ import pytest
 pytest.importorskip("rclpy")
 
 from msg_adapters import joint_state_msg, odometry_from_msg, odometry_msg  # noqa: E402
-from msg_adapters.reusable import ClockBuffer, JointStateBuffer, PlanarOdometryBuffer  # noqa: E402
+from msg_adapters.reusable import ClockBuffer, JointStateBuffer, OdometryBuffer  # noqa: E402
 
 
 def _rz(yaw: float) -> np.ndarray:
@@ -32,14 +32,21 @@ def test_joint_state_refill_equals_builder():
             assert list(getattr(got, field)) == list(getattr(ref, field))
 
 
-@pytest.mark.parametrize("yaw", [0.0, 0.7, -2.9, 3.1, math.pi, 5.5, -7.0])
-def test_planar_odometry_refill_equals_builder(yaw):
-    buf = PlanarOdometryBuffer(0.25, "world", "object")
-    v, w = np.array([0.3, -1.2, 0.0]), np.array([0.0, 0.0, 0.8])
-    got = buf.fill(2_000_000_001, 1.5, -0.5, yaw, v[0], v[1], w[2])
+def _random_rotation(seed):
+    from coop_dynamics.rotations import rotation_exp
+
+    return rotation_exp(np.random.default_rng(seed).normal(size=3) * 1.5)
+
+
+@pytest.mark.parametrize("rot", [_rz(y) for y in (0.0, 0.7, -2.9, 3.1, math.pi, 5.5, -7.0)]
+                         + [_random_rotation(k) for k in range(6)] + [np.diag([1.0, -1.0, -1.0]), np.diag([-1.0, 1.0, -1.0])])
+def test_odometry_refill_equals_builder(rot):
+    buf = OdometryBuffer("world", "object")
+    v, w = np.array([0.3, -1.2, 0.4]), np.array([0.2, -0.1, 0.8])
+    got = buf.fill(2_000_000_001, [1.5, -0.5, 0.25], rot.ravel().tolist(), [*v, *w])
     from coop_dynamics.rotations import matrix_to_quaternion
 
-    ref = odometry_msg([1.5, -0.5, 0.25], matrix_to_quaternion(_rz(yaw)), v, w, "world", "object", stamp=2.000000001)
+    ref = odometry_msg([1.5, -0.5, 0.25], matrix_to_quaternion(rot), v, w, "world", "object", stamp=2.000000001)
     assert got.header.frame_id == ref.header.frame_id and got.child_frame_id == ref.child_frame_id
     assert (got.header.stamp.sec, got.header.stamp.nanosec) == (2, 1)
     for a, b in ((got.pose.pose.position, ref.pose.pose.position),

@@ -19,6 +19,7 @@ pin = pytest.importorskip("pinocchio")
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import oracles  # noqa: E402
 
+from coop_dynamics.kernel import workspace_for  # noqa: E402
 from coop_dynamics.closed_chain import chain_terms, forward_dynamics, kinetic_energy  # noqa: E402
 from coop_dynamics.gibbs_appell import arm_dynamics  # noqa: E402
 from coop_dynamics.kinematics import arm_frames, loop_closure_error  # noqa: E402
@@ -201,19 +202,26 @@ def test_oracle_wrenches_are_consistent_with_each_arm(paper):
             assert_close(gen, jac.T @ ref.grasp_wrenches[k], 1e-10, f"oracle arm {k + 1}: J^T F")
 
 
-@pytest.mark.parametrize("kernel", ["auto", "general"])
+@pytest.mark.parametrize("kernel", ["compiled", "reference"])
 @pytest.mark.parametrize("case", CHAIN_CASES)
 def test_closed_chain_matches_constraint_dynamics(chains, case, kernel):
     """ddq, grasp wrenches F_m and the object's acceleration equal pin.constraintDynamics' (KKT) answer.
 
-    ``kernel``: planar systems have a fast planar kernel (``auto``) besides the general one.
+    ``kernel``: the compiled kernel (coop_dynamics.kernel) and the numpy reference, each against the oracle.
     """
     system = chains[case]
     oracle = oracles.closed_chain_model(system)
     rows = list(system.task_rows)
+    ws = workspace_for(system) if kernel == "compiled" else None
+    assert kernel == "reference" or ws is not None, "the compiled kernel is not built"
     for q, dq, tau in _closed_states(system, oracle, N_STATES, 12):
-        ours = forward_dynamics(system, q, dq, tau, terms=chain_terms(system, q, dq, kernel=kernel))
         ref = oracles.closed_chain_dynamics(oracle, q, dq, tau)
+        if ws is not None:
+            ddq, wrenches = ws.forward_dynamics(q, dq, tau)
+            assert_close(ddq, ref.ddq, TOL, f"{case}: ddq at q={q}, dq={dq}, tau={tau}")
+            assert_close(wrenches, ref.grasp_wrenches[:, rows], TOL, f"{case}: grasp wrenches at q={q}")
+            continue
+        ours = forward_dynamics(system, q, dq, tau, terms=chain_terms(system, q, dq))
         assert_close(ours.ddq, ref.ddq, TOL, f"{case}: ddq at q={q}, dq={dq}, tau={tau}")
         assert_close(ours.grasp_wrenches, ref.grasp_wrenches[:, rows], TOL, f"{case}: grasp wrenches at q={q}")
         assert_close(ours.object_acceleration, ref.object_acceleration[rows], TOL, f"{case}: object acceleration")
@@ -228,12 +236,10 @@ def test_closed_chain_batched_equals_oracle(paper):
     ours = forward_dynamics(paper, q, dq, tau)
     assert ours.ddq.shape == (8, paper.dof)
     assert ours.grasp_wrenches.shape == (8, 2, 3)
-    general = forward_dynamics(paper, q, dq, tau, terms=chain_terms(paper, q, dq, kernel="general"))
     for k in range(8):
         ref = oracles.closed_chain_dynamics(oracle, q[k], dq[k], tau[k])
-        for name, res in (("auto", ours), ("general", general)):
-            assert_close(res.ddq[k], ref.ddq, TOL, f"batched ({name}) ddq[{k}]")
-            assert_close(res.grasp_wrenches[k], ref.grasp_wrenches[:, [0, 1, 5]], TOL, f"batched ({name}) wrenches[{k}]")
+        assert_close(ours.ddq[k], ref.ddq, TOL, f"batched ddq[{k}]")
+        assert_close(ours.grasp_wrenches[k], ref.grasp_wrenches[:, [0, 1, 5]], TOL, f"batched wrenches[{k}]")
 
 
 # --------------------------------------------------------------------------- the paper's 2 s run

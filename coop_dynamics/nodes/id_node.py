@@ -165,7 +165,6 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from coop_dynamics.capacity import torque_envelope
 from coop_dynamics.cli import capacity_report
-from coop_dynamics.compiled_kernel import CompiledPlanar
 from coop_dynamics.control import Controller
 from coop_dynamics.errors import CoopDynamicsError, SingularConfigurationError
 from coop_dynamics.kinematics import loop_closure_error, object_pose
@@ -173,7 +172,7 @@ from coop_dynamics.model import System, default_config_path, load_system
 from coop_dynamics.nodes._executors import executor_choice, shutdown_executor
 from coop_dynamics.nodes._executors import make_executor as _make_executor
 from coop_dynamics.nodes._startup import run_node, set_up_or_destroy
-from coop_dynamics.planar_sample import PlanarSample, loop_violation_planar
+from coop_dynamics.kernel import workspace_for
 from coop_dynamics.rotations import quaternion_to_matrix
 from coop_dynamics.simulation import Trajectory
 from coop_dynamics.trajectory import ObjectPath, closed_chain_ik
@@ -552,16 +551,8 @@ class IdNode(Node):
         self._last_out: Any = None
         self._last_singular: SingularConfigurationError | None = None
         self._last_loop_error = float('nan')
-        planar = PlanarSample.for_system(system)
-        compiled = CompiledPlanar.for_system(system) if planar is not None else None
-        if compiled is not None:  # the C kernel's loop_violation_planar (zero rates: pose only)
-            zeros = np.zeros(n)
-            self._loop_error = lambda q: compiled.loop_violation(q, zeros)
-        elif planar is not None:  # the scalar path: pose through every arm (zero rates: pose only)
-            zero_rates = [0.0] * n
-            self._loop_error = lambda q: loop_violation_planar(planar, planar.terms(q.tolist(), zero_rates))
-        else:
-            self._loop_error = lambda q: loop_closure_error(system, q)
+        loop_ws = workspace_for(system)  # the compiled kernel's loop_closure_error, if built
+        self._loop_error = loop_ws.loop_error if loop_ws is not None else (lambda q: loop_closure_error(system, q))
         self._times = np.zeros(TIMING_WINDOW)
         self._step_times = np.zeros(TIMING_WINDOW)
         self._n_times = 0

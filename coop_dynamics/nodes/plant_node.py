@@ -68,8 +68,8 @@ Executor: rclpy's EventsExecutor (spun in bounded waits), or the SingleThreadedE
 ``COOP_PLANT_EXECUTOR=single`` (see :mod:`coop_dynamics.nodes._executors`); /diagnostics
 reports which, and whether the compiled kernel runs.
 
-Speed: planar systems step in the compiled kernel (:mod:`coop_dynamics.compiled_kernel`,
-~10 µs per RK4 step); the messages are built once and refilled (:mod:`msg_adapters.reusable`),
+Speed: every system steps in the compiled kernel when it is built (:mod:`coop_dynamics.kernel`,
+~15 µs per RK4 step of the paper's team, ~60 µs of two 7-joint arms); the messages are built once and refilled (:mod:`msg_adapters.reusable`),
 and a topic without subscribers is not published at all.
 
 Divergence (:class:`~coop_dynamics.simulation.SimulationDiverged`, a failed loop-closure
@@ -116,7 +116,7 @@ from msg_adapters import (
     effort_from_msg,
     odometry_msg,
 )
-from msg_adapters.reusable import ClockBuffer, JointStateBuffer, PlanarOdometryBuffer
+from msg_adapters.reusable import ClockBuffer, JointStateBuffer, OdometryBuffer
 
 NODE_NAME = "plant_node"
 #: environment variable choosing the executor: ``events`` (default) or ``single``
@@ -289,11 +289,7 @@ class PlantNode(Node):
                                      for pub in (*self.joint_pubs, self.object_pub, self.clock_pub)]
         self._joint_out = [JointStateBuffer(names) for names in self.arm_joint_names]
         self._clock_out = ClockBuffer()
-        kernel = self.integrator.kernel
-        self._odometry_out = None
-        if kernel is not None:  # planar: pose and twist from the compiled kernel, height constant
-            height = float(object_pose_and_twist(system, self.integrator.q, self.integrator.dq)[0][2])
-            self._odometry_out = PlanarOdometryBuffer(height, "world", "object")
+        self._odometry_out = OdometryBuffer("world", "object") if self.integrator.kernel is not None else None
         self.command_subs = [
             self.create_subscription(Float64MultiArray, f"/{a}/effort_commands",
                                      self._command_callback(i), STREAM_QOS, callback_group=group)
@@ -376,8 +372,8 @@ class PlantNode(Node):
                     self._joint_out[i].fill(t_ns, q[sl].tolist(), dq[sl].tolist(), applied[sl].tolist()))
         if counts[-2]():
             if self._odometry_out is not None:
-                x, y, yaw, vx, vy, wz = integ.kernel.object_state(q, dq).tolist()
-                msg = self._odometry_out.fill(t_ns, x, y, yaw, vx, vy, wz)
+                pos, rot, twist = integ.kernel.object_state(q, dq)  # the compiled kernel, as object_pose_and_twist
+                msg = self._odometry_out.fill(t_ns, pos.tolist(), rot.ravel().tolist(), twist.tolist())
             else:
                 p, r, v, w = object_pose_and_twist(self.system, q, dq)
                 msg = odometry_msg(p, matrix_to_quaternion(r), v, w, "world", "object", stamp=sim_time_msg(t_ns))

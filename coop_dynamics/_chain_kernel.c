@@ -1,0 +1,1378 @@
+/*
+ * The compiled closed-chain kernel: the per-sample work of every system the config language
+ * describes (r >= 2 arms of any number of revolute joints, planar or spatial, YAML or URDF).
+ *
+ * The same equations as the numpy reference (coop_dynamics/gibbs_appell.py, kinematics.py,
+ * object_dynamics.py, closed_chain.py, distribution.py, control.py), written out over C arrays
+ * for one sample at a time; the batch entry points loop over samples here, not in Python:
+ *
+ *   - each arm by the recursive Gibbs-Appell formulation (paper eqs. 9-10): forward kinematics,
+ *     the recursive link accelerations at ddq = 0 (angular velocity/acceleration, origin and COM
+ *     accelerations, gravity as an upward base acceleration), the gradient of the Gibbs function
+ *     S at ddq = 0 accumulated tip to base (-Re_m, O(n)), and its Hessian I_m = d^2 S / dddq^2
+ *     accumulated with composite bodies (O(n^2)); the end-effector Jacobian and J-dot q-dot;
+ *   - the object's Newton-Euler terms (eqs. 11-13) and the grasp matrices W_m, W_m^-1 (eqs. 1-8),
+ *     every 6-D quantity reduced to the system's task rows (planar: x, y, theta_z = rows 0, 1, 5,
+ *     which is how a planar system is the special case, not a separate implementation);
+ *   - the closed-chain forward dynamics (eqs. 20-27: the object merged into arm 1, the grasp
+ *     constraints Lambda ddq = gamma solved by the Schur complement of the block-diagonal merged
+ *     inertia) and the classical RK4 step with the torques held;
+ *   - the inverse dynamics of every distribution (eqs. 28-35): zero_internal, optimal (null-space
+ *     form), zero_internal_inertial, and the parts tau_0, G = J^T V, V for the bounded QP;
+ *   - id_node's computed-torque control step (object state, pose error with the rotation log,
+ *     task-space PD, joint accelerations through the grasp kinematics, Jacobian condition numbers
+ *     by a one-sided Jacobi SVD, then the distribution).
+ *
+ * Model/data split (as Pinocchio's): the constants of a system are one read-only flat buffer
+ * (packed once by coop_dynamics/kernel.py, layout below); the payload (object mass and inertia)
+ * is a separate small buffer owned by the caller's workspace; every scratch array lives on the
+ * C stack of the call. No global state, so calls from several threads never interfere, and the
+ * GIL is released while a call computes.
+ *
+ * Constants: [r, d, rows[6], gravity[3],
+ *             then per arm: n, base_p[3], base_R[9], tool_p[3], tool_R[9], grasp_p[3], grasp_R[9],
+ *                           then per link: origin_p[3], origin_R[9], axis[3], mass, com[3], inertia[9]]
+ * Payload:   [object mass, object inertia about C in the object frame [9]] per payload.
+ * Matrices are row-major. No numpy headers: every array is a C-contiguous float64 buffer.
+ * test/test_kernel.py holds every output equal to the numpy reference (1e-12).
+ */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#include <math.h>
+#include <string.h>
+
+#define MAXN 16              /* joints per arm */
+#define MAXR 8               /* arms */
+#define MAXJ (MAXN * MAXR)   /* joints in all */
+#define MAXC (6 * (MAXR - 1)) /* internal-wrench coordinates */
+#define HEADER 11
+#define ARM_HEAD 37
+#define LINK 28
+#define PAYLOAD 10
+
+enum { OK = 0, SINGULAR_BLOCK = 1, SINGULAR_SCHUR = 2, BAD_SIZES = 3, NON_FINITE = 4, SINGULAR_JACOBIAN = 5,
+       SINGULAR_GQG = 6, SINGULAR_INERTIAL = 7 };
+enum { ZERO_INTERNAL = 0, OPTIMAL = 1, ZERO_INTERNAL_INERTIAL = 2, PARTS = 3 };
+
+typedef struct {
+    int r, d, N;
+    int rows[6];
+    double g[3];
+    int n[MAXR], off[MAXR];  /* joints, first joint's index */
+    const double *arm[MAXR];
+} Model;
+
+typedef struct {
+    int n;
+    double R[MAXN][9], p[MAXN][3], z[MAXN][3], c[MAXN][3], Iw[MAXN][9];
+    double pe[3], Re[9];
+    double J[6][MAXN];        /* end-effector Jacobian, 6-D */
+    double M[MAXN][MAXN];     /* I_m */
+    double re[MAXN];          /* Re_m */
+    double jdq[6], ve[6];     /* J-dot q-dot, end-effector twist */
+} Arm;
+
+typedef struct {
+    Arm arm[MAXR];
+    double s[MAXR][3];
+    double W[MAXR][6][6], Wi[MAXR][6][6];  /* reduced W_m, W_m^-1 (d x d) */
+    double Jr[MAXR][6][MAXN];              /* reduced J_m */
+    double jdq[MAXR][6], beta[MAXR][6];    /* reduced J-dot q-dot, lever term */
+    double Rc[9], omega[3], Kw[9];         /* object rotation, angular velocity, world inertia */
+    double Mc[6][6], hc[6];                /* reduced diag(m I, K_c), [-m g; w x K w] */
+    double Jc[6][MAXN], c1[6];             /* J_c = W_1^-T J_1, c_1 */
+} Chain;
+
+/* ------------------------------------------------------------------ small helpers */
+
+static inline void cross3(const double *a, const double *b, double *o)
+{
+    double x = a[1] * b[2] - a[2] * b[1], y = a[2] * b[0] - a[0] * b[2], z = a[0] * b[1] - a[1] * b[0];
+    o[0] = x; o[1] = y; o[2] = z;
+}
+
+static inline double dot3(const double *a, const double *b) { return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]; }
+
+static inline void mv3(const double *m, const double *v, double *o)
+{
+    double x = m[0] * v[0] + m[1] * v[1] + m[2] * v[2];
+    double y = m[3] * v[0] + m[4] * v[1] + m[5] * v[2];
+    double z = m[6] * v[0] + m[7] * v[1] + m[8] * v[2];
+    o[0] = x; o[1] = y; o[2] = z;
+}
+
+static inline void mm3(const double *a, const double *b, double *o)
+{
+    double t[9];
+    for (int i = 0; i < 3; i++)
+        for (int j = 0; j < 3; j++) t[3 * i + j] = a[3 * i] * b[j] + a[3 * i + 1] * b[3 + j] + a[3 * i + 2] * b[6 + j];
+    memcpy(o, t, sizeof t);
+}
+
+/* o = a b a^T */
+static void congruence3(const double *a, const double *b, double *o)
+{
+    double t[9];
+    mm3(a, b, t);
+    for (int i = 0; i < 3; i++)
+        for (int j = 0; j < 3; j++) o[3 * i + j] = t[3 * i] * a[3 * j] + t[3 * i + 1] * a[3 * j + 1] + t[3 * i + 2] * a[3 * j + 2];
+}
+
+/* Rodrigues: I + sin(q) K + (1 - cos(q)) K^2 for the unit axis k (the reference's axis_angle_matrix) */
+static void axis_angle(const double *k, double q, double *o)
+{
+    const double s = sin(q), c1 = 1.0 - cos(q);
+    const double K[9] = {0.0, -k[2], k[1], k[2], 0.0, -k[0], -k[1], k[0], 0.0};
+    double K2[9];
+    mm3(K, K, K2);
+    for (int i = 0; i < 9; i++) o[i] = s * K[i] + c1 * K2[i];
+    o[0] += 1.0; o[4] += 1.0; o[8] += 1.0;
+}
+
+/* Cholesky a = L L^T in place (lower triangle, row-major, leading dimension lda); 0 when positive definite */
+static int cholesky(int n, double *a, int lda)
+{
+    for (int j = 0; j < n; j++) {
+        double d = a[j * lda + j];
+        for (int k = 0; k < j; k++) d -= a[j * lda + k] * a[j * lda + k];
+        if (!(d > 0.0) || !isfinite(d)) return -1;
+        d = sqrt(d);
+        a[j * lda + j] = d;
+        for (int i = j + 1; i < n; i++) {
+            double v = a[i * lda + j];
+            for (int k = 0; k < j; k++) v -= a[i * lda + k] * a[j * lda + k];
+            a[i * lda + j] = v / d;
+        }
+    }
+    return 0;
+}
+
+/* solve L L^T x = b in place for one right-hand side (stride 1) */
+static void chol_solve(int n, const double *l, int lda, double *b)
+{
+    for (int i = 0; i < n; i++) {
+        double v = b[i];
+        for (int k = 0; k < i; k++) v -= l[i * lda + k] * b[k];
+        b[i] = v / l[i * lda + i];
+    }
+    for (int i = n - 1; i >= 0; i--) {
+        double v = b[i];
+        for (int k = i + 1; k < n; k++) v -= l[k * lda + i] * b[k];
+        b[i] = v / l[i * lda + i];
+    }
+}
+
+/* LU with partial pivoting; solves a x = b (a destroyed, b overwritten); -1 when singular */
+static int lu_solve(int n, double *a, int lda, double *b)
+{
+    for (int k = 0; k < n; k++) {
+        int p = k;
+        double best = fabs(a[k * lda + k]);
+        for (int i = k + 1; i < n; i++)
+            if (fabs(a[i * lda + k]) > best) { best = fabs(a[i * lda + k]); p = i; }
+        if (!(best > 0.0)) return -1;
+        if (p != k) {
+            for (int j = 0; j < n; j++) { double t = a[k * lda + j]; a[k * lda + j] = a[p * lda + j]; a[p * lda + j] = t; }
+            double t = b[k]; b[k] = b[p]; b[p] = t;
+        }
+        for (int i = k + 1; i < n; i++) {
+            double f = a[i * lda + k] / a[k * lda + k];
+            if (f == 0.0) continue;
+            for (int j = k + 1; j < n; j++) a[i * lda + j] -= f * a[k * lda + j];
+            b[i] -= f * b[k];
+        }
+    }
+    for (int i = n - 1; i >= 0; i--) {
+        double v = b[i];
+        for (int j = i + 1; j < n; j++) v -= a[i * lda + j] * b[j];
+        b[i] = v / a[i * lda + i];
+    }
+    return 0;
+}
+
+/* 2-norm condition number of a rows x cols matrix (row-major, leading dimension lda) by a one-sided
+ * Jacobi SVD (Demmel-Veselic) of the matrix or its transpose, whichever has fewer columns */
+static double condition_number(int rows, int cols, const double *a, int lda)
+{
+    double b[MAXN > 6 ? MAXN : 6][MAXN > 6 ? MAXN : 6]; /* columns of B: b[column][row] */
+    int m, k;
+    if (cols <= rows) {
+        m = rows; k = cols;
+        for (int j = 0; j < k; j++)
+            for (int i = 0; i < m; i++) b[j][i] = a[i * lda + j];
+    } else {
+        m = cols; k = rows;
+        for (int j = 0; j < k; j++)
+            for (int i = 0; i < m; i++) b[j][i] = a[j * lda + i];
+    }
+    for (int sweep = 0; sweep < 60; sweep++) {
+        int rotated = 0;
+        for (int p = 0; p < k - 1; p++)
+            for (int q = p + 1; q < k; q++) {
+                double al = 0.0, be = 0.0, ga = 0.0;
+                for (int i = 0; i < m; i++) { al += b[p][i] * b[p][i]; be += b[q][i] * b[q][i]; ga += b[p][i] * b[q][i]; }
+                if (ga == 0.0 || fabs(ga) <= 1e-15 * sqrt(al * be)) continue;
+                rotated = 1;
+                double zeta = (be - al) / (2.0 * ga);
+                double t = (zeta >= 0.0 ? 1.0 : -1.0) / (fabs(zeta) + sqrt(1.0 + zeta * zeta));
+                double c = 1.0 / sqrt(1.0 + t * t), s = c * t;
+                for (int i = 0; i < m; i++) {
+                    double x = b[p][i], y = b[q][i];
+                    b[p][i] = c * x - s * y;
+                    b[q][i] = s * x + c * y;
+                }
+            }
+        if (!rotated) break;
+    }
+    double smax = 0.0, smin = INFINITY;
+    for (int j = 0; j < k; j++) {
+        double v = 0.0;
+        for (int i = 0; i < m; i++) v += b[j][i] * b[j][i];
+        v = sqrt(v);
+        if (v > smax) smax = v;
+        if (v < smin) smin = v;
+    }
+    return smin > 0.0 ? smax / smin : INFINITY;
+}
+
+/* rotation vector of a rotation matrix (the reference's rotation_log, same branches) */
+static void rotation_log(const double *R, double *out)
+{
+    double vee[3] = {R[7] - R[5], R[2] - R[6], R[3] - R[1]};
+    double vnorm = sqrt(dot3(vee, vee));
+    double c = (R[0] + R[4] + R[8] - 1.0) / 2.0;
+    double angle = atan2(0.5 * vnorm, c);
+    double scale = vnorm > 1e-300 ? angle / vnorm : 0.5;
+    for (int i = 0; i < 3; i++) out[i] = vee[i] * scale;
+    if (c < -0.5) {
+        double sym[9];
+        for (int i = 0; i < 3; i++)
+            for (int j = 0; j < 3; j++) sym[3 * i + j] = 0.5 * (R[3 * i + j] + R[3 * j + i]) - (i == j ? c : 0.0);
+        int best = 0;
+        for (int i = 1; i < 3; i++)
+            if (sym[4 * i] > sym[4 * best]) best = i;
+        double col[3] = {sym[best], sym[3 + best], sym[6 + best]};
+        double nrm = sqrt(dot3(col, col));
+        if (!(nrm > 0.0)) nrm = 1.0;
+        double sign = (dot3(col, vee) / nrm < 0.0) ? -1.0 : 1.0;
+        for (int i = 0; i < 3; i++) out[i] = sign * col[i] / nrm * angle;
+    }
+}
+
+/* ------------------------------------------------------------------ model */
+
+static int unpack(const double *c, Py_ssize_t len, Model *k)
+{
+    if (len < HEADER) return BAD_SIZES;
+    k->r = (int)c[0];
+    k->d = (int)c[1];
+    if (k->r < 2 || k->r > MAXR || (k->d != 3 && k->d != 6)) return BAD_SIZES;
+    for (int i = 0; i < 6; i++) k->rows[i] = (int)c[2 + i];
+    for (int i = 0; i < k->d; i++)
+        if (k->rows[i] < 0 || k->rows[i] > 5) return BAD_SIZES;
+    k->g[0] = c[8]; k->g[1] = c[9]; k->g[2] = c[10];
+    Py_ssize_t at = HEADER;
+    int off = 0;
+    for (int a = 0; a < k->r; a++) {
+        if (at >= len) return BAD_SIZES;
+        int n = (int)c[at];
+        if (n < 1 || n > MAXN) return BAD_SIZES;
+        k->n[a] = n;
+        k->off[a] = off;
+        k->arm[a] = c + at;
+        off += n;
+        at += ARM_HEAD + (Py_ssize_t)LINK * n;
+    }
+    if (at != len) return BAD_SIZES;
+    k->N = off;
+    return OK;
+}
+
+/* One arm: kinematics, and with dyn the Gibbs-Appell terms I_m, Re_m (gibbs_appell.arm_dynamics). */
+static void arm_compute(const double *ac, const double *q, const double *dq, const double *g, Arm *A, int dyn)
+{
+    const int n = (int)ac[0];
+    const double *bp = ac + 1, *bR = ac + 4, *tp = ac + 13, *tR = ac + 16;
+    const double *links = ac + ARM_HEAD;
+    A->n = n;
+    double Rp[9], pp[3];
+    memcpy(Rp, bR, sizeof Rp);
+    memcpy(pp, bp, sizeof pp);
+    for (int i = 0; i < n; i++) {
+        const double *L = links + LINK * i;
+        double t[3], Rf[9], Rq[9];
+        mv3(Rp, L, t);
+        for (int x = 0; x < 3; x++) A->p[i][x] = pp[x] + t[x];
+        mm3(Rp, L + 3, Rf);
+        axis_angle(L + 12, q[i], Rq);
+        mm3(Rf, Rq, A->R[i]);
+        mv3(Rf, L + 12, A->z[i]);
+        mv3(A->R[i], L + 16, t);
+        for (int x = 0; x < 3; x++) A->c[i][x] = A->p[i][x] + t[x];
+        memcpy(Rp, A->R[i], sizeof Rp);
+        memcpy(pp, A->p[i], sizeof pp);
+    }
+    {
+        double t[3];
+        mv3(Rp, tp, t);
+        for (int x = 0; x < 3; x++) A->pe[x] = pp[x] + t[x];
+        mm3(Rp, tR, A->Re);
+    }
+    /* Jacobian: [z_j x (p_e - p_j); z_j]; twist */
+    for (int x = 0; x < 6; x++) A->ve[x] = 0.0;
+    for (int j = 0; j < n; j++) {
+        double r[3] = {A->pe[0] - A->p[j][0], A->pe[1] - A->p[j][1], A->pe[2] - A->p[j][2]}, v[3];
+        cross3(A->z[j], r, v);
+        for (int x = 0; x < 3; x++) {
+            A->J[x][j] = v[x];
+            A->J[3 + x][j] = A->z[j][x];
+            A->ve[x] += v[x] * dq[j];
+            A->ve[3 + x] += A->z[j][x] * dq[j];
+        }
+    }
+    /* forward recursion at ddq = 0 (kinematics.propagate_motion): the base accelerates upward by -g */
+    double w[MAXN][3], al[MAXN][3], ac_[MAXN][3];
+    double wp[3] = {0, 0, 0}, alp[3] = {0, 0, 0}, ap[3] = {-g[0], -g[1], -g[2]};
+    for (int i = 0; i < n; i++) {
+        double zq[3] = {A->z[i][0] * dq[i], A->z[i][1] * dq[i], A->z[i][2] * dq[i]}, t[3], u[3];
+        if (i > 0) {
+            double dd[3] = {A->p[i][0] - A->p[i - 1][0], A->p[i][1] - A->p[i - 1][1], A->p[i][2] - A->p[i - 1][2]};
+            cross3(alp, dd, t);
+            cross3(wp, dd, u);
+            cross3(wp, u, u);
+            for (int x = 0; x < 3; x++) ap[x] += t[x] + u[x];
+        }
+        cross3(wp, zq, t);
+        for (int x = 0; x < 3; x++) {
+            w[i][x] = wp[x] + zq[x];
+            al[i][x] = alp[x] + t[x];
+        }
+        double rc[3] = {A->c[i][0] - A->p[i][0], A->c[i][1] - A->p[i][1], A->c[i][2] - A->p[i][2]};
+        cross3(al[i], rc, t);
+        cross3(w[i], rc, u);
+        cross3(w[i], u, u);
+        for (int x = 0; x < 3; x++) ac_[i][x] = ap[x] + t[x] + u[x];
+        memcpy(wp, w[i], sizeof wp);
+        memcpy(alp, al[i], sizeof alp);
+    }
+    {
+        double re_[3] = {A->pe[0] - A->p[n - 1][0], A->pe[1] - A->p[n - 1][1], A->pe[2] - A->p[n - 1][2]}, t[3], u[3];
+        cross3(al[n - 1], re_, t);
+        cross3(w[n - 1], re_, u);
+        cross3(w[n - 1], u, u);
+        for (int x = 0; x < 3; x++) {
+            A->jdq[x] = ap[x] + t[x] + u[x] + g[x];  /* the base's -g moves every point alike */
+            A->jdq[3 + x] = al[n - 1][x];
+        }
+    }
+    if (!dyn) return;
+    for (int i = 0; i < n; i++) congruence3(A->R[i], links + LINK * i + 19, A->Iw[i]);
+    /* gradient of S at ddq = 0, tip to base: dS/dddq_j = z_j . sum_{i>=j} [n_i + (c_i - p_j) x f_i],
+     * f_i = m_i a_ci, n_i = I_i alpha_i + w_i x I_i w_i; Re_m = -dS/dddq */
+    double F[3] = {0, 0, 0}, Nm[3] = {0, 0, 0};
+    for (int i = n - 1; i >= 0; i--) {
+        const double m = links[LINK * i + 15];
+        double f[3] = {m * ac_[i][0], m * ac_[i][1], m * ac_[i][2]}, iw[3], ia[3], t[3];
+        mv3(A->Iw[i], w[i], iw);
+        mv3(A->Iw[i], al[i], ia);
+        cross3(w[i], iw, t);
+        double nn[3] = {ia[0] + t[0], ia[1] + t[1], ia[2] + t[2]};
+        if (i < n - 1) {  /* shift the outer links' moment from p_{i+1} to p_i */
+            double dd[3] = {A->p[i + 1][0] - A->p[i][0], A->p[i + 1][1] - A->p[i][1], A->p[i + 1][2] - A->p[i][2]};
+            cross3(dd, F, t);
+            for (int x = 0; x < 3; x++) Nm[x] += t[x];
+        }
+        double rc[3] = {A->c[i][0] - A->p[i][0], A->c[i][1] - A->p[i][1], A->c[i][2] - A->p[i][2]};
+        cross3(rc, f, t);
+        for (int x = 0; x < 3; x++) {
+            Nm[x] += nn[x] + t[x];
+            F[x] += f[x];
+        }
+        A->re[i] = -dot3(A->z[i], Nm);
+    }
+    /* Hessian of S: I_jk = z_j . (I_C z_k + (C - p_j) x m_C z_k x (C - p_k)) for j <= k, with the
+     * composite body of links k..n (mass m_C, COM C, inertia I_C about C) */
+    double mC = 0.0, C[3] = {0, 0, 0}, IC[9] = {0};
+    for (int k = n - 1; k >= 0; k--) {
+        const double m = links[LINK * k + 15];
+        double mn = mC + m, Cn[3];
+        for (int x = 0; x < 3; x++) Cn[x] = mn > 0.0 ? (mC * C[x] + m * A->c[k][x]) / mn : A->c[k][x];
+        double d1[3] = {C[0] - Cn[0], C[1] - Cn[1], C[2] - Cn[2]};
+        double d2[3] = {A->c[k][0] - Cn[0], A->c[k][1] - Cn[1], A->c[k][2] - Cn[2]};
+        double s1 = dot3(d1, d1), s2 = dot3(d2, d2);
+        for (int a = 0; a < 3; a++)
+            for (int b = 0; b < 3; b++)
+                IC[3 * a + b] += A->Iw[k][3 * a + b] + mC * ((a == b ? s1 : 0.0) - d1[a] * d1[b])
+                                 + m * ((a == b ? s2 : 0.0) - d2[a] * d2[b]);
+        mC = mn;
+        memcpy(C, Cn, sizeof C);
+        double icz[3], lev[3] = {C[0] - A->p[k][0], C[1] - A->p[k][1], C[2] - A->p[k][2]}, Fk[3];
+        mv3(IC, A->z[k], icz);
+        cross3(A->z[k], lev, Fk);
+        for (int x = 0; x < 3; x++) Fk[x] *= mC;
+        for (int j = 0; j <= k; j++) {
+            double arm_[3] = {C[0] - A->p[j][0], C[1] - A->p[j][1], C[2] - A->p[j][2]}, t[3];
+            cross3(arm_, Fk, t);
+            double v = A->z[j][0] * (icz[0] + t[0]) + A->z[j][1] * (icz[1] + t[1]) + A->z[j][2] * (icz[2] + t[2]);
+            A->M[j][k] = v;
+            A->M[k][j] = v;
+        }
+    }
+}
+
+/* Everything the closed chain needs at (q, dq) (closed_chain.chain_terms), reduced to the task rows. */
+static void chain_compute(const Model *k, const double *obj, const double *q, const double *dq, Chain *C, int dyn)
+{
+    const int r = k->r, d = k->d;
+    for (int a = 0; a < r; a++) arm_compute(k->arm[a], q + k->off[a], dq + k->off[a], k->g, &C->arm[a], dyn);
+    const double *w = C->arm[0].ve + 3;
+    memcpy(C->omega, w, sizeof C->omega);
+    mm3(C->arm[0].Re, k->arm[0] + 28, C->Rc);
+    for (int a = 0; a < r; a++) {
+        const Arm *A = &C->arm[a];
+        const double *gp = k->arm[a] + 25;
+        mv3(A->Re, gp, C->s[a]);
+        const double *s = C->s[a];
+        double W6[6][6], Wi6[6][6];
+        memset(W6, 0, sizeof W6);
+        memset(Wi6, 0, sizeof Wi6);
+        for (int x = 0; x < 6; x++) W6[x][x] = Wi6[x][x] = 1.0;
+        const double S[9] = {0.0, -s[2], s[1], s[2], 0.0, -s[0], -s[1], s[0], 0.0};
+        for (int x = 0; x < 3; x++)
+            for (int y = 0; y < 3; y++) {
+                W6[3 + x][y] = -S[3 * x + y];
+                Wi6[3 + x][y] = S[3 * x + y];
+            }
+        double lever[3], b6[6] = {0, 0, 0, 0, 0, 0};
+        cross3(w, s, lever);
+        cross3(w, lever, b6);
+        for (int x = 0; x < d; x++) {
+            const int rx = k->rows[x];
+            for (int y = 0; y < d; y++) {
+                C->W[a][x][y] = W6[rx][k->rows[y]];
+                C->Wi[a][x][y] = Wi6[rx][k->rows[y]];
+            }
+            for (int j = 0; j < A->n; j++) C->Jr[a][x][j] = A->J[rx][j];
+            C->jdq[a][x] = A->jdq[rx];
+            C->beta[a][x] = b6[rx];
+        }
+    }
+    /* the object (object_dynamics): diag(m I, R K R^T), [-m g; w x K w] */
+    const double m = obj[0];
+    congruence3(C->Rc, obj + 1, C->Kw);
+    double M6[6][6], h6[6], kw[3];
+    memset(M6, 0, sizeof M6);
+    for (int x = 0; x < 3; x++) {
+        M6[x][x] = m;
+        for (int y = 0; y < 3; y++) M6[3 + x][3 + y] = C->Kw[3 * x + y];
+        h6[x] = -m * k->g[x];
+    }
+    mv3(C->Kw, w, kw);
+    cross3(w, kw, h6 + 3);
+    for (int x = 0; x < d; x++) {
+        for (int y = 0; y < d; y++) C->Mc[x][y] = M6[k->rows[x]][k->rows[y]];
+        C->hc[x] = h6[k->rows[x]];
+    }
+    /* J_c = W_1^-T J_1, c_1 = W_1^-T (Jdot_1 dq_1 + beta_1) */
+    const int n0 = C->arm[0].n;
+    for (int x = 0; x < d; x++) {
+        double cv = 0.0;
+        for (int y = 0; y < d; y++) cv += C->Wi[0][y][x] * (C->jdq[0][y] + C->beta[0][y]);
+        C->c1[x] = cv;
+        for (int j = 0; j < n0; j++) {
+            double v = 0.0;
+            for (int y = 0; y < d; y++) v += C->Wi[0][y][x] * C->Jr[0][y][j];
+            C->Jc[x][j] = v;
+        }
+    }
+}
+
+/* acc = J_c ddq_1 + c_1 and Y = M_c acc + h_c (distribution.object_motion_wrench) */
+static void object_motion(const Model *k, const Chain *C, const double *ddq0, double *acc, double *y)
+{
+    const int d = k->d, n0 = C->arm[0].n;
+    for (int x = 0; x < d; x++) {
+        double v = C->c1[x];
+        for (int j = 0; j < n0; j++) v += C->Jc[x][j] * ddq0[j];
+        acc[x] = v;
+    }
+    for (int x = 0; x < d; x++) {
+        double v = C->hc[x];
+        for (int y2 = 0; y2 < d; y2++) v += C->Mc[x][y2] * acc[y2];
+        y[x] = v;
+    }
+}
+
+/* ------------------------------------------------------------------ forward dynamics (eqs. 20-27) */
+
+static int forward_dynamics(const Model *k, const Chain *C, const double *tau, double *ddq, double *wrench)
+{
+    const int r = k->r, d = k->d, nc = (r - 1) * d, n0 = C->arm[0].n;
+    double Lb[MAXR][MAXN][MAXN];  /* Cholesky factors of the merged blocks */
+    double x[MAXJ];
+    /* merged model (closed_chain.merged_model) */
+    for (int a = 0; a < r; a++) {
+        const Arm *A = &C->arm[a];
+        for (int i = 0; i < A->n; i++) {
+            for (int j = 0; j < A->n; j++) Lb[a][i][j] = A->M[i][j];
+            x[k->off[a] + i] = A->re[i] + tau[k->off[a] + i];
+        }
+    }
+    {
+        double mj[6][MAXN], mc[6];
+        for (int p = 0; p < d; p++) {
+            mc[p] = C->hc[p];
+            for (int y = 0; y < d; y++) mc[p] += C->Mc[p][y] * C->c1[y];
+            for (int j = 0; j < n0; j++) {
+                double v = 0.0;
+                for (int y = 0; y < d; y++) v += C->Mc[p][y] * C->Jc[y][j];
+                mj[p][j] = v;
+            }
+        }
+        for (int i = 0; i < n0; i++) {
+            double v = 0.0;
+            for (int p = 0; p < d; p++) v += C->Jc[p][i] * mc[p];
+            x[i] -= v;
+            for (int j = 0; j < n0; j++) {
+                double u = 0.0;
+                for (int p = 0; p < d; p++) u += C->Jc[p][i] * mj[p][j];
+                Lb[0][i][j] += u;
+            }
+        }
+    }
+    for (int a = 0; a < r; a++) {
+        if (cholesky(C->arm[a].n, &Lb[a][0][0], MAXN)) return SINGULAR_BLOCK;
+        chol_solve(C->arm[a].n, &Lb[a][0][0], MAXN, x + k->off[a]);
+    }
+    /* constraint rows: arm-1 part L0 (nc x n0), own-arm part = reduced J_k; gamma */
+    double L0[MAXC][MAXN], Y0[MAXC][MAXN], Yk[MAXC][MAXN], gam[MAXC];
+    for (int kk = 1; kk < r; kk++)
+        for (int a = 0; a < d; a++) {
+            const int i = (kk - 1) * d + a;
+            double gv = -C->beta[kk][a] - C->jdq[kk][a];
+            for (int b = 0; b < d; b++) gv += C->W[kk][b][a] * C->c1[b];
+            gam[i] = gv;
+            for (int j = 0; j < n0; j++) {
+                double v = 0.0;
+                for (int b = 0; b < d; b++) v += C->W[kk][b][a] * C->Jc[b][j];
+                L0[i][j] = -v;
+                Y0[i][j] = -v;
+            }
+            chol_solve(n0, &Lb[0][0][0], MAXN, Y0[i]);
+            for (int j = 0; j < C->arm[kk].n; j++) Yk[i][j] = C->Jr[kk][a][j];
+            chol_solve(C->arm[kk].n, &Lb[kk][0][0], MAXN, Yk[i]);
+        }
+    double S[MAXC][MAXC], f[MAXC];
+    for (int i = 0; i < nc; i++) {
+        const int ki = i / d + 1, ai = i % d;
+        double v = -gam[i];
+        for (int j = 0; j < n0; j++) v += L0[i][j] * x[j];
+        for (int j = 0; j < C->arm[ki].n; j++) v += C->Jr[ki][ai][j] * x[k->off[ki] + j];
+        f[i] = v;
+        for (int i2 = 0; i2 <= i; i2++) {
+            const int k2 = i2 / d + 1;
+            double s = 0.0;
+            for (int j = 0; j < n0; j++) s += L0[i][j] * Y0[i2][j];
+            if (k2 == ki)
+                for (int j = 0; j < C->arm[ki].n; j++) s += C->Jr[ki][ai][j] * Yk[i2][j];
+            S[i][i2] = s;
+            S[i2][i] = s;
+        }
+    }
+    if (cholesky(nc, &S[0][0], MAXC)) return SINGULAR_SCHUR;
+    chol_solve(nc, &S[0][0], MAXC, f);
+    for (int j = 0; j < n0; j++) {
+        double v = x[j];
+        for (int i = 0; i < nc; i++) v -= Y0[i][j] * f[i];
+        ddq[j] = v;
+    }
+    for (int kk = 1; kk < r; kk++)
+        for (int j = 0; j < C->arm[kk].n; j++) {
+            double v = x[k->off[kk] + j];
+            for (int a = 0; a < d; a++) v -= Yk[(kk - 1) * d + a][j] * f[(kk - 1) * d + a];
+            ddq[k->off[kk] + j] = v;
+        }
+    if (wrench) {  /* F_1 = W_1^-1 (Y - sum_k W_k F_k) */
+        double acc[6], y[6], rest[6];
+        object_motion(k, C, ddq, acc, y);
+        memcpy(rest, y, sizeof rest);
+        for (int kk = 1; kk < r; kk++)
+            for (int a = 0; a < d; a++) {
+                for (int b = 0; b < d; b++) rest[a] -= C->W[kk][a][b] * f[(kk - 1) * d + b];
+                wrench[kk * d + a] = f[(kk - 1) * d + a];
+            }
+        for (int a = 0; a < d; a++) {
+            double v = 0.0;
+            for (int b = 0; b < d; b++) v += C->Wi[0][a][b] * rest[b];
+            wrench[a] = v;
+        }
+    }
+    for (int i = 0; i < k->N; i++)
+        if (!isfinite(ddq[i])) return NON_FINITE;
+    return OK;
+}
+
+/* largest disagreement on the object's pose and of the velocity constraint (simulation.Integrator) */
+static double violation(const Model *k, const Chain *C, const double *dq)
+{
+    const int r = k->r, d = k->d, n0 = C->arm[0].n;
+    double worst = 0.0, p0[3], R0[9];
+    for (int x = 0; x < 3; x++) p0[x] = C->arm[0].pe[x] + C->s[0][x];
+    memcpy(R0, C->Rc, sizeof R0);
+    for (int kk = 1; kk < r; kk++) {
+        for (int a = 0; a < d; a++) {  /* Lambda dq */
+            double v = 0.0;
+            for (int j = 0; j < n0; j++) {
+                double l = 0.0;
+                for (int b = 0; b < d; b++) l += C->W[kk][b][a] * C->Jc[b][j];
+                v -= l * dq[j];
+            }
+            for (int j = 0; j < C->arm[kk].n; j++) v += C->Jr[kk][a][j] * dq[k->off[kk] + j];
+            if (fabs(v) > worst) worst = fabs(v);
+        }
+        double Rk[9];
+        mm3(C->arm[kk].Re, k->arm[kk] + 28, Rk);
+        for (int x = 0; x < 3; x++) {
+            double e = fabs(C->arm[kk].pe[x] + C->s[kk][x] - p0[x]);
+            if (e > worst) worst = e;
+        }
+        for (int x = 0; x < 9; x++)
+            if (fabs(Rk[x] - R0[x]) > worst) worst = fabs(Rk[x] - R0[x]);
+    }
+    return worst;
+}
+
+static int rk4_step(const Model *k, const double *obj, const double *q, const double *dq, const double *tau, double h,
+                    double *q_out, double *dq_out, double *viol)
+{
+    const int N = k->N;
+    double k1[MAXJ], k2[MAXJ], k3[MAXJ], k4[MAXJ], q2[MAXJ], v2[MAXJ], q3[MAXJ], v3[MAXJ], q4[MAXJ], v4[MAXJ];
+    Chain C;
+    int rc;
+    chain_compute(k, obj, q, dq, &C, 1);
+    if ((rc = forward_dynamics(k, &C, tau, k1, NULL))) return rc;
+    for (int i = 0; i < N; i++) { q2[i] = q[i] + 0.5 * h * dq[i]; v2[i] = dq[i] + 0.5 * h * k1[i]; }
+    chain_compute(k, obj, q2, v2, &C, 1);
+    if ((rc = forward_dynamics(k, &C, tau, k2, NULL))) return rc;
+    for (int i = 0; i < N; i++) { q3[i] = q[i] + 0.5 * h * v2[i]; v3[i] = dq[i] + 0.5 * h * k2[i]; }
+    chain_compute(k, obj, q3, v3, &C, 1);
+    if ((rc = forward_dynamics(k, &C, tau, k3, NULL))) return rc;
+    for (int i = 0; i < N; i++) { q4[i] = q[i] + h * v3[i]; v4[i] = dq[i] + h * k3[i]; }
+    chain_compute(k, obj, q4, v4, &C, 1);
+    if ((rc = forward_dynamics(k, &C, tau, k4, NULL))) return rc;
+    for (int i = 0; i < N; i++) {
+        q_out[i] = q[i] + h / 6.0 * (dq[i] + 2.0 * v2[i] + 2.0 * v3[i] + v4[i]);
+        dq_out[i] = dq[i] + h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+        if (!(isfinite(q_out[i]) && isfinite(dq_out[i]))) return NON_FINITE;
+    }
+    chain_compute(k, obj, q_out, dq_out, &C, 0);
+    *viol = violation(k, &C, dq_out);
+    return OK;
+}
+
+/* ------------------------------------------------------------------ inverse dynamics (eqs. 28-35) */
+
+/* Output of one sample and payload: [tau N, grasp wrenches r d, internal (r-1) d, Y d, acc d]
+ * (PARTS: [tau_0 N, f_0 r d, G N x nc, V r d x nc, Y d, acc d]). */
+static Py_ssize_t id_size(const Model *k, int method)
+{
+    const int N = k->N, r = k->r, d = k->d, nc = (r - 1) * d;
+    if (method == PARTS) return N + r * d + (Py_ssize_t)N * nc + (Py_ssize_t)r * d * nc + 2 * d;
+    return N + r * d + nc + 2 * d;
+}
+
+/* G = J^T V (distribution.internal_wrench_map), rows of all joints, nc columns (row-major, ld nc) */
+static void internal_wrench_map(const Model *k, const Chain *C, double *G)
+{
+    const int r = k->r, d = k->d, nc = (r - 1) * d;
+    for (int i = 0; i < k->N * nc; i++) G[i] = 0.0;
+    double g0[MAXN][6];  /* -J_1^T W_1^-1 */
+    for (int j = 0; j < C->arm[0].n; j++)
+        for (int a = 0; a < d; a++) {
+            double v = 0.0;
+            for (int b = 0; b < d; b++) v += C->Jr[0][b][j] * C->Wi[0][b][a];
+            g0[j][a] = -v;
+        }
+    for (int kk = 1; kk < r; kk++) {
+        const int col = (kk - 1) * d;
+        for (int j = 0; j < C->arm[0].n; j++)
+            for (int a = 0; a < d; a++) G[j * nc + col + a] = g0[j][a];
+        for (int j = 0; j < C->arm[kk].n; j++)
+            for (int a = 0; a < d; a++) {
+                double v = 0.0;
+                for (int b = 0; b < d; b++) v += C->Jr[kk][b][j] * C->Wi[kk][b][a];
+                G[(k->off[kk] + j) * nc + col + a] = v;
+            }
+    }
+}
+
+/* the torques and wrenches of a method for given arm torques I_m ddq_m - Re_m (distribution.distribute) */
+static int distribute(const Model *k, const Chain *C, const double *obj, const double *tau_arm, const double *y,
+                      int method, const double *weights, double *out)
+{
+    const int N = k->N, r = k->r, d = k->d, nc = (r - 1) * d;
+    double *tau = out, *F = out + N;
+    /* f_0 = W^+ Y = (1/r) [W_m^-1 Y] */
+    for (int a = 0; a < r; a++)
+        for (int x = 0; x < d; x++) {
+            double v = 0.0;
+            for (int b = 0; b < d; b++) v += C->Wi[a][x][b] * y[b];
+            F[a * d + x] = v / r;
+        }
+    if (method == ZERO_INTERNAL_INERTIAL) {  /* F = M* W^T (W M* W^T)^-1 Y, M* = M_C / r */
+        if (obj[0] <= 0.0) {
+            for (int i = 0; i < r * d; i++) F[i] = 0.0;
+        } else {
+            double mwt[MAXR][6][6], A[6][6], xs[6];
+            memset(A, 0, sizeof A);
+            for (int a = 0; a < r; a++) {
+                for (int x = 0; x < d; x++)
+                    for (int z = 0; z < d; z++) {
+                        double v = 0.0;
+                        for (int b = 0; b < d; b++) v += C->Mc[x][b] / r * C->W[a][z][b];
+                        mwt[a][x][z] = v;
+                    }
+                for (int x = 0; x < d; x++)
+                    for (int z = 0; z < d; z++) {
+                        double v = 0.0;
+                        for (int b = 0; b < d; b++) v += C->W[a][x][b] * mwt[a][b][z];
+                        A[x][z] += v;
+                    }
+            }
+            memcpy(xs, y, sizeof(double) * d);
+            if (lu_solve(d, &A[0][0], 6, xs)) return SINGULAR_INERTIAL;
+            for (int a = 0; a < r; a++)
+                for (int x = 0; x < d; x++) {
+                    double v = 0.0;
+                    for (int z = 0; z < d; z++) v += mwt[a][x][z] * xs[z];
+                    F[a * d + x] = v;
+                }
+        }
+    }
+    /* tau = tau_arm + J^T F */
+    for (int a = 0; a < r; a++)
+        for (int j = 0; j < C->arm[a].n; j++) {
+            double v = tau_arm[k->off[a] + j];
+            for (int x = 0; x < d; x++) v += C->Jr[a][x][j] * F[a * d + x];
+            tau[k->off[a] + j] = v;
+        }
+    if (method == OPTIMAL || method == PARTS) {
+        double G[MAXJ * MAXC];
+        internal_wrench_map(k, C, G);
+        if (method == PARTS) {
+            double *Gout = out + N + r * d, *V = Gout + (Py_ssize_t)N * nc;
+            memcpy(Gout, G, sizeof(double) * N * nc);
+            for (int i = 0; i < r * d * nc; i++) V[i] = 0.0;
+            for (int kk = 1; kk < r; kk++)
+                for (int x = 0; x < d; x++)
+                    for (int b = 0; b < d; b++) {
+                        V[(0 * d + x) * nc + (kk - 1) * d + b] = -C->Wi[0][x][b];
+                        V[(kk * d + x) * nc + (kk - 1) * d + b] = C->Wi[kk][x][b];
+                    }
+            return OK;
+        }
+        /* z = -(G^T Q G)^-1 G^T Q tau_0 */
+        double H[MAXC][MAXC], z[MAXC];
+        for (int i = 0; i < nc; i++) {
+            double v = 0.0;
+            for (int j = 0; j < N; j++) v += G[j * nc + i] * weights[j] * tau[j];
+            z[i] = -v;
+            for (int i2 = 0; i2 <= i; i2++) {
+                double s = 0.0;
+                for (int j = 0; j < N; j++) s += G[j * nc + i] * weights[j] * G[j * nc + i2];
+                H[i][i2] = s;
+                H[i2][i] = s;
+            }
+        }
+        if (cholesky(nc, &H[0][0], MAXC)) return SINGULAR_GQG;
+        chol_solve(nc, &H[0][0], MAXC, z);
+        for (int j = 0; j < N; j++) {
+            double v = 0.0;
+            for (int i = 0; i < nc; i++) v += G[j * nc + i] * z[i];
+            tau[j] += v;
+        }
+        for (int kk = 1; kk < r; kk++)  /* F += V z */
+            for (int x = 0; x < d; x++) {
+                double v0 = 0.0, vk = 0.0;
+                for (int b = 0; b < d; b++) {
+                    v0 += C->Wi[0][x][b] * z[(kk - 1) * d + b];
+                    vk += C->Wi[kk][x][b] * z[(kk - 1) * d + b];
+                }
+                F[x] -= v0;
+                F[kk * d + x] += vk;
+            }
+    }
+    /* F_I: W_k F_k - F_C / r for k = 2..r (distribution.internal_wrench_of) */
+    double wf[MAXR][6], fc[6] = {0, 0, 0, 0, 0, 0};
+    for (int a = 0; a < r; a++)
+        for (int x = 0; x < d; x++) {
+            double v = 0.0;
+            for (int b = 0; b < d; b++) v += C->W[a][x][b] * F[a * d + b];
+            wf[a][x] = v;
+            fc[x] += v;
+        }
+    double *internal = out + N + r * d;
+    for (int kk = 1; kk < r; kk++)
+        for (int x = 0; x < d; x++) internal[(kk - 1) * d + x] = wf[kk][x] - fc[x] / r;
+    return OK;
+}
+
+/* one sample, P payloads: out[p] as id_size(method) */
+static int inverse_dynamics(const Model *k, const double *objs, int P, const double *q, const double *dq,
+                            const double *ddq, int method, const double *weights, double *out)
+{
+    const int N = k->N, d = k->d;
+    const Py_ssize_t L = id_size(k, method);
+    for (int i = 0; i < N; i++)
+        if (!(isfinite(q[i]) && isfinite(dq[i]) && isfinite(ddq[i]))) return NON_FINITE;
+    Chain C;
+    chain_compute(k, objs, q, dq, &C, 1);
+    double tau_arm[MAXJ];
+    for (int a = 0; a < k->r; a++) {
+        const Arm *A = &C.arm[a];
+        const int o = k->off[a];
+        for (int i = 0; i < A->n; i++) {
+            double v = -A->re[i];
+            for (int j = 0; j < A->n; j++) v += A->M[i][j] * ddq[o + j];
+            tau_arm[o + i] = v;
+        }
+    }
+    for (int p = 0; p < P; p++) {
+        const double *obj = objs + PAYLOAD * p;
+        if (p > 0) {  /* another payload: only the object's terms change */
+            const double m = obj[0];
+            double kw[3], h[6];
+            congruence3(C.Rc, obj + 1, C.Kw);
+            double M6[6][6];
+            memset(M6, 0, sizeof M6);
+            for (int x = 0; x < 3; x++) {
+                M6[x][x] = m;
+                for (int z = 0; z < 3; z++) M6[3 + x][3 + z] = C.Kw[3 * x + z];
+                h[x] = -m * k->g[x];
+            }
+            mv3(C.Kw, C.omega, kw);
+            cross3(C.omega, kw, h + 3);
+            for (int x = 0; x < d; x++) {
+                for (int z = 0; z < d; z++) C.Mc[x][z] = M6[k->rows[x]][k->rows[z]];
+                C.hc[x] = h[k->rows[x]];
+            }
+        }
+        double *o = out + L * p;
+        double acc[6], y[6];
+        object_motion(k, &C, ddq, acc, y);
+        int rc = distribute(k, &C, obj, tau_arm, y, method, weights, o);
+        if (rc) return rc;
+        memcpy(o + L - 2 * d, y, sizeof(double) * d);
+        memcpy(o + L - d, acc, sizeof(double) * d);
+        for (Py_ssize_t i = 0; i < L; i++)
+            if (!isfinite(o[i])) return NON_FINITE;
+    }
+    return OK;
+}
+
+/* ------------------------------------------------------------------ control step (control.control_step) */
+
+/* inp: [ref position 3, ref rotation 9 (row-major), ref twist 6, ref acceleration 6, max condition]
+ * out: [id output (id_size), ddq N, commanded acceleration 6, pose error 6, object position 3,
+ *       object rotation 9, object twist 6, largest condition number, arm of the failing Jacobian] */
+static int control_step(const Model *k, const double *obj, const double *q, const double *dq, const double *inp,
+                        const double *kp, const double *kd, int method, const double *weights, double *out)
+{
+    const int N = k->N, r = k->r, d = k->d;
+    const Py_ssize_t L = id_size(k, method);
+    double *ddq = out + L, *acc = ddq + N, *err = acc + 6, *pos = err + 6, *rot = pos + 3, *vel = rot + 9,
+           *cond = vel + 6;
+    for (int i = 0; i < N; i++)
+        if (!(isfinite(q[i]) && isfinite(dq[i]))) return NON_FINITE;
+    Chain C;
+    chain_compute(k, obj, q, dq, &C, 1);
+    const Arm *A0 = &C.arm[0];
+    double t[3], Rt[9];
+    for (int x = 0; x < 3; x++) pos[x] = A0->pe[x] + C.s[0][x];
+    memcpy(rot, C.Rc, sizeof(double) * 9);
+    cross3(C.omega, C.s[0], t);
+    for (int x = 0; x < 3; x++) {
+        vel[x] = A0->ve[x] + t[x];
+        vel[3 + x] = C.omega[x];
+        err[x] = inp[x] - pos[x];
+    }
+    for (int i = 0; i < 3; i++)  /* R_ref R^T */
+        for (int j = 0; j < 3; j++)
+            Rt[3 * i + j] = inp[3 + 3 * i] * rot[3 * j] + inp[4 + 3 * i] * rot[3 * j + 1] + inp[5 + 3 * i] * rot[3 * j + 2];
+    rotation_log(Rt, err + 3);
+    for (int x = 0; x < 6; x++) acc[x] = inp[18 + x] + kd[x] * (inp[12 + x] - vel[x]) + kp[x] * err[x];
+    /* joint accelerations: J_m ddq_m = W_m^T a - beta_m - Jdot_m dq_m (minimum norm for redundant arms) */
+    const double max_cond = inp[24];
+    cond[0] = 0.0;
+    cond[1] = -1.0;
+    for (int a = 0; a < r; a++) {
+        const int n = C.arm[a].n;
+        double c = condition_number(d, n, &C.Jr[a][0][0], MAXN);
+        if (!(c < max_cond)) {
+            cond[0] = c;
+            cond[1] = a;
+            return SINGULAR_JACOBIAN;
+        }
+        if (c > cond[0]) cond[0] = c;
+        double rhs[MAXN > 6 ? MAXN : 6];
+        for (int x = 0; x < d; x++) {
+            double v = -C.beta[a][x] - C.jdq[a][x];
+            for (int b = 0; b < d; b++) v += C.W[a][b][x] * acc[k->rows[b]];
+            rhs[x] = v;
+        }
+        double *dd = ddq + k->off[a];
+        double Gm[MAXN][MAXN];
+        if (n == d) {
+            for (int x = 0; x < d; x++)
+                for (int j = 0; j < n; j++) Gm[x][j] = C.Jr[a][x][j];
+            if (lu_solve(n, &Gm[0][0], MAXN, rhs)) { cond[0] = INFINITY; cond[1] = a; return SINGULAR_JACOBIAN; }
+            memcpy(dd, rhs, sizeof(double) * n);
+        } else if (n > d) {  /* J^T (J J^T)^-1 rhs */
+            for (int x = 0; x < d; x++)
+                for (int z = 0; z < d; z++) {
+                    double v = 0.0;
+                    for (int j = 0; j < n; j++) v += C.Jr[a][x][j] * C.Jr[a][z][j];
+                    Gm[x][z] = v;
+                }
+            if (cholesky(d, &Gm[0][0], MAXN)) { cond[0] = INFINITY; cond[1] = a; return SINGULAR_JACOBIAN; }
+            chol_solve(d, &Gm[0][0], MAXN, rhs);
+            for (int j = 0; j < n; j++) {
+                double v = 0.0;
+                for (int x = 0; x < d; x++) v += C.Jr[a][x][j] * rhs[x];
+                dd[j] = v;
+            }
+        } else {  /* (J^T J)^-1 J^T rhs */
+            double b2[MAXN];
+            for (int i = 0; i < n; i++) {
+                double v = 0.0;
+                for (int x = 0; x < d; x++) v += C.Jr[a][x][i] * rhs[x];
+                b2[i] = v;
+                for (int j = 0; j < n; j++) {
+                    double u = 0.0;
+                    for (int x = 0; x < d; x++) u += C.Jr[a][x][i] * C.Jr[a][x][j];
+                    Gm[i][j] = u;
+                }
+            }
+            if (cholesky(n, &Gm[0][0], MAXN)) { cond[0] = INFINITY; cond[1] = a; return SINGULAR_JACOBIAN; }
+            chol_solve(n, &Gm[0][0], MAXN, b2);
+            memcpy(dd, b2, sizeof(double) * n);
+        }
+    }
+    double tau_arm[MAXJ];
+    for (int a = 0; a < r; a++) {
+        const Arm *A = &C.arm[a];
+        const int o = k->off[a];
+        for (int i = 0; i < A->n; i++) {
+            double v = -A->re[i];
+            for (int j = 0; j < A->n; j++) v += A->M[i][j] * ddq[o + j];
+            tau_arm[o + i] = v;
+        }
+    }
+    double acc_obj[6], y[6];
+    object_motion(k, &C, ddq, acc_obj, y);
+    int rc = distribute(k, &C, obj, tau_arm, y, method, weights, out);
+    if (rc) return rc;
+    memcpy(out + L - 2 * d, y, sizeof(double) * d);
+    memcpy(out + L - d, acc_obj, sizeof(double) * d);
+    for (Py_ssize_t i = 0; i < L + N; i++)
+        if (!isfinite(out[i])) return NON_FINITE;
+    return OK;
+}
+
+/* max |loop residual| over arms and task rows (kinematics.loop_closure_error): [dp; log(R_m R_1^T)] */
+static double loop_error(const Model *k, const double *q)
+{
+    double zeros[MAXJ] = {0};
+    double p0[3], R0[9], worst = 0.0;
+    Arm A;
+    for (int a = 0; a < k->r; a++) {
+        arm_compute(k->arm[a], q + k->off[a], zeros, k->g, &A, 0);
+        double s[3], p[3], R[9];
+        mv3(A.Re, k->arm[a] + 25, s);
+        for (int x = 0; x < 3; x++) p[x] = A.pe[x] + s[x];
+        mm3(A.Re, k->arm[a] + 28, R);
+        if (a == 0) {
+            memcpy(p0, p, sizeof p0);
+            memcpy(R0, R, sizeof R0);
+            continue;
+        }
+        double res[6], rel[9];
+        for (int x = 0; x < 3; x++) res[x] = p[x] - p0[x];
+        for (int i = 0; i < 3; i++)
+            for (int j = 0; j < 3; j++) rel[3 * i + j] = R[3 * i] * R0[3 * j] + R[3 * i + 1] * R0[3 * j + 1] + R[3 * i + 2] * R0[3 * j + 2];
+        rotation_log(rel, res + 3);
+        for (int x = 0; x < k->d; x++) {
+            double e = fabs(res[k->rows[x]]);
+            if (!(e <= worst)) worst = e;  /* NaN propagates */
+        }
+    }
+    return worst;
+}
+
+/* ------------------------------------------------------------------ Python glue */
+
+typedef struct {
+    Py_buffer view;
+    int held;
+} Buf;
+
+static int get_buffer(PyObject *obj, Buf *b, Py_ssize_t want, int writable, const char *what)
+{
+    if (PyObject_GetBuffer(obj, &b->view, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0)) < 0)
+        return -1;
+    b->held = 1;
+    if (b->view.itemsize != 8 || (b->view.format && strcmp(b->view.format, "d") != 0)) {
+        PyErr_Format(PyExc_TypeError, "%s: expected a float64 buffer", what);
+        return -1;
+    }
+    if (want >= 0 && b->view.len / 8 != want) {
+        PyErr_Format(PyExc_ValueError, "%s: expected %zd values, got %zd", what, want, b->view.len / 8);
+        return -1;
+    }
+    return 0;
+}
+
+static Py_ssize_t nvalues(const Buf *b) { return b->view.len / 8; }
+
+static void release(Buf *bufs, int count)
+{
+    for (int i = 0; i < count; i++)
+        if (bufs[i].held) PyBuffer_Release(&bufs[i].view);
+}
+
+static PyObject *status_error(int rc)
+{
+    switch (rc) {
+    case SINGULAR_BLOCK: PyErr_SetString(PyExc_ArithmeticError, "singular:I~ (merged inertia)"); break;
+    case SINGULAR_SCHUR: PyErr_SetString(PyExc_ArithmeticError, "singular:Lambda I~^-1 Lambda^T (grasp constraint)"); break;
+    case SINGULAR_GQG: PyErr_SetString(PyExc_ArithmeticError, "singular:G^T Q G (optimal distribution)"); break;
+    case SINGULAR_INERTIAL: PyErr_SetString(PyExc_ArithmeticError, "singular:W M* W^T (inertial split)"); break;
+    case NON_FINITE: PyErr_SetString(PyExc_ArithmeticError, "nonfinite:value in the closed-chain kernel"); break;
+    default: PyErr_SetString(PyExc_ValueError, "closed-chain kernel: constants and sizes disagree"); break;
+    }
+    return NULL;
+}
+
+/* args[0] = constants (unpacked into k); bufs zeroed */
+static int open_call(PyObject *const *args, Py_ssize_t nargs, Py_ssize_t want, const char *usage, Buf *b, int nbuf,
+                     Model *k)
+{
+    memset(b, 0, sizeof(Buf) * nbuf);
+    if (nargs != want) {
+        PyErr_Format(PyExc_TypeError, "expected %s", usage);
+        return -1;
+    }
+    if (get_buffer(args[0], &b[0], -1, 0, "consts") < 0) return -1;
+    int rc = unpack(b[0].view.buf, nvalues(&b[0]), k);
+    if (rc) {
+        status_error(rc);
+        return -1;
+    }
+    return 0;
+}
+
+static int get_int(PyObject *o, int lo, int hi, const char *what, int *out)
+{
+    long v = PyLong_AsLong(o);
+    if (v == -1 && PyErr_Occurred()) return -1;
+    if (v < lo || v > hi) {
+        PyErr_Format(PyExc_ValueError, "%s: %ld out of range", what, v);
+        return -1;
+    }
+    *out = (int)v;
+    return 0;
+}
+
+/* batch size T of joint arrays of length T N */
+static int samples(const Model *k, const Buf *b, const char *what, Py_ssize_t *T)
+{
+    Py_ssize_t len = nvalues(b);
+    if (len == 0 || len % k->N) {
+        PyErr_Format(PyExc_ValueError, "%s: expected a multiple of %d values, got %zd", what, k->N, len);
+        return -1;
+    }
+    *T = len / k->N;
+    return 0;
+}
+
+/* arm_terms(consts, arm, q_arm, dq_arm, out): out = [I_m n*n, Re_m n, J 6*n, Jdot qdot 6, p_e 3, R_e 9, twist 6] */
+static PyObject *py_arm_terms(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    Buf b[4];
+    Model k;
+    PyObject *result = NULL;
+    int a;
+    if (open_call(args, nargs, 5, "arm_terms(consts, arm, q, dq, out)", b, 4, &k) < 0) goto done;
+    if (get_int(args[1], 0, k.r - 1, "arm", &a) < 0) goto done;
+    {
+        const int n = k.n[a];
+        if (get_buffer(args[2], &b[1], n, 0, "q") < 0 || get_buffer(args[3], &b[2], n, 0, "dq") < 0
+            || get_buffer(args[4], &b[3], n * n + n + 6 * n + 24, 1, "out") < 0)
+            goto done;
+        Arm A;
+        arm_compute(k.arm[a], b[1].view.buf, b[2].view.buf, k.g, &A, 1);
+        double *o = b[3].view.buf;
+        for (int i = 0; i < n; i++)
+            for (int j = 0; j < n; j++) *o++ = A.M[i][j];
+        for (int i = 0; i < n; i++) *o++ = A.re[i];
+        for (int x = 0; x < 6; x++)
+            for (int j = 0; j < n; j++) *o++ = A.J[x][j];
+        for (int x = 0; x < 6; x++) *o++ = A.jdq[x];
+        for (int x = 0; x < 3; x++) *o++ = A.pe[x];
+        for (int x = 0; x < 9; x++) *o++ = A.Re[x];
+        for (int x = 0; x < 6; x++) *o++ = A.ve[x];
+        result = Py_None;
+        Py_INCREF(result);
+    }
+done:
+    release(b, 4);
+    return result;
+}
+
+/* forward_dynamics(consts, obj, q, dq, tau, ddq_out, wrenches_out (r d)) */
+static PyObject *py_forward_dynamics(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    Buf b[7];
+    Model k;
+    PyObject *result = NULL;
+    if (open_call(args, nargs, 7, "forward_dynamics(consts, obj, q, dq, tau, ddq_out, wrenches_out)", b, 7, &k) < 0)
+        goto done;
+    if (get_buffer(args[1], &b[1], PAYLOAD, 0, "obj") < 0 || get_buffer(args[2], &b[2], k.N, 0, "q") < 0
+        || get_buffer(args[3], &b[3], k.N, 0, "dq") < 0 || get_buffer(args[4], &b[4], k.N, 0, "tau") < 0
+        || get_buffer(args[5], &b[5], k.N, 1, "ddq_out") < 0 || get_buffer(args[6], &b[6], k.r * k.d, 1, "wrenches_out") < 0)
+        goto done;
+    {
+        int rc = OK;
+        const double *q = b[2].view.buf, *dq = b[3].view.buf, *tau = b[4].view.buf;
+        for (int i = 0; i < k.N; i++)
+            if (!(isfinite(q[i]) && isfinite(dq[i]) && isfinite(tau[i]))) rc = NON_FINITE;
+        if (!rc) {
+            Py_BEGIN_ALLOW_THREADS
+            Chain C;
+            chain_compute(&k, b[1].view.buf, q, dq, &C, 1);
+            rc = forward_dynamics(&k, &C, tau, b[5].view.buf, b[6].view.buf);
+            Py_END_ALLOW_THREADS
+        }
+        if (rc) { status_error(rc); goto done; }
+        result = Py_None;
+        Py_INCREF(result);
+    }
+done:
+    release(b, 7);
+    return result;
+}
+
+/* rk4_step(consts, obj, q, dq, tau, h, q_out, dq_out) -> violation of the new state */
+static PyObject *py_rk4_step(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    Buf b[7];
+    Model k;
+    PyObject *result = NULL;
+    if (open_call(args, nargs, 8, "rk4_step(consts, obj, q, dq, tau, h, q_out, dq_out)", b, 7, &k) < 0) goto done;
+    double h = PyFloat_AsDouble(args[5]);
+    if (h == -1.0 && PyErr_Occurred()) goto done;
+    if (get_buffer(args[1], &b[1], PAYLOAD, 0, "obj") < 0 || get_buffer(args[2], &b[2], k.N, 0, "q") < 0
+        || get_buffer(args[3], &b[3], k.N, 0, "dq") < 0 || get_buffer(args[4], &b[4], k.N, 0, "tau") < 0
+        || get_buffer(args[6], &b[5], k.N, 1, "q_out") < 0 || get_buffer(args[7], &b[6], k.N, 1, "dq_out") < 0)
+        goto done;
+    {
+        double viol = 0.0;
+        int rc;
+        Py_BEGIN_ALLOW_THREADS
+        rc = rk4_step(&k, b[1].view.buf, b[2].view.buf, b[3].view.buf, b[4].view.buf, h, b[5].view.buf, b[6].view.buf,
+                      &viol);
+        Py_END_ALLOW_THREADS
+        if (rc) { status_error(rc); goto done; }
+        result = PyFloat_FromDouble(viol);
+    }
+done:
+    release(b, 7);
+    return result;
+}
+
+/* violation(consts, q, dq) -> largest disagreement of the arms on the object's pose, and of Lambda dq */
+static PyObject *py_violation(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    Buf b[3];
+    Model k;
+    PyObject *result = NULL;
+    if (open_call(args, nargs, 3, "violation(consts, q, dq)", b, 3, &k) < 0) goto done;
+    if (get_buffer(args[1], &b[1], k.N, 0, "q") < 0 || get_buffer(args[2], &b[2], k.N, 0, "dq") < 0) goto done;
+    {
+        const double zero_obj[PAYLOAD] = {0};
+        Chain C;
+        chain_compute(&k, zero_obj, b[1].view.buf, b[2].view.buf, &C, 0);
+        result = PyFloat_FromDouble(violation(&k, &C, b[2].view.buf));
+    }
+done:
+    release(b, 3);
+    return result;
+}
+
+/* loop_error(consts, q) -> max |[dp; log(R_m R_1^T)]| over arms and task rows */
+static PyObject *py_loop_error(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    Buf b[2];
+    Model k;
+    PyObject *result = NULL;
+    if (open_call(args, nargs, 2, "loop_error(consts, q)", b, 2, &k) < 0) goto done;
+    if (get_buffer(args[1], &b[1], k.N, 0, "q") < 0) goto done;
+    result = PyFloat_FromDouble(loop_error(&k, b[1].view.buf));
+done:
+    release(b, 2);
+    return result;
+}
+
+/* object_state(consts, q, dq, out): out = [position of C 3, rotation 9, twist [v_C; w] 6] through arm 1 */
+static PyObject *py_object_state(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    Buf b[4];
+    Model k;
+    PyObject *result = NULL;
+    if (open_call(args, nargs, 4, "object_state(consts, q, dq, out)", b, 4, &k) < 0) goto done;
+    if (get_buffer(args[1], &b[1], k.N, 0, "q") < 0 || get_buffer(args[2], &b[2], k.N, 0, "dq") < 0
+        || get_buffer(args[3], &b[3], 18, 1, "out") < 0)
+        goto done;
+    {
+        Arm A;
+        arm_compute(k.arm[0], b[1].view.buf, b[2].view.buf, k.g, &A, 0);
+        double *o = b[3].view.buf, s[3], t[3];
+        mv3(A.Re, k.arm[0] + 25, s);
+        for (int x = 0; x < 3; x++) o[x] = A.pe[x] + s[x];
+        mm3(A.Re, k.arm[0] + 28, o + 3);
+        cross3(A.ve + 3, s, t);
+        for (int x = 0; x < 3; x++) {
+            o[12 + x] = A.ve[x] + t[x];
+            o[15 + x] = A.ve[3 + x];
+        }
+        result = Py_None;
+        Py_INCREF(result);
+    }
+done:
+    release(b, 4);
+    return result;
+}
+
+/* inverse_dynamics(consts, objs (P payloads), q, dq, ddq (T N each), method, weights, out (T P L)) */
+static PyObject *py_inverse_dynamics(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    Buf b[7];
+    Model k;
+    PyObject *result = NULL;
+    int method;
+    Py_ssize_t T = 0, P = 0;
+    if (open_call(args, nargs, 8, "inverse_dynamics(consts, objs, q, dq, ddq, method, weights, out)", b, 7, &k) < 0)
+        goto done;
+    if (get_int(args[5], 0, 3, "method", &method) < 0) goto done;
+    if (get_buffer(args[1], &b[1], -1, 0, "objs") < 0 || get_buffer(args[2], &b[2], -1, 0, "q") < 0
+        || samples(&k, &b[2], "q", &T) < 0 || get_buffer(args[3], &b[3], T * k.N, 0, "dq") < 0
+        || get_buffer(args[4], &b[4], T * k.N, 0, "ddq") < 0 || get_buffer(args[6], &b[5], k.N, 0, "weights") < 0)
+        goto done;
+    P = nvalues(&b[1]) / PAYLOAD;
+    if (P < 1 || P * PAYLOAD != nvalues(&b[1])) {
+        PyErr_SetString(PyExc_ValueError, "objs: expected 10 values per payload");
+        goto done;
+    }
+    {
+        const Py_ssize_t L = id_size(&k, method);
+        if (get_buffer(args[7], &b[6], T * P * L, 1, "out") < 0) goto done;
+        int rc = OK;
+        const double *q = b[2].view.buf, *dq = b[3].view.buf, *ddq = b[4].view.buf;
+        double *out = b[6].view.buf;
+        Py_BEGIN_ALLOW_THREADS
+        for (Py_ssize_t s = 0; s < T && !rc; s++)
+            rc = inverse_dynamics(&k, b[1].view.buf, (int)P, q + s * k.N, dq + s * k.N, ddq + s * k.N, method,
+                                  b[5].view.buf, out + s * P * L);
+        Py_END_ALLOW_THREADS
+        if (rc) { status_error(rc); goto done; }
+        result = Py_None;
+        Py_INCREF(result);
+    }
+done:
+    release(b, 7);
+    return result;
+}
+
+/* control_step(consts, obj, q, dq, inp, kp, kd, method, weights, out) -> status (0, 5 singular J, 6 singular G^T Q G) */
+static PyObject *py_control_step(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    Buf b[9];
+    Model k;
+    PyObject *result = NULL;
+    int method;
+    if (open_call(args, nargs, 10, "control_step(consts, obj, q, dq, inp, kp, kd, method, weights, out)", b, 9, &k) < 0)
+        goto done;
+    if (get_int(args[7], 0, 3, "method", &method) < 0) goto done;
+    {
+        const Py_ssize_t size = id_size(&k, method) + k.N + 6 + 6 + 3 + 9 + 6 + 2;
+        if (get_buffer(args[1], &b[1], PAYLOAD, 0, "obj") < 0 || get_buffer(args[2], &b[2], k.N, 0, "q") < 0
+            || get_buffer(args[3], &b[3], k.N, 0, "dq") < 0 || get_buffer(args[4], &b[4], 25, 0, "inp") < 0
+            || get_buffer(args[5], &b[5], 6, 0, "kp") < 0 || get_buffer(args[6], &b[6], 6, 0, "kd") < 0
+            || get_buffer(args[8], &b[7], k.N, 0, "weights") < 0 || get_buffer(args[9], &b[8], size, 1, "out") < 0)
+            goto done;
+        int rc;
+        Py_BEGIN_ALLOW_THREADS
+        rc = control_step(&k, b[1].view.buf, b[2].view.buf, b[3].view.buf, b[4].view.buf, b[5].view.buf, b[6].view.buf,
+                          method, b[7].view.buf, b[8].view.buf);
+        Py_END_ALLOW_THREADS
+        if (rc == NON_FINITE || rc == SINGULAR_INERTIAL) { status_error(rc); goto done; }
+        result = PyLong_FromLong(rc);
+    }
+done:
+    release(b, 9);
+    return result;
+}
+
+/* condition_number(matrix, rows, cols) -> 2-norm condition number */
+static PyObject *py_condition_number(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    Buf b[1];
+    memset(b, 0, sizeof b);
+    PyObject *result = NULL;
+    int rows, cols;
+    if (nargs != 3) {
+        PyErr_SetString(PyExc_TypeError, "condition_number(matrix, rows, cols)");
+        return NULL;
+    }
+    if (get_int(args[1], 1, MAXN, "rows", &rows) < 0 || get_int(args[2], 1, MAXN, "cols", &cols) < 0) return NULL;
+    if ((rows > 6 && cols > 6)) {
+        PyErr_SetString(PyExc_ValueError, "condition_number: one side must be <= 6");
+        return NULL;
+    }
+    if (get_buffer(args[0], &b[0], rows * cols, 0, "matrix") == 0)
+        result = PyFloat_FromDouble(condition_number(rows, cols, b[0].view.buf, cols));
+    release(b, 1);
+    return result;
+}
+
+#define METHOD(name, doc) {#name, (PyCFunction)(void (*)(void))py_##name, METH_FASTCALL, doc}
+
+static PyMethodDef methods[] = {
+    METHOD(arm_terms, "arm_terms(consts, arm, q, dq, out): I_m, Re_m, J, Jdot qdot, end-effector pose and twist"),
+    METHOD(forward_dynamics, "forward_dynamics(consts, obj, q, dq, tau, ddq_out, wrenches_out)"),
+    METHOD(rk4_step, "rk4_step(consts, obj, q, dq, tau, h, q_out, dq_out) -> violation of the new state"),
+    METHOD(violation, "violation(consts, q, dq) -> disagreement of the arms on the object's pose, and Lambda dq"),
+    METHOD(loop_error, "loop_error(consts, q) -> largest loop-closure residual over the task rows"),
+    METHOD(object_state, "object_state(consts, q, dq, out): object position, rotation and twist through arm 1"),
+    METHOD(inverse_dynamics, "inverse_dynamics(consts, objs, q, dq, ddq, method, weights, out): T samples, P payloads"),
+    METHOD(control_step, "control_step(consts, obj, q, dq, inp, kp, kd, method, weights, out) -> status"),
+    METHOD(condition_number, "condition_number(matrix, rows, cols) -> 2-norm condition number"),
+    {NULL, NULL, 0, NULL},
+};
+
+static struct PyModuleDef module = {
+    PyModuleDef_HEAD_INIT, "_chain_kernel",
+    "The compiled closed-chain kernel of every system (see coop_dynamics.kernel).",
+    -1, methods, NULL, NULL, NULL, NULL,
+};
+
+PyMODINIT_FUNC PyInit__chain_kernel(void) { return PyModule_Create(&module); }

@@ -1,0 +1,315 @@
+"""The compiled closed-chain kernel (the C extension ``_chain_kernel``) and the one place that chooses it.
+
+The kernel computes, one sample at a time in C, what the numpy reference modules compute over
+whole trajectories: each arm's FK, Jacobian, J-dot q-dot and the recursive Gibbs-Appell terms
+I_m, Re_m (:mod:`~coop_dynamics.gibbs_appell`), the object's Newton-Euler terms, the
+closed-chain forward dynamics and RK4 step (:mod:`~coop_dynamics.closed_chain`,
+:mod:`~coop_dynamics.simulation`), the inverse dynamics of every distribution
+(:mod:`~coop_dynamics.distribution`; the parts tau_0, G, V of :mod:`~coop_dynamics.bounded`)
+and id_node's control step (:mod:`~coop_dynamics.control`), for every system the config
+language describes: planar systems are the special case of task rows (x, y, theta_z).
+``test/test_kernel.py`` holds it equal to the numpy reference (1e-12) on planar, spatial,
+three-arm and URDF systems.
+
+Model and data are split as in Pinocchio:
+
+* :class:`ChainModel` - the system's constants packed once into a read-only buffer; one per
+  :class:`~coop_dynamics.model.System` (kept on the system object itself, so it lives and dies
+  with it), shared by every caller and thread;
+* :class:`Workspace` - what one caller owns: the payload (object mass and inertia) and the
+  output buffers. Give each thread its own; the C code keeps all scratch on its own stack and
+  releases the GIL while it computes.
+
+:func:`model_for` is the one place that decides whether the kernel is used: the extension is
+optional (built by ``setup.py`` when a C compiler is there) and ``COOP_DYNAMICS_PURE_PYTHON=1``
+turns it off at run time; without it every caller takes the numpy reference path.
+"""
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import SingularConfigurationError
+from .model import RigidObject, System
+
+try:  # built by setup.py; absent on a machine without a C compiler
+    from . import _chain_kernel as _ck
+except ImportError:  # pragma: no cover - depends on the build
+    _ck = None
+
+#: limits compiled into the kernel (``MAXN``, ``MAXR`` in ``_chain_kernel.c``)
+MAX_JOINTS_PER_ARM = 16
+MAX_ARMS = 8
+
+#: the kernel's method codes; ``parts`` = tau_0, f_0, G, V (what the bounded QP needs)
+METHOD_CODES = {"zero_internal": 0, "optimal": 1, "zero_internal_inertial": 2, "parts": 3}
+
+_PAYLOAD = 10
+
+
+def available() -> bool:
+    """True when the extension is importable and not disabled by ``COOP_DYNAMICS_PURE_PYTHON``."""
+    return _ck is not None and os.environ.get("COOP_DYNAMICS_PURE_PYTHON", "") not in ("1", "true", "yes")
+
+
+def model_for(system: System) -> "ChainModel | None":
+    """The compiled model of ``system``, or None when the numpy reference path must run.
+
+    None when the extension is missing or disabled, or the system exceeds the kernel's limits
+    (more than :data:`MAX_ARMS` arms or :data:`MAX_JOINTS_PER_ARM` joints in an arm). The
+    packed model is kept on the (immutable) system, so it is built once per system.
+    """
+    if not available() or len(system.arms) > MAX_ARMS or any(a.dof > MAX_JOINTS_PER_ARM for a in system.arms):
+        return None
+    model = system.__dict__.get("_chain_model")
+    if model is None:
+        model = system.__dict__.setdefault("_chain_model", ChainModel(system))
+    return model
+
+
+def workspace_for(system: System, obj: RigidObject | None = None) -> "Workspace | None":
+    """A new :class:`Workspace` of ``system`` (payload ``obj``, default the system's object), or None."""
+    model = model_for(system)
+    return None if model is None else Workspace(model, obj)
+
+
+def pack_constants(system: System) -> np.ndarray:
+    """The system's constants in the kernel's layout (see ``_chain_kernel.c``), read-only."""
+    rows = list(system.task_rows) + [0] * (6 - system.task_dim)
+    out: list[float] = [float(len(system.arms)), float(system.task_dim), *map(float, rows),
+                        *np.asarray(system.gravity, dtype=float)]
+    for arm in system.arms:
+        out.append(float(arm.dof))
+        for v in (arm.base_position, arm.base_rotation, arm.tool_position, arm.tool_rotation, arm.grasp_position,
+                  arm.grasp_rotation):
+            out.extend(np.asarray(v, dtype=float).ravel())
+        for link in arm.links:
+            out.extend(np.asarray(link.origin_position, dtype=float))
+            out.extend(np.asarray(link.origin_rotation, dtype=float).ravel())
+            out.extend(np.asarray(link.axis, dtype=float))
+            out.append(float(link.mass))
+            out.extend(np.asarray(link.com, dtype=float))
+            out.extend(np.asarray(link.inertia, dtype=float).ravel())
+    arr = np.array(out, dtype=float)
+    arr.setflags(write=False)
+    return arr
+
+
+def pack_payload(obj: RigidObject, out: np.ndarray | None = None) -> np.ndarray:
+    """``[mass, inertia about C in the object frame (9)]``, the kernel's payload buffer."""
+    out = np.empty(_PAYLOAD) if out is None else out
+    out[0] = obj.mass
+    out[1:] = np.asarray(obj.inertia, dtype=float).ravel()
+    return out
+
+
+def _error(exc: ArithmeticError) -> Exception:
+    kind, _, what = str(exc).partition(":")
+    if kind == "singular":
+        return SingularConfigurationError(what, float("inf"))
+    return FloatingPointError(f"non-finite {what}")
+
+
+@dataclass(frozen=True)
+class IdLayout:
+    """Offsets into one sample's inverse-dynamics output (N joints, r arms, task dimension d)."""
+
+    n: int
+    r: int
+    d: int
+    parts: bool
+
+    @property
+    def nc(self) -> int:
+        return (self.r - 1) * self.d
+
+    @property
+    def size(self) -> int:
+        n, rd, nc, d = self.n, self.r * self.d, self.nc, self.d
+        return n + rd + (n * nc + rd * nc if self.parts else nc) + 2 * d
+
+
+class ChainModel:
+    """One system's constants packed for the kernel (Pinocchio's ``Model``): immutable, shared.
+
+    Build with :func:`model_for`. Attributes: ``system``, ``consts`` (read-only float64 buffer),
+    ``n`` (all joints), ``r`` (arms), ``d`` (task dimension).
+    """
+
+    def __init__(self, system: System) -> None:
+        self.system = system
+        self.consts = pack_constants(system)
+        self.n, self.r, self.d = system.dof, len(system.arms), system.task_dim
+        self.arm_dofs = tuple(a.dof for a in system.arms)
+
+    def layout(self, method: str) -> IdLayout:
+        return IdLayout(self.n, self.r, self.d, method == "parts")
+
+    def workspace(self, obj: RigidObject | None = None) -> "Workspace":
+        return Workspace(self, obj)
+
+
+def _f64(x) -> np.ndarray:
+    a = x if type(x) is np.ndarray and x.dtype == np.float64 and x.flags.c_contiguous else None
+    return a if a is not None else np.ascontiguousarray(x, dtype=float)
+
+
+class Workspace:
+    """One caller's data for a :class:`ChainModel` (Pinocchio's ``Data``): the payload and buffers.
+
+    Not to be shared between threads that change the payload; every method returns new arrays
+    (or views of arrays it allocates per call), so results stay valid after the next call.
+    """
+
+    def __init__(self, model: ChainModel, obj: RigidObject | None = None) -> None:
+        self.model = model
+        self.payload = pack_payload(model.system.obj if obj is None else obj)
+
+    def set_payload(self, obj: RigidObject) -> None:
+        """Carry another object (mass and inertia about C): :meth:`~coop_dynamics.model.RigidObject.with_mass`."""
+        pack_payload(obj, self.payload)
+
+    # ------------------------------------------------------------------ per arm
+    def arm_terms(self, arm: int, q: np.ndarray, dq: np.ndarray) -> dict[str, np.ndarray]:
+        """I_m, Re_m, J (6 x n), J-dot q-dot, end-effector position, rotation and twist of one arm."""
+        n = self.model.arm_dofs[arm]
+        out = np.empty(n * n + n + 6 * n + 24)
+        _ck.arm_terms(self.model.consts, arm, _f64(q), _f64(dq), out)
+        i = n * n + n
+        return {"inertia": out[: n * n].reshape(n, n), "remaining": out[n * n:i],
+                "jacobian": out[i:i + 6 * n].reshape(6, n), "jdot_qdot": out[i + 6 * n:i + 6 * n + 6],
+                "ee_position": out[i + 6 * n + 6:i + 6 * n + 9], "ee_rotation": out[i + 6 * n + 9:i + 6 * n + 18].reshape(3, 3),
+                "ee_velocity": out[i + 6 * n + 18:]}
+
+    # ------------------------------------------------------------------ forward dynamics
+    def forward_dynamics(self, q: np.ndarray, dq: np.ndarray, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(ddq (N,), grasp wrenches (r, d)) of one sample (eqs. 20-27).
+
+        Raises:
+            SingularConfigurationError: a singular merged inertia or constraint matrix.
+            FloatingPointError: non-finite input or result.
+        """
+        m = self.model
+        ddq = np.empty(m.n)
+        wr = np.empty((m.r, m.d))
+        try:
+            _ck.forward_dynamics(m.consts, self.payload, _f64(q), _f64(dq), _f64(tau), ddq, wr)
+        except ArithmeticError as exc:
+            raise _error(exc) from None
+        return ddq, wr
+
+    def rk4_step(self, q: np.ndarray, dq: np.ndarray, tau: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray, float]:
+        """One classical RK4 step of ``h`` with ``tau`` held: (q, dq, violation of the new state).
+
+        The violation is the largest disagreement of the arms on the object's position (m) and
+        rotation matrix, and of the velocity constraint ``Lambda dq`` (as
+        :meth:`coop_dynamics.simulation.Integrator.violation`).
+        """
+        m = self.model
+        q_out = np.empty(m.n)
+        dq_out = np.empty(m.n)
+        try:
+            viol = _ck.rk4_step(m.consts, self.payload, _f64(q), _f64(dq), _f64(tau), float(h), q_out, dq_out)
+        except ArithmeticError as exc:
+            raise _error(exc) from None
+        return q_out, dq_out, viol
+
+    def violation(self, q: np.ndarray, dq: np.ndarray) -> float:
+        return _ck.violation(self.model.consts, _f64(q), _f64(dq))
+
+    def loop_error(self, q: np.ndarray) -> float:
+        """:func:`coop_dynamics.kinematics.loop_closure_error` of one sample."""
+        return _ck.loop_error(self.model.consts, _f64(q))
+
+    def object_state(self, q: np.ndarray, dq: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(position of C (3,), rotation (3, 3), twist ``[v_C; w]`` (6,)) through arm 1, world frame (eq. 13)."""
+        out = np.empty(18)
+        _ck.object_state(self.model.consts, _f64(q), _f64(dq), out)
+        return out[:3], out[3:12].reshape(3, 3), out[12:]
+
+    # ------------------------------------------------------------------ inverse dynamics
+    def inverse_dynamics_raw(self, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray, method: str,
+                             weights: np.ndarray, payloads: np.ndarray | None = None) -> np.ndarray:
+        """The kernel's output ``(T, P, L)`` for T samples ``(T, N)`` and P payload buffers ``(P, 10)``."""
+        m = self.model
+        q = _f64(q)
+        t_count = q.size // m.n if m.n else 0
+        objs = self.payload if payloads is None else _f64(payloads)
+        p_count = objs.size // _PAYLOAD
+        out = np.empty((t_count, p_count, m.layout(method).size))
+        try:
+            _ck.inverse_dynamics(m.consts, objs, q, _f64(dq), _f64(ddq), METHOD_CODES[method], _f64(weights), out)
+        except ArithmeticError as exc:
+            raise _error(exc) from None
+        return out
+
+    def inverse_dynamics(self, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray, method: str, weights: np.ndarray):
+        """(tau, grasp wrenches, internal wrench, Y, object acceleration), shaped like the reference's.
+
+        ``q``, ``dq``, ``ddq``: ``(N,)`` or ``(T, N)``.
+        """
+        m = self.model
+        lay = m.layout(method)
+        single = np.ndim(q) == 1
+        out = self.inverse_dynamics_raw(q, dq, ddq, method, weights)[:, 0, :]
+        n, rd, nc, d = m.n, m.r * m.d, lay.nc, m.d
+        parts = (out[:, :n], out[:, n:n + rd].reshape(-1, m.r, d), out[:, n + rd:n + rd + nc],
+                 out[:, n + rd + nc:n + rd + nc + d], out[:, n + rd + nc + d:])
+        return tuple(p[0] for p in parts) if single else parts
+
+    def id_parts(self, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray):
+        """(tau_0, f_0, G, V, Y, object acceleration) with ``tau = tau_0 + G z``, ``F = f_0 + V z``.
+
+        Shapes for one sample: ``(N,)``, ``(r d,)``, ``(N, nc)``, ``(r d, nc)``, ``(d,)``, ``(d,)``
+        (a leading ``T`` for ``(T, N)`` inputs); nc = (r - 1) d, eqs. 8 and 28-31.
+        """
+        m = self.model
+        single = np.ndim(q) == 1
+        out = self.inverse_dynamics_raw(q, dq, ddq, "parts", np.ones(m.n))[:, 0, :]
+        parts = split_parts(m, out)
+        return tuple(p[0] for p in parts) if single else parts
+
+    # ------------------------------------------------------------------ control
+    def control_step(self, q: np.ndarray, dq: np.ndarray, inp: np.ndarray, kp: np.ndarray, kd: np.ndarray,
+                     method: str, weights: np.ndarray, out: np.ndarray) -> int:
+        """id_node's computed-torque step (:func:`coop_dynamics.control.control_step`) into ``out``.
+
+        Args:
+            inp: ``[ref position 3, ref rotation 9 (row-major), ref twist 6, ref acceleration 6, max condition]``.
+            out: :meth:`ChainModel.control_layout` ``size`` values (see :func:`control_layout`).
+
+        Returns:
+            0 done, 5 a Jacobian's condition number reached the maximum (``out[cond]`` is it,
+            ``out[cond + 1]`` the arm), 6 singular ``G^T Q G``.
+        """
+        m = self.model
+        try:
+            return _ck.control_step(m.consts, self.payload, _f64(q), _f64(dq), inp, kp, kd, METHOD_CODES[method],
+                                    weights, out)
+        except ArithmeticError as exc:
+            raise _error(exc) from None
+
+
+def split_parts(model: ChainModel, out: np.ndarray):
+    """(tau_0, f_0, G, V, Y, acc) views of ``(T, L)`` parts output."""
+    n, rd, d = model.n, model.r * model.d, model.d
+    nc = (model.r - 1) * d
+    i = n + rd
+    g_end = i + n * nc
+    v_end = g_end + rd * nc
+    t = out.shape[0]
+    return (out[:, :n], out[:, n:i], out[:, i:g_end].reshape(t, n, nc), out[:, g_end:v_end].reshape(t, rd, nc),
+            out[:, v_end:v_end + d], out[:, v_end + d:v_end + 2 * d])
+
+
+def control_layout(model: ChainModel, method: str) -> dict[str, int]:
+    """Offsets into :meth:`Workspace.control_step`'s output (``size`` = its length)."""
+    lay = model.layout(method)
+    n = model.n
+    base = lay.size
+    offsets = {"id": 0, "ddq": base, "acc": base + n, "err": base + n + 6, "pos": base + n + 12,
+               "rot": base + n + 15, "vel": base + n + 24, "cond": base + n + 30}
+    offsets["size"] = base + n + 32
+    return offsets

@@ -1,0 +1,351 @@
+"""The compiled closed-chain kernel (coop_dynamics/_chain_kernel.c) equals the numpy reference.
+
+The C code is a second writing of the equations of gibbs_appell, kinematics, object_dynamics,
+closed_chain, distribution, bounded and control; these tests hold every output of it equal to
+those modules (and so, through their own tests, to Pinocchio and MuJoCo) to ~1e-12 on planar,
+spatial, three-arm, redundant (4R planar, 7R spatial), under-actuated (2R planar) and URDF
+systems, and check the model/data split: two threads with different payloads give exactly the
+serial results. The extension is optional in a build, but not in CI: there it must be compiled.
+"""
+from __future__ import annotations
+
+import os
+import threading
+
+import numpy as np
+import pytest
+
+from core_fixtures import (REPO_ROOT, gravity_plane_system, paper_system, spatial_pair_dict, spatial_pair_system,
+                           three_arm_dict, three_arm_system)
+from coop_dynamics import kernel
+from coop_dynamics.closed_chain import chain_terms, forward_dynamics, project_velocity
+from coop_dynamics.control import Controller, control_step
+from coop_dynamics.distribution import internal_wrench_map, inverse_dynamics
+from coop_dynamics.errors import SingularConfigurationError
+from coop_dynamics.gibbs_appell import arm_dynamics
+from coop_dynamics.kinematics import grasp_matrix, grasp_null_space, loop_closure_error, object_pose
+from coop_dynamics.model import load_system, system_from_dict
+from coop_dynamics.rotations import rotation_exp
+from coop_dynamics.simulation import Integrator, SimulationDiverged, simulate
+
+IN_CI = os.environ.get("CI", "").lower() in ("1", "true", "yes")
+
+
+def test_built():
+    """A silently skipped extension would hide the fast path: CI must have compiled it."""
+    if kernel._ck is None and not IN_CI:
+        pytest.skip("the C extension is not built here (no C compiler)")
+    assert kernel._ck is not None, "coop_dynamics._chain_kernel was not compiled"
+
+
+pytestmark = pytest.mark.skipif(kernel._ck is None and not IN_CI, reason="the C extension is not built here")
+
+
+def _planar_pair(lengths):
+    d = three_arm_dict()
+    d["arms"] = d["arms"][:2]
+    n = len(lengths)
+    for arm in d["arms"]:
+        arm["links"] = [{"length": length, "box": [length, 0.04, 0.04]} for length in lengths]
+        arm["motors"] = (arm["motors"] * 2)[:n]
+        arm["initial_positions_deg"] = (arm["initial_positions_deg"] + [10.0])[:n]
+        arm["constant_torques"] = (arm["constant_torques"] + [0.0])[:n]
+    return system_from_dict(d)
+
+
+def _spatial_7r_pair():
+    """Two random spatial 7R arms (redundant: 7 joints for 6 task coordinates)."""
+    d = spatial_pair_dict(seed=5)
+    rng = np.random.default_rng(3)
+    for arm in d["arms"]:
+        last = dict(arm["links"][-1])
+        axis = rng.normal(size=3)
+        last["axis"] = [float(x) for x in axis / np.linalg.norm(axis)]
+        arm["links"] = arm["links"] + [last]
+        arm["motors"] = arm["motors"] + [arm["motors"][-1]]
+        arm["initial_positions"] = arm["initial_positions"] + [0.3]
+        arm["constant_torques"] = arm["constant_torques"] + [0.0]
+    return system_from_dict(d)
+
+
+SYSTEMS = {
+    "paper": paper_system,
+    "gravity_plane": gravity_plane_system,
+    "three_arms": three_arm_system,
+    "planar_4r": lambda: _planar_pair((0.4, 0.35, 0.3, 0.08)),
+    "planar_2r": lambda: _planar_pair((0.5, 0.45)),
+    "spatial_pair": spatial_pair_system,
+    "spatial_7r": _spatial_7r_pair,
+    "spatial_box": lambda: load_system(REPO_ROOT / "config" / "spatial_box.yaml"),
+    "urdf_two_arms": lambda: load_system(REPO_ROOT / "config" / "urdf_two_arms.yaml"),
+}
+_CACHE: dict = {}
+
+
+@pytest.fixture(params=sorted(SYSTEMS))
+def system(request):
+    if request.param not in _CACHE:
+        _CACHE[request.param] = SYSTEMS[request.param]()
+    return _CACHE[request.param]
+
+
+def _states(system, seed, count=3):
+    """States near the initial one (rates consistent with the grasps), random accelerations and torques."""
+    rng = np.random.default_rng(seed)
+    for _ in range(count):
+        q = system.initial_positions + rng.normal(size=system.dof) * 0.05
+        dq = rng.normal(size=system.dof)
+        yield q, dq, rng.normal(size=system.dof) * 3.0, rng.normal(size=system.dof)
+
+
+def _close(a, b, tol, what):
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    scale = max(1.0, float(np.max(np.abs(b)))) if b.size else 1.0
+    err = float(np.max(np.abs(a - b))) if b.size else 0.0
+    assert a.shape == b.shape, f"{what}: shape {a.shape} vs {b.shape}"
+    assert err <= tol * scale, f"{what}: {err:.3g} > {tol:g} x {scale:.3g}"
+
+
+def _reference(monkeypatch):
+    monkeypatch.setenv("COOP_DYNAMICS_PURE_PYTHON", "1")
+    assert kernel.model_for(paper_system()) is None
+
+
+def test_arm_terms_equal_gibbs_appell(system):
+    """FK, Jacobian, J-dot q-dot, I_m, Re_m of every arm (the O(n) / O(n^2) recursions vs the einsum reference)."""
+    ws = kernel.workspace_for(system)
+    for q, dq, _, _ in _states(system, 1):
+        for k, (arm, sl) in enumerate(zip(system.arms, system.arm_slices)):
+            ref = arm_dynamics(arm, q[sl], dq[sl], system.gravity)
+            got = ws.arm_terms(k, q[sl], dq[sl])
+            _close(got["inertia"], ref.inertia, 1e-13, "I_m")
+            _close(got["remaining"], ref.remaining, 1e-13, "Re_m")
+            _close(got["jacobian"], ref.jacobian, 1e-14, "J")
+            _close(got["jdot_qdot"], ref.jdot_qdot, 1e-13, "Jdot qdot")
+            _close(got["ee_position"], ref.frames.ee_position, 1e-14, "p_e")
+            _close(got["ee_rotation"], ref.frames.ee_rotation, 1e-14, "R_e")
+            _close(got["ee_velocity"], ref.ee_velocity, 1e-14, "twist")
+
+
+def test_forward_dynamics_equals_reference(system):
+    ws = kernel.workspace_for(system)
+    for q, dq, _, tau in _states(system, 2):
+        dq = project_velocity(system, q, dq)
+        ref = forward_dynamics(system, q, dq, tau, chain_terms(system, q, dq))
+        ddq, wr = ws.forward_dynamics(q, dq, tau)
+        _close(ddq, ref.ddq, 1e-12, "ddq")
+        _close(wr, ref.grasp_wrenches, 1e-12, "grasp wrenches")
+
+
+@pytest.mark.parametrize("method", ["zero_internal", "optimal", "zero_internal_inertial"])
+def test_inverse_dynamics_equals_reference(system, method):
+    """One sample and a batch through the kernel, against the reference with explicit chain terms."""
+    ws = kernel.workspace_for(system)
+    rng = np.random.default_rng(3)
+    w = rng.uniform(0.3, 3.0, system.dof)
+    states = list(_states(system, 4, 4))
+    q, dq, ddq = (np.array([s[i] for s in states]) for i in range(3))
+    ref = inverse_dynamics(system, q, dq, ddq, method, w, terms=chain_terms(system, q, dq))
+    batch = ws.inverse_dynamics(q, dq, ddq, method, w)
+    for got, want, what in zip(batch, (ref.tau, ref.grasp_wrenches, ref.internal_wrench, ref.object_wrench,
+                                       ref.object_acceleration), ("tau", "F", "F_I", "Y", "acc")):
+        _close(got, want, 1e-12, what)
+    single = inverse_dynamics(system, q[1], dq[1], ddq[1], method, w)  # the public function takes the kernel
+    _close(single.tau, ref.tau[1], 1e-12, "tau (one sample)")
+    _close(single.internal_wrench, ref.internal_wrench[1], 1e-12, "F_I (one sample)")
+
+
+def test_inverse_dynamics_parts_equal_reference(system):
+    """tau_0, f_0, G = J^T V, V, Y and the object's acceleration (what the bounded QP is built on)."""
+    ws = kernel.workspace_for(system)
+    for q, dq, ddq, _ in _states(system, 5, 2):
+        terms = chain_terms(system, q, dq)
+        ref = inverse_dynamics(system, q, dq, ddq, "zero_internal", terms=terms)
+        tau0, f0, g, v, y, acc = ws.id_parts(q, dq, ddq)
+        _close(tau0, ref.tau, 1e-12, "tau_0")
+        _close(f0, ref.grasp_wrenches.reshape(-1), 1e-12, "f_0")
+        _close(g, internal_wrench_map(system, terms), 1e-13, "G")
+        _close(v, grasp_null_space(system, terms.s), 1e-14, "V")
+        _close(y, ref.object_wrench, 1e-12, "Y")
+        _close(acc, ref.object_acceleration, 1e-12, "acc")
+        assert np.max(np.abs(grasp_matrix(system, terms.s) @ v)) < 1e-13  # W V = 0: internal
+
+
+def test_capacity_terms_equal_reference(system, monkeypatch):
+    """The closed-form DLCC's affine payload terms from the kernel (two payloads per sample) and the reference."""
+    from coop_dynamics.capacity import payload_torque_terms
+
+    states = list(_states(system, 6, 3))
+    q, dq, ddq = (np.array([s[i] for s in states]) for i in range(3))
+    for method in ("zero_internal", "optimal", "zero_internal_inertial"):
+        for payload in ("object", "point") if method != "zero_internal_inertial" else ("object",):
+            a, b = payload_torque_terms(system, q, dq, ddq, method, None, payload)
+            with monkeypatch.context() as m:
+                _reference(m)
+                a_ref, b_ref = payload_torque_terms(system, q, dq, ddq, method, None, payload)
+            _close(a, a_ref, 1e-11, f"{method}/{payload} tau(0)")
+            _close(b, b_ref, 1e-11, f"{method}/{payload} dtau/dm")
+
+
+@pytest.mark.parametrize("method", ["zero_internal", "optimal", "zero_internal_inertial", "bounded"])
+def test_control_step_equals_reference(system, method, monkeypatch):
+    """id_node's per-message step, compiled, against control.control_step (numpy), rotation log included."""
+    rng = np.random.default_rng(8)
+    settings = dict(weights=rng.uniform(0.3, 3.0, system.dof), kp=rng.uniform(0, 200, 6), kd=rng.uniform(0, 40, 6),
+                    max_condition=1e9)
+    ctl = Controller(system, method, **settings)
+    assert ctl.compiled
+    with monkeypatch.context() as m:
+        _reference(m)
+        ref_ctl = Controller(system, method, **settings)
+        assert not ref_ctl.compiled
+    bounds = (0.5, 0.05) if method == "bounded" else (None, None)
+    ctl.configure(internal_force_bound=bounds[0], internal_moment_bound=bounds[1])
+    ref_ctl.configure(internal_force_bound=bounds[0], internal_moment_bound=bounds[1])
+    angles = [0.3, 2.5, 3.1]  # small, beyond 2 pi / 3 (the log's other branch), near pi
+    for k, angle in enumerate(angles):
+        q = system.initial_positions + rng.normal(size=system.dof) * 0.02
+        dq = rng.normal(size=system.dof)
+        p, rot = object_pose(system, q)
+        axis = np.array([0.0, 0.0, 1.0]) if system.workspace == "planar" else rng.normal(size=3)
+        rot_ref = rotation_exp(axis / np.linalg.norm(axis) * angle) @ rot
+        args = (q, dq, p + 0.02 * rng.normal(size=3), rot_ref, rng.normal(size=6), rng.normal(size=6))
+        got, ref = ctl.step(*args), ref_ctl.step(*args)
+        for a, b, what in ((got.result.tau, ref.result.tau, "tau"),
+                           (got.result.grasp_wrenches, ref.result.grasp_wrenches, "F"),
+                           (got.result.internal_wrench, ref.result.internal_wrench, "F_I"),
+                           (got.result.object_wrench, ref.result.object_wrench, "Y"),
+                           (got.result.object_acceleration, ref.result.object_acceleration, "acc_obj"),
+                           (got.ddq, ref.ddq, "ddq"), (got.object_acceleration, ref.object_acceleration, "a_cmd"),
+                           (got.error, ref.error, "pose error"), (got.object.position, ref.object.position, "p"),
+                           (got.object.rotation, ref.object.rotation, "R"), (got.object.velocity, ref.object.velocity, "v")):
+            _close(a, b, 1e-7 if method == "bounded" else 1e-11, what)  # bounded: the NNLS solution to ~1e-8
+        assert got.jacobian_condition == pytest.approx(ref.jacobian_condition, rel=1e-9)
+        if method == "bounded":
+            assert np.all(np.abs(got.result.internal_wrench) <= 0.5 + 1e-7)
+
+
+def test_rk4_step_equals_reference_step(system, monkeypatch):
+    """One compiled RK4 step against the numpy Integrator's step from the same state, and the violation."""
+    ws = kernel.workspace_for(system)
+    with monkeypatch.context() as m:
+        _reference(m)
+        for q, dq, _, tau in _states(system, 9, 2):
+            q0 = system.initial_positions
+            py = Integrator(system, q0, dq * 0.3, 1e-3, project=False)
+            assert not py.compiled
+            qc, dqc = py.q.copy(), py.dq.copy()
+            py.step(tau)
+            q1, dq1, viol = ws.rk4_step(qc, dqc, tau, 1e-3)
+            _close(q1, py.q, 1e-14, "q")
+            _close(dq1, py.dq, 1e-12, "dq")
+            assert viol == pytest.approx(py._violation(chain_terms(system, q1, dq1)), rel=1e-9, abs=1e-15)
+    # an open loop is seen as one, the same as kinematics.loop_closure_error
+    q_open = system.initial_positions + 0.01
+    assert ws.loop_error(q_open) == pytest.approx(loop_closure_error(system, q_open), rel=1e-12)
+    assert ws.loop_error(system.initial_positions) < 1e-9
+
+
+def test_simulation_equals_reference_run(monkeypatch):
+    """A 0.3 s run of the paper's team and of two spatial arms: compiled and reference integrators agree."""
+    for system in (paper_system(), spatial_pair_system()):
+        fast = simulate(system, duration=0.3, dt=1e-3)
+        with monkeypatch.context() as m:
+            _reference(m)
+            slow = simulate(system, duration=0.3, dt=1e-3)
+        np.testing.assert_allclose(fast.q, slow.q, atol=1e-11, rtol=0)
+        np.testing.assert_allclose(fast.dq, slow.dq, atol=1e-9, rtol=0)
+        assert max(loop_closure_error(system, q) for q in fast.q[::50]) < 1e-10
+        assert np.max(np.abs(fast.q[-1] - fast.q[0])) > 1e-3  # it moved
+
+
+def test_condition_number_equals_numpy():
+    rng = np.random.default_rng(9)
+    for rows, cols in ((3, 3), (6, 6), (6, 7), (3, 4), (6, 4), (3, 2)):
+        for target in (1.0, 10.0, 1e4, 1e8):
+            k = min(rows, cols)
+            u, _ = np.linalg.qr(rng.normal(size=(rows, rows)))
+            v, _ = np.linalg.qr(rng.normal(size=(cols, cols)))
+            s = np.zeros((rows, cols))
+            s[range(k), range(k)] = np.geomspace(1.0, target, k)
+            a = u @ s @ v.T
+            got = kernel._ck.condition_number(np.ascontiguousarray(a), rows, cols)
+            assert got == pytest.approx(np.linalg.cond(a), rel=1e-9 * max(1.0, target))
+    assert kernel._ck.condition_number(np.diag([1.0, 2.0, 0.0]).ravel(), 3, 3) == np.inf
+
+
+def test_workspaces_are_independent_across_threads():
+    """Pinocchio's model/data split: two threads with payloads 18.84 kg and 50 kg give exactly the serial results."""
+    system = paper_system()
+    run = simulate(system, duration=0.2, dt=1e-3)
+    payloads = (system.obj.with_mass(18.84), system.obj.with_mass(50.0))
+    serial = []
+    for obj in payloads:
+        ws = kernel.workspace_for(system, obj)
+        serial.append([ws.inverse_dynamics(q, dq, ddq, "optimal", np.ones(system.dof))[0]
+                       for q, dq, ddq in zip(run.q, run.dq, run.ddq)])
+    assert not np.allclose(serial[0], serial[1])
+    results: list = [None, None]
+    barrier = threading.Barrier(2)
+
+    def work(i):
+        ws = kernel.workspace_for(system, payloads[i])
+        barrier.wait()
+        out = []
+        for _ in range(5):
+            out = [ws.inverse_dynamics(q, dq, ddq, "optimal", np.ones(system.dof))[0]
+                   for q, dq, ddq in zip(run.q, run.dq, run.ddq)]
+        results[i] = out
+
+    threads = [threading.Thread(target=work, args=(i,)) for i in range(2)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    for i in range(2):
+        assert np.array_equal(np.array(results[i]), np.array(serial[i]))
+
+
+def test_one_model_per_system_and_the_fallback(monkeypatch):
+    system = three_arm_system()
+    assert kernel.model_for(system) is kernel.model_for(system)  # kept on the system, built once
+    assert not kernel.model_for(system).consts.flags.writeable
+    monkeypatch.setenv("COOP_DYNAMICS_PURE_PYTHON", "1")
+    assert kernel.model_for(system) is None and not Controller(system).compiled
+
+
+def test_errors_are_named():
+    system = paper_system()
+    ws = kernel.workspace_for(system)
+    q, dq, _, tau = next(_states(system, 5))
+    consts = ws.model.consts
+    with pytest.raises(ValueError, match="q: expected 6 values"):
+        ws.forward_dynamics(q[:5], dq, tau)
+    with pytest.raises(ValueError, match="constants and sizes disagree"):
+        kernel._ck.forward_dynamics(consts[:-1], ws.payload, q, dq, tau, np.empty(6), np.empty(6))
+    with pytest.raises(TypeError, match="float64"):
+        kernel._ck.rk4_step(consts, ws.payload, q.astype(np.float32), dq, tau, 1e-3, np.empty(6), np.empty(6))
+    with pytest.raises(FloatingPointError):
+        ws.rk4_step(q, dq, np.full(6, np.inf), 1e-3)
+    massless = consts.copy()
+    arm = 11 + 37  # the first link of arm 1 (header, then the arm block)
+    for j in range(3):
+        massless[arm + 28 * j + 15] = 0.0                              # mass
+        massless[arm + 28 * j + 19: arm + 28 * j + 28] = 0.0           # inertia
+    with pytest.raises(ArithmeticError, match="merged inertia"):
+        kernel._ck.forward_dynamics(massless, np.zeros(10), q, dq, tau, np.empty(6), np.empty(6))
+    with pytest.raises(SimulationDiverged, match="non-finite"):
+        Integrator(system, system.initial_positions, system.initial_velocities, 1e-3).step(np.full(6, 1e308))
+
+
+def test_singular_jacobian_is_refused_like_the_reference(monkeypatch):
+    system = paper_system()
+    q = system.initial_positions.copy()
+    q[1] = q[2] = 0.0  # arm1 stretched out: its Jacobian loses rank
+    p, rot = object_pose(system, system.initial_positions)
+    with pytest.raises(SingularConfigurationError) as info:
+        Controller(system, "zero_internal", max_condition=1e6).step(q, np.zeros(6), p, rot, np.zeros(6), np.zeros(6))
+    with pytest.raises(SingularConfigurationError) as info_ref:
+        control_step(system, q, np.zeros(6), p, rot, np.zeros(6), np.zeros(6), np.zeros(6), np.zeros(6),
+                     max_condition=1e6)
+    assert info.value.what == info_ref.value.what == "J[arm1]"
