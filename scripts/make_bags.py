@@ -98,7 +98,7 @@ def copy_closed_loop_bag(out: Path) -> dict:
                 shutil.copy2(f, target)
         summary = run / "summary.json"
         if summary.exists():
-            shutil.copy2(summary, out.parent / f"{out.name}_summary.json")
+            shutil.copy2(summary, out / "summary.json")
     return {"bag": str(out)}
 
 

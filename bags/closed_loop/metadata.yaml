@@ -2,10 +2,10 @@ rosbag2_bagfile_information:
   version: 9
   storage_identifier: mcap
   duration:
-    nanoseconds: 10166880005
+    nanoseconds: 12758513149
   starting_time:
-    nanoseconds_since_epoch: 1797185692254853215
-  message_count: 10546
+    nanoseconds_since_epoch: 1797437949829021331
+  message_count: 10556
   topics_with_message_count:
   - topic_metadata:
       name: /arm1/effort_commands
@@ -72,7 +72,7 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_5a8a36efb05fb25070fa0fb3810290c0e6cd4862b54a8fb975a1ee8dc55a333e
-    message_count: 38
+    message_count: 48
   - topic_metadata:
       name: /object/internal_wrench
       type: geometry_msgs/msg/WrenchStamped
@@ -212,9 +212,9 @@ rosbag2_bagfile_information:
   files:
   - path: closed_loop_0.mcap
     starting_time:
-      nanoseconds_since_epoch: 1797185692254853215
+      nanoseconds_since_epoch: 1797437949829021331
     duration:
-      nanoseconds: 10166880005
-    message_count: 10546
+      nanoseconds: 12758513149
+    message_count: 10556
   custom_data: {}
   ros_distro: jazzy
