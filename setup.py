@@ -58,7 +58,8 @@ def _bag_files():
 CHAIN_KERNEL = Extension(
     'coop_dynamics._chain_kernel',
     sources=['coop_dynamics/_chain_kernel.c'],
-    extra_compile_args=['-O2', '-std=c99'],
+    # (-Wno-maybe-uninitialized: every size is checked against the constants before use)
+    extra_compile_args=['-O2', '-std=c99', '-Wno-maybe-uninitialized'],
     optional=True,
 )
 

@@ -18,7 +18,8 @@
  *     constraints Lambda ddq = gamma solved by the Schur complement of the block-diagonal merged
  *     inertia) and the classical RK4 step with the torques held;
  *   - the inverse dynamics of every distribution (eqs. 28-35): zero_internal, optimal (null-space
- *     form), zero_internal_inertial, and the parts tau_0, G = J^T V, V for the bounded QP;
+ *     form), zero_internal_inertial, and bounded: the least-distance QP of coop_dynamics/bounded.py
+ *     (min 1/2 tau^T Q tau within the motor envelopes and an internal-wrench box, Lawson-Hanson NNLS);
  *   - id_node's computed-torque control step (object state, pose error with the rotation log,
  *     task-space PD, joint accelerations through the grasp kinematics, Jacobian condition numbers
  *     by a one-sided Jacobi SVD, then the distribution).
@@ -31,7 +32,8 @@
  *
  * Constants: [r, d, rows[6], gravity[3],
  *             then per arm: n, base_p[3], base_R[9], tool_p[3], tool_R[9], grasp_p[3], grasp_R[9],
- *                           then per link: origin_p[3], origin_R[9], axis[3], mass, com[3], inertia[9]]
+ *                           then per link: origin_p[3], origin_R[9], axis[3], mass, com[3], inertia[9],
+ *                                          stall torque, no-load speed]
  * Payload:   [object mass, object inertia about C in the object frame [9]] per payload.
  * Matrices are row-major. No numpy headers: every array is a C-contiguous float64 buffer.
  * test/test_kernel.py holds every output equal to the numpy reference (1e-12).
@@ -39,6 +41,7 @@
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
 #include <math.h>
+#include <stdlib.h>
 #include <string.h>
 
 #define MAXN 16              /* joints per arm */
@@ -47,12 +50,12 @@
 #define MAXC (6 * (MAXR - 1)) /* internal-wrench coordinates */
 #define HEADER 11
 #define ARM_HEAD 37
-#define LINK 28
+#define LINK 30
 #define PAYLOAD 10
 
 enum { OK = 0, SINGULAR_BLOCK = 1, SINGULAR_SCHUR = 2, BAD_SIZES = 3, NON_FINITE = 4, SINGULAR_JACOBIAN = 5,
        SINGULAR_GQG = 6, SINGULAR_INERTIAL = 7 };
-enum { ZERO_INTERNAL = 0, OPTIMAL = 1, ZERO_INTERNAL_INERTIAL = 2, PARTS = 3 };
+enum { ZERO_INTERNAL = 0, OPTIMAL = 1, ZERO_INTERNAL_INERTIAL = 2, PARTS = 3, BOUNDED = 4 };
 
 typedef struct {
     int r, d, N;
@@ -122,11 +125,12 @@ static void congruence3(const double *a, const double *b, double *o)
 static void axis_angle(const double *k, double q, double *o)
 {
     const double s = sin(q), c1 = 1.0 - cos(q);
-    const double K[9] = {0.0, -k[2], k[1], k[2], 0.0, -k[0], -k[1], k[0], 0.0};
-    double K2[9];
-    mm3(K, K, K2);
-    for (int i = 0; i < 9; i++) o[i] = s * K[i] + c1 * K2[i];
-    o[0] += 1.0; o[4] += 1.0; o[8] += 1.0;
+    const double x = k[0], y = k[1], z = k[2];
+    /* K^2 = k k^T - |k|^2 I, written out (|k| = 1 up to rounding: kept as the reference computes it) */
+    const double xx = -(y * y + z * z), yy = -(x * x + z * z), zz = -(x * x + y * y);
+    o[0] = 1.0 + c1 * xx; o[1] = -s * z + c1 * x * y; o[2] = s * y + c1 * x * z;
+    o[3] = s * z + c1 * x * y; o[4] = 1.0 + c1 * yy; o[5] = -s * x + c1 * y * z;
+    o[6] = -s * y + c1 * x * z; o[7] = s * x + c1 * y * z; o[8] = 1.0 + c1 * zz;
 }
 
 /* Cholesky a = L L^T in place (lower triangle, row-major, leading dimension lda); 0 when positive definite */
@@ -674,11 +678,251 @@ static int rk4_step(const Model *k, const double *obj, const double *q, const do
 
 /* Output of one sample and payload: [tau N, grasp wrenches r d, internal (r-1) d, Y d, acc d]
  * (PARTS: [tau_0 N, f_0 r d, G N x nc, V r d x nc, Y d, acc d]). */
-static Py_ssize_t id_size(const Model *k, int method)
+static Py_ssize_t y_offset(const Model *k, int method)
 {
     const int N = k->N, r = k->r, d = k->d, nc = (r - 1) * d;
-    if (method == PARTS) return N + r * d + (Py_ssize_t)N * nc + (Py_ssize_t)r * d * nc + 2 * d;
-    return N + r * d + nc + 2 * d;
+    if (method == PARTS) return N + r * d + (Py_ssize_t)N * nc + (Py_ssize_t)r * d * nc;
+    return N + r * d + nc;
+}
+
+/* ... then [Y d, acc d] and for BOUNDED one more value: 1 when the envelope could be kept, else 0 */
+static Py_ssize_t id_size(const Model *k, int method) { return y_offset(k, method) + 2 * k->d + (method == BOUNDED); }
+
+/* the motors' torque-speed envelope at rates dq (capacity.torque_envelope, eq. 36) */
+static void envelope(const Model *k, const double *dq, double *lo, double *hi)
+{
+    for (int a = 0; a < k->r; a++)
+        for (int j = 0; j < k->n[a]; j++) {
+            const double *L = k->arm[a] + ARM_HEAD + LINK * j;
+            const double ts = L[28], slope = ts / L[29], v = dq[k->off[a] + j];
+            lo[k->off[a] + j] = -ts - slope * v;
+            hi[k->off[a] + j] = ts - slope * v;
+        }
+}
+
+/* ------------------------------------------------------------------ bounded: the least-distance QP */
+
+#define MAXQ (2 * MAXJ + 2 * MAXC)  /* constraints: both envelope sides of every joint, the box */
+
+/* least squares on the passive columns of E (p x m, column-major) by Householder QR; -1 if rank deficient */
+static int passive_lsq(int p, int m, const double *e, const int *passive, const double *f, double *s)
+{
+    double a[MAXC + 1][MAXC + 1], b[MAXC + 1], v[MAXC + 1];  /* a[column][row] */
+    int cols[MAXC + 1], kcols = 0;
+    for (int j = 0; j < m; j++) {
+        s[j] = 0.0;
+        if (passive[j]) {
+            if (kcols == p) return -1;
+            cols[kcols] = j;
+            memcpy(a[kcols], e + (Py_ssize_t)j * p, sizeof(double) * p);
+            kcols++;
+        }
+    }
+    memcpy(b, f, sizeof(double) * p);
+    for (int c = 0; c < kcols; c++) {
+        double norm = 0.0;
+        for (int i = c; i < p; i++) norm += a[c][i] * a[c][i];
+        norm = sqrt(norm);
+        if (!(norm > 0.0)) return -1;
+        const double alpha = a[c][c] > 0.0 ? -norm : norm;
+        double vn = 0.0;
+        for (int i = c; i < p; i++) v[i] = a[c][i];
+        v[c] -= alpha;
+        for (int i = c; i < p; i++) vn += v[i] * v[i];
+        a[c][c] = alpha;
+        for (int i = c + 1; i < p; i++) a[c][i] = 0.0;
+        if (vn > 0.0) {
+            for (int x = c + 1; x < kcols; x++) {
+                double dot = 0.0;
+                for (int i = c; i < p; i++) dot += v[i] * a[x][i];
+                dot *= 2.0 / vn;
+                for (int i = c; i < p; i++) a[x][i] -= dot * v[i];
+            }
+            double dot = 0.0;
+            for (int i = c; i < p; i++) dot += v[i] * b[i];
+            dot *= 2.0 / vn;
+            for (int i = c; i < p; i++) b[i] -= dot * v[i];
+        }
+    }
+    for (int c = kcols - 1; c >= 0; c--) {
+        double x = b[c];
+        for (int y = c + 1; y < kcols; y++) x -= a[y][c] * s[cols[y]];
+        if (fabs(a[c][c]) <= 1e-14 * fabs(a[0][0])) return -1;
+        s[cols[c]] = x / a[c][c];
+    }
+    return 0;
+}
+
+/* Lawson-Hanson NNLS (Solving Least Squares Problems, ch. 23): min |E u - f| subject to u >= 0 */
+static void nnls(int p, int m, const double *e, const double *f, double *u)
+{
+    int passive[MAXQ];
+    double s[MAXQ], r[MAXC + 1];
+    double scale = 0.0;
+    for (Py_ssize_t i = 0; i < (Py_ssize_t)p * m; i++)
+        if (fabs(e[i]) > scale) scale = fabs(e[i]);
+    const double tol = 10.0 * 2.220446049250313e-16 * (p > m ? p : m) * (scale > 0.0 ? scale : 1.0);
+    for (int j = 0; j < m; j++) { u[j] = 0.0; passive[j] = 0; }
+    for (int outer = 0; outer < 3 * m; outer++) {
+        for (int i = 0; i < p; i++) {
+            double v = f[i];
+            for (int j = 0; j < m; j++) v -= e[(Py_ssize_t)j * p + i] * u[j];
+            r[i] = v;
+        }
+        int t = -1;
+        double best = tol;
+        for (int j = 0; j < m; j++) {
+            if (passive[j]) continue;
+            double v = 0.0;
+            for (int i = 0; i < p; i++) v += e[(Py_ssize_t)j * p + i] * r[i];
+            if (v > best) { best = v; t = j; }
+        }
+        if (t < 0) return;
+        passive[t] = 1;
+        int solved = 0;
+        for (int inner = 0; inner < 3 * m; inner++) {
+            if (passive_lsq(p, m, e, passive, f, s)) break;
+            double alpha = INFINITY;
+            int first = -1;  /* the passive coefficient that reaches zero first */
+            for (int j = 0; j < m; j++)
+                if (passive[j] && s[j] <= 0.0) {
+                    double a = u[j] / (u[j] - s[j]);
+                    if (a < alpha) { alpha = a; first = j; }
+                }
+            if (first < 0) { solved = 1; break; }
+            for (int j = 0; j < m; j++)
+                if (passive[j]) {
+                    u[j] += alpha * (s[j] - u[j]);
+                    if (j == first || u[j] <= 0.0) { passive[j] = 0; u[j] = 0.0; }
+                }
+        }
+        if (!solved) {  /* a degenerate step: keep what is feasible and stop */
+            passive[t] = 0;
+            return;
+        }
+        for (int j = 0; j < m; j++)
+            if (passive[j]) u[j] = s[j];
+    }
+}
+
+/* min 1/2 z^T H z + c^T z subject to A z <= b (bounded.least_distance_qp), H = R^T R given by R^-1:
+ * returns 1 with z feasible, 0 with z the unconstrained minimiser when no z is feasible */
+static int least_distance_qp(int nz, const double *rinv, const double *rtc, const double *zfree, int m,
+                             const double *A, const double *b, double *z, double *ework)
+{
+    double az[MAXQ], u[MAXQ], f[MAXC + 1], res[MAXC + 1];
+    int inside = 1;
+    for (int j = 0; j < m; j++) {
+        double v = 0.0;
+        for (int i = 0; i < nz; i++) v += A[j * nz + i] * zfree[i];
+        az[j] = v;
+        if (v > b[j]) inside = 0;
+    }
+    memcpy(z, zfree, sizeof(double) * nz);
+    if (inside) return 1;
+    const int p = nz + 1;
+    for (int j = 0; j < m; j++) {  /* E = [-(A R^-1)^T; A z_free - b] */
+        for (int i = 0; i < nz; i++) {
+            double v = 0.0;
+            for (int x = 0; x < nz; x++) v += A[j * nz + x] * rinv[x * nz + i];
+            ework[(Py_ssize_t)j * p + i] = -v;
+        }
+        ework[(Py_ssize_t)j * p + nz] = az[j] - b[j];
+    }
+    for (int i = 0; i < p; i++) f[i] = 0.0;
+    f[nz] = 1.0;
+    nnls(p, m, ework, f, u);
+    for (int i = 0; i < p; i++) {
+        double v = -f[i];
+        for (int j = 0; j < m; j++) v += ework[(Py_ssize_t)j * p + i] * u[j];
+        res[i] = v;
+    }
+    if (fabs(res[nz]) < 1e-12) return 0;
+    double vv[MAXC];
+    for (int i = 0; i < nz; i++) vv[i] = -res[i] / res[nz] - rtc[i];
+    for (int i = 0; i < nz; i++) {
+        double v = 0.0;
+        for (int x = 0; x < nz; x++) v += rinv[i * nz + x] * vv[x];
+        z[i] = v;
+    }
+    for (int j = 0; j < m; j++) {
+        double v = 0.0;
+        for (int i = 0; i < nz; i++) v += A[j * nz + i] * z[i];
+        if (v > b[j] + 1e-9 * (1.0 + fabs(b[j]))) return 0;
+    }
+    return 1;
+}
+
+/* the internal wrench z of one sample (bounded._sample_qp): min 1/2 (tau0 + G z)^T Q (tau0 + G z) with the
+ * envelope lo <= tau0 + G z <= hi (if use_envelope) and |z_i| <= zb_i; *feasible = envelope kept */
+static int bounded_z(int N, int nz, const double *G, const double *tau0, const double *w, const double *lo,
+                     const double *hi, const double *zb, int use_envelope, double *z, int *feasible)
+{
+    double H[MAXC][MAXC], c[MAXC], rinv[MAXC * MAXC], rtc[MAXC], zfree[MAXC];
+    for (int i = 0; i < nz; i++) {
+        double v = 0.0;
+        for (int j = 0; j < N; j++) v += tau0[j] * w[j] * G[j * nz + i];
+        c[i] = v;
+        for (int i2 = 0; i2 <= i; i2++) {
+            double h = 0.0;
+            for (int j = 0; j < N; j++) h += G[j * nz + i] * w[j] * G[j * nz + i2];
+            H[i][i2] = h;
+            H[i2][i] = h;
+        }
+    }
+    if (cholesky(nz, &H[0][0], MAXC)) return SINGULAR_GQG;
+    /* R = L^T, R^-1 = (L^-1)^T: invert the lower factor column by column */
+    for (int col = 0; col < nz; col++) {
+        double x[MAXC];
+        for (int i = 0; i < nz; i++) {
+            double v = (i == col) ? 1.0 : 0.0;
+            for (int y = 0; y < i; y++) v -= H[i][y] * x[y];
+            x[i] = v / H[i][i];
+        }
+        for (int i = 0; i < nz; i++) rinv[col * nz + i] = x[i];  /* (L^-1)[i][col] = R^-1[col][i] */
+    }
+    for (int i = 0; i < nz; i++) {
+        double v = 0.0;
+        for (int x = 0; x < nz; x++) v += c[x] * rinv[x * nz + i];
+        rtc[i] = v;
+    }
+    for (int i = 0; i < nz; i++) {
+        double v = 0.0;
+        for (int x = 0; x < nz; x++) v += rinv[i * nz + x] * rtc[x];
+        zfree[i] = -v;
+    }
+    /* constraints: [G; -G; box] z <= [hi - tau0; tau0 - lo; bounds] */
+    const int mbox_max = 2 * nz, menv = use_envelope ? 2 * N : 0;
+    double *A = malloc(sizeof(double) * (size_t)(menv + mbox_max) * (nz > 0 ? nz : 1));
+    double *b = malloc(sizeof(double) * (size_t)(menv + mbox_max + 1));
+    double *ework = malloc(sizeof(double) * (size_t)(menv + mbox_max + 1) * (nz + 1));
+    if (!A || !b || !ework) { free(A); free(b); free(ework); return BAD_SIZES; }
+    int m = 0;
+    for (int j = 0; j < menv / 2; j++, m++) {
+        for (int i = 0; i < nz; i++) A[m * nz + i] = G[j * nz + i];
+        b[m] = hi[j] - tau0[j];
+    }
+    for (int j = 0; j < menv / 2; j++, m++) {
+        for (int i = 0; i < nz; i++) A[m * nz + i] = -G[j * nz + i];
+        b[m] = tau0[j] - lo[j];
+    }
+    const int box_start = m;
+    for (int sign = 1; sign >= -1; sign -= 2)
+        for (int i = 0; i < nz; i++)
+            if (isfinite(zb[i])) {
+                for (int x = 0; x < nz; x++) A[m * nz + x] = (x == i) ? (double)sign : 0.0;
+                b[m++] = zb[i];
+            }
+    int ok = 1;
+    if (m > 0) ok = least_distance_qp(nz, rinv, rtc, zfree, m, A, b, z, ework);
+    else memcpy(z, zfree, sizeof(double) * nz);
+    if (!ok && use_envelope)
+        least_distance_qp(nz, rinv, rtc, zfree, m - box_start, A + (Py_ssize_t)box_start * nz, b + box_start, z, ework);
+    *feasible = ok;
+    free(A);
+    free(b);
+    free(ework);
+    return OK;
 }
 
 /* G = J^T V (distribution.internal_wrench_map), rows of all joints, nc columns (row-major, ld nc) */
@@ -707,8 +951,14 @@ static void internal_wrench_map(const Model *k, const Chain *C, double *G)
 }
 
 /* the torques and wrenches of a method for given arm torques I_m ddq_m - Re_m (distribution.distribute) */
+/* bounded's settings: [internal force bound, internal moment bound (inf: none), keep the envelope (0/1)] and
+ * the envelope at the sample's rates; out[id_size - 1] gets the feasibility flag */
+typedef struct {
+    const double *bounds, *lo, *hi;
+} BoundedArgs;
+
 static int distribute(const Model *k, const Chain *C, const double *obj, const double *tau_arm, const double *y,
-                      int method, const double *weights, double *out)
+                      int method, const double *weights, const BoundedArgs *ba, double *out)
 {
     const int N = k->N, r = k->r, d = k->d, nc = (r - 1) * d;
     double *tau = out, *F = out + N;
@@ -756,7 +1006,7 @@ static int distribute(const Model *k, const Chain *C, const double *obj, const d
             for (int x = 0; x < d; x++) v += C->Jr[a][x][j] * F[a * d + x];
             tau[k->off[a] + j] = v;
         }
-    if (method == OPTIMAL || method == PARTS) {
+    if (method == OPTIMAL || method == PARTS || method == BOUNDED) {
         double G[MAXJ * MAXC];
         internal_wrench_map(k, C, G);
         if (method == PARTS) {
@@ -771,8 +1021,18 @@ static int distribute(const Model *k, const Chain *C, const double *obj, const d
                     }
             return OK;
         }
-        /* z = -(G^T Q G)^-1 G^T Q tau_0 */
         double H[MAXC][MAXC], z[MAXC];
+        if (method == BOUNDED) {
+            double zb[MAXC];
+            int feasible = 1;
+            for (int i = 0; i < nc; i++) {
+                double bnd = k->rows[i % d] < 3 ? ba->bounds[0] : ba->bounds[1];
+                zb[i] = isnan(bnd) ? INFINITY : bnd;
+            }
+            int rc = bounded_z(N, nc, G, tau, weights, ba->lo, ba->hi, zb, ba->bounds[2] != 0.0, z, &feasible);
+            if (rc) return rc;
+            out[id_size(k, method) - 1] = feasible;
+        } else {  /* z = -(G^T Q G)^-1 G^T Q tau_0 */
         for (int i = 0; i < nc; i++) {
             double v = 0.0;
             for (int j = 0; j < N; j++) v += G[j * nc + i] * weights[j] * tau[j];
@@ -786,6 +1046,7 @@ static int distribute(const Model *k, const Chain *C, const double *obj, const d
         }
         if (cholesky(nc, &H[0][0], MAXC)) return SINGULAR_GQG;
         chol_solve(nc, &H[0][0], MAXC, z);
+        }
         for (int j = 0; j < N; j++) {
             double v = 0.0;
             for (int i = 0; i < nc; i++) v += G[j * nc + i] * z[i];
@@ -819,7 +1080,7 @@ static int distribute(const Model *k, const Chain *C, const double *obj, const d
 
 /* one sample, P payloads: out[p] as id_size(method) */
 static int inverse_dynamics(const Model *k, const double *objs, int P, const double *q, const double *dq,
-                            const double *ddq, int method, const double *weights, double *out)
+                            const double *ddq, int method, const double *weights, const double *bounds, double *out)
 {
     const int N = k->N, d = k->d;
     const Py_ssize_t L = id_size(k, method);
@@ -827,7 +1088,7 @@ static int inverse_dynamics(const Model *k, const double *objs, int P, const dou
         if (!(isfinite(q[i]) && isfinite(dq[i]) && isfinite(ddq[i]))) return NON_FINITE;
     Chain C;
     chain_compute(k, objs, q, dq, &C, 1);
-    double tau_arm[MAXJ];
+    double tau_arm[MAXJ], lo[MAXJ], hi[MAXJ];
     for (int a = 0; a < k->r; a++) {
         const Arm *A = &C.arm[a];
         const int o = k->off[a];
@@ -837,6 +1098,8 @@ static int inverse_dynamics(const Model *k, const double *objs, int P, const dou
             tau_arm[o + i] = v;
         }
     }
+    envelope(k, dq, lo, hi);
+    const BoundedArgs ba = {bounds, lo, hi};
     for (int p = 0; p < P; p++) {
         const double *obj = objs + PAYLOAD * p;
         if (p > 0) {  /* another payload: only the object's terms change */
@@ -860,10 +1123,10 @@ static int inverse_dynamics(const Model *k, const double *objs, int P, const dou
         double *o = out + L * p;
         double acc[6], y[6];
         object_motion(k, &C, ddq, acc, y);
-        int rc = distribute(k, &C, obj, tau_arm, y, method, weights, o);
+        int rc = distribute(k, &C, obj, tau_arm, y, method, weights, &ba, o);
         if (rc) return rc;
-        memcpy(o + L - 2 * d, y, sizeof(double) * d);
-        memcpy(o + L - d, acc, sizeof(double) * d);
+        memcpy(o + y_offset(k, method), y, sizeof(double) * d);
+        memcpy(o + y_offset(k, method) + d, acc, sizeof(double) * d);
         for (Py_ssize_t i = 0; i < L; i++)
             if (!isfinite(o[i])) return NON_FINITE;
     }
@@ -872,12 +1135,15 @@ static int inverse_dynamics(const Model *k, const double *objs, int P, const dou
 
 /* ------------------------------------------------------------------ control step (control.control_step) */
 
-/* inp: [ref position 3, ref rotation 9 (row-major), ref twist 6, ref acceleration 6, max condition]
+/* the reference sample: position 3, rotation 9 (row-major), twist 6, acceleration 6 (world frame, at C);
+ * set: [max condition, kp 6, kd 6, bounded's settings 3, weights N]
  * out: [id output (id_size), ddq N, commanded acceleration 6, pose error 6, object position 3,
  *       object rotation 9, object twist 6, largest condition number, arm of the failing Jacobian] */
-static int control_step(const Model *k, const double *obj, const double *q, const double *dq, const double *inp,
-                        const double *kp, const double *kd, int method, const double *weights, double *out)
+static int control_step(const Model *k, const double *obj, const double *q, const double *dq, const double *ref_p,
+                        const double *ref_R, const double *ref_v, const double *ref_a, const double *set, int method,
+                        double *out)
 {
+    const double *kp = set + 1, *kd = set + 7, *bounds = set + 13, *weights = set + 16;
     const int N = k->N, r = k->r, d = k->d;
     const Py_ssize_t L = id_size(k, method);
     double *ddq = out + L, *acc = ddq + N, *err = acc + 6, *pos = err + 6, *rot = pos + 3, *vel = rot + 9,
@@ -894,15 +1160,15 @@ static int control_step(const Model *k, const double *obj, const double *q, cons
     for (int x = 0; x < 3; x++) {
         vel[x] = A0->ve[x] + t[x];
         vel[3 + x] = C.omega[x];
-        err[x] = inp[x] - pos[x];
+        err[x] = ref_p[x] - pos[x];
     }
     for (int i = 0; i < 3; i++)  /* R_ref R^T */
         for (int j = 0; j < 3; j++)
-            Rt[3 * i + j] = inp[3 + 3 * i] * rot[3 * j] + inp[4 + 3 * i] * rot[3 * j + 1] + inp[5 + 3 * i] * rot[3 * j + 2];
+            Rt[3 * i + j] = ref_R[3 * i] * rot[3 * j] + ref_R[3 * i + 1] * rot[3 * j + 1] + ref_R[3 * i + 2] * rot[3 * j + 2];
     rotation_log(Rt, err + 3);
-    for (int x = 0; x < 6; x++) acc[x] = inp[18 + x] + kd[x] * (inp[12 + x] - vel[x]) + kp[x] * err[x];
+    for (int x = 0; x < 6; x++) acc[x] = ref_a[x] + kd[x] * (ref_v[x] - vel[x]) + kp[x] * err[x];
     /* joint accelerations: J_m ddq_m = W_m^T a - beta_m - Jdot_m dq_m (minimum norm for redundant arms) */
-    const double max_cond = inp[24];
+    const double max_cond = set[0];
     cond[0] = 0.0;
     cond[1] = -1.0;
     for (int a = 0; a < r; a++) {
@@ -970,10 +1236,13 @@ static int control_step(const Model *k, const double *obj, const double *q, cons
     }
     double acc_obj[6], y[6];
     object_motion(k, &C, ddq, acc_obj, y);
-    int rc = distribute(k, &C, obj, tau_arm, y, method, weights, out);
+    double lo[MAXJ], hi[MAXJ];
+    envelope(k, dq, lo, hi);
+    const BoundedArgs ba = {bounds, lo, hi};
+    int rc = distribute(k, &C, obj, tau_arm, y, method, weights, &ba, out);
     if (rc) return rc;
-    memcpy(out + L - 2 * d, y, sizeof(double) * d);
-    memcpy(out + L - d, acc_obj, sizeof(double) * d);
+    memcpy(out + y_offset(k, method), y, sizeof(double) * d);
+    memcpy(out + y_offset(k, method) + d, acc_obj, sizeof(double) * d);
     for (Py_ssize_t i = 0; i < L + N; i++)
         if (!isfinite(out[i])) return NON_FINITE;
     return OK;
@@ -1259,21 +1528,23 @@ done:
     return result;
 }
 
-/* inverse_dynamics(consts, objs (P payloads), q, dq, ddq (T N each), method, weights, out (T P L)) */
+/* inverse_dynamics(consts, objs (P payloads), q, dq, ddq (T N each), method, weights, bounds (3), out (T P L)) */
 static PyObject *py_inverse_dynamics(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
     (void)self;
-    Buf b[7];
+    Buf b[8];
     Model k;
     PyObject *result = NULL;
     int method;
     Py_ssize_t T = 0, P = 0;
-    if (open_call(args, nargs, 8, "inverse_dynamics(consts, objs, q, dq, ddq, method, weights, out)", b, 7, &k) < 0)
+    if (open_call(args, nargs, 9, "inverse_dynamics(consts, objs, q, dq, ddq, method, weights, bounds, out)", b, 8,
+                  &k) < 0)
         goto done;
-    if (get_int(args[5], 0, 3, "method", &method) < 0) goto done;
+    if (get_int(args[5], 0, 4, "method", &method) < 0) goto done;
     if (get_buffer(args[1], &b[1], -1, 0, "objs") < 0 || get_buffer(args[2], &b[2], -1, 0, "q") < 0
         || samples(&k, &b[2], "q", &T) < 0 || get_buffer(args[3], &b[3], T * k.N, 0, "dq") < 0
-        || get_buffer(args[4], &b[4], T * k.N, 0, "ddq") < 0 || get_buffer(args[6], &b[5], k.N, 0, "weights") < 0)
+        || get_buffer(args[4], &b[4], T * k.N, 0, "ddq") < 0 || get_buffer(args[6], &b[5], k.N, 0, "weights") < 0
+        || get_buffer(args[7], &b[7], 3, 0, "bounds") < 0)
         goto done;
     P = nvalues(&b[1]) / PAYLOAD;
     if (P < 1 || P * PAYLOAD != nvalues(&b[1])) {
@@ -1282,52 +1553,55 @@ static PyObject *py_inverse_dynamics(PyObject *self, PyObject *const *args, Py_s
     }
     {
         const Py_ssize_t L = id_size(&k, method);
-        if (get_buffer(args[7], &b[6], T * P * L, 1, "out") < 0) goto done;
+        if (get_buffer(args[8], &b[6], T * P * L, 1, "out") < 0) goto done;
         int rc = OK;
         const double *q = b[2].view.buf, *dq = b[3].view.buf, *ddq = b[4].view.buf;
         double *out = b[6].view.buf;
         Py_BEGIN_ALLOW_THREADS
         for (Py_ssize_t s = 0; s < T && !rc; s++)
             rc = inverse_dynamics(&k, b[1].view.buf, (int)P, q + s * k.N, dq + s * k.N, ddq + s * k.N, method,
-                                  b[5].view.buf, out + s * P * L);
+                                  b[5].view.buf, b[7].view.buf, out + s * P * L);
         Py_END_ALLOW_THREADS
         if (rc) { status_error(rc); goto done; }
         result = Py_None;
         Py_INCREF(result);
     }
 done:
-    release(b, 7);
+    release(b, 8);
     return result;
 }
 
-/* control_step(consts, obj, q, dq, inp, kp, kd, method, weights, out) -> status (0, 5 singular J, 6 singular G^T Q G) */
+/* control_step(consts, obj, q, dq, ref_position, ref_rotation, ref_twist, ref_acceleration, settings, method, out)
+ * -> status (0, 5 singular J, 6 singular G^T Q G); settings = [max condition, kp 6, kd 6, bounded's 3, weights N] */
 static PyObject *py_control_step(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
     (void)self;
-    Buf b[9];
+    Buf b[10];
     Model k;
     PyObject *result = NULL;
     int method;
-    if (open_call(args, nargs, 10, "control_step(consts, obj, q, dq, inp, kp, kd, method, weights, out)", b, 9, &k) < 0)
+    if (open_call(args, nargs, 11, "control_step(consts, obj, q, dq, ref_position, ref_rotation, ref_twist, "
+                  "ref_acceleration, settings, method, out)", b, 10, &k) < 0)
         goto done;
-    if (get_int(args[7], 0, 3, "method", &method) < 0) goto done;
+    if (get_int(args[9], 0, 4, "method", &method) < 0) goto done;
     {
         const Py_ssize_t size = id_size(&k, method) + k.N + 6 + 6 + 3 + 9 + 6 + 2;
         if (get_buffer(args[1], &b[1], PAYLOAD, 0, "obj") < 0 || get_buffer(args[2], &b[2], k.N, 0, "q") < 0
-            || get_buffer(args[3], &b[3], k.N, 0, "dq") < 0 || get_buffer(args[4], &b[4], 25, 0, "inp") < 0
-            || get_buffer(args[5], &b[5], 6, 0, "kp") < 0 || get_buffer(args[6], &b[6], 6, 0, "kd") < 0
-            || get_buffer(args[8], &b[7], k.N, 0, "weights") < 0 || get_buffer(args[9], &b[8], size, 1, "out") < 0)
+            || get_buffer(args[3], &b[3], k.N, 0, "dq") < 0 || get_buffer(args[4], &b[4], 3, 0, "ref_position") < 0
+            || get_buffer(args[5], &b[5], 9, 0, "ref_rotation") < 0 || get_buffer(args[6], &b[6], 6, 0, "ref_twist") < 0
+            || get_buffer(args[7], &b[7], 6, 0, "ref_acceleration") < 0
+            || get_buffer(args[8], &b[8], 16 + k.N, 0, "settings") < 0 || get_buffer(args[10], &b[9], size, 1, "out") < 0)
             goto done;
         int rc;
         Py_BEGIN_ALLOW_THREADS
         rc = control_step(&k, b[1].view.buf, b[2].view.buf, b[3].view.buf, b[4].view.buf, b[5].view.buf, b[6].view.buf,
-                          method, b[7].view.buf, b[8].view.buf);
+                          b[7].view.buf, b[8].view.buf, method, b[9].view.buf);
         Py_END_ALLOW_THREADS
-        if (rc == NON_FINITE || rc == SINGULAR_INERTIAL) { status_error(rc); goto done; }
+        if (rc == NON_FINITE || rc == SINGULAR_INERTIAL || rc == BAD_SIZES) { status_error(rc); goto done; }
         result = PyLong_FromLong(rc);
     }
 done:
-    release(b, 9);
+    release(b, 10);
     return result;
 }
 
@@ -1363,8 +1637,10 @@ static PyMethodDef methods[] = {
     METHOD(violation, "violation(consts, q, dq) -> disagreement of the arms on the object's pose, and Lambda dq"),
     METHOD(loop_error, "loop_error(consts, q) -> largest loop-closure residual over the task rows"),
     METHOD(object_state, "object_state(consts, q, dq, out): object position, rotation and twist through arm 1"),
-    METHOD(inverse_dynamics, "inverse_dynamics(consts, objs, q, dq, ddq, method, weights, out): T samples, P payloads"),
-    METHOD(control_step, "control_step(consts, obj, q, dq, inp, kp, kd, method, weights, out) -> status"),
+    METHOD(inverse_dynamics,
+           "inverse_dynamics(consts, objs, q, dq, ddq, method, weights, bounds, out): T samples, P payloads"),
+    METHOD(control_step, "control_step(consts, obj, q, dq, ref_position, ref_rotation, ref_twist, ref_acceleration, "
+                         "settings, method, out) -> status"),
     METHOD(condition_number, "condition_number(matrix, rows, cols) -> 2-norm condition number"),
     {NULL, NULL, 0, NULL},
 };

@@ -10,7 +10,8 @@ unconstrained minimum of 1/2 tau^T Q tau (``optimal``) - this solves, per sample
 With both bounds 0 it returns ``zero_internal``; with no bounds and the envelope inactive it
 returns ``optimal`` (tested to 1e-8).
 
-The QP has only (r-1) d unknowns, so it is solved exactly with no external solver: with
+The QP has only (r-1) d unknowns, so it is solved exactly with no external solver (here in numpy
+and scipy's NNLS; the compiled kernel runs the same algorithm per sample in C): with
 ``H = G^T Q G = R^T R`` (Cholesky) and ``w = R z + R^-T c`` it becomes the least-distance
 problem ``min |w| s.t. E w >= h`` (Lawson and Hanson, *Solving Least Squares Problems*, ch. 23),
 which is one non-negative least-squares problem (``scipy.optimize.nnls``, an exact active-set
@@ -109,21 +110,6 @@ def internal_bounds(system: System, force_bound: float | None, moment_bound: flo
     return np.tile(per, len(system.arms) - 1)
 
 
-def bounded_from_parts(system: System, tau0: np.ndarray, f0: np.ndarray, g: np.ndarray, v: np.ndarray, y: np.ndarray,
-                       acc: np.ndarray, dq: np.ndarray, weights: np.ndarray, force_bound: float | None = None,
-                       moment_bound: float | None = None, envelope: bool = True) -> BoundedResult:
-    """The bounded distribution of one sample from its inverse-dynamics parts (``tau = tau_0 + G z``, ``F = f_0 + V z``).
-
-    The parts come from :meth:`coop_dynamics.kernel.Workspace.id_parts` (or the control step's
-    ``parts`` method); ``weights`` is Q's diagonal, already validated.
-    """
-    lo, hi = torque_envelope(system, dq)
-    a_box, b_box = _box(internal_bounds(system, force_bound, moment_bound))
-    z, ok = _sample_qp(g, tau0, weights, lo, hi, a_box, b_box, envelope)
-    r, d = len(system.arms), system.task_dim
-    return BoundedResult(tau0 + g @ z, (f0 + v @ z).reshape(r, d), z, y, acc, "bounded", np.array([ok]))
-
-
 def bounded_distribution(system: System, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray,
                          weights=None, force_bound: float | None = None, moment_bound: float | None = None,
                          envelope: bool = True, terms: ChainTerms | None = None) -> BoundedResult:
@@ -150,8 +136,12 @@ def bounded_distribution(system: System, q: np.ndarray, dq: np.ndarray, ddq: np.
 
     batch_terms = terms is not None and terms.c1.ndim == 2  # the caller's batch of reference terms
     ws = workspace_for(system) if not batch_terms and q2.shape == dq2.shape == ddq2.shape else None
-    if ws is not None:  # tau_0, f_0, G, V of every sample from the compiled kernel
-        tau0, f0, g, v, y, acc = ws.id_parts(q2, dq2, ddq2)
+    if ws is not None:  # every sample's QP in the compiled kernel (the same algorithm, tested equal)
+        from .kernel import bounded_settings
+
+        tau, f, z_all, y, acc, feasible = ws.inverse_dynamics(q2, dq2, ddq2, "bounded", w,
+                                                              bounded_settings(fb, mb, envelope))
+        out = BoundedResult(tau, f, z_all, y, acc, "bounded", feasible)
     else:
         if not batch_terms:  # the per-sample loop below works on a (T, ...) batch
             terms = chain_terms(system, q2, dq2)
@@ -160,18 +150,18 @@ def bounded_distribution(system: System, q: np.ndarray, dq: np.ndarray, ddq: np.
         y, acc = base.object_wrench, base.object_acceleration
         v = grasp_null_space(system, terms.s)
         g = internal_wrench_map(system, terms)
-    zb = internal_bounds(system, fb, mb)
-    lo, hi = torque_envelope(system, dq2)
-    n_t = q2.shape[0]
-    nz = g.shape[-1]
-    z_all = np.zeros((n_t, nz))
-    feasible = np.ones(n_t, dtype=bool)
-    a_box, b_box = _box(zb)
-    for i in range(n_t):
-        z_all[i], feasible[i] = _sample_qp(g[i], tau0[i], w, lo[i], hi[i], a_box, b_box, envelope)
-    tau = tau0 + np.einsum("...ij,...j->...i", g, z_all)
-    f = f0 + np.einsum("...ij,...j->...i", v, z_all)
-    out = BoundedResult(tau, f.reshape(n_t, r, d), z_all, y, acc, "bounded", feasible)
+        zb = internal_bounds(system, fb, mb)
+        lo, hi = torque_envelope(system, dq2)
+        n_t = q2.shape[0]
+        nz = g.shape[-1]
+        z_all = np.zeros((n_t, nz))
+        feasible = np.ones(n_t, dtype=bool)
+        a_box, b_box = _box(zb)
+        for i in range(n_t):
+            z_all[i], feasible[i] = _sample_qp(g[i], tau0[i], w, lo[i], hi[i], a_box, b_box, envelope)
+        tau = tau0 + np.einsum("...ij,...j->...i", g, z_all)
+        f = f0 + np.einsum("...ij,...j->...i", v, z_all)
+        out = BoundedResult(tau, f.reshape(n_t, r, d), z_all, y, acc, "bounded", feasible)
     if single:
         out = BoundedResult(out.tau[0], out.grasp_wrenches[0], out.internal_wrench[0], out.object_wrench[0],
                             out.object_acceleration[0], "bounded", out.feasible[:1])

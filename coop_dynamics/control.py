@@ -16,8 +16,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from .closed_chain import ChainTerms, chain_terms
-from .distribution import InverseDynamicsResult, inverse_dynamics
+from .distribution import METHODS, InverseDynamicsResult, inverse_dynamics
 from .errors import SingularConfigurationError
+from .kernel import bounded_settings, control_layout, control_settings, workspace_for
 from .model import System
 from .rotations import rotation_log
 
@@ -107,6 +108,21 @@ def control_step(system: System, q: np.ndarray, dq: np.ndarray, ref_position: np
     return ControlOutput(res, ddq, acc, err, obj, cond)
 
 
+def _output_slices(model, method: str) -> tuple[int, tuple[slice, ...]]:
+    """The control step's output size and slices: tau, F, F_I, Y, acc_obj, ddq, a_cmd, error, position,
+    rotation, twist, condition (value, arm), and for ``bounded`` the feasibility flag."""
+    lay = control_layout(model, method)
+    n, r, d = model.n, model.r, model.d
+    nc = (r - 1) * d
+    i = n + r * d
+    cuts = [(0, n), (n, i), (i, i + nc), (i + nc, i + nc + d), (i + nc + d, i + nc + 2 * d)]
+    for name, width in (("ddq", n), ("acc", 6), ("err", 6), ("pos", 3), ("rot", 9), ("vel", 6), ("cond", 2)):
+        cuts.append((lay[name], lay[name] + width))
+    if method == "bounded":
+        cuts.append((i + nc + 2 * d, i + nc + 2 * d + 1))
+    return lay["size"], tuple(slice(a, b) for a, b in cuts)
+
+
 class Controller:
     """Per-message computed-torque controller for one system (what id_node calls at each state).
 
@@ -125,15 +141,12 @@ class Controller:
         self.max_condition = float(max_condition)
         self.internal_force_bound: float | None = None
         self.internal_moment_bound: float | None = None
-        self.configure(method=method, weights=weights, kp=kp, kd=kd)
         # the compiled kernel when it is built (coop_dynamics.kernel), else the numpy reference
-        from .kernel import control_layout, workspace_for
-
         self._ws = workspace_for(system)
         if self._ws is not None:
-            self._inp = np.zeros(25)
-            self._layouts = {m: control_layout(self._ws.model, m)
-                             for m in ("zero_internal", "optimal", "zero_internal_inertial", "parts")}
+            self._layouts = {m: _output_slices(self._ws.model, m) for m in METHODS}
+            self._settings = np.zeros(16 + system.dof)  # control_settings, written by configure
+        self.configure(method=method, weights=weights, kp=kp, kd=kd)
 
     @property
     def compiled(self) -> bool:
@@ -178,6 +191,9 @@ class Controller:
             gains.append(g)
         self.method, self.weights, self.kp, self.kd = new_method, new_w, gains[0], gains[1]
         self.internal_force_bound, self.internal_moment_bound = bounds
+        if self._ws is not None:
+            self._settings[:] = control_settings(self.max_condition, self.kp, self.kd, bounded_settings(*bounds),
+                                                 self.weights)
 
     def step(self, q: np.ndarray, dq: np.ndarray, ref_position: np.ndarray, ref_rotation: np.ndarray,
              ref_velocity: np.ndarray, ref_acceleration: np.ndarray) -> ControlOutput:
@@ -194,38 +210,50 @@ class Controller:
     def _step_compiled(self, q, dq, ref_position, ref_rotation, ref_velocity, ref_acceleration) -> ControlOutput:
         """:func:`control_step` in the compiled kernel (:mod:`coop_dynamics.kernel`; tested equal).
 
-        ``bounded``: the kernel gives tau_0, G and V, the small QP runs in :mod:`coop_dynamics.bounded`.
+        ``bounded``: the kernel also solves the small QP of :mod:`coop_dynamics.bounded`.
         """
-        inp = self._inp
-        inp[0:3] = ref_position
-        inp[3:12] = np.asarray(ref_rotation, dtype=float).reshape(9)
-        inp[12:18] = ref_velocity
-        inp[18:24] = ref_acceleration
-        inp[24] = self.max_condition
-        method = "parts" if self.method == "bounded" else self.method
-        lay = self._layouts[method]
-        out = np.empty(lay["size"])
-        code = self._ws.control_step(q, dq, inp, self.kp, self.kd, method, self.weights, out)
-        c = lay["cond"]
+        settings = self._settings
+        settings[0] = self.max_condition
+        method = self.method
+        size, sl = self._layouts[method]
+        out = np.empty(size)
+        code = self._ws.control_step(q, dq, ref_position, ref_rotation, ref_velocity, ref_acceleration, settings,
+                                     method, out)
         if code == 5:
-            raise SingularConfigurationError(f"J[{self.system.arms[int(out[c + 1])].name}]", float(out[c]))
+            raise SingularConfigurationError(f"J[{self.system.arms[int(out[sl[11]][1])].name}]", float(out[sl[11]][0]))
         if code == 6:
             raise SingularConfigurationError("G^T Q G (optimal distribution)", float("inf"))
-        system = self.system
-        n, r, d = system.dof, len(system.arms), system.task_dim
-        i = n + r * d
-        if method == "parts":
-            from .bounded import bounded_from_parts
-            from .kernel import split_parts
+        return CompiledControlOutput(out, sl, method, self._ws.model.r, self._ws.model.d)
 
-            parts = [p[0] for p in split_parts(self._ws.model, out[None, :lay["ddq"]])]
-            res: InverseDynamicsResult = bounded_from_parts(system, *parts, dq, self.weights, self.internal_force_bound,
-                                                            self.internal_moment_bound)
-        else:
-            nc = (r - 1) * d
-            res = InverseDynamicsResult(out[:n], out[n:i].reshape(r, d), out[i:i + nc], out[i + nc:i + nc + d],
-                                        out[i + nc + d:i + nc + 2 * d], self.method)
-        obj = ObjectState(out[lay["pos"]:lay["pos"] + 3], out[lay["rot"]:lay["rot"] + 9].reshape(3, 3),
-                          out[lay["vel"]:lay["vel"] + 6])
-        return ControlOutput(res, out[lay["ddq"]:lay["ddq"] + n], out[lay["acc"]:lay["acc"] + 6],
-                             out[lay["err"]:lay["err"] + 6], obj, float(out[c]))
+
+class _CompiledResult:
+    """:class:`~coop_dynamics.distribution.InverseDynamicsResult` (or ``BoundedResult``) over the kernel's output.
+
+    The fields are views of one output buffer, cut when read: the node reads two of them per message.
+    """
+
+    __slots__ = ("_out", "_sl", "_shape", "method")
+
+    def __init__(self, out: np.ndarray, sl: tuple[slice, ...], method: str, r: int, d: int) -> None:
+        self._out, self._sl, self.method, self._shape = out, sl, method, (r, d)
+
+    tau = property(lambda self: self._out[self._sl[0]])
+    grasp_wrenches = property(lambda self: self._out[self._sl[1]].reshape(self._shape))
+    internal_wrench = property(lambda self: self._out[self._sl[2]])
+    object_wrench = property(lambda self: self._out[self._sl[3]])
+    object_acceleration = property(lambda self: self._out[self._sl[4]])
+    feasible = property(lambda self: self._out[self._sl[12]] != 0.0 if len(self._sl) > 12 else None)
+
+
+class CompiledControlOutput(_CompiledResult):
+    """:class:`ControlOutput` of the compiled step: the same attributes, read from the kernel's output."""
+
+    __slots__ = ()
+
+    result = property(lambda self: _CompiledResult(self._out, self._sl, self.method, *self._shape))
+    ddq = property(lambda self: self._out[self._sl[5]])
+    object_acceleration = property(lambda self: self._out[self._sl[6]])  # the commanded one (6-D)
+    error = property(lambda self: self._out[self._sl[7]])
+    object = property(lambda self: ObjectState(self._out[self._sl[8]], self._out[self._sl[9]].reshape(3, 3),
+                                               self._out[self._sl[10]]))
+    jacobian_condition = property(lambda self: float(self._out[self._sl[11]][0]))

@@ -43,8 +43,17 @@ except ImportError:  # pragma: no cover - depends on the build
 MAX_JOINTS_PER_ARM = 16
 MAX_ARMS = 8
 
-#: the kernel's method codes; ``parts`` = tau_0, f_0, G, V (what the bounded QP needs)
-METHOD_CODES = {"zero_internal": 0, "optimal": 1, "zero_internal_inertial": 2, "parts": 3}
+#: the kernel's method codes; ``parts`` = tau_0, f_0, G, V (what a QP over the internal wrench needs)
+METHOD_CODES = {"zero_internal": 0, "optimal": 1, "zero_internal_inertial": 2, "parts": 3, "bounded": 4}
+
+_NO_BOUNDS = np.array([np.inf, np.inf, 1.0])
+_NO_BOUNDS.setflags(write=False)
+
+
+def bounded_settings(force_bound: float | None, moment_bound: float | None, envelope: bool = True) -> np.ndarray:
+    """The kernel's ``bounds`` buffer of the ``bounded`` method: [force bound, moment bound, envelope]."""
+    return np.array([np.inf if force_bound is None else float(force_bound),
+                     np.inf if moment_bound is None else float(moment_bound), 1.0 if envelope else 0.0])
 
 _PAYLOAD = 10
 
@@ -70,9 +79,16 @@ def model_for(system: System) -> "ChainModel | None":
 
 
 def workspace_for(system: System, obj: RigidObject | None = None) -> "Workspace | None":
-    """A new :class:`Workspace` of ``system`` (payload ``obj``, default the system's object), or None."""
+    """A :class:`Workspace` of ``system`` carrying ``obj``, or None (see :func:`model_for`).
+
+    Without ``obj`` this is the model's shared workspace carrying the system's own object: its
+    payload is read-only, so every thread may use it; pass ``obj`` (or call
+    :meth:`ChainModel.workspace`) for a workspace of one's own whose payload can change.
+    """
     model = model_for(system)
-    return None if model is None else Workspace(model, obj)
+    if model is None:
+        return None
+    return model.shared if obj is None else Workspace(model, obj)
 
 
 def pack_constants(system: System) -> np.ndarray:
@@ -85,13 +101,14 @@ def pack_constants(system: System) -> np.ndarray:
         for v in (arm.base_position, arm.base_rotation, arm.tool_position, arm.tool_rotation, arm.grasp_position,
                   arm.grasp_rotation):
             out.extend(np.asarray(v, dtype=float).ravel())
-        for link in arm.links:
+        for link, motor in zip(arm.links, arm.motors):
             out.extend(np.asarray(link.origin_position, dtype=float))
             out.extend(np.asarray(link.origin_rotation, dtype=float).ravel())
             out.extend(np.asarray(link.axis, dtype=float))
             out.append(float(link.mass))
             out.extend(np.asarray(link.com, dtype=float))
             out.extend(np.asarray(link.inertia, dtype=float).ravel())
+            out.extend((float(motor.stall_torque), float(motor.no_load_speed)))
     arr = np.array(out, dtype=float)
     arr.setflags(write=False)
     return arr
@@ -119,7 +136,7 @@ class IdLayout:
     n: int
     r: int
     d: int
-    parts: bool
+    method: str
 
     @property
     def nc(self) -> int:
@@ -127,8 +144,9 @@ class IdLayout:
 
     @property
     def size(self) -> int:
+        """tau N, F r d, then F_I nc (``parts``: G N nc, V r d nc), Y d, acc d (``bounded``: + feasible)."""
         n, rd, nc, d = self.n, self.r * self.d, self.nc, self.d
-        return n + rd + (n * nc + rd * nc if self.parts else nc) + 2 * d
+        return n + rd + (n * nc + rd * nc if self.method == "parts" else nc) + 2 * d + (self.method == "bounded")
 
 
 class ChainModel:
@@ -143,9 +161,11 @@ class ChainModel:
         self.consts = pack_constants(system)
         self.n, self.r, self.d = system.dof, len(system.arms), system.task_dim
         self.arm_dofs = tuple(a.dof for a in system.arms)
+        self.shared = Workspace(self)
+        self.shared.payload.setflags(write=False)  # the system's own object, for every caller
 
     def layout(self, method: str) -> IdLayout:
-        return IdLayout(self.n, self.r, self.d, method == "parts")
+        return IdLayout(self.n, self.r, self.d, method)
 
     def workspace(self, obj: RigidObject | None = None) -> "Workspace":
         return Workspace(self, obj)
@@ -168,7 +188,11 @@ class Workspace:
         self.payload = pack_payload(model.system.obj if obj is None else obj)
 
     def set_payload(self, obj: RigidObject) -> None:
-        """Carry another object (mass and inertia about C): :meth:`~coop_dynamics.model.RigidObject.with_mass`."""
+        """Carry another object (mass and inertia about C): :meth:`~coop_dynamics.model.RigidObject.with_mass`.
+
+        Raises:
+            ValueError: on a model's shared workspace (its payload is read-only).
+        """
         pack_payload(obj, self.payload)
 
     # ------------------------------------------------------------------ per arm
@@ -231,8 +255,12 @@ class Workspace:
 
     # ------------------------------------------------------------------ inverse dynamics
     def inverse_dynamics_raw(self, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray, method: str,
-                             weights: np.ndarray, payloads: np.ndarray | None = None) -> np.ndarray:
-        """The kernel's output ``(T, P, L)`` for T samples ``(T, N)`` and P payload buffers ``(P, 10)``."""
+                             weights: np.ndarray, payloads: np.ndarray | None = None,
+                             bounds: np.ndarray = _NO_BOUNDS) -> np.ndarray:
+        """The kernel's output ``(T, P, L)`` for T samples ``(T, N)`` and P payload buffers ``(P, 10)``.
+
+        ``bounds``: :func:`bounded_settings`, for the ``bounded`` method.
+        """
         m = self.model
         q = _f64(q)
         t_count = q.size // m.n if m.n else 0
@@ -240,23 +268,22 @@ class Workspace:
         p_count = objs.size // _PAYLOAD
         out = np.empty((t_count, p_count, m.layout(method).size))
         try:
-            _ck.inverse_dynamics(m.consts, objs, q, _f64(dq), _f64(ddq), METHOD_CODES[method], _f64(weights), out)
+            _ck.inverse_dynamics(m.consts, objs, q, _f64(dq), _f64(ddq), METHOD_CODES[method], _f64(weights),
+                                 _f64(bounds), out)
         except ArithmeticError as exc:
             raise _error(exc) from None
         return out
 
-    def inverse_dynamics(self, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray, method: str, weights: np.ndarray):
+    def inverse_dynamics(self, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray, method: str, weights: np.ndarray,
+                         bounds: np.ndarray = _NO_BOUNDS):
         """(tau, grasp wrenches, internal wrench, Y, object acceleration), shaped like the reference's.
 
-        ``q``, ``dq``, ``ddq``: ``(N,)`` or ``(T, N)``.
+        ``q``, ``dq``, ``ddq``: ``(N,)`` or ``(T, N)``. ``bounded`` adds a sixth item: per sample,
+        whether the motor envelope could be kept.
         """
         m = self.model
-        lay = m.layout(method)
         single = np.ndim(q) == 1
-        out = self.inverse_dynamics_raw(q, dq, ddq, method, weights)[:, 0, :]
-        n, rd, nc, d = m.n, m.r * m.d, lay.nc, m.d
-        parts = (out[:, :n], out[:, n:n + rd].reshape(-1, m.r, d), out[:, n + rd:n + rd + nc],
-                 out[:, n + rd + nc:n + rd + nc + d], out[:, n + rd + nc + d:])
+        parts = split_output(m, self.inverse_dynamics_raw(q, dq, ddq, method, weights, None, bounds)[:, 0, :], method)
         return tuple(p[0] for p in parts) if single else parts
 
     def id_parts(self, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray):
@@ -272,24 +299,47 @@ class Workspace:
         return tuple(p[0] for p in parts) if single else parts
 
     # ------------------------------------------------------------------ control
-    def control_step(self, q: np.ndarray, dq: np.ndarray, inp: np.ndarray, kp: np.ndarray, kd: np.ndarray,
-                     method: str, weights: np.ndarray, out: np.ndarray) -> int:
+    def control_step(self, q: np.ndarray, dq: np.ndarray, ref_position, ref_rotation, ref_twist, ref_acceleration,
+                     settings: np.ndarray, method: str, out: np.ndarray) -> int:
         """id_node's computed-torque step (:func:`coop_dynamics.control.control_step`) into ``out``.
 
         Args:
-            inp: ``[ref position 3, ref rotation 9 (row-major), ref twist 6, ref acceleration 6, max condition]``.
-            out: :meth:`ChainModel.control_layout` ``size`` values (see :func:`control_layout`).
+            ref_position, ref_rotation, ref_twist, ref_acceleration: the object's reference sample
+                (m, rotation matrix, [v; w] m/s and rad/s, [a; dw]), world frame, at C.
+            settings: :func:`control_settings` ``[max condition, kp 6, kd 6, bounded's 3, weights N]``.
+            out: :func:`control_layout` ``size`` values.
 
         Returns:
             0 done, 5 a Jacobian's condition number reached the maximum (``out[cond]`` is it,
             ``out[cond + 1]`` the arm), 6 singular ``G^T Q G``.
         """
-        m = self.model
+        args = (self.model.consts, self.payload, q, dq, ref_position, ref_rotation, ref_twist, ref_acceleration,
+                settings, METHOD_CODES[method], out)
         try:
-            return _ck.control_step(m.consts, self.payload, _f64(q), _f64(dq), inp, kp, kd, METHOD_CODES[method],
-                                    weights, out)
+            try:
+                return _ck.control_step(*args)
+            except (TypeError, BufferError):  # not C-contiguous float64 buffers: convert and retry
+                args = (*args[:2], *(_f64(a) for a in args[2:9]), args[9], out)
+                return _ck.control_step(*args)
         except ArithmeticError as exc:
             raise _error(exc) from None
+
+
+def control_settings(max_condition: float, kp: np.ndarray, kd: np.ndarray, bounds: np.ndarray,
+                     weights: np.ndarray) -> np.ndarray:
+    """The settings vector of :meth:`Workspace.control_step`: ``[max condition, kp 6, kd 6, bounded's 3, weights N]``."""
+    return np.concatenate(([float(max_condition)], kp, kd, bounds, weights)).astype(float)
+
+
+def split_output(model: ChainModel, out: np.ndarray, method: str):
+    """(tau, F (T, r, d), F_I, Y, acc[, feasible]) views of ``(T, L)`` inverse-dynamics output."""
+    n, r, d = model.n, model.r, model.d
+    rd, nc = r * d, (r - 1) * d
+    i = n + rd + nc
+    parts = (out[:, :n], out[:, n:n + rd].reshape(-1, r, d), out[:, n + rd:i], out[:, i:i + d], out[:, i + d:i + 2 * d])
+    if method == "bounded":
+        parts = parts + (out[:, i + 2 * d] != 0.0,)
+    return parts
 
 
 def split_parts(model: ChainModel, out: np.ndarray):

@@ -349,3 +349,30 @@ def test_singular_jacobian_is_refused_like_the_reference(monkeypatch):
         control_step(system, q, np.zeros(6), p, rot, np.zeros(6), np.zeros(6), np.zeros(6), np.zeros(6),
                      max_condition=1e6)
     assert info.value.what == info_ref.value.what == "J[arm1]"
+
+
+@pytest.mark.parametrize("bounds", [(0.5, 0.05, True), (None, None, True), (0.0, 0.0, True), (2.0, None, False),
+                                    (None, 0.01, True)])
+def test_bounded_equals_reference(system, bounds, monkeypatch):
+    """The QP in C (Lawson-Hanson NNLS) against bounded.py's numpy/scipy solution, sample by sample."""
+    from coop_dynamics.bounded import bounded_distribution
+
+    fb, mb, env = bounds
+    rng = np.random.default_rng(12)
+    states = list(_states(system, 13, 6))
+    q, dq, ddq = (np.array([s[i] for s in states]) for i in range(3))
+    dq = dq * 0.5
+    w = rng.uniform(0.5, 2.0, system.dof)
+    got = bounded_distribution(system, q, dq, ddq, w, fb, mb, env)
+    with monkeypatch.context() as m:
+        _reference(m)
+        ref = bounded_distribution(system, q, dq, ddq, w, fb, mb, env)
+    np.testing.assert_array_equal(got.feasible, ref.feasible)
+    for a, b, what in ((got.tau, ref.tau, "tau"), (got.internal_wrench, ref.internal_wrench, "F_I"),
+                       (got.grasp_wrenches, ref.grasp_wrenches, "F"), (got.object_wrench, ref.object_wrench, "Y")):
+        _close(a, b, 1e-7, what)  # the NNLS solutions agree to ~1e-8
+    one = bounded_distribution(system, q[2], dq[2], ddq[2], w, fb, mb, env)
+    _close(one.tau, got.tau[2], 1e-12, "one sample = the batch's")
+    from coop_dynamics.bounded import internal_bounds
+
+    assert np.all(np.abs(got.internal_wrench) <= internal_bounds(system, fb, mb) + 1e-7)
