@@ -30,6 +30,9 @@
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
+  <!-- URDFs of config/two_pandas.yaml and config/two_ur5.yaml (package://example-robot-data/...);
+       ros-jazzy-example-robot-data, or the PyPI wheel of requirements/test.txt -->
+  <exec_depend>example-robot-data</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

@@ -11,6 +11,12 @@ A system YAML may describe an arm by a URDF file instead of ``links``/``motors``
 
 (a relative ``file`` is found beside the YAML). :func:`arm_from_urdf` does the same from Python.
 
+``file`` may also name a URDF by package, as ROS does: ``package://<pkg>/<path>`` is
+``<prefix>/share/<pkg>/<path>`` in the first install prefix that holds ``<pkg>``
+(:func:`resolve_package_uri`), e.g.
+``file: package://example-robot-data/robots/panda_description/urdf/panda.urdf`` (the PyPI wheel
+``example-robot-data``, or ``ros-jazzy-example-robot-data`` on a ROS install).
+
 What is read, in the URDF's own convention, which is the model's (``T_child = T_parent *
 origin * Rot(axis, q)``, see :mod:`coop_dynamics.model`):
 
@@ -38,6 +44,8 @@ that is needed; no mesh, no ROS, no extra dependency). Units: SI, as in URDF.
 from __future__ import annotations
 
 import math
+import os
+import sys
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
@@ -50,6 +58,78 @@ from .model import Arm, Link, Motor, _angles, _pose, _Reader
 from .rotations import rpy_to_matrix
 
 MOVING = ("revolute", "continuous")
+PACKAGE_SCHEME = "package://"
+#: where a wheel built by cmeel (e.g. PyPI's example-robot-data, pin) keeps its install prefix,
+#: inside the site-packages folder it was installed into
+CMEEL_PREFIX = "cmeel.prefix"
+
+
+# --------------------------------------------------------------------------- package:// URIs
+
+
+def package_prefixes() -> list[Path]:
+    """The install prefixes searched for ``package://`` URIs, in order, without duplicates.
+
+    1. every entry of ``AMENT_PREFIX_PATH`` (what a sourced ROS setup file, or ``scripts/env.sh``,
+       sets: ROS's own ament index lookup);
+    2. ``sys.prefix`` (a plain venv without any environment variable: wheels that install to
+       ``<venv>/share``, such as the ROS 2 wheels);
+    3. ``<site-packages>/cmeel.prefix`` for every ``sys.path`` entry that has one: the prefix of
+       the cmeel-built wheels (PyPI's ``example-robot-data`` puts its robots in
+       ``.../site-packages/cmeel.prefix/share/example-robot-data/robots``, with an ament index).
+    """
+    candidates = [Path(p) for p in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
+    candidates.append(Path(sys.prefix))
+    for entry in sys.path:
+        if entry and (Path(entry) / CMEEL_PREFIX).is_dir():
+            candidates.append(Path(entry) / CMEEL_PREFIX)
+    out: list[Path] = []
+    for c in candidates:
+        if c not in out:
+            out.append(c)
+    return out
+
+
+def _holds_package(prefix: Path, package: str) -> bool:
+    """ament index marker ``share/ament_index/resource_index/packages/<pkg>``, or a ``share/<pkg>`` folder."""
+    share = prefix / "share"
+    return (share / "ament_index" / "resource_index" / "packages" / package).is_file() or (share / package).is_dir()
+
+
+def resolve_package_uri(uri: str, key: str = "file", source: str | None = None) -> Path:
+    """The file a ``package://<pkg>/<path>`` URI names: ``<prefix>/share/<pkg>/<path>``.
+
+    The prefix is the first of :func:`package_prefixes` that holds ``<pkg>`` (its ament index
+    marker or its ``share/<pkg>`` folder), as ROS's ``ament_index`` finds a package's share
+    directory; the file must exist there.
+
+    Args:
+        uri: ``package://<pkg>/<path>``.
+        key, source: what the :class:`~coop_dynamics.errors.ConfigError` names (the YAML key and file).
+
+    Raises:
+        ConfigError: not a ``package://`` URI, no package or path in it, the package in no prefix
+            (naming the package and every prefix searched), or the file not in the package.
+    """
+    if not isinstance(uri, str) or not uri.startswith(PACKAGE_SCHEME):
+        raise ConfigError(key, f"must be a package://<package>/<path> URI, got {uri!r}", source)
+    package, _, rest = uri[len(PACKAGE_SCHEME):].partition("/")
+    rest = rest.lstrip("/")
+    if not package or not rest:
+        raise ConfigError(key, f"{uri!r} must name a package and a file in it: package://<package>/<path>", source)
+    prefixes = package_prefixes()
+    for prefix in prefixes:
+        if _holds_package(prefix, package):
+            path = prefix / "share" / package / rest
+            if not path.is_file():
+                raise ConfigError(key, f"{uri!r}: package {package!r} (found in prefix {prefix}) has no file {rest!r} "
+                                  f"(looked for {path})", source)
+            return path
+    searched = ", ".join(str(p) for p in prefixes) or "none"
+    raise ConfigError(key, f"{uri!r}: package {package!r} not found in any install prefix (searched, in order: "
+                      f"{searched}; "
+                      "from AMENT_PREFIX_PATH, sys.prefix and the cmeel.prefix folders on sys.path): source a ROS "
+                      "setup file, set AMENT_PREFIX_PATH or install the package", source)
 
 
 @dataclass(frozen=True)
@@ -168,12 +248,15 @@ def _inertial(link: ET.Element, source: str) -> tuple[float, np.ndarray, np.ndar
 
 
 def read_urdf_chain(path: str | Path, base_link: str, tip_link: str) -> UrdfChain:
-    """Read the serial chain ``base_link -> tip_link`` of a URDF file.
+    """Read the serial chain ``base_link -> tip_link`` of a URDF file (a path, or a ``package://`` URI).
 
     Raises:
-        ConfigError: unreadable or malformed file, unknown links, no chain between them (a
-            broken chain), a joint type other than revolute/continuous/fixed on it, bad inertia.
+        ConfigError: a ``package://`` URI that does not resolve, unreadable or malformed file,
+            unknown links, no chain between them (a broken chain), a joint type other than
+            revolute/continuous/fixed on it, bad inertia.
     """
+    if isinstance(path, str) and path.startswith(PACKAGE_SCHEME):
+        path = resolve_package_uri(path)
     path = Path(path)
     source = str(path)
     try:
@@ -316,7 +399,7 @@ def arm_from_urdf(path: str | Path, base_link: str, tip_link: str, name: str, mo
     """An :class:`~coop_dynamics.model.Arm` from the chain ``base_link -> tip_link`` of a URDF file.
 
     Args:
-        path: the URDF file.
+        path: the URDF file, or a ``package://<pkg>/<path>`` URI (:func:`resolve_package_uri`).
         base_link, tip_link: the chain's first and last links (``tip_link``'s frame is the end effector).
         name: the arm's name.
         motors: one :class:`~coop_dynamics.model.Motor` per moving joint (default: from the
@@ -368,9 +451,13 @@ def arm_entry(r: _Reader, names_seen: set[str]) -> tuple[Arm, np.ndarray, np.nda
         raise r.error(f"must be a valid ROS name (letters, digits, _; starting with a letter), got {name!r}", "name")
     u = r.child("urdf")
     u.check_keys(_URDF_KEYS)
-    file = Path(u.string("file"))
-    if not file.is_absolute() and r.source:
-        file = Path(r.source).resolve().parent / file
+    file_text = u.string("file")
+    if file_text.startswith(PACKAGE_SCHEME):  # by package, through the install prefixes
+        file = resolve_package_uri(file_text, f"{u.path}.file", r.source)
+    else:
+        file = Path(file_text)
+        if not file.is_absolute() and r.source:
+            file = Path(r.source).resolve().parent / file
     base_p, base_r = _pose(r, "base")
     motors = None
     if r.has("motors"):
