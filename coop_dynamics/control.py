@@ -148,6 +148,29 @@ class Controller:
             self._settings = np.zeros(16 + system.dof)  # control_settings, written by configure
         self.configure(method=method, weights=weights, kp=kp, kd=kd)
 
+    def warm_up(self) -> None:
+        """Run every distribution method once at the initial state (settings unchanged).
+
+        The first call of a method pays for what it loads (the numpy reference path's first
+        ``bounded`` call imports scipy's NNLS, ~0.5 s); a node calls this at start so that
+        switching ``distribution`` at run time never stalls the command stream.
+        """
+        from .kinematics import object_pose
+
+        q = self.system.initial_positions
+        dq = np.zeros(self.system.dof)
+        pos, rot = object_pose(self.system, q)
+        method = self.method
+        try:
+            for m in METHODS:
+                self.method = m
+                try:
+                    self.step(q, dq, pos, rot, np.zeros(6), np.zeros(6))
+                except (ArithmeticError, np.linalg.LinAlgError):  # a singular start pose: nothing to warm
+                    pass
+        finally:
+            self.method = method
+
     @property
     def compiled(self) -> bool:
         """True when :meth:`step` runs in the compiled kernel."""

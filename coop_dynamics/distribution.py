@@ -44,6 +44,7 @@ import numpy as np
 
 from .closed_chain import ChainTerms, chain_terms
 from .errors import SingularConfigurationError
+from .kernel import workspace_for
 from .kinematics import grasp_null_space, grasp_pseudo_inverse
 from .model import System
 
@@ -80,6 +81,8 @@ def validate_weights(system: System, weights: Sequence[float] | np.ndarray | Non
     if weights is None:
         return np.ones(system.dof)
     w = np.asarray(weights, dtype=float).reshape(-1)
+    if w.shape == (system.dof,) and bool(np.all(w > 0)) and bool(np.all(w < np.inf)):
+        return w
     if w.shape != (system.dof,):
         raise ValueError(f"joint_weights: expected {system.dof} values (one per joint), got {w.size}")
     bad = np.flatnonzero(~np.isfinite(w) | (w <= 0))
@@ -152,19 +155,14 @@ def inverse_dynamics(system: System, q: np.ndarray, dq: np.ndarray, ddq: np.ndar
         from .bounded import bounded_distribution
 
         return bounded_distribution(system, q, dq, ddq, w, internal_force_bound, internal_moment_bound, envelope, terms)
-    if terms is None and a is None and np.ndim(q) in (1, 2) and np.shape(q) == np.shape(dq) == np.shape(ddq):
+    ws = workspace_for(system) if terms is None and a is None else None
+    if ws is not None and np.ndim(q) in (1, 2) and np.shape(q) == np.shape(dq) == np.shape(ddq):
         # one sample or a trajectory through the compiled kernel (same equations, tested equal);
         # non-finite input goes down the reference path, which carries it through as numpy does
-        from .kernel import workspace_for
-
-        ws = workspace_for(system)
-        if ws is not None:
-            try:
-                tau, forces, internal, y, acc = ws.inverse_dynamics(q, dq, ddq, method, w)
-            except FloatingPointError:
-                pass
-            else:
-                return InverseDynamicsResult(tau, forces, internal, y, acc, method)
+        try:
+            return InverseDynamicsResult(*ws.inverse_dynamics(q, dq, ddq, method, w), method)
+        except FloatingPointError:
+            pass
     if terms is None:
         terms = chain_terms(system, q, dq)
     ddq = np.asarray(ddq, dtype=float)

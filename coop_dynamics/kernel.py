@@ -70,12 +70,11 @@ def model_for(system: System) -> "ChainModel | None":
     (more than :data:`MAX_ARMS` arms or :data:`MAX_JOINTS_PER_ARM` joints in an arm). The
     packed model is kept on the (immutable) system, so it is built once per system.
     """
-    if not available() or len(system.arms) > MAX_ARMS or any(a.dof > MAX_JOINTS_PER_ARM for a in system.arms):
-        return None
     model = system.__dict__.get("_chain_model")
     if model is None:
-        model = system.__dict__.setdefault("_chain_model", ChainModel(system))
-    return model
+        fits = _ck is not None and len(system.arms) <= MAX_ARMS and all(a.dof <= MAX_JOINTS_PER_ARM for a in system.arms)
+        model = system.__dict__.setdefault("_chain_model", ChainModel(system) if fits else False)
+    return model if model is not False and available() else None
 
 
 def workspace_for(system: System, obj: RigidObject | None = None) -> "Workspace | None":
@@ -161,6 +160,12 @@ class ChainModel:
         self.consts = pack_constants(system)
         self.n, self.r, self.d = system.dof, len(system.arms), system.task_dim
         self.arm_dofs = tuple(a.dof for a in system.arms)
+        nc = (self.r - 1) * self.d
+        i = self.n + self.r * self.d
+        cuts = (slice(0, self.n), slice(self.n, i), slice(i, i + nc), slice(i + nc, i + nc + self.d),
+                slice(i + nc + self.d, i + nc + 2 * self.d))
+        #: per method: (output size of one sample, slices of tau, F, F_I, Y, acc)
+        self.layouts = {meth: (self.layout(meth).size, cuts) for meth in METHOD_CODES if meth != "parts"}
         self.shared = Workspace(self)
         self.shared.payload.setflags(write=False)  # the system's own object, for every caller
 
@@ -282,9 +287,22 @@ class Workspace:
         whether the motor envelope could be kept.
         """
         m = self.model
-        single = np.ndim(q) == 1
-        parts = split_output(m, self.inverse_dynamics_raw(q, dq, ddq, method, weights, None, bounds)[:, 0, :], method)
-        return tuple(p[0] for p in parts) if single else parts
+        if np.ndim(q) != 1:
+            return split_output(m, self.inverse_dynamics_raw(q, dq, ddq, method, weights, None, bounds)[:, 0, :], method)
+        lay = m.layouts[method]
+        out = np.empty(lay[0])
+        code = METHOD_CODES[method]
+        try:
+            try:
+                _ck.inverse_dynamics(m.consts, self.payload, q, dq, ddq, code, weights, bounds, out)
+            except (TypeError, BufferError):  # not C-contiguous float64 buffers: convert and retry
+                _ck.inverse_dynamics(m.consts, self.payload, _f64(q), _f64(dq), _f64(ddq), code, _f64(weights),
+                                     _f64(bounds), out)
+        except ArithmeticError as exc:
+            raise _error(exc) from None
+        parts = tuple(out[k] for k in lay[1])
+        parts[1].shape = (m.r, m.d)
+        return parts + (out[-1:] != 0.0,) if method == "bounded" else parts
 
     def id_parts(self, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray):
         """(tau_0, f_0, G, V, Y, object acceleration) with ``tau = tau_0 + G z``, ``F = f_0 + V z``.

@@ -64,7 +64,7 @@ non-unit or NaN quaternions, no points, non-increasing times, a bad header, or
 they are used; the previous reference stays.
 
 Topics:
-    /<arm>/joint_states (sensor_msgs/JointState, in; reliable, depth 10): matched by joint
+    /<arm>/joint_states (sensor_msgs/JointState, in; reliable, depth 100): matched by joint
         name (any order, extra joints ignored); positions and velocities required.
     <reference_topic> (trajectory_msgs/MultiDOFJointTrajectory, in; reliable,
         transient-local, depth 1): one point = a setpoint; more = a trajectory, sampled by time.
@@ -207,6 +207,11 @@ DRAIN_LIMIT = 40
 
 _RELIABLE_10 = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
                           durability=DurabilityPolicy.VOLATILE, history=HistoryPolicy.KEEP_LAST)
+#: joint states: a reader history of 100 sets (0.1 s at 1 kHz). A KEEP_LAST reader drops its
+#: oldest sample when full: with 10, a 10-20 ms hiccup of this process (seen under load on two
+#: cores) lost 10-16 sets at 1 kHz; the node answers them late instead, within input_timeout
+_JOINT_STATE_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
+                              durability=DurabilityPolicy.VOLATILE, history=HistoryPolicy.KEEP_LAST)
 #: publishers: a writer history of 1000 (a reliable KEEP_LAST writer drops its oldest sample when
 #: full, acknowledged or not: with 10, a recorder 10 sets behind lost commands; see plant_node)
 _RELIABLE_PUB = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
@@ -510,6 +515,7 @@ class IdNode(Node):
         try:
             diagnostics_period = _positive('diagnostics_period', diagnostics_period)
             self._controller = Controller(system)
+            self._controller.warm_up()  # every method once now: switching at run time never stalls
             self._settings = self._validate(values)
         except ValueError as exc:
             raise StartupError(f'parameter {exc}') from None
@@ -594,7 +600,7 @@ class IdNode(Node):
         # services and the diagnostics timer, so settings never change mid-step
         self._js_subs = [
             self.create_subscription(JointState, f'/{arm.name}/joint_states',
-                                     lambda msg, k=k: self._on_joint_states(k, msg), _RELIABLE_10)
+                                     lambda msg, k=k: self._on_joint_states(k, msg), _JOINT_STATE_QOS)
             for k, arm in enumerate(arms)]
         self._drain = True  # False if this rclpy's subscriptions cannot be read directly
         self.create_subscription(MultiDOFJointTrajectory, reference_topic,
