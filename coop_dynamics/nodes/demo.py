@@ -1,6 +1,7 @@
 """demo: the paper's example end to end, closed loop, in one process.
 
-Runs four nodes on one :class:`rclpy.executors.SingleThreadedExecutor`:
+Runs four nodes on one executor (rclpy's EventsExecutor; ``COOP_DEMO_EXECUTOR=single`` for the
+SingleThreadedExecutor):
 
 * ``reference_node`` (point_to_point move of the object, latched ``/object/reference``),
 * ``id_node`` (closed-chain inverse dynamics with the chosen ``--distribution``),
@@ -46,6 +47,19 @@ RUN_TIMEOUT_S = 900.0
 
 class DemoError(Exception):
     """Anything that stops the demo; printed as one line."""
+
+
+def _new_executor(choice: str) -> Any:
+    """rclpy's EventsExecutor for ``events`` (if this rclpy has it), else a SingleThreadedExecutor."""
+    from rclpy.executors import SingleThreadedExecutor
+
+    if choice == "events":
+        try:
+            from rclpy.experimental import EventsExecutor
+        except ImportError:
+            return SingleThreadedExecutor()
+        return EventsExecutor()
+    return SingleThreadedExecutor()
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -128,8 +142,10 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.executors import SingleThreadedExecutor
+    from rclpy.task import Future
 
     from coop_dynamics.model import default_config_path, load_system
+    from coop_dynamics.nodes._executors import executor_choice, shutdown_executor
     from coop_dynamics.nodes.id_node import IdNode
     from coop_dynamics.nodes.plant_node import PlantNode
     from coop_dynamics.nodes.reference_node import ReferenceNode
@@ -156,9 +172,11 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     bag_path: Path | None = None
     executor = None
     try:
-        # one thread: less overhead than a thread pool, and the only long callback (id_node's
+        # one thread, on rclpy's EventsExecutor as id_node and plant_node run (COOP_DEMO_EXECUTOR=
+        # single: the SingleThreadedExecutor, ~4x slower here); the only long callback (id_node's
         # IK of the reference) runs before the plant exists
-        executor = SingleThreadedExecutor()
+        choice = executor_choice("COOP_DEMO_EXECUTOR")
+        executor = _new_executor(choice)
         reference = ReferenceNode()
         nodes.append(reference)
         executor.add_node(reference)
@@ -184,18 +202,23 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             from coop_dynamics.recording import BagWriter
 
             bag_path = run_dir / "bag"
-            recorder = record_to_bag(watcher, BagWriter(bag_path), system_topics(a.name for a in system.arms))
+            recorder = record_to_bag(watcher, BagWriter(bag_path), system_topics(a.name for a in system.arms),
+                                     message_info=choice != "events")
         executor.add_node(watcher)
 
         print(f"demo: {system.name}, point-to-point move of {args.duration:g} s + {args.hold:g} s hold, "
               f"{args.distribution}, plant dt {args.dt:g} s (lockstep)", flush=True)
+        # spin in slices (the future is never done): the executor dispatches callbacks without a
+        # return to Python between them (one spin_once per callback cost ~30 us each, ~15
+        # callbacks per step; the EventsExecutor's spin_once also returns at once when idle)
+        slice_end = Future()
         deadline = time.monotonic() + IK_TIMEOUT_S
         while not accepted["ok"]:
             if accepted["error"]:
                 raise DemoError(f"id_node rejected the reference: {accepted['error']}")
             if time.monotonic() > deadline:
                 raise DemoError(f"id_node did not accept the reference within {IK_TIMEOUT_S:g} s")
-            executor.spin_once(timeout_sec=0.05)
+            executor.spin_until_future_complete(slice_end, timeout_sec=0.05)
 
         plant = PlantNode(keep_history=True, hold_start=True)
         nodes.append(plant)
@@ -222,7 +245,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             if time.monotonic() > deadline:
                 raise DemoError(f"the closed loop did not finish within {RUN_TIMEOUT_S:g} s "
                                 f"(sim time {plant.sim_time - PLANT_START_TIME:.3f} s)")
-            executor.spin_once(timeout_sec=0.05)
+            executor.spin_until_future_complete(slice_end, timeout_sec=0.1)
             progress.update(plant.sim_time - PLANT_START_TIME)
         progress.done()
         sim_wall = time.monotonic() - t_sim_wall
@@ -255,7 +278,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             except Exception:  # noqa: BLE001 - closing after an error: best effort
                 pass
         if executor is not None:
-            executor.shutdown(timeout_sec=1.0)
+            shutdown_executor(executor)
         for node in reversed(nodes):
             try:
                 node.destroy_node()

@@ -128,9 +128,15 @@ class BagRecorder:
         discovery_period: float = 0.1,
         flush_interval: float = 1.0,
         batch: int = 256,
+        message_info: bool = True,
     ) -> None:
         self.node = node
         self.batch = max(1, int(batch))
+        # the middleware's reception and source stamps come with a callback's MessageInfo;
+        # message_info=False takes one-argument callbacks instead (log and publish time = the
+        # node clock on taking): rclpy 7.1.6's EventsExecutor fails on MessageInfo callbacks
+        # (SystemError "null argument to internal routine")
+        self.message_info = bool(message_info)
         self.writer = writer
         self.record_all = bool(record_all)
         self.qos_depth = int(qos_depth)
@@ -205,7 +211,8 @@ class BagRecorder:
         def record(data: bytes, info: Mapping[str, Any], sim_time: bool) -> None:
             # receive time on the node clock: the middleware's reception stamp is that reading
             # (system time) unless sim time is active, where the clock is read on taking
-            now = (None if sim_time else info.get("received_timestamp")) or clock.now().nanoseconds
+            now = (None if sim_time else info.get("received_timestamp")) or (
+                clock.now().nanoseconds if sim_time else time.time_ns())  # (the node clock is system time then)
             write(topic, data, now, info.get("source_timestamp") or now, info.get("publication_sequence_number") or 0)
             counts[topic] += 1
 
@@ -228,6 +235,8 @@ class BagRecorder:
                     return
                 record(taken[0], taken[1], sim_time)
 
+        if not self.message_info:
+            return lambda data: callback(data, _NO_INFO)
         return callback
 
     def flush(self) -> None:
@@ -247,6 +256,9 @@ class BagRecorder:
         return dict(self.counts)
 
 
+_NO_INFO: Mapping[str, Any] = {}
+
+
 def record_to_bag(
     node: Node,
     writer: BagWriter,
@@ -260,8 +272,8 @@ def record_to_bag(
         writer: an open :class:`BagWriter`.
         topics: ``{topic: "pkg/msg/Type"}`` (or type None), or just topic names; each is
             subscribed once a publisher of it is discovered, with the publisher's type.
-        **options: ``record_all``, ``qos_depth``, ``discovery_period``, ``flush_interval`` of
-            :class:`BagRecorder`.
+        **options: ``record_all``, ``qos_depth``, ``discovery_period``, ``flush_interval``,
+            ``batch``, ``message_info`` of :class:`BagRecorder`.
 
     Returns:
         The :class:`BagRecorder`; call its ``close()`` at the end (it closes the bag and
