@@ -94,8 +94,8 @@ def one_run(start_node, ros_node, paper, system, reference_proc):
     final = int(START * 1e9) + STEPS * DT_NS
     assert launch_utils.wait_for(lambda: not plant.is_running(), timeout=90), plant.describe() + id_node.describe()
     assert plant.returncode == 0, plant.describe() + id_node.describe()
-    assert ros_node.wait_for(lambda: all(final in run.states[a] for a in run.arms) and final in run.objects,
-                             timeout=TIMEOUT), plant.describe()
+    assert ros_node.wait_for(lambda: all(final in run.states[a] for a in run.arms) and final in run.objects
+                             and final in run.clocks, timeout=TIMEOUT), plant.describe()
     # one command per arm per state 0 .. STEPS-1 (plus possibly one for the final state)
     assert ros_node.wait_for(lambda: all(len(run.commands[a]) >= STEPS for a in run.arms), timeout=TIMEOUT)
     id_node.stop()
