@@ -4,7 +4,7 @@ The C code is a second writing of the equations of gibbs_appell, kinematics, obj
 closed_chain, distribution, bounded and control; these tests hold every output of it equal to
 those modules (and so, through their own tests, to Pinocchio and MuJoCo) to ~1e-12 on planar,
 spatial, three-arm, redundant (4R planar, 7R spatial), under-actuated (2R planar) and URDF
-systems, and check the model/data split: two threads with different payloads give exactly the
+systems (a 6R URDF arm pair, two Franka Pandas, two UR5s), and check the model/data split: two threads with different payloads give exactly the
 serial results. The extension is optional in a build, but not in CI: there it must be compiled.
 """
 from __future__ import annotations
@@ -78,6 +78,8 @@ SYSTEMS = {
     "spatial_7r": _spatial_7r_pair,
     "spatial_box": lambda: load_system(REPO_ROOT / "config" / "spatial_box.yaml"),
     "urdf_two_arms": lambda: load_system(REPO_ROOT / "config" / "urdf_two_arms.yaml"),
+    "two_pandas": lambda: load_system(REPO_ROOT / "config" / "two_pandas.yaml"),
+    "two_ur5": lambda: load_system(REPO_ROOT / "config" / "two_ur5.yaml"),
 }
 _CACHE: dict = {}
 
