@@ -133,6 +133,31 @@ static void axis_angle(const double *k, double q, double *o)
     o[6] = -s * y + c1 * x * z; o[7] = s * x + c1 * y * z; o[8] = 1.0 + c1 * zz;
 }
 
+/* o = rf Rot(axis, q): two columns mixed when the axis is a coordinate axis (+-x, +-y, +-z: every
+ * joint of the configs here), else the full product with Rodrigues' matrix (scratch rq) */
+static void rotate_about_axis(const double *rf, const double *axis, double q, double *o, double *rq)
+{
+    int k = -1;
+    double sign = 1.0;
+    for (int x = 0; x < 3; x++) {
+        const double a = axis[x], b = axis[(x + 1) % 3], c = axis[(x + 2) % 3];
+        if ((a == 1.0 || a == -1.0) && b == 0.0 && c == 0.0) { k = x; sign = a; }
+    }
+    if (k < 0) {
+        axis_angle(axis, q, rq);
+        mm3(rf, rq, o);
+        return;
+    }
+    const double s = sign * sin(q), c = cos(q);
+    const int u = (k + 1) % 3, v = (k + 2) % 3;  /* Rot about e_k: column u' = c u + s v, v' = -s u + c v */
+    for (int r = 0; r < 3; r++) {
+        const double fu = rf[3 * r + u], fv = rf[3 * r + v];
+        o[3 * r + k] = rf[3 * r + k];
+        o[3 * r + u] = c * fu + s * fv;
+        o[3 * r + v] = -s * fu + c * fv;
+    }
+}
+
 /* Cholesky a = L L^T in place (lower triangle, row-major, leading dimension lda); 0 when positive definite */
 static int cholesky(int n, double *a, int lda)
 {
@@ -308,8 +333,7 @@ static void arm_compute(const double *ac, const double *q, const double *dq, con
         mv3(Rp, L, t);
         for (int x = 0; x < 3; x++) A->p[i][x] = pp[x] + t[x];
         mm3(Rp, L + 3, Rf);
-        axis_angle(L + 12, q[i], Rq);
-        mm3(Rf, Rq, A->R[i]);
+        rotate_about_axis(Rf, L + 12, q[i], A->R[i], Rq);
         mv3(Rf, L + 12, A->z[i]);
         mv3(A->R[i], L + 16, t);
         for (int x = 0; x < 3; x++) A->c[i][x] = A->p[i][x] + t[x];
@@ -644,6 +668,147 @@ static double violation(const Model *k, const Chain *C, const double *dq)
             if (fabs(Rk[x] - R0[x]) > worst) worst = fabs(Rk[x] - R0[x]);
     }
     return worst;
+}
+
+/* ------------------------------------------------------------------ projection onto the constraints */
+
+/* loop residual [p_m - p_1; log(R_m R_1^T)] reduced to the task rows, (r-1) d values (kinematics.loop_closure_residual) */
+static void loop_residual(const Model *k, const Chain *C, double *res)
+{
+    double p0[3], R0[9];
+    for (int x = 0; x < 3; x++) p0[x] = C->arm[0].pe[x] + C->s[0][x];
+    for (int kk = 1; kk < k->r; kk++) {
+        double Rk[9], rel[9], r6[6];
+        mm3(C->arm[kk].Re, k->arm[kk] + 28, Rk);
+        mm3(C->arm[0].Re, k->arm[0] + 28, R0);
+        for (int x = 0; x < 3; x++) r6[x] = C->arm[kk].pe[x] + C->s[kk][x] - p0[x];
+        for (int i = 0; i < 3; i++)
+            for (int j = 0; j < 3; j++) rel[3 * i + j] = Rk[3 * i] * R0[3 * j] + Rk[3 * i + 1] * R0[3 * j + 1] + Rk[3 * i + 2] * R0[3 * j + 2];
+        rotation_log(rel, r6 + 3);
+        for (int x = 0; x < k->d; x++) res[(kk - 1) * k->d + x] = r6[k->rows[x]];
+    }
+}
+
+/* Close the loop (closed_chain.project_position): Gauss-Newton on the loop residual with minimum-norm
+ * corrections dq = -G^T (G G^T)^-1 res, G = d(residual)/dq (closure_jacobian); 0, or -1 if it does not converge */
+static int project_position(const Model *k, const double *obj, double *q, double tol, int max_iterations)
+{
+    const int r = k->r, d = k->d, nc = (r - 1) * d, n0 = k->n[0];
+    const double zeros[MAXJ] = {0};
+    double res[MAXC], norm = INFINITY;
+    Chain C;
+    for (int it = 0; it < max_iterations; it++) {
+        chain_compute(k, obj, q, zeros, &C, 0);
+        loop_residual(k, &C, res);
+        norm = 0.0;
+        for (int i = 0; i < nc; i++)
+            if (fabs(res[i]) > norm || isnan(res[i])) norm = fabs(res[i]);
+        if (norm <= tol) return 0;
+        /* G rows: arm 1 columns -J_c, arm k columns W_k^-T J_k */
+        double G0[MAXC][MAXN], Gk[MAXC][MAXN], H[MAXC][MAXC], y[MAXC];
+        for (int kk = 1; kk < r; kk++)
+            for (int a = 0; a < d; a++) {
+                const int i = (kk - 1) * d + a;
+                for (int j = 0; j < n0; j++) G0[i][j] = -C.Jc[a][j];
+                for (int j = 0; j < C.arm[kk].n; j++) {
+                    double v = 0.0;
+                    for (int b = 0; b < d; b++) v += C.Wi[kk][b][a] * C.Jr[kk][b][j];
+                    Gk[i][j] = v;
+                }
+            }
+        for (int i = 0; i < nc; i++) {
+            y[i] = res[i];
+            for (int i2 = 0; i2 <= i; i2++) {
+                double v = 0.0;
+                for (int j = 0; j < n0; j++) v += G0[i][j] * G0[i2][j];
+                if (i / d == i2 / d)
+                    for (int j = 0; j < C.arm[i / d + 1].n; j++) v += Gk[i][j] * Gk[i2][j];
+                H[i][i2] = v;
+                H[i2][i] = v;
+            }
+        }
+        if (cholesky(nc, &H[0][0], MAXC)) return -1;
+        chol_solve(nc, &H[0][0], MAXC, y);
+        for (int j = 0; j < n0; j++) {
+            double v = 0.0;
+            for (int i = 0; i < nc; i++) v += G0[i][j] * y[i];
+            q[j] -= v;
+        }
+        for (int kk = 1; kk < r; kk++)
+            for (int j = 0; j < C.arm[kk].n; j++) {
+                double v = 0.0;
+                for (int a = 0; a < d; a++) v += Gk[(kk - 1) * d + a][j] * y[(kk - 1) * d + a];
+                q[k->off[kk] + j] -= v;
+            }
+    }
+    return norm <= (tol > 1e-9 ? tol : 1e-9) ? 0 : -1;
+}
+
+/* the rates closest to dq in the metric of I~ with Lambda dq = 0 (closed_chain.project_velocity):
+ * dq - I~^-1 Lambda^T (Lambda I~^-1 Lambda^T)^-1 Lambda dq */
+static int project_velocity(const Model *k, const double *obj, const double *q, double *dq)
+{
+    const int r = k->r, d = k->d, nc = (r - 1) * d, n0 = k->n[0];
+    Chain C;
+    chain_compute(k, obj, q, dq, &C, 1);
+    double Lb[MAXR][MAXN][MAXN];
+    for (int a = 0; a < r; a++)
+        for (int i = 0; i < C.arm[a].n; i++)
+            for (int j = 0; j < C.arm[a].n; j++) Lb[a][i][j] = C.arm[a].M[i][j];
+    for (int i = 0; i < n0; i++)
+        for (int j = 0; j < n0; j++) {
+            double u = 0.0;
+            for (int p = 0; p < d; p++)
+                for (int y = 0; y < d; y++) u += C.Jc[p][i] * C.Mc[p][y] * C.Jc[y][j];
+            Lb[0][i][j] += u;
+        }
+    for (int a = 0; a < r; a++)
+        if (cholesky(C.arm[a].n, &Lb[a][0][0], MAXN)) return SINGULAR_BLOCK;
+    double L0[MAXC][MAXN], Y0[MAXC][MAXN], Yk[MAXC][MAXN], v[MAXC], S[MAXC][MAXC];
+    for (int kk = 1; kk < r; kk++)
+        for (int a = 0; a < d; a++) {
+            const int i = (kk - 1) * d + a;
+            double lv = 0.0;
+            for (int j = 0; j < n0; j++) {
+                double w = 0.0;
+                for (int b = 0; b < d; b++) w += C.W[kk][b][a] * C.Jc[b][j];
+                L0[i][j] = -w;
+                Y0[i][j] = -w;
+                lv -= w * dq[j];
+            }
+            chol_solve(n0, &Lb[0][0][0], MAXN, Y0[i]);
+            for (int j = 0; j < C.arm[kk].n; j++) {
+                Yk[i][j] = C.Jr[kk][a][j];
+                lv += C.Jr[kk][a][j] * dq[k->off[kk] + j];
+            }
+            chol_solve(C.arm[kk].n, &Lb[kk][0][0], MAXN, Yk[i]);
+            v[i] = lv;
+        }
+    for (int i = 0; i < nc; i++) {
+        const int ki = i / d + 1, ai = i % d;
+        for (int i2 = 0; i2 <= i; i2++) {
+            double sv = 0.0;
+            for (int j = 0; j < n0; j++) sv += L0[i][j] * Y0[i2][j];
+            if (i2 / d + 1 == ki)
+                for (int j = 0; j < C.arm[ki].n; j++) sv += C.Jr[ki][ai][j] * Yk[i2][j];
+            S[i][i2] = sv;
+            S[i2][i] = sv;
+        }
+    }
+    if (cholesky(nc, &S[0][0], MAXC)) return SINGULAR_SCHUR;
+    chol_solve(nc, &S[0][0], MAXC, v);
+    for (int j = 0; j < n0; j++) {
+        double w = 0.0;
+        for (int i = 0; i < nc; i++) w += Y0[i][j] * v[i];
+        dq[j] -= w;
+    }
+    for (int kk = 1; kk < r; kk++)
+        for (int j = 0; j < C.arm[kk].n; j++) {
+            double w = 0.0;
+            for (int a = 0; a < d; a++) w += Yk[(kk - 1) * d + a][j] * v[(kk - 1) * d + a];
+            dq[k->off[kk] + j] -= w;
+        }
+    return OK;
 }
 
 static int rk4_step(const Model *k, const double *obj, const double *q, const double *dq, const double *tau, double h,
@@ -1462,6 +1627,38 @@ done:
     return result;
 }
 
+/* project(consts, obj, q, dq, tolerance, q_out, dq_out) -> True when the loop closed: q_out, dq_out on the
+ * constraint manifold (position by Gauss-Newton, rates in the metric of I~) */
+static PyObject *py_project(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    Buf b[6];
+    Model k;
+    PyObject *result = NULL;
+    if (open_call(args, nargs, 7, "project(consts, obj, q, dq, tolerance, q_out, dq_out)", b, 6, &k) < 0) goto done;
+    double tol = PyFloat_AsDouble(args[4]);
+    if (tol == -1.0 && PyErr_Occurred()) goto done;
+    if (get_buffer(args[1], &b[1], PAYLOAD, 0, "obj") < 0 || get_buffer(args[2], &b[2], k.N, 0, "q") < 0
+        || get_buffer(args[3], &b[3], k.N, 0, "dq") < 0 || get_buffer(args[5], &b[4], k.N, 1, "q_out") < 0
+        || get_buffer(args[6], &b[5], k.N, 1, "dq_out") < 0)
+        goto done;
+    {
+        double *qo = b[4].view.buf, *dqo = b[5].view.buf;
+        memcpy(qo, b[2].view.buf, sizeof(double) * k.N);
+        memcpy(dqo, b[3].view.buf, sizeof(double) * k.N);
+        int closed, rc = OK;
+        Py_BEGIN_ALLOW_THREADS
+        closed = project_position(&k, b[1].view.buf, qo, tol, 20) == 0;
+        if (closed) rc = project_velocity(&k, b[1].view.buf, qo, dqo);
+        Py_END_ALLOW_THREADS
+        if (rc) { status_error(rc); goto done; }
+        result = PyBool_FromLong(closed);
+    }
+done:
+    release(b, 6);
+    return result;
+}
+
 /* violation(consts, q, dq) -> largest disagreement of the arms on the object's pose, and of Lambda dq */
 static PyObject *py_violation(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
@@ -1635,6 +1832,7 @@ static PyMethodDef methods[] = {
     METHOD(forward_dynamics, "forward_dynamics(consts, obj, q, dq, tau, ddq_out, wrenches_out)"),
     METHOD(rk4_step, "rk4_step(consts, obj, q, dq, tau, h, q_out, dq_out) -> violation of the new state"),
     METHOD(violation, "violation(consts, q, dq) -> disagreement of the arms on the object's pose, and Lambda dq"),
+    METHOD(project, "project(consts, obj, q, dq, tolerance, q_out, dq_out) -> True when the loop closed"),
     METHOD(loop_error, "loop_error(consts, q) -> largest loop-closure residual over the task rows"),
     METHOD(object_state, "object_state(consts, q, dq, out): object position, rotation and twist through arm 1"),
     METHOD(inverse_dynamics,

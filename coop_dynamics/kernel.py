@@ -245,6 +245,24 @@ class Workspace:
             raise _error(exc) from None
         return q_out, dq_out, viol
 
+    def project(self, q: np.ndarray, dq: np.ndarray, tolerance: float = 1e-12) -> tuple[np.ndarray, np.ndarray] | None:
+        """(q, dq) moved onto the constraint manifold, or None when Gauss-Newton does not close the loop.
+
+        The positions as :func:`coop_dynamics.closed_chain.project_position` (minimum-norm
+        corrections until the loop residual is within ``tolerance``), then the rates as
+        :func:`~coop_dynamics.closed_chain.project_velocity` (closest in the metric of I~).
+
+        Raises:
+            SingularConfigurationError: a singular merged inertia or constraint matrix.
+        """
+        m = self.model
+        q_out, dq_out = np.empty(m.n), np.empty(m.n)
+        try:
+            closed = _ck.project(m.consts, self.payload, _f64(q), _f64(dq), float(tolerance), q_out, dq_out)
+        except ArithmeticError as exc:
+            raise _error(exc) from None
+        return (q_out, dq_out) if closed else None
+
     def violation(self, q: np.ndarray, dq: np.ndarray) -> float:
         return _ck.violation(self.model.consts, _f64(q), _f64(dq))
 

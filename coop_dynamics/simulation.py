@@ -130,6 +130,16 @@ class Integrator:
         """(ddq, grasp wrenches) at the current state (reuses the cached chain terms)."""
         return self._fd(self.q, self.dq, tau, self._terms)
 
+    def _project(self, q: np.ndarray, dq: np.ndarray) -> None:
+        """Back onto the constraint manifold (compiled; the numpy reference if Gauss-Newton stalls there)."""
+        done = self._ws.project(q, dq)
+        if done is None:
+            self.q = project_position(self.system, q)  # raises LoopClosureError if it cannot either
+            self.dq = project_velocity(self.system, self.q, dq)
+        else:
+            self.q, self.dq = done
+        self.projections += 1
+
     def _violation(self, terms) -> float:
         """Largest loop residual (position, m; rotation matrix entries) and velocity-constraint violation."""
         s = self.system
@@ -155,9 +165,7 @@ class Integrator:
                 raise SimulationDiverged(f"non-finite state at t = {t + h:.6f} s") from None
             self.q, self.dq, self.t = q_new, dq_new, t + h
             if self.project and violation > self.tolerance:
-                self.q = project_position(self.system, q_new)
-                self.dq = project_velocity(self.system, self.q, dq_new)
-                self.projections += 1
+                self._project(q_new, dq_new)
             return
         f = (lambda tt, qq, vv: torque_fn(tt, qq, vv)) if torque_fn is not None else (lambda tt, qq, vv: tau)
         k1v = self._fd(q, dq, f(t, q, dq), self._terms)[0]
@@ -175,9 +183,7 @@ class Integrator:
         self.q, self.dq, self.t = q_new, dq_new, t + h
         if self._ws is not None:  # a torque function with the compiled forward dynamics
             if self.project and self._ws.violation(q_new, dq_new) > self.tolerance:
-                self.q = project_position(self.system, q_new)
-                self.dq = project_velocity(self.system, self.q, dq_new)
-                self.projections += 1
+                self._project(q_new, dq_new)
             return
         terms = chain_terms(self.system, q_new, dq_new)
         if self.project and self._violation(terms) > self.tolerance:

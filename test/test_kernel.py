@@ -378,3 +378,24 @@ def test_bounded_equals_reference(system, bounds, monkeypatch):
     from coop_dynamics.bounded import internal_bounds
 
     assert np.all(np.abs(got.internal_wrench) <= internal_bounds(system, fb, mb) + 1e-7)
+
+
+def test_projection_equals_reference(system):
+    """Gauss-Newton onto the loop and the I~-metric rate projection, compiled vs closed_chain.project_*."""
+    from coop_dynamics.closed_chain import project_position
+
+    ws = kernel.workspace_for(system)
+    rng = np.random.default_rng(21)
+    for _ in range(2):
+        q = system.initial_positions + rng.normal(size=system.dof) * 1e-3
+        dq = rng.normal(size=system.dof)
+        got = ws.project(q, dq)
+        assert got is not None
+        q_ref = project_position(system, q)
+        dq_ref = project_velocity(system, q_ref, dq)
+        _close(got[0], q_ref, 1e-12, "q")
+        _close(got[1], dq_ref, 1e-10, "dq")
+        assert loop_closure_error(system, got[0]) <= 1e-12
+        assert ws.violation(got[0], got[1]) <= 1e-10
+    far = system.initial_positions + 3.0  # no nearby closed configuration: reported, not returned
+    assert ws.project(far, np.zeros(system.dof), 1e-12) is None or loop_closure_error(system, ws.project(far, np.zeros(system.dof))[0]) <= 1e-9
