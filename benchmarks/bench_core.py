@@ -1,17 +1,46 @@
-"""Core speed benchmark: coop_dynamics beside Pinocchio doing the same computation from Python.
+"""Core speed benchmark: coop_dynamics beside the leanest Pinocchio-from-Python step we could write.
 
-Run: ``.venv/bin/python benchmarks/bench_core.py [--repeat N] [--json out.json]``
+Run: ``.venv/bin/python benchmarks/bench_core.py [--repeat N] [--quick] [--json out.json]``
 
-Every row is measured in this one run and reported as a ratio, since absolute times on a
-shared 2-core machine are noisy. Pinocchio's side computes the same inverse dynamics as
-coop_dynamics' ``zero_internal`` / ``optimal`` (crba, rnea, frame Jacobians and classical
-accelerations per arm, then the same grasp/object algebra in numpy); the script checks that
-both give the same torques before timing them.
+Two systems in one run: the paper's planar pair (config/paper.yaml; its 2 s run under the
+constant torques, 2001 samples) and two Franka Pandas (config/two_pandas.yaml; the box moved
+5 cm along x and turned 0.1 rad about z by a quintic point-to-point path over 2 s, sampled at
+1 ms = 2001 samples, turned into joint motion by ``closed_chain_ik``). ``--quick`` shortens the
+Pandas' move to 0.2 s (201 samples) and the repeats, for a smoke run.
+
+The anchor is :class:`lean_pinocchio.LeanPinocchio` (benchmarks/lean_pinocchio.py, its
+docstring says how it is built and what else was tried): one Pinocchio model of all arms; the
+zero-internal inverse dynamics is ONE ``pin.rnea`` (each arm carries 1/r of the object),
+``optimal`` adds a joint Jacobian and a small LAPACK solve; the control step adds FK, the
+object frames' Jacobians and classical accelerations and one LAPACK solve for the arms. The
+script checks that it gives coop_dynamics' torques (and capacities) before timing anything.
+
+Rows (each: ours µs, anchor µs, ratio, goal):
+
+* one-sample ``inverse_dynamics`` per method (ratio ours / anchor, goal <= 0.25);
+* ``Controller.step`` per method, what id_node calls per message (ours / anchor, goal <= 0.25;
+  paper also <= 15 µs absolute);
+* inverse dynamics of the whole trajectory, one vectorised call, against the anchor's
+  per-sample loop (speed-up anchor / ours, goal >= 10);
+* the exact DLCC (``load_capacity``) against (a) the anchor's per-sample loop computing the same
+  affine payload terms and the same closed form (goal >= 10) and (b) our own bisection
+  ``load_capacity_bisection`` to 1e-6 kg (goal >= 30; the number of full ID solves it made
+  is printed, and the closed form's cost in trajectory-ID units);
+* the bounded QP distribution, a single-sample ``inverse_dynamics(..., "bounded")`` call, median
+  over every 20th sample (goal <= 200 µs);
+* a 2 s forward simulation at 1 ms (``simulate``): wall time, real-time factor (goal >= 2).
+
+Timing: ours and the anchor are measured in interleaved rounds (so both see the same load on
+this shared 2-core machine), each row the best round of ``--repeat``-scaled rounds; the load
+average is printed at the start and the end.
 """
 from __future__ import annotations
 
 import argparse
 import json
+import os
+import platform
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -20,171 +49,254 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "test"))
+sys.path.insert(0, str(ROOT / "benchmarks"))
 
+import coop_dynamics.capacity as capacity_module  # noqa: E402
 from coop_dynamics.capacity import load_capacity, load_capacity_bisection  # noqa: E402
+from coop_dynamics.control import Controller  # noqa: E402
 from coop_dynamics.distribution import inverse_dynamics  # noqa: E402
+from coop_dynamics.kinematics import object_pose  # noqa: E402
 from coop_dynamics.model import load_system  # noqa: E402
-from coop_dynamics.rotations import skew  # noqa: E402
+from coop_dynamics.rotations import rotation_exp  # noqa: E402
 from coop_dynamics.simulation import simulate  # noqa: E402
+from coop_dynamics.trajectory import closed_chain_ik, object_path_from_joints, quintic_path  # noqa: E402
+from lean_pinocchio import _Alternatives  # noqa: E402  (LeanPinocchio + the routes it did not keep)
+
+METHODS = ("zero_internal", "optimal")
 
 
-def best_of(fn, repeat: int, number: int = 1) -> float:
-    """Smallest mean time per call over ``repeat`` rounds of ``number`` calls, s."""
-    best = np.inf
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        for _ in range(number):
-            fn()
-        best = min(best, (time.perf_counter() - t0) / number)
+def best_of(fns, rounds: int, number: int = 1) -> list[float]:
+    """Smallest mean time per call (s) of each function, their rounds interleaved."""
+    best = [np.inf] * len(fns)
+    for _ in range(rounds):
+        for i, fn in enumerate(fns):
+            t0 = time.perf_counter()
+            for _ in range(number):
+                fn()
+            best[i] = min(best[i], (time.perf_counter() - t0) / number)
     return best
 
 
-class PinocchioID:
-    """The closed-chain inverse dynamics with Pinocchio's arm terms (per sample)."""
-
-    def __init__(self, system) -> None:
-        import pinocchio as pin
-        from oracles import arm_model
-
-        self.pin = pin
-        self.system = system
-        self.models = [arm_model(arm, system.gravity) for arm in system.arms]
-        self.datas = [m.createData() for m, _ in self.models]
-        self.rows = list(system.task_rows)
-
-    def __call__(self, q, dq, ddq, method: str):
-        pin, s, rows = self.pin, self.system, self.rows
-        d, r = s.task_dim, len(s.arms)
-        taus, jts, svec = [], [], []
-        acc_c = None
-        for k, ((model, ee), data, sl, arm) in enumerate(zip(self.models, self.datas, s.arm_slices, s.arms)):
-            qk, vk, ak = q[sl], dq[sl], ddq[sl]
-            taus.append(pin.rnea(model, data, qk, vk, ak).copy())  # I ddq - Re
-            pin.forwardKinematics(model, data, qk, vk, ak)
-            pin.updateFramePlacements(model, data)
-            pin.computeJointJacobians(model, data, qk)
-            jac = pin.getFrameJacobian(model, data, ee, pin.LOCAL_WORLD_ALIGNED)[rows]
-            jts.append(jac.T)
-            rot = data.oMf[ee].rotation
-            sk = rot @ arm.grasp_position
-            svec.append(sk)
-            if k == 0:
-                a = pin.getFrameClassicalAcceleration(model, data, ee, pin.LOCAL_WORLD_ALIGNED).vector
-                w = pin.getFrameVelocity(model, data, ee, pin.LOCAL_WORLD_ALIGNED).angular
-                alpha = a[3:]
-                a_c = a[:3] + np.cross(alpha, sk) + np.cross(w, np.cross(w, sk))
-                rot_c = rot @ arm.grasp_rotation
-                kc = rot_c @ s.obj.inertia @ rot_c.T
-                y6 = np.concatenate([s.obj.mass * (a_c - s.gravity), kc @ alpha + np.cross(w, kc @ w)])
-        y = y6[rows]
-        w_inv = []
-        for sk in svec:
-            m = np.eye(6)
-            m[3:, :3] = skew(sk)
-            w_inv.append(m[rows][:, rows])
-        w_plus = np.vstack(w_inv) / r
-        f0 = w_plus @ y
-        jt = np.zeros((s.dof, r * d))
-        for k, sl in enumerate(s.arm_slices):
-            jt[sl, k * d:(k + 1) * d] = jts[k]
-        tau0 = np.concatenate(taus) + jt @ f0
-        if method == "zero_internal":
-            return tau0
-        v = np.zeros((r * d, (r - 1) * d))
-        for k in range(1, r):
-            v[:d, (k - 1) * d:k * d] = -w_inv[0]
-            v[k * d:(k + 1) * d, (k - 1) * d:k * d] = w_inv[k]
-        g = jt @ v
-        z = -np.linalg.solve(g.T @ g, g.T @ tau0)
-        return tau0 + g @ z
+def load_average() -> list[float]:
+    return [round(x, 2) for x in os.getloadavg()]
 
 
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--repeat", type=int, default=5)
-    ap.add_argument("--json", help="write the results here")
-    args = ap.parse_args(argv)
-    system = load_system(ROOT / "config" / "paper.yaml")
-    rows_out = []
-
+def workload(name: str, quick: bool):
+    """(system, trajectory, object path, how it was made) of one benchmark system."""
+    system = load_system(ROOT / "config" / f"{name}.yaml")
+    if system.workspace == "planar":
+        traj = simulate(system, None, 2.0, 1e-3)
+        return system, traj, object_path_from_joints(system, traj), "2 s run under the constant torques"
+    # quick: 0.2 s, the move scaled by (0.2 / 2)^2 so the accelerations are the full run's
+    duration, scale = (0.2, 0.01) if quick else (2.0, 1.0)
+    p0, r0 = object_pose(system, system.initial_positions)
+    move, turn = scale * np.array([0.05, 0.0, 0.0]), scale * np.array([0.0, 0.0, 0.1])
+    path = quintic_path(p0, r0, p0 + move, rotation_exp(turn) @ r0, duration, 1e-3)
     t0 = time.perf_counter()
-    traj = simulate(system, None, 2.0, 1e-3)
-    t_sim = time.perf_counter() - t0
-    q, dq, ddq = traj.q, traj.dq, traj.ddq
-    k = 700
-    pid = PinocchioID(system)
-    for method in ("zero_internal", "optimal"):
-        ours = inverse_dynamics(system, q[k], dq[k], ddq[k], method).tau
-        theirs = pid(q[k], dq[k], ddq[k], method)
-        assert np.allclose(ours, theirs, atol=1e-9), (method, ours, theirs)
-        t_ours = best_of(lambda: inverse_dynamics(system, q[k], dq[k], ddq[k], method), args.repeat, 200)
-        t_pin = best_of(lambda: pid(q[k], dq[k], ddq[k], method), args.repeat, 200)
-        rows_out.append({"what": f"one ID step incl. kinematics, {method}", "ours_s": t_ours, "reference_s": t_pin,
-                         "reference": "Pinocchio per sample", "ratio": t_ours / t_pin, "goal": "<= 1.0"})
-    for method in ("zero_internal", "optimal"):
-        t_ours = best_of(lambda: inverse_dynamics(system, q, dq, ddq, method), args.repeat)
-        t_pin = best_of(lambda: [pid(q[i], dq[i], ddq[i], method) for i in range(len(q))], max(1, args.repeat // 2))
-        rows_out.append({"what": f"ID of {len(q)}-sample trajectory, {method}", "ours_s": t_ours, "reference_s": t_pin,
-                         "reference": "Pinocchio per-sample loop", "ratio": t_pin / t_ours, "goal": ">= 10 (speed-up)"})
-    import coop_dynamics.capacity as capacity_module
+    traj = closed_chain_ik(system, path)
+    how = (f"quintic move {move[0] * 100:g} cm, {turn[2]:g} rad over {duration:g} s "
+           f"(closed_chain_ik {time.perf_counter() - t0:.1f} s)")
+    return system, traj, path, how
 
+
+def reference_sample(system, path, k: int):
+    """The path's sample k, nudged (2 mm, 0.01 rad, a little twist) so the PD terms are not zero."""
+    planar = system.task_dim == 3
+    dp = np.array([2e-3, -1e-3, 0.0 if planar else 1e-3])
+    dr = np.array([0.0, 0.0, 0.01]) if planar else np.array([0.005, -0.005, 0.01])
+    dv = np.array([0.01, 0.01, 0.0, 0.0, 0.0, 0.02]) if planar else np.full(6, 0.01)
+    return path.position[k] + dp, rotation_exp(dr) @ path.rotation[k], path.velocity[k] + dv, path.acceleration[k]
+
+
+def rel_err(a, b) -> float:
+    b = np.asarray(b, float)
+    return float(np.max(np.abs(np.asarray(a, float) - b))) / max(1.0, float(np.max(np.abs(b))))
+
+
+def bench_system(name: str, args, rows: list[dict]) -> dict:
+    rep = args.repeat
+    system, traj, path, how = workload(name, args.quick)
+    q, dq, ddq, t = traj.q, traj.dq, traj.ddq, traj.t
+    n_t = len(t)
+    anchor = _Alternatives(system)  # a LeanPinocchio; its textbook route is quoted beside the one-sample rows
+    k = int(0.35 * (n_t - 1))  # mid-move: velocities and accelerations are not zero
+    qk, dqk, ddqk = q[k], dq[k], ddq[k]
+    ref = reference_sample(system, path, k)
+    kp, kd = np.full(6, 100.0), np.full(6, 20.0)
+    info = {"system": name, "samples": n_t, "trajectory": how, "sample": k}
+    print(f"\n{name}: {system.dof} joints, {n_t} samples ({how}); single-sample rows at sample {k}")
+
+    def row(what, ours, anchor_s=None, ratio=None, goal="", met=None, note=""):
+        r = {"system": name, "what": what, "ours_us": ours * 1e6,
+             "anchor_us": None if anchor_s is None else anchor_s * 1e6,
+             "ratio": ratio, "goal": goal, "met": met, "note": note}
+        rows.append(r)
+        return r
+
+    # -- the anchor computes our numbers (or every ratio below is meaningless)
+    for method in METHODS:
+        err = rel_err(anchor.inverse_dynamics(qk, dqk, ddqk, method),
+                      inverse_dynamics(system, qk, dqk, ddqk, method).tau)
+        c = Controller(system, method, kp=kp, kd=kd)
+        err2 = rel_err(anchor.control_step(qk, dqk, *ref, kp, kd, method), c.step(qk, dqk, *ref).result.tau)
+        assert err < 1e-9 and err2 < 1e-9, (name, method, err, err2)
+
+    # -- one sample
+    single_rounds, number = (6, 100) if args.quick else (max(4 * rep, 20), 200)
+    textbook = {"zero_internal": anchor.zero_internal_textbook, "optimal": anchor.optimal_frame_jacobians}
+    for method in METHODS:
+        t_ours, t_anchor, t_text = best_of([lambda: inverse_dynamics(system, qk, dqk, ddqk, method),
+                                            lambda: anchor.inverse_dynamics(qk, dqk, ddqk, method),
+                                            lambda: textbook[method](qk, dqk, ddqk)], single_rounds, number)
+        ratio = t_ours / t_anchor
+        what = ("rnea + FK + frame terms + Y, J^T W^+ Y in numpy" if method == "zero_internal"
+                else "computeFrameJacobian x r instead of data.J")
+        row(f"inverse_dynamics, one sample, {method}", t_ours, t_anchor, ratio, "ours/anchor <= 0.25", ratio <= 0.25,
+            f"anchor's other route ({what}): {t_text * 1e6:.1f} µs, ours/that {t_ours / t_text:.2f}")
+    for method in METHODS:
+        c = Controller(system, method, kp=kp, kd=kd)
+        t_ours, t_anchor = best_of([lambda: c.step(qk, dqk, *ref),
+                                    lambda: anchor.control_step(qk, dqk, *ref, kp, kd, method)],
+                                   single_rounds, number)
+        ratio = t_ours / t_anchor
+        goal, met = "ours/anchor <= 0.25", ratio <= 0.25
+        if system.workspace == "planar":
+            goal, met = goal + " and ours <= 15 µs", met and t_ours <= 15e-6
+        row(f"Controller.step, {method}", t_ours, t_anchor, ratio, goal, met,
+            ("compiled kernel" if c.compiled else "numpy reference (kernel not built)") + "; ours returns the lazy output")
+
+    # -- whole trajectory
+    traj_rounds = 2 if args.quick else max(2 * rep, 3)
+    for method in METHODS:
+        ours_tau = inverse_dynamics(system, q, dq, ddq, method).tau
+        assert rel_err(anchor.trajectory_inverse_dynamics(q, dq, ddq, method), ours_tau) < 1e-9
+        t_ours, t_anchor = best_of([lambda: inverse_dynamics(system, q, dq, ddq, method),
+                                    lambda: anchor.trajectory_inverse_dynamics(q, dq, ddq, method)], traj_rounds)
+        ratio = t_anchor / t_ours
+        row(f"inverse dynamics of the {n_t}-sample trajectory, {method}", t_ours, t_anchor, ratio,
+            "anchor/ours >= 10", ratio >= 10, "anchor: per-sample loop")
+
+    # -- exact DLCC
     solves = [0]
 
     def counted_inverse_dynamics(*a, **kw):
         solves[0] += 1
         return inverse_dynamics(*a, **kw)
 
-    for method in ("zero_internal", "optimal"):
-        exact = load_capacity(system, traj.t, q, dq, ddq, method).capacity_kg
-        t_exact = best_of(lambda: load_capacity(system, traj.t, q, dq, ddq, method), args.repeat)
-        t_id = best_of(lambda: inverse_dynamics(system, q, dq, ddq, method), args.repeat)
-        # the ratio is about the bisection's number of full ID solves: the closed form costs
-        # about one (the table prints both, and the bisection at its default tolerance too)
-        for tol in (1e-6, 1e-7):
+    for method in METHODS:
+        exact = load_capacity(system, t, q, dq, ddq, method).capacity_kg
+        mine = anchor.capacity(q, dq, ddq, method)
+        assert (np.isnan(mine) and np.isnan(exact)) or abs(mine - exact) <= 1e-9 * max(1.0, abs(exact)), \
+            (name, method, exact, mine)
+        t_exact, t_anchor, t_id = best_of([lambda: load_capacity(system, t, q, dq, ddq, method),
+                                           lambda: anchor.capacity(q, dq, ddq, method),
+                                           lambda: inverse_dynamics(system, q, dq, ddq, method)], traj_rounds)
+        ratio = t_anchor / t_exact
+        row(f"exact DLCC ({exact:.4f} kg), {method}", t_exact, t_anchor, ratio, "anchor/ours >= 10", ratio >= 10,
+            f"anchor: per-sample payload terms + the same closed form; ours = {t_exact / t_id:.2f} trajectory IDs")
+        t_bis = np.inf
+        for _ in range(1 if args.quick else max(1, rep // 2)):
             solves[0] = 0
             capacity_module.inverse_dynamics = counted_inverse_dynamics
             try:
                 t0 = time.perf_counter()
-                bis = load_capacity_bisection(system, traj.t, q, dq, ddq, method, tolerance=tol)
-                t_bis = time.perf_counter() - t0
+                bis = load_capacity_bisection(system, t, q, dq, ddq, method, tolerance=1e-6)
+                t_bis = min(t_bis, time.perf_counter() - t0)
             finally:
                 capacity_module.inverse_dynamics = inverse_dynamics
-            assert abs(bis - exact) < 1e-6, (exact, bis)  # the same answer to 1e-6 kg
-            rows_out.append({"what": f"capacity, {method} ({exact:.4f} kg), bisection to {tol:g} kg",
-                             "ours_s": t_exact, "reference_s": t_bis,
-                             "reference": f"bisection: {solves[0]} ID solves; closed form = {t_exact / t_id:.2f} ID",
-                             "ratio": t_bis / t_exact, "goal": ">= 30 (speed-up)"})
-    from coop_dynamics.bounded import bounded_distribution
-    from coop_dynamics.capacity import best_capacity
-    from coop_dynamics.closed_chain import chain_terms
+        assert (np.isnan(bis) and np.isnan(exact)) or abs(bis - exact) < 1e-6, (name, method, exact, bis)  # to 1e-6 kg
+        ratio = t_bis / t_exact
+        row(f"exact DLCC vs bisection to 1e-6 kg, {method}", t_exact, None, ratio, "bisection/ours >= 30", ratio >= 30,
+            f"bisection {t_bis * 1e3:.1f} ms, {solves[0]} trajectory ID solves")
 
-    sub = slice(0, len(q), 20)
-    terms_sub = [chain_terms(system, q[i], dq[i]) for i in range(0, len(q), 20)]
+    # -- bounded QP, single-sample calls
+    fb, mb = (0.5, 0.1) if system.workspace == "planar" else (5.0, 1.0)
     per = []
-    for j, i in enumerate(range(0, len(q), 20)):
-        t0 = time.perf_counter()
-        bounded_distribution(system, q[i], dq[i], ddq[i], force_bound=0.5, moment_bound=0.1, terms=terms_sub[j])
-        per.append(time.perf_counter() - t0)
-    t_batch = best_of(lambda: bounded_distribution(system, q[sub], dq[sub], ddq[sub], force_bound=0.5,
-                                                   moment_bound=0.1), 1)
-    rows_out.append({"what": "bounded QP distribution, median per sample (single-sample call)",
-                     "ours_s": float(np.median(per)), "reference_s": 200e-6, "reference": "goal 200 us",
-                     "ratio": 200e-6 / float(np.median(per)), "goal": ">= 1 (i.e. <= 200 us)"})
-    rows_out.append({"what": "bounded QP distribution, per sample in a batch",
-                     "ours_s": t_batch / len(range(0, len(q), 20)), "reference_s": 200e-6, "reference": "goal 200 us",
-                     "ratio": 200e-6 / (t_batch / len(range(0, len(q), 20))), "goal": ">= 1"})
-    t_best = best_of(lambda: best_capacity(system, traj.t, q, dq, ddq), 1)
-    rows_out.append({"what": f"best achievable capacity, {len(q)} samples (LP)", "ours_s": t_best,
-                     "reference_s": 2.0, "reference": "goal 2 s", "ratio": 2.0 / t_best, "goal": ">= 1 (i.e. <= 2 s)"})
-    rows_out.append({"what": "2 s forward simulation at 1 ms (RK4 + projection)", "ours_s": t_sim, "reference_s": 2.0,
-                     "reference": "simulated time", "ratio": 2.0 / t_sim, "goal": ">= 2 (i.e. <= 1 s)"})
-    print(f"{'benchmark':58s} {'ours':>10s} {'reference':>10s} {'ratio':>8s}  goal")
-    for r in rows_out:
-        print(f"{r['what']:58s} {r['ours_s'] * 1e3:8.3f}ms {r['reference_s'] * 1e3:8.3f}ms {r['ratio']:8.2f}  {r['goal']}"
-              f"  [{r['reference']}]")
+    for i in range(0, n_t, 20):
+        per.append(min(best_of([lambda: inverse_dynamics(system, q[i], dq[i], ddq[i], "bounded",
+                                                         internal_force_bound=fb, internal_moment_bound=mb)],
+                               3 if args.quick else 5)))
+    med = float(np.median(per))
+    row("bounded QP, single-sample inverse_dynamics call (median)", med, None, None, "<= 200 µs", med <= 200e-6,
+        f"|F_I| <= {fb:g} N, {mb:g} N m; {len(per)} samples, max {max(per) * 1e6:.0f} µs")
+
+    # -- forward simulation (counting the steps whose loop closure needed the numpy projection)
+    import coop_dynamics.simulation as simulation_module
+
+    projections = [0]
+    project_position = simulation_module.project_position
+
+    def counted_projection(*a, **kw):
+        projections[0] += 1
+        return project_position(*a, **kw)
+
+    simulation_module.project_position = counted_projection
+    try:
+        t_sim = min(best_of([lambda: simulate(system, None, 2.0, 1e-3)], 1 if args.quick else 3))
+    finally:
+        simulation_module.project_position = project_position
+    runs = 1 if args.quick else 3
+    row("2 s forward simulation at 1 ms (simulate)", t_sim, None, 2.0 / t_sim, "real-time factor >= 2",
+        2.0 / t_sim >= 2, f"ratio = simulated / wall time; {(projections[0] - runs) // runs} of 2000 steps "
+                          "re-projected by the numpy project_position/velocity")
+    return info
+
+
+def fmt_us(x) -> str:
+    if x is None:
+        return "—"
+    return f"{x:.1f}" if x < 1000 else f"{x:,.0f}"
+
+
+def table(rows: list[dict]) -> str:
+    lines = ["| system | benchmark | ours µs | anchor µs | ratio | goal | met | note |",
+             "|---|---|---:|---:|---:|---|---|---|"]
+    for r in rows:
+        ratio = "—" if r["ratio"] is None else f"{r['ratio']:.3g}"
+        met = "—" if r["met"] is None else ("yes" if r["met"] else "**no**")
+        lines.append(f"| {r['system']} | {r['what']} | {fmt_us(r['ours_us'])} | {fmt_us(r['anchor_us'])} | {ratio} | "
+                     f"{r['goal']} | {met} | {r['note']} |")
+    return "\n".join(lines)
+
+
+def code_state() -> dict:
+    def git(*cmd):
+        try:
+            return subprocess.run(["git", *cmd], cwd=ROOT, capture_output=True, text=True, timeout=10).stdout.strip()
+        except (OSError, subprocess.SubprocessError):
+            return ""
+
+    import pinocchio as pin
+
+    from coop_dynamics import kernel
+
+    return {"git_head": git("rev-parse", "--short", "HEAD"),
+            "coop_dynamics_modified": bool(git("status", "--porcelain", "coop_dynamics")),
+            "compiled_kernel": kernel.available(), "pinocchio": pin.__version__, "numpy": np.__version__,
+            "python": platform.python_version()}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--repeat", type=int, default=5, help="scales the number of timing rounds (default 5)")
+    ap.add_argument("--quick", action="store_true", help="a fast smoke run: 0.2 s Panda move, few rounds")
+    ap.add_argument("--json", help="write the results here")
+    ap.add_argument("--systems", default="paper,two_pandas", help="config names (default paper,two_pandas)")
+    args = ap.parse_args(argv)
+    t_start = time.perf_counter()
+    load_start = load_average()
+    state = code_state()
+    print(f"load average at start: {load_start}; {state}")
+    rows: list[dict] = []
+    infos = [bench_system(name, args, rows) for name in args.systems.split(",")]
+    load_end = load_average()
+    print()
+    print(table(rows))
+    print(f"\nload average at start {load_start}, at end {load_end}; wall {time.perf_counter() - t_start:.0f} s")
     if args.json:
-        Path(args.json).write_text(json.dumps(rows_out, indent=2))
+        Path(args.json).write_text(json.dumps({"rows": rows, "systems": infos, "load_average_start": load_start,
+                                               "load_average_end": load_end, "code": state,
+                                               "quick": args.quick, "repeat": args.repeat}, indent=2))
     return 0
 
 
