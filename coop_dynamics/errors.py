@@ -52,7 +52,3 @@ class LoopClosureError(CoopDynamicsError, ValueError):
 
 class TrajectoryError(CoopDynamicsError, ValueError):
     """A trajectory (CSV, reference or joint path) is malformed or cannot be followed."""
-
-
-class InfeasiblePayloadError(CoopDynamicsError):
-    """No payload at all keeps every joint inside its torque-speed envelope."""

@@ -31,13 +31,6 @@ def object_bias_wrench(obj: RigidObject, rotation: np.ndarray, omega: np.ndarray
     return np.concatenate([lin, cross(omega, kw)], -1)
 
 
-def object_wrench(obj: RigidObject, rotation: np.ndarray, omega: np.ndarray, acceleration: np.ndarray,
-                  gravity: np.ndarray) -> np.ndarray:
-    """Y of eq. (11): wrench at C needed for the 6-D acceleration ``[a_C; dw]``, ``(..., 6)``."""
-    m = object_mass_matrix(obj, rotation)
-    return np.einsum("...ij,...j->...i", m, acceleration) + object_bias_wrench(obj, rotation, omega, gravity)
-
-
 def object_kinetic_energy(obj: RigidObject, rotation: np.ndarray, velocity: np.ndarray) -> np.ndarray:
     """``1/2 v^T diag(m, K_c) v`` of the 6-D twist ``[v_C; w]`` at C, J."""
     m = object_mass_matrix(obj, rotation)

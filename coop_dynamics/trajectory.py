@@ -165,12 +165,3 @@ def _solve_rows(jac: np.ndarray, rhs: np.ndarray) -> np.ndarray:
     if jac.shape[-1] == jac.shape[-2]:
         return np.linalg.solve(jac, rhs[..., None])[..., 0]
     return np.einsum("...ij,...j->...i", np.linalg.pinv(jac), rhs)
-
-
-def current_object_pose(system: System, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Object pose (C, rotation) at joint angles ``q`` through arm 1."""
-    from .kinematics import object_pose
-
-    return object_pose(system, q)
-
-

@@ -26,6 +26,13 @@ if [ "$workers" != 0 ]; then
     xdist=(-n "$workers")
 fi
 
+if [ "$*" = "test" ]; then  # the whole suite: the lint step first (ruff.toml: pyflakes rules, syntax)
+    echo "[test] $COOP_VENV/bin/ruff check ."
+    if ! "$COOP_VENV/bin/ruff" check .; then
+        echo "[test] FAILED: ruff check found problems (see above)" >&2
+        exit 1
+    fi
+fi
 echo "[test] $COOP_VENV/bin/python -m pytest -q ${xdist[*]} $*"
 rc=0
 "$COOP_VENV/bin/python" -m pytest -q "${xdist[@]}" "$@" || rc=$?

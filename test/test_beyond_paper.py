@@ -21,7 +21,6 @@ constant torques (module fixtures), and closed-chain IK of quintic object moves.
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 import pytest
@@ -29,7 +28,7 @@ from scipy.interpolate import CubicSpline
 from scipy.optimize import linprog, minimize, nnls
 
 from core_fixtures import assert_close, paper_dict, paper_system, rot_z
-from coop_dynamics.bounded import bounded_distribution, internal_bounds, least_distance_qp
+from coop_dynamics.bounded import bounded_distribution, internal_bounds
 from coop_dynamics.capacity import (best_capacity, envelope_violation, load_capacity, load_capacity_bisection,
                                     payload_torque_terms, torque_envelope)
 from coop_dynamics.capacity_curve import capacity_curve, plot_capacity_curve
@@ -292,27 +291,6 @@ def test_infeasible_samples_are_flagged(system, rotation):
     assert np.all(np.abs(z[:, :2]) <= fb * (1 + 1e-12)) and np.all(np.abs(z[:, 2]) <= mb * (1 + 1e-12))
     fd = forward_dynamics(system, traj.q, traj.dq, b.tau)
     assert_close(fd.ddq, traj.ddq, 1e-8, "motion at infeasible samples", scale=max(1.0, np.abs(traj.ddq).max()))
-
-
-def test_bounded_qp_time_per_sample(system, run):
-    """Measured, printed, not asserted: one sample through bounded_distribution, and the bare QP."""
-    fb, mb = 0.05, 0.05
-    tight = scaled_motors(0.25)
-    whole, bare = [], []
-    g, tau0, lo, hi = qp_data(tight, run)
-    zb = internal_bounds(tight, fb, mb)
-    for i in range(len(run.t)):
-        t0 = time.perf_counter()
-        bounded_distribution(tight, run.q[i], run.dq[i], run.ddq[i], None, fb, mb)
-        whole.append(time.perf_counter() - t0)
-        a, rhs = constraints(g[i], tau0[i], lo[i], hi[i], zb, envelope=True)
-        h = g[i].T @ g[i]
-        c = g[i].T @ tau0[i]
-        t0 = time.perf_counter()
-        least_distance_qp(h, c, a, rhs)
-        bare.append(time.perf_counter() - t0)
-    print(f"\nbounded distribution, one sample: median {1e6 * np.median(whole):.0f} us "
-          f"(QP alone {1e6 * np.median(bare):.0f} us)")
 
 
 def test_bounded_capacity_equals_best_capacity_with_the_same_bounds(system, run):

@@ -6,7 +6,7 @@ import re
 import numpy as np
 import pytest
 
-from core_fixtures import PAPER_YAML, assert_close, paper_dict, paper_system, paper_text, three_arm_dict
+from core_fixtures import assert_close, paper_dict, paper_system, paper_text, three_arm_dict
 from coop_dynamics.errors import ConfigError
 from coop_dynamics.kinematics import end_effector_poses, loop_closure_error, object_poses_from_arms
 from coop_dynamics.model import box_inertia, load_system, system_from_dict

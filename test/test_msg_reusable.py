@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-pytest.importorskip("rclpy")
+import rclpy  # noqa: E402,F401  (a missing ROS wheel fails here, never skips)
 
 from msg_adapters import joint_state_msg, odometry_from_msg, odometry_msg  # noqa: E402
 from msg_adapters.reusable import ClockBuffer, JointStateBuffer, OdometryBuffer  # noqa: E402

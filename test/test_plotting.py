@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-matplotlib = pytest.importorskip("matplotlib")
-rosbags_rosbag2 = pytest.importorskip("rosbags.rosbag2")
+import matplotlib  # noqa: E402,F401  (needed: fails, never skips)
+import rosbags.rosbag2 as rosbags_rosbag2  # noqa: E402,F401
 
 from matplotlib.image import imread  # noqa: E402
 from rosbags.rosbag2 import StoragePlugin, Writer  # noqa: E402

@@ -9,9 +9,8 @@ from __future__ import annotations
 
 import time
 
-import pytest
 
-recorder_node = pytest.importorskip('coop_dynamics.nodes.recorder_node', reason='needs rclpy')
+from coop_dynamics.nodes import recorder_node  # noqa: E402  (needs rclpy: fails without it)
 
 TOPICS = ["/arm1/joint_states", "/arm2/joint_states", "/object/state", "/clock"]
 

@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 import yaml
 
-pytest.importorskip("rclpy")
+import rclpy  # noqa: E402,F401  (a missing ROS wheel fails here, never skips)
 from rclpy.serialization import serialize_message  # noqa: E402
 
 from mcap.reader import make_reader  # noqa: E402

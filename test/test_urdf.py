@@ -23,7 +23,7 @@ import numpy as np
 import pytest
 import yaml
 
-pin = pytest.importorskip("pinocchio")
+import pinocchio as pin  # noqa: E402  (the oracle fails, never skips)
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import oracles  # noqa: E402

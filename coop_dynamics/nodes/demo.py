@@ -141,7 +141,6 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     """The demo; returns the summary (also written to summary.json)."""
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
-    from rclpy.executors import SingleThreadedExecutor
     from rclpy.task import Future
 
     from coop_dynamics.model import default_config_path, load_system
