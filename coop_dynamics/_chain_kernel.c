@@ -240,7 +240,9 @@ static double condition_number(int rows, int cols, const double *a, int lda)
             for (int q = p + 1; q < k; q++) {
                 double al = 0.0, be = 0.0, ga = 0.0;
                 for (int i = 0; i < m; i++) { al += b[p][i] * b[p][i]; be += b[q][i] * b[q][i]; ga += b[p][i] * b[q][i]; }
-                if (ga == 0.0 || fabs(ga) <= 1e-15 * sqrt(al * be)) continue;
+                /* columns orthogonal to 1e-9 of their norms: the singular values are then exact to
+                 * ~1e-18 relative (their error is second order in the remaining coupling) */
+                if (ga == 0.0 || fabs(ga) <= 1e-9 * sqrt(al * be)) continue;
                 rotated = 1;
                 double zeta = (be - al) / (2.0 * ga);
                 double t = (zeta >= 0.0 ? 1.0 : -1.0) / (fabs(zeta) + sqrt(1.0 + zeta * zeta));
