@@ -24,8 +24,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg.lapack import dpotrf, dtrtri
-from scipy.optimize import nnls
 
 from .capacity import torque_envelope
 from .closed_chain import ChainTerms, chain_terms
@@ -40,6 +38,9 @@ def least_distance_qp(h_mat: np.ndarray, c: np.ndarray, a: np.ndarray, b: np.nda
     Returns:
         (z, feasible). When infeasible, z is the unconstrained minimiser.
     """
+    from scipy.linalg.lapack import dpotrf, dtrtri  # here: the compiled kernel's path never loads scipy.optimize
+    from scipy.optimize import nnls
+
     # H = R^T R (Cholesky, R upper); the matrices are tiny ((r-1) d square), so the explicit
     # inverse R^-1 is cheapest (LAPACK directly: numpy.linalg's wrappers cost 5x the work here)
     r_up, info = dpotrf(h_mat, lower=0, clean=1)
@@ -130,6 +131,13 @@ def bounded_distribution(system: System, q: np.ndarray, dq: np.ndarray, ddq: np.
     w = validate_weights(system, weights)
     q = np.asarray(q, dtype=float)
     single = q.ndim == 1
+    if single and terms is None and np.shape(dq) == np.shape(ddq) == q.shape:
+        from .kernel import bounded_settings, workspace_for
+
+        ws = workspace_for(system)
+        if ws is not None:  # one sample through the compiled kernel, QP included
+            tau, f, z, y, acc, ok = ws.inverse_dynamics(q, dq, ddq, "bounded", w, bounded_settings(fb, mb, envelope))
+            return BoundedResult(tau, f, z, y, acc, "bounded", ok)
     q2, dq2, ddq2 = (np.atleast_2d(np.asarray(x, dtype=float)) for x in (q, dq, ddq))
     d, r = system.task_dim, len(system.arms)
     from .kernel import workspace_for

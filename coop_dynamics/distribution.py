@@ -79,9 +79,14 @@ def validate_weights(system: System, weights: Sequence[float] | np.ndarray | Non
         ValueError: wrong length, non-finite or non-positive entries (message names the entry).
     """
     if weights is None:
-        return np.ones(system.dof)
+        ones = system.__dict__.get("_unit_weights")  # read-only, kept on the (immutable) system
+        if ones is None:
+            ones = np.ones(system.dof)
+            ones.setflags(write=False)
+            ones = system.__dict__.setdefault("_unit_weights", ones)
+        return ones
     w = np.asarray(weights, dtype=float).reshape(-1)
-    if w.shape == (system.dof,) and bool(np.all(w > 0)) and bool(np.all(w < np.inf)):
+    if w.shape == (system.dof,) and w.min() > 0.0 and w.max() < np.inf:  # (NaN fails both)
         return w
     if w.shape != (system.dof,):
         raise ValueError(f"joint_weights: expected {system.dof} values (one per joint), got {w.size}")
