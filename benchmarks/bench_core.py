@@ -60,21 +60,9 @@ from coop_dynamics.model import load_system  # noqa: E402
 from coop_dynamics.rotations import rotation_exp  # noqa: E402
 from coop_dynamics.simulation import simulate  # noqa: E402
 from coop_dynamics.trajectory import closed_chain_ik, object_path_from_joints, quintic_path  # noqa: E402
-from lean_pinocchio import _Alternatives  # noqa: E402  (LeanPinocchio + the routes it did not keep)
+from lean_pinocchio import _Alternatives, best_of  # noqa: E402  (LeanPinocchio + the routes it did not keep)
 
 METHODS = ("zero_internal", "optimal")
-
-
-def best_of(fns, rounds: int, number: int = 1) -> list[float]:
-    """Smallest mean time per call (s) of each function, their rounds interleaved."""
-    best = [np.inf] * len(fns)
-    for _ in range(rounds):
-        for i, fn in enumerate(fns):
-            t0 = time.perf_counter()
-            for _ in range(number):
-                fn()
-            best[i] = min(best[i], (time.perf_counter() - t0) / number)
-    return best
 
 
 def load_average() -> list[float]:

@@ -451,8 +451,8 @@ class _Alternatives(LeanPinocchio):
         return tau - np.linalg.solve(gt.dot(gt.T), gt.dot(tau)).dot(gt)
 
 
-def _interleaved_best_us(fns, rounds: int = 60, number: int = 200) -> list[float]:
-    """Best mean time per call (µs) of each function, the rounds of all functions interleaved (shared load)."""
+def best_of(fns, rounds: int, number: int = 1) -> list[float]:
+    """Smallest mean time per call (s) of each function, their rounds interleaved (so all see the same load)."""
     import time
 
     best = [np.inf] * len(fns)
@@ -462,7 +462,12 @@ def _interleaved_best_us(fns, rounds: int = 60, number: int = 200) -> list[float
             for _ in range(number):
                 fn()
             best[i] = min(best[i], (time.perf_counter() - t0) / number)
-    return [b * 1e6 for b in best]
+    return best
+
+
+def _interleaved_best_us(fns, rounds: int = 60, number: int = 200) -> list[float]:
+    """:func:`best_of` in µs."""
+    return [b * 1e6 for b in best_of(fns, rounds, number)]
 
 
 def main(argv=None) -> int:  # pragma: no cover - a measurement, run by hand
