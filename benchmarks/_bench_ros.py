@@ -3,12 +3,16 @@
 Also a small command line for the helper processes the benchmarks start (run with the venv's
 python; every mode prints one JSON line ``{"ready": ...}`` when its graph is matched):
 
-    _bench_ros.py echo --prefix /echo_st --executor single|multi|events
+    _bench_ros.py echo --prefix /echo_st --executor single|multi|events [--config FILE]
         bare rclpy echo node (SingleThreadedExecutor, MultiThreadedExecutor(num_threads=2), or
         rclpy.experimental.EventsExecutor spun by :func:`spin_events`, as id_node does): subscribes ``<prefix>/<arm>/joint_states`` of every arm and,
         each time every arm has delivered a fresh message, publishes one
         ``std_msgs/Float64MultiArray`` on every ``<prefix>/<arm>/effort_commands`` (the
-        message pattern of id_node, no computation).
+        message pattern of id_node, no computation). Arms and efforts per arm from the system
+        ``--config`` (as id_node), else ``--arms`` / ``--dof`` (default arm1,arm2 x 3).
+    _bench_ros.py stepper --steps 1000 --dt-ns 1000000 [--config FILE]
+        bare lockstep "plant" (no physics, plant_node's protocol and message sizes; see
+        :func:`_stepper_main`).
     _bench_ros.py publish --rate 1000 --duration 10
         publishes every control topic of the paper's system at ``rate`` Hz (reliable, depth
         ``--depth``) once every topic has a matched subscription, then waits until everything
@@ -269,9 +273,13 @@ def install_fingerprint() -> dict[str, Any]:
     except (OSError, subprocess.TimeoutExpired):
         pass
     site = list((install_prefix() / "lib").glob("python3*/site-packages"))
-    for name in ("id_node", "plant_node", "recorder_node"):
+    files = [("id_node", ("nodes", "id_node.py")), ("plant_node", ("nodes", "plant_node.py")),
+             ("recorder_node", ("nodes", "recorder_node.py"))]
+    for base in site:  # the compiled kernels the nodes run (one name per extension module)
+        files += [(f.name.split(".")[0], (f.name,)) for f in sorted((base / PACKAGE).glob("_*kernel*.so"))]
+    for name, parts in files:
         for base in site:
-            f = base / PACKAGE / "nodes" / f"{name}.py"
+            f = base.joinpath(PACKAGE, *parts)
             if f.is_file():
                 out[name] = {"sha256": hashlib.sha256(f.read_bytes()).hexdigest()[:12],
                              "mtime": time.strftime("%Y-%m-%d %H:%M:%S", time.localtime(f.stat().st_mtime))}
@@ -282,6 +290,25 @@ def fingerprint_line(fp: dict[str, Any]) -> str:
     nodes = ", ".join(f"{k} {v['sha256']} ({v['mtime']})" for k, v in fp.items() if isinstance(v, dict))
     return (f"measured: git {fp.get('git_head', '?')}{' + uncommitted changes' if fp.get('work_tree_dirty') else ''}; "
             f"installed {nodes}")
+
+
+def cpu_times() -> list[int]:
+    """The machine's CPU time counters (``/proc/stat`` line ``cpu``: user nice system idle iowait
+    irq softirq steal ...), in clock ticks; [] if unreadable."""
+    try:
+        return [int(x) for x in Path("/proc/stat").read_text().splitlines()[0].split()[1:]]
+    except (OSError, ValueError, IndexError):
+        return []
+
+
+def cpu_share(before: list[int], after: list[int]) -> dict[str, float]:
+    """Between two :func:`cpu_times`: % of all CPU time busy (not idle/iowait) and stolen by the
+    hypervisor (``steal``: this VM's vCPUs were ready but another guest ran)."""
+    if len(before) < 8 or len(after) < 8:
+        return {}
+    d = [b - a for a, b in zip(before[:8], after[:8])]
+    total = sum(d) or 1
+    return {"busy_pct": 100.0 * (total - d[3] - d[4] - d[7]) / total, "steal_pct": 100.0 * d[7] / total}
 
 
 def uptime_line() -> str:
@@ -406,9 +433,15 @@ def diagnostic_values(msg: Any) -> dict[str, dict[str, str]]:
     return {s.name: {kv.key: kv.value for kv in s.values} for s in msg.status}
 
 
-# ------------------------------------------------------------------------------ paper inputs
-def paper_inputs(config: Path, n_velocities: int = 256, seed: int = 1, scale: float = 0.05):
-    """(system, q (dof,), list of loop-consistent dq (dof,)) for the driver's joint states."""
+# ------------------------------------------------------------------------------ inputs
+def system_inputs(config: Path, n_velocities: int = 256, seed: int = 1, scale: float = 0.05):
+    """(system, q (dof,), list of loop-consistent dq (dof,)) for the driver's joint states, any system.
+
+    ``q`` = the config's initial positions (the loop closed, as every config's start pose is);
+    each ``dq`` = ``project_velocity(system, q, scale * randn)``: joint rates that satisfy the
+    grasp (velocity) constraints. Arm and joint names: ``system.arms[k].name`` /
+    ``.joint_names`` (:func:`arm_layout`).
+    """
     import numpy as np
     from coop_dynamics.closed_chain import project_velocity
     from coop_dynamics.model import load_system
@@ -417,6 +450,30 @@ def paper_inputs(config: Path, n_velocities: int = 256, seed: int = 1, scale: fl
     rng = np.random.default_rng(seed)
     dqs = [project_velocity(system, q, scale * rng.standard_normal(system.dof)) for _ in range(n_velocities)]
     return system, q, dqs
+
+
+#: the paper system's inputs (the name the benchmarks used first; any config works)
+paper_inputs = system_inputs
+
+
+def arm_layout(system: Any) -> list[tuple[str, list[str]]]:
+    """``[(arm name, [joint names in config order]), ...]`` of a loaded System."""
+    return [(arm.name, list(arm.joint_names)) for arm in system.arms]
+
+
+def _layout_from_args(config: str | None, arms: str, dof: str) -> list[tuple[str, list[str]]]:
+    """The helpers' arm layout: from ``--config`` (the System), else ``--arms``/``--dof``
+    (one number for every arm, or one per arm), joints named ``<arm>_joint<i>``."""
+    if config:
+        from coop_dynamics.model import load_system
+        return arm_layout(load_system(config))
+    names = [x for x in arms.split(",") if x]
+    dofs = [int(x) for x in str(dof).split(",") if x]
+    if len(dofs) == 1:
+        dofs *= len(names)
+    if len(dofs) != len(names):
+        raise SystemExit(f"--dof {dof!r}: one number, or one per arm of --arms {arms!r}")
+    return [(a, [f"{a}_joint{i}" for i in range(1, n + 1)]) for a, n in zip(names, dofs)]
 
 
 def reference_message(system: Any, move_duration: float = 1.0, hold: float = 0.5, sample_dt: float = 0.01,
@@ -451,10 +508,12 @@ def spin_events(executor: Any, period: float = 1.0) -> None:
 def _echo_main(argv: Sequence[str]) -> int:
     p = argparse.ArgumentParser(prog="_bench_ros.py echo")
     p.add_argument("--prefix", default="/echo")
+    p.add_argument("--config", default=None, help="system YAML: arms and efforts per arm as id_node has them")
     p.add_argument("--arms", default="arm1,arm2")
-    p.add_argument("--dof", type=int, default=3)
+    p.add_argument("--dof", default="3", help="efforts per arm: one number, or one per arm")
     p.add_argument("--executor", choices=("single", "multi", "events"), default="single")
     a = p.parse_args(argv)
+    layout = _layout_from_args(a.config, a.arms, a.dof)
     import rclpy
     from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
     from sensor_msgs.msg import JointState
@@ -462,9 +521,9 @@ def _echo_main(argv: Sequence[str]) -> int:
 
     rclpy.init()
     node = rclpy.create_node(f"bench_echo_{a.executor}")
-    arms = a.arms.split(",")
+    arms = [arm for arm, _ in layout]
     pubs = [node.create_publisher(Float64MultiArray, f"{a.prefix}/{arm}/effort_commands", qos(10)) for arm in arms]
-    out = [Float64MultiArray(data=[0.0] * a.dof) for _ in arms]
+    out = [Float64MultiArray(data=[0.0] * len(joints)) for _, joints in layout]
     fresh = [False] * len(arms)
 
     def callback(k: int):
@@ -501,15 +560,27 @@ def _echo_main(argv: Sequence[str]) -> int:
 def _stepper_main(argv: Sequence[str]) -> int:
     """A bare lockstep "plant": what plant_node's lockstep protocol costs in rclpy, without physics.
 
-    Publishes state k (two JointStates, an Odometry, a Clock, stamped k * dt, messages built
-    once) and publishes state k + 1 as soon as both arms' effort commands arrived; stops after
-    state ``--steps``. State 0 is published again every 0.2 s until the first command.
+    Publishes state k (one JointState per arm with position, velocity and effort of every joint
+    of the arm, an Odometry, a Clock, stamped k * dt, messages built once) and publishes state
+    k + 1 as soon as every arm's effort command arrived; stops after state ``--steps``. State 0
+    is published again every 0.2 s until the first command. Arms and joint names from the
+    system ``--config`` (plant_node's message sizes), else ``--arms``/``--dof``. Like
+    plant_node, a topic without subscribers is not published (``--publish-all`` publishes it
+    anyway, as this helper did before), and the state publishers have its QoS (reliable,
+    keep-last ``--depth`` 1000; the command subscriptions reliable, keep-last 10).
     """
     p = argparse.ArgumentParser(prog="_bench_ros.py stepper")
     p.add_argument("--steps", type=int, default=1000)
     p.add_argument("--dt-ns", type=int, default=1_000_000)
     p.add_argument("--executor", choices=("single", "events"), default="events")
+    p.add_argument("--config", default=None, help="system YAML: arms and joint names as plant_node has them")
+    p.add_argument("--arms", default="arm1,arm2")
+    p.add_argument("--dof", default="3", help="joints per arm: one number, or one per arm")
+    p.add_argument("--publish-all", action="store_true", help="also publish topics nobody subscribes to")
+    p.add_argument("--depth", type=int, default=1000,
+                   help="history depth of the state publishers (plant_node's PUBLISH_QOS: reliable, keep-last 1000)")
     a = p.parse_args(argv)
+    layout = _layout_from_args(a.config, a.arms, a.dof)
     import rclpy
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
     from nav_msgs.msg import Odometry
@@ -519,31 +590,40 @@ def _stepper_main(argv: Sequence[str]) -> int:
 
     rclpy.init()
     node = rclpy.create_node("bench_stepper")
-    arms = ("arm1", "arm2")
-    js_pubs = [node.create_publisher(JointState, f"/{arm}/joint_states", qos(10)) for arm in arms]
-    odom_pub = node.create_publisher(Odometry, "/object/state", qos(10))
-    clock_pub = node.create_publisher(Clock, "/clock", qos(10))
-    js = [JointState(name=[f"{arm}_joint{i}" for i in (1, 2, 3)]) for arm in arms]
+    arms = [arm for arm, _ in layout]
+    js_pubs = [node.create_publisher(JointState, f"/{arm}/joint_states", qos(a.depth)) for arm in arms]
+    odom_pub = node.create_publisher(Odometry, "/object/state", qos(a.depth))
+    clock_pub = node.create_publisher(Clock, "/clock", qos(a.depth))
+    js = [JointState(name=list(joints)) for _, joints in layout]
     odom, clock = Odometry(), Clock()
-    state = {"k": 0, "fresh": [False, False], "started": False, "done": False}
+    odom.header.frame_id, odom.child_frame_id = "world", "object"
+    tails = [[0.2] * (len(joints) - 1) for _, joints in layout]
+    # subscription counts read from the rcl handles, as plant_node does
+    counts = [pub.handle.get_subscription_count for pub in (*js_pubs, odom_pub, clock_pub)]
+    if a.publish_all:
+        counts = [lambda: 1] * len(counts)
+    state = {"k": 0, "fresh": [False] * len(arms), "started": False, "done": False}
 
     def publish() -> None:
         sec, nsec = divmod(state["k"] * a.dt_ns, 1_000_000_000)
-        for pub, m in zip(js_pubs, js):
-            m.header.stamp.sec, m.header.stamp.nanosec = sec, nsec
-            m.position = m.velocity = m.effort = [0.1 * state["k"], 0.2, 0.3]
-            pub.publish(m)
-        odom.header.stamp.sec, odom.header.stamp.nanosec = sec, nsec
-        odom_pub.publish(odom)
-        clock.clock.sec, clock.clock.nanosec = sec, nsec
-        clock_pub.publish(clock)
+        for i, (pub, m) in enumerate(zip(js_pubs, js)):
+            if counts[i]():
+                m.header.stamp.sec, m.header.stamp.nanosec = sec, nsec
+                m.position = m.velocity = m.effort = [0.1 * state["k"], *tails[i]]
+                pub.publish(m)
+        if counts[-2]():
+            odom.header.stamp.sec, odom.header.stamp.nanosec = sec, nsec
+            odom_pub.publish(odom)
+        if counts[-1]():
+            clock.clock.sec, clock.clock.nanosec = sec, nsec
+            clock_pub.publish(clock)
 
     def command(i: int):
         def cb(msg: Float64MultiArray) -> None:
             state["started"] = True
             state["fresh"][i] = True
             if all(state["fresh"]) and not state["done"]:
-                state["fresh"] = [False, False]
+                state["fresh"] = [False] * len(arms)
                 state["k"] += 1
                 publish()
                 if state["k"] >= a.steps:
