@@ -490,3 +490,19 @@ def coop_paper_run(duration: float = 2.0, dt: float = 1e-3):
     from coop_dynamics.simulation import simulate
 
     return simulate(load_system(default_config_path()), None, duration, dt)
+
+
+def closed_states(system, oracle: ClosedChainOracle, count: int, seed: int, spread: float = 0.3,
+                  velocity_scale: float = 1.0, tau_offset=0.0, tau_scale: float = 1.0) -> list:
+    """Random loop-closing ``(q, dq, tau)``: q0 perturbed by ``spread`` and projected by Pinocchio,
+    dq in the constraint null space, ``tau = tau_offset + N(0, tau_scale)``."""
+    rng = np.random.default_rng(seed)
+    out = []
+    while len(out) < count:
+        q = project_to_loop(oracle, system.initial_positions + rng.normal(0.0, spread, system.dof))
+        if np.max(np.abs(constraint_residual(oracle, q))) > 1e-12:
+            continue
+        dq = loop_consistent_velocity(oracle, q, rng, scale=velocity_scale)
+        tau = tau_offset + rng.normal(0.0, tau_scale, system.dof)
+        out.append((q, dq, tau))
+    return out

@@ -159,16 +159,7 @@ def test_gravity_enters_only_remaining(paper):
 
 def _closed_states(system, oracle, count: int, seed: int, spread: float = 0.3):
     """Random loop-closing (q, dq, tau): q0 perturbed and projected, dq in the constraint null space."""
-    rng = np.random.default_rng(seed)
-    out = []
-    while len(out) < count:
-        q = oracles.project_to_loop(oracle, system.initial_positions + rng.normal(0.0, spread, system.dof))
-        if np.max(np.abs(oracles.constraint_residual(oracle, q))) > 1e-12:
-            continue
-        dq = oracles.loop_consistent_velocity(oracle, q, rng, scale=1.0)
-        tau = rng.normal(0.0, 1.0, system.dof)
-        out.append((q, dq, tau))
-    return out
+    return oracles.closed_states(system, oracle, count, seed, spread)
 
 
 CHAIN_CASES = ["paper", "paper_inplane_g", "three_arm_planar", "spatial_box", "random_spatial_2arms",

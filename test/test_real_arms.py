@@ -173,16 +173,8 @@ def urdf_closed_chain(system, spec: Spec) -> oracles.ClosedChainOracle:
 
 def closed_states(system, oracle, count: int, seed: int, spread: float = 0.1):
     """Loop-closing (q, dq, tau) near the initial configuration: q0 perturbed and projected by Pinocchio."""
-    rng = np.random.default_rng(seed)
-    out = []
-    while len(out) < count:
-        q = oracles.project_to_loop(oracle, system.initial_positions + rng.normal(0.0, spread, system.dof))
-        if np.max(np.abs(oracles.constraint_residual(oracle, q))) > 1e-12:
-            continue
-        dq = oracles.loop_consistent_velocity(oracle, q, rng, scale=0.5)
-        tau = system.constant_torques + rng.normal(0.0, 2.0, system.dof)
-        out.append((q, dq, tau))
-    return out
+    return oracles.closed_states(system, oracle, count, seed, spread, velocity_scale=0.5,
+                                 tau_offset=system.constant_torques, tau_scale=2.0)
 
 
 @pytest.fixture(scope="module")
