@@ -35,6 +35,7 @@
   <exec_depend>example-robot-data</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
+  <test_depend>domain_coordinator</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

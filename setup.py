@@ -56,8 +56,8 @@ def _bag_files():
 # The compiled closed-chain kernel of every system (coop_dynamics/kernel.py). Optional: without
 # a C compiler the build goes on and the package uses its numpy reference path.
 CHAIN_KERNEL = Extension(
-    'coop_dynamics._chain_kernel',
-    sources=['coop_dynamics/_chain_kernel.c'],
+    'coop_dynamics.dynamics._chain_kernel',
+    sources=['coop_dynamics/dynamics/_chain_kernel.c'],
     # (-Wno-maybe-uninitialized: every size is checked against the constants before use)
     extra_compile_args=['-O2', '-std=c99', '-Wno-maybe-uninitialized'],
     optional=True,
@@ -100,7 +100,7 @@ setup(
     tests_require=['pytest'],
     entry_points={
         'console_scripts': [
-            'coop-dynamics = coop_dynamics.cli:main',
+            'coop-dynamics = coop_dynamics.cli.main:main',
             'id_node = coop_dynamics.nodes.id_node:main',
             'plant_node = coop_dynamics.nodes.plant_node:main',
             'reference_node = coop_dynamics.nodes.reference_node:main',

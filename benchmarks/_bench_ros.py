@@ -79,18 +79,18 @@ def installed_config(name: str = "paper.yaml") -> Path:
 def acquire_domain(requested: int | None = None) -> int:
     """Lock and return a ROS domain id (``requested``, or the first free one in 80..101).
 
-    The lock files are the test harness's (:mod:`coop_dynamics.domain_lock`), so a benchmark
+    The reservation is the test harness's (:mod:`coop_dynamics.nodes.domain_ids`), so a benchmark
     never shares a domain with a running test or another benchmark.
     """
-    from coop_dynamics import domain_lock
+    from coop_dynamics.nodes import domain_ids
 
     if requested is not None and not 0 <= requested <= 101:
         raise BenchError(f"--domain {requested}: use 0..101 (80..101 for benchmarks)")
     candidates = [requested] if requested is not None else list(range(DOMAIN_MIN, DOMAIN_MAX + 1))
-    d = domain_lock.lock_domain(candidates, "benchmark")
+    d = domain_ids.reserve_domain(candidates)
     if d is None:
         raise BenchError(f"ROS domain {'id ' + str(requested) if requested is not None else 'ids 80..101'} "
-                         f"held by another process (lock files in {domain_lock.domain_lock_dir()})")
+                         f"held by another process")
     return d
 
 
@@ -443,8 +443,8 @@ def system_inputs(config: Path, n_velocities: int = 256, seed: int = 1, scale: f
     ``.joint_names`` (:func:`arm_layout`).
     """
     import numpy as np
-    from coop_dynamics.closed_chain import project_velocity
-    from coop_dynamics.model import load_system
+    from coop_dynamics.dynamics.closed_chain import project_velocity
+    from coop_dynamics.model.config import load_system
     system = load_system(config)
     q = np.array(system.initial_positions, float)
     rng = np.random.default_rng(seed)
@@ -465,7 +465,7 @@ def _layout_from_args(config: str | None, arms: str, dof: str) -> list[tuple[str
     """The helpers' arm layout: from ``--config`` (the System), else ``--arms``/``--dof``
     (one number for every arm, or one per arm), joints named ``<arm>_joint<i>``."""
     if config:
-        from coop_dynamics.model import load_system
+        from coop_dynamics.model.config import load_system
         return arm_layout(load_system(config))
     names = [x for x in arms.split(",") if x]
     dofs = [int(x) for x in str(dof).split(",") if x]

@@ -51,15 +51,15 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
-import coop_dynamics.capacity as capacity_module  # noqa: E402
-from coop_dynamics.capacity import load_capacity, load_capacity_bisection  # noqa: E402
-from coop_dynamics.control import Controller  # noqa: E402
-from coop_dynamics.distribution import inverse_dynamics  # noqa: E402
-from coop_dynamics.kinematics import object_pose  # noqa: E402
-from coop_dynamics.model import load_system  # noqa: E402
-from coop_dynamics.rotations import rotation_exp  # noqa: E402
-from coop_dynamics.simulation import simulate  # noqa: E402
-from coop_dynamics.trajectory import closed_chain_ik, object_path_from_joints, quintic_path  # noqa: E402
+import coop_dynamics.load.capacity as capacity_module  # noqa: E402
+from coop_dynamics.load.capacity import load_capacity, load_capacity_bisection  # noqa: E402
+from coop_dynamics.control.controller import Controller  # noqa: E402
+from coop_dynamics.load.inverse import inverse_dynamics  # noqa: E402
+from coop_dynamics.model.kinematics import object_pose  # noqa: E402
+from coop_dynamics.model.config import load_system  # noqa: E402
+from coop_dynamics.model.rotations import rotation_exp  # noqa: E402
+from coop_dynamics.dynamics.simulation import simulate  # noqa: E402
+from coop_dynamics.dynamics.trajectory import closed_chain_ik, object_path_from_joints, quintic_path  # noqa: E402
 from lean_pinocchio import _Alternatives, best_of  # noqa: E402  (LeanPinocchio + the routes it did not keep)
 
 METHODS = ("zero_internal", "optimal")
@@ -209,7 +209,7 @@ def bench_system(name: str, args, rows: list[dict]) -> dict:
         f"|F_I| <= {fb:g} N, {mb:g} N m; {len(per)} samples, max {max(per) * 1e6:.0f} µs")
 
     # -- forward simulation (counting the steps whose loop closure needed the numpy projection)
-    import coop_dynamics.simulation as simulation_module
+    import coop_dynamics.dynamics.simulation as simulation_module
 
     projections = [0]
     project_position = simulation_module.project_position
@@ -256,7 +256,7 @@ def code_state() -> dict:
 
     import pinocchio as pin
 
-    from coop_dynamics import kernel
+    from coop_dynamics.dynamics import kernel
 
     return {"git_head": git("rev-parse", "--short", "HEAD"),
             "coop_dynamics_modified": bool(git("status", "--porcelain", "coop_dynamics")),

@@ -8,7 +8,7 @@ dynamics: URDF arms by ``pin.buildModelFromUrdf`` of the config's file (non-arm 
 the Panda's fingers locked at 0 by ``pin.buildReducedModel``, the root placed so the config's
 base link sits at its base pose, as ``test/test_real_arms.py`` does); arms given by link data
 (config/paper.yaml) joint by joint from our dataclasses, as ``test/oracles.py`` does. Only the
-path of the URDF (``coop_dynamics.urdf.resolve_package_uri``) and the grasps come from
+path of the URDF (``coop_dynamics.model.urdf.resolve_package_uri``) and the grasps come from
 coop_dynamics.
 
 The formulation (all vectors world axes, twists ``[v; w]``, wrenches ``[f; n]``):
@@ -30,7 +30,7 @@ The formulation (all vectors world axes, twists ``[v; w]``, wrenches ``[f; n]``)
   columns of arm 1 negated (arm k's kept). For two arms the signs fold out:
   ``G^T G = J J^T``, ``G^T tau = J (s * tau)``, ``G z = s * (J^T z)``. So: the share rnea, one
   ``computeJointJacobians(q)``, three small products and one LAPACK ``dposv`` (d x d).
-* control step (``coop_dynamics.control.control_step``): ``forwardKinematics(q, dq, 0)`` and
+* control step (``coop_dynamics.control.controller.control_step``): ``forwardKinematics(q, dq, 0)`` and
   ``computeJointJacobians``; per arm the object frame's Jacobian and classical acceleration
   (``getFrameJacobian``, ``getFrameClassicalAcceleration``, LWA); the object's pose from arm 1's
   object frame (``updateFramePlacement``), its twist ``J_C,1 dq``; ``e = [p_ref - p; log3(R_ref R^T)]``,
@@ -40,7 +40,7 @@ The formulation (all vectors world axes, twists ``[v; w]``, wrenches ``[f; n]``)
   call (``dgesv`` when every arm is square, else ``J^T (J J^T)^-1 b`` by ``dposv``); then the
   share rnea (and the projection for ``optimal``, from the ``data.J`` already computed). Unlike
   coop_dynamics it computes no Jacobian condition numbers (the refusal of singular states).
-* payload terms (``coop_dynamics.capacity.payload_torque_terms``): the torques are affine in the
+* payload terms (``coop_dynamics.load.capacity.payload_torque_terms``): the torques are affine in the
   payload m, so ``tau(0)`` = the share rnea of a model carrying the payload at 0 kg (payload
   "object": no object at all; "point": the bare object) and ``dtau/dm`` = the share rnea at
   1 kg more minus it (both projected for ``optimal``, one dposv with two right-hand sides);
@@ -121,7 +121,7 @@ def _append_dataclass_arm(model: pin.Model, arm) -> tuple[int, pin.SE3]:
 
 def _append_urdf_arm(model: pin.Model, arm, entry: dict, config: Path) -> tuple[pin.Model, int, pin.SE3]:
     """Append an arm read by ``pin.buildModelFromUrdf`` (other joints locked at 0), its base link at the base pose."""
-    from coop_dynamics.urdf import resolve_package_uri  # the package:// path only
+    from coop_dynamics.model.urdf import resolve_package_uri  # the package:// path only
 
     file = entry["file"]
     path = resolve_package_uri(file) if file.startswith("package://") else (config.resolve().parent / file)
@@ -229,7 +229,7 @@ class LeanPinocchio:
     # ------------------------------------------------------------------ inverse dynamics
 
     def inverse_dynamics(self, q, dq, ddq, method: str = "zero_internal") -> np.ndarray:
-        """Joint torques ``(N,)`` for a loop-closing motion (coop_dynamics.distribution.inverse_dynamics)."""
+        """Joint torques ``(N,)`` for a loop-closing motion (coop_dynamics.load.inverse.inverse_dynamics)."""
         tau = pin.rnea(self.model, self.data, q, dq, ddq)
         if method == "zero_internal":
             return tau
@@ -260,7 +260,7 @@ class LeanPinocchio:
 
     def control_step(self, q, dq, ref_position, ref_rotation, ref_twist, ref_acceleration, kp, kd,
                      method: str = "zero_internal") -> np.ndarray:
-        """Torques of one computed-torque step (coop_dynamics.control.control_step; gains per axis, (6,))."""
+        """Torques of one computed-torque step (coop_dynamics.control.controller.control_step; gains per axis, (6,))."""
         model, data, frames = self.model, self.data, self.object_frames
         pin.forwardKinematics(model, data, q, dq, self.zero)
         jac = pin.computeJointJacobians(model, data)
@@ -297,7 +297,7 @@ class LeanPinocchio:
     # ------------------------------------------------------------------ capacity
 
     def payload_terms(self, q, dq, ddq, method: str = "zero_internal") -> tuple[np.ndarray, np.ndarray]:
-        """``(tau(0), dtau/dm)`` of one sample (coop_dynamics.capacity.payload_torque_terms)."""
+        """``(tau(0), dtau/dm)`` of one sample (coop_dynamics.load.capacity.payload_torque_terms)."""
         (m0, m1), (d0, d1) = self.payload_models, self.payload_datas
         t0 = pin.rnea(m0, d0, q, dq, ddq)
         t1 = pin.rnea(m1, d1, q, dq, ddq)
@@ -476,10 +476,10 @@ def main(argv=None) -> int:  # pragma: no cover - a measurement, run by hand
 
     root = Path(__file__).resolve().parents[1]
     sys.path.insert(0, str(root))
-    from coop_dynamics.kinematics import object_pose
-    from coop_dynamics.model import load_system
-    from coop_dynamics.rotations import rotation_exp
-    from coop_dynamics.simulation import simulate
+    from coop_dynamics.model.kinematics import object_pose
+    from coop_dynamics.model.config import load_system
+    from coop_dynamics.model.rotations import rotation_exp
+    from coop_dynamics.dynamics.simulation import simulate
 
     ap = argparse.ArgumentParser(description=main.__doc__)
     ap.add_argument("--configs", default="paper,two_pandas")

@@ -2,7 +2,7 @@
 # The arms are read from the URDF of the `example-robot-data` package (PyPI wheel
 # example-robot-data==6.0.0, or ros-jazzy-example-robot-data on a ROS install), found through
 # the install prefixes as ROS does: package://<pkg>/<path> = <prefix>/share/<pkg>/<path>, prefixes
-# from AMENT_PREFIX_PATH, then sys.prefix and the wheels' cmeel.prefix (coop_dynamics.urdf).
+# from AMENT_PREFIX_PATH, then sys.prefix and the wheels' cmeel.prefix (coop_dynamics.model.urdf).
 # Links, joint axes, inertias and motors come from the URDF: joint <limit effort velocity> =
 # motor stall torque (N m) and no-load speed (rad/s).
 name: two_ur5

@@ -1,5 +1,5 @@
 # Two spatial 6-joint arms read from a URDF file (config/urdf/arm6.urdf), carrying a box in 3-D.
-# Each arm's links, joint axes, inertias and motors come from the URDF (coop_dynamics.urdf):
+# Each arm's links, joint axes, inertias and motors come from the URDF (coop_dynamics.model.urdf):
 # joint <limit effort velocity> = motor stall torque (N m) and no-load speed (rad/s).
 # The file path is relative to this YAML's folder.
 name: urdf_two_six_joint_arms

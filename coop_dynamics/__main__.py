@@ -1,6 +1,6 @@
 """``python -m coop_dynamics`` runs the command line."""
 import sys
 
-from .cli import main
+from coop_dynamics.cli.main import main
 
 sys.exit(main())

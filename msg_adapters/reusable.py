@@ -55,7 +55,7 @@ class OdometryBuffer:
 
     Same convention as :func:`msg_adapters.odometry_msg`: pose in ``frame_id``, twist rotated into
     ``child_frame_id`` (the body frame), orientation a unit quaternion with ``w >= 0`` (the
-    branches of :func:`coop_dynamics.rotations.matrix_to_quaternion`, on Python floats).
+    branches of :func:`coop_dynamics.model.rotations.matrix_to_quaternion`, on Python floats).
     """
 
     __slots__ = ("msg", "_pose", "_orientation", "_linear", "_angular")

@@ -5,14 +5,14 @@
     .venv/bin/python scripts/make_bags.py --only paper_forward
 
 * ``bags/paper_forward/``: the paper's forward simulation (2 s, 1 ms, the constant torques of
-  Table 1), written straight from :func:`coop_dynamics.simulation.simulate` as the plant would
+  Table 1), written straight from :func:`coop_dynamics.dynamics.simulation.simulate` as the plant would
   publish it: ``/<arm>/joint_states`` (position, velocity, effort = applied torque),
   ``/<arm>/effort_commands`` (the applied torques), ``/object/state`` and ``/clock``; sim time
   starts at 1.0 s.
 * ``bags/closed_loop/``: the demo's closed-loop run (plant in lockstep + reference + id_node,
   zero_internal) recorded by the recorder, copied from the demo's output with its summary.
 
-Both are rosbag2 MCAP bags (zstd chunks) written by :class:`coop_dynamics.recording.BagWriter`.
+Both are rosbag2 MCAP bags (zstd chunks) written by :class:`coop_dynamics.io.recording.BagWriter`.
 Needs the ROS wheels (rclpy serialisation): run ``scripts/setup.sh`` first.
 """
 from __future__ import annotations
@@ -35,12 +35,12 @@ def write_forward_bag(out: Path, duration: float = 2.0, dt: float = 1e-3) -> dic
     from rclpy.serialization import serialize_message
     from rosgraph_msgs.msg import Clock
 
-    from coop_dynamics.control import object_state
-    from coop_dynamics.closed_chain import chain_terms
-    from coop_dynamics.model import load_system
-    from coop_dynamics.recording import BagWriter
-    from coop_dynamics.rotations import matrix_to_quaternion
-    from coop_dynamics.simulation import simulate
+    from coop_dynamics.control.controller import object_state
+    from coop_dynamics.dynamics.closed_chain import chain_terms
+    from coop_dynamics.model.config import load_system
+    from coop_dynamics.io.recording import BagWriter
+    from coop_dynamics.model.rotations import matrix_to_quaternion
+    from coop_dynamics.dynamics.simulation import simulate
     from msg_adapters import effort_command_msg, joint_state_msg, odometry_msg, to_time_msg
 
     system = load_system(ROOT / "config" / "paper.yaml")

@@ -115,12 +115,12 @@ else
 fi
 
 # --- 4. the package itself in the venv ----------------------------------------------------
-# (the editable install also compiles the C kernel in place, coop_dynamics/_chain_kernel*.so,
+# (the editable install also compiles the C kernel in place, coop_dynamics/dynamics/_chain_kernel*.so,
 # so a changed C source redoes it)
-editable_hash="$( { echo "$req_hash"; cat setup.py setup.cfg package.xml coop_dynamics/*.c; } | sha)"
+editable_hash="$( { echo "$req_hash"; cat setup.py setup.cfg package.xml coop_dynamics/dynamics/*.c; } | sha)"
 editable_stamp="$VENV/.coop_editable.sha256"
 kernel_ok=1
-if command -v "${CC:-gcc}" >/dev/null 2>&1 && ! ls coop_dynamics/_chain_kernel*.so >/dev/null 2>&1; then
+if command -v "${CC:-gcc}" >/dev/null 2>&1 && ! ls coop_dynamics/dynamics/_chain_kernel*.so >/dev/null 2>&1; then
     kernel_ok=0
 fi
 if [ "$FORCE" != 1 ] && [ -x "$VENV/bin/coop-dynamics" ] && [ -f "$editable_stamp" ] \

@@ -17,7 +17,7 @@ The systems:
   in a tilted plane (gravity has x, y and z components).
 * :func:`spatial_pair_system` - two random spatial 6R arms (random origins, rpy, axes, COMs and
   inertias) holding a box, gravity along -z, grasps derived (d = 6).
-* :func:`random_spatial_arm` - a random 6R :class:`~coop_dynamics.model.Arm` built from the
+* :func:`random_spatial_arm` - a random 6R :class:`~coop_dynamics.model.system.Arm` built from the
   dataclasses directly.
 """
 from __future__ import annotations
@@ -35,10 +35,11 @@ REPO_ROOT = TEST_DIR.parent
 if str(REPO_ROOT) not in sys.path:  # conftest.py does this too; harmless when it has
     sys.path.insert(0, str(REPO_ROOT))
 
-from coop_dynamics.closed_chain import project_position, project_velocity  # noqa: E402
-from coop_dynamics.model import Arm, Link, Motor, System, load_system, system_from_dict  # noqa: E402
-from coop_dynamics.rotations import rotation_log, rpy_to_matrix  # noqa: E402
-from coop_dynamics.simulation import Trajectory, simulate  # noqa: E402
+from coop_dynamics.dynamics.closed_chain import project_position, project_velocity  # noqa: E402
+from coop_dynamics.model.system import Arm, Link, Motor, System  # noqa: E402
+from coop_dynamics.model.config import load_system, system_from_dict
+from coop_dynamics.model.rotations import rotation_log, rpy_to_matrix  # noqa: E402
+from coop_dynamics.dynamics.simulation import Trajectory, simulate  # noqa: E402
 
 PAPER_YAML = REPO_ROOT / "config" / "paper.yaml"
 

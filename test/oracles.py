@@ -1,7 +1,7 @@
 """Independent reference models ("oracles") of the arms and the closed chain.
 
 The oracle models use none of coop_dynamics' kinematics or dynamics: they are rebuilt from
-the bare model data (:class:`coop_dynamics.model.Arm`, :class:`coop_dynamics.model.System`) in
+the bare model data (:class:`coop_dynamics.model.system.Arm`, :class:`coop_dynamics.model.system.System`) in
 
 * Pinocchio (``pin``): one model per arm (:func:`arm_model`), and a closed-chain model of a
   whole system (:func:`closed_chain_model`) in which the object is a rigid body appended to
@@ -35,8 +35,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import pinocchio as pin
 
-from coop_dynamics.model import Arm, Link, Motor, System
-from coop_dynamics.rotations import matrix_to_quaternion, rpy_to_matrix
+from coop_dynamics.model.system import Arm, Link, Motor, System
+from coop_dynamics.model.rotations import matrix_to_quaternion, rpy_to_matrix
 
 # --------------------------------------------------------------------------- random arms
 
@@ -457,8 +457,8 @@ def random_spatial_system(rng: np.random.Generator, r: int = 2, n: int = 6,
     """
     from dataclasses import replace
 
-    from coop_dynamics.kinematics import arm_frames
-    from coop_dynamics.model import RigidObject
+    from coop_dynamics.model.kinematics import arm_frames
+    from coop_dynamics.model.system import RigidObject
 
     arms = [random_spatial_arm(rng, n, name=f"arm{k + 1}") for k in range(r)]
     q0 = rng.uniform(-np.pi, np.pi, (r, n))
@@ -486,8 +486,8 @@ def coop_paper_run(duration: float = 2.0, dt: float = 1e-3):
     Cached: the Pinocchio and MuJoCo test files compare against the same run, and one run of
     the pure-Python integrator costs ~20 s (2000 RK4 steps with projection).
     """
-    from coop_dynamics.model import default_config_path, load_system
-    from coop_dynamics.simulation import simulate
+    from coop_dynamics.model.config import default_config_path, load_system
+    from coop_dynamics.dynamics.simulation import simulate
 
     return simulate(load_system(default_config_path()), None, duration, dt)
 

@@ -12,11 +12,11 @@ import numpy as np
 import pytest
 import yaml
 
-from coop_dynamics.kinematics import loop_closure_error
-from coop_dynamics.model import load_system
-from coop_dynamics.plotting import load_recording
-from coop_dynamics.recording import bag_info, read_messages
-from coop_dynamics.simulation import Integrator
+from coop_dynamics.model.kinematics import loop_closure_error
+from coop_dynamics.model.config import load_system
+from coop_dynamics.io.plotting import load_recording
+from coop_dynamics.io.recording import bag_info, read_messages
+from coop_dynamics.dynamics.simulation import Integrator
 
 ROOT = Path(__file__).resolve().parents[1]
 BAGS = ROOT / "bags"
@@ -100,7 +100,7 @@ def test_forward_bag_physics(system):
 
 
 def test_forward_bag_object_state_matches_kinematics(system):
-    from coop_dynamics.kinematics import object_pose
+    from coop_dynamics.model.kinematics import object_pose
 
     msgs = list(read_messages(FORWARD, ["/object/state"]))
     rec = load_recording(FORWARD, system)

@@ -30,15 +30,15 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 
 from lean_pinocchio import LeanPinocchio, _Alternatives  # noqa: E402
 
-from coop_dynamics.capacity import load_capacity, payload_torque_terms  # noqa: E402
-from coop_dynamics.closed_chain import project_velocity  # noqa: E402
-from coop_dynamics.control import Controller  # noqa: E402
-from coop_dynamics.distribution import inverse_dynamics  # noqa: E402
-from coop_dynamics.kinematics import object_pose  # noqa: E402
-from coop_dynamics.model import load_system  # noqa: E402
-from coop_dynamics.rotations import rotation_exp  # noqa: E402
-from coop_dynamics.simulation import simulate  # noqa: E402
-from coop_dynamics.trajectory import closed_chain_ik, quintic_path  # noqa: E402
+from coop_dynamics.load.capacity import load_capacity, payload_torque_terms  # noqa: E402
+from coop_dynamics.dynamics.closed_chain import project_velocity  # noqa: E402
+from coop_dynamics.control.controller import Controller  # noqa: E402
+from coop_dynamics.load.inverse import inverse_dynamics  # noqa: E402
+from coop_dynamics.model.kinematics import object_pose  # noqa: E402
+from coop_dynamics.model.config import load_system  # noqa: E402
+from coop_dynamics.model.rotations import rotation_exp  # noqa: E402
+from coop_dynamics.dynamics.simulation import simulate  # noqa: E402
+from coop_dynamics.dynamics.trajectory import closed_chain_ik, quintic_path  # noqa: E402
 
 pytestmark = pytest.mark.oracle
 

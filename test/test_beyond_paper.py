@@ -28,17 +28,18 @@ from scipy.interpolate import CubicSpline
 from scipy.optimize import linprog, minimize, nnls
 
 from core_fixtures import assert_close, paper_dict, paper_system, rot_z
-from coop_dynamics.bounded import bounded_distribution, internal_bounds
-from coop_dynamics.capacity import (best_capacity, envelope_violation, load_capacity, load_capacity_bisection,
-                                    payload_torque_terms, torque_envelope)
-from coop_dynamics.capacity_curve import capacity_curve, plot_capacity_curve
-from coop_dynamics.closed_chain import chain_terms, forward_dynamics
-from coop_dynamics.distribution import inertial_internal_wrench, internal_wrench_map, inverse_dynamics
-from coop_dynamics.kinematics import object_pose
-from coop_dynamics.model import system_from_dict
-from coop_dynamics.simulation import simulate
-from coop_dynamics.trajectory import closed_chain_ik, quintic_path
-from coop_dynamics.weights import optimise_weights
+from coop_dynamics.load.bounded import bounded_distribution, internal_bounds
+from coop_dynamics.load.capacity import best_capacity, load_capacity, load_capacity_bisection, payload_torque_terms
+from coop_dynamics.load.envelope import envelope_violation, torque_envelope
+from coop_dynamics.load.capacity_curve import capacity_curve, plot_capacity_curve
+from coop_dynamics.dynamics.closed_chain import chain_terms, forward_dynamics
+from coop_dynamics.load.distribution import inertial_internal_wrench, internal_wrench_map
+from coop_dynamics.load.inverse import inverse_dynamics
+from coop_dynamics.model.kinematics import object_pose
+from coop_dynamics.model.config import system_from_dict
+from coop_dynamics.dynamics.simulation import simulate
+from coop_dynamics.dynamics.trajectory import closed_chain_ik, quintic_path
+from coop_dynamics.load.weights import optimise_weights
 
 DT = 0.01
 WEIGHTS = np.array([2.0, 0.7, 1.3, 0.5, 1.8, 1.1])
@@ -313,7 +314,7 @@ def test_bounded_capacity_equals_best_capacity_with_the_same_bounds(system, run)
 
 
 def test_cli_bounded_capacity_equals_best_capacity(system, run):
-    from coop_dynamics.cli import capacity_report
+    from coop_dynamics.load.report import capacity_report
 
     fb, mb = 2.0, 0.2
     best = best_capacity(system, run.t, run.q, run.dq, run.ddq, None, fb, mb)
@@ -563,7 +564,7 @@ def test_both_splits_balance_the_object_and_produce_the_motion(system, move, req
 
 def test_zero_internal_inertial_has_a_capacity(system, run):
     """Closed form (affine in an object payload) = bisection re-solving the split; point payload by bisection."""
-    from coop_dynamics.capacity import load_capacity_bisection
+    from coop_dynamics.load.capacity import load_capacity_bisection
 
     res = load_capacity(system, run.t, run.q, run.dq, run.ddq, "zero_internal_inertial")
     assert res.feasible and res.capacity_kg > 0

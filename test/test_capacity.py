@@ -1,4 +1,4 @@
-"""coop_dynamics.capacity: dynamic load carrying capacity with the motors' torque-speed envelopes (eq. 36).
+"""coop_dynamics.load.capacity: dynamic load carrying capacity with the motors' torque-speed envelopes (eq. 36).
 
 The closed form (torque affine in the payload) is checked against re-solving the inverse
 dynamics with growing loads (bisection), and against the envelope itself at and just above the
@@ -12,10 +12,10 @@ import numpy as np
 import pytest
 
 from core_fixtures import paper_dict, paper_run, paper_system
-from coop_dynamics.capacity import (envelope_violation, load_capacity, load_capacity_bisection, payload_torque_terms,
-                                    torque_envelope)
-from coop_dynamics.distribution import inverse_dynamics
-from coop_dynamics.model import system_from_dict
+from coop_dynamics.load.envelope import envelope_violation, torque_envelope
+from coop_dynamics.load.capacity import load_capacity, load_capacity_bisection, payload_torque_terms
+from coop_dynamics.load.inverse import inverse_dynamics
+from coop_dynamics.model.config import system_from_dict
 
 CASES = [(m, p) for m in ("zero_internal", "optimal") for p in ("object", "point")]
 IDS = [f"{m}-{p}" for m, p in CASES]
@@ -168,8 +168,8 @@ def test_tiny_motors_are_infeasible_without_an_exception(run):
 
 def test_a_violent_motion_is_infeasible():
     """The object pushed 5 cm in 50 ms (about 100 m/s^2): the 0.55 N m motors cannot follow even unloaded."""
-    from coop_dynamics.kinematics import object_pose
-    from coop_dynamics.trajectory import closed_chain_ik, quintic_path
+    from coop_dynamics.model.kinematics import object_pose
+    from coop_dynamics.dynamics.trajectory import closed_chain_ik, quintic_path
 
     system = paper_system()
     p0, r0 = object_pose(system, system.initial_positions)
@@ -185,7 +185,7 @@ def test_a_violent_motion_is_infeasible():
 
 def _affine_case(rows):
     """Capacity from synthetic affine torques tau = a + m b on the paper's six joints, envelope [-1, 1]."""
-    from coop_dynamics.capacity import _capacity_from_affine
+    from coop_dynamics.load.capacity import _capacity_from_affine
 
     system = paper_system()
     a = np.zeros((2, 6))

@@ -7,11 +7,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from coop_dynamics.capacity import best_capacity, load_capacity
-from coop_dynamics.cli import main
-from coop_dynamics.csvio import read_trajectory, write_trajectory
-from coop_dynamics.model import load_system
-from coop_dynamics.simulation import simulate
+from coop_dynamics.load.capacity import best_capacity, load_capacity
+from coop_dynamics.cli.main import main
+from coop_dynamics.io.csvio import read_trajectory, write_trajectory
+from coop_dynamics.model.config import load_system
+from coop_dynamics.dynamics.simulation import simulate
 
 CONFIG = str(Path(__file__).resolve().parents[1] / "config" / "paper.yaml")
 

@@ -1,4 +1,4 @@
-"""coop_dynamics.closed_chain: the forward dynamics (eqs. 14-27) satisfies every equation it eliminates.
+"""coop_dynamics.dynamics.closed_chain: the forward dynamics (eqs. 14-27) satisfies every equation it eliminates.
 
 The merged-object formulation (object folded into arm 1, the other grasp wrenches as Lagrange
 multipliers) is checked against the un-merged equations, each evaluated independently:
@@ -19,12 +19,11 @@ import pytest
 from core_fixtures import (assert_close, assert_small, consistent_state, derivatives_fd, gravity_plane_system,
                            paper_dict, paper_system, spatial_pair_dict, spatial_pair_system, three_arm_dict,
                            rotation_derivatives_fd, three_arm_system)
-from coop_dynamics.closed_chain import (chain_terms, constraint_jacobian, forward_dynamics, kinetic_energy,
-                                        potential_energy, project_velocity)
-from coop_dynamics.gibbs_appell import arm_dynamics
-from coop_dynamics.kinematics import end_effector_poses, loop_closure_error, loop_closure_residual, object_poses_from_arms
-from coop_dynamics.model import system_from_dict
-from coop_dynamics.simulation import simulate
+from coop_dynamics.dynamics.closed_chain import (chain_terms, constraint_jacobian, forward_dynamics, kinetic_energy, potential_energy, project_velocity)
+from coop_dynamics.dynamics.gibbs_appell import arm_dynamics
+from coop_dynamics.model.kinematics import (end_effector_poses, loop_closure_error, loop_closure_residual, object_poses_from_arms)
+from coop_dynamics.model.config import system_from_dict
+from coop_dynamics.dynamics.simulation import simulate
 
 SYSTEMS = [("paper, gravity in the plane", gravity_plane_system), ("paper, horizontal", paper_system),
            ("three arms", three_arm_system), ("spatial pair", spatial_pair_system)]
@@ -151,7 +150,7 @@ def test_kinetic_and_potential_energy(name, make):
     obj = 0.5 * system.obj.mass * v @ v + 0.5 * w @ k @ w
     assert float(kinetic_energy(system, q, dq)) == pytest.approx(arms + obj, rel=1e-8)
     # potential: - sum m g . c over the links and the object
-    from coop_dynamics.kinematics import arm_frames
+    from coop_dynamics.model.kinematics import arm_frames
     pe = -sum(link.mass * arm_frames(a, q[sl]).com[i] @ system.gravity
               for a, sl in zip(system.arms, system.arm_slices) for i, link in enumerate(a.links))
     p_c, _ = object_poses_from_arms(system, q)

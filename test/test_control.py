@@ -1,4 +1,4 @@
-"""coop_dynamics.control: the object-level computed-torque step.
+"""coop_dynamics.control.controller: the object-level computed-torque step.
 
 With zero gains and the motion's own object path as reference, the step must return exactly the
 motion's joint accelerations and the inverse-dynamics torques; with gains, a pose or velocity
@@ -12,13 +12,13 @@ import pytest
 
 from core_fixtures import (assert_close, assert_small, consistent_state, paper_dict, paper_run, paper_system, rot_z,
                            spatial_pair_system)
-from coop_dynamics.closed_chain import chain_terms, constraint_jacobian
-from coop_dynamics.control import Controller, control_step, joint_accelerations, pose_error
-from coop_dynamics.distribution import inverse_dynamics
+from coop_dynamics.dynamics.closed_chain import chain_terms, constraint_jacobian
+from coop_dynamics.control.controller import Controller, control_step, joint_accelerations, pose_error
+from coop_dynamics.load.inverse import inverse_dynamics
 from coop_dynamics.errors import SingularConfigurationError
-from coop_dynamics.model import system_from_dict
-from coop_dynamics.simulation import Trajectory
-from coop_dynamics.trajectory import object_path_from_joints
+from coop_dynamics.model.config import system_from_dict
+from coop_dynamics.dynamics.simulation import Trajectory
+from coop_dynamics.dynamics.trajectory import object_path_from_joints
 
 ZERO = np.zeros(6)
 
@@ -96,7 +96,7 @@ def test_pose_error_sign_convention_in_space():
     p, p_ref = rng.normal(size=(2, 3))
     r = rot_z(0.3)
     k = np.array([0.36, 0.48, 0.8])
-    from coop_dynamics.rotations import axis_angle_matrix
+    from coop_dynamics.model.rotations import axis_angle_matrix
     r_ref = axis_angle_matrix(k, 0.2) @ r
     e = pose_error(p_ref, r_ref, p, r)
     assert_close(e, np.r_[p_ref - p, 0.2 * k], 1e-14, "e")
@@ -105,7 +105,7 @@ def test_pose_error_sign_convention_in_space():
 def test_spatial_control_step_tracks_its_own_motion():
     system = spatial_pair_system()
     q, dq = consistent_state(system, 72, dq_scale=0.5)
-    from coop_dynamics.closed_chain import forward_dynamics
+    from coop_dynamics.dynamics.closed_chain import forward_dynamics
     ddq = forward_dynamics(system, q, dq, np.random.default_rng(73).normal(size=system.dof)).ddq
     path = object_path_from_joints(system, Trajectory(np.zeros(1), q[None], dq[None], ddq[None], system.joint_names))
     out = control_step(system, q, dq, path.position[0], path.rotation[0], path.velocity[0], path.acceleration[0],

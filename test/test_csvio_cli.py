@@ -1,4 +1,4 @@
-"""coop_dynamics.csvio (the CSV contract) and coop_dynamics.cli (simulate -> inverse -> capacity)."""
+"""coop_dynamics.io.csvio (the CSV contract) and coop_dynamics.cli.main (simulate -> inverse -> capacity)."""
 from __future__ import annotations
 
 import json
@@ -10,12 +10,12 @@ import numpy as np
 import pytest
 
 from core_fixtures import PAPER_YAML, REPO_ROOT, paper_system
-from coop_dynamics.capacity import load_capacity
-from coop_dynamics.cli import main
-from coop_dynamics.csvio import read_torques, read_trajectory, write_torques, write_trajectory
-from coop_dynamics.distribution import inverse_dynamics
+from coop_dynamics.load.capacity import load_capacity
+from coop_dynamics.cli.main import main
+from coop_dynamics.io.csvio import read_torques, read_trajectory, write_torques, write_trajectory
+from coop_dynamics.load.inverse import inverse_dynamics
 from coop_dynamics.errors import TrajectoryError
-from coop_dynamics.simulation import Trajectory, simulate
+from coop_dynamics.dynamics.simulation import Trajectory, simulate
 
 NAMES = paper_system().joint_names
 

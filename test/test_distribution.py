@@ -1,4 +1,4 @@
-"""coop_dynamics.distribution: inverse dynamics and load sharing (paper eqs. 28-35).
+"""coop_dynamics.load.distribution: inverse dynamics and load sharing (paper eqs. 28-35).
 
 The paper's forward run (constant torques of Table 1) is inverted with both distributions. The
 inverse dynamics returns *other* torques than the ones applied (the closed chain is redundant),
@@ -13,11 +13,12 @@ import pytest
 
 from core_fixtures import (assert_close, assert_small, consistent_state, paper_run, paper_system, spatial_pair_system,
                            three_arm_system)
-from coop_dynamics.closed_chain import chain_terms, forward_dynamics
-from coop_dynamics.distribution import energy_cost, inverse_dynamics, validate_shares, validate_weights
-from coop_dynamics.gibbs_appell import arm_dynamics
-from coop_dynamics.kinematics import end_effector_poses, object_poses_from_arms
-from coop_dynamics.simulation import simulate
+from coop_dynamics.dynamics.closed_chain import chain_terms, forward_dynamics
+from coop_dynamics.load.distribution import energy_cost, validate_shares, validate_weights
+from coop_dynamics.load.inverse import inverse_dynamics
+from coop_dynamics.dynamics.gibbs_appell import arm_dynamics
+from coop_dynamics.model.kinematics import end_effector_poses, object_poses_from_arms
+from coop_dynamics.dynamics.simulation import simulate
 
 METHODS = ("zero_internal", "optimal")
 WEIGHTS = np.array([1.0, 3.0, 0.5, 2.0, 1.5, 0.7])
@@ -299,7 +300,7 @@ def test_zero_internal_costs_more_energy_than_optimal(run, solutions):
 
 def test_stacked_payload_helpers_equal_numpy_broadcasting():
     """distribute's several-payloads-at-once product gives numpy's broadcast einsum."""
-    from coop_dynamics.distribution import _matvec
+    from coop_dynamics.load.distribution import _matvec
 
     rng = np.random.default_rng(3)
     m = rng.normal(size=(40, 5, 4))

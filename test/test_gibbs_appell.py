@@ -1,4 +1,4 @@
-"""coop_dynamics.gibbs_appell: I_m and Re_m of eq. (10) against the Gibbs function and against energy.
+"""coop_dynamics.dynamics.gibbs_appell: I_m and Re_m of eq. (10) against the Gibbs function and against energy.
 
 * I_m is the Hessian and -Re_m the gradient (at ddq = 0) of the Gibbs function S(ddq), which is
   exactly quadratic in ddq: differences with a step of 1 are exact up to round-off.
@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 from core_fixtures import angular_velocity_fd, assert_close, assert_small, paper_system, random_spatial_arm
-from coop_dynamics.gibbs_appell import arm_dynamics, gibbs_function
-from coop_dynamics.kinematics import arm_frames
+from coop_dynamics.dynamics.gibbs_appell import arm_dynamics, gibbs_function
+from coop_dynamics.model.kinematics import arm_frames
 
 G_SPACE = np.array([0.3, -1.2, -9.81])
 

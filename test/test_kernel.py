@@ -17,16 +17,17 @@ import pytest
 
 from core_fixtures import (REPO_ROOT, gravity_plane_system, paper_system, spatial_pair_dict, spatial_pair_system,
                            three_arm_dict, three_arm_system)
-from coop_dynamics import kernel
-from coop_dynamics.closed_chain import chain_terms, forward_dynamics, project_velocity
-from coop_dynamics.control import Controller, control_step
-from coop_dynamics.distribution import internal_wrench_map, inverse_dynamics
+from coop_dynamics.dynamics import kernel
+from coop_dynamics.dynamics.closed_chain import chain_terms, forward_dynamics, project_velocity
+from coop_dynamics.control.controller import Controller, control_step
+from coop_dynamics.load.distribution import internal_wrench_map
+from coop_dynamics.load.inverse import inverse_dynamics
 from coop_dynamics.errors import SingularConfigurationError
-from coop_dynamics.gibbs_appell import arm_dynamics
-from coop_dynamics.kinematics import grasp_matrix, grasp_null_space, loop_closure_error, object_pose
-from coop_dynamics.model import load_system, system_from_dict
-from coop_dynamics.rotations import rotation_exp
-from coop_dynamics.simulation import Integrator, SimulationDiverged, simulate
+from coop_dynamics.dynamics.gibbs_appell import arm_dynamics
+from coop_dynamics.model.kinematics import grasp_matrix, grasp_null_space, loop_closure_error, object_pose
+from coop_dynamics.model.config import load_system, system_from_dict
+from coop_dynamics.model.rotations import rotation_exp
+from coop_dynamics.dynamics.simulation import Integrator, SimulationDiverged, simulate
 
 IN_CI = os.environ.get("CI", "").lower() in ("1", "true", "yes")
 
@@ -175,7 +176,7 @@ def test_inverse_dynamics_parts_equal_reference(system):
 
 def test_capacity_terms_equal_reference(system, monkeypatch):
     """The closed-form DLCC's affine payload terms from the kernel (two payloads per sample) and the reference."""
-    from coop_dynamics.capacity import payload_torque_terms
+    from coop_dynamics.load.capacity import payload_torque_terms
 
     states = list(_states(system, 6, 3))
     q, dq, ddq = (np.array([s[i] for s in states]) for i in range(3))
@@ -357,7 +358,7 @@ def test_singular_jacobian_is_refused_like_the_reference(monkeypatch):
                                     (None, 0.01, True)])
 def test_bounded_equals_reference(system, bounds, monkeypatch):
     """The QP in C (Lawson-Hanson NNLS) against bounded.py's numpy/scipy solution, sample by sample."""
-    from coop_dynamics.bounded import bounded_distribution
+    from coop_dynamics.load.bounded import bounded_distribution
 
     fb, mb, env = bounds
     rng = np.random.default_rng(12)
@@ -375,14 +376,14 @@ def test_bounded_equals_reference(system, bounds, monkeypatch):
         _close(a, b, 1e-7, what)  # the NNLS solutions agree to ~1e-8
     one = bounded_distribution(system, q[2], dq[2], ddq[2], w, fb, mb, env)
     _close(one.tau, got.tau[2], 1e-12, "one sample = the batch's")
-    from coop_dynamics.bounded import internal_bounds
+    from coop_dynamics.load.bounded import internal_bounds
 
     assert np.all(np.abs(got.internal_wrench) <= internal_bounds(system, fb, mb) + 1e-7)
 
 
 def test_projection_equals_reference(system):
     """Gauss-Newton onto the loop and the I~-metric rate projection, compiled vs closed_chain.project_*."""
-    from coop_dynamics.closed_chain import project_position
+    from coop_dynamics.dynamics.closed_chain import project_position
 
     ws = kernel.workspace_for(system)
     rng = np.random.default_rng(21)

@@ -1,4 +1,4 @@
-"""coop_dynamics.kinematics: Jacobians and J-dot q-dot by finite differences; the grasp matrices (eqs. 1-8).
+"""coop_dynamics.model.kinematics: Jacobians and J-dot q-dot by finite differences; the grasp matrices (eqs. 1-8).
 
 Finite differences are central (error O(h^2)); rotations are differenced as
 ``log(R(q + h) R(q - h)^T) / 2h``, which is the angular velocity in world axes.
@@ -10,14 +10,10 @@ import pytest
 
 from core_fixtures import (angular_velocity_fd, assert_close, assert_small, consistent_state, paper_system,
                            random_spatial_arm, spatial_pair_system, three_arm_system)
-from coop_dynamics.closed_chain import chain_terms, closure_jacobian, project_position
+from coop_dynamics.dynamics.closed_chain import chain_terms, closure_jacobian, project_position
 from coop_dynamics.errors import LoopClosureError
-from coop_dynamics.kinematics import (arm_frames, check_loop_closure, end_effector_jacobian, end_effector_poses,
-                                      grasp_matrix, grasp_matrix_6d, grasp_matrix_inverse_6d, grasp_null_space,
-                                      grasp_pseudo_inverse, grasp_vector, internal_wrench, jacobian_dot_qdot,
-                                      loop_closure_error, loop_closure_residual, object_pose, object_poses_from_arms,
-                                      point_jacobian)
-from coop_dynamics.rotations import skew
+from coop_dynamics.model.kinematics import (arm_frames, check_loop_closure, end_effector_jacobian, end_effector_poses, grasp_matrix, grasp_matrix_6d, grasp_matrix_inverse_6d, grasp_null_space, grasp_pseudo_inverse, grasp_vector, internal_wrench, jacobian_dot_qdot, loop_closure_error, loop_closure_residual, object_pose, object_poses_from_arms, point_jacobian)
+from coop_dynamics.model.rotations import skew
 
 H = 1e-6
 
@@ -79,7 +75,7 @@ def test_jdot_qdot_by_finite_differences(name, arm, q):
     fd = (end_effector_jacobian(arm_frames(arm, q + h * dq)) - end_effector_jacobian(arm_frames(arm, q - h * dq))) @ dq / (2 * h)
     assert_close(jacobian_dot_qdot(arm_frames(arm, q), dq), fd, 1e-6, f"{name}: Jdot dq")
     # the same through the Gibbs-Appell terms, where gravity (base acceleration -g) must be removed
-    from coop_dynamics.gibbs_appell import arm_dynamics
+    from coop_dynamics.dynamics.gibbs_appell import arm_dynamics
     dyn = arm_dynamics(arm, q, dq, np.array([1.0, -2.0, -9.81]))
     assert_close(dyn.jdot_qdot, fd, 1e-6, f"{name}: arm_dynamics.jdot_qdot")
     assert_close(dyn.ee_velocity, end_effector_jacobian(arm_frames(arm, q)) @ dq, 1e-12, "EE twist = J dq")

@@ -1,4 +1,4 @@
-"""coop_dynamics.model: the paper's config, validation of bad configs, mass properties, grasp derivation."""
+"""coop_dynamics.model.system: the paper's config, validation of bad configs, mass properties, grasp derivation."""
 from __future__ import annotations
 
 import re
@@ -8,8 +8,9 @@ import pytest
 
 from core_fixtures import assert_close, paper_dict, paper_system, paper_text, three_arm_dict
 from coop_dynamics.errors import ConfigError
-from coop_dynamics.kinematics import end_effector_poses, loop_closure_error, object_poses_from_arms
-from coop_dynamics.model import box_inertia, load_system, system_from_dict
+from coop_dynamics.model.kinematics import end_effector_poses, loop_closure_error, object_poses_from_arms
+from coop_dynamics.model.reader import box_inertia
+from coop_dynamics.model.config import load_system, system_from_dict
 
 STEEL = 7850.0
 

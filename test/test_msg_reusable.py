@@ -33,7 +33,7 @@ def test_joint_state_refill_equals_builder():
 
 
 def _random_rotation(seed):
-    from coop_dynamics.rotations import rotation_exp
+    from coop_dynamics.model.rotations import rotation_exp
 
     return rotation_exp(np.random.default_rng(seed).normal(size=3) * 1.5)
 
@@ -44,7 +44,7 @@ def test_odometry_refill_equals_builder(rot):
     buf = OdometryBuffer("world", "object")
     v, w = np.array([0.3, -1.2, 0.4]), np.array([0.2, -0.1, 0.8])
     got = buf.fill(2_000_000_001, [1.5, -0.5, 0.25], rot.ravel().tolist(), [*v, *w])
-    from coop_dynamics.rotations import matrix_to_quaternion
+    from coop_dynamics.model.rotations import matrix_to_quaternion
 
     ref = odometry_msg([1.5, -0.5, 0.25], matrix_to_quaternion(rot), v, w, "world", "object", stamp=2.000000001)
     assert got.header.frame_id == ref.header.frame_id and got.child_frame_id == ref.child_frame_id

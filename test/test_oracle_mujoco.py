@@ -28,9 +28,9 @@ import pinocchio as pin  # noqa: E402
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import oracles  # noqa: E402
 
-from coop_dynamics.closed_chain import kinetic_energy, potential_energy  # noqa: E402
-from coop_dynamics.model import default_config_path, load_system  # noqa: E402
-from coop_dynamics.simulation import simulate  # noqa: E402
+from coop_dynamics.dynamics.closed_chain import kinetic_energy, potential_energy  # noqa: E402
+from coop_dynamics.model.config import default_config_path, load_system  # noqa: E402
+from coop_dynamics.dynamics.simulation import simulate  # noqa: E402
 
 pytestmark = pytest.mark.oracle
 

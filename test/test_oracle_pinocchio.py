@@ -19,13 +19,13 @@ import pinocchio as pin  # noqa: E402  (the oracle fails, never skips)
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import oracles  # noqa: E402
 
-from coop_dynamics.kernel import workspace_for  # noqa: E402
-from coop_dynamics.closed_chain import chain_terms, forward_dynamics, kinetic_energy  # noqa: E402
-from coop_dynamics.gibbs_appell import arm_dynamics  # noqa: E402
-from coop_dynamics.kinematics import arm_frames, loop_closure_error  # noqa: E402
-from coop_dynamics.model import default_config_path, load_system  # noqa: E402
-from coop_dynamics.rotations import rotation_log  # noqa: E402
-from coop_dynamics.simulation import simulate  # noqa: E402
+from coop_dynamics.dynamics.kernel import workspace_for  # noqa: E402
+from coop_dynamics.dynamics.closed_chain import chain_terms, forward_dynamics, kinetic_energy  # noqa: E402
+from coop_dynamics.dynamics.gibbs_appell import arm_dynamics  # noqa: E402
+from coop_dynamics.model.kinematics import arm_frames, loop_closure_error  # noqa: E402
+from coop_dynamics.model.config import default_config_path, load_system  # noqa: E402
+from coop_dynamics.model.rotations import rotation_log  # noqa: E402
+from coop_dynamics.dynamics.simulation import simulate  # noqa: E402
 
 pytestmark = pytest.mark.oracle
 
@@ -198,7 +198,7 @@ def test_oracle_wrenches_are_consistent_with_each_arm(paper):
 def test_closed_chain_matches_constraint_dynamics(chains, case, kernel):
     """ddq, grasp wrenches F_m and the object's acceleration equal pin.constraintDynamics' (KKT) answer.
 
-    ``kernel``: the compiled kernel (coop_dynamics.kernel) and the numpy reference, each against the oracle.
+    ``kernel``: the compiled kernel (coop_dynamics.dynamics.kernel) and the numpy reference, each against the oracle.
     """
     system = chains[case]
     oracle = oracles.closed_chain_model(system)

@@ -1,4 +1,4 @@
-"""Tests of coop_dynamics.plotting: the PNGs exist, are real images drawn from the data, and the
+"""Tests of coop_dynamics.io.plotting: the PNGs exist, are real images drawn from the data, and the
 bag/CSV sources load what was recorded. ROS-free: bags are written with rosbags' own writer.
 """
 from __future__ import annotations
@@ -16,14 +16,17 @@ from matplotlib.image import imread  # noqa: E402
 from rosbags.rosbag2 import StoragePlugin, Writer  # noqa: E402
 from rosbags.typesys import Stores, get_typestore  # noqa: E402
 
-from coop_dynamics import cli, plotting  # noqa: E402
-from coop_dynamics.capacity import load_capacity, torque_envelope  # noqa: E402
-from coop_dynamics.csvio import trajectory_header, write_trajectory  # noqa: E402
-from coop_dynamics.distribution import energy_cost, inverse_dynamics  # noqa: E402
+from coop_dynamics.cli import main as cli  # noqa: E402
+from coop_dynamics.io import plotting
+from coop_dynamics.load.capacity import load_capacity  # noqa: E402
+from coop_dynamics.load.envelope import torque_envelope
+from coop_dynamics.io.csvio import trajectory_header, write_trajectory  # noqa: E402
+from coop_dynamics.load.distribution import energy_cost  # noqa: E402
+from coop_dynamics.load.inverse import inverse_dynamics
 from coop_dynamics.errors import TrajectoryError  # noqa: E402
-from coop_dynamics.model import default_config_path, load_system  # noqa: E402
-from coop_dynamics.simulation import Trajectory, simulate  # noqa: E402
-from coop_dynamics.trajectory import object_path_from_joints  # noqa: E402
+from coop_dynamics.model.config import default_config_path, load_system  # noqa: E402
+from coop_dynamics.dynamics.simulation import Trajectory, simulate  # noqa: E402
+from coop_dynamics.dynamics.trajectory import object_path_from_joints  # noqa: E402
 
 CONFIG = Path(__file__).resolve().parents[1] / "config" / "paper.yaml"
 T0_NS = 1_700_000_000_000_000_000

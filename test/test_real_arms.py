@@ -2,7 +2,7 @@
 
 ``config/two_pandas.yaml`` and ``config/two_ur5.yaml`` name their URDF by package
 (``package://example-robot-data/...``, resolved through the install prefixes by
-:func:`coop_dynamics.urdf.resolve_package_uri`). Pinocchio builds its own models from the same
+:func:`coop_dynamics.model.urdf.resolve_package_uri`). Pinocchio builds its own models from the same
 files (``pin.buildModelFromUrdf``: its URDF parser, its fixed-joint merging; the Panda's finger
 joints locked at 0 by ``pin.buildReducedModel``), each placed at the config's base pose, and
 checks our numpy reference:
@@ -34,14 +34,14 @@ import yaml
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import oracles  # noqa: E402
 
-from coop_dynamics.closed_chain import forward_dynamics  # noqa: E402
-from coop_dynamics.distribution import inverse_dynamics  # noqa: E402
+from coop_dynamics.dynamics.closed_chain import forward_dynamics  # noqa: E402
+from coop_dynamics.load.inverse import inverse_dynamics  # noqa: E402
 from coop_dynamics.errors import ConfigError  # noqa: E402
-from coop_dynamics.gibbs_appell import arm_dynamics  # noqa: E402
-from coop_dynamics.kinematics import arm_frames, end_effector_jacobian, loop_closure_error  # noqa: E402
-from coop_dynamics.model import load_system, system_from_dict  # noqa: E402
-from coop_dynamics.simulation import simulate  # noqa: E402
-from coop_dynamics.urdf import package_prefixes, read_urdf_chain, resolve_package_uri  # noqa: E402
+from coop_dynamics.dynamics.gibbs_appell import arm_dynamics  # noqa: E402
+from coop_dynamics.model.kinematics import arm_frames, end_effector_jacobian, loop_closure_error  # noqa: E402
+from coop_dynamics.model.config import load_system, system_from_dict  # noqa: E402
+from coop_dynamics.dynamics.simulation import simulate  # noqa: E402
+from coop_dynamics.model.urdf import package_prefixes, read_urdf_chain, resolve_package_uri  # noqa: E402
 
 pytestmark = pytest.mark.oracle
 

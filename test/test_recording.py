@@ -1,4 +1,4 @@
-"""Tests of coop_dynamics.recording: layout, round trips through three readers, recovery, errors.
+"""Tests of coop_dynamics.io.recording: layout, round trips through three readers, recovery, errors.
 
 ROS-free except for rclpy's ``serialize_message``, which makes the real CDR that a ``raw=True``
 subscription would hand over (its buffers carry junk trailing bytes, so messages are compared
@@ -40,9 +40,9 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension  # noqa: E402
 from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint  # noqa: E402
 from geometry_msgs.msg import Transform  # noqa: E402
 
-from coop_dynamics import recording  # noqa: E402
-from coop_dynamics.recording import BagWriter, RecordingError  # noqa: E402
-from coop_dynamics.recording_cli import main as cli_main  # noqa: E402
+from coop_dynamics.io import recording  # noqa: E402
+from coop_dynamics.io.recording import BagWriter, RecordingError  # noqa: E402
+from coop_dynamics.cli.bag import main as cli_main  # noqa: E402
 
 JS = "sensor_msgs/msg/JointState"
 FMA = "std_msgs/msg/Float64MultiArray"
@@ -504,7 +504,7 @@ def test_recover_after_sigkill_of_a_writer(tmp_path):
         import os, signal
         from rclpy.serialization import serialize_message
         from sensor_msgs.msg import JointState
-        from coop_dynamics.recording import BagWriter
+        from coop_dynamics.io.recording import BagWriter
         w = BagWriter({str(bag)!r})
         w.add_topic('/js', 'sensor_msgs/msg/JointState')
         for i in range(1000):

@@ -1,4 +1,4 @@
-"""coop_dynamics.rotations: skew, rpy, quaternions, exp/log (incl. near 0 and near pi), cross."""
+"""coop_dynamics.model.rotations: skew, rpy, quaternions, exp/log (incl. near 0 and near pi), cross."""
 from __future__ import annotations
 
 import numpy as np
@@ -7,8 +7,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from core_fixtures import assert_close
-from coop_dynamics.rotations import (axis_angle_matrix, cross, matrix_to_quaternion, quaternion_to_matrix,
-                                     rotation_exp, rotation_log, rpy_to_matrix, skew)
+from coop_dynamics.model.rotations import (axis_angle_matrix, cross, matrix_to_quaternion, quaternion_to_matrix, rotation_exp, rotation_log, rpy_to_matrix, skew)
 
 
 def _rx(a):
@@ -167,7 +166,7 @@ def test_single_quaternion_path_equals_batch_path():
     import numpy as np
     import pytest
 
-    from coop_dynamics.rotations import quaternion_to_matrix
+    from coop_dynamics.model.rotations import quaternion_to_matrix
 
     rng = np.random.default_rng(12)
     quats = rng.normal(size=(50, 4)) * rng.uniform(0.01, 10.0, size=(50, 1))

@@ -1,4 +1,4 @@
-"""coop_dynamics.trajectory: object paths, and the closed-chain IK that turns them into joint motion."""
+"""coop_dynamics.dynamics.trajectory: object paths, and the closed-chain IK that turns them into joint motion."""
 from __future__ import annotations
 
 import re
@@ -9,10 +9,10 @@ import pytest
 from core_fixtures import (assert_close, derivatives_fd, paper_dict, paper_run, paper_system, rotation_derivatives_fd,
                            spatial_pair_system, three_arm_system)
 from coop_dynamics.errors import SingularConfigurationError, TrajectoryError
-from coop_dynamics.kinematics import loop_closure_error, object_pose, object_poses_from_arms
-from coop_dynamics.model import system_from_dict
-from coop_dynamics.rotations import axis_angle_matrix, rotation_log
-from coop_dynamics.trajectory import ObjectPath, closed_chain_ik, object_path_from_joints, quintic_path
+from coop_dynamics.model.kinematics import loop_closure_error, object_pose, object_poses_from_arms
+from coop_dynamics.model.config import system_from_dict
+from coop_dynamics.model.rotations import axis_angle_matrix, rotation_log
+from coop_dynamics.dynamics.trajectory import ObjectPath, closed_chain_ik, object_path_from_joints, quintic_path
 
 
 def test_object_path_of_a_simulated_run_matches_the_object_pose():
@@ -35,7 +35,7 @@ def test_object_path_of_a_simulated_run_matches_the_object_pose():
 @pytest.mark.parametrize("make", [paper_system, three_arm_system, spatial_pair_system], ids=["paper", "three", "spatial"])
 def test_ik_of_the_object_path_reproduces_the_joint_motion(make):
     """object_path_from_joints -> closed_chain_ik gives back q, dq, ddq (to 1e-9) of a simulated run."""
-    from coop_dynamics.simulation import simulate
+    from coop_dynamics.dynamics.simulation import simulate
     from core_fixtures import consistent_state
 
     system = make()

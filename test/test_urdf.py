@@ -1,8 +1,8 @@
-"""coop_dynamics.urdf: arms read from URDF files, against Pinocchio's own URDF parser.
+"""coop_dynamics.model.urdf: arms read from URDF files, against Pinocchio's own URDF parser.
 
 ``pin.buildModelFromUrdf`` reads the same file independently (its parser, its treatment of
 fixed joints, inertial frames, continuous joints); the arm built by
-:func:`coop_dynamics.urdf.arm_from_urdf` must give the same mass matrix, inverse dynamics (RNEA),
+:func:`coop_dynamics.model.urdf.arm_from_urdf` must give the same mass matrix, inverse dynamics (RNEA),
 end-effector pose and Jacobian to 1e-9. Besides the shipped ``config/urdf/arm6.urdf``, random
 URDFs written here exercise what that file does not: unaligned and unnormalised axes, joint
 origins with arbitrary rpy, full inertia tensors in rotated inertial frames, fixed joints
@@ -28,17 +28,18 @@ import pinocchio as pin  # noqa: E402  (the oracle fails, never skips)
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import oracles  # noqa: E402
 
-from coop_dynamics import cli  # noqa: E402
-from coop_dynamics.closed_chain import forward_dynamics  # noqa: E402
-from coop_dynamics.csvio import read_torques, write_trajectory  # noqa: E402
-from coop_dynamics.distribution import inverse_dynamics  # noqa: E402
+from coop_dynamics.cli import main as cli  # noqa: E402
+from coop_dynamics.dynamics.closed_chain import forward_dynamics  # noqa: E402
+from coop_dynamics.io.csvio import read_torques, write_trajectory  # noqa: E402
+from coop_dynamics.load.inverse import inverse_dynamics  # noqa: E402
 from coop_dynamics.errors import ConfigError  # noqa: E402
-from coop_dynamics.gibbs_appell import arm_dynamics  # noqa: E402
-from coop_dynamics.kinematics import object_pose  # noqa: E402
-from coop_dynamics.model import Motor, load_system, system_from_dict  # noqa: E402
-from coop_dynamics.rotations import rpy_to_matrix  # noqa: E402
-from coop_dynamics.trajectory import closed_chain_ik, quintic_path  # noqa: E402
-from coop_dynamics.urdf import arm_from_urdf, read_urdf_chain  # noqa: E402
+from coop_dynamics.dynamics.gibbs_appell import arm_dynamics  # noqa: E402
+from coop_dynamics.model.kinematics import object_pose  # noqa: E402
+from coop_dynamics.model.system import Motor  # noqa: E402
+from coop_dynamics.model.config import load_system, system_from_dict
+from coop_dynamics.model.rotations import rpy_to_matrix  # noqa: E402
+from coop_dynamics.dynamics.trajectory import closed_chain_ik, quintic_path  # noqa: E402
+from coop_dynamics.model.urdf import arm_from_urdf, read_urdf_chain  # noqa: E402
 
 CONFIG = Path(__file__).resolve().parent.parent / "config"
 ARM6 = CONFIG / "urdf" / "arm6.urdf"
@@ -271,7 +272,7 @@ def _run_cli(args, capsys):
 def test_two_arm_urdf_system_through_the_command_line(system, lift, tmp_path, capsys):
     run_csv = tmp_path / "hold.csv"
     _run_cli(["simulate", "--config", SYSTEM, "--duration", "0.1", "--dt", "0.01", "--out", run_csv, "--quiet"], capsys)
-    from coop_dynamics.csvio import read_trajectory
+    from coop_dynamics.io.csvio import read_trajectory
 
     held = read_trajectory(run_csv, system.joint_names)
     assert len(held.t) == 11 and np.max(np.abs(held.q - system.initial_positions)) < 1e-6, "the holding torques hold"

@@ -13,7 +13,7 @@ for the reference's duration (move + hold), then prints the tracking error of th
 (plant's state vs the reference at the same sim time), the energy ``int 1/2 tau^T tau dt`` and
 the dynamic load carrying capacity of both distributions along the closed-loop joint trajectory
 (ROS-free core calls), and what it left behind (``--out``/run_<stamp>/: ``bag/``,
-``figures/`` (from :mod:`coop_dynamics.plotting`), ``summary.json``).
+``figures/`` (from :mod:`coop_dynamics.io.plotting`), ``summary.json``).
 
 Discovery: ``ROS_AUTOMATIC_DISCOVERY_RANGE`` is set to ``LOCALHOST`` if unset, so ``ros2 topic
 echo`` on this machine (same ``ROS_DOMAIN_ID``) can watch; another process publishing the same
@@ -143,7 +143,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.task import Future
 
-    from coop_dynamics.model import default_config_path, load_system
+    from coop_dynamics.model.config import default_config_path, load_system
     from coop_dynamics.nodes._executors import executor_choice, shutdown_executor
     from coop_dynamics.nodes.id_node import IdNode
     from coop_dynamics.nodes.plant_node import PlantNode
@@ -198,7 +198,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         watcher.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, 50)
         if not args.no_record:
             from coop_dynamics.nodes.recorder_node import drain, record_to_bag, system_topics
-            from coop_dynamics.recording import BagWriter
+            from coop_dynamics.io.recording import BagWriter
 
             bag_path = run_dir / "bag"
             recorder = record_to_bag(watcher, BagWriter(bag_path), system_topics(a.name for a in system.arms),
@@ -309,8 +309,8 @@ def closed_loop_trajectory(system: Any, history: Sequence[tuple[float, np.ndarra
     dynamics at state k under the torque held over ``[t_k, t_{k+1}]`` (the last one: held on).
     ``tau`` of the result is that same torque. Times are shifted by ``-t0``.
     """
-    from coop_dynamics.closed_chain import forward_dynamics
-    from coop_dynamics.simulation import Trajectory
+    from coop_dynamics.dynamics.closed_chain import forward_dynamics
+    from coop_dynamics.dynamics.simulation import Trajectory
 
     t = np.array([h[0] for h in history]) - t0
     q = np.array([h[1] for h in history])
@@ -324,10 +324,11 @@ def closed_loop_trajectory(system: Any, history: Sequence[tuple[float, np.ndarra
 def analyse(system: Any, history: Sequence[tuple[float, np.ndarray, np.ndarray, np.ndarray]], ref: Any,
             args: argparse.Namespace) -> dict[str, Any]:
     """Tracking error, energies and capacities of the closed-loop run (ROS-free)."""
-    from coop_dynamics.capacity import load_capacity
-    from coop_dynamics.distribution import energy_cost, inverse_dynamics
-    from coop_dynamics.kinematics import object_pose
-    from coop_dynamics.rotations import quaternion_to_matrix, rotation_log
+    from coop_dynamics.load.capacity import load_capacity
+    from coop_dynamics.load.distribution import energy_cost
+    from coop_dynamics.load.inverse import inverse_dynamics
+    from coop_dynamics.model.kinematics import object_pose
+    from coop_dynamics.model.rotations import quaternion_to_matrix, rotation_log
 
     if len(history) < 2:
         raise DemoError("the plant produced fewer than two states")
@@ -357,9 +358,9 @@ def analyse(system: Any, history: Sequence[tuple[float, np.ndarray, np.ndarray, 
 
 
 def _figures(system: Any, history: Sequence[Any], dt: float, folder: Path) -> str | None:
-    """Paper-style PNGs of the closed-loop run via :mod:`coop_dynamics.plotting`, if available."""
+    """Paper-style PNGs of the closed-loop run via :mod:`coop_dynamics.io.plotting`, if available."""
     try:
-        from coop_dynamics import plotting
+        from coop_dynamics.io import plotting
     except ImportError:
         return None
     draw = getattr(plotting, "plot_trajectory_figures", None)

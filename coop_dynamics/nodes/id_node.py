@@ -2,13 +2,13 @@
 
 Subscribes to every arm's ``/<arm>/joint_states`` and to the object reference; each time every
 arm has delivered a fresh joint state since the last command, it runs
-:meth:`coop_dynamics.control.Controller.step` (object-level computed torque + the chosen
+:meth:`coop_dynamics.control.controller.Controller.step` (object-level computed torque + the chosen
 distribution) and publishes the torques, the internal wrench and, from a timer, diagnostics.
-No math here: the physics is :mod:`coop_dynamics.control`, the message glue :mod:`msg_adapters`.
+No math here: the physics is :mod:`coop_dynamics.control.controller`, the message glue :mod:`msg_adapters`.
 
 Parameters (``ros2 run coop_dynamics id_node --ros-args --params-file config/id_node.yaml``):
     config (string, read-only): system YAML; default
-        :func:`coop_dynamics.model.default_config_path` (the installed paper.yaml).
+        :func:`coop_dynamics.model.config.default_config_path` (the installed paper.yaml).
     distribution (string, ``zero_internal``): ``zero_internal`` | ``optimal``.
     joint_weights (double[N], all ones): diagonal of Q for ``optimal`` (one per joint, > 0).
     kp (double or double[6], 100.0): task-space stiffness, 1/s^2, axes x, y, z, rx, ry, rz
@@ -25,7 +25,7 @@ Parameters (``ros2 run coop_dynamics id_node --ros-args --params-file config/id_
         pose through each arm against arm 1's, m and rad; velocities not included); beyond it
         the set is refused (``loop_closure``; on_invalid_input applies). 0 = no check.
     envelope_policy (string, ``report``): torques outside the motor torque-speed envelope
-        (:func:`coop_dynamics.capacity.torque_envelope` at the joint rates): ``report``
+        (:func:`coop_dynamics.load.envelope.torque_envelope` at the joint rates): ``report``
         (published as computed, counted and listed on /diagnostics), ``saturate`` (each torque
         clipped into the envelope, then published; /object/internal_wrench stays that of the
         computed torques) or ``refuse`` (nothing computed is published: ``envelope``,
@@ -163,19 +163,20 @@ from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
-from coop_dynamics.capacity import torque_envelope
-from coop_dynamics.cli import capacity_report
-from coop_dynamics.control import Controller
+from coop_dynamics.load.envelope import torque_envelope
+from coop_dynamics.load.report import capacity_report
+from coop_dynamics.control.controller import Controller
 from coop_dynamics.errors import CoopDynamicsError, SingularConfigurationError
-from coop_dynamics.kinematics import loop_closure_error, object_pose
-from coop_dynamics.model import System, default_config_path, load_system
+from coop_dynamics.model.kinematics import loop_closure_error, object_pose
+from coop_dynamics.model.system import System
+from coop_dynamics.model.config import default_config_path, load_system
 from coop_dynamics.nodes._executors import executor_choice, shutdown_executor
 from coop_dynamics.nodes._executors import make_executor as _make_executor
 from coop_dynamics.nodes._startup import run_node, set_up_or_destroy
-from coop_dynamics.kernel import workspace_for
-from coop_dynamics.rotations import quaternion_to_matrix
-from coop_dynamics.simulation import Trajectory
-from coop_dynamics.trajectory import ObjectPath, closed_chain_ik
+from coop_dynamics.dynamics.kernel import workspace_for
+from coop_dynamics.model.rotations import quaternion_to_matrix
+from coop_dynamics.dynamics.simulation import Trajectory
+from coop_dynamics.dynamics.trajectory import ObjectPath, closed_chain_ik
 from msg_adapters import (
     InvalidJointState,
     InvalidReference,
@@ -344,7 +345,7 @@ def _defer_responses(service: Any, start: Any) -> None:
 
 
 def _unit_quaternion_matrix(x: float, y: float, z: float, w: float) -> np.ndarray:
-    """:func:`coop_dynamics.rotations.quaternion_to_matrix` of one quaternion (normalised the
+    """:func:`coop_dynamics.model.rotations.quaternion_to_matrix` of one quaternion (normalised the
     same way), on Python floats: ~3 us instead of ~100 us, once per joint-state set."""
     n = math.sqrt(x * x + y * y + z * z + w * w)
     if not n >= 1e-12 or not math.isfinite(n):

@@ -2,14 +2,14 @@
 
 Subscribes ``/<arm>/effort_commands`` (``std_msgs/Float64MultiArray``, one effort per joint in
 the configured order, N m) for every arm of the config, steps
-:class:`coop_dynamics.simulation.Integrator` (fixed-step RK4 + loop-closure projection) with the
+:class:`coop_dynamics.dynamics.simulation.Integrator` (fixed-step RK4 + loop-closure projection) with the
 torques held over each step, and publishes after every step:
 
 * ``/<arm>/joint_states`` (``sensor_msgs/JointState``): position (rad), velocity (rad/s) and
   effort = the torque applied over the step that ended at ``header.stamp`` (N m, after
   saturation; zeros in the initial state); ``header.stamp`` = sim time;
 * ``/object/state`` (``nav_msgs/Odometry``): pose of the object's centre C in ``world``
-  (through arm 1, :func:`coop_dynamics.kinematics.object_pose`), twist in ``object``
+  (through arm 1, :func:`coop_dynamics.model.kinematics.object_pose`), twist in ``object``
   (msg_adapters convention: the message holds the body-frame twist);
 * ``/clock`` (``rosgraph_msgs/Clock``): sim time ``start_time + k dt``, exact in integer
   nanoseconds;
@@ -24,7 +24,7 @@ Parameters (read once at start; all read-only):
         possible.
     lockstep (bool, false): deterministic mode (see below).
     saturate (bool, false): clip every torque to the motor envelope
-        :func:`coop_dynamics.capacity.torque_envelope` at the current joint rates.
+        :func:`coop_dynamics.load.envelope.torque_envelope` at the current joint rates.
     initial_positions (double[], unset = the config's): joint angles, rad, config order
         (projected onto the loop closure).
     start_time (double, 0.0): sim time of the initial state, s (stamps are ``start_time + k dt``).
@@ -68,11 +68,11 @@ Executor: rclpy's EventsExecutor (spun in bounded waits), or the SingleThreadedE
 ``COOP_PLANT_EXECUTOR=single`` (see :mod:`coop_dynamics.nodes._executors`); /diagnostics
 reports which, and whether the compiled kernel runs.
 
-Speed: every system steps in the compiled kernel when it is built (:mod:`coop_dynamics.kernel`,
+Speed: every system steps in the compiled kernel when it is built (:mod:`coop_dynamics.dynamics.kernel`,
 ~15 µs per RK4 step of the paper's team, ~60 µs of two 7-joint arms); the messages are built once and refilled (:mod:`msg_adapters.reusable`),
 and a topic without subscribers is not published at all.
 
-Divergence (:class:`~coop_dynamics.simulation.SimulationDiverged`, a failed loop-closure
+Divergence (:class:`~coop_dynamics.dynamics.simulation.SimulationDiverged`, a failed loop-closure
 projection, a singular mass matrix, a joint faster than ``max_joint_speed``, or the energy
 balance check) stops the integration: the invalid state is never published, an error is logged
 and ``/diagnostics`` reports ERROR (repeated each period); the node then exits 1 (at once when
@@ -100,15 +100,16 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from coop_dynamics.capacity import torque_envelope
-from coop_dynamics.closed_chain import kinetic_energy, potential_energy
+from coop_dynamics.load.envelope import torque_envelope
+from coop_dynamics.dynamics.closed_chain import kinetic_energy, potential_energy
 from coop_dynamics.errors import CoopDynamicsError
-from coop_dynamics.kinematics import arm_frames, end_effector_jacobian, loop_closure_error
-from coop_dynamics.model import System, default_config_path, load_system
+from coop_dynamics.model.kinematics import arm_frames, end_effector_jacobian, loop_closure_error
+from coop_dynamics.model.system import System
+from coop_dynamics.model.config import default_config_path, load_system
 from coop_dynamics.nodes._executors import executor_choice, make_executor, shutdown_executor
 from coop_dynamics.nodes._startup import run_node, set_up_or_destroy
-from coop_dynamics.rotations import matrix_to_quaternion
-from coop_dynamics.simulation import Integrator, SimulationDiverged
+from coop_dynamics.model.rotations import matrix_to_quaternion
+from coop_dynamics.dynamics.simulation import Integrator, SimulationDiverged
 from msg_adapters import (
     AdapterError,
     diagnostic_array,
@@ -152,7 +153,7 @@ def sim_time_msg(t_ns: int) -> Time:
 def object_pose_and_twist(system: System, q: np.ndarray, dq: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Pose and world-frame twist of the object's centre C through arm 1 (eq. 13).
 
-    The pose is computed exactly as :func:`coop_dynamics.kinematics.object_pose`
+    The pose is computed exactly as :func:`coop_dynamics.model.kinematics.object_pose`
     (``p_C = p_e + R_e s``, ``R_C = R_e R_grasp``); the twist is ``v_C = v_e + w x s_1`` with
     ``[v_e; w] = J_1 dq_1``. Only arm 1's kinematics are evaluated (no dynamics terms).
 

@@ -7,7 +7,7 @@ Parameters (all read once at start; read-only: a runtime change is refused):
         ``/object/reference``, ``/object/internal_wrench``, ``/object/state``,
         ``/diagnostics``, ``/clock``.
     config (string): system YAML whose arm names give the per-arm topics; default
-        :func:`coop_dynamics.model.default_config_path`.
+        :func:`coop_dynamics.model.config.default_config_path`.
     record_all (bool, false): also record every other topic that appears (hidden ones excepted).
     compression (string, ``zstd``): chunk compression, ``zstd`` or ``none``.
     qos_depth (int, 1000): history depth of the subscriptions.
@@ -27,7 +27,7 @@ cleanly (while the ROS context is still up) and the per-topic counts are logged.
 write fails while recording (disk full, file-size limit, ...), recording stops: one error line
 names the file and the OS error and says how to recover what is on disk (every complete chunk:
 ``coop-dynamics bag recover <file> <new bag>``), and the node exits 1. The recording logic is
-:mod:`coop_dynamics.recording`; :class:`BagRecorder` / :func:`record_to_bag` attach it to any
+:mod:`coop_dynamics.io.recording`; :class:`BagRecorder` / :func:`record_to_bag` attach it to any
 node (the one-process demo records that way).
 """
 from __future__ import annotations
@@ -50,7 +50,7 @@ from rclpy.signals import SignalHandlerOptions
 
 from coop_dynamics.errors import CoopDynamicsError
 from coop_dynamics.nodes._startup import init_ros, set_up_or_destroy
-from coop_dynamics.recording import BagWriter, RecordingError
+from coop_dynamics.io.recording import BagWriter, RecordingError
 
 NODE_NAME = "recorder_node"
 
@@ -344,10 +344,10 @@ class RecorderNode(Node):
 
     @staticmethod
     def _system_topics(config: str) -> dict[str, str]:
-        from coop_dynamics import model
+        from coop_dynamics.model.config import default_config_path, load_system
 
-        path = Path(config) if config else model.default_config_path()
-        return system_topics(arm.name for arm in model.load_system(path).arms)
+        path = Path(config) if config else default_config_path()
+        return system_topics(arm.name for arm in load_system(path).arms)
 
     def close(self) -> dict[str, int]:
         """Close the bag and log the per-topic message counts."""

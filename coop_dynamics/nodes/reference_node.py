@@ -16,18 +16,18 @@ Parameters:
     rotation (double[3], [0.0, 0.0, 0.05]): point_to_point: rotation vector, rad, world axes;
         the final orientation is ``exp([rotation]x) R0``.
     move_duration (double, 1.0): point_to_point: s, quintic in pose (zero velocity and
-        acceleration at both ends, :func:`coop_dynamics.trajectory.quintic_path`).
+        acceleration at both ends, :func:`coop_dynamics.dynamics.trajectory.quintic_path`).
     hold (double, 0.5): point_to_point: s at rest at the goal after the move.
     sample_dt (double, 0.01): s between points (both modes).
     duration (double, 2.0): paper_forward: s of the paper's forward run (the config's
         constant torques from rest, RK4 at 1 ms), whose object path
-        (:func:`coop_dynamics.trajectory.object_path_from_joints`) becomes the reference;
+        (:func:`coop_dynamics.dynamics.trajectory.object_path_from_joints`) becomes the reference;
         cached in ``cache_dir`` under a key hashing the config file and these numbers.
     cache_dir (string, ``""`` = ``<tmp>/coop_dynamics_cache``): where paper_forward paths are kept.
     start_time (double, 0.0): ``header.stamp``, s; 0 = "start when the controller first sees it".
 
 Both modes start at the object's pose at the config's initial joint angles
-(:func:`coop_dynamics.kinematics.object_pose`). In a planar workspace the displacement's z and
+(:func:`coop_dynamics.model.kinematics.object_pose`). In a planar workspace the displacement's z and
 the rotation's x, y must be zero.
 """
 from __future__ import annotations
@@ -49,12 +49,13 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from coop_dynamics.errors import CoopDynamicsError
-from coop_dynamics.kinematics import object_pose
-from coop_dynamics.model import System, default_config_path, load_system
+from coop_dynamics.model.kinematics import object_pose
+from coop_dynamics.model.system import System
+from coop_dynamics.model.config import default_config_path, load_system
 from coop_dynamics.nodes._executors import shutdown_executor
 from coop_dynamics.nodes._startup import run_node, set_up_or_destroy
-from coop_dynamics.rotations import matrix_to_quaternion, rotation_exp
-from coop_dynamics.trajectory import ObjectPath, object_path_from_joints, quintic_path
+from coop_dynamics.model.rotations import matrix_to_quaternion, rotation_exp
+from coop_dynamics.dynamics.trajectory import ObjectPath, object_path_from_joints, quintic_path
 from msg_adapters import ObjectReference, reference_msg
 
 NODE_NAME = "reference_node"
@@ -159,10 +160,10 @@ def paper_forward_path(system: System, config_path: str | os.PathLike[str], dura
                        cache_dir: str | os.PathLike[str] | None = None) -> ObjectPath:
     """Object path of the paper's forward run (constant config torques from rest), cached.
 
-    The run is :func:`coop_dynamics.simulation.simulate` at ``PAPER_FORWARD_DT`` steps with
+    The run is :func:`coop_dynamics.dynamics.simulation.simulate` at ``PAPER_FORWARD_DT`` steps with
     output every ``sample_dt``; the path is :func:`object_path_from_joints` of it.
     """
-    from coop_dynamics.simulation import simulate
+    from coop_dynamics.dynamics.simulation import simulate
 
     _positive("duration", duration)
     _positive("sample_dt", sample_dt)

@@ -114,7 +114,7 @@ def paths():
 @pytest.fixture(scope='module')
 def system(paths):
     """The installed paper system (modules with their own ``system`` fixture override it)."""
-    from coop_dynamics.model import load_system
+    from coop_dynamics.model.config import load_system
 
     return load_system(str(paths['paper']))
 

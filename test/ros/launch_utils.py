@@ -31,7 +31,7 @@ import time
 from pathlib import Path
 from typing import Any, Callable, Mapping, Optional, Sequence
 
-from coop_dynamics import domain_lock
+from coop_dynamics.nodes import domain_ids
 
 PACKAGE = 'coop_dynamics'
 REPO_ROOT = Path(__file__).resolve().parents[2]
@@ -75,8 +75,8 @@ def share_path(*parts: str) -> Path:
 def allocate_domain_id(start: Optional[int] = None) -> int:
     """Reserve a ROS domain id in [DOMAIN_ID_MIN, DOMAIN_ID_MAX] for this process.
 
-    The id is held by an exclusive ``flock`` on ``<lock dir>/<id>.lock``
-    (:mod:`coop_dynamics.domain_lock`, shared with the benchmarks) until
+    The id is reserved by ROS's domain_coordinator (:mod:`coop_dynamics.nodes.domain_ids`,
+    shared with the benchmarks) until
     :func:`release_domain_id` or the end of the process, so no other process using it
     (another xdist worker, another pytest run, a benchmark) gets it meanwhile.
 
@@ -94,17 +94,16 @@ def allocate_domain_id(start: Optional[int] = None) -> int:
         worker = os.environ.get('PYTEST_XDIST_WORKER', 'gw0')
         worker_index = int(worker[2:]) if worker[2:].isdigit() else 0
         start = os.getpid() + 37 * worker_index
-    domain_id = domain_lock.lock_domain((DOMAIN_ID_MIN + (start + k) % span for k in range(span)), 'test')
+    domain_id = domain_ids.reserve_domain(DOMAIN_ID_MIN + (start + k) % span for k in range(span))
     if domain_id is None:
         raise RuntimeError(
             f'all ROS domain ids {DOMAIN_ID_MIN}..{DOMAIN_ID_MAX} are held by other test processes '
-            f'(lock files in {domain_lock_dir()})')
+            '(domain_coordinator ports 32768 + id)')
     return domain_id
 
 
-release_domain_id = domain_lock.unlock_domain
-held_domain_ids = domain_lock.held_domains
-domain_lock_dir = domain_lock.domain_lock_dir
+release_domain_id = domain_ids.release_domain
+held_domain_ids = domain_ids.held_domains
 
 
 # --------------------------------------------------------------------------------------------

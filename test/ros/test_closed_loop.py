@@ -25,8 +25,8 @@ from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import Float64MultiArray  # noqa: E402
 from trajectory_msgs.msg import MultiDOFJointTrajectory  # noqa: E402
 
-from coop_dynamics.model import load_system  # noqa: E402
-from coop_dynamics.rotations import quaternion_to_matrix, rotation_log  # noqa: E402
+from coop_dynamics.model.config import load_system  # noqa: E402
+from coop_dynamics.model.rotations import quaternion_to_matrix, rotation_log  # noqa: E402
 from msg_adapters import odometry_from_msg, reference_from_msg, status_values  # noqa: E402
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]

@@ -24,8 +24,8 @@ from test_id_node import IdNodeClient, consistent_rates, oracle
 
 from sensor_msgs.msg import JointState  # noqa: E402
 
-from coop_dynamics.kinematics import object_pose  # noqa: E402
-from coop_dynamics.model import load_system  # noqa: E402
+from coop_dynamics.model.kinematics import object_pose  # noqa: E402
+from coop_dynamics.model.config import load_system  # noqa: E402
 from msg_adapters import InvalidJointState, JointStateMapper  # noqa: E402
 
 MESSAGES = 10_000

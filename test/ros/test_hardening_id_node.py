@@ -3,7 +3,7 @@ by the documented output policy; the node keeps running and never publishes a no
 
 One test per group of faults: joint states, references, states that break the model, and the
 capacity service under load. Every test starts the INSTALLED id_node (installed id_node.yaml +
-paper.yaml) and checks the torques it does publish against :class:`coop_dynamics.control.Controller`
+paper.yaml) and checks the torques it does publish against :class:`coop_dynamics.control.controller.Controller`
 fed the same numbers (Float64 fields carry them exactly).
 """
 from __future__ import annotations
@@ -28,9 +28,9 @@ from test_id_node import (  # helpers only (no fixtures): the same client as the
 
 from sensor_msgs.msg import JointState  # noqa: E402
 
-from coop_dynamics.capacity import torque_envelope  # noqa: E402
-from coop_dynamics.kinematics import object_pose  # noqa: E402
-from coop_dynamics.rotations import matrix_to_quaternion  # noqa: E402
+from coop_dynamics.load.envelope import torque_envelope  # noqa: E402
+from coop_dynamics.model.kinematics import object_pose  # noqa: E402
+from coop_dynamics.model.rotations import matrix_to_quaternion  # noqa: E402
 from msg_adapters import ObjectReference, reference_msg  # noqa: E402
 
 TIMEOUT = 10.0

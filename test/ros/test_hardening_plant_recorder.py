@@ -25,7 +25,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import Float64MultiArray, String  # noqa: E402
 
-from coop_dynamics import recording  # noqa: E402
+from coop_dynamics.io import recording  # noqa: E402
 from msg_adapters import status_values  # noqa: E402
 
 TIMEOUT = 15.0

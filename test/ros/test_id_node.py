@@ -4,7 +4,7 @@ the reference time base, and the capacity service against the CLI.
 Every test starts the INSTALLED ``id_node`` (``install/coop_dynamics/lib/coop_dynamics/id_node``)
 through the harness (test/ros/conftest.py: own process group, this process's ROS domain) with
 the installed ``config/id_node.yaml`` and ``config/paper.yaml``, and talks to it from an rclpy
-node in this process. The oracle is the core itself (:class:`coop_dynamics.control.Controller`)
+node in this process. The oracle is the core itself (:class:`coop_dynamics.control.controller.Controller`)
 fed with the same numbers: Float64 fields carry them exactly, so the torques must agree to 1e-9.
 """
 from __future__ import annotations
@@ -31,13 +31,13 @@ from std_msgs.msg import Float64MultiArray  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 from trajectory_msgs.msg import MultiDOFJointTrajectory  # noqa: E402
 
-from coop_dynamics.capacity import torque_envelope  # noqa: E402
-from coop_dynamics.closed_chain import project_velocity  # noqa: E402
-from coop_dynamics.control import Controller  # noqa: E402
-from coop_dynamics.csvio import write_trajectory  # noqa: E402
-from coop_dynamics.kinematics import object_pose  # noqa: E402
-from coop_dynamics.rotations import matrix_to_quaternion, quaternion_to_matrix, rotation_exp  # noqa: E402
-from coop_dynamics.trajectory import ObjectPath, closed_chain_ik, quintic_path  # noqa: E402
+from coop_dynamics.load.envelope import torque_envelope  # noqa: E402
+from coop_dynamics.dynamics.closed_chain import project_velocity  # noqa: E402
+from coop_dynamics.control.controller import Controller  # noqa: E402
+from coop_dynamics.io.csvio import write_trajectory  # noqa: E402
+from coop_dynamics.model.kinematics import object_pose  # noqa: E402
+from coop_dynamics.model.rotations import matrix_to_quaternion, quaternion_to_matrix, rotation_exp  # noqa: E402
+from coop_dynamics.dynamics.trajectory import ObjectPath, closed_chain_ik, quintic_path  # noqa: E402
 from msg_adapters import (  # noqa: E402
     ObjectReference,
     joint_state_msg,

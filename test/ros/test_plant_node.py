@@ -3,7 +3,7 @@ the object state, command validation, saturation, divergence and the ``duration`
 
 Every test starts the INSTALLED ``plant_node`` through the harness (own process group, this
 process's ROS domain, localhost discovery) and plays the controller from an rclpy node in this
-process. The oracle is :class:`coop_dynamics.simulation.Integrator` stepped in this process with
+process. The oracle is :class:`coop_dynamics.dynamics.simulation.Integrator` stepped in this process with
 the same torques: Float64 fields carry the numbers exactly and the code path is the same, so the
 joint states must be bit-identical.
 """
@@ -20,13 +20,13 @@ from rosgraph_msgs.msg import Clock  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import Float64MultiArray  # noqa: E402
 
-from coop_dynamics.capacity import torque_envelope  # noqa: E402
-from coop_dynamics.closed_chain import chain_terms  # noqa: E402
-from coop_dynamics.control import object_state  # noqa: E402
-from coop_dynamics.kinematics import object_pose  # noqa: E402
-from coop_dynamics.model import load_system  # noqa: E402
-from coop_dynamics.rotations import quaternion_to_matrix  # noqa: E402
-from coop_dynamics.simulation import Integrator  # noqa: E402
+from coop_dynamics.load.envelope import torque_envelope  # noqa: E402
+from coop_dynamics.dynamics.closed_chain import chain_terms  # noqa: E402
+from coop_dynamics.control.controller import object_state  # noqa: E402
+from coop_dynamics.model.kinematics import object_pose  # noqa: E402
+from coop_dynamics.model.config import load_system  # noqa: E402
+from coop_dynamics.model.rotations import quaternion_to_matrix  # noqa: E402
+from coop_dynamics.dynamics.simulation import Integrator  # noqa: E402
 from msg_adapters import odometry_from_msg, status_values  # noqa: E402
 
 pytestmark = pytest.mark.ros

@@ -27,9 +27,9 @@ from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import Float64MultiArray  # noqa: E402
 from trajectory_msgs.msg import MultiDOFJointTrajectory  # noqa: E402
 
-from coop_dynamics.closed_chain import project_velocity  # noqa: E402
-from coop_dynamics.model import load_system  # noqa: E402
-from coop_dynamics.rotations import quaternion_to_matrix, rotation_log  # noqa: E402
+from coop_dynamics.dynamics.closed_chain import project_velocity  # noqa: E402
+from coop_dynamics.model.config import load_system  # noqa: E402
+from coop_dynamics.model.rotations import quaternion_to_matrix, rotation_log  # noqa: E402
 from msg_adapters import joint_state_msg, odometry_from_msg, reference_from_msg, status_values  # noqa: E402
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
@@ -112,7 +112,7 @@ def test_two_pandas_closed_loop_tracks_and_matches_the_reference_path(start_node
     assert pos_err <= 2e-4 and rot_err <= 5e-4, (pos_err, rot_err)
 
     # every command equals the numpy reference path's on the recorded state (independent of the C kernel)
-    from coop_dynamics.control import Controller
+    from coop_dynamics.control.controller import Controller
 
     monkeypatch.setenv('COOP_DYNAMICS_PURE_PYTHON', '1')
     ctl = Controller(system, 'optimal', kp=100.0, kd=20.0)

@@ -30,7 +30,7 @@ from rosbags.typesys import Stores, get_typestore  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from trajectory_msgs.msg import MultiDOFJointTrajectory  # noqa: E402
 
-from coop_dynamics import recording  # noqa: E402
+from coop_dynamics.io import recording  # noqa: E402
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 TOPIC = "/arm1/joint_states"  # one of the recorder's default (system) topics

@@ -3,7 +3,7 @@
 Every test starts the INSTALLED ``reference_node`` through the harness (own process group, this
 process's ROS domain, localhost discovery) and subscribes from an rclpy node in this process,
 after the node has published (a late joiner: only transient-local durability delivers it).
-The oracle is the core: :func:`coop_dynamics.trajectory.quintic_path` from the object's
+The oracle is the core: :func:`coop_dynamics.dynamics.trajectory.quintic_path` from the object's
 initial pose, and for ``paper_forward`` :func:`simulate` + :func:`object_path_from_joints`.
 """
 from __future__ import annotations
@@ -19,11 +19,11 @@ from rcl_interfaces.srv import SetParameters  # noqa: E402
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
 from trajectory_msgs.msg import MultiDOFJointTrajectory  # noqa: E402
 
-from coop_dynamics.kinematics import object_pose  # noqa: E402
-from coop_dynamics.model import load_system  # noqa: E402
-from coop_dynamics.rotations import quaternion_to_matrix, rotation_exp  # noqa: E402
-from coop_dynamics.simulation import simulate  # noqa: E402
-from coop_dynamics.trajectory import object_path_from_joints, quintic_path  # noqa: E402
+from coop_dynamics.model.kinematics import object_pose  # noqa: E402
+from coop_dynamics.model.config import load_system  # noqa: E402
+from coop_dynamics.model.rotations import quaternion_to_matrix, rotation_exp  # noqa: E402
+from coop_dynamics.dynamics.simulation import simulate  # noqa: E402
+from coop_dynamics.dynamics.trajectory import object_path_from_joints, quintic_path  # noqa: E402
 from msg_adapters import reference_from_msg  # noqa: E402
 
 pytestmark = pytest.mark.ros

@@ -7,7 +7,7 @@ weights Q (a scale-free problem, so over log-weights with their mean fixed at 0)
 For fixed kinematics every optimal solution is ``tau = P_Q tau_0(m)`` with
 ``P_Q = I - G (G^T Q G)^-1 G^T Q`` and ``tau_0(m) = tau_0(0) + m dtau_0/dm`` (zero-internal part,
 affine in the payload m), so one evaluation is a few batched small solves plus the closed-form
-capacity; the final weights are re-checked by the plain :func:`~coop_dynamics.capacity.load_capacity`.
+capacity; the final weights are re-checked by the plain :func:`~coop_dynamics.load.capacity.load_capacity`.
 """
 from __future__ import annotations
 
@@ -16,10 +16,11 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import minimize
 
-from .capacity import CapacityResult, _capacity_from_affine, load_capacity, payload_torque_terms, torque_envelope
-from .closed_chain import chain_terms
-from .distribution import internal_wrench_map
-from .model import System
+from coop_dynamics.load.capacity import CapacityResult, _capacity_from_affine, load_capacity, payload_torque_terms
+from coop_dynamics.load.envelope import torque_envelope
+from coop_dynamics.dynamics.closed_chain import chain_terms
+from coop_dynamics.load.distribution import internal_wrench_map
+from coop_dynamics.model.system import System
 
 
 @dataclass

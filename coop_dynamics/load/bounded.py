@@ -25,11 +25,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .capacity import torque_envelope
-from .closed_chain import ChainTerms, chain_terms
-from .distribution import InverseDynamicsResult, internal_wrench_map, inverse_dynamics, validate_weights
-from .kinematics import grasp_null_space
-from .model import System
+from coop_dynamics.load.envelope import torque_envelope
+from coop_dynamics.dynamics.closed_chain import ChainTerms, chain_terms
+from coop_dynamics.load.distribution import (InverseDynamicsResult, arm_torques, distribute, internal_wrench_map, object_motion_wrench, validate_weights)
+from coop_dynamics.model.kinematics import grasp_null_space
+from coop_dynamics.model.system import System
 
 
 def least_distance_qp(h_mat: np.ndarray, c: np.ndarray, a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, bool]:
@@ -132,7 +132,7 @@ def bounded_distribution(system: System, q: np.ndarray, dq: np.ndarray, ddq: np.
     q = np.asarray(q, dtype=float)
     single = q.ndim == 1
     if single and terms is None and np.shape(dq) == np.shape(ddq) == q.shape:
-        from .kernel import bounded_settings, workspace_for
+        from coop_dynamics.dynamics.kernel import bounded_settings, workspace_for
 
         ws = workspace_for(system)
         if ws is not None:  # one sample through the compiled kernel, QP included
@@ -140,12 +140,12 @@ def bounded_distribution(system: System, q: np.ndarray, dq: np.ndarray, ddq: np.
             return BoundedResult(tau, f, z, y, acc, "bounded", ok)
     q2, dq2, ddq2 = (np.atleast_2d(np.asarray(x, dtype=float)) for x in (q, dq, ddq))
     d, r = system.task_dim, len(system.arms)
-    from .kernel import workspace_for
+    from coop_dynamics.dynamics.kernel import workspace_for
 
     batch_terms = terms is not None and terms.c1.ndim == 2  # the caller's batch of reference terms
     ws = workspace_for(system) if not batch_terms and q2.shape == dq2.shape == ddq2.shape else None
     if ws is not None:  # every sample's QP in the compiled kernel (the same algorithm, tested equal)
-        from .kernel import bounded_settings
+        from coop_dynamics.dynamics.kernel import bounded_settings
 
         tau, f, z_all, y, acc, feasible = ws.inverse_dynamics(q2, dq2, ddq2, "bounded", w,
                                                               bounded_settings(fb, mb, envelope))
@@ -153,9 +153,8 @@ def bounded_distribution(system: System, q: np.ndarray, dq: np.ndarray, ddq: np.
     else:
         if not batch_terms:  # the per-sample loop below works on a (T, ...) batch
             terms = chain_terms(system, q2, dq2)
-        base = inverse_dynamics(system, q2, dq2, ddq2, "zero_internal", terms=terms)
-        tau0, f0 = base.tau, base.grasp_wrenches.reshape(q2.shape[0], -1)
-        y, acc = base.object_wrench, base.object_acceleration
+        acc, y = object_motion_wrench(system, terms, ddq2)  # the zero-internal base solution
+        tau0, f0 = distribute(system, terms, arm_torques(system, terms, ddq2), y, "zero_internal", w, None)
         v = grasp_null_space(system, terms.s)
         g = internal_wrench_map(system, terms)
         zb = internal_bounds(system, fb, mb)

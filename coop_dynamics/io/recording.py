@@ -58,7 +58,7 @@ from mcap.stream_reader import CRCValidationError, StreamReader, breakup_chunk
 from mcap.writer import LIBRARY_IDENTIFIER, CompressionType
 from mcap.writer import Writer as _McapWriter
 
-from .errors import CoopDynamicsError
+from coop_dynamics.errors import CoopDynamicsError
 
 __all__ = [
     "BagWriter",
@@ -440,7 +440,7 @@ class BagWriter:
                 compression=_COMPRESSIONS[compression],
                 enable_crcs=True,
             )
-            self._mcap.start(profile="ros2", library=f"coop_dynamics.recording; {LIBRARY_IDENTIFIER}")
+            self._mcap.start(profile="ros2", library=f"coop_dynamics.io.recording; {LIBRARY_IDENTIFIER}")
             self._stream.flush()
         except OSError as exc:
             self._fail(exc, "cannot write the MCAP header")

@@ -5,7 +5,7 @@ The Gibbs function (the "acceleration energy") of link i is
     S_i = 1/2 m_i a_ci . a_ci + 1/2 alpha_i . (I_i alpha_i) + alpha_i . (w_i x I_i w_i) + (terms free of ddq)
 
 with the COM acceleration a_ci and angular acceleration alpha_i propagated recursively from the
-base (:func:`coop_dynamics.kinematics.propagate_motion`; gravity enters as an upward base
+base (:func:`coop_dynamics.model.kinematics.propagate_motion`; gravity enters as an upward base
 acceleration -g). Both are affine in the quasi-accelerations ddq:
 
     a_ci = sum_j (da_ci/dddq_j) ddq_j + a_ci|_(ddq=0),   da_ci/dddq_j = z_j x (c_i - p_j)  (j <= i)
@@ -28,9 +28,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .kinematics import ArmFrames, arm_frames, end_effector_jacobian, propagate_motion
-from .rotations import cross
-from .model import Arm
+from coop_dynamics.model.kinematics import ArmFrames, arm_frames, end_effector_jacobian, propagate_motion
+from coop_dynamics.model.rotations import cross
+from coop_dynamics.model.system import Arm
 
 
 @dataclass

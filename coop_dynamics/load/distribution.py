@@ -32,7 +32,7 @@ Methods (the names used by the CLI, the nodes and the JSON):
   ``tau = Q^-1 A^T lambda`` (tested) and stays valid for redundant arms.
 
 Every function takes arrays ``(..., N)`` so a whole trajectory is solved in one vectorised call;
-The compiled kernel (:mod:`coop_dynamics.kernel`) computes the same per sample; this module is
+The compiled kernel (:mod:`coop_dynamics.dynamics.kernel`) computes the same per sample; this module is
 the readable reference and the fallback without it (``terms`` given = the reference path).
 """
 from __future__ import annotations
@@ -42,11 +42,10 @@ from typing import Sequence
 
 import numpy as np
 
-from .closed_chain import ChainTerms, chain_terms
-from .errors import SingularConfigurationError
-from .kernel import workspace_for
-from .kinematics import grasp_null_space, grasp_pseudo_inverse
-from .model import System
+from coop_dynamics.dynamics.closed_chain import ChainTerms
+from coop_dynamics.errors import SingularConfigurationError
+from coop_dynamics.model.kinematics import grasp_null_space, grasp_pseudo_inverse
+from coop_dynamics.model.system import System
 
 METHODS = ("zero_internal", "optimal", "zero_internal_inertial", "bounded")
 
@@ -130,53 +129,6 @@ def internal_wrench_map(system: System, terms: ChainTerms) -> np.ndarray:
     """G = J^T V ``(..., N, (r-1) d)``: the joint torques of a unit internal wrench (they do not move the object)."""
     return _stack_jt(system, terms) @ grasp_null_space(system, terms.s)
 
-
-def inverse_dynamics(system: System, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray,
-                     method: str = "zero_internal", weights: Sequence[float] | np.ndarray | None = None,
-                     shares: Sequence[float] | None = None, terms: ChainTerms | None = None,
-                     internal_force_bound: float | None = None, internal_moment_bound: float | None = None,
-                     envelope: bool = True) -> InverseDynamicsResult:
-    """Joint torques that produce the motion ``(q, dq, ddq)`` of the closed chain.
-
-    Args:
-        system: the system.
-        q, dq, ddq: joint angles, rates, accelerations ``(..., N)``; the motion must keep the loop closed.
-        method: ``"zero_internal"`` (eq. 30) or ``"optimal"`` (eqs. 31-35).
-        weights: diagonal of Q for ``optimal`` (N positive numbers; default ones).
-        shares: per-arm load shares for ``zero_internal`` (default: equal, the paper's W^+).
-        terms: precomputed :func:`~coop_dynamics.closed_chain.chain_terms` at ``(q, dq)``.
-        internal_force_bound, internal_moment_bound, envelope: for ``bounded``
-            (:func:`coop_dynamics.bounded.bounded_distribution`).
-
-    Raises:
-        ValueError: unknown method, bad weights or shares.
-        SingularConfigurationError: G^T Q G is singular (arms at a singularity).
-    """
-    if method not in METHODS:
-        raise ValueError(f"unknown distribution method {method!r}; expected one of {', '.join(METHODS)}")
-    w = validate_weights(system, weights)
-    a = validate_shares(system, shares)
-    if method == "bounded":
-        from .bounded import bounded_distribution
-
-        return bounded_distribution(system, q, dq, ddq, w, internal_force_bound, internal_moment_bound, envelope, terms)
-    ws = workspace_for(system) if terms is None and a is None else None
-    if ws is not None and np.ndim(q) in (1, 2) and np.shape(q) == np.shape(dq) == np.shape(ddq):
-        # one sample or a trajectory through the compiled kernel (same equations, tested equal);
-        # non-finite input goes down the reference path, which carries it through as numpy does
-        try:
-            return InverseDynamicsResult(*ws.inverse_dynamics(q, dq, ddq, method, w), method)
-        except FloatingPointError:
-            pass
-    if terms is None:
-        terms = chain_terms(system, q, dq)
-    ddq = np.asarray(ddq, dtype=float)
-    d, r = system.task_dim, len(system.arms)
-    acc, y = object_motion_wrench(system, terms, ddq)
-    tau_arm = arm_torques(system, terms, ddq)
-    tau, f = distribute(system, terms, tau_arm, y, method, w, a)
-    f = f.reshape(f.shape[:-1] + (r, d))
-    return InverseDynamicsResult(tau, f, internal_wrench_of(system, terms, f), y, acc, method)
 
 
 def arm_torques(system: System, terms: ChainTerms, ddq: np.ndarray) -> np.ndarray:

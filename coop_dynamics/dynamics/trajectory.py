@@ -13,11 +13,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import SingularConfigurationError, TrajectoryError
-from .kinematics import arm_frames, end_effector_jacobian, grasp_matrix_6d, jacobian_dot_qdot
-from .model import System
-from .rotations import cross, rotation_exp, rotation_log
-from .simulation import Trajectory
+from coop_dynamics.errors import SingularConfigurationError, TrajectoryError
+from coop_dynamics.model.kinematics import arm_frames, end_effector_jacobian, grasp_matrix_6d, jacobian_dot_qdot
+from coop_dynamics.model.system import System
+from coop_dynamics.model.rotations import cross, rotation_exp, rotation_log
+from coop_dynamics.dynamics.simulation import Trajectory
 
 
 @dataclass
@@ -71,7 +71,7 @@ def quintic_path(p0: np.ndarray, r0: np.ndarray, p1: np.ndarray, r1: np.ndarray,
 
 def object_path_from_joints(system: System, traj: Trajectory) -> ObjectPath:
     """The object's motion implied by a joint trajectory (through arm 1, eq. 13)."""
-    from .closed_chain import chain_terms
+    from coop_dynamics.dynamics.closed_chain import chain_terms
 
     terms = chain_terms(system, traj.q, traj.dq)
     a1 = terms.arms[0]

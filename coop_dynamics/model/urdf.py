@@ -18,10 +18,10 @@ A system YAML may describe an arm by a URDF file instead of ``links``/``motors``
 ``example-robot-data``, or ``ros-jazzy-example-robot-data`` on a ROS install).
 
 What is read, in the URDF's own convention, which is the model's (``T_child = T_parent *
-origin * Rot(axis, q)``, see :mod:`coop_dynamics.model`):
+origin * Rot(axis, q)``, see :mod:`coop_dynamics.model.system`):
 
 * the joints from ``base_link`` down to ``tip_link``: ``revolute`` and ``continuous`` joints
-  become :class:`~coop_dynamics.model.Link` s with the joint's ``<origin>`` as ``origin`` and its
+  become :class:`~coop_dynamics.model.system.Link` s with the joint's ``<origin>`` as ``origin`` and its
   ``<axis>`` (default ``1 0 0``, normalised) as ``axis``; ``fixed`` joints are folded into the
   next joint's origin (or into the tool transform after the last moving joint); any other type
   (``prismatic``, ``floating``, ``planar``) is a :class:`~coop_dynamics.errors.ConfigError`
@@ -53,9 +53,10 @@ from typing import Sequence
 
 import numpy as np
 
-from .errors import ConfigError
-from .model import Arm, Link, Motor, _angles, _pose, _Reader
-from .rotations import rpy_to_matrix
+from coop_dynamics.errors import ConfigError
+from coop_dynamics.model.system import Arm, Link, Motor
+from coop_dynamics.model.reader import read_angles, read_pose, Reader
+from coop_dynamics.model.rotations import rpy_to_matrix
 
 MOVING = ("revolute", "continuous")
 PACKAGE_SCHEME = "package://"
@@ -140,7 +141,7 @@ class UrdfChain:
         source: the URDF file.
         base_link, tip_link: the chain's ends.
         joint_names: the moving joints, base to tip (URDF names).
-        links: one :class:`~coop_dynamics.model.Link` per moving joint (masses folded in).
+        links: one :class:`~coop_dynamics.model.system.Link` per moving joint (masses folded in).
         tool_position, tool_rotation: ``tip_link``'s frame in the last moving joint's frame.
         lower, upper: position limits, rad (``-inf``/``inf`` for continuous joints).
         effort, velocity: ``<limit>`` values, N m and rad/s (``nan`` where absent).
@@ -396,13 +397,13 @@ def arm_from_urdf(path: str | Path, base_link: str, tip_link: str, name: str, mo
                   base_position: np.ndarray | None = None, base_rotation: np.ndarray | None = None,
                   joint_prefix: str = "", grasp_position: np.ndarray | None = None,
                   grasp_rotation: np.ndarray | None = None) -> Arm:
-    """An :class:`~coop_dynamics.model.Arm` from the chain ``base_link -> tip_link`` of a URDF file.
+    """An :class:`~coop_dynamics.model.system.Arm` from the chain ``base_link -> tip_link`` of a URDF file.
 
     Args:
         path: the URDF file, or a ``package://<pkg>/<path>`` URI (:func:`resolve_package_uri`).
         base_link, tip_link: the chain's first and last links (``tip_link``'s frame is the end effector).
         name: the arm's name.
-        motors: one :class:`~coop_dynamics.model.Motor` per moving joint (default: from the
+        motors: one :class:`~coop_dynamics.model.system.Motor` per moving joint (default: from the
             joints' ``<limit effort velocity>``).
         base_position, base_rotation: ``base_link``'s pose in the world (default: identity).
         joint_prefix: prepended to every joint name (two arms from one file need different ones).
@@ -436,10 +437,10 @@ _URDF_ARM_KEYS = ("name", "urdf", "base", "motors", "initial_positions", "initia
 _URDF_KEYS = ("file", "base_link", "tip_link", "joint_prefix")
 
 
-def arm_entry(r: _Reader, names_seen: set[str]) -> tuple[Arm, np.ndarray, np.ndarray, np.ndarray, bool]:
+def arm_entry(r: Reader, names_seen: set[str]) -> tuple[Arm, np.ndarray, np.ndarray, np.ndarray, bool]:
     """An arm entry of a system YAML with ``urdf:`` instead of ``links``/``motors`` (called by the model's loader).
 
-    Returns what ``coop_dynamics.model._arm`` returns: (arm, q0, dq0, constant torques, derive grasp).
+    Returns what ``coop_dynamics.model.config._arm`` returns: (arm, q0, dq0, constant torques, derive grasp).
     """
     r.require_mapping()
     for k in r.data:
@@ -458,7 +459,7 @@ def arm_entry(r: _Reader, names_seen: set[str]) -> tuple[Arm, np.ndarray, np.nda
         file = Path(file_text)
         if not file.is_absolute() and r.source:
             file = Path(r.source).resolve().parent / file
-    base_p, base_r = _pose(r, "base")
+    base_p, base_r = read_pose(r, "base")
     motors = None
     if r.has("motors"):
         mr = r.child("motors")
@@ -484,12 +485,12 @@ def arm_entry(r: _Reader, names_seen: set[str]) -> tuple[Arm, np.ndarray, np.nda
                           "joint_prefix")
         names_seen.add(jn)
     n = arm.dof
-    q0 = _angles(r, "initial_positions", n)
-    dq0 = _angles(r, "initial_velocities", n)
+    q0 = read_angles(r, "initial_positions", n)
+    dq0 = read_angles(r, "initial_velocities", n)
     tau = r.vector("constant_torques", n, [0.0] * n)
     derive = not r.has("grasp")
     if not derive:
-        gp, gr = _pose(r, "grasp")
+        gp, gr = read_pose(r, "grasp")
         arm = Arm(arm.name, arm.base_position, arm.base_rotation, arm.links, arm.tool_position, arm.tool_rotation,
                   arm.motors, gp, gr)
     return arm, np.zeros(n) if q0 is None else q0, np.zeros(n) if dq0 is None else dq0, tau, derive

@@ -7,7 +7,7 @@ The id_node's per-message computation, free of ROS:
    ``a_cmd = a_ref + K_d (v_ref - v) + K_p e`` with ``e = [p_ref - p; log(R_ref R^T)]``,
 3. the joint accelerations that give every arm that object acceleration (eq. 16, 24):
    ``J_m ddq_m = W_m^T a_cmd - beta_m - Jdot_m dq_m``,
-4. the torques by the chosen distribution (:mod:`coop_dynamics.distribution`).
+4. the torques by the chosen distribution (:mod:`coop_dynamics.load.distribution`).
 """
 from __future__ import annotations
 
@@ -15,12 +15,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .closed_chain import ChainTerms, chain_terms
-from .distribution import METHODS, InverseDynamicsResult, inverse_dynamics
-from .errors import SingularConfigurationError
-from .kernel import bounded_settings, control_layout, control_settings, workspace_for
-from .model import System
-from .rotations import rotation_log
+from coop_dynamics.dynamics.closed_chain import ChainTerms, chain_terms
+from coop_dynamics.load.distribution import METHODS, InverseDynamicsResult
+from coop_dynamics.load.inverse import inverse_dynamics
+from coop_dynamics.errors import SingularConfigurationError
+from coop_dynamics.dynamics.kernel import bounded_settings, control_layout, control_settings, workspace_for
+from coop_dynamics.model.system import System
+from coop_dynamics.model.rotations import rotation_log
 
 
 @dataclass
@@ -141,7 +142,7 @@ class Controller:
         self.max_condition = float(max_condition)
         self.internal_force_bound: float | None = None
         self.internal_moment_bound: float | None = None
-        # the compiled kernel when it is built (coop_dynamics.kernel), else the numpy reference
+        # the compiled kernel when it is built (coop_dynamics.dynamics.kernel), else the numpy reference
         self._ws = workspace_for(system)
         if self._ws is not None:
             self._layouts = {m: _output_slices(self._ws.model, m) for m in METHODS}
@@ -155,7 +156,7 @@ class Controller:
         ``bounded`` call imports scipy's NNLS, ~0.5 s); a node calls this at start so that
         switching ``distribution`` at run time never stalls the command stream.
         """
-        from .kinematics import object_pose
+        from coop_dynamics.model.kinematics import object_pose
 
         q = self.system.initial_positions
         dq = np.zeros(self.system.dof)
@@ -195,7 +196,7 @@ class Controller:
                 if not v >= 0:
                     raise ValueError(f"{name} must be >= 0 (or unset), got {val!r}")
                 bounds.append(v)
-        from .distribution import METHODS, validate_weights
+        from coop_dynamics.load.distribution import METHODS, validate_weights
 
         new_method = self.method if method is None else method
         if new_method not in METHODS:
@@ -231,9 +232,9 @@ class Controller:
                             self.kp, self.kd, self.method, self.weights, self.max_condition, **options)
 
     def _step_compiled(self, q, dq, ref_position, ref_rotation, ref_velocity, ref_acceleration) -> ControlOutput:
-        """:func:`control_step` in the compiled kernel (:mod:`coop_dynamics.kernel`; tested equal).
+        """:func:`control_step` in the compiled kernel (:mod:`coop_dynamics.dynamics.kernel`; tested equal).
 
-        ``bounded``: the kernel also solves the small QP of :mod:`coop_dynamics.bounded`.
+        ``bounded``: the kernel also solves the small QP of :mod:`coop_dynamics.load.bounded`.
         """
         settings = self._settings
         settings[0] = self.max_condition
@@ -250,7 +251,7 @@ class Controller:
 
 
 class _CompiledResult:
-    """:class:`~coop_dynamics.distribution.InverseDynamicsResult` (or ``BoundedResult``) over the kernel's output.
+    """:class:`~coop_dynamics.load.distribution.InverseDynamicsResult` (or ``BoundedResult``) over the kernel's output.
 
     The fields are views of one output buffer, cut when read: the node reads two of them per message.
     """

@@ -4,7 +4,7 @@ Five PNGs (:data:`FIGURES`), each from arrays computed once by :func:`figure_dat
 
 * ``joints.png`` - joint angles (deg) and rates (rad/s) over time (Fig. 4);
 * ``object.png`` - the object's position (m), orientation (deg), linear (m/s) and angular
-  (rad/s) velocity through arm 1 (:func:`~coop_dynamics.trajectory.object_path_from_joints`, Fig. 5);
+  (rad/s) velocity through arm 1 (:func:`~coop_dynamics.dynamics.trajectory.object_path_from_joints`, Fig. 5);
 * ``torques.png`` - one panel per joint: the torques of both distributions
   (``zero_internal``, eq. 30; ``optimal``, eqs. 31-35) beside the applied (forward-run) torques
   (Figs. 6-7);
@@ -16,7 +16,7 @@ Five PNGs (:data:`FIGURES`), each from arrays computed once by :func:`figure_dat
 
 Matplotlib is used through its object-oriented API on the Agg canvas (no ``pyplot``, no
 display, no global state), so figures can be made from worker threads and in tests.
-Nothing here imports ROS: bags are read with :mod:`coop_dynamics.recording` (``mcap`` +
+Nothing here imports ROS: bags are read with :mod:`coop_dynamics.io.recording` (``mcap`` +
 rosbags' typestore).
 
 Sources (:func:`load_source` / :func:`load_recording`): a trajectory CSV
@@ -38,11 +38,13 @@ from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from .capacity import CapacityResult, load_capacity, payload_torque_terms, torque_envelope
-from .distribution import energy_cost, inverse_dynamics, validate_weights
-from .errors import CoopDynamicsError, TrajectoryError
-from .model import System
-from .simulation import Trajectory
+from coop_dynamics.load.capacity import CapacityResult, load_capacity, payload_torque_terms
+from coop_dynamics.load.envelope import torque_envelope
+from coop_dynamics.load.distribution import energy_cost, validate_weights
+from coop_dynamics.load.inverse import inverse_dynamics
+from coop_dynamics.errors import CoopDynamicsError, TrajectoryError
+from coop_dynamics.model.system import System
+from coop_dynamics.dynamics.simulation import Trajectory
 
 __all__ = [
     "FIGURES",
@@ -88,7 +90,7 @@ class MethodData:
             ``None`` if the inverse dynamics failed (see ``error``).
         norm: ``(T,)`` ``||tau||``, N m.
         cumulative_cost: ``(T,)`` running ``int_0^t 1/2 tau^T Q tau dt`` (trapezoidal).
-        energy: its total, :func:`~coop_dynamics.distribution.energy_cost`.
+        energy: its total, :func:`~coop_dynamics.load.distribution.energy_cost`.
         capacity: the DLCC result (``None`` if it could not be computed).
         payload_kg: the payload the envelope panel shows: the capacity when it is finite, else
             the smallest payload (``capacity.minimum_kg``, 0 when infeasible).
@@ -228,7 +230,7 @@ def figure_data(system: System, traj: Trajectory, *, forward_torques: Any = None
         TrajectoryError: the trajectory does not match the system, or ``forward_torques`` has the wrong shape.
         ValueError: bad weights.
     """
-    from .trajectory import object_path_from_joints
+    from coop_dynamics.dynamics.trajectory import object_path_from_joints
 
     if tuple(traj.joint_names) != tuple(system.joint_names):
         raise TrajectoryError(f"trajectory joints {list(traj.joint_names)} do not match the system's "
@@ -638,7 +640,7 @@ def load_source(path: str | os.PathLike[str], system: System) -> Trajectory:
 
 def read_csv_recording(path: str | os.PathLike[str], system: System) -> Recording:
     """A trajectory CSV (``t, q.*, dq.*, ddq.*``); ``tau.*`` columns, if all present, become ``tau``."""
-    from .csvio import read_torques, read_trajectory, torque_header
+    from coop_dynamics.io.csvio import read_torques, read_trajectory, torque_header
 
     p = Path(path)
     traj = read_trajectory(p, system.joint_names)
@@ -752,7 +754,7 @@ def read_bag_recording(path: str | os.PathLike[str], system: System) -> Recordin
         TrajectoryError: a joint-state topic is missing or empty, a joint is missing, fewer than 2 samples.
         RecordingError: unreadable bag.
     """
-    from .recording import bag_info, read_messages
+    from coop_dynamics.io.recording import bag_info, read_messages
 
     bag = Path(path)
     info = bag_info(bag)
@@ -834,7 +836,7 @@ def plot_main(args: argparse.Namespace) -> int:
     Returns 0. Raises CoopDynamicsError subclasses (TrajectoryError, ConfigError,
     RecordingError) for bad input; the CLI prints them as one line and exits 2.
     """
-    from .model import default_config_path, load_system
+    from coop_dynamics.model.config import default_config_path, load_system
 
     system = load_system(getattr(args, "config", None) or default_config_path())
     rec = load_recording(args.source, system)

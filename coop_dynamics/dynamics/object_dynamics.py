@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .model import RigidObject
-from .rotations import cross
+from coop_dynamics.model.system import RigidObject
+from coop_dynamics.model.rotations import cross
 
 
 def object_mass_matrix(obj: RigidObject, rotation: np.ndarray) -> np.ndarray:

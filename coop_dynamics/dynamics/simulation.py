@@ -1,8 +1,8 @@
 """Integrators of the closed-chain forward model for offline runs and the plant node.
 
 The state is ``(q, dq)`` of all joints; the accelerations come from
-:func:`coop_dynamics.closed_chain.forward_dynamics` (the same equations compiled in
-:mod:`coop_dynamics.kernel` when the extension is built). A classical fixed-step RK4 step is
+:func:`coop_dynamics.dynamics.closed_chain.forward_dynamics` (the same equations compiled in
+:mod:`coop_dynamics.dynamics.kernel` when the extension is built). A classical fixed-step RK4 step is
 followed by a projection back onto the constraint manifold (positions by Gauss-Newton on the
 loop residual, rates by the I~-weighted projection onto ``Lambda dq = 0``), so the loop stays
 closed to ~1e-12 m however long the run.
@@ -14,9 +14,9 @@ from typing import Callable, Sequence, Union
 
 import numpy as np
 
-from .closed_chain import chain_terms, constraint_jacobian, forward_dynamics, project_position, project_velocity
-from .errors import CoopDynamicsError
-from .model import System
+from coop_dynamics.dynamics.closed_chain import (chain_terms, constraint_jacobian, forward_dynamics, project_position, project_velocity)
+from coop_dynamics.errors import CoopDynamicsError
+from coop_dynamics.model.system import System
 
 TorqueInput = Union[np.ndarray, Sequence[float], Callable[[float, np.ndarray, np.ndarray], np.ndarray]]
 
@@ -96,9 +96,9 @@ class Integrator:
         if project:
             self.q = project_position(system, self.q)
             self.dq = project_velocity(system, self.q, self.dq)
-        # the compiled RK4 step when the extension is built (coop_dynamics.kernel), else the
+        # the compiled RK4 step when the extension is built (coop_dynamics.dynamics.kernel), else the
         # numpy reference; same equations
-        from .kernel import workspace_for
+        from coop_dynamics.dynamics.kernel import workspace_for
 
         self._ws = workspace_for(system)
         self._terms = None if self._ws is not None else chain_terms(system, self.q, self.dq)
@@ -110,7 +110,7 @@ class Integrator:
 
     @property
     def kernel(self):
-        """The :class:`~coop_dynamics.kernel.Workspace` the steps run in, or None."""
+        """The :class:`~coop_dynamics.dynamics.kernel.Workspace` the steps run in, or None."""
         return self._ws
 
     def _fd(self, q: np.ndarray, dq: np.ndarray, tau: np.ndarray, terms=None) -> tuple[np.ndarray, np.ndarray]:

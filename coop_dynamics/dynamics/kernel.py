@@ -2,11 +2,11 @@
 
 The kernel computes, one sample at a time in C, what the numpy reference modules compute over
 whole trajectories: each arm's FK, Jacobian, J-dot q-dot and the recursive Gibbs-Appell terms
-I_m, Re_m (:mod:`~coop_dynamics.gibbs_appell`), the object's Newton-Euler terms, the
-closed-chain forward dynamics and RK4 step (:mod:`~coop_dynamics.closed_chain`,
-:mod:`~coop_dynamics.simulation`), the inverse dynamics of every distribution
-(:mod:`~coop_dynamics.distribution`; the parts tau_0, G, V of :mod:`~coop_dynamics.bounded`)
-and id_node's control step (:mod:`~coop_dynamics.control`), for every system the config
+I_m, Re_m (:mod:`~coop_dynamics.dynamics.gibbs_appell`), the object's Newton-Euler terms, the
+closed-chain forward dynamics and RK4 step (:mod:`~coop_dynamics.dynamics.closed_chain`,
+:mod:`~coop_dynamics.dynamics.simulation`), the inverse dynamics of every distribution
+(:mod:`~coop_dynamics.load.distribution`; the parts tau_0, G, V of :mod:`~coop_dynamics.load.bounded`)
+and id_node's control step (:mod:`~coop_dynamics.control.controller`), for every system the config
 language describes: planar systems are the special case of task rows (x, y, theta_z).
 ``test/test_kernel.py`` holds it equal to the numpy reference (1e-12) on planar, spatial,
 three-arm and URDF systems.
@@ -14,7 +14,7 @@ three-arm and URDF systems.
 Model and data are split as in Pinocchio:
 
 * :class:`ChainModel` - the system's constants packed once into a read-only buffer; one per
-  :class:`~coop_dynamics.model.System` (kept on the system object itself, so it lives and dies
+  :class:`~coop_dynamics.model.system.System` (kept on the system object itself, so it lives and dies
   with it), shared by every caller and thread;
 * :class:`Workspace` - what one caller owns: the payload (object mass and inertia) and the
   output buffers. Give each thread its own; the C code keeps all scratch on its own stack and
@@ -31,11 +31,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import SingularConfigurationError
-from .model import RigidObject, System
+from coop_dynamics.errors import SingularConfigurationError
+from coop_dynamics.model.system import RigidObject, System
 
 try:  # built by setup.py; absent on a machine without a C compiler
-    from . import _chain_kernel as _ck
+    from coop_dynamics.dynamics import _chain_kernel as _ck
 except ImportError:  # pragma: no cover - depends on the build
     _ck = None
 
@@ -193,7 +193,7 @@ class Workspace:
         self.payload = pack_payload(model.system.obj if obj is None else obj)
 
     def set_payload(self, obj: RigidObject) -> None:
-        """Carry another object (mass and inertia about C): :meth:`~coop_dynamics.model.RigidObject.with_mass`.
+        """Carry another object (mass and inertia about C): :meth:`~coop_dynamics.model.system.RigidObject.with_mass`.
 
         Raises:
             ValueError: on a model's shared workspace (its payload is read-only).
@@ -234,7 +234,7 @@ class Workspace:
 
         The violation is the largest disagreement of the arms on the object's position (m) and
         rotation matrix, and of the velocity constraint ``Lambda dq`` (as
-        :meth:`coop_dynamics.simulation.Integrator.violation`).
+        :meth:`coop_dynamics.dynamics.simulation.Integrator.violation`).
         """
         m = self.model
         q_out = np.empty(m.n)
@@ -248,9 +248,9 @@ class Workspace:
     def project(self, q: np.ndarray, dq: np.ndarray, tolerance: float = 1e-12) -> tuple[np.ndarray, np.ndarray] | None:
         """(q, dq) moved onto the constraint manifold, or None when Gauss-Newton does not close the loop.
 
-        The positions as :func:`coop_dynamics.closed_chain.project_position` (minimum-norm
+        The positions as :func:`coop_dynamics.dynamics.closed_chain.project_position` (minimum-norm
         corrections until the loop residual is within ``tolerance``), then the rates as
-        :func:`~coop_dynamics.closed_chain.project_velocity` (closest in the metric of I~).
+        :func:`~coop_dynamics.dynamics.closed_chain.project_velocity` (closest in the metric of I~).
 
         Raises:
             SingularConfigurationError: a singular merged inertia or constraint matrix.
@@ -267,7 +267,7 @@ class Workspace:
         return _ck.violation(self.model.consts, _f64(q), _f64(dq))
 
     def loop_error(self, q: np.ndarray) -> float:
-        """:func:`coop_dynamics.kinematics.loop_closure_error` of one sample."""
+        """:func:`coop_dynamics.model.kinematics.loop_closure_error` of one sample."""
         return _ck.loop_error(self.model.consts, _f64(q))
 
     def object_state(self, q: np.ndarray, dq: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -337,7 +337,7 @@ class Workspace:
     # ------------------------------------------------------------------ control
     def control_step(self, q: np.ndarray, dq: np.ndarray, ref_position, ref_rotation, ref_twist, ref_acceleration,
                      settings: np.ndarray, method: str, out: np.ndarray) -> int:
-        """id_node's computed-torque step (:func:`coop_dynamics.control.control_step`) into ``out``.
+        """id_node's computed-torque step (:func:`coop_dynamics.control.controller.control_step`) into ``out``.
 
         Args:
             ref_position, ref_rotation, ref_twist, ref_acceleration: the object's reference sample

@@ -16,9 +16,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import LoopClosureError
-from .model import Arm, System
-from .rotations import axis_angle_matrix, cross, rotation_log, skew
+from coop_dynamics.errors import LoopClosureError
+from coop_dynamics.model.system import Arm, System
+from coop_dynamics.model.rotations import axis_angle_matrix, cross, rotation_log, skew
 
 
 @dataclass

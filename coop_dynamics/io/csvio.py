@@ -12,8 +12,8 @@ from typing import Sequence
 
 import numpy as np
 
-from .errors import TrajectoryError
-from .simulation import Trajectory
+from coop_dynamics.errors import TrajectoryError
+from coop_dynamics.dynamics.simulation import Trajectory
 
 
 def trajectory_header(joint_names: Sequence[str]) -> list[str]:

@@ -2,14 +2,14 @@
 
 Wiring (in coop_dynamics/cli.py)::
 
-    from coop_dynamics.recording_cli import add_bag_subcommands
+    from coop_dynamics.cli.bag import add_bag_subcommands
     add_bag_subcommands(subparsers)          # subparsers = parser.add_subparsers(...)
     ...
     args = parser.parse_args(argv)
     return args.func(args)                   # bag_info_command / bag_recover_command -> int
 
 Both commands print one error line (no traceback) and return 1 on a :class:`RecordingError`.
-``python -m coop_dynamics.recording_cli bag info BAG`` works stand-alone too.
+``python -m coop_dynamics.cli.bag bag info BAG`` works stand-alone too.
 """
 from __future__ import annotations
 
@@ -19,7 +19,7 @@ import sys
 from datetime import datetime, timezone
 from typing import Any, Sequence
 
-from .recording import RecordingError, bag_info, recover
+from coop_dynamics.io.recording import RecordingError, bag_info, recover
 
 
 def add_bag_subcommands(subparsers: Any) -> argparse.ArgumentParser:
@@ -58,7 +58,7 @@ def _time(ns: int | None) -> str:
 
 
 def format_bag_info(info: dict[str, Any]) -> str:
-    """Human-readable text of :func:`coop_dynamics.recording.bag_info`, like ``ros2 bag info``."""
+    """Human-readable text of :func:`coop_dynamics.io.recording.bag_info`, like ``ros2 bag info``."""
     lines = [
         f"Files:        {', '.join(info['files'])}",
         f"Storage:      mcap (profile {info['profile']}, {info['library']})",
@@ -109,7 +109,7 @@ def bag_recover_command(args: argparse.Namespace) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Stand-alone entry point: ``python -m coop_dynamics.recording_cli bag ...``."""
+    """Stand-alone entry point: ``python -m coop_dynamics.cli.bag bag ...``."""
     parser = argparse.ArgumentParser(prog="coop-dynamics")
     add_bag_subcommands(parser.add_subparsers(dest="command", required=True))
     args = parser.parse_args(argv)

@@ -26,12 +26,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import SingularConfigurationError
-from .gibbs_appell import ArmDynamics, arm_dynamics
-from .kinematics import grasp_matrix_6d, grasp_matrix_inverse_6d, loop_closure_residual
-from .model import System
-from .rotations import cross
-from .object_dynamics import object_bias_wrench, object_kinetic_energy, object_mass_matrix
+from coop_dynamics.errors import SingularConfigurationError
+from coop_dynamics.dynamics.gibbs_appell import ArmDynamics, arm_dynamics
+from coop_dynamics.model.kinematics import grasp_matrix_6d, grasp_matrix_inverse_6d, loop_closure_residual
+from coop_dynamics.model.system import System
+from coop_dynamics.model.rotations import cross
+from coop_dynamics.dynamics.object_dynamics import object_bias_wrench, object_kinetic_energy, object_mass_matrix
 
 
 @dataclass
@@ -72,7 +72,7 @@ def chain_terms(system: System, q: np.ndarray, dq: np.ndarray) -> ChainTerms:
     """Compute the kinematic and dynamic terms of the closed chain at ``(q, dq)``, ``(..., N)``.
 
     This is the readable numpy reference, vectorised over any leading batch dimensions; the
-    compiled kernel (:mod:`coop_dynamics.kernel`) computes the same terms one sample at a time.
+    compiled kernel (:mod:`coop_dynamics.dynamics.kernel`) computes the same terms one sample at a time.
     """
     q = np.asarray(q, dtype=float)
     dq = np.asarray(dq, dtype=float)
@@ -214,7 +214,7 @@ def kinetic_energy(system: System, q: np.ndarray, dq: np.ndarray, terms: ChainTe
 
 def potential_energy(system: System, q: np.ndarray) -> np.ndarray:
     """Gravitational potential energy of the links and the object, J (zero level at the world origin)."""
-    from .kinematics import arm_frames, object_pose
+    from coop_dynamics.model.kinematics import arm_frames, object_pose
 
     q = np.asarray(q, dtype=float)
     g = np.asarray(system.gravity, dtype=float)
@@ -262,7 +262,7 @@ def project_position(system: System, q: np.ndarray, tolerance: float = 1e-12, ma
     Works on a single sample ``(N,)``. Returns the corrected joint angles; raises
     :class:`~coop_dynamics.errors.LoopClosureError` when it does not converge.
     """
-    from .errors import LoopClosureError
+    from coop_dynamics.errors import LoopClosureError
 
     q = np.array(q, dtype=float)
     rows = list(system.task_rows)

@@ -10,12 +10,13 @@ from pathlib import Path
 
 import numpy as np
 
-from .capacity import load_capacity, load_capacity_bisection
-from .closed_chain import kinetic_energy, potential_energy
-from .distribution import energy_cost, inverse_dynamics
-from .kinematics import loop_closure_error, object_pose
-from .model import default_config_path, load_system
-from .simulation import simulate
+from coop_dynamics.load.capacity import load_capacity, load_capacity_bisection
+from coop_dynamics.dynamics.closed_chain import kinetic_energy, potential_energy
+from coop_dynamics.load.distribution import energy_cost
+from coop_dynamics.load.inverse import inverse_dynamics
+from coop_dynamics.model.kinematics import loop_closure_error, object_pose
+from coop_dynamics.model.config import default_config_path, load_system
+from coop_dynamics.dynamics.simulation import simulate
 
 #: the paper's reported results (section 3)
 PAPER = {"capacity_zero_internal_kg": 24.21, "capacity_optimal_kg": 98.81, "energy_ratio_zero_internal_over_optimal": 1.4}
@@ -24,7 +25,7 @@ PAPER = {"capacity_zero_internal_kg": 24.21, "capacity_optimal_kg": 98.81, "ener
 def reproduce(out_dir: Path | None = None, progress: bool = True, config: str | None = None,
               duration: float = 2.0, dt: float = 1e-3) -> dict:
     """Run the example; returns (and optionally writes to ``out_dir/paper_summary.json``) the numbers."""
-    from .cli import Progress
+    from coop_dynamics.io.progress import Progress
 
     system = load_system(config or default_config_path())
     t0 = time.perf_counter()
@@ -76,7 +77,7 @@ def reproduce(out_dir: Path | None = None, progress: bool = True, config: str | 
     out["paper"] = PAPER
     _print(out)
     if out_dir is not None:
-        from .csvio import write_torques, write_trajectory
+        from coop_dynamics.io.csvio import write_torques, write_trajectory
 
         out_dir.mkdir(parents=True, exist_ok=True)
         write_trajectory(out_dir / "paper_forward.csv", traj)

@@ -16,36 +16,17 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import time
 from pathlib import Path
 from typing import Sequence
 
 import numpy as np
 
-from .errors import CoopDynamicsError
-from .model import System, default_config_path, load_system
+from coop_dynamics.errors import CoopDynamicsError
+from coop_dynamics.model.system import System
+from coop_dynamics.model.config import default_config_path, load_system
+from coop_dynamics.io.progress import Progress
+from coop_dynamics.load.report import capacity_report
 
-
-class Progress:
-    """A small text progress bar on stderr (no dependency); silent when ``enabled`` is false."""
-
-    def __init__(self, label: str, enabled: bool = True) -> None:
-        self.label, self.enabled, self.start, self.last = label, enabled, time.monotonic(), -1.0
-
-    def __call__(self, fraction: float) -> None:
-        if not self.enabled:
-            return
-        now = time.monotonic()
-        if fraction < 1.0 and now - self.last < 0.2:
-            return
-        self.last = now
-        width = 30
-        filled = int(round(width * fraction))
-        elapsed = now - self.start
-        sys.stderr.write(f"\r{self.label} [{'#' * filled}{'.' * (width - filled)}] {100 * fraction:5.1f}% {elapsed:6.1f} s")
-        if fraction >= 1.0:
-            sys.stderr.write("\n")
-        sys.stderr.flush()
 
 
 def _parse_weights(text: str | None, system: System) -> np.ndarray | None:
@@ -55,7 +36,7 @@ def _parse_weights(text: str | None, system: System) -> np.ndarray | None:
         vals = [float(x) for x in text.split(",") if x.strip()]
     except ValueError:
         raise ValueError(f"--weights: expected comma-separated numbers, got {text!r}") from None
-    from .distribution import validate_weights
+    from coop_dynamics.load.distribution import validate_weights
 
     return validate_weights(system, vals)
 
@@ -66,8 +47,8 @@ def _load(args: argparse.Namespace) -> System:
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
-    from .csvio import read_torques, write_trajectory
-    from .simulation import simulate
+    from coop_dynamics.io.csvio import read_torques, write_trajectory
+    from coop_dynamics.dynamics.simulation import simulate
 
     system = _load(args)
     torques = None
@@ -78,7 +59,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     traj = simulate(system, torques, args.duration, args.dt, substeps=args.substeps,
                     progress=Progress("simulate", not args.quiet))
     write_trajectory(args.out, traj)
-    from .kinematics import loop_closure_error
+    from coop_dynamics.model.kinematics import loop_closure_error
 
     print(f"wrote {args.out}: {len(traj)} rows, t = 0..{traj.t[-1]:g} s, "
           f"loop-closure error {loop_closure_error(system, traj.q):.2e}")
@@ -86,9 +67,10 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
 
 def cmd_inverse(args: argparse.Namespace) -> int:
-    from .csvio import read_trajectory, write_torques
-    from .distribution import energy_cost, inverse_dynamics
-    from .kinematics import check_loop_closure
+    from coop_dynamics.io.csvio import read_trajectory, write_torques
+    from coop_dynamics.load.distribution import energy_cost
+    from coop_dynamics.load.inverse import inverse_dynamics
+    from coop_dynamics.model.kinematics import check_loop_closure
 
     system = _load(args)
     traj = read_trajectory(args.trajectory, system.joint_names)
@@ -102,33 +84,10 @@ def cmd_inverse(args: argparse.Namespace) -> int:
     return 0
 
 
-def capacity_report(system: System, traj, method: str, weights, payload: str | None,
-                    force_bound: float | None = None, moment_bound: float | None = None) -> dict:
-    """The JSON document of ``coop-dynamics capacity --json`` (also served by the id_node).
-
-    ``method``: a distribution (closed form; ``bounded`` by bisection, its torques not being
-    affine in the payload) or ``best`` (the largest payload any distribution could carry).
-    """
-    from .capacity import best_capacity, load_capacity
-
-    if method == "best":
-        res = best_capacity(system, traj.t, traj.q, traj.dq, traj.ddq, payload, force_bound, moment_bound)
-    elif method == "bounded":
-        res = load_capacity(system, traj.t, traj.q, traj.dq, traj.ddq, "bounded", weights, payload,
-                            internal_force_bound=force_bound, internal_moment_bound=moment_bound)
-    else:
-        res = load_capacity(system, traj.t, traj.q, traj.dq, traj.ddq, method, weights, payload)
-    out = res.to_dict()
-    out["object_mass_kg"] = system.obj.mass
-    out["samples"] = int(len(traj.t))
-    out["duration_s"] = float(traj.t[-1] - traj.t[0]) if len(traj.t) else 0.0
-    out["config"] = system.source
-    return out
-
 
 def cmd_capacity(args: argparse.Namespace) -> int:
-    from .csvio import read_trajectory
-    from .kinematics import check_loop_closure
+    from coop_dynamics.io.csvio import read_trajectory
+    from coop_dynamics.model.kinematics import check_loop_closure
 
     system = _load(args)
     traj = read_trajectory(args.trajectory, system.joint_names)
@@ -147,9 +106,9 @@ def cmd_capacity(args: argparse.Namespace) -> int:
 
 
 def cmd_weights(args: argparse.Namespace) -> int:
-    from .csvio import read_trajectory
-    from .kinematics import check_loop_closure
-    from .weights import optimise_weights
+    from coop_dynamics.io.csvio import read_trajectory
+    from coop_dynamics.model.kinematics import check_loop_closure
+    from coop_dynamics.load.weights import optimise_weights
 
     system = _load(args)
     traj = read_trajectory(args.trajectory, system.joint_names)
@@ -169,10 +128,10 @@ def cmd_weights(args: argparse.Namespace) -> int:
 
 
 def cmd_capacity_curve(args: argparse.Namespace) -> int:
-    from .capacity import load_capacity
-    from .capacity_curve import capacity_curve, plot_capacity_curve
-    from .csvio import read_trajectory
-    from .kinematics import check_loop_closure
+    from coop_dynamics.load.capacity import load_capacity
+    from coop_dynamics.load.capacity_curve import capacity_curve, plot_capacity_curve
+    from coop_dynamics.io.csvio import read_trajectory
+    from coop_dynamics.model.kinematics import check_loop_closure
 
     system = _load(args)
     traj = read_trajectory(args.trajectory, system.joint_names)
@@ -197,7 +156,7 @@ def cmd_capacity_curve(args: argparse.Namespace) -> int:
 
 
 def cmd_paper(args: argparse.Namespace) -> int:
-    from .paper import reproduce
+    from coop_dynamics.cli.paper import reproduce
 
     reproduce(Path(args.out) if args.out else None, progress=not args.quiet, config=args.config)
     return 0
@@ -205,7 +164,7 @@ def cmd_paper(args: argparse.Namespace) -> int:
 
 def cmd_plot(args: argparse.Namespace) -> int:
     try:
-        from .plotting import plot_main
+        from coop_dynamics.io.plotting import plot_main
     except ImportError as exc:  # pragma: no cover - plotting is optional
         raise CoopDynamicsError(f"plotting is unavailable: {exc}") from None
     return plot_main(args)
@@ -280,7 +239,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp.set_defaults(func=cmd_plot)
 
     try:
-        from .recording_cli import add_bag_subcommands
+        from coop_dynamics.cli.bag import add_bag_subcommands
     except ImportError:
         add_bag_subcommands = None
     if add_bag_subcommands is not None:

@@ -22,17 +22,11 @@ from typing import Sequence
 
 import numpy as np
 
-from .closed_chain import chain_terms
-from .distribution import inverse_dynamics
-from .model import System
+from coop_dynamics.dynamics.closed_chain import chain_terms
+from coop_dynamics.load.inverse import inverse_dynamics
+from coop_dynamics.model.system import System
+from coop_dynamics.load.envelope import envelope_violation, torque_envelope
 
-
-def torque_envelope(system: System, dq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(tau_min, tau_max) of every motor at joint rates ``dq`` ``(..., N)`` (eq. 36), N m."""
-    ts = system.stall_torques
-    slope = ts / system.no_load_speeds
-    dq = np.asarray(dq, dtype=float)
-    return -ts - slope * dq, ts - slope * dq
 
 
 @dataclass
@@ -84,8 +78,8 @@ def payload_torque_terms(system: System, q: np.ndarray, dq: np.ndarray, ddq: np.
     Raises:
         ValueError: ``zero_internal_inertial`` with a point payload (not affine: use bisection).
     """
-    from .closed_chain import ChainTerms
-    from .object_dynamics import object_bias_wrench, object_mass_matrix
+    from coop_dynamics.dynamics.closed_chain import ChainTerms
+    from coop_dynamics.dynamics.object_dynamics import object_bias_wrench, object_mass_matrix
 
     payload = payload or system.payload
     if method == "zero_internal_inertial" and payload == "point":
@@ -95,8 +89,8 @@ def payload_torque_terms(system: System, q: np.ndarray, dq: np.ndarray, ddq: np.
         (m_a, obj_a), (m_b, obj_b) = ((m, base.with_mass(m, "object")) for m in (1.0, 2.0))
     else:
         (m_a, obj_a), (m_b, obj_b) = ((m, base.with_mass(m, "point")) for m in (0.0, 1.0))
-    from .distribution import arm_torques, distribute, object_motion_wrench, validate_shares, validate_weights
-    from .kernel import pack_payload, workspace_for
+    from coop_dynamics.load.distribution import (arm_torques, distribute, object_motion_wrench, validate_shares, validate_weights)
+    from coop_dynamics.dynamics.kernel import pack_payload, workspace_for
 
     w = validate_weights(system, weights)
     sh = validate_shares(system, shares)
@@ -200,11 +194,6 @@ def _capacity_from_affine(system: System, t: np.ndarray, a: np.ndarray, b: np.nd
     return CapacityResult(cap, method, payload, True, names[j], float(t[k]), side, minimum, w_list)
 
 
-def envelope_violation(system: System, tau: np.ndarray, dq: np.ndarray) -> np.ndarray:
-    """How far each torque lies outside its envelope (<= 0 inside), ``(..., N)``, N m."""
-    lo, hi = torque_envelope(system, dq)
-    return np.maximum(tau - hi, lo - tau)
-
 
 def load_capacity_bisection(system: System, t: np.ndarray, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray,
                             method: str = "zero_internal", weights: Sequence[float] | None = None,
@@ -262,8 +251,8 @@ def best_capacity(system: System, t: np.ndarray, q: np.ndarray, dq: np.ndarray, 
     from scipy import sparse
     from scipy.optimize import linprog
 
-    from .bounded import internal_bounds
-    from .distribution import internal_wrench_map
+    from coop_dynamics.load.bounded import internal_bounds
+    from coop_dynamics.load.distribution import internal_wrench_map
 
     payload = payload or system.payload
     t = np.asarray(t, dtype=float)

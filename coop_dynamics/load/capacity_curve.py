@@ -1,7 +1,7 @@
 """Load carrying capacity as a function of the internal wrench the object may take (beyond the paper).
 
 The paper's two distributions are the ends of one family. ``zero_internal`` never loads the
-object internally; the best any distribution can do (:func:`~coop_dynamics.capacity.best_capacity`)
+object internally; the best any distribution can do (:func:`~coop_dynamics.load.capacity.best_capacity`)
 may squeeze, stretch and twist it as hard as helps. In between, the object tolerates internal
 forces up to ``F`` (N, per component) and internal moments up to ``F * moment_per_force``
 (N m): the best capacity under that bound is one linear programme, and sweeping ``F`` from 0 to
@@ -19,8 +19,8 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from .capacity import best_capacity
-from .model import System
+from coop_dynamics.load.capacity import best_capacity
+from coop_dynamics.model.system import System
 
 
 def capacity_curve(system: System, t: np.ndarray, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray,

@@ -1,0 +1,3 @@
+"""The ``coop-dynamics`` command line (:mod:`.main`), its ``bag`` subcommands (:mod:`.bag`) and the
+paper's example end to end (:mod:`.paper`). The top layer of the library: imports everything below, no ROS.
+"""

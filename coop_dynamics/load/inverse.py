@@ -1,0 +1,62 @@
+"""Inverse dynamics of the closed chain by any distribution method: the one entry point (paper eqs. 28-35).
+
+Dispatches to :mod:`coop_dynamics.load.distribution` (zero_internal, zero_internal_inertial, optimal) or
+:mod:`coop_dynamics.load.bounded`; one sample or a trajectory through the compiled kernel when possible.
+"""
+from __future__ import annotations
+
+from typing import Sequence
+
+import numpy as np
+
+from coop_dynamics.dynamics.closed_chain import ChainTerms, chain_terms
+from coop_dynamics.dynamics.kernel import workspace_for
+from coop_dynamics.model.system import System
+from coop_dynamics.load.bounded import bounded_distribution
+from coop_dynamics.load.distribution import (METHODS, InverseDynamicsResult, arm_torques, distribute, internal_wrench_of, object_motion_wrench, validate_shares, validate_weights)
+
+
+def inverse_dynamics(system: System, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray,
+                     method: str = "zero_internal", weights: Sequence[float] | np.ndarray | None = None,
+                     shares: Sequence[float] | None = None, terms: ChainTerms | None = None,
+                     internal_force_bound: float | None = None, internal_moment_bound: float | None = None,
+                     envelope: bool = True) -> InverseDynamicsResult:
+    """Joint torques that produce the motion ``(q, dq, ddq)`` of the closed chain.
+
+    Args:
+        system: the system.
+        q, dq, ddq: joint angles, rates, accelerations ``(..., N)``; the motion must keep the loop closed.
+        method: ``"zero_internal"`` (eq. 30) or ``"optimal"`` (eqs. 31-35).
+        weights: diagonal of Q for ``optimal`` (N positive numbers; default ones).
+        shares: per-arm load shares for ``zero_internal`` (default: equal, the paper's W^+).
+        terms: precomputed :func:`~coop_dynamics.dynamics.closed_chain.chain_terms` at ``(q, dq)``.
+        internal_force_bound, internal_moment_bound, envelope: for ``bounded``
+            (:func:`coop_dynamics.load.bounded.bounded_distribution`).
+
+    Raises:
+        ValueError: unknown method, bad weights or shares.
+        SingularConfigurationError: G^T Q G is singular (arms at a singularity).
+    """
+    if method not in METHODS:
+        raise ValueError(f"unknown distribution method {method!r}; expected one of {', '.join(METHODS)}")
+    w = validate_weights(system, weights)
+    a = validate_shares(system, shares)
+    if method == "bounded":
+        return bounded_distribution(system, q, dq, ddq, w, internal_force_bound, internal_moment_bound, envelope, terms)
+    ws = workspace_for(system) if terms is None and a is None else None
+    if ws is not None and np.ndim(q) in (1, 2) and np.shape(q) == np.shape(dq) == np.shape(ddq):
+        # one sample or a trajectory through the compiled kernel (same equations, tested equal);
+        # non-finite input goes down the reference path, which carries it through as numpy does
+        try:
+            return InverseDynamicsResult(*ws.inverse_dynamics(q, dq, ddq, method, w), method)
+        except FloatingPointError:
+            pass
+    if terms is None:
+        terms = chain_terms(system, q, dq)
+    ddq = np.asarray(ddq, dtype=float)
+    d, r = system.task_dim, len(system.arms)
+    acc, y = object_motion_wrench(system, terms, ddq)
+    tau_arm = arm_torques(system, terms, ddq)
+    tau, f = distribute(system, terms, tau_arm, y, method, w, a)
+    f = f.reshape(f.shape[:-1] + (r, d))
+    return InverseDynamicsResult(tau, f, internal_wrench_of(system, terms, f), y, acc, method)

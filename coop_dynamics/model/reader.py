@@ -1,0 +1,162 @@
+"""Typed reading of a config mapping: every bad value is a :class:`ConfigError` naming its key path.
+
+Shared by the YAML loader (:mod:`coop_dynamics.model.config`) and the URDF reader.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from coop_dynamics.errors import ConfigError
+from coop_dynamics.model.rotations import rpy_to_matrix
+
+
+
+class Reader:
+    """Typed access to a nested mapping, raising :class:`ConfigError` with the key path."""
+
+    def __init__(self, data: Any, path: str, source: str | None) -> None:
+        self.data, self.path, self.source = data, path, source
+
+    def error(self, message: str, key: str | None = None) -> ConfigError:
+        where = self.path if key is None else (f"{self.path}.{key}" if self.path else key)
+        return ConfigError(where or "<root>", message, self.source)
+
+    def child(self, key: str | int) -> "Reader":
+        if isinstance(key, int):
+            return Reader(self.data[key], f"{self.path}[{key}]", self.source)
+        return Reader(self.get(key), f"{self.path}.{key}" if self.path else key, self.source)
+
+    def check_keys(self, allowed: Sequence[str]) -> None:
+        """Reject keys not in ``allowed`` (a typo must not be silently ignored)."""
+        self.require_mapping()
+        for k in self.data:
+            if k not in allowed:
+                raise self.error(f"unknown key (expected one of {', '.join(sorted(allowed))})", str(k))
+
+    def has(self, key: str) -> bool:
+        return isinstance(self.data, Mapping) and key in self.data
+
+    def require_mapping(self) -> None:
+        if not isinstance(self.data, Mapping):
+            raise self.error(f"must be a mapping, got {type(self.data).__name__}")
+
+    def get(self, key: str, default: Any = ..., ) -> Any:
+        self.require_mapping()
+        if key not in self.data:
+            if default is ...:
+                raise self.error("missing required key", key)
+            return default
+        return self.data[key]
+
+    def number(self, key: str, default: Any = ..., positive: bool = False, nonneg: bool = False) -> float:
+        value = self.get(key, default)
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise self.error(f"must be a number, got {value!r}", key)
+        value = float(value)
+        if not math.isfinite(value):
+            raise self.error(f"must be finite, got {value!r}", key)
+        if positive and value <= 0:
+            raise self.error(f"must be > 0, got {value!r}", key)
+        if nonneg and value < 0:
+            raise self.error(f"must be >= 0, got {value!r}", key)
+        return value
+
+    def vector(self, key: str, length: int | None, default: Any = ...) -> np.ndarray:
+        value = self.get(key, default)
+        if not isinstance(value, (list, tuple)) or isinstance(value, str):
+            raise self.error(f"must be a list of numbers, got {value!r}", key)
+        if length is not None and len(value) != length:
+            raise self.error(f"must have {length} entries, got {len(value)}", key)
+        out = []
+        for item in value:
+            if isinstance(item, bool) or not isinstance(item, (int, float)):
+                raise self.error(f"must hold numbers only, got {item!r}", key)
+            if not math.isfinite(float(item)):
+                raise self.error(f"must hold finite numbers, got {item!r}", key)
+            out.append(float(item))
+        return np.array(out)
+
+    def string(self, key: str, default: Any = ..., choices: Sequence[str] | None = None) -> str:
+        value = self.get(key, default)
+        if not isinstance(value, str):
+            raise self.error(f"must be a string, got {value!r}", key)
+        if choices is not None and value not in choices:
+            raise self.error(f"must be one of {', '.join(choices)}; got {value!r}", key)
+        return value
+
+
+def read_pose(r: Reader, key: str) -> tuple[np.ndarray, np.ndarray]:
+    """Read ``{xyz: [...], rpy: [...]}`` (both optional) as (position, rotation)."""
+    if not r.has(key):
+        return np.zeros(3), np.eye(3)
+    p = r.child(key)
+    p.require_mapping()
+    for k in p.data:
+        if k not in ("xyz", "rpy", "rpy_deg"):
+            raise p.error("unknown key (expected xyz, rpy or rpy_deg)", str(k))
+    xyz = p.vector("xyz", 3, [0.0, 0.0, 0.0])
+    if p.has("rpy_deg"):
+        rpy = np.radians(p.vector("rpy_deg", 3))
+    else:
+        rpy = p.vector("rpy", 3, [0.0, 0.0, 0.0])
+    return xyz, rpy_to_matrix(rpy)
+
+
+def box_inertia(mass: float, dims: np.ndarray) -> np.ndarray:
+    """Inertia tensor of a uniform box about its centre, axes along its edges, kg m^2."""
+    a, b, c = dims
+    return mass / 12.0 * np.diag([b * b + c * c, a * a + c * c, a * a + b * b])
+
+
+def read_inertia(r: Reader, key: str) -> np.ndarray:
+    vals = r.vector(key, None)
+    if len(vals) == 3:
+        tensor = np.diag(vals)
+    elif len(vals) == 6:
+        ixx, iyy, izz, ixy, ixz, iyz = vals
+        tensor = np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]])
+    else:
+        raise r.error("must be [ixx, iyy, izz] or [ixx, iyy, izz, ixy, ixz, iyz]", key)
+    eig = np.linalg.eigvalsh(tensor)
+    if eig[0] < -1e-12:
+        raise r.error("is not positive semi-definite", key)
+    if eig[0] + eig[1] < eig[2] - 1e-9 * max(1.0, eig[2]):
+        raise r.error("violates the triangle inequality of principal moments (physically impossible)", key)
+    return tensor
+
+
+def read_mass_properties(r: Reader, default_density: float | None, length: float | None) -> tuple[float, np.ndarray, np.ndarray, tuple | None]:
+    """mass, com, inertia (about COM) from explicit values or a box shape + density."""
+    if r.has("box"):
+        dims = r.vector("box", 3)
+        if np.any(dims <= 0):
+            raise r.error("box dimensions must be > 0", "box")
+        if r.has("density"):
+            density = r.number("density", positive=True)
+        elif default_density is not None:
+            density = default_density
+        else:
+            raise r.error("a box needs a density (here or at the top level)", "density")
+        mass = density * float(np.prod(dims))
+        if r.has("mass"):
+            raise r.error("give either mass or box + density, not both", "mass")
+        default_com = [length / 2.0, 0.0, 0.0] if length is not None else [0.0, 0.0, 0.0]
+        com = r.vector("com", 3, default_com)
+        return mass, com, box_inertia(mass, dims), tuple(float(x) for x in dims)
+    mass = r.number("mass", positive=True)
+    default_com = [length / 2.0, 0.0, 0.0] if length is not None else ...
+    com = r.vector("com", 3, default_com)
+    inertia = read_inertia(r, "inertia")
+    return mass, com, inertia, None
+
+
+def read_angles(r: Reader, key: str, n: int) -> np.ndarray | None:
+    if r.has(key + "_deg"):
+        return np.radians(r.vector(key + "_deg", n))
+    if r.has(key):
+        return r.vector(key, n)
+    return None
