@@ -144,7 +144,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     from rclpy.task import Future
 
     from coop_dynamics.model.config import default_config_path, load_system
-    from coop_dynamics.nodes._executors import executor_choice, shutdown_executor
+    from coop_dynamics.nodes.rclpy_compat import executor_choice, shutdown_executor
     from coop_dynamics.nodes.id_node import IdNode
     from coop_dynamics.nodes.plant_node import PlantNode
     from coop_dynamics.nodes.reference_node import ReferenceNode

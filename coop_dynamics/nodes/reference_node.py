@@ -52,7 +52,7 @@ from coop_dynamics.errors import CoopDynamicsError
 from coop_dynamics.model.kinematics import object_pose
 from coop_dynamics.model.system import System
 from coop_dynamics.model.config import default_config_path, load_system
-from coop_dynamics.nodes._executors import shutdown_executor
+from coop_dynamics.nodes.rclpy_compat import shutdown_executor
 from coop_dynamics.nodes._startup import run_node, set_up_or_destroy
 from coop_dynamics.model.rotations import matrix_to_quaternion, rotation_exp
 from coop_dynamics.dynamics.trajectory import ObjectPath, object_path_from_joints, quintic_path

@@ -1,0 +1,138 @@
+"""The id_node's slow jobs, off the control path: a reference's closed-chain IK and the capacity report.
+
+They run in one worker process (``concurrent.futures.ProcessPoolExecutor``, started at the first
+job, ``spawn`` start method: the node's process has DDS threads, which ``fork`` must not copy),
+at nice +10 and with SIGINT ignored (the node ends it), so they never hold the node's GIL while
+joint states are served. If the worker process cannot start or dies, the jobs run in a thread of
+this process from then on (:attr:`JobRunner.in_process` says so).
+
+Results travel as ``(ok, value)``: an exception travels as its text (some of the library's
+exception classes do not survive pickling), raised here as :class:`JobError`.
+"""
+from __future__ import annotations
+
+import multiprocessing
+import os
+import signal
+import threading
+from concurrent.futures import Future, ProcessPoolExecutor, ThreadPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
+from typing import Any, Callable
+
+import numpy as np
+
+from coop_dynamics.dynamics.simulation import Trajectory
+from coop_dynamics.dynamics.trajectory import ObjectPath, closed_chain_ik
+from coop_dynamics.errors import CoopDynamicsError
+from coop_dynamics.load.report import capacity_report
+from coop_dynamics.model.system import System
+
+
+class JobError(Exception):
+    """A reference or capacity job failed; the message is the library's."""
+
+
+def ik_job(system: System, path: ObjectPath, q_start: np.ndarray, max_condition: float) -> Trajectory:
+    """The joint trajectory of an object path (closed-chain IK from ``q_start``)."""
+    return closed_chain_ik(system, path, q_start, max_condition=max_condition)
+
+
+JOBS: dict[str, Callable[..., Any]] = {'ik': ik_job, 'capacity': capacity_report}
+
+
+def run_job(name: str, *args: Any) -> tuple[bool, Any]:
+    """``(True, result)`` or ``(False, message)`` of one job."""
+    try:
+        return True, JOBS[name](*args)
+    except (CoopDynamicsError, ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
+        return False, str(exc)
+
+
+def _worker_init() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        os.nice(10)  # below the control path on a machine with few cores
+    except OSError:
+        pass
+
+
+class JobRunner:
+    """Runs jobs one at a time, in the worker process (or, if it fails, in a thread here)."""
+
+    def __init__(self, on_fallback: Callable[[str], None] | None = None) -> None:
+        self._pool: ProcessPoolExecutor | None = None
+        self._thread = ThreadPoolExecutor(max_workers=1, thread_name_prefix='coop_jobs')
+        self._lock = threading.Lock()
+        self._on_fallback = on_fallback
+        self.in_process = False
+        self.closed = False
+
+    def submit(self, name: str, *args: Any) -> Future:
+        """Start a job; the future's result is the job's, or :class:`JobError`."""
+        out: Future = Future()
+        with self._lock:
+            if self.closed:
+                out.set_exception(JobError('the node is shutting down'))
+                return out
+        self._thread.submit(self._run, out, name, args)
+        return out
+
+    def _run(self, out: Future, name: str, args: tuple[Any, ...]) -> None:
+        try:
+            ok, value = self._call(name, args)
+        except JobError as exc:
+            out.set_exception(exc)
+            return
+        except Exception as exc:  # noqa: BLE001 - a bug must not end the node: the job fails
+            out.set_exception(JobError(f'unexpected {type(exc).__name__}: {exc}'))
+            return
+        if ok:
+            out.set_result(value)
+        else:
+            out.set_exception(JobError(value))
+
+    def _call(self, name: str, args: tuple[Any, ...]) -> tuple[bool, Any]:
+        """In the job thread: the worker process's answer (waiting for it), or this thread's."""
+        if not self.in_process:
+            try:
+                with self._lock:
+                    if self.closed:
+                        raise JobError('the node is shutting down')
+                    if self._pool is None:
+                        self._pool = ProcessPoolExecutor(
+                            max_workers=1, mp_context=multiprocessing.get_context('spawn'),
+                            initializer=_worker_init)
+                    pool = self._pool
+                return pool.submit(run_job, name, *args).result()
+            except (BrokenProcessPool, OSError, RuntimeError) as exc:
+                if self.closed:
+                    raise JobError('the node is shutting down') from None
+                self.in_process = True
+                if self._on_fallback is not None:
+                    self._on_fallback(f'worker process failed ({exc!r}); IK and capacity now run in a '
+                                      'thread of this process')
+        return run_job(name, *args)
+
+    def close(self) -> None:
+        """End the worker now (a running job is abandoned) and refuse new jobs."""
+        with self._lock:
+            self.closed = True
+            pool = self._pool
+        self._thread.shutdown(wait=False, cancel_futures=True)
+        if pool is None:
+            return
+        # ProcessPoolExecutor.shutdown waits for a running job (an IK can take seconds);
+        # Python >= 3.14 has terminate_workers(), before it the processes are ended directly
+        terminate = getattr(pool, 'terminate_workers', None)
+        if terminate is not None:
+            terminate()
+            return
+        processes = list((getattr(pool, '_processes', None) or {}).values())
+        pool.shutdown(wait=False, cancel_futures=True)
+        for p in processes:
+            if p.is_alive():
+                p.terminate()
+        for p in processes:
+            p.join(timeout=2.0)
+            if p.is_alive():
+                p.kill()

@@ -1,0 +1,129 @@
+"""Which object reference the control step follows, and its setpoint at a joint-state set's time.
+
+A reference is a setpoint (one point) or a trajectory (two or more points, sampled by time). It is
+*accepted* once its closed-chain IK succeeded (off the control path); the control path switches to
+the accepted one at the next set. Before any reference, the object pose of the first set is held
+(zero twist and acceleration).
+
+Time base of a trajectory: it is sampled at ``t_ref = t_js - t0`` on its ``time_from_start``
+axis, ``t_js`` being the newest stamp of the joint-state set and ``t0`` the reference's header
+stamp if non-zero, else ``t_js`` of the first set after it was accepted (an unstamped trajectory
+starts at its first point).
+
+No ROS: a reference is any object with the fields of :class:`msg_adapters.ObjectReference`
+(``t``, ``position``, ``quaternion``, twists and accelerations, ``stamp``, ``duration``,
+``sample(t).vector``).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from coop_dynamics.dynamics.simulation import Trajectory
+from coop_dynamics.dynamics.trajectory import ObjectPath
+from coop_dynamics.model.kinematics import object_pose
+from coop_dynamics.model.rotations import quaternion_to_matrix
+from coop_dynamics.model.system import System
+
+Setpoint = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]  # position, rotation, twist, acceleration
+
+
+@dataclass
+class ActiveReference:
+    """A reference as the control path uses it.
+
+    ``fixed`` holds (position, rotation, twist, acceleration) for a setpoint or the initial
+    hold; a trajectory is sampled from ``ref``; ``trajectory`` is its IK joint trajectory.
+    """
+
+    kind: str  # 'hold' | 'setpoint' | 'trajectory'
+    ref: Any = None
+    stamp: float = 0.0
+    fixed: Setpoint | None = None
+    trajectory: Trajectory | None = None
+    ik_seconds: float = 0.0
+
+
+def object_path_of(ref: Any) -> ObjectPath:
+    """The :class:`ObjectPath` (what :func:`closed_chain_ik` follows) of a reference's points."""
+    return ObjectPath(
+        np.array(ref.t), np.array(ref.position), quaternion_to_matrix(ref.quaternion),
+        np.hstack([ref.linear_velocity, ref.angular_velocity]),
+        np.hstack([ref.linear_acceleration, ref.angular_acceleration]))
+
+
+def accepted_reference(ref: Any, trajectory: Trajectory, ik_seconds: float) -> ActiveReference:
+    """The reference ``ref`` once its IK gave ``trajectory``: a setpoint if it has one point."""
+    if len(ref) == 1:
+        fixed = (ref.position[0].copy(), quaternion_to_matrix(ref.quaternion[0]),
+                 np.concatenate([ref.linear_velocity[0], ref.angular_velocity[0]]),
+                 np.concatenate([ref.linear_acceleration[0], ref.angular_acceleration[0]]))
+        return ActiveReference('setpoint', ref, ref.stamp, fixed, None, ik_seconds)
+    return ActiveReference('trajectory', ref, ref.stamp, None, trajectory, ik_seconds)
+
+
+def unit_quaternion_matrix(x: float, y: float, z: float, w: float) -> np.ndarray:
+    """:func:`coop_dynamics.model.rotations.quaternion_to_matrix` of one quaternion (normalised the
+    same way), on Python floats: ~3 us instead of ~100 us, once per joint-state set."""
+    n = math.sqrt(x * x + y * y + z * z + w * w)
+    if not n >= 1e-12 or not math.isfinite(n):
+        return quaternion_to_matrix(np.array([x, y, z, w]))  # raises its ValueError
+    x, y, z, w = x / n, y / n, z / n, w / n
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+
+
+class ReferenceSchedule:
+    """The accepted reference (written off the control path) and the active one (the control path's)."""
+
+    def __init__(self, system: System) -> None:
+        self.system = system
+        self.accepted: ActiveReference | None = None
+        self.active: ActiveReference | None = None
+        self._source: ActiveReference | None = None
+        self.t0 = 0.0
+        self.t_ref = float('nan')
+
+    def setpoint(self, q: np.ndarray, t_js: float) -> Setpoint:
+        """The object setpoint for the set at joint angles ``q``, time ``t_js`` (switching first if
+        a new reference was accepted since the last set)."""
+        accepted = self.accepted
+        if accepted is not self._source or self.active is None:
+            self._switch(accepted, q, t_js)
+        ref = self.active
+        if ref.fixed is not None:
+            return ref.fixed
+        self.t_ref = t_ref = t_js - self.t0
+        v = ref.ref.sample(t_ref).vector
+        return v[0:3], unit_quaternion_matrix(*v[3:7].tolist()), v[7:13], v[13:19]
+
+    def _switch(self, accepted: ActiveReference | None, q: np.ndarray, t_js: float) -> None:
+        self._source = accepted
+        if accepted is None:
+            pos, rot = object_pose(self.system, q)
+            self.active = ActiveReference('hold', fixed=(np.array(pos), np.array(rot), np.zeros(6), np.zeros(6)))
+            return
+        self.active = accepted
+        self.t0 = accepted.stamp if accepted.stamp != 0.0 else t_js
+
+    def status_values(self) -> dict[str, Any]:
+        """What /diagnostics reports about the references."""
+        acc, active = self.accepted, self.active
+        values: dict[str, Any] = {
+            'active': active.kind if active is not None else 'none (no joint states yet)',
+            'accepted': acc.kind if acc is not None else 'none',
+        }
+        if acc is not None and acc.ref is not None:
+            values['points'] = len(acc.ref)
+            values['duration_s'] = acc.ref.duration
+            values['header_stamp_s'] = acc.stamp
+        if active is not None and active.kind == 'trajectory':
+            values['t0_s'] = self.t0
+            values['t_ref_s'] = self.t_ref
+        if acc is not None and acc.kind == 'trajectory':
+            values['ik_seconds'] = acc.ik_seconds
+        return values

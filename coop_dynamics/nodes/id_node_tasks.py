@@ -1,0 +1,160 @@
+"""The id_node's slow tasks: accepting a reference (its closed-chain IK) and answering the capacity service.
+
+They run as executor tasks one after the other in arrival order (:meth:`IdNodeTasks._serialized`),
+each handing its job to :class:`coop_dynamics.control.jobs.JobRunner` and awaiting it, so the
+executor keeps serving joint states, parameters and timers meanwhile. A capacity query that
+arrives while a new reference's IK runs is answered once it is done, for the reference accepted
+then. Mixed into :class:`coop_dynamics.nodes.id_node.IdNode` (whose ``_setup`` creates the state).
+"""
+from __future__ import annotations
+
+import json
+import time
+from typing import Any
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticStatus
+from rclpy.task import Future, Task
+from std_srvs.srv import Trigger
+from trajectory_msgs.msg import MultiDOFJointTrajectory
+
+from coop_dynamics.control import status as st
+from coop_dynamics.control.jobs import JobError
+from coop_dynamics.control.reference_schedule import accepted_reference, object_path_of
+from msg_adapters import InvalidReference, diagnostic_array, diagnostic_status, reference_from_msg
+
+NODE_NAME = 'id_node'
+
+
+class IdNodeTasks:
+    """Reference and capacity tasks of the id_node (a mixin of :class:`rclpy.node.Node`)."""
+
+    system: Any
+    _schedule: Any
+    _settings: Any
+    _jobs: Any
+    _kick: Any
+
+    async def _on_reference(self, msg: MultiDOFJointTrajectory) -> None:
+        self._ref_received += 1
+        try:
+            ref = reference_from_msg(msg)
+        except InvalidReference as exc:
+            key = 'reference.' + exc.field
+            self._ref_rejected[key] = self._ref_rejected.get(key, 0) + 1
+            self._warn(key, f'rejected reference: {exc}; keeping the previous reference')
+            return
+        # a setpoint's pose, like every point of a trajectory, must be reachable: closed-chain IK
+        # (in the worker) before it is accepted, so an unreachable reference is refused up front
+        q_start = self._q_last if self._q_last is not None else self.system.initial_positions
+        self._ik_running = True
+        t = time.perf_counter()
+        try:
+            traj = await self._job('ik', self.system, object_path_of(ref), np.array(q_start),
+                                   self._settings.max_condition)
+        except JobError as exc:
+            if self._jobs.closed:
+                return
+            self._ik_error = str(exc)
+            self._ref_rejected['reference.ik'] = self._ref_rejected.get('reference.ik', 0) + 1
+            what = 'setpoint' if len(ref) == 1 else f'trajectory of {len(ref)} points'
+            self.get_logger().error(f'reference {what} rejected, closed-chain IK failed: {exc}; '
+                                    'keeping the previous reference')
+            self._diag_pub.publish(diagnostic_array([self._reference_status()], self.get_clock().now()))
+            return
+        finally:
+            self._ik_running = False
+        self._ik_error = ''
+        accepted = self._schedule.accepted = accepted_reference(ref, traj, time.perf_counter() - t)
+        if accepted.kind == 'setpoint':
+            self.get_logger().info(f'setpoint reference: position {accepted.fixed[0].tolist()}')
+        else:
+            self.get_logger().info(
+                f'trajectory reference: {len(ref)} points over {ref.duration:.3f} s (t0 = '
+                f'{"header stamp " + format(ref.stamp, ".9f") if ref.stamp else "first joint-state set"}), '
+                f'IK in {accepted.ik_seconds:.2f} s')
+
+    async def _answer_capacity(self, request: Trigger.Request, reply: Any) -> None:
+        """The capacity service's task: compute (or take from the cache), then send the response."""
+        try:
+            response = await self._capacity_response()
+        except Exception as exc:  # noqa: BLE001 - the client still gets an answer
+            response = Trigger.Response(success=False,
+                                        message=f'capacity computation failed: {type(exc).__name__}: {exc}')
+            self.get_logger().error(response.message)
+        try:
+            reply(response)
+        except Exception as exc:  # noqa: BLE001 - the client is gone, or the node is shutting down
+            if self.context.ok():
+                self.get_logger().warn(f'capacity response not sent: {exc}')
+
+    async def _capacity_response(self) -> Trigger.Response:
+        ref = self._schedule.accepted
+        if ref is None or ref.trajectory is None:
+            what = 'no reference has arrived' if ref is None else 'the current reference is a one-point setpoint'
+            return Trigger.Response(success=False, message=f'no whole-trajectory reference yet ({what}): publish '
+                                    'a trajectory of two or more points on the reference topic')
+        s = self._settings
+        key = (s.method, tuple(s.weights.tolist()), s.payload)
+        cached = self._capacity_cache
+        if cached is not None and cached[0] is ref and cached[1] == key:
+            return Trigger.Response(success=True, message=cached[2])
+        try:
+            report = await self._job('capacity', self.system, ref.trajectory, s.method, s.weights, s.payload)
+        except JobError as exc:
+            return Trigger.Response(success=False, message=f'capacity computation failed: {exc}')
+        message = json.dumps(report, sort_keys=True)
+        self._capacity_cache = (ref, key, message)
+        level, text = st.capacity_status(report, s.method, s.payload)
+        self._capacity_status = diagnostic_status(f'{NODE_NAME}: capacity', level, text, {'json': message})
+        self._diag_pub.publish(diagnostic_array([self._capacity_status], self.get_clock().now()))
+        return Trigger.Response(success=True, message=message)
+
+    def _job(self, name: str, *args: Any) -> Future:
+        """A job of the worker as an rclpy Future to await (the executor is kicked when it is done)."""
+        future, done = Future(), self._jobs.submit(name, *args)
+
+        def finish(f: Any) -> None:
+            exc = f.exception()
+            future.set_exception(exc) if exc is not None else future.set_result(f.result())
+            self._kick(self.executor)
+
+        done.add_done_callback(finish)
+        return future
+
+    def _serialized(self, coroutine_function: Any, *args: Any) -> Task | None:
+        """Run ``coroutine_function(*args)`` as an executor task after every task started before: a
+        capacity query that arrives while a new reference's IK runs is answered once it is done. The
+        task never raises (an exception would stop the executor): a bug is logged."""
+        executor = self.executor
+        if executor is None:
+            return None
+        previous, mine = self._serial_tail, Future()
+        self._serial_tail = mine
+
+        async def run() -> None:
+            try:
+                if previous is not None:
+                    await previous
+                await coroutine_function(*args)
+            except Exception as exc:  # noqa: BLE001 - a bug must not end the node
+                self.get_logger().error(
+                    f'{getattr(coroutine_function, "__name__", "task")} failed: {type(exc).__name__}: {exc}')
+            finally:
+                mine.set_result(None)
+                self._kick(executor)  # the next task may go on
+
+        return executor.create_task(run)
+
+    def _reference_status(self) -> DiagnosticStatus:
+        values = self._schedule.status_values()
+        values['received'] = self._ref_received
+        values['ik_running'] = self._ik_running
+        for key, count in sorted(dict(self._ref_rejected).items()):
+            values[f'rejected.{key}'] = count
+        name = f'{NODE_NAME}: reference'
+        if self._ik_error:
+            values['ik_error'] = self._ik_error
+            return diagnostic_status(name, 'ERROR', f'last trajectory rejected: {self._ik_error}', values)
+        active = self._schedule.active
+        return diagnostic_status(name, 'OK', active.kind if active is not None else 'waiting for joint states', values)

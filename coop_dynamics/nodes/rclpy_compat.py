@@ -1,0 +1,164 @@
+"""Every rclpy 7.1.6 workaround of the nodes, each with its reason (and the upstream issue where one exists).
+
+The executor: rclpy's ``rclpy.experimental.EventsExecutor`` (C++) where it exists, else the
+SingleThreadedExecutor. The EventsExecutor dispatches a callback for a fraction of the
+SingleThreadedExecutor's Python cost (benchmarks/README.md: a bare echo needs 0.31 ms of CPU per
+message pair on it against 1.1 ms; the SingleThreadedExecutor rebuilds its wait set in Python for
+every message; the MultiThreadedExecutor adds tens of milliseconds of latency to a 1 kHz stream),
+but in rclpy 7.1.6 it is experimental and lacks things:
+
+* its ``spin()`` busy-waits (a wait without deadline) and starves the middleware threads (nothing
+  is answered, SIGINT neither; measured here, no upstream issue found): :func:`spin_in_bounded_waits`
+  spins it in bounded waits that a :class:`Kick` ends early;
+* it calls coroutine callbacks of subscriptions and services without awaiting them (a service even
+  sends the coroutine as its response and fails: ros2/rclpy#1473, fixed by #1478, in Jazzy after
+  7.1.6 by #1613), ignores callback groups, and resumes a task blocked on a future only after some
+  later event: :func:`defer_responses` lets a plain service callback answer later from a task;
+* a subscription callback that takes ``MessageInfo`` fails with ``SystemError: null argument to
+  internal routine`` (measured here; the recorder asks for no MessageInfo under it);
+* it hands over a whole burst of one subscription's messages before the next's:
+  :func:`take_queued` reads a subscription's queue directly, so the id_node pairs the arms' queues
+  in turn.
+
+Each node executable reads its executor choice from an environment variable (``events`` or
+``single``) so a user can fall back.
+"""
+from __future__ import annotations
+
+import os
+from typing import Any, Callable
+
+from rclpy.exceptions import InvalidHandle
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.task import Future
+
+#: the choices of the executor environment variables
+EXECUTORS = ("events", "single")
+
+
+def executor_choice(env_var: str, default: str = "events") -> str:
+    """The executor named by ``env_var`` (unset or empty: ``default``).
+
+    Raises:
+        ValueError: an unknown name; the message names the variable and the choices.
+    """
+    choice = os.environ.get(env_var, "") or default
+    if choice not in EXECUTORS:
+        raise ValueError(f"{env_var}={choice!r}: use one of {', '.join(EXECUTORS)}")
+    return choice
+
+
+def make_executor(node: Any, choice: str = "events") -> tuple[Any, str]:
+    """An executor with ``node`` added, and its kind (``events`` or ``single``).
+
+    ``events`` falls back to the SingleThreadedExecutor (with a warning) when this rclpy has no
+    EventsExecutor.
+    """
+    executor: Any = None
+    kind = "single"
+    if choice == "events":
+        try:
+            from rclpy.experimental import EventsExecutor
+        except ImportError:
+            node.get_logger().warn("this rclpy has no rclpy.experimental.EventsExecutor: "
+                                   "using the SingleThreadedExecutor")
+        else:
+            executor, kind = EventsExecutor(), "events"
+    if executor is None:
+        executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    return executor, kind
+
+
+def shutdown_executor(executor: Any) -> None:
+    """Stop ``executor`` (the EventsExecutor unregisters its middleware callbacks); never raises."""
+    if executor is None:
+        return
+    try:
+        executor.shutdown()
+    except Exception:  # noqa: BLE001 - nothing left to stop
+        pass
+
+
+class Kick:
+    """Ends the EventsExecutor's current bounded wait from any thread (a job finished, a task may go on)."""
+
+    def __init__(self) -> None:
+        self.future: Future | None = None
+
+    def __call__(self, executor: Any = None) -> None:
+        try:
+            future = self.future
+            if future is not None:
+                if not future.done():
+                    future.set_result(None)
+            elif executor is not None:  # the SingleThreadedExecutor: its wake guard condition
+                executor.wake()
+        except Exception:  # noqa: BLE001 - the executor is gone (shutdown)
+            pass
+
+
+def spin_in_bounded_waits(executor: Any, kind: str, kick: Kick, period: float = 1.0) -> None:
+    """Spin until the context shuts down (then ExternalShutdownException, or KeyboardInterrupt).
+
+    The SingleThreadedExecutor spins as usual; the EventsExecutor in waits of at most ``period``
+    (``spin_until_future_complete`` of the kick's future), each ended early by ``kick()``.
+    """
+    if kind != "events":
+        executor.spin()
+        return
+    try:
+        while True:
+            kick.future = Future()
+            executor.spin_until_future_complete(kick.future, timeout_sec=period)
+    finally:
+        kick.future = None
+
+
+class Deferred:
+    """What a deferred service callback returns: the response is sent later (see :func:`defer_responses`)."""
+
+    __slots__ = ("request",)
+
+    def __init__(self, request: Any) -> None:
+        self.request = request
+
+    @classmethod
+    def marker(cls, request: Any, response: Any) -> "Deferred":
+        """The service callback (plain: rclpy 7.1.6's EventsExecutor cannot await one)."""
+        return cls(request)
+
+
+def defer_responses(service: Any, start: Callable[[Any, Callable[[Any], None]], Any]) -> None:
+    """Let ``service`` (created with :meth:`Deferred.marker` as callback) answer later.
+
+    When its callback returns a :class:`Deferred`, the executor's ``send_response(response,
+    header)`` (both executors call the service's attribute) calls ``start(request, reply)``
+    instead, and ``reply(response)`` sends the answer. This replaces rclpy's async service
+    callbacks, which the 7.1.6 EventsExecutor cannot run (ros2/rclpy#1473).
+    """
+    send = service.send_response
+
+    def send_response(response: Any, header: Any) -> None:
+        if isinstance(response, Deferred):
+            start(response.request, lambda reply: send(reply, header))
+        else:
+            send(response, header)
+
+    service.send_response = send_response
+
+
+def take_queued(subscription: Any) -> tuple[bool, Any]:
+    """One message from ``subscription``'s queue without the executor: ``(True, msg or None)``.
+
+    ``(False, reason)`` when this rclpy's subscriptions cannot be read that way (then the caller
+    goes back to one message per callback); raises InvalidHandle when the subscription is destroyed.
+    """
+    try:
+        with subscription.handle:
+            taken = subscription.handle.take_message(subscription.msg_type, subscription.raw)
+    except InvalidHandle:
+        raise
+    except (AttributeError, TypeError) as exc:
+        return False, repr(exc)
+    return True, None if taken is None else taken[0]
