@@ -224,3 +224,25 @@ def test_object_pose_is_arm_ones():
     ps, rs = object_poses_from_arms(s, q)
     assert_close(p, ps[0], 0, "C")
     assert_close(r, rs[0], 0, "R_C")
+
+
+@pytest.mark.parametrize("config", ["paper.yaml", "spatial_box.yaml"])
+def test_object_pose_and_twist_by_finite_differences(config):
+    """The plant's /object/state: pose as object_pose, twist = d/dt of the pose along q + h dq."""
+    from pathlib import Path
+
+    from coop_dynamics.model.config import load_system
+    from coop_dynamics.model.kinematics import object_pose, object_pose_and_twist
+    from coop_dynamics.model.rotations import rotation_log
+
+    system = load_system(Path(__file__).resolve().parents[1] / "config" / config)
+    q = system.initial_positions
+    dq = np.random.default_rng(3).normal(size=system.dof)
+    p, r, v, w = object_pose_and_twist(system, q, dq)
+    p0, r0 = object_pose(system, q)
+    np.testing.assert_allclose(p, p0, atol=1e-15)
+    np.testing.assert_allclose(r, r0, atol=1e-15)
+    h = 1e-6
+    (pp, rp), (pm, rm) = object_pose(system, q + h * dq), object_pose(system, q - h * dq)
+    np.testing.assert_allclose(v, (pp - pm) / (2 * h), atol=1e-8)
+    np.testing.assert_allclose(w, rotation_log(rp @ rm.T) / (2 * h), atol=1e-8)

@@ -289,3 +289,24 @@ def check_loop_closure(system: System, q: np.ndarray, tolerance: float) -> None:
             f"joint positions do not close the loop through the object: error {err:.3g} "
             f"(tolerance {tolerance:g})"
         )
+
+
+def object_pose_and_twist(system: System, q: np.ndarray, dq: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Pose and world-frame twist of the object's centre C through arm 1 (eq. 13).
+
+    The pose is computed exactly as :func:`coop_dynamics.model.kinematics.object_pose`
+    (``p_C = p_e + R_e s``, ``R_C = R_e R_grasp``); the twist is ``v_C = v_e + w x s_1`` with
+    ``[v_e; w] = J_1 dq_1``. Only arm 1's kinematics are evaluated (no dynamics terms).
+
+    Returns:
+        ``(p_C (3,) m, R_C (3, 3), v_C (3,) m/s, w (3,) rad/s)``.
+    """
+    arm = system.arms[0]
+    sl = system.arm_slices[0]
+    frames = arm_frames(arm, q[sl])
+    s1 = frames.ee_rotation @ arm.grasp_position
+    p_c = frames.ee_position + s1
+    r_c = frames.ee_rotation @ arm.grasp_rotation
+    twist = end_effector_jacobian(frames) @ dq[sl]
+    w = twist[3:]
+    return p_c, r_c, twist[:3] + cross(w, s1), w

@@ -1,89 +1,17 @@
 """plant_node: the simulated robot team — integrates the closed-chain forward model.
 
-Subscribes ``/<arm>/effort_commands`` (``std_msgs/Float64MultiArray``, one effort per joint in
-the configured order, N m) for every arm of the config, steps
-:class:`coop_dynamics.dynamics.simulation.Integrator` (fixed-step RK4 + loop-closure projection) with the
-torques held over each step, and publishes after every step:
-
-* ``/<arm>/joint_states`` (``sensor_msgs/JointState``): position (rad), velocity (rad/s) and
-  effort = the torque applied over the step that ended at ``header.stamp`` (N m, after
-  saturation; zeros in the initial state); ``header.stamp`` = sim time;
-* ``/object/state`` (``nav_msgs/Odometry``): pose of the object's centre C in ``world``
-  (through arm 1, :func:`coop_dynamics.model.kinematics.object_pose`), twist in ``object``
-  (msg_adapters convention: the message holds the body-frame twist);
-* ``/clock`` (``rosgraph_msgs/Clock``): sim time ``start_time + k dt``, exact in integer
-  nanoseconds;
-
-and ``/diagnostics`` (loop-closure error, energies, energy balance, step time, real-time factor,
-rejected commands, saturation) every ``diagnostics_period`` wall seconds and on every event.
-
-Parameters (read once at start; all read-only):
-    config (string, ``""`` = the installed paper.yaml): system YAML.
-    dt (double, 1e-3): integration step, s (a whole number of nanoseconds).
-    rate_factor (double, 1.0): free-running only: sim seconds per wall second; 0 = as fast as
-        possible.
-    lockstep (bool, false): deterministic mode (see below).
-    saturate (bool, false): clip every torque to the motor envelope
-        :func:`coop_dynamics.load.envelope.torque_envelope` at the current joint rates.
-    initial_positions (double[], unset = the config's): joint angles, rad, config order
-        (projected onto the loop closure).
-    start_time (double, 0.0): sim time of the initial state, s (stamps are ``start_time + k dt``).
-    duration (double, 0.0): sim seconds (from ``start_time``) after which the node stops and
-        exits 0; 0 = forever.
-    republish_period (double, 0.2): lockstep: wall period at which the initial state is
-        published again until the first valid command arrives; 0 = never.
-    wait_for_subscribers (int, 0): lockstep: state 0 is held back until every
-        ``/<arm>/joint_states`` has at least this many subscriptions and ``/object/state`` and
-        ``/clock`` at least one (e.g. 2 = controller + recorder: nobody misses the start of a
-        run); 0 = publish at once.
-    diagnostics_period (double, 0.5): wall seconds between diagnostics (and energy checks).
-    max_joint_speed (double, 1000.0): rad/s; a faster joint means the integration diverged.
-    energy_tolerance (double, 1.0): J; divergence when the energy balance error
-        ``|E(t) - E(0) - W(t)|`` (W = work of the applied torques, ``sum tau . dq_step``) exceeds
-        ``energy_tolerance + 1e-3 (|E(t) - E(0)| + sum |tau . dq_step|)``.
-
-Lockstep protocol (``lockstep: true``):
-    1. State k (k = 0, 1, ...) is published: every ``/<arm>/joint_states`` (arms in config
-       order), then ``/object/state``, ``/clock`` — all stamped ``t_k = start_time + k dt``.
-       Before it is published, every arm's "fresh" flag is cleared.
-    2. Each valid ``/<arm>/effort_commands`` received afterwards stores that arm's command and
-       sets its flag (a second command for the same arm before the step replaces the first). A
-       bad command (wrong length, NaN/Inf) is rejected, counted, logged (throttled) and does
-       not set the flag.
-    3. When every arm's flag is set, the plant steps once with those commands (held over
-       ``[t_k, t_k + dt]``) and goes to 1 with k + 1. Nothing else advances it: with a
-       controller that answers each state exactly once per arm the run is deterministic.
-    4. Until the first valid command arrives, state 0 is published again every
-       ``republish_period`` s, so a controller that starts (or is discovered) late still gets
-       a state to answer. Later states are published once. With ``wait_for_subscribers`` > 0
-       state 0 is instead held back until the subscribers are there, and published once.
-    When ``duration`` is reached the final state is published and the node exits 0.
-
-Free-running (``lockstep: false``): a wall timer steps the integrator so that sim time follows
-``rate_factor`` x wall time (each tick catches up for at most 5 ms of wall time, then lets the
-commands in) with the last valid command of each arm held (zeros before the first); with
-``rate_factor: 0`` it steps as fast as it can.
-
-Executor: rclpy's EventsExecutor (spun in bounded waits), or the SingleThreadedExecutor with
-``COOP_PLANT_EXECUTOR=single`` (see :mod:`coop_dynamics.nodes._executors`); /diagnostics
-reports which, and whether the compiled kernel runs.
-
-Speed: every system steps in the compiled kernel when it is built (:mod:`coop_dynamics.dynamics.kernel`,
-~15 µs per RK4 step of the paper's team, ~60 µs of two 7-joint arms); the messages are built once and refilled (:mod:`msg_adapters.reusable`),
-and a topic without subscribers is not published at all.
-
-Divergence (:class:`~coop_dynamics.dynamics.simulation.SimulationDiverged`, a failed loop-closure
-projection, a singular mass matrix, a joint faster than ``max_joint_speed``, or the energy
-balance check) stops the integration: the invalid state is never published, an error is logged
-and ``/diagnostics`` reports ERROR (repeated each period); the node then exits 1 (at once when
-``duration`` > 0, else on shutdown).
+Subscribes ``/<arm>/effort_commands``, steps :class:`coop_dynamics.dynamics.simulation.Integrator`
+(fixed-step RK4 + loop-closure projection) with the torques held over each step, and publishes
+``/<arm>/joint_states``, ``/object/state``, ``/clock`` after every step and ``/diagnostics``.
+Free-running or lockstep (one step per complete command set). Parameters, topics, the lockstep
+protocol and divergence handling: ``docs/plant_node.md``. ROS glue only: step statistics and the
+energy balance are :mod:`coop_dynamics.dynamics.plant_health`, the messages :mod:`msg_adapters`.
 """
 from __future__ import annotations
 
 import math
 import sys
 import time
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -103,10 +31,10 @@ from std_msgs.msg import Float64MultiArray
 from coop_dynamics.load.envelope import torque_envelope
 from coop_dynamics.dynamics.closed_chain import kinetic_energy, potential_energy
 from coop_dynamics.errors import CoopDynamicsError
-from coop_dynamics.model.kinematics import arm_frames, end_effector_jacobian, loop_closure_error
-from coop_dynamics.model.system import System
+from coop_dynamics.dynamics.plant_health import PlantStats, energy_balance
+from coop_dynamics.model.kinematics import loop_closure_error, object_pose_and_twist
 from coop_dynamics.model.config import default_config_path, load_system
-from coop_dynamics.nodes._executors import executor_choice, make_executor, shutdown_executor
+from coop_dynamics.nodes.rclpy_compat import executor_choice, make_executor, shutdown_executor
 from coop_dynamics.nodes._startup import run_node, set_up_or_destroy
 from coop_dynamics.model.rotations import matrix_to_quaternion
 from coop_dynamics.dynamics.simulation import Integrator, SimulationDiverged
@@ -148,43 +76,6 @@ class PlantSetupError(CoopDynamicsError):
 def sim_time_msg(t_ns: int) -> Time:
     """``builtin_interfaces/Time`` of a sim time given in integer nanoseconds."""
     return Time(sec=int(t_ns // _NS), nanosec=int(t_ns % _NS))
-
-
-def object_pose_and_twist(system: System, q: np.ndarray, dq: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Pose and world-frame twist of the object's centre C through arm 1 (eq. 13).
-
-    The pose is computed exactly as :func:`coop_dynamics.model.kinematics.object_pose`
-    (``p_C = p_e + R_e s``, ``R_C = R_e R_grasp``); the twist is ``v_C = v_e + w x s_1`` with
-    ``[v_e; w] = J_1 dq_1``. Only arm 1's kinematics are evaluated (no dynamics terms).
-
-    Returns:
-        ``(p_C (3,) m, R_C (3, 3), v_C (3,) m/s, w (3,) rad/s)``.
-    """
-    arm = system.arms[0]
-    sl = system.arm_slices[0]
-    frames = arm_frames(arm, q[sl])
-    s1 = frames.ee_rotation @ arm.grasp_position
-    p_c = frames.ee_position + s1
-    r_c = frames.ee_rotation @ arm.grasp_rotation
-    twist = end_effector_jacobian(frames) @ dq[sl]
-    w = twist[3:]
-    return p_c, r_c, twist[:3] + np.cross(w, s1), w
-
-
-@dataclass
-class PlantStats:
-    """Counters and timing of a run (what /diagnostics reports)."""
-
-    steps: int = 0
-    rejected: dict[str, int] = field(default_factory=dict)
-    saturated_steps: int = 0
-    saturated_joints: int = 0  # in the last step
-    step_time_sum: float = 0.0  # wall s spent in Integrator.step since the last report
-    step_time_max: float = 0.0
-    window_steps: int = 0
-    window_wall_start: float = 0.0
-    work: float = 0.0  # J, sum tau . (q_{k+1} - q_k)
-    abs_work: float = 0.0  # J, sum |tau . (q_{k+1} - q_k)|
 
 
 class PlantNode(Node):
@@ -410,14 +301,7 @@ class PlantNode(Node):
         if not speed <= self.max_joint_speed:
             self._diverge(f"joint speed {speed:.4g} rad/s exceeds max_joint_speed at t = {self.sim_time + self.dt:.6f} s")
             return False
-        st = self.stats
-        dw = float(tau @ (integ.q - q_before))
-        st.work += dw
-        st.abs_work += abs(dw)
-        st.steps += 1
-        st.window_steps += 1
-        st.step_time_sum += elapsed
-        st.step_time_max = max(st.step_time_max, elapsed)
+        self.stats.record_step(tau, integ.q - q_before, elapsed)
         self.k += 1
         self.applied = tau if tau is self._torque else np.array(tau, dtype=float)  # never changed in place
         self.fresh = [False] * len(self.fresh)
@@ -519,11 +403,9 @@ class PlantNode(Node):
             self._diverge(f"energy evaluation failed at t = {self.sim_time:.6f} s: {exc}")
             return
         self._last_energy = (ke, pe)
-        e0 = sum(self._energy0)
-        change = ke + pe - e0
-        balance = change - self.stats.work
-        bound = self.energy_tolerance + 1e-3 * (abs(change) + self.stats.abs_work)
-        if not (math.isfinite(balance) and abs(balance) <= bound):
+        ok, balance, bound, change = energy_balance(sum(self._energy0), ke + pe, self.stats.work,
+                                                    self.stats.abs_work, self.energy_tolerance)
+        if not ok:
             self._diverge(f"energy balance error {balance:.4g} J exceeds {bound:.4g} J at t = {self.sim_time:.6f} s "
                           f"(energy change {change:.4g} J, work of the torques {self.stats.work:.4g} J)")
 
@@ -549,36 +431,13 @@ class PlantNode(Node):
 
     def diagnostic_values(self) -> dict[str, Any]:
         """The values reported on /diagnostics (also handy in-process)."""
-        st = self.stats
-        now = time.monotonic()
-        wall = max(now - st.window_wall_start, 1e-9)
-        ke, pe = self._last_energy
-        e0 = sum(self._energy0)
-        values: dict[str, Any] = {
-            "sim_time_s": self.sim_time,
-            "steps": st.steps,
-            "dt_s": self.dt,
-            "mode": "lockstep" if self.lockstep else "free_running",
-            "executor": self.executor_kind,
-            "compiled_kernel": self.integrator.compiled,
+        values = self.stats.values(self._energy0, self._last_energy, self.dt)
+        values.update({
+            "sim_time_s": self.sim_time, "dt_s": self.dt, "mode": "lockstep" if self.lockstep else "free_running",
+            "executor": self.executor_kind, "compiled_kernel": self.integrator.compiled,
             "waiting_for_commands": bool(self.lockstep and not all(self.fresh)),
-            "loop_closure_error": loop_closure_error(self.system, self.integrator.q),
-            "kinetic_energy_J": ke,
-            "potential_energy_J": pe,
-            "energy_change_J": ke + pe - e0,
-            "work_J": st.work,
-            "energy_balance_error_J": ke + pe - e0 - st.work,
-            "step_time_mean_ms": 1e3 * st.step_time_sum / st.window_steps if st.window_steps else 0.0,
-            "step_time_max_ms": 1e3 * st.step_time_max,
-            "real_time_factor": st.window_steps * self.dt / wall,
-            "saturate": self.saturate,
-            "saturated_steps": st.saturated_steps,
-            "saturated_joints_last_step": st.saturated_joints,
-        }
-        for arm, n in st.rejected.items():
-            values[f"rejected_commands.{arm}"] = n
+            "loop_closure_error": loop_closure_error(self.system, self.integrator.q), "saturate": self.saturate})
         return values
-
     def publish_diagnostics(self) -> None:
         """Publish one DiagnosticArray (stamp = sim time) and start a new timing window."""
         values = self.diagnostic_values()
@@ -593,10 +452,7 @@ class PlantNode(Node):
             level, message = "OK", f"t = {self.sim_time:.3f} s" + (", finished" if self.finished else "")
         status = diagnostic_status(f"{NODE_NAME}: simulation", level, message, values, hardware_id=self.system.name)
         self.diag_pub.publish(diagnostic_array([status], stamp=sim_time_msg(self.sim_time_ns)))
-        st.step_time_sum = 0.0
-        st.step_time_max = 0.0
-        st.window_steps = 0
-        st.window_wall_start = time.monotonic()
+        st.new_window(time.monotonic())
 
     def flush(self, timeout_s: float = 2.0) -> None:
         """Wait (bounded) until reliable subscribers acknowledged everything published."""
