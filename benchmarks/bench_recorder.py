@@ -12,7 +12,7 @@ reliable publishers (depth ``--depth``) on the seven control topics (/arm1|2/joi
 one has a matched subscription (the recorder subscribes once it discovers a publisher), sends
 ``rate`` x ``duration`` messages on each at ``rate`` Hz, waits until all are acknowledged and
 reports its counts. Then the recorder gets SIGINT, and the bag is counted with
-``coop_dynamics.io.recording.bag_info``. Reports per topic and total loss, the recorder's CPU %
+``coop_dynamics.io.bag_reader.bag_info``. Reports per topic and total loss, the recorder's CPU %
 (utime + stime from /proc over the publishing window) and RSS, and the bag size.
 """
 from __future__ import annotations
@@ -55,7 +55,7 @@ def main(argv: list[str] | None = None) -> int:
     log_dir = br.setup_environment(domain)
     br.exit_on_sigterm()
     sys.path.insert(0, str(br.ROOT))
-    from coop_dynamics.io.recording import bag_info, read_messages
+    from coop_dynamics.io.bag_reader import bag_info, read_messages
 
     bag = log_dir / "bag"
     res: dict = {"domain": domain, "duration_s": a.duration, "rate_hz": a.rate, "uptime_before": br.uptime_line(),

@@ -6,6 +6,8 @@ print one clear line instead of a traceback.
 """
 from __future__ import annotations
 
+import os
+
 
 class CoopDynamicsError(Exception):
     """Base class of every error raised on purpose by coop_dynamics."""
@@ -52,3 +54,32 @@ class LoopClosureError(CoopDynamicsError, ValueError):
 
 class TrajectoryError(CoopDynamicsError, ValueError):
     """A trajectory (CSV, reference or joint path) is malformed or cannot be followed."""
+
+
+class RecordingError(CoopDynamicsError, OSError):
+    """A bag cannot be created, written, read or recovered.
+
+    Attributes:
+        path: the bag folder or file concerned.
+        errno: the OS error number when an OS call failed, else ``None``.
+    """
+
+    def __init__(self, path: str | os.PathLike[str], message: str, err: int | None = None) -> None:
+        self.path = str(path)
+        text = f"{self.path}: {message}"
+        if err is not None:
+            text += f" ({os.strerror(err)})"
+        super().__init__(text)
+        self.errno = err
+        self.strerror = os.strerror(err) if err is not None else None
+        self.filename = self.path
+
+    def __str__(self) -> str:  # OSError's __str__ would print "[Errno ...]" forms
+        return self.args[0]
+
+    @classmethod
+    def from_os_error(cls, path: str | os.PathLike[str], action: str, exc: OSError) -> "RecordingError":
+        """Wrap an ``OSError`` of ``action`` (e.g. ``"cannot create the bag folder"``)."""
+        if exc.errno is not None:
+            return cls(path, action, exc.errno)
+        return cls(path, f"{action} ({exc})")

@@ -12,7 +12,7 @@
 * ``bags/closed_loop/``: the demo's closed-loop run (plant in lockstep + reference + id_node,
   zero_internal) recorded by the recorder, copied from the demo's output with its summary.
 
-Both are rosbag2 MCAP bags (zstd chunks) written by :class:`coop_dynamics.io.recording.BagWriter`.
+Both are rosbag2 MCAP bags (zstd chunks) written by :class:`coop_dynamics.io.bag_writer.BagWriter`.
 Needs the ROS wheels (rclpy serialisation): run ``scripts/setup.sh`` first.
 """
 from __future__ import annotations
@@ -38,7 +38,7 @@ def write_forward_bag(out: Path, duration: float = 2.0, dt: float = 1e-3) -> dic
     from coop_dynamics.control.controller import object_state
     from coop_dynamics.dynamics.closed_chain import chain_terms
     from coop_dynamics.model.config import load_system
-    from coop_dynamics.io.recording import BagWriter
+    from coop_dynamics.io.bag_writer import BagWriter
     from coop_dynamics.model.rotations import matrix_to_quaternion
     from coop_dynamics.dynamics.simulation import simulate
     from msg_adapters import effort_command_msg, joint_state_msg, odometry_msg, to_time_msg

@@ -1,4 +1,5 @@
-"""Tests of coop_dynamics.io.recording: layout, round trips through three readers, recovery, errors.
+"""Tests of the bag modules of coop_dynamics.io (bag_schema, bag_writer, bag_reader, bag_recover):
+layout, round trips through three readers, recovery, errors.
 
 ROS-free except for rclpy's ``serialize_message``, which makes the real CDR that a ``raw=True``
 subscription would hand over (its buffers carry junk trailing bytes, so messages are compared
@@ -40,8 +41,9 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension  # noqa: E402
 from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint  # noqa: E402
 from geometry_msgs.msg import Transform  # noqa: E402
 
-from coop_dynamics.io import recording  # noqa: E402
-from coop_dynamics.io.recording import BagWriter, RecordingError  # noqa: E402
+from coop_dynamics.io import bag_reader, bag_recover, bag_schema, bag_writer  # noqa: E402
+from coop_dynamics.errors import RecordingError  # noqa: E402
+from coop_dynamics.io.bag_writer import BagWriter  # noqa: E402
 from coop_dynamics.cli.bag import main as cli_main  # noqa: E402
 
 JS = "sensor_msgs/msg/JointState"
@@ -129,7 +131,7 @@ def rosbags_decode(store, raw, msgtype):
 
 def share_text(msgtype: str) -> str:
     pkg, ns, name = msgtype.split("/")
-    for prefix in recording.share_prefixes():
+    for prefix in bag_schema.share_prefixes():
         f = prefix / "share" / pkg / ns / f"{name}.msg"
         if f.is_file():
             return f.read_text()
@@ -188,7 +190,7 @@ def test_mcap_header_schema_channel_metadata_record(tmp_path):
         store = get_typestore(Stores.ROS2_JAZZY)
         for name, schema in schemas.items():
             assert schema.encoding == "ros2msg"
-            assert schema.data.decode() == recording.message_definition(name)[1]
+            assert schema.data.decode() == bag_schema.message_definition(name)[1]
             assert schema.data.decode().startswith(share_text(name))
         for ch in summary.channels.values():
             assert ch.message_encoding == "cdr"
@@ -208,7 +210,7 @@ def test_mcap_header_schema_channel_metadata_record(tmp_path):
 
 
 def test_schema_text_concatenates_nested_definitions():
-    encoding, text = recording.message_definition(JS)
+    encoding, text = bag_schema.message_definition(JS)
     assert encoding == "ros2msg"
     sections = text.split(DELIM)
     assert sections[0] == share_text(JS)
@@ -217,7 +219,7 @@ def test_schema_text_concatenates_nested_definitions():
     assert len(sections) == 3
 
     # deeper nesting: every dependency exactly once, each section the installed .msg verbatim
-    _, text = recording.message_definition(MDJT)
+    _, text = bag_schema.message_definition(MDJT)
     sections = text.split(DELIM)
     assert sections[0] == share_text(MDJT)
     names = [s.split("\n", 1)[0].removeprefix("MSG: ") for s in sections[1:]]
@@ -249,14 +251,14 @@ def test_definition_matches_rosbag2s_own_expectations(tmp_path):
             '#include "rosbag2_test_msgdefs/msg/BasicIdl.idl"\n\nmodule rosbag2_test_msgdefs {\n  module msg {\n'
             "    struct ComplexIdl {\n      rosbag2_test_msgdefs::msg::BasicIdl a;\n    };\n  };\n};\n",
     })
-    assert recording._message_definition("rosbag2_test_msgdefs/ComplexMsg", (prefix,)) == (
+    assert bag_schema._message_definition("rosbag2_test_msgdefs/ComplexMsg", (prefix,)) == (
         "ros2msg",
         "rosbag2_test_msgdefs/BasicMsg b\n"
         "\n"
         "================================================================================\n"
         "MSG: rosbag2_test_msgdefs/BasicMsg\n"
         "float32 c\n")
-    encoding, text = recording._message_definition("rosbag2_test_msgdefs/msg/ComplexIdl", (prefix,))
+    encoding, text = bag_schema._message_definition("rosbag2_test_msgdefs/msg/ComplexIdl", (prefix,))
     assert encoding == "ros2idl"
     assert text == (
         "================================================================================\n"
@@ -269,34 +271,34 @@ def test_definition_matches_rosbag2s_own_expectations(tmp_path):
         "================================================================================\n"
         "IDL: rosbag2_test_msgdefs/msg/BasicIdl\n"
         "module rosbag2_test_msgdefs {\n  module msg {\n    struct BasicIdl {\n        float x;\n    };\n  };\n};\n")
-    assert recording._message_definition("rosbag2_test_msgdefs/action/BasicAction_SetGoal_Request", (prefix,))[0] == "unknown"
+    assert bag_schema._message_definition("rosbag2_test_msgdefs/action/BasicAction_SetGoal_Request", (prefix,))[0] == "unknown"
 
 
 def test_definition_and_hash_fallbacks(monkeypatch, tmp_path):
     # no installed share/ at all: rosbags' jazzy definitions and hashes stand in
-    monkeypatch.setattr(recording, "share_prefixes", lambda: [tmp_path])
-    encoding, text = recording._message_definition(JS, (tmp_path,))
+    monkeypatch.setattr(bag_schema, "share_prefixes", lambda: [tmp_path])
+    encoding, text = bag_schema._message_definition(JS, (tmp_path,))
     assert encoding == "ros2msg" and "MSG: std_msgs/Header" in text
-    assert recording._type_hash(JS, (tmp_path,)) == get_typestore(Stores.ROS2_JAZZY).hash_rihs01(JS)
-    assert recording._message_definition("nopkg/msg/Nothing", (tmp_path,)) == ("unknown", "")
-    assert recording._type_hash("nopkg/msg/Nothing", (tmp_path,)) == ""
+    assert bag_schema._type_hash(JS, (tmp_path,)) == get_typestore(Stores.ROS2_JAZZY).hash_rihs01(JS)
+    assert bag_schema._message_definition("nopkg/msg/Nothing", (tmp_path,)) == ("unknown", "")
+    assert bag_schema._type_hash("nopkg/msg/Nothing", (tmp_path,)) == ""
 
 
 def test_qos_profiles_forms():
     custom = {"history": "keep_last", "depth": 1, "reliability": "reliable", "durability": "transient_local"}
-    [q] = recording.qos_profiles(custom)
+    [q] = bag_schema.qos_profiles(custom)
     assert q["durability"] == "transient_local" and q["depth"] == 1 and q["deadline"] == {"sec": 9223372036, "nsec": 854775807}
     rq = Qos(QosHistory.KEEP_ALL, 0, QosReliability.BEST_EFFORT, QosDurability.VOLATILE, QosTime(1, 2),
              QosTime(0, 0), QosLiveliness.AUTOMATIC, QosTime(3, 4), False)
-    [q] = recording.qos_profiles(rq)
+    [q] = bag_schema.qos_profiles(rq)
     assert (q["history"], q["reliability"], q["deadline"], q["liveliness_lease_duration"]) == (
         "keep_all", "best_effort", {"sec": 1, "nsec": 2}, {"sec": 3, "nsec": 4})
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
-    [q] = recording.qos_profiles(QoSProfile(depth=7, reliability=ReliabilityPolicy.BEST_EFFORT,
+    [q] = bag_schema.qos_profiles(QoSProfile(depth=7, reliability=ReliabilityPolicy.BEST_EFFORT,
                                             durability=DurabilityPolicy.TRANSIENT_LOCAL))
     assert (q["history"], q["depth"], q["reliability"], q["durability"]) == ("keep_last", 7, "best_effort", "transient_local")
-    assert recording.qos_profiles(recording._qos_yaml([q, q])) == [q, q]
+    assert bag_schema.qos_profiles(bag_schema.qos_yaml([q, q])) == [q, q]
 
 
 def test_offered_qos_reaches_rosbags(tmp_path):
@@ -313,7 +315,7 @@ def test_offered_qos_reaches_rosbags(tmp_path):
         [conn] = r.connections
         [qos] = conn.ext.offered_qos_profiles
         assert qos.durability == QosDurability.TRANSIENT_LOCAL and qos.depth == 1
-        assert conn.digest == recording.type_hash(MDJT)
+        assert conn.digest == bag_schema.type_hash(MDJT)
 
 
 # ------------------------------------------------------------------------------------------
@@ -335,14 +337,14 @@ def test_round_trip_mcap_rosbags_and_read_messages_agree(tmp_path):
         assert r.message_count == 600
         got_b = [(c.topic, t, canon(rosbags_decode(store, raw, c.msgtype))) for c, t, raw in r.messages()]
     # (c) ours
-    got_c = [(m.topic, m.log_time_ns, canon(m.data)) for m in recording.read_messages(bag)]
+    got_c = [(m.topic, m.log_time_ns, canon(m.data)) for m in bag_reader.read_messages(bag)]
     assert got_a == expected
     assert got_b == expected
     assert got_c == expected
-    assert [(m.topic, m.msgtype, m.log_time_ns) for m in recording.read_bag(bag)][:3] == [
+    assert [(m.topic, m.msgtype, m.log_time_ns) for m in bag_reader.read_bag(bag)][:3] == [
         ("/arm1/joint_states", JS, T0), ("/arm1/effort_commands", FMA, T0 + 1_000_000),
         ("/object/internal_wrench", WS, T0 + 2_000_000)]
-    assert [m.topic for m in recording.read_messages(bag, topics=["/arm1/effort_commands"])] == ["/arm1/effort_commands"] * 200
+    assert [m.topic for m in bag_reader.read_messages(bag, topics=["/arm1/effort_commands"])] == ["/arm1/effort_commands"] * 200
 
 
 def test_publish_time_and_sequence_kept(tmp_path):
@@ -367,7 +369,7 @@ def test_chunks_are_zstd_with_crcs_or_uncompressed(tmp_path):
         assert all(ci.message_index_length > 0 for ci in summary.chunk_indexes)
     zsize = (tmp_path / "z" / "z_0.mcap").stat().st_size
     assert zsize < (tmp_path / "n" / "n_0.mcap").stat().st_size
-    info = recording.bag_info(tmp_path / "z")
+    info = bag_reader.bag_info(tmp_path / "z")
     assert info["compression"] == ["zstd"] and info["complete"]
     assert info["message_count"] == 500 and info["topics"]["/arm1/joint_states"]["message_count"] == 167
 
@@ -375,14 +377,14 @@ def test_chunks_are_zstd_with_crcs_or_uncompressed(tmp_path):
 def test_bag_info(tmp_path):
     bag = tmp_path / "info"
     written = write_sample_bag(bag, n=90)
-    info = recording.bag_info(bag)
+    info = bag_reader.bag_info(bag)
     assert info["files"] == ["info_0.mcap"]
     assert (info["start_ns"], info["end_ns"]) == (T0, written[-1][1])
     assert info["duration_ns"] == written[-1][1] - T0
     assert {t: v["message_count"] for t, v in info["topics"].items()} == {
         "/arm1/joint_states": 30, "/arm1/effort_commands": 30, "/object/internal_wrench": 30}
     assert info["topics"]["/arm1/joint_states"]["type"] == JS
-    assert recording.bag_info(bag / "info_0.mcap")["message_count"] == 90
+    assert bag_reader.bag_info(bag / "info_0.mcap")["message_count"] == 90
 
 
 def test_threaded_writes(tmp_path):
@@ -401,10 +403,10 @@ def test_threaded_writes(tmp_path):
             t.start()
         for t in threads:
             t.join()
-    info = recording.bag_info(bag)
+    info = bag_reader.bag_info(bag)
     assert info["message_count"] == 8000
     assert all(v["message_count"] == 2000 for v in info["topics"].values())
-    assert sum(1 for _ in recording.read_messages(bag)) == 8000
+    assert sum(1 for _ in bag_reader.read_messages(bag)) == 8000
 
 
 def test_empty_topic_and_context_manager_on_error(tmp_path):
@@ -415,7 +417,7 @@ def test_empty_topic_and_context_manager_on_error(tmp_path):
             w.add_topic("/once", JS)
             w.write("/once", serialize_message(joint_state(0)), T0)
             1 / 0
-    info = recording.bag_info(bag)  # the bag was still closed properly
+    info = bag_reader.bag_info(bag)  # the bag was still closed properly
     assert info["complete"] and info["message_count"] == 1
     assert info["topics"]["/never"]["message_count"] == 0
     with RosbagsReader(bag) as r:
@@ -451,7 +453,7 @@ def test_recover_truncated_at_many_offsets(tmp_path, chunked_bag):
         broken.write_bytes(data[:cut])
         expected_n = sum(n for end, n in chunks if end <= cut)
         dst = tmp_path / f"rec{cut}"
-        result = recording.recover(broken, dst)
+        result = bag_recover.recover(broken, dst)
         assert result.message_count == expected_n, cut
         assert result.chunk_count == sum(1 for end, _ in chunks if end <= cut)
         if cut < chunks[-1][0]:
@@ -467,7 +469,7 @@ def test_recover_truncated_at_many_offsets(tmp_path, chunked_bag):
             assert reader.get_summary().statistics.message_count == expected_n
             assert sum(1 for _ in reader.iter_messages()) == expected_n
         # topics, QoS, type hashes and schemas carried over even where no message survived
-        info = recording.bag_info(dst)
+        info = bag_reader.bag_info(dst)
         assert set(info["topics"]) == ({"/arm1/joint_states", "/arm1/effort_commands", "/object/internal_wrench"}
                                        if cut >= chunks[0][0] else set())
         for v in info["topics"].values():
@@ -481,7 +483,7 @@ def test_recover_corrupt_chunk_stops_there(tmp_path, chunked_bag):
     data[chunks[3][0] + (chunks[4][0] - chunks[3][0]) // 2] ^= 0xFF
     broken = tmp_path / "flip.mcap"
     broken.write_bytes(bytes(data[: chunks[6][0]]))
-    result = recording.recover(broken, tmp_path / "flip_rec")
+    result = bag_recover.recover(broken, tmp_path / "flip_rec")
     assert result.message_count == sum(n for _, n in chunks[:4])
     assert result.reason.startswith("corrupt")
 
@@ -491,10 +493,10 @@ def test_bag_info_on_interrupted_file(tmp_path, chunked_bag):
     broken = tmp_path / "x" / "x_0.mcap"
     broken.parent.mkdir()
     broken.write_bytes(mcap_file.read_bytes()[: chunks[2][0] + 10])
-    info = recording.bag_info(broken.parent)
+    info = bag_reader.bag_info(broken.parent)
     assert not info["complete"] and info["message_count"] == sum(n for _, n in chunks[:3])
     with pytest.raises(RecordingError, match="recover"):
-        list(recording.read_bag(broken.parent))
+        list(bag_reader.read_bag(broken.parent))
 
 
 def test_recover_after_sigkill_of_a_writer(tmp_path):
@@ -504,7 +506,7 @@ def test_recover_after_sigkill_of_a_writer(tmp_path):
         import os, signal
         from rclpy.serialization import serialize_message
         from sensor_msgs.msg import JointState
-        from coop_dynamics.io.recording import BagWriter
+        from coop_dynamics.io.bag_writer import BagWriter
         w = BagWriter({str(bag)!r})
         w.add_topic('/js', 'sensor_msgs/msg/JointState')
         for i in range(1000):
@@ -518,9 +520,9 @@ def test_recover_after_sigkill_of_a_writer(tmp_path):
     proc = subprocess.run([sys.executable, "-c", script], env=env, timeout=120)
     assert proc.returncode == -9
     assert not (bag / "metadata.yaml").exists()
-    result = recording.recover(bag, tmp_path / "saved")
+    result = bag_recover.recover(bag, tmp_path / "saved")
     assert result.message_count == 700
-    assert [canon(m.data)["position"] for m in recording.read_messages(tmp_path / "saved")] == [[float(i)] for i in range(700)]
+    assert [canon(m.data)["position"] for m in bag_reader.read_messages(tmp_path / "saved")] == [[float(i)] for i in range(700)]
 
 
 def test_recover_rejects_non_mcap_and_existing_dst(tmp_path, chunked_bag):
@@ -528,13 +530,13 @@ def test_recover_rejects_non_mcap_and_existing_dst(tmp_path, chunked_bag):
     junk = tmp_path / "junk.mcap"
     junk.write_bytes(b"not an mcap at all")
     with pytest.raises(RecordingError, match="not an MCAP"):
-        recording.recover(junk, tmp_path / "d1")
+        bag_recover.recover(junk, tmp_path / "d1")
     assert not (tmp_path / "d1").exists()
     (tmp_path / "exists").mkdir()
     with pytest.raises(RecordingError, match="exists already"):
-        recording.recover(mcap_file, tmp_path / "exists")
+        bag_recover.recover(mcap_file, tmp_path / "exists")
     with pytest.raises(RecordingError, match="no such"):
-        recording.recover(tmp_path / "missing.mcap", tmp_path / "d2")
+        bag_recover.recover(tmp_path / "missing.mcap", tmp_path / "d2")
 
 
 # ------------------------------------------------------------------------------------------
@@ -598,7 +600,7 @@ def _fill_until_error(w):
 
 def test_disk_full_simulated(tmp_path, monkeypatch):
     real_open = open
-    monkeypatch.setattr(recording, "open", lambda p, mode="r", *a, **k: _FillingFile(real_open(p, mode, *a, **k), 60_000)
+    monkeypatch.setattr(bag_writer, "open", lambda p, mode="r", *a, **k: _FillingFile(real_open(p, mode, *a, **k), 60_000)
                         if "x" in mode else real_open(p, mode, *a, **k), raising=False)
     w = BagWriter(tmp_path / "full")
     w.add_topic("/js", JS)
@@ -609,7 +611,7 @@ def test_disk_full_simulated(tmp_path, monkeypatch):
     with pytest.raises(RecordingError):
         w.write("/js", b"\x00\x01\x00\x00", T0)
     w.close()  # no second error
-    result = recording.recover(tmp_path / "full" / "full_0.mcap", tmp_path / "saved")
+    result = bag_recover.recover(tmp_path / "full" / "full_0.mcap", tmp_path / "saved")
     assert result.message_count >= 200  # every flushed chunk survived
 
 
@@ -625,7 +627,7 @@ def test_disk_full_tmpfs(tmp_path):
         w.add_topic("/js", JS)
         err = _fill_until_error(w)
         assert err.errno == errno.ENOSPC and str(mnt / "bag") in str(err)
-        result = recording.recover(mnt / "bag", tmp_path / "saved")
+        result = bag_recover.recover(mnt / "bag", tmp_path / "saved")
         assert result.message_count >= 200
         with RosbagsReader(tmp_path / "saved") as r:
             assert r.message_count == result.message_count
@@ -635,14 +637,14 @@ def test_disk_full_tmpfs(tmp_path):
 
 def test_read_errors_name_the_path(tmp_path):
     with pytest.raises(RecordingError, match="no such"):
-        recording.bag_info(tmp_path / "nothing")
+        bag_reader.bag_info(tmp_path / "nothing")
     (tmp_path / "empty").mkdir()
     with pytest.raises(RecordingError, match="neither metadata.yaml"):
-        list(recording.read_bag(tmp_path / "empty"))
+        list(bag_reader.read_bag(tmp_path / "empty"))
     bad = tmp_path / "bad.mcap"
     bad.write_bytes(b"\x00" * 100)
     with pytest.raises(RecordingError, match="bad.mcap"):
-        recording.bag_info(bad)
+        bag_reader.bag_info(bad)
 
 
 # ------------------------------------------------------------------------------------------

@@ -19,7 +19,9 @@ import sys
 from datetime import datetime, timezone
 from typing import Any, Sequence
 
-from coop_dynamics.io.recording import RecordingError, bag_info, recover
+from coop_dynamics.errors import RecordingError
+from coop_dynamics.io.bag_reader import bag_info
+from coop_dynamics.io.bag_recover import recover
 
 
 def add_bag_subcommands(subparsers: Any) -> argparse.ArgumentParser:
@@ -58,7 +60,7 @@ def _time(ns: int | None) -> str:
 
 
 def format_bag_info(info: dict[str, Any]) -> str:
-    """Human-readable text of :func:`coop_dynamics.io.recording.bag_info`, like ``ros2 bag info``."""
+    """Human-readable text of :func:`coop_dynamics.io.bag_reader.bag_info`, like ``ros2 bag info``."""
     lines = [
         f"Files:        {', '.join(info['files'])}",
         f"Storage:      mcap (profile {info['profile']}, {info['library']})",

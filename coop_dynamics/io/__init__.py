@@ -1,4 +1,5 @@
-"""Files: trajectory and torque CSVs (:mod:`.csvio`), rosbag2 MCAP bags (:mod:`.recording`), figures
-(:mod:`.plotting`) and the progress bar (:mod:`.progress`). No ROS: bags are read and written with
-``rosbags``/``mcap``.
+"""Files: trajectory and torque CSVs (:mod:`.csvio`); rosbag2 MCAP bags: message definitions, type
+hashes and QoS (:mod:`.bag_schema`), writing (:mod:`.bag_writer`), reading (:mod:`.bag_reader`) and
+recovering interrupted recordings (:mod:`.bag_recover`); figures (:mod:`.plotting`) and the progress
+bar (:mod:`.progress`). No ROS: bags are read and written with ``rosbags``/``mcap``.
 """

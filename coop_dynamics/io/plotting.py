@@ -16,7 +16,7 @@ Five PNGs (:data:`FIGURES`), each from arrays computed once by :func:`figure_dat
 
 Matplotlib is used through its object-oriented API on the Agg canvas (no ``pyplot``, no
 display, no global state), so figures can be made from worker threads and in tests.
-Nothing here imports ROS: bags are read with :mod:`coop_dynamics.io.recording` (``mcap`` +
+Nothing here imports ROS: bags are read with :mod:`coop_dynamics.io.bag_reader` (``mcap`` +
 rosbags' typestore).
 
 Sources (:func:`load_source` / :func:`load_recording`): a trajectory CSV
@@ -754,7 +754,7 @@ def read_bag_recording(path: str | os.PathLike[str], system: System) -> Recordin
         TrajectoryError: a joint-state topic is missing or empty, a joint is missing, fewer than 2 samples.
         RecordingError: unreadable bag.
     """
-    from coop_dynamics.io.recording import bag_info, read_messages
+    from coop_dynamics.io.bag_reader import bag_info, read_messages
 
     bag = Path(path)
     info = bag_info(bag)

@@ -198,7 +198,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         watcher.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, 50)
         if not args.no_record:
             from coop_dynamics.nodes.recorder_node import drain, record_to_bag, system_topics
-            from coop_dynamics.io.recording import BagWriter
+            from coop_dynamics.io.bag_writer import BagWriter
 
             bag_path = run_dir / "bag"
             recorder = record_to_bag(watcher, BagWriter(bag_path), system_topics(a.name for a in system.arms),

@@ -27,7 +27,7 @@ cleanly (while the ROS context is still up) and the per-topic counts are logged.
 write fails while recording (disk full, file-size limit, ...), recording stops: one error line
 names the file and the OS error and says how to recover what is on disk (every complete chunk:
 ``coop-dynamics bag recover <file> <new bag>``), and the node exits 1. The recording logic is
-:mod:`coop_dynamics.io.recording`; :class:`BagRecorder` / :func:`record_to_bag` attach it to any
+:mod:`coop_dynamics.io.bag_writer`; :class:`BagRecorder` / :func:`record_to_bag` attach it to any
 node (the one-process demo records that way).
 """
 from __future__ import annotations
@@ -48,9 +48,9 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
-from coop_dynamics.errors import CoopDynamicsError
+from coop_dynamics.errors import CoopDynamicsError, RecordingError
+from coop_dynamics.io.bag_writer import BagWriter
 from coop_dynamics.nodes._startup import init_ros, set_up_or_destroy
-from coop_dynamics.io.recording import BagWriter, RecordingError
 
 NODE_NAME = "recorder_node"
 
@@ -104,7 +104,7 @@ class BagRecorder:
     after its ``get_subscription_count()`` reaches 1 is missed. Messages are received as CDR
     bytes (``raw=True``) and written undecoded: ``log_time`` = the node clock on receipt,
     ``publish_time`` = the DDS source timestamp. A second timer flushes the bag every
-    ``flush_interval`` seconds, so a SIGKILL loses at most that much (see ``recording.recover``).
+    ``flush_interval`` seconds, so a SIGKILL loses at most that much (see ``bag_recover.recover``).
 
     Args:
         node: the node that owns subscriptions and timers (spin it as usual).

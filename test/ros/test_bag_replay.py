@@ -20,7 +20,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
-from coop_dynamics.io.recording import read_bag
+from coop_dynamics.io.bag_reader import read_bag
 from msg_adapters import status_values
 
 pytestmark = [pytest.mark.ros]

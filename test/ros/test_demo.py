@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 import launch_utils
-from coop_dynamics.io.recording import bag_info
+from coop_dynamics.io.bag_reader import bag_info
 
 pytestmark = [pytest.mark.ros]
 

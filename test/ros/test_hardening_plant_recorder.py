@@ -25,7 +25,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import Float64MultiArray, String  # noqa: E402
 
-from coop_dynamics.io import recording  # noqa: E402
+from coop_dynamics.io import bag_reader, bag_recover  # noqa: E402
 from msg_adapters import status_values  # noqa: E402
 
 TIMEOUT = 15.0
@@ -151,8 +151,8 @@ def test_recorder_disk_full_one_clear_error_and_what_was_written_is_readable(sta
         assert f'coop-dynamics bag recover {mcap}' in errors[0], errors[0]
         # what was written before the failure reads back: the first messages sent, in order
         fixed = tmp_path / 'recovered'
-        result = recording.recover(mcap, fixed)
-        got = [m.data.data for m in recording.read_messages(fixed)]
+        result = bag_recover.recover(mcap, fixed)
+        got = [m.data.data for m in bag_reader.read_messages(fixed)]
         assert result.message_count == len(got) >= 10, (result, len(sent))
         assert got == sent[:len(got)]
         print(f'{how}: {len(sent)} messages sent, recorder stopped with "{errors[0]}"; {len(got)} recovered')

@@ -30,7 +30,8 @@ from rosbags.typesys import Stores, get_typestore  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from trajectory_msgs.msg import MultiDOFJointTrajectory  # noqa: E402
 
-from coop_dynamics.io import recording  # noqa: E402
+from coop_dynamics.errors import RecordingError  # noqa: E402
+from coop_dynamics.io import bag_reader, bag_recover  # noqa: E402
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 TOPIC = "/arm1/joint_states"  # one of the recorder's default (system) topics
@@ -231,7 +232,7 @@ def test_records_every_message_in_order(ros, recorders, tmp_path, stop_signal):
     code = rec.stop(stop_signal)
     assert code == 0, rec.describe()
 
-    got = list(recording.read_messages(bag, topics=[TOPIC]))
+    got = list(bag_reader.read_messages(bag, topics=[TOPIC]))
     assert len(got) == n, rec.describe()
     assert [canon(m.data) for m in got] == [canon(m) for m in sent]
     times = [m.log_time_ns for m in got]
@@ -245,10 +246,10 @@ def test_records_every_message_in_order(ros, recorders, tmp_path, stop_signal):
         assert conns[TOPIC].ext.offered_qos_profiles[0].reliability.name == "RELIABLE"
         first = next(store.deserialize_cdr(raw, c.msgtype) for c, _, raw in r.messages(connections=[conns[TOPIC]]))
         assert canon(first) == canon(sent[0])
-    info = recording.bag_info(bag)
+    info = bag_reader.bag_info(bag)
     assert info["topics"][TOPIC]["message_count"] == n
     # the latched message published before the recorder started was recorded too
-    [ref] = list(recording.read_messages(bag, topics=["/object/reference"]))
+    [ref] = list(bag_reader.read_messages(bag, topics=["/object/reference"]))
     assert canon(ref.data) == canon(reference)
     assert info["topics"]["/object/reference"]["offered_qos_profiles"][0]["durability"] == "transient_local"
     assert set(info["topics"]) == {TOPIC, "/object/reference"}  # topics without publishers are not
@@ -270,14 +271,14 @@ def test_sigkill_then_recover(ros, recorders, tmp_path):
     finally:
         clean_shm()
     assert not (bag / "metadata.yaml").exists()  # the recorder never got to close the bag
-    with pytest.raises(recording.RecordingError, match="recover"):
-        list(recording.read_bag(bag))
+    with pytest.raises(RecordingError, match="recover"):
+        list(bag_reader.read_bag(bag))
 
     fixed = tmp_path / "bag_fixed"
-    result = recording.recover(bag, fixed)
+    result = bag_recover.recover(bag, fixed)
     assert result.message_count > 0, rec.describe()
     assert result.message_count <= len(sent)
-    got = list(recording.read_messages(fixed))
+    got = list(bag_reader.read_messages(fixed))
     assert len(got) == result.message_count
     # what was recovered is exactly the start of what was sent (completed chunks, in order)
     assert [canon(m.data) for m in got] == [canon(m) for m in sent[: len(got)]]
@@ -319,10 +320,10 @@ def test_topics_parameter_and_record_all(ros, recorders, tmp_path):
     assert text.wait_for_all_acked(Duration(seconds=20)) and other.wait_for_all_acked(Duration(seconds=20))
     assert rec.stop() == 0, rec.describe()
     got = {}
-    for m in recording.read_messages(bag, topics=["/custom/text", "/other/count"]):
+    for m in bag_reader.read_messages(bag, topics=["/custom/text", "/other/count"]):
         got.setdefault(m.topic, []).append(m.data.data)
     assert got["/custom/text"] == [f"hello {i}" for i in range(20)]
     assert got["/other/count"] == list(range(20))
-    topics = recording.bag_info(bag)["topics"]
+    topics = bag_reader.bag_info(bag)["topics"]
     assert not any(t.startswith("/_hidden") for t in topics)  # /rosout etc. may be there, as with `ros2 bag record -a`
     assert topics["/custom/text"]["type"] == "std_msgs/msg/String"
