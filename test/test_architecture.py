@@ -147,8 +147,7 @@ def test_msg_adapters_do_not_import_the_package():
 
 
 #: modules still being split (each entry must still be too long: a stale entry fails)
-NOT_YET_SPLIT = {"coop_dynamics.io.plotting", "coop_dynamics.nodes.id_node",
-                 "coop_dynamics.nodes.plant_node"}
+NOT_YET_SPLIT = {"coop_dynamics.nodes.id_node", "coop_dynamics.nodes.plant_node"}
 
 
 @pytest.mark.parametrize("module", sorted(MODULES))

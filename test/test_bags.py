@@ -14,7 +14,7 @@ import yaml
 
 from coop_dynamics.model.kinematics import loop_closure_error
 from coop_dynamics.model.config import load_system
-from coop_dynamics.io.plotting import load_recording
+from coop_dynamics.io.recorded_trajectory import load_recording
 from coop_dynamics.io.bag_reader import bag_info, read_messages
 from coop_dynamics.dynamics.simulation import Integrator
 

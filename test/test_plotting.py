@@ -1,5 +1,7 @@
-"""Tests of coop_dynamics.io.plotting: the PNGs exist, are real images drawn from the data, and the
-bag/CSV sources load what was recorded. ROS-free: bags are written with rosbags' own writer.
+"""Tests of the figures (coop_dynamics.io.figure_arrays, .figures), the recordings they are drawn from
+(coop_dynamics.io.recorded_trajectory) and ``coop-dynamics plot`` (coop_dynamics.cli.plot): the PNGs exist,
+are real images drawn from the data, and the bag/CSV sources load what was recorded. ROS-free: bags are
+written with rosbags' own writer.
 """
 from __future__ import annotations
 
@@ -17,13 +19,13 @@ from rosbags.rosbag2 import StoragePlugin, Writer  # noqa: E402
 from rosbags.typesys import Stores, get_typestore  # noqa: E402
 
 from coop_dynamics.cli import main as cli  # noqa: E402
-from coop_dynamics.io import plotting
+from coop_dynamics.io import figure_arrays, figures, recorded_trajectory
 from coop_dynamics.load.capacity import load_capacity  # noqa: E402
 from coop_dynamics.load.envelope import torque_envelope
 from coop_dynamics.io.csvio import trajectory_header, write_trajectory  # noqa: E402
 from coop_dynamics.load.distribution import energy_cost  # noqa: E402
 from coop_dynamics.load.inverse import inverse_dynamics
-from coop_dynamics.errors import TrajectoryError  # noqa: E402
+from coop_dynamics.errors import CoopDynamicsError, TrajectoryError  # noqa: E402
 from coop_dynamics.model.config import default_config_path, load_system  # noqa: E402
 from coop_dynamics.dynamics.simulation import Trajectory, simulate  # noqa: E402
 from coop_dynamics.dynamics.trajectory import object_path_from_joints  # noqa: E402
@@ -136,8 +138,8 @@ def texts_of(fig) -> str:
 # ------------------------------------------------------------------------------------------
 
 def test_plot_trajectory_figures_writes_valid_non_blank_pngs(system, traj, tmp_path):
-    paths = plotting.plot_trajectory_figures(system, traj, tmp_path / "figs")
-    assert [p.name for p in paths] == [f"{n}.png" for n in plotting.FIGURES]
+    paths = figures.plot_trajectory_figures(system, traj, tmp_path / "figs")
+    assert [p.name for p in paths] == [f"{n}.png" for n in figures.FIGURES]
     assert [p.name for p in paths] == ["joints.png", "object.png", "torques.png", "torque_norm_cost.png",
                                        "envelopes.png"]
     for p in paths:
@@ -148,24 +150,24 @@ def test_plot_trajectory_figures_writes_valid_non_blank_pngs(system, traj, tmp_p
 
 
 def test_images_come_from_the_data(system, traj, traj_b, tmp_path):
-    a = plotting.plot_trajectory_figures(system, traj, tmp_path / "a", dpi=60)
-    b = plotting.plot_trajectory_figures(system, traj_b, tmp_path / "b", dpi=60)
+    a = figures.plot_trajectory_figures(system, traj, tmp_path / "a", dpi=60)
+    b = figures.plot_trajectory_figures(system, traj_b, tmp_path / "b", dpi=60)
     for pa, pb in zip(a, b):
         ia, ib = imread(pa), imread(pb)
         assert ia.shape == ib.shape
         assert np.mean(np.any(ia != ib, axis=-1)) > 0.005, f"{pa.name} ignores the data"
     # and the same data gives the same picture
-    again = plotting.plot_trajectory_figures(system, traj, tmp_path / "a2", dpi=60)
+    again = figures.plot_trajectory_figures(system, traj, tmp_path / "a2", dpi=60)
     assert np.array_equal(imread(a[0]), imread(again[0]))
 
 
 def test_plotted_lines_equal_the_data(system, traj):
-    data = plotting.figure_data(system, traj)
-    figs = plotting.build_figures(data)
-    assert set(figs) == set(plotting.FIGURES)
+    data = figure_arrays.figure_data(system, traj)
+    figs = figures.build_figures(data)
+    assert set(figs) == set(figures.FIGURES)
     names = system.joint_names
 
-    lines = plotting.figure_lines(figs["joints"])
+    lines = figures.figure_lines(figs["joints"])
     for j, name in enumerate(names):
         x, y = lines[f"q:{name}"]
         np.testing.assert_allclose(x, traj.t)
@@ -173,7 +175,7 @@ def test_plotted_lines_equal_the_data(system, traj):
         np.testing.assert_allclose(lines[f"dq:{name}"][1], traj.dq[:, j], rtol=0, atol=1e-15)
 
     path = object_path_from_joints(system, traj)
-    lines = plotting.figure_lines(figs["object"])
+    lines = figures.figure_lines(figs["object"])
     np.testing.assert_allclose(lines["position:x"][1], path.position[:, 0], atol=1e-15)
     np.testing.assert_allclose(lines["position:y"][1], path.position[:, 1], atol=1e-15)
     np.testing.assert_allclose(lines["velocity:y"][1], path.velocity[:, 1], atol=1e-15)
@@ -181,24 +183,24 @@ def test_plotted_lines_equal_the_data(system, traj):
     theta = np.degrees(np.unwrap(np.arctan2(path.rotation[:, 1, 0], path.rotation[:, 0, 0])))
     np.testing.assert_allclose(lines["angle:theta_z"][1], theta, atol=1e-12)
 
-    lines = plotting.figure_lines(figs["torques"])
-    taus = {m: inverse_dynamics(system, traj.q, traj.dq, traj.ddq, m).tau for m in plotting.METHODS}
+    lines = figures.figure_lines(figs["torques"])
+    taus = {m: inverse_dynamics(system, traj.q, traj.dq, traj.ddq, m).tau for m in figure_arrays.METHODS}
     for j, name in enumerate(names):
         np.testing.assert_allclose(lines[f"tau:applied:{name}"][1], traj.tau[:, j])
-        for m in plotting.METHODS:
+        for m in figure_arrays.METHODS:
             np.testing.assert_allclose(lines[f"tau:{m}:{name}"][1], taus[m][:, j], atol=1e-14)
 
-    lines = plotting.figure_lines(figs["torque_norm_cost"])
-    for m in plotting.METHODS:
+    lines = figures.figure_lines(figs["torque_norm_cost"])
+    for m in figure_arrays.METHODS:
         np.testing.assert_allclose(lines[f"norm:{m}"][1], np.linalg.norm(taus[m], axis=1), atol=1e-14)
         cost = lines[f"cost:{m}"][1]
         assert cost[0] == 0 and np.all(np.diff(cost) >= 0)
         assert cost[-1] == pytest.approx(energy_cost(taus[m], traj.t), rel=1e-12)
     assert lines["cost:applied"][1][-1] == pytest.approx(energy_cost(traj.tau, traj.t), rel=1e-12)
 
-    lines = plotting.figure_lines(figs["envelopes"])
+    lines = figures.figure_lines(figs["envelopes"])
     lo, hi = torque_envelope(system, traj.dq)
-    for m in plotting.METHODS:
+    for m in figure_arrays.METHODS:
         cap = load_capacity(system, traj.t, traj.q, traj.dq, traj.ddq, m)
         assert cap.feasible and np.isfinite(cap.capacity_kg)
         assert data.methods[m].capacity.capacity_kg == pytest.approx(cap.capacity_kg, rel=1e-12)
@@ -223,36 +225,36 @@ def test_plotted_lines_equal_the_data(system, traj):
 
 def test_forward_torques_replace_traj_tau(system, traj):
     applied = traj.tau * 2.0
-    data = plotting.figure_data(system, traj, forward_torques=applied)
-    lines = plotting.figure_lines(plotting.build_figures(data, ["torques"])["torques"])
+    data = figure_arrays.figure_data(system, traj, forward_torques=applied)
+    lines = figures.figure_lines(figures.build_figures(data, ["torques"])["torques"])
     name = system.joint_names[0]
     np.testing.assert_allclose(lines[f"tau:applied:{name}"][1], applied[:, 0])
     np.testing.assert_allclose(lines[f"tau:effort:{name}"][1], traj.tau[:, 0])
     with pytest.raises(TrajectoryError, match="forward_torques"):
-        plotting.figure_data(system, traj, forward_torques=applied[:, :3])
+        figure_arrays.figure_data(system, traj, forward_torques=applied[:, :3])
 
 
 def test_weights_enter_the_optimal_method_and_the_costs(system, traj):
     w = np.array([4.0, 1, 1, 1, 1, 1])
-    data = plotting.figure_data(system, traj, weights=w)
+    data = figure_arrays.figure_data(system, traj, weights=w)
     tau = inverse_dynamics(system, traj.q, traj.dq, traj.ddq, "optimal", w).tau
     np.testing.assert_allclose(data.methods["optimal"].tau, tau, atol=1e-14)
     assert data.methods["optimal"].energy == pytest.approx(energy_cost(tau, traj.t, w))
     with pytest.raises(ValueError, match="joint_weights"):
-        plotting.figure_data(system, traj, weights=[1.0, 2.0])
+        figure_arrays.figure_data(system, traj, weights=[1.0, 2.0])
 
 
 def test_infeasible_method_is_said_in_the_figure(system, traj, tmp_path):
     weak = dataclasses.replace(system, arms=tuple(
         dataclasses.replace(arm, motors=tuple(dataclasses.replace(m, stall_torque=1e-4) for m in arm.motors))
         for arm in system.arms))
-    data = plotting.figure_data(weak, traj)
+    data = figure_arrays.figure_data(weak, traj)
     for md in data.methods.values():
         assert md.capacity is not None and not md.capacity.feasible
-    fig = plotting.build_figures(data, ["envelopes"])["envelopes"]
+    fig = figures.build_figures(data, ["envelopes"])["envelopes"]
     text = texts_of(fig)
     assert "INFEASIBLE" in text and "infeasible:" in text and "outside its envelope at 0 kg" in text
-    paths = plotting.plot_trajectory_figures(weak, traj, tmp_path)
+    paths = figures.plot_trajectory_figures(weak, traj, tmp_path)
     assert all(p.is_file() for p in paths)
 
 
@@ -261,29 +263,29 @@ def test_spatial_system(tmp_path):
 
     sys6 = spatial_pair_system()
     run = simulate(sys6, duration=0.05, dt=0.01)
-    data = plotting.figure_data(sys6, run)
+    data = figure_arrays.figure_data(sys6, run)
     assert data.position.shape == (len(run.t), 3) and data.angle_labels == ("roll", "pitch", "yaw")
     assert data.angular_velocity.shape == (len(run.t), 3)
-    figs = plotting.build_figures(data, ["object", "envelopes"])
-    lines = plotting.figure_lines(figs["object"])
+    figs = figures.build_figures(data, ["object", "envelopes"])
+    lines = figures.figure_lines(figs["object"])
     path = object_path_from_joints(sys6, run)
     np.testing.assert_allclose(lines["position:z"][1], path.position[:, 2], atol=1e-15)
     np.testing.assert_allclose(lines["omega:x"][1], path.velocity[:, 3], atol=1e-15)
-    lines = plotting.figure_lines(figs["envelopes"])
+    lines = figures.figure_lines(figs["envelopes"])
     assert sum(k.startswith("envelope:optimal:max:") for k in lines) == sys6.dof
 
 
 def test_mismatched_trajectory_is_rejected(system, traj):
     other = Trajectory(traj.t, traj.q[:, :3], traj.dq[:, :3], traj.ddq[:, :3], traj.joint_names[:3])
     with pytest.raises(TrajectoryError, match="do not match"):
-        plotting.figure_data(system, other)
+        figure_arrays.figure_data(system, other)
 
 
 def test_output_path_that_is_a_file_is_an_error(system, traj, tmp_path):
     f = tmp_path / "file"
     f.write_text("x")
-    with pytest.raises(plotting.CoopDynamicsError, match="not a folder"):
-        plotting.plot_trajectory_figures(system, traj, f)
+    with pytest.raises(CoopDynamicsError, match="not a folder"):
+        figures.plot_trajectory_figures(system, traj, f)
 
 
 # ------------------------------------------------------------------------------------------
@@ -291,7 +293,7 @@ def test_output_path_that_is_a_file_is_an_error(system, traj, tmp_path):
 # ------------------------------------------------------------------------------------------
 
 def test_load_source_csv(system, traj, csv_path):
-    got = plotting.load_source(csv_path, system)
+    got = recorded_trajectory.load_source(csv_path, system)
     np.testing.assert_allclose(got.q, traj.q)
     np.testing.assert_allclose(got.ddq, traj.ddq)
     assert got.tau is None
@@ -302,7 +304,7 @@ def test_load_source_csv_with_torque_columns(system, traj, tmp_path):
     header = trajectory_header(system.joint_names) + [f"tau.{j}" for j in system.joint_names]
     np.savetxt(path, np.column_stack([traj.t, traj.q, traj.dq, traj.ddq, traj.tau]), delimiter=",",
                header=",".join(header), comments="", fmt="%.17g")
-    got = plotting.load_source(path, system)
+    got = recorded_trajectory.load_source(path, system)
     np.testing.assert_allclose(got.tau, traj.tau)
 
 
@@ -311,7 +313,7 @@ def test_load_bag_folder_and_bare_mcap(system, traj, tmp_path, bare_mcap):
     commands = traj.tau + 0.01
     bag = write_bag(tmp_path / "run", system, traj, commands=commands, shuffle_names=True)
     source = next(bag.glob("*.mcap")) if bare_mcap else bag
-    rec = plotting.load_recording(source, system)
+    rec = recorded_trajectory.load_recording(source, system)
     got = rec.trajectory
     assert got.joint_names == system.joint_names
     np.testing.assert_allclose(got.t, traj.t - traj.t[0], atol=1e-9)
@@ -325,14 +327,14 @@ def test_load_bag_folder_and_bare_mcap(system, traj, tmp_path, bare_mcap):
 
 def test_bag_without_velocity_differentiates_positions(system, traj, tmp_path):
     bag = write_bag(tmp_path / "novel", system, traj, velocity=False)
-    got = plotting.load_source(bag, system)
+    got = recorded_trajectory.load_source(bag, system)
     np.testing.assert_allclose(got.dq, np.gradient(traj.q, got.t, axis=0), atol=1e-9)
 
 
 def test_bag_arms_with_different_stamps_are_aligned(system, traj, tmp_path):
     shift = 5_000_000  # arm 2 stamped 5 ms later than arm 1
     bag = write_bag(tmp_path / "shifted", system, traj, stamp_offset_ns=[0, shift])
-    got = plotting.load_source(bag, system)
+    got = recorded_trajectory.load_source(bag, system)
     # arm 1's stamps inside the common interval: the first sample lies before arm 2 starts
     np.testing.assert_allclose(got.t, traj.t[1:] - traj.t[1], atol=1e-9)
     sl1, sl2 = system.arm_slices
@@ -344,18 +346,18 @@ def test_bag_arms_with_different_stamps_are_aligned(system, traj, tmp_path):
 def test_bag_without_joint_states_of_an_arm(system, traj, tmp_path):
     bag = write_bag(tmp_path / "one_arm", system, traj, arms=[0])
     with pytest.raises(TrajectoryError, match=r"no joint states of arm2.*/arm2/joint_states"):
-        plotting.load_source(bag, system)
+        recorded_trajectory.load_source(bag, system)
 
 
 def test_missing_source(system, tmp_path):
     with pytest.raises(TrajectoryError, match="no such file or folder"):
-        plotting.load_source(tmp_path / "nothing.mcap", system)
+        recorded_trajectory.load_source(tmp_path / "nothing.mcap", system)
 
 
 def test_plot_from_bag_uses_commands_as_applied(system, traj, tmp_path):
     bag = write_bag(tmp_path / "cmd", system, traj, commands=traj.tau * 0.5)
-    rec = plotting.load_recording(bag, system)
-    data = plotting.figure_data(system, rec.trajectory, forward_torques=rec.commands)
+    rec = recorded_trajectory.load_recording(bag, system)
+    data = figure_arrays.figure_data(system, rec.trajectory, forward_torques=rec.commands)
     np.testing.assert_allclose(data.applied, traj.tau * 0.5)
     np.testing.assert_allclose(data.recorded_effort, traj.tau)
 
@@ -368,7 +370,7 @@ def test_cli_plot_csv(csv_path, tmp_path, capsys):
     out = tmp_path / "figs"
     assert cli.main(["plot", str(csv_path), "--out", str(out), "--config", str(CONFIG)]) == 0
     printed = capsys.readouterr().out
-    for name in plotting.FIGURES:
+    for name in figures.FIGURES:
         assert (out / f"{name}.png").is_file()
         assert str(out / f"{name}.png") in printed
     assert "capacity" in printed
@@ -378,7 +380,7 @@ def test_cli_plot_bag_default_config(system, traj, tmp_path, capsys):
     bag = write_bag(tmp_path / "bag", system, traj, commands=traj.tau)
     out = tmp_path / "figs"
     assert cli.main(["plot", str(bag), "--out", str(out)]) == 0
-    assert sorted(p.name for p in out.glob("*.png")) == sorted(f"{n}.png" for n in plotting.FIGURES)
+    assert sorted(p.name for p in out.glob("*.png")) == sorted(f"{n}.png" for n in figures.FIGURES)
 
 
 @pytest.mark.parametrize("make_source, message", [

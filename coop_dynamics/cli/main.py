@@ -164,7 +164,7 @@ def cmd_paper(args: argparse.Namespace) -> int:
 
 def cmd_plot(args: argparse.Namespace) -> int:
     try:
-        from coop_dynamics.io.plotting import plot_main
+        from coop_dynamics.cli.plot import plot_main
     except ImportError as exc:  # pragma: no cover - plotting is optional
         raise CoopDynamicsError(f"plotting is unavailable: {exc}") from None
     return plot_main(args)

@@ -13,7 +13,7 @@ for the reference's duration (move + hold), then prints the tracking error of th
 (plant's state vs the reference at the same sim time), the energy ``int 1/2 tau^T tau dt`` and
 the dynamic load carrying capacity of both distributions along the closed-loop joint trajectory
 (ROS-free core calls), and what it left behind (``--out``/run_<stamp>/: ``bag/``,
-``figures/`` (from :mod:`coop_dynamics.io.plotting`), ``summary.json``).
+``figures/`` (from :mod:`coop_dynamics.io.figures`), ``summary.json``).
 
 Discovery: ``ROS_AUTOMATIC_DISCOVERY_RANGE`` is set to ``LOCALHOST`` if unset, so ``ros2 topic
 echo`` on this machine (same ``ROS_DOMAIN_ID``) can watch; another process publishing the same
@@ -358,13 +358,10 @@ def analyse(system: Any, history: Sequence[tuple[float, np.ndarray, np.ndarray, 
 
 
 def _figures(system: Any, history: Sequence[Any], dt: float, folder: Path) -> str | None:
-    """Paper-style PNGs of the closed-loop run via :mod:`coop_dynamics.io.plotting`, if available."""
+    """Paper-style PNGs of the closed-loop run via :mod:`coop_dynamics.io.figures`, if available."""
     try:
-        from coop_dynamics.io import plotting
+        from coop_dynamics.io.figures import plot_trajectory_figures as draw
     except ImportError:
-        return None
-    draw = getattr(plotting, "plot_trajectory_figures", None)
-    if draw is None:
         return None
     traj = closed_loop_trajectory(system, history, PLANT_START_TIME)
     commands, traj.tau = traj.tau, None  # drawn once, labelled as the commands
