@@ -146,14 +146,7 @@ def test_msg_adapters_do_not_import_the_package():
         assert not [m for m in GRAPH[module] if m.startswith("coop_dynamics")], module
 
 
-#: modules still being split (each entry must still be too long: a stale entry fails)
-NOT_YET_SPLIT = {"coop_dynamics.io.plotting", "coop_dynamics.io.recording"}
-
-
 @pytest.mark.parametrize("module", sorted(MODULES))
 def test_modules_hold_one_idea(module):
     lines = len(MODULES[module].read_text().splitlines())
-    if module in NOT_YET_SPLIT:
-        assert lines > MAX_LINES, f"{module} is short now: take it off NOT_YET_SPLIT"
-        return
     assert lines <= MAX_LINES, f"{module}: {lines} lines (> {MAX_LINES}); split it by idea"
