@@ -34,7 +34,6 @@ from coop_dynamics.model.rotations import matrix_to_quaternion  # noqa: E402
 from msg_adapters import ObjectReference, reference_msg  # noqa: E402
 
 TIMEOUT = 10.0
-GRACE = 0.3  # s to wait for a command that must NOT come
 WINDOW = 2.5  # s per rate measurement of the capacity load test
 IN_FLIGHT = 5  # joint-state sets sent but not yet answered, at most (the node's queues keep 10)
 
@@ -119,9 +118,13 @@ def all_finite(client: IdNodeClient) -> bool:
     return all(math.isfinite(v) for v in cmds + wr)
 
 
-def no_new_command(client: IdNodeClient, before: list[int]) -> bool:
-    client.ros.wait_for(lambda: False, GRACE)
-    return client.command_counts() == before
+def no_new_command(client: IdNodeClient, before: list[int], q, dq, stamp: float) -> bool:
+    """Nothing was published for what came before: counted, not waited for. A valid set (``q``,
+    ``dq`` at ``stamp``) goes after it; the node answers in order, so once that set's command is
+    in, a command for anything earlier would be too: exactly one more per arm means none."""
+    client.publish_set(q, dq, stamp)
+    client.wait_commands(before)
+    return client.command_counts() == [n + 1 for n in before]
 
 
 def count(values: dict, key: str) -> int:
@@ -204,7 +207,7 @@ def test_joint_state_faults_are_counted_logged_and_answered_by_the_policy(start_
     while time.monotonic() < t_end:
         node.js_pubs[0].publish(node.joint_state(0, q, dq, stamp()))
         node.ros.wait_for(lambda: False, 0.01)
-    assert no_new_command(node, before)
+    assert no_new_command(node, before, q, dq, stamp())
     inputs = node.status('inputs', lambda v: count(v, 'arm2.input_timeouts') == 1 and count(v, 'arm1.unpaired') >= 1)
     err = node.proc.stderr()
     assert 'arm2: no joint state for' in err and 'while arm1 still send' in err, node.proc.describe()
@@ -247,7 +250,7 @@ def test_joint_state_faults_are_counted_logged_and_answered_by_the_policy(start_
     node.ros.wait_for(lambda: False, 0.05)
     before = node.command_counts()
     node.js_pubs[0].publish(raw_js(arm1, [nan, 0.0, 0.0], v1, stamp()))
-    assert no_new_command(node, before)
+    assert no_new_command(node, before, q, dq, stamp())
 
     assert all_finite(node)
     node.proc.assert_running()
@@ -473,28 +476,26 @@ def test_capacity_service_before_during_and_under_load(start_id_node, system, ro
         return json.loads(querier.stdout.readline())
 
     assert answered() == {'ready': True}
-    # baseline, with 50 queries at once, baseline again: the mean of the two baselines follows a
-    # slow drift of the machine's load; on a shared machine an attempt can still be disturbed
-    # (another test's burst of work: the other xdist worker's demo or closed loop takes a core for
-    # 10-20 s; alone this test gives 100 %), so up to six are made, one must pass
+    # three rounds of baseline, 50 queries at once, baseline again (the mean of the two baselines
+    # follows a slow drift of the machine's load); every round counts, the median ratio is judged:
+    # on a shared machine one round can be disturbed (the other xdist worker's demo or closed loop
+    # takes a core for 10-20 s; alone this test gives 100 % in every round)
     drive(0.5)  # warm-up
-    attempts = []
-    for _ in range(6):
+    rounds = []
+    for _ in range(3):
         before = drive(WINDOW)
         loaded = drive(WINDOW, queries=50)
         burst = answered()
         assert burst['answered'] == 50 and burst['failed'] == [], burst
         assert burst['distinct'] == 1 and burst['method'] == 'optimal', burst
         after = drive(WINDOW)
-        attempts.append(((before + after) / 2, loaded))
-        if loaded >= 0.95 * attempts[-1][0]:
-            break
-    base, loaded = attempts[-1]
+        rounds.append(((before + after) / 2, loaded))
+    ratios = sorted(v / b for b, v in rounds)
     summary = ('control loop at up to 1 kHz, sets/s without -> with 50 capacity queries at once: '
-               + '; '.join(f'{b:.0f} -> {v:.0f} ({100 * v / b:.1f} %)' for b, v in attempts))
+               + '; '.join(f'{b:.0f} -> {v:.0f} ({100 * v / b:.1f} %)' for b, v in rounds))
     print(summary)
     record_property('capacity_under_load', summary)
-    assert loaded >= 0.95 * base, summary
+    assert ratios[1] >= 0.95, summary
     inputs = node.status('inputs', lambda v: True)
     assert count(inputs, 'rejected') == 0, inputs
     assert all_finite(node)

@@ -81,9 +81,12 @@ def test_plant_divergence_stops_reports_and_publishes_nothing_invalid(start_node
     assert 'simulation stopped: ' in proc.stderr() and reason in proc.stderr(), proc.describe()
     published = {a: len(s) for a, s in plant.states.items()}
     # nothing more after the divergence (a command does not step it again), every state finite
+    reports = len(plant.diagnostics)
     plant.pubs[0].publish(Float64MultiArray(data=[0.0, 0.0, 0.0]))
     plant.pubs[1].publish(Float64MultiArray(data=[0.0, 0.0, 0.0]))
-    ros_node.wait_for(lambda: False, 0.5)
+    # counted, not waited for: three more reports (one per diagnostics_period) come after the
+    # commands were taken, and a step would have published its states before them
+    assert ros_node.wait_for(lambda: len(plant.diagnostics) >= reports + 3, TIMEOUT), proc.describe()
     assert {a: len(s) for a, s in plant.states.items()} == published
     stamps = {m.header.stamp.nanosec for msgs in plant.states.values() for m in msgs}
     assert stamps == ({0, 1_000_000} if what == 'energy' else {0}), stamps

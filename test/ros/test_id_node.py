@@ -258,6 +258,44 @@ def test_torques_equal_core_step_for_a_setpoint(id_node, system, defaults):
     assert max(abs(w.wrench.force.x), abs(w.wrench.force.y), abs(w.wrench.torque.z)) <= 1e-9
 
 
+def test_torques_give_the_commanded_motion_in_pinocchio(id_node, system, defaults):
+    """Independent of the code the node runs: the node's torques, put into Pinocchio's closed-chain
+    forward dynamics (test/oracles.py), move the object as the control law asks and squeeze it not.
+
+    Setpoint = the object's current pose at rest, so the commanded object acceleration is pure
+    damping, ``-kd * twist`` (task rows), the twist taken from Pinocchio; zero_internal: both
+    grasps apply the same wrench about C (F_I = 0)."""
+    from oracles import _transport_to_ee, closed_chain_dynamics, closed_chain_model
+    import pinocchio as pin
+
+    q = system.initial_positions
+    p0, r0 = object_pose(system, q)
+    stamp = 123.25  # names this reference in the node's status
+    id_node.publish_reference(ObjectReference.setpoint(p0, matrix_to_quaternion(r0)), stamp=stamp)
+    id_node.status('reference', lambda v: v.get('accepted') == 'setpoint' and float(v.get('header_stamp_s', 0)) == stamp)
+    pin_chain = closed_chain_model(system)
+    kd = float(defaults['kd'])
+    rows = list(system.task_rows)
+    for i in range(3):
+        dq = consistent_rates(system, seed=20 + i, scale=0.2)
+        before = id_node.command_counts()
+        id_node.publish_set(q, dq, stamp=200.0 + 0.001 * i)
+        tau = id_node.wait_commands(before)
+        answer = closed_chain_dynamics(pin_chain, q, dq, tau)
+        pin.forwardKinematics(pin_chain.model, pin_chain.data, q, dq)
+        pin.updateFramePlacements(pin_chain.model, pin_chain.data)
+        twist = pin.getFrameVelocity(pin_chain.model, pin_chain.data, pin_chain.object_frame,
+                                     pin.LOCAL_WORLD_ALIGNED).vector
+        assert np.linalg.norm(twist[rows]) > 1e-3  # a real motion to damp
+        np.testing.assert_allclose(answer.object_acceleration[rows], -kd * twist[rows], rtol=0, atol=1e-7)
+        p_c = pin_chain.data.oMf[pin_chain.object_frame].translation
+        about_c = []
+        for k, w in enumerate(answer.grasp_wrenches):  # at each EE origin -> about C
+            s = p_c - pin_chain.data.oMf[pin_chain.ee_frames[k]].translation
+            about_c.append(_transport_to_ee(w, -s))
+        np.testing.assert_allclose(about_c[0][rows], about_c[1][rows], rtol=0, atol=1e-7)
+
+
 def test_trajectory_sampled_at_stamp_minus_header_stamp(id_node, system, defaults):
     """A stamped whole-trajectory reference is sampled at t_js - header.stamp."""
     ref = trajectory_reference(system, dp=(0.005, 0.002, 0.0), dtheta=0.01, duration=1.0, dt=0.05)
@@ -287,14 +325,15 @@ def test_joint_names_any_order_extra_and_missing(id_node, system, defaults):
     id_node.js_pubs[0].publish(missing)
     id_node.js_pubs[1].publish(id_node.joint_state(1, q, dq, 5.0))
     id_node.status('inputs', lambda v: int(v.get('rejected.joint_state.name', 0)) >= 1)
-    id_node.ros.wait_for(lambda: False, 0.3)  # grace period for a (wrong) command in flight
-    assert id_node.command_counts() == [0, 0], 'a set with a missing joint must give no command'
     assert id_node.get_parameter('distribution') == 'zero_internal'  # still answering
 
     # both arms with reversed names, arm 2 with extra joints around its own
     before = id_node.command_counts()
     id_node.publish_set(q, dq, stamp=5.001, shuffle=True)
     tau = id_node.wait_commands(before)
+    # the node answers in order: with this set's command in, one for the set with a missing joint
+    # would be too (counted, not waited for)
+    assert id_node.command_counts() == [1, 1], 'a set with a missing joint must give no command'
     p0, r0 = object_pose(system, q)  # no reference yet: the node holds the current pose
     expected = oracle(system, defaults).step(q, dq, p0, r0, np.zeros(6), np.zeros(6)).result.tau
     np.testing.assert_allclose(tau, expected, rtol=0, atol=1e-9)
@@ -408,6 +447,24 @@ def test_capacity_service_matches_cli(id_node, system, tmp_path, paths):
     assert answer.success, answer.message
     assert json.loads(answer.message) == cli_capacity(system, sent, config, 'optimal', weights, payload, tmp_path)
 
+    # every setting the answer depends on is part of its cache key: change each, ask again
+    heavy_first = [5.0, 1.0, 1.0, 5.0, 1.0, 1.0]
+    assert id_node.set_parameter('joint_weights', heavy_first).successful
+    reweighted = id_node.query_capacity()
+    assert reweighted.success and reweighted.message != answer.message
+    assert json.loads(reweighted.message) == cli_capacity(system, sent, config, 'optimal', heavy_first, payload,
+                                                          tmp_path)
+    other_payload = 'point' if payload == 'object' else 'object'
+    assert id_node.set_parameter('payload', other_payload).successful
+    repaid = id_node.query_capacity()
+    assert repaid.success and repaid.message != reweighted.message
+    assert json.loads(repaid.message) == cli_capacity(system, sent, config, 'optimal', heavy_first, other_payload,
+                                                      tmp_path)
+    assert id_node.set_parameter('payload', payload).successful
+    assert id_node.set_parameter('joint_weights', weights).successful
+    answer = id_node.query_capacity()
+    assert json.loads(answer.message) == cli_capacity(system, sent, config, 'optimal', weights, payload, tmp_path)
+
     # an unreachable trajectory is refused (IK names the sample) and the previous one stays
     far = trajectory_reference(system, dp=(3.0, 0.0, 0.0), duration=1.0, dt=0.1)
     id_node.publish_reference(far)
@@ -441,19 +498,20 @@ def test_wait_for_reference_then_unstamped_trajectory_starts_at_first_set(
     dq = consistent_rates(system, seed=7)
     client.publish_set(q, dq, stamp=7.0)
     client.status('inputs', lambda v: int(v.get('sets_waiting_for_reference', 0)) >= 1)
-    client.ros.wait_for(lambda: False, 0.3)  # grace period for a (wrong) command in flight
-    assert client.command_counts() == [0, 0]
 
     sent = reference_from_msg(client.publish_reference(
         trajectory_reference(system, duration=1.0, dt=0.05)))
     client.status('reference', lambda v: v.get('accepted') == 'trajectory', timeout=30.0)
     ctrl = oracle(system, defaults)
-    for t_js in (7.0, 7.0, 7.15, 7.5):  # state 0 republished once, then steps
+    for k, t_js in enumerate((7.0, 7.0, 7.15, 7.5)):  # state 0 republished once, then steps
         before = client.command_counts()
         client.publish_set(q, dq, stamp=t_js)
         tau = client.wait_commands(before)
         np.testing.assert_allclose(tau, ctrl.step(q, dq, *sample_args(sent, t_js - 7.0)).result.tau,
                                    rtol=0, atol=1e-9, err_msg=f't_js = {t_js}')
+        # the node answers in order: had the set before the reference given a command, it would
+        # be counted here (counted, not waited for)
+        assert client.command_counts() == [k + 1, k + 1], 'nothing before the reference was accepted'
 
 
 def test_bad_config_exits_with_one_line(start_node, tmp_path):
