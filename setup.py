@@ -71,7 +71,9 @@ setup(
         include=['coop_dynamics', 'coop_dynamics.*', 'msg_adapters', 'msg_adapters.*'],
         exclude=['test*', 'benchmarks*'],
     ),
-    package_data={'coop_dynamics': ['py.typed'], 'msg_adapters': ['py.typed']},
+    # py.typed: the packages' inline types (PEP 561); the .pyi: those of the compiled kernel
+    package_data={'coop_dynamics': ['py.typed'], 'coop_dynamics.dynamics': ['_chain_kernel.pyi'],
+                  'msg_adapters': ['py.typed']},
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE_NAME]),
         ('share/' + PACKAGE_NAME, ['package.xml']),

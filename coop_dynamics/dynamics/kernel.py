@@ -37,7 +37,8 @@ from coop_dynamics.model.system import RigidObject, System
 try:  # built by setup.py; absent on a machine without a C compiler
     from coop_dynamics.dynamics import _chain_kernel as _ck
 except ImportError:  # pragma: no cover - depends on the build
-    _ck = None
+    # (mypy types _ck as the module of _chain_kernel.pyi; every use of it is behind model_for(), None without it)
+    _ck = None  # type: ignore[assignment]
 
 #: limits compiled into the kernel (``MAXN``, ``MAXR`` in ``_chain_kernel.c``)
 MAX_JOINTS_PER_ARM = 16
@@ -298,7 +299,7 @@ class Workspace:
         return out
 
     def inverse_dynamics(self, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray, method: str, weights: np.ndarray,
-                         bounds: np.ndarray = _NO_BOUNDS):
+                         bounds: np.ndarray = _NO_BOUNDS) -> tuple[np.ndarray, ...]:
         """(tau, grasp wrenches, internal wrench, Y, object acceleration), shaped like the reference's.
 
         ``q``, ``dq``, ``ddq``: ``(N,)`` or ``(T, N)``. ``bounded`` adds a sixth item: per sample,
@@ -322,7 +323,7 @@ class Workspace:
         parts[1].shape = (m.r, m.d)
         return parts + (out[-1:] != 0.0,) if method == "bounded" else parts
 
-    def id_parts(self, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray):
+    def id_parts(self, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray) -> tuple[np.ndarray, ...]:
         """(tau_0, f_0, G, V, Y, object acceleration) with ``tau = tau_0 + G z``, ``F = f_0 + V z``.
 
         Shapes for one sample: ``(N,)``, ``(r d,)``, ``(N, nc)``, ``(r d, nc)``, ``(d,)``, ``(d,)``
@@ -349,14 +350,14 @@ class Workspace:
             0 done, 5 a Jacobian's condition number reached the maximum (``out[cond]`` is it,
             ``out[cond + 1]`` the arm), 6 singular ``G^T Q G``.
         """
-        args = (self.model.consts, self.payload, q, dq, ref_position, ref_rotation, ref_twist, ref_acceleration,
-                settings, METHOD_CODES[method], out)
+        consts, payload, code = self.model.consts, self.payload, METHOD_CODES[method]
         try:
             try:
-                return _ck.control_step(*args)
+                return _ck.control_step(consts, payload, q, dq, ref_position, ref_rotation, ref_twist, ref_acceleration,
+                                        settings, code, out)
             except (TypeError, BufferError):  # not C-contiguous float64 buffers: convert and retry
-                args = (*args[:2], *(_f64(a) for a in args[2:9]), args[9], out)
-                return _ck.control_step(*args)
+                return _ck.control_step(consts, payload, _f64(q), _f64(dq), _f64(ref_position), _f64(ref_rotation),
+                                        _f64(ref_twist), _f64(ref_acceleration), _f64(settings), code, out)
         except ArithmeticError as exc:
             raise _error(exc) from None
 
@@ -367,18 +368,19 @@ def control_settings(max_condition: float, kp: np.ndarray, kd: np.ndarray, bound
     return np.concatenate(([float(max_condition)], kp, kd, bounds, weights)).astype(float)
 
 
-def split_output(model: ChainModel, out: np.ndarray, method: str):
+def split_output(model: ChainModel, out: np.ndarray, method: str) -> tuple[np.ndarray, ...]:
     """(tau, F (T, r, d), F_I, Y, acc[, feasible]) views of ``(T, L)`` inverse-dynamics output."""
     n, r, d = model.n, model.r, model.d
     rd, nc = r * d, (r - 1) * d
     i = n + rd + nc
-    parts = (out[:, :n], out[:, n:n + rd].reshape(-1, r, d), out[:, n + rd:i], out[:, i:i + d], out[:, i + d:i + 2 * d])
+    parts: tuple[np.ndarray, ...] = (out[:, :n], out[:, n:n + rd].reshape(-1, r, d), out[:, n + rd:i], out[:, i:i + d],
+                                     out[:, i + d:i + 2 * d])
     if method == "bounded":
         parts = parts + (out[:, i + 2 * d] != 0.0,)
     return parts
 
 
-def split_parts(model: ChainModel, out: np.ndarray):
+def split_parts(model: ChainModel, out: np.ndarray) -> tuple[np.ndarray, ...]:
     """(tau_0, f_0, G, V, Y, acc) views of ``(T, L)`` parts output."""
     n, rd, d = model.n, model.r * model.d, model.d
     nc = (model.r - 1) * d
