@@ -341,6 +341,12 @@ def test_a_broken_chain_is_a_config_error_naming_it(tmp_path):
         arm_from_urdf(ARM6, "wrist_3_link", "tool0", "a")
 
 
+def test_a_moving_joint_without_a_name_is_a_config_error(tmp_path):
+    path = _write_arm(tmp_path, ('<joint name="elbow_joint" type="revolute">', '<joint type="revolute">'))
+    with pytest.raises(ConfigError, match=r"joint None.*a revolute or continuous joint needs a name"):
+        arm_from_urdf(path, "base_link", "tool0", "a")
+
+
 def test_other_bad_files_and_entries(tmp_path):
     with pytest.raises(ConfigError, match="cannot read the URDF"):
         arm_from_urdf(tmp_path / "missing.urdf", "base_link", "tool0", "a")

@@ -148,8 +148,7 @@ def read_mass_properties(r: Reader, default_density: float | None, length: float
         com = r.vector("com", 3, default_com)
         return mass, com, box_inertia(mass, dims), tuple(float(x) for x in dims)
     mass = r.number("mass", positive=True)
-    default_com = [length / 2.0, 0.0, 0.0] if length is not None else ...
-    com = r.vector("com", 3, default_com)
+    com = r.vector("com", 3, [length / 2.0, 0.0, 0.0] if length is not None else ...)  # (...: required)
     inertia = read_inertia(r, "inertia")
     return mass, com, inertia, None
 

@@ -176,7 +176,7 @@ class _Body:
         self.second = self.second + inertia + mass * (float(com @ com) * np.eye(3) - np.outer(com, com))
 
     def about_com(self) -> tuple[float, np.ndarray, np.ndarray]:
-        if self.mass <= 0.0 or self.first_moment is None:
+        if self.mass <= 0.0 or self.first_moment is None or self.second is None:  # (add() sets both or neither)
             return 0.0, np.zeros(3), np.zeros((3, 3)) if self.second is None else self.second
         c = self.first_moment / self.mass
         inertia = self.second - self.mass * (float(c @ c) * np.eye(3) - np.outer(c, c))
@@ -194,6 +194,10 @@ def _floats(text: str | None, n: int, default: Sequence[float], what: str, sourc
     if len(vals) != n or not all(math.isfinite(v) for v in vals):
         raise ConfigError(what, f"must be {n} finite numbers, got {text!r}", source)
     return np.array(vals)
+
+
+def _joint_link(joint: ET.Element, end: str) -> str:  # the link of <parent> or <child> (end); "" when none
+    return "" if (elem := joint.find(end)) is None else elem.get("link", "")
 
 
 def _origin(elem: ET.Element | None, what: str, source: str) -> tuple[np.ndarray, np.ndarray]:
@@ -281,10 +285,9 @@ def read_urdf_chain(path: str | Path, base_link: str, tip_link: str) -> UrdfChai
     for joint in root.findall("joint"):
         jn = joint.get("name")
         what = f"joint {jn!r}"
-        par, chi = joint.find("parent"), joint.find("child")
-        if par is None or chi is None or not par.get("link") or not chi.get("link"):
+        p, c = _joint_link(joint, "parent"), _joint_link(joint, "child")
+        if not p or not c:
             raise ConfigError(what, "needs <parent link=...> and <child link=...>", source)
-        p, c = par.get("link"), chi.get("link")
         for end in (p, c):
             if end not in links:
                 raise ConfigError(what, f"refers to link {end!r}, which the file does not define (broken chain)", source)
@@ -298,18 +301,17 @@ def read_urdf_chain(path: str | Path, base_link: str, tip_link: str) -> UrdfChai
             raise ConfigError(what, f"link {name!r} is not in the file (links: {', '.join(sorted(links))})", source)
     # walk up from the tip to the base
     chain: list[ET.Element] = []
-    link = tip_link
-    seen = {link}
-    while link != base_link:
-        joint = parent_joint.get(link)
-        if joint is None:
+    current, seen = tip_link, {tip_link}
+    while current != base_link:
+        parent = parent_joint.get(current)
+        if parent is None:
             raise ConfigError("base_link", f"no chain from {base_link!r} to {tip_link!r}: going up from {tip_link!r} "
-                              f"ends at the root link {link!r} (broken chain)", source)
-        chain.append(joint)
-        link = joint.find("parent").get("link")
-        if link in seen:
-            raise ConfigError(f"joint {joint.get('name')!r}", "closes a cycle (not a tree)", source)
-        seen.add(link)
+                              f"ends at the root link {current!r} (broken chain)", source)
+        chain.append(parent)
+        current = _joint_link(parent, "parent")
+        if current in seen:
+            raise ConfigError(f"joint {parent.get('name')!r}", "closes a cycle (not a tree)", source)
+        seen.add(current)
     chain.reverse()
     on_chain = {j.get("name") for j in chain}
     for joint in chain:
@@ -331,7 +333,7 @@ def read_urdf_chain(path: str | Path, base_link: str, tip_link: str) -> UrdfChai
             if j.get("name") in on_chain:
                 continue
             r_o, p_o = _origin(j.find("origin"), f"joint {j.get('name')!r}", source)
-            attach(j.find("child").get("link"), rot @ r_o, pos + rot @ p_o)  # off-chain joints held at 0
+            attach(_joint_link(j, "child"), rot @ r_o, pos + rot @ p_o)  # off-chain joints held at 0
 
     out_links, names, lower, upper, effort, velocity = [], [], [], [], [], []
     pend_r, pend_p = np.eye(3), np.zeros(3)
@@ -342,6 +344,8 @@ def read_urdf_chain(path: str | Path, base_link: str, tip_link: str) -> UrdfChai
         r_o, p_o = _origin(joint.find("origin"), what, source)
         pend_p, pend_r = pend_p + pend_r @ p_o, pend_r @ r_o
         if joint.get("type") in MOVING:
+            if not jn:
+                raise ConfigError(what, "a revolute or continuous joint needs a name", source)
             axis_el = joint.find("axis")
             axis = _floats(None if axis_el is None else axis_el.get("xyz"), 3, (1.0, 0.0, 0.0), f"{what} <axis xyz>", source)
             norm = float(np.linalg.norm(axis))
@@ -367,7 +371,7 @@ def read_urdf_chain(path: str | Path, base_link: str, tip_link: str) -> UrdfChai
             body = _Body()
             bodies.append(body)
             pend_r, pend_p = np.eye(3), np.zeros(3)
-        attach(joint.find("child").get("link"), pend_r, pend_p)
+        attach(_joint_link(joint, "child"), pend_r, pend_p)
     if not out_links:
         raise ConfigError("tip_link", f"no revolute or continuous joint between {base_link!r} and {tip_link!r}", source)
     model_links = []
