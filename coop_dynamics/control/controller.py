@@ -19,7 +19,7 @@ from coop_dynamics.dynamics.closed_chain import ChainTerms, chain_terms
 from coop_dynamics.load.distribution import METHODS, InverseDynamicsResult
 from coop_dynamics.load.inverse import inverse_dynamics
 from coop_dynamics.errors import SingularConfigurationError
-from coop_dynamics.dynamics.kernel import bounded_settings, control_layout, control_settings, workspace_for
+from coop_dynamics.dynamics.kernel import Workspace, bounded_settings, control_layout, control_settings, workspace_for
 from coop_dynamics.model.system import System
 from coop_dynamics.model.rotations import rotation_log
 
@@ -184,7 +184,7 @@ class Controller:
         ``internal_force_bound`` / ``internal_moment_bound`` (N, N m; None = unbounded) are used by
         the ``bounded`` method.
         """
-        bounds = []
+        bounds: list[float | None] = []
         for name, val, old in (("internal_force_bound", internal_force_bound, self.internal_force_bound),
                                ("internal_moment_bound", internal_moment_bound, self.internal_moment_bound)):
             if val is ...:
@@ -202,10 +202,10 @@ class Controller:
         if new_method not in METHODS:
             raise ValueError(f"distribution must be one of {', '.join(METHODS)}, got {new_method!r}")
         new_w = self.weights if weights is None else validate_weights(self.system, weights)
-        gains = []
-        for name, val, old in (("kp", kp, self.kp), ("kd", kd, self.kd)):
+        gains: list[np.ndarray] = []
+        for name, val, current in (("kp", kp, self.kp), ("kd", kd, self.kd)):
             if val is None:
-                gains.append(old)
+                gains.append(current)
                 continue
             g = np.broadcast_to(np.asarray(val, dtype=float), (6,)).copy() if np.ndim(val) == 0 else np.asarray(val, dtype=float)
             if g.shape != (6,):
@@ -216,14 +216,14 @@ class Controller:
         self.method, self.weights, self.kp, self.kd = new_method, new_w, gains[0], gains[1]
         self.internal_force_bound, self.internal_moment_bound = bounds
         if self._ws is not None:
-            self._settings[:] = control_settings(self.max_condition, self.kp, self.kd, bounded_settings(*bounds),
-                                                 self.weights)
+            self._settings[:] = control_settings(self.max_condition, self.kp, self.kd,
+                                                 bounded_settings(bounds[0], bounds[1]), self.weights)
 
     def step(self, q: np.ndarray, dq: np.ndarray, ref_position: np.ndarray, ref_rotation: np.ndarray,
-             ref_velocity: np.ndarray, ref_acceleration: np.ndarray) -> ControlOutput:
+             ref_velocity: np.ndarray, ref_acceleration: np.ndarray) -> ControlOutput | CompiledControlOutput:
         """Torques for joint state ``(q, dq)`` tracking the given object reference sample."""
         if self._ws is not None:
-            return self._step_compiled(q, dq, ref_position, ref_rotation, ref_velocity, ref_acceleration)
+            return self._step_compiled(self._ws, q, dq, ref_position, ref_rotation, ref_velocity, ref_acceleration)
         options = {}
         if self.method == "bounded":
             options = {"internal_force_bound": self.internal_force_bound,
@@ -231,7 +231,8 @@ class Controller:
         return control_step(self.system, q, dq, ref_position, ref_rotation, ref_velocity, ref_acceleration,
                             self.kp, self.kd, self.method, self.weights, self.max_condition, **options)
 
-    def _step_compiled(self, q, dq, ref_position, ref_rotation, ref_velocity, ref_acceleration) -> ControlOutput:
+    def _step_compiled(self, ws: Workspace, q, dq, ref_position, ref_rotation, ref_velocity,
+                       ref_acceleration) -> CompiledControlOutput:
         """:func:`control_step` in the compiled kernel (:mod:`coop_dynamics.dynamics.kernel`; tested equal).
 
         ``bounded``: the kernel also solves the small QP of :mod:`coop_dynamics.load.bounded`.
@@ -241,13 +242,13 @@ class Controller:
         method = self.method
         size, sl = self._layouts[method]
         out = np.empty(size)
-        code = self._ws.control_step(q, dq, ref_position, ref_rotation, ref_velocity, ref_acceleration, settings,
-                                     method, out)
+        code = ws.control_step(q, dq, ref_position, ref_rotation, ref_velocity, ref_acceleration, settings,
+                               method, out)
         if code == 5:
             raise SingularConfigurationError(f"J[{self.system.arms[int(out[sl[11]][1])].name}]", float(out[sl[11]][0]))
         if code == 6:
             raise SingularConfigurationError("G^T Q G (optimal distribution)", float("inf"))
-        return CompiledControlOutput(out, sl, method, self._ws.model.r, self._ws.model.d)
+        return CompiledControlOutput(out, sl, method, ws.model.r, ws.model.d)
 
 
 class _CompiledResult:

@@ -10,13 +10,16 @@ closed to ~1e-12 m however long the run.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable, Sequence, Union
+from typing import TYPE_CHECKING, Callable, Sequence, Union
 
 import numpy as np
 
 from coop_dynamics.dynamics.closed_chain import (chain_terms, constraint_jacobian, forward_dynamics, project_position, project_velocity)
 from coop_dynamics.errors import CoopDynamicsError
 from coop_dynamics.model.system import System
+
+if TYPE_CHECKING:  # imported where it is used (the kernel loads the compiled extension)
+    from coop_dynamics.dynamics.kernel import Workspace
 
 TorqueInput = Union[np.ndarray, Sequence[float], Callable[[float, np.ndarray, np.ndarray], np.ndarray]]
 
@@ -130,9 +133,9 @@ class Integrator:
         """(ddq, grasp wrenches) at the current state (reuses the cached chain terms)."""
         return self._fd(self.q, self.dq, tau, self._terms)
 
-    def _project(self, q: np.ndarray, dq: np.ndarray) -> None:
-        """Back onto the constraint manifold (compiled; the numpy reference if Gauss-Newton stalls there)."""
-        done = self._ws.project(q, dq)
+    def _project(self, ws: Workspace, q: np.ndarray, dq: np.ndarray) -> None:
+        """Back onto the constraint manifold (compiled in ``ws``; the numpy reference if Gauss-Newton stalls there)."""
+        done = ws.project(q, dq)
         if done is None:
             self.q = project_position(self.system, q)  # raises LoopClosureError if it cannot either
             self.dq = project_velocity(self.system, self.q, dq)
@@ -165,7 +168,7 @@ class Integrator:
                 raise SimulationDiverged(f"non-finite state at t = {t + h:.6f} s") from None
             self.q, self.dq, self.t = q_new, dq_new, t + h
             if self.project and violation > self.tolerance:
-                self._project(q_new, dq_new)
+                self._project(self._ws, q_new, dq_new)
             return
         f = (lambda tt, qq, vv: torque_fn(tt, qq, vv)) if torque_fn is not None else (lambda tt, qq, vv: tau)
         k1v = self._fd(q, dq, f(t, q, dq), self._terms)[0]
@@ -183,7 +186,7 @@ class Integrator:
         self.q, self.dq, self.t = q_new, dq_new, t + h
         if self._ws is not None:  # a torque function with the compiled forward dynamics
             if self.project and self._ws.violation(q_new, dq_new) > self.tolerance:
-                self._project(q_new, dq_new)
+                self._project(self._ws, q_new, dq_new)
             return
         terms = chain_terms(self.system, q_new, dq_new)
         if self.project and self._violation(terms) > self.tolerance:

@@ -125,9 +125,9 @@ def bounded_distribution(system: System, q: np.ndarray, dq: np.ndarray, ddq: np.
     """
     fb = None if force_bound is None else float(force_bound)
     mb = None if moment_bound is None else float(moment_bound)
-    for name, v in (("force_bound", fb), ("moment_bound", mb)):
-        if v is not None and not (v >= 0):
-            raise ValueError(f"{name} must be >= 0, got {v}")
+    for name, bound in (("force_bound", fb), ("moment_bound", mb)):
+        if bound is not None and not (bound >= 0):
+            raise ValueError(f"{name} must be >= 0, got {bound}")
     w = validate_weights(system, weights)
     q = np.asarray(q, dtype=float)
     single = q.ndim == 1
@@ -151,7 +151,7 @@ def bounded_distribution(system: System, q: np.ndarray, dq: np.ndarray, ddq: np.
                                                               bounded_settings(fb, mb, envelope))
         out = BoundedResult(tau, f, z_all, y, acc, "bounded", feasible)
     else:
-        if not batch_terms:  # the per-sample loop below works on a (T, ...) batch
+        if terms is None or not batch_terms:  # the per-sample loop below works on a (T, ...) batch
             terms = chain_terms(system, q2, dq2)
         acc, y = object_motion_wrench(system, terms, ddq2)  # the zero-internal base solution
         tau0, f0 = distribute(system, terms, arm_torques(system, terms, ddq2), y, "zero_internal", w, None)
@@ -171,5 +171,5 @@ def bounded_distribution(system: System, q: np.ndarray, dq: np.ndarray, ddq: np.
         out = BoundedResult(tau, f.reshape(n_t, r, d), z_all, y, acc, "bounded", feasible)
     if single:
         out = BoundedResult(out.tau[0], out.grasp_wrenches[0], out.internal_wrench[0], out.object_wrench[0],
-                            out.object_acceleration[0], "bounded", out.feasible[:1])
+                            out.object_acceleration[0], "bounded", feasible[:1])
     return out

@@ -66,7 +66,7 @@ class CapacityResult:
 
 
 def payload_torque_terms(system: System, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray, method: str,
-                         weights: Sequence[float] | None = None, payload: str | None = None,
+                         weights: Sequence[float] | np.ndarray | None = None, payload: str | None = None,
                          shares: Sequence[float] | None = None) -> tuple[np.ndarray, np.ndarray]:
     """``(tau(0), dtau/dm)`` along a trajectory: ``tau(m) = tau(0) + m dtau/dm``, each ``(T, N)``.
 
@@ -103,9 +103,9 @@ def payload_torque_terms(system: System, q: np.ndarray, dq: np.ndarray, ddq: np.
         except FloatingPointError:  # non-finite input: the reference path carries it through
             out = None
         if out is not None:
-            taus = out[:, :, :system.dof]
-            slope = (taus[:, 1] - taus[:, 0]) / (m_b - m_a)
-            return taus[:, 0] - m_a * slope, slope
+            both = out[:, :, :system.dof]
+            slope = (both[:, 1] - both[:, 0]) / (m_b - m_a)
+            return both[:, 0] - m_a * slope, slope
     terms = chain_terms(system.with_object(obj_a), q, dq)
     rows = list(system.task_rows)
     ddq = np.asarray(ddq, dtype=float)
@@ -116,6 +116,7 @@ def payload_torque_terms(system: System, q: np.ndarray, dq: np.ndarray, ddq: np.
         h6 = object_bias_wrench(obj, terms.object_rotation, terms.omega, system.gravity)
         y = np.einsum("...ij,...j->...i", m6[..., rows, :][..., rows], acc) + h6[..., rows]
         ys.append(y)
+    taus: list[np.ndarray] | np.ndarray  # (per payload: tau)
     if method == "zero_internal_inertial":
         taus = []
         for obj, y in zip((obj_a, obj_b), ys):
@@ -131,7 +132,7 @@ def payload_torque_terms(system: System, q: np.ndarray, dq: np.ndarray, ddq: np.
 
 
 def load_capacity(system: System, t: np.ndarray, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray,
-                  method: str = "zero_internal", weights: Sequence[float] | None = None,
+                  method: str = "zero_internal", weights: Sequence[float] | np.ndarray | None = None,
                   payload: str | None = None, shares: Sequence[float] | None = None,
                   internal_force_bound: float | None = None,
                   internal_moment_bound: float | None = None) -> CapacityResult:
@@ -196,7 +197,7 @@ def _capacity_from_affine(system: System, t: np.ndarray, a: np.ndarray, b: np.nd
 
 
 def load_capacity_bisection(system: System, t: np.ndarray, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray,
-                            method: str = "zero_internal", weights: Sequence[float] | None = None,
+                            method: str = "zero_internal", weights: Sequence[float] | np.ndarray | None = None,
                             payload: str | None = None, tolerance: float = 1e-7,
                             upper_start: float = 1.0, **method_options) -> float:
     """DLCC by re-solving the inverse dynamics with growing loads and bisecting (the usual method).

@@ -104,7 +104,7 @@ def plot_capacity_curve(curve: Sequence[tuple[float, float, float]], named: Mapp
     ratios = [m / f for f, m, _ in pts if f > 0 and math.isfinite(m)]
     if ratios and ratios[0] > 0:
         k = ratios[0]
-        top = ax.secondary_xaxis("top", functions=(lambda x: x * k, lambda x: x / k))
+        top = ax.secondary_xaxis("top", functions=(lambda x: np.multiply(x, k), lambda x: np.divide(x, k)))
         top.set_xlabel("allowed internal moment (N m)")
     ax.legend(loc="lower right", fontsize=8)
     fig.tight_layout()

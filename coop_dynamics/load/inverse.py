@@ -48,7 +48,8 @@ def inverse_dynamics(system: System, q: np.ndarray, dq: np.ndarray, ddq: np.ndar
         # one sample or a trajectory through the compiled kernel (same equations, tested equal);
         # non-finite input goes down the reference path, which carries it through as numpy does
         try:
-            return InverseDynamicsResult(*ws.inverse_dynamics(q, dq, ddq, method, w), method)
+            tau, f, f_i, y, acc = ws.inverse_dynamics(q, dq, ddq, method, w)
+            return InverseDynamicsResult(tau, f, f_i, y, acc, method)
         except FloatingPointError:
             pass
     if terms is None:
