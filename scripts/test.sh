@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # THE test command of coop_dynamics (the README's, and what .ci/run calls).
 #
-#   scripts/test.sh                        # the whole suite: pytest test -q -n 2
+#   scripts/test.sh                        # the whole suite: ruff, mypy, then pytest test -q -n 2
 #   scripts/test.sh test/ros -k harness    # arguments go to pytest (then no default 'test')
 #   COOP_TEST_WORKERS=0 scripts/test.sh    # no xdist (one process); default 2 workers
 #
@@ -30,6 +30,12 @@ if [ "$*" = "test" ]; then  # the whole suite: the lint step first (ruff.toml: p
     echo "[test] $COOP_VENV/bin/ruff check ."
     if ! "$COOP_VENV/bin/ruff" check .; then
         echo "[test] FAILED: ruff check found problems (see above)" >&2
+        exit 1
+    fi
+    # then the type check of the ROS-free core (mypy.ini: its files and settings)
+    echo "[test] $COOP_VENV/bin/mypy --config-file mypy.ini"
+    if ! "$COOP_VENV/bin/mypy" --config-file mypy.ini; then
+        echo "[test] FAILED: mypy found type errors in the core (see above)" >&2
         exit 1
     fi
 fi
