@@ -92,23 +92,24 @@ class ReferenceSchedule:
         """The object setpoint for the set at joint angles ``q``, time ``t_js`` (switching first if
         a new reference was accepted since the last set)."""
         accepted = self.accepted
-        if accepted is not self._source or self.active is None:
-            self._switch(accepted, q, t_js)
         ref = self.active
+        if accepted is not self._source or ref is None:
+            ref = self._switch(accepted, q, t_js)
         if ref.fixed is not None:
             return ref.fixed
         self.t_ref = t_ref = t_js - self.t0
         v = ref.ref.sample(t_ref).vector
         return v[0:3], unit_quaternion_matrix(*v[3:7].tolist()), v[7:13], v[13:19]
 
-    def _switch(self, accepted: ActiveReference | None, q: np.ndarray, t_js: float) -> None:
+    def _switch(self, accepted: ActiveReference | None, q: np.ndarray, t_js: float) -> ActiveReference:
         self._source = accepted
         if accepted is None:
             pos, rot = object_pose(self.system, q)
             self.active = ActiveReference('hold', fixed=(np.array(pos), np.array(rot), np.zeros(6), np.zeros(6)))
-            return
+            return self.active
         self.active = accepted
         self.t0 = accepted.stamp if accepted.stamp != 0.0 else t_js
+        return accepted
 
     def status_values(self) -> dict[str, Any]:
         """What /diagnostics reports about the references."""
