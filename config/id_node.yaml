@@ -8,9 +8,11 @@ id_node:
     # config: /path/to/system.yaml
 
     # Force distribution among the arms: zero_internal (no squeeze, eq. 30) | optimal (min
-    # tau^T Q tau, eqs. 31-35).
+    # tau^T Q tau, eqs. 31-35) | zero_internal_inertial (inertia-weighted split) | bounded
+    # (optimal within the motor envelopes).
     distribution: zero_internal
-    # Diagonal of Q for optimal: one number > 0 per joint, config order (paper: 6 joints).
+    # Diagonal of Q for optimal and bounded: one number in [1e-9, 1e9] per joint, config order
+    # (paper: 6 joints); only the ratios matter.
     joint_weights: [1.0, 1.0, 1.0, 1.0, 1.0, 1.0]
 
     # Task-space feedback on the object (world axes x, y, z, rx, ry, rz): one number for all
@@ -18,14 +20,26 @@ id_node:
     # 10 rad/s. For the paper's arms (0.55 N m motors at joint 1, about 6.6 N m per m/s^2 of
     # object acceleration along x) a position error above about 0.8 mm asks for more torque
     # than the motors have; lower kp (e.g. 25, kd 10) if the plant starts far off the reference.
-    kp: 100.0   # 1/s^2
-    kd: 20.0    # 1/s
+    kp: 100.0   # 1/s^2, at most 1e8
+    kd: 20.0    # 1/s, at most 1e5
 
     # s: joint states of one set whose stamps differ by more than this are not combined; an
     # arm silent for longer is reported stale on /diagnostics.
     input_timeout: 0.1
     # Arm Jacobian condition number above which a state counts as singular (no torques).
     max_condition: 1.0e+8
+    # Largest loop-closure error (m, rad) of a joint-state set; beyond it the set is refused
+    # (loop_closure). 0 = no check.
+    loop_tolerance: 1.0e-3
+    # Torques outside the motor torque-speed envelope: report (published as computed, counted,
+    # WARN on /diagnostics) | saturate (clipped into the envelope) | refuse (nothing published).
+    envelope_policy: report
+    # A torque beyond this multiple of its motor's stall torque is never published, whatever
+    # envelope_policy says (refused as non_physical_torque; near a singularity, typically).
+    max_torque_ratio: 100.0
+    # s: a joint state stamped more than this ahead of its arm's last one is refused by itself
+    # (one message stamped far in the future cannot freeze control); 0 = no check.
+    max_stamp_jump: 1.0
     # What the capacity service calls payload: object (its own mass, geometry fixed) | point.
     payload: object
     # Object reference topic (latched, reliable + transient-local). Read-only.

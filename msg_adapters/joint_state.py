@@ -33,6 +33,10 @@ def _preview(names: Sequence[Any]) -> str:
     return f"[{shown}{', ...' if len(names) > _NAME_PREVIEW else ''}]"
 
 
+#: consecutive jumped stamps, agreeing among themselves, after which a stream's new clock is followed
+JUMP_STREAK = 5
+
+
 class JointStateMapper:
     """Converts ``sensor_msgs/JointState`` messages into arrays over a fixed joint list.
 
@@ -53,12 +57,20 @@ class JointStateMapper:
     restarts its clock, e.g. a restarted simulator). ``last_stamp`` is the stamp of the
     last successful ``convert`` (``None`` before the first), tracked in either mode.
 
+    A stamp that jumps ahead of the last accepted one by more than ``max_jump`` seconds, or lies
+    beyond ``convert``'s ``not_after``, is refused by itself (``header.stamp``) and never becomes
+    the floor: one message stamped far in the future cannot make the valid ones that follow "go
+    backwards". A stream whose clock really jumped (a simulator restarted without a pause) is
+    followed again after ``JUMP_STREAK`` consecutive jumped messages that agree among themselves
+    (each ahead of the previous, by at most ``max_jump``).
+
     Args:
         joint_names: the joints to extract, in the order of the output arrays.
         max_abs_position: |position| above this (rad) is rejected as corrupt.
         max_abs_velocity: |velocity| above this (rad/s) is rejected as corrupt.
         cache_size: how many distinct message name lists to remember.
         monotonic: reject stamps that go backwards (see above).
+        max_jump: refuse a stamp more than this ahead of the last accepted one, s (None: no limit).
 
     Raises:
         ValueError: empty or duplicate ``joint_names``; TypeError: a name is not a str.
@@ -69,7 +81,10 @@ class JointStateMapper:
         "max_abs_position",
         "max_abs_velocity",
         "monotonic",
+        "max_jump",
         "last_stamp",
+        "_jump_from",
+        "_jump_count",
         "q",
         "dq",
         "effort",
@@ -92,6 +107,7 @@ class JointStateMapper:
         max_abs_velocity: float = MAX_ABS_VELOCITY,
         cache_size: int = 8,
         monotonic: bool = False,
+        max_jump: float | None = None,
     ) -> None:
         names = tuple(joint_names)
         if not names:
@@ -109,8 +125,13 @@ class JointStateMapper:
         self.max_abs_position = float(max_abs_position)
         self.max_abs_velocity = float(max_abs_velocity)
         self.monotonic = bool(monotonic)
+        if max_jump is not None and not max_jump > 0:
+            raise ValueError("max_jump must be > 0 (or None)")
+        self.max_jump = None if max_jump is None else float(max_jump)
         #: header stamp (s) of the last successful convert, None before the first.
         self.last_stamp: float | None = None
+        self._jump_from: float | None = None  # stamp of the last refused jump, and how many in a row
+        self._jump_count = 0
         self._n = n
         # Output buffers: rows q, dq, effort of one (3, n) array, filled in one assignment.
         state = np.zeros((3, n))
@@ -136,16 +157,32 @@ class JointStateMapper:
     def reset_stamp(self) -> None:
         """Forget the last accepted stamp: the next message may start a new time base."""
         self.last_stamp = None
+        self._jump_from, self._jump_count = None, 0
+
+    def _refuse_jump(self, stamp: float, last: float) -> None:
+        """A stamp more than max_jump ahead of ``last``: refused unless a streak of them agrees."""
+        prev, limit = self._jump_from, self.max_jump or 0.0
+        if prev is not None and prev <= stamp <= prev + limit:
+            self._jump_count += 1
+        else:
+            self._jump_count = 1
+        self._jump_from = stamp
+        if self._jump_count >= JUMP_STREAK:
+            return  # the clock really jumped: follow it
+        raise InvalidJointState(
+            "header.stamp", f"jumped ahead: {stamp:.9f} s, {stamp - last:.6g} s after the last accepted stamp "
+            f"{last:.9f} s (more than {self.max_jump:g} s); refused, the last stamp stays")
 
     # ------------------------------------------------------------------ per message
     def convert(
-        self, msg: JointState, copy: bool = False
+        self, msg: JointState, copy: bool = False, not_after: float | None = None
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, float]:
         """Joint positions, velocities, efforts and stamp of a message, in configured order.
 
         Args:
             msg: the ``sensor_msgs/JointState``.
             copy: return fresh arrays instead of this mapper's buffers.
+            not_after: refuse a stamp later than this (s; e.g. now + a tolerance), None: no limit.
 
         Returns:
             ``(q, dq, effort, stamp)``: ``q`` (n,) rad, ``dq`` (n,) rad/s, ``effort`` (n,)
@@ -160,8 +197,9 @@ class JointStateMapper:
               ``name`` (``velocity`` empty is an error too: this mapper needs velocities;
               ``effort`` may be empty), or a used value is NaN/Inf or beyond the bound
               (``.joint`` says which);
-              ``"header.stamp"`` — nanosec outside [0, 1e9), or (``monotonic``) earlier
-              than the last accepted stamp; checked after the fields above.
+              ``"header.stamp"`` — nanosec outside [0, 1e9), later than ``not_after``,
+              more than ``max_jump`` ahead of the last accepted stamp, or (``monotonic``)
+              earlier than it; checked after the fields above.
         """
         names = msg.name
         if type(names) is not list and not isinstance(names, (list, tuple)):
@@ -223,11 +261,17 @@ class JointStateMapper:
             self._check_values("velocity", values[n : 2 * n], self.max_abs_velocity)
         if have_effort and not hypot(*values[2 * n :]) <= sys.float_info.max:
             self._check_values("effort", values[2 * n :], math.inf)
+        if not_after is not None and stamp > not_after:
+            raise InvalidJointState("header.stamp", f"in the future: {stamp:.9f} s, later than {not_after:.9f} s")
         last = self.last_stamp
-        if self.monotonic and last is not None and stamp < last:
-            raise InvalidJointState(
-                "header.stamp", f"went backwards: {stamp:.9f} s, after a message stamped {last:.9f} s"
-            )
+        if last is not None:
+            if self.monotonic and stamp < last:
+                raise InvalidJointState(
+                    "header.stamp", f"went backwards: {stamp:.9f} s, after a message stamped {last:.9f} s"
+                )
+            if self.max_jump is not None and stamp - last > self.max_jump:
+                self._refuse_jump(stamp, last)
+        self._jump_count = 0
         self.last_stamp = stamp
 
         if copy:

@@ -148,7 +148,10 @@ class ObjectReference:
     the centre of mass; ``angular_velocity`` (T, 3) rad/s and ``angular_acceleration``
     (T, 3) rad/s². ``t`` (T,) s is strictly increasing, on the ``time_from_start`` axis;
     ``stamp`` s is when the trajectory starts (0.0 = unset). Velocities and accelerations
-    default to zeros. A single point is a constant setpoint.
+    default to zeros; ``velocities_given`` / ``accelerations_given`` say whether the source
+    carried them (a message without twists gives zeros and False, so a user of the reference
+    can differentiate the poses instead of taking it for a trajectory at rest). A single point
+    is a constant setpoint.
 
     The arrays are validated, copied and made read-only on construction (near-unit
     quaternions are normalised).
@@ -169,6 +172,8 @@ class ObjectReference:
     stamp: float = 0.0
     frame_id: str = "world"
     joint_name: str = "object"
+    velocities_given: bool = True
+    accelerations_given: bool = True
     # Interpolation tables, built once (see sample()).
     _tl: list[float] = field(init=False, repr=False)
     _dt: list[float] = field(init=False, repr=False)
@@ -378,6 +383,7 @@ def reference_from_msg(msg: MultiDOFJointTrajectory) -> ObjectReference:
     pose = np.empty((n, 7))  # translation, rotation
     vel = np.zeros((n, 6))  # linear, angular
     acc = np.zeros((n, 6))
+    given = {"velocities": False, "accelerations": False}
     for k, p in enumerate(points):
         tfs = p.transforms
         if len(tfs) != 1:
@@ -396,6 +402,7 @@ def reference_from_msg(msg: MultiDOFJointTrajectory) -> ObjectReference:
                 lin = twists[0].linear
                 ang = twists[0].angular
                 out[k] = (lin.x, lin.y, lin.z, ang.x, ang.y, ang.z)
+                given[name] = True
         try:
             t[k] = from_time_msg(p.time_from_start)
         except InvalidTime as exc:
@@ -410,6 +417,7 @@ def reference_from_msg(msg: MultiDOFJointTrajectory) -> ObjectReference:
     return ObjectReference(
         t, pose[:, :3], quat, vel[:, :3], vel[:, 3:], acc[:, :3], acc[:, 3:],
         stamp=stamp, frame_id=msg.header.frame_id, joint_name=names[0],
+        velocities_given=given["velocities"], accelerations_given=given["accelerations"],
     )
 
 

@@ -257,3 +257,49 @@ def test_capacity_status_levels():
     assert capacity_status({"feasible": True, "capacity_kg": 21.5, "limiting_joint": "j1",
                             "limiting_time_s": 0.4}, "zero_internal", "object")[0] == "OK"
     assert capacity_status({"feasible": False, "reason": "x"}, "optimal", "object")[0] == "WARN"
+
+
+def test_config_id_node_yaml_lists_every_parameter_at_its_default(paper):
+    """config/id_node.yaml, the parameter table (descriptors) and the README agree: one source."""
+    import re
+    from pathlib import Path
+
+    import yaml
+
+    root = Path(__file__).resolve().parents[1]
+    values = yaml.safe_load((root / "config" / "id_node.yaml").read_text())["id_node"]["ros__parameters"]
+    assert set(values) == {p.name for p in PARAMETERS}
+    for p in PARAMETERS:
+        assert values[p.name] == p.default(paper), p.name
+    readme = (root / "README.md").read_text()
+    row = next(line for line in readme.splitlines() if line.startswith("| `id_node` |"))
+    missing = [p.name for p in PARAMETERS if not re.search(rf"`{p.name}`", row)]
+    assert not missing, f"README's id_node row lacks {missing}"
+
+
+def test_weights_and_gains_are_bounded(paper):
+    controller = Controller(paper)
+    with pytest.raises(ValueError, match="joint_weights must lie within"):
+        validate_settings(controller, _values(paper, joint_weights=[1e308] + [1.0] * (paper.dof - 1)))
+    with pytest.raises(ValueError, match="kp"):
+        validate_settings(controller, _values(paper, kp=1e300))
+    with pytest.raises(ValueError, match="max_torque_ratio"):
+        validate_settings(controller, _values(paper, max_torque_ratio=0.5))
+
+
+def test_control_status_warns_for_any_set_outside_the_envelope_since_the_last_report(paper):
+    """Issue 14: 6 of 8 sets beyond the envelope, the last one inside, gave OK; now WARN."""
+    from coop_dynamics.control.status import control_status
+
+    controller = Controller(paper)
+    s = validate_settings(controller, _values(paper))
+    q = paper.initial_positions
+    p0, r0 = object_pose(paper, q)
+    out = controller.step(q, np.zeros(paper.dof), p0, r0, np.zeros(6), np.zeros(6))
+    inside = np.zeros(paper.dof, dtype=bool)
+    level, _, _ = control_status(s, {}, out, out.result.tau, inside, paper.joint_names, paper.stall_torques, 6, 0)
+    assert level == "OK"
+    level, text, values = control_status(s, {}, out, out.result.tau, inside, paper.joint_names,
+                                         paper.stall_torques, 6, 6)
+    assert level == "WARN" and "6 command sets outside the motor envelope" in text
+    assert values["saturated_commands_since_last_report"] == 6

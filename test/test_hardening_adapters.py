@@ -90,6 +90,67 @@ def test_property_monotonic_mapper_accepts_exactly_the_running_maxima(stamps):
     assert accepted == expected
 
 
+def test_a_future_stamp_is_refused_by_itself_and_never_becomes_the_floor():
+    """Issue 14: one message stamped at 2038 (or an hour ahead) froze control: every valid message
+    after it "went backwards". Now it is refused and the valid stream goes on."""
+    mapper = JointStateMapper(JOINTS, monotonic=True, max_jump=0.1)
+    mapper.convert(js(10_000_000_000))
+    for far in (2147483647 * 1_000_000_000, 10_000_000_000 + 3600 * 1_000_000_000):
+        with pytest.raises(InvalidJointState, match="jumped ahead") as e:
+            mapper.convert(js(far))
+        assert e.value.field == "header.stamp"
+        assert mapper.last_stamp == 10.0
+    for k in range(1, 20):  # the valid stream: every message accepted
+        mapper.convert(js(10_000_000_000 + k * 1_000_000))
+    assert mapper.last_stamp == pytest.approx(10.019)
+
+
+def test_not_after_refuses_a_stamp_beyond_now():
+    mapper = JointStateMapper(JOINTS, monotonic=True)
+    with pytest.raises(InvalidJointState, match="in the future"):
+        mapper.convert(js(5_000_000_000), not_after=4.0)
+    assert mapper.last_stamp is None  # not even the first stamp is taken from it
+    mapper.convert(js(3_000_000_000), not_after=4.0)
+    assert mapper.last_stamp == 3.0
+
+
+def test_a_clock_that_really_jumped_is_followed_after_a_consistent_streak():
+    """A simulator restarted later without a pause: after JUMP_STREAK agreeing jumped stamps the
+    mapper follows the new clock; a lone far stamp among them restarts the count."""
+    from msg_adapters.joint_state import JUMP_STREAK
+
+    mapper = JointStateMapper(JOINTS, monotonic=True, max_jump=0.1)
+    mapper.convert(js(1_000_000_000))
+    base = 500_000_000_000
+    for k in range(JUMP_STREAK - 1):
+        with pytest.raises(InvalidJointState, match="jumped ahead"):
+            mapper.convert(js(base + k * 1_000_000))
+    mapper.convert(js(base + (JUMP_STREAK - 1) * 1_000_000))  # the streak: followed
+    assert mapper.last_stamp == pytest.approx(500.0 + (JUMP_STREAK - 1) * 1e-3)
+    mapper.convert(js(base + JUMP_STREAK * 1_000_000))  # and normal again
+    with pytest.raises(InvalidJointState, match="backwards"):
+        mapper.convert(js(1_001_000_000))  # the old clock is now the past
+
+
+@settings(max_examples=200, deadline=None)
+@given(stamps=st.lists(st.sampled_from([0, 1, 2, 3, 5, 8, 1000, 10**6, 2**31 - 1]), min_size=1, max_size=30),
+       jumps=st.lists(st.integers(1, 29), max_size=3))
+def test_property_with_max_jump_a_lone_outlier_never_blocks_the_stream(stamps, jumps):
+    """A steady 1 kHz stream with up to three far-future, zero or far-past messages mixed in
+    after its first: every steady message is accepted."""
+    mapper = JointStateMapper(JOINTS, monotonic=True, max_jump=0.1)
+    steady = [10_000_000_000 + k * 1_000_000 for k in range(30)]
+    outliers = {j: (10**18 if s % 2 else s * 1_000_000) for j, s in zip(jumps, stamps)}
+    for k, ns in enumerate(steady):
+        if k in outliers:
+            try:
+                mapper.convert(js(outliers[k]))
+            except InvalidJointState as exc:
+                assert exc.field == "header.stamp"
+        mapper.convert(js(ns))  # never raises
+    assert mapper.last_stamp == pytest.approx(10.029)
+
+
 # ---------------------------------------------------------------- reference property test
 _COMPONENT = st.one_of(
     st.floats(min_value=-2.0, max_value=2.0),

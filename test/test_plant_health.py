@@ -39,3 +39,32 @@ def test_a_real_run_balances_and_a_wrong_work_does_not():
     assert values["energy_balance_error_J"] == pytest.approx(energy - e0 - stats.work)
     stats.new_window(0.0)
     assert stats.window_steps == 0 and stats.steps == 500
+
+
+def test_the_watchdog_names_the_silent_arm_once_per_episode():
+    from coop_dynamics.dynamics.plant_health import CommandWatchdog
+
+    dog = CommandWatchdog(2, timeout=0.5)
+    assert dog.overdue(100.0) == []  # before any command: a plant waits for its controller
+    dog.commanded(0, 100.0)
+    dog.commanded(1, 100.0)
+    assert dog.overdue(100.4) == []
+    dog.commanded(0, 100.4)
+    assert dog.overdue(100.6) == [1] and dog.overdue(100.7) == [1]
+    assert dog.timeouts == [0, 1]  # one episode
+    dog.commanded(1, 100.8)
+    assert dog.overdue(100.9) == []
+    assert dog.overdue(101.5) == [0, 1] and dog.timeouts == [1, 2]
+    assert CommandWatchdog(2, timeout=0.0).overdue(1e9) == []  # off
+
+
+def test_brake_torque_is_the_envelope_slope_and_bounded():
+    from coop_dynamics.dynamics.plant_health import brake_torque
+
+    system = load_system(default_config_path())
+    ts, ws = system.stall_torques, system.no_load_speeds
+    dq = np.linspace(-1.0, 1.0, system.dof) * ws * 0.5
+    tau = brake_torque(ts, ws, dq)
+    np.testing.assert_allclose(tau, -ts / ws * dq)
+    assert np.all(tau * dq <= 0)  # it only takes energy out
+    np.testing.assert_allclose(brake_torque(ts, ws, 10 * ws), -ts)  # never beyond stall

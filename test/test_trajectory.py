@@ -179,3 +179,35 @@ def test_singular_jacobian_raises_singular_configuration_error():
     p, r = object_pose(fine, fine.initial_positions)
     ok = closed_chain_ik(fine, ObjectPath(np.array([0.0]), p[None], r[None], np.zeros((1, 6)), np.zeros((1, 6))))
     assert_close(ok.q[0], fine.initial_positions, 1e-9, "IK at the initial pose")
+
+
+def test_path_rates_of_a_quintic_move_converge_to_its_twists():
+    """Poses only -> twists and accelerations by differences: the quintic's own (closed form)
+    to O(dt^2) inside, with the error falling ~4x when dt halves."""
+    from coop_dynamics.dynamics.trajectory import path_rates, quintic_path
+    from coop_dynamics.model.rotations import rotation_exp
+
+    p0, r0 = np.array([0.3, 0.1, 0.2]), rotation_exp(np.array([0.1, -0.2, 0.3]))
+    p1, r1 = p0 + np.array([0.05, -0.02, 0.03]), r0 @ rotation_exp(np.array([0.0, 0.2, -0.1]))
+    errors = []
+    for dt in (0.02, 0.01):
+        path = quintic_path(p0, r0, p1, r1, 1.0, dt)
+        vel, acc = path_rates(path.t, path.position, path.rotation)
+        inner = slice(2, -2)
+        errors.append((np.max(np.abs(vel[inner] - path.velocity[inner])),
+                       np.max(np.abs(acc[inner] - path.acceleration[inner]))))
+        assert errors[-1][0] < 5e-3 * np.max(np.abs(path.velocity))
+    assert errors[1][0] < 0.35 * errors[0][0] and errors[1][1] < 0.35 * errors[0][1], errors
+
+
+def test_path_rates_are_exact_for_a_constant_twist():
+    from coop_dynamics.dynamics.trajectory import path_rates
+    from coop_dynamics.model.rotations import rotation_exp
+
+    t = np.array([0.0, 0.1, 0.25, 0.3])  # uneven
+    v, w = np.array([0.1, -0.2, 0.05]), np.array([0.0, 0.3, -0.1])
+    pos = t[:, None] * v
+    rot = rotation_exp(t[:, None] * w)
+    vel, acc = path_rates(t, pos, rot)
+    np.testing.assert_allclose(vel, np.tile(np.concatenate([v, w]), (4, 1)), atol=1e-12)
+    np.testing.assert_allclose(acc, 0.0, atol=1e-10)

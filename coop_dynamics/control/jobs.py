@@ -40,10 +40,11 @@ def ik_job(system: System, path: ObjectPath, q_start: np.ndarray, max_condition:
 JOBS: dict[str, Callable[..., Any]] = {'ik': ik_job, 'capacity': capacity_report}
 
 
-def run_job(name: str, *args: Any) -> tuple[bool, Any]:
-    """``(True, result)`` or ``(False, message)`` of one job."""
+def run_job(job: str | Callable[..., Any], *args: Any) -> tuple[bool, Any]:
+    """``(True, result)`` or ``(False, message)`` of one job: a name of :data:`JOBS` or a
+    module-level function (the worker imports it by name)."""
     try:
-        return True, JOBS[name](*args)
+        return True, (JOBS[job] if isinstance(job, str) else job)(*args)
     except (CoopDynamicsError, ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
         return False, str(exc)
 
@@ -67,7 +68,7 @@ class JobRunner:
         self.in_process = False
         self.closed = False
 
-    def submit(self, name: str, *args: Any) -> Future:
+    def submit(self, name: str | Callable[..., Any], *args: Any) -> Future:
         """Start a job; the future's result is the job's, or :class:`JobError`."""
         out: Future = Future()
         with self._lock:
@@ -77,7 +78,7 @@ class JobRunner:
         self._thread.submit(self._run, out, name, args)
         return out
 
-    def _run(self, out: Future, name: str, args: tuple[Any, ...]) -> None:
+    def _run(self, out: Future, name: str | Callable[..., Any], args: tuple[Any, ...]) -> None:
         try:
             ok, value = self._call(name, args)
         except JobError as exc:
@@ -91,7 +92,7 @@ class JobRunner:
         else:
             out.set_exception(JobError(value))
 
-    def _call(self, name: str, args: tuple[Any, ...]) -> tuple[bool, Any]:
+    def _call(self, name: str | Callable[..., Any], args: tuple[Any, ...]) -> tuple[bool, Any]:
         """In the job thread: the worker process's answer (waiting for it), or this thread's."""
         if not self.in_process:
             try:

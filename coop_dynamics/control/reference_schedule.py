@@ -16,6 +16,7 @@ No ROS: a reference is any object with the fields of :class:`msg_adapters.Object
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -23,10 +24,72 @@ from typing import Any
 import numpy as np
 
 from coop_dynamics.dynamics.simulation import Trajectory
-from coop_dynamics.dynamics.trajectory import ObjectPath
+from coop_dynamics.dynamics.trajectory import ObjectPath, path_rates
 from coop_dynamics.model.kinematics import object_pose
-from coop_dynamics.model.rotations import quaternion_to_matrix
+from coop_dynamics.model.rotations import quaternion_to_matrix, rotation_log
 from coop_dynamics.model.system import System
+
+#: the largest reference the node takes (points); a larger one is refused before it is parsed
+MAX_REFERENCE_POINTS = 20_000
+#: bounds of a reference's values, far beyond any arm, so that no arithmetic can overflow:
+#: |position| m, |linear velocity| m/s, |angular velocity| rad/s, |linear acc.| m/s^2, |angular acc.| rad/s^2
+LIMITS = {'position': 1e3, 'linear_velocity': 1e2, 'angular_velocity': 1e3,
+          'linear_acceleration': 1e4, 'angular_acceleration': 1e5}
+#: how far (m, rad, m/s, ...) a planar system's reference may leave its plane
+PLANE_TOLERANCE = 1e-6
+
+
+class ReferenceRefused(ValueError):
+    """A reference the control path cannot take; ``field`` names what is wrong."""
+
+    def __init__(self, field: str, message: str) -> None:
+        super().__init__(message)
+        self.field = field
+
+
+def checked_reference(ref: Any, system: System) -> Any:
+    """``ref`` ready for the control path, or :class:`ReferenceRefused`.
+
+    Refuses more than :data:`MAX_REFERENCE_POINTS` points, values beyond :data:`LIMITS`, and for a
+    planar system any point off the plane of the object's initial pose (z, rotation about x or y,
+    or a twist with those components). A trajectory whose message carried no twists (or no
+    accelerations) gets them from its poses (:func:`coop_dynamics.dynamics.trajectory.path_rates`):
+    zeros would make a moving reference look like one at rest (and its capacity unbounded).
+    """
+    if len(ref) > MAX_REFERENCE_POINTS:
+        raise ReferenceRefused('points', f'{len(ref)} points: more than {MAX_REFERENCE_POINTS}')
+    if len(ref) >= 2 and not (ref.velocities_given and ref.accelerations_given):
+        vel, acc = path_rates(ref.t, ref.position, quaternion_to_matrix(ref.quaternion))
+        if ref.velocities_given:  # accelerations from the given velocities
+            given = np.hstack([ref.linear_velocity, ref.angular_velocity])
+            acc = np.gradient(given, ref.t, axis=0, edge_order=1)
+            vel = given
+        ref = dataclasses.replace(ref, linear_velocity=vel[:, :3], angular_velocity=vel[:, 3:],
+                                  linear_acceleration=acc[:, :3], angular_acceleration=acc[:, 3:],
+                                  velocities_given=True, accelerations_given=True)
+    for name, limit in LIMITS.items():
+        values = getattr(ref, name)
+        norms = np.linalg.norm(values, axis=1)
+        if not np.all(norms <= limit):
+            k = int(np.argmax(~(norms <= limit)))
+            raise ReferenceRefused(f'points.{name}', f'point {k}: |{name}| = {norms[k]:.3g} beyond {limit:g}')
+    if system.workspace == 'planar':
+        p0, r0 = object_pose(system, system.initial_positions)
+        off = {
+            'position z': np.abs(ref.position[:, 2] - p0[2]),
+            'rotation about x, y': np.linalg.norm(
+                rotation_log(quaternion_to_matrix(ref.quaternion) @ r0.T)[:, :2], axis=1),
+            'linear velocity z': np.abs(ref.linear_velocity[:, 2]),
+            'angular velocity x, y': np.linalg.norm(ref.angular_velocity[:, :2], axis=1),
+            'linear acceleration z': np.abs(ref.linear_acceleration[:, 2]),
+            'angular acceleration x, y': np.linalg.norm(ref.angular_acceleration[:, :2], axis=1),
+        }
+        for what, dev in off.items():
+            if np.any(dev > PLANE_TOLERANCE):
+                k = int(np.argmax(dev > PLANE_TOLERANCE))
+                raise ReferenceRefused('out_of_plane', f'{system.name} moves in a plane (x, y, rotation about z): '
+                                       f'point {k} has {what} {dev[k]:.3g} (beyond {PLANE_TOLERANCE:g})')
+    return ref
 
 Setpoint = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]  # position, rotation, twist, acceleration
 

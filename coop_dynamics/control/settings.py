@@ -35,6 +35,11 @@ class ParameterSpec:
     dynamic_typing: bool = False  # a number or a list of numbers (kp, kd), or an int given for a double
 
 
+#: bounds that keep the arithmetic finite (a weight of 1e308 made every set "singular"):
+#: joint weights within [MIN_WEIGHT, MAX_WEIGHT], gains at most MAX_KP (1/s^2), MAX_KD (1/s)
+MIN_WEIGHT, MAX_WEIGHT = 1e-9, 1e9
+MAX_KP, MAX_KD = 1e8, 1e5
+
 #: every id_node parameter besides ``config`` (which names the system), in declaration order
 PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec('distribution', lambda s: 'zero_internal',
@@ -65,6 +70,13 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
                   dynamic_typing=True),
     ParameterSpec('envelope_policy', lambda s: 'report',
                   'torques outside the motor envelope: report, saturate or refuse', ' | '.join(ENVELOPE_POLICIES)),
+    ParameterSpec('max_stamp_jump', lambda s: 1.0,
+                  's: a joint state stamped more than this ahead of its arm\'s last one is refused by itself '
+                  '(a clock that really jumped is followed after 5 such messages); 0 = no check', '>= 0',
+                  dynamic_typing=True),
+    ParameterSpec('max_torque_ratio', lambda s: 100.0,
+                  'a torque beyond this multiple of its motor\'s stall torque is never published (refused as '
+                  'non_physical_torque, whatever envelope_policy says)', '> 1', dynamic_typing=True),
     ParameterSpec('reference_topic', lambda s: '/object/reference', 'object reference topic (latched)',
                   read_only=True),
     ParameterSpec('diagnostics_period', lambda s: 0.5, 's between /diagnostics messages', '> 0',
@@ -88,6 +100,8 @@ class Settings:
     wait_for_reference: bool
     loop_tolerance: float
     envelope_policy: str
+    max_torque_ratio: float
+    max_stamp_jump: float
 
 
 def numbers(name: str, value: Any) -> float | list[float]:
@@ -121,11 +135,11 @@ def nonnegative(name: str, value: Any) -> float:
     return v
 
 
-def gains(name: str, value: Any) -> float | list[float]:
-    """A number or a list of numbers, each finite and >= 0."""
+def gains(name: str, value: Any, maximum: float = math.inf) -> float | list[float]:
+    """A number or a list of numbers, each finite, >= 0 and <= ``maximum``."""
     v = numbers(name, value)
-    if not all(math.isfinite(x) and x >= 0.0 for x in (v if isinstance(v, list) else [v])):
-        raise ValueError(f'{name} must be finite and >= 0, got {v!r}')
+    if not all(math.isfinite(x) and 0.0 <= x <= maximum for x in (v if isinstance(v, list) else [v])):
+        raise ValueError(f'{name} must be finite, >= 0 and <= {maximum:g}, got {v!r}')
     return v
 
 
@@ -149,11 +163,16 @@ def validate_settings(controller: Controller, values: dict[str, Any]) -> Setting
     payload = choice('payload', values['payload'], PAYLOADS)
     timeout = positive('input_timeout', values['input_timeout'])
     max_cond = positive('max_condition', values['max_condition'], 1.0)
-    kp = gains('kp', values['kp'])
-    kd = gains('kd', values['kd'])
+    kp = gains('kp', values['kp'], MAX_KP)
+    kd = gains('kd', values['kd'], MAX_KD)
     weights = numbers('joint_weights', values['joint_weights'])
     if not isinstance(weights, list):
         weights = [weights]
+    if not all(MIN_WEIGHT <= w <= MAX_WEIGHT for w in weights):
+        raise ValueError(f'joint_weights must lie within [{MIN_WEIGHT:g}, {MAX_WEIGHT:g}] (only their ratios '
+                         f'matter), got {weights!r}')
+    torque_ratio = positive('max_torque_ratio', values['max_torque_ratio'], 1.0)
+    stamp_jump = nonnegative('max_stamp_jump', values['max_stamp_jump'])
     method = values['distribution']
     if not isinstance(method, str):
         raise ValueError(f'distribution must be a string, got {method!r}')
@@ -162,4 +181,4 @@ def validate_settings(controller: Controller, values: dict[str, Any]) -> Setting
     controller.configure(method=method, weights=weights, kp=kp, kd=kd)  # atomic; ValueError names it
     controller.max_condition = max_cond
     return Settings(controller.method, controller.weights, controller.kp, controller.kd, timeout, max_cond,
-                    payload, policy, wait, loop_tolerance, envelope)
+                    payload, policy, wait, loop_tolerance, envelope, torque_ratio, stamp_jump)

@@ -17,6 +17,8 @@ Status = tuple[str, str, dict[str, Any]]
 
 #: compute times kept for the p50/p99 on /diagnostics
 TIMING_WINDOW = 2000
+#: joint states of one arm refused in a row for their stamps that put ``inputs`` at ERROR
+STAMP_STREAK_ERROR = 10
 
 
 class TimingWindow:
@@ -76,6 +78,7 @@ class InputCounters:
         self.commands = 0  # command sets published
         self.policy_publishes = 0  # sets published by on_invalid_input
         self.saturated_sets = 0  # computed sets outside the motor envelope (any policy)
+        self.saturated_window = 0  # ... since the last /diagnostics report
         self.rejected: dict[str, int] = {}
 
     def reject(self, reason: str) -> None:
@@ -93,6 +96,7 @@ def inputs_status(names: Sequence[str], sets: JointStateSets, counters: InputCou
         values[f'{name}.age_s'] = age
         values[f'{name}.input_timeouts'] = sets.timeouts[k]
         values[f'{name}.unpaired'] = sets.unpaired[k]
+        values[f'{name}.stamp_refusals_in_a_row'] = sets.stamp_streak[k]
         if age > settings.input_timeout:
             stale.append(name)
     values['sets_computed'] = counters.sets
@@ -104,6 +108,10 @@ def inputs_status(names: Sequence[str], sets: JointStateSets, counters: InputCou
     values['rejected'] = sum(rejected.values())
     for key, count in sorted(rejected.items()):
         values[f'rejected.{key}'] = count
+    streaks = [f'{name} ({n})' for name, n in zip(names, sets.stamp_streak) if n >= STAMP_STREAK_ERROR]
+    if streaks:
+        return ('ERROR', f'joint states refused in a row for their stamps: {", ".join(streaks)}; no command '
+                'from them (a clock that went backwards or jumped?)', values)
     if stale:
         return ('WARN', f'stale input from {", ".join(stale)} (older than input_timeout '
                 f'{settings.input_timeout:g} s)', values)
@@ -114,11 +122,12 @@ def inputs_status(names: Sequence[str], sets: JointStateSets, counters: InputCou
 
 def control_status(settings: Settings, values: dict[str, Any], out: Any, last_tau: np.ndarray,
                    saturated: np.ndarray, joint_names: Sequence[str], stall: np.ndarray,
-                   saturated_sets: int) -> Status:
+                   saturated_sets: int, saturated_window: int = 0) -> Status:
     """``id_node: control``: the last step's errors, conditioning, torques and envelope.
 
     ``values`` holds what the node adds (settings, counters, timing); ``out`` is the last
-    :meth:`Controller.step` output (None before the first).
+    :meth:`Controller.step` output (None before the first). WARN while any set since the last
+    report (``saturated_window``) was outside the motor envelope, not only the last one.
     """
     if out is None:
         return 'OK', 'no command computed yet', values
@@ -132,10 +141,14 @@ def control_status(settings: Settings, values: dict[str, Any], out: Any, last_ta
     names = [j for j, flag in zip(joint_names, saturated) if flag]
     values['saturated_joints'] = ', '.join(names) if names else 'none'
     values['saturated_commands'] = saturated_sets
+    values['saturated_commands_since_last_report'] = saturated_window
     values['max_torque_ratio'] = float(np.max(np.abs(last_tau) / stall))
+    done = {'report': ' (published as computed)', 'saturate': ' (saturated)',
+            'refuse': ' (refused)'}[settings.envelope_policy]
     if names:
-        done = {'report': '', 'saturate': ' (saturated)', 'refuse': ' (refused)'}[settings.envelope_policy]
         return 'WARN', f'torque outside the motor envelope at {", ".join(names)}{done}', values
+    if saturated_window:
+        return 'WARN', f'{saturated_window} command sets outside the motor envelope since the last report{done}', values
     if out.jacobian_condition > settings.max_condition / 100.0:
         return 'WARN', f'near a singularity (Jacobian condition {out.jacobian_condition:.3g})', values
     return 'OK', f'{settings.method}, position error {values["position_error_m"]:.3g} m', values

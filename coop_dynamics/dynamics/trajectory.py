@@ -165,3 +165,28 @@ def _solve_rows(jac: np.ndarray, rhs: np.ndarray) -> np.ndarray:
     if jac.shape[-1] == jac.shape[-2]:
         return np.linalg.solve(jac, rhs[..., None])[..., 0]
     return np.einsum("...ij,...j->...i", np.linalg.pinv(jac), rhs)
+
+
+def path_rates(t: np.ndarray, position: np.ndarray, rotation: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Twist and acceleration ``(T, 6)`` ``[v_C; w]``, ``[a_C; dw]`` of a pose sequence, by differences.
+
+    For a reference that carries poses only: second-order differences on the (possibly uneven)
+    time axis, one-sided at the ends (``numpy.gradient``); the angular rate from the rotation
+    vectors of neighbouring relative rotations, ``w_k ~ log(R_{k+1} R_{k-1}^T) / (t_{k+1} - t_{k-1})``
+    (world axes). Exact for poses linear in time; O(dt^2) inside otherwise.
+    """
+    t = np.asarray(t, dtype=float)
+    if t.size < 2:
+        raise TrajectoryError("path_rates needs at least two poses")
+    position = np.asarray(position, dtype=float)
+    rotation = np.asarray(rotation, dtype=float)
+    lin = np.gradient(position, t, axis=0, edge_order=1)
+    ang = np.empty_like(lin)
+    if t.size == 2:
+        ang[:] = rotation_log(rotation[1] @ rotation[0].T) / (t[1] - t[0])
+    else:
+        ang[1:-1] = rotation_log(rotation[2:] @ np.swapaxes(rotation[:-2], -1, -2)) / (t[2:] - t[:-2])[:, None]
+        ang[0] = rotation_log(rotation[1] @ rotation[0].T) / (t[1] - t[0])
+        ang[-1] = rotation_log(rotation[-1] @ rotation[-2].T) / (t[-1] - t[-2])
+    vel = np.concatenate([lin, ang], axis=1)
+    return vel, np.gradient(vel, t, axis=0, edge_order=1)

@@ -52,6 +52,8 @@ EXECUTOR_ENV = 'COOP_ID_NODE_EXECUTOR'
 #: joint-state messages one callback takes from the arms' queues (besides its own) before it
 #: returns to the executor (timers, parameters, the reference)
 DRAIN_LIMIT = 40
+#: s a joint-state stamp may lie ahead of the node's clock (sim time: /clock arrives with the states)
+FUTURE_TOLERANCE = 1.0
 
 
 def _qos(depth: int, latched: bool = False) -> QoSProfile:
@@ -119,7 +121,8 @@ class IdNode(IdNodeTasks, Node):
 
         arms = system.arms
         self._r = len(arms)
-        self._mappers = [JointStateMapper(arm.joint_names, monotonic=True) for arm in arms]
+        self._mappers = [JointStateMapper(arm.joint_names, monotonic=True, max_jump=self._settings.max_stamp_jump or None)
+                         for arm in arms]
         self._sets = JointStateSets(system.arm_slices)
         self._schedule = ReferenceSchedule(system)
         self._counters = st.InputCounters()
@@ -135,6 +138,7 @@ class IdNode(IdNodeTasks, Node):
         loop_ws = workspace_for(system)  # the compiled kernel's loop_closure_error, if built
         self._loop_error = loop_ws.loop_error if loop_ws is not None else (lambda q: loop_closure_error(system, q))
         self._task_rows = list(system.task_rows)
+        self._physical_limit = (self._settings.max_torque_ratio * system.stall_torques).tolist()
         self._wrench6 = [0.0] * 6
         self._arm_bounds = [(sl.start, sl.stop) for sl in system.arm_slices]
         self._diag_prev = (time.monotonic(), [0] * self._r, 0)
@@ -145,7 +149,10 @@ class IdNode(IdNodeTasks, Node):
         self._ik_error = ''
         self._capacity_status: DiagnosticStatus | None = None
         self._capacity_cache: tuple[Any, tuple[Any, ...], str] | None = None  # (reference, settings, JSON)
+        self._capacity_pending = 0
+        self._capacity_busy = 0
         self._jobs = JobRunner(on_fallback=lambda text: self.get_logger().warn(text))
+        self._clock = self.get_clock()
 
         self.executor_kind = 'single'  # set by main()
         self._kick = Kick()
@@ -162,10 +169,10 @@ class IdNode(IdNodeTasks, Node):
                                                   lambda msg, k=k: self._on_joint_states(k, msg), JOINT_STATE_QOS)
                          for k, arm in enumerate(arms)]
         self._drain = True  # False if this rclpy's subscriptions cannot be read directly
-        self.create_subscription(MultiDOFJointTrajectory, reference_topic,
-                                 lambda msg: self._serialized(self._on_reference, msg), LATCHED)
+        self.create_subscription(MultiDOFJointTrajectory, reference_topic,  # raw: parsed in the worker
+                                 lambda raw: self._serialized(self._on_reference, raw), LATCHED, raw=True)
         service = self.create_service(Trigger, '~/query_capacity', Deferred.marker, qos_profile=SERVICE_QOS)
-        defer_responses(service, lambda request, reply: self._serialized(self._answer_capacity, request, reply))
+        defer_responses(service, self._queue_capacity)
         self.create_timer(diagnostics_period, self._publish_diagnostics)
         self.create_timer(WATCHDOG_PERIOD, self._watchdog)
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -191,6 +198,9 @@ class IdNode(IdNodeTasks, Node):
         except ValueError as exc:
             return SetParametersResult(successful=False, reason=str(exc))
         old, self._settings, self._param_values = self._settings, settings, values
+        for mapper in self._mappers:
+            mapper.max_jump = settings.max_stamp_jump or None
+        self._physical_limit = (settings.max_torque_ratio * self.system.stall_torques).tolist()
         if settings.method != old.method or not np.array_equal(settings.kp, old.kp) \
                 or not np.array_equal(settings.kd, old.kd):
             self.get_logger().info(f'{", ".join(p.name for p in params)} set: distribution {settings.method}, '
@@ -226,10 +236,11 @@ class IdNode(IdNodeTasks, Node):
         sets = self._sets
         if sets.arrived(k, time.monotonic(), self._settings.input_timeout):
             self._mappers[k].reset_stamp()  # after a silence the stream may restart its clock
+        now_ns = self._clock.now().nanoseconds  # a stamp beyond now + FUTURE_TOLERANCE is refused
         try:
-            q, dq, _, stamp = self._mappers[k].convert(msg)
+            q, dq, _, stamp = self._mappers[k].convert(msg, not_after=now_ns * 1e-9 + FUTURE_TOLERANCE if now_ns else None)
         except InvalidJointState as exc:
-            sets.discard(k)
+            sets.discard(k, exc.field == 'header.stamp')
             self._reject('joint_state.' + exc.field, f'{self.system.arms[k].name}: {exc}')
             return
         what = sets.store(k, q, dq, stamp, msg.header.stamp)
@@ -275,11 +286,19 @@ class IdNode(IdNodeTasks, Node):
         if not all(map(math.isfinite, taul)):
             self._reject('non_finite_torque', f'the step gave non-finite torques {taul}')
             return
+        limits = self._physical_limit
+        if any(abs(x) > lim for x, lim in zip(taul, limits)):  # never published, whatever the policy
+            worst = max(range(len(taul)), key=lambda j: abs(taul[j]) / limits[j])
+            self._reject('non_physical_torque', f'{self.system.joint_names[worst]}: {taul[worst]:.4g} N m, beyond '
+                         f'max_torque_ratio {s.max_torque_ratio:g} x its stall torque (near a singularity, or a '
+                         'reference beyond the arms?)')
+            return
         lo, hi = torque_envelope(self.system, dq)
         sat = self._no_saturation
         if any(t > h or t < l for t, l, h in zip(taul, lo.tolist(), hi.tolist())):
             sat = (tau > hi) | (tau < lo)
             counters.saturated_sets += 1
+            counters.saturated_window += 1
             if s.envelope_policy == 'refuse':
                 self._last_saturated = sat
                 names = [j for j, flag in zip(self.system.joint_names, sat) if flag]
@@ -372,8 +391,11 @@ class IdNode(IdNodeTasks, Node):
             values['singular.last_matrix'] = self._last_singular.what
             values['singular.last_condition'] = self._last_singular.condition_number
         values.update(self._timing.values())
+        values['capacity_busy'] = self._capacity_busy
         control = st.control_status(s, values, self._last_out, self._last_tau, self._last_saturated,
-                                    self.system.joint_names, self.system.stall_torques, c.saturated_sets)
+                                    self.system.joint_names, self.system.stall_torques, c.saturated_sets,
+                                    c.saturated_window)
+        c.saturated_window = 0
         statuses = [diagnostic_status(f'{NODE_NAME}: inputs', *inputs),
                     diagnostic_status(f'{NODE_NAME}: control', *control), self._reference_status()]
         if self._capacity_status is not None:

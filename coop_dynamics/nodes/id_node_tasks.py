@@ -14,16 +14,43 @@ from typing import Any
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
+from rclpy.serialization import deserialize_message
 from rclpy.task import Future, Task
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from coop_dynamics.control import status as st
-from coop_dynamics.control.jobs import JobError
-from coop_dynamics.control.reference_schedule import accepted_reference, object_path_of
+from coop_dynamics.control.jobs import JobError, ik_job
+from coop_dynamics.errors import CoopDynamicsError
+from coop_dynamics.control.reference_schedule import (MAX_REFERENCE_POINTS, ReferenceRefused, accepted_reference,
+                                                      checked_reference, object_path_of)
 from msg_adapters import InvalidReference, diagnostic_array, diagnostic_status, reference_from_msg
 
 NODE_NAME = 'id_node'
+#: capacity queries waiting at most; beyond it a query is answered "busy" at once
+MAX_PENDING_CAPACITY = 64
+#: bytes of a serialized reference of MAX_REFERENCE_POINTS points with every field (and a margin)
+MAX_REFERENCE_BYTES = 200 * MAX_REFERENCE_POINTS + 4096
+
+
+def reference_job(raw: bytes, system: Any, q_start: np.ndarray, max_condition: float) -> tuple[Any, ...]:
+    """In the worker: a serialized reference -> ``('ok', reference, joint trajectory)`` or
+    ``('refused', field, reason)`` or ``('ik_failed', what, reason)`` (counted ``reference.ik``).
+
+    A setpoint's pose, like every point of a trajectory, must be reachable, so an unreachable
+    reference is refused up front."""
+    msg = deserialize_message(raw, MultiDOFJointTrajectory)
+    if len(msg.points) > MAX_REFERENCE_POINTS:
+        return 'refused', 'points', f'{len(msg.points)} points: more than {MAX_REFERENCE_POINTS}'
+    try:
+        ref = checked_reference(reference_from_msg(msg), system)
+    except (InvalidReference, ReferenceRefused) as exc:
+        return 'refused', exc.field, str(exc)
+    try:
+        return 'ok', ref, ik_job(system, object_path_of(ref), q_start, max_condition)
+    except (CoopDynamicsError, ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
+        what = 'setpoint' if len(ref) == 1 else f'trajectory of {len(ref)} points'
+        return 'ik_failed', what, str(exc)
 
 
 class IdNodeTasks:
@@ -35,14 +62,13 @@ class IdNodeTasks:
     _jobs: Any
     _kick: Any
 
-    async def _on_reference(self, msg: MultiDOFJointTrajectory) -> None:
+    async def _on_reference(self, raw: bytes) -> None:
+        """A reference, as the serialized message: parsed, checked and solved (IK) in the worker, so a
+        large one never holds this process (a 20,000-point message takes ~0.4 s to parse in Python)."""
         self._ref_received += 1
-        try:
-            ref = reference_from_msg(msg)
-        except InvalidReference as exc:
-            key = 'reference.' + exc.field
-            self._ref_rejected[key] = self._ref_rejected.get(key, 0) + 1
-            self._warn(key, f'rejected reference: {exc}; keeping the previous reference')
+        if len(raw) > MAX_REFERENCE_BYTES:
+            self._refuse_reference('points', f'{len(raw)} bytes: larger than any reference of at most '
+                                   f'{MAX_REFERENCE_POINTS} points')
             return
         # a setpoint's pose, like every point of a trajectory, must be reachable: closed-chain IK
         # (in the worker) before it is accepted, so an unreachable reference is refused up front
@@ -50,20 +76,24 @@ class IdNodeTasks:
         self._ik_running = True
         t = time.perf_counter()
         try:
-            traj = await self._job('ik', self.system, object_path_of(ref), np.array(q_start),
-                                   self._settings.max_condition)
+            outcome = await self._job(reference_job, raw, self.system, np.array(q_start), self._settings.max_condition)
         except JobError as exc:
             if self._jobs.closed:
                 return
-            self._ik_error = str(exc)
+            outcome = ('ik_failed', 'reference', str(exc))
+        finally:
+            self._ik_running = False
+        if outcome[0] == 'refused':
+            self._refuse_reference(outcome[1], outcome[2])
+            return
+        if outcome[0] == 'ik_failed':
+            self._ik_error = outcome[2]
             self._ref_rejected['reference.ik'] = self._ref_rejected.get('reference.ik', 0) + 1
-            what = 'setpoint' if len(ref) == 1 else f'trajectory of {len(ref)} points'
-            self.get_logger().error(f'reference {what} rejected, closed-chain IK failed: {exc}; '
+            self.get_logger().error(f'reference {outcome[1]} rejected, closed-chain IK failed: {outcome[2]}; '
                                     'keeping the previous reference')
             self._diag_pub.publish(diagnostic_array([self._reference_status()], self.get_clock().now()))
             return
-        finally:
-            self._ik_running = False
+        _, ref, traj = outcome
         self._ik_error = ''
         accepted = self._schedule.accepted = accepted_reference(ref, traj, time.perf_counter() - t)
         if accepted.kind == 'setpoint':
@@ -74,8 +104,24 @@ class IdNodeTasks:
                 f'{"header stamp " + format(ref.stamp, ".9f") if ref.stamp else "first joint-state set"}), '
                 f'IK in {accepted.ik_seconds:.2f} s')
 
+    def _refuse_reference(self, field: str, text: str) -> None:
+        key = 'reference.' + field
+        self._ref_rejected[key] = self._ref_rejected.get(key, 0) + 1
+        self._warn(key, f'rejected reference: {text}; keeping the previous reference')
+
+    def _queue_capacity(self, request: Trigger.Request, reply: Any) -> None:
+        """A capacity query: queued behind the tasks before it, or "busy" when MAX_PENDING_CAPACITY wait."""
+        if self._capacity_pending >= MAX_PENDING_CAPACITY:
+            self._capacity_busy += 1
+            reply(Trigger.Response(success=False, message=f'busy: {self._capacity_pending} capacity queries are '
+                                   'waiting; ask again later'))
+            return
+        self._capacity_pending += 1
+        self._serialized(self._answer_capacity, request, reply)
+
     async def _answer_capacity(self, request: Trigger.Request, reply: Any) -> None:
         """The capacity service's task: compute (or take from the cache), then send the response."""
+        self._capacity_pending -= 1
         try:
             response = await self._capacity_response()
         except Exception as exc:  # noqa: BLE001 - the client still gets an answer

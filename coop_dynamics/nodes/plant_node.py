@@ -31,20 +31,15 @@ from std_msgs.msg import Float64MultiArray
 from coop_dynamics.load.envelope import torque_envelope
 from coop_dynamics.dynamics.closed_chain import kinetic_energy, potential_energy
 from coop_dynamics.errors import CoopDynamicsError
-from coop_dynamics.dynamics.plant_health import PlantStats, energy_balance
+from coop_dynamics.dynamics.plant_health import CommandWatchdog, PlantStats, brake_torque, energy_balance, plant_status
+from coop_dynamics.dynamics.plant_settings import PLANT_PARAMETERS, plant_parameter_problem
 from coop_dynamics.model.kinematics import loop_closure_error, object_pose_and_twist
 from coop_dynamics.model.config import default_config_path, load_system
 from coop_dynamics.nodes.rclpy_compat import executor_choice, make_executor, shutdown_executor
 from coop_dynamics.nodes._startup import run_node, set_up_or_destroy
 from coop_dynamics.model.rotations import matrix_to_quaternion
 from coop_dynamics.dynamics.simulation import Integrator, SimulationDiverged
-from msg_adapters import (
-    AdapterError,
-    diagnostic_array,
-    diagnostic_status,
-    effort_from_msg,
-    odometry_msg,
-)
+from msg_adapters import AdapterError, diagnostic_array, diagnostic_status, effort_from_msg, odometry_msg
 from msg_adapters.reusable import ClockBuffer, JointStateBuffer, OdometryBuffer
 
 NODE_NAME = "plant_node"
@@ -97,12 +92,7 @@ class PlantNode(Node):
         set_up_or_destroy(self, self._setup, keep_history, hold_start)
 
     def _setup(self, keep_history: bool, hold_start: bool) -> None:
-        ro = {"read_only": True}
-        config = self._param("config", "", "system YAML ('' = the installed config/paper.yaml)", **ro)
-        dt = float(self._param("dt", 1e-3, "integration step, s", **ro))
-        rate_factor = float(self._param("rate_factor", 1.0, "free-running: sim s per wall s; 0 = as fast as possible", **ro))
-        self.lockstep = bool(self._param("lockstep", False, "step only when every arm sent a new command", **ro))
-        self.saturate = bool(self._param("saturate", False, "clip torques to the motor torque-speed envelope", **ro))
+        values = {p.name: self._param(p.name, p.default, p.description, read_only=True) for p in PLANT_PARAMETERS}
         try:
             q0 = self.declare_parameter(
                 "initial_positions", Parameter.Type.DOUBLE_ARRAY,
@@ -110,25 +100,16 @@ class PlantNode(Node):
                                     read_only=True)).value
         except Exception as exc:  # e.g. integers given: [1, 2, ...]
             raise PlantSetupError(f"parameter initial_positions: {exc} (give floats, e.g. [1.0, 0.5, ...])") from None
-        start_time = float(self._param("start_time", 0.0, "sim time of the initial state, s", **ro))
-        duration = float(self._param("duration", 0.0, "sim s after which the node exits 0; 0 = forever", **ro))
-        republish = float(self._param("republish_period", 0.2, "lockstep: wall s between republications of state 0", **ro))
-        self.wait_for_subscribers = int(self._param(
-            "wait_for_subscribers", 0, "lockstep: hold state 0 back until every joint-state topic has this many "
-            "subscriptions", **ro))
-        diag_period = float(self._param("diagnostics_period", 0.5, "wall s between diagnostics", **ro))
-        self.max_joint_speed = float(self._param("max_joint_speed", 1000.0, "rad/s beyond which the run diverged", **ro))
-        self.energy_tolerance = float(self._param("energy_tolerance", 1.0, "J, energy balance tolerance", **ro))
-
-        for name, value, ok in (("dt", dt, dt > 0), ("rate_factor", rate_factor, rate_factor >= 0),
-                                ("duration", duration, duration >= 0), ("start_time", start_time, start_time >= 0),
-                                ("republish_period", republish, republish >= 0),
-                                ("wait_for_subscribers", self.wait_for_subscribers, self.wait_for_subscribers >= 0),
-                                ("diagnostics_period", diag_period, diag_period > 0),
-                                ("max_joint_speed", self.max_joint_speed, self.max_joint_speed > 0),
-                                ("energy_tolerance", self.energy_tolerance, self.energy_tolerance > 0)):
-            if not (math.isfinite(value) and ok):
-                raise PlantSetupError(f"parameter {name}: {value!r} is out of range")
+        problem = plant_parameter_problem(values)
+        if problem:
+            raise PlantSetupError(problem)
+        config, dt, rate_factor = values["config"], float(values["dt"]), float(values["rate_factor"])
+        self.lockstep, self.saturate = bool(values["lockstep"]), bool(values["saturate"])
+        start_time, duration = float(values["start_time"]), float(values["duration"])
+        republish, diag_period = float(values["republish_period"]), float(values["diagnostics_period"])
+        self.wait_for_subscribers = int(values["wait_for_subscribers"])
+        self.max_joint_speed, self.energy_tolerance = float(values["max_joint_speed"]), float(values["energy_tolerance"])
+        command_timeout, self.on_command_timeout = float(values["command_timeout"]), str(values["on_command_timeout"])
         self.dt_ns = int(round(dt * _NS))
         if self.dt_ns <= 0 or abs(self.dt_ns - dt * _NS) > 1e-3:
             raise PlantSetupError(f"parameter dt: {dt!r} s is not a whole number of nanoseconds")
@@ -162,6 +143,9 @@ class PlantNode(Node):
         self.exit_code = 0
         self.history: list[tuple[float, np.ndarray, np.ndarray, np.ndarray]] | None = [] if keep_history else None
         self.stats = PlantStats(rejected={a: 0 for a in self.arm_names}, window_wall_start=time.monotonic())
+        self.watchdog = CommandWatchdog(len(system.arms), command_timeout)
+        self.command_timeout_text = ""  # the last overdue report since the last /diagnostics
+        self._last_step_wall = time.monotonic()
         self._energy0 = self._energy(self.integrator.q, self.integrator.dq)
         self._last_energy: tuple[float, float] = self._energy0
         self._wall_start: float | None = None
@@ -302,6 +286,7 @@ class PlantNode(Node):
             self._diverge(f"joint speed {speed:.4g} rad/s exceeds max_joint_speed at t = {self.sim_time + self.dt:.6f} s")
             return False
         self.stats.record_step(tau, integ.q - q_before, elapsed)
+        self._last_step_wall = time.monotonic()
         self.k += 1
         self.applied = tau if tau is self._torque else np.array(tau, dtype=float)  # never changed in place
         self.fresh = [False] * len(self.fresh)
@@ -335,6 +320,7 @@ class PlantNode(Node):
             self.commands[i] = cmd
             self._torque = None
             self.got_first_command = True
+            self.watchdog.commanded(i, time.monotonic())
             if not self.lockstep or self.finished or self.diverged or not self.released:
                 return
             self.fresh[i] = True
@@ -383,8 +369,19 @@ class PlantNode(Node):
         deadline = now + _TICK_BUDGET_S
         target_ns = (math.inf if self.rate_factor == 0 else
                      self._sim_ns_at_wall_start + (now - self._wall_start) * self.rate_factor * _NS)
+        overdue = self.watchdog.overdue(now)
+        if overdue:
+            self._report_overdue(overdue, now, "applying " + self.on_command_timeout)
         while not (self.finished or self.diverged) and self.sim_time_ns + self.dt_ns <= target_ns:
-            if not self._step(self._commanded_torque()):
+            tau = self._commanded_torque()
+            if overdue:  # the silent arms' motors are shorted (brake) or off (zero)
+                tau = tau.copy()
+                system, dq = self.system, self.integrator.dq
+                for k in overdue:
+                    sl = self._arm_slices[k]
+                    tau[sl] = 0.0 if self.on_command_timeout == "zero" else \
+                        brake_torque(system.stall_torques[sl], system.no_load_speeds[sl], dq[sl])
+            if not self._step(tau):
                 break
             if time.monotonic() >= deadline:
                 break
@@ -392,7 +389,20 @@ class PlantNode(Node):
     def _diagnostics_tick(self) -> None:
         if not self.diverged and not self.finished:
             self._check_energy()
+            now = time.monotonic()
+            timeout = self.watchdog.timeout
+            if self.lockstep and self.released and self.got_first_command and timeout > 0 \
+                    and now - self._last_step_wall > timeout:
+                missing = [k for k, fresh in enumerate(self.fresh) if not fresh]
+                self._report_overdue(missing, now, f"lockstep waits in state {self.k}", since=self._last_step_wall)
         self.publish_diagnostics()
+
+    def _report_overdue(self, arms: list[int], now: float, doing: str, since: float | None = None) -> None:
+        """Log (throttled) and remember for /diagnostics which arms' commands are overdue."""
+        ages = self.watchdog.ages(now)
+        text = ", ".join(f"{self.arm_names[k]} ({(now - since) if since is not None else ages[k]:.2f} s)" for k in arms)
+        self.command_timeout_text = f"no command from {text}: {doing}"
+        self.get_logger().warning(self.command_timeout_text, throttle_duration_sec=1.0)
 
     # ------------------------------------------------------------------ health
     def _check_energy(self) -> None:
@@ -436,20 +446,17 @@ class PlantNode(Node):
             "sim_time_s": self.sim_time, "dt_s": self.dt, "mode": "lockstep" if self.lockstep else "free_running",
             "executor": self.executor_kind, "compiled_kernel": self.integrator.compiled,
             "waiting_for_commands": bool(self.lockstep and not all(self.fresh)),
-            "loop_closure_error": loop_closure_error(self.system, self.integrator.q), "saturate": self.saturate})
+            "loop_closure_error": loop_closure_error(self.system, self.integrator.q), "saturate": self.saturate,
+            "command_timeout_s": self.watchdog.timeout, "on_command_timeout": self.on_command_timeout})
+        values.update(self.watchdog.values(self.arm_names, time.monotonic()))
         return values
+
     def publish_diagnostics(self) -> None:
         """Publish one DiagnosticArray (stamp = sim time) and start a new timing window."""
         values = self.diagnostic_values()
         st = self.stats
-        if self.diverged:
-            level, message = "ERROR", f"diverged: {self.diverged}"
-        elif any(st.rejected.values()) or st.saturated_joints:
-            level, message = "WARN", (
-                f"t = {self.sim_time:.3f} s; rejected commands: {sum(st.rejected.values())}; "
-                f"saturated steps: {st.saturated_steps}")
-        else:
-            level, message = "OK", f"t = {self.sim_time:.3f} s" + (", finished" if self.finished else "")
+        level, message = plant_status(st, self.sim_time, self.diverged, self.command_timeout_text, self.finished)
+        self.command_timeout_text = ""
         status = diagnostic_status(f"{NODE_NAME}: simulation", level, message, values, hardware_id=self.system.name)
         self.diag_pub.publish(diagnostic_array([status], stamp=sim_time_msg(self.sim_time_ns)))
         st.new_window(time.monotonic())

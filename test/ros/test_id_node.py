@@ -277,7 +277,7 @@ def test_torques_give_the_commanded_motion_in_pinocchio(id_node, system, default
     kd = float(defaults['kd'])
     rows = list(system.task_rows)
     for i in range(3):
-        dq = consistent_rates(system, seed=20 + i, scale=0.2)
+        dq = consistent_rates(system, seed=20 + i, scale=0.05)  # torques within max_torque_ratio
         before = id_node.command_counts()
         id_node.publish_set(q, dq, stamp=200.0 + 0.001 * i)
         tau = id_node.wait_commands(before)
@@ -304,7 +304,7 @@ def test_trajectory_sampled_at_stamp_minus_header_stamp(id_node, system, default
     id_node.status('reference', lambda v: v.get('accepted') == 'trajectory')
     ctrl = oracle(system, defaults)
     q = system.initial_positions
-    for i, t_ref in enumerate((0.0, 0.3125, 0.5, 2.0)):  # last: after the end (holds the end point)
+    for i, t_ref in enumerate((0.0, 0.3125, 0.5, 1.4)):  # last: after the end (holds the end point)
         dq = consistent_rates(system, seed=10 + i)
         before = id_node.command_counts()
         id_node.publish_set(q, dq, stamp=t0 + t_ref)
