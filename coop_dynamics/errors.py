@@ -56,6 +56,30 @@ class TrajectoryError(CoopDynamicsError, ValueError):
     """A trajectory (CSV, reference or joint path) is malformed or cannot be followed."""
 
 
+class NonFiniteError(CoopDynamicsError, ArithmeticError):
+    """A result came out inf or NaN: an input (velocity, acceleration, weight, ...) is beyond the
+    range where the arithmetic is meaningful. Nothing is written from such a result."""
+
+
+class OutputFileError(CoopDynamicsError, OSError):
+    """An output file cannot be written (disk full, permissions, ...); no partial file is left.
+
+    Attributes:
+        path: the file that was to be written.
+    """
+
+    def __init__(self, path: str | os.PathLike[str], exc: OSError) -> None:
+        self.path = str(path)
+        reason = exc.strerror or str(exc)
+        super().__init__(f"{self.path}: cannot write the file ({reason}); nothing was written")
+        self.errno = exc.errno
+        self.strerror = exc.strerror
+        self.filename = self.path
+
+    def __str__(self) -> str:
+        return self.args[0]
+
+
 class RecordingError(CoopDynamicsError, OSError):
     """A bag cannot be created, written, read or recovered.
 

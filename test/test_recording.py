@@ -665,6 +665,6 @@ def test_cli_bag_info_and_recover(tmp_path, capsys, chunked_bag):
     import json
 
     assert json.loads(capsys.readouterr().out)["complete"] is True
-    assert cli_main(["bag", "info", str(tmp_path / "missing")]) == 1
+    assert cli_main(["bag", "info", str(tmp_path / "missing")]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "missing" in err and "Traceback" not in err

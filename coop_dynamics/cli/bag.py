@@ -8,7 +8,9 @@ Wiring (in coop_dynamics/cli.py)::
     args = parser.parse_args(argv)
     return args.func(args)                   # bag_info_command / bag_recover_command -> int
 
-Both commands print one error line (no traceback) and return 1 on a :class:`RecordingError`.
+Both commands print one error line (no traceback) and return 2 on bad input (a
+:class:`~coop_dynamics.errors.CoopDynamicsError`: missing, unreadable, corrupt or malformed bag), as
+every other ``coop-dynamics`` command does.
 ``python -m coop_dynamics.cli.bag bag info BAG`` works stand-alone too.
 """
 from __future__ import annotations
@@ -19,7 +21,7 @@ import sys
 from datetime import datetime, timezone
 from typing import Any, Sequence
 
-from coop_dynamics.errors import RecordingError
+from coop_dynamics.errors import CoopDynamicsError
 from coop_dynamics.io.bag_reader import bag_info
 from coop_dynamics.io.bag_recover import recover
 
@@ -84,24 +86,24 @@ def format_bag_info(info: dict[str, Any]) -> str:
 
 def _error(exc: Exception) -> int:
     print(f"coop-dynamics bag: error: {exc}", file=sys.stderr)
-    return 1
+    return 2
 
 
 def bag_info_command(args: argparse.Namespace) -> int:
-    """``bag info``: print the summary (or JSON with ``--json``); 0, or 1 on an error."""
+    """``bag info``: print the summary (or JSON with ``--json``); 0, or 2 on an error."""
     try:
         info = bag_info(args.bag)
-    except RecordingError as exc:
+    except CoopDynamicsError as exc:
         return _error(exc)
     print(json.dumps(info, indent=2) if args.json else format_bag_info(info))
     return 0
 
 
 def bag_recover_command(args: argparse.Namespace) -> int:
-    """``bag recover``: write the recovered bag and print what was kept; 0, or 1 on an error."""
+    """``bag recover``: write the recovered bag and print what was kept; 0, or 2 on an error."""
     try:
         result = recover(args.src, args.dst, compression=args.compression)
-    except RecordingError as exc:
+    except CoopDynamicsError as exc:
         return _error(exc)
     where = "" if result.stopped_at is None else f"; stopped at byte {result.stopped_at} ({result.reason})"
     print(f"recovered {result.message_count} messages in {result.chunk_count} chunks into {result.path}{where}")

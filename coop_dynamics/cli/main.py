@@ -9,19 +9,21 @@
     coop-dynamics plot     run.mcap|run.csv --out figures/
     coop-dynamics bag info|recover ...
 
-Errors in the input (config, CSV, arguments) print one line naming what is wrong and exit 2.
+Errors in the input (config, CSV, bag, arguments), a non-finite result (nothing is written) and
+a write error (naming the file; no partial file is left) print one line and exit 2.
 """
 from __future__ import annotations
 
 import argparse
 import json
 import sys
+import warnings
 from pathlib import Path
 from typing import Sequence
 
 import numpy as np
 
-from coop_dynamics.errors import CoopDynamicsError
+from coop_dynamics.errors import CoopDynamicsError, NonFiniteError
 from coop_dynamics.model.system import System
 from coop_dynamics.model.config import default_config_path, load_system
 from coop_dynamics.io.progress import Progress
@@ -38,7 +40,47 @@ def _parse_weights(text: str | None, system: System) -> np.ndarray | None:
         raise ValueError(f"--weights: expected comma-separated numbers, got {text!r}") from None
     from coop_dynamics.load.distribution import validate_weights
 
-    return validate_weights(system, vals)
+    w = validate_weights(system, vals)
+    if w.max() / w.min() > MAX_WEIGHT_RATIO:
+        raise ValueError(f"--weights: the largest weight is {w.max() / w.min():.3g} times the smallest; at most "
+                         f"{MAX_WEIGHT_RATIO:g} (beyond it Q is numerically singular)")
+    return w
+
+
+#: most RK4 steps one ``simulate`` runs (output rows x substeps): about a minute of the compiled kernel
+MAX_SIMULATION_STEPS = 2_000_000
+#: most RK4 steps per output step
+MAX_SUBSTEPS = 1000
+#: largest ratio of two ``--weights`` (Q's condition number)
+MAX_WEIGHT_RATIO = 1e12
+
+
+def _require_finite(what: str, *values: float | np.ndarray) -> None:
+    """Refuse a result that is inf or NaN (nothing is written from it)."""
+    for v in values:
+        if not np.all(np.isfinite(v)):
+            raise NonFiniteError(f"{what} is not finite: an input (velocity, acceleration, weight, ...) is beyond "
+                                 "the range the arithmetic carries; nothing was written")
+
+
+def _simulation_steps(duration: float, dt: float, substeps: int) -> int:
+    """Output rows of ``simulate --duration --dt``, after checking every bound (named errors)."""
+    from coop_dynamics.io.csvio import MAX_CSV_ROWS
+
+    if not (np.isfinite(duration) and duration >= 0):
+        raise ValueError(f"--duration must be a finite number >= 0 s, got {duration:g}")
+    if not (np.isfinite(dt) and dt > 0):
+        raise ValueError(f"--dt must be a finite number > 0 s, got {dt:g}")
+    if not 1 <= substeps <= MAX_SUBSTEPS:
+        raise ValueError(f"--substeps must be an integer from 1 to {MAX_SUBSTEPS}, got {substeps}")
+    rows = int(np.floor(duration / dt * (1 + 1e-12))) + 1
+    if rows > MAX_CSV_ROWS:
+        raise ValueError(f"--duration {duration:g} s at --dt {dt:g} s gives {rows} rows; at most {MAX_CSV_ROWS} "
+                         "are written (a larger --dt, or a shorter run)")
+    if rows * substeps > MAX_SIMULATION_STEPS:
+        raise ValueError(f"{rows} rows x {substeps} substeps = {rows * substeps} RK4 steps; at most "
+                         f"{MAX_SIMULATION_STEPS} are run")
+    return rows
 
 
 def _load(args: argparse.Namespace) -> System:
@@ -50,19 +92,20 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     from coop_dynamics.io.csvio import read_torques, write_trajectory
     from coop_dynamics.dynamics.simulation import simulate
 
+    _simulation_steps(args.duration, args.dt, args.substeps)
     system = _load(args)
     torques = None
     if args.torques:
         _, torques = read_torques(args.torques, system.joint_names)
-    if not args.duration >= 0 or not args.dt > 0:
-        raise ValueError("--duration must be >= 0 and --dt > 0")
     traj = simulate(system, torques, args.duration, args.dt, substeps=args.substeps,
                     progress=Progress("simulate", not args.quiet))
-    write_trajectory(args.out, traj)
     from coop_dynamics.model.kinematics import loop_closure_error
 
+    closure = loop_closure_error(system, traj.q)
+    _require_finite("the simulated trajectory", traj.q, traj.dq, traj.ddq, closure)
+    write_trajectory(args.out, traj)
     print(f"wrote {args.out}: {len(traj)} rows, t = 0..{traj.t[-1]:g} s, "
-          f"loop-closure error {loop_closure_error(system, traj.q):.2e}")
+          f"loop-closure error {closure:.2e}")
     return 0
 
 
@@ -78,9 +121,14 @@ def cmd_inverse(args: argparse.Namespace) -> int:
     weights = _parse_weights(args.weights, system)
     res = inverse_dynamics(system, traj.q, traj.dq, traj.ddq, args.method, weights,
                            internal_force_bound=args.force_bound, internal_moment_bound=args.moment_bound)
+    with np.errstate(over="ignore", invalid="ignore"):
+        energy = energy_cost(res.tau, traj.t, weights)
+        wrench = float(np.max(np.abs(res.internal_wrench)))
+    _require_finite(f"inverse dynamics ({args.method}): the torques, their energy or the internal wrench",
+                    res.tau, energy, wrench)
     write_torques(args.out, traj.t, res.tau, system.joint_names)
     print(f"wrote {args.out}: {args.method}, energy (integral of 1/2 tau^T Q tau) = "
-          f"{energy_cost(res.tau, traj.t, weights):.6g}, max |internal wrench| = {np.max(np.abs(res.internal_wrench)):.3g}")
+          f"{energy:.6g}, max |internal wrench| = {wrench:.3g}")
     return 0
 
 
@@ -251,7 +299,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        return int(args.func(args) or 0)
+        with warnings.catch_warnings():  # overflow in an extreme input is reported as one named error
+            warnings.simplefilter("ignore", RuntimeWarning)
+            return int(args.func(args) or 0)
     except (CoopDynamicsError, ValueError, OSError) as exc:  # OSError: unreadable input, unwritable --out
         print(f"coop-dynamics {args.command}: error: {exc}", file=sys.stderr)
         return 2

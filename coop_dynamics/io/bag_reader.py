@@ -20,26 +20,29 @@ import struct
 from pathlib import Path
 from typing import Any, Iterable, Iterator, Mapping, NamedTuple
 
-import yaml
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from mcap.records import Channel, Chunk, DataEnd, Footer, Message, Schema
 from mcap.stream_reader import CRCValidationError, StreamReader, breakup_chunk
 
-from coop_dynamics.errors import RecordingError
-from coop_dynamics.io.bag_schema import qos_profiles
+from coop_dynamics.errors import ConfigError, RecordingError
+from coop_dynamics.io.bag_schema import QosMetadataError, qos_profiles
+from coop_dynamics.model.safe_yaml import load_yaml_file
 
 __all__ = [
     "BagMessage",
     "IntactScan",
     "MCAP_MAGIC",
     "bag_info",
+    "channel_qos",
     "decode_cdr",
     "is_mcap_file",
     "read_bag",
     "read_messages",
 ]
 
+#: largest ``metadata.yaml`` read, bytes
+MAX_METADATA_BYTES = 8 << 20
 #: the first bytes of every MCAP file (format version 0)
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 
@@ -75,10 +78,15 @@ def _mcap_files(path: str | os.PathLike[str]) -> list[Path]:
     meta = p / "metadata.yaml"
     if meta.is_file():
         try:
-            info = yaml.safe_load(meta.read_text(encoding="utf-8"))["rosbag2_bagfile_information"]
-            files = [p / Path(f).name for f in info["relative_file_paths"]]
-        except (OSError, yaml.YAMLError, KeyError, TypeError) as exc:
-            raise RecordingError(meta, f"is not a rosbag2 metadata file ({exc})") from None
+            info = load_yaml_file(meta, max_bytes=MAX_METADATA_BYTES)["rosbag2_bagfile_information"]
+            files = [p / Path(str(f)).name for f in info["relative_file_paths"]]
+        except ConfigError as exc:
+            raise RecordingError(meta, f"is not a rosbag2 metadata file ({str(exc).split(': <file>: ')[-1]})") from None
+        except (KeyError, TypeError, ValueError) as exc:
+            raise RecordingError(meta, "is not a rosbag2 metadata file (rosbag2_bagfile_information."
+                                       f"relative_file_paths is missing or malformed: {type(exc).__name__})") from None
+        if not files:
+            raise RecordingError(meta, "lists no MCAP file")
         missing = [f for f in files if not f.is_file()]
         if missing:
             raise RecordingError(missing[0], "is listed in metadata.yaml but missing", _errno.ENOENT)
@@ -228,11 +236,25 @@ def bag_info(path: str | os.PathLike[str]) -> dict[str, Any]:
     return info
 
 
+def channel_qos(file: str | os.PathLike[str], channel: Channel) -> list[dict[str, Any]]:
+    """The offered QoS profiles of a channel's metadata.
+
+    Raises:
+        RecordingError: naming the file and topic, when the metadata is not rosbag2's QoS YAML.
+    """
+    try:
+        return qos_profiles(channel.metadata.get("offered_qos_profiles", ""))
+    except QosMetadataError as exc:
+        raise RecordingError(file, f"topic {channel.topic}: the offered_qos_profiles metadata {exc}") from None
+
+
 def _file_info(file: Path, info: dict[str, Any]) -> None:
     """Add one MCAP file's summary (or, without one, a scan of its intact chunks) to ``info``."""
     topics: dict[str, dict[str, Any]] = info["topics"]
 
     def topic_entry(channel: Channel, schemas: Mapping[int, Schema]) -> dict[str, Any]:
+        if channel.topic in topics:
+            return topics[channel.topic]
         schema = schemas.get(channel.schema_id)
         return topics.setdefault(
             channel.topic,
@@ -240,7 +262,7 @@ def _file_info(file: Path, info: dict[str, Any]) -> None:
                 "type": schema.name if schema else "",
                 "message_count": 0,
                 "type_hash": channel.metadata.get("topic_type_hash", ""),
-                "offered_qos_profiles": qos_profiles(channel.metadata.get("offered_qos_profiles", "")),
+                "offered_qos_profiles": channel_qos(file, channel),
             },
         )
 

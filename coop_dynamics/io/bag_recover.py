@@ -10,13 +10,14 @@ from __future__ import annotations
 
 import errno as _errno
 import os
+import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from mcap.records import Channel
 
 from coop_dynamics.errors import RecordingError
-from coop_dynamics.io.bag_reader import MCAP_MAGIC, IntactScan
+from coop_dynamics.io.bag_reader import MCAP_MAGIC, IntactScan, channel_qos
 from coop_dynamics.io.bag_schema import type_hash
 from coop_dynamics.io.bag_writer import BagWriter
 
@@ -66,7 +67,8 @@ def recover(
         A :class:`RecoveryResult` with the counts.
 
     Raises:
-        RecordingError: ``src`` missing or not MCAP, ``dst`` exists or cannot be created.
+        RecordingError: ``src`` missing or not MCAP, a channel's metadata malformed, ``dst`` exists
+            or cannot be created or written; ``dst`` is then removed again (when it was created).
     """
     src_path = Path(src)
     if src_path.is_dir():
@@ -89,7 +91,8 @@ def recover(
             raise RecordingError(scan.path, "is not an MCAP file (bad magic)")
     result = RecoveryResult(path=dst_path, message_count=0)
     added: set[str] = set()  # topics given a channel in the new bag
-    with BagWriter(dst_path, compression=compression) as out:
+    out = BagWriter(dst_path, compression=compression)
+    try:
         for scan in scans:
             for kind, item in scan.events():
                 if kind != "message":
@@ -103,9 +106,23 @@ def recover(
             if scan.stopped_at is not None and result.stopped_at is None:
                 result.stopped_at = scan.stopped_at
             result.reason = scan.reason
-        result.topic_counts = out.topic_counts
-        result.message_count = out.message_count
+        out.close()
+    except BaseException:
+        # never leave a bag that looks complete but holds only part of what could be read
+        _discard(out, dst_path)
+        raise
+    result.topic_counts = out.topic_counts
+    result.message_count = out.message_count
     return result
+
+
+def _discard(out: BagWriter, dst: Path) -> None:
+    """Close and delete the bag folder :func:`recover` created (BagWriter never reuses a folder)."""
+    try:
+        out.close()
+    except RecordingError:
+        pass
+    shutil.rmtree(dst, ignore_errors=True)
 
 
 def _recover_channel(out: BagWriter, scan: IntactScan, channel: Channel, added: set[str]) -> None:
@@ -117,7 +134,7 @@ def _recover_channel(out: BagWriter, scan: IntactScan, channel: Channel, added: 
     out.add_topic(
         channel.topic,
         msgtype,
-        qos=channel.metadata.get("offered_qos_profiles", ""),
+        qos=channel_qos(scan.path, channel),
         type_hash=channel.metadata.get("topic_type_hash", type_hash(msgtype) if msgtype else ""),
         definition=definition,
     )

@@ -27,9 +27,14 @@ from typing import Any, Mapping, Sequence
 
 import yaml
 
+from coop_dynamics.errors import ConfigError
+from coop_dynamics.model.safe_yaml import load_yaml
+
 __all__ = [
     "DEFAULT_QOS",
     "DEFINITION_DELIMITER",
+    "MAX_QOS_YAML_BYTES",
+    "QosMetadataError",
     "message_definition",
     "qos_profiles",
     "qos_yaml",
@@ -258,6 +263,14 @@ def _qos_dict(q: Any) -> dict[str, Any]:
     return out
 
 
+class QosMetadataError(ValueError):
+    """Offered-QoS metadata that is not rosbag2's YAML list of profiles (callers add the path)."""
+
+
+#: largest ``offered_qos_profiles`` string parsed, bytes (a profile is ~400 bytes)
+MAX_QOS_YAML_BYTES = 1 << 20
+
+
 def qos_profiles(qos: Any) -> list[dict[str, Any]]:
     """Normalise offered QoS to rosbag2's version-9 list of dicts.
 
@@ -265,16 +278,33 @@ def qos_profiles(qos: Any) -> list[dict[str, Any]]:
         qos: ``None`` (one :data:`DEFAULT_QOS` profile), a YAML string as found in a bag, a
             mapping with rosbag2's keys, an object with rclpy ``QoSProfile`` / rosbags ``Qos``
             attributes, or a sequence of these (one entry per publisher).
+
+    Raises:
+        QosMetadataError: a string that is not YAML (within :mod:`coop_dynamics.model.safe_yaml`'s
+            limits), or a profile with a missing or malformed entry.
     """
     if qos is None:
         return [dict(DEFAULT_QOS)]
-    if isinstance(qos, str):
-        loaded = yaml.safe_load(qos) if qos.strip() else []
-        return [_qos_dict(q) for q in (loaded or [])]
-    if isinstance(qos, Mapping) or hasattr(qos, "reliability") or not isinstance(qos, Sequence):
-        return [_qos_dict(qos)]  # one profile (rosbags' Qos is a NamedTuple, hence the attribute test)
-    return [_qos_dict(q) for q in qos]
-
+    try:
+        if isinstance(qos, (str, bytes)):
+            text = qos.decode("utf-8") if isinstance(qos, bytes) else qos
+            loaded = load_yaml(text, "offered_qos_profiles", max_bytes=MAX_QOS_YAML_BYTES) if text.strip() else []
+            if loaded is None:
+                return []
+            if not isinstance(loaded, list):
+                raise QosMetadataError(f"is a YAML {type(loaded).__name__}, not a list of profiles")
+            if not all(isinstance(q, Mapping) for q in loaded):
+                raise QosMetadataError("holds an entry that is not a QoS profile mapping")
+            return [_qos_dict(q) for q in loaded]
+        if isinstance(qos, Mapping) or hasattr(qos, "reliability") or not isinstance(qos, Sequence):
+            return [_qos_dict(qos)]  # one profile (rosbags' Qos is a NamedTuple, hence the attribute test)
+        return [_qos_dict(q) for q in qos]
+    except QosMetadataError:
+        raise
+    except ConfigError as exc:
+        raise QosMetadataError(str(exc).removeprefix("offered_qos_profiles: <file>: ")) from None
+    except (KeyError, TypeError, ValueError, AttributeError, OverflowError, UnicodeDecodeError) as exc:
+        raise QosMetadataError(f"holds a malformed QoS profile ({type(exc).__name__}: {str(exc)[:120]})") from None
 
 
 def to_yaml(data: Any) -> str:

@@ -2,18 +2,31 @@
 
 Trajectory files: columns ``t``, ``q.<joint>`` for every joint (config order, arms in order),
 then ``dq.<joint>``, then ``ddq.<joint>``. Torque files: ``t``, ``tau.<joint>``.
-Radians (relative joint angles), seconds, newton-metres.
+Radians (relative joint angles), seconds, newton-metres. A UTF-8 byte-order mark is ignored;
+files over :data:`MAX_CSV_ROWS` rows or :data:`MAX_CSV_BYTES` bytes are refused. Files are
+written whole or not at all (:mod:`coop_dynamics.io.atomic`), and never with a non-finite value.
 """
 from __future__ import annotations
 
+import itertools
 import warnings
 from pathlib import Path
 from typing import Sequence
 
 import numpy as np
 
-from coop_dynamics.errors import TrajectoryError
+from coop_dynamics.errors import NonFiniteError, TrajectoryError
 from coop_dynamics.dynamics.simulation import Trajectory
+from coop_dynamics.io.atomic import atomic_write
+
+#: most data rows a CSV may have (100 s at 1 ms); longer files are refused before they fill memory
+MAX_CSV_ROWS = 100_000
+#: largest CSV file read, bytes
+MAX_CSV_BYTES = 256 << 20
+#: most columns (3 x the joints of 8 arms of 16 joints, + t, + room for extra columns)
+MAX_CSV_COLUMNS = 1024
+#: longest header line read, characters
+MAX_HEADER_CHARS = 1 << 16
 
 
 def trajectory_header(joint_names: Sequence[str]) -> list[str]:
@@ -25,10 +38,15 @@ def torque_header(joint_names: Sequence[str]) -> list[str]:
 
 
 def _write(path: str | Path, header: list[str], data: np.ndarray) -> None:
-    path = Path(path)
-    if path.parent and not path.parent.exists():
-        path.parent.mkdir(parents=True, exist_ok=True)
-    np.savetxt(path, data, delimiter=",", header=",".join(header), comments="", fmt="%.17g")
+    """Write the CSV whole or not at all (temporary file + rename); refuse non-finite data first."""
+    bad = ~np.isfinite(data)
+    if np.any(bad):
+        row, col = (int(x) for x in np.argwhere(bad)[0])
+        raise NonFiniteError(f"{path}: refusing to write a non-finite value ({data[row, col]}) in column "
+                             f"{header[col]!r}, row {row + 1}: an input is beyond the range the arithmetic carries; "
+                             "nothing was written")
+    with atomic_write(path, "w", encoding="utf-8", newline="") as fh:
+        np.savetxt(fh, data, delimiter=",", header=",".join(header), comments="", fmt="%.17g")
 
 
 def write_trajectory(path: str | Path, traj: Trajectory) -> None:
@@ -44,15 +62,27 @@ def write_torques(path: str | Path, t: np.ndarray, tau: np.ndarray, joint_names:
 def _read(path: str | Path) -> tuple[list[str], np.ndarray]:
     path = Path(path)
     try:
-        with path.open(encoding="utf-8") as fh:
-            header = [h.strip() for h in fh.readline().strip().split(",")]
+        size = path.stat().st_size
+        if size > MAX_CSV_BYTES:
+            raise TrajectoryError(f"{path}: is {size} bytes; CSV files over {MAX_CSV_BYTES} bytes are refused")
+        with path.open(encoding="utf-8-sig") as fh:  # -sig: a UTF-8 byte-order mark is dropped
+            header = [h.strip() for h in fh.readline(MAX_HEADER_CHARS).strip().split(",")]
+            if len(header) > MAX_CSV_COLUMNS:
+                raise TrajectoryError(f"{path}: {len(header)} columns; at most {MAX_CSV_COLUMNS} are read")
             with warnings.catch_warnings():  # numpy warns on a header-only file; reported below as "no rows"
                 warnings.simplefilter("ignore", UserWarning)
-                data = np.loadtxt(fh, delimiter=",", ndmin=2)
+                data = np.loadtxt(itertools.islice(fh, MAX_CSV_ROWS + 1), delimiter=",", ndmin=2)
+    except TrajectoryError:
+        raise
     except OSError as exc:
         raise TrajectoryError(f"{path}: cannot read ({exc.strerror or exc})") from None
+    except UnicodeDecodeError:
+        raise TrajectoryError(f"{path}: is not a UTF-8 text file") from None
     except ValueError as exc:
-        raise TrajectoryError(f"{path}: not a numeric CSV ({exc})") from None
+        raise TrajectoryError(f"{path}: not a numeric CSV ({str(exc)[:200]})") from None
+    if data.shape[0] > MAX_CSV_ROWS:
+        raise TrajectoryError(f"{path}: more than {MAX_CSV_ROWS} data rows; longer files are refused "
+                              "(split the run, or sample it more coarsely)")
     if data.size == 0:
         raise TrajectoryError(f"{path}: no rows")
     if data.shape[1] != len(header):

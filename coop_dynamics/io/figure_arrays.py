@@ -18,7 +18,7 @@ from coop_dynamics.load.capacity import CapacityResult, load_capacity, payload_t
 from coop_dynamics.load.envelope import torque_envelope
 from coop_dynamics.load.distribution import energy_cost, validate_weights
 from coop_dynamics.load.inverse import inverse_dynamics
-from coop_dynamics.errors import CoopDynamicsError, TrajectoryError
+from coop_dynamics.errors import CoopDynamicsError, NonFiniteError, TrajectoryError
 from coop_dynamics.model.system import System
 from coop_dynamics.dynamics.simulation import Trajectory
 
@@ -140,12 +140,17 @@ def _method_data(system: System, traj: Trajectory, method: str, weights: np.ndar
     except (CoopDynamicsError, np.linalg.LinAlgError) as exc:
         out.error = f"inverse dynamics failed: {exc}"
         return out
+    if not np.all(np.isfinite(out.tau)):
+        raise NonFiniteError(f"inverse dynamics ({method}) of the recording gives non-finite torques: its velocities "
+                             "or accelerations, or the weights, are beyond the range the arithmetic carries")
     out.norm = np.linalg.norm(out.tau, axis=-1)
     out.cumulative_cost = _cumulative_cost(out.tau, t, weights)
     out.energy = energy_cost(out.tau, t, weights)
     try:
         cap = load_capacity(system, t, traj.q, traj.dq, traj.ddq, method, weights)
         tau0, dtau = payload_torque_terms(system, traj.q, traj.dq, traj.ddq, method, weights, cap.payload)
+    except NonFiniteError:
+        raise
     except (CoopDynamicsError, np.linalg.LinAlgError) as exc:
         out.error = f"capacity failed: {exc}"
         return out
@@ -176,6 +181,7 @@ def figure_data(system: System, traj: Trajectory, *, forward_torques: Any = None
 
     Raises:
         TrajectoryError: the trajectory does not match the system, or ``forward_torques`` has the wrong shape.
+        NonFiniteError: the trajectory, the applied torques or a method's torques are not finite.
         ValueError: bad weights.
     """
     from coop_dynamics.dynamics.trajectory import object_path_from_joints
@@ -214,6 +220,11 @@ def figure_data(system: System, traj: Trajectory, *, forward_torques: Any = None
         data.applied_norm = np.linalg.norm(data.applied, axis=-1)
         data.applied_cumulative_cost = _cumulative_cost(data.applied, t, w)
         data.applied_energy = float(data.applied_cumulative_cost[-1])
+    for name in ("q_deg", "dq", "position", "angle_deg", "velocity", "angular_velocity", "applied"):
+        value = getattr(data, name)
+        if value is not None and not np.all(np.isfinite(value)):
+            raise NonFiniteError(f"the recording's {name} is not finite: its values are beyond the range the "
+                                 "arithmetic carries; no figure was drawn")
     for method in METHODS:
         data.methods[method] = _method_data(system, traj, method, w)
     return data

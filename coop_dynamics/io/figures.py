@@ -30,6 +30,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from coop_dynamics.errors import CoopDynamicsError
+from coop_dynamics.io.atomic import atomic_write
 from coop_dynamics.io.figure_arrays import FigureData, MethodData, figure_data
 from coop_dynamics.model.system import System
 from coop_dynamics.dynamics.simulation import Trajectory
@@ -343,9 +344,7 @@ def save_figures(data: FigureData, out_dir: str | os.PathLike[str], *, dpi: int 
     for name in FIGURES:
         fig = build_figures(data, [name])[name]
         path = out / f"{name}.png"
-        try:
-            fig.savefig(path, dpi=dpi)
-        except OSError as exc:
-            raise CoopDynamicsError(f"{path}: cannot write ({exc.strerror or exc})") from None
+        with atomic_write(path, "wb") as fh:  # OutputFileError (names the file) on a write error
+            fig.savefig(fh, dpi=dpi, format="png")
         paths.append(path)
     return paths

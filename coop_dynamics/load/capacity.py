@@ -24,6 +24,7 @@ import numpy as np
 
 from coop_dynamics.dynamics.closed_chain import chain_terms
 from coop_dynamics.load.inverse import inverse_dynamics
+from coop_dynamics.errors import NonFiniteError, TrajectoryError
 from coop_dynamics.model.system import System
 from coop_dynamics.load.envelope import envelope_violation, torque_envelope
 
@@ -63,6 +64,23 @@ class CapacityResult:
             if isinstance(v, float) and not np.isfinite(v):
                 out[k] = None
         return out
+
+
+#: most samples ``best_capacity`` takes (its LP has one block of variables per sample: 10^6
+#: samples took 9.4 GB); ``load_capacity`` has no such limit
+MAX_BEST_SAMPLES = 20_000
+
+
+def _require_finite(system: System, t: np.ndarray, **arrays: np.ndarray) -> None:
+    """Raise :class:`NonFiniteError` naming the first sample and joint where an array is inf/NaN."""
+    for name, arr in arrays.items():
+        bad = ~np.isfinite(arr)
+        if np.any(bad):
+            k, j = (int(x) for x in np.argwhere(bad)[0][:2]) if arr.ndim >= 2 else (int(np.argmax(bad)), 0)
+            when = f" at t = {float(t[k]):.6g} s" if np.ndim(t) == 1 and k < len(t) else ""
+            raise NonFiniteError(
+                f"capacity: the {name} of {system.joint_names[j]} is not finite{when} (sample {k}): the "
+                "trajectory's velocities or accelerations, or the weights, are beyond the range the arithmetic carries")
 
 
 def payload_torque_terms(system: System, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray, method: str,
@@ -159,6 +177,7 @@ def load_capacity(system: System, t: np.ndarray, q: np.ndarray, dq: np.ndarray, 
                               "" if feasible else "no payload keeps every motor inside its envelope")
     a, b = payload_torque_terms(system, q, dq, ddq, method, weights, payload, shares)
     lo_env, hi_env = torque_envelope(system, dq)
+    _require_finite(system, t, torque=a, payload_sensitivity=b, envelope=lo_env + hi_env)
     return _capacity_from_affine(system, np.asarray(t), a, b, lo_env, hi_env, method, payload, weights)
 
 
@@ -257,9 +276,14 @@ def best_capacity(system: System, t: np.ndarray, q: np.ndarray, dq: np.ndarray, 
 
     payload = payload or system.payload
     t = np.asarray(t, dtype=float)
+    if len(t) > MAX_BEST_SAMPLES:
+        raise TrajectoryError(f"capacity (best, bounded): {len(t)} samples; its linear programme takes at most "
+                              f"{MAX_BEST_SAMPLES} (resample the trajectory more coarsely)")
     a, b = payload_torque_terms(system, q, dq, ddq, "zero_internal", None, payload)
     g = internal_wrench_map(system, chain_terms(system, q, dq))  # (T, N, nz)
     lo, hi = torque_envelope(system, dq)
+    _require_finite(system, t, torque=a, payload_sensitivity=b, envelope=lo + hi,
+                    internal_wrench_map=np.sum(np.abs(g), axis=-1))
     n_t, n = a.shape
     nz = g.shape[-1]
     zb = internal_bounds(system, force_bound, moment_bound)

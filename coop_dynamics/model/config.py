@@ -18,6 +18,10 @@ _ARM_KEYS = ("name", "base", "joints", "links", "tool", "motors", "initial_posit
 _LINK_KEYS = ("length", "origin", "axis", "box", "density", "mass", "com", "inertia")
 _MOTOR_KEYS = ("stall_torque", "no_load_speed")
 _OBJECT_KEYS = ("box", "density", "mass", "com", "inertia")
+#: most arms and joints per arm a config may have: the compiled kernel's MAXR and MAXN
+#: (``dynamics/_chain_kernel.c``; ``dynamics.kernel.MAX_ARMS``, ``MAX_JOINTS_PER_ARM``)
+MAX_ARMS = 8
+MAX_JOINTS_PER_ARM = 16
 
 
 def _arm(r: Reader, density: float | None, names_seen: set[str]) -> tuple[Arm, np.ndarray, np.ndarray, np.ndarray, bool]:
@@ -34,6 +38,8 @@ def _arm(r: Reader, density: float | None, names_seen: set[str]) -> tuple[Arm, n
     if not isinstance(links_r.data, list) or not links_r.data:
         raise links_r.error("must be a non-empty list of links")
     n = len(links_r.data)
+    if n > MAX_JOINTS_PER_ARM:
+        raise links_r.error(f"has {n} links; at most {MAX_JOINTS_PER_ARM} per arm are supported")
     joints = r.get("joints", None)
     if joints is not None:
         if not isinstance(joints, list) or len(joints) != n or not all(isinstance(j, str) for j in joints):
@@ -116,11 +122,15 @@ def system_from_dict(data: Mapping[str, Any], source: str | None = None, loop_to
     arms_r = r.child("arms")
     if not isinstance(arms_r.data, list) or len(arms_r.data) < 2:
         raise arms_r.error("must be a list of at least 2 arms (a closed chain needs r >= 2)")
+    if len(arms_r.data) > MAX_ARMS:
+        raise arms_r.error(f"has {len(arms_r.data)} arms; at most {MAX_ARMS} are supported")
     names: set[str] = set()
     arms, q0s, dq0s, taus, derives = [], [], [], [], []
     arm_names: set[str] = set()
     for i in range(len(arms_r.data)):
         arm, q0, dq0, tau, derive = _arm(arms_r.child(i), density, names)
+        if arm.dof > MAX_JOINTS_PER_ARM:
+            raise arms_r.child(i).error(f"has {arm.dof} joints; at most {MAX_JOINTS_PER_ARM} per arm are supported")
         if arm.name in arm_names:
             raise arms_r.child(i).error(f"arm name {arm.name!r} is used twice", "name")
         arm_names.add(arm.name)
@@ -189,21 +199,10 @@ def load_system(path: str | Path, loop_tolerance: float = 1e-9) -> System:
     Raises:
         ConfigError: the file is unreadable, not YAML, or holds a bad value (message names the key).
     """
-    import yaml
+    from coop_dynamics.model.safe_yaml import load_yaml_file
 
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ConfigError("<file>", f"cannot read the file ({exc.strerror or exc})", str(path)) from None
-    except UnicodeDecodeError:
-        raise ConfigError("<file>", "is not a UTF-8 text file", str(path)) from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
-        raise ConfigError("<file>", f"is not valid YAML{where}", str(path)) from None
+    data = load_yaml_file(path)
     if not isinstance(data, Mapping):
         raise ConfigError("<root>", "the file must hold a YAML mapping", str(path))
     return system_from_dict(data, str(path), loop_tolerance)

@@ -14,6 +14,22 @@ from coop_dynamics.errors import ConfigError
 from coop_dynamics.model.rotations import rpy_to_matrix
 
 
+def _finite(value: int | float) -> float | None:
+    """``float(value)`` when finite; None for inf, nan and integers beyond the float range."""
+    try:
+        number = float(value)
+    except OverflowError:  # an integer of hundreds of digits
+        return None
+    return number if math.isfinite(number) else None
+
+
+def _short(value: Any, limit: int = 60) -> str:
+    """``repr(value)`` cut to ``limit`` characters (a 400-digit number or a huge list stays one line)."""
+    if isinstance(value, int) and not isinstance(value, bool) and abs(value) > 10**limit:
+        return f"an integer of {len(str(abs(value)))} digits"
+    text = repr(value)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
 
 class Reader:
     """Typed access to a nested mapping, raising :class:`ConfigError` with the key path."""
@@ -55,10 +71,10 @@ class Reader:
     def number(self, key: str, default: Any = ..., positive: bool = False, nonneg: bool = False) -> float:
         value = self.get(key, default)
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise self.error(f"must be a number, got {value!r}", key)
-        value = float(value)
-        if not math.isfinite(value):
-            raise self.error(f"must be finite, got {value!r}", key)
+            raise self.error(f"must be a number, got {_short(value)}", key)
+        value = _finite(value)
+        if value is None:
+            raise self.error(f"must be a finite number, got {_short(self.get(key, default))}", key)
         if positive and value <= 0:
             raise self.error(f"must be > 0, got {value!r}", key)
         if nonneg and value < 0:
@@ -68,22 +84,23 @@ class Reader:
     def vector(self, key: str, length: int | None, default: Any = ...) -> np.ndarray:
         value = self.get(key, default)
         if not isinstance(value, (list, tuple)) or isinstance(value, str):
-            raise self.error(f"must be a list of numbers, got {value!r}", key)
+            raise self.error(f"must be a list of numbers, got {_short(value)}", key)
         if length is not None and len(value) != length:
             raise self.error(f"must have {length} entries, got {len(value)}", key)
         out = []
         for item in value:
             if isinstance(item, bool) or not isinstance(item, (int, float)):
-                raise self.error(f"must hold numbers only, got {item!r}", key)
-            if not math.isfinite(float(item)):
-                raise self.error(f"must hold finite numbers, got {item!r}", key)
-            out.append(float(item))
+                raise self.error(f"must hold numbers only, got {_short(item)}", key)
+            number = _finite(item)
+            if number is None:
+                raise self.error(f"must hold finite numbers, got {_short(item)}", key)
+            out.append(number)
         return np.array(out)
 
     def string(self, key: str, default: Any = ..., choices: Sequence[str] | None = None) -> str:
         value = self.get(key, default)
         if not isinstance(value, str):
-            raise self.error(f"must be a string, got {value!r}", key)
+            raise self.error(f"must be a string, got {_short(value)}", key)
         if choices is not None and value not in choices:
             raise self.error(f"must be one of {', '.join(choices)}; got {value!r}", key)
         return value
