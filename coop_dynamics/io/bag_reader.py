@@ -35,6 +35,7 @@ __all__ = [
     "MCAP_MAGIC",
     "bag_info",
     "channel_qos",
+    "intact_topic_counts",
     "decode_cdr",
     "is_mcap_file",
     "read_bag",
@@ -234,6 +235,25 @@ def bag_info(path: str | os.PathLike[str]) -> dict[str, Any]:
     if info["start_ns"] is not None:
         info["duration_ns"] = info["end_ns"] - info["start_ns"]
     return info
+
+
+def intact_topic_counts(file: str | os.PathLike[str]) -> dict[str, int]:
+    """Messages per topic in the complete, CRC-valid chunks of one MCAP file: what is on disk
+    and readable (what :func:`~coop_dynamics.io.bag_recover.recover` would keep). Topics whose
+    channel record is intact but hold no intact message count 0; an unreadable file counts nothing.
+    """
+    counts: dict[str, int] = {}
+    scan = IntactScan(Path(file))
+    try:
+        for kind, item in scan.events():
+            if kind == "message":
+                topic = scan.channels[item.channel_id].topic
+                counts[topic] = counts.get(topic, 0) + 1
+    except (OSError, RecordingError):
+        pass
+    for channel in scan.channels.values():
+        counts.setdefault(channel.topic, 0)
+    return counts
 
 
 def channel_qos(file: str | os.PathLike[str], channel: Channel) -> list[dict[str, Any]]:

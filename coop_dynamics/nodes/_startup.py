@@ -25,7 +25,8 @@ def params_file_problem(args: Sequence[str] | None) -> str | None:
     Returns:
         One line naming the file and what is wrong, or None when every file reads.
     """
-    import yaml
+    from coop_dynamics.errors import ConfigError
+    from coop_dynamics.model.safe_yaml import MAX_YAML_BYTES, load_yaml
 
     argv = list(sys.argv if args is None else args)
     for i, arg in enumerate(argv[:-1]):
@@ -34,16 +35,14 @@ def params_file_problem(args: Sequence[str] | None) -> str | None:
         path = argv[i + 1]
         try:
             with open(path, encoding="utf-8") as f:
-                text = f.read()
+                text = f.read(MAX_YAML_BYTES + 1)  # load_yaml refuses a longer one
         except (OSError, UnicodeDecodeError) as exc:
             reason = getattr(exc, "strerror", None) or str(exc)
             return f"--params-file {path}: cannot read the file ({reason})"
         try:
-            data = yaml.safe_load(text)
-        except yaml.YAMLError as exc:
-            mark = getattr(exc, "problem_mark", None)
-            where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
-            return f"--params-file {path}: is not valid YAML{where}"
+            data = load_yaml(text, path)  # the limits of every YAML the package reads (aliases, size, ...)
+        except ConfigError as exc:
+            return f"--params-file {path}: {str(exc).split(': <file>: ', 1)[-1]}"
         if data is not None and not isinstance(data, dict):  # rcl takes an empty file
             return f"--params-file {path}: must hold a mapping of node names to ros__parameters"
     return None

@@ -49,6 +49,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.signals import SignalHandlerOptions
 
 from coop_dynamics.errors import CoopDynamicsError, RecordingError
+from coop_dynamics.io.bag_reader import intact_topic_counts
 from coop_dynamics.io.bag_writer import BagWriter
 from coop_dynamics.nodes._startup import init_ros, set_up_or_destroy
 
@@ -81,10 +82,38 @@ def system_topics(arm_names: Iterable[str]) -> dict[str, str]:
     return topics
 
 
+#: the message packages the ROS 2 wheels provide (requirements/ros.txt): the only Python modules
+#: the recorder imports for a discovered topic's type; a topic of any other type is skipped
+KNOWN_MESSAGE_PACKAGES = frozenset({
+    "action_msgs", "actionlib_msgs", "builtin_interfaces", "diagnostic_msgs", "geometry_msgs", "lifecycle_msgs",
+    "nav_msgs", "rcl_interfaces", "rosgraph_msgs", "sensor_msgs", "service_msgs", "shape_msgs", "std_msgs",
+    "std_srvs", "stereo_msgs", "trajectory_msgs", "type_description_interfaces", "unique_identifier_msgs",
+    "visualization_msgs",
+})
+
+
+class UnknownMessageTypeError(ValueError):
+    """A topic's type is outside :data:`KNOWN_MESSAGE_PACKAGES` (or not ``pkg/msg/Type``): not imported."""
+
+
 def message_class(msgtype: str) -> type:
-    """Import the Python class of ``pkg/msg/Type``."""
-    pkg, ns, name = msgtype.split("/")  # ValueError for other forms
-    return getattr(importlib.import_module(f"{pkg}.{ns}"), name)
+    """Import the Python class of ``pkg/msg/Type``, for a package of :data:`KNOWN_MESSAGE_PACKAGES` only.
+
+    Raises:
+        UnknownMessageTypeError: another package, or not of the form ``pkg/msg/Type``; nothing is imported.
+        ImportError, AttributeError: a known package without that type installed.
+    """
+    parts = msgtype.split("/")
+    if len(parts) != 3 or parts[1] != "msg" or not all(p.isidentifier() for p in parts):
+        raise UnknownMessageTypeError(f"{msgtype!r} is not a message type name of the form pkg/msg/Type")
+    pkg, ns, name = parts
+    if pkg not in KNOWN_MESSAGE_PACKAGES:
+        raise UnknownMessageTypeError(f"{msgtype} is not from a known ROS message package "
+                                      f"({', '.join(sorted(KNOWN_MESSAGE_PACKAGES))})")
+    cls = getattr(importlib.import_module(f"{pkg}.{ns}"), name)
+    if not isinstance(cls, type):
+        raise AttributeError(f"{msgtype} is not a message class")
+    return cls
 
 
 def _is_hidden(topic: str) -> bool:
@@ -187,6 +216,10 @@ class BagRecorder:
                 self.node.get_logger().warning(f"{topic} has type {msgtype}, not {expected}; recording it as {msgtype}")
             try:
                 cls = message_class(msgtype)
+            except UnknownMessageTypeError as exc:
+                self.node.get_logger().warning(f"not recording {topic}: {exc}")
+                self._skipped.add(topic)
+                continue
             except (ImportError, AttributeError, ValueError):
                 self.node.get_logger().warning(f"not recording {topic}: message type {msgtype} is not installed")
                 self._skipped.add(topic)
@@ -253,10 +286,23 @@ class BagRecorder:
             self.node.destroy_subscription(sub)
         self._subs.clear()
         self.writer.close()
-        return dict(self.counts)
+        return final_counts(self.writer, self.counts)
 
 
 _NO_INFO: Mapping[str, Any] = {}
+
+
+def final_counts(writer: BagWriter, counts: Mapping[str, int]) -> dict[str, int]:
+    """The per-topic counts to report when the bag is closed: what is on disk.
+
+    ``counts`` are the messages handed to the writer; after a failed write (disk full, ...) the
+    ones still in the chunk in progress never reached the disk, so the counts are then read back
+    from the file's intact chunks (:func:`~coop_dynamics.io.bag_reader.intact_topic_counts`).
+    """
+    if writer.failed is None:
+        return dict(counts)
+    on_disk = intact_topic_counts(writer.mcap_path)
+    return {topic: on_disk.get(topic, 0) for topic in counts}
 
 
 def record_to_bag(
@@ -353,7 +399,7 @@ class RecorderNode(Node):
         """Close the bag and log the per-topic message counts."""
         counts = self.recorder.close()
         lines = ", ".join(f"{t}: {n}" for t, n in counts.items()) or "no topic had a publisher"
-        what = "stopped after the failed write" if self.writer.failed is not None else "closed"
+        what = ("stopped after the failed write; on disk in" if self.writer.failed is not None else "closed")
         self.get_logger().info(f"{what} {self.writer.path}: {sum(counts.values())} messages ({lines})")
         return counts
 

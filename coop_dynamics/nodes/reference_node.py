@@ -23,7 +23,9 @@ Parameters:
         constant torques from rest, RK4 at 1 ms), whose object path
         (:func:`coop_dynamics.dynamics.trajectory.object_path_from_joints`) becomes the reference;
         cached in ``cache_dir`` under a key hashing the config file and these numbers.
-    cache_dir (string, ``""`` = ``<tmp>/coop_dynamics_cache``): where paper_forward paths are kept.
+    cache_dir (string, ``""`` = the private per-user cache, ``$XDG_CACHE_HOME/coop_dynamics`` or
+        ``~/.cache/coop_dynamics``; ``$COOP_DYNAMICS_CACHE`` overrides): where paper_forward paths are
+        kept (folder mode 0700, refused if others may write to it; entries content-checked).
     start_time (double, 0.0): ``header.stamp``, s; 0 = "start when the controller first sees it".
 
 Both modes start at the object's pose at the config's initial joint angles
@@ -36,7 +38,6 @@ import hashlib
 import math
 import os
 import sys
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping
@@ -49,6 +50,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from coop_dynamics.errors import CoopDynamicsError
+from coop_dynamics.io import cache
 from coop_dynamics.model.kinematics import object_pose
 from coop_dynamics.model.system import System
 from coop_dynamics.model.config import default_config_path, load_system
@@ -93,7 +95,7 @@ DESCRIPTIONS = {
     "hold": "point_to_point: time at rest at the goal, s",
     "sample_dt": "time between trajectory points, s",
     "duration": "paper_forward: length of the forward run, s",
-    "cache_dir": "paper_forward cache folder ('' = <tmp>/coop_dynamics_cache)",
+    "cache_dir": "paper_forward cache folder ('' = ~/.cache/coop_dynamics or $XDG_CACHE_HOME/coop_dynamics)",
     "start_time": "header.stamp, s (0 = start when the controller first sees it)",
 }
 
@@ -135,18 +137,25 @@ def point_to_point_path(system: System, displacement: Any, rotation: Any, move_d
 
 
 def default_cache_dir() -> Path:
-    """``<tmp>/coop_dynamics_cache`` (``$COOP_DYNAMICS_CACHE`` overrides)."""
-    env = os.environ.get("COOP_DYNAMICS_CACHE")
-    return Path(env) if env else Path(tempfile.gettempdir()) / "coop_dynamics_cache"
+    """The private per-user cache folder: ``$COOP_DYNAMICS_CACHE``, else ``$XDG_CACHE_HOME/coop_dynamics``,
+    else ``~/.cache/coop_dynamics`` (created 0700 when used; refused if others may write to it)."""
+    return cache.cache_dir()
 
 
 def paper_forward_cache_key(config_path: str | os.PathLike[str], duration: float, sample_dt: float) -> str:
     """Hex key of a paper_forward path: the config file's bytes and the run's numbers."""
+    return _paper_forward_meta(config_path, duration, sample_dt)["key"][:32]
+
+
+def _paper_forward_meta(config_path: str | os.PathLike[str], duration: float, sample_dt: float) -> dict[str, Any]:
+    """What a cache entry must have been stored with: the config's SHA-256 and the run's numbers."""
+    config_hash = hashlib.sha256(Path(config_path).read_bytes()).hexdigest()
     h = hashlib.sha256()
     h.update(_CACHE_VERSION.encode())
-    h.update(Path(config_path).read_bytes())
+    h.update(config_hash.encode())
     h.update(repr((float(duration), float(sample_dt), PAPER_FORWARD_DT)).encode())
-    return h.hexdigest()[:32]
+    return {"version": _CACHE_VERSION, "config_sha256": config_hash, "duration": float(duration),
+            "sample_dt": float(sample_dt), "dt": PAPER_FORWARD_DT, "key": h.hexdigest()}
 
 
 def paper_forward_cache_file(config_path: str | os.PathLike[str], duration: float, sample_dt: float,
@@ -156,12 +165,33 @@ def paper_forward_cache_file(config_path: str | os.PathLike[str], duration: floa
     return folder / f"paper_forward_{paper_forward_cache_key(config_path, duration, sample_dt)}.npz"
 
 
+def _path_check(system: System, duration: float, sample_dt: float) -> Any:
+    """The content check of a cached path: shapes, times 0..duration, first pose = the config's start."""
+    def check(a: dict[str, np.ndarray]) -> str | None:
+        n = len(a["t"]) if a["t"].ndim == 1 else 0
+        shapes = {"t": (n,), "position": (n, 3), "rotation": (n, 3, 3), "velocity": (n, 6), "acceleration": (n, 6)}
+        for name, shape in shapes.items():
+            if n < 1 or a[name].shape != shape:
+                return f"holds {name} of shape {a[name].shape}, expected {shape}"
+        if abs(a["t"][0]) > 1e-12 or abs(a["t"][-1] - duration) > sample_dt or np.any(np.diff(a["t"]) <= 0):
+            return "holds times that are not 0..duration"
+        p0, r0 = initial_object_pose(system)
+        if np.max(np.abs(a["position"][0] - p0)) > 1e-9 or np.max(np.abs(a["rotation"][0] - r0)) > 1e-9:
+            return "does not start at the object's initial pose of this config"
+        return None
+    return check
+
+
 def paper_forward_path(system: System, config_path: str | os.PathLike[str], duration: float, sample_dt: float,
-                       cache_dir: str | os.PathLike[str] | None = None) -> ObjectPath:
+                       cache_dir: str | os.PathLike[str] | None = None, *, used_cache: list[bool] | None = None) -> ObjectPath:
     """Object path of the paper's forward run (constant config torques from rest), cached.
 
     The run is :func:`coop_dynamics.dynamics.simulation.simulate` at ``PAPER_FORWARD_DT`` steps with
-    output every ``sample_dt``; the path is :func:`object_path_from_joints` of it.
+    output every ``sample_dt``; the path is :func:`object_path_from_joints` of it. The cache
+    (:mod:`coop_dynamics.io.cache`) is private to the user, written atomically, and an entry is used
+    only when its stored config hash and parameters match and its content passes a check; otherwise
+    the run is computed again (with a :class:`~coop_dynamics.io.cache.CacheWarning`).
+    ``used_cache``, if given, gets ``True`` appended when the cached path was used, else ``False``.
     """
     from coop_dynamics.dynamics.simulation import simulate
 
@@ -174,23 +204,21 @@ def paper_forward_path(system: System, config_path: str | os.PathLike[str], dura
         raise ReferenceParameterError(
             f"parameter sample_dt: {sample_dt!r} s must be a multiple of {PAPER_FORWARD_DT} s in paper_forward mode")
     file = paper_forward_cache_file(config_path, duration, sample_dt, cache_dir)
-    folder = file.parent
+    meta = _paper_forward_meta(config_path, duration, sample_dt)
     names = ("t", "position", "rotation", "velocity", "acceleration")
-    if file.is_file():
-        try:
-            with np.load(file) as data:
-                return ObjectPath(*(np.array(data[n]) for n in names))
-        except (OSError, KeyError, ValueError):
-            pass  # a damaged cache entry: compute again
+    private = cache.private_dir(file.parent) is not None  # (else a warning: not cached)
+    if private:
+        arrays = cache.load(file, meta, names, _path_check(system, float(duration), float(sample_dt)))
+        if arrays is not None:
+            if used_cache is not None:
+                used_cache.append(True)
+            return ObjectPath(*(arrays[n] for n in names))
     traj = simulate(system, None, duration=float(duration), dt=float(sample_dt), substeps=substeps)
     path = object_path_from_joints(system, traj)
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-        tmp = file.with_suffix(f".{os.getpid()}.tmp.npz")
-        np.savez(tmp, **{n: getattr(path, n) for n in names})
-        os.replace(tmp, file)
-    except OSError:
-        pass  # no cache: still a valid path
+    if private:
+        cache.store(file, {n: getattr(path, n) for n in names}, meta)  # False (with a warning): not cached
+    if used_cache is not None:
+        used_cache.append(False)
     return path
 
 
@@ -237,9 +265,9 @@ def build_reference(values: Mapping[str, Any], system: System | None = None) -> 
         _positive("duration", duration)
         _positive("sample_dt", sample_dt)
         file = paper_forward_cache_file(config, duration, sample_dt, v["cache_dir"] or None)
-        cached = file.is_file()
-        path = paper_forward_path(system, config, duration, sample_dt, v["cache_dir"] or None)
-        summary = f"paper_forward over {duration:g} s ({'from the cache' if cached else 'computed, cached in'} {file})"
+        used: list[bool] = []
+        path = paper_forward_path(system, config, duration, sample_dt, v["cache_dir"] or None, used_cache=used)
+        summary = f"paper_forward over {duration:g} s ({'from the cache' if any(used) else 'computed, cached in'} {file})"
     else:
         raise ReferenceParameterError(f"parameter mode: {mode!r} is not one of {', '.join(MODES)}")
     start = _number("start_time", v)
