@@ -141,7 +141,7 @@ def _method_data(system: System, traj: Trajectory, method: str, weights: np.ndar
         out.error = f"inverse dynamics failed: {exc}"
         return out
     if not np.all(np.isfinite(out.tau)):
-        raise NonFiniteError(f"inverse dynamics ({method}) of the recording gives non-finite torques: its velocities "
+        raise NonFiniteError(f"inverse dynamics ({method}) of the recording gives torques that are not finite: its velocities "
                              "or accelerations, or the weights, are beyond the range the arithmetic carries")
     out.norm = np.linalg.norm(out.tau, axis=-1)
     out.cumulative_cost = _cumulative_cost(out.tau, t, weights)

@@ -104,7 +104,7 @@ def message_class(msgtype: str) -> type:
         ImportError, AttributeError: a known package without that type installed.
     """
     parts = msgtype.split("/")
-    if len(parts) != 3 or parts[1] != "msg" or not all(p.isidentifier() for p in parts):
+    if len(parts) != 3 or parts[1] != "msg" or not all(p.isidentifier() for p in parts) or not parts[2][0].isupper():
         raise UnknownMessageTypeError(f"{msgtype!r} is not a message type name of the form pkg/msg/Type")
     pkg, ns, name = parts
     if pkg not in KNOWN_MESSAGE_PACKAGES:
