@@ -19,7 +19,7 @@ import json
 import sys
 import warnings
 from pathlib import Path
-from typing import Sequence
+from typing import Any, Sequence
 
 import numpy as np
 
@@ -162,7 +162,7 @@ def cmd_weights(args: argparse.Namespace) -> int:
     traj = read_trajectory(args.trajectory, system.joint_names)
     check_loop_closure(system, traj.q, args.loop_tolerance)
     res = optimise_weights(system, traj.t, traj.q, traj.dq, traj.ddq, args.payload)
-    report = {"weights": dict(zip(system.joint_names, res.weights.tolist())),
+    report: dict[str, Any] = {"weights": dict(zip(system.joint_names, res.weights.tolist())),
               "capacity_kg": res.capacity.capacity_kg, "baseline_capacity_kg": res.baseline.capacity_kg,
               "gain_kg": res.gain_kg, "limiting_joint": res.capacity.limiting_joint, "evaluations": res.evaluations}
     if args.json:
@@ -288,9 +288,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     try:
         from coop_dynamics.cli.bag import add_bag_subcommands
-    except ImportError:
-        add_bag_subcommands = None
-    if add_bag_subcommands is not None:
+    except ImportError:  # pragma: no cover - mcap missing: no bag subcommands
+        pass
+    else:
         add_bag_subcommands(sub)
     return p
 

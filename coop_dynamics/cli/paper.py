@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -51,7 +52,7 @@ def reproduce(out_dir: Path | None = None, progress: bool = True, config: str | 
             "simulation_time_s": t_sim,
         },
     }
-    methods = {}
+    methods: dict[str, dict[str, Any]] = {}
     for method in ("zero_internal", "optimal"):
         res = inverse_dynamics(system, traj.q, traj.dq, traj.ddq, method)
         t1 = time.perf_counter()
@@ -74,6 +75,7 @@ def reproduce(out_dir: Path | None = None, progress: bool = True, config: str | 
     ez, eo = methods["zero_internal"]["energy_half_tau_sq"], methods["optimal"]["energy_half_tau_sq"]
     out["energy_ratio_zero_internal_over_optimal"] = ez / eo
     out["mechanical_energy_ratio"] = methods["zero_internal"]["mechanical_energy_abs_J"] / methods["optimal"]["mechanical_energy_abs_J"]
+    assert traj.tau is not None  # simulate() records the torques it applied
     out["applied_torques_energy"] = energy_cost(traj.tau, traj.t)
     out["methods"] = {m: {k: v for k, v in d.items() if k != "torques"} for m, d in methods.items()}
     out["paper"] = PAPER

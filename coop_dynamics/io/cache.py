@@ -88,7 +88,8 @@ def store(file: str | os.PathLike[str], arrays: Mapping[str, np.ndarray], meta: 
         return False
     try:
         with os.fdopen(fd, "wb") as fh:
-            np.savez(fh, **{_META: np.array(json.dumps(dict(meta), sort_keys=True))}, **arrays)
+            payload: dict[str, Any] = {_META: np.array(json.dumps(dict(meta), sort_keys=True)), **arrays}
+            np.savez(fh, **payload)
             fh.flush()
             os.fsync(fh.fileno())
         os.replace(tmp, target)  # replaces a symlink at `target` itself, never what it points to
@@ -145,6 +146,7 @@ def load(file: str | os.PathLike[str], meta: Mapping[str, Any], names: tuple[str
     return arrays
 
 
-def _refuse(target: Path, why: str) -> None:
+def _refuse(target: Path, why: str) -> dict[str, np.ndarray] | None:
+    """Warn that the entry is refused; None (a miss)."""
     warnings.warn(f"cache entry {target} {why}; computing it again", CacheWarning, stacklevel=3)
     return None

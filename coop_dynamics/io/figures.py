@@ -226,7 +226,8 @@ def _envelopes_figure(data: FigureData) -> Figure:
                 ax.plot(data.t, md.tau_at_capacity[:, j], color=METHOD_COLORS[md.method],
                         label=f"tau at {md.payload_kg:.4g} kg", gid=f"envelope:{md.method}:tau:{name}")
             title = name
-            if cap is not None and cap.feasible and cap.limiting_joint == name and md.limiting_sample is not None:
+            if (cap is not None and cap.feasible and cap.limiting_joint == name and md.limiting_sample is not None
+                    and md.tau_at_capacity is not None):
                 k = md.limiting_sample
                 ax.plot([data.t[k]], [md.tau_at_capacity[k, j]], marker="o", markersize=9, color="red",
                         markerfacecolor="none", markeredgewidth=2, linestyle="none",

@@ -125,7 +125,7 @@ def _arm_series(bag: Path, topic: str, arm_name: str, joint_names: Sequence[str]
             if missing:
                 raise TrajectoryError(f"{bag}: {topic} at log time {log} ns: joint {missing[0]!r} of {arm_name} "
                                       f"is not in name {names}")
-            order = [index[j] for j in joint_names]
+            order: list[int] | np.ndarray = [index[j] for j in joint_names]
             size = len(names)
         else:
             order = list(range(n))
@@ -145,10 +145,10 @@ def _arm_series(bag: Path, topic: str, arm_name: str, joint_names: Sequence[str]
     log_arr = np.array(logs, dtype=np.int64)
     if not np.any(stamp):  # unstamped publisher: fall back to the receive time
         stamp = log_arr.copy()
-    order = np.argsort(stamp, kind="stable")
-    stamp, log_arr = stamp[order], log_arr[order]
+    by_stamp = np.argsort(stamp, kind="stable")
+    stamp, log_arr = stamp[by_stamp], log_arr[by_stamp]
     keep = np.append(stamp[1:] != stamp[:-1], True)  # a repeated stamp: keep the last message
-    sel = order[keep]
+    sel = by_stamp[keep]
     q = np.array(qs)[sel]
     bad = ~np.isfinite(q)
     if bad.any():
@@ -227,9 +227,9 @@ def read_bag_recording(path: str | os.PathLike[str], system: System) -> Recordin
             dq[:, sl] = _resample(s.stamp, s.dq, base)
         else:
             dq[:, sl] = np.gradient(q[:, sl], t, axis=0)
-        if has_effort:
+        if s.effort is not None and has_effort:
             effort[:, sl] = _resample(s.stamp, s.effort, base)
-    ddq = np.gradient(dq, t, axis=0)
+    ddq = np.asarray(np.gradient(dq, t, axis=0))
     traj = Trajectory(t, q, dq, ddq, tuple(system.joint_names), tau=effort if has_effort else None)
 
     commands = None

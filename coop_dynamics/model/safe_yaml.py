@@ -92,9 +92,10 @@ def load_yaml(text: str, source: str | None = None, *, max_bytes: int = MAX_YAML
     size = len(text.encode("utf-8", "surrogatepass")) if len(text) * 4 > max_bytes else len(text)
     if size > max_bytes:
         raise ConfigError("<file>", f"is {size} bytes; YAML documents over {max_bytes} bytes are refused", source)
-    loader = _LimitedLoader(text)
-    loader.max_aliases = int(max_aliases)
+    loader: _LimitedLoader | None = None
     try:
+        loader = _LimitedLoader(text)  # (its Reader raises on a non-printable character)
+        loader.max_aliases = int(max_aliases)
         node = loader.get_single_node()
         if node is None:
             return None
@@ -111,7 +112,8 @@ def load_yaml(text: str, source: str | None = None, *, max_bytes: int = MAX_YAML
         raise ConfigError("<file>", f"holds a value YAML cannot represent ({type(exc).__name__}: "
                                     f"{str(exc)[:120]})", source) from None
     finally:
-        loader.dispose()
+        if loader is not None:
+            loader.dispose()
 
 
 def load_yaml_file(path: str | os.PathLike[str], *, max_bytes: int = MAX_YAML_BYTES,
