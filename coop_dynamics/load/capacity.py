@@ -67,8 +67,8 @@ class CapacityResult:
 
 
 #: most samples ``best_capacity`` takes (its LP has one block of variables per sample: 10^6
-#: samples took 9.4 GB); ``load_capacity`` has no such limit
-MAX_BEST_SAMPLES = 20_000
+#: samples took 9.4 GB; 5,001 take 12 s, 20,000 took 186 s here); ``load_capacity`` has no such limit
+MAX_BEST_SAMPLES = 10_000
 
 
 def _require_finite(system: System, t: np.ndarray, **arrays: np.ndarray) -> None:
