@@ -7,8 +7,11 @@ from __future__ import annotations
 import json
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
+
+from coop_dynamics.errors import NonFiniteError, OutputFileError
 
 from coop_dynamics.load.capacity import load_capacity, load_capacity_bisection
 from coop_dynamics.dynamics.closed_chain import kinetic_energy, potential_energy
@@ -49,7 +52,7 @@ def reproduce(out_dir: Path | None = None, progress: bool = True, config: str | 
             "simulation_time_s": t_sim,
         },
     }
-    methods = {}
+    methods: dict[str, dict[str, Any]] = {}
     for method in ("zero_internal", "optimal"):
         res = inverse_dynamics(system, traj.q, traj.dq, traj.ddq, method)
         t1 = time.perf_counter()
@@ -72,18 +75,28 @@ def reproduce(out_dir: Path | None = None, progress: bool = True, config: str | 
     ez, eo = methods["zero_internal"]["energy_half_tau_sq"], methods["optimal"]["energy_half_tau_sq"]
     out["energy_ratio_zero_internal_over_optimal"] = ez / eo
     out["mechanical_energy_ratio"] = methods["zero_internal"]["mechanical_energy_abs_J"] / methods["optimal"]["mechanical_energy_abs_J"]
+    assert traj.tau is not None  # simulate() records the torques it applied
     out["applied_torques_energy"] = energy_cost(traj.tau, traj.t)
     out["methods"] = {m: {k: v for k, v in d.items() if k != "torques"} for m, d in methods.items()}
     out["paper"] = PAPER
     _print(out)
     if out_dir is not None:
+        from coop_dynamics.io.atomic import write_text_atomic
         from coop_dynamics.io.csvio import write_torques, write_trajectory
 
-        out_dir.mkdir(parents=True, exist_ok=True)
+        try:
+            out_dir.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise OutputFileError(out_dir, exc) from None
         write_trajectory(out_dir / "paper_forward.csv", traj)
         for m, d in methods.items():
             write_torques(out_dir / f"paper_torques_{m}.csv", traj.t, d["torques"], system.joint_names)
-        (out_dir / "paper_summary.json").write_text(json.dumps(out, indent=2, sort_keys=True))
+        try:
+            summary = json.dumps(out, indent=2, sort_keys=True, allow_nan=False)
+        except ValueError:
+            raise NonFiniteError(f"{out_dir / 'paper_summary.json'}: a number of the summary is not finite; "
+                                 "not written") from None
+        write_text_atomic(out_dir / "paper_summary.json", summary)
         print(f"wrote {out_dir}/paper_forward.csv, paper_torques_*.csv, paper_summary.json")
     return out
 

@@ -30,6 +30,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from coop_dynamics.errors import CoopDynamicsError
+from coop_dynamics.io.atomic import atomic_write
 from coop_dynamics.io.figure_arrays import FigureData, MethodData, figure_data
 from coop_dynamics.model.system import System
 from coop_dynamics.dynamics.simulation import Trajectory
@@ -225,7 +226,8 @@ def _envelopes_figure(data: FigureData) -> Figure:
                 ax.plot(data.t, md.tau_at_capacity[:, j], color=METHOD_COLORS[md.method],
                         label=f"tau at {md.payload_kg:.4g} kg", gid=f"envelope:{md.method}:tau:{name}")
             title = name
-            if cap is not None and cap.feasible and cap.limiting_joint == name and md.limiting_sample is not None:
+            if (cap is not None and cap.feasible and cap.limiting_joint == name and md.limiting_sample is not None
+                    and md.tau_at_capacity is not None):
                 k = md.limiting_sample
                 ax.plot([data.t[k]], [md.tau_at_capacity[k, j]], marker="o", markersize=9, color="red",
                         markerfacecolor="none", markeredgewidth=2, linestyle="none",
@@ -343,9 +345,7 @@ def save_figures(data: FigureData, out_dir: str | os.PathLike[str], *, dpi: int 
     for name in FIGURES:
         fig = build_figures(data, [name])[name]
         path = out / f"{name}.png"
-        try:
-            fig.savefig(path, dpi=dpi)
-        except OSError as exc:
-            raise CoopDynamicsError(f"{path}: cannot write ({exc.strerror or exc})") from None
+        with atomic_write(path, "wb") as fh:  # OutputFileError (names the file) on a write error
+            fig.savefig(fh, dpi=dpi, format="png")
         paths.append(path)
     return paths
