@@ -67,13 +67,16 @@ class CapacityResult:
 
 def payload_torque_terms(system: System, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray, method: str,
                          weights: Sequence[float] | np.ndarray | None = None, payload: str | None = None,
-                         shares: Sequence[float] | None = None) -> tuple[np.ndarray, np.ndarray]:
+                         shares: Sequence[float] | None = None,
+                         split: str | None = None) -> tuple[np.ndarray, np.ndarray]:
     """``(tau(0), dtau/dm)`` along a trajectory: ``tau(m) = tau(0) + m dtau/dm``, each ``(T, N)``.
 
     The torques are solved at two payloads (1 and 2 kg for ``object``: the inertia-weighted
     split is undefined for a massless object; 0 and 1 kg added for ``point``) and extrapolated,
     which is exact for every distribution that is affine in the payload (see the module
-    docstring). The kinematic and arm terms are computed once; only the object's change.
+    docstring; both zero-internal splits are: W's right inverses depend on the geometry only).
+    The kinematic and arm terms are computed once; only the object's change. ``split``
+    ``"pseudo_inverse"`` (zero_internal) takes the numpy reference path, as shares do.
 
     Raises:
         ValueError: ``zero_internal_inertial`` with a point payload (not affine: use bisection).
@@ -89,12 +92,13 @@ def payload_torque_terms(system: System, q: np.ndarray, dq: np.ndarray, ddq: np.
         (m_a, obj_a), (m_b, obj_b) = ((m, base.with_mass(m, "object")) for m in (1.0, 2.0))
     else:
         (m_a, obj_a), (m_b, obj_b) = ((m, base.with_mass(m, "point")) for m in (0.0, 1.0))
-    from coop_dynamics.load.distribution import (arm_torques, distribute, object_motion_wrench, validate_shares, validate_weights)
+    from coop_dynamics.load.distribution import (arm_torques, distribute, object_motion_wrench, validate_shares, validate_split, validate_weights)
     from coop_dynamics.dynamics.kernel import pack_payload, workspace_for
 
     w = validate_weights(system, weights)
     sh = validate_shares(system, shares)
-    ws = workspace_for(system) if sh is None else None
+    sp = validate_split(split, sh) if method == "zero_internal" else "equal"
+    ws = workspace_for(system) if sh is None and sp == "equal" else None
     if ws is not None and np.ndim(q) == 2 and np.shape(q) == np.shape(dq) == np.shape(ddq):
         # the compiled kernel: the arm and kinematic terms once per sample, both payloads distributed
         payloads = np.stack([pack_payload(obj_a), pack_payload(obj_b)])
@@ -126,7 +130,7 @@ def payload_torque_terms(system: System, q: np.ndarray, dq: np.ndarray, ddq: np.
             taus.append(distribute(sys_m, terms_m, arm_torques(system, terms, ddq), y, method, w, sh)[0])
     else:
         # both payloads in one call: the distribution's matrices are shared
-        taus = distribute(system, terms, arm_torques(system, terms, ddq), np.stack(ys), method, w, sh)[0]
+        taus = distribute(system, terms, arm_torques(system, terms, ddq), np.stack(ys), method, w, sh, sp)[0]
     slope = (taus[1] - taus[0]) / (m_b - m_a)
     return taus[0] - m_a * slope, slope
 
@@ -135,13 +139,15 @@ def load_capacity(system: System, t: np.ndarray, q: np.ndarray, dq: np.ndarray, 
                   method: str = "zero_internal", weights: Sequence[float] | np.ndarray | None = None,
                   payload: str | None = None, shares: Sequence[float] | None = None,
                   internal_force_bound: float | None = None,
-                  internal_moment_bound: float | None = None) -> CapacityResult:
+                  internal_moment_bound: float | None = None, split: str | None = None) -> CapacityResult:
     """Exact DLCC of a method along a joint trajectory (eq. 36, closed form).
 
     Args:
         t: ``(T,)`` sample times; q, dq, ddq: ``(T, N)`` the joint trajectory (loop closed).
         method: ``"zero_internal"`` or ``"optimal"``; weights: Q's diagonal for ``optimal``.
         payload: ``"object"`` or ``"point"`` (default: the system's).
+        split: ``zero_internal``'s right inverse of W: ``"equal"`` (eq. 8, default) or
+            ``"pseudo_inverse"`` (Moore-Penrose); see :mod:`coop_dynamics.load.distribution`.
     """
     payload = payload or system.payload
     if method == "bounded":
@@ -157,7 +163,7 @@ def load_capacity(system: System, t: np.ndarray, q: np.ndarray, dq: np.ndarray, 
         return CapacityResult(cap, method, payload, feasible, None, None, None, 0.0 if feasible else float("nan"),
                               None if weights is None else [float(x) for x in weights],
                               "" if feasible else "no payload keeps every motor inside its envelope")
-    a, b = payload_torque_terms(system, q, dq, ddq, method, weights, payload, shares)
+    a, b = payload_torque_terms(system, q, dq, ddq, method, weights, payload, shares, split)
     lo_env, hi_env = torque_envelope(system, dq)
     return _capacity_from_affine(system, np.asarray(t), a, b, lo_env, hi_env, method, payload, weights)
 

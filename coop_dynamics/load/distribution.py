@@ -13,7 +13,14 @@ Methods (the names used by the CLI, the nodes and the JSON):
 * ``zero_internal`` (eq. 30): F_I = 0 - the arms only move the object, never squeeze,
   stretch or twist it. Optional per-arm load shares replace W^+ by ``[a_1 W_1^-1; ...; a_r W_r^-1]``
   (sum a_m = 1); with unequal shares the internal wrench (measured with the paper's equal-share
-  W^+) is no longer zero.
+  W^+) is no longer zero. ``split`` chooses the right inverse of W itself (:data:`SPLITS`):
+  ``equal`` (default) is the paper's eq. 8 ``W^+ = (1/r) [W_1^-1; ...; W_r^-1]``, each arm
+  carrying 1/r of the wrench referred to C; ``pseudo_inverse`` is the Moore-Penrose inverse
+  ``W^T (W W^T)^-1`` (least ||F|| with forces and moments in one norm: what a numerical
+  ``pinv(W)`` gives, and unit-dependent). Both satisfy W F = Y and are orthogonal to the null
+  space of W in their own metric (eq. 8: ``blockdiag(W_m^T W_m)``; Moore-Penrose: the identity);
+  measured with eq. 8's F_I, the Moore-Penrose split has a non-zero internal wrench. The split
+  only changes ``zero_internal``: ``optimal`` minimises over the whole family, whatever its origin.
 * ``zero_internal_inertial`` (beyond the paper; Walker-Freeman-Marcus, Erhart-Hirche): the
   object's wrench is split by the inertia-weighted right inverse ``F = M* W^T (W M* W^T)^-1 Y``,
   ``M* = blockdiag(M_C / r)``: each grasp carries an equal part of the object's mass and inertia
@@ -44,10 +51,12 @@ import numpy as np
 
 from coop_dynamics.dynamics.closed_chain import ChainTerms
 from coop_dynamics.errors import SingularConfigurationError
-from coop_dynamics.model.kinematics import grasp_null_space, grasp_pseudo_inverse
+from coop_dynamics.model.kinematics import grasp_moore_penrose, grasp_null_space, grasp_pseudo_inverse
 from coop_dynamics.model.system import System
 
 METHODS = ("zero_internal", "optimal", "zero_internal_inertial", "bounded")
+#: right inverses of W for ``zero_internal``: the paper's eq. 8 (default) or the Moore-Penrose inverse
+SPLITS = ("equal", "pseudo_inverse")
 
 
 @dataclass
@@ -107,6 +116,21 @@ def validate_shares(system: System, shares: Sequence[float] | None) -> np.ndarra
     return a
 
 
+def validate_split(split: str | None, shares: Sequence[float] | np.ndarray | None = None) -> str:
+    """The zero-internal split (:data:`SPLITS`; None = ``equal``).
+
+    Raises:
+        ValueError: an unknown split, or load shares with the Moore-Penrose split (shares weight
+            the blocks of eq. 8's inverse; they have no meaning for the other).
+    """
+    split = "equal" if split is None else split
+    if split not in SPLITS:
+        raise ValueError(f"zero_internal_split: expected one of {', '.join(SPLITS)}, got {split!r}")
+    if split != "equal" and shares is not None:
+        raise ValueError("load shares apply to the equal split only (zero_internal_split: equal)")
+    return split
+
+
 def object_motion_wrench(system: System, terms: ChainTerms, ddq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Object acceleration (from arm 1, eq. 13) and Y (eq. 11) for joint accelerations ``ddq``."""
     s1 = system.arm_slices[0]
@@ -152,13 +176,18 @@ def internal_wrench_of(system: System, terms: ChainTerms, grasp_wrenches: np.nda
 
 
 def distribute(system: System, terms: ChainTerms, tau_arm: np.ndarray, y: np.ndarray, method: str,
-               weights: np.ndarray, shares: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+               weights: np.ndarray, shares: np.ndarray | None = None,
+               split: str = "equal") -> tuple[np.ndarray, np.ndarray]:
     """Torques and stacked grasp wrenches ``(..., N)``, ``(..., r d)`` for arm torques and object wrench Y.
 
     ``tau_arm`` and ``y`` may carry extra leading dimensions beyond the terms' (they broadcast),
-    so several payloads are distributed at the cost of one.
+    so several payloads are distributed at the cost of one. ``split`` (``zero_internal`` only):
+    ``equal`` (eq. 8) or ``pseudo_inverse`` (Moore-Penrose), see the module docstring.
     """
     d, r = system.task_dim, len(system.arms)
+    if method == "zero_internal" and validate_split(split, shares) == "pseudo_inverse":
+        f_mp = _matvec(grasp_moore_penrose(system, terms.s), y)
+        return tau_arm + _matvec(_stack_jt(system, terms), f_mp), f_mp
     w_plus = grasp_pseudo_inverse(system, terms.s)
     if shares is not None:
         w_plus = w_plus * np.repeat(shares * r, d)[:, None]  # (1/r) * (a_m r) = a_m on each block

@@ -13,14 +13,14 @@ from coop_dynamics.dynamics.closed_chain import ChainTerms, chain_terms
 from coop_dynamics.dynamics.kernel import workspace_for
 from coop_dynamics.model.system import System
 from coop_dynamics.load.bounded import bounded_distribution
-from coop_dynamics.load.distribution import (METHODS, InverseDynamicsResult, arm_torques, distribute, internal_wrench_of, object_motion_wrench, validate_shares, validate_weights)
+from coop_dynamics.load.distribution import (METHODS, InverseDynamicsResult, arm_torques, distribute, internal_wrench_of, object_motion_wrench, validate_shares, validate_split, validate_weights)
 
 
 def inverse_dynamics(system: System, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray,
                      method: str = "zero_internal", weights: Sequence[float] | np.ndarray | None = None,
                      shares: Sequence[float] | None = None, terms: ChainTerms | None = None,
                      internal_force_bound: float | None = None, internal_moment_bound: float | None = None,
-                     envelope: bool = True) -> InverseDynamicsResult:
+                     envelope: bool = True, split: str | None = None) -> InverseDynamicsResult:
     """Joint torques that produce the motion ``(q, dq, ddq)`` of the closed chain.
 
     Args:
@@ -29,6 +29,8 @@ def inverse_dynamics(system: System, q: np.ndarray, dq: np.ndarray, ddq: np.ndar
         method: ``"zero_internal"`` (eq. 30) or ``"optimal"`` (eqs. 31-35).
         weights: diagonal of Q for ``optimal`` (N positive numbers; default ones).
         shares: per-arm load shares for ``zero_internal`` (default: equal, the paper's W^+).
+        split: the right inverse of W for ``zero_internal``: ``"equal"`` (default, eq. 8) or
+            ``"pseudo_inverse"`` (Moore-Penrose; the numpy reference path computes it).
         terms: precomputed :func:`~coop_dynamics.dynamics.closed_chain.chain_terms` at ``(q, dq)``.
         internal_force_bound, internal_moment_bound, envelope: for ``bounded``
             (:func:`coop_dynamics.load.bounded.bounded_distribution`).
@@ -41,9 +43,10 @@ def inverse_dynamics(system: System, q: np.ndarray, dq: np.ndarray, ddq: np.ndar
         raise ValueError(f"unknown distribution method {method!r}; expected one of {', '.join(METHODS)}")
     w = validate_weights(system, weights)
     a = validate_shares(system, shares)
+    sp = validate_split(split, a) if method == "zero_internal" else "equal"  # the others do not depend on it
     if method == "bounded":
         return bounded_distribution(system, q, dq, ddq, w, internal_force_bound, internal_moment_bound, envelope, terms)
-    ws = workspace_for(system) if terms is None and a is None else None
+    ws = workspace_for(system) if terms is None and a is None and sp == "equal" else None
     if ws is not None and np.ndim(q) in (1, 2) and np.shape(q) == np.shape(dq) == np.shape(ddq):
         # one sample or a trajectory through the compiled kernel (same equations, tested equal);
         # non-finite input goes down the reference path, which carries it through as numpy does
@@ -58,6 +61,6 @@ def inverse_dynamics(system: System, q: np.ndarray, dq: np.ndarray, ddq: np.ndar
     d, r = system.task_dim, len(system.arms)
     acc, y = object_motion_wrench(system, terms, ddq)
     tau_arm = arm_torques(system, terms, ddq)
-    tau, f = distribute(system, terms, tau_arm, y, method, w, a)
+    tau, f = distribute(system, terms, tau_arm, y, method, w, a, sp)
     f = f.reshape(f.shape[:-1] + (r, d))
     return InverseDynamicsResult(tau, f, internal_wrench_of(system, terms, f), y, acc, method)

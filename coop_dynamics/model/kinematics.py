@@ -204,6 +204,20 @@ def grasp_pseudo_inverse(system: System, s: np.ndarray) -> np.ndarray:
     return np.concatenate([wi[..., k, :, :] for k in range(r)], axis=-2) / r
 
 
+def grasp_moore_penrose(system: System, s: np.ndarray) -> np.ndarray:
+    """The Moore-Penrose inverse of W, ``W^T (W W^T)^-1``, ``(..., r d, d)``: another right inverse.
+
+    ``F = W^T (W W^T)^-1 Y`` is the grasp wrench of least Euclidean norm ||F|| that gives Y, with
+    forces (N) and moments (N m) added in one norm, so it depends on the length unit; it is what a
+    numerical ``pinv(W)`` returns. It is orthogonal to the null space of W (``V^T F = 0``), unlike
+    the paper's equal split :func:`grasp_pseudo_inverse` (which is orthogonal in the metric of
+    ``blockdiag(W_m^T W_m)``). W W^T is ``sum_m W_m W_m^T``: positive definite for every grasp.
+    """
+    w = grasp_matrix(system, s)
+    wt = np.swapaxes(w, -1, -2)
+    return wt @ np.linalg.inv(w @ wt)
+
+
 def grasp_null_space(system: System, s: np.ndarray) -> np.ndarray:
     """V: basis of the null space of W (eq. 8), ``(..., r d, (r-1) d)``.
 
