@@ -20,9 +20,10 @@ def _relative(path):
 
 
 def _config_files():
-    """Every config/*.yaml (and the URDF files they use, config/urdf/*), installed to share/coop_dynamics/config."""
+    """Every config/*.yaml (the URDF files they use, config/urdf/*; the study specs, config/studies/*.yaml),
+    installed to share/coop_dynamics/config."""
     out = []
-    for sub, pattern in (('', '*.yaml'), ('urdf', '*')):
+    for sub, pattern in (('', '*.yaml'), ('urdf', '*'), ('studies', '*.yaml')):
         files = sorted(f for f in glob(os.path.join(HERE, 'config', sub, pattern)) if os.path.isfile(f))
         if files:
             out.append((os.path.join('share', PACKAGE_NAME, 'config', sub).rstrip(os.sep),
@@ -93,6 +94,9 @@ setup(
         'mcap-ros2-support',
         'rosbags',
     ],
+    # `coop-dynamics study` runs on Dask (coop_dynamics/cli/study.py; a clear error without it):
+    # pip install 'coop_dynamics[study]'. Pinned as in requirements/test.txt.
+    extras_require={'study': ['dask==2026.8.0', 'distributed==2026.8.0']},
     zip_safe=False,
     maintainer='coop_dynamics developers',
     maintainer_email='coop_dynamics@example.invalid',

@@ -84,3 +84,26 @@ def test_split_is_validated():
     with pytest.raises(ValueError, match="equal split only"):
         inverse_dynamics(paper_system(), *consistent_state(paper_system(), 1), np.zeros(6), "zero_internal",
                          shares=[0.5, 0.5], split="pseudo_inverse")
+
+
+def test_cli_capacity_split(tmp_path, capsys):
+    import json
+
+    from coop_dynamics.cli.main import main
+    from coop_dynamics.io.csvio import write_trajectory
+
+    path = tmp_path / "run.csv"
+    write_trajectory(path, paper_run())
+    out = {}
+    for sp in SPLITS:
+        assert main(["capacity", "--trajectory", str(path), "--method", "zero_internal", "--split", sp, "--json"]) == 0
+        out[sp] = json.loads(capsys.readouterr().out)
+    traj = paper_run()
+    want = load_capacity(paper_system(), traj.t, traj.q, traj.dq, traj.ddq, "zero_internal", split="pseudo_inverse")
+    assert out["pseudo_inverse"]["capacity_kg"] == pytest.approx(want.capacity_kg, abs=1e-9)
+    assert out["pseudo_inverse"]["zero_internal_split"] == "pseudo_inverse"
+    assert out["equal"]["capacity_kg"] < out["pseudo_inverse"]["capacity_kg"]
+    assert main(["capacity", "--trajectory", str(path), "--method", "optimal", "--split", "pseudo_inverse"]) == 2
+    assert "only --method zero_internal" in capsys.readouterr().err
+    assert main(["inverse", "--trajectory", str(path), "--split", "pseudo_inverse", "--out", str(tmp_path / "t.csv")]) == 0
+    assert "split = pseudo_inverse" in capsys.readouterr().out

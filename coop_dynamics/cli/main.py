@@ -244,6 +244,9 @@ def build_parser() -> argparse.ArgumentParser:
         add_bag_subcommands = None
     if add_bag_subcommands is not None:
         add_bag_subcommands(sub)
+    from coop_dynamics.cli.study import add_study_subcommands
+
+    add_study_subcommands(sub)  # `study` (Dask optional: imported when it runs), and --split
     return p
 
 

@@ -25,3 +25,43 @@ class Progress:
         if fraction >= 1.0:
             sys.stderr.write("\n")
         sys.stderr.flush()
+
+
+class TaskProgress:
+    """Tasks done / left, elapsed and ETA on stderr (one line, redrawn); silent when not ``enabled``.
+
+    ``done`` counts the tasks finished in this run, ``skipped`` those a resumed study found done;
+    the ETA extrapolates this run's rate to the tasks left.
+    """
+
+    def __init__(self, label: str, total: int, skipped: int = 0, enabled: bool = True) -> None:
+        self.label, self.total, self.skipped, self.enabled = label, total, skipped, enabled
+        self.done, self.start, self.last = 0, time.monotonic(), -1.0
+
+    def line(self, now: float | None = None) -> str:
+        now = time.monotonic() if now is None else now
+        finished = self.skipped + self.done
+        left = self.total - finished
+        elapsed = now - self.start
+        rate = self.done / elapsed if elapsed > 0 and self.done else 0.0
+        eta = f"ETA {left / rate:6.1f} s" if rate > 0 else "ETA    ? s"
+        frac = finished / self.total if self.total else 1.0
+        width = 30
+        filled = int(round(width * frac))
+        return (f"{self.label} [{'#' * filled}{'.' * (width - filled)}] {finished}/{self.total} tasks, "
+                f"{left} left, {elapsed:6.1f} s, {eta}")
+
+    def update(self, done_now: int) -> None:
+        """``done_now`` more tasks finished."""
+        self.done += done_now
+        if not self.enabled:
+            return
+        now = time.monotonic()
+        finished = self.skipped + self.done >= self.total
+        if not finished and now - self.last < 0.2:
+            return
+        self.last = now
+        sys.stderr.write("\r" + self.line(now))
+        if finished:
+            sys.stderr.write("\n")
+        sys.stderr.flush()

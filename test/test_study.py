@@ -1,0 +1,218 @@
+"""``coop-dynamics study``: spec, tasks, the result table, Dask (a 2-worker LocalCluster), faults, resume.
+
+The grid is small (a dozen 0.5-1 s quintic moves at 50 ms steps, one goal out of reach); the
+cluster is started once for the module and used through its scheduler address, as
+``--scheduler`` does.
+"""
+from __future__ import annotations
+
+import os
+import signal
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from core_fixtures import REPO_ROOT, paper_system
+from coop_dynamics.errors import ConfigError, CoopDynamicsError
+from coop_dynamics.io.study_store import StudyStore, read_rows, without_timing
+from coop_dynamics.load.study import COLUMNS, expand_tasks, guided_batches, parse_spec, run_task
+
+SPEC = {
+    "name": "test",
+    "config": str(REPO_ROOT / "config" / "paper.yaml"),
+    "goals": {"grid": {"dx": [-0.01, 0.0, 5.0], "dy": [0.0, 0.01]}},  # dx = 5 m: out of reach
+    "durations": [0.5, 1.0],
+    "dt": 0.05,
+    "methods": ["zero_internal", "optimal"],
+    "zero_internal_splits": ["equal", "pseudo_inverse"],
+    "weights": {"equal": None},
+}
+
+
+def spec(**changes):
+    return parse_spec({**SPEC, **changes}, "test-spec")
+
+
+@pytest.fixture(scope="module")
+def serial_rows(tmp_path_factory):
+    from coop_dynamics.cli.study import run_study
+
+    out = tmp_path_factory.mktemp("serial")
+    summary = run_study(spec(), out, workers=0, progress=False, figures=False)
+    assert summary["computed"] == summary["tasks"] == 12
+    return read_rows(out / "results.csv")
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    distributed = pytest.importorskip("distributed")
+    import logging
+
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
+                                  silence_logs=logging.ERROR) as c:
+        yield c
+
+
+def test_spec_errors_name_the_key():
+    with pytest.raises(ConfigError, match="methods"):
+        spec(methods=["fast"])
+    with pytest.raises(ConfigError, match="goals.grid.dq"):
+        spec(goals={"grid": {"dq": [0.0]}})
+    with pytest.raises(ConfigError, match="durations"):
+        spec(durations=[0.0])
+    with pytest.raises(ConfigError, match="weights.heavy"):
+        expand_tasks(spec(weights={"heavy": [1.0, 2.0]}), paper_system())
+    s = spec(durations={"from": 0.5, "to": 1.0, "num": 3})
+    assert s.durations == [0.5, 0.75, 1.0]
+    assert spec(goals={"list": [{"displacement": [0, -0.01, 0]}]}).goals == [(0.0, -0.01, 0.0, 0.0, 0.0, 0.0)]
+
+
+def test_tasks_and_batches():
+    tasks = expand_tasks(spec(), paper_system())
+    assert [t.task_id for t in tasks] == list(range(12))
+    assert tasks[0].duration == 0.5 and tasks[6].duration == 1.0
+    batches = guided_batches(tasks, workers=2, per_worker=1)
+    assert [t for b in batches for t in b] == tasks
+    sizes = [len(b) for b in batches]
+    assert sizes == sorted(sizes, reverse=True) and sizes[-1] == 1 and sizes[0] > 1
+
+
+def test_unreachable_goal_is_a_row_with_its_reason(serial_rows):
+    assert len(serial_rows) == 12 * 3
+    assert list(serial_rows[0]) == list(COLUMNS)
+    far = [r for r in serial_rows if r["dx"] == 5.0]
+    assert far and all(not r["feasible"] and np.isnan(r["capacity_kg"]) for r in far)
+    assert all(r["reason"].startswith("trajectory: TrajectoryError") and "did not converge" in r["reason"] for r in far)
+    near = [r for r in serial_rows if r["dx"] != 5.0]
+    # within reach: a capacity, or the envelope's reason (a fast move no payload allows)
+    assert all(r["feasible"] or "envelope" in r["reason"] for r in near)
+    finite = [r for r in near if r["feasible"] and np.isfinite(r["capacity_kg"])]
+    assert len(finite) >= 12 and all(r["capacity_kg"] > 0 and r["limiting_joint"] for r in finite)
+    still = [r for r in near if r["dx"] == r["dy"] == 0.0]  # no move: the bearings carry everything
+    assert still and all(r["capacity_kg"] == np.inf and "do not grow" in r["reason"] for r in still)
+    # optimal carries at least what either zero-internal split carries
+    by = {(r["task_id"], r["method"], r["split"]): r["capacity_kg"] for r in finite}
+    for (tid, m, sp), cap in by.items():
+        if m == "optimal":
+            assert cap >= by[(tid, "zero_internal", "equal")] and cap >= by[(tid, "zero_internal", "pseudo_inverse")]
+
+
+def test_infeasible_payload_is_a_row(tmp_path):
+    # a fast move that no payload allows: the capacity's own reason, not an exception
+    s = spec(goals={"list": [{"displacement": [0.1, 0.1, 0.0]}]}, durations=[0.3])
+    rows = run_task(paper_system(), s, expand_tasks(s)[0])
+    assert all(not r["feasible"] and "envelope" in r["reason"] for r in rows), [r["reason"] for r in rows]
+
+
+def test_dask_equals_serial_exactly(cluster, serial_rows, tmp_path):
+    from coop_dynamics.cli.study import run_study
+
+    summary = run_study(spec(), tmp_path, scheduler=cluster.scheduler_address, progress=False, figures=False)
+    assert summary["workers"] == 2 and summary["computed"] == 12
+    rows = read_rows(tmp_path / "results.csv")
+    assert without_timing(rows) == without_timing(serial_rows)
+    assert all(r["compute_time_s"] > 0 for r in rows)
+
+
+def test_worker_killed_mid_study_loses_only_in_flight_tasks(cluster, serial_rows, tmp_path):
+    from distributed import Client
+
+    from coop_dynamics.cli.study import run_study
+
+    with Client(cluster.scheduler_address) as client:
+        pids = list(client.run(os.getpid).values())
+        parts = tmp_path / "parts"
+        killed = []
+
+        def kill_when_first_part_is_written():
+            deadline = time.monotonic() + 30
+            while time.monotonic() < deadline and not (parts.is_dir() and any(parts.glob("part-*.csv"))):
+                time.sleep(0.01)
+            os.kill(pids[0], signal.SIGKILL)
+            killed.append(pids[0])
+
+        th = threading.Thread(target=kill_when_first_part_is_written, daemon=True)
+        th.start()
+        summary = run_study(spec(), tmp_path, client=client, batch_size=1, progress=False, figures=False)
+        th.join()
+    assert killed and summary["computed"] == 12
+    assert without_timing(read_rows(tmp_path / "results.csv")) == without_timing(serial_rows)
+
+
+def test_interrupted_study_resumes_without_recomputing(serial_rows, tmp_path, monkeypatch):
+    import coop_dynamics.cli.study as cli_study
+
+    real = cli_study.run_batch
+    calls = []
+
+    def interrupted(system, spec_, batch):
+        calls.append([t.task_id for t in batch])
+        if len(calls) == 3:
+            raise KeyboardInterrupt  # Ctrl-C in the middle of the third batch
+        return real(system, spec_, batch)
+
+    monkeypatch.setattr(cli_study, "run_batch", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        cli_study.run_study(spec(), tmp_path, workers=0, batch_size=2, progress=False, figures=False)
+    done = {r["task_id"] for r in StudyStore(tmp_path).rows()}
+    assert done == {0, 1, 2, 3}
+    assert not (tmp_path / "results.csv").exists()
+    with pytest.raises(CoopDynamicsError, match="--resume"):
+        cli_study.run_study(spec(), tmp_path, workers=0, progress=False, figures=False)
+    with pytest.raises(CoopDynamicsError, match="another study"):
+        cli_study.run_study(spec(durations=[0.5]), tmp_path, workers=0, resume=True, progress=False, figures=False)
+    monkeypatch.setattr(cli_study, "run_batch", real)
+    calls.clear()
+    seen = []
+    monkeypatch.setattr(cli_study, "run_batch", lambda s, sp, b: (seen.extend(t.task_id for t in b), real(s, sp, b))[1])
+    summary = cli_study.run_study(spec(), tmp_path, workers=0, resume=True, progress=False, figures=False)
+    assert summary["skipped"] == 4 and summary["computed"] == 8
+    assert sorted(seen) == list(range(4, 12))
+    assert without_timing(read_rows(tmp_path / "results.csv")) == without_timing(serial_rows)
+
+
+def test_cli_study_writes_table_and_figures(tmp_path, capsys):
+    import yaml
+
+    from coop_dynamics.cli.main import main
+
+    spec_file = tmp_path / "spec.yaml"
+    spec_file.write_text(yaml.safe_dump({**SPEC, "config": str(REPO_ROOT / "config" / "paper.yaml"),
+                                         "goals": {"grid": {"dx": [-0.01, 0.0], "dy": [0.0, 0.01]}}}))
+    out = tmp_path / "out"
+    assert main(["study", str(spec_file), "--out", str(out), "--workers", "0", "--quiet"]) == 0
+    text = capsys.readouterr().out
+    assert "8 tasks computed" in text and "results.csv" in text
+    figs = sorted(p.name for p in (out / "figures").glob("*.png"))
+    assert figs == ["capacity_map_0.5s.png", "capacity_map_1s.png", "capacity_vs_duration.png"]
+    assert main(["study", str(spec_file), "--out", str(out), "--workers", "0", "--quiet"]) == 2
+    assert "--resume" in capsys.readouterr().err
+    assert main(["study", str(tmp_path / "missing.yaml"), "--out", str(out)]) == 2
+    assert "cannot read the study spec" in capsys.readouterr().err
+
+
+def test_missing_dask_is_a_clear_error(monkeypatch):
+    import sys
+
+    from coop_dynamics.cli.study import dask_client
+
+    monkeypatch.setitem(sys.modules, "distributed", None)
+    with pytest.raises(CoopDynamicsError, match=r"coop_dynamics\[study\]"):
+        dask_client(None, 2)
+
+
+def test_paper_study_spec_reads(tmp_path):
+    from coop_dynamics.cli.study import read_spec
+
+    s = read_spec(REPO_ROOT / "config" / "studies" / "paper_durations.yaml")
+    assert s.motion == "forward" and Path(s.config).name == "paper.yaml" and 2.0 in s.durations
+    tasks = expand_tasks(s, paper_system())
+    two = next(t for t in tasks if t.duration == 2.0)
+    rows = run_task(paper_system(), s, two)
+    caps = {(r["method"], r["split"]): r["capacity_kg"] for r in rows}
+    assert caps[("zero_internal", "equal")] == pytest.approx(21.71, abs=0.01)  # README's paper table
+    assert caps[("optimal", "")] == pytest.approx(106.79, abs=0.01)
+    assert read_spec(REPO_ROOT / "config" / "studies" / "paper_workspace.yaml").motion == "quintic"
