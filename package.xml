@@ -33,6 +33,9 @@
   <!-- URDFs of config/two_pandas.yaml and config/two_ur5.yaml (package://example-robot-data/...);
        ros-jazzy-example-robot-data, or the PyPI wheel of requirements/test.txt -->
   <exec_depend>example-robot-data</exec_depend>
+  <!-- `coop-dynamics study` runs on Dask (dask, distributed: setup.py extras_require['study'],
+       pinned in requirements/test.txt). Not listed: rosdep has no key for either (ros/rosdistro
+       rosdep/python.yaml); pip install 'dask==2026.8.0' 'distributed==2026.8.0' on a ROS install -->
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>domain_coordinator</test_depend>

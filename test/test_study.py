@@ -216,3 +216,17 @@ def test_paper_study_spec_reads(tmp_path):
     assert caps[("zero_internal", "equal")] == pytest.approx(21.71, abs=0.01)  # README's paper table
     assert caps[("optimal", "")] == pytest.approx(106.79, abs=0.01)
     assert read_spec(REPO_ROOT / "config" / "studies" / "paper_workspace.yaml").motion == "quintic"
+
+
+def test_readme_spec_example_reads():
+    import re
+
+    import yaml
+
+    text = (REPO_ROOT / "README.md").read_text()
+    block = next(b for b in re.findall(r"```yaml\n(.*?)```", text, re.S) if "goals:" in b)
+    s = parse_spec(yaml.safe_load(block), "README", REPO_ROOT / "config" / "studies")
+    tasks = expand_tasks(s, paper_system())
+    assert len(tasks) == 2 * 2 * 3 * (5 * 3) and len(s.methods) == 5
+    row = run_task(paper_system(), s, next(t for t in tasks if t.goal[:2] == (0.0, 0.0) and t.duration == 3.0))
+    assert [r["method"] for r in row] == ["zero_internal", "zero_internal", "optimal", "bounded", "best"]

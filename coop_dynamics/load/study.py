@@ -104,7 +104,8 @@ def parse_spec(data: Any, source: str | None = None, base_dir: Path | None = Non
     """Read a study spec mapping; ``config`` is resolved against ``base_dir`` (the spec's folder).
 
     Keys: ``config`` (system YAML), ``name``, ``motion`` (``quintic`` | ``forward``), ``start``
-    (``{position: [x,y,z], rotation: [rx,ry,rz]}``; default the config's initial pose), ``goals``
+    (``{position: [x,y,z], rotation: [rx,ry,rz]}``, world frame, the rotation a rotation vector;
+    each defaults to the config's initial pose; the IK starts from the initial joints), ``goals``
     (``{grid: {dx: ..., rz: ...}}`` with axes of :data:`GOAL_AXES`, each a number, a list or
     ``{from, to, num}``; or ``{list: [{displacement: [...], rotation: [...]}, ...]}``),
     ``durations`` (s; an axis like the goals'), ``dt`` (s), ``payloads`` (``object`` | ``point``),
@@ -226,7 +227,7 @@ def task_trajectory(system: System, spec: StudySpec, task: StudyTask):
     if spec.start_position is not None:
         p0 = np.asarray(spec.start_position, dtype=float)
     if spec.start_rotation is not None:
-        r0 = rotation_exp(np.asarray(spec.start_rotation, dtype=float)) @ r0
+        r0 = rotation_exp(np.asarray(spec.start_rotation, dtype=float))
     goal = np.asarray(task.goal, dtype=float)
     p1, r1 = p0 + goal[:3], rotation_exp(goal[3:]) @ r0
     path = quintic_path(p0, r0, p1, r1, task.duration, spec.dt)
