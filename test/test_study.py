@@ -158,7 +158,7 @@ def test_interrupted_study_resumes_without_recomputing(serial_rows, tmp_path, mo
     with pytest.raises(KeyboardInterrupt):
         cli_study.run_study(spec(), tmp_path, workers=0, batch_size=2, progress=False, figures=False)
     done = {r["task_id"] for r in StudyStore(tmp_path).rows()}
-    assert done == {0, 1, 2, 3}
+    assert done == {6, 7, 8, 9}  # the two finished batches: longest tasks (1 s moves) first
     assert not (tmp_path / "results.csv").exists()
     with pytest.raises(CoopDynamicsError, match="--resume"):
         cli_study.run_study(spec(), tmp_path, workers=0, progress=False, figures=False)
@@ -170,7 +170,7 @@ def test_interrupted_study_resumes_without_recomputing(serial_rows, tmp_path, mo
     monkeypatch.setattr(cli_study, "run_batch", lambda s, sp, b: (seen.extend(t.task_id for t in b), real(s, sp, b))[1])
     summary = cli_study.run_study(spec(), tmp_path, workers=0, resume=True, progress=False, figures=False)
     assert summary["skipped"] == 4 and summary["computed"] == 8
-    assert sorted(seen) == list(range(4, 12))
+    assert sorted(seen) == [0, 1, 2, 3, 4, 5, 10, 11]
     assert without_timing(read_rows(tmp_path / "results.csv")) == without_timing(serial_rows)
 
 

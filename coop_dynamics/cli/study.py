@@ -125,7 +125,9 @@ def run_study(spec: StudySpec, out: str | Path, *, resume: bool = False, schedul
     tasks = expand_tasks(spec, system)
     store = StudyStore(out)
     done = store.open(spec, len(tasks), resume)
-    todo = [t for t in tasks if t.task_id not in done]
+    # longest first (a task's cost grows with its samples, duration / dt): the guided batches then
+    # end on the shortest tasks and the workers finish together; the table is sorted by task_id
+    todo = sorted((t for t in tasks if t.task_id not in done), key=lambda t: -t.duration)
     n_workers = machine_workers() if workers is None else workers
     size = batch_size or spec.batch_size
     batches = batches_of(todo, size) if size else guided_batches(todo, max(1, n_workers))
@@ -186,9 +188,16 @@ def cmd_study(args: argparse.Namespace) -> int:
         raise ValueError("--workers must be >= 0 (0: in this process, without Dask)")
     if args.batch_size is not None and args.batch_size < 1:
         raise ValueError("--batch-size must be >= 1")
-    s = run_study(spec, args.out, resume=args.resume, scheduler=args.scheduler, workers=args.workers,
-                  batch_size=args.batch_size, retries=args.retries, progress=not args.quiet,
-                  figures=not args.no_figures)
+    try:
+        s = run_study(spec, args.out, resume=args.resume, scheduler=args.scheduler, workers=args.workers,
+                      batch_size=args.batch_size, retries=args.retries, progress=not args.quiet,
+                      figures=not args.no_figures)
+    except KeyboardInterrupt:
+        import sys
+
+        print(f"\nstudy {spec.name}: interrupted; the finished batches are in {args.out}/parts, "
+              f"--resume continues", file=sys.stderr)
+        raise
     where = f"on {args.scheduler}" if args.scheduler else ("in this process" if s["workers"] == 0 else "on a local cluster")
     print(f"study {spec.name}: {s['computed']} tasks computed, {s['skipped']} already done, {s['rows']} rows "
           f"({s['infeasible_rows']} infeasible) -> {s['results']}")

@@ -88,8 +88,10 @@ def plot_capacity_vs_duration(rows: Sequence[dict[str, Any]], out: Path, title: 
                               paper: dict[str, float] | None = None) -> Path | None:
     """Capacity vs move duration, one line per method (and payload/weights when several).
 
-    With one goal the line is that goal's capacity; with several, the median over the goals whose
-    task was feasible, with their min-max band. ``paper``: horizontal reference lines (label -> kg).
+    With one goal the line is that goal's capacity; with several, the median over the goals with
+    their min-max band, a goal that no payload allows (or out of reach) counted as 0 kg, so every
+    method's median is over the same goals (a goal without motion, capacity inf, is left out).
+    ``paper``: horizontal reference lines (label -> kg).
     """
     import matplotlib
 
@@ -102,7 +104,7 @@ def plot_capacity_vs_duration(rows: Sequence[dict[str, Any]], out: Path, title: 
     many = len({(r["payload"], r["weights"]) for r in rows}) > 1
     for r in rows:
         key = method_label(r) + (f", {r['payload']}, weights {r['weights']}" if many else "")
-        groups[key][r["duration_s"]].append(_capacity(r))
+        groups[key][r["duration_s"]].append(r["capacity_kg"] if r["feasible"] else 0.0)
     fig, ax = plt.subplots(figsize=(6.4, 4.0), constrained_layout=True)
     for key, by_dur in groups.items():
         d = np.array(sorted(by_dur))
@@ -113,15 +115,21 @@ def plot_capacity_vs_duration(rows: Sequence[dict[str, Any]], out: Path, title: 
             lo = np.array([np.nanmin(v) if np.any(np.isfinite(v)) else np.nan for v in vals])
             hi = np.array([np.nanmax(v) if np.any(np.isfinite(v)) else np.nan for v in vals])
             ax.fill_between(d, lo, hi, color=line.get_color(), alpha=0.2, lw=0)
+    values = np.array([x for by_dur in groups.values() for v in by_dur.values() for x in v], dtype=float)
+    if values.size and np.all(values[np.isfinite(values)] > 0):
+        ax.set_yscale("log")  # every method's curve readable when they differ by a factor
+    else:
+        ax.set_ylim(bottom=0.0)  # zeros (goals no payload allows): linear
     for label, kg in (paper or {}).items():
         ax.axhline(kg, color="0.4", ls=":", lw=1)
-        ax.annotate(label, (ax.get_xlim()[0], kg), xytext=(4, 2), textcoords="offset points", fontsize=8, color="0.3")
+        ax.annotate(label, (ax.get_xlim()[1], kg), xytext=(-4, 2), textcoords="offset points", fontsize=8,
+                    color="0.3", ha="right")
     ax.set_xlabel("move duration (s)" if rows[0]["motion"] == "quintic" else "run length (s)")
     ax.set_ylabel("capacity (kg)")
-    ax.set_yscale("log")
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=8)
-    ax.set_title(f"{title} capacity vs move duration".strip(), fontsize=10)
+    ax.legend(fontsize=8, loc="best")
+    ax.set_title(f"{title}: capacity vs {'move duration' if rows[0]['motion'] == 'quintic' else 'run length'}".strip(": "),
+                 fontsize=10)
     path = out / "capacity_vs_duration.png"
     fig.savefig(path, dpi=80)
     plt.close(fig)
