@@ -292,6 +292,9 @@ def build_parser() -> argparse.ArgumentParser:
         pass
     else:
         add_bag_subcommands(sub)
+    from coop_dynamics.cli.study import add_study_subcommands
+
+    add_study_subcommands(sub)  # `study` (Dask optional: imported when it runs), and --split
     return p
 
 
