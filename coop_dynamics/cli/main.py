@@ -24,6 +24,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from coop_dynamics.errors import CoopDynamicsError, NonFiniteError
+from coop_dynamics.load.distribution import SPLITS
 from coop_dynamics.model.system import System
 from coop_dynamics.model.config import default_config_path, load_system
 from coop_dynamics.io.progress import Progress
@@ -83,6 +84,15 @@ def _simulation_steps(duration: float, dt: float, substeps: int) -> int:
     return rows
 
 
+def _split(args: argparse.Namespace) -> str | None:
+    """``--split``: None for the default (eq. 8), else the zero-internal split; only zero_internal has one."""
+    if args.split == "equal":
+        return None
+    if args.method != "zero_internal":
+        raise ValueError(f"--split {args.split}: only --method zero_internal depends on the split")
+    return args.split
+
+
 def _load(args: argparse.Namespace) -> System:
     path = args.config or default_config_path()
     return load_system(path)
@@ -119,15 +129,16 @@ def cmd_inverse(args: argparse.Namespace) -> int:
     traj = read_trajectory(args.trajectory, system.joint_names)
     check_loop_closure(system, traj.q, args.loop_tolerance)
     weights = _parse_weights(args.weights, system)
+    split = _split(args)
     res = inverse_dynamics(system, traj.q, traj.dq, traj.ddq, args.method, weights,
-                           internal_force_bound=args.force_bound, internal_moment_bound=args.moment_bound)
+                           internal_force_bound=args.force_bound, internal_moment_bound=args.moment_bound, split=split)
     with np.errstate(over="ignore", invalid="ignore"):
         energy = energy_cost(res.tau, traj.t, weights)
         wrench = float(np.max(np.abs(res.internal_wrench)))
     _require_finite(f"inverse dynamics ({args.method}): the torques, their energy or the internal wrench",
                     res.tau, energy, wrench)
     write_torques(args.out, traj.t, res.tau, system.joint_names)
-    print(f"wrote {args.out}: {args.method}, energy (integral of 1/2 tau^T Q tau) = "
+    print(f"wrote {args.out}: {args.method}{', split = ' + split if split else ''}, energy (integral of 1/2 tau^T Q tau) = "
           f"{energy:.6g}, max |internal wrench| = {wrench:.3g}")
     return 0
 
@@ -141,13 +152,16 @@ def cmd_capacity(args: argparse.Namespace) -> int:
     traj = read_trajectory(args.trajectory, system.joint_names)
     check_loop_closure(system, traj.q, args.loop_tolerance)
     weights = _parse_weights(args.weights, system)
-    report = capacity_report(system, traj, args.method, weights, args.payload, args.force_bound, args.moment_bound)
+    split = _split(args)
+    report = capacity_report(system, traj, args.method, weights, args.payload, args.force_bound, args.moment_bound,
+                             split=split)
     if args.json:
         print(json.dumps(report, sort_keys=True))
     elif report["feasible"]:
         where = (f"; {report['limiting_joint']} reaches its {report['limiting_bound']} torque at "
                  f"t = {report['limiting_time_s']:.4f} s" if report["limiting_joint"] else "")
-        print(f"capacity ({args.method}, payload = {report['payload']}): {report['capacity_kg']:.4f} kg{where}")
+        how = f"{args.method}, split = {split}" if split else args.method
+        print(f"capacity ({how}, payload = {report['payload']}): {report['capacity_kg']:.4f} kg{where}")
     else:
         print(f"capacity ({args.method}): no feasible payload: {report['reason']}")
     return 0
@@ -248,6 +262,9 @@ def build_parser() -> argparse.ArgumentParser:
                         help="bounded/best: largest internal moment per component, N m (default unbounded)")
         sp.add_argument("--weights", help="joint weights for optimal, comma-separated (one per joint)")
         sp.add_argument("--loop-tolerance", type=float, default=1e-6, help="accepted loop-closure error (m/rad)")
+        sp.add_argument("--split", choices=SPLITS, default="equal",
+                        help="zero_internal's right inverse of W: equal (the paper's eq. 8, default) or "
+                             "pseudo_inverse (Moore-Penrose, least ||F||)")
         if name == "inverse":
             sp.add_argument("--out", required=True)
         else:
@@ -294,7 +311,7 @@ def build_parser() -> argparse.ArgumentParser:
         add_bag_subcommands(sub)
     from coop_dynamics.cli.study import add_study_subcommands
 
-    add_study_subcommands(sub)  # `study` (Dask optional: imported when it runs), and --split
+    add_study_subcommands(sub)  # `study` (Dask optional: imported when it runs)
     return p
 
 

@@ -209,55 +209,8 @@ def cmd_study(args: argparse.Namespace) -> int:
     return 0
 
 
-def _split_capacity(args: argparse.Namespace) -> int:
-    """``capacity --method zero_internal --split pseudo_inverse`` (the default split goes to main's command)."""
-    import json
-
-    from coop_dynamics.io.csvio import read_trajectory
-    from coop_dynamics.load.report import capacity_report
-    from coop_dynamics.model.config import default_config_path
-    from coop_dynamics.model.kinematics import check_loop_closure
-
-    system = load_system(args.config or default_config_path())
-    traj = read_trajectory(args.trajectory, system.joint_names)
-    check_loop_closure(system, traj.q, args.loop_tolerance)
-    if args.weights is not None:
-        raise ValueError("--weights: zero_internal takes no joint weights")
-    report = capacity_report(system, traj, "zero_internal", None, args.payload, split=args.split)
-    if args.json:
-        print(json.dumps(report, sort_keys=True))
-    elif report["feasible"]:
-        print(f"capacity (zero_internal, split = {args.split}, payload = {report['payload']}): "
-              f"{report['capacity_kg']:.4f} kg; {report['limiting_joint']} reaches its {report['limiting_bound']} "
-              f"torque at t = {report['limiting_time_s']:.4f} s")
-    else:
-        print(f"capacity (zero_internal, split = {args.split}): no feasible payload: {report['reason']}")
-    return 0
-
-
-def _split_inverse(args: argparse.Namespace) -> int:
-    """``inverse --method zero_internal --split pseudo_inverse``."""
-    import numpy as np
-
-    from coop_dynamics.io.csvio import read_trajectory, write_torques
-    from coop_dynamics.load.inverse import inverse_dynamics
-    from coop_dynamics.model.config import default_config_path
-    from coop_dynamics.model.kinematics import check_loop_closure
-
-    system = load_system(args.config or default_config_path())
-    traj = read_trajectory(args.trajectory, system.joint_names)
-    check_loop_closure(system, traj.q, args.loop_tolerance)
-    res = inverse_dynamics(system, traj.q, traj.dq, traj.ddq, "zero_internal", split=args.split)
-    write_torques(args.out, traj.t, res.tau, system.joint_names)
-    print(f"wrote {args.out}: zero_internal, split = {args.split}, max |internal wrench (eq. 8)| = "
-          f"{np.max(np.abs(res.internal_wrench)):.3g}")
-    return 0
-
-
 def add_study_subcommands(sub: argparse._SubParsersAction) -> None:
-    """Register ``study``, and ``--split`` on ``capacity`` and ``inverse`` (the zero-internal split)."""
-    from coop_dynamics.load.distribution import SPLITS
-
+    """Register ``study``."""
     sp = sub.add_parser("study", help="a capacity study (goals x durations x payloads x methods x weights), on Dask")
     sp.add_argument("spec", help="study spec YAML (e.g. config/studies/paper_durations.yaml)")
     sp.add_argument("--out", required=True, help="output folder: results.csv, parts/, figures/")
@@ -271,21 +224,3 @@ def add_study_subcommands(sub: argparse._SubParsersAction) -> None:
     sp.add_argument("--no-figures", action="store_true", help="write the table only")
     sp.add_argument("--quiet", action="store_true", help="no progress bar")
     sp.set_defaults(func=cmd_study)
-
-    for name, special in (("capacity", _split_capacity), ("inverse", _split_inverse)):
-        parser = sub.choices.get(name)
-        if parser is None:
-            continue
-        parser.add_argument("--split", choices=SPLITS, default="equal",
-                            help="zero_internal's right inverse of W: equal (the paper's eq. 8, default) or "
-                                 "pseudo_inverse (Moore-Penrose, least ||F||)")
-        plain = parser.get_default("func")
-
-        def run(args: argparse.Namespace, plain=plain, special=special) -> int:
-            if args.split != "equal" and args.method == "zero_internal":
-                return special(args)
-            if args.split != "equal":
-                raise ValueError(f"--split {args.split}: only --method zero_internal depends on the split")
-            return plain(args)
-
-        parser.set_defaults(func=run)
