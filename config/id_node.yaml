@@ -43,7 +43,7 @@ id_node:
     # What the capacity service calls payload: object (its own mass, geometry fixed) | point.
     payload: object
     # Object reference topic (latched, reliable + transient-local). Read-only.
-    reference_topic: /object/reference
+    reference_topic: object/reference
     # Effort commands published when an input or a computation is rejected:
     # hold_last (the last valid command set again) | zero | stop (nothing).
     on_invalid_input: hold_last
@@ -51,5 +51,11 @@ id_node:
     # current pose. With a lockstep plant this makes a run reproducible: the plant waits in
     # state 0 while the trajectory's IK runs, and an unstamped trajectory starts at state 0.
     wait_for_reference: false
+    # Joint-state subscriptions: reliable (no set is lost; reliable publishers only) or sensor_data
+    # (best effort: also a driver publishing with the sensor-data QoS gets through). Read-only.
+    joint_state_qos: reliable
+    # The frame every reference is given in (header.frame_id must equal it; another is refused).
+    # Read-only.
+    world_frame: world
     # s between /diagnostics messages. Read-only.
     diagnostics_period: 0.5

@@ -168,7 +168,7 @@ def test_the_parameter_table_names_every_distribution_and_the_read_only_ones(pap
     spec = {p.name: p for p in PARAMETERS}
     for method in METHODS:
         assert method in spec["distribution"].description and method in spec["distribution"].constraints
-    assert set(READ_ONLY) == {"config", "reference_topic", "diagnostics_period"}
+    assert set(READ_ONLY) == {"config", "reference_topic", "diagnostics_period", "world_frame", "joint_state_qos"}
     assert spec["joint_weights"].default(paper) == [1.0] * paper.dof
 
 

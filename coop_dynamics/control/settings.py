@@ -19,6 +19,7 @@ from coop_dynamics.model.system import System
 POLICIES = ('hold_last', 'zero', 'stop')
 ENVELOPE_POLICIES = ('report', 'saturate', 'refuse')
 PAYLOADS = ('object', 'point')
+JOINT_STATE_QOS_CHOICES = ('reliable', 'sensor_data')
 DEFAULT_KP = 100.0
 DEFAULT_KD = 20.0
 
@@ -77,7 +78,14 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec('max_torque_ratio', lambda s: 100.0,
                   'a torque beyond this multiple of its motor\'s stall torque is never published (refused as '
                   'non_physical_torque, whatever envelope_policy says)', '> 1', dynamic_typing=True),
-    ParameterSpec('reference_topic', lambda s: '/object/reference', 'object reference topic (latched)',
+    ParameterSpec('reference_topic', lambda s: 'object/reference', 'object reference topic (latched; relative: moved by the namespace)',
+                  read_only=True),
+    ParameterSpec('joint_state_qos', lambda s: 'reliable',
+                  'joint-state subscriptions: reliable (matches reliable publishers only; no set is lost) or '
+                  'sensor_data (best effort: matches every publisher, as drivers using the sensor-data QoS need)',
+                  ' | '.join(JOINT_STATE_QOS_CHOICES), read_only=True),
+    ParameterSpec('world_frame', lambda s: 'world',
+                  'the frame every reference must be given in (header.frame_id; another frame is refused)',
                   read_only=True),
     ParameterSpec('diagnostics_period', lambda s: 0.5, 's between /diagnostics messages', '> 0',
                   read_only=True, dynamic_typing=True),

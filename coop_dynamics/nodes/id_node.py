@@ -32,7 +32,8 @@ from coop_dynamics.control.controller import Controller
 from coop_dynamics.control.jobs import JobRunner
 from coop_dynamics.control.pairing import COMPLETE, UNPAIRED, JointStateSets
 from coop_dynamics.control.reference_schedule import ReferenceSchedule
-from coop_dynamics.control.settings import PARAMETERS, READ_ONLY, positive, validate_settings
+from coop_dynamics.control.settings import (JOINT_STATE_QOS_CHOICES, PARAMETERS, READ_ONLY, positive,
+                                           validate_settings)
 from coop_dynamics.dynamics.kernel import workspace_for
 from coop_dynamics.errors import CoopDynamicsError, SingularConfigurationError
 from coop_dynamics.load.envelope import torque_envelope
@@ -64,6 +65,9 @@ def _qos(depth: int, latched: bool = False) -> QoSProfile:
 #: joint states: a reader history of 100 sets (0.1 s at 1 kHz): a 10-20 ms hiccup of this process
 #: (seen under load on two cores) lost 10-16 sets at 1 kHz with 10; now they are answered late
 JOINT_STATE_QOS = _qos(100)
+#: joint_state_qos sensor_data: best effort (matches reliable and best-effort publishers), same depth
+SENSOR_DATA_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST,
+                             durability=DurabilityPolicy.VOLATILE)
 #: publishers: a reliable KEEP_LAST writer drops its oldest sample when full, acknowledged or not
 #: (with 10, a recorder 10 sets behind lost commands)
 COMMAND_QOS = _qos(1000)
@@ -110,6 +114,10 @@ class IdNode(IdNodeTasks, Node):
         values = {p.name: self._declare(p.name, p.default(system), p.description, p.constraints.replace('N ', f'{system.dof} '),
                                         p.read_only, p.dynamic_typing) for p in PARAMETERS}
         reference_topic = values.pop('reference_topic')
+        self.world_frame = str(values.pop('world_frame'))
+        js_qos = values.pop('joint_state_qos')
+        if js_qos not in JOINT_STATE_QOS_CHOICES:
+            raise StartupError(f'parameter joint_state_qos: {js_qos!r}: use one of {", ".join(JOINT_STATE_QOS_CHOICES)}')
         try:
             diagnostics_period = positive('diagnostics_period', values.pop('diagnostics_period'))
             self._controller = Controller(system)
@@ -159,14 +167,15 @@ class IdNode(IdNodeTasks, Node):
         self._serial_tail: Future | None = None  # done when the last started task has finished
         self._cmd_msgs = [effort_command_msg(np.zeros(arm.dof)) for arm in arms]
         self._zero_msgs = [effort_command_msg(np.zeros(arm.dof)) for arm in arms]
-        self._cmd_pubs = [self.create_publisher(Float64MultiArray, f'/{arm.name}/effort_commands', COMMAND_QOS)
+        self._cmd_pubs = [self.create_publisher(Float64MultiArray, f'{arm.name}/effort_commands', COMMAND_QOS)
                           for arm in arms]
-        self._wrench_pub = self.create_publisher(WrenchStamped, '/object/internal_wrench', COMMAND_QOS)
+        self._wrench_pub = self.create_publisher(WrenchStamped, 'object/internal_wrench', COMMAND_QOS)
         self._wrench_msg = WrenchStamped()
-        self._wrench_msg.header.frame_id = 'world'
+        self._wrench_msg.header.frame_id = self.world_frame
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', _qos(10))
-        self._js_subs = [self.create_subscription(JointState, f'/{arm.name}/joint_states',
-                                                  lambda msg, k=k: self._on_joint_states(k, msg), JOINT_STATE_QOS)
+        self._js_subs = [self.create_subscription(JointState, f'{arm.name}/joint_states',
+                                                  lambda msg, k=k: self._on_joint_states(k, msg),
+                                                  JOINT_STATE_QOS if js_qos == 'reliable' else SENSOR_DATA_QOS)
                          for k, arm in enumerate(arms)]
         self._drain = True  # False if this rclpy's subscriptions cannot be read directly
         self.create_subscription(MultiDOFJointTrajectory, reference_topic,  # raw: parsed in the worker
@@ -180,7 +189,7 @@ class IdNode(IdNodeTasks, Node):
         self.get_logger().info(
             f'ready: {system.name} ({self._r} arms, {system.dof} joints, {system.workspace}) from {config}; '
             f'distribution {s.method}, kp {s.kp.tolist()}, kd {s.kd.tolist()}; joint states on '
-            f'{", ".join(f"/{a.name}/joint_states" for a in arms)}, reference on {reference_topic}; until a '
+            f'{", ".join(s.topic_name for s in self._js_subs)}, reference on {reference_topic}; until a '
             f'reference arrives: {"no output" if s.wait_for_reference else "holding the current object pose"}')
 
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:

@@ -33,13 +33,17 @@ MAX_PENDING_CAPACITY = 64
 MAX_REFERENCE_BYTES = 200 * MAX_REFERENCE_POINTS + 4096
 
 
-def reference_job(raw: bytes, system: Any, q_start: np.ndarray, max_condition: float) -> tuple[Any, ...]:
+def reference_job(raw: bytes, system: Any, q_start: np.ndarray, max_condition: float,
+                  world_frame: str = 'world') -> tuple[Any, ...]:
     """In the worker: a serialized reference -> ``('ok', reference, joint trajectory)`` or
     ``('refused', field, reason)`` or ``('ik_failed', what, reason)`` (counted ``reference.ik``).
 
     A setpoint's pose, like every point of a trajectory, must be reachable, so an unreachable
     reference is refused up front."""
     msg = deserialize_message(raw, MultiDOFJointTrajectory)
+    if msg.header.frame_id != world_frame:
+        return 'refused', 'header.frame_id', (f'frame {msg.header.frame_id!r}: references are given in the world '
+                                              f'frame {world_frame!r} (parameter world_frame)')
     if len(msg.points) > MAX_REFERENCE_POINTS:
         return 'refused', 'points', f'{len(msg.points)} points: more than {MAX_REFERENCE_POINTS}'
     try:
@@ -61,6 +65,7 @@ class IdNodeTasks:
     _settings: Any
     _jobs: Any
     _kick: Any
+    world_frame: str
 
     async def _on_reference(self, raw: bytes) -> None:
         """A reference, as the serialized message: parsed, checked and solved (IK) in the worker, so a
@@ -76,7 +81,8 @@ class IdNodeTasks:
         self._ik_running = True
         t = time.perf_counter()
         try:
-            outcome = await self._job(reference_job, raw, self.system, np.array(q_start), self._settings.max_condition)
+            outcome = await self._job(reference_job, raw, self.system, np.array(q_start), self._settings.max_condition,
+                                      self.world_frame)
         except JobError as exc:
             if self._jobs.closed:
                 return

@@ -154,8 +154,8 @@ class PlantNode(Node):
 
         group = MutuallyExclusiveCallbackGroup()  # every callback of the plant runs alone
         self.group = group
-        self.joint_pubs = [self.create_publisher(JointState, f"/{a}/joint_states", PUBLISH_QOS) for a in self.arm_names]
-        self.object_pub = self.create_publisher(Odometry, "/object/state", PUBLISH_QOS)
+        self.joint_pubs = [self.create_publisher(JointState, f"{a}/joint_states", PUBLISH_QOS) for a in self.arm_names]
+        self.object_pub = self.create_publisher(Odometry, "object/state", PUBLISH_QOS)
         self.clock_pub = self.create_publisher(Clock, "/clock", PUBLISH_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", STREAM_QOS)
         # messages built once and refilled per step (msg_adapters.reusable); subscription counts
@@ -167,7 +167,7 @@ class PlantNode(Node):
         self._clock_out = ClockBuffer()
         self._odometry_out = OdometryBuffer("world", "object") if self.integrator.kernel is not None else None
         self.command_subs = [
-            self.create_subscription(Float64MultiArray, f"/{a}/effort_commands",
+            self.create_subscription(Float64MultiArray, f"{a}/effort_commands",
                                      self._command_callback(i), STREAM_QOS, callback_group=group)
             for i, a in enumerate(self.arm_names)
         ]

@@ -61,7 +61,7 @@ from coop_dynamics.dynamics.trajectory import ObjectPath, object_path_from_joint
 from msg_adapters import ObjectReference, reference_msg
 
 NODE_NAME = "reference_node"
-TOPIC = "/object/reference"
+TOPIC = "object/reference"  # relative: a namespace moves it
 MODES = ("point_to_point", "paper_forward")
 #: Latched: reliable, transient-local, keep the last one.
 LATCHED_QOS = QoSProfile(
@@ -377,7 +377,7 @@ class ReferenceNode(Node):
         self.publisher.publish(reference_msg(ref))
         self.publish_count += 1
         self.get_logger().info(
-            f"published {TOPIC}: {self.built.summary}; {len(ref)} points over {ref.duration:g} s, "
+            f"published {self.publisher.topic_name}: {self.built.summary}; {len(ref)} points over {ref.duration:g} s, "
             f"header stamp {ref.stamp:g} s")
 
 

@@ -1,0 +1,79 @@
+"""Fitting into a ROS system (issue 11): relative names that a namespace moves, frames checked.
+
+* ``--ros-args -r __ns:=/team1`` moves id_node's and plant_node's topics (joint states, commands,
+  object state and internal wrench) under /team1; /clock and /diagnostics stay global, as ROS
+  tools expect them;
+* a reference whose header.frame_id is not the world frame is refused by name.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from test_hardening_id_node import Stamps, count, start_id_node  # noqa: F401 (a fixture)
+from test_id_node import consistent_rates, trajectory_reference
+
+from sensor_msgs.msg import JointState  # noqa: E402
+from std_msgs.msg import Float64MultiArray  # noqa: E402
+
+from coop_dynamics.model.config import load_system  # noqa: E402
+from msg_adapters import reference_msg  # noqa: E402
+
+TIMEOUT = 15.0
+
+
+def test_a_namespace_moves_the_nodes_topics(start_node, ros_node, paths):
+    system = load_system(paths['paper'])
+    ns = '/team1'
+    start_node('id_node', ros_args=['--params-file', str(paths['params']), '-p', f'config:={paths["paper"]}',
+                                    '-r', f'__ns:={ns}'])
+    start_node('plant_node', parameters={'config': str(paths['paper']), 'lockstep': True},
+               ros_args=['-r', f'__ns:={ns}'])
+    arms = [a.name for a in system.arms]
+    commands = {a: ros_node.collect(Float64MultiArray, f'{ns}/{a}/effort_commands', 100)[0] for a in arms}
+    states = {a: ros_node.collect(JointState, f'{ns}/{a}/joint_states', 100)[0] for a in arms}
+    # the plant's states reach the id_node under /team1 and its commands come back: the loop runs
+    assert ros_node.wait_for(lambda: all(len(commands[a]) >= 5 for a in arms), TIMEOUT)
+    assert ros_node.wait_for(lambda: all(len(states[a]) >= 5 for a in arms), TIMEOUT)
+    names = dict(ros_node.get_topic_names_and_types())
+    for topic in (f'{ns}/arm1/joint_states', f'{ns}/arm1/effort_commands', f'{ns}/object/state',
+                  f'{ns}/object/internal_wrench', f'{ns}/object/reference', '/clock', '/diagnostics'):
+        assert topic in names, (topic, sorted(names))
+    assert '/arm1/joint_states' not in names and '/arm1/effort_commands' not in names
+
+
+def test_a_reference_in_another_frame_is_refused(start_id_node, system):  # noqa: F811
+    node = start_id_node()
+    for frame in ('map', ''):
+        node.ref_pub.publish(reference_msg(trajectory_reference(system), frame_id=frame))
+    status = node.status('reference', lambda v: count(v, 'rejected.reference.header.frame_id') == 2, timeout=30.0)
+    assert status.get('accepted') == 'none', status
+    assert "frame 'map'" in node.proc.stderr() and "world frame 'world'" in node.proc.stderr()
+    node.ref_pub.publish(reference_msg(trajectory_reference(system), frame_id='world'))
+    node.status('reference', lambda v: v.get('accepted') == 'trajectory', timeout=30.0)
+    q = system.initial_positions
+    before = node.command_counts()
+    node.publish_set(q, consistent_rates(system, seed=1), Stamps()())
+    assert np.all(np.isfinite(node.wait_commands(before)))
+
+
+def test_sensor_data_qos_takes_a_best_effort_driver(start_id_node, ros_node, system):  # noqa: F811
+    """A driver publishing with the sensor-data QoS (best effort) reaches id_node with
+    joint_state_qos sensor_data; its commands come back."""
+    from rclpy.qos import qos_profile_sensor_data
+
+    node = start_id_node(joint_state_qos='sensor_data')
+    pubs = [ros_node.create_publisher(JointState, f'/{a.name}/joint_states', qos_profile_sensor_data)
+            for a in system.arms]
+    for pub in pubs:
+        assert ros_node.wait_for_subscriber(pub, timeout=TIMEOUT)
+    q, dq = system.initial_positions, consistent_rates(system, seed=4)
+    stamp = Stamps()
+    got = 0
+    for _ in range(20):
+        before = node.command_counts()
+        t = stamp()
+        for k, pub in enumerate(pubs):
+            pub.publish(node.joint_state(k, q, dq, t))
+        node.wait_commands(before)
+        got += 1
+    assert got == 20
