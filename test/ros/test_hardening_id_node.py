@@ -497,8 +497,8 @@ def test_capacity_service_before_during_and_under_load(start_id_node, system, ro
     print(summary)
     record_property('capacity_under_load', summary)
     # median >= 0.7: a round's rate is noisy by +-10-20 % here (alone on the machine: 84 %, 107 %,
-    # 91 % in one run; beside a benchmark 82 %, 76 %, 114 %); a control path that waits on the
-    # capacity (the first version's, 30-50 %) fails. The >= 95 % goal itself is a benchmark, on a
+    # 91 % in one run; beside a benchmark 82 %, 76 %, 114 %), so this only catches a gross stall
+    # (issue 14's probe saw 46-80 % before the fixes). The >= 95 % goal itself is a benchmark, on a
     # quiet machine: benchmarks/bench_capacity_load.py
     assert ratios[1] >= 0.7, summary
     inputs = node.status('inputs', lambda v: True)
