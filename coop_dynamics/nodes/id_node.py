@@ -73,8 +73,9 @@ SENSOR_DATA_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFOR
 COMMAND_QOS = _qos(1000)
 #: like reference_node's publisher (and /robot_description): a late joiner still gets it
 LATCHED = _qos(1, latched=True)
-#: the capacity service: a burst of queries waits in the queue instead of being dropped
-SERVICE_QOS = _qos(100)
+#: the capacity service: a burst of queries waits in the queue instead of being dropped (beyond
+#: MAX_PENDING_CAPACITY they are answered "busy"; with 100, 200 callers at once left ~100 unanswered)
+SERVICE_QOS = _qos(1000)
 
 
 class StartupError(CoopDynamicsError):
