@@ -132,11 +132,14 @@ def test_closed_loop_tracks_the_reference_and_is_deterministic(start_node, ros_n
     moved = np.linalg.norm(ref.position[-1] - ref.position[0])
     assert moved > 5e-3  # the move is not trivial
     final = odometry_from_msg(first.objects[stamps[-1]])
-    assert np.linalg.norm(final.position - ref.position[-1]) < 1e-3
+    assert np.linalg.norm(final.position - ref.position[-1]) < 1e-4
     print(f'tracking error over {STEPS} steps: position max {max(pos_err):.3e} m, '
           f'orientation max {max(rot_err):.3e} rad')
-    assert max(pos_err) <= 1e-3, max(pos_err)
-    assert max(rot_err) <= 1e-3, max(rot_err)
+    # the exact model tracks to 2.0e-5 m / 9.8e-5 rad here; ~5x that. The same loop offline with the
+    # controller's object mass 25 % off gives 3.1e-4 m / 8.1e-4 rad, with its link masses 10 % off
+    # 7.5e-5 m / 6.9e-4 rad: both fail here (both passed the old 1 mm / 1 mrad)
+    assert max(pos_err) <= 1e-4, max(pos_err)
+    assert max(rot_err) <= 5e-4, max(rot_err)
 
     # determinism: a second run from scratch gives the very same numbers
     second = one_run(start_node, ros_node, paper, system, reference_proc)

@@ -37,7 +37,8 @@ def test_demo_paper_example(tmp_path):
     out = s["_stdout"]
     for text in ("object tracking error", "dynamic load carrying capacity", "zero_internal", "optimal", "left behind"):
         assert text in out, out
-    assert s["tracking"]["position_max_m"] < 1e-3
+    # the exact model: 2.0e-5 m / 9.8e-5 rad on this run; ~5x that (a wrong mass fails)
+    assert s["tracking"]["position_max_m"] < 1e-4 and s["tracking"]["orientation_max_rad"] < 5e-4, s["tracking"]
     cap = s["capacity"]
     assert set(cap) == {"zero_internal", "optimal"}
     # a 0.3 s move is fast for 0.55 N m motors: whatever is feasible, optimal carries at least as much
@@ -61,7 +62,8 @@ def test_demo_paper_example(tmp_path):
 def test_demo_urdf_spatial_arms(tmp_path):
     config = launch_utils.share_path("config", "urdf_two_arms.yaml")
     s = _run_demo(tmp_path, "--config", str(config), "--duration", "0.1", "--hold", "0.02", "--no-figures")
-    assert s["tracking"]["position_max_m"] < 1e-3
+    # a 0.1 s move: the exact model tracks to 2.2e-4 m / 1.1e-3 rad; ~5x that
+    assert s["tracking"]["position_max_m"] < 1e-3 and s["tracking"]["orientation_max_rad"] < 5e-3, s["tracking"]
     assert bag_info(s["_run"] / "bag")["complete"]
 
 
