@@ -79,6 +79,7 @@ setup(
         ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE_NAME]),
         ('share/' + PACKAGE_NAME, ['package.xml']),
         *_config_files(),
+        ('share/' + PACKAGE_NAME + '/launch', sorted(_relative(f) for f in glob(os.path.join(HERE, 'launch', '*.launch.py')))),
         *_bag_files(),
     ],
     ext_modules=[CHAIN_KERNEL],
@@ -112,6 +113,7 @@ setup(
             'reference_node = coop_dynamics.nodes.reference_node:main',
             'recorder_node = coop_dynamics.nodes.recorder_node:main',
             'demo = coop_dynamics.nodes.demo:main',
+            'coop_team = coop_dynamics.nodes.team_launcher:main',
         ],
     },
 )

@@ -42,7 +42,8 @@ from coop_dynamics.model.kinematics import loop_closure_error
 from coop_dynamics.nodes._startup import run_node, set_up_or_destroy
 from coop_dynamics.nodes.id_node_tasks import NODE_NAME, IdNodeTasks
 from coop_dynamics.nodes.rclpy_compat import (Deferred, Kick, defer_responses, executor_choice, make_executor,
-                                              shutdown_executor, spin_in_bounded_waits, take_queued)
+                                              quiet_at_shutdown, shutdown_executor, spin_in_bounded_waits,
+                                              take_queued)
 from msg_adapters import (InvalidJointState, JointStateMapper, diagnostic_array, diagnostic_status,
                           effort_command_msg)
 
@@ -175,7 +176,7 @@ class IdNode(IdNodeTasks, Node):
         self._wrench_msg.header.frame_id = self.world_frame
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', _qos(10))
         self._js_subs = [self.create_subscription(JointState, f'{arm.name}/joint_states',
-                                                  lambda msg, k=k: self._on_joint_states(k, msg),
+                                                  quiet_at_shutdown(self, lambda msg, k=k: self._on_joint_states(k, msg)),
                                                   JOINT_STATE_QOS if js_qos == 'reliable' else SENSOR_DATA_QOS)
                          for k, arm in enumerate(arms)]
         self._drain = True  # False if this rclpy's subscriptions cannot be read directly
@@ -183,8 +184,8 @@ class IdNode(IdNodeTasks, Node):
                                  lambda raw: self._serialized(self._on_reference, raw), LATCHED, raw=True)
         service = self.create_service(Trigger, '~/query_capacity', Deferred.marker, qos_profile=SERVICE_QOS)
         defer_responses(service, self._queue_capacity)
-        self.create_timer(diagnostics_period, self._publish_diagnostics)
-        self.create_timer(WATCHDOG_PERIOD, self._watchdog)
+        self.create_timer(diagnostics_period, quiet_at_shutdown(self, self._publish_diagnostics))
+        self.create_timer(WATCHDOG_PERIOD, quiet_at_shutdown(self, self._watchdog))
         self.add_on_set_parameters_callback(self._on_set_parameters)
         s = self._settings
         self.get_logger().info(

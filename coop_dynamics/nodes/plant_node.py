@@ -35,7 +35,7 @@ from coop_dynamics.dynamics.plant_health import CommandWatchdog, PlantStats, bra
 from coop_dynamics.dynamics.plant_settings import PLANT_PARAMETERS, plant_parameter_problem
 from coop_dynamics.model.kinematics import loop_closure_error, object_pose_and_twist
 from coop_dynamics.model.config import default_config_path, load_system
-from coop_dynamics.nodes.rclpy_compat import executor_choice, make_executor, shutdown_executor
+from coop_dynamics.nodes.rclpy_compat import executor_choice, make_executor, quiet_at_shutdown, shutdown_executor
 from coop_dynamics.nodes._startup import run_node, set_up_or_destroy
 from coop_dynamics.model.rotations import matrix_to_quaternion
 from coop_dynamics.dynamics.simulation import Integrator, SimulationDiverged
@@ -65,7 +65,6 @@ _TICK_BUDGET_S = 0.005
 
 class PlantSetupError(CoopDynamicsError):
     """A parameter or the initial state is unusable (the message names it)."""
-
 
 
 def sim_time_msg(t_ns: int) -> Time:
@@ -168,10 +167,11 @@ class PlantNode(Node):
         self._odometry_out = OdometryBuffer("world", "object") if self.integrator.kernel is not None else None
         self.command_subs = [
             self.create_subscription(Float64MultiArray, f"{a}/effort_commands",
-                                     self._command_callback(i), STREAM_QOS, callback_group=group)
+                                     quiet_at_shutdown(self, self._command_callback(i)), STREAM_QOS,
+                                     callback_group=group)
             for i, a in enumerate(self.arm_names)
         ]
-        self.create_timer(diag_period, self._diagnostics_tick, callback_group=group)
+        self.create_timer(diag_period, quiet_at_shutdown(self, self._diagnostics_tick), callback_group=group)
         self._republish_timer = None
         self._step_timer = None
         self._wait_timer = None
@@ -180,12 +180,14 @@ class PlantNode(Node):
             # republishing state 0 is for controllers that join late; with a start that waits
             # for the subscribers it could only make a slow controller answer state 0 twice
             if republish > 0 and self.released:
-                self._republish_timer = self.create_timer(republish, self._republish, callback_group=group)
+                self._republish_timer = self.create_timer(republish, quiet_at_shutdown(self, self._republish),
+                                                          callback_group=group)
             if not self.released and not hold_start:
-                self._wait_timer = self.create_timer(0.02, self._check_subscribers, callback_group=group)
+                self._wait_timer = self.create_timer(0.02, quiet_at_shutdown(self, self._check_subscribers),
+                                                     callback_group=group)
         else:
             period = 1e-4 if rate_factor == 0 else max(min(dt / rate_factor, 0.05), 1e-4)
-            self._step_timer = self.create_timer(period, self._free_run_tick, callback_group=group)
+            self._step_timer = self.create_timer(period, quiet_at_shutdown(self, self._free_run_tick), callback_group=group)
 
         self._remember()
         if self.released:

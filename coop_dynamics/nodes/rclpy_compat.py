@@ -162,3 +162,20 @@ def take_queued(subscription: Any) -> tuple[bool, Any]:
     except (AttributeError, TypeError) as exc:
         return False, repr(exc)
     return True, None if taken is None else taken[0]
+
+
+def quiet_at_shutdown(node: Any, callback: Callable[..., Any]) -> Callable[..., Any]:
+    """``callback`` for a subscription or timer: an exception raised once the node's context is
+    shutting down is dropped. rclpy 7.1.6 (both executors) still runs callbacks after SIGINT has
+    shut the context down; a publish then raises "publisher's context is invalid" and the executor
+    logs it as [FATAL] with a traceback (seen in 4 of 14 shutdowns of id_node). While the context
+    is fine, exceptions pass as usual."""
+    def wrapped(*args: Any) -> Any:
+        try:
+            return callback(*args)
+        except Exception:
+            if node.context.ok():
+                raise
+            return None
+
+    return wrapped

@@ -344,7 +344,7 @@ class RecorderNode(Node):
 
     def _setup(self) -> None:
         stamp = time.strftime("%Y%m%d_%H%M%S")
-        output = str(self._declare("output", f"recordings/run_{stamp}"))
+        output = str(self._declare("output", f"recordings/run_{stamp}")) or f"recordings/run_{stamp}"  # '' = default
         self._declare("topics", Parameter.Type.STRING_ARRAY)
         config = str(self._declare("config", ""))
         record_all = bool(self._declare("record_all", False))
