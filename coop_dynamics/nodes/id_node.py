@@ -428,7 +428,7 @@ def main(args: list[str] | None = None) -> int:
     def spin(node: IdNode) -> int:
         executor, node.executor_kind = make_executor(node, choice[0])
         try:
-            spin_in_bounded_waits(executor, node.executor_kind, node._kick)
+            spin_in_bounded_waits(executor, node.executor_kind, node._kick, context=node.context)
         finally:
             shutdown_executor(executor)
         return 0

@@ -486,7 +486,7 @@ def main(args: list[str] | None = None) -> int:
         executor, node.executor_kind = make_executor(node, choice[0])
         try:
             # bounded waits (the EventsExecutor's spin() busy-waits in rclpy 7.1.6)
-            while not node.finished:
+            while not node.finished and node.context.ok():  # (a SIGINT in a callback shuts the context)
                 executor.spin_once(timeout_sec=0.1)
             node.flush()
             return node.exit_code

@@ -98,8 +98,8 @@ class Kick:
             pass
 
 
-def spin_in_bounded_waits(executor: Any, kind: str, kick: Kick, period: float = 1.0) -> None:
-    """Spin until the context shuts down (then ExternalShutdownException, or KeyboardInterrupt).
+def spin_in_bounded_waits(executor: Any, kind: str, kick: Kick, period: float = 1.0, context: Any = None) -> None:
+    """Spin until ``context`` (or the default context) shuts down (or ExternalShutdownException, KeyboardInterrupt).
 
     The SingleThreadedExecutor spins as usual; the EventsExecutor in waits of at most ``period``
     (``spin_until_future_complete`` of the kick's future), each ended early by ``kick()``.
@@ -107,8 +107,10 @@ def spin_in_bounded_waits(executor: Any, kind: str, kick: Kick, period: float = 
     if kind != "events":
         executor.spin()
         return
+    import rclpy
+
     try:
-        while True:
+        while rclpy.ok(context=context):
             kick.future = Future()
             executor.spin_until_future_complete(kick.future, timeout_sec=period)
     finally:
@@ -173,6 +175,12 @@ def quiet_at_shutdown(node: Any, callback: Callable[..., Any]) -> Callable[..., 
     def wrapped(*args: Any) -> Any:
         try:
             return callback(*args)
+        except KeyboardInterrupt:
+            # SIGINT: rclpy's handler chains to Python's, which raises it inside the callback; the
+            # EventsExecutor would log it as [FATAL] with a traceback. Shut the context down
+            # instead: the spin loops end on it and the node exits 0
+            node.context.try_shutdown()
+            return None
         except Exception:
             if node.context.ok():
                 raise

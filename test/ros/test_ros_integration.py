@@ -43,9 +43,9 @@ def test_a_namespace_moves_the_nodes_topics(start_node, ros_node, paths):
 
 def test_a_reference_in_another_frame_is_refused(start_id_node, system):  # noqa: F811
     node = start_id_node()
-    for frame in ('map', ''):
+    for n, frame in enumerate(('map', ''), start=1):  # one at a time: the topic keeps the last one only
         node.ref_pub.publish(reference_msg(trajectory_reference(system), frame_id=frame))
-    status = node.status('reference', lambda v: count(v, 'rejected.reference.header.frame_id') == 2, timeout=30.0)
+        status = node.status('reference', lambda v: count(v, 'rejected.reference.header.frame_id') == n, timeout=30.0)
     assert status.get('accepted') == 'none', status
     assert "frame 'map'" in node.proc.stderr() and "world frame 'world'" in node.proc.stderr()
     node.ref_pub.publish(reference_msg(trajectory_reference(system), frame_id='world'))
