@@ -51,6 +51,12 @@ id_node:
     # current pose. With a lockstep plant this makes a run reproducible: the plant waits in
     # state 0 while the trajectory's IK runs, and an unstamped trajectory starts at state 0.
     wait_for_reference: false
+    # One topic with every arm's joint states (e.g. joint_states from ros2_control's
+    # joint_state_broadcaster); '' = one topic per arm, <arm>/joint_states. Read-only.
+    joint_states_topic: ''
+    # ros2_control effort forward_command_controllers, one per arm (config order): commands go to
+    # <name>/commands in the config's joint order. Unset = <arm>/effort_commands. Read-only.
+    # effort_controllers: [left_arm_effort_controller, right_arm_effort_controller]
     # Joint-state subscriptions: reliable (no set is lost; reliable publishers only) or sensor_data
     # (best effort: also a driver publishing with the sensor-data QoS gets through). Read-only.
     joint_state_qos: reliable

@@ -168,7 +168,8 @@ def test_the_parameter_table_names_every_distribution_and_the_read_only_ones(pap
     spec = {p.name: p for p in PARAMETERS}
     for method in METHODS:
         assert method in spec["distribution"].description and method in spec["distribution"].constraints
-    assert set(READ_ONLY) == {"config", "reference_topic", "diagnostics_period", "world_frame", "joint_state_qos"}
+    assert set(READ_ONLY) == {"config", "reference_topic", "diagnostics_period", "world_frame", "joint_state_qos",
+                              "joint_states_topic", "effort_controllers"}
     assert spec["joint_weights"].default(paper) == [1.0] * paper.dof
 
 
@@ -268,9 +269,9 @@ def test_config_id_node_yaml_lists_every_parameter_at_its_default(paper):
 
     root = Path(__file__).resolve().parents[1]
     values = yaml.safe_load((root / "config" / "id_node.yaml").read_text())["id_node"]["ros__parameters"]
-    assert set(values) == {p.name for p in PARAMETERS}
+    assert set(values) == {p.name for p in PARAMETERS if p.default(paper) is not None}  # None: unset, commented
     for p in PARAMETERS:
-        assert values[p.name] == p.default(paper), p.name
+        assert values.get(p.name) == p.default(paper), p.name
     readme = (root / "README.md").read_text()
     row = next(line for line in readme.splitlines() if line.startswith("| `id_node` |"))
     missing = [p.name for p in PARAMETERS if not re.search(rf"`{p.name}`", row)]

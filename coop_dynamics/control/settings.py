@@ -29,7 +29,7 @@ class ParameterSpec:
     """One parameter: its default (a function of the system), what it means and what it accepts."""
 
     name: str
-    default: Callable[[System], Any]
+    default: Callable[[System], Any]  # None: a string array, unset by default
     description: str
     constraints: str = ''
     read_only: bool = False
@@ -80,6 +80,13 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
                   'non_physical_torque, whatever envelope_policy says)', '> 1', dynamic_typing=True),
     ParameterSpec('reference_topic', lambda s: 'object/reference', 'object reference topic (latched; relative: moved by the namespace)',
                   read_only=True),
+    ParameterSpec('joint_states_topic', lambda s: '',
+                  "one topic carrying every arm's joint states (e.g. joint_states, what ros2_control's "
+                  "joint_state_broadcaster publishes); '' = one topic per arm, <arm>/joint_states", read_only=True),
+    ParameterSpec('effort_controllers', lambda s: None,
+                  'names of the ros2_control effort forward_command_controllers, one per arm (config order): '
+                  'commands go to <name>/commands (config joint order); unset = <arm>/effort_commands',
+                  'one name per arm', read_only=True),
     ParameterSpec('joint_state_qos', lambda s: 'reliable',
                   'joint-state subscriptions: reliable (matches reliable publishers only; no set is lost) or '
                   'sensor_data (best effort: matches every publisher, as drivers using the sensor-data QoS need)',

@@ -95,6 +95,8 @@ class IdNode(IdNodeTasks, Node):
         descriptor = ParameterDescriptor(description=description, read_only=read_only,
                                          dynamic_typing=dynamic, additional_constraints=constraints)
         try:
+            if default is None:  # a string array, unset by default
+                return self.declare_parameter(name, Parameter.Type.STRING_ARRAY, descriptor).value
             return self.declare_parameter(name, default, descriptor).value
         except Exception as exc:  # rclpy's InvalidParameterTypeException and friends
             raise StartupError(f'parameter {name}: {exc}') from None
@@ -117,6 +119,11 @@ class IdNode(IdNodeTasks, Node):
                                         p.read_only, p.dynamic_typing) for p in PARAMETERS}
         reference_topic = values.pop('reference_topic')
         self.world_frame = str(values.pop('world_frame'))
+        js_topic = str(values.pop('joint_states_topic'))
+        controllers = values.pop('effort_controllers')
+        if controllers is not None and (len(controllers) != len(system.arms) or not all(controllers)):
+            raise StartupError(f'parameter effort_controllers: {list(controllers)!r}: give one controller name per arm '
+                               f'({", ".join(a.name for a in system.arms)})')
         js_qos = values.pop('joint_state_qos')
         if js_qos not in JOINT_STATE_QOS_CHOICES:
             raise StartupError(f'parameter joint_state_qos: {js_qos!r}: use one of {", ".join(JOINT_STATE_QOS_CHOICES)}')
@@ -169,17 +176,23 @@ class IdNode(IdNodeTasks, Node):
         self._serial_tail: Future | None = None  # done when the last started task has finished
         self._cmd_msgs = [effort_command_msg(np.zeros(arm.dof)) for arm in arms]
         self._zero_msgs = [effort_command_msg(np.zeros(arm.dof)) for arm in arms]
-        self._cmd_pubs = [self.create_publisher(Float64MultiArray, f'{arm.name}/effort_commands', COMMAND_QOS)
-                          for arm in arms]
+        command_topics = ([f'{arm.name}/effort_commands' for arm in arms] if controllers is None
+                          else [f'{name}/commands' for name in controllers])
+        self._cmd_pubs = [self.create_publisher(Float64MultiArray, topic, COMMAND_QOS) for topic in command_topics]
         self._wrench_pub = self.create_publisher(WrenchStamped, 'object/internal_wrench', COMMAND_QOS)
         self._wrench_msg = WrenchStamped()
         self._wrench_msg.header.frame_id = self.world_frame
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', _qos(10))
-        self._js_subs = [self.create_subscription(JointState, f'{arm.name}/joint_states',
-                                                  quiet_at_shutdown(self, lambda msg, k=k: self._on_joint_states(k, msg)),
-                                                  JOINT_STATE_QOS if js_qos == 'reliable' else SENSOR_DATA_QOS)
-                         for k, arm in enumerate(arms)]
-        self._drain = True  # False if this rclpy's subscriptions cannot be read directly
+        js_profile = JOINT_STATE_QOS if js_qos == 'reliable' else SENSOR_DATA_QOS
+        if js_topic:  # one message holds every arm's joints: each arm's mapper takes its own, in turn
+            self._js_subs = [self.create_subscription(
+                JointState, js_topic, quiet_at_shutdown(self, self._on_all_joint_states), js_profile)]
+        else:
+            self._js_subs = [self.create_subscription(
+                JointState, f'{arm.name}/joint_states',
+                quiet_at_shutdown(self, lambda msg, k=k: self._on_joint_states(k, msg)), js_profile)
+                for k, arm in enumerate(arms)]
+        self._drain = not js_topic  # False if there is one topic, or this rclpy's queues cannot be read directly
         self.create_subscription(MultiDOFJointTrajectory, reference_topic,  # raw: parsed in the worker
                                  lambda raw: self._serialized(self._on_reference, raw), LATCHED, raw=True)
         service = self.create_service(Trigger, '~/query_capacity', Deferred.marker, qos_profile=SERVICE_QOS)
@@ -241,6 +254,11 @@ class IdNode(IdNodeTasks, Node):
                 continue
             empty, budget = 0, budget - 1
             self._on_joint_state(j, taken)
+
+    def _on_all_joint_states(self, msg: JointState) -> None:
+        """One message with every arm's joints (joint_states_topic): the set is complete after it."""
+        for k in range(self._r):
+            self._on_joint_state(k, msg)
 
     def _on_joint_state(self, k: int, msg: JointState) -> None:
         t_start = time.perf_counter()

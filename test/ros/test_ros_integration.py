@@ -77,3 +77,36 @@ def test_sensor_data_qos_takes_a_best_effort_driver(start_id_node, ros_node, sys
         node.wait_commands(before)
         got += 1
     assert got == 20
+
+
+def test_one_joint_states_topic_in_and_ros2_control_commands_out(start_node, ros_node, system, defaults, paths):
+    """ros2_control's shape: every joint in one /joint_states message (any order, other joints
+    too), commands on each arm's effort forward_command_controller (<name>/commands), config
+    joint order; the torques are the per-arm mode's."""
+    from test_id_node import oracle
+
+    from coop_dynamics.model.kinematics import object_pose
+
+    controllers = ['left_effort_controller', 'right_effort_controller']
+    proc = start_node('id_node', ros_args=['--params-file', str(paths['params']), '-p', f'config:={paths["paper"]}'],
+                      parameters={'joint_states_topic': 'joint_states', 'effort_controllers': controllers})
+    pub = ros_node.create_publisher(JointState, '/joint_states', 100)
+    collected = {c: ros_node.collect(Float64MultiArray, f'/{c}/commands', 100) for c in controllers}
+    got = {c: v[0] for c, v in collected.items()}
+    assert ros_node.wait_for_subscriber(pub, timeout=TIMEOUT), proc.describe()
+    for _, sub in collected.values():
+        assert ros_node.wait_for_publisher(sub, timeout=TIMEOUT), proc.describe()
+    q, dq = system.initial_positions, consistent_rates(system, seed=6)
+    names = list(system.joint_names)
+    order = list(reversed(range(len(names))))  # any order, plus a joint of another device
+    msg = JointState(name=[names[i] for i in order] + ['gripper_finger'],
+                     position=[float(q[i]) for i in order] + [0.01],
+                     velocity=[float(dq[i]) for i in order] + [0.0])
+    msg.header.stamp.sec = 3
+    pub.publish(msg)
+    assert ros_node.wait_for(lambda: all(got[c] for c in controllers), TIMEOUT), proc.describe()
+    p0, r0 = object_pose(system, q)
+    expected = oracle(system, defaults).step(q, dq, p0, r0, np.zeros(6), np.zeros(6)).result.tau
+    tau = np.concatenate([np.asarray(got[c][-1].data) for c in controllers])
+    np.testing.assert_allclose(tau, expected, rtol=0, atol=1e-9)
+    assert len(got[controllers[0]]) == 1 and len(got[controllers[1]]) == 1  # one set: one command per arm
