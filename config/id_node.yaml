@@ -26,6 +26,9 @@ id_node:
     # s: joint states of one set whose stamps differ by more than this are not combined; an
     # arm silent for longer is reported stale on /diagnostics.
     input_timeout: 0.1
+    # s: the arms' joint states pair into one set only if their stamps agree within this (one
+    # control period at 1 kHz); an older state is dropped and the newer wait for their partners.
+    pairing_tolerance: 1.0e-3
     # Arm Jacobian condition number above which a state counts as singular (no torques).
     max_condition: 1.0e+8
     # Largest loop-closure error (m, rad) of a joint-state set; beyond it the set is refused

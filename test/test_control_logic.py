@@ -13,7 +13,7 @@ import pytest
 
 from coop_dynamics.control.controller import Controller
 from coop_dynamics.control.jobs import JobError, JobRunner, run_job
-from coop_dynamics.control.pairing import COMPLETE, PENDING, UNPAIRED, JointStateSets
+from coop_dynamics.control.pairing import COMPLETE, LAGGING, PAIRED, PENDING, STALE, UNPAIRED, JointStateSets
 from coop_dynamics.control.reference_schedule import ReferenceSchedule, accepted_reference, unit_quaternion_matrix
 from coop_dynamics.control.settings import PARAMETERS, READ_ONLY, validate_settings
 from coop_dynamics.control.status import TimingWindow, WarnThrottle, capacity_status
@@ -41,8 +41,8 @@ def test_a_set_completes_when_every_arm_has_sent_and_lands_in_place():
     assert sets.store(1, [7, 8, 9], [1, 1, 1], 10.002, "s1") == COMPLETE
     np.testing.assert_array_equal(sets.q, [1, 2, 3, 7, 8, 9])
     np.testing.assert_array_equal(sets.dq, [4, 5, 6, 1, 1, 1])
-    t, consistent = sets.take(timeout=0.005)
-    assert t == 10.002 and consistent
+    t, pairing = sets.take(tolerance=0.005, timeout=0.1)
+    assert t == 10.002 and pairing == PAIRED
     assert sets.newest_stamp_object() == "s1"
     assert sets.waiting_for() == [0, 1]  # the next set starts empty
 
@@ -53,8 +53,23 @@ def test_a_replaced_state_is_unpaired_and_a_wide_set_is_stale():
     assert sets.store(0, [0, 0, 0], [0, 0, 0], 1.001) == UNPAIRED
     assert sets.unpaired == [1, 0]
     assert sets.store(1, [0, 0, 0], [0, 0, 0], 1.2) == COMPLETE
-    t, consistent = sets.take(timeout=0.1)
-    assert t == 1.2 and not consistent  # 0.199 s apart > 0.1 s
+    t, pairing = sets.take(tolerance=0.001, timeout=0.1)
+    assert t == 1.2 and pairing == STALE  # 0.199 s apart > 0.1 s
+
+
+def test_states_pair_by_stamp_never_across_the_tolerance():
+    """Issue 11: states 5 ms apart were combined (1.3e-4 N m error). Now the older is dropped and
+    the newer waits for its partner with a matching stamp."""
+    sets = _sets()
+    sets.store(0, [1, 1, 1], [0, 0, 0], 2.000)
+    assert sets.store(1, [2, 2, 2], [0, 0, 0], 2.005) == COMPLETE
+    t, pairing = sets.take(tolerance=0.001, timeout=0.1)
+    assert pairing == LAGGING and sets.unpaired == [1, 0]
+    assert sets.waiting_for() == [0]  # arm 2's state at 2.005 waits
+    assert sets.store(0, [3, 3, 3], [0, 0, 0], 2.005) == COMPLETE  # its partner
+    t, pairing = sets.take(tolerance=0.001, timeout=0.1)
+    assert t == 2.005 and pairing == PAIRED
+    np.testing.assert_array_equal(sets.q, [3, 3, 3, 2, 2, 2])  # the two states of 2.005, not 2.000's
 
 
 def test_an_invalid_message_unfreshes_its_arm():

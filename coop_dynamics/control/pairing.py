@@ -1,9 +1,10 @@
 """Joint-state sets: pairing one state per arm into the set a control step runs on, and the silence watch.
 
 The id_node computes one command per *complete* set: every arm has delivered a fresh state since
-the last step. A state that replaces the same arm's previous one before the others arrived is
-counted ``unpaired`` (only one command per set). A set whose stamps spread over more than the
-input timeout is ``stale``. An arm that sends nothing for longer than the timeout (wall clock) is
+the last step, and their stamps agree within the pairing tolerance (states are paired by stamp,
+never across it: an older state is dropped and the newer ones wait for their partners). A state
+that replaces the same arm's previous one before the others arrived is counted ``unpaired``
+(only one command per set). A set whose stamps spread over more than the input timeout is ``stale``. An arm that sends nothing for longer than the timeout (wall clock) is
 ``silent``, reported once per silence, and may restart its clock when it resumes.
 
 No ROS: stamps are seconds, times ``time.monotonic()`` values; the stamp objects of the messages
@@ -17,6 +18,8 @@ import numpy as np
 
 #: what :meth:`JointStateSets.store` says about a state
 PENDING, COMPLETE, UNPAIRED = 'pending', 'complete', 'unpaired'
+#: what :meth:`JointStateSets.take` says about a complete set
+PAIRED, LAGGING, STALE = 'paired', 'lagging', 'stale'
 
 
 class JointStateSets:
@@ -70,13 +73,29 @@ class JointStateSets:
         self._n_fresh += 1
         return COMPLETE if self._n_fresh == self.r else PENDING
 
-    def take(self, timeout: float) -> tuple[float, bool]:
-        """Start the next set; the set's time (its newest stamp) and whether its stamps agree within ``timeout``."""
+    def take(self, tolerance: float, timeout: float) -> tuple[float, str]:
+        """The complete set's time (its newest stamp) and how its stamps pair.
+
+        :data:`PAIRED`: every stamp within ``tolerance`` of the newest; the next set starts.
+        :data:`LAGGING`: some states are older than that (but within ``timeout``): they are dropped
+        (counted unpaired) and the newest ones wait for partners with matching stamps, so states
+        are never combined across the tolerance. :data:`STALE`: the stamps spread over more than
+        ``timeout``; the next set starts.
+        """
         stamps = self.stamps
-        self.fresh = [False] * self.r
-        self._n_fresh = 0
         newest = max(stamps)
-        return newest, newest - min(stamps) <= timeout
+        spread = newest - min(stamps)
+        if spread <= tolerance or spread > timeout:
+            self.fresh = [False] * self.r
+            self._n_fresh = 0
+            return newest, PAIRED if spread <= tolerance else STALE
+        keep = [newest - s <= tolerance for s in stamps]
+        for k, kept in enumerate(keep):
+            if not kept:
+                self.unpaired[k] += 1
+        self.fresh = keep
+        self._n_fresh = sum(keep)
+        return newest, LAGGING
 
     def newest_stamp_object(self) -> Any:
         """The stamp object of the set's newest state."""

@@ -58,6 +58,10 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec('input_timeout', lambda s: 0.1,
                   's: max stamp spread within a joint-state set; an arm silent this long is stale',
                   '> 0', dynamic_typing=True),
+    ParameterSpec('pairing_tolerance', lambda s: 1e-3,
+                  's: joint states of the arms pair into one set only if their stamps agree within this (one '
+                  'control period at 1 kHz); an older state is dropped and the newer wait for partners', '>= 0',
+                  dynamic_typing=True),
     ParameterSpec('max_condition', lambda s: 1e8, 'arm Jacobian condition number treated as singular',
                   '> 1', dynamic_typing=True),
     ParameterSpec('payload', lambda s: s.payload, 'what the capacity service calls payload',
@@ -117,6 +121,7 @@ class Settings:
     envelope_policy: str
     max_torque_ratio: float
     max_stamp_jump: float
+    pairing_tolerance: float
 
 
 def numbers(name: str, value: Any) -> float | list[float]:
@@ -188,6 +193,7 @@ def validate_settings(controller: Controller, values: dict[str, Any]) -> Setting
                          f'matter), got {weights!r}')
     torque_ratio = positive('max_torque_ratio', values['max_torque_ratio'], 1.0)
     stamp_jump = nonnegative('max_stamp_jump', values['max_stamp_jump'])
+    pairing = nonnegative('pairing_tolerance', values['pairing_tolerance'])
     method = values['distribution']
     if not isinstance(method, str):
         raise ValueError(f'distribution must be a string, got {method!r}')
@@ -196,4 +202,4 @@ def validate_settings(controller: Controller, values: dict[str, Any]) -> Setting
     controller.configure(method=method, weights=weights, kp=kp, kd=kd)  # atomic; ValueError names it
     controller.max_condition = max_cond
     return Settings(controller.method, controller.weights, controller.kp, controller.kd, timeout, max_cond,
-                    payload, policy, wait, loop_tolerance, envelope, torque_ratio, stamp_jump)
+                    payload, policy, wait, loop_tolerance, envelope, torque_ratio, stamp_jump, pairing)

@@ -30,7 +30,7 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 from coop_dynamics.control import status as st
 from coop_dynamics.control.controller import Controller
 from coop_dynamics.control.jobs import JobRunner
-from coop_dynamics.control.pairing import COMPLETE, UNPAIRED, JointStateSets
+from coop_dynamics.control.pairing import COMPLETE, PAIRED, STALE, UNPAIRED, JointStateSets
 from coop_dynamics.control.reference_schedule import ReferenceSchedule
 from coop_dynamics.control.settings import (JOINT_STATE_QOS_CHOICES, PARAMETERS, READ_ONLY, positive,
                                            validate_settings)
@@ -284,10 +284,14 @@ class IdNode(IdNodeTasks, Node):
     def _compute(self, t_start: float) -> None:
         """One control step on the complete set."""
         sets, s, counters = self._sets, self._settings, self._counters
-        t_js, consistent = sets.take(s.input_timeout)
-        if not consistent:
-            self._reject('stale', 'joint states of one set are more than input_timeout apart '
-                         f'(stamps {sets.stamps}); waiting for a consistent set')
+        t_js, pairing = sets.take(s.pairing_tolerance, s.input_timeout)
+        if pairing != PAIRED:
+            if pairing == STALE:
+                self._reject('stale', 'joint states of one set are more than input_timeout apart '
+                             f'(stamps {sets.stamps}); waiting for a consistent set')
+            else:  # older states dropped, the newer wait for partners with matching stamps
+                self._warn('pairing', f'joint-state stamps {sets.stamps} differ by more than pairing_tolerance '
+                           f'{s.pairing_tolerance:g} s: the older dropped, waiting for matching stamps')
             return
         q, dq = sets.q, sets.dq
         if self._schedule.accepted is None and s.wait_for_reference:
