@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
+import launch_utils
 from test_hardening_id_node import Stamps, count, start_id_node  # noqa: F401 (a fixture)
 from test_id_node import consistent_rates, trajectory_reference
 
@@ -68,6 +69,17 @@ def test_sensor_data_qos_takes_a_best_effort_driver(start_id_node, ros_node, sys
         assert ros_node.wait_for_subscriber(pub, timeout=TIMEOUT)
     q, dq = system.initial_positions, consistent_rates(system, seed=4)
     stamp = Stamps()
+    # best effort: a sample sent before the reader has matched this writer is dropped (nothing
+    # resends it), so the first set is sent until it is answered
+    t0 = stamp()
+    warm = node.command_counts()
+
+    def answered_first() -> bool:
+        for k, pub in enumerate(pubs):
+            pub.publish(node.joint_state(k, q, dq, t0))
+        return node.ros.wait_for(lambda: all(c > n for c, n in zip(node.command_counts(), warm)), 0.2)
+
+    assert launch_utils.wait_for(answered_first, TIMEOUT), node.proc.describe()
     got = 0
     for _ in range(20):
         before = node.command_counts()
