@@ -16,6 +16,7 @@ from coop_dynamics.io import bag_writer, cache
 from coop_dynamics.io.bag_writer import BagWriter
 from coop_dynamics.errors import RecordingError
 from coop_dynamics.nodes import recorder_node, reference_node  # noqa: E402  (needs rclpy)
+from fakes import FillingFile  # noqa: E402
 
 DURATION, SAMPLE_DT = 0.05, 0.01
 
@@ -243,23 +244,9 @@ def test_the_recorder_skips_topics_of_unknown_packages_with_a_warning(tmp_path):
 # ------------------------------------------------------------------ recorder: the final count
 
 
-class _FillingFile:
-    def __init__(self, real, limit):
-        self._real, self._left = real, limit
-
-    def write(self, data):
-        if len(data) > self._left:
-            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
-        self._left -= len(data)
-        return self._real.write(data)
-
-    def __getattr__(self, name):
-        return getattr(self._real, name)
-
-
 def test_final_count_after_a_failed_write_is_what_is_on_disk(tmp_path, monkeypatch):
     real_open = open
-    monkeypatch.setattr(bag_writer, "open", lambda p, mode="r", *a, **k: _FillingFile(real_open(p, mode, *a, **k), 40_000)
+    monkeypatch.setattr(bag_writer, "open", lambda p, mode="r", *a, **k: FillingFile(real_open(p, mode, *a, **k), 40_000)
                         if "x" in mode else real_open(p, mode, *a, **k), raising=False)
     w = BagWriter(tmp_path / "full", chunk_size=4000)
     w.add_topic("/a", "std_msgs/msg/Float64MultiArray")

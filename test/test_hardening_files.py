@@ -9,7 +9,6 @@ claims more than it holds.
 from __future__ import annotations
 
 import copy
-import errno
 import os
 import time
 
@@ -26,6 +25,7 @@ from coop_dynamics.dynamics.simulation import simulate
 from coop_dynamics.load.capacity import MAX_BEST_SAMPLES, best_capacity, load_capacity
 from coop_dynamics.model.config import MAX_ARMS, system_from_dict
 from coop_dynamics.model.safe_yaml import MAX_YAML_ALIASES, load_yaml, load_yaml_file
+from fakes import FillingFile  # noqa: E402
 
 NAMES = paper_system().joint_names
 pytestmark = pytest.mark.filterwarnings("ignore::RuntimeWarning")  # overflow on the way to a refusal
@@ -105,32 +105,10 @@ def test_csv_writer_never_writes_a_non_finite_value(tmp_path):
 # ------------------------------------------------------------------ write errors
 
 
-class _FillingFile:
-    """A file object that fails with ENOSPC after ``limit`` bytes (a full disk)."""
-
-    def __init__(self, real, limit):
-        self._real, self._left = real, limit
-
-    def write(self, data):
-        if len(data) > self._left:
-            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
-        self._left -= len(data)
-        return self._real.write(data)
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self._real.close()
-
-    def __getattr__(self, name):
-        return getattr(self._real, name)
-
-
 @pytest.mark.parametrize("command", ["simulate", "paper"])
 def test_full_disk_names_the_file_and_leaves_no_truncated_file(tmp_path, capsys, monkeypatch, command):
     real = os.fdopen
-    monkeypatch.setattr(atomic.os, "fdopen", lambda fd, *a, **k: _FillingFile(real(fd, *a, **k), 5000))
+    monkeypatch.setattr(atomic.os, "fdopen", lambda fd, *a, **k: FillingFile(real(fd, *a, **k), 5000))
     if command == "simulate":
         target = tmp_path / "run.csv"
         code, _, err = _run(capsys, "simulate", "--quiet", "--duration", "0.2", "--out", str(target))

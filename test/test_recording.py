@@ -45,6 +45,7 @@ from coop_dynamics.io import bag_reader, bag_recover, bag_schema, bag_writer  # 
 from coop_dynamics.errors import RecordingError  # noqa: E402
 from coop_dynamics.io.bag_writer import BagWriter  # noqa: E402
 from coop_dynamics.cli.bag import main as cli_main  # noqa: E402
+from fakes import FillingFile  # noqa: E402
 
 JS = "sensor_msgs/msg/JointState"
 FMA = "std_msgs/msg/Float64MultiArray"
@@ -572,22 +573,6 @@ def test_existing_path_and_bad_arguments(tmp_path):
         w.write("/a", b"\x00\x01\x00\x00", T0)
 
 
-class _FillingFile:
-    """A file object that fails with ENOSPC once ``limit`` bytes were written."""
-
-    def __init__(self, real, limit):
-        self._real, self._left = real, limit
-
-    def write(self, data):
-        if len(data) > self._left:
-            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
-        self._left -= len(data)
-        return self._real.write(data)
-
-    def __getattr__(self, name):
-        return getattr(self._real, name)
-
-
 def _fill_until_error(w):
     payload = serialize_message(joint_state(7))
     with pytest.raises(RecordingError) as info:
@@ -600,7 +585,7 @@ def _fill_until_error(w):
 
 def test_disk_full_simulated(tmp_path, monkeypatch):
     real_open = open
-    monkeypatch.setattr(bag_writer, "open", lambda p, mode="r", *a, **k: _FillingFile(real_open(p, mode, *a, **k), 60_000)
+    monkeypatch.setattr(bag_writer, "open", lambda p, mode="r", *a, **k: FillingFile(real_open(p, mode, *a, **k), 60_000)
                         if "x" in mode else real_open(p, mode, *a, **k), raising=False)
     w = BagWriter(tmp_path / "full")
     w.add_topic("/js", JS)

@@ -93,6 +93,18 @@ def _split(args: argparse.Namespace) -> str | None:
     return args.split
 
 
+def _trajectory_inputs(args: argparse.Namespace) -> tuple[System, Any, Any, str | None]:
+    """What ``inverse`` and ``capacity`` read: the system, the joint trajectory (its loop checked),
+    the weights and the zero-internal split."""
+    from coop_dynamics.io.csvio import read_trajectory
+    from coop_dynamics.model.kinematics import check_loop_closure
+
+    system = _load(args)
+    traj = read_trajectory(args.trajectory, system.joint_names)
+    check_loop_closure(system, traj.q, args.loop_tolerance)
+    return system, traj, _parse_weights(args.weights, system), _split(args)
+
+
 def _load(args: argparse.Namespace) -> System:
     path = args.config or default_config_path()
     return load_system(path)
@@ -120,16 +132,11 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
 
 def cmd_inverse(args: argparse.Namespace) -> int:
-    from coop_dynamics.io.csvio import read_trajectory, write_torques
+    from coop_dynamics.io.csvio import write_torques
     from coop_dynamics.load.distribution import energy_cost
     from coop_dynamics.load.inverse import inverse_dynamics
-    from coop_dynamics.model.kinematics import check_loop_closure
 
-    system = _load(args)
-    traj = read_trajectory(args.trajectory, system.joint_names)
-    check_loop_closure(system, traj.q, args.loop_tolerance)
-    weights = _parse_weights(args.weights, system)
-    split = _split(args)
+    system, traj, weights, split = _trajectory_inputs(args)
     res = inverse_dynamics(system, traj.q, traj.dq, traj.ddq, args.method, weights,
                            internal_force_bound=args.force_bound, internal_moment_bound=args.moment_bound, split=split)
     with np.errstate(over="ignore", invalid="ignore"):
@@ -143,16 +150,8 @@ def cmd_inverse(args: argparse.Namespace) -> int:
     return 0
 
 
-
 def cmd_capacity(args: argparse.Namespace) -> int:
-    from coop_dynamics.io.csvio import read_trajectory
-    from coop_dynamics.model.kinematics import check_loop_closure
-
-    system = _load(args)
-    traj = read_trajectory(args.trajectory, system.joint_names)
-    check_loop_closure(system, traj.q, args.loop_tolerance)
-    weights = _parse_weights(args.weights, system)
-    split = _split(args)
+    system, traj, weights, split = _trajectory_inputs(args)
     report = capacity_report(system, traj, args.method, weights, args.payload, args.force_bound, args.moment_bound,
                              split=split)
     if args.json:

@@ -54,7 +54,8 @@ EXECUTOR_ENV = 'COOP_ID_NODE_EXECUTOR'
 #: joint-state messages one callback takes from the arms' queues (besides its own) before it
 #: returns to the executor (timers, parameters, the reference)
 DRAIN_LIMIT = 40
-#: s a joint-state stamp may lie ahead of the node's clock (sim time: /clock arrives with the states)
+#: s a joint-state stamp may lie ahead of the node's clock (sim time: /clock arrives with the states);
+#: the clock is read every WATCHDOG_PERIOD, so up to that much more passes
 FUTURE_TOLERANCE = 1.0
 
 
@@ -170,6 +171,8 @@ class IdNode(IdNodeTasks, Node):
         self._capacity_busy = 0
         self._jobs = JobRunner(on_fallback=lambda text: self.get_logger().warn(text))
         self._clock = self.get_clock()
+        self._not_after: float | None = None  # a stamp beyond this is refused (see _refresh_not_after)
+        self._refresh_not_after()
 
         self.executor_kind = 'single'  # set by main()
         self._kick = Kick()
@@ -265,9 +268,8 @@ class IdNode(IdNodeTasks, Node):
         sets = self._sets
         if sets.arrived(k, time.monotonic(), self._settings.input_timeout):
             self._mappers[k].reset_stamp()  # after a silence the stream may restart its clock
-        now_ns = self._clock.now().nanoseconds  # a stamp beyond now + FUTURE_TOLERANCE is refused
         try:
-            q, dq, _, stamp = self._mappers[k].convert(msg, not_after=now_ns * 1e-9 + FUTURE_TOLERANCE if now_ns else None)
+            q, dq, _, stamp = self._mappers[k].convert(msg, not_after=self._not_after)
         except InvalidJointState as exc:
             sets.discard(k, exc.field == 'header.stamp')
             self._reject('joint_state.' + exc.field, f'{self.system.arms[k].name}: {exc}')
@@ -374,8 +376,16 @@ class IdNode(IdNodeTasks, Node):
                 pub.publish(msg)
             self._counters.policy_publishes += 1
 
+    def _refresh_not_after(self) -> None:
+        """The latest joint-state stamp accepted: the node's clock + FUTURE_TOLERANCE (None while the
+        clock reads 0, e.g. sim time before /clock). Read every WATCHDOG_PERIOD, not per message: a
+        ``Clock.now()`` costs ~9 us here, half a control step."""
+        now_ns = self._clock.now().nanoseconds
+        self._not_after = now_ns * 1e-9 + FUTURE_TOLERANCE if now_ns else None
+
     def _watchdog(self) -> None:
         """Report every arm silent for more than input_timeout (once per silence)."""
+        self._refresh_not_after()
         now, timeout, arms = time.monotonic(), self._settings.input_timeout, self.system.arms
         for k in self._sets.newly_silent(now, timeout):
             quiet = self._sets.quiet(now, timeout)
