@@ -277,6 +277,39 @@ def test_condition_number_equals_numpy():
     assert kernel._ck.condition_number(np.diag([1.0, 2.0, 0.0]).ravel(), 3, 3) == np.inf
 
 
+def test_warm_started_condition_numbers_equal_numpy_along_a_motion():
+    """The control step's Jacobian SVD starts from the last call's singular vectors: along a motion, after a
+    jump across the workspace and after a singular state, every condition number equals numpy's and every
+    torque a cold controller's (a new one per sample)."""
+    for system in (SYSTEMS["two_pandas"](), paper_system()):
+        warm = Controller(system, "optimal", kp=50.0, kd=10.0, max_condition=1e6)
+        rng = np.random.default_rng(12)
+        q0 = system.initial_positions
+        states = [q0 + 1e-3 * k * np.sin(np.arange(system.dof) + k) for k in range(12)]
+        states.append(q0 + rng.normal(size=system.dof) * 0.3)  # a jump: the warm start is far off
+        singular = q0.copy()
+        singular[:system.arms[0].dof] = 0.0  # arm1 stretched out straight: its Jacobian loses rank
+        states += [singular, q0, q0 + 1e-3]
+        conds = []
+        for q in states:
+            dq = rng.normal(size=system.dof) * 0.1
+            p, rot = object_pose(system, q)
+            args = (q, dq, p, rot, np.zeros(6), np.zeros(6))
+            cold = Controller(system, "optimal", kp=50.0, kd=10.0, max_condition=1e6)
+            jac = [chain_terms(system, q, dq).jacobians[k] for k in range(len(system.arms))]
+            expected = max(float(np.linalg.cond(j)) for j in jac)
+            if expected >= 1e6:
+                with pytest.raises(SingularConfigurationError):
+                    warm.step(*args)
+                continue
+            got, ref = warm.step(*args), cold.step(*args)
+            assert got.jacobian_condition == pytest.approx(expected, rel=1e-9)
+            assert got.jacobian_condition == pytest.approx(ref.jacobian_condition, rel=1e-12)
+            _close(got.result.tau, ref.result.tau, 1e-12, "tau")
+            conds.append(got.jacobian_condition)
+        assert len(conds) == len(states) - 1 and len(set(conds)) > 5  # the singular state refused, the rest moved
+
+
 def test_workspaces_are_independent_across_threads():
     """Pinocchio's model/data split: two threads with payloads 18.84 kg and 50 kg give exactly the serial results."""
     system = paper_system()

@@ -19,7 +19,8 @@ from coop_dynamics.dynamics.closed_chain import ChainTerms, chain_terms
 from coop_dynamics.load.distribution import METHODS, InverseDynamicsResult
 from coop_dynamics.load.inverse import inverse_dynamics
 from coop_dynamics.errors import SingularConfigurationError
-from coop_dynamics.dynamics.kernel import Workspace, bounded_settings, control_layout, control_settings, workspace_for
+from coop_dynamics.dynamics.kernel import (Workspace, bounded_settings, control_layout, control_settings, warm_state,
+                                           workspace_for)
 from coop_dynamics.model.system import System
 from coop_dynamics.model.rotations import rotation_log
 
@@ -143,8 +144,11 @@ class Controller:
         self.internal_force_bound: float | None = None
         self.internal_moment_bound: float | None = None
         # the compiled kernel when it is built (coop_dynamics.dynamics.kernel), else the numpy reference
-        self._ws = workspace_for(system)
+        shared = workspace_for(system)
+        # its own workspace: the warm start of the Jacobians' SVD is state of this controller alone
+        self._ws = None if shared is None else shared.model.workspace()
         if self._ws is not None:
+            self._warm = warm_state(self._ws.model)
             self._layouts = {m: _output_slices(self._ws.model, m) for m in METHODS}
             self._settings = np.zeros(16 + system.dof)  # control_settings, written by configure
         self.configure(method=method, weights=weights, kp=kp, kd=kd)
@@ -243,7 +247,7 @@ class Controller:
         size, sl = self._layouts[method]
         out = np.empty(size)
         code = ws.control_step(q, dq, ref_position, ref_rotation, ref_velocity, ref_acceleration, settings,
-                               method, out)
+                               method, out, self._warm)
         if code == 5:
             raise SingularConfigurationError(f"J[{self.system.arms[int(out[sl[11]][1])].name}]", float(out[sl[11]][0]))
         if code == 6:

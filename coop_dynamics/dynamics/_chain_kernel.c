@@ -52,6 +52,8 @@
 #define ARM_HEAD 37
 #define LINK 30
 #define PAYLOAD 10
+#define WARM_SVD 37         /* per arm in control_step's warm state: [k, V (k x k, k <= 6)] */
+#define RELEASE_GIL_FROM 16  /* samples x payloads of a call from which it lets the GIL go */
 
 enum { OK = 0, SINGULAR_BLOCK = 1, SINGULAR_SCHUR = 2, BAD_SIZES = 3, NON_FINITE = 4, SINGULAR_JACOBIAN = 5,
        SINGULAR_GQG = 6, SINGULAR_INERTIAL = 7 };
@@ -73,6 +75,7 @@ typedef struct {
     double M[MAXN][MAXN];     /* I_m */
     double re[MAXN];          /* Re_m */
     double jdq[6], ve[6];     /* J-dot q-dot, end-effector twist */
+    double w[MAXN][3], al[MAXN][3], ac[MAXN][3];  /* link angular velocity, and at ddq = 0 angular and COM acceleration */
 } Arm;
 
 typedef struct {
@@ -221,18 +224,37 @@ static int lu_solve(int n, double *a, int lda, double *b)
 
 /* 2-norm condition number of a rows x cols matrix (row-major, leading dimension lda) by a one-sided
  * Jacobi SVD (Demmel-Veselic) of the matrix or its transpose, whichever has fewer columns */
-static double condition_number(int rows, int cols, const double *a, int lda)
+static double condition_number_from(int rows, int cols, const double *a, int lda, double *warm)
 {
     double b[MAXN > 6 ? MAXN : 6][MAXN > 6 ? MAXN : 6]; /* columns of B: b[column][row] */
+    double a0[MAXN > 6 ? MAXN : 6][MAXN > 6 ? MAXN : 6];
     int m, k;
     if (cols <= rows) {
         m = rows; k = cols;
         for (int j = 0; j < k; j++)
-            for (int i = 0; i < m; i++) b[j][i] = a[i * lda + j];
+            for (int i = 0; i < m; i++) a0[j][i] = a[i * lda + j];
     } else {
         m = cols; k = rows;
         for (int j = 0; j < k; j++)
-            for (int i = 0; i < m; i++) b[j][i] = a[j * lda + i];
+            for (int i = 0; i < m; i++) a0[j][i] = a[j * lda + i];
+    }
+    /* warm start: B = A V with the last call's orthogonal V (k x k, row-major), which leaves the singular
+     * values as they are and makes B's columns nearly orthogonal when A moved little */
+    double *V = warm && k <= 6 ? warm + 1 : NULL;
+    if (V && warm[0] == (double)k) {
+        for (int j = 0; j < k; j++)
+            for (int i = 0; i < m; i++) {
+                double v = 0.0;
+                for (int l = 0; l < k; l++) v += a0[l][i] * V[l * k + j];
+                b[j][i] = v;
+            }
+    } else {
+        memcpy(b, a0, sizeof b);
+        if (V) {
+            for (int i = 0; i < k * k; i++) V[i] = 0.0;
+            for (int i = 0; i < k; i++) V[i * k + i] = 1.0;
+            warm[0] = k;
+        }
     }
     for (int sweep = 0; sweep < 60; sweep++) {
         int rotated = 0;
@@ -252,6 +274,12 @@ static double condition_number(int rows, int cols, const double *a, int lda)
                     b[p][i] = c * x - s * y;
                     b[q][i] = s * x + c * y;
                 }
+                if (V)
+                    for (int i = 0; i < k; i++) {
+                        double x = V[i * k + p], y = V[i * k + q];
+                        V[i * k + p] = c * x - s * y;
+                        V[i * k + q] = s * x + c * y;
+                    }
             }
         if (!rotated) break;
     }
@@ -263,7 +291,13 @@ static double condition_number(int rows, int cols, const double *a, int lda)
         if (v > smax) smax = v;
         if (v < smin) smin = v;
     }
+    if (V && !(smin > 0.0 && isfinite(smax))) warm[0] = 0.0;  /* a rank-deficient or non-finite A: start cold next */
     return smin > 0.0 ? smax / smin : INFINITY;
+}
+
+static double condition_number(int rows, int cols, const double *a, int lda)
+{
+    return condition_number_from(rows, cols, a, lda, NULL);
 }
 
 /* rotation vector of a rotation matrix (the reference's rotation_log, same branches) */
@@ -319,7 +353,11 @@ static int unpack(const double *c, Py_ssize_t len, Model *k)
     return OK;
 }
 
-/* One arm: kinematics, and with dyn the Gibbs-Appell terms I_m, Re_m (gibbs_appell.arm_dynamics). */
+/* what arm_compute / chain_compute compute besides the kinematics (FK, J, J-dot q-dot, the ddq = 0 recursion) */
+enum { ARM_KINEMATICS = 0, ARM_FORWARD = 1, ARM_INVERSE = 2 };
+
+/* One arm: kinematics, and with dyn = ARM_FORWARD the Gibbs-Appell terms I_m, Re_m (gibbs_appell.arm_dynamics),
+ * with ARM_INVERSE only the links' world inertias (what arm_torques needs). */
 static void arm_compute(const double *ac, const double *q, const double *dq, const double *g, Arm *A, int dyn)
 {
     const int n = (int)ac[0];
@@ -361,7 +399,7 @@ static void arm_compute(const double *ac, const double *q, const double *dq, con
         }
     }
     /* forward recursion at ddq = 0 (kinematics.propagate_motion): the base accelerates upward by -g */
-    double w[MAXN][3], al[MAXN][3], ac_[MAXN][3];
+    double (*w)[3] = A->w, (*al)[3] = A->al, (*ac_)[3] = A->ac;
     double wp[3] = {0, 0, 0}, alp[3] = {0, 0, 0}, ap[3] = {-g[0], -g[1], -g[2]};
     for (int i = 0; i < n; i++) {
         double zq[3] = {A->z[i][0] * dq[i], A->z[i][1] * dq[i], A->z[i][2] * dq[i]}, t[3], u[3];
@@ -397,6 +435,7 @@ static void arm_compute(const double *ac, const double *q, const double *dq, con
     }
     if (!dyn) return;
     for (int i = 0; i < n; i++) congruence3(A->R[i], links + LINK * i + 19, A->Iw[i]);
+    if (dyn == ARM_INVERSE) return;  /* arm_torques does the rest for a given ddq, in O(n) */
     /* gradient of S at ddq = 0, tip to base: dS/dddq_j = z_j . sum_{i>=j} [n_i + (c_i - p_j) x f_i],
      * f_i = m_i a_ci, n_i = I_i alpha_i + w_i x I_i w_i; Re_m = -dS/dddq */
     double F[3] = {0, 0, 0}, Nm[3] = {0, 0, 0};
@@ -447,6 +486,55 @@ static void arm_compute(const double *ac, const double *q, const double *dq, con
             A->M[j][k] = v;
             A->M[k][j] = v;
         }
+    }
+}
+
+/* The arm's torques I_m ddq - Re_m for the joint accelerations ddq, without I_m: the gradient of the Gibbs
+ * function S at the actual ddq (paper eq. 10, dS/dddq_j = z_j . sum_{i>=j} [n_i + (c_i - p_j) x f_i]).
+ * The link accelerations are the ddq = 0 recursion of arm_compute plus their part linear in ddq, itself
+ * recursive: alpha''_i = alpha''_{i-1} + z_i ddq_i, a''_{O,i} = a''_{O,i-1} + alpha''_{i-1} x (p_i - p_{i-1}),
+ * a''_{c,i} = a''_{O,i} + alpha''_i x (c_i - p_i). O(n), as Pinocchio's rnea; needs arm_compute(ARM_INVERSE). */
+static void arm_torques(const double *ac, const Arm *A, const double *ddq, double *tau)
+{
+    const int n = A->n;
+    const double *links = ac + ARM_HEAD;
+    double al[MAXN][3], acc[MAXN][3], aD[3] = {0, 0, 0}, oD[3] = {0, 0, 0};
+    for (int i = 0; i < n; i++) {
+        double t[3];
+        if (i > 0) {
+            const double dd[3] = {A->p[i][0] - A->p[i - 1][0], A->p[i][1] - A->p[i - 1][1], A->p[i][2] - A->p[i - 1][2]};
+            cross3(aD, dd, t);
+            for (int x = 0; x < 3; x++) oD[x] += t[x];
+        }
+        for (int x = 0; x < 3; x++) aD[x] += A->z[i][x] * ddq[i];
+        const double rc[3] = {A->c[i][0] - A->p[i][0], A->c[i][1] - A->p[i][1], A->c[i][2] - A->p[i][2]};
+        cross3(aD, rc, t);
+        for (int x = 0; x < 3; x++) {
+            al[i][x] = A->al[i][x] + aD[x];
+            acc[i][x] = A->ac[i][x] + oD[x] + t[x];
+        }
+    }
+    double F[3] = {0, 0, 0}, Nm[3] = {0, 0, 0};
+    for (int i = n - 1; i >= 0; i--) {
+        const double m = links[LINK * i + 15];
+        double f[3] = {m * acc[i][0], m * acc[i][1], m * acc[i][2]}, iw[3], ia[3], t[3];
+        mv3(A->Iw[i], A->w[i], iw);
+        mv3(A->Iw[i], al[i], ia);
+        cross3(A->w[i], iw, t);
+        if (i < n - 1) {
+            const double dd[3] = {A->p[i + 1][0] - A->p[i][0], A->p[i + 1][1] - A->p[i][1], A->p[i + 1][2] - A->p[i][2]};
+            double u[3];
+            cross3(dd, F, u);
+            for (int x = 0; x < 3; x++) Nm[x] += u[x];
+        }
+        const double rc[3] = {A->c[i][0] - A->p[i][0], A->c[i][1] - A->p[i][1], A->c[i][2] - A->p[i][2]};
+        double u[3];
+        cross3(rc, f, u);
+        for (int x = 0; x < 3; x++) {
+            Nm[x] += ia[x] + t[x] + u[x];
+            F[x] += f[x];
+        }
+        tau[i] = dot3(A->z[i], Nm);
     }
 }
 
@@ -1254,18 +1342,10 @@ static int inverse_dynamics(const Model *k, const double *objs, int P, const dou
     for (int i = 0; i < N; i++)
         if (!(isfinite(q[i]) && isfinite(dq[i]) && isfinite(ddq[i]))) return NON_FINITE;
     Chain C;
-    chain_compute(k, objs, q, dq, &C, 1);
+    chain_compute(k, objs, q, dq, &C, ARM_INVERSE);
     double tau_arm[MAXJ], lo[MAXJ], hi[MAXJ];
-    for (int a = 0; a < k->r; a++) {
-        const Arm *A = &C.arm[a];
-        const int o = k->off[a];
-        for (int i = 0; i < A->n; i++) {
-            double v = -A->re[i];
-            for (int j = 0; j < A->n; j++) v += A->M[i][j] * ddq[o + j];
-            tau_arm[o + i] = v;
-        }
-    }
-    envelope(k, dq, lo, hi);
+    for (int a = 0; a < k->r; a++) arm_torques(k->arm[a], &C.arm[a], ddq + k->off[a], tau_arm + k->off[a]);
+    if (method == BOUNDED) envelope(k, dq, lo, hi);
     const BoundedArgs ba = {bounds, lo, hi};
     for (int p = 0; p < P; p++) {
         const double *obj = objs + PAYLOAD * p;
@@ -1308,7 +1388,7 @@ static int inverse_dynamics(const Model *k, const double *objs, int P, const dou
  *       object rotation 9, object twist 6, largest condition number, arm of the failing Jacobian] */
 static int control_step(const Model *k, const double *obj, const double *q, const double *dq, const double *ref_p,
                         const double *ref_R, const double *ref_v, const double *ref_a, const double *set, int method,
-                        double *out)
+                        double *out, double *warm)
 {
     const double *kp = set + 1, *kd = set + 7, *bounds = set + 13, *weights = set + 16;
     const int N = k->N, r = k->r, d = k->d;
@@ -1318,7 +1398,7 @@ static int control_step(const Model *k, const double *obj, const double *q, cons
     for (int i = 0; i < N; i++)
         if (!(isfinite(q[i]) && isfinite(dq[i]))) return NON_FINITE;
     Chain C;
-    chain_compute(k, obj, q, dq, &C, 1);
+    chain_compute(k, obj, q, dq, &C, ARM_INVERSE);
     const Arm *A0 = &C.arm[0];
     double t[3], Rt[9];
     for (int x = 0; x < 3; x++) pos[x] = A0->pe[x] + C.s[0][x];
@@ -1340,7 +1420,7 @@ static int control_step(const Model *k, const double *obj, const double *q, cons
     cond[1] = -1.0;
     for (int a = 0; a < r; a++) {
         const int n = C.arm[a].n;
-        double c = condition_number(d, n, &C.Jr[a][0][0], MAXN);
+        double c = condition_number_from(d, n, &C.Jr[a][0][0], MAXN, warm ? warm + WARM_SVD * a : NULL);
         if (!(c < max_cond)) {
             cond[0] = c;
             cond[1] = a;
@@ -1392,19 +1472,11 @@ static int control_step(const Model *k, const double *obj, const double *q, cons
         }
     }
     double tau_arm[MAXJ];
-    for (int a = 0; a < r; a++) {
-        const Arm *A = &C.arm[a];
-        const int o = k->off[a];
-        for (int i = 0; i < A->n; i++) {
-            double v = -A->re[i];
-            for (int j = 0; j < A->n; j++) v += A->M[i][j] * ddq[o + j];
-            tau_arm[o + i] = v;
-        }
-    }
+    for (int a = 0; a < r; a++) arm_torques(k->arm[a], &C.arm[a], ddq + k->off[a], tau_arm + k->off[a]);
     double acc_obj[6], y[6];
     object_motion(k, &C, ddq, acc_obj, y);
     double lo[MAXJ], hi[MAXJ];
-    envelope(k, dq, lo, hi);
+    if (method == BOUNDED) envelope(k, dq, lo, hi);
     const BoundedArgs ba = {bounds, lo, hi};
     int rc = distribute(k, &C, obj, tau_arm, y, method, weights, &ba, out);
     if (rc) return rc;
@@ -1756,11 +1828,13 @@ static PyObject *py_inverse_dynamics(PyObject *self, PyObject *const *args, Py_s
         int rc = OK;
         const double *q = b[2].view.buf, *dq = b[3].view.buf, *ddq = b[4].view.buf;
         double *out = b[6].view.buf;
-        Py_BEGIN_ALLOW_THREADS
+        /* the GIL is let go for batches only: a few-microsecond call gains nothing by it and, with another
+         * thread runnable, would wait up to the interpreter's switch interval (5 ms) to get it back */
+        PyThreadState *save = T * P >= RELEASE_GIL_FROM ? PyEval_SaveThread() : NULL;
         for (Py_ssize_t s = 0; s < T && !rc; s++)
             rc = inverse_dynamics(&k, b[1].view.buf, (int)P, q + s * k.N, dq + s * k.N, ddq + s * k.N, method,
                                   b[5].view.buf, b[7].view.buf, out + s * P * L);
-        Py_END_ALLOW_THREADS
+        if (save) PyEval_RestoreThread(save);
         if (rc) { status_error(rc); goto done; }
         result = Py_None;
         Py_INCREF(result);
@@ -1770,17 +1844,19 @@ done:
     return result;
 }
 
-/* control_step(consts, obj, q, dq, ref_position, ref_rotation, ref_twist, ref_acceleration, settings, method, out)
+/* control_step(consts, obj, q, dq, ref_position, ref_rotation, ref_twist, ref_acceleration, settings, method, out
+ *              [, warm]) -> status; warm (WARM_SVD r values, zeros at first, owned by one caller) keeps the
+ * Jacobians' last singular vectors so the next call's Jacobi SVD starts from them (2-3 sweeps, not 5-8)
  * -> status (0, 5 singular J, 6 singular G^T Q G); settings = [max condition, kp 6, kd 6, bounded's 3, weights N] */
 static PyObject *py_control_step(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
     (void)self;
-    Buf b[10];
+    Buf b[11];
     Model k;
     PyObject *result = NULL;
     int method;
-    if (open_call(args, nargs, 11, "control_step(consts, obj, q, dq, ref_position, ref_rotation, ref_twist, "
-                  "ref_acceleration, settings, method, out)", b, 10, &k) < 0)
+    if (open_call(args, nargs, nargs == 12 ? 12 : 11, "control_step(consts, obj, q, dq, ref_position, ref_rotation, "
+                  "ref_twist, ref_acceleration, settings, method, out[, warm])", b, 11, &k) < 0)
         goto done;
     if (get_int(args[9], 0, 4, "method", &method) < 0) goto done;
     {
@@ -1791,16 +1867,20 @@ static PyObject *py_control_step(PyObject *self, PyObject *const *args, Py_ssize
             || get_buffer(args[7], &b[7], 6, 0, "ref_acceleration") < 0
             || get_buffer(args[8], &b[8], 16 + k.N, 0, "settings") < 0 || get_buffer(args[10], &b[9], size, 1, "out") < 0)
             goto done;
+        double *warm = NULL;
+        if (nargs == 12) {
+            if (get_buffer(args[11], &b[10], WARM_SVD * k.r, 1, "warm") < 0) goto done;
+            warm = b[10].view.buf;
+        }
         int rc;
-        Py_BEGIN_ALLOW_THREADS
+        /* (keeps the GIL: one sample, microseconds; see inverse_dynamics) */
         rc = control_step(&k, b[1].view.buf, b[2].view.buf, b[3].view.buf, b[4].view.buf, b[5].view.buf, b[6].view.buf,
-                          b[7].view.buf, b[8].view.buf, method, b[9].view.buf);
-        Py_END_ALLOW_THREADS
+                          b[7].view.buf, b[8].view.buf, method, b[9].view.buf, warm);
         if (rc == NON_FINITE || rc == SINGULAR_INERTIAL || rc == BAD_SIZES) { status_error(rc); goto done; }
         result = PyLong_FromLong(rc);
     }
 done:
-    release(b, 10);
+    release(b, 11);
     return result;
 }
 

@@ -59,9 +59,21 @@ def bounded_settings(force_bound: float | None, moment_bound: float | None, enve
 _PAYLOAD = 10
 
 
+# os.environ's own dict (bytes on POSIX): reading it costs 0.05 us, os.environ.get 0.5-1 us (it encodes the
+# key and decodes the value), and available() runs on every single-sample call. Read at every call, so a
+# test or a user that sets the variable at run time is still obeyed.
+_ENV_DATA = getattr(os.environ, "_data", None)
+_ENV_KEY = os.environ.encodekey("COOP_DYNAMICS_PURE_PYTHON") if hasattr(os.environ, "encodekey") else None
+_OFF = {v.encode() for v in ("1", "true", "yes")} | {"1", "true", "yes"}
+
+
 def available() -> bool:
     """True when the extension is importable and not disabled by ``COOP_DYNAMICS_PURE_PYTHON``."""
-    return _ck is not None and os.environ.get("COOP_DYNAMICS_PURE_PYTHON", "") not in ("1", "true", "yes")
+    if _ck is None:
+        return False
+    if type(_ENV_DATA) is dict and _ENV_KEY is not None:
+        return _ENV_DATA.get(_ENV_KEY) not in _OFF
+    return os.environ.get("COOP_DYNAMICS_PURE_PYTHON", "") not in _OFF  # pragma: no cover - not CPython on POSIX
 
 
 def model_for(system: System) -> "ChainModel | None":
@@ -306,10 +318,10 @@ class Workspace:
         whether the motor envelope could be kept.
         """
         m = self.model
-        if np.ndim(q) != 1:
+        if (q.ndim if type(q) is np.ndarray else np.ndim(q)) != 1:
             return split_output(m, self.inverse_dynamics_raw(q, dq, ddq, method, weights, None, bounds)[:, 0, :], method)
-        lay = m.layouts[method]
-        out = np.empty(lay[0])
+        size, (s_tau, s_f, s_fi, s_y, s_acc) = m.layouts[method]
+        out = np.empty(size)
         code = METHOD_CODES[method]
         try:
             try:
@@ -319,8 +331,9 @@ class Workspace:
                                      _f64(bounds), out)
         except ArithmeticError as exc:
             raise _error(exc) from None
-        parts = tuple(out[k] for k in lay[1])
-        parts[1].shape = (m.r, m.d)
+        f = out[s_f]
+        f.shape = (m.r, m.d)
+        parts = (out[s_tau], f, out[s_fi], out[s_y], out[s_acc])
         return parts + (out[-1:] != 0.0,) if method == "bounded" else parts
 
     def id_parts(self, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray) -> tuple[np.ndarray, ...]:
@@ -337,7 +350,7 @@ class Workspace:
 
     # ------------------------------------------------------------------ control
     def control_step(self, q: np.ndarray, dq: np.ndarray, ref_position, ref_rotation, ref_twist, ref_acceleration,
-                     settings: np.ndarray, method: str, out: np.ndarray) -> int:
+                     settings: np.ndarray, method: str, out: np.ndarray, warm: np.ndarray | None = None) -> int:
         """id_node's computed-torque step (:func:`coop_dynamics.control.controller.control_step`) into ``out``.
 
         Args:
@@ -345,21 +358,34 @@ class Workspace:
                 (m, rotation matrix, [v; w] m/s and rad/s, [a; dw]), world frame, at C.
             settings: :func:`control_settings` ``[max condition, kp 6, kd 6, bounded's 3, weights N]``.
             out: :func:`control_layout` ``size`` values.
+            warm: :func:`warm_state` of this caller alone (never shared between threads): the
+                Jacobians' singular vectors of the last call, from which the condition numbers'
+                Jacobi SVD starts (the same values, 2-3 sweeps instead of 5-8). None: a cold start.
 
         Returns:
             0 done, 5 a Jacobian's condition number reached the maximum (``out[cond]`` is it,
             ``out[cond + 1]`` the arm), 6 singular ``G^T Q G``.
         """
         consts, payload, code = self.model.consts, self.payload, METHOD_CODES[method]
+        extra = () if warm is None else (warm,)
         try:
             try:
                 return _ck.control_step(consts, payload, q, dq, ref_position, ref_rotation, ref_twist, ref_acceleration,
-                                        settings, code, out)
+                                        settings, code, out, *extra)
             except (TypeError, BufferError):  # not C-contiguous float64 buffers: convert and retry
                 return _ck.control_step(consts, payload, _f64(q), _f64(dq), _f64(ref_position), _f64(ref_rotation),
-                                        _f64(ref_twist), _f64(ref_acceleration), _f64(settings), code, out)
+                                        _f64(ref_twist), _f64(ref_acceleration), _f64(settings), code, out, *extra)
         except ArithmeticError as exc:
             raise _error(exc) from None
+
+
+#: values per arm of :func:`warm_state` (``WARM_SVD`` in ``_chain_kernel.c``)
+WARM_SVD = 37
+
+
+def warm_state(model: ChainModel) -> np.ndarray:
+    """A fresh warm-start buffer of :meth:`Workspace.control_step` (zeros: the first call starts cold)."""
+    return np.zeros(WARM_SVD * model.r)
 
 
 def control_settings(max_condition: float, kp: np.ndarray, kd: np.ndarray, bounds: np.ndarray,

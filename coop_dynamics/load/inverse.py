@@ -16,6 +16,9 @@ from coop_dynamics.load.bounded import bounded_distribution
 from coop_dynamics.load.distribution import (METHODS, InverseDynamicsResult, arm_torques, distribute, internal_wrench_of, object_motion_wrench, validate_shares, validate_split, validate_weights)
 
 
+_KERNEL_METHODS = frozenset(("zero_internal", "optimal", "zero_internal_inertial"))
+
+
 def inverse_dynamics(system: System, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray,
                      method: str = "zero_internal", weights: Sequence[float] | np.ndarray | None = None,
                      shares: Sequence[float] | None = None, terms: ChainTerms | None = None,
@@ -39,6 +42,18 @@ def inverse_dynamics(system: System, q: np.ndarray, dq: np.ndarray, ddq: np.ndar
         ValueError: unknown method, bad weights or shares.
         SingularConfigurationError: G^T Q G is singular (arms at a singularity).
     """
+    if method in _KERNEL_METHODS and shares is None and split is None and terms is None:
+        # the common case first, with nothing to validate but the weights: arrays of one shape, one
+        # sample or a trajectory, through the compiled kernel (same equations, tested equal)
+        ws = workspace_for(system)
+        if (ws is not None and type(q) is np.ndarray and type(dq) is np.ndarray and type(ddq) is np.ndarray
+                and q.ndim in (1, 2) and q.shape == dq.shape == ddq.shape):
+            w = validate_weights(system, weights)
+            try:
+                tau, f, f_i, y, acc = ws.inverse_dynamics(q, dq, ddq, method, w)
+                return InverseDynamicsResult(tau, f, f_i, y, acc, method)
+            except FloatingPointError:  # non-finite input: the reference path carries it through as numpy does
+                pass
     if method not in METHODS:
         raise ValueError(f"unknown distribution method {method!r}; expected one of {', '.join(METHODS)}")
     w = validate_weights(system, weights)
