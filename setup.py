@@ -60,7 +60,7 @@ CHAIN_KERNEL = Extension(
     'coop_dynamics.dynamics._chain_kernel',
     sources=['coop_dynamics/dynamics/_chain_kernel.c'],
     # (-Wno-maybe-uninitialized: every size is checked against the constants before use)
-    extra_compile_args=['-O2', '-std=c99', '-Wno-maybe-uninitialized'],
+    extra_compile_args=['-O3', '-std=c99', '-Wno-maybe-uninitialized'],
     optional=True,
 )
 

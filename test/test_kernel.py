@@ -310,6 +310,37 @@ def test_warm_started_condition_numbers_equal_numpy_along_a_motion():
         assert len(conds) == len(states) - 1 and len(set(conds)) > 5  # the singular state refused, the rest moved
 
 
+def test_batches_in_threads_equal_one_thread(monkeypatch):
+    """A trajectory cut into chunks for several threads gives exactly the one-thread result, and a
+    non-finite sample fails the same way."""
+    system = SYSTEMS["two_pandas"]()
+    rng = np.random.default_rng(21)
+    t = 700
+    q = system.initial_positions + 0.02 * rng.normal(size=(t, system.dof))
+    dq, ddq = rng.normal(size=(t, system.dof)), rng.normal(size=(t, system.dof))
+    ws = kernel.workspace_for(system)
+    payloads = np.stack([kernel.pack_payload(system.obj.with_mass(m)) for m in (0.5, 2.0)])
+    results = {}
+    for threads in ("1", "3"):
+        monkeypatch.setenv("COOP_DYNAMICS_THREADS", threads)
+        assert kernel.batch_threads() == int(threads)
+        results[threads] = [ws.inverse_dynamics_raw(q, dq, ddq, meth, np.ones(system.dof), payloads)
+                            for meth in ("zero_internal", "optimal")]
+    for a, b in zip(results["1"], results["3"]):
+        assert np.array_equal(a, b)
+    ref = inverse_dynamics(system, q[::97], dq[::97], ddq[::97], "optimal")  # the kernel's one-sample path
+    _close(results["3"][1][::97, 0, :system.dof], inverse_dynamics(system.with_object(system.obj.with_mass(0.5)),
+           q[::97], dq[::97], ddq[::97], "optimal").tau, 1e-12, "tau, payload 0.5 kg")
+    assert ref.tau.shape == (len(q[::97]), system.dof)
+    bad = ddq.copy()
+    bad[650, 3] = np.nan
+    with pytest.raises(FloatingPointError):
+        ws.inverse_dynamics_raw(q, dq, bad, "optimal", np.ones(system.dof))
+    monkeypatch.setenv("COOP_DYNAMICS_THREADS", "two")
+    with pytest.raises(ValueError, match="COOP_DYNAMICS_THREADS"):
+        kernel.batch_threads()
+
+
 def test_workspaces_are_independent_across_threads():
     """Pinocchio's model/data split: two threads with payloads 18.84 kg and 50 kg give exactly the serial results."""
     system = paper_system()

@@ -51,6 +51,8 @@ def run_job(job: str | Callable[..., Any], *args: Any) -> tuple[bool, Any]:
 
 def _worker_init() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    # one kernel thread: a capacity query's trajectory must not take the control loop's core
+    os.environ["COOP_DYNAMICS_THREADS"] = "1"
     try:
         os.nice(10)  # below the control path on a machine with few cores
     except OSError:

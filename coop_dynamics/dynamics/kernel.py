@@ -27,6 +27,7 @@ turns it off at run time; without it every caller takes the numpy reference path
 from __future__ import annotations
 
 import os
+import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -189,6 +190,55 @@ class ChainModel:
         return Workspace(self, obj)
 
 
+#: samples x payloads of one batch call from which it is cut into chunks for :func:`batch_threads` threads
+_PARALLEL_FROM = 256
+_POOL: list = []  # [ThreadPoolExecutor, its size], made on first use
+_POOL_LOCK = threading.Lock()
+
+
+def batch_threads() -> int:
+    """Threads a trajectory-sized kernel call uses: ``COOP_DYNAMICS_THREADS`` (default: the CPUs this
+    process may run on, at most 8). The C code lets the GIL go for batches, so the chunks run at once.
+    id_node's worker processes set 1, so a capacity query never takes the control loop's core."""
+    raw = os.environ.get("COOP_DYNAMICS_THREADS", "")
+    if raw.strip():
+        try:
+            return max(1, int(raw))
+        except ValueError:
+            raise ValueError(f"COOP_DYNAMICS_THREADS must be a whole number >= 1, got {raw!r}") from None
+    try:
+        cpus = len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):  # pragma: no cover - not Linux
+        cpus = os.cpu_count() or 1
+    return min(cpus, 8)
+
+
+def _in_chunks(args: tuple, t_count: int, n: int) -> None:
+    """``_ck.inverse_dynamics(*args)`` over contiguous runs of samples in :func:`batch_threads` threads.
+
+    Each chunk writes its own rows of the output; the first failing chunk in sample order raises, as
+    the serial loop (which stops at the first failing sample) would.
+    """
+    from concurrent.futures import ThreadPoolExecutor
+
+    threads = min(batch_threads(), max(1, t_count // 64))
+    with _POOL_LOCK:
+        if not _POOL or _POOL[1] < threads:
+            if _POOL:
+                _POOL[0].shutdown(wait=False)
+            _POOL[:] = [ThreadPoolExecutor(threads, thread_name_prefix="coop-kernel"), threads]
+        pool = _POOL[0]
+    consts, objs, q, dq, ddq, code, weights, bounds, out = args
+    q2, dq2, ddq2 = q.reshape(t_count, n), dq.reshape(t_count, n), ddq.reshape(t_count, n)
+    cuts = np.linspace(0, t_count, threads + 1).astype(int)
+    futures = [pool.submit(_ck.inverse_dynamics, consts, objs, q2[a:b], dq2[a:b], ddq2[a:b], code, weights, bounds,
+                           out[a:b]) for a, b in zip(cuts[:-1], cuts[1:])]
+    errors = [f.exception() for f in futures]
+    for err in errors:
+        if err is not None:
+            raise err
+
+
 def _f64(x) -> np.ndarray:
     a = x if type(x) is np.ndarray and x.dtype == np.float64 and x.flags.c_contiguous else None
     return a if a is not None else np.ascontiguousarray(x, dtype=float)
@@ -303,9 +353,12 @@ class Workspace:
         objs = self.payload if payloads is None else _f64(payloads)
         p_count = objs.size // _PAYLOAD
         out = np.empty((t_count, p_count, m.layout(method).size))
+        args = (m.consts, objs, q, _f64(dq), _f64(ddq), METHOD_CODES[method], _f64(weights), _f64(bounds), out)
         try:
-            _ck.inverse_dynamics(m.consts, objs, q, _f64(dq), _f64(ddq), METHOD_CODES[method], _f64(weights),
-                                 _f64(bounds), out)
+            if t_count * p_count >= _PARALLEL_FROM and batch_threads() > 1:
+                _in_chunks(args, t_count, m.n)
+            else:
+                _ck.inverse_dynamics(*args)
         except ArithmeticError as exc:
             raise _error(exc) from None
         return out
