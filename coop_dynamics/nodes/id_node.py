@@ -158,6 +158,7 @@ class IdNode(IdNodeTasks, Node):
         self._task_rows = list(system.task_rows)
         self._physical_limit = (self._settings.max_torque_ratio * system.stall_torques).tolist()
         self._wrench6 = [0.0] * 6
+        self._envelope = (system.stall_torques.tolist(), (system.stall_torques / system.no_load_speeds).tolist())
         self._arm_bounds = [(sl.start, sl.stop) for sl in system.arm_slices]
         self._diag_prev = (time.monotonic(), [0] * self._r, 0)
         # reference / capacity (tasks, one after the other)
@@ -183,6 +184,9 @@ class IdNode(IdNodeTasks, Node):
                           else [f'{name}/commands' for name in controllers])
         self._cmd_pubs = [self.create_publisher(Float64MultiArray, topic, COMMAND_QOS) for topic in command_topics]
         self._wrench_pub = self.create_publisher(WrenchStamped, 'object/internal_wrench', COMMAND_QOS)
+        # published while someone listens: a publish costs 50-80 us here, a third of a message's work,
+        # for a volatile topic nobody may read (the count costs ~2 us)
+        self._wrench_listened = True
         self._wrench_msg = WrenchStamped()
         self._wrench_msg.header.frame_id = self.world_frame
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', _qos(10))
@@ -328,9 +332,10 @@ class IdNode(IdNodeTasks, Node):
                          f'max_torque_ratio {s.max_torque_ratio:g} x its stall torque (near a singularity, or a '
                          'reference beyond the arms?)')
             return
-        lo, hi = torque_envelope(self.system, dq)
         sat = self._no_saturation
-        if any(t > h or t < l for t, l, h in zip(taul, lo.tolist(), hi.tolist())):
+        # the envelope (eq. 36, load.envelope.torque_envelope) on Python floats, numpy only when outside it
+        if any(t > ts - k * v or t < -ts - k * v for t, v, ts, k in zip(taul, dq.tolist(), *self._envelope)):
+            lo, hi = torque_envelope(self.system, dq)
             sat = (tau > hi) | (tau < lo)
             counters.saturated_sets += 1
             counters.saturated_window += 1
@@ -346,7 +351,9 @@ class IdNode(IdNodeTasks, Node):
         for msg, pub, (a, b) in zip(self._cmd_msgs, self._cmd_pubs, self._arm_bounds):
             msg.data = array('d', taul[a:b])  # an array('d') is taken as is (a list is checked per item)
             pub.publish(msg)
-        iw = out.result.internal_wrench.tolist()
+        if not self._wrench_listened:  # a new listener gets the very next one (the watchdog notices it leave)
+            self._wrench_listened = self._wrench_pub.get_subscription_count() > 0
+        iw = out.result.internal_wrench.tolist() if self._wrench_listened else None
         if iw and all(map(math.isfinite, iw)):
             w6 = self._wrench6
             for row, value in zip(self._task_rows, iw[:self.system.task_dim]):
@@ -386,6 +393,7 @@ class IdNode(IdNodeTasks, Node):
     def _watchdog(self) -> None:
         """Report every arm silent for more than input_timeout (once per silence)."""
         self._refresh_not_after()
+        self._wrench_listened = self._wrench_pub.get_subscription_count() > 0
         now, timeout, arms = time.monotonic(), self._settings.input_timeout, self.system.arms
         for k in self._sets.newly_silent(now, timeout):
             quiet = self._sets.quiet(now, timeout)
