@@ -7,6 +7,7 @@ with the demo's parameters must give back the recorded commands.
 """
 from __future__ import annotations
 
+import time
 from pathlib import Path
 
 import numpy as np
@@ -86,4 +87,119 @@ def test_replayed_joint_states_give_the_recorded_torques(start_node, ros_node):
         got = np.array(answers[a][:SETS])
         want = np.array([np.array(m.data) for m in rec[f"/{a}/effort_commands"][:SETS]])
         np.testing.assert_allclose(got, want, atol=1e-12, rtol=0, err_msg=a)
+    node.assert_running()
+
+
+RATE = 5.0  # as `ros2 bag play -r 5`
+
+
+@pytest.mark.timeout(240)
+def test_a_replay_at_five_times_with_its_clock_gives_the_recorded_torques(start_node, ros_node, tmp_path):
+    """The bag played as ``ros2 bag play -r 5 --clock`` would: every input message, /clock included, at
+    one fifth of its recorded spacing, into an id_node on ``use_sim_time``.
+
+    Every command it answers is the recorded command of the same state set (matched by the stamp of
+    the internal wrench it publishes with it): the node answers by the states' stamps and its /clock
+    time, never its wall clock. Its diagnostics are stamped in the bag's time, and before /clock moves
+    its timers wait. (A set the node has no CPU for is dropped by its reader history of 100, as under
+    `ros2 bag play`; on a quiet machine it answers every set; the test asks for half.)"""
+    from geometry_msgs.msg import WrenchStamped
+    from rosgraph_msgs.msg import Clock
+
+    assert (BAG / "metadata.yaml").is_file(), "bags/closed_loop missing: run scripts/make_bags.py"
+    types = {"/object/reference": MultiDOFJointTrajectory, "/clock": Clock}
+    for a in ARMS:
+        types[f"/{a}/joint_states"] = JointState
+    played = [(m.log_time_ns, m.topic, deserialize_message(bytes(m.data), types[m.topic]))
+              for m in read_bag(BAG, list(types))]
+    recorded = _load()
+    clock_ns = [msg.clock.sec * 10**9 + msg.clock.nanosec for _, topic, msg in played if topic == "/clock"]
+    assert len(clock_ns) > 1000 and clock_ns == sorted(clock_ns)
+    stamp_ns = lambda st: st.sec * 10**9 + st.nanosec  # noqa: E731
+    set_of_stamp = {stamp_ns(m.header.stamp): k for k, m in enumerate(recorded["/arm1/joint_states"])}
+    n_sets = len(recorded["/arm1/effort_commands"])
+
+    diag_stamps, inputs = [], []
+
+    def on_diag(msg):
+        diag_stamps.append(stamp_ns(msg.header.stamp))
+        inputs.extend(status_values(st) for st in msg.status if st.name == "id_node: inputs")
+
+    # the answers are recorded by recorder_node (as `ros2 bag record` beside `ros2 bag play`): this
+    # process only plays, and a Python subscriber here could not take ~1,800 messages/s on a busy machine
+    outputs = [f"/{a}/effort_commands" for a in ARMS] + ["/object/internal_wrench"]
+    out_bag = tmp_path / "answers"
+    recorder = start_node("recorder_node", parameters={"output": str(out_bag), "topics": outputs})
+    deep = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5000, reliability=ReliabilityPolicy.RELIABLE)
+    sub = ros_node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 50)
+    # the player's writers keep every sample until the node has it (a KEEP_LAST 100 writer ahead of a
+    # busy reader drops whole sets silently, as a player would not)
+    pubs = {"/object/reference": ros_node.create_publisher(MultiDOFJointTrajectory, "/object/reference", LATCHED),
+            "/clock": ros_node.create_publisher(Clock, "/clock", deep)}
+    for a in ARMS:
+        pubs[f"/{a}/joint_states"] = ros_node.create_publisher(JointState, f"/{a}/joint_states", deep)
+
+    config = launch_utils.share_path("config", "paper.yaml")
+    # on_invalid_input stop: a set refused on a starved machine (an input timeout) sends nothing, so the
+    # k-th command of each arm is the k-th computed one, the one of the k-th internal wrench's stamp
+    node = start_node("id_node", parameters={"config": str(config), "distribution": "zero_internal",
+                                             "use_sim_time": True, "on_invalid_input": "stop"})
+    for topic, pub in pubs.items():
+        assert ros_node.wait_for_subscriber(pub, timeout=15), f"{topic}\n" + node.describe()
+    assert ros_node.wait_for_publisher(sub, timeout=15), node.describe()
+    # the recorder has subscribed to each of id_node's outputs
+    assert ros_node.wait_for(lambda: all(ros_node.count_subscribers(t) >= 1 and ros_node.count_publishers(t) >= 1
+                                         for t in outputs), timeout=20), recorder.describe()
+    # the bag's first message is the latched reference: the player waits for the node to take it
+    # (its IK), as a user starts `ros2 bag play` once the node is up. (Its log line, not /diagnostics:
+    # on use_sim_time the node's timers wait for /clock to move.)
+    assert played[0][1] == "/object/reference"
+    pubs["/object/reference"].publish(played[0][2])
+    assert node.wait_for_output("trajectory reference:", timeout=60), node.describe()
+    assert not diag_stamps, "diagnostics before /clock moved: the node's timers are not on sim time"
+
+    first, start = played[1][0], time.monotonic()
+    for log_ns, topic, msg in played[1:]:
+        due = start + (log_ns - first) * 1e-9 / RATE
+        while (wait := due - time.monotonic()) > 0:
+            ros_node.executor.spin_once(timeout_sec=wait)
+        pubs[topic].publish(msg)
+    took = time.monotonic() - start
+    in_bag_time = list(diag_stamps)
+    # one more /clock tick, a diagnostics period on: the node reports what it received and computed
+    inputs.clear()
+    for k in range(1, 21):  # (a tick or a timer event may come late on a busy machine: tick until it reports)
+        tick = Clock()
+        tick.clock.sec, tick.clock.nanosec = divmod(clock_ns[-1] + k * 10**9, 10**9)
+        pubs["/clock"].publish(tick)
+        if ros_node.wait_for(lambda: inputs, timeout=1.0):
+            break
+    assert inputs, node.describe()
+    commands = int(inputs[-1]["commands"])
+    report = f"id_node: {inputs[-1]}\n" + node.describe() + recorder.describe()
+    # every command the node sent is in the recorder's queues once it is acknowledged; SIGINT then drains them
+    assert recorder.stop() == 0, recorder.describe()
+    got = {t: [] for t in outputs}
+    for m in read_bag(out_bag, outputs):
+        got[m.topic].append(deserialize_message(bytes(m.data), WrenchStamped if "wrench" in m.topic
+                                                else Float64MultiArray))
+    answers = {a: [np.array(m.data) for m in got[f"/{a}/effort_commands"]] for a in ARMS}
+    wrench_stamps = [stamp_ns(m.header.stamp) for m in got["/object/internal_wrench"]]
+
+    recorded_span = (played[-1][0] - first) * 1e-9
+    assert took < recorded_span / RATE * 1.5 + 1.0, f"the replay took {took:.2f} s of {recorded_span:.2f} s at {RATE}x"
+    count = len(wrench_stamps)
+    assert all(len(answers[a]) == count for a in ARMS) and count == commands, \
+        ([len(answers[a]) for a in ARMS], count, commands, report)
+    assert count >= 0.5 * n_sets, f"{count} of {n_sets} sets answered at {RATE}x; {report}"
+    sets = [set_of_stamp[s] for s in wrench_stamps]
+    assert sets == sorted(set(sets)), "answers out of order or twice"
+    for a in ARMS:
+        want = np.array([np.array(recorded[f"/{a}/effort_commands"][k].data) for k in sets])
+        # (1e-9 N m: the bag was made by an earlier build; its reference IK, solved to a tolerance, and
+        # the kernel's rounding moved the torques by up to 7e-11 N m since)
+        np.testing.assert_allclose(np.array(answers[a]), want, atol=1e-9, rtol=0, err_msg=a)
+    # the node's clock followed /clock: its diagnostics are stamped within the bag's time, not today's
+    assert in_bag_time and all(clock_ns[0] <= s <= clock_ns[-1] for s in in_bag_time), \
+        (in_bag_time[:3], clock_ns[0], clock_ns[-1])
     node.assert_running()
