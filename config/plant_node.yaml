@@ -1,5 +1,6 @@
 # plant_node parameters (ROS parameter file: plant_node --ros-args --params-file config/plant_node.yaml).
-# Every parameter is read once at start (read-only). See coop_dynamics/nodes/plant_node.py.
+# Every parameter is read once at start (read-only); the table with descriptions and ranges is
+# coop_dynamics/dynamics/plant_settings.py (PLANT_PARAMETERS), docs/plant_node.md.
 plant_node:
   ros__parameters:
     config: ""                # system YAML; "" = the installed config/paper.yaml
@@ -15,3 +16,5 @@ plant_node:
     diagnostics_period: 0.5   # wall s between /diagnostics (and energy checks)
     max_joint_speed: 1000.0   # rad/s; faster = diverged
     energy_tolerance: 1.0     # J; energy balance tolerance (plus 1e-3 of the energy turnover)
+    command_timeout: 0.5      # wall s without a command from an arm: on_command_timeout (free-running) / reported (lockstep); 0 = off
+    on_command_timeout: brake # free-running: brake (the arm's motors shorted) | zero

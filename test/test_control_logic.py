@@ -195,7 +195,7 @@ def test_the_parameter_table_names_every_distribution_and_the_read_only_ones(pap
     ("kp", [1.0, float("nan")], "kp"),
     ("kd", -1.0, "kd"),
     ("input_timeout", 0.0, "input_timeout"),
-    ("max_condition", 1.0, "max_condition"),
+    ("max_condition", 0.5, "max_condition"),
     ("payload", "feather", "payload"),
     ("on_invalid_input", "panic", "on_invalid_input"),
     ("wait_for_reference", "yes", "wait_for_reference"),

@@ -6,7 +6,6 @@ settings stay. No ROS here: values are plain Python (what rclpy hands over).
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Any, Callable, Sequence
 
@@ -14,6 +13,7 @@ import numpy as np
 
 from coop_dynamics.control.controller import Controller
 from coop_dynamics.load.distribution import METHODS
+from coop_dynamics.model.ranges import Range
 from coop_dynamics.model.system import System
 
 POLICIES = ('hold_last', 'zero', 'stop')
@@ -26,7 +26,13 @@ DEFAULT_KD = 20.0
 
 @dataclass(frozen=True)
 class ParameterSpec:
-    """One parameter: its default (a function of the system), what it means and what it accepts."""
+    """One parameter: its default (a function of the system), what it means and what it accepts.
+
+    ``range`` (numbers): the descriptor's FloatingPointRange; for a list parameter (joint_weights,
+    kp, kd given as 6 numbers) every element's, checked by :func:`validate_settings` (rcl applies
+    a range to a single double only). ``constraints`` says the rest (the descriptor's
+    additional_constraints, with the range appended).
+    """
 
     name: str
     default: Callable[[System], Any]  # None: a string array, unset by default
@@ -34,12 +40,15 @@ class ParameterSpec:
     constraints: str = ''
     read_only: bool = False
     dynamic_typing: bool = False  # a number or a list of numbers (kp, kd), or an int given for a double
+    range: Range | None = None
 
 
 #: bounds that keep the arithmetic finite (a weight of 1e308 made every set "singular"):
 #: joint weights within [MIN_WEIGHT, MAX_WEIGHT], gains at most MAX_KP (1/s^2), MAX_KD (1/s)
 MIN_WEIGHT, MAX_WEIGHT = 1e-9, 1e9
 MAX_KP, MAX_KD = 1e8, 1e5
+#: s: the longest timeout, tolerance or period a parameter takes (an hour)
+MAX_PERIOD = 3600.0
 
 #: every id_node parameter besides ``config`` (which names the system), in declaration order
 PARAMETERS: tuple[ParameterSpec, ...] = (
@@ -48,22 +57,22 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
                   '(min 1/2 tau^T Q tau, eqs. 31-35), zero_internal_inertial (inertia-weighted split), '
                   'bounded (optimal within the motor envelopes)', ' | '.join(METHODS)),
     ParameterSpec('joint_weights', lambda s: [1.0] * s.dof,
-                  'diagonal of Q for optimal and bounded, one per joint (config order), > 0',
-                  'N numbers > 0', dynamic_typing=True),
+                  'diagonal of Q for optimal and bounded, one per joint (config order); only the ratios matter',
+                  'N numbers', dynamic_typing=True, range=Range(MIN_WEIGHT, MAX_WEIGHT)),
     ParameterSpec('kp', lambda s: DEFAULT_KP,
                   'task-space stiffness 1/s^2 (x, y, z, rx, ry, rz, world axes); 0 = feed-forward',
-                  'one number or 6 numbers >= 0', dynamic_typing=True),
+                  'one number or 6 numbers', dynamic_typing=True, range=Range(0.0, MAX_KP)),
     ParameterSpec('kd', lambda s: DEFAULT_KD, 'task-space damping 1/s (x, y, z, rx, ry, rz, world axes)',
-                  'one number or 6 numbers >= 0', dynamic_typing=True),
+                  'one number or 6 numbers', dynamic_typing=True, range=Range(0.0, MAX_KD)),
     ParameterSpec('input_timeout', lambda s: 0.1,
                   's: max stamp spread within a joint-state set; an arm silent this long is stale',
-                  '> 0', dynamic_typing=True),
+                  dynamic_typing=True, range=Range(1e-6, MAX_PERIOD)),
     ParameterSpec('pairing_tolerance', lambda s: 1e-3,
                   's: joint states of the arms pair into one set only if their stamps agree within this (one '
-                  'control period at 1 kHz); an older state is dropped and the newer wait for partners', '>= 0',
-                  dynamic_typing=True),
-    ParameterSpec('max_condition', lambda s: 1e8, 'arm Jacobian condition number treated as singular',
-                  '> 1', dynamic_typing=True),
+                  'control period at 1 kHz); an older state is dropped and the newer wait for partners',
+                  dynamic_typing=True, range=Range(0.0, MAX_PERIOD)),
+    ParameterSpec('max_condition', lambda s: 1e8, 'arm Jacobian condition number above which a state is singular',
+                  dynamic_typing=True, range=Range(1.0, 1e16)),
     ParameterSpec('payload', lambda s: s.payload, 'what the capacity service calls payload',
                   ' | '.join(PAYLOADS)),
     ParameterSpec('on_invalid_input', lambda s: 'hold_last',
@@ -71,17 +80,17 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec('wait_for_reference', lambda s: False,
                   'publish nothing until a reference is accepted (no initial hold)'),
     ParameterSpec('loop_tolerance', lambda s: 1e-3,
-                  'largest loop-closure error (m, rad) of a joint-state set; 0 = no check', '>= 0',
-                  dynamic_typing=True),
+                  'largest loop-closure error (m, rad) of a joint-state set; 0 = no check',
+                  dynamic_typing=True, range=Range(0.0, 1e3)),
     ParameterSpec('envelope_policy', lambda s: 'report',
                   'torques outside the motor envelope: report, saturate or refuse', ' | '.join(ENVELOPE_POLICIES)),
     ParameterSpec('max_stamp_jump', lambda s: 1.0,
                   's: a joint state stamped more than this ahead of its arm\'s last one is refused by itself '
-                  '(a clock that really jumped is followed after 5 such messages); 0 = no check', '>= 0',
-                  dynamic_typing=True),
+                  '(a clock that really jumped is followed after 5 such messages); 0 = no check',
+                  dynamic_typing=True, range=Range(0.0, 1e9)),
     ParameterSpec('max_torque_ratio', lambda s: 100.0,
                   'a torque beyond this multiple of its motor\'s stall torque is never published (refused as '
-                  'non_physical_torque, whatever envelope_policy says)', '> 1', dynamic_typing=True),
+                  'non_physical_torque, whatever envelope_policy says)', dynamic_typing=True, range=Range(1.0, 1e6)),
     ParameterSpec('reference_topic', lambda s: 'object/reference', 'object reference topic (latched; relative: moved by the namespace)',
                   read_only=True),
     ParameterSpec('joint_states_topic', lambda s: '',
@@ -98,10 +107,12 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec('world_frame', lambda s: 'world',
                   'the frame every reference must be given in (header.frame_id; another frame is refused)',
                   read_only=True),
-    ParameterSpec('diagnostics_period', lambda s: 0.5, 's between /diagnostics messages', '> 0',
-                  read_only=True, dynamic_typing=True),
+    ParameterSpec('diagnostics_period', lambda s: 0.5, 's between /diagnostics messages',
+                  read_only=True, dynamic_typing=True, range=Range(1e-3, MAX_PERIOD)),
 )
 READ_ONLY = ('config',) + tuple(p.name for p in PARAMETERS if p.read_only)
+#: the range of every numeric parameter, by name
+RANGES: dict[str, Range] = {p.name: p.range for p in PARAMETERS if p.range is not None}
 
 
 @dataclass(frozen=True)
@@ -139,27 +150,19 @@ def numbers(name: str, value: Any) -> float | list[float]:
     return out
 
 
-def positive(name: str, value: Any, minimum: float = 0.0) -> float:
-    """One finite number > ``minimum``."""
+def in_range(name: str, value: Any) -> float:
+    """One number within the parameter's range (:data:`RANGES`)."""
     v = numbers(name, value)
-    if isinstance(v, list) or not (math.isfinite(v) and v > minimum):
-        raise ValueError(f'{name} must be one finite number > {minimum:g}, got {value!r}')
+    if isinstance(v, list):
+        raise ValueError(f'{name} must be one number, got {value!r}')
+    RANGES[name].check(name, v)
     return v
 
 
-def nonnegative(name: str, value: Any) -> float:
-    """One finite number >= 0."""
+def each_in_range(name: str, value: Any) -> float | list[float]:
+    """A number or a list of numbers, each within the parameter's range (:data:`RANGES`)."""
     v = numbers(name, value)
-    if isinstance(v, list) or not (math.isfinite(v) and v >= 0.0):
-        raise ValueError(f'{name} must be one finite number >= 0, got {value!r}')
-    return v
-
-
-def gains(name: str, value: Any, maximum: float = math.inf) -> float | list[float]:
-    """A number or a list of numbers, each finite, >= 0 and <= ``maximum``."""
-    v = numbers(name, value)
-    if not all(math.isfinite(x) and 0.0 <= x <= maximum for x in (v if isinstance(v, list) else [v])):
-        raise ValueError(f'{name} must be finite, >= 0 and <= {maximum:g}, got {v!r}')
+    RANGES[name].check(name, v)
     return v
 
 
@@ -181,23 +184,20 @@ def validate_settings(controller: Controller, values: dict[str, Any]) -> Setting
     if not isinstance(wait, bool):
         raise ValueError(f'wait_for_reference must be true or false, got {wait!r}')
     payload = choice('payload', values['payload'], PAYLOADS)
-    timeout = positive('input_timeout', values['input_timeout'])
-    max_cond = positive('max_condition', values['max_condition'], 1.0)
-    kp = gains('kp', values['kp'], MAX_KP)
-    kd = gains('kd', values['kd'], MAX_KD)
-    weights = numbers('joint_weights', values['joint_weights'])
+    timeout = in_range('input_timeout', values['input_timeout'])
+    max_cond = in_range('max_condition', values['max_condition'])
+    kp = each_in_range('kp', values['kp'])
+    kd = each_in_range('kd', values['kd'])
+    weights = each_in_range('joint_weights', values['joint_weights'])  # (only their ratios matter)
     if not isinstance(weights, list):
         weights = [weights]
-    if not all(MIN_WEIGHT <= w <= MAX_WEIGHT for w in weights):
-        raise ValueError(f'joint_weights must lie within [{MIN_WEIGHT:g}, {MAX_WEIGHT:g}] (only their ratios '
-                         f'matter), got {weights!r}')
-    torque_ratio = positive('max_torque_ratio', values['max_torque_ratio'], 1.0)
-    stamp_jump = nonnegative('max_stamp_jump', values['max_stamp_jump'])
-    pairing = nonnegative('pairing_tolerance', values['pairing_tolerance'])
+    torque_ratio = in_range('max_torque_ratio', values['max_torque_ratio'])
+    stamp_jump = in_range('max_stamp_jump', values['max_stamp_jump'])
+    pairing = in_range('pairing_tolerance', values['pairing_tolerance'])
     method = values['distribution']
     if not isinstance(method, str):
         raise ValueError(f'distribution must be a string, got {method!r}')
-    loop_tolerance = nonnegative('loop_tolerance', values['loop_tolerance'])
+    loop_tolerance = in_range('loop_tolerance', values['loop_tolerance'])
     envelope = choice('envelope_policy', values['envelope_policy'], ENVELOPE_POLICIES)
     controller.configure(method=method, weights=weights, kp=kp, kd=kd)  # atomic; ValueError names it
     controller.max_condition = max_cond

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import WrenchStamped
-from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.exceptions import InvalidHandle
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -32,7 +32,7 @@ from coop_dynamics.control.controller import Controller
 from coop_dynamics.control.jobs import JobRunner
 from coop_dynamics.control.pairing import COMPLETE, PAIRED, STALE, UNPAIRED, JointStateSets
 from coop_dynamics.control.reference_schedule import ReferenceSchedule
-from coop_dynamics.control.settings import (JOINT_STATE_QOS_CHOICES, PARAMETERS, READ_ONLY, positive,
+from coop_dynamics.control.settings import (JOINT_STATE_QOS_CHOICES, PARAMETERS, READ_ONLY, in_range,
                                            validate_settings)
 from coop_dynamics.dynamics.kernel import workspace_for
 from coop_dynamics.errors import CoopDynamicsError, SingularConfigurationError
@@ -40,6 +40,7 @@ from coop_dynamics.load.envelope import torque_envelope
 from coop_dynamics.model.config import default_config_path, load_system
 from coop_dynamics.model.kinematics import loop_closure_error
 from coop_dynamics.nodes._startup import run_node, set_up_or_destroy
+from coop_dynamics.nodes.descriptors import descriptor
 from coop_dynamics.nodes.id_node_tasks import NODE_NAME, IdNodeTasks
 from coop_dynamics.nodes.rclpy_compat import (Deferred, Kick, defer_responses, executor_choice, make_executor,
                                               quiet_at_shutdown, shutdown_executor, spin_in_bounded_waits,
@@ -92,13 +93,13 @@ class IdNode(IdNodeTasks, Node):
         set_up_or_destroy(self, self._setup)
 
     def _declare(self, name: str, default: Any, description: str, constraints: str = '',
-                 read_only: bool = False, dynamic: bool = False) -> Any:
-        descriptor = ParameterDescriptor(description=description, read_only=read_only,
-                                         dynamic_typing=dynamic, additional_constraints=constraints)
+                 read_only: bool = False, dynamic: bool = False, value_range: Any = None) -> Any:
+        desc = descriptor(description, read_only=read_only, dynamic_typing=dynamic, constraints=constraints,
+                          range=value_range)
         try:
             if default is None:  # a string array, unset by default
-                return self.declare_parameter(name, Parameter.Type.STRING_ARRAY, descriptor).value
-            return self.declare_parameter(name, default, descriptor).value
+                return self.declare_parameter(name, Parameter.Type.STRING_ARRAY, desc).value
+            return self.declare_parameter(name, default, desc).value
         except Exception as exc:  # rclpy's InvalidParameterTypeException and friends
             raise StartupError(f'parameter {name}: {exc}') from None
 
@@ -117,7 +118,7 @@ class IdNode(IdNodeTasks, Node):
             raise StartupError(f'config: {exc}') from None
         self.config_path = config
         values = {p.name: self._declare(p.name, p.default(system), p.description, p.constraints.replace('N ', f'{system.dof} '),
-                                        p.read_only, p.dynamic_typing) for p in PARAMETERS}
+                                        p.read_only, p.dynamic_typing, p.range) for p in PARAMETERS}
         reference_topic = values.pop('reference_topic')
         self.world_frame = str(values.pop('world_frame'))
         js_topic = str(values.pop('joint_states_topic'))
@@ -129,7 +130,7 @@ class IdNode(IdNodeTasks, Node):
         if js_qos not in JOINT_STATE_QOS_CHOICES:
             raise StartupError(f'parameter joint_state_qos: {js_qos!r}: use one of {", ".join(JOINT_STATE_QOS_CHOICES)}')
         try:
-            diagnostics_period = positive('diagnostics_period', values.pop('diagnostics_period'))
+            diagnostics_period = in_range('diagnostics_period', values.pop('diagnostics_period'))
             self._controller = Controller(system)
             self._controller.warm_up()  # every method once now: switching at run time never stalls
             self._settings = validate_settings(self._controller, values)

@@ -18,7 +18,6 @@ import numpy as np
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray
 from nav_msgs.msg import Odometry
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.duration import Duration
 from rclpy.node import Node
@@ -32,11 +31,12 @@ from coop_dynamics.load.envelope import torque_envelope
 from coop_dynamics.dynamics.closed_chain import kinetic_energy, potential_energy
 from coop_dynamics.errors import CoopDynamicsError
 from coop_dynamics.dynamics.plant_health import CommandWatchdog, PlantStats, brake_torque, energy_balance, plant_status
-from coop_dynamics.dynamics.plant_settings import PLANT_PARAMETERS, plant_parameter_problem
+from coop_dynamics.dynamics.plant_settings import PLANT_PARAMETERS, PlantParameter, plant_parameter_problem
 from coop_dynamics.model.kinematics import loop_closure_error, object_pose_and_twist
 from coop_dynamics.model.config import default_config_path, load_system
 from coop_dynamics.nodes.rclpy_compat import executor_choice, make_executor, quiet_at_shutdown, shutdown_executor
 from coop_dynamics.nodes._startup import run_node, set_up_or_destroy
+from coop_dynamics.nodes.descriptors import descriptor
 from coop_dynamics.model.rotations import matrix_to_quaternion
 from coop_dynamics.dynamics.simulation import Integrator, SimulationDiverged
 from msg_adapters import AdapterError, diagnostic_array, diagnostic_status, effort_from_msg, odometry_msg
@@ -91,12 +91,10 @@ class PlantNode(Node):
         set_up_or_destroy(self, self._setup, keep_history, hold_start)
 
     def _setup(self, keep_history: bool, hold_start: bool) -> None:
-        values = {p.name: self._param(p.name, p.default, p.description, read_only=True) for p in PLANT_PARAMETERS}
+        values = {p.name: self._param(p) for p in PLANT_PARAMETERS}
         try:
-            q0 = self.declare_parameter(
-                "initial_positions", Parameter.Type.DOUBLE_ARRAY,
-                ParameterDescriptor(description="joint angles at t = 0, rad, config order (unset = the config's)",
-                                    read_only=True)).value
+            q0 = self.declare_parameter("initial_positions", Parameter.Type.DOUBLE_ARRAY, descriptor(
+                "joint angles at t = 0, rad, config order (unset = the config's)", read_only=True)).value
         except Exception as exc:  # e.g. integers given: [1, 2, ...]
             raise PlantSetupError(f"parameter initial_positions: {exc} (give floats, e.g. [1.0, 0.5, ...])") from None
         problem = plant_parameter_problem(values)
@@ -204,12 +202,13 @@ class PlantNode(Node):
             self._finish()
 
     # ------------------------------------------------------------------ parameters
-    def _param(self, name: str, default: Any, description: str, read_only: bool = False) -> Any:
-        """Declare a parameter; a number parameter takes ints and floats alike (1 or 1.0)."""
+    def _param(self, p: PlantParameter) -> Any:
+        """Declare a table entry, read-only; a number parameter takes ints and floats alike (1 or 1.0)."""
+        name, default = p.name, p.default
         number = isinstance(default, (int, float)) and not isinstance(default, bool)
         try:
-            value = self.declare_parameter(name, default, ParameterDescriptor(
-                description=description, read_only=read_only, dynamic_typing=number)).value
+            value = self.declare_parameter(name, default, descriptor(
+                p.description, read_only=True, dynamic_typing=number, range=p.range)).value
         except Exception as exc:  # rclpy's InvalidParameterTypeException and friends
             raise PlantSetupError(f"parameter {name}: {exc}") from None
         if number:

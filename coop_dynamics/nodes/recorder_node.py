@@ -40,7 +40,6 @@ from pathlib import Path
 from typing import Any, Callable, Iterable, Mapping
 
 import rclpy
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
@@ -48,10 +47,12 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
-from coop_dynamics.errors import CoopDynamicsError, RecordingError
+from coop_dynamics.errors import CoopDynamicsError
 from coop_dynamics.io.bag_reader import intact_topic_counts
 from coop_dynamics.io.bag_writer import BagWriter
+from coop_dynamics.io.recorder_settings import RECORDER_PARAMETERS
 from coop_dynamics.nodes._startup import init_ros, set_up_or_destroy
+from coop_dynamics.nodes.descriptors import descriptor
 
 NODE_NAME = "recorder_node"
 
@@ -353,11 +354,6 @@ class RecorderNode(Node):
         chunk_size = int(self._declare("chunk_size", 1024 * 1024))
         flush_interval = float(self._declare("flush_interval", 1.0))
         discovery_period = float(self._declare("discovery_period", 0.1))
-        for name, value, ok in (("qos_depth", qos_depth, qos_depth >= 1),
-                                ("flush_interval", flush_interval, flush_interval >= 0),
-                                ("discovery_period", discovery_period, discovery_period > 0)):
-            if not ok:
-                raise RecordingError(output, f"parameter {name} has a bad value: {value}")
 
         topics = self._topics_parameter(config)
         self.writer = BagWriter(output, compression=compression, chunk_size=chunk_size)
@@ -373,11 +369,16 @@ class RecorderNode(Node):
         )
 
     def _declare(self, name: str, default: Any) -> Any:
-        """Declare a read-only parameter; a value of the wrong type is one clear error."""
+        """Declare a read-only parameter of the table; a value of the wrong type or out of range is one clear error."""
+        description, value_range = RECORDER_PARAMETERS[name]
         try:
-            return self.declare_parameter(name, default, ParameterDescriptor(read_only=True)).value
+            value = self.declare_parameter(name, default, descriptor(description, read_only=True,
+                                                                     range=value_range)).value
         except Exception as exc:  # rclpy's InvalidParameterTypeException and friends
             raise RecorderParameterError(f"parameter {name}: {exc}") from None
+        if value_range is not None and not value_range.contains(value):
+            raise RecorderParameterError(f"parameter {name}: {value!r} is out of range ({value_range.text()})")
+        return value
 
     def _topics_parameter(self, config: str) -> dict[str, str | None]:
         try:

@@ -35,7 +35,6 @@ the rotation's x, y must be zero.
 from __future__ import annotations
 
 import hashlib
-import math
 import os
 import sys
 from dataclasses import dataclass
@@ -43,7 +42,7 @@ from pathlib import Path
 from typing import Any, Mapping
 
 import numpy as np
-from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -52,10 +51,12 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 from coop_dynamics.errors import CoopDynamicsError
 from coop_dynamics.io import cache
 from coop_dynamics.model.kinematics import object_pose
+from coop_dynamics.model.ranges import Range
 from coop_dynamics.model.system import System
 from coop_dynamics.model.config import default_config_path, load_system
 from coop_dynamics.nodes.rclpy_compat import shutdown_executor
 from coop_dynamics.nodes._startup import run_node, set_up_or_destroy
+from coop_dynamics.nodes.descriptors import descriptor
 from coop_dynamics.model.rotations import matrix_to_quaternion, rotation_exp
 from coop_dynamics.dynamics.trajectory import ObjectPath, object_path_from_joints, quintic_path
 from msg_adapters import ObjectReference, reference_msg
@@ -100,6 +101,16 @@ DESCRIPTIONS = {
 }
 
 
+#: the numeric parameters' ranges (descriptors: FloatingPointRange; build_reference checks them too)
+RANGES = {
+    "move_duration": Range(1e-6, 1e6),
+    "hold": Range(0.0, 1e6),
+    "sample_dt": Range(1e-6, 1e3),
+    "duration": Range(1e-6, 1e6),
+    "start_time": Range(0.0, 1e9),
+}
+
+
 class ReferenceParameterError(CoopDynamicsError, ValueError):
     """A reference parameter is unusable (the message names it)."""
 
@@ -122,10 +133,8 @@ def point_to_point_path(system: System, displacement: Any, rotation: Any, move_d
     """
     d = _vector3("displacement", displacement)
     rot = _vector3("rotation", rotation)
-    _positive("move_duration", move_duration)
-    _positive("sample_dt", sample_dt)
-    if not (math.isfinite(hold) and hold >= 0):
-        raise ReferenceParameterError(f"parameter hold: {hold!r} must be >= 0")
+    for name, value in (("move_duration", move_duration), ("sample_dt", sample_dt), ("hold", hold)):
+        _in_range(name, value)
     if system.workspace == "planar" and (d[2] != 0.0 or rot[0] != 0.0 or rot[1] != 0.0):
         raise ReferenceParameterError(
             f"{system.name} moves in a plane (x, y, rotation about z): displacement z and rotation x, y "
@@ -195,8 +204,8 @@ def paper_forward_path(system: System, config_path: str | os.PathLike[str], dura
     """
     from coop_dynamics.dynamics.simulation import simulate
 
-    _positive("duration", duration)
-    _positive("sample_dt", sample_dt)
+    _in_range("duration", duration)
+    _in_range("sample_dt", sample_dt)
     _max_points(float(duration), float(sample_dt))
     # output every sample_dt; RK4 steps of PAPER_FORWARD_DT inside (or of sample_dt if finer)
     substeps = max(1, int(round(sample_dt / PAPER_FORWARD_DT)))
@@ -262,8 +271,8 @@ def build_reference(values: Mapping[str, Any], system: System | None = None) -> 
                    f"{np.asarray(v['rotation'], float).tolist()} rad")
     elif mode == "paper_forward":
         duration, sample_dt = _number("duration", v), _number("sample_dt", v)
-        _positive("duration", duration)
-        _positive("sample_dt", sample_dt)
+        _in_range("duration", duration)
+        _in_range("sample_dt", sample_dt)
         file = paper_forward_cache_file(config, duration, sample_dt, v["cache_dir"] or None)
         used: list[bool] = []
         path = paper_forward_path(system, config, duration, sample_dt, v["cache_dir"] or None, used_cache=used)
@@ -271,8 +280,7 @@ def build_reference(values: Mapping[str, Any], system: System | None = None) -> 
     else:
         raise ReferenceParameterError(f"parameter mode: {mode!r} is not one of {', '.join(MODES)}")
     start = _number("start_time", v)
-    if not (math.isfinite(start) and start >= 0):
-        raise ReferenceParameterError(f"parameter start_time: {start!r} must be >= 0")
+    _in_range("start_time", start)
     return BuiltReference(object_reference(path, start), system, summary)
 
 
@@ -303,9 +311,10 @@ def _max_points(span: float, sample_dt: float) -> None:
             f"parameter sample_dt: {sample_dt!r} s over {span:g} s gives {n} points, more than {MAX_POINTS}")
 
 
-def _positive(name: str, value: float) -> None:
-    if not (math.isfinite(value) and value > 0):
-        raise ReferenceParameterError(f"parameter {name}: {value!r} must be > 0")
+def _in_range(name: str, value: float) -> None:
+    r = RANGES[name]
+    if not r.contains(value):
+        raise ReferenceParameterError(f"parameter {name}: {value!r} must lie within {r.text()}")
 
 
 # ---------------------------------------------------------------------- node
@@ -328,8 +337,8 @@ class ReferenceNode(Node):
         for name, default in DEFAULTS.items():
             # dynamic typing: 1 and 1.0 (or [0, 0, 0.1]) are both accepted; build_reference checks values
             try:
-                self.declare_parameter(name, default, ParameterDescriptor(
-                    description=DESCRIPTIONS[name], dynamic_typing=name not in ("config", "mode", "cache_dir")))
+                self.declare_parameter(name, default, descriptor(
+                    DESCRIPTIONS[name], dynamic_typing=name not in ("config", "mode", "cache_dir"), range=RANGES.get(name)))
             except Exception as exc:  # rclpy's InvalidParameterTypeException and friends
                 raise ReferenceParameterError(f"parameter {name}: {exc}") from None
         self.built = build_reference(self._values())
