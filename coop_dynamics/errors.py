@@ -28,6 +28,11 @@ class ConfigError(CoopDynamicsError, ValueError):
         super().__init__(f"{where}{key}: {message}")
 
 
+class RobotDescriptionRequired(ConfigError):
+    """A system description takes an arm's URDF from the ``robot_description`` topic
+    (``urdf: {source: robot_description}``) and no URDF text was given: a node then waits for it."""
+
+
 class SingularConfigurationError(CoopDynamicsError, ArithmeticError):
     """A matrix that must be inverted is singular (or too ill-conditioned) at a state.
 

@@ -343,3 +343,68 @@ def test_inverse_dynamics_torques_reproduce_the_motion_in_pinocchio(case, chain_
         back = oracles.closed_chain_dynamics(chain_oracle, q, dq, ours)
         worst = max(worst, assert_close(back.ddq, ddq, TOL_ID, f"{name}: {method} torques through Pinocchio"))
     print(f"\n{name}: {method} inverse dynamics through Pinocchio, largest relative error {worst:.2g}")
+
+
+# --------------------------------------------------------------------------- robot_description text
+
+
+def _from_robot_description(config: str) -> dict:
+    """The config with every arm's ``urdf: {file: ...}`` replaced by ``source: robot_description``."""
+    d = yaml.safe_load((CONFIG / config).read_text())
+    for arm in d["arms"]:
+        arm["urdf"].pop("file")
+        arm["urdf"]["source"] = "robot_description"
+    return d
+
+
+@pytest.mark.parametrize("name", sorted(SPECS))
+def test_a_config_with_the_urdf_text_equals_the_file_config(name):
+    """`urdf: {source: robot_description}` + the URDF's text gives the system of `file:` (same
+    links, masses, inertias, motors, grasps; the same inverse dynamics at a random state)."""
+    spec = SPECS[name]
+    text = resolve_package_uri(spec.uri).read_text()
+    from_text = system_from_dict(_from_robot_description(spec.config), "sys.yaml", robot_description=text)
+    from_file = load_system(CONFIG / spec.config)
+    assert from_text.joint_names == from_file.joint_names
+    for a, b in zip(from_text.arms, from_file.arms):
+        assert a.motors == b.motors
+        np.testing.assert_array_equal(a.grasp_position, b.grasp_position)
+        for la, lb in zip(a.links, b.links):
+            assert la.mass == lb.mass and la.joint_name == lb.joint_name
+            np.testing.assert_array_equal(la.inertia, lb.inertia)
+            np.testing.assert_array_equal(la.origin_position, lb.origin_position)
+    rng = np.random.default_rng(3)
+    q = from_file.initial_positions
+    dq, ddq = rng.normal(size=(2, from_file.dof)) * 0.1
+    tau_text = inverse_dynamics(from_text, q[None], dq[None], ddq[None], "zero_internal").tau
+    tau_file = inverse_dynamics(from_file, q[None], dq[None], ddq[None], "zero_internal").tau
+    np.testing.assert_array_equal(tau_text, tau_file)
+
+
+def test_without_the_text_the_config_says_it_needs_robot_description():
+    from coop_dynamics.errors import RobotDescriptionRequired
+
+    with pytest.raises(RobotDescriptionRequired, match=r"sys\.yaml: arms\[0\]\.urdf\.source: .*robot_description"):
+        system_from_dict(_from_robot_description("two_pandas.yaml"), "sys.yaml")
+
+
+def test_a_bad_urdf_text_is_a_config_error_naming_what_is_wrong():
+    good = resolve_package_uri(PANDA).read_text()
+    d = _from_robot_description("two_pandas.yaml")
+    cases = {"": "<urdf>: is empty", "<robot name='x'>": "<urdf>: is not valid XML",
+             "<robt name='x'/>": "a URDF's root element is <robot>",
+             good.replace('link="panda_link3"', 'link="panda_link33"', 1):
+                 "joint 'panda_joint3'.*panda_link33.*broken chain",
+             good.replace('name="panda_hand_tcp"', 'name="tcp"'):
+                 "joint 'panda_hand_tcp_joint': refers to link 'panda_hand_tcp', which the URDF does not define"}
+    for text, words in cases.items():
+        with pytest.raises(ConfigError, match=rf"^robot_description: .*{words}.*arm entry arms\[0\]\.urdf of sys\.yaml"):
+            system_from_dict(d, "sys.yaml", robot_description=text)
+    both = _from_robot_description("two_pandas.yaml")
+    both["arms"][1]["urdf"]["file"] = PANDA
+    with pytest.raises(ConfigError, match=r"arms\[1\]\.urdf: give the URDF either as file"):
+        system_from_dict(both, "sys.yaml", robot_description=good)
+    other = _from_robot_description("two_pandas.yaml")
+    other["arms"][0]["urdf"]["source"] = "param_server"
+    with pytest.raises(ConfigError, match=r"arms\[0\]\.urdf\.source: .*robot_description"):
+        system_from_dict(other, "sys.yaml", robot_description=good)

@@ -335,7 +335,7 @@ def test_a_broken_chain_is_a_config_error_naming_it(tmp_path):
     # no path from base to tip: the tip is not below the base
     with pytest.raises(ConfigError, match=r"no chain from 'forearm_link' to 'upper_arm_link'.*broken chain"):
         arm_from_urdf(ARM6, "forearm_link", "upper_arm_link", "a")
-    with pytest.raises(ConfigError, match=r"tip_link.*'gripper' is not in the file"):
+    with pytest.raises(ConfigError, match=r"tip_link.*'gripper' is not in the URDF"):
         arm_from_urdf(ARM6, "base_link", "gripper", "a")
     with pytest.raises(ConfigError, match=r"no revolute or continuous joint"):
         arm_from_urdf(ARM6, "wrist_3_link", "tool0", "a")

@@ -24,11 +24,12 @@ MAX_ARMS = 8
 MAX_JOINTS_PER_ARM = 16
 
 
-def _arm(r: Reader, density: float | None, names_seen: set[str]) -> tuple[Arm, np.ndarray, np.ndarray, np.ndarray, bool]:
-    if r.has("urdf"):  # links, tool and motors from a URDF file (relative to the YAML's folder)
-        from coop_dynamics.model.urdf import arm_entry  # local: urdf imports model
+def _arm(r: Reader, density: float | None, names_seen: set[str],
+         robot_description: str | None = None) -> tuple[Arm, np.ndarray, np.ndarray, np.ndarray, bool]:
+    if r.has("urdf"):  # links, tool and motors from a URDF file (relative to the YAML's folder) or text
+        from coop_dynamics.model.urdf_entry import arm_entry  # local: urdf imports model
 
-        return arm_entry(r, names_seen)
+        return arm_entry(r, names_seen, robot_description)
     r.check_keys(_ARM_KEYS)
     name = r.string("name")
     if not name.replace("_", "").isalnum() or not name[0].isalpha():
@@ -101,11 +102,17 @@ def _arm(r: Reader, density: float | None, names_seen: set[str]) -> tuple[Arm, n
     return arm, q0, dq0, tau, derive
 
 
-def system_from_dict(data: Mapping[str, Any], source: str | None = None, loop_tolerance: float = 1e-9) -> System:
+def system_from_dict(data: Mapping[str, Any], source: str | None = None, loop_tolerance: float = 1e-9,
+                     robot_description: str | None = None) -> System:
     """Build and validate a :class:`System` from a parsed YAML mapping.
 
+    Args:
+        robot_description: URDF text for the arms given as ``urdf: {source: robot_description}``
+            (:mod:`coop_dynamics.model.urdf_entry`), e.g. what a node received on that topic.
+
     Raises:
-        ConfigError: naming the key path of the first problem found.
+        RobotDescriptionRequired: such an arm, and no ``robot_description`` given.
+        ConfigError: naming the key path of the first problem found (in the URDF text: its element).
     """
     from coop_dynamics.model.kinematics import end_effector_poses  # local: kinematics imports model
 
@@ -128,7 +135,7 @@ def system_from_dict(data: Mapping[str, Any], source: str | None = None, loop_to
     arms, q0s, dq0s, taus, derives = [], [], [], [], []
     arm_names: set[str] = set()
     for i in range(len(arms_r.data)):
-        arm, q0, dq0, tau, derive = _arm(arms_r.child(i), density, names)
+        arm, q0, dq0, tau, derive = _arm(arms_r.child(i), density, names, robot_description)
         if arm.dof > MAX_JOINTS_PER_ARM:
             raise arms_r.child(i).error(f"has {arm.dof} joints; at most {MAX_JOINTS_PER_ARM} per arm are supported")
         if arm.name in arm_names:
@@ -193,10 +200,12 @@ def system_from_dict(data: Mapping[str, Any], source: str | None = None, loop_to
     return system
 
 
-def load_system(path: str | Path, loop_tolerance: float = 1e-9) -> System:
-    """Load and validate a system description from a YAML file.
+def load_system(path: str | Path, loop_tolerance: float = 1e-9, robot_description: str | None = None) -> System:
+    """Load and validate a system description from a YAML file (``robot_description``: see
+    :func:`system_from_dict`).
 
     Raises:
+        RobotDescriptionRequired: an arm takes its URDF from robot_description and none was given.
         ConfigError: the file is unreadable, not YAML, or holds a bad value (message names the key).
     """
     from coop_dynamics.model.safe_yaml import load_yaml_file
@@ -205,7 +214,7 @@ def load_system(path: str | Path, loop_tolerance: float = 1e-9) -> System:
     data = load_yaml_file(path)
     if not isinstance(data, Mapping):
         raise ConfigError("<root>", "the file must hold a YAML mapping", str(path))
-    return system_from_dict(data, str(path), loop_tolerance)
+    return system_from_dict(data, str(path), loop_tolerance, robot_description)
 
 
 def default_config_path() -> Path:

@@ -1,15 +1,10 @@
-"""Arms from URDF files: a serial chain of revolute joints between two links (ROS-free).
+"""Arms from URDF files or text: a serial chain of revolute joints between two links (ROS-free).
 
-A system YAML may describe an arm by a URDF file instead of ``links``/``motors``::
-
-    arms:
-      - name: left
-        urdf: {file: urdf/arm6.urdf, base_link: base_link, tip_link: tool0, joint_prefix: left_}
-        base: {xyz: [0.0, 0.35, 0.0]}          # pose of base_link in the world
-        initial_positions_deg: [...]
-        grasp: ...                              # optional, as for any arm
-
-(a relative ``file`` is found beside the YAML). :func:`arm_from_urdf` does the same from Python.
+A system YAML may describe an arm by a URDF instead of ``links``/``motors``: ``urdf: {file: ...,
+base_link: ..., tip_link: ...}`` or ``urdf: {source: robot_description, ...}`` (the text a node
+receives on that topic), read by :mod:`coop_dynamics.model.urdf_entry`. Here:
+:func:`read_urdf_chain` (a file), :func:`read_urdf_chain_text` (text), :func:`arm_from_urdf`,
+:func:`arm_from_chain`.
 
 ``file`` may also name a URDF by package, as ROS does: ``package://<pkg>/<path>`` is
 ``<prefix>/share/<pkg>/<path>`` in the first install prefix that holds ``<pkg>``
@@ -55,11 +50,14 @@ import numpy as np
 
 from coop_dynamics.errors import ConfigError
 from coop_dynamics.model.system import Arm, Link, Motor
-from coop_dynamics.model.reader import read_angles, read_pose, Reader
 from coop_dynamics.model.rotations import rpy_to_matrix
 
 MOVING = ("revolute", "continuous")
 PACKAGE_SCHEME = "package://"
+#: what a URDF given as text (not a file) is called in errors: the topic robot_state_publisher publishes
+ROBOT_DESCRIPTION = "robot_description"
+#: longest URDF text taken (characters; a Panda's URDF is ~15 000)
+MAX_URDF_CHARS = 16 * 1024 * 1024
 #: where a wheel built by cmeel (e.g. PyPI's example-robot-data, pin) keeps its install prefix,
 #: inside the site-packages folder it was installed into
 CMEEL_PREFIX = "cmeel.prefix"
@@ -270,6 +268,30 @@ def read_urdf_chain(path: str | Path, base_link: str, tip_link: str) -> UrdfChai
         raise ConfigError("<file>", f"cannot read the URDF ({exc.strerror or exc})", source) from None
     except ET.ParseError as exc:
         raise ConfigError("<file>", f"is not valid XML ({exc})", source) from None
+    return _chain(root, base_link, tip_link, source)
+
+
+def read_urdf_chain_text(text: str, base_link: str, tip_link: str, source: str = ROBOT_DESCRIPTION) -> UrdfChain:
+    """The chain ``base_link -> tip_link`` of a URDF given as text (e.g. what robot_state_publisher
+    publishes on ``robot_description``); ``source`` names it in errors.
+
+    Raises:
+        ConfigError: empty or oversized text (more than :data:`MAX_URDF_CHARS`), not XML, and
+            everything :func:`read_urdf_chain` refuses.
+    """
+    if not isinstance(text, str) or not text.strip():
+        raise ConfigError("<urdf>", "is empty: no URDF text", source)
+    if len(text) > MAX_URDF_CHARS:
+        raise ConfigError("<urdf>", f"holds {len(text)} characters, more than {MAX_URDF_CHARS}", source)
+    try:
+        root = ET.fromstring(text)  # (expat >= 2.4 bounds entity expansion)
+    except ET.ParseError as exc:
+        raise ConfigError("<urdf>", f"is not valid XML ({exc})", source) from None
+    return _chain(root, base_link, tip_link, source)
+
+
+def _chain(root: ET.Element, base_link: str, tip_link: str, source: str) -> UrdfChain:
+    """The chain of a parsed URDF (see :func:`read_urdf_chain`)."""
     if root.tag != "robot":
         raise ConfigError("<root>", f"a URDF's root element is <robot>, got <{root.tag}>", source)
     links: dict[str, ET.Element] = {}
@@ -290,7 +312,7 @@ def read_urdf_chain(path: str | Path, base_link: str, tip_link: str) -> UrdfChai
             raise ConfigError(what, "needs <parent link=...> and <child link=...>", source)
         for end in (p, c):
             if end not in links:
-                raise ConfigError(what, f"refers to link {end!r}, which the file does not define (broken chain)", source)
+                raise ConfigError(what, f"refers to link {end!r}, which the URDF does not define (broken chain)", source)
         if c in parent_joint:
             raise ConfigError(what, f"link {c!r} already has parent joint {parent_joint[c].get('name')!r} (not a tree)",
                               source)
@@ -298,7 +320,7 @@ def read_urdf_chain(path: str | Path, base_link: str, tip_link: str) -> UrdfChai
         children.setdefault(p, []).append(joint)
     for name, what in ((base_link, "base_link"), (tip_link, "tip_link")):
         if name not in links:
-            raise ConfigError(what, f"link {name!r} is not in the file (links: {', '.join(sorted(links))})", source)
+            raise ConfigError(what, f"link {name!r} is not in the URDF (links: {', '.join(sorted(links))})", source)
     # walk up from the tip to the base
     chain: list[ET.Element] = []
     current, seen = tip_link, {tip_link}
@@ -417,7 +439,16 @@ def arm_from_urdf(path: str | Path, base_link: str, tip_link: str, name: str, mo
     Raises:
         ConfigError: see :func:`read_urdf_chain`; wrong number of motors.
     """
-    chain = read_urdf_chain(path, base_link, tip_link)
+    return arm_from_chain(read_urdf_chain(path, base_link, tip_link), name, motors, base_position, base_rotation,
+                          joint_prefix, grasp_position, grasp_rotation)
+
+
+def arm_from_chain(chain: UrdfChain, name: str, motors: Sequence[Motor] | None = None,
+                   base_position: np.ndarray | None = None, base_rotation: np.ndarray | None = None,
+                   joint_prefix: str = "", grasp_position: np.ndarray | None = None,
+                   grasp_rotation: np.ndarray | None = None) -> Arm:
+    """:func:`arm_from_urdf` of a chain already read (from a file or from text)."""
+    base_link, tip_link = chain.base_link, chain.tip_link
     if motors is None:
         motors = motors_from_limits(chain)
     motors = tuple(motors)
@@ -432,69 +463,3 @@ def arm_from_urdf(path: str | Path, base_link: str, tip_link: str, name: str, mo
                links, chain.tool_position, chain.tool_rotation, motors,
                np.zeros(3) if grasp_position is None else np.asarray(grasp_position, float),
                np.eye(3) if grasp_rotation is None else np.asarray(grasp_rotation, float))
-
-
-# --------------------------------------------------------------------------- system YAML entry
-
-_URDF_ARM_KEYS = ("name", "urdf", "base", "motors", "initial_positions", "initial_positions_deg", "initial_velocities",
-                  "initial_velocities_deg", "constant_torques", "grasp")
-_URDF_KEYS = ("file", "base_link", "tip_link", "joint_prefix")
-
-
-def arm_entry(r: Reader, names_seen: set[str]) -> tuple[Arm, np.ndarray, np.ndarray, np.ndarray, bool]:
-    """An arm entry of a system YAML with ``urdf:`` instead of ``links``/``motors`` (called by the model's loader).
-
-    Returns what ``coop_dynamics.model.config._arm`` returns: (arm, q0, dq0, constant torques, derive grasp).
-    """
-    r.require_mapping()
-    for k in r.data:
-        if k not in _URDF_ARM_KEYS:
-            hint = " (a URDF arm takes its links from the file)" if k in ("links", "joints", "tool") else ""
-            raise r.error(f"unknown key{hint} (expected one of {', '.join(sorted(_URDF_ARM_KEYS))})", str(k))
-    name = r.string("name")
-    if not name.replace("_", "").isalnum() or not name[0].isalpha():
-        raise r.error(f"must be a valid ROS name (letters, digits, _; starting with a letter), got {name!r}", "name")
-    u = r.child("urdf")
-    u.check_keys(_URDF_KEYS)
-    file_text = u.string("file")
-    if file_text.startswith(PACKAGE_SCHEME):  # by package, through the install prefixes
-        file = resolve_package_uri(file_text, f"{u.path}.file", r.source)
-    else:
-        file = Path(file_text)
-        if not file.is_absolute() and r.source:
-            file = Path(r.source).resolve().parent / file
-    base_p, base_r = read_pose(r, "base")
-    motors = None
-    if r.has("motors"):
-        mr = r.child("motors")
-        if not isinstance(mr.data, list):
-            raise mr.error("must be a list of motors (one per joint)")
-        motors = []
-        for i in range(len(mr.data)):
-            m = mr.child(i)
-            m.check_keys(("stall_torque", "no_load_speed"))
-            motors.append(Motor(m.number("stall_torque", positive=True), m.number("no_load_speed", positive=True)))
-    try:
-        arm = arm_from_urdf(file, u.string("base_link"), u.string("tip_link"), name, motors, base_p, base_r,
-                            u.string("joint_prefix", ""))
-    except ConfigError as exc:  # name the YAML entry too, keep the URDF file and its element
-        text = str(exc)
-        prefix = (f"{exc.source}: " if exc.source else "") + f"{exc.key}: "
-        message = text[len(prefix):] if text.startswith(prefix) else text
-        raise ConfigError(exc.key, f"{message} (arm entry {u.path} of {r.source or 'the system description'})",
-                          exc.source) from None
-    for jn in arm.joint_names:
-        if jn in names_seen:
-            raise u.error(f"joint name {jn!r} is used twice (give each arm from the same file its own joint_prefix)",
-                          "joint_prefix")
-        names_seen.add(jn)
-    n = arm.dof
-    q0 = read_angles(r, "initial_positions", n)
-    dq0 = read_angles(r, "initial_velocities", n)
-    tau = r.vector("constant_torques", n, [0.0] * n)
-    derive = not r.has("grasp")
-    if not derive:
-        gp, gr = read_pose(r, "grasp")
-        arm = Arm(arm.name, arm.base_position, arm.base_rotation, arm.links, arm.tool_position, arm.tool_rotation,
-                  arm.motors, gp, gr)
-    return arm, np.zeros(n) if q0 is None else q0, np.zeros(n) if dq0 is None else dq0, tau, derive
