@@ -217,6 +217,28 @@ def load_system(path: str | Path, loop_tolerance: float = 1e-9, robot_descriptio
     return system_from_dict(data, str(path), loop_tolerance, robot_description)
 
 
+def config_arm_names(path: str | Path) -> list[str]:
+    """The arm names of a system YAML, read without building the system (no URDF is needed).
+
+    Raises:
+        ConfigError: unreadable file, no list of arms, an arm without a string name.
+    """
+    from coop_dynamics.model.safe_yaml import load_yaml_file
+
+    data = load_yaml_file(Path(path))
+    r = Reader(data, "", str(path))
+    r.require_mapping()
+    arms_r = r.child("arms")
+    if not isinstance(arms_r.data, list):
+        raise arms_r.error("must be a list of arms")
+    out = []
+    for i in range(len(arms_r.data)):
+        a = arms_r.child(i)
+        a.require_mapping()
+        out.append(a.string("name"))
+    return out
+
+
 def default_config_path() -> Path:
     """The paper's example: the installed ``share/coop_dynamics/config/paper.yaml`` or the source tree's."""
     import os

@@ -37,11 +37,12 @@ from coop_dynamics.control.settings import (JOINT_STATE_QOS_CHOICES, PARAMETERS,
 from coop_dynamics.dynamics.kernel import workspace_for
 from coop_dynamics.errors import CoopDynamicsError, SingularConfigurationError
 from coop_dynamics.load.envelope import torque_envelope
-from coop_dynamics.model.config import default_config_path, load_system
+from coop_dynamics.model.config import default_config_path
 from coop_dynamics.model.kinematics import loop_closure_error
 from coop_dynamics.nodes._startup import run_node, set_up_or_destroy
 from coop_dynamics.nodes.descriptors import descriptor
 from coop_dynamics.nodes.id_node_tasks import NODE_NAME, IdNodeTasks
+from coop_dynamics.nodes.robot_description import load_system_for
 from coop_dynamics.nodes.rclpy_compat import (Deferred, Kick, defer_responses, executor_choice, make_executor,
                                               quiet_at_shutdown, shutdown_executor, spin_in_bounded_waits,
                                               take_queued)
@@ -113,7 +114,7 @@ class IdNode(IdNodeTasks, Node):
         if not config:
             raise StartupError("no system config: set the 'config' parameter to a YAML file")
         try:
-            self.system = system = load_system(config)
+            self.system = system = load_system_for(self, config)  # (waits for robot_description if it says so)
         except CoopDynamicsError as exc:
             raise StartupError(f'config: {exc}') from None
         self.config_path = config

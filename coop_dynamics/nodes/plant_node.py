@@ -33,10 +33,11 @@ from coop_dynamics.errors import CoopDynamicsError
 from coop_dynamics.dynamics.plant_health import CommandWatchdog, PlantStats, brake_torque, energy_balance, plant_status
 from coop_dynamics.dynamics.plant_settings import PLANT_PARAMETERS, PlantParameter, plant_parameter_problem
 from coop_dynamics.model.kinematics import loop_closure_error, object_pose_and_twist
-from coop_dynamics.model.config import default_config_path, load_system
+from coop_dynamics.model.config import default_config_path
 from coop_dynamics.nodes.rclpy_compat import executor_choice, make_executor, quiet_at_shutdown, shutdown_executor
 from coop_dynamics.nodes._startup import run_node, set_up_or_destroy
 from coop_dynamics.nodes.descriptors import descriptor
+from coop_dynamics.nodes.robot_description import load_system_for
 from coop_dynamics.model.rotations import matrix_to_quaternion
 from coop_dynamics.dynamics.simulation import Integrator, SimulationDiverged
 from msg_adapters import AdapterError, diagnostic_array, diagnostic_status, effort_from_msg, odometry_msg
@@ -115,7 +116,7 @@ class PlantNode(Node):
         self.rate_factor = rate_factor
         self.final_step = int(round(duration / dt)) if duration > 0 else None
 
-        self.system = load_system(config or default_config_path())
+        self.system = load_system_for(self, str(config or default_config_path()))  # or from robot_description
         system = self.system
         if q0 is None or len(q0) == 0:
             q0 = system.initial_positions

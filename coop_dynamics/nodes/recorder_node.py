@@ -391,10 +391,14 @@ class RecorderNode(Node):
 
     @staticmethod
     def _system_topics(config: str) -> dict[str, str]:
-        from coop_dynamics.model.config import default_config_path, load_system
+        from coop_dynamics.errors import RobotDescriptionRequired
+        from coop_dynamics.model.config import config_arm_names, default_config_path, load_system
 
         path = Path(config) if config else default_config_path()
-        return system_topics(arm.name for arm in load_system(path).arms)
+        try:
+            return system_topics(arm.name for arm in load_system(path).arms)
+        except RobotDescriptionRequired:  # the URDF comes from a topic: the arm names are in the YAML
+            return system_topics(config_arm_names(path))
 
     def close(self) -> dict[str, int]:
         """Close the bag and log the per-topic message counts."""

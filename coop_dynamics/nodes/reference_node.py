@@ -57,6 +57,7 @@ from coop_dynamics.model.config import default_config_path, load_system
 from coop_dynamics.nodes.rclpy_compat import shutdown_executor
 from coop_dynamics.nodes._startup import run_node, set_up_or_destroy
 from coop_dynamics.nodes.descriptors import descriptor
+from coop_dynamics.nodes.robot_description import load_system_for
 from coop_dynamics.model.rotations import matrix_to_quaternion, rotation_exp
 from coop_dynamics.dynamics.trajectory import ObjectPath, object_path_from_joints, quintic_path
 from msg_adapters import ObjectReference, reference_msg
@@ -261,7 +262,7 @@ def build_reference(values: Mapping[str, Any], system: System | None = None) -> 
     """
     v = {**DEFAULTS, **{k: val for k, val in values.items() if val is not None}}
     config = str(v["config"] or default_config_path())
-    if system is None or system.source != config:
+    if system is None or system.source != str(Path(config)):  # (a robot_description system is kept)
         system = load_system(config)
     mode = v["mode"]
     if mode == "point_to_point":
@@ -341,7 +342,8 @@ class ReferenceNode(Node):
                     DESCRIPTIONS[name], dynamic_typing=name not in ("config", "mode", "cache_dir"), range=RANGES.get(name)))
             except Exception as exc:  # rclpy's InvalidParameterTypeException and friends
                 raise ReferenceParameterError(f"parameter {name}: {exc}") from None
-        self.built = build_reference(self._values())
+        values = self._values()  # the system may take its URDF from robot_description: wait for it
+        self.built = build_reference(values, load_system_for(self, str(values["config"] or default_config_path())))
         self._pending: BuiltReference | None = None
         self.publish_count = 0
         self.publisher = self.create_publisher(MultiDOFJointTrajectory, TOPIC, LATCHED_QOS)

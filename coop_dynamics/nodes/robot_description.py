@@ -1,0 +1,100 @@
+"""The arms' URDF from the ``robot_description`` topic, for id_node and plant_node.
+
+A system YAML whose arms say ``urdf: {source: robot_description, base_link: ..., tip_link: ...}``
+(:mod:`coop_dynamics.model.urdf_entry`) takes the URDF text that robot_state_publisher publishes:
+``std_msgs/String`` on the relative topic ``robot_description`` (so a namespace or a remap moves
+it), reliable and transient-local (latched: a node that starts later still gets it).
+:func:`load_system_for` subscribes with that QoS, logs one line saying what it waits for, spins
+the node on a private executor until a URDF arrives (parameter services and anything else the
+node already has keep answering) and builds the system from it. A URDF that cannot be used (not
+XML, a link of the config missing, a loop that does not close, ...) is logged as an ERROR naming
+what is wrong, and the node waits for the next one: it keeps running. Once the system is built,
+a different URDF on the topic is logged (WARN, once per text): the node keeps the one it started
+with until it is restarted.
+"""
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import rclpy
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import String
+
+from coop_dynamics.errors import ConfigError, RobotDescriptionRequired
+from coop_dynamics.model.config import load_system
+from coop_dynamics.model.system import System
+
+TOPIC = 'robot_description'
+#: robot_state_publisher's: reliable, transient local, keep last 1
+QOS = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
+                 durability=DurabilityPolicy.TRANSIENT_LOCAL)
+#: wall s between "still waiting" lines
+REMIND_PERIOD = 10.0
+
+
+class _Description:
+    """The subscription and what it has received."""
+
+    def __init__(self, node: Any) -> None:
+        self.node = node
+        self.pending: list[str] = []
+        self.used: str | None = None
+        self.warned: set[int] = set()
+        self.sub = node.create_subscription(String, TOPIC, self._on_message, QOS)
+
+    def _on_message(self, msg: String) -> None:
+        if self.used is None:
+            self.pending.append(msg.data)
+        elif msg.data != self.used and hash(msg.data) not in self.warned:
+            self.warned.add(hash(msg.data))
+            self.node.get_logger().warn(
+                f'a different URDF arrived on {self.sub.topic_name} ({len(msg.data)} characters): the arms keep '
+                'the one this node started with; restart the node to use the new one')
+
+
+def load_system_for(node: Any, config: str) -> System:
+    """``load_system(config)``; if its arms take their URDF from ``robot_description``, wait for it.
+
+    Raises:
+        ConfigError: the config itself is unusable (not the URDF text: that is logged and waited on).
+        ExternalShutdownException: the node was shut down (SIGINT/SIGTERM) while waiting.
+    """
+    try:
+        return load_system(config)
+    except RobotDescriptionRequired as exc:
+        needs = exc.key
+    desc = _Description(node)
+    log = node.get_logger()
+    topic = desc.sub.topic_name
+    log.info(f'waiting for the URDF on {topic} (std_msgs/String, reliable, transient local, as robot_state_publisher '
+             f'publishes it): the config {config} takes its arms from it ({needs}, ...)')
+    executor = SingleThreadedExecutor(context=node.context)
+    started = reminded = time.monotonic()
+    rejected = 0
+    try:
+        while True:
+            if not node.context.ok():
+                raise ExternalShutdownException()
+            rclpy.spin_once(node, executor=executor, timeout_sec=0.1)  # the node's callbacks, bounded waits
+            while desc.pending:
+                text = desc.pending.pop(0)
+                try:
+                    system = load_system(config, robot_description=text)
+                except ConfigError as error:
+                    rejected += 1
+                    log.error(f'refused the URDF on {topic} ({len(text)} characters): {error}; waiting for a '
+                              'corrected one')
+                    continue
+                desc.used = text
+                log.info(f'URDF from {topic} ({len(text)} characters) after {time.monotonic() - started:.2f} s'
+                         + (f' and {rejected} refused' if rejected else ''))
+                return system
+            now = time.monotonic()
+            if now - reminded >= REMIND_PERIOD:
+                reminded = now
+                log.info(f'still waiting for the URDF on {topic} ({now - started:.0f} s; publishers: '
+                         f'{node.count_publishers(topic)}' + (f'; {rejected} refused' if rejected else '') + ')')
+    finally:
+        executor.shutdown(timeout_sec=0.1)
