@@ -202,3 +202,36 @@ def test_config_files_and_readme_rows_name_every_parameter_at_its_default():
         names = list(_table(node)) + (['config'] if node == 'id_node' else [])
         missing = [name for name in names if not re.search(rf'`{name}`', row)]
         assert not missing, f"README's {node} row lacks {missing}"
+
+
+def test_the_ranges_check_what_rclpy_checks(ros_node):
+    """Range.contains (the nodes' own validators) agrees with rclpy's descriptor check on every
+    table range, at and around the bounds, for doubles and integers."""
+    import math
+
+    from coop_dynamics.nodes.descriptors import descriptor
+
+    ranges = {r for node in ('id_node', 'plant_node', 'reference_node', 'recorder_node')
+              for _, _, r in _table(node).values() if r is not None}
+    ranges |= {Range(0.0, 1.0, 0.25), Range(-5, 5, 2, integer=True)}  # with steps
+    node = ros_node.node
+    checked = 0
+    for r in sorted(ranges, key=repr):
+        d = descriptor('x', range=r)
+        if r.integer:
+            values = [int(r.minimum) + k for k in (-2, -1, 0, 1, 2, 3)] + [int(r.maximum) + k for k in (-1, 0, 1)]
+            for v in values:
+                ok = node._apply_integer_range(Parameter('x', value=v), d.integer_range[0]).successful
+                assert r.contains(v) == ok, (r, v, ok)
+                checked += 1
+            continue
+        lo, hi = r.minimum, r.maximum
+        values = [lo, hi, (lo + hi) / 2, lo - 1.0, hi + 1.0, math.nan, math.inf, -math.inf, 0.3, 0.6]
+        for x in (lo, hi):
+            values += [x * (1 + f) + f for f in (1e-7, -1e-7, 1e-5, -1e-5)] + [math.nextafter(x, math.inf),
+                                                                               math.nextafter(x, -math.inf)]
+        for v in values:
+            ok = node._apply_floating_point_range(Parameter('x', value=float(v)), d.floating_point_range[0]).successful
+            assert r.contains(float(v)) == ok, (r, v, ok)
+            checked += 1
+    assert checked > 300
