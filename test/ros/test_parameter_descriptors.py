@@ -48,7 +48,7 @@ def _table(node: str) -> dict[str, tuple[str, bool, Range | None]]:
 
 #: ranges written out by hand (not read from the tables): (from, to, step, integer)
 HAND = {('id_node', 'kp'): (0.0, 1e8, 0.0, False), ('id_node', 'joint_weights'): (1e-9, 1e9, 0.0, False),
-        ('id_node', 'input_timeout'): (1e-6, 3600.0, 0.0, False), ('id_node', 'max_condition'): (1.0, 1e16, 0.0, False),
+        ('id_node', 'input_timeout'): (1e-6, 1e6, 0.0, False), ('id_node', 'max_condition'): (1.0, 1e16, 0.0, False),
         ('plant_node', 'wait_for_subscribers'): (0, 1000, 1, True), ('plant_node', 'dt'): (1e-9, 1.0, 0.0, False),
         ('reference_node', 'sample_dt'): (1e-6, 1e3, 0.0, False), ('recorder_node', 'qos_depth'): (1, 10**6, 1, True)}
 
@@ -123,7 +123,7 @@ def test_an_out_of_range_set_is_refused_with_a_reason_and_the_node_keeps_answeri
     clients, procs = nodes
     idn = clients['id_node']
     cases = [('input_timeout', -1.0, 'out of range'),            # a double: rcl's FloatingPointRange
-             ('input_timeout', 4000.0, 'out of range'),
+             ('input_timeout', 2e6, 'out of range'),
              ('max_torque_ratio', 0, 'must lie within [1, 1e+06]'),  # an integer: the node's validator
              ('kp', [1.0, 1.0, 1.0, 1.0, 1.0, 2e8], 'must lie within [0, 1e+08]'),  # an element of a list
              ('max_condition', 0.5, 'out of range')]
@@ -132,7 +132,7 @@ def test_an_out_of_range_set_is_refused_with_a_reason_and_the_node_keeps_answeri
         result = idn.set(name, bad)
         assert not result.successful and name in result.reason and reason in result.reason, (name, bad, result.reason)
         assert idn.get(name) == old, name
-    assert idn.set('input_timeout', 3600.0).successful  # the bound itself is in the range
+    assert idn.set('input_timeout', 1e6).successful  # the bound itself is in the range
     assert idn.set('input_timeout', 0.1).successful
     ref = clients['reference_node']
     for name, bad in (('sample_dt', 0.0), ('hold', -1)):  # a double (rcl), an integer (the node's check)
