@@ -24,6 +24,9 @@
   <exec_depend>nav_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>
+  <!-- the typed capacity service (coop_dynamics_interfaces/, built beside this package); id_node
+       serves the Trigger one alone when it is not installed -->
+  <exec_depend>coop_dynamics_interfaces</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>python3-numpy</exec_depend>

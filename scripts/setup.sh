@@ -4,11 +4,13 @@
 #   1. .venv/ at the repository root (python3 -m venv; COOP_PYTHON=... picks another python)
 #   2. pip install -r requirements/ros.txt -r requirements/test.txt   (the ROS 2 Jazzy wheels,
 #      colcon, pytest, the oracles); skipped while those files are unchanged (hash in .venv/)
-#   3. colcon build --base-paths . --build-base build --install-base install, run from the
-#      repository root, as a ROS user would: gives install/setup.bash and
+#   3. colcon build --base-paths . coop_dynamics_interfaces --build-base build --install-base install,
+#      run from the repository root, as a ROS user would: builds coop_dynamics_interfaces
+#      (ament_cmake, srv/QueryCapacity.srv: needs cmake >= 3.21 and a C/C++ compiler) and
+#      coop_dynamics (ament_python); gives install/setup.bash and
 #      install/coop_dynamics/lib/coop_dynamics/<executable>; skipped while no build input
 #      (setup.py, setup.cfg, package.xml, resource/, coop_dynamics/, msg_adapters/, config/,
-#      bags/) changed (hash in build/)
+#      bags/, coop_dynamics_interfaces/) changed (hash in build/)
 #   4. pip install -e . into the venv, so .venv/bin/coop-dynamics runs the source tree (this
 #      also compiles the optional C kernel in place); skipped while setup.py/setup.cfg/
 #      package.xml/coop_dynamics/*.c are unchanged and the compiled kernel is there
@@ -82,7 +84,7 @@ fi
 # --- 3. colcon build ----------------------------------------------------------------------
 # Inputs of the build: the package metadata and every file it installs or byte-compiles.
 build_inputs=()
-for p in setup.py setup.cfg package.xml resource coop_dynamics msg_adapters config bags; do
+for p in setup.py setup.cfg package.xml resource coop_dynamics msg_adapters config bags coop_dynamics_interfaces; do
     [ -e "$p" ] && build_inputs+=("$p")
 done
 build_hash="$( { echo "$req_hash"
@@ -91,6 +93,7 @@ build_hash="$( { echo "$req_hash"
 build_stamp="$REPO/build/.coop_build_inputs.sha256"
 install_ok=0
 [ -f install/setup.bash ] && [ -f install/coop_dynamics/share/coop_dynamics/package.xml ] \
+    && [ -f install/coop_dynamics_interfaces/share/coop_dynamics_interfaces/package.xml ] \
     && install_ok=1
 if [ "$FORCE" != 1 ] && [ "$install_ok" = 1 ] && [ -f "$build_stamp" ] \
         && [ "$(cat "$build_stamp")" = "$build_hash" ]; then
@@ -101,14 +104,28 @@ else
     build_env=(env -u PYTHONPATH -u COLCON_PREFIX_PATH -u AMENT_PREFIX_PATH -u CMAKE_PREFIX_PATH
                -u _ROS_WHEELS_BOOTSTRAP_COMPLETE -u PYTHONDONTWRITEBYTECODE
                "PATH=$VENV/bin:$PATH")
-    listed="$("${build_env[@]}" "$VENV/bin/colcon" list --base-paths .)"
+    # the interfaces package (ament_cmake) is built with the system's cmake and compilers
+    cmake_version="$(cmake --version 2>/dev/null | sed -n 's/^cmake version \([0-9][0-9.]*\).*/\1/p')" || true
+    [ -n "$cmake_version" ] \
+        || die "no cmake on PATH: coop_dynamics_interfaces (an ament_cmake package) needs cmake >= 3.21 (on Debian/Ubuntu: apt-get install cmake g++)"
+    printf '%s\n3.21\n' "$cmake_version" | sort -V -C -r \
+        || die "cmake $cmake_version is too old: coop_dynamics_interfaces needs cmake >= 3.21"
+    command -v "${CXX:-c++}" >/dev/null 2>&1 \
+        || die "no C++ compiler (${CXX:-c++}): coop_dynamics_interfaces needs one (on Debian/Ubuntu: apt-get install g++)"
+    # the repository root is the package coop_dynamics (colcon does not look inside a package):
+    # coop_dynamics_interfaces/ is a second base path
+    listed="$("${build_env[@]}" "$VENV/bin/colcon" list --base-paths . coop_dynamics_interfaces)"
     case "$listed" in
-        coop_dynamics*"(ros.ament_python)"*) ;;
+        *"coop_dynamics	"*"(ros.ament_python)"*) ;;
         *) die "colcon does not find the package coop_dynamics (ros.ament_python) in $REPO; colcon list said: '$listed'" ;;
     esac
-    log "colcon: found $listed; building"
+    case "$listed" in
+        *"coop_dynamics_interfaces	"*"(ros.ament_cmake)"*) ;;
+        *) die "colcon does not find the package coop_dynamics_interfaces (ros.ament_cmake) in $REPO/coop_dynamics_interfaces; colcon list said: '$listed'" ;;
+    esac
+    log "colcon: found $(echo "$listed" | awk -F'\t' '{printf "%s%s %s", (NR > 1 ? ", " : ""), $1, $3}'); building (cmake $cmake_version)"
     "${build_env[@]}" "$VENV/bin/colcon" build \
-        --base-paths . --build-base build --install-base install \
+        --base-paths . coop_dynamics_interfaces --build-base build --install-base install \
         --event-handlers summary+ status- terminal_title- desktop_notification-
     echo "$build_hash" > "$build_stamp"
     log "colcon: built into $REPO/install in $(since "$t")"
@@ -136,4 +153,5 @@ fi
 
 log "ready in $(since "$T_START"): venv $VENV, install prefix $REPO/install/coop_dynamics"
 log "executables: $(ls "$REPO/install/coop_dynamics/lib/coop_dynamics" | tr '\n' ' ')"
+log "interfaces: coop_dynamics_interfaces/srv/QueryCapacity (install/coop_dynamics_interfaces)"
 log "next: source scripts/env.sh   (or run scripts/test.sh / scripts/demo.sh)"
