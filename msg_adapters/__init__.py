@@ -20,6 +20,7 @@ from msg_adapters.errors import (
     InvalidCommand,
     InvalidDiagnostic,
     InvalidJointState,
+    InvalidJointTrajectory,
     InvalidOdometry,
     InvalidReference,
     InvalidTime,
@@ -30,6 +31,11 @@ from msg_adapters.joint_state import (
     MAX_ABS_VELOCITY,
     JointStateMapper,
     joint_state_msg,
+)
+from msg_adapters.joint_trajectory import (
+    MAX_JOINT_TRAJECTORY_POINTS,
+    joint_trajectory_from_msg,
+    joint_trajectory_msg,
 )
 from msg_adapters.odometry import ObjectState, odometry_from_msg, odometry_msg
 from msg_adapters.time import from_duration_msg, from_time_msg, to_duration_msg, to_time_msg
@@ -46,11 +52,13 @@ __all__ = [
     "LEVELS",
     "MAX_ABS_POSITION",
     "MAX_ABS_VELOCITY",
+    "MAX_JOINT_TRAJECTORY_POINTS",
     "QUATERNION_NORM_TOLERANCE",
     "AdapterError",
     "InvalidCommand",
     "InvalidDiagnostic",
     "InvalidJointState",
+    "InvalidJointTrajectory",
     "InvalidOdometry",
     "InvalidReference",
     "InvalidTime",
@@ -68,6 +76,8 @@ __all__ = [
     "from_duration_msg",
     "from_time_msg",
     "joint_state_msg",
+    "joint_trajectory_from_msg",
+    "joint_trajectory_msg",
     "odometry_from_msg",
     "odometry_msg",
     "reference_from_msg",

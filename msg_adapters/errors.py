@@ -77,3 +77,7 @@ class InvalidTime(AdapterError):
 
 class InvalidDiagnostic(AdapterError):
     """A diagnostic status cannot be built (e.g. an unknown level)."""
+
+
+class InvalidJointTrajectory(AdapterError):
+    """A joint trajectory (``trajectory_msgs/JointTrajectory``) is unusable for the configured joints."""

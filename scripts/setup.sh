@@ -91,6 +91,10 @@ build_hash="$( { echo "$req_hash"
                  find "${build_inputs[@]}" -type f ! -name '*.pyc' ! -path '*/__pycache__/*' \
                       -print0 | sort -z | xargs -0 -r sha256sum; } | sha)"
 build_stamp="$REPO/build/.coop_build_inputs.sha256"
+# the interfaces package alone (cmake + compilers, ~25 s cold): rebuilt only when its own files change
+interfaces_hash="$( { echo "$req_hash"
+                      find coop_dynamics_interfaces -type f -print0 | sort -z | xargs -0 -r sha256sum; } | sha)"
+interfaces_stamp="$REPO/build/.coop_interfaces_inputs.sha256"
 install_ok=0
 [ -f install/setup.bash ] && [ -f install/coop_dynamics/share/coop_dynamics/package.xml ] \
     && [ -f install/coop_dynamics_interfaces/share/coop_dynamics_interfaces/package.xml ] \
@@ -124,9 +128,17 @@ else
         *) die "colcon does not find the package coop_dynamics_interfaces (ros.ament_cmake) in $REPO/coop_dynamics_interfaces; colcon list said: '$listed'" ;;
     esac
     log "colcon: found $(echo "$listed" | awk -F'\t' '{printf "%s%s %s", (NR > 1 ? ", " : ""), $1, $3}'); building (cmake $cmake_version)"
+    skip=()
+    if [ "$FORCE" != 1 ] && [ -f install/coop_dynamics_interfaces/share/coop_dynamics_interfaces/package.xml ] \
+            && [ -f "$interfaces_stamp" ] && [ "$(cat "$interfaces_stamp")" = "$interfaces_hash" ]; then
+        skip=(--packages-skip coop_dynamics_interfaces)
+        log "colcon: coop_dynamics_interfaces unchanged since its last build, skipping it"
+    fi
+    rm -f "$interfaces_stamp"
     "${build_env[@]}" "$VENV/bin/colcon" build \
         --base-paths . coop_dynamics_interfaces --build-base build --install-base install \
-        --event-handlers summary+ status- terminal_title- desktop_notification-
+        "${skip[@]}" --event-handlers summary+ status- terminal_title- desktop_notification-
+    echo "$interfaces_hash" > "$interfaces_stamp"
     echo "$build_hash" > "$build_stamp"
     log "colcon: built into $REPO/install in $(since "$t")"
 fi

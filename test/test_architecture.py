@@ -16,7 +16,7 @@ ROOT = Path(__file__).resolve().parents[1]
 LAYERS = ["errors", "model", "dynamics", "load", "control", "io", "cli", "nodes"]
 ROS_MODULES = ("rclpy", "std_msgs", "sensor_msgs", "geometry_msgs", "nav_msgs", "trajectory_msgs",
                "diagnostic_msgs", "std_srvs", "builtin_interfaces", "rosgraph_msgs", "rcl_interfaces",
-               "msg_adapters")
+               "msg_adapters", "coop_dynamics_interfaces")
 #: longest module (lines); a module over it holds more than one idea
 MAX_LINES = 500
 

@@ -41,6 +41,7 @@ from coop_dynamics.model.config import default_config_path, load_system
 from coop_dynamics.model.kinematics import loop_closure_error
 from coop_dynamics.nodes._startup import run_node, set_up_or_destroy
 from coop_dynamics.nodes.id_node_tasks import NODE_NAME, IdNodeTasks
+from coop_dynamics.nodes.id_node_typed import serve_typed_capacity
 from coop_dynamics.nodes.rclpy_compat import (Deferred, Kick, defer_responses, executor_choice, make_executor,
                                               quiet_at_shutdown, shutdown_executor, spin_in_bounded_waits,
                                               take_queued)
@@ -169,6 +170,7 @@ class IdNode(IdNodeTasks, Node):
         self._capacity_cache: tuple[Any, tuple[Any, ...], str] | None = None  # (reference, settings, JSON)
         self._capacity_pending = 0
         self._capacity_busy = 0
+        self._refused_queries = 0  # typed capacity queries refused by field
         self._jobs = JobRunner(on_fallback=lambda text: self.get_logger().warn(text))
         self._clock = self.get_clock()
         self._not_after: float | None = None  # a stamp beyond this is refused (see _refresh_not_after)
@@ -200,6 +202,7 @@ class IdNode(IdNodeTasks, Node):
                                  lambda raw: self._serialized(self._on_reference, raw), LATCHED, raw=True)
         service = self.create_service(Trigger, '~/query_capacity', Deferred.marker, qos_profile=SERVICE_QOS)
         defer_responses(service, self._queue_capacity)
+        self._typed_capacity = serve_typed_capacity(self, SERVICE_QOS)  # None: Trigger only (logged)
         self.create_timer(diagnostics_period, quiet_at_shutdown(self, self._publish_diagnostics))
         self.create_timer(WATCHDOG_PERIOD, quiet_at_shutdown(self, self._watchdog))
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -435,6 +438,8 @@ class IdNode(IdNodeTasks, Node):
             values['singular.last_condition'] = self._last_singular.condition_number
         values.update(self._timing.values())
         values['capacity_busy'] = self._capacity_busy
+        values['capacity_refused'] = self._refused_queries
+        values['capacity_typed_service'] = self._typed_capacity is not None
         control = st.control_status(s, values, self._last_out, self._last_tau, self._last_saturated,
                                     self.system.joint_names, self.system.stall_torques, c.saturated_sets,
                                     c.saturated_window)

@@ -20,6 +20,7 @@ from std_srvs.srv import Trigger
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from coop_dynamics.control import status as st
+from coop_dynamics.control.capacity_query import CapacityQuery
 from coop_dynamics.control.jobs import JobError, ik_job
 from coop_dynamics.errors import CoopDynamicsError
 from coop_dynamics.control.reference_schedule import (MAX_REFERENCE_POINTS, ReferenceRefused, accepted_reference,
@@ -116,51 +117,64 @@ class IdNodeTasks:
         self._warn(key, f'rejected reference: {text}; keeping the previous reference')
 
     def _queue_capacity(self, request: Trigger.Request, reply: Any) -> None:
-        """A capacity query: queued behind the tasks before it, or "busy" when MAX_PENDING_CAPACITY wait."""
+        """A Trigger capacity query (``~/query_capacity``)."""
+        self._queue_capacity_task(self._answer_capacity, request, reply,
+                                  lambda text: Trigger.Response(success=False, message=text))
+
+    def _queue_capacity_task(self, answer: Any, request: Any, reply: Any, refusal: Any) -> None:
+        """A capacity query of either service: ``answer(request)`` (a coroutine giving the response)
+        queued behind the tasks before it, or ``refusal(text)`` "busy" when MAX_PENDING_CAPACITY wait."""
         if self._capacity_pending >= MAX_PENDING_CAPACITY:
             self._capacity_busy += 1
-            reply(Trigger.Response(success=False, message=f'busy: {self._capacity_pending} capacity queries are '
-                                   'waiting; ask again later'))
+            reply(refusal(f'busy: {self._capacity_pending} capacity queries are waiting; ask again later'))
             return
         self._capacity_pending += 1
-        self._serialized(self._answer_capacity, request, reply)
+        self._serialized(self._answer_query, answer, request, reply, refusal)
 
-    async def _answer_capacity(self, request: Trigger.Request, reply: Any) -> None:
-        """The capacity service's task: compute (or take from the cache), then send the response."""
+    async def _answer_query(self, answer: Any, request: Any, reply: Any, refusal: Any) -> None:
+        """A capacity query's task: compute (or take from the cache), then send the response."""
         self._capacity_pending -= 1
         try:
-            response = await self._capacity_response()
+            response = await answer(request)
         except Exception as exc:  # noqa: BLE001 - the client still gets an answer
-            response = Trigger.Response(success=False,
-                                        message=f'capacity computation failed: {type(exc).__name__}: {exc}')
-            self.get_logger().error(response.message)
+            text = f'capacity computation failed: {type(exc).__name__}: {exc}'
+            self.get_logger().error(text)
+            response = refusal(text)
         try:
             reply(response)
         except Exception as exc:  # noqa: BLE001 - the client is gone, or the node is shutting down
             if self.context.ok():
                 self.get_logger().warn(f'capacity response not sent: {exc}')
 
-    async def _capacity_response(self) -> Trigger.Response:
+    async def _answer_capacity(self, request: Trigger.Request) -> Trigger.Response:
+        """The Trigger service's answer: the node's settings, the reference's IK trajectory."""
+        s = self._settings
+        ok, text = await self._reference_capacity(CapacityQuery(s.method, s.weights, s.payload))
+        return Trigger.Response(success=ok, message=text)
+
+    async def _reference_capacity(self, query: CapacityQuery) -> tuple[bool, str]:
+        """``(True, JSON report)`` of ``query`` along the IK joint trajectory of the current reference
+        (cached per reference and query), or ``(False, why not)``."""
         ref = self._schedule.accepted
         if ref is None or ref.trajectory is None:
             what = 'no reference has arrived' if ref is None else 'the current reference is a one-point setpoint'
-            return Trigger.Response(success=False, message=f'no whole-trajectory reference yet ({what}): publish '
-                                    'a trajectory of two or more points on the reference topic')
-        s = self._settings
-        key = (s.method, tuple(s.weights.tolist()), s.payload)
+            return False, (f'no whole-trajectory reference yet ({what}): publish a trajectory of two or more '
+                           'points on the reference topic')
+        key = query.key
         cached = self._capacity_cache
         if cached is not None and cached[0] is ref and cached[1] == key:
-            return Trigger.Response(success=True, message=cached[2])
+            return True, cached[2]
         try:
-            report = await self._job('capacity', self.system, ref.trajectory, s.method, s.weights, s.payload)
+            report = await self._job('capacity', self.system, ref.trajectory, query.method, query.weights,
+                                     query.payload)
         except JobError as exc:
-            return Trigger.Response(success=False, message=f'capacity computation failed: {exc}')
+            return False, f'capacity computation failed: {exc}'
         message = json.dumps(report, sort_keys=True)
         self._capacity_cache = (ref, key, message)
-        level, text = st.capacity_status(report, s.method, s.payload)
+        level, text = st.capacity_status(report, query.method, query.payload)
         self._capacity_status = diagnostic_status(f'{NODE_NAME}: capacity', level, text, {'json': message})
         self._diag_pub.publish(diagnostic_array([self._capacity_status], self.get_clock().now()))
-        return Trigger.Response(success=True, message=message)
+        return True, message
 
     def _job(self, name: str, *args: Any) -> Future:
         """A job of the worker as an rclpy Future to await (the executor is kicked when it is done)."""
