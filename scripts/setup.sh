@@ -138,6 +138,8 @@ else
     "${build_env[@]}" "$VENV/bin/colcon" build \
         --base-paths . coop_dynamics_interfaces --build-base build --install-base install \
         "${skip[@]}" --event-handlers summary+ status- terminal_title- desktop_notification-
+    ls install/coop_dynamics_interfaces/lib/python3*/site-packages/coop_dynamics_interfaces/srv/_query_capacity.py \
+        >/dev/null 2>&1 || die "colcon built coop_dynamics_interfaces, but its Python module (srv/_query_capacity.py) is not in install/coop_dynamics_interfaces"
     echo "$interfaces_hash" > "$interfaces_stamp"
     echo "$build_hash" > "$build_stamp"
     log "colcon: built into $REPO/install in $(since "$t")"
