@@ -88,6 +88,14 @@ class TypedCapacityService:
 
     def _start(self, request: Any, reply: Any) -> None:
         """Check the cheap fields now (a bad one is answered at once), then queue the computation."""
+        try:
+            self._check_and_queue(request, reply)
+        except Exception as exc:  # noqa: BLE001 - a bug must not end the node: the client still gets an answer
+            text = f'capacity query failed: {type(exc).__name__}: {exc}'
+            self.node.get_logger().error(text)
+            reply(self.response(False, text))
+
+    def _check_and_queue(self, request: Any, reply: Any) -> None:
         node = self.node
         s = node._settings
         try:
