@@ -28,7 +28,7 @@ id_node:
     input_timeout: 0.1
     # s: the arms' joint states pair into one set only if their stamps agree within this (one
     # control period at 1 kHz); an older state is dropped and the newer wait for their partners.
-    pairing_tolerance: 1.0e-3
+    pairing_tolerance: 5.0e-4
     # Arm Jacobian condition number above which a state counts as singular (no torques).
     max_condition: 1.0e+8
     # Largest loop-closure error (m, rad) of a joint-state set; beyond it the set is refused

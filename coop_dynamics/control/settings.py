@@ -67,9 +67,10 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec('input_timeout', lambda s: 0.1,
                   's: max stamp spread within a joint-state set; an arm silent this long is stale',
                   dynamic_typing=True, range=Range(1e-6, 1e6)),  # (a large one: never stale, as a fuzz test wants)
-    ParameterSpec('pairing_tolerance', lambda s: 1e-3,
-                  's: joint states of the arms pair into one set only if their stamps agree within this (one '
-                  'control period at 1 kHz); an older state is dropped and the newer wait for partners',
+    ParameterSpec('pairing_tolerance', lambda s: 5e-4,
+                  's: joint states of the arms pair into one set only if their stamps agree within this (half '
+                  'a control period at 1 kHz, so neighbouring states of a 1 kHz stream never pair); an older '
+                  'state is dropped and the newer wait for partners',
                   dynamic_typing=True, range=Range(0.0, MAX_PERIOD)),
     ParameterSpec('max_condition', lambda s: 1e8, 'arm Jacobian condition number above which a state is singular',
                   dynamic_typing=True, range=Range(1.0, 1e16)),
