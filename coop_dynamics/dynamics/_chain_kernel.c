@@ -10,7 +10,9 @@
  *     the recursive link accelerations at ddq = 0 (angular velocity/acceleration, origin and COM
  *     accelerations, gravity as an upward base acceleration), the gradient of the Gibbs function
  *     S at ddq = 0 accumulated tip to base (-Re_m, O(n)), and its Hessian I_m = d^2 S / dddq^2
- *     accumulated with composite bodies (O(n^2)); the end-effector Jacobian and J-dot q-dot;
+ *     accumulated with composite bodies (O(n^2)), which the forward dynamics needs; the inverse
+ *     dynamics and the control step take the gradient at the actual ddq instead (arm_torques:
+ *     I_m ddq - Re_m in O(n), without I_m); the end-effector Jacobian and J-dot q-dot;
  *   - the object's Newton-Euler terms (eqs. 11-13) and the grasp matrices W_m, W_m^-1 (eqs. 1-8),
  *     every 6-D quantity reduced to the system's task rows (planar: x, y, theta_z = rows 0, 1, 5,
  *     which is how a planar system is the special case, not a separate implementation);
@@ -27,8 +29,8 @@
  * Model/data split (as Pinocchio's): the constants of a system are one read-only flat buffer
  * (packed once by coop_dynamics/kernel.py, layout below); the payload (object mass and inertia)
  * is a separate small buffer owned by the caller's workspace; every scratch array lives on the
- * C stack of the call. No global state, so calls from several threads never interfere, and the
- * GIL is released while a call computes.
+ * C stack of the call (control_step's optional warm-start buffer is the caller's). No global state,
+ * so calls from several threads never interfere; batch calls release the GIL.
  *
  * Constants: [r, d, rows[6], gravity[3],
  *             then per arm: n, base_p[3], base_R[9], tool_p[3], tool_R[9], grasp_p[3], grasp_R[9],

@@ -18,7 +18,7 @@ Model and data are split as in Pinocchio:
   with it), shared by every caller and thread;
 * :class:`Workspace` - what one caller owns: the payload (object mass and inertia) and the
   output buffers. Give each thread its own; the C code keeps all scratch on its own stack and
-  releases the GIL while it computes.
+  releases the GIL for batch calls (from 16 samples x payloads; a one-sample call keeps it).
 
 :func:`model_for` is the one place that decides whether the kernel is used: the extension is
 optional (built by ``setup.py`` when a C compiler is there) and ``COOP_DYNAMICS_PURE_PYTHON=1``
