@@ -276,7 +276,8 @@ def install_fingerprint() -> dict[str, Any]:
     files = [("id_node", ("nodes", "id_node.py")), ("plant_node", ("nodes", "plant_node.py")),
              ("recorder_node", ("nodes", "recorder_node.py"))]
     for base in site:  # the compiled kernels the nodes run (one name per extension module)
-        files += [(f.name.split(".")[0], (f.name,)) for f in sorted((base / PACKAGE).glob("_*kernel*.so"))]
+        files += [(f.name.split(".")[0], ("dynamics", f.name))
+                  for f in sorted((base / PACKAGE / "dynamics").glob("_*kernel*.so"))]
     for name, parts in files:
         for base in site:
             f = base.joinpath(PACKAGE, *parts)

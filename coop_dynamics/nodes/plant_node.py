@@ -34,6 +34,7 @@ from coop_dynamics.dynamics.plant_health import CommandWatchdog, PlantStats, bra
 from coop_dynamics.dynamics.plant_settings import PLANT_PARAMETERS, PlantParameter, plant_parameter_problem
 from coop_dynamics.model.kinematics import loop_closure_error, object_pose_and_twist
 from coop_dynamics.model.config import default_config_path
+from coop_dynamics.nodes.listeners import Listeners
 from coop_dynamics.nodes.rclpy_compat import executor_choice, make_executor, quiet_at_shutdown, shutdown_executor
 from coop_dynamics.nodes._startup import run_node, set_up_or_destroy
 from coop_dynamics.nodes.descriptors import descriptor
@@ -159,8 +160,7 @@ class PlantNode(Node):
         # messages built once and refilled per step (msg_adapters.reusable); subscription counts
         # read from the rcl handles directly (rclpy's wrapper adds ~3 µs of locking per call,
         # not needed here: the publishers live as long as the node and one thread publishes)
-        self._subscription_counts = [pub.handle.get_subscription_count
-                                     for pub in (*self.joint_pubs, self.object_pub, self.clock_pub)]
+        self._listeners = Listeners((*self.joint_pubs, self.object_pub, self.clock_pub), refresh=0.01)
         self._joint_out = [JointStateBuffer(names) for names in self.arm_joint_names]
         self._clock_out = ClockBuffer()
         self._odometry_out = OdometryBuffer("world", "object") if self.integrator.kernel is not None else None
@@ -236,19 +236,18 @@ class PlantNode(Node):
     def _publish_state(self) -> None:
         """Publish the current state k on every topic (joint states first, then object, clock).
 
-        A topic nobody subscribes to is skipped (the topics are volatile: the middleware would
-        drop the message anyway), so a plant with no listeners only integrates.
-        """
+        A topic nobody subscribes to is skipped (volatile: it would be dropped), so a plant with
+        no listeners only integrates; the counts are read every 10 ms (nodes.listeners)."""
         integ = self.integrator
         q, dq = integ.q, integ.dq
         t_ns = self.sim_time_ns
         applied = self.applied
-        counts = self._subscription_counts
+        counts = self._listeners.current()
         for i, sl in enumerate(self._arm_slices):
-            if counts[i]():
+            if counts[i]:
                 self.joint_pubs[i].publish(
                     self._joint_out[i].fill(t_ns, q[sl].tolist(), dq[sl].tolist(), applied[sl].tolist()))
-        if counts[-2]():
+        if counts[-2]:
             if self._odometry_out is not None:
                 pos, rot, twist = integ.kernel.object_state(q, dq)  # the compiled kernel, as object_pose_and_twist
                 msg = self._odometry_out.fill(t_ns, pos.tolist(), rot.ravel().tolist(), twist.tolist())
@@ -256,7 +255,7 @@ class PlantNode(Node):
                 p, r, v, w = object_pose_and_twist(self.system, q, dq)
                 msg = odometry_msg(p, matrix_to_quaternion(r), v, w, "world", "object", stamp=sim_time_msg(t_ns))
             self.object_pub.publish(msg)
-        if counts[-1]():
+        if counts[-1]:
             self.clock_pub.publish(self._clock_out.fill(t_ns))
 
     def _remember(self) -> None:
@@ -283,7 +282,7 @@ class PlantNode(Node):
             self._diverge(f"integration failed at t = {self.sim_time + self.dt:.6f} s: {exc}")
             return False
         elapsed = time.perf_counter() - t0
-        speed = max(abs(v) for v in integ.dq.tolist())
+        speed = max(map(abs, integ.dq.tolist()))
         if not speed <= self.max_joint_speed:
             self._diverge(f"joint speed {speed:.4g} rad/s exceeds max_joint_speed at t = {self.sim_time + self.dt:.6f} s")
             return False
@@ -344,6 +343,7 @@ class PlantNode(Node):
         self.released = True
         if self._wait_timer is not None:
             self._wait_timer.cancel()
+        self._listeners.expire()  # the subscribers just counted get state 0
         self._publish_state()
 
     def _check_subscribers(self) -> None:
