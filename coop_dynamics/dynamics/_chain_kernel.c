@@ -1214,8 +1214,16 @@ typedef struct {
     const double *bounds, *lo, *hi;
 } BoundedArgs;
 
+/* what distribute computes once per sample and every payload of the sample shares: the internal-wrench map
+ * G and, for optimal, the Cholesky factor of G^T Q G (neither depends on the payload) */
+typedef struct {
+    int have_g, have_h;
+    double G[MAXJ * MAXC];
+    double H[MAXC][MAXC];
+} Shared;
+
 static int distribute(const Model *k, const Chain *C, const double *obj, const double *tau_arm, const double *y,
-                      int method, const double *weights, const BoundedArgs *ba, double *out)
+                      int method, const double *weights, const BoundedArgs *ba, Shared *sh, double *out)
 {
     const int N = k->N, r = k->r, d = k->d, nc = (r - 1) * d;
     double *tau = out, *F = out + N;
@@ -1264,8 +1272,11 @@ static int distribute(const Model *k, const Chain *C, const double *obj, const d
             tau[k->off[a] + j] = v;
         }
     if (method == OPTIMAL || method == PARTS || method == BOUNDED) {
-        double G[MAXJ * MAXC];
-        internal_wrench_map(k, C, G);
+        double *G = sh->G;
+        if (!sh->have_g) {
+            internal_wrench_map(k, C, G);
+            sh->have_g = 1;
+        }
         if (method == PARTS) {
             double *Gout = out + N + r * d, *V = Gout + (Py_ssize_t)N * nc;
             memcpy(Gout, G, sizeof(double) * N * nc);
@@ -1278,7 +1289,7 @@ static int distribute(const Model *k, const Chain *C, const double *obj, const d
                     }
             return OK;
         }
-        double H[MAXC][MAXC], z[MAXC];
+        double z[MAXC];
         if (method == BOUNDED) {
             double zb[MAXC];
             int feasible = 1;
@@ -1294,15 +1305,19 @@ static int distribute(const Model *k, const Chain *C, const double *obj, const d
             double v = 0.0;
             for (int j = 0; j < N; j++) v += G[j * nc + i] * weights[j] * tau[j];
             z[i] = -v;
-            for (int i2 = 0; i2 <= i; i2++) {
-                double s = 0.0;
-                for (int j = 0; j < N; j++) s += G[j * nc + i] * weights[j] * G[j * nc + i2];
-                H[i][i2] = s;
-                H[i2][i] = s;
-            }
         }
-        if (cholesky(nc, &H[0][0], MAXC)) return SINGULAR_GQG;
-        chol_solve(nc, &H[0][0], MAXC, z);
+        if (!sh->have_h) {
+            for (int i = 0; i < nc; i++)
+                for (int i2 = 0; i2 <= i; i2++) {
+                    double s = 0.0;
+                    for (int j = 0; j < N; j++) s += G[j * nc + i] * weights[j] * G[j * nc + i2];
+                    sh->H[i][i2] = s;
+                    sh->H[i2][i] = s;
+                }
+            if (cholesky(nc, &sh->H[0][0], MAXC)) return SINGULAR_GQG;
+            sh->have_h = 1;
+        }
+        chol_solve(nc, &sh->H[0][0], MAXC, z);
         }
         for (int j = 0; j < N; j++) {
             double v = 0.0;
@@ -1349,6 +1364,8 @@ static int inverse_dynamics(const Model *k, const double *objs, int P, const dou
     for (int a = 0; a < k->r; a++) arm_torques(k->arm[a], &C.arm[a], ddq + k->off[a], tau_arm + k->off[a]);
     if (method == BOUNDED) envelope(k, dq, lo, hi);
     const BoundedArgs ba = {bounds, lo, hi};
+    Shared sh;  /* G (and G^T Q G's factor) once for all payloads of the sample */
+    sh.have_g = sh.have_h = 0;
     for (int p = 0; p < P; p++) {
         const double *obj = objs + PAYLOAD * p;
         if (p > 0) {  /* another payload: only the object's terms change */
@@ -1372,7 +1389,7 @@ static int inverse_dynamics(const Model *k, const double *objs, int P, const dou
         double *o = out + L * p;
         double acc[6], y[6];
         object_motion(k, &C, ddq, acc, y);
-        int rc = distribute(k, &C, obj, tau_arm, y, method, weights, &ba, o);
+        int rc = distribute(k, &C, obj, tau_arm, y, method, weights, &ba, &sh, o);
         if (rc) return rc;
         memcpy(o + y_offset(k, method), y, sizeof(double) * d);
         memcpy(o + y_offset(k, method) + d, acc, sizeof(double) * d);
@@ -1480,7 +1497,9 @@ static int control_step(const Model *k, const double *obj, const double *q, cons
     double lo[MAXJ], hi[MAXJ];
     if (method == BOUNDED) envelope(k, dq, lo, hi);
     const BoundedArgs ba = {bounds, lo, hi};
-    int rc = distribute(k, &C, obj, tau_arm, y, method, weights, &ba, out);
+    Shared sh;
+    sh.have_g = sh.have_h = 0;
+    int rc = distribute(k, &C, obj, tau_arm, y, method, weights, &ba, &sh, out);
     if (rc) return rc;
     memcpy(out + y_offset(k, method), y, sizeof(double) * d);
     memcpy(out + y_offset(k, method) + d, acc_obj, sizeof(double) * d);
