@@ -80,7 +80,10 @@ def _querier_main(argv: list[str]) -> int:
     node = rclpy.create_node("bench_capacity_querier")
     executor = SingleThreadedExecutor()
     executor.add_node(node)
-    service_qos = br.qos(100)
+    # the replies of one service share one reply topic, which every client's reader subscribes to (a
+    # client keeps the replies to its own requests): with a history of 100, 97 of 200 answers that
+    # id_node had sent (its capacity_busy count says so) never reached this process; a burst's worth
+    service_qos = br.qos(max(1000, 4 * a.clients * 10))
     clients = [node.create_client(Trigger, SERVICE, qos_profile=service_qos) for _ in range(a.clients)]
     params = node.create_client(SetParameters, SET_PARAMETERS)
     try:
