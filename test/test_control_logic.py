@@ -304,7 +304,8 @@ def test_weights_and_gains_are_bounded(paper):
 
 
 def test_control_status_warns_for_any_set_outside_the_envelope_since_the_last_report(paper):
-    """Issue 14: 6 of 8 sets beyond the envelope, the last one inside, gave OK; now WARN."""
+    """Issue 14: 6 of 8 sets beyond the envelope, the last one inside, gave OK. Now ERROR under ``report``
+    (published as computed: issue 11 asks ERROR every time), WARN under ``saturate`` (clipped)."""
     from coop_dynamics.control.status import control_status
 
     controller = Controller(paper)
@@ -317,5 +318,9 @@ def test_control_status_warns_for_any_set_outside_the_envelope_since_the_last_re
     assert level == "OK"
     level, text, values = control_status(s, {}, out, out.result.tau, inside, paper.joint_names,
                                          paper.stall_torques, 6, 6)
-    assert level == "WARN" and "6 command sets outside the motor envelope" in text
+    assert level == "ERROR" and "6 command sets outside the motor envelope" in text
     assert values["saturated_commands_since_last_report"] == 6
+    clipped = validate_settings(controller, _values(paper, envelope_policy="saturate"))
+    level, text, _ = control_status(clipped, {}, out, out.result.tau, inside, paper.joint_names,
+                                    paper.stall_torques, 6, 6)
+    assert level == "WARN" and "(saturated)" in text

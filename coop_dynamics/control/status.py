@@ -126,8 +126,10 @@ def control_status(settings: Settings, values: dict[str, Any], out: Any, last_ta
     """``id_node: control``: the last step's errors, conditioning, torques and envelope.
 
     ``values`` holds what the node adds (settings, counters, timing); ``out`` is the last
-    :meth:`Controller.step` output (None before the first). WARN while any set since the last
-    report (``saturated_window``) was outside the motor envelope, not only the last one.
+    :meth:`Controller.step` output (None before the first). While any set since the last report
+    (``saturated_window``) was outside the motor envelope, not only the last one: ERROR under
+    ``envelope_policy: report`` (such a command went to the motors as computed), WARN under
+    ``saturate`` and ``refuse`` (it was clipped or not sent).
     """
     if out is None:
         return 'OK', 'no command computed yet', values
@@ -145,10 +147,11 @@ def control_status(settings: Settings, values: dict[str, Any], out: Any, last_ta
     values['max_torque_ratio'] = float(np.max(np.abs(last_tau) / stall))
     done = {'report': ' (published as computed)', 'saturate': ' (saturated)',
             'refuse': ' (refused)'}[settings.envelope_policy]
+    level = 'ERROR' if settings.envelope_policy == 'report' else 'WARN'
     if names:
-        return 'WARN', f'torque outside the motor envelope at {", ".join(names)}{done}', values
+        return level, f'torque outside the motor envelope at {", ".join(names)}{done}', values
     if saturated_window:
-        return 'WARN', f'{saturated_window} command sets outside the motor envelope since the last report{done}', values
+        return level, f'{saturated_window} command sets outside the motor envelope since the last report{done}', values
     if out.jacobian_condition > settings.max_condition / 100.0:
         return 'WARN', f'near a singularity (Jacobian condition {out.jacobian_condition:.3g})', values
     return 'OK', f'{settings.method}, position error {values["position_error_m"]:.3g} m', values

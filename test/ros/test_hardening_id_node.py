@@ -372,7 +372,7 @@ def test_states_that_break_the_model_loop_singularity_envelope(start_id_node, sy
     np.testing.assert_allclose(node.wait_commands(before), tau, rtol=0, atol=1e-9)  # report: as computed
     names = ', '.join(j for j, o in zip(system.joint_names, outside) if o)
     control = node.status('control', lambda v: v.get('saturated_joints') == names)
-    assert control['_level'] == 1 and 'outside the motor envelope' in control['_message']
+    assert control['_level'] == 2 and 'outside the motor envelope' in control['_message']  # report: ERROR
 
     assert node.set_parameter('envelope_policy', 'saturate').successful
     before = node.command_counts()
