@@ -9,14 +9,13 @@ import numpy as np
 
 from coop_dynamics.errors import ConfigError
 
-from coop_dynamics.model.system import Arm, Link, Motor, RigidObject, System
-from coop_dynamics.model.reader import Reader, read_angles, read_mass_properties, read_pose
+from coop_dynamics.model.system import Arm, Link, RigidObject, System
+from coop_dynamics.model.reader import Reader, read_angles, read_mass_properties, read_motors, read_pose
 
 
 _ARM_KEYS = ("name", "base", "joints", "links", "tool", "motors", "initial_positions", "initial_positions_deg",
              "initial_velocities", "initial_velocities_deg", "constant_torques", "grasp")
 _LINK_KEYS = ("length", "origin", "axis", "box", "density", "mass", "com", "inertia")
-_MOTOR_KEYS = ("stall_torque", "no_load_speed")
 _OBJECT_KEYS = ("box", "density", "mass", "com", "inertia")
 #: most arms and joints per arm a config may have: the compiled kernel's MAXR and MAXN
 #: (``dynamics/_chain_kernel.c``; ``dynamics.kernel.MAX_ARMS``, ``MAX_JOINTS_PER_ARM``)
@@ -78,14 +77,7 @@ def _arm(r: Reader, density: float | None, names_seen: set[str],
         tool_p, tool_r = np.array([prev_length, 0.0, 0.0]), np.eye(3)
     else:
         raise r.error("needs a tool pose (the last link has no length)", "tool")
-    motors_r = r.child("motors")
-    if not isinstance(motors_r.data, list) or len(motors_r.data) != n:
-        raise motors_r.error(f"must be a list of {n} motors (one per joint)")
-    motors = []
-    for i in range(n):
-        mr = motors_r.child(i)
-        mr.check_keys(_MOTOR_KEYS)
-        motors.append(Motor(mr.number("stall_torque", positive=True), mr.number("no_load_speed", positive=True)))
+    motors = read_motors(r, n)
     q0 = read_angles(r, "initial_positions", n)
     if q0 is None:
         q0 = np.zeros(n)
@@ -228,12 +220,8 @@ def config_arm_names(path: str | Path) -> list[str]:
     data = load_yaml_file(Path(path))
     r = Reader(data, "", str(path))
     r.require_mapping()
-    arms_r = r.child("arms")
-    if not isinstance(arms_r.data, list):
-        raise arms_r.error("must be a list of arms")
     out = []
-    for i in range(len(arms_r.data)):
-        a = arms_r.child(i)
+    for a in r.child("arms").items("arms"):
         a.require_mapping()
         out.append(a.string("name"))
     return out

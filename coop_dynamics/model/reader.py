@@ -12,6 +12,7 @@ import numpy as np
 
 from coop_dynamics.errors import ConfigError
 from coop_dynamics.model.rotations import rpy_to_matrix
+from coop_dynamics.model.system import Motor
 
 
 def _finite(value: int | float) -> float | None:
@@ -55,6 +56,12 @@ class Reader:
 
     def has(self, key: str) -> bool:
         return isinstance(self.data, Mapping) and key in self.data
+
+    def items(self, what: str, count: int | None = None) -> list["Reader"]:
+        """The children of a list, else a ConfigError "must be a list of <what>" (of ``count`` when given)."""
+        if not isinstance(self.data, list) or (count is not None and len(self.data) != count):
+            raise self.error(f"must be a list of {what}")
+        return [self.child(i) for i in range(len(self.data))]
 
     def require_mapping(self) -> None:
         if not isinstance(self.data, Mapping):
@@ -104,6 +111,16 @@ class Reader:
         if choices is not None and value not in choices:
             raise self.error(f"must be one of {', '.join(choices)}; got {value!r}", key)
         return value
+
+
+def read_motors(r: Reader, n: int | None = None) -> list[Motor]:
+    """``motors``: one ``{stall_torque, no_load_speed}`` per joint (``n`` of them when given)."""
+    what = f"{n} motors (one per joint)" if n is not None else "motors (one per joint)"
+    motors = []
+    for m in r.child("motors").items(what, n):
+        m.check_keys(("stall_torque", "no_load_speed"))
+        motors.append(Motor(m.number("stall_torque", positive=True), m.number("no_load_speed", positive=True)))
+    return motors
 
 
 def read_pose(r: Reader, key: str) -> tuple[np.ndarray, np.ndarray]:

@@ -26,8 +26,8 @@ from pathlib import Path
 import numpy as np
 
 from coop_dynamics.errors import ConfigError, RobotDescriptionRequired
-from coop_dynamics.model.reader import Reader, read_angles, read_pose
-from coop_dynamics.model.system import Arm, Motor
+from coop_dynamics.model.reader import Reader, read_angles, read_motors, read_pose
+from coop_dynamics.model.system import Arm
 from coop_dynamics.model.urdf import (PACKAGE_SCHEME, ROBOT_DESCRIPTION, arm_from_chain, read_urdf_chain,
                                       read_urdf_chain_text, resolve_package_uri)
 
@@ -79,16 +79,7 @@ def arm_entry(r: Reader, names_seen: set[str], robot_description: str | None = N
         if not file.is_absolute() and r.source:
             file = Path(r.source).resolve().parent / file
     base_p, base_r = read_pose(r, "base")
-    motors = None
-    if r.has("motors"):
-        mr = r.child("motors")
-        if not isinstance(mr.data, list):
-            raise mr.error("must be a list of motors (one per joint)")
-        motors = []
-        for i in range(len(mr.data)):
-            m = mr.child(i)
-            m.check_keys(("stall_torque", "no_load_speed"))
-            motors.append(Motor(m.number("stall_torque", positive=True), m.number("no_load_speed", positive=True)))
+    motors = read_motors(r) if r.has("motors") else None
     try:
         base_link, tip_link = u.string("base_link"), u.string("tip_link")
         chain = (read_urdf_chain(file, base_link, tip_link) if file is not None
