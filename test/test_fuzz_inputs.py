@@ -96,13 +96,19 @@ def _still_valid_path(data: dict, path: tuple) -> bool:
     return True
 
 
-@FAST
-@given(st.lists(mutation, min_size=1, max_size=3))
-def test_config_mutations_give_a_system_or_a_named_error(mutations):
+def _mutated(mutations) -> dict:
+    """The paper's config with each mutation applied where its path still exists."""
     data = copy.deepcopy(PAPER)
     for path, op, value in mutations:
         if _still_valid_path(data, path):
             _mutate(data, path, op, value)
+    return data
+
+
+@FAST
+@given(st.lists(mutation, min_size=1, max_size=3))
+def test_config_mutations_give_a_system_or_a_named_error(mutations):
+    data = _mutated(mutations)
     try:
         system = system_from_dict(data, "fuzz.yaml")
     except CoopDynamicsError:
@@ -132,10 +138,7 @@ def test_yaml_text_gives_a_value_or_a_config_error(text):
           suppress_health_check=[HealthCheck.too_slow])
 @given(st.lists(mutation, min_size=1, max_size=2))
 def test_config_files_load_or_give_a_named_error(mutations):
-    data = copy.deepcopy(PAPER)
-    for path, op, value in mutations:
-        if _still_valid_path(data, path):
-            _mutate(data, path, op, value)
+    data = _mutated(mutations)
     folder = Path(tempfile.mkdtemp())
     try:
         path = folder / "c.yaml"
