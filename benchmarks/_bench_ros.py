@@ -48,6 +48,36 @@ DISCOVERY_TIMEOUT = 15.0
 _CLK_TCK = os.sysconf("SC_CLK_TCK")
 
 
+class Session:
+    """``with Session("bench_x", procs, node) as run: ...`` then ``run.status``: 0, 1 after a
+    :class:`BenchError` (printed as ``bench_x: error: ...``) or 130 after Ctrl-C; either way the
+    started processes are stopped, the node destroyed and rclpy shut down."""
+
+    def __init__(self, name: str, procs: Any, node: Any, say_interrupted: bool = True) -> None:
+        self.name, self.procs, self.node, self.say_interrupted = name, procs, node, say_interrupted
+        self.status = 0
+
+    def __enter__(self) -> "Session":
+        return self
+
+    def __exit__(self, kind: Any, exc: Any, tb: Any) -> bool:
+        import rclpy
+
+        try:
+            if isinstance(exc, BenchError):
+                print(f"{self.name}: error: {exc}", file=sys.stderr)
+                self.status = 1
+            elif isinstance(exc, KeyboardInterrupt):
+                if self.say_interrupted:
+                    print(f"{self.name}: interrupted", file=sys.stderr)
+                self.status = 130
+        finally:
+            self.procs.stop_all()
+            self.node.destroy_node()
+            rclpy.try_shutdown()
+        return isinstance(exc, (BenchError, KeyboardInterrupt))
+
+
 class BenchError(RuntimeError):
     """A benchmark cannot run (missing install, a node that does not start, ...)."""
 

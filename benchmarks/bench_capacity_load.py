@@ -362,8 +362,7 @@ def main(argv: list[str] | None = None) -> int:
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     procs = br.Processes(log_dir)
-    status = 0
-    try:
+    with br.Session("bench_capacity_load", procs, node) as run:
         id_proc = procs.start("id_node", [id_exe, "--ros-args", "--params-file", params_file,
                                           "-p", f"config:={config}"])
         ref_pub = node.create_publisher(MultiDOFJointTrajectory, "/object/reference", br.qos(1, latched=True))
@@ -411,16 +410,7 @@ def main(argv: list[str] | None = None) -> int:
         results["inputs_status_end"] = status_values(node, executor, "id_node: inputs")
         results["nonfinite_effort_values"] = drv.nonfinite
         results["id_running_at_end"] = id_proc.running()
-    except br.BenchError as exc:
-        print(f"bench_capacity_load: error: {exc}", file=sys.stderr)
-        status = 1
-    except KeyboardInterrupt:
-        print("bench_capacity_load: interrupted", file=sys.stderr)
-        status = 130
-    finally:
-        procs.stop_all()
-        node.destroy_node()
-        rclpy.try_shutdown()
+    status = run.status
     results["loadavg_end"] = loadavg()
     results["uptime_after"] = br.uptime_line()
     results["machine_cpu"] = br.cpu_share(cpu_start, br.cpu_times())

@@ -712,8 +712,7 @@ def main(argv: list[str] | None = None) -> int:
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     procs = br.Processes(log_dir)
-    status = 0
-    try:
+    with br.Session("bench_nodes", procs, node) as run:
         if not a.skip_id:
             started = {}
             for tgt in TARGETS:
@@ -805,16 +804,7 @@ def main(argv: list[str] | None = None) -> int:
                     results["plant"].append(row)
                 print(f"plant lockstep / bare stepper {rep + 1}/{max(a.plant_repeats, 1)} done", flush=True)
             results["plant"].append(plant_free(node, executor, procs, plant_exe, config, a.plant_sim, a.dt))
-    except br.BenchError as exc:
-        print(f"bench_nodes: error: {exc}", file=sys.stderr)
-        status = 1
-    except KeyboardInterrupt:
-        print("bench_nodes: interrupted", file=sys.stderr)
-        status = 130
-    finally:
-        procs.stop_all()
-        node.destroy_node()
-        rclpy.try_shutdown()
+    status = run.status
     results["uptime_after"] = br.uptime_line()
     results["loadavg_end"] = loadavg()
     results["fingerprint_end"] = br.install_fingerprint()

@@ -107,9 +107,8 @@ def main(argv: list[str] | None = None) -> int:
     node = rclpy.create_node("soak_driver")
     executor = SingleThreadedExecutor()
     executor.add_node(node)
-    status = 0
     procs = br.Processes(log_dir)
-    try:
+    with br.Session("soak_id_node", procs, node, say_interrupted=False) as run:
         idp = procs.start("id_node", [id_exe, "--ros-args", "-p", f"config:={config}"])
         js_pubs = [node.create_publisher(JointState, f"/{arm}/joint_states", br.qos(100)) for arm in ARMS]
         ref_pub = node.create_publisher(MultiDOFJointTrajectory, "/object/reference", br.qos(1, latched=True))
@@ -333,15 +332,7 @@ def main(argv: list[str] | None = None) -> int:
         })
         warn = [line for line in idp.stderr().splitlines() if "ERROR" in line or "Traceback" in line]
         res["id_node_error_lines"] = warn[:10]
-    except br.BenchError as exc:
-        print(f"soak_id_node: error: {exc}", file=sys.stderr)
-        status = 1
-    except KeyboardInterrupt:
-        status = 130
-    finally:
-        procs.stop_all()
-        node.destroy_node()
-        rclpy.try_shutdown()
+    status = run.status
     res["uptime_after"] = br.uptime_line()
     if "valid_sets" in res:
         report(res, a)
