@@ -213,15 +213,15 @@ def batch_threads() -> int:
     return min(cpus, 8)
 
 
-def _in_chunks(args: tuple, t_count: int, n: int) -> None:
-    """``_ck.inverse_dynamics(*args)`` over contiguous runs of samples in :func:`batch_threads` threads.
+def _in_chunks(args: tuple, t_count: int, n: int, threads: int) -> None:
+    """``_ck.inverse_dynamics(*args)`` over contiguous runs of samples in up to ``threads`` threads.
 
     Each chunk writes its own rows of the output; the first failing chunk in sample order raises, as
     the serial loop (which stops at the first failing sample) would.
     """
     from concurrent.futures import ThreadPoolExecutor
 
-    threads = min(batch_threads(), max(1, t_count // 64))
+    threads = min(threads, max(1, t_count // 64))
     with _POOL_LOCK:
         if not _POOL or _POOL[1] < threads:
             if _POOL:
@@ -355,8 +355,9 @@ class Workspace:
         out = np.empty((t_count, p_count, m.layout(method).size))
         args = (m.consts, objs, q, _f64(dq), _f64(ddq), METHOD_CODES[method], _f64(weights), _f64(bounds), out)
         try:
-            if t_count * p_count >= _PARALLEL_FROM and batch_threads() > 1:
-                _in_chunks(args, t_count, m.n)
+            threads = batch_threads() if t_count * p_count >= _PARALLEL_FROM else 1
+            if threads > 1:
+                _in_chunks(args, t_count, m.n, threads)
             else:
                 _ck.inverse_dynamics(*args)
         except ArithmeticError as exc:

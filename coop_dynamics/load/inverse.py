@@ -19,6 +19,13 @@ from coop_dynamics.load.distribution import (METHODS, InverseDynamicsResult, arm
 _KERNEL_METHODS = frozenset(("zero_internal", "optimal", "zero_internal_inertial"))
 
 
+def _one_or_many_samples(q, dq, ddq) -> bool:
+    """``(N,)`` or ``(T, N)`` inputs of one shape (attribute checks for arrays: np.shape costs ~1 us each)."""
+    if type(q) is np.ndarray and type(dq) is np.ndarray and type(ddq) is np.ndarray:
+        return q.ndim in (1, 2) and q.shape == dq.shape == ddq.shape
+    return np.ndim(q) in (1, 2) and np.shape(q) == np.shape(dq) == np.shape(ddq)
+
+
 def inverse_dynamics(system: System, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray,
                      method: str = "zero_internal", weights: Sequence[float] | np.ndarray | None = None,
                      shares: Sequence[float] | None = None, terms: ChainTerms | None = None,
@@ -42,27 +49,20 @@ def inverse_dynamics(system: System, q: np.ndarray, dq: np.ndarray, ddq: np.ndar
         ValueError: unknown method, bad weights or shares.
         SingularConfigurationError: G^T Q G is singular (arms at a singularity).
     """
-    if method in _KERNEL_METHODS and shares is None and split is None and terms is None:
-        # the common case first, with nothing to validate but the weights: arrays of one shape, one
-        # sample or a trajectory, through the compiled kernel (same equations, tested equal)
-        ws = workspace_for(system)
-        if (ws is not None and type(q) is np.ndarray and type(dq) is np.ndarray and type(ddq) is np.ndarray
-                and q.ndim in (1, 2) and q.shape == dq.shape == ddq.shape):
-            w = validate_weights(system, weights)
-            try:
-                tau, f, f_i, y, acc = ws.inverse_dynamics(q, dq, ddq, method, w)
-                return InverseDynamicsResult(tau, f, f_i, y, acc, method)
-            except FloatingPointError:  # non-finite input: the reference path carries it through as numpy does
-                pass
-    if method not in METHODS:
-        raise ValueError(f"unknown distribution method {method!r}; expected one of {', '.join(METHODS)}")
-    w = validate_weights(system, weights)
-    a = validate_shares(system, shares)
-    sp = validate_split(split, a) if method == "zero_internal" else "equal"  # the others do not depend on it
-    if method == "bounded":
-        return bounded_distribution(system, q, dq, ddq, w, internal_force_bound, internal_moment_bound, envelope, terms)
+    if method in _KERNEL_METHODS and shares is None and split is None:
+        w = validate_weights(system, weights)  # the common case: nothing else to validate
+        a, sp = None, "equal"
+    else:
+        if method not in METHODS:
+            raise ValueError(f"unknown distribution method {method!r}; expected one of {', '.join(METHODS)}")
+        w = validate_weights(system, weights)
+        a = validate_shares(system, shares)
+        sp = validate_split(split, a) if method == "zero_internal" else "equal"  # the others do not depend on it
+        if method == "bounded":
+            return bounded_distribution(system, q, dq, ddq, w, internal_force_bound, internal_moment_bound, envelope,
+                                        terms)
     ws = workspace_for(system) if terms is None and a is None and sp == "equal" else None
-    if ws is not None and np.ndim(q) in (1, 2) and np.shape(q) == np.shape(dq) == np.shape(ddq):
+    if ws is not None and _one_or_many_samples(q, dq, ddq):
         # one sample or a trajectory through the compiled kernel (same equations, tested equal);
         # non-finite input goes down the reference path, which carries it through as numpy does
         try:
