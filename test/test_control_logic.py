@@ -72,6 +72,19 @@ def test_states_pair_by_stamp_never_across_the_tolerance():
     np.testing.assert_array_equal(sets.q, [3, 3, 3, 2, 2, 2])  # the two states of 2.005, not 2.000's
 
 
+def test_the_default_tolerance_never_pairs_neighbouring_states_of_a_1khz_stream(paper):
+    """The 5x replay found arm 1's state of t paired with arm 2's of t - 1 ms under the old 1 ms default."""
+    default = next(p for p in PARAMETERS if p.name == "pairing_tolerance").default(paper)
+    sets = _sets()
+    sets.store(0, [1, 1, 1], [0, 0, 0], 2.0)
+    assert sets.store(1, [2, 2, 2], [0, 0, 0], 2.001) == COMPLETE  # (2.001 - 2.0 < 1e-3 in floats)
+    assert sets.take(tolerance=default, timeout=0.1)[1] == LAGGING  # one period apart: not a set
+    assert sets.store(0, [3, 3, 3], [0, 0, 0], 2.001 + 1e-9) == COMPLETE  # the same stamp, up to float rounding
+    t, pairing = sets.take(tolerance=default, timeout=0.1)
+    assert pairing == PAIRED
+    np.testing.assert_array_equal(sets.q, [3, 3, 3, 2, 2, 2])
+
+
 def test_an_invalid_message_unfreshes_its_arm():
     sets = _sets()
     sets.store(0, [0, 0, 0], [0, 0, 0], 1.0)

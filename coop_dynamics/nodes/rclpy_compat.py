@@ -178,8 +178,14 @@ def quiet_at_shutdown(node: Any, callback: Callable[..., Any]) -> Callable[..., 
         except KeyboardInterrupt:
             # SIGINT: rclpy's handler chains to Python's, which raises it inside the callback; the
             # EventsExecutor would log it as [FATAL] with a traceback. Shut the context down
-            # instead: the spin loops end on it and the node exits 0
-            node.context.try_shutdown()
+            # instead: the spin loops end on it and the node exits 0. (rclpy's own handler may shut it
+            # down between try_shutdown's check and its shutdown: "rcl_shutdown already called",
+            # seen once in a coop_team Ctrl-C under load; the context is down either way.)
+            try:
+                node.context.try_shutdown()
+            except RuntimeError:
+                if node.context.ok():
+                    raise
             return None
         except Exception:
             if node.context.ok():
