@@ -185,7 +185,7 @@ def test_a_violent_motion_is_infeasible():
 
 def _affine_case(rows):
     """Capacity from synthetic affine torques tau = a + m b on the paper's six joints, envelope [-1, 1]."""
-    from coop_dynamics.load.capacity import _capacity_from_affine
+    from coop_dynamics.load.capacity import _capacity_result, affine_bounds
 
     system = paper_system()
     a = np.zeros((2, 6))
@@ -193,7 +193,7 @@ def _affine_case(rows):
     for (k, j), (ak, bk) in rows.items():
         a[k, j], b[k, j] = ak, bk
     ones = np.ones((2, 6))
-    return _capacity_from_affine(system, np.array([0.0, 0.1]), a, b, -ones, ones, "optimal", "object", None)
+    return _capacity_result(system, np.array([0.0, 0.1]), affine_bounds(a, b, -ones, ones), "optimal", "object", None)
 
 
 def test_closed_form_logic_lower_and_upper_bounds():

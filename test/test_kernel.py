@@ -9,6 +9,7 @@ serial results. The extension is optional in a build, but not in CI: there it mu
 """
 from __future__ import annotations
 
+import dataclasses
 import os
 import threading
 
@@ -188,6 +189,87 @@ def test_capacity_terms_equal_reference(system, monkeypatch):
                 a_ref, b_ref = payload_torque_terms(system, q, dq, ddq, method, None, payload)
             _close(a, a_ref, 1e-11, f"{method}/{payload} tau(0)")
             _close(b, b_ref, 1e-11, f"{method}/{payload} dtau/dm")
+
+
+def _scan_case(system, seed, samples=40):
+    """Torques at 1 and 2 kg (kernel layout, zero_internal) and rates that put every branch of the closed form in
+    play: rising, falling and flat torques (equal at both masses), some flat ones outside the envelope."""
+    from coop_dynamics.dynamics.kernel import model_for
+
+    rng = np.random.default_rng(seed)
+    n, layout = system.dof, model_for(system).layout("zero_internal").size
+    taus = rng.normal(size=(samples, 2, layout))
+    ts = system.stall_torques
+    taus[:, 0, :n] = rng.uniform(-0.9, 0.9, size=(samples, n)) * ts
+    taus[:, 1, :n] = taus[:, 0, :n] + rng.normal(size=(samples, n)) * 0.02 * ts
+    flat = rng.random(size=(samples, n)) < 0.15
+    taus[:, 1, :n][flat] = taus[:, 0, :n][flat]
+    dq = rng.normal(size=(samples, n)) * 0.2 * system.no_load_speeds
+    return taus, dq
+
+
+def _scan_reference(system, taus, dq):
+    from coop_dynamics.load.capacity import affine_bounds
+    from coop_dynamics.load.envelope import torque_envelope
+
+    n = system.dof
+    b = (taus[:, 1, :n] - taus[:, 0, :n]) / (2.0 - 1.0)
+    a = taus[:, 0, :n] - 1.0 * b
+    lo, hi = torque_envelope(system, dq)
+    return affine_bounds(a, b, lo, hi)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_capacity_scan_equals_affine_bounds(system, seed):
+    """The kernel's one-pass closed form (capacity, where and which side binds, minimum, first flat violation)
+    is the numpy reference's, exactly: the same arithmetic in the same order."""
+    ws = kernel.workspace_for(system)
+    taus, dq = _scan_case(system, seed)
+    n, ts = system.dof, system.stall_torques
+    if seed % 2 == 0:  # feasible: rising torques, two samples below the envelope that the payload lifts inside
+        taus[:, 0, :n] *= 0.5
+        taus[:, 1, :n] = taus[:, 0, :n] + np.abs(taus[:, 1, :n] - taus[:, 0, :n]) * 0.05 + 1e-4 * ts
+        dq *= 0.1
+        taus[[3, 17], 0, [0, n - 1]] = -1.2 * ts[[0, n - 1]]
+        taus[[3, 17], 1, [0, n - 1]] = -1.15 * ts[[0, n - 1]]
+    got = ws.capacity_scan(taus, "zero_internal", dq, (1.0, 2.0), 1e-12)
+    want = _scan_reference(system, taus, dq)
+    assert np.array_equal(got, want), f"{got} vs {want}"
+    if seed % 2 == 0:
+        assert 0.0 < want[4] < want[0] < np.inf and want[5] == -1, want  # a minimum > 0 below a finite capacity
+    got = ws.capacity_scan(taus[:1], "zero_internal", dq[:1], (1.0, 2.0), 1e-12)
+    assert np.array_equal(got, _scan_reference(system, taus[:1], dq[:1]))
+
+
+def test_capacity_scan_flags_the_first_non_finite_sample():
+    system = paper_system()
+    ws = kernel.workspace_for(system)
+    taus, dq = _scan_case(system, 1)
+    taus[7, 1, 2] = np.inf
+    taus[9, 0, 0] = np.nan
+    assert ws.capacity_scan(taus, "zero_internal", dq, (1.0, 2.0), 1e-12)[7] == 7
+    with pytest.raises(ValueError):
+        ws.capacity_scan(taus, "zero_internal", dq, (1.0, 1.0), 1e-12)
+
+
+def test_compiled_capacity_equals_the_reference_path(system, monkeypatch):
+    """load_capacity through the kernel's scan and through numpy give the same result, field by field."""
+    from coop_dynamics.load.capacity import load_capacity
+
+    states = list(_states(system, 9, 4))
+    q, dq, ddq = (np.array([s[i] for s in states]) for i in range(3))
+    t = np.arange(len(states)) * 0.01
+    for method in ("zero_internal", "optimal"):
+        for payload in ("object", "point"):
+            got = dataclasses.asdict(load_capacity(system, t, q, dq * 0.01, ddq * 0.01, method, None, payload))
+            with monkeypatch.context() as m:
+                _reference(m)
+                want = dataclasses.asdict(load_capacity(system, t, q, dq * 0.01, ddq * 0.01, method, None, payload))
+            cap, cap_ref = got.pop("capacity_kg"), want.pop("capacity_kg")
+            assert cap == pytest.approx(cap_ref, rel=1e-9, abs=1e-12) or (np.isnan(cap) and np.isnan(cap_ref))
+            mini, mini_ref = got.pop("minimum_kg"), want.pop("minimum_kg")
+            assert mini == pytest.approx(mini_ref, rel=1e-9, abs=1e-9) or (np.isnan(mini) and np.isnan(mini_ref))
+            assert got == want, f"{method}/{payload}"
 
 
 @pytest.mark.parametrize("method", ["zero_internal", "optimal", "zero_internal_inertial", "bounded"])

@@ -1399,6 +1399,56 @@ static int inverse_dynamics(const Model *k, const double *objs, int P, const dou
     return OK;
 }
 
+/* The closed-form DLCC (eq. 36) of the torques at two payload masses m_a != m_b, one sample after the other:
+ * tau(m) = a + m b with b = (tau_b - tau_a) / (m_b - m_a), a = tau_a - m_a b (the distributions are affine in the
+ * payload), against the envelope [lo, hi] at dq. Per joint and sample, the largest m with tau(m) <= hi and
+ * tau(m) >= lo (b > eps: m <= (hi - a) / b; b < -eps: m <= (lo - a) / b) and the smallest m the other sides
+ * allow (never below 0); |b| <= eps: a must already be inside. The same arithmetic as
+ * capacity._affine_bounds, which is the reference. taus: inverse_dynamics' out for 2 payloads, L per payload.
+ * out: [capacity (min upper), its sample, its joint, 1 when the max side binds there, minimum (max lower),
+ *       first sample and joint with a flat torque outside (-1: none), first sample with a non-finite a, b or
+ *       envelope (-1: none)] */
+static void capacity_scan(const Model *k, Py_ssize_t T, const double *taus, Py_ssize_t L, const double *dq,
+                          double m_a, double m_b, double eps, double *out)
+{
+    const int N = k->N;
+    double upper = INFINITY, lower = 0.0, lo[MAXJ], hi[MAXJ];
+    Py_ssize_t up_k = 0, flat_k = -1, bad_k = -1;
+    int up_j = 0, up_max = 0, flat_j = -1;
+    for (Py_ssize_t s = 0; s < T; s++) {
+        const double *ta = taus + s * 2 * L, *tb = ta + L;
+        envelope(k, dq + s * N, lo, hi);
+        for (int j = 0; j < N; j++) {
+            const double b = (tb[j] - ta[j]) / (m_b - m_a), a = ta[j] - m_a * b;
+            if (!(isfinite(a) && isfinite(b) && isfinite(lo[j] + hi[j]))) {
+                bad_k = s;
+                goto finish;
+            }
+            if (b > eps) {
+                const double u = (hi[j] - a) / b, l = (lo[j] - a) / b;
+                if (u < upper) { upper = u; up_k = s; up_j = j; up_max = 1; }
+                if (l > lower) lower = l;
+            } else if (b < -eps) {
+                const double u = (lo[j] - a) / b, l = (hi[j] - a) / b;
+                if (u < upper) { upper = u; up_k = s; up_j = j; up_max = 0; }
+                if (l > lower) lower = l;
+            } else if (flat_k < 0 && (a > hi[j] || a < lo[j])) {
+                flat_k = s;
+                flat_j = j;
+            }
+        }
+    }
+finish:
+    out[0] = upper;
+    out[1] = (double)up_k;
+    out[2] = up_j;
+    out[3] = up_max;
+    out[4] = lower;
+    out[5] = (double)flat_k;
+    out[6] = flat_j;
+    out[7] = (double)bad_k;
+}
+
 /* ------------------------------------------------------------------ control step (control.control_step) */
 
 /* the reference sample: position 3, rotation 9 (row-major), twist 6, acceleration 6 (world frame, at C);
@@ -1865,6 +1915,37 @@ done:
     return result;
 }
 
+/* capacity_scan(consts, taus, method, dq, m_a, m_b, eps, out): taus = inverse_dynamics' out of T samples at the
+ * 2 payloads m_a, m_b; out (8) as capacity_scan above */
+static PyObject *py_capacity_scan(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    Buf b[4];
+    Model k;
+    PyObject *result = NULL;
+    int method;
+    Py_ssize_t T = 0;
+    if (open_call(args, nargs, 8, "capacity_scan(consts, taus, method, dq, m_a, m_b, eps, out)", b, 4, &k) < 0)
+        goto done;
+    if (get_int(args[2], 0, 4, "method", &method) < 0) goto done;
+    const double m_a = PyFloat_AsDouble(args[4]), m_b = PyFloat_AsDouble(args[5]), eps = PyFloat_AsDouble(args[6]);
+    if (PyErr_Occurred()) goto done;
+    if (!(m_b != m_a) || !isfinite(m_a) || !isfinite(m_b) || !(eps >= 0.0)) {
+        PyErr_SetString(PyExc_ValueError, "capacity_scan: two different finite masses and eps >= 0 expected");
+        goto done;
+    }
+    const Py_ssize_t L = id_size(&k, method);
+    if (get_buffer(args[3], &b[2], -1, 0, "dq") < 0 || samples(&k, &b[2], "dq", &T) < 0
+        || get_buffer(args[1], &b[1], T * 2 * L, 0, "taus") < 0 || get_buffer(args[7], &b[3], 8, 1, "out") < 0)
+        goto done;
+    capacity_scan(&k, T, b[1].view.buf, L, b[2].view.buf, m_a, m_b, eps, b[3].view.buf);
+    result = Py_None;
+    Py_INCREF(result);
+done:
+    release(b, 4);
+    return result;
+}
+
 /* control_step(consts, obj, q, dq, ref_position, ref_rotation, ref_twist, ref_acceleration, settings, method, out
  *              [, warm]) -> status; warm (WARM_SVD r values, zeros at first, owned by one caller) keeps the
  * Jacobians' last singular vectors so the next call's Jacobi SVD starts from them (2-3 sweeps, not 5-8)
@@ -1940,6 +2021,8 @@ static PyMethodDef methods[] = {
     METHOD(object_state, "object_state(consts, q, dq, out): object position, rotation and twist through arm 1"),
     METHOD(inverse_dynamics,
            "inverse_dynamics(consts, objs, q, dq, ddq, method, weights, bounds, out): T samples, P payloads"),
+    METHOD(capacity_scan, "capacity_scan(consts, taus, method, dq, m_a, m_b, eps, out): closed-form DLCC of "
+                          "the torques at two payloads"),
     METHOD(control_step, "control_step(consts, obj, q, dq, ref_position, ref_rotation, ref_twist, ref_acceleration, "
                          "settings, method, out) -> status"),
     METHOD(condition_number, "condition_number(matrix, rows, cols) -> 2-norm condition number"),

@@ -364,6 +364,21 @@ class Workspace:
             raise _error(exc) from None
         return out
 
+    def capacity_scan(self, taus: np.ndarray, method: str, dq: np.ndarray, masses: tuple[float, float],
+                      eps: float) -> np.ndarray:
+        """The closed-form DLCC's bounds of torques at two payload masses (eq. 36), in one pass.
+
+        ``taus``: :meth:`inverse_dynamics_raw`'s ``(T, 2, L)`` at the payloads of ``masses``
+        ``(m_a, m_b)``; ``dq``: ``(T, N)``. Returns ``[capacity, its sample, joint, 1 if the max
+        side binds, minimum, first sample and joint of a flat torque outside the envelope (-1:
+        none), first sample of a non-finite term (-1: none)]``, the same arithmetic as
+        :func:`coop_dynamics.load.capacity.affine_bounds` (the reference).
+        """
+        out = np.empty(8)
+        _ck.capacity_scan(self.model.consts, _f64(taus), METHOD_CODES[method], _f64(dq), float(masses[0]),
+                          float(masses[1]), float(eps), out)
+        return out
+
     def inverse_dynamics(self, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray, method: str, weights: np.ndarray,
                          bounds: np.ndarray = _NO_BOUNDS) -> tuple[np.ndarray, ...]:
         """(tau, grasp wrenches, internal wrench, Y, object acceleration), shaped like the reference's.

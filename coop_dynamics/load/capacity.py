@@ -83,6 +83,42 @@ def _require_finite(system: System, t: np.ndarray, **arrays: np.ndarray) -> None
                 "trajectory's velocities or accelerations, or the weights, are beyond the range the arithmetic carries")
 
 
+#: |dtau/dm| (N m per kg) at or below which a joint's torque counts as independent of the payload
+FLAT_SLOPE = 1e-12
+
+
+def _payload_masses(system: System, payload: str):
+    """The two payloads the affine terms are solved at: ``((m_a, obj_a), (m_b, obj_b))``.
+
+    1 and 2 kg for ``object`` (the inertia-weighted split is undefined for a massless object);
+    0 and 1 kg added for ``point``."""
+    base = system.obj
+    masses = (1.0, 2.0) if payload == "object" else (0.0, 1.0)
+    return tuple((m, base.with_mass(m, payload)) for m in masses)
+
+
+def _kernel_payload_torques(system: System, q, dq, ddq, method: str, w: np.ndarray, payload: str, shares, split):
+    """``(workspace, kernel output (T, 2, L), (m_a, m_b))`` of both payloads in one compiled call, or None.
+
+    None without the compiled kernel, with shares or the pseudo-inverse split (the numpy reference
+    path takes those), for arrays that are not all ``(T, N)``, and for non-finite input."""
+    from coop_dynamics.dynamics.kernel import pack_payload, workspace_for
+    from coop_dynamics.load.distribution import validate_shares, validate_split
+
+    sh = validate_shares(system, shares)
+    sp = validate_split(split, sh) if method == "zero_internal" else "equal"
+    ws = workspace_for(system) if sh is None and sp == "equal" else None
+    if ws is None or not (np.ndim(q) == 2 and np.shape(q) == np.shape(dq) == np.shape(ddq)):
+        return None
+    (m_a, obj_a), (m_b, obj_b) = _payload_masses(system, payload)
+    # the arm and kinematic terms once per sample, both payloads distributed
+    try:
+        out = ws.inverse_dynamics_raw(q, dq, ddq, method, w, np.stack([pack_payload(obj_a), pack_payload(obj_b)]))
+    except FloatingPointError:  # non-finite input: the reference path carries it through
+        return None
+    return ws, out, (m_a, m_b)
+
+
 def payload_torque_terms(system: System, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray, method: str,
                          weights: Sequence[float] | np.ndarray | None = None, payload: str | None = None,
                          shares: Sequence[float] | None = None,
@@ -105,29 +141,18 @@ def payload_torque_terms(system: System, q: np.ndarray, dq: np.ndarray, ddq: np.
     payload = payload or system.payload
     if method == "zero_internal_inertial" and payload == "point":
         raise ValueError("zero_internal_inertial is not affine in a point payload; use load_capacity_bisection")
-    base = system.obj
-    if payload == "object":
-        (m_a, obj_a), (m_b, obj_b) = ((m, base.with_mass(m, "object")) for m in (1.0, 2.0))
-    else:
-        (m_a, obj_a), (m_b, obj_b) = ((m, base.with_mass(m, "point")) for m in (0.0, 1.0))
     from coop_dynamics.load.distribution import (arm_torques, distribute, object_motion_wrench, validate_shares, validate_split, validate_weights)
-    from coop_dynamics.dynamics.kernel import pack_payload, workspace_for
 
     w = validate_weights(system, weights)
+    compiled = _kernel_payload_torques(system, q, dq, ddq, method, w, payload, shares, split)
+    if compiled is not None:
+        _, out, (m_a, m_b) = compiled
+        both = out[:, :, :system.dof]
+        slope = (both[:, 1] - both[:, 0]) / (m_b - m_a)
+        return both[:, 0] - m_a * slope, slope
     sh = validate_shares(system, shares)
     sp = validate_split(split, sh) if method == "zero_internal" else "equal"
-    ws = workspace_for(system) if sh is None and sp == "equal" else None
-    if ws is not None and np.ndim(q) == 2 and np.shape(q) == np.shape(dq) == np.shape(ddq):
-        # the compiled kernel: the arm and kinematic terms once per sample, both payloads distributed
-        payloads = np.stack([pack_payload(obj_a), pack_payload(obj_b)])
-        try:
-            out = ws.inverse_dynamics_raw(q, dq, ddq, method, w, payloads)
-        except FloatingPointError:  # non-finite input: the reference path carries it through
-            out = None
-        if out is not None:
-            both = out[:, :, :system.dof]
-            slope = (both[:, 1] - both[:, 0]) / (m_b - m_a)
-            return both[:, 0] - m_a * slope, slope
+    (m_a, obj_a), (m_b, obj_b) = _payload_masses(system, payload)
     terms = chain_terms(system.with_object(obj_a), q, dq)
     rows = list(system.task_rows)
     ddq = np.asarray(ddq, dtype=float)
@@ -166,6 +191,10 @@ def load_capacity(system: System, t: np.ndarray, q: np.ndarray, dq: np.ndarray, 
         payload: ``"object"`` or ``"point"`` (default: the system's).
         split: ``zero_internal``'s right inverse of W: ``"equal"`` (eq. 8, default) or
             ``"pseudo_inverse"`` (Moore-Penrose); see :mod:`coop_dynamics.load.distribution`.
+
+    With the compiled kernel the torques at both payloads and the bounds they put on the mass
+    are one pass over the samples in C (``Workspace.capacity_scan``, held equal to
+    :func:`affine_bounds`); otherwise, and for a non-finite term (named in the error), numpy.
     """
     payload = payload or system.payload
     if method == "bounded":
@@ -181,44 +210,69 @@ def load_capacity(system: System, t: np.ndarray, q: np.ndarray, dq: np.ndarray, 
         return CapacityResult(cap, method, payload, feasible, None, None, None, 0.0 if feasible else float("nan"),
                               None if weights is None else [float(x) for x in weights],
                               "" if feasible else "no payload keeps every motor inside its envelope")
+    from coop_dynamics.load.distribution import validate_weights
+
+    t = np.asarray(t)
+    compiled = _kernel_payload_torques(system, q, dq, ddq, method, validate_weights(system, weights), payload,
+                                       shares, split)
+    if compiled is not None:
+        ws, out, masses = compiled
+        bounds = ws.capacity_scan(out, method, dq, masses, FLAT_SLOPE)
+        if bounds[7] < 0:  # every term finite
+            return _capacity_result(system, t, bounds, method, payload, weights)
     a, b = payload_torque_terms(system, q, dq, ddq, method, weights, payload, shares, split)
     lo_env, hi_env = torque_envelope(system, dq)
     _require_finite(system, t, torque=a, payload_sensitivity=b, envelope=lo_env + hi_env)
-    return _capacity_from_affine(system, np.asarray(t), a, b, lo_env, hi_env, method, payload, weights)
+    return _capacity_result(system, t, affine_bounds(a, b, lo_env, hi_env), method, payload, weights)
 
 
-def _capacity_from_affine(system: System, t: np.ndarray, a: np.ndarray, b: np.ndarray, lo_env: np.ndarray,
-                          hi_env: np.ndarray, method: str, payload: str, weights) -> CapacityResult:
-    names = system.joint_names
-    w_list = None if weights is None else [float(x) for x in weights]
-    eps = 1e-12
+def affine_bounds(a: np.ndarray, b: np.ndarray, lo_env: np.ndarray, hi_env: np.ndarray,
+                  eps: float = FLAT_SLOPE) -> np.ndarray:
+    """The bounds ``tau(m) = a + m b`` inside ``[lo_env, hi_env]`` put on m, all ``(T, N)`` (eq. 36).
+
+    Per sample and joint: ``b > eps`` gives ``m <= (hi - a) / b`` and ``m >= (lo - a) / b``,
+    ``b < -eps`` the sides swapped; ``|b| <= eps``: ``a`` must already be inside. Returns
+    ``[capacity (smallest upper bound, inf if none), its sample, its joint (the first in sample
+    order), 1 if the max side binds there else 0, minimum (largest lower bound, >= 0), the first
+    sample and joint of a flat torque outside its envelope (-1, -1: none), -1]`` (the layout of
+    ``Workspace.capacity_scan``, whose last entry flags a non-finite term).
+    """
     with np.errstate(divide="ignore", invalid="ignore"):
         up_hi = np.where(b > eps, (hi_env - a) / b, np.inf)  # tau <= max
         up_lo = np.where(b < -eps, (lo_env - a) / b, np.inf)  # tau >= min, b < 0
         low_hi = np.where(b < -eps, (hi_env - a) / b, -np.inf)
         low_lo = np.where(b > eps, (lo_env - a) / b, -np.inf)
-    flat = np.abs(b) <= eps
-    # samples whose torque does not depend on m must already be inside
-    bad_flat = flat & ((a > hi_env) | (a < lo_env))
+    bad_flat = (np.abs(b) <= eps) & ((a > hi_env) | (a < lo_env))  # torques that do not depend on m must be inside
     upper = np.minimum(up_hi, up_lo)
     lower = np.maximum(np.maximum(low_hi, low_lo), 0.0)
-    cap = float(np.min(upper)) if upper.size else np.inf
-    minimum = float(np.max(lower)) if lower.size else 0.0
-    if np.any(bad_flat):
-        k, j = np.argwhere(bad_flat)[0]
-        return CapacityResult(float("nan"), method, payload, False, names[j], float(t[k]), None, float("nan"), w_list,
-                              f"{names[j]} leaves its envelope at t = {t[k]:.4f} s whatever the payload")
-    if cap < minimum or cap < 0:
+    out = np.array([np.inf, 0, 0, 1, 0.0, -1, -1, -1], dtype=float)
+    if upper.size:
         k, j = np.unravel_index(int(np.argmin(upper)), upper.shape)
+        out[:5] = upper[k, j], k, j, float(up_hi[k, j] <= up_lo[k, j]), np.max(lower)
+    if np.any(bad_flat):
+        out[5:7] = np.argwhere(bad_flat)[0]
+    return out
+
+
+def _capacity_result(system: System, t: np.ndarray, bounds: np.ndarray, method: str, payload: str,
+                     weights) -> CapacityResult:
+    """The :class:`CapacityResult` of :func:`affine_bounds`' (or the kernel's) summary."""
+    names = system.joint_names
+    w_list = None if weights is None else [float(x) for x in weights]
+    cap, minimum = float(bounds[0]), float(bounds[4])
+    k, j = int(bounds[1]), int(bounds[2])
+    if bounds[5] >= 0:
+        kf, jf = int(bounds[5]), int(bounds[6])
+        return CapacityResult(float("nan"), method, payload, False, names[jf], float(t[kf]), None, float("nan"),
+                              w_list, f"{names[jf]} leaves its envelope at t = {t[kf]:.4f} s whatever the payload")
+    if cap < minimum or cap < 0:
         return CapacityResult(float("nan"), method, payload, False, names[j], float(t[k]), None, float("nan"), w_list,
                               f"no payload keeps every motor inside its envelope (first bound: {names[j]} at t = {t[k]:.4f} s)")
     if not np.isfinite(cap):
         return CapacityResult(float("inf"), method, payload, True, None, None, None, minimum, w_list,
                               "the torques do not grow with the payload")
-    k, j = np.unravel_index(int(np.argmin(upper)), upper.shape)
-    side = "max" if up_hi[k, j] <= up_lo[k, j] else "min"
-    return CapacityResult(cap, method, payload, True, names[j], float(t[k]), side, minimum, w_list)
-
+    return CapacityResult(cap, method, payload, True, names[j], float(t[k]), "max" if bounds[3] else "min", minimum,
+                          w_list)
 
 
 def load_capacity_bisection(system: System, t: np.ndarray, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray,

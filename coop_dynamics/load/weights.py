@@ -16,7 +16,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import minimize
 
-from coop_dynamics.load.capacity import CapacityResult, _capacity_from_affine, load_capacity, payload_torque_terms
+from coop_dynamics.load.capacity import (CapacityResult, _capacity_result, affine_bounds, load_capacity,
+                                         payload_torque_terms)
 from coop_dynamics.load.envelope import torque_envelope
 from coop_dynamics.dynamics.closed_chain import chain_terms
 from coop_dynamics.load.distribution import internal_wrench_map
@@ -58,7 +59,7 @@ def optimise_weights(system: System, t: np.ndarray, q: np.ndarray, dq: np.ndarra
         gtq = gt * w
         z = -np.linalg.solve(gtq @ g, gtq @ ab)  # (T, nz, 2)
         proj = ab + g @ z
-        return _capacity_from_affine(system, t, proj[..., 0], proj[..., 1], lo, hi, "optimal", payload, list(w))
+        return _capacity_result(system, t, affine_bounds(proj[..., 0], proj[..., 1], lo, hi), "optimal", payload, list(w))
 
     def weights_of(u: np.ndarray) -> np.ndarray:
         u = np.clip(u - u.mean(), -log_range, log_range)
