@@ -18,7 +18,7 @@ import pytest
 
 from core_fixtures import (REPO_ROOT, gravity_plane_system, paper_system, spatial_pair_dict, spatial_pair_system,
                            three_arm_dict, three_arm_system)
-from coop_dynamics.dynamics import kernel
+from coop_dynamics.dynamics import kernel, kernel_batches
 from coop_dynamics.dynamics.closed_chain import chain_terms, forward_dynamics, project_velocity
 from coop_dynamics.control.controller import Controller, control_step
 from coop_dynamics.load.distribution import internal_wrench_map
@@ -331,6 +331,64 @@ def test_rk4_step_equals_reference_step(system, monkeypatch):
     assert ws.loop_error(system.initial_positions) < 1e-9
 
 
+def test_plant_step_is_rk4_then_projection_then_object_state(system):
+    """The plant's one-call step: bit-identical to rk4_step, then project when the violation exceeds the trigger,
+    then object_state and the largest |dq| of the new state; never projects with an infinite trigger; reports -1
+    (and leaves the RK4 state) when Gauss-Newton cannot close the loop to the tolerance asked."""
+    ws = kernel.workspace_for(system)
+    for q, dq, _, tau in _states(system, 10, 2):
+        q0 = system.initial_positions
+        q1, dq1, viol = ws.rk4_step(q0, dq * 0.3, tau, 1e-3)
+        qp, dqp = ws.project(q1, dq1)
+        for trigger, want_q, want_dq, flag in ((0.0, qp, dqp, 1.0), (np.inf, q1, dq1, 0.0)):
+            qs, dqs, info = ws.plant_step(q0, dq * 0.3, tau, 1e-3, trigger)
+            assert np.array_equal(qs, want_q) and np.array_equal(dqs, want_dq)
+            assert info[0] == viol and info[1] == flag and info[2] == np.max(np.abs(want_dq))
+            pos, rot, twist = ws.object_state(want_q, want_dq)
+            assert np.array_equal(info[3:6], pos) and np.array_equal(info[6:15], rot.ravel())
+            assert np.array_equal(info[15:21], twist)
+
+
+def test_integrator_falls_back_to_numpy_when_the_compiled_projection_does_not_close(monkeypatch):
+    """plant_step's -1 (Gauss-Newton did not close the loop in C): the Integrator projects with the reference."""
+    system = paper_system()
+    integ = Integrator(system, system.initial_positions, system.initial_velocities, 1e-3)
+    ws = integ.kernel
+    real = ws.plant_step
+
+    def not_closed(q, dq, tau, h, trigger, tolerance=1e-12):
+        q1, dq1, info = real(q, dq, tau, h, np.inf)
+        q1 = q1 + 1e-6  # off the manifold, as an unconverged projection would leave it
+        info[1] = -1.0
+        return q1, dq1, info
+
+    monkeypatch.setattr(ws, "plant_step", not_closed)
+    integ.step(system.constant_torques)
+    assert integ.projections == 1 and loop_closure_error(system, integ.q) < 1e-10
+    assert integ.max_speed() == np.max(np.abs(integ.dq))
+
+
+def test_integrator_reuses_the_steps_rates_and_object_state(monkeypatch):
+    """Integrator.max_speed / object_state after a compiled step are the step's, and equal to recomputing them;
+    after the state is replaced, they are recomputed (never a stale value)."""
+    system = _CACHE.get("two_pandas") or SYSTEMS["two_pandas"]()
+    integ = Integrator(system, system.initial_positions, system.initial_velocities, 1e-3)
+    for _ in range(30):
+        integ.step(system.constant_torques)
+    pos, rot, twist = integ.object_state()
+    p_ref, r_ref, t_ref = integ.kernel.object_state(integ.q, integ.dq)
+    assert np.array_equal(pos, p_ref) and np.array_equal(rot, r_ref) and np.array_equal(twist, t_ref)
+    assert integ.max_speed() == np.max(np.abs(integ.dq)) > 0
+    integ.dq = integ.dq * 2.0  # replaced from outside: recomputed
+    assert integ.max_speed() == np.max(np.abs(integ.dq))
+    assert np.array_equal(integ.object_state()[2], integ.kernel.object_state(integ.q, integ.dq)[2])
+    with monkeypatch.context() as m:  # the numpy reference: no kernel, no object state, the same largest rate
+        _reference(m)
+        py = Integrator(system, system.initial_positions, system.initial_velocities, 1e-3)
+        py.step(system.constant_torques)
+        assert py.object_state() is None and py.max_speed() == np.max(np.abs(py.dq))
+
+
 def test_simulation_equals_reference_run(monkeypatch):
     """A 0.3 s run of the paper's team and of two spatial arms: compiled and reference integrators agree."""
     for system in (paper_system(), spatial_pair_system()):
@@ -405,7 +463,7 @@ def test_batches_in_threads_equal_one_thread(monkeypatch):
     results = {}
     for threads in ("1", "3"):
         monkeypatch.setenv("COOP_DYNAMICS_THREADS", threads)
-        assert kernel.batch_threads() == int(threads)
+        assert kernel_batches.batch_threads() == int(threads)
         results[threads] = [ws.inverse_dynamics_raw(q, dq, ddq, meth, np.ones(system.dof), payloads)
                             for meth in ("zero_internal", "optimal")]
     for a, b in zip(results["1"], results["3"]):
@@ -420,7 +478,7 @@ def test_batches_in_threads_equal_one_thread(monkeypatch):
         ws.inverse_dynamics_raw(q, dq, bad, "optimal", np.ones(system.dof))
     monkeypatch.setenv("COOP_DYNAMICS_THREADS", "two")
     with pytest.raises(ValueError, match="COOP_DYNAMICS_THREADS"):
-        kernel.batch_threads()
+        kernel_batches.batch_threads()
 
 
 def test_workspaces_are_independent_across_threads():

@@ -85,7 +85,7 @@ def dask_client(scheduler: str | None, workers: int):
         except OSError as exc:
             raise CoopDynamicsError(f"--scheduler {scheduler}: cannot connect ({exc})") from None
     # one single-threaded worker process per core: the tasks are numpy-bound and hold the GIL, and the
-    # kernel's batch threads (coop_dynamics.dynamics.kernel.batch_threads) would only oversubscribe the cores
+    # kernel's batch threads (coop_dynamics.dynamics.kernel_batches.batch_threads) would only oversubscribe the cores
     cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
                            silence_logs=logging.ERROR, env={"COOP_DYNAMICS_THREADS": "1"})
     return Client(cluster), cluster

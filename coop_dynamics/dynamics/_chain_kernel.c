@@ -931,6 +931,59 @@ static int rk4_step(const Model *k, const double *obj, const double *q, const do
     return OK;
 }
 
+/* the object's state through arm 1 (eq. 13): out = [position of C 3, rotation 9, twist [v_C; w] 6] */
+static void object_state(const Model *k, const double *q, const double *dq, double *o)
+{
+    Arm A;
+    arm_compute(k->arm[0], q, dq, k->g, &A, 0);
+    double s[3], t[3];
+    mv3(A.Re, k->arm[0] + 25, s);
+    for (int x = 0; x < 3; x++) o[x] = A.pe[x] + s[x];
+    mm3(A.Re, k->arm[0] + 28, o + 3);
+    cross3(A.ve + 3, s, t);
+    for (int x = 0; x < 3; x++) {
+        o[12 + x] = A.ve[x] + t[x];
+        o[15 + x] = A.ve[3 + x];
+    }
+}
+
+/* One step of the plant (simulation.Integrator.step): rk4_step, then, when the new state's violation exceeds
+ * trigger, the projection onto the constraint manifold (project_position to tol, project_velocity; as project()),
+ * then what the plant publishes
+ * of the new state. info = [violation after the RK4 step, 1 projected / 0 not needed / -1 Gauss-Newton did not
+ * close (q_out, dq_out are then the RK4 step's), largest |dq_out|, object state 18 (as object_state)] */
+#define PLANT_INFO 21
+static int plant_step(const Model *k, const double *obj, const double *q, const double *dq, const double *tau, double h,
+                      double trigger, double tol, double *q_out, double *dq_out, double *info)
+{
+    double viol = 0.0;
+    int rc = rk4_step(k, obj, q, dq, tau, h, q_out, dq_out, &viol);
+    if (rc) return rc;
+    info[0] = viol;
+    info[1] = 0.0;
+    if (viol > trigger) {
+        double qp[MAXJ], dqp[MAXJ];
+        memcpy(qp, q_out, sizeof(double) * k->N);
+        memcpy(dqp, dq_out, sizeof(double) * k->N);
+        if (project_position(k, obj, qp, tol, 20) == 0) {
+            if ((rc = project_velocity(k, obj, qp, dqp))) return rc;
+            memcpy(q_out, qp, sizeof(double) * k->N);
+            memcpy(dq_out, dqp, sizeof(double) * k->N);
+            info[1] = 1.0;
+        } else {
+            info[1] = -1.0;
+        }
+    }
+    double speed = 0.0;
+    for (int i = 0; i < k->N; i++) {
+        if (!(isfinite(q_out[i]) && isfinite(dq_out[i]))) return NON_FINITE;
+        if (fabs(dq_out[i]) > speed) speed = fabs(dq_out[i]);
+    }
+    info[2] = speed;
+    object_state(k, q_out, dq_out, info + 3);
+    return OK;
+}
+
 /* ------------------------------------------------------------------ inverse dynamics (eqs. 28-35) */
 
 /* Output of one sample and payload: [tau N, grasp wrenches r d, internal (r-1) d, Y d, acc d]
@@ -1772,6 +1825,37 @@ done:
     return result;
 }
 
+/* plant_step(consts, obj, q, dq, tau, h, trigger, tolerance, q_out, dq_out, info): plant_step above (trigger inf:
+ * never project); info has PLANT_INFO values */
+static PyObject *py_plant_step(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    Buf b[8];
+    Model k;
+    PyObject *result = NULL;
+    if (open_call(args, nargs, 11, "plant_step(consts, obj, q, dq, tau, h, trigger, tolerance, q_out, dq_out, info)", b,
+                  8, &k) < 0)
+        goto done;
+    const double h = PyFloat_AsDouble(args[5]), trigger = PyFloat_AsDouble(args[6]), tol = PyFloat_AsDouble(args[7]);
+    if (PyErr_Occurred()) goto done;
+    if (get_buffer(args[1], &b[1], PAYLOAD, 0, "obj") < 0 || get_buffer(args[2], &b[2], k.N, 0, "q") < 0
+        || get_buffer(args[3], &b[3], k.N, 0, "dq") < 0 || get_buffer(args[4], &b[4], k.N, 0, "tau") < 0
+        || get_buffer(args[8], &b[5], k.N, 1, "q_out") < 0 || get_buffer(args[9], &b[6], k.N, 1, "dq_out") < 0
+        || get_buffer(args[10], &b[7], PLANT_INFO, 1, "info") < 0)
+        goto done;
+    {
+        /* one step is ~20-60 us: the GIL stays (see RELEASE_GIL_FROM) */
+        int rc = plant_step(&k, b[1].view.buf, b[2].view.buf, b[3].view.buf, b[4].view.buf, h, trigger, tol,
+                            b[5].view.buf, b[6].view.buf, b[7].view.buf);
+        if (rc) { status_error(rc); goto done; }
+        result = Py_None;
+        Py_INCREF(result);
+    }
+done:
+    release(b, 8);
+    return result;
+}
+
 /* project(consts, obj, q, dq, tolerance, q_out, dq_out) -> True when the loop closed: q_out, dq_out on the
  * constraint manifold (position by Gauss-Newton, rates in the metric of I~) */
 static PyObject *py_project(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
@@ -1850,21 +1934,9 @@ static PyObject *py_object_state(PyObject *self, PyObject *const *args, Py_ssize
     if (get_buffer(args[1], &b[1], k.N, 0, "q") < 0 || get_buffer(args[2], &b[2], k.N, 0, "dq") < 0
         || get_buffer(args[3], &b[3], 18, 1, "out") < 0)
         goto done;
-    {
-        Arm A;
-        arm_compute(k.arm[0], b[1].view.buf, b[2].view.buf, k.g, &A, 0);
-        double *o = b[3].view.buf, s[3], t[3];
-        mv3(A.Re, k.arm[0] + 25, s);
-        for (int x = 0; x < 3; x++) o[x] = A.pe[x] + s[x];
-        mm3(A.Re, k.arm[0] + 28, o + 3);
-        cross3(A.ve + 3, s, t);
-        for (int x = 0; x < 3; x++) {
-            o[12 + x] = A.ve[x] + t[x];
-            o[15 + x] = A.ve[3 + x];
-        }
-        result = Py_None;
-        Py_INCREF(result);
-    }
+    object_state(&k, b[1].view.buf, b[2].view.buf, b[3].view.buf);
+    result = Py_None;
+    Py_INCREF(result);
 done:
     release(b, 4);
     return result;
@@ -2015,6 +2087,8 @@ static PyMethodDef methods[] = {
     METHOD(arm_terms, "arm_terms(consts, arm, q, dq, out): I_m, Re_m, J, Jdot qdot, end-effector pose and twist"),
     METHOD(forward_dynamics, "forward_dynamics(consts, obj, q, dq, tau, ddq_out, wrenches_out)"),
     METHOD(rk4_step, "rk4_step(consts, obj, q, dq, tau, h, q_out, dq_out) -> violation of the new state"),
+    METHOD(plant_step, "plant_step(consts, obj, q, dq, tau, h, trigger, tolerance, q_out, dq_out, info): RK4 step, "
+                       "projection when the violation exceeds trigger, the new state's largest rate and object state"),
     METHOD(violation, "violation(consts, q, dq) -> disagreement of the arms on the object's pose, and Lambda dq"),
     METHOD(project, "project(consts, obj, q, dq, tolerance, q_out, dq_out) -> True when the loop closed"),
     METHOD(loop_error, "loop_error(consts, q) -> largest loop-closure residual over the task rows"),

@@ -27,11 +27,11 @@ turns it off at run time; without it every caller takes the numpy reference path
 from __future__ import annotations
 
 import os
-import threading
 from dataclasses import dataclass
 
 import numpy as np
 
+from coop_dynamics.dynamics.kernel_batches import PARALLEL_FROM, batch_threads, in_chunks
 from coop_dynamics.errors import SingularConfigurationError
 from coop_dynamics.model.system import RigidObject, System
 
@@ -190,53 +190,8 @@ class ChainModel:
         return Workspace(self, obj)
 
 
-#: samples x payloads of one batch call from which it is cut into chunks for :func:`batch_threads` threads
-_PARALLEL_FROM = 256
-_POOL: list = []  # [ThreadPoolExecutor, its size], made on first use
-_POOL_LOCK = threading.Lock()
-
-
-def batch_threads() -> int:
-    """Threads a trajectory-sized kernel call uses: ``COOP_DYNAMICS_THREADS`` (default: the CPUs this
-    process may run on, at most 8). The C code lets the GIL go for batches, so the chunks run at once.
-    id_node's worker processes set 1, so a capacity query never takes the control loop's core."""
-    raw = os.environ.get("COOP_DYNAMICS_THREADS", "")
-    if raw.strip():
-        try:
-            return max(1, int(raw))
-        except ValueError:
-            raise ValueError(f"COOP_DYNAMICS_THREADS must be a whole number >= 1, got {raw!r}") from None
-    try:
-        cpus = len(os.sched_getaffinity(0))
-    except (AttributeError, OSError):  # pragma: no cover - not Linux
-        cpus = os.cpu_count() or 1
-    return min(cpus, 8)
-
-
-def _in_chunks(args: tuple, t_count: int, n: int, threads: int) -> None:
-    """``_ck.inverse_dynamics(*args)`` over contiguous runs of samples in up to ``threads`` threads.
-
-    Each chunk writes its own rows of the output; the first failing chunk in sample order raises, as
-    the serial loop (which stops at the first failing sample) would.
-    """
-    from concurrent.futures import ThreadPoolExecutor
-
-    threads = min(threads, max(1, t_count // 64))
-    with _POOL_LOCK:
-        if not _POOL or _POOL[1] < threads:
-            if _POOL:
-                _POOL[0].shutdown(wait=False)
-            _POOL[:] = [ThreadPoolExecutor(threads, thread_name_prefix="coop-kernel"), threads]
-        pool = _POOL[0]
-    consts, objs, q, dq, ddq, code, weights, bounds, out = args
-    q2, dq2, ddq2 = q.reshape(t_count, n), dq.reshape(t_count, n), ddq.reshape(t_count, n)
-    cuts = np.linspace(0, t_count, threads + 1).astype(int)
-    futures = [pool.submit(_ck.inverse_dynamics, consts, objs, q2[a:b], dq2[a:b], ddq2[a:b], code, weights, bounds,
-                           out[a:b]) for a, b in zip(cuts[:-1], cuts[1:])]
-    errors = [f.exception() for f in futures]
-    for err in errors:
-        if err is not None:
-            raise err
+#: values of :meth:`Workspace.plant_step`'s info
+PLANT_INFO = 21
 
 
 def _f64(x) -> np.ndarray:
@@ -308,6 +263,26 @@ class Workspace:
             raise _error(exc) from None
         return q_out, dq_out, viol
 
+    def plant_step(self, q: np.ndarray, dq: np.ndarray, tau: np.ndarray, h: float, trigger: float,
+                   tolerance: float = 1e-12) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`rk4_step`, then :meth:`project` when the violation exceeds ``trigger`` (inf: never), in one call.
+
+        Returns ``(q, dq, info)``, info = ``[violation after the RK4 step, 1 projected / 0 not
+        needed / -1 Gauss-Newton did not close (q, dq are then the RK4 step's), largest |dq|,
+        object position 3, rotation 9, twist 6]`` (the last three as :meth:`object_state`).
+
+        Raises:
+            SingularConfigurationError, FloatingPointError: as :meth:`rk4_step` and :meth:`project`.
+        """
+        m = self.model
+        q_out, dq_out, info = np.empty(m.n), np.empty(m.n), np.empty(PLANT_INFO)
+        try:
+            _ck.plant_step(m.consts, self.payload, _f64(q), _f64(dq), _f64(tau), float(h), float(trigger),
+                           float(tolerance), q_out, dq_out, info)
+        except ArithmeticError as exc:
+            raise _error(exc) from None
+        return q_out, dq_out, info
+
     def project(self, q: np.ndarray, dq: np.ndarray, tolerance: float = 1e-12) -> tuple[np.ndarray, np.ndarray] | None:
         """(q, dq) moved onto the constraint manifold, or None when Gauss-Newton does not close the loop.
 
@@ -355,9 +330,9 @@ class Workspace:
         out = np.empty((t_count, p_count, m.layout(method).size))
         args = (m.consts, objs, q, _f64(dq), _f64(ddq), METHOD_CODES[method], _f64(weights), _f64(bounds), out)
         try:
-            threads = batch_threads() if t_count * p_count >= _PARALLEL_FROM else 1
+            threads = batch_threads() if t_count * p_count >= PARALLEL_FROM else 1
             if threads > 1:
-                _in_chunks(args, t_count, m.n, threads)
+                in_chunks(_ck.inverse_dynamics, args, t_count, m.n, threads)
             else:
                 _ck.inverse_dynamics(*args)
         except ArithmeticError as exc:

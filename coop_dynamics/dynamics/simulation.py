@@ -9,6 +9,8 @@ closed to ~1e-12 m however long the run.
 """
 from __future__ import annotations
 
+import math
+
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Callable, Sequence, Union
 
@@ -104,7 +106,24 @@ class Integrator:
         from coop_dynamics.dynamics.kernel import workspace_for
 
         self._ws = workspace_for(system)
+        self._info: np.ndarray | None = None  # plant_step's info of the current state (see max_speed)
+        self._info_state: tuple[np.ndarray | None, np.ndarray | None] = (None, None)  # the state info is of
         self._terms = None if self._ws is not None else chain_terms(system, self.q, self.dq)
+
+    def max_speed(self) -> float:
+        """Largest |dq| of the current state, rad/s."""
+        info = self._info
+        if info is not None and self._info_state[0] is self.q and self._info_state[1] is self.dq:
+            return float(info[2])
+        return float(np.max(np.abs(self.dq))) if self.dq.size else 0.0
+
+    def object_state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """(position of C, rotation, twist ``[v_C; w]``) of the current state through arm 1, or None
+        without the compiled kernel; computed by the step that made the state when it could."""
+        info = self._info
+        if info is not None and self._info_state[0] is self.q and self._info_state[1] is self.dq:
+            return info[3:6], info[6:15].reshape(3, 3), info[15:21]
+        return None if self._ws is None else self._ws.object_state(self.q, self.dq)
 
     @property
     def compiled(self) -> bool:
@@ -161,14 +180,21 @@ class Integrator:
         """Advance one step of ``dt``. ``torque_fn(t, q, dq)``, if given, is evaluated at each stage."""
         h = self.dt
         q, dq, t = self.q, self.dq, self.t
+        self._info = None
         if self._ws is not None and torque_fn is None:
+            # the step, the projection when needed, the new rates' maximum and the object's state in one call
             try:
-                q_new, dq_new, violation = self._ws.rk4_step(q, dq, tau, h)
+                q_new, dq_new, info = self._ws.plant_step(q, dq, tau, h, self.tolerance if self.project else math.inf)
             except FloatingPointError:
                 raise SimulationDiverged(f"non-finite state at t = {t + h:.6f} s") from None
             self.q, self.dq, self.t = q_new, dq_new, t + h
-            if self.project and violation > self.tolerance:
-                self._project(self._ws, q_new, dq_new)
+            if info[1] < 0:  # Gauss-Newton did not close the loop in C: the numpy reference
+                self.q = project_position(self.system, q_new)  # raises LoopClosureError if it cannot either
+                self.dq = project_velocity(self.system, self.q, dq_new)
+                self.projections += 1
+                return
+            self.projections += info[1] > 0
+            self._info, self._info_state = info, (self.q, self.dq)
             return
         f = (lambda tt, qq, vv: torque_fn(tt, qq, vv)) if torque_fn is not None else (lambda tt, qq, vv: tau)
         k1v = self._fd(q, dq, f(t, q, dq), self._terms)[0]

@@ -249,7 +249,7 @@ class PlantNode(Node):
                     self._joint_out[i].fill(t_ns, q[sl].tolist(), dq[sl].tolist(), applied[sl].tolist()))
         if counts[-2]:
             if self._odometry_out is not None:
-                pos, rot, twist = integ.kernel.object_state(q, dq)  # the compiled kernel, as object_pose_and_twist
+                pos, rot, twist = integ.object_state()  # the compiled kernel's, as object_pose_and_twist
                 msg = self._odometry_out.fill(t_ns, pos.tolist(), rot.ravel().tolist(), twist.tolist())
             else:
                 p, r, v, w = object_pose_and_twist(self.system, q, dq)
@@ -282,7 +282,7 @@ class PlantNode(Node):
             self._diverge(f"integration failed at t = {self.sim_time + self.dt:.6f} s: {exc}")
             return False
         elapsed = time.perf_counter() - t0
-        speed = max(map(abs, integ.dq.tolist()))
+        speed = integ.max_speed()  # from the compiled step when it ran
         if not speed <= self.max_joint_speed:
             self._diverge(f"joint speed {speed:.4g} rad/s exceeds max_joint_speed at t = {self.sim_time + self.dt:.6f} s")
             return False

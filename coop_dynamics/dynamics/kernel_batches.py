@@ -1,0 +1,60 @@
+"""Trajectory-sized kernel calls cut into runs of samples on a few threads (the C code lets the GIL go for batches).
+
+The chunks of one call write disjoint rows of its output, so the result is the one-thread result bit for
+bit; the first failing chunk in sample order raises, as the serial loop (which stops at the first failing
+sample) would. ``COOP_DYNAMICS_THREADS`` sets the count (default: the CPUs this process may run on, at
+most 8); id_node's worker processes and a capacity study's Dask workers set 1.
+"""
+from __future__ import annotations
+
+import os
+import threading
+from typing import Any, Callable
+
+import numpy as np
+
+#: samples x payloads of one batch call from which it is cut into chunks for :func:`batch_threads` threads
+PARALLEL_FROM = 256
+_POOL: list = []  # [ThreadPoolExecutor, its size], made on first use
+_POOL_LOCK = threading.Lock()
+
+
+def batch_threads() -> int:
+    """Threads a trajectory-sized kernel call uses: ``COOP_DYNAMICS_THREADS`` (default: the CPUs this
+    process may run on, at most 8). id_node's worker processes set 1, so a capacity query never takes
+    the control loop's core."""
+    raw = os.environ.get("COOP_DYNAMICS_THREADS", "")
+    if raw.strip():
+        try:
+            return max(1, int(raw))
+        except ValueError:
+            raise ValueError(f"COOP_DYNAMICS_THREADS must be a whole number >= 1, got {raw!r}") from None
+    try:
+        cpus = len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):  # pragma: no cover - not Linux
+        cpus = os.cpu_count() or 1
+    return min(cpus, 8)
+
+
+def in_chunks(function: Callable[..., Any], args: tuple, t_count: int, n: int, threads: int) -> None:
+    """``function(*args)`` (the kernel's ``inverse_dynamics``) over contiguous runs of samples in up to
+    ``threads`` threads: ``args = (consts, objs, q, dq, ddq, code, weights, bounds, out)``, q/dq/ddq of
+    ``t_count`` samples of ``n`` joints, out ``(t_count, ...)``."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    threads = min(threads, max(1, t_count // 64))
+    with _POOL_LOCK:
+        if not _POOL or _POOL[1] < threads:
+            if _POOL:
+                _POOL[0].shutdown(wait=False)
+            _POOL[:] = [ThreadPoolExecutor(threads, thread_name_prefix="coop-kernel"), threads]
+        pool = _POOL[0]
+    consts, objs, q, dq, ddq, code, weights, bounds, out = args
+    q2, dq2, ddq2 = q.reshape(t_count, n), dq.reshape(t_count, n), ddq.reshape(t_count, n)
+    cuts = np.linspace(0, t_count, threads + 1).astype(int)
+    futures = [pool.submit(function, consts, objs, q2[a:b], dq2[a:b], ddq2[a:b], code, weights, bounds, out[a:b])
+               for a, b in zip(cuts[:-1], cuts[1:])]
+    errors = [f.exception() for f in futures]
+    for err in errors:
+        if err is not None:
+            raise err
