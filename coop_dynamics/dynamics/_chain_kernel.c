@@ -196,6 +196,33 @@ static void chol_solve(int n, const double *l, int lda, double *b)
     }
 }
 
+/* the reciprocals of a Cholesky factor's diagonal, for the substitutions below (one division each, not one per
+ * right-hand side) */
+static void chol_inverse_diagonal(int n, const double *l, int lda, double *inv)
+{
+    for (int i = 0; i < n; i++) inv[i] = 1.0 / l[i * lda + i];
+}
+
+/* L y = b in place (forward substitution) */
+static void chol_forward(int n, const double *l, int lda, const double *inv, double *b)
+{
+    for (int i = 0; i < n; i++) {
+        double v = b[i];
+        for (int k = 0; k < i; k++) v -= l[i * lda + k] * b[k];
+        b[i] = v * inv[i];
+    }
+}
+
+/* L^T x = y in place (back substitution) */
+static void chol_backward(int n, const double *l, int lda, const double *inv, double *b)
+{
+    for (int i = n - 1; i >= 0; i--) {
+        double v = b[i];
+        for (int k = i + 1; k < n; k++) v -= l[k * lda + i] * b[k];
+        b[i] = v * inv[i];
+    }
+}
+
 /* LU with partial pivoting; solves a x = b (a destroyed, b overwritten); -1 when singular */
 static int lu_solve(int n, double *a, int lda, double *b)
 {
@@ -660,12 +687,17 @@ static int forward_dynamics(const Model *k, const Chain *C, const double *tau, d
             }
         }
     }
+    double inv[MAXR][MAXN];  /* reciprocal diagonals of the factors */
     for (int a = 0; a < r; a++) {
         if (cholesky(C->arm[a].n, &Lb[a][0][0], MAXN)) return SINGULAR_BLOCK;
-        chol_solve(C->arm[a].n, &Lb[a][0][0], MAXN, x + k->off[a]);
+        chol_inverse_diagonal(C->arm[a].n, &Lb[a][0][0], MAXN, inv[a]);
+        chol_forward(C->arm[a].n, &Lb[a][0][0], MAXN, inv[a], x + k->off[a]);
+        chol_backward(C->arm[a].n, &Lb[a][0][0], MAXN, inv[a], x + k->off[a]);
     }
-    /* constraint rows: arm-1 part L0 (nc x n0), own-arm part = reduced J_k; gamma */
-    double L0[MAXC][MAXN], Y0[MAXC][MAXN], Yk[MAXC][MAXN], gam[MAXC];
+    /* constraint rows: arm-1 part L0 (nc x n0), own-arm part = reduced J_k; gamma. With the blocks' factors
+     * I~_a = L_a L_a^T, Z0 = L_0^-1 L0^T and Zk = L_k^-1 J_k^T (forward substitutions only) give the Schur
+     * complement S = Lambda I~^-1 Lambda^T = Z0^T Z0 + Zk^T Zk, and I~^-1 Lambda^T f = L^-T (Z f) */
+    double L0[MAXC][MAXN], Z0[MAXC][MAXN], Zk[MAXC][MAXN], gam[MAXC];
     for (int kk = 1; kk < r; kk++)
         for (int a = 0; a < d; a++) {
             const int i = (kk - 1) * d + a;
@@ -676,11 +708,11 @@ static int forward_dynamics(const Model *k, const Chain *C, const double *tau, d
                 double v = 0.0;
                 for (int b = 0; b < d; b++) v += C->W[kk][b][a] * C->Jc[b][j];
                 L0[i][j] = -v;
-                Y0[i][j] = -v;
+                Z0[i][j] = -v;
             }
-            chol_solve(n0, &Lb[0][0][0], MAXN, Y0[i]);
-            for (int j = 0; j < C->arm[kk].n; j++) Yk[i][j] = C->Jr[kk][a][j];
-            chol_solve(C->arm[kk].n, &Lb[kk][0][0], MAXN, Yk[i]);
+            chol_forward(n0, &Lb[0][0][0], MAXN, inv[0], Z0[i]);
+            for (int j = 0; j < C->arm[kk].n; j++) Zk[i][j] = C->Jr[kk][a][j];
+            chol_forward(C->arm[kk].n, &Lb[kk][0][0], MAXN, inv[kk], Zk[i]);
         }
     double S[MAXC][MAXC], f[MAXC];
     for (int i = 0; i < nc; i++) {
@@ -692,26 +724,35 @@ static int forward_dynamics(const Model *k, const Chain *C, const double *tau, d
         for (int i2 = 0; i2 <= i; i2++) {
             const int k2 = i2 / d + 1;
             double s = 0.0;
-            for (int j = 0; j < n0; j++) s += L0[i][j] * Y0[i2][j];
+            for (int j = 0; j < n0; j++) s += Z0[i][j] * Z0[i2][j];
             if (k2 == ki)
-                for (int j = 0; j < C->arm[ki].n; j++) s += C->Jr[ki][ai][j] * Yk[i2][j];
+                for (int j = 0; j < C->arm[ki].n; j++) s += Zk[i][j] * Zk[i2][j];
             S[i][i2] = s;
             S[i2][i] = s;
         }
     }
     if (cholesky(nc, &S[0][0], MAXC)) return SINGULAR_SCHUR;
     chol_solve(nc, &S[0][0], MAXC, f);
-    for (int j = 0; j < n0; j++) {
-        double v = x[j];
-        for (int i = 0; i < nc; i++) v -= Y0[i][j] * f[i];
-        ddq[j] = v;
-    }
-    for (int kk = 1; kk < r; kk++)
-        for (int j = 0; j < C->arm[kk].n; j++) {
-            double v = x[k->off[kk] + j];
-            for (int a = 0; a < d; a++) v -= Yk[(kk - 1) * d + a][j] * f[(kk - 1) * d + a];
-            ddq[k->off[kk] + j] = v;
+    {
+        double u[MAXN];
+        for (int j = 0; j < n0; j++) {
+            double v = 0.0;
+            for (int i = 0; i < nc; i++) v += Z0[i][j] * f[i];
+            u[j] = v;
         }
+        chol_backward(n0, &Lb[0][0][0], MAXN, inv[0], u);
+        for (int j = 0; j < n0; j++) ddq[j] = x[j] - u[j];
+        for (int kk = 1; kk < r; kk++) {
+            const int nk = C->arm[kk].n;
+            for (int j = 0; j < nk; j++) {
+                double v = 0.0;
+                for (int a = 0; a < d; a++) v += Zk[(kk - 1) * d + a][j] * f[(kk - 1) * d + a];
+                u[j] = v;
+            }
+            chol_backward(nk, &Lb[kk][0][0], MAXN, inv[kk], u);
+            for (int j = 0; j < nk; j++) ddq[k->off[kk] + j] = x[k->off[kk] + j] - u[j];
+        }
+    }
     if (wrench) {  /* F_1 = W_1^-1 (Y - sum_k W_k F_k) */
         double acc[6], y[6], rest[6];
         object_motion(k, C, ddq, acc, y);
