@@ -182,20 +182,21 @@ def bench_system(name: str, args, rows: list[dict]) -> dict:
         ratio = t_anchor / t_exact
         row(f"exact DLCC ({exact:.4f} kg), {method}", t_exact, t_anchor, ratio, "anchor/ours >= 10", ratio >= 10,
             f"anchor: per-sample payload terms + the same closed form; ours = {t_exact / t_id:.2f} trajectory IDs")
-        t_bis = np.inf
-        for _ in range(1 if args.quick else max(1, rep // 2)):
-            solves[0] = 0
-            capacity_module.inverse_dynamics = counted_inverse_dynamics
-            try:
-                t0 = time.perf_counter()
-                bis = load_capacity_bisection(system, t, q, dq, ddq, method, tolerance=1e-6)
-                t_bis = min(t_bis, time.perf_counter() - t0)
-            finally:
-                capacity_module.inverse_dynamics = inverse_dynamics
+        solves[0] = 0
+        capacity_module.inverse_dynamics = counted_inverse_dynamics
+        try:
+            bis = load_capacity_bisection(system, t, q, dq, ddq, method, tolerance=1e-6)
+        finally:
+            capacity_module.inverse_dynamics = inverse_dynamics
         assert (np.isnan(bis) and np.isnan(exact)) or abs(bis - exact) < 1e-6, (name, method, exact, bis)  # to 1e-6 kg
-        ratio = t_bis / t_exact
-        row(f"exact DLCC vs bisection to 1e-6 kg, {method}", t_exact, None, ratio, "bisection/ours >= 30", ratio >= 30,
-            f"bisection {t_bis * 1e3:.1f} ms, {solves[0]} trajectory ID solves")
+        # the bisection (~30 solves) and the closed form in interleaved rounds of their own, so that both
+        # see the same moment of this VM, whose speed moves by 2x within minutes
+        t_exact2, t_bis = best_of([lambda: load_capacity(system, t, q, dq, ddq, method),
+                                   lambda: load_capacity_bisection(system, t, q, dq, ddq, method, tolerance=1e-6)],
+                                  2 if args.quick else max(3, rep))
+        ratio = t_bis / t_exact2
+        row(f"exact DLCC vs bisection to 1e-6 kg, {method}", t_exact2, None, ratio, "bisection/ours >= 30",
+            ratio >= 30, f"bisection {t_bis * 1e3:.1f} ms, {solves[0]} trajectory ID solves")
 
     # -- bounded QP, single-sample calls
     fb, mb = (0.5, 0.1) if system.workspace == "planar" else (5.0, 1.0)
