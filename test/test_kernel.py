@@ -241,6 +241,31 @@ def test_capacity_scan_equals_affine_bounds(system, seed):
     assert np.array_equal(got, _scan_reference(system, taus[:1], dq[:1]))
 
 
+@pytest.mark.parametrize("method", ["zero_internal", "optimal", "zero_internal_inertial"])
+def test_capacity_in_one_pass_equals_the_scan_of_the_torques(system, method, monkeypatch):
+    """Workspace.capacity (the torques at two payloads and their bounds, sample by sample, in runs on threads)
+    gives exactly capacity_scan of inverse_dynamics_raw's torques, in one thread and cut into 2 or 3 runs."""
+    from coop_dynamics.dynamics.kernel import pack_payload
+
+    ws = kernel.workspace_for(system)
+    rng = np.random.default_rng(11)
+    count = 300
+    q = system.initial_positions + 0.05 * rng.normal(size=(count, system.dof))
+    dq, ddq = 0.3 * rng.normal(size=(count, system.dof)), rng.normal(size=(count, system.dof))
+    payloads = np.stack([pack_payload(system.obj.with_mass(m, "object")) for m in (1.0, 2.0)])
+    w = np.linspace(1.0, 2.0, system.dof)
+    want = ws.capacity_scan(ws.inverse_dynamics_raw(q, dq, ddq, method, w, payloads), method, dq, (1.0, 2.0), 1e-12)
+    for threads in ("1", "2", "3"):
+        monkeypatch.setenv("COOP_DYNAMICS_THREADS", threads)
+        got = ws.capacity(q, dq, ddq, method, w, payloads, (1.0, 2.0), 1e-12)
+        assert np.array_equal(got, want), f"{threads} threads: {got} vs {want}"
+        # the binding sample moved into the last run: still found, with its trajectory sample number
+        sl = slice(count - 40, count)
+        got = ws.capacity(np.concatenate([q[sl], q]), np.concatenate([dq[sl], dq]), np.concatenate([ddq[sl], ddq]),
+                          method, w, payloads, (1.0, 2.0), 1e-12)
+        assert got[0] == want[0] and got[1] == (want[1] - (count - 40) if want[1] >= count - 40 else want[1] + 40)
+
+
 def test_capacity_scan_flags_the_first_non_finite_sample():
     system = paper_system()
     ws = kernel.workspace_for(system)

@@ -19,8 +19,8 @@ from coop_dynamics.dynamics.closed_chain import ChainTerms, chain_terms
 from coop_dynamics.load.distribution import METHODS, InverseDynamicsResult
 from coop_dynamics.load.inverse import inverse_dynamics
 from coop_dynamics.errors import SingularConfigurationError
-from coop_dynamics.dynamics.kernel import (Workspace, bounded_settings, control_layout, control_settings, warm_state,
-                                           workspace_for)
+from coop_dynamics.dynamics.kernel import Workspace, bounded_settings, workspace_for
+from coop_dynamics.dynamics.kernel_control import control_layout, control_settings, warm_state
 from coop_dynamics.model.system import System
 from coop_dynamics.model.rotations import rotation_log
 

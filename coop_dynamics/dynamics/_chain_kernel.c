@@ -1497,50 +1497,98 @@ static int inverse_dynamics(const Model *k, const double *objs, int P, const dou
  * tau(m) = a + m b with b = (tau_b - tau_a) / (m_b - m_a), a = tau_a - m_a b (the distributions are affine in the
  * payload), against the envelope [lo, hi] at dq. Per joint and sample, the largest m with tau(m) <= hi and
  * tau(m) >= lo (b > eps: m <= (hi - a) / b; b < -eps: m <= (lo - a) / b) and the smallest m the other sides
- * allow (never below 0); |b| <= eps: a must already be inside. The same arithmetic as
- * capacity._affine_bounds, which is the reference. taus: inverse_dynamics' out for 2 payloads, L per payload.
- * out: [capacity (min upper), its sample, its joint, 1 when the max side binds there, minimum (max lower),
+ * allow (never below 0); |b| <= eps: a must already be inside. The same arithmetic, in the same order, as
+ * capacity.affine_bounds, which is the reference. The running bounds of the samples seen so far: */
+typedef struct {
+    double upper, lower;           /* smallest upper bound (the capacity), largest lower bound (>= 0) */
+    Py_ssize_t up_k, flat_k, bad_k; /* sample of the upper bound; first flat torque outside; first non-finite */
+    int up_j, up_max, flat_j;      /* joint of the upper bound, 1 when its max side binds; joint of flat_k */
+} Bounds;
+
+static void bounds_start(Bounds *B)
+{
+    B->upper = INFINITY;
+    B->lower = 0.0;
+    B->up_k = 0;
+    B->up_j = 0;
+    B->up_max = 1;
+    B->flat_k = B->bad_k = -1;
+    B->flat_j = -1;
+}
+
+/* sample s: torques ta, tb (N each) at m_a, m_b, rates dq; -1 (and bad_k = s) at a non-finite a, b or envelope */
+static int bounds_add(const Model *k, Bounds *B, Py_ssize_t s, const double *ta, const double *tb, const double *dq,
+                      double m_a, double m_b, double eps)
+{
+    double lo[MAXJ], hi[MAXJ];
+    envelope(k, dq, lo, hi);
+    for (int j = 0; j < k->N; j++) {
+        const double b = (tb[j] - ta[j]) / (m_b - m_a), a = ta[j] - m_a * b;
+        if (!(isfinite(a) && isfinite(b) && isfinite(lo[j] + hi[j]))) {
+            B->bad_k = s;
+            return -1;
+        }
+        if (b > eps) {
+            const double u = (hi[j] - a) / b, l = (lo[j] - a) / b;
+            if (u < B->upper) { B->upper = u; B->up_k = s; B->up_j = j; B->up_max = 1; }
+            if (l > B->lower) B->lower = l;
+        } else if (b < -eps) {
+            const double u = (lo[j] - a) / b, l = (hi[j] - a) / b;
+            if (u < B->upper) { B->upper = u; B->up_k = s; B->up_j = j; B->up_max = 0; }
+            if (l > B->lower) B->lower = l;
+        } else if (B->flat_k < 0 && (a > hi[j] || a < lo[j])) {
+            B->flat_k = s;
+            B->flat_j = j;
+        }
+    }
+    return 0;
+}
+
+/* out: [capacity (min upper), its sample, its joint, 1 when the max side binds there, minimum (max lower),
  *       first sample and joint with a flat torque outside (-1: none), first sample with a non-finite a, b or
  *       envelope (-1: none)] */
+static void bounds_out(const Bounds *B, double *out)
+{
+    out[0] = B->upper;
+    out[1] = (double)B->up_k;
+    out[2] = B->up_j;
+    out[3] = B->up_max;
+    out[4] = B->lower;
+    out[5] = (double)B->flat_k;
+    out[6] = B->flat_j;
+    out[7] = (double)B->bad_k;
+}
+
+/* the bounds of given torques: taus = inverse_dynamics' out of T samples at 2 payloads, L values per payload */
 static void capacity_scan(const Model *k, Py_ssize_t T, const double *taus, Py_ssize_t L, const double *dq,
                           double m_a, double m_b, double eps, double *out)
 {
+    Bounds B;
+    bounds_start(&B);
+    for (Py_ssize_t s = 0; s < T; s++)
+        if (bounds_add(k, &B, s, taus + s * 2 * L, taus + s * 2 * L + L, dq + s * k->N, m_a, m_b, eps)) break;
+    bounds_out(&B, out);
+}
+
+/* the inverse dynamics at the 2 payloads objs (masses m_a, m_b) and their bounds, sample by sample: no
+ * (T, 2, L) output is written (inverse_dynamics then capacity_scan, without the trajectory-sized buffer) */
+#define ID_MAX (MAXJ + MAXR * 6 + MAXC + 12 + 1)  /* id_size of every method but PARTS */
+static int capacity(const Model *k, const double *objs, Py_ssize_t T, const double *q, const double *dq,
+                    const double *ddq, int method, const double *weights, const double *bounds, double m_a,
+                    double m_b, double eps, double *out)
+{
     const int N = k->N;
-    double upper = INFINITY, lower = 0.0, lo[MAXJ], hi[MAXJ];
-    Py_ssize_t up_k = 0, flat_k = -1, bad_k = -1;
-    int up_j = 0, up_max = 0, flat_j = -1;
+    const Py_ssize_t L = id_size(k, method);
+    double taus[2 * ID_MAX];
+    Bounds B;
+    bounds_start(&B);
     for (Py_ssize_t s = 0; s < T; s++) {
-        const double *ta = taus + s * 2 * L, *tb = ta + L;
-        envelope(k, dq + s * N, lo, hi);
-        for (int j = 0; j < N; j++) {
-            const double b = (tb[j] - ta[j]) / (m_b - m_a), a = ta[j] - m_a * b;
-            if (!(isfinite(a) && isfinite(b) && isfinite(lo[j] + hi[j]))) {
-                bad_k = s;
-                goto finish;
-            }
-            if (b > eps) {
-                const double u = (hi[j] - a) / b, l = (lo[j] - a) / b;
-                if (u < upper) { upper = u; up_k = s; up_j = j; up_max = 1; }
-                if (l > lower) lower = l;
-            } else if (b < -eps) {
-                const double u = (lo[j] - a) / b, l = (hi[j] - a) / b;
-                if (u < upper) { upper = u; up_k = s; up_j = j; up_max = 0; }
-                if (l > lower) lower = l;
-            } else if (flat_k < 0 && (a > hi[j] || a < lo[j])) {
-                flat_k = s;
-                flat_j = j;
-            }
-        }
+        int rc = inverse_dynamics(k, objs, 2, q + s * N, dq + s * N, ddq + s * N, method, weights, bounds, taus);
+        if (rc) return rc;
+        if (bounds_add(k, &B, s, taus, taus + L, dq + s * N, m_a, m_b, eps)) break;
     }
-finish:
-    out[0] = upper;
-    out[1] = (double)up_k;
-    out[2] = up_j;
-    out[3] = up_max;
-    out[4] = lower;
-    out[5] = (double)flat_k;
-    out[6] = flat_j;
-    out[7] = (double)bad_k;
+    bounds_out(&B, out);
+    return OK;
 }
 
 /* ------------------------------------------------------------------ control step (control.control_step) */
@@ -2059,6 +2107,50 @@ done:
     return result;
 }
 
+/* capacity(consts, objs (2 payloads), q, dq, ddq (T N each), method, weights, bounds, m_a, m_b, eps, out (8)):
+ * capacity() above; the GIL is let go for batches */
+static PyObject *py_capacity(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    Buf b[8];
+    Model k;
+    PyObject *result = NULL;
+    int method;
+    Py_ssize_t T = 0;
+    if (open_call(args, nargs, 12, "capacity(consts, objs, q, dq, ddq, method, weights, bounds, m_a, m_b, eps, out)", b,
+                  8, &k) < 0)
+        goto done;
+    if (get_int(args[5], 0, 4, "method", &method) < 0) goto done;
+    if (method == PARTS) {
+        PyErr_SetString(PyExc_ValueError, "capacity: method parts has no torques to bound");
+        goto done;
+    }
+    const double m_a = PyFloat_AsDouble(args[8]), m_b = PyFloat_AsDouble(args[9]), eps = PyFloat_AsDouble(args[10]);
+    if (PyErr_Occurred()) goto done;
+    if (!(m_b != m_a) || !isfinite(m_a) || !isfinite(m_b) || !(eps >= 0.0)) {
+        PyErr_SetString(PyExc_ValueError, "capacity: two different finite masses and eps >= 0 expected");
+        goto done;
+    }
+    if (get_buffer(args[1], &b[1], 2 * PAYLOAD, 0, "objs") < 0 || get_buffer(args[2], &b[2], -1, 0, "q") < 0
+        || samples(&k, &b[2], "q", &T) < 0 || get_buffer(args[3], &b[3], T * k.N, 0, "dq") < 0
+        || get_buffer(args[4], &b[4], T * k.N, 0, "ddq") < 0 || get_buffer(args[6], &b[5], k.N, 0, "weights") < 0
+        || get_buffer(args[7], &b[6], 3, 0, "bounds") < 0 || get_buffer(args[11], &b[7], 8, 1, "out") < 0)
+        goto done;
+    {
+        int rc;
+        PyThreadState *save = 2 * T >= RELEASE_GIL_FROM ? PyEval_SaveThread() : NULL;
+        rc = capacity(&k, b[1].view.buf, T, b[2].view.buf, b[3].view.buf, b[4].view.buf, method, b[5].view.buf,
+                      b[6].view.buf, m_a, m_b, eps, b[7].view.buf);
+        if (save) PyEval_RestoreThread(save);
+        if (rc) { status_error(rc); goto done; }
+        result = Py_None;
+        Py_INCREF(result);
+    }
+done:
+    release(b, 8);
+    return result;
+}
+
 /* control_step(consts, obj, q, dq, ref_position, ref_rotation, ref_twist, ref_acceleration, settings, method, out
  *              [, warm]) -> status; warm (WARM_SVD r values, zeros at first, owned by one caller) keeps the
  * Jacobians' last singular vectors so the next call's Jacobi SVD starts from them (2-3 sweeps, not 5-8)
@@ -2136,6 +2228,8 @@ static PyMethodDef methods[] = {
     METHOD(object_state, "object_state(consts, q, dq, out): object position, rotation and twist through arm 1"),
     METHOD(inverse_dynamics,
            "inverse_dynamics(consts, objs, q, dq, ddq, method, weights, bounds, out): T samples, P payloads"),
+    METHOD(capacity, "capacity(consts, objs, q, dq, ddq, method, weights, bounds, m_a, m_b, eps, out): the inverse "
+                     "dynamics at two payloads and their closed-form DLCC bounds, sample by sample"),
     METHOD(capacity_scan, "capacity_scan(consts, taus, method, dq, m_a, m_b, eps, out): closed-form DLCC of "
                           "the torques at two payloads"),
     METHOD(control_step, "control_step(consts, obj, q, dq, ref_position, ref_rotation, ref_twist, ref_acceleration, "

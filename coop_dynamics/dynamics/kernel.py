@@ -31,7 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from coop_dynamics.dynamics.kernel_batches import PARALLEL_FROM, batch_threads, in_chunks
+from coop_dynamics.dynamics.kernel_batches import PARALLEL_FROM, batch_threads, in_chunks, map_chunks
 from coop_dynamics.errors import SingularConfigurationError
 from coop_dynamics.model.system import RigidObject, System
 
@@ -339,6 +339,47 @@ class Workspace:
             raise _error(exc) from None
         return out
 
+    def capacity(self, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray, method: str, weights: np.ndarray,
+                 payloads: np.ndarray, masses: tuple[float, float], eps: float) -> np.ndarray:
+        """The closed-form DLCC's bounds (eq. 36) of the trajectory ``(T, N)``: the torques at the two
+        ``payloads`` ``(2, 10)`` of ``masses`` and :meth:`capacity_scan` of them, sample by sample in C,
+        without the ``(T, 2, L)`` output (runs of samples on :func:`batch_threads` threads).
+
+        Raises:
+            SingularConfigurationError, FloatingPointError: as :meth:`inverse_dynamics_raw`.
+        """
+        m = self.model
+        q, dq, ddq, objs, w = _f64(q), _f64(dq), _f64(ddq), _f64(payloads), _f64(weights)
+        t_count = q.size // m.n if m.n else 0
+        q2, dq2, ddq2 = q.reshape(t_count, m.n), dq.reshape(t_count, m.n), ddq.reshape(t_count, m.n)
+        code, (m_a, m_b) = METHOD_CODES[method], (float(masses[0]), float(masses[1]))
+
+        def run(a: int, b: int) -> np.ndarray:
+            out = np.empty(8)
+            _ck.capacity(m.consts, objs, q2[a:b], dq2[a:b], ddq2[a:b], code, w, _NO_BOUNDS, m_a, m_b, float(eps), out)
+            out[1] += a  # the run's sample numbers, as the trajectory's
+            if out[5] >= 0:
+                out[5] += a
+            if out[7] >= 0:
+                out[7] += a
+            return out
+
+        try:
+            parts = map_chunks(run, t_count, batch_threads() if 2 * t_count >= PARALLEL_FROM else 1)
+        except ArithmeticError as exc:
+            raise _error(exc) from None
+        out = parts[0]
+        for part in parts[1:]:  # in sample order: the first smallest bound, the first flat violation
+            if out[7] >= 0:
+                break
+            if part[0] < out[0]:
+                out[:4] = part[:4]
+            out[4] = max(out[4], part[4])
+            if out[5] < 0 <= part[5]:
+                out[5:7] = part[5:7]
+            out[7] = part[7]
+        return out
+
     def capacity_scan(self, taus: np.ndarray, method: str, dq: np.ndarray, masses: tuple[float, float],
                       eps: float) -> np.ndarray:
         """The closed-form DLCC's bounds of torques at two payload masses (eq. 36), in one pass.
@@ -400,9 +441,9 @@ class Workspace:
         Args:
             ref_position, ref_rotation, ref_twist, ref_acceleration: the object's reference sample
                 (m, rotation matrix, [v; w] m/s and rad/s, [a; dw]), world frame, at C.
-            settings: :func:`control_settings` ``[max condition, kp 6, kd 6, bounded's 3, weights N]``.
-            out: :func:`control_layout` ``size`` values.
-            warm: :func:`warm_state` of this caller alone (never shared between threads): the
+            settings: :func:`~coop_dynamics.dynamics.kernel_control.control_settings` ``[max condition, kp 6, kd 6, bounded's 3, weights N]``.
+            out: :func:`~coop_dynamics.dynamics.kernel_control.control_layout` ``size`` values.
+            warm: :func:`~coop_dynamics.dynamics.kernel_control.warm_state` of this caller alone (never shared between threads): the
                 Jacobians' singular vectors of the last call, from which the condition numbers'
                 Jacobi SVD starts (the same values, 2-3 sweeps instead of 5-8). None: a cold start.
 
@@ -421,21 +462,6 @@ class Workspace:
                                         _f64(ref_twist), _f64(ref_acceleration), _f64(settings), code, out, *extra)
         except ArithmeticError as exc:
             raise _error(exc) from None
-
-
-#: values per arm of :func:`warm_state` (``WARM_SVD`` in ``_chain_kernel.c``)
-WARM_SVD = 37
-
-
-def warm_state(model: ChainModel) -> np.ndarray:
-    """A fresh warm-start buffer of :meth:`Workspace.control_step` (zeros: the first call starts cold)."""
-    return np.zeros(WARM_SVD * model.r)
-
-
-def control_settings(max_condition: float, kp: np.ndarray, kd: np.ndarray, bounds: np.ndarray,
-                     weights: np.ndarray) -> np.ndarray:
-    """The settings vector of :meth:`Workspace.control_step`: ``[max condition, kp 6, kd 6, bounded's 3, weights N]``."""
-    return np.concatenate(([float(max_condition)], kp, kd, bounds, weights)).astype(float)
 
 
 def split_output(model: ChainModel, out: np.ndarray, method: str) -> tuple[np.ndarray, ...]:
@@ -460,14 +486,3 @@ def split_parts(model: ChainModel, out: np.ndarray) -> tuple[np.ndarray, ...]:
     t = out.shape[0]
     return (out[:, :n], out[:, n:i], out[:, i:g_end].reshape(t, n, nc), out[:, g_end:v_end].reshape(t, rd, nc),
             out[:, v_end:v_end + d], out[:, v_end + d:v_end + 2 * d])
-
-
-def control_layout(model: ChainModel, method: str) -> dict[str, int]:
-    """Offsets into :meth:`Workspace.control_step`'s output (``size`` = its length)."""
-    lay = model.layout(method)
-    n = model.n
-    base = lay.size
-    offsets = {"id": 0, "ddq": base, "acc": base + n, "err": base + n + 6, "pos": base + n + 12,
-               "rot": base + n + 15, "vel": base + n + 24, "cond": base + n + 30}
-    offsets["size"] = base + n + 32
-    return offsets

@@ -36,25 +36,36 @@ def batch_threads() -> int:
     return min(cpus, 8)
 
 
-def in_chunks(function: Callable[..., Any], args: tuple, t_count: int, n: int, threads: int) -> None:
-    """``function(*args)`` (the kernel's ``inverse_dynamics``) over contiguous runs of samples in up to
-    ``threads`` threads: ``args = (consts, objs, q, dq, ddq, code, weights, bounds, out)``, q/dq/ddq of
-    ``t_count`` samples of ``n`` joints, out ``(t_count, ...)``."""
+def map_chunks(function: Callable[[int, int], Any], t_count: int, threads: int) -> list[Any]:
+    """``[function(a, b) for each contiguous run a:b of the t_count samples]`` in sample order, the runs
+    in up to ``threads`` threads (at least 64 samples each); the first failing run in sample order raises,
+    as the serial loop (which stops at the first failing sample) would."""
     from concurrent.futures import ThreadPoolExecutor
 
     threads = min(threads, max(1, t_count // 64))
+    cuts = np.linspace(0, t_count, threads + 1).astype(int)
+    runs = list(zip(cuts[:-1].tolist(), cuts[1:].tolist()))
+    if threads == 1:
+        return [function(a, b) for a, b in runs]
     with _POOL_LOCK:
         if not _POOL or _POOL[1] < threads:
             if _POOL:
                 _POOL[0].shutdown(wait=False)
             _POOL[:] = [ThreadPoolExecutor(threads, thread_name_prefix="coop-kernel"), threads]
         pool = _POOL[0]
-    consts, objs, q, dq, ddq, code, weights, bounds, out = args
-    q2, dq2, ddq2 = q.reshape(t_count, n), dq.reshape(t_count, n), ddq.reshape(t_count, n)
-    cuts = np.linspace(0, t_count, threads + 1).astype(int)
-    futures = [pool.submit(function, consts, objs, q2[a:b], dq2[a:b], ddq2[a:b], code, weights, bounds, out[a:b])
-               for a, b in zip(cuts[:-1], cuts[1:])]
+    futures = [pool.submit(function, a, b) for a, b in runs]
     errors = [f.exception() for f in futures]
     for err in errors:
         if err is not None:
             raise err
+    return [f.result() for f in futures]
+
+
+def in_chunks(function: Callable[..., Any], args: tuple, t_count: int, n: int, threads: int) -> None:
+    """``function(*args)`` (the kernel's ``inverse_dynamics``) over contiguous runs of samples in up to
+    ``threads`` threads: ``args = (consts, objs, q, dq, ddq, code, weights, bounds, out)``, q/dq/ddq of
+    ``t_count`` samples of ``n`` joints, out ``(t_count, ...)``."""
+    consts, objs, q, dq, ddq, code, weights, bounds, out = args
+    q2, dq2, ddq2 = q.reshape(t_count, n), dq.reshape(t_count, n), ddq.reshape(t_count, n)
+    map_chunks(lambda a, b: function(consts, objs, q2[a:b], dq2[a:b], ddq2[a:b], code, weights, bounds, out[a:b]),
+               t_count, threads)

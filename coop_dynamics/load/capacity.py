@@ -97,11 +97,11 @@ def _payload_masses(system: System, payload: str):
     return tuple((m, base.with_mass(m, payload)) for m in masses)
 
 
-def _kernel_payload_torques(system: System, q, dq, ddq, method: str, w: np.ndarray, payload: str, shares, split):
-    """``(workspace, kernel output (T, 2, L), (m_a, m_b))`` of both payloads in one compiled call, or None.
+def _compiled_payloads(system: System, q, dq, ddq, method: str, payload: str, shares, split):
+    """``(workspace, payload buffers (2, 10), (m_a, m_b))`` for the compiled kernel, or None.
 
     None without the compiled kernel, with shares or the pseudo-inverse split (the numpy reference
-    path takes those), for arrays that are not all ``(T, N)``, and for non-finite input."""
+    path takes those), and for arrays that are not all ``(T, N)``."""
     from coop_dynamics.dynamics.kernel import pack_payload, workspace_for
     from coop_dynamics.load.distribution import validate_shares, validate_split
 
@@ -111,12 +111,21 @@ def _kernel_payload_torques(system: System, q, dq, ddq, method: str, w: np.ndarr
     if ws is None or not (np.ndim(q) == 2 and np.shape(q) == np.shape(dq) == np.shape(ddq)):
         return None
     (m_a, obj_a), (m_b, obj_b) = _payload_masses(system, payload)
+    return ws, np.stack([pack_payload(obj_a), pack_payload(obj_b)]), (m_a, m_b)
+
+
+def _kernel_payload_torques(system: System, q, dq, ddq, method: str, w: np.ndarray, payload: str, shares, split):
+    """``(kernel output (T, 2, L), (m_a, m_b))`` of both payloads in one compiled call, or None (see
+    :func:`_compiled_payloads`; also None for non-finite input)."""
+    compiled = _compiled_payloads(system, q, dq, ddq, method, payload, shares, split)
+    if compiled is None:
+        return None
+    ws, payloads, masses = compiled
     # the arm and kinematic terms once per sample, both payloads distributed
     try:
-        out = ws.inverse_dynamics_raw(q, dq, ddq, method, w, np.stack([pack_payload(obj_a), pack_payload(obj_b)]))
+        return ws.inverse_dynamics_raw(q, dq, ddq, method, w, payloads), masses
     except FloatingPointError:  # non-finite input: the reference path carries it through
         return None
-    return ws, out, (m_a, m_b)
 
 
 def payload_torque_terms(system: System, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray, method: str,
@@ -146,7 +155,7 @@ def payload_torque_terms(system: System, q: np.ndarray, dq: np.ndarray, ddq: np.
     w = validate_weights(system, weights)
     compiled = _kernel_payload_torques(system, q, dq, ddq, method, w, payload, shares, split)
     if compiled is not None:
-        _, out, (m_a, m_b) = compiled
+        out, (m_a, m_b) = compiled
         both = out[:, :, :system.dof]
         slope = (both[:, 1] - both[:, 0]) / (m_b - m_a)
         return both[:, 0] - m_a * slope, slope
@@ -193,8 +202,8 @@ def load_capacity(system: System, t: np.ndarray, q: np.ndarray, dq: np.ndarray, 
             ``"pseudo_inverse"`` (Moore-Penrose); see :mod:`coop_dynamics.load.distribution`.
 
     With the compiled kernel the torques at both payloads and the bounds they put on the mass
-    are one pass over the samples in C (``Workspace.capacity_scan``, held equal to
-    :func:`affine_bounds`); otherwise, and for a non-finite term (named in the error), numpy.
+    are one pass over the samples in C (``Workspace.capacity``, held equal to :func:`affine_bounds`
+    of the same torques); otherwise, and for a non-finite term (named in the error), numpy.
     """
     payload = payload or system.payload
     if method == "bounded":
@@ -213,12 +222,15 @@ def load_capacity(system: System, t: np.ndarray, q: np.ndarray, dq: np.ndarray, 
     from coop_dynamics.load.distribution import validate_weights
 
     t = np.asarray(t)
-    compiled = _kernel_payload_torques(system, q, dq, ddq, method, validate_weights(system, weights), payload,
-                                       shares, split)
+    w = validate_weights(system, weights)
+    compiled = _compiled_payloads(system, q, dq, ddq, method, payload, shares, split)
     if compiled is not None:
-        ws, out, masses = compiled
-        bounds = ws.capacity_scan(out, method, dq, masses, FLAT_SLOPE)
-        if bounds[7] < 0:  # every term finite
+        ws, payloads, masses = compiled
+        try:
+            bounds = ws.capacity(q, dq, ddq, method, w, payloads, masses, FLAT_SLOPE)
+        except FloatingPointError:  # non-finite input or torques: the reference path names them
+            bounds = None
+        if bounds is not None and bounds[7] < 0:  # every term finite
             return _capacity_result(system, t, bounds, method, payload, weights)
     a, b = payload_torque_terms(system, q, dq, ddq, method, weights, payload, shares, split)
     lo_env, hi_env = torque_envelope(system, dq)
