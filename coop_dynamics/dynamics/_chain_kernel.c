@@ -2031,6 +2031,24 @@ done:
     return result;
 }
 
+/* args[1..7] of inverse_dynamics and capacity: objs (P payloads), q, dq, ddq (T samples), method, weights, bounds
+ * into b[1] objs, b[2] q, b[3] dq, b[4] ddq, b[5] weights, b[6] bounds */
+static int id_arguments(const Model *k, PyObject *const *args, Buf *b, int *method, Py_ssize_t *T, Py_ssize_t *P)
+{
+    if (get_int(args[5], 0, 4, "method", method) < 0) return -1;
+    if (get_buffer(args[1], &b[1], -1, 0, "objs") < 0 || get_buffer(args[2], &b[2], -1, 0, "q") < 0
+        || samples(k, &b[2], "q", T) < 0 || get_buffer(args[3], &b[3], *T * k->N, 0, "dq") < 0
+        || get_buffer(args[4], &b[4], *T * k->N, 0, "ddq") < 0 || get_buffer(args[6], &b[5], k->N, 0, "weights") < 0
+        || get_buffer(args[7], &b[6], 3, 0, "bounds") < 0)
+        return -1;
+    *P = nvalues(&b[1]) / PAYLOAD;
+    if (*P < 1 || *P * PAYLOAD != nvalues(&b[1])) {
+        PyErr_SetString(PyExc_ValueError, "objs: expected 10 values per payload");
+        return -1;
+    }
+    return 0;
+}
+
 /* inverse_dynamics(consts, objs (P payloads), q, dq, ddq (T N each), method, weights, bounds (3), out (T P L)) */
 static PyObject *py_inverse_dynamics(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
@@ -2041,31 +2059,21 @@ static PyObject *py_inverse_dynamics(PyObject *self, PyObject *const *args, Py_s
     int method;
     Py_ssize_t T = 0, P = 0;
     if (open_call(args, nargs, 9, "inverse_dynamics(consts, objs, q, dq, ddq, method, weights, bounds, out)", b, 8,
-                  &k) < 0)
+                  &k) < 0
+        || id_arguments(&k, args, b, &method, &T, &P) < 0)
         goto done;
-    if (get_int(args[5], 0, 4, "method", &method) < 0) goto done;
-    if (get_buffer(args[1], &b[1], -1, 0, "objs") < 0 || get_buffer(args[2], &b[2], -1, 0, "q") < 0
-        || samples(&k, &b[2], "q", &T) < 0 || get_buffer(args[3], &b[3], T * k.N, 0, "dq") < 0
-        || get_buffer(args[4], &b[4], T * k.N, 0, "ddq") < 0 || get_buffer(args[6], &b[5], k.N, 0, "weights") < 0
-        || get_buffer(args[7], &b[7], 3, 0, "bounds") < 0)
-        goto done;
-    P = nvalues(&b[1]) / PAYLOAD;
-    if (P < 1 || P * PAYLOAD != nvalues(&b[1])) {
-        PyErr_SetString(PyExc_ValueError, "objs: expected 10 values per payload");
-        goto done;
-    }
     {
         const Py_ssize_t L = id_size(&k, method);
-        if (get_buffer(args[8], &b[6], T * P * L, 1, "out") < 0) goto done;
+        if (get_buffer(args[8], &b[7], T * P * L, 1, "out") < 0) goto done;
         int rc = OK;
         const double *q = b[2].view.buf, *dq = b[3].view.buf, *ddq = b[4].view.buf;
-        double *out = b[6].view.buf;
+        double *out = b[7].view.buf;
         /* the GIL is let go for batches only: a few-microsecond call gains nothing by it and, with another
          * thread runnable, would wait up to the interpreter's switch interval (5 ms) to get it back */
         PyThreadState *save = T * P >= RELEASE_GIL_FROM ? PyEval_SaveThread() : NULL;
         for (Py_ssize_t s = 0; s < T && !rc; s++)
             rc = inverse_dynamics(&k, b[1].view.buf, (int)P, q + s * k.N, dq + s * k.N, ddq + s * k.N, method,
-                                  b[5].view.buf, b[7].view.buf, out + s * P * L);
+                                  b[5].view.buf, b[6].view.buf, out + s * P * L);
         if (save) PyEval_RestoreThread(save);
         if (rc) { status_error(rc); goto done; }
         result = Py_None;
@@ -2116,31 +2124,23 @@ static PyObject *py_capacity(PyObject *self, PyObject *const *args, Py_ssize_t n
     Model k;
     PyObject *result = NULL;
     int method;
-    Py_ssize_t T = 0;
+    Py_ssize_t T = 0, P = 0;
     if (open_call(args, nargs, 12, "capacity(consts, objs, q, dq, ddq, method, weights, bounds, m_a, m_b, eps, out)", b,
-                  8, &k) < 0)
+                  8, &k) < 0
+        || id_arguments(&k, args, b, &method, &T, &P) < 0)
         goto done;
-    if (get_int(args[5], 0, 4, "method", &method) < 0) goto done;
-    if (method == PARTS) {
-        PyErr_SetString(PyExc_ValueError, "capacity: method parts has no torques to bound");
-        goto done;
-    }
     const double m_a = PyFloat_AsDouble(args[8]), m_b = PyFloat_AsDouble(args[9]), eps = PyFloat_AsDouble(args[10]);
     if (PyErr_Occurred()) goto done;
-    if (!(m_b != m_a) || !isfinite(m_a) || !isfinite(m_b) || !(eps >= 0.0)) {
-        PyErr_SetString(PyExc_ValueError, "capacity: two different finite masses and eps >= 0 expected");
+    if (P != 2 || method == PARTS || !(m_b != m_a) || !isfinite(m_a) || !isfinite(m_b) || !(eps >= 0.0)) {
+        PyErr_SetString(PyExc_ValueError, "capacity: two payloads of two different finite masses, a method with "
+                                          "torques (not parts) and eps >= 0 expected");
         goto done;
     }
-    if (get_buffer(args[1], &b[1], 2 * PAYLOAD, 0, "objs") < 0 || get_buffer(args[2], &b[2], -1, 0, "q") < 0
-        || samples(&k, &b[2], "q", &T) < 0 || get_buffer(args[3], &b[3], T * k.N, 0, "dq") < 0
-        || get_buffer(args[4], &b[4], T * k.N, 0, "ddq") < 0 || get_buffer(args[6], &b[5], k.N, 0, "weights") < 0
-        || get_buffer(args[7], &b[6], 3, 0, "bounds") < 0 || get_buffer(args[11], &b[7], 8, 1, "out") < 0)
-        goto done;
+    if (get_buffer(args[11], &b[7], 8, 1, "out") < 0) goto done;
     {
-        int rc;
         PyThreadState *save = 2 * T >= RELEASE_GIL_FROM ? PyEval_SaveThread() : NULL;
-        rc = capacity(&k, b[1].view.buf, T, b[2].view.buf, b[3].view.buf, b[4].view.buf, method, b[5].view.buf,
-                      b[6].view.buf, m_a, m_b, eps, b[7].view.buf);
+        int rc = capacity(&k, b[1].view.buf, T, b[2].view.buf, b[3].view.buf, b[4].view.buf, method, b[5].view.buf,
+                          b[6].view.buf, m_a, m_b, eps, b[7].view.buf);
         if (save) PyEval_RestoreThread(save);
         if (rc) { status_error(rc); goto done; }
         result = Py_None;
