@@ -43,6 +43,7 @@ from coop_dynamics.nodes._startup import run_node, set_up_or_destroy
 from coop_dynamics.nodes.descriptors import descriptor
 from coop_dynamics.nodes.id_node_tasks import NODE_NAME, IdNodeTasks
 from coop_dynamics.nodes.id_node_typed import serve_typed_capacity
+from coop_dynamics.nodes.listeners import Listeners
 from coop_dynamics.nodes.robot_description import load_system_for
 from coop_dynamics.nodes.rclpy_compat import (Deferred, Kick, defer_responses, executor_choice, make_executor,
                                               quiet_at_shutdown, shutdown_executor, spin_in_bounded_waits,
@@ -189,8 +190,8 @@ class IdNode(IdNodeTasks, Node):
         self._cmd_pubs = [self.create_publisher(Float64MultiArray, topic, COMMAND_QOS) for topic in command_topics]
         self._wrench_pub = self.create_publisher(WrenchStamped, 'object/internal_wrench', COMMAND_QOS)
         # published while someone listens: a publish costs 50-80 us here, a third of a message's work,
-        # for a volatile topic nobody may read (the count costs ~2 us)
-        self._wrench_listened = True
+        # for a volatile topic nobody may read (the count, ~2 us, is read every 10 ms: nodes.listeners)
+        self._wrench_listeners = Listeners((self._wrench_pub,), refresh=0.01)
         self._wrench_msg = WrenchStamped()
         self._wrench_msg.header.frame_id = self.world_frame
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', _qos(10))
@@ -356,9 +357,7 @@ class IdNode(IdNodeTasks, Node):
         for msg, pub, (a, b) in zip(self._cmd_msgs, self._cmd_pubs, self._arm_bounds):
             msg.data = array('d', taul[a:b])  # an array('d') is taken as is (a list is checked per item)
             pub.publish(msg)
-        if not self._wrench_listened:  # a new listener gets the very next one (the watchdog notices it leave)
-            self._wrench_listened = self._wrench_pub.get_subscription_count() > 0
-        iw = out.result.internal_wrench.tolist() if self._wrench_listened else None
+        iw = out.result.internal_wrench.tolist() if self._wrench_listeners.current()[0] else None
         if iw and all(map(math.isfinite, iw)):
             w6 = self._wrench6
             for row, value in zip(self._task_rows, iw[:self.system.task_dim]):
@@ -398,7 +397,6 @@ class IdNode(IdNodeTasks, Node):
     def _watchdog(self) -> None:
         """Report every arm silent for more than input_timeout (once per silence)."""
         self._refresh_not_after()
-        self._wrench_listened = self._wrench_pub.get_subscription_count() > 0
         now, timeout, arms = time.monotonic(), self._settings.input_timeout, self.system.arms
         for k in self._sets.newly_silent(now, timeout):
             quiet = self._sets.quiet(now, timeout)
