@@ -21,6 +21,8 @@ The oracle needs Pinocchio and the example-robot-data package: without them this
 """
 from __future__ import annotations
 
+import json
+
 import os
 import sys
 from dataclasses import dataclass
@@ -379,6 +381,36 @@ def test_a_config_with_the_urdf_text_equals_the_file_config(name):
     tau_text = inverse_dynamics(from_text, q[None], dq[None], ddq[None], "zero_internal").tau
     tau_file = inverse_dynamics(from_file, q[None], dq[None], ddq[None], "zero_internal").tau
     np.testing.assert_array_equal(tau_text, tau_file)
+
+
+def test_cli_takes_the_urdf_of_a_robot_description_config_from_a_file(tmp_path, capsys):
+    """`coop-dynamics ... --robot-description FILE` gives such a config its URDF: the same capacity as the
+    file-based config; without it, or with a file that cannot be read, one named error line and exit 2."""
+    from coop_dynamics.cli.main import main
+
+    spec = SPECS["two_pandas"]
+    cfg = tmp_path / "from_topic.yaml"
+    cfg.write_text(yaml.safe_dump(_from_robot_description(spec.config)))
+    urdf = tmp_path / "robot.urdf"
+    urdf.write_text(resolve_package_uri(spec.uri).read_text())
+    run = tmp_path / "run.csv"
+    assert main(["simulate", "--config", str(cfg), "--robot-description", str(urdf), "--duration", "0.02",
+                 "--out", str(run), "--quiet"]) == 0
+    capsys.readouterr()
+    results = []
+    for extra in (["--config", str(cfg), "--robot-description", str(urdf)], ["--config", str(CONFIG / spec.config)]):
+        assert main(["capacity", "--trajectory", str(run), "--json", "--quiet", *extra]) == 0
+        results.append(json.loads(capsys.readouterr().out))
+    assert results[0].pop("config") == str(cfg) and results[1].pop("config") == str(CONFIG / spec.config)
+    assert results[0] == results[1] and results[0]["feasible"]
+    assert main(["simulate", "--config", str(cfg), "--duration", "0.02", "--out", str(run), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "arms[0].urdf.source" in err[0] and "--robot-description FILE" in err[0], err
+    missing = tmp_path / "missing.urdf"
+    assert main(["simulate", "--config", str(cfg), "--robot-description", str(missing), "--duration", "0.02",
+                 "--out", str(run), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--robot-description" in err[0] and "missing.urdf" in err[0], err
 
 
 def test_without_the_text_the_config_says_it_needs_robot_description():

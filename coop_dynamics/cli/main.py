@@ -106,8 +106,19 @@ def _trajectory_inputs(args: argparse.Namespace) -> tuple[System, Any, Any, str 
 
 
 def _load(args: argparse.Namespace) -> System:
-    path = args.config or default_config_path()
-    return load_system(path)
+    """The system of ``--config`` (default: the paper's), with ``--robot-description`` as the URDF text of arms
+    given as ``urdf: {source: robot_description}`` (what robot_state_publisher would publish to a node)."""
+    from coop_dynamics.errors import ConfigError, RobotDescriptionRequired
+    from coop_dynamics.model.urdf_entry import robot_description_file
+
+    path = getattr(args, "config", None) or default_config_path()
+    urdf = getattr(args, "robot_description", None)
+    text = None if urdf is None else robot_description_file(urdf)
+    try:
+        return load_system(path, robot_description=text)
+    except RobotDescriptionRequired as exc:
+        raise ConfigError(exc.key, "this arm takes its URDF from robot_description: give the URDF file with "
+                          "--robot-description FILE", exc.source) from None
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
@@ -235,8 +246,14 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="coop-dynamics", description="Closed-chain dynamics of cooperating arms.")
     sub = p.add_subparsers(dest="command", required=True)
 
-    def common(sp: argparse.ArgumentParser) -> None:
+    def config_options(sp: argparse.ArgumentParser) -> None:
         sp.add_argument("--config", help="system YAML (default: the installed config/paper.yaml)")
+        sp.add_argument("--robot-description", metavar="URDF",
+                        help="URDF file of the arms given as urdf: {source: robot_description} in the config "
+                             "(what robot_state_publisher publishes to the nodes)")
+
+    def common(sp: argparse.ArgumentParser) -> None:
+        config_options(sp)
         sp.add_argument("--quiet", action="store_true", help="no progress bar")
 
     sp = sub.add_parser("simulate", help="forward dynamics under given torques -> joint trajectory CSV")
@@ -299,7 +316,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp = sub.add_parser("plot", help="figures like the paper's from a bag or CSV")
     sp.add_argument("source", help="bag folder, .mcap or trajectory .csv")
     sp.add_argument("--out", required=True, help="output folder for PNGs")
-    sp.add_argument("--config", help="system YAML (default: the installed config/paper.yaml)")
+    config_options(sp)
     sp.set_defaults(func=cmd_plot)
 
     try:

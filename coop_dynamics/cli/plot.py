@@ -6,7 +6,6 @@ import argparse
 from coop_dynamics.io.figure_arrays import figure_data
 from coop_dynamics.io.figures import save_figures
 from coop_dynamics.io.recorded_trajectory import load_recording
-from coop_dynamics.model.config import default_config_path, load_system
 
 __all__ = ["plot_main"]
 
@@ -17,7 +16,9 @@ def plot_main(args: argparse.Namespace) -> int:
     Returns 0. Raises CoopDynamicsError subclasses (TrajectoryError, ConfigError,
     RecordingError) for bad input; the CLI prints them as one line and exits 2.
     """
-    system = load_system(getattr(args, "config", None) or default_config_path())
+    from coop_dynamics.cli.main import _load
+
+    system = _load(args)
     rec = load_recording(args.source, system)
     weights = getattr(args, "weights", None)
     if isinstance(weights, str):

@@ -39,6 +39,30 @@ _URDF_KEYS = ("file", "source", "base_link", "tip_link", "joint_prefix")
 SOURCES = (ROBOT_DESCRIPTION,)
 
 
+#: largest URDF file read as a robot description (one with its meshes referenced, not inlined, is far smaller)
+MAX_URDF_BYTES = 64 * 1024 * 1024
+
+
+def robot_description_file(path: str | Path, what: str = "--robot-description") -> str:
+    """The text of a URDF file given where a node would get it from the ``robot_description`` topic
+    (the CLI's and the demo's ``--robot-description FILE``; ``what`` names the option in errors).
+
+    Raises:
+        ConfigError: unreadable, larger than :data:`MAX_URDF_BYTES`, or not UTF-8 (a BOM is dropped).
+    """
+    try:
+        with open(path, "rb") as f:
+            data = f.read(MAX_URDF_BYTES + 1)
+    except OSError as exc:
+        raise ConfigError(what, f"{path}: cannot read the file ({exc.strerror or exc})") from None
+    if len(data) > MAX_URDF_BYTES:
+        raise ConfigError(what, f"{path}: larger than {MAX_URDF_BYTES // 2**20} MiB")
+    try:
+        return data.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise ConfigError(what, f"{path}: not UTF-8 text ({exc.reason} at byte {exc.start})") from None
+
+
 def arm_entry(r: Reader, names_seen: set[str], robot_description: str | None = None
               ) -> tuple[Arm, np.ndarray, np.ndarray, np.ndarray, bool]:
     """An arm entry of a system YAML with ``urdf:`` instead of ``links``/``motors`` (called by the model's loader).

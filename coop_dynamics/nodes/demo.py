@@ -75,6 +75,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--hold", type=float, default=0.5, help="rest at the goal after the move, s (default 0.5)")
     p.add_argument("--dt", type=float, default=1e-3, help="plant step, s (default 0.001)")
     p.add_argument("--config", help="system YAML (default: the installed config/paper.yaml)")
+    p.add_argument("--robot-description", metavar="URDF",
+                   help="URDF file of the arms given as urdf: {source: robot_description} in the config: published "
+                        "latched on /robot_description, as robot_state_publisher would, for every node")
     p.add_argument("--no-record", action="store_true", help="do not write the bag")
     p.add_argument("--no-figures", action="store_true", help="do not draw the figures")
     p.add_argument("--isolated", action="store_true",
@@ -143,7 +146,9 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.task import Future
 
+    from coop_dynamics.errors import RobotDescriptionRequired
     from coop_dynamics.model.config import default_config_path, load_system
+    from coop_dynamics.model.urdf_entry import robot_description_file
     from coop_dynamics.nodes.rclpy_compat import executor_choice, shutdown_executor
     from coop_dynamics.nodes.id_node import IdNode
     from coop_dynamics.nodes.plant_node import PlantNode
@@ -156,7 +161,11 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     if not (np.isfinite(args.hold) and args.hold >= 0):
         raise DemoError(f"--hold must be >= 0, got {args.hold}")
     config = str(Path(args.config).resolve()) if args.config else str(default_config_path())
-    system = load_system(config)
+    urdf_text = None if args.robot_description is None else robot_description_file(args.robot_description)
+    try:
+        system = load_system(config, robot_description=urdf_text)
+    except RobotDescriptionRequired as exc:
+        raise DemoError(f"{exc}; give the URDF file with --robot-description FILE") from None
     out = Path(args.out)
     run_dir = _run_dir(out)
     try:
@@ -176,6 +185,13 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         # IK of the reference) runs before the plant exists
         choice = executor_choice("COOP_DEMO_EXECUTOR")
         executor = _new_executor(choice)
+        if urdf_text is not None:  # latched, as robot_state_publisher: every node below (and the plant) gets it
+            from coop_dynamics.nodes.robot_description import QOS, TOPIC
+            from std_msgs.msg import String
+
+            describer = rclpy.create_node("demo_robot_description")
+            nodes.append(describer)
+            describer.create_publisher(String, "/" + TOPIC, QOS).publish(String(data=urdf_text))
         reference = ReferenceNode()
         nodes.append(reference)
         executor.add_node(reference)
