@@ -26,7 +26,7 @@ import numpy as np
 from coop_dynamics.errors import CoopDynamicsError, NonFiniteError
 from coop_dynamics.load.distribution import SPLITS
 from coop_dynamics.model.system import System
-from coop_dynamics.model.config import default_config_path, load_system
+from coop_dynamics.cli.config_args import config_options, load_config
 from coop_dynamics.io.progress import Progress
 from coop_dynamics.load.report import capacity_report
 
@@ -99,26 +99,10 @@ def _trajectory_inputs(args: argparse.Namespace) -> tuple[System, Any, Any, str 
     from coop_dynamics.io.csvio import read_trajectory
     from coop_dynamics.model.kinematics import check_loop_closure
 
-    system = _load(args)
+    system = load_config(args)
     traj = read_trajectory(args.trajectory, system.joint_names)
     check_loop_closure(system, traj.q, args.loop_tolerance)
     return system, traj, _parse_weights(args.weights, system), _split(args)
-
-
-def _load(args: argparse.Namespace) -> System:
-    """The system of ``--config`` (default: the paper's), with ``--robot-description`` as the URDF text of arms
-    given as ``urdf: {source: robot_description}`` (what robot_state_publisher would publish to a node)."""
-    from coop_dynamics.errors import ConfigError, RobotDescriptionRequired
-    from coop_dynamics.model.urdf_entry import robot_description_file
-
-    path = getattr(args, "config", None) or default_config_path()
-    urdf = getattr(args, "robot_description", None)
-    text = None if urdf is None else robot_description_file(urdf)
-    try:
-        return load_system(path, robot_description=text)
-    except RobotDescriptionRequired as exc:
-        raise ConfigError(exc.key, "this arm takes its URDF from robot_description: give the URDF file with "
-                          "--robot-description FILE", exc.source) from None
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
@@ -126,7 +110,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     from coop_dynamics.dynamics.simulation import simulate
 
     _simulation_steps(args.duration, args.dt, args.substeps)
-    system = _load(args)
+    system = load_config(args)
     torques = None
     if args.torques:
         _, torques = read_torques(args.torques, system.joint_names)
@@ -182,7 +166,7 @@ def cmd_weights(args: argparse.Namespace) -> int:
     from coop_dynamics.model.kinematics import check_loop_closure
     from coop_dynamics.load.weights import optimise_weights
 
-    system = _load(args)
+    system = load_config(args)
     traj = read_trajectory(args.trajectory, system.joint_names)
     check_loop_closure(system, traj.q, args.loop_tolerance)
     res = optimise_weights(system, traj.t, traj.q, traj.dq, traj.ddq, args.payload)
@@ -205,7 +189,7 @@ def cmd_capacity_curve(args: argparse.Namespace) -> int:
     from coop_dynamics.io.csvio import read_trajectory
     from coop_dynamics.model.kinematics import check_loop_closure
 
-    system = _load(args)
+    system = load_config(args)
     traj = read_trajectory(args.trajectory, system.joint_names)
     check_loop_closure(system, traj.q, args.loop_tolerance)
     try:
@@ -245,12 +229,6 @@ def cmd_plot(args: argparse.Namespace) -> int:
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="coop-dynamics", description="Closed-chain dynamics of cooperating arms.")
     sub = p.add_subparsers(dest="command", required=True)
-
-    def config_options(sp: argparse.ArgumentParser) -> None:
-        sp.add_argument("--config", help="system YAML (default: the installed config/paper.yaml)")
-        sp.add_argument("--robot-description", metavar="URDF",
-                        help="URDF file of the arms given as urdf: {source: robot_description} in the config "
-                             "(what robot_state_publisher publishes to the nodes)")
 
     def common(sp: argparse.ArgumentParser) -> None:
         config_options(sp)

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import argparse
 
+from coop_dynamics.cli.config_args import load_config
 from coop_dynamics.io.figure_arrays import figure_data
 from coop_dynamics.io.figures import save_figures
 from coop_dynamics.io.recorded_trajectory import load_recording
@@ -16,9 +17,7 @@ def plot_main(args: argparse.Namespace) -> int:
     Returns 0. Raises CoopDynamicsError subclasses (TrajectoryError, ConfigError,
     RecordingError) for bad input; the CLI prints them as one line and exits 2.
     """
-    from coop_dynamics.cli.main import _load
-
-    system = _load(args)
+    system = load_config(args)
     rec = load_recording(args.source, system)
     weights = getattr(args, "weights", None)
     if isinstance(weights, str):

@@ -4,7 +4,7 @@ Here (no ``ros2 launch`` on PyPI) this is the one command that starts the whole 
 launch file ``launch/coop_team.launch.py`` does on a ROS install, and stops it on Ctrl-C::
 
     coop_team [--config config/paper.yaml] [--output recordings/run_x] [--duration 2.0] [--no-record]
-              [--distribution optimal] [-- extra id_node ROS arguments]
+              [--distribution optimal] [--robot-description robot.urdf] [-- extra id_node ROS arguments]
 
 Start order and why: the recorder first (it subscribes as publishers appear), then the
 reference (latched), id_node, and last the plant in lockstep with ``wait_for_subscribers`` = 2
@@ -73,9 +73,34 @@ def stop(procs: list[tuple[str, subprocess.Popen]]) -> None:
                 print(f"coop_team: {name} did not stop on {signal.Signals(sig).name}", file=sys.stderr, flush=True)
 
 
-def run(commands: list[tuple[str, list[str]]]) -> int:
+class RobotDescription:
+    """The URDF text latched on ``/robot_description`` from this launcher's own process, as robot_state_publisher
+    would publish it, for a config whose arms say ``urdf: {source: robot_description}``: the nodes started after it
+    get it when they subscribe (transient local), so this process needs no executor. :meth:`close` ends it."""
+
+    def __init__(self, text: str) -> None:
+        import rclpy
+        from rclpy.signals import SignalHandlerOptions
+        from std_msgs.msg import String
+
+        from coop_dynamics.nodes.robot_description import QOS, TOPIC
+
+        self._context = rclpy.Context()
+        rclpy.init(context=self._context, signal_handler_options=SignalHandlerOptions.NO)  # Ctrl-C stays ours
+        self._node = rclpy.create_node("coop_team_robot_description", context=self._context)
+        self._node.create_publisher(String, "/" + TOPIC, QOS).publish(String(data=text))
+
+    def close(self) -> None:
+        import rclpy
+
+        self._node.destroy_node()
+        rclpy.try_shutdown(context=self._context)
+
+
+def run(commands: list[tuple[str, list[str]]], robot_description: str | None = None) -> int:
     procs: list[tuple[str, subprocess.Popen]] = []
     interrupted = []
+    describer = None if robot_description is None else RobotDescription(robot_description)
 
     def on_signal(signum: int, frame: object) -> None:
         interrupted.append(signum)
@@ -96,6 +121,8 @@ def run(commands: list[tuple[str, list[str]]]) -> int:
                   flush=True)
     finally:
         stop(procs)
+        if describer is not None:
+            describer.close()
         for s, handler in old.items():
             signal.signal(s, handler)
     failed = [(n, p.returncode) for n, p in procs if p.returncode not in (0, -signal.SIGINT)]
@@ -111,15 +138,25 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--duration", type=float, default=0.0, help="sim s after which the plant stops (0: until Ctrl-C)")
     parser.add_argument("--distribution", default="zero_internal", help="id_node's distribution")
     parser.add_argument("--no-record", action="store_true", help="no recorder")
+    parser.add_argument("--robot-description", metavar="URDF",
+                        help="URDF file of the arms given as urdf: {source: robot_description} in the config, "
+                             "published latched on /robot_description from this process for the nodes")
     parser.add_argument("id_args", nargs="*", help="more id_node ROS arguments, after --")
     args = parser.parse_args(argv)
+    from coop_dynamics.errors import ConfigError
+
     try:
         commands = team_commands(args.config, args.output, args.duration, not args.no_record, args.distribution,
                                  args.id_args)
-    except FileNotFoundError as exc:
+        text = None
+        if args.robot_description is not None:
+            from coop_dynamics.model.urdf_entry import robot_description_file
+
+            text = robot_description_file(args.robot_description)
+    except (FileNotFoundError, ConfigError) as exc:
         print(f"coop_team: error: {exc}", file=sys.stderr)
         return 2
-    return run(commands)
+    return run(commands, text)
 
 
 if __name__ == "__main__":

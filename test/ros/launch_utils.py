@@ -72,6 +72,22 @@ def share_path(*parts: str) -> Path:
 # ROS domain ids: one per test process, machine-wide
 # --------------------------------------------------------------------------------------------
 
+def robot_description_config(folder: Path, name: str = 'urdf_two_arms.yaml') -> tuple[Path, Path]:
+    """The installed config ``name`` with its arms' ``urdf: {file: ...}`` turned into ``source: robot_description``
+    (written to ``folder``), and the URDF file it named (one for every arm)."""
+    import yaml
+
+    config = share_path('config', name)
+    d = yaml.safe_load(config.read_text())
+    files = {arm['urdf'].pop('file') for arm in d['arms']}
+    for arm in d['arms']:
+        arm['urdf']['source'] = 'robot_description'
+    assert len(files) == 1, files
+    out = Path(folder) / f'from_topic_{name}'
+    out.write_text(yaml.safe_dump(d))
+    return out, config.parent / files.pop()
+
+
 def allocate_domain_id(start: Optional[int] = None) -> int:
     """Reserve a ROS domain id in [DOMAIN_ID_MIN, DOMAIN_ID_MAX] for this process.
 

@@ -67,28 +67,12 @@ def test_demo_urdf_spatial_arms(tmp_path):
     assert bag_info(s["_run"] / "bag")["complete"]
 
 
-def _robot_description_config(tmp_path: Path) -> tuple[Path, Path]:
-    """urdf_two_arms.yaml with its arms' ``urdf: {file: ...}`` turned into ``source: robot_description``, and the URDF."""
-    import yaml
-
-    config = launch_utils.share_path("config", "urdf_two_arms.yaml")
-    d = yaml.safe_load(config.read_text())
-    files = {arm["urdf"].pop("file") for arm in d["arms"]}
-    for arm in d["arms"]:
-        arm["urdf"]["source"] = "robot_description"
-    assert len(files) == 1
-    urdf = config.parent / files.pop()
-    out = tmp_path / "from_topic.yaml"
-    out.write_text(yaml.safe_dump(d))
-    return out, urdf
-
-
 @pytest.mark.timeout(300)
 def test_demo_with_the_urdf_on_robot_description(tmp_path):
     """A config whose arms take their URDF from robot_description: the demo publishes the file given with
     --robot-description latched on /robot_description, and every node builds its arms from it; without the
     file, one line naming the option, before anything starts."""
-    config, urdf = _robot_description_config(tmp_path)
+    config, urdf = launch_utils.robot_description_config(tmp_path)
     s = _run_demo(tmp_path / "run", "--config", str(config), "--robot-description", str(urdf), "--duration", "0.1",
                   "--hold", "0.02", "--no-figures")
     # as test_demo_urdf_spatial_arms (the same arms from the file): the exact model tracks to 2.2e-4 m

@@ -59,6 +59,28 @@ def test_coop_team_runs_and_stops_on_ctrl_c(tmp_path):
     assert first.data.header.stamp.sec == 0 and first.data.header.stamp.nanosec == 0  # state 0 recorded
 
 
+@pytest.mark.timeout(120)
+def test_coop_team_publishes_the_robot_description_for_its_nodes(tmp_path):
+    """``--robot-description FILE``: the launcher latches the URDF on /robot_description, the four nodes (own
+    processes) build the arms of a ``source: robot_description`` config from it, and a short run records
+    commands; a file that cannot be read is one line and exit 2, before any node starts."""
+    config, urdf = launch_utils.robot_description_config(tmp_path)
+    bag = tmp_path / 'team_bag'
+    exe = launch_utils.executable_path('coop_team')
+    proc = subprocess.run([str(exe), '--config', str(config), '--robot-description', str(urdf), '--output', str(bag),
+                           '--duration', '0.3'], capture_output=True, text=True, timeout=100)
+    text = proc.stdout + proc.stderr
+    assert proc.returncode == 0, text[-4000:]
+    assert 'Traceback' not in text and '[FATAL]' not in text, text[-4000:]
+    info = bag_info(bag)
+    counts = {t: v['message_count'] for t, v in info['topics'].items()}
+    assert counts.get('/left/effort_commands', 0) > 100 and counts.get('/right/joint_states', 0) > 100, counts
+    proc = subprocess.run([str(exe), '--config', str(config), '--robot-description', str(tmp_path / 'none.urdf')],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2 and proc.stderr.startswith('coop_team: error: ') and 'none.urdf' in proc.stderr
+    assert 'started' not in proc.stdout
+
+
 def test_the_launch_file_names_installed_executables_and_files():
     source = (ROOT / 'launch' / 'coop_team.launch.py').read_text()
     tree = ast.parse(source)
