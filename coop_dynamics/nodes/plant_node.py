@@ -145,6 +145,8 @@ class PlantNode(Node):
         self.watchdog = CommandWatchdog(len(system.arms), command_timeout)
         self.command_timeout_text = ""  # the last overdue report since the last /diagnostics
         self._last_step_wall = time.monotonic()
+        self._released_wall = self._last_step_wall  # when state 0 went out (release)
+        self.state0_republished = 0  # lockstep: state 0 sent again, no answer to it within command_timeout
         self._energy0 = self._energy(self.integrator.q, self.integrator.dq)
         self._last_energy: tuple[float, float] = self._energy0
         self._wall_start: float | None = None
@@ -341,6 +343,7 @@ class PlantNode(Node):
         if self.released:
             return
         self.released = True
+        self._released_wall = time.monotonic()
         if self._wait_timer is not None:
             self._wait_timer.cancel()
         self._listeners.expire()  # the subscribers just counted get state 0
@@ -397,6 +400,19 @@ class PlantNode(Node):
                     and now - self._last_step_wall > timeout:
                 missing = [k for k, fresh in enumerate(self.fresh) if not fresh]
                 self._report_overdue(missing, now, f"lockstep waits in state {self.k}", since=self._last_step_wall)
+            if self.lockstep and self.released and self.k == 0 and self._republish_timer is None and timeout > 0 \
+                    and now - self._released_wall > timeout:
+                # state 0 went out once all subscribers were counted, but a controller's answer can still be
+                # lost: its command publisher may not yet know this plant's subscriptions (discovery runs on
+                # both sides; seen once in CI: the team froze in state 0). A controller slower than
+                # command_timeout for its first answer would answer state 0 twice and each later command would
+                # count for the next state; for a lost answer this is the only way on.
+                missing = [self.arm_names[k] for k, fresh in enumerate(self.fresh) if not fresh]
+                self.state0_republished += 1
+                self.get_logger().warning(
+                    f"lockstep: no command from {', '.join(missing)} {now - self._released_wall:.2f} s after state 0 "
+                    "went out: publishing state 0 again", throttle_duration_sec=5.0)
+                self._publish_state()
         self.publish_diagnostics()
 
     def _report_overdue(self, arms: list[int], now: float, doing: str, since: float | None = None) -> None:
@@ -449,7 +465,8 @@ class PlantNode(Node):
             "executor": self.executor_kind, "compiled_kernel": self.integrator.compiled,
             "waiting_for_commands": bool(self.lockstep and not all(self.fresh)),
             "loop_closure_error": loop_closure_error(self.system, self.integrator.q), "saturate": self.saturate,
-            "command_timeout_s": self.watchdog.timeout, "on_command_timeout": self.on_command_timeout})
+            "command_timeout_s": self.watchdog.timeout, "on_command_timeout": self.on_command_timeout,
+            "state0_republished": self.state0_republished})
         values.update(self.watchdog.values(self.arm_names, time.monotonic()))
         return values
 

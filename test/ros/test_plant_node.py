@@ -169,6 +169,42 @@ def test_lockstep_states_are_bit_identical_to_the_integrator(start_node, ros_nod
     proc.assert_running()
 
 
+def test_a_lost_answer_to_state_0_is_recovered(start_node, ros_node, paper, system):
+    """wait_for_subscribers: state 0 goes out once the controller subscribes, but its first answer can still be
+    lost (its command publisher not yet matched to the plant: seen once in CI, the team froze in state 0). With no
+    answer within command_timeout the plant sends state 0 again (counted, WARN logged), the answer to that one
+    steps it, and the run goes on in lockstep, bit-identical to the Integrator."""
+    proc = start_plant(start_node, paper, wait_for_subscribers=1, command_timeout=0.3, diagnostics_period=0.1)
+    plant = PlantClient.__new__(PlantClient)  # subscriptions first, the command publishers only after state 0
+    plant.ros, plant.system, plant.proc = ros_node, system, proc
+    plant.arms = [a.name for a in system.arms]
+    plant.joint_states = {a: {} for a in plant.arms}
+    plant.subs = [ros_node.create_subscription(JointState, f'/{a}/joint_states', lambda m, a=a: plant._on_js(a, m), 10)
+                  for a in plant.arms]
+    plant.diagnostics, sub = ros_node.collect(DiagnosticArray, '/diagnostics')
+    plant.objects, _ = ros_node.collect(Odometry, '/object/state')  # (what the plant waits for: every topic)
+    plant.clocks, _ = ros_node.collect(Clock, '/clock')
+    plant.wait_state(0)
+    # no answer to state 0 reaches the plant (as when the controller's publisher was not matched yet)
+    plant.pubs = [ros_node.create_publisher(Float64MultiArray, f'/{a}/effort_commands', 10) for a in plant.arms]
+    for pub in plant.pubs:
+        assert ros_node.wait_for_subscriber(pub, timeout=TIMEOUT), proc.describe()
+    assert ros_node.wait_for(lambda: len(plant.joint_states['arm1'][0]) >= 2, TIMEOUT), proc.describe()
+    assert DT_NS not in plant.joint_states['arm1']  # nothing moved meanwhile
+    tau = np.array([0.3, -0.05, 0.01, -0.12, 0.02, 0.0])
+    plant.command(tau)  # the answer to state 0, sent again
+    plant.wait_state(DT_NS)
+    plant.run_lockstep(tau, 5)
+    integ = Integrator(system, system.initial_positions, system.initial_velocities, DT)
+    for k in range(6):
+        assert np.array_equal(plant.state(k * DT_NS)[0], integ.q), k
+        integ.step(tau)
+    assert ros_node.wait_for(lambda: int((plant.last_diagnostic() or {}).get('state0_republished', 0)) >= 1,
+                             TIMEOUT), plant.last_diagnostic()
+    assert 'publishing state 0 again' in proc.stderr() + proc.stdout()
+    proc.assert_running()
+
+
 def stamp_ns_clock(msg) -> int:
     return msg.clock.sec * 1_000_000_000 + msg.clock.nanosec
 
