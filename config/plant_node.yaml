@@ -16,5 +16,5 @@ plant_node:
     diagnostics_period: 0.5   # wall s between /diagnostics (and energy checks)
     max_joint_speed: 1000.0   # rad/s; faster = diverged
     energy_tolerance: 1.0     # J; energy balance tolerance (plus 1e-3 of the energy turnover)
-    command_timeout: 0.5      # wall s without a command from an arm: on_command_timeout (free-running) / reported (lockstep); 0 = off
+    command_timeout: 0.5      # wall s without a command from an arm: on_command_timeout (free-running) / reported, an unanswered state 0 sent again (lockstep); 0 = off
     on_command_timeout: brake # free-running: brake (the arm's motors shorted) | zero

@@ -40,7 +40,8 @@ PLANT_PARAMETERS: tuple[PlantParameter, ...] = (
     PlantParameter("energy_tolerance", 1.0, "J, energy balance tolerance (plus 1e-3 of the energy turnover)",
                    Range(1e-9, 1e15)),
     PlantParameter("command_timeout", 0.5, "wall s without a command from an arm after which on_command_timeout "
-                   "applies (free-running) or the missing arm is reported (lockstep); 0 = off", Range(0.0, MAX_PERIOD)),
+                   "applies (free-running) or the missing arm is reported and an unanswered state 0 sent again "
+                   "(lockstep); 0 = off", Range(0.0, MAX_PERIOD)),
     PlantParameter("on_command_timeout", "brake", "free-running: torque of an arm whose commands stopped: brake "
                    "(its motors shorted: -(stall/no_load_speed) dq) | zero"),
 )

@@ -41,6 +41,7 @@ from coop_dynamics.model.config import default_config_path
 from coop_dynamics.model.kinematics import loop_closure_error
 from coop_dynamics.nodes._startup import run_node, set_up_or_destroy
 from coop_dynamics.nodes.descriptors import descriptor
+from coop_dynamics.nodes.qos import PUBLISH_QOS, reliable_qos as _qos
 from coop_dynamics.nodes.id_node_tasks import NODE_NAME, IdNodeTasks
 from coop_dynamics.nodes.id_node_typed import serve_typed_capacity
 from coop_dynamics.nodes.listeners import Listeners
@@ -63,20 +64,14 @@ DRAIN_LIMIT = 40
 FUTURE_TOLERANCE = 1.0
 
 
-def _qos(depth: int, latched: bool = False) -> QoSProfile:
-    return QoSProfile(depth=depth, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
-                      durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
-
-
 #: joint states: a reader history of 100 sets (0.1 s at 1 kHz): a 10-20 ms hiccup of this process
 #: (seen under load on two cores) lost 10-16 sets at 1 kHz with 10; now they are answered late
 JOINT_STATE_QOS = _qos(100)
 #: joint_state_qos sensor_data: best effort (matches reliable and best-effort publishers), same depth
 SENSOR_DATA_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST,
                              durability=DurabilityPolicy.VOLATILE)
-#: publishers: a reliable KEEP_LAST writer drops its oldest sample when full, acknowledged or not
-#: (with 10, a recorder 10 sets behind lost commands)
-COMMAND_QOS = _qos(1000)
+#: publishers: a writer history of 1000 (nodes.qos: with 10, a recorder 10 sets behind lost commands)
+COMMAND_QOS = PUBLISH_QOS
 #: like reference_node's publisher (and /robot_description): a late joiner still gets it
 LATCHED = _qos(1, latched=True)
 #: the capacity service: a burst of queries waits in the queue instead of being dropped (beyond

@@ -22,7 +22,6 @@ from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
@@ -38,6 +37,7 @@ from coop_dynamics.nodes.listeners import Listeners
 from coop_dynamics.nodes.rclpy_compat import executor_choice, make_executor, quiet_at_shutdown, shutdown_executor
 from coop_dynamics.nodes._startup import run_node, set_up_or_destroy
 from coop_dynamics.nodes.descriptors import descriptor
+from coop_dynamics.nodes.qos import PUBLISH_QOS, STREAM_QOS
 from coop_dynamics.nodes.robot_description import load_system_for
 from coop_dynamics.model.rotations import matrix_to_quaternion
 from coop_dynamics.dynamics.simulation import Integrator, SimulationDiverged
@@ -47,19 +47,6 @@ from msg_adapters.reusable import ClockBuffer, JointStateBuffer, OdometryBuffer
 NODE_NAME = "plant_node"
 #: environment variable choosing the executor: ``events`` (default) or ``single``
 EXECUTOR_ENV = "COOP_PLANT_EXECUTOR"
-#: Reliable, volatile, keep-last 10: joint states, commands, object state, clock, diagnostics.
-STREAM_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST, depth=10,
-    reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE,
-)
-#: The same with a writer history of 1000: a reliable KEEP_LAST writer drops its oldest sample
-#: when the history is full, acknowledged or not, so with depth 10 a subscriber whose middleware
-#: thread fell 10 steps behind (a recorder or test process on a loaded machine; the plant runs
-#: ~1 kHz in lockstep) lost states. Depth is not part of QoS matching: subscribers are unaffected.
-PUBLISH_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST, depth=1000,
-    reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE,
-)
 _NS = 1_000_000_000
 #: wall seconds a free-running tick may spend stepping before it yields to the executor
 _TICK_BUDGET_S = 0.005
@@ -80,8 +67,7 @@ class PlantNode(Node):
     Args:
         keep_history: keep ``(t, q, dq, tau)`` of every published state in :attr:`history`
             (the in-process demo uses it; the executable does not).
-        hold_start: lockstep: publish nothing until :meth:`release` is called (in-process
-            users that check their own subscriptions first).
+        hold_start: lockstep: publish nothing until :meth:`release` (in-process users checking subscriptions first).
         **kwargs: passed to :class:`rclpy.node.Node` (e.g. ``parameter_overrides``, ``context``).
 
     Raises:
@@ -402,16 +388,13 @@ class PlantNode(Node):
                 self._report_overdue(missing, now, f"lockstep waits in state {self.k}", since=self._last_step_wall)
             if self.lockstep and self.released and self.k == 0 and self._republish_timer is None and timeout > 0 \
                     and now - self._released_wall > timeout:
-                # state 0 went out once all subscribers were counted, but a controller's answer can still be
-                # lost: its command publisher may not yet know this plant's subscriptions (discovery runs on
-                # both sides; seen once in CI: the team froze in state 0). A controller slower than
-                # command_timeout for its first answer would answer state 0 twice and each later command would
-                # count for the next state; for a lost answer this is the only way on.
-                missing = [self.arm_names[k] for k, fresh in enumerate(self.fresh) if not fresh]
+                # an answer to state 0 can be lost (the controller's publisher not yet matched to this plant;
+                # seen once in CI: the team froze in state 0). A controller slower than command_timeout would
+                # answer state 0 twice, its later commands one state late: for a lost answer the only way on.
+                missing = ", ".join(self.arm_names[k] for k, fresh in enumerate(self.fresh) if not fresh)
                 self.state0_republished += 1
-                self.get_logger().warning(
-                    f"lockstep: no command from {', '.join(missing)} {now - self._released_wall:.2f} s after state 0 "
-                    "went out: publishing state 0 again", throttle_duration_sec=5.0)
+                self.get_logger().warning(f"lockstep: no command from {missing} {now - self._released_wall:.2f} s "
+                                          "after state 0 went out: publishing state 0 again", throttle_duration_sec=5.0)
                 self._publish_state()
         self.publish_diagnostics()
 
