@@ -2057,6 +2057,20 @@ done:
     return result;
 }
 
+/* args[0..2] = m_a, m_b, eps of the capacity calls: two different finite masses, eps >= 0 */
+static int get_masses(PyObject *const *args, const char *what, double *m_a, double *m_b, double *eps)
+{
+    *m_a = PyFloat_AsDouble(args[0]);
+    *m_b = PyFloat_AsDouble(args[1]);
+    *eps = PyFloat_AsDouble(args[2]);
+    if (PyErr_Occurred()) return -1;
+    if (!(*m_b != *m_a) || !isfinite(*m_a) || !isfinite(*m_b) || !(*eps >= 0.0)) {
+        PyErr_Format(PyExc_ValueError, "%s: two different finite masses and eps >= 0 expected", what);
+        return -1;
+    }
+    return 0;
+}
+
 /* capacity_scan(consts, taus, method, dq, m_a, m_b, eps, out): taus = inverse_dynamics' out of T samples at the
  * 2 payloads m_a, m_b; out (8) as capacity_scan above */
 static PyObject *py_capacity_scan(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
@@ -2070,12 +2084,8 @@ static PyObject *py_capacity_scan(PyObject *self, PyObject *const *args, Py_ssiz
     if (open_call(args, nargs, 8, "capacity_scan(consts, taus, method, dq, m_a, m_b, eps, out)", b, 4, &k) < 0)
         goto done;
     if (get_int(args[2], 0, 4, "method", &method) < 0) goto done;
-    const double m_a = PyFloat_AsDouble(args[4]), m_b = PyFloat_AsDouble(args[5]), eps = PyFloat_AsDouble(args[6]);
-    if (PyErr_Occurred()) goto done;
-    if (!(m_b != m_a) || !isfinite(m_a) || !isfinite(m_b) || !(eps >= 0.0)) {
-        PyErr_SetString(PyExc_ValueError, "capacity_scan: two different finite masses and eps >= 0 expected");
-        goto done;
-    }
+    double m_a, m_b, eps;
+    if (get_masses(args + 4, "capacity_scan", &m_a, &m_b, &eps) < 0) goto done;
     const Py_ssize_t L = id_size(&k, method);
     if (get_buffer(args[3], &b[2], -1, 0, "dq") < 0 || samples(&k, &b[2], "dq", &T) < 0
         || get_buffer(args[1], &b[1], T * 2 * L, 0, "taus") < 0 || get_buffer(args[7], &b[3], 8, 1, "out") < 0)
@@ -2102,11 +2112,10 @@ static PyObject *py_capacity(PyObject *self, PyObject *const *args, Py_ssize_t n
                   8, &k) < 0
         || id_arguments(&k, args, b, &method, &T, &P) < 0)
         goto done;
-    const double m_a = PyFloat_AsDouble(args[8]), m_b = PyFloat_AsDouble(args[9]), eps = PyFloat_AsDouble(args[10]);
-    if (PyErr_Occurred()) goto done;
-    if (P != 2 || method == PARTS || !(m_b != m_a) || !isfinite(m_a) || !isfinite(m_b) || !(eps >= 0.0)) {
-        PyErr_SetString(PyExc_ValueError, "capacity: two payloads of two different finite masses, a method with "
-                                          "torques (not parts) and eps >= 0 expected");
+    double m_a, m_b, eps;
+    if (get_masses(args + 8, "capacity", &m_a, &m_b, &eps) < 0) goto done;
+    if (P != 2 || method == PARTS) {
+        PyErr_SetString(PyExc_ValueError, "capacity: two payloads and a method with torques (not parts) expected");
         goto done;
     }
     if (get_buffer(args[11], &b[7], 8, 1, "out") < 0) goto done;

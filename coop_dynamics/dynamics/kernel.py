@@ -31,7 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from coop_dynamics.dynamics.kernel_batches import PARALLEL_FROM, batch_threads, in_chunks, map_chunks
+from coop_dynamics.dynamics.kernel_batches import PARALLEL_FROM, batch_threads, map_chunks
 from coop_dynamics.errors import SingularConfigurationError
 from coop_dynamics.model.system import RigidObject, System
 
@@ -328,13 +328,14 @@ class Workspace:
         objs = self.payload if payloads is None else _f64(payloads)
         p_count = objs.size // _PAYLOAD
         out = np.empty((t_count, p_count, m.layout(method).size))
-        args = (m.consts, objs, q, _f64(dq), _f64(ddq), METHOD_CODES[method], _f64(weights), _f64(bounds), out)
+        dq, ddq, code, weights, bounds = _f64(dq), _f64(ddq), METHOD_CODES[method], _f64(weights), _f64(bounds)
         try:
-            threads = batch_threads() if t_count * p_count >= PARALLEL_FROM else 1
-            if threads > 1:
-                in_chunks(_ck.inverse_dynamics, args, t_count, m.n, threads)
-            else:
-                _ck.inverse_dynamics(*args)
+            if t_count * p_count < PARALLEL_FROM:
+                _ck.inverse_dynamics(m.consts, objs, q, dq, ddq, code, weights, bounds, out)
+            else:  # runs of samples on the batch threads, each writing its own rows
+                q2, dq2, ddq2 = q.reshape(t_count, m.n), dq.reshape(t_count, m.n), ddq.reshape(t_count, m.n)
+                map_chunks(lambda a, b: _ck.inverse_dynamics(m.consts, objs, q2[a:b], dq2[a:b], ddq2[a:b], code,
+                                                             weights, bounds, out[a:b]), t_count, batch_threads())
         except ArithmeticError as exc:
             raise _error(exc) from None
         return out
@@ -441,9 +442,9 @@ class Workspace:
         Args:
             ref_position, ref_rotation, ref_twist, ref_acceleration: the object's reference sample
                 (m, rotation matrix, [v; w] m/s and rad/s, [a; dw]), world frame, at C.
-            settings: :func:`~coop_dynamics.dynamics.kernel_control.control_settings` ``[max condition, kp 6, kd 6, bounded's 3, weights N]``.
-            out: :func:`~coop_dynamics.dynamics.kernel_control.control_layout` ``size`` values.
-            warm: :func:`~coop_dynamics.dynamics.kernel_control.warm_state` of this caller alone (never shared between threads): the
+            settings: ``kernel_control.control_settings`` ``[max condition, kp 6, kd 6, bounded's 3, weights N]``.
+            out: ``kernel_control.control_layout`` ``size`` values.
+            warm: ``kernel_control.warm_state`` of this caller alone (never shared between threads): the
                 Jacobians' singular vectors of the last call, from which the condition numbers'
                 Jacobi SVD starts (the same values, 2-3 sweeps instead of 5-8). None: a cold start.
 

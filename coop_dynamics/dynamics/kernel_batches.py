@@ -60,12 +60,3 @@ def map_chunks(function: Callable[[int, int], Any], t_count: int, threads: int) 
             raise err
     return [f.result() for f in futures]
 
-
-def in_chunks(function: Callable[..., Any], args: tuple, t_count: int, n: int, threads: int) -> None:
-    """``function(*args)`` (the kernel's ``inverse_dynamics``) over contiguous runs of samples in up to
-    ``threads`` threads: ``args = (consts, objs, q, dq, ddq, code, weights, bounds, out)``, q/dq/ddq of
-    ``t_count`` samples of ``n`` joints, out ``(t_count, ...)``."""
-    consts, objs, q, dq, ddq, code, weights, bounds, out = args
-    q2, dq2, ddq2 = q.reshape(t_count, n), dq.reshape(t_count, n), ddq.reshape(t_count, n)
-    map_chunks(lambda a, b: function(consts, objs, q2[a:b], dq2[a:b], ddq2[a:b], code, weights, bounds, out[a:b]),
-               t_count, threads)

@@ -156,10 +156,15 @@ class Integrator:
         """Back onto the constraint manifold (compiled in ``ws``; the numpy reference if Gauss-Newton stalls there)."""
         done = ws.project(q, dq)
         if done is None:
-            self.q = project_position(self.system, q)  # raises LoopClosureError if it cannot either
-            self.dq = project_velocity(self.system, self.q, dq)
-        else:
-            self.q, self.dq = done
+            self._project_reference(q, dq)
+            return
+        self.q, self.dq = done
+        self.projections += 1
+
+    def _project_reference(self, q: np.ndarray, dq: np.ndarray) -> None:
+        """The numpy reference projection, for a state the compiled Gauss-Newton did not close."""
+        self.q = project_position(self.system, q)  # raises LoopClosureError if it cannot either
+        self.dq = project_velocity(self.system, self.q, dq)
         self.projections += 1
 
     def _violation(self, terms) -> float:
@@ -188,10 +193,8 @@ class Integrator:
             except FloatingPointError:
                 raise SimulationDiverged(f"non-finite state at t = {t + h:.6f} s") from None
             self.q, self.dq, self.t = q_new, dq_new, t + h
-            if info[1] < 0:  # Gauss-Newton did not close the loop in C: the numpy reference
-                self.q = project_position(self.system, q_new)  # raises LoopClosureError if it cannot either
-                self.dq = project_velocity(self.system, self.q, dq_new)
-                self.projections += 1
+            if info[1] < 0:  # Gauss-Newton did not close the loop in C
+                self._project_reference(q_new, dq_new)
                 return
             self.projections += info[1] > 0
             self._info, self._info_state = info, (self.q, self.dq)

@@ -186,12 +186,11 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         choice = executor_choice("COOP_DEMO_EXECUTOR")
         executor = _new_executor(choice)
         if urdf_text is not None:  # latched, as robot_state_publisher: every node below (and the plant) gets it
-            from coop_dynamics.nodes.robot_description import QOS, TOPIC
-            from std_msgs.msg import String
+            from coop_dynamics.nodes.robot_description import publish_robot_description
 
             describer = rclpy.create_node("demo_robot_description")
             nodes.append(describer)
-            describer.create_publisher(String, "/" + TOPIC, QOS).publish(String(data=urdf_text))
+            publish_robot_description(describer, urdf_text)
         reference = ReferenceNode()
         nodes.append(reference)
         executor.add_node(reference)

@@ -81,14 +81,13 @@ class RobotDescription:
     def __init__(self, text: str) -> None:
         import rclpy
         from rclpy.signals import SignalHandlerOptions
-        from std_msgs.msg import String
 
-        from coop_dynamics.nodes.robot_description import QOS, TOPIC
+        from coop_dynamics.nodes.robot_description import publish_robot_description
 
         self._context = rclpy.Context()
         rclpy.init(context=self._context, signal_handler_options=SignalHandlerOptions.NO)  # Ctrl-C stays ours
         self._node = rclpy.create_node("coop_team_robot_description", context=self._context)
-        self._node.create_publisher(String, "/" + TOPIC, QOS).publish(String(data=text))
+        publish_robot_description(self._node, text)
 
     def close(self) -> None:
         import rclpy
