@@ -54,13 +54,19 @@ def _bag_files():
     return entries
 
 
-# The compiled closed-chain kernel of every system (coop_dynamics/kernel.py). Optional: without
-# a C compiler the build goes on and the package uses its numpy reference path.
+# The compiled closed-chain kernel of every system (coop_dynamics/dynamics/kernel.py): the Python glue in
+# _chain_kernel.c, the numerics in csrc/ one family per file (csrc/kernel.h is the index). Optional: without a
+# C compiler the build goes on and the package uses its numpy reference path.
+KERNEL_DIR = 'coop_dynamics/dynamics'
 CHAIN_KERNEL = Extension(
     'coop_dynamics.dynamics._chain_kernel',
-    sources=['coop_dynamics/dynamics/_chain_kernel.c'],
-    # (-Wno-maybe-uninitialized: every size is checked against the constants before use)
-    extra_compile_args=['-O3', '-std=c99', '-Wno-maybe-uninitialized'],
+    sources=[KERNEL_DIR + '/_chain_kernel.c']
+    + sorted(_relative(f) for f in glob(os.path.join(HERE, KERNEL_DIR, 'csrc', '*.c'))),
+    depends=sorted(_relative(f) for f in glob(os.path.join(HERE, KERNEL_DIR, 'csrc', '*.h'))),
+    # -fvisibility=hidden: the families' functions are shared between the kernel's files only (the module
+    # exports PyInit__chain_kernel alone, so no other library's symbols can interpose on them);
+    # -Wno-maybe-uninitialized: every size is checked against the constants before use
+    extra_compile_args=['-O3', '-std=c99', '-fvisibility=hidden', '-Wno-maybe-uninitialized'],
     optional=True,
 )
 

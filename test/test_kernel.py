@@ -1,4 +1,4 @@
-"""The compiled closed-chain kernel (coop_dynamics/_chain_kernel.c) equals the numpy reference.
+"""The compiled closed-chain kernel (coop_dynamics/dynamics/_chain_kernel.c, csrc/) equals the numpy reference.
 
 The C code is a second writing of the equations of gibbs_appell, kinematics, object_dynamics,
 closed_chain, distribution, bounded and control; these tests hold every output of it equal to
@@ -629,3 +629,53 @@ def test_projection_equals_reference(system):
         assert ws.violation(got[0], got[1]) <= 1e-10
     far = system.initial_positions + 3.0  # no nearby closed configuration: reported, not returned
     assert ws.project(far, np.zeros(system.dof), 1e-12) is None or loop_closure_error(system, ws.project(far, np.zeros(system.dof))[0]) <= 1e-9
+
+
+@pytest.mark.parametrize("method", ["zero_internal", "optimal", "zero_internal_inertial", "bounded", "parts"])
+def test_the_kernels_layouts_tile_its_outputs(system, method):
+    """The kernel tells where each output value is (csrc/model.c): the fields of one sample's inverse dynamics
+    and of the control step cover their buffer exactly, no gap and no overlap, with the documented lengths."""
+    model = kernel.model_for(system)
+    n, r, d = system.dof, len(system.arms), system.task_dim
+    nc = (r - 1) * d
+    lay = model.layout(method)
+    want = {"Y": d, "acc": d}
+    want.update({"tau0": n, "f0": r * d, "G": n * nc, "V": r * d * nc} if method == "parts" else
+                {"tau": n, "wrenches": r * d, "internal": nc})
+    if method == "bounded":
+        want["feasible"] = 1
+    assert {k: s.stop - s.start for k, s in lay.slices.items()} == want
+    cover = sorted((s.start, s.stop) for s in lay.slices.values())
+    assert cover[0][0] == 0 and cover[-1][1] == lay.size
+    assert all(a[1] == b[0] for a, b in zip(cover, cover[1:])), cover
+    if method == "parts":
+        with pytest.raises(ValueError, match="no parts output"):
+            model.control_layout(method)
+        return
+    ctl = model.control_layout(method)
+    assert ctl.inner == lay
+    widths = {k: s.stop - s.start for k, s in ctl.slices.items()}
+    assert widths == {"ddq": n, "acc": 6, "err": 6, "pos": 3, "rot": 9, "vel": 6, "cond": 2}
+    cover = sorted([(0, lay.size)] + [(s.start, s.stop) for s in ctl.slices.values()])
+    assert cover[-1][1] == ctl.size and all(a[1] == b[0] for a, b in zip(cover, cover[1:])), cover
+
+
+def test_the_packed_constants_put_each_field_where_the_kernel_reads_it(system):
+    """pack_constants writes by the kernel's own offsets (HEAD_*, ARM_*, LINK_*): read back by those names."""
+    k = kernel.KERNEL_CONSTANTS
+    consts = kernel.pack_constants(system)
+    assert consts[k["HEAD_ARMS"]] == len(system.arms) and consts[k["HEAD_TASK_DIM"]] == system.task_dim
+    np.testing.assert_array_equal(consts[k["HEAD_GRAVITY"]:k["HEAD_GRAVITY"] + 3], system.gravity)
+    at = k["HEADER"]
+    for arm in system.arms:
+        assert consts[at + k["ARM_DOF"]] == arm.dof
+        np.testing.assert_array_equal(consts[at + k["ARM_GRASP_P"]:at + k["ARM_GRASP_P"] + 3], arm.grasp_position)
+        np.testing.assert_array_equal(consts[at + k["ARM_GRASP_R"]:at + k["ARM_GRASP_R"] + 9], arm.grasp_rotation.ravel())
+        at += k["ARM_HEAD"]
+        for link, motor in zip(arm.links, arm.motors):
+            assert consts[at + k["LINK_MASS"]] == link.mass
+            assert consts[at + k["LINK_STALL"]] == motor.stall_torque
+            assert consts[at + k["LINK_NO_LOAD"]] == motor.no_load_speed
+            np.testing.assert_array_equal(consts[at + k["LINK_AXIS"]:at + k["LINK_AXIS"] + 3], link.axis)
+            at += k["LINK"]
+    assert at == consts.size

@@ -19,8 +19,8 @@ from coop_dynamics.dynamics.closed_chain import ChainTerms, chain_terms
 from coop_dynamics.load.distribution import METHODS, InverseDynamicsResult
 from coop_dynamics.load.inverse import inverse_dynamics
 from coop_dynamics.errors import SingularConfigurationError
-from coop_dynamics.dynamics.kernel import Workspace, bounded_settings, workspace_for
-from coop_dynamics.dynamics.kernel_control import control_layout, control_settings, warm_state
+from coop_dynamics.dynamics.kernel import KERNEL_CONSTANTS, Workspace, bounded_settings, workspace_for
+from coop_dynamics.dynamics.kernel_layout import SINGULAR_GQG, SINGULAR_JACOBIAN, control_settings, warm_state
 from coop_dynamics.model.system import System
 from coop_dynamics.model.rotations import rotation_log
 
@@ -110,19 +110,19 @@ def control_step(system: System, q: np.ndarray, dq: np.ndarray, ref_position: np
     return ControlOutput(res, ddq, acc, err, obj, cond)
 
 
+_SET_MAX_COND = KERNEL_CONSTANTS.get("SET_MAX_COND", 0)
+
+
 def _output_slices(model, method: str) -> tuple[int, tuple[slice, ...]]:
-    """The control step's output size and slices: tau, F, F_I, Y, acc_obj, ddq, a_cmd, error, position,
-    rotation, twist, condition (value, arm), and for ``bounded`` the feasibility flag."""
-    lay = control_layout(model, method)
-    n, r, d = model.n, model.r, model.d
-    nc = (r - 1) * d
-    i = n + r * d
-    cuts = [(0, n), (n, i), (i, i + nc), (i + nc, i + nc + d), (i + nc + d, i + nc + 2 * d)]
-    for name, width in (("ddq", n), ("acc", 6), ("err", 6), ("pos", 3), ("rot", 9), ("vel", 6), ("cond", 2)):
-        cuts.append((lay[name], lay[name] + width))
+    """The control step's output size and slices, from the kernel's own layout: tau, F, F_I, Y, acc_obj, ddq,
+    a_cmd, error, position, rotation, twist, condition (value, arm), and for ``bounded`` the feasibility flag."""
+    lay = model.control_layout(method)
+    inner = lay.inner.slices
+    cuts = [inner[f] for f in ("tau", "wrenches", "internal", "Y", "acc")]
+    cuts += [lay.slices[f] for f in ("ddq", "acc", "err", "pos", "rot", "vel", "cond")]
     if method == "bounded":
-        cuts.append((i + nc + 2 * d, i + nc + 2 * d + 1))
-    return lay["size"], tuple(slice(a, b) for a, b in cuts)
+        cuts.append(inner["feasible"])
+    return lay.size, tuple(cuts)
 
 
 class Controller:
@@ -150,7 +150,8 @@ class Controller:
         if self._ws is not None:
             self._warm = warm_state(self._ws.model)
             self._layouts = {m: _output_slices(self._ws.model, m) for m in METHODS}
-            self._settings = np.zeros(16 + system.dof)  # control_settings, written by configure
+            self._settings = control_settings(max_condition, self.kp, self.kd, bounded_settings(None, None),
+                                              self.weights)  # rewritten by configure
         self.configure(method=method, weights=weights, kp=kp, kd=kd)
 
     def warm_up(self) -> None:
@@ -242,15 +243,15 @@ class Controller:
         ``bounded``: the kernel also solves the small QP of :mod:`coop_dynamics.load.bounded`.
         """
         settings = self._settings
-        settings[0] = self.max_condition
+        settings[_SET_MAX_COND] = self.max_condition
         method = self.method
         size, sl = self._layouts[method]
         out = np.empty(size)
         code = ws.control_step(q, dq, ref_position, ref_rotation, ref_velocity, ref_acceleration, settings,
                                method, out, self._warm)
-        if code == 5:
+        if code == SINGULAR_JACOBIAN:
             raise SingularConfigurationError(f"J[{self.system.arms[int(out[sl[11]][1])].name}]", float(out[sl[11]][0]))
-        if code == 6:
+        if code == SINGULAR_GQG:
             raise SingularConfigurationError("G^T Q G (optimal distribution)", float("inf"))
         return CompiledControlOutput(out, sl, method, ws.model.r, ws.model.d)
 

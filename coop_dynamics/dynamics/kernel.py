@@ -27,38 +27,15 @@ turns it off at run time; without it every caller takes the numpy reference path
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
 
 import numpy as np
 
 from coop_dynamics.dynamics.kernel_batches import PARALLEL_FROM, batch_threads, map_chunks
+from coop_dynamics.dynamics.kernel_layout import (  # noqa: F401  (re-exported: the kernel's constants and buffers)
+    _NO_BOUNDS, _PAYLOAD, KERNEL_CONSTANTS, MAX_ARMS, MAX_JOINTS_PER_ARM, METHOD_CODES, PLANT_INFO, OutputLayout,
+    _ck, bounded_settings, pack_constants, pack_payload, split_output, split_parts)
 from coop_dynamics.errors import SingularConfigurationError
 from coop_dynamics.model.system import RigidObject, System
-
-try:  # built by setup.py; absent on a machine without a C compiler
-    from coop_dynamics.dynamics import _chain_kernel as _ck
-except ImportError:  # pragma: no cover - depends on the build
-    # (mypy types _ck as the module of _chain_kernel.pyi; every use of it is behind model_for(), None without it)
-    _ck = None  # type: ignore[assignment]
-
-#: limits compiled into the kernel (``MAXN``, ``MAXR`` in ``_chain_kernel.c``)
-MAX_JOINTS_PER_ARM = 16
-MAX_ARMS = 8
-
-#: the kernel's method codes; ``parts`` = tau_0, f_0, G, V (what a QP over the internal wrench needs)
-METHOD_CODES = {"zero_internal": 0, "optimal": 1, "zero_internal_inertial": 2, "parts": 3, "bounded": 4}
-
-_NO_BOUNDS = np.array([np.inf, np.inf, 1.0])
-_NO_BOUNDS.setflags(write=False)
-
-
-def bounded_settings(force_bound: float | None, moment_bound: float | None, envelope: bool = True) -> np.ndarray:
-    """The kernel's ``bounds`` buffer of the ``bounded`` method: [force bound, moment bound, envelope]."""
-    return np.array([np.inf if force_bound is None else float(force_bound),
-                     np.inf if moment_bound is None else float(moment_bound), 1.0 if envelope else 0.0])
-
-_PAYLOAD = 10
-
 
 # os.environ's own dict (bytes on POSIX): reading it costs 0.05 us, os.environ.get 0.5-1 us (it encodes the
 # key and decodes the value), and available() runs on every single-sample call. Read at every call, so a
@@ -104,62 +81,11 @@ def workspace_for(system: System, obj: RigidObject | None = None) -> "Workspace 
     return model.shared if obj is None else Workspace(model, obj)
 
 
-def pack_constants(system: System) -> np.ndarray:
-    """The system's constants in the kernel's layout (see ``_chain_kernel.c``), read-only."""
-    rows = list(system.task_rows) + [0] * (6 - system.task_dim)
-    out: list[float] = [float(len(system.arms)), float(system.task_dim), *map(float, rows),
-                        *np.asarray(system.gravity, dtype=float)]
-    for arm in system.arms:
-        out.append(float(arm.dof))
-        for v in (arm.base_position, arm.base_rotation, arm.tool_position, arm.tool_rotation, arm.grasp_position,
-                  arm.grasp_rotation):
-            out.extend(np.asarray(v, dtype=float).ravel())
-        for link, motor in zip(arm.links, arm.motors):
-            out.extend(np.asarray(link.origin_position, dtype=float))
-            out.extend(np.asarray(link.origin_rotation, dtype=float).ravel())
-            out.extend(np.asarray(link.axis, dtype=float))
-            out.append(float(link.mass))
-            out.extend(np.asarray(link.com, dtype=float))
-            out.extend(np.asarray(link.inertia, dtype=float).ravel())
-            out.extend((float(motor.stall_torque), float(motor.no_load_speed)))
-    arr = np.array(out, dtype=float)
-    arr.setflags(write=False)
-    return arr
-
-
-def pack_payload(obj: RigidObject, out: np.ndarray | None = None) -> np.ndarray:
-    """``[mass, inertia about C in the object frame (9)]``, the kernel's payload buffer."""
-    out = np.empty(_PAYLOAD) if out is None else out
-    out[0] = obj.mass
-    out[1:] = np.asarray(obj.inertia, dtype=float).ravel()
-    return out
-
-
 def _error(exc: ArithmeticError) -> Exception:
     kind, _, what = str(exc).partition(":")
     if kind == "singular":
         return SingularConfigurationError(what, float("inf"))
     return FloatingPointError(f"non-finite {what}")
-
-
-@dataclass(frozen=True)
-class IdLayout:
-    """Offsets into one sample's inverse-dynamics output (N joints, r arms, task dimension d)."""
-
-    n: int
-    r: int
-    d: int
-    method: str
-
-    @property
-    def nc(self) -> int:
-        return (self.r - 1) * self.d
-
-    @property
-    def size(self) -> int:
-        """tau N, F r d, then F_I nc (``parts``: G N nc, V r d nc), Y d, acc d (``bounded``: + feasible)."""
-        n, rd, nc, d = self.n, self.r * self.d, self.nc, self.d
-        return n + rd + (n * nc + rd * nc if self.method == "parts" else nc) + 2 * d + (self.method == "bounded")
 
 
 class ChainModel:
@@ -174,24 +100,25 @@ class ChainModel:
         self.consts = pack_constants(system)
         self.n, self.r, self.d = system.dof, len(system.arms), system.task_dim
         self.arm_dofs = tuple(a.dof for a in system.arms)
-        nc = (self.r - 1) * self.d
-        i = self.n + self.r * self.d
-        cuts = (slice(0, self.n), slice(self.n, i), slice(i, i + nc), slice(i + nc, i + nc + self.d),
-                slice(i + nc + self.d, i + nc + 2 * self.d))
-        #: per method: (output size of one sample, slices of tau, F, F_I, Y, acc)
-        self.layouts = {meth: (self.layout(meth).size, cuts) for meth in METHOD_CODES if meth != "parts"}
+        #: per method: where each value of one sample's inverse-dynamics output is (the kernel's own layout)
+        self.id_layouts = {meth: OutputLayout.from_kernel(_ck.id_layout(self.consts, code))
+                           for meth, code in METHOD_CODES.items()}
+        #: per method: (output size of one sample, slices of tau, F, F_I, Y, acc): the single-sample hot path's
+        self.layouts = {meth: (lay.size, tuple(lay.slices[f] for f in ("tau", "wrenches", "internal", "Y", "acc")))
+                        for meth, lay in self.id_layouts.items() if meth != "parts"}
         self.shared = Workspace(self)
         self.shared.payload.setflags(write=False)  # the system's own object, for every caller
 
-    def layout(self, method: str) -> IdLayout:
-        return IdLayout(self.n, self.r, self.d, method)
+    def layout(self, method: str) -> OutputLayout:
+        """The inverse dynamics' output layout of one sample under ``method``."""
+        return self.id_layouts[method]
+
+    def control_layout(self, method: str) -> OutputLayout:
+        """:meth:`Workspace.control_step`'s output layout under ``method`` (the kernel's ``control_layout``)."""
+        return OutputLayout.from_kernel(_ck.control_layout(self.consts, METHOD_CODES[method]))
 
     def workspace(self, obj: RigidObject | None = None) -> "Workspace":
         return Workspace(self, obj)
-
-
-#: values of :meth:`Workspace.plant_step`'s info
-PLANT_INFO = 21
 
 
 def _f64(x) -> np.ndarray:
@@ -442,9 +369,9 @@ class Workspace:
         Args:
             ref_position, ref_rotation, ref_twist, ref_acceleration: the object's reference sample
                 (m, rotation matrix, [v; w] m/s and rad/s, [a; dw]), world frame, at C.
-            settings: ``kernel_control.control_settings`` ``[max condition, kp 6, kd 6, bounded's 3, weights N]``.
-            out: ``kernel_control.control_layout`` ``size`` values.
-            warm: ``kernel_control.warm_state`` of this caller alone (never shared between threads): the
+            settings: ``kernel_layout.control_settings`` ``[max condition, kp 6, kd 6, bounded's 3, weights N]``.
+            out: ``kernel_layout.control_layout`` ``size`` values.
+            warm: ``kernel_layout.warm_state`` of this caller alone (never shared between threads): the
                 Jacobians' singular vectors of the last call, from which the condition numbers'
                 Jacobi SVD starts (the same values, 2-3 sweeps instead of 5-8). None: a cold start.
 
@@ -465,25 +392,3 @@ class Workspace:
             raise _error(exc) from None
 
 
-def split_output(model: ChainModel, out: np.ndarray, method: str) -> tuple[np.ndarray, ...]:
-    """(tau, F (T, r, d), F_I, Y, acc[, feasible]) views of ``(T, L)`` inverse-dynamics output."""
-    n, r, d = model.n, model.r, model.d
-    rd, nc = r * d, (r - 1) * d
-    i = n + rd + nc
-    parts: tuple[np.ndarray, ...] = (out[:, :n], out[:, n:n + rd].reshape(-1, r, d), out[:, n + rd:i], out[:, i:i + d],
-                                     out[:, i + d:i + 2 * d])
-    if method == "bounded":
-        parts = parts + (out[:, i + 2 * d] != 0.0,)
-    return parts
-
-
-def split_parts(model: ChainModel, out: np.ndarray) -> tuple[np.ndarray, ...]:
-    """(tau_0, f_0, G, V, Y, acc) views of ``(T, L)`` parts output."""
-    n, rd, d = model.n, model.r * model.d, model.d
-    nc = (model.r - 1) * d
-    i = n + rd
-    g_end = i + n * nc
-    v_end = g_end + rd * nc
-    t = out.shape[0]
-    return (out[:, :n], out[:, n:i], out[:, i:g_end].reshape(t, n, nc), out[:, g_end:v_end].reshape(t, rd, nc),
-            out[:, v_end:v_end + d], out[:, v_end + d:v_end + 2 * d])

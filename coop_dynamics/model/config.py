@@ -18,7 +18,7 @@ _ARM_KEYS = ("name", "base", "joints", "links", "tool", "motors", "initial_posit
 _LINK_KEYS = ("length", "origin", "axis", "box", "density", "mass", "com", "inertia")
 _OBJECT_KEYS = ("box", "density", "mass", "com", "inertia")
 #: most arms and joints per arm a config may have: the compiled kernel's MAXR and MAXN
-#: (``dynamics/_chain_kernel.c``; ``dynamics.kernel.MAX_ARMS``, ``MAX_JOINTS_PER_ARM``)
+#: (``dynamics/csrc/kernel.h``; ``dynamics.kernel.MAX_ARMS``, ``MAX_JOINTS_PER_ARM``)
 MAX_ARMS = 8
 MAX_JOINTS_PER_ARM = 16
 
