@@ -59,7 +59,8 @@ from coop_dynamics.model.kinematics import object_pose  # noqa: E402
 from coop_dynamics.model.config import load_system  # noqa: E402
 from coop_dynamics.model.rotations import rotation_exp  # noqa: E402
 from coop_dynamics.dynamics.simulation import simulate  # noqa: E402
-from coop_dynamics.dynamics.trajectory import closed_chain_ik, object_path_from_joints, quintic_path  # noqa: E402
+from coop_dynamics.dynamics.inverse_kinematics import closed_chain_ik  # noqa: E402
+from coop_dynamics.dynamics.trajectory import object_path_from_joints, quintic_path  # noqa: E402
 from lean_pinocchio import _Alternatives, best_of  # noqa: E402  (LeanPinocchio + the routes it did not keep)
 
 METHODS = ("zero_internal", "optimal")

@@ -38,7 +38,8 @@ from coop_dynamics.model.kinematics import object_pose  # noqa: E402
 from coop_dynamics.model.config import load_system  # noqa: E402
 from coop_dynamics.model.rotations import rotation_exp  # noqa: E402
 from coop_dynamics.dynamics.simulation import simulate  # noqa: E402
-from coop_dynamics.dynamics.trajectory import closed_chain_ik, quintic_path  # noqa: E402
+from coop_dynamics.dynamics.inverse_kinematics import closed_chain_ik  # noqa: E402
+from coop_dynamics.dynamics.trajectory import quintic_path  # noqa: E402
 
 pytestmark = pytest.mark.oracle
 

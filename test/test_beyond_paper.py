@@ -38,7 +38,8 @@ from coop_dynamics.load.inverse import inverse_dynamics
 from coop_dynamics.model.kinematics import object_pose
 from coop_dynamics.model.config import system_from_dict
 from coop_dynamics.dynamics.simulation import simulate
-from coop_dynamics.dynamics.trajectory import closed_chain_ik, quintic_path
+from coop_dynamics.dynamics.inverse_kinematics import closed_chain_ik
+from coop_dynamics.dynamics.trajectory import quintic_path
 from coop_dynamics.load.weights import optimise_weights
 
 DT = 0.01

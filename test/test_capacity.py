@@ -169,7 +169,8 @@ def test_tiny_motors_are_infeasible_without_an_exception(run):
 def test_a_violent_motion_is_infeasible():
     """The object pushed 5 cm in 50 ms (about 100 m/s^2): the 0.55 N m motors cannot follow even unloaded."""
     from coop_dynamics.model.kinematics import object_pose
-    from coop_dynamics.dynamics.trajectory import closed_chain_ik, quintic_path
+    from coop_dynamics.dynamics.inverse_kinematics import closed_chain_ik
+    from coop_dynamics.dynamics.trajectory import quintic_path
 
     system = paper_system()
     p0, r0 = object_pose(system, system.initial_positions)

@@ -85,7 +85,7 @@ def test_unreachable_goal_is_a_row_with_its_reason(serial_rows):
     assert list(serial_rows[0]) == list(COLUMNS)
     far = [r for r in serial_rows if r["dx"] == 5.0]
     assert far and all(not r["feasible"] and np.isnan(r["capacity_kg"]) for r in far)
-    assert all(r["reason"].startswith("trajectory: TrajectoryError") and "did not converge" in r["reason"] for r in far)
+    assert all(r["reason"].startswith("trajectory: InverseKinematicsError") and "out of reach" in r["reason"] for r in far)
     near = [r for r in serial_rows if r["dx"] != 5.0]
     # within reach: a capacity, or the envelope's reason (a fast move no payload allows)
     assert all(r["feasible"] or "envelope" in r["reason"] for r in near)

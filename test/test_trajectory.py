@@ -12,7 +12,8 @@ from coop_dynamics.errors import SingularConfigurationError, TrajectoryError
 from coop_dynamics.model.kinematics import loop_closure_error, object_pose, object_poses_from_arms
 from coop_dynamics.model.config import system_from_dict
 from coop_dynamics.model.rotations import axis_angle_matrix, rotation_log
-from coop_dynamics.dynamics.trajectory import ObjectPath, closed_chain_ik, object_path_from_joints, quintic_path
+from coop_dynamics.dynamics.inverse_kinematics import closed_chain_ik
+from coop_dynamics.dynamics.trajectory import ObjectPath, object_path_from_joints, quintic_path
 
 
 def test_object_path_of_a_simulated_run_matches_the_object_pose():

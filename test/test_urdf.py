@@ -38,7 +38,8 @@ from coop_dynamics.model.kinematics import object_pose  # noqa: E402
 from coop_dynamics.model.system import Motor  # noqa: E402
 from coop_dynamics.model.config import load_system, system_from_dict
 from coop_dynamics.model.rotations import rpy_to_matrix  # noqa: E402
-from coop_dynamics.dynamics.trajectory import closed_chain_ik, quintic_path  # noqa: E402
+from coop_dynamics.dynamics.inverse_kinematics import closed_chain_ik  # noqa: E402
+from coop_dynamics.dynamics.trajectory import quintic_path  # noqa: E402
 from coop_dynamics.model.urdf import arm_from_urdf, read_urdf_chain  # noqa: E402
 
 CONFIG = Path(__file__).resolve().parent.parent / "config"

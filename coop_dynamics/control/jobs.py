@@ -22,7 +22,8 @@ from typing import Any, Callable
 import numpy as np
 
 from coop_dynamics.dynamics.simulation import Trajectory
-from coop_dynamics.dynamics.trajectory import ObjectPath, closed_chain_ik
+from coop_dynamics.dynamics.inverse_kinematics import closed_chain_ik
+from coop_dynamics.dynamics.trajectory import ObjectPath
 from coop_dynamics.errors import CoopDynamicsError
 from coop_dynamics.load.report import capacity_report
 from coop_dynamics.model.system import System

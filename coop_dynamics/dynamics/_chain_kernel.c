@@ -502,6 +502,52 @@ static PyObject *py_condition_number(PyObject *self, PyObject *const *args, Py_s
     return result;
 }
 
+/* closed_chain_ik(consts, t (T), pos (T 3), rot (T 9), vel (T 6), acc (T 6), q_start (N), settings (IK_SETTINGS),
+ *                 q_out, dq_out, ddq_out (T N each), info (IK_INFO)) -> status (0, or IK_NO_CONVERGENCE,
+ *                 IK_UNREACHABLE, SINGULAR_JACOBIAN, NON_FINITE with info's sample, arm and value); csrc/ik.c */
+static PyObject *py_closed_chain_ik(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    Buf b[12];
+    Model k;
+    PyObject *result = NULL;
+    if (open_call(args, nargs, 12, "closed_chain_ik(consts, t, pos, rot, vel, acc, q_start, settings, q_out, dq_out, "
+                  "ddq_out, info)", b, 12, &k) < 0)
+        goto done;
+    if (get_buffer(args[1], &b[1], -1, 0, "t") < 0) goto done;
+    {
+        const Py_ssize_t T = nvalues(&b[1]);
+        if (T < 1) {
+            PyErr_SetString(PyExc_ValueError, "t: at least one sample expected");
+            goto done;
+        }
+        if (get_buffer(args[2], &b[2], 3 * T, 0, "pos") < 0 || get_buffer(args[3], &b[3], 9 * T, 0, "rot") < 0
+            || get_buffer(args[4], &b[4], 6 * T, 0, "vel") < 0 || get_buffer(args[5], &b[5], 6 * T, 0, "acc") < 0
+            || get_buffer(args[6], &b[6], k.N, 0, "q_start") < 0
+            || get_buffer(args[7], &b[7], IK_SETTINGS, 0, "settings") < 0
+            || get_buffer(args[8], &b[8], T * k.N, 1, "q_out") < 0 || get_buffer(args[9], &b[9], T * k.N, 1, "dq_out") < 0
+            || get_buffer(args[10], &b[10], T * k.N, 1, "ddq_out") < 0
+            || get_buffer(args[11], &b[11], IK_INFO, 1, "info") < 0)
+            goto done;
+        const double *set = b[7].view.buf;
+        if (!(set[IK_MAX_ITERATIONS] >= 0.0 && set[IK_MAX_ITERATIONS] <= 10000.0) || !(set[IK_TOLERANCE] > 0.0)
+            || !(set[IK_DAMPING] >= 0.0) || !(set[IK_MAX_COND] > 1.0)) {
+            PyErr_SetString(PyExc_ValueError, "closed_chain_ik: settings out of range (tolerance > 0, 0 <= "
+                            "iterations <= 10000, damping >= 0, max condition > 1)");
+            goto done;
+        }
+        int rc;
+        PyThreadState *save = T >= RELEASE_GIL_FROM ? PyEval_SaveThread() : NULL;
+        rc = closed_chain_ik(&k, T, b[1].view.buf, b[2].view.buf, b[3].view.buf, b[4].view.buf, b[5].view.buf,
+                             b[6].view.buf, set, b[8].view.buf, b[9].view.buf, b[10].view.buf, b[11].view.buf);
+        if (save) PyEval_RestoreThread(save);
+        result = PyLong_FromLong(rc);
+    }
+done:
+    release(b, 12);
+    return result;
+}
+
 /* ------------------------------------------------------------------ the layouts, told to Python */
 
 static int put_int(PyObject *d, const char *key, long v)
@@ -643,6 +689,8 @@ static PyMethodDef methods[] = {
     METHOD(control_step, "control_step(consts, obj, q, dq, ref_position, ref_rotation, ref_twist, ref_acceleration, "
                          "settings, method, out) -> status"),
     METHOD(condition_number, "condition_number(matrix, rows, cols) -> 2-norm condition number"),
+    METHOD(closed_chain_ik, "closed_chain_ik(consts, t, pos, rot, vel, acc, q_start, settings, q_out, dq_out, ddq_out, "
+                            "info) -> status: the joint motion of an object path, loop closed"),
     METHOD(constants, "constants() -> {name: value}: limits, offsets of the packed constants and small buffers, codes"),
     METHOD(id_layout, "id_layout(consts, method) -> {field: (offset, length)} of one sample's inverse dynamics"),
     METHOD(control_layout, "control_layout(consts, method) -> {field: (offset, length)} of control_step's output"),

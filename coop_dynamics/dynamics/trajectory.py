@@ -1,11 +1,9 @@
-"""Object reference paths and the closed-chain inverse kinematics that turns them into joint motion.
+"""Object reference paths: the pose, twist and acceleration of the object's centre C over time.
 
-An :class:`ObjectPath` is the pose, twist and acceleration of the object's centre C over time
-(world frame; twists ``[v_C; w]``, accelerations ``[a_C; dw]``). :func:`closed_chain_ik` finds,
-for every sample, each arm's joint angles that put its end effector on its grasp of the object
-(damped least squares, continuing from the previous sample), then the rates and accelerations
-from the grasp kinematics (eqs. 13-16): ``J_m dq_m = W_m^T v`` and
-``J_m ddq_m = W_m^T a - beta_m - Jdot_m dq_m``.
+An :class:`ObjectPath` is world frame, twists ``[v_C; w]``, accelerations ``[a_C; dw]``: a quintic
+point-to-point move (:func:`quintic_path`), the path of a joint trajectory (:func:`object_path_from_joints`),
+or the rates of a pose sequence (:func:`path_rates`). The joint motion that carries the object along it is
+:func:`coop_dynamics.dynamics.inverse_kinematics.closed_chain_ik`.
 """
 from __future__ import annotations
 
@@ -13,8 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from coop_dynamics.errors import SingularConfigurationError, TrajectoryError
-from coop_dynamics.model.kinematics import arm_frames, end_effector_jacobian, grasp_matrix_6d, jacobian_dot_qdot
+from coop_dynamics.errors import TrajectoryError
 from coop_dynamics.model.system import System
 from coop_dynamics.model.rotations import cross, rotation_exp, rotation_log
 from coop_dynamics.dynamics.simulation import Trajectory
@@ -87,84 +84,6 @@ def object_path_from_joints(system: System, traj: Trajectory) -> ObjectPath:
     dw = a_e[..., 3:]
     a_c = np.concatenate([a_e[..., :3] + cross(dw, s1) + cross(w, cross(w, s1)), dw], -1)
     return ObjectPath(np.asarray(traj.t, float), pos, rot, v_c, a_c)
-
-
-def _arm_ik(system: System, k: int, p_target: np.ndarray, r_target: np.ndarray, q_start: np.ndarray,
-            tolerance: float, max_iterations: int, damping: float) -> np.ndarray:
-    arm = system.arms[k]
-    rows = list(system.task_rows)
-    q = np.array(q_start, dtype=float)
-    err_norm = np.inf
-    for _ in range(max_iterations):
-        f = arm_frames(arm, q)
-        err = np.concatenate([p_target - f.ee_position, rotation_log(r_target @ f.ee_rotation.T)])[rows]
-        err_norm = float(np.max(np.abs(err)))
-        if err_norm <= tolerance:
-            return q
-        jac = end_effector_jacobian(f)[rows]
-        jjt = jac @ jac.T
-        lam2 = damping**2 * (1.0 if err_norm > 1e-6 else 0.0)
-        q = q + jac.T @ np.linalg.solve(jjt + lam2 * np.eye(len(rows)), err)
-    raise TrajectoryError(
-        f"inverse kinematics of {arm.name} did not converge (pose error {err_norm:.3g}); "
-        "the object path leaves the arm's reach or passes a singularity"
-    )
-
-
-def closed_chain_ik(system: System, path: ObjectPath, q_start: np.ndarray | None = None, tolerance: float = 1e-12,
-                    max_iterations: int = 50, damping: float = 1e-3, max_condition: float = 1e8) -> Trajectory:
-    """Joint trajectory of every arm that follows the object path with the loop closed.
-
-    Args:
-        system: the system.
-        path: the object's motion.
-        q_start: where to start the first sample's search (default: the config's initial positions).
-        tolerance: pose error accepted, m / rad.
-        max_condition: a Jacobian more ill-conditioned than this raises
-            :class:`~coop_dynamics.errors.SingularConfigurationError`.
-
-    Raises:
-        TrajectoryError: a pose is out of reach. SingularConfigurationError: singular Jacobian.
-    """
-    n_t = len(path.t)
-    rows = list(system.task_rows)
-    q = np.empty((n_t, system.dof))
-    q_prev = np.array(system.initial_positions if q_start is None else q_start, dtype=float)
-    for i in range(n_t):
-        for k, (arm, sl) in enumerate(zip(system.arms, system.arm_slices)):
-            r_e = path.rotation[i] @ arm.grasp_rotation.T
-            p_e = path.position[i] - r_e @ arm.grasp_position
-            try:
-                q[i, sl] = _arm_ik(system, k, p_e, r_e, q_prev[sl], tolerance, max_iterations, damping)
-            except TrajectoryError as exc:
-                raise TrajectoryError(f"sample {i} (t = {path.t[i]:.4f} s): {exc}") from None
-        q_prev = q[i]
-    dq = np.empty_like(q)
-    ddq = np.empty_like(q)
-    for k, (arm, sl) in enumerate(zip(system.arms, system.arm_slices)):
-        f = arm_frames(arm, q[:, sl])
-        jac = end_effector_jacobian(f)[:, rows, :]
-        cond = np.linalg.cond(jac)
-        worst = int(np.argmax(cond))
-        if not cond[worst] < max_condition:
-            raise SingularConfigurationError(f"J[{arm.name}]", float(cond[worst]), worst)
-        s = f.ee_rotation @ arm.grasp_position
-        wt = np.swapaxes(grasp_matrix_6d(s), -1, -2)
-        v_e = np.einsum("...ij,...j->...i", wt, path.velocity)[:, rows]
-        dq[:, sl] = _solve_rows(jac, v_e)
-        w = path.velocity[:, 3:]
-        beta = np.concatenate([cross(w, cross(w, s)), np.zeros_like(s)], -1)
-        jdq = jacobian_dot_qdot(f, dq[:, sl])
-        a_e = (np.einsum("...ij,...j->...i", wt, path.acceleration) - beta - jdq)[:, rows]
-        ddq[:, sl] = _solve_rows(jac, a_e)
-    return Trajectory(np.asarray(path.t, float), q, dq, ddq, system.joint_names)
-
-
-def _solve_rows(jac: np.ndarray, rhs: np.ndarray) -> np.ndarray:
-    """Minimum-norm solution of ``jac x = rhs`` for each sample (square: exact)."""
-    if jac.shape[-1] == jac.shape[-2]:
-        return np.linalg.solve(jac, rhs[..., None])[..., 0]
-    return np.einsum("...ij,...j->...i", np.linalg.pinv(jac), rhs)
 
 
 def path_rates(t: np.ndarray, position: np.ndarray, rotation: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

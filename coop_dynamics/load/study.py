@@ -216,7 +216,8 @@ def expand_tasks(spec: StudySpec, system: System | None = None) -> list[StudyTas
 def task_trajectory(system: System, spec: StudySpec, task: StudyTask):
     """The joint trajectory of a task: IK of the quintic move, or the forward run (``motion: forward``)."""
     from coop_dynamics.dynamics.simulation import simulate
-    from coop_dynamics.dynamics.trajectory import closed_chain_ik, quintic_path
+    from coop_dynamics.dynamics.inverse_kinematics import closed_chain_ik
+    from coop_dynamics.dynamics.trajectory import quintic_path
     from coop_dynamics.model.kinematics import object_pose
     from coop_dynamics.model.rotations import rotation_exp
 

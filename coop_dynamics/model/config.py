@@ -10,11 +10,11 @@ import numpy as np
 from coop_dynamics.errors import ConfigError
 
 from coop_dynamics.model.system import Arm, Link, RigidObject, System
-from coop_dynamics.model.reader import Reader, read_angles, read_mass_properties, read_motors, read_pose
+from coop_dynamics.model.reader import read_limits, Reader, read_angles, read_mass_properties, read_motors, read_pose
 
 
 _ARM_KEYS = ("name", "base", "joints", "links", "tool", "motors", "initial_positions", "initial_positions_deg",
-             "initial_velocities", "initial_velocities_deg", "constant_torques", "grasp")
+             "initial_velocities", "initial_velocities_deg", "constant_torques", "grasp", "limits", "limits_deg")
 _LINK_KEYS = ("length", "origin", "axis", "box", "density", "mass", "com", "inertia")
 _OBJECT_KEYS = ("box", "density", "mass", "com", "inertia")
 #: most arms and joints per arm a config may have: the compiled kernel's MAXR and MAXN
@@ -90,7 +90,7 @@ def _arm(r: Reader, density: float | None, names_seen: set[str],
     if r.has("grasp"):
         derive = False
         gp, gr = read_pose(r, "grasp")
-    arm = Arm(name, base_p, base_r, tuple(links), tool_p, tool_r, tuple(motors), gp, gr)
+    arm = Arm(name, base_p, base_r, tuple(links), tool_p, tool_r, tuple(motors), gp, gr, read_limits(r, n))
     return arm, q0, dq0, tau, derive
 
 
@@ -172,8 +172,7 @@ def system_from_dict(data: Mapping[str, Any], source: str | None = None, loop_to
         new_arms = []
         for arm, derive, (p, rot) in zip(arms, derives, poses):
             if derive:
-                arm = Arm(arm.name, arm.base_position, arm.base_rotation, arm.links, arm.tool_position,
-                          arm.tool_rotation, arm.motors, rot.T @ (centre - p), rot.T)
+                arm = arm.with_grasp(rot.T @ (centre - p), rot.T)
             new_arms.append(arm)
         arms = new_arms
     system = System(name, tuple(arms), obj, gravity, workspace, q0, dq0, np.concatenate(taus), payload, source,

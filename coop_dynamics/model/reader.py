@@ -193,3 +193,32 @@ def read_angles(r: Reader, key: str, n: int) -> np.ndarray | None:
     if r.has(key):
         return r.vector(key, n)
     return None
+
+
+def read_limits(r: Reader, n: int) -> np.ndarray | None:
+    """An arm's joint position limits ``(n, 2)``, rad: ``limits`` (rad) or ``limits_deg``, one ``[lower, upper]``
+    per joint (``null`` for a side without a limit); None when the arm gives none.
+
+    Raises:
+        ConfigError: not n pairs of numbers (or null), or a lower limit above its upper one.
+    """
+    key = "limits_deg" if r.has("limits_deg") else "limits" if r.has("limits") else None
+    if key is None:
+        return None
+    data = r.get(key)
+    if not isinstance(data, list) or len(data) != n:
+        raise r.error(f"must be a list of {n} [lower, upper] pairs (one per joint)", key)
+    out = np.empty((n, 2))
+    for i, pair in enumerate(data):
+        if not isinstance(pair, list) or len(pair) != 2:
+            raise r.error(f"entry {i} must be a [lower, upper] pair, got {_short(pair)}", key)
+        for j, v in enumerate(pair):
+            if v is None:
+                out[i, j] = -np.inf if j == 0 else np.inf
+            elif isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v):
+                out[i, j] = float(v)
+            else:
+                raise r.error(f"entry {i} must hold numbers (or null), got {_short(pair)}", key)
+        if out[i, 0] > out[i, 1]:
+            raise r.error(f"entry {i}: lower {pair[0]} > upper {pair[1]}", key)
+    return np.radians(out) if key == "limits_deg" else out

@@ -77,6 +77,8 @@ class Arm:
         motors: one :class:`Motor` per joint.
         grasp_position: object centre C in the end-effector frame, m.
         grasp_rotation: object frame orientation in the end-effector frame.
+        position_limits: ``(n, 2)`` joint position limits [lower, upper], rad (a URDF's ``<limit lower upper>``,
+            a YAML arm's ``limits``/``limits_deg``); None: no limits (``-inf``, ``inf``).
     """
 
     name: str
@@ -88,10 +90,26 @@ class Arm:
     motors: tuple[Motor, ...]
     grasp_position: np.ndarray
     grasp_rotation: np.ndarray
+    position_limits: np.ndarray | None = None
 
     @property
     def dof(self) -> int:
         return len(self.links)
+
+    @property
+    def lower_limits(self) -> np.ndarray:
+        """Joint position lower limits, rad (``-inf`` where none)."""
+        return np.full(self.dof, -np.inf) if self.position_limits is None else self.position_limits[:, 0]
+
+    @property
+    def upper_limits(self) -> np.ndarray:
+        """Joint position upper limits, rad (``inf`` where none)."""
+        return np.full(self.dof, np.inf) if self.position_limits is None else self.position_limits[:, 1]
+
+    def with_grasp(self, grasp_position: np.ndarray, grasp_rotation: np.ndarray) -> "Arm":
+        """The same arm holding the object at another grasp."""
+        return Arm(self.name, self.base_position, self.base_rotation, self.links, self.tool_position,
+                   self.tool_rotation, self.motors, grasp_position, grasp_rotation, self.position_limits)
 
     @property
     def joint_names(self) -> tuple[str, ...]:
@@ -192,6 +210,20 @@ class System:
     @cached_property
     def stall_torques(self) -> np.ndarray:
         out = np.array([m.stall_torque for m in self.motors])
+        out.setflags(write=False)
+        return out
+
+    @cached_property
+    def lower_limits(self) -> np.ndarray:
+        """Joint position lower limits of all arms, rad (``-inf`` where none)."""
+        out = np.concatenate([arm.lower_limits for arm in self.arms])
+        out.setflags(write=False)
+        return out
+
+    @cached_property
+    def upper_limits(self) -> np.ndarray:
+        """Joint position upper limits of all arms, rad (``inf`` where none)."""
+        out = np.concatenate([arm.upper_limits for arm in self.arms])
         out.setflags(write=False)
         return out
 

@@ -462,4 +462,5 @@ def arm_from_chain(chain: UrdfChain, name: str, motors: Sequence[Motor] | None =
                np.eye(3) if base_rotation is None else np.asarray(base_rotation, float),
                links, chain.tool_position, chain.tool_rotation, motors,
                np.zeros(3) if grasp_position is None else np.asarray(grasp_position, float),
-               np.eye(3) if grasp_rotation is None else np.asarray(grasp_rotation, float))
+               np.eye(3) if grasp_rotation is None else np.asarray(grasp_rotation, float),
+               np.stack([chain.lower, chain.upper], axis=1).astype(float))

@@ -26,14 +26,14 @@ from pathlib import Path
 import numpy as np
 
 from coop_dynamics.errors import ConfigError, RobotDescriptionRequired
-from coop_dynamics.model.reader import Reader, read_angles, read_motors, read_pose
+from coop_dynamics.model.reader import Reader, read_angles, read_limits, read_motors, read_pose
 from coop_dynamics.model.system import Arm
 from coop_dynamics.model.urdf import (PACKAGE_SCHEME, ROBOT_DESCRIPTION, arm_from_chain, read_urdf_chain,
                                       read_urdf_chain_text, resolve_package_uri)
 
 
 _URDF_ARM_KEYS = ("name", "urdf", "base", "motors", "initial_positions", "initial_positions_deg", "initial_velocities",
-                  "initial_velocities_deg", "constant_torques", "grasp")
+                  "initial_velocities_deg", "constant_torques", "grasp", "limits", "limits_deg")
 _URDF_KEYS = ("file", "source", "base_link", "tip_link", "joint_prefix")
 #: the one ``urdf: {source: ...}`` there is: the URDF text a node receives on its ``robot_description`` topic
 SOURCES = (ROBOT_DESCRIPTION,)
@@ -127,6 +127,8 @@ def arm_entry(r: Reader, names_seen: set[str], robot_description: str | None = N
     derive = not r.has("grasp")
     if not derive:
         gp, gr = read_pose(r, "grasp")
+        arm = arm.with_grasp(gp, gr)
+    if r.has("limits") or r.has("limits_deg"):  # narrower than the URDF's (e.g. a safety margin)
         arm = Arm(arm.name, arm.base_position, arm.base_rotation, arm.links, arm.tool_position, arm.tool_rotation,
-                  arm.motors, gp, gr)
+                  arm.motors, arm.grasp_position, arm.grasp_rotation, read_limits(r, n))
     return arm, np.zeros(n) if q0 is None else q0, np.zeros(n) if dq0 is None else dq0, tau, derive

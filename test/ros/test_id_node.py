@@ -37,7 +37,8 @@ from coop_dynamics.control.controller import Controller  # noqa: E402
 from coop_dynamics.io.csvio import write_trajectory  # noqa: E402
 from coop_dynamics.model.kinematics import object_pose  # noqa: E402
 from coop_dynamics.model.rotations import matrix_to_quaternion, quaternion_to_matrix, rotation_exp  # noqa: E402
-from coop_dynamics.dynamics.trajectory import ObjectPath, closed_chain_ik, quintic_path  # noqa: E402
+from coop_dynamics.dynamics.inverse_kinematics import closed_chain_ik  # noqa: E402
+from coop_dynamics.dynamics.trajectory import ObjectPath, quintic_path  # noqa: E402
 from msg_adapters import (  # noqa: E402
     ObjectReference,
     joint_state_msg,

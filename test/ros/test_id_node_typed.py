@@ -19,7 +19,7 @@ import pytest
 from std_srvs.srv import Trigger  # noqa: E402
 
 from coop_dynamics.dynamics.simulation import Trajectory  # noqa: E402
-from coop_dynamics.dynamics.trajectory import closed_chain_ik  # noqa: E402
+from coop_dynamics.dynamics.inverse_kinematics import closed_chain_ik  # noqa: E402
 from coop_dynamics.io.csvio import write_trajectory  # noqa: E402
 from msg_adapters import from_duration_msg, joint_trajectory_msg, reference_from_msg  # noqa: E402
 from test_id_node import IdNodeClient, cli_capacity, coop_dynamics_cli, path_of, trajectory_reference  # noqa: E402
