@@ -1,6 +1,7 @@
 """The ``coop-dynamics`` command line (also ``python -m coop_dynamics``).
 
     coop-dynamics simulate --config config/paper.yaml --duration 2.0 --dt 0.001 --out run.csv
+    coop-dynamics ik       --config config/two_pandas.yaml --to 0.05,0,0.02,0,0,0.1 --duration 2 --out traj.csv
     coop-dynamics inverse  --config config/paper.yaml --trajectory run.csv --method zero_internal|optimal \
                            [--weights w1,w2,...] --out torques.csv
     coop-dynamics capacity --config config/paper.yaml --trajectory run.csv --method zero_internal|optimal \
@@ -303,8 +304,10 @@ def build_parser() -> argparse.ArgumentParser:
         pass
     else:
         add_bag_subcommands(sub)
+    from coop_dynamics.cli.ik import add_ik_subcommand
     from coop_dynamics.cli.study import add_study_subcommands
 
+    add_ik_subcommand(sub)  # `ik`: an object move or pose path -> joint trajectory
     add_study_subcommands(sub)  # `study` (Dask optional: imported when it runs)
     return p
 

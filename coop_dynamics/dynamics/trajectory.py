@@ -66,6 +66,39 @@ def quintic_path(p0: np.ndarray, r0: np.ndarray, p1: np.ndarray, r1: np.ndarray,
     return ObjectPath(t + start_time, pos, rot, vel, acc)
 
 
+def object_move(system: System, displacement, rotation, duration: float, dt: float, hold: float = 0.0,
+                start_pose: tuple[np.ndarray, np.ndarray] | None = None) -> ObjectPath:
+    """A quintic move of the object by ``displacement`` (m, world) and ``rotation`` (rotation vector, rad, world:
+    ``R1 = exp(rotation) R0``) over ``duration`` s, sampled every ``dt``, then ``hold`` s at rest; from
+    ``start_pose`` (position, rotation of C) or the object's pose at the system's initial joint positions.
+
+    Raises:
+        TrajectoryError: a non-finite value, ``duration`` or ``dt`` not > 0, ``hold`` < 0, or motion out of a
+            planar system's plane (z, rotation about x or y).
+    """
+    from coop_dynamics.model.kinematics import object_pose
+
+    d, rot = np.asarray(displacement, dtype=float).reshape(3), np.asarray(rotation, dtype=float).reshape(3)
+    if not (np.all(np.isfinite(d)) and np.all(np.isfinite(rot))):
+        raise TrajectoryError(f"the move must be finite, got displacement {d.tolist()}, rotation {rot.tolist()}")
+    if not (np.isfinite(hold) and hold >= 0.0):
+        raise TrajectoryError(f"hold must be a finite number >= 0 s, got {hold!r}")
+    if not (np.isfinite(duration) and np.isfinite(dt)):
+        raise TrajectoryError("duration and dt must be finite")
+    if system.workspace == "planar" and (d[2] != 0.0 or rot[0] != 0.0 or rot[1] != 0.0):
+        raise TrajectoryError(f"{system.name} moves in a plane (x, y, rotation about z): the z displacement and the "
+                              f"rotation about x and y must be 0, got {d.tolist()}, {rot.tolist()}")
+    p0, r0 = object_pose(system, system.initial_positions) if start_pose is None else start_pose
+    return quintic_path(p0, r0, p0 + d, rotation_exp(rot) @ r0, float(duration), float(dt), hold=float(hold))
+
+
+def pose_path(t: np.ndarray, position: np.ndarray, rotation: np.ndarray) -> ObjectPath:
+    """The :class:`ObjectPath` of poses only (e.g. a pose CSV): twists and accelerations by :func:`path_rates`."""
+    vel, acc = path_rates(t, position, rotation)
+    return ObjectPath(np.asarray(t, dtype=float), np.asarray(position, dtype=float), np.asarray(rotation, dtype=float),
+                      vel, acc)
+
+
 def object_path_from_joints(system: System, traj: Trajectory) -> ObjectPath:
     """The object's motion implied by a joint trajectory (through arm 1, eq. 13)."""
     from coop_dynamics.dynamics.closed_chain import chain_terms

@@ -1,7 +1,8 @@
 """CSV files of joint trajectories and torques (architecture.md contract).
 
 Trajectory files: columns ``t``, ``q.<joint>`` for every joint (config order, arms in order),
-then ``dq.<joint>``, then ``ddq.<joint>``. Torque files: ``t``, ``tau.<joint>``.
+then ``dq.<joint>``, then ``ddq.<joint>``. Torque files: ``t``, ``tau.<joint>``. Object pose paths
+(``coop-dynamics ik --path``): ``t, x, y, z, qx, qy, qz, qw`` of the object's centre C, world frame.
 Radians (relative joint angles), seconds, newton-metres. A UTF-8 byte-order mark is ignored;
 files over :data:`MAX_CSV_ROWS` rows or :data:`MAX_CSV_BYTES` bytes are refused. Files are
 written whole or not at all (:mod:`coop_dynamics.io.atomic`), and never with a non-finite value.
@@ -124,3 +125,37 @@ def read_torques(path: str | Path, joint_names: Sequence[str]) -> tuple[np.ndarr
     t = data[:, index["t"]]
     tau = np.column_stack([data[:, index[f"tau.{j}"]] for j in joint_names])
     return t, tau
+
+
+#: the columns of an object pose path: time, position of C (m), orientation quaternion (x, y, z, w), world frame
+POSE_PATH_HEADER = ("t", "x", "y", "z", "qx", "qy", "qz", "qw")
+
+
+def read_pose_path(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Read an object pose path ``t, x, y, z, qx, qy, qz, qw`` (columns by name) -> ``(t, position, rotation)``.
+
+    Raises:
+        TrajectoryError: a missing column (named), fewer than two rows, time not increasing, or a quaternion
+            that is not of unit length (to 1e-6; the row named).
+    """
+    from coop_dynamics.model.rotations import quaternion_to_matrix
+
+    header, data = _read(path)
+    index = {h: i for i, h in enumerate(header)}
+    for key in POSE_PATH_HEADER:
+        if key not in index:
+            raise TrajectoryError(f"{path}: missing column {key!r} (a pose path has {', '.join(POSE_PATH_HEADER)})")
+    cols = {key: data[:, index[key]] for key in POSE_PATH_HEADER}
+    t = cols["t"]
+    if len(t) < 2:
+        raise TrajectoryError(f"{path}: a pose path needs at least two rows")
+    if not np.all(np.diff(t) > 0):
+        k = int(np.argmin(np.diff(t) > 0)) + 1
+        raise TrajectoryError(f"{path}: time must increase (row {k + 1})")
+    quat = np.column_stack([cols[k] for k in ("qx", "qy", "qz", "qw")])
+    norm = np.linalg.norm(quat, axis=1)
+    if not np.all(np.abs(norm - 1.0) <= 1e-6):
+        row = int(np.argmax(np.abs(norm - 1.0) > 1e-6))
+        raise TrajectoryError(f"{path}: row {row + 1}: the quaternion (qx, qy, qz, qw) has length {norm[row]:.6g}, "
+                              "not 1")
+    return t, np.column_stack([cols["x"], cols["y"], cols["z"]]), quaternion_to_matrix(quat)
