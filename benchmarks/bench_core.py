@@ -165,6 +165,22 @@ def bench_system(name: str, args, rows: list[dict]) -> dict:
         row(f"inverse dynamics of the {n_t}-sample trajectory, {method}", t_ours, t_anchor, ratio,
             "anchor/ours >= 10", ratio >= 10, "anchor: per-sample loop")
 
+    # -- closed-chain IK of the whole path (issue 20: <= 10x the batch ID per sample, and absolute per-sample goals)
+    from coop_dynamics.dynamics.inverse_kinematics import closed_chain_ik_reference
+
+    q_start = q[0]
+    back = closed_chain_ik(system, path, q_start)
+    assert rel_err(back.q, q) < 1e-9, (name, rel_err(back.q, q))  # the path's own joints, back
+    t_ik, t_id = best_of([lambda: closed_chain_ik(system, path, q_start),
+                          lambda: inverse_dynamics(system, q, dq, ddq, "zero_internal")], traj_rounds)
+    ik_goal = 10e-6 if system.workspace == "planar" else 20e-6
+    few = type(path)(path.t[:50], path.position[:50], path.rotation[:50], path.velocity[:50], path.acceleration[:50])
+    t_ref = min(best_of([lambda: closed_chain_ik_reference(system, few, q_start)], 1)) / 50
+    row(f"closed-chain IK per sample ({n_t} samples)", t_ik / n_t, t_id / n_t, t_ik / t_id,
+        f"IK/ID per sample <= 10 and IK <= {ik_goal * 1e6:.0f} µs", t_ik / t_id <= 10 and t_ik / n_t <= ik_goal,
+        f"anchor column: our batch inverse dynamics per sample (zero_internal) in the same rounds; the numpy "
+        f"reference {t_ref * 1e6:.0f} µs per sample ({t_ref * n_t / t_ik:.0f}x)")
+
     # -- exact DLCC
     solves = [0]
 
