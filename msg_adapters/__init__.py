@@ -46,6 +46,7 @@ from msg_adapters.trajectory import (
     reference_from_msg,
     reference_msg,
 )
+from msg_adapters.reference_cdr import reference_from_cdr
 from msg_adapters.wrench import StampedWrench, wrench_from_msg, wrench_stamped_msg
 
 __all__ = [
@@ -80,6 +81,7 @@ __all__ = [
     "joint_trajectory_msg",
     "odometry_from_msg",
     "odometry_msg",
+    "reference_from_cdr",
     "reference_from_msg",
     "reference_msg",
     "status_values",

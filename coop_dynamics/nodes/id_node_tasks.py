@@ -25,7 +25,7 @@ from coop_dynamics.control.jobs import JobError, ik_job
 from coop_dynamics.errors import CoopDynamicsError
 from coop_dynamics.control.reference_schedule import (MAX_REFERENCE_POINTS, ReferenceRefused, accepted_reference,
                                                       checked_reference, object_path_of)
-from msg_adapters import InvalidReference, diagnostic_array, diagnostic_status, reference_from_msg
+from msg_adapters import InvalidReference, diagnostic_array, diagnostic_status, reference_from_cdr, reference_from_msg
 
 NODE_NAME = 'id_node'
 #: capacity queries waiting at most; beyond it a query is answered "busy" at once
@@ -41,14 +41,22 @@ def reference_job(raw: bytes, system: Any, q_start: np.ndarray, max_condition: f
 
     A setpoint's pose, like every point of a trajectory, must be reachable, so an unreachable
     reference is refused up front."""
-    msg = deserialize_message(raw, MultiDOFJointTrajectory)
-    if msg.header.frame_id != world_frame:
-        return 'refused', 'header.frame_id', (f'frame {msg.header.frame_id!r}: references are given in the world '
+    try:  # the common layout read as arrays (10 001 points: 36 ms, not 0.9 s of message objects)
+        fast = reference_from_cdr(raw, MAX_REFERENCE_POINTS)
+    except InvalidReference as exc:
+        return 'refused', exc.field, str(exc)
+    if fast is None:
+        msg = deserialize_message(raw, MultiDOFJointTrajectory)
+        frame = msg.header.frame_id
+        if len(msg.points) > MAX_REFERENCE_POINTS:
+            return 'refused', 'points', f'{len(msg.points)} points: more than {MAX_REFERENCE_POINTS}'
+    else:
+        frame = fast.frame_id
+    if frame != world_frame:
+        return 'refused', 'header.frame_id', (f'frame {frame!r}: references are given in the world '
                                               f'frame {world_frame!r} (parameter world_frame)')
-    if len(msg.points) > MAX_REFERENCE_POINTS:
-        return 'refused', 'points', f'{len(msg.points)} points: more than {MAX_REFERENCE_POINTS}'
     try:
-        ref = checked_reference(reference_from_msg(msg), system)
+        ref = checked_reference(fast if fast is not None else reference_from_msg(msg), system)
     except (InvalidReference, ReferenceRefused) as exc:
         return 'refused', exc.field, str(exc)
     try:
