@@ -252,6 +252,21 @@ class ObjectReference:
         basis.setflags(write=False)
         put(self, "_basis", basis)
 
+    # The sampling tables are Python lists (scalar access per control message); pickled as such a 10 001-point
+    # reference is 11 MB and ~10 ms of GIL to unpickle where id_node's worker hands it back. As arrays: 2 MB,
+    # ~1 ms, and tolist() restores the lists in well under a millisecond.
+    _LISTS = ("_tl", "_dt", "_omega", "_sin_omega")
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = dict(self.__dict__)
+        for name in self._LISTS:
+            state[name] = np.asarray(state[name], dtype=np.float64)
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        for name, value in state.items():
+            object.__setattr__(self, name, value.tolist() if name in self._LISTS else value)
+
     # ------------------------------------------------------------------ queries
     def __len__(self) -> int:
         return int(self.t.size)

@@ -94,3 +94,19 @@ def test_too_many_points_are_refused_before_any_array():
     with pytest.raises(InvalidReference, match="12 points: more than 10") as info:
         reference_from_cdr(serialize_message(_message(12)), max_points=10)
     assert info.value.field == "points"
+
+
+def test_a_reference_pickles_compactly_and_samples_the_same():
+    """What id_node's worker hands back: the sampling tables travel as arrays (not 10 001 Python floats each)
+    and come back as lists; every sample equal."""
+    import pickle
+
+    ref = reference_from_msg(_message(2000, seed=3))
+    raw = pickle.dumps(ref)
+    back = pickle.loads(raw)
+    assert isinstance(back._tl, list) and isinstance(back._omega, list)
+    assert len(raw) < 1.2 * sum(a.nbytes for a in (ref._basis, ref.position, ref.quaternion)) + 20 * 8 * 2000
+    ts = np.linspace(ref.t[0] - 0.1, ref.t[-1] + 0.1, 517)
+    np.testing.assert_array_equal(back.sample(ts).vector, ref.sample(ts).vector)
+    for tq in ts[::37]:
+        np.testing.assert_array_equal(back.sample(float(tq)).vector, ref.sample(float(tq)).vector)
