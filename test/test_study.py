@@ -18,7 +18,7 @@ import pytest
 from core_fixtures import REPO_ROOT, paper_system
 from coop_dynamics.errors import ConfigError, CoopDynamicsError
 from coop_dynamics.io.study_store import StudyStore, read_rows, without_timing
-from coop_dynamics.load.study import COLUMNS, expand_tasks, guided_batches, parse_spec, run_task
+from coop_dynamics.load.study import COLUMNS, expand_tasks, parse_spec, run_task
 
 SPEC = {
     "name": "test",
@@ -70,14 +70,31 @@ def test_spec_errors_name_the_key():
     assert spec(goals={"list": [{"displacement": [0, -0.01, 0]}]}).goals == [(0.0, -0.01, 0.0, 0.0, 0.0, 0.0)]
 
 
+def _planner(tasks, s_per_sample, target_s, per_worker=2):
+    from coop_dynamics.cli.study_dask import BatchPlanner
+
+    p = BatchPlanner(tasks, dt=0.05, target_s=target_s, per_worker=per_worker)
+    p.observe(tasks[:1], s_per_sample * (tasks[0].duration / 0.05 + 1))
+    return p
+
+
 def test_tasks_and_batches():
+    from coop_dynamics.cli.study_dask import BatchPlanner
+
     tasks = expand_tasks(spec(), paper_system())
     assert [t.task_id for t in tasks] == list(range(12))
     assert tasks[0].duration == 0.5 and tasks[6].duration == 1.0
-    batches = guided_batches(tasks, workers=2, per_worker=1)
-    assert [t for b in batches for t in b] == tasks
-    sizes = [len(b) for b in batches]
-    assert sizes == sorted(sizes, reverse=True) and sizes[-1] == 1 and sizes[0] > 1
+    many = sorted(tasks * 50, key=lambda t: -t.duration)  # 300 moves of 1 s (21 samples), 300 of 0.5 s (11)
+    assert len(BatchPlanner(many, 0.05).next_batch(2)) == 1  # nothing measured yet: one task
+    p = _planner(many, 1e-3, target_s=1.0)  # 1 ms per sample: 21 ms a 1 s move, 9.6 s of work in all
+    sizes = []
+    while p:
+        sizes.append(len(p.next_batch(2)))
+    assert sizes[0] == 47  # 1 s of measured work (47 x 21 ms), the target
+    assert sizes[-1] == 1 and sum(sizes) == 600 and max(sizes[len(sizes) // 2:]) < 47  # shrinking at the end
+    # planned from the worker count given: the work left over 2 batches per worker, when below the target
+    assert len(_planner(many, 1e-3, target_s=1.0).next_batch(40)) == 5  # 9.6 s / 80 = 0.12 s: 5 x 21 ms
+    assert len(_planner(many, 1e-3, target_s=1.0).next_batch(1000)) == 1
 
 
 def test_unreachable_goal_is_a_row_with_its_reason(serial_rows):
@@ -142,33 +159,29 @@ def test_worker_killed_mid_study_loses_only_in_flight_tasks(cluster, serial_rows
     assert without_timing(read_rows(tmp_path / "results.csv")) == without_timing(serial_rows)
 
 
-def test_interrupted_study_resumes_without_recomputing(serial_rows, tmp_path, monkeypatch):
-    import coop_dynamics.cli.study as cli_study
+def test_interrupted_study_resumes_without_recomputing(serial_rows, tmp_path):
+    from coop_dynamics.cli.study import run_study
 
-    real = cli_study.run_batch
     calls = []
 
-    def interrupted(system, spec_, batch):
-        calls.append([t.task_id for t in batch])
-        if len(calls) == 3:
+    def interrupted(system, spec_, task):
+        calls.append(task.task_id)
+        if len(calls) == 5:
             raise KeyboardInterrupt  # Ctrl-C in the middle of the third batch
-        return real(system, spec_, batch)
+        return run_task(system, spec_, task)
 
-    monkeypatch.setattr(cli_study, "run_batch", interrupted)
     with pytest.raises(KeyboardInterrupt):
-        cli_study.run_study(spec(), tmp_path, workers=0, batch_size=2, progress=False, figures=False)
+        run_study(spec(), tmp_path, workers=0, batch_size=2, progress=False, figures=False, task_fn=interrupted)
     done = {r["task_id"] for r in StudyStore(tmp_path).rows()}
     assert done == {6, 7, 8, 9}  # the two finished batches: longest tasks (1 s moves) first
     assert not (tmp_path / "results.csv").exists()
     with pytest.raises(CoopDynamicsError, match="--resume"):
-        cli_study.run_study(spec(), tmp_path, workers=0, progress=False, figures=False)
-    with pytest.raises(CoopDynamicsError, match="another study"):
-        cli_study.run_study(spec(durations=[0.5]), tmp_path, workers=0, resume=True, progress=False, figures=False)
-    monkeypatch.setattr(cli_study, "run_batch", real)
-    calls.clear()
+        run_study(spec(), tmp_path, workers=0, progress=False, figures=False)
+    with pytest.raises(CoopDynamicsError, match="another study: spec changed"):
+        run_study(spec(durations=[0.5]), tmp_path, workers=0, resume=True, progress=False, figures=False)
     seen = []
-    monkeypatch.setattr(cli_study, "run_batch", lambda s, sp, b: (seen.extend(t.task_id for t in b), real(s, sp, b))[1])
-    summary = cli_study.run_study(spec(), tmp_path, workers=0, resume=True, progress=False, figures=False)
+    summary = run_study(spec(), tmp_path, workers=0, resume=True, progress=False, figures=False,
+                        task_fn=lambda s, sp, t: (seen.append(t.task_id), run_task(s, sp, t))[1])
     assert summary["skipped"] == 4 and summary["computed"] == 8
     assert sorted(seen) == [0, 1, 2, 3, 4, 5, 10, 11]
     assert without_timing(read_rows(tmp_path / "results.csv")) == without_timing(serial_rows)

@@ -134,3 +134,11 @@ def plot_capacity_vs_duration(rows: Sequence[dict[str, Any]], out: Path, title: 
     fig.savefig(path, dpi=80)
     plt.close(fig)
     return path
+
+
+def plot_study(rows: Sequence[dict[str, Any]], out: Path, spec: Any) -> list[Path]:
+    """Every figure of a study's table into ``out`` (created): the maps and the capacity vs duration."""
+    out.mkdir(parents=True, exist_ok=True)
+    written = plot_capacity_map(rows, out, spec.name)
+    curve = plot_capacity_vs_duration(rows, out, spec.name, spec.references)
+    return written + ([curve] if curve is not None else [])

@@ -18,11 +18,10 @@ serially, on a local cluster or on a remote one.
 """
 from __future__ import annotations
 
-import hashlib
 import itertools
-import json
+import math
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -37,12 +36,20 @@ STUDY_METHODS = ("zero_internal", "optimal", "bounded", "best")
 #: the goal axes: displacement of C (m) and rotation vector (rad), world frame
 GOAL_AXES = ("dx", "dy", "dz", "rx", "ry", "rz")
 #: columns of the result table, in order: the inputs, then the outputs
-INPUT_COLUMNS = ("task_id", "motion", *GOAL_AXES, "duration_s", "dt_s", "payload", "weights", "method", "split")
+INPUT_COLUMNS = ("task_id", "motion", *GOAL_AXES, "duration_s", "dt_s", "payload", "weights", "target_kg", "method",
+                 "split")
 OUTPUT_COLUMNS = ("capacity_kg", "feasible", "limiting_joint", "limiting_time_s", "limiting_bound", "minimum_kg",
                   "samples", "reason", "ik_time_s", "compute_time_s")
 COLUMNS = INPUT_COLUMNS + OUTPUT_COLUMNS
 #: columns that measure the run, not the result (left out when two runs are compared)
 TIMING_COLUMNS = ("ik_time_s", "compute_time_s")
+#: most tasks a spec may expand to, most values of one axis, most samples (duration / dt + 1) of one task
+MAX_TASKS = 1_000_000
+MAX_AXIS_VALUES = 1_000_000
+MAX_SAMPLES = 200_000
+#: largest estimated memory of a study's tasks and rows in the driver (bytes), and the estimate's terms
+MAX_MEMORY_BYTES = 4 << 30
+TASK_BYTES, ROW_BYTES = 700, 2500
 
 
 @dataclass(frozen=True)
@@ -55,6 +62,7 @@ class StudyTask:
     payload: str
     weights_label: str
     weights: tuple[float, ...] | None
+    target_kg: float = math.nan  # search: fastest: the payload the duration is searched for
 
 
 @dataclass
@@ -70,19 +78,21 @@ class StudySpec:
     dt: float = 0.01
     payloads: list[str] = field(default_factory=lambda: ["object"])
     methods: list[tuple[str, str]] = field(default_factory=lambda: [("zero_internal", "equal"), ("optimal", "")])
-    weights: dict[str, tuple[float, ...] | None] = field(default_factory=lambda: {"equal": None})
+    weights: dict[str, tuple[float, ...] | str | None] = field(default_factory=lambda: {"equal": None})
     force_bound: float | None = None
     moment_bound: float | None = None
     batch_size: int | None = None
     name: str = "study"
     references: dict[str, float] = field(default_factory=dict)  # horizontal lines on the figures (label -> kg)
+    levels: list[float] = field(default_factory=list)  # iso-capacity lines on the maps (kg)
+    task_timeout_s: float | None = None  # a task running longer is a failed row (timeout)
+    search: dict[str, Any] = field(default_factory=dict)  # see coop_dynamics.load.study_search
 
     def fingerprint(self) -> str:
-        """A hash of everything that decides the results (what ``--resume`` checks)."""
-        d = asdict(self)
-        for key in ("batch_size", "name", "references"):  # presentation and scheduling only
-            d.pop(key)
-        return hashlib.sha256(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()[:16]
+        """One hash of everything that decides the results: code, kernel, config and URDF contents, spec."""
+        from coop_dynamics.load.study_identity import combined, study_identity
+
+        return combined(study_identity(self))
 
 
 def _axis_values(r: Reader, key: str) -> list[float]:
@@ -91,12 +101,16 @@ def _axis_values(r: Reader, key: str) -> list[float]:
     if isinstance(value, (int, float)) and not isinstance(value, bool):
         return [r.number(key)]
     if isinstance(value, list):
+        if len(value) > MAX_AXIS_VALUES:
+            raise r.error(f"has {len(value)} values; at most {MAX_AXIS_VALUES}", key)
         return [float(x) for x in r.vector(key, None)]
     c = r.child(key)
     c.check_keys(("from", "to", "num"))
     num = c.get("num")
     if isinstance(num, bool) or not isinstance(num, int) or num < 1:
         raise c.error(f"must be an integer >= 1, got {num!r}", "num")
+    if num > MAX_AXIS_VALUES:
+        raise c.error(f"is {num}; at most {MAX_AXIS_VALUES} values per axis", "num")
     return [round(float(x), 12) for x in np.linspace(c.number("from"), c.number("to"), num)]
 
 
@@ -118,7 +132,8 @@ def parse_spec(data: Any, source: str | None = None, base_dir: Path | None = Non
 
     r = Reader(data, "", source)
     r.check_keys(("config", "name", "motion", "start", "goals", "durations", "dt", "payloads", "methods",
-                  "zero_internal_splits", "weights", "force_bound", "moment_bound", "batch_size", "references"))
+                  "zero_internal_splits", "weights", "force_bound", "moment_bound", "batch_size", "references",
+                  "levels", "task_timeout_s", "search"))
     config = r.string("config")
     if base_dir is not None and not Path(config).is_absolute():
         config = str((base_dir / config).resolve())
@@ -128,8 +143,6 @@ def parse_spec(data: Any, source: str | None = None, base_dir: Path | None = Non
         s.check_keys(("position", "rotation"))
         spec.start_position = tuple(s.vector("position", 3)) if s.has("position") else None
         spec.start_rotation = tuple(s.vector("rotation", 3)) if s.has("rotation") else None
-    if r.has("goals"):
-        spec.goals = _read_goals(r.child("goals"))
     if r.has("durations"):
         spec.durations = _axis_values(r, "durations")
         if min(spec.durations) <= 0:
@@ -142,7 +155,7 @@ def parse_spec(data: Any, source: str | None = None, base_dir: Path | None = Non
     if r.has("weights"):
         w = r.child("weights")
         w.require_mapping()
-        spec.weights = {str(k): (None if w.data[k] is None else tuple(w.vector(str(k), None))) for k in w.data}
+        spec.weights = {str(k): _weights_entry(w, str(k)) for k in w.data}
         if not spec.weights:
             raise r.error("must name at least one set of weights (e.g. {equal: null})", "weights")
     for key in ("force_bound", "moment_bound"):
@@ -157,7 +170,60 @@ def parse_spec(data: Any, source: str | None = None, base_dir: Path | None = Non
         ref = r.child("references")
         ref.require_mapping()
         spec.references = {str(k): ref.number(str(k)) for k in ref.data}
+    if r.has("levels"):
+        spec.levels = [float(x) for x in r.vector("levels", None)]
+    if r.has("task_timeout_s") and r.get("task_timeout_s") is not None:
+        spec.task_timeout_s = r.number("task_timeout_s", positive=True)
+    if r.has("search"):
+        from coop_dynamics.load.study_search import read_search
+
+        spec.search = read_search(r.child("search"))
+    if r.has("goals"):  # last: a grid's size is checked against the limits before it is built
+        spec.goals = _read_goals(r.child("goals"), spec)
+    check_limits(spec)
     return spec
+
+
+def _weights_entry(w: Reader, key: str) -> tuple[float, ...] | str | None:
+    """``null`` (equal), a list of numbers (one per joint) or a preset's name (``motor``)."""
+    from coop_dynamics.load.distribution import WEIGHT_PRESETS
+
+    value = w.data[key]
+    if value is None:
+        return None
+    if isinstance(value, str):
+        if value not in WEIGHT_PRESETS:
+            raise w.error(f"must be null, a list of weights or a preset ({', '.join(WEIGHT_PRESETS)}); got {value!r}",
+                          key)
+        return value
+    return tuple(w.vector(key, None))
+
+
+def task_count(spec: StudySpec, n_goals: int | None = None) -> int:
+    """How many tasks the spec expands to (without expanding it), with ``n_goals`` goals if given."""
+    goals = (len(spec.goals) if n_goals is None else n_goals) if spec.motion == "quintic" else 1
+    if spec.search.get("kind") == "fastest":
+        return len(spec.weights) * len(spec.payloads) * len(spec.search["payload_kg"]) * goals
+    return len(spec.weights) * len(spec.payloads) * len(spec.durations) * goals
+
+
+def check_limits(spec: StudySpec, n_goals: int | None = None) -> None:
+    """Refuse, before any work, a spec beyond the task, sample or memory limits (module constants).
+
+    Raises:
+        ConfigError: naming the limit and the spec's value.
+    """
+    n = task_count(spec, n_goals)
+    if n > MAX_TASKS:
+        raise ConfigError("goals", f"the spec expands to {n} tasks; at most {MAX_TASKS}")
+    longest = max(spec.durations + [float(spec.search.get("max_duration_s", 0.0))])
+    samples = longest / spec.dt + 1
+    if samples > MAX_SAMPLES:
+        raise ConfigError("dt", f"a {longest:g} s task at dt {spec.dt:g} s has {samples:.0f} samples; at most {MAX_SAMPLES}")
+    estimate = n * (TASK_BYTES + ROW_BYTES * len(spec.methods))
+    if estimate > MAX_MEMORY_BYTES:
+        raise ConfigError("goals", f"{n} tasks x {len(spec.methods)} methods need about {estimate / 2**30:.1f} GiB "
+                          f"in the driver; at most {MAX_MEMORY_BYTES / 2**30:.0f} GiB")
 
 
 def _string_list(r: Reader, key: str, choices: Sequence[str], default: list[str]) -> list[str]:
@@ -171,18 +237,25 @@ def _string_list(r: Reader, key: str, choices: Sequence[str], default: list[str]
     return list(dict.fromkeys(items))
 
 
-def _read_goals(g: Reader) -> list[tuple[float, ...]]:
+def _read_goals(g: Reader, spec: StudySpec) -> list[tuple[float, ...]]:
     g.require_mapping()
-    if len(g.data) != 1 or next(iter(g.data)) not in ("grid", "list"):
-        raise g.error("must be {grid: {dx: ..., ...}} or {list: [{displacement: [...], rotation: [...]}, ...]}")
+    if len(g.data) != 1 or next(iter(g.data)) not in ("grid", "list", "sobol"):
+        raise g.error("must be {grid: {dx: ..., ...}}, {list: [{displacement: [...], rotation: [...]}, ...]} "
+                      "or {sobol: {n: ..., dx: {from: ..., to: ...}, ...}}")
+    if "sobol" in g.data:
+        from coop_dynamics.load.study_search import sobol_goals
+
+        return sobol_goals(g.child("sobol"), GOAL_AXES)
     if "grid" in g.data:
         grid = g.child("grid")
         grid.check_keys(GOAL_AXES)
         axes = [_axis_values(grid, a) if grid.has(a) else [0.0] for a in GOAL_AXES]
+        check_limits(spec, math.prod(len(a) for a in axes))
         return [tuple(p) for p in itertools.product(*axes)]
     items = g.get("list")
     if not isinstance(items, list) or not items:
         raise g.error("must be a non-empty list", "list")
+    check_limits(spec, len(items))
     lst = g.child("list")
     out = []
     for k in range(len(items)):
@@ -200,15 +273,26 @@ def expand_tasks(spec: StudySpec, system: System | None = None) -> list[StudyTas
     """
     from coop_dynamics.load.distribution import validate_weights
 
-    if system is not None:
-        for label, w in spec.weights.items():
-            if w is not None:
-                try:
-                    validate_weights(system, w)
-                except ValueError as exc:
-                    raise ConfigError(f"weights.{label}", str(exc)) from None
+    from coop_dynamics.load.distribution import preset_weights
+
+    weights: dict[str, tuple[float, ...] | None] = {}
+    for label, w in spec.weights.items():
+        if isinstance(w, str):
+            if system is None:
+                raise ConfigError(f"weights.{label}", f"the preset {w!r} needs the system")
+            w = tuple(float(x) for x in preset_weights(system, w))
+        if w is not None and system is not None:
+            try:
+                validate_weights(system, w)
+            except ValueError as exc:
+                raise ConfigError(f"weights.{label}", str(exc)) from None
+        weights[label] = w
     goals = spec.goals if spec.motion == "quintic" else [(0.0,) * 6]
-    combos = itertools.product(spec.weights.items(), spec.payloads, spec.durations, goals)
+    if spec.search.get("kind") == "fastest":  # one task per payload level; its duration is searched
+        combos = itertools.product(weights.items(), spec.payloads, spec.search["payload_kg"], goals)
+        return [StudyTask(i, tuple(goal), float(spec.search["max_duration_s"]), pay, label, w, float(kg))
+                for i, ((label, w), pay, kg, goal) in enumerate(combos)]
+    combos = itertools.product(weights.items(), spec.payloads, spec.durations, goals)
     return [StudyTask(i, tuple(goal), float(dur), pay, label, w)
             for i, ((label, w), pay, dur, goal) in enumerate(combos)]
 
@@ -237,7 +321,8 @@ def task_trajectory(system: System, spec: StudySpec, task: StudyTask):
 def _base_row(spec: StudySpec, task: StudyTask) -> dict[str, Any]:
     row: dict[str, Any] = {"task_id": task.task_id, "motion": spec.motion}
     row.update(zip(GOAL_AXES, (float(x) for x in task.goal)))
-    row.update(duration_s=task.duration, dt_s=spec.dt, payload=task.payload, weights=task.weights_label)
+    row.update(duration_s=task.duration, dt_s=spec.dt, payload=task.payload, weights=task.weights_label,
+               target_kg=task.target_kg)
     return row
 
 
@@ -245,6 +330,16 @@ def _failure(row: dict[str, Any], reason: str) -> dict[str, Any]:
     row.update(capacity_kg=float("nan"), feasible=False, limiting_joint="", limiting_time_s=float("nan"),
                limiting_bound="", minimum_kg=float("nan"), reason=reason)
     return row
+
+
+def failure_rows(spec: StudySpec, task: StudyTask, reason: str) -> list[dict[str, Any]]:
+    """The rows of a task that gave no result (``worker died``, a timeout): ``feasible = False`` and ``reason``."""
+    base = _base_row(spec, task)
+    out = []
+    for method, split in spec.methods:
+        row = _failure(dict(base, method=method, split=split, samples=0, ik_time_s=0.0, compute_time_s=0.0), reason)
+        out.append({k: row[k] for k in COLUMNS})
+    return out
 
 
 def run_task(system: System, spec: StudySpec, task: StudyTask) -> list[dict[str, Any]]:
@@ -267,17 +362,23 @@ def run_task(system: System, spec: StudySpec, task: StudyTask) -> list[dict[str,
             _failure(row, ik_error)
         else:
             try:
-                if method == "best":
+                if spec.search.get("kind") == "fastest":
+                    from coop_dynamics.load.study_search import run_fastest
+
+                    run_fastest(system, spec, task, traj, method, split, row)
+                elif method == "best":
                     res = best_capacity(system, traj.t, traj.q, traj.dq, traj.ddq, task.payload,
                                         spec.force_bound, spec.moment_bound)
                 else:
                     res = load_capacity(system, traj.t, traj.q, traj.dq, traj.ddq, method, task.weights, task.payload,
                                         internal_force_bound=spec.force_bound, internal_moment_bound=spec.moment_bound,
                                         split=split or None)
-                row.update(capacity_kg=float(res.capacity_kg), feasible=bool(res.feasible),
-                           limiting_joint=res.limiting_joint or "",
-                           limiting_time_s=float("nan") if res.limiting_time_s is None else float(res.limiting_time_s),
-                           limiting_bound=res.limiting_bound or "", minimum_kg=float(res.minimum_kg), reason=res.reason)
+                if spec.search.get("kind") != "fastest":
+                    row.update(capacity_kg=float(res.capacity_kg), feasible=bool(res.feasible),
+                               limiting_joint=res.limiting_joint or "",
+                               limiting_time_s=math.nan if res.limiting_time_s is None else float(res.limiting_time_s),
+                               limiting_bound=res.limiting_bound or "", minimum_kg=float(res.minimum_kg),
+                               reason=res.reason)
             except Exception as exc:  # e.g. a singular G^T Q G: a row with its reason
                 _failure(row, f"capacity: {type(exc).__name__}: {exc}")
         row["compute_time_s"] = time.perf_counter() - t0
@@ -290,23 +391,4 @@ def run_batch(system: System, spec: StudySpec, tasks: Sequence[StudyTask]) -> li
     out: list[dict[str, Any]] = []
     for task in tasks:
         out.extend(run_task(system, spec, task))
-    return out
-
-
-def guided_batches(tasks: Sequence[StudyTask], workers: int, per_worker: int = 4,
-                   largest: int = 64) -> list[list[StudyTask]]:
-    """Tasks in batches that shrink as the study goes (guided self-scheduling).
-
-    Each batch takes ``remaining / (workers * per_worker)`` tasks (at most ``largest``, at least
-    one): the first batches are large (few scheduler round trips: Dask's few ms per batch stay far
-    below 5 % of the 0.05-1 s each task computes), the last ones single tasks, so the workers
-    finish together (a fixed size leaves up to one batch of imbalance at the end) and a dead
-    worker loses little.
-    """
-    out: list[list[StudyTask]] = []
-    i, n = 0, len(tasks)
-    while i < n:
-        size = max(1, min(largest, (n - i) // max(1, workers * per_worker)))
-        out.append(list(tasks[i:i + size]))
-        i += size
     return out
