@@ -95,9 +95,10 @@ setup(
         'mcap-ros2-support',
         'rosbags',
     ],
-    # `coop-dynamics study` runs on Dask (coop_dynamics/cli/study.py; a clear error without it):
-    # pip install 'coop_dynamics[study]'. Pinned as in requirements/test.txt.
-    extras_require={'study': ['dask==2026.8.0', 'distributed==2026.8.0']},
+    # `coop-dynamics study` runs on Dask (coop_dynamics/cli/study.py; a clear error without it), with
+    # its dashboard (bokeh) and --format parquet (pyarrow): pip install 'coop_dynamics[study]'.
+    # Pinned as in requirements/test.txt.
+    extras_require={'study': ['dask==2026.8.0', 'distributed==2026.8.0', 'bokeh==3.9.0', 'pyarrow==26.0.1']},
     zip_safe=False,
     maintainer='coop_dynamics developers',
     maintainer_email='coop_dynamics@example.invalid',

@@ -35,6 +35,10 @@ from coop_dynamics.load.report import capacity_report
 def _parse_weights(text: str | None, system: System) -> np.ndarray | None:
     if text is None:
         return None
+    from coop_dynamics.load.distribution import WEIGHT_PRESETS, preset_weights
+
+    if text.strip() in WEIGHT_PRESETS:  # e.g. motor: Q = diag(1 / stall_torque^2)
+        return preset_weights(system, text.strip())
     try:
         vals = [float(x) for x in text.split(",") if x.strip()]
     except ValueError:
@@ -254,7 +258,8 @@ def build_parser() -> argparse.ArgumentParser:
                         help="bounded/best: largest internal force per component, N (default unbounded)")
         sp.add_argument("--moment-bound", type=float, default=None,
                         help="bounded/best: largest internal moment per component, N m (default unbounded)")
-        sp.add_argument("--weights", help="joint weights for optimal, comma-separated (one per joint)")
+        sp.add_argument("--weights", help="joint weights for optimal, comma-separated (one per joint), "
+                        "or the preset motor: Q = diag(1/stall torque^2)")
         sp.add_argument("--loop-tolerance", type=float, default=1e-6, help="accepted loop-closure error (m/rad)")
         sp.add_argument("--split", choices=SPLITS, default="equal",
                         help="zero_internal's right inverse of W: equal (the paper's eq. 8, default) or "

@@ -57,8 +57,9 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
                   '(min 1/2 tau^T Q tau, eqs. 31-35), zero_internal_inertial (inertia-weighted split), '
                   'bounded (optimal within the motor envelopes)', ' | '.join(METHODS)),
     ParameterSpec('joint_weights', lambda s: [1.0] * s.dof,
-                  'diagonal of Q for optimal and bounded, one per joint (config order); only the ratios matter',
-                  'N numbers', dynamic_typing=True, range=Range(MIN_WEIGHT, MAX_WEIGHT)),
+                  'diagonal of Q for optimal and bounded, one per joint (config order); only the ratios matter; '
+                  'or the preset motor: Q = diag(1 / stall_torque^2)',
+                  'N numbers | motor', dynamic_typing=True, range=Range(MIN_WEIGHT, MAX_WEIGHT)),
     ParameterSpec('kp', lambda s: DEFAULT_KP,
                   'task-space stiffness 1/s^2 (x, y, z, rx, ry, rz, world axes); 0 = feed-forward',
                   'one number or 6 numbers', dynamic_typing=True, range=Range(0.0, MAX_KP)),
@@ -189,7 +190,12 @@ def validate_settings(controller: Controller, values: dict[str, Any]) -> Setting
     max_cond = in_range('max_condition', values['max_condition'])
     kp = each_in_range('kp', values['kp'])
     kd = each_in_range('kd', values['kd'])
-    weights = each_in_range('joint_weights', values['joint_weights'])  # (only their ratios matter)
+    weights = values['joint_weights']
+    if isinstance(weights, str):  # a preset: 'motor', Q = diag(1 / stall_torque^2)
+        from coop_dynamics.load.distribution import preset_weights
+
+        weights = preset_weights(controller.system, weights).tolist()
+    weights = each_in_range('joint_weights', weights)  # (only their ratios matter)
     if not isinstance(weights, list):
         weights = [weights]
     torque_ratio = in_range('max_torque_ratio', values['max_torque_ratio'])

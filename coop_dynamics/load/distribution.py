@@ -105,6 +105,25 @@ def validate_weights(system: System, weights: Sequence[float] | np.ndarray | Non
     return w
 
 
+#: named joint weights of the optimal distribution (beyond the paper): ``motor`` is Q = diag(1 / tau_s^2)
+WEIGHT_PRESETS = ("motor",)
+
+
+def preset_weights(system: System, name: str) -> np.ndarray:
+    """The joint weights a preset names: ``motor``, Q = diag(1 / tau_s,i^2) (tau_s: each motor's stall torque).
+
+    With it, ``optimal`` minimises the sum of squared torques measured in each motor's own stall
+    torque, so a weak motor is spared as a strong one is used (equal weights load every joint
+    alike: on arms with uneven motors, worse than zero_internal).
+
+    Raises:
+        ValueError: an unknown preset name.
+    """
+    if name != "motor":
+        raise ValueError(f"joint weights preset {name!r} is unknown (presets: {', '.join(WEIGHT_PRESETS)})")
+    return 1.0 / np.square(np.asarray(system.stall_torques, dtype=float))
+
+
 def validate_shares(system: System, shares: Sequence[float] | None) -> np.ndarray | None:
     """Per-arm load shares (>= 0, summing to 1), or None for the paper's equal split."""
     if shares is None:
