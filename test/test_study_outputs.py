@@ -114,3 +114,64 @@ def test_motor_weights_preset_in_the_cli_the_study_and_the_node_parameters(tmp_p
     np.testing.assert_allclose(controller.weights, w)
     with pytest.raises(ValueError, match="preset 'strong' is unknown"):
         validate_settings(controller, {**values, "joint_weights": "strong"})
+
+
+def _synthetic_rows(nx, ny, payloads=("object",)):
+    """A capacity bowl: 8, 40 kg at the centre for the two methods, infeasible beyond 5 cm, no move at the centre."""
+    out, k = [], 0
+    for payload in payloads:
+        for dx in np.linspace(-0.04, 0.04, nx):
+            for dy in np.linspace(-0.04, 0.04, ny):
+                d = float(np.hypot(dx, dy))
+                for method, top in (("zero_internal", 8.0), ("optimal", 40.0)):
+                    cap = np.inf if d == 0 else (top * (1 - (d / 0.05) ** 2) if d < 0.05 else np.nan)
+                    out.append(dict(task_id=k, motion="quintic", dx=float(dx), dy=float(dy), dz=0.0, rx=0.0, ry=0.0,
+                                    rz=0.0, duration_s=2.0, payload=payload, weights="equal", method=method,
+                                    split="equal" if method == "zero_internal" else "", capacity_kg=cap,
+                                    feasible=bool(not np.isnan(cap))))
+                k += 1
+    return out
+
+
+@pytest.mark.parametrize("nx, ny", [(5, 5), (15, 15), (100, 50)])
+def test_maps_have_per_method_scales_cells_boundary_and_iso_capacity_lines(tmp_path, monkeypatch, nx, ny):
+    import matplotlib.figure
+    from matplotlib.collections import QuadMesh
+
+    from coop_dynamics.io.study_figures import plot_capacity_map
+
+    figs = []
+    real = matplotlib.figure.Figure.savefig
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", lambda self, *a, **k: (figs.append(self), real(self, *a, **k)))
+    rows = _synthetic_rows(nx, ny)
+    assert [p.name for p in plot_capacity_map(rows, tmp_path, "t", levels=[5.0])] == ["capacity_map_2s.png"]
+    (fig,) = figs
+    panels = [ax for ax in fig.axes if ax.get_title()]
+    assert [ax.get_title() for ax in panels] == ["zero_internal (equal)", "optimal"]
+    meshes = [next(c for c in ax.collections if isinstance(c, QuadMesh)) for ax in panels]
+    assert all(m.get_array().shape == (ny, nx) for m in meshes)  # cells, not a block of markers
+    tops = [max(r["capacity_kg"] for r in rows if r["method"] == m and np.isfinite(r["capacity_kg"]))
+            for m in ("zero_internal", "optimal")]
+    assert [m.norm.vmax for m in meshes] == pytest.approx(tops)  # each method its own colour scale
+    from matplotlib.contour import ContourSet
+
+    for k, ax in enumerate(panels):
+        contours = [list(c.levels) for c in ax.collections if isinstance(c, ContourSet)]
+        assert contours[0] == [0.5]  # the feasibility mask's boundary
+        if k == 0:  # 5 kg lies within zero_internal's 1.6-7.9 kg: its iso-capacity line
+            assert contours == [[0.5], [5.0]]
+        legend = [t.get_text() for t in ax.get_legend().get_texts()]
+        assert legend[0] == "feasibility boundary"
+    # a shared log scale, as an option: the same norm in every panel
+    figs.clear()
+    plot_capacity_map(rows, tmp_path, "t", scale="shared_log")
+    norms = {(m.norm.vmin, m.norm.vmax, type(m.norm).__name__) for ax in figs[0].axes for m in ax.collections
+             if isinstance(m, QuadMesh)}
+    assert len(norms) == 1 and next(iter(norms))[2] == "LogNorm"
+
+
+def test_every_payload_and_weights_set_gets_its_maps(tmp_path):
+    from coop_dynamics.io.study_figures import plot_capacity_map
+
+    names = [p.name for p in plot_capacity_map(_synthetic_rows(5, 5, ("object", "point")), tmp_path)]
+    assert names == ["capacity_map_2s_object_equal.png", "capacity_map_2s_point_equal.png"]

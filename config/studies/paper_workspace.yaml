@@ -16,3 +16,4 @@ dt: 0.02
 payloads: [object]
 methods: [zero_internal, optimal, best]
 weights: {equal: null}
+levels: [10, 50]           # iso-capacity lines on the maps (kg)

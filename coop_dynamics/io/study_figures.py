@@ -32,55 +32,118 @@ def varying_goal_axes(rows: Sequence[dict[str, Any]]) -> list[str]:
     return [a for a in GOAL_AXES if len({r[a] for r in rows}) > 1]
 
 
-def plot_capacity_map(rows: Sequence[dict[str, Any]], out: Path, title: str = "") -> list[Path]:
-    """One figure per move duration: the capacity at each goal, one panel per method.
+def _grid(x: np.ndarray, y: np.ndarray, c: np.ndarray):
+    """``(xs, ys, C)`` when the points are a full grid over their unique x and y values, else None."""
+    xs, ys = np.unique(x), np.unique(y)
+    if xs.size * ys.size != x.size or xs.size < 2 or ys.size < 2:
+        return None
+    grid = np.full((ys.size, xs.size), np.nan)
+    grid[np.searchsorted(ys, y), np.searchsorted(xs, x)] = c
+    return xs, ys, grid
+
+
+def _edges(v: np.ndarray) -> np.ndarray:
+    mid = 0.5 * (v[1:] + v[:-1])
+    return np.concatenate([[v[0] - (mid[0] - v[0])], mid, [v[-1] + (v[-1] - mid[-1])]])
+
+
+def _panel(ax, fig, x, y, c, norm, levels: Sequence[float], cmap) -> None:
+    """One method's map: cells (a grid) or points, the feasibility boundary and iso-capacity lines."""
+    from matplotlib.lines import Line2D
+
+    finite = np.isfinite(c)
+    g = _grid(x, y, np.where(np.isposinf(c), np.nan, c))
+    if g is not None:
+        xs, ys, grid = g
+        mesh = ax.pcolormesh(_edges(xs), _edges(ys), np.ma.masked_invalid(grid), cmap=cmap, norm=norm,
+                             shading="flat", rasterized=True)
+        feasible = _grid(x, y, (finite | np.isposinf(c)).astype(float))[2]
+        handles = []
+        if 0 < feasible.sum() < feasible.size:  # the feasibility boundary (a contour of the 0/1 mask)
+            ax.contour(xs, ys, feasible, levels=[0.5], colors="k", linewidths=1.2)
+            handles.append(Line2D([], [], color="k", lw=1.2, label="feasibility boundary"))
+        inside = [lv for lv in levels if np.nanmin(grid) < lv < np.nanmax(grid)] if np.any(np.isfinite(grid)) else []
+        if inside and min(grid.shape) >= 2:
+            cs = ax.contour(xs, ys, np.where(np.isfinite(grid), grid, np.nan), levels=sorted(inside),
+                            colors="w", linewidths=1.0, linestyles="--")
+            ax.clabel(cs, fmt=lambda v: f"{v:g} kg", fontsize=7)
+            handles.append(Line2D([], [], color="w", lw=1.0, ls="--", label="iso-capacity"))
+        if handles:
+            leg = ax.legend(handles=handles, fontsize=7, loc="lower right", framealpha=0.6)
+            leg.get_frame().set_facecolor("0.6")
+    else:  # scattered goals (a list, Sobol points): markers sized to the point density
+        size = float(np.clip(4000.0 / max(1, x.size), 4.0, 60.0))
+        mesh = ax.scatter(x[finite], y[finite], c=c[finite], cmap=cmap, norm=norm, s=size, marker="s", lw=0)
+        failed = ~finite & ~np.isposinf(c)
+        ax.scatter(x[failed], y[failed], marker="x", color="0.55", s=size * 0.6, lw=0.8)
+    unbounded = np.isposinf(c)
+    if unbounded.any() and unbounded.sum() <= 50:  # no move: the bearings carry everything
+        ax.scatter(x[unbounded], y[unbounded], marker="o", facecolors="none", edgecolors="k", s=30, lw=0.8)
+    fig.colorbar(mesh, ax=ax, label="capacity (kg)")
+
+
+def plot_capacity_map(rows: Sequence[dict[str, Any]], out: Path, title: str = "", levels: Sequence[float] = (),
+                      scale: str = "per_method") -> list[Path]:
+    """One figure per move duration, payload model and weights set: the capacity at each goal, a panel per method.
 
     The two goal axes that vary most are the plot's axes (one varying axis: a line per method;
-    none: nothing to map). Other study axes (payloads, weights) take their first value; a goal
-    whose task failed (unreachable, no feasible payload) is a grey cross, one whose torques do not
-    grow with the payload (no move) an open circle. Returns the files written.
+    none: nothing to map). A full grid of goals is drawn as cells (``pcolormesh``) with the
+    feasibility boundary (black) and iso-capacity lines at ``levels`` kg (white, dashed); other
+    goals as points. ``scale``: ``per_method`` (each panel its own colour scale, so every method's
+    map is readable) or ``shared_log`` (one logarithmic scale for all panels, to compare them).
+    A failed goal (unreachable, no feasible payload) is light grey (cells) or a grey cross
+    (points), a goal without motion (capacity inf) an open circle. Returns the files written.
     """
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.colors import LogNorm, Normalize
 
     axes_vary = varying_goal_axes(rows)
     if not rows or not axes_vary:
         return []
-    first_payload, first_weights = rows[0]["payload"], rows[0]["weights"]
-    sel = [r for r in rows if r["payload"] == first_payload and r["weights"] == first_weights]
-    labels = _labels(sel)
+    cmap = matplotlib.colormaps["viridis"].with_extremes(bad="0.85")
+    combos = list(dict.fromkeys((r["payload"], r["weights"]) for r in rows))
     written = []
-    for dur in sorted({r["duration_s"] for r in sel}):
-        sub = [r for r in sel if r["duration_s"] == dur]
-        fig, axs = plt.subplots(1, len(labels), figsize=(4.2 * len(labels), 3.6), squeeze=False, constrained_layout=True)
-        caps = np.array([_capacity(r) for r in sub])
-        vmax = float(np.max(caps[np.isfinite(caps)])) if np.any(np.isfinite(caps)) else 1.0
-        for ax, label in zip(axs[0], labels):
-            rs = [r for r in sub if method_label(r) == label]
-            c = np.array([_capacity(r) for r in rs])
-            x = np.array([r[axes_vary[0]] for r in rs])
-            ok, unbounded = np.isfinite(c), np.isposinf(c)
-            failed = ~ok & ~unbounded
-            if len(axes_vary) == 1:
-                ax.plot(x[ok], c[ok], "o-")
-                ax.plot(x[failed], np.zeros(failed.sum()), "x", color="0.5")
-                ax.set_ylabel("capacity (kg)")
-            else:
-                y = np.array([r[axes_vary[1]] for r in rs])
-                sc = ax.scatter(x[ok], y[ok], c=c[ok], cmap="viridis", vmin=0.0, vmax=vmax, marker="s", s=60)
-                ax.scatter(x[failed], y[failed], marker="x", color="0.5", s=30)  # unreachable / infeasible
-                ax.scatter(x[unbounded], y[unbounded], marker="o", facecolors="none", edgecolors="k", s=40)  # no limit
-                ax.set_ylabel(_AXIS_LABEL[axes_vary[1]])
-                fig.colorbar(sc, ax=ax, label="capacity (kg)")
-            ax.set_xlabel(_AXIS_LABEL[axes_vary[0]])
-            ax.set_title(label, fontsize=10)
-        fig.suptitle(f"{title} capacity map, move {dur:g} s ({first_payload}, weights {first_weights})".strip(), fontsize=10)
-        path = out / f"capacity_map_{dur:g}s.png"
-        fig.savefig(path, dpi=80)
-        plt.close(fig)
-        written.append(path)
+    for payload, weights in combos:
+        sel = [r for r in rows if r["payload"] == payload and r["weights"] == weights]
+        labels = _labels(sel)
+        for dur in sorted({r["duration_s"] for r in sel}):
+            sub = [r for r in sel if r["duration_s"] == dur]
+            fig, axs = plt.subplots(1, len(labels), figsize=(4.6 * len(labels), 3.9), squeeze=False,
+                                    constrained_layout=True)
+            allc = np.array([_capacity(r) for r in sub])
+            pos = allc[np.isfinite(allc) & (allc > 0)]
+            shared = (LogNorm(vmin=pos.min(), vmax=max(pos.max(), pos.min() * 1.01))
+                      if scale == "shared_log" and pos.size else None)
+            for ax, label in zip(axs[0], labels):
+                rs = [r for r in sub if method_label(r) == label]
+                c = np.array([_capacity(r) for r in rs])
+                x = np.array([r[axes_vary[0]] for r in rs])
+                ok, unbounded = np.isfinite(c), np.isposinf(c)
+                if len(axes_vary) == 1:
+                    order = np.argsort(x)
+                    ax.plot(x[order][ok[order]], c[order][ok[order]], "o-", ms=3)
+                    failed = ~ok & ~unbounded
+                    ax.plot(x[failed], np.zeros(failed.sum()), "x", color="0.5")
+                    ax.set_ylabel("capacity (kg)")
+                    for lv in levels:
+                        ax.axhline(lv, color="0.4", ls=":", lw=1)
+                else:
+                    y = np.array([r[axes_vary[1]] for r in rs])
+                    vals = c[ok]
+                    norm = shared or Normalize(vmin=0.0, vmax=float(vals.max()) if vals.size and vals.max() > 0 else 1.0)
+                    _panel(ax, fig, x, y, c, norm, levels, cmap)
+                    ax.set_ylabel(_AXIS_LABEL[axes_vary[1]])
+                ax.set_xlabel(_AXIS_LABEL[axes_vary[0]])
+                ax.set_title(label, fontsize=10)
+            fig.suptitle(f"{title} capacity map, move {dur:g} s ({payload}, weights {weights})".strip(), fontsize=10)
+            suffix = "" if len(combos) == 1 else f"_{payload}_{weights}"
+            path = out / f"capacity_map_{dur:g}s{suffix}.png"
+            fig.savefig(path, dpi=150)
+            plt.close(fig)
+            written.append(path)
     return written
 
 
@@ -131,7 +194,7 @@ def plot_capacity_vs_duration(rows: Sequence[dict[str, Any]], out: Path, title: 
     ax.set_title(f"{title}: capacity vs {'move duration' if rows[0]['motion'] == 'quintic' else 'run length'}".strip(": "),
                  fontsize=10)
     path = out / "capacity_vs_duration.png"
-    fig.savefig(path, dpi=80)
+    fig.savefig(path, dpi=150)
     plt.close(fig)
     return path
 
@@ -139,6 +202,6 @@ def plot_capacity_vs_duration(rows: Sequence[dict[str, Any]], out: Path, title: 
 def plot_study(rows: Sequence[dict[str, Any]], out: Path, spec: Any) -> list[Path]:
     """Every figure of a study's table into ``out`` (created): the maps and the capacity vs duration."""
     out.mkdir(parents=True, exist_ok=True)
-    written = plot_capacity_map(rows, out, spec.name)
+    written = plot_capacity_map(rows, out, spec.name, spec.levels, spec.map_scale)
     curve = plot_capacity_vs_duration(rows, out, spec.name, spec.references)
     return written + ([curve] if curve is not None else [])

@@ -85,6 +85,7 @@ class StudySpec:
     name: str = "study"
     references: dict[str, float] = field(default_factory=dict)  # horizontal lines on the figures (label -> kg)
     levels: list[float] = field(default_factory=list)  # iso-capacity lines on the maps (kg)
+    map_scale: str = "per_method"  # the maps' colour scales: per_method | shared_log
     task_timeout_s: float | None = None  # a task running longer is a failed row (timeout)
     search: dict[str, Any] = field(default_factory=dict)  # see coop_dynamics.load.study_search
 
@@ -133,7 +134,7 @@ def parse_spec(data: Any, source: str | None = None, base_dir: Path | None = Non
     r = Reader(data, "", source)
     r.check_keys(("config", "name", "motion", "start", "goals", "durations", "dt", "payloads", "methods",
                   "zero_internal_splits", "weights", "force_bound", "moment_bound", "batch_size", "references",
-                  "levels", "task_timeout_s", "search"))
+                  "levels", "map_scale", "task_timeout_s", "search"))
     config = r.string("config")
     if base_dir is not None and not Path(config).is_absolute():
         config = str((base_dir / config).resolve())
@@ -172,6 +173,7 @@ def parse_spec(data: Any, source: str | None = None, base_dir: Path | None = Non
         spec.references = {str(k): ref.number(str(k)) for k in ref.data}
     if r.has("levels"):
         spec.levels = [float(x) for x in r.vector("levels", None)]
+    spec.map_scale = r.string("map_scale", "per_method", ("per_method", "shared_log"))
     if r.has("task_timeout_s") and r.get("task_timeout_s") is not None:
         spec.task_timeout_s = r.number("task_timeout_s", positive=True)
     if r.has("search"):

@@ -21,7 +21,7 @@ from typing import Any
 StudySpec = Any  # coop_dynamics.load.study's (which imports this module)
 
 #: spec fields that do not decide any result (presentation, scheduling, run limits)
-PRESENTATION_FIELDS = ("batch_size", "name", "references", "levels", "task_timeout_s", "config")
+PRESENTATION_FIELDS = ("batch_size", "name", "references", "levels", "map_scale", "task_timeout_s", "config")
 _PACKAGE = Path(__file__).resolve().parents[1]
 
 
