@@ -1,27 +1,29 @@
-"""Benchmark of ``coop-dynamics study`` on Dask: speed-up 1 -> 2 workers, tasks per second, per-task overhead.
+"""Benchmark of ``coop-dynamics study`` on Dask: speed-up 1 -> 2 workers, overhead vs task CPU, poison tasks.
 
-    .venv/bin/python benchmarks/bench_study.py            # ~1 min on a 2-core machine
-    .venv/bin/python benchmarks/bench_study.py --quick    # a third of the tasks
+    .venv/bin/python benchmarks/bench_study.py            # two Pandas, 2 s moves, 48 tasks (~2 min on 2 cores)
+    .venv/bin/python benchmarks/bench_study.py --quick    # 16 tasks
+    .venv/bin/python benchmarks/bench_study.py --paper    # the paper's arms (cheaper tasks)
 
-One study (the paper's two arms, quintic moves to a grid of goals, two durations, zero_internal
-and optimal: IK + DLCC, 0.2-0.6 s a task) is run three times: in this process (the reference,
-no Dask), on a local cluster of 1 worker and of 2 workers (processes, one thread each; cluster
-start-up not counted, the system's scatter counted). The tables must be equal (timing columns
-aside). Then the bare scheduling cost: empty batches submitted and gathered.
+The issue's study (two Pandas, quintic moves of 2 s, zero_internal + optimal) on a grid of goals,
+run three times: in this process (the reference), on a local cluster of 1 worker and of 2
+(processes, one thread each; cluster start-up not counted). The tables must be equal (timing
+columns aside). Then: what Dask and the driver cost per batch (empty batches against the same
+context), the bytes one batch carries, and one poisoned task among the others.
 
 Numbers:
 * speed-up = wall(1 worker) / wall(2 workers)  (goal >= 1.7 on 2 cores)
-* tasks/s = tasks / wall
-* overhead = workers x wall / (sum of the tasks' own compute time) - 1: everything that is not
-  task compute (scheduling, pickling, result transfer, writing the parts, the end's imbalance,
-  other load on the machine)
-* per-batch round trip of an empty batch (what Dask itself costs per batch)
+* efficiency = sum of task CPU / (workers x wall); overhead = 1 / efficiency - 1 (everything
+  that is not task CPU: scheduling, transfer, the driver writing parts, the end's imbalance,
+  and on a shared machine the other processes' load: reported with the load average)
+* Dask + driver cost = batches x (empty batch round trip) / sum of task CPU (goal <= 3 %)
+* a 10^5-task study, extrapolated: 10^5 x mean task CPU / (2 x efficiency)
 """
 from __future__ import annotations
 
 import argparse
 import logging
 import os
+import pickle
 import sys
 import tempfile
 import time
@@ -32,76 +34,97 @@ sys.path.insert(0, str(ROOT))
 
 from coop_dynamics.cli.study import run_study  # noqa: E402
 from coop_dynamics.io.study_store import read_rows, without_timing  # noqa: E402
-from coop_dynamics.load.study import parse_spec, run_batch  # noqa: E402
+from coop_dynamics.load.study import expand_tasks, parse_spec, run_task  # noqa: E402
+from coop_dynamics.load.study_identity import code_version  # noqa: E402
+from coop_dynamics.load.study_worker import make_context, run_context_batch  # noqa: E402
 from coop_dynamics.model.config import load_system  # noqa: E402
 
+POISON_ID = 5
 
-def bench_spec(quick: bool):
-    n = 3 if quick else 4
+
+def poisoned(system, spec, task):
+    """Task POISON_ID ends its worker process (as a segfault would)."""
+    if task.task_id == POISON_ID:
+        os._exit(13)
+    return run_task(system, spec, task)
+
+
+def bench_spec(quick: bool, paper: bool):
+    n = 4 if quick else 8
+    config = ROOT / "config" / ("paper.yaml" if paper else "two_pandas.yaml")
     return parse_spec({
-        "name": "bench", "config": str(ROOT / "config" / "paper.yaml"), "motion": "quintic",
-        "goals": {"grid": {"dx": {"from": -0.02, "to": 0.02, "num": n}, "dy": {"from": -0.02, "to": 0.02, "num": n}}},
-        "durations": [1.0, 2.0] if not quick else [1.0], "dt": 0.02,
-        "methods": ["zero_internal", "optimal"], "weights": {"equal": None},
+        "name": "bench", "config": str(config), "motion": "quintic",
+        "goals": {"grid": {"dx": {"from": -0.02, "to": 0.02, "num": n}, "dy": {"from": -0.02, "to": 0.02, "num": 2},
+                           "dz": {"from": 0.0, "to": 0.01, "num": 2}}},
+        "durations": [2.0], "dt": 0.02, "methods": ["zero_internal", "optimal"], "weights": {"equal": None},
     }, "bench")
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--paper", action="store_true", help="the paper's arms instead of two Pandas")
     args = ap.parse_args()
+    import cloudpickle
     from distributed import Client, LocalCluster
 
-    spec = bench_spec(args.quick)
+    cloudpickle.register_pickle_by_value(sys.modules[__name__])
+    spec = bench_spec(args.quick, args.paper)
     load0 = os.getloadavg()
     out: dict[str, dict] = {}
     tables = {}
     with tempfile.TemporaryDirectory() as tmp:
-        t0 = time.perf_counter()
         out["serial"] = run_study(spec, Path(tmp) / "serial", workers=0, progress=False, figures=False)
         tables["serial"] = without_timing(read_rows(Path(tmp) / "serial" / "results.csv"))
-        print(f"serial: {time.perf_counter() - t0:.1f} s", file=sys.stderr)
+        print(f"serial: {out['serial']['wall_s']:.1f} s", file=sys.stderr)
         for n in (1, 2):
-            t_start = time.perf_counter()
             with LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
-                              silence_logs=logging.ERROR) as cluster, Client(cluster) as client:
-                startup = time.perf_counter() - t_start
+                              host="127.0.0.1", silence_logs=logging.ERROR) as cluster, Client(cluster) as client:
                 client.run(lambda: __import__("coop_dynamics.load.capacity"))  # imports are start-up, not tasks
                 key = f"{n}w"
                 out[key] = run_study(spec, Path(tmp) / key, client=client, progress=False, figures=False)
-                out[key]["startup_s"] = startup
                 tables[key] = without_timing(read_rows(Path(tmp) / key / "results.csv"))
-                if n == 2:  # the bare round trip of a batch: empty batches, submitted and gathered
+                if n == 2:  # the bare round trip of a batch: empty batches against the same context
                     system = load_system(spec.config)
-                    sf = client.scatter(system, broadcast=True, hash=False)
+                    ctx = client.submit(lambda c: c, make_context(system, spec, code_version()), pure=False)
                     m = 200
                     t1 = time.perf_counter()
-                    client.gather([client.submit(run_batch, sf, spec, [], pure=False) for _ in range(m)])
+                    client.gather([client.submit(run_context_batch, ctx, [], pure=False) for _ in range(m)])
                     out[key]["empty_batch_ms"] = 1e3 * (time.perf_counter() - t1) / m
-            print(f"{n} worker(s): {time.perf_counter() - t_start:.1f} s", file=sys.stderr)
+                    tasks = expand_tasks(spec, system)
+                    out[key]["batch_bytes"] = len(pickle.dumps(tasks[:1]))
+                    out[key]["spec_bytes_old"] = len(pickle.dumps((spec, tasks[:1])))
+            print(f"{n} worker(s): {out[key]['wall_s']:.1f} s", file=sys.stderr)
+        # one poisoned task among the others, on a local cluster as the command makes it
+        poison = run_study(spec, Path(tmp) / "poison", workers=2, progress=False, figures=False, task_fn=poisoned)
+        prow = read_rows(Path(tmp) / "poison" / "results.csv")
+        lost = [r for r, s in zip(without_timing(prow), tables["serial"]) if r != s and r[0] != POISON_ID]
+        poisoned_rows = [r for r in prow if r["task_id"] == POISON_ID]
     equal = tables["serial"] == tables["1w"] == tables["2w"]
     load1 = os.getloadavg()
-    tasks = out["serial"]["tasks"]
-    mean_task = out["serial"]["compute_s"] / tasks
-    print(f"\nstudy: {tasks} tasks ({len(spec.methods)} methods each), mean task compute {mean_task * 1e3:.0f} ms "
-          f"(serial); load average {load0[0]:.2f} -> {load1[0]:.2f} on {os.cpu_count()} cores")
-    print("| run | wall (s) | tasks/s | batches | overhead (% of compute) |")
+    tasks_n = out["serial"]["tasks"]
+    cpu = out["serial"]["cpu_s"] / tasks_n
+    print(f"\nstudy: {tasks_n} tasks of {Path(spec.config).name} (2 s moves, {len(spec.methods)} methods), mean task "
+          f"CPU {cpu * 1e3:.0f} ms (serial); load average {load0[0]:.2f} -> {load1[0]:.2f} on {os.cpu_count()} cores "
+          "(a shared machine: other sessions' load stretches the walls)")
+    print("| run | wall (s) | tasks/s | batches | efficiency (task CPU / workers x wall) |")
     print("|---|---:|---:|---:|---:|")
     for key in ("serial", "1w", "2w"):
         s = out[key]
-        print(f"| {key} | {s['wall_s']:.2f} | {s['tasks_per_s']:.2f} | {s['batches']} | {s['overhead_pct']:.1f} |")
+        print(f"| {key} | {s['wall_s']:.2f} | {s['tasks_per_s']:.2f} | {s['batches']} | {s['efficiency_pct']:.1f} % |")
     print(f"speed-up 1 -> 2 workers: {out['1w']['wall_s'] / out['2w']['wall_s']:.2f}x (goal >= 1.7)")
-    # load-robust: the parallelism each run reached, sum of task compute / wall (the tasks' own
-    # times stretch with the machine's load, the ratio much less than the walls do)
-    par = {k: out[k]["compute_s"] / out[k]["wall_s"] for k in ("1w", "2w")}
-    print(f"effective parallelism (sum of task compute / wall): 1 worker {par['1w']:.2f}, 2 workers {par['2w']:.2f} "
-          f"(ratio {par['2w'] / par['1w']:.2f})")
-    per_task_ms = out["2w"]["empty_batch_ms"] * out["2w"]["batches"] / tasks
-    print(f"Dask's own cost: an empty batch's round trip {out['2w']['empty_batch_ms']:.2f} ms, "
-          f"{per_task_ms:.2f} ms per task = {100 * per_task_ms / (1e3 * mean_task):.2f} % of a task's compute; "
-          f"cluster start-up {out['1w']['startup_s']:.1f} s / {out['2w']['startup_s']:.1f} s")
+    two = out["2w"]
+    dask_pct = 100 * two["empty_batch_ms"] * 1e-3 * two["batches"] / max(two["cpu_s"], 1e-9)
+    print(f"Dask + driver per batch: {two['empty_batch_ms']:.2f} ms round trip x {two['batches']} batches = "
+          f"{dask_pct:.2f} % of the task CPU (goal <= 3 %); a batch of one task carries {two['batch_bytes']} B "
+          f"(with the spec, as before: {two['spec_bytes_old']} B)")
+    eff = two["efficiency_pct"] / 100
+    print(f"10^5 tasks on these 2 workers, extrapolated: {1e5 * cpu / (2 * eff) / 3600:.1f} h at the measured "
+          f"efficiency {100 * eff:.0f} % ({1e5 * cpu / 2 / 3600:.1f} h at 100 %)")
+    print(f"poison: 1 task of {tasks_n} ends its worker: {poison['failed_tasks']} failed task "
+          f"({poisoned_rows[0]['reason'][:40]}...), {len(lost)} other rows differ from serial")
     print(f"tables equal (serial, 1 worker, 2 workers): {equal}")
-    return 0 if equal else 1
+    return 0 if equal and not lost and poison["failed_tasks"] == 1 else 1
 
 
 if __name__ == "__main__":

@@ -110,12 +110,14 @@ def run_study(spec: StudySpec, out: str | Path, *, resume: bool = False, schedul
         if n_workers == 0 or client is None:
             ctx = make_context(system, spec, identity["code"], task_timeout_s=timeout, task_fn=task_fn)
             planner = BatchPlanner(todo, spec.dt, target_batch_s, fixed_size=size)
+            stats["batches"] = 0
             while planner:
+                stats["batches"] += 1
                 batch = planner.next_batch(1)
                 result = run_context_batch(ctx, batch)
                 planner.observe(batch, result["wall_s"])
                 on_result(result)
-            stats.update(batches=0, workers_end=0, failed_tasks=0)
+            stats.update(workers_end=0, failed_tasks=0)
         else:
             ctx = make_context(system, spec, identity["code"], task_timeout_s=timeout, task_fn=task_fn,
                                hard_exit=True)
