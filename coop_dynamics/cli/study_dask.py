@@ -194,7 +194,7 @@ def run_dask(client, ctx: StudyContext, tasks: Sequence[StudyTask], on_result: O
     inflight: dict[str, tuple[list[StudyTask], int, str]] = {}
     futures: dict[str, Any] = {}
     ac = as_completed()
-    seen = {"workers": worker_threads(client), "t": time.monotonic(), "last_worker": time.monotonic()}
+    seen: dict[str, Any] = {"workers": worker_threads(client), "t": time.monotonic(), "last_worker": time.monotonic()}
     n0 = sum(seen["workers"].values())
     stats.update(workers_min=n0, workers_max=n0)
 

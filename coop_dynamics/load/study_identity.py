@@ -16,9 +16,8 @@ import json
 from dataclasses import asdict, replace
 from functools import lru_cache
 from pathlib import Path
-from typing import Any
+from typing import Any  # (a spec is a coop_dynamics.load.study.StudySpec: that module imports this one)
 
-StudySpec = Any  # coop_dynamics.load.study's (which imports this module)
 
 #: spec fields that do not decide any result (presentation, scheduling, run limits)
 PRESENTATION_FIELDS = ("batch_size", "name", "references", "levels", "map_scale", "task_timeout_s", "config")
@@ -79,7 +78,7 @@ def config_sources(config: str | Path) -> list[Path]:
     return out
 
 
-def spec_digest(spec: StudySpec) -> str:
+def spec_digest(spec: Any) -> str:
     """A hash of the spec's fields that decide results (not its name, figures, scheduling or config path)."""
     d = asdict(replace(spec))
     for key in PRESENTATION_FIELDS:
@@ -87,7 +86,7 @@ def spec_digest(spec: StudySpec) -> str:
     return _digest(json.dumps(d, sort_keys=True, default=str).encode())
 
 
-def study_identity(spec: StudySpec) -> dict[str, str]:
+def study_identity(spec: Any) -> dict[str, str]:
     """The named hashes that decide a study's results (module docstring)."""
     ident = {"code": code_version(), "kernel": kernel_build(), "spec": spec_digest(spec)}
     for k, path in enumerate(config_sources(spec.config)):

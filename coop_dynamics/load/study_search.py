@@ -23,7 +23,6 @@ from coop_dynamics.model.reader import Reader
 if TYPE_CHECKING:
     from coop_dynamics.model.system import System
 
-StudySpec = StudyTask = Any  # coop_dynamics.load.study's (which imports this module)
 
 #: most Sobol points (2^20)
 MAX_SOBOL = 1 << 20
@@ -110,7 +109,7 @@ def fastest_duration(carries: Callable[[float], bool], lo: float, hi: float, tol
     return hi
 
 
-def run_fastest(system: System, spec: StudySpec, task: StudyTask, traj: Any, method: str, split: str,
+def run_fastest(system: System, spec: Any, task: Any, traj: Any, method: str, split: str,
                 row: dict[str, Any]) -> None:
     """Fill ``row`` with the fastest duration of ``method`` for ``task.target_kg`` along ``traj`` (at T_max)."""
     from coop_dynamics.load.capacity import best_capacity, load_capacity
