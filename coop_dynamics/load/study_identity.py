@@ -1,7 +1,7 @@
 """What decides a study's results, as hashes: the code, the kernel build, the system's files, the spec.
 
 A study's fingerprint (:func:`study_identity`) is a mapping of named parts, each a short
-SHA-256: ``code`` (the package version and the content of every source file of the package,
+SHA-256: ``code`` (the package version and the content of every Python file of the package,
 :func:`code_version`), ``kernel`` (the compiled kernel's file, or ``numpy`` without one),
 ``config`` (the system YAML's bytes), ``urdf:<file>`` (every URDF file the config reads) and
 ``spec`` (the parsed spec minus presentation and scheduling). ``--resume`` compares them part by
@@ -30,15 +30,17 @@ def _digest(data: bytes) -> str:
 
 @lru_cache(maxsize=1)
 def code_version() -> str:
-    """``<version>+<hash>``: the package version and a hash of every ``.py`` and ``.c`` file of the package.
+    """``<version>+<hash>``: the package version and a hash of every ``.py`` file of the package.
 
     Computed once per process (a few ms); what the workers of a cluster must share with the driver.
+    The same for the source tree and an installed copy of it (which holds the compiled kernel but
+    not its C source: the kernel's build is :func:`kernel_build`'s).
     """
     from coop_dynamics import __version__
 
     h = hashlib.sha256()
     for path in sorted(_PACKAGE.rglob("*")):
-        if path.suffix in (".py", ".c") and "__pycache__" not in path.parts:
+        if path.suffix == ".py" and "__pycache__" not in path.parts:
             h.update(str(path.relative_to(_PACKAGE)).encode())
             h.update(path.read_bytes())
     return f"{__version__}+{h.hexdigest()[:12]}"
