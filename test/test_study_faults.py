@@ -63,12 +63,13 @@ def test_poison_and_hanging_tasks_become_failed_rows_and_the_study_goes_on(seria
     from coop_dynamics.cli.study import run_study
 
     cloudpickle.register_pickle_by_value(sys.modules[__name__])  # the workers get `faulty` by value
-    s = run_study(spec(), tmp_path, workers=2, batch_size=4, retries=1, task_timeout=1.0, progress=False,
+    # (a timeout well above a task's 0.05-0.1 s, even on a loaded machine: only the hang reaches it)
+    s = run_study(spec(), tmp_path, workers=2, batch_size=4, retries=1, task_timeout=5.0, progress=False,
                   figures=False, task_fn=faulty)
     rows = read_rows(tmp_path / "results.csv")
     assert s["computed"] == 12 and len(rows) == 24 and s["failed_tasks"] == 1
     failed = {r["task_id"]: r["reason"] for r in rows if r["reason"].startswith(("worker died", "timeout"))}
-    assert sorted(failed) == [CRASH_ID, HANG_ID]
+    assert sorted(failed) == [CRASH_ID, HANG_ID], failed
     assert failed[CRASH_ID].startswith("worker died") and failed[HANG_ID].startswith("timeout")
     assert all(not r["feasible"] for r in rows if r["task_id"] in failed)
     # every other task exactly as serially: none lost with its batch-mates

@@ -117,6 +117,10 @@ def run_context_batch(ctx: StudyContext, tasks: Sequence[StudyTask]) -> dict[str
     if mine != ctx.code_version:
         raise WorkerMismatch(f"a worker runs coop_dynamics {mine}, the driver {ctx.code_version}: "
                              "install the same code on every worker")
+    if ctx.task_timeout_s:  # a fresh worker's imports (scipy, the kernel) are not the first task's time
+        import coop_dynamics.dynamics.simulation  # noqa: F401
+        import coop_dynamics.dynamics.trajectory  # noqa: F401
+        import coop_dynamics.load.capacity  # noqa: F401
     wall0, cpu0 = time.perf_counter(), time.thread_time()
     rows: list[dict[str, Any]] = []
     for task in tasks:
