@@ -1,0 +1,303 @@
+"""Time-optimal path parameterisation by reachability analysis (TOPP-RA) under motor envelopes.
+
+On a grid ``0 = s_0 < ... < s_N = 1`` the unknowns are the squared path speeds ``x_j = ds^2`` at
+the grid points; the path acceleration ``u_j = (x_j+1 - x_j) / (2 Delta_j)`` is constant on each
+interval (Pham & Pham, "A new approach to time-optimal path parameterization based on
+reachability analysis", IEEE T-RO 2018, eqs. 5-8). The torque of joint k at grid point j is
+affine in (u, x): ``tau = a u + b x + c`` (from the inverse dynamics, :mod:`.time_optimal`), and
+must lie in the motor's torque-speed envelope (paper eq. 36) at ``dq = q' sqrt(x)``:
+
+    -tau_s - kappa sqrt(x) <= a u + b x + c <= tau_s - kappa sqrt(x),    kappa = (tau_s / w_s) q'
+
+with ``|q'| sqrt(x) <= w_s`` (no-load speeds: ``x <= X_j``). The interpolation scheme checks
+every interval's u at both its ends, each with its own speed: ``(u_j, x_j)`` at s_j and
+``(u_j, x_j+1)`` at s_j+1 (toppra's ``Interpolation``).
+
+The speed term: per joint one side of the envelope shrinks with speed (``w sqrt(x)``, w > 0 in
+the row ``sigma tau + w sqrt(x) <= tau_s``: a concave term, a non-convex set) and the other grows.
+Both are replaced by *conservative* linear bounds that are exact at a linearisation profile
+x_bar: the shrinking side by the tangent ``sqrt(x) <= (x + x_bar) / (2 sqrt(x_bar))`` (valid for
+every x), the growing side by the chords of sqrt on the nodes ``0, x_bar, rho x_bar, X`` (their
+minimum is the piecewise-linear interpolant, below sqrt on [0, X]). So every (u, x) the linear
+rows admit is inside the exact envelope; :func:`solve` iterates x_bar <- the solution (each
+iterate is feasible for the next linearisation, so the duration never grows) until the
+profile stops moving; at the fixed point the rows are exact at the solution (the tangent also in
+slope). With constant limits (kappa = 0) the rows are exact and one pass suffices.
+
+Per interval the rows are linear in (x_j, x_j+1): ``A x + B x' <= C``. The backward pass computes
+the controllable sets K_j = [lo_j, hi_j] (from K_j+1, eliminating x' from the rows: each row
+with B != 0 is a line x' <= or >= alpha + beta x); the forward pass takes the largest x_j+1 in
+K_j+1 reachable from x_j (the greedy choice, time-optimal: Pham & Pham, Theorem 2).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+#: chord node above the linearisation point, as a factor of it (the growing side's rows)
+CHORD_RATIO = 1.02
+#: initial linearisation point, as a fraction of each point's speed bound X_j
+INITIAL_FRACTION = 1e-3
+#: |B| below which a row (normalised) constrains x alone
+FLAT = 1e-12
+#: largest x taken when nothing bounds it (no speed limit, no row)
+X_CAP = 1e12
+
+
+@dataclass
+class Envelope:
+    """Per grid point and joint: ``tau = a u + b x + c`` must satisfy the envelope rows.
+
+    Attributes:
+        a, b, c: ``(P, n)`` torque coefficients (N m per unit s-acceleration, per unit x, N m).
+        limit: ``(P, n)`` the half-width of the envelope, tau_s minus any margin (N m).
+        kappa: ``(P, n)`` the speed term's coefficient ``(tau_s / w_s) q'`` (0: constant limits).
+        x_max: ``(P,)`` the speed bound X_j (no-load speeds; ``inf`` when none).
+    """
+
+    a: np.ndarray
+    b: np.ndarray
+    c: np.ndarray
+    limit: np.ndarray
+    kappa: np.ndarray
+    x_max: np.ndarray
+
+
+def point_rows(env: Envelope, x_bar: np.ndarray, fixed: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Linear rows ``P u + Q x <= R`` of every grid point, ``(P, 4 n)`` each (see the module docstring).
+
+    Per joint: the shrinking side's tangent at x_bar, then the growing side's three chords; with
+    kappa = 0 the upper row, then the lower one three times. ``fixed`` ``(P,)`` bool: x is known
+    there (a prescribed end speed, x = x_bar): the speed term is then the exact constant.
+    """
+    kap = env.kappa
+    sig_h = np.where(kap < 0, -1.0, 1.0)  # the side whose limit shrinks with speed: w = sig kappa >= 0
+    w = np.abs(kap)
+    xm = np.minimum(env.x_max, X_CAP)[:, None]
+    xb = np.clip(np.asarray(x_bar, dtype=float)[:, None], 0.0, xm)
+    fx = np.asarray(fixed, dtype=bool)[:, None]
+    # shrinking side: sig (a u + b x + c) + w sqrt(x) <= limit, sqrt(x) <= x / (2 sqrt(xt)) + sqrt(xt) / 2
+    xt = np.maximum(xb, 1e-12 * xm + 1e-300)
+    rt = np.sqrt(xt)
+    slope_t = np.where(fx, 0.0, 0.5 / rt)
+    icpt_t = np.where(fx, np.sqrt(xb), 0.5 * rt)
+    p_h = sig_h * env.a
+    q_h = sig_h * env.b + w * slope_t
+    r_h = env.limit - sig_h * env.c - w * icpt_t
+    # growing side: -sig (a u + b x + c) - w sqrt(x) <= limit, sqrt(x) >= chord_i(x) on [0, X]
+    n1 = np.minimum(xt, xm / CHORD_RATIO**2)
+    n2 = n1 * CHORD_RATIO
+    nodes = [(np.zeros_like(n1), n1), (n1, n2), (n2, xm * np.ones_like(n1))]
+    ps, qs, rs = [p_h], [q_h], [r_h]
+    for lo, hi in nodes:
+        rl, rh = np.sqrt(lo), np.sqrt(hi)
+        g = 1.0 / (rl + rh)
+        h = rl * rh * g
+        g = np.where(fx, 0.0, g)
+        h = np.where(fx, np.sqrt(xb), h)
+        ps.append(-p_h)
+        qs.append(-sig_h * env.b - w * g)
+        rs.append(env.limit + sig_h * env.c + w * h)
+    return np.concatenate(ps, 1), np.concatenate(qs, 1), np.concatenate(rs, 1)
+
+
+@dataclass
+class StageLines:
+    """The rows of every interval as lines in (x, x'), padded so that each reduction is one numpy call."""
+
+    up_a: np.ndarray  # x' <= up_a + up_b x   (B > 0), pad +inf, 0
+    up_b: np.ndarray
+    lo_a: np.ndarray  # x' >= lo_a + lo_b x   (B < 0), pad -inf, 0
+    lo_b: np.ndarray
+    x_lo: np.ndarray  # (S,) x-only rows and pairs of lines: x in [x_lo, x_hi]
+    x_hi: np.ndarray
+
+
+def stage_lines(p: np.ndarray, q: np.ndarray, r: np.ndarray, delta: np.ndarray, x_max: np.ndarray) -> StageLines:
+    """Interval j's rows ``A x_j + B x_j+1 <= C`` from the rows of points j and j+1 (u = (x' - x)/(2 Delta)),
+    as lines, and the x-range they allow by themselves (pairs of lines and x-only rows, found by
+    Newton's method on the convex piecewise-linear ``max(lower lines) - min(upper lines)``)."""
+    h = (0.5 / delta)[:, None]
+    a_ = np.concatenate([q[:-1] - p[:-1] * h, -p[1:] * h], 1)
+    b_ = np.concatenate([p[:-1] * h, q[1:] + p[1:] * h], 1)
+    c_ = np.concatenate([r[:-1], r[1:]], 1)
+    norm = np.hypot(a_, b_)
+    norm = np.where(norm > 0, norm, 1.0)
+    a_, b_, c_ = a_ / norm, b_ / norm, c_ / norm
+    up, dn = b_ > FLAT, b_ < -FLAT
+    flat = ~(up | dn)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        alpha, beta = c_ / b_, -a_ / b_
+    up_a, up_b = np.where(up, alpha, np.inf), np.where(up, beta, 0.0)
+    lo_a, lo_b = np.where(dn, alpha, -np.inf), np.where(dn, beta, 0.0)
+    # x-only rows A x <= C
+    with np.errstate(divide="ignore", invalid="ignore"):
+        bnd = c_ / a_
+    x_hi = np.minimum(np.min(np.where(flat & (a_ > 0), bnd, np.inf), 1), np.minimum(x_max[:-1], X_CAP))
+    x_lo = np.max(np.where(flat & (a_ < 0), bnd, 0.0), 1)
+    x_lo = np.where(np.any(flat & (a_ == 0) & (c_ < 0), 1), np.inf, x_lo)  # 0 <= C broken: empty
+    x_lo, x_hi = _pair_range(up_a, up_b, lo_a, lo_b, x_lo, x_hi)
+    return StageLines(up_a, up_b, lo_a, lo_b, x_lo, x_hi)
+
+
+def _pair_range(up_a, up_b, lo_a, lo_b, x_lo: np.ndarray, x_hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The part of [x_lo, x_hi] where ``g(x) = max(lower lines) - min(upper lines) <= 0`` (some x' fits).
+
+    g is convex and piecewise linear, so Newton's method from each end reaches the root in a
+    finite number of steps without overshooting; an end where g > 0 and g slopes the wrong way
+    means no x fits (returned as lo = inf, hi = -inf)."""
+    rows = np.arange(len(x_lo))
+
+    def g_and_slope(x):
+        lv = lo_a + lo_b * x[:, None]
+        uv = up_a + up_b * x[:, None]
+        il, iu = np.argmax(lv, 1), np.argmin(uv, 1)
+        return lv[rows, il] - uv[rows, iu], lo_b[rows, il] - up_b[rows, iu]
+
+    out = []
+    for x0, sign in ((x_hi, 1.0), (x_lo, -1.0)):
+        ok = np.isfinite(x0) & (x_lo <= x_hi)
+        x = np.where(ok, x0, 0.0)
+        for _ in range(200):
+            gv, gs = g_and_slope(x)
+            move = ok & (gv > 1e-12 * (1.0 + np.abs(x)))
+            if not np.any(move):
+                break
+            stuck = move & ~(sign * gs > 0)
+            ok &= ~stuck
+            go = move & ~stuck
+            x = np.where(go, x - gv / np.where(go, gs, 1.0), x)
+            ok &= (x >= x_lo - 1e-12 * (1 + np.abs(x_lo))) & (x <= x_hi + 1e-12 * (1 + np.abs(x_hi)))
+        out.append(np.where(ok, np.clip(x, x_lo, x_hi), np.nan))
+    hi, lo = out
+    empty = np.isnan(hi) | np.isnan(lo) | (lo > hi)
+    return np.where(empty, np.inf, lo), np.where(empty, -np.inf, hi)
+
+
+def backward(lines: StageLines, x_max: np.ndarray, end: tuple[float, float],
+             start: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
+    """Controllable sets ``[lo_j, hi_j]`` (``(P,)`` each; empty: lo > hi) from K_N = ``end``.
+
+    ``start`` bounds x_0 (the initial speed prescribed, or [0, X_0] when free).
+    """
+    n_st = len(lines.x_lo)
+    lo = np.full(n_st + 1, np.inf)
+    hi = np.full(n_st + 1, -np.inf)
+    lo[-1], hi[-1] = end
+    up_a, up_b, lo_a, lo_b = lines.up_a, lines.up_b, lines.lo_a, lines.lo_b
+    with np.errstate(divide="ignore", invalid="ignore"):
+        iu = np.where(up_b != 0, 1.0 / up_b, 0.0)
+        il = np.where(lo_b != 0, 1.0 / lo_b, 0.0)
+    un = up_b < 0
+    upos = up_b > 0
+    lpos = lo_b > 0
+    lneg = lo_b < 0
+    uz = np.min(np.where((up_b == 0), up_a, np.inf), 1)  # need up_a >= L
+    lz = np.max(np.where((lo_b == 0), lo_a, -np.inf), 1)  # need lo_a <= H
+    with np.errstate(invalid="ignore"):
+        return _backward_loop(lines, lo, hi, up_a, lo_a, iu, il, un, upos, lpos, lneg, uz, lz, start)
+
+
+def _backward_loop(lines, lo, hi, up_a, lo_a, iu, il, un, upos, lpos, lneg, uz, lz, start):
+    for j in range(len(lines.x_lo) - 1, -1, -1):
+        big_l, big_h = lo[j + 1], hi[j + 1]
+        if not big_l <= big_h or uz[j] < big_l or lz[j] > big_h:
+            return lo, hi
+        cu = (big_l - up_a[j]) * iu[j]  # x bound from x' >= L on the upper lines
+        cl = (big_h - lo_a[j]) * il[j]  # from x' <= H on the lower lines
+        h = min(lines.x_hi[j], cu[un[j]].min(initial=np.inf), cl[lpos[j]].min(initial=np.inf))
+        low = max(lines.x_lo[j], 0.0, cu[upos[j]].max(initial=-np.inf), cl[lneg[j]].max(initial=-np.inf))
+        if j == 0:
+            low, h = max(low, start[0]), min(h, start[1])
+        lo[j], hi[j] = low, h
+        if not low <= h:
+            return lo, hi
+    return lo, hi
+
+
+def forward(lines: StageLines, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """The greedy profile: x_0 = hi_0, then the largest x_j+1 in K_j+1 reachable from x_j."""
+    n_st = len(lines.x_lo)
+    x = np.empty(n_st + 1)
+    x[0] = hi[0]
+    for j in range(n_st):
+        xj = x[j]
+        top = min(hi[j + 1], float(np.min(lines.up_a[j] + lines.up_b[j] * xj)))
+        bottom = max(lo[j + 1], float(np.max(lines.lo_a[j] + lines.lo_b[j] * xj)))
+        x[j + 1] = max(top, bottom) if top >= bottom - 1e-9 * (1.0 + abs(bottom)) else top
+    return np.maximum(x, 0.0)
+
+
+def points(env: Envelope, sl: slice) -> Envelope:
+    """The envelope at a slice of the grid points."""
+    return Envelope(env.a[sl], env.b[sl], env.c[sl], env.limit[sl], env.kappa[sl], env.x_max[sl])
+
+
+def exact_slack(env: Envelope, u: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """Envelope slack ``(P, n, 2)`` (N m; < 0 outside) of ``tau = a u + b x + c`` at speeds sqrt(x), [max side, min side]."""
+    u = np.asarray(u, dtype=float)[:, None]
+    x = np.maximum(np.asarray(x, dtype=float), 0.0)[:, None]
+    tau = env.a * u + env.b * x + env.c
+    v = env.kappa * np.sqrt(x)
+    return np.stack([env.limit - v - tau, tau + env.limit + v], -1)
+
+
+def duration_of(s: np.ndarray, x: np.ndarray) -> float:
+    """Sum over intervals of ``2 Delta / (sqrt(x_j) + sqrt(x_j+1))`` (s'' constant per interval), s."""
+    rx = np.sqrt(np.maximum(x, 0.0))
+    den = rx[:-1] + rx[1:]
+    with np.errstate(divide="ignore"):
+        return float(np.sum(np.where(den > 0, 2 * np.diff(s) / np.where(den > 0, den, 1.0), np.inf)))
+
+
+@dataclass
+class Profile:
+    """A solution of :func:`solve`: x ``(P,)`` and u ``(P-1,)``, or ``feasible`` False and the stage it failed at."""
+
+    x: np.ndarray
+    u: np.ndarray
+    duration: float
+    feasible: bool
+    failed_at: int
+    iterations: int
+
+
+def solve(s: np.ndarray, env: Envelope, start: float | None = 0.0, end: float | None = 0.0,
+          tolerance: float = 1e-10, max_iterations: int = 60, x_init: np.ndarray | None = None) -> Profile:
+    """The time-optimal profile on the grid ``s`` (see the module docstring). ``start``/``end``: the
+    prescribed x at s = 0 / 1 (None: free, within the speed bound). Iterates the linearisation until
+    the duration changes by less than ``tolerance`` (relative)."""
+    s = np.asarray(s, dtype=float)
+    delta = np.diff(s)
+    xm = np.minimum(env.x_max, X_CAP)
+    fixed = np.zeros(len(s), dtype=bool)
+    x_bar = INITIAL_FRACTION * xm if x_init is None else np.minimum(np.asarray(x_init, dtype=float), xm)
+    if start is not None:
+        fixed[0], x_bar[0] = True, start
+    if end is not None:
+        fixed[-1], x_bar[-1] = True, end
+    speed_term = bool(np.any(env.kappa != 0))
+    best: Profile | None = None
+    k_end = (end, end) if end is not None else (0.0, float(xm[-1]))
+    k_start = (start, start) if start is not None else (0.0, float(xm[0]))
+    for it in range(1, max_iterations + 1):
+        p, q, r = point_rows(env, x_bar, fixed)
+        lines = stage_lines(p, q, r, delta, xm)
+        lo, hi = backward(lines, xm, k_end, k_start)
+        bad = np.flatnonzero(~(lo <= hi))
+        if bad.size:
+            if best is not None:
+                return best
+            return Profile(x_bar, np.zeros(len(s) - 1), float("inf"), False, int(bad[-1]), it)
+        x = forward(lines, lo, hi)
+        dur = duration_of(s, x)
+        prof = Profile(x, np.diff(x) / (2 * delta), dur, bool(np.isfinite(dur)), -1, it)
+        done = not speed_term or (best is not None and best.duration - dur <= tolerance * dur)
+        if best is None or dur <= best.duration:
+            best = prof
+        if done:
+            break
+        x_bar = np.where(fixed, x_bar, x)
+    assert best is not None
+    return best

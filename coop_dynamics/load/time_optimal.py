@@ -1,0 +1,304 @@
+"""Fastest timing of a closed-chain joint path for a payload and a load distribution (TOPP-RA, beyond the paper).
+
+Given a joint path q(s), s in [0, 1] (:mod:`coop_dynamics.load.joint_path`), a payload of mass M
+and a distribution method, :func:`time_optimal_timing` finds the fastest s(t) with every motor
+inside its torque-speed envelope (paper eq. 36) and every joint within its no-load speed, at rest
+at both ends by default.
+
+* **Torques affine in (s'', s'^2).** Along the path ``dq = q' ds``, ``ddq = q' dds + q'' ds^2``,
+  and the closed chain's inverse dynamics (eqs. 28-30) is linear in ddq and quadratic in dq;
+  ``optimal`` (eqs. 31-35) is a projection that depends on q only. So at every grid point
+  ``tau = a dds + b ds^2 + c`` with ``c = ID(q, 0, 0)``, ``a = ID(q, 0, q') - c`` and
+  ``b = ID(q, q', q'') - c``: three inverse dynamics per grid point, all of the grid in one
+  batched call (:func:`torque_coefficients`, the compiled kernel when available).
+* **Reachability** (:mod:`coop_dynamics.load.reachability`): the interpolation scheme (every
+  interval's s'' checked at both its ends), the speed term of the envelope by conservative
+  linear rows exact at the solution (iterated), the backward pass of controllable sets and the
+  greedy forward pass.
+* **Between grid points.** With s'' constant per interval the torques between grid points are
+  not checked by the grid. The timed trajectory is sampled at ``dt`` and the exact envelope is
+  checked at every output sample (the samples the DLCC sees); where a sample lies outside, the
+  envelope of the joint at the two grid points around it is narrowed by 1.5x the excess and the
+  timing solved again (at most :data:`REPAIR_ROUNDS` times). The result is feasible at every
+  output sample and every grid point, or reported as not repaired.
+
+``zero_internal`` (both splits) and ``optimal`` (weights) are affine in (s'', s'^2) as above;
+``best`` and ``bounded`` (the internal wrench a decision variable per stage) are in
+:mod:`coop_dynamics.load.time_optimal_lp`.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Sequence
+
+import numpy as np
+
+from coop_dynamics.dynamics.simulation import Trajectory
+from coop_dynamics.load.joint_path import JointPath
+from coop_dynamics.load.reachability import Envelope, exact_slack, points, solve
+from coop_dynamics.model.system import System
+
+#: methods whose torques are affine in (s'', s'^2) for a fixed internal-wrench rule
+AFFINE_METHODS = ("zero_internal", "optimal", "zero_internal_inertial")
+#: rounds of narrowing the envelope where an output sample is outside it
+REPAIR_ROUNDS = 8
+#: relative margin kept inside the envelope (absorbs rounding, so the DLCC of the result is >= M)
+MARGIN = 1e-9
+
+
+@dataclass
+class Segment:
+    """A run of grid intervals over which one joint's limit binds."""
+
+    s_from: float
+    s_to: float
+    t_from: float
+    t_to: float
+    joint: str | None
+    bound: str  # "max" | "min" torque, "speed" (no-load speed)
+    phase: str  # "accelerating" | "braking" | "cruising"
+
+    def to_dict(self) -> dict[str, Any]:
+        return dict(self.__dict__)
+
+
+@dataclass
+class TimeOptimalResult:
+    """The fastest timing of a path (see :func:`time_optimal_timing`).
+
+    Attributes:
+        duration_s: the timed move's duration (nan when infeasible).
+        feasible: whether a timing exists; reason: why not.
+        s, speed, acceleration: the grid, ds/dt and d2s/dt2 there (acceleration per interval).
+        t_grid: the time at each grid point.
+        trajectory: the output samples (t, q, dq, ddq) at ``dt`` (None when infeasible).
+        segments: binding joint per run of intervals.
+        max_violation: largest exact envelope excess over output samples and grid points (N m, <= 0 inside).
+        grid_duration_s: the grid solution's duration before any repair between grid points.
+        iterations, repair_rounds: linearisation passes of the last solve; repairs done.
+    """
+
+    method: str
+    payload: str
+    mass_kg: float
+    feasible: bool
+    duration_s: float
+    reason: str = ""
+    s: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    speed: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    acceleration: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    t_grid: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    trajectory: Trajectory | None = None
+    segments: list[Segment] = field(default_factory=list)
+    max_violation: float = float("nan")
+    grid_duration_s: float = float("nan")
+    iterations: int = 0
+    repair_rounds: int = 0
+
+
+def torque_coefficients(system: System, q: np.ndarray, dq_ds: np.ndarray, ddq_ds: np.ndarray, method: str,
+                        weights=None, split: str | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(a, b, c)`` ``(P, N)`` with ``tau = a dds + b ds^2 + c`` along the path (the system's payload).
+
+    One batched inverse dynamics of ``3 P`` samples: ``c = ID(q, 0, 0)``, ``a = ID(q, 0, q') - c``,
+    ``b = ID(q, q', q'') - c`` (eqs. 28-35 with dq = q' ds, ddq = q' dds + q'' ds^2).
+    """
+    from coop_dynamics.load.inverse import inverse_dynamics
+
+    q = np.asarray(q, dtype=float)
+    zero = np.zeros_like(q)
+    tau = inverse_dynamics(system, np.concatenate([q, q, q]), np.concatenate([zero, zero, dq_ds]),
+                           np.concatenate([zero, dq_ds, ddq_ds]), method, weights, split=split).tau
+    n = len(q)
+    c = tau[:n]
+    return tau[n:2 * n] - c, tau[2 * n:] - c, c
+
+
+def envelope_on_path(system: System, a, b, c, dq_ds: np.ndarray, speed_term: bool = True,
+                     margin: np.ndarray | None = None) -> Envelope:
+    """The :class:`~coop_dynamics.load.reachability.Envelope` of the motors along the path.
+
+    ``speed_term`` False: constant limits +-tau_s and no speed bound (the envelope without its
+    speed term, as toppra's ``JointTorqueConstraint`` states it). ``margin`` ``(P, N)``: narrowing, N m.
+    """
+    ts = system.stall_torques[None, :] * np.ones_like(a)
+    limit = ts * (1.0 - MARGIN) - (0.0 if margin is None else margin)
+    if not speed_term:
+        return Envelope(a, b, c, limit, np.zeros_like(a), np.full(len(a), np.inf))
+    ws = system.no_load_speeds
+    kappa = (system.stall_torques / ws)[None, :] * dq_ds
+    with np.errstate(divide="ignore"):
+        x_max = np.min(np.where(np.abs(dq_ds) > 0, (ws[None, :] / np.abs(dq_ds)) ** 2, np.inf), 1)
+    return Envelope(a, b, c, limit, kappa, x_max)
+
+
+def sample_timing(s: np.ndarray, x: np.ndarray, u: np.ndarray, dt: float) -> tuple[np.ndarray, ...]:
+    """Output samples of the timing: ``(t, s, ds, dds, interval)`` every ``dt`` from 0, and the end.
+
+    On interval j (s'' = u_j constant, speed v_j = sqrt(x_j) at its start):
+    ``s = s_j + v_j tau + u_j tau^2 / 2``, ``ds = v_j + u_j tau``.
+    """
+    v = np.sqrt(np.maximum(x, 0.0))
+    dur = 2 * np.diff(s) / (v[:-1] + v[1:])
+    t_grid = np.concatenate([[0.0], np.cumsum(dur)])
+    total = t_grid[-1]
+    count = int(np.floor(total / dt * (1 + 1e-12))) + 1
+    t = np.arange(count) * dt
+    if total - t[-1] > 1e-9 * dt:
+        t = np.append(t, total)
+    else:
+        t[-1] = total
+    j = np.clip(np.searchsorted(t_grid, t, side="right") - 1, 0, len(u) - 1)
+    tau = t - t_grid[j]
+    ds = np.maximum(v[j] + u[j] * tau, 0.0)
+    s_t = np.minimum(s[j] + v[j] * tau + 0.5 * u[j] * tau * tau, s[j + 1])
+    s_t[-1] = s[-1]
+    return t, s_t, ds, u[j], j, t_grid
+
+
+def _segments(system: System, env: Envelope, s, x, u, t_grid) -> list[Segment]:
+    """Binding joint of each interval (smallest exact slack at either end), merged into runs."""
+    slack_a = exact_slack(points(env, slice(0, -1)), u, x[:-1])  # at s_j with u_j
+    slack_b = exact_slack(points(env, slice(1, None)), u, x[1:])
+    both = np.minimum(slack_a, slack_b) / system.stall_torques[None, :, None]
+    flat = both.reshape(len(u), -1)
+    k = np.argmin(flat, 1)
+    speed_slack = 1.0 - np.sqrt(np.maximum(x[1:], 0) / np.where(np.isfinite(env.x_max[1:]), env.x_max[1:], np.inf))
+    out: list[Segment] = []
+    for j in range(len(u)):
+        jn, side = divmod(int(k[j]), 2)
+        joint, bound = system.joint_names[jn], ("max" if side == 0 else "min")
+        if speed_slack[j] < 1e-6 and speed_slack[j] < flat[j, k[j]]:
+            bound = "speed"
+        phase = "accelerating" if u[j] > 1e-12 else "braking" if u[j] < -1e-12 else "cruising"
+        if out and out[-1].joint == joint and out[-1].bound == bound and out[-1].phase == phase:
+            out[-1].s_to, out[-1].t_to = float(s[j + 1]), float(t_grid[j + 1])
+        else:
+            out.append(Segment(float(s[j]), float(s[j + 1]), float(t_grid[j]), float(t_grid[j + 1]), joint, bound,
+                               phase))
+    return out
+
+
+def _ends(path: JointPath, start_speed: float | str | None, end_speed: float | str | None) -> tuple:
+    """x = ds^2 at both ends: a number (ds/dt), ``"input"`` (the source's), None (free)."""
+    out = []
+    for value, src in ((start_speed, path.start_speed), (end_speed, path.end_speed)):
+        if value == "input":
+            if not np.isfinite(src):
+                raise ValueError("the path has no timing of its own: its end speeds cannot be kept")
+            value = src
+        out.append(None if value is None else float(value) ** 2)
+    return tuple(out)
+
+
+def time_optimal_timing(system: System, path: JointPath, mass: float, payload: str | None = None,
+                        method: str = "zero_internal", weights: Sequence[float] | None = None, grid: int = 100,
+                        dt: float = 0.001, speed_term: bool = True, start_speed: float | str | None = 0.0,
+                        end_speed: float | str | None = 0.0, split: str | None = None,
+                        force_bound: float | None = None, moment_bound: float | None = None,
+                        sample: bool = True) -> TimeOptimalResult:
+    """The fastest timing of ``path`` carrying ``mass`` kg (see the module docstring).
+
+    Args:
+        payload: ``object`` (the object's own mass, geometry fixed) or ``point`` (added at C).
+        method: ``zero_internal``, ``optimal`` (``weights``), ``zero_internal_inertial``, or
+            ``best`` / ``bounded`` (``force_bound``, ``moment_bound``: the internal wrench free
+            within them, an LP per stage).
+        grid: number of grid intervals N (N + 1 points, even in s).
+        dt: output step, s. speed_term: the envelope's speed term and the no-load speeds (False:
+            constant limits +-tau_s, as toppra's torque constraint).
+        start_speed, end_speed: ds/dt at s = 0 / 1 (0: at rest; ``"input"``: the source's; None: free).
+        sample: build the output samples and check them (False: the grid solution only).
+
+    Returns:
+        :class:`TimeOptimalResult`; infeasible (``feasible`` False, ``reason``) when the payload
+        cannot be held even at rest somewhere on the path, or no timing meets the end speeds.
+    """
+    payload = payload or system.payload
+    if not (np.isfinite(mass) and mass >= 0):
+        raise ValueError(f"payload mass must be a finite number >= 0 kg, got {mass}")
+    if not isinstance(grid, (int, np.integer)) or not 2 <= grid <= 100_000:
+        raise ValueError(f"grid must be an integer from 2 to 100000 intervals, got {grid}")
+    if not (np.isfinite(dt) and dt > 0):
+        raise ValueError(f"dt must be a finite number > 0 s, got {dt}")
+    sys_m = system.with_object(system.obj.with_mass(float(mass), payload))
+    s = np.linspace(0.0, 1.0, int(grid) + 1)
+    q, dq_ds, ddq_ds = path(s)
+    x_start, x_end = _ends(path, start_speed, end_speed)
+    if method in ("best", "bounded"):
+        from coop_dynamics.load.time_optimal_lp import time_optimal_lp
+
+        return time_optimal_lp(sys_m, path, float(mass), payload, method, s, q, dq_ds, ddq_ds, x_start, x_end, dt,
+                               speed_term, force_bound, moment_bound, sample)
+    a, b, c = torque_coefficients(sys_m, q, dq_ds, ddq_ds, method, weights, split)
+    base = dict(method=method, payload=payload, mass_kg=float(mass))
+    env = envelope_on_path(sys_m, a, b, c, dq_ds, speed_term)
+    static = np.abs(c) > env.limit
+    if np.any(static):
+        j, k = (int(v) for v in np.argwhere(static)[0])
+        return TimeOptimalResult(**base, feasible=False, duration_s=float("nan"),
+                                 reason=f"the payload cannot be held even at rest: {system.joint_names[k]} needs "
+                                        f"{c[j, k]:.4g} N m at s = {s[j]:.4f} (stall torque {system.stall_torques[k]:g})")
+    margin = np.zeros_like(a)
+    prof = solve(s, env, x_start, x_end)
+    grid_duration = prof.duration
+    rounds = 0
+    samples = None
+    while True:
+        if not prof.feasible:
+            return TimeOptimalResult(**base, feasible=False, duration_s=float("nan"), s=s, iterations=prof.iterations,
+                                     reason=f"no timing reaches the end speed{'s' if x_start is not None else ''} "
+                                            f"within the envelopes (controllable set empty at s = "
+                                            f"{s[max(prof.failed_at, 0)]:.4f})")
+        if not sample:
+            break
+        samples = sample_timing(s, prof.x, prof.u, dt)
+        excess = _output_excess(sys_m, path, samples, method, weights, split, speed_term)
+        worst = float(np.max(excess))
+        if worst <= 0 or rounds >= REPAIR_ROUNDS:
+            break
+        rounds += 1
+        j = samples[4]
+        for side in (j, j + 1):
+            np.maximum.at(margin, side, 1.5 * np.maximum(excess, 0.0))
+        env = envelope_on_path(sys_m, a, b, c, dq_ds, speed_term, margin)
+        prof = solve(s, env, x_start, x_end, x_init=prof.x)
+    v = np.sqrt(np.maximum(prof.x, 0.0))
+    t_grid = np.concatenate([[0.0], np.cumsum(2 * np.diff(s) / (v[:-1] + v[1:]))])
+    slack = np.minimum(exact_slack(env, np.append(prof.u, prof.u[-1]), prof.x),
+                       exact_slack(env, np.insert(prof.u, 0, prof.u[0]), prof.x))
+    grid_excess = float(np.max(-slack - margin[..., None]))
+    res = TimeOptimalResult(**base, feasible=True, duration_s=float(t_grid[-1]), s=s, speed=v, acceleration=prof.u,
+                            t_grid=t_grid, segments=_segments(sys_m, env, s, prof.x, prof.u, t_grid),
+                            grid_duration_s=grid_duration, iterations=prof.iterations, repair_rounds=rounds)
+    if samples is not None:
+        res.trajectory = _timed_trajectory(path, samples, system.joint_names)
+        res.max_violation = max(worst, grid_excess)
+        if worst > 0:
+            res.reason = (f"after {rounds} repair rounds an output sample is still {worst:.3g} N m outside its "
+                          "envelope (a finer --grid helps)")
+    else:
+        res.max_violation = grid_excess
+    return res
+
+
+def _timed_trajectory(path: JointPath, samples, joint_names) -> Trajectory:
+    """(t, q, dq = q' ds, ddq = q' dds + q'' ds^2) at the output samples."""
+    t, s_t, ds, dds = samples[:4]
+    q, q1, q2 = path(s_t)
+    return Trajectory(t, q, q1 * ds[:, None], q1 * dds[:, None] + q2 * (ds * ds)[:, None], tuple(joint_names))
+
+
+def _output_excess(system: System, path: JointPath, samples, method, weights, split, speed_term) -> np.ndarray:
+    """Exact envelope excess ``(T, N)`` (N m, <= 0 inside) of the timed trajectory at the output samples."""
+    from coop_dynamics.load.inverse import inverse_dynamics
+
+    traj = _timed_trajectory(path, samples, system.joint_names)
+    tau = inverse_dynamics(system, traj.q, traj.dq, traj.ddq, method, weights, split=split).tau
+    ts = system.stall_torques * (1.0 - MARGIN)
+    if not speed_term:
+        return np.abs(tau) - ts
+    slope = system.stall_torques / system.no_load_speeds
+    over = np.maximum(tau - (ts - slope * traj.dq), (-ts - slope * traj.dq) - tau)
+    speed = (np.abs(traj.dq) - system.no_load_speeds) * system.stall_torques / system.no_load_speeds
+    return np.maximum(over, speed)
