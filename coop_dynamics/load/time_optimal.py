@@ -115,11 +115,14 @@ def torque_coefficients(system: System, q: np.ndarray, dq_ds: np.ndarray, ddq_ds
 
 
 def envelope_on_path(system: System, a, b, c, dq_ds: np.ndarray, speed_term: bool = True,
-                     margin: np.ndarray | None = None) -> Envelope:
+                     margin: np.ndarray | None = None, x_scale: np.ndarray | None = None,
+                     dq_bound: np.ndarray | None = None) -> Envelope:
     """The :class:`~coop_dynamics.load.reachability.Envelope` of the motors along the path.
 
     ``speed_term`` False: constant limits +-tau_s and no speed bound (the envelope without its
-    speed term, as toppra's ``JointTorqueConstraint`` states it). ``margin`` ``(P, N)``: narrowing, N m.
+    speed term, as toppra's ``JointTorqueConstraint`` states it). ``margin`` ``(P, N)``: narrowing, N m;
+    ``x_scale`` ``(P,)``: factors (<= 1) on the speed bounds (the repair between grid points);
+    ``dq_bound`` ``(P, N)``: the largest |q'| the no-load speeds are held against (default |q'|).
     """
     ts = system.stall_torques[None, :] * np.ones_like(a)
     limit = ts * (1.0 - MARGIN) - (0.0 if margin is None else margin)
@@ -128,8 +131,9 @@ def envelope_on_path(system: System, a, b, c, dq_ds: np.ndarray, speed_term: boo
     ws = system.no_load_speeds
     kappa = (system.stall_torques / ws)[None, :] * dq_ds
     with np.errstate(divide="ignore"):
-        x_max = np.min(np.where(np.abs(dq_ds) > 0, (ws[None, :] / np.abs(dq_ds)) ** 2, np.inf), 1)
-    return Envelope(a, b, c, limit, kappa, x_max)
+        top = np.abs(dq_ds) if dq_bound is None else dq_bound
+        x_max = np.min(np.where(top > 0, (ws[None, :] / top) ** 2, np.inf), 1)
+    return Envelope(a, b, c, limit, kappa, x_max * (1.0 if x_scale is None else x_scale))
 
 
 def sample_timing(s: np.ndarray, x: np.ndarray, u: np.ndarray, dt: float) -> tuple[np.ndarray, ...]:
@@ -232,7 +236,8 @@ def time_optimal_timing(system: System, path: JointPath, mass: float, payload: s
                                speed_term, force_bound, moment_bound, sample)
     a, b, c = torque_coefficients(sys_m, q, dq_ds, ddq_ds, method, weights, split)
     base = dict(method=method, payload=payload, mass_kg=float(mass))
-    env = envelope_on_path(sys_m, a, b, c, dq_ds, speed_term)
+    dq_bound = _rate_bound(path, s) if speed_term else None
+    env = envelope_on_path(sys_m, a, b, c, dq_ds, speed_term, dq_bound=dq_bound)
     static = np.abs(c) > env.limit
     if np.any(static):
         j, k = (int(v) for v in np.argwhere(static)[0])
@@ -240,6 +245,7 @@ def time_optimal_timing(system: System, path: JointPath, mass: float, payload: s
                                  reason=f"the payload cannot be held even at rest: {system.joint_names[k]} needs "
                                         f"{c[j, k]:.4g} N m at s = {s[j]:.4f} (stall torque {system.stall_torques[k]:g})")
     margin = np.zeros_like(a)
+    x_scale = np.ones(len(s))
     prof = solve(s, env, x_start, x_end)
     grid_duration = prof.duration
     rounds = 0
@@ -253,15 +259,19 @@ def time_optimal_timing(system: System, path: JointPath, mass: float, payload: s
         if not sample:
             break
         samples = sample_timing(s, prof.x, prof.u, dt)
-        excess = _output_excess(sys_m, path, samples, method, weights, split, speed_term)
-        worst = float(np.max(excess))
+        excess, speed_ratio = _output_excess(sys_m, path, samples, method, weights, split, speed_term)
+        worst = float(max(np.max(excess), np.max(speed_ratio - 1.0) * np.max(system.stall_torques)))
         if worst <= 0 or rounds >= REPAIR_ROUNDS:
             break
         rounds += 1
         j = samples[4]
+        over = np.maximum(excess, 0.0)
+        fast = np.divide(1.0 - 1e-9, speed_ratio**2, out=np.ones_like(speed_ratio), where=speed_ratio > 1.0)
         for side in (j, j + 1):
-            np.maximum.at(margin, side, 1.5 * np.maximum(excess, 0.0))
-        env = envelope_on_path(sys_m, a, b, c, dq_ds, speed_term, margin)
+            np.add.at(margin, side, 1.5 * over)
+            np.minimum.at(x_scale, side, fast)
+            x_scale[side] *= np.where(speed_ratio > 1.0, 1.0 - 1e-6, 1.0)
+        env = envelope_on_path(sys_m, a, b, c, dq_ds, speed_term, margin, x_scale, dq_bound)
         prof = solve(s, env, x_start, x_end, x_init=prof.x)
     v = np.sqrt(np.maximum(prof.x, 0.0))
     t_grid = np.concatenate([[0.0], np.cumsum(2 * np.diff(s) / (v[:-1] + v[1:]))])
@@ -282,6 +292,20 @@ def time_optimal_timing(system: System, path: JointPath, mass: float, payload: s
     return res
 
 
+def _rate_bound(path: JointPath, s: np.ndarray, sub: int = 8) -> np.ndarray:
+    """Per grid point and joint the largest |q'| on the intervals beside it (``sub`` samples each).
+
+    With x_j below the no-load speeds held against it, x(s) on an interval (linear in s between
+    x_j and x_j+1) keeps |q'(s)| sqrt(x(s)) within them between the grid points too.
+    """
+    fine = (s[:-1, None] + np.diff(s)[:, None] * np.linspace(0.0, 1.0, sub + 1)[None, :]).reshape(-1)
+    per = np.abs(path(fine)[1]).reshape(len(s) - 1, sub + 1, -1).max(1)
+    out = np.empty((len(s), per.shape[1]))
+    out[0], out[-1] = per[0], per[-1]
+    out[1:-1] = np.maximum(per[:-1], per[1:])
+    return out
+
+
 def _timed_trajectory(path: JointPath, samples, joint_names) -> Trajectory:
     """(t, q, dq = q' ds, ddq = q' dds + q'' ds^2) at the output samples."""
     t, s_t, ds, dds = samples[:4]
@@ -289,16 +313,17 @@ def _timed_trajectory(path: JointPath, samples, joint_names) -> Trajectory:
     return Trajectory(t, q, q1 * ds[:, None], q1 * dds[:, None] + q2 * (ds * ds)[:, None], tuple(joint_names))
 
 
-def _output_excess(system: System, path: JointPath, samples, method, weights, split, speed_term) -> np.ndarray:
-    """Exact envelope excess ``(T, N)`` (N m, <= 0 inside) of the timed trajectory at the output samples."""
+def _output_excess(system: System, path: JointPath, samples, method, weights, split,
+                   speed_term) -> tuple[np.ndarray, np.ndarray]:
+    """The timed trajectory at the output samples: exact envelope excess ``(T, N)`` (N m, <= 0 inside)
+    and the largest ``|dq| / w_s`` per sample ``(T,)`` (<= 1: within the no-load speeds)."""
     from coop_dynamics.load.inverse import inverse_dynamics
 
     traj = _timed_trajectory(path, samples, system.joint_names)
     tau = inverse_dynamics(system, traj.q, traj.dq, traj.ddq, method, weights, split=split).tau
     ts = system.stall_torques * (1.0 - MARGIN)
     if not speed_term:
-        return np.abs(tau) - ts
+        return np.abs(tau) - ts, np.zeros(len(tau))
     slope = system.stall_torques / system.no_load_speeds
     over = np.maximum(tau - (ts - slope * traj.dq), (-ts - slope * traj.dq) - tau)
-    speed = (np.abs(traj.dq) - system.no_load_speeds) * system.stall_torques / system.no_load_speeds
-    return np.maximum(over, speed)
+    return over, np.max(np.abs(traj.dq) / system.no_load_speeds, axis=1)
