@@ -3,8 +3,13 @@ from __future__ import annotations
 
 import argparse
 
+import numpy as np
+
 from coop_dynamics.model.config import default_config_path, load_system
 from coop_dynamics.model.system import System
+
+#: largest ratio of two ``--weights`` (Q's condition number)
+MAX_WEIGHT_RATIO = 1e12
 
 
 def config_options(sp: argparse.ArgumentParser) -> None:
@@ -29,3 +34,20 @@ def load_config(args: argparse.Namespace) -> System:
     except RobotDescriptionRequired as exc:
         raise ConfigError(exc.key, "this arm takes its URDF from robot_description: give the URDF file with "
                           "--robot-description FILE", exc.source) from None
+
+
+def parse_weights(text: str | None, system: System) -> np.ndarray | None:
+    """``--weights`` (comma-separated, one per joint), validated; None when not given."""
+    if text is None:
+        return None
+    try:
+        vals = [float(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise ValueError(f"--weights: expected comma-separated numbers, got {text!r}") from None
+    from coop_dynamics.load.distribution import validate_weights
+
+    w = validate_weights(system, vals)
+    if w.max() / w.min() > MAX_WEIGHT_RATIO:
+        raise ValueError(f"--weights: the largest weight is {w.max() / w.min():.3g} times the smallest; at most "
+                         f"{MAX_WEIGHT_RATIO:g} (beyond it Q is numerically singular)")
+    return w

@@ -26,34 +26,17 @@ import numpy as np
 from coop_dynamics.errors import CoopDynamicsError, NonFiniteError
 from coop_dynamics.load.distribution import SPLITS
 from coop_dynamics.model.system import System
-from coop_dynamics.cli.config_args import config_options, load_config
+from coop_dynamics.cli.config_args import MAX_WEIGHT_RATIO, config_options, load_config  # noqa: F401 (MAX_WEIGHT_RATIO: re-exported)
+from coop_dynamics.cli.config_args import parse_weights as _parse_weights
 from coop_dynamics.io.progress import Progress
 from coop_dynamics.load.report import capacity_report
 
-
-
-def _parse_weights(text: str | None, system: System) -> np.ndarray | None:
-    if text is None:
-        return None
-    try:
-        vals = [float(x) for x in text.split(",") if x.strip()]
-    except ValueError:
-        raise ValueError(f"--weights: expected comma-separated numbers, got {text!r}") from None
-    from coop_dynamics.load.distribution import validate_weights
-
-    w = validate_weights(system, vals)
-    if w.max() / w.min() > MAX_WEIGHT_RATIO:
-        raise ValueError(f"--weights: the largest weight is {w.max() / w.min():.3g} times the smallest; at most "
-                         f"{MAX_WEIGHT_RATIO:g} (beyond it Q is numerically singular)")
-    return w
 
 
 #: most RK4 steps one ``simulate`` runs (output rows x substeps): about a minute of the compiled kernel
 MAX_SIMULATION_STEPS = 2_000_000
 #: most RK4 steps per output step
 MAX_SUBSTEPS = 1000
-#: largest ratio of two ``--weights`` (Q's condition number)
-MAX_WEIGHT_RATIO = 1e12
 
 
 def _require_finite(what: str, *values: float | np.ndarray) -> None:
@@ -306,6 +289,9 @@ def build_parser() -> argparse.ArgumentParser:
     from coop_dynamics.cli.study import add_study_subcommands
 
     add_study_subcommands(sub)  # `study` (Dask optional: imported when it runs)
+    from coop_dynamics.cli.retime import add_retime_subcommands
+
+    add_retime_subcommands(sub)  # `retime`, `duration-curve`
     return p
 
 

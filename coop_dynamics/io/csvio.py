@@ -124,3 +124,28 @@ def read_torques(path: str | Path, joint_names: Sequence[str]) -> tuple[np.ndarr
     t = data[:, index["t"]]
     tau = np.column_stack([data[:, index[f"tau.{j}"]] for j in joint_names])
     return t, tau
+
+
+#: columns of an object path file (``--path``): displacement of C and rotation vector from the start pose
+POSE_COLUMNS = ("dx", "dy", "dz", "rx", "ry", "rz")
+
+
+def read_pose_waypoints(path: str | Path) -> np.ndarray:
+    """Read an object path CSV: one waypoint per row, columns of :data:`POSE_COLUMNS` (any order; a
+    missing one is 0): the displacement of the object's centre C (m) and the rotation vector (rad),
+    world frame, from the object's initial pose (the study goals' axes). Returns ``(K, 6)``.
+
+    Raises:
+        TrajectoryError: no known column, fewer than two rows, non-numeric or non-finite data.
+    """
+    header, data = _read(path)
+    index = {h: i for i, h in enumerate(header)}
+    if not any(c in index for c in POSE_COLUMNS):
+        raise TrajectoryError(f"{path}: no pose column; expected some of {', '.join(POSE_COLUMNS)}")
+    if data.shape[0] < 2:
+        raise TrajectoryError(f"{path}: an object path needs at least two waypoints (rows)")
+    out = np.column_stack([data[:, index[c]] if c in index else np.zeros(len(data)) for c in POSE_COLUMNS])
+    if not np.all(np.isfinite(out)):
+        row = int(np.argwhere(~np.isfinite(out))[0][0])
+        raise TrajectoryError(f"{path}: a non-finite value in row {row + 1}")
+    return out
