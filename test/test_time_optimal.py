@@ -218,3 +218,24 @@ def test_heavier_payload_is_slower_and_arguments_are_checked():
         kwargs = {"grid": 40, "mass": mass, **bad}
         with pytest.raises(ValueError):
             time_optimal_timing(system, path, kwargs.pop("mass"), **kwargs)
+
+
+def test_best_and_bounded_internal_wrench_as_a_decision_variable():
+    """best <= bounded <= zero_internal, bounded with zero bounds is zero_internal, optimal >= best;
+    the timed trajectories carry M by the capacity LP (best_capacity with the same bounds)."""
+    from coop_dynamics.load.capacity import best_capacity
+
+    system, path, mass = _move("paper")
+    kw = dict(grid=30, dt=4e-3)
+    zi = time_optimal_timing(system, path, mass, **kw)
+    opt = time_optimal_timing(system, path, mass, method="optimal", **kw)
+    best = time_optimal_timing(system, path, mass, method="best", **kw)
+    b0 = time_optimal_timing(system, path, mass, method="bounded", force_bound=0.0, moment_bound=0.0, **kw)
+    b2 = time_optimal_timing(system, path, mass, method="bounded", force_bound=2.0, moment_bound=0.5, **kw)
+    assert b0.duration_s == pytest.approx(zi.duration_s, rel=1e-7)
+    assert best.duration_s < b2.duration_s < zi.duration_s
+    assert best.duration_s < opt.duration_s
+    for res, fb, mb in ((best, None, None), (b2, 2.0, 0.5)):
+        tr = res.trajectory
+        cap = best_capacity(system, tr.t, tr.q, tr.dq, tr.ddq, None, fb, mb).capacity_kg
+        assert mass * (1 - 1e-7) <= cap <= mass * 1.01

@@ -160,10 +160,15 @@ def sample_timing(s: np.ndarray, x: np.ndarray, u: np.ndarray, dt: float) -> tup
     return t, s_t, ds, u[j], j, t_grid
 
 
-def _segments(system: System, env: Envelope, s, x, u, t_grid) -> list[Segment]:
-    """Binding joint of each interval (smallest exact slack at either end), merged into runs."""
-    slack_a = exact_slack(points(env, slice(0, -1)), u, x[:-1])  # at s_j with u_j
-    slack_b = exact_slack(points(env, slice(1, None)), u, x[1:])
+def _segments(system: System, env: Envelope, s, x, u, t_grid, extra=None) -> list[Segment]:
+    """Binding joint of each interval (smallest exact slack at either end), merged into runs.
+
+    ``extra``: torques ``(S, N)`` added at each interval's start and end (the internal wrench's G z)."""
+    ea, eb = points(env, slice(0, -1)), points(env, slice(1, None))
+    if extra is not None:
+        ea.c, eb.c = ea.c + extra[0], eb.c + extra[1]
+    slack_a = exact_slack(ea, u, x[:-1])  # at s_j with u_j
+    slack_b = exact_slack(eb, u, x[1:])
     both = np.minimum(slack_a, slack_b) / system.stall_torques[None, :, None]
     flat = both.reshape(len(u), -1)
     k = np.argmin(flat, 1)
