@@ -116,8 +116,7 @@ class StageLines:
 
 def stage_lines(p: np.ndarray, q: np.ndarray, r: np.ndarray, delta: np.ndarray, x_max: np.ndarray) -> StageLines:
     """Interval j's rows ``A x_j + B x_j+1 <= C`` from the rows of points j and j+1 (u = (x' - x)/(2 Delta)),
-    as lines, and the x-range they allow by themselves (pairs of lines and x-only rows, found by
-    Newton's method on the convex piecewise-linear ``max(lower lines) - min(upper lines)``)."""
+    as lines, and the x-range its x-only rows allow (with the speed bound X_j)."""
     h = (0.5 / delta)[:, None]
     a_ = np.concatenate([q[:-1] - p[:-1] * h, -p[1:] * h], 1)
     b_ = np.concatenate([p[:-1] * h, q[1:] + p[1:] * h], 1)
@@ -137,96 +136,111 @@ def stage_lines(p: np.ndarray, q: np.ndarray, r: np.ndarray, delta: np.ndarray, 
     x_hi = np.minimum(np.min(np.where(flat & (a_ > 0), bnd, np.inf), 1), np.minimum(x_max[:-1], X_CAP))
     x_lo = np.max(np.where(flat & (a_ < 0), bnd, 0.0), 1)
     x_lo = np.where(np.any(flat & (a_ == 0) & (c_ < 0), 1), np.inf, x_lo)  # 0 <= C broken: empty
-    x_lo, x_hi = _pair_range(up_a, up_b, lo_a, lo_b, x_lo, x_hi)
     return StageLines(up_a, up_b, lo_a, lo_b, x_lo, x_hi)
 
 
-def _pair_range(up_a, up_b, lo_a, lo_b, x_lo: np.ndarray, x_hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The part of [x_lo, x_hi] where ``g(x) = max(lower lines) - min(upper lines) <= 0`` (some x' fits).
-
-    g is convex and piecewise linear, so Newton's method from each end reaches the root in a
-    finite number of steps without overshooting; an end where g > 0 and g slopes the wrong way
-    means no x fits (returned as lo = inf, hi = -inf)."""
-    rows = np.arange(len(x_lo))
-
-    def g_and_slope(x):
-        lv = lo_a + lo_b * x[:, None]
-        uv = up_a + up_b * x[:, None]
-        il, iu = np.argmax(lv, 1), np.argmin(uv, 1)
-        return lv[rows, il] - uv[rows, iu], lo_b[rows, il] - up_b[rows, iu]
-
-    out = []
-    for x0, sign in ((x_hi, 1.0), (x_lo, -1.0)):
-        ok = np.isfinite(x0) & (x_lo <= x_hi)
-        x = np.where(ok, x0, 0.0)
-        for _ in range(200):
-            gv, gs = g_and_slope(x)
-            move = ok & (gv > 1e-12 * (1.0 + np.abs(x)))
-            if not np.any(move):
-                break
-            stuck = move & ~(sign * gs > 0)
-            ok &= ~stuck
-            go = move & ~stuck
-            x = np.where(go, x - gv / np.where(go, gs, 1.0), x)
-            ok &= (x >= x_lo - 1e-12 * (1 + np.abs(x_lo))) & (x <= x_hi + 1e-12 * (1 + np.abs(x_hi)))
-        out.append(np.where(ok, np.clip(x, x_lo, x_hi), np.nan))
-    hi, lo = out
-    empty = np.isnan(hi) | np.isnan(lo) | (lo > hi)
-    return np.where(empty, np.inf, lo), np.where(empty, -np.inf, hi)
+def _active_lists(a: np.ndarray, b: np.ndarray, mask: np.ndarray) -> list[list[tuple[float, float]]]:
+    """Per interval, the (alpha, beta) of the lines in ``mask`` as Python floats (the passes' loops)."""
+    rows, cols = np.nonzero(mask)
+    pairs = list(zip(a[rows, cols].tolist(), b[rows, cols].tolist()))
+    cuts = np.searchsorted(rows, np.arange(mask.shape[0] + 1)).tolist()
+    return [pairs[cuts[j]:cuts[j + 1]] for j in range(mask.shape[0])]
 
 
-def backward(lines: StageLines, x_max: np.ndarray, end: tuple[float, float],
-             start: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
-    """Controllable sets ``[lo_j, hi_j]`` (``(P,)`` each; empty: lo > hi) from K_N = ``end``.
-
-    ``start`` bounds x_0 (the initial speed prescribed, or [0, X_0] when free).
-    """
-    n_st = len(lines.x_lo)
-    lo = np.full(n_st + 1, np.inf)
-    hi = np.full(n_st + 1, -np.inf)
+def backward(up, dn, x_lo: list, x_hi: list, end: tuple[float, float],
+             start: tuple[float, float]) -> tuple[list[float], list[float], int]:
+    """Controllable sets ``[lo_j, hi_j]`` from K_N = ``end``; ``start`` bounds x_0. Returns (lo, hi,
+    the interval where a set is empty or -1). ``up[j]``/``dn[j]``: interval j's lines ``x' <= a + b x``
+    and ``x' >= a + b x``; ``[x_lo, x_hi]``: the x its x-only rows allow. K_j is the x in it with
+    some x' in K_j+1 between every lower and every upper line: each line against L or H, and each
+    pair of lines against each other (Fourier-Motzkin elimination of x')."""
+    n_st = len(x_lo)
+    lo, hi = [0.0] * (n_st + 1), [0.0] * (n_st + 1)
     lo[-1], hi[-1] = end
-    up_a, up_b, lo_a, lo_b = lines.up_a, lines.up_b, lines.lo_a, lines.lo_b
-    with np.errstate(divide="ignore", invalid="ignore"):
-        iu = np.where(up_b != 0, 1.0 / up_b, 0.0)
-        il = np.where(lo_b != 0, 1.0 / lo_b, 0.0)
-    un = up_b < 0
-    upos = up_b > 0
-    lpos = lo_b > 0
-    lneg = lo_b < 0
-    uz = np.min(np.where((up_b == 0), up_a, np.inf), 1)  # need up_a >= L
-    lz = np.max(np.where((lo_b == 0), lo_a, -np.inf), 1)  # need lo_a <= H
-    with np.errstate(invalid="ignore"):
-        return _backward_loop(lines, lo, hi, up_a, lo_a, iu, il, un, upos, lpos, lneg, uz, lz, start)
-
-
-def _backward_loop(lines, lo, hi, up_a, lo_a, iu, il, un, upos, lpos, lneg, uz, lz, start):
-    for j in range(len(lines.x_lo) - 1, -1, -1):
+    for j in range(n_st - 1, -1, -1):
         big_l, big_h = lo[j + 1], hi[j + 1]
-        if not big_l <= big_h or uz[j] < big_l or lz[j] > big_h:
-            return lo, hi
-        cu = (big_l - up_a[j]) * iu[j]  # x bound from x' >= L on the upper lines
-        cl = (big_h - lo_a[j]) * il[j]  # from x' <= H on the lower lines
-        h = min(lines.x_hi[j], cu[un[j]].min(initial=np.inf), cl[lpos[j]].min(initial=np.inf))
-        low = max(lines.x_lo[j], 0.0, cu[upos[j]].max(initial=-np.inf), cl[lneg[j]].max(initial=-np.inf))
+        low, h = max(x_lo[j], 0.0), x_hi[j]
+        for a, b in up[j]:  # some x' >= L under x' <= a + b x
+            if b > 0:
+                low = max(low, (big_l - a) / b)
+            elif b < 0:
+                h = min(h, (big_l - a) / b)
+            elif a < big_l:
+                return lo, hi, j
+        for a, b in dn[j]:  # some x' <= H over x' >= a + b x
+            if b > 0:
+                h = min(h, (big_h - a) / b)
+            elif b < 0:
+                low = max(low, (big_h - a) / b)
+            elif a > big_h:
+                return lo, hi, j
+            for au, bu in up[j]:  # and below every upper line: (b - bu) x <= au - a
+                d, r = b - bu, au - a
+                if d > 0:
+                    h = min(h, r / d)
+                elif d < 0:
+                    low = max(low, r / d)
+                elif r < 0:
+                    return lo, hi, j
         if j == 0:
             low, h = max(low, start[0]), min(h, start[1])
-        lo[j], hi[j] = low, h
         if not low <= h:
-            return lo, hi
-    return lo, hi
+            if not low - h <= 1e-12 * (1.0 + abs(h)):  # (rounding of a profile on its boundary: a point)
+                return lo, hi, j
+            low = h
+        lo[j], hi[j] = low, h
+    return lo, hi, -1
 
 
-def forward(lines: StageLines, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+def forward(up, dn, lo: list, hi: list) -> list[float]:
     """The greedy profile: x_0 = hi_0, then the largest x_j+1 in K_j+1 reachable from x_j."""
-    n_st = len(lines.x_lo)
-    x = np.empty(n_st + 1)
-    x[0] = hi[0]
-    for j in range(n_st):
+    x = [hi[0]]
+    for j in range(len(up)):
         xj = x[j]
-        top = min(hi[j + 1], float(np.min(lines.up_a[j] + lines.up_b[j] * xj)))
-        bottom = max(lo[j + 1], float(np.max(lines.lo_a[j] + lines.lo_b[j] * xj)))
-        x[j + 1] = max(top, bottom) if top >= bottom - 1e-9 * (1.0 + abs(bottom)) else top
-    return np.maximum(x, 0.0)
+        top = min([hi[j + 1]] + [a + b * xj for a, b in up[j]])
+        bottom = max([lo[j + 1]] + [a + b * xj for a, b in dn[j]])
+        x.append(max(top, bottom) if top >= bottom - 1e-9 * (1.0 + abs(bottom)) else top)
+    return x
+
+
+def reach(lines: StageLines, end: tuple[float, float], start: tuple[float, float],
+          hint: np.ndarray | None = None) -> tuple[np.ndarray | None, int]:
+    """Backward and forward passes on an active set of lines, grown until the profile meets every row.
+
+    The passes loop over intervals in Python on the few lines that matter (those on the envelopes
+    at x = 0, at the largest x and at ``hint``, then every line the profile breaks): a relaxation,
+    so an empty set is empty for all the rows too, and a relaxed optimum that meets every row is
+    the optimum. Returns (x ``(P,)`` or None, the interval where a set is empty or -1).
+    """
+    up_a, up_b, lo_a, lo_b = lines.up_a, lines.up_b, lines.lo_a, lines.lo_b
+    act_u = np.zeros(up_a.shape, dtype=bool)
+    act_l = np.zeros(lo_a.shape, dtype=bool)
+    rows = np.arange(len(up_a))
+    probes = [np.zeros(len(up_a)), np.where(np.isfinite(lines.x_hi), lines.x_hi, 0.0)]
+    if hint is not None:
+        probes.append(hint[:-1])
+    for xp in probes:
+        xp = np.clip(xp, 0.0, X_CAP)[:, None]
+        act_u[rows, np.argmin(up_a + up_b * xp, 1)] = True
+        act_l[rows, np.argmax(lo_a + lo_b * xp, 1)] = True
+    act_u &= np.isfinite(up_a)
+    act_l &= np.isfinite(lo_a)
+    x_lo, x_hi = lines.x_lo.tolist(), lines.x_hi.tolist()
+    for _ in range(50):
+        up, dn = _active_lists(up_a, up_b, act_u), _active_lists(lo_a, lo_b, act_l)
+        lo, hi, failed = backward(up, dn, x_lo, x_hi, end, start)
+        if failed >= 0:
+            return None, failed
+        x = np.maximum(np.array(forward(up, dn, lo, hi)), 0.0)
+        x0, x1 = x[:-1, None], x[1:, None]
+        tol = 1e-12 * (1.0 + x1)
+        bad_u = (up_a + up_b * x0 < x1 - tol) & ~act_u
+        bad_l = (lo_a + lo_b * x0 > x1 + tol) & ~act_l
+        if not (bad_u.any() or bad_l.any()):
+            return x, -1
+        act_u |= bad_u
+        act_l |= bad_l
+    return x, -1
 
 
 def points(env: Envelope, sl: slice) -> Envelope:
@@ -284,13 +298,11 @@ def solve(s: np.ndarray, env: Envelope, start: float | None = 0.0, end: float | 
     for it in range(1, max_iterations + 1):
         p, q, r = point_rows(env, x_bar, fixed)
         lines = stage_lines(p, q, r, delta, xm)
-        lo, hi = backward(lines, xm, k_end, k_start)
-        bad = np.flatnonzero(~(lo <= hi))
-        if bad.size:
+        x, failed = reach(lines, k_end, k_start, None if best is None else best.x)
+        if x is None:
             if best is not None:
                 return best
-            return Profile(x_bar, np.zeros(len(s) - 1), float("inf"), False, int(bad[-1]), it)
-        x = forward(lines, lo, hi)
+            return Profile(x_bar, np.zeros(len(s) - 1), float("inf"), False, failed, it)
         dur = duration_of(s, x)
         prof = Profile(x, np.diff(x) / (2 * delta), dur, bool(np.isfinite(dur)), -1, it)
         done = not speed_term or (best is not None and best.duration - dur <= tolerance * dur)
