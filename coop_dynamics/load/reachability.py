@@ -37,8 +37,9 @@ import numpy as np
 
 #: chord node above the linearisation point, as a factor of it (the growing side's rows)
 CHORD_RATIO = 1.02
-#: initial linearisation point, as a fraction of each point's speed bound X_j
-INITIAL_FRACTION = 1e-3
+#: initial linearisation points, as fractions of each point's speed bound X_j: the first that is
+#: feasible (a high tangent point is conservative at low speed by up to sqrt(fraction)/2 of stall)
+INITIAL_FRACTIONS = (0.1, 1e-3, 1e-6)
 #: |B| below which a row (normalised) constrains x alone
 FLAT = 1e-12
 #: largest x taken when nothing bounds it (no speed limit, no row)
@@ -204,17 +205,18 @@ def forward(up, dn, lo: list, hi: list) -> list[float]:
 
 
 def reach(lines: StageLines, end: tuple[float, float], start: tuple[float, float],
-          hint: np.ndarray | None = None) -> tuple[np.ndarray | None, int]:
+          hint: np.ndarray | None = None, active=None) -> tuple[np.ndarray | None, int, tuple]:
     """Backward and forward passes on an active set of lines, grown until the profile meets every row.
 
     The passes loop over intervals in Python on the few lines that matter (those on the envelopes
     at x = 0, at the largest x and at ``hint``, then every line the profile breaks): a relaxation,
     so an empty set is empty for all the rows too, and a relaxed optimum that meets every row is
-    the optimum. Returns (x ``(P,)`` or None, the interval where a set is empty or -1).
+    the optimum. ``active``: the masks of a previous call on the same rows' layout (a warm start).
+    Returns (x ``(P,)`` or None, the interval where a set is empty or -1, the active masks).
     """
     up_a, up_b, lo_a, lo_b = lines.up_a, lines.up_b, lines.lo_a, lines.lo_b
-    act_u = np.zeros(up_a.shape, dtype=bool)
-    act_l = np.zeros(lo_a.shape, dtype=bool)
+    act_u, act_l = (np.zeros(up_a.shape, dtype=bool), np.zeros(lo_a.shape, dtype=bool)) if active is None \
+        else (active[0].copy(), active[1].copy())
     rows = np.arange(len(up_a))
     probes = [np.zeros(len(up_a)), np.where(np.isfinite(lines.x_hi), lines.x_hi, 0.0)]
     if hint is not None:
@@ -230,17 +232,17 @@ def reach(lines: StageLines, end: tuple[float, float], start: tuple[float, float
         up, dn = _active_lists(up_a, up_b, act_u), _active_lists(lo_a, lo_b, act_l)
         lo, hi, failed = backward(up, dn, x_lo, x_hi, end, start)
         if failed >= 0:
-            return None, failed
+            return None, failed, (act_u, act_l)
         x = np.maximum(np.array(forward(up, dn, lo, hi)), 0.0)
         x0, x1 = x[:-1, None], x[1:, None]
         tol = 1e-12 * (1.0 + x1)
         bad_u = (up_a + up_b * x0 < x1 - tol) & ~act_u
         bad_l = (lo_a + lo_b * x0 > x1 + tol) & ~act_l
         if not (bad_u.any() or bad_l.any()):
-            return x, -1
+            return x, -1, (act_u, act_l)
         act_u |= bad_u
         act_l |= bad_l
-    return x, -1
+    return x, -1, (act_u, act_l)
 
 
 def points(env: Envelope, sl: slice) -> Envelope:
@@ -278,27 +280,44 @@ class Profile:
 
 
 def solve(s: np.ndarray, env: Envelope, start: float | None = 0.0, end: float | None = 0.0,
-          tolerance: float = 1e-10, max_iterations: int = 60, x_init: np.ndarray | None = None) -> Profile:
+          tolerance: float = 1e-8, max_iterations: int = 60, x_init: np.ndarray | None = None) -> Profile:
     """The time-optimal profile on the grid ``s`` (see the module docstring). ``start``/``end``: the
     prescribed x at s = 0 / 1 (None: free, within the speed bound). Iterates the linearisation until
-    the duration changes by less than ``tolerance`` (relative)."""
+    the duration changes by less than ``tolerance`` (relative; the convergence is quadratic near
+    the fixed point, measured: 1e-4 -> 1e-9 in one step), from ``x_init`` or the first feasible
+    of :data:`INITIAL_FRACTIONS`."""
     s = np.asarray(s, dtype=float)
+    xm = np.minimum(env.x_max, X_CAP)
+    starts = [x_init] if x_init is not None else []
+    starts += [f * xm for f in INITIAL_FRACTIONS]
+    out = None
+    for x0 in starts:
+        out = _solve_from(s, env, start, end, tolerance, max_iterations, np.minimum(np.asarray(x0, dtype=float), xm))
+        if out.feasible or not np.any(env.kappa != 0):
+            return out
+    assert out is not None
+    return out
+
+
+def _solve_from(s, env, start, end, tolerance, max_iterations, x_bar) -> Profile:
+    """:func:`solve` from one initial linearisation profile."""
     delta = np.diff(s)
     xm = np.minimum(env.x_max, X_CAP)
     fixed = np.zeros(len(s), dtype=bool)
-    x_bar = INITIAL_FRACTION * xm if x_init is None else np.minimum(np.asarray(x_init, dtype=float), xm)
+    x_bar = x_bar.copy()
     if start is not None:
         fixed[0], x_bar[0] = True, start
     if end is not None:
         fixed[-1], x_bar[-1] = True, end
     speed_term = bool(np.any(env.kappa != 0))
     best: Profile | None = None
+    active = None
     k_end = (end, end) if end is not None else (0.0, float(xm[-1]))
     k_start = (start, start) if start is not None else (0.0, float(xm[0]))
     for it in range(1, max_iterations + 1):
         p, q, r = point_rows(env, x_bar, fixed)
         lines = stage_lines(p, q, r, delta, xm)
-        x, failed = reach(lines, k_end, k_start, None if best is None else best.x)
+        x, failed, active = reach(lines, k_end, k_start, None if best is None else best.x, active)
         if x is None:
             if best is not None:
                 return best
