@@ -158,30 +158,45 @@ def backward(up, dn, x_lo: list, x_hi: list, end: tuple[float, float],
     n_st = len(x_lo)
     lo, hi = [0.0] * (n_st + 1), [0.0] * (n_st + 1)
     lo[-1], hi[-1] = end
-    for j in range(n_st - 1, -1, -1):
+    for j in range(n_st - 1, -1, -1):  # (plain comparisons: min()/max() calls cost more than the arithmetic)
         big_l, big_h = lo[j + 1], hi[j + 1]
-        low, h = max(x_lo[j], 0.0), x_hi[j]
-        for a, b in up[j]:  # some x' >= L under x' <= a + b x
-            if b > 0:
-                low = max(low, (big_l - a) / b)
-            elif b < 0:
-                h = min(h, (big_l - a) / b)
+        low, h = x_lo[j], x_hi[j]
+        if low < 0.0:
+            low = 0.0
+        ups = up[j]
+        for a, b in ups:  # some x' >= L under x' <= a + b x
+            if b > 0.0:
+                v = (big_l - a) / b
+                if v > low:
+                    low = v
+            elif b < 0.0:
+                v = (big_l - a) / b
+                if v < h:
+                    h = v
             elif a < big_l:
                 return lo, hi, j
         for a, b in dn[j]:  # some x' <= H over x' >= a + b x
-            if b > 0:
-                h = min(h, (big_h - a) / b)
-            elif b < 0:
-                low = max(low, (big_h - a) / b)
+            if b > 0.0:
+                v = (big_h - a) / b
+                if v < h:
+                    h = v
+            elif b < 0.0:
+                v = (big_h - a) / b
+                if v > low:
+                    low = v
             elif a > big_h:
                 return lo, hi, j
-            for au, bu in up[j]:  # and below every upper line: (b - bu) x <= au - a
-                d, r = b - bu, au - a
-                if d > 0:
-                    h = min(h, r / d)
-                elif d < 0:
-                    low = max(low, r / d)
-                elif r < 0:
+            for au, bu in ups:  # and below every upper line: (b - bu) x <= au - a
+                d = b - bu
+                if d > 0.0:
+                    v = (au - a) / d
+                    if v < h:
+                        h = v
+                elif d < 0.0:
+                    v = (au - a) / d
+                    if v > low:
+                        low = v
+                elif au < a:
                     return lo, hi, j
         if j == 0:
             low, h = max(low, start[0]), min(h, start[1])
@@ -196,11 +211,22 @@ def backward(up, dn, x_lo: list, x_hi: list, end: tuple[float, float],
 def forward(up, dn, lo: list, hi: list) -> list[float]:
     """The greedy profile: x_0 = hi_0, then the largest x_j+1 in K_j+1 reachable from x_j."""
     x = [hi[0]]
+    xj = hi[0]
     for j in range(len(up)):
-        xj = x[j]
-        top = min([hi[j + 1]] + [a + b * xj for a, b in up[j]])
-        bottom = max([lo[j + 1]] + [a + b * xj for a, b in dn[j]])
-        x.append(max(top, bottom) if top >= bottom - 1e-9 * (1.0 + abs(bottom)) else top)
+        top, bottom = hi[j + 1], lo[j + 1]
+        for a, b in up[j]:
+            v = a + b * xj
+            if v < top:
+                top = v
+        for a, b in dn[j]:
+            v = a + b * xj
+            if v > bottom:
+                bottom = v
+        if top < bottom and top < bottom - 1e-9 * (1.0 + abs(bottom)):
+            xj = top
+        else:
+            xj = top if top > bottom else bottom
+        x.append(xj)
     return x
 
 
