@@ -57,7 +57,7 @@ def _capacity(system: System, traj: Trajectory, method: str, weights, payload: s
 def uniform_scaling_duration(system: System, traj: Trajectory, mass: float, method: str = "zero_internal",
                              weights=None, payload: str | None = None, split: str | None = None,
                              force_bound: float | None = None, moment_bound: float | None = None,
-                             tolerance: float = 1e-6, max_factor: float = 1e4) -> float:
+                             tolerance: float = 1e-5, max_factor: float = 1e4) -> float:
     """The shortest duration ``k T`` of ``traj`` slowed uniformly whose DLCC is >= ``mass`` (bisection on k).
 
     Returns inf when even ``max_factor`` times slower does not carry it (e.g. it cannot be held

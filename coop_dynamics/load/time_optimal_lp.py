@@ -126,12 +126,43 @@ def solve_lp(s: np.ndarray, env: Envelope, g: np.ndarray, zb: np.ndarray, start,
     return best
 
 
+def _least_excess(system: System, traj, samples: np.ndarray, zb: np.ndarray) -> np.ndarray:
+    """Per sample and joint ``(T, N)``, how far outside its envelope the best internal wrench leaves a torque:
+    at the samples given, the LP ``min e s.t. tau_min - e <= tau_0 + G z <= tau_max + e, |z| <= zb`` (0 elsewhere,
+    and where e <= 0), its torques' excess by joint."""
+    from scipy.optimize import linprog
+
+    from coop_dynamics.load.envelope import torque_envelope
+
+    out = np.zeros(traj.q.shape)
+    if samples.size == 0:
+        return out
+    from coop_dynamics.load.distribution import arm_torques, internal_wrench_map, object_motion_wrench, distribute
+    from coop_dynamics.dynamics.closed_chain import chain_terms
+
+    q, dq, ddq = traj.q[samples], traj.dq[samples], traj.ddq[samples]
+    terms = chain_terms(system, q, dq)
+    _, y = object_motion_wrench(system, terms, ddq)
+    tau0 = distribute(system, terms, arm_torques(system, terms, ddq), y, "zero_internal", np.ones(system.dof))[0]
+    g = internal_wrench_map(system, terms)
+    lo, hi = torque_envelope(system, dq)
+    n, nz = g.shape[1], g.shape[2]
+    for i, k in enumerate(samples):
+        a_ub = np.block([[g[i], -np.ones((n, 1))], [-g[i], -np.ones((n, 1))]])
+        b_ub = np.concatenate([hi[i] - tau0[i], tau0[i] - lo[i]])
+        bnds = [(-b, b) if np.isfinite(b) else (None, None) for b in zb] + [(None, None)]
+        res = linprog(np.r_[np.zeros(nz), 1.0], A_ub=a_ub, b_ub=b_ub, bounds=bnds, method="highs")
+        if res.status == 0 and res.x[-1] > 0:
+            tau = tau0[i] + g[i] @ res.x[:nz]
+            out[k] = np.maximum(np.maximum(tau - hi[i], lo[i] - tau), 0.0)
+    return out
+
+
 def time_optimal_lp(system: System, path, mass: float, payload: str, method: str, s, q, dq_ds, ddq_ds, x_start,
                     x_end, dt: float, speed_term: bool, force_bound, moment_bound, sample: bool):
     """:func:`coop_dynamics.load.time_optimal.time_optimal_timing` for ``best`` / ``bounded`` (``system``
     carries the payload)."""
     from coop_dynamics.load.bounded import bounded_distribution, internal_bounds
-    from coop_dynamics.load.envelope import envelope_violation
     from coop_dynamics.load.time_optimal import (REPAIR_ROUNDS, TimeOptimalResult, _rate_bound, _segments,
                                                  _timed_trajectory, envelope_on_path, sample_timing,
                                                  torque_coefficients)
@@ -151,7 +182,7 @@ def time_optimal_lp(system: System, path, mass: float, payload: str, method: str
         samples = sample_timing(s, x, u, dt)
         traj = _timed_trajectory(path, samples, system.joint_names)
         res = bounded_distribution(system, traj.q, traj.dq, traj.ddq, None, fb, mb, True)
-        over = np.where(~np.asarray(res.feasible)[:, None], np.maximum(envelope_violation(system, res.tau, traj.dq), 0), 0)
+        over = _least_excess(system, traj, np.flatnonzero(~np.asarray(res.feasible)), zb)
         ratio = np.max(np.abs(traj.dq) / system.no_load_speeds, axis=1) if speed_term else np.zeros(len(traj.t))
         worst = float(max(np.max(over), np.max(ratio - 1.0) * np.max(system.stall_torques)))
         if worst <= 0 or rounds >= REPAIR_ROUNDS:
