@@ -40,7 +40,7 @@ CHORD_RATIO = 1.02
 #: initial linearisation points, as fractions of each point's speed bound X_j: the first that is
 #: feasible (a high tangent point is conservative at low speed by up to sqrt(fraction)/2 of stall)
 INITIAL_FRACTIONS = (0.1, 1e-3, 1e-6)
-#: |B| below which a row (normalised) constrains x alone
+#: |B| / (|A| + |B|) below which a row constrains x alone
 FLAT = 1e-12
 #: largest x taken when nothing bounds it (no speed limit, no row)
 X_CAP = 1e12
@@ -122,10 +122,8 @@ def stage_lines(p: np.ndarray, q: np.ndarray, r: np.ndarray, delta: np.ndarray, 
     a_ = np.concatenate([q[:-1] - p[:-1] * h, -p[1:] * h], 1)
     b_ = np.concatenate([p[:-1] * h, q[1:] + p[1:] * h], 1)
     c_ = np.concatenate([r[:-1], r[1:]], 1)
-    norm = np.hypot(a_, b_)
-    norm = np.where(norm > 0, norm, 1.0)
-    a_, b_, c_ = a_ / norm, b_ / norm, c_ / norm
-    up, dn = b_ > FLAT, b_ < -FLAT
+    scale = np.abs(a_) + np.abs(b_)
+    up, dn = b_ > FLAT * scale, b_ < -FLAT * scale
     flat = ~(up | dn)
     with np.errstate(divide="ignore", invalid="ignore"):
         alpha, beta = c_ / b_, -a_ / b_
@@ -309,9 +307,11 @@ def solve(s: np.ndarray, env: Envelope, start: float | None = 0.0, end: float | 
           tolerance: float = 1e-8, max_iterations: int = 60, x_init: np.ndarray | None = None) -> Profile:
     """The time-optimal profile on the grid ``s`` (see the module docstring). ``start``/``end``: the
     prescribed x at s = 0 / 1 (None: free, within the speed bound). Iterates the linearisation until
-    the duration changes by less than ``tolerance`` (relative; the convergence is quadratic near
-    the fixed point, measured: 1e-4 -> 1e-9 in one step), from ``x_init`` or the first feasible
-    of :data:`INITIAL_FRACTIONS`."""
+    the duration changes by less than ``tolerance`` (relative), or the next change is predicted
+    below it (the convergence is quadratic near the fixed point, measured: 1e-4 -> 1e-9 in one
+    pass: next ~ change^2 / previous change), from ``x_init`` or the first feasible of
+    :data:`INITIAL_FRACTIONS`. Every iterate is feasible: stopping early only leaves the timing
+    slower by the remaining change."""
     s = np.asarray(s, dtype=float)
     xm = np.minimum(env.x_max, X_CAP)
     starts = [x_init] if x_init is not None else []
@@ -338,6 +338,7 @@ def _solve_from(s, env, start, end, tolerance, max_iterations, x_bar) -> Profile
     speed_term = bool(np.any(env.kappa != 0))
     best: Profile | None = None
     active = None
+    last_change = float("inf")
     k_end = (end, end) if end is not None else (0.0, float(xm[-1]))
     k_start = (start, start) if start is not None else (0.0, float(xm[0]))
     for it in range(1, max_iterations + 1):
@@ -350,7 +351,11 @@ def _solve_from(s, env, start, end, tolerance, max_iterations, x_bar) -> Profile
             return Profile(x_bar, np.zeros(len(s) - 1), float("inf"), False, failed, it)
         dur = duration_of(s, x)
         prof = Profile(x, np.diff(x) / (2 * delta), dur, bool(np.isfinite(dur)), -1, it)
-        done = not speed_term or (best is not None and best.duration - dur <= tolerance * dur)
+        change = float("inf") if best is None else (best.duration - dur) / dur
+        # quadratic convergence: the next change is about change^2 / the previous one
+        done = not speed_term or change <= tolerance or (
+            np.isfinite(last_change) and change * change <= tolerance * last_change)
+        last_change = change
         if best is None or dur <= best.duration:
             best = prof
         if done:
