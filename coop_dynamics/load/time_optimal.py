@@ -240,7 +240,7 @@ def time_optimal_timing(system: System, path: JointPath, mass: float, payload: s
         return time_optimal_lp(sys_m, path, float(mass), payload, method, s, q, dq_ds, ddq_ds, x_start, x_end, dt,
                                speed_term, force_bound, moment_bound, sample)
     a, b, c = torque_coefficients(sys_m, q, dq_ds, ddq_ds, method, weights, split)
-    base = dict(method=method, payload=payload, mass_kg=float(mass))
+    base: dict[str, Any] = dict(method=method, payload=payload, mass_kg=float(mass))
     dq_bound = _rate_bound(path, s) if speed_term else None
     env = envelope_on_path(sys_m, a, b, c, dq_ds, speed_term, dq_bound=dq_bound)
     static = np.abs(c) > env.limit
@@ -269,10 +269,10 @@ def time_optimal_timing(system: System, path: JointPath, mass: float, payload: s
         if worst <= 0 or rounds >= REPAIR_ROUNDS:
             break
         rounds += 1
-        j = samples[4]
+        iv = samples[4]
         over = np.maximum(excess, 0.0)
         fast = np.divide(1.0 - 1e-9, speed_ratio**2, out=np.ones_like(speed_ratio), where=speed_ratio > 1.0)
-        for side in (j, j + 1):
+        for side in (iv, iv + 1):
             np.add.at(margin, side, 1.5 * over)
             np.minimum.at(x_scale, side, fast)
             x_scale[side] *= np.where(speed_ratio > 1.0, 1.0 - 1e-6, 1.0)

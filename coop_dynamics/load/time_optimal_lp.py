@@ -16,6 +16,8 @@ repaired as in :mod:`coop_dynamics.load.time_optimal`.
 """
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from coop_dynamics.load.reachability import X_CAP, Envelope, duration_of, point_rows
@@ -175,7 +177,7 @@ def time_optimal_lp(system: System, path, mass: float, payload: str, method: str
     margin = np.zeros_like(a)
     x_scale = np.ones(len(s))
     env = envelope_on_path(system, a, b, c, dq_ds, speed_term, margin, x_scale, dq_bound)
-    base = dict(method=method, payload=payload, mass_kg=mass)
+    base: dict[str, Any] = dict(method=method, payload=payload, mass_kg=mass)
     x, u, dur, ok, failed, passes, z = solve_lp(s, env, g, zb, x_start, x_end)
     grid_duration, rounds, worst, samples = dur, 0, 0.0, None
     while ok and sample:
@@ -188,9 +190,9 @@ def time_optimal_lp(system: System, path, mass: float, payload: str, method: str
         if worst <= 0 or rounds >= REPAIR_ROUNDS:
             break
         rounds += 1
-        j = samples[4]
+        iv = samples[4]
         fast = np.divide(1.0 - 1e-9, ratio**2, out=np.ones_like(ratio), where=ratio > 1.0)
-        for side in (j, j + 1):
+        for side in (iv, iv + 1):
             np.add.at(margin, side, 1.5 * over + 1e-9 * system.stall_torques * (over > 0))
             np.minimum.at(x_scale, side, fast)
         env = envelope_on_path(system, a, b, c, dq_ds, speed_term, margin, x_scale, dq_bound)
