@@ -162,18 +162,17 @@ def _least_excess(system: System, traj, samples: np.ndarray, zb: np.ndarray) -> 
 
 def time_optimal_lp(system: System, path, mass: float, payload: str, method: str, s, q, dq_ds, ddq_ds, x_start,
                     x_end, dt: float, speed_term: bool, force_bound, moment_bound, sample: bool):
-    """:func:`coop_dynamics.load.time_optimal.time_optimal_timing` for ``best`` / ``bounded`` (``system``
+    """``coop_dynamics.load.time_optimal.time_optimal_timing`` for ``best`` / ``bounded`` (``system``
     carries the payload)."""
     from coop_dynamics.load.bounded import bounded_distribution, internal_bounds
-    from coop_dynamics.load.time_optimal import (REPAIR_ROUNDS, TimeOptimalResult, _rate_bound, _segments,
-                                                 _timed_trajectory, envelope_on_path, sample_timing,
-                                                 torque_coefficients)
+    from coop_dynamics.load.path_timing import (REPAIR_ROUNDS, TimeOptimalResult, envelope_on_path, rate_bound,
+                                                sample_timing, segments, timed_trajectory, torque_coefficients)
 
     fb, mb = (None, None) if method == "best" else (force_bound, moment_bound)
     zb = internal_bounds(system, fb, mb)
     a, b, c = torque_coefficients(system, q, dq_ds, ddq_ds, "zero_internal")
     g = _internal_map(system, q)
-    dq_bound = _rate_bound(path, s) if speed_term else None
+    dq_bound = rate_bound(path, s) if speed_term else None
     margin = np.zeros_like(a)
     x_scale = np.ones(len(s))
     env = envelope_on_path(system, a, b, c, dq_ds, speed_term, margin, x_scale, dq_bound)
@@ -182,7 +181,7 @@ def time_optimal_lp(system: System, path, mass: float, payload: str, method: str
     grid_duration, rounds, worst, samples = dur, 0, 0.0, None
     while ok and sample:
         samples = sample_timing(s, x, u, dt)
-        traj = _timed_trajectory(path, samples, system.joint_names)
+        traj = timed_trajectory(path, samples, system.joint_names)
         res = bounded_distribution(system, traj.q, traj.dq, traj.ddq, None, fb, mb, True)
         over = _least_excess(system, traj, np.flatnonzero(~np.asarray(res.feasible)), zb)
         ratio = np.max(np.abs(traj.dq) / system.no_load_speeds, axis=1) if speed_term else np.zeros(len(traj.t))
@@ -207,10 +206,10 @@ def time_optimal_lp(system: System, path, mass: float, payload: str, method: str
     out = TimeOptimalResult(**base, feasible=True, duration_s=float(t_grid[-1]), s=s, speed=v, acceleration=u,
                             grid_duration_s=grid_duration, iterations=passes, repair_rounds=rounds)
     nz = g.shape[-1]
-    out.segments = _segments(system, env, s, x, u, t_grid, (np.einsum("jkz,jz->jk", g[:-1], z[:, :nz]),
+    out.segments = segments(system, env, s, x, u, t_grid, (np.einsum("jkz,jz->jk", g[:-1], z[:, :nz]),
                                                              np.einsum("jkz,jz->jk", g[1:], z[:, nz:])))
     if samples is not None:
-        out.trajectory = _timed_trajectory(path, samples, system.joint_names)
+        out.trajectory = timed_trajectory(path, samples, system.joint_names)
         out.max_violation = worst
         if worst > 0:
             out.reason = (f"after {rounds} repair rounds an output sample is still {worst:.3g} N m outside its "
