@@ -12,3 +12,5 @@ reference_node:
     duration: 2.0                  # paper_forward: length of the paper's forward run, s
     cache_dir: ""                  # paper_forward cache; "" = <tmp>/coop_dynamics_cache
     start_time: 0.0                # header.stamp, s; 0 = start when the controller first sees it
+    fastest_payload: 0.0           # point_to_point: > 0 = the fastest timing of the move for this payload, kg
+    fastest_method: zero_internal  # zero_internal | optimal | best (fastest_payload's distribution)

@@ -167,3 +167,36 @@ def _output_excess(system: System, path: JointPath, samples, method, weights, sp
     slope = system.stall_torques / system.no_load_speeds
     over = np.maximum(tau - (ts - slope * traj.dq), (-ts - slope * traj.dq) - tau)
     return over, np.max(np.abs(traj.dq) / system.no_load_speeds, axis=1)
+
+
+def fastest_object_path(system: System, p0: np.ndarray, r0: np.ndarray, p1: np.ndarray, r1: np.ndarray,
+                        mass: float, method: str = "zero_internal", sample_dt: float = 0.01, hold: float = 0.0,
+                        grid: int = 100, ik_samples: int = 501):
+    """The straight object move from pose (p0, r0) to (p1, r1), at rest at both ends, timed fastest
+    for ``mass`` kg: an :class:`~coop_dynamics.dynamics.trajectory.ObjectPath` every ``sample_dt``
+    (and at the end), then ``hold`` s at rest (what reference_node publishes with ``fastest_payload``).
+
+    The joint path through ``closed_chain_ik`` (``ik_samples`` poses), its :func:`time_optimal_timing`,
+    and the object's motion of the timed joint trajectory through arm 1 (eq. 13).
+
+    Raises:
+        TrajectoryError: the payload cannot be carried (the reason named), or the IK fails.
+    """
+    from coop_dynamics.dynamics.trajectory import ObjectPath, object_path_from_joints
+    from coop_dynamics.errors import TrajectoryError
+    from coop_dynamics.load.joint_path import path_from_object_path, pose_waypoint_path
+
+    pose = pose_waypoint_path(np.array([p0, p1], dtype=float), np.array([r0, r1], dtype=float))
+    res = time_optimal_timing(system, path_from_object_path(system, pose, ik_samples), mass, method=method,
+                              grid=grid, dt=sample_dt)
+    if not res.feasible or res.trajectory is None:
+        raise TrajectoryError(f"no timing carries {mass:g} kg ({method}): {res.reason}")
+    obj = object_path_from_joints(system, res.trajectory)
+    extra = int(round(hold / sample_dt))
+    if extra <= 0:
+        return obj
+    t_hold = obj.t[-1] + sample_dt * np.arange(1, extra + 1)
+    rest = np.zeros((extra, 6))
+    return ObjectPath(np.concatenate([obj.t, t_hold]), np.concatenate([obj.position, np.repeat(obj.position[-1:], extra, 0)]),
+                      np.concatenate([obj.rotation, np.repeat(obj.rotation[-1:], extra, 0)]),
+                      np.concatenate([obj.velocity, rest]), np.concatenate([obj.acceleration, rest]))

@@ -27,6 +27,11 @@ Parameters:
         ``~/.cache/coop_dynamics``; ``$COOP_DYNAMICS_CACHE`` overrides): where paper_forward paths are
         kept (folder mode 0700, refused if others may write to it; entries content-checked).
     start_time (double, 0.0): ``header.stamp``, s; 0 = "start when the controller first sees it".
+    fastest_payload (double, 0.0): point_to_point: > 0 kg times the move fastest for that payload
+        with ``fastest_method`` (:func:`coop_dynamics.load.time_optimal.fastest_object_path`: the
+        straight move, at rest at both ends, every motor inside its envelope; move_duration is then
+        not used); 0 = the quintic move over move_duration.
+    fastest_method (string, ``zero_internal``): zero_internal | optimal | best, for fastest_payload.
 
 Both modes start at the object's pose at the config's initial joint angles
 (:func:`coop_dynamics.model.kinematics.object_pose`). In a planar workspace the displacement's z and
@@ -87,6 +92,8 @@ DEFAULTS: dict[str, Any] = {
     "duration": 2.0,
     "cache_dir": "",
     "start_time": 0.0,
+    "fastest_payload": 0.0,
+    "fastest_method": "zero_internal",
 }
 DESCRIPTIONS = {
     "config": "system YAML ('' = the installed config/paper.yaml)",
@@ -99,6 +106,8 @@ DESCRIPTIONS = {
     "duration": "paper_forward: length of the forward run, s",
     "cache_dir": "paper_forward cache folder ('' = ~/.cache/coop_dynamics or $XDG_CACHE_HOME/coop_dynamics)",
     "start_time": "header.stamp, s (0 = start when the controller first sees it)",
+    "fastest_payload": "point_to_point: > 0 = the fastest timing of the move for this payload, kg (0 = quintic)",
+    "fastest_method": "fastest_payload's distribution: zero_internal | optimal | best",
 }
 
 
@@ -109,7 +118,10 @@ RANGES = {
     "sample_dt": Range(1e-6, 1e3),
     "duration": Range(1e-6, 1e6),
     "start_time": Range(0.0, 1e9),
+    "fastest_payload": Range(0.0, 1e6),
 }
+#: fastest_method's values
+FASTEST_METHODS = ("zero_internal", "optimal", "best")
 
 
 class ReferenceParameterError(CoopDynamicsError, ValueError):
@@ -125,7 +137,8 @@ def initial_object_pose(system: System) -> tuple[np.ndarray, np.ndarray]:
 
 
 def point_to_point_path(system: System, displacement: Any, rotation: Any, move_duration: float,
-                        hold: float, sample_dt: float) -> ObjectPath:
+                        hold: float, sample_dt: float, fastest_payload: float = 0.0,
+                        fastest_method: str = "zero_internal") -> ObjectPath:
     """The point_to_point reference: a quintic move from the initial pose by ``displacement``
     (m, world) and ``rotation`` (rotation vector, rad, world: ``R1 = exp(rotation) R0``).
 
@@ -140,8 +153,20 @@ def point_to_point_path(system: System, displacement: Any, rotation: Any, move_d
         raise ReferenceParameterError(
             f"{system.name} moves in a plane (x, y, rotation about z): displacement z and rotation x, y "
             f"must be 0, got displacement {d.tolist()}, rotation {rot.tolist()}")
-    _max_points(float(move_duration) + float(hold), float(sample_dt))
     p0, r0 = initial_object_pose(system)
+    if fastest_payload > 0:
+        _in_range("fastest_payload", fastest_payload)
+        if fastest_method not in FASTEST_METHODS:
+            raise ReferenceParameterError(f"parameter fastest_method: {fastest_method!r} is not one of "
+                                          f"{', '.join(FASTEST_METHODS)}")
+        from coop_dynamics.load.time_optimal import fastest_object_path
+
+        try:
+            return fastest_object_path(system, p0, r0, p0 + d, rotation_exp(rot) @ r0, float(fastest_payload),
+                                       fastest_method, float(sample_dt), float(hold))
+        except CoopDynamicsError as exc:
+            raise ReferenceParameterError(f"parameter fastest_payload: {exc}") from None
+    _max_points(float(move_duration) + float(hold), float(sample_dt))
     return quintic_path(p0, r0, p0 + d, rotation_exp(rot) @ r0, float(move_duration), float(sample_dt),
                         hold=float(hold))
 
@@ -266,10 +291,12 @@ def build_reference(values: Mapping[str, Any], system: System | None = None) -> 
         system = load_system(config)
     mode = v["mode"]
     if mode == "point_to_point":
+        fastest = _number("fastest_payload", v)
         path = point_to_point_path(system, v["displacement"], v["rotation"], _number("move_duration", v),
-                                   _number("hold", v), _number("sample_dt", v))
+                                   _number("hold", v), _number("sample_dt", v), fastest, str(v["fastest_method"]))
         summary = (f"point_to_point by {np.asarray(v['displacement'], float).tolist()} m, "
-                   f"{np.asarray(v['rotation'], float).tolist()} rad")
+                   f"{np.asarray(v['rotation'], float).tolist()} rad"
+                   + (f", the fastest timing for {fastest:g} kg ({v['fastest_method']})" if fastest > 0 else ""))
     elif mode == "paper_forward":
         duration, sample_dt = _number("duration", v), _number("sample_dt", v)
         _in_range("duration", duration)
@@ -339,7 +366,7 @@ class ReferenceNode(Node):
             # dynamic typing: 1 and 1.0 (or [0, 0, 0.1]) are both accepted; build_reference checks values
             try:
                 self.declare_parameter(name, default, descriptor(
-                    DESCRIPTIONS[name], dynamic_typing=name not in ("config", "mode", "cache_dir"), range=RANGES.get(name)))
+                    DESCRIPTIONS[name], dynamic_typing=name not in ("config", "mode", "cache_dir", "fastest_method"), range=RANGES.get(name)))
             except Exception as exc:  # rclpy's InvalidParameterTypeException and friends
                 raise ReferenceParameterError(f"parameter {name}: {exc}") from None
         values = self._values()  # the system may take its URDF from robot_description: wait for it

@@ -163,3 +163,42 @@ def test_bad_parameter_at_start_is_one_clear_line(start_node, paper):
     assert proc.returncode == 2, proc.describe()
     err = proc.stderr().strip().splitlines()
     assert err and 'move_duration' in err[-1] and 'Traceback' not in proc.stderr(), proc.describe()
+
+
+def test_fastest_payload_publishes_the_time_optimal_timing(start_node, ros_node, paper, system):
+    """fastest_payload > 0: the move timed fastest for that payload (the core's fastest_object_path,
+    to rounding), at rest at both ends and through the hold; a payload no timing carries is refused."""
+    from coop_dynamics.load.time_optimal import fastest_object_path
+
+    proc = start_reference(start_node, paper, fastest_payload=20.0, fastest_method='optimal', hold=0.2)
+    msgs, _ = receive(ros_node, proc)
+    ref = reference_from_msg(msgs[0])
+    p0, r0 = object_pose(system, system.initial_positions)
+    path = fastest_object_path(system, p0, r0, p0 + np.array([0.0, -0.01, 0.0]),
+                               rotation_exp(np.array([0.0, 0.0, 0.05])) @ r0, 20.0, 'optimal', 0.01, 0.2)
+    assert_matches(ref, path, tol=1e-9)
+    for k in (0, -1):
+        assert np.max(np.abs(ref.linear_velocity[k])) <= 1e-9
+    assert 0.2 < ref.t[-1] < 1.5  # a fast move plus the hold
+    proc.assert_running()
+
+
+def test_fastest_payload_that_cannot_be_carried_is_named(start_node, paper):
+    pandas = str(launch_utils.share_path('config', 'two_pandas.yaml'))
+    proc = start_node('reference_node', parameters={'config': pandas, 'fastest_payload': 500.0,
+                                                    'displacement': [0.0, 0.0, 0.02], 'rotation': [0.0, 0.0, 0.0]})
+    assert ros_wait(lambda: not proc.is_running(), 60), proc.describe()
+    text = proc.stdout() + proc.stderr()
+    assert proc.returncode != 0 and 'fastest_payload' in text and 'cannot be held even at rest' in text, proc.describe()
+    assert 'Traceback' not in text, proc.describe()
+
+
+def ros_wait(cond, timeout: float) -> bool:
+    import time
+
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if cond():
+            return True
+        time.sleep(0.05)
+    return cond()
