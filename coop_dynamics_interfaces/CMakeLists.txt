@@ -1,4 +1,4 @@
-# coop_dynamics_interfaces: srv/QueryCapacity.srv, id_node's typed capacity query.
+# coop_dynamics_interfaces: srv/QueryCapacity.srv, id_node's typed capacity query; srv/MinimalDuration.srv, its fastest timing.
 # Built by colcon beside coop_dynamics (scripts/setup.sh), from a ROS 2 Jazzy install or from the
 # ROS wheels of requirements/ros.txt in a venv.
 cmake_minimum_required(VERSION 3.21)  # cmake_language(DEFER), the IMPORTED_TARGETS directory property
@@ -50,6 +50,7 @@ cmake_language(DEFER CALL coop_drop_missing_include_dirs)
 
 rosidl_generate_interfaces(${PROJECT_NAME}
   "srv/QueryCapacity.srv"
+  "srv/MinimalDuration.srv"
   DEPENDENCIES trajectory_msgs
 )
 

@@ -5,7 +5,7 @@
   <version>0.1.0</version>
   <description>
     Interfaces of coop_dynamics: the typed dynamic-load-carrying-capacity query of id_node
-    (srv/QueryCapacity.srv).
+    (srv/QueryCapacity.srv) and its fastest timing (srv/MinimalDuration.srv).
   </description>
   <maintainer email="coop_dynamics@example.invalid">coop_dynamics developers</maintainer>
   <license>Apache-2.0</license>

@@ -65,8 +65,7 @@ def _ends(args: argparse.Namespace, source) -> tuple[Any, Any]:
 
 def cmd_retime(args: argparse.Namespace) -> int:
     from coop_dynamics.io.csvio import write_trajectory
-    from coop_dynamics.load.capacity import load_capacity
-    from coop_dynamics.load.time_optimal import time_optimal_timing
+    from coop_dynamics.load.time_optimal import time_optimal_timing, timing_report
 
     system = load_config(args)
     path, source = _path(args, system)
@@ -75,37 +74,25 @@ def cmd_retime(args: argparse.Namespace) -> int:
     split = None if args.split == "equal" else args.split
     res = time_optimal_timing(system, path, args.payload_mass, args.payload, args.method, weights, args.grid, args.dt,
                               not args.constant_limits, start, end, split, args.force_bound, args.moment_bound)
-    payload = res.payload
-    report: dict[str, Any] = {"feasible": res.feasible, "method": args.method, "payload": payload,
-                              "payload_mass_kg": args.payload_mass, "grid": args.grid, "dt_s": args.dt,
-                              "reason": res.reason}
+    report = timing_report(system, res, weights, split, args.force_bound, args.moment_bound,
+                           check_capacity=not args.constant_limits)
+    report.update(dt_s=args.dt, out=args.out)
     if not res.feasible:
         if args.json:
             print(json.dumps(report, sort_keys=True))
         raise Infeasible(f"infeasible: {res.reason}")
     traj = res.trajectory
     assert traj is not None
-    cap = None
-    if not args.constant_limits:
-        c = load_capacity(system, traj.t, traj.q, traj.dq, traj.ddq, args.method if args.method != "best" else "bounded",
-                          weights, payload, internal_force_bound=args.force_bound,
-                          internal_moment_bound=args.moment_bound, split=split)
-        cap = c.capacity_kg if c.feasible else float("nan")
-        report.update(capacity_kg=cap, capacity_limiting_joint=c.limiting_joint)
-    report.update(duration_s=res.duration_s, grid_duration_s=res.grid_duration_s, samples=len(traj.t),
-                  max_violation_nm=res.max_violation, repair_rounds=res.repair_rounds, iterations=res.iterations,
-                  segments=[sg.to_dict() for sg in res.segments], out=args.out,
-                  capacity_ok=None if cap is None else bool(cap >= args.payload_mass * (1 - 1e-9)))
-    if cap is not None and not report["capacity_ok"]:
-        raise CoopDynamicsError(f"the timed trajectory's DLCC {cap:.6g} kg is below the payload "
+    cap = report.get("capacity_kg")
+    if "capacity_ok" in report and not report["capacity_ok"]:
+        raise CoopDynamicsError(f"the timed trajectory's DLCC {cap} kg is below the payload "
                                 f"{args.payload_mass:g} kg ({res.reason or 'a finer --grid helps'}); nothing was written")
     if args.out:
         write_trajectory(args.out, traj)
     if args.json:
-        print(json.dumps({k: (None if isinstance(v, float) and not np.isfinite(v) else v) for k, v in report.items()},
-                         sort_keys=True))
+        print(json.dumps(report, sort_keys=True))
         return 0
-    print(f"minimal duration ({args.method}, {args.payload_mass:g} kg {payload}): {res.duration_s:.6f} s "
+    print(f"minimal duration ({args.method}, {args.payload_mass:g} kg {res.payload}): {res.duration_s:.6f} s "
           f"on {args.grid} grid intervals")
     for sg in res.segments:
         print(f"  s {sg.s_from:.3f}-{sg.s_to:.3f}  t {sg.t_from:.4f}-{sg.t_to:.4f} s  {sg.phase:12s} "

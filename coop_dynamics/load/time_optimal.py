@@ -200,3 +200,33 @@ def fastest_object_path(system: System, p0: np.ndarray, r0: np.ndarray, p1: np.n
     return ObjectPath(np.concatenate([obj.t, t_hold]), np.concatenate([obj.position, np.repeat(obj.position[-1:], extra, 0)]),
                       np.concatenate([obj.rotation, np.repeat(obj.rotation[-1:], extra, 0)]),
                       np.concatenate([obj.velocity, rest]), np.concatenate([obj.acceleration, rest]))
+
+
+def timing_report(system: System, res: TimeOptimalResult, weights=None, split: str | None = None,
+                  force_bound: float | None = None, moment_bound: float | None = None,
+                  check_capacity: bool = True) -> dict[str, Any]:
+    """The JSON report of a timing (``coop-dynamics retime --json``; id_node's ~/minimal_duration).
+
+    With ``check_capacity`` the DLCC of the timed trajectory (the closed form of
+    :func:`coop_dynamics.load.capacity.load_capacity`; for ``best``/``bounded`` its LP) is computed:
+    ``capacity_kg``, ``capacity_limiting_joint`` and ``capacity_ok`` (>= the payload).
+    Non-finite numbers are None.
+    """
+    from coop_dynamics.load.capacity import load_capacity
+
+    out: dict[str, Any] = {"feasible": res.feasible, "method": res.method, "payload": res.payload,
+                           "payload_mass_kg": res.mass_kg, "grid": len(res.s) - 1 if len(res.s) else None,
+                           "reason": res.reason, "duration_s": res.duration_s}
+    traj = res.trajectory
+    if res.feasible and traj is not None:
+        out.update(grid_duration_s=res.grid_duration_s, samples=len(traj.t), max_violation_nm=res.max_violation,
+                   repair_rounds=res.repair_rounds, iterations=res.iterations,
+                   segments=[sg.to_dict() for sg in res.segments])
+        if check_capacity:
+            method = "bounded" if res.method == "best" else res.method
+            c = load_capacity(system, traj.t, traj.q, traj.dq, traj.ddq, method, weights, res.payload,
+                              internal_force_bound=force_bound, internal_moment_bound=moment_bound, split=split)
+            cap = c.capacity_kg if c.feasible else float("nan")
+            out.update(capacity_kg=cap, capacity_limiting_joint=c.limiting_joint,
+                       capacity_ok=bool(cap >= res.mass_kg * (1 - 1e-9)))
+    return {k: (None if isinstance(v, float) and not np.isfinite(v) else v) for k, v in out.items()}

@@ -43,6 +43,7 @@ from coop_dynamics.nodes._startup import run_node, set_up_or_destroy
 from coop_dynamics.nodes.descriptors import descriptor
 from coop_dynamics.nodes.qos import PUBLISH_QOS, reliable_qos as _qos
 from coop_dynamics.nodes.id_node_tasks import NODE_NAME, IdNodeTasks
+from coop_dynamics.nodes.id_node_timing import serve_minimal_duration
 from coop_dynamics.nodes.id_node_typed import serve_typed_capacity
 from coop_dynamics.nodes.listeners import Listeners
 from coop_dynamics.nodes.robot_description import load_system_for
@@ -205,6 +206,7 @@ class IdNode(IdNodeTasks, Node):
         service = self.create_service(Trigger, '~/query_capacity', Deferred.marker, qos_profile=SERVICE_QOS)
         defer_responses(service, self._queue_capacity)
         self._typed_capacity = serve_typed_capacity(self, SERVICE_QOS)  # None: Trigger only (logged)
+        self._minimal_duration = serve_minimal_duration(self, SERVICE_QOS)  # ~/minimal_duration (retime)
         self.create_timer(diagnostics_period, quiet_at_shutdown(self, self._publish_diagnostics))
         self.create_timer(WATCHDOG_PERIOD, quiet_at_shutdown(self, self._watchdog))
         self.add_on_set_parameters_callback(self._on_set_parameters)
