@@ -64,6 +64,7 @@ def _ends(args: argparse.Namespace, source) -> tuple[Any, Any]:
 
 
 def cmd_retime(args: argparse.Namespace) -> int:
+    """``retime``: the fastest timing, its report, the timed CSV (the module docstring)."""
     from coop_dynamics.io.csvio import write_trajectory
     from coop_dynamics.load.time_optimal import time_optimal_timing, timing_report
 
@@ -105,6 +106,7 @@ def cmd_retime(args: argparse.Namespace) -> int:
 
 
 def cmd_duration_curve(args: argparse.Namespace) -> int:
+    """``duration-curve``: minimal duration per payload and method beside uniform scaling, figure and JSON."""
     from coop_dynamics.load.duration_curve import payload_duration_curve, plot_duration_curve
 
     system = load_config(args)

@@ -42,6 +42,7 @@ def scaled(traj: Trajectory, k: float) -> Trajectory:
 
 def _capacity(system: System, traj: Trajectory, method: str, weights, payload: str, split, force_bound,
               moment_bound) -> float:
+    """The DLCC of ``traj`` (eq. 36 closed form; ``best``: the LP of any distribution), nan when none."""
     from coop_dynamics.load.capacity import load_capacity
 
     if method == "best":

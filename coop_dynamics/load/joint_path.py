@@ -12,7 +12,8 @@ and the timed trajectory breaks its limits inside the last intervals however fin
   every sample reproduced), re-parameterised by its joint-space arc length sigma(t) (Gauss-Legendre
   quadrature of |dq|), s = sigma / L. Then ``q' = L dq/|dq|`` and
   ``q'' = L^2 (ddq - (dq.ddq) dq/|dq|^2) / |dq|^2`` (the chain rule of s(t)); at a rest end
-  (|dq| = 0) q', q'' are taken at s = 1e-9 from it (their limit).
+  (|dq| = 0) q', q'' are taken at s = 1e-9 from it (their limit), at a stop inside the
+  trajectory 1e-9 beyond it.
 * :func:`path_from_object_path`: a path of the object's pose in its own parameter (a straight move,
   or a C2 spline through waypoints), through :func:`coop_dynamics.dynamics.trajectory.closed_chain_ik`
   on a fine sampling of s (every sample's loop closed, q' and q'' from the grasp kinematics,
@@ -45,6 +46,7 @@ class Hermite5:
     """
 
     def __init__(self, x: np.ndarray, y: np.ndarray, dy: np.ndarray, ddy: np.ndarray) -> None:
+        """The per-interval coefficients of tau^0..tau^5 (raises TrajectoryError: x not increasing)."""
         self.x = np.asarray(x, dtype=float)
         if self.x.ndim != 1 or len(self.x) < 2 or not np.all(np.diff(self.x) > 0):
             raise TrajectoryError("a path needs at least two samples with an increasing parameter")
@@ -92,6 +94,7 @@ class JointPath:
     source_duration: float = float("nan")
 
     def __call__(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(q, q', q'') at the parameters ``s``, each ``(M, N)``."""
         return self.evaluate(np.atleast_1d(np.asarray(s, dtype=float)))  # type: ignore[operator]
 
 
@@ -137,11 +140,16 @@ def path_from_trajectory(t: np.ndarray, q: np.ndarray, dq: np.ndarray, ddq: np.n
         return tt
 
     def evaluate(s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(q, q', q'') at arc-length fractions ``s`` (the module docstring's chain rule)."""
         q_s = herm(time_of(s))[0]
         # derivatives: at a rest end their limit, from s = REST_END_OFFSET inside
         s_d = np.clip(s, REST_END_OFFSET, 1.0 - REST_END_OFFSET)
         _, v, a = herm(time_of(s_d))
         vn2 = np.sum(v * v, axis=1)[:, None]
+        still = vn2[:, 0] <= 0.0
+        if np.any(still):  # a stop inside the trajectory: the path's direction from just beyond it
+            _, v[still], a[still] = herm(time_of(np.minimum(s_d[still] + REST_END_OFFSET, 1.0 - REST_END_OFFSET)))
+            vn2 = np.sum(v * v, axis=1)[:, None]
         dq_s = length * v / np.sqrt(vn2)
         ddq_s = length**2 * (a - np.sum(v * a, axis=1)[:, None] * v / vn2) / vn2
         return q_s, dq_s, ddq_s

@@ -66,6 +66,7 @@ class _Stage:
 
 
 def _lp(cost, stage: _Stage, bounds):
+    """The solution of one stage LP (HiGHS, feasibility tolerances 1e-10), or None when it has none."""
     from scipy.optimize import linprog
 
     res = linprog(cost, A_ub=stage.a, b_ub=stage.b, bounds=bounds, method="highs",
