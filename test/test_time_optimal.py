@@ -239,3 +239,17 @@ def test_best_and_bounded_internal_wrench_as_a_decision_variable():
         tr = res.trajectory
         cap = best_capacity(system, tr.t, tr.q, tr.dq, tr.ddq, None, fb, mb).capacity_kg
         assert mass * (1 - 1e-7) <= cap <= mass * 1.01
+
+
+def test_a_trajectory_that_stops_inside_times_as_its_two_halves():
+    """There and back (a stop in the middle, q' reverses): twice the single move's fastest timing."""
+    from coop_dynamics.dynamics.simulation import Trajectory
+
+    system, path, mass = _move("paper")
+    a = quintic_timing(path, 1.0, 201)
+    back = Trajectory(1.0 + a.t[1:], a.q[::-1][1:], -a.dq[::-1][1:], a.ddq[::-1][1:], a.joint_names)
+    joint = path_from_trajectory(np.concatenate([a.t, back.t]), np.concatenate([a.q, back.q]),
+                                 np.concatenate([a.dq, back.dq]), np.concatenate([a.ddq, back.ddq]))
+    one = time_optimal_timing(system, path_from_trajectory(a.t, a.q, a.dq, a.ddq), mass, grid=50, sample=False)
+    both = time_optimal_timing(system, joint, mass, grid=100, sample=False)
+    assert both.feasible and both.duration_s == pytest.approx(2 * one.duration_s, rel=1e-3)

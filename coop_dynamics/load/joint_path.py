@@ -85,6 +85,8 @@ class JointPath:
         start_speed, end_speed: ds/dt of the source at s = 0 and 1 (1/s; 0 for a rest end;
             nan when the source has no timing, e.g. an object path).
         source_duration: the source trajectory's duration, s (nan without one).
+        stops: the s inside (0, 1) where the source is at rest (its direction may turn there: a
+            timing stops there too, :meth:`piece` by piece).
     """
 
     evaluate: object
@@ -92,10 +94,27 @@ class JointPath:
     start_speed: float = float("nan")
     end_speed: float = float("nan")
     source_duration: float = float("nan")
+    stops: tuple[float, ...] = ()
 
     def __call__(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(q, q', q'') at the parameters ``s``, each ``(M, N)``."""
         return self.evaluate(np.atleast_1d(np.asarray(s, dtype=float)))  # type: ignore[operator]
+
+    def piece(self, a: float, b: float) -> "JointPath":
+        """The part s in [a, b] as a path of its own, s' = (s - a) / (b - a): q' and q'' scale by
+        (b - a) and (b - a)^2, and are taken 1e-9 inside its ends (their limits from inside:
+        at a stop the direction on either side may differ). Rest at an end that is a stop."""
+        span = b - a
+
+        def evaluate(u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+            s = a + span * u
+            q = self.evaluate(s)[0]  # type: ignore[operator]
+            inner = np.clip(s, a + REST_END_OFFSET * span, b - REST_END_OFFSET * span)
+            _, d1, d2 = self.evaluate(inner)  # type: ignore[operator]
+            return q, d1 * span, d2 * span * span
+
+        return JointPath(evaluate, self.joint_names, self.start_speed / span if a == 0.0 else 0.0,
+                         self.end_speed / span if b == 1.0 else 0.0)
 
 
 def path_from_trajectory(t: np.ndarray, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray,
@@ -154,8 +173,13 @@ def path_from_trajectory(t: np.ndarray, q: np.ndarray, dq: np.ndarray, ddq: np.n
         ddq_s = length**2 * (a - np.sum(v * a, axis=1)[:, None] * v / vn2) / vn2
         return q_s, dq_s, ddq_s
 
-    v_ends = np.linalg.norm(np.asarray(dq, dtype=float)[[0, -1]], axis=1) / length
-    return JointPath(evaluate, tuple(joint_names), float(v_ends[0]), float(v_ends[1]), float(t[-1] - t[0]))
+    rates = np.linalg.norm(np.asarray(dq, dtype=float), axis=1)
+    v_ends = rates[[0, -1]] / length
+    at_rest = rates <= 1e-12 * np.max(rates)
+    inside = sigma / length
+    stops = sorted({round(float(x), 15) for x in inside[1:-1][at_rest[1:-1]] if 1e-6 < x < 1 - 1e-6})
+    return JointPath(evaluate, tuple(joint_names), float(v_ends[0]), float(v_ends[1]), float(t[-1] - t[0]),
+                     tuple(stops))
 
 
 def _left_jacobian(phi: np.ndarray) -> np.ndarray:

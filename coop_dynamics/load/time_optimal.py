@@ -86,10 +86,13 @@ def time_optimal_timing(system: System, path: JointPath, mass: float, payload: s
         raise ValueError(f"grid must be an integer from 2 to 100000 intervals, got {grid}")
     if not (np.isfinite(dt) and dt > 0):
         raise ValueError(f"dt must be a finite number > 0 s, got {dt}")
+    x_start, x_end = _ends(path, start_speed, end_speed)
+    if path.stops:
+        return _piecewise(system, path, float(mass), payload, method, weights, int(grid), dt, speed_term,
+                          x_start, x_end, split, force_bound, moment_bound, sample)
     sys_m = system.with_object(system.obj.with_mass(float(mass), payload))
     s = np.linspace(0.0, 1.0, int(grid) + 1)
     q, dq_ds, ddq_ds = path(s)
-    x_start, x_end = _ends(path, start_speed, end_speed)
     if method in ("best", "bounded"):
         from coop_dynamics.load.time_optimal_lp import time_optimal_lp
 
@@ -151,6 +154,54 @@ def time_optimal_timing(system: System, path: JointPath, mass: float, payload: s
     else:
         res.max_violation = grid_excess
     return res
+
+
+def _piecewise(system: System, path: JointPath, mass: float, payload: str, method: str, weights, grid: int,
+               dt: float, speed_term: bool, x_start, x_end, split, force_bound, moment_bound,
+               sample: bool) -> TimeOptimalResult:
+    """A path with stops inside (``path.stops``): each piece between them timed at rest at the stops
+    (:meth:`~coop_dynamics.load.joint_path.JointPath.piece`, its share of the grid by its length in s),
+    the results joined end to end (times and s offset; the timed trajectories' junction rows once)."""
+    from coop_dynamics.dynamics.simulation import Trajectory
+
+    cuts = [0.0, *path.stops, 1.0]
+    parts = []
+    for k, (a, b) in enumerate(zip(cuts[:-1], cuts[1:])):
+        span = b - a
+        v0 = None if k == 0 and x_start is None else (np.sqrt(x_start) / span if k == 0 else 0.0)
+        v1 = None if k == len(cuts) - 2 and x_end is None else (np.sqrt(x_end) / span if k == len(cuts) - 2 else 0.0)
+        res = time_optimal_timing(system, path.piece(a, b), mass, payload, method, weights,
+                                  max(2, int(round(grid * span))), dt, speed_term, v0, v1, split, force_bound,
+                                  moment_bound, sample)
+        if not res.feasible:
+            res.reason = f"between the stops at s = {a:.4f} and {b:.4f}: {res.reason}"
+            return res
+        parts.append((a, span, res))
+    t0 = 0.0
+    s_all, v_all, u_all, tg_all, segs, trajs = [], [], [], [], [], []
+    for i, (a, span, res) in enumerate(parts):
+        drop = slice(1, None) if i else slice(None)
+        s_all.append(a + span * res.s[drop])
+        v_all.append(res.speed[drop] * span)
+        u_all.append(res.acceleration * span)
+        tg_all.append(t0 + res.t_grid[drop])
+        for sg in res.segments:
+            segs.append(type(sg)(a + span * sg.s_from, a + span * sg.s_to, t0 + sg.t_from, t0 + sg.t_to, sg.joint,
+                                 sg.bound, sg.phase))
+        if res.trajectory is not None:
+            tr = res.trajectory
+            trajs.append(Trajectory(t0 + tr.t[drop], tr.q[drop], tr.dq[drop], tr.ddq[drop], tr.joint_names))
+        t0 += res.duration_s
+    results = [p[2] for p in parts]
+    traj = None
+    if trajs:
+        t_, q_, dq_, ddq_ = (np.concatenate([getattr(tr, f) for tr in trajs]) for f in ("t", "q", "dq", "ddq"))
+        traj = Trajectory(t_, q_, dq_, ddq_, trajs[0].joint_names)
+    return TimeOptimalResult(method, payload, mass, True, t0, "; ".join(r.reason for r in results if r.reason),
+                             np.concatenate(s_all), np.concatenate(v_all), np.concatenate(u_all),
+                             np.concatenate(tg_all), traj, segs, max(r.max_violation for r in results),
+                             sum(r.grid_duration_s for r in results), max(r.iterations for r in results),
+                             sum(r.repair_rounds for r in results))
 
 
 def _output_excess(system: System, path: JointPath, samples, method, weights, split,
