@@ -48,11 +48,27 @@ def test_fastest_says_when_not_even_the_slowest_move_carries_it():
     s = parse_spec({**BASE, "search": {"fastest": {"payload_kg": [1e4], "durations": {"from": 0.5, "to": 1.0}}}})
     rows = run_task(paper, s, expand_tasks(s, paper)[0])
     assert all(not r["feasible"] and "10000 kg is not carried even in 1 s" in r["reason"] for r in rows)
-    with pytest.raises(ConfigError, match="time_optimal is not in this build yet"):
+    with pytest.raises(ConfigError, match="timing"):
         parse_spec({**BASE, "search": {"fastest": {"payload_kg": [1.0], "durations": {"from": 0.5, "to": 1.0},
-                                                   "timing": "time_optimal"}}})
+                                                   "timing": "bang_bang"}}})
     with pytest.raises(ConfigError, match="search.fastest.durations.to: must be > from"):
         parse_spec({**BASE, "search": {"fastest": {"payload_kg": [1.0], "durations": {"from": 1.0, "to": 0.5}}}})
+
+
+def test_time_optimal_fastest_is_no_slower_than_uniform_scaling_and_carries_the_level():
+    """timing: time_optimal beside timing: uniform, the same goal and level: the retimed move is shorter (the
+    paper's arms: 17-18 % on a rest-to-rest move, timing_notes.md) and its exact DLCC is >= the level."""
+    paper = paper_system()
+    fast = {"payload_kg": [10.0], "durations": {"from": 0.2, "to": 1.0}, "tolerance_s": 0.002}
+    rows = {}
+    for timing in ("uniform", "time_optimal"):
+        s = parse_spec({**BASE, "search": {"fastest": {**fast, "timing": timing}}})
+        rows[timing] = {r["method"]: r for r in run_task(paper, s, expand_tasks(s, paper)[0])}
+    for method in ("zero_internal", "optimal"):
+        uni, opt = rows["uniform"][method], rows["time_optimal"][method]
+        assert uni["feasible"] and opt["feasible"], (uni["reason"], opt["reason"])
+        assert opt["capacity_kg"] >= 10.0 * (1 - 1e-6) and opt["reason"].endswith("(time_optimal)")
+        assert opt["duration_s"] < 0.95 * uni["duration_s"], (method, opt["duration_s"], uni["duration_s"])
 
 
 def test_sobol_goals_cover_the_box_and_agree_with_a_dense_grid():

@@ -27,38 +27,17 @@ import numpy as np
 from coop_dynamics.errors import CoopDynamicsError, NonFiniteError
 from coop_dynamics.load.distribution import SPLITS
 from coop_dynamics.model.system import System
-from coop_dynamics.cli.config_args import config_options, load_config
+from coop_dynamics.cli.config_args import MAX_WEIGHT_RATIO, config_options, load_config  # noqa: F401 (MAX_WEIGHT_RATIO: re-exported)
+from coop_dynamics.cli.config_args import parse_weights as _parse_weights
 from coop_dynamics.io.progress import Progress
 from coop_dynamics.load.report import capacity_report
 
-
-
-def _parse_weights(text: str | None, system: System) -> np.ndarray | None:
-    if text is None:
-        return None
-    from coop_dynamics.load.distribution import WEIGHT_PRESETS, preset_weights
-
-    if text.strip() in WEIGHT_PRESETS:  # e.g. motor: Q = diag(1 / stall_torque^2)
-        return preset_weights(system, text.strip())
-    try:
-        vals = [float(x) for x in text.split(",") if x.strip()]
-    except ValueError:
-        raise ValueError(f"--weights: expected comma-separated numbers, got {text!r}") from None
-    from coop_dynamics.load.distribution import validate_weights
-
-    w = validate_weights(system, vals)
-    if w.max() / w.min() > MAX_WEIGHT_RATIO:
-        raise ValueError(f"--weights: the largest weight is {w.max() / w.min():.3g} times the smallest; at most "
-                         f"{MAX_WEIGHT_RATIO:g} (beyond it Q is numerically singular)")
-    return w
 
 
 #: most RK4 steps one ``simulate`` runs (output rows x substeps): about a minute of the compiled kernel
 MAX_SIMULATION_STEPS = 2_000_000
 #: most RK4 steps per output step
 MAX_SUBSTEPS = 1000
-#: largest ratio of two ``--weights`` (Q's condition number)
-MAX_WEIGHT_RATIO = 1e12
 
 
 def _require_finite(what: str, *values: float | np.ndarray) -> None:
@@ -314,6 +293,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_ik_subcommand(sub)  # `ik`: an object move or pose path -> joint trajectory
     add_study_subcommands(sub)  # `study` (Dask optional: imported when it runs)
+    from coop_dynamics.cli.retime import add_retime_subcommands
+
+    add_retime_subcommands(sub)  # `retime`, `duration-curve`
     return p
 
 

@@ -8,8 +8,10 @@
   that payload. One IK at the longest duration; a shorter move is the same path in uniformly
   scaled time (q the same, dq / s, ddq / s^2 for T = s T_max), so each bisection step is one
   capacity evaluation. The row's ``duration_s`` is the duration found, ``target_kg`` the level.
-  ``timing: uniform`` is the only retiming today; :data:`TIMINGS` is the hook for the
-  time-optimal retiming (``coop_dynamics.load.time_optimal``) once it exists.
+  ``timing: uniform`` (default) bisects over uniform time scaling; ``timing: time_optimal`` retimes the
+  task's path for the payload (:func:`coop_dynamics.load.time_optimal.time_optimal_timing`, at rest at
+  both ends, 100 grid intervals, output at the spec's ``dt``): one retiming per task and method, the
+  row's ``capacity_kg`` the exact DLCC of the timed trajectory (>= the level).
 """
 from __future__ import annotations
 
@@ -79,12 +81,6 @@ def read_search(r: Reader) -> dict[str, Any]:
     if hi <= lo:
         raise d.error(f"must be > from ({lo:g} s)", "to")
     timing = f.string("timing", "uniform", tuple(TIMINGS))
-    if timing == "time_optimal":
-        try:
-            from coop_dynamics.load import time_optimal  # type: ignore[attr-defined]  # noqa: F401
-        except ImportError:
-            raise f.error("time_optimal is not in this build yet (coop_dynamics.load.time_optimal); use uniform",
-                          "timing") from None
     return {"kind": "fastest", "payload_kg": kg, "min_duration_s": lo, "max_duration_s": hi,
             "tolerance_s": f.number("tolerance_s", 0.01, positive=True), "timing": timing}
 
@@ -116,6 +112,9 @@ def run_fastest(system: System, spec: Any, task: Any, traj: Any, method: str, sp
 
     s_cfg = spec.search
     t_max = s_cfg["max_duration_s"]
+    if s_cfg["timing"] == "time_optimal":
+        _run_time_optimal(system, spec, task, traj, method, split, row)
+        return
 
     def capacity(duration: float):
         t, dq, ddq = scaled(traj.t, traj.dq, traj.ddq, duration / t_max)
@@ -141,3 +140,38 @@ def run_fastest(system: System, spec: Any, task: Any, traj: Any, method: str, sp
                limiting_time_s=math.nan if res.limiting_time_s is None else float(res.limiting_time_s),
                limiting_bound=res.limiting_bound or "", minimum_kg=float(res.minimum_kg),
                reason=f"fastest: {task.target_kg:g} kg ({s_cfg['timing']})")
+
+
+#: grid intervals of a study's time-optimal retiming
+TIME_OPTIMAL_GRID = 100
+
+
+def _run_time_optimal(system: System, spec: Any, task: Any, traj: Any, method: str, split: str,
+                      row: dict[str, Any]) -> None:
+    """``timing: time_optimal``: the fastest timing of the task's path carrying ``task.target_kg``, and its DLCC."""
+    from coop_dynamics.load.capacity import best_capacity, load_capacity
+    from coop_dynamics.load.joint_path import path_from_trajectory
+    from coop_dynamics.load.time_optimal import time_optimal_timing
+
+    path = path_from_trajectory(traj.t, traj.q, traj.dq, traj.ddq, tuple(system.joint_names))
+    res = time_optimal_timing(system, path, task.target_kg, task.payload, method, task.weights, TIME_OPTIMAL_GRID,
+                              spec.dt, split=split or None, force_bound=spec.force_bound,
+                              moment_bound=spec.moment_bound)
+    timed = res.trajectory
+    if not res.feasible or timed is None:
+        row.update(duration_s=math.nan, capacity_kg=math.nan, feasible=False, limiting_joint="",
+                   limiting_time_s=math.nan, limiting_bound="", minimum_kg=math.nan,
+                   reason=f"fastest: {task.target_kg:g} kg: {res.reason or 'no timing'} (time_optimal)")
+        return
+    if method == "best":
+        cap = best_capacity(system, timed.t, timed.q, timed.dq, timed.ddq, task.payload, spec.force_bound,
+                            spec.moment_bound)
+    else:
+        cap = load_capacity(system, timed.t, timed.q, timed.dq, timed.ddq, method, task.weights, task.payload,
+                            internal_force_bound=spec.force_bound, internal_moment_bound=spec.moment_bound,
+                            split=split or None)
+    row.update(duration_s=float(res.duration_s), capacity_kg=float(cap.capacity_kg), feasible=bool(cap.feasible),
+               limiting_joint=cap.limiting_joint or "",
+               limiting_time_s=math.nan if cap.limiting_time_s is None else float(cap.limiting_time_s),
+               limiting_bound=cap.limiting_bound or "", minimum_kg=float(cap.minimum_kg),
+               reason=f"fastest: {task.target_kg:g} kg (time_optimal)")
