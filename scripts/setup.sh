@@ -167,5 +167,5 @@ fi
 
 log "ready in $(since "$T_START"): venv $VENV, install prefix $REPO/install/coop_dynamics"
 log "executables: $(ls "$REPO/install/coop_dynamics/lib/coop_dynamics" | tr '\n' ' ')"
-log "interfaces: coop_dynamics_interfaces/srv/QueryCapacity (install/coop_dynamics_interfaces)"
+log "interfaces: $(cd "$REPO/coop_dynamics_interfaces" && ls srv/*.srv action/*.action 2>/dev/null | sed 's/\.[a-z]*$//' | tr '\n' ' ')(install/coop_dynamics_interfaces)"
 log "next: source scripts/env.sh   (or run scripts/test.sh / scripts/demo.sh)"
