@@ -135,6 +135,12 @@ else
         log "colcon: coop_dynamics_interfaces unchanged since its last build, skipping it"
     fi
     rm -f "$interfaces_stamp"
+    # colcon's ament_python build copies the package over what an earlier build left: a module deleted from the
+    # source (e.g. dynamics/kernel_control.py) would stay importable in install/ (and build/), and the install
+    # would not be the source tree. Start coop_dynamics' copies afresh (a few seconds; the interfaces are kept).
+    rm -rf build/coop_dynamics/build build/coop_dynamics/coop_dynamics.egg-info \
+        install/coop_dynamics/lib/python3*/site-packages/coop_dynamics \
+        install/coop_dynamics/lib/python3*/site-packages/msg_adapters
     "${build_env[@]}" "$VENV/bin/colcon" build \
         --base-paths . coop_dynamics_interfaces --build-base build --install-base install \
         "${skip[@]}" --event-handlers summary+ status- terminal_title- desktop_notification-
