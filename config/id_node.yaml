@@ -38,18 +38,25 @@ id_node:
     # WARN on /diagnostics) | saturate (clipped into the envelope) | refuse (nothing published).
     envelope_policy: report
     # A torque beyond this multiple of its motor's stall torque is never published, whatever
-    # envelope_policy says (refused as non_physical_torque; near a singularity, typically).
-    max_torque_ratio: 100.0
-    # s: a joint state stamped more than this ahead of its arm's last one is refused by itself
-    # (one message stamped far in the future cannot freeze control); 0 = no check.
+    # envelope_policy says (refused as non_physical_torque; near a singularity, typically). 2 is the
+    # envelope's own extreme: stall + (stall / no_load_speed) * no_load_speed, a motor braking at
+    # its no-load speed; no motor delivers more.
+    max_torque_ratio: 2.0
+    # s: a joint state stamped more than this ahead of its arm's last one is refused by itself,
+    # unless the node's clock vouches for it (never followed, however many agree); 0 = no check.
     max_stamp_jump: 1.0
     # What the capacity service calls payload: object (its own mass, geometry fixed) | point.
     payload: object
     # Object reference topic (latched, reliable + transient-local). Read-only.
     reference_topic: object/reference
-    # Effort commands published when an input or a computation is rejected:
-    # hold_last (the last valid command set again) | zero | stop (nothing).
+    # When an input or a computation is refused: hold_last (nothing is re-sent: the drivers keep
+    # the last command, for at most hold_timeout) | zero (one zero set when the refusals begin) |
+    # stop (nothing). A refusal never repeats a command: commands per arm <= computed sets.
     on_invalid_input: hold_last
+    # s: hold_last holds the last command at most this long while inputs are refused and nothing
+    # is computed, then gives up: on_hold_timeout zero (one zero command set) | stop (nothing more).
+    hold_timeout: 0.5
+    on_hold_timeout: zero
     # true: publish nothing until a reference is accepted, instead of holding the object's
     # current pose. With a lockstep plant this makes a run reproducible: the plant waits in
     # state 0 while the trajectory's IK runs, and an unstamped trajectory starts at state 0.

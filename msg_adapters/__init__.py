@@ -29,7 +29,9 @@ from msg_adapters.errors import (
 from msg_adapters.joint_state import (
     MAX_ABS_POSITION,
     MAX_ABS_VELOCITY,
+    MAX_JOINT_STATE_BYTES,
     JointStateMapper,
+    joint_state_from_cdr,
     joint_state_msg,
 )
 from msg_adapters.joint_trajectory import (
@@ -52,6 +54,7 @@ __all__ = [
     "LEVELS",
     "MAX_ABS_POSITION",
     "MAX_ABS_VELOCITY",
+    "MAX_JOINT_STATE_BYTES",
     "MAX_JOINT_TRAJECTORY_POINTS",
     "QUATERNION_NORM_TOLERANCE",
     "AdapterError",
@@ -75,6 +78,7 @@ __all__ = [
     "format_value",
     "from_duration_msg",
     "from_time_msg",
+    "joint_state_from_cdr",
     "joint_state_msg",
     "joint_trajectory_from_msg",
     "joint_trajectory_msg",

@@ -15,6 +15,7 @@ from operator import itemgetter
 from typing import Any
 
 import numpy as np
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 
 from msg_adapters._arrays import to_f64_array
@@ -33,8 +34,10 @@ def _preview(names: Sequence[Any]) -> str:
     return f"[{shown}{', ...' if len(names) > _NAME_PREVIEW else ''}]"
 
 
-#: consecutive jumped stamps, agreeing among themselves, after which a stream's new clock is followed
-JUMP_STREAK = 5
+#: bytes of the largest serialized joint state :func:`joint_state_from_cdr` converts: 64 KiB holds
+#: well over a thousand joints with their names (a 10**6-name message took 1-1.4 s of the id_node's
+#: control path to convert, and 400 MB; refused by its size it costs the copy of its bytes only)
+MAX_JOINT_STATE_BYTES = 64 * 1024
 
 
 class JointStateMapper:
@@ -60,9 +63,9 @@ class JointStateMapper:
     A stamp that jumps ahead of the last accepted one by more than ``max_jump`` seconds, or lies
     beyond ``convert``'s ``not_after``, is refused by itself (``header.stamp``) and never becomes
     the floor: one message stamped far in the future cannot make the valid ones that follow "go
-    backwards". A stream whose clock really jumped (a simulator restarted without a pause) is
-    followed again after ``JUMP_STREAK`` consecutive jumped messages that agree among themselves
-    (each ahead of the previous, by at most ``max_jump``).
+    backwards". It is never followed, however many agree (5-50 such messages used to capture a
+    stream: issue 25); a stream that restarts its clock calls :meth:`reset_stamp`. (The id_node
+    uses :class:`coop_dynamics.control.clock_policy.StampPolicy` instead, against its clock.)
 
     Args:
         joint_names: the joints to extract, in the order of the output arrays.
@@ -83,8 +86,6 @@ class JointStateMapper:
         "monotonic",
         "max_jump",
         "last_stamp",
-        "_jump_from",
-        "_jump_count",
         "q",
         "dq",
         "effort",
@@ -130,8 +131,6 @@ class JointStateMapper:
         self.max_jump = None if max_jump is None else float(max_jump)
         #: header stamp (s) of the last successful convert, None before the first.
         self.last_stamp: float | None = None
-        self._jump_from: float | None = None  # stamp of the last refused jump, and how many in a row
-        self._jump_count = 0
         self._n = n
         # Output buffers: rows q, dq, effort of one (3, n) array, filled in one assignment.
         state = np.zeros((3, n))
@@ -157,21 +156,6 @@ class JointStateMapper:
     def reset_stamp(self) -> None:
         """Forget the last accepted stamp: the next message may start a new time base."""
         self.last_stamp = None
-        self._jump_from, self._jump_count = None, 0
-
-    def _refuse_jump(self, stamp: float, last: float) -> None:
-        """A stamp more than max_jump ahead of ``last``: refused unless a streak of them agrees."""
-        prev, limit = self._jump_from, self.max_jump or 0.0
-        if prev is not None and prev <= stamp <= prev + limit:
-            self._jump_count += 1
-        else:
-            self._jump_count = 1
-        self._jump_from = stamp
-        if self._jump_count >= JUMP_STREAK:
-            return  # the clock really jumped: follow it
-        raise InvalidJointState(
-            "header.stamp", f"jumped ahead: {stamp:.9f} s, {stamp - last:.6g} s after the last accepted stamp "
-            f"{last:.9f} s (more than {self.max_jump:g} s); refused, the last stamp stays")
 
     # ------------------------------------------------------------------ per message
     def convert(
@@ -270,8 +254,10 @@ class JointStateMapper:
                     "header.stamp", f"went backwards: {stamp:.9f} s, after a message stamped {last:.9f} s"
                 )
             if self.max_jump is not None and stamp - last > self.max_jump:
-                self._refuse_jump(stamp, last)
-        self._jump_count = 0
+                raise InvalidJointState(
+                    "header.stamp", f"jumped ahead: {stamp:.9f} s, {stamp - last:.6g} s after the last accepted "
+                    f"stamp {last:.9f} s (more than {self.max_jump:g} s); refused, the last stamp stays"
+                )
         self.last_stamp = stamp
 
         if copy:
@@ -332,6 +318,21 @@ class JointStateMapper:
                     field, f"|{v:g}| {unit} exceeds the plausibility bound {bound:g}",
                     joint=self.joint_names[k],
                 )
+
+
+def joint_state_from_cdr(raw: bytes) -> JointState:
+    """A ``sensor_msgs/JointState`` from its serialized (CDR) bytes, e.g. a ``raw=True`` subscription's.
+
+    Raises:
+        InvalidJointState: ``.field == "size"``: more than :data:`MAX_JOINT_STATE_BYTES` bytes (checked
+            before anything is converted), or bytes that do not decode as a JointState.
+    """
+    if len(raw) > MAX_JOINT_STATE_BYTES:
+        raise InvalidJointState("size", f"{len(raw)} bytes, more than {MAX_JOINT_STATE_BYTES}: refused unread")
+    try:
+        return deserialize_message(raw, JointState)
+    except Exception as exc:  # noqa: BLE001 - rclpy's deserialization errors have no common type
+        raise InvalidJointState("size", f"{len(raw)} bytes that do not decode as a JointState ({type(exc).__name__})") from None
 
 
 def joint_state_msg(

@@ -114,22 +114,21 @@ def test_not_after_refuses_a_stamp_beyond_now():
     assert mapper.last_stamp == 3.0
 
 
-def test_a_clock_that_really_jumped_is_followed_after_a_consistent_streak():
-    """A simulator restarted later without a pause: after JUMP_STREAK agreeing jumped stamps the
-    mapper follows the new clock; a lone far stamp among them restarts the count."""
-    from msg_adapters.joint_state import JUMP_STREAK
-
+def test_jumped_stamps_are_never_followed_however_many_agree():
+    """Issue 25: 5-50 agreeing stamps 1000 s ahead used to be followed as a clock that really jumped,
+    after which every valid state went "backwards". Now each is refused and the valid stream goes on;
+    a stream that restarts its clock is forgotten by reset_stamp (the id_node: after a silence)."""
     mapper = JointStateMapper(JOINTS, monotonic=True, max_jump=0.1)
     mapper.convert(js(1_000_000_000))
-    base = 500_000_000_000
-    for k in range(JUMP_STREAK - 1):
+    base = 1_001_000_000_000
+    for k in range(50):
         with pytest.raises(InvalidJointState, match="jumped ahead"):
             mapper.convert(js(base + k * 1_000_000))
-    mapper.convert(js(base + (JUMP_STREAK - 1) * 1_000_000))  # the streak: followed
-    assert mapper.last_stamp == pytest.approx(500.0 + (JUMP_STREAK - 1) * 1e-3)
-    mapper.convert(js(base + JUMP_STREAK * 1_000_000))  # and normal again
-    with pytest.raises(InvalidJointState, match="backwards"):
-        mapper.convert(js(1_001_000_000))  # the old clock is now the past
+    for k in range(1, 20):
+        mapper.convert(js(1_000_000_000 + k * 1_000_000))
+    assert mapper.last_stamp == pytest.approx(1.019)
+    mapper.reset_stamp()
+    mapper.convert(js(base))
 
 
 @settings(max_examples=200, deadline=None)

@@ -41,7 +41,6 @@ class JointStateSets:
         self.silent = [False] * r
         self.timeouts = [0] * r  # silences reported per arm
         self.unpaired = [0] * r
-        self.stamp_streak = [0] * r  # joint states in a row refused for their stamps, per arm
 
     def arrived(self, k: int, now: float, timeout: float) -> bool:
         """Arm ``k`` sent a message at ``now``; True if it had been silent (its clock may restart)."""
@@ -51,10 +50,9 @@ class JointStateSets:
         self.last_arrival[k] = now
         return restarted
 
-    def discard(self, k: int, bad_stamp: bool = False) -> None:
-        """Arm ``k``'s message was invalid (``bad_stamp``: for its stamp): its state no longer counts as fresh."""
-        if bad_stamp:
-            self.stamp_streak[k] += 1
+    def discard(self, k: int) -> None:
+        """Arm ``k``'s message was invalid: its state no longer counts as fresh. (A refused stamp does not
+        discard: :class:`~coop_dynamics.control.clock_policy.StampPolicy` refusals change nothing.)"""
         if self.fresh[k]:
             self.fresh[k] = False
             self._n_fresh -= 1
@@ -63,7 +61,6 @@ class JointStateSets:
         """Arm ``k``'s valid state; :data:`COMPLETE` when it completes a set (then call :meth:`take`)."""
         np.copyto(self._q_views[k], q)
         np.copyto(self._dq_views[k], dq)
-        self.stamp_streak[k] = 0
         self.stamps[k] = stamp
         self.stamp_objects[k] = stamp_object
         if self.fresh[k]:

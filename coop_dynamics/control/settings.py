@@ -17,6 +17,7 @@ from coop_dynamics.model.ranges import Range
 from coop_dynamics.model.system import System
 
 POLICIES = ('hold_last', 'zero', 'stop')
+HOLD_TIMEOUT_POLICIES = ('zero', 'stop')
 ENVELOPE_POLICIES = ('report', 'saturate', 'refuse')
 PAYLOADS = ('object', 'point')
 JOINT_STATE_QOS_CHOICES = ('reliable', 'sensor_data')
@@ -77,7 +78,16 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec('payload', lambda s: s.payload, 'what the capacity service calls payload',
                   ' | '.join(PAYLOADS)),
     ParameterSpec('on_invalid_input', lambda s: 'hold_last',
-                  'effort commands published when an input is rejected', ' | '.join(POLICIES)),
+                  'when an input is refused: hold_last (nothing is re-sent: the drivers keep the last command, '
+                  'for at most hold_timeout), zero (one zero set when the refusals begin) or stop (nothing)',
+                  ' | '.join(POLICIES)),
+    ParameterSpec('hold_timeout', lambda s: 0.5,
+                  's: hold_last holds the last command at most this long without a new computed one (refused '
+                  'inputs or a silence), then gives up (on_hold_timeout)',
+                  dynamic_typing=True, range=Range(1e-3, MAX_PERIOD)),
+    ParameterSpec('on_hold_timeout', lambda s: 'zero',
+                  'when hold_last gives up: zero (one zero command set) or stop (nothing more)',
+                  ' | '.join(HOLD_TIMEOUT_POLICIES)),
     ParameterSpec('wait_for_reference', lambda s: False,
                   'publish nothing until a reference is accepted (no initial hold)'),
     ParameterSpec('loop_tolerance', lambda s: 1e-3,
@@ -87,11 +97,12 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
                   'torques outside the motor envelope: report, saturate or refuse', ' | '.join(ENVELOPE_POLICIES)),
     ParameterSpec('max_stamp_jump', lambda s: 1.0,
                   's: a joint state stamped more than this ahead of its arm\'s last one is refused by itself '
-                  '(a clock that really jumped is followed after 5 such messages); 0 = no check',
+                  'unless the node\'s clock vouches for it (never followed, however many agree); 0 = no check',
                   dynamic_typing=True, range=Range(0.0, 1e9)),
-    ParameterSpec('max_torque_ratio', lambda s: 100.0,
+    ParameterSpec('max_torque_ratio', lambda s: 2.0,
                   'a torque beyond this multiple of its motor\'s stall torque is never published (refused as '
-                  'non_physical_torque, whatever envelope_policy says)', dynamic_typing=True, range=Range(1.0, 1e6)),
+                  'non_physical_torque, whatever envelope_policy says); 2 = the envelope\'s extreme (a motor '
+                  'braking at its no-load speed)', dynamic_typing=True, range=Range(1.0, 1e6)),
     ParameterSpec('reference_topic', lambda s: 'object/reference', 'object reference topic (latched; relative: moved by the namespace)',
                   read_only=True),
     ParameterSpec('joint_states_topic', lambda s: '',
@@ -134,6 +145,8 @@ class Settings:
     max_torque_ratio: float
     max_stamp_jump: float
     pairing_tolerance: float
+    hold_timeout: float
+    on_hold_timeout: str
 
 
 def numbers(name: str, value: Any) -> float | list[float]:
@@ -195,6 +208,8 @@ def validate_settings(controller: Controller, values: dict[str, Any]) -> Setting
     torque_ratio = in_range('max_torque_ratio', values['max_torque_ratio'])
     stamp_jump = in_range('max_stamp_jump', values['max_stamp_jump'])
     pairing = in_range('pairing_tolerance', values['pairing_tolerance'])
+    hold_timeout = in_range('hold_timeout', values['hold_timeout'])
+    on_hold_timeout = choice('on_hold_timeout', values['on_hold_timeout'], HOLD_TIMEOUT_POLICIES)
     method = values['distribution']
     if not isinstance(method, str):
         raise ValueError(f'distribution must be a string, got {method!r}')
@@ -203,4 +218,5 @@ def validate_settings(controller: Controller, values: dict[str, Any]) -> Setting
     controller.configure(method=method, weights=weights, kp=kp, kd=kd)  # atomic; ValueError names it
     controller.max_condition = max_cond
     return Settings(controller.method, controller.weights, controller.kp, controller.kd, timeout, max_cond,
-                    payload, policy, wait, loop_tolerance, envelope, torque_ratio, stamp_jump, pairing)
+                    payload, policy, wait, loop_tolerance, envelope, torque_ratio, stamp_jump, pairing, hold_timeout,
+                    on_hold_timeout)

@@ -80,14 +80,22 @@ class InputCounters:
         self.saturated_sets = 0  # computed sets outside the motor envelope (any policy)
         self.saturated_window = 0  # ... since the last /diagnostics report
         self.rejected: dict[str, int] = {}
+        self._recent: dict[str, None] = {}
 
     def reject(self, reason: str) -> None:
         self.rejected[reason] = self.rejected.get(reason, 0) + 1
+        self._recent[reason] = None
+
+    def recent(self) -> list[str]:
+        """The reasons of the rejections since the last call (in first-seen order)."""
+        out, self._recent = list(self._recent), {}
+        return out
 
 
 def inputs_status(names: Sequence[str], sets: JointStateSets, counters: InputCounters, settings: Settings,
-                  now: float, rates: Sequence[float], command_rate: float) -> Status:
-    """``id_node: inputs``: per-arm rates, ages, timeouts, unpaired states; rejections by reason."""
+                  now: float, rates: Sequence[float], command_rate: float, stamp_streak: Sequence[int]) -> Status:
+    """``id_node: inputs``: per-arm rates, ages, timeouts, unpaired states; rejections by reason
+    (``stamp_streak``: per arm, states refused in a row for their stamps)."""
     values: dict[str, Any] = {}
     stale = []
     for k, (name, age) in enumerate(zip(names, sets.ages(now))):
@@ -96,7 +104,7 @@ def inputs_status(names: Sequence[str], sets: JointStateSets, counters: InputCou
         values[f'{name}.age_s'] = age
         values[f'{name}.input_timeouts'] = sets.timeouts[k]
         values[f'{name}.unpaired'] = sets.unpaired[k]
-        values[f'{name}.stamp_refusals_in_a_row'] = sets.stamp_streak[k]
+        values[f'{name}.stamp_refusals_in_a_row'] = stamp_streak[k]
         if age > settings.input_timeout:
             stale.append(name)
     values['sets_computed'] = counters.sets
@@ -108,7 +116,7 @@ def inputs_status(names: Sequence[str], sets: JointStateSets, counters: InputCou
     values['rejected'] = sum(rejected.values())
     for key, count in sorted(rejected.items()):
         values[f'rejected.{key}'] = count
-    streaks = [f'{name} ({n})' for name, n in zip(names, sets.stamp_streak) if n >= STAMP_STREAK_ERROR]
+    streaks = [f'{name} ({n})' for name, n in zip(names, stamp_streak) if n >= STAMP_STREAK_ERROR]
     if streaks:
         return ('ERROR', f'joint states refused in a row for their stamps: {", ".join(streaks)}; no command '
                 'from them (a clock that went backwards or jumped?)', values)
@@ -122,17 +130,19 @@ def inputs_status(names: Sequence[str], sets: JointStateSets, counters: InputCou
 
 def control_status(settings: Settings, values: dict[str, Any], out: Any, last_tau: np.ndarray,
                    saturated: np.ndarray, joint_names: Sequence[str], stall: np.ndarray,
-                   saturated_sets: int, saturated_window: int = 0) -> Status:
+                   saturated_sets: int, saturated_window: int = 0, refusing: str = '') -> Status:
     """``id_node: control``: the last step's errors, conditioning, torques and envelope.
 
     ``values`` holds what the node adds (settings, counters, timing); ``out`` is the last
     :meth:`Controller.step` output (None before the first). While any set since the last report
     (``saturated_window``) was outside the motor envelope, not only the last one: ERROR under
     ``envelope_policy: report`` (such a command went to the motors as computed), WARN under
-    ``saturate`` and ``refuse`` (it was clipped or not sent).
+    ``saturate`` and ``refuse`` (it was clipped or not sent). ERROR while every input since the last
+    report was refused (``refusing``: the line saying so, :func:`~coop_dynamics.control.command_guard.refusing_status`).
     """
+    values['refusing'] = refusing or 'no'
     if out is None:
-        return 'OK', 'no command computed yet', values
+        return ('ERROR', refusing, values) if refusing else ('OK', 'no command computed yet', values)
     err = out.error
     values['jacobian_condition'] = out.jacobian_condition
     values['tracking_error'] = err
@@ -145,6 +155,8 @@ def control_status(settings: Settings, values: dict[str, Any], out: Any, last_ta
     values['saturated_commands'] = saturated_sets
     values['saturated_commands_since_last_report'] = saturated_window
     values['max_torque_ratio'] = float(np.max(np.abs(last_tau) / stall))
+    if refusing:
+        return 'ERROR', refusing, values
     done = {'report': ' (published as computed)', 'saturate': ' (saturated)',
             'refuse': ' (refused)'}[settings.envelope_policy]
     level = 'ERROR' if settings.envelope_policy == 'report' else 'WARN'
@@ -155,6 +167,14 @@ def control_status(settings: Settings, values: dict[str, Any], out: Any, last_ta
     if out.jacobian_condition > settings.max_condition / 100.0:
         return 'WARN', f'near a singularity (Jacobian condition {out.jacobian_condition:.3g})', values
     return 'OK', f'{settings.method}, position error {values["position_error_m"]:.3g} m', values
+
+
+def clock_status(mismatch: str, values: dict[str, Any]) -> Status:
+    """``id_node: clock``: ERROR while the joint-state stamps and the node's clock have different time
+    bases (:attr:`~coop_dynamics.control.clock_policy.StampPolicy.mismatch`)."""
+    if mismatch:
+        return 'ERROR', mismatch, values
+    return 'OK', 'joint-state stamps on the node\'s clock (or none yet)', values
 
 
 def capacity_status(report: dict[str, Any], method: str, payload: str) -> tuple[str, str]:

@@ -28,6 +28,8 @@ from std_srvs.srv import Trigger
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from coop_dynamics.control import status as st
+from coop_dynamics.control.clock_policy import StampPolicy
+from coop_dynamics.control.command_guard import PUBLISH, CommandGuard, RefusalPolicy
 from coop_dynamics.control.controller import Controller
 from coop_dynamics.control.jobs import JobRunner
 from coop_dynamics.control.pairing import COMPLETE, PAIRED, STALE, UNPAIRED, JointStateSets
@@ -36,12 +38,12 @@ from coop_dynamics.control.settings import (JOINT_STATE_QOS_CHOICES, PARAMETERS,
                                            validate_settings)
 from coop_dynamics.dynamics.kernel import workspace_for
 from coop_dynamics.errors import CoopDynamicsError, SingularConfigurationError
-from coop_dynamics.load.envelope import torque_envelope
 from coop_dynamics.model.config import default_config_path
 from coop_dynamics.model.kinematics import loop_closure_error
 from coop_dynamics.nodes._startup import run_node, set_up_or_destroy
 from coop_dynamics.nodes.descriptors import descriptor
 from coop_dynamics.nodes.qos import PUBLISH_QOS, reliable_qos as _qos
+from coop_dynamics.nodes.id_node_diagnostics import IdNodeDiagnostics
 from coop_dynamics.nodes.id_node_tasks import NODE_NAME, IdNodeTasks
 from coop_dynamics.nodes.id_node_typed import serve_typed_capacity
 from coop_dynamics.nodes.listeners import Listeners
@@ -49,8 +51,7 @@ from coop_dynamics.nodes.robot_description import load_system_for
 from coop_dynamics.nodes.rclpy_compat import (Deferred, Kick, defer_responses, executor_choice, make_executor,
                                               quiet_at_shutdown, shutdown_executor, spin_in_bounded_waits,
                                               take_queued)
-from msg_adapters import (InvalidJointState, JointStateMapper, diagnostic_array, diagnostic_status,
-                          effort_command_msg)
+from msg_adapters import (InvalidJointState, JointStateMapper, effort_command_msg, joint_state_from_cdr)
 
 #: s between the checks for silent arms (input_timeout)
 WATCHDOG_PERIOD = 0.05
@@ -59,9 +60,6 @@ EXECUTOR_ENV = 'COOP_ID_NODE_EXECUTOR'
 #: joint-state messages one callback takes from the arms' queues (besides its own) before it
 #: returns to the executor (timers, parameters, the reference)
 DRAIN_LIMIT = 40
-#: s a joint-state stamp may lie ahead of the node's clock (sim time: /clock arrives with the states);
-#: the clock is read every WATCHDOG_PERIOD, so up to that much more passes
-FUTURE_TOLERANCE = 1.0
 
 
 #: joint states: a reader history of 100 sets (0.1 s at 1 kHz): a 10-20 ms hiccup of this process
@@ -83,7 +81,7 @@ class StartupError(CoopDynamicsError):
     """The node cannot start (bad config file or parameter); the message is one line."""
 
 
-class IdNode(IdNodeTasks, Node):
+class IdNode(IdNodeTasks, IdNodeDiagnostics, Node):
     """The inverse-dynamics node (see ``docs/id_node.md``)."""
 
     def __init__(self) -> None:
@@ -138,8 +136,7 @@ class IdNode(IdNodeTasks, Node):
 
         arms = system.arms
         self._r = len(arms)
-        self._mappers = [JointStateMapper(arm.joint_names, monotonic=True, max_jump=self._settings.max_stamp_jump or None)
-                         for arm in arms]
+        self._mappers = [JointStateMapper(arm.joint_names) for arm in arms]  # the stamps: self._stamps
         self._sets = JointStateSets(system.arm_slices)
         self._schedule = ReferenceSchedule(system)
         self._counters = st.InputCounters()
@@ -148,18 +145,18 @@ class IdNode(IdNodeTasks, Node):
         self._q_last: np.ndarray | None = None
         self._last_tau = np.zeros(system.dof)
         self._have_command = False
-        self._last_saturated = self._no_saturation = np.zeros(system.dof, dtype=bool)
+        self._guard = CommandGuard(system, self._settings.max_torque_ratio)
+        self._refusals = RefusalPolicy()
+        self._last_saturated = self._guard.no_saturation
         self._last_out: Any = None
         self._last_singular: SingularConfigurationError | None = None
         self._last_loop_error = float('nan')
         loop_ws = workspace_for(system)  # the compiled kernel's loop_closure_error, if built
         self._loop_error = loop_ws.loop_error if loop_ws is not None else (lambda q: loop_closure_error(system, q))
         self._task_rows = list(system.task_rows)
-        self._physical_limit = (self._settings.max_torque_ratio * system.stall_torques).tolist()
         self._wrench6 = [0.0] * 6
-        self._envelope = (system.stall_torques.tolist(), (system.stall_torques / system.no_load_speeds).tolist())
         self._arm_bounds = [(sl.start, sl.stop) for sl in system.arm_slices]
-        self._diag_prev = (time.monotonic(), [0] * self._r, 0)
+        self._diag_prev = (time.monotonic(), [0] * self._r, 0, 0)
         # reference / capacity (tasks, one after the other)
         self._ref_rejected: dict[str, int] = {}
         self._ref_received = 0
@@ -171,9 +168,9 @@ class IdNode(IdNodeTasks, Node):
         self._capacity_busy = 0
         self._refused_queries = 0  # typed capacity queries refused by field
         self._jobs = JobRunner(on_fallback=lambda text: self.get_logger().warn(text))
-        self._clock = self.get_clock()
-        self._not_after: float | None = None  # a stamp beyond this is refused (see _refresh_not_after)
-        self._refresh_not_after()
+        clock = self._clock = self.get_clock()
+        self._stamps = StampPolicy(self._r, lambda: clock.now().nanoseconds * 1e-9, self._settings.max_stamp_jump)
+        self._mismatch_logged = ''
 
         self.executor_kind = 'single'  # set by main()
         self._kick = Kick()
@@ -191,13 +188,14 @@ class IdNode(IdNodeTasks, Node):
         self._wrench_msg.header.frame_id = self.world_frame
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', _qos(10))
         js_profile = JOINT_STATE_QOS if js_qos == 'reliable' else SENSOR_DATA_QOS
+        # raw: a message's size is checked before it is converted (msg_adapters.joint_state_from_cdr)
         if js_topic:  # one message holds every arm's joints: each arm's mapper takes its own, in turn
             self._js_subs = [self.create_subscription(
-                JointState, js_topic, quiet_at_shutdown(self, self._on_all_joint_states), js_profile)]
+                JointState, js_topic, quiet_at_shutdown(self, self._on_all_joint_states), js_profile, raw=True)]
         else:
             self._js_subs = [self.create_subscription(
                 JointState, f'{arm.name}/joint_states',
-                quiet_at_shutdown(self, lambda msg, k=k: self._on_joint_states(k, msg)), js_profile)
+                quiet_at_shutdown(self, lambda raw, k=k: self._on_joint_states(k, raw)), js_profile, raw=True)
                 for k, arm in enumerate(arms)]
         self._drain = not js_topic  # False if there is one topic, or this rclpy's queues cannot be read directly
         self.create_subscription(MultiDOFJointTrajectory, reference_topic,  # raw: parsed in the worker
@@ -230,9 +228,8 @@ class IdNode(IdNodeTasks, Node):
         except ValueError as exc:
             return SetParametersResult(successful=False, reason=str(exc))
         old, self._settings, self._param_values = self._settings, settings, values
-        for mapper in self._mappers:
-            mapper.max_jump = settings.max_stamp_jump or None
-        self._physical_limit = (settings.max_torque_ratio * self.system.stall_torques).tolist()
+        self._stamps.max_jump = settings.max_stamp_jump or None
+        self._guard.configure(settings.max_torque_ratio)
         if settings.method != old.method or not np.array_equal(settings.kp, old.kp) \
                 or not np.array_equal(settings.kd, old.kd):
             self.get_logger().info(f'{", ".join(p.name for p in params)} set: distribution {settings.method}, '
@@ -240,7 +237,7 @@ class IdNode(IdNodeTasks, Node):
         return SetParametersResult(successful=True)
 
     # ------------------------------------------------------------------ control path
-    def _on_joint_states(self, k: int, msg: JointState) -> None:
+    def _on_joint_states(self, k: int, msg: bytes) -> None:
         """Arm ``k``'s message, then what the arms' queues already hold, one per arm in turn (at most
         DRAIN_LIMIT): the EventsExecutor hands over a whole burst of one arm's messages before the
         other's, which would leave most of them unpaired (rclpy_compat.take_queued)."""
@@ -263,21 +260,36 @@ class IdNode(IdNodeTasks, Node):
             empty, budget = 0, budget - 1
             self._on_joint_state(j, taken)
 
-    def _on_all_joint_states(self, msg: JointState) -> None:
+    def _on_all_joint_states(self, raw: bytes) -> None:
         """One message with every arm's joints (joint_states_topic): the set is complete after it."""
+        try:
+            msg = joint_state_from_cdr(raw)
+        except InvalidJointState as exc:
+            for k in range(self._r):
+                self._sets.arrived(k, time.monotonic(), self._settings.input_timeout)
+            self._reject('joint_state.' + exc.field, f'{self._js_subs[0].topic_name}: {exc}')
+            return
         for k in range(self._r):
             self._on_joint_state(k, msg)
 
-    def _on_joint_state(self, k: int, msg: JointState) -> None:
+    def _on_joint_state(self, k: int, msg: bytes | JointState) -> None:
+        """Arm ``k``'s joint state (its CDR bytes, or the message of all arms): converted, its stamp checked
+        (:class:`~coop_dynamics.control.clock_policy.StampPolicy`: a refused stamp changes nothing), stored."""
         t_start = time.perf_counter()
         sets = self._sets
         if sets.arrived(k, time.monotonic(), self._settings.input_timeout):
-            self._mappers[k].reset_stamp()  # after a silence the stream may restart its clock
+            self._stamps.restart(k)  # after a silence the stream may restart its clock
         try:
-            q, dq, _, stamp = self._mappers[k].convert(msg, not_after=self._not_after)
+            if type(msg) is bytes:
+                msg = joint_state_from_cdr(msg)
+            q, dq, _, stamp = self._mappers[k].convert(msg)
         except InvalidJointState as exc:
-            sets.discard(k, exc.field == 'header.stamp')
+            sets.discard(k)
             self._reject('joint_state.' + exc.field, f'{self.system.arms[k].name}: {exc}')
+            return
+        why = self._stamps.check(k, stamp)
+        if why is not None:  # the arm's pending state, its floor and its last stamp stay as they were
+            self._reject('joint_state.header.stamp', f'{self.system.arms[k].name}: header.stamp: {why}')
             return
         what = sets.store(k, q, dq, stamp, msg.header.stamp)
         if what == COMPLETE:
@@ -300,6 +312,7 @@ class IdNode(IdNodeTasks, Node):
                 self._warn('pairing', f'joint-state stamps {sets.stamps} differ by more than pairing_tolerance '
                            f'{s.pairing_tolerance:g} s: the older dropped, waiting for matching stamps')
             return
+        self._stamps.paired(sets.stamps)  # the arms' floors (a single message never moves them)
         q, dq = sets.q, sets.dq
         if self._schedule.accepted is None and s.wait_for_reference:
             counters.waiting += 1
@@ -326,29 +339,18 @@ class IdNode(IdNodeTasks, Node):
         if not all(map(math.isfinite, taul)):
             self._reject('non_finite_torque', f'the step gave non-finite torques {taul}')
             return
-        limits = self._physical_limit
-        if any(abs(x) > lim for x, lim in zip(taul, limits)):  # never published, whatever the policy
-            worst = max(range(len(taul)), key=lambda j: abs(taul[j]) / limits[j])
-            self._reject('non_physical_torque', f'{self.system.joint_names[worst]}: {taul[worst]:.4g} N m, beyond '
-                         f'max_torque_ratio {s.max_torque_ratio:g} x its stall torque (near a singularity, or a '
-                         'reference beyond the arms?)')
-            return
-        sat = self._no_saturation
-        # the envelope (eq. 36, load.envelope.torque_envelope) on Python floats, numpy only when outside it
-        if any(t > ts - k * v or t < -ts - k * v for t, v, ts, k in zip(taul, dq.tolist(), *self._envelope)):
-            lo, hi = torque_envelope(self.system, dq)
-            sat = (tau > hi) | (tau < lo)
+        verdict, out_tau, sat, text = self._guard.check(tau, taul, dq, s.envelope_policy)
+        if sat is not self._guard.no_saturation:
             counters.saturated_sets += 1
             counters.saturated_window += 1
-            if s.envelope_policy == 'refuse':
+        if verdict != PUBLISH:
+            if out_tau == 'envelope':
                 self._last_saturated = sat
-                names = [j for j, flag in zip(self.system.joint_names, sat) if flag]
-                self._reject('envelope', f'torques outside the motor envelope at {", ".join(names)} '
-                             f'(envelope_policy refuse): {tau[sat].tolist()} N m')
-                return
-            if s.envelope_policy == 'saturate':
-                tau = np.clip(tau, lo, hi)
-                taul = tau.tolist()
+            self._reject(out_tau, text)
+            return
+        if out_tau is not taul:  # saturated
+            tau = np.array(out_tau)
+        taul = out_tau
         for msg, pub, (a, b) in zip(self._cmd_msgs, self._cmd_pubs, self._arm_bounds):
             msg.data = array('d', taul[a:b])  # an array('d') is taken as is (a list is checked per item)
             pub.publish(msg)
@@ -364,6 +366,7 @@ class IdNode(IdNodeTasks, Node):
             self._wrench_pub.publish(wm)
         counters.commands += 1
         self._have_command = True
+        self._refusals.commanded(time.monotonic())
         np.copyto(self._last_tau, tau)
         self._q_last = q.copy()
         self._last_out = out
@@ -371,40 +374,38 @@ class IdNode(IdNodeTasks, Node):
         self._timing.add(time.perf_counter() - t_start, t_step)
 
     def _reject(self, reason: str, text: str) -> None:
-        """Count, warn (throttled) and apply the on_invalid_input policy."""
+        """Count, warn (throttled) and apply the on_invalid_input policy: never a repeat of a command
+        (command_guard.RefusalPolicy: at most one zero set per stretch without a computed command)."""
         self._counters.reject(reason)
         self._warn(reason, f'rejected input ({reason}): {text}')
-        policy = self._settings.on_invalid_input
-        msgs = self._zero_msgs if policy == 'zero' else self._cmd_msgs if policy == 'hold_last' and \
-            self._have_command else None
-        if msgs is not None:
-            for msg, pub in zip(msgs, self._cmd_pubs):
-                pub.publish(msg)
-            self._counters.policy_publishes += 1
+        s = self._settings
+        if self._refusals.refused(time.monotonic(), s.on_invalid_input, s.hold_timeout, s.on_hold_timeout):
+            self._publish_zero('hold_last gave up' if s.on_invalid_input == 'hold_last' else 'on_invalid_input zero')
 
-    def _refresh_not_after(self) -> None:
-        """The latest joint-state stamp accepted: the node's clock + FUTURE_TOLERANCE (None while the
-        clock reads 0, e.g. sim time before /clock). Read every WATCHDOG_PERIOD, not per message: a
-        ``Clock.now()`` costs ~9 us here, half a control step."""
-        now_ns = self._clock.now().nanoseconds
-        self._not_after = now_ns * 1e-9 + FUTURE_TOLERANCE if now_ns else None
+    def _publish_zero(self, why: str) -> None:
+        for msg, pub in zip(self._zero_msgs, self._cmd_pubs):
+            pub.publish(msg)
+        self._counters.policy_publishes += 1
+        self._warn('zero.' + why, f'publishing zero torques ({why})')
 
     def _watchdog(self) -> None:
-        """Report every arm silent for more than input_timeout (once per silence)."""
-        self._refresh_not_after()
-        now, timeout, arms = time.monotonic(), self._settings.input_timeout, self.system.arms
+        """Refresh the stamp bound's clock reading; give up a held command after hold_timeout; report every
+        arm silent for more than input_timeout (once per silence)."""
+        self._stamps.refresh()
+        s = self._settings
+        now, timeout, arms = time.monotonic(), s.input_timeout, self.system.arms
+        if self._refusals.expired(now, s.on_invalid_input, s.hold_timeout, s.on_hold_timeout):
+            self._publish_zero('hold_last gave up')
         for k in self._sets.newly_silent(now, timeout):
             quiet = self._sets.quiet(now, timeout)
             alive = [arms[j].name for j in range(self._r) if not quiet[j]]
-            zero = self._settings.on_invalid_input == 'zero'
+            zero = s.on_invalid_input == 'zero' and self._refusals.refused(now, 'zero', s.hold_timeout, s.on_hold_timeout)
             self._warn(f'timeout.{k}', f'{arms[k].name}: no joint state for {now - self._sets.last_arrival[k]:.3f} s '
                        f'(input_timeout {timeout:g} s)' + (f' while {", ".join(alive)} still send' if alive else '')
                        + '; no command until it resumes' + ('; publishing zero torques (on_invalid_input zero)'
                                                             if zero else ''))
             if zero:
-                for msg, pub in zip(self._zero_msgs, self._cmd_pubs):
-                    pub.publish(msg)
-                self._counters.policy_publishes += 1
+                self._publish_zero('on_invalid_input zero')
 
     @property
     def joint_states_received(self) -> tuple[int, ...]:
@@ -417,42 +418,10 @@ class IdNode(IdNodeTasks, Node):
         return self._counters.commands
 
     def destroy_node(self) -> None:
-        jobs = getattr(self, '_jobs', None)
-        if jobs is not None:
-            jobs.close()
+        for part in (getattr(self, '_jobs', None), getattr(self, '_typed_capacity', None)):
+            if part is not None:
+                part.close()
         super().destroy_node()
-
-    # ------------------------------------------------------------------ diagnostics
-    def _publish_diagnostics(self) -> None:
-        now = time.monotonic()
-        s, c, sets = self._settings, self._counters, self._sets
-        prev_t, prev_rx, prev_cmds = self._diag_prev
-        dt = max(now - prev_t, 1e-9)
-        self._diag_prev = (now, list(sets.received), c.commands)
-        rates = [(sets.received[k] - prev_rx[k]) / dt for k in range(self._r)]
-        inputs = st.inputs_status([a.name for a in self.system.arms], sets, c, s, now, rates,
-                                  (c.commands - prev_cmds) / dt)
-        values: dict[str, Any] = {
-            'distribution': s.method, 'kp': s.kp, 'kd': s.kd, 'on_invalid_input': s.on_invalid_input,
-            'envelope_policy': s.envelope_policy, 'loop_tolerance': s.loop_tolerance,
-            'loop_closure_error': self._last_loop_error, 'commands': c.commands, 'executor': self.executor_kind}
-        if self._last_singular is not None:
-            values['singular.last_matrix'] = self._last_singular.what
-            values['singular.last_condition'] = self._last_singular.condition_number
-        values.update(self._timing.values())
-        values['capacity_busy'] = self._capacity_busy
-        values['capacity_refused'] = self._refused_queries
-        values['capacity_typed_service'] = self._typed_capacity is not None
-        control = st.control_status(s, values, self._last_out, self._last_tau, self._last_saturated,
-                                    self.system.joint_names, self.system.stall_torques, c.saturated_sets,
-                                    c.saturated_window)
-        c.saturated_window = 0
-        statuses = [diagnostic_status(f'{NODE_NAME}: inputs', *inputs),
-                    diagnostic_status(f'{NODE_NAME}: control', *control), self._reference_status()]
-        if self._capacity_status is not None:
-            statuses.append(self._capacity_status)
-        self._diag_pub.publish(diagnostic_array(statuses, self.get_clock().now()))
-
 
 def main(args: list[str] | None = None) -> int:
     """Run id_node until SIGINT/SIGTERM; 0 on a clean stop, 1 (one error line) if it cannot start."""

@@ -84,7 +84,10 @@ class Run:
 
 def one_run(start_node, ros_node, paper, system, reference_proc):
     run = Run(ros_node, system)
-    id_node = start_node('id_node', parameters={'config': str(paper), 'distribution': 'zero_internal'})
+    # the 0.3 s move asks up to 2.14 x stall at arm2_joint1 (outside the envelope: reported, published as
+    # computed); the default max_torque_ratio 2 would refuse it and the lockstep plant would wait there
+    id_node = start_node('id_node', parameters={'config': str(paper), 'distribution': 'zero_internal',
+                                                'max_torque_ratio': 100.0})
     assert ros_node.wait_for(lambda: run.accepted, timeout=60), id_node.describe()
     for sub in run.subs[:4:2]:  # effort command subscriptions matched id_node
         assert ros_node.wait_for_publisher(sub, timeout=TIMEOUT), id_node.describe()

@@ -6,8 +6,9 @@ lengths, NaN / Inf / implausible values, a bad nanosec, a stamp before the arm's
 msg_adapters (a :class:`JointStateMapper` per arm, as the node builds them) must reject each with
 :class:`InvalidJointState` naming a field; the node must reject each too, count it under the same
 field (``rejected.joint_state.<field>`` on /diagnostics, compared with what was sent), answer it
-by its policy (``hold_last``: the last valid command again, so every message is acknowledged by
-one command per arm, which also paces the publisher) and never publish a non-finite value.
+by its policy (``hold_last``: nothing is re-sent, issue 25; each batch is followed by one valid set,
+whose command paces the publisher and shows that the batch sent nothing) and never publish a
+non-finite value.
 """
 from __future__ import annotations
 
@@ -20,7 +21,7 @@ import pytest
 from hypothesis import HealthCheck, Phase, assume, given, settings
 from hypothesis import strategies as st
 
-from test_id_node import IdNodeClient, consistent_rates, oracle
+from test_id_node import UNGUARDED, IdNodeClient, consistent_rates, oracle
 
 from sensor_msgs.msg import JointState  # noqa: E402
 
@@ -114,8 +115,9 @@ def test_ten_thousand_malformed_joint_states_into_msg_adapters_and_a_live_id_nod
     defaults = yaml.safe_load(paths['params'].read_text())['id_node']['ros__parameters']
     # input_timeout so long that no silence resets an arm's clock: the node's view of stamps is
     # then exactly the adapters' (same mapper, same messages, same order)
+    # (hold_timeout: no give-up zero set while the test process is slow between a batch and its valid set)
     proc = start_node('id_node', ros_args=['--params-file', str(paths['params']), '-p', f'config:={paths["paper"]}',
-                                           '-p', 'input_timeout:=100000.0'])
+                                           '-p', 'input_timeout:=100000.0', '-p', 'hold_timeout:=3600.0', *UNGUARDED])
     node = IdNodeClient(ros_node, system, proc)
     node.wait_connected()
     arms = [list(a.joint_names) for a in system.arms]
@@ -134,6 +136,7 @@ def test_ten_thousand_malformed_joint_states_into_msg_adapters_and_a_live_id_nod
 
     expected: dict[str, int] = {}
     sent = [0]
+    pacing = [float(WARM_SEC)]  # stamps of the valid sets after each batch (each moves the floor a little)
     t0 = time.perf_counter()
 
     @settings(max_examples=MESSAGES // BATCH // 4, deadline=None, database=None, phases=[Phase.generate],
@@ -151,14 +154,16 @@ def test_ten_thousand_malformed_joint_states_into_msg_adapters_and_a_live_id_nod
             # two corruptions may cancel (a duplicate, then the original removed): not sent
             models[k].last_stamp = float(WARM_SEC)
         assume(bad)
-        acks = len(node.commands[0]) + len(bad)
+        before = node.command_counts()
         for k, msg, field in bad:
             node.js_pubs[k].publish(msg)
             expected[field] = expected.get(field, 0) + 1
         sent[0] += len(bad)
-        assert node.ros.wait_for(lambda: len(node.commands[0]) >= acks and len(node.commands[1]) >= acks,
-                                 TIMEOUT), f'{acks - len(node.commands[0])} of {len(bad)} not answered\n' \
-                                           f'{proc.describe()}'
+        pacing[0] = round(pacing[0] + 1e-3, 9)
+        node.publish_set(q, dq, pacing[0])  # after the batch in each arm's queue: answered once, nothing else
+        assert node.ros.wait_for(lambda: node.command_counts() >= [n + 1 for n in before], TIMEOUT), \
+            f'the valid set after {len(bad)} malformed states was not answered\n{proc.describe()}'
+        assert node.command_counts() == [n + 1 for n in before], 'a refused state made the node publish'
 
     while sent[0] < MESSAGES:
         publish_batch()
@@ -173,17 +178,19 @@ def test_ten_thousand_malformed_joint_states_into_msg_adapters_and_a_live_id_nod
     record_property('fuzz', summary)
     assert int(inputs['rejected']) == total, summary
     assert counted == {f: expected.get(f, 0) for f in _FIELDS}, summary
-    assert int(inputs['policy_publishes']) == total
-    assert int(inputs['commands']) == 1  # only the warm-up set was ever computed
+    assert int(inputs['policy_publishes']) == 0
+    batches = round((pacing[0] - WARM_SEC) * 1e3)
+    assert int(inputs['commands']) == 1 + batches  # the warm-up set and one valid set per batch, nothing else
 
-    # every command is the held one (hold_last), finite; the node still computes a valid set
+    # every command is that of a valid set (all the same state), finite
     for got in node.commands:
-        assert len(got) == total + 1
-    held = np.array([np.concatenate([np.asarray(c[i].data) for c in node.commands]) for i in range(total + 1)])
-    assert np.isfinite(held).all() and (held == good).all()
+        assert len(got) == batches + 1
+    sent_cmds = np.array([np.concatenate([np.asarray(c[i].data) for c in node.commands]) for i in range(batches + 1)])
+    assert np.isfinite(sent_cmds).all()
+    np.testing.assert_allclose(sent_cmds, np.tile(good, (batches + 1, 1)), rtol=0, atol=1e-9)
     assert all(math.isfinite(v) for w in node.wrenches for v in (w.wrench.force.x, w.wrench.force.y,
                                                                  w.wrench.torque.z))
     before = node.command_counts()
-    node.publish_set(q, dq, float(WARM_SEC + 20_000))
+    node.publish_set(q, dq, pacing[0] + 1e-3)
     np.testing.assert_allclose(node.wait_commands(before), good, rtol=0, atol=1e-9)
     proc.assert_running()

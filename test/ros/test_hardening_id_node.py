@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 
 from test_id_node import (  # helpers only (no fixtures): the same client as the id_node tests
+    UNGUARDED,
     IdNodeClient,
     consistent_rates,
     oracle,
@@ -80,7 +81,7 @@ def start_id_node(start_node, ros_node, system, paths):
     """``start_id_node(**parameters) -> IdNodeClient`` of a running installed id_node."""
     def start(**parameters) -> IdNodeClient:
         proc = start_node('id_node', ros_args=['--params-file', str(paths['params']),
-                                               '-p', f'config:={paths["paper"]}'], parameters=parameters)
+                                               '-p', f'config:={paths["paper"]}', *UNGUARDED], parameters=parameters)
         client = IdNodeClient(ros_node, system, proc)
         client.wait_connected()
         return client
@@ -135,7 +136,8 @@ def count(values: dict, key: str) -> int:
 def test_joint_state_faults_are_counted_logged_and_answered_by_the_policy(start_id_node, system, defaults):
     """Missing, duplicate and unknown names, length mismatches, NaN/Inf/huge values, an empty
     message, a bad or backwards stamp, a silent arm, one arm without the other: each rejected
-    input counted under its field, one log line per reason, hold_last / zero / stop obeyed."""
+    input counted under its field, one log line per reason, hold_last / zero / stop obeyed (issue 25:
+    hold_last re-sends nothing, the drivers keep the last command)."""
     node = start_id_node(input_timeout=5.0)  # no silence in the first part even on a busy machine
     q = system.initial_positions
     dq = consistent_rates(system, seed=1)
@@ -170,9 +172,7 @@ def test_joint_state_faults_are_counted_logged_and_answered_by_the_policy(start_
     for what, msg, key in faults:
         before = node.command_counts()
         node.js_pubs[0].publish(msg)
-        held = node.wait_commands(before)  # hold_last: the last valid command set again, once
-        np.testing.assert_array_equal(held, good, err_msg=what)
-        assert node.command_counts() == [n + 1 for n in before], what
+        assert no_new_command(node, before, q, dq, stamp()), what  # hold_last: nothing re-sent
         expected_counts[key] = expected_counts.get(key, 0) + 1
 
     # a stamp older than the arm's previous message, right after it (no silence in between)
@@ -182,15 +182,15 @@ def test_joint_state_faults_are_counted_logged_and_answered_by_the_policy(start_
     node.wait_commands(before)
     before = node.command_counts()
     node.js_pubs[0].publish(raw_js(arm1, p1, v1, t - 0.5))
-    np.testing.assert_array_equal(node.wait_commands(before), good)  # refused: the last command again
-    assert node.command_counts() == [n + 1 for n in before]
+    assert no_new_command(node, before, q, dq, stamp())  # refused: nothing sent for it
     expected_counts['joint_state.header.stamp'] += 1
 
     inputs = node.status('inputs', lambda v: count(v, 'rejected') >= len(faults) + 1)
     for key, n in expected_counts.items():
         assert count(inputs, f'rejected.{key}') == n, (key, inputs)
     assert count(inputs, 'rejected') == len(faults) + 1
-    assert count(inputs, 'policy_publishes') == len(faults) + 1
+    assert count(inputs, 'policy_publishes') == 0
+    assert count(inputs, 'commands') == node.command_counts()[0] == len(faults) + 3  # one per computed set
     err = node.proc.stderr()
     for text in ('rejected input (joint_state.name): arm1: name (joint ', 'missing from the message',
                  'rejected input (joint_state.position): arm1: position', 'rejected input (joint_state.velocity)',
@@ -335,9 +335,9 @@ def test_states_that_break_the_model_loop_singularity_envelope(start_id_node, sy
     q_open[0] += 0.01
     before = node.command_counts()
     node.publish_set(q_open, dq, stamp())
-    np.testing.assert_array_equal(node.wait_commands(before), good)  # hold_last
     node.status('inputs', lambda v: count(v, 'rejected.loop_closure') == 1)
     control = node.status('control', lambda v: float(v.get('loop_closure_error', 0)) > 1e-3)
+    assert node.command_counts() == before  # hold_last: nothing re-sent
     assert 1e-3 < float(control['loop_closure_error']) < 0.05
     assert 'rejected input (loop_closure): the joint states do not close the loop' in node.proc.stderr()
     assert node.set_parameter('loop_tolerance', 0.05).successful  # now tolerated: computed
@@ -351,8 +351,8 @@ def test_states_that_break_the_model_loop_singularity_envelope(start_id_node, sy
     assert node.set_parameter('max_condition', 1.5).successful
     before = node.command_counts()
     node.publish_set(q, dq, stamp())
-    node.wait_commands(before)  # hold_last
     control = node.status('control', lambda v: 'singular.last_condition' in v)
+    assert node.command_counts() == before  # hold_last: nothing re-sent
     assert float(control['singular.last_condition']) > 1.5 and control['singular.last_matrix'].startswith('J[')
     assert count(node.status('inputs', lambda v: count(v, 'rejected.singular') == 1), 'rejected.singular') == 1
     assert 'rejected input (singular): J[arm' in node.proc.stderr()
@@ -384,8 +384,8 @@ def test_states_that_break_the_model_loop_singularity_envelope(start_id_node, sy
     assert node.set_parameter('envelope_policy', 'refuse').successful
     before = node.command_counts()
     node.publish_set(q, dq, stamp())
-    np.testing.assert_array_equal(node.wait_commands(before), clipped)  # refused; hold_last: the last one
     node.status('inputs', lambda v: count(v, 'rejected.envelope') == 1)
+    assert node.command_counts() == before  # refused; hold_last: nothing re-sent
     assert 'rejected input (envelope): torques outside the motor envelope at' in node.proc.stderr()
     control = node.status('control', lambda v: '(refused)' in v['_message'])
     assert control['envelope_policy'] == 'refuse'

@@ -162,11 +162,19 @@ class IdNodeClient:
         return self.ros.call_service(self.capacity_client, Trigger.Request(), timeout=30.0)
 
 
+#: ROS arguments of an id_node whose torque guard lets the oracle comparisons' torques through (see id_node)
+UNGUARDED = ('-p', 'max_torque_ratio:=100.0')
+
+
 @pytest.fixture
 def id_node(start_node, ros_node, system, paths):
-    """A running installed id_node (params file + the installed paper.yaml) and a client."""
+    """A running installed id_node (params file + the installed paper.yaml) and a client.
+
+    ``UNGUARDED``: these tests compare torques at arbitrary states with the oracle, and their feedback asks
+    2-6 x the paper's stall torques, beyond its motors (the default guard, max_torque_ratio 2, refuses that:
+    its own tests are test_hardening_round2 and test_clock_policy)."""
     proc = start_node('id_node', ros_args=['--params-file', str(paths['params']),
-                                           '-p', f'config:={paths["paper"]}'])
+                                           '-p', f'config:={paths["paper"]}', *UNGUARDED])
     client = IdNodeClient(ros_node, system, proc)
     client.wait_connected()
     return client
@@ -338,13 +346,13 @@ def test_joint_names_any_order_extra_and_missing(id_node, system, defaults):
     expected = oracle(system, defaults).step(q, dq, p0, r0, np.zeros(6), np.zeros(6)).result.tau
     np.testing.assert_allclose(tau, expected, rtol=0, atol=1e-9)
 
-    # a missing joint after a valid command: hold_last republishes that command, once
+    # a missing joint after a valid command: hold_last re-sends nothing (the drivers keep that command)
     before = id_node.command_counts()
     id_node.js_pubs[0].publish(joint_state_msg(list(arm1.joint_names[1:]), list(q[1:3]), list(dq[1:3]), stamp=5.002))
-    held = id_node.wait_commands(before)
-    np.testing.assert_array_equal(held, tau)
+    id_node.publish_set(q, dq, stamp=5.003)
+    np.testing.assert_allclose(id_node.wait_commands(before), tau, rtol=0, atol=1e-9)
     id_node.status('inputs', lambda v: int(v.get('rejected.joint_state.name', 0)) >= 2)
-    assert id_node.command_counts() == [n + 1 for n in before]
+    assert id_node.command_counts() == [n + 1 for n in before]  # the valid set's command only
     id_node.proc.assert_running()
 
 
@@ -491,7 +499,8 @@ def test_wait_for_reference_then_unstamped_trajectory_starts_at_first_set(
     """wait_for_reference: silent until a reference is accepted; an unstamped trajectory then
     starts (t_ref = 0) at the first set computed, as a lockstep plant's state 0 would."""
     proc = start_node('id_node', ros_args=['--params-file', str(paths['params']),
-                                           '-p', f'config:={paths["paper"]}', '-p', 'wait_for_reference:=true'])
+                                           '-p', f'config:={paths["paper"]}', '-p', 'wait_for_reference:=true',
+                                           *UNGUARDED])
     client = IdNodeClient(ros_node, system, proc)
     client.wait_connected()
     q = system.initial_positions
