@@ -5,11 +5,14 @@ The whole trajectory goes out once as one ``trajectory_msgs/MultiDOFJointTraject
 object's centre C per point, ``joint_names = ['object']``, ``header.frame_id = 'world'``) on a
 reliable, transient-local, keep-last-1 publisher, like ``/robot_description``: a subscriber that
 starts later still gets it. Whenever a parameter changes (``ros2 param set``), the trajectory
-is rebuilt and published again (a bad value is refused with the reason; nothing changes).
+is rebuilt and published again (a bad value is refused with the reason; nothing changes). The
+parameters that name files or a mode (``config``, ``mode``, ``cache_dir``: :data:`READ_ONLY`) are
+read-only: read at start only, so no participant makes the node read or create a file (issue 25: it
+created any folder tree and wrote a cache file into it, and a refusal quoted a root-only file).
 
 Parameters:
-    config (string, ``""`` = the installed paper.yaml): system YAML.
-    mode (string, ``point_to_point``): ``point_to_point`` or ``paper_forward``.
+    config (string, read-only, ``""`` = the installed paper.yaml): system YAML.
+    mode (string, read-only, ``point_to_point``): ``point_to_point`` or ``paper_forward``.
     displacement (double[3], [0.0, -0.01, 0.0]): point_to_point: move of C, m, world axes.
         The defaults keep every motor of the paper's arms inside its torque-speed envelope
         (DLCC about 21 kg zero_internal, 126 kg optimal, object 18.84 kg).
@@ -23,7 +26,7 @@ Parameters:
         constant torques from rest, RK4 at 1 ms), whose object path
         (:func:`coop_dynamics.dynamics.trajectory.object_path_from_joints`) becomes the reference;
         cached in ``cache_dir`` under a key hashing the config file and these numbers.
-    cache_dir (string, ``""`` = the private per-user cache, ``$XDG_CACHE_HOME/coop_dynamics`` or
+    cache_dir (string, read-only, ``""`` = the private per-user cache, ``$XDG_CACHE_HOME/coop_dynamics`` or
         ``~/.cache/coop_dynamics``; ``$COOP_DYNAMICS_CACHE`` overrides): where paper_forward paths are
         kept (folder mode 0700, refused if others may write to it; entries content-checked).
     start_time (double, 0.0): ``header.stamp``, s; 0 = "start when the controller first sees it".
@@ -65,6 +68,8 @@ from msg_adapters import ObjectReference, reference_msg
 NODE_NAME = "reference_node"
 TOPIC = "object/reference"  # relative: a namespace moves it
 MODES = ("point_to_point", "paper_forward")
+#: parameters naming files or a mode: read at start only
+READ_ONLY = ("config", "mode", "cache_dir")
 #: Latched: reliable, transient-local, keep the last one.
 LATCHED_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST, depth=1,
@@ -89,15 +94,15 @@ DEFAULTS: dict[str, Any] = {
     "start_time": 0.0,
 }
 DESCRIPTIONS = {
-    "config": "system YAML ('' = the installed config/paper.yaml)",
-    "mode": "point_to_point | paper_forward",
+    "config": "system YAML ('' = the installed config/paper.yaml); read at start only",
+    "mode": "point_to_point | paper_forward; read at start only",
     "displacement": "point_to_point: move of the object's centre, m, world axes [dx, dy, dz]",
     "rotation": "point_to_point: rotation vector, rad, world axes [rx, ry, rz]",
     "move_duration": "point_to_point: duration of the quintic move, s",
     "hold": "point_to_point: time at rest at the goal, s",
     "sample_dt": "time between trajectory points, s",
     "duration": "paper_forward: length of the forward run, s",
-    "cache_dir": "paper_forward cache folder ('' = ~/.cache/coop_dynamics or $XDG_CACHE_HOME/coop_dynamics)",
+    "cache_dir": "paper_forward cache folder ('' = ~/.cache/coop_dynamics or $XDG_CACHE_HOME/coop_dynamics); read at start only",
     "start_time": "header.stamp, s (0 = start when the controller first sees it)",
 }
 
@@ -339,7 +344,8 @@ class ReferenceNode(Node):
             # dynamic typing: 1 and 1.0 (or [0, 0, 0.1]) are both accepted; build_reference checks values
             try:
                 self.declare_parameter(name, default, descriptor(
-                    DESCRIPTIONS[name], dynamic_typing=name not in ("config", "mode", "cache_dir"), range=RANGES.get(name)))
+                    DESCRIPTIONS[name], read_only=name in READ_ONLY, dynamic_typing=name not in READ_ONLY,
+                    range=RANGES.get(name)))
             except Exception as exc:  # rclpy's InvalidParameterTypeException and friends
                 raise ReferenceParameterError(f"parameter {name}: {exc}") from None
         values = self._values()  # the system may take its URDF from robot_description: wait for it
@@ -362,9 +368,14 @@ class ReferenceNode(Node):
             return SetParametersResult(successful=True)
         try:
             self._pending = build_reference(self._values(overrides), self.built.system)
-        except (CoopDynamicsError, ValueError, TypeError, FileNotFoundError) as exc:
+        except ReferenceParameterError as exc:  # names a parameter value, never a file's content
             self._pending = None
             return SetParametersResult(successful=False, reason=str(exc))
+        except (CoopDynamicsError, ValueError, TypeError, OSError) as exc:  # e.g. the cache: said here only
+            self._pending = None
+            self.get_logger().error(f"parameters {', '.join(overrides)} refused: {exc}")
+            return SetParametersResult(successful=False, reason="the reference cannot be built from the configured "
+                                       "files with these values (the node's log says why)")
         return SetParametersResult(successful=True)
 
     def _apply(self, params: list[Any]) -> None:

@@ -29,6 +29,7 @@ from coop_dynamics.model.config import load_system  # noqa: E402
 from coop_dynamics.model.ranges import Range  # noqa: E402
 from coop_dynamics.nodes.descriptors import range_of  # noqa: E402
 from coop_dynamics.nodes.reference_node import DESCRIPTIONS, RANGES  # noqa: E402
+from coop_dynamics.nodes.reference_node import READ_ONLY as REFERENCE_READ_ONLY  # noqa: E402
 from msg_adapters import joint_state_msg  # noqa: E402
 
 pytestmark = pytest.mark.ros
@@ -42,7 +43,7 @@ def _table(node: str) -> dict[str, tuple[str, bool, Range | None]]:
     if node == 'plant_node':
         return {p.name: (p.description, True, p.range) for p in PLANT_PARAMETERS}
     if node == 'reference_node':
-        return {name: (text, False, RANGES.get(name)) for name, text in DESCRIPTIONS.items()}
+        return {name: (text, name in REFERENCE_READ_ONLY, RANGES.get(name)) for name, text in DESCRIPTIONS.items()}
     return {name: (text, True, r) for name, (text, r) in RECORDER_PARAMETERS.items()}
 
 

@@ -119,8 +119,8 @@ def test_parameters_shape_the_move_and_a_change_republishes(start_node, ros_node
     # a bad value is refused with the reason, and nothing is republished
     results = set_params(displacement=[0.0, 0.0, 0.05])  # z in a planar workspace
     assert not results[0].successful and 'plane' in results[0].reason, results[0].reason
-    results = set_params(mode='circle')
-    assert not results[0].successful and 'point_to_point' in results[0].reason, results[0].reason
+    results = set_params(mode='paper_forward')  # read-only (issue 25): files and modes are read at start only
+    assert not results[0].successful and 'read-only' in results[0].reason, results[0].reason
     # a good one is republished on the latched topic
     results = set_params(displacement=[-0.01, 0.0, 0.0])
     assert results[0].successful, results[0].reason
