@@ -11,7 +11,7 @@ plant_node:
     # initial_positions: [...] # joint angles at t = 0, rad, config order; unset = the config's
     start_time: 0.0           # sim time of the initial state, s
     duration: 0.0             # sim s after which the node exits 0; 0.0 = run forever
-    republish_period: 0.2     # lockstep: wall s between republications of state 0 until the first command
+    republish_period: 0.2     # lockstep: wall s between republications of state 0 until every arm answered it
     wait_for_subscribers: 0   # lockstep: hold state 0 back until each joint-state topic has this many subscribers
     diagnostics_period: 0.5   # wall s between /diagnostics (and energy checks)
     max_joint_speed: 1000.0   # rad/s; faster = diverged

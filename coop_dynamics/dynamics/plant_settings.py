@@ -31,8 +31,8 @@ PLANT_PARAMETERS: tuple[PlantParameter, ...] = (
     PlantParameter("saturate", False, "clip torques to the motor torque-speed envelope"),
     PlantParameter("start_time", 0.0, "sim time of the initial state, s", Range(0.0, 1e9)),
     PlantParameter("duration", 0.0, "sim s after which the node exits 0; 0 = forever", Range(0.0, 1e9)),
-    PlantParameter("republish_period", 0.2, "lockstep: wall s between republications of state 0 until the first "
-                   "command; 0 = never", Range(0.0, MAX_PERIOD)),
+    PlantParameter("republish_period", 0.2, "lockstep: wall s between republications of state 0 until every arm "
+                   "answered it; 0 = never", Range(0.0, MAX_PERIOD)),
     PlantParameter("wait_for_subscribers", 0, "lockstep: hold state 0 back until every joint-state topic has "
                    "this many subscriptions (0 = publish at once)", Range(0, 1000, 1, integer=True)),
     PlantParameter("diagnostics_period", 0.5, "wall s between diagnostics (and energy checks)", Range(1e-3, MAX_PERIOD)),

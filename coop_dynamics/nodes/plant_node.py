@@ -340,13 +340,12 @@ class PlantNode(Node):
             self.release()
 
     def _republish(self) -> None:
-        if not self.released:
-            return
-        if self.got_first_command or self.finished or self.diverged:
-            if self._republish_timer is not None:
-                self._republish_timer.cancel()
-            return
-        self._publish_state()
+        # state 0 again until every arm answered it (one arm's first command alone froze the team: issue 25)
+        if self.released and (self.k > 0 or self.finished or self.diverged):
+            self._republish_timer.cancel()
+        elif self.released:
+            self.state0_republished += self.got_first_command
+            self._publish_state()
 
     def _free_run_tick(self) -> None:
         if self.finished or self.diverged:
