@@ -113,10 +113,10 @@ def test_an_oversized_typed_capacity_request_is_refused_before_conversion(start_
     future = client.call_async(request)
     trips = trips_until(node, q, dq, stamps, future.done)
     response = future.result()
-    assert not response.success and response.reason.startswith('joint_trajectory.points: 200001 points'), response
-    assert 'refused before conversion' in response.reason
     ratio = max(trips) / statistics.median(baseline)
     assert ratio < PAUSE_RATIO, (ratio, max(trips), statistics.median(baseline))
+    assert not response.success and response.reason.startswith('joint_trajectory.points: 200001 points'), response
+    assert 'refused before conversion' in response.reason
     node.proc.assert_running()
 
 
