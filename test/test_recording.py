@@ -477,7 +477,8 @@ def test_recover_truncated_at_many_offsets(tmp_path, chunked_bag):
             assert v["type_hash"].startswith("RIHS01_") and v["offered_qos_profiles"]
 
 
-def test_recover_corrupt_chunk_stops_there(tmp_path, chunked_bag):
+def test_recover_skips_a_corrupt_chunk_and_goes_on(tmp_path, chunked_bag):
+    """(It used to stop there, issue 25; test_bag_resync.py has the other corruptions.)"""
     written, mcap_file, chunks = chunked_bag
     data = bytearray(mcap_file.read_bytes())
     # flip a byte inside the compressed data of chunk 4 (its CRC then fails)
@@ -485,8 +486,8 @@ def test_recover_corrupt_chunk_stops_there(tmp_path, chunked_bag):
     broken = tmp_path / "flip.mcap"
     broken.write_bytes(bytes(data[: chunks[6][0]]))
     result = bag_recover.recover(broken, tmp_path / "flip_rec")
-    assert result.message_count == sum(n for _, n in chunks[:4])
-    assert result.reason.startswith("corrupt")
+    assert result.message_count == sum(n for _, n in chunks[:7]) - chunks[4][1]
+    assert result.reason.startswith("corrupt") and result.reason.endswith("then truncated record")
 
 
 def test_bag_info_on_interrupted_file(tmp_path, chunked_bag):

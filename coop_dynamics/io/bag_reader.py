@@ -9,8 +9,8 @@ listed in its ``metadata.yaml``, else its ``*.mcap``) or one ``.mcap`` file
 A recording killed with SIGKILL leaves an MCAP file without summary or footer (and no
 ``metadata.yaml``): :func:`read_bag` refuses it (recover it with
 :func:`coop_dynamics.io.bag_recover.recover`), :func:`bag_info` counts what an
-:class:`IntactScan` finds - the chunks that are complete and pass their CRC, up to the first
-truncated or corrupt record.
+:class:`~coop_dynamics.io.mcap_scan.IntactScan` finds - the chunks that are complete and pass their
+CRC, past any truncated or corrupt record it can resynchronise after.
 """
 from __future__ import annotations
 
@@ -22,11 +22,12 @@ from typing import Any, Iterable, Iterator, Mapping, NamedTuple
 
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
-from mcap.records import Channel, Chunk, DataEnd, Footer, Message, Schema
-from mcap.stream_reader import CRCValidationError, StreamReader, breakup_chunk
+from mcap.records import Channel, Message, Schema
+from mcap.stream_reader import CRCValidationError
 
 from coop_dynamics.errors import ConfigError, RecordingError
 from coop_dynamics.io.bag_schema import QosMetadataError, qos_profiles
+from coop_dynamics.io.mcap_scan import MCAP_MAGIC, IntactScan
 from coop_dynamics.model.safe_yaml import load_yaml_file
 
 __all__ = [
@@ -44,8 +45,6 @@ __all__ = [
 
 #: largest ``metadata.yaml`` read, bytes
 MAX_METADATA_BYTES = 8 << 20
-#: the first bytes of every MCAP file (format version 0)
-MCAP_MAGIC = b"\x89MCAP0\r\n"
 
 
 def is_mcap_file(path: str | os.PathLike[str]) -> bool:
@@ -329,74 +328,3 @@ def _file_info(file: Path, info: dict[str, Any]) -> None:
     for channel in scan.channels.values():
         topic_entry(channel, scan.schemas)
     info["stopped_at"], info["stop_reason"] = scan.stopped_at, scan.reason
-
-
-class IntactScan:
-    """Read an MCAP file front to back, yielding only what is complete and intact.
-
-    Chunks are all-or-nothing: a chunk is used only when the whole record is in the file and
-    its decompressed data matches its CRC. Reading stops at the first truncated or corrupt
-    record, or at the DataEnd/Footer of a complete file. ``mcap``'s ``StreamReader`` does the
-    parsing; this class only decides where to stop.
-    """
-
-    def __init__(self, path: Path) -> None:
-        self.path = path
-        self.schemas: dict[int, Schema] = {}
-        self.channels: dict[int, Channel] = {}
-        self.stopped_at: int | None = None
-        self.reason = "end of file"
-        self.chunks = 0
-
-    def _stop(self, f: Any, pos: int, size: int, what: str) -> None:
-        """Classify the record at ``pos`` as truncated (runs past the end) or corrupt."""
-        self.stopped_at = pos
-        f.seek(pos)
-        head = f.read(9)
-        if len(head) < 9 or pos + 9 + struct.unpack("<Q", head[1:])[0] > size:
-            self.reason = "truncated record"
-        else:
-            self.reason = f"corrupt record ({what})"
-
-    def events(self) -> Iterator[tuple[str, Any]]:
-        """Yield ``("chunk", Chunk)`` and ``("message", Message)`` for everything intact."""
-        size = self.path.stat().st_size
-        with open(self.path, "rb") as f:
-            if f.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
-                raise RecordingError(self.path, "is not an MCAP file (bad magic)")
-            f.seek(0)
-            records = StreamReader(f, emit_chunks=True, record_size_limit=max(size, 1)).records
-            pos = 8
-            while True:
-                try:
-                    record = next(records)
-                except StopIteration:
-                    return
-                except (McapError, struct.error, ValueError, UnicodeDecodeError, KeyError, MemoryError) as exc:
-                    self._stop(f, pos, size, f"{type(exc).__name__}: {exc}")
-                    return
-                if isinstance(record, Chunk):
-                    try:
-                        inner = breakup_chunk(record, validate_crc=True)
-                    except Exception as exc:  # decompression, CRC or framing failure: a torn chunk
-                        self._stop(f, pos, size, f"chunk: {type(exc).__name__}: {exc}")
-                        return
-                    pos = f.tell()
-                    self.chunks += 1
-                    yield "chunk", record
-                    for r in inner:
-                        yield from self._record(r)
-                    continue
-                pos = f.tell()
-                if isinstance(record, (DataEnd, Footer)):
-                    self.reason = "complete file"
-                    return
-                yield from self._record(record)
-
-    def _record(self, record: Any) -> Iterator[tuple[str, Any]]:
-        if isinstance(record, Schema):
-            self.schemas[record.id] = record
-        elif isinstance(record, Channel):
-            self.channels[record.id] = record
-        elif isinstance(record, Message) and record.channel_id in self.channels:
-            yield "message", record

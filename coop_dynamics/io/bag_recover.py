@@ -2,9 +2,10 @@
 
 A recording killed with SIGKILL leaves an MCAP file without summary or footer (and no
 ``metadata.yaml``). :func:`recover` reads it record by record with an
-:class:`~coop_dynamics.io.bag_reader.IntactScan` (``mcap``'s ``StreamReader``), keeps every chunk
-that is complete and passes its CRC, stops at the first truncated or corrupt record, and writes a
-new, complete bag with :class:`~coop_dynamics.io.bag_writer.BagWriter`.
+:class:`~coop_dynamics.io.mcap_scan.IntactScan` (``mcap``'s ``StreamReader``), keeps every chunk
+that is complete and passes its CRC, resynchronises past a truncated or corrupt record (at the next
+chunk the summary indexes, else the next offset where a chunk parses and passes its CRC), and writes
+a new, complete bag with :class:`~coop_dynamics.io.bag_writer.BagWriter`.
 """
 from __future__ import annotations
 
@@ -54,7 +55,8 @@ def recover(
     """Rebuild a complete bag from an interrupted (e.g. SIGKILLed) recording.
 
     Every message of every complete, CRC-valid chunk is copied with its times, sequence, topic
-    QoS metadata, type hash and schema; reading stops at the first truncated or corrupt record.
+    QoS metadata, type hash and schema; a truncated or corrupt record is skipped up to the next
+    intact chunk (``stopped_at`` is the first such record, ``reason`` says what was skipped).
     (A topic that had no message at all is lost: ``mcap`` writes its channel record only into
     the first chunk holding a message, or into the summary.)
 

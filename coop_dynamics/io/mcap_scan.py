@@ -1,0 +1,177 @@
+"""What of an MCAP file is intact: every complete, CRC-valid chunk, resynchronising past corrupt records (no ROS).
+
+:class:`IntactScan` reads the file front to back with ``mcap``'s ``StreamReader``; a chunk is used
+only when the whole record is in the file and its records match their CRC (``breakup_chunk``). At a
+truncated or corrupt record it does not stop (issue 25: ``bag recover`` kept 3 and 0 of 10,556
+messages that ``bag info`` and ``plot`` could still read): it goes on at the next chunk that is
+intact. Where to look: the chunk offsets of the file's summary, when its footer and summary are
+intact (``mcap``'s seeking reader reads them), else every later offset holding a chunk opcode whose
+header is consistent (lengths, compression), each then parsed and CRC-checked like any chunk. The
+summary's schemas and channels stand in for records lost with a corrupt chunk.
+"""
+from __future__ import annotations
+
+import mmap
+import struct
+from pathlib import Path
+from typing import Any, Iterator
+
+from mcap.exceptions import McapError
+from mcap.reader import make_reader
+from mcap.records import Channel, Chunk, DataEnd, Footer, Message, Schema
+from mcap.stream_reader import StreamReader, breakup_chunk
+
+from coop_dynamics.errors import RecordingError
+
+__all__ = ["MCAP_MAGIC", "IntactScan"]
+
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+#: the Chunk record's opcode, and the compressions a chunk header may name
+CHUNK_OPCODE = 0x06
+COMPRESSIONS = (b"", b"zstd", b"lz4")
+#: what a record may raise when its bytes are not what its header says
+PARSE_ERRORS = (McapError, struct.error, ValueError, UnicodeDecodeError, KeyError, MemoryError, EOFError)
+
+
+class IntactScan:
+    """Read an MCAP file front to back, yielding only what is complete and intact.
+
+    Attributes:
+        schemas, channels: by id, from the intact records (and the summary, if intact).
+        stopped_at: byte offset of the first record that was truncated or corrupt (None: none).
+        reason: why reading ended, after what it skipped (``"complete file"``, ``"end of file"``,
+            ``"truncated record"``, ``"corrupt record (...) at byte N, skipped M bytes; then ..."``).
+        skipped: ``(start, end)`` byte ranges skipped to resynchronise.
+        chunks: intact chunks read; orphans: intact messages of a channel whose record was lost.
+    """
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self.schemas: dict[int, Schema] = {}
+        self.channels: dict[int, Channel] = {}
+        self.stopped_at: int | None = None
+        self.reason = "end of file"
+        self.skipped: list[tuple[int, int]] = []
+        self.chunks = 0
+        self.orphans = 0
+        self._notes: list[str] = []
+
+    def _classify(self, f: Any, pos: int, size: int, what: str) -> str:
+        """Why the record at ``pos`` could not be read: truncated (it runs past the end) or corrupt."""
+        f.seek(pos)
+        head = f.read(9)
+        if len(head) < 9 or pos + 9 + struct.unpack("<Q", head[1:])[0] > size:
+            return "truncated record"
+        return f"corrupt record ({what})"
+
+    def events(self) -> Iterator[tuple[str, Any]]:
+        """Yield ``("chunk", Chunk)`` and ``("message", Message)`` for everything intact."""
+        size = self.path.stat().st_size
+        with open(self.path, "rb") as f:
+            if f.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
+                raise RecordingError(self.path, "is not an MCAP file (bad magic)")
+            offsets = self._summary_chunk_offsets(f)
+            pos: int | None = len(MCAP_MAGIC)
+            while pos is not None:
+                bad = yield from self._stream(f, pos, size)
+                if bad is None:
+                    break
+                bad_pos, what = bad
+                if self.stopped_at is None:
+                    self.stopped_at = bad_pos
+                self.reason = self._classify(f, bad_pos, size, what)
+                pos = self._next_chunk(f, bad_pos + 1, size, offsets)
+                if pos is not None:
+                    self.skipped.append((bad_pos, pos))
+                    self._notes.append(f"{self.reason} at byte {bad_pos}, skipped {pos - bad_pos} bytes")
+        if self._notes:
+            self.reason = "; ".join(self._notes) + f"; then {self.reason}"
+        if self.orphans:
+            self.reason += f"; {self.orphans} intact messages dropped: their channel records lost"
+
+    def _stream(self, f: Any, pos: int, size: int) -> Iterator[tuple[str, Any]]:
+        """Records from ``pos`` on; returns None at the end of the file (or its DataEnd/Footer), or
+        ``(offset, what)`` of the first record that is not intact."""
+        f.seek(pos)
+        records = StreamReader(f, skip_magic=True, emit_chunks=True, record_size_limit=max(size, 1)).records
+        while True:
+            try:
+                record = next(records)
+            except StopIteration:
+                return None
+            except PARSE_ERRORS as exc:  # (at the very end of a file without DataEnd too: truncated there)
+                return pos, f"{type(exc).__name__}: {exc}"
+            if isinstance(record, Chunk):
+                try:
+                    inner = breakup_chunk(record, validate_crc=True)
+                except Exception as exc:  # noqa: BLE001 - decompression, CRC or framing failure: a torn chunk
+                    return pos, f"chunk: {type(exc).__name__}: {exc}"
+                pos = f.tell()
+                self.chunks += 1
+                yield "chunk", record
+                for r in inner:
+                    yield from self._record(r)
+                continue
+            pos = f.tell()
+            if isinstance(record, (DataEnd, Footer)):
+                self.reason = "complete file"
+                return None
+            yield from self._record(record)
+
+    def _record(self, record: Any) -> Iterator[tuple[str, Any]]:
+        if isinstance(record, Schema):
+            self.schemas[record.id] = record
+        elif isinstance(record, Channel):
+            self.channels[record.id] = record
+        elif isinstance(record, Message):
+            if record.channel_id in self.channels:
+                yield "message", record
+            else:
+                self.orphans += 1
+
+    def _summary_chunk_offsets(self, f: Any) -> list[int] | None:
+        """The chunk offsets of an intact summary (its schemas and channels taken in), or None."""
+        try:
+            f.seek(0)
+            summary = make_reader(f).get_summary()
+        except PARSE_ERRORS:
+            summary = None
+        except Exception:  # noqa: BLE001 - a summary that does not parse is as good as none
+            summary = None
+        f.seek(len(MCAP_MAGIC))
+        if summary is None:
+            return None
+        self.schemas.update(summary.schemas)
+        self.channels.update(summary.channels)
+        return sorted(ci.chunk_start_offset for ci in summary.chunk_indexes)
+
+    def _next_chunk(self, f: Any, start: int, size: int, offsets: list[int] | None) -> int | None:
+        """The first offset >= ``start`` where a chunk may begin: a plausible one of the summary's, else the
+        first plausible one of a byte scan (the stream then checks its CRC)."""
+        if start >= size:
+            return None
+        with mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as data:
+            for o in offsets or ():  # (bytes inserted or cut shift them: then the scan)
+                if o >= start and _plausible_chunk(data, o, size):
+                    return o
+            i = data.find(bytes([CHUNK_OPCODE]), start)
+            while i != -1:
+                if _plausible_chunk(data, i, size):
+                    return i
+                i = data.find(bytes([CHUNK_OPCODE]), i + 1)
+        return None
+
+
+def _plausible_chunk(data: Any, i: int, size: int) -> bool:
+    """Does a Chunk record's header start at ``i``: its lengths add up within the file, its compression known?"""
+    head = 9 + 8 + 8 + 8 + 4 + 4  # opcode, length, start/end times, uncompressed size and CRC, compression length
+    if i + head > size:
+        return False
+    (length,) = struct.unpack_from("<Q", data, i + 1)
+    if i + 9 + length > size:
+        return False
+    (clen,) = struct.unpack_from("<I", data, i + head - 4)
+    if clen > 8 or i + head + clen + 8 > size or bytes(data[i + head:i + head + clen]) not in COMPRESSIONS:
+        return False
+    (records_len,) = struct.unpack_from("<Q", data, i + head + clen)
+    return head - 9 + clen + 8 + records_len == length
