@@ -18,12 +18,14 @@ class ConfigError(CoopDynamicsError, ValueError):
 
     Attributes:
         key: dotted path of the offending key, e.g. ``arms[1].links[0].mass``.
+        message: what is wrong with it.
         source: file the description came from, if any.
     """
 
     def __init__(self, key: str, message: str, source: str | None = None) -> None:
         self.key = key
         self.source = source
+        self.message = message
         where = f"{source}: " if source else ""
         super().__init__(f"{where}{key}: {message}")
 

@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from coop_dynamics.errors import NonFiniteError, OutputFileError
+from coop_dynamics.errors import NonFiniteError
 
 from coop_dynamics.load.capacity import load_capacity, load_capacity_bisection
 from coop_dynamics.dynamics.closed_chain import kinetic_energy, potential_energy
@@ -81,22 +81,19 @@ def reproduce(out_dir: Path | None = None, progress: bool = True, config: str | 
     out["paper"] = PAPER
     _print(out)
     if out_dir is not None:
-        from coop_dynamics.io.atomic import write_text_atomic
+        from coop_dynamics.io.atomic import atomic_files, write_text_atomic
         from coop_dynamics.io.csvio import write_torques, write_trajectory
 
-        try:
-            out_dir.mkdir(parents=True, exist_ok=True)
-        except OSError as exc:
-            raise OutputFileError(out_dir, exc) from None
-        write_trajectory(out_dir / "paper_forward.csv", traj)
-        for m, d in methods.items():
-            write_torques(out_dir / f"paper_torques_{m}.csv", traj.t, d["torques"], system.joint_names)
         try:
             summary = json.dumps(out, indent=2, sort_keys=True, allow_nan=False)
         except ValueError:
             raise NonFiniteError(f"{out_dir / 'paper_summary.json'}: a number of the summary is not finite; "
                                  "not written") from None
-        write_text_atomic(out_dir / "paper_summary.json", summary)
+        with atomic_files(out_dir) as staged:  # the four files, or none of them
+            write_trajectory(staged("paper_forward.csv"), traj)
+            for m, d in methods.items():
+                write_torques(staged(f"paper_torques_{m}.csv"), traj.t, d["torques"], system.joint_names)
+            write_text_atomic(staged("paper_summary.json"), summary)
         print(f"wrote {out_dir}/paper_forward.csv, paper_torques_*.csv, paper_summary.json")
     return out
 

@@ -2,19 +2,21 @@
 
 A full disk (or any other write error) in the middle of :func:`atomic_write` leaves the target
 as it was (absent, or the previous version) and no temporary file; the error names the target
-(:class:`~coop_dynamics.errors.OutputFileError`).
+(:class:`~coop_dynamics.errors.OutputFileError`). :func:`atomic_files` does the same for a set of
+files (``coop-dynamics paper`` on a full disk left 2 of its 4: issue 25): all or none.
 """
 from __future__ import annotations
 
 import contextlib
 import os
+import shutil
 import tempfile
 from pathlib import Path
 from typing import IO, Any, Iterator
 
 from coop_dynamics.errors import OutputFileError
 
-__all__ = ["atomic_write", "write_text_atomic"]
+__all__ = ["atomic_files", "atomic_write", "write_text_atomic"]
 
 
 @contextlib.contextmanager
@@ -80,3 +82,35 @@ def write_text_atomic(path: str | os.PathLike[str], text: str) -> None:
     """Write ``text`` (UTF-8) to ``path`` with :func:`atomic_write`."""
     with atomic_write(path, "w", encoding="utf-8") as fh:
         fh.write(text)
+
+
+@contextlib.contextmanager
+def atomic_files(folder: str | os.PathLike[str]) -> Iterator[Any]:
+    """``with atomic_files(folder) as staged: write(staged("a.csv")); write(staged("b.json"))``: every file
+    is written into a staging folder inside ``folder`` and, once the block ends without an exception,
+    all are renamed into ``folder`` (renames need no space, so a full disk leaves none of them, not
+    some); otherwise none is, and the staging folder is removed either way.
+
+    Raises:
+        OutputFileError: ``folder`` or the staging folder cannot be created, or a file cannot be written
+            (naming its place in ``folder``), or renamed.
+    """
+    target = Path(folder)
+    try:
+        target.mkdir(parents=True, exist_ok=True)
+        stage = Path(tempfile.mkdtemp(dir=target, prefix=".staging."))
+    except OSError as exc:
+        raise OutputFileError(target, exc) from None
+    try:
+        try:
+            yield lambda name: stage / name
+        except OutputFileError as exc:  # name the file where it was to go, not its staged place
+            name = Path(exc.path).name
+            raise OutputFileError(target / name, OSError(exc.errno, exc.strerror or str(exc))) from None
+        for staged in sorted(stage.iterdir()):
+            try:
+                os.replace(staged, target / staged.name)
+            except OSError as exc:
+                raise OutputFileError(target / staged.name, exc) from None
+    finally:
+        shutil.rmtree(stage, ignore_errors=True)

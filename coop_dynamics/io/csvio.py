@@ -9,6 +9,7 @@ written whole or not at all (:mod:`coop_dynamics.io.atomic`), and never with a n
 from __future__ import annotations
 
 import itertools
+import stat
 import warnings
 from pathlib import Path
 from typing import Sequence
@@ -62,7 +63,10 @@ def write_torques(path: str | Path, t: np.ndarray, tau: np.ndarray, joint_names:
 def _read(path: str | Path) -> tuple[list[str], np.ndarray]:
     path = Path(path)
     try:
-        size = path.stat().st_size
+        st = path.stat()
+        if not stat.S_ISREG(st.st_mode):  # (a FIFO would block the open)
+            raise TrajectoryError(f"{path}: is not a regular file (a FIFO, a device or a folder)")
+        size = st.st_size
         if size > MAX_CSV_BYTES:
             raise TrajectoryError(f"{path}: is {size} bytes; CSV files over {MAX_CSV_BYTES} bytes are refused")
         with path.open(encoding="utf-8-sig") as fh:  # -sig: a UTF-8 byte-order mark is dropped

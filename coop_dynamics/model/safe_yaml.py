@@ -9,6 +9,8 @@ from the constructor. :func:`load_yaml` refuses, with a :class:`ConfigError` nam
 * more than ``max_aliases`` aliases (``*name``, :data:`MAX_YAML_ALIASES`);
 * more than :data:`MAX_YAML_NODES` nodes once aliases are expanded, or nesting deeper than
   :data:`MAX_YAML_DEPTH`;
+* a key given twice in one mapping (PyYAML keeps the last silently; issue 25);
+* a file that is not a regular file (a FIFO hung the reader), read by :func:`load_yaml_file`;
 * anything else PyYAML cannot parse or construct (the line and column, when known).
 """
 from __future__ import annotations
@@ -19,6 +21,7 @@ from typing import Any
 import yaml
 
 from coop_dynamics.errors import ConfigError
+from coop_dynamics.model.files import read_regular_file
 
 __all__ = ["MAX_YAML_ALIASES", "MAX_YAML_BYTES", "MAX_YAML_DEPTH", "MAX_YAML_NODES", "load_yaml", "load_yaml_file"]
 
@@ -82,6 +85,27 @@ def _expanded_size(root: yaml.Node, limit: int) -> int:
     return size(root)
 
 
+def _refuse_duplicate_keys(root: yaml.Node) -> None:
+    """Raise :class:`_Refused` at the first mapping that repeats a scalar key (merge keys ``<<`` aside)."""
+    seen: set[int] = set()
+    stack = [root]
+    while stack:
+        node = stack.pop()
+        if id(node) in seen:
+            continue
+        seen.add(id(node))
+        if isinstance(node, yaml.MappingNode):
+            keys: set[str] = set()
+            for k, v in node.value:
+                if isinstance(k, yaml.ScalarNode) and k.tag != "tag:yaml.org,2002:merge":
+                    if k.value in keys:
+                        raise _Refused(f"repeats the key {k.value[:40]!r} in one mapping (line {k.start_mark.line + 1})")
+                    keys.add(k.value)
+                stack.extend((k, v))
+        elif isinstance(node, yaml.SequenceNode):
+            stack.extend(node.value)
+
+
 def load_yaml(text: str, source: str | None = None, *, max_bytes: int = MAX_YAML_BYTES,
               max_aliases: int = MAX_YAML_ALIASES) -> Any:
     """Parse one YAML document within the limits above (``None`` for an empty document).
@@ -101,6 +125,7 @@ def load_yaml(text: str, source: str | None = None, *, max_bytes: int = MAX_YAML
             return None
         if _expanded_size(node, MAX_YAML_NODES) > MAX_YAML_NODES:
             raise _Refused(f"expands to more than {MAX_YAML_NODES} YAML nodes (through aliases)")
+        _refuse_duplicate_keys(node)
         return loader.construct_document(node)
     except _Refused as exc:
         raise ConfigError("<file>", str(exc), source) from None
@@ -124,13 +149,7 @@ def load_yaml_file(path: str | os.PathLike[str], *, max_bytes: int = MAX_YAML_BY
         ConfigError: unreadable, not UTF-8, too large, or refused by :func:`load_yaml`.
     """
     source = os.fspath(path)
-    try:
-        with open(source, "rb") as fh:
-            raw = fh.read(max_bytes + 1)
-    except OSError as exc:
-        raise ConfigError("<file>", f"cannot read the file ({exc.strerror or exc})", source) from None
-    if len(raw) > max_bytes:
-        raise ConfigError("<file>", f"is over {max_bytes} bytes; larger YAML documents are refused", source)
+    raw = read_regular_file(source, max_bytes)
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError:

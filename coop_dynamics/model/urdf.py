@@ -49,6 +49,7 @@ from typing import Sequence
 import numpy as np
 
 from coop_dynamics.errors import ConfigError
+from coop_dynamics.model.files import read_regular_file
 from coop_dynamics.model.system import Arm, Link, Motor
 from coop_dynamics.model.rotations import rpy_to_matrix
 
@@ -56,8 +57,9 @@ MOVING = ("revolute", "continuous")
 PACKAGE_SCHEME = "package://"
 #: what a URDF given as text (not a file) is called in errors: the topic robot_state_publisher publishes
 ROBOT_DESCRIPTION = "robot_description"
-#: longest URDF text taken (characters; a Panda's URDF is ~15 000)
-MAX_URDF_CHARS = 16 * 1024 * 1024
+#: longest URDF taken, as text (characters) or as a file (bytes): a Panda's URDF is ~15 000; a 3.4 MB one
+#: of 10 000 links parses in ~1 s here (a 60 MB one took 76 s)
+MAX_URDF_CHARS = 4 * 1024 * 1024
 #: where a wheel built by cmeel (e.g. PyPI's example-robot-data, pin) keeps its install prefix,
 #: inside the site-packages folder it was installed into
 CMEEL_PREFIX = "cmeel.prefix"
@@ -108,7 +110,8 @@ def resolve_package_uri(uri: str, key: str = "file", source: str | None = None) 
 
     Raises:
         ConfigError: not a ``package://`` URI, no package or path in it, the package in no prefix
-            (naming the package and every prefix searched), or the file not in the package.
+            (naming the package and every prefix searched), a path that leaves the package
+            (``..``, a symbolic link out of it), or the file not in the package.
     """
     if not isinstance(uri, str) or not uri.startswith(PACKAGE_SCHEME):
         raise ConfigError(key, f"must be a package://<package>/<path> URI, got {uri!r}", source)
@@ -119,7 +122,12 @@ def resolve_package_uri(uri: str, key: str = "file", source: str | None = None) 
     prefixes = package_prefixes()
     for prefix in prefixes:
         if _holds_package(prefix, package):
-            path = prefix / "share" / package / rest
+            share = prefix / "share" / package
+            path = share / rest
+            inside = os.path.realpath(path).startswith(os.path.join(os.path.realpath(share), ""))
+            if not inside:  # package://pkg/../ (or a link out of it) named any file (issue 25)
+                raise ConfigError(key, f"{uri!r} leaves the package {package!r}: a package:// URI names a file "
+                                  f"inside {share}", source)
             if not path.is_file():
                 raise ConfigError(key, f"{uri!r}: package {package!r} (found in prefix {prefix}) has no file {rest!r} "
                                   f"(looked for {path})", source)
@@ -262,10 +270,9 @@ def read_urdf_chain(path: str | Path, base_link: str, tip_link: str) -> UrdfChai
         path = resolve_package_uri(path)
     path = Path(path)
     source = str(path)
+    data = read_regular_file(path, MAX_URDF_CHARS, what="the URDF")  # (a FIFO hung here; a 60 MB file took 76 s)
     try:
-        root = ET.parse(path).getroot()
-    except OSError as exc:
-        raise ConfigError("<file>", f"cannot read the URDF ({exc.strerror or exc})", source) from None
+        root = ET.fromstring(data)
     except ET.ParseError as exc:
         raise ConfigError("<file>", f"is not valid XML ({exc})", source) from None
     return _chain(root, base_link, tip_link, source)
@@ -346,16 +353,22 @@ def _chain(root: ET.Element, base_link: str, tip_link: str, source: str) -> Urdf
     body: _Body | None = None  # None: rigid with the base (carried by the ground)
 
     def attach(link_name: str, rot: np.ndarray, pos: np.ndarray) -> None:
-        """Add a link (placed at (rot, pos) in the current body frame) and its off-chain subtree."""
-        props = _inertial(links[link_name], source)
-        if body is not None and props is not None:
-            m, c, inertia = props
-            body.add(m, pos + rot @ c, rot @ inertia @ rot.T)
-        for j in children.get(link_name, []):
-            if j.get("name") in on_chain:
-                continue
-            r_o, p_o = _origin(j.find("origin"), f"joint {j.get('name')!r}", source)
-            attach(_joint_link(j, "child"), rot @ r_o, pos + rot @ p_o)  # off-chain joints held at 0
+        """Add a link (placed at (rot, pos) in the current body frame) and its off-chain subtree, depth first
+        (a stack, not recursion: a 1000-link subtree exceeded Python's recursion limit)."""
+        stack = [(link_name, rot, pos)]
+        while stack:
+            name, r, p = stack.pop()
+            props = _inertial(links[name], source)
+            if body is not None and props is not None:
+                m, c, inertia = props
+                body.add(m, p + r @ c, r @ inertia @ r.T)
+            below = []
+            for j in children.get(name, []):
+                if j.get("name") in on_chain:
+                    continue
+                r_o, p_o = _origin(j.find("origin"), f"joint {j.get('name')!r}", source)
+                below.append((_joint_link(j, "child"), r @ r_o, p + r @ p_o))  # off-chain joints held at 0
+            stack.extend(reversed(below))  # the first child's subtree next, as a recursion would
 
     out_links, names, lower, upper, effort, velocity = [], [], [], [], [], []
     pend_r, pend_p = np.eye(3), np.zeros(3)

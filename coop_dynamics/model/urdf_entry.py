@@ -26,10 +26,11 @@ from pathlib import Path
 import numpy as np
 
 from coop_dynamics.errors import ConfigError, RobotDescriptionRequired
+from coop_dynamics.model.files import read_regular_file
 from coop_dynamics.model.reader import Reader, read_angles, read_motors, read_pose
 from coop_dynamics.model.system import Arm
-from coop_dynamics.model.urdf import (PACKAGE_SCHEME, ROBOT_DESCRIPTION, arm_from_chain, read_urdf_chain,
-                                      read_urdf_chain_text, resolve_package_uri)
+from coop_dynamics.model.urdf import (MAX_URDF_CHARS, PACKAGE_SCHEME, ROBOT_DESCRIPTION, arm_from_chain,
+                                      read_urdf_chain, read_urdf_chain_text, resolve_package_uri)
 
 
 _URDF_ARM_KEYS = ("name", "urdf", "base", "motors", "initial_positions", "initial_positions_deg", "initial_velocities",
@@ -39,8 +40,9 @@ _URDF_KEYS = ("file", "source", "base_link", "tip_link", "joint_prefix")
 SOURCES = (ROBOT_DESCRIPTION,)
 
 
-#: largest URDF file read as a robot description (one with its meshes referenced, not inlined, is far smaller)
-MAX_URDF_BYTES = 64 * 1024 * 1024
+#: largest URDF file read as a robot description: the same bound as a URDF text (one with its meshes
+#: referenced, not inlined, is far smaller)
+MAX_URDF_BYTES = MAX_URDF_CHARS
 
 
 def robot_description_file(path: str | Path, what: str = "--robot-description") -> str:
@@ -48,15 +50,13 @@ def robot_description_file(path: str | Path, what: str = "--robot-description") 
     (the CLI's and the demo's ``--robot-description FILE``; ``what`` names the option in errors).
 
     Raises:
-        ConfigError: unreadable, larger than :data:`MAX_URDF_BYTES`, or not UTF-8 (a BOM is dropped).
+        ConfigError: unreadable, not a regular file (a FIFO hung), larger than :data:`MAX_URDF_BYTES`, or
+            not UTF-8 (a BOM is dropped).
     """
     try:
-        with open(path, "rb") as f:
-            data = f.read(MAX_URDF_BYTES + 1)
-    except OSError as exc:
-        raise ConfigError(what, f"{path}: cannot read the file ({exc.strerror or exc})") from None
-    if len(data) > MAX_URDF_BYTES:
-        raise ConfigError(what, f"{path}: larger than {MAX_URDF_BYTES // 2**20} MiB")
+        data = read_regular_file(path, MAX_URDF_BYTES)
+    except ConfigError as exc:
+        raise ConfigError(what, f"{path}: {exc.message}") from None
     try:
         return data.decode("utf-8-sig")
     except UnicodeDecodeError as exc:

@@ -424,7 +424,8 @@ class IdNode(IdNodeTasks, IdNodeDiagnostics, Node):
         super().destroy_node()
 
 def main(args: list[str] | None = None) -> int:
-    """Run id_node until SIGINT/SIGTERM; 0 on a clean stop, 1 (one error line) if it cannot start."""
+    """Run id_node until SIGINT/SIGTERM; 0 on a clean stop, 2 (one error line) if it cannot start (a bad
+    config or parameter: the exit code of every node and of the CLI; it was 1 here)."""
     choice: list[str] = []
 
     def make() -> IdNode:
@@ -442,7 +443,7 @@ def main(args: list[str] | None = None) -> int:
             shutdown_executor(executor)
         return 0
 
-    return run_node(NODE_NAME, make, spin, setup_errors=(StartupError,), error_exit=1, args=args)
+    return run_node(NODE_NAME, make, spin, setup_errors=(StartupError,), args=args)  # exit 2, as every node
 
 
 if __name__ == '__main__':

@@ -23,7 +23,7 @@ as CDR bytes (``raw=True``) and written without decoding; ``log_time`` = receive
 node clock, ``publish_time`` = the DDS source timestamp.
 SIGINT/SIGTERM stop the spin loop; what has already arrived is taken, then the bag is closed
 cleanly (while the ROS context is still up) and the per-topic counts are logged. A bad
-``output``, ``config``, parameter or ROS argument gives one error line and exit code 1. When a
+``output``, ``config``, parameter or ROS argument gives one error line and exit code 2. When a
 write fails while recording (disk full, file-size limit, ...), recording stops: one error line
 names the file and the OS error and says how to recover what is on disk (every complete chunk:
 ``coop-dynamics bag recover <file> <new bag>``), and the node exits 1. The recording logic is
@@ -458,11 +458,12 @@ def drain(executor: Any, counts: Mapping[str, int], expected: Mapping[str, int] 
 
 
 def main(args: list[str] | None = None) -> int:
-    """Run the recorder until SIGINT/SIGTERM; 0 on a clean close, 1 on an error (one line)."""
+    """Run the recorder until SIGINT/SIGTERM; 0 on a clean close, 2 if it cannot start (bad ROS arguments,
+    parameter, config or output: the exit code of every node), 1 on an error while recording (one line)."""
     error = init_ros(args, signal_handler_options=SignalHandlerOptions.NO)
     if error is not None:
         print(f"{NODE_NAME}: error: {error}", file=sys.stderr, flush=True)
-        return 1
+        return 2
     signals = _StopSignals()
     node: RecorderNode | None = None
     status = 0
@@ -479,7 +480,7 @@ def main(args: list[str] | None = None) -> int:
         failed = node is not None and node.writer.failed is not None
         print(f"{NODE_NAME}: error: {exc}" + (f"; {recovery_hint(node.writer)}" if failed else ""),
               file=sys.stderr, flush=True)
-        status = 1
+        status = 2 if node is None else 1
     finally:
         if node is not None:
             try:

@@ -51,6 +51,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
+from coop_dynamics.control.reference_schedule import MAX_REFERENCE_POINTS
 from coop_dynamics.errors import CoopDynamicsError
 from coop_dynamics.io import cache
 from coop_dynamics.model.kinematics import object_pose
@@ -75,8 +76,9 @@ LATCHED_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST, depth=1,
     reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL,
 )
-#: Most points one published trajectory may have.
-MAX_POINTS = 100_000
+#: Most points one published trajectory may have: what id_node takes (issue 25: this node published up to
+#: 100,000 and id_node refused more than 20,000)
+MAX_POINTS = MAX_REFERENCE_POINTS
 #: Integration step of the paper_forward run, s.
 PAPER_FORWARD_DT = 1e-3
 _CACHE_VERSION = "paper_forward-v1"

@@ -267,3 +267,23 @@ def test_file_and_mode_parameters_are_read_only_on_every_node(start_node, ros_no
     assert snapshot() == files and not evil.exists()
     for proc in procs.values():
         proc.assert_running()
+
+
+# ------------------------------------------------------------------------------ item 8: one exit code
+@pytest.mark.parametrize('problem', ['not_yaml', 'duplicate_key'])
+def test_a_bad_config_is_one_line_and_exit_2_on_every_node(start_node, tmp_path, problem):
+    """id_node exited 1 where the other nodes and the CLI exit 2; a key given twice was taken silently."""
+    import launch_utils
+
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text('name: broken\narms: [\n' if problem == 'not_yaml' else
+                   launch_utils.share_path('config', 'paper.yaml').read_text() + '\nname: again\n')
+    procs = {exe: start_node(exe, parameters={'config': str(bad)}, name=f'{exe}_{problem}')
+             for exe in ('id_node', 'plant_node', 'reference_node', 'recorder_node')}
+    for exe, proc in procs.items():
+        assert launch_utils.wait_for(lambda: not proc.is_running(), 60.0), proc.describe()
+        assert proc.returncode == 2, (exe, proc.describe())
+        err = [line for line in proc.stderr().splitlines() if line.strip()]
+        assert 'bad.yaml' in err[-1] and 'Traceback' not in proc.stderr(), (exe, proc.describe())
+        if problem == 'duplicate_key':
+            assert "repeats the key 'name'" in err[-1], (exe, err[-1])

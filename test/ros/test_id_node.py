@@ -524,12 +524,12 @@ def test_wait_for_reference_then_unstamped_trajectory_starts_at_first_set(
 
 
 def test_bad_config_exits_with_one_line(start_node, tmp_path):
-    """A broken system file: exit code 1 and a single error line naming the problem."""
+    """A broken system file: exit code 2 (as every node: issue 25) and a single error line naming the problem."""
     bad = tmp_path / 'bad.yaml'
     bad.write_text('name: broken\nworkspace: planar\narms: [\n')
     proc = start_node('id_node', ros_args=['-p', f'config:={bad}'])
     assert launch_utils.wait_for(lambda: not proc.is_running(), TIMEOUT), proc.describe()
-    assert proc.returncode == 1, proc.describe()
+    assert proc.returncode == 2, proc.describe()
     err = [line for line in proc.stderr().splitlines() if line.strip()]
     assert len(err) == 1 and 'bad.yaml' in err[0] and 'YAML' in err[0], proc.describe()
     assert 'Traceback' not in proc.stderr() + proc.stdout()
