@@ -194,3 +194,43 @@ def test_ten_thousand_malformed_joint_states_into_msg_adapters_and_a_live_id_nod
     node.publish_set(q, dq, pacing[0] + 1e-3)
     np.testing.assert_allclose(node.wait_commands(before), good, rtol=0, atol=1e-9)
     proc.assert_running()
+
+
+@pytest.mark.timeout(300)
+def test_random_stamp_patterns_never_capture_a_live_id_node(start_node, ros_node, paths):
+    """Issue 25: states stamped far ahead, just ahead (+0.9 s), behind, in bursts that agree, on any arm,
+    before each valid set of a wall-time stream into a wall-time id_node: every valid set is answered by
+    exactly one command per arm (a refusal re-sends nothing) and every injected state is refused, by a
+    clock read at the check. (Off the clock, the same patterns: test_fuzz_round3.py.)"""
+    system = load_system(str(paths['paper']))
+    proc = start_node('id_node', ros_args=['--params-file', str(paths['params']), '-p', f'config:={paths["paper"]}',
+                                           '-p', 'input_timeout:=100000.0', '-p', 'hold_timeout:=3600.0', *UNGUARDED])
+    node = IdNodeClient(ros_node, system, proc)
+    node.wait_connected()
+    q = system.initial_positions
+    dq = consistent_rates(system, seed=12)
+    sent, sets = [0], [0]
+
+    @settings(max_examples=150, deadline=None, database=None, phases=[Phase.generate],
+              suppress_health_check=list(HealthCheck))
+    @given(st.lists(st.tuples(st.integers(0, 1), st.sampled_from([1000.0, 0.9, 0.3, -0.5, -40.0, 3600.0, 1e6]),
+                              st.integers(1, 6)), min_size=1, max_size=4))
+    def one_set(injections):
+        t = round(time.time(), 6)
+        if sets[0]:  # (the first set has no floor yet: a state behind it would be accepted as a first state)
+            for k, offset, n in injections:
+                for j in range(n):
+                    node.js_pubs[k].publish(node.joint_state(k, q, dq, t + offset + 1e-3 * j))
+                    sent[0] += 1
+        before = node.command_counts()
+        node.publish_set(q, dq, t)
+        assert node.ros.wait_for(lambda: node.command_counts() >= [n + 1 for n in before], TIMEOUT), proc.describe()
+        assert node.command_counts() == [n + 1 for n in before]
+        sets[0] += 1
+
+    one_set()
+    inputs = node.status('inputs', lambda v: int(v.get('commands', 0)) >= sets[0], timeout=TIMEOUT)
+    assert int(inputs['commands']) == sets[0], inputs  # no injected state made a command
+    assert int(inputs.get('rejected.joint_state.header.stamp', 0)) == int(inputs['rejected']) == sent[0], inputs
+    assert int(inputs['policy_publishes']) == 0, inputs
+    proc.assert_running()
