@@ -55,11 +55,12 @@ def load_interface() -> tuple[Any, str]:
     return QueryCapacity, ''
 
 
-def trajectory_capacity_job(raw: bytes, system: System, method: str, weights: np.ndarray,
+def trajectory_capacity_job(raw: Any, system: System, method: str, weights: np.ndarray,
                             payload: str) -> tuple[Any, ...]:
-    """In the worker: ``('ok', report)`` of a serialized ``trajectory_msgs/JointTrajectory``, or
-    ``('refused', field, reason)`` when the trajectory is unusable (``reason`` starts with ``field``)."""
-    msg = deserialize_message(raw, JointTrajectory)
+    """In the worker: ``('ok', report)`` of a serialized ``trajectory_msgs/JointTrajectory`` (bytes, or
+    :class:`~coop_dynamics.nodes.raw_service.SharedBytes` as seen there), or ``('refused', field, reason)``
+    when the trajectory is unusable (``reason`` starts with ``field``)."""
+    msg = deserialize_message(raw_service.read_shared(raw), JointTrajectory)
     try:
         t, q, dq, ddq = joint_trajectory_from_msg(msg, system.joint_names)
     except InvalidJointTrajectory as exc:
@@ -94,7 +95,7 @@ class TakenQuery:
     method: str = ''
     weights: list[float] = field(default_factory=list)
     payload: str = ''
-    raw: bytes | None = None
+    raw: Any = None  # bytes or raw_service.SharedBytes (closed once the query is answered)
     refused: tuple[str, str] | None = None  # (field, reason starting with the field)
     large: bool = False  # large enough to give its memory back afterwards
 
@@ -123,11 +124,12 @@ def read_query(address: int, trajectory_type: Any = None) -> TakenQuery:
     except UnicodeDecodeError:
         return _refused('method', 'not UTF-8 text')
     raw = None
-    if traj.points.size:
+    if traj.points.size:  # (in shared memory: no copy of it is ever made under this process's GIL)
         raw = raw_service.serialize_c(address + _QueryRequest.joint_trajectory.offset,
-                                      trajectory_type or _trajectory_type())
-        if len(raw) > MAX_TRAJECTORY_BYTES:
-            return _refused('joint_trajectory', f'{len(raw)} bytes, more than {MAX_TRAJECTORY_BYTES}')
+                                      trajectory_type or _trajectory_type(), shared=True)
+        if raw.size > MAX_TRAJECTORY_BYTES:
+            raw.close()
+            return _refused('joint_trajectory', f'{raw.size} bytes, more than {MAX_TRAJECTORY_BYTES}')
     return TakenQuery(method, req.weights.doubles(), payload, raw, large=traj.points.size > 1000)
 
 
@@ -152,6 +154,7 @@ class TypedCapacityService:
         self.node = node
         self.srv_type = srv_type
         self.raw: raw_service.RawService | None = None
+        self._queued = False
         try:
             self.raw = raw_service.RawService(node, srv_type, TYPED_SERVICE, qos, read_query, self._start)
             self.service: Any = self.raw
@@ -197,6 +200,14 @@ class TypedCapacityService:
         if taken.refused is not None:
             self._refuse(*taken.refused, reply)
             return
+        try:
+            self._query(taken, reply)
+        finally:
+            if taken.raw is not None and not isinstance(taken.raw, bytes) and not self._queued:
+                taken.raw.close()
+
+    def _query(self, taken: Any, reply: Any) -> None:
+        self._queued = False
         node = self.node
         s = node._settings
         try:
@@ -205,8 +216,10 @@ class TypedCapacityService:
         except CapacityQueryRefused as exc:
             self._refuse(exc.field, str(exc), reply)
             return
+        pending = node._capacity_pending
         node._queue_capacity_task(self._answer, (query, taken.raw), reply,
                                   lambda text: self.response(False, text))
+        self._queued = node._capacity_pending > pending  # (else answered busy at once)
 
     async def _answer(self, args: tuple[Any, bytes | None]) -> Any:
         query, raw = args
@@ -221,6 +234,9 @@ class TypedCapacityService:
                                       query.payload)
         except Exception as exc:  # noqa: BLE001 - JobError: the library's message (e.g. too many samples for best)
             return self.response(False, f'capacity computation failed: {exc}')
+        finally:
+            if not isinstance(raw, bytes):
+                raw.close()  # the worker has read it (or will not)
         if outcome[0] == 'refused':
             node._refused_queries += 1
             node._warn(f'query.{outcome[1]}', f'typed capacity query refused: {outcome[2]}')

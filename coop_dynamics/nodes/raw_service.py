@@ -21,6 +21,7 @@ from __future__ import annotations
 import collections
 import ctypes
 import threading
+import weakref
 from typing import Any, Callable
 
 from rclpy.clock import Clock, ClockType
@@ -120,8 +121,64 @@ class MessageType:
             _pointer(meta._CONVERT_FROM_PY))
 
 
-def serialize_c(address: int, message_type: MessageType) -> bytes:
-    """The CDR bytes of the C message at ``address`` (``rmw_serialize``, without the GIL)."""
+class SharedBytes:
+    """Bytes in a POSIX shared-memory segment, for another process to read (:meth:`read`) without the GIL of
+    this one ever being held for a copy: 18 MB (a 10**5-point trajectory) took ~21 ms to copy into a bytes
+    object here, and as long again to pickle for the worker. The creator :meth:`close` s (unlinks) it once
+    the reader is done (also when it is collected)."""
+
+    def __init__(self, size: int) -> None:
+        from multiprocessing import shared_memory
+
+        self._shm = shared_memory.SharedMemory(create=True, size=max(size, 1))
+        self.name, self.size = self._shm.name, size
+        self._closer = weakref.finalize(self, _unlink, self._shm)
+
+    def address(self) -> int:
+        return ctypes.addressof(ctypes.c_char.from_buffer(self._shm.buf))
+
+    def close(self) -> None:
+        self._closer()
+
+    def __reduce__(self) -> Any:  # travels to the worker as its name and size
+        return (_SharedRef, (self.name, self.size))
+
+
+class _SharedRef:
+    """A :class:`SharedBytes` as the reading process sees it."""
+
+    def __init__(self, name: str, size: int) -> None:
+        self.name, self.size = name, size
+
+
+def read_shared(ref: Any) -> bytes:
+    """The bytes of a :class:`SharedBytes` (in the reading process; bytes pass through unchanged)."""
+    if isinstance(ref, (bytes, bytearray, memoryview)):
+        return bytes(ref)
+    from multiprocessing import resource_tracker, shared_memory
+
+    shm = shared_memory.SharedMemory(name=ref.name)
+    try:
+        return bytes(shm.buf[:ref.size])
+    finally:
+        shm.close()
+        try:  # (attaching registered it with the resource tracker, Python < 3.13: the creator unlinks it)
+            resource_tracker.unregister(shm._name, 'shared_memory')  # type: ignore[attr-defined]
+        except Exception:  # noqa: BLE001 - in the creator's own process it is registered once only
+            pass
+
+
+def _unlink(shm: Any) -> None:
+    try:
+        shm.close()
+        shm.unlink()
+    except (OSError, BufferError):
+        pass
+
+
+def serialize_c(address: int, message_type: MessageType, shared: bool = False) -> Any:
+    """The CDR bytes of the C message at ``address`` (``rmw_serialize``, without the GIL): as ``bytes``, or
+    with ``shared`` as :class:`SharedBytes` (copied by ``ctypes.memmove``, without the GIL either)."""
     lib = _rcl()
     out = _Bytes()
     allocator = lib.rcutils_get_default_allocator()
@@ -130,7 +187,11 @@ def serialize_c(address: int, message_type: MessageType) -> bytes:
     try:
         if lib.rmw_serialize(address, message_type.type_support, ctypes.byref(out)) != 0:
             raise ValueError('rmw_serialize failed')
-        return ctypes.string_at(out.buffer, out.buffer_length)
+        if not shared:
+            return ctypes.string_at(out.buffer, out.buffer_length)
+        data = SharedBytes(out.buffer_length)
+        ctypes.memmove(data.address(), out.buffer, out.buffer_length)
+        return data
     finally:
         lib.rcutils_uint8_array_fini(ctypes.byref(out))
 
