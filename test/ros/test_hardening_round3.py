@@ -26,7 +26,28 @@ from msg_adapters import ObjectReference  # noqa: E402
 
 TIMEOUT = 15.0
 #: a control round trip while a large message is handled may take this many times the baseline median
+#: (the old code: ~650 for a 10**6-name joint state, ~1500 for a 2*10**5-point typed request)
 PAUSE_RATIO = 100.0
+
+
+@pytest.fixture
+def other():
+    """A second rclpy context (its own DDS participant) that sends the large messages: a large reliable sample
+    can hold up its participant's other writers (a lost fragment waits for a heartbeat: 2 s seen here),
+    which would pause the test's own control stream, not the node's. ``(node, executor)``."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.signals import SignalHandlerOptions
+
+    context = rclpy.Context()
+    rclpy.init(args=[], context=context, signal_handler_options=SignalHandlerOptions.NO)
+    node = rclpy.create_node('large_sender', context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    yield node, executor
+    executor.shutdown(timeout_sec=1.0)
+    node.destroy_node()
+    context.try_shutdown()
 
 
 @pytest.fixture
@@ -74,21 +95,23 @@ def vm_rss_mb(pid: int) -> float:
         return next(int(line.split()[1]) for line in f if line.startswith('VmRSS')) / 1024
 
 
-def test_a_million_name_joint_state_is_refused_by_its_size_unconverted(start_id, ros_node, system):
+def test_a_million_name_joint_state_is_refused_by_its_size_unconverted(start_id, other, system):
     """It cost 1-1.4 s of control and 430 MB (RSS 82 -> 508 MB, still 347 MB after): rclpy converted it,
-    then the mapper indexed its names. Now its bytes are refused by their size, unread. (Receiving 28 MB
-    over UDP still takes Fast DDS's reader a while, for every sample of that topic: benchmarks/
-    bench_round3.py measures it; here the counts and the memory.)"""
+    then the mapper indexed its names. Now its bytes are refused by their size, unread."""
+    import launch_utils
+
     node = start_id(*UNGUARDED, input_timeout=30.0)
     q, dq, stamps = system.initial_positions, consistent_rates(system, seed=31), Stamps(1.0)
-    for _ in range(20):
-        round_trip(node, q, dq, stamps())
+    baseline = [round_trip(node, q, dq, stamps()) for _ in range(40)]
     rss = vm_rss_mb(node.proc.pid)
     big = JointState(name=[f'j{i}' for i in range(10**6)], position=[0.0] * 10**6, velocity=[0.0] * 10**6)
-    big_pub = ros_node.create_publisher(JointState, '/arm1/joint_states', 1)  # its own writer: no queue behind it
-    assert ros_node.wait_for_subscriber(big_pub, timeout=TIMEOUT)
+    sender, executor = other
+    big_pub = sender.create_publisher(JointState, '/arm1/joint_states', 1)
+    assert launch_utils.wait_for_subscriber(big_pub, 1, TIMEOUT, executor=executor)
     big_pub.publish(big)
-    trips_until(node, q, dq, stamps, lambda: rejected(node, 'joint_state.size') >= 1)  # every set answered
+    trips = trips_until(node, q, dq, stamps, lambda: rejected(node, 'joint_state.size') >= 1)  # every set answered
+    ratio = max(trips) / statistics.median(baseline)  # (the 28 MB take itself: ~30 ms)
+    assert ratio < PAUSE_RATIO, (ratio, max(trips), statistics.median(baseline))
     grown = vm_rss_mb(node.proc.pid) - rss
     assert grown < 150.0, f'RSS grew by {grown:.0f} MB (the 28 MB message and its copies: well under 150)'
     assert 'more than 65536: refused unread' in node.proc.stderr()
@@ -96,25 +119,27 @@ def test_a_million_name_joint_state_is_refused_by_its_size_unconverted(start_id,
     node.proc.assert_running()
 
 
-def test_an_oversized_typed_capacity_request_is_refused_before_conversion(start_id, ros_node, system):
+def test_an_oversized_typed_capacity_request_is_refused_before_conversion(start_id, ros_node, other, system):
     """A 10**6-point joint_trajectory stopped control for ~20 s (rclpy converted it on the executor thread);
     now the sizes are read in the C message by a thread of its own and the request is refused by field."""
+    import launch_utils
     from coop_dynamics_interfaces.srv import QueryCapacity
 
     node = start_id(*UNGUARDED, input_timeout=30.0)
     q, dq, stamps = system.initial_positions, consistent_rates(system, seed=32), Stamps(1.0)
-    client = ros_node.create_client(QueryCapacity, '/id_node/query_capacity_typed')
-    assert ros_node.wait_for_service(client, timeout=TIMEOUT), node.proc.describe()
+    sender, executor = other
+    client = sender.create_client(QueryCapacity, '/id_node/query_capacity_typed')
+    assert launch_utils.wait_for_service(client, TIMEOUT, executor=executor), node.proc.describe()
     baseline = [round_trip(node, q, dq, stamps()) for _ in range(40)]
     request = QueryCapacity.Request(method='zero_internal')
     request.joint_trajectory.joint_names = list(system.joint_names)
     point = JointTrajectoryPoint()
     request.joint_trajectory.points = [point] * 200_001
     future = client.call_async(request)
-    trips = trips_until(node, q, dq, stamps, future.done)
+    trips = trips_until(node, q, dq, stamps, lambda: executor.spin_once(timeout_sec=0) or future.done())
     response = future.result()
     ratio = max(trips) / statistics.median(baseline)
-    assert ratio < PAUSE_RATIO, (ratio, max(trips), statistics.median(baseline))
+    assert ratio < PAUSE_RATIO, (ratio, max(trips), statistics.median(baseline))  # the old code: ~1500
     assert not response.success and response.reason.startswith('joint_trajectory.points: 200001 points'), response
     assert 'refused before conversion' in response.reason
     node.proc.assert_running()
