@@ -43,6 +43,8 @@ import numpy as np
 PLANT_START_TIME = 0.0
 IK_TIMEOUT_S = 120.0
 RUN_TIMEOUT_S = 900.0
+#: s of wall time without a lockstep step after which the run has stopped (id_node refuses to answer)
+STUCK_S = 15.0
 
 
 class DemoError(Exception):
@@ -74,6 +76,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="duration of the point-to-point move, s (default 1.0; then --hold s at rest)")
     p.add_argument("--hold", type=float, default=0.5, help="rest at the goal after the move, s (default 0.5)")
     p.add_argument("--dt", type=float, default=1e-3, help="plant step, s (default 0.001)")
+    p.add_argument("--max-torque-ratio", type=float, default=None, metavar="R",
+                   help="id_node's max_torque_ratio (default: the node's, 2 x stall): a fast move asks more of the "
+                        "paper's 0.55 N m motors; the simulated plant carries out any torque")
     p.add_argument("--config", help="system YAML (default: the installed config/paper.yaml)")
     p.add_argument("--robot-description", metavar="URDF",
                    help="URDF file of the arms given as urdf: {source: robot_description} in the config: published "
@@ -111,7 +116,10 @@ def _params_file(folder: Path, args: argparse.Namespace, config: str) -> Path:
         "reference_node": {"ros__parameters": {
             "config": config, "mode": "point_to_point", "move_duration": float(args.duration),
             "hold": float(args.hold)}},
-        "id_node": {"ros__parameters": {"config": config, "distribution": args.distribution}},
+        # on the plant's clock: its states are stamped in sim time (a wall-time id_node names the mismatch)
+        "id_node": {"ros__parameters": {"config": config, "distribution": args.distribution, "use_sim_time": True,
+                                        **({} if args.max_torque_ratio is None
+                                           else {"max_torque_ratio": float(args.max_torque_ratio)})}},
         "plant_node": {"ros__parameters": {
             "config": config, "lockstep": True, "dt": float(args.dt), "start_time": PLANT_START_TIME,
             "duration": float(round(total / args.dt) * args.dt)}},
@@ -227,7 +235,12 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         # callbacks per step; the EventsExecutor's spin_once also returns at once when idle)
         slice_end = Future()
         deadline = time.monotonic() + IK_TIMEOUT_S
-        while not accepted["ok"]:
+        while not accepted["ok"]:  # (id_node's diagnostics wait for /clock: its own state says it)
+            ref = id_node._schedule.accepted
+            accepted["ok"] = accepted["ok"] or (ref is not None and ref.kind == "trajectory")
+            accepted["error"] = accepted["error"] or id_node._ik_error
+            if accepted["ok"]:
+                break
             if accepted["error"]:
                 raise DemoError(f"id_node rejected the reference: {accepted['error']}")
             if time.monotonic() > deadline:
@@ -255,10 +268,18 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         deadline = time.monotonic() + RUN_TIMEOUT_S
         t_sim_wall = time.monotonic()
         t_sim_cpu = time.process_time()
+        moved = (plant.k, time.monotonic())
         while not plant.finished:
             if time.monotonic() > deadline:
                 raise DemoError(f"the closed loop did not finish within {RUN_TIMEOUT_S:g} s "
                                 f"(sim time {plant.sim_time - PLANT_START_TIME:.3f} s)")
+            if plant.k != moved[0]:
+                moved = (plant.k, time.monotonic())
+            elif time.monotonic() - moved[1] > STUCK_S:  # lockstep: id_node answers no more (it refuses)
+                rejected = ", ".join(f"{k} {n}" for k, n in id_node._counters.rejected.items()) or "none"
+                raise DemoError(f"the closed loop stopped in state {plant.k} (sim time "
+                                f"{plant.sim_time - PLANT_START_TIME:.3f} s): id_node answers no more (refused: "
+                                f"{rejected}; a move too fast for the motors? see --max-torque-ratio)")
             executor.spin_until_future_complete(slice_end, timeout_sec=0.1)
             progress.update(plant.sim_time - PLANT_START_TIME)
         progress.done()

@@ -52,8 +52,9 @@ def team_commands(config: str | None, output: str | None, duration: float, recor
         out.append(("recorder_node", [executable("recorder_node"), "--ros-args", *cfg]
                     + (["-p", f"output:={output}"] if output else [])))
     out.append(("reference_node", [executable("reference_node"), "--ros-args", *cfg]))
+    # on the plant's clock (/clock): its states are stamped in sim time (a wall-time id_node names the mismatch)
     out.append(("id_node", [executable("id_node"), "--ros-args", *cfg, "-p", f"distribution:={distribution}",
-                            *id_args]))
+                            "-p", "use_sim_time:=true", *id_args]))
     out.append(("plant_node", [executable("plant_node"), "--ros-args", *cfg, "-p", "lockstep:=true",
                                "-p", f"wait_for_subscribers:={2 if record else 1}",
                                "-p", f"duration:={float(duration)}"]))

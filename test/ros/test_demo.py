@@ -33,7 +33,9 @@ def _run_demo(tmp_path: Path, *args: str) -> dict:
 
 @pytest.mark.timeout(300)
 def test_demo_paper_example(tmp_path):
-    s = _run_demo(tmp_path, "--duration", "0.3", "--hold", "0.1")
+    # the 0.3 s move asks up to 2.14 x stall of arm2_joint1: beyond the default guard (the lockstep run would
+    # stop there: test_demo_stops_with_a_reason_when_id_node_refuses), so the old 100
+    s = _run_demo(tmp_path, "--duration", "0.3", "--hold", "0.1", "--max-torque-ratio", "100")
     out = s["_stdout"]
     for text in ("object tracking error", "dynamic load carrying capacity", "zero_internal", "optimal", "left behind"):
         assert text in out, out
@@ -56,6 +58,18 @@ def test_demo_paper_example(tmp_path):
         assert counts[topic] == 401, (topic, counts)
     figures = sorted(p.name for p in (s["_run"] / "figures").glob("*.png"))
     assert figures == ["envelopes.png", "joints.png", "object.png", "torque_norm_cost.png", "torques.png"]
+
+
+@pytest.mark.timeout(300)
+def test_demo_stops_with_a_reason_when_id_node_refuses(tmp_path):
+    """Issue 25: a refused state is not answered (nothing repeated), so a lockstep plant waits there; the
+    demo says so in one line instead of waiting for its timeout."""
+    exe = launch_utils.executable_path("demo")
+    proc = subprocess.run([str(exe), "--out", str(tmp_path), "--isolated", "--duration", "0.3", "--hold", "0.1",
+                           "--no-figures"], capture_output=True, text=True, timeout=240)
+    assert proc.returncode == 1, proc.stdout + proc.stderr
+    last = proc.stderr.strip().splitlines()[-1]
+    assert "the closed loop stopped in state" in last and "non_physical_torque" in last, last
 
 
 @pytest.mark.timeout(300)
