@@ -14,7 +14,7 @@ from __future__ import annotations
 import mmap
 import struct
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any, Generator, Iterator
 
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
@@ -89,7 +89,7 @@ class IntactScan:
         if self.orphans:
             self.reason += f"; {self.orphans} intact messages dropped: their channel records lost"
 
-    def _stream(self, f: Any, pos: int, size: int) -> Iterator[tuple[str, Any]]:
+    def _stream(self, f: Any, pos: int, size: int) -> Generator[tuple[str, Any], None, tuple[int, str] | None]:
         """Records from ``pos`` on; returns None at the end of the file (or its DataEnd/Footer), or
         ``(offset, what)`` of the first record that is not intact."""
         f.seek(pos)
