@@ -194,8 +194,10 @@ def test_after_a_stall_valid_states_are_not_future(start_id, system):
             node.ros.wait_for(lambda: False, 0.005)  # pacing the publisher (nothing asserted on it)
     finally:
         os.killpg(node.proc.pid, signal.SIGCONT)
-    round_trip(node, q, dq, round(time.time(), 6))
-    inputs = node.status('inputs', lambda v: count(v, 'arm1.received') > 2)
+    for _ in range(50):  # after the backlog, 50 more (counted, not timed: the backlog's size is the writers')
+        node.publish_set(q, dq, round(time.time(), 6))
+        node.ros.wait_for(lambda: False, 0.005)
+    inputs = node.status('inputs', lambda v: count(v, 'arm1.received') >= 52)
     assert count(inputs, 'rejected.joint_state.header.stamp') == 0, inputs
 
 
