@@ -213,7 +213,8 @@ def test_random_stamp_patterns_never_capture_a_live_id_node(start_node, ros_node
 
     @settings(max_examples=150, deadline=None, database=None, phases=[Phase.generate],
               suppress_health_check=list(HealthCheck))
-    @given(st.lists(st.tuples(st.integers(0, 1), st.sampled_from([1000.0, 0.9, 0.3, -0.5, -40.0, 3600.0, 1e6]),
+    # (+0.9 s, not less: a state the node takes 50 ms late is only 0.25 s ahead of its clock, and taken)
+    @given(st.lists(st.tuples(st.integers(0, 1), st.sampled_from([1000.0, 0.9, -0.5, -40.0, 3600.0, 1e6]),
                               st.integers(1, 6)), min_size=1, max_size=4))
     def one_set(injections):
         t = round(time.time(), 6)
