@@ -252,12 +252,22 @@ def test_a_job_runs_in_the_worker_process_and_equals_the_direct_call(paper):
         runner.submit("ik", paper, path, paper.initial_positions, 1e8).result(timeout=5)
 
 
-def test_close_ends_a_running_job_at_once(paper):
-    p0, r0 = object_pose(paper, paper.initial_positions)
-    long_path = quintic_path(p0, r0, p0 + np.array([0.02, 0.0, 0.0]), r0, 200.0, 0.001)  # 200,001 points
+def sleep_after_marker(marker: str, seconds: float) -> None:
+    """A job that says it runs (the file), then runs long (the worker imports it from this module)."""
+    open(marker, "w").close()
+    time.sleep(seconds)
+
+
+def test_the_worker_starts_warm_and_close_ends_a_running_job_at_once(tmp_path):
     runner = JobRunner()
-    runner.submit("ik", paper, long_path, paper.initial_positions, 1e8)
-    time.sleep(0.5)  # the worker has started it (a positive assertion follows: close is quick)
+    assert runner.warmed is not None and runner.warmed.result(timeout=120) == "warm"  # started with its imports
+    assert not runner.in_process
+    marker = tmp_path / "running"
+    runner.submit(sleep_after_marker, str(marker), 60.0)
+    deadline = time.monotonic() + 60
+    while not marker.exists():  # the worker has started the job
+        assert time.monotonic() < deadline, "the job did not start"
+        time.sleep(0.01)
     t = time.monotonic()
     runner.close()
     assert time.monotonic() - t < 5.0

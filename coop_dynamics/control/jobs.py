@@ -38,7 +38,19 @@ def ik_job(system: System, path: ObjectPath, q_start: np.ndarray, max_condition:
     return closed_chain_ik(system, path, q_start, max_condition=max_condition)
 
 
-JOBS: dict[str, Callable[..., Any]] = {'ik': ik_job, 'capacity': capacity_report}
+def warm_job() -> str:
+    """Import what the reference and capacity jobs use (the worker's first real job then pays nothing for it)."""
+    import coop_dynamics.dynamics.inverse_kinematics  # noqa: F401
+    import coop_dynamics.load.capacity  # noqa: F401
+    import coop_dynamics.load.time_optimal  # noqa: F401
+    try:  # the node's reference parsing (ROS message packages: present in a node's worker)
+        import msg_adapters.reference_cdr  # noqa: F401
+    except ImportError:  # pragma: no cover - a worker without the ROS packages
+        pass
+    return 'warm'
+
+
+JOBS: dict[str, Callable[..., Any]] = {'ik': ik_job, 'capacity': capacity_report, 'warm': warm_job}
 
 
 def run_job(job: str | Callable[..., Any], *args: Any) -> tuple[bool, Any]:
@@ -63,13 +75,16 @@ def _worker_init() -> None:
 class JobRunner:
     """Runs jobs one at a time, in the worker process (or, if it fails, in a thread here)."""
 
-    def __init__(self, on_fallback: Callable[[str], None] | None = None) -> None:
+    def __init__(self, on_fallback: Callable[[str], None] | None = None, warm: bool = True) -> None:
+        """``warm``: start the worker process now, with the imports of its jobs (a spawned interpreter takes
+        1-3 s to import numpy, scipy and the package), so the first reference is not kept waiting for it."""
         self._pool: ProcessPoolExecutor | None = None
         self._thread = ThreadPoolExecutor(max_workers=1, thread_name_prefix='coop_jobs')
         self._lock = threading.Lock()
         self._on_fallback = on_fallback
         self.in_process = False
         self.closed = False
+        self.warmed: Future | None = self.submit('warm') if warm else None
 
     def submit(self, name: str | Callable[..., Any], *args: Any) -> Future:
         """Start a job; the future's result is the job's, or :class:`JobError`."""
