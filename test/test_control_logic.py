@@ -299,7 +299,7 @@ def test_capacity_status_levels():
 
 
 def test_config_id_node_yaml_lists_every_parameter_at_its_default(paper):
-    """config/id_node.yaml, the parameter table (descriptors) and the README agree: one source."""
+    """config/id_node.yaml, the parameter table (descriptors) and docs/ros_interface.md agree: one source."""
     import re
     from pathlib import Path
 
@@ -310,10 +310,10 @@ def test_config_id_node_yaml_lists_every_parameter_at_its_default(paper):
     assert set(values) == {p.name for p in PARAMETERS if p.default(paper) is not None}  # None: unset, commented
     for p in PARAMETERS:
         assert values.get(p.name) == p.default(paper), p.name
-    readme = (root / "README.md").read_text()
+    readme = (root / "docs" / "ros_interface.md").read_text()
     row = next(line for line in readme.splitlines() if line.startswith("| `id_node` |"))
     missing = [p.name for p in PARAMETERS if not re.search(rf"`{p.name}`", row)]
-    assert not missing, f"README's id_node row lacks {missing}"
+    assert not missing, f"docs/ros_interface.md's id_node row lacks {missing}"
 
 
 def test_weights_and_gains_are_bounded(paper):

@@ -236,7 +236,7 @@ def test_readme_spec_example_reads():
 
     import yaml
 
-    text = (REPO_ROOT / "README.md").read_text()
+    text = (REPO_ROOT / "docs" / "studies.md").read_text()
     block = next(b for b in re.findall(r"```yaml\n(.*?)```", text, re.S) if "goals:" in b)
     s = parse_spec(yaml.safe_load(block), "README", REPO_ROOT / "config" / "studies")
     tasks = expand_tasks(s, paper_system())

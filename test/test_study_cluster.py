@@ -1,4 +1,4 @@
-"""The README's loopback-only cluster recipe, run as written (free ports instead of 8786/8787, a tiny spec).
+"""docs/studies.md's loopback-only cluster recipe, run as written (free ports instead of 8786/8787, a tiny spec).
 
 Starts the scheduler and the workers of the recipe, runs a study on them with ``--scheduler``,
 and checks that every socket any of those processes listens on is on 127.0.0.1, and that the
@@ -31,7 +31,7 @@ def _free_port() -> int:
 
 
 def _recipe() -> list[str]:
-    text = (REPO_ROOT / "README.md").read_text()
+    text = (REPO_ROOT / "docs" / "studies.md").read_text()
     block = next(b for b in re.findall(r"```bash\n(.*?)```", text, re.S) if "dask scheduler" in b)
     return [ln for ln in block.splitlines() if ln.strip()]
 

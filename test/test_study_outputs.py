@@ -63,7 +63,7 @@ def test_readme_one_liner_loads_a_grid_study_as_a_cube(tmp_path):
     from coop_dynamics.cli.study import run_study
 
     run_study(spec(), tmp_path, workers=0, progress=False, figures=False, fmt="parquet")
-    text = (REPO_ROOT / "README.md").read_text()
+    text = (REPO_ROOT / "docs" / "studies.md").read_text()
     line = next(ln for ln in re.findall(r"```py\n(.*?)```", text, re.S) if "read_parquet" in ln)
     scope: dict = {}
     exec(line.replace("DIR/", f"{tmp_path}/"), scope)

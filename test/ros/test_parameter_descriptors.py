@@ -185,7 +185,7 @@ def test_an_out_of_range_value_at_start_up_is_one_error_line_and_a_non_zero_exit
 
 def test_config_files_and_readme_rows_name_every_parameter_at_its_default():
     """config/plant_node.yaml and config/reference_node.yaml hold every table entry at its default
-    (id_node's file: test/test_control_logic.py); every parameter is in its node's README row."""
+    (id_node's file: test/test_control_logic.py); every parameter is in its node's row of docs/ros_interface.md."""
     import re
 
     import yaml
@@ -197,12 +197,12 @@ def test_config_files_and_readme_rows_name_every_parameter_at_its_default():
                            ('reference_node', DEFAULTS)):
         values = yaml.safe_load((root / 'config' / f'{node}.yaml').read_text())[node]['ros__parameters']
         assert values == defaults, node
-    readme = (root / 'README.md').read_text().splitlines()
+    readme = (root / 'docs' / 'ros_interface.md').read_text().splitlines()
     for node in ('id_node', 'plant_node', 'reference_node', 'recorder_node'):
         row = next(line for line in readme if line.startswith(f'| `{node}` |'))
         names = list(_table(node)) + (['config'] if node == 'id_node' else [])
         missing = [name for name in names if not re.search(rf'`{name}`', row)]
-        assert not missing, f"README's {node} row lacks {missing}"
+        assert not missing, f"docs/ros_interface.md's {node} row lacks {missing}"
 
 
 def test_the_ranges_check_what_rclpy_checks(ros_node):
