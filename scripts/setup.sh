@@ -13,7 +13,7 @@
 #      bags/, coop_dynamics_interfaces/) changed (hash in build/)
 #   4. pip install -e . into the venv, so .venv/bin/coop-dynamics runs the source tree (this
 #      also compiles the optional C kernel in place); skipped while setup.py/setup.cfg/
-#      package.xml/coop_dynamics/*.c are unchanged and the compiled kernel is there
+#      package.xml and the kernel's C sources (dynamics/*.c, *.h, csrc/) are unchanged and the compiled kernel is there
 #
 # Idempotent, safe to run again (and concurrently: a lock serialises runs). Afterwards:
 #   source scripts/env.sh
@@ -154,7 +154,8 @@ fi
 # --- 4. the package itself in the venv ----------------------------------------------------
 # (the editable install also compiles the C kernel in place, coop_dynamics/dynamics/_chain_kernel*.so,
 # so a changed C source redoes it)
-editable_hash="$( { echo "$req_hash"; cat setup.py setup.cfg package.xml coop_dynamics/dynamics/*.c; } | sha)"
+editable_hash="$( { echo "$req_hash"; cat setup.py setup.cfg package.xml coop_dynamics/dynamics/*.c \
+                       coop_dynamics/dynamics/*.h coop_dynamics/dynamics/csrc/*.[ch] 2>/dev/null; } | sha)"
 editable_stamp="$VENV/.coop_editable.sha256"
 kernel_ok=1
 if command -v "${CC:-gcc}" >/dev/null 2>&1 && ! ls coop_dynamics/dynamics/_chain_kernel*.so >/dev/null 2>&1; then

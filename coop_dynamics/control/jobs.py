@@ -17,7 +17,7 @@ import signal
 import threading
 from concurrent.futures import Future, ProcessPoolExecutor, ThreadPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
-from typing import Any, Callable
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
@@ -38,15 +38,17 @@ def ik_job(system: System, path: ObjectPath, q_start: np.ndarray, max_condition:
     return closed_chain_ik(system, path, q_start, max_condition=max_condition)
 
 
-def warm_job() -> str:
-    """Import what the reference and capacity jobs use (the worker's first real job then pays nothing for it)."""
-    import coop_dynamics.dynamics.inverse_kinematics  # noqa: F401
-    import coop_dynamics.load.capacity  # noqa: F401
-    import coop_dynamics.load.time_optimal  # noqa: F401
-    try:  # the node's reference parsing (ROS message packages: present in a node's worker)
-        import msg_adapters.reference_cdr  # noqa: F401
-    except ImportError:  # pragma: no cover - a worker without the ROS packages
-        pass
+#: what a worker imports before its first job (the node adds its own job modules: :class:`JobRunner`'s ``warm``)
+WARM_MODULES = ('coop_dynamics.dynamics.inverse_kinematics', 'coop_dynamics.load.capacity',
+                'coop_dynamics.load.report', 'coop_dynamics.load.time_optimal')
+
+
+def warm_job(*modules: str) -> str:
+    """Import ``modules`` (default :data:`WARM_MODULES`): the worker's first real job then pays nothing for them."""
+    import importlib
+
+    for name in modules or WARM_MODULES:
+        importlib.import_module(name)
     return 'warm'
 
 
@@ -75,16 +77,18 @@ def _worker_init() -> None:
 class JobRunner:
     """Runs jobs one at a time, in the worker process (or, if it fails, in a thread here)."""
 
-    def __init__(self, on_fallback: Callable[[str], None] | None = None, warm: bool = True) -> None:
+    def __init__(self, on_fallback: Callable[[str], None] | None = None, warm: bool | Sequence[str] = True) -> None:
         """``warm``: start the worker process now, with the imports of its jobs (a spawned interpreter takes
-        1-3 s to import numpy, scipy and the package), so the first reference is not kept waiting for it."""
+        1-3 s to import numpy, scipy and the package), so the first reference is not kept waiting for it;
+        True imports :data:`WARM_MODULES`, a sequence of module names those too (e.g. the node's job module)."""
         self._pool: ProcessPoolExecutor | None = None
         self._thread = ThreadPoolExecutor(max_workers=1, thread_name_prefix='coop_jobs')
         self._lock = threading.Lock()
         self._on_fallback = on_fallback
         self.in_process = False
         self.closed = False
-        self.warmed: Future | None = self.submit('warm') if warm else None
+        extra = tuple(warm) if not isinstance(warm, bool) else ()
+        self.warmed: Future | None = self.submit('warm', *WARM_MODULES, *extra) if warm else None
 
     def submit(self, name: str | Callable[..., Any], *args: Any) -> Future:
         """Start a job; the future's result is the job's, or :class:`JobError`."""
