@@ -62,7 +62,8 @@ CHAIN_KERNEL = Extension(
     'coop_dynamics.dynamics._chain_kernel',
     sources=[KERNEL_DIR + '/_chain_kernel.c']
     + sorted(_relative(f) for f in glob(os.path.join(HERE, KERNEL_DIR, 'csrc', '*.c'))),
-    depends=sorted(_relative(f) for f in glob(os.path.join(HERE, KERNEL_DIR, 'csrc', '*.h'))),
+    depends=sorted(_relative(f) for f in glob(os.path.join(HERE, KERNEL_DIR, 'csrc', '*.h')))
+    + [KERNEL_DIR + '/_chain_kernel_glue.h'],
     # -fvisibility=hidden: the families' functions are shared between the kernel's files only (the module
     # exports PyInit__chain_kernel alone, so no other library's symbols can interpose on them);
     # -Wno-maybe-uninitialized: every size is checked against the constants before use
