@@ -35,3 +35,6 @@ def control_layout(consts: np.ndarray, method: int, /) -> dict[str, tuple[int, i
 def closed_chain_ik(consts: np.ndarray, t: np.ndarray, pos: np.ndarray, rot: np.ndarray, vel: np.ndarray, acc: np.ndarray,
                     q_start: np.ndarray, settings: np.ndarray, q_out: np.ndarray, dq_out: np.ndarray,
                     ddq_out: np.ndarray, info: np.ndarray, /) -> int: ...
+def reach_pass(envelope: np.ndarray, x_max: np.ndarray, x_bar: np.ndarray, fixed: np.ndarray, delta: np.ndarray,
+               hint: np.ndarray, settings: np.ndarray, act_up: np.ndarray, act_down: np.ndarray, x_out: np.ndarray,
+               sets_out: np.ndarray, info: np.ndarray, /) -> None: ...

@@ -9,7 +9,9 @@ closed-chain forward dynamics and RK4 step (:mod:`~coop_dynamics.dynamics.closed
 and id_node's control step (:mod:`~coop_dynamics.control.controller`), for every system the config
 language describes: planar systems are the special case of task rows (x, y, theta_z).
 ``test/test_kernel.py`` holds it equal to the numpy reference (1e-12) on planar, spatial,
-three-arm and URDF systems.
+three-arm and URDF systems. It also runs one linearisation pass of the time-optimal timing of a
+path (TOPP-RA, :func:`coop_dynamics.load.reachability.compiled_pass`; no system model: plain arrays),
+equal to its numpy twin (``test/test_reachability_kernel.py``).
 
 Model and data are split as in Pinocchio:
 

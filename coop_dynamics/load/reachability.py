@@ -28,12 +28,20 @@ Per interval the rows are linear in (x_j, x_j+1): ``A x + B x' <= C``. The backw
 the controllable sets K_j = [lo_j, hi_j] (from K_j+1, eliminating x' from the rows: each row
 with B != 0 is a line x' <= or >= alpha + beta x); the forward pass takes the largest x_j+1 in
 K_j+1 reachable from x_j (the greedy choice, time-optimal: Pham & Pham, Theorem 2).
+
+One linearisation pass (the rows, the lines, the passes) runs in the compiled kernel when it is
+there (:func:`compiled_pass`, ``csrc/reachability.c``: the same arithmetic in the same order;
+``test/test_reachability_kernel.py`` holds them to 1e-12, and they agree to the bit), else in numpy
+(:func:`numpy_pass`, the reference: :func:`point_rows`, :func:`stage_lines`, :func:`reach`);
+:func:`coop_dynamics.dynamics.kernel.available` decides (``COOP_DYNAMICS_PURE_PYTHON=1``: numpy).
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 import numpy as np
+
+from coop_dynamics.dynamics import kernel
 
 #: chord node above the linearisation point, as a factor of it (the growing side's rows)
 CHORD_RATIO = 1.02
@@ -44,6 +52,16 @@ INITIAL_FRACTIONS = (0.1, 1e-3, 1e-6)
 FLAT = 1e-12
 #: largest x taken when nothing bounds it (no speed limit, no row)
 X_CAP = 1e12
+#: the tangent's point is at least this fraction of the speed bound (sqrt(0) has no tangent)
+TANGENT_FLOOR = 1e-12
+#: a controllable set emptier than this (relative) is the rounding of a profile on its boundary: a point
+EMPTY_TOLERANCE = 1e-12
+#: the forward pass takes the upper end where the reachable range is inverted by more than this (relative)
+FORWARD_TOLERANCE = 1e-9
+#: a line the profile breaks by more than this (relative) joins the active set
+ROW_TOLERANCE = 1e-12
+#: rounds of growing the active set per pass, at most
+ACTIVE_ROUNDS = 50
 
 
 @dataclass
@@ -79,7 +97,7 @@ def point_rows(env: Envelope, x_bar: np.ndarray, fixed: np.ndarray) -> tuple[np.
     xb = np.clip(np.asarray(x_bar, dtype=float)[:, None], 0.0, xm)
     fx = np.asarray(fixed, dtype=bool)[:, None]
     # shrinking side: sig (a u + b x + c) + w sqrt(x) <= limit, sqrt(x) <= x / (2 sqrt(xt)) + sqrt(xt) / 2
-    xt = np.maximum(xb, 1e-12 * xm + 1e-300)
+    xt = np.maximum(xb, TANGENT_FLOOR * xm + 1e-300)
     rt = np.sqrt(xt)
     slope_t = np.where(fx, 0.0, 0.5 / rt)
     icpt_t = np.where(fx, np.sqrt(xb), 0.5 * rt)
@@ -199,7 +217,7 @@ def backward(up, dn, x_lo: list, x_hi: list, end: tuple[float, float],
         if j == 0:
             low, h = max(low, start[0]), min(h, start[1])
         if not low <= h:
-            if not low - h <= 1e-12 * (1.0 + abs(h)):  # (rounding of a profile on its boundary: a point)
+            if not low - h <= EMPTY_TOLERANCE * (1.0 + abs(h)):  # (rounding of a profile on its boundary: a point)
                 return lo, hi, j
             low = h
         lo[j], hi[j] = low, h
@@ -220,7 +238,7 @@ def forward(up, dn, lo: list, hi: list) -> list[float]:
             v = a + b * xj
             if v > bottom:
                 bottom = v
-        if top < bottom and top < bottom - 1e-9 * (1.0 + abs(bottom)):
+        if top < bottom and top < bottom - FORWARD_TOLERANCE * (1.0 + abs(bottom)):
             xj = top
         else:
             xj = top if top > bottom else bottom
@@ -229,14 +247,15 @@ def forward(up, dn, lo: list, hi: list) -> list[float]:
 
 
 def reach(lines: StageLines, end: tuple[float, float], start: tuple[float, float],
-          hint: np.ndarray | None = None, active=None) -> tuple[np.ndarray | None, int, tuple]:
+          hint: np.ndarray | None = None, active=None) -> tuple[np.ndarray | None, int, tuple, tuple]:
     """Backward and forward passes on an active set of lines, grown until the profile meets every row.
 
     The passes loop over intervals in Python on the few lines that matter (those on the envelopes
     at x = 0, at the largest x and at ``hint``, then every line the profile breaks): a relaxation,
     so an empty set is empty for all the rows too, and a relaxed optimum that meets every row is
     the optimum. ``active``: the masks of a previous call on the same rows' layout (a warm start).
-    Returns (x ``(P,)`` or None, the interval where a set is empty or -1, the active masks).
+    Returns (x ``(P,)`` or None, the interval where a set is empty or -1, the active masks, the
+    controllable sets (lo, hi) ``(P,)`` each: those from the failed interval down left at 0).
     """
     up_a, up_b, lo_a, lo_b = lines.up_a, lines.up_b, lines.lo_a, lines.lo_b
     act_u, act_l = (np.zeros(up_a.shape, dtype=bool), np.zeros(lo_a.shape, dtype=bool)) if active is None \
@@ -252,21 +271,69 @@ def reach(lines: StageLines, end: tuple[float, float], start: tuple[float, float
     act_u &= np.isfinite(up_a)
     act_l &= np.isfinite(lo_a)
     x_lo, x_hi = lines.x_lo.tolist(), lines.x_hi.tolist()
-    for _ in range(50):
+    for _ in range(ACTIVE_ROUNDS):
         up, dn = _active_lists(up_a, up_b, act_u), _active_lists(lo_a, lo_b, act_l)
         lo, hi, failed = backward(up, dn, x_lo, x_hi, end, start)
         if failed >= 0:
-            return None, failed, (act_u, act_l)
+            return None, failed, (act_u, act_l), (np.array(lo), np.array(hi))
         x = np.maximum(np.array(forward(up, dn, lo, hi)), 0.0)
         x0, x1 = x[:-1, None], x[1:, None]
-        tol = 1e-12 * (1.0 + x1)
+        tol = ROW_TOLERANCE * (1.0 + x1)
         bad_u = (up_a + up_b * x0 < x1 - tol) & ~act_u
         bad_l = (lo_a + lo_b * x0 > x1 + tol) & ~act_l
         if not (bad_u.any() or bad_l.any()):
-            return x, -1, (act_u, act_l)
+            return x, -1, (act_u, act_l), (np.array(lo), np.array(hi))
         act_u |= bad_u
         act_l |= bad_l
-    return x, -1, (act_u, act_l)
+    return x, -1, (act_u, act_l), (np.array(lo), np.array(hi))
+
+
+def numpy_pass(env: Envelope, x_bar: np.ndarray, fixed: np.ndarray, delta: np.ndarray, end: tuple[float, float],
+               start: tuple[float, float], hint: np.ndarray | None = None,
+               active=None) -> tuple[np.ndarray | None, int, tuple, tuple]:
+    """One linearisation pass in numpy (the reference): :func:`reach` on the :func:`stage_lines` of the
+    :func:`point_rows` at ``x_bar``. ``end``/``start``: K_N and the range of x_0; returns as :func:`reach`."""
+    p, q, r = point_rows(env, x_bar, fixed)
+    return reach(stage_lines(p, q, r, delta, np.minimum(env.x_max, X_CAP)), end, start, hint, active)
+
+
+def _kernel_settings(end: tuple[float, float], start: tuple[float, float]) -> np.ndarray:
+    """reach_pass's settings buffer (``REACH_*`` in ``csrc/kernel.h``): the ends, then this module's constants."""
+    k = kernel.KERNEL_CONSTANTS
+    out = np.empty(k["REACH_SETTINGS"])
+    out[k["REACH_END"]:k["REACH_END"] + 2] = end
+    out[k["REACH_START"]:k["REACH_START"] + 2] = start
+    for name, value in (("CHORD_RATIO", CHORD_RATIO), ("FLAT", FLAT), ("X_CAP", X_CAP), ("TANGENT_FLOOR", TANGENT_FLOOR),
+                        ("EMPTY_TOLERANCE", EMPTY_TOLERANCE), ("FORWARD_TOLERANCE", FORWARD_TOLERANCE),
+                        ("ROW_TOLERANCE", ROW_TOLERANCE), ("MAX_ROUNDS", ACTIVE_ROUNDS)):
+        out[k["REACH_" + name]] = value
+    return out
+
+
+_NO_HINT = np.zeros(0)
+
+
+def compiled_pass(env: Envelope, x_bar: np.ndarray, fixed: np.ndarray, delta: np.ndarray, end: tuple[float, float],
+                  start: tuple[float, float], hint: np.ndarray | None = None,
+                  active=None) -> tuple[np.ndarray | None, int, tuple, tuple]:
+    """:func:`numpy_pass` in the compiled kernel (``csrc/reachability.c``, Pham & Pham 2018's passes over the
+    intervals in C, the GIL released from 16 intervals): the same rows, lines, probes, active sets and passes
+    in the same order, so the same x. The active masks are float64 0/1 ``(S, 8 n)`` (numpy_pass's are bool).
+
+    Raises:
+        MemoryError: the pass's tables (~17 bytes per line and interval) could not be allocated.
+    """
+    f64 = np.ascontiguousarray
+    n_pts, n = env.a.shape
+    packed = np.stack([f64(v, dtype=float) for v in (env.a, env.b, env.c, env.limit, env.kappa)])
+    lines = (n_pts - 1, 8 * n)
+    act_u, act_l = (np.zeros(lines), np.zeros(lines)) if active is None else (active[0].copy(), active[1].copy())
+    x, sets, info = np.empty(n_pts), np.empty(2 * n_pts), np.empty(kernel.KERNEL_CONSTANTS["REACH_INFO"])
+    kernel._ck.reach_pass(packed, f64(env.x_max, dtype=float), f64(x_bar, dtype=float), f64(fixed, dtype=float),
+                          f64(delta, dtype=float), _NO_HINT if hint is None else f64(hint, dtype=float),
+                          _kernel_settings(end, start), act_u, act_l, x, sets, info)
+    failed = int(info[kernel.KERNEL_CONSTANTS["REACH_FAILED"]])
+    return (None if failed >= 0 else x), failed, (act_u, act_l), (sets[:n_pts], sets[n_pts:])
 
 
 def points(env: Envelope, sl: slice) -> Envelope:
@@ -341,10 +408,10 @@ def _solve_from(s, env, start, end, tolerance, max_iterations, x_bar) -> Profile
     last_change = float("inf")
     k_end = (end, end) if end is not None else (0.0, float(xm[-1]))
     k_start = (start, start) if start is not None else (0.0, float(xm[0]))
+    one_pass = compiled_pass if kernel.available() else numpy_pass
     for it in range(1, max_iterations + 1):
-        p, q, r = point_rows(env, x_bar, fixed)
-        lines = stage_lines(p, q, r, delta, xm)
-        x, failed, active = reach(lines, k_end, k_start, None if best is None else best.x, active)
+        x, failed, active, _ = one_pass(env, x_bar, fixed, delta, k_end, k_start, None if best is None else best.x,
+                                        active)
         if x is None:
             if best is not None:
                 return best

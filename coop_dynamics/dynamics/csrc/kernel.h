@@ -4,8 +4,9 @@
  *
  * The same equations as the numpy reference (coop_dynamics/dynamics/gibbs_appell.py,
  * model/kinematics.py, dynamics/object_dynamics.py, dynamics/closed_chain.py, load/distribution.py,
- * load/bounded.py, load/capacity.py, control/controller.py, dynamics/trajectory.py), written out over
- * C arrays for one sample at a time; the batch entry points loop over samples here, not in Python.
+ * load/bounded.py, load/capacity.py, control/controller.py, dynamics/trajectory.py, load/reachability.py),
+ * written out over C arrays for one sample at a time; the batch entry points loop over samples here, not in
+ * Python.
  * One family per file (this header is what they share):
  *
  *   linalg.c        small dense algebra: Cholesky, LU, the one-sided Jacobi SVD's condition number,
@@ -26,6 +27,9 @@
  *   capacity.c      the closed-form DLCC (eq. 36)
  *   control.c       id_node's computed-torque control step
  *   ik.c            the closed-chain inverse kinematics of an object path (eqs. 13-16)
+ *   reachability.c  one linearisation pass of the time-optimal timing of a path (TOPP-RA, Pham & Pham 2018):
+ *                   the envelope's linear rows, the intervals' lines, the backward pass of controllable sets
+ *                   and the greedy forward pass on an active set of lines (no Model: plain arrays)
  *   ../_chain_kernel.c  the Python glue (argument checks once at the entry, then the calls above)
  *
  * Model/data split (as Pinocchio's): the constants of a system are one read-only flat buffer
@@ -40,7 +44,8 @@
  * the deepest call stays under 250 KB, well inside a thread's default 8 MB stack. These grow with
  * MAXN^2 MAXR^2 (Shared's G and H): raise the limits with that in mind.
  * Matrices are row-major. No numpy headers: every array is a C-contiguous float64 buffer.
- * test/test_kernel.py holds every output equal to the numpy reference (1e-12).
+ * test/test_kernel.py holds every output equal to the numpy reference (1e-12); test/test_reachability_kernel.py
+ * reachability.c's.
  */
 #ifndef COOP_KERNEL_H
 #define COOP_KERNEL_H
@@ -85,6 +90,17 @@ enum { CAPACITY_OUT = 8 };
 /* ik's settings and info */
 enum { IK_TOLERANCE = 0, IK_MAX_ITERATIONS = 1, IK_DAMPING = 2, IK_MAX_COND = 3, IK_SETTINGS = 4 };
 enum { IK_STATUS = 0, IK_SAMPLE = 1, IK_ARM = 2, IK_VALUE = 3, IK_ITERATIONS = 4, IK_INFO = 5 };
+/* reach_pass's settings: [K_S (lo, hi), the x_0 allowed (lo, hi), then load/reachability.py's constants: CHORD_RATIO,
+ * FLAT, X_CAP, TANGENT_FLOOR, EMPTY_TOLERANCE, FORWARD_TOLERANCE, ROW_TOLERANCE, ACTIVE_ROUNDS]; its info:
+ * [interval of an empty controllable set (-1: none), rounds of the active set, 1 when the profile met every line];
+ * its envelope: REACH_BLOCKS blocks of P x n (a, b, c, limit, kappa) */
+enum {
+    REACH_END = 0, REACH_START = 2, REACH_CHORD_RATIO = 4, REACH_FLAT = 5, REACH_X_CAP = 6, REACH_TANGENT_FLOOR = 7,
+    REACH_EMPTY_TOLERANCE = 8, REACH_FORWARD_TOLERANCE = 9, REACH_ROW_TOLERANCE = 10, REACH_MAX_ROUNDS = 11,
+    REACH_SETTINGS = 12
+};
+enum { REACH_FAILED = 0, REACH_ROUNDS = 1, REACH_MET = 2, REACH_INFO = 3 };
+enum { REACH_BLOCKS = 5 };
 
 /* ------------------------------------------------------------------ codes */
 enum Status {
@@ -262,5 +278,10 @@ int control_step(const Model *k, const double *obj, const double *q, const doubl
 int closed_chain_ik(const Model *k, Index T, const double *t, const double *pos, const double *rot,
                     const double *vel, const double *acc, const double *q_start, const double *settings,
                     double *q, double *dq, double *ddq, double *info);
+
+/* reachability.c */
+int reach_pass(Index P, int n, const double *env, const double *x_max, const double *x_bar, const double *fixed,
+               const double *delta, const double *hint, const double *settings, double *act_up, double *act_down,
+               double *x, double *sets, double *info);
 
 #endif
