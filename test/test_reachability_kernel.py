@@ -33,21 +33,22 @@ def _close(a, b):
 
 
 def _both(env, x_bar, fixed, delta, end, start, hint=None, warm=None):
-    """(numpy's, compiled's) pass; ``warm``: their previous results (each its own active masks)."""
+    """(numpy's, compiled's) pass; ``warm``: their previous results (each its own active lines; the compiled
+    pass updates its table in place)."""
     ref = ra.numpy_pass(env, x_bar, fixed, delta, end, start, hint, None if warm is None else warm[0][2])
     out = ra.compiled_pass(env, x_bar, fixed, delta, end, start, hint, None if warm is None else warm[1][2])
     return ref, out
 
 
 def _assert_same(ref, out):
-    (x_r, f_r, (u_r, l_r), (lo_r, hi_r)), (x_c, f_c, (u_c, l_c), (lo_c, hi_c)) = ref, out
+    (x_r, f_r, (u_r, l_r), (lo_r, hi_r)), (x_c, f_c, act, (lo_c, hi_c)) = ref, out
     assert f_r == f_c, (f_r, f_c)
     assert (x_r is None) == (x_c is None)
     if x_r is not None:
         assert _close(x_r, x_c), np.max(np.abs(x_r - x_c))
     keep = slice(f_r + 1, None)  # the sets the backward pass reached
     assert _close(lo_r[keep], lo_c[keep]) and _close(hi_r[keep], hi_c[keep])
-    assert np.array_equal(u_r, u_c != 0) and np.array_equal(l_r, l_c != 0)
+    assert np.array_equal(u_r, act == 1) and np.array_equal(l_r, act == -1) and np.all((act == 1) | (act == -1) | (act == 0))
 
 
 _PATHS: dict = {}
@@ -196,6 +197,25 @@ def _probed(lines, hint):
     return act_u & np.isfinite(up_a), act_l & np.isfinite(lo_a)
 
 
+def test_a_solve_beyond_the_stack_scratch(monkeypatch):
+    """Two Pandas on 400 intervals: 44 800 lines, ~940 KB of tables a pass (above REACH_STACK_BYTES: malloc'd)."""
+    from test_time_optimal import _move
+
+    system, path, mass = _move("two_pandas")
+    s = np.linspace(0.0, 1.0, 401)
+    sm = system.with_object(system.obj.with_mass(mass, system.payload))
+    q, d1, d2 = path(s)
+    env = envelope_on_path(sm, *torque_coefficients(sm, q, d1, d2, "zero_internal"), d1, True,
+                           dq_bound=rate_bound(path, s))
+    assert 21 * 400 * 8 * system.dof > 256 * 1024
+    monkeypatch.setenv("COOP_DYNAMICS_PURE_PYTHON", "1")
+    ref = ra.solve(s, env, 0.0, 0.0)
+    monkeypatch.setenv("COOP_DYNAMICS_PURE_PYTHON", "0")
+    out = ra.solve(s, env, 0.0, 0.0)
+    assert ref.feasible and out.feasible and ref.iterations == out.iterations
+    assert _close(ref.x, out.x)
+
+
 def test_an_empty_controllable_set_is_found_at_the_same_interval():
     rng = np.random.default_rng(7)
     env = _random_envelope(rng, 12, 3)
@@ -234,11 +254,11 @@ def test_reach_pass_checks_its_arguments():
     p, n = 5, 2
     good = dict(envelope=np.zeros(k["REACH_BLOCKS"] * p * n), x_max=np.ones(p), x_bar=np.zeros(p), fixed=np.zeros(p),
                 delta=np.full(p - 1, 0.25), hint=np.zeros(0), settings=ra._kernel_settings((0, 0), (0, 0)),
-                act_up=np.zeros((p - 1) * 8 * n), act_down=np.zeros((p - 1) * 8 * n), x_out=np.empty(p),
-                sets_out=np.empty(2 * p), info=np.empty(k["REACH_INFO"]))
+                active=np.zeros((p - 1) * 8 * n), x_out=np.empty(p), sets_out=np.empty(2 * p),
+                info=np.empty(k["REACH_INFO"]))
     ck.reach_pass(*good.values())
     for name, bad in (("envelope", np.zeros(7)), ("delta", np.zeros(p)), ("hint", np.zeros(3)),
-                      ("act_up", np.zeros(4)), ("settings", np.zeros(3)), ("x_max", np.ones(1))):
+                      ("active", np.zeros(4)), ("settings", np.zeros(3)), ("x_max", np.ones(1))):
         with pytest.raises(ValueError):
             ck.reach_pass(*{**good, name: bad}.values())
     with pytest.raises(TypeError):

@@ -461,17 +461,17 @@ done:
 }
 
 /* reach_pass(envelope (REACH_BLOCKS P n), x_max, x_bar, fixed (P each), delta (P - 1), hint (P; empty: none),
- *            settings (REACH_SETTINGS), act_up, act_down (P - 1 by 8 n each, 0/1, updated), x_out (P), sets_out
- *            (2 P: lo, hi), info (REACH_INFO)): one linearisation pass of TOPP-RA, csrc/reachability.c */
+ *            settings (REACH_SETTINGS), active (P - 1 by 8 n: 1 / -1 / 0, updated), x_out (P), sets_out (2 P: lo,
+ *            hi), info (REACH_INFO)): one linearisation pass of TOPP-RA, csrc/reachability.c */
 static PyObject *py_reach_pass(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
     (void)self;
-    Buf b[12];
+    Buf b[11];
     memset(b, 0, sizeof b);
     PyObject *result = NULL;
-    if (nargs != 12) {
+    if (nargs != 11) {
         PyErr_SetString(PyExc_TypeError, "expected reach_pass(envelope, x_max, x_bar, fixed, delta, hint, settings, "
-                        "act_up, act_down, x_out, sets_out, info)");
+                        "active, x_out, sets_out, info)");
         return NULL;
     }
     if (get_buffer(args[0], &b[0], -1, 0, "envelope") < 0 || get_buffer(args[1], &b[1], -1, 0, "x_max") < 0) goto done;
@@ -484,9 +484,8 @@ static PyObject *py_reach_pass(PyObject *self, PyObject *const *args, Py_ssize_t
         if (get_buffer(args[2], &b[2], P, 0, "x_bar") < 0 || get_buffer(args[3], &b[3], P, 0, "fixed") < 0
             || get_buffer(args[4], &b[4], S, 0, "delta") < 0 || get_buffer(args[5], &b[5], -1, 0, "hint") < 0
             || get_buffer(args[6], &b[6], REACH_SETTINGS, 0, "settings") < 0
-            || get_buffer(args[7], &b[7], S * 8 * n, 1, "act_up") < 0
-            || get_buffer(args[8], &b[8], S * 8 * n, 1, "act_down") < 0 || get_buffer(args[9], &b[9], P, 1, "x_out") < 0
-            || get_buffer(args[10], &b[10], 2 * P, 1, "sets_out") < 0 || get_buffer(args[11], &b[11], REACH_INFO, 1, "info") < 0)
+            || get_buffer(args[7], &b[7], S * 8 * n, 1, "active") < 0 || get_buffer(args[8], &b[8], P, 1, "x_out") < 0
+            || get_buffer(args[9], &b[9], 2 * P, 1, "sets_out") < 0 || get_buffer(args[10], &b[10], REACH_INFO, 1, "info") < 0)
             goto done;
         if (nvalues(&b[5]) != 0 && nvalues(&b[5]) != P) {
             PyErr_SetString(PyExc_ValueError, "hint: expected 0 or P values");
@@ -496,14 +495,14 @@ static PyObject *py_reach_pass(PyObject *self, PyObject *const *args, Py_ssize_t
         PyThreadState *save = S >= RELEASE_GIL_FROM ? PyEval_SaveThread() : NULL;
         rc = reach_pass(P, (int)n, b[0].view.buf, b[1].view.buf, b[2].view.buf, b[3].view.buf, b[4].view.buf,
                         nvalues(&b[5]) ? b[5].view.buf : NULL, b[6].view.buf, b[7].view.buf, b[8].view.buf,
-                        b[9].view.buf, b[10].view.buf, b[11].view.buf);
+                        b[9].view.buf, b[10].view.buf);
         if (save) PyEval_RestoreThread(save);
         if (rc) { status_error(rc); goto done; }
         result = Py_None;
         Py_INCREF(result);
     }
 done:
-    release(b, 12);
+    release(b, 11);
     return result;
 }
 
@@ -656,8 +655,8 @@ static PyMethodDef methods[] = {
     METHOD(condition_number, "condition_number(matrix, rows, cols) -> 2-norm condition number"),
     METHOD(closed_chain_ik, "closed_chain_ik(consts, t, pos, rot, vel, acc, q_start, settings, q_out, dq_out, ddq_out, "
                             "info) -> status: the joint motion of an object path, loop closed"),
-    METHOD(reach_pass, "reach_pass(envelope, x_max, x_bar, fixed, delta, hint, settings, act_up, act_down, x_out, "
-                       "sets_out, info): one linearisation pass of the time-optimal timing of a path (TOPP-RA)"),
+    METHOD(reach_pass, "reach_pass(envelope, x_max, x_bar, fixed, delta, hint, settings, active, x_out, sets_out, "
+                       "info): one linearisation pass of the time-optimal timing of a path (TOPP-RA)"),
     METHOD(constants, "constants() -> {name: value}: limits, offsets of the packed constants and small buffers, codes"),
     METHOD(id_layout, "id_layout(consts, method) -> {field: (offset, length)} of one sample's inverse dynamics"),
     METHOD(control_layout, "control_layout(consts, method) -> {field: (offset, length)} of control_step's output"),

@@ -38,6 +38,7 @@ there (:func:`compiled_pass`, ``csrc/reachability.c``: the same arithmetic in th
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -315,25 +316,28 @@ _NO_HINT = np.zeros(0)
 
 def compiled_pass(env: Envelope, x_bar: np.ndarray, fixed: np.ndarray, delta: np.ndarray, end: tuple[float, float],
                   start: tuple[float, float], hint: np.ndarray | None = None,
-                  active=None) -> tuple[np.ndarray | None, int, tuple, tuple]:
+                  active=None) -> tuple[np.ndarray | None, int, np.ndarray, tuple]:
     """:func:`numpy_pass` in the compiled kernel (``csrc/reachability.c``, Pham & Pham 2018's passes over the
     intervals in C, the GIL released from 16 intervals): the same rows, lines, probes, active sets and passes
-    in the same order, so the same x. The active masks are float64 0/1 ``(S, 8 n)`` (numpy_pass's are bool).
+    in the same order, so the same x and sets. The active lines are one float64 ``(S, 8 n)`` table of sides
+    (1: upper, -1: lower, 0: not; numpy_pass's two masks in one), ``active`` updated in place and returned
+    (None: a fresh one), so a solve's passes share one table.
 
     Raises:
-        MemoryError: the pass's tables (~17 bytes per line and interval) could not be allocated.
+        MemoryError: the pass's tables (~21 bytes per line and interval; up to 256 KB on the stack) could not
+            be allocated.
     """
     f64 = np.ascontiguousarray
     n_pts, n = env.a.shape
     packed = np.stack([f64(v, dtype=float) for v in (env.a, env.b, env.c, env.limit, env.kappa)])
-    lines = (n_pts - 1, 8 * n)
-    act_u, act_l = (np.zeros(lines), np.zeros(lines)) if active is None else (active[0].copy(), active[1].copy())
+    if active is None:
+        active = np.zeros((n_pts - 1, 8 * n))
     x, sets, info = np.empty(n_pts), np.empty(2 * n_pts), np.empty(kernel.KERNEL_CONSTANTS["REACH_INFO"])
     kernel._ck.reach_pass(packed, f64(env.x_max, dtype=float), f64(x_bar, dtype=float), f64(fixed, dtype=float),
                           f64(delta, dtype=float), _NO_HINT if hint is None else f64(hint, dtype=float),
-                          _kernel_settings(end, start), act_u, act_l, x, sets, info)
+                          _kernel_settings(end, start), active, x, sets, info)
     failed = int(info[kernel.KERNEL_CONSTANTS["REACH_FAILED"]])
-    return (None if failed >= 0 else x), failed, (act_u, act_l), (sets[:n_pts], sets[n_pts:])
+    return (None if failed >= 0 else x), failed, active, (sets[:n_pts], sets[n_pts:])
 
 
 def points(env: Envelope, sl: slice) -> Envelope:
@@ -404,7 +408,7 @@ def _solve_from(s, env, start, end, tolerance, max_iterations, x_bar) -> Profile
         fixed[-1], x_bar[-1] = True, end
     speed_term = bool(np.any(env.kappa != 0))
     best: Profile | None = None
-    active = None
+    active: Any = None  # (numpy_pass's two masks or compiled_pass's table of sides: each pass's own kind)
     last_change = float("inf")
     k_end = (end, end) if end is not None else (0.0, float(xm[-1]))
     k_start = (start, start) if start is not None else (0.0, float(xm[0]))

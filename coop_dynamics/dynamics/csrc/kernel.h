@@ -41,7 +41,8 @@
  * Stack use with MAXN 16 and MAXR 8 (sizeof on x86-64; frames from gcc -fstack-usage at -O3): an Arm is
  * 7.6 KB, a Chain 73 KB, Shared 56 KB; the largest frames are control_step and inverse_dynamics
  * (133 KB each), project_position (100 KB) and rk4_step (84 KB); with distribute and the QP below them
- * the deepest call stays under 250 KB, well inside a thread's default 8 MB stack. These grow with
+ * the deepest call stays under 250 KB, well inside a thread's default 8 MB stack; reach_pass (no Model) takes
+ * up to REACH_STACK_BYTES (256 KB) for its tables, more from malloc. These grow with
  * MAXN^2 MAXR^2 (Shared's G and H): raise the limits with that in mind.
  * Matrices are row-major. No numpy headers: every array is a C-contiguous float64 buffer.
  * test/test_kernel.py holds every output equal to the numpy reference (1e-12); test/test_reachability_kernel.py
@@ -101,6 +102,7 @@ enum {
 };
 enum { REACH_FAILED = 0, REACH_ROUNDS = 1, REACH_MET = 2, REACH_INFO = 3 };
 enum { REACH_BLOCKS = 5 };
+#define REACH_STACK_BYTES (256 * 1024)  /* reach_pass's scratch on the stack up to this, malloc'd above */
 
 /* ------------------------------------------------------------------ codes */
 enum Status {
@@ -281,7 +283,7 @@ int closed_chain_ik(const Model *k, Index T, const double *t, const double *pos,
 
 /* reachability.c */
 int reach_pass(Index P, int n, const double *env, const double *x_max, const double *x_bar, const double *fixed,
-               const double *delta, const double *hint, const double *settings, double *act_up, double *act_down,
-               double *x, double *sets, double *info);
+               const double *delta, const double *hint, const double *settings, double *active, double *x,
+               double *sets, double *info);
 
 #endif

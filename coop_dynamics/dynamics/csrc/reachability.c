@@ -16,21 +16,27 @@
  *           K_j+1, backward), the greedy forward pass x_j+1 = the largest reachable in K_j+1 (forward)
  * Line i of interval j is column i of row j of an S x L table (L = 8 n): columns [0, 4n) from point j,
  * [4n, 8n) from point j+1, each 4n as [tangent, chord 1, chord 2, chord 3] x joints, the numpy
- * concatenation's order (so the probes' ties break alike). The buffers' layouts are REACH_* in kernel.h. */
+ * concatenation's order (so the probes' ties break alike). The buffers' layouts are REACH_* in kernel.h. The
+ * active lines are one S x L table of sides (1: an active upper line, -1: lower, 0: not), numpy's two masks in
+ * one (after a pass no column is in both), updated in place from pass to pass. Scratch (~21 bytes per line:
+ * the lines, their kinds, each interval's active columns) is on the stack up to REACH_STACK_BYTES (a pass of a
+ * 100-interval grid of 14 joints: 240 KB; malloc'd pages of that size come back as fresh page faults at every
+ * pass, ~6 us each on a VM), malloc'd above it. */
 #include <stdlib.h>
 
 #include "kernel.h"
 
-/* one pass's tables (one malloc'd block) */
+/* one pass's tables */
 typedef struct {
-    Index S;
+    Index P, S;
     int n, L;
-    double *p, *q, *r;          /* P x 4n: the points' rows */
-    double *A, *B, *C;          /* L: one interval's rows A x + B x' <= C */
+    const double *env, *x_max, *x_bar, *fixed, *set;
     double *alpha, *beta;       /* S x L: the lines */
     signed char *kind;          /* S x L: 1 upper line (B > 0), -1 lower line (B < 0), 0 x alone */
-    double *x_lo, *x_hi;        /* S: the x interval's x-only rows and the speed bound allow */
-    int *up, *dn, *n_up, *n_dn; /* S x L, S: each interval's active upper / lower lines (their columns) */
+    int *cols, *n_up, *n_dn;    /* S x L, S, S: each interval's active upper lines' columns from the front, its
+                                 * lower lines' from the back */
+    double *x_lo, *x_hi;        /* S: the x interval the x-only rows and the speed bound allow */
+    double *A, *B, *C, *rows;   /* L each: one interval's rows A x + B x' <= C; 2 x 3 x 4n: two points' rows */
 } Lines;
 
 /* point_rows at point j (x_m = min(X_j, X_CAP)) into p, q, r (4n each) */
@@ -67,16 +73,26 @@ static void point_rows(Index P, int n, Index j, const double *env, double x_m, d
     }
 }
 
-/* stage_lines of every interval from the points' rows (x_m: the speed bounds, P) */
-static void stage_lines(Lines *ln, const double *delta, const double *x_m, const double *set)
+/* the rows of point j into rows (P 4n, Q 4n, R 4n) */
+static void rows_of(const Lines *ln, Index j, double *rows)
+{
+    const int n4 = 4 * ln->n;
+    const double cap = ln->set[REACH_X_CAP], x_m = ln->x_max[j] < cap ? ln->x_max[j] : cap;
+    point_rows(ln->P, ln->n, j, ln->env, x_m, ln->x_bar[j], ln->fixed[j] != 0.0, ln->set, rows, rows + n4,
+               rows + 2 * n4);
+}
+
+/* stage_lines of every interval, the rows of its two points made as it goes */
+static void stage_lines(Lines *ln, const double *delta)
 {
     const int n4 = 4 * ln->n, L = ln->L;
-    const double flat = set[REACH_FLAT], cap = set[REACH_X_CAP];
-    double *A = ln->A, *B = ln->B, *C = ln->C;
+    const double flat = ln->set[REACH_FLAT], cap = ln->set[REACH_X_CAP];
+    double *A = ln->A, *B = ln->B, *C = ln->C, *row0 = ln->rows, *row1 = ln->rows + 3 * n4;
+    rows_of(ln, 0, row0);
     for (Index j = 0; j < ln->S; j++) {
+        rows_of(ln, j + 1, row1);
         const double hh = 0.5 / delta[j];
-        const double *p0 = ln->p + j * n4, *q0 = ln->q + j * n4, *r0 = ln->r + j * n4;
-        const double *p1 = p0 + n4, *q1 = q0 + n4, *r1 = r0 + n4;
+        const double *p0 = row0, *q0 = row0 + n4, *r0 = row0 + 2 * n4, *p1 = row1, *q1 = row1 + n4, *r1 = row1 + 2 * n4;
         double *alpha = ln->alpha + j * L, *beta = ln->beta + j * L;
         signed char *kind = ln->kind + j * L;
         for (int i = 0; i < n4; i++) {  /* u = (x' - x) / (2 Delta) at s_j and at s_j+1 */
@@ -91,7 +107,7 @@ static void stage_lines(Lines *ln, const double *delta, const double *x_m, const
             alpha[i] = C[i] / B[i];
             beta[i] = -A[i] / B[i];
         }
-        double x_hi = x_m[j] < cap ? x_m[j] : cap, x_lo = 0.0;
+        double x_hi = ln->x_max[j] < cap ? ln->x_max[j] : cap, x_lo = 0.0;
         int empty = 0;
         for (int i = 0; i < L; i++) {
             const double scale = fabs(A[i]) + fabs(B[i]);
@@ -109,12 +125,16 @@ static void stage_lines(Lines *ln, const double *delta, const double *x_m, const
         }
         ln->x_hi[j] = x_hi;
         ln->x_lo[j] = empty ? INFINITY : x_lo;
+        double *t = row0;
+        row0 = row1;
+        row1 = t;
     }
 }
 
 /* the probes of interval j (reach): for each x in xp, numpy's argmin over the upper lines' alpha + beta x and
- * argmax over the lower lines' (the other columns +inf / -inf: the first extreme, or the first NaN) made active */
-static void probe(const Lines *ln, Index j, const double *xp, int count, double *act_u, double *act_l)
+ * argmax over the lower lines' (the other columns +inf / -inf: the first extreme, or the first NaN) made active
+ * on their side */
+static void probe(const Lines *ln, Index j, const double *xp, int count, double *act)
 {
     const Index at = j * ln->L;
     const double *alpha = ln->alpha + at, *beta = ln->beta + at;
@@ -144,12 +164,13 @@ static void probe(const Lines *ln, Index j, const double *xp, int count, double 
             }
         }
     }
+    /* numpy's act_u[best] = True and act_l[best] = True; a column in both keeps the side of its kind below */
     for (int k = 0; k < count; k++) {
-        act_u[at + best[0][k]] = 1.0;
-        act_l[at + best[1][k]] = 1.0;
+        const int u = best[0][k], d = best[1][k];
+        act[at + u] = act[at + u] == -1.0 ? 2.0 : act[at + u] == 0.0 ? 1.0 : act[at + u];
+        act[at + d] = act[at + d] == 1.0 ? 2.0 : act[at + d] == 0.0 ? -1.0 : act[at + d];
     }
 }
-
 /* backward: the controllable sets [lo_j, hi_j] from K_S = settings' REACH_END, x_0 also within REACH_START;
  * the interval where a set is empty, or -1. K_j: the x in [x_lo, x_hi] with some x' in K_j+1 between every
  * lower and every upper line (each line against L or H, each pair of lines against each other: Fourier-Motzkin
@@ -161,7 +182,8 @@ static Index backward(const Lines *ln, const double *set, double *lo, double *hi
     hi[ln->S] = set[REACH_END + 1];
     for (Index j = ln->S - 1; j >= 0; j--) {
         const double *alpha = ln->alpha + j * ln->L, *beta = ln->beta + j * ln->L;
-        const int *up = ln->up + j * ln->L, *dn = ln->dn + j * ln->L, nu = ln->n_up[j], nd = ln->n_dn[j];
+        const int *up = ln->cols + j * ln->L, *dn = ln->cols + (j + 1) * ln->L - ln->n_dn[j], nu = ln->n_up[j],
+                  nd = ln->n_dn[j];
         const double big_l = lo[j + 1], big_h = hi[j + 1];
         double low = ln->x_lo[j], h = ln->x_hi[j];
         if (low < 0.0) low = 0.0;
@@ -223,7 +245,7 @@ static void forward(const Lines *ln, const double *set, const double *lo, const 
     x[0] = xj;
     for (Index j = 0; j < ln->S; j++) {
         const double *alpha = ln->alpha + j * ln->L, *beta = ln->beta + j * ln->L;
-        const int *up = ln->up + j * ln->L, *dn = ln->dn + j * ln->L;
+        const int *up = ln->cols + j * ln->L, *dn = ln->cols + (j + 1) * ln->L - ln->n_dn[j];
         double top = hi[j + 1], bottom = lo[j + 1];
         for (int u = 0; u < ln->n_up[j]; u++) {
             const double v = alpha[up[u]] + beta[up[u]] * xj;
@@ -241,54 +263,56 @@ static void forward(const Lines *ln, const double *set, const double *lo, const 
     }
 }
 
+/* column i of interval j joins its active lines on side (1 upper, -1 lower) */
+static void join(Lines *ln, Index j, int i, int side)
+{
+    if (side > 0)
+        ln->cols[j * ln->L + ln->n_up[j]++] = i;
+    else
+        ln->cols[(j + 1) * ln->L - ++ln->n_dn[j]] = i;
+}
+
 /* reach: the probes' lines made active (only finite lines of their own kind stay), then the passes until the
  * profile meets every line; 1 when it does (x = the profile, clamped at 0), 0 after max_rounds, -1 - j at an
  * empty K_j */
-static Index reach(Lines *ln, const double *hint, const double *set, double *act_u, double *act_l, double *x,
-                   double *lo, double *hi, double *info)
+static Index reach(Lines *ln, const double *hint, double *act, double *x, double *lo, double *hi, double *info)
 {
     const Index S = ln->S;
     const int L = ln->L;
-    const double cap = set[REACH_X_CAP], row_tol = set[REACH_ROW_TOLERANCE];
+    const double cap = ln->set[REACH_X_CAP], row_tol = ln->set[REACH_ROW_TOLERANCE];
     for (Index j = 0; j < S; j++) {
         double xp[3] = {0.0, isfinite(ln->x_hi[j]) ? ln->x_hi[j] : 0.0, hint ? hint[j] : 0.0};
         for (int k = 0; k < 3; k++) {  /* np.clip(x, 0, X_CAP) */
             xp[k] = xp[k] < 0.0 ? 0.0 : xp[k];
             xp[k] = xp[k] > cap ? cap : xp[k];
         }
-        probe(ln, j, xp, hint ? 3 : 2, act_u, act_l);
+        probe(ln, j, xp, hint ? 3 : 2, act);
         ln->n_up[j] = ln->n_dn[j] = 0;
         for (int i = 0; i < L; i++) {
             const Index at = j * L + i;
-            const int finite = isfinite(ln->alpha[at]);
-            if (!(ln->kind[at] == 1 && finite)) act_u[at] = 0.0;
-            if (!(ln->kind[at] == -1 && finite)) act_l[at] = 0.0;
-            if (act_u[at] != 0.0) ln->up[j * L + ln->n_up[j]++] = i;
-            if (act_l[at] != 0.0) ln->dn[j * L + ln->n_dn[j]++] = i;
+            const int kind = ln->kind[at], on = act[at] == 2.0 || act[at] == kind;
+            act[at] = kind && on && isfinite(ln->alpha[at]) ? kind : 0.0;
+            if (act[at] != 0.0) join(ln, j, i, kind);
         }
     }
-    const int rounds = (int)set[REACH_MAX_ROUNDS];
+    const int rounds = (int)ln->set[REACH_MAX_ROUNDS];
     for (int round = 1; round <= rounds; round++) {
         info[REACH_ROUNDS] = round;
-        const Index failed = backward(ln, set, lo, hi);
+        const Index failed = backward(ln, ln->set, lo, hi);
         if (failed >= 0) return -1 - failed;
-        forward(ln, set, lo, hi, x);
+        forward(ln, ln->set, lo, hi, x);
         for (Index j = 0; j <= S; j++)
             if (x[j] < 0.0) x[j] = 0.0;
         int grown = 0;
         for (Index j = 0; j < S; j++) {  /* every inactive line the profile breaks joins */
             const double x0 = x[j], x1 = x[j + 1], tol = row_tol * (1.0 + x1), top = x1 - tol, bottom = x1 + tol;
-            const double *alpha = ln->alpha + j * L, *beta = ln->beta + j * L;
+            const double *alpha = ln->alpha + j * L, *beta = ln->beta + j * L, *a = act + j * L;
             const signed char *kind = ln->kind + j * L;
             for (int i = 0; i < L; i++) {
                 const double v = alpha[i] + beta[i] * x0;
-                if (kind[i] == 1 && v < top && act_u[j * L + i] == 0.0) {
-                    act_u[j * L + i] = 1.0;
-                    ln->up[j * L + ln->n_up[j]++] = i;
-                    grown = 1;
-                } else if (kind[i] == -1 && v > bottom && act_l[j * L + i] == 0.0) {
-                    act_l[j * L + i] = 1.0;
-                    ln->dn[j * L + ln->n_dn[j]++] = i;
+                if (a[i] == 0.0 && ((kind[i] == 1 && v < top) || (kind[i] == -1 && v > bottom))) {
+                    act[j * L + i] = kind[i];
+                    join(ln, j, i, kind[i]);
                     grown = 1;
                 }
             }
@@ -298,50 +322,59 @@ static Index reach(Lines *ln, const double *hint, const double *set, double *act
     return 0;
 }
 
-int reach_pass(Index P, int n, const double *env, const double *x_max, const double *x_bar, const double *fixed,
-               const double *delta, const double *hint, const double *set, double *act_u, double *act_l, double *x,
-               double *sets, double *info)
+static void run(Lines *ln, const double *delta, const double *hint, double *act, double *x, double *sets, double *info)
 {
-    const Index S = P - 1;
-    const int L = 8 * n, n4 = 4 * n;
-    if (P < 2 || n < 1) return BAD_SIZES;
-    const size_t doubles = (size_t)P * n4 * 3 + (size_t)L * 3 + (size_t)S * L * 2 + (size_t)S * 2 + (size_t)P;
-    const size_t ints = (size_t)S * L * 2 + (size_t)S * 2;
-    char *block = malloc(doubles * sizeof(double) + ints * sizeof(int) + (size_t)S * L);
-    if (!block) return NO_MEMORY;
-    double *d = (double *)block, *x_m;
-    Lines ln = {.S = S, .n = n, .L = L};
-    ln.p = d, d += P * n4;
-    ln.q = d, d += P * n4;
-    ln.r = d, d += P * n4;
-    ln.A = d, d += L;
-    ln.B = d, d += L;
-    ln.C = d, d += L;
-    ln.alpha = d, d += S * L;
-    ln.beta = d, d += S * L;
-    ln.x_lo = d, d += S;
-    ln.x_hi = d, d += S;
-    x_m = d, d += P;  /* the speed bounds min(X_j, X_CAP) */
-    int *k = (int *)d;
-    ln.up = k, k += S * L;
-    ln.dn = k, k += S * L;
-    ln.n_up = k, k += S;
-    ln.n_dn = k, k += S;
-    ln.kind = (signed char *)k;
-    const double cap = set[REACH_X_CAP];
-    double *lo = sets, *hi = sets + P;
-    for (Index j = 0; j < P; j++) {
-        x_m[j] = x_max[j] < cap ? x_max[j] : cap;
-        point_rows(P, n, j, env, x_m[j], x_bar[j], fixed[j] != 0.0, set, ln.p + j * n4, ln.q + j * n4,
-                   ln.r + j * n4);
-        lo[j] = hi[j] = 0.0;
-    }
-    stage_lines(&ln, delta, x_m, set);
+    double *lo = sets, *hi = sets + ln->P;
+    for (Index j = 0; j < ln->P; j++) lo[j] = hi[j] = 0.0;
+    stage_lines(ln, delta);
     info[REACH_FAILED] = -1.0;
     info[REACH_ROUNDS] = 0.0;
-    const Index status = reach(&ln, hint, set, act_u, act_l, x, lo, hi, info);
+    const Index status = reach(ln, hint, act, x, lo, hi, info);
     if (status < 0) info[REACH_FAILED] = (double)(-1 - status);
     info[REACH_MET] = status == 1;
+}
+
+/* the pass's scratch in block (bytes of it: NULL to count them) */
+static size_t carve(Lines *ln, char *block)
+{
+    const Index S = ln->S, L = ln->L;
+    size_t at = 0;
+#define TAKE(field, type, count) \
+    do { if (block) ln->field = (type *)(block + at); at += sizeof(type) * (size_t)(count); } while (0)
+    TAKE(alpha, double, S * L);
+    TAKE(beta, double, S * L);
+    TAKE(x_lo, double, S);
+    TAKE(x_hi, double, S);
+    TAKE(A, double, L);
+    TAKE(B, double, L);
+    TAKE(C, double, L);
+    TAKE(rows, double, 3 * L);
+    TAKE(cols, int, S * L);
+    TAKE(n_up, int, S);
+    TAKE(n_dn, int, S);
+    TAKE(kind, signed char, S * L);
+#undef TAKE
+    return at;
+}
+
+int reach_pass(Index P, int n, const double *env, const double *x_max, const double *x_bar, const double *fixed,
+               const double *delta, const double *hint, const double *set, double *act, double *x, double *sets,
+               double *info)
+{
+    if (P < 2 || n < 1) return BAD_SIZES;
+    Lines ln = {.P = P, .S = P - 1, .n = n, .L = 8 * n, .env = env, .x_max = x_max, .x_bar = x_bar, .fixed = fixed,
+                .set = set};
+    const size_t bytes = carve(&ln, NULL);
+    if (bytes <= REACH_STACK_BYTES) {
+        double stack[REACH_STACK_BYTES / sizeof(double)];  /* (the C stack: its pages stay mapped) */
+        carve(&ln, (char *)stack);
+        run(&ln, delta, hint, act, x, sets, info);
+        return OK;
+    }
+    char *block = malloc(bytes);
+    if (!block) return NO_MEMORY;
+    carve(&ln, block);
+    run(&ln, delta, hint, act, x, sets, info);
     free(block);
     return OK;
 }
