@@ -180,6 +180,20 @@ def test_hermite_is_exact_for_a_quintic():
     assert np.allclose(d2[:, 0], poly.deriv(2)(xs), atol=1e-11)
 
 
+def test_the_rate_alone_is_the_evaluations_second_item():
+    """JointPath.rate (Hermite5.derivative for an object path; evaluate()[1] otherwise) gives the same bits."""
+    rng = np.random.default_rng(3)
+    x = np.cumsum(rng.random(40) + 0.01)
+    h = Hermite5(x, *rng.normal(size=(3, 40, 5)))
+    pts = np.concatenate([rng.uniform(x[0] - 1, x[-1] + 1, 700), x])
+    assert np.array_equal(h.derivative(pts), h(pts)[1])
+    _, path, _ = _move("two_pandas")
+    s = np.concatenate([np.linspace(0.0, 1.0, 901), [-0.1, 1.2]])
+    assert path.evaluate_rate is not None and np.array_equal(path.rate(s), path(s)[1])
+    piece = path.piece(0.25, 0.75)
+    assert piece.evaluate_rate is None and np.array_equal(piece.rate(s[:50]), piece(s[:50])[1])
+
+
 def test_arc_length_path_of_a_trajectory():
     """q(s) passes every sample; |q'| = L (arc length); the chain rule gives back the input's rates."""
     from coop_dynamics.dynamics.simulation import simulate

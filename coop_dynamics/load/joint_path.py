@@ -42,7 +42,7 @@ class Hermite5:
 
     On [x_k, x_k+1] with h = x_k+1 - x_k and tau = (x - x_k)/h, the unique quintic matching value,
     first and second derivative at both ends (standard Hermite basis). Evaluated with its first
-    two derivatives, vectorised over points.
+    two derivatives, vectorised over points by Horner's scheme.
     """
 
     def __init__(self, x: np.ndarray, y: np.ndarray, dy: np.ndarray, ddy: np.ndarray) -> None:
@@ -55,24 +55,72 @@ class Hermite5:
         p0, p1 = y[:-1], y[1:]
         v0, v1 = dy[:-1] * h, dy[1:] * h
         a0, a1 = ddy[:-1] * h * h, ddy[1:] * h * h
-        # coefficients of tau^0..tau^5 per interval (K-1, 6, n)
+        # coefficients of tau^0..tau^5 per interval (6, K-1, n)
         c3 = 10 * (p1 - p0) - 6 * v0 - 4 * v1 - 1.5 * a0 + 0.5 * a1
         c4 = -15 * (p1 - p0) + 8 * v0 + 7 * v1 + 1.5 * a0 - a1
         c5 = 6 * (p1 - p0) - 3 * v0 - 3 * v1 - 0.5 * a0 + 0.5 * a1
-        self.coef = np.stack([p0, v0, 0.5 * a0, c3, c4, c5], axis=1)
+        self.coef = np.stack([p0, v0, 0.5 * a0, c3, c4, c5])
         self.h = h[:, 0]
 
     def __call__(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(y, dy/dx, d2y/dx2) at points ``x`` ``(M,)``, each ``(M, n)``."""
+        """(y, dy/dx, d2y/dx2) at points ``x`` ``(M,)``, each ``(M, n)``.
+
+        Horner's scheme from the highest power, in place over a few ``(M, n)`` buffers (one
+        coefficient gathered at a time; tau spread over the joints, so every step is one flat loop):
+        ``y = c0 + tau (c1 + tau (c2 + tau (c3 + tau (c4 + tau c5))))``,
+        ``y' h = c1 + tau (2 c2 + tau (3 c3 + tau (4 c4 + (5 tau) c5)))``,
+        ``y'' h^2 = 2 c2 + tau (6 c3 + tau (12 c4 + (20 tau) c5))``, each product and sum the
+        same as written out (a few times faster at hundreds of points: a large process's temporaries
+        of ``(M, 6, n)`` cost page faults).
+        """
         x = np.asarray(x, dtype=float)
         k = np.clip(np.searchsorted(self.x, x, side="right") - 1, 0, len(self.h) - 1)
-        h = self.h[k][:, None]
-        tau = ((x - self.x[k]) / self.h[k])[:, None]
-        c = self.coef[k]
-        y = c[:, 0] + tau * (c[:, 1] + tau * (c[:, 2] + tau * (c[:, 3] + tau * (c[:, 4] + tau * c[:, 5]))))
-        d1 = c[:, 1] + tau * (2 * c[:, 2] + tau * (3 * c[:, 3] + tau * (4 * c[:, 4] + tau * 5 * c[:, 5])))
-        d2 = 2 * c[:, 2] + tau * (6 * c[:, 3] + tau * (12 * c[:, 4] + tau * 20 * c[:, 5]))
-        return y, d1 / h, d2 / (h * h)
+        n = self.coef.shape[2]
+        h = np.repeat(self.h[k][:, None], n, axis=1)
+        tau = np.repeat(((x - self.x[k]) / self.h[k])[:, None], n, axis=1)
+        c = self.coef[5].take(k, axis=0)
+        y = tau * c
+        d1 = np.multiply(tau, 5.0)
+        d1 *= c
+        d2 = np.multiply(tau, 20.0)
+        d2 *= c
+        term = np.empty_like(c)
+        for i, f1, f2 in ((4, 4.0, 12.0), (3, 3.0, 6.0), (2, 2.0, 2.0), (1, 1.0, 0.0), (0, 0.0, 0.0)):
+            self.coef[i].take(k, axis=0, out=c)
+            y += c
+            if i:
+                y *= tau
+            if f1:  # (d1 gains f1 c_i, d2 f2 c_i; times tau but for their last terms)
+                d1 += np.multiply(c, f1, out=term) if f1 != 1.0 else c
+                if i > 1:
+                    d1 *= tau
+            if f2:
+                d2 += np.multiply(c, f2, out=term)
+                if i > 2:
+                    d2 *= tau
+        d1 /= h
+        h *= h
+        d2 /= h
+        return y, d1, d2
+
+    def derivative(self, x: np.ndarray) -> np.ndarray:
+        """dy/dx at points ``x`` ``(M,)``, ``(M, n)``: :meth:`__call__`'s second item, the same steps alone
+        (a third of the work and of the buffers)."""
+        x = np.asarray(x, dtype=float)
+        k = np.clip(np.searchsorted(self.x, x, side="right") - 1, 0, len(self.h) - 1)
+        n = self.coef.shape[2]
+        tau = np.repeat(((x - self.x[k]) / self.h[k])[:, None], n, axis=1)
+        c = self.coef[5].take(k, axis=0)
+        d1 = np.multiply(tau, 5.0)
+        d1 *= c
+        term = np.empty_like(c)
+        for i, f1 in ((4, 4.0), (3, 3.0), (2, 2.0), (1, 1.0)):
+            self.coef[i].take(k, axis=0, out=c)
+            d1 += np.multiply(c, f1, out=term) if f1 != 1.0 else c
+            if i > 1:
+                d1 *= tau
+        d1 /= np.repeat(self.h[k][:, None], n, axis=1)
+        return d1
 
 
 @dataclass
@@ -87,6 +135,7 @@ class JointPath:
         source_duration: the source trajectory's duration, s (nan without one).
         stops: the s inside (0, 1) where the source is at rest (its direction may turn there: a
             timing stops there too, :meth:`piece` by piece).
+        evaluate_rate: s -> q' alone, the same values as ``evaluate(s)[1]`` (None: taken from evaluate).
     """
 
     evaluate: object
@@ -95,10 +144,18 @@ class JointPath:
     end_speed: float = float("nan")
     source_duration: float = float("nan")
     stops: tuple[float, ...] = ()
+    evaluate_rate: object = None
 
     def __call__(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(q, q', q'') at the parameters ``s``, each ``(M, N)``."""
         return self.evaluate(np.atleast_1d(np.asarray(s, dtype=float)))  # type: ignore[operator]
+
+    def rate(self, s: np.ndarray) -> np.ndarray:
+        """q' at the parameters ``s`` ``(M, N)``: ``self(s)[1]``, computed alone where the path can."""
+        s = np.atleast_1d(np.asarray(s, dtype=float))
+        if self.evaluate_rate is None:
+            return self.evaluate(s)[1]  # type: ignore[operator]
+        return self.evaluate_rate(s)  # type: ignore[operator]
 
     def piece(self, a: float, b: float) -> "JointPath":
         """The part s in [a, b] as a path of its own, s' = (s - a) / (b - a): q' and q'' scale by
@@ -257,4 +314,5 @@ def path_from_object_path(system, pose, samples: int = 2001, q_start: np.ndarray
     pos, rot, vel, acc = pose(s)
     traj = closed_chain_ik(system, ObjectPath(s, pos, rot, vel, acc), q_start)
     herm = Hermite5(s, traj.q, traj.dq, traj.ddq)
-    return JointPath(lambda x: herm(np.clip(x, 0.0, 1.0)), tuple(system.joint_names))
+    return JointPath(lambda x: herm(np.clip(x, 0.0, 1.0)), tuple(system.joint_names),
+                     evaluate_rate=lambda x: herm.derivative(np.clip(x, 0.0, 1.0)))

@@ -174,7 +174,7 @@ def rate_bound(path: JointPath, s: np.ndarray, sub: int = 8) -> np.ndarray:
     x_j and x_j+1) keeps |q'(s)| sqrt(x(s)) within them between the grid points too.
     """
     fine = (s[:-1, None] + np.diff(s)[:, None] * np.linspace(0.0, 1.0, sub + 1)[None, :]).reshape(-1)
-    per = np.abs(path(fine)[1]).reshape(len(s) - 1, sub + 1, -1).max(1)
+    per = np.abs(path.rate(fine)).reshape(len(s) - 1, sub + 1, -1).max(1)
     out = np.empty((len(s), per.shape[1]))
     out[0], out[-1] = per[0], per[-1]
     out[1:-1] = np.maximum(per[:-1], per[1:])

@@ -32,6 +32,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from coop_dynamics.dynamics.simulation import Trajectory
 from coop_dynamics.load.joint_path import JointPath
 from coop_dynamics.load.path_timing import (MARGIN, REPAIR_ROUNDS, TimeOptimalResult, envelope_on_path, rate_bound,
                                             sample_timing, segments, timed_trajectory, torque_coefficients)
@@ -113,7 +114,7 @@ def time_optimal_timing(system: System, path: JointPath, mass: float, payload: s
     prof = solve(s, env, x_start, x_end)
     grid_duration = prof.duration
     rounds = 0
-    samples = None
+    samples, traj = None, None
     while True:
         if not prof.feasible:
             return TimeOptimalResult(**base, feasible=False, duration_s=float("nan"), s=s, iterations=prof.iterations,
@@ -123,7 +124,7 @@ def time_optimal_timing(system: System, path: JointPath, mass: float, payload: s
         if not sample:
             break
         samples = sample_timing(s, prof.x, prof.u, dt)
-        excess, speed_ratio = _output_excess(sys_m, path, samples, method, weights, split, speed_term)
+        excess, speed_ratio, traj = _output_excess(sys_m, path, samples, method, weights, split, speed_term)
         worst = float(max(np.max(excess), np.max(speed_ratio - 1.0) * np.max(system.stall_torques)))
         if worst <= 0 or rounds >= REPAIR_ROUNDS:
             break
@@ -145,8 +146,8 @@ def time_optimal_timing(system: System, path: JointPath, mass: float, payload: s
     res = TimeOptimalResult(**base, feasible=True, duration_s=float(t_grid[-1]), s=s, speed=v, acceleration=prof.u,
                             t_grid=t_grid, segments=segments(sys_m, env, s, prof.x, prof.u, t_grid),
                             grid_duration_s=grid_duration, iterations=prof.iterations, repair_rounds=rounds)
-    if samples is not None:
-        res.trajectory = timed_trajectory(path, samples, system.joint_names)
+    if traj is not None:
+        res.trajectory = traj  # (the last check's output samples)
         res.max_violation = max(worst, grid_excess)
         if worst > 0:
             res.reason = (f"after {rounds} repair rounds an output sample is still {worst:.3g} N m outside its "
@@ -162,7 +163,6 @@ def _piecewise(system: System, path: JointPath, mass: float, payload: str, metho
     """A path with stops inside (``path.stops``): each piece between them timed at rest at the stops
     (:meth:`~coop_dynamics.load.joint_path.JointPath.piece`, its share of the grid by its length in s),
     the results joined end to end (times and s offset; the timed trajectories' junction rows once)."""
-    from coop_dynamics.dynamics.simulation import Trajectory
 
     cuts = [0.0, *path.stops, 1.0]
     parts = []
@@ -205,19 +205,19 @@ def _piecewise(system: System, path: JointPath, mass: float, payload: str, metho
 
 
 def _output_excess(system: System, path: JointPath, samples, method, weights, split,
-                   speed_term) -> tuple[np.ndarray, np.ndarray]:
-    """The timed trajectory at the output samples: exact envelope excess ``(T, N)`` (N m, <= 0 inside)
-    and the largest ``|dq| / w_s`` per sample ``(T,)`` (<= 1: within the no-load speeds)."""
+                   speed_term) -> tuple[np.ndarray, np.ndarray, Trajectory]:
+    """The timed trajectory at the output samples: exact envelope excess ``(T, N)`` (N m, <= 0 inside),
+    the largest ``|dq| / w_s`` per sample ``(T,)`` (<= 1: within the no-load speeds), and the trajectory."""
     from coop_dynamics.load.inverse import inverse_dynamics
 
     traj = timed_trajectory(path, samples, system.joint_names)
     tau = inverse_dynamics(system, traj.q, traj.dq, traj.ddq, method, weights, split=split).tau
     ts = system.stall_torques * (1.0 - MARGIN)
     if not speed_term:
-        return np.abs(tau) - ts, np.zeros(len(tau))
+        return np.abs(tau) - ts, np.zeros(len(tau)), traj
     slope = system.stall_torques / system.no_load_speeds
     over = np.maximum(tau - (ts - slope * traj.dq), (-ts - slope * traj.dq) - tau)
-    return over, np.max(np.abs(traj.dq) / system.no_load_speeds, axis=1)
+    return over, np.max(np.abs(traj.dq) / system.no_load_speeds, axis=1), traj
 
 
 def fastest_object_path(system: System, p0: np.ndarray, r0: np.ndarray, p1: np.ndarray, r1: np.ndarray,
