@@ -18,8 +18,11 @@ Variants (the same rest-to-rest object move of config/two_pandas.yaml, 100 grid 
   speeds), grid only.
 * ``ours, <method>, envelope + samples``: and the output samples at 1 ms checked (the command's work
   after reading its input).
+* ``--numpy-passes``: the envelope variants again with each linearisation pass in numpy
+  (``reachability.numpy_pass``, the reference) instead of the compiled kernel's
+  (``csrc/reachability.c``), the rest unchanged: before / after in one run.
 
-    .venv/bin/python benchmarks/bench_retime.py [--rounds 30] [--grid 100]
+    .venv/bin/python benchmarks/bench_retime.py [--rounds 30] [--grid 100] [--numpy-passes]
 """
 from __future__ import annotations
 
@@ -61,6 +64,7 @@ def main(argv=None) -> int:  # pragma: no cover - a measurement, run by hand
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--rounds", type=int, default=30)
     ap.add_argument("--grid", type=int, default=100)
+    ap.add_argument("--numpy-passes", action="store_true", help="also the envelope variants with the passes in numpy")
     args = ap.parse_args(argv)
     system = load_system(ROOT / "config" / "two_pandas.yaml")
     p0, r0 = object_pose(system, np.asarray(system.initial_positions, dtype=float))
@@ -83,6 +87,20 @@ def main(argv=None) -> int:  # pragma: no cover - a measurement, run by hand
             lambda m=method: time_optimal_timing(system, path, mass, method=m, grid=args.grid, sample=False))
         variants[f"ours, two Pandas, {method}, envelope + 1 ms samples"] = (
             lambda m=method: time_optimal_timing(system, path, mass, method=m, grid=args.grid, dt=1e-3))
+    if args.numpy_passes:
+        from coop_dynamics.load import reachability
+
+        def numpy_passes(fn):
+            def run():
+                compiled, reachability.compiled_pass = reachability.compiled_pass, reachability.numpy_pass
+                try:
+                    return fn()
+                finally:
+                    reachability.compiled_pass = compiled
+            return run
+
+        for key in [k for k in variants if "envelope" in k]:
+            variants[key + " [numpy passes]"] = numpy_passes(variants[key])
     for fn in variants.values():  # warm up (imports, kernel model)
         fn()
     best = {k: np.inf for k in variants}
@@ -93,9 +111,9 @@ def main(argv=None) -> int:  # pragma: no cover - a measurement, run by hand
             best[k] = min(best[k], time.perf_counter() - t0)
     ref = best["toppra, one Panda (constant limits)"]
     print(f"grid {args.grid} intervals, best of {args.rounds} interleaved rounds")
-    print(f"{'variant':58s} {'ms':>8s} {'/ toppra':>9s}")
+    print(f"| {'variant':72s} | {'ms':>8s} | {'/ toppra':>9s} |")
     for k, v in best.items():
-        print(f"{k:58s} {v * 1e3:8.2f} {v / ref:9.2f}")
+        print(f"| {k:72s} | {v * 1e3:8.2f} | {v / ref:9.2f} |")
     return 0
 
 
