@@ -74,6 +74,17 @@ def _worker_init() -> None:
         pass
 
 
+def _lower_priority(pool: ProcessPoolExecutor) -> None:
+    """nice +10 for the pool's processes from the moment they exist: a spawned interpreter imports numpy,
+    scipy, rclpy and the package (1-3 s of CPU) before its initializer runs, and at a node's start that
+    would compete with the node's own first sets (_worker_init's os.nice comes too late for that)."""
+    for proc in list((getattr(pool, '_processes', None) or {}).values()):
+        try:
+            os.setpriority(os.PRIO_PROCESS, proc.pid, max(os.getpriority(os.PRIO_PROCESS, proc.pid), 10))
+        except (OSError, AttributeError, TypeError):  # gone already, or not POSIX
+            pass
+
+
 class JobRunner:
     """Runs jobs one at a time, in the worker process (or, if it fails, in a thread here)."""
 
@@ -121,12 +132,16 @@ class JobRunner:
                 with self._lock:
                     if self.closed:
                         raise JobError('the node is shutting down')
-                    if self._pool is None:
+                    started = self._pool is None
+                    if started:
                         self._pool = ProcessPoolExecutor(
                             max_workers=1, mp_context=multiprocessing.get_context('spawn'),
                             initializer=_worker_init)
                     pool = self._pool
-                return pool.submit(run_job, name, *args).result()
+                future = pool.submit(run_job, name, *args)
+                if started:
+                    _lower_priority(pool)
+                return future.result()
             except (BrokenProcessPool, OSError, RuntimeError) as exc:
                 if self.closed:
                     raise JobError('the node is shutting down') from None
