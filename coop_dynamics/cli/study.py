@@ -28,8 +28,9 @@ from coop_dynamics.cli.study_dask import BatchPlanner, check_workers, dask_clien
 from coop_dynamics.errors import ConfigError
 from coop_dynamics.io.progress import TaskProgress
 from coop_dynamics.io.study_store import FORMATS, StudyStore
-from coop_dynamics.load.study import StudySpec, expand_tasks, parse_spec
+from coop_dynamics.load.study import GOAL_AXES, StudySpec, StudyTask, expand_tasks, parse_spec
 from coop_dynamics.load.study_identity import study_identity
+from coop_dynamics.load.study_refine import Refinement
 from coop_dynamics.load.study_worker import make_context, run_context_batch
 from coop_dynamics.model.config import load_system
 
@@ -77,7 +78,9 @@ def run_study(spec: StudySpec, out: str | Path, *, resume: bool = False, schedul
     identity = study_identity(spec)
     store = StudyStore(out)
     store.open(spec, len(tasks), resume, identity)
-    done = store.load_parts(tasks, spec, warn) if resume else set()
+    refinement = Refinement(spec, tasks, GOAL_AXES) if spec.refine else None
+    record = refinement.record if refinement is not None else None
+    done = store.load_parts(tasks, spec, warn, defer=refinement is not None, on_rows=record) if resume else set()
     # longest first (a task's cost grows with its samples): the batches then end on the shortest tasks
     # and the workers finish together; the table is sorted by task_id
     todo = sorted((t for t in tasks if t.task_id not in done), key=lambda t: -t.duration)
@@ -87,14 +90,36 @@ def run_study(spec: StudySpec, out: str | Path, *, resume: bool = False, schedul
     bar = TaskProgress(f"study {spec.name}", len(tasks), len(tasks) - len(todo), progress)
     stats: dict[str, Any] = {"compute_s": 0.0, "cpu_s": 0.0}
 
+    def more() -> list[StudyTask]:
+        """A refinement's next round: its tasks not on disk yet (a round all on disk is replayed); [] at the end."""
+        while refinement is not None:
+            new = refinement.next_round()
+            if not new:
+                break
+            tasks.extend(new)
+            bar.total += len(new)
+            if store.deferred:
+                store.load_parts(tasks, spec, warn, paths=store.deferred, defer=True, on_rows=record)
+            left = [t for t in new if t.task_id not in store.done]
+            bar.skipped += len(new) - len(left)
+            if left:
+                return sorted(left, key=lambda t: -t.duration)
+        return []
+
+    if not todo:  # a resumed refinement whose grid is done: its next round may not be
+        todo = more()
+
     def on_result(result: dict[str, Any]) -> None:
         rows = result["rows"]
         store.write_part(rows)
+        if record is not None:
+            record(rows)
         per_task: dict[int, float] = {}
         for r in rows:
             per_task[r["task_id"]] = per_task.get(r["task_id"], r["ik_time_s"]) + r["compute_time_s"]
         stats["compute_s"] += sum(per_task.values())
         stats["cpu_s"] += result["cpu_s"]
+        stats["computed"] = stats.get("computed", 0) + len(per_task)
         bar.update(len(per_task))
 
     own_client, cluster, dashboard = None, None, None
@@ -111,7 +136,7 @@ def run_study(spec: StudySpec, out: str | Path, *, resume: bool = False, schedul
             ctx = make_context(system, spec, identity["code"], task_timeout_s=timeout, task_fn=task_fn)
             planner = BatchPlanner(todo, spec.dt, target_batch_s, fixed_size=size)
             stats["batches"] = 0
-            while planner:
+            while planner or planner.extend(more()):
                 stats["batches"] += 1
                 batch = planner.next_batch(1)
                 result = run_context_batch(ctx, batch)
@@ -122,7 +147,7 @@ def run_study(spec: StudySpec, out: str | Path, *, resume: bool = False, schedul
             ctx = make_context(system, spec, identity["code"], task_timeout_s=timeout, task_fn=task_fn,
                                hard_exit=True)
             run_dask(client, ctx, todo, on_result, attempts=retries + 1, target_s=target_batch_s, batch_size=size,
-                     stats=stats)
+                     stats=stats, more=more if refinement is not None else None)
         wall = time.perf_counter() - start
     except KeyboardInterrupt:
         logging.disable(logging.CRITICAL)  # Dask's shutdown would log one traceback per task in flight
@@ -135,13 +160,15 @@ def run_study(spec: StudySpec, out: str | Path, *, resume: bool = False, schedul
                 cluster.close()
         finally:
             logging.disable(logging.NOTSET)
+    if store.deferred:  # parts of rounds this refinement never reached: not this study's
+        store.load_parts(tasks, spec, warn, paths=store.deferred)
     rows = store.merge(fmt)
     written: list[str] = []
     if figures and rows:
         from coop_dynamics.io.study_figures import plot_study
 
         written = [str(p) for p in plot_study(rows, Path(out) / "figures", spec)]
-    computed = len(todo)
+    computed = stats.get("computed", 0)
     n_end = stats.get("workers_end", 0) or n_workers
     slots = max(1, n_end)
     summary = {"tasks": len(tasks), "skipped": len(tasks) - computed, "computed": computed, "rows": len(rows),
@@ -155,6 +182,8 @@ def run_study(spec: StudySpec, out: str | Path, *, resume: bool = False, schedul
                "dashboard": dashboard, "code_version": identity["code"], "fingerprint": store.fingerprint,
                "results": str(store.results if fmt != "parquet" else store.parquet), "figures": written,
                "infeasible_rows": sum(1 for r in rows if not r["feasible"])}
+    if refinement is not None:
+        summary["refine"] = refinement.summary()
     store.finish(summary)
     return summary
 
@@ -186,6 +215,10 @@ def cmd_study(args: argparse.Namespace) -> int:
         print(f"  {where}, {s['workers']} workers now ({s['workers_min']}-{s['workers_max']} during the run), "
               f"{s['batches']} batches: {s['wall_s']:.2f} s, {s['tasks_per_s']:.2f} tasks/s, efficiency "
               f"{s['efficiency_pct']:.1f} % (task CPU / workers x wall)")
+    if "refine" in s:
+        ref = s["refine"]
+        print(f"  refined: {ref['rounds']} round{'s' if ref['rounds'] != 1 else ''}, {ref['tasks']} tasks added near "
+              f"the boundaries{' (max_tasks cut the last round)' if ref['truncated'] else ''}")
     if s["dashboard"]:
         print(f"  dashboard: {s['dashboard']}")
     for f in s["figures"]:

@@ -53,6 +53,12 @@ class BatchPlanner:
     def __bool__(self) -> bool:
         return bool(self.queue)
 
+    def extend(self, tasks: Sequence[StudyTask]) -> bool:
+        """Queue more tasks (a refinement's next round), keeping what was measured; True when any are queued."""
+        self.queue.extend(tasks)
+        self.left += sum(_samples(t, self.dt) for t in tasks)
+        return bool(self.queue)
+
     def observe(self, tasks: Sequence[StudyTask], wall_s: float) -> None:
         """A batch's measured time (its tasks' own wall time on the worker)."""
         self.seen_samples += sum(_samples(t, self.dt) for t in tasks)
@@ -169,8 +175,12 @@ def worker_threads(client) -> dict[str, int]:
 
 def run_dask(client, ctx: StudyContext, tasks: Sequence[StudyTask], on_result: OnResult, *, attempts: int = 3,
              target_s: float = 2.0, batch_size: int | None = None, stats: dict[str, Any] | None = None,
-             no_worker_timeout_s: float = 120.0) -> None:
+             no_worker_timeout_s: float = 120.0, more: Callable[[], Sequence[StudyTask]] | None = None) -> None:
     """Every task on the cluster of ``client``; ``on_result`` gets each batch's result as it finishes.
+
+    ``more`` (a refined study): called when every task so far has finished and its result was
+    handed to ``on_result``; the tasks it returns are added to the same ``as_completed`` (same
+    context, same measured batch sizes), until it returns none.
 
     One batch per worker thread at a time, placed by the driver (``workers=[address]``): a worker's
     death then fails only the batch it was running. ``stats`` (optional) is filled with
@@ -185,7 +195,7 @@ def run_dask(client, ctx: StudyContext, tasks: Sequence[StudyTask], on_result: O
 
     stats = {} if stats is None else stats
     stats.update(batches=0, split=0, failed_tasks=0)
-    if not tasks:
+    if not tasks and more is None:
         return
     planner = BatchPlanner(tasks, ctx.spec.dt, target_s, fixed_size=batch_size)
     tag = f"coop-study-{time.time_ns()}"
@@ -227,7 +237,7 @@ def run_dask(client, ctx: StudyContext, tasks: Sequence[StudyTask], on_result: O
                 busy[addr] = busy.get(addr, 0) + 1
 
     try:
-        while planner or retry or inflight:
+        while planner or retry or inflight or (more is not None and planner.extend(more())):
             top_up()
             if not inflight:  # no worker at all (all dead and restarting, or a cluster scaled to 0)
                 if time.monotonic() - seen["last_worker"] > no_worker_timeout_s:

@@ -30,7 +30,7 @@ import os
 import tempfile
 from dataclasses import asdict
 from pathlib import Path
-from typing import Any, Iterable, Mapping, Sequence
+from typing import Any, Callable, Iterable, Mapping, Sequence
 
 from coop_dynamics.errors import CoopDynamicsError
 from coop_dynamics.load.study import COLUMNS, StudySpec, StudyTask
@@ -198,6 +198,8 @@ class StudyStore:
         self.fingerprint = ""
         self.rejected: list[str] = []
         self.meta_data: dict[str, Any] = {}
+        self.done: set[int] = set()  # task ids of the parts accepted so far
+        self.deferred: list[Path] = []  # parts of tasks not known yet (a refined study's later rounds)
 
     def open(self, spec: StudySpec, n_tasks: int, resume: bool, identity: Mapping[str, str] | None = None) -> None:
         """Prepare the folder (nothing is overwritten silently).
@@ -235,18 +237,30 @@ class StudyStore:
     def finish(self, summary: Mapping[str, Any]) -> None:
         """Add the run's summary (timings, workers, ...) to study.json."""
         self.meta_data["run"] = {k: v for k, v in summary.items() if k != "figures"}
+        self.meta_data["tasks"] = summary.get("tasks", self.meta_data.get("tasks"))  # a refined study's grew
         self._write_meta()
 
-    def load_parts(self, tasks: Sequence[StudyTask], spec: StudySpec, warn=None) -> set[int]:
+    def load_parts(self, tasks: Sequence[StudyTask], spec: StudySpec, warn=None, *,
+                   paths: Sequence[Path] | None = None, defer: bool = False,
+                   on_rows: Callable[[list[dict[str, Any]]], None] | None = None) -> set[int]:
         """The task ids done (:meth:`open` first): every part checked, a bad one set aside and named.
 
-        ``warn`` gets one line per rejected part (also kept in :attr:`rejected`).
+        ``paths``: the parts to check (default: every part in the folder). With ``defer`` (a
+        refined study, whose later rounds' tasks are not known yet), a part whose task ids all lie
+        beyond ``tasks`` is kept in :attr:`deferred` for a later call instead of being rejected.
+        ``on_rows`` gets the rows of each part accepted; ``warn`` one line per rejected part (also
+        kept in :attr:`rejected`). Returns every id accepted so far (:attr:`done`, over the calls).
         """
-        done: set[int] = set()
-        for part in sorted(self.parts.glob("part-*.csv")):
+        candidates = sorted(self.parts.glob("part-*.csv")) if paths is None else list(paths)
+        self.deferred = []
+        for part in candidates:
             try:
-                ids = _check_rows(read_part(part, self.fingerprint), tasks, spec)
-                dup = sorted(ids & done)
+                rows = read_part(part, self.fingerprint)
+                if defer and rows and min(r["task_id"] for r in rows) >= len(tasks):
+                    self.deferred.append(part)
+                    continue
+                ids = _check_rows(rows, tasks, spec)
+                dup = sorted(ids & self.done)
                 if dup:
                     raise CoopDynamicsError(f"task {dup[0]} is also in an earlier part (duplicated)")
             except CoopDynamicsError as exc:
@@ -257,8 +271,10 @@ class StudyStore:
                 if warn is not None:
                     warn(f"part rejected, its tasks computed again: {reason}")
                 continue
-            done |= ids
-        return done
+            self.done |= ids
+            if on_rows is not None:
+                on_rows(rows)
+        return set(self.done)
 
     def write_part(self, rows: Sequence[dict[str, Any]]) -> Path:
         """One finished batch (rows of consecutive or scattered tasks), atomically, with its header."""

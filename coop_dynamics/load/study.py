@@ -88,6 +88,7 @@ class StudySpec:
     map_scale: str = "per_method"  # the maps' colour scales: per_method | shared_log
     task_timeout_s: float | None = None  # a task running longer is a failed row (timeout)
     search: dict[str, Any] = field(default_factory=dict)  # see coop_dynamics.load.study_search
+    refine: dict[str, Any] = field(default_factory=dict)  # see coop_dynamics.load.study_refine
 
     def fingerprint(self) -> str:
         """One hash of everything that decides the results: code, kernel, config and URDF contents, spec."""
@@ -134,7 +135,7 @@ def parse_spec(data: Any, source: str | None = None, base_dir: Path | None = Non
     r = Reader(data, "", source)
     r.check_keys(("config", "name", "motion", "start", "goals", "durations", "dt", "payloads", "methods",
                   "zero_internal_splits", "weights", "force_bound", "moment_bound", "batch_size", "references",
-                  "levels", "map_scale", "task_timeout_s", "search"))
+                  "levels", "map_scale", "task_timeout_s", "search", "refine"))
     config = r.string("config")
     if base_dir is not None and not Path(config).is_absolute():
         config = str((base_dir / config).resolve())
@@ -182,6 +183,12 @@ def parse_spec(data: Any, source: str | None = None, base_dir: Path | None = Non
         spec.search = read_search(r.child("search"))
     if r.has("goals"):  # last: a grid's size is checked against the limits before it is built
         spec.goals = _read_goals(r.child("goals"), spec)
+    if r.has("refine"):  # after the goals: it refines their grid
+        from coop_dynamics.load.study_refine import read_refine
+
+        g = r.child("goals") if r.has("goals") else None
+        grid = g.child("grid") if g is not None and isinstance(g.data, dict) and "grid" in g.data else None
+        spec.refine = read_refine(r.child("refine"), spec, grid, GOAL_AXES)
     check_limits(spec)
     return spec
 
@@ -216,8 +223,16 @@ def check_limits(spec: StudySpec, n_goals: int | None = None) -> None:
         ConfigError: naming the limit and the spec's value.
     """
     n = task_count(spec, n_goals)
+    what = f"the spec expands to {n} tasks"
+    if spec.refine:  # the most its refinement can add
+        from coop_dynamics.load.study_refine import refine_bound
+
+        n = refine_bound(spec.refine, n, len(spec.goals) if n_goals is None else n_goals)
+        what = (f"the spec may expand to {n} tasks when refined ({spec.refine['rounds']} rounds"
+                f"{'' if spec.refine['max_tasks'] is None else ', max_tasks ' + str(spec.refine['max_tasks'])}; "
+                "lower refine.rounds or set refine.max_tasks)")
     if n > MAX_TASKS:
-        raise ConfigError("goals", f"the spec expands to {n} tasks; at most {MAX_TASKS}")
+        raise ConfigError("goals", f"{what}; at most {MAX_TASKS}")
     longest = max(spec.durations + [float(spec.search.get("max_duration_s", 0.0))])
     samples = longest / spec.dt + 1
     if samples > MAX_SAMPLES:
