@@ -290,6 +290,32 @@ def test_the_spec_limits_count_the_refinements_maximum():
                     "zero_internal_splits": ["equal", "pseudo_inverse"], "refine": {"rounds": 6, "max_tasks": 800_000}})
 
 
+def test_refined_maps_draw_a_mesh_with_the_boundary_and_the_goals(refined, tmp_path, monkeypatch):
+    import matplotlib.figure
+    from matplotlib.collections import PathCollection, TriMesh
+    from matplotlib.contour import ContourSet
+
+    from coop_dynamics.io.study_figures import grid_rows, plot_study
+
+    figs = []
+    real = matplotlib.figure.Figure.savefig
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", lambda self, *a, **k: (figs.append(self), real(self, *a, **k)))
+    s = spec()
+    rows = refined[1]
+    assert [p.name for p in plot_study(rows, tmp_path, s)] == ["capacity_map_2s.png"]
+    panels = [ax for ax in figs[0].axes if ax.get_title()]
+    n_goals = len(rows) // 2
+    for ax, method in zip(panels, ("zero_internal", "optimal")):
+        assert any(isinstance(c, TriMesh) for c in ax.collections), method  # a mesh, not cells or squares
+        dots = [c for c in ax.collections if isinstance(c, PathCollection) and len(c.get_offsets()) == n_goals]
+        assert dots, method  # every goal computed, refined ones included
+        levels = [list(c.levels) for c in ax.collections if isinstance(c, ContourSet)]
+        assert ([0.5] in levels) == (method == "zero_internal") and [5.0] in levels, (method, levels)  # optimal: feasible everywhere
+    # the capacity-vs-duration figure's medians are over the grid's own goals only
+    assert {(r["dx"], r["dy"]) for r in grid_rows(rows, s)} == {g[:2] for g in s.goals}
+    assert grid_rows(rows, spec(DENSE)) == rows
+
+
 def test_cli_prints_the_refinement(tmp_path, capsys):
     import yaml
 

@@ -47,31 +47,67 @@ def _edges(v: np.ndarray) -> np.ndarray:
     return np.concatenate([[v[0] - (mid[0] - v[0])], mid, [v[-1] + (v[-1] - mid[-1])]])
 
 
-def _panel(ax, fig, x, y, c, norm, levels: Sequence[float], cmap) -> None:
-    """One method's map: cells (a grid) or points, the feasibility boundary and iso-capacity lines."""
+def _legend(ax, boundary: bool, iso: bool) -> None:
     from matplotlib.lines import Line2D
 
+    handles = [Line2D([], [], color="k", lw=1.2, label="feasibility boundary")] if boundary else []
+    if iso:
+        handles.append(Line2D([], [], color="w", lw=1.0, ls="--", label="iso-capacity"))
+    if handles:
+        leg = ax.legend(handles=handles, fontsize=7, loc="lower right", framealpha=0.6)
+        leg.get_frame().set_facecolor("0.6")
+
+
+def _refined_panel(ax, x, y, c, norm, levels: Sequence[float], cmap):
+    """A refined map (a grid with goals added near its boundaries): a triangulated mesh of the goals, drawn as dots,
+    with the feasibility boundary and iso-capacity lines as contours on it; None when the goals span no area."""
+    import matplotlib.tri as mtri
+
+    finite = np.isfinite(c)
+    try:
+        tri = mtri.Triangulation(x, y)
+    except (RuntimeError, ValueError):  # collinear goals: no mesh
+        return None
+    feasible = (finite | np.isposinf(c)).astype(float)
+    boundary = bool(0 < feasible.sum() < feasible.size)
+    if boundary:
+        ax.tricontour(tri, feasible, levels=[0.5], colors="k", linewidths=1.2)
+    cap = np.where(finite, c, 0.0)
+    shown = mtri.Triangulation(x, y, tri.triangles, mask=~np.all(finite[tri.triangles], axis=1))
+    ax.set_facecolor(cmap.get_bad())  # a triangle with an infeasible (or motionless) corner: not coloured
+    mesh = ax.tripcolor(shown, cap, cmap=cmap, norm=norm, shading="gouraud", rasterized=True)
+    vals = c[finite]
+    inside = sorted(lv for lv in levels if vals.size and vals.min() < lv < vals.max())
+    if inside:
+        cs = ax.tricontour(shown, cap, levels=inside, colors="w", linewidths=1.0, linestyles="--")
+        ax.clabel(cs, fmt=lambda v: f"{v:g} kg", fontsize=7)
+    ax.scatter(x, y, s=float(np.clip(2000.0 / max(1, x.size), 1.0, 6.0)), marker="o", facecolors="k",
+               edgecolors="w", linewidths=0.25)  # each goal computed
+    _legend(ax, boundary, bool(inside))
+    return mesh
+
+
+def _panel(ax, fig, x, y, c, norm, levels: Sequence[float], cmap, refined: bool = False) -> None:
+    """One method's map: cells (a grid), a mesh (a refined grid) or points, the feasibility boundary and
+    iso-capacity lines."""
     finite = np.isfinite(c)
     g = _grid(x, y, np.where(np.isposinf(c), np.nan, c))
-    if g is not None:
+    mesh = _refined_panel(ax, x, y, c, norm, levels, cmap) if g is None and refined else None
+    if mesh is None and g is not None:
         xs, ys, grid = g
         mesh = ax.pcolormesh(_edges(xs), _edges(ys), np.ma.masked_invalid(grid), cmap=cmap, norm=norm,
                              shading="flat", rasterized=True)
         feasible = _grid(x, y, (finite | np.isposinf(c)).astype(float))[2]
-        handles = []
-        if 0 < feasible.sum() < feasible.size:  # the feasibility boundary (a contour of the 0/1 mask)
+        boundary = bool(0 < feasible.sum() < feasible.size)
+        if boundary:  # the feasibility boundary (a contour of the 0/1 mask)
             ax.contour(xs, ys, feasible, levels=[0.5], colors="k", linewidths=1.2)
-            handles.append(Line2D([], [], color="k", lw=1.2, label="feasibility boundary"))
         inside = [lv for lv in levels if np.nanmin(grid) < lv < np.nanmax(grid)] if np.any(np.isfinite(grid)) else []
         if inside and min(grid.shape) >= 2:
             cs = ax.contour(xs, ys, np.where(np.isfinite(grid), grid, np.nan), levels=sorted(inside),
                             colors="w", linewidths=1.0, linestyles="--")
             ax.clabel(cs, fmt=lambda v: f"{v:g} kg", fontsize=7)
-            handles.append(Line2D([], [], color="w", lw=1.0, ls="--", label="iso-capacity"))
-        if handles:
-            leg = ax.legend(handles=handles, fontsize=7, loc="lower right", framealpha=0.6)
-            leg.get_frame().set_facecolor("0.6")
-    else:  # scattered goals (a list, Sobol points): markers sized to the point density
+        _legend(ax, boundary, bool(inside and min(grid.shape) >= 2))
+    elif mesh is None:  # scattered goals (a list, Sobol points): markers sized to the point density
         size = float(np.clip(4000.0 / max(1, x.size), 4.0, 60.0))
         mesh = ax.scatter(x[finite], y[finite], c=c[finite], cmap=cmap, norm=norm, s=size, marker="s", lw=0)
         failed = ~finite & ~np.isposinf(c)
@@ -83,7 +119,7 @@ def _panel(ax, fig, x, y, c, norm, levels: Sequence[float], cmap) -> None:
 
 
 def plot_capacity_map(rows: Sequence[dict[str, Any]], out: Path, title: str = "", levels: Sequence[float] = (),
-                      scale: str = "per_method") -> list[Path]:
+                      scale: str = "per_method", refined: bool = False) -> list[Path]:
     """One figure per move duration, payload model and weights set: the capacity at each goal, a panel per method.
 
     The two goal axes that vary most are the plot's axes (one varying axis: a line per method;
@@ -92,7 +128,10 @@ def plot_capacity_map(rows: Sequence[dict[str, Any]], out: Path, title: str = ""
     goals as points. ``scale``: ``per_method`` (each panel its own colour scale, so every method's
     map is readable) or ``shared_log`` (one logarithmic scale for all panels, to compare them).
     A failed goal (unreachable, no feasible payload) is light grey (cells) or a grey cross
-    (points), a goal without motion (capacity inf) an open circle. Returns the files written.
+    (points), a goal without motion (capacity inf) an open circle. ``refined`` (a study's
+    ``refine``): goals that are not a full grid are a triangulated mesh (``tripcolor``), each goal a
+    dot, with the boundary and the iso-capacity lines as contours on it (light grey: a triangle with
+    an infeasible corner). Returns the files written.
     """
     import matplotlib
 
@@ -134,7 +173,7 @@ def plot_capacity_map(rows: Sequence[dict[str, Any]], out: Path, title: str = ""
                     y = np.array([r[axes_vary[1]] for r in rs])
                     vals = c[ok]
                     norm = shared or Normalize(vmin=0.0, vmax=float(vals.max()) if vals.size and vals.max() > 0 else 1.0)
-                    _panel(ax, fig, x, y, c, norm, levels, cmap)
+                    _panel(ax, fig, x, y, c, norm, levels, cmap, refined)
                     ax.set_ylabel(_AXIS_LABEL[axes_vary[1]])
                 ax.set_xlabel(_AXIS_LABEL[axes_vary[0]])
                 ax.set_title(label, fontsize=10)
@@ -199,9 +238,20 @@ def plot_capacity_vs_duration(rows: Sequence[dict[str, Any]], out: Path, title: 
     return path
 
 
+def grid_rows(rows: Sequence[dict[str, Any]], spec: Any) -> list[dict[str, Any]]:
+    """The rows of the spec's own goals: a refined study's added goals (near its boundaries) left out, so a
+    median over the goals is the grid's, not weighted towards the boundaries."""
+    if not getattr(spec, "refine", None):
+        return list(rows)
+    goals = {tuple(g) for g in spec.goals}
+    return [r for r in rows if tuple(r[a] for a in GOAL_AXES) in goals]
+
+
 def plot_study(rows: Sequence[dict[str, Any]], out: Path, spec: Any) -> list[Path]:
     """Every figure of a study's table into ``out`` (created): the maps and the capacity vs duration."""
     out.mkdir(parents=True, exist_ok=True)
-    written = plot_capacity_map(rows, out, spec.name, spec.levels, spec.map_scale)
-    curve = plot_capacity_vs_duration(rows, out, spec.name, spec.references)
+    refine = getattr(spec, "refine", None) or {}
+    levels = sorted(set(spec.levels) | set(refine.get("levels_kg", [])))
+    written = plot_capacity_map(rows, out, spec.name, levels, spec.map_scale, refined=bool(refine))
+    curve = plot_capacity_vs_duration(grid_rows(rows, spec), out, spec.name, spec.references)
     return written + ([curve] if curve is not None else [])
