@@ -330,3 +330,11 @@ def test_cli_prints_the_refinement(tmp_path, capsys):
     assert main(["study", str(f), "--out", str(tmp_path / "p"), "--workers", "0", "--quiet"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "refine.rounds: must be an integer from 1 to 12, got 'many'" in err[0]
+
+
+def test_the_example_spec_reads():
+    from coop_dynamics.cli.study import read_spec
+
+    s = read_spec(REPO_ROOT / "config" / "studies" / "paper_refine.yaml")
+    assert s.refine["rounds"] == 4 and s.refine["levels_kg"] == [5.0, 50.0] and s.refine["axes"] == ["dx", "dy"]
+    assert len(expand_tasks(s)) == 81 and s.refine["max_tasks"] == 8000

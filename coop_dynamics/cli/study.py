@@ -71,7 +71,9 @@ def run_study(spec: StudySpec, out: str | Path, *, resume: bool = False, schedul
     (first batch submitted to last written), ``compute_s`` / ``cpu_s`` (the tasks' own wall and CPU
     time), ``workers`` (the cluster's size at the end; ``workers_min``, ``workers_max``),
     ``batches``, ``tasks_per_s``, ``efficiency_pct`` (task CPU / (workers x wall)), ``overhead_pct``
-    (``workers x wall / task CPU - 1``), ``dashboard``, ``results``, ``figures``.
+    (``workers x wall / task CPU - 1``), ``dashboard``, ``results``, ``figures``; with the spec's
+    ``refine``, ``refine`` (:meth:`~coop_dynamics.load.study_refine.Refinement.summary`: its rounds
+    run one after the other, each added to the same cluster when the one before has finished).
     """
     system = load_system(spec.config)
     tasks = expand_tasks(spec, system)

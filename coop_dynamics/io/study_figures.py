@@ -81,7 +81,7 @@ def _refined_panel(ax, x, y, c, norm, levels: Sequence[float], cmap):
     if inside:
         cs = ax.tricontour(shown, cap, levels=inside, colors="w", linewidths=1.0, linestyles="--")
         ax.clabel(cs, fmt=lambda v: f"{v:g} kg", fontsize=7)
-    ax.scatter(x, y, s=float(np.clip(2000.0 / max(1, x.size), 1.0, 6.0)), marker="o", facecolors="k",
+    ax.scatter(x, y, s=float(np.clip(1000.0 / max(1, x.size), 0.3, 6.0)), marker="o", facecolors="k",
                edgecolors="w", linewidths=0.25)  # each goal computed
     _legend(ax, boundary, bool(inside))
     return mesh
