@@ -182,10 +182,13 @@ def test_a_part_beyond_every_round_is_rejected_at_the_end(small, tmp_path):
 
 
 def _fake_rows(tasks, capacity):
-    """The rows of ``tasks`` for one method, with ``capacity(goal)`` (nan: infeasible)."""
+    """The rows of ``tasks`` for one method, with ``capacity(goal)`` or ``capacity(goal, task)`` (nan: infeasible)."""
+    import inspect
+
+    two = len(inspect.signature(capacity).parameters) == 2
     out = []
     for t in tasks:
-        c = capacity(t.goal)
+        c = capacity(t.goal, t) if two else capacity(t.goal)
         out.append({"task_id": t.task_id, "method": "optimal", "split": "", "feasible": bool(np.isfinite(c)),
                     "capacity_kg": c})
     return out
@@ -239,6 +242,21 @@ def test_rounds_split_only_the_cells_a_boundary_crosses_with_canonical_ids():
     lv = spec(BASE, goals=s_goals(), methods=["optimal"], refine={"rounds": 1, "levels_kg": [10.0], "feasibility": False})
     only, _ = _refine(lv, capacity)
     assert sorted({t.goal[0] for t in only[25:]}) == [0.0, 0.005, 0.01]
+
+
+def test_each_duration_payload_and_weights_set_is_its_own_map():
+    s = spec(BASE, goals=s_goals(), methods=["optimal"], durations=[1.0, 2.0], payloads=["object", "point"],
+             refine={"rounds": 2})
+
+    def capacity(g, task):  # only the 2 s moves of the point payload have a boundary (at dx = 1.3 cm)
+        return np.nan if task.duration == 2.0 and task.payload == "point" and g[0] > 0.013 else 5.0
+
+    tasks, ref = _refine(s, capacity)
+    grid = len(s.goals) * 4
+    new = tasks[grid:]
+    assert new and all(t.duration == 2.0 and t.payload == "point" for t in new)
+    assert sorted({t.goal[0] for t in new}) == [0.01, 0.0125, 0.015, 0.02]
+    assert len({t.goal for t in new}) == len(new)  # each new goal once in its map
 
 
 def test_max_tasks_cuts_a_round_deterministically_and_ends_the_refinement():
