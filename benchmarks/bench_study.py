@@ -3,6 +3,7 @@
     .venv/bin/python benchmarks/bench_study.py            # two Pandas, 2 s moves, 48 tasks (~2 min on 2 cores)
     .venv/bin/python benchmarks/bench_study.py --quick    # 16 tasks
     .venv/bin/python benchmarks/bench_study.py --paper    # the paper's arms (cheaper tasks)
+    .venv/bin/python benchmarks/bench_study.py --poison-scale 10000   # 1 poisoned task in 10^4 tiny ones
 
 The issue's study (two Pandas, quintic moves of 2 s, zero_internal + optimal) on a grid of goals,
 run three times: in this process (the reference), on a local cluster of 1 worker and of 2
@@ -17,6 +18,13 @@ Numbers:
   and on a shared machine the other processes' load: reported with the load average)
 * Dask + driver cost = batches x (empty batch round trip) / sum of task CPU (goal <= 3 %)
 * a 10^5-task study, extrapolated: 10^5 x mean task CPU / (2 x efficiency)
+
+``--poison-scale N`` (the issue's "1 poisoned task in 10^4"): N tiny tasks (the paper's arms,
+1 s moves at 0.1 s steps, ~1-2 ms each) in this process, on a 2-worker local cluster, and on
+one again with task N/2 + 17 ending its worker process every time it runs: the study must
+finish with exactly that task's rows failed and every other row equal to the serial table;
+the poison's cost is the poisoned wall minus the clean one (its batch split into single
+tasks, the worker restarted by its nanny, the task tried 3 times).
 """
 from __future__ import annotations
 
@@ -34,7 +42,7 @@ sys.path.insert(0, str(ROOT))
 
 from coop_dynamics.cli.study import run_study  # noqa: E402
 from coop_dynamics.io.study_store import read_rows, without_timing  # noqa: E402
-from coop_dynamics.load.study import expand_tasks, parse_spec, run_task  # noqa: E402
+from coop_dynamics.load.study import COLUMNS, TIMING_COLUMNS, expand_tasks, parse_spec, run_task  # noqa: E402
 from coop_dynamics.load.study_identity import code_version  # noqa: E402
 from coop_dynamics.load.study_worker import make_context, run_context_batch  # noqa: E402
 from coop_dynamics.model.config import load_system  # noqa: E402
@@ -43,7 +51,7 @@ POISON_ID = 5
 
 
 def poisoned(system, spec, task):
-    """Task POISON_ID ends its worker process (as a segfault would)."""
+    """Task POISON_ID ends its worker process (as a segfault would; the global's value travels with the function)."""
     if task.task_id == POISON_ID:
         os._exit(13)
     return run_task(system, spec, task)
@@ -60,15 +68,57 @@ def bench_spec(quick: bool, paper: bool):
     }, "bench")
 
 
+def poison_scale(n: int) -> int:
+    """1 poisoned task among ``n`` tiny ones (module docstring); 0 when none other was lost."""
+    global POISON_ID
+    side = max(2, int(round(n ** 0.5)))
+    spec = parse_spec({
+        "name": "poison", "config": str(ROOT / "config" / "paper.yaml"), "motion": "quintic",
+        "goals": {"grid": {"dx": {"from": -0.02, "to": 0.02, "num": side},
+                           "dy": {"from": -0.02, "to": 0.02, "num": max(1, n // side)}}},
+        "durations": [1.0], "dt": 0.1, "methods": ["zero_internal", "optimal"], "weights": {"equal": None},
+    }, "bench")
+    POISON_ID = len(spec.goals) // 2 + 17
+    load0 = os.getloadavg()
+    runs = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for key, workers, fn in (("serial", 0, None), ("2 workers", 2, None), ("2 workers, poisoned", 2, poisoned)):
+            runs[key] = run_study(spec, Path(tmp) / key, workers=workers, progress=False, figures=False, task_fn=fn)
+            runs[key]["table"] = without_timing(read_rows(Path(tmp) / key / "results.csv"))
+            print(f"{key}: {runs[key]['wall_s']:.1f} s", file=sys.stderr)
+    ref, bad = runs["serial"]["table"], runs["2 workers, poisoned"]
+    lost = sum(1 for a, b in zip(bad["table"], ref) if a != b and a[0] != POISON_ID) + abs(len(ref) - len(bad["table"]))
+    reason = [c for c in COLUMNS if c not in TIMING_COLUMNS].index("reason")
+    failed = sorted({row[0] for row in bad["table"] if str(row[reason]).startswith("worker died")})
+    print(f"\n{len(spec.goals)} tasks of paper.yaml (1 s moves at 0.1 s, 2 methods), task {POISON_ID} poisoned; "
+          f"load average {load0[0]:.2f} -> {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
+    print("| run | wall (s) | tasks/s | batches | split batches | failed tasks | efficiency |")
+    print("|---|---:|---:|---:|---:|---:|---:|")
+    for key, s in runs.items():
+        print(f"| {key} | {s['wall_s']:.2f} | {s['tasks_per_s']:.0f} | {s['batches']} | {s['split_batches']} | "
+              f"{s['failed_tasks']} | {s['efficiency_pct']:.1f} % |")
+    cost = bad["wall_s"] - runs["2 workers"]["wall_s"]
+    print(f"poison: failed tasks {failed} (worker died), {lost} other rows lost or different from serial; "
+          f"its cost {cost:.1f} s ({100 * cost / runs['2 workers']['wall_s']:.0f} % of the clean 2-worker wall)")
+    print(f"tables equal (serial, 2 workers): {ref == runs['2 workers']['table']}")
+    return 0 if failed == [POISON_ID] and lost == 0 and ref == runs["2 workers"]["table"] else 1
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--paper", action="store_true", help="the paper's arms instead of two Pandas")
+    ap.add_argument("--poison-scale", type=int, metavar="N", help="1 poisoned task among N tiny ones, then exit")
     args = ap.parse_args()
     import cloudpickle
     from distributed import Client, LocalCluster
 
     cloudpickle.register_pickle_by_value(sys.modules[__name__])
+    if args.poison_scale:
+        if args.poison_scale < 100:
+            print(f"bench_study: --poison-scale must be >= 100, got {args.poison_scale}", file=sys.stderr)
+            return 2
+        return poison_scale(args.poison_scale)
     spec = bench_spec(args.quick, args.paper)
     load0 = os.getloadavg()
     out: dict[str, dict] = {}

@@ -67,7 +67,8 @@ def run_study(spec: StudySpec, out: str | Path, *, resume: bool = False, schedul
     ``workers`` 0 runs in this process without Dask; ``client``: an existing ``distributed.Client``
     (tests, benchmarks); ``task_fn``: what runs one task (default ``run_task``; tests inject faults);
     ``warn``: gets one line per part that ``resume`` rejects. Summary keys: ``tasks``, ``skipped``,
-    ``computed``, ``rows``, ``failed_tasks`` (worker died / error), ``rejected_parts``, ``wall_s``
+    ``computed``, ``rows``, ``failed_tasks`` (worker died / error), ``split_batches`` (batches split
+    to find a task that failed them), ``rejected_parts``, ``wall_s``
     (first batch submitted to last written), ``compute_s`` / ``cpu_s`` (the tasks' own wall and CPU
     time), ``workers`` (the cluster's size at the end; ``workers_min``, ``workers_max``),
     ``batches``, ``tasks_per_s``, ``efficiency_pct`` (task CPU / (workers x wall)), ``overhead_pct``
@@ -180,7 +181,8 @@ def run_study(spec: StudySpec, out: str | Path, *, resume: bool = False, schedul
                "tasks_per_s": computed / wall if wall > 0 else float("nan"),
                "efficiency_pct": 100.0 * stats["cpu_s"] / (slots * wall) if wall > 0 else float("nan"),
                "overhead_pct": (100.0 * (slots * wall / stats["cpu_s"] - 1.0) if stats["cpu_s"] > 0 else float("nan")),
-               "failed_tasks": stats.get("failed_tasks", 0), "rejected_parts": list(store.rejected),
+               "failed_tasks": stats.get("failed_tasks", 0), "split_batches": stats.get("split", 0),
+               "rejected_parts": list(store.rejected),
                "dashboard": dashboard, "code_version": identity["code"], "fingerprint": store.fingerprint,
                "results": str(store.results if fmt != "parquet" else store.parquet), "figures": written,
                "infeasible_rows": sum(1 for r in rows if not r["feasible"])}
