@@ -68,9 +68,12 @@ def bench_spec(quick: bool, paper: bool):
     }, "bench")
 
 
-def poison_scale(n: int) -> int:
-    """1 poisoned task among ``n`` tiny ones (module docstring); 0 when none other was lost."""
+def poison_scale(n: int, repeat: int = 1) -> int:
+    """1 poisoned task among ``n`` tiny ones (module docstring), clean and poisoned runs interleaved ``repeat``
+    times (a shared machine's load comes and goes); 0 when only that task failed and no other row was lost."""
     global POISON_ID
+    import statistics
+
     side = max(2, int(round(n ** 0.5)))
     spec = parse_spec({
         "name": "poison", "config": str(ROOT / "config" / "paper.yaml"), "motion": "quintic",
@@ -79,29 +82,37 @@ def poison_scale(n: int) -> int:
         "durations": [1.0], "dt": 0.1, "methods": ["zero_internal", "optimal"], "weights": {"equal": None},
     }, "bench")
     POISON_ID = len(spec.goals) // 2 + 17
-    load0 = os.getloadavg()
-    runs = {}
-    with tempfile.TemporaryDirectory() as tmp:
-        for key, workers, fn in (("serial", 0, None), ("2 workers", 2, None), ("2 workers, poisoned", 2, poisoned)):
-            runs[key] = run_study(spec, Path(tmp) / key, workers=workers, progress=False, figures=False, task_fn=fn)
-            runs[key]["table"] = without_timing(read_rows(Path(tmp) / key / "results.csv"))
-            print(f"{key}: {runs[key]['wall_s']:.1f} s", file=sys.stderr)
-    ref, bad = runs["serial"]["table"], runs["2 workers, poisoned"]
-    lost = sum(1 for a, b in zip(bad["table"], ref) if a != b and a[0] != POISON_ID) + abs(len(ref) - len(bad["table"]))
     reason = [c for c in COLUMNS if c not in TIMING_COLUMNS].index("reason")
-    failed = sorted({row[0] for row in bad["table"] if str(row[reason]).startswith("worker died")})
+    load0 = os.getloadavg()
+    runs: list[tuple[str, dict]] = []
+    ok = True
+    with tempfile.TemporaryDirectory() as tmp:
+        order = [("serial", 0, None)] + [("2 workers", 2, None), ("2 workers, poisoned", 2, poisoned)] * repeat
+        for k, (key, workers, fn) in enumerate(order):
+            out = Path(tmp) / str(k)
+            s = run_study(spec, out, workers=workers, progress=False, figures=False, task_fn=fn)
+            table = without_timing(read_rows(out / "results.csv"))
+            if key == "serial":
+                ref = table
+            s["lost"] = sum(1 for a, b in zip(table, ref) if a != b and a[0] != POISON_ID) + abs(len(ref) - len(table))
+            s["failed"] = sorted({row[0] for row in table if str(row[reason]).startswith("worker died")})
+            ok = ok and s["lost"] == 0 and s["failed"] == ([POISON_ID] if fn else [])
+            runs.append((key, s))
+            print(f"{key}: {s['wall_s']:.1f} s", file=sys.stderr)
     print(f"\n{len(spec.goals)} tasks of paper.yaml (1 s moves at 0.1 s, 2 methods), task {POISON_ID} poisoned; "
           f"load average {load0[0]:.2f} -> {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
-    print("| run | wall (s) | tasks/s | batches | split batches | failed tasks | efficiency |")
-    print("|---|---:|---:|---:|---:|---:|---:|")
-    for key, s in runs.items():
+    print("| run | wall (s) | tasks/s | batches | split batches | failed tasks | rows lost | efficiency |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|")
+    for key, s in runs:
         print(f"| {key} | {s['wall_s']:.2f} | {s['tasks_per_s']:.0f} | {s['batches']} | {s['split_batches']} | "
-              f"{s['failed_tasks']} | {s['efficiency_pct']:.1f} % |")
-    cost = bad["wall_s"] - runs["2 workers"]["wall_s"]
-    print(f"poison: failed tasks {failed} (worker died), {lost} other rows lost or different from serial; "
-          f"its cost {cost:.1f} s ({100 * cost / runs['2 workers']['wall_s']:.0f} % of the clean 2-worker wall)")
-    print(f"tables equal (serial, 2 workers): {ref == runs['2 workers']['table']}")
-    return 0 if failed == [POISON_ID] and lost == 0 and ref == runs["2 workers"]["table"] else 1
+              f"{len(s['failed'])} | {s['lost']} | {s['efficiency_pct']:.1f} % |")
+    clean = [s["wall_s"] for key, s in runs if key == "2 workers"]
+    bad = [s["wall_s"] for key, s in runs if key.endswith("poisoned")]
+    costs = [b - c for c, b in zip(clean, bad)]
+    print(f"poison's cost (poisoned - clean wall, pairwise): median {statistics.median(costs):.1f} s, "
+          f"{', '.join(f'{c:.1f}' for c in costs)} s; clean 2-worker wall median {statistics.median(clean):.1f} s")
+    print(f"only task {POISON_ID} failed, every other row as serial, in every run: {ok}")
+    return 0 if ok else 1
 
 
 def main() -> int:
@@ -109,6 +120,7 @@ def main() -> int:
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--paper", action="store_true", help="the paper's arms instead of two Pandas")
     ap.add_argument("--poison-scale", type=int, metavar="N", help="1 poisoned task among N tiny ones, then exit")
+    ap.add_argument("--repeat", type=int, default=1, help="--poison-scale: clean and poisoned runs interleaved R times")
     args = ap.parse_args()
     import cloudpickle
     from distributed import Client, LocalCluster
@@ -118,7 +130,7 @@ def main() -> int:
         if args.poison_scale < 100:
             print(f"bench_study: --poison-scale must be >= 100, got {args.poison_scale}", file=sys.stderr)
             return 2
-        return poison_scale(args.poison_scale)
+        return poison_scale(args.poison_scale, max(1, args.repeat))
     spec = bench_spec(args.quick, args.paper)
     load0 = os.getloadavg()
     out: dict[str, dict] = {}

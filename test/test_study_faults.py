@@ -141,6 +141,44 @@ def test_workers_running_other_code_are_refused(tmp_path):
             run_dask(client, ctx, expand_tasks(s, system), lambda r: None)
 
 
+def _raises_on_150(system, spec_, task):
+    """Task 150 raises; the others return at once (placeholder rows: what is tested is the scheduling)."""
+    from coop_dynamics.load.study import failure_rows
+
+    if task.task_id == 150:
+        raise RuntimeError("poison")
+    return failure_rows(spec_, task, "placeholder")
+
+
+def test_a_large_failed_batch_is_split_into_groups_then_single_tasks():
+    distributed = pytest.importorskip("distributed")
+    import logging
+
+    from coop_dynamics.cli.study_dask import GROUPS_FROM, run_dask, split_failed
+    from coop_dynamics.load.study import expand_tasks
+    from coop_dynamics.load.study_identity import code_version
+    from coop_dynamics.load.study_worker import make_context
+    from coop_dynamics.model.config import load_system
+
+    s = spec(goals={"grid": {"dx": {"from": 0.0, "to": 0.01, "num": 300}}}, durations=[0.5])
+    tasks = expand_tasks(s)
+    assert [len(g) for g in split_failed(tasks)] == [17] * 17 + [11]  # ceil(sqrt(300)) = 18 groups, in order
+    assert sum(split_failed(tasks), []) == tasks and split_failed(tasks[:GROUPS_FROM - 1]) == [[t] for t in
+                                                                                              tasks[:GROUPS_FROM - 1]]
+    got: list = []
+    stats: dict = {}
+    ctx = make_context(load_system(s.config), s, code_version(), task_fn=_raises_on_150)
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None,
+                                  silence_logs=logging.CRITICAL) as cluster, distributed.Client(cluster) as client:
+        run_dask(client, ctx, tasks, lambda r: got.extend(r["rows"]), attempts=1, batch_size=300, stats=stats)
+    # the batch of 300, its 18 groups, the failed group's 17 tasks: 36 batches (one by one: 301), 2 splits
+    assert stats["batches"] == 1 + 18 + 17 and stats["split"] == 2 and stats["failed_tasks"] == 1
+    by_task = {r["task_id"]: r["reason"] for r in got}
+    assert sorted(by_task) == list(range(300)) and len(got) == 300 * len(s.methods)
+    assert by_task[150] == "error: RuntimeError: poison" and all(v == "placeholder" for k, v in by_task.items()
+                                                                  if k != 150)
+
+
 def _rewrite(path: Path, rows, fingerprint: str) -> None:
     write_rows_atomic(path, rows, fingerprint=fingerprint)
 

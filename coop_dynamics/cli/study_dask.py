@@ -10,7 +10,10 @@
   planned from the cluster's current worker count, read again as the study goes; about two
   batches per worker are in flight.
 * **Poison tasks**: a batch that fails (its worker died, or it raised) is split and its tasks are
-  retried one by one; a single task that still fails after ``attempts`` tries becomes a
+  retried one by one (:func:`split_failed`: a batch of :data:`GROUPS_FROM` tasks or more first
+  into about sqrt(n) groups, and the group that fails again into single tasks: a worker's death
+  costs as much as ~100 batch round trips, so 2 sqrt(n) batches and one more death beat n
+  batches); a single task that still fails after ``attempts`` tries becomes a
   ``feasible = false`` row (``worker died`` or the error) and the study goes on. On our local
   cluster the scheduler gives up on a task after one worker death (``allowed-failures: 0``) and
   gives each worker thread one task at a time (``worker-saturation: 1``, so a death fails no
@@ -22,6 +25,7 @@
 from __future__ import annotations
 
 import logging
+import math
 import signal
 import time
 from collections import deque
@@ -84,6 +88,19 @@ class BatchPlanner:
         batch = [self.queue.popleft() for _ in range(min(n, len(self.queue)))]
         self.left -= sum(_samples(t, self.dt) for t in batch)
         return batch
+
+
+#: a failed batch of at least this many tasks is split into about sqrt(n) groups first (see the module docstring)
+GROUPS_FROM = 256
+
+
+def split_failed(batch: Sequence[StudyTask]) -> list[list[StudyTask]]:
+    """A failed batch's retries: single tasks, or (``GROUPS_FROM`` tasks or more) ceil(sqrt(n)) groups in order."""
+    n = len(batch)
+    if n < GROUPS_FROM:
+        return [[t] for t in batch]
+    size = -(-n // (math.isqrt(n - 1) + 1))
+    return [list(batch[i:i + size]) for i in range(0, n, size)]
 
 
 def dask_client(scheduler: str | None, workers: int, timeout_s: float = 20.0):
@@ -259,9 +276,9 @@ def run_dask(client, ctx: StudyContext, tasks: Sequence[StudyTask], on_result: O
                     raise WorkerMismatch(str(exc))
                 if fut.status == "cancelled":
                     raise CoopDynamicsError("the cluster cancelled the study's tasks (the scheduler went away?)")
-                if len(batch) > 1:  # isolate the poison task: every task on its own
+                if len(batch) > 1:  # isolate the poison task: groups, then every task on its own
                     stats["split"] += 1
-                    retry.extend(([t], 0) for t in batch)
+                    retry.extend((group, 0) for group in split_failed(batch))
                 elif attempt + 1 < attempts:
                     retry.append((batch, attempt + 1))
                 else:
