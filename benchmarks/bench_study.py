@@ -68,11 +68,14 @@ def bench_spec(quick: bool, paper: bool):
     }, "bench")
 
 
-def poison_scale(n: int, repeat: int = 1) -> int:
+def poison_scale(n: int, repeat: int = 1, singles: bool = False) -> int:
     """1 poisoned task among ``n`` tiny ones (module docstring), clean and poisoned runs interleaved ``repeat``
-    times (a shared machine's load comes and goes); 0 when only that task failed and no other row was lost."""
+    times (a shared machine's load comes and goes); 0 when only that task failed and no other row was lost.
+    ``singles``: also a poisoned run whose failed batch is split into single tasks at once (as before groups)."""
     global POISON_ID
     import statistics
+
+    from coop_dynamics.cli import study_dask
 
     side = max(2, int(round(n ** 0.5)))
     spec = parse_spec({
@@ -87,9 +90,13 @@ def poison_scale(n: int, repeat: int = 1) -> int:
     runs: list[tuple[str, dict]] = []
     ok = True
     with tempfile.TemporaryDirectory() as tmp:
-        order = [("serial", 0, None)] + [("2 workers", 2, None), ("2 workers, poisoned", 2, poisoned)] * repeat
+        order = [("serial", 0, None)] + ([("2 workers", 2, None), ("2 workers, poisoned", 2, poisoned)]
+                                         + ([("2 workers, poisoned, split one by one", 2, poisoned)] if singles else [])
+                                         ) * repeat
+        groups_from = study_dask.GROUPS_FROM
         for k, (key, workers, fn) in enumerate(order):
             out = Path(tmp) / str(k)
+            study_dask.GROUPS_FROM = 1 << 60 if key.endswith("one by one") else groups_from  # (the driver splits)
             s = run_study(spec, out, workers=workers, progress=False, figures=False, task_fn=fn)
             table = without_timing(read_rows(out / "results.csv"))
             if key == "serial":
@@ -107,10 +114,13 @@ def poison_scale(n: int, repeat: int = 1) -> int:
         print(f"| {key} | {s['wall_s']:.2f} | {s['tasks_per_s']:.0f} | {s['batches']} | {s['split_batches']} | "
               f"{len(s['failed'])} | {s['lost']} | {s['efficiency_pct']:.1f} % |")
     clean = [s["wall_s"] for key, s in runs if key == "2 workers"]
-    bad = [s["wall_s"] for key, s in runs if key.endswith("poisoned")]
-    costs = [b - c for c, b in zip(clean, bad)]
-    print(f"poison's cost (poisoned - clean wall, pairwise): median {statistics.median(costs):.1f} s, "
-          f"{', '.join(f'{c:.1f}' for c in costs)} s; clean 2-worker wall median {statistics.median(clean):.1f} s")
+    for what in ("poisoned", "poisoned, split one by one"):
+        bad = [s["wall_s"] for key, s in runs if key.endswith(what)]
+        costs = [b - c for c, b in zip(clean, bad)]
+        if costs:
+            print(f"{what}: the poison's cost (poisoned - clean wall, pairwise): median {statistics.median(costs):.1f} s "
+                  f"({', '.join(f'{c:.1f}' for c in costs)} s)")
+    print(f"clean 2-worker wall: median {statistics.median(clean):.1f} s")
     print(f"only task {POISON_ID} failed, every other row as serial, in every run: {ok}")
     return 0 if ok else 1
 
@@ -121,6 +131,7 @@ def main() -> int:
     ap.add_argument("--paper", action="store_true", help="the paper's arms instead of two Pandas")
     ap.add_argument("--poison-scale", type=int, metavar="N", help="1 poisoned task among N tiny ones, then exit")
     ap.add_argument("--repeat", type=int, default=1, help="--poison-scale: clean and poisoned runs interleaved R times")
+    ap.add_argument("--singles", action="store_true", help="--poison-scale: also split the failed batch one by one")
     args = ap.parse_args()
     import cloudpickle
     from distributed import Client, LocalCluster
@@ -130,7 +141,7 @@ def main() -> int:
         if args.poison_scale < 100:
             print(f"bench_study: --poison-scale must be >= 100, got {args.poison_scale}", file=sys.stderr)
             return 2
-        return poison_scale(args.poison_scale, max(1, args.repeat))
+        return poison_scale(args.poison_scale, max(1, args.repeat), args.singles)
     spec = bench_spec(args.quick, args.paper)
     load0 = os.getloadavg()
     out: dict[str, dict] = {}
