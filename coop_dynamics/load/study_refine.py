@@ -34,12 +34,15 @@ from __future__ import annotations
 import itertools
 import math
 import zlib
-from typing import TYPE_CHECKING, Any, Iterable, Sequence
+from dataclasses import replace
+from typing import Any, Iterable, Sequence
 
 from coop_dynamics.model.reader import Reader
 
-if TYPE_CHECKING:
-    from coop_dynamics.load.study import StudySpec, StudyTask
+# (a spec is a coop_dynamics.load.study.StudySpec and a task a StudyTask: that module imports this one, so this one
+# names them only as Any; a new task is a copy of its map's first task with another id and goal)
+StudySpec = Any
+StudyTask = Any
 
 #: most refinement rounds (a lattice 2^12 = 4096 times finer than the grid per axis)
 MAX_ROUNDS = 12
@@ -186,8 +189,6 @@ class Refinement:
 
         Call it only when every task so far has been :meth:`record` ed.
         """
-        from coop_dynamics.load.study import StudyTask
-
         if self.over or len(self.per_round) >= self.rounds:
             return []
         split = [c for c in self.cells if self._straddles(c)]
@@ -210,8 +211,7 @@ class Refinement:
             goal = list(self.base)
             for k, a in enumerate(self.axes):
                 goal[a] = self._value(k, lat[k])
-            t = self.templates[m]
-            tasks.append(StudyTask(self.next_id, tuple(goal), t.duration, t.payload, t.weights_label, t.weights))
+            tasks.append(replace(self.templates[m], task_id=self.next_id, goal=tuple(goal)))
             self.ids[(m, lat)] = self.next_id
             self.next_id += 1
         self.cells = [(m, tuple(a + b for a, b in zip(lo, off)), side // 2) for m, lo, side in split
