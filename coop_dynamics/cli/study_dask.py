@@ -10,7 +10,10 @@
   planned from the cluster's current worker count, read again as the study goes; about two
   batches per worker are in flight.
 * **Poison tasks**: a batch that fails (its worker died, or it raised) is split and its tasks are
-  retried one by one; a single task that still fails after ``attempts`` tries becomes a
+  retried one by one (:func:`split_failed`: a batch of :data:`GROUPS_FROM` tasks or more first
+  into about sqrt(n) groups, and the group that fails again into single tasks: a worker's death
+  costs as much as ~100 batch round trips, so 2 sqrt(n) batches and one more death beat n
+  batches); a single task that still fails after ``attempts`` tries becomes a
   ``feasible = false`` row (``worker died`` or the error) and the study goes on. On our local
   cluster the scheduler gives up on a task after one worker death (``allowed-failures: 0``) and
   gives each worker thread one task at a time (``worker-saturation: 1``, so a death fails no
@@ -22,6 +25,7 @@
 from __future__ import annotations
 
 import logging
+import math
 import signal
 import time
 from collections import deque
@@ -53,6 +57,12 @@ class BatchPlanner:
     def __bool__(self) -> bool:
         return bool(self.queue)
 
+    def extend(self, tasks: Sequence[StudyTask]) -> bool:
+        """Queue more tasks (a refinement's next round), keeping what was measured; True when any are queued."""
+        self.queue.extend(tasks)
+        self.left += sum(_samples(t, self.dt) for t in tasks)
+        return bool(self.queue)
+
     def observe(self, tasks: Sequence[StudyTask], wall_s: float) -> None:
         """A batch's measured time (its tasks' own wall time on the worker)."""
         self.seen_samples += sum(_samples(t, self.dt) for t in tasks)
@@ -78,6 +88,19 @@ class BatchPlanner:
         batch = [self.queue.popleft() for _ in range(min(n, len(self.queue)))]
         self.left -= sum(_samples(t, self.dt) for t in batch)
         return batch
+
+
+#: a failed batch of at least this many tasks is split into about sqrt(n) groups first (see the module docstring)
+GROUPS_FROM = 256
+
+
+def split_failed(batch: Sequence[StudyTask]) -> list[list[StudyTask]]:
+    """A failed batch's retries: single tasks, or (``GROUPS_FROM`` tasks or more) ceil(sqrt(n)) groups in order."""
+    n = len(batch)
+    if n < GROUPS_FROM:
+        return [[t] for t in batch]
+    size = -(-n // (math.isqrt(n - 1) + 1))
+    return [list(batch[i:i + size]) for i in range(0, n, size)]
 
 
 def dask_client(scheduler: str | None, workers: int, timeout_s: float = 20.0):
@@ -169,8 +192,12 @@ def worker_threads(client) -> dict[str, int]:
 
 def run_dask(client, ctx: StudyContext, tasks: Sequence[StudyTask], on_result: OnResult, *, attempts: int = 3,
              target_s: float = 2.0, batch_size: int | None = None, stats: dict[str, Any] | None = None,
-             no_worker_timeout_s: float = 120.0) -> None:
+             no_worker_timeout_s: float = 120.0, more: Callable[[], Sequence[StudyTask]] | None = None) -> None:
     """Every task on the cluster of ``client``; ``on_result`` gets each batch's result as it finishes.
+
+    ``more`` (a refined study): called when every task so far has finished and its result was
+    handed to ``on_result``; the tasks it returns are added to the same ``as_completed`` (same
+    context, same measured batch sizes), until it returns none.
 
     One batch per worker thread at a time, placed by the driver (``workers=[address]``): a worker's
     death then fails only the batch it was running. ``stats`` (optional) is filled with
@@ -185,7 +212,7 @@ def run_dask(client, ctx: StudyContext, tasks: Sequence[StudyTask], on_result: O
 
     stats = {} if stats is None else stats
     stats.update(batches=0, split=0, failed_tasks=0)
-    if not tasks:
+    if not tasks and more is None:
         return
     planner = BatchPlanner(tasks, ctx.spec.dt, target_s, fixed_size=batch_size)
     tag = f"coop-study-{time.time_ns()}"
@@ -227,7 +254,7 @@ def run_dask(client, ctx: StudyContext, tasks: Sequence[StudyTask], on_result: O
                 busy[addr] = busy.get(addr, 0) + 1
 
     try:
-        while planner or retry or inflight:
+        while planner or retry or inflight or (more is not None and planner.extend(more())):
             top_up()
             if not inflight:  # no worker at all (all dead and restarting, or a cluster scaled to 0)
                 if time.monotonic() - seen["last_worker"] > no_worker_timeout_s:
@@ -249,9 +276,9 @@ def run_dask(client, ctx: StudyContext, tasks: Sequence[StudyTask], on_result: O
                     raise WorkerMismatch(str(exc))
                 if fut.status == "cancelled":
                     raise CoopDynamicsError("the cluster cancelled the study's tasks (the scheduler went away?)")
-                if len(batch) > 1:  # isolate the poison task: every task on its own
+                if len(batch) > 1:  # isolate the poison task: groups, then every task on its own
                     stats["split"] += 1
-                    retry.extend(([t], 0) for t in batch)
+                    retry.extend((group, 0) for group in split_failed(batch))
                 elif attempt + 1 < attempts:
                     retry.append((batch, attempt + 1))
                 else:
