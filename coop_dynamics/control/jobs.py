@@ -133,11 +133,11 @@ class JobRunner:
                     if self.closed:
                         raise JobError('the node is shutting down')
                     started = self._pool is None
-                    if started:
+                    if self._pool is None:
                         self._pool = ProcessPoolExecutor(
                             max_workers=1, mp_context=multiprocessing.get_context('spawn'),
                             initializer=_worker_init)
-                    pool = self._pool
+                    pool: ProcessPoolExecutor = self._pool
                 future = pool.submit(run_job, name, *args)
                 if started:
                     _lower_priority(pool)
