@@ -16,7 +16,13 @@
        without them the build goes on and the package runs its numpy reference path -->
   <build_depend>python3-dev</build_depend>
 
+  <!-- every import of coop_dynamics/, msg_adapters/ and launch/ is declared here with a rosdep key
+       (test/test_package_xml.py maps the imports to these tags and checks the keys against
+       test/rosdep_keys.yaml, a snapshot of rosdistro's rosdep/*.yaml and jazzy/distribution.yaml) -->
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>builtin_interfaces</exec_depend>
+  <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
@@ -27,21 +33,35 @@
   <!-- the typed capacity service (coop_dynamics_interfaces/, built beside this package); id_node
        serves the Trigger one alone when it is not installed -->
   <exec_depend>coop_dynamics_interfaces</exec_depend>
-  <exec_depend>rosgraph_msgs</exec_depend>
-  <exec_depend>builtin_interfaces</exec_depend>
+  <!-- launch/coop_team.launch.py -->
+  <exec_depend>launch</exec_depend>
+  <exec_depend>launch_ros</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
-  <!-- URDFs of config/two_pandas.yaml and config/two_ur5.yaml (package://example-robot-data/...);
-       ros-jazzy-example-robot-data, or the PyPI wheel of requirements/test.txt -->
-  <exec_depend>example-robot-data</exec_depend>
-  <!-- `coop-dynamics study` runs on Dask (dask, distributed: setup.py extras_require['study'],
-       pinned in requirements/test.txt). Not listed: rosdep has no key for either (ros/rosdistro
-       rosdep/python.yaml); pip install 'dask==2026.8.0' 'distributed==2026.8.0' on a ROS install -->
+  <!-- bags: mcap-ros2-support (pip; it brings mcap, which has no key of its own) and rosbags (pip) -->
+  <exec_depend>mcap-ros2-support</exec_depend>
+  <exec_depend>python3-rosbags-pip</exec_depend>
+  <!-- Not listed, no rosdep key (rosdistro rosdep/base.yaml, python.yaml, jazzy/distribution.yaml):
+       * example-robot-data, the URDFs of config/two_pandas.yaml and config/two_ur5.yaml
+         (package://example-robot-data/...): the PyPI wheel example-robot-data==6.0.0 (a cmeel
+         prefix that coop_dynamics.model.urdf searches), installed by scripts/setup.sh
+         (requirements/test.txt); on a ROS install `pip install example-robot-data==6.0.0`.
+         No ros-jazzy-example-robot-data exists. The other configs need no download.
+       * `coop-dynamics study` runs on Dask (dask, distributed, bokeh, pyarrow: setup.py
+         extras_require['study'], pinned in requirements/test.txt): pip install 'coop_dynamics[study]'. -->
 
   <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-pytest-timeout</test_depend>
+  <test_depend>python3-pytest-xdist</test_depend>
+  <test_depend>python3-hypothesis</test_depend>
+  <!-- the test harness reserves a ROS domain per test process (coop_dynamics/nodes/domain_ids.py) -->
   <test_depend>domain_coordinator</test_depend>
+  <!-- oracles: Pinocchio (the jazzy package), MuJoCo and TOPP-RA (pip) -->
+  <test_depend>pinocchio</test_depend>
+  <test_depend>python3-mujoco-pip</test_depend>
+  <test_depend>python3-toppra-pip</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

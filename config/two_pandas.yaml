@@ -1,6 +1,7 @@
 # Two Franka Emika Panda arms (7 revolute joints each) facing each other, carrying a box in 3-D.
 # The arms are read from the URDF of the `example-robot-data` package (PyPI wheel
-# example-robot-data==6.0.0, or ros-jazzy-example-robot-data on a ROS install), found through
+# example-robot-data==6.0.0, which scripts/setup.sh installs; on a ROS install `pip install
+# example-robot-data==6.0.0`: rosdep has no key for it, and there is no ros-jazzy package), found through
 # the install prefixes as ROS does: package://<pkg>/<path> = <prefix>/share/<pkg>/<path>, prefixes
 # from AMENT_PREFIX_PATH, then sys.prefix and the wheels' cmeel.prefix (coop_dynamics.model.urdf).
 # Links, joint axes, inertias and motors come from the URDF: joint <limit effort velocity> =

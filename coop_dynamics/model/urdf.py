@@ -10,7 +10,7 @@ receives on that topic), read by :mod:`coop_dynamics.model.urdf_entry`. Here:
 ``<prefix>/share/<pkg>/<path>`` in the first install prefix that holds ``<pkg>``
 (:func:`resolve_package_uri`), e.g.
 ``file: package://example-robot-data/robots/panda_description/urdf/panda.urdf`` (the PyPI wheel
-``example-robot-data``, or ``ros-jazzy-example-robot-data`` on a ROS install).
+``example-robot-data``, on a ROS install too: rosdep has no key for it and there is no ros-jazzy package).
 
 What is read, in the URDF's own convention, which is the model's (``T_child = T_parent *
 origin * Rot(axis, q)``, see :mod:`coop_dynamics.model.system`):
