@@ -1,7 +1,10 @@
 # Parameters of id_node (ROS 2 parameter file):
 #   ros2 run coop_dynamics id_node --ros-args --params-file config/id_node.yaml
-# (installed as share/coop_dynamics/config/id_node.yaml). Every value here is the default.
-id_node:
+# (installed as share/coop_dynamics/config/id_node.yaml). Every value here is the default, for every
+# system: what depends on the system (joint_weights, payload) is left out, so the node takes it
+# from its config. The key /** applies the file to the node that reads it whatever its name or
+# namespace (id_node: would not match /team1/id_node); /**/id_node: would name id_node alone.
+/**:
   ros__parameters:
     # System YAML (arms, object, motors). Read-only: read once at start. Left out here, it
     # defaults to the installed share/coop_dynamics/config/paper.yaml (the paper's example).
@@ -11,9 +14,10 @@ id_node:
     # tau^T Q tau, eqs. 31-35) | zero_internal_inertial (inertia-weighted split) | bounded
     # (optimal within the motor envelopes).
     distribution: zero_internal
-    # Diagonal of Q for optimal and bounded: one number in [1e-9, 1e9] per joint, config order
-    # (paper: 6 joints); only the ratios matter.
-    joint_weights: [1.0, 1.0, 1.0, 1.0, 1.0, 1.0]
+    # Diagonal of Q for optimal and bounded: one number in [1e-9, 1e9] per joint, config order;
+    # only the ratios matter; or motor (Q = diag(1 / stall_torque^2)). Default: ones, as many as
+    # the config's joints (the paper: 6, two Pandas: 14), so it is not set here.
+    # joint_weights: [1.0, 1.0, 1.0, 1.0, 1.0, 1.0]
 
     # Task-space feedback on the object (world axes x, y, z, rx, ry, rz): one number for all
     # axes or a list of 6. 0 = pure feed-forward. kp 100 / kd 20 is critically damped at
@@ -46,7 +50,8 @@ id_node:
     # unless the node's clock vouches for it (never followed, however many agree); 0 = no check.
     max_stamp_jump: 1.0
     # What the capacity service calls payload: object (its own mass, geometry fixed) | point.
-    payload: object
+    # Default: the config's payload (so not set here).
+    # payload: object
     # Object reference topic (latched, reliable + transient-local). Read-only.
     reference_topic: object/reference
     # When an input or a computation is refused: hold_last (nothing is re-sent: the drivers keep

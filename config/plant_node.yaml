@@ -1,7 +1,8 @@
 # plant_node parameters (ROS parameter file: plant_node --ros-args --params-file config/plant_node.yaml).
 # Every parameter is read once at start (read-only); the table with descriptions and ranges is
 # coop_dynamics/dynamics/plant_settings.py (PLANT_PARAMETERS), docs/plant_node.md.
-plant_node:
+# /**: every node that reads the file, whatever its name or namespace (/**/plant_node: this node only).
+/**:
   ros__parameters:
     config: ""                # system YAML; "" = the installed config/paper.yaml
     dt: 0.001                 # integration step, s (whole nanoseconds)

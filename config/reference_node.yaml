@@ -1,6 +1,7 @@
 # reference_node parameters (reference_node --ros-args --params-file config/reference_node.yaml).
 # Changing any of them at run time (ros2 param set) rebuilds and republishes /object/reference.
-reference_node:
+# /**: every node that reads the file, whatever its name or namespace (/**/reference_node: this node only).
+/**:
   ros__parameters:
     config: ""                     # system YAML; "" = the installed config/paper.yaml
     mode: point_to_point           # point_to_point | paper_forward

@@ -296,10 +296,16 @@ def test_config_id_node_yaml_lists_every_parameter_at_its_default(paper):
     import yaml
 
     root = Path(__file__).resolve().parents[1]
-    values = yaml.safe_load((root / "config" / "id_node.yaml").read_text())["id_node"]["ros__parameters"]
-    assert set(values) == {p.name for p in PARAMETERS if p.default(paper) is not None}  # None: unset, commented
+    from coop_dynamics.io.params_file import node_parameters
+
+    data = yaml.safe_load((root / "config" / "id_node.yaml").read_text())
+    assert list(data) == ["/**"]  # every node that reads it, in any namespace (issue 24)
+    values = node_parameters(data, "/team1/id_node")
+    # None: unset, commented; per-system defaults (joint_weights, payload): from the config, commented
+    assert set(values) == {p.name for p in PARAMETERS if p.default(paper) is not None and not p.per_system}
+    assert {p.name for p in PARAMETERS if p.per_system} == {"joint_weights", "payload"}
     for p in PARAMETERS:
-        assert values.get(p.name) == p.default(paper), p.name
+        assert values.get(p.name, p.default(paper)) == p.default(paper), p.name
     readme = (root / "README.md").read_text()
     row = next(line for line in readme.splitlines() if line.startswith("| `id_node` |"))
     missing = [p.name for p in PARAMETERS if not re.search(rf"`{p.name}`", row)]

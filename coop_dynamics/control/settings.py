@@ -42,6 +42,9 @@ class ParameterSpec:
     read_only: bool = False
     dynamic_typing: bool = False  # a number or a list of numbers (kp, kd), or an int given for a double
     range: Range | None = None
+    #: the default comes from the system (joint_weights: one per joint; payload: the config's): a parameter
+    #: file meant for every system leaves it out (config/id_node.yaml)
+    per_system: bool = False
 
 
 #: bounds that keep the arithmetic finite (a weight of 1e308 made every set "singular"):
@@ -60,7 +63,7 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec('joint_weights', lambda s: [1.0] * s.dof,
                   'diagonal of Q for optimal and bounded, one per joint (config order); only the ratios matter; '
                   'or the preset motor: Q = diag(1 / stall_torque^2)',
-                  'N numbers | motor', dynamic_typing=True, range=Range(MIN_WEIGHT, MAX_WEIGHT)),
+                  'N numbers | motor', dynamic_typing=True, range=Range(MIN_WEIGHT, MAX_WEIGHT), per_system=True),
     ParameterSpec('kp', lambda s: DEFAULT_KP,
                   'task-space stiffness 1/s^2 (x, y, z, rx, ry, rz, world axes); 0 = feed-forward',
                   'one number or 6 numbers', dynamic_typing=True, range=Range(0.0, MAX_KP)),
@@ -76,8 +79,8 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
                   dynamic_typing=True, range=Range(0.0, MAX_PERIOD)),
     ParameterSpec('max_condition', lambda s: 1e8, 'arm Jacobian condition number above which a state is singular',
                   dynamic_typing=True, range=Range(1.0, 1e16)),
-    ParameterSpec('payload', lambda s: s.payload, 'what the capacity service calls payload',
-                  ' | '.join(PAYLOADS)),
+    ParameterSpec('payload', lambda s: s.payload, "what the capacity service calls payload (default: the config's)",
+                  ' | '.join(PAYLOADS), per_system=True),
     ParameterSpec('on_invalid_input', lambda s: 'hold_last',
                   'when an input is refused: hold_last (nothing is re-sent: the drivers keep the last command, '
                   'for at most hold_timeout), zero (one zero set when the refusals begin) or stop (nothing)',

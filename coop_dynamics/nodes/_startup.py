@@ -19,16 +19,14 @@ def rcl_error_text(exc: BaseException) -> str:
     return re.sub(r",? at /\S+:\d+", "", text)
 
 
-def params_file_problem(args: Sequence[str] | None) -> str | None:
-    """The first ``--params-file`` in ``args`` (default ``sys.argv``) that cannot be read as YAML.
-
-    Returns:
-        One line naming the file and what is wrong, or None when every file reads.
-    """
+def params_files(args: Sequence[str] | None) -> tuple[list[tuple[str, Any]], str | None]:
+    """Every ``--params-file`` in ``args`` (default ``sys.argv``) read as YAML: ``([(path, data), ...], None)``,
+    or ``(files read so far, one line naming the first file that cannot be read and what is wrong)``."""
     from coop_dynamics.errors import ConfigError
     from coop_dynamics.model.safe_yaml import MAX_YAML_BYTES, load_yaml
 
     argv = list(sys.argv if args is None else args)
+    out: list[tuple[str, Any]] = []
     for i, arg in enumerate(argv[:-1]):
         if arg != "--params-file":
             continue
@@ -38,14 +36,36 @@ def params_file_problem(args: Sequence[str] | None) -> str | None:
                 text = f.read(MAX_YAML_BYTES + 1)  # load_yaml refuses a longer one
         except (OSError, UnicodeDecodeError) as exc:
             reason = getattr(exc, "strerror", None) or str(exc)
-            return f"--params-file {path}: cannot read the file ({reason})"
+            return out, f"--params-file {path}: cannot read the file ({reason})"
         try:
             data = load_yaml(text, path)  # the limits of every YAML the package reads (aliases, size, ...)
         except ConfigError as exc:
-            return f"--params-file {path}: {str(exc).split(': <file>: ', 1)[-1]}"
+            return out, f"--params-file {path}: {str(exc).split(': <file>: ', 1)[-1]}"
         if data is not None and not isinstance(data, dict):  # rcl takes an empty file
-            return f"--params-file {path}: must hold a mapping of node names to ros__parameters"
-    return None
+            return out, f"--params-file {path}: must hold a mapping of node names to ros__parameters"
+        out.append((path, data))
+    return out, None
+
+
+def params_file_problem(args: Sequence[str] | None) -> str | None:
+    """The first ``--params-file`` in ``args`` (default ``sys.argv``) that cannot be read as YAML.
+
+    Returns:
+        One line naming the file and what is wrong, or None when every file reads.
+    """
+    return params_files(args)[1]
+
+
+def warn_unmatched_params_files(node: Any, args: Sequence[str] | None) -> list[str]:
+    """Log a WARN for every ``--params-file`` of which no key applies to ``node`` (e.g. ``id_node:`` while the node
+    runs as ``/team1/id_node``: rcl ignores the file silently); returns the lines."""
+    from coop_dynamics.io.params_file import unmatched_files
+
+    files, _ = params_files(args)
+    lines = unmatched_files(files, node.get_fully_qualified_name())
+    for line in lines:
+        node.get_logger().warn(line)
+    return lines
 
 
 def init_ros(args: Sequence[str] | None = None, **kwargs: Any) -> str | None:
@@ -94,6 +114,7 @@ def run_node(name: str, make_node: Callable[[], Any], spin: Callable[[Any], int]
         except setup_errors as exc:
             print(f"{name}: error: {exc}", file=sys.stderr, flush=True)
             return error_exit
+        warn_unmatched_params_files(node, args)
         return spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         return int(getattr(node, "exit_code", 0) or 0)

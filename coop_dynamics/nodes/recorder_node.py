@@ -5,7 +5,9 @@ Parameters (all read once at start; read-only: a runtime change is refused):
     topics (string[]): topics to record; default: the system's topics (architecture.md) for
         the arms of ``config``: ``/<arm>/joint_states``, ``/<arm>/effort_commands``,
         ``/object/reference``, ``/object/internal_wrench``, ``/object/state``,
-        ``/diagnostics``, ``/clock``.
+        ``/diagnostics``, ``/clock``; all but the last two in the node's namespace (``-r __ns:=/team1``:
+        ``/team1/arm1/joint_states``), as the team's nodes name them (relative names given in ``topics``
+        too).
     config (string): system YAML whose arm names give the per-arm topics; default
         :func:`coop_dynamics.model.config.default_config_path`.
     record_all (bool, false): also record every other topic that appears (hidden ones excepted).
@@ -32,7 +34,6 @@ node (the one-process demo records that way).
 """
 from __future__ import annotations
 
-import importlib
 import signal
 import sys
 import time
@@ -51,74 +52,17 @@ from coop_dynamics.errors import CoopDynamicsError
 from coop_dynamics.io.bag_reader import intact_topic_counts
 from coop_dynamics.io.bag_writer import BagWriter
 from coop_dynamics.io.recorder_settings import RECORDER_PARAMETERS
-from coop_dynamics.nodes._startup import init_ros, set_up_or_destroy
+from coop_dynamics.io.recorder_topics import (ARM_TOPICS, KNOWN_MESSAGE_PACKAGES, SYSTEM_TOPICS,  # noqa: F401
+                                              UnknownMessageTypeError, in_namespace, is_hidden, message_class,
+                                              system_topics)
+from coop_dynamics.nodes._startup import init_ros, warn_unmatched_params_files, set_up_or_destroy
 from coop_dynamics.nodes.descriptors import descriptor
 
 NODE_NAME = "recorder_node"
 
-#: per-arm topics of the system and their types (architecture.md, "ROS interface")
-ARM_TOPICS = {
-    "joint_states": "sensor_msgs/msg/JointState",
-    "effort_commands": "std_msgs/msg/Float64MultiArray",
-}
-#: system-wide topics and their types
-SYSTEM_TOPICS = {
-    "/object/reference": "trajectory_msgs/msg/MultiDOFJointTrajectory",
-    "/object/internal_wrench": "geometry_msgs/msg/WrenchStamped",
-    "/object/state": "nav_msgs/msg/Odometry",
-    "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
-    "/clock": "rosgraph_msgs/msg/Clock",
-}
-
-
 class RecorderParameterError(CoopDynamicsError):
     """A recorder parameter has the wrong type or value (the message names it)."""
 
-
-
-def system_topics(arm_names: Iterable[str]) -> dict[str, str]:
-    """Topic -> type of every topic of the system, for the given arm names (config order)."""
-    topics = {f"/{arm}/{suffix}": msgtype for arm in arm_names for suffix, msgtype in ARM_TOPICS.items()}
-    topics.update(SYSTEM_TOPICS)
-    return topics
-
-
-#: the message packages the ROS 2 wheels provide (requirements/ros.txt): the only Python modules
-#: the recorder imports for a discovered topic's type; a topic of any other type is skipped
-KNOWN_MESSAGE_PACKAGES = frozenset({
-    "action_msgs", "actionlib_msgs", "builtin_interfaces", "diagnostic_msgs", "geometry_msgs", "lifecycle_msgs",
-    "nav_msgs", "rcl_interfaces", "rosgraph_msgs", "sensor_msgs", "service_msgs", "shape_msgs", "std_msgs",
-    "std_srvs", "stereo_msgs", "trajectory_msgs", "type_description_interfaces", "unique_identifier_msgs",
-    "visualization_msgs",
-})
-
-
-class UnknownMessageTypeError(ValueError):
-    """A topic's type is outside :data:`KNOWN_MESSAGE_PACKAGES` (or not ``pkg/msg/Type``): not imported."""
-
-
-def message_class(msgtype: str) -> type:
-    """Import the Python class of ``pkg/msg/Type``, for a package of :data:`KNOWN_MESSAGE_PACKAGES` only.
-
-    Raises:
-        UnknownMessageTypeError: another package, or not of the form ``pkg/msg/Type``; nothing is imported.
-        ImportError, AttributeError: a known package without that type installed.
-    """
-    parts = msgtype.split("/")
-    if len(parts) != 3 or parts[1] != "msg" or not all(p.isidentifier() for p in parts) or not parts[2][0].isupper():
-        raise UnknownMessageTypeError(f"{msgtype!r} is not a message type name of the form pkg/msg/Type")
-    pkg, ns, name = parts
-    if pkg not in KNOWN_MESSAGE_PACKAGES:
-        raise UnknownMessageTypeError(f"{msgtype} is not from a known ROS message package "
-                                      f"({', '.join(sorted(KNOWN_MESSAGE_PACKAGES))})")
-    cls = getattr(importlib.import_module(f"{pkg}.{ns}"), name)
-    if not isinstance(cls, type):
-        raise AttributeError(f"{msgtype} is not a message class")
-    return cls
-
-
-def _is_hidden(topic: str) -> bool:
-    return any(part.startswith("_") for part in topic.split("/"))
 
 
 class BagRecorder:
@@ -206,7 +150,7 @@ class BagRecorder:
         for topic, types in self.node.get_topic_names_and_types():
             if topic in self._subs or topic in self._skipped or not types:
                 continue
-            if topic not in self._wanted and not (self.record_all and not _is_hidden(topic)):
+            if topic not in self._wanted and not (self.record_all and not is_hidden(topic)):
                 continue
             expected = self._wanted.get(topic)
             offers = [i.qos_profile for i in self.node.get_publishers_info_by_topic(topic)]
@@ -386,19 +330,20 @@ class RecorderNode(Node):
         except Exception:  # declared without a value: the system's topics
             names = []
         if not names:
-            return dict(self._system_topics(config))
-        return {t: SYSTEM_TOPICS.get(t) or ARM_TOPICS.get(t.rsplit("/", 1)[-1]) for t in names}
+            return dict(self._system_topics(config, self.get_namespace()))
+        return {in_namespace(t, self.get_namespace() if not t.startswith("/") else ""):  # relative: in the namespace
+                SYSTEM_TOPICS.get(t) or ARM_TOPICS.get(t.rsplit("/", 1)[-1]) for t in names}
 
     @staticmethod
-    def _system_topics(config: str) -> dict[str, str]:
+    def _system_topics(config: str, namespace: str = "") -> dict[str, str]:
         from coop_dynamics.errors import RobotDescriptionRequired
         from coop_dynamics.model.config import config_arm_names, default_config_path, load_system
 
         path = Path(config) if config else default_config_path()
         try:
-            return system_topics(arm.name for arm in load_system(path).arms)
+            return system_topics((arm.name for arm in load_system(path).arms), namespace)
         except RobotDescriptionRequired:  # the URDF comes from a topic: the arm names are in the YAML
-            return system_topics(config_arm_names(path))
+            return system_topics(config_arm_names(path), namespace)
 
     def close(self) -> dict[str, int]:
         """Close the bag and log the per-topic message counts."""
@@ -469,6 +414,7 @@ def main(args: list[str] | None = None) -> int:
     status = 0
     try:
         node = RecorderNode()
+        warn_unmatched_params_files(node, args)
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         while not signals.stop and rclpy.ok():

@@ -34,10 +34,11 @@ QOS = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST, reliability=Reliabili
 REMIND_PERIOD = 10.0
 
 
-def publish_robot_description(node: Any, text: str) -> Any:
-    """Publish ``text`` latched on ``/robot_description`` from ``node``, as robot_state_publisher does (the
-    demo's and coop_team's ``--robot-description FILE``); returns the publisher (it lives with the node)."""
-    pub = node.create_publisher(String, '/' + TOPIC, QOS)
+def publish_robot_description(node: Any, text: str, relative: bool = False) -> Any:
+    """Publish ``text`` latched on ``/robot_description`` (``relative``: on ``robot_description`` in the node's
+    namespace) from ``node``, as robot_state_publisher does (the demo's and coop_team's ``--robot-description
+    FILE``); returns the publisher (it lives with the node)."""
+    pub = node.create_publisher(String, TOPIC if relative else '/' + TOPIC, QOS)
     pub.publish(String(data=text))
     return pub
 

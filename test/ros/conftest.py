@@ -124,4 +124,6 @@ def defaults(paths):
     """The parameter values of the installed config/id_node.yaml."""
     import yaml
 
-    return yaml.safe_load(paths['params'].read_text())['id_node']['ros__parameters']
+    from coop_dynamics.io.params_file import node_parameters
+
+    return node_parameters(yaml.safe_load(paths['params'].read_text()), '/id_node')

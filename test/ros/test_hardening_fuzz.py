@@ -23,6 +23,8 @@ from hypothesis import strategies as st
 
 from test_id_node import UNGUARDED, IdNodeClient, consistent_rates, oracle
 
+from coop_dynamics.io.params_file import node_parameters
+
 from sensor_msgs.msg import JointState  # noqa: E402
 
 from coop_dynamics.model.kinematics import object_pose  # noqa: E402
@@ -112,7 +114,7 @@ def test_ten_thousand_malformed_joint_states_into_msg_adapters_and_a_live_id_nod
     import yaml
 
     system = load_system(str(paths['paper']))
-    defaults = yaml.safe_load(paths['params'].read_text())['id_node']['ros__parameters']
+    defaults = node_parameters(yaml.safe_load(paths['params'].read_text()), '/id_node')
     # input_timeout so long that no silence resets an arm's clock: the node's view of stamps is
     # then exactly the adapters' (same mapper, same messages, same order)
     # (hold_timeout: no give-up zero set while the test process is slow between a batch and its valid set)

@@ -27,6 +27,7 @@ from coop_dynamics.dynamics.plant_settings import PLANT_PARAMETERS  # noqa: E402
 from coop_dynamics.io.recorder_settings import RECORDER_PARAMETERS  # noqa: E402
 from coop_dynamics.model.config import load_system  # noqa: E402
 from coop_dynamics.model.ranges import Range  # noqa: E402
+from coop_dynamics.io.params_file import node_parameters  # noqa: E402
 from coop_dynamics.nodes.descriptors import range_of  # noqa: E402
 from coop_dynamics.nodes.reference_node import DESCRIPTIONS, RANGES  # noqa: E402
 from coop_dynamics.nodes.reference_node import READ_ONLY as REFERENCE_READ_ONLY  # noqa: E402
@@ -195,7 +196,7 @@ def test_config_files_and_readme_rows_name_every_parameter_at_its_default():
     root = launch_utils.REPO_ROOT
     for node, defaults in (('plant_node', {p.name: p.default for p in PLANT_PARAMETERS}),
                            ('reference_node', DEFAULTS)):
-        values = yaml.safe_load((root / 'config' / f'{node}.yaml').read_text())[node]['ros__parameters']
+        values = node_parameters(yaml.safe_load((root / 'config' / f'{node}.yaml').read_text()), f'/{node}')
         assert values == defaults, node
     readme = (root / 'README.md').read_text().splitlines()
     for node in ('id_node', 'plant_node', 'reference_node', 'recorder_node'):

@@ -3,7 +3,6 @@ and stops them all on Ctrl-C; the bag holds the run from state 0. The launch fil
 installs names the same executables and files (it cannot run here: no ros2 launch on PyPI)."""
 from __future__ import annotations
 
-import ast
 import os
 import signal
 import subprocess
@@ -81,14 +80,72 @@ def test_coop_team_publishes_the_robot_description_for_its_nodes(tmp_path):
     assert 'started' not in proc.stdout
 
 
-def test_the_launch_file_names_installed_executables_and_files():
-    source = (ROOT / 'launch' / 'coop_team.launch.py').read_text()
-    tree = ast.parse(source)
-    executables = {kw.value.value for node in ast.walk(tree) if isinstance(node, ast.Call)
-                   for kw in node.keywords if kw.arg == 'executable'}
-    assert executables == {'recorder_node', 'reference_node', 'id_node', 'plant_node'}
-    for name in executables:
-        assert launch_utils.executable_path(name).exists(), name
+def test_the_launch_file_is_installed_with_the_plan():
+    """The launch file builds its nodes from the team plan (test/test_team_plan.py runs it against stand-ins of
+    launch and launch_ros): installed, and every executable the plan names is installed."""
+    from coop_dynamics.nodes.team_plan import team_plan
+
     assert launch_utils.share_path('launch', 'coop_team.launch.py').exists()
-    for f in ('paper.yaml', 'id_node.yaml'):
-        assert f"'{f}'" in source and (ROOT / 'config' / f).exists()
+    source = (ROOT / 'launch' / 'coop_team.launch.py').read_text()
+    assert 'team_plan' in source and 'ARGUMENTS' in source
+    for spec in team_plan({}, launch_utils.share_path()).nodes:
+        assert launch_utils.executable_path(spec.executable).exists(), spec.executable
+        assert all(Path(p).is_file() for p in spec.parameters if isinstance(p, str)), spec
+
+
+CONFIGS = ('paper.yaml', 'three_arm_planar.yaml', 'spatial_box.yaml', 'urdf_two_arms.yaml', 'two_pandas.yaml',
+           'two_ur5.yaml')
+
+
+@pytest.mark.timeout(120)
+@pytest.mark.parametrize('config', CONFIGS)
+def test_coop_team_runs_every_shipped_robot_and_records(tmp_path, config):
+    """Issue 24 item 2: the launcher with each shipped config starts the team (the parameter files hold nothing
+    per-system: the old id_node.yaml's 6 joint_weights made id_node exit 1 for the 5 others) and records commands
+    for every arm, every node on the plant's clock."""
+    from coop_dynamics.model.config import load_system
+
+    path = launch_utils.share_path('config', config)
+    assert path.is_file(), path
+    system = load_system(str(path))
+    bag = tmp_path / 'team_bag'
+    exe = launch_utils.executable_path('coop_team')
+    proc = subprocess.run([str(exe), '--config', str(path), '--output', str(bag), '--duration', '0.15'],
+                          capture_output=True, text=True, timeout=110)
+    text = proc.stdout + proc.stderr
+    assert proc.returncode == 0, text[-4000:]
+    assert 'Traceback' not in text and '[FATAL]' not in text and 'use_sim_time' not in text, text[-4000:]
+    counts = {t: v['message_count'] for t, v in bag_info(bag)['topics'].items()}
+    for arm in system.arms:
+        assert counts.get(f'/{arm.name}/effort_commands', 0) >= 100, (arm.name, counts)
+        assert counts.get(f'/{arm.name}/joint_states', 0) >= 100, (arm.name, counts)
+    assert counts.get('/object/reference') == 1 and counts.get('/clock', 0) >= 100, counts
+
+
+@pytest.mark.timeout(120)
+def test_coop_team_in_a_namespace_with_a_params_file(tmp_path):
+    """namespace moves every topic but /clock and /diagnostics (the recorder follows); params_file reaches every node
+    (a /**/id_node key only id_node); a file keyed for another node name is named in a WARN (rcl ignores it)."""
+    import yaml
+
+    from coop_dynamics.io.bag_reader import read_messages
+    from msg_adapters import status_values
+
+    mine = tmp_path / 'mine.yaml'
+    mine.write_text(yaml.safe_dump({'/**/id_node': {'ros__parameters': {'distribution': 'optimal'}}}))
+    old = tmp_path / 'old_style.yaml'
+    old.write_text(yaml.safe_dump({'id_node': {'ros__parameters': {'kp': 1.0}}}))
+    bag = tmp_path / 'team_bag'
+    exe = launch_utils.executable_path('coop_team')
+    proc = subprocess.run([str(exe), '--namespace', 'team1', '--params-file', str(mine), '--output', str(bag),
+                           '--duration', '0.6', '--', '--params-file', str(old)],
+                          capture_output=True, text=True, timeout=110)
+    text = proc.stdout + proc.stderr
+    assert proc.returncode == 0, text[-4000:]
+    assert f'--params-file {old}: no key applies to this node /team1/id_node' in text, text[-4000:]
+    counts = {t: v['message_count'] for t, v in bag_info(bag)['topics'].items()}
+    assert counts.get('/team1/arm1/effort_commands', 0) >= 100 and '/arm1/effort_commands' not in counts, counts
+    assert counts.get('/team1/object/reference') == 1 and counts.get('/clock', 0) >= 100, counts
+    distributions = {status_values(s).get('distribution') for m in read_messages(bag, ['/diagnostics'])
+                     for s in m.data.status if s.name.endswith('id_node: control')}
+    assert distributions == {'optimal'}, distributions
