@@ -30,9 +30,13 @@
     # s: joint states of one set whose stamps differ by more than this are not combined; an
     # arm silent for longer is reported stale on /diagnostics.
     input_timeout: 0.1
-    # s: the arms' joint states pair into one set only if their stamps agree within this (one
-    # control period at 1 kHz); an older state is dropped and the newer wait for their partners.
-    pairing_tolerance: 5.0e-4
+    # s: the largest stamp spread of a set of the arms' joint states: 3/4 of a period at 1 kHz (the
+    # nearest states of two drivers are at most half a period apart; under one period, states of a
+    # synchronised team never pair across it; for drivers at 500 Hz: 1.5e-3). States
+    # of independent drivers pair like message_filters' approximate time (each once, the smallest
+    # spread, as soon as no later state can beat it) and are brought to the newest stamp with each
+    # arm's own velocities, q + dq dt (docs/pairing.md: the error and its bound).
+    pairing_tolerance: 7.5e-4
     # Arm Jacobian condition number above which a state counts as singular (no torques).
     max_condition: 1.0e+8
     # Largest loop-closure error (m, rad) of a joint-state set; beyond it the set is refused

@@ -13,7 +13,7 @@ import pytest
 
 from coop_dynamics.control.controller import Controller
 from coop_dynamics.control.jobs import JobError, JobRunner, run_job
-from coop_dynamics.control.pairing import COMPLETE, LAGGING, PAIRED, PENDING, STALE, UNPAIRED, JointStateSets
+from coop_dynamics.control.pairing import LAGGING, PAIRED, PENDING, STALE, JointStateSets
 from coop_dynamics.control.reference_schedule import ReferenceSchedule, accepted_reference, unit_quaternion_matrix
 from coop_dynamics.control.settings import PARAMETERS, READ_ONLY, validate_settings
 from coop_dynamics.control.status import TimingWindow, WarnThrottle, capacity_status
@@ -30,67 +30,62 @@ def paper():
 
 
 # ----------------------------------------------------------------------------------- pairing
+# (the approximate-time pairing of independent drivers, its shift and its torque bound: test/test_pairing.py)
 def _sets(r=2, n=3):
     return JointStateSets([slice(k * n, (k + 1) * n) for k in range(r)])
 
 
 def test_a_set_completes_when_every_arm_has_sent_and_lands_in_place():
     sets = _sets()
-    assert sets.store(0, [1, 2, 3], [4, 5, 6], 10.0, "s0") == PENDING
+    assert sets.store(0, [1, 2, 3], [4, 5, 6], 10.0, "s0", tolerance=0.005) == PENDING
     assert sets.waiting_for() == [1]
-    assert sets.store(1, [7, 8, 9], [1, 1, 1], 10.002, "s1") == COMPLETE
+    assert sets.store(1, [7, 8, 9], [1, 1, 1], 10.0, "s1", tolerance=0.005) == PAIRED
     np.testing.assert_array_equal(sets.q, [1, 2, 3, 7, 8, 9])
     np.testing.assert_array_equal(sets.dq, [4, 5, 6, 1, 1, 1])
-    t, pairing = sets.take(tolerance=0.005, timeout=0.1)
-    assert t == 10.002 and pairing == PAIRED
-    assert sets.newest_stamp_object() == "s1"
+    assert sets.time == 10.0 and sets.stamps == [10.0, 10.0]
     assert sets.waiting_for() == [0, 1]  # the next set starts empty
 
 
-def test_a_replaced_state_is_unpaired_and_a_wide_set_is_stale():
+def test_states_far_apart_never_pair_and_are_dropped():
+    """Issue 11: states 5 ms apart were combined. Still never: beyond the tolerance nothing pairs, and a state
+    no other arm can match any more (its next state is due later than that) is dropped, counted unpaired."""
     sets = _sets()
-    sets.store(0, [0, 0, 0], [0, 0, 0], 1.0)
-    assert sets.store(0, [0, 0, 0], [0, 0, 0], 1.001) == UNPAIRED
-    assert sets.unpaired == [1, 0]
-    assert sets.store(1, [0, 0, 0], [0, 0, 0], 1.2) == COMPLETE
-    t, pairing = sets.take(tolerance=0.001, timeout=0.1)
-    assert t == 1.2 and pairing == STALE  # 0.199 s apart > 0.1 s
-
-
-def test_states_pair_by_stamp_never_across_the_tolerance():
-    """Issue 11: states 5 ms apart were combined (1.3e-4 N m error). Now the older is dropped and
-    the newer waits for its partner with a matching stamp."""
-    sets = _sets()
-    sets.store(0, [1, 1, 1], [0, 0, 0], 2.000)
-    assert sets.store(1, [2, 2, 2], [0, 0, 0], 2.005) == COMPLETE
-    t, pairing = sets.take(tolerance=0.001, timeout=0.1)
-    assert pairing == LAGGING and sets.unpaired == [1, 0]
-    assert sets.waiting_for() == [0]  # arm 2's state at 2.005 waits
-    assert sets.store(0, [3, 3, 3], [0, 0, 0], 2.005) == COMPLETE  # its partner
-    t, pairing = sets.take(tolerance=0.001, timeout=0.1)
-    assert t == 2.005 and pairing == PAIRED
-    np.testing.assert_array_equal(sets.q, [3, 3, 3, 2, 2, 2])  # the two states of 2.005, not 2.000's
-
-
-def test_the_default_tolerance_never_pairs_neighbouring_states_of_a_1khz_stream(paper):
-    """The 5x replay found arm 1's state of t paired with arm 2's of t - 1 ms under the old 1 ms default."""
-    default = next(p for p in PARAMETERS if p.name == "pairing_tolerance").default(paper)
-    sets = _sets()
-    sets.store(0, [1, 1, 1], [0, 0, 0], 2.0)
-    assert sets.store(1, [2, 2, 2], [0, 0, 0], 2.001) == COMPLETE  # (2.001 - 2.0 < 1e-3 in floats)
-    assert sets.take(tolerance=default, timeout=0.1)[1] == LAGGING  # one period apart: not a set
-    assert sets.store(0, [3, 3, 3], [0, 0, 0], 2.001 + 1e-9) == COMPLETE  # the same stamp, up to float rounding
-    t, pairing = sets.take(tolerance=default, timeout=0.1)
-    assert pairing == PAIRED
+    for t in (2.000, 2.001):  # arm 0's stream: its interval is measured (1 ms)
+        sets.store(0, [1, 1, 1], [0, 0, 0], t, tolerance=0.001)
+    assert sets.store(1, [2, 2, 2], [0, 0, 0], 2.006, tolerance=0.001) == LAGGING  # 5 ms after arm 0's newest
+    assert sets.unpaired == [2, 0] and sets.queued() == [0, 1]
+    assert sets.store(0, [3, 3, 3], [0, 0, 0], 2.006, tolerance=0.001) == PAIRED  # its partner
     np.testing.assert_array_equal(sets.q, [3, 3, 3, 2, 2, 2])
 
 
-def test_an_invalid_message_unfreshes_its_arm():
+def test_a_spread_beyond_the_input_timeout_is_stale():
+    sets = _sets()
+    for t in (1.0, 1.001):
+        sets.store(0, [0, 0, 0], [0, 0, 0], t, tolerance=0.001, timeout=0.1)
+    assert sets.store(1, [0, 0, 0], [0, 0, 0], 1.2, tolerance=0.001, timeout=0.1) == STALE  # 0.199 s apart
+
+
+def test_synchronised_states_never_pair_across_a_period():
+    """The 5x replay found arm 1's state of t paired with arm 2's of t - 1 ms (a lost or late state). With
+    arm 2's state of t lost, arm 1's of t waits for arm 2's of t + 1 ms? No: arm 1's own next state can still
+    match it exactly, so it waits for that one and pairs at spread 0."""
+    sets = _sets()
+    for t in (1.998, 1.999):  # both streams measured: 1 ms
+        sets.store(0, [0, 0, 0], [0, 0, 0], t, tolerance=0.001)
+        assert sets.store(1, [0, 0, 0], [0, 0, 0], t, tolerance=0.001) == PAIRED
+    sets.store(0, [1, 1, 1], [0, 0, 0], 2.000, tolerance=0.001)  # arm 1's of 2.000 is lost
+    assert sets.store(1, [2, 2, 2], [0, 0, 0], 2.001, tolerance=0.001) == PENDING  # one period apart: wait
+    assert sets.store(0, [3, 3, 3], [0, 0, 0], 2.001, tolerance=0.001) == PAIRED
+    np.testing.assert_array_equal(sets.q, [3, 3, 3, 2, 2, 2])  # the two states of 2.001, not 2.000's
+    assert sets.unpaired == [1, 0] and sets.shifts == [0.0, 0.0]
+
+
+def test_an_invalid_message_drops_its_arms_queue():
     sets = _sets()
     sets.store(0, [0, 0, 0], [0, 0, 0], 1.0)
     sets.discard(0)
     assert sets.store(1, [0, 0, 0], [0, 0, 0], 1.0) == PENDING  # arm 0 must send again
-    assert sets.store(0, [0, 0, 0], [0, 0, 0], 1.0) == COMPLETE
+    assert sets.store(0, [0, 0, 0], [0, 0, 0], 1.0) == PAIRED
 
 
 def test_silence_is_reported_once_and_lets_the_clock_restart():

@@ -72,10 +72,13 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec('input_timeout', lambda s: 0.1,
                   's: max stamp spread within a joint-state set; an arm silent this long is stale',
                   dynamic_typing=True, range=Range(1e-6, 1e6)),  # (a large one: never stale, as a fuzz test wants)
-    ParameterSpec('pairing_tolerance', lambda s: 5e-4,
-                  's: joint states of the arms pair into one set only if their stamps agree within this (half '
-                  'a control period at 1 kHz, so neighbouring states of a 1 kHz stream never pair); an older '
-                  'state is dropped and the newer wait for partners',
+    ParameterSpec('pairing_tolerance', lambda s: 7.5e-4,
+                  's: the largest stamp spread of a set (3/4 of a period at 1 kHz: above the half period the nearest '
+                  'states of two drivers can be apart, below the period, so a synchronised team never pairs '
+                  'across it): the arms\' states pair like '
+                  'message_filters\' approximate time (each state once, the smallest spread, taken as soon as no '
+                  'later state can beat it) and are brought to the newest stamp with their own velocities '
+                  '(q + dq dt); a state no other arm can match within it is dropped (docs/pairing.md)',
                   dynamic_typing=True, range=Range(0.0, MAX_PERIOD)),
     ParameterSpec('max_condition', lambda s: 1e8, 'arm Jacobian condition number above which a state is singular',
                   dynamic_typing=True, range=Range(1.0, 1e16)),

@@ -104,10 +104,13 @@ def inputs_status(names: Sequence[str], sets: JointStateSets, counters: InputCou
         values[f'{name}.age_s'] = age
         values[f'{name}.input_timeouts'] = sets.timeouts[k]
         values[f'{name}.unpaired'] = sets.unpaired[k]
+        values[f'{name}.stamp_interval_s'] = sets.interval[k]  # the pairing's lower bound of its interval
         values[f'{name}.stamp_refusals_in_a_row'] = stamp_streak[k]
         if age > settings.input_timeout:
             stale.append(name)
     values['sets_computed'] = counters.sets
+    values['sets_shifted'] = sets.shifted_sets  # paired states moved to the newest stamp (q + dq dt)
+    values['max_shift_s'] = sets.max_shift
     values['sets_waiting_for_reference'] = counters.waiting
     values['command_rate_hz'] = command_rate
     values['commands'] = counters.commands

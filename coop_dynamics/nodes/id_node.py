@@ -32,7 +32,7 @@ from coop_dynamics.control.clock_policy import StampPolicy
 from coop_dynamics.control.command_guard import PUBLISH, CommandGuard, RefusalPolicy
 from coop_dynamics.control.controller import Controller
 from coop_dynamics.control.jobs import JobRunner
-from coop_dynamics.control.pairing import COMPLETE, PAIRED, STALE, UNPAIRED, JointStateSets
+from coop_dynamics.control.pairing import PAIRED, PENDING, STALE, JointStateSets
 from coop_dynamics.control.reference_schedule import ReferenceSchedule
 from coop_dynamics.control.settings import (JOINT_STATE_QOS_CHOICES, PARAMETERS, READ_ONLY, in_range,
                                            validate_settings)
@@ -293,27 +293,32 @@ class IdNode(IdNodeTasks, IdNodeDiagnostics, Node):
         if why is not None:  # the arm's pending state, its floor and its last stamp stay as they were
             self._reject('joint_state.header.stamp', f'{self.system.arms[k].name}: header.stamp: {why}')
             return
-        what = sets.store(k, q, dq, stamp, msg.header.stamp)
-        if what == COMPLETE:
+        s = self._settings
+        what = sets.store(k, q, dq, stamp, msg.header.stamp, s.pairing_tolerance, s.input_timeout)
+        while what == PAIRED:  # (a set taken can leave the next one complete in the queues)
             self._compute(t_start)
-        elif what == UNPAIRED:
+            what = sets.next_set(s.pairing_tolerance, s.input_timeout)
+        if what != PENDING:
+            self._unpaired(what)
+
+    def _unpaired(self, what: str) -> None:
+        """States dropped without a set (lagging: no partner within pairing_tolerance can come; stale: more than
+        input_timeout apart, refused as such)."""
+        sets = self._sets
+        if what == STALE:
+            self._reject('stale', 'joint states of the arms are more than input_timeout apart (the last set at '
+                         f'{sets.time:.9f} s); states dropped, waiting for a consistent set')
+        else:
             arms = self.system.arms
-            self._warn(f'unpaired.{k}', f'{arms[k].name}: joint state replaced by the next one before '
-                       f'{", ".join(arms[j].name for j in sets.waiting_for())} sent one ({sets.unpaired[k]} so far); '
-                       'one command per complete set')
+            waiting = ', '.join(arms[j].name for j in sets.waiting_for()) or 'the other arms'
+            self._warn('pairing', f'joint states dropped unpaired ({", ".join(f"{a.name}: {n}" for a, n in zip(arms, sets.unpaired))} '
+                       f'so far) before {waiting} sent one within pairing_tolerance {self._settings.pairing_tolerance:g} s; '
+                       'one command per set')
 
     def _compute(self, t_start: float) -> None:
-        """One control step on the complete set."""
+        """One control step on the paired set (brought to its newest stamp: control.pairing)."""
         sets, s, counters = self._sets, self._settings, self._counters
-        t_js, pairing = sets.take(s.pairing_tolerance, s.input_timeout)
-        if pairing != PAIRED:
-            if pairing == STALE:
-                self._reject('stale', 'joint states of one set are more than input_timeout apart '
-                             f'(stamps {sets.stamps}); waiting for a consistent set')
-            else:  # older states dropped, the newer wait for partners with matching stamps
-                self._warn('pairing', f'joint-state stamps {sets.stamps} differ by more than pairing_tolerance '
-                           f'{s.pairing_tolerance:g} s: the older dropped, waiting for matching stamps')
-            return
+        t_js = sets.time
         self._stamps.paired(sets.stamps)  # the arms' floors (a single message never moves them)
         q, dq = sets.q, sets.dq
         if self._schedule.accepted is None and s.wait_for_reference:

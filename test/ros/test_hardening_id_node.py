@@ -212,7 +212,7 @@ def test_joint_state_faults_are_counted_logged_and_answered_by_the_policy(start_
     assert count(inputs, 'commands') + count(inputs, 'policy_publishes') == before[0] == node.command_counts()[0]
     err = node.proc.stderr()
     assert 'arm2: no joint state for' in err and 'while arm1 still send' in err, node.proc.describe()
-    assert 'arm1: joint state replaced by the next one before arm2 sent one' in err
+    assert 'joint states dropped unpaired (arm1: ' in err and 'before arm2 sent one' in err, node.proc.describe()
 
     # then both silent: reported once per arm; a stream that resumes after a silence may restart
     # its clock (a stamp far before the last one is accepted again)
