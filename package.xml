@@ -33,9 +33,12 @@
   <!-- the typed capacity service (coop_dynamics_interfaces/, built beside this package); id_node
        serves the Trigger one alone when it is not installed -->
   <exec_depend>coop_dynamics_interfaces</exec_depend>
-  <!-- launch/coop_team.launch.py -->
+  <!-- id_node and plant_node are lifecycle nodes (rclpy.lifecycle, lifecycle_msgs) -->
+  <exec_depend>lifecycle_msgs</exec_depend>
+  <!-- launch/coop_team.launch.py (robot_description:=FILE starts robot_state_publisher with it) -->
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>
+  <exec_depend>robot_state_publisher</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>

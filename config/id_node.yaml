@@ -84,3 +84,9 @@
     world_frame: world
     # s between /diagnostics messages. Read-only.
     diagnostics_period: 0.5
+    # Managed node (docs/lifecycle.md): true = configure and activate at start-up (ros2 run works
+    # alone); false = stay unconfigured for a lifecycle manager. Read-only.
+    autostart: true
+    # On the deactivate transition: zero (one zero command set: no torque stays commanded) |
+    # hold_last (nothing: the drivers keep the last command).
+    on_deactivate: zero

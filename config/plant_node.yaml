@@ -19,3 +19,4 @@
     energy_tolerance: 1.0     # J; energy balance tolerance (plus 1e-3 of the energy turnover)
     command_timeout: 0.5      # wall s without a command from an arm: on_command_timeout (free-running) / reported, an unanswered state 0 sent again (lockstep); 0 = off
     on_command_timeout: brake # free-running: brake (the arm's motors shorted) | zero
+    autostart: true           # configure and activate at start-up; false: unconfigured, for a lifecycle manager (docs/lifecycle.md)

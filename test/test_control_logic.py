@@ -192,7 +192,7 @@ def test_the_parameter_table_names_every_distribution_and_the_read_only_ones(pap
     for method in METHODS:
         assert method in spec["distribution"].description and method in spec["distribution"].constraints
     assert set(READ_ONLY) == {"config", "reference_topic", "diagnostics_period", "world_frame", "joint_state_qos",
-                              "joint_states_topic", "effort_controllers"}
+                              "joint_states_topic", "effort_controllers", "autostart"}
     assert spec["joint_weights"].default(paper) == [1.0] * paper.dof
 
 

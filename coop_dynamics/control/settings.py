@@ -12,6 +12,7 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from coop_dynamics.control.controller import Controller
+from coop_dynamics.control.lifecycle import LIFECYCLE_PARAMETERS, ON_DEACTIVATE, deactivation_zero
 from coop_dynamics.load.distribution import METHODS
 from coop_dynamics.model.ranges import Range
 from coop_dynamics.model.system import System
@@ -128,6 +129,10 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
                   read_only=True),
     ParameterSpec('diagnostics_period', lambda s: 0.5, 's between /diagnostics messages',
                   read_only=True, dynamic_typing=True, range=Range(1e-3, MAX_PERIOD)),
+    ParameterSpec('autostart', lambda s: LIFECYCLE_PARAMETERS['autostart'].default,
+                  LIFECYCLE_PARAMETERS['autostart'].description, read_only=True),
+    ParameterSpec('on_deactivate', lambda s: LIFECYCLE_PARAMETERS['on_deactivate'].default,
+                  LIFECYCLE_PARAMETERS['on_deactivate'].description, ' | '.join(ON_DEACTIVATE)),
 )
 READ_ONLY = ('config',) + tuple(p.name for p in PARAMETERS if p.read_only)
 #: the range of every numeric parameter, by name
@@ -154,6 +159,7 @@ class Settings:
     pairing_tolerance: float
     hold_timeout: float
     on_hold_timeout: str
+    deactivate_zero: bool = True  # on_deactivate zero: one zero command set on the deactivate transition
 
 
 def numbers(name: str, value: Any) -> float | list[float]:
@@ -227,8 +233,9 @@ def validate_settings(controller: Controller, values: dict[str, Any]) -> Setting
         raise ValueError(f'distribution must be a string, got {method!r}')
     loop_tolerance = in_range('loop_tolerance', values['loop_tolerance'])
     envelope = choice('envelope_policy', values['envelope_policy'], ENVELOPE_POLICIES)
+    deactivate_zero = deactivation_zero(values.get('on_deactivate', 'zero'))
     controller.configure(method=method, weights=weights, kp=kp, kd=kd)  # atomic; ValueError names it
     controller.max_condition = max_cond
     return Settings(controller.method, controller.weights, controller.kp, controller.kd, timeout, max_cond,
                     payload, policy, wait, loop_tolerance, envelope, torque_ratio, stamp_jump, pairing, hold_timeout,
-                    on_hold_timeout)
+                    on_hold_timeout, deactivate_zero)

@@ -15,36 +15,33 @@ import time
 from typing import Any
 
 import numpy as np
-from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray
 from nav_msgs.msg import Odometry
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
-from rclpy.duration import Duration
-from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from coop_dynamics.load.envelope import torque_envelope
-from coop_dynamics.dynamics.closed_chain import kinetic_energy, potential_energy
 from coop_dynamics.errors import CoopDynamicsError
-from coop_dynamics.dynamics.plant_health import CommandWatchdog, PlantStats, brake_torque, energy_balance, plant_status
+from coop_dynamics.dynamics.plant_health import CommandWatchdog, PlantStats, brake_torque
 from coop_dynamics.dynamics.plant_settings import PLANT_PARAMETERS, PlantParameter, plant_parameter_problem
-from coop_dynamics.model.kinematics import loop_closure_error, object_pose_and_twist
+from coop_dynamics.model.kinematics import object_pose_and_twist
 from coop_dynamics.model.config import default_config_path
 from coop_dynamics.nodes.listeners import Listeners
+from coop_dynamics.nodes.managed import ManagedNode, ManagedStartupError
+from coop_dynamics.nodes.plant_node_health import NODE_NAME, PlantNodeHealth, sim_time_msg
 from coop_dynamics.nodes.rclpy_compat import executor_choice, make_executor, quiet_at_shutdown, shutdown_executor
-from coop_dynamics.nodes._startup import run_node, set_up_or_destroy
+from coop_dynamics.nodes._startup import run_node
 from coop_dynamics.nodes.descriptors import descriptor
 from coop_dynamics.nodes.qos import PUBLISH_QOS, STREAM_QOS
 from coop_dynamics.nodes.robot_description import load_system_for
 from coop_dynamics.model.rotations import matrix_to_quaternion
 from coop_dynamics.dynamics.simulation import Integrator, SimulationDiverged
-from msg_adapters import AdapterError, diagnostic_array, diagnostic_status, effort_from_msg, odometry_msg
+from msg_adapters import AdapterError, effort_from_msg, odometry_msg
 from msg_adapters.reusable import ClockBuffer, JointStateBuffer, OdometryBuffer
 
-NODE_NAME = "plant_node"
 #: environment variable choosing the executor: ``events`` (default) or ``single``
 EXECUTOR_ENV = "COOP_PLANT_EXECUTOR"
 _NS = 1_000_000_000
@@ -56,13 +53,11 @@ class PlantSetupError(CoopDynamicsError):
     """A parameter or the initial state is unusable (the message names it)."""
 
 
-def sim_time_msg(t_ns: int) -> Time:
-    """``builtin_interfaces/Time`` of a sim time given in integer nanoseconds."""
-    return Time(sec=int(t_ns // _NS), nanosec=int(t_ns % _NS))
-
-
-class PlantNode(Node):
-    """``plant_node``: parameters, the integrator, the command subscriptions and the publishers.
+class PlantNode(PlantNodeHealth, ManagedNode):
+    """``plant_node``, a managed node (``docs/lifecycle.md``): configure reads the parameters and builds the system
+    and the integrator (compiled kernel), activate starts the simulation (state 0 goes out, or the stepping timer),
+    deactivate pauses it where it is (no step, no state, no /clock), cleanup drops it (the next configure starts
+    from the initial state). ``autostart`` (default): the constructor configures and activates.
 
     Args:
         keep_history: keep ``(t, q, dq, tau)`` of every published state in :attr:`history`
@@ -76,9 +71,14 @@ class PlantNode(Node):
 
     def __init__(self, *, keep_history: bool = False, hold_start: bool = False, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, **kwargs)
-        set_up_or_destroy(self, self._setup, keep_history, hold_start)
+        self._keep_history, self._hold_start = keep_history, hold_start
+        self.executor_kind = "single"  # set by main(): "events" or "single"
+        self.finished, self.exit_code = False, 0
+        self._mode_timers: list[Any] = []
+        self.start()
 
-    def _setup(self, keep_history: bool, hold_start: bool) -> None:
+    def _configure(self) -> None:
+        keep_history, hold_start = self._keep_history, self._hold_start
         values = {p.name: self._param(p) for p in PLANT_PARAMETERS}
         try:
             q0 = self.declare_parameter("initial_positions", Parameter.Type.DOUBLE_ARRAY, descriptor(
@@ -136,7 +136,6 @@ class PlantNode(Node):
         self._energy0 = self._energy(self.integrator.q, self.integrator.dq)
         self._last_energy: tuple[float, float] = self._energy0
         self._wall_start: float | None = None
-        self.executor_kind = "single"  # set by main(): "events" or "single"
         self._sim_ns_at_wall_start = 0
 
         group = MutuallyExclusiveCallbackGroup()  # every callback of the plant runs alone
@@ -159,26 +158,10 @@ class PlantNode(Node):
             for i, a in enumerate(self.arm_names)
         ]
         self.create_timer(diag_period, quiet_at_shutdown(self, self._diagnostics_tick), callback_group=group)
-        self._republish_timer = None
-        self._step_timer = None
-        self._wait_timer = None
+        self._republish_timer = self._step_timer = self._wait_timer = None
+        self._republish_period, self._step_period = republish, (1e-4 if rate_factor == 0 else max(min(dt / rate_factor, 0.05), 1e-4))
         self.released = not (self.lockstep and (self.wait_for_subscribers > 0 or hold_start))  # state 0 may go out
-        if self.lockstep:
-            # republishing state 0 is for controllers that join late; with a start that waits
-            # for the subscribers it could only make a slow controller answer state 0 twice
-            if republish > 0 and self.released:
-                self._republish_timer = self.create_timer(republish, quiet_at_shutdown(self, self._republish),
-                                                          callback_group=group)
-            if not self.released and not hold_start:
-                self._wait_timer = self.create_timer(0.02, quiet_at_shutdown(self, self._check_subscribers),
-                                                     callback_group=group)
-        else:
-            period = 1e-4 if rate_factor == 0 else max(min(dt / rate_factor, 0.05), 1e-4)
-            self._step_timer = self.create_timer(period, quiet_at_shutdown(self, self._free_run_tick), callback_group=group)
-
         self._remember()
-        if self.released:
-            self._publish_state()
         mode = "lockstep" if self.lockstep else (
             "free-running as fast as possible" if rate_factor == 0 else f"free-running at {rate_factor:g}x real time")
         self.get_logger().info(
@@ -187,8 +170,34 @@ class PlantNode(Node):
             + (f", waiting for {self.wait_for_subscribers} subscribers per joint-state topic" if not self.released else "")
             + (f", stopping at t = {(self.start_ns + self.final_step * self.dt_ns) / _NS:g} s"
                if self.final_step is not None else ""))
-        if self.final_step == 0:
+
+    def _activate(self) -> None:
+        """Start (or resume) the run: the mode's timers; the current state goes out (state 0 once released)."""
+        timer = lambda period, cb: self.create_timer(period, quiet_at_shutdown(self, cb), callback_group=self.group)  # noqa: E731
+        if self.lockstep:
+            # republishing state 0 is for controllers that join late; with a start that waits
+            # for the subscribers it could only make a slow controller answer state 0 twice
+            if self._republish_period > 0 and self.released and self.k == 0:
+                self._republish_timer = timer(self._republish_period, self._republish_state0)
+            if not self.released and not self._hold_start:
+                self._wait_timer = timer(0.02, self._check_subscribers)
+        else:
+            self._wall_start = None  # sim time follows wall time from now on
+            self._step_timer = timer(self._step_period, self._free_run_tick)
+        self._mode_timers = [t for t in (self._republish_timer, self._wait_timer, self._step_timer) if t is not None]
+        self.fresh = [False] * len(self.fresh)
+        self._last_step_wall = self._released_wall = time.monotonic()
+        if self.released and not self.finished and (self.lockstep or self.k == 0):  # (lockstep: state k answered again)
+            self._publish_state()
+        if self.final_step == 0 and not self.finished:
             self._finish()
+
+    def _deactivate(self) -> None:
+        """Pause: the mode's timers go (no step, no state); the state and the commands stay."""
+        for t in self._mode_timers:
+            self.destroy_timer(t)
+        self._mode_timers = []
+        self._republish_timer = self._step_timer = self._wait_timer = None
 
     # ------------------------------------------------------------------ parameters
     def _param(self, p: PlantParameter) -> Any:
@@ -216,10 +225,6 @@ class PlantNode(Node):
     @property
     def sim_time(self) -> float:
         return self.sim_time_ns / _NS
-
-    def _energy(self, q: np.ndarray, dq: np.ndarray) -> tuple[float, float]:
-        """(kinetic, potential) energy, J."""
-        return float(kinetic_energy(self.system, q, dq)), float(potential_energy(self.system, q))
 
     def _publish_state(self) -> None:
         """Publish the current state k on every topic (joint states first, then object, clock).
@@ -310,7 +315,7 @@ class PlantNode(Node):
             self._torque = None
             self.got_first_command = True
             self.watchdog.commanded(i, time.monotonic())
-            if not self.lockstep or self.finished or self.diverged or not self.released:
+            if not self.lockstep or self.finished or self.diverged or not self.released or not self.active:
                 return
             self.fresh[i] = True
             if all(self.fresh):
@@ -339,10 +344,10 @@ class PlantNode(Node):
         if self.subscribers_ready(self.wait_for_subscribers):
             self.release()
 
-    def _republish(self) -> None:
+    def _republish_state0(self) -> None:
         # state 0 again until every arm answered it (one arm's first command alone froze the team: issue 25)
         if self.released and (self.k > 0 or self.finished or self.diverged):
-            self._republish_timer.cancel()
+            self._republish_timer.cancel()  # type: ignore[union-attr]
         elif self.released:
             self.state0_republished += self.got_first_command
             self._publish_state()
@@ -376,98 +381,6 @@ class PlantNode(Node):
             if time.monotonic() >= deadline:
                 break
 
-    def _diagnostics_tick(self) -> None:
-        if not self.diverged and not self.finished:
-            self._check_energy()
-            now = time.monotonic()
-            timeout = self.watchdog.timeout
-            if self.lockstep and self.released and self.got_first_command and timeout > 0 \
-                    and now - self._last_step_wall > timeout:
-                missing = [k for k, fresh in enumerate(self.fresh) if not fresh]
-                self._report_overdue(missing, now, f"lockstep waits in state {self.k}", since=self._last_step_wall)
-            if self.lockstep and self.released and self.k == 0 and self._republish_timer is None and timeout > 0 \
-                    and now - self._released_wall > timeout:
-                # an answer to state 0 can be lost (the controller's publisher not yet matched to this plant;
-                # seen once in CI: the team froze in state 0). A controller slower than command_timeout would
-                # answer state 0 twice, its later commands one state late: for a lost answer the only way on.
-                missing = ", ".join(self.arm_names[k] for k, fresh in enumerate(self.fresh) if not fresh)
-                self.state0_republished += 1
-                self.get_logger().warning(f"lockstep: no command from {missing} {now - self._released_wall:.2f} s "
-                                          "after state 0 went out: publishing state 0 again", throttle_duration_sec=5.0)
-                self._publish_state()
-        self.publish_diagnostics()
-
-    def _report_overdue(self, arms: list[int], now: float, doing: str, since: float | None = None) -> None:
-        """Log (throttled) and remember for /diagnostics which arms' commands are overdue."""
-        ages = self.watchdog.ages(now)
-        text = ", ".join(f"{self.arm_names[k]} ({(now - since) if since is not None else ages[k]:.2f} s)" for k in arms)
-        self.command_timeout_text = f"no command from {text}: {doing}"
-        self.get_logger().warning(self.command_timeout_text, throttle_duration_sec=1.0)
-
-    # ------------------------------------------------------------------ health
-    def _check_energy(self) -> None:
-        integ = self.integrator
-        try:
-            ke, pe = self._energy(integ.q, integ.dq)
-        except (CoopDynamicsError, np.linalg.LinAlgError) as exc:
-            self._diverge(f"energy evaluation failed at t = {self.sim_time:.6f} s: {exc}")
-            return
-        self._last_energy = (ke, pe)
-        ok, balance, bound, change = energy_balance(sum(self._energy0), ke + pe, self.stats.work,
-                                                    self.stats.abs_work, self.energy_tolerance)
-        if not ok:
-            self._diverge(f"energy balance error {balance:.4g} J exceeds {bound:.4g} J at t = {self.sim_time:.6f} s "
-                          f"(energy change {change:.4g} J, work of the torques {self.stats.work:.4g} J)")
-
-    def _diverge(self, reason: str) -> None:
-        self.diverged = reason
-        self.exit_code = 1
-        self.get_logger().error(f"simulation stopped: {reason}")
-        if self._step_timer is not None:
-            self._step_timer.cancel()
-        self.publish_diagnostics()
-        if self.final_step is not None:
-            self.finished = True
-
-    def _finish(self) -> None:
-        self.finished = True
-        if self._step_timer is not None:
-            self._step_timer.cancel()
-        self._check_energy()
-        self.publish_diagnostics()
-        self.get_logger().info(
-            f"reached t = {self.sim_time:g} s after {self.stats.steps} steps"
-            + (f"; diverged: {self.diverged}" if self.diverged else ""))
-
-    def diagnostic_values(self) -> dict[str, Any]:
-        """The values reported on /diagnostics (also handy in-process)."""
-        values = self.stats.values(self._energy0, self._last_energy, self.dt)
-        values.update({
-            "sim_time_s": self.sim_time, "dt_s": self.dt, "mode": "lockstep" if self.lockstep else "free_running",
-            "executor": self.executor_kind, "compiled_kernel": self.integrator.compiled,
-            "waiting_for_commands": bool(self.lockstep and not all(self.fresh)),
-            "loop_closure_error": loop_closure_error(self.system, self.integrator.q), "saturate": self.saturate,
-            "command_timeout_s": self.watchdog.timeout, "on_command_timeout": self.on_command_timeout,
-            "state0_republished": self.state0_republished})
-        values.update(self.watchdog.values(self.arm_names, time.monotonic()))
-        return values
-
-    def publish_diagnostics(self) -> None:
-        """Publish one DiagnosticArray (stamp = sim time) and start a new timing window."""
-        values = self.diagnostic_values()
-        st = self.stats
-        level, message = plant_status(st, self.sim_time, self.diverged, self.command_timeout_text, self.finished)
-        self.command_timeout_text = ""
-        status = diagnostic_status(f"{NODE_NAME}: simulation", level, message, values, hardware_id=self.system.name)
-        self.diag_pub.publish(diagnostic_array([status], stamp=sim_time_msg(self.sim_time_ns)))
-        st.new_window(time.monotonic())
-
-    def flush(self, timeout_s: float = 2.0) -> None:
-        """Wait (bounded) until reliable subscribers acknowledged everything published."""
-        for pub in (*self.joint_pubs, self.object_pub, self.clock_pub, self.diag_pub):
-            if pub.get_subscription_count():
-                pub.wait_for_all_acked(Duration(seconds=timeout_s))
-
 
 def main(args: list[str] | None = None) -> int:
     """Run the plant until ``duration`` (exit 0), divergence (exit 1) or SIGINT/SIGTERM.
@@ -485,14 +398,16 @@ def main(args: list[str] | None = None) -> int:
         executor, node.executor_kind = make_executor(node, choice[0])
         try:
             # bounded waits (the EventsExecutor's spin() busy-waits in rclpy 7.1.6)
-            while not node.finished and node.context.ok():  # (a SIGINT in a callback shuts the context)
+            while not node.finished and not node.finalized and node.context.ok():  # (SIGINT shuts the context)
                 executor.spin_once(timeout_sec=0.1)
-            node.flush()
+            if node.configured:  # (after the shutdown transition nothing is left to flush)
+                node.flush()
             return node.exit_code
         finally:
             shutdown_executor(executor)
 
-    return run_node(NODE_NAME, make, spin, setup_errors=(CoopDynamicsError, ValueError, FileNotFoundError), args=args)
+    return run_node(NODE_NAME, make, spin, setup_errors=(CoopDynamicsError, ValueError, FileNotFoundError,
+                                                         ManagedStartupError), args=args)
 
 
 if __name__ == "__main__":

@@ -28,6 +28,8 @@ from rclpy.clock import Clock, ClockType
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.type_support import check_is_valid_msg_type, check_is_valid_srv_type
 
+from coop_dynamics.nodes.rclpy_compat import quiet_at_shutdown
+
 c_size = ctypes.c_size_t
 
 
@@ -234,7 +236,9 @@ class RawService:
         self._period = period
         self._send_lock = threading.Lock()
         self.taken = 0
-        self._timer = node.create_timer(period, self._drain, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        # (quiet_at_shutdown: a SIGINT raised inside it while the context goes down is a normal stop, not [FATAL])
+        self._timer = node.create_timer(period, quiet_at_shutdown(node, self._drain),
+                                        clock=Clock(clock_type=ClockType.STEADY_TIME))
         self._thread = threading.Thread(target=self._take_loop, name=f'take {self.name}', daemon=True)
         self._thread.start()
 

@@ -98,19 +98,23 @@ class Kick:
             pass
 
 
-def spin_in_bounded_waits(executor: Any, kind: str, kick: Kick, period: float = 1.0, context: Any = None) -> None:
-    """Spin until ``context`` (or the default context) shuts down (or ExternalShutdownException, KeyboardInterrupt).
+def spin_in_bounded_waits(executor: Any, kind: str, kick: Kick, period: float = 1.0, context: Any = None,
+                          until: Callable[[], bool] | None = None) -> None:
+    """Spin until ``context`` (or the default context) shuts down (or ExternalShutdownException, KeyboardInterrupt),
+    or ``until()`` holds (checked after every callback of the SingleThreadedExecutor, every wait of the other).
 
     The SingleThreadedExecutor spins as usual; the EventsExecutor in waits of at most ``period``
     (``spin_until_future_complete`` of the kick's future), each ended early by ``kick()``.
     """
-    if kind != "events":
-        executor.spin()
-        return
     import rclpy
 
+    done = until or (lambda: False)
+    if kind != "events":
+        while rclpy.ok(context=context) and not done():
+            executor.spin_once(timeout_sec=period)
+        return
     try:
-        while rclpy.ok(context=context):
+        while rclpy.ok(context=context) and not done():
             kick.future = Future()
             executor.spin_until_future_complete(kick.future, timeout_sec=period)
     finally:

@@ -66,14 +66,20 @@ class _Description:
 def load_system_for(node: Any, config: str) -> System:
     """``load_system(config)``; if its arms take their URDF from ``robot_description``, wait for it.
 
+    A node already spun by an executor (a configure transition requested over its lifecycle service) does not
+    wait: its subscription stays, and the configure fails naming the topic until a URDF has arrived on it.
+
     Raises:
-        ConfigError: the config itself is unusable (not the URDF text: that is logged and waited on).
+        ConfigError: the config itself is unusable (not the URDF text: that is logged and waited on), or (spun
+            by an executor) no usable URDF has arrived yet.
         ExternalShutdownException: the node was shut down (SIGINT/SIGTERM) while waiting.
     """
     try:
         return load_system(config)
     except RobotDescriptionRequired as exc:
         needs = exc.key
+    if getattr(node, 'executor', None) is not None:
+        return _from_received(node, config, needs)
     desc = _Description(node)
     log = node.get_logger()
     topic = desc.sub.topic_name
@@ -107,3 +113,23 @@ def load_system_for(node: Any, config: str) -> System:
                          f'{node.count_publishers(topic)}' + (f'; {rejected} refused' if rejected else '') + ')')
     finally:
         executor.shutdown(timeout_sec=0.1)
+
+
+def _from_received(node: Any, config: str, needs: str) -> System:
+    """The system from a URDF already received on the node's (kept) subscription, or ConfigError."""
+    desc = getattr(node, '_robot_description_wait', None)
+    if desc is None:
+        desc = node._robot_description_wait = _Description(node)
+        if hasattr(node, 'keep'):  # a managed node: the subscription outlives a failed configure
+            node.keep(desc.sub)
+    while desc.pending:
+        text = desc.pending.pop(0)
+        try:
+            system = load_system(config, robot_description=text)
+        except ConfigError as error:
+            node.get_logger().error(f'refused the URDF on {desc.sub.topic_name} ({len(text)} characters): {error}')
+            continue
+        desc.used = text
+        return system
+    raise ConfigError(needs, f'no usable URDF has arrived on {desc.sub.topic_name} yet (the config takes its arms '
+                             'from it): publish it (robot_state_publisher), then configure again', config)

@@ -194,7 +194,7 @@ def test_config_files_and_readme_rows_name_every_parameter_at_its_default():
     from coop_dynamics.nodes.reference_node import DEFAULTS
 
     root = launch_utils.REPO_ROOT
-    for node, defaults in (('plant_node', {p.name: p.default for p in PLANT_PARAMETERS}),
+    for node, defaults in (('plant_node', {p.name: p.default for p in PLANT_PARAMETERS} | {'autostart': True}),
                            ('reference_node', DEFAULTS)):
         values = node_parameters(yaml.safe_load((root / 'config' / f'{node}.yaml').read_text()), f'/{node}')
         assert values == defaults, node
