@@ -1,7 +1,10 @@
 # Parameters of id_node (ROS 2 parameter file):
 #   ros2 run coop_dynamics id_node --ros-args --params-file config/id_node.yaml
-# (installed as share/coop_dynamics/config/id_node.yaml). Every value here is the default.
-id_node:
+# (installed as share/coop_dynamics/config/id_node.yaml). Every value here is the default, for every
+# system: what depends on the system (joint_weights, payload) is left out, so the node takes it
+# from its config. The key /** applies the file to the node that reads it whatever its name or
+# namespace (id_node: would not match /team1/id_node); /**/id_node: would name id_node alone.
+/**:
   ros__parameters:
     # System YAML (arms, object, motors). Read-only: read once at start. Left out here, it
     # defaults to the installed share/coop_dynamics/config/paper.yaml (the paper's example).
@@ -11,9 +14,10 @@ id_node:
     # tau^T Q tau, eqs. 31-35) | zero_internal_inertial (inertia-weighted split) | bounded
     # (optimal within the motor envelopes).
     distribution: zero_internal
-    # Diagonal of Q for optimal and bounded: one number in [1e-9, 1e9] per joint, config order
-    # (paper: 6 joints); only the ratios matter.
-    joint_weights: [1.0, 1.0, 1.0, 1.0, 1.0, 1.0]
+    # Diagonal of Q for optimal and bounded: one number in [1e-9, 1e9] per joint, config order;
+    # only the ratios matter; or motor (Q = diag(1 / stall_torque^2)). Default: ones, as many as
+    # the config's joints (the paper: 6, two Pandas: 14), so it is not set here.
+    # joint_weights: [1.0, 1.0, 1.0, 1.0, 1.0, 1.0]
 
     # Task-space feedback on the object (world axes x, y, z, rx, ry, rz): one number for all
     # axes or a list of 6. 0 = pure feed-forward. kp 100 / kd 20 is critically damped at
@@ -26,9 +30,13 @@ id_node:
     # s: joint states of one set whose stamps differ by more than this are not combined; an
     # arm silent for longer is reported stale on /diagnostics.
     input_timeout: 0.1
-    # s: the arms' joint states pair into one set only if their stamps agree within this (one
-    # control period at 1 kHz); an older state is dropped and the newer wait for their partners.
-    pairing_tolerance: 5.0e-4
+    # s: the largest stamp spread of a set of the arms' joint states: 3/4 of a period at 1 kHz (the
+    # nearest states of two drivers are at most half a period apart; under one period, states of a
+    # synchronised team never pair across it; for drivers at 500 Hz: 1.5e-3). States
+    # of independent drivers pair like message_filters' approximate time (each once, the smallest
+    # spread, as soon as no later state can beat it) and are brought to the newest stamp with each
+    # arm's own velocities, q + dq dt (docs/pairing.md: the error and its bound).
+    pairing_tolerance: 7.5e-4
     # Arm Jacobian condition number above which a state counts as singular (no torques).
     max_condition: 1.0e+8
     # Largest loop-closure error (m, rad) of a joint-state set; beyond it the set is refused
@@ -46,7 +54,8 @@ id_node:
     # unless the node's clock vouches for it (never followed, however many agree); 0 = no check.
     max_stamp_jump: 1.0
     # What the capacity service calls payload: object (its own mass, geometry fixed) | point.
-    payload: object
+    # Default: the config's payload (so not set here).
+    # payload: object
     # Object reference topic (latched, reliable + transient-local). Read-only.
     reference_topic: object/reference
     # When an input or a computation is refused: hold_last (nothing is re-sent: the drivers keep
@@ -75,3 +84,9 @@ id_node:
     world_frame: world
     # s between /diagnostics messages. Read-only.
     diagnostics_period: 0.5
+    # Managed node (docs/lifecycle.md): true = configure and activate at start-up (ros2 run works
+    # alone); false = stay unconfigured for a lifecycle manager. Read-only.
+    autostart: true
+    # On the deactivate transition: zero (one zero command set: no torque stays commanded) |
+    # hold_last (nothing: the drivers keep the last command).
+    on_deactivate: zero

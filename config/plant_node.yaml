@@ -1,7 +1,8 @@
 # plant_node parameters (ROS parameter file: plant_node --ros-args --params-file config/plant_node.yaml).
 # Every parameter is read once at start (read-only); the table with descriptions and ranges is
 # coop_dynamics/dynamics/plant_settings.py (PLANT_PARAMETERS), docs/plant_node.md.
-plant_node:
+# /**: every node that reads the file, whatever its name or namespace (/**/plant_node: this node only).
+/**:
   ros__parameters:
     config: ""                # system YAML; "" = the installed config/paper.yaml
     dt: 0.001                 # integration step, s (whole nanoseconds)
@@ -18,3 +19,4 @@ plant_node:
     energy_tolerance: 1.0     # J; energy balance tolerance (plus 1e-3 of the energy turnover)
     command_timeout: 0.5      # wall s without a command from an arm: on_command_timeout (free-running) / reported, an unanswered state 0 sent again (lockstep); 0 = off
     on_command_timeout: brake # free-running: brake (the arm's motors shorted) | zero
+    autostart: true           # configure and activate at start-up; false: unconfigured, for a lifecycle manager (docs/lifecycle.md)

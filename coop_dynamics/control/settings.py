@@ -12,6 +12,7 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from coop_dynamics.control.controller import Controller
+from coop_dynamics.control.lifecycle import LIFECYCLE_PARAMETERS, ON_DEACTIVATE, deactivation_zero
 from coop_dynamics.load.distribution import METHODS
 from coop_dynamics.model.ranges import Range
 from coop_dynamics.model.system import System
@@ -42,6 +43,9 @@ class ParameterSpec:
     read_only: bool = False
     dynamic_typing: bool = False  # a number or a list of numbers (kp, kd), or an int given for a double
     range: Range | None = None
+    #: the default comes from the system (joint_weights: one per joint; payload: the config's): a parameter
+    #: file meant for every system leaves it out (config/id_node.yaml)
+    per_system: bool = False
 
 
 #: bounds that keep the arithmetic finite (a weight of 1e308 made every set "singular"):
@@ -60,7 +64,7 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec('joint_weights', lambda s: [1.0] * s.dof,
                   'diagonal of Q for optimal and bounded, one per joint (config order); only the ratios matter; '
                   'or the preset motor: Q = diag(1 / stall_torque^2)',
-                  'N numbers | motor', dynamic_typing=True, range=Range(MIN_WEIGHT, MAX_WEIGHT)),
+                  'N numbers | motor', dynamic_typing=True, range=Range(MIN_WEIGHT, MAX_WEIGHT), per_system=True),
     ParameterSpec('kp', lambda s: DEFAULT_KP,
                   'task-space stiffness 1/s^2 (x, y, z, rx, ry, rz, world axes); 0 = feed-forward',
                   'one number or 6 numbers', dynamic_typing=True, range=Range(0.0, MAX_KP)),
@@ -69,15 +73,18 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec('input_timeout', lambda s: 0.1,
                   's: max stamp spread within a joint-state set; an arm silent this long is stale',
                   dynamic_typing=True, range=Range(1e-6, 1e6)),  # (a large one: never stale, as a fuzz test wants)
-    ParameterSpec('pairing_tolerance', lambda s: 5e-4,
-                  's: joint states of the arms pair into one set only if their stamps agree within this (half '
-                  'a control period at 1 kHz, so neighbouring states of a 1 kHz stream never pair); an older '
-                  'state is dropped and the newer wait for partners',
+    ParameterSpec('pairing_tolerance', lambda s: 7.5e-4,
+                  's: the largest stamp spread of a set (3/4 of a period at 1 kHz: above the half period the nearest '
+                  'states of two drivers can be apart, below the period, so a synchronised team never pairs '
+                  'across it): the arms\' states pair like '
+                  'message_filters\' approximate time (each state once, the smallest spread, taken as soon as no '
+                  'later state can beat it) and are brought to the newest stamp with their own velocities '
+                  '(q + dq dt); a state no other arm can match within it is dropped (docs/pairing.md)',
                   dynamic_typing=True, range=Range(0.0, MAX_PERIOD)),
     ParameterSpec('max_condition', lambda s: 1e8, 'arm Jacobian condition number above which a state is singular',
                   dynamic_typing=True, range=Range(1.0, 1e16)),
-    ParameterSpec('payload', lambda s: s.payload, 'what the capacity service calls payload',
-                  ' | '.join(PAYLOADS)),
+    ParameterSpec('payload', lambda s: s.payload, "what the capacity service calls payload (default: the config's)",
+                  ' | '.join(PAYLOADS), per_system=True),
     ParameterSpec('on_invalid_input', lambda s: 'hold_last',
                   'when an input is refused: hold_last (nothing is re-sent: the drivers keep the last command, '
                   'for at most hold_timeout), zero (one zero set when the refusals begin) or stop (nothing)',
@@ -122,6 +129,10 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
                   read_only=True),
     ParameterSpec('diagnostics_period', lambda s: 0.5, 's between /diagnostics messages',
                   read_only=True, dynamic_typing=True, range=Range(1e-3, MAX_PERIOD)),
+    ParameterSpec('autostart', lambda s: LIFECYCLE_PARAMETERS['autostart'].default,
+                  LIFECYCLE_PARAMETERS['autostart'].description, read_only=True),
+    ParameterSpec('on_deactivate', lambda s: LIFECYCLE_PARAMETERS['on_deactivate'].default,
+                  LIFECYCLE_PARAMETERS['on_deactivate'].description, ' | '.join(ON_DEACTIVATE)),
 )
 READ_ONLY = ('config',) + tuple(p.name for p in PARAMETERS if p.read_only)
 #: the range of every numeric parameter, by name
@@ -148,6 +159,7 @@ class Settings:
     pairing_tolerance: float
     hold_timeout: float
     on_hold_timeout: str
+    deactivate_zero: bool = True  # on_deactivate zero: one zero command set on the deactivate transition
 
 
 def numbers(name: str, value: Any) -> float | list[float]:
@@ -221,8 +233,9 @@ def validate_settings(controller: Controller, values: dict[str, Any]) -> Setting
         raise ValueError(f'distribution must be a string, got {method!r}')
     loop_tolerance = in_range('loop_tolerance', values['loop_tolerance'])
     envelope = choice('envelope_policy', values['envelope_policy'], ENVELOPE_POLICIES)
+    deactivate_zero = deactivation_zero(values.get('on_deactivate', 'zero'))
     controller.configure(method=method, weights=weights, kp=kp, kd=kd)  # atomic; ValueError names it
     controller.max_condition = max_cond
     return Settings(controller.method, controller.weights, controller.kp, controller.kd, timeout, max_cond,
                     payload, policy, wait, loop_tolerance, envelope, torque_ratio, stamp_jump, pairing, hold_timeout,
-                    on_hold_timeout)
+                    on_hold_timeout, deactivate_zero)
