@@ -130,9 +130,10 @@ def test_the_check_can_fail():
     assert 'launch_ros' in RUNTIME and 'launch/coop_team.launch.py' in RUNTIME['launch_ros']
 
 
-def test_readme_rosdep_lines_are_true():
-    """The README's rosdep line names keys of package.xml only; its pip line only what has no key."""
-    text = (ROOT / 'README.md').read_text()
+def test_install_doc_rosdep_lines_are_true():
+    """The install guide's rosdep line (docs/installation.md, where the README links for a ROS install) names keys
+    of package.xml only; its pip line only what has no key."""
+    text = (ROOT / 'docs' / 'installation.md').read_text()
     rosdep = next(line for line in text.splitlines() if 'rosdep install' in line)
     pip = next(line for line in text.splitlines() if line.startswith('pip install') and 'rosdep' in line)
     deps = {k for ks in _depends().values() for k in ks}
