@@ -1,4 +1,5 @@
-# coop_dynamics_interfaces: srv/QueryCapacity.srv, id_node's typed capacity query; srv/MinimalDuration.srv, its fastest timing.
+# coop_dynamics_interfaces: srv/QueryCapacity.srv, id_node's typed capacity query; srv/MinimalDuration.srv, its fastest
+# timing; action/MoveObject.action, its move action (~/move).
 # Built by colcon beside coop_dynamics (scripts/setup.sh), from a ROS 2 Jazzy install or from the
 # ROS wheels of requirements/ros.txt in a venv.
 cmake_minimum_required(VERSION 3.21)  # cmake_language(DEFER), the IMPORTED_TARGETS directory property
@@ -18,6 +19,7 @@ endif()
 
 find_package(rosidl_default_generators REQUIRED)
 find_package(trajectory_msgs REQUIRED)
+find_package(geometry_msgs REQUIRED)
 
 # The message wheels' exported targets (<pkg>__rosidl_generator_py) name the include folders of
 # the machine that built them (/opt/python/cp3XX-cp3XX/include/..., its numpy's include): CMake
@@ -51,7 +53,8 @@ cmake_language(DEFER CALL coop_drop_missing_include_dirs)
 rosidl_generate_interfaces(${PROJECT_NAME}
   "srv/QueryCapacity.srv"
   "srv/MinimalDuration.srv"
-  DEPENDENCIES trajectory_msgs
+  "action/MoveObject.action"
+  DEPENDENCIES trajectory_msgs geometry_msgs
 )
 
 ament_export_dependencies(rosidl_default_runtime)

@@ -5,7 +5,8 @@
   <version>0.1.0</version>
   <description>
     Interfaces of coop_dynamics: the typed dynamic-load-carrying-capacity query of id_node
-    (srv/QueryCapacity.srv) and its fastest timing (srv/MinimalDuration.srv).
+    (srv/QueryCapacity.srv), its fastest timing (srv/MinimalDuration.srv) and its move action
+    (action/MoveObject.action: an object trajectory and payload; feedback, cancel, result).
   </description>
   <maintainer email="coop_dynamics@example.invalid">coop_dynamics developers</maintainer>
   <license>Apache-2.0</license>
@@ -14,6 +15,9 @@
   <buildtool_depend>rosidl_default_generators</buildtool_depend>
 
   <depend>trajectory_msgs</depend>
+  <depend>geometry_msgs</depend>
+  <!-- actions: goal ids and statuses -->
+  <depend>action_msgs</depend>
 
   <exec_depend>rosidl_default_runtime</exec_depend>
 

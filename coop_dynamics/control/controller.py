@@ -11,6 +11,7 @@ The id_node's per-message computation, free of ROS:
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -21,7 +22,7 @@ from coop_dynamics.load.inverse import inverse_dynamics
 from coop_dynamics.errors import SingularConfigurationError
 from coop_dynamics.dynamics.kernel import KERNEL_CONSTANTS, Workspace, bounded_settings, workspace_for
 from coop_dynamics.dynamics.kernel_layout import SINGULAR_GQG, SINGULAR_JACOBIAN, control_settings, warm_state
-from coop_dynamics.model.system import System
+from coop_dynamics.model.system import RigidObject, System
 from coop_dynamics.model.rotations import rotation_log
 
 
@@ -143,6 +144,8 @@ class Controller:
         self.max_condition = float(max_condition)
         self.internal_force_bound: float | None = None
         self.internal_moment_bound: float | None = None
+        self.payload_object = system.obj  # the object the torques are computed for (set_payload)
+        self._numpy_system = system  # the system carrying it, for the numpy reference path
         # the compiled kernel when it is built (coop_dynamics.dynamics.kernel), else the numpy reference
         shared = workspace_for(system)
         # its own workspace: the warm start of the Jacobians' SVD is state of this controller alone
@@ -176,6 +179,16 @@ class Controller:
                     pass
         finally:
             self.method = method
+
+    def set_payload(self, obj: RigidObject | None) -> None:
+        """Compute the torques for the object ``obj`` (a payload: :meth:`RigidObject.with_mass`; None: the
+        system's own), from the next :meth:`step` on: the kernel workspace's payload, or a copy of the system
+        carrying it for the numpy path."""
+        obj = self.system.obj if obj is None else obj
+        if self._ws is not None:
+            self._ws.set_payload(obj)
+        self._numpy_system = self.system if obj is self.system.obj else dataclasses.replace(self.system, obj=obj)
+        self.payload_object = obj
 
     @property
     def compiled(self) -> bool:
@@ -233,7 +246,7 @@ class Controller:
         if self.method == "bounded":
             options = {"internal_force_bound": self.internal_force_bound,
                        "internal_moment_bound": self.internal_moment_bound}
-        return control_step(self.system, q, dq, ref_position, ref_rotation, ref_velocity, ref_acceleration,
+        return control_step(self._numpy_system, q, dq, ref_position, ref_rotation, ref_velocity, ref_acceleration,
                             self.kp, self.kd, self.method, self.weights, self.max_condition, **options)
 
     def _step_compiled(self, ws: Workspace, q, dq, ref_position, ref_rotation, ref_velocity,

@@ -41,6 +41,7 @@ from coop_dynamics.nodes.descriptors import descriptor
 from coop_dynamics.nodes.qos import PUBLISH_QOS, reliable_qos as _qos
 from coop_dynamics.nodes.id_node_control import IdNodeControl
 from coop_dynamics.nodes.id_node_diagnostics import IdNodeDiagnostics
+from coop_dynamics.nodes.id_node_move import serve_move
 from coop_dynamics.nodes.id_node_tasks import NODE_NAME, IdNodeTasks
 from coop_dynamics.nodes.id_node_timing import serve_minimal_duration
 from coop_dynamics.nodes.id_node_typed import serve_typed_capacity
@@ -207,6 +208,7 @@ class IdNode(IdNodeControl, IdNodeTasks, IdNodeDiagnostics, ManagedNode):
         defer_responses(service, self._queue_capacity)
         self._typed_capacity = serve_typed_capacity(self, SERVICE_QOS)  # None: Trigger only (logged)
         self._minimal_duration = serve_minimal_duration(self, SERVICE_QOS)  # ~/minimal_duration (retime)
+        self._move = serve_move(self)  # the ~/move action (None: logged)
         self.create_timer(diagnostics_period, quiet_at_shutdown(self, self._publish_diagnostics))
         self.create_timer(WATCHDOG_PERIOD, quiet_at_shutdown(self, self._watchdog))
         self.managed_parameter_callback(self._on_set_parameters)
@@ -257,8 +259,9 @@ class IdNode(IdNodeControl, IdNodeTasks, IdNodeDiagnostics, ManagedNode):
         self._have_command = False
 
     def _cleanup(self) -> None:
-        """The worker process and the typed capacity service's thread (ManagedNode destroys the ROS entities)."""
-        for name in ('_jobs', '_typed_capacity'):
+        """The move action, the worker process and the typed capacity service's thread (ManagedNode destroys the
+        ROS entities)."""
+        for name in ('_move', '_jobs', '_typed_capacity'):
             part = getattr(self, name, None)
             if part is not None:
                 part.close()
