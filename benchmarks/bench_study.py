@@ -3,6 +3,7 @@
     .venv/bin/python benchmarks/bench_study.py            # two Pandas, 2 s moves, 48 tasks (~2 min on 2 cores)
     .venv/bin/python benchmarks/bench_study.py --quick    # 16 tasks
     .venv/bin/python benchmarks/bench_study.py --paper    # the paper's arms (cheaper tasks)
+    .venv/bin/python benchmarks/bench_study.py --poison-scale 10000   # 1 poisoned task in 10^4 tiny ones
 
 The issue's study (two Pandas, quintic moves of 2 s, zero_internal + optimal) on a grid of goals,
 run three times: in this process (the reference), on a local cluster of 1 worker and of 2
@@ -17,6 +18,13 @@ Numbers:
   and on a shared machine the other processes' load: reported with the load average)
 * Dask + driver cost = batches x (empty batch round trip) / sum of task CPU (goal <= 3 %)
 * a 10^5-task study, extrapolated: 10^5 x mean task CPU / (2 x efficiency)
+
+``--poison-scale N`` (the issue's "1 poisoned task in 10^4"): N tiny tasks (the paper's arms,
+1 s moves at 0.1 s steps, ~1-2 ms each) in this process, on a 2-worker local cluster, and on
+one again with task N/2 + 17 ending its worker process every time it runs: the study must
+finish with exactly that task's rows failed and every other row equal to the serial table;
+the poison's cost is the poisoned wall minus the clean one (its batch split into single
+tasks, the worker restarted by its nanny, the task tried 3 times).
 """
 from __future__ import annotations
 
@@ -34,7 +42,7 @@ sys.path.insert(0, str(ROOT))
 
 from coop_dynamics.cli.study import run_study  # noqa: E402
 from coop_dynamics.io.study_store import read_rows, without_timing  # noqa: E402
-from coop_dynamics.load.study import expand_tasks, parse_spec, run_task  # noqa: E402
+from coop_dynamics.load.study import COLUMNS, TIMING_COLUMNS, expand_tasks, parse_spec, run_task  # noqa: E402
 from coop_dynamics.load.study_identity import code_version  # noqa: E402
 from coop_dynamics.load.study_worker import make_context, run_context_batch  # noqa: E402
 from coop_dynamics.model.config import load_system  # noqa: E402
@@ -43,7 +51,7 @@ POISON_ID = 5
 
 
 def poisoned(system, spec, task):
-    """Task POISON_ID ends its worker process (as a segfault would)."""
+    """Task POISON_ID ends its worker process (as a segfault would; the global's value travels with the function)."""
     if task.task_id == POISON_ID:
         os._exit(13)
     return run_task(system, spec, task)
@@ -60,15 +68,80 @@ def bench_spec(quick: bool, paper: bool):
     }, "bench")
 
 
+def poison_scale(n: int, repeat: int = 1, singles: bool = False) -> int:
+    """1 poisoned task among ``n`` tiny ones (module docstring), clean and poisoned runs interleaved ``repeat``
+    times (a shared machine's load comes and goes); 0 when only that task failed and no other row was lost.
+    ``singles``: also a poisoned run whose failed batch is split into single tasks at once (as before groups)."""
+    global POISON_ID
+    import statistics
+
+    from coop_dynamics.cli import study_dask
+
+    side = max(2, int(round(n ** 0.5)))
+    spec = parse_spec({
+        "name": "poison", "config": str(ROOT / "config" / "paper.yaml"), "motion": "quintic",
+        "goals": {"grid": {"dx": {"from": -0.02, "to": 0.02, "num": side},
+                           "dy": {"from": -0.02, "to": 0.02, "num": max(1, n // side)}}},
+        "durations": [1.0], "dt": 0.1, "methods": ["zero_internal", "optimal"], "weights": {"equal": None},
+    }, "bench")
+    POISON_ID = len(spec.goals) // 2 + 17
+    reason = [c for c in COLUMNS if c not in TIMING_COLUMNS].index("reason")
+    load0 = os.getloadavg()
+    runs: list[tuple[str, dict]] = []
+    ok = True
+    with tempfile.TemporaryDirectory() as tmp:
+        order = [("serial", 0, None)] + ([("2 workers", 2, None), ("2 workers, poisoned", 2, poisoned)]
+                                         + ([("2 workers, poisoned, split one by one", 2, poisoned)] if singles else [])
+                                         ) * repeat
+        groups_from = study_dask.GROUPS_FROM
+        for k, (key, workers, fn) in enumerate(order):
+            out = Path(tmp) / str(k)
+            study_dask.GROUPS_FROM = 1 << 60 if key.endswith("one by one") else groups_from  # (the driver splits)
+            s = run_study(spec, out, workers=workers, progress=False, figures=False, task_fn=fn)
+            table = without_timing(read_rows(out / "results.csv"))
+            if key == "serial":
+                ref = table
+            s["lost"] = sum(1 for a, b in zip(table, ref) if a != b and a[0] != POISON_ID) + abs(len(ref) - len(table))
+            s["failed"] = sorted({row[0] for row in table if str(row[reason]).startswith("worker died")})
+            ok = ok and s["lost"] == 0 and s["failed"] == ([POISON_ID] if fn else [])
+            runs.append((key, s))
+            print(f"{key}: {s['wall_s']:.1f} s", file=sys.stderr)
+    print(f"\n{len(spec.goals)} tasks of paper.yaml (1 s moves at 0.1 s, 2 methods), task {POISON_ID} poisoned; "
+          f"load average {load0[0]:.2f} -> {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
+    print("| run | wall (s) | tasks/s | batches | split batches | failed tasks | rows lost | efficiency |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|")
+    for key, s in runs:
+        print(f"| {key} | {s['wall_s']:.2f} | {s['tasks_per_s']:.0f} | {s['batches']} | {s['split_batches']} | "
+              f"{len(s['failed'])} | {s['lost']} | {s['efficiency_pct']:.1f} % |")
+    clean = [s["wall_s"] for key, s in runs if key == "2 workers"]
+    for what in ("poisoned", "poisoned, split one by one"):
+        bad = [s["wall_s"] for key, s in runs if key.endswith(what)]
+        costs = [b - c for c, b in zip(clean, bad)]
+        if costs:
+            print(f"{what}: the poison's cost (poisoned - clean wall, pairwise): median {statistics.median(costs):.1f} s "
+                  f"({', '.join(f'{c:.1f}' for c in costs)} s)")
+    print(f"clean 2-worker wall: median {statistics.median(clean):.1f} s")
+    print(f"only task {POISON_ID} failed, every other row as serial, in every run: {ok}")
+    return 0 if ok else 1
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--paper", action="store_true", help="the paper's arms instead of two Pandas")
+    ap.add_argument("--poison-scale", type=int, metavar="N", help="1 poisoned task among N tiny ones, then exit")
+    ap.add_argument("--repeat", type=int, default=1, help="--poison-scale: clean and poisoned runs interleaved R times")
+    ap.add_argument("--singles", action="store_true", help="--poison-scale: also split the failed batch one by one")
     args = ap.parse_args()
     import cloudpickle
     from distributed import Client, LocalCluster
 
     cloudpickle.register_pickle_by_value(sys.modules[__name__])
+    if args.poison_scale:
+        if args.poison_scale < 100:
+            print(f"bench_study: --poison-scale must be >= 100, got {args.poison_scale}", file=sys.stderr)
+            return 2
+        return poison_scale(args.poison_scale, max(1, args.repeat), args.singles)
     spec = bench_spec(args.quick, args.paper)
     load0 = os.getloadavg()
     out: dict[str, dict] = {}

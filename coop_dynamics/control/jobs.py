@@ -17,7 +17,7 @@ import signal
 import threading
 from concurrent.futures import Future, ProcessPoolExecutor, ThreadPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
-from typing import Any, Callable
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
@@ -38,7 +38,21 @@ def ik_job(system: System, path: ObjectPath, q_start: np.ndarray, max_condition:
     return closed_chain_ik(system, path, q_start, max_condition=max_condition)
 
 
-JOBS: dict[str, Callable[..., Any]] = {'ik': ik_job, 'capacity': capacity_report}
+#: what a worker imports before its first job (the node adds its own job modules: :class:`JobRunner`'s ``warm``)
+WARM_MODULES = ('coop_dynamics.dynamics.inverse_kinematics', 'coop_dynamics.load.capacity',
+                'coop_dynamics.load.report', 'coop_dynamics.load.time_optimal')
+
+
+def warm_job(*modules: str) -> str:
+    """Import ``modules`` (default :data:`WARM_MODULES`): the worker's first real job then pays nothing for them."""
+    import importlib
+
+    for name in modules or WARM_MODULES:
+        importlib.import_module(name)
+    return 'warm'
+
+
+JOBS: dict[str, Callable[..., Any]] = {'ik': ik_job, 'capacity': capacity_report, 'warm': warm_job}
 
 
 def run_job(job: str | Callable[..., Any], *args: Any) -> tuple[bool, Any]:
@@ -60,16 +74,32 @@ def _worker_init() -> None:
         pass
 
 
+def _lower_priority(pool: ProcessPoolExecutor) -> None:
+    """nice +10 for the pool's processes from the moment they exist: a spawned interpreter imports numpy,
+    scipy, rclpy and the package (1-3 s of CPU) before its initializer runs, and at a node's start that
+    would compete with the node's own first sets (_worker_init's os.nice comes too late for that)."""
+    for proc in list((getattr(pool, '_processes', None) or {}).values()):
+        try:
+            os.setpriority(os.PRIO_PROCESS, proc.pid, max(os.getpriority(os.PRIO_PROCESS, proc.pid), 10))
+        except (OSError, AttributeError, TypeError):  # gone already, or not POSIX
+            pass
+
+
 class JobRunner:
     """Runs jobs one at a time, in the worker process (or, if it fails, in a thread here)."""
 
-    def __init__(self, on_fallback: Callable[[str], None] | None = None) -> None:
+    def __init__(self, on_fallback: Callable[[str], None] | None = None, warm: bool | Sequence[str] = True) -> None:
+        """``warm``: start the worker process now, with the imports of its jobs (a spawned interpreter takes
+        1-3 s to import numpy, scipy and the package), so the first reference is not kept waiting for it;
+        True imports :data:`WARM_MODULES`, a sequence of module names those too (e.g. the node's job module)."""
         self._pool: ProcessPoolExecutor | None = None
         self._thread = ThreadPoolExecutor(max_workers=1, thread_name_prefix='coop_jobs')
         self._lock = threading.Lock()
         self._on_fallback = on_fallback
         self.in_process = False
         self.closed = False
+        extra = tuple(warm) if not isinstance(warm, bool) else ()
+        self.warmed: Future | None = self.submit('warm', *WARM_MODULES, *extra) if warm else None
 
     def submit(self, name: str | Callable[..., Any], *args: Any) -> Future:
         """Start a job; the future's result is the job's, or :class:`JobError`."""
@@ -102,12 +132,16 @@ class JobRunner:
                 with self._lock:
                     if self.closed:
                         raise JobError('the node is shutting down')
+                    started = self._pool is None
                     if self._pool is None:
                         self._pool = ProcessPoolExecutor(
                             max_workers=1, mp_context=multiprocessing.get_context('spawn'),
                             initializer=_worker_init)
-                    pool = self._pool
-                return pool.submit(run_job, name, *args).result()
+                    pool: ProcessPoolExecutor = self._pool
+                future = pool.submit(run_job, name, *args)
+                if started:
+                    _lower_priority(pool)
+                return future.result()
             except (BrokenProcessPool, OSError, RuntimeError) as exc:
                 if self.closed:
                     raise JobError('the node is shutting down') from None

@@ -1,99 +1,11 @@
 /*
  * The Python glue of the compiled closed-chain kernel (coop_dynamics/dynamics/kernel.py wraps it): every entry
  * point checks its arguments' types and sizes once here, then calls the numerics of csrc/ (csrc/kernel.h says
- * which file holds which family, and names every offset of the buffers). No numpy headers: every array is a
- * C-contiguous float64 buffer of the size checked below; status codes become ArithmeticError("singular:...",
- * "nonfinite:..."), ValueError or MemoryError.
+ * which file holds which family, and names every offset of the buffers; _chain_kernel_glue.h has the helpers
+ * shared by the entry points). No numpy headers: every array is a C-contiguous float64 buffer of the size
+ * checked below; status codes become ArithmeticError("singular:...", "nonfinite:..."), ValueError or MemoryError.
  */
-#define PY_SSIZE_T_CLEAN
-#include <Python.h>
-
-#include "csrc/kernel.h"
-
-typedef struct {
-    Py_buffer view;
-    int held;
-} Buf;
-
-static int get_buffer(PyObject *obj, Buf *b, Py_ssize_t want, int writable, const char *what)
-{
-    if (PyObject_GetBuffer(obj, &b->view, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0)) < 0)
-        return -1;
-    b->held = 1;
-    if (b->view.itemsize != 8 || (b->view.format && strcmp(b->view.format, "d") != 0)) {
-        PyErr_Format(PyExc_TypeError, "%s: expected a float64 buffer", what);
-        return -1;
-    }
-    if (want >= 0 && b->view.len / 8 != want) {
-        PyErr_Format(PyExc_ValueError, "%s: expected %zd values, got %zd", what, want, b->view.len / 8);
-        return -1;
-    }
-    return 0;
-}
-
-static Py_ssize_t nvalues(const Buf *b) { return b->view.len / 8; }
-
-static void release(Buf *bufs, int count)
-{
-    for (int i = 0; i < count; i++)
-        if (bufs[i].held) PyBuffer_Release(&bufs[i].view);
-}
-
-static PyObject *status_error(int rc)
-{
-    switch (rc) {
-    case SINGULAR_BLOCK: PyErr_SetString(PyExc_ArithmeticError, "singular:I~ (merged inertia)"); break;
-    case SINGULAR_SCHUR: PyErr_SetString(PyExc_ArithmeticError, "singular:Lambda I~^-1 Lambda^T (grasp constraint)"); break;
-    case SINGULAR_GQG: PyErr_SetString(PyExc_ArithmeticError, "singular:G^T Q G (optimal distribution)"); break;
-    case SINGULAR_INERTIAL: PyErr_SetString(PyExc_ArithmeticError, "singular:W M* W^T (inertial split)"); break;
-    case NON_FINITE: PyErr_SetString(PyExc_ArithmeticError, "nonfinite:value in the closed-chain kernel"); break;
-    case NO_MEMORY: PyErr_NoMemory(); break;
-    default: PyErr_SetString(PyExc_ValueError, "closed-chain kernel: constants and sizes disagree"); break;
-    }
-    return NULL;
-}
-
-/* args[0] = constants (unpacked into k); bufs zeroed */
-static int open_call(PyObject *const *args, Py_ssize_t nargs, Py_ssize_t want, const char *usage, Buf *b, int nbuf,
-                     Model *k)
-{
-    memset(b, 0, sizeof(Buf) * nbuf);
-    if (nargs != want) {
-        PyErr_Format(PyExc_TypeError, "expected %s", usage);
-        return -1;
-    }
-    if (get_buffer(args[0], &b[0], -1, 0, "consts") < 0) return -1;
-    int rc = unpack(b[0].view.buf, nvalues(&b[0]), k);
-    if (rc) {
-        status_error(rc);
-        return -1;
-    }
-    return 0;
-}
-
-static int get_int(PyObject *o, int lo, int hi, const char *what, int *out)
-{
-    long v = PyLong_AsLong(o);
-    if (v == -1 && PyErr_Occurred()) return -1;
-    if (v < lo || v > hi) {
-        PyErr_Format(PyExc_ValueError, "%s: %ld out of range", what, v);
-        return -1;
-    }
-    *out = (int)v;
-    return 0;
-}
-
-/* batch size T of joint arrays of length T N */
-static int samples(const Model *k, const Buf *b, const char *what, Py_ssize_t *T)
-{
-    Py_ssize_t len = nvalues(b);
-    if (len == 0 || len % k->N) {
-        PyErr_Format(PyExc_ValueError, "%s: expected a multiple of %d values, got %zd", what, k->N, len);
-        return -1;
-    }
-    *T = len / k->N;
-    return 0;
-}
+#include "_chain_kernel_glue.h"  /* Buf, get_buffer, release, status_error, open_call, get_int, samples */
 
 /* arm_terms(consts, arm, q_arm, dq_arm, out): out = [I_m n*n, Re_m n, J 6*n, Jdot qdot 6, p_e 3, R_e 9, twist 6] */
 static PyObject *py_arm_terms(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
@@ -548,6 +460,52 @@ done:
     return result;
 }
 
+/* reach_pass(envelope (REACH_BLOCKS P n), x_max, x_bar, fixed (P each), delta (P - 1), hint (P; empty: none),
+ *            settings (REACH_SETTINGS), active (P - 1 by 8 n: 1 / -1 / 0, updated), x_out (P), sets_out (2 P: lo,
+ *            hi), info (REACH_INFO)): one linearisation pass of TOPP-RA, csrc/reachability.c */
+static PyObject *py_reach_pass(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    Buf b[11];
+    memset(b, 0, sizeof b);
+    PyObject *result = NULL;
+    if (nargs != 11) {
+        PyErr_SetString(PyExc_TypeError, "expected reach_pass(envelope, x_max, x_bar, fixed, delta, hint, settings, "
+                        "active, x_out, sets_out, info)");
+        return NULL;
+    }
+    if (get_buffer(args[0], &b[0], -1, 0, "envelope") < 0 || get_buffer(args[1], &b[1], -1, 0, "x_max") < 0) goto done;
+    {
+        const Py_ssize_t P = nvalues(&b[1]), S = P - 1, n = P > 1 ? nvalues(&b[0]) / (REACH_BLOCKS * P) : 0;
+        if (P < 2 || n < 1 || n > INT_MAX / 8 || n * REACH_BLOCKS * P != nvalues(&b[0])) {
+            PyErr_SetString(PyExc_ValueError, "reach_pass: expected >= 2 grid points and REACH_BLOCKS P n envelope values");
+            goto done;
+        }
+        if (get_buffer(args[2], &b[2], P, 0, "x_bar") < 0 || get_buffer(args[3], &b[3], P, 0, "fixed") < 0
+            || get_buffer(args[4], &b[4], S, 0, "delta") < 0 || get_buffer(args[5], &b[5], -1, 0, "hint") < 0
+            || get_buffer(args[6], &b[6], REACH_SETTINGS, 0, "settings") < 0
+            || get_buffer(args[7], &b[7], S * 8 * n, 1, "active") < 0 || get_buffer(args[8], &b[8], P, 1, "x_out") < 0
+            || get_buffer(args[9], &b[9], 2 * P, 1, "sets_out") < 0 || get_buffer(args[10], &b[10], REACH_INFO, 1, "info") < 0)
+            goto done;
+        if (nvalues(&b[5]) != 0 && nvalues(&b[5]) != P) {
+            PyErr_SetString(PyExc_ValueError, "hint: expected 0 or P values");
+            goto done;
+        }
+        int rc;
+        PyThreadState *save = S >= RELEASE_GIL_FROM ? PyEval_SaveThread() : NULL;
+        rc = reach_pass(P, (int)n, b[0].view.buf, b[1].view.buf, b[2].view.buf, b[3].view.buf, b[4].view.buf,
+                        nvalues(&b[5]) ? b[5].view.buf : NULL, b[6].view.buf, b[7].view.buf, b[8].view.buf,
+                        b[9].view.buf, b[10].view.buf);
+        if (save) PyEval_RestoreThread(save);
+        if (rc) { status_error(rc); goto done; }
+        result = Py_None;
+        Py_INCREF(result);
+    }
+done:
+    release(b, 11);
+    return result;
+}
+
 /* ------------------------------------------------------------------ the layouts, told to Python */
 
 static int put_int(PyObject *d, const char *key, long v)
@@ -595,6 +553,12 @@ static PyObject *py_constants(PyObject *self, PyObject *const *args, Py_ssize_t 
         {"IK_MAX_COND", IK_MAX_COND}, {"IK_SETTINGS", IK_SETTINGS}, {"IK_STATUS", IK_STATUS},
         {"IK_SAMPLE", IK_SAMPLE}, {"IK_ARM", IK_ARM}, {"IK_VALUE", IK_VALUE}, {"IK_ITERATIONS", IK_ITERATIONS},
         {"IK_INFO", IK_INFO},
+        {"REACH_END", REACH_END}, {"REACH_START", REACH_START}, {"REACH_CHORD_RATIO", REACH_CHORD_RATIO},
+        {"REACH_FLAT", REACH_FLAT}, {"REACH_X_CAP", REACH_X_CAP}, {"REACH_TANGENT_FLOOR", REACH_TANGENT_FLOOR},
+        {"REACH_EMPTY_TOLERANCE", REACH_EMPTY_TOLERANCE}, {"REACH_FORWARD_TOLERANCE", REACH_FORWARD_TOLERANCE},
+        {"REACH_ROW_TOLERANCE", REACH_ROW_TOLERANCE}, {"REACH_MAX_ROUNDS", REACH_MAX_ROUNDS},
+        {"REACH_SETTINGS", REACH_SETTINGS}, {"REACH_FAILED", REACH_FAILED}, {"REACH_ROUNDS", REACH_ROUNDS},
+        {"REACH_MET", REACH_MET}, {"REACH_INFO", REACH_INFO}, {"REACH_BLOCKS", REACH_BLOCKS},
         {"OK", OK}, {"SINGULAR_BLOCK", SINGULAR_BLOCK}, {"SINGULAR_SCHUR", SINGULAR_SCHUR}, {"BAD_SIZES", BAD_SIZES},
         {"NON_FINITE", NON_FINITE}, {"SINGULAR_JACOBIAN", SINGULAR_JACOBIAN}, {"SINGULAR_GQG", SINGULAR_GQG},
         {"SINGULAR_INERTIAL", SINGULAR_INERTIAL}, {"NO_MEMORY", NO_MEMORY}, {"IK_NO_CONVERGENCE", IK_NO_CONVERGENCE},
@@ -691,6 +655,8 @@ static PyMethodDef methods[] = {
     METHOD(condition_number, "condition_number(matrix, rows, cols) -> 2-norm condition number"),
     METHOD(closed_chain_ik, "closed_chain_ik(consts, t, pos, rot, vel, acc, q_start, settings, q_out, dq_out, ddq_out, "
                             "info) -> status: the joint motion of an object path, loop closed"),
+    METHOD(reach_pass, "reach_pass(envelope, x_max, x_bar, fixed, delta, hint, settings, active, x_out, sets_out, "
+                       "info): one linearisation pass of the time-optimal timing of a path (TOPP-RA)"),
     METHOD(constants, "constants() -> {name: value}: limits, offsets of the packed constants and small buffers, codes"),
     METHOD(id_layout, "id_layout(consts, method) -> {field: (offset, length)} of one sample's inverse dynamics"),
     METHOD(control_layout, "control_layout(consts, method) -> {field: (offset, length)} of control_step's output"),
