@@ -35,6 +35,8 @@
   <exec_depend>coop_dynamics_interfaces</exec_depend>
   <!-- id_node and plant_node are lifecycle nodes (rclpy.lifecycle, lifecycle_msgs) -->
   <exec_depend>lifecycle_msgs</exec_depend>
+  <!-- id_node's move action ~/move (rclpy.action: goal statuses and cancel of action_msgs) -->
+  <exec_depend>action_msgs</exec_depend>
   <!-- launch/coop_team.launch.py (robot_description:=FILE starts robot_state_publisher with it) -->
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>
