@@ -73,11 +73,13 @@ class MoveServer:
         payload = goal_payload(node.system.obj, float(request.payload_mass_kg), str(request.payload),
                                node._settings.payload)
         goal, done = MoveGoal(payload), Future()
+        given = ("the config's" if payload is None else
+                 f'goal payload {request.payload_mass_kg:g} kg, {request.payload or node._settings.payload}')
         self._current = (goal_handle, goal, done)
-        node._serialized(self._solve, goal, request.trajectory)  # behind the reference and capacity tasks before it
+        node._serialized(self._solve, goal, request.trajectory, given)  # behind the reference and capacity tasks before it
         return await done
 
-    async def _solve(self, goal: MoveGoal, trajectory: Any) -> None:
+    async def _solve(self, goal: MoveGoal, trajectory: Any, given: str) -> None:
         """The goal's trajectory checked and its IK solved in the worker; then its reference and payload are the
         controller's (unless it ended meanwhile: preempted, canceled, the node deactivated)."""
         node = self.node
@@ -102,8 +104,9 @@ class MoveServer:
         node._controller.set_payload(goal.payload)
         node._schedule.accepted = accepted
         goal.solved(accepted)
-        node.get_logger().info(f'move goal accepted: {len(ref)} points over {ref.duration:.3f} s, payload '
-                               f'{node._controller.payload_object.mass:g} kg; IK in {accepted.ik_seconds:.2f} s')
+        mass = node._controller.payload_object.mass
+        node.get_logger().info(f'move goal accepted: {len(ref)} points over {ref.duration:.3f} s; object model '
+                               f'{mass:g} kg ({given}); IK in {accepted.ik_seconds:.2f} s')
 
     # ------------------------------------------------------------------ while it runs
     def _tick(self) -> None:
@@ -156,6 +159,8 @@ class MoveServer:
                   f'(max {r.max_position_error_m:.3g} m, {r.max_orientation_error_rad:.3g} rad)')
         if update.status == SUCCEEDED:
             self.node.get_logger().info(f'move goal succeeded after {r.time_from_start_s:.3f} s: {errors}')
+        elif update.status == ABORTED and update.reason.startswith('preempted'):
+            self.node.get_logger().info(f'move goal aborted: {update.reason}')
         elif update.status == ABORTED:
             self.node.get_logger().warn(f'move goal aborted: {update.reason}')
         else:

@@ -129,7 +129,8 @@ def test_a_move_succeeds_with_feedback_and_small_final_errors(team, ros_node):
     times = [t for t, _ in feedback]
     rate = (len(times) - 1) / (times[-1] - times[0])
     assert 3.0 <= rate <= 12.0, rate  # ~10 Hz (the steady clock's timer)
-    assert idn.wait_for_output('move goal accepted: 201 points over 2.000 s, payload', timeout=TIMEOUT)
+    assert idn.wait_for_output(f"move goal accepted: 201 points over 2.000 s; object model {system.obj.mass:g} kg "
+                               "(the config's)", timeout=TIMEOUT)
     print(f'move: {len(feedback)} feedback at {rate:.1f} Hz, progress {progress[0]:.3f} .. {progress[-1]:.3f}; '
           f'final errors {r.final_position_error_m:.3e} m, {r.final_orientation_error_rad:.3e} rad (max '
           f'{r.max_position_error_m:.3e} m, {r.max_orientation_error_rad:.3e} rad); /object/state at '
@@ -186,7 +187,9 @@ def test_refused_aborted_and_preempted_goals(team, ros_node):
     assert handle.accepted
     got = _result(ros_node, handle)
     assert got.status == GoalStatus.STATUS_ABORTED and not got.result.success, got.result
-    assert got.result.reason.startswith('trajectory.points'), got.result.reason
+    reason = got.result.reason
+    assert reason.startswith('trajectory.points.transforms.translation') and 'index 3' in reason, reason
+    assert 'non-finite' in reason, reason
     # a new goal preempts the one before
     first = _send(ros_node, client, _goal(move_object, system, duration=30.0))
     second = _send(ros_node, client, _goal(move_object, system, dp=(0.0, 0.0, 0.0), duration=0.3,
@@ -195,7 +198,7 @@ def test_refused_aborted_and_preempted_goals(team, ros_node):
     got = _result(ros_node, first)
     assert got.status == GoalStatus.STATUS_ABORTED and got.result.reason == 'preempted by a new goal', got.result
     assert _result(ros_node, second).status == GoalStatus.STATUS_SUCCEEDED
-    assert idn.wait_for_output(f'payload {system.obj.mass + 0.2:g} kg', timeout=TIMEOUT)
+    assert idn.wait_for_output(f'object model {system.obj.mass + 0.2:g} kg (goal payload 0.2 kg, point)', timeout=TIMEOUT)
     # a reference on the topic preempts a goal
     feedback: list = []
     third = _send(ros_node, client, _goal(move_object, system, duration=30.0), feedback)
