@@ -57,13 +57,17 @@ def poisoned(system, spec, task):
     return run_task(system, spec, task)
 
 
-def bench_spec(quick: bool, paper: bool):
-    n = 4 if quick else 8
+def bench_spec(quick: bool, paper: bool, tasks: int = 0):
+    """The issue's study: ``tasks`` goals (a dx x 10 x 10 grid when given, else 8 or 16 goals)."""
+    n, side = (4 if quick else 8), 2
+    if tasks:
+        n, side = max(1, tasks // 100), 10
     config = ROOT / "config" / ("paper.yaml" if paper else "two_pandas.yaml")
     return parse_spec({
         "name": "bench", "config": str(config), "motion": "quintic",
-        "goals": {"grid": {"dx": {"from": -0.02, "to": 0.02, "num": n}, "dy": {"from": -0.02, "to": 0.02, "num": 2},
-                           "dz": {"from": 0.0, "to": 0.01, "num": 2}}},
+        "goals": {"grid": {"dx": {"from": -0.02, "to": 0.02, "num": n},
+                           "dy": {"from": -0.02, "to": 0.02, "num": side},
+                           "dz": {"from": 0.0, "to": 0.01, "num": side}}},
         "durations": [2.0], "dt": 0.02, "methods": ["zero_internal", "optimal"], "weights": {"equal": None},
     }, "bench")
 
@@ -125,6 +129,28 @@ def poison_scale(n: int, repeat: int = 1, singles: bool = False) -> int:
     return 0 if ok else 1
 
 
+def report_large(spec, out: dict, tables: dict, load0) -> int:
+    """``--tasks N``: the study end to end on 1 and 2 workers; 0 when both tables are equal."""
+    load1 = os.getloadavg()
+    one, two = out["1w"], out["2w"]
+    cpu = one["cpu_s"] / one["tasks"]
+    print(f"\nstudy: {one['tasks']} tasks of {Path(spec.config).name} (2 s moves at {spec.dt} s, "
+          f"{len(spec.methods)} methods), mean task CPU {cpu * 1e3:.2f} ms (1 worker); load average "
+          f"{load0[0]:.2f} -> {load1[0]:.2f} on {os.cpu_count()} cores")
+    print("| run | wall (s) | tasks/s | batches | efficiency (task CPU / workers x wall) |")
+    print("|---|---:|---:|---:|---:|")
+    for key in ("1w", "2w"):
+        s = out[key]
+        print(f"| {key} | {s['wall_s']:.2f} | {s['tasks_per_s']:.2f} | {s['batches']} | {s['efficiency_pct']:.1f} % |")
+    print(f"speed-up 1 -> 2 workers: {one['wall_s'] / two['wall_s']:.2f}x (goal >= 1.7)")
+    dask_pct = 100 * two["empty_batch_ms"] * 1e-3 * two["batches"] / max(two["cpu_s"], 1e-9)
+    print(f"Dask + driver per batch: {two['empty_batch_ms']:.2f} ms round trip x {two['batches']} batches = "
+          f"{dask_pct:.2f} % of the task CPU (goal <= 3 %)")
+    equal = tables["1w"] == tables["2w"]
+    print(f"tables equal (1 worker, 2 workers): {equal}; rows {len(tables['2w'])}")
+    return 0 if equal else 1
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true")
@@ -132,6 +158,9 @@ def main() -> int:
     ap.add_argument("--poison-scale", type=int, metavar="N", help="1 poisoned task among N tiny ones, then exit")
     ap.add_argument("--repeat", type=int, default=1, help="--poison-scale: clean and poisoned runs interleaved R times")
     ap.add_argument("--singles", action="store_true", help="--poison-scale: also split the failed batch one by one")
+    ap.add_argument("--tasks", type=int, default=0, metavar="N",
+                    help="N tasks (a multiple of 100; e.g. 100000: the issue's 10^5-task study end to end): "
+                         "no in-process run (1 worker is the reference table) and no poison run")
     args = ap.parse_args()
     import cloudpickle
     from distributed import Client, LocalCluster
@@ -142,14 +171,15 @@ def main() -> int:
             print(f"bench_study: --poison-scale must be >= 100, got {args.poison_scale}", file=sys.stderr)
             return 2
         return poison_scale(args.poison_scale, max(1, args.repeat), args.singles)
-    spec = bench_spec(args.quick, args.paper)
+    spec = bench_spec(args.quick, args.paper, args.tasks)
     load0 = os.getloadavg()
     out: dict[str, dict] = {}
     tables = {}
     with tempfile.TemporaryDirectory() as tmp:
-        out["serial"] = run_study(spec, Path(tmp) / "serial", workers=0, progress=False, figures=False)
-        tables["serial"] = without_timing(read_rows(Path(tmp) / "serial" / "results.csv"))
-        print(f"serial: {out['serial']['wall_s']:.1f} s", file=sys.stderr)
+        if not args.tasks:
+            out["serial"] = run_study(spec, Path(tmp) / "serial", workers=0, progress=False, figures=False)
+            tables["serial"] = without_timing(read_rows(Path(tmp) / "serial" / "results.csv"))
+            print(f"serial: {out['serial']['wall_s']:.1f} s", file=sys.stderr)
         for n in (1, 2):
             with LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
                               host="127.0.0.1", silence_logs=logging.ERROR) as cluster, Client(cluster) as client:
@@ -168,6 +198,8 @@ def main() -> int:
                     out[key]["batch_bytes"] = len(pickle.dumps(tasks[:1]))
                     out[key]["spec_bytes_old"] = len(pickle.dumps((spec, tasks[:1])))
             print(f"{n} worker(s): {out[key]['wall_s']:.1f} s", file=sys.stderr)
+        if args.tasks:
+            return report_large(spec, out, tables, load0)
         # one poisoned task among the others, on a local cluster as the command makes it
         poison = run_study(spec, Path(tmp) / "poison", workers=2, progress=False, figures=False, task_fn=poisoned)
         prow = read_rows(Path(tmp) / "poison" / "results.csv")
