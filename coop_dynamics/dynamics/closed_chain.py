@@ -117,6 +117,21 @@ def constraint_jacobian(system: System, terms: ChainTerms, dq: np.ndarray) -> tu
     return lam, gam
 
 
+def constraint_violation(system: System, terms: ChainTerms, dq: np.ndarray) -> float:
+    """Largest disagreement of the arms on the object's position (m) and rotation matrix, and of
+    ``Lambda dq`` (eq. 23), of one sample's chain terms at ``(q, dq)``."""
+    lam, _ = constraint_jacobian(system, terms, dq)
+    worst = float(np.max(np.abs(lam @ dq))) if lam.size else 0.0
+    a0 = terms.arms[0]
+    p0 = a0.frames.ee_position + terms.s[0]
+    r0 = a0.frames.ee_rotation @ system.arms[0].grasp_rotation
+    for k in range(1, len(system.arms)):
+        ak = terms.arms[k]
+        worst = max(worst, float(np.max(np.abs(ak.frames.ee_position + terms.s[k] - p0))),
+                    float(np.max(np.abs(ak.frames.ee_rotation @ system.arms[k].grasp_rotation - r0))))
+    return worst
+
+
 def merged_model(system: System, terms: ChainTerms) -> tuple[np.ndarray, np.ndarray]:
     """I~ ``(..., N, N)`` and Re~ ``(..., N)``: the arms with the object merged into arm 1 (eqs. 17-22)."""
     batch = terms.c1.shape[:-1]

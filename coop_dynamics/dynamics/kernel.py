@@ -29,6 +29,7 @@ turns it off at run time; without it every caller takes the numpy reference path
 from __future__ import annotations
 
 import os
+from typing import Literal
 
 import numpy as np
 
@@ -65,9 +66,22 @@ def model_for(system: System) -> "ChainModel | None":
     """
     model = system.__dict__.get("_chain_model")
     if model is None:
-        fits = _ck is not None and len(system.arms) <= MAX_ARMS and all(a.dof <= MAX_JOINTS_PER_ARM for a in system.arms)
-        model = system.__dict__.setdefault("_chain_model", ChainModel(system) if fits else False)
+        model = _pack_once(system)
     return model if model is not False and available() else None
+
+
+def compiled_model(system: System) -> "ChainModel | None":
+    """:func:`model_for` whatever ``COOP_DYNAMICS_PURE_PYTHON`` says (the backend reads it per call)."""
+    model = system.__dict__.get("_chain_model")
+    if model is None:
+        model = _pack_once(system)
+    return model if model is not False else None
+
+
+def _pack_once(system: System) -> "ChainModel | Literal[False]":
+    """The system's packed model, built once and kept on it (False: the system exceeds the kernel's limits)."""
+    fits = _ck is not None and len(system.arms) <= MAX_ARMS and all(a.dof <= MAX_JOINTS_PER_ARM for a in system.arms)
+    return system.__dict__.setdefault("_chain_model", ChainModel(system) if fits else False)
 
 
 def workspace_for(system: System, obj: RigidObject | None = None) -> "Workspace | None":
