@@ -11,8 +11,8 @@ The id_node's per-message computation, free of ROS:
 """
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 
@@ -20,7 +20,8 @@ from coop_dynamics.dynamics.closed_chain import ChainTerms, chain_terms
 from coop_dynamics.load.distribution import METHODS, InverseDynamicsResult
 from coop_dynamics.load.inverse import inverse_dynamics
 from coop_dynamics.errors import SingularConfigurationError
-from coop_dynamics.dynamics.kernel import KERNEL_CONSTANTS, Workspace, bounded_settings, workspace_for
+from coop_dynamics.dynamics.backend import CompiledBackend, backend_for
+from coop_dynamics.dynamics.kernel import KERNEL_CONSTANTS, bounded_settings
 from coop_dynamics.dynamics.kernel_layout import SINGULAR_GQG, SINGULAR_JACOBIAN, control_settings, warm_state
 from coop_dynamics.model.system import RigidObject, System
 from coop_dynamics.model.rotations import rotation_log
@@ -145,16 +146,21 @@ class Controller:
         self.internal_force_bound: float | None = None
         self.internal_moment_bound: float | None = None
         self.payload_object = system.obj  # the object the torques are computed for (set_payload)
-        self._numpy_system = system  # the system carrying it, for the numpy reference path
-        # the compiled kernel when it is built (coop_dynamics.dynamics.kernel), else the numpy reference
-        shared = workspace_for(system)
-        # its own workspace: the warm start of the Jacobians' SVD is state of this controller alone
-        self._ws = None if shared is None else shared.model.workspace()
-        if self._ws is not None:
-            self._warm = warm_state(self._ws.model)
-            self._layouts = {m: _output_slices(self._ws.model, m) for m in METHODS}
-            self._settings = control_settings(max_condition, self.kp, self.kd, bounded_settings(None, None),
-                                              self.weights)  # rewritten by configure
+        # the system's backend (coop_dynamics.dynamics.backend), asked once: the compiled kernel's step, or the
+        # numpy reference's (control_step). Its own: the payload and the warm start of the Jacobians' SVD are
+        # state of this controller alone.
+        self._backend = backend_for(system).own()
+        self._settings = control_settings(max_condition, self.kp, self.kd, bounded_settings(None, None),
+                                          self.weights)  # the kernel's settings, rewritten by configure
+        self._run: Callable[..., ControlOutput | CompiledControlOutput]
+        if isinstance(self._backend, CompiledBackend):  # the one choice: the step, its layouts and warm start
+            model = self._model = self._backend.model
+            self._kernel_step = self._backend.workspace.control_step
+            self._warm = warm_state(model)
+            self._layouts = {m: _output_slices(model, m) for m in METHODS}
+            self._run = self._step_compiled
+        else:
+            self._run = self._step_reference
         self.configure(method=method, weights=weights, kp=kp, kd=kd)
 
     def warm_up(self) -> None:
@@ -185,15 +191,13 @@ class Controller:
         system's own), from the next :meth:`step` on: the kernel workspace's payload, or a copy of the system
         carrying it for the numpy path."""
         obj = self.system.obj if obj is None else obj
-        if self._ws is not None:
-            self._ws.set_payload(obj)
-        self._numpy_system = self.system if obj is self.system.obj else dataclasses.replace(self.system, obj=obj)
+        self._backend.set_payload(obj)
         self.payload_object = obj
 
     @property
     def compiled(self) -> bool:
         """True when :meth:`step` runs in the compiled kernel."""
-        return self._ws is not None
+        return self._backend.compiled
 
     def configure(self, method: str | None = None, weights=None, kp=None, kd=None, internal_force_bound=...,
                   internal_moment_bound=...) -> None:
@@ -233,23 +237,24 @@ class Controller:
             gains.append(g)
         self.method, self.weights, self.kp, self.kd = new_method, new_w, gains[0], gains[1]
         self.internal_force_bound, self.internal_moment_bound = bounds
-        if self._ws is not None:
-            self._settings[:] = control_settings(self.max_condition, self.kp, self.kd,
-                                                 bounded_settings(bounds[0], bounds[1]), self.weights)
+        self._settings[:] = control_settings(self.max_condition, self.kp, self.kd,
+                                             bounded_settings(bounds[0], bounds[1]), self.weights)
 
     def step(self, q: np.ndarray, dq: np.ndarray, ref_position: np.ndarray, ref_rotation: np.ndarray,
              ref_velocity: np.ndarray, ref_acceleration: np.ndarray) -> ControlOutput | CompiledControlOutput:
         """Torques for joint state ``(q, dq)`` tracking the given object reference sample."""
-        if self._ws is not None:
-            return self._step_compiled(self._ws, q, dq, ref_position, ref_rotation, ref_velocity, ref_acceleration)
+        return self._run(q, dq, ref_position, ref_rotation, ref_velocity, ref_acceleration)
+
+    def _step_reference(self, q, dq, ref_position, ref_rotation, ref_velocity, ref_acceleration) -> ControlOutput:
+        """:func:`control_step`, the numpy reference, for the system carrying the payload."""
         options = {}
         if self.method == "bounded":
             options = {"internal_force_bound": self.internal_force_bound,
                        "internal_moment_bound": self.internal_moment_bound}
-        return control_step(self._numpy_system, q, dq, ref_position, ref_rotation, ref_velocity, ref_acceleration,
+        return control_step(self._backend.system, q, dq, ref_position, ref_rotation, ref_velocity, ref_acceleration,
                             self.kp, self.kd, self.method, self.weights, self.max_condition, **options)
 
-    def _step_compiled(self, ws: Workspace, q, dq, ref_position, ref_rotation, ref_velocity,
+    def _step_compiled(self, q, dq, ref_position, ref_rotation, ref_velocity,
                        ref_acceleration) -> CompiledControlOutput:
         """:func:`control_step` in the compiled kernel (:mod:`coop_dynamics.dynamics.kernel`; tested equal).
 
@@ -260,13 +265,13 @@ class Controller:
         method = self.method
         size, sl = self._layouts[method]
         out = np.empty(size)
-        code = ws.control_step(q, dq, ref_position, ref_rotation, ref_velocity, ref_acceleration, settings,
-                               method, out, self._warm)
+        code = self._kernel_step(q, dq, ref_position, ref_rotation, ref_velocity, ref_acceleration, settings,
+                                 method, out, self._warm)
         if code == SINGULAR_JACOBIAN:
             raise SingularConfigurationError(f"J[{self.system.arms[int(out[sl[11]][1])].name}]", float(out[sl[11]][0]))
         if code == SINGULAR_GQG:
             raise SingularConfigurationError("G^T Q G (optimal distribution)", float("inf"))
-        return CompiledControlOutput(out, sl, method, ws.model.r, ws.model.d)
+        return CompiledControlOutput(out, sl, method, self._model.r, self._model.d)
 
 
 class _CompiledResult:

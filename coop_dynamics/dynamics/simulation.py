@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING, Callable, Sequence, Union
 
 import numpy as np
 
-from coop_dynamics.dynamics.closed_chain import (chain_terms, constraint_jacobian, forward_dynamics, project_position, project_velocity)
+from coop_dynamics.dynamics.closed_chain import constraint_violation, project_position, project_velocity
 from coop_dynamics.errors import CoopDynamicsError
 from coop_dynamics.model.system import System
 
@@ -101,14 +101,14 @@ class Integrator:
         if project:
             self.q = project_position(system, self.q)
             self.dq = project_velocity(system, self.q, self.dq)
-        # the compiled RK4 step when the extension is built (coop_dynamics.dynamics.kernel), else the
+        # the compiled RK4 step when the extension is built (coop_dynamics.dynamics.backend), else the
         # numpy reference; same equations
-        from coop_dynamics.dynamics.kernel import workspace_for
+        from coop_dynamics.dynamics.backend import backend_for
 
-        self._ws = workspace_for(system)
+        self._backend = backend_for(system)
         self._info: np.ndarray | None = None  # plant_step's info of the current state (see max_speed)
         self._info_state: tuple[np.ndarray | None, np.ndarray | None] = (None, None)  # the state info is of
-        self._terms = None if self._ws is not None else chain_terms(system, self.q, self.dq)
+        self._terms = self._backend.state_terms(self.q, self.dq)  # the numpy path's, reused by the first stage
 
     def max_speed(self) -> float:
         """Largest |dq| of the current state, rad/s."""
@@ -123,27 +123,24 @@ class Integrator:
         info = self._info
         if info is not None and self._info_state[0] is self.q and self._info_state[1] is self.dq:
             return info[3:6], info[6:15].reshape(3, 3), info[15:21]
-        return None if self._ws is None else self._ws.object_state(self.q, self.dq)
+        return self._backend.object_state(self.q, self.dq)
 
     @property
     def compiled(self) -> bool:
         """True when the steps run in the compiled kernel."""
-        return self._ws is not None
+        return self._backend.compiled
 
     @property
-    def kernel(self):
+    def kernel(self) -> Workspace | None:
         """The :class:`~coop_dynamics.dynamics.kernel.Workspace` the steps run in, or None."""
-        return self._ws
+        return self._backend.workspace
 
     def _fd(self, q: np.ndarray, dq: np.ndarray, tau: np.ndarray, terms=None) -> tuple[np.ndarray, np.ndarray]:
         """(ddq, grasp wrenches) of the closed-chain forward dynamics."""
-        if self._ws is not None:
-            try:
-                return self._ws.forward_dynamics(q, dq, tau)
-            except FloatingPointError as exc:
-                raise SimulationDiverged(str(exc)) from None
-        fd = forward_dynamics(self.system, q, dq, tau, terms)
-        return fd.ddq, fd.grasp_wrenches
+        try:
+            return self._backend.forward_dynamics(q, dq, tau, terms)
+        except FloatingPointError as exc:  # the compiled kernel's non-finite input or result
+            raise SimulationDiverged(str(exc)) from None
 
     def accelerations(self, q: np.ndarray, dq: np.ndarray, tau: np.ndarray) -> np.ndarray:
         return self._fd(q, dq, tau)[0]
@@ -152,9 +149,9 @@ class Integrator:
         """(ddq, grasp wrenches) at the current state (reuses the cached chain terms)."""
         return self._fd(self.q, self.dq, tau, self._terms)
 
-    def _project(self, ws: Workspace, q: np.ndarray, dq: np.ndarray) -> None:
-        """Back onto the constraint manifold (compiled in ``ws``; the numpy reference if Gauss-Newton stalls there)."""
-        done = ws.project(q, dq)
+    def _project(self, q: np.ndarray, dq: np.ndarray) -> None:
+        """Back onto the constraint manifold (the backend's; the numpy reference if the compiled Gauss-Newton stalls)."""
+        done = self._backend.project(q, dq)
         if done is None:
             self._project_reference(q, dq)
             return
@@ -169,36 +166,30 @@ class Integrator:
 
     def _violation(self, terms) -> float:
         """Largest loop residual (position, m; rotation matrix entries) and velocity-constraint violation."""
-        s = self.system
-        lam, _ = constraint_jacobian(s, terms, self.dq)
-        worst = float(np.max(np.abs(lam @ self.dq))) if lam.size else 0.0
-        a0 = terms.arms[0]
-        p0 = a0.frames.ee_position + terms.s[0]
-        r0 = a0.frames.ee_rotation @ s.arms[0].grasp_rotation
-        for k in range(1, len(s.arms)):
-            ak = terms.arms[k]
-            worst = max(worst, float(np.max(np.abs(ak.frames.ee_position + terms.s[k] - p0))),
-                        float(np.max(np.abs(ak.frames.ee_rotation @ s.arms[k].grasp_rotation - r0))))
-        return worst
+        return constraint_violation(self.system, terms, self.dq)
 
     def step(self, tau: np.ndarray, torque_fn: Callable | None = None) -> None:
         """Advance one step of ``dt``. ``torque_fn(t, q, dq)``, if given, is evaluated at each stage."""
         h = self.dt
         q, dq, t = self.q, self.dq, self.t
         self._info = None
-        if self._ws is not None and torque_fn is None:
-            # the step, the projection when needed, the new rates' maximum and the object's state in one call
+        backend = self._backend
+        if torque_fn is None:
+            # compiled: the step, the projection when needed, the new rates' maximum and the object's state in
+            # one call; None (the numpy backend): the reference RK4 below
             try:
-                q_new, dq_new, info = self._ws.plant_step(q, dq, tau, h, self.tolerance if self.project else math.inf)
+                done = backend.plant_step(q, dq, tau, h, self.tolerance if self.project else math.inf)
             except FloatingPointError:
                 raise SimulationDiverged(f"non-finite state at t = {t + h:.6f} s") from None
-            self.q, self.dq, self.t = q_new, dq_new, t + h
-            if info[1] < 0:  # Gauss-Newton did not close the loop in C
-                self._project_reference(q_new, dq_new)
+            if done is not None:
+                q_new, dq_new, info = done
+                self.q, self.dq, self.t = q_new, dq_new, t + h
+                if info[1] < 0:  # Gauss-Newton did not close the loop in C
+                    self._project_reference(q_new, dq_new)
+                    return
+                self.projections += info[1] > 0
+                self._info, self._info_state = info, (self.q, self.dq)
                 return
-            self.projections += info[1] > 0
-            self._info, self._info_state = info, (self.q, self.dq)
-            return
         f = (lambda tt, qq, vv: torque_fn(tt, qq, vv)) if torque_fn is not None else (lambda tt, qq, vv: tau)
         k1v = self._fd(q, dq, f(t, q, dq), self._terms)[0]
         k1q = dq
@@ -213,16 +204,10 @@ class Integrator:
         if not (np.all(np.isfinite(q_new)) and np.all(np.isfinite(dq_new))):
             raise SimulationDiverged(f"non-finite state at t = {t + h:.6f} s")
         self.q, self.dq, self.t = q_new, dq_new, t + h
-        if self._ws is not None:  # a torque function with the compiled forward dynamics
-            if self.project and self._ws.violation(q_new, dq_new) > self.tolerance:
-                self._project(self._ws, q_new, dq_new)
-            return
-        terms = chain_terms(self.system, q_new, dq_new)
-        if self.project and self._violation(terms) > self.tolerance:
-            self.q = project_position(self.system, q_new)
-            self.dq = project_velocity(self.system, self.q, dq_new)
-            terms = chain_terms(self.system, self.q, self.dq)
-            self.projections += 1
+        terms = backend.state_terms(q_new, dq_new)  # numpy: reused by the next step's first stage
+        if self.project and backend.violation(q_new, dq_new, terms) > self.tolerance:
+            self._project(q_new, dq_new)
+            terms = backend.state_terms(self.q, self.dq)
         self._terms = terms
 
 

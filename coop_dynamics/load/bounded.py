@@ -26,6 +26,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from coop_dynamics.load.envelope import torque_envelope
+from coop_dynamics.dynamics.backend import backend_for
+from coop_dynamics.dynamics.kernel import bounded_settings
 from coop_dynamics.dynamics.closed_chain import ChainTerms, chain_terms
 from coop_dynamics.load.distribution import (InverseDynamicsResult, arm_torques, distribute, internal_wrench_map, object_motion_wrench, validate_weights)
 from coop_dynamics.model.kinematics import grasp_null_space
@@ -131,24 +133,20 @@ def bounded_distribution(system: System, q: np.ndarray, dq: np.ndarray, ddq: np.
     w = validate_weights(system, weights)
     q = np.asarray(q, dtype=float)
     single = q.ndim == 1
-    if single and terms is None and np.shape(dq) == np.shape(ddq) == q.shape:
-        from coop_dynamics.dynamics.kernel import bounded_settings, workspace_for
-
-        ws = workspace_for(system)
-        if ws is not None:  # one sample through the compiled kernel, QP included
-            tau, f, z, y, acc, ok = ws.inverse_dynamics(q, dq, ddq, "bounded", w, bounded_settings(fb, mb, envelope))
+    backend = backend_for(system)
+    if single and terms is None:  # one sample through the compiled kernel, QP included (None: not there)
+        done = backend.inverse_dynamics(q, dq, ddq, "bounded", w, bounds=bounded_settings(fb, mb, envelope))
+        if done is not None:
+            tau, f, z, y, acc, ok = done
             return BoundedResult(tau, f, z, y, acc, "bounded", ok)
     q2, dq2, ddq2 = (np.atleast_2d(np.asarray(x, dtype=float)) for x in (q, dq, ddq))
     d, r = system.task_dim, len(system.arms)
-    from coop_dynamics.dynamics.kernel import workspace_for
-
     batch_terms = terms is not None and terms.c1.ndim == 2  # the caller's batch of reference terms
-    ws = workspace_for(system) if not batch_terms and q2.shape == dq2.shape == ddq2.shape else None
-    if ws is not None:  # every sample's QP in the compiled kernel (the same algorithm, tested equal)
-        from coop_dynamics.dynamics.kernel import bounded_settings
-
-        tau, f, z_all, y, acc, feasible = ws.inverse_dynamics(q2, dq2, ddq2, "bounded", w,
-                                                              bounded_settings(fb, mb, envelope))
+    # every sample's QP in the compiled kernel (the same algorithm, tested equal); None: the reference below
+    done = backend.inverse_dynamics(q2, dq2, ddq2, "bounded", w, terms=terms if batch_terms else None,
+                                    bounds=bounded_settings(fb, mb, envelope))
+    if done is not None:
+        tau, f, z_all, y, acc, feasible = done
         out = BoundedResult(tau, f, z_all, y, acc, "bounded", feasible)
     else:
         if terms is None or not batch_terms:  # the per-sample loop below works on a (T, ...) batch

@@ -22,6 +22,7 @@ from typing import Sequence
 
 import numpy as np
 
+from coop_dynamics.dynamics.backend import backend_for
 from coop_dynamics.dynamics.closed_chain import chain_terms
 from coop_dynamics.load.inverse import inverse_dynamics
 from coop_dynamics.errors import NonFiniteError, TrajectoryError
@@ -97,35 +98,12 @@ def _payload_masses(system: System, payload: str):
     return tuple((m, base.with_mass(m, payload)) for m in masses)
 
 
-def _compiled_payloads(system: System, q, dq, ddq, method: str, payload: str, shares, split):
-    """``(workspace, payload buffers (2, 10), (m_a, m_b))`` for the compiled kernel, or None.
-
-    None without the compiled kernel, with shares or the pseudo-inverse split (the numpy reference
-    path takes those), and for arrays that are not all ``(T, N)``."""
-    from coop_dynamics.dynamics.kernel import pack_payload, workspace_for
+def _split_of(system: System, method: str, shares, split) -> tuple[np.ndarray | None, str]:
+    """The validated (shares, split) of a request (the split only matters to ``zero_internal``)."""
     from coop_dynamics.load.distribution import validate_shares, validate_split
 
     sh = validate_shares(system, shares)
-    sp = validate_split(split, sh) if method == "zero_internal" else "equal"
-    ws = workspace_for(system) if sh is None and sp == "equal" else None
-    if ws is None or not (np.ndim(q) == 2 and np.shape(q) == np.shape(dq) == np.shape(ddq)):
-        return None
-    (m_a, obj_a), (m_b, obj_b) = _payload_masses(system, payload)
-    return ws, np.stack([pack_payload(obj_a), pack_payload(obj_b)]), (m_a, m_b)
-
-
-def _kernel_payload_torques(system: System, q, dq, ddq, method: str, w: np.ndarray, payload: str, shares, split):
-    """``(kernel output (T, 2, L), (m_a, m_b))`` of both payloads in one compiled call, or None (see
-    :func:`_compiled_payloads`; also None for non-finite input)."""
-    compiled = _compiled_payloads(system, q, dq, ddq, method, payload, shares, split)
-    if compiled is None:
-        return None
-    ws, payloads, masses = compiled
-    # the arm and kinematic terms once per sample, both payloads distributed
-    try:
-        return ws.inverse_dynamics_raw(q, dq, ddq, method, w, payloads), masses
-    except FloatingPointError:  # non-finite input: the reference path carries it through
-        return None
+    return sh, (validate_split(split, sh) if method == "zero_internal" else "equal")
 
 
 def payload_torque_terms(system: System, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray, method: str,
@@ -150,18 +128,18 @@ def payload_torque_terms(system: System, q: np.ndarray, dq: np.ndarray, ddq: np.
     payload = payload or system.payload
     if method == "zero_internal_inertial" and payload == "point":
         raise ValueError("zero_internal_inertial is not affine in a point payload; use load_capacity_bisection")
-    from coop_dynamics.load.distribution import (arm_torques, distribute, object_motion_wrench, validate_shares, validate_split, validate_weights)
+    from coop_dynamics.load.distribution import arm_torques, distribute, object_motion_wrench, validate_weights
 
     w = validate_weights(system, weights)
-    compiled = _kernel_payload_torques(system, q, dq, ddq, method, w, payload, shares, split)
-    if compiled is not None:
-        out, (m_a, m_b) = compiled
+    sh, sp = _split_of(system, method, shares, split)
+    (m_a, obj_a), (m_b, obj_b) = _payload_masses(system, payload)
+    # the arm and kinematic terms once per sample, both payloads distributed, in one compiled call; None:
+    # the reference below (the numpy backend; shares, the pseudo-inverse split; non-finite input, which it carries)
+    out = backend_for(system).payload_torques(q, dq, ddq, method, w, (obj_a, obj_b), sp, sh)
+    if out is not None:
         both = out[:, :, :system.dof]
         slope = (both[:, 1] - both[:, 0]) / (m_b - m_a)
         return both[:, 0] - m_a * slope, slope
-    sh = validate_shares(system, shares)
-    sp = validate_split(split, sh) if method == "zero_internal" else "equal"
-    (m_a, obj_a), (m_b, obj_b) = _payload_masses(system, payload)
     terms = chain_terms(system.with_object(obj_a), q, dq)
     rows = list(system.task_rows)
     ddq = np.asarray(ddq, dtype=float)
@@ -223,15 +201,13 @@ def load_capacity(system: System, t: np.ndarray, q: np.ndarray, dq: np.ndarray, 
 
     t = np.asarray(t)
     w = validate_weights(system, weights)
-    compiled = _compiled_payloads(system, q, dq, ddq, method, payload, shares, split)
-    if compiled is not None:
-        ws, payloads, masses = compiled
-        try:
-            bounds = ws.capacity(q, dq, ddq, method, w, payloads, masses, FLAT_SLOPE)
-        except FloatingPointError:  # non-finite input or torques: the reference path names them
-            bounds = None
-        if bounds is not None and bounds[7] < 0:  # every term finite
-            return _capacity_result(system, t, bounds, method, payload, weights)
+    sh, sp = _split_of(system, method, shares, split)
+    (m_a, obj_a), (m_b, obj_b) = _payload_masses(system, payload)
+    # None: the reference below (the numpy backend; shares, the pseudo-inverse split; a non-finite term, which
+    # the reference names)
+    bounds = backend_for(system).capacity(q, dq, ddq, method, w, (obj_a, obj_b), (m_a, m_b), FLAT_SLOPE, sp, sh)
+    if bounds is not None and bounds[7] < 0:  # every term finite
+        return _capacity_result(system, t, bounds, method, payload, weights)
     a, b = payload_torque_terms(system, q, dq, ddq, method, weights, payload, shares, split)
     lo_env, hi_env = torque_envelope(system, dq)
     _require_finite(system, t, torque=a, payload_sensitivity=b, envelope=lo_env + hi_env)

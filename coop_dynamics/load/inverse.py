@@ -10,20 +10,13 @@ from typing import Sequence
 import numpy as np
 
 from coop_dynamics.dynamics.closed_chain import ChainTerms, chain_terms
-from coop_dynamics.dynamics.kernel import workspace_for
+from coop_dynamics.dynamics.backend import backend_for
 from coop_dynamics.model.system import System
 from coop_dynamics.load.bounded import bounded_distribution
 from coop_dynamics.load.distribution import (METHODS, InverseDynamicsResult, arm_torques, distribute, internal_wrench_of, object_motion_wrench, validate_shares, validate_split, validate_weights)
 
 
-_KERNEL_METHODS = frozenset(("zero_internal", "optimal", "zero_internal_inertial"))
-
-
-def _one_or_many_samples(q, dq, ddq) -> bool:
-    """``(N,)`` or ``(T, N)`` inputs of one shape (attribute checks for arrays: np.shape costs ~1 us each)."""
-    if type(q) is np.ndarray and type(dq) is np.ndarray and type(ddq) is np.ndarray:
-        return q.ndim in (1, 2) and q.shape == dq.shape == ddq.shape
-    return np.ndim(q) in (1, 2) and np.shape(q) == np.shape(dq) == np.shape(ddq)
+_LINEAR_METHODS = frozenset(("zero_internal", "optimal", "zero_internal_inertial"))
 
 
 def inverse_dynamics(system: System, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray,
@@ -49,7 +42,7 @@ def inverse_dynamics(system: System, q: np.ndarray, dq: np.ndarray, ddq: np.ndar
         ValueError: unknown method, bad weights or shares.
         SingularConfigurationError: G^T Q G is singular (arms at a singularity).
     """
-    if method in _KERNEL_METHODS and shares is None and split is None:
+    if method in _LINEAR_METHODS and shares is None and split is None:
         w = validate_weights(system, weights)  # the common case: nothing else to validate
         a, sp = None, "equal"
     else:
@@ -61,15 +54,13 @@ def inverse_dynamics(system: System, q: np.ndarray, dq: np.ndarray, ddq: np.ndar
         if method == "bounded":
             return bounded_distribution(system, q, dq, ddq, w, internal_force_bound, internal_moment_bound, envelope,
                                         terms)
-    ws = workspace_for(system) if terms is None and a is None and sp == "equal" else None
-    if ws is not None and _one_or_many_samples(q, dq, ddq):
-        # one sample or a trajectory through the compiled kernel (same equations, tested equal);
-        # non-finite input goes down the reference path, which carries it through as numpy does
-        try:
-            tau, f, f_i, y, acc = ws.inverse_dynamics(q, dq, ddq, method, w)
-            return InverseDynamicsResult(tau, f, f_i, y, acc, method)
-        except FloatingPointError:
-            pass
+    # one sample or a trajectory through the compiled kernel (same equations, tested equal); None: the
+    # reference below (the numpy backend; shares, the pseudo-inverse split, given terms; non-finite input,
+    # which the reference carries through as numpy does)
+    done = backend_for(system).inverse_dynamics(q, dq, ddq, method, w, sp, a, terms)
+    if done is not None:
+        tau, f, f_i, y, acc = done
+        return InverseDynamicsResult(tau, f, f_i, y, acc, method)
     if terms is None:
         terms = chain_terms(system, q, dq)
     ddq = np.asarray(ddq, dtype=float)

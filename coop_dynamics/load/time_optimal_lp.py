@@ -29,12 +29,12 @@ MAX_PASSES = 30
 
 def _internal_map(system: System, q: np.ndarray) -> np.ndarray:
     """G ``(P, N, nz)`` at the grid points (the kernel's id_parts, else the numpy reference)."""
-    from coop_dynamics.dynamics.kernel import workspace_for
+    from coop_dynamics.dynamics.backend import backend_for
 
-    ws = workspace_for(system)
+    g = backend_for(system).internal_map(q)
+    if g is not None:
+        return g
     zero = np.zeros_like(q)
-    if ws is not None:
-        return ws.id_parts(q, zero, zero)[2]
     from coop_dynamics.dynamics.closed_chain import chain_terms
     from coop_dynamics.load.distribution import internal_wrench_map
 

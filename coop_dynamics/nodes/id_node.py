@@ -32,10 +32,9 @@ from coop_dynamics.control.pairing import JointStateSets
 from coop_dynamics.control.reference_schedule import ReferenceSchedule
 from coop_dynamics.control.settings import (JOINT_STATE_QOS_CHOICES, PARAMETERS, READ_ONLY, in_range,
                                            validate_settings)
-from coop_dynamics.dynamics.kernel import workspace_for
+from coop_dynamics.dynamics.backend import backend_for
 from coop_dynamics.errors import CoopDynamicsError, SingularConfigurationError
 from coop_dynamics.model.config import default_config_path
-from coop_dynamics.model.kinematics import loop_closure_error
 from coop_dynamics.nodes._startup import run_node
 from coop_dynamics.nodes.descriptors import descriptor
 from coop_dynamics.nodes.qos import PUBLISH_QOS, reliable_qos as _qos
@@ -157,8 +156,7 @@ class IdNode(IdNodeControl, IdNodeTasks, IdNodeDiagnostics, ManagedNode):
         self._last_out: Any = None
         self._last_singular: SingularConfigurationError | None = None
         self._last_loop_error = float('nan')
-        loop_ws = workspace_for(system)  # the compiled kernel's loop_closure_error, if built
-        self._loop_error = loop_ws.loop_error if loop_ws is not None else (lambda q: loop_closure_error(system, q))
+        self._loop_error = backend_for(system).loop_error  # loop_closure_error, compiled when the kernel is built
         self._task_rows = list(system.task_rows)
         self._wrench6 = [0.0] * 6
         self._arm_bounds = [(sl.start, sl.stop) for sl in system.arm_slices]
