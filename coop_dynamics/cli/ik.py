@@ -88,9 +88,9 @@ def cmd_ik(args: argparse.Namespace) -> int:
 
 
 def _compiled(system) -> bool:
-    from coop_dynamics.dynamics.kernel import model_for
+    from coop_dynamics.dynamics.backend import backend_for
 
-    return model_for(system) is not None
+    return backend_for(system).compiled
 
 
 def add_ik_subcommand(sub) -> None:

@@ -31,7 +31,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from coop_dynamics.dynamics.kernel import KERNEL_CONSTANTS, _ck, model_for
+from coop_dynamics.dynamics.backend import CompiledBackend, backend_for
+from coop_dynamics.dynamics.kernel import KERNEL_CONSTANTS, _ck
 from coop_dynamics.dynamics.simulation import Trajectory
 from coop_dynamics.dynamics.trajectory import ObjectPath
 from coop_dynamics.errors import NonFiniteError, SingularConfigurationError, TrajectoryError
@@ -117,10 +118,11 @@ def closed_chain_ik(system: System, path: ObjectPath, q_start: np.ndarray | None
         JointLimitError: a joint leaves its limits (``check_limits``).
         NonFiniteError: a non-finite path value.
     """
-    model = model_for(system)
-    if model is None:
+    backend = backend_for(system)
+    if not isinstance(backend, CompiledBackend):  # the numpy reference (a numpy backend: no kernel model)
         return closed_chain_ik_reference(system, path, q_start, tolerance, max_iterations, damping, max_condition,
                                          check_limits)
+    model = backend.model
     k = KERNEL_CONSTANTS
     n_t, n = len(path.t), system.dof
     t = np.ascontiguousarray(path.t, dtype=float)

@@ -150,7 +150,7 @@ class PlantNode(PlantNodeHealth, ManagedNode):
         self._listeners = Listeners((*self.joint_pubs, self.object_pub, self.clock_pub), refresh=0.01)
         self._joint_out = [JointStateBuffer(names) for names in self.arm_joint_names]
         self._clock_out = ClockBuffer()
-        self._odometry_out = OdometryBuffer("world", "object") if self.integrator.kernel is not None else None
+        self._odometry_out = OdometryBuffer("world", "object") if self.integrator.compiled else None
         self.command_subs = [
             self.create_subscription(Float64MultiArray, f"{a}/effort_commands",
                                      quiet_at_shutdown(self, self._command_callback(i)), STREAM_QOS,
