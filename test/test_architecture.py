@@ -8,6 +8,7 @@ a lazy import still ties the modules together). Only ``nodes`` and ``msg_adapter
 from __future__ import annotations
 
 import ast
+import re
 from pathlib import Path
 
 import pytest
@@ -150,3 +151,50 @@ def test_msg_adapters_do_not_import_the_package():
 def test_modules_hold_one_idea(module):
     lines = len(MODULES[module].read_text().splitlines())
     assert lines <= MAX_LINES, f"{module}: {lines} lines (> {MAX_LINES}); split it by idea"
+
+
+#: where compiled-or-numpy is decided: the backend (coop_dynamics/dynamics/backend.py) and the kernel it wraps
+BACKEND_MODULES = ("coop_dynamics.dynamics.backend", "coop_dynamics.dynamics.kernel")
+#: names that hold a kernel workspace or model (or the calls that return one, None without the kernel)
+_KERNEL_NAME = re.compile(r"(^|_)(ws|workspace|kernel|model)$|workspace")
+_KERNEL_CALLS = ("workspace_for", "model_for", "compiled_model")
+
+
+def _kernel_none_tests(source: str, filename: str = "<source>") -> list[int]:
+    """Lines of ``source`` that test a kernel workspace or model against None (``x is None``, ``x is not None``)."""
+    lines = []
+    for node in ast.walk(ast.parse(source, filename)):
+        if not isinstance(node, ast.Compare) or not all(isinstance(op, (ast.Is, ast.IsNot)) for op in node.ops):
+            continue
+        operands = [node.left, *node.comparators]
+        if not any(isinstance(o, ast.Constant) and o.value is None for o in operands):
+            continue
+        for o in operands:
+            func = o.func if isinstance(o, ast.Call) else None
+            name = (o.id if isinstance(o, ast.Name) else o.attr if isinstance(o, ast.Attribute)
+                    else func.id if isinstance(func, ast.Name) else func.attr if isinstance(func, ast.Attribute)
+                    else None)
+            if name is not None and (name in _KERNEL_CALLS or (func is None and _KERNEL_NAME.search(name))):
+                lines.append(node.lineno)
+                break
+    return sorted(lines)
+
+
+@pytest.mark.parametrize("module", sorted(m for m in MODULES if m not in BACKEND_MODULES))
+def test_only_the_backend_chooses_compiled_or_numpy(module):
+    """Issue 23 item 3: the backend is chosen once per system (dynamics/backend.py's backend_for); a caller asks
+    it and never tests for a kernel workspace itself (``if ws is not None``: a second place that chooses)."""
+    found = _kernel_none_tests(MODULES[module].read_text(), str(MODULES[module]))
+    assert not found, (f"{module} tests a kernel workspace/model against None at lines {found}: ask "
+                       "coop_dynamics.dynamics.backend.backend_for(system) instead")
+
+
+def test_the_backend_guard_finds_a_workspace_test():
+    """The check above can fail: planted dispatches are found, ordinary None tests are not."""
+    planted = ("ws = workspace_for(system)\nif ws is not None:\n    pass\n"
+               "if self._ws is None:\n    pass\n"
+               "if workspace_for(system) is None:\n    pass\n"
+               "x = 1 if integ.kernel is not None else 2\n"
+               "model = model_for(system)\nif model is None:\n    pass\n")
+    assert _kernel_none_tests(planted) == [2, 4, 6, 8, 10]
+    assert _kernel_none_tests("if on_rows is not None:\n    pass\nif news is None:\n    pass\n") == []
