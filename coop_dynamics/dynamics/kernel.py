@@ -22,9 +22,10 @@ Model and data are split as in Pinocchio:
   output buffers. Give each thread its own; the C code keeps all scratch on its own stack and
   releases the GIL for batch calls (from 16 samples x payloads; a one-sample call keeps it).
 
-:func:`model_for` is the one place that decides whether the kernel is used: the extension is
-optional (built by ``setup.py`` when a C compiler is there) and ``COOP_DYNAMICS_PURE_PYTHON=1``
-turns it off at run time; without it every caller takes the numpy reference path.
+:func:`model_for` tells whether the kernel can run a system: the extension is optional (built by
+``setup.py`` when a C compiler is there) and ``COOP_DYNAMICS_PURE_PYTHON=1`` turns it off at run
+time. Callers do not ask it: they ask the system's backend
+(:func:`coop_dynamics.dynamics.backend.backend_for`), the one place that chooses compiled or numpy.
 """
 from __future__ import annotations
 
