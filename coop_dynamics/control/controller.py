@@ -155,7 +155,7 @@ class Controller:
         self._run: Callable[..., ControlOutput | CompiledControlOutput]
         if isinstance(self._backend, CompiledBackend):  # the one choice: the step, its layouts and warm start
             model = self._model = self._backend.model
-            self._kernel_step = self._backend.workspace.control_step
+            self._kernel = self._backend.workspace  # (a bound method kept instead costs ~50 ns a call)
             self._warm = warm_state(model)
             self._layouts = {m: _output_slices(model, m) for m in METHODS}
             self._run = self._step_compiled
@@ -265,8 +265,8 @@ class Controller:
         method = self.method
         size, sl = self._layouts[method]
         out = np.empty(size)
-        code = self._kernel_step(q, dq, ref_position, ref_rotation, ref_velocity, ref_acceleration, settings,
-                                 method, out, self._warm)
+        code = self._kernel.control_step(q, dq, ref_position, ref_rotation, ref_velocity, ref_acceleration, settings,
+                                         method, out, self._warm)
         if code == SINGULAR_JACOBIAN:
             raise SingularConfigurationError(f"J[{self.system.arms[int(out[sl[11]][1])].name}]", float(out[sl[11]][0]))
         if code == SINGULAR_GQG:

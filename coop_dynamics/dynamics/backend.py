@@ -36,8 +36,7 @@ from coop_dynamics.model.system import RigidObject, System
 
 #: the distributions the compiled kernel runs (every method of :mod:`coop_dynamics.load.distribution`)
 KERNEL_METHODS = frozenset(("zero_internal", "optimal", "zero_internal_inertial", "bounded"))
-#: the linear distributions: non-finite input goes to the reference, which carries it through
-_LINEAR = frozenset(("zero_internal", "optimal", "zero_internal_inertial"))
+_ndarray = np.ndarray
 
 
 def backend_for(system: System) -> "Backend":
@@ -185,7 +184,11 @@ class CompiledBackend(Backend):
                          bounds=kernel._NO_BOUNDS):
         if terms is not None or shares is not None or split != "equal" or method not in KERNEL_METHODS:
             return None
-        if not _same_shape(q, dq, ddq, (1, 2)):
+        if type(q) is _ndarray and type(dq) is _ndarray and type(ddq) is _ndarray:  # the hot path, inline (0.3 us)
+            shape = q.shape
+            if shape != dq.shape or shape != ddq.shape or len(shape) not in (1, 2):
+                return None
+        elif not _same_shape(q, dq, ddq, (1, 2)):
             return None
         if method == "bounded":  # non-finite input raises, as the kernel does
             return self.workspace.inverse_dynamics(q, dq, ddq, method, weights, bounds)
