@@ -196,6 +196,9 @@ def test_a_controllers_backend_is_its_own(monkeypatch):
         ctl = Controller(system)
         heavy = system.obj.with_mass(system.obj.mass + 3.0, "object")
         ctl.set_payload(heavy)
-        assert shared.system.obj is system.obj
-        if shared.compiled:
-            assert not shared.workspace.payload.flags.writeable
+        assert shared.system.obj is system.obj and ctl.payload_object is heavy
+        with pytest.raises(ValueError):  # the shared backend carries the system's own object
+            shared.set_payload(heavy)
+        own = shared.own()
+        own.set_payload(heavy)
+        assert own is not shared and backend_for(system) is shared

@@ -74,7 +74,7 @@ class Backend:
         raise NotImplementedError
 
     def set_payload(self, obj: RigidObject) -> None:
-        """Carry ``obj`` instead (a backend of one's own only)."""
+        """Carry ``obj`` instead (a backend of one's own only: the shared one raises ValueError)."""
         raise NotImplementedError
 
     def supports(self, method: str, split: str = "equal", shares=None, terms: ChainTerms | None = None) -> bool:
@@ -229,15 +229,22 @@ class CompiledBackend(Backend):
 class NumpyBackend(Backend):
     """The numpy reference (:mod:`coop_dynamics.dynamics.closed_chain`, :mod:`coop_dynamics.model.kinematics`)."""
 
-    def __init__(self, system: System) -> None:
+    def __init__(self, system: System, shared: bool = True) -> None:
         self.base = system
         self.system = system
+        self._shared = shared
 
     def own(self) -> "NumpyBackend":
-        return NumpyBackend(self.base)
+        return NumpyBackend(self.base, shared=False)
 
     def set_payload(self, obj: RigidObject) -> None:
-        """The numpy reference computes for a copy of the system carrying ``obj``."""
+        """The numpy reference computes for a copy of the system carrying ``obj``.
+
+        Raises:
+            ValueError: on a system's shared backend (as the compiled one's read-only payload).
+        """
+        if self._shared:
+            raise ValueError("the system's shared backend carries the system's own object: use own()")
         self.system = self.base if obj is self.base.obj else dataclasses.replace(self.base, obj=obj)
 
     def state_terms(self, q, dq):
