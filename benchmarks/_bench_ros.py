@@ -1,33 +1,17 @@
-"""Shared helpers of the ROS benchmarks (bench_nodes.py, bench_recorder.py, soak_id_node.py).
+"""Shared helpers of the ROS benchmarks (bench_nodes.py, bench_recorder.py, soak_id_node.py, ...).
 
-Also a small command line for the helper processes the benchmarks start (run with the venv's
-python; every mode prints one JSON line ``{"ready": ...}`` when its graph is matched):
+The helper processes the benchmarks start (``echo``, ``stepper``, ``publish``) are ``_bench_helpers.py``
+(:func:`helper_cmd`); starting and stopping processes is the harness the tests use too
+(:mod:`testing.processes`, :mod:`testing.domain_ids`).
 
-    _bench_ros.py echo --prefix /echo_st --executor single|multi|events [--config FILE]
-        bare rclpy echo node (SingleThreadedExecutor, MultiThreadedExecutor(num_threads=2), or
-        rclpy.experimental.EventsExecutor spun by :func:`spin_events`, as id_node does): subscribes ``<prefix>/<arm>/joint_states`` of every arm and,
-        each time every arm has delivered a fresh message, publishes one
-        ``std_msgs/Float64MultiArray`` on every ``<prefix>/<arm>/effort_commands`` (the
-        message pattern of id_node, no computation). Arms and efforts per arm from the system
-        ``--config`` (as id_node), else ``--arms`` / ``--dof`` (default arm1,arm2 x 3).
-    _bench_ros.py stepper --steps 1000 --dt-ns 1000000 [--config FILE]
-        bare lockstep "plant" (no physics, plant_node's protocol and message sizes; see
-        :func:`_stepper_main`).
-    _bench_ros.py publish --rate 1000 --duration 10
-        publishes every control topic of the paper's system at ``rate`` Hz (reliable, depth
-        ``--depth``) once every topic has a matched subscription, then waits until everything
-        is acknowledged and prints ``{"published": {topic: n}, ...}``.
-
-Isolation: a benchmark takes a ROS domain id in 80..101 with an exclusive ``flock`` on
-``<tmp>/coop_dynamics_ros_domains/<id>.lock`` (the lock files the test harness uses, so a
-benchmark never shares a domain with a running test or another benchmark), sets
-``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` and a private ``ROS_LOG_DIR``, and starts the
-installed executables in their own sessions; :class:`Processes` stops them (SIGINT to the
-group, then SIGKILL and ``fastdds shm clean``) on every way out.
+Isolation: a benchmark reserves a ROS domain id in 80..101 (:func:`acquire_domain`, the reservation the
+test harness uses, so a benchmark never shares a domain with a running test or another benchmark), sets
+``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` and a private ``ROS_LOG_DIR``, and starts the installed
+executables in their own sessions; :class:`Processes` stops them (SIGINT to the group, then SIGKILL and
+``fastdds shm clean``) on every way out.
 """
 from __future__ import annotations
 
-import argparse
 import atexit
 import json
 import math
@@ -42,6 +26,12 @@ from pathlib import Path
 from typing import Any, Callable, Iterable, Sequence
 
 ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:  # the shared harness (testing/) and the source tree
+    sys.path.insert(0, str(ROOT))
+
+from testing import domain_ids  # noqa: E402
+from testing import processes as harness  # noqa: E402
+
 PACKAGE = "coop_dynamics"
 DOMAIN_MIN, DOMAIN_MAX = 80, 101
 DISCOVERY_TIMEOUT = 15.0
@@ -84,13 +74,12 @@ class BenchError(RuntimeError):
 
 # ------------------------------------------------------------------------------ install
 def install_prefix() -> Path:
-    env = os.environ.get("COOP_INSTALL_PREFIX")
-    return Path(env) if env else ROOT / "install" / PACKAGE
+    return harness.install_prefix()
 
 
 def executable(name: str) -> Path:
     """``<install>/lib/coop_dynamics/<name>``; BenchError with the fix if it is not there."""
-    path = install_prefix() / "lib" / PACKAGE / name
+    path = harness.executable_path(name)
     if not (path.is_file() and os.access(path, os.X_OK)):
         raise BenchError(
             f"installed executable {path} not found: build the package first "
@@ -99,7 +88,7 @@ def executable(name: str) -> Path:
 
 
 def installed_config(name: str = "paper.yaml") -> Path:
-    path = install_prefix() / "share" / PACKAGE / "config" / name
+    path = harness.share_path("config", name)
     if not path.is_file():
         raise BenchError(f"installed config {path} not found: run scripts/setup.sh")
     return path
@@ -107,17 +96,15 @@ def installed_config(name: str = "paper.yaml") -> Path:
 
 # ------------------------------------------------------------------------------ isolation
 def acquire_domain(requested: int | None = None) -> int:
-    """Lock and return a ROS domain id (``requested``, or the first free one in 80..101).
+    """Reserve and return a ROS domain id (``requested``, or the first free one in 80..101).
 
-    The reservation is the test harness's (:mod:`coop_dynamics.nodes.domain_ids`), so a benchmark
-    never shares a domain with a running test or another benchmark.
+    The reservation is the test harness's (:mod:`testing.domain_ids`), so a benchmark never shares a
+    domain with a running test or another benchmark.
     """
-    from coop_dynamics.nodes import domain_ids
-
     if requested is not None and not 0 <= requested <= 101:
         raise BenchError(f"--domain {requested}: use 0..101 (80..101 for benchmarks)")
-    candidates = [requested] if requested is not None else list(range(DOMAIN_MIN, DOMAIN_MAX + 1))
-    d = domain_ids.reserve_domain(candidates)
+    d = (domain_ids.reserve_domain([requested]) if requested is not None
+         else domain_ids.reserve_in_range(DOMAIN_MIN, DOMAIN_MAX))
     if d is None:
         raise BenchError(f"ROS domain {'id ' + str(requested) if requested is not None else 'ids 80..101'} "
                          f"held by another process")
@@ -125,15 +112,12 @@ def acquire_domain(requested: int | None = None) -> int:
 
 
 def setup_environment(domain: int) -> Path:
-    """Environment of this process and its children; returns the log folder (ROS_LOG_DIR)."""
-    os.environ["ROS_DOMAIN_ID"] = str(domain)
-    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    os.environ.pop("ROS_STATIC_PEERS", None)
-    os.environ.setdefault("AMENT_PREFIX_PATH", sys.prefix)
-    os.environ.setdefault("RCUTILS_COLORIZED_OUTPUT", "0")
-    os.environ["PYTHONUNBUFFERED"] = "1"
+    """Environment of this process and its children (:func:`testing.processes.isolate_ros`); returns the
+    log folder (ROS_LOG_DIR is its ``ros_log``)."""
     log_dir = Path(tempfile.mkdtemp(prefix="coop_bench_"))
-    os.environ["ROS_LOG_DIR"] = str(log_dir / "ros_log")
+    harness.isolate_ros(domain, log_dir / "ros_log")
+    os.environ.setdefault("AMENT_PREFIX_PATH", sys.prefix)
+    os.environ["PYTHONUNBUFFERED"] = "1"
     return log_dir
 
 
@@ -145,110 +129,35 @@ def cleanup(log_dir: Path, keep: bool) -> None:
         shutil.rmtree(log_dir, ignore_errors=True)
 
 
-def shm_clean() -> None:
-    exe = Path(sys.executable).parent / "fastdds"
-    exe_s = str(exe) if exe.exists() else shutil.which("fastdds")
-    if exe_s:
-        subprocess.run([exe_s, "shm", "clean"], stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-                       stderr=subprocess.DEVNULL, timeout=30, check=False)
+shm_clean = harness.fastdds_shm_clean
 
 
 # ------------------------------------------------------------------------------ processes
-def _killpg(pgid: int, sig: int) -> bool:
-    try:
-        os.killpg(pgid, sig)
-        return True
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
+class Proc(harness.Process):
+    """One process (:class:`testing.processes.Process`: own session, ``running()``, ``stdout()``,
+    ``describe()``, ``stop()``); output in ``<log_dir>/<name>.{out,err}``, working directory the repository
+    root; ``options``: ``stdin=subprocess.PIPE`` for a helper fed line by line."""
+
+    def __init__(self, name: str, cmd: Sequence[Any], log_dir: Path, env: dict[str, str] | None = None,
+                 **options: Any) -> None:
+        # the wheels' bootstrap re-executes the child with LD_LIBRARY_PATH set (same pid): not skipped
+        super().__init__(name, cmd, Path(log_dir) / f"{name}.out", Path(log_dir) / f"{name}.err", cwd=str(ROOT),
+                         env={"_ROS_WHEELS_BOOTSTRAP_COMPLETE": None, **(env or {})}, **options)
 
 
-class Proc:
-    """One process in its own session (process group); output in ``<log_dir>/<name>.{out,err}``."""
-
-    def __init__(self, name: str, cmd: Sequence[Any], log_dir: Path, env: dict[str, str] | None = None) -> None:
-        self.name = name
-        self.cmd = [str(c) for c in cmd]
-        self.out_path = log_dir / f"{name}.out"
-        self.err_path = log_dir / f"{name}.err"
-        env = {**os.environ, **(env or {})}
-        # the wheels' bootstrap re-executes the child with LD_LIBRARY_PATH set (same pid)
-        env.pop("_ROS_WHEELS_BOOTSTRAP_COMPLETE", None)
-        with open(self.out_path, "wb") as out, open(self.err_path, "wb") as err:
-            self.popen = subprocess.Popen(self.cmd, stdin=subprocess.DEVNULL, stdout=out, stderr=err,
-                                          env=env, start_new_session=True, cwd=str(ROOT))
-        self.killed = False
-        self.rc: int | None = None
-
-    @property
-    def pid(self) -> int:
-        return self.popen.pid
-
-    def running(self) -> bool:
-        return self.popen.poll() is None
-
-    def stdout(self) -> str:
-        return self.out_path.read_text(errors="replace") if self.out_path.exists() else ""
-
-    def stderr(self) -> str:
-        return self.err_path.read_text(errors="replace") if self.err_path.exists() else ""
-
-    def describe(self, lines: int = 15) -> str:
-        rc = self.popen.poll()
-        tail = "\n".join(self.stderr().splitlines()[-lines:])
-        return f"{self.name} (pid {self.pid}, {'running' if rc is None else f'exit {rc}'}): stderr tail:\n{tail}"
-
-    def wait_exit(self, timeout: float) -> int | None:
-        try:
-            return self.popen.wait(timeout=timeout)
-        except subprocess.TimeoutExpired:
-            return None
-
-    def stop(self, timeout: float = 10.0) -> int | None:
-        """SIGINT to the group, wait, SIGKILL what is left (leader or its children)."""
-        pgid = self.pid
-        if self.popen.poll() is None:
-            _killpg(pgid, signal.SIGINT)
-            if self.wait_exit(timeout) is None:
-                _killpg(pgid, signal.SIGKILL)
-                self.killed = True
-                self.wait_exit(5.0)
-        deadline = time.monotonic() + 2.0
-        while _killpg(pgid, 0) and time.monotonic() < deadline:  # children still exiting
-            time.sleep(0.05)
-        if _killpg(pgid, 0):
-            _killpg(pgid, signal.SIGKILL)
-            self.killed = True
-        self.rc = self.popen.poll()
-        if self.killed or (self.rc is not None and self.rc < 0 and self.rc != -signal.SIGINT):
-            shm_clean()
-        return self.rc
-
-
-class Processes:
-    """Context manager: processes started through it are all stopped on exit (any exit)."""
+class Processes(harness.ProcessGroup):
+    """Context manager: processes started through it are all stopped on exit (any exit, atexit too)."""
 
     def __init__(self, log_dir: Path) -> None:
-        self.log_dir = log_dir
-        self.procs: list[Proc] = []
+        super().__init__(log_dir, Proc)
         atexit.register(self.stop_all)
 
     def start(self, name: str, cmd: Sequence[Any], env: dict[str, str] | None = None) -> Proc:
         """Start ``cmd`` (this process's environment, updated with ``env``)."""
         proc = Proc(name, cmd, self.log_dir, env)
-        self.procs.append(proc)
+        self.processes.append(proc)
+        self.started += 1
         return proc
-
-    def stop_all(self) -> None:
-        while self.procs:
-            self.procs.pop().stop()
-
-    def __enter__(self) -> "Processes":
-        return self
-
-    def __exit__(self, *exc: Any) -> None:
-        self.stop_all()
 
 
 def exit_on_sigterm() -> None:
@@ -492,21 +401,6 @@ def arm_layout(system: Any) -> list[tuple[str, list[str]]]:
     return [(arm.name, list(arm.joint_names)) for arm in system.arms]
 
 
-def _layout_from_args(config: str | None, arms: str, dof: str) -> list[tuple[str, list[str]]]:
-    """The helpers' arm layout: from ``--config`` (the System), else ``--arms``/``--dof``
-    (one number for every arm, or one per arm), joints named ``<arm>_joint<i>``."""
-    if config:
-        from coop_dynamics.model.config import load_system
-        return arm_layout(load_system(config))
-    names = [x for x in arms.split(",") if x]
-    dofs = [int(x) for x in str(dof).split(",") if x]
-    if len(dofs) == 1:
-        dofs *= len(names)
-    if len(dofs) != len(names):
-        raise SystemExit(f"--dof {dof!r}: one number, or one per arm of --arms {arms!r}")
-    return [(a, [f"{a}_joint{i}" for i in range(1, n + 1)]) for a, n in zip(names, dofs)]
-
-
 def reference_message(system: Any, move_duration: float = 1.0, hold: float = 0.5, sample_dt: float = 0.01,
                       bad_quaternion: bool = False):
     """A whole-trajectory MultiDOFJointTrajectory like reference_node's default (quintic move)."""
@@ -520,264 +414,7 @@ def reference_message(system: Any, move_duration: float = 1.0, hold: float = 0.5
     return msg
 
 
-# ------------------------------------------------------------------------------ helper processes
-def spin_events(executor: Any, period: float = 1.0) -> None:
-    """Spin an rclpy 7.1.6 ``rclpy.experimental.EventsExecutor`` until the context shuts down.
-
-    Not ``executor.spin()``: its wait without a deadline (``RunUntil(time_point::max())``)
-    busy-loops in this build, at 100 % CPU, starving the middleware threads that queue the
-    events (nothing is answered, SIGINT included). A wait with a deadline works, and
-    ``spin_until_future_complete`` with a timeout runs every callback until then (``spin_once``
-    returns after each one). Raises ExternalShutdownException when the context is shut down.
-    """
-    from rclpy.task import Future
-    never = Future()
-    while True:
-        executor.spin_until_future_complete(never, timeout_sec=period)
-
-
-def _echo_main(argv: Sequence[str]) -> int:
-    p = argparse.ArgumentParser(prog="_bench_ros.py echo")
-    p.add_argument("--prefix", default="/echo")
-    p.add_argument("--config", default=None, help="system YAML: arms and efforts per arm as id_node has them")
-    p.add_argument("--arms", default="arm1,arm2")
-    p.add_argument("--dof", default="3", help="efforts per arm: one number, or one per arm")
-    p.add_argument("--executor", choices=("single", "multi", "events"), default="single")
-    a = p.parse_args(argv)
-    layout = _layout_from_args(a.config, a.arms, a.dof)
-    import rclpy
-    from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
-    from sensor_msgs.msg import JointState
-    from std_msgs.msg import Float64MultiArray
-
-    rclpy.init()
-    node = rclpy.create_node(f"bench_echo_{a.executor}")
-    arms = [arm for arm, _ in layout]
-    pubs = [node.create_publisher(Float64MultiArray, f"{a.prefix}/{arm}/effort_commands", qos(10)) for arm in arms]
-    out = [Float64MultiArray(data=[0.0] * len(joints)) for _, joints in layout]
-    fresh = [False] * len(arms)
-
-    def callback(k: int):
-        def cb(msg: JointState) -> None:
-            fresh[k] = True
-            if all(fresh):
-                for i, (pub, m) in enumerate(zip(pubs, out)):
-                    fresh[i] = False
-                    pub.publish(m)
-        return cb
-
-    for k, arm in enumerate(arms):
-        node.create_subscription(JointState, f"{a.prefix}/{arm}/joint_states", callback(k), qos(10))
-    if a.executor == "events":  # rclpy's experimental C++ events executor (rclpy >= 7.1)
-        from rclpy.experimental import EventsExecutor
-        executor = EventsExecutor()
-    else:
-        executor = MultiThreadedExecutor(num_threads=2) if a.executor == "multi" else SingleThreadedExecutor()
-    executor.add_node(node)
-    print(json.dumps({"ready": node.get_name()}), flush=True)
-    try:
-        if a.executor == "events":
-            spin_events(executor)
-        else:
-            executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
-
-
-def _stepper_main(argv: Sequence[str]) -> int:
-    """A bare lockstep "plant": what plant_node's lockstep protocol costs in rclpy, without physics.
-
-    Publishes state k (one JointState per arm with position, velocity and effort of every joint
-    of the arm, an Odometry, a Clock, stamped k * dt, messages built once) and publishes state
-    k + 1 as soon as every arm's effort command arrived; stops after state ``--steps``. State 0
-    is published again every 0.2 s until the first command. Arms and joint names from the
-    system ``--config`` (plant_node's message sizes), else ``--arms``/``--dof``. Like
-    plant_node, a topic without subscribers is not published (``--publish-all`` publishes it
-    anyway, as this helper did before), and the state publishers have its QoS (reliable,
-    keep-last ``--depth`` 1000; the command subscriptions reliable, keep-last 10).
-    """
-    p = argparse.ArgumentParser(prog="_bench_ros.py stepper")
-    p.add_argument("--steps", type=int, default=1000)
-    p.add_argument("--dt-ns", type=int, default=1_000_000)
-    p.add_argument("--executor", choices=("single", "events"), default="events")
-    p.add_argument("--config", default=None, help="system YAML: arms and joint names as plant_node has them")
-    p.add_argument("--arms", default="arm1,arm2")
-    p.add_argument("--dof", default="3", help="joints per arm: one number, or one per arm")
-    p.add_argument("--publish-all", action="store_true", help="also publish topics nobody subscribes to")
-    p.add_argument("--depth", type=int, default=1000,
-                   help="history depth of the state publishers (plant_node's PUBLISH_QOS: reliable, keep-last 1000)")
-    a = p.parse_args(argv)
-    layout = _layout_from_args(a.config, a.arms, a.dof)
-    import rclpy
-    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-    from nav_msgs.msg import Odometry
-    from rosgraph_msgs.msg import Clock
-    from sensor_msgs.msg import JointState
-    from std_msgs.msg import Float64MultiArray
-
-    rclpy.init()
-    node = rclpy.create_node("bench_stepper")
-    arms = [arm for arm, _ in layout]
-    js_pubs = [node.create_publisher(JointState, f"/{arm}/joint_states", qos(a.depth)) for arm in arms]
-    odom_pub = node.create_publisher(Odometry, "/object/state", qos(a.depth))
-    clock_pub = node.create_publisher(Clock, "/clock", qos(a.depth))
-    js = [JointState(name=list(joints)) for _, joints in layout]
-    odom, clock = Odometry(), Clock()
-    odom.header.frame_id, odom.child_frame_id = "world", "object"
-    tails = [[0.2] * (len(joints) - 1) for _, joints in layout]
-    # subscription counts read from the rcl handles, as plant_node does
-    counts = [pub.handle.get_subscription_count for pub in (*js_pubs, odom_pub, clock_pub)]
-    if a.publish_all:
-        counts = [lambda: 1] * len(counts)
-    state = {"k": 0, "fresh": [False] * len(arms), "started": False, "done": False}
-
-    def publish() -> None:
-        sec, nsec = divmod(state["k"] * a.dt_ns, 1_000_000_000)
-        for i, (pub, m) in enumerate(zip(js_pubs, js)):
-            if counts[i]():
-                m.header.stamp.sec, m.header.stamp.nanosec = sec, nsec
-                m.position = m.velocity = m.effort = [0.1 * state["k"], *tails[i]]
-                pub.publish(m)
-        if counts[-2]():
-            odom.header.stamp.sec, odom.header.stamp.nanosec = sec, nsec
-            odom_pub.publish(odom)
-        if counts[-1]():
-            clock.clock.sec, clock.clock.nanosec = sec, nsec
-            clock_pub.publish(clock)
-
-    def command(i: int):
-        def cb(msg: Float64MultiArray) -> None:
-            state["started"] = True
-            state["fresh"][i] = True
-            if all(state["fresh"]) and not state["done"]:
-                state["fresh"] = [False] * len(arms)
-                state["k"] += 1
-                publish()
-                if state["k"] >= a.steps:
-                    state["done"] = True
-        return cb
-
-    for i, arm in enumerate(arms):
-        node.create_subscription(Float64MultiArray, f"/{arm}/effort_commands", command(i), qos(10))
-    node.create_timer(0.2, lambda: None if state["started"] else publish())
-    if a.executor == "events":
-        from rclpy.experimental import EventsExecutor
-        executor = EventsExecutor()
-    else:
-        executor = SingleThreadedExecutor()
-    executor.add_node(node)
-    print(json.dumps({"ready": node.get_name()}), flush=True)
-    try:
-        publish()
-        while not state["done"]:
-            executor.spin_once(timeout_sec=0.1)
-        for pub in (*js_pubs, odom_pub, clock_pub):  # the last state reaches the controller
-            from rclpy.duration import Duration
-            pub.wait_for_all_acked(Duration(seconds=2.0))
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        try:
-            executor.shutdown()
-        except Exception:  # noqa: BLE001
-            pass
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
-
-
-CONTROL_TOPICS = ("/arm1/joint_states", "/arm2/joint_states", "/arm1/effort_commands", "/arm2/effort_commands",
-                  "/object/internal_wrench", "/object/state", "/clock")
-
-
-def _publish_main(argv: Sequence[str]) -> int:
-    p = argparse.ArgumentParser(prog="_bench_ros.py publish")
-    p.add_argument("--rate", type=float, default=1000.0)
-    p.add_argument("--duration", type=float, default=10.0)
-    p.add_argument("--depth", type=int, default=1000)
-    p.add_argument("--match-timeout", type=float, default=30.0)
-    a = p.parse_args(argv)
-    import numpy as np
-    import rclpy
-    from rclpy.duration import Duration
-    from rclpy.executors import SingleThreadedExecutor
-    from geometry_msgs.msg import WrenchStamped
-    from nav_msgs.msg import Odometry
-    from rosgraph_msgs.msg import Clock
-    from sensor_msgs.msg import JointState
-    from std_msgs.msg import Float64MultiArray
-
-    rclpy.init()
-    node = rclpy.create_node("bench_publisher")
-    executor = SingleThreadedExecutor()
-    executor.add_node(node)
-    types = {"/arm1/joint_states": JointState, "/arm2/joint_states": JointState,
-             "/arm1/effort_commands": Float64MultiArray, "/arm2/effort_commands": Float64MultiArray,
-             "/object/internal_wrench": WrenchStamped, "/object/state": Odometry, "/clock": Clock}
-    pubs = {t: node.create_publisher(types[t], t, qos(a.depth)) for t in CONTROL_TOPICS}
-    counts = {t: 0 for t in CONTROL_TOPICS}
-    try:
-        wait_matched(executor, pubs.values(), timeout=a.match_timeout, what="publisher")
-        print(json.dumps({"ready": sorted(pubs)}), flush=True)
-        rng = np.random.default_rng(0)
-        js = {arm: JointState(name=[f"{arm}_joint{i}" for i in (1, 2, 3)]) for arm in ("arm1", "arm2")}
-        n = int(round(a.rate * a.duration))
-        period = 1.0 / a.rate
-        t0 = time.perf_counter()
-        late = 0
-        for k in range(n):
-            target = t0 + k * period
-            now = time.perf_counter()
-            if target > now:
-                time.sleep(target - now)
-            elif now - target > 0.005:
-                late += 1
-            sec, nsec = divmod(k * 1_000_000, 1_000_000_000)  # stamp = k ms
-            v = rng.standard_normal(6).tolist()
-            for arm, m in js.items():
-                m.header.stamp.sec, m.header.stamp.nanosec = sec, nsec
-                m.position, m.velocity, m.effort = v[:3], v[3:], v[:3]
-                pubs[f"/{arm}/joint_states"].publish(m)
-                counts[f"/{arm}/joint_states"] += 1
-            for arm in ("arm1", "arm2"):
-                pubs[f"/{arm}/effort_commands"].publish(Float64MultiArray(data=v[:3]))
-                counts[f"/{arm}/effort_commands"] += 1
-            w = WrenchStamped()
-            w.header.stamp.sec, w.header.stamp.nanosec = sec, nsec
-            w.header.frame_id = "world"
-            w.wrench.force.x, w.wrench.force.y, w.wrench.torque.z = v[:3]
-            pubs["/object/internal_wrench"].publish(w)
-            counts["/object/internal_wrench"] += 1
-            o = Odometry()
-            o.header.stamp.sec, o.header.stamp.nanosec = sec, nsec
-            o.header.frame_id, o.child_frame_id = "world", "object"
-            o.pose.pose.position.x, o.pose.pose.orientation.w = v[0], 1.0
-            pubs["/object/state"].publish(o)
-            counts["/object/state"] += 1
-            c = Clock()
-            c.clock.sec, c.clock.nanosec = sec, nsec
-            pubs["/clock"].publish(c)
-            counts["/clock"] += 1
-        wall = time.perf_counter() - t0
-        acked = all(pub.wait_for_all_acked(Duration(seconds=10.0)) for pub in pubs.values())
-        print(json.dumps({"published": counts, "wall_s": wall, "late_ticks": late, "all_acked": acked,
-                          "achieved_rate_hz": n / wall if wall > 0 else 0.0}), flush=True)
-        return 0
-    except BenchError as exc:
-        print(json.dumps({"error": str(exc), "published": counts}), flush=True)
-        return 1
-    except KeyboardInterrupt:
-        print(json.dumps({"error": "interrupted", "published": counts}), flush=True)
-        return 130
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-
-
+# ------------------------------------------------------------------------------ helper processes (_bench_helpers.py)
 def read_json_lines(text: str) -> list[dict[str, Any]]:
     out = []
     for line in text.splitlines():
@@ -806,13 +443,5 @@ def wait_ready(proc: Proc, timeout: float = DISCOVERY_TIMEOUT) -> dict[str, Any]
 
 
 def helper_cmd(mode: str, *args: Any) -> list[str]:
-    return [sys.executable, str(Path(__file__).resolve()), mode, *map(str, args)]
-
-
-if __name__ == "__main__":
-    sys.path.insert(0, str(ROOT))
-    modes = {"echo": _echo_main, "publish": _publish_main, "stepper": _stepper_main}
-    if len(sys.argv) < 2 or sys.argv[1] not in modes:
-        print(f"usage: {sys.argv[0]} {{{','.join(modes)}}} [options]", file=sys.stderr)
-        sys.exit(2)
-    sys.exit(modes[sys.argv[1]](sys.argv[2:]))
+    """The command of a helper process of ``_bench_helpers.py`` (``echo``, ``stepper``, ``publish``)."""
+    return [sys.executable, str(Path(__file__).resolve().parent / "_bench_helpers.py"), mode, *map(str, args)]

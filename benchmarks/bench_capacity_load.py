@@ -144,31 +144,14 @@ def _querier_main(argv: list[str]) -> int:
 
 
 class PipedProc(br.Proc):
-    """A :class:`_bench_ros.Proc` whose stdin is a pipe (the querier takes one burst per line)."""
+    """A :class:`_bench_ros.Proc` whose stdin is a pipe (the querier takes one burst per line; ``stop`` closes it)."""
 
     def __init__(self, name: str, cmd: list, log_dir: Path) -> None:
-        self.name = name
-        self.cmd = [str(c) for c in cmd]
-        self.out_path = log_dir / f"{name}.out"
-        self.err_path = log_dir / f"{name}.err"
-        env = dict(os.environ)
-        env.pop("_ROS_WHEELS_BOOTSTRAP_COMPLETE", None)
-        with open(self.out_path, "wb") as out, open(self.err_path, "wb") as err:
-            self.popen = subprocess.Popen(self.cmd, stdin=subprocess.PIPE, stdout=out, stderr=err, env=env,
-                                          start_new_session=True, cwd=str(br.ROOT), text=True)
-        self.killed = False
-        self.rc = None
+        super().__init__(name, cmd, log_dir, stdin=subprocess.PIPE)
 
     def send(self, obj: dict) -> None:
         self.popen.stdin.write(json.dumps(obj) + "\n")
         self.popen.stdin.flush()
-
-    def stop(self, timeout: float = 10.0):
-        try:
-            self.popen.stdin.close()
-        except OSError:
-            pass
-        return super().stop(timeout)
 
 
 # ------------------------------------------------------------------------------ driver
@@ -219,12 +202,12 @@ def drive_block(drv, rate: float, seconds: float, querier: PipedProc | None, bur
         querier.send(burst)
     behind_max = 0.0
     j = 0
-    out_size = querier.out_path.stat().st_size if burst is not None else 0
+    out_size = querier.stdout_path.stat().st_size if burst is not None else 0
     while True:
         if j >= n:  # a loaded block goes on until the querier has reported (the whole burst inside it)
             if burst is None or j - n > rate * max_extra:
                 break
-            if j % 50 == 0 and querier.out_path.stat().st_size > out_size \
+            if j % 50 == 0 and querier.stdout_path.stat().st_size > out_size \
                     and len([x for x in br.read_json_lines(querier.stdout()) if "burst" in x]) > n_reports:
                 break
         t_due = t_start + j * period

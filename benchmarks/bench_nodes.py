@@ -21,7 +21,7 @@ What it does, all in one run (absolute times on a shared 2-core machine are nois
 the ratios, which are measured side by side):
 
 1. Starts the INSTALLED ``id_node`` (paper config) and the other targets of ``--targets``: bare
-   echo nodes (``_bench_ros.py echo``, prefix /<target>): ``echo_st`` on rclpy's
+   echo nodes (``_bench_helpers.py echo``, prefix /<target>): ``echo_st`` on rclpy's
    SingleThreadedExecutor (the baseline of the ratios), ``echo_ev`` on
    rclpy.experimental.EventsExecutor (what id_node spins), optionally ``echo_mt`` on
    MultiThreadedExecutor(num_threads=2); optionally ``id_st``, a second installed id_node with
@@ -459,7 +459,7 @@ def plant_lockstep(node, executor, procs: br.Processes, exe: Path, config: Path,
     config's initial positions), which holds the team at rest, so the plant steps what a real
     run at rest steps (constant torques alone: the Pandas fall after ~1.5 s and every step then
     projects onto the loop closure, ~10 ms); with ``bare`` (an executor name) the same
-    controller and protocol against ``_bench_ros.py stepper`` (no physics, the config's arms
+    controller and protocol against ``_bench_helpers.py stepper`` (no physics, the config's arms
     and joint names) instead."""
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray

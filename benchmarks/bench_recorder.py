@@ -6,7 +6,7 @@ Run:
     .venv/bin/python benchmarks/bench_recorder.py [--duration 60] [--rate 1000] [--domain 88] [--json out.json]
 
 Starts the INSTALLED ``recorder_node`` (``-p output:=<tmp>/bag -p config:=<installed paper.yaml>``,
-its default topic list) and a publisher process (``_bench_ros.py publish``) that creates
+its default topic list) and a publisher process (``_bench_helpers.py publish``) that creates
 reliable publishers (depth ``--depth``) on the seven control topics (/arm1|2/joint_states,
 /arm1|2/effort_commands, /object/internal_wrench, /object/state, /clock), waits until every
 one has a matched subscription (the recorder subscribes once it discovers a publisher), sends

@@ -36,18 +36,14 @@ for _path in (ROS_TEST_DIR, TEST_DIR, REPO_ROOT):
         sys.path.insert(0, str(_path))
 
 import launch_utils  # noqa: E402  (needs the sys.path entry above; imports no ROS)
+from testing.processes import isolate_ros  # noqa: E402
 
 # --- ROS isolation, before anything can call rclpy.init() -----------------------------------
 # The wheels' interpreter bootstrap guard must not leak into processes of another venv; within
 # this venv the inherited value is right, so it is left alone here (scripts/env.sh clears it).
 ROS_DOMAIN_ID = launch_utils.allocate_domain_id()
-os.environ['ROS_DOMAIN_ID'] = str(ROS_DOMAIN_ID)
-os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-os.environ.pop('ROS_LOCALHOST_ONLY', None)       # deprecated; would conflict with the range
-os.environ.pop('ROS_STATIC_PEERS', None)
 ROS_LOG_DIR = tempfile.mkdtemp(prefix=f'coop_dynamics_ros_log_{os.getpid()}_')
-os.environ['ROS_LOG_DIR'] = ROS_LOG_DIR
-os.environ.setdefault('RCUTILS_COLORIZED_OUTPUT', '0')
+isolate_ros(ROS_DOMAIN_ID, ROS_LOG_DIR)  # (the benchmarks' isolation too: testing.processes)
 
 FASTDDS_PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
 <!-- coop_dynamics tests (test/conftest.py): faster participant announcements -->

@@ -42,10 +42,11 @@ UNDECLARED = {
     'distributed': 'the same', 'pyarrow': 'the same (--format parquet)', 'bokeh': "the same (Dask's dashboard)",
     'cloudpickle': "Dask's serializer, in the study fault tests",
 }
-#: modules of the installed code that only the tests and benchmarks use (their imports are test_depends)
-TEST_ONLY_MODULES = ('coop_dynamics/nodes/domain_ids.py',)
+#: modules of the installed code that only the tests and benchmarks use (their imports are test_depends); the
+#: test support outside the package is testing/ (scanned with the tests)
+TEST_ONLY_MODULES: tuple[str, ...] = ()
 #: local modules of test/ and benchmarks/ (imported by name from their folders)
-LOCAL = re.compile(r'^(test_\w+|launch_utils|core_fixtures|fakes|oracles|toppra_oracle|lean_pinocchio|_bench_ros|'
+LOCAL = re.compile(r'^(test_\w+|launch_utils|core_fixtures|fakes|oracles|toppra_oracle|lean_pinocchio|_bench_\w+|testing|'
                    r'bench_\w+|conftest)$')
 
 
@@ -77,7 +78,7 @@ def _imports(places: tuple[str, ...], skip: tuple[str, ...] = ()) -> dict[str, s
 
 
 RUNTIME = _imports(('coop_dynamics', 'msg_adapters', 'launch'), skip=TEST_ONLY_MODULES)
-TESTS = _imports(('test', 'benchmarks', 'scripts', *TEST_ONLY_MODULES))
+TESTS = _imports(('test', 'testing', 'benchmarks', 'scripts', *TEST_ONLY_MODULES))
 
 
 def _key_resolves(key: str) -> bool:
@@ -131,8 +132,9 @@ def test_the_check_can_fail():
 
 
 def test_readme_rosdep_lines_are_true():
-    """The README's rosdep line names keys of package.xml only; its pip line only what has no key."""
-    text = (ROOT / 'README.md').read_text()
+    """The install guide's rosdep line (docs/installation.md, from the README) names keys of package.xml only;
+    its pip line only what has no key."""
+    text = (ROOT / 'docs' / 'installation.md').read_text()
     rosdep = next(line for line in text.splitlines() if 'rosdep install' in line)
     pip = next(line for line in text.splitlines() if line.startswith('pip install') and 'rosdep' in line)
     deps = {k for ks in _depends().values() for k in ks}

@@ -1,6 +1,7 @@
 """Helpers for tests that start ROS 2 processes and talk to them.
 
-There is no launch_testing on PyPI, so this is the project's small replacement. The fixtures in
+There is no launch_testing on PyPI, so this is the project's small replacement, on the process
+harness the benchmarks share (:mod:`testing.processes`: install paths, start, stop). The fixtures in
 ``test/ros/conftest.py`` wrap it; tests may also import it directly (``import launch_utils``;
 test/conftest.py puts this folder on sys.path).
 
@@ -23,18 +24,13 @@ from __future__ import annotations
 
 import os
 import re
-import shutil
-import signal
-import subprocess
-import sys
 import time
 from pathlib import Path
 from typing import Any, Callable, Mapping, Optional, Sequence
 
-from coop_dynamics.nodes import domain_ids
-
-PACKAGE = 'coop_dynamics'
-REPO_ROOT = Path(__file__).resolve().parents[2]
+from testing import domain_ids
+from testing.processes import (PACKAGE, REPO_ROOT, STOP_TIMEOUT, Process, ProcessGroup,  # noqa: F401 (re-exported)
+                               executable_path, fastdds_shm_clean, install_prefix, share_path)
 
 #: ROS domain ids handed to test processes; 0 (everybody's default) is never used.
 DOMAIN_ID_MIN = 1
@@ -42,34 +38,10 @@ DOMAIN_ID_MAX = 101
 
 #: Default timeouts, seconds. Discovery of a late joiner takes up to ~2.6 s on these machines.
 DISCOVERY_TIMEOUT = 10.0
-STOP_TIMEOUT = 10.0
 
 
 # --------------------------------------------------------------------------------------------
-# Where the installed package is
-# --------------------------------------------------------------------------------------------
-
-def install_prefix() -> Path:
-    """The colcon install prefix of coop_dynamics.
-
-    ``$COOP_INSTALL_PREFIX`` (exported by scripts/env.sh), else ``<repo>/install/coop_dynamics``.
-    """
-    env = os.environ.get('COOP_INSTALL_PREFIX')
-    return Path(env) if env else REPO_ROOT / 'install' / PACKAGE
-
-
-def executable_path(name: str) -> Path:
-    """``<install prefix>/lib/coop_dynamics/<name>``: what ``ros2 run coop_dynamics <name>`` runs."""
-    return install_prefix() / 'lib' / PACKAGE / name
-
-
-def share_path(*parts: str) -> Path:
-    """``<install prefix>/share/coop_dynamics/<parts...>`` (config/, bags/, package.xml)."""
-    return install_prefix().joinpath('share', PACKAGE, *parts)
-
-
-# --------------------------------------------------------------------------------------------
-# ROS domain ids: one per test process, machine-wide
+# Where the installed package is, processes: the shared harness (testing.processes)
 # --------------------------------------------------------------------------------------------
 
 def robot_description_config(folder: Path, name: str = 'urdf_two_arms.yaml') -> tuple[Path, Path]:
@@ -88,29 +60,28 @@ def robot_description_config(folder: Path, name: str = 'urdf_two_arms.yaml') -> 
     return out, config.parent / files.pop()
 
 
+# --------------------------------------------------------------------------------------------
+# ROS domain ids: one per test process, machine-wide
+# --------------------------------------------------------------------------------------------
+
 def allocate_domain_id(start: Optional[int] = None) -> int:
     """Reserve a ROS domain id in [DOMAIN_ID_MIN, DOMAIN_ID_MAX] for this process.
 
-    The id is reserved by ROS's domain_coordinator (:mod:`coop_dynamics.nodes.domain_ids`,
-    shared with the benchmarks) until
-    :func:`release_domain_id` or the end of the process, so no other process using it
-    (another xdist worker, another pytest run, a benchmark) gets it meanwhile.
+    The id is reserved by ROS's domain_coordinator (:mod:`testing.domain_ids`, shared with the
+    benchmarks) until :func:`release_domain_id` or the end of the process, so no other process using
+    it (another xdist worker, another pytest run, a benchmark) gets it meanwhile.
 
     Args:
         start: where to begin the search (default: derived from the pid and the xdist worker).
 
-    Returns:
-        The domain id.
-
     Raises:
         RuntimeError: every id in the range is held.
     """
-    span = DOMAIN_ID_MAX - DOMAIN_ID_MIN + 1
     if start is None:
         worker = os.environ.get('PYTEST_XDIST_WORKER', 'gw0')
         worker_index = int(worker[2:]) if worker[2:].isdigit() else 0
         start = os.getpid() + 37 * worker_index
-    domain_id = domain_ids.reserve_domain(DOMAIN_ID_MIN + (start + k) % span for k in range(span))
+    domain_id = domain_ids.reserve_in_range(DOMAIN_ID_MIN, DOMAIN_ID_MAX, start)
     if domain_id is None:
         raise RuntimeError(
             f'all ROS domain ids {DOMAIN_ID_MIN}..{DOMAIN_ID_MAX} are held by other test processes '
@@ -126,37 +97,6 @@ held_domain_ids = domain_ids.held_domains
 # Processes
 # --------------------------------------------------------------------------------------------
 
-def fastdds_shm_clean() -> None:
-    """Run ``fastdds shm clean``: removes shared-memory segments left by killed processes."""
-    candidate = Path(sys.executable).parent / 'fastdds'
-    exe = str(candidate) if candidate.exists() else shutil.which('fastdds')
-    if not exe:
-        return
-    try:
-        subprocess.run([exe, 'shm', 'clean'], stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-                       stderr=subprocess.DEVNULL, timeout=30, check=False)
-    except (OSError, subprocess.TimeoutExpired):
-        pass
-
-
-def _killpg(pgid: int, sig: int) -> bool:
-    """Signal a process group; False if it has no process left."""
-    try:
-        os.killpg(pgid, sig)
-        return True
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-
-
-def _tail(text: str, lines: int) -> str:
-    parts = text.splitlines()
-    if len(parts) > lines:
-        parts = [f'... ({len(parts) - lines} lines before)'] + parts[-lines:]
-    return '\n'.join(parts)
-
-
 def format_ros_value(value: Any) -> str:
     """A Python value as a ``-p name:=value`` parameter value (YAML syntax)."""
     if isinstance(value, bool):
@@ -168,45 +108,14 @@ def format_ros_value(value: Any) -> str:
     return repr(value)
 
 
-class NodeProcess:
-    """A process started by :class:`ProcessLauncher` in its own session (process group).
-
-    stdout and stderr go to files (``stdout_path``, ``stderr_path``); read them with
-    :meth:`stdout`, :meth:`stderr`, and :meth:`describe` for a failure message.
-    """
-
-    def __init__(self, name: str, cmd: Sequence[str], popen: subprocess.Popen,
-                 stdout_path: Path, stderr_path: Path) -> None:
-        self.name = name
-        self.cmd = list(cmd)
-        self.popen = popen
-        self.stdout_path = stdout_path
-        self.stderr_path = stderr_path
-        self.killed = False  # True once stop() had to SIGKILL something
-
-    @property
-    def pid(self) -> int:
-        return self.popen.pid
-
-    @property
-    def returncode(self) -> Optional[int]:
-        """Exit code (negative: killed by that signal), None while running."""
-        return self.popen.poll()
-
-    def is_running(self) -> bool:
-        return self.popen.poll() is None
-
-    def stdout(self) -> str:
-        return self.stdout_path.read_text(errors='replace') if self.stdout_path.exists() else ''
-
-    def stderr(self) -> str:
-        return self.stderr_path.read_text(errors='replace') if self.stderr_path.exists() else ''
+class NodeProcess(Process):
+    """A process started by :class:`ProcessLauncher` (:class:`testing.processes.Process`: own session,
+    output in ``stdout_path`` / ``stderr_path``, :meth:`describe` for a failure message, :meth:`stop`)."""
 
     def wait_for_output(self, text: str, timeout: float = DISCOVERY_TIMEOUT,
                         stream: str = 'any') -> bool:
-        """Wait until ``text`` appears in stdout/stderr ('stdout', 'stderr' or 'any').
-
-        Returns False on timeout, or as soon as the process has exited without printing it.
+        """Wait until ``text`` appears in stdout/stderr ('stdout', 'stderr' or 'any'), spinning the test's
+        executor meanwhile. Returns False on timeout, or as soon as the process has exited without printing it.
         """
         def seen() -> bool:
             out = ''
@@ -219,59 +128,8 @@ class NodeProcess:
         wait_for(lambda: seen() or not self.is_running(), timeout)
         return seen()
 
-    def describe(self, lines: int = 40) -> str:
-        """Name, command, status and the tails of stdout/stderr, for assertion messages."""
-        rc = self.returncode
-        status = 'running' if rc is None else f'exited with {rc}'
-        if self.killed:
-            status += ' (SIGKILLed by the harness)'
-        return (f'process {self.name!r} (pid {self.pid}) {status}\n'
-                f'  command: {" ".join(self.cmd)}\n'
-                f'--- stdout ({self.stdout_path}) ---\n{_tail(self.stdout(), lines)}\n'
-                f'--- stderr ({self.stderr_path}) ---\n{_tail(self.stderr(), lines)}')
 
-    def assert_running(self) -> None:
-        """Raise AssertionError with the process output if it has exited."""
-        if not self.is_running():
-            raise AssertionError(self.describe())
-
-    def send_signal(self, sig: int) -> None:
-        """Send ``sig`` to the whole process group."""
-        _killpg(self.pid, sig)
-
-    def stop(self, timeout: float = STOP_TIMEOUT) -> Optional[int]:
-        """SIGINT to the process group, wait up to ``timeout``, then SIGKILL.
-
-        Also kills what is left of the group after the leader exits, and runs
-        ``fastdds shm clean`` when anything had to be killed (or died of a signal other than
-        SIGINT), since Fast DDS then leaves segments in /dev/shm.
-
-        Returns:
-            The exit code (0 for a clean shutdown on SIGINT).
-        """
-        pgid = self.pid
-        if self.popen.poll() is None:
-            _killpg(pgid, signal.SIGINT)
-            try:
-                self.popen.wait(timeout=timeout)
-            except subprocess.TimeoutExpired:
-                _killpg(pgid, signal.SIGKILL)
-                self.killed = True
-                try:
-                    self.popen.wait(timeout=5)
-                except subprocess.TimeoutExpired:
-                    pass
-        # Children of the leader that outlived it (they share its process group).
-        if _killpg(pgid, 0):
-            _killpg(pgid, signal.SIGKILL)
-            self.killed = True
-        rc = self.popen.poll()
-        if self.killed or (rc is not None and rc < 0 and rc != -signal.SIGINT):
-            fastdds_shm_clean()
-        return rc
-
-
-class ProcessLauncher:
+class ProcessLauncher(ProcessGroup):
     """Starts processes for one test and stops them all at its end (see conftest's fixtures).
 
     Args:
@@ -279,9 +137,7 @@ class ProcessLauncher:
     """
 
     def __init__(self, log_dir: Path) -> None:
-        self.log_dir = Path(log_dir)
-        self.log_dir.mkdir(parents=True, exist_ok=True)
-        self.processes: list[NodeProcess] = []
+        super().__init__(log_dir, NodeProcess)
 
     def start_process(self, cmd: Sequence[str], *, name: Optional[str] = None,
                       env: Optional[Mapping[str, Optional[str]]] = None,
@@ -296,25 +152,8 @@ class ProcessLauncher:
             cwd: working directory (default: the current one).
         """
         name = name or Path(cmd[0]).name
-        label = re.sub(r'[^A-Za-z0-9_.-]', '_', name)
-        index = len(self.processes)
-        stdout_path = self.log_dir / f'{index:02d}_{label}.stdout.txt'
-        stderr_path = self.log_dir / f'{index:02d}_{label}.stderr.txt'
-        full_env = dict(os.environ)
-        full_env['PYTHONUNBUFFERED'] = '1'
-        full_env.setdefault('RCUTILS_COLORIZED_OUTPUT', '0')
-        for key, value in (env or {}).items():
-            if value is None:
-                full_env.pop(key, None)
-            else:
-                full_env[key] = str(value)
-        with open(stdout_path, 'wb') as out, open(stderr_path, 'wb') as err:
-            popen = subprocess.Popen(
-                [str(c) for c in cmd], stdin=subprocess.DEVNULL, stdout=out, stderr=err,
-                env=full_env, cwd=cwd, start_new_session=True)
-        proc = NodeProcess(name, [str(c) for c in cmd], popen, stdout_path, stderr_path)
-        self.processes.append(proc)
-        return proc
+        label = f'{self.started:02d}_' + re.sub(r'[^A-Za-z0-9_.-]', '_', name)
+        return self.spawn(name, cmd, f'{label}.stdout.txt', f'{label}.stderr.txt', env=env, cwd=cwd)
 
     def start_node(self, executable_name: str, args: Sequence[str] = (),
                    ros_args: Sequence[str] = (), *,
@@ -356,12 +195,7 @@ class ProcessLauncher:
     def stop_all(self, timeout: float = STOP_TIMEOUT, report: bool = True) -> None:
         """Stop every process (newest first). With ``report``, print each one's output; pytest
         shows it under "Captured stdout teardown" when the test failed."""
-        for proc in reversed(self.processes):
-            try:
-                proc.stop(timeout=timeout)
-            finally:
-                if report:
-                    print(proc.describe())
+        super().stop_all(timeout, (lambda proc: print(proc.describe())) if report else None)
 
 
 # --------------------------------------------------------------------------------------------

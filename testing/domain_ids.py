@@ -41,6 +41,12 @@ def reserve_domain(candidates: Iterable[int]) -> int | None:
     return domain_id
 
 
+def reserve_in_range(lowest: int, highest: int, start: int = 0) -> int | None:
+    """Reserve an id in ``lowest..highest``, trying ``lowest + start`` first and going round; None if all are held."""
+    span = highest - lowest + 1
+    return reserve_domain(lowest + (start + k) % span for k in range(span))
+
+
 def release_domain(domain_id: int) -> None:
     """Give back an id from :func:`reserve_domain` (no-op if this process does not hold it)."""
     reservation = _held.pop(domain_id, None)
