@@ -1,4 +1,4 @@
-"""A small text progress bar on stderr."""
+"""Progress lines: a small text progress bar on stderr, tasks done of a study, a simulation's sim time."""
 from __future__ import annotations
 
 import sys
@@ -65,3 +65,25 @@ class TaskProgress:
         if finished:
             sys.stderr.write("\n")
         sys.stderr.flush()
+
+
+class SimProgress:
+    """``simulating: t / total s sim`` on stdout: redrawn in place every 0.2 s on a terminal, one line every 5 s
+    otherwise (a log); :meth:`done` clears the terminal line."""
+
+    def __init__(self, total_s: float) -> None:
+        self.total = total_s
+        self.last = 0.0
+        self.tty = sys.stdout.isatty()
+
+    def update(self, done_s: float) -> None:
+        now = time.monotonic()
+        if now - self.last < (0.2 if self.tty else 5.0):
+            return
+        self.last = now
+        text = f"  simulating: {done_s:5.2f} / {self.total:.2f} s sim"
+        print(("\r" + text) if self.tty else text, end="" if self.tty else "\n", flush=True)
+
+    def done(self) -> None:
+        if self.tty:
+            print("\r" + " " * 50 + "\r", end="", flush=True)
