@@ -404,7 +404,8 @@ def arm_layout(system: Any) -> list[tuple[str, list[str]]]:
 def reference_message(system: Any, move_duration: float = 1.0, hold: float = 0.5, sample_dt: float = 0.01,
                       bad_quaternion: bool = False):
     """A whole-trajectory MultiDOFJointTrajectory like reference_node's default (quintic move)."""
-    from coop_dynamics.nodes.reference_node import object_reference, point_to_point_path
+    from coop_dynamics.io.reference_build import point_to_point_path
+    from coop_dynamics.nodes.reference_node import object_reference
     from msg_adapters import reference_msg
     path = point_to_point_path(system, [0.0, -0.01, 0.0], [0.0, 0.0, 0.05], move_duration, hold, sample_dt)
     msg = reference_msg(object_reference(path))

@@ -33,7 +33,8 @@ import _bench_ros as br  # noqa: E402
 
 
 def reference(system, points: int, dt: float, amplitude: float):
-    from coop_dynamics.nodes.reference_node import object_reference, point_to_point_path
+    from coop_dynamics.io.reference_build import point_to_point_path
+    from coop_dynamics.nodes.reference_node import object_reference
     from msg_adapters import reference_msg
 
     duration = (points - 1) * dt

@@ -181,7 +181,8 @@ class Bench:
         return start, "6 states 0.9 s ahead, 0.5 s apart"
 
     def reference(self):
-        from coop_dynamics.nodes.reference_node import object_reference, point_to_point_path
+        from coop_dynamics.io.reference_build import point_to_point_path
+        from coop_dynamics.nodes.reference_node import object_reference
         from msg_adapters import reference_msg
         # the streamed pose held for 2 s in 20,000 points: the same IK work as a move, and no tracking error
         # (the streamed arms do not move: a move would soon ask more than the motors have, and be refused)

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from core_fixtures import PAPER_YAML, paper_system
-from coop_dynamics.io import bag_writer, cache
+from coop_dynamics.io import bag_writer, cache, reference_build
 from coop_dynamics.io.bag_writer import BagWriter
 from coop_dynamics.errors import RecordingError
 from coop_dynamics.nodes import recorder_node, reference_node  # noqa: E402  (needs rclpy)
@@ -34,7 +34,7 @@ def _compute(system):
 
 
 def _path(folder, used=None):
-    return reference_node.paper_forward_path(paper_system(), PAPER_YAML, DURATION, SAMPLE_DT, folder, used_cache=used)
+    return reference_build.paper_forward_path(paper_system(), PAPER_YAML, DURATION, SAMPLE_DT, folder, used_cache=used)
 
 
 def _same(a, b):
@@ -48,14 +48,14 @@ def _same(a, b):
 def test_default_folder_is_the_users_xdg_cache(monkeypatch, tmp_path):
     monkeypatch.delenv("COOP_DYNAMICS_CACHE", raising=False)
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
-    assert reference_node.default_cache_dir() == tmp_path / "xdg" / "coop_dynamics"
+    assert reference_build.default_cache_dir() == tmp_path / "xdg" / "coop_dynamics"
     monkeypatch.delenv("XDG_CACHE_HOME")
     monkeypatch.setenv("HOME", str(tmp_path / "home"))
-    assert reference_node.default_cache_dir() == tmp_path / "home" / ".cache" / "coop_dynamics"
+    assert reference_build.default_cache_dir() == tmp_path / "home" / ".cache" / "coop_dynamics"
     monkeypatch.setenv("XDG_CACHE_HOME", "relative/ignored")  # the XDG spec: relative paths are invalid
-    assert reference_node.default_cache_dir() == tmp_path / "home" / ".cache" / "coop_dynamics"
+    assert reference_build.default_cache_dir() == tmp_path / "home" / ".cache" / "coop_dynamics"
     monkeypatch.setenv("COOP_DYNAMICS_CACHE", str(tmp_path / "override"))
-    assert reference_node.default_cache_dir() == tmp_path / "override"
+    assert reference_build.default_cache_dir() == tmp_path / "override"
     assert "/tmp" not in str(reference_node.DESCRIPTIONS["cache_dir"])
 
 
@@ -97,14 +97,14 @@ def test_a_folder_of_another_user_is_refused(tmp_path, truth):
 def test_a_planted_entry_is_not_published(tmp_path, truth):
     folder = tmp_path / "c"
     folder.mkdir(mode=0o700)
-    file = reference_node.paper_forward_cache_file(PAPER_YAML, DURATION, SAMPLE_DT, folder)
+    file = reference_build.paper_forward_cache_file(PAPER_YAML, DURATION, SAMPLE_DT, folder)
     fake = {n: getattr(truth, n).copy() for n in ("t", "position", "rotation", "velocity", "acceleration")}
     fake["position"] += [0.0, 0.3, 0.0]  # the probe moved the object 0.3 m
     np.savez(file, **fake)  # the old format, no stored inputs
     with pytest.warns(cache.CacheWarning, match="other inputs|unreadable"):
         assert _same(_path(folder), truth)
     # a forged entry with the right stored inputs but another start is refused by the content check
-    meta = reference_node._paper_forward_meta(PAPER_YAML, DURATION, SAMPLE_DT)
+    meta = reference_build._paper_forward_meta(PAPER_YAML, DURATION, SAMPLE_DT)
     assert cache.store(file, fake, meta)
     with pytest.warns(cache.CacheWarning, match="initial pose"):
         assert _same(_path(folder), truth)
@@ -119,7 +119,7 @@ def test_a_planted_entry_is_not_published(tmp_path, truth):
 def test_an_unreadable_entry_is_recomputed(tmp_path, truth, content):
     folder = tmp_path / "c"
     folder.mkdir(mode=0o700)
-    file = reference_node.paper_forward_cache_file(PAPER_YAML, DURATION, SAMPLE_DT, folder)
+    file = reference_build.paper_forward_cache_file(PAPER_YAML, DURATION, SAMPLE_DT, folder)
     file.write_bytes(content)
     with pytest.warns(cache.CacheWarning):
         assert _same(_path(folder), truth)
@@ -130,7 +130,7 @@ def test_a_symlink_is_never_followed(tmp_path, truth):
     folder.mkdir(mode=0o700)
     victim = tmp_path / "victim.txt"
     victim.write_text("precious")
-    file = reference_node.paper_forward_cache_file(PAPER_YAML, DURATION, SAMPLE_DT, folder)
+    file = reference_build.paper_forward_cache_file(PAPER_YAML, DURATION, SAMPLE_DT, folder)
     file.symlink_to(victim)
     with pytest.warns(cache.CacheWarning, match="cannot open"):
         assert _same(_path(folder), truth)

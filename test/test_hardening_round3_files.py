@@ -103,9 +103,8 @@ def test_a_yaml_key_given_twice_is_refused(tmp_path):
 
 
 def test_one_reference_size_limit_on_both_nodes():
-    pytest.importorskip("rclpy")
     from coop_dynamics.control.reference_schedule import MAX_REFERENCE_POINTS
-    from coop_dynamics.nodes.reference_node import MAX_POINTS, ReferenceParameterError, point_to_point_path
+    from coop_dynamics.io.reference_build import MAX_POINTS, ReferenceParameterError, point_to_point_path
 
     assert MAX_POINTS == MAX_REFERENCE_POINTS == 20_000
     system = load_system(str(PAPER_YAML))
