@@ -12,10 +12,10 @@ import numpy as np
 import pytest
 
 from core_fixtures import PAPER_YAML, paper_system
-from coop_dynamics.io import bag_writer, cache, reference_build
+from coop_dynamics.io import bag_writer, cache, recorder_topics, reference_build
 from coop_dynamics.io.bag_writer import BagWriter
 from coop_dynamics.errors import RecordingError
-from coop_dynamics.nodes import recorder_node, reference_node  # noqa: E402  (needs rclpy)
+from coop_dynamics.nodes import bag_recorder, reference_node  # noqa: E402  (needs rclpy)
 from fakes import FillingFile  # noqa: E402
 
 DURATION, SAMPLE_DT = 0.05, 0.01
@@ -165,7 +165,7 @@ def test_store_reports_a_full_disk_without_raising(tmp_path, monkeypatch):
 def test_message_class_imports_only_the_ros_wheels_packages(tmp_path, monkeypatch):
     from std_msgs.msg import String
 
-    assert recorder_node.message_class("std_msgs/msg/String") is String
+    assert recorder_topics.message_class("std_msgs/msg/String") is String
     evil = tmp_path / "evil_pkg"
     (evil / "msg").mkdir(parents=True)
     (evil / "__init__.py").write_text("import os; os.environ['COOP_EVIL_IMPORTED'] = '1'\n")
@@ -174,11 +174,11 @@ def test_message_class_imports_only_the_ros_wheels_packages(tmp_path, monkeypatc
     monkeypatch.delenv("COOP_EVIL_IMPORTED", raising=False)
     for bad in ("evil_pkg/msg/X", "os/msg/X", "std_msgs/srv/X", "std_msgs/msg/__class__", "std_msgs/msg",
                 "std_msgs/msg/a.b", "../x/msg/Y"):
-        with pytest.raises(recorder_node.UnknownMessageTypeError):
-            recorder_node.message_class(bad)
+        with pytest.raises(recorder_topics.UnknownMessageTypeError):
+            recorder_topics.message_class(bad)
     assert "COOP_EVIL_IMPORTED" not in os.environ and "evil_pkg" not in sys.modules
     assert {"std_msgs", "sensor_msgs", "geometry_msgs", "nav_msgs", "trajectory_msgs", "diagnostic_msgs",
-            "std_srvs", "builtin_interfaces", "rosgraph_msgs", "rcl_interfaces"} <= recorder_node.KNOWN_MESSAGE_PACKAGES
+            "std_srvs", "builtin_interfaces", "rosgraph_msgs", "rcl_interfaces"} <= recorder_topics.KNOWN_MESSAGE_PACKAGES
 
 
 class _Logger:
@@ -235,7 +235,7 @@ class _Node:
 def test_the_recorder_skips_topics_of_unknown_packages_with_a_warning(tmp_path):
     node = _Node()
     with BagWriter(tmp_path / "b") as w:
-        rec = recorder_node.BagRecorder(node, w, {}, record_all=True)
+        rec = bag_recorder.BagRecorder(node, w, {}, record_all=True)
         assert node.subscribed == ["/ok"] and "/evil" not in w.topics
         assert any("/evil" in m and "known ROS message package" in m for m in node.logger.warnings)
         rec.close()
@@ -257,11 +257,11 @@ def test_final_count_after_a_failed_write_is_what_is_on_disk(tmp_path, monkeypat
             handed["/a"] += 1
     handed["/a"] += 1000  # the callbacks' count also had messages still in the chunk in progress
     monkeypatch.undo()
-    final = recorder_node.final_counts(w, handed)
+    final = bag_writer.final_counts(w, handed)
     from coop_dynamics.io.bag_reader import intact_topic_counts
 
     assert final == intact_topic_counts(w.mcap_path) and 0 < final["/a"] < handed["/a"] - 1000
     w2 = BagWriter(tmp_path / "fine")
     w2.add_topic("/a", "std_msgs/msg/Float64MultiArray")
     w2.close()
-    assert recorder_node.final_counts(w2, {"/a": 0}) == {"/a": 0}
+    assert bag_writer.final_counts(w2, {"/a": 0}) == {"/a": 0}

@@ -10,7 +10,7 @@ from __future__ import annotations
 import time
 
 
-from coop_dynamics.nodes import recorder_node  # noqa: E402  (needs rclpy: fails without it)
+from coop_dynamics.nodes import bag_recorder  # noqa: E402  (needs rclpy: fails without it)
 
 TOPICS = ["/arm1/joint_states", "/arm2/joint_states", "/object/state", "/clock"]
 
@@ -48,7 +48,7 @@ class _Executor:
 def test_drain_waits_past_other_callbacks_for_the_final_state():
     rec = _Recorder(401)
     ex = _Executor(rec, busy=20, answer_after_s=0.0)
-    recorder_node.drain(ex, rec.counts, dict.fromkeys(TOPICS, 401), ok=lambda: True, quiet_s=0.05, limit_s=5.0)
+    bag_recorder.drain(ex, rec.counts, dict.fromkeys(TOPICS, 401), ok=lambda: True, quiet_s=0.05, limit_s=5.0)
     assert all(rec.counts[t] == 401 for t in TOPICS)
     assert rec.counts["/arm1/effort_commands"] == 401
 
@@ -56,7 +56,7 @@ def test_drain_waits_past_other_callbacks_for_the_final_state():
 def test_drain_takes_an_answer_that_comes_within_the_quiet_period():
     rec = _Recorder(401)
     ex = _Executor(rec, busy=0, answer_after_s=0.1)
-    recorder_node.drain(ex, rec.counts, dict.fromkeys(TOPICS, 401), ok=lambda: True, quiet_s=0.25, limit_s=5.0)
+    bag_recorder.drain(ex, rec.counts, dict.fromkeys(TOPICS, 401), ok=lambda: True, quiet_s=0.25, limit_s=5.0)
     assert rec.counts["/arm1/effort_commands"] == 401
 
 
@@ -64,7 +64,7 @@ def test_drain_is_bounded_when_a_state_never_comes():
     rec = _Recorder(401)
     ex = _Executor(rec, busy=10**9, answer_after_s=0.0)
     t0 = time.monotonic()
-    recorder_node.drain(ex, rec.counts, dict.fromkeys(TOPICS, 401), ok=lambda: True, quiet_s=0.05, limit_s=0.3)
+    bag_recorder.drain(ex, rec.counts, dict.fromkeys(TOPICS, 401), ok=lambda: True, quiet_s=0.05, limit_s=0.3)
     assert time.monotonic() - t0 < 2.0
     assert rec.counts["/clock"] == 400
 
@@ -72,7 +72,7 @@ def test_drain_is_bounded_when_a_state_never_comes():
 def test_drain_without_expected_counts_waits_for_quiet():
     rec = _Recorder(401)
     ex = _Executor(rec, busy=5, answer_after_s=0.0)
-    recorder_node.drain(ex, rec.counts, quiet_s=0.2, ok=lambda: True)
+    bag_recorder.drain(ex, rec.counts, quiet_s=0.2, ok=lambda: True)
     assert rec.counts["/clock"] == 401 and rec.counts["/arm1/effort_commands"] == 401
 
 
@@ -80,5 +80,5 @@ def test_drain_stops_when_ros_shuts_down():
     rec = _Recorder(401)
     ex = _Executor(rec, busy=10**9, answer_after_s=0.0)
     t0 = time.monotonic()
-    recorder_node.drain(ex, rec.counts, dict.fromkeys(TOPICS, 401), limit_s=30.0, ok=lambda: ex.turns < 3)
+    bag_recorder.drain(ex, rec.counts, dict.fromkeys(TOPICS, 401), limit_s=30.0, ok=lambda: ex.turns < 3)
     assert time.monotonic() - t0 < 2.0

@@ -37,6 +37,7 @@ from mcap.writer import LIBRARY_IDENTIFIER, CompressionType
 from mcap.writer import Writer as _McapWriter
 
 from coop_dynamics.errors import RecordingError
+from coop_dynamics.io.bag_reader import intact_topic_counts
 from coop_dynamics.io.bag_schema import message_definition, qos_profiles, qos_yaml, to_yaml
 from coop_dynamics.io.bag_schema import type_hash as lookup_type_hash
 
@@ -391,3 +392,16 @@ def _bag_metadata(
         "custom_data": dict(custom_data or {}),
         "ros_distro": os.environ.get("ROS_DISTRO") or "jazzy",
     }
+
+
+def final_counts(writer: BagWriter, counts: Mapping[str, int]) -> dict[str, int]:
+    """The per-topic counts to report when the bag is closed: what is on disk.
+
+    ``counts`` are the messages handed to the writer; after a failed write (disk full, ...) the
+    ones still in the chunk in progress never reached the disk, so the counts are then read back
+    from the file's intact chunks (:func:`~coop_dynamics.io.bag_reader.intact_topic_counts`).
+    """
+    if writer.failed is None:
+        return dict(counts)
+    on_disk = intact_topic_counts(writer.mcap_path)
+    return {topic: on_disk.get(topic, 0) for topic in counts}

@@ -6,7 +6,7 @@ SingleThreadedExecutor):
 * ``reference_node`` (point_to_point move of the object, latched ``/object/reference``),
 * ``id_node`` (closed-chain inverse dynamics with the chosen ``--distribution``),
 * ``plant_node`` in lockstep (the forward model, stepped once per command set),
-* a recorder (``coop_dynamics.nodes.recorder_node.record_to_bag``) writing every system topic
+* a recorder (``coop_dynamics.nodes.bag_recorder.record_to_bag``) writing every system topic
   into a rosbag2 MCAP bag,
 
 for the reference's duration (move + hold), then prints the tracking error of the object
@@ -115,8 +115,9 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
 
         watcher.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, 50)
         if not args.no_record:
-            from coop_dynamics.nodes.recorder_node import drain, record_to_bag, system_topics
             from coop_dynamics.io.bag_writer import BagWriter
+            from coop_dynamics.io.recorder_topics import system_topics
+            from coop_dynamics.nodes.bag_recorder import drain, record_to_bag
 
             bag_path = run_dir / "bag"
             recorder = record_to_bag(watcher, BagWriter(bag_path), system_topics(a.name for a in system.arms),
