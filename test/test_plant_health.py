@@ -42,7 +42,7 @@ def test_a_real_run_balances_and_a_wrong_work_does_not():
 
 
 def test_the_watchdog_names_the_silent_arm_once_per_episode():
-    from coop_dynamics.dynamics.plant_health import CommandWatchdog
+    from coop_dynamics.control.plant_rules import CommandWatchdog
 
     dog = CommandWatchdog(2, timeout=0.5)
     assert dog.overdue(100.0) == []  # before any command: a plant waits for its controller
@@ -59,7 +59,7 @@ def test_the_watchdog_names_the_silent_arm_once_per_episode():
 
 
 def test_brake_torque_is_the_envelope_slope_and_bounded():
-    from coop_dynamics.dynamics.plant_health import brake_torque
+    from coop_dynamics.control.plant_rules import brake_torque
 
     system = load_system(default_config_path())
     ts, ws = system.stall_torques, system.no_load_speeds

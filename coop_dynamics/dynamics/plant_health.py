@@ -71,62 +71,6 @@ def energy_balance(e0: float, energy: float, work: float, abs_work: float,
     return math.isfinite(balance) and abs(balance) <= bound, balance, bound, change
 
 
-#: what a plant applies to an arm whose commands stopped
-TIMEOUT_ACTIONS = ("brake", "zero")
-
-
-def brake_torque(stall_torques: np.ndarray, no_load_speeds: np.ndarray, dq: np.ndarray) -> np.ndarray:
-    """The torque of a short-circuited motor: pure back-EMF damping ``-(tau_s / w_s) dq`` (the slope of
-    the torque-speed envelope, eq. 36), never more than the stall torque."""
-    return np.clip(-(stall_torques / no_load_speeds) * dq, -stall_torques, stall_torques)
-
-
-class CommandWatchdog:
-    """When each arm's last valid command arrived (wall clock), and which arms are overdue.
-
-    Nothing is overdue before the first command of any arm (a plant waits for its controller);
-    ``timeout`` 0 switches the watchdog off.
-    """
-
-    def __init__(self, arms: int, timeout: float) -> None:
-        self.timeout = float(timeout)
-        self.last = [None] * arms  # type: list[float | None]
-        self.started: float | None = None
-        self.timeouts = [0] * arms  # overdue episodes per arm
-        self._overdue = [False] * arms
-
-    def commanded(self, arm: int, now: float) -> None:
-        self.last[arm] = now
-        self._overdue[arm] = False
-        if self.started is None:
-            self.started = now
-
-    def overdue(self, now: float) -> list[int]:
-        """Arms without a command for more than ``timeout`` (counting each episode once)."""
-        if self.timeout <= 0 or self.started is None:
-            return []
-        out = []
-        for k, t in enumerate(self.last):
-            if now - (self.started if t is None else t) > self.timeout:
-                if not self._overdue[k]:
-                    self._overdue[k] = True
-                    self.timeouts[k] += 1
-                out.append(k)
-        return out
-
-    def ages(self, now: float) -> list[float]:
-        """Seconds since each arm's last command (inf before its first)."""
-        return [float("inf") if t is None else now - t for t in self.last]
-
-    def values(self, names: list[str], now: float) -> dict[str, Any]:
-        """``<arm>.command_age_s`` and ``<arm>.command_timeouts`` for /diagnostics."""
-        out: dict[str, Any] = {}
-        for name, age, n in zip(names, self.ages(now), self.timeouts):
-            out[f"{name}.command_age_s"] = age
-            out[f"{name}.command_timeouts"] = n
-        return out
-
-
 def plant_status(stats: PlantStats, sim_time: float, diverged: str | None, overdue: str,
                  finished: bool) -> tuple[str, str]:
     """Level and line of the plant's /diagnostics: ERROR diverged; WARN commands overdue, rejected or

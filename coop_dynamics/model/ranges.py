@@ -2,7 +2,7 @@
 ``IntegerRange`` say, and the same check rclpy applies to them.
 
 Every node parameter table (:mod:`coop_dynamics.control.settings`,
-:mod:`coop_dynamics.dynamics.plant_settings`, the reference and recorder nodes) gives each
+:mod:`coop_dynamics.control.plant_settings`, the reference and recorder nodes) gives each
 numeric parameter a :class:`Range`; the node builds its descriptor from it (rcl then refuses an
 out-of-range value of the declared type before the node's own callback runs) and the node's
 validators call :meth:`Range.check` too, so a value of the other type (an integer given for a

@@ -1,4 +1,5 @@
-"""Parameter descriptors of the nodes, built from their ROS-free parameter tables.
+"""Parameter descriptors of the nodes, built from their ROS-free parameter tables, and the one helper that
+declares a table entry (:func:`declare_entry`: plant_node's and recorder_node's tables).
 
 A table entry's :class:`~coop_dynamics.model.ranges.Range` becomes the descriptor's
 ``FloatingPointRange`` (or ``IntegerRange``), so rcl itself refuses an out-of-range value of
@@ -8,6 +9,8 @@ for a reader of ``ros2 param describe``. :func:`range_of` reads it back (the tes
 descriptors a running node serves with the tables).
 """
 from __future__ import annotations
+
+from typing import Any, Callable
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 
@@ -40,3 +43,32 @@ def range_of(d: ParameterDescriptor) -> Range | None:
         f = d.floating_point_range[0]
         return Range(f.from_value, f.to_value, f.step)
     return None
+
+
+def declare_entry(node: Any, name: str, default: Any, description: str, *, range: Range | None = None,  # noqa: A002
+                  error: Callable[[str], Exception] = ValueError, any_number: bool = False) -> Any:
+    """Declare one read-only parameter of a table and return its value; every problem is one ``error`` naming it.
+
+    ``any_number``: a number parameter takes ints and floats alike (``1`` or ``1.0``: dynamic typing, then the
+    value must be a number, and a whole one if the default is an int). A value outside ``range`` is refused.
+    """
+    number = any_number and isinstance(default, (int, float)) and not isinstance(default, bool)
+    try:
+        value = node.declare_parameter(name, default, descriptor(
+            description, read_only=True, dynamic_typing=number, range=range)).value
+    except Exception as exc:  # rclpy's InvalidParameterTypeException and friends
+        raise error(f"parameter {name}: {exc}") from None
+    if number:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise error(f"parameter {name}: expected a number, got {value!r}")
+        if isinstance(default, int) and not float(value).is_integer():
+            raise error(f"parameter {name}: expected a whole number, got {value!r}")
+    if range is not None and value is not None and not range.contains(value):
+        raise error(f"parameter {name}: {value!r} is out of range ({range.text()})")
+    return value
+
+
+def declare_table(node: Any, entries: Any, **options: Any) -> dict[str, Any]:
+    """Declare every entry of a table (items with ``name``, ``default``, ``description``, ``range``) with
+    :func:`declare_entry` (``options``: its ``error``, ``any_number``); returns name -> value."""
+    return {e.name: declare_entry(node, e.name, e.default, e.description, range=e.range, **options) for e in entries}

@@ -4,12 +4,13 @@ Subscribes ``/<arm>/effort_commands``, steps :class:`coop_dynamics.dynamics.simu
 (fixed-step RK4 + loop-closure projection) with the torques held over each step, and publishes
 ``/<arm>/joint_states``, ``/object/state``, ``/clock`` after every step and ``/diagnostics``.
 Free-running or lockstep (one step per complete command set). Parameters, topics, the lockstep
-protocol and divergence handling: ``docs/plant_node.md``. ROS glue only: step statistics and the
-energy balance are :mod:`coop_dynamics.dynamics.plant_health`, the messages :mod:`msg_adapters`.
+protocol and divergence handling: ``docs/plant_node.md``. ROS glue only: the settings are
+:mod:`coop_dynamics.control.plant_settings`, the step, lockstep, watchdog and state-0 rules
+:mod:`coop_dynamics.control.plant_rules`, the step statistics and the energy balance
+:mod:`coop_dynamics.dynamics.plant_health`, the messages :mod:`msg_adapters`.
 """
 from __future__ import annotations
 
-import math
 import sys
 import time
 from typing import Any
@@ -23,34 +24,27 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from coop_dynamics.load.envelope import torque_envelope
+from coop_dynamics.control import plant_rules as rules
+from coop_dynamics.control.plant_settings import PLANT_PARAMETERS, PlantSetupError, initial_positions, plant_settings
 from coop_dynamics.errors import CoopDynamicsError
-from coop_dynamics.dynamics.plant_health import CommandWatchdog, PlantStats, brake_torque
-from coop_dynamics.dynamics.plant_settings import PLANT_PARAMETERS, PlantParameter, plant_parameter_problem
-from coop_dynamics.model.kinematics import object_pose_and_twist
+from coop_dynamics.dynamics.plant_health import PlantStats
 from coop_dynamics.model.config import default_config_path
-from coop_dynamics.nodes.listeners import Listeners
 from coop_dynamics.nodes.managed import ManagedNode, ManagedStartupError
-from coop_dynamics.nodes.plant_node_health import NODE_NAME, PlantNodeHealth, sim_time_msg
+from coop_dynamics.nodes.plant_node_health import NODE_NAME, PlantNodeHealth
+from coop_dynamics.nodes.plant_state_output import PlantStateOutput
 from coop_dynamics.nodes.rclpy_compat import executor_choice, make_executor, quiet_at_shutdown, shutdown_executor
 from coop_dynamics.nodes._startup import run_node
-from coop_dynamics.nodes.descriptors import descriptor
+from coop_dynamics.nodes.descriptors import declare_table, descriptor
 from coop_dynamics.nodes.qos import PUBLISH_QOS, STREAM_QOS
 from coop_dynamics.nodes.robot_description import load_system_for
-from coop_dynamics.model.rotations import matrix_to_quaternion
-from coop_dynamics.dynamics.simulation import Integrator, SimulationDiverged
-from msg_adapters import AdapterError, effort_from_msg, odometry_msg
-from msg_adapters.reusable import ClockBuffer, JointStateBuffer, OdometryBuffer
+from coop_dynamics.dynamics.simulation import Integrator
+from msg_adapters import AdapterError, effort_from_msg
 
 #: environment variable choosing the executor: ``events`` (default) or ``single``
 EXECUTOR_ENV = "COOP_PLANT_EXECUTOR"
 _NS = 1_000_000_000
 #: wall seconds a free-running tick may spend stepping before it yields to the executor
 _TICK_BUDGET_S = 0.005
-
-
-class PlantSetupError(CoopDynamicsError):
-    """A parameter or the initial state is unusable (the message names it)."""
 
 
 class PlantNode(PlantNodeHealth, ManagedNode):
@@ -79,47 +73,28 @@ class PlantNode(PlantNodeHealth, ManagedNode):
 
     def _configure(self) -> None:
         keep_history, hold_start = self._keep_history, self._hold_start
-        values = {p.name: self._param(p) for p in PLANT_PARAMETERS}
+        values = declare_table(self, PLANT_PARAMETERS, error=PlantSetupError, any_number=True)
         try:
             q0 = self.declare_parameter("initial_positions", Parameter.Type.DOUBLE_ARRAY, descriptor(
                 "joint angles at t = 0, rad, config order (unset = the config's)", read_only=True)).value
         except Exception as exc:  # e.g. integers given: [1, 2, ...]
             raise PlantSetupError(f"parameter initial_positions: {exc} (give floats, e.g. [1.0, 0.5, ...])") from None
-        problem = plant_parameter_problem(values)
-        if problem:
-            raise PlantSetupError(problem)
-        config, dt, rate_factor = values["config"], float(values["dt"]), float(values["rate_factor"])
-        self.lockstep, self.saturate = bool(values["lockstep"]), bool(values["saturate"])
-        start_time, duration = float(values["start_time"]), float(values["duration"])
-        republish, diag_period = float(values["republish_period"]), float(values["diagnostics_period"])
-        self.wait_for_subscribers = int(values["wait_for_subscribers"])
-        self.max_joint_speed, self.energy_tolerance = float(values["max_joint_speed"]), float(values["energy_tolerance"])
-        command_timeout, self.on_command_timeout = float(values["command_timeout"]), str(values["on_command_timeout"])
-        self.dt_ns = int(round(dt * _NS))
-        if self.dt_ns <= 0 or abs(self.dt_ns - dt * _NS) > 1e-3:
-            raise PlantSetupError(f"parameter dt: {dt!r} s is not a whole number of nanoseconds")
-        self.start_ns = int(round(start_time * _NS))
-        self.dt = dt
-        self.rate_factor = rate_factor
-        self.final_step = int(round(duration / dt)) if duration > 0 else None
+        self.settings = st = plant_settings(values)
+        config, dt, rate_factor = st.config, st.dt, st.rate_factor
+        self.lockstep, self.saturate, self.wait_for_subscribers = st.lockstep, st.saturate, st.wait_for_subscribers
+        self.max_joint_speed, self.energy_tolerance = st.max_joint_speed, st.energy_tolerance
+        self.on_command_timeout = st.on_command_timeout
+        self.dt_ns, self.start_ns, self.dt, self.rate_factor = st.dt_ns, st.start_ns, dt, rate_factor
+        self.final_step = st.final_step
 
         self.system = load_system_for(self, str(config or default_config_path()))  # or from robot_description
         system = self.system
-        if q0 is None or len(q0) == 0:
-            q0 = system.initial_positions
-        q0 = np.array(q0, dtype=float)
-        if q0.shape != (system.dof,) or not np.all(np.isfinite(q0)):
-            raise PlantSetupError(
-                f"parameter initial_positions: expected {system.dof} finite joint angles (rad), got {q0.tolist()}")
-        self.integrator = Integrator(system, q0, system.initial_velocities, dt)
+        self.integrator = Integrator(system, initial_positions(system, q0), system.initial_velocities, dt)
 
         self.arm_names = [arm.name for arm in system.arms]
         self.arm_dofs = [arm.dof for arm in system.arms]
-        self.arm_joint_names = [list(arm.joint_names) for arm in system.arms]
-        self.commands = [np.zeros(n) for n in self.arm_dofs]  # last valid command per arm
-        self._torque: np.ndarray | None = None  # their concatenation, see _commanded_torque
-        self._arm_slices = system.arm_slices
-        self.fresh = [False] * len(system.arms)
+        self.commands = rules.CommandSet(self.arm_dofs)  # the last valid command per arm
+        self.gate = rules.LockstepGate(len(system.arms))  # which arms answered the current state
         self.got_first_command = False
         self.applied = np.zeros(system.dof)  # torque held over the step that ended at the current state
         self.k = 0
@@ -128,7 +103,7 @@ class PlantNode(PlantNodeHealth, ManagedNode):
         self.exit_code = 0
         self.history: list[tuple[float, np.ndarray, np.ndarray, np.ndarray]] | None = [] if keep_history else None
         self.stats = PlantStats(rejected={a: 0 for a in self.arm_names}, window_wall_start=time.monotonic())
-        self.watchdog = CommandWatchdog(len(system.arms), command_timeout)
+        self.watchdog = rules.CommandWatchdog(len(system.arms), st.command_timeout)
         self.command_timeout_text = ""  # the last overdue report since the last /diagnostics
         self._last_step_wall = time.monotonic()
         self._released_wall = self._last_step_wall  # when state 0 went out (release)
@@ -144,32 +119,22 @@ class PlantNode(PlantNodeHealth, ManagedNode):
         self.object_pub = self.create_publisher(Odometry, "object/state", PUBLISH_QOS)
         self.clock_pub = self.create_publisher(Clock, "/clock", PUBLISH_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", STREAM_QOS)
-        # messages built once and refilled per step (msg_adapters.reusable); subscription counts
-        # read from the rcl handles directly (rclpy's wrapper adds ~3 µs of locking per call,
-        # not needed here: the publishers live as long as the node and one thread publishes)
-        self._listeners = Listeners((*self.joint_pubs, self.object_pub, self.clock_pub), refresh=0.01)
-        self._joint_out = [JointStateBuffer(names) for names in self.arm_joint_names]
-        self._clock_out = ClockBuffer()
-        self._odometry_out = OdometryBuffer("world", "object") if self.integrator.kernel is not None else None
+        # messages built once and refilled per step; subscription counts read from the rcl handles directly
+        self._output = PlantStateOutput(system, self.integrator, self.joint_pubs, self.object_pub, self.clock_pub)
         self.command_subs = [
             self.create_subscription(Float64MultiArray, f"{a}/effort_commands",
                                      quiet_at_shutdown(self, self._command_callback(i)), STREAM_QOS,
                                      callback_group=group)
             for i, a in enumerate(self.arm_names)
         ]
-        self.create_timer(diag_period, quiet_at_shutdown(self, self._diagnostics_tick), callback_group=group)
+        self.create_timer(st.diagnostics_period, quiet_at_shutdown(self, self._diagnostics_tick), callback_group=group)
         self._republish_timer = self._step_timer = self._wait_timer = None
-        self._republish_period, self._step_period = republish, (1e-4 if rate_factor == 0 else max(min(dt / rate_factor, 0.05), 1e-4))
+        self._republish_period, self._step_period = st.republish_period, st.step_period
         self.released = not (self.lockstep and (self.wait_for_subscribers > 0 or hold_start))  # state 0 may go out
         self._remember()
-        mode = "lockstep" if self.lockstep else (
-            "free-running as fast as possible" if rate_factor == 0 else f"free-running at {rate_factor:g}x real time")
         self.get_logger().info(
-            f"{system.name}: {len(system.arms)} arms, {system.dof} joints, dt = {dt:g} s, {mode}"
-            + (", saturating torques" if self.saturate else "")
-            + (f", waiting for {self.wait_for_subscribers} subscribers per joint-state topic" if not self.released else "")
-            + (f", stopping at t = {(self.start_ns + self.final_step * self.dt_ns) / _NS:g} s"
-               if self.final_step is not None else ""))
+            f"{system.name}: {len(system.arms)} arms, {system.dof} joints, {st.describe()}"
+            + (f"; waiting for {self.wait_for_subscribers} subscribers per joint-state topic" if not self.released else ""))
 
     def _activate(self) -> None:
         """Start (or resume) the run: the mode's timers; the current state goes out (state 0 once released)."""
@@ -185,7 +150,7 @@ class PlantNode(PlantNodeHealth, ManagedNode):
             self._wall_start = None  # sim time follows wall time from now on
             self._step_timer = timer(self._step_period, self._free_run_tick)
         self._mode_timers = [t for t in (self._republish_timer, self._wait_timer, self._step_timer) if t is not None]
-        self.fresh = [False] * len(self.fresh)
+        self.gate.reset()
         self._last_step_wall = self._released_wall = time.monotonic()
         if self.released and not self.finished and (self.lockstep or self.k == 0):  # (lockstep: state k answered again)
             self._publish_state()
@@ -199,23 +164,6 @@ class PlantNode(PlantNodeHealth, ManagedNode):
         self._mode_timers = []
         self._republish_timer = self._step_timer = self._wait_timer = None
 
-    # ------------------------------------------------------------------ parameters
-    def _param(self, p: PlantParameter) -> Any:
-        """Declare a table entry, read-only; a number parameter takes ints and floats alike (1 or 1.0)."""
-        name, default = p.name, p.default
-        number = isinstance(default, (int, float)) and not isinstance(default, bool)
-        try:
-            value = self.declare_parameter(name, default, descriptor(
-                p.description, read_only=True, dynamic_typing=number, range=p.range)).value
-        except Exception as exc:  # rclpy's InvalidParameterTypeException and friends
-            raise PlantSetupError(f"parameter {name}: {exc}") from None
-        if number:
-            if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise PlantSetupError(f"parameter {name}: expected a number, got {value!r}")
-            if isinstance(default, int) and (not float(value).is_integer()):
-                raise PlantSetupError(f"parameter {name}: expected a whole number, got {value!r}")
-        return value
-
     # ------------------------------------------------------------------ state
     @property
     def sim_time_ns(self) -> int:
@@ -227,29 +175,8 @@ class PlantNode(PlantNodeHealth, ManagedNode):
         return self.sim_time_ns / _NS
 
     def _publish_state(self) -> None:
-        """Publish the current state k on every topic (joint states first, then object, clock).
-
-        A topic nobody subscribes to is skipped (volatile: it would be dropped), so a plant with
-        no listeners only integrates; the counts are read every 10 ms (nodes.listeners)."""
-        integ = self.integrator
-        q, dq = integ.q, integ.dq
-        t_ns = self.sim_time_ns
-        applied = self.applied
-        counts = self._listeners.current()
-        for i, sl in enumerate(self._arm_slices):
-            if counts[i]:
-                self.joint_pubs[i].publish(
-                    self._joint_out[i].fill(t_ns, q[sl].tolist(), dq[sl].tolist(), applied[sl].tolist()))
-        if counts[-2]:
-            if self._odometry_out is not None:
-                pos, rot, twist = integ.object_state()  # the compiled kernel's, as object_pose_and_twist
-                msg = self._odometry_out.fill(t_ns, pos.tolist(), rot.ravel().tolist(), twist.tolist())
-            else:
-                p, r, v, w = object_pose_and_twist(self.system, q, dq)
-                msg = odometry_msg(p, matrix_to_quaternion(r), v, w, "world", "object", stamp=sim_time_msg(t_ns))
-            self.object_pub.publish(msg)
-        if counts[-1]:
-            self.clock_pub.publish(self._clock_out.fill(t_ns))
+        """Publish the current state k on every topic someone listens to (:class:`PlantStateOutput`)."""
+        self._output.publish(self.sim_time_ns, self.applied)
 
     def _remember(self) -> None:
         if self.history is not None:
@@ -258,43 +185,20 @@ class PlantNode(PlantNodeHealth, ManagedNode):
 
     def _step(self, tau: np.ndarray) -> bool:
         """Advance one step with ``tau`` held; publish the new state. False when it diverged."""
-        integ = self.integrator
-        if self.saturate:
-            lo, hi = torque_envelope(self.system, integ.dq)
-            clipped = np.clip(tau, lo, hi)
-            n_sat = int(np.count_nonzero(clipped != tau))
-            self.stats.saturated_joints = n_sat
-            if n_sat:
-                self.stats.saturated_steps += 1
-            tau = clipped
-        q_before = integ.q
-        t0 = time.perf_counter()
-        try:
-            integ.step(tau)
-        except (SimulationDiverged, CoopDynamicsError, np.linalg.LinAlgError, FloatingPointError) as exc:
-            self._diverge(f"integration failed at t = {self.sim_time + self.dt:.6f} s: {exc}")
+        saturate_to, t_next = (self.system if self.saturate else None), self.sim_time + self.dt
+        tau, diverged = rules.take_step(self.integrator, tau, self.stats, self.max_joint_speed, saturate_to, t_next)
+        if diverged:
+            self._diverge(diverged)
             return False
-        elapsed = time.perf_counter() - t0
-        speed = integ.max_speed()  # from the compiled step when it ran
-        if not speed <= self.max_joint_speed:
-            self._diverge(f"joint speed {speed:.4g} rad/s exceeds max_joint_speed at t = {self.sim_time + self.dt:.6f} s")
-            return False
-        self.stats.record_step(tau, integ.q - q_before, elapsed)
         self._last_step_wall = time.monotonic()
         self.k += 1
-        self.applied = tau if tau is self._torque else np.array(tau, dtype=float)  # never changed in place
-        self.fresh = [False] * len(self.fresh)
+        self.applied = tau if self.commands.holds(tau) else np.array(tau, dtype=float)  # never changed in place
+        self.gate.reset()
         self._remember()
         self._publish_state()
         if self.final_step is not None and self.k >= self.final_step:
             self._finish()
         return True
-
-    def _commanded_torque(self) -> np.ndarray:
-        """The last valid command of every arm, stacked (rebuilt only after a new command)."""
-        if self._torque is None:
-            self._torque = np.concatenate(self.commands)
-        return self._torque
 
     # ------------------------------------------------------------------ callbacks
     def _command_callback(self, i: int):
@@ -311,15 +215,13 @@ class PlantNode(PlantNodeHealth, ManagedNode):
                     f"rejected effort command for {arm} ({self.stats.rejected[arm]} so far): {exc}; "
                     "holding the last valid command", throttle_duration_sec=1.0)
                 return
-            self.commands[i] = cmd
-            self._torque = None
+            self.commands.set(i, cmd)
             self.got_first_command = True
             self.watchdog.commanded(i, time.monotonic())
             if not self.lockstep or self.finished or self.diverged or not self.released or not self.active:
                 return
-            self.fresh[i] = True
-            if all(self.fresh):
-                self._step(self._commanded_torque())
+            if self.gate.arrived(i):
+                self._step(self.commands.torque())
 
         return callback
 
@@ -337,7 +239,7 @@ class PlantNode(PlantNodeHealth, ManagedNode):
         self._released_wall = time.monotonic()
         if self._wait_timer is not None:
             self._wait_timer.cancel()
-        self._listeners.expire()  # the subscribers just counted get state 0
+        self._output.listeners.expire()  # the subscribers just counted get state 0
         self._publish_state()
 
     def _check_subscribers(self) -> None:
@@ -346,7 +248,7 @@ class PlantNode(PlantNodeHealth, ManagedNode):
 
     def _republish_state0(self) -> None:
         # state 0 again until every arm answered it (one arm's first command alone froze the team: issue 25)
-        if self.released and (self.k > 0 or self.finished or self.diverged):
+        if self.released and not rules.state0_unanswered(self.k, self.released, self.finished or bool(self.diverged)):
             self._republish_timer.cancel()  # type: ignore[union-attr]
         elif self.released:
             self.state0_republished += self.got_first_command
@@ -362,20 +264,14 @@ class PlantNode(PlantNodeHealth, ManagedNode):
         # step until sim time has caught up (rate_factor 0: without end), for at most
         # _TICK_BUDGET_S of wall time, then let the executor deliver commands and timers
         deadline = now + _TICK_BUDGET_S
-        target_ns = (math.inf if self.rate_factor == 0 else
-                     self._sim_ns_at_wall_start + (now - self._wall_start) * self.rate_factor * _NS)
+        target_ns = rules.catch_up_target_ns(self.rate_factor, self._sim_ns_at_wall_start, self._wall_start, now)
         overdue = self.watchdog.overdue(now)
         if overdue:
             self._report_overdue(overdue, now, "applying " + self.on_command_timeout)
         while not (self.finished or self.diverged) and self.sim_time_ns + self.dt_ns <= target_ns:
-            tau = self._commanded_torque()
-            if overdue:  # the silent arms' motors are shorted (brake) or off (zero)
-                tau = tau.copy()
-                system, dq = self.system, self.integrator.dq
-                for k in overdue:
-                    sl = self._arm_slices[k]
-                    tau[sl] = 0.0 if self.on_command_timeout == "zero" else \
-                        brake_torque(system.stall_torques[sl], system.no_load_speeds[sl], dq[sl])
+            # the silent arms' motors are shorted (brake) or off (zero)
+            tau = rules.timeout_torque(self.system, self.commands.torque(), self.integrator.dq, overdue,
+                                       self.on_command_timeout)
             if not self._step(tau):
                 break
             if time.monotonic() >= deadline:

@@ -10,6 +10,7 @@ import numpy as np
 from rclpy.duration import Duration
 
 from coop_dynamics.dynamics.closed_chain import kinetic_energy, potential_energy
+from coop_dynamics.control.plant_rules import state0_unanswered
 from coop_dynamics.dynamics.plant_health import energy_balance, plant_status
 from coop_dynamics.errors import CoopDynamicsError
 from coop_dynamics.model.kinematics import loop_closure_error
@@ -45,14 +46,14 @@ class PlantNodeHealth:
             timeout = self.watchdog.timeout
             if self.lockstep and self.released and self.got_first_command and timeout > 0 \
                     and now - self._last_step_wall > timeout:
-                missing = [k for k, fresh in enumerate(self.fresh) if not fresh]
-                self._report_overdue(missing, now, f"lockstep waits in state {self.k}", since=self._last_step_wall)
-            if self.lockstep and self.released and self.k == 0 and self._republish_timer is None and timeout > 0 \
+                self._report_overdue(self.gate.missing(), now, f"lockstep waits in state {self.k}", since=self._last_step_wall)
+            if self.lockstep and state0_unanswered(self.k, self.released, False) and self._republish_timer is None \
+                    and timeout > 0 \
                     and now - self._released_wall > timeout:
                 # an answer to state 0 can be lost (the controller's publisher not yet matched to this plant;
                 # seen once in CI: the team froze in state 0). A controller slower than command_timeout would
                 # answer state 0 twice, its later commands one state late: for a lost answer the only way on.
-                missing = ", ".join(self.arm_names[k] for k, fresh in enumerate(self.fresh) if not fresh)
+                missing = ", ".join(self.arm_names[k] for k in self.gate.missing())
                 self.state0_republished += 1
                 self.get_logger().warning(f"lockstep: no command from {missing} {now - self._released_wall:.2f} s "
                                           "after state 0 went out: publishing state 0 again", throttle_duration_sec=5.0)
@@ -107,7 +108,7 @@ class PlantNodeHealth:
         values.update({
             "sim_time_s": self.sim_time, "dt_s": self.dt, "mode": "lockstep" if self.lockstep else "free_running",
             "executor": self.executor_kind, "compiled_kernel": self.integrator.compiled,
-            "waiting_for_commands": bool(self.lockstep and not all(self.fresh)),
+            "waiting_for_commands": bool(self.lockstep and self.gate.waiting),
             "loop_closure_error": loop_closure_error(self.system, self.integrator.q), "saturate": self.saturate,
             "command_timeout_s": self.watchdog.timeout, "on_command_timeout": self.on_command_timeout,
             "state0_republished": self.state0_republished})

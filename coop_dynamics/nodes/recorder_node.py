@@ -53,7 +53,7 @@ from coop_dynamics.io.recorder_settings import RECORDER_PARAMETERS
 from coop_dynamics.io.recorder_topics import ARM_TOPICS, SYSTEM_TOPICS, in_namespace, system_topics
 from coop_dynamics.nodes.bag_recorder import drain, record_to_bag
 from coop_dynamics.nodes._startup import init_ros, warn_unmatched_params_files, set_up_or_destroy
-from coop_dynamics.nodes.descriptors import descriptor
+from coop_dynamics.nodes.descriptors import declare_entry
 
 NODE_NAME = "recorder_node"
 
@@ -102,14 +102,7 @@ class RecorderNode(Node):
     def _declare(self, name: str, default: Any) -> Any:
         """Declare a read-only parameter of the table; a value of the wrong type or out of range is one clear error."""
         description, value_range = RECORDER_PARAMETERS[name]
-        try:
-            value = self.declare_parameter(name, default, descriptor(description, read_only=True,
-                                                                     range=value_range)).value
-        except Exception as exc:  # rclpy's InvalidParameterTypeException and friends
-            raise RecorderParameterError(f"parameter {name}: {exc}") from None
-        if value_range is not None and not value_range.contains(value):
-            raise RecorderParameterError(f"parameter {name}: {value!r} is out of range ({value_range.text()})")
-        return value
+        return declare_entry(self, name, default, description, range=value_range, error=RecorderParameterError)
 
     def _topics_parameter(self, config: str) -> dict[str, str | None]:
         try:

@@ -23,7 +23,7 @@ from rclpy.parameter_client import AsyncParameterClient  # noqa: E402
 from std_msgs.msg import Float64MultiArray  # noqa: E402
 
 from coop_dynamics.control.settings import PARAMETERS  # noqa: E402
-from coop_dynamics.dynamics.plant_settings import PLANT_PARAMETERS  # noqa: E402
+from coop_dynamics.control.plant_settings import PLANT_PARAMETERS  # noqa: E402
 from coop_dynamics.io.recorder_settings import RECORDER_PARAMETERS  # noqa: E402
 from coop_dynamics.model.config import load_system  # noqa: E402
 from coop_dynamics.model.ranges import Range  # noqa: E402
