@@ -56,7 +56,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import re
 import sys
 import time
 from pathlib import Path
@@ -66,6 +65,8 @@ sys.path.insert(0, str(HERE))
 sys.path.insert(0, str(HERE.parent))
 
 import _bench_ros as br  # noqa: E402
+from _bench_nodes_plant import plant_free, plant_lockstep  # noqa: E402
+from _bench_nodes_report import report  # noqa: E402
 
 #: every target this benchmark knows; ``--targets`` picks some (default DEFAULT_TARGETS)
 ALL_TARGETS = ("id_node", "id_st", "id_base", "echo_st", "echo_ev", "echo_mt")
@@ -419,172 +420,6 @@ def restart_rounds(node, executor, procs: br.Processes, id_exe: Path, config: Pa
 
 
 # -------------------------------------------------------------------------------- plant
-def parse_log_times(text: str, node: str = "plant_node") -> list[tuple[float, str]]:
-    return [(float(m.group(1)), m.group(2)) for m in re.finditer(
-        rf"\[(\d+\.\d+)\] \[{node}\]: (.*)", text)]
-
-
-def _diag_step_ms(windows: list[dict], first_is_whole: bool) -> tuple[float, int]:
-    """(mean of plant_node's ``step_time_mean_ms`` over its diagnostics windows, weighted by the
-    steps of each window; steps covered). ``steps`` is cumulative, so a window's size is known
-    once the previous window was seen; the first window seen counts (as all steps up to it)
-    only with ``first_is_whole`` (no earlier window can have been missed)."""
-    total_ms, total_steps, prev = 0.0, 0, None
-    for v in windows:
-        try:
-            steps, mean_ms = int(float(v.get("steps", 0))), float(v.get("step_time_mean_ms", 0.0))
-        except ValueError:
-            continue
-        if prev is None and not first_is_whole:
-            prev = steps
-            continue
-        n = steps - (prev or 0)
-        prev = max(prev or 0, steps)
-        if n > 0 and mean_ms > 0:
-            total_ms += n * mean_ms
-            total_steps += n
-    return (total_ms / total_steps if total_steps else math.nan), total_steps
-
-
-#: joint-space PD of the lockstep controller around the start pose, on top of the config's
-#: constant_torques: N m/rad, N m s/rad (keeps both configs at rest for 5 s without a single
-#: loop-closure projection; the open-loop equilibrium of two Pandas is unstable)
-HOLD_KP, HOLD_KD = 100.0, 2.0
-
-
-def plant_lockstep(node, executor, procs: br.Processes, exe: Path, config: Path, system, sim: float, dt: float,
-                   bare: str | None = None) -> dict:
-    """plant_node in lockstep answered by a controller in this process: per arm
-    ``constant_torques - HOLD_KP (q - q0) - HOLD_KD dq`` from that state's JointState (q0 = the
-    config's initial positions), which holds the team at rest, so the plant steps what a real
-    run at rest steps (constant torques alone: the Pandas fall after ~1.5 s and every step then
-    projects onto the loop closure, ~10 ms); with ``bare`` (an executor name) the same
-    controller and protocol against ``_bench_helpers.py stepper`` (no physics, the config's arms
-    and joint names) instead."""
-    from sensor_msgs.msg import JointState
-    from std_msgs.msg import Float64MultiArray
-    from diagnostic_msgs.msg import DiagnosticArray
-    final_ns = int(round(sim * 1e9))
-    r = len(ARMS)
-    stamps: list = [None] * r
-    latest: list = [None] * r
-    answered: set[int] = set()
-    st = {"first": None, "last": None, "answers": 0, "final_seen": False, "ready": False}
-    diag: dict = {}
-    pubs = [node.create_publisher(Float64MultiArray, f"/{a}/effort_commands", br.qos(10)) for a in ARMS]
-    hold = [system.constant_torques[sl].tolist() for sl in system.arm_slices]
-    q0 = [system.initial_positions[sl].tolist() for sl in system.arm_slices]
-    out = [Float64MultiArray() for _ in ARMS]
-    kp, kd = HOLD_KP, HOLD_KD
-
-    def command() -> None:
-        for k in range(r):
-            js = latest[k]
-            out[k].data = [h - kp * (x - x0) - kd * v for h, x, x0, v in zip(hold[k], js.position, q0[k], js.velocity)]
-            pubs[k].publish(out[k])
-
-    def cb(i: int):
-        def f(msg) -> None:
-            t = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-            now = time.perf_counter()
-            stamps[i] = t
-            latest[i] = msg
-            # answer only once our command publishers are matched (a lost answer to state 0
-            # would be harmless, since the plant republishes it, but must not be marked done)
-            if st["ready"] and all(x == t for x in stamps) and t not in answered:
-                if st["first"] is None:
-                    st["first"] = now
-                answered.add(t)
-                st["last"] = now
-                if t >= final_ns:
-                    st["final_seen"] = True
-                    return
-                command()
-                st["answers"] += 1
-        return f
-
-    def dcb(msg) -> None:
-        v = br.diagnostic_values(msg).get("plant_node: simulation")
-        if v:
-            diag.setdefault("all", []).append(v)
-
-    subs = [node.create_subscription(JointState, f"/{a}/joint_states", cb(i), br.qos(10)) for i, a in enumerate(ARMS)]
-    dsub = node.create_subscription(DiagnosticArray, "/diagnostics", dcb, br.qos(50))
-    if bare is not None:
-        proc = procs.start(f"stepper_{bare}", br.helper_cmd("stepper", "--steps", int(round(sim / dt)),
-                                                            "--dt-ns", int(round(dt * 1e9)), "--executor", bare,
-                                                            "--config", config))
-    else:
-        proc = procs.start("plant_lockstep", [exe, "--ros-args", "-p", f"config:={config}", "-p", "lockstep:=true",
-                                              "-p", f"dt:={dt}", "-p", f"duration:={sim}"])
-    try:
-        br.wait_matched(executor, pubs, subs, procs=[proc], what="plant_node lockstep")
-        st["ready"] = True
-        timeout = 30.0 + 200.0 * sim
-        if not br.spin_until(executor, lambda: st["final_seen"] or not proc.running(), timeout, step=0.05):
-            raise br.BenchError(f"plant_node lockstep did not reach t = {sim} s within {timeout:g} s "
-                                f"({st['answers']} steps answered); {proc.describe()}")
-        br.spin_until(executor, lambda: not proc.running(), 10.0, step=0.05)
-        rc = proc.wait_exit(5.0)
-    finally:
-        proc.stop()
-        for s in (*subs, dsub):
-            node.destroy_subscription(s)
-        for p in pubs:
-            node.destroy_publisher(p)
-    if st["first"] is None:
-        raise br.BenchError(f"{proc.name}: no state answered; {proc.describe()}")
-    wall = st["last"] - st["first"]
-    steps = st["answers"]
-    mode = ("lockstep + PD-hold controller" if bare is None
-            else f"bare stepper ({bare}), no physics, same protocol")
-    return {"mode": mode, "sim_s": steps * dt, "wall_s": wall,
-            "rtf": steps * dt / wall, "steps": steps, "wall_per_step_ms": 1e3 * wall / max(steps, 1),
-            "core_step_ms": _diag_step_ms(diag.get("all", []), True)[0], "exit_code": rc,
-            "diverged": "simulation stopped" in proc.stderr()}
-
-
-def plant_free(node, executor, procs: br.Processes, exe: Path, config: Path, sim: float, dt: float) -> dict:
-    """plant_node free-running as fast as it can (``rate_factor:=0``), no subscribers on its state
-    topics, no commands (zeros held); wall from its own log stamps; this process listens to
-    /diagnostics only (for ``step_time_mean_ms``)."""
-    from diagnostic_msgs.msg import DiagnosticArray
-    diag: list[dict] = []
-
-    def dcb(msg) -> None:
-        v = br.diagnostic_values(msg).get("plant_node: simulation")
-        if v:
-            diag.append(v)
-
-    dsub = node.create_subscription(DiagnosticArray, "/diagnostics", dcb, br.qos(50))
-    proc = procs.start("plant_free", [exe, "--ros-args", "-p", f"config:={config}", "-p", "lockstep:=false",
-                                      "-p", "rate_factor:=0.0", "-p", f"dt:={dt}", "-p", f"duration:={sim}"])
-    try:
-        timeout = 30.0 + 200.0 * sim
-        if not br.spin_until(executor, lambda: not proc.running(), timeout, step=0.05):
-            raise br.BenchError(f"plant_node free-running did not finish: {proc.describe()}")
-        br.spin_until(executor, lambda: False, 0.2, step=0.05)  # its last diagnostics
-        rc = proc.wait_exit(5.0)
-    finally:
-        proc.stop()
-        node.destroy_subscription(dsub)
-    lines = parse_log_times(proc.stderr())
-    start = next((t for t, text in lines if "free-running" in text), None)
-    end = next((t for t, text in lines if text.startswith("reached t =")), None)
-    m = next((re.search(r"after (\d+) steps", text) for t, text in lines if text.startswith("reached t =")), None)
-    if start is None or end is None:
-        raise br.BenchError(f"plant_node free-running: no start/finish log lines; {proc.describe()}")
-    steps = int(m.group(1)) if m else int(round(sim / dt))
-    wall = end - start
-    # the subscription matches while the plant already steps: its first window may be missed,
-    # unless the run was shorter than one diagnostics period (0.5 s: then only the final one)
-    core_ms, covered = _diag_step_ms(diag, first_is_whole=wall < 0.45)
-    return {"mode": "free-running, rate_factor 0, no subscribers", "sim_s": steps * dt, "wall_s": wall,
-            "rtf": steps * dt / wall, "steps": steps, "wall_per_step_ms": 1e3 * wall / max(steps, 1),
-            "core_step_ms": core_ms, "core_step_steps_covered": covered, "diag_windows": diag, "exit_code": rc,
-            "diverged": "simulation stopped" in proc.stderr()}
-
-
 # -------------------------------------------------------------------------------- main
 def parse_distributions(text: str) -> list[str]:
     """``--distributions``: comma-separated methods, or ``all``; BenchError names a bad one."""
@@ -816,130 +651,10 @@ def main(argv: list[str] | None = None) -> int:
     results["install_changed_during_run"] = installed(results["fingerprint_end"]) != installed(results["fingerprint"])
     results["run_seconds"] = time.monotonic() - t_run
     results["machine_cpu"] = br.cpu_share(cpu_start, br.cpu_times())
-    report(results, a)
+    report(results, a, TARGETS, DISTRIBUTION, ID_TARGETS)
     br.write_json(a.json, results)
     br.cleanup(log_dir, a.keep_logs or status != 0)
     return status
-
-
-def _ratio(x: float, base: float) -> float:
-    return x / base if base and math.isfinite(base) and math.isfinite(x) else math.nan
-
-
-def _label(t: str) -> str:
-    return f"{t} ({DISTRIBUTION[t]})" if t in ID_TARGETS and not t.endswith(DISTRIBUTION[t]) else t
-
-
-def report(res: dict, a) -> None:
-    print()
-    sysinfo = res.get("system", {})
-    print(f"system {sysinfo.get('name')} ({res.get('config')}): {len(sysinfo.get('arms', {}))} arms "
-          f"{', '.join(sysinfo.get('arms', {}))}, {sysinfo.get('dof')} joints; one JointState per arm "
-          f"({', '.join(str(len(j)) for j in sysinfo.get('arms', {}).values())} joints), one Float64MultiArray per arm")
-    ids = [t for t in TARGETS if t in ID_TARGETS]
-    if "latency_us" in res:
-        ls = res["latency_us"]
-        echo = ls["echo_st"]
-        print(f"latency, one set in flight, publish of the last arm's JointState -> every effort_commands received "
-              f"(middleware reception stamps; µs; {a.blocks} interleaved blocks of {a.block_seconds:g} s per target; "
-              f"compute/step µs = the id_node's own /diagnostics over its last sets)")
-        rows = []
-        for t in TARGETS:
-            s = ls[t]
-            d = s.get("diag", {})
-            rows.append([_label(t), s["n"], s["lost"], s["over_5ms"], s["p50"], s["p99"], s["max"], s["cpu_ms_per_set"],
-                         d.get("compute_us.p50", math.nan), d.get("compute_us.p99", math.nan),
-                         d.get("step_us.p50", math.nan), d.get("step_us.p99", math.nan),
-                         echo["p50"], _ratio(s["p50"], echo["p50"]), echo["p99"], _ratio(s["p99"], echo["p99"])])
-        print(br.table(["target", "sets", "lost (> 1 s)", "> 5 ms", "p50 µs", "p99 µs", "max µs", "CPU ms/set",
-                        "compute p50 µs", "compute p99 µs", "step p50 µs", "step p99 µs",
-                        "echo_st p50 µs", "p50 / echo_st", "echo_st p99 µs", "p99 / echo_st"], rows))
-        print("to the driver's callback instead (adds this process's executor): " + ", ".join(
-            f"{t} p50 {ls[t]['to_driver_callback_us']['p50']:.0f} / p99 {ls[t]['to_driver_callback_us']['p99']:.0f} µs"
-            for t in TARGETS) + "\n")
-    if "rate" in res:
-        print(f"open-loop rate, {a.rate_seconds:g} s per rate and target (answered = min over arms of effort_commands; "
-              "compute µs = the id_node's /diagnostics over its last sets of the run)")
-        echo_frac = {r["rate_hz"]: r["fraction"] for r in res["rate"] if r["target"] == "echo_st"}
-        rows = [[_label(r["target"]), r["rate_hz"], r["sent"], r["send_rate_hz"], r["answered"], 100 * r["fraction"],
-                 100 * echo_frac.get(r["rate_hz"], math.nan), r["answer_rate_hz"], r["target_cpu_pct"],
-                 r["target_cpu_ms_per_answer"], r.get("diag", {}).get("compute_us.p50", math.nan),
-                 r.get("diag", {}).get("compute_us.p99", math.nan), r["driver_cpu_pct"], r["driver_behind_max_ms"]]
-                for r in res["rate"]]
-        print(br.table(["target", "rate Hz", "sets sent", "sent/s", "answered", "answered %", "echo_st answered %",
-                        "answers/s", "target CPU %", "target CPU ms/answer", "compute p50 µs", "compute p99 µs",
-                        "driver CPU %", "driver late max ms"], rows))
-        print(f"non-finite effort values seen: {res.get('nonfinite_effort_values')}\n")
-    if ids and ("latency_us" in res or "rate" in res):
-        ls = res.get("latency_us", {})
-        echo = ls.get("echo_st", {})
-        rows = []
-        for t in ids:
-            at = {r["rate_hz"]: r for r in res.get("rate", []) if r["target"] == t}
-            r1k = at.get(1000.0)
-            p99 = ls.get(t, {}).get("p99", math.nan)
-            ratio = _ratio(p99, echo.get("p99", math.nan))
-            frac_ok = r1k is not None and r1k["answered"] == r1k["sent"]
-            rows.append([_label(t), DISTRIBUTION[t],
-                         f"{r1k['answered']}/{r1k['sent']} ({100 * r1k['fraction']:.2f} %)" if r1k else "not run",
-                         "met" if frac_ok else ("NOT met" if r1k else "–"),
-                         p99, echo.get("p99", math.nan), ratio,
-                         "met" if ratio <= a.p99_goal else ("NOT met" if math.isfinite(ratio) else "–")])
-        print(f"goals: every set answered at 1000 Hz; latency p99 <= {a.p99_goal:g}x echo_st's p99 (same run)")
-        print(br.table(["target", "distribution", "answered at 1 kHz", "100 % goal", "p99 µs", "echo_st p99 µs",
-                        "p99 / echo_st", f"<= {a.p99_goal:g}x goal"], rows) + "\n")
-    if res.get("restarts"):
-        print("fresh processes per round, open loop (answered % / target CPU %)")
-        rates = sorted({r["rate_hz"] for r in res["restarts"]})
-        rows = []
-        for rnd in sorted({r["round"] for r in res["restarts"]}):
-            for t in TARGETS:
-                cells = [f"{100 * r['fraction']:.0f} % / {r['target_cpu_pct']:.0f} %" for rate in rates
-                         for r in res["restarts"] if r["round"] == rnd and r["target"] == t and r["rate_hz"] == rate]
-                rows.append([rnd, t, *cells])
-        print(br.table(["round", "target", *[f"{x:g} Hz" for x in rates]], rows) + "\n")
-    if "plant" in res:
-        print(f"plant_node real-time factor, {a.plant_sim:g} s sim at dt {a.dt:g} s (the lockstep controller, in this "
-              f"process, sends constant_torques - {HOLD_KP:g} (q - q0) - {HOLD_KD:g} dq per arm; free-running gets no "
-              "commands: zeros held)")
-        rows = [[p["mode"], p["steps"], p["sim_s"], p["wall_s"], p["rtf"], p["wall_per_step_ms"], p["core_step_ms"],
-                 p["exit_code"]] for p in res["plant"]]
-        print(br.table(["mode", "steps", "sim s", "wall s", "sim/wall", "wall ms/step",
-                        "Integrator.step ms/step (diag)", "exit"], rows))
-        free = [p for p in res["plant"] if p["mode"].startswith("free-running")]
-        lock = [p for p in res["plant"] if p["mode"].startswith("lockstep")]
-        bare = [p for p in res["plant"] if p["mode"].startswith("bare stepper")]
-        if free:
-            f = free[0]
-            print(f"goal free-running >= {a.free_goal:g}x real time (as fast as it can, no subscribers): "
-                  f"{'met' if f['rtf'] >= a.free_goal else 'NOT met'} ({f['rtf']:.2f}x: {f['wall_per_step_ms']:.3f} ms "
-                  f"wall per {1e3 * a.dt:g} ms step"
-                  + (f", {f['core_step_ms']:.3f} ms in Integrator.step (its /diagnostics, "
-                     f"{f.get('core_step_steps_covered', 0)} steps)" if math.isfinite(f["core_step_ms"]) else "")
-                  + f"{'; DIVERGED' if f.get('diverged') else ''})")
-        if lock and bare:
-            import statistics
-            lk = statistics.median(p["rtf"] for p in lock)
-            bk = statistics.median(p["rtf"] for p in bare)
-            ratio = lk / bk
-            pairs = [f"{x['rtf'] / y['rtf']:.2f}" for x, y in zip(lock, bare)]
-            many = len(lock) > 1
-            print(f"goal lockstep = the bare stepper: {'met' if ratio >= 0.9 else 'NOT met'} (>= 0.9): "
-                  f"{'median ' if many else ''}{lk:.3f}x real time ({1e3 * a.dt / lk:.3f} ms/step) = {ratio:.2f} of the "
-                  f"bare stepper's {'median ' if many else ''}{bk:.3f}x ({1e3 * a.dt / bk:.3f} ms/step)"
-                  + (f"; ratio per alternated pair {', '.join(pairs)}" if many else ""))
-        print()
-    if res.get("stop_problems"):
-        print("stop problems:", "; ".join(res["stop_problems"]))
-    print(br.fingerprint_line(res.get("fingerprint", {})))
-    if res.get("install_changed_during_run"):
-        print("WARNING: the installed package changed during this run (now: "
-              f"{br.fingerprint_line(res.get('fingerprint_end', {}))}): re-run")
-    mc = res.get("machine_cpu", {})
-    print(f"load average (1/5/15 min) at start {res.get('loadavg_start')}, at end {res.get('loadavg_end')}; "
-          f"run {res.get('run_seconds', math.nan):.0f} s; machine CPU over the run: busy "
-          f"{mc.get('busy_pct', math.nan):.0f} %, stolen by the hypervisor {mc.get('steal_pct', math.nan):.1f} %")
-    print(f"before: {res.get('uptime_before')}\nafter:  {res.get('uptime_after')}")
 
 
 if __name__ == "__main__":
