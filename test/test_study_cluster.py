@@ -36,6 +36,18 @@ def _recipe() -> list[str]:
     return [ln for ln in block.splitlines() if ln.strip()]
 
 
+def _wait_listening(port: int, proc: subprocess.Popen, timeout: float) -> bool:
+    """Until something accepts a connection on 127.0.0.1:``port`` (False: timeout, or ``proc`` exited)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline and proc.poll() is None:
+        try:
+            with socket.create_connection(("127.0.0.1", port), timeout=1.0):
+                return True
+        except OSError:
+            time.sleep(0.05)
+    return False
+
+
 def _listening(procs) -> list[tuple[str, int, int]]:
     out = []
     for p in procs:
@@ -73,7 +85,8 @@ def test_readme_cluster_recipe_listens_on_loopback_only(tmp_path):
             cmd = [w for w in words if not re.match(r"^[A-Z_]+=", w)]
             procs.append(subprocess.Popen(cmd, env={**env, **assignments}, stdout=subprocess.DEVNULL,
                                           stderr=subprocess.DEVNULL, start_new_session=True))
-            time.sleep(0.5)
+            if len(procs) == 1:  # the workers connect to a listening scheduler (they would retry anyway)
+                assert _wait_listening(port, procs[0], 60.0), "the scheduler did not listen within 60 s"
         words = shlex.split(lines[2].replace("8786", str(port)))
         assert words[:2] == ["coop-dynamics", "study"]
         words[2], words[4] = str(spec), str(tmp_path / "out")

@@ -537,7 +537,10 @@ def test_bad_config_exits_with_one_line(start_node, tmp_path):
 
 
 def test_latency_and_compute_time(id_node, system, record_property):
-    """JointState -> effort command round trip (wall clock, this process) and the node's compute time."""
+    """JointState -> effort command round trip (wall clock, this process) and the node's compute time: recorded
+    (``record_property``; benchmarks/bench_nodes.py measures them properly), and held to what must be true of
+    them: the node's own time per set is inside the round trip, Controller.step inside that, and both within
+    bounds a slower control path (the numpy fallback, a lost compiled kernel, a stall) would break."""
     q = system.initial_positions
     dq = consistent_rates(system, seed=6)
     latencies = []
@@ -555,4 +558,9 @@ def test_latency_and_compute_time(id_node, system, record_property):
                f'{float(control["step_us.p50"]):.0f})')
     print(summary)
     record_property('id_node_timing', summary)
-    assert np.percentile(lat, 50) < 50.0, summary
+    round_trip_ms = float(np.percentile(lat, 50))
+    compute_ms, step_ms = float(control['compute_us.p50']) * 1e-3, float(control['step_us.p50']) * 1e-3
+    assert 0.0 < step_ms <= compute_ms <= round_trip_ms, summary  # each is part of the next
+    # bounds ~5x over the shared 2-core machine's values under load (bench_nodes: compute p50 0.5-1.2 ms,
+    # round trip p50 1-4 ms)
+    assert compute_ms < 5.0 and round_trip_ms < 20.0, summary

@@ -24,8 +24,11 @@ def _children(pid: int) -> list[int]:
 
 
 @pytest.mark.timeout(120)
-def test_coop_team_runs_and_stops_on_ctrl_c(tmp_path):
+def test_coop_team_runs_and_stops_on_ctrl_c(tmp_path, ros_node):
+    from std_msgs.msg import Float64MultiArray
+
     bag = tmp_path / 'team_bag'
+    commands, _ = ros_node.collect(Float64MultiArray, '/arm1/effort_commands')  # the team's answers, seen here too
     exe = launch_utils.executable_path('coop_team')
     proc = subprocess.Popen([str(exe), '--output', str(bag)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                             text=True, start_new_session=True)
@@ -41,7 +44,8 @@ def test_coop_team_runs_and_stops_on_ctrl_c(tmp_path):
     assert [line.split()[2] for line in lines if line.startswith('coop_team: started')] == \
         ['recorder_node', 'reference_node', 'id_node', 'plant_node']  # recorder first
     assert launch_utils.wait_for(lambda: (bag / 'team_bag_0.mcap').exists(), 30), lines
-    time.sleep(3.0)  # let the team run (the assertions below are on what was recorded meanwhile)
+    # the team runs: its first 200 steps answered (the bag's assertions below are on them)
+    assert ros_node.wait_for(lambda: len(commands) >= 200, 60), (len(commands), lines)
     proc.send_signal(signal.SIGINT)
     out, _ = proc.communicate(timeout=60)
     text = ''.join(lines) + out
