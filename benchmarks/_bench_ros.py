@@ -261,9 +261,9 @@ def uptime_line() -> str:
 
 # ------------------------------------------------------------------------------ ROS helpers
 def qos(depth: int = 10, latched: bool = False):
-    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth, reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
+    """Reliable, keep-last ``depth`` (transient local if ``latched``): the nodes' own (coop_dynamics.nodes.qos)."""
+    from coop_dynamics.nodes.qos import reliable_qos
+    return reliable_qos(depth, latched)
 
 
 def spin_until(executor: Any, predicate: Callable[[], bool], timeout: float, step: float = 0.02) -> bool:

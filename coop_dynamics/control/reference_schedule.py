@@ -17,7 +17,6 @@ No ROS: a reference is any object with the fields of :class:`msg_adapters.Object
 from __future__ import annotations
 
 import dataclasses
-import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -26,7 +25,7 @@ import numpy as np
 from coop_dynamics.dynamics.simulation import Trajectory
 from coop_dynamics.dynamics.trajectory import ObjectPath, path_rates
 from coop_dynamics.model.kinematics import object_pose
-from coop_dynamics.model.rotations import quaternion_to_matrix, rotation_log
+from coop_dynamics.model.rotations import quaternion_matrix_of, quaternion_to_matrix, rotation_log
 from coop_dynamics.model.system import System
 
 #: the largest reference the node takes (points); a larger one is refused before it is parsed
@@ -128,16 +127,8 @@ def accepted_reference(ref: Any, trajectory: Trajectory, ik_seconds: float) -> A
     return ActiveReference('trajectory', ref, ref.stamp, None, trajectory, ik_seconds)
 
 
-def unit_quaternion_matrix(x: float, y: float, z: float, w: float) -> np.ndarray:
-    """:func:`coop_dynamics.model.rotations.quaternion_to_matrix` of one quaternion (normalised the
-    same way), on Python floats: ~3 us instead of ~100 us, once per joint-state set."""
-    n = math.sqrt(x * x + y * y + z * z + w * w)
-    if not n >= 1e-12 or not math.isfinite(n):
-        return quaternion_to_matrix(np.array([x, y, z, w]))  # raises its ValueError
-    x, y, z, w = x / n, y / n, z / n, w / n
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+#: one quaternion's matrix on Python floats, once per joint-state set (the library's conversion)
+unit_quaternion_matrix = quaternion_matrix_of
 
 
 class ReferenceSchedule:

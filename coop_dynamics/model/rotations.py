@@ -72,6 +72,18 @@ def matrix_to_quaternion(rot: np.ndarray) -> np.ndarray:
     return q.reshape(batch + (4,))
 
 
+def quaternion_matrix_of(x: float, y: float, z: float, w: float) -> np.ndarray:
+    """The rotation matrix of one quaternion ``(x, y, z, w)`` on Python floats (normalised first; zero or not
+    finite: ``ValueError``): :func:`quaternion_to_matrix`'s one-quaternion path, ~3 us (a joint-state set's)."""
+    n = math.sqrt(x * x + y * y + z * z + w * w)
+    if not (n >= 1e-12 and math.isfinite(n)):
+        raise ValueError("quaternion is zero or not finite")
+    x, y, z, w = x / n, y / n, z / n, w / n
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+
+
 def quaternion_to_matrix(quat: np.ndarray) -> np.ndarray:
     """Rotation matrices ``(..., 3, 3)`` of quaternions ``(..., 4)`` given as ``(x, y, z, w)``.
 
@@ -79,14 +91,7 @@ def quaternion_to_matrix(quat: np.ndarray) -> np.ndarray:
     """
     q = np.asarray(quat, dtype=float)
     if q.shape == (4,):  # one quaternion (a message): plain floats, ~40x cheaper than the batch path
-        x, y, z, w = q.tolist()
-        n = math.sqrt(x * x + y * y + z * z + w * w)
-        if not (n >= 1e-12 and math.isfinite(n)):
-            raise ValueError("quaternion is zero or not finite")
-        x, y, z, w = x / n, y / n, z / n, w / n
-        return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                         [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                         [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+        return quaternion_matrix_of(*q.tolist())
     n = np.linalg.norm(q, axis=-1, keepdims=True)
     if np.any(n < 1e-12) or not np.all(np.isfinite(q)):
         raise ValueError("quaternion is zero or not finite")

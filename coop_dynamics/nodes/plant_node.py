@@ -32,7 +32,8 @@ from coop_dynamics.model.config import default_config_path
 from coop_dynamics.nodes.managed import ManagedNode, ManagedStartupError
 from coop_dynamics.nodes.plant_node_health import NODE_NAME, PlantNodeHealth
 from coop_dynamics.nodes.plant_state_output import PlantStateOutput
-from coop_dynamics.nodes.rclpy_compat import executor_choice, make_executor, quiet_at_shutdown, shutdown_executor
+from coop_dynamics.nodes.rclpy_compat import (Kick, executor_choice, make_executor, quiet_at_shutdown,
+                                              shutdown_executor, spin_in_bounded_waits)
 from coop_dynamics.nodes._startup import run_node
 from coop_dynamics.nodes.descriptors import declare_table, descriptor
 from coop_dynamics.nodes.qos import PUBLISH_QOS, STREAM_QOS
@@ -293,9 +294,9 @@ def main(args: list[str] | None = None) -> int:
     def spin(node: PlantNode) -> int:
         executor, node.executor_kind = make_executor(node, choice[0])
         try:
-            # bounded waits (the EventsExecutor's spin() busy-waits in rclpy 7.1.6)
-            while not node.finished and not node.finalized and node.context.ok():  # (SIGINT shuts the context)
-                executor.spin_once(timeout_sec=0.1)
+            # bounded waits (the EventsExecutor's spin() busy-waits in rclpy 7.1.6); SIGINT shuts the context
+            spin_in_bounded_waits(executor, node.executor_kind, Kick(), period=0.1, context=node.context,
+                                  until=lambda: node.finished or node.finalized)
             if node.configured:  # (after the shutdown transition nothing is left to flush)
                 node.flush()
             return node.exit_code

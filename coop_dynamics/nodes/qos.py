@@ -1,4 +1,5 @@
-"""The QoS of the team's topics (plant_node, id_node): reliable streams and their writers' histories."""
+"""The QoS of the team's topics (plant_node, id_node, the latched reference and robot description, the
+benchmarks' helpers): reliable streams and their writers' histories."""
 from __future__ import annotations
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy

@@ -54,6 +54,7 @@ from coop_dynamics.io.recorder_topics import ARM_TOPICS, SYSTEM_TOPICS, in_names
 from coop_dynamics.nodes.bag_recorder import drain, record_to_bag
 from coop_dynamics.nodes._startup import init_ros, warn_unmatched_params_files, set_up_or_destroy
 from coop_dynamics.nodes.descriptors import declare_entry
+from coop_dynamics.nodes.rclpy_compat import Kick, spin_in_bounded_waits
 
 NODE_NAME = "recorder_node"
 
@@ -173,8 +174,7 @@ def main(args: list[str] | None = None) -> int:
         warn_unmatched_params_files(node, args)
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        while not signals.stop and rclpy.ok():
-            executor.spin_once(timeout_sec=0.1)
+        spin_in_bounded_waits(executor, "single", Kick(), period=0.1, until=lambda: signals.stop)
         drain(executor, node.recorder.counts)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass

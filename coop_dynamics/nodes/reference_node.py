@@ -63,7 +63,7 @@ from coop_dynamics.model.system import System
 from coop_dynamics.nodes._startup import run_node, set_up_or_destroy
 from coop_dynamics.nodes.descriptors import descriptor
 from coop_dynamics.nodes.qos import reliable_qos
-from coop_dynamics.nodes.rclpy_compat import shutdown_executor
+from coop_dynamics.nodes.rclpy_compat import Kick, shutdown_executor, spin_in_bounded_waits
 from coop_dynamics.nodes.robot_description import load_system_for
 from msg_adapters import ObjectReference, reference_msg
 
@@ -190,7 +190,7 @@ def main(args: list[str] | None = None) -> int:
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         try:
-            executor.spin()
+            spin_in_bounded_waits(executor, "single", Kick())
         finally:
             shutdown_executor(executor)
         return 0

@@ -19,17 +19,16 @@ from typing import Any
 
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import String
 
 from coop_dynamics.errors import ConfigError, RobotDescriptionRequired
 from coop_dynamics.model.config import load_system
 from coop_dynamics.model.system import System
+from coop_dynamics.nodes.qos import reliable_qos
 
 TOPIC = 'robot_description'
 #: robot_state_publisher's: reliable, transient local, keep last 1
-QOS = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
-                 durability=DurabilityPolicy.TRANSIENT_LOCAL)
+QOS = reliable_qos(1, latched=True)
 #: wall s between "still waiting" lines
 REMIND_PERIOD = 10.0
 
