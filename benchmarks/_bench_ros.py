@@ -289,6 +289,8 @@ def batched_subscription(node: Any, msg_type: Any, topic: str, callback: Callabl
     ``(msg, info)``: rclpy's message info dict (``received_timestamp``, ``source_timestamp``:
     ns on the system clock, set by the middleware on reception / by the publisher).
     """
+    from coop_dynamics.nodes.rclpy_compat import take_queued_with_info
+
     holder: list[Any] = []
 
     def cb(msg: Any, info: Any) -> None:
@@ -301,11 +303,10 @@ def batched_subscription(node: Any, msg_type: Any, topic: str, callback: Callabl
             return
         for _ in range(batch - 1):
             try:
-                with sub.handle:
-                    taken = sub.handle.take_message(sub.msg_type, sub.raw)
-            except Exception:
+                ok, taken = take_queued_with_info(sub)  # the package's queue drain
+            except Exception:  # noqa: BLE001 - destroyed meanwhile
                 return
-            if taken is None:
+            if not ok or taken is None:
                 return
             if with_info:
                 callback(taken[0], taken[1])

@@ -14,6 +14,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 
 from coop_dynamics.io.bag_writer import BagWriter, final_counts
 from coop_dynamics.io.recorder_topics import UnknownMessageTypeError, is_hidden, message_class
+from coop_dynamics.nodes.rclpy_compat import take_queued_with_info
 
 
 class BagRecorder:
@@ -156,11 +157,10 @@ class BagRecorder:
                 return
             for _ in range(batch - 1):
                 try:
-                    with sub.handle:
-                        taken = sub.handle.take_message(sub.msg_type, True)
-                except Exception:  # destroyed meanwhile, or an rclpy without this handle API
+                    ok, taken = take_queued_with_info(sub)
+                except Exception:  # noqa: BLE001 - destroyed meanwhile
                     return
-                if taken is None:
+                if not ok or taken is None:  # (an rclpy without this handle API: one message per wake-up)
                     return
                 record(taken[0], taken[1], sim_time)
 

@@ -154,12 +154,11 @@ def defer_responses(service: Any, start: Callable[[Any, Callable[[Any], None]], 
     service.send_response = send_response
 
 
-def take_queued(subscription: Any) -> tuple[bool, Any]:
-    """One message from ``subscription``'s queue without the executor: ``(True, msg or None)``.
-
-    ``(False, reason)`` when this rclpy's subscriptions cannot be read that way (then the caller
-    goes back to one message per callback); raises InvalidHandle when the subscription is destroyed.
-    """
+def take_queued_with_info(subscription: Any) -> tuple[bool, Any]:
+    """One message from ``subscription``'s queue without the executor, with its message info (the middleware's
+    stamps): ``(True, (msg, info) or None)``; ``(False, reason)`` when this rclpy's subscriptions cannot be read
+    that way; raises InvalidHandle when the subscription is destroyed. The one queue drain of the package (id_node's
+    pairing, the bag recorder's batches, the benchmarks' receivers)."""
     try:
         with subscription.handle:
             taken = subscription.handle.take_message(subscription.msg_type, subscription.raw)
@@ -167,7 +166,17 @@ def take_queued(subscription: Any) -> tuple[bool, Any]:
         raise
     except (AttributeError, TypeError) as exc:
         return False, repr(exc)
-    return True, None if taken is None else taken[0]
+    return True, taken
+
+
+def take_queued(subscription: Any) -> tuple[bool, Any]:
+    """One message from ``subscription``'s queue without the executor: ``(True, msg or None)``.
+
+    ``(False, reason)`` when this rclpy's subscriptions cannot be read that way (then the caller
+    goes back to one message per callback); raises InvalidHandle when the subscription is destroyed.
+    """
+    ok, taken = take_queued_with_info(subscription)
+    return (True, None if taken is None else taken[0]) if ok else (False, taken)
 
 
 def quiet_at_shutdown(node: Any, callback: Callable[..., Any]) -> Callable[..., Any]:
