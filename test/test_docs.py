@@ -13,8 +13,8 @@ PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md")), ROOT / "benc
 TEXT = {p: p.read_text() for p in PAGES}
 SNIPPETS = [(p, code) for p in PAGES for code in re.findall(r"```python\n(.*?)```", TEXT[p], re.S)]
 #: the repository's top-level entries a path in the docs may start with (install/, build/: made by set-up)
-TOP = ("coop_dynamics/", "msg_adapters/", "config/", "test/", "benchmarks/", "scripts/", "docs/", "launch/", "bags/",
-       "requirements/", "coop_dynamics_interfaces/", ".ci/", "resource/")
+TOP = ("coop_dynamics/", "msg_adapters/", "config/", "test/", "testing/", "benchmarks/", "scripts/", "docs/", "launch/",
+       "bags/", "requirements/", "coop_dynamics_interfaces/", ".ci/", "resource/")
 
 
 def _name(p: Path) -> str:
