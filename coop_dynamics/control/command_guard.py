@@ -22,7 +22,7 @@ from typing import Sequence
 
 import numpy as np
 
-from coop_dynamics.load.envelope import torque_envelope
+from coop_dynamics.load.envelope import envelope_slopes, torque_envelope
 from coop_dynamics.model.system import System
 
 #: verdicts of :meth:`CommandGuard.check`
@@ -35,7 +35,7 @@ class CommandGuard:
     def __init__(self, system: System, max_torque_ratio: float = 2.0) -> None:
         self.system = system
         stall = system.stall_torques
-        self._envelope = (stall.tolist(), (stall / system.no_load_speeds).tolist())
+        self._envelope = (stall.tolist(), envelope_slopes(system).tolist())  # eq. 36 on Python floats
         self.no_saturation = np.zeros(system.dof, dtype=bool)
         self.configure(max_torque_ratio)
 

@@ -9,10 +9,16 @@ import numpy as np
 from coop_dynamics.model.system import System
 
 
+def envelope_slopes(system: System) -> np.ndarray:
+    """``tau_s / w_s`` of every motor ``(N,)``, N m s/rad: how much torque each rad/s of its joint costs (eq. 36's
+    slope; the command guard's float check, the timing's envelope on a path and a shorted motor's brake use it)."""
+    return system.stall_torques / system.no_load_speeds
+
+
 def torque_envelope(system: System, dq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(tau_min, tau_max) of every motor at joint rates ``dq`` ``(..., N)`` (eq. 36), N m."""
     ts = system.stall_torques
-    slope = ts / system.no_load_speeds
+    slope = envelope_slopes(system)
     dq = np.asarray(dq, dtype=float)
     return -ts - slope * dq, ts - slope * dq
 

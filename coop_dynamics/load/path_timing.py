@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from coop_dynamics.dynamics.simulation import Trajectory
+from coop_dynamics.load.envelope import envelope_slopes
 from coop_dynamics.load.joint_path import JointPath
 from coop_dynamics.load.reachability import Envelope, exact_slack, points
 from coop_dynamics.model.system import System
@@ -108,7 +109,7 @@ def envelope_on_path(system: System, a, b, c, dq_ds: np.ndarray, speed_term: boo
     if not speed_term:
         return Envelope(a, b, c, limit, np.zeros_like(a), np.full(len(a), np.inf))
     ws = system.no_load_speeds
-    kappa = (system.stall_torques / ws)[None, :] * dq_ds
+    kappa = envelope_slopes(system)[None, :] * dq_ds
     with np.errstate(divide="ignore"):
         top = np.abs(dq_ds) if dq_bound is None else dq_bound
         x_max = np.min(np.where(top > 0, (ws[None, :] / top) ** 2, np.inf), 1)

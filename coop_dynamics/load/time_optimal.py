@@ -33,6 +33,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from coop_dynamics.dynamics.simulation import Trajectory
+from coop_dynamics.load.envelope import envelope_slopes
 from coop_dynamics.load.joint_path import JointPath
 from coop_dynamics.load.path_timing import (MARGIN, REPAIR_ROUNDS, TimeOptimalResult, envelope_on_path, rate_bound,
                                             sample_timing, segments, timed_trajectory, torque_coefficients)
@@ -215,7 +216,7 @@ def _output_excess(system: System, path: JointPath, samples, method, weights, sp
     ts = system.stall_torques * (1.0 - MARGIN)
     if not speed_term:
         return np.abs(tau) - ts, np.zeros(len(tau)), traj
-    slope = system.stall_torques / system.no_load_speeds
+    slope = envelope_slopes(system)
     over = np.maximum(tau - (ts - slope * traj.dq), (-ts - slope * traj.dq) - tau)
     return over, np.max(np.abs(traj.dq) / system.no_load_speeds, axis=1), traj
 
