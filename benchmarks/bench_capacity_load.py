@@ -156,15 +156,13 @@ class PipedProc(br.Proc):
 
 # ------------------------------------------------------------------------------ driver
 def make_driver(node, executor, system, q, dqs):
-    """bench_nodes.Driver for the one target id_node, also keeping every command's reception stamp."""
-    import bench_nodes as bn
-    bn.TARGETS = ("id_node",)
-    bn.ARMS = tuple(arm.name for arm in system.arms)
+    """bench_nodes' Driver for the one target id_node, also keeping every command's reception stamp."""
+    from _bench_nodes_driver import Driver as NodesDriver
 
-    class Driver(bn.Driver):
+    class Driver(NodesDriver):
         def _cb(self, target: str, i: int):
             if not hasattr(self, "stamps"):
-                self.stamps = [[] for _ in bn.ARMS]
+                self.stamps = [[] for _ in system.arms]
             stamps, count = self.stamps[i], self.count[target]
 
             def cb(msg, info) -> None:
@@ -174,7 +172,7 @@ def make_driver(node, executor, system, q, dqs):
                     self.nonfinite += 1
             return cb
 
-    return Driver(node, executor, system, q, dqs)
+    return Driver(node, executor, system, q, dqs, ("id_node",), {"id_node": ""})
 
 
 def id_cpu(pid: int) -> float:
@@ -323,7 +321,7 @@ def main(argv: list[str] | None = None) -> int:
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from trajectory_msgs.msg import MultiDOFJointTrajectory
-    import bench_nodes as bn
+    from _bench_nodes_driver import wait_reference_accepted
     global MAX_PENDING_CAPACITY
     try:
         from coop_dynamics.nodes.id_node_tasks import MAX_PENDING_CAPACITY
@@ -353,11 +351,11 @@ def main(argv: list[str] | None = None) -> int:
         drv = make_driver(node, executor, system, q, dqs)
         br.wait_matched(executor, [*drv.pubs["id_node"], ref_pub], drv.subs["id_node"], timeout=60.0,
                         procs=[id_proc], what="id_node")
-        ref = bn.wait_reference_accepted(node, executor, id_proc, 120.0)
+        ref = wait_reference_accepted(node, executor, id_proc, 120.0)
         print(f"reference accepted ({ref.get('points')} points, IK {ref.get('ik_seconds')} s)", flush=True)
         querier = PipedProc("querier", [sys.executable, str(Path(__file__).resolve()), "querier",
                                         "--clients", clients], log_dir)
-        procs.procs.append(querier)
+        procs.processes.append(querier)
         ready = br.wait_ready(querier, 90.0)
         if not ready.get("ready"):
             raise br.BenchError(f"the querier's clients did not match {SERVICE}: {querier.describe()}")
