@@ -46,7 +46,7 @@ UNDECLARED = {
 #: test support outside the package is testing/ (scanned with the tests)
 TEST_ONLY_MODULES: tuple[str, ...] = ()
 #: local modules of test/ and benchmarks/ (imported by name from their folders)
-LOCAL = re.compile(r'^(test_\w+|launch_utils|core_fixtures|msg_fixtures|bag_fixtures|fakes|oracles|toppra_oracle|lean_pinocchio|_bench_\w+|testing|'
+LOCAL = re.compile(r'^(test_\w+|launch_utils|core_fixtures|msg_fixtures|bag_fixtures|kernel_fixtures|fakes|oracles|toppra_oracle|lean_pinocchio|_bench_\w+|testing|'
                    r'bench_\w+|conftest)$')
 
 
