@@ -146,6 +146,14 @@ def test_msg_adapters_do_not_import_the_package():
         assert not [m for m in GRAPH[module] if m.startswith("coop_dynamics")], module
 
 
+def test_the_package_imports_no_test_support():
+    """Test support lives outside the package (testing/: the process harness, domain ids; test/): nothing installed
+    imports it."""
+    support = ("testing", "launch_utils", "core_fixtures", "fakes", "oracles", "conftest")
+    found = {m: sorted(i for i in _imports(m, MODULES[m]) if i.split(".")[0] in support) for m in MODULES}
+    assert not {m: names for m, names in found.items() if names}
+
+
 @pytest.mark.parametrize("module", sorted(MODULES))
 def test_modules_hold_one_idea(module):
     lines = len(MODULES[module].read_text().splitlines())
