@@ -1,5 +1,5 @@
 """Parameter descriptors of the nodes, built from their ROS-free parameter tables, and the one helper that
-declares a table entry (:func:`declare_entry`: plant_node's and recorder_node's tables).
+declares a table entry (:func:`declare_entry`: plant_node's, recorder_node's and reference_node's tables).
 
 A table entry's :class:`~coop_dynamics.model.ranges.Range` becomes the descriptor's
 ``FloatingPointRange`` (or ``IntegerRange``), so rcl itself refuses an out-of-range value of
@@ -46,16 +46,20 @@ def range_of(d: ParameterDescriptor) -> Range | None:
 
 
 def declare_entry(node: Any, name: str, default: Any, description: str, *, range: Range | None = None,  # noqa: A002
-                  error: Callable[[str], Exception] = ValueError, any_number: bool = False) -> Any:
-    """Declare one read-only parameter of a table and return its value; every problem is one ``error`` naming it.
+                  error: Callable[[str], Exception] = ValueError, any_number: bool = False, read_only: bool = True,
+                  dynamic_typing: bool | None = None, check_range: bool = True) -> Any:
+    """Declare one parameter of a table and return its value; every problem is one ``error`` naming it.
 
     ``any_number``: a number parameter takes ints and floats alike (``1`` or ``1.0``: dynamic typing, then the
-    value must be a number, and a whole one if the default is an int). A value outside ``range`` is refused.
+    value must be a number, and a whole one if the default is an int). ``dynamic_typing`` (default: as
+    ``any_number`` says) may be set for any parameter whose values the caller checks itself. With ``check_range``
+    a value outside ``range`` is refused here too (rcl range-checks only values of the declared type).
     """
     number = any_number and isinstance(default, (int, float)) and not isinstance(default, bool)
     try:
         value = node.declare_parameter(name, default, descriptor(
-            description, read_only=True, dynamic_typing=number, range=range)).value
+            description, read_only=read_only, dynamic_typing=number if dynamic_typing is None else dynamic_typing,
+            range=range)).value
     except Exception as exc:  # rclpy's InvalidParameterTypeException and friends
         raise error(f"parameter {name}: {exc}") from None
     if number:
@@ -63,7 +67,7 @@ def declare_entry(node: Any, name: str, default: Any, description: str, *, range
             raise error(f"parameter {name}: expected a number, got {value!r}")
         if isinstance(default, int) and not float(value).is_integer():
             raise error(f"parameter {name}: expected a whole number, got {value!r}")
-    if range is not None and value is not None and not range.contains(value):
+    if check_range and range is not None and value is not None and not range.contains(value):
         raise error(f"parameter {name}: {value!r} is out of range ({range.text()})")
     return value
 

@@ -61,7 +61,7 @@ from coop_dynamics.model.config import default_config_path
 from coop_dynamics.model.rotations import matrix_to_quaternion
 from coop_dynamics.model.system import System
 from coop_dynamics.nodes._startup import run_node, set_up_or_destroy
-from coop_dynamics.nodes.descriptors import descriptor
+from coop_dynamics.nodes.descriptors import declare_entry
 from coop_dynamics.nodes.qos import reliable_qos
 from coop_dynamics.nodes.rclpy_compat import Kick, shutdown_executor, spin_in_bounded_waits
 from coop_dynamics.nodes.robot_description import load_system_for
@@ -117,12 +117,9 @@ class ReferenceNode(Node):
     def _setup(self) -> None:
         for name, default in DEFAULTS.items():
             # dynamic typing: 1 and 1.0 (or [0, 0, 0.1]) are both accepted; build_reference checks values
-            try:
-                self.declare_parameter(name, default, descriptor(
-                    DESCRIPTIONS[name], read_only=name in READ_ONLY,
-                    dynamic_typing=name not in READ_ONLY + ("fastest_method",), range=RANGES.get(name)))
-            except Exception as exc:  # rclpy's InvalidParameterTypeException and friends
-                raise ReferenceParameterError(f"parameter {name}: {exc}") from None
+            declare_entry(self, name, default, DESCRIPTIONS[name], range=RANGES.get(name), error=ReferenceParameterError,
+                          read_only=name in READ_ONLY, dynamic_typing=name not in READ_ONLY + ("fastest_method",),
+                          check_range=False)
         values = self._values()  # the system may take its URDF from robot_description: wait for it
         self.built = build_reference(values, load_system_for(self, str(values["config"] or default_config_path())))
         self._reference = object_reference(self.built.path, self.built.start_time)
