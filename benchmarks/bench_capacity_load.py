@@ -144,44 +144,25 @@ def _querier_main(argv: list[str]) -> int:
 
 
 class PipedProc(br.Proc):
-    """A :class:`_bench_ros.Proc` whose stdin is a pipe (the querier takes one burst per line)."""
+    """A :class:`_bench_ros.Proc` whose stdin is a pipe (the querier takes one burst per line; ``stop`` closes it)."""
 
     def __init__(self, name: str, cmd: list, log_dir: Path) -> None:
-        self.name = name
-        self.cmd = [str(c) for c in cmd]
-        self.out_path = log_dir / f"{name}.out"
-        self.err_path = log_dir / f"{name}.err"
-        env = dict(os.environ)
-        env.pop("_ROS_WHEELS_BOOTSTRAP_COMPLETE", None)
-        with open(self.out_path, "wb") as out, open(self.err_path, "wb") as err:
-            self.popen = subprocess.Popen(self.cmd, stdin=subprocess.PIPE, stdout=out, stderr=err, env=env,
-                                          start_new_session=True, cwd=str(br.ROOT), text=True)
-        self.killed = False
-        self.rc = None
+        super().__init__(name, cmd, log_dir, stdin=subprocess.PIPE)
 
     def send(self, obj: dict) -> None:
         self.popen.stdin.write(json.dumps(obj) + "\n")
         self.popen.stdin.flush()
 
-    def stop(self, timeout: float = 10.0):
-        try:
-            self.popen.stdin.close()
-        except OSError:
-            pass
-        return super().stop(timeout)
-
 
 # ------------------------------------------------------------------------------ driver
 def make_driver(node, executor, system, q, dqs):
-    """bench_nodes.Driver for the one target id_node, also keeping every command's reception stamp."""
-    import bench_nodes as bn
-    bn.TARGETS = ("id_node",)
-    bn.ARMS = tuple(arm.name for arm in system.arms)
+    """bench_nodes' Driver for the one target id_node, also keeping every command's reception stamp."""
+    from _bench_nodes_driver import Driver as NodesDriver
 
-    class Driver(bn.Driver):
+    class Driver(NodesDriver):
         def _cb(self, target: str, i: int):
             if not hasattr(self, "stamps"):
-                self.stamps = [[] for _ in bn.ARMS]
+                self.stamps = [[] for _ in system.arms]
             stamps, count = self.stamps[i], self.count[target]
 
             def cb(msg, info) -> None:
@@ -191,7 +172,7 @@ def make_driver(node, executor, system, q, dqs):
                     self.nonfinite += 1
             return cb
 
-    return Driver(node, executor, system, q, dqs)
+    return Driver(node, executor, system, q, dqs, ("id_node",), {"id_node": ""})
 
 
 def id_cpu(pid: int) -> float:
@@ -219,12 +200,12 @@ def drive_block(drv, rate: float, seconds: float, querier: PipedProc | None, bur
         querier.send(burst)
     behind_max = 0.0
     j = 0
-    out_size = querier.out_path.stat().st_size if burst is not None else 0
+    out_size = querier.stdout_path.stat().st_size if burst is not None else 0
     while True:
         if j >= n:  # a loaded block goes on until the querier has reported (the whole burst inside it)
             if burst is None or j - n > rate * max_extra:
                 break
-            if j % 50 == 0 and querier.out_path.stat().st_size > out_size \
+            if j % 50 == 0 and querier.stdout_path.stat().st_size > out_size \
                     and len([x for x in br.read_json_lines(querier.stdout()) if "burst" in x]) > n_reports:
                 break
         t_due = t_start + j * period
@@ -340,7 +321,7 @@ def main(argv: list[str] | None = None) -> int:
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from trajectory_msgs.msg import MultiDOFJointTrajectory
-    import bench_nodes as bn
+    from _bench_nodes_driver import wait_reference_accepted
     global MAX_PENDING_CAPACITY
     try:
         from coop_dynamics.nodes.id_node_tasks import MAX_PENDING_CAPACITY
@@ -370,11 +351,11 @@ def main(argv: list[str] | None = None) -> int:
         drv = make_driver(node, executor, system, q, dqs)
         br.wait_matched(executor, [*drv.pubs["id_node"], ref_pub], drv.subs["id_node"], timeout=60.0,
                         procs=[id_proc], what="id_node")
-        ref = bn.wait_reference_accepted(node, executor, id_proc, 120.0)
+        ref = wait_reference_accepted(node, executor, id_proc, 120.0)
         print(f"reference accepted ({ref.get('points')} points, IK {ref.get('ik_seconds')} s)", flush=True)
         querier = PipedProc("querier", [sys.executable, str(Path(__file__).resolve()), "querier",
                                         "--clients", clients], log_dir)
-        procs.procs.append(querier)
+        procs.processes.append(querier)
         ready = br.wait_ready(querier, 90.0)
         if not ready.get("ready"):
             raise br.BenchError(f"the querier's clients did not match {SERVICE}: {querier.describe()}")

@@ -21,7 +21,7 @@ What it does, all in one run (absolute times on a shared 2-core machine are nois
 the ratios, which are measured side by side):
 
 1. Starts the INSTALLED ``id_node`` (paper config) and the other targets of ``--targets``: bare
-   echo nodes (``_bench_ros.py echo``, prefix /<target>): ``echo_st`` on rclpy's
+   echo nodes (``_bench_helpers.py echo``, prefix /<target>): ``echo_st`` on rclpy's
    SingleThreadedExecutor (the baseline of the ratios), ``echo_ev`` on
    rclpy.experimental.EventsExecutor (what id_node spins), optionally ``echo_mt`` on
    MultiThreadedExecutor(num_threads=2); optionally ``id_st``, a second installed id_node with
@@ -55,8 +55,6 @@ open-loop run. The load average (``os.getloadavg``) is recorded at start and end
 from __future__ import annotations
 
 import argparse
-import math
-import re
 import sys
 import time
 from pathlib import Path
@@ -66,6 +64,9 @@ sys.path.insert(0, str(HERE))
 sys.path.insert(0, str(HERE.parent))
 
 import _bench_ros as br  # noqa: E402
+from _bench_nodes_driver import ControlDiagnostics, Driver, wait_reference_accepted  # noqa: E402
+from _bench_nodes_plant import plant_free, plant_lockstep  # noqa: E402
+from _bench_nodes_report import report  # noqa: E402
 
 #: every target this benchmark knows; ``--targets`` picks some (default DEFAULT_TARGETS)
 ALL_TARGETS = ("id_node", "id_st", "id_base", "echo_st", "echo_ev", "echo_mt")
@@ -176,207 +177,6 @@ def target_command(target: str, id_exe: Path, config: Path, log_dir: Path, base_
     return echo_command(target, config), None
 
 
-class Driver:
-    """This process's node: joint-state publishers and effort subscriptions for every target."""
-
-    def __init__(self, node, executor, system, q, dqs) -> None:
-        from sensor_msgs.msg import JointState
-        from std_msgs.msg import Float64MultiArray
-        self.node, self.executor = node, executor
-        r = len(ARMS)
-        self.pubs = {t: [node.create_publisher(JointState, f"{PREFIX[t]}/{a}/joint_states", br.qos(100))
-                         for a in ARMS] for t in TARGETS}
-        self.count = {t: [0] * r for t in TARGETS}
-        self.t_recv = {t: [0.0] * r for t in TARGETS}
-        self.t_recv_ns = {t: [0] * r for t in TARGETS}  # middleware reception stamps, system clock
-        self.nonfinite = 0
-        self.subs = {t: [br.batched_subscription(node, Float64MultiArray, f"{PREFIX[t]}/{a}/effort_commands",
-                                                 self._cb(t, i), br.qos(1000), with_info=True)
-                         for i, a in enumerate(ARMS)]
-                     for t in TARGETS}
-        slices = system.arm_slices
-        names = [list(arm.joint_names) for arm in system.arms]
-        qs = [q[sl].tolist() for sl in slices]
-        self.msgs = []  # per velocity sample: one JointState per arm (its joints), positions fixed
-        for dq in dqs:
-            self.msgs.append([JointState(name=names[k], position=qs[k], velocity=dq[slices[k]].tolist())
-                              for k in range(len(names))])
-        self.k = 0  # sets sent in total (the stamp is k ms)
-        self.pids: dict[str, int] = {}  # target -> pid, for CPU time per set
-
-    def _cpu(self, target: str) -> tuple[float, float]:
-        import os
-        return br.cpu_seconds(self.pids.get(target, -1)), br.cpu_seconds(os.getpid())
-
-    def _cb(self, target: str, i: int):
-        count, t_recv, t_recv_ns = self.count[target], self.t_recv[target], self.t_recv_ns[target]
-        perf = time.perf_counter
-
-        def cb(msg, info) -> None:
-            t_recv[i] = perf()
-            t_recv_ns[i] = info.get("received_timestamp") or time.time_ns()
-            count[i] += 1
-            if not all(math.isfinite(x) for x in msg.data):
-                self.nonfinite += 1
-        return cb
-
-    def _next_pair(self):
-        pair = self.msgs[self.k % len(self.msgs)]
-        sec, nsec = divmod(self.k * 1_000_000, 1_000_000_000)
-        for m in pair:
-            m.header.stamp.sec, m.header.stamp.nanosec = sec, nsec
-        self.k += 1
-        return pair
-
-    # ---------------------------------------------------------------- ping-pong
-    def pingpong(self, target: str, seconds: float, period: float = 1e-3, timeout: float = 1.0):
-        pubs, count, t_recv = self.pubs[target], self.count[target], self.t_recv[target]
-        t_recv_ns = self.t_recv_ns[target]
-        spin = self.executor.spin_once
-        perf = time.perf_counter
-        lat, lat_cb, lost = [], [], 0
-        cpu0 = self._cpu(target)
-        t_end = perf() + seconds
-        t_next = perf()
-        r = len(pubs)
-        first, last = pubs[:-1], pubs[-1]
-        while perf() < t_end:
-            now = perf()
-            if now < t_next:
-                time.sleep(t_next - now)
-            msgs = self._next_pair()
-            c = list(count)
-            for pub, m in zip(first, msgs):
-                pub.publish(m)
-            t0 = perf()
-            t0_ns = time.time_ns()
-            last.publish(msgs[-1])
-            t_next = t0 + period
-            deadline = t0 + timeout
-            while any(count[i] == c[i] for i in range(r)) and perf() < deadline:
-                spin(timeout_sec=max(deadline - perf(), 0.0))
-            if all(count[i] > c[i] for i in range(r)):
-                lat.append(1e-9 * (max(t_recv_ns) - t0_ns))
-                lat_cb.append(max(t_recv) - t0)
-            else:
-                lost += 1
-                drain_end = perf() + 0.05  # a late answer must not count for the next ping
-                while perf() < drain_end:
-                    spin(timeout_sec=0.01)
-        cpu1 = self._cpu(target)
-        return lat, lost, cpu1[0] - cpu0[0], cpu1[1] - cpu0[1], lat_cb
-
-    # ---------------------------------------------------------------- open loop
-    def openloop(self, target: str, rate: float, seconds: float, grace: float = 0.3):
-        pubs, count, t_recv = self.pubs[target], self.count[target], self.t_recv[target]
-        spin = self.executor.spin_once
-        perf = time.perf_counter
-        c0 = list(count)
-        cpu0 = self._cpu(target)
-        period = 1.0 / rate
-        n = int(round(rate * seconds))
-        t_start = perf()
-        behind_max = 0.0
-        for j in range(n):
-            t_due = t_start + j * period
-            while True:
-                now = perf()
-                if now >= t_due:
-                    break
-                spin(timeout_sec=t_due - now)
-            behind_max = max(behind_max, now - t_due)
-            for pub, m in zip(pubs, self._next_pair()):
-                pub.publish(m)
-        t_sent = perf()
-        grace_end = t_sent + grace
-        answers = lambda: min(x - x0 for x, x0 in zip(count, c0))  # noqa: E731
-        while perf() < grace_end and answers() < n:
-            spin(timeout_sec=0.01)
-        answered = answers()
-        cpu1 = self._cpu(target)
-        t_last = max(t_recv)
-        span = max(t_last - t_start, 1e-9) if answered else math.nan
-        return {"target": target, "distribution": DISTRIBUTION.get(target, ""), "rate_hz": rate, "sent": n,
-                "send_rate_hz": n / (t_sent - t_start),
-                "answered": answered, "fraction": answered / n, "answer_rate_hz": answered / span if answered else 0.0,
-                "driver_behind_max_ms": 1e3 * behind_max,
-                "target_cpu_pct": 100 * (cpu1[0] - cpu0[0]) / (t_sent - t_start + grace),
-                "target_cpu_ms_per_answer": 1e3 * (cpu1[0] - cpu0[0]) / answered if answered else math.nan,
-                "driver_cpu_pct": 100 * (cpu1[1] - cpu0[1]) / (t_sent - t_start + grace)}
-
-    def drain(self, seconds: float = 0.2) -> None:
-        end = time.perf_counter() + seconds
-        while time.perf_counter() < end:
-            self.executor.spin_once(timeout_sec=0.01)
-
-
-class ControlDiagnostics:
-    """The latest ``id_node: control`` status of every id target (its /diagnostics), with the
-    time it was received; :meth:`after` waits for one published after a given moment."""
-
-    KEYS = ("compute_us.p50", "compute_us.p99", "compute_us.max", "step_us.p50", "step_us.p99", "timing_window",
-            "commands", "distribution", "executor")
-
-    def __init__(self, node, executor, targets) -> None:
-        from diagnostic_msgs.msg import DiagnosticArray
-        self.node, self.executor = node, executor
-        self.latest: dict[str, tuple[float, dict]] = {}
-        self.subs = [node.create_subscription(DiagnosticArray, f"{PREFIX[t]}/diagnostics", self._cb(t), br.qos(50))
-                     for t in targets]
-
-    def _cb(self, target: str):
-        def cb(msg) -> None:
-            v = br.diagnostic_values(msg).get("id_node: control")
-            if v is not None:
-                self.latest[target] = (time.perf_counter(), v)
-        return cb
-
-    def after(self, target: str, t: float, timeout: float = 1.5) -> dict:
-        """The first control status of ``target`` received after ``t`` (perf_counter), as numbers
-        where they are numbers; {} if none came within ``timeout``."""
-        br.spin_until(self.executor, lambda: self.latest.get(target, (-math.inf,))[0] > t, timeout, step=0.01)
-        got = self.latest.get(target)
-        if got is None or got[0] <= t:
-            return {}
-        out: dict = {}
-        for k in self.KEYS:
-            if k in got[1]:
-                try:
-                    out[k] = float(got[1][k])
-                except ValueError:
-                    out[k] = got[1][k]
-        return out
-
-    def destroy(self) -> None:
-        for sub in self.subs:
-            self.node.destroy_subscription(sub)
-        self.subs = []
-
-
-def wait_reference_accepted(node, executor, proc, timeout: float, topic: str = "/diagnostics") -> dict:
-    """Wait for id_node's /diagnostics 'id_node: reference' status with accepted: trajectory."""
-    from diagnostic_msgs.msg import DiagnosticArray
-    seen: dict = {}
-
-    def cb(msg) -> None:
-        vals = br.diagnostic_values(msg)
-        if "id_node: reference" in vals:
-            seen.update(vals["id_node: reference"])
-
-    sub = node.create_subscription(DiagnosticArray, topic, cb, br.qos(50))
-    try:
-        def ok() -> bool:
-            if not proc.running():
-                raise br.BenchError(f"id_node exited: {proc.describe()}")
-            return seen.get("accepted") == "trajectory"
-        if not br.spin_until(executor, ok, timeout):
-            raise br.BenchError(f"id_node did not accept the reference trajectory within {timeout:g} s "
-                                f"(last reference status {seen}); {proc.describe()}")
-    finally:
-        node.destroy_subscription(sub)
-    return dict(seen)
-
-
 # -------------------------------------------------------------------------------- restarts
 def restart_rounds(node, executor, procs: br.Processes, id_exe: Path, config: Path, rounds: int,
                    rates: tuple[float, ...] = (100.0, 250.0), seconds: float = 3.0,
@@ -385,7 +185,7 @@ def restart_rounds(node, executor, procs: br.Processes, id_exe: Path, config: Pa
     rates: shows whether a slow run is the node's code or its executor's state."""
     from trajectory_msgs.msg import MultiDOFJointTrajectory
     system, q, dqs = br.system_inputs(config)
-    drv = Driver(node, executor, system, q, dqs)
+    drv = Driver(node, executor, system, q, dqs, TARGETS, PREFIX, DISTRIBUTION)
     ref_pub = node.create_publisher(MultiDOFJointTrajectory, "/object/reference", br.qos(1, latched=True))
     ref_pub.publish(br.reference_message(system))
     rows = []
@@ -408,7 +208,7 @@ def restart_rounds(node, executor, procs: br.Processes, id_exe: Path, config: Pa
                         drv.drain(0.2)
                 finally:
                     proc.stop()
-                    procs.procs.remove(proc)
+                    procs.processes.remove(proc)
             print(f"restart round {rnd + 1}/{rounds} done", flush=True)
     finally:
         for x in (*[p for t in TARGETS for p in drv.pubs[t]], ref_pub):
@@ -419,172 +219,6 @@ def restart_rounds(node, executor, procs: br.Processes, id_exe: Path, config: Pa
 
 
 # -------------------------------------------------------------------------------- plant
-def parse_log_times(text: str, node: str = "plant_node") -> list[tuple[float, str]]:
-    return [(float(m.group(1)), m.group(2)) for m in re.finditer(
-        rf"\[(\d+\.\d+)\] \[{node}\]: (.*)", text)]
-
-
-def _diag_step_ms(windows: list[dict], first_is_whole: bool) -> tuple[float, int]:
-    """(mean of plant_node's ``step_time_mean_ms`` over its diagnostics windows, weighted by the
-    steps of each window; steps covered). ``steps`` is cumulative, so a window's size is known
-    once the previous window was seen; the first window seen counts (as all steps up to it)
-    only with ``first_is_whole`` (no earlier window can have been missed)."""
-    total_ms, total_steps, prev = 0.0, 0, None
-    for v in windows:
-        try:
-            steps, mean_ms = int(float(v.get("steps", 0))), float(v.get("step_time_mean_ms", 0.0))
-        except ValueError:
-            continue
-        if prev is None and not first_is_whole:
-            prev = steps
-            continue
-        n = steps - (prev or 0)
-        prev = max(prev or 0, steps)
-        if n > 0 and mean_ms > 0:
-            total_ms += n * mean_ms
-            total_steps += n
-    return (total_ms / total_steps if total_steps else math.nan), total_steps
-
-
-#: joint-space PD of the lockstep controller around the start pose, on top of the config's
-#: constant_torques: N m/rad, N m s/rad (keeps both configs at rest for 5 s without a single
-#: loop-closure projection; the open-loop equilibrium of two Pandas is unstable)
-HOLD_KP, HOLD_KD = 100.0, 2.0
-
-
-def plant_lockstep(node, executor, procs: br.Processes, exe: Path, config: Path, system, sim: float, dt: float,
-                   bare: str | None = None) -> dict:
-    """plant_node in lockstep answered by a controller in this process: per arm
-    ``constant_torques - HOLD_KP (q - q0) - HOLD_KD dq`` from that state's JointState (q0 = the
-    config's initial positions), which holds the team at rest, so the plant steps what a real
-    run at rest steps (constant torques alone: the Pandas fall after ~1.5 s and every step then
-    projects onto the loop closure, ~10 ms); with ``bare`` (an executor name) the same
-    controller and protocol against ``_bench_ros.py stepper`` (no physics, the config's arms
-    and joint names) instead."""
-    from sensor_msgs.msg import JointState
-    from std_msgs.msg import Float64MultiArray
-    from diagnostic_msgs.msg import DiagnosticArray
-    final_ns = int(round(sim * 1e9))
-    r = len(ARMS)
-    stamps: list = [None] * r
-    latest: list = [None] * r
-    answered: set[int] = set()
-    st = {"first": None, "last": None, "answers": 0, "final_seen": False, "ready": False}
-    diag: dict = {}
-    pubs = [node.create_publisher(Float64MultiArray, f"/{a}/effort_commands", br.qos(10)) for a in ARMS]
-    hold = [system.constant_torques[sl].tolist() for sl in system.arm_slices]
-    q0 = [system.initial_positions[sl].tolist() for sl in system.arm_slices]
-    out = [Float64MultiArray() for _ in ARMS]
-    kp, kd = HOLD_KP, HOLD_KD
-
-    def command() -> None:
-        for k in range(r):
-            js = latest[k]
-            out[k].data = [h - kp * (x - x0) - kd * v for h, x, x0, v in zip(hold[k], js.position, q0[k], js.velocity)]
-            pubs[k].publish(out[k])
-
-    def cb(i: int):
-        def f(msg) -> None:
-            t = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-            now = time.perf_counter()
-            stamps[i] = t
-            latest[i] = msg
-            # answer only once our command publishers are matched (a lost answer to state 0
-            # would be harmless, since the plant republishes it, but must not be marked done)
-            if st["ready"] and all(x == t for x in stamps) and t not in answered:
-                if st["first"] is None:
-                    st["first"] = now
-                answered.add(t)
-                st["last"] = now
-                if t >= final_ns:
-                    st["final_seen"] = True
-                    return
-                command()
-                st["answers"] += 1
-        return f
-
-    def dcb(msg) -> None:
-        v = br.diagnostic_values(msg).get("plant_node: simulation")
-        if v:
-            diag.setdefault("all", []).append(v)
-
-    subs = [node.create_subscription(JointState, f"/{a}/joint_states", cb(i), br.qos(10)) for i, a in enumerate(ARMS)]
-    dsub = node.create_subscription(DiagnosticArray, "/diagnostics", dcb, br.qos(50))
-    if bare is not None:
-        proc = procs.start(f"stepper_{bare}", br.helper_cmd("stepper", "--steps", int(round(sim / dt)),
-                                                            "--dt-ns", int(round(dt * 1e9)), "--executor", bare,
-                                                            "--config", config))
-    else:
-        proc = procs.start("plant_lockstep", [exe, "--ros-args", "-p", f"config:={config}", "-p", "lockstep:=true",
-                                              "-p", f"dt:={dt}", "-p", f"duration:={sim}"])
-    try:
-        br.wait_matched(executor, pubs, subs, procs=[proc], what="plant_node lockstep")
-        st["ready"] = True
-        timeout = 30.0 + 200.0 * sim
-        if not br.spin_until(executor, lambda: st["final_seen"] or not proc.running(), timeout, step=0.05):
-            raise br.BenchError(f"plant_node lockstep did not reach t = {sim} s within {timeout:g} s "
-                                f"({st['answers']} steps answered); {proc.describe()}")
-        br.spin_until(executor, lambda: not proc.running(), 10.0, step=0.05)
-        rc = proc.wait_exit(5.0)
-    finally:
-        proc.stop()
-        for s in (*subs, dsub):
-            node.destroy_subscription(s)
-        for p in pubs:
-            node.destroy_publisher(p)
-    if st["first"] is None:
-        raise br.BenchError(f"{proc.name}: no state answered; {proc.describe()}")
-    wall = st["last"] - st["first"]
-    steps = st["answers"]
-    mode = ("lockstep + PD-hold controller" if bare is None
-            else f"bare stepper ({bare}), no physics, same protocol")
-    return {"mode": mode, "sim_s": steps * dt, "wall_s": wall,
-            "rtf": steps * dt / wall, "steps": steps, "wall_per_step_ms": 1e3 * wall / max(steps, 1),
-            "core_step_ms": _diag_step_ms(diag.get("all", []), True)[0], "exit_code": rc,
-            "diverged": "simulation stopped" in proc.stderr()}
-
-
-def plant_free(node, executor, procs: br.Processes, exe: Path, config: Path, sim: float, dt: float) -> dict:
-    """plant_node free-running as fast as it can (``rate_factor:=0``), no subscribers on its state
-    topics, no commands (zeros held); wall from its own log stamps; this process listens to
-    /diagnostics only (for ``step_time_mean_ms``)."""
-    from diagnostic_msgs.msg import DiagnosticArray
-    diag: list[dict] = []
-
-    def dcb(msg) -> None:
-        v = br.diagnostic_values(msg).get("plant_node: simulation")
-        if v:
-            diag.append(v)
-
-    dsub = node.create_subscription(DiagnosticArray, "/diagnostics", dcb, br.qos(50))
-    proc = procs.start("plant_free", [exe, "--ros-args", "-p", f"config:={config}", "-p", "lockstep:=false",
-                                      "-p", "rate_factor:=0.0", "-p", f"dt:={dt}", "-p", f"duration:={sim}"])
-    try:
-        timeout = 30.0 + 200.0 * sim
-        if not br.spin_until(executor, lambda: not proc.running(), timeout, step=0.05):
-            raise br.BenchError(f"plant_node free-running did not finish: {proc.describe()}")
-        br.spin_until(executor, lambda: False, 0.2, step=0.05)  # its last diagnostics
-        rc = proc.wait_exit(5.0)
-    finally:
-        proc.stop()
-        node.destroy_subscription(dsub)
-    lines = parse_log_times(proc.stderr())
-    start = next((t for t, text in lines if "free-running" in text), None)
-    end = next((t for t, text in lines if text.startswith("reached t =")), None)
-    m = next((re.search(r"after (\d+) steps", text) for t, text in lines if text.startswith("reached t =")), None)
-    if start is None or end is None:
-        raise br.BenchError(f"plant_node free-running: no start/finish log lines; {proc.describe()}")
-    steps = int(m.group(1)) if m else int(round(sim / dt))
-    wall = end - start
-    # the subscription matches while the plant already steps: its first window may be missed,
-    # unless the run was shorter than one diagnostics period (0.5 s: then only the final one)
-    core_ms, covered = _diag_step_ms(diag, first_is_whole=wall < 0.45)
-    return {"mode": "free-running, rate_factor 0, no subscribers", "sim_s": steps * dt, "wall_s": wall,
-            "rtf": steps * dt / wall, "steps": steps, "wall_per_step_ms": 1e3 * wall / max(steps, 1),
-            "core_step_ms": core_ms, "core_step_steps_covered": covered, "diag_windows": diag, "exit_code": rc,
-            "diverged": "simulation stopped" in proc.stderr()}
-
-
 # -------------------------------------------------------------------------------- main
 def parse_distributions(text: str) -> list[str]:
     """``--distributions``: comma-separated methods, or ``all``; BenchError names a bad one."""
@@ -724,9 +358,9 @@ def main(argv: list[str] | None = None) -> int:
                 started[tgt] = procs.start(tgt, cmd, env=env)
             ref_pub = node.create_publisher(MultiDOFJointTrajectory, "/object/reference", br.qos(1, latched=True))
             ref_pub.publish(br.reference_message(system))
-            drv = Driver(node, executor, system, q, dqs)
+            drv = Driver(node, executor, system, q, dqs, TARGETS, PREFIX, DISTRIBUTION)
             drv.pids = {t: p.pid for t, p in started.items()}
-            diags = ControlDiagnostics(node, executor, id_targets)
+            diags = ControlDiagnostics(node, executor, id_targets, PREFIX)
             all_pubs = [p for t in TARGETS for p in drv.pubs[t]] + [ref_pub]
             all_subs = [s for t in TARGETS for s in drv.subs[t]]
             br.wait_matched(executor, all_pubs, all_subs, timeout=60.0, procs=list(started.values()),
@@ -816,130 +450,10 @@ def main(argv: list[str] | None = None) -> int:
     results["install_changed_during_run"] = installed(results["fingerprint_end"]) != installed(results["fingerprint"])
     results["run_seconds"] = time.monotonic() - t_run
     results["machine_cpu"] = br.cpu_share(cpu_start, br.cpu_times())
-    report(results, a)
+    report(results, a, TARGETS, DISTRIBUTION, ID_TARGETS)
     br.write_json(a.json, results)
     br.cleanup(log_dir, a.keep_logs or status != 0)
     return status
-
-
-def _ratio(x: float, base: float) -> float:
-    return x / base if base and math.isfinite(base) and math.isfinite(x) else math.nan
-
-
-def _label(t: str) -> str:
-    return f"{t} ({DISTRIBUTION[t]})" if t in ID_TARGETS and not t.endswith(DISTRIBUTION[t]) else t
-
-
-def report(res: dict, a) -> None:
-    print()
-    sysinfo = res.get("system", {})
-    print(f"system {sysinfo.get('name')} ({res.get('config')}): {len(sysinfo.get('arms', {}))} arms "
-          f"{', '.join(sysinfo.get('arms', {}))}, {sysinfo.get('dof')} joints; one JointState per arm "
-          f"({', '.join(str(len(j)) for j in sysinfo.get('arms', {}).values())} joints), one Float64MultiArray per arm")
-    ids = [t for t in TARGETS if t in ID_TARGETS]
-    if "latency_us" in res:
-        ls = res["latency_us"]
-        echo = ls["echo_st"]
-        print(f"latency, one set in flight, publish of the last arm's JointState -> every effort_commands received "
-              f"(middleware reception stamps; µs; {a.blocks} interleaved blocks of {a.block_seconds:g} s per target; "
-              f"compute/step µs = the id_node's own /diagnostics over its last sets)")
-        rows = []
-        for t in TARGETS:
-            s = ls[t]
-            d = s.get("diag", {})
-            rows.append([_label(t), s["n"], s["lost"], s["over_5ms"], s["p50"], s["p99"], s["max"], s["cpu_ms_per_set"],
-                         d.get("compute_us.p50", math.nan), d.get("compute_us.p99", math.nan),
-                         d.get("step_us.p50", math.nan), d.get("step_us.p99", math.nan),
-                         echo["p50"], _ratio(s["p50"], echo["p50"]), echo["p99"], _ratio(s["p99"], echo["p99"])])
-        print(br.table(["target", "sets", "lost (> 1 s)", "> 5 ms", "p50 µs", "p99 µs", "max µs", "CPU ms/set",
-                        "compute p50 µs", "compute p99 µs", "step p50 µs", "step p99 µs",
-                        "echo_st p50 µs", "p50 / echo_st", "echo_st p99 µs", "p99 / echo_st"], rows))
-        print("to the driver's callback instead (adds this process's executor): " + ", ".join(
-            f"{t} p50 {ls[t]['to_driver_callback_us']['p50']:.0f} / p99 {ls[t]['to_driver_callback_us']['p99']:.0f} µs"
-            for t in TARGETS) + "\n")
-    if "rate" in res:
-        print(f"open-loop rate, {a.rate_seconds:g} s per rate and target (answered = min over arms of effort_commands; "
-              "compute µs = the id_node's /diagnostics over its last sets of the run)")
-        echo_frac = {r["rate_hz"]: r["fraction"] for r in res["rate"] if r["target"] == "echo_st"}
-        rows = [[_label(r["target"]), r["rate_hz"], r["sent"], r["send_rate_hz"], r["answered"], 100 * r["fraction"],
-                 100 * echo_frac.get(r["rate_hz"], math.nan), r["answer_rate_hz"], r["target_cpu_pct"],
-                 r["target_cpu_ms_per_answer"], r.get("diag", {}).get("compute_us.p50", math.nan),
-                 r.get("diag", {}).get("compute_us.p99", math.nan), r["driver_cpu_pct"], r["driver_behind_max_ms"]]
-                for r in res["rate"]]
-        print(br.table(["target", "rate Hz", "sets sent", "sent/s", "answered", "answered %", "echo_st answered %",
-                        "answers/s", "target CPU %", "target CPU ms/answer", "compute p50 µs", "compute p99 µs",
-                        "driver CPU %", "driver late max ms"], rows))
-        print(f"non-finite effort values seen: {res.get('nonfinite_effort_values')}\n")
-    if ids and ("latency_us" in res or "rate" in res):
-        ls = res.get("latency_us", {})
-        echo = ls.get("echo_st", {})
-        rows = []
-        for t in ids:
-            at = {r["rate_hz"]: r for r in res.get("rate", []) if r["target"] == t}
-            r1k = at.get(1000.0)
-            p99 = ls.get(t, {}).get("p99", math.nan)
-            ratio = _ratio(p99, echo.get("p99", math.nan))
-            frac_ok = r1k is not None and r1k["answered"] == r1k["sent"]
-            rows.append([_label(t), DISTRIBUTION[t],
-                         f"{r1k['answered']}/{r1k['sent']} ({100 * r1k['fraction']:.2f} %)" if r1k else "not run",
-                         "met" if frac_ok else ("NOT met" if r1k else "–"),
-                         p99, echo.get("p99", math.nan), ratio,
-                         "met" if ratio <= a.p99_goal else ("NOT met" if math.isfinite(ratio) else "–")])
-        print(f"goals: every set answered at 1000 Hz; latency p99 <= {a.p99_goal:g}x echo_st's p99 (same run)")
-        print(br.table(["target", "distribution", "answered at 1 kHz", "100 % goal", "p99 µs", "echo_st p99 µs",
-                        "p99 / echo_st", f"<= {a.p99_goal:g}x goal"], rows) + "\n")
-    if res.get("restarts"):
-        print("fresh processes per round, open loop (answered % / target CPU %)")
-        rates = sorted({r["rate_hz"] for r in res["restarts"]})
-        rows = []
-        for rnd in sorted({r["round"] for r in res["restarts"]}):
-            for t in TARGETS:
-                cells = [f"{100 * r['fraction']:.0f} % / {r['target_cpu_pct']:.0f} %" for rate in rates
-                         for r in res["restarts"] if r["round"] == rnd and r["target"] == t and r["rate_hz"] == rate]
-                rows.append([rnd, t, *cells])
-        print(br.table(["round", "target", *[f"{x:g} Hz" for x in rates]], rows) + "\n")
-    if "plant" in res:
-        print(f"plant_node real-time factor, {a.plant_sim:g} s sim at dt {a.dt:g} s (the lockstep controller, in this "
-              f"process, sends constant_torques - {HOLD_KP:g} (q - q0) - {HOLD_KD:g} dq per arm; free-running gets no "
-              "commands: zeros held)")
-        rows = [[p["mode"], p["steps"], p["sim_s"], p["wall_s"], p["rtf"], p["wall_per_step_ms"], p["core_step_ms"],
-                 p["exit_code"]] for p in res["plant"]]
-        print(br.table(["mode", "steps", "sim s", "wall s", "sim/wall", "wall ms/step",
-                        "Integrator.step ms/step (diag)", "exit"], rows))
-        free = [p for p in res["plant"] if p["mode"].startswith("free-running")]
-        lock = [p for p in res["plant"] if p["mode"].startswith("lockstep")]
-        bare = [p for p in res["plant"] if p["mode"].startswith("bare stepper")]
-        if free:
-            f = free[0]
-            print(f"goal free-running >= {a.free_goal:g}x real time (as fast as it can, no subscribers): "
-                  f"{'met' if f['rtf'] >= a.free_goal else 'NOT met'} ({f['rtf']:.2f}x: {f['wall_per_step_ms']:.3f} ms "
-                  f"wall per {1e3 * a.dt:g} ms step"
-                  + (f", {f['core_step_ms']:.3f} ms in Integrator.step (its /diagnostics, "
-                     f"{f.get('core_step_steps_covered', 0)} steps)" if math.isfinite(f["core_step_ms"]) else "")
-                  + f"{'; DIVERGED' if f.get('diverged') else ''})")
-        if lock and bare:
-            import statistics
-            lk = statistics.median(p["rtf"] for p in lock)
-            bk = statistics.median(p["rtf"] for p in bare)
-            ratio = lk / bk
-            pairs = [f"{x['rtf'] / y['rtf']:.2f}" for x, y in zip(lock, bare)]
-            many = len(lock) > 1
-            print(f"goal lockstep = the bare stepper: {'met' if ratio >= 0.9 else 'NOT met'} (>= 0.9): "
-                  f"{'median ' if many else ''}{lk:.3f}x real time ({1e3 * a.dt / lk:.3f} ms/step) = {ratio:.2f} of the "
-                  f"bare stepper's {'median ' if many else ''}{bk:.3f}x ({1e3 * a.dt / bk:.3f} ms/step)"
-                  + (f"; ratio per alternated pair {', '.join(pairs)}" if many else ""))
-        print()
-    if res.get("stop_problems"):
-        print("stop problems:", "; ".join(res["stop_problems"]))
-    print(br.fingerprint_line(res.get("fingerprint", {})))
-    if res.get("install_changed_during_run"):
-        print("WARNING: the installed package changed during this run (now: "
-              f"{br.fingerprint_line(res.get('fingerprint_end', {}))}): re-run")
-    mc = res.get("machine_cpu", {})
-    print(f"load average (1/5/15 min) at start {res.get('loadavg_start')}, at end {res.get('loadavg_end')}; "
-          f"run {res.get('run_seconds', math.nan):.0f} s; machine CPU over the run: busy "
-          f"{mc.get('busy_pct', math.nan):.0f} %, stolen by the hypervisor {mc.get('steal_pct', math.nan):.1f} %")
-    print(f"before: {res.get('uptime_before')}\nafter:  {res.get('uptime_after')}")
 
 
 if __name__ == "__main__":

@@ -12,10 +12,10 @@ import numpy as np
 import pytest
 
 from core_fixtures import PAPER_YAML, paper_system
-from coop_dynamics.io import bag_writer, cache
+from coop_dynamics.io import bag_writer, cache, recorder_topics, reference_build
 from coop_dynamics.io.bag_writer import BagWriter
 from coop_dynamics.errors import RecordingError
-from coop_dynamics.nodes import recorder_node, reference_node  # noqa: E402  (needs rclpy)
+from coop_dynamics.nodes import bag_recorder, reference_node  # noqa: E402  (needs rclpy)
 from fakes import FillingFile  # noqa: E402
 
 DURATION, SAMPLE_DT = 0.05, 0.01
@@ -34,7 +34,7 @@ def _compute(system):
 
 
 def _path(folder, used=None):
-    return reference_node.paper_forward_path(paper_system(), PAPER_YAML, DURATION, SAMPLE_DT, folder, used_cache=used)
+    return reference_build.paper_forward_path(paper_system(), PAPER_YAML, DURATION, SAMPLE_DT, folder, used_cache=used)
 
 
 def _same(a, b):
@@ -48,14 +48,14 @@ def _same(a, b):
 def test_default_folder_is_the_users_xdg_cache(monkeypatch, tmp_path):
     monkeypatch.delenv("COOP_DYNAMICS_CACHE", raising=False)
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
-    assert reference_node.default_cache_dir() == tmp_path / "xdg" / "coop_dynamics"
+    assert reference_build.default_cache_dir() == tmp_path / "xdg" / "coop_dynamics"
     monkeypatch.delenv("XDG_CACHE_HOME")
     monkeypatch.setenv("HOME", str(tmp_path / "home"))
-    assert reference_node.default_cache_dir() == tmp_path / "home" / ".cache" / "coop_dynamics"
+    assert reference_build.default_cache_dir() == tmp_path / "home" / ".cache" / "coop_dynamics"
     monkeypatch.setenv("XDG_CACHE_HOME", "relative/ignored")  # the XDG spec: relative paths are invalid
-    assert reference_node.default_cache_dir() == tmp_path / "home" / ".cache" / "coop_dynamics"
+    assert reference_build.default_cache_dir() == tmp_path / "home" / ".cache" / "coop_dynamics"
     monkeypatch.setenv("COOP_DYNAMICS_CACHE", str(tmp_path / "override"))
-    assert reference_node.default_cache_dir() == tmp_path / "override"
+    assert reference_build.default_cache_dir() == tmp_path / "override"
     assert "/tmp" not in str(reference_node.DESCRIPTIONS["cache_dir"])
 
 
@@ -97,14 +97,14 @@ def test_a_folder_of_another_user_is_refused(tmp_path, truth):
 def test_a_planted_entry_is_not_published(tmp_path, truth):
     folder = tmp_path / "c"
     folder.mkdir(mode=0o700)
-    file = reference_node.paper_forward_cache_file(PAPER_YAML, DURATION, SAMPLE_DT, folder)
+    file = reference_build.paper_forward_cache_file(PAPER_YAML, DURATION, SAMPLE_DT, folder)
     fake = {n: getattr(truth, n).copy() for n in ("t", "position", "rotation", "velocity", "acceleration")}
     fake["position"] += [0.0, 0.3, 0.0]  # the probe moved the object 0.3 m
     np.savez(file, **fake)  # the old format, no stored inputs
     with pytest.warns(cache.CacheWarning, match="other inputs|unreadable"):
         assert _same(_path(folder), truth)
     # a forged entry with the right stored inputs but another start is refused by the content check
-    meta = reference_node._paper_forward_meta(PAPER_YAML, DURATION, SAMPLE_DT)
+    meta = reference_build._paper_forward_meta(PAPER_YAML, DURATION, SAMPLE_DT)
     assert cache.store(file, fake, meta)
     with pytest.warns(cache.CacheWarning, match="initial pose"):
         assert _same(_path(folder), truth)
@@ -119,7 +119,7 @@ def test_a_planted_entry_is_not_published(tmp_path, truth):
 def test_an_unreadable_entry_is_recomputed(tmp_path, truth, content):
     folder = tmp_path / "c"
     folder.mkdir(mode=0o700)
-    file = reference_node.paper_forward_cache_file(PAPER_YAML, DURATION, SAMPLE_DT, folder)
+    file = reference_build.paper_forward_cache_file(PAPER_YAML, DURATION, SAMPLE_DT, folder)
     file.write_bytes(content)
     with pytest.warns(cache.CacheWarning):
         assert _same(_path(folder), truth)
@@ -130,7 +130,7 @@ def test_a_symlink_is_never_followed(tmp_path, truth):
     folder.mkdir(mode=0o700)
     victim = tmp_path / "victim.txt"
     victim.write_text("precious")
-    file = reference_node.paper_forward_cache_file(PAPER_YAML, DURATION, SAMPLE_DT, folder)
+    file = reference_build.paper_forward_cache_file(PAPER_YAML, DURATION, SAMPLE_DT, folder)
     file.symlink_to(victim)
     with pytest.warns(cache.CacheWarning, match="cannot open"):
         assert _same(_path(folder), truth)
@@ -165,7 +165,7 @@ def test_store_reports_a_full_disk_without_raising(tmp_path, monkeypatch):
 def test_message_class_imports_only_the_ros_wheels_packages(tmp_path, monkeypatch):
     from std_msgs.msg import String
 
-    assert recorder_node.message_class("std_msgs/msg/String") is String
+    assert recorder_topics.message_class("std_msgs/msg/String") is String
     evil = tmp_path / "evil_pkg"
     (evil / "msg").mkdir(parents=True)
     (evil / "__init__.py").write_text("import os; os.environ['COOP_EVIL_IMPORTED'] = '1'\n")
@@ -174,11 +174,11 @@ def test_message_class_imports_only_the_ros_wheels_packages(tmp_path, monkeypatc
     monkeypatch.delenv("COOP_EVIL_IMPORTED", raising=False)
     for bad in ("evil_pkg/msg/X", "os/msg/X", "std_msgs/srv/X", "std_msgs/msg/__class__", "std_msgs/msg",
                 "std_msgs/msg/a.b", "../x/msg/Y"):
-        with pytest.raises(recorder_node.UnknownMessageTypeError):
-            recorder_node.message_class(bad)
+        with pytest.raises(recorder_topics.UnknownMessageTypeError):
+            recorder_topics.message_class(bad)
     assert "COOP_EVIL_IMPORTED" not in os.environ and "evil_pkg" not in sys.modules
     assert {"std_msgs", "sensor_msgs", "geometry_msgs", "nav_msgs", "trajectory_msgs", "diagnostic_msgs",
-            "std_srvs", "builtin_interfaces", "rosgraph_msgs", "rcl_interfaces"} <= recorder_node.KNOWN_MESSAGE_PACKAGES
+            "std_srvs", "builtin_interfaces", "rosgraph_msgs", "rcl_interfaces"} <= recorder_topics.KNOWN_MESSAGE_PACKAGES
 
 
 class _Logger:
@@ -235,7 +235,7 @@ class _Node:
 def test_the_recorder_skips_topics_of_unknown_packages_with_a_warning(tmp_path):
     node = _Node()
     with BagWriter(tmp_path / "b") as w:
-        rec = recorder_node.BagRecorder(node, w, {}, record_all=True)
+        rec = bag_recorder.BagRecorder(node, w, {}, record_all=True)
         assert node.subscribed == ["/ok"] and "/evil" not in w.topics
         assert any("/evil" in m and "known ROS message package" in m for m in node.logger.warnings)
         rec.close()
@@ -257,11 +257,11 @@ def test_final_count_after_a_failed_write_is_what_is_on_disk(tmp_path, monkeypat
             handed["/a"] += 1
     handed["/a"] += 1000  # the callbacks' count also had messages still in the chunk in progress
     monkeypatch.undo()
-    final = recorder_node.final_counts(w, handed)
+    final = bag_writer.final_counts(w, handed)
     from coop_dynamics.io.bag_reader import intact_topic_counts
 
     assert final == intact_topic_counts(w.mcap_path) and 0 < final["/a"] < handed["/a"] - 1000
     w2 = BagWriter(tmp_path / "fine")
     w2.add_topic("/a", "std_msgs/msg/Float64MultiArray")
     w2.close()
-    assert recorder_node.final_counts(w2, {"/a": 0}) == {"/a": 0}
+    assert bag_writer.final_counts(w2, {"/a": 0}) == {"/a": 0}

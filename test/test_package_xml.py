@@ -42,10 +42,11 @@ UNDECLARED = {
     'distributed': 'the same', 'pyarrow': 'the same (--format parquet)', 'bokeh': "the same (Dask's dashboard)",
     'cloudpickle': "Dask's serializer, in the study fault tests",
 }
-#: modules of the installed code that only the tests and benchmarks use (their imports are test_depends)
-TEST_ONLY_MODULES = ('coop_dynamics/nodes/domain_ids.py',)
+#: modules of the installed code that only the tests and benchmarks use (their imports are test_depends); the
+#: test support outside the package is testing/ (scanned with the tests)
+TEST_ONLY_MODULES: tuple[str, ...] = ()
 #: local modules of test/ and benchmarks/ (imported by name from their folders)
-LOCAL = re.compile(r'^(test_\w+|launch_utils|core_fixtures|fakes|oracles|toppra_oracle|lean_pinocchio|_bench_ros|'
+LOCAL = re.compile(r'^(test_\w+|launch_utils|core_fixtures|msg_fixtures|bag_fixtures|kernel_fixtures|fakes|oracles|toppra_oracle|lean_pinocchio|_bench_\w+|testing|'
                    r'bench_\w+|conftest)$')
 
 
@@ -77,7 +78,7 @@ def _imports(places: tuple[str, ...], skip: tuple[str, ...] = ()) -> dict[str, s
 
 
 RUNTIME = _imports(('coop_dynamics', 'msg_adapters', 'launch'), skip=TEST_ONLY_MODULES)
-TESTS = _imports(('test', 'benchmarks', 'scripts', *TEST_ONLY_MODULES))
+TESTS = _imports(('test', 'testing', 'benchmarks', 'scripts', *TEST_ONLY_MODULES))
 
 
 def _key_resolves(key: str) -> bool:
