@@ -464,6 +464,12 @@ def diagnostic_values(msg: Any) -> dict[str, dict[str, str]]:
     return {s.name: {kv.key: kv.value for kv in s.values} for s in msg.status}
 
 
+def task_values(msg: Any, task: str) -> dict[str, str] | None:
+    """The values of the first status named ``<node>: <task>`` of a DiagnosticArray, whatever the node's name
+    (the nodes name their statuses after their fully qualified names: a renamed id_node's is ``/id_st: control``)."""
+    return next((v for name, v in diagnostic_values(msg).items() if name.endswith(f": {task}")), None)
+
+
 # ------------------------------------------------------------------------------ inputs
 def system_inputs(config: Path, n_velocities: int = 256, seed: int = 1, scale: float = 0.05):
     """(system, q (dof,), list of loop-consistent dq (dof,)) for the driver's joint states, any system.

@@ -406,8 +406,8 @@ def main(argv: list[str] | None = None) -> int:
                   f"({100 * row['ratio']:.1f} %), worst gap {row['worst_gap_ms']:.1f} ms{extra}", flush=True)
             if not id_proc.running():
                 raise br.BenchError(f"id_node exited: {id_proc.describe()}")
-        results["control_status_end"] = status_values(node, executor, "id_node: control")
-        results["inputs_status_end"] = status_values(node, executor, "id_node: inputs")
+        results["control_status_end"] = status_values(node, executor, "/id_node: control")
+        results["inputs_status_end"] = status_values(node, executor, "/id_node: inputs")
         results["nonfinite_effort_values"] = drv.nonfinite
         results["id_running_at_end"] = id_proc.running()
     status = run.status

@@ -326,7 +326,7 @@ class ControlDiagnostics:
 
     def _cb(self, target: str):
         def cb(msg) -> None:
-            v = br.diagnostic_values(msg).get("id_node: control")
+            v = br.task_values(msg, "control")  # (a target's own /diagnostics topic; its node renamed)
             if v is not None:
                 self.latest[target] = (time.perf_counter(), v)
         return cb
@@ -354,14 +354,14 @@ class ControlDiagnostics:
 
 
 def wait_reference_accepted(node, executor, proc, timeout: float, topic: str = "/diagnostics") -> dict:
-    """Wait for id_node's /diagnostics 'id_node: reference' status with accepted: trajectory."""
+    """Wait for id_node's /diagnostics '/id_node: reference' status with accepted: trajectory."""
     from diagnostic_msgs.msg import DiagnosticArray
     seen: dict = {}
 
     def cb(msg) -> None:
         vals = br.diagnostic_values(msg)
-        if "id_node: reference" in vals:
-            seen.update(vals["id_node: reference"])
+        if "/id_node: reference" in vals:
+            seen.update(vals["/id_node: reference"])
 
     sub = node.create_subscription(DiagnosticArray, topic, cb, br.qos(50))
     try:
@@ -504,7 +504,7 @@ def plant_lockstep(node, executor, procs: br.Processes, exe: Path, config: Path,
         return f
 
     def dcb(msg) -> None:
-        v = br.diagnostic_values(msg).get("plant_node: simulation")
+        v = br.diagnostic_values(msg).get("/plant_node: simulation")
         if v:
             diag.setdefault("all", []).append(v)
 
@@ -552,7 +552,7 @@ def plant_free(node, executor, procs: br.Processes, exe: Path, config: Path, sim
     diag: list[dict] = []
 
     def dcb(msg) -> None:
-        v = br.diagnostic_values(msg).get("plant_node: simulation")
+        v = br.diagnostic_values(msg).get("/plant_node: simulation")
         if v:
             diag.append(v)
 

@@ -86,7 +86,7 @@ def run_once(label: str, id_exe: Path, env: dict | None, config: Path, offset_ms
                                      lambda m, n=n: counts.__setitem__(n, counts[n] + 1), br.qos(1000)) for n in names]
     diag: list = []
     dsub = node.create_subscription(DiagnosticArray, '/diagnostics', lambda m: diag.extend(
-        v for name, v in br.diagnostic_values(m).items() if name.endswith('id_node: inputs')), 10)
+        v for name, v in br.diagnostic_values(m).items() if name.endswith('/id_node: inputs')), 10)
     idp = procs.start(f'id_node_{label}', [id_exe, '--ros-args', '-p', f'config:={config}'], env=env)
     try:
         br.wait_matched(executor, subs=subs, timeout=30, what=f'{label} id_node commands')

@@ -119,7 +119,7 @@ class Bench:
         self.diag.update(br.diagnostic_values(msg))
 
     def inputs(self) -> dict[str, str]:
-        return self.diag.get("id_node: inputs", {})
+        return self.diag.get("/id_node: inputs", {})
 
     def spin(self, seconds: float) -> None:
         br.spin_until(self.executor, lambda: False, seconds)
@@ -189,9 +189,9 @@ class Bench:
         msg = reference_msg(object_reference(path))
         start = time.monotonic()
         self.ref_pub.publish(msg)
-        ok = br.spin_until(self.executor, lambda: self.diag.get("id_node: reference", {}).get("accepted") in
-                           ("trajectory",) or bool(self.diag.get("id_node: reference", {}).get("ik_error")), 300.0)
-        ref = self.diag.get("id_node: reference", {})
+        ok = br.spin_until(self.executor, lambda: self.diag.get("/id_node: reference", {}).get("accepted") in
+                           ("trajectory",) or bool(self.diag.get("/id_node: reference", {}).get("ik_error")), 300.0)
+        ref = self.diag.get("/id_node: reference", {})
         return start, f"{len(msg.points)} points: {'accepted' if ok and not ref.get('ik_error') else 'not accepted'}"
 
     def stall(self):

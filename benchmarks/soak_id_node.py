@@ -156,7 +156,7 @@ def main(argv: list[str] | None = None) -> int:
 
         def diag_cb(msg) -> None:
             vals = br.diagnostic_values(msg)
-            if "id_node: inputs" in vals:
+            if "/id_node: inputs" in vals:
                 st["diag"] = vals
                 st["diag_time"] = perf()
 
@@ -170,7 +170,7 @@ def main(argv: list[str] | None = None) -> int:
         def accepted() -> bool:
             if not idp.running():
                 raise br.BenchError(f"id_node exited: {idp.describe()}")
-            return st["diag"].get("id_node: reference", {}).get("accepted") == "trajectory"
+            return st["diag"].get("/id_node: reference", {}).get("accepted") == "trajectory"
         if not br.spin_until(executor, accepted, 60.0):
             raise br.BenchError(f"id_node did not accept the reference within 60 s: {idp.describe()}")
         print("reference accepted; soaking", flush=True)
@@ -270,7 +270,7 @@ def main(argv: list[str] | None = None) -> int:
         cpu_end = (br.cpu_seconds(idp.pid), br.cpu_seconds(os.getpid()))
         # answers still in flight, then a diagnostics message that has seen every input
         def settled() -> bool:
-            d = st["diag"].get("id_node: inputs", {})
+            d = st["diag"].get("/id_node: inputs", {})
             return (int(d.get("arm1.received", -1)) >= sent_msgs[0] and int(d.get("arm2.received", -1)) >= sent_msgs[1]
                     and st["diag_time"] > t_end + 0.6)
         br.spin_until(executor, settled, 10.0)
@@ -292,9 +292,9 @@ def main(argv: list[str] | None = None) -> int:
         sel = t_a >= min(skip, t_a[-1])
         slope = float(np.polyfit(t_a[sel], rss_a[sel], 1)[0] * 60.0) if sel.sum() >= 2 else math.nan
         diag = st["diag"]
-        inputs = diag.get("id_node: inputs", {})
-        refst = diag.get("id_node: reference", {})
-        control = diag.get("id_node: control", {})
+        inputs = diag.get("/id_node: inputs", {})
+        refst = diag.get("/id_node: reference", {})
+        control = diag.get("/id_node: control", {})
         rejected = {k: int(v) for k, v in inputs.items() if k.startswith("rejected.")}
         ref_rejected = {k: int(v) for k, v in refst.items() if k.startswith("rejected.")}
         expected: dict[str, int] = {}

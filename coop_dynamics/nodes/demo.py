@@ -211,7 +211,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
 
         def on_diagnostics(msg: DiagnosticArray) -> None:
             for st in msg.status:
-                if st.name == "id_node: reference":
+                if st.name == "/id_node: reference":
                     values = status_values(st)
                     if values.get("accepted") == "trajectory":
                         accepted["ok"] = True

@@ -1,5 +1,5 @@
-"""The id_node's /diagnostics: the statuses ``id_node: inputs``, ``control``, ``clock``, ``reference`` and
-``capacity`` assembled from the node's counters (the levels and lines are :mod:`coop_dynamics.control.status`).
+"""The id_node's /diagnostics: the statuses ``/id_node: inputs``, ``control``, ``clock``, ``reference`` and
+``capacity`` (named after the node's fully qualified name, ``hardware_id`` the system: IdNodeTasks._status) assembled from the node's counters (the levels and lines are :mod:`coop_dynamics.control.status`).
 
 Mixed into :class:`coop_dynamics.nodes.id_node.IdNode` (whose ``_setup`` creates the state).
 """
@@ -10,8 +10,7 @@ from typing import Any
 
 from coop_dynamics.control import status as st
 from coop_dynamics.control.command_guard import refusing_status
-from coop_dynamics.nodes.id_node_tasks import NODE_NAME
-from msg_adapters import diagnostic_array, diagnostic_status
+from msg_adapters import diagnostic_array
 
 
 class IdNodeDiagnostics:
@@ -19,6 +18,7 @@ class IdNodeDiagnostics:
 
     system: Any
     _settings: Any
+    _status: Any  # IdNodeTasks._status
 
     def _publish_diagnostics(self) -> None:
         now = time.monotonic()
@@ -57,9 +57,8 @@ class IdNodeDiagnostics:
         clock = st.clock_status(mismatch, {f'refused.{k}': n for k, n in stamps.refused.items()}
                                 | {'future_tolerance_s': stamps.tolerance, 'clock_reads_at_checks': stamps.clock_reads,
                                    'use_sim_time': bool(self.get_parameter('use_sim_time').value)})
-        statuses = [diagnostic_status(f'{NODE_NAME}: inputs', *inputs),
-                    diagnostic_status(f'{NODE_NAME}: control', *control),
-                    diagnostic_status(f'{NODE_NAME}: clock', *clock), self._reference_status()]
+        statuses = [self._status('inputs', *inputs), self._status('control', *control),
+                    self._status('clock', *clock), self._reference_status()]
         if self._capacity_status is not None:
             statuses.append(self._capacity_status)
         self._diag_pub.publish(diagnostic_array(statuses, self.get_clock().now()))

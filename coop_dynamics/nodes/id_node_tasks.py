@@ -180,7 +180,7 @@ class IdNodeTasks:
         message = json.dumps(report, sort_keys=True)
         self._capacity_cache = (ref, key, message)
         level, text = st.capacity_status(report, query.method, query.payload)
-        self._capacity_status = diagnostic_status(f'{NODE_NAME}: capacity', level, text, {'json': message})
+        self._capacity_status = self._status('capacity', level, text, {'json': message})
         self._diag_pub.publish(diagnostic_array([self._capacity_status], self.get_clock().now()))
         return True, message
 
@@ -226,9 +226,14 @@ class IdNodeTasks:
         values['ik_running'] = self._ik_running
         for key, count in sorted(dict(self._ref_rejected).items()):
             values[f'rejected.{key}'] = count
-        name = f'{NODE_NAME}: reference'
         if self._ik_error:
             values['ik_error'] = self._ik_error
-            return diagnostic_status(name, 'ERROR', f'last trajectory rejected: {self._ik_error}', values)
+            return self._status('reference', 'ERROR', f'last trajectory rejected: {self._ik_error}', values)
         active = self._schedule.active
-        return diagnostic_status(name, 'OK', active.kind if active is not None else 'waiting for joint states', values)
+        return self._status('reference', 'OK', active.kind if active is not None else 'waiting for joint states', values)
+
+    def _status(self, task: str, level: Any, message: str, values: Any = None) -> DiagnosticStatus:
+        """A /diagnostics status named ``<the node's fully qualified name>: <task>`` (diagnostic_updater's
+        ``use_fqn``: two teams in different namespaces never clash), ``hardware_id`` the system's name."""
+        return diagnostic_status(f'{self.get_fully_qualified_name()}: {task}', level, message, values,
+                                 hardware_id=self.system.name)

@@ -120,7 +120,9 @@ class PlantNodeHealth:
         st = self.stats
         level, message = plant_status(st, self.sim_time, self.diverged, self.command_timeout_text, self.finished)
         self.command_timeout_text = ""
-        status = diagnostic_status(f"{NODE_NAME}: simulation", level, message, values, hardware_id=self.system.name)
+        # named after the node's fully qualified name (two teams never clash), hardware_id the system
+        status = diagnostic_status(f"{self.get_fully_qualified_name()}: simulation", level, message, values,
+                                   hardware_id=self.system.name)
         self.diag_pub.publish(diagnostic_array([status], stamp=sim_time_msg(self.sim_time_ns)))
         st.new_window(time.monotonic())
 

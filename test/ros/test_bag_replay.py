@@ -59,7 +59,7 @@ def test_replayed_joint_states_give_the_recorded_torques(start_node, ros_node):
 
     def on_diag(msg):
         for st in msg.status:
-            if st.name == "id_node: reference" and status_values(st).get("accepted") == "trajectory":
+            if st.name == "/id_node: reference" and status_values(st).get("accepted") == "trajectory":
                 accepted.append(True)
 
     answers = {a: [] for a in ARMS}
@@ -123,7 +123,7 @@ def test_a_replay_at_five_times_with_its_clock_gives_the_recorded_torques(start_
 
     def on_diag(msg):
         diag_stamps.append(stamp_ns(msg.header.stamp))
-        inputs.extend(status_values(st) for st in msg.status if st.name == "id_node: inputs")
+        inputs.extend(status_values(st) for st in msg.status if st.name == "/id_node: inputs")
 
     # the answers are recorded by recorder_node (as `ros2 bag record` beside `ros2 bag play`): this
     # process only plays, and a Python subscriber here could not take ~1,800 messages/s on a busy machine

@@ -74,7 +74,7 @@ class Run:
 
     def _on_diag(self, msg) -> None:
         for st in msg.status:
-            if st.name == 'id_node: reference' and status_values(st).get('accepted') == 'trajectory':
+            if st.name == '/id_node: reference' and status_values(st).get('accepted') == 'trajectory':
                 self.accepted = True
 
     def close(self) -> None:

@@ -50,7 +50,7 @@ class Plant:
     def error(self) -> dict | None:
         for arr in reversed(self.diagnostics):
             for st in arr.status:
-                if st.name == 'plant_node: simulation' and st.level == b'\x02':
+                if st.name == '/plant_node: simulation' and st.level == b'\x02':
                     return dict(status_values(st), _message=st.message)
         return None
 

@@ -151,7 +151,7 @@ def test_free_running_plant_brakes_an_arm_whose_commands_stop(start_node, ros_no
     def warned() -> dict | None:
         for arr in reversed(plant.diagnostics):
             for st in arr.status:
-                if st.name == 'plant_node: simulation' and st.level == b'\x01' and 'no command from' in st.message:
+                if st.name == '/plant_node: simulation' and st.level == b'\x01' and 'no command from' in st.message:
                     return {'message': st.message}
         return None
 
@@ -176,7 +176,7 @@ def test_lockstep_plant_names_the_arm_it_waits_for(start_node, ros_node, paper):
     def waiting() -> str | None:
         for arr in reversed(plant.diagnostics):
             for st in arr.status:
-                if st.name == 'plant_node: simulation' and st.level == b'\x01' and 'lockstep waits' in st.message:
+                if st.name == '/plant_node: simulation' and st.level == b'\x01' and 'lockstep waits' in st.message:
                     return st.message
         return None
 

@@ -75,7 +75,7 @@ def rejected(node: IdNodeClient, key: str) -> int:
     """The newest count of ``rejected.<key>`` on /diagnostics (0 before any), without waiting."""
     for arr in reversed(node.diagnostics):
         for st in arr.status:
-            if st.name == 'id_node: inputs':
+            if st.name == '/id_node: inputs':
                 return next((int(v.value) for v in st.values if v.key == f'rejected.{key}'), 0)
     return 0
 

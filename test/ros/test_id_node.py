@@ -128,7 +128,7 @@ class IdNodeClient:
         def check() -> bool:
             for arr in reversed(self.diagnostics):
                 for st in arr.status:
-                    if st.name == f'id_node: {name}':
+                    if st.name == f'/id_node: {name}':
                         values = status_values(st)
                         values['_level'] = st.level[0] if isinstance(st.level, bytes) else st.level
                         values['_message'] = st.message

@@ -40,7 +40,7 @@ def test_two_drivers_0_7_ms_apart_are_answered(start_node, ros_node):
     ros_node.create_subscription(WrenchStamped, '/object/internal_wrench', wrenches.append, 100)
     inputs: list = []
     ros_node.create_subscription(DiagnosticArray, '/diagnostics', lambda m: inputs.extend(
-        status_values(s) for s in m.status if s.name.endswith('id_node: inputs')), 10)
+        status_values(s) for s in m.status if s.name.endswith('/id_node: inputs')), 10)
     for pub in pubs:
         assert ros_node.wait_for_subscriber(pub, timeout=30), proc.describe()
     for sub in subs:

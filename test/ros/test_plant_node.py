@@ -105,7 +105,7 @@ class PlantClient:
     def last_diagnostic(self) -> dict[str, str] | None:
         for arr in reversed(self.diagnostics):
             for st in arr.status:
-                if st.name == 'plant_node: simulation':
+                if st.name == '/plant_node: simulation':
                     return status_values(st)
         return None
 

@@ -77,7 +77,7 @@ def test_two_pandas_closed_loop_tracks_and_matches_the_reference_path(start_node
 
     def on_diag(msg):
         for st in msg.status:
-            if st.name == 'id_node: reference' and status_values(st).get('accepted') == 'trajectory':
+            if st.name == '/id_node: reference' and status_values(st).get('accepted') == 'trajectory':
                 accepted.append(True)
 
     subs.append(ros_node.create_subscription(DiagnosticArray, '/diagnostics', on_diag, 50))

@@ -147,5 +147,5 @@ def test_coop_team_in_a_namespace_with_a_params_file(tmp_path):
     assert counts.get('/team1/arm1/effort_commands', 0) >= 100 and '/arm1/effort_commands' not in counts, counts
     assert counts.get('/team1/object/reference') == 1 and counts.get('/clock', 0) >= 100, counts
     distributions = {status_values(s).get('distribution') for m in read_messages(bag, ['/diagnostics'])
-                     for s in m.data.status if s.name.endswith('id_node: control')}
+                     for s in m.data.status if s.name.endswith('/id_node: control')}
     assert distributions == {'optimal'}, distributions
