@@ -133,8 +133,12 @@ def set_up_or_destroy(node: Any, setup: Callable[..., None], *args: Any) -> None
     """Run a node's ``setup(*args)`` after ``Node.__init__``; if it raises, destroy the node first.
 
     A node that failed to start then leaves nothing behind in rcl (once a recorder_node whose
-    constructor raised printed its error line and then did not exit).
+    constructor raised printed its error line and then did not exit). Its GetParameters service answers every
+    name (:func:`~coop_dynamics.nodes.rclpy_compat.complete_get_parameters`).
     """
+    from coop_dynamics.nodes.rclpy_compat import complete_get_parameters
+
+    complete_get_parameters(node)
     try:
         setup(*args)
     except BaseException:

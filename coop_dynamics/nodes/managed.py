@@ -33,6 +33,7 @@ from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackRet
 from coop_dynamics.control.lifecycle import LIFECYCLE_PARAMETERS
 from coop_dynamics.errors import CoopDynamicsError
 from coop_dynamics.nodes.descriptors import descriptor
+from coop_dynamics.nodes.rclpy_compat import complete_get_parameters
 
 SUCCESS, FAILURE = TransitionCallbackReturn.SUCCESS, TransitionCallbackReturn.FAILURE
 _KINDS = ('publishers', 'subscriptions', 'timers', 'services', 'clients', 'guards')
@@ -57,6 +58,7 @@ class ManagedNode(LifecycleNode):
 
     def __init__(self, node_name: str, **kwargs: Any) -> None:
         super().__init__(node_name, **kwargs)
+        complete_get_parameters(self)  # (rclpy 7.1.6 answers nothing when one name is unset: effort_controllers)
         self.active = False
         self.configured = False
         self.finalized = False

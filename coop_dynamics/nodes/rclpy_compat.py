@@ -20,6 +20,13 @@ but in rclpy 7.1.6 it is experimental and lacks things:
   :func:`take_queued` reads a subscription's queue directly, so the id_node pairs the arms' queues
   in turn.
 
+Parameters: rclpy 7.1.6's GetParameters service answers an empty list as soon as one name is declared but unset
+(a statically typed parameter without a default: id_node's ``effort_controllers``, the plant's
+``initial_positions``, the recorder's ``topics``), so a tool asking for every name
+(``list_parameters`` then ``get_parameters``, as ``ros2 param dump`` does) got nothing:
+:func:`complete_get_parameters` answers every name, the unset ones as ``PARAMETER_NOT_SET`` (what
+GetParameters.srv says: "If a parameter was not yet set, the value will have PARAMETER_NOT_SET").
+
 Each node executable reads its executor choice from an environment variable (``events`` or
 ``single``) so a user can fall back.
 """
@@ -168,6 +175,32 @@ def take_queued(subscription: Any) -> tuple[bool, Any]:
     except (AttributeError, TypeError) as exc:
         return False, repr(exc)
     return True, None if taken is None else taken[0]
+
+
+def complete_get_parameters(node: Any) -> bool:
+    """Make ``node``'s ``~/get_parameters`` answer one value per requested name, in order (GetParameters.srv),
+    a declared-but-unset or undeclared name as a ``PARAMETER_NOT_SET`` value, instead of rclpy 7.1.6's empty
+    answer for the whole request (``rclpy/parameter_service.py``: ``ParameterUninitializedException`` ->
+    ``response.values = []``). False if the node has no such service (``start_parameter_services=False``)."""
+    from rcl_interfaces.msg import ParameterValue
+    from rcl_interfaces.srv import GetParameters
+
+    names = (node.get_name() + "/get_parameters", node.get_fully_qualified_name() + "/get_parameters")
+    for service in node.services:  # (rclpy's ParameterService names it "<node name>/get_parameters")
+        if service.srv_type is GetParameters and service.srv_name in names:
+            def get_parameters(request: Any, response: Any) -> Any:
+                values = []
+                for name in request.names:
+                    try:
+                        values.append(node.get_parameter(name).get_parameter_value())
+                    except Exception:  # noqa: BLE001 - ParameterUninitializedException, ParameterNotDeclaredException
+                        values.append(ParameterValue())  # type PARAMETER_NOT_SET
+                response.values = values
+                return response
+
+            service.callback = get_parameters
+            return True
+    return False
 
 
 def quiet_at_shutdown(node: Any, callback: Callable[..., Any]) -> Callable[..., Any]:
