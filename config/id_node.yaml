@@ -76,9 +76,12 @@
     # ros2_control effort forward_command_controllers, one per arm (config order): commands go to
     # <name>/commands in the config's joint order. Unset = <arm>/effort_commands. Read-only.
     # effort_controllers: [left_arm_effort_controller, right_arm_effort_controller]
-    # Joint-state subscriptions: reliable (no set is lost; reliable publishers only) or sensor_data
-    # (best effort: also a driver publishing with the sensor-data QoS gets through). Read-only.
-    joint_state_qos: reliable
+    # Joint-state subscriptions: sensor_data (best effort: matches reliable and best-effort
+    # publishers, e.g. a driver publishing with the sensor-data QoS; a sample lost in transport is
+    # not resent: 0 of 120 000 lost at 1 kHz here, benchmarks/bench_joint_state_qos.py) or reliable
+    # (reliable publishers only; lost samples resent). The standard qos_overrides./<topic>.
+    # subscription.* parameters apply on top (docs/ros_interface.md). Read-only.
+    joint_state_qos: sensor_data
     # The frame every reference is given in (header.frame_id must equal it; another is refused).
     # Read-only.
     world_frame: world

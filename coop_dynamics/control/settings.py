@@ -120,9 +120,10 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
                   'names of the ros2_control effort forward_command_controllers, one per arm (config order): '
                   'commands go to <name>/commands (config joint order); unset = <arm>/effort_commands',
                   'one name per arm', read_only=True),
-    ParameterSpec('joint_state_qos', lambda s: 'reliable',
-                  'joint-state subscriptions: reliable (matches reliable publishers only; no set is lost) or '
-                  'sensor_data (best effort: matches every publisher, as drivers using the sensor-data QoS need)',
+    ParameterSpec('joint_state_qos', lambda s: 'sensor_data',
+                  'joint-state subscriptions: sensor_data (best effort: matches reliable and best-effort publishers; '
+                  'a sample lost in transport is not resent) or reliable (matches reliable publishers only; '
+                  'lost samples are resent); the qos_overrides parameters of the topic apply on top',
                   ' | '.join(JOINT_STATE_QOS_CHOICES), read_only=True),
     ParameterSpec('world_frame', lambda s: 'world',
                   'the frame every reference must be given in (header.frame_id; another frame is refused)',

@@ -38,7 +38,7 @@ from coop_dynamics.model.config import default_config_path
 from coop_dynamics.model.kinematics import loop_closure_error
 from coop_dynamics.nodes._startup import run_node
 from coop_dynamics.nodes.descriptors import descriptor
-from coop_dynamics.nodes.qos import PUBLISH_QOS, reliable_qos as _qos
+from coop_dynamics.nodes.qos import PUBLISH_QOS, overridable, reliable_qos as _qos
 from coop_dynamics.nodes.id_node_control import IdNodeControl
 from coop_dynamics.nodes.id_node_diagnostics import IdNodeDiagnostics
 from coop_dynamics.nodes.id_node_tasks import NODE_NAME, IdNodeTasks
@@ -182,7 +182,8 @@ class IdNode(IdNodeControl, IdNodeTasks, IdNodeDiagnostics, ManagedNode):
         self._zero_msgs = [effort_command_msg(np.zeros(arm.dof)) for arm in arms]
         command_topics = ([f'{arm.name}/effort_commands' for arm in arms] if controllers is None
                           else [f'{name}/commands' for name in controllers])
-        self._cmd_pubs = [self.create_publisher(Float64MultiArray, topic, COMMAND_QOS) for topic in command_topics]
+        # (every command, joint-state and reference topic: the qos_overrides.<topic>.* parameters, nodes.qos)
+        self._cmd_pubs = [overridable(self, 'publisher', Float64MultiArray, topic, COMMAND_QOS) for topic in command_topics]
         self._wrench_pub = self.create_publisher(WrenchStamped, 'object/internal_wrench', COMMAND_QOS)
         # published while someone listens: a publish costs 50-80 us here, a third of a message's work,
         # for a volatile topic nobody may read (the count, ~2 us, is read every 10 ms: nodes.listeners)
@@ -193,16 +194,16 @@ class IdNode(IdNodeControl, IdNodeTasks, IdNodeDiagnostics, ManagedNode):
         js_profile = JOINT_STATE_QOS if js_qos == 'reliable' else SENSOR_DATA_QOS
         # raw: a message's size is checked before it is converted (msg_adapters.joint_state_from_cdr)
         if js_topic:  # one message holds every arm's joints: each arm's mapper takes its own, in turn
-            self._js_subs = [self.create_subscription(
-                JointState, js_topic, quiet_at_shutdown(self, self._on_all_joint_states), js_profile, raw=True)]
+            self._js_subs = [overridable(self, 'subscription', JointState, js_topic, js_profile,
+                                         quiet_at_shutdown(self, self._on_all_joint_states), raw=True)]
         else:
-            self._js_subs = [self.create_subscription(
-                JointState, f'{arm.name}/joint_states',
-                quiet_at_shutdown(self, lambda raw, k=k: self._on_joint_states(k, raw)), js_profile, raw=True)
+            self._js_subs = [overridable(
+                self, 'subscription', JointState, f'{arm.name}/joint_states', js_profile,
+                quiet_at_shutdown(self, lambda raw, k=k: self._on_joint_states(k, raw)), raw=True)
                 for k, arm in enumerate(arms)]
         self._drain = not js_topic  # False if there is one topic, or this rclpy's queues cannot be read directly
-        self.create_subscription(MultiDOFJointTrajectory, reference_topic,  # raw: parsed in the worker
-                                 lambda raw: self._serialized(self._on_reference, raw), LATCHED, raw=True)
+        overridable(self, 'subscription', MultiDOFJointTrajectory, reference_topic, LATCHED,  # raw: parsed in the worker
+                    lambda raw: self._serialized(self._on_reference, raw), raw=True)
         service = self.create_service(Trigger, '~/query_capacity', Deferred.marker, qos_profile=SERVICE_QOS)
         defer_responses(service, self._queue_capacity)
         self._typed_capacity = serve_typed_capacity(self, SERVICE_QOS)  # None: Trigger only (logged)

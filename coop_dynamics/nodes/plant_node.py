@@ -35,7 +35,7 @@ from coop_dynamics.nodes.plant_node_health import NODE_NAME, PlantNodeHealth, si
 from coop_dynamics.nodes.rclpy_compat import executor_choice, make_executor, quiet_at_shutdown, shutdown_executor
 from coop_dynamics.nodes._startup import run_node
 from coop_dynamics.nodes.descriptors import descriptor
-from coop_dynamics.nodes.qos import PUBLISH_QOS, STREAM_QOS
+from coop_dynamics.nodes.qos import PUBLISH_QOS, STREAM_QOS, overridable
 from coop_dynamics.nodes.robot_description import load_system_for
 from coop_dynamics.model.rotations import matrix_to_quaternion
 from coop_dynamics.dynamics.simulation import Integrator, SimulationDiverged
@@ -140,7 +140,8 @@ class PlantNode(PlantNodeHealth, ManagedNode):
 
         group = MutuallyExclusiveCallbackGroup()  # every callback of the plant runs alone
         self.group = group
-        self.joint_pubs = [self.create_publisher(JointState, f"{a}/joint_states", PUBLISH_QOS) for a in self.arm_names]
+        self.joint_pubs = [overridable(self, "publisher", JointState, f"{a}/joint_states", PUBLISH_QOS)
+                           for a in self.arm_names]
         self.object_pub = self.create_publisher(Odometry, "object/state", PUBLISH_QOS)
         self.clock_pub = self.create_publisher(Clock, "/clock", PUBLISH_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", STREAM_QOS)
@@ -152,9 +153,8 @@ class PlantNode(PlantNodeHealth, ManagedNode):
         self._clock_out = ClockBuffer()
         self._odometry_out = OdometryBuffer("world", "object") if self.integrator.kernel is not None else None
         self.command_subs = [
-            self.create_subscription(Float64MultiArray, f"{a}/effort_commands",
-                                     quiet_at_shutdown(self, self._command_callback(i)), STREAM_QOS,
-                                     callback_group=group)
+            overridable(self, "subscription", Float64MultiArray, f"{a}/effort_commands", STREAM_QOS,
+                        quiet_at_shutdown(self, self._command_callback(i)), callback_group=group)
             for i, a in enumerate(self.arm_names)
         ]
         self.create_timer(diag_period, quiet_at_shutdown(self, self._diagnostics_tick), callback_group=group)

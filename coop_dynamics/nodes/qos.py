@@ -1,7 +1,15 @@
-"""The QoS of the team's topics (plant_node, id_node): reliable streams and their writers' histories."""
+"""The QoS of the team's topics (plant_node, id_node): reliable streams and their writers' histories; the
+standard ``qos_overrides`` parameters (:func:`overridable`)."""
 from __future__ import annotations
 
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+import copy
+from typing import Any
+
+from rclpy.exceptions import ParameterException
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSPolicyKind, QoSProfile, ReliabilityPolicy
+from rclpy.qos_overriding_options import InvalidQosOverridesError, QoSOverridingOptions
+
+from coop_dynamics.errors import CoopDynamicsError
 
 
 def reliable_qos(depth: int, latched: bool = False) -> QoSProfile:
@@ -18,3 +26,34 @@ STREAM_QOS = reliable_qos(10)
 #: ~1 kHz in lockstep) lost states, and a recorder 10 sets behind lost commands. Depth is not part
 #: of QoS matching: subscribers are unaffected.
 PUBLISH_QOS = reliable_qos(1000)
+
+
+#: the standard ``qos_overrides.<topic>.<publisher|subscription>.<policy>`` parameters (rclpy's
+#: QoSOverridingOptions, read-only, declared with the entity): history, depth, reliability (rclpy's default
+#: policies) and durability (a latched topic's late joiner, or a volatile publisher of it)
+OVERRIDABLE_POLICIES = (QoSPolicyKind.HISTORY, QoSPolicyKind.DEPTH, QoSPolicyKind.RELIABILITY,
+                        QoSPolicyKind.DURABILITY)
+
+
+class QosOverrideError(CoopDynamicsError):
+    """A ``qos_overrides`` parameter that cannot be applied; the message names it (the node does not start)."""
+
+
+def overridable(node: Any, kind: str, msg_type: Any, topic: str, qos: QoSProfile, *args: Any, **kwargs: Any) -> Any:
+    """``node.create_publisher`` (``kind`` ``'publisher'``) or ``create_subscription`` (``'subscription'``) whose QoS
+    the standard ``qos_overrides./<resolved topic>.<kind>.<policy>`` parameters may change (``--ros-args -p
+    qos_overrides./arm1/joint_states.subscription.reliability:=best_effort``, or a parameter file), on top of ``qos``
+    (copied: rclpy writes the overrides into the profile it is given, and these are shared module constants).
+
+    Raises:
+        QosOverrideError: an override rclpy refuses (an unknown policy value, a depth that is no integer).
+    """
+    create = node.create_publisher if kind == 'publisher' else node.create_subscription
+    try:
+        return create(msg_type, topic, *args[:1], copy.copy(qos), *args[1:],
+                      qos_overriding_options=QoSOverridingOptions(OVERRIDABLE_POLICIES), **kwargs)
+    except (RuntimeError, ValueError, TypeError, InvalidQosOverridesError, ParameterException) as exc:
+        name = node.resolve_topic_name(topic)
+        raise QosOverrideError(f'parameter qos_overrides.{name}.{kind}: {exc} (history: keep_last | keep_all; '
+                               'reliability: reliable | best_effort; durability: volatile | transient_local; '
+                               'depth: an integer)') from None
