@@ -35,6 +35,10 @@
   <exec_depend>coop_dynamics_interfaces</exec_depend>
   <!-- id_node and plant_node are lifecycle nodes (rclpy.lifecycle, lifecycle_msgs) -->
   <exec_depend>lifecycle_msgs</exec_depend>
+  <!-- marker_node: visualization_msgs/MarkerArray; the object's frame on /tf (tf2_msgs, skipped with one
+       log line where it is not installed: it is not on PyPI) -->
+  <exec_depend>visualization_msgs</exec_depend>
+  <exec_depend>tf2_msgs</exec_depend>
   <!-- launch/coop_team.launch.py (robot_description:=FILE starts robot_state_publisher with it) -->
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>

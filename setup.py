@@ -120,6 +120,7 @@ setup(
             'plant_node = coop_dynamics.nodes.plant_node:main',
             'reference_node = coop_dynamics.nodes.reference_node:main',
             'recorder_node = coop_dynamics.nodes.recorder_node:main',
+            'marker_node = coop_dynamics.nodes.marker_node:main',
             'demo = coop_dynamics.nodes.demo:main',
             'coop_team = coop_dynamics.nodes.team_launcher:main',
         ],

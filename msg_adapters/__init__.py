@@ -39,6 +39,7 @@ from msg_adapters.joint_trajectory import (
     joint_trajectory_from_msg,
     joint_trajectory_msg,
 )
+from msg_adapters.markers import marker_array, marker_msg, transform_msg
 from msg_adapters.odometry import ObjectState, odometry_from_msg, odometry_msg
 from msg_adapters.time import from_duration_msg, from_time_msg, to_duration_msg, to_time_msg
 from msg_adapters.trajectory import (
@@ -83,6 +84,8 @@ __all__ = [
     "joint_state_msg",
     "joint_trajectory_from_msg",
     "joint_trajectory_msg",
+    "marker_array",
+    "marker_msg",
     "odometry_from_msg",
     "odometry_msg",
     "reference_from_cdr",
@@ -91,6 +94,7 @@ __all__ = [
     "status_values",
     "to_duration_msg",
     "to_time_msg",
+    "transform_msg",
     "wrench_from_msg",
     "wrench_stamped_msg",
 ]
