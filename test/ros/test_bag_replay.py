@@ -72,7 +72,8 @@ def test_replayed_joint_states_give_the_recorded_torques(start_node, ros_node):
     ref_pub.publish(rec["/object/reference"][0])
 
     config = launch_utils.share_path("config", "paper.yaml")
-    node = start_node("id_node", parameters={"config": str(config), "distribution": "zero_internal"})
+    node = start_node("id_node", parameters={"config": str(config), "distribution": "zero_internal",
+                                             "joint_state_qos": "reliable"})  # test_id_node.RELIABLE_STATES
     assert ros_node.wait_for(lambda: accepted, timeout=60), node.describe()
     for a in ARMS:
         assert ros_node.wait_for_subscriber(js_pub[a], timeout=15), node.describe()
@@ -143,7 +144,8 @@ def test_a_replay_at_five_times_with_its_clock_gives_the_recorded_torques(start_
     # on_invalid_input stop: a set refused on a starved machine (an input timeout) sends nothing, so the
     # k-th command of each arm is the k-th computed one, the one of the k-th internal wrench's stamp
     node = start_node("id_node", parameters={"config": str(config), "distribution": "zero_internal",
-                                             "use_sim_time": True, "on_invalid_input": "stop"})
+                                             "use_sim_time": True, "on_invalid_input": "stop",
+                                             "joint_state_qos": "reliable"})
     for topic, pub in pubs.items():
         assert ros_node.wait_for_subscriber(pub, timeout=15), f"{topic}\n" + node.describe()
     assert ros_node.wait_for_publisher(sub, timeout=15), node.describe()

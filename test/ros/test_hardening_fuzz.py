@@ -21,7 +21,7 @@ import pytest
 from hypothesis import HealthCheck, Phase, assume, given, settings
 from hypothesis import strategies as st
 
-from test_id_node import UNGUARDED, IdNodeClient, consistent_rates, oracle
+from test_id_node import RELIABLE_STATES, UNGUARDED, IdNodeClient, consistent_rates, oracle
 
 from coop_dynamics.io.params_file import node_parameters
 
@@ -119,7 +119,8 @@ def test_ten_thousand_malformed_joint_states_into_msg_adapters_and_a_live_id_nod
     # then exactly the adapters' (same mapper, same messages, same order)
     # (hold_timeout: no give-up zero set while the test process is slow between a batch and its valid set)
     proc = start_node('id_node', ros_args=['--params-file', str(paths['params']), '-p', f'config:={paths["paper"]}',
-                                           '-p', 'input_timeout:=100000.0', '-p', 'hold_timeout:=3600.0', *UNGUARDED])
+                                           '-p', 'input_timeout:=100000.0', '-p', 'hold_timeout:=3600.0', *UNGUARDED,
+                                           *RELIABLE_STATES])
     node = IdNodeClient(ros_node, system, proc)
     node.wait_connected()
     arms = [list(a.joint_names) for a in system.arms]
@@ -206,7 +207,8 @@ def test_random_stamp_patterns_never_capture_a_live_id_node(start_node, ros_node
     clock read at the check. (Off the clock, the same patterns: test_fuzz_round3.py.)"""
     system = load_system(str(paths['paper']))
     proc = start_node('id_node', ros_args=['--params-file', str(paths['params']), '-p', f'config:={paths["paper"]}',
-                                           '-p', 'input_timeout:=100000.0', '-p', 'hold_timeout:=3600.0', *UNGUARDED])
+                                           '-p', 'input_timeout:=100000.0', '-p', 'hold_timeout:=3600.0', *UNGUARDED,
+                                           *RELIABLE_STATES])
     node = IdNodeClient(ros_node, system, proc)
     node.wait_connected()
     q = system.initial_positions

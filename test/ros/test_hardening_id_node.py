@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 
 from test_id_node import (  # helpers only (no fixtures): the same client as the id_node tests
+    RELIABLE_STATES,
     UNGUARDED,
     IdNodeClient,
     consistent_rates,
@@ -81,7 +82,8 @@ def start_id_node(start_node, ros_node, system, paths):
     """``start_id_node(**parameters) -> IdNodeClient`` of a running installed id_node."""
     def start(**parameters) -> IdNodeClient:
         proc = start_node('id_node', ros_args=['--params-file', str(paths['params']),
-                                               '-p', f'config:={paths["paper"]}', *UNGUARDED], parameters=parameters)
+                                               '-p', f'config:={paths["paper"]}', *UNGUARDED, *RELIABLE_STATES],
+                          parameters=parameters)
         client = IdNodeClient(ros_node, system, proc)
         client.wait_connected()
         return client

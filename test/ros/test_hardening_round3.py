@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from test_hardening_id_node import Stamps, count, raw_js  # noqa: F401
-from test_id_node import UNGUARDED, IdNodeClient, consistent_rates
+from test_id_node import RELIABLE_STATES, UNGUARDED, IdNodeClient, consistent_rates
 
 from sensor_msgs.msg import JointState  # noqa: E402
 from trajectory_msgs.msg import JointTrajectoryPoint  # noqa: E402
@@ -54,7 +54,7 @@ def other():
 def start_id(start_node, ros_node, system, paths):
     def start(*ros_args: str, **parameters) -> IdNodeClient:
         proc = start_node('id_node', ros_args=['--params-file', str(paths['params']), '-p', f'config:={paths["paper"]}',
-                                               *ros_args], parameters=parameters)
+                                               *RELIABLE_STATES, *ros_args], parameters=parameters)
         client = IdNodeClient(ros_node, system, proc)
         client.wait_connected()
         return client

@@ -165,6 +165,11 @@ class IdNodeClient:
 
 #: ROS arguments of an id_node whose torque guard lets the oracle comparisons' torques through (see id_node)
 UNGUARDED = ('-p', 'max_torque_ratio:=100.0')
+#: ROS arguments of an id_node taking joint states reliably: these tests publish single sets right after their
+#: publisher saw the match and count each answer; a best-effort reader (the sensor-data default) drops what
+#: arrives before its own side of the match is made (nothing resends it): 4 of test_id_node's tests lost their
+#: first set that way with the default (benchmarks/bench_joint_state_qos.py, docs/ros_interface.md)
+RELIABLE_STATES = ('-p', 'joint_state_qos:=reliable')
 
 
 @pytest.fixture
@@ -175,7 +180,7 @@ def id_node(start_node, ros_node, system, paths):
     2-6 x the paper's stall torques, beyond its motors (the default guard, max_torque_ratio 2, refuses that:
     its own tests are test_hardening_round2 and test_clock_policy)."""
     proc = start_node('id_node', ros_args=['--params-file', str(paths['params']),
-                                           '-p', f'config:={paths["paper"]}', *UNGUARDED])
+                                           '-p', f'config:={paths["paper"]}', *UNGUARDED, *RELIABLE_STATES])
     client = IdNodeClient(ros_node, system, proc)
     client.wait_connected()
     return client
@@ -501,7 +506,7 @@ def test_wait_for_reference_then_unstamped_trajectory_starts_at_first_set(
     starts (t_ref = 0) at the first set computed, as a lockstep plant's state 0 would."""
     proc = start_node('id_node', ros_args=['--params-file', str(paths['params']),
                                            '-p', f'config:={paths["paper"]}', '-p', 'wait_for_reference:=true',
-                                           *UNGUARDED])
+                                           *UNGUARDED, *RELIABLE_STATES])
     client = IdNodeClient(ros_node, system, proc)
     client.wait_connected()
     q = system.initial_positions

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 import launch_utils
-from test_id_node import UNGUARDED, consistent_rates
+from test_id_node import RELIABLE_STATES, UNGUARDED, consistent_rates
 
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from geometry_msgs.msg import WrenchStamped  # noqa: E402
@@ -55,7 +55,8 @@ def _stamp(msg, t_ns: int) -> None:
 def test_id_node_transitions_over_ros(start_node, ros_node):
     config = launch_utils.share_path('config', 'paper.yaml')
     system = load_system(str(config))
-    proc = start_node('id_node', ros_args=['-p', f'config:={config}', '-p', 'autostart:=false', *UNGUARDED])
+    proc = start_node('id_node', ros_args=['-p', f'config:={config}', '-p', 'autostart:=false', *UNGUARDED,
+                                           *RELIABLE_STATES])
     life = Lifecycle(ros_node, 'id_node', proc)
     assert life.state() == 'unconfigured'
     arms = system.arms

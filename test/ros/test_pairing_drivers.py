@@ -30,7 +30,8 @@ OFFSET_NS = 700_000
 def test_two_drivers_0_7_ms_apart_are_answered(start_node, ros_node):
     config = launch_utils.share_path('config', 'two_pandas.yaml')
     system = load_system(str(config))
-    proc = start_node('id_node', ros_args=['-p', f'config:={config}'])
+    # reliable: the first sets go out right after the publishers saw the match (test_id_node.RELIABLE_STATES)
+    proc = start_node('id_node', ros_args=['-p', f'config:={config}', '-p', 'joint_state_qos:=reliable'])
     arms = system.arms
     pubs = [ros_node.create_publisher(JointState, f'/{a.name}/joint_states', 100) for a in arms]
     commands = {a.name: [] for a in arms}

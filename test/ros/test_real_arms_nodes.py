@@ -142,7 +142,7 @@ def test_distribution_switch_at_1khz_leaves_no_gap(start_node, ros_node, pandas)
     path, system = pandas
     arms = [a.name for a in system.arms]
     id_node = start_node('id_node', parameters={'config': str(path), 'distribution': 'zero_internal',
-                                                'input_timeout': 0.5})
+                                                'joint_state_qos': 'reliable', 'input_timeout': 0.5})
     pubs = [ros_node.create_publisher(JointState, f'/{a}/joint_states', DEPTH) for a in arms]
     wrench_stamps: list[int] = []
     arrivals: list[float] = []

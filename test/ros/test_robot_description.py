@@ -82,8 +82,10 @@ def test_id_node_from_robot_description_equals_the_file_config(start_node, ros_n
     file_config, topic_config, system = configs
     text = resolve_package_uri(PANDA).read_text()
     _latched_description(ros_node, text)  # before id_node starts
-    from_topic = start_node('id_node', parameters={'config': str(topic_config), 'distribution': 'optimal'})
-    from_file = start_node('id_node', parameters={'config': str(file_config), 'distribution': 'optimal'},
+    from_topic = start_node('id_node', parameters={'config': str(topic_config), 'distribution': 'optimal',
+                                                   'joint_state_qos': 'reliable'})  # single sets: test_id_node.RELIABLE_STATES
+    from_file = start_node('id_node', parameters={'config': str(file_config), 'distribution': 'optimal',
+                                                  'joint_state_qos': 'reliable'},
                            ros_args=['-r', '__ns:=/file'], name='id_node_file')
     assert from_topic.wait_for_output('waiting for the URDF on /robot_description', TIMEOUT), from_topic.describe()
     assert from_topic.wait_for_output('ready:', 90), from_topic.describe()
@@ -114,7 +116,7 @@ def test_a_bad_urdf_is_refused_by_name_the_node_keeps_running_and_takes_a_correc
     good = resolve_package_uri(PANDA).read_text()
     bad = good.replace('link="panda_link3"', 'link="panda_link33"', 1)  # a joint's link the URDF lacks
     pub = _latched_description(ros_node, bad)
-    proc = start_node('id_node', parameters={'config': str(topic_config)})
+    proc = start_node('id_node', parameters={'config': str(topic_config), 'joint_state_qos': 'reliable'})
     assert proc.wait_for_output('refused the URDF on /robot_description', TIMEOUT), proc.describe()
     err = proc.stderr()
     assert "joint 'panda_joint3': refers to link 'panda_link33', which the URDF does not define" in err, err

@@ -102,7 +102,8 @@ def test_one_joint_states_topic_in_and_ros2_control_commands_out(start_node, ros
     controllers = ['left_effort_controller', 'right_effort_controller']
     proc = start_node('id_node', ros_args=['--params-file', str(paths['params']), '-p', f'config:={paths["paper"]}'],
                       parameters={'joint_states_topic': 'joint_states', 'effort_controllers': controllers,
-                                  'max_torque_ratio': 100.0})  # (the oracle's states ask 2-6 x stall: UNGUARDED)
+                                  'max_torque_ratio': 100.0, 'joint_state_qos': 'reliable'})
+    # (the oracle's states ask 2-6 x stall: UNGUARDED; single sets: test_id_node.RELIABLE_STATES)
     pub = ros_node.create_publisher(JointState, '/joint_states', 100)
     collected = {c: ros_node.collect(Float64MultiArray, f'/{c}/commands', 100) for c in controllers}
     got = {c: v[0] for c, v in collected.items()}
