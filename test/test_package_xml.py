@@ -131,8 +131,9 @@ def test_the_check_can_fail():
 
 
 def test_readme_rosdep_lines_are_true():
-    """The README's rosdep line names keys of package.xml only; its pip line only what has no key."""
-    text = (ROOT / 'README.md').read_text()
+    """The install instructions' rosdep line names keys of package.xml only; its pip line only what has no key
+    (the lines moved from the README to docs/installation.md)."""
+    text = (ROOT / 'docs' / 'installation.md').read_text()
     rosdep = next(line for line in text.splitlines() if 'rosdep install' in line)
     pip = next(line for line in text.splitlines() if line.startswith('pip install') and 'rosdep' in line)
     deps = {k for ks in _depends().values() for k in ks}
