@@ -78,6 +78,21 @@ def test_use_sim_time_follows_the_plant():
                for n in team_plan({}, ROOT).nodes)
 
 
+def test_markers_are_optional_and_on_the_plants_clock():
+    """Issue 24 items 7, 8: markers:=true adds marker_node (after id_node, before the plant), with the team's config
+    and sim time; off by default."""
+    assert 'marker_node' not in [n.executable for n in team_plan({}, ROOT).nodes]
+    plan = team_plan({'markers': 'true', 'namespace': 'team1', 'config': str(ROOT / 'config' / 'two_pandas.yaml')},
+                     ROOT)
+    assert [n.executable for n in plan.nodes] == ['recorder_node', 'reference_node', 'id_node', 'marker_node',
+                                                  'plant_node']
+    marker = _merged(plan.nodes[3], '/team1/marker_node')
+    assert marker['use_sim_time'] is True and marker['config'].endswith('two_pandas.yaml')
+    assert plan.nodes[3].namespace == '/team1'
+    assert _merged(team_plan({'markers': 'true', 'plant': 'false'}, ROOT).nodes[3], '/marker_node')['use_sim_time'] \
+        is False
+
+
 @pytest.mark.parametrize('args, named', [
     ({'config': '/no/such.yaml'}, 'config: /no/such.yaml: no such file'),
     ({'params_file': '/'}, 'params_file: /: not a regular file'),

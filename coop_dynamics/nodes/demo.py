@@ -113,10 +113,11 @@ def _params_file(folder: Path, args: argparse.Namespace, config: str) -> Path:
 
     total = args.duration + args.hold
     params = {
+        # every node but the plant on the plant's /clock (issue 24 item 8), as coop_team does: its states are stamped
+        # in sim time (a wall-time id_node names the mismatch); the plant's own clock paces it (wall time)
         "reference_node": {"ros__parameters": {
             "config": config, "mode": "point_to_point", "move_duration": float(args.duration),
-            "hold": float(args.hold)}},
-        # on the plant's clock: its states are stamped in sim time (a wall-time id_node names the mismatch)
+            "hold": float(args.hold), "use_sim_time": True}},
         "id_node": {"ros__parameters": {"config": config, "distribution": args.distribution, "use_sim_time": True,
                                         **({} if args.max_torque_ratio is None
                                            else {"max_torque_ratio": float(args.max_torque_ratio)})}},
@@ -152,6 +153,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     """The demo; returns the summary (also written to summary.json)."""
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.parameter import Parameter
     from rclpy.task import Future
 
     from coop_dynamics.errors import RobotDescriptionRequired
@@ -192,11 +194,12 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         # single: the SingleThreadedExecutor, ~4x slower here); the only long callback (id_node's
         # IK of the reference) runs before the plant exists
         choice = executor_choice("COOP_DEMO_EXECUTOR")
+        sim_time = [Parameter("use_sim_time", value=True)]
         executor = _new_executor(choice)
         if urdf_text is not None:  # latched, as robot_state_publisher: every node below (and the plant) gets it
             from coop_dynamics.nodes.robot_description import publish_robot_description
 
-            describer = rclpy.create_node("demo_robot_description")
+            describer = rclpy.create_node("demo_robot_description", parameter_overrides=sim_time)
             nodes.append(describer)
             publish_robot_description(describer, urdf_text)
         reference = ReferenceNode()
@@ -205,7 +208,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         id_node = IdNode()
         nodes.append(id_node)
         executor.add_node(id_node)
-        watcher = rclpy.create_node("demo")
+        watcher = rclpy.create_node("demo", parameter_overrides=sim_time)  # the recorder's log times: sim time
         nodes.append(watcher)
         accepted = {"ok": False, "error": ""}
 

@@ -7,7 +7,7 @@ it on Ctrl-C::
 
     coop_team [--config config/two_pandas.yaml] [--params-file my.yaml] [--use-sim-time auto|true|false]
               [--robot-description robot.urdf] [--namespace /team1] [--plant true|false]
-              [--output recordings/run_x] [--duration 2.0] [--no-record] [--distribution optimal]
+              [--output recordings/run_x] [--duration 2.0] [--no-record] [--distribution optimal] [--markers]
               [-- extra id_node ROS arguments]
 
 Start order and why: the recorder first (it subscribes as publishers appear), then the
@@ -167,12 +167,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--duration", default="0.0", help="sim s after which the plant stops (0: until Ctrl-C)")
     parser.add_argument("--distribution", default="", help=ARGUMENTS["distribution"][1])
     parser.add_argument("--no-record", action="store_true", help="no recorder")
+    parser.add_argument("--markers", action="store_true", help=ARGUMENTS["markers"][1])
     parser.add_argument("id_args", nargs="*", help="more id_node ROS arguments, after --")
     args = parser.parse_args(argv)
     names = {"config": args.config, "params_file": args.params_file, "use_sim_time": args.use_sim_time,
              "robot_description": args.robot_description, "namespace": args.namespace, "plant": args.plant,
              "record": not args.no_record, "output": args.output, "duration": args.duration,
-             "distribution": args.distribution}
+             "distribution": args.distribution, "markers": args.markers}
     try:
         plan = team_plan(names, share_folder())
     except (FileNotFoundError, CoopDynamicsError) as exc:

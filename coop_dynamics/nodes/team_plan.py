@@ -15,8 +15,14 @@ processes. The arguments, the same in both:
 ``namespace``          of every node ('' = the root): every topic but /clock and /diagnostics moves
 ``plant``              true: the simulated plant in lockstep; false on a real robot (the drivers
                        publish the joint states and take the commands)
+``markers``            true: marker_node too (the object, grasps and internal wrench on object/markers for
+                       RViz/Foxglove; its own process, off the control path); default false
 ``record``, ``output``, ``duration``, ``distribution`` as before ('' distribution: the files' or the
 node's default).
+
+Time: with ``use_sim_time`` (auto and a plant) every node but the plant runs on the plant's /clock, so every stamp
+and the bag's receive times are sim time; the plant's own clock stays wall time (its timers pace the run and it
+makes /clock; every stamp it publishes is sim time).
 
 Parameter sources of a node, in order (a later one wins, as launch_ros and rcl apply them): the
 shipped ``config/<node>.yaml`` (``/**:`` keys, no per-system values: joint_weights and payload
@@ -47,6 +53,7 @@ ARGUMENTS: dict[str, tuple[str, str]] = {
     'output': ('', "bag folder ('' = recordings/run_<stamp>)"),
     'duration': ('0.0', 'sim s after which the plant stops (0 = until Ctrl-C)'),
     'distribution': ('', "id_node's distribution ('' = the parameter files' or the node's default)"),
+    'markers': ('false', 'run marker_node (visualization_msgs/MarkerArray of the object, grasps and internal wrench)'),
 }
 _TOKEN = re.compile(r'[A-Za-z_][A-Za-z0-9_]*')
 
@@ -137,7 +144,7 @@ def team_plan(args: Mapping[str, Any], share: Path | str) -> TeamPlan:
         except CoopDynamicsError as exc:
             raise TeamError(f'robot_description: {exc}') from None
     namespace = namespace_of(a['namespace'])
-    plant, record = flag('plant', a['plant']), flag('record', a['record'])
+    plant, record, markers = flag('plant', a['plant']), flag('record', a['record']), flag('markers', a['markers'])
     sim = str(a['use_sim_time']).strip().lower()
     if sim not in USE_SIM_TIME_CHOICES:
         raise TeamError(f'use_sim_time: {a["use_sim_time"]!r}: use one of {", ".join(USE_SIM_TIME_CHOICES)}')
@@ -167,6 +174,8 @@ def team_plan(args: Mapping[str, Any], share: Path | str) -> TeamPlan:
                           shipped=False))
     nodes.append(spec('reference_node', common))
     nodes.append(spec('id_node', common, {'distribution': distribution} if distribution else None))
+    if markers:
+        nodes.append(spec('marker_node', common, shipped=False))
     if plant:
         # lockstep: state 0 goes out once id_node and the recorder listen; its own clock is wall time (it makes /clock)
         nodes.append(spec('plant_node', {**({'config': config} if config else {}), 'lockstep': True,
