@@ -14,7 +14,7 @@ import math
 import numpy as np
 import pytest
 
-from coop_dynamics.control.markers import MARKER_PARAMETERS, box_size, grasp_frames, scene
+from coop_dynamics.control.markers import MARKER_PARAMETERS, box_size, grasp_frames, pose_from_first_arm, scene
 from coop_dynamics.model.config import load_system
 from coop_dynamics.model.kinematics import arm_frames, object_pose
 from coop_dynamics.model.rotations import axis_angle_matrix, quaternion_to_matrix
@@ -53,6 +53,17 @@ def test_a_hand_made_grasp():
     p_c, r_c = np.array([1.0, 2.0, 0.5]), axis_angle_matrix(np.array([0.0, 0.0, 1.0]), np.array(math.pi / 2))
     [(p_e, r_e)] = grasp_frames(system, p_c, r_c)
     assert np.allclose(p_e, [1.0, 1.8, 0.5]) and np.allclose(r_e, r_c)  # R_z(90 deg) (0.2, 0, 0) = (0, 0.2, 0)
+
+
+@pytest.mark.parametrize('name', CONFIGS)
+def test_the_pose_from_arm_1_is_the_object_pose(name):
+    """source joint_states: arm 1's joint angles alone give the object's pose (model.kinematics.object_pose)."""
+    system = _system(name)
+    rng = np.random.default_rng(3)
+    q = system.initial_positions + 0.1 * rng.standard_normal(system.dof)
+    p, r = pose_from_first_arm(system, q[system.arm_slices[0]])
+    p_ref, r_ref = object_pose(system, q)
+    assert np.allclose(p, p_ref, atol=1e-12) and np.allclose(r, r_ref, atol=1e-12)
 
 
 @pytest.mark.parametrize('name', CONFIGS)
@@ -114,7 +125,7 @@ def test_marker_messages():
 
 
 def test_the_parameter_table():
-    assert set(MARKER_PARAMETERS) == {'config', 'rate', 'state_topic', 'wrench_topic', 'markers_topic',
-                                      'force_scale', 'torque_scale', 'publish_tf'}
+    assert set(MARKER_PARAMETERS) == {'config', 'rate', 'source', 'state_topic', 'joint_states_topic', 'world_frame',
+                                      'wrench_topic', 'markers_topic', 'force_scale', 'torque_scale', 'publish_tf'}
     assert MARKER_PARAMETERS['rate'].default == 10.0 and MARKER_PARAMETERS['rate'].range.maximum == 100.0
     assert all(p.description for p in MARKER_PARAMETERS.values())

@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from coop_dynamics.model.kinematics import arm_frames
 from coop_dynamics.model.ranges import Range
 from coop_dynamics.model.rotations import matrix_to_quaternion
 from coop_dynamics.model.system import System
@@ -50,8 +51,13 @@ MARKER_PARAMETERS: dict[str, MarkerParameter] = {
     'config': MarkerParameter('', 'system YAML file (arms, grasps, object box); read at start only'),
     'rate': MarkerParameter(10.0, 'Hz: markers (and /tf) published at most this often, on the steady clock, '
                             'from the newest object state', Range(0.1, 100.0)),
+    'source': MarkerParameter('object_state', "where the object's pose comes from: object_state (state_topic, the "
+                              "plant's) | joint_states (arm 1's joint state and forward kinematics: a real robot)"),
     'state_topic': MarkerParameter('object/state', 'the object pose (nav_msgs/Odometry, the plant\'s): taken at the '
                                    'marker rate, newest only (best effort, depth 1)'),
+    'joint_states_topic': MarkerParameter('', "source joint_states: '' = <arm 1>/joint_states; else one topic with "
+                                          "every arm's joints (joint_state_broadcaster's joint_states)"),
+    'world_frame': MarkerParameter('world', 'source joint_states: the frame of the markers (the arms\' bases\' frame)'),
     'wrench_topic': MarkerParameter('object/internal_wrench', "id_node's internal wrench (geometry_msgs/"
                                     "WrenchStamped, world axes at C); '' = no wrench arrows"),
     'markers_topic': MarkerParameter('object/markers', 'visualization_msgs/MarkerArray out'),
@@ -101,6 +107,13 @@ def grasp_frames(system: System, position: np.ndarray, rotation: np.ndarray) -> 
         r_e = r_c @ np.asarray(arm.grasp_rotation, dtype=float).T
         out.append((p_c - r_e @ np.asarray(arm.grasp_position, dtype=float), r_e))
     return out
+
+
+def pose_from_first_arm(system: System, q1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The object's pose (C, R_C) through arm 1's joint angles ``q1`` (its grasp; the paper's reference arm)."""
+    arm = system.arms[0]
+    f = arm_frames(arm, np.asarray(q1, dtype=float))
+    return f.ee_position + f.ee_rotation @ arm.grasp_position, f.ee_rotation @ arm.grasp_rotation
 
 
 def arrow(ns: str, k: int, tail: np.ndarray, vector: np.ndarray, color: tuple[float, float, float, float]) -> Shape:

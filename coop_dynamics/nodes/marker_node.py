@@ -1,7 +1,8 @@
 """marker_node: the object, its grasps and the internal wrench as ``visualization_msgs/MarkerArray``, at a low rate.
 
-Off the control path: its own process; it subscribes to the plant's ``object/state`` (nav_msgs/Odometry)
-and id_node's ``object/internal_wrench`` with best-effort, depth-1 readers that no executor waits on
+Off the control path: its own process; it subscribes to the plant's ``object/state`` (nav_msgs/Odometry; or,
+``source: joint_states``, arm 1's joint state: the pose by forward kinematics, for a real robot) and id_node's
+``object/internal_wrench`` with best-effort, depth-1 readers that no executor waits on
 (a second, never-spun node holds them), and takes the newest sample of each once per tick of a
 ``rate`` Hz steady timer, so a 1 kHz stream costs it nothing between ticks. A tick with no new state
 publishes nothing (the markers stay: lifetime 0). The geometry is
@@ -22,18 +23,19 @@ from rclpy.clock import Clock, ClockType
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
 from visualization_msgs.msg import MarkerArray
 
-from coop_dynamics.control.markers import MARKER_PARAMETERS, scene
+from coop_dynamics.control.markers import MARKER_PARAMETERS, pose_from_first_arm, scene
 from coop_dynamics.errors import CoopDynamicsError
 from coop_dynamics.model.config import default_config_path
-from coop_dynamics.model.rotations import quaternion_to_matrix
+from coop_dynamics.model.rotations import matrix_to_quaternion, quaternion_to_matrix
 from coop_dynamics.nodes._startup import run_node, set_up_or_destroy
 from coop_dynamics.nodes.descriptors import descriptor
 from coop_dynamics.nodes.qos import reliable_qos
 from coop_dynamics.nodes.rclpy_compat import shutdown_executor, take_queued
 from coop_dynamics.nodes.robot_description import load_system_for
-from msg_adapters import AdapterError, marker_array, odometry_from_msg, transform_msg, wrench_from_msg
+from msg_adapters import AdapterError, JointStateMapper, marker_array, odometry_from_msg, transform_msg, wrench_from_msg
 
 NODE_NAME = 'marker_node'
 #: the inputs: the newest sample only, from any publisher (best effort matches reliable ones too)
@@ -73,8 +75,17 @@ class MarkerNode(Node):
         # the readers live on a node no executor spins: nothing wakes this process per message
         self._inputs = Node(f'{self.get_name()}_inputs', namespace=self.get_namespace(), context=self.context,
                             start_parameter_services=False)
-        state_topic = self.resolve_topic_name(str(values['state_topic']))
-        self._state_sub = self._inputs.create_subscription(Odometry, state_topic, lambda m: None, NEWEST)
+        self.source, self.world_frame = str(values['source']), str(values['world_frame'])
+        if self.source == 'object_state':
+            state_topic = self.resolve_topic_name(str(values['state_topic']))
+            self._state_sub = self._inputs.create_subscription(Odometry, state_topic, lambda m: None, NEWEST)
+        elif self.source == 'joint_states':
+            arm = self.system.arms[0]
+            self._mapper = JointStateMapper(arm.joint_names)
+            state_topic = self.resolve_topic_name(str(values['joint_states_topic']) or f'{arm.name}/joint_states')
+            self._state_sub = self._inputs.create_subscription(JointState, state_topic, lambda m: None, NEWEST)
+        else:
+            raise MarkerSetupError(f"parameter source: {self.source!r}: use object_state or joint_states")
         wrench_topic = str(values['wrench_topic'])
         self._wrench_sub = (self._inputs.create_subscription(WrenchStamped, self.resolve_topic_name(wrench_topic),
                                                              lambda m: None, NEWEST) if wrench_topic else None)
@@ -117,16 +128,20 @@ class MarkerNode(Node):
         if msg is None:
             return
         try:
-            state = odometry_from_msg(msg)
+            if self.source == 'object_state':
+                state = odometry_from_msg(msg)
+                position, quaternion, frame, child = state.position, state.quaternion, state.frame_id, state.child_frame_id
+                rotation = quaternion_to_matrix(np.asarray(quaternion))
+            else:
+                position, rotation = pose_from_first_arm(self.system, self._mapper.convert(msg)[0])
+                quaternion, frame, child = matrix_to_quaternion(rotation), self.world_frame, 'object'
         except AdapterError as exc:
             self.get_logger().warn(f'{self._state_sub.topic_name}: {exc}', throttle_duration_sec=5.0)
             return
-        rotation = quaternion_to_matrix(np.asarray(state.quaternion))
-        shapes = scene(self.system, state.position, rotation, self._wrench, self.force_scale, self.torque_scale)
-        self.pub.publish(marker_array(shapes, state.frame_id, msg.header.stamp))
+        shapes = scene(self.system, position, rotation, self._wrench, self.force_scale, self.torque_scale)
+        self.pub.publish(marker_array(shapes, frame, msg.header.stamp))
         if self._tf_pub is not None:
-            t = transform_msg(state.position, state.quaternion, state.frame_id, state.child_frame_id or 'object',
-                              msg.header.stamp)
+            t = transform_msg(position, quaternion, frame, child or 'object', msg.header.stamp)
             self._tf_pub.publish(self._tf_msg(transforms=[t]))
         self.published += 1
 
