@@ -119,14 +119,32 @@ def run_node(name: str, make_node: Callable[[], Any], spin: Callable[[Any], int]
     except (KeyboardInterrupt, ExternalShutdownException):
         return int(getattr(node, "exit_code", 0) or 0)
     except Exception:
-        if rclpy.ok():
+        # SIGINT/SIGTERM shut the context while a callback was publishing: a normal stop. The signal can also
+        # surface a moment before the context is shut: its KeyboardInterrupt, pending while rclpy 7.1.6's
+        # EventsExecutor (pybind11) converts a callback's argument, becomes "RuntimeError: Unable to convert
+        # call argument '0' to Python object" (seen once in a coop_team Ctrl-C: the plant exited 1), so wait
+        # a moment for the shutdown before calling it a failure
+        if rclpy.ok() and not _shut_down_within(1.0):
             raise
-        # SIGINT/SIGTERM shut the context while a callback was publishing: a normal stop
         return int(getattr(node, "exit_code", 0) or 0)
     finally:
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+
+
+def _shut_down_within(seconds: float) -> bool:
+    """True once the default context is shut down (a signal's doing), polled for up to ``seconds``."""
+    import time
+
+    import rclpy
+
+    end = time.monotonic() + seconds
+    while rclpy.ok():
+        if time.monotonic() > end:
+            return False
+        time.sleep(0.01)
+    return True
 
 
 def set_up_or_destroy(node: Any, setup: Callable[..., None], *args: Any) -> None:

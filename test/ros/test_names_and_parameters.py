@@ -126,9 +126,12 @@ def test_qos_overrides_change_the_topics_qos(start_node, ros_node):
     def graph() -> list:
         return [(t, n, k, getattr(_qos_of(ros_node, t, n, k), 'reliability', None)) for t, n, k, _ in expected]
 
-    assert ros_node.wait_for(lambda: graph() == expected, TIMEOUT), (graph(), idn.describe(), plant.describe())
-    ref = _qos_of(ros_node, '/object/reference', 'id_node', 'subscription')
-    assert ref is not None and ref.durability == DurabilityPolicy.VOLATILE
+    def reference_durability():
+        return getattr(_qos_of(ros_node, '/object/reference', 'id_node', 'subscription'), 'durability', None)
+
+    # (each endpoint reaches the graph on its own: wait for all of them)
+    assert ros_node.wait_for(lambda: graph() == expected and reference_durability() == DurabilityPolicy.VOLATILE,
+                             TIMEOUT), (graph(), reference_durability(), idn.describe(), plant.describe())
     # what it means: a best-effort driver meets arm1's reliable subscription with an incompatible-QoS event, and
     # matches arm2's (the best-effort default)
     incompatible = []
