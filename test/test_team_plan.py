@@ -78,6 +78,12 @@ def test_use_sim_time_follows_the_plant():
                for n in team_plan({}, ROOT).nodes)
 
 
+def test_without_the_recorder_the_plant_does_not_wait():
+    """coop_team --no-record froze in state 0: the plant waited for an /object/state subscriber only the recorder is."""
+    plant = team_plan({'record': 'false'}, ROOT).nodes[-1]
+    assert plant.executable == 'plant_node' and _merged(plant, '/plant_node')['wait_for_subscribers'] == 0
+
+
 def test_markers_are_optional_and_on_the_plants_clock():
     """Issue 24 items 7, 8: markers:=true adds marker_node (after id_node, before the plant), with the team's config
     and sim time; off by default."""

@@ -177,8 +177,10 @@ def team_plan(args: Mapping[str, Any], share: Path | str) -> TeamPlan:
     if markers:
         nodes.append(spec('marker_node', common, shipped=False))
     if plant:
-        # lockstep: state 0 goes out once id_node and the recorder listen; its own clock is wall time (it makes /clock)
+        # lockstep: state 0 goes out once id_node and the recorder listen; its own clock is wall time (it makes /clock).
+        # No recorder: no wait (the plant also waits for an /object/state subscriber, which only the recorder is: with
+        # 1, coop_team --no-record froze in state 0); republish_period brings state 0 to a late id_node
         nodes.append(spec('plant_node', {**({'config': config} if config else {}), 'lockstep': True,
-                                         'wait_for_subscribers': 2 if record else 1, 'duration': duration},
+                                         'wait_for_subscribers': 2 if record else 0, 'duration': duration},
                           {'use_sim_time': False}))
     return TeamPlan(tuple(nodes), urdf, use_sim_time, tuple(notes))

@@ -149,3 +149,14 @@ def test_coop_team_in_a_namespace_with_a_params_file(tmp_path):
     distributions = {status_values(s).get('distribution') for m in read_messages(bag, ['/diagnostics'])
                      for s in m.data.status if s.name.endswith('/id_node: control')}
     assert distributions == {'optimal'}, distributions
+
+
+@pytest.mark.timeout(120)
+def test_coop_team_without_the_recorder_runs_to_its_duration(tmp_path):
+    """--no-record: the team runs and stops after --duration (it froze in state 0: the plant waited for an
+    /object/state subscriber, and only the recorder is one)."""
+    exe = launch_utils.executable_path('coop_team')
+    proc = subprocess.run([str(exe), '--no-record', '--duration', '0.2'], capture_output=True, text=True, timeout=100)
+    text = proc.stdout + proc.stderr
+    assert proc.returncode == 0 and 'reached t = ' in text, text[-4000:]
+    assert 'Traceback' not in text and '[FATAL]' not in text, text[-4000:]
