@@ -98,7 +98,7 @@ def plant_lockstep(node, executor, procs: br.Processes, exe: Path, config: Path,
         return f
 
     def dcb(msg) -> None:
-        v = br.diagnostic_values(msg).get("plant_node: simulation")
+        v = br.diagnostic_values(msg).get("/plant_node: simulation")
         if v:
             diag.setdefault("all", []).append(v)
 
@@ -146,7 +146,7 @@ def plant_free(node, executor, procs: br.Processes, exe: Path, config: Path, sim
     diag: list[dict] = []
 
     def dcb(msg) -> None:
-        v = br.diagnostic_values(msg).get("plant_node: simulation")
+        v = br.diagnostic_values(msg).get("/plant_node: simulation")
         if v:
             diag.append(v)
 

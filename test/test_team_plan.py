@@ -78,6 +78,27 @@ def test_use_sim_time_follows_the_plant():
                for n in team_plan({}, ROOT).nodes)
 
 
+def test_without_the_recorder_the_plant_does_not_wait():
+    """coop_team --no-record froze in state 0: the plant waited for an /object/state subscriber only the recorder is."""
+    plant = team_plan({'record': 'false'}, ROOT).nodes[-1]
+    assert plant.executable == 'plant_node' and _merged(plant, '/plant_node')['wait_for_subscribers'] == 0
+
+
+def test_markers_are_optional_and_on_the_plants_clock():
+    """Issue 24 items 7, 8: markers:=true adds marker_node (after id_node, before the plant), with the team's config
+    and sim time; off by default."""
+    assert 'marker_node' not in [n.executable for n in team_plan({}, ROOT).nodes]
+    plan = team_plan({'markers': 'true', 'namespace': 'team1', 'config': str(ROOT / 'config' / 'two_pandas.yaml')},
+                     ROOT)
+    assert [n.executable for n in plan.nodes] == ['recorder_node', 'reference_node', 'id_node', 'marker_node',
+                                                  'plant_node']
+    marker = _merged(plan.nodes[3], '/team1/marker_node')
+    assert marker['use_sim_time'] is True and marker['config'].endswith('two_pandas.yaml')
+    assert plan.nodes[3].namespace == '/team1'
+    assert _merged(team_plan({'markers': 'true', 'plant': 'false'}, ROOT).nodes[3], '/marker_node')['use_sim_time'] \
+        is False
+
+
 @pytest.mark.parametrize('args, named', [
     ({'config': '/no/such.yaml'}, 'config: /no/such.yaml: no such file'),
     ({'params_file': '/'}, 'params_file: /: not a regular file'),

@@ -84,10 +84,11 @@ def write_params_file(folder: Path, args: argparse.Namespace, config: str) -> Pa
 
     total = args.duration + args.hold
     params = {
+        # every node but the plant on the plant's /clock (issue 24 item 8), as coop_team does: its states are stamped
+        # in sim time (a wall-time id_node names the mismatch); the plant's own clock paces it (wall time)
         "reference_node": {"ros__parameters": {
             "config": config, "mode": "point_to_point", "move_duration": float(args.duration),
-            "hold": float(args.hold)}},
-        # on the plant's clock: its states are stamped in sim time (a wall-time id_node names the mismatch)
+            "hold": float(args.hold), "use_sim_time": True}},
         "id_node": {"ros__parameters": {"config": config, "distribution": args.distribution, "use_sim_time": True,
                                         **({} if args.max_torque_ratio is None
                                            else {"max_torque_ratio": float(args.max_torque_ratio)})}},

@@ -51,6 +51,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     """The demo; returns the summary (also written to summary.json)."""
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.parameter import Parameter
     from rclpy.task import Future
 
     from coop_dynamics.errors import RobotDescriptionRequired
@@ -88,10 +89,11 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         # single: the SingleThreadedExecutor, ~4x slower here); the only long callback (id_node's
         # IK of the reference) runs before the plant exists
         choice = executor_choice("COOP_DEMO_EXECUTOR")
+        sim_time = [Parameter("use_sim_time", value=True)]
         if urdf_text is not None:  # latched, as robot_state_publisher: every node below (and the plant) gets it
             from coop_dynamics.nodes.robot_description import publish_robot_description
 
-            describer = rclpy.create_node("demo_robot_description")
+            describer = rclpy.create_node("demo_robot_description", parameter_overrides=sim_time)
             nodes.append(describer)
             publish_robot_description(describer, urdf_text)
         reference = ReferenceNode()
@@ -100,13 +102,13 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         id_node = IdNode()
         nodes.append(id_node)
         executor.add_node(id_node)
-        watcher = rclpy.create_node("demo")
+        watcher = rclpy.create_node("demo", parameter_overrides=sim_time)  # the recorder's log times: sim time
         nodes.append(watcher)
         accepted = {"ok": False, "error": ""}
 
         def on_diagnostics(msg: DiagnosticArray) -> None:
             for st in msg.status:
-                if st.name == "id_node: reference":
+                if st.name == "/id_node: reference":
                     values = status_values(st)
                     if values.get("accepted") == "trajectory":
                         accepted["ok"] = True

@@ -36,7 +36,7 @@ from coop_dynamics.nodes.rclpy_compat import (Kick, executor_choice, make_execut
                                               shutdown_executor, spin_in_bounded_waits)
 from coop_dynamics.nodes._startup import run_node
 from coop_dynamics.nodes.descriptors import declare_table, descriptor
-from coop_dynamics.nodes.qos import PUBLISH_QOS, STREAM_QOS
+from coop_dynamics.nodes.qos import PUBLISH_QOS, STREAM_QOS, overridable
 from coop_dynamics.nodes.robot_description import load_system_for
 from coop_dynamics.dynamics.simulation import Integrator
 from msg_adapters import AdapterError, effort_from_msg
@@ -116,16 +116,16 @@ class PlantNode(PlantNodeHealth, ManagedNode):
 
         group = MutuallyExclusiveCallbackGroup()  # every callback of the plant runs alone
         self.group = group
-        self.joint_pubs = [self.create_publisher(JointState, f"{a}/joint_states", PUBLISH_QOS) for a in self.arm_names]
+        self.joint_pubs = [overridable(self, "publisher", JointState, f"{a}/joint_states", PUBLISH_QOS)
+                           for a in self.arm_names]
         self.object_pub = self.create_publisher(Odometry, "object/state", PUBLISH_QOS)
         self.clock_pub = self.create_publisher(Clock, "/clock", PUBLISH_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", STREAM_QOS)
         # messages built once and refilled per step; subscription counts read from the rcl handles directly
         self._output = PlantStateOutput(system, self.integrator, self.joint_pubs, self.object_pub, self.clock_pub)
         self.command_subs = [
-            self.create_subscription(Float64MultiArray, f"{a}/effort_commands",
-                                     quiet_at_shutdown(self, self._command_callback(i)), STREAM_QOS,
-                                     callback_group=group)
+            overridable(self, "subscription", Float64MultiArray, f"{a}/effort_commands", STREAM_QOS,
+                        quiet_at_shutdown(self, self._command_callback(i)), callback_group=group)
             for i, a in enumerate(self.arm_names)
         ]
         self.create_timer(st.diagnostics_period, quiet_at_shutdown(self, self._diagnostics_tick), callback_group=group)

@@ -77,7 +77,7 @@ def test_two_pandas_closed_loop_tracks_and_matches_the_reference_path(start_node
 
     def on_diag(msg):
         for st in msg.status:
-            if st.name == 'id_node: reference' and status_values(st).get('accepted') == 'trajectory':
+            if st.name == '/id_node: reference' and status_values(st).get('accepted') == 'trajectory':
                 accepted.append(True)
 
     subs.append(ros_node.create_subscription(DiagnosticArray, '/diagnostics', on_diag, 50))
@@ -142,7 +142,7 @@ def test_distribution_switch_at_1khz_leaves_no_gap(start_node, ros_node, pandas)
     path, system = pandas
     arms = [a.name for a in system.arms]
     id_node = start_node('id_node', parameters={'config': str(path), 'distribution': 'zero_internal',
-                                                'input_timeout': 0.5})
+                                                'joint_state_qos': 'reliable', 'input_timeout': 0.5})
     pubs = [ros_node.create_publisher(JointState, f'/{a}/joint_states', DEPTH) for a in arms]
     wrench_stamps: list[int] = []
     arrivals: list[float] = []
