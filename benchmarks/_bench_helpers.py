@@ -17,6 +17,7 @@ every mode prints one JSON line ``{"ready": ...}`` when its graph is matched:
         ``--depth``) once every topic has a matched subscription, then waits until everything
         is acknowledged and prints ``{"published": {topic: n}, ...}``.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -37,6 +38,7 @@ def _layout_from_args(config: str | None, arms: str, dof: str) -> list[tuple[str
     (one number for every arm, or one per arm), joints named ``<arm>_joint<i>``."""
     if config:
         from coop_dynamics.model.config import load_system
+
         return arm_layout(load_system(config))
     names = [x for x in arms.split(",") if x]
     dofs = [int(x) for x in str(dof).split(",") if x]
@@ -75,12 +77,14 @@ def _echo_main(argv: Sequence[str]) -> int:
                 for i, (pub, m) in enumerate(zip(pubs, out)):
                     fresh[i] = False
                     pub.publish(m)
+
         return cb
 
     for k, arm in enumerate(arms):
         node.create_subscription(JointState, f"{a.prefix}/{arm}/joint_states", callback(k), qos(10))
     if a.executor == "events":  # rclpy's experimental C++ events executor (rclpy >= 7.1)
         from rclpy.experimental import EventsExecutor
+
         executor = EventsExecutor()
     else:
         executor = MultiThreadedExecutor(num_threads=2) if a.executor == "multi" else SingleThreadedExecutor()
@@ -89,6 +93,7 @@ def _echo_main(argv: Sequence[str]) -> int:
     try:
         if a.executor == "events":  # bounded waits: its spin() busy-loops in rclpy 7.1.6
             from coop_dynamics.nodes.rclpy_compat import Kick, spin_in_bounded_waits
+
             spin_in_bounded_waits(executor, "events", Kick())
         else:
             executor.spin()
@@ -120,13 +125,17 @@ def _stepper_main(argv: Sequence[str]) -> int:
     p.add_argument("--arms", default="arm1,arm2")
     p.add_argument("--dof", default="3", help="joints per arm: one number, or one per arm")
     p.add_argument("--publish-all", action="store_true", help="also publish topics nobody subscribes to")
-    p.add_argument("--depth", type=int, default=1000,
-                   help="history depth of the state publishers (plant_node's PUBLISH_QOS: reliable, keep-last 1000)")
+    p.add_argument(
+        "--depth",
+        type=int,
+        default=1000,
+        help="history depth of the state publishers (plant_node's PUBLISH_QOS: reliable, keep-last 1000)",
+    )
     a = p.parse_args(argv)
     layout = _layout_from_args(a.config, a.arms, a.dof)
     import rclpy
-    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
     from nav_msgs.msg import Odometry
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
     from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
@@ -171,6 +180,7 @@ def _stepper_main(argv: Sequence[str]) -> int:
                 publish()
                 if state["k"] >= a.steps:
                     state["done"] = True
+
         return cb
 
     for i, arm in enumerate(arms):
@@ -178,6 +188,7 @@ def _stepper_main(argv: Sequence[str]) -> int:
     node.create_timer(0.2, lambda: None if state["started"] else publish())
     if a.executor == "events":
         from rclpy.experimental import EventsExecutor
+
         executor = EventsExecutor()
     else:
         executor = SingleThreadedExecutor()
@@ -189,6 +200,7 @@ def _stepper_main(argv: Sequence[str]) -> int:
             executor.spin_once(timeout_sec=0.1)
         for pub in (*js_pubs, odom_pub, clock_pub):  # the last state reaches the controller
             from rclpy.duration import Duration
+
             pub.wait_for_all_acked(Duration(seconds=2.0))
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
@@ -202,8 +214,15 @@ def _stepper_main(argv: Sequence[str]) -> int:
     return 0
 
 
-CONTROL_TOPICS = ("/arm1/joint_states", "/arm2/joint_states", "/arm1/effort_commands", "/arm2/effort_commands",
-                  "/object/internal_wrench", "/object/state", "/clock")
+CONTROL_TOPICS = (
+    "/arm1/joint_states",
+    "/arm2/joint_states",
+    "/arm1/effort_commands",
+    "/arm2/effort_commands",
+    "/object/internal_wrench",
+    "/object/state",
+    "/clock",
+)
 
 
 def _publish_main(argv: Sequence[str]) -> int:
@@ -215,10 +234,10 @@ def _publish_main(argv: Sequence[str]) -> int:
     a = p.parse_args(argv)
     import numpy as np
     import rclpy
-    from rclpy.duration import Duration
-    from rclpy.executors import SingleThreadedExecutor
     from geometry_msgs.msg import WrenchStamped
     from nav_msgs.msg import Odometry
+    from rclpy.duration import Duration
+    from rclpy.executors import SingleThreadedExecutor
     from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
@@ -227,9 +246,15 @@ def _publish_main(argv: Sequence[str]) -> int:
     node = rclpy.create_node("bench_publisher")
     executor = SingleThreadedExecutor()
     executor.add_node(node)
-    types = {"/arm1/joint_states": JointState, "/arm2/joint_states": JointState,
-             "/arm1/effort_commands": Float64MultiArray, "/arm2/effort_commands": Float64MultiArray,
-             "/object/internal_wrench": WrenchStamped, "/object/state": Odometry, "/clock": Clock}
+    types = {
+        "/arm1/joint_states": JointState,
+        "/arm2/joint_states": JointState,
+        "/arm1/effort_commands": Float64MultiArray,
+        "/arm2/effort_commands": Float64MultiArray,
+        "/object/internal_wrench": WrenchStamped,
+        "/object/state": Odometry,
+        "/clock": Clock,
+    }
     pubs = {t: node.create_publisher(types[t], t, qos(a.depth)) for t in CONTROL_TOPICS}
     counts = {t: 0 for t in CONTROL_TOPICS}
     try:
@@ -276,8 +301,18 @@ def _publish_main(argv: Sequence[str]) -> int:
             counts["/clock"] += 1
         wall = time.perf_counter() - t0
         acked = all(pub.wait_for_all_acked(Duration(seconds=10.0)) for pub in pubs.values())
-        print(json.dumps({"published": counts, "wall_s": wall, "late_ticks": late, "all_acked": acked,
-                          "achieved_rate_hz": n / wall if wall > 0 else 0.0}), flush=True)
+        print(
+            json.dumps(
+                {
+                    "published": counts,
+                    "wall_s": wall,
+                    "late_ticks": late,
+                    "all_acked": acked,
+                    "achieved_rate_hz": n / wall if wall > 0 else 0.0,
+                }
+            ),
+            flush=True,
+        )
         return 0
     except BenchError as exc:
         print(json.dumps({"error": str(exc), "published": counts}), flush=True)

@@ -2,6 +2,7 @@
 to every target and timing their answers (ping-pong latency, open-loop rate), the targets' own control timing
 (their /diagnostics), and the wait for an id_node to accept the reference.
 """
+
 from __future__ import annotations
 
 import math
@@ -13,37 +14,61 @@ import _bench_ros as br
 class Driver:
     """This process's node: joint-state publishers and effort subscriptions for every target."""
 
-    def __init__(self, node, executor, system, q, dqs, targets: tuple[str, ...], prefix: dict[str, str],
-                 distribution: dict[str, str] | None = None) -> None:
+    def __init__(
+        self,
+        node,
+        executor,
+        system,
+        q,
+        dqs,
+        targets: tuple[str, ...],
+        prefix: dict[str, str],
+        distribution: dict[str, str] | None = None,
+    ) -> None:
         from sensor_msgs.msg import JointState
         from std_msgs.msg import Float64MultiArray
+
         self.node, self.executor = node, executor
         self.arms = ARMS = tuple(arm.name for arm in system.arms)
         self.distribution = distribution or {}
         TARGETS, PREFIX = targets, prefix
         r = len(ARMS)
-        self.pubs = {t: [node.create_publisher(JointState, f"{PREFIX[t]}/{a}/joint_states", br.qos(100))
-                         for a in ARMS] for t in TARGETS}
+        self.pubs = {
+            t: [node.create_publisher(JointState, f"{PREFIX[t]}/{a}/joint_states", br.qos(100)) for a in ARMS]
+            for t in TARGETS
+        }
         self.count = {t: [0] * r for t in TARGETS}
         self.t_recv = {t: [0.0] * r for t in TARGETS}
         self.t_recv_ns = {t: [0] * r for t in TARGETS}  # middleware reception stamps, system clock
         self.nonfinite = 0
-        self.subs = {t: [br.batched_subscription(node, Float64MultiArray, f"{PREFIX[t]}/{a}/effort_commands",
-                                                 self._cb(t, i), br.qos(1000), with_info=True)
-                         for i, a in enumerate(ARMS)]
-                     for t in TARGETS}
+        self.subs = {
+            t: [
+                br.batched_subscription(
+                    node,
+                    Float64MultiArray,
+                    f"{PREFIX[t]}/{a}/effort_commands",
+                    self._cb(t, i),
+                    br.qos(1000),
+                    with_info=True,
+                )
+                for i, a in enumerate(ARMS)
+            ]
+            for t in TARGETS
+        }
         slices = system.arm_slices
         names = [list(arm.joint_names) for arm in system.arms]
         qs = [q[sl].tolist() for sl in slices]
         self.msgs = []  # per velocity sample: one JointState per arm (its joints), positions fixed
         for dq in dqs:
-            self.msgs.append([JointState(name=names[k], position=qs[k], velocity=dq[slices[k]].tolist())
-                              for k in range(len(names))])
+            self.msgs.append(
+                [JointState(name=names[k], position=qs[k], velocity=dq[slices[k]].tolist()) for k in range(len(names))]
+            )
         self.k = 0  # sets sent in total (the stamp is k ms)
         self.pids: dict[str, int] = {}  # target -> pid, for CPU time per set
 
     def _cpu(self, target: str) -> tuple[float, float]:
         import os
+
         return br.cpu_seconds(self.pids.get(target, -1)), br.cpu_seconds(os.getpid())
 
     def _cb(self, target: str, i: int):
@@ -56,6 +81,7 @@ class Driver:
             count[i] += 1
             if not all(math.isfinite(x) for x in msg.data):
                 self.nonfinite += 1
+
         return cb
 
     def _next_pair(self):
@@ -134,13 +160,20 @@ class Driver:
         cpu1 = self._cpu(target)
         t_last = max(t_recv)
         span = max(t_last - t_start, 1e-9) if answered else math.nan
-        return {"target": target, "distribution": self.distribution.get(target, ""), "rate_hz": rate, "sent": n,
-                "send_rate_hz": n / (t_sent - t_start),
-                "answered": answered, "fraction": answered / n, "answer_rate_hz": answered / span if answered else 0.0,
-                "driver_behind_max_ms": 1e3 * behind_max,
-                "target_cpu_pct": 100 * (cpu1[0] - cpu0[0]) / (t_sent - t_start + grace),
-                "target_cpu_ms_per_answer": 1e3 * (cpu1[0] - cpu0[0]) / answered if answered else math.nan,
-                "driver_cpu_pct": 100 * (cpu1[1] - cpu0[1]) / (t_sent - t_start + grace)}
+        return {
+            "target": target,
+            "distribution": self.distribution.get(target, ""),
+            "rate_hz": rate,
+            "sent": n,
+            "send_rate_hz": n / (t_sent - t_start),
+            "answered": answered,
+            "fraction": answered / n,
+            "answer_rate_hz": answered / span if answered else 0.0,
+            "driver_behind_max_ms": 1e3 * behind_max,
+            "target_cpu_pct": 100 * (cpu1[0] - cpu0[0]) / (t_sent - t_start + grace),
+            "target_cpu_ms_per_answer": 1e3 * (cpu1[0] - cpu0[0]) / answered if answered else math.nan,
+            "driver_cpu_pct": 100 * (cpu1[1] - cpu0[1]) / (t_sent - t_start + grace),
+        }
 
     def drain(self, seconds: float = 0.2) -> None:
         end = time.perf_counter() + seconds
@@ -152,22 +185,35 @@ class ControlDiagnostics:
     """The latest ``id_node: control`` status of every id target (its /diagnostics), with the
     time it was received; :meth:`after` waits for one published after a given moment."""
 
-    KEYS = ("compute_us.p50", "compute_us.p99", "compute_us.max", "step_us.p50", "step_us.p99", "timing_window",
-            "commands", "distribution", "executor")
+    KEYS = (
+        "compute_us.p50",
+        "compute_us.p99",
+        "compute_us.max",
+        "step_us.p50",
+        "step_us.p99",
+        "timing_window",
+        "commands",
+        "distribution",
+        "executor",
+    )
 
     def __init__(self, node, executor, targets, prefix: dict[str, str]) -> None:
         from diagnostic_msgs.msg import DiagnosticArray
+
         PREFIX = prefix
         self.node, self.executor = node, executor
         self.latest: dict[str, tuple[float, dict]] = {}
-        self.subs = [node.create_subscription(DiagnosticArray, f"{PREFIX[t]}/diagnostics", self._cb(t), br.qos(50))
-                     for t in targets]
+        self.subs = [
+            node.create_subscription(DiagnosticArray, f"{PREFIX[t]}/diagnostics", self._cb(t), br.qos(50))
+            for t in targets
+        ]
 
     def _cb(self, target: str):
         def cb(msg) -> None:
             v = br.task_values(msg, "control")  # (a target's own /diagnostics topic; its node renamed)
             if v is not None:
                 self.latest[target] = (time.perf_counter(), v)
+
         return cb
 
     def after(self, target: str, t: float, timeout: float = 1.5) -> dict:
@@ -195,6 +241,7 @@ class ControlDiagnostics:
 def wait_reference_accepted(node, executor, proc, timeout: float, topic: str = "/diagnostics") -> dict:
     """Wait for id_node's /diagnostics '/id_node: reference' status with accepted: trajectory."""
     from diagnostic_msgs.msg import DiagnosticArray
+
     seen: dict = {}
 
     def cb(msg) -> None:
@@ -204,13 +251,17 @@ def wait_reference_accepted(node, executor, proc, timeout: float, topic: str = "
 
     sub = node.create_subscription(DiagnosticArray, topic, cb, br.qos(50))
     try:
+
         def ok() -> bool:
             if not proc.running():
                 raise br.BenchError(f"id_node exited: {proc.describe()}")
             return seen.get("accepted") == "trajectory"
+
         if not br.spin_until(executor, ok, timeout):
-            raise br.BenchError(f"id_node did not accept the reference trajectory within {timeout:g} s "
-                                f"(last reference status {seen}); {proc.describe()}")
+            raise br.BenchError(
+                f"id_node did not accept the reference trajectory within {timeout:g} s "
+                f"(last reference status {seen}); {proc.describe()}"
+            )
     finally:
         node.destroy_subscription(sub)
     return dict(seen)

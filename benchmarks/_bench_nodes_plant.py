@@ -2,6 +2,7 @@
 same protocol against the bare stepper, no physics), and free-running as fast as it can (wall time from its own log
 stamps, its core step time from /diagnostics). See bench_nodes.py's docstring, item 4.
 """
+
 from __future__ import annotations
 
 import math
@@ -13,8 +14,7 @@ import _bench_ros as br
 
 
 def parse_log_times(text: str, node: str = "plant_node") -> list[tuple[float, str]]:
-    return [(float(m.group(1)), m.group(2)) for m in re.finditer(
-        rf"\[(\d+\.\d+)\] \[{node}\]: (.*)", text)]
+    return [(float(m.group(1)), m.group(2)) for m in re.finditer(rf"\[(\d+\.\d+)\] \[{node}\]: (.*)", text)]
 
 
 def _diag_step_ms(windows: list[dict], first_is_whole: bool) -> tuple[float, int]:
@@ -45,8 +45,9 @@ def _diag_step_ms(windows: list[dict], first_is_whole: bool) -> tuple[float, int
 HOLD_KP, HOLD_KD = 100.0, 2.0
 
 
-def plant_lockstep(node, executor, procs: br.Processes, exe: Path, config: Path, system, sim: float, dt: float,
-                   bare: str | None = None) -> dict:
+def plant_lockstep(
+    node, executor, procs: br.Processes, exe: Path, config: Path, system, sim: float, dt: float, bare: str | None = None
+) -> dict:
     """plant_node in lockstep answered by a controller in this process: per arm
     ``constant_torques - HOLD_KP (q - q0) - HOLD_KD dq`` from that state's JointState (q0 = the
     config's initial positions), which holds the team at rest, so the plant steps what a real
@@ -54,9 +55,10 @@ def plant_lockstep(node, executor, procs: br.Processes, exe: Path, config: Path,
     projects onto the loop closure, ~10 ms); with ``bare`` (an executor name) the same
     controller and protocol against ``_bench_helpers.py stepper`` (no physics, the config's arms
     and joint names) instead."""
+    from diagnostic_msgs.msg import DiagnosticArray
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
-    from diagnostic_msgs.msg import DiagnosticArray
+
     final_ns = int(round(sim * 1e9))
     ARMS = tuple(arm.name for arm in system.arms)
     r = len(ARMS)
@@ -95,6 +97,7 @@ def plant_lockstep(node, executor, procs: br.Processes, exe: Path, config: Path,
                     return
                 command()
                 st["answers"] += 1
+
         return f
 
     def dcb(msg) -> None:
@@ -105,19 +108,45 @@ def plant_lockstep(node, executor, procs: br.Processes, exe: Path, config: Path,
     subs = [node.create_subscription(JointState, f"/{a}/joint_states", cb(i), br.qos(10)) for i, a in enumerate(ARMS)]
     dsub = node.create_subscription(DiagnosticArray, "/diagnostics", dcb, br.qos(50))
     if bare is not None:
-        proc = procs.start(f"stepper_{bare}", br.helper_cmd("stepper", "--steps", int(round(sim / dt)),
-                                                            "--dt-ns", int(round(dt * 1e9)), "--executor", bare,
-                                                            "--config", config))
+        proc = procs.start(
+            f"stepper_{bare}",
+            br.helper_cmd(
+                "stepper",
+                "--steps",
+                int(round(sim / dt)),
+                "--dt-ns",
+                int(round(dt * 1e9)),
+                "--executor",
+                bare,
+                "--config",
+                config,
+            ),
+        )
     else:
-        proc = procs.start("plant_lockstep", [exe, "--ros-args", "-p", f"config:={config}", "-p", "lockstep:=true",
-                                              "-p", f"dt:={dt}", "-p", f"duration:={sim}"])
+        proc = procs.start(
+            "plant_lockstep",
+            [
+                exe,
+                "--ros-args",
+                "-p",
+                f"config:={config}",
+                "-p",
+                "lockstep:=true",
+                "-p",
+                f"dt:={dt}",
+                "-p",
+                f"duration:={sim}",
+            ],
+        )
     try:
         br.wait_matched(executor, pubs, subs, procs=[proc], what="plant_node lockstep")
         st["ready"] = True
         timeout = 30.0 + 200.0 * sim
         if not br.spin_until(executor, lambda: st["final_seen"] or not proc.running(), timeout, step=0.05):
-            raise br.BenchError(f"plant_node lockstep did not reach t = {sim} s within {timeout:g} s "
-                                f"({st['answers']} steps answered); {proc.describe()}")
+            raise br.BenchError(
+                f"plant_node lockstep did not reach t = {sim} s within {timeout:g} s "
+                f"({st['answers']} steps answered); {proc.describe()}"
+            )
         br.spin_until(executor, lambda: not proc.running(), 10.0, step=0.05)
         rc = proc.wait_exit(5.0)
     finally:
@@ -130,12 +159,18 @@ def plant_lockstep(node, executor, procs: br.Processes, exe: Path, config: Path,
         raise br.BenchError(f"{proc.name}: no state answered; {proc.describe()}")
     wall = st["last"] - st["first"]
     steps = st["answers"]
-    mode = ("lockstep + PD-hold controller" if bare is None
-            else f"bare stepper ({bare}), no physics, same protocol")
-    return {"mode": mode, "sim_s": steps * dt, "wall_s": wall,
-            "rtf": steps * dt / wall, "steps": steps, "wall_per_step_ms": 1e3 * wall / max(steps, 1),
-            "core_step_ms": _diag_step_ms(diag.get("all", []), True)[0], "exit_code": rc,
-            "diverged": "simulation stopped" in proc.stderr()}
+    mode = "lockstep + PD-hold controller" if bare is None else f"bare stepper ({bare}), no physics, same protocol"
+    return {
+        "mode": mode,
+        "sim_s": steps * dt,
+        "wall_s": wall,
+        "rtf": steps * dt / wall,
+        "steps": steps,
+        "wall_per_step_ms": 1e3 * wall / max(steps, 1),
+        "core_step_ms": _diag_step_ms(diag.get("all", []), True)[0],
+        "exit_code": rc,
+        "diverged": "simulation stopped" in proc.stderr(),
+    }
 
 
 def plant_free(node, executor, procs: br.Processes, exe: Path, config: Path, sim: float, dt: float) -> dict:
@@ -143,6 +178,7 @@ def plant_free(node, executor, procs: br.Processes, exe: Path, config: Path, sim
     topics, no commands (zeros held); wall from its own log stamps; this process listens to
     /diagnostics only (for ``step_time_mean_ms``)."""
     from diagnostic_msgs.msg import DiagnosticArray
+
     diag: list[dict] = []
 
     def dcb(msg) -> None:
@@ -151,8 +187,23 @@ def plant_free(node, executor, procs: br.Processes, exe: Path, config: Path, sim
             diag.append(v)
 
     dsub = node.create_subscription(DiagnosticArray, "/diagnostics", dcb, br.qos(50))
-    proc = procs.start("plant_free", [exe, "--ros-args", "-p", f"config:={config}", "-p", "lockstep:=false",
-                                      "-p", "rate_factor:=0.0", "-p", f"dt:={dt}", "-p", f"duration:={sim}"])
+    proc = procs.start(
+        "plant_free",
+        [
+            exe,
+            "--ros-args",
+            "-p",
+            f"config:={config}",
+            "-p",
+            "lockstep:=false",
+            "-p",
+            "rate_factor:=0.0",
+            "-p",
+            f"dt:={dt}",
+            "-p",
+            f"duration:={sim}",
+        ],
+    )
     try:
         timeout = 30.0 + 200.0 * sim
         if not br.spin_until(executor, lambda: not proc.running(), timeout, step=0.05):
@@ -173,7 +224,16 @@ def plant_free(node, executor, procs: br.Processes, exe: Path, config: Path, sim
     # the subscription matches while the plant already steps: its first window may be missed,
     # unless the run was shorter than one diagnostics period (0.5 s: then only the final one)
     core_ms, covered = _diag_step_ms(diag, first_is_whole=wall < 0.45)
-    return {"mode": "free-running, rate_factor 0, no subscribers", "sim_s": steps * dt, "wall_s": wall,
-            "rtf": steps * dt / wall, "steps": steps, "wall_per_step_ms": 1e3 * wall / max(steps, 1),
-            "core_step_ms": core_ms, "core_step_steps_covered": covered, "diag_windows": diag, "exit_code": rc,
-            "diverged": "simulation stopped" in proc.stderr()}
+    return {
+        "mode": "free-running, rate_factor 0, no subscribers",
+        "sim_s": steps * dt,
+        "wall_s": wall,
+        "rtf": steps * dt / wall,
+        "steps": steps,
+        "wall_per_step_ms": 1e3 * wall / max(steps, 1),
+        "core_step_ms": core_ms,
+        "core_step_steps_covered": covered,
+        "diag_windows": diag,
+        "exit_code": rc,
+        "diverged": "simulation stopped" in proc.stderr(),
+    }

@@ -10,6 +10,7 @@ test harness uses, so a benchmark never shares a domain with a running test or a
 executables in their own sessions; :class:`Processes` stops them (SIGINT to the group, then SIGKILL and
 ``fastdds shm clean``) on every way out.
 """
+
 from __future__ import annotations
 
 import atexit
@@ -83,7 +84,8 @@ def executable(name: str) -> Path:
     if not (path.is_file() and os.access(path, os.X_OK)):
         raise BenchError(
             f"installed executable {path} not found: build the package first "
-            f"(scripts/setup.sh, then source scripts/env.sh)")
+            f"(scripts/setup.sh, then source scripts/env.sh)"
+        )
     return path
 
 
@@ -103,11 +105,15 @@ def acquire_domain(requested: int | None = None) -> int:
     """
     if requested is not None and not 0 <= requested <= 101:
         raise BenchError(f"--domain {requested}: use 0..101 (80..101 for benchmarks)")
-    d = (domain_ids.reserve_domain([requested]) if requested is not None
-         else domain_ids.reserve_in_range(DOMAIN_MIN, DOMAIN_MAX))
+    d = (
+        domain_ids.reserve_domain([requested])
+        if requested is not None
+        else domain_ids.reserve_in_range(DOMAIN_MIN, DOMAIN_MAX)
+    )
     if d is None:
-        raise BenchError(f"ROS domain {'id ' + str(requested) if requested is not None else 'ids 80..101'} "
-                         f"held by another process")
+        raise BenchError(
+            f"ROS domain {'id ' + str(requested) if requested is not None else 'ids 80..101'} held by another process"
+        )
     return d
 
 
@@ -138,11 +144,19 @@ class Proc(harness.Process):
     ``describe()``, ``stop()``); output in ``<log_dir>/<name>.{out,err}``, working directory the repository
     root; ``options``: ``stdin=subprocess.PIPE`` for a helper fed line by line."""
 
-    def __init__(self, name: str, cmd: Sequence[Any], log_dir: Path, env: dict[str, str] | None = None,
-                 **options: Any) -> None:
+    def __init__(
+        self, name: str, cmd: Sequence[Any], log_dir: Path, env: dict[str, str] | None = None, **options: Any
+    ) -> None:
         # the wheels' bootstrap re-executes the child with LD_LIBRARY_PATH set (same pid): not skipped
-        super().__init__(name, cmd, Path(log_dir) / f"{name}.out", Path(log_dir) / f"{name}.err", cwd=str(ROOT),
-                         env={"_ROS_WHEELS_BOOTSTRAP_COMPLETE": None, **(env or {})}, **options)
+        super().__init__(
+            name,
+            cmd,
+            Path(log_dir) / f"{name}.out",
+            Path(log_dir) / f"{name}.err",
+            cwd=str(ROOT),
+            env={"_ROS_WHEELS_BOOTSTRAP_COMPLETE": None, **(env or {})},
+            **options,
+        )
 
 
 class Processes(harness.ProcessGroup):
@@ -162,8 +176,10 @@ class Processes(harness.ProcessGroup):
 
 def exit_on_sigterm() -> None:
     """SIGTERM/SIGHUP raise SystemExit, so ``finally`` blocks stop the started processes."""
+
     def handler(signum: int, frame: Any) -> None:
         raise SystemExit(128 + signum)
+
     signal.signal(signal.SIGTERM, handler)
     signal.signal(signal.SIGHUP, handler)
 
@@ -202,34 +218,59 @@ def children_of(pid: int) -> list[int]:
 def install_fingerprint() -> dict[str, Any]:
     """What was measured: git HEAD (+ dirty flag) and the installed nodes' sources (sha256, mtime)."""
     import hashlib
+
     out: dict[str, Any] = {}
     try:
-        out["git_head"] = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"], capture_output=True,
-                                         text=True, timeout=10).stdout.strip()
-        dirty = subprocess.run(["git", "-C", str(ROOT), "status", "--porcelain", "--untracked-files=no", "--",
-                                "coop_dynamics", "msg_adapters"], capture_output=True, text=True, timeout=10).stdout
+        out["git_head"] = subprocess.run(
+            ["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"], capture_output=True, text=True, timeout=10
+        ).stdout.strip()
+        dirty = subprocess.run(
+            [
+                "git",
+                "-C",
+                str(ROOT),
+                "status",
+                "--porcelain",
+                "--untracked-files=no",
+                "--",
+                "coop_dynamics",
+                "msg_adapters",
+            ],
+            capture_output=True,
+            text=True,
+            timeout=10,
+        ).stdout
         out["work_tree_dirty"] = bool(dirty.strip())
     except (OSError, subprocess.TimeoutExpired):
         pass
     site = list((install_prefix() / "lib").glob("python3*/site-packages"))
-    files = [("id_node", ("nodes", "id_node.py")), ("plant_node", ("nodes", "plant_node.py")),
-             ("recorder_node", ("nodes", "recorder_node.py"))]
+    files = [
+        ("id_node", ("nodes", "id_node.py")),
+        ("plant_node", ("nodes", "plant_node.py")),
+        ("recorder_node", ("nodes", "recorder_node.py")),
+    ]
     for base in site:  # the compiled kernels the nodes run (one name per extension module)
-        files += [(f.name.split(".")[0], ("dynamics", f.name))
-                  for f in sorted((base / PACKAGE / "dynamics").glob("_*kernel*.so"))]
+        files += [
+            (f.name.split(".")[0], ("dynamics", f.name))
+            for f in sorted((base / PACKAGE / "dynamics").glob("_*kernel*.so"))
+        ]
     for name, parts in files:
         for base in site:
             f = base.joinpath(PACKAGE, *parts)
             if f.is_file():
-                out[name] = {"sha256": hashlib.sha256(f.read_bytes()).hexdigest()[:12],
-                             "mtime": time.strftime("%Y-%m-%d %H:%M:%S", time.localtime(f.stat().st_mtime))}
+                out[name] = {
+                    "sha256": hashlib.sha256(f.read_bytes()).hexdigest()[:12],
+                    "mtime": time.strftime("%Y-%m-%d %H:%M:%S", time.localtime(f.stat().st_mtime)),
+                }
     return out
 
 
 def fingerprint_line(fp: dict[str, Any]) -> str:
     nodes = ", ".join(f"{k} {v['sha256']} ({v['mtime']})" for k, v in fp.items() if isinstance(v, dict))
-    return (f"measured: git {fp.get('git_head', '?')}{' + uncommitted changes' if fp.get('work_tree_dirty') else ''}; "
-            f"installed {nodes}")
+    return (
+        f"measured: git {fp.get('git_head', '?')}{' + uncommitted changes' if fp.get('work_tree_dirty') else ''}; "
+        f"installed {nodes}"
+    )
 
 
 def cpu_times() -> list[int]:
@@ -263,6 +304,7 @@ def uptime_line() -> str:
 def qos(depth: int = 10, latched: bool = False):
     """Reliable, keep-last ``depth`` (transient local if ``latched``): the nodes' own (coop_dynamics.nodes.qos)."""
     from coop_dynamics.nodes.qos import reliable_qos
+
     return reliable_qos(depth, latched)
 
 
@@ -278,8 +320,15 @@ def spin_until(executor: Any, predicate: Callable[[], bool], timeout: float, ste
         executor.spin_once(timeout_sec=min(step, left))
 
 
-def batched_subscription(node: Any, msg_type: Any, topic: str, callback: Callable[..., None], qos_profile: Any,
-                         batch: int = 64, with_info: bool = False) -> Any:
+def batched_subscription(
+    node: Any,
+    msg_type: Any,
+    topic: str,
+    callback: Callable[..., None],
+    qos_profile: Any,
+    batch: int = 64,
+    with_info: bool = False,
+) -> Any:
     """A subscription whose callback also takes up to ``batch - 1`` more queued messages.
 
     One rclpy executor wake-up per message (it rebuilds its wait set every time) costs more
@@ -318,8 +367,14 @@ def batched_subscription(node: Any, msg_type: Any, topic: str, callback: Callabl
     return sub
 
 
-def wait_matched(executor: Any, pubs: Iterable[Any] = (), subs: Iterable[Any] = (), timeout: float = DISCOVERY_TIMEOUT,
-                 procs: Iterable[Proc] = (), what: str = "") -> None:
+def wait_matched(
+    executor: Any,
+    pubs: Iterable[Any] = (),
+    subs: Iterable[Any] = (),
+    timeout: float = DISCOVERY_TIMEOUT,
+    procs: Iterable[Proc] = (),
+    what: str = "",
+) -> None:
     """Wait until every publisher has a matched subscription and every subscription a publisher."""
     pubs, subs, procs = list(pubs), list(subs), list(procs)
 
@@ -338,18 +393,24 @@ def wait_matched(executor: Any, pubs: Iterable[Any] = (), subs: Iterable[Any] = 
 # ------------------------------------------------------------------------------ statistics / output
 def stats(values: Sequence[float], scale: float = 1.0) -> dict[str, float]:
     import numpy as np
+
     if len(values) == 0:
         return {"n": 0, "p50": math.nan, "p99": math.nan, "max": math.nan, "mean": math.nan}
     a = np.asarray(values, float) * scale
-    return {"n": int(a.size), "p50": float(np.percentile(a, 50)), "p99": float(np.percentile(a, 99)),
-            "max": float(a.max()), "mean": float(a.mean())}
+    return {
+        "n": int(a.size),
+        "p50": float(np.percentile(a, 50)),
+        "p99": float(np.percentile(a, 99)),
+        "max": float(a.max()),
+        "mean": float(a.mean()),
+    }
 
 
 def fmt(v: Any, digits: int = 3) -> str:
     if isinstance(v, float):
         if math.isnan(v):
             return "–"
-        if v != 0 and (abs(v) >= 1e5 or abs(v) < 10 ** -digits):
+        if v != 0 and (abs(v) >= 1e5 or abs(v) < 10**-digits):
             return f"{v:.{digits}g}"
         return f"{v:.{digits}g}" if abs(v) < 1 else f"{v:,.{max(digits - len(str(int(abs(v)))), 0)}f}".replace(",", "")
     return str(v)
@@ -390,8 +451,10 @@ def system_inputs(config: Path, n_velocities: int = 256, seed: int = 1, scale: f
     ``.joint_names`` (:func:`arm_layout`).
     """
     import numpy as np
+
     from coop_dynamics.dynamics.closed_chain import project_velocity
     from coop_dynamics.model.config import load_system
+
     system = load_system(config)
     q = np.array(system.initial_positions, float)
     rng = np.random.default_rng(seed)
@@ -408,12 +471,14 @@ def arm_layout(system: Any) -> list[tuple[str, list[str]]]:
     return [(arm.name, list(arm.joint_names)) for arm in system.arms]
 
 
-def reference_message(system: Any, move_duration: float = 1.0, hold: float = 0.5, sample_dt: float = 0.01,
-                      bad_quaternion: bool = False):
+def reference_message(
+    system: Any, move_duration: float = 1.0, hold: float = 0.5, sample_dt: float = 0.01, bad_quaternion: bool = False
+):
     """A whole-trajectory MultiDOFJointTrajectory like reference_node's default (quintic move)."""
     from coop_dynamics.io.reference_build import point_to_point_path
     from coop_dynamics.nodes.reference_node import object_reference
     from msg_adapters import reference_msg
+
     path = point_to_point_path(system, [0.0, -0.01, 0.0], [0.0, 0.0, 0.05], move_duration, hold, sample_dt)
     msg = reference_msg(object_reference(path))
     if bad_quaternion:

@@ -40,6 +40,7 @@ What it does:
    (its process and its worker). The loaded blocks' ratio is also given against the mean of
    the baselines around it. Load average (``os.getloadavg``) before and after.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -96,8 +97,16 @@ def _querier_main(argv: list[str]) -> int:
             out: dict = {"burst": k, "n": cmd["n"]}
             if cmd.get("weights"):
                 t = time.perf_counter()
-                req = SetParameters.Request(parameters=[Parameter(name="joint_weights", value=ParameterValue(
-                    type=ParameterType.PARAMETER_DOUBLE_ARRAY, double_array_value=cmd["weights"]))])
+                req = SetParameters.Request(
+                    parameters=[
+                        Parameter(
+                            name="joint_weights",
+                            value=ParameterValue(
+                                type=ParameterType.PARAMETER_DOUBLE_ARRAY, double_array_value=cmd["weights"]
+                            ),
+                        )
+                    ]
+                )
                 fut = params.call_async(req)  # not spin_until_future_complete (leaks in rclpy 7.1.6)
                 br.spin_until(executor, fut.done, 30.0)
                 out["weights_set"] = bool(fut.done() and fut.result().results[0].successful)
@@ -118,6 +127,7 @@ def _querier_main(argv: list[str]) -> int:
                     t_done[i] = now
                     pending.discard(i)
                 return not pending
+
             br.spin_until(executor, all_done, a.timeout, step=0.05)
             out["t_last_ns"] = max(t_done)
             done = [f.result() for f in futures if f.done() and f.result() is not None]
@@ -130,8 +140,11 @@ def _querier_main(argv: list[str]) -> int:
             out["failed_examples"] = others[:3]
             out["distinct_ok_messages"] = len({r.message for r in done if r.success})
             lat = [d - s for s, d in zip(t_sent, t_done) if d]
-            ok_lat = [d - s for s, d, f in zip(t_sent, t_done, futures)
-                      if d and f.done() and f.result() is not None and f.result().success]
+            ok_lat = [
+                d - s
+                for s, d, f in zip(t_sent, t_done, futures)
+                if d and f.done() and f.result() is not None and f.result().success
+            ]
             out["answer_s"] = br.stats(lat, 1e-9)
             out["ok_answer_s"] = br.stats(ok_lat, 1e-9)
             print(json.dumps(out), flush=True)
@@ -170,6 +183,7 @@ def make_driver(node, executor, system, q, dqs):
                 count[i] += 1
                 if not all(math.isfinite(x) for x in msg.data):
                     self.nonfinite += 1
+
             return cb
 
     return Driver(node, executor, system, q, dqs, ("id_node",), {"id_node": ""})
@@ -180,8 +194,17 @@ def id_cpu(pid: int) -> float:
     return sum(br.cpu_seconds(p) for p in (pid, *br.children_of(pid)))
 
 
-def drive_block(drv, rate: float, seconds: float, querier: PipedProc | None, burst: dict | None, id_pid: int,
-                reports: list, grace: float = 0.3, max_extra: float = 30.0) -> dict:
+def drive_block(
+    drv,
+    rate: float,
+    seconds: float,
+    querier: PipedProc | None,
+    burst: dict | None,
+    id_pid: int,
+    reports: list,
+    grace: float = 0.3,
+    max_extra: float = 30.0,
+) -> dict:
     """One block: sets at ``rate`` for ``seconds`` (a burst sent at its start, and then on until the
     querier reported it, at most ``max_extra`` s more); the numbers."""
     pubs, count = drv.pubs["id_node"], drv.count["id_node"]
@@ -205,8 +228,11 @@ def drive_block(drv, rate: float, seconds: float, querier: PipedProc | None, bur
         if j >= n:  # a loaded block goes on until the querier has reported (the whole burst inside it)
             if burst is None or j - n > rate * max_extra:
                 break
-            if j % 50 == 0 and querier.stdout_path.stat().st_size > out_size \
-                    and len([x for x in br.read_json_lines(querier.stdout()) if "burst" in x]) > n_reports:
+            if (
+                j % 50 == 0
+                and querier.stdout_path.stat().st_size > out_size
+                and len([x for x in br.read_json_lines(querier.stdout()) if "burst" in x]) > n_reports
+            ):
                 break
         t_due = t_start + j * period
         j += 1
@@ -234,12 +260,22 @@ def drive_block(drv, rate: float, seconds: float, querier: PipedProc | None, bur
         gaps.append(max((b - a for a, b in zip(st, st[1:])), default=math.inf) * 1e-6)
     worst = max(gaps)
     input_gap = max((b - a for a, b in zip(send_ns, send_ns[1:])), default=math.inf) * 1e-6
-    out = {"seconds": t_sent - t_start, "sent": n, "sent_per_s": sent_rate, "received": received,
-           "received_per_s": received / (t_sent - t_start), "ratio": received / n,
-           "worst_gap_ms": worst, "worst_gap_periods": worst / (1e3 * period), "gap_ms_per_arm": gaps,
-           "input_worst_gap_ms": input_gap,
-           "driver_behind_max_ms": 1e3 * behind_max, "id_cpu_pct": 100 * (cpu1 - cpu0) / (t_sent - t_start + grace)}
+    out = {
+        "seconds": t_sent - t_start,
+        "sent": n,
+        "sent_per_s": sent_rate,
+        "received": received,
+        "received_per_s": received / (t_sent - t_start),
+        "ratio": received / n,
+        "worst_gap_ms": worst,
+        "worst_gap_periods": worst / (1e3 * period),
+        "gap_ms_per_arm": gaps,
+        "input_worst_gap_ms": input_gap,
+        "driver_behind_max_ms": 1e3 * behind_max,
+        "id_cpu_pct": 100 * (cpu1 - cpu0) / (t_sent - t_start + grace),
+    }
     if burst is not None:  # wait for the querier's report (not driving meanwhile)
+
         def got() -> bool:
             if not querier.running():
                 raise br.BenchError(f"querier exited: {querier.describe()}")
@@ -248,6 +284,7 @@ def drive_block(drv, rate: float, seconds: float, querier: PipedProc | None, bur
                 reports[:] = lines
                 return True
             return False
+
         if not br.spin_until(drv.executor, got, 180.0, step=0.05):
             raise br.BenchError("the querier did not report its burst within 180 s")
         rep = reports[-1]
@@ -258,8 +295,11 @@ def drive_block(drv, rate: float, seconds: float, querier: PipedProc | None, bur
         if t1 > t0 and t1 <= t_end_ns:  # the rate while the queries were in flight
             sent_in = sum(1 for t in send_ns if t0 <= t <= t1)
             recv_in = min(sum(1 for t in stamps if t0 <= t <= t1) for stamps in drv.stamps)
-            out["during_burst"] = {"sent": sent_in, "received": recv_in,
-                                   "ratio": recv_in / sent_in if sent_in else math.nan}
+            out["during_burst"] = {
+                "sent": sent_in,
+                "received": recv_in,
+                "ratio": recv_in / sent_in if sent_in else math.nan,
+            }
     out["window_start_ns"], out["window_end_ns"] = t_start_ns, t_end_ns
     drv.drain(0.1)
     return out
@@ -268,12 +308,14 @@ def drive_block(drv, rate: float, seconds: float, querier: PipedProc | None, bur
 def status_values(node, executor, name: str, timeout: float = 2.0) -> dict:
     """The values of the next id_node /diagnostics status ``name``."""
     from diagnostic_msgs.msg import DiagnosticArray
+
     got: dict = {}
 
     def cb(msg) -> None:
         v = br.diagnostic_values(msg).get(name)
         if v is not None:
             got.update(v)
+
     sub = node.create_subscription(DiagnosticArray, "/diagnostics", cb, br.qos(50))
     try:
         br.spin_until(executor, lambda: bool(got), timeout)
@@ -294,11 +336,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--window", type=float, default=3.0, help="s per block (default 3)")
     ap.add_argument("--rounds", type=int, default=3, help="rounds of baseline / 50 callers / baseline (default 3)")
     ap.add_argument("--callers", type=int, default=50, help="concurrent queries of the measured blocks (default 50)")
-    ap.add_argument("--overload", type=int, default=200,
-                    help="queries of the busy block (default 200; 0 = no such block)")
+    ap.add_argument(
+        "--overload", type=int, default=200, help="queries of the busy block (default 200; 0 = no such block)"
+    )
     ap.add_argument("--clients", type=int, default=None, help="service clients in the querier (default --callers)")
-    ap.add_argument("--cached", action="store_true",
-                    help="do not change joint_weights before a burst (every query answered from the cache)")
+    ap.add_argument(
+        "--cached",
+        action="store_true",
+        help="do not change joint_weights before a burst (every query answered from the cache)",
+    )
     ap.add_argument("--ratio-goal", type=float, default=0.95)
     ap.add_argument("--gap-goal", type=float, default=3.0, help="goal: worst gap <= this many control periods")
     ap.add_argument("--quick", action="store_true", help="1 round, 2 s windows")
@@ -319,9 +365,10 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     log_dir = br.setup_environment(domain)
     import rclpy
+    from _bench_nodes_driver import wait_reference_accepted
     from rclpy.executors import SingleThreadedExecutor
     from trajectory_msgs.msg import MultiDOFJointTrajectory
-    from _bench_nodes_driver import wait_reference_accepted
+
     global MAX_PENDING_CAPACITY
     try:
         from coop_dynamics.nodes.id_node_tasks import MAX_PENDING_CAPACITY
@@ -330,31 +377,53 @@ def main(argv: list[str] | None = None) -> int:
 
     t_run = time.monotonic()
     system, q, dqs = br.system_inputs(config)
-    results: dict = {"config": str(config), "params_file": str(params_file), "rate_hz": a.rate, "window_s": a.window,
-                     "rounds": a.rounds, "callers": a.callers, "overload": a.overload, "clients": clients,
-                     "fresh_capacity_per_burst": not a.cached, "max_pending_capacity": MAX_PENDING_CAPACITY,
-                     "loadavg_start": loadavg(), "uptime_before": br.uptime_line(),
-                     "fingerprint": br.install_fingerprint(), "blocks": []}
+    results: dict = {
+        "config": str(config),
+        "params_file": str(params_file),
+        "rate_hz": a.rate,
+        "window_s": a.window,
+        "rounds": a.rounds,
+        "callers": a.callers,
+        "overload": a.overload,
+        "clients": clients,
+        "fresh_capacity_per_burst": not a.cached,
+        "max_pending_capacity": MAX_PENDING_CAPACITY,
+        "loadavg_start": loadavg(),
+        "uptime_before": br.uptime_line(),
+        "fingerprint": br.install_fingerprint(),
+        "blocks": [],
+    }
     cpu_start = br.cpu_times()
-    print(f"domain {domain}, logs in {log_dir}\n{results['uptime_before']}\n"
-          f"{br.fingerprint_line(results['fingerprint'])}", flush=True)
+    print(
+        f"domain {domain}, logs in {log_dir}\n{results['uptime_before']}\n"
+        f"{br.fingerprint_line(results['fingerprint'])}",
+        flush=True,
+    )
     rclpy.init()
     node = rclpy.create_node("bench_capacity_driver")
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     procs = br.Processes(log_dir)
     with br.Session("bench_capacity_load", procs, node) as run:
-        id_proc = procs.start("id_node", [id_exe, "--ros-args", "--params-file", params_file,
-                                          "-p", f"config:={config}"])
+        id_proc = procs.start(
+            "id_node", [id_exe, "--ros-args", "--params-file", params_file, "-p", f"config:={config}"]
+        )
         ref_pub = node.create_publisher(MultiDOFJointTrajectory, "/object/reference", br.qos(1, latched=True))
         ref_pub.publish(br.reference_message(system))
         drv = make_driver(node, executor, system, q, dqs)
-        br.wait_matched(executor, [*drv.pubs["id_node"], ref_pub], drv.subs["id_node"], timeout=60.0,
-                        procs=[id_proc], what="id_node")
+        br.wait_matched(
+            executor,
+            [*drv.pubs["id_node"], ref_pub],
+            drv.subs["id_node"],
+            timeout=60.0,
+            procs=[id_proc],
+            what="id_node",
+        )
         ref = wait_reference_accepted(node, executor, id_proc, 120.0)
         print(f"reference accepted ({ref.get('points')} points, IK {ref.get('ik_seconds')} s)", flush=True)
-        querier = PipedProc("querier", [sys.executable, str(Path(__file__).resolve()), "querier",
-                                        "--clients", clients], log_dir)
+        querier = PipedProc(
+            "querier", [sys.executable, str(Path(__file__).resolve()), "querier", "--clients", clients], log_dir
+        )
         procs.processes.append(querier)
         ready = br.wait_ready(querier, 90.0)
         if not ready.get("ready"):
@@ -374,17 +443,23 @@ def main(argv: list[str] | None = None) -> int:
         if a.overload:
             plan += [("overload", a.overload), ("baseline", 0)]
         for i, (kind, n) in enumerate(plan):
-            row = drive_block(drv, a.rate, a.window, querier if n else None, burst(n) if n else None,
-                              id_proc.pid, reports)
+            row = drive_block(
+                drv, a.rate, a.window, querier if n else None, burst(n) if n else None, id_proc.pid, reports
+            )
             row.update(kind=kind, queries=n, block=i, round=min(i // 3, a.rounds - 1) if i < 3 * a.rounds else None)
             results["blocks"].append(row)
             extra = ""
             if n:
                 b = row["burst"]
-                extra = (f" over {row['seconds']:.1f} s; {b['answered']}/{n} answered: {b['ok']} ok, {b['busy']} busy, {b['failed_other']} other, "
-                         f"in {row['burst_s']:.2f} s")
-            print(f"block {i + 1}/{len(plan)} {kind}: {row['received_per_s']:.0f}/{row['sent_per_s']:.0f} per s "
-                  f"({100 * row['ratio']:.1f} %), worst gap {row['worst_gap_ms']:.1f} ms{extra}", flush=True)
+                extra = (
+                    f" over {row['seconds']:.1f} s; {b['answered']}/{n} answered: {b['ok']} ok, {b['busy']} busy, {b['failed_other']} other, "
+                    f"in {row['burst_s']:.2f} s"
+                )
+            print(
+                f"block {i + 1}/{len(plan)} {kind}: {row['received_per_s']:.0f}/{row['sent_per_s']:.0f} per s "
+                f"({100 * row['ratio']:.1f} %), worst gap {row['worst_gap_ms']:.1f} ms{extra}",
+                flush=True,
+            )
             if not id_proc.running():
                 raise br.BenchError(f"id_node exited: {id_proc.describe()}")
         results["control_status_end"] = status_values(node, executor, "/id_node: control")
@@ -417,8 +492,10 @@ def summarize(res: dict, a) -> None:
     res["goal"] = {
         "ratio_min": min((b["ratio"] for b in loaded), default=math.nan),
         "worst_gap_periods_max": max((b["worst_gap_periods"] for b in loaded), default=math.nan),
-        "baseline_worst_gap_periods_max": max((b["worst_gap_periods"] for b in blocks if b["kind"] == "baseline"),
-                                              default=math.nan)}
+        "baseline_worst_gap_periods_max": max(
+            (b["worst_gap_periods"] for b in blocks if b["kind"] == "baseline"), default=math.nan
+        ),
+    }
     g = res["goal"]
     g["ratio_met"] = bool(loaded) and g["ratio_min"] >= a.ratio_goal
     g["gap_met"] = bool(loaded) and g["worst_gap_periods_max"] <= a.gap_goal
@@ -427,47 +504,91 @@ def summarize(res: dict, a) -> None:
 def report(res: dict, a) -> None:
     print()
     period_ms = 1e3 / a.rate
-    print(f"id_node (installed id_node.yaml, {Path(res['config']).name}) at {a.rate:g} Hz, {a.window:g} s blocks; "
-          f"queries from a separate process ({res['clients']} clients; "
-          f"{'a new joint_weights before each burst: its first query computes' if res['fresh_capacity_per_burst'] else 'cached answers'}); "
-          f"gap = worst interval between consecutive effort_commands of an arm (reception stamps), "
-          f"period {period_ms:g} ms; input gap = the same between this driver's sets (its own stalls)")
+    print(
+        f"id_node (installed id_node.yaml, {Path(res['config']).name}) at {a.rate:g} Hz, {a.window:g} s blocks; "
+        f"queries from a separate process ({res['clients']} clients; "
+        f"{'a new joint_weights before each burst: its first query computes' if res['fresh_capacity_per_burst'] else 'cached answers'}); "
+        f"gap = worst interval between consecutive effort_commands of an arm (reception stamps), "
+        f"period {period_ms:g} ms; input gap = the same between this driver's sets (its own stalls)"
+    )
     rows = []
     for b in res["blocks"]:
         q = b.get("burst", {})
         d = b.get("during_burst", {})
-        rows.append([b["block"] + 1, b["kind"], b["queries"], b["sent_per_s"], b["received_per_s"], 100 * b["ratio"],
-                     100 * b.get("vs_baseline", math.nan), b["worst_gap_ms"], b["worst_gap_periods"],
-                     b["input_worst_gap_ms"], b["id_cpu_pct"], f"{q['ok']}/{q['busy']}/{q['failed_other']}/{q['unanswered']}" if q else "",
-                     b.get("burst_s", math.nan), q.get("answer_s", {}).get("p50", math.nan) if q else math.nan,
-                     q.get("answer_s", {}).get("max", math.nan) if q else math.nan,
-                     100 * d.get("ratio", math.nan) if d else math.nan])
-    print(br.table(["block", "kind", "queries", "sets sent/s", "commands/s", "received %", "/ baselines %",
-                    "worst gap ms", "gap periods", "input gap ms", "id_node CPU %", "ok/busy/other/none", "burst s", "answer p50 s",
-                    "answer max s", "received % in burst"], rows))
+        rows.append(
+            [
+                b["block"] + 1,
+                b["kind"],
+                b["queries"],
+                b["sent_per_s"],
+                b["received_per_s"],
+                100 * b["ratio"],
+                100 * b.get("vs_baseline", math.nan),
+                b["worst_gap_ms"],
+                b["worst_gap_periods"],
+                b["input_worst_gap_ms"],
+                b["id_cpu_pct"],
+                f"{q['ok']}/{q['busy']}/{q['failed_other']}/{q['unanswered']}" if q else "",
+                b.get("burst_s", math.nan),
+                q.get("answer_s", {}).get("p50", math.nan) if q else math.nan,
+                q.get("answer_s", {}).get("max", math.nan) if q else math.nan,
+                100 * d.get("ratio", math.nan) if d else math.nan,
+            ]
+        )
+    print(
+        br.table(
+            [
+                "block",
+                "kind",
+                "queries",
+                "sets sent/s",
+                "commands/s",
+                "received %",
+                "/ baselines %",
+                "worst gap ms",
+                "gap periods",
+                "input gap ms",
+                "id_node CPU %",
+                "ok/busy/other/none",
+                "burst s",
+                "answer p50 s",
+                "answer max s",
+                "received % in burst",
+            ],
+            rows,
+        )
+    )
     g = res.get("goal", {})
     if g:
-        print(f"\ngoals with {a.callers} callers: received >= {100 * a.ratio_goal:g} % of sent: "
-              f"{'met' if g['ratio_met'] else 'NOT met'} (min {100 * g['ratio_min']:.1f} %); worst gap <= "
-              f"{a.gap_goal:g} periods: {'met' if g['gap_met'] else 'NOT met'} (max {g['worst_gap_periods_max']:.1f}; "
-              f"baselines' max {g['baseline_worst_gap_periods_max']:.1f})")
+        print(
+            f"\ngoals with {a.callers} callers: received >= {100 * a.ratio_goal:g} % of sent: "
+            f"{'met' if g['ratio_met'] else 'NOT met'} (min {100 * g['ratio_min']:.1f} %); worst gap <= "
+            f"{a.gap_goal:g} periods: {'met' if g['gap_met'] else 'NOT met'} (max {g['worst_gap_periods_max']:.1f}; "
+            f"baselines' max {g['baseline_worst_gap_periods_max']:.1f})"
+        )
     over = [b for b in res["blocks"] if b["kind"] == "overload"]
     a_timeout = QUERIER_TIMEOUT
     for b in over:
         q = b["burst"]
-        print(f"{b['queries']} callers: {q['answered']} answered ({q['unanswered']} not within {a_timeout:g} s), "
-              f"{q['ok']} ok, {q['busy']} busy (queue bound {res['max_pending_capacity']}), {q['failed_other']} other")
+        print(
+            f"{b['queries']} callers: {q['answered']} answered ({q['unanswered']} not within {a_timeout:g} s), "
+            f"{q['ok']} ok, {q['busy']} busy (queue bound {res['max_pending_capacity']}), {q['failed_other']} other"
+        )
     cs = res.get("control_status_end", {})
     ins = res.get("inputs_status_end", {})
     if cs or ins:
-        print(f"id_node /diagnostics at the end: capacity_busy {cs.get('capacity_busy')}, commands "
-              f"{cs.get('commands')}; inputs: " + ", ".join(f"{k} {v}" for k, v in ins.items() if "rejected" in k))
+        print(
+            f"id_node /diagnostics at the end: capacity_busy {cs.get('capacity_busy')}, commands "
+            f"{cs.get('commands')}; inputs: " + ", ".join(f"{k} {v}" for k, v in ins.items() if "rejected" in k)
+        )
     print(f"non-finite effort values: {res.get('nonfinite_effort_values')}")
     print(br.fingerprint_line(res.get("fingerprint", {})))
     mc = res.get("machine_cpu", {})
-    print(f"load average (1/5/15 min) at start {res.get('loadavg_start')}, at end {res.get('loadavg_end')}; "
-          f"run {res.get('run_seconds', math.nan):.0f} s; machine CPU busy {mc.get('busy_pct', math.nan):.0f} %, "
-          f"stolen {mc.get('steal_pct', math.nan):.1f} %")
+    print(
+        f"load average (1/5/15 min) at start {res.get('loadavg_start')}, at end {res.get('loadavg_end')}; "
+        f"run {res.get('run_seconds', math.nan):.0f} s; machine CPU busy {mc.get('busy_pct', math.nan):.0f} %, "
+        f"stolen {mc.get('steal_pct', math.nan):.1f} %"
+    )
 
 
 if __name__ == "__main__":

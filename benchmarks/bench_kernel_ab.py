@@ -13,6 +13,7 @@ Rows per system: ``inverse_dynamics`` of one sample (zero_internal, optimal), th
 2001-sample trajectory (per sample), ``control_step`` (optimal, warm), ``plant_step`` (RK4 at 1 ms),
 and the closed-form ``capacity`` of the trajectory (per sample).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -77,16 +78,28 @@ def calls(ck, system, q, dq, ddq):
     tau = np.zeros(n)
     cap = np.empty(8)
     return {
-        "id zero_internal 1": (lambda: ck.inverse_dynamics(consts, payload, q0, dq0, ddq0, 0, w, bounds,
-                                                           out1["zero_internal"]), 1, out1["zero_internal"]),
-        "id optimal 1": (lambda: ck.inverse_dynamics(consts, payload, q0, dq0, ddq0, 1, w, bounds, out1["optimal"]), 1,
-                         out1["optimal"]),
+        "id zero_internal 1": (
+            lambda: ck.inverse_dynamics(consts, payload, q0, dq0, ddq0, 0, w, bounds, out1["zero_internal"]),
+            1,
+            out1["zero_internal"],
+        ),
+        "id optimal 1": (
+            lambda: ck.inverse_dynamics(consts, payload, q0, dq0, ddq0, 1, w, bounds, out1["optimal"]),
+            1,
+            out1["optimal"],
+        ),
         "id zero_internal T": (lambda: ck.inverse_dynamics(consts, payload, q, dq, ddq, 0, w, bounds, outT), T, outT),
-        "control_step optimal": (lambda: ck.control_step(consts, payload, q0, dq0, *ref, settings, 1, cout, warm), 1,
-                                 cout),
+        "control_step optimal": (
+            lambda: ck.control_step(consts, payload, q0, dq0, *ref, settings, 1, cout, warm),
+            1,
+            cout,
+        ),
         "plant_step": (lambda: ck.plant_step(consts, payload, q0, dq0, tau, 1e-3, np.inf, 1e-12, qo, dqo, info), 1, qo),
-        "capacity optimal T": (lambda: ck.capacity(consts, payloads, q, dq, ddq, 1, w, bounds, 0.0, 1.0, 1e-12, cap), T,
-                               cap),
+        "capacity optimal T": (
+            lambda: ck.capacity(consts, payloads, q, dq, ddq, 1, w, bounds, 0.0, 1.0, 1e-12, cap),
+            T,
+            cap,
+        ),
     }
 
 

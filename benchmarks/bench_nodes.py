@@ -52,6 +52,7 @@ Besides the latency and CPU measured from outside, every id_node target's own /d
 Controller.step, over its last 2000 sets) is read after the latency blocks and after every
 open-loop run. The load average (``os.getloadavg``) is recorded at start and end.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -75,13 +76,23 @@ DEFAULT_TARGETS = ("id_node", "echo_st", "echo_ev")
 ALL_DISTRIBUTIONS = ("zero_internal", "optimal", "zero_internal_inertial", "bounded")
 DEFAULT_DISTRIBUTION = "zero_internal"  # id_node's default
 TARGETS = DEFAULT_TARGETS  # set from --targets / --distributions in main()
-PREFIX = {"id_node": "", "id_st": "/id_st", "id_base": "/id_base", "echo_st": "/echo_st", "echo_ev": "/echo_ev",
-          "echo_mt": "/echo_mt", **{f"id_{m}": f"/id_{m}" for m in ALL_DISTRIBUTIONS}}
+PREFIX = {
+    "id_node": "",
+    "id_st": "/id_st",
+    "id_base": "/id_base",
+    "echo_st": "/echo_st",
+    "echo_ev": "/echo_ev",
+    "echo_mt": "/echo_mt",
+    **{f"id_{m}": f"/id_{m}" for m in ALL_DISTRIBUTIONS},
+}
 #: the id_node targets (not echoes): each gets the reference and is waited for until it accepted it
 ID_TARGETS = ("id_node", "id_st", "id_base", *(f"id_{m}" for m in ALL_DISTRIBUTIONS))
 #: id target -> its ``distribution`` parameter (set in main())
-DISTRIBUTION: dict[str, str] = {"id_node": DEFAULT_DISTRIBUTION, "id_st": DEFAULT_DISTRIBUTION,
-                                "id_base": DEFAULT_DISTRIBUTION}
+DISTRIBUTION: dict[str, str] = {
+    "id_node": DEFAULT_DISTRIBUTION,
+    "id_st": DEFAULT_DISTRIBUTION,
+    "id_base": DEFAULT_DISTRIBUTION,
+}
 #: echo targets and their executors: SingleThreadedExecutor, rclpy.experimental.EventsExecutor,
 #: MultiThreadedExecutor(num_threads=2)
 ALL_EXECUTORS = {"echo_st": "single", "echo_ev": "events", "echo_mt": "multi"}
@@ -109,8 +120,11 @@ def expand_targets(wanted: set[str], distributions: list[str]) -> tuple[str, ...
 def _remapped(name: str) -> list[str]:
     """ROS arguments: node ``name``, its topics under /<name> (the reference topic stays shared)."""
     remaps = [f"/{a}/{t}:=/{name}/{a}/{t}" for a in ARMS for t in ("joint_states", "effort_commands")]
-    remaps += [f"/object/internal_wrench:=/{name}/object/internal_wrench", f"/diagnostics:=/{name}/diagnostics",
-               f"__node:={name}"]
+    remaps += [
+        f"/object/internal_wrench:=/{name}/object/internal_wrench",
+        f"/diagnostics:=/{name}/diagnostics",
+        f"__node:={name}",
+    ]
     return [x for r in remaps for x in ("-r", r)]
 
 
@@ -118,8 +132,14 @@ def _id_params(config: Path, target: str) -> list:
     # max_torque_ratio: the driver's states stand still while the reference moves, so the task-space PD soon asks
     # for more than 2x stall (issue 25's torque guard, its default since harden3) and every set was refused (0 of
     # 1500 answered at 1 kHz): the benchmark times the whole control path, publish included, not the guard
-    return ["-p", f"config:={config}", "-p", f"distribution:={DISTRIBUTION.get(target, DEFAULT_DISTRIBUTION)}",
-            "-p", "max_torque_ratio:=1000000.0"]
+    return [
+        "-p",
+        f"config:={config}",
+        "-p",
+        f"distribution:={DISTRIBUTION.get(target, DEFAULT_DISTRIBUTION)}",
+        "-p",
+        "max_torque_ratio:=1000000.0",
+    ]
 
 
 def id_node_command(id_exe: Path, config: Path, target: str = "id_node") -> list:
@@ -149,14 +169,16 @@ def id_base_command(source: Path, log_dir: Path, config: Path) -> list:
     run against a copy of the installed package with only that file replaced (so the library,
     physics included, is the same as the installed id_node's), node ``id_base`` under /id_base."""
     import shutil
+
     site = next((br.install_prefix() / "lib").glob("python3*/site-packages"))
     base = log_dir / "id_base_site"
     if not base.exists():
         for pkg in ("coop_dynamics", "msg_adapters"):
             shutil.copytree(site / pkg, base / pkg, ignore=shutil.ignore_patterns("__pycache__"))
         shutil.copyfile(source, base / "coop_dynamics" / "nodes" / "id_node.py")
-    code = (f"import sys; sys.path.insert(0, {str(base)!r}); "
-            "from coop_dynamics.nodes.id_node import main; sys.exit(main())")
+    code = (
+        f"import sys; sys.path.insert(0, {str(base)!r}); from coop_dynamics.nodes.id_node import main; sys.exit(main())"
+    )
     return [sys.executable, "-c", code, "--ros-args", *_id_params(config, "id_base"), *_remapped("id_base")]
 
 
@@ -165,8 +187,14 @@ def echo_command(target: str, config: Path) -> list:
     return br.helper_cmd("echo", "--prefix", PREFIX[target], "--executor", EXECUTOR[target], "--config", config)
 
 
-def target_command(target: str, id_exe: Path, config: Path, log_dir: Path, base_source: Path | None = None,
-                   base_vars: list[str] | None = None) -> tuple[list, dict[str, str] | None]:
+def target_command(
+    target: str,
+    id_exe: Path,
+    config: Path,
+    log_dir: Path,
+    base_source: Path | None = None,
+    base_vars: list[str] | None = None,
+) -> tuple[list, dict[str, str] | None]:
     """(command, extra environment) of any target."""
     if target == "id_st":
         return id_st_command(id_exe, config), {"COOP_ID_NODE_EXECUTOR": "single"}
@@ -178,12 +206,22 @@ def target_command(target: str, id_exe: Path, config: Path, log_dir: Path, base_
 
 
 # -------------------------------------------------------------------------------- restarts
-def restart_rounds(node, executor, procs: br.Processes, id_exe: Path, config: Path, rounds: int,
-                   rates: tuple[float, ...] = (100.0, 250.0), seconds: float = 3.0,
-                   base_source: Path | None = None, base_vars: list[str] | None = None) -> list[dict]:
+def restart_rounds(
+    node,
+    executor,
+    procs: br.Processes,
+    id_exe: Path,
+    config: Path,
+    rounds: int,
+    rates: tuple[float, ...] = (100.0, 250.0),
+    seconds: float = 3.0,
+    base_source: Path | None = None,
+    base_vars: list[str] | None = None,
+) -> list[dict]:
     """Each round starts every target afresh, one at a time, and runs the open-loop test at low
     rates: shows whether a slow run is the node's code or its executor's state."""
     from trajectory_msgs.msg import MultiDOFJointTrajectory
+
     system, q, dqs = br.system_inputs(config)
     drv = Driver(node, executor, system, q, dqs, TARGETS, PREFIX, DISTRIBUTION)
     ref_pub = node.create_publisher(MultiDOFJointTrajectory, "/object/reference", br.qos(1, latched=True))
@@ -196,8 +234,9 @@ def restart_rounds(node, executor, procs: br.Processes, id_exe: Path, config: Pa
                 proc = procs.start(f"{tgt}_round{rnd}", cmd, env=env)
                 is_id = tgt in ID_TARGETS
                 try:
-                    br.wait_matched(executor, drv.pubs[tgt] + ([ref_pub] if is_id else []), drv.subs[tgt],
-                                    procs=[proc], what=tgt)
+                    br.wait_matched(
+                        executor, drv.pubs[tgt] + ([ref_pub] if is_id else []), drv.subs[tgt], procs=[proc], what=tgt
+                    )
                     if is_id:
                         wait_reference_accepted(node, executor, proc, 60.0, topic=f"{PREFIX[tgt]}/diagnostics")
                     drv.pids[tgt] = proc.pid
@@ -233,47 +272,89 @@ def parse_distributions(text: str) -> list[str]:
 
 def loadavg() -> list[float]:
     import os
+
     return [round(x, 2) for x in os.getloadavg()]
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--domain", type=int, default=None, help="ROS domain id (default: a free one in 80..101)")
-    ap.add_argument("--config", default="paper.yaml",
-                    help="installed config file name (install/coop_dynamics/share/coop_dynamics/config/NAME) of "
-                         "id_node, the driver's inputs, the echo/stepper message shapes and plant_node "
-                         "(default paper.yaml; e.g. two_pandas.yaml)")
-    ap.add_argument("--distributions", default=DEFAULT_DISTRIBUTION,
-                    help=f"id_node distribution methods, comma-separated, or 'all' ({', '.join(ALL_DISTRIBUTIONS)}); "
-                         f"one id_node per method (default {DEFAULT_DISTRIBUTION}, id_node's default)")
+    ap.add_argument(
+        "--config",
+        default="paper.yaml",
+        help="installed config file name (install/coop_dynamics/share/coop_dynamics/config/NAME) of "
+        "id_node, the driver's inputs, the echo/stepper message shapes and plant_node "
+        "(default paper.yaml; e.g. two_pandas.yaml)",
+    )
+    ap.add_argument(
+        "--distributions",
+        default=DEFAULT_DISTRIBUTION,
+        help=f"id_node distribution methods, comma-separated, or 'all' ({', '.join(ALL_DISTRIBUTIONS)}); "
+        f"one id_node per method (default {DEFAULT_DISTRIBUTION}, id_node's default)",
+    )
     ap.add_argument("--blocks", type=int, default=4, help="latency blocks per target (interleaved)")
     ap.add_argument("--block-seconds", type=float, default=3.0)
     ap.add_argument("--rates", default="250,500,1000,2000", help="open-loop rates, Hz")
     ap.add_argument("--rate-seconds", type=float, default=3.0)
     ap.add_argument("--plant-sim", type=float, default=1.0, help="sim seconds per plant run")
     ap.add_argument("--dt", type=float, default=1e-3)
-    ap.add_argument("--plant-repeats", type=int, default=1, metavar="N",
-                    help="lockstep and bare-stepper runs alternated N times (the goal line compares medians)")
-    ap.add_argument("--p99-goal", type=float, default=1.0,
-                    help="goal: id_node latency p99 <= this x echo_st's p99 of the same run (default 1)")
-    ap.add_argument("--free-goal", type=float, default=None,
-                    help="goal: free-running plant_node >= this x real time (default 20 for paper.yaml, else 10)")
-    ap.add_argument("--restarts", type=int, default=0, metavar="N",
-                    help="also N rounds of fresh id_node/echo_mt/echo_st processes at 100 and 250 Hz")
+    ap.add_argument(
+        "--plant-repeats",
+        type=int,
+        default=1,
+        metavar="N",
+        help="lockstep and bare-stepper runs alternated N times (the goal line compares medians)",
+    )
+    ap.add_argument(
+        "--p99-goal",
+        type=float,
+        default=1.0,
+        help="goal: id_node latency p99 <= this x echo_st's p99 of the same run (default 1)",
+    )
+    ap.add_argument(
+        "--free-goal",
+        type=float,
+        default=None,
+        help="goal: free-running plant_node >= this x real time (default 20 for paper.yaml, else 10)",
+    )
+    ap.add_argument(
+        "--restarts",
+        type=int,
+        default=0,
+        metavar="N",
+        help="also N rounds of fresh id_node/echo_mt/echo_st processes at 100 and 250 Hz",
+    )
     ap.add_argument("--skip-plant", action="store_true")
     ap.add_argument("--skip-id", action="store_true")
-    ap.add_argument("--targets", default=",".join(DEFAULT_TARGETS),
-                    help=f"comma-separated targets of the latency/rate tests, from {', '.join(ALL_TARGETS)}; "
-                         "id_node and echo_st are always measured (the ratios are against echo_st)")
-    ap.add_argument("--base-id", type=Path, metavar="ID_NODE_PY",
-                    help="also measure target id_base: id_node from this id_node.py (e.g. "
-                         "`git show HEAD~1:coop_dynamics/nodes/id_node.py > /tmp/id_node_base.py`) on the installed library")
-    ap.add_argument("--base-env", action="append", default=[], metavar="NAME=VALUE",
-                    help="environment of id_base only (repeatable), e.g. COOP_DYNAMICS_PURE_PYTHON=1 for the "
-                         "Python physics the base code ran with")
-    ap.add_argument("--max-load", type=float, default=None, metavar="L",
-                    help="first wait (up to --max-load-wait s) until the 1-minute load average is <= L "
-                         "(a shared machine: other sessions' test suites)")
+    ap.add_argument(
+        "--targets",
+        default=",".join(DEFAULT_TARGETS),
+        help=f"comma-separated targets of the latency/rate tests, from {', '.join(ALL_TARGETS)}; "
+        "id_node and echo_st are always measured (the ratios are against echo_st)",
+    )
+    ap.add_argument(
+        "--base-id",
+        type=Path,
+        metavar="ID_NODE_PY",
+        help="also measure target id_base: id_node from this id_node.py (e.g. "
+        "`git show HEAD~1:coop_dynamics/nodes/id_node.py > /tmp/id_node_base.py`) on the installed library",
+    )
+    ap.add_argument(
+        "--base-env",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="environment of id_base only (repeatable), e.g. COOP_DYNAMICS_PURE_PYTHON=1 for the "
+        "Python physics the base code ran with",
+    )
+    ap.add_argument(
+        "--max-load",
+        type=float,
+        default=None,
+        metavar="L",
+        help="first wait (up to --max-load-wait s) until the 1-minute load average is <= L "
+        "(a shared machine: other sessions' test suites)",
+    )
     ap.add_argument("--max-load-wait", type=float, default=300.0)
     ap.add_argument("--quick", action="store_true", help="1 block of 1.5 s, 1.5 s per rate, 0.5 s of plant sim")
     ap.add_argument("--keep-logs", action="store_true", help="keep the processes' logs (removed after a clean run)")
@@ -286,8 +367,10 @@ def main(argv: list[str] | None = None) -> int:
     wanted = {t.strip() for t in a.targets.split(",") if t.strip()} | {"id_node", "echo_st"}
     unknown = wanted - set(ALL_TARGETS)
     if unknown:
-        print(f"bench_nodes: error: unknown --targets {', '.join(sorted(unknown))} (choose from {', '.join(ALL_TARGETS)})",
-              file=sys.stderr)
+        print(
+            f"bench_nodes: error: unknown --targets {', '.join(sorted(unknown))} (choose from {', '.join(ALL_TARGETS)})",
+            file=sys.stderr,
+        )
         return 2
     if a.base_id is not None:
         if not a.base_id.is_file():
@@ -332,19 +415,38 @@ def main(argv: list[str] | None = None) -> int:
         print(f"waited {waited_for_load:.0f} s for load average <= {a.max_load:g}: now {loadavg()}", flush=True)
     t_run = time.monotonic()
     cpu_start = br.cpu_times()
-    results: dict = {"domain": domain, "config": str(config), "system": {
-                         "name": system.name, "workspace": system.workspace, "dof": system.dof,
-                         "arms": {name: joints for name, joints in br.arm_layout(system)}},
-                     "distributions": distributions, "targets": list(TARGETS),
-                     "durations": {"blocks": a.blocks, "block_seconds": a.block_seconds, "rates": rates,
-                                   "rate_seconds": a.rate_seconds, "plant_sim": a.plant_sim, "dt": a.dt},
-                     "loadavg_start": loadavg(), "waited_for_load_s": waited_for_load,
-                     "uptime_before": br.uptime_line(), "log_dir": str(log_dir),
-                     "started": time.strftime("%Y-%m-%d %H:%M:%S"), "fingerprint": br.install_fingerprint()}
-    print(f"domain {domain}, logs in {log_dir}\n{results['uptime_before']}\n{br.fingerprint_line(results['fingerprint'])}\n"
-          f"config {config}: {system.name}, {len(ARMS)} arms ({', '.join(ARMS)}), {system.dof} joints; "
-          f"targets {', '.join(f'{t} ({DISTRIBUTION[t]})' if t in ID_TARGETS else t for t in TARGETS)}",
-          flush=True)
+    results: dict = {
+        "domain": domain,
+        "config": str(config),
+        "system": {
+            "name": system.name,
+            "workspace": system.workspace,
+            "dof": system.dof,
+            "arms": {name: joints for name, joints in br.arm_layout(system)},
+        },
+        "distributions": distributions,
+        "targets": list(TARGETS),
+        "durations": {
+            "blocks": a.blocks,
+            "block_seconds": a.block_seconds,
+            "rates": rates,
+            "rate_seconds": a.rate_seconds,
+            "plant_sim": a.plant_sim,
+            "dt": a.dt,
+        },
+        "loadavg_start": loadavg(),
+        "waited_for_load_s": waited_for_load,
+        "uptime_before": br.uptime_line(),
+        "log_dir": str(log_dir),
+        "started": time.strftime("%Y-%m-%d %H:%M:%S"),
+        "fingerprint": br.install_fingerprint(),
+    }
+    print(
+        f"domain {domain}, logs in {log_dir}\n{results['uptime_before']}\n{br.fingerprint_line(results['fingerprint'])}\n"
+        f"config {config}: {system.name}, {len(ARMS)} arms ({', '.join(ARMS)}), {system.dof} joints; "
+        f"targets {', '.join(f'{t} ({DISTRIBUTION[t]})' if t in ID_TARGETS else t for t in TARGETS)}",
+        flush=True,
+    )
     rclpy.init()
     node = rclpy.create_node("bench_nodes_driver")
     executor = SingleThreadedExecutor()
@@ -363,17 +465,22 @@ def main(argv: list[str] | None = None) -> int:
             diags = ControlDiagnostics(node, executor, id_targets, PREFIX)
             all_pubs = [p for t in TARGETS for p in drv.pubs[t]] + [ref_pub]
             all_subs = [s for t in TARGETS for s in drv.subs[t]]
-            br.wait_matched(executor, all_pubs, all_subs, timeout=60.0, procs=list(started.values()),
-                            what="id_node/echo")
+            br.wait_matched(
+                executor, all_pubs, all_subs, timeout=60.0, procs=list(started.values()), what="id_node/echo"
+            )
             t = time.monotonic()
             ref_status = {}
             for tgt in id_targets:
-                ref_status[tgt] = wait_reference_accepted(node, executor, started[tgt], 120.0,
-                                                          topic=f"{PREFIX[tgt]}/diagnostics")
+                ref_status[tgt] = wait_reference_accepted(
+                    node, executor, started[tgt], 120.0, topic=f"{PREFIX[tgt]}/diagnostics"
+                )
             first = ref_status[id_targets[0]]
-            print(f"reference accepted by {', '.join(id_targets)} ({first.get('points')} points, "
-                  f"IK {float(first.get('ik_seconds', 'nan')):.2f} s in {id_targets[0]}), "
-                  f"waited {time.monotonic() - t:.1f} s", flush=True)
+            print(
+                f"reference accepted by {', '.join(id_targets)} ({first.get('points')} points, "
+                f"IK {float(first.get('ik_seconds', 'nan')):.2f} s in {id_targets[0]}), "
+                f"waited {time.monotonic() - t:.1f} s",
+                flush=True,
+            )
             for tgt in TARGETS:  # warm-up (caches, first-use allocations)
                 drv.pingpong(tgt, 0.5)
             drv.drain()
@@ -383,7 +490,7 @@ def main(argv: list[str] | None = None) -> int:
             cpu = {tgt: 0.0 for tgt in TARGETS}
             lat_cb = {tgt: [] for tgt in TARGETS}
             for b in range(a.blocks):
-                order = TARGETS[b % len(TARGETS):] + TARGETS[:b % len(TARGETS)]
+                order = TARGETS[b % len(TARGETS) :] + TARGETS[: b % len(TARGETS)]
                 for tgt in order:
                     l, n_lost, c_target, _, l_cb = drv.pingpong(tgt, a.block_seconds)
                     lat[tgt] += l
@@ -431,8 +538,9 @@ def main(argv: list[str] | None = None) -> int:
             node.destroy_publisher(ref_pub)
 
         if a.restarts > 0:
-            results["restarts"] = restart_rounds(node, executor, procs, id_exe, config, a.restarts,
-                                                 base_source=a.base_id, base_vars=a.base_env)
+            results["restarts"] = restart_rounds(
+                node, executor, procs, id_exe, config, a.restarts, base_source=a.base_id, base_vars=a.base_env
+            )
         if not a.skip_plant:
             results["plant"] = []
             for rep in range(max(a.plant_repeats, 1)):  # alternated: drift in the load hits both alike

@@ -15,6 +15,7 @@ reports its counts. Then the recorder gets SIGINT, and the bag is counted with
 ``coop_dynamics.io.bag_reader.bag_info``. Reports per topic and total loss, the recorder's CPU %
 (utime + stime from /proc over the publishing window) and RSS, and the bag size.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -58,21 +59,31 @@ def main(argv: list[str] | None = None) -> int:
     from coop_dynamics.io.bag_reader import bag_info, read_messages
 
     bag = log_dir / "bag"
-    res: dict = {"domain": domain, "duration_s": a.duration, "rate_hz": a.rate, "uptime_before": br.uptime_line(),
-                 "fingerprint": br.install_fingerprint()}
-    print(f"domain {domain}, logs in {log_dir}\n{res['uptime_before']}\n{br.fingerprint_line(res['fingerprint'])}",
-          flush=True)
+    res: dict = {
+        "domain": domain,
+        "duration_s": a.duration,
+        "rate_hz": a.rate,
+        "uptime_before": br.uptime_line(),
+        "fingerprint": br.install_fingerprint(),
+    }
+    print(
+        f"domain {domain}, logs in {log_dir}\n{res['uptime_before']}\n{br.fingerprint_line(res['fingerprint'])}",
+        flush=True,
+    )
     status = 0
     with br.Processes(log_dir) as procs:
         try:
-            rec = procs.start("recorder_node", [rec_exe, "--ros-args", "-p", f"output:={bag}", "-p", f"config:={config}"])
+            rec = procs.start(
+                "recorder_node", [rec_exe, "--ros-args", "-p", f"output:={bag}", "-p", f"config:={config}"]
+            )
             deadline = time.monotonic() + 30
             while "recording into" not in rec.stderr():
                 if not rec.running() or time.monotonic() > deadline:
                     raise br.BenchError(f"recorder_node did not start: {rec.describe()}")
                 time.sleep(0.05)
-            pub = procs.start("publisher", br.helper_cmd("publish", "--rate", a.rate, "--duration", a.duration,
-                                                         "--depth", a.depth))
+            pub = procs.start(
+                "publisher", br.helper_cmd("publish", "--rate", a.rate, "--duration", a.duration, "--depth", a.depth)
+            )
             br.wait_ready(pub, timeout=40.0)
             t0 = time.monotonic()
             cpu0 = br.cpu_seconds(rec.pid)
@@ -104,8 +115,15 @@ def main(argv: list[str] | None = None) -> int:
             rows = []
             for topic, n_pub in published.items():
                 n_bag = info["topics"].get(topic, {}).get("message_count", 0)
-                rows.append({"topic": topic, "published": n_pub, "in_bag": n_bag, "lost": n_pub - n_bag,
-                             "loss_pct": 100.0 * (n_pub - n_bag) / n_pub if n_pub else math.nan})
+                rows.append(
+                    {
+                        "topic": topic,
+                        "published": n_pub,
+                        "in_bag": n_bag,
+                        "lost": n_pub - n_bag,
+                        "loss_pct": 100.0 * (n_pub - n_bag) / n_pub if n_pub else math.nan,
+                    }
+                )
             # content check on two topics: every stamp k ms (k = 0..n-1) exactly once
             n = int(round(a.rate * a.duration))
             verify = {}
@@ -114,21 +132,37 @@ def main(argv: list[str] | None = None) -> int:
                 for m in read_messages(bag, [topic]):
                     st = m.data.clock if topic == "/clock" else m.data.header.stamp
                     seen.append(st.sec * 1000 + st.nanosec // 1_000_000)
-                verify[topic] = {"decoded": len(seen), "unique": len(set(seen)),
-                                 "complete": sorted(seen) == list(range(n))}
+                verify[topic] = {
+                    "decoded": len(seen),
+                    "unique": len(set(seen)),
+                    "complete": sorted(seen) == list(range(n)),
+                }
             res["stamp_check"] = verify
             extra = {t: v["message_count"] for t, v in info["topics"].items() if t not in published}
             total_pub = sum(published.values())
             total_bag = sum(r["in_bag"] for r in rows)
-            res.update({
-                "publisher": pubres, "topics": rows, "extra_topics_in_bag": extra,
-                "total": {"published": total_pub, "in_bag": total_bag, "lost": total_pub - total_bag,
-                          "loss_pct": 100.0 * (total_pub - total_bag) / total_pub if total_pub else math.nan},
-                "bag_complete": info["complete"], "bag_bytes": dir_size(bag), "bag_files": info["files"],
-                "chunks": info["chunk_count"], "compression": info["compression"],
-                "recorder_cpu_pct": 100.0 * cpu / wall, "recorder_cpu_s": cpu, "window_s": wall,
-                "recorder_rss_mb": {"start": rss[0], "end": rss[-1], "max": max(rss)},
-            })
+            res.update(
+                {
+                    "publisher": pubres,
+                    "topics": rows,
+                    "extra_topics_in_bag": extra,
+                    "total": {
+                        "published": total_pub,
+                        "in_bag": total_bag,
+                        "lost": total_pub - total_bag,
+                        "loss_pct": 100.0 * (total_pub - total_bag) / total_pub if total_pub else math.nan,
+                    },
+                    "bag_complete": info["complete"],
+                    "bag_bytes": dir_size(bag),
+                    "bag_files": info["files"],
+                    "chunks": info["chunk_count"],
+                    "compression": info["compression"],
+                    "recorder_cpu_pct": 100.0 * cpu / wall,
+                    "recorder_cpu_s": cpu,
+                    "window_s": wall,
+                    "recorder_rss_mb": {"start": rss[0], "end": rss[-1], "max": max(rss)},
+                }
+            )
         except br.BenchError as exc:
             print(f"bench_recorder: error: {exc}", file=sys.stderr)
             status = 1
@@ -149,20 +183,48 @@ def main(argv: list[str] | None = None) -> int:
 
 def report(res: dict) -> None:
     p = res["publisher"]
-    print(f"\nrecorder_node, {res['duration_s']:g} s at {res['rate_hz']:g} Hz per topic "
-          f"(publisher achieved {p['achieved_rate_hz']:.1f} Hz, {p['late_ticks']} ticks > 5 ms late, "
-          f"all acked: {p['all_acked']})")
+    print(
+        f"\nrecorder_node, {res['duration_s']:g} s at {res['rate_hz']:g} Hz per topic "
+        f"(publisher achieved {p['achieved_rate_hz']:.1f} Hz, {p['late_ticks']} ticks > 5 ms late, "
+        f"all acked: {p['all_acked']})"
+    )
     rows = [[r["topic"], r["published"], r["in_bag"], r["lost"], r["loss_pct"]] for r in res["topics"]]
     t = res["total"]
     rows.append(["total", t["published"], t["in_bag"], t["lost"], t["loss_pct"]])
     print(br.table(["topic", "published", "in bag", "lost", "loss %"], rows))
-    print(br.table(["recorder CPU %", "recorder CPU s", "RSS MB start/end/max", "bag MB", "bag complete", "chunks",
-                    "stop (SIGINT→exit) s", "exit"],
-                   [[res["recorder_cpu_pct"], res["recorder_cpu_s"],
-                     "{start:.0f}/{end:.0f}/{max:.0f}".format(**res["recorder_rss_mb"]), res["bag_bytes"] / 1e6,
-                     res["bag_complete"], res["chunks"], res["recorder_stop_s"], res["recorder_exit"]]]))
-    print("stamp check (decoded from the bag, each k ms stamp once): " + "; ".join(
-        f"{t}: {v['decoded']} decoded, {v['unique']} unique, complete {v['complete']}" for t, v in res["stamp_check"].items()))
+    print(
+        br.table(
+            [
+                "recorder CPU %",
+                "recorder CPU s",
+                "RSS MB start/end/max",
+                "bag MB",
+                "bag complete",
+                "chunks",
+                "stop (SIGINT→exit) s",
+                "exit",
+            ],
+            [
+                [
+                    res["recorder_cpu_pct"],
+                    res["recorder_cpu_s"],
+                    "{start:.0f}/{end:.0f}/{max:.0f}".format(**res["recorder_rss_mb"]),
+                    res["bag_bytes"] / 1e6,
+                    res["bag_complete"],
+                    res["chunks"],
+                    res["recorder_stop_s"],
+                    res["recorder_exit"],
+                ]
+            ],
+        )
+    )
+    print(
+        "stamp check (decoded from the bag, each k ms stamp once): "
+        + "; ".join(
+            f"{t}: {v['decoded']} decoded, {v['unique']} unique, complete {v['complete']}"
+            for t, v in res["stamp_check"].items()
+        )
+    )
     if res["extra_topics_in_bag"]:
         print(f"other topics in the bag: {res['extra_topics_in_bag']}")
     print(f"recorder: {res.get('recorder_closing_line')}")

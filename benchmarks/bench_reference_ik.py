@@ -18,6 +18,7 @@ reference on ``/object/reference`` (a quintic move of ``--points`` samples at 1 
 Several ``--rounds`` (a new reference each round, id_node kept) give a spread; the first round also pays the
 worker process's start if id_node has not started it yet.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -38,7 +39,9 @@ def reference(system, points: int, dt: float, amplitude: float):
     from msg_adapters import reference_msg
 
     duration = (points - 1) * dt
-    move = [amplitude, -amplitude / 2, amplitude / 2] if system.workspace == "spatial" else [amplitude, -amplitude / 2, 0]
+    move = (
+        [amplitude, -amplitude / 2, amplitude / 2] if system.workspace == "spatial" else [amplitude, -amplitude / 2, 0]
+    )
     path = point_to_point_path(system, move, [0.0, 0.0, 0.05], duration, 0.0, dt)
     return reference_msg(object_reference(path))
 
@@ -68,8 +71,14 @@ def main(argv=None) -> int:
     executor.add_node(node)
     recv: list[float] = []
     pubs = [node.create_publisher(JointState, f"/{name}/joint_states", br.qos(100)) for name, _, _ in arms]
-    subs = [node.create_subscription(Float64MultiArray, f"/{arms[0][0]}/effort_commands",
-                                     lambda m: recv.append(time.perf_counter()), br.qos(1000))]
+    subs = [
+        node.create_subscription(
+            Float64MultiArray,
+            f"/{arms[0][0]}/effort_commands",
+            lambda m: recv.append(time.perf_counter()),
+            br.qos(1000),
+        )
+    ]
     ref_pub = node.create_publisher(MultiDOFJointTrajectory, "/object/reference", br.qos(1, latched=True))
     msgs = [JointState(name=names, position=pos, velocity=[0.0] * len(pos)) for _, names, pos in arms]
     period = 1.0 / a.rate
@@ -113,23 +122,31 @@ def main(argv=None) -> int:
             drive(0.0, until=accepted)
             drive(0.5)
             log = proc.stdout() + proc.stderr()
-            stamps = [float(s) for s, n in re.findall(r"\[(\d+\.\d+)\] \[id_node\]: trajectory reference: (\d+) points",
-                                                      log) if int(n) == a.points]
+            stamps = [
+                float(s)
+                for s, n in re.findall(r"\[(\d+\.\d+)\] \[id_node\]: trajectory reference: (\d+) points", log)
+                if int(n) == a.points
+            ]
             t_acc = stamps[-1] - wall0
             window = [t for t in recv if t >= t_pub]
             gap = max(np.diff(window)) / period if len(window) > 1 else float("inf")
             gap0 = max(np.diff(base)) / period if len(base) > 1 else float("inf")
             results.append((t_acc, gap, gap0))
-            print(f"round {rnd + 1}: accepted {t_acc:.3f} s after the publish; largest command gap {gap:.1f} periods "
-                  f"(steady control before: {gap0:.1f})", flush=True)
+            print(
+                f"round {rnd + 1}: accepted {t_acc:.3f} s after the publish; largest command gap {gap:.1f} periods "
+                f"(steady control before: {gap0:.1f})",
+                flush=True,
+            )
     node.destroy_node()
     rclpy.shutdown()
     br.cleanup(log_dir, False)
     acc = [r[0] for r in results]
     extra = [r[1] - r[2] for r in results]
-    print(f"\n{a.config}, {a.points} points: acceptance {min(acc):.3f}-{max(acc):.3f} s (goal <= 0.5 s: "
-          f"{'met' if max(acc) <= 0.5 else 'not met'}); gap beyond the baseline {min(extra):.1f}-{max(extra):.1f} "
-          f"periods (goal <= 3: {'met' if max(extra) <= 3 else 'not met'}); load {br.uptime_line()}")
+    print(
+        f"\n{a.config}, {a.points} points: acceptance {min(acc):.3f}-{max(acc):.3f} s (goal <= 0.5 s: "
+        f"{'met' if max(acc) <= 0.5 else 'not met'}); gap beyond the baseline {min(extra):.1f}-{max(extra):.1f} "
+        f"periods (goal <= 3: {'met' if max(extra) <= 3 else 'not met'}); load {br.uptime_line()}"
+    )
     return 0
 
 

@@ -24,6 +24,7 @@ Variants (the same rest-to-rest object move of config/two_pandas.yaml, 100 grid 
 
     .venv/bin/python benchmarks/bench_retime.py [--rounds 30] [--grid 100] [--numpy-passes]
 """
+
 from __future__ import annotations
 
 import argparse
@@ -43,7 +44,6 @@ def _panda_alone(system):
     """Pinocchio's model of the left Panda alone (its URDF, fingers locked) and its rnea."""
     import pinocchio as pin
     import yaml
-
     from lean_pinocchio import _append_urdf_arm
 
     entry = yaml.safe_load(Path(system.source).read_text())["arms"][0]["urdf"]
@@ -54,12 +54,13 @@ def _panda_alone(system):
 
 
 def main(argv=None) -> int:  # pragma: no cover - a measurement, run by hand
+    from toppra_oracle import toppra_duration
+
     from coop_dynamics import load_system
     from coop_dynamics.load.joint_path import path_from_object_path, pose_waypoint_path
     from coop_dynamics.load.time_optimal import time_optimal_timing
     from coop_dynamics.model.kinematics import object_pose
     from coop_dynamics.model.rotations import rotation_exp
-    from toppra_oracle import toppra_duration
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--rounds", type=int, default=30)
@@ -68,8 +69,9 @@ def main(argv=None) -> int:  # pragma: no cover - a measurement, run by hand
     args = ap.parse_args(argv)
     system = load_system(ROOT / "config" / "two_pandas.yaml")
     p0, r0 = object_pose(system, np.asarray(system.initial_positions, dtype=float))
-    pose = pose_waypoint_path(np.array([p0, p0 + [0.1, 0.0, 0.05]]),
-                              np.array([r0, rotation_exp(np.array([0.0, 0.0, 0.2])) @ r0]))
+    pose = pose_waypoint_path(
+        np.array([p0, p0 + [0.1, 0.0, 0.05]]), np.array([r0, rotation_exp(np.array([0.0, 0.0, 0.2])) @ r0])
+    )
     path = path_from_object_path(system, pose, 401)
     mass, n = 3.0, system.arms[0].dof
     s = np.linspace(0.0, 1.0, args.grid + 1)
@@ -78,15 +80,19 @@ def main(argv=None) -> int:  # pragma: no cover - a measurement, run by hand
     def left(ss):
         return tuple(v[:, :n] for v in path(ss))
 
-    variants = {"toppra, one Panda (constant limits)": lambda: toppra_duration(one, system.stall_torques[:n], left, n, s)}
+    variants = {
+        "toppra, one Panda (constant limits)": lambda: toppra_duration(one, system.stall_torques[:n], left, n, s)
+    }
     for method in ("zero_internal", "optimal"):
-        variants[f"ours, two Pandas, {method}, constant"] = (
-            lambda m=method: time_optimal_timing(system, path, mass, method=m, grid=args.grid, speed_term=False,
-                                                 sample=False))
-        variants[f"ours, two Pandas, {method}, envelope"] = (
-            lambda m=method: time_optimal_timing(system, path, mass, method=m, grid=args.grid, sample=False))
-        variants[f"ours, two Pandas, {method}, envelope + 1 ms samples"] = (
-            lambda m=method: time_optimal_timing(system, path, mass, method=m, grid=args.grid, dt=1e-3))
+        variants[f"ours, two Pandas, {method}, constant"] = lambda m=method: time_optimal_timing(
+            system, path, mass, method=m, grid=args.grid, speed_term=False, sample=False
+        )
+        variants[f"ours, two Pandas, {method}, envelope"] = lambda m=method: time_optimal_timing(
+            system, path, mass, method=m, grid=args.grid, sample=False
+        )
+        variants[f"ours, two Pandas, {method}, envelope + 1 ms samples"] = lambda m=method: time_optimal_timing(
+            system, path, mass, method=m, grid=args.grid, dt=1e-3
+        )
     if args.numpy_passes:
         from coop_dynamics.load import reachability
 
@@ -97,6 +103,7 @@ def main(argv=None) -> int:  # pragma: no cover - a measurement, run by hand
                     return fn()
                 finally:
                     reachability.compiled_pass = compiled
+
             return run
 
         for key in [k for k in variants if "envelope" in k]:

@@ -23,6 +23,7 @@ own jitter is in the baseline; the ``stall`` case's pause is the one it causes);
 the states the case stamped wrong on purpose; commands, computed sets, zero sets) and the commands
 each arm received. Not a test: a noisy shared machine moves these numbers; compare runs, not thresholds.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -58,9 +59,15 @@ def stream_main(duration: float, stop_file: str) -> int:
     q, dq = system.initial_positions, system.initial_velocities
     pubs = [node.create_publisher(JointState, f"/{a.name}/joint_states", br.qos(100)) for a in system.arms]
     arrivals: list[list[float]] = [[] for _ in system.arms]
-    subs = [node.create_subscription(Float64MultiArray, f"/{a.name}/effort_commands",
-                                     lambda m, k=k: arrivals[k].append(time.monotonic()), br.qos(1000))
-            for k, a in enumerate(system.arms)]
+    subs = [
+        node.create_subscription(
+            Float64MultiArray,
+            f"/{a.name}/effort_commands",
+            lambda m, k=k: arrivals[k].append(time.monotonic()),
+            br.qos(1000),
+        )
+        for k, a in enumerate(system.arms)
+    ]
     executor = rclpy.executors.SingleThreadedExecutor()
     executor.add_node(node)
     try:
@@ -125,8 +132,9 @@ class Bench:
         br.spin_until(self.executor, lambda: False, seconds)
 
     def typed(self, points: int) -> str:
-        from coop_dynamics_interfaces.srv import QueryCapacity
         from trajectory_msgs.msg import JointTrajectoryPoint
+
+        from coop_dynamics_interfaces.srv import QueryCapacity
 
         client = self.node.create_client(QueryCapacity, "/id_node/query_capacity_typed")
         if not br.spin_until(self.executor, client.service_is_ready, br.DISCOVERY_TIMEOUT):
@@ -138,6 +146,7 @@ class Bench:
         else:
             from coop_dynamics.dynamics.simulation import simulate
             from msg_adapters import joint_trajectory_msg
+
             run = simulate(self.system, None, duration=(points - 1) * 1e-3, dt=1e-3)
             req.joint_trajectory = joint_trajectory_msg(self.system.joint_names, run.t, run.q, run.dq, run.ddq)
         start = time.monotonic()
@@ -149,20 +158,28 @@ class Bench:
 
     def js_1e6(self):
         from sensor_msgs.msg import JointState
+
         n = 10**6
         msg = JointState(name=[f"j{i}" for i in range(n)], position=[0.0] * n, velocity=[0.0] * n)
         br.wait_matched(self.executor, [self.big_pub], [])
         start = time.monotonic()
         self.big_pub.publish(msg)
-        ok = br.spin_until(self.executor, lambda: int(self.inputs().get("rejected.joint_state.size", 0))
-                           + int(self.inputs().get("rejected.joint_state.name", 0)) >= 1, 60.0)
+        ok = br.spin_until(
+            self.executor,
+            lambda: int(self.inputs().get("rejected.joint_state.size", 0))
+            + int(self.inputs().get("rejected.joint_state.name", 0))
+            >= 1,
+            60.0,
+        )
         return start, "refused" if ok else "not seen refused"
 
     def _arm1(self, stamp: float):
         from msg_adapters import joint_state_msg
+
         a, sl = self.system.arms[0], self.system.arm_slices[0]
-        return joint_state_msg(list(a.joint_names), self.system.initial_positions[sl], self.system.initial_velocities[sl],
-                               stamp=stamp)
+        return joint_state_msg(
+            list(a.joint_names), self.system.initial_positions[sl], self.system.initial_velocities[sl], stamp=stamp
+        )
 
     def burst(self):
         start = time.monotonic()
@@ -184,14 +201,19 @@ class Bench:
         from coop_dynamics.io.reference_build import point_to_point_path
         from coop_dynamics.nodes.reference_node import object_reference
         from msg_adapters import reference_msg
+
         # the streamed pose held for 2 s in 20,000 points: the same IK work as a move, and no tracking error
         # (the streamed arms do not move: a move would soon ask more than the motors have, and be refused)
         path = point_to_point_path(self.system, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], 1.0, 0.999, 1e-4)
         msg = reference_msg(object_reference(path))
         start = time.monotonic()
         self.ref_pub.publish(msg)
-        ok = br.spin_until(self.executor, lambda: self.diag.get("/id_node: reference", {}).get("accepted") in
-                           ("trajectory",) or bool(self.diag.get("/id_node: reference", {}).get("ik_error")), 300.0)
+        ok = br.spin_until(
+            self.executor,
+            lambda: self.diag.get("/id_node: reference", {}).get("accepted") in ("trajectory",)
+            or bool(self.diag.get("/id_node: reference", {}).get("ik_error")),
+            300.0,
+        )
         ref = self.diag.get("/id_node: reference", {})
         return start, f"{len(msg.points)} points: {'accepted' if ok and not ref.get('ik_error') else 'not accepted'}"
 
@@ -248,7 +270,9 @@ def main() -> int:
         bench = Bench(node, executor, system, id_proc)
         total = 4.0 + 60.0 * len(cases)
         stop_file = log_dir / "stop_stream"
-        stream = procs.start("stream", [sys.executable, __file__, "--stream", str(total), "--stop-file", str(stop_file)])
+        stream = procs.start(
+            "stream", [sys.executable, __file__, "--stream", str(total), "--stop-file", str(stop_file)]
+        )
         if not br.spin_until(executor, lambda: '"ready": true' in stream.stdout(), 60.0):
             raise br.BenchError("the streamer did not match id_node\n" + stream.describe() + id_proc.describe())
         times: list[tuple[str, float, float, str]] = []
@@ -259,7 +283,8 @@ def main() -> int:
                 times.append((case, start, time.monotonic(), "3 s of the stream"))
             else:
                 start, what = getattr(bench, case if not case.startswith("typed") else "typed")(
-                    *([10**6] if case == "typed_1e6" else [10**5] if case == "typed_1e5" else []))
+                    *([10**6] if case == "typed_1e6" else [10**5] if case == "typed_1e5" else [])
+                )
                 times.append((case, start, time.monotonic() + TAIL, what))
             bench.spin(TAIL + 0.5)
             print(f"{case}: {times[-1][3]}", flush=True)
@@ -277,19 +302,27 @@ def main() -> int:
             pause = max(0.0, gap - base) / PERIOD
             induced = " (induced)" if case == "stall" else ""
             rows.append((case, what[:60], f"{gap * 1e3:.1f}", f"{pause:.1f}{induced}", f"{over:.1f}"))
-            result["cases"][case] = {"what": what, "max_gap_ms": gap * 1e3, "pause_periods_beyond_baseline": pause,
-                                     "gaps_over_3_periods_per_s": over}
+            result["cases"][case] = {
+                "what": what,
+                "max_gap_ms": gap * 1e3,
+                "pause_periods_beyond_baseline": pause,
+                "gaps_over_3_periods_per_s": over,
+            }
         bench.spin(1.0)
         inputs = bench.inputs() or counts_before_end
         stamp_refused = int(inputs.get("rejected.joint_state.header.stamp", 0))
         result["counts"] = {
-            "sent_sets": out["sent"], "commands_per_arm_received": [len(a) for a in arrivals],
-            "commands": int(inputs.get("commands", -1)), "sets_computed": int(inputs.get("sets_computed", -1)),
-            "policy_publishes": int(inputs.get("policy_publishes", -1)), "stamp_refusals": stamp_refused,
-            "injected_bad_stamps": bench.injected, "valid_states_refused": stamp_refused - bench.injected,
-            "rejected": {k: v for k, v in inputs.items() if k.startswith("rejected")}}
-        print(br.table(("case", "what", "max gap ms", "pause (periods beyond baseline)", "gaps > 3 periods /s"),
-                       rows))
+            "sent_sets": out["sent"],
+            "commands_per_arm_received": [len(a) for a in arrivals],
+            "commands": int(inputs.get("commands", -1)),
+            "sets_computed": int(inputs.get("sets_computed", -1)),
+            "policy_publishes": int(inputs.get("policy_publishes", -1)),
+            "stamp_refusals": stamp_refused,
+            "injected_bad_stamps": bench.injected,
+            "valid_states_refused": stamp_refused - bench.injected,
+            "rejected": {k: v for k, v in inputs.items() if k.startswith("rejected")},
+        }
+        print(br.table(("case", "what", "max gap ms", "pause (periods beyond baseline)", "gaps > 3 periods /s"), rows))
         print(json.dumps(result["counts"], indent=1))
         br.write_json(args.json, result)
     br.cleanup(log_dir, args.keep_logs or session.status != 0)

@@ -26,6 +26,7 @@ finish with exactly that task's rows failed and every other row equal to the ser
 the poison's cost is the poisoned wall minus the clean one (its batch split into single
 tasks, the worker restarted by its nanny, the task tried 3 times).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -63,13 +64,25 @@ def bench_spec(quick: bool, paper: bool, tasks: int = 0):
     if tasks:
         n, side = max(1, tasks // 100), 10
     config = ROOT / "config" / ("paper.yaml" if paper else "two_pandas.yaml")
-    return parse_spec({
-        "name": "bench", "config": str(config), "motion": "quintic",
-        "goals": {"grid": {"dx": {"from": -0.02, "to": 0.02, "num": n},
-                           "dy": {"from": -0.02, "to": 0.02, "num": side},
-                           "dz": {"from": 0.0, "to": 0.01, "num": side}}},
-        "durations": [2.0], "dt": 0.02, "methods": ["zero_internal", "optimal"], "weights": {"equal": None},
-    }, "bench")
+    return parse_spec(
+        {
+            "name": "bench",
+            "config": str(config),
+            "motion": "quintic",
+            "goals": {
+                "grid": {
+                    "dx": {"from": -0.02, "to": 0.02, "num": n},
+                    "dy": {"from": -0.02, "to": 0.02, "num": side},
+                    "dz": {"from": 0.0, "to": 0.01, "num": side},
+                }
+            },
+            "durations": [2.0],
+            "dt": 0.02,
+            "methods": ["zero_internal", "optimal"],
+            "weights": {"equal": None},
+        },
+        "bench",
+    )
 
 
 def poison_scale(n: int, repeat: int = 1, singles: bool = False) -> int:
@@ -81,22 +94,35 @@ def poison_scale(n: int, repeat: int = 1, singles: bool = False) -> int:
 
     from coop_dynamics.cli import study_dask
 
-    side = max(2, int(round(n ** 0.5)))
-    spec = parse_spec({
-        "name": "poison", "config": str(ROOT / "config" / "paper.yaml"), "motion": "quintic",
-        "goals": {"grid": {"dx": {"from": -0.02, "to": 0.02, "num": side},
-                           "dy": {"from": -0.02, "to": 0.02, "num": max(1, n // side)}}},
-        "durations": [1.0], "dt": 0.1, "methods": ["zero_internal", "optimal"], "weights": {"equal": None},
-    }, "bench")
+    side = max(2, int(round(n**0.5)))
+    spec = parse_spec(
+        {
+            "name": "poison",
+            "config": str(ROOT / "config" / "paper.yaml"),
+            "motion": "quintic",
+            "goals": {
+                "grid": {
+                    "dx": {"from": -0.02, "to": 0.02, "num": side},
+                    "dy": {"from": -0.02, "to": 0.02, "num": max(1, n // side)},
+                }
+            },
+            "durations": [1.0],
+            "dt": 0.1,
+            "methods": ["zero_internal", "optimal"],
+            "weights": {"equal": None},
+        },
+        "bench",
+    )
     POISON_ID = len(spec.goals) // 2 + 17
     reason = [c for c in COLUMNS if c not in TIMING_COLUMNS].index("reason")
     load0 = os.getloadavg()
     runs: list[tuple[str, dict]] = []
     ok = True
     with tempfile.TemporaryDirectory() as tmp:
-        order = [("serial", 0, None)] + ([("2 workers", 2, None), ("2 workers, poisoned", 2, poisoned)]
-                                         + ([("2 workers, poisoned, split one by one", 2, poisoned)] if singles else [])
-                                         ) * repeat
+        order = [("serial", 0, None)] + (
+            [("2 workers", 2, None), ("2 workers, poisoned", 2, poisoned)]
+            + ([("2 workers, poisoned, split one by one", 2, poisoned)] if singles else [])
+        ) * repeat
         groups_from = study_dask.GROUPS_FROM
         for k, (key, workers, fn) in enumerate(order):
             out = Path(tmp) / str(k)
@@ -110,20 +136,26 @@ def poison_scale(n: int, repeat: int = 1, singles: bool = False) -> int:
             ok = ok and s["lost"] == 0 and s["failed"] == ([POISON_ID] if fn else [])
             runs.append((key, s))
             print(f"{key}: {s['wall_s']:.1f} s", file=sys.stderr)
-    print(f"\n{len(spec.goals)} tasks of paper.yaml (1 s moves at 0.1 s, 2 methods), task {POISON_ID} poisoned; "
-          f"load average {load0[0]:.2f} -> {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
+    print(
+        f"\n{len(spec.goals)} tasks of paper.yaml (1 s moves at 0.1 s, 2 methods), task {POISON_ID} poisoned; "
+        f"load average {load0[0]:.2f} -> {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores"
+    )
     print("| run | wall (s) | tasks/s | batches | split batches | failed tasks | rows lost | efficiency |")
     print("|---|---:|---:|---:|---:|---:|---:|---:|")
     for key, s in runs:
-        print(f"| {key} | {s['wall_s']:.2f} | {s['tasks_per_s']:.0f} | {s['batches']} | {s['split_batches']} | "
-              f"{len(s['failed'])} | {s['lost']} | {s['efficiency_pct']:.1f} % |")
+        print(
+            f"| {key} | {s['wall_s']:.2f} | {s['tasks_per_s']:.0f} | {s['batches']} | {s['split_batches']} | "
+            f"{len(s['failed'])} | {s['lost']} | {s['efficiency_pct']:.1f} % |"
+        )
     clean = [s["wall_s"] for key, s in runs if key == "2 workers"]
     for what in ("poisoned", "poisoned, split one by one"):
         bad = [s["wall_s"] for key, s in runs if key.endswith(what)]
         costs = [b - c for c, b in zip(clean, bad)]
         if costs:
-            print(f"{what}: the poison's cost (poisoned - clean wall, pairwise): median {statistics.median(costs):.1f} s "
-                  f"({', '.join(f'{c:.1f}' for c in costs)} s)")
+            print(
+                f"{what}: the poison's cost (poisoned - clean wall, pairwise): median {statistics.median(costs):.1f} s "
+                f"({', '.join(f'{c:.1f}' for c in costs)} s)"
+            )
     print(f"clean 2-worker wall: median {statistics.median(clean):.1f} s")
     print(f"only task {POISON_ID} failed, every other row as serial, in every run: {ok}")
     return 0 if ok else 1
@@ -134,9 +166,11 @@ def report_large(spec, out: dict, tables: dict, load0) -> int:
     load1 = os.getloadavg()
     one, two = out["1w"], out["2w"]
     cpu = one["cpu_s"] / one["tasks"]
-    print(f"\nstudy: {one['tasks']} tasks of {Path(spec.config).name} (2 s moves at {spec.dt} s, "
-          f"{len(spec.methods)} methods), mean task CPU {cpu * 1e3:.2f} ms (1 worker); load average "
-          f"{load0[0]:.2f} -> {load1[0]:.2f} on {os.cpu_count()} cores")
+    print(
+        f"\nstudy: {one['tasks']} tasks of {Path(spec.config).name} (2 s moves at {spec.dt} s, "
+        f"{len(spec.methods)} methods), mean task CPU {cpu * 1e3:.2f} ms (1 worker); load average "
+        f"{load0[0]:.2f} -> {load1[0]:.2f} on {os.cpu_count()} cores"
+    )
     print("| run | wall (s) | tasks/s | batches | efficiency (task CPU / workers x wall) |")
     print("|---|---:|---:|---:|---:|")
     for key in ("1w", "2w"):
@@ -144,8 +178,10 @@ def report_large(spec, out: dict, tables: dict, load0) -> int:
         print(f"| {key} | {s['wall_s']:.2f} | {s['tasks_per_s']:.2f} | {s['batches']} | {s['efficiency_pct']:.1f} % |")
     print(f"speed-up 1 -> 2 workers: {one['wall_s'] / two['wall_s']:.2f}x (goal >= 1.7)")
     dask_pct = 100 * two["empty_batch_ms"] * 1e-3 * two["batches"] / max(two["cpu_s"], 1e-9)
-    print(f"Dask + driver per batch: {two['empty_batch_ms']:.2f} ms round trip x {two['batches']} batches = "
-          f"{dask_pct:.2f} % of the task CPU (goal <= 3 %)")
+    print(
+        f"Dask + driver per batch: {two['empty_batch_ms']:.2f} ms round trip x {two['batches']} batches = "
+        f"{dask_pct:.2f} % of the task CPU (goal <= 3 %)"
+    )
     equal = tables["1w"] == tables["2w"]
     print(f"tables equal (1 worker, 2 workers): {equal}; rows {len(tables['2w'])}")
     return 0 if equal else 1
@@ -158,9 +194,14 @@ def main() -> int:
     ap.add_argument("--poison-scale", type=int, metavar="N", help="1 poisoned task among N tiny ones, then exit")
     ap.add_argument("--repeat", type=int, default=1, help="--poison-scale: clean and poisoned runs interleaved R times")
     ap.add_argument("--singles", action="store_true", help="--poison-scale: also split the failed batch one by one")
-    ap.add_argument("--tasks", type=int, default=0, metavar="N",
-                    help="N tasks (a multiple of 100; e.g. 100000: the issue's 10^5-task study end to end): "
-                         "no in-process run (1 worker is the reference table) and no poison run")
+    ap.add_argument(
+        "--tasks",
+        type=int,
+        default=0,
+        metavar="N",
+        help="N tasks (a multiple of 100; e.g. 100000: the issue's 10^5-task study end to end): "
+        "no in-process run (1 worker is the reference table) and no poison run",
+    )
     args = ap.parse_args()
     import cloudpickle
     from distributed import Client, LocalCluster
@@ -181,8 +222,17 @@ def main() -> int:
             tables["serial"] = without_timing(read_rows(Path(tmp) / "serial" / "results.csv"))
             print(f"serial: {out['serial']['wall_s']:.1f} s", file=sys.stderr)
         for n in (1, 2):
-            with LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
-                              host="127.0.0.1", silence_logs=logging.ERROR) as cluster, Client(cluster) as client:
+            with (
+                LocalCluster(
+                    n_workers=n,
+                    threads_per_worker=1,
+                    processes=True,
+                    dashboard_address=None,
+                    host="127.0.0.1",
+                    silence_logs=logging.ERROR,
+                ) as cluster,
+                Client(cluster) as client,
+            ):
                 client.run(lambda: __import__("coop_dynamics.load.capacity"))  # imports are start-up, not tasks
                 key = f"{n}w"
                 out[key] = run_study(spec, Path(tmp) / key, client=client, progress=False, figures=False)
@@ -209,9 +259,11 @@ def main() -> int:
     load1 = os.getloadavg()
     tasks_n = out["serial"]["tasks"]
     cpu = out["serial"]["cpu_s"] / tasks_n
-    print(f"\nstudy: {tasks_n} tasks of {Path(spec.config).name} (2 s moves, {len(spec.methods)} methods), mean task "
-          f"CPU {cpu * 1e3:.0f} ms (serial); load average {load0[0]:.2f} -> {load1[0]:.2f} on {os.cpu_count()} cores "
-          "(a shared machine: other sessions' load stretches the walls)")
+    print(
+        f"\nstudy: {tasks_n} tasks of {Path(spec.config).name} (2 s moves, {len(spec.methods)} methods), mean task "
+        f"CPU {cpu * 1e3:.0f} ms (serial); load average {load0[0]:.2f} -> {load1[0]:.2f} on {os.cpu_count()} cores "
+        "(a shared machine: other sessions' load stretches the walls)"
+    )
     print("| run | wall (s) | tasks/s | batches | efficiency (task CPU / workers x wall) |")
     print("|---|---:|---:|---:|---:|")
     for key in ("serial", "1w", "2w"):
@@ -220,14 +272,20 @@ def main() -> int:
     print(f"speed-up 1 -> 2 workers: {out['1w']['wall_s'] / out['2w']['wall_s']:.2f}x (goal >= 1.7)")
     two = out["2w"]
     dask_pct = 100 * two["empty_batch_ms"] * 1e-3 * two["batches"] / max(two["cpu_s"], 1e-9)
-    print(f"Dask + driver per batch: {two['empty_batch_ms']:.2f} ms round trip x {two['batches']} batches = "
-          f"{dask_pct:.2f} % of the task CPU (goal <= 3 %); a batch of one task carries {two['batch_bytes']} B "
-          f"(with the spec, as before: {two['spec_bytes_old']} B)")
+    print(
+        f"Dask + driver per batch: {two['empty_batch_ms']:.2f} ms round trip x {two['batches']} batches = "
+        f"{dask_pct:.2f} % of the task CPU (goal <= 3 %); a batch of one task carries {two['batch_bytes']} B "
+        f"(with the spec, as before: {two['spec_bytes_old']} B)"
+    )
     eff = two["efficiency_pct"] / 100
-    print(f"10^5 tasks on these 2 workers, extrapolated: {1e5 * cpu / (2 * eff) / 3600:.1f} h at the measured "
-          f"efficiency {100 * eff:.0f} % ({1e5 * cpu / 2 / 3600:.1f} h at 100 %)")
-    print(f"poison: 1 task of {tasks_n} ends its worker: {poison['failed_tasks']} failed task "
-          f"({poisoned_rows[0]['reason'][:40]}...), {len(lost)} other rows differ from serial")
+    print(
+        f"10^5 tasks on these 2 workers, extrapolated: {1e5 * cpu / (2 * eff) / 3600:.1f} h at the measured "
+        f"efficiency {100 * eff:.0f} % ({1e5 * cpu / 2 / 3600:.1f} h at 100 %)"
+    )
+    print(
+        f"poison: 1 task of {tasks_n} ends its worker: {poison['failed_tasks']} failed task "
+        f"({poisoned_rows[0]['reason'][:40]}...), {len(lost)} other rows differ from serial"
+    )
     print(f"tables equal (serial, 1 worker, 2 workers): {equal}")
     return 0 if equal and not lost and poison["failed_tasks"] == 1 else 1
 

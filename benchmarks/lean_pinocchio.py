@@ -80,6 +80,7 @@ through ``scipy.linalg.lapack``; ``np.tile`` ~6 µs and 2-D fancy indexing ~4 µ
 The previous anchor (bench_core's ``PinocchioID``: one model per arm, crba, per-arm rnea, FK and
 Jacobians, the grasp matrices built per call) took ~400 µs per sample.
 """
+
 from __future__ import annotations
 
 import sys
@@ -114,8 +115,11 @@ def _append_dataclass_arm(model: pin.Model, arm) -> tuple[int, pin.SE3]:
         if i == 0:
             placement = _se3(arm.base_rotation, arm.base_position) * placement
         parent = model.addJoint(parent, _revolute(link.axis), placement, link.joint_name)
-        model.appendBodyToJoint(parent, pin.Inertia(float(link.mass), np.asarray(link.com, float),
-                                                    np.asarray(link.inertia, float)), pin.SE3.Identity())
+        model.appendBodyToJoint(
+            parent,
+            pin.Inertia(float(link.mass), np.asarray(link.com, float), np.asarray(link.inertia, float)),
+            pin.SE3.Identity(),
+        )
     return parent, _se3(arm.tool_rotation, arm.tool_position)
 
 
@@ -127,7 +131,7 @@ def _append_urdf_arm(model: pin.Model, arm, entry: dict, config: Path) -> tuple[
     path = resolve_package_uri(file) if file.startswith("package://") else (config.resolve().parent / file)
     full = pin.buildModelFromUrdf(str(path))
     prefix = entry.get("joint_prefix", "")
-    wanted = [name[len(prefix):] for name in arm.joint_names]
+    wanted = [name[len(prefix) :] for name in arm.joint_names]
     lock = [full.getJointId(n) for n in full.names[1:] if n not in wanted]
     sub = pin.buildReducedModel(full, lock, pin.neutral(full)) if lock else full
     if list(sub.names[1:]) != wanted:
@@ -178,9 +182,10 @@ class LeanPinocchio:
         if tuple(model.names[1:]) != tuple(system.joint_names):
             raise ValueError(f"joint order {tuple(model.names[1:])} != the system's {system.joint_names}")
         model.gravity.linear = np.asarray(system.gravity, dtype=float)
-        self.object_frames = [model.addFrame(pin.Frame(f"object_via_{arm.name}", j, placement,
-                                                       pin.FrameType.OP_FRAME))
-                              for arm, (j, placement) in zip(system.arms, ends)]
+        self.object_frames = [
+            model.addFrame(pin.Frame(f"object_via_{arm.name}", j, placement, pin.FrameType.OP_FRAME))
+            for arm, (j, placement) in zip(system.arms, ends)
+        ]
         self.obj1 = self.object_frames[0]
         self._ends = ends
         self.arms_model = model
@@ -258,18 +263,24 @@ class LeanPinocchio:
 
     # ------------------------------------------------------------------ control
 
-    def control_step(self, q, dq, ref_position, ref_rotation, ref_twist, ref_acceleration, kp, kd,
-                     method: str = "zero_internal") -> np.ndarray:
+    def control_step(
+        self, q, dq, ref_position, ref_rotation, ref_twist, ref_acceleration, kp, kd, method: str = "zero_internal"
+    ) -> np.ndarray:
         """Torques of one computed-torque step (coop_dynamics.control.controller.control_step; gains per axis, (6,))."""
         model, data, frames = self.model, self.data, self.object_frames
         pin.forwardKinematics(model, data, q, dq, self.zero)
         jac = pin.computeJointJacobians(model, data)
         if self.r == 2:
             f1, f2 = frames
-            jc = np.concatenate((pin.getFrameJacobian(model, data, f1, LWA),
-                                 pin.getFrameJacobian(model, data, f2, LWA)))
-            bias = np.concatenate((pin.getFrameClassicalAcceleration(model, data, f1, LWA).vector,
-                                   pin.getFrameClassicalAcceleration(model, data, f2, LWA).vector))
+            jc = np.concatenate(
+                (pin.getFrameJacobian(model, data, f1, LWA), pin.getFrameJacobian(model, data, f2, LWA))
+            )
+            bias = np.concatenate(
+                (
+                    pin.getFrameClassicalAcceleration(model, data, f1, LWA).vector,
+                    pin.getFrameClassicalAcceleration(model, data, f2, LWA).vector,
+                )
+            )
         else:
             jc = np.concatenate([pin.getFrameJacobian(model, data, f, LWA) for f in frames])
             bias = np.concatenate([pin.getFrameClassicalAcceleration(model, data, f, LWA).vector for f in frames])
@@ -346,7 +357,7 @@ class _Alternatives(LeanPinocchio):
         self.tile6 = np.tile(np.arange(6), self.r)
         block = np.zeros((6 * self.r, self.n))
         for k, sl in enumerate(system.arm_slices):
-            block[6 * k:6 * (k + 1), sl] = 1.0
+            block[6 * k : 6 * (k + 1), sl] = 1.0
         self.block = block if self.spatial else block[self.stack_rows]
 
     def _object_wrench(self, model, data):
@@ -389,7 +400,7 @@ class _Alternatives(LeanPinocchio):
         jc = [pin.computeFrameJacobian(model, data, q, f, LWA) for f in self.object_frames]
         gt = np.concatenate([j - jc[0] for j in jc[1:]])
         if not self.spatial:
-            gt = gt.take(self.stack_rows[:len(gt) // 6 * self.d], 0)
+            gt = gt.take(self.stack_rows[: len(gt) // 6 * self.d], 0)
         return tau - dposv(gt.dot(gt.T), gt.dot(tau))[1].dot(gt)
 
     def optimal_numpy_solve(self, q, dq, ddq):
@@ -402,8 +413,9 @@ class _Alternatives(LeanPinocchio):
         gt = self._gt(jac)
         return tau - np.linalg.solve(gt.dot(gt.T), gt.dot(tau)).dot(gt)
 
-    def control_twist_transform(self, q, dq, ref_position, ref_rotation, ref_twist, ref_acceleration, kp, kd,
-                                method="zero_internal"):
+    def control_twist_transform(
+        self, q, dq, ref_position, ref_rotation, ref_twist, ref_acceleration, kp, kd, method="zero_internal"
+    ):
         """The kept control step with every J_C from data.J by one 6x6 twist transform to C (arm 1's)."""
         model, data, frames = self.model, self.data, self.object_frames
         pin.forwardKinematics(model, data, q, dq, self.zero)
@@ -428,8 +440,9 @@ class _Alternatives(LeanPinocchio):
         gt = jc[d:] - jc[:d] if self.r == 2 else jc[d:] - jc[self.first_rows]
         return tau - dposv(gt.dot(gt.T), gt.dot(tau))[1].dot(gt)
 
-    def control_numpy_linalg(self, q, dq, ref_position, ref_rotation, ref_twist, ref_acceleration, kp, kd,
-                             method="zero_internal"):
+    def control_numpy_linalg(
+        self, q, dq, ref_position, ref_rotation, ref_twist, ref_acceleration, kp, kd, method="zero_internal"
+    ):
         """The kept control step with np.linalg.solve (square arms) / np.linalg.pinv (redundant) as coop's reference."""
         model, data, frames = self.model, self.data, self.object_frames
         pin.forwardKinematics(model, data, q, dq, self.zero)
@@ -476,10 +489,10 @@ def main(argv=None) -> int:  # pragma: no cover - a measurement, run by hand
 
     root = Path(__file__).resolve().parents[1]
     sys.path.insert(0, str(root))
-    from coop_dynamics.model.kinematics import object_pose
-    from coop_dynamics.model.config import load_system
-    from coop_dynamics.model.rotations import rotation_exp
     from coop_dynamics.dynamics.simulation import simulate
+    from coop_dynamics.model.config import load_system
+    from coop_dynamics.model.kinematics import object_pose
+    from coop_dynamics.model.rotations import rotation_exp
 
     ap = argparse.ArgumentParser(description=main.__doc__)
     ap.add_argument("--configs", default="paper,two_pandas")
@@ -493,30 +506,48 @@ def main(argv=None) -> int:  # pragma: no cover - a measurement, run by hand
         q, dq, ddq = run.q[25], run.dq[25], run.ddq[25]
         p, rot = object_pose(system, q)
         planar = system.task_dim == 3
-        ref = (p + 0.01 * np.array([1.0, -1.0, 0.0 if planar else 0.5]),
-               rotation_exp(np.array([0.0, 0.0, 0.02]) if planar else np.array([0.01, -0.02, 0.03])) @ rot,
-               np.array([0.1, 0.05, 0, 0, 0, 0.1]), np.array([0.2, 0.1, 0, 0, 0, 0.2]))
+        ref = (
+            p + 0.01 * np.array([1.0, -1.0, 0.0 if planar else 0.5]),
+            rotation_exp(np.array([0.0, 0.0, 0.02]) if planar else np.array([0.01, -0.02, 0.03])) @ rot,
+            np.array([0.1, 0.05, 0, 0, 0, 0.1]),
+            np.array([0.2, 0.1, 0, 0, 0, 0.2]),
+        )
         kp, kd = np.full(6, 100.0), np.full(6, 20.0)
         rows = [
             ("zero_internal: one rnea with the object shares (kept)", lambda: alt.inverse_dynamics(q, dq, ddq), None),
-            ("zero_internal: textbook (rnea + FK + frames + numpy Y, J^T W^+ Y)",
-             lambda: alt.zero_internal_textbook(q, dq, ddq), "zi"),
+            (
+                "zero_internal: textbook (rnea + FK + frames + numpy Y, J^T W^+ Y)",
+                lambda: alt.zero_internal_textbook(q, dq, ddq),
+                "zi",
+            ),
             ("zero_internal: FK + numpy Y + rnea with fext", lambda: alt.zero_internal_fext(q, dq, ddq), "zi"),
-            ("optimal: share rnea + data.J, signs folded, dposv (kept)",
-             lambda: alt.inverse_dynamics(q, dq, ddq, "optimal"), None),
+            (
+                "optimal: share rnea + data.J, signs folded, dposv (kept)",
+                lambda: alt.inverse_dynamics(q, dq, ddq, "optimal"),
+                None,
+            ),
             ("optimal: computeFrameJacobian x r", lambda: alt.optimal_frame_jacobians(q, dq, ddq), "opt"),
             ("optimal: np.linalg.solve", lambda: alt.optimal_numpy_solve(q, dq, ddq), "opt"),
-            ("control zero_internal: getFrameJacobian x r, LAPACK (kept)",
-             lambda: alt.control_step(q, dq, *ref, kp, kd), None),
+            (
+                "control zero_internal: getFrameJacobian x r, LAPACK (kept)",
+                lambda: alt.control_step(q, dq, *ref, kp, kd),
+                None,
+            ),
             ("control optimal (kept)", lambda: alt.control_step(q, dq, *ref, kp, kd, "optimal"), None),
             ("control zero_internal: J_C = X(p) data.J", lambda: alt.control_twist_transform(q, dq, *ref, kp, kd), "c"),
-            ("control zero_internal: np.linalg.solve / pinv",
-             lambda: alt.control_numpy_linalg(q, dq, *ref, kp, kd), "c"),
+            (
+                "control zero_internal: np.linalg.solve / pinv",
+                lambda: alt.control_numpy_linalg(q, dq, *ref, kp, kd),
+                "c",
+            ),
             ("payload terms zero_internal (2 rnea)", lambda: alt.payload_terms(q, dq, ddq), None),
             ("payload terms optimal", lambda: alt.payload_terms(q, dq, ddq, "optimal"), None),
         ]
-        kept = {"zi": alt.inverse_dynamics(q, dq, ddq), "opt": alt.inverse_dynamics(q, dq, ddq, "optimal"),
-                "c": alt.control_step(q, dq, *ref, kp, kd)}
+        kept = {
+            "zi": alt.inverse_dynamics(q, dq, ddq),
+            "opt": alt.inverse_dynamics(q, dq, ddq, "optimal"),
+            "c": alt.control_step(q, dq, *ref, kp, kd),
+        }
         for what, fn, same in rows:
             if same is not None:
                 err = float(np.max(np.abs(fn() - kept[same])))

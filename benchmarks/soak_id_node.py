@@ -31,6 +31,7 @@ value on /<arm>/effort_commands or /object/internal_wrench (must be 0), id_node'
 minute, or after the first sample for runs shorter than 3 min), and id_node's /diagnostics
 counters at the end beside what was sent.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -47,18 +48,29 @@ sys.path.insert(0, str(HERE.parent))
 import _bench_ros as br  # noqa: E402
 
 ARMS = ("arm1", "arm2")
-BAD_KINDS = ("nan_position", "inf_position", "missing_joint", "wrong_length", "duplicate_names", "empty",
-             "stamp_skew", "stamp_backwards")
+BAD_KINDS = (
+    "nan_position",
+    "inf_position",
+    "missing_joint",
+    "wrong_length",
+    "duplicate_names",
+    "empty",
+    "stamp_skew",
+    "stamp_backwards",
+)
 #: bad kind -> (the id_node /diagnostics counter it should raise, messages rejected per bad set), as
 #: id_node's docstring describes it: a stamp earlier than the arm's previous message is refused per
 #: message (``header.stamp``), so a skewed arm counts once and a set stamped backwards twice.
-EXPECTED_KEY = {"nan_position": ("rejected.joint_state.position", 1),
-                "inf_position": ("rejected.joint_state.position", 1),
-                "wrong_length": ("rejected.joint_state.position", 1),
-                "missing_joint": ("rejected.joint_state.name", 1),
-                "duplicate_names": ("rejected.joint_state.name", 1), "empty": ("rejected.joint_state.name", 1),
-                "stamp_skew": ("rejected.joint_state.header.stamp", 1),
-                "stamp_backwards": ("rejected.joint_state.header.stamp", 2)}
+EXPECTED_KEY = {
+    "nan_position": ("rejected.joint_state.position", 1),
+    "inf_position": ("rejected.joint_state.position", 1),
+    "wrong_length": ("rejected.joint_state.position", 1),
+    "missing_joint": ("rejected.joint_state.name", 1),
+    "duplicate_names": ("rejected.joint_state.name", 1),
+    "empty": ("rejected.joint_state.name", 1),
+    "stamp_skew": ("rejected.joint_state.header.stamp", 1),
+    "stamp_backwards": ("rejected.joint_state.header.stamp", 2),
+}
 REF_KEY = "rejected.reference.points.transforms.rotation"
 
 
@@ -90,17 +102,24 @@ def main(argv: list[str] | None = None) -> int:
     br.exit_on_sigterm()
     import numpy as np
     import rclpy
-    from rclpy.executors import SingleThreadedExecutor
     from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import WrenchStamped
+    from rclpy.executors import SingleThreadedExecutor
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
     from trajectory_msgs.msg import MultiDOFJointTrajectory
 
-    res: dict = {"domain": domain, "duration_s": a.duration, "rate_hz": a.rate, "uptime_before": br.uptime_line(),
-                 "fingerprint": br.install_fingerprint()}
-    print(f"domain {domain}, logs in {log_dir}\n{res['uptime_before']}\n{br.fingerprint_line(res['fingerprint'])}",
-          flush=True)
+    res: dict = {
+        "domain": domain,
+        "duration_s": a.duration,
+        "rate_hz": a.rate,
+        "uptime_before": br.uptime_line(),
+        "fingerprint": br.install_fingerprint(),
+    }
+    print(
+        f"domain {domain}, logs in {log_dir}\n{res['uptime_before']}\n{br.fingerprint_line(res['fingerprint'])}",
+        flush=True,
+    )
     system, q, dqs = br.paper_inputs(config)
     rng = np.random.default_rng(a.seed)
     rclpy.init()
@@ -120,8 +139,16 @@ def main(argv: list[str] | None = None) -> int:
         t_answer = np.full(n_total, np.nan)
         kind_of = np.full(n_total, -1, dtype=np.int16)  # -1 valid, else index in BAD_KINDS
         period_ns = int(round(1e9 / a.rate))
-        st = {"effort": [0, 0], "wrench": 0, "nonfinite": 0, "nonfinite_examples": [], "unmatched_wrench": 0,
-              "bad_answered": {k: 0 for k in BAD_KINDS}, "diag": {}, "diag_time": 0.0}
+        st = {
+            "effort": [0, 0],
+            "wrench": 0,
+            "nonfinite": 0,
+            "nonfinite_examples": [],
+            "unmatched_wrench": 0,
+            "bad_answered": {k: 0 for k in BAD_KINDS},
+            "diag": {},
+            "diag_time": 0.0,
+        }
         backwards_stamps: dict[int, int] = {}  # stamp ns -> set index
         perf = time.perf_counter
 
@@ -132,6 +159,7 @@ def main(argv: list[str] | None = None) -> int:
                     st["nonfinite"] += 1
                     if len(st["nonfinite_examples"]) < 5:
                         st["nonfinite_examples"].append((ARMS[i], list(msg.data)))
+
             return cb
 
         def wrench_cb(msg, info) -> None:
@@ -160,10 +188,15 @@ def main(argv: list[str] | None = None) -> int:
                 st["diag"] = vals
                 st["diag_time"] = perf()
 
-        subs = [br.batched_subscription(node, Float64MultiArray, f"/{arm}/effort_commands", effort_cb(i), br.qos(1000))
-                for i, arm in enumerate(ARMS)]
-        subs.append(br.batched_subscription(node, WrenchStamped, "/object/internal_wrench", wrench_cb, br.qos(1000),
-                                            with_info=True))
+        subs = [
+            br.batched_subscription(node, Float64MultiArray, f"/{arm}/effort_commands", effort_cb(i), br.qos(1000))
+            for i, arm in enumerate(ARMS)
+        ]
+        subs.append(
+            br.batched_subscription(
+                node, WrenchStamped, "/object/internal_wrench", wrench_cb, br.qos(1000), with_info=True
+            )
+        )
         subs.append(node.create_subscription(DiagnosticArray, "/diagnostics", diag_cb, br.qos(100)))
         br.wait_matched(executor, [*js_pubs, ref_pub], subs, procs=[idp], what="id_node")
 
@@ -171,6 +204,7 @@ def main(argv: list[str] | None = None) -> int:
             if not idp.running():
                 raise br.BenchError(f"id_node exited: {idp.describe()}")
             return st["diag"].get("/id_node: reference", {}).get("accepted") == "trajectory"
+
         if not br.spin_until(executor, accepted, 60.0):
             raise br.BenchError(f"id_node did not accept the reference within 60 s: {idp.describe()}")
         print("reference accepted; soaking", flush=True)
@@ -178,8 +212,9 @@ def main(argv: list[str] | None = None) -> int:
         names = [list(arm.joint_names) for arm in system.arms]
         slices = system.arm_slices
         qs = [q[sl].tolist() for sl in slices]
-        valid_msgs = [[JointState(name=names[i], position=qs[i], velocity=dq[slices[i]].tolist()) for i in range(2)]
-                      for dq in dqs]
+        valid_msgs = [
+            [JointState(name=names[i], position=qs[i], velocity=dq[slices[i]].tolist()) for i in range(2)] for dq in dqs
+        ]
 
         def bad_message(kind: str, i: int, good: JointState) -> JointState:
             m = JointState(name=list(good.name), position=list(good.position), velocity=list(good.velocity))
@@ -268,11 +303,16 @@ def main(argv: list[str] | None = None) -> int:
             last_stamp = stamp
         t_end = perf()
         cpu_end = (br.cpu_seconds(idp.pid), br.cpu_seconds(os.getpid()))
+
         # answers still in flight, then a diagnostics message that has seen every input
         def settled() -> bool:
             d = st["diag"].get("/id_node: inputs", {})
-            return (int(d.get("arm1.received", -1)) >= sent_msgs[0] and int(d.get("arm2.received", -1)) >= sent_msgs[1]
-                    and st["diag_time"] > t_end + 0.6)
+            return (
+                int(d.get("arm1.received", -1)) >= sent_msgs[0]
+                and int(d.get("arm2.received", -1)) >= sent_msgs[1]
+                and st["diag_time"] > t_end + 0.6
+            )
+
         br.spin_until(executor, settled, 10.0)
         rss_t.append(perf() - t_start)
         rss.append(br.rss_mb(idp.pid))
@@ -304,32 +344,53 @@ def main(argv: list[str] | None = None) -> int:
         commands = int(inputs.get("commands", control.get("commands", -1)))
         policy = int(inputs.get("policy_publishes", -1))
         window = int(round(a.rss_period * a.rate))
-        per_window = [int(np.count_nonzero(~np.isnan(t_answer[i:i + window]) & valid[i:i + window]))
-                      for i in range(0, n_total, window)]
-        recv_frac = (sum(int(inputs.get(f"{arm}.received", 0)) for arm in ARMS) / max(sum(sent_msgs), 1))
-        res.update({
-            "answered_per_window": per_window, "window_s": a.rss_period,
-            "id_node_cpu_pct": 100 * (cpu_end[0] - cpu_start[0]) / (t_end - t_start),
-            "driver_cpu_pct": 100 * (cpu_end[1] - cpu_start[1]) / (t_end - t_start),
-            "received_fraction": recv_frac,
-            "sets_sent": n_total, "send_window_s": t_end - t_start, "valid_sets": n_valid,
-            "answered": int(np.count_nonzero(answered)), "answered_fraction": float(np.count_nonzero(answered)) / n_valid,
-            "missed_cycles": missed, "missed_fraction": missed / n_valid,
-            "latency_ms": br.stats(lat[answered], 1e3), "nonfinite_published": st["nonfinite"],
-            "nonfinite_examples": st["nonfinite_examples"],
-            "bad_sent": sent, "bad_reference_sent": ref_bad_sent, "bad_sets_answered": st["bad_answered"],
-            "unmatched_wrench": st["unmatched_wrench"],
-            "effort_messages": st["effort"], "wrench_messages": st["wrench"],
-            "diag_commands": commands, "diag_policy_publishes": policy,
-            "diag_received": [int(inputs.get("arm1.received", -1)), int(inputs.get("arm2.received", -1))],
-            "sent_messages": sent_msgs,
-            "diag_rejected": rejected, "diag_reference_rejected": ref_rejected, "expected_rejected": expected,
-            "rss_mb": list(zip(rss_t, rss)), "worker_rss_mb": rss_worker,
-            "rss_growth_mb": float(rss_a[-1] - rss_a[0]), "rss_growth_mb_per_min": slope,
-            "rss_growth_after_warmup_mb": float(rss_a[-1] - rss_a[sel][0]) if sel.any() else math.nan,
-            "id_node_running_at_end": running, "id_node_exit": rc, "id_node_killed": idp.killed,
-            "compute_us_p50": control.get("compute_us.p50"), "compute_us_p99": control.get("compute_us.p99"),
-        })
+        per_window = [
+            int(np.count_nonzero(~np.isnan(t_answer[i : i + window]) & valid[i : i + window]))
+            for i in range(0, n_total, window)
+        ]
+        recv_frac = sum(int(inputs.get(f"{arm}.received", 0)) for arm in ARMS) / max(sum(sent_msgs), 1)
+        res.update(
+            {
+                "answered_per_window": per_window,
+                "window_s": a.rss_period,
+                "id_node_cpu_pct": 100 * (cpu_end[0] - cpu_start[0]) / (t_end - t_start),
+                "driver_cpu_pct": 100 * (cpu_end[1] - cpu_start[1]) / (t_end - t_start),
+                "received_fraction": recv_frac,
+                "sets_sent": n_total,
+                "send_window_s": t_end - t_start,
+                "valid_sets": n_valid,
+                "answered": int(np.count_nonzero(answered)),
+                "answered_fraction": float(np.count_nonzero(answered)) / n_valid,
+                "missed_cycles": missed,
+                "missed_fraction": missed / n_valid,
+                "latency_ms": br.stats(lat[answered], 1e3),
+                "nonfinite_published": st["nonfinite"],
+                "nonfinite_examples": st["nonfinite_examples"],
+                "bad_sent": sent,
+                "bad_reference_sent": ref_bad_sent,
+                "bad_sets_answered": st["bad_answered"],
+                "unmatched_wrench": st["unmatched_wrench"],
+                "effort_messages": st["effort"],
+                "wrench_messages": st["wrench"],
+                "diag_commands": commands,
+                "diag_policy_publishes": policy,
+                "diag_received": [int(inputs.get("arm1.received", -1)), int(inputs.get("arm2.received", -1))],
+                "sent_messages": sent_msgs,
+                "diag_rejected": rejected,
+                "diag_reference_rejected": ref_rejected,
+                "expected_rejected": expected,
+                "rss_mb": list(zip(rss_t, rss)),
+                "worker_rss_mb": rss_worker,
+                "rss_growth_mb": float(rss_a[-1] - rss_a[0]),
+                "rss_growth_mb_per_min": slope,
+                "rss_growth_after_warmup_mb": float(rss_a[-1] - rss_a[sel][0]) if sel.any() else math.nan,
+                "id_node_running_at_end": running,
+                "id_node_exit": rc,
+                "id_node_killed": idp.killed,
+                "compute_us_p50": control.get("compute_us.p50"),
+                "compute_us_p99": control.get("compute_us.p99"),
+            }
+        )
         warn = [line for line in idp.stderr().splitlines() if "ERROR" in line or "Traceback" in line]
         res["id_node_error_lines"] = warn[:10]
     status = run.status
@@ -345,41 +406,95 @@ def main(argv: list[str] | None = None) -> int:
 
 def report(r: dict, a) -> None:
     lat = r["latency_ms"]
-    print(f"\nid_node soak: {r['duration_s']:g} s at {r['rate_hz']:g} Hz, {100 * a.bad_fraction:g} % bad sets "
-          f"(send window {r['send_window_s']:.1f} s)")
-    print(br.table(
-        ["sets sent", "valid sets", "answered", "answered %", f"missed (> {a.deadline_ms:g} ms or none)", "missed %",
-         "latency p50 ms", "p99 ms", "max ms", "non-finite published"],
-        [[r["sets_sent"], r["valid_sets"], r["answered"], 100 * r["answered_fraction"], r["missed_cycles"],
-          100 * r["missed_fraction"], lat["p50"], lat["p99"], lat["max"], r["nonfinite_published"]]]))
+    print(
+        f"\nid_node soak: {r['duration_s']:g} s at {r['rate_hz']:g} Hz, {100 * a.bad_fraction:g} % bad sets "
+        f"(send window {r['send_window_s']:.1f} s)"
+    )
+    print(
+        br.table(
+            [
+                "sets sent",
+                "valid sets",
+                "answered",
+                "answered %",
+                f"missed (> {a.deadline_ms:g} ms or none)",
+                "missed %",
+                "latency p50 ms",
+                "p99 ms",
+                "max ms",
+                "non-finite published",
+            ],
+            [
+                [
+                    r["sets_sent"],
+                    r["valid_sets"],
+                    r["answered"],
+                    100 * r["answered_fraction"],
+                    r["missed_cycles"],
+                    100 * r["missed_fraction"],
+                    lat["p50"],
+                    lat["p99"],
+                    lat["max"],
+                    r["nonfinite_published"],
+                ]
+            ],
+        )
+    )
     print(f"answered valid sets per {r['window_s']:g} s window: {r['answered_per_window']}")
-    print(f"id_node took {100 * r['received_fraction']:.1f} % of the joint-state messages sent (the rest were "
-          f"overwritten in its depth-10 reader queues); id_node CPU {r['id_node_cpu_pct']:.0f} %, "
-          f"driver CPU {r['driver_cpu_pct']:.0f} %")
+    print(
+        f"id_node took {100 * r['received_fraction']:.1f} % of the joint-state messages sent (the rest were "
+        f"overwritten in its depth-10 reader queues); id_node CPU {r['id_node_cpu_pct']:.0f} %, "
+        f"driver CPU {r['driver_cpu_pct']:.0f} %"
+    )
     rss = r["rss_mb"]
-    print(br.table(["RSS start MB", "RSS end MB", "growth MB", "growth MB/min (fit)", "worker RSS end MB", "samples"],
-                   [[rss[0][1], rss[-1][1], r["rss_growth_mb"], r["rss_growth_mb_per_min"], r["worker_rss_mb"][-1],
-                     len(rss)]]))
+    print(
+        br.table(
+            ["RSS start MB", "RSS end MB", "growth MB", "growth MB/min (fit)", "worker RSS end MB", "samples"],
+            [[rss[0][1], rss[-1][1], r["rss_growth_mb"], r["rss_growth_mb_per_min"], r["worker_rss_mb"][-1], len(rss)]],
+        )
+    )
     print("RSS every %gs (MB): %s" % (a.rss_period, ", ".join(f"{m:.1f}" for _, m in rss)))
     rows = []
     keys = sorted(set(r["expected_rejected"]) | set(r["diag_rejected"]))
     for key in keys:
         kinds = [(k, v[1]) for k, v in EXPECTED_KEY.items() if v[0] == key]
         exp = r["expected_rejected"].get(key, 0)
-        rows.append([key, ", ".join(f"{k} {r['bad_sent'][k]}{' x' + str(m) if m > 1 else ''}" for k, m in kinds) or "–", exp,
-                     exp * r["received_fraction"], r["diag_rejected"].get(key, 0)])
-    rows.append([REF_KEY.replace("rejected.", "rejected.(ref) "), f"bad-quaternion reference {r['bad_reference_sent']}",
-                 r["bad_reference_sent"], r["bad_reference_sent"], r["diag_reference_rejected"].get(REF_KEY, 0)])
-    print(br.table(["/diagnostics counter", "bad inputs sent", "expected", "expected x taken fraction",
-                    "id_node counted"], rows))
+        rows.append(
+            [
+                key,
+                ", ".join(f"{k} {r['bad_sent'][k]}{' x' + str(m) if m > 1 else ''}" for k, m in kinds) or "–",
+                exp,
+                exp * r["received_fraction"],
+                r["diag_rejected"].get(key, 0),
+            ]
+        )
+    rows.append(
+        [
+            REF_KEY.replace("rejected.", "rejected.(ref) "),
+            f"bad-quaternion reference {r['bad_reference_sent']}",
+            r["bad_reference_sent"],
+            r["bad_reference_sent"],
+            r["diag_reference_rejected"].get(REF_KEY, 0),
+        ]
+    )
+    print(
+        br.table(
+            ["/diagnostics counter", "bad inputs sent", "expected", "expected x taken fraction", "id_node counted"],
+            rows,
+        )
+    )
     print(f"bad sets answered anyway (wrench with their stamp): {r['bad_sets_answered']}")
-    print(f"messages: sent per arm {r['sent_messages']}, id_node received {r['diag_received']}; "
-          f"effort_commands received {r['effort_messages']} = commands {r['diag_commands']} + policy (hold_last) "
-          f"publishes {r['diag_policy_publishes']} "
-          f"({'consistent' if all(e == r['diag_commands'] + r['diag_policy_publishes'] for e in r['effort_messages']) else 'MISMATCH'}); internal_wrench {r['wrench_messages']}; "
-          f"id_node compute p50/p99 {r['compute_us_p50']}/{r['compute_us_p99']} µs")
-    print(f"id_node running at the end: {r['id_node_running_at_end']}, exit {r['id_node_exit']}, "
-          f"killed {r['id_node_killed']}; error lines: {r['id_node_error_lines'] or 'none'}")
+    print(
+        f"messages: sent per arm {r['sent_messages']}, id_node received {r['diag_received']}; "
+        f"effort_commands received {r['effort_messages']} = commands {r['diag_commands']} + policy (hold_last) "
+        f"publishes {r['diag_policy_publishes']} "
+        f"({'consistent' if all(e == r['diag_commands'] + r['diag_policy_publishes'] for e in r['effort_messages']) else 'MISMATCH'}); internal_wrench {r['wrench_messages']}; "
+        f"id_node compute p50/p99 {r['compute_us_p50']}/{r['compute_us_p99']} µs"
+    )
+    print(
+        f"id_node running at the end: {r['id_node_running_at_end']}, exit {r['id_node_exit']}, "
+        f"killed {r['id_node_killed']}; error lines: {r['id_node_error_lines'] or 'none'}"
+    )
     print(br.fingerprint_line(r.get("fingerprint", {})))
     print(f"before: {r['uptime_before']}\nafter:  {r['uptime_after']}")
 

@@ -8,6 +8,7 @@ waits until commands flow (the recorder's bag grows), then stops the nodes in a 
 alternating SIGINT and SIGTERM. Counted per node: exits that are not 0, stderr with a
 ``Traceback`` or ``[FATAL]``, and processes that had to be SIGKILLed. The goal: 0 of each.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -20,8 +21,16 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _bench_ros import (Proc, acquire_domain, cleanup, executable, installed_config, setup_environment,  # noqa: E402
-                        table, uptime_line)
+from _bench_ros import (  # noqa: E402
+    Proc,
+    acquire_domain,
+    cleanup,
+    executable,
+    installed_config,
+    setup_environment,
+    table,
+    uptime_line,
+)
 
 NODES = ("recorder_node", "reference_node", "id_node", "plant_node")
 BURNER = "import time\nwhile True:\n    pass\n"
@@ -34,8 +43,16 @@ def one_round(k: int, log_dir: Path, rng: random.Random) -> dict[str, dict[str, 
         "recorder_node": [executable("recorder_node"), "--ros-args", "-p", f"output:={bag}", "-p", f"config:={paper}"],
         "reference_node": [executable("reference_node"), "--ros-args", "-p", f"config:={paper}"],
         "id_node": [executable("id_node"), "--ros-args", "-p", f"config:={paper}"],
-        "plant_node": [executable("plant_node"), "--ros-args", "-p", f"config:={paper}", "-p", "lockstep:=true",
-                       "-p", "wait_for_subscribers:=2"],
+        "plant_node": [
+            executable("plant_node"),
+            "--ros-args",
+            "-p",
+            f"config:={paper}",
+            "-p",
+            "lockstep:=true",
+            "-p",
+            "wait_for_subscribers:=2",
+        ],
     }
     procs = {name: Proc(f"{name}_{k}", cmds[name], log_dir) for name in NODES}
     mcap = bag / f"bag_{k}_0.mcap"
@@ -56,8 +73,13 @@ def one_round(k: int, log_dir: Path, rng: random.Random) -> dict[str, dict[str, 
         if killed:
             p.stop(5.0)
         err = p.stderr()
-        out[name] = {"rc": rc, "killed": killed, "traceback": "Traceback" in err or "[FATAL]" in err,
-                     "signal": signal.Signals(sig).name, "loop_ran": running}
+        out[name] = {
+            "rc": rc,
+            "killed": killed,
+            "traceback": "Traceback" in err or "[FATAL]" in err,
+            "signal": signal.Signals(sig).name,
+            "loop_ran": running,
+        }
     return out
 
 
@@ -91,8 +113,12 @@ def main() -> int:
             b.kill()
             b.wait()
         cleanup(log_dir, args.keep_logs or any(s["traceback"] or s["nonzero"] or s["killed"] for s in results.values()))
-    print(table(["node", "stops", "loop ran", "exit != 0", "traceback/FATAL", "SIGKILLed"],
-                [[n, s["rounds"], s["loop_ran"], s["nonzero"], s["traceback"], s["killed"]] for n, s in results.items()]))
+    print(
+        table(
+            ["node", "stops", "loop ran", "exit != 0", "traceback/FATAL", "SIGKILLed"],
+            [[n, s["rounds"], s["loop_ran"], s["nonzero"], s["traceback"], s["killed"]] for n, s in results.items()],
+        )
+    )
     print(uptime_line())
     return 0 if not any(s["traceback"] or s["nonzero"] or s["killed"] for s in results.values()) else 1
 

@@ -14,10 +14,26 @@ Layers, each importing only those above it in this list (test/test_architecture.
 
 Everything but ``nodes`` imports numpy, scipy (and for ``io`` rosbags/mcap/matplotlib), never rclpy.
 """
-from coop_dynamics.errors import ConfigError, CoopDynamicsError, LoopClosureError, SingularConfigurationError, TrajectoryError
+
+from coop_dynamics.errors import (
+    ConfigError,
+    CoopDynamicsError,
+    LoopClosureError,
+    SingularConfigurationError,
+    TrajectoryError,
+)
 from coop_dynamics.model.config import load_system, system_from_dict
 from coop_dynamics.model.system import System
 
 __version__ = "0.1.0"
-__all__ = ["ConfigError", "CoopDynamicsError", "LoopClosureError", "SingularConfigurationError", "TrajectoryError",
-           "System", "load_system", "system_from_dict", "__version__"]
+__all__ = [
+    "ConfigError",
+    "CoopDynamicsError",
+    "LoopClosureError",
+    "SingularConfigurationError",
+    "TrajectoryError",
+    "System",
+    "load_system",
+    "system_from_dict",
+    "__version__",
+]

@@ -4,6 +4,7 @@ Every error raised on purpose by the library is one of these, with a message tha
 names the offending key, field or quantity, so that command-line tools and nodes can
 print one clear line instead of a traceback.
 """
+
 from __future__ import annotations
 
 import os

@@ -16,35 +16,56 @@ remapping. ``robot_description:=FILE`` starts robot_state_publisher with it, in 
 for a config whose arms say ``urdf: {source: robot_description}``. A bad argument stops the
 launch with one line naming it.
 """
-from launch import LaunchDescription
+
 from launch.actions import DeclareLaunchArgument, LogInfo, OpaqueFunction
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 from launch_ros.substitutions import FindPackageShare
 
+from launch import LaunchDescription
+
 
 def _team(context):
     from coop_dynamics.nodes.team_plan import ARGUMENTS, team_plan
 
-    plan = team_plan({name: LaunchConfiguration(name).perform(context) for name in ARGUMENTS},
-                     FindPackageShare('coop_dynamics').perform(context))
-    actions = [LogInfo(msg=f'coop_team: {note}') for note in plan.notes]
+    plan = team_plan(
+        {name: LaunchConfiguration(name).perform(context) for name in ARGUMENTS},
+        FindPackageShare("coop_dynamics").perform(context),
+    )
+    actions = [LogInfo(msg=f"coop_team: {note}") for note in plan.notes]
     namespace = plan.nodes[0].namespace or None
     if plan.robot_description is not None:  # latched on robot_description in the namespace, first
-        actions.append(Node(package='robot_state_publisher', executable='robot_state_publisher', namespace=namespace,
-                            output='screen', parameters=[{'robot_description': plan.robot_description,
-                                                          'use_sim_time': plan.use_sim_time}]))
+        actions.append(
+            Node(
+                package="robot_state_publisher",
+                executable="robot_state_publisher",
+                namespace=namespace,
+                output="screen",
+                parameters=[{"robot_description": plan.robot_description, "use_sim_time": plan.use_sim_time}],
+            )
+        )
     for spec in plan.nodes:
-        actions.append(Node(package=spec.package, executable=spec.executable, namespace=spec.namespace or None,
-                            output='screen', parameters=list(spec.parameters)))
+        actions.append(
+            Node(
+                package=spec.package,
+                executable=spec.executable,
+                namespace=spec.namespace or None,
+                output="screen",
+                parameters=list(spec.parameters),
+            )
+        )
     return actions
 
 
 def generate_launch_description() -> LaunchDescription:
     from coop_dynamics.nodes.team_plan import ARGUMENTS
 
-    return LaunchDescription([
-        *(DeclareLaunchArgument(name, default_value=default, description=text)
-          for name, (default, text) in ARGUMENTS.items()),
-        OpaqueFunction(function=_team),
-    ])
+    return LaunchDescription(
+        [
+            *(
+                DeclareLaunchArgument(name, default_value=default, description=text)
+                for name, (default, text) in ARGUMENTS.items()
+            ),
+            OpaqueFunction(function=_team),
+        ]
+    )

@@ -5,6 +5,7 @@ malformed input raises a subclass of ``AdapterError`` (a ``ValueError``) whose `
 names the offending message field; adapters never log or publish — nodes decide the
 policy. No physics here, and no ``coop_dynamics`` import.
 """
+
 from __future__ import annotations
 
 from msg_adapters.commands import effort_command_msg, effort_from_msg
@@ -41,6 +42,7 @@ from msg_adapters.joint_trajectory import (
 )
 from msg_adapters.markers import marker_array, marker_msg, transform_msg
 from msg_adapters.odometry import ObjectState, odometry_from_msg, odometry_msg
+from msg_adapters.reference_cdr import reference_from_cdr
 from msg_adapters.time import from_duration_msg, from_time_msg, to_duration_msg, to_time_msg
 from msg_adapters.trajectory import (
     QUATERNION_NORM_TOLERANCE,
@@ -49,7 +51,6 @@ from msg_adapters.trajectory import (
     reference_from_msg,
     reference_msg,
 )
-from msg_adapters.reference_cdr import reference_from_cdr
 from msg_adapters.wrench import StampedWrench, wrench_from_msg, wrench_stamped_msg
 
 __all__ = [

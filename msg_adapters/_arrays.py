@@ -1,4 +1,5 @@
 """Private helpers shared by the adapters: numpy ⇄ ``array.array('d')`` and checks."""
+
 from __future__ import annotations
 
 import array

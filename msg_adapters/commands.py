@@ -5,6 +5,7 @@ joint (N·m, or N for prismatic joints) in the configured joint order. The build
 layout with one dimension labelled ``"joints"`` (size = stride = n, ``data_offset`` 0); the
 reader ignores the layout, as ``forward_command_controller`` does, and checks only ``data``.
 """
+
 from __future__ import annotations
 
 import sys
@@ -43,9 +44,7 @@ def effort_command_msg(values: Any) -> Float64MultiArray:
     return msg
 
 
-def effort_from_msg(
-    msg: Float64MultiArray, expected_len: int, out: np.ndarray | None = None
-) -> np.ndarray:
+def effort_from_msg(msg: Float64MultiArray, expected_len: int, out: np.ndarray | None = None) -> np.ndarray:
     """The efforts (n,) of an effort command, N·m, in configured joint order.
 
     Args:

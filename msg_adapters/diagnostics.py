@@ -4,6 +4,7 @@ Values become ``KeyValue`` strings: ``str`` as is, ``bool`` as ``"true"``/``"fal
 integers in decimal, floats with ``repr`` (shortest round-trip form, ``nan``/``inf`` kept),
 arrays and sequences of numbers as ``"[a, b, c]"`` (JSON-like), anything else with ``str``.
 """
+
 from __future__ import annotations
 
 from collections.abc import Iterable, Mapping
@@ -29,9 +30,7 @@ def _level_byte(level: int | bytes | str) -> bytes:
     else:
         value = None
     if value is None or value not in LEVELS.values():
-        raise InvalidDiagnostic(
-            "level", f"{level!r} is not a diagnostic level (OK=0, WARN=1, ERROR=2, STALE=3)"
-        )
+        raise InvalidDiagnostic("level", f"{level!r} is not a diagnostic level (OK=0, WARN=1, ERROR=2, STALE=3)")
     return bytes([value])
 
 

@@ -7,6 +7,7 @@ indices (``"position"``, ``"points.transforms.rotation"``, ``"header.stamp"``) i
 index (``.index``). Nodes decide what to do with it (drop, count, warn, stop);
 adapters never log or publish.
 """
+
 from __future__ import annotations
 
 

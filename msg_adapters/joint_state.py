@@ -5,6 +5,7 @@ path is a cached name → slot look-up, one gather of all fields, one ``math.hyp
 check per field and one write into preallocated arrays; nothing is rebuilt while the
 publisher keeps its name list.
 """
+
 from __future__ import annotations
 
 import math
@@ -202,9 +203,7 @@ class JointStateMapper:
         lv = len(vel)
         if lv != m:
             if lv == 0:
-                raise InvalidJointState(
-                    "velocity", "no velocities in the message; this mapper needs joint velocities"
-                )
+                raise InvalidJointState("velocity", "no velocities in the message; this mapper needs joint velocities")
             raise InvalidJointState("velocity", f"{lv} velocities for {m} names")
         le = len(eff)
         have_effort = le != 0
@@ -255,8 +254,9 @@ class JointStateMapper:
                 )
             if self.max_jump is not None and stamp - last > self.max_jump:
                 raise InvalidJointState(
-                    "header.stamp", f"jumped ahead: {stamp:.9f} s, {stamp - last:.6g} s after the last accepted "
-                    f"stamp {last:.9f} s (more than {self.max_jump:g} s); refused, the last stamp stays"
+                    "header.stamp",
+                    f"jumped ahead: {stamp:.9f} s, {stamp - last:.6g} s after the last accepted "
+                    f"stamp {last:.9f} s (more than {self.max_jump:g} s); refused, the last stamp stays",
                 )
         self.last_stamp = stamp
 
@@ -302,7 +302,8 @@ class JointStateMapper:
             i = position_of.get(joint)
             if i is None:
                 raise InvalidJointState(
-                    "name", f"configured joint missing from the message, which names {_preview(key)}",
+                    "name",
+                    f"configured joint missing from the message, which names {_preview(key)}",
                     joint=joint,
                 )
             idx.append(i)
@@ -315,7 +316,8 @@ class JointStateMapper:
             if abs(v) > bound:
                 unit = "rad" if field == "position" else "rad/s"
                 raise InvalidJointState(
-                    field, f"|{v:g}| {unit} exceeds the plausibility bound {bound:g}",
+                    field,
+                    f"|{v:g}| {unit} exceeds the plausibility bound {bound:g}",
                     joint=self.joint_names[k],
                 )
 
@@ -332,7 +334,9 @@ def joint_state_from_cdr(raw: bytes) -> JointState:
     try:
         return deserialize_message(raw, JointState)
     except Exception as exc:  # noqa: BLE001 - rclpy's deserialization errors have no common type
-        raise InvalidJointState("size", f"{len(raw)} bytes that do not decode as a JointState ({type(exc).__name__})") from None
+        raise InvalidJointState(
+            "size", f"{len(raw)} bytes that do not decode as a JointState ({type(exc).__name__})"
+        ) from None
 
 
 def joint_state_msg(

@@ -5,6 +5,7 @@ matched by name (any order; names of other joints are ignored, as for joint stat
 point must give positions, velocities and accelerations for every name. Fields are named in
 errors without indices (``points.velocities``), the point in ``.index``.
 """
+
 from __future__ import annotations
 
 import math
@@ -21,9 +22,9 @@ MAX_JOINT_TRAJECTORY_POINTS = 100_000
 _FIELDS = ("positions", "velocities", "accelerations")
 
 
-def joint_trajectory_from_msg(msg: JointTrajectory, joint_names: Sequence[str],
-                              max_points: int = MAX_JOINT_TRAJECTORY_POINTS
-                              ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def joint_trajectory_from_msg(
+    msg: JointTrajectory, joint_names: Sequence[str], max_points: int = MAX_JOINT_TRAJECTORY_POINTS
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """``(t, q, dq, ddq)`` of ``msg`` in the order of ``joint_names``: ``(T,)``, ``(T, N)`` x 3.
 
     Raises:
@@ -58,9 +59,12 @@ def joint_trajectory_from_msg(msg: JointTrajectory, joint_names: Sequence[str],
         for field, rows in zip(_FIELDS, out):
             values = getattr(point, field)
             if len(values) != width:
-                raise InvalidJointTrajectory(f"points.{field}", f"{len(values)} values for {width} joint names "
-                                             f"(point {k}; every point needs all three of {', '.join(_FIELDS)})",
-                                             index=k)
+                raise InvalidJointTrajectory(
+                    f"points.{field}",
+                    f"{len(values)} values for {width} joint names "
+                    f"(point {k}; every point needs all three of {', '.join(_FIELDS)})",
+                    index=k,
+                )
             rows[k] = values
         t[k] = from_duration_msg(point.time_from_start)
     for field, rows in zip(_FIELDS, out):
@@ -71,14 +75,18 @@ def joint_trajectory_from_msg(msg: JointTrajectory, joint_names: Sequence[str],
     steps = np.diff(t)
     if not np.all(steps > 0):
         k = int(np.argmax(~(steps > 0))) + 1
-        raise InvalidJointTrajectory("points.time_from_start", f"{t[k]!r} s is not after the previous point's "
-                                     f"{t[k - 1]!r} s (times must increase)", index=k)
+        raise InvalidJointTrajectory(
+            "points.time_from_start",
+            f"{t[k]!r} s is not after the previous point's {t[k - 1]!r} s (times must increase)",
+            index=k,
+        )
     q, dq, ddq = (rows[:, columns] for rows in out)
     return t, q, dq, ddq
 
 
-def joint_trajectory_msg(joint_names: Sequence[str], t: Sequence[float], q: np.ndarray, dq: np.ndarray,
-                         ddq: np.ndarray) -> JointTrajectory:
+def joint_trajectory_msg(
+    joint_names: Sequence[str], t: Sequence[float], q: np.ndarray, dq: np.ndarray, ddq: np.ndarray
+) -> JointTrajectory:
     """A ``trajectory_msgs/JointTrajectory`` of ``(T,)`` times and ``(T, N)`` positions, rates and
     accelerations (``time_from_start`` rounded to the nanosecond)."""
     msg = JointTrajectory()
@@ -86,7 +94,12 @@ def joint_trajectory_msg(joint_names: Sequence[str], t: Sequence[float], q: np.n
     for k, tk in enumerate(t):
         if not math.isfinite(float(tk)):
             raise InvalidJointTrajectory("points.time_from_start", f"not finite ({tk!r})", index=k)
-        msg.points.append(JointTrajectoryPoint(
-            positions=[float(x) for x in q[k]], velocities=[float(x) for x in dq[k]],
-            accelerations=[float(x) for x in ddq[k]], time_from_start=to_duration_msg(float(tk))))
+        msg.points.append(
+            JointTrajectoryPoint(
+                positions=[float(x) for x in q[k]],
+                velocities=[float(x) for x in dq[k]],
+                accelerations=[float(x) for x in ddq[k]],
+                time_from_start=to_duration_msg(float(tk)),
+            )
+        )
     return msg

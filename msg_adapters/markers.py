@@ -5,6 +5,7 @@ A shape is anything with the attributes of ``coop_dynamics.control.markers.Shape
 ``color`` (r, g, b, a), ``points``): no physics here. Every marker is ADD with a zero lifetime (it stays
 until replaced: the same ``ns``/``id`` every frame), ``frame_locked`` false.
 """
+
 from __future__ import annotations
 
 from collections.abc import Iterable
@@ -52,8 +53,9 @@ def marker_array(shapes: Iterable[Any], frame_id: str = "world", stamp: StampLik
     return out
 
 
-def transform_msg(position: Any, quaternion: Any, frame_id: str, child_frame_id: str,
-                  stamp: StampLike = None) -> TransformStamped:
+def transform_msg(
+    position: Any, quaternion: Any, frame_id: str, child_frame_id: str, stamp: StampLike = None
+) -> TransformStamped:
     """The pose of ``child_frame_id`` in ``frame_id`` (a ``/tf`` entry): ``position`` (3,), ``quaternion`` x, y, z, w."""
     t = TransformStamped()
     t.header.frame_id, t.child_frame_id = str(frame_id), str(child_frame_id)

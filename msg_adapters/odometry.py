@@ -8,6 +8,7 @@ Anyone reading the raw message (a bag, ``ros2 topic echo``) sees body-frame twis
 The linear twist is the velocity of the ``child_frame_id`` origin (the object's centre of
 mass). Covariances are left zero (a simulated, exact state).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass

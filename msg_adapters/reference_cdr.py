@@ -13,6 +13,7 @@ CDR (XCDR1, as rmw_fastrtps writes it): a 4-byte encapsulation header (``00 01``
 the fields, each aligned to its size from the start of the data after the header; a sequence or a
 string is a uint32 count then its elements (a string's count includes its NUL).
 """
+
 from __future__ import annotations
 
 import struct
@@ -20,8 +21,7 @@ import struct
 import numpy as np
 
 from msg_adapters.errors import InvalidReference
-from msg_adapters.trajectory import (ObjectReference, _check_rows_finite, _check_times,
-                                     _normalise_quaternions)
+from msg_adapters.trajectory import ObjectReference, _check_rows_finite, _check_times, _normalise_quaternions
 
 _LITTLE = b"\x00\x01"
 
@@ -59,7 +59,7 @@ class _Reader:
         n = self.u32()
         if n == 0 or self.at + n > len(self.data):
             raise _Malformed("bad string")
-        raw = bytes(self.data[self.at:self.at + n - 1])
+        raw = bytes(self.data[self.at : self.at + n - 1])
         self.at += n
         try:
             return raw.decode("utf-8")
@@ -185,9 +185,20 @@ def reference_from_cdr(raw: bytes | bytearray | memoryview, max_points: int | No
     _check_rows_finite(acc, "points.accelerations")
     quat = _normalise_quaternions(pose[:, 3:], "points.transforms.rotation")
     _check_times(t, "points.time_from_start")
-    return ObjectReference(t, pose[:, :3], quat, vel[:, :3], vel[:, 3:], acc[:, :3], acc[:, 3:], stamp=stamp,
-                           frame_id=frame_id, joint_name=names[0], velocities_given=offsets[1] is not None,
-                           accelerations_given=offsets[2] is not None)
+    return ObjectReference(
+        t,
+        pose[:, :3],
+        quat,
+        vel[:, :3],
+        vel[:, 3:],
+        acc[:, :3],
+        acc[:, 3:],
+        stamp=stamp,
+        frame_id=frame_id,
+        joint_name=names[0],
+        velocities_given=offsets[1] is not None,
+        accelerations_given=offsets[2] is not None,
+    )
 
 
 def frame_of_cdr(raw: bytes | bytearray | memoryview) -> str | None:

@@ -10,6 +10,7 @@ on non-finite values before it publishes); the one-shot builders
 :func:`msg_adapters.joint_state_msg` and :func:`msg_adapters.odometry_msg` validate, and the
 tests hold both paths to the same messages.
 """
+
 from __future__ import annotations
 
 import math

@@ -4,6 +4,7 @@ Float seconds are exact to the nanosecond for simulated clocks (up to about 10^6
 for wall-clock stamps (about 1.7e9 s) a double resolves about 0.24 µs, so a
 ``Time -> float -> Time`` round trip may move a wall-clock stamp by up to that much.
 """
+
 from __future__ import annotations
 
 import math
@@ -90,8 +91,12 @@ def from_time_msg(msg: Time | Duration) -> float:
     sec = msg.sec
     nanosec = msg.nanosec
     # Fast path for the normal case; the full check only when something looks off.
-    if type(sec) is not int or type(nanosec) is not int or not 0 <= nanosec < _NS_PER_S \
-            or not _INT32_MIN <= sec <= _INT32_MAX:
+    if (
+        type(sec) is not int
+        or type(nanosec) is not int
+        or not 0 <= nanosec < _NS_PER_S
+        or not _INT32_MIN <= sec <= _INT32_MAX
+    ):
         _check_sec_nanosec(sec, nanosec, "stamp")
     return sec + nanosec / 1e9
 

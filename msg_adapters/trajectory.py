@@ -19,6 +19,7 @@ One point is a constant setpoint; many points are sampled by time with
 ``ObjectReference.sample(t)``, ``t`` on the ``time_from_start`` axis (seconds since
 ``header.stamp``).
 """
+
 from __future__ import annotations
 
 import math
@@ -38,9 +39,7 @@ QUATERNION_NORM_TOLERANCE = 1e-3
 #: Below this quaternion-space angle (rad) slerp falls back to linear weights (exact to 1e-13).
 _SLERP_LINEAR_BELOW = 1e-6
 # Layout of the 19-vector a sample is computed in.
-_POS, _QUAT, _LV, _AV, _LA, _AA = (
-    slice(0, 3), slice(3, 7), slice(7, 10), slice(10, 13), slice(13, 16), slice(16, 19)
-)
+_POS, _QUAT, _LV, _AV, _LA, _AA = (slice(0, 3), slice(3, 7), slice(7, 10), slice(10, 13), slice(13, 16), slice(16, 19))
 _LINEAR_COLUMNS = np.r_[0:3, 7:19]  # interpolated linearly
 _WIDTH = 19
 
@@ -105,8 +104,7 @@ def _normalise_quaternions(quat: np.ndarray, error_field: str) -> np.ndarray:
         k = int(np.flatnonzero(bad)[0])
         raise InvalidReference(
             error_field,
-            f"quaternion {quat[k].tolist()} has norm {norm[k]:.6g}, "
-            f"off 1 by more than {QUATERNION_NORM_TOLERANCE:g}",
+            f"quaternion {quat[k].tolist()} has norm {norm[k]:.6g}, off 1 by more than {QUATERNION_NORM_TOLERANCE:g}",
             index=k,
         )
     fix = off > 1e-12
@@ -195,8 +193,12 @@ class ObjectReference:
         _check_times(t, "t")
         put(self, "t", t)
         for name, width in (
-            ("position", 3), ("quaternion", 4), ("linear_velocity", 3), ("angular_velocity", 3),
-            ("linear_acceleration", 3), ("angular_acceleration", 3),
+            ("position", 3),
+            ("quaternion", 4),
+            ("linear_velocity", 3),
+            ("angular_velocity", 3),
+            ("linear_acceleration", 3),
+            ("angular_acceleration", 3),
         ):
             value = getattr(self, name)
             arr = np.zeros((n, width)) if value is None else _as_array(value, (n, width), name)
@@ -210,8 +212,15 @@ class ObjectReference:
         put(self, "stamp", stamp)
         put(self, "frame_id", str(self.frame_id))
         put(self, "joint_name", str(self.joint_name))
-        for name in ("t", "position", "quaternion", "linear_velocity", "angular_velocity",
-                     "linear_acceleration", "angular_acceleration"):
+        for name in (
+            "t",
+            "position",
+            "quaternion",
+            "linear_velocity",
+            "angular_velocity",
+            "linear_acceleration",
+            "angular_acceleration",
+        ):
             getattr(self, name).setflags(write=False)
         self._build_tables()
 
@@ -291,15 +300,21 @@ class ObjectReference:
         joint_name: str = "object",
     ) -> ObjectReference:
         """A one-point reference (constant setpoint) at ``t = 0``; vectors shaped (3,) / (4,)."""
+
         def row(v: Any, width: int, name: str) -> np.ndarray:
             return _as_array(v, (width,), name)[None, :]
 
         return cls(
-            np.zeros(1), row(position, 3, "position"), row(quaternion, 4, "quaternion"),
-            row(linear_velocity, 3, "linear_velocity"), row(angular_velocity, 3, "angular_velocity"),
+            np.zeros(1),
+            row(position, 3, "position"),
+            row(quaternion, 4, "quaternion"),
+            row(linear_velocity, 3, "linear_velocity"),
+            row(angular_velocity, 3, "angular_velocity"),
             row(linear_acceleration, 3, "linear_acceleration"),
             row(angular_acceleration, 3, "angular_acceleration"),
-            stamp=stamp, frame_id=frame_id, joint_name=joint_name,
+            stamp=stamp,
+            frame_id=frame_id,
+            joint_name=joint_name,
         )
 
     def sample(self, t: float | Any) -> ReferenceSample:
@@ -382,9 +397,7 @@ def reference_from_msg(msg: MultiDOFJointTrajectory) -> ObjectReference:
     """
     names = list(msg.joint_names)
     if len(names) != 1:
-        raise InvalidReference(
-            "joint_names", f"expected exactly one name (the object's), got {names[:4]!r}"
-        )
+        raise InvalidReference("joint_names", f"expected exactly one name (the object's), got {names[:4]!r}")
     points = msg.points
     n = len(points)
     if n == 0:
@@ -402,18 +415,14 @@ def reference_from_msg(msg: MultiDOFJointTrajectory) -> ObjectReference:
     for k, p in enumerate(points):
         tfs = p.transforms
         if len(tfs) != 1:
-            raise InvalidReference(
-                "points.transforms", f"{len(tfs)} transforms, expected exactly one", index=k
-            )
+            raise InvalidReference("points.transforms", f"{len(tfs)} transforms, expected exactly one", index=k)
         tr = tfs[0].translation
         ro = tfs[0].rotation
         pose[k] = (tr.x, tr.y, tr.z, ro.x, ro.y, ro.z, ro.w)
         for name, twists, out in (("velocities", p.velocities, vel), ("accelerations", p.accelerations, acc)):
             if len(twists):
                 if len(twists) > 1:
-                    raise InvalidReference(
-                        f"points.{name}", f"{len(twists)} twists, expected at most one", index=k
-                    )
+                    raise InvalidReference(f"points.{name}", f"{len(twists)} twists, expected at most one", index=k)
                 lin = twists[0].linear
                 ang = twists[0].angular
                 out[k] = (lin.x, lin.y, lin.z, ang.x, ang.y, ang.z)
@@ -430,9 +439,18 @@ def reference_from_msg(msg: MultiDOFJointTrajectory) -> ObjectReference:
     quat = _normalise_quaternions(pose[:, 3:], "points.transforms.rotation")
     _check_times(t, "points.time_from_start")
     return ObjectReference(
-        t, pose[:, :3], quat, vel[:, :3], vel[:, 3:], acc[:, :3], acc[:, 3:],
-        stamp=stamp, frame_id=msg.header.frame_id, joint_name=names[0],
-        velocities_given=given["velocities"], accelerations_given=given["accelerations"],
+        t,
+        pose[:, :3],
+        quat,
+        vel[:, :3],
+        vel[:, 3:],
+        acc[:, :3],
+        acc[:, 3:],
+        stamp=stamp,
+        frame_id=msg.header.frame_id,
+        joint_name=names[0],
+        velocities_given=given["velocities"],
+        accelerations_given=given["accelerations"],
     )
 
 
@@ -475,9 +493,7 @@ def reference_msg(
         except InvalidTime as exc:
             raise InvalidReference("t", exc.reason, index=k) from None
         points.append(
-            MultiDOFJointTrajectoryPoint(
-                transforms=[tf], velocities=[v], accelerations=[a], time_from_start=tfs
-            )
+            MultiDOFJointTrajectoryPoint(transforms=[tf], velocities=[v], accelerations=[a], time_from_start=tfs)
         )
     msg.points = points
     return msg

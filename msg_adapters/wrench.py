@@ -4,6 +4,7 @@ A wrench is a 6-vector ``(fx, fy, fz, nx, ny, nz)``: force (N) then moment (N·m
 in ``header.frame_id``; the frame and the reference point of the moment are the
 publisher's documented choice (for ``/object/internal_wrench``: see the id_node docs).
 """
+
 from __future__ import annotations
 
 import math

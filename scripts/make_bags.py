@@ -15,6 +15,7 @@
 Both are rosbag2 MCAP bags (zstd chunks) written by :class:`coop_dynamics.io.bag_writer.BagWriter`.
 Needs the ROS wheels (rclpy serialisation): run ``scripts/setup.sh`` first.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -23,7 +24,6 @@ import shutil
 import sys
 import tempfile
 from pathlib import Path
-
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -37,10 +37,10 @@ def write_forward_bag(out: Path, duration: float = 2.0, dt: float = 1e-3) -> dic
 
     from coop_dynamics.control.controller import object_state
     from coop_dynamics.dynamics.closed_chain import chain_terms
-    from coop_dynamics.model.config import load_system
-    from coop_dynamics.io.bag_writer import BagWriter
-    from coop_dynamics.model.rotations import matrix_to_quaternion
     from coop_dynamics.dynamics.simulation import simulate
+    from coop_dynamics.io.bag_writer import BagWriter
+    from coop_dynamics.model.config import load_system
+    from coop_dynamics.model.rotations import matrix_to_quaternion
     from msg_adapters import effort_command_msg, joint_state_msg, odometry_msg, to_time_msg
 
     system = load_system(ROOT / "config" / "paper.yaml")
@@ -49,8 +49,13 @@ def write_forward_bag(out: Path, duration: float = 2.0, dt: float = 1e-3) -> dic
     quat = matrix_to_quaternion(obj.rotation)
     if out.exists():
         shutil.rmtree(out)
-    meta = {"source": "scripts/make_bags.py write_forward_bag", "config": "config/paper.yaml",
-            "duration_s": str(duration), "dt_s": str(dt), "start_time_s": str(START_TIME)}
+    meta = {
+        "source": "scripts/make_bags.py write_forward_bag",
+        "config": "config/paper.yaml",
+        "duration_s": str(duration),
+        "dt_s": str(dt),
+        "start_time_s": str(START_TIME),
+    }
     with BagWriter(out, custom_data=meta) as bag:
         for arm in system.arms:
             bag.add_topic(f"/{arm.name}/joint_states", "sensor_msgs/msg/JointState")
@@ -76,8 +81,9 @@ def copy_closed_loop_bag(out: Path) -> dict:
     from coop_dynamics.nodes import demo
 
     with tempfile.TemporaryDirectory() as tmp:
-        code = demo.main(["--out", tmp, "--no-figures"] if "--no-figures" in demo.build_parser().format_help()
-                         else ["--out", tmp])
+        code = demo.main(
+            ["--out", tmp, "--no-figures"] if "--no-figures" in demo.build_parser().format_help() else ["--out", tmp]
+        )
         if code != 0:
             raise SystemExit(f"demo failed with exit code {code}")
         runs = sorted(Path(tmp).glob("run_*"))

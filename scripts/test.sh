@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # THE test command of coop_dynamics (the README's, and what .ci/run calls).
 #
-#   scripts/test.sh                        # the whole suite: ruff, mypy, then pytest test -q -n 2
+#   scripts/test.sh                        # the whole suite: ruff check, ruff format --check, mypy, then pytest
 #   scripts/test.sh test/ros -k harness    # arguments go to pytest (then no default 'test')
 #   COOP_TEST_WORKERS=0 scripts/test.sh    # no xdist (one process); default 2 workers
 #
@@ -26,10 +26,15 @@ if [ "$workers" != 0 ]; then
     xdist=(-n "$workers")
 fi
 
-if [ "$*" = "test" ]; then  # the whole suite: the lint step first (ruff.toml: pyflakes rules, syntax)
+if [ "$*" = "test" ]; then  # the whole suite: the lint and format steps first (ruff.toml)
     echo "[test] $COOP_VENV/bin/ruff check ."
     if ! "$COOP_VENV/bin/ruff" check .; then
         echo "[test] FAILED: ruff check found problems (see above)" >&2
+        exit 1
+    fi
+    echo "[test] $COOP_VENV/bin/ruff format --check ."
+    if ! "$COOP_VENV/bin/ruff" format --check .; then
+        echo "[test] FAILED: files not in ruff's format (run: .venv/bin/ruff format .)" >&2
         exit 1
     fi
     # then the type check of the ROS-free core (mypy.ini: its files and settings)

@@ -1,5 +1,6 @@
 """The sample messages and bags of the bag tests (test_recording.py, test_recording_faults.py), and the readers' views
 of a bag they compare."""
+
 from __future__ import annotations
 
 import array
@@ -7,17 +8,14 @@ import dataclasses
 from pathlib import Path
 
 import numpy as np
-
 import rclpy  # noqa: E402,F401  (a missing ROS wheel fails here, never skips)
-from rclpy.serialization import serialize_message  # noqa: E402
-
+from geometry_msgs.msg import WrenchStamped  # noqa: E402
+from mcap.data_stream import ReadDataStream  # noqa: E402
 from mcap.reader import make_reader  # noqa: E402
 from mcap.records import Chunk  # noqa: E402
-from mcap.data_stream import ReadDataStream  # noqa: E402
-from mcap.stream_reader import breakup_chunk  # noqa: E402
 from mcap.records import Message as McapMessage  # noqa: E402
-
-from geometry_msgs.msg import WrenchStamped  # noqa: E402
+from mcap.stream_reader import breakup_chunk  # noqa: E402
+from rclpy.serialization import serialize_message  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension  # noqa: E402
 
@@ -35,6 +33,7 @@ T0 = 1_700_000_000_000_000_000
 # ------------------------------------------------------------------------------------------
 # helpers
 # ------------------------------------------------------------------------------------------
+
 
 def canon(obj):
     """Decoded message (rclpy, rosbags or mcap_ros2 object) -> plain nested Python values."""
@@ -87,8 +86,11 @@ def wrench(i: int) -> WrenchStamped:
 def write_sample_bag(path: Path, n: int = 300, **kwargs):
     """Three topics, interleaved; returns the list of (topic, log_time, rclpy message)."""
     written = []
-    makers = [("/arm1/joint_states", JS, joint_state), ("/arm1/effort_commands", FMA, effort),
-              ("/object/internal_wrench", WS, wrench)]
+    makers = [
+        ("/arm1/joint_states", JS, joint_state),
+        ("/arm1/effort_commands", FMA, effort),
+        ("/object/internal_wrench", WS, wrench),
+    ]
     with BagWriter(path, **kwargs) as w:
         for topic, msgtype, _ in makers:
             w.add_topic(topic, msgtype)

@@ -20,6 +20,7 @@ The systems:
 * :func:`random_spatial_arm` - a random 6R :class:`~coop_dynamics.model.system.Arm` built from the
   dataclasses directly.
 """
+
 from __future__ import annotations
 
 import copy
@@ -36,10 +37,10 @@ if str(REPO_ROOT) not in sys.path:  # conftest.py does this too; harmless when i
     sys.path.insert(0, str(REPO_ROOT))
 
 from coop_dynamics.dynamics.closed_chain import project_position, project_velocity  # noqa: E402
-from coop_dynamics.model.system import Arm, Link, Motor, System  # noqa: E402
+from coop_dynamics.dynamics.simulation import Trajectory, simulate  # noqa: E402
 from coop_dynamics.model.config import load_system, system_from_dict
 from coop_dynamics.model.rotations import rotation_log, rpy_to_matrix  # noqa: E402
-from coop_dynamics.dynamics.simulation import Trajectory, simulate  # noqa: E402
+from coop_dynamics.model.system import Arm, Link, Motor, System  # noqa: E402
 
 PAPER_YAML = REPO_ROOT / "config" / "paper.yaml"
 
@@ -79,8 +80,15 @@ def frozen(a: np.ndarray | None) -> np.ndarray | None:
 
 
 def freeze_trajectory(traj: Trajectory) -> Trajectory:
-    return Trajectory(frozen(traj.t), frozen(traj.q), frozen(traj.dq), frozen(traj.ddq), tuple(traj.joint_names),
-                      frozen(traj.tau), frozen(traj.grasp_wrenches))
+    return Trajectory(
+        frozen(traj.t),
+        frozen(traj.q),
+        frozen(traj.dq),
+        frozen(traj.ddq),
+        tuple(traj.joint_names),
+        frozen(traj.tau),
+        frozen(traj.grasp_wrenches),
+    )
 
 
 # --------------------------------------------------------------------------- finite differences
@@ -152,14 +160,16 @@ def three_arm_dict() -> dict:
         phi = np.radians(90.0 + 120.0 * k)
         inward = np.degrees(phi) + 180.0
         lengths = (0.5, 0.45, 0.08)
-        arms.append({
-            "name": f"arm{k + 1}",
-            "base": {"xyz": [float(np.cos(phi)), float(np.sin(phi)), 0.0]},
-            "links": [{"length": L, "box": [L, 0.04, 0.04]} for L in lengths],
-            "motors": [{"stall_torque": 5.0, "no_load_speed": 3.0} for _ in lengths],
-            "initial_positions_deg": [inward - 35.0, 60.0 + 5.0 * k, -25.0],
-            "constant_torques": [0.3 * (k - 1), 0.05, -0.02],
-        })
+        arms.append(
+            {
+                "name": f"arm{k + 1}",
+                "base": {"xyz": [float(np.cos(phi)), float(np.sin(phi)), 0.0]},
+                "links": [{"length": L, "box": [L, 0.04, 0.04]} for L in lengths],
+                "motors": [{"stall_torque": 5.0, "no_load_speed": 3.0} for _ in lengths],
+                "initial_positions_deg": [inward - 35.0, 60.0 + 5.0 * k, -25.0],
+                "constant_torques": [0.3 * (k - 1), 0.05, -0.02],
+            }
+        )
     return {
         "name": "three_planar_arms",
         "workspace": "planar",
@@ -190,12 +200,28 @@ def random_spatial_arm(rng: np.random.Generator, n: int = 6, name: str = "rand")
     for i in range(n):
         axis = rng.normal(size=3)
         mass = float(rng.uniform(0.5, 4.0))
-        links.append(Link(f"{name}_j{i + 1}", rng.uniform(-0.3, 0.3, 3), rpy_to_matrix(rng.uniform(-np.pi, np.pi, 3)),
-                          axis / np.linalg.norm(axis), mass, rng.uniform(-0.15, 0.15, 3), random_inertia(rng, mass)))
-    return Arm(name, rng.uniform(-0.5, 0.5, 3), rpy_to_matrix(rng.uniform(-np.pi, np.pi, 3)), tuple(links),
-               rng.uniform(-0.2, 0.2, 3), rpy_to_matrix(rng.uniform(-np.pi, np.pi, 3)),
-               tuple(Motor(2.0, 3.0) for _ in range(n)), rng.uniform(-0.2, 0.2, 3),
-               rpy_to_matrix(rng.uniform(-np.pi, np.pi, 3)))
+        links.append(
+            Link(
+                f"{name}_j{i + 1}",
+                rng.uniform(-0.3, 0.3, 3),
+                rpy_to_matrix(rng.uniform(-np.pi, np.pi, 3)),
+                axis / np.linalg.norm(axis),
+                mass,
+                rng.uniform(-0.15, 0.15, 3),
+                random_inertia(rng, mass),
+            )
+        )
+    return Arm(
+        name,
+        rng.uniform(-0.5, 0.5, 3),
+        rpy_to_matrix(rng.uniform(-np.pi, np.pi, 3)),
+        tuple(links),
+        rng.uniform(-0.2, 0.2, 3),
+        rpy_to_matrix(rng.uniform(-np.pi, np.pi, 3)),
+        tuple(Motor(2.0, 3.0) for _ in range(n)),
+        rng.uniform(-0.2, 0.2, 3),
+        rpy_to_matrix(rng.uniform(-np.pi, np.pi, 3)),
+    )
 
 
 def _arm_dict(rng: np.random.Generator, name: str, base_xyz: list[float], base_rpy: list[float]) -> dict:
@@ -204,15 +230,25 @@ def _arm_dict(rng: np.random.Generator, name: str, base_xyz: list[float], base_r
         axis = rng.normal(size=3)
         mass = float(rng.uniform(0.5, 3.0))
         ine = random_inertia(rng, mass)
-        links.append({
-            "origin": {"xyz": [float(x) for x in ([0.0, 0.0, 0.1] if i == 0 else rng.uniform(-0.05, 0.3, 3))],
-                       "rpy": [float(x) for x in rng.uniform(-np.pi, np.pi, 3)]},
-            "axis": [float(x) for x in axis / np.linalg.norm(axis)],
-            "mass": mass,
-            "com": [float(x) for x in rng.uniform(-0.1, 0.1, 3)],
-            "inertia": [float(ine[0, 0]), float(ine[1, 1]), float(ine[2, 2]),
-                        float(ine[0, 1]), float(ine[0, 2]), float(ine[1, 2])],
-        })
+        links.append(
+            {
+                "origin": {
+                    "xyz": [float(x) for x in ([0.0, 0.0, 0.1] if i == 0 else rng.uniform(-0.05, 0.3, 3))],
+                    "rpy": [float(x) for x in rng.uniform(-np.pi, np.pi, 3)],
+                },
+                "axis": [float(x) for x in axis / np.linalg.norm(axis)],
+                "mass": mass,
+                "com": [float(x) for x in rng.uniform(-0.1, 0.1, 3)],
+                "inertia": [
+                    float(ine[0, 0]),
+                    float(ine[1, 1]),
+                    float(ine[2, 2]),
+                    float(ine[0, 1]),
+                    float(ine[0, 2]),
+                    float(ine[1, 2]),
+                ],
+            }
+        )
     return {
         "name": name,
         "base": {"xyz": base_xyz, "rpy": base_rpy},
@@ -231,8 +267,10 @@ def spatial_pair_dict(seed: int = 11) -> dict:
         "name": "random_spatial_pair",
         "workspace": "spatial",
         "gravity": [0.0, 0.0, -9.81],
-        "arms": [_arm_dict(rng, "left", [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]),
-                 _arm_dict(rng, "right", [0.8, 0.1, 0.0], [0.0, 0.0, float(np.pi)])],
+        "arms": [
+            _arm_dict(rng, "left", [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]),
+            _arm_dict(rng, "right", [0.8, 0.1, 0.0], [0.0, 0.0, float(np.pi)]),
+        ],
         "object": {"mass": 2.5, "com": [0.0, 0.0, 0.0], "inertia": [0.02, 0.03, 0.04, 0.001, -0.002, 0.003]},
         "grasps": "midpoint",
     }
@@ -243,7 +281,9 @@ def spatial_pair_system() -> System:
     return system_from_dict(spatial_pair_dict())
 
 
-def consistent_state(system: System, seed: int, q_noise: float = 0.05, dq_scale: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+def consistent_state(
+    system: System, seed: int, q_noise: float = 0.05, dq_scale: float = 1.0
+) -> tuple[np.ndarray, np.ndarray]:
     """A state near the initial configuration that closes the loop (positions and rates) exactly."""
     rng = np.random.default_rng(seed)
     q = project_position(system, system.initial_positions + q_noise * rng.normal(size=system.dof))

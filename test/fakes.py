@@ -1,4 +1,5 @@
 """Stand-ins the tests put in place of the machine's resources."""
+
 from __future__ import annotations
 
 import errno

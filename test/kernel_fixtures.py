@@ -1,12 +1,20 @@
 """The systems and helpers of the compiled kernel's tests (test_kernel.py, test_kernel_runtime.py): every kind of
 system the kernel must equal the numpy reference on, states near their initial poses, the tolerance check and the
 switch to the reference path."""
+
 from __future__ import annotations
 
 import numpy as np
+from core_fixtures import (
+    REPO_ROOT,
+    gravity_plane_system,
+    paper_system,
+    spatial_pair_dict,
+    spatial_pair_system,
+    three_arm_dict,
+    three_arm_system,
+)
 
-from core_fixtures import (REPO_ROOT, gravity_plane_system, paper_system, spatial_pair_dict, spatial_pair_system,
-                           three_arm_dict, three_arm_system)
 from coop_dynamics.dynamics import kernel
 from coop_dynamics.model.config import load_system, system_from_dict
 

@@ -1,4 +1,5 @@
 """Message helpers of the msg_adapters tests (test_msg_adapters.py, test_msg_adapters_reference.py)."""
+
 from __future__ import annotations
 
 import math

@@ -27,6 +27,7 @@ under test so the Pinocchio and MuJoCo files share it within one pytest process.
 
 Units: SI, angles in rad.
 """
+
 from __future__ import annotations
 
 import functools
@@ -35,8 +36,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import pinocchio as pin
 
-from coop_dynamics.model.system import Arm, Link, Motor, System
 from coop_dynamics.model.rotations import matrix_to_quaternion, rpy_to_matrix
+from coop_dynamics.model.system import Arm, Link, Motor, System
 
 # --------------------------------------------------------------------------- random arms
 
@@ -115,14 +116,19 @@ def add_arm(model: pin.Model, arm: Arm) -> tuple[list[int], int]:
         if i == 0:
             placement = _se3(arm.base_rotation, arm.base_position) * placement
         parent = model.addJoint(parent, _revolute(link.axis), placement, link.joint_name)
-        model.appendBodyToJoint(parent, pin.Inertia(link.mass, np.asarray(link.com, float), np.asarray(link.inertia, float)),
-                                pin.SE3.Identity())
+        model.appendBodyToJoint(
+            parent,
+            pin.Inertia(link.mass, np.asarray(link.com, float), np.asarray(link.inertia, float)),
+            pin.SE3.Identity(),
+        )
         ids.append(parent)
-    ee = model.addFrame(pin.Frame(f"{arm.name}_ee", parent, _se3(arm.tool_rotation, arm.tool_position), pin.FrameType.OP_FRAME))
+    ee = model.addFrame(
+        pin.Frame(f"{arm.name}_ee", parent, _se3(arm.tool_rotation, arm.tool_position), pin.FrameType.OP_FRAME)
+    )
     return ids, ee
 
 
-def arm_model(arm: Arm, gravity: np.ndarray = np.zeros(3)) -> tuple[pin.Model, int]:
+def arm_model(arm: Arm, gravity: tuple[float, float, float] | np.ndarray = (0.0, 0.0, 0.0)) -> tuple[pin.Model, int]:
     """Pinocchio model of one arm (fixed base) and the id of its EE frame."""
     model = pin.Model()
     model.name = arm.name
@@ -189,8 +195,9 @@ class ClosedChainOracle:
     last_joints: list[int] = field(default_factory=list)
 
 
-def closed_chain_model(system: System, baumgarte: tuple[float, float] = (0.0, 0.0),
-                       mu: float = 1e-10, max_iter: int = 50) -> ClosedChainOracle:
+def closed_chain_model(
+    system: System, baumgarte: tuple[float, float] = (0.0, 0.0), mu: float = 1e-10, max_iter: int = 50
+) -> ClosedChainOracle:
     """Build the Pinocchio closed-chain oracle of ``system``.
 
     Args:
@@ -208,7 +215,9 @@ def closed_chain_model(system: System, baumgarte: tuple[float, float] = (0.0, 0.
         last.append(ids[-1])
     arm1 = system.arms[0]
     grasp1 = _se3(arm1.tool_rotation, arm1.tool_position) * _se3(arm1.grasp_rotation, arm1.grasp_position)
-    model.appendBodyToJoint(last[0], pin.Inertia(system.obj.mass, np.zeros(3), np.asarray(system.obj.inertia, float)), grasp1)
+    model.appendBodyToJoint(
+        last[0], pin.Inertia(system.obj.mass, np.zeros(3), np.asarray(system.obj.inertia, float)), grasp1
+    )
     obj_frame = model.addFrame(pin.Frame("object", last[0], grasp1, pin.FrameType.OP_FRAME))
     model.gravity.linear = np.asarray(system.gravity, dtype=float)
     constraints = pin.StdVec_RigidConstraintModel()
@@ -249,7 +258,9 @@ def _transport_to_ee(wrench_c: np.ndarray, s: np.ndarray) -> np.ndarray:
     return np.concatenate([f, n + np.cross(s, f)])
 
 
-def closed_chain_dynamics(oracle: ClosedChainOracle, q: np.ndarray, dq: np.ndarray, tau: np.ndarray) -> ClosedChainAnswer:
+def closed_chain_dynamics(
+    oracle: ClosedChainOracle, q: np.ndarray, dq: np.ndarray, tau: np.ndarray
+) -> ClosedChainAnswer:
     """ddq and the grasp wrenches by ``pin.constraintDynamics`` (exact KKT solution).
 
     The wrench of arm m >= 2 on the object is minus the constraint force on arm m; the wrench
@@ -260,7 +271,9 @@ def closed_chain_dynamics(oracle: ClosedChainOracle, q: np.ndarray, dq: np.ndarr
     q = np.asarray(q, float)
     dq = np.asarray(dq, float)
     tau = np.asarray(tau, float)
-    ddq = pin.constraintDynamics(model, data, q, dq, tau, oracle.constraints, oracle.constraint_datas, oracle.settings).copy()
+    ddq = pin.constraintDynamics(
+        model, data, q, dq, tau, oracle.constraints, oracle.constraint_datas, oracle.settings
+    ).copy()
     pin.forwardKinematics(model, data, q, dq, ddq)
     pin.updateFramePlacements(model, data)
     obj_pose = data.oMf[oracle.object_frame]
@@ -268,7 +281,9 @@ def closed_chain_dynamics(oracle: ClosedChainOracle, q: np.ndarray, dq: np.ndarr
     acc = pin.getFrameClassicalAcceleration(model, data, oracle.object_frame, pin.LOCAL_WORLD_ALIGNED).vector.copy()
     omega = pin.getFrameVelocity(model, data, oracle.object_frame, pin.LOCAL_WORLD_ALIGNED).angular
     k_world = r_obj @ system.obj.inertia @ r_obj.T
-    y = np.concatenate([system.obj.mass * (acc[:3] - system.gravity), k_world @ acc[3:] + np.cross(omega, k_world @ omega)])
+    y = np.concatenate(
+        [system.obj.mass * (acc[:3] - system.gravity), k_world @ acc[3:] + np.cross(omega, k_world @ omega)]
+    )
     r = len(system.arms)
     wrenches = np.zeros((r, 6))
     total_c = np.zeros(6)
@@ -306,8 +321,9 @@ def potential_energy(oracle: ClosedChainOracle, q: np.ndarray) -> float:
     return float(pin.computePotentialEnergy(oracle.model, oracle.data, np.asarray(q, float)))
 
 
-def simulate_rk4(oracle: ClosedChainOracle, q0: np.ndarray, dq0: np.ndarray, tau_fn, duration: float, dt: float
-                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def simulate_rk4(
+    oracle: ClosedChainOracle, q0: np.ndarray, dq0: np.ndarray, tau_fn, duration: float, dt: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Classical RK4 of ``pin.constraintDynamics`` (Baumgarte as set in the oracle's constraints).
 
     Args:
@@ -327,8 +343,9 @@ def simulate_rk4(oracle: ClosedChainOracle, q0: np.ndarray, dq0: np.ndarray, tau
     model, data = oracle.model, oracle.data
 
     def f(t, q, v):
-        return pin.constraintDynamics(model, data, q, v, tau_fn(t, q, v), oracle.constraints,
-                                      oracle.constraint_datas, oracle.settings).copy()
+        return pin.constraintDynamics(
+            model, data, q, v, tau_fn(t, q, v), oracle.constraints, oracle.constraint_datas, oracle.settings
+        ).copy()
 
     for k in range(steps):
         t = ts[k]
@@ -345,7 +362,9 @@ def simulate_rk4(oracle: ClosedChainOracle, q0: np.ndarray, dq0: np.ndarray, tau
     return ts, qs, dqs
 
 
-def loop_consistent_velocity(oracle: ClosedChainOracle, q: np.ndarray, rng: np.random.Generator, scale: float = 1.0) -> np.ndarray:
+def loop_consistent_velocity(
+    oracle: ClosedChainOracle, q: np.ndarray, rng: np.random.Generator, scale: float = 1.0
+) -> np.ndarray:
     """A random joint velocity in the null space of the constraint Jacobian at ``q`` (rad/s)."""
     model, data = oracle.model, oracle.data
     q = np.asarray(q, float)
@@ -369,7 +388,9 @@ def project_to_loop(oracle: ClosedChainOracle, q: np.ndarray, iters: int = 20) -
         pin.framesForwardKinematics(model, data, q)
         rows = []
         for k, last in enumerate(oracle.last_joints[1:]):
-            jk = pin.getFrameJacobian(model, data, last, oracle.constraints[k].joint1_placement, pin.LOCAL_WORLD_ALIGNED)
+            jk = pin.getFrameJacobian(
+                model, data, last, oracle.constraints[k].joint1_placement, pin.LOCAL_WORLD_ALIGNED
+            )
             j1 = pin.getFrameJacobian(model, data, oracle.object_frame, pin.LOCAL_WORLD_ALIGNED)
             rows.append(jk - j1)
         jac = np.vstack(rows)
@@ -395,8 +416,13 @@ def _inertial(link_mass: float, com: np.ndarray, inertia: np.ndarray) -> str:
     return f'<inertial pos="{_vec(com)}" mass="{link_mass:.17g}" fullinertia="{_vec(full)}"/>'
 
 
-def mujoco_xml(system: System, timestep: float = 5e-4, solref: tuple[float, float] = (0.002, 1.0),
-               solimp: tuple[float, ...] = (0.9999, 0.9999, 0.001, 0.5, 2.0), integrator: str = "RK4") -> str:
+def mujoco_xml(
+    system: System,
+    timestep: float = 5e-4,
+    solref: tuple[float, float] = (0.002, 1.0),
+    solimp: tuple[float, ...] = (0.9999, 0.9999, 0.001, 0.5, 2.0),
+    integrator: str = "RK4",
+) -> str:
     """MJCF of ``system``: the arms as hinge chains, the object a child of arm 1's last link,
     welded to a ``<arm>_grasp`` body on every other arm's last link.
 
@@ -404,12 +430,14 @@ def mujoco_xml(system: System, timestep: float = 5e-4, solref: tuple[float, floa
     there is no contact; joints have no damping, armature or friction. The weld is MuJoCo's
     soft constraint, made stiff by ``solref`` (time constant, damping ratio) and ``solimp``.
     """
-    lines = [f'<mujoco model="{system.name}">',
-             '  <compiler angle="radian" autolimits="true" boundmass="0" boundinertia="0"/>',
-             f'  <option timestep="{timestep:.17g}" gravity="{_vec(system.gravity)}" integrator="{integrator}">',
-             '    <flag contact="disable" energy="enable"/>',
-             '  </option>',
-             '  <worldbody>']
+    lines = [
+        f'<mujoco model="{system.name}">',
+        '  <compiler angle="radian" autolimits="true" boundmass="0" boundinertia="0"/>',
+        f'  <option timestep="{timestep:.17g}" gravity="{_vec(system.gravity)}" integrator="{integrator}">',
+        '    <flag contact="disable" energy="enable"/>',
+        "  </option>",
+        "  <worldbody>",
+    ]
     for k, arm in enumerate(system.arms):
         indent = "    "
         closes = []
@@ -419,37 +447,47 @@ def mujoco_xml(system: System, timestep: float = 5e-4, solref: tuple[float, floa
                 pos = arm.base_position + arm.base_rotation @ pos
                 rot = arm.base_rotation @ rot
             lines.append(f'{indent}<body name="{link.joint_name}_body" pos="{_vec(pos)}" quat="{_quat_wxyz(rot)}">')
-            lines.append(f'{indent}  {_inertial(link.mass, link.com, link.inertia)}')
-            lines.append(f'{indent}  <joint name="{link.joint_name}" type="hinge" pos="0 0 0" axis="{_vec(link.axis)}"/>')
+            lines.append(f"{indent}  {_inertial(link.mass, link.com, link.inertia)}")
+            lines.append(
+                f'{indent}  <joint name="{link.joint_name}" type="hinge" pos="0 0 0" axis="{_vec(link.axis)}"/>'
+            )
             closes.append(f"{indent}</body>")
             indent += "  "
         grasp_p = arm.tool_position + arm.tool_rotation @ arm.grasp_position
         grasp_r = arm.tool_rotation @ arm.grasp_rotation
-        lines.append(f'{indent}<site name="{arm.name}_ee" pos="{_vec(arm.tool_position)}" quat="{_quat_wxyz(arm.tool_rotation)}"/>')
+        lines.append(
+            f'{indent}<site name="{arm.name}_ee" pos="{_vec(arm.tool_position)}" quat="{_quat_wxyz(arm.tool_rotation)}"/>'
+        )
         if k == 0:
             lines.append(f'{indent}<body name="object" pos="{_vec(grasp_p)}" quat="{_quat_wxyz(grasp_r)}">')
-            lines.append(f'{indent}  {_inertial(system.obj.mass, np.zeros(3), system.obj.inertia)}')
-            lines.append(f'{indent}</body>')
+            lines.append(f"{indent}  {_inertial(system.obj.mass, np.zeros(3), system.obj.inertia)}")
+            lines.append(f"{indent}</body>")
         else:
             # a massless marker body at the object frame as arm k sees it
             lines.append(f'{indent}<body name="{arm.name}_grasp" pos="{_vec(grasp_p)}" quat="{_quat_wxyz(grasp_r)}"/>')
         lines.extend(reversed(closes))
-    lines.append('  </worldbody>')
-    lines.append('  <equality>')
+    lines.append("  </worldbody>")
+    lines.append("  <equality>")
     for arm in system.arms[1:]:
-        lines.append(f'    <weld name="weld_{arm.name}" body1="object" body2="{arm.name}_grasp" relpose="0 0 0 1 0 0 0" '
-                     f'solref="{_vec(solref)}" solimp="{_vec(solimp)}"/>')
-    lines.append('  </equality>')
-    lines.append('  <actuator>')
+        lines.append(
+            f'    <weld name="weld_{arm.name}" body1="object" body2="{arm.name}_grasp" relpose="0 0 0 1 0 0 0" '
+            f'solref="{_vec(solref)}" solimp="{_vec(solimp)}"/>'
+        )
+    lines.append("  </equality>")
+    lines.append("  <actuator>")
     for name in system.joint_names:
         lines.append(f'    <motor name="{name}_motor" joint="{name}" gear="1"/>')
-    lines.append('  </actuator>')
-    lines.append('</mujoco>')
+    lines.append("  </actuator>")
+    lines.append("</mujoco>")
     return "\n".join(lines)
 
 
-def random_spatial_system(rng: np.random.Generator, r: int = 2, n: int = 6,
-                          gravity: np.ndarray = np.array([0.0, 0.0, -9.81])) -> System:
+def random_spatial_system(
+    rng: np.random.Generator,
+    r: int = 2,
+    n: int = 6,
+    gravity: tuple[float, float, float] | np.ndarray = (0.0, 0.0, -9.81),
+) -> System:
     """r random spatial arms holding a random object, the loop closed at random joint angles.
 
     Arm 1's grasp is random; every other arm's grasp is derived so that, at the returned
@@ -467,13 +505,22 @@ def random_spatial_system(rng: np.random.Generator, r: int = 2, n: int = 6,
     p_c = f1.ee_position + f1.ee_rotation @ arms[0].grasp_position
     for k in range(1, r):
         fk = arm_frames(arms[k], q0[k])
-        arms[k] = replace(arms[k], grasp_position=fk.ee_rotation.T @ (p_c - fk.ee_position),
-                          grasp_rotation=fk.ee_rotation.T @ rot_c)
+        arms[k] = replace(
+            arms[k], grasp_position=fk.ee_rotation.T @ (p_c - fk.ee_position), grasp_rotation=fk.ee_rotation.T @ rot_c
+        )
     mass = float(rng.uniform(1.0, 5.0))
     obj = RigidObject(mass, random_inertia(rng, mass))
     nt = r * n
-    return System(f"random_{r}x{n}", tuple(arms), obj, np.asarray(gravity, float), "spatial",
-                  q0.reshape(-1), np.zeros(nt), np.zeros(nt))
+    return System(
+        f"random_{r}x{n}",
+        tuple(arms),
+        obj,
+        np.asarray(gravity, float),
+        "spatial",
+        q0.reshape(-1),
+        np.zeros(nt),
+        np.zeros(nt),
+    )
 
 
 # --------------------------------------------------------------------------- shared coop_dynamics runs
@@ -486,14 +533,22 @@ def coop_paper_run(duration: float = 2.0, dt: float = 1e-3):
     Cached: the Pinocchio and MuJoCo test files compare against the same run, and one run of
     the pure-Python integrator costs ~20 s (2000 RK4 steps with projection).
     """
-    from coop_dynamics.model.config import default_config_path, load_system
     from coop_dynamics.dynamics.simulation import simulate
+    from coop_dynamics.model.config import default_config_path, load_system
 
     return simulate(load_system(default_config_path()), None, duration, dt)
 
 
-def closed_states(system, oracle: ClosedChainOracle, count: int, seed: int, spread: float = 0.3,
-                  velocity_scale: float = 1.0, tau_offset=0.0, tau_scale: float = 1.0) -> list:
+def closed_states(
+    system,
+    oracle: ClosedChainOracle,
+    count: int,
+    seed: int,
+    spread: float = 0.3,
+    velocity_scale: float = 1.0,
+    tau_offset=0.0,
+    tau_scale: float = 1.0,
+) -> list:
     """Random loop-closing ``(q, dq, tau)``: q0 perturbed by ``spread`` and projected by Pinocchio,
     dq in the constraint null space, ``tau = tau_offset + N(0, tau_scale)``."""
     rng = np.random.default_rng(seed)

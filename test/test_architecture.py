@@ -5,6 +5,7 @@ control, io, cli, nodes. A module may import its own layer and the layers below 
 and no two modules import each other, directly or through others (function-local imports count:
 a lazy import still ties the modules together). Only ``nodes`` and ``msg_adapters`` touch ROS.
 """
+
 from __future__ import annotations
 
 import ast
@@ -15,11 +16,38 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 LAYERS = ["errors", "model", "dynamics", "load", "control", "io", "cli", "nodes"]
-ROS_MODULES = ("rclpy", "std_msgs", "sensor_msgs", "geometry_msgs", "nav_msgs", "trajectory_msgs",
-               "diagnostic_msgs", "std_srvs", "builtin_interfaces", "rosgraph_msgs", "rcl_interfaces",
-               "msg_adapters", "coop_dynamics_interfaces")
-#: longest module (lines); a module over it holds more than one idea
-MAX_LINES = 500
+ROS_MODULES = (
+    "rclpy",
+    "std_msgs",
+    "sensor_msgs",
+    "geometry_msgs",
+    "nav_msgs",
+    "trajectory_msgs",
+    "diagnostic_msgs",
+    "std_srvs",
+    "builtin_interfaces",
+    "rosgraph_msgs",
+    "rcl_interfaces",
+    "msg_adapters",
+    "coop_dynamics_interfaces",
+)
+#: longest source file (lines, after `ruff format`; C included), issue 23: a file over it holds more than one idea
+MAX_LINES = 700
+#: longest node module (coop_dynamics.nodes.*): a node is ROS glue over ROS-free logic (issue 23)
+MAX_NODE_LINES = 350
+#: every source file of the repository under the cap (the package, its kernel, tests, benchmarks, scripts)
+SOURCE_GLOBS = (
+    "coop_dynamics/**/*.py",
+    "coop_dynamics/**/*.c",
+    "coop_dynamics/**/*.h",
+    "msg_adapters/**/*.py",
+    "testing/**/*.py",
+    "test/**/*.py",
+    "benchmarks/**/*.py",
+    "scripts/**/*.py",
+    "launch/**/*.py",
+    "setup.py",
+)
 
 
 def _modules() -> dict[str, Path]:
@@ -158,7 +186,15 @@ def test_the_package_imports_no_test_support():
 @pytest.mark.parametrize("module", sorted(MODULES))
 def test_modules_hold_one_idea(module):
     lines = len(MODULES[module].read_text().splitlines())
-    assert lines <= MAX_LINES, f"{module}: {lines} lines (> {MAX_LINES}); split it by idea"
+    cap = MAX_NODE_LINES if module.startswith("coop_dynamics.nodes.") else MAX_LINES
+    assert lines <= cap, f"{module}: {lines} lines (> {cap}); split it by idea"
+
+
+def test_no_source_file_over_the_cap():
+    files = {p for pattern in SOURCE_GLOBS for p in ROOT.glob(pattern)}
+    assert len(files) > 300  # the globs find the tree (a moved folder would make this test pass vacuously)
+    long = {str(p.relative_to(ROOT)): n for p in files if (n := len(p.read_text().splitlines())) > MAX_LINES}
+    assert not long, f"over {MAX_LINES} lines (split by idea): {long}"
 
 
 #: where compiled-or-numpy is decided: the backend (coop_dynamics/dynamics/backend.py) and the kernel it wraps
@@ -179,9 +215,17 @@ def _kernel_none_tests(source: str, filename: str = "<source>") -> list[int]:
             continue
         for o in operands:
             func = o.func if isinstance(o, ast.Call) else None
-            name = (o.id if isinstance(o, ast.Name) else o.attr if isinstance(o, ast.Attribute)
-                    else func.id if isinstance(func, ast.Name) else func.attr if isinstance(func, ast.Attribute)
-                    else None)
+            name = (
+                o.id
+                if isinstance(o, ast.Name)
+                else o.attr
+                if isinstance(o, ast.Attribute)
+                else func.id
+                if isinstance(func, ast.Name)
+                else func.attr
+                if isinstance(func, ast.Attribute)
+                else None
+            )
             if name is not None and (name in _KERNEL_CALLS or (func is None and _KERNEL_NAME.search(name))):
                 lines.append(node.lineno)
                 break
@@ -193,16 +237,20 @@ def test_only_the_backend_chooses_compiled_or_numpy(module):
     """Issue 23 item 3: the backend is chosen once per system (dynamics/backend.py's backend_for); a caller asks
     it and never tests for a kernel workspace itself (``if ws is not None``: a second place that chooses)."""
     found = _kernel_none_tests(MODULES[module].read_text(), str(MODULES[module]))
-    assert not found, (f"{module} tests a kernel workspace/model against None at lines {found}: ask "
-                       "coop_dynamics.dynamics.backend.backend_for(system) instead")
+    assert not found, (
+        f"{module} tests a kernel workspace/model against None at lines {found}: ask "
+        "coop_dynamics.dynamics.backend.backend_for(system) instead"
+    )
 
 
 def test_the_backend_guard_finds_a_workspace_test():
     """The check above can fail: planted dispatches are found, ordinary None tests are not."""
-    planted = ("ws = workspace_for(system)\nif ws is not None:\n    pass\n"
-               "if self._ws is None:\n    pass\n"
-               "if workspace_for(system) is None:\n    pass\n"
-               "x = 1 if integ.kernel is not None else 2\n"
-               "model = model_for(system)\nif model is None:\n    pass\n")
+    planted = (
+        "ws = workspace_for(system)\nif ws is not None:\n    pass\n"
+        "if self._ws is None:\n    pass\n"
+        "if workspace_for(system) is None:\n    pass\n"
+        "x = 1 if integ.kernel is not None else 2\n"
+        "model = model_for(system)\nif model is None:\n    pass\n"
+    )
     assert _kernel_none_tests(planted) == [2, 4, 6, 8, 10]
     assert _kernel_none_tests("if on_rows is not None:\n    pass\nif news is None:\n    pass\n") == []

@@ -1,13 +1,14 @@
 """The one backend choice per system (coop_dynamics/dynamics/backend.py): compiled and numpy give the same
 results, the capability answer is what each backend really does, COOP_DYNAMICS_PURE_PYTHON forces numpy."""
+
 from __future__ import annotations
 
 import os
 
 import numpy as np
 import pytest
-
 from core_fixtures import REPO_ROOT, consistent_state, paper_system, spatial_pair_system, three_arm_system
+
 from coop_dynamics.control.controller import Controller
 from coop_dynamics.dynamics import kernel
 from coop_dynamics.dynamics.backend import KERNEL_METHODS, CompiledBackend, NumpyBackend, backend_for
@@ -22,8 +23,12 @@ from coop_dynamics.model.kinematics import loop_closure_error
 IN_CI = os.environ.get("CI", "").lower() in ("1", "true", "yes")
 pytestmark = pytest.mark.skipif(kernel._ck is None and not IN_CI, reason="the C extension is not built here")
 
-SYSTEMS = {"paper": paper_system, "three_arms": three_arm_system, "spatial_pair": spatial_pair_system,
-           "two_pandas": lambda: load_system(REPO_ROOT / "config" / "two_pandas.yaml")}
+SYSTEMS = {
+    "paper": paper_system,
+    "three_arms": three_arm_system,
+    "spatial_pair": spatial_pair_system,
+    "two_pandas": lambda: load_system(REPO_ROOT / "config" / "two_pandas.yaml"),
+}
 _CACHE: dict = {}
 
 
@@ -64,7 +69,11 @@ def _close(a, b, tol, what):
 def test_the_choice_is_made_once_per_system_and_the_switch_is_read_per_call(monkeypatch):
     system = paper_system()
     compiled, numpy_backend = _both(system, monkeypatch)
-    assert isinstance(compiled, CompiledBackend) and compiled.compiled and compiled.workspace is kernel.workspace_for(system)
+    assert (
+        isinstance(compiled, CompiledBackend)
+        and compiled.compiled
+        and compiled.workspace is kernel.workspace_for(system)
+    )
     assert isinstance(numpy_backend, NumpyBackend) and not numpy_backend.compiled
     assert numpy_backend.workspace is None and numpy_backend.system is system
     assert backend_for(system) is compiled  # cached on the system: the same object every call
@@ -91,8 +100,10 @@ def test_pure_python_forces_numpy_in_every_caller(monkeypatch):
     tau, _ = distribute(system, terms, arm_torques(system, terms, ddq), y, "optimal", np.ones(system.dof), None)
     np.testing.assert_array_equal(got.tau, tau)
     monkeypatch.setenv("COOP_DYNAMICS_PURE_PYTHON", "0")
-    assert Controller(system).compiled and Integrator(system, system.initial_positions, system.initial_velocities,
-                                                      1e-3).compiled
+    assert (
+        Controller(system).compiled
+        and Integrator(system, system.initial_positions, system.initial_velocities, 1e-3).compiled
+    )
 
 
 @pytest.mark.parametrize("method", METHODS)
@@ -123,8 +134,9 @@ def test_compiled_and_numpy_backends_give_the_same_plant_operations(system, monk
     for k in range(3):
         q, dq = consistent_state(system, 20 + k, dq_scale=0.5)
         tau = rng.normal(size=system.dof)
-        for a, b, what in zip(compiled.forward_dynamics(q, dq, tau), numpy_backend.forward_dynamics(q, dq, tau),
-                              ("ddq", "grasp wrenches")):
+        for a, b, what in zip(
+            compiled.forward_dynamics(q, dq, tau), numpy_backend.forward_dynamics(q, dq, tau), ("ddq", "grasp wrenches")
+        ):
             _close(a, b, 1e-12 if system.task_dim == 3 else 1e-10, what)
         q_off, dq_off = q + 1e-4 * rng.normal(size=q.shape), dq + 1e-3 * rng.normal(size=dq.shape)
         assert compiled.violation(q_off, dq_off) == pytest.approx(numpy_backend.violation(q_off, dq_off), rel=1e-9)
@@ -145,8 +157,11 @@ def test_the_capability_answer_is_what_each_backend_does(monkeypatch):
     w = np.ones(system.dof)
     terms = chain_terms(system, q, dq)
     shares = np.array([0.3, 0.7])
-    requests = [(m, {}) for m in METHODS] + [("zero_internal", {"split": "pseudo_inverse"}),
-                                             ("zero_internal", {"shares": shares}), ("optimal", {"terms": terms})]
+    requests = [(m, {}) for m in METHODS] + [
+        ("zero_internal", {"split": "pseudo_inverse"}),
+        ("zero_internal", {"shares": shares}),
+        ("optimal", {"terms": terms}),
+    ]
     assert set(METHODS) <= KERNEL_METHODS
     for backend in (compiled, numpy_backend):
         for method, features in requests:
@@ -158,10 +173,13 @@ def test_the_capability_answer_is_what_each_backend_does(monkeypatch):
     assert compiled.payload_torques(q, dq, ddq, "optimal", w, objs) is not None
     assert compiled.payload_torques(q, dq, ddq, "zero_internal", w, objs, shares=shares) is None
     assert compiled.capacity(q, dq, ddq, "zero_internal", w, objs, (1.0, 2.0), 1e-12, split="pseudo_inverse") is None
-    for op in (numpy_backend.payload_torques(q, dq, ddq, "optimal", w, objs),
-               numpy_backend.capacity(q, dq, ddq, "optimal", w, objs, (1.0, 2.0), 1e-12),
-               numpy_backend.internal_map(q), numpy_backend.object_state(q[0], dq[0]),
-               numpy_backend.plant_step(q[0], dq[0], w, 1e-3, np.inf)):
+    for op in (
+        numpy_backend.payload_torques(q, dq, ddq, "optimal", w, objs),
+        numpy_backend.capacity(q, dq, ddq, "optimal", w, objs, (1.0, 2.0), 1e-12),
+        numpy_backend.internal_map(q),
+        numpy_backend.object_state(q[0], dq[0]),
+        numpy_backend.plant_step(q[0], dq[0], w, 1e-3, np.inf),
+    ):
         assert op is None
     assert compiled.internal_map(q).shape == (len(q), system.dof, (len(system.arms) - 1) * system.task_dim)
     # both payload-torque paths give the same affine terms

@@ -3,13 +3,13 @@
 message of every chunk it did not touch: a byte flipped inside a chunk, the first chunk (with the schemas
 and channels) destroyed, a zeroed range over two chunks, bytes inserted between chunks (the summary's
 offsets then point wrong), each in a complete file and in an interrupted one (no summary)."""
+
 from __future__ import annotations
 
 from pathlib import Path
 
 import pytest
 from mcap.reader import make_reader
-
 from test_recording import chunk_message_counts, write_sample_bag
 
 from coop_dynamics.io import bag_reader, bag_recover  # noqa: E402
@@ -64,7 +64,7 @@ def test_the_first_chunk_destroyed(tmp_path, bag, complete):
     data, chunks, total = bag
     s, e, n = chunks[0]
     broken = data[:s] + bytes(e - s) + data[e:]  # zeroed
-    result = _recover(tmp_path, broken if complete else broken[:chunks[-2][1]], "first")
+    result = _recover(tmp_path, broken if complete else broken[: chunks[-2][1]], "first")
     if complete:
         assert result.message_count == total - n, result.reason
         assert set(result.topic_counts) == {"/arm1/joint_states", "/arm1/effort_commands", "/object/internal_wrench"}
@@ -86,7 +86,7 @@ def test_bytes_inserted_between_chunks(tmp_path, bag, complete):
     data, chunks, total = bag
     at = chunks[5][0]
     broken = data[:at] + b"\x06" + bytes(range(256)) * 3 + data[at:]
-    result = _recover(tmp_path, broken if complete else broken[:chunks[-2][1] + 769], "inserted")
+    result = _recover(tmp_path, broken if complete else broken[: chunks[-2][1] + 769], "inserted")
     kept = total if complete else sum(n for _, e, n in chunks[:-1])
     assert result.message_count == kept, result.reason
     assert result.stopped_at == at
@@ -94,7 +94,7 @@ def test_bytes_inserted_between_chunks(tmp_path, bag, complete):
 
 def test_bag_info_counts_what_recover_keeps(tmp_path, bag):
     data, chunks, total = bag
-    broken = _flip(data, (chunks[9][0] + chunks[9][1]) // 2)[:chunks[-2][1]]  # interrupted: no summary
+    broken = _flip(data, (chunks[9][0] + chunks[9][1]) // 2)[: chunks[-2][1]]  # interrupted: no summary
     src = tmp_path / "x" / "x_0.mcap"
     src.parent.mkdir()
     src.write_bytes(broken)

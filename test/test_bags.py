@@ -4,6 +4,7 @@
 ``scripts/make_bags.py``). ``bags/closed_loop``: the demo's closed-loop run (see also
 ``test/ros/test_bag_replay.py``, which replays it into a live id_node).
 """
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -12,11 +13,11 @@ import numpy as np
 import pytest
 import yaml
 
-from coop_dynamics.model.kinematics import loop_closure_error
-from coop_dynamics.model.config import load_system
-from coop_dynamics.io.recorded_trajectory import load_recording
-from coop_dynamics.io.bag_reader import bag_info, read_messages
 from coop_dynamics.dynamics.simulation import Integrator
+from coop_dynamics.io.bag_reader import bag_info, read_messages
+from coop_dynamics.io.recorded_trajectory import load_recording
+from coop_dynamics.model.config import load_system
+from coop_dynamics.model.kinematics import loop_closure_error
 
 ROOT = Path(__file__).resolve().parents[1]
 BAGS = ROOT / "bags"
@@ -106,6 +107,7 @@ def test_forward_bag_object_state_matches_kinematics(system):
     rec = load_recording(FORWARD, system)
     assert len(msgs) == len(rec.trajectory.t)
     p_c, _ = object_pose(system, rec.trajectory.q)
-    got = np.array([[m.data.pose.pose.position.x, m.data.pose.pose.position.y, m.data.pose.pose.position.z]
-                    for m in msgs])
+    got = np.array(
+        [[m.data.pose.pose.position.x, m.data.pose.pose.position.y, m.data.pose.pose.position.z] for m in msgs]
+    )
     np.testing.assert_allclose(got, p_c, atol=1e-12)

@@ -16,6 +16,7 @@ Pinocchio's parser), both methods, for
 
 Measured errors (``-s`` prints them): ~1e-13 relative at worst.
 """
+
 from __future__ import annotations
 
 import sys
@@ -30,16 +31,16 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 
 from lean_pinocchio import LeanPinocchio, _Alternatives  # noqa: E402
 
-from coop_dynamics.load.capacity import load_capacity, payload_torque_terms  # noqa: E402
-from coop_dynamics.dynamics.closed_chain import project_velocity  # noqa: E402
 from coop_dynamics.control.controller import Controller  # noqa: E402
-from coop_dynamics.load.inverse import inverse_dynamics  # noqa: E402
-from coop_dynamics.model.kinematics import object_pose  # noqa: E402
-from coop_dynamics.model.config import load_system  # noqa: E402
-from coop_dynamics.model.rotations import rotation_exp  # noqa: E402
-from coop_dynamics.dynamics.simulation import simulate  # noqa: E402
+from coop_dynamics.dynamics.closed_chain import project_velocity  # noqa: E402
 from coop_dynamics.dynamics.inverse_kinematics import closed_chain_ik  # noqa: E402
+from coop_dynamics.dynamics.simulation import simulate  # noqa: E402
 from coop_dynamics.dynamics.trajectory import quintic_path  # noqa: E402
+from coop_dynamics.load.capacity import load_capacity, payload_torque_terms  # noqa: E402
+from coop_dynamics.load.inverse import inverse_dynamics  # noqa: E402
+from coop_dynamics.model.config import load_system  # noqa: E402
+from coop_dynamics.model.kinematics import object_pose  # noqa: E402
+from coop_dynamics.model.rotations import rotation_exp  # noqa: E402
 
 pytestmark = pytest.mark.oracle
 
@@ -108,8 +109,9 @@ def test_control_step_matches_controller(case, method):
         p, rot = object_pose(system, q)
         ref_p = p + np.array([0.01, -0.008, 0.0 if planar else 0.005]) * (i + 1)
         ref_r = rotation_exp(np.array([0.0, 0.0, 0.02]) if planar else np.array([0.01, -0.02, 0.015]) * (i + 1)) @ rot
-        ref_v = (np.array([0.05, -0.04, 0.0, 0.0, 0.0, 0.1]) if planar
-                 else np.array([0.05, -0.04, 0.03, 0.1, -0.05, 0.1]))
+        ref_v = (
+            np.array([0.05, -0.04, 0.0, 0.0, 0.0, 0.1]) if planar else np.array([0.05, -0.04, 0.03, 0.1, -0.05, 0.1])
+        )
         ref_a = 3.0 * ref_v[::-1] if not planar else np.array([0.2, 0.1, 0.0, 0.0, 0.0, -0.3])
         ours = controller.step(q, dq, ref_p, ref_r, ref_v, ref_a).result.tau
         worst = max(worst, rel_err(anchor.control_step(q, dq, ref_p, ref_r, ref_v, ref_a, kp, kd, method), ours))
@@ -161,8 +163,14 @@ def test_three_random_spatial_arms():
     anchor = LeanPinocchio(system)
     rng = np.random.default_rng(5)
     q0 = system.initial_positions
-    run = simulate(system, rng.normal(0.0, 1.0, system.dof), 0.03, 1e-3, q0=q0,
-                   dq0=project_velocity(system, q0, rng.normal(0.0, 0.3, system.dof)))
+    run = simulate(
+        system,
+        rng.normal(0.0, 1.0, system.dof),
+        0.03,
+        1e-3,
+        q0=q0,
+        dq0=project_velocity(system, q0, rng.normal(0.0, 0.3, system.dof)),
+    )
     kp, kd = np.full(6, 60.0), np.full(6, 12.0)
     worst = 0.0
     for k in (5, 30):
@@ -170,10 +178,17 @@ def test_three_random_spatial_arms():
         p, rot = object_pose(system, q)
         ref = (p + 0.01, rotation_exp(np.array([0.01, 0.02, -0.01])) @ rot, np.full(6, 0.05), np.full(6, -0.1))
         for method in METHODS:
-            worst = max(worst, rel_err(anchor.inverse_dynamics(q, dq, ddq, method),
-                                       inverse_dynamics(system, q, dq, ddq, method).tau))
-            worst = max(worst, rel_err(anchor.control_step(q, dq, *ref, kp, kd, method),
-                                       Controller(system, method, kp=kp, kd=kd).step(q, dq, *ref).result.tau))
+            worst = max(
+                worst,
+                rel_err(anchor.inverse_dynamics(q, dq, ddq, method), inverse_dynamics(system, q, dq, ddq, method).tau),
+            )
+            worst = max(
+                worst,
+                rel_err(
+                    anchor.control_step(q, dq, *ref, kp, kd, method),
+                    Controller(system, method, kp=kp, kd=kd).step(q, dq, *ref).result.tau,
+                ),
+            )
             a, b = anchor.payload_terms(q, dq, ddq, method)
             tau0, slope = payload_torque_terms(system, q[None], dq[None], ddq[None], method)
             worst = max(worst, rel_err(a, tau0[0]), rel_err(b, slope[0]))

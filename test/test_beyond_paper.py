@@ -18,29 +18,30 @@ Every claim is checked against something computed another way:
 Systems: the paper's (config/paper.yaml), simulated 0.5 s and 2 s at dt = 0.01 s under its
 constant torques (module fixtures), and closed-chain IK of quintic object moves.
 """
+
 from __future__ import annotations
 
 import math
 
 import numpy as np
 import pytest
+from core_fixtures import assert_close, paper_dict, paper_system, rot_z
 from scipy.interpolate import CubicSpline
 from scipy.optimize import linprog, minimize, nnls
 
-from core_fixtures import assert_close, paper_dict, paper_system, rot_z
+from coop_dynamics.dynamics.closed_chain import chain_terms, forward_dynamics
+from coop_dynamics.dynamics.inverse_kinematics import closed_chain_ik
+from coop_dynamics.dynamics.simulation import simulate
+from coop_dynamics.dynamics.trajectory import quintic_path
 from coop_dynamics.load.bounded import bounded_distribution, internal_bounds
 from coop_dynamics.load.capacity import best_capacity, load_capacity, load_capacity_bisection, payload_torque_terms
-from coop_dynamics.load.envelope import envelope_violation, torque_envelope
 from coop_dynamics.load.capacity_curve import capacity_curve, plot_capacity_curve
-from coop_dynamics.dynamics.closed_chain import chain_terms, forward_dynamics
 from coop_dynamics.load.distribution import inertial_internal_wrench, internal_wrench_map
+from coop_dynamics.load.envelope import envelope_violation, torque_envelope
 from coop_dynamics.load.inverse import inverse_dynamics
-from coop_dynamics.model.kinematics import object_pose
-from coop_dynamics.model.config import system_from_dict
-from coop_dynamics.dynamics.simulation import simulate
-from coop_dynamics.dynamics.inverse_kinematics import closed_chain_ik
-from coop_dynamics.dynamics.trajectory import quintic_path
 from coop_dynamics.load.weights import optimise_weights
+from coop_dynamics.model.config import system_from_dict
+from coop_dynamics.model.kinematics import object_pose
 
 DT = 0.01
 WEIGHTS = np.array([2.0, 0.7, 1.3, 0.5, 1.8, 1.1])
@@ -171,7 +172,9 @@ def test_bounded_with_zero_bound_is_zero_internal(system, run):
         assert_close(b.tau, zi.tau, 1e-8, "bounded(0, 0) vs zero_internal")
         assert np.max(np.abs(b.internal_wrench)) <= 1e-12
         assert_close(b.grasp_wrenches, zi.grasp_wrenches, 1e-8, "grasp wrenches")
-    via = inverse_dynamics(system, run.q, run.dq, run.ddq, "bounded", internal_force_bound=0.0, internal_moment_bound=0.0)
+    via = inverse_dynamics(
+        system, run.q, run.dq, run.ddq, "bounded", internal_force_bound=0.0, internal_moment_bound=0.0
+    )
     assert_close(via.tau, zi.tau, 1e-8, "inverse_dynamics(method='bounded', 0, 0)")
 
 
@@ -220,7 +223,9 @@ def test_intermediate_bound_satisfies_kkt_and_beats_slsqp(system, run, intermedi
     for i in range(len(run.t)):
         a, rhs = constraints(g[i], tau0[i], lo[i], hi[i], zb, envelope=True)
         primal, stat, _ = kkt_residual(g[i], tau0[i], WEIGHTS, b.internal_wrench[i], a, rhs)
-        assert primal <= 1e-10 and stat <= 1e-8, f"sample {i}: KKT violated (primal {primal:.3g}, stationarity {stat:.3g})"
+        assert primal <= 1e-10 and stat <= 1e-8, (
+            f"sample {i}: KKT violated (primal {primal:.3g}, stationarity {stat:.3g})"
+        )
         worst = max(worst, stat)
     rng = np.random.default_rng(7)
     for i in range(0, len(run.t), 10):
@@ -230,12 +235,17 @@ def test_intermediate_bound_satisfies_kkt_and_beats_slsqp(system, run, intermedi
             return float(cost(tau0[i] + g[i] @ z, WEIGHTS))
 
         ours = f(b.internal_wrench[i])
-        starts = [np.zeros(3), b.internal_wrench[i] + rng.normal(0, 0.05, 3)] + [rng.uniform(-1, 1, 3) * [fb, fb, mb]
-                                                                                  for _ in range(3)]
+        starts = [np.zeros(3), b.internal_wrench[i] + rng.normal(0, 0.05, 3)] + [
+            rng.uniform(-1, 1, 3) * [fb, fb, mb] for _ in range(3)
+        ]
         for z0 in starts:
-            res = minimize(f, z0, method="SLSQP", constraints=[{"type": "ineq", "fun": lambda z: rhs - a @ z,
-                                                                "jac": lambda z: -a}],
-                           options={"ftol": 1e-15, "maxiter": 500})
+            res = minimize(
+                f,
+                z0,
+                method="SLSQP",
+                constraints=[{"type": "ineq", "fun": lambda z: rhs - a @ z, "jac": lambda z: -a}],
+                options={"ftol": 1e-15, "maxiter": 500},
+            )
             if np.all(a @ res.x <= rhs + 1e-9):
                 assert res.fun >= ours - 1e-10 * max(1.0, ours), f"SLSQP beat the QP at sample {i}: {res.fun} < {ours}"
                 assert_close(res.x, b.internal_wrench[i], 1e-5, f"SLSQP optimum at sample {i}", scale=max(fb, mb))
@@ -339,12 +349,20 @@ def auto_weights(system, run):
 
 def test_best_capacity_is_at_least_every_named_methods(system, run, best, auto_weights):
     res, _ = best
-    caps = {m: load_capacity(system, run.t, run.q, run.dq, run.ddq, m).capacity_kg for m in ("zero_internal", "optimal")}
-    caps["optimal_auto_weights"] = load_capacity(system, run.t, run.q, run.dq, run.ddq, "optimal",
-                                                 auto_weights.weights).capacity_kg
-    caps["optimal_unequal_weights"] = load_capacity(system, run.t, run.q, run.dq, run.ddq, "optimal", WEIGHTS).capacity_kg
-    print("\ncapacities on the 0.5 s run: " + ", ".join(f"{k} {v:.4f} kg" for k, v in caps.items())
-          + f", best {res.capacity_kg:.4f} kg (limited by {res.limiting_joint} at t = {res.limiting_time_s} s)")
+    caps = {
+        m: load_capacity(system, run.t, run.q, run.dq, run.ddq, m).capacity_kg for m in ("zero_internal", "optimal")
+    }
+    caps["optimal_auto_weights"] = load_capacity(
+        system, run.t, run.q, run.dq, run.ddq, "optimal", auto_weights.weights
+    ).capacity_kg
+    caps["optimal_unequal_weights"] = load_capacity(
+        system, run.t, run.q, run.dq, run.ddq, "optimal", WEIGHTS
+    ).capacity_kg
+    print(
+        "\ncapacities on the 0.5 s run: "
+        + ", ".join(f"{k} {v:.4f} kg" for k, v in caps.items())
+        + f", best {res.capacity_kg:.4f} kg (limited by {res.limiting_joint} at t = {res.limiting_time_s} s)"
+    )
     assert res.feasible and res.method == "best"
     for name, cap in caps.items():
         assert res.capacity_kg >= cap - 1e-6, f"best {res.capacity_kg} < {name} {cap}"
@@ -396,8 +414,10 @@ def test_simulation_with_the_best_torques_follows_the_trajectory(system, run, be
     held = simulate(loaded, tau, run.t[-1], DT, q0=run.q[0], dq0=run.dq[0])
     err_smooth = float(np.max(np.abs(smooth.q - run.q)))
     err_held = float(np.max(np.abs(held.q - run.q)))
-    print(f"\nbest-capacity torques re-simulated at {res.capacity_kg:.3f} kg: max |q - q_ref| = {err_smooth:.2e} rad "
-          f"(spline), {err_held:.2e} rad (held per step)")
+    print(
+        f"\nbest-capacity torques re-simulated at {res.capacity_kg:.3f} kg: max |q - q_ref| = {err_smooth:.2e} rad "
+        f"(spline), {err_held:.2e} rad (held per step)"
+    )
     assert err_smooth <= 1e-7 and err_held <= 1e-5
     assert np.max(envelope_violation(loaded, smooth.tau, smooth.dq)) <= 1e-7
 
@@ -414,12 +434,14 @@ def test_capacity_curve_rises_from_zero_internal_to_best(system, run, best, tmp_
     assert caps[-1] == pytest.approx(best[0].capacity_kg, rel=1e-9)
     assert np.all(np.diff(caps) >= -1e-9 * caps[-1]), f"not monotone: {caps}"
     assert caps[-2] > caps[0] + 1.0, "a finite bound already gains over zero_internal"
-    print("\ncapacity curve (force bound N, moment bound N m, kg): "
-          + "; ".join(f"{f:g}, {m:g}: {c:.3f}" for f, m, c in curve))
+    print(
+        "\ncapacity curve (force bound N, moment bound N m, kg): "
+        + "; ".join(f"{f:g}, {m:g}: {c:.3f}" for f, m, c in curve)
+    )
     out = plot_capacity_curve(curve, {"zero_internal": zi, "optimal": op}, tmp_path / "fig" / "curve.png")
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and out.stat().st_size > 5000
     # moments forbidden, forces free: the unbounded end of that curve is the LP with moment bound 0
-    (f_inf, m_zero, cap_no_moment), = capacity_curve(system, run.t, run.q, run.dq, run.ddq, [math.inf], 0.0)
+    ((f_inf, m_zero, cap_no_moment),) = capacity_curve(system, run.t, run.q, run.dq, run.ddq, [math.inf], 0.0)
     assert math.isinf(f_inf) and m_zero == 0.0
     no_moment = best_capacity(system, run.t, run.q, run.dq, run.ddq, None, None, 0.0).capacity_kg
     assert cap_no_moment == pytest.approx(no_moment, rel=1e-12) and zi < no_moment < caps[-1] - 1.0
@@ -439,8 +461,9 @@ def test_optimised_weights_are_rechecked_by_the_plain_capacity(system, run2, wei
     res = weights2
     plain = load_capacity(system, run2.t, run2.q, run2.dq, run2.ddq, "optimal", res.weights)
     assert plain.capacity_kg == pytest.approx(res.capacity.capacity_kg, rel=1e-12)
-    bis = load_capacity_bisection(system, run2.t, run2.q, run2.dq, run2.ddq, "optimal", res.weights, tolerance=1e-6,
-                                  upper_start=100.0)
+    bis = load_capacity_bisection(
+        system, run2.t, run2.q, run2.dq, run2.ddq, "optimal", res.weights, tolerance=1e-6, upper_start=100.0
+    )
     assert bis == pytest.approx(res.capacity.capacity_kg, abs=2e-6)
     base = load_capacity(system, run2.t, run2.q, run2.dq, run2.ddq, "optimal")
     assert res.baseline.capacity_kg == pytest.approx(base.capacity_kg, rel=1e-12)
@@ -448,9 +471,11 @@ def test_optimised_weights_are_rechecked_by_the_plain_capacity(system, run2, wei
     assert res.gain_kg == pytest.approx(res.capacity.capacity_kg - res.baseline.capacity_kg)
     best2 = best_capacity(system, run2.t, run2.q, run2.dq, run2.ddq)
     assert best2.capacity_kg >= res.capacity.capacity_kg - 1e-6
-    print(f"\nauto weights on the 2 s run: {np.round(res.weights, 4).tolist()}, optimal capacity "
-          f"{res.baseline.capacity_kg:.4f} -> {res.capacity.capacity_kg:.4f} kg (+{res.gain_kg:.4f} kg, "
-          f"{res.evaluations} evaluations); best achievable {best2.capacity_kg:.4f} kg")
+    print(
+        f"\nauto weights on the 2 s run: {np.round(res.weights, 4).tolist()}, optimal capacity "
+        f"{res.baseline.capacity_kg:.4f} -> {res.capacity.capacity_kg:.4f} kg (+{res.gain_kg:.4f} kg, "
+        f"{res.evaluations} evaluations); best achievable {best2.capacity_kg:.4f} kg"
+    )
 
 
 def test_the_first_saturating_joint_gets_a_larger_weight(system, run2, weights2):
@@ -560,7 +585,9 @@ def test_both_splits_balance_the_object_and_produce_the_motion(system, move, req
         assert_close(total, res.object_wrench, 1e-9, f"{res.method}: W F = Y")
         fd = forward_dynamics(system, traj.q, traj.dq, res.tau)
         assert_close(fd.ddq, traj.ddq, 1e-8, f"{res.method}: forward dynamics", scale=max(1.0, np.abs(traj.ddq).max()))
-        assert_close(fd.grasp_wrenches, res.grasp_wrenches, 1e-8, f"{res.method}: the torques realise its grasp wrenches")
+        assert_close(
+            fd.grasp_wrenches, res.grasp_wrenches, 1e-8, f"{res.method}: the torques realise its grasp wrenches"
+        )
 
 
 def test_zero_internal_inertial_has_a_capacity(system, run):
@@ -572,6 +599,7 @@ def test_zero_internal_inertial_has_a_capacity(system, run):
     bis = load_capacity_bisection(system, run.t, run.q, run.dq, run.ddq, "zero_internal_inertial", tolerance=1e-8)
     assert abs(res.capacity_kg - bis) < 1e-6
     point = load_capacity(system, run.t, run.q, run.dq, run.ddq, "zero_internal_inertial", payload="point")
-    bis_p = load_capacity_bisection(system, run.t, run.q, run.dq, run.ddq, "zero_internal_inertial", payload="point",
-                                    tolerance=1e-8)
+    bis_p = load_capacity_bisection(
+        system, run.t, run.q, run.dq, run.ddq, "zero_internal_inertial", payload="point", tolerance=1e-8
+    )
     assert point.feasible and abs(point.capacity_kg - bis_p) < 1e-6

@@ -1,5 +1,6 @@
 """Issue 14, items 6 and 7: reference_node's private forward-run cache; the recorder's type
 allow-list and its final count (ROS-free functions of the nodes; rclpy is imported, no node runs)."""
+
 from __future__ import annotations
 
 import errno
@@ -10,13 +11,13 @@ import warnings
 
 import numpy as np
 import pytest
-
 from core_fixtures import PAPER_YAML, paper_system
+from fakes import FillingFile  # noqa: E402
+
+from coop_dynamics.errors import RecordingError
 from coop_dynamics.io import bag_writer, cache, recorder_topics, reference_build
 from coop_dynamics.io.bag_writer import BagWriter
-from coop_dynamics.errors import RecordingError
 from coop_dynamics.nodes import bag_recorder, reference_node  # noqa: E402  (needs rclpy)
-from fakes import FillingFile  # noqa: E402
 
 DURATION, SAMPLE_DT = 0.05, 0.01
 
@@ -38,8 +39,10 @@ def _path(folder, used=None):
 
 
 def _same(a, b):
-    return all(np.allclose(getattr(a, n), getattr(b, n), atol=1e-12, rtol=0)
-               for n in ("t", "position", "rotation", "velocity", "acceleration"))
+    return all(
+        np.allclose(getattr(a, n), getattr(b, n), atol=1e-12, rtol=0)
+        for n in ("t", "position", "rotation", "velocity", "acceleration")
+    )
 
 
 # ------------------------------------------------------------------ the folder
@@ -172,13 +175,30 @@ def test_message_class_imports_only_the_ros_wheels_packages(tmp_path, monkeypatc
     (evil / "msg" / "__init__.py").write_text("class X: pass\n")
     monkeypatch.syspath_prepend(str(tmp_path))
     monkeypatch.delenv("COOP_EVIL_IMPORTED", raising=False)
-    for bad in ("evil_pkg/msg/X", "os/msg/X", "std_msgs/srv/X", "std_msgs/msg/__class__", "std_msgs/msg",
-                "std_msgs/msg/a.b", "../x/msg/Y"):
+    for bad in (
+        "evil_pkg/msg/X",
+        "os/msg/X",
+        "std_msgs/srv/X",
+        "std_msgs/msg/__class__",
+        "std_msgs/msg",
+        "std_msgs/msg/a.b",
+        "../x/msg/Y",
+    ):
         with pytest.raises(recorder_topics.UnknownMessageTypeError):
             recorder_topics.message_class(bad)
     assert "COOP_EVIL_IMPORTED" not in os.environ and "evil_pkg" not in sys.modules
-    assert {"std_msgs", "sensor_msgs", "geometry_msgs", "nav_msgs", "trajectory_msgs", "diagnostic_msgs",
-            "std_srvs", "builtin_interfaces", "rosgraph_msgs", "rcl_interfaces"} <= recorder_topics.KNOWN_MESSAGE_PACKAGES
+    assert {
+        "std_msgs",
+        "sensor_msgs",
+        "geometry_msgs",
+        "nav_msgs",
+        "trajectory_msgs",
+        "diagnostic_msgs",
+        "std_srvs",
+        "builtin_interfaces",
+        "rosgraph_msgs",
+        "rcl_interfaces",
+    } <= recorder_topics.KNOWN_MESSAGE_PACKAGES
 
 
 class _Logger:
@@ -246,8 +266,14 @@ def test_the_recorder_skips_topics_of_unknown_packages_with_a_warning(tmp_path):
 
 def test_final_count_after_a_failed_write_is_what_is_on_disk(tmp_path, monkeypatch):
     real_open = open
-    monkeypatch.setattr(bag_writer, "open", lambda p, mode="r", *a, **k: FillingFile(real_open(p, mode, *a, **k), 40_000)
-                        if "x" in mode else real_open(p, mode, *a, **k), raising=False)
+    monkeypatch.setattr(
+        bag_writer,
+        "open",
+        lambda p, mode="r", *a, **k: FillingFile(real_open(p, mode, *a, **k), 40_000)
+        if "x" in mode
+        else real_open(p, mode, *a, **k),
+        raising=False,
+    )
     w = BagWriter(tmp_path / "full", chunk_size=4000)
     w.add_topic("/a", "std_msgs/msg/Float64MultiArray")
     handed = {"/a": 0}

@@ -4,16 +4,17 @@ The closed form (torque affine in the payload) is checked against re-solving the
 dynamics with growing loads (bisection), and against the envelope itself at and just above the
 capacity, for both distributions and both meanings of "payload".
 """
+
 from __future__ import annotations
 
 import json
 
 import numpy as np
 import pytest
-
 from core_fixtures import paper_dict, paper_run, paper_system
-from coop_dynamics.load.envelope import envelope_violation, torque_envelope
+
 from coop_dynamics.load.capacity import load_capacity, load_capacity_bisection, payload_torque_terms
+from coop_dynamics.load.envelope import envelope_violation, torque_envelope
 from coop_dynamics.load.inverse import inverse_dynamics
 from coop_dynamics.model.config import system_from_dict
 
@@ -72,8 +73,9 @@ def test_torque_is_affine_in_the_payload(run, method, payload):
     system, traj = run
     a, b = payload_torque_terms(system, traj.q, traj.dq, traj.ddq, method, None, payload)
     for mass in (0.0, 3.7, 41.0):
-        np.testing.assert_allclose(a + mass * b, _tau_with_payload(system, traj, method, payload, mass), rtol=0,
-                                   atol=1e-12 * max(1.0, mass))
+        np.testing.assert_allclose(
+            a + mass * b, _tau_with_payload(system, traj, method, payload, mass), rtol=0, atol=1e-12 * max(1.0, mass)
+        )
 
 
 @pytest.mark.parametrize("method,payload,weights", ALL_CASES, ids=ALL_IDS)
@@ -93,8 +95,9 @@ def test_at_capacity_inside_just_above_outside_at_the_reported_joint_and_time(ru
     cap = res.capacity_kg
     inside = _violation_by_hand(system, _tau_with_payload(system, traj, method, payload, cap, weights), traj.dq)
     assert np.max(inside) <= 1e-9
-    above = _violation_by_hand(system, _tau_with_payload(system, traj, method, payload, cap * (1 + 1e-6) + 1e-6,
-                                                         weights), traj.dq)
+    above = _violation_by_hand(
+        system, _tau_with_payload(system, traj, method, payload, cap * (1 + 1e-6) + 1e-6, weights), traj.dq
+    )
     assert np.max(above) > 0
     k = int(np.argmin(np.abs(traj.t - res.limiting_time_s)))
     assert traj.t[k] == res.limiting_time_s
@@ -114,7 +117,9 @@ def test_at_capacity_inside_just_above_outside_at_the_reported_joint_and_time(ru
 def test_optimal_carries_more_than_zero_internal(results):
     """Paper: about four times more with the optimal distribution (98.81 vs 24.21 kg on its run)."""
     for payload in ("object", "point"):
-        assert results[("optimal", payload, None)].capacity_kg > 2 * results[("zero_internal", payload, None)].capacity_kg
+        assert (
+            results[("optimal", payload, None)].capacity_kg > 2 * results[("zero_internal", payload, None)].capacity_kg
+        )
 
 
 def test_weights_change_the_optimal_capacity(run, results):
@@ -140,8 +145,17 @@ def test_result_is_json_serialisable(results):
     for res in results.values():
         doc = json.loads(json.dumps(res.to_dict(), allow_nan=False))
         assert doc["capacity_kg"] == res.capacity_kg and doc["limiting_joint"] == res.limiting_joint
-        assert set(doc) >= {"capacity_kg", "method", "payload", "feasible", "limiting_joint", "limiting_time_s",
-                            "limiting_bound", "minimum_kg", "reason"}
+        assert set(doc) >= {
+            "capacity_kg",
+            "method",
+            "payload",
+            "feasible",
+            "limiting_joint",
+            "limiting_time_s",
+            "limiting_bound",
+            "minimum_kg",
+            "reason",
+        }
 
 
 def _check_infeasible(res):
@@ -168,9 +182,9 @@ def test_tiny_motors_are_infeasible_without_an_exception(run):
 
 def test_a_violent_motion_is_infeasible():
     """The object pushed 5 cm in 50 ms (about 100 m/s^2): the 0.55 N m motors cannot follow even unloaded."""
-    from coop_dynamics.model.kinematics import object_pose
     from coop_dynamics.dynamics.inverse_kinematics import closed_chain_ik
     from coop_dynamics.dynamics.trajectory import quintic_path
+    from coop_dynamics.model.kinematics import object_pose
 
     system = paper_system()
     p0, r0 = object_pose(system, system.initial_positions)
@@ -208,7 +222,9 @@ def test_closed_form_logic_lower_and_upper_bounds():
     assert not res.feasible and np.isnan(res.capacity_kg) and res.reason
     # a decreasing torque bounds m from the min side: tau = 0.5 - 0.05 m >= -1 -> m <= 30
     res = _affine_case({(0, 2): (0.5, -0.05)})
-    assert res.capacity_kg == pytest.approx(30.0) and res.limiting_bound == "min" and res.limiting_joint == "arm1_joint3"
+    assert (
+        res.capacity_kg == pytest.approx(30.0) and res.limiting_bound == "min" and res.limiting_joint == "arm1_joint3"
+    )
     # a sample outside its envelope whatever the payload
     res = _affine_case({(1, 4): (1.5, 0.0)})
     assert not res.feasible and "arm2_joint2" in res.reason and res.limiting_time_s == 0.1

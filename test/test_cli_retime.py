@@ -1,4 +1,5 @@
 """``coop-dynamics retime`` and ``duration-curve``: outputs, the DLCC check, named refusals (exit 2)."""
+
 from __future__ import annotations
 
 import json
@@ -29,8 +30,27 @@ def move(tmp_path):
 
 def test_retime_trajectory_writes_a_timed_csv_whose_capacity_is_the_payload(paper_run, tmp_path, capsys):
     out = tmp_path / "timed.csv"
-    assert main(["retime", "--trajectory", str(paper_run), "--payload-mass", "20", "--method", "optimal",
-                 "--grid", "60", "--dt", "0.002", "--out", str(out), "--json"]) == 0
+    assert (
+        main(
+            [
+                "retime",
+                "--trajectory",
+                str(paper_run),
+                "--payload-mass",
+                "20",
+                "--method",
+                "optimal",
+                "--grid",
+                "60",
+                "--dt",
+                "0.002",
+                "--out",
+                str(out),
+                "--json",
+            ]
+        )
+        == 0
+    )
     rep = json.loads(capsys.readouterr().out)
     assert rep["feasible"] and rep["capacity_ok"] and rep["capacity_kg"] >= 20 * (1 - 1e-9)
     assert rep["segments"] and all(sg["joint"] for sg in rep["segments"])
@@ -43,8 +63,24 @@ def test_retime_trajectory_writes_a_timed_csv_whose_capacity_is_the_payload(pape
 
 
 def test_retime_path_prints_duration_segments_and_dlcc(move, capsys):
-    assert main(["retime", "--path", str(move), "--payload-mass", "20", "--grid", "50", "--dt", "0.005",
-                 "--ik-samples", "201"]) == 0
+    assert (
+        main(
+            [
+                "retime",
+                "--path",
+                str(move),
+                "--payload-mass",
+                "20",
+                "--grid",
+                "50",
+                "--dt",
+                "0.005",
+                "--ik-samples",
+                "201",
+            ]
+        )
+        == 0
+    )
     text = capsys.readouterr().out
     assert "minimal duration (zero_internal, 20 kg object)" in text
     assert "arm2_joint1" in text and "DLCC of the timed trajectory" in text
@@ -53,19 +89,23 @@ def test_retime_path_prints_duration_segments_and_dlcc(move, capsys):
 def test_infeasible_payload_is_a_named_answer(tmp_path, capsys):
     p = tmp_path / "move.csv"
     p.write_text("dx,dz\n0,0\n0.05,0.02\n")
-    code = main(["retime", "--config", PANDAS, "--path", str(p), "--payload-mass", "500", "--grid", "20",
-                 "--ik-samples", "101"])
+    code = main(
+        ["retime", "--config", PANDAS, "--path", str(p), "--payload-mass", "500", "--grid", "20", "--ik-samples", "101"]
+    )
     err = capsys.readouterr().err.strip()
     assert code == 2 and err.count("\n") == 0 and "cannot be held even at rest" in err
 
 
-@pytest.mark.parametrize("args,words", [
-    (["--payload-mass", "-1"], "payload mass"),
-    (["--payload-mass", "5", "--grid", "1"], "grid"),
-    (["--payload-mass", "5", "--dt", "0"], "dt"),
-    (["--payload-mass", "5", "--ends", "input"], "--ends input"),
-    (["--payload-mass", "5", "--weights", "1,2"], "joint_weights"),
-])
+@pytest.mark.parametrize(
+    "args,words",
+    [
+        (["--payload-mass", "-1"], "payload mass"),
+        (["--payload-mass", "5", "--grid", "1"], "grid"),
+        (["--payload-mass", "5", "--dt", "0"], "dt"),
+        (["--payload-mass", "5", "--ends", "input"], "--ends input"),
+        (["--payload-mass", "5", "--weights", "1,2"], "joint_weights"),
+    ],
+)
 def test_bad_arguments_are_one_line_exit_2(move, capsys, args, words):
     assert main(["retime", "--path", str(move), "--ik-samples", "51", *args]) == 2
     err = capsys.readouterr().err.strip()
@@ -81,8 +121,27 @@ def test_bad_path_file_is_one_line(tmp_path, capsys):
 
 def test_duration_curve_json_and_figure(move, tmp_path, capsys):
     png = tmp_path / "curve.png"
-    assert main(["duration-curve", "--path", str(move), "--masses", "5,20", "--grid", "40", "--dt", "0.005",
-                 "--ik-samples", "201", "--out", str(png), "--json"]) == 0
+    assert (
+        main(
+            [
+                "duration-curve",
+                "--path",
+                str(move),
+                "--masses",
+                "5,20",
+                "--grid",
+                "40",
+                "--dt",
+                "0.005",
+                "--ik-samples",
+                "201",
+                "--out",
+                str(png),
+                "--json",
+            ]
+        )
+        == 0
+    )
     rep = json.loads(capsys.readouterr().out)
     pts = rep["points"]
     assert len(pts) == 4 and png.stat().st_size > 1000

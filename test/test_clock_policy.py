@@ -7,6 +7,7 @@ Each test is one of the issue's findings in the ROS-free classes the node runs: 
 a valid state (the bound is read at the check); a sim/wall mismatch is named; hold_last sends nothing
 on a refusal and gives up after hold_timeout.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -40,7 +41,7 @@ def stream(policy: StampPolicy, stamps, arms=(0, 1)) -> list[list[str | None]]:
     return out
 
 
-@pytest.mark.parametrize('burst', [5, 50])
+@pytest.mark.parametrize("burst", [5, 50])
 def test_a_burst_of_stamps_far_ahead_is_refused_and_never_followed(burst):
     """Sim-time stamps from 0 on a wall-clock node (the issue's case): a burst 1000 s ahead of the stream
     used to be followed after 5; then every valid state was 'backwards'."""
@@ -48,11 +49,11 @@ def test_a_burst_of_stamps_far_ahead_is_refused_and_never_followed(burst):
     policy = StampPolicy(2, clock, max_jump=1.0)
     assert stream(policy, [1.0 + 1e-3 * i for i in range(10)]) == [[None, None]] * 10
     for i in range(burst):
-        assert 'jumped ahead' in policy.check(0, 1001.0 + 1e-3 * i)
+        assert "jumped ahead" in policy.check(0, 1001.0 + 1e-3 * i)
     valid = stream(policy, [1.01 + 1e-3 * i for i in range(100)])
-    assert valid == [[None, None]] * 100, 'every valid state after the burst is accepted'
-    assert policy.refused['jump'] == burst and policy.floor == [pytest.approx(1.109)] * 2
-    assert 'behind the node\'s clock' in policy.mismatch and 'use_sim_time' in policy.mismatch
+    assert valid == [[None, None]] * 100, "every valid state after the burst is accepted"
+    assert policy.refused["jump"] == burst and policy.floor == [pytest.approx(1.109)] * 2
+    assert "behind the node's clock" in policy.mismatch and "use_sim_time" in policy.mismatch
 
 
 def test_a_stamp_within_the_tolerance_ahead_does_not_refuse_the_valid_stream():
@@ -73,8 +74,8 @@ def test_a_stale_cached_clock_never_refuses_a_valid_state():
     reads = clock.reads
     assert stream(policy, [116.9, 116.901]) == [[None, None]] * 2
     assert clock.reads == reads + 1 and policy.clock_reads == 1  # read once, at the first check beyond it
-    assert policy.check(0, 117.0 + FUTURE_TOLERANCE + 0.01).startswith('in the future')
-    assert policy.refused['future'] == 1
+    assert policy.check(0, 117.0 + FUTURE_TOLERANCE + 0.01).startswith("in the future")
+    assert policy.refused["future"] == 1
 
 
 def test_a_future_stamp_changes_nothing():
@@ -83,7 +84,7 @@ def test_a_future_stamp_changes_nothing():
     stream(policy, [49.0])
     state = (list(policy.floor), list(policy.last))
     for s in (51.0, 1e6, 2147483647.0):
-        assert 'in the future' in policy.check(1, s)
+        assert "in the future" in policy.check(1, s)
     assert (list(policy.floor), list(policy.last)) == state
     assert policy.check(1, 49.001) is None and policy.streak == [0, 0]
 
@@ -100,7 +101,7 @@ def test_on_the_clock_a_real_jump_is_vouched_for_by_the_clock():
 def test_backwards_after_a_paired_set_and_restart_after_a_silence():
     policy = StampPolicy(2, Clock(0.0))  # sim time before /clock: no clock bound
     stream(policy, [3.0])
-    assert 'went backwards' in policy.check(0, 2.5)
+    assert "went backwards" in policy.check(0, 2.5)
     assert policy.check(0, 3.0) is None  # equal: a lockstep plant republishing its state
     policy.restart(0)  # arm 0 was silent: its clock may restart
     assert policy.check(0, 0.001) is None
@@ -111,14 +112,14 @@ def test_wall_time_stamps_on_a_sim_time_node_are_named_after_a_streak():
     policy = StampPolicy(1, clock)
     for i in range(MISMATCH_STREAK - 1):
         assert policy.check(0, 1.8e9 + i) is not None
-    assert policy.mismatch == ''
+    assert policy.mismatch == ""
     assert policy.check(0, 1.8e9 + 99) is not None
-    assert 'ahead of the node\'s clock' in policy.mismatch
-    assert policy.check(0, 12.0) is None and policy.mismatch == ''  # on the clock again
+    assert "ahead of the node's clock" in policy.mismatch
+    assert policy.check(0, 12.0) is None and policy.mismatch == ""  # on the clock again
 
 
 # ------------------------------------------------------------------------------ command guard
-@pytest.fixture(scope='module')
+@pytest.fixture(scope="module")
 def paper():
     return load_system(str(default_config_path()))
 
@@ -130,11 +131,11 @@ def test_the_default_guard_is_tied_to_the_envelope(paper):
     dq = np.zeros(paper.dof)
     for ratio, verdict in ((44.0, REFUSE), (82.0, REFUSE), (2.01, REFUSE), (1.5, PUBLISH)):
         tau = ratio * paper.stall_torques * np.where(np.arange(paper.dof) == 1, 1.0, 0.0)
-        got = guard.check(tau, tau.tolist(), dq, 'report')
+        got = guard.check(tau, tau.tolist(), dq, "report")
         assert got[0] == verdict, (ratio, got)
     tau = 1.5 * paper.stall_torques
-    assert guard.check(tau, tau.tolist(), dq, 'refuse')[:2] == (REFUSE, 'envelope')
-    verdict, clipped, sat, _ = guard.check(tau, tau.tolist(), dq, 'saturate')
+    assert guard.check(tau, tau.tolist(), dq, "refuse")[:2] == (REFUSE, "envelope")
+    verdict, clipped, sat, _ = guard.check(tau, tau.tolist(), dq, "saturate")
     assert verdict == PUBLISH and sat.all() and np.allclose(clipped, paper.stall_torques)
     lo = -paper.stall_torques - paper.stall_torques / paper.no_load_speeds * paper.no_load_speeds
     assert np.allclose(lo, -2.0 * paper.stall_torques)  # the envelope's extreme: braking at no-load speed
@@ -142,29 +143,29 @@ def test_the_default_guard_is_tied_to_the_envelope(paper):
 
 def test_hold_last_never_repeats_and_gives_up_after_hold_timeout():
     policy = RefusalPolicy()
-    assert not policy.refused(0.0, 'hold_last', 0.5, 'zero')  # no command yet: nothing to hold
+    assert not policy.refused(0.0, "hold_last", 0.5, "zero")  # no command yet: nothing to hold
     policy.commanded(1.0)
-    assert [policy.refused(1.0 + 0.01 * i, 'hold_last', 0.5, 'zero') for i in range(40)] == [False] * 40
-    assert 'holding the last command' in policy.status(1.4, 'hold_last', 0.5)
-    assert policy.refused(1.5, 'hold_last', 0.5, 'zero')  # gives up: one zero set
-    assert not policy.refused(1.6, 'hold_last', 0.5, 'zero') and not policy.expired(9.0, 'hold_last', 0.5, 'zero')
-    assert 'gave up' in policy.status(1.6, 'hold_last', 0.5) and policy.give_ups == 1
+    assert [policy.refused(1.0 + 0.01 * i, "hold_last", 0.5, "zero") for i in range(40)] == [False] * 40
+    assert "holding the last command" in policy.status(1.4, "hold_last", 0.5)
+    assert policy.refused(1.5, "hold_last", 0.5, "zero")  # gives up: one zero set
+    assert not policy.refused(1.6, "hold_last", 0.5, "zero") and not policy.expired(9.0, "hold_last", 0.5, "zero")
+    assert "gave up" in policy.status(1.6, "hold_last", 0.5) and policy.give_ups == 1
     policy.commanded(2.0)
-    assert not policy.expired(3.0, 'hold_last', 0.5, 'zero')  # no refusal: a silence alone is not held
-    policy.refused(3.0, 'hold_last', 0.5, 'stop')
-    assert not policy.expired(3.6, 'hold_last', 0.5, 'stop') and policy.gave_up  # stop: gives up silently
+    assert not policy.expired(3.0, "hold_last", 0.5, "zero")  # no refusal: a silence alone is not held
+    policy.refused(3.0, "hold_last", 0.5, "stop")
+    assert not policy.expired(3.6, "hold_last", 0.5, "stop") and policy.gave_up  # stop: gives up silently
 
 
 def test_zero_and_stop_send_at_most_one_set_per_stretch():
     policy = RefusalPolicy()
     policy.commanded(0.0)
-    assert [policy.refused(0.1 * i, 'zero', 0.5, 'zero') for i in range(10)] == [True] + [False] * 9
+    assert [policy.refused(0.1 * i, "zero", 0.5, "zero") for i in range(10)] == [True] + [False] * 9
     policy.commanded(2.0)
-    assert policy.refused(2.1, 'zero', 0.5, 'zero')
-    assert not any(policy.refused(3.0 + i, 'stop', 0.5, 'zero') for i in range(3))
+    assert policy.refused(2.1, "zero", 0.5, "zero")
+    assert not any(policy.refused(3.0 + i, "stop", 0.5, "zero") for i in range(3))
 
 
 def test_refusing_status_only_when_nothing_was_computed():
-    assert refusing_status(0, 0, []) == ''
-    assert refusing_status(10, 1, ['stale']) == ''
-    assert 'every input refused' in refusing_status(10, 0, ['joint_state.header.stamp'])
+    assert refusing_status(0, 0, []) == ""
+    assert refusing_status(10, 1, ["stale"]) == ""
+    assert "every input refused" in refusing_status(10, 0, ["joint_state.header.stamp"])

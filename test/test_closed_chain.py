@@ -11,22 +11,50 @@ multipliers) is checked against the un-merged equations, each evaluated independ
 * energy: ``E(t) - E(0) = integral of tau . dq`` in simulations; the result does not depend on
   which arm is "arm 1".
 """
+
 from __future__ import annotations
 
 import numpy as np
 import pytest
+from core_fixtures import (
+    assert_close,
+    assert_small,
+    consistent_state,
+    derivatives_fd,
+    gravity_plane_system,
+    paper_dict,
+    paper_system,
+    rotation_derivatives_fd,
+    spatial_pair_dict,
+    spatial_pair_system,
+    three_arm_dict,
+    three_arm_system,
+)
 
-from core_fixtures import (assert_close, assert_small, consistent_state, derivatives_fd, gravity_plane_system,
-                           paper_dict, paper_system, spatial_pair_dict, spatial_pair_system, three_arm_dict,
-                           rotation_derivatives_fd, three_arm_system)
-from coop_dynamics.dynamics.closed_chain import (chain_terms, constraint_jacobian, forward_dynamics, kinetic_energy, potential_energy, project_velocity)
+from coop_dynamics.dynamics.closed_chain import (
+    chain_terms,
+    constraint_jacobian,
+    forward_dynamics,
+    kinetic_energy,
+    potential_energy,
+    project_velocity,
+)
 from coop_dynamics.dynamics.gibbs_appell import arm_dynamics
-from coop_dynamics.model.kinematics import (end_effector_poses, loop_closure_error, loop_closure_residual, object_poses_from_arms)
-from coop_dynamics.model.config import system_from_dict
 from coop_dynamics.dynamics.simulation import simulate
+from coop_dynamics.model.config import system_from_dict
+from coop_dynamics.model.kinematics import (
+    end_effector_poses,
+    loop_closure_error,
+    loop_closure_residual,
+    object_poses_from_arms,
+)
 
-SYSTEMS = [("paper, gravity in the plane", gravity_plane_system), ("paper, horizontal", paper_system),
-           ("three arms", three_arm_system), ("spatial pair", spatial_pair_system)]
+SYSTEMS = [
+    ("paper, gravity in the plane", gravity_plane_system),
+    ("paper, horizontal", paper_system),
+    ("three arms", three_arm_system),
+    ("spatial pair", spatial_pair_system),
+]
 IDS = [s[0] for s in SYSTEMS]
 
 
@@ -114,8 +142,14 @@ def test_the_constraint_is_not_trivially_satisfied():
     """Guard for the test above: a wrong ddq (the unconstrained arms' accelerations) violates it clearly."""
     system = paper_system()
     q, dq, tau = _state(system, 3)
-    free = np.concatenate([np.linalg.solve(d.inertia, d.remaining + tau[sl]) for d, sl in
-                           ((arm_dynamics(a, q[sl], dq[sl], system.gravity), sl) for a, sl in zip(system.arms, system.arm_slices))])
+    free = np.concatenate(
+        [
+            np.linalg.solve(d.inertia, d.remaining + tau[sl])
+            for d, sl in (
+                (arm_dynamics(a, q[sl], dq[sl], system.gravity), sl) for a, sl in zip(system.arms, system.arm_slices)
+            )
+        ]
+    )
     _, second = _residual_derivatives(system, q, dq, free)
     assert np.max(np.abs(second)) > 1e-2
 
@@ -139,8 +173,10 @@ def test_kinetic_and_potential_energy(name, make):
     """kinetic_energy = arms' 1/2 dq^T I dq + the object's 1/2 (m v^2 + w^T K w) from FD of its pose."""
     system = make()
     q, dq = consistent_state(system, 6)
-    arms = sum(0.5 * dq[sl] @ arm_dynamics(a, q[sl], dq[sl], system.gravity).inertia @ dq[sl]
-               for a, sl in zip(system.arms, system.arm_slices))
+    arms = sum(
+        0.5 * dq[sl] @ arm_dynamics(a, q[sl], dq[sl], system.gravity).inertia @ dq[sl]
+        for a, sl in zip(system.arms, system.arm_slices)
+    )
     v, w, _, _ = _object_motion_fd(system, q, dq, np.zeros(system.dof))
     _, r_c = object_poses_from_arms(system, q)
     k = r_c[0] @ system.obj.inertia @ r_c[0].T
@@ -151,8 +187,12 @@ def test_kinetic_and_potential_energy(name, make):
     assert float(kinetic_energy(system, q, dq)) == pytest.approx(arms + obj, rel=1e-8)
     # potential: - sum m g . c over the links and the object
     from coop_dynamics.model.kinematics import arm_frames
-    pe = -sum(link.mass * arm_frames(a, q[sl]).com[i] @ system.gravity
-              for a, sl in zip(system.arms, system.arm_slices) for i, link in enumerate(a.links))
+
+    pe = -sum(
+        link.mass * arm_frames(a, q[sl]).com[i] @ system.gravity
+        for a, sl in zip(system.arms, system.arm_slices)
+        for i, link in enumerate(a.links)
+    )
     p_c, _ = object_poses_from_arms(system, q)
     pe -= system.obj.mass * p_c[0] @ system.gravity
     assert float(potential_energy(system, q)) == pytest.approx(pe, rel=1e-12, abs=1e-12)
@@ -198,7 +238,9 @@ def test_energy_is_conserved_without_torques_and_in_plane_gravity():
     assert np.max(np.abs(traj.dq[-1] - traj.dq[0])) > 1e-2  # the motion is not trivial (rates change)
 
 
-@pytest.mark.parametrize("make,duration", [(three_arm_system, 0.1), (spatial_pair_system, 0.04)], ids=["three arms", "spatial"])
+@pytest.mark.parametrize(
+    "make,duration", [(three_arm_system, 0.1), (spatial_pair_system, 0.04)], ids=["three arms", "spatial"]
+)
 def test_energy_balance_other_systems(make, duration):
     system = make()
     q0, dq0 = consistent_state(system, 8, dq_scale=0.5)
@@ -216,11 +258,15 @@ def _reordered(dict_fn, order):
     return system_from_dict(d)
 
 
-@pytest.mark.parametrize("name,make,dict_fn,order", [
-    ("paper", gravity_plane_system, lambda: {**paper_dict(), "gravity": [0.0, -9.81, 0.0]}, [1, 0]),
-    ("three arms", three_arm_system, three_arm_dict, [2, 0, 1]),
-    ("spatial", spatial_pair_system, spatial_pair_dict, [1, 0]),
-], ids=["paper", "three arms", "spatial"])
+@pytest.mark.parametrize(
+    "name,make,dict_fn,order",
+    [
+        ("paper", gravity_plane_system, lambda: {**paper_dict(), "gravity": [0.0, -9.81, 0.0]}, [1, 0]),
+        ("three arms", three_arm_system, three_arm_dict, [2, 0, 1]),
+        ("spatial", spatial_pair_system, spatial_pair_dict, [1, 0]),
+    ],
+    ids=["paper", "three arms", "spatial"],
+)
 def test_forward_dynamics_does_not_depend_on_which_arm_is_arm_one(name, make, dict_fn, order):
     system = make()
     other = _reordered(dict_fn, order)
@@ -230,8 +276,13 @@ def test_forward_dynamics_does_not_depend_on_which_arm_is_arm_one(name, make, di
     a = forward_dynamics(system, q, dq, tau)
     b = forward_dynamics(other, q[perm], dq[perm], tau[perm])
     assert_close(b.ddq, a.ddq[perm], 1e-9, f"{name}: ddq permuted")
-    assert_close(b.grasp_wrenches, a.grasp_wrenches[order], 1e-9, f"{name}: grasp wrenches permuted",
-                 scale=max(1.0, np.max(np.abs(a.grasp_wrenches))))
+    assert_close(
+        b.grasp_wrenches,
+        a.grasp_wrenches[order],
+        1e-9,
+        f"{name}: grasp wrenches permuted",
+        scale=max(1.0, np.max(np.abs(a.grasp_wrenches))),
+    )
     assert_close(b.object_wrench, a.object_wrench, 1e-9, f"{name}: Y", scale=max(1.0, np.max(np.abs(a.object_wrench))))
 
 

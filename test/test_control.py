@@ -5,20 +5,29 @@ motion's joint accelerations and the inverse-dynamics torques; with gains, a pos
 error must produce an object acceleration that corrects it (checked on the joint accelerations
 returned, through the arms' kinematics, not on the commanded value alone).
 """
+
 from __future__ import annotations
 
 import numpy as np
 import pytest
+from core_fixtures import (
+    assert_close,
+    assert_small,
+    consistent_state,
+    paper_dict,
+    paper_run,
+    paper_system,
+    rot_z,
+    spatial_pair_system,
+)
 
-from core_fixtures import (assert_close, assert_small, consistent_state, paper_dict, paper_run, paper_system, rot_z,
-                           spatial_pair_system)
-from coop_dynamics.dynamics.closed_chain import chain_terms, constraint_jacobian
 from coop_dynamics.control.controller import Controller, control_step, joint_accelerations, pose_error
-from coop_dynamics.load.inverse import inverse_dynamics
-from coop_dynamics.errors import SingularConfigurationError
-from coop_dynamics.model.config import system_from_dict
+from coop_dynamics.dynamics.closed_chain import chain_terms, constraint_jacobian
 from coop_dynamics.dynamics.simulation import Trajectory
 from coop_dynamics.dynamics.trajectory import object_path_from_joints
+from coop_dynamics.errors import SingularConfigurationError
+from coop_dynamics.load.inverse import inverse_dynamics
+from coop_dynamics.model.config import system_from_dict
 
 ZERO = np.zeros(6)
 
@@ -35,11 +44,28 @@ def test_zero_gains_on_the_motions_own_path_give_its_accelerations_and_torques(r
     weights = np.array([1.0, 2.0, 1.0, 0.5, 1.0, 3.0]) if method == "optimal" else None
     scale = max(1e-3, np.max(np.abs(traj.ddq)))
     for k in range(0, len(traj.t), 10):
-        out = control_step(system, traj.q[k], traj.dq[k], path.position[k], path.rotation[k], path.velocity[k],
-                           path.acceleration[k], ZERO, ZERO, method, weights)
+        out = control_step(
+            system,
+            traj.q[k],
+            traj.dq[k],
+            path.position[k],
+            path.rotation[k],
+            path.velocity[k],
+            path.acceleration[k],
+            ZERO,
+            ZERO,
+            method,
+            weights,
+        )
         assert_close(out.ddq, traj.ddq[k], 1e-8, f"sample {k}: ddq", scale=scale)
         ref = inverse_dynamics(system, traj.q[k], traj.dq[k], traj.ddq[k], method, weights)
-        assert_close(out.result.tau, ref.tau, 1e-8, f"sample {k}: tau = inverse_dynamics'", scale=max(1e-3, np.max(np.abs(ref.tau))))
+        assert_close(
+            out.result.tau,
+            ref.tau,
+            1e-8,
+            f"sample {k}: tau = inverse_dynamics'",
+            scale=max(1e-3, np.max(np.abs(ref.tau))),
+        )
         assert_small(out.error, 1e-12, "no pose error on the own path")
         assert_close(out.object.position, path.position[k], 1e-14, "object position")
         assert_close(out.object.velocity, path.velocity[k], 1e-12, "object twist")
@@ -97,6 +123,7 @@ def test_pose_error_sign_convention_in_space():
     r = rot_z(0.3)
     k = np.array([0.36, 0.48, 0.8])
     from coop_dynamics.model.rotations import axis_angle_matrix
+
     r_ref = axis_angle_matrix(k, 0.2) @ r
     e = pose_error(p_ref, r_ref, p, r)
     assert_close(e, np.r_[p_ref - p, 0.2 * k], 1e-14, "e")
@@ -106,10 +133,21 @@ def test_spatial_control_step_tracks_its_own_motion():
     system = spatial_pair_system()
     q, dq = consistent_state(system, 72, dq_scale=0.5)
     from coop_dynamics.dynamics.closed_chain import forward_dynamics
+
     ddq = forward_dynamics(system, q, dq, np.random.default_rng(73).normal(size=system.dof)).ddq
     path = object_path_from_joints(system, Trajectory(np.zeros(1), q[None], dq[None], ddq[None], system.joint_names))
-    out = control_step(system, q, dq, path.position[0], path.rotation[0], path.velocity[0], path.acceleration[0],
-                       np.full(6, 10.0), np.full(6, 3.0), "optimal")
+    out = control_step(
+        system,
+        q,
+        dq,
+        path.position[0],
+        path.rotation[0],
+        path.velocity[0],
+        path.acceleration[0],
+        np.full(6, 10.0),
+        np.full(6, 3.0),
+        "optimal",
+    )
     assert_close(out.ddq, ddq, 1e-8, "ddq", scale=max(1.0, np.max(np.abs(ddq))))
     assert_close(out.result.tau, inverse_dynamics(system, q, dq, ddq, "optimal").tau, 1e-8, "tau")
 

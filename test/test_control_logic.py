@@ -3,6 +3,7 @@
 Each class is driven here without rclpy, against what the node's contract says (docs/id_node.md);
 the ROS tests then check the node glues them together.
 """
+
 from __future__ import annotations
 
 import time
@@ -111,19 +112,35 @@ class _Ref(SimpleNamespace):
 
     def sample(self, t):
         i = int(np.clip(np.searchsorted(self.t, t), 0, len(self.t) - 1))
-        return SimpleNamespace(vector=np.concatenate([self.position[i], self.quaternion[i], self.linear_velocity[i],
-                                                      self.angular_velocity[i], self.linear_acceleration[i],
-                                                      self.angular_acceleration[i]]))
+        return SimpleNamespace(
+            vector=np.concatenate(
+                [
+                    self.position[i],
+                    self.quaternion[i],
+                    self.linear_velocity[i],
+                    self.angular_velocity[i],
+                    self.linear_acceleration[i],
+                    self.angular_acceleration[i],
+                ]
+            )
+        )
 
 
 def _reference(path, stamp=0.0, points=None):
     from coop_dynamics.model.rotations import matrix_to_quaternion
 
     k = slice(None) if points is None else slice(0, points)
-    return _Ref(t=path.t[k], position=path.position[k], quaternion=matrix_to_quaternion(path.rotation)[k],
-                linear_velocity=path.velocity[k, :3], angular_velocity=path.velocity[k, 3:],
-                linear_acceleration=path.acceleration[k, :3], angular_acceleration=path.acceleration[k, 3:],
-                stamp=stamp, duration=float(path.t[k][-1] - path.t[0]))
+    return _Ref(
+        t=path.t[k],
+        position=path.position[k],
+        quaternion=matrix_to_quaternion(path.rotation)[k],
+        linear_velocity=path.velocity[k, :3],
+        angular_velocity=path.velocity[k, 3:],
+        linear_acceleration=path.acceleration[k, :3],
+        angular_acceleration=path.acceleration[k, 3:],
+        stamp=stamp,
+        duration=float(path.t[k][-1] - path.t[0]),
+    )
 
 
 def test_before_any_reference_the_first_pose_is_held(paper):
@@ -191,25 +208,36 @@ def test_the_parameter_table_names_every_distribution_and_the_read_only_ones(pap
     spec = {p.name: p for p in PARAMETERS}
     for method in METHODS:
         assert method in spec["distribution"].description and method in spec["distribution"].constraints
-    assert set(READ_ONLY) == {"config", "reference_topic", "diagnostics_period", "world_frame", "joint_state_qos",
-                              "joint_states_topic", "effort_controllers", "autostart"}
+    assert set(READ_ONLY) == {
+        "config",
+        "reference_topic",
+        "diagnostics_period",
+        "world_frame",
+        "joint_state_qos",
+        "joint_states_topic",
+        "effort_controllers",
+        "autostart",
+    }
     assert spec["joint_weights"].default(paper) == [1.0] * paper.dof
 
 
-@pytest.mark.parametrize("name, value, words", [
-    ("distribution", "fastest", "distribution"),
-    ("joint_weights", [1.0, 2.0], "weights"),
-    ("joint_weights", [1.0] * 5 + [-1.0], "weights"),
-    ("kp", [1.0, float("nan")], "kp"),
-    ("kd", -1.0, "kd"),
-    ("input_timeout", 0.0, "input_timeout"),
-    ("max_condition", 0.5, "max_condition"),
-    ("payload", "feather", "payload"),
-    ("on_invalid_input", "panic", "on_invalid_input"),
-    ("wait_for_reference", "yes", "wait_for_reference"),
-    ("loop_tolerance", -1e-3, "loop_tolerance"),
-    ("envelope_policy", "ignore", "envelope_policy"),
-])
+@pytest.mark.parametrize(
+    "name, value, words",
+    [
+        ("distribution", "fastest", "distribution"),
+        ("joint_weights", [1.0, 2.0], "weights"),
+        ("joint_weights", [1.0] * 5 + [-1.0], "weights"),
+        ("kp", [1.0, float("nan")], "kp"),
+        ("kd", -1.0, "kd"),
+        ("input_timeout", 0.0, "input_timeout"),
+        ("max_condition", 0.5, "max_condition"),
+        ("payload", "feather", "payload"),
+        ("on_invalid_input", "panic", "on_invalid_input"),
+        ("wait_for_reference", "yes", "wait_for_reference"),
+        ("loop_tolerance", -1e-3, "loop_tolerance"),
+        ("envelope_policy", "ignore", "envelope_policy"),
+    ],
+)
 def test_a_bad_value_is_refused_by_name_and_changes_nothing(paper, name, value, words):
     controller = Controller(paper)
     before = validate_settings(controller, _values(paper))
@@ -288,8 +316,14 @@ def test_warn_throttle_holds_back_and_counts():
 
 
 def test_capacity_status_levels():
-    assert capacity_status({"feasible": True, "capacity_kg": 21.5, "limiting_joint": "j1",
-                            "limiting_time_s": 0.4}, "zero_internal", "object")[0] == "OK"
+    assert (
+        capacity_status(
+            {"feasible": True, "capacity_kg": 21.5, "limiting_joint": "j1", "limiting_time_s": 0.4},
+            "zero_internal",
+            "object",
+        )[0]
+        == "OK"
+    )
     assert capacity_status({"feasible": False, "reason": "x"}, "optimal", "object")[0] == "WARN"
 
 
@@ -340,11 +374,13 @@ def test_control_status_warns_for_any_set_outside_the_envelope_since_the_last_re
     inside = np.zeros(paper.dof, dtype=bool)
     level, _, _ = control_status(s, {}, out, out.result.tau, inside, paper.joint_names, paper.stall_torques, 6, 0)
     assert level == "OK"
-    level, text, values = control_status(s, {}, out, out.result.tau, inside, paper.joint_names,
-                                         paper.stall_torques, 6, 6)
+    level, text, values = control_status(
+        s, {}, out, out.result.tau, inside, paper.joint_names, paper.stall_torques, 6, 6
+    )
     assert level == "ERROR" and "6 command sets outside the motor envelope" in text
     assert values["saturated_commands_since_last_report"] == 6
     clipped = validate_settings(controller, _values(paper, envelope_policy="saturate"))
-    level, text, _ = control_status(clipped, {}, out, out.result.tau, inside, paper.joint_names,
-                                    paper.stall_torques, 6, 6)
+    level, text, _ = control_status(
+        clipped, {}, out, out.result.tau, inside, paper.joint_names, paper.stall_torques, 6, 6
+    )
     assert level == "WARN" and "(saturated)" in text

@@ -1,4 +1,5 @@
 """coop_dynamics.io.csvio (the CSV contract) and coop_dynamics.cli.main (simulate -> inverse -> capacity)."""
+
 from __future__ import annotations
 
 import json
@@ -8,14 +9,14 @@ import sys
 
 import numpy as np
 import pytest
-
 from core_fixtures import PAPER_YAML, REPO_ROOT, paper_system
-from coop_dynamics.load.capacity import load_capacity
+
 from coop_dynamics.cli.main import main
-from coop_dynamics.io.csvio import read_torques, read_trajectory, write_torques, write_trajectory
-from coop_dynamics.load.inverse import inverse_dynamics
-from coop_dynamics.errors import TrajectoryError
 from coop_dynamics.dynamics.simulation import Trajectory, simulate
+from coop_dynamics.errors import TrajectoryError
+from coop_dynamics.io.csvio import read_torques, read_trajectory, write_torques, write_trajectory
+from coop_dynamics.load.capacity import load_capacity
+from coop_dynamics.load.inverse import inverse_dynamics
 
 NAMES = paper_system().joint_names
 
@@ -48,13 +49,17 @@ def test_header_order(tmp_path):
     path = tmp_path / "run.csv"
     write_trajectory(path, _random_trajectory(3))
     header = path.read_text().splitlines()[0].split(",")
-    expected = ["t"] + [f"q.arm{a}_joint{j}" for a in (1, 2) for j in (1, 2, 3)] \
-        + [f"dq.arm{a}_joint{j}" for a in (1, 2) for j in (1, 2, 3)] \
+    expected = (
+        ["t"]
+        + [f"q.arm{a}_joint{j}" for a in (1, 2) for j in (1, 2, 3)]
+        + [f"dq.arm{a}_joint{j}" for a in (1, 2) for j in (1, 2, 3)]
         + [f"ddq.arm{a}_joint{j}" for a in (1, 2) for j in (1, 2, 3)]
+    )
     assert header == expected
     write_torques(tmp_path / "tau.csv", np.zeros(1), np.zeros((1, 6)), NAMES)
-    assert (tmp_path / "tau.csv").read_text().splitlines()[0].split(",") == \
-        ["t"] + [f"tau.arm{a}_joint{j}" for a in (1, 2) for j in (1, 2, 3)]
+    assert (tmp_path / "tau.csv").read_text().splitlines()[0].split(",") == ["t"] + [
+        f"tau.arm{a}_joint{j}" for a in (1, 2) for j in (1, 2, 3)
+    ]
 
 
 def _table(path):
@@ -82,7 +87,7 @@ def test_missing_column_is_named(tmp_path):
     write_trajectory(path, _random_trajectory())
     header, rows = _table(path)
     k = header.index("dq.arm2_joint1")
-    _write_table(path, header[:k] + header[k + 1:], [r[:k] + r[k + 1:] for r in rows])
+    _write_table(path, header[:k] + header[k + 1 :], [r[:k] + r[k + 1 :] for r in rows])
     with pytest.raises(TrajectoryError, match=r"missing column 'dq\.arm2_joint1'") as info:
         read_trajectory(path, NAMES)
     assert str(path) in str(info.value)
@@ -117,12 +122,15 @@ def test_time_must_increase(tmp_path, t2):
         read_trajectory(path, NAMES)
 
 
-@pytest.mark.parametrize("content,needle", [
-    (None, "cannot read"),
-    ("t,q.a\n", "no rows"),
-    ("t,q.arm1_joint1\n0.0,abc\n", "not a numeric CSV"),
-    ("t,q.arm1_joint1\n0.0,1.0,2.0\n", "column names"),
-])
+@pytest.mark.parametrize(
+    "content,needle",
+    [
+        (None, "cannot read"),
+        ("t,q.a\n", "no rows"),
+        ("t,q.arm1_joint1\n0.0,abc\n", "not a numeric CSV"),
+        ("t,q.arm1_joint1\n0.0,1.0,2.0\n", "column names"),
+    ],
+)
 def test_other_malformed_files(tmp_path, content, needle):
     path = tmp_path / "run.csv"
     if content is not None:
@@ -140,10 +148,31 @@ def cli_run(tmp_path_factory):
     d = tmp_path_factory.mktemp("cli")
     run = d / "run.csv"
     tau = d / "tau.csv"
-    assert main(["simulate", "--config", str(PAPER_YAML), "--duration", "0.1", "--dt", "0.01", "--out", str(run),
-                 "--quiet"]) == 0
-    assert main(["inverse", "--config", str(PAPER_YAML), "--trajectory", str(run), "--method", "optimal",
-                 "--weights", "1,2,1,1,0.5,1", "--out", str(tau), "--quiet"]) == 0
+    assert (
+        main(
+            ["simulate", "--config", str(PAPER_YAML), "--duration", "0.1", "--dt", "0.01", "--out", str(run), "--quiet"]
+        )
+        == 0
+    )
+    assert (
+        main(
+            [
+                "inverse",
+                "--config",
+                str(PAPER_YAML),
+                "--trajectory",
+                str(run),
+                "--method",
+                "optimal",
+                "--weights",
+                "1,2,1,1,0.5,1",
+                "--out",
+                str(tau),
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     return d, run, tau
 
 
@@ -191,13 +220,32 @@ def test_cli_capacity_json(cli_run, capsys, method, payload):
 def test_cli_as_a_module_in_a_subprocess(cli_run, capsys):
     _, run, _ = cli_run
     env = {**os.environ, "PYTHONPATH": str(REPO_ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
-    p = subprocess.run([sys.executable, "-m", "coop_dynamics", "capacity", "--config", str(PAPER_YAML),
-                        "--trajectory", str(run), "--method", "optimal", "--json"],
-                       capture_output=True, text=True, env=env, cwd=str(REPO_ROOT), timeout=120)
+    p = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "coop_dynamics",
+            "capacity",
+            "--config",
+            str(PAPER_YAML),
+            "--trajectory",
+            str(run),
+            "--method",
+            "optimal",
+            "--json",
+        ],
+        capture_output=True,
+        text=True,
+        env=env,
+        cwd=str(REPO_ROOT),
+        timeout=120,
+    )
     assert p.returncode == 0, p.stderr
     doc = json.loads(p.stdout)
     capsys.readouterr()
-    assert main(["capacity", "--config", str(PAPER_YAML), "--trajectory", str(run), "--method", "optimal", "--json"]) == 0
+    assert (
+        main(["capacity", "--config", str(PAPER_YAML), "--trajectory", str(run), "--method", "optimal", "--json"]) == 0
+    )
     assert doc == json.loads(capsys.readouterr().out)
 
 
@@ -211,11 +259,38 @@ def _bad_inputs(d, run):
     header_only.write_text(",".join(header) + "\n")
     cfg = ["--config", str(PAPER_YAML)]
     return {
-        "missing config": ["simulate", "--config", str(d / "nope.yaml"), "--duration", "0.01", "--out", str(d / "x.csv")],
+        "missing config": [
+            "simulate",
+            "--config",
+            str(d / "nope.yaml"),
+            "--duration",
+            "0.01",
+            "--out",
+            str(d / "x.csv"),
+        ],
         "bad YAML": ["capacity", "--config", str(bad_yaml), "--trajectory", str(run)],
-        "wrong weights count": ["inverse", *cfg, "--trajectory", str(run), "--method", "optimal", "--weights", "1,2",
-                                "--out", str(d / "t.csv")],
-        "non-numeric weights": ["capacity", *cfg, "--trajectory", str(run), "--method", "optimal", "--weights", "1,a,3"],
+        "wrong weights count": [
+            "inverse",
+            *cfg,
+            "--trajectory",
+            str(run),
+            "--method",
+            "optimal",
+            "--weights",
+            "1,2",
+            "--out",
+            str(d / "t.csv"),
+        ],
+        "non-numeric weights": [
+            "capacity",
+            *cfg,
+            "--trajectory",
+            str(run),
+            "--method",
+            "optimal",
+            "--weights",
+            "1,a,3",
+        ],
         "missing trajectory": ["capacity", *cfg, "--trajectory", str(d / "none.csv")],
         "missing column": ["inverse", *cfg, "--trajectory", str(broken), "--out", str(d / "t.csv")],
         "negative duration": ["simulate", *cfg, "--duration", "-1", "--out", str(d / "x.csv")],
@@ -224,9 +299,20 @@ def _bad_inputs(d, run):
     }
 
 
-@pytest.mark.parametrize("case", ["missing config", "bad YAML", "wrong weights count", "non-numeric weights",
-                                  "missing trajectory", "missing column", "negative duration", "output is a folder",
-                                  "header only"])
+@pytest.mark.parametrize(
+    "case",
+    [
+        "missing config",
+        "bad YAML",
+        "wrong weights count",
+        "non-numeric weights",
+        "missing trajectory",
+        "missing column",
+        "negative duration",
+        "output is a folder",
+        "header only",
+    ],
+)
 def test_cli_bad_input_exits_2_with_one_line(cli_run, capsys, case):
     d, run, _ = cli_run
     argv = _bad_inputs(d, run)[case]
@@ -244,8 +330,9 @@ def test_cli_bad_input_in_a_subprocess_has_no_traceback(cli_run, case):
     d, run, _ = cli_run
     argv = _bad_inputs(d, run)[case]
     env = {**os.environ, "PYTHONPATH": str(REPO_ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
-    p = subprocess.run([sys.executable, "-m", "coop_dynamics", *argv, "--quiet"], capture_output=True, text=True,
-                       env=env, timeout=120)
+    p = subprocess.run(
+        [sys.executable, "-m", "coop_dynamics", *argv, "--quiet"], capture_output=True, text=True, env=env, timeout=120
+    )
     assert p.returncode == 2
     assert "Traceback" not in p.stderr and len(p.stderr.strip().splitlines()) == 1, p.stderr
     assert p.stderr.startswith(f"coop-dynamics {argv[0]}: error: ")

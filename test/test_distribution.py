@@ -6,19 +6,27 @@ yet every one of them must produce the recorded motion; the members of the famil
 internal wrenches. The optimal member is checked against the paper's Lagrange-multiplier form
 and against random members of the family, all built here from the definitions.
 """
+
 from __future__ import annotations
 
 import numpy as np
 import pytest
+from core_fixtures import (
+    assert_close,
+    assert_small,
+    consistent_state,
+    paper_run,
+    paper_system,
+    spatial_pair_system,
+    three_arm_system,
+)
 
-from core_fixtures import (assert_close, assert_small, consistent_state, paper_run, paper_system, spatial_pair_system,
-                           three_arm_system)
 from coop_dynamics.dynamics.closed_chain import chain_terms, forward_dynamics
+from coop_dynamics.dynamics.gibbs_appell import arm_dynamics
+from coop_dynamics.dynamics.simulation import simulate
 from coop_dynamics.load.distribution import energy_cost, validate_shares, validate_weights
 from coop_dynamics.load.inverse import inverse_dynamics
-from coop_dynamics.dynamics.gibbs_appell import arm_dynamics
 from coop_dynamics.model.kinematics import end_effector_poses, object_poses_from_arms
-from coop_dynamics.dynamics.simulation import simulate
 
 METHODS = ("zero_internal", "optimal")
 WEIGHTS = np.array([1.0, 3.0, 0.5, 2.0, 1.5, 0.7])
@@ -49,7 +57,7 @@ def _arm_terms(system, q, dq):
         dyn = arm_dynamics(arm, q[sl], dq[sl], system.gravity)
         big_i[sl, sl] = dyn.inertia
         re[sl] = dyn.remaining
-        jac[m * d:(m + 1) * d, sl] = dyn.jacobian[rows]
+        jac[m * d : (m + 1) * d, sl] = dyn.jacobian[rows]
     return big_i, re, jac
 
 
@@ -80,7 +88,7 @@ def test_the_applied_torques_are_a_member_of_the_family(run, solutions):
     system, traj = run
     tau0 = solutions["zero_internal"].tau
     for k in range(0, len(traj.t), 10):
-        w, w_inv = _blocks(system, traj.q[k:k + 1])[0]
+        w, w_inv = _blocks(system, traj.q[k : k + 1])[0]
         _, _, jac = _arm_terms(system, traj.q[k], traj.dq[k])
         v = np.vstack([-w_inv[0], w_inv[1]])
         g = jac.T @ v
@@ -124,7 +132,7 @@ def test_object_wrench_is_newton_euler_of_the_recorded_motion(run, solutions):
     y = solutions["optimal"].object_wrench
     p_c = object_poses_from_arms(system, traj.q)[0][:, 0]
     dt = traj.t[1] - traj.t[0]
-    a = (p_c[2:] - 2 * p_c[1:-1] + p_c[:-2]) / dt ** 2  # O(dt^2) accurate on this slow motion
+    a = (p_c[2:] - 2 * p_c[1:-1] + p_c[:-2]) / dt**2  # O(dt^2) accurate on this slow motion
     assert_close(y[1:-1, :2], system.obj.mass * a[:, :2], 1e-4, "f = m a", scale=np.max(np.abs(y[:, :2])))
     assert_close(solutions["zero_internal"].object_wrench, y, 1e-12, "Y does not depend on the method")
 
@@ -136,7 +144,7 @@ def test_optimal_is_cheaper_than_any_member_of_the_family(run):
     zero = inverse_dynamics(system, traj.q, traj.dq, traj.ddq, "zero_internal")
     rng = np.random.default_rng(40)
     for k in (0, 37, 100):
-        w, w_inv = _blocks(system, traj.q[k:k + 1])[0]
+        w, w_inv = _blocks(system, traj.q[k : k + 1])[0]
         _, _, jac = _arm_terms(system, traj.q[k], traj.dq[k])
         g = jac.T @ np.vstack([-w_inv[0], w_inv[1]])
         cost = lambda tau: 0.5 * tau @ (q_w * tau)  # noqa: E731
@@ -146,8 +154,12 @@ def test_optimal_is_cheaper_than_any_member_of_the_family(run):
         assert all(cost(m) > c_opt for m in members)
         assert cost(zero.tau[k]) > c_opt
         # every member produces the same accelerations
-        ddq = forward_dynamics(system, np.repeat(traj.q[k:k + 1], 5, 0), np.repeat(traj.dq[k:k + 1], 5, 0), members[:5]).ddq
-        assert_close(ddq, np.repeat(traj.ddq[k:k + 1], 5, 0), 1e-8, "members move alike", scale=1e-3 + np.max(np.abs(traj.ddq)))
+        ddq = forward_dynamics(
+            system, np.repeat(traj.q[k : k + 1], 5, 0), np.repeat(traj.dq[k : k + 1], 5, 0), members[:5]
+        ).ddq
+        assert_close(
+            ddq, np.repeat(traj.ddq[k : k + 1], 5, 0), 1e-8, "members move alike", scale=1e-3 + np.max(np.abs(traj.ddq))
+        )
 
 
 def test_optimal_equals_the_papers_lagrange_form(run):
@@ -219,8 +231,14 @@ def test_zero_internal_with_load_shares(run):
     assert_close(equal.tau, inverse_dynamics(system, traj.q, traj.dq, traj.ddq).tau, 1e-13, "equal shares = default")
 
 
-@pytest.mark.parametrize("kwargs", [{"method": "zero_internal"}, {"method": "optimal", "weights": WEIGHTS},
-                                    {"method": "zero_internal", "shares": [0.2, 0.8]}])
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {"method": "zero_internal"},
+        {"method": "optimal", "weights": WEIGHTS},
+        {"method": "zero_internal", "shares": [0.2, 0.8]},
+    ],
+)
 def test_per_sample_equals_vectorised(run, kwargs):
     system, traj = run
     whole = inverse_dynamics(system, traj.q, traj.dq, traj.ddq, **kwargs)
@@ -241,12 +259,19 @@ def test_round_trip_on_other_systems(make, method):
     ddq = forward_dynamics(system, q, dq, tau).ddq
     weights = np.linspace(0.5, 2.0, system.dof)
     res = inverse_dynamics(system, q, dq, ddq, method, weights if method == "optimal" else None)
-    assert_close(forward_dynamics(system, q, dq, res.tau).ddq, ddq, 1e-8, "round trip", scale=max(1.0, np.max(np.abs(ddq))))
+    assert_close(
+        forward_dynamics(system, q, dq, res.tau).ddq, ddq, 1e-8, "round trip", scale=max(1.0, np.max(np.abs(ddq)))
+    )
     rows = list(system.task_rows)
     for m, (arm, sl) in enumerate(zip(system.arms, system.arm_slices)):
         dyn = arm_dynamics(arm, q[sl], dq[sl], system.gravity)
-        assert_close(dyn.inertia @ ddq[sl], dyn.remaining + res.tau[sl] - dyn.jacobian[rows].T @ res.grasp_wrenches[m],
-                     1e-10, f"arm {m + 1}: eq. (10)", scale=max(1.0, np.max(np.abs(res.tau))))
+        assert_close(
+            dyn.inertia @ ddq[sl],
+            dyn.remaining + res.tau[sl] - dyn.jacobian[rows].T @ res.grasp_wrenches[m],
+            1e-10,
+            f"arm {m + 1}: eq. (10)",
+            scale=max(1.0, np.max(np.abs(res.tau))),
+        )
     if method == "zero_internal":
         assert_small(res.internal_wrench, 1e-9, "F_I")
     else:
@@ -278,12 +303,13 @@ def test_energy_cost_formula():
     t = np.linspace(0.0, 2.0, 21)
     tau = np.column_stack([np.full_like(t, 0.5), t, np.zeros_like(t)])
     # 1/2 (0.25 + t^2) integrated by the trapezoid rule, by hand
-    f = 0.5 * (0.25 + t ** 2)
+    f = 0.5 * (0.25 + t**2)
     by_hand = float(np.sum((f[1:] + f[:-1]) / 2 * np.diff(t)))
     assert energy_cost(tau, t) == pytest.approx(by_hand, rel=1e-14)
-    weighted = 0.5 * (2.0 * 0.25 + 3.0 * t ** 2)
+    weighted = 0.5 * (2.0 * 0.25 + 3.0 * t**2)
     assert energy_cost(tau, t, np.array([2.0, 3.0, 1.0])) == pytest.approx(
-        float(np.sum((weighted[1:] + weighted[:-1]) / 2 * np.diff(t))), rel=1e-14)
+        float(np.sum((weighted[1:] + weighted[:-1]) / 2 * np.diff(t))), rel=1e-14
+    )
     assert energy_cost(tau[:1], t[:1]) == 0.0
 
 

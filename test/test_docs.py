@@ -1,5 +1,6 @@
 """The README and docs/*.md: their Python examples run as written, every module they name exists, every
 repository path they name exists, and the README stays a page (issue 23: <= ~200 lines)."""
+
 from __future__ import annotations
 
 import importlib
@@ -13,8 +14,22 @@ PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md")), ROOT / "benc
 TEXT = {p: p.read_text() for p in PAGES}
 SNIPPETS = [(p, code) for p in PAGES for code in re.findall(r"```python\n(.*?)```", TEXT[p], re.S)]
 #: the repository's top-level entries a path in the docs may start with (install/, build/: made by set-up)
-TOP = ("coop_dynamics/", "msg_adapters/", "config/", "test/", "testing/", "benchmarks/", "scripts/", "docs/", "launch/",
-       "bags/", "requirements/", "coop_dynamics_interfaces/", ".ci/", "resource/")
+TOP = (
+    "coop_dynamics/",
+    "msg_adapters/",
+    "config/",
+    "test/",
+    "testing/",
+    "benchmarks/",
+    "scripts/",
+    "docs/",
+    "launch/",
+    "bags/",
+    "requirements/",
+    "coop_dynamics_interfaces/",
+    ".ci/",
+    "resource/",
+)
 
 
 def _name(p: Path) -> str:
@@ -73,7 +88,9 @@ def _paths(page: Path) -> list[tuple[str, Path]]:
 
 
 #: benchmarks/README.md is a dated log: its old runs name the modules of their day
-PATHS = sorted({(_name(p), w, str(t)) for p in PAGES if p.name != "README.md" or p.parent == ROOT for w, t in _paths(p)})
+PATHS = sorted(
+    {(_name(p), w, str(t)) for p in PAGES if p.name != "README.md" or p.parent == ROOT for w, t in _paths(p)}
+)
 
 
 @pytest.mark.parametrize("page, written, target", PATHS, ids=[f"{p}:{w}" for p, w, _ in PATHS])

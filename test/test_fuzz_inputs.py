@@ -7,6 +7,7 @@ named errors (a :class:`~coop_dynamics.errors.CoopDynamicsError`), never another
 each example is fast (a deadline per example). The examples are few and small so the suite stays
 quick; ``HYPOTHESIS_PROFILE``-independent settings are given per test.
 """
+
 from __future__ import annotations
 
 import copy
@@ -19,10 +20,10 @@ from typing import Any
 import numpy as np
 import pytest
 import yaml
+from core_fixtures import paper_dict, paper_system
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from core_fixtures import paper_dict, paper_system
 from coop_dynamics.errors import CoopDynamicsError
 from coop_dynamics.io import bag_reader, csvio
 from coop_dynamics.io.bag_schema import QosMetadataError, qos_profiles
@@ -32,8 +33,12 @@ from coop_dynamics.model.system import System
 
 pytestmark = pytest.mark.filterwarnings("ignore::RuntimeWarning")
 
-FAST = settings(max_examples=60, deadline=timedelta(milliseconds=1500), derandomize=True,
-                suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+FAST = settings(
+    max_examples=60,
+    deadline=timedelta(milliseconds=1500),
+    derandomize=True,
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture],
+)
 
 PAPER = paper_dict()
 NAMES = paper_system().joint_names
@@ -57,12 +62,21 @@ def _paths(node: Any, prefix: tuple = ()) -> list[tuple]:
 PATHS = _paths(PAPER)
 
 nasty_scalars = st.one_of(
-    st.none(), st.booleans(), st.integers(-10**5, 10**5), st.just(10**400), st.just(-(10**400)),
-    st.floats(allow_nan=True, allow_infinity=True), st.sampled_from([0, 0.0, -1, 1e308, -1e-308, 1e-300]),
-    st.text(max_size=8), st.sampled_from(["", "planar", "spatial", "midpoint", "object", "point", "arm1"]),
+    st.none(),
+    st.booleans(),
+    st.integers(-(10**5), 10**5),
+    st.just(10**400),
+    st.just(-(10**400)),
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.sampled_from([0, 0.0, -1, 1e308, -1e-308, 1e-300]),
+    st.text(max_size=8),
+    st.sampled_from(["", "planar", "spatial", "midpoint", "object", "point", "arm1"]),
 )
-nasty_values = st.recursive(nasty_scalars, lambda inner: st.one_of(
-    st.lists(inner, max_size=4), st.dictionaries(st.text(max_size=6), inner, max_size=3)), max_leaves=6)
+nasty_values = st.recursive(
+    nasty_scalars,
+    lambda inner: st.one_of(st.lists(inner, max_size=4), st.dictionaries(st.text(max_size=6), inner, max_size=3)),
+    max_leaves=6,
+)
 
 
 def _mutate(data: dict, path: tuple, op: str, value: Any) -> None:
@@ -80,8 +94,9 @@ def _mutate(data: dict, path: tuple, op: str, value: Any) -> None:
         parent[key] = value
 
 
-mutation = st.tuples(st.sampled_from(PATHS), st.sampled_from(["set", "set", "delete", "duplicate", "rename"]),
-                     nasty_values)
+mutation = st.tuples(
+    st.sampled_from(PATHS), st.sampled_from(["set", "set", "delete", "duplicate", "rename"]), nasty_values
+)
 
 
 def _still_valid_path(data: dict, path: tuple) -> bool:
@@ -119,9 +134,35 @@ def test_config_mutations_give_a_system_or_a_named_error(mutations):
 
 yaml_text = st.one_of(
     st.text(max_size=200),
-    st.lists(st.sampled_from(["a:", " &x", " *x", "[", "]", "{", "}", "- ", "\n", "  ", "1", "1e400", "!!str",
-                              "!!python/name:os.system", "<<: *x", "'", '"', "---", "...", ":", ",", "?"]),
-             max_size=40).map("".join),
+    st.lists(
+        st.sampled_from(
+            [
+                "a:",
+                " &x",
+                " *x",
+                "[",
+                "]",
+                "{",
+                "}",
+                "- ",
+                "\n",
+                "  ",
+                "1",
+                "1e400",
+                "!!str",
+                "!!python/name:os.system",
+                "<<: *x",
+                "'",
+                '"',
+                "---",
+                "...",
+                ":",
+                ",",
+                "?",
+            ]
+        ),
+        max_size=40,
+    ).map("".join),
 )
 
 
@@ -134,8 +175,12 @@ def test_yaml_text_gives_a_value_or_a_config_error(text):
         pass
 
 
-@settings(max_examples=25, deadline=timedelta(milliseconds=3000), derandomize=True,
-          suppress_health_check=[HealthCheck.too_slow])
+@settings(
+    max_examples=25,
+    deadline=timedelta(milliseconds=3000),
+    derandomize=True,
+    suppress_health_check=[HealthCheck.too_slow],
+)
 @given(st.lists(mutation, min_size=1, max_size=2))
 def test_config_files_load_or_give_a_named_error(mutations):
     data = _mutated(mutations)
@@ -157,7 +202,8 @@ def test_config_files_load_or_give_a_named_error(mutations):
 # ------------------------------------------------------------------ CSVs
 
 cells = st.one_of(
-    st.floats(allow_nan=True, allow_infinity=True).map(repr), st.integers(-10**30, 10**30).map(str),
+    st.floats(allow_nan=True, allow_infinity=True).map(repr),
+    st.integers(-(10**30), 10**30).map(str),
     st.sampled_from(["", "nan", "inf", "-inf", "abc", "1e400", " 1 ", "0x10", "1,2", "\ufeff1", "1e-400", "--1"]),
 )
 
@@ -213,11 +259,13 @@ def test_torque_csvs_read_or_give_a_named_error(text):
 
 meta_text = st.one_of(
     yaml_text,
-    st.builds(lambda files, extra: yaml.safe_dump({"rosbag2_bagfile_information": {"relative_file_paths": files,
-                                                                                    **extra}}),
-              st.one_of(st.lists(st.text(max_size=10), max_size=3), nasty_scalars),
-              st.dictionaries(st.sampled_from(["version", "storage_identifier", "topics_with_message_count"]),
-                              nasty_scalars, max_size=2)),
+    st.builds(
+        lambda files, extra: yaml.safe_dump({"rosbag2_bagfile_information": {"relative_file_paths": files, **extra}}),
+        st.one_of(st.lists(st.text(max_size=10), max_size=3), nasty_scalars),
+        st.dictionaries(
+            st.sampled_from(["version", "storage_identifier", "topics_with_message_count"]), nasty_scalars, max_size=2
+        ),
+    ),
 )
 
 
@@ -242,9 +290,25 @@ def test_bag_metadata_reads_or_gives_a_named_error(text, with_file):
 
 qos_text = st.one_of(
     yaml_text,
-    st.lists(st.dictionaries(st.sampled_from(["history", "depth", "reliability", "durability", "deadline",
-                                              "lifespan", "liveliness", "liveliness_lease_duration"]),
-                             nasty_values, max_size=4), max_size=2).map(lambda v: yaml.safe_dump(v)),
+    st.lists(
+        st.dictionaries(
+            st.sampled_from(
+                [
+                    "history",
+                    "depth",
+                    "reliability",
+                    "durability",
+                    "deadline",
+                    "lifespan",
+                    "liveliness",
+                    "liveliness_lease_duration",
+                ]
+            ),
+            nasty_values,
+            max_size=4,
+        ),
+        max_size=2,
+    ).map(lambda v: yaml.safe_dump(v)),
 )
 
 

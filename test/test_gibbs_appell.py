@@ -6,12 +6,13 @@
   1/2 m v_c^2 + 1/2 w^T I w with v_c and w from finite differences of the link placements; the
   gravity part of Re is -dV/dq; the velocity part is Lagrange's -(dI/dt dq - 1/2 d(dq^T I dq)/dq).
 """
+
 from __future__ import annotations
 
 import numpy as np
 import pytest
-
 from core_fixtures import angular_velocity_fd, assert_close, assert_small, paper_system, random_spatial_arm
+
 from coop_dynamics.dynamics.gibbs_appell import arm_dynamics, gibbs_function
 from coop_dynamics.model.kinematics import arm_frames
 
@@ -22,8 +23,15 @@ def _cases():
     rng = np.random.default_rng(30)
     out = []
     arm = paper_system().arms[0]
-    out.append(("paper arm 1, in-plane gravity", arm, rng.uniform(-np.pi, np.pi, 3), rng.normal(size=3),
-                np.array([0.0, -9.81, 0.0])))
+    out.append(
+        (
+            "paper arm 1, in-plane gravity",
+            arm,
+            rng.uniform(-np.pi, np.pi, 3),
+            rng.normal(size=3),
+            np.array([0.0, -9.81, 0.0]),
+        )
+    )
     for seed in (3, 4):
         arm = random_spatial_arm(np.random.default_rng(seed), 6, f"r{seed}")
         out.append((f"random 6R #{seed}", arm, rng.uniform(-np.pi, np.pi, 6), rng.normal(size=6) * 2, G_SPACE))
@@ -97,7 +105,9 @@ def _potential(arm, q, g):
 def test_gravity_term_is_minus_the_gradient_of_the_potential(name, arm, q, dq, g):
     re = arm_dynamics(arm, q, np.zeros(arm.dof), g).remaining
     h = 1e-6
-    grad = np.array([(_potential(arm, q + h * e, g) - _potential(arm, q - h * e, g)) / (2 * h) for e in np.eye(arm.dof)])
+    grad = np.array(
+        [(_potential(arm, q + h * e, g) - _potential(arm, q - h * e, g)) / (2 * h) for e in np.eye(arm.dof)]
+    )
     assert_close(re, -grad, 1e-7, f"{name}: Re(q, 0) = -dV/dq")
     # gravity enters linearly and separately from the velocity terms
     both = arm_dynamics(arm, q, dq, g).remaining
@@ -131,8 +141,12 @@ def test_batched_equals_single():
     one = arm_dynamics(arm, q[1, 0], dq[1, 0], G_SPACE)
     assert_close(dyn.inertia[1, 0], one.inertia, 1e-14, "I batched")
     assert_close(dyn.remaining[1, 0], one.remaining, 1e-13, "Re batched")
-    assert_close(gibbs_function(arm, q, dq, dq, G_SPACE)[1, 0], gibbs_function(arm, q[1, 0], dq[1, 0], dq[1, 0], G_SPACE),
-                 1e-13, "S batched")
+    assert_close(
+        gibbs_function(arm, q, dq, dq, G_SPACE)[1, 0],
+        gibbs_function(arm, q[1, 0], dq[1, 0], dq[1, 0], G_SPACE),
+        1e-13,
+        "S batched",
+    )
 
 
 def test_paper_arm_inertia_by_hand():

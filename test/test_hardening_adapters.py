@@ -3,6 +3,7 @@ reference adapter over malformed trajectories.
 
 Needs the ROS message packages importable (rclpy wheels); starts no node.
 """
+
 from __future__ import annotations
 
 import math
@@ -132,8 +133,10 @@ def test_jumped_stamps_are_never_followed_however_many_agree():
 
 
 @settings(max_examples=200, deadline=None)
-@given(stamps=st.lists(st.sampled_from([0, 1, 2, 3, 5, 8, 1000, 10**6, 2**31 - 1]), min_size=1, max_size=30),
-       jumps=st.lists(st.integers(1, 29), max_size=3))
+@given(
+    stamps=st.lists(st.sampled_from([0, 1, 2, 3, 5, 8, 1000, 10**6, 2**31 - 1]), min_size=1, max_size=30),
+    jumps=st.lists(st.integers(1, 29), max_size=3),
+)
 def test_property_with_max_jump_a_lone_outlier_never_blocks_the_stream(stamps, jumps):
     """A steady 1 kHz stream with up to three far-future, zero or far-past messages mixed in
     after its first: every steady message is accepted."""
@@ -168,7 +171,9 @@ def wild_references(draw):
     from geometry_msgs.msg import Transform, Twist
 
     msg = MultiDOFJointTrajectory()
-    msg.joint_names = ["object"] if _sometimes(draw, 95) else draw(st.lists(st.sampled_from(["object", "x"]), max_size=3))
+    msg.joint_names = (
+        ["object"] if _sometimes(draw, 95) else draw(st.lists(st.sampled_from(["object", "x"]), max_size=3))
+    )
     n = draw(st.integers(0, 6))
     t_ns = 0
     points = []
@@ -179,7 +184,8 @@ def wild_references(draw):
             tf = Transform()
             wild = _sometimes(draw, 8)
             tf.translation.x, tf.translation.y, tf.translation.z = (
-                draw(_COMPONENT) if wild else draw(st.floats(-2.0, 2.0)) for _ in range(3))
+                draw(_COMPONENT) if wild else draw(st.floats(-2.0, 2.0)) for _ in range(3)
+            )
             if _sometimes(draw, 60):  # a unit quaternion about a random axis, maybe scaled
                 angle = draw(st.floats(-math.pi, math.pi))
                 axis = np.array([draw(st.floats(-1, 1)) for _ in range(3)]) + [0.0, 0.0, 1e-3]
@@ -196,7 +202,8 @@ def wild_references(draw):
             for _ in range(draw(st.integers(0, 1)) if _sometimes(draw, 98) else 2):
                 tw = Twist()
                 tw.linear.x, tw.linear.y, tw.linear.z, tw.angular.x, tw.angular.y, tw.angular.z = (
-                    draw(_COMPONENT) if _sometimes(draw, 3) else 0.0 for _ in range(6))
+                    draw(_COMPONENT) if _sometimes(draw, 3) else 0.0 for _ in range(6)
+                )
                 twists.append(tw)
             setattr(p, attr, twists)
         t_ns += draw(st.integers(1, 10**8)) if _sometimes(draw, 92) else -draw(st.integers(0, 10**8))
@@ -216,15 +223,30 @@ def test_property_reference_adapter_returns_a_valid_reference_or_invalid_referen
     try:
         ref = ma.reference_from_msg(msg)
     except InvalidReference as exc:
-        assert exc.field in {"joint_names", "points", "points.transforms", "points.velocities",
-                             "points.accelerations", "points.transforms.translation",
-                             "points.transforms.rotation", "points.time_from_start", "header.stamp"}
+        assert exc.field in {
+            "joint_names",
+            "points",
+            "points.transforms",
+            "points.velocities",
+            "points.accelerations",
+            "points.transforms.translation",
+            "points.transforms.rotation",
+            "points.time_from_start",
+            "header.stamp",
+        }
         event(f"rejected: {exc.field}")
         return
     event("accepted")
     assert isinstance(ref, ObjectReference) and len(ref) == len(msg.points) >= 1
-    for name in ("t", "position", "quaternion", "linear_velocity", "angular_velocity",
-                 "linear_acceleration", "angular_acceleration"):
+    for name in (
+        "t",
+        "position",
+        "quaternion",
+        "linear_velocity",
+        "angular_velocity",
+        "linear_acceleration",
+        "angular_acceleration",
+    ):
         assert np.isfinite(getattr(ref, name)).all(), name
     np.testing.assert_allclose(np.linalg.norm(ref.quaternion, axis=1), 1.0, atol=1e-12)
     assert np.all(np.diff(ref.t) > 0)

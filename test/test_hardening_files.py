@@ -6,6 +6,7 @@ write errors (named file, no partial file), YAML alias bombs and huge integers, 
 malformed bag QoS metadata (``bag info|recover|plot``) and ``recover`` never leaving a bag that
 claims more than it holds.
 """
+
 from __future__ import annotations
 
 import copy
@@ -15,17 +16,17 @@ import time
 import numpy as np
 import pytest
 import yaml
-
 from core_fixtures import PAPER_YAML, paper_dict, paper_system
+from fakes import FillingFile  # noqa: E402
+
 from coop_dynamics.cli.main import main
+from coop_dynamics.dynamics.simulation import simulate
 from coop_dynamics.errors import ConfigError, NonFiniteError, OutputFileError, RecordingError, TrajectoryError
 from coop_dynamics.io import atomic, bag_reader, bag_recover, csvio
 from coop_dynamics.io.bag_writer import BagWriter
-from coop_dynamics.dynamics.simulation import simulate
 from coop_dynamics.load.capacity import MAX_BEST_SAMPLES, best_capacity, load_capacity
 from coop_dynamics.model.config import MAX_ARMS, system_from_dict
 from coop_dynamics.model.safe_yaml import MAX_YAML_ALIASES, load_yaml, load_yaml_file
-from fakes import FillingFile  # noqa: E402
 
 NAMES = paper_system().joint_names
 pytestmark = pytest.mark.filterwarnings("ignore::RuntimeWarning")  # overflow on the way to a refusal
@@ -80,8 +81,9 @@ def test_capacity_refuses_non_finite_torques_instead_of_a_wrong_capacity(tmp_pat
 @pytest.mark.parametrize("command", ["inverse", "capacity"])
 def test_extreme_weights_are_a_named_refusal(tmp_path, capsys, run_csv, command):
     extra = ["--out", str(tmp_path / "tau.csv")] if command == "inverse" else []
-    code, out, err = _run(capsys, command, "--trajectory", str(run_csv), "--method", "optimal",
-                          "--weights", "1e308,1,1,1,1,1", *extra)
+    code, out, err = _run(
+        capsys, command, "--trajectory", str(run_csv), "--method", "optimal", "--weights", "1e308,1,1,1,1,1", *extra
+    )
     assert code == 2 and "--weights" in err and out == ""
     assert not (tmp_path / "tau.csv").exists()
 
@@ -137,9 +139,14 @@ def test_atomic_write_keeps_the_old_file_on_error(tmp_path):
 # ------------------------------------------------------------------ YAML limits and huge integers
 
 
-BOMB = "\n".join(["a: &a [lol, lol, lol, lol, lol, lol, lol, lol, lol]"]
-                 + [f"{c}: &{c} [{', '.join([f'*{p}'] * 9)}]" for p, c in zip("abcdefg", "bcdefgh")]
-                 + ["notes: {x: [*h, *h, *h, *h, *h, *h, *h, *h, *h]}"]) + "\n"
+BOMB = (
+    "\n".join(
+        ["a: &a [lol, lol, lol, lol, lol, lol, lol, lol, lol]"]
+        + [f"{c}: &{c} [{', '.join([f'*{p}'] * 9)}]" for p, c in zip("abcdefg", "bcdefgh")]
+        + ["notes: {x: [*h, *h, *h, *h, *h, *h, *h, *h, *h]}"]
+    )
+    + "\n"
+)
 
 
 def test_alias_bomb_is_refused_fast(tmp_path, capsys):
@@ -161,13 +168,16 @@ def test_few_aliases_that_expand_exponentially_are_refused():
         load_yaml(text, "chain.yaml")
 
 
-@pytest.mark.parametrize("text, match", [
-    ("[" * 200 + "]" * 200, "nests deeper"),
-    ("x: " + "1" * 5000, "cannot represent"),
-    ("a: [1, 2", "not valid YAML"),
-    ("x: !!python/object:os.system ls", "not valid YAML"),
-    ("x: 1\n" * 300_000, "bytes"),
-])
+@pytest.mark.parametrize(
+    "text, match",
+    [
+        ("[" * 200 + "]" * 200, "nests deeper"),
+        ("x: " + "1" * 5000, "cannot represent"),
+        ("a: [1, 2", "not valid YAML"),
+        ("x: !!python/object:os.system ls", "not valid YAML"),
+        ("x: 1\n" * 300_000, "bytes"),
+    ],
+)
 def test_yaml_limits_are_named_errors(text, match):
     with pytest.raises(ConfigError, match=match):
         load_yaml(text, "f.yaml")
@@ -203,15 +213,18 @@ def test_params_file_goes_through_the_yaml_limits(tmp_path):
 # ------------------------------------------------------------------ size limits
 
 
-@pytest.mark.parametrize("args, match", [
-    (["--duration", "inf"], "--duration"),
-    (["--duration", "1e9"], "rows"),
-    (["--duration", "nan"], "--duration"),
-    (["--substeps", "0"], "--substeps"),
-    (["--substeps", "100000"], "--substeps"),
-    (["--dt", "0"], "--dt"),
-    (["--duration", "99", "--substeps", "1000"], "RK4 steps"),
-])
+@pytest.mark.parametrize(
+    "args, match",
+    [
+        (["--duration", "inf"], "--duration"),
+        (["--duration", "1e9"], "rows"),
+        (["--duration", "nan"], "--duration"),
+        (["--substeps", "0"], "--substeps"),
+        (["--substeps", "100000"], "--substeps"),
+        (["--dt", "0"], "--dt"),
+        (["--duration", "99", "--substeps", "1000"], "RK4 steps"),
+    ],
+)
 def test_simulate_bounds_are_named(tmp_path, capsys, args, match):
     t0 = time.perf_counter()
     code, _, err = _run(capsys, "simulate", *args, "--out", str(tmp_path / "x.csv"))
@@ -333,8 +346,16 @@ def test_bag_errors_exit_2(tmp_path, capsys):
     assert _run(capsys, "bag", "recover", str(tmp_path / "junk.mcap"), str(tmp_path / "o"))[0] == 2
 
 
-@pytest.mark.parametrize("meta", ["{[: no", "rosbag2_bagfile_information: 5", "x: 1",
-                                  "rosbag2_bagfile_information: {relative_file_paths: []}", BOMB])
+@pytest.mark.parametrize(
+    "meta",
+    [
+        "{[: no",
+        "rosbag2_bagfile_information: 5",
+        "x: 1",
+        "rosbag2_bagfile_information: {relative_file_paths: []}",
+        BOMB,
+    ],
+)
 def test_malformed_bag_metadata_is_a_named_error(tmp_path, meta):
     bag = tmp_path / "b"
     bag.mkdir()

@@ -3,6 +3,7 @@ config, URDF or CSV hung the reader; a 60 MB URDF took 76 s (and a deep one over
 ``package://pkg/../`` left the package; ``paper`` on a full disk left 2 of its 4 files; a YAML key
 given twice was taken silently; reference_node published up to 10**5 points where id_node takes 2*10**4.
 """
+
 from __future__ import annotations
 
 import os
@@ -10,7 +11,6 @@ import threading
 from pathlib import Path
 
 import pytest
-
 from core_fixtures import PAPER_YAML
 
 from coop_dynamics.errors import ConfigError, OutputFileError, TrajectoryError
@@ -32,9 +32,13 @@ def fifo(tmp_path):
 
 @pytest.mark.parametrize("reader", ["yaml", "urdf", "robot_description", "csv", "config"])
 def test_a_fifo_is_refused_without_blocking(fifo, reader):
-    read = {"yaml": lambda: load_yaml_file(fifo), "urdf": lambda: read_urdf_chain(fifo, "a", "b"),
-            "robot_description": lambda: robot_description_file(fifo), "csv": lambda: csvio.read_trajectory(fifo, ["j"]),
-            "config": lambda: load_system(str(fifo))}[reader]
+    read = {
+        "yaml": lambda: load_yaml_file(fifo),
+        "urdf": lambda: read_urdf_chain(fifo, "a", "b"),
+        "robot_description": lambda: robot_description_file(fifo),
+        "csv": lambda: csvio.read_trajectory(fifo, ["j"]),
+        "config": lambda: load_system(str(fifo)),
+    }[reader]
     with pytest.raises((ConfigError, TrajectoryError), match="FIFO|not a regular file"):
         read()
 
@@ -42,9 +46,14 @@ def test_a_fifo_is_refused_without_blocking(fifo, reader):
 def _urdf(links: int) -> str:
     parts = ['<robot name="r">'] + [
         f'<link name="l{i}"><inertial><mass value="1"/><origin xyz="0 0 0.1"/><inertia ixx="0.01" iyy="0.01" '
-        f'izz="0.01" ixy="0" ixz="0" iyz="0"/></inertial></link>' for i in range(links + 1)]
-    parts += [f'<joint name="j{i}" type="revolute"><parent link="l{i}"/><child link="l{i + 1}"/><origin xyz="0 0 0.2"/>'
-              f'<axis xyz="0 0 1"/><limit effort="1" velocity="1" lower="-1" upper="1"/></joint>' for i in range(links)]
+        f'izz="0.01" ixy="0" ixz="0" iyz="0"/></inertial></link>'
+        for i in range(links + 1)
+    ]
+    parts += [
+        f'<joint name="j{i}" type="revolute"><parent link="l{i}"/><child link="l{i + 1}"/><origin xyz="0 0 0.2"/>'
+        f'<axis xyz="0 0 1"/><limit effort="1" velocity="1" lower="-1" upper="1"/></joint>'
+        for i in range(links)
+    ]
     return "".join(parts + ["</robot>"])
 
 
@@ -63,8 +72,10 @@ def test_urdf_size_limit_and_a_deep_subtree(tmp_path):
 def test_package_uri_stays_inside_its_package():
     ok = resolve_package_uri("package://example-robot-data/robots/panda_description/urdf/panda.urdf")
     assert ok.is_file()
-    for uri in ("package://example-robot-data/../../../../../etc/hostname",
-                "package://example-robot-data/robots/../../../example-robot-data/../../../etc/hostname"):
+    for uri in (
+        "package://example-robot-data/../../../../../etc/hostname",
+        "package://example-robot-data/robots/../../../example-robot-data/../../../etc/hostname",
+    ):
         with pytest.raises(ConfigError, match="leaves the package"):
             resolve_package_uri(uri)
 
@@ -91,8 +102,13 @@ def test_paper_writes_its_four_files_or_none(tmp_path, monkeypatch):
     assert sorted(p.name for p in out.iterdir()) == ["keep.txt"]  # none of the four, nothing staged left
     monkeypatch.setattr(csvio, "write_torques", write)
     paper.reproduce(out, progress=False)
-    assert {p.name for p in out.iterdir()} == {"keep.txt", "paper_forward.csv", "paper_torques_zero_internal.csv",
-                                               "paper_torques_optimal.csv", "paper_summary.json"}
+    assert {p.name for p in out.iterdir()} == {
+        "keep.txt",
+        "paper_forward.csv",
+        "paper_torques_zero_internal.csv",
+        "paper_torques_optimal.csv",
+        "paper_summary.json",
+    }
 
 
 def test_a_yaml_key_given_twice_is_refused(tmp_path):

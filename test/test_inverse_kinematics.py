@@ -1,16 +1,21 @@
 """coop_dynamics.dynamics.inverse_kinematics: the closed-chain IK, compiled and numpy, against each other and
 against Pinocchio's forward kinematics of the URDF arms; its failures and the joint position limits."""
+
 from __future__ import annotations
 
 import os
 
 import numpy as np
 import pytest
-
 from core_fixtures import REPO_ROOT, assert_close, paper_system
+
 from coop_dynamics.dynamics import kernel
-from coop_dynamics.dynamics.inverse_kinematics import (InverseKinematicsError, JointLimitError, closed_chain_ik,
-                                                        closed_chain_ik_reference)
+from coop_dynamics.dynamics.inverse_kinematics import (
+    InverseKinematicsError,
+    JointLimitError,
+    closed_chain_ik,
+    closed_chain_ik_reference,
+)
 from coop_dynamics.dynamics.trajectory import ObjectPath, quintic_path
 from coop_dynamics.errors import ConfigError, NonFiniteError, SingularConfigurationError
 from coop_dynamics.model.config import load_system, system_from_dict
@@ -69,8 +74,12 @@ def test_rates_are_the_derivatives_of_the_joint_path(name):
         traj = closed_chain_ik(system, move_path(system, 0.4, dt))
         dq_fd = (traj.q[2:] - traj.q[:-2]) / (2 * dt)
         ddq_fd = (traj.dq[2:] - traj.dq[:-2]) / (2 * dt)
-        errors.append((np.max(np.abs(traj.dq[1:-1] - dq_fd)) / np.max(np.abs(traj.dq)),
-                       np.max(np.abs(traj.ddq[1:-1] - ddq_fd)) / np.max(np.abs(traj.ddq))))
+        errors.append(
+            (
+                np.max(np.abs(traj.dq[1:-1] - dq_fd)) / np.max(np.abs(traj.dq)),
+                np.max(np.abs(traj.ddq[1:-1] - ddq_fd)) / np.max(np.abs(traj.ddq)),
+            )
+        )
     (e_dq2, e_ddq2), (e_dq1, e_ddq1) = errors
     assert e_dq1 < 1e-4 and e_ddq1 < 1e-3, errors
     assert e_dq1 < 0.3 * e_dq2 and e_ddq1 < 0.3 * e_ddq2, errors
@@ -135,8 +144,9 @@ def test_an_unreachable_pose_is_named_with_its_sample_time_and_arm(solve):
     arm = system.arms[0]
     tip = path.position[6] - path.rotation[6] @ arm.grasp_rotation.T @ arm.grasp_position
     assert np.linalg.norm(tip - arm.base_position) > 0.6 + 0.6 + 0.05 - 0.05
-    ok = solve(system, ObjectPath(path.t[:6], path.position[:6], path.rotation[:6], path.velocity[:6],
-                                  path.acceleration[:6]))
+    ok = solve(
+        system, ObjectPath(path.t[:6], path.position[:6], path.rotation[:6], path.velocity[:6], path.acceleration[:6])
+    )
     assert len(ok) == 6
 
 
@@ -174,8 +184,9 @@ def test_a_singular_jacobian_is_named_with_its_sample(solve):
 def test_a_non_finite_path_value_is_refused_with_its_sample(solve, field):
     system = paper_system()
     path = move_path(system, 0.1, 0.01)
-    values = {f: np.array(getattr(path, f), dtype=float) for f in ("t", "position", "rotation", "velocity",
-                                                                  "acceleration")}
+    values = {
+        f: np.array(getattr(path, f), dtype=float) for f in ("t", "position", "rotation", "velocity", "acceleration")
+    }
     values[field][4] = np.nan
     with pytest.raises(NonFiniteError, match="sample 4 of the object path"):
         solve(system, ObjectPath(**values))
@@ -236,9 +247,16 @@ def test_limits_deg_of_a_yaml_arm():
             closed_chain_ik(system_from_dict(d), path)
 
 
-@pytest.mark.parametrize("bad, match", [
-    ([[0, 1]], "list of 3"), ([[0, 1], [0], [0, 1]], "entry 1 must be a"), ([[0, 1], [2, 1], [0, 1]], "lower 2 > upper 1"),
-    ([[0, 1], ["a", 1], [0, 1]], "must hold numbers"), ("x", "list of 3")])
+@pytest.mark.parametrize(
+    "bad, match",
+    [
+        ([[0, 1]], "list of 3"),
+        ([[0, 1], [0], [0, 1]], "entry 1 must be a"),
+        ([[0, 1], [2, 1], [0, 1]], "lower 2 > upper 1"),
+        ([[0, 1], ["a", 1], [0, 1]], "must hold numbers"),
+        ("x", "list of 3"),
+    ],
+)
 def test_bad_limits_are_named(bad, match):
     from core_fixtures import paper_dict
 
@@ -262,7 +280,6 @@ def test_compiled_ik_in_two_threads_equals_one_thread():
         np.testing.assert_array_equal(a, b)
 
 
-
 def test_jacobian_dot_is_the_derivative_of_the_jacobian():
     """J-dot of a 7R Panda arm: central differences of J along q + dq t (1e-7 relative), and J-dot dq is the
     kinematics' J-dot q-dot (the two are computed by different recursions)."""
@@ -274,7 +291,9 @@ def test_jacobian_dot_is_the_derivative_of_the_jacobian():
     for _ in range(3):
         q, dq = rng.uniform(-1.5, 1.5, 7), rng.normal(size=7)
         h = 1e-6
-        fd = (end_effector_jacobian(arm_frames(arm, q + h * dq)) - end_effector_jacobian(arm_frames(arm, q - h * dq))) / (2 * h)
+        fd = (
+            end_effector_jacobian(arm_frames(arm, q + h * dq)) - end_effector_jacobian(arm_frames(arm, q - h * dq))
+        ) / (2 * h)
         jd = jacobian_dot(arm_frames(arm, q), dq)
         assert_close(jd, fd, 1e-7, "J-dot", scale=np.max(np.abs(fd)))
         assert_close(jd @ dq, jacobian_dot_qdot(arm_frames(arm, q), dq), 1e-13, "J-dot dq")

@@ -8,6 +8,7 @@ systems (a 6R URDF arm pair, two Franka Pandas, two UR5s), and check the model/d
 serial results (the integration and the runtime: test_kernel_runtime.py). The extension is optional in a build,
 but not in CI: there it must be compiled.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -15,20 +16,19 @@ import os
 
 import numpy as np
 import pytest
+from core_fixtures import paper_system
+from kernel_fixtures import SYSTEMS, _close, _reference, _states, kernel_system
 
-from core_fixtures import (paper_system)
+from coop_dynamics.control.controller import Controller, control_step
 from coop_dynamics.dynamics import kernel
 from coop_dynamics.dynamics.closed_chain import chain_terms, forward_dynamics, project_velocity
-from coop_dynamics.control.controller import Controller, control_step
+from coop_dynamics.dynamics.gibbs_appell import arm_dynamics
+from coop_dynamics.dynamics.simulation import Integrator, SimulationDiverged
+from coop_dynamics.errors import SingularConfigurationError
 from coop_dynamics.load.distribution import internal_wrench_map
 from coop_dynamics.load.inverse import inverse_dynamics
-from coop_dynamics.errors import SingularConfigurationError
-from coop_dynamics.dynamics.gibbs_appell import arm_dynamics
 from coop_dynamics.model.kinematics import grasp_matrix, grasp_null_space, loop_closure_error, object_pose
 from coop_dynamics.model.rotations import rotation_exp
-from coop_dynamics.dynamics.simulation import Integrator, SimulationDiverged
-
-from kernel_fixtures import SYSTEMS, _close, _reference, _states, kernel_system
 
 IN_CI = os.environ.get("CI", "").lower() in ("1", "true", "yes")
 
@@ -84,8 +84,11 @@ def test_inverse_dynamics_equals_reference(system, method):
     q, dq, ddq = (np.array([s[i] for s in states]) for i in range(3))
     ref = inverse_dynamics(system, q, dq, ddq, method, w, terms=chain_terms(system, q, dq))
     batch = ws.inverse_dynamics(q, dq, ddq, method, w)
-    for got, want, what in zip(batch, (ref.tau, ref.grasp_wrenches, ref.internal_wrench, ref.object_wrench,
-                                       ref.object_acceleration), ("tau", "F", "F_I", "Y", "acc")):
+    for got, want, what in zip(
+        batch,
+        (ref.tau, ref.grasp_wrenches, ref.internal_wrench, ref.object_wrench, ref.object_acceleration),
+        ("tau", "F", "F_I", "Y", "acc"),
+    ):
         _close(got, want, 1e-12, what)
     single = inverse_dynamics(system, q[1], dq[1], ddq[1], method, w)  # the public function takes the kernel
     _close(single.tau, ref.tau[1], 1e-12, "tau (one sample)")
@@ -194,8 +197,16 @@ def test_capacity_in_one_pass_equals_the_scan_of_the_torques(system, method, mon
         assert np.array_equal(got, want), f"{threads} threads: {got} vs {want}"
         # the binding sample moved into the last run: still found, with its trajectory sample number
         sl = slice(count - 40, count)
-        got = ws.capacity(np.concatenate([q[sl], q]), np.concatenate([dq[sl], dq]), np.concatenate([ddq[sl], ddq]),
-                          method, w, payloads, (1.0, 2.0), 1e-12)
+        got = ws.capacity(
+            np.concatenate([q[sl], q]),
+            np.concatenate([dq[sl], dq]),
+            np.concatenate([ddq[sl], ddq]),
+            method,
+            w,
+            payloads,
+            (1.0, 2.0),
+            1e-12,
+        )
         assert got[0] == want[0] and got[1] == (want[1] - (count - 40) if want[1] >= count - 40 else want[1] + 40)
 
 
@@ -234,8 +245,12 @@ def test_compiled_capacity_equals_the_reference_path(system, monkeypatch):
 def test_control_step_equals_reference(system, method, monkeypatch):
     """id_node's per-message step, compiled, against control.control_step (numpy), rotation log included."""
     rng = np.random.default_rng(8)
-    settings = dict(weights=rng.uniform(0.3, 3.0, system.dof), kp=rng.uniform(0, 200, 6), kd=rng.uniform(0, 40, 6),
-                    max_condition=1e9)
+    settings = dict(
+        weights=rng.uniform(0.3, 3.0, system.dof),
+        kp=rng.uniform(0, 200, 6),
+        kd=rng.uniform(0, 40, 6),
+        max_condition=1e9,
+    )
     ctl = Controller(system, method, **settings)
     assert ctl.compiled
     with monkeypatch.context() as m:
@@ -246,7 +261,7 @@ def test_control_step_equals_reference(system, method, monkeypatch):
     ctl.configure(internal_force_bound=bounds[0], internal_moment_bound=bounds[1])
     ref_ctl.configure(internal_force_bound=bounds[0], internal_moment_bound=bounds[1])
     angles = [0.3, 2.5, 3.1]  # small, beyond 2 pi / 3 (the log's other branch), near pi
-    for k, angle in enumerate(angles):
+    for angle in angles:
         q = system.initial_positions + rng.normal(size=system.dof) * 0.02
         dq = rng.normal(size=system.dof)
         p, rot = object_pose(system, q)
@@ -254,14 +269,19 @@ def test_control_step_equals_reference(system, method, monkeypatch):
         rot_ref = rotation_exp(axis / np.linalg.norm(axis) * angle) @ rot
         args = (q, dq, p + 0.02 * rng.normal(size=3), rot_ref, rng.normal(size=6), rng.normal(size=6))
         got, ref = ctl.step(*args), ref_ctl.step(*args)
-        for a, b, what in ((got.result.tau, ref.result.tau, "tau"),
-                           (got.result.grasp_wrenches, ref.result.grasp_wrenches, "F"),
-                           (got.result.internal_wrench, ref.result.internal_wrench, "F_I"),
-                           (got.result.object_wrench, ref.result.object_wrench, "Y"),
-                           (got.result.object_acceleration, ref.result.object_acceleration, "acc_obj"),
-                           (got.ddq, ref.ddq, "ddq"), (got.object_acceleration, ref.object_acceleration, "a_cmd"),
-                           (got.error, ref.error, "pose error"), (got.object.position, ref.object.position, "p"),
-                           (got.object.rotation, ref.object.rotation, "R"), (got.object.velocity, ref.object.velocity, "v")):
+        for a, b, what in (
+            (got.result.tau, ref.result.tau, "tau"),
+            (got.result.grasp_wrenches, ref.result.grasp_wrenches, "F"),
+            (got.result.internal_wrench, ref.result.internal_wrench, "F_I"),
+            (got.result.object_wrench, ref.result.object_wrench, "Y"),
+            (got.result.object_acceleration, ref.result.object_acceleration, "acc_obj"),
+            (got.ddq, ref.ddq, "ddq"),
+            (got.object_acceleration, ref.object_acceleration, "a_cmd"),
+            (got.error, ref.error, "pose error"),
+            (got.object.position, ref.object.position, "p"),
+            (got.object.rotation, ref.object.rotation, "R"),
+            (got.object.velocity, ref.object.velocity, "v"),
+        ):
             _close(a, b, 1e-7 if method == "bounded" else 1e-11, what)  # bounded: the NNLS solution to ~1e-8
         assert got.jacobian_condition == pytest.approx(ref.jacobian_condition, rel=1e-9)
         if method == "bounded":
@@ -284,8 +304,8 @@ def test_errors_are_named():
     massless = consts.copy()
     arm = 11 + 37  # the first link of arm 1 (header, then the arm block)
     for j in range(3):
-        massless[arm + 28 * j + 15] = 0.0                              # mass
-        massless[arm + 28 * j + 19: arm + 28 * j + 28] = 0.0           # inertia
+        massless[arm + 28 * j + 15] = 0.0  # mass
+        massless[arm + 28 * j + 19 : arm + 28 * j + 28] = 0.0  # inertia
     with pytest.raises(ArithmeticError, match="merged inertia"):
         kernel._ck.forward_dynamics(massless, np.zeros(10), q, dq, tau, np.empty(6), np.empty(6))
     with pytest.raises(SimulationDiverged, match="non-finite"):
@@ -300,13 +320,15 @@ def test_singular_jacobian_is_refused_like_the_reference(monkeypatch):
     with pytest.raises(SingularConfigurationError) as info:
         Controller(system, "zero_internal", max_condition=1e6).step(q, np.zeros(6), p, rot, np.zeros(6), np.zeros(6))
     with pytest.raises(SingularConfigurationError) as info_ref:
-        control_step(system, q, np.zeros(6), p, rot, np.zeros(6), np.zeros(6), np.zeros(6), np.zeros(6),
-                     max_condition=1e6)
+        control_step(
+            system, q, np.zeros(6), p, rot, np.zeros(6), np.zeros(6), np.zeros(6), np.zeros(6), max_condition=1e6
+        )
     assert info.value.what == info_ref.value.what == "J[arm1]"
 
 
-@pytest.mark.parametrize("bounds", [(0.5, 0.05, True), (None, None, True), (0.0, 0.0, True), (2.0, None, False),
-                                    (None, 0.01, True)])
+@pytest.mark.parametrize(
+    "bounds", [(0.5, 0.05, True), (None, None, True), (0.0, 0.0, True), (2.0, None, False), (None, 0.01, True)]
+)
 def test_bounded_equals_reference(system, bounds, monkeypatch):
     """The QP in C (Lawson-Hanson NNLS) against bounded.py's numpy/scipy solution, sample by sample."""
     from coop_dynamics.load.bounded import bounded_distribution
@@ -322,8 +344,12 @@ def test_bounded_equals_reference(system, bounds, monkeypatch):
         _reference(m)
         ref = bounded_distribution(system, q, dq, ddq, w, fb, mb, env)
     np.testing.assert_array_equal(got.feasible, ref.feasible)
-    for a, b, what in ((got.tau, ref.tau, "tau"), (got.internal_wrench, ref.internal_wrench, "F_I"),
-                       (got.grasp_wrenches, ref.grasp_wrenches, "F"), (got.object_wrench, ref.object_wrench, "Y")):
+    for a, b, what in (
+        (got.tau, ref.tau, "tau"),
+        (got.internal_wrench, ref.internal_wrench, "F_I"),
+        (got.grasp_wrenches, ref.grasp_wrenches, "F"),
+        (got.object_wrench, ref.object_wrench, "Y"),
+    ):
         _close(a, b, 1e-7, what)  # the NNLS solutions agree to ~1e-8
     one = bounded_distribution(system, q[2], dq[2], ddq[2], w, fb, mb, env)
     _close(one.tau, got.tau[2], 1e-12, "one sample = the batch's")
@@ -350,7 +376,10 @@ def test_projection_equals_reference(system):
         assert loop_closure_error(system, got[0]) <= 1e-12
         assert ws.violation(got[0], got[1]) <= 1e-10
     far = system.initial_positions + 3.0  # no nearby closed configuration: reported, not returned
-    assert ws.project(far, np.zeros(system.dof), 1e-12) is None or loop_closure_error(system, ws.project(far, np.zeros(system.dof))[0]) <= 1e-9
+    assert (
+        ws.project(far, np.zeros(system.dof), 1e-12) is None
+        or loop_closure_error(system, ws.project(far, np.zeros(system.dof))[0]) <= 1e-9
+    )
 
 
 @pytest.mark.parametrize("method", ["zero_internal", "optimal", "zero_internal_inertial", "bounded", "parts"])
@@ -362,8 +391,11 @@ def test_the_kernels_layouts_tile_its_outputs(system, method):
     nc = (r - 1) * d
     lay = model.layout(method)
     want = {"Y": d, "acc": d}
-    want.update({"tau0": n, "f0": r * d, "G": n * nc, "V": r * d * nc} if method == "parts" else
-                {"tau": n, "wrenches": r * d, "internal": nc})
+    want.update(
+        {"tau0": n, "f0": r * d, "G": n * nc, "V": r * d * nc}
+        if method == "parts"
+        else {"tau": n, "wrenches": r * d, "internal": nc}
+    )
     if method == "bounded":
         want["feasible"] = 1
     assert {k: s.stop - s.start for k, s in lay.slices.items()} == want
@@ -387,17 +419,19 @@ def test_the_packed_constants_put_each_field_where_the_kernel_reads_it(system):
     k = kernel.KERNEL_CONSTANTS
     consts = kernel.pack_constants(system)
     assert consts[k["HEAD_ARMS"]] == len(system.arms) and consts[k["HEAD_TASK_DIM"]] == system.task_dim
-    np.testing.assert_array_equal(consts[k["HEAD_GRAVITY"]:k["HEAD_GRAVITY"] + 3], system.gravity)
+    np.testing.assert_array_equal(consts[k["HEAD_GRAVITY"] : k["HEAD_GRAVITY"] + 3], system.gravity)
     at = k["HEADER"]
     for arm in system.arms:
         assert consts[at + k["ARM_DOF"]] == arm.dof
-        np.testing.assert_array_equal(consts[at + k["ARM_GRASP_P"]:at + k["ARM_GRASP_P"] + 3], arm.grasp_position)
-        np.testing.assert_array_equal(consts[at + k["ARM_GRASP_R"]:at + k["ARM_GRASP_R"] + 9], arm.grasp_rotation.ravel())
+        np.testing.assert_array_equal(consts[at + k["ARM_GRASP_P"] : at + k["ARM_GRASP_P"] + 3], arm.grasp_position)
+        np.testing.assert_array_equal(
+            consts[at + k["ARM_GRASP_R"] : at + k["ARM_GRASP_R"] + 9], arm.grasp_rotation.ravel()
+        )
         at += k["ARM_HEAD"]
         for link, motor in zip(arm.links, arm.motors):
             assert consts[at + k["LINK_MASS"]] == link.mass
             assert consts[at + k["LINK_STALL"]] == motor.stall_torque
             assert consts[at + k["LINK_NO_LOAD"]] == motor.no_load_speed
-            np.testing.assert_array_equal(consts[at + k["LINK_AXIS"]:at + k["LINK_AXIS"] + 3], link.axis)
+            np.testing.assert_array_equal(consts[at + k["LINK_AXIS"] : at + k["LINK_AXIS"] + 3], link.axis)
             at += k["LINK"]
     assert at == consts.size

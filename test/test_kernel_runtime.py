@@ -4,6 +4,7 @@ step (RK4, projection, object state), the integrator's fallbacks and reuse, a wh
 model per system. The dynamics, distribution, capacity and control outputs: test_kernel.py; the systems:
 kernel_fixtures.py. The extension is optional in a build, but not in CI: there it must be compiled.
 """
+
 from __future__ import annotations
 
 import os
@@ -11,17 +12,16 @@ import threading
 
 import numpy as np
 import pytest
-
 from core_fixtures import paper_system, spatial_pair_system, three_arm_system
+from kernel_fixtures import SYSTEMS, _close, _reference, _states, kernel_system
+
+from coop_dynamics.control.controller import Controller
 from coop_dynamics.dynamics import kernel, kernel_batches
 from coop_dynamics.dynamics.closed_chain import chain_terms
-from coop_dynamics.control.controller import Controller
-from coop_dynamics.load.inverse import inverse_dynamics
-from coop_dynamics.errors import SingularConfigurationError
-from coop_dynamics.model.kinematics import loop_closure_error, object_pose
 from coop_dynamics.dynamics.simulation import Integrator, simulate
-
-from kernel_fixtures import SYSTEMS, _close, _reference, _states, kernel_system
+from coop_dynamics.errors import SingularConfigurationError
+from coop_dynamics.load.inverse import inverse_dynamics
+from coop_dynamics.model.kinematics import loop_closure_error, object_pose
 
 IN_CI = os.environ.get("CI", "").lower() in ("1", "true", "yes")
 pytestmark = pytest.mark.skipif(kernel._ck is None and not IN_CI, reason="the C extension is not built here")
@@ -37,7 +37,7 @@ def test_rk4_step_equals_reference_step(system, monkeypatch):
     ws = kernel.workspace_for(system)
     with monkeypatch.context() as m:
         _reference(m)
-        for q, dq, _, tau in _states(system, 9, 2):
+        for _q, dq, _, tau in _states(system, 9, 2):
             q0 = system.initial_positions
             py = Integrator(system, q0, dq * 0.3, 1e-3, project=False)
             assert not py.compiled
@@ -58,7 +58,7 @@ def test_plant_step_is_rk4_then_projection_then_object_state(system):
     then object_state and the largest |dq| of the new state; never projects with an infinite trigger; reports -1
     (and leaves the RK4 state) when Gauss-Newton cannot close the loop to the tolerance asked."""
     ws = kernel.workspace_for(system)
-    for q, dq, _, tau in _states(system, 10, 2):
+    for _q, dq, _, tau in _states(system, 10, 2):
         q0 = system.initial_positions
         q1, dq1, viol = ws.rk4_step(q0, dq * 0.3, tau, 1e-3)
         qp, dqp = ws.project(q1, dq1)
@@ -150,7 +150,7 @@ def test_warm_started_condition_numbers_equal_numpy_along_a_motion():
         states = [q0 + 1e-3 * k * np.sin(np.arange(system.dof) + k) for k in range(12)]
         states.append(q0 + rng.normal(size=system.dof) * 0.3)  # a jump: the warm start is far off
         singular = q0.copy()
-        singular[:system.arms[0].dof] = 0.0  # arm1 stretched out straight: its Jacobian loses rank
+        singular[: system.arms[0].dof] = 0.0  # arm1 stretched out straight: its Jacobian loses rank
         states += [singular, q0, q0 + 1e-3]
         conds = []
         for q in states:
@@ -186,13 +186,19 @@ def test_batches_in_threads_equal_one_thread(monkeypatch):
     for threads in ("1", "3"):
         monkeypatch.setenv("COOP_DYNAMICS_THREADS", threads)
         assert kernel_batches.batch_threads() == int(threads)
-        results[threads] = [ws.inverse_dynamics_raw(q, dq, ddq, meth, np.ones(system.dof), payloads)
-                            for meth in ("zero_internal", "optimal")]
+        results[threads] = [
+            ws.inverse_dynamics_raw(q, dq, ddq, meth, np.ones(system.dof), payloads)
+            for meth in ("zero_internal", "optimal")
+        ]
     for a, b in zip(results["1"], results["3"]):
         assert np.array_equal(a, b)
     ref = inverse_dynamics(system, q[::97], dq[::97], ddq[::97], "optimal")  # the kernel's one-sample path
-    _close(results["3"][1][::97, 0, :system.dof], inverse_dynamics(system.with_object(system.obj.with_mass(0.5)),
-           q[::97], dq[::97], ddq[::97], "optimal").tau, 1e-12, "tau, payload 0.5 kg")
+    _close(
+        results["3"][1][::97, 0, : system.dof],
+        inverse_dynamics(system.with_object(system.obj.with_mass(0.5)), q[::97], dq[::97], ddq[::97], "optimal").tau,
+        1e-12,
+        "tau, payload 0.5 kg",
+    )
     assert ref.tau.shape == (len(q[::97]), system.dof)
     bad = ddq.copy()
     bad[650, 3] = np.nan
@@ -211,8 +217,12 @@ def test_workspaces_are_independent_across_threads():
     serial = []
     for obj in payloads:
         ws = kernel.workspace_for(system, obj)
-        serial.append([ws.inverse_dynamics(q, dq, ddq, "optimal", np.ones(system.dof))[0]
-                       for q, dq, ddq in zip(run.q, run.dq, run.ddq)])
+        serial.append(
+            [
+                ws.inverse_dynamics(q, dq, ddq, "optimal", np.ones(system.dof))[0]
+                for q, dq, ddq in zip(run.q, run.dq, run.ddq)
+            ]
+        )
     assert not np.allclose(serial[0], serial[1])
     results: list = [None, None]
     barrier = threading.Barrier(2)
@@ -222,8 +232,10 @@ def test_workspaces_are_independent_across_threads():
         barrier.wait()
         out = []
         for _ in range(5):
-            out = [ws.inverse_dynamics(q, dq, ddq, "optimal", np.ones(system.dof))[0]
-                   for q, dq, ddq in zip(run.q, run.dq, run.ddq)]
+            out = [
+                ws.inverse_dynamics(q, dq, ddq, "optimal", np.ones(system.dof))[0]
+                for q, dq, ddq in zip(run.q, run.dq, run.ddq)
+            ]
         results[i] = out
 
     threads = [threading.Thread(target=work, args=(i,)) for i in range(2)]

@@ -3,16 +3,43 @@
 Finite differences are central (error O(h^2)); rotations are differenced as
 ``log(R(q + h) R(q - h)^T) / 2h``, which is the angular velocity in world axes.
 """
+
 from __future__ import annotations
 
 import numpy as np
 import pytest
+from core_fixtures import (
+    angular_velocity_fd,
+    assert_close,
+    assert_small,
+    consistent_state,
+    paper_system,
+    random_spatial_arm,
+    spatial_pair_system,
+    three_arm_system,
+)
 
-from core_fixtures import (angular_velocity_fd, assert_close, assert_small, consistent_state, paper_system,
-                           random_spatial_arm, spatial_pair_system, three_arm_system)
 from coop_dynamics.dynamics.closed_chain import chain_terms, closure_jacobian, project_position
 from coop_dynamics.errors import LoopClosureError
-from coop_dynamics.model.kinematics import (arm_frames, check_loop_closure, end_effector_jacobian, end_effector_poses, grasp_matrix, grasp_matrix_6d, grasp_matrix_inverse_6d, grasp_null_space, grasp_pseudo_inverse, grasp_vector, internal_wrench, jacobian_dot_qdot, loop_closure_error, loop_closure_residual, object_pose, object_poses_from_arms, point_jacobian)
+from coop_dynamics.model.kinematics import (
+    arm_frames,
+    check_loop_closure,
+    end_effector_jacobian,
+    end_effector_poses,
+    grasp_matrix,
+    grasp_matrix_6d,
+    grasp_matrix_inverse_6d,
+    grasp_null_space,
+    grasp_pseudo_inverse,
+    grasp_vector,
+    internal_wrench,
+    jacobian_dot_qdot,
+    loop_closure_error,
+    loop_closure_residual,
+    object_pose,
+    object_poses_from_arms,
+    point_jacobian,
+)
 from coop_dynamics.model.rotations import skew
 
 H = 1e-6
@@ -56,7 +83,7 @@ def test_end_effector_jacobian_by_finite_differences(name, arm, q):
         ji = point_jacobian(frames, frames.com[i], i)
         fdi = _fd_twist_columns(arm, q, lambda f: f.com[i], lambda f: f.rotation[i])
         assert_close(ji, fdi, 1e-6, f"{name}: COM Jacobian of link {i}")
-        assert_small(ji[:, i + 1:], 0, "links after i do not move link i")
+        assert_small(ji[:, i + 1 :], 0, "links after i do not move link i")
 
 
 def test_jacobian_is_batched():
@@ -72,10 +99,15 @@ def test_jdot_qdot_by_finite_differences(name, arm, q):
     """J-dot q-dot = d/dt (J(q(t)) dq) along q(t) = q + t dq: central difference of J(q +- h dq) dq."""
     dq = np.random.default_rng(7).normal(size=arm.dof) * 1.5
     h = 1e-5
-    fd = (end_effector_jacobian(arm_frames(arm, q + h * dq)) - end_effector_jacobian(arm_frames(arm, q - h * dq))) @ dq / (2 * h)
+    fd = (
+        (end_effector_jacobian(arm_frames(arm, q + h * dq)) - end_effector_jacobian(arm_frames(arm, q - h * dq)))
+        @ dq
+        / (2 * h)
+    )
     assert_close(jacobian_dot_qdot(arm_frames(arm, q), dq), fd, 1e-6, f"{name}: Jdot dq")
     # the same through the Gibbs-Appell terms, where gravity (base acceleration -g) must be removed
     from coop_dynamics.dynamics.gibbs_appell import arm_dynamics
+
     dyn = arm_dynamics(arm, q, dq, np.array([1.0, -2.0, -9.81]))
     assert_close(dyn.jdot_qdot, fd, 1e-6, f"{name}: arm_dynamics.jdot_qdot")
     assert_close(dyn.ee_velocity, end_effector_jacobian(arm_frames(arm, q)) @ dq, 1e-12, "EE twist = J dq")
@@ -90,8 +122,12 @@ def test_paper_arm_forward_kinematics_by_hand():
         tip = sum(L * np.array([np.cos(p), np.sin(p), 0]) for L, p in zip((0.6, 0.6, 0.05), phi))
         f = arm_frames(arm, q)
         assert_close(f.ee_position, tip, 1e-15, "tip")
-        assert_close(f.com[1], 0.6 * np.array([np.cos(phi[0]), np.sin(phi[0]), 0]) +
-                     0.3 * np.array([np.cos(phi[1]), np.sin(phi[1]), 0]), 1e-15, "COM of link 2")
+        assert_close(
+            f.com[1],
+            0.6 * np.array([np.cos(phi[0]), np.sin(phi[0]), 0]) + 0.3 * np.array([np.cos(phi[1]), np.sin(phi[1]), 0]),
+            1e-15,
+            "COM of link 2",
+        )
         assert np.arctan2(f.ee_rotation[1, 0], f.ee_rotation[0, 0]) == pytest.approx(np.angle(np.exp(1j * phi[2])))
 
 
@@ -126,7 +162,7 @@ def test_grasp_matrix_maps_the_wrench_at_the_grasp_to_c():
     assert w.shape == (3, 6)
     for m in range(2):
         sx, sy = sv[m, 0], sv[m, 1]
-        assert_close(w[:, 3 * m:3 * m + 3], [[1, 0, 0], [0, 1, 0], [sy, -sx, 1]], 1e-15, f"planar W_{m + 1}")
+        assert_close(w[:, 3 * m : 3 * m + 3], [[1, 0, 0], [0, 1, 0], [sy, -sx, 1]], 1e-15, f"planar W_{m + 1}")
 
 
 def _paper_w_plus(system, sv):
@@ -191,8 +227,12 @@ def test_velocity_transfer_v_m_equals_w_m_transpose_v_c(name, make):
     rows = list(system.task_rows)
     for m, (arm, sl) in enumerate(zip(system.arms, system.arm_slices)):
         # the object's twist implied by arm m (all arms agree on a loop-consistent motion)
-        v_c = np.r_[(p_plus[m] - p_minus[m]) / (2 * h), angular_velocity_fd(lambda t: r_plus[m] if t > 0 else r_minus[m], h)]
-        v_c0 = np.r_[(p_plus[0] - p_minus[0]) / (2 * h), angular_velocity_fd(lambda t: r_plus[0] if t > 0 else r_minus[0], h)]
+        v_c = np.r_[
+            (p_plus[m] - p_minus[m]) / (2 * h), angular_velocity_fd(lambda t: r_plus[m] if t > 0 else r_minus[m], h)
+        ]
+        v_c0 = np.r_[
+            (p_plus[0] - p_minus[0]) / (2 * h), angular_velocity_fd(lambda t: r_plus[0] if t > 0 else r_minus[0], h)
+        ]
         assert_close(v_c, v_c0, 1e-7, f"{name}: object twist through arm {m + 1} = through arm 1")
         v_m = end_effector_jacobian(arm_frames(arm, q[sl])) @ dq[sl]
         assert_close(v_m[rows], (grasp_matrix_6d(sv[m]).T @ v_c)[rows], 1e-7, f"{name}: v_{m + 1} = W^T v_C")

@@ -1,16 +1,17 @@
 """coop_dynamics.model.system: the paper's config, validation of bad configs, mass properties, grasp derivation."""
+
 from __future__ import annotations
 
 import re
 
 import numpy as np
 import pytest
-
 from core_fixtures import assert_close, paper_dict, paper_system, paper_text, three_arm_dict
+
 from coop_dynamics.errors import ConfigError
+from coop_dynamics.model.config import load_system, system_from_dict
 from coop_dynamics.model.kinematics import end_effector_poses, loop_closure_error, object_poses_from_arms
 from coop_dynamics.model.reader import box_inertia
-from coop_dynamics.model.config import load_system, system_from_dict
 
 STEEL = 7850.0
 
@@ -42,7 +43,9 @@ def test_paper_tips_and_object_span():
     """Arm 1's tip at about (0.55, 0.9317) m; the 0.4 m object spans the two tips (paper's geometry)."""
     s = paper_system()
     (p1, r1), (p2, r2) = end_effector_poses(s, s.initial_positions)
-    assert_close(p1[:2], [0.6 * np.cos(np.radians(33.56)) + 0.05, 0.6 + 0.6 * np.sin(np.radians(33.56))], 1e-12, "tip 1")
+    assert_close(
+        p1[:2], [0.6 * np.cos(np.radians(33.56)) + 0.05, 0.6 + 0.6 * np.sin(np.radians(33.56))], 1e-12, "tip 1"
+    )
     assert abs(p1[0] - 0.55) < 1e-3 and abs(p1[1] - 0.9317) < 1e-4
     assert_close(p2 - p1, [0.4, 0, 0], 1e-12, "object spans the tips")
     assert_close(r1[:, 0], [1, 0, 0], 1e-12, "link 3 of arm 1 along +x")
@@ -69,11 +72,13 @@ def _missing(key: str):
             m = re.fullmatch(r"(\w+)\[(\d+)\]", p)
             node = node[m.group(1)][int(m.group(2))] if m else node[p]
         del node[path[-1]]
+
     return mutate
 
 
-@pytest.mark.parametrize("key", ["arms[0].motors", "arms[1].links", "object", "arms", "arms[0].name",
-                                 "arms[0].motors[1].no_load_speed"])
+@pytest.mark.parametrize(
+    "key", ["arms[0].motors", "arms[1].links", "object", "arms", "arms[0].name", "arms[0].motors[1].no_load_speed"]
+)
 def test_missing_required_key_is_a_config_error_naming_it(key):
     d = paper_dict()
     if key == "arms[0].motors[1].no_load_speed":
@@ -118,14 +123,17 @@ def test_nan_from_yaml_names_the_key(tmp_path):
         load_system(bad)
 
 
-@pytest.mark.parametrize("key,value", [
-    (("arms", 0, "initial_positions_deg"), [90.0, 303.56]),
-    (("arms", 1, "constant_torques"), [0.0, 0.0, 0.0, 0.0]),
-    (("gravity",), [0.0, -9.81]),
-    (("arms", 0, "base", "xyz"), [0.0, 0.0]),
-    (("object", "box"), [0.4, 0.06]),
-    (("arms", 0, "joints"), ["a", "b"]),
-])
+@pytest.mark.parametrize(
+    "key,value",
+    [
+        (("arms", 0, "initial_positions_deg"), [90.0, 303.56]),
+        (("arms", 1, "constant_torques"), [0.0, 0.0, 0.0, 0.0]),
+        (("gravity",), [0.0, -9.81]),
+        (("arms", 0, "base", "xyz"), [0.0, 0.0]),
+        (("object", "box"), [0.4, 0.06]),
+        (("arms", 0, "joints"), ["a", "b"]),
+    ],
+)
 def test_wrong_list_length(key, value):
     d = paper_dict()
     node = d
@@ -142,13 +150,16 @@ def test_motors_count_must_match_joints():
     _expect_config_error(d, "arms[1].motors", "3 motors")
 
 
-@pytest.mark.parametrize("where,key", [
-    ((), "gravty"),
-    (("arms", 0), "constant_torque"),        # a typo would silently mean zero torques
-    (("arms", 1, "links", 2), "lenght"),
-    (("arms", 0, "motors", 0), "stall"),
-    (("object",), "mas"),
-])
+@pytest.mark.parametrize(
+    "where,key",
+    [
+        ((), "gravty"),
+        (("arms", 0), "constant_torque"),  # a typo would silently mean zero torques
+        (("arms", 1, "links", 2), "lenght"),
+        (("arms", 0, "motors", 0), "stall"),
+        (("object",), "mas"),
+    ],
+)
 def test_unknown_key_is_rejected_and_named(where, key):
     d = paper_dict()
     node = d
@@ -244,14 +255,17 @@ def test_mass_and_box_together_is_ambiguous():
     _expect_config_error(d, "arms[0].links[0].mass")
 
 
-@pytest.mark.parametrize("content,needle", [
-    (None, "cannot read"),                            # missing file
-    (b"\xff\xfe\x00 binary \x80\x81", "UTF-8"),       # not text
-    (b"arms: [1, 2\nname: x\n", "not valid YAML"),    # not YAML
-    (b"- 1\n- 2\n", "mapping"),                       # YAML but not a mapping
-    (b"just a string\n", "mapping"),
-    (b"", "mapping"),                                 # empty file
-])
+@pytest.mark.parametrize(
+    "content,needle",
+    [
+        (None, "cannot read"),  # missing file
+        (b"\xff\xfe\x00 binary \x80\x81", "UTF-8"),  # not text
+        (b"arms: [1, 2\nname: x\n", "not valid YAML"),  # not YAML
+        (b"- 1\n- 2\n", "mapping"),  # YAML but not a mapping
+        (b"just a string\n", "mapping"),
+        (b"", "mapping"),  # empty file
+    ],
+)
 def test_load_system_file_errors_are_config_errors(tmp_path, content, needle):
     path = tmp_path / "sys.yaml"
     if content is not None:
@@ -323,6 +337,7 @@ def test_midpoint_grasp_derivation_closes_the_loop_at_the_tips_midpoint():
     assert_close(p, ps, 1e-12, "derived = given grasp")
     # the loop stays closed when the arms move consistently (the grasp is a weld, not a pin)
     from core_fixtures import consistent_state
+
     q, _ = consistent_state(s, seed=4, q_noise=0.1)
     assert loop_closure_error(s, q) <= 1e-12
 

@@ -3,6 +3,7 @@ and its sampling: test_msg_adapters_reference.py).
 
 Needs the ROS message packages importable (rclpy wheels); starts no node.
 """
+
 from __future__ import annotations
 
 import math
@@ -14,12 +15,12 @@ from builtin_interfaces.msg import Duration, Time
 from geometry_msgs.msg import WrenchStamped
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
+from msg_fixtures import make_js, rot_z, roundtrip_cdr
 from nav_msgs.msg import Odometry
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 import msg_adapters as ma
-from msg_fixtures import make_js, rot_z, roundtrip_cdr
 from msg_adapters import (
     AdapterError,
     InvalidCommand,
@@ -55,8 +56,14 @@ def test_public_names_importable():
 # ============================================================================ time
 @pytest.mark.parametrize(
     "seconds, sec, nanosec",
-    [(0.0, 0, 0), (1.25, 1, 250_000_000), (-1.7, -2, 300_000_000), (0.9999999999, 1, 0),
-     (1_700_000_000.5, 1_700_000_000, 500_000_000), (3, 3, 0)],
+    [
+        (0.0, 0, 0),
+        (1.25, 1, 250_000_000),
+        (-1.7, -2, 300_000_000),
+        (0.9999999999, 1, 0),
+        (1_700_000_000.5, 1_700_000_000, 500_000_000),
+        (3, 3, 0),
+    ],
 )
 def test_to_time_msg(seconds, sec, nanosec):
     t = ma.to_time_msg(seconds)
@@ -122,7 +129,8 @@ def test_joint_state_any_order_and_extra_joints():
         ["extra", "arm1_j3", "arm1_j1", "gripper", "arm1_j2"],
         [99.0, 3.0, 1.0, 98.0, 2.0],
         [-99.0, 30.0, 10.0, math.nan, 20.0],  # a NaN in an ignored joint is not our business
-        sec=1, nanosec=5,
+        sec=1,
+        nanosec=5,
     )
     q, dq, eff, stamp = JointStateMapper(JOINTS).convert(msg)
     np.testing.assert_array_equal(q, [1.0, 2.0, 3.0])
@@ -183,9 +191,21 @@ def test_joint_state_buffers_updated_in_place_and_kept_on_failure():
         (make_js(JOINTS, [0, 0, 0], [0, 0, -2e4]), "velocity", "arm1_j3"),
         (make_js(JOINTS, [0, 0, 0], [0, 0, 0], [math.nan, 0, 0]), "effort", "arm1_j1"),
     ],
-    ids=["empty", "missing", "duplicate", "position-length", "velocity-empty", "velocity-length",
-         "effort-length", "position-nan", "position-inf", "position-huge", "velocity-inf",
-         "velocity-huge", "effort-nan"],
+    ids=[
+        "empty",
+        "missing",
+        "duplicate",
+        "position-length",
+        "velocity-empty",
+        "velocity-length",
+        "effort-length",
+        "position-nan",
+        "position-inf",
+        "position-huge",
+        "velocity-inf",
+        "velocity-huge",
+        "effort-nan",
+    ],
 )
 def test_joint_state_errors_name_field_and_joint(msg, field, joint):
     with pytest.raises(InvalidJointState) as e:
@@ -352,8 +372,9 @@ def test_effort_from_msg_accepts_plain_data_without_layout():
     np.testing.assert_array_equal(ma.effort_from_msg(msg, 2), [1.0, 2.0])
 
 
-@pytest.mark.parametrize("data, expected_len, index", [([1.0, 2.0], 3, None), ([], 1, None),
-                                                       ([1.0, math.nan], 2, 1), ([math.inf], 1, 0)])
+@pytest.mark.parametrize(
+    "data, expected_len, index", [([1.0, 2.0], 3, None), ([], 1, None), ([1.0, math.nan], 2, 1), ([math.inf], 1, 0)]
+)
 def test_effort_from_msg_errors(data, expected_len, index):
     msg = Float64MultiArray()
     msg.data = data
@@ -452,19 +473,38 @@ def test_odometry_errors():
 def test_diagnostic_status_levels_and_values():
     from diagnostic_msgs.msg import DiagnosticStatus
 
-    for level, byte in ((0, b"\x00"), ("WARN", b"\x01"), (DiagnosticStatus.ERROR, b"\x02"), ("stale", b"\x03"),
-                        (np.int64(1), b"\x01")):
+    for level, byte in (
+        (0, b"\x00"),
+        ("WARN", b"\x01"),
+        (DiagnosticStatus.ERROR, b"\x02"),
+        ("stale", b"\x03"),
+        (np.int64(1), b"\x01"),
+    ):
         assert ma.diagnostic_status("n", level, "m").level == byte
     status = ma.diagnostic_status(
-        "id_node: inputs", "OK", "all fresh",
-        {"rate_hz": 999.5, "count": np.int32(3), "ok": True, "arm": "arm1", "q": np.array([0.5, -1.0]),
-         "nan": math.nan, "tuple": (1, 2.5)},
+        "id_node: inputs",
+        "OK",
+        "all fresh",
+        {
+            "rate_hz": 999.5,
+            "count": np.int32(3),
+            "ok": True,
+            "arm": "arm1",
+            "q": np.array([0.5, -1.0]),
+            "nan": math.nan,
+            "tuple": (1, 2.5),
+        },
         hardware_id="sim",
     )
     assert (status.name, status.message, status.hardware_id) == ("id_node: inputs", "all fresh", "sim")
     assert ma.status_values(status) == {
-        "rate_hz": "999.5", "count": "3", "ok": "true", "arm": "arm1", "q": "[0.5, -1.0]",
-        "nan": "nan", "tuple": "[1.0, 2.5]",
+        "rate_hz": "999.5",
+        "count": "3",
+        "ok": "true",
+        "arm": "arm1",
+        "q": "[0.5, -1.0]",
+        "nan": "nan",
+        "tuple": "[1.0, 2.5]",
     }
     assert [kv.key for kv in status.values][:2] == ["rate_hz", "count"]  # order kept
     arr = ma.diagnostic_array([status, ma.diagnostic_status("b", 1, "w")], stamp=2.5)

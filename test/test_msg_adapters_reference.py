@@ -3,6 +3,7 @@ validation error) and its sampling (linear, slerp, clamping).
 
 Needs the ROS message packages importable (rclpy wheels); starts no node.
 """
+
 from __future__ import annotations
 
 import math
@@ -11,11 +12,11 @@ import numpy as np
 import pytest
 from builtin_interfaces.msg import Duration, Time
 from geometry_msgs.msg import Transform, Twist
+from msg_fixtures import rot_z, roundtrip_cdr, yaw_of
 from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
 
 import msg_adapters as ma
 from msg_adapters import InvalidReference, ObjectReference
-from msg_fixtures import rot_z, roundtrip_cdr, yaw_of
 
 
 # ============================================================================ trajectory
@@ -64,8 +65,15 @@ def ref3() -> ObjectReference:
     )
 
 
-ARRAYS = ("t", "position", "quaternion", "linear_velocity", "angular_velocity",
-          "linear_acceleration", "angular_acceleration")
+ARRAYS = (
+    "t",
+    "position",
+    "quaternion",
+    "linear_velocity",
+    "angular_velocity",
+    "linear_acceleration",
+    "angular_acceleration",
+)
 
 
 def test_reference_round_trip_exact(ref3):
@@ -91,9 +99,10 @@ def test_reference_msg_overrides_and_time_rounding():
 
 def test_reference_from_msg_fields_and_absent_twists():
     msg = make_traj(
-        [make_point(0.0, (1, 2, 3), rot_z(0.3)),
-         make_point(2.0, (4, 5, 6), rot_z(0.6), vel=(1, 2, 3, 4, 5, 6))],
-        names=("payload",), frame="odom", stamp=(10, 250_000_000),
+        [make_point(0.0, (1, 2, 3), rot_z(0.3)), make_point(2.0, (4, 5, 6), rot_z(0.6), vel=(1, 2, 3, 4, 5, 6))],
+        names=("payload",),
+        frame="odom",
+        stamp=(10, 250_000_000),
     )
     ref = ma.reference_from_msg(msg)
     assert ref.joint_name == "payload" and ref.frame_id == "odom" and ref.stamp == 10.25
@@ -129,21 +138,33 @@ def _bad_nanosec_point():
         (make_traj([make_point(0.0), make_point(1.0, n_tf=0)]), "points.transforms", 1),
         (make_traj([make_point(0.0), make_point(1.0, n_tf=2)]), "points.transforms", 1),
         (make_traj([make_point(0.0, pos=(0, math.nan, 0))]), "points.transforms.translation", 0),
-        (make_traj([make_point(0.0), make_point(1.0, quat=(0, 0, math.inf, 1))]),
-         "points.transforms.rotation", 1),
+        (make_traj([make_point(0.0), make_point(1.0, quat=(0, 0, math.inf, 1))]), "points.transforms.rotation", 1),
         (make_traj([make_point(0.0), make_point(1.0, quat=(0, 0, 0, 0))]), "points.transforms.rotation", 1),
         (make_traj([make_point(0.0, quat=(0, 0, 0, 1.0011))]), "points.transforms.rotation", 0),
         (make_traj([make_point(0.0, quat=(0, 0, 0, 0.998))]), "points.transforms.rotation", 0),
         (make_traj([make_point(0.0, vel=(0, 0, 0, 0, 0, math.nan))]), "points.velocities", 0),
-        (make_traj([make_point(0.0), make_point(1, acc=(-math.inf, 0, 0, 0, 0, 0))]),
-         "points.accelerations", 1),
+        (make_traj([make_point(0.0), make_point(1, acc=(-math.inf, 0, 0, 0, 0, 0))]), "points.accelerations", 1),
         (make_traj([make_point(0.0), make_point(1.0), make_point(1.0)]), "points.time_from_start", 2),
         (make_traj([make_point(0.0), make_point(2.0), make_point(1.0)]), "points.time_from_start", 2),
         (make_traj([make_point(0.0), _bad_nanosec_point()]), "points.time_from_start", 1),
     ],
-    ids=["no-name", "two-names", "empty", "no-transform", "two-transforms", "nan-translation",
-         "inf-rotation", "zero-quaternion", "norm-high", "norm-low", "nan-velocity", "inf-acceleration",
-         "time-equal", "time-decreasing", "time-nanosec"],
+    ids=[
+        "no-name",
+        "two-names",
+        "empty",
+        "no-transform",
+        "two-transforms",
+        "nan-translation",
+        "inf-rotation",
+        "zero-quaternion",
+        "norm-high",
+        "norm-low",
+        "nan-velocity",
+        "inf-acceleration",
+        "time-equal",
+        "time-decreasing",
+        "time-nanosec",
+    ],
 )
 def test_reference_errors_name_field_and_point(msg, field, index):
     with pytest.raises(InvalidReference) as e:
@@ -221,14 +242,14 @@ def test_sample_slerp_takes_the_short_way_and_general_axis():
     q_end = np.r_[axis * math.sin(math.radians(60)), math.cos(math.radians(60))]
     ref = ObjectReference(np.array([0.0, 3.0]), np.zeros((2, 3)), [[0, 0, 0, 1.0], q_end])
     q = ref.sample(1.0).quaternion
-    np.testing.assert_allclose(q, np.r_[axis * math.sin(math.radians(20)), math.cos(math.radians(20))],
-                               rtol=0, atol=1e-14)
+    np.testing.assert_allclose(
+        q, np.r_[axis * math.sin(math.radians(20)), math.cos(math.radians(20))], rtol=0, atol=1e-14
+    )
 
 
 def test_sample_linear_interpolation_of_vectors(ref3):
     s = ref3.sample(0.875)  # halfway between t=0.5 and t=1.25
-    for name in ("position", "linear_velocity", "angular_velocity", "linear_acceleration",
-                 "angular_acceleration"):
+    for name in ("position", "linear_velocity", "angular_velocity", "linear_acceleration", "angular_acceleration"):
         expected = 0.5 * (getattr(ref3, name)[1] + getattr(ref3, name)[2])
         np.testing.assert_allclose(getattr(s, name), expected, rtol=0, atol=1e-15, err_msg=name)
     s = ref3.sample(0.1)  # a fifth of the first segment
@@ -239,9 +260,19 @@ def test_sample_linear_interpolation_of_vectors(ref3):
 
 def test_sample_hits_knots_and_clamps_to_the_ends(ref3):
     def vec(k):
-        return np.concatenate([getattr(ref3, n)[k] for n in
-                               ("position", "quaternion", "linear_velocity", "angular_velocity",
-                                "linear_acceleration", "angular_acceleration")])
+        return np.concatenate(
+            [
+                getattr(ref3, n)[k]
+                for n in (
+                    "position",
+                    "quaternion",
+                    "linear_velocity",
+                    "angular_velocity",
+                    "linear_acceleration",
+                    "angular_acceleration",
+                )
+            ]
+        )
 
     for t, k in ((-5.0, 0), (0.0, 0), (1.25, 2), (1e9, 2), (-math.inf, 0), (math.inf, 2)):
         np.testing.assert_array_equal(ref3.sample(t).vector, vec(k), err_msg=str(t))

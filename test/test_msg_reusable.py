@@ -1,11 +1,11 @@
 """msg_adapters.reusable: refilled messages equal the validated one-shot builders."""
+
 from __future__ import annotations
 
 import math
 
 import numpy as np
 import pytest
-
 import rclpy  # noqa: E402,F401  (a missing ROS wheel fails here, never skips)
 
 from msg_adapters import joint_state_msg, odometry_from_msg, odometry_msg  # noqa: E402
@@ -38,8 +38,12 @@ def _random_rotation(seed):
     return rotation_exp(np.random.default_rng(seed).normal(size=3) * 1.5)
 
 
-@pytest.mark.parametrize("rot", [_rz(y) for y in (0.0, 0.7, -2.9, 3.1, math.pi, 5.5, -7.0)]
-                         + [_random_rotation(k) for k in range(6)] + [np.diag([1.0, -1.0, -1.0]), np.diag([-1.0, 1.0, -1.0])])
+@pytest.mark.parametrize(
+    "rot",
+    [_rz(y) for y in (0.0, 0.7, -2.9, 3.1, math.pi, 5.5, -7.0)]
+    + [_random_rotation(k) for k in range(6)]
+    + [np.diag([1.0, -1.0, -1.0]), np.diag([-1.0, 1.0, -1.0])],
+)
 def test_odometry_refill_equals_builder(rot):
     buf = OdometryBuffer("world", "object")
     v, w = np.array([0.3, -1.2, 0.4]), np.array([0.2, -0.1, 0.8])
@@ -49,8 +53,11 @@ def test_odometry_refill_equals_builder(rot):
     ref = odometry_msg([1.5, -0.5, 0.25], matrix_to_quaternion(rot), v, w, "world", "object", stamp=2.000000001)
     assert got.header.frame_id == ref.header.frame_id and got.child_frame_id == ref.child_frame_id
     assert (got.header.stamp.sec, got.header.stamp.nanosec) == (2, 1)
-    for a, b in ((got.pose.pose.position, ref.pose.pose.position),
-                 (got.twist.twist.linear, ref.twist.twist.linear), (got.twist.twist.angular, ref.twist.twist.angular)):
+    for a, b in (
+        (got.pose.pose.position, ref.pose.pose.position),
+        (got.twist.twist.linear, ref.twist.twist.linear),
+        (got.twist.twist.angular, ref.twist.twist.angular),
+    ):
         np.testing.assert_allclose([a.x, a.y, a.z], [b.x, b.y, b.z], rtol=0, atol=1e-14)
     qg, qr = got.pose.pose.orientation, ref.pose.pose.orientation
     assert qg.w >= 0.0

@@ -14,23 +14,23 @@ The coop_dynamics runs use a 5 ms output/RK4 step to keep this file fast (the pu
 integrator costs ~10 ms per step); at 5 ms its RK4 truncation error is ~1e-11 rad, far below
 the MuJoCo tolerance. The 1 ms run is compared with Pinocchio in test_oracle_pinocchio.py.
 """
+
 from __future__ import annotations
 
 import sys
 from pathlib import Path
 
-import numpy as np
-import pytest
-
 import mujoco  # noqa: E402  (the oracle fails, never skips)
+import numpy as np
 import pinocchio as pin  # noqa: E402
+import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import oracles  # noqa: E402
 
 from coop_dynamics.dynamics.closed_chain import kinetic_energy, potential_energy  # noqa: E402
-from coop_dynamics.model.config import default_config_path, load_system  # noqa: E402
 from coop_dynamics.dynamics.simulation import simulate  # noqa: E402
+from coop_dynamics.model.config import default_config_path, load_system  # noqa: E402
 
 pytestmark = pytest.mark.oracle
 
@@ -101,8 +101,9 @@ def test_mjcf_matches_pinocchio_model(paper, mj_model):
 def test_paper_run_matches_mujoco(paper, mj_model):
     """2 s under the paper's constant torques: simulate() vs MuJoCo (RK4, 0.5 ms, stiff weld)."""
     traj = simulate(paper, None, DURATION, COOP_DT)
-    qs, dqs, _, weld = run_mujoco(mj_model, paper.initial_positions, paper.initial_velocities,
-                                  paper.constant_torques, DURATION, COOP_DT)
+    qs, dqs, _, weld = run_mujoco(
+        mj_model, paper.initial_positions, paper.initial_velocities, paper.constant_torques, DURATION, COOP_DT
+    )
     assert qs.shape == traj.q.shape
     err = np.max(np.abs(traj.q - qs))
     assert err < Q_TOL_CONSTANT, f"q differs from MuJoCo by {err:.3g} rad"

@@ -5,6 +5,7 @@ Jacobians, KKT constraint dynamics); the models are rebuilt from the bare link d
 ``oracles.py``. Agreement is expected to round-off, so the tolerances are tight (1e-9): any
 error in a sign, a frame or a lever arm shows up at the 1e-3 level or above.
 """
+
 from __future__ import annotations
 
 import sys
@@ -12,20 +13,19 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
-import pytest
-
 import pinocchio as pin  # noqa: E402  (the oracle fails, never skips)
+import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import oracles  # noqa: E402
 
-from coop_dynamics.dynamics.kernel import workspace_for  # noqa: E402
 from coop_dynamics.dynamics.closed_chain import chain_terms, forward_dynamics, kinetic_energy  # noqa: E402
 from coop_dynamics.dynamics.gibbs_appell import arm_dynamics  # noqa: E402
-from coop_dynamics.model.kinematics import arm_frames, loop_closure_error  # noqa: E402
-from coop_dynamics.model.config import default_config_path, load_system  # noqa: E402
-from coop_dynamics.model.rotations import rotation_log  # noqa: E402
+from coop_dynamics.dynamics.kernel import workspace_for  # noqa: E402
 from coop_dynamics.dynamics.simulation import simulate  # noqa: E402
+from coop_dynamics.model.config import default_config_path, load_system  # noqa: E402
+from coop_dynamics.model.kinematics import arm_frames, loop_closure_error  # noqa: E402
+from coop_dynamics.model.rotations import rotation_log  # noqa: E402
 
 pytestmark = pytest.mark.oracle
 
@@ -115,8 +115,12 @@ def test_arm_dynamics_batched_equals_per_sample(paper, case):
         one = arm_dynamics(arm, q, dq, g)
         for name in ("inertia", "remaining", "jacobian", "jdot_qdot", "ee_velocity"):
             assert_close(getattr(batch, name)[k], getattr(one, name), 1e-13, f"{case}: batched {name}[{k}]")
-            assert_close(getattr(batch2, name).reshape((12,) + getattr(one, name).shape)[k], getattr(one, name), 1e-13,
-                         f"{case}: 2-D batched {name}[{k}]")
+            assert_close(
+                getattr(batch2, name).reshape((12,) + getattr(one, name).shape)[k],
+                getattr(one, name),
+                1e-13,
+                f"{case}: 2-D batched {name}[{k}]",
+            )
         assert_close(batch.frames.ee_position[k], one.frames.ee_position, 1e-13, f"{case}: batched EE position")
 
 
@@ -162,8 +166,14 @@ def _closed_states(system, oracle, count: int, seed: int, spread: float = 0.3):
     return oracles.closed_states(system, oracle, count, seed, spread)
 
 
-CHAIN_CASES = ["paper", "paper_inplane_g", "three_arm_planar", "spatial_box", "random_spatial_2arms",
-               "random_spatial_3arms"]
+CHAIN_CASES = [
+    "paper",
+    "paper_inplane_g",
+    "three_arm_planar",
+    "spatial_box",
+    "random_spatial_2arms",
+    "random_spatial_3arms",
+]
 
 
 @pytest.fixture(scope="module")
@@ -216,7 +226,9 @@ def test_closed_chain_matches_constraint_dynamics(chains, case, kernel):
         assert_close(ours.ddq, ref.ddq, TOL, f"{case}: ddq at q={q}, dq={dq}, tau={tau}")
         assert_close(ours.grasp_wrenches, ref.grasp_wrenches[:, rows], TOL, f"{case}: grasp wrenches at q={q}")
         assert_close(ours.object_acceleration, ref.object_acceleration[rows], TOL, f"{case}: object acceleration")
-        assert_close(kinetic_energy(system, q, dq), oracles.kinetic_energy(oracle, q, dq), TOL, f"{case}: kinetic energy")
+        assert_close(
+            kinetic_energy(system, q, dq), oracles.kinetic_energy(oracle, q, dq), TOL, f"{case}: kinetic energy"
+        )
 
 
 def test_closed_chain_batched_equals_oracle(paper):
@@ -248,8 +260,9 @@ def test_paper_run_matches_pinocchio_rk4(paper):
     traj = oracles.coop_paper_run()
     oracle = oracles.closed_chain_model(paper, baumgarte=(400.0, 40.0))
     tau = paper.constant_torques
-    t, q, dq = oracles.simulate_rk4(oracle, paper.initial_positions, paper.initial_velocities,
-                                    lambda t, q, v: tau, 2.0, 1e-3)
+    t, q, dq = oracles.simulate_rk4(
+        oracle, paper.initial_positions, paper.initial_velocities, lambda t, q, v: tau, 2.0, 1e-3
+    )
     assert traj.q.shape == q.shape
     np.testing.assert_allclose(traj.t, t, atol=1e-12)
     assert_close(traj.q, q, 1e-6, "2 s run: q (rad)")
@@ -261,7 +274,9 @@ def test_paper_run_matches_pinocchio_rk4(paper):
     for k in range(0, len(t), 100):
         ref = oracles.closed_chain_dynamics(exact, traj.q[k], traj.dq[k], tau)
         assert_close(traj.ddq[k], ref.ddq, TOL, f"2 s run: ddq at t={t[k]:.3f}")
-        assert_close(traj.grasp_wrenches[k], ref.grasp_wrenches[:, [0, 1, 5]], TOL, f"2 s run: wrenches at t={t[k]:.3f}")
+        assert_close(
+            traj.grasp_wrenches[k], ref.grasp_wrenches[:, [0, 1, 5]], TOL, f"2 s run: wrenches at t={t[k]:.3f}"
+        )
 
 
 SHORT_RUNS = {"paper_inplane_g": 0.2, "three_arm_planar": 0.2, "spatial_box": 0.05}

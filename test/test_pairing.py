@@ -7,6 +7,7 @@ period, both arrival orders, jitter, late and lost messages) are paired: at leas
 once, time going forward; and the torques of a set brought to one stamp (q + dq dt) stay within the first-order
 bound of ``docs/pairing.md`` of those of the synchronised states.
 """
+
 from __future__ import annotations
 
 import random
@@ -22,11 +23,19 @@ from coop_dynamics.dynamics.trajectory import object_move
 from coop_dynamics.model.config import load_system
 
 PERIOD = 1e-3
-TOLERANCE = next(p for p in PARAMETERS if p.name == 'pairing_tolerance').default(None)
+TOLERANCE = next(p for p in PARAMETERS if p.name == "pairing_tolerance").default(None)
 
 
-def drive(offset: float, n: int = 1250, order: str = 'stamp', jitter: float = 0.0, latency: float = 0.0,
-          loss: float = 0.0, seed: int = 0, r: int = 2) -> tuple[int, list[tuple[float, list[float]]]]:
+def drive(
+    offset: float,
+    n: int = 1250,
+    order: str = "stamp",
+    jitter: float = 0.0,
+    latency: float = 0.0,
+    loss: float = 0.0,
+    seed: int = 0,
+    r: int = 2,
+) -> tuple[int, list[tuple[float, list[float]]]]:
     """Arm k's state i stamped ``i PERIOD + k offset`` (+ jitter), paired in arrival order: ``stamp`` (by stamp),
     ``reverse`` (each period's later-stamped state processed first), ``latency`` (each message delayed by up to
     ``latency``; one arm's messages stay in order, as DDS keeps a writer's), and a fraction ``loss`` of messages
@@ -39,7 +48,7 @@ def drive(offset: float, n: int = 1250, order: str = 'stamp', jitter: float = 0.
         for k in range(r):
             stamp = 100.0 + i * PERIOD + k * offset + (rng.uniform(-jitter, jitter) if jitter else 0.0)
             arrival = arrived[k] = max(arrived[k], stamp + (rng.uniform(0.0, latency) if latency else 0.0))
-            key = (i, -k) if order == 'reverse' else (arrival, k)
+            key = (i, -k) if order == "reverse" else (arrival, k)
             if rng.random() >= loss:
                 msgs.append((key, k, stamp))
     msgs.sort()
@@ -54,7 +63,7 @@ def drive(offset: float, n: int = 1250, order: str = 'stamp', jitter: float = 0.
 
 
 def _check(n, out, answered=0.99):
-    assert len(out) >= answered * n, f'{len(out)} of {n} sets'
+    assert len(out) >= answered * n, f"{len(out)} of {n} sets"
     times = [t for t, _ in out]
     assert times == sorted(times) and len(set(times)) == len(times)  # forward, once
     for k in range(len(out[0][1])):  # each state used once: every arm's stamps strictly increase
@@ -67,8 +76,8 @@ def test_the_default_tolerance_lies_between_half_a_period_and_one():
     assert PERIOD / 2 < TOLERANCE < PERIOD
 
 
-@pytest.mark.parametrize('offset_ms', [0.0, 0.1, 0.25, 0.5, 0.7, 0.9, 1.0])
-@pytest.mark.parametrize('order', ['stamp', 'reverse'])
+@pytest.mark.parametrize("offset_ms", [0.0, 0.1, 0.25, 0.5, 0.7, 0.9, 1.0])
+@pytest.mark.parametrize("order", ["stamp", "reverse"])
 def test_drivers_apart_by_up_to_one_period_are_answered(offset_ms, order):
     n, out = drive(offset_ms * 1e-3, order=order)
     _check(n, out)
@@ -96,12 +105,12 @@ def test_three_drivers_apart():
     _check(n, out)
 
 
-@pytest.fixture(scope='module')
+@pytest.fixture(scope="module")
 def pandas_move():
-    system = load_system('config/two_pandas.yaml') if False else None  # (resolved below from the source tree)
+    system = load_system("config/two_pandas.yaml") if False else None  # (resolved below from the source tree)
     from coop_dynamics.model.config import default_config_path
 
-    system = load_system(default_config_path().parent / 'two_pandas.yaml')
+    system = load_system(default_config_path().parent / "two_pandas.yaml")
     path = object_move(system, [0.05, 0.0, 0.03], [0.0, 0.0, 0.1], 0.5, 1e-4, hold=0.05)
     return system, path, closed_chain_ik(system, path)
 
@@ -114,11 +123,13 @@ def _jacobians(controller, q, dq, ref, h=1e-6):
         e = np.zeros(n)
         e[i] = h
         jq[:, i] = (controller.step(q + e, dq, *ref).result.tau - controller.step(q - e, dq, *ref).result.tau) / (2 * h)
-        jdq[:, i] = (controller.step(q, dq + e, *ref).result.tau - controller.step(q, dq - e, *ref).result.tau) / (2 * h)
+        jdq[:, i] = (controller.step(q, dq + e, *ref).result.tau - controller.step(q, dq - e, *ref).result.tau) / (
+            2 * h
+        )
     return jq, jdq
 
 
-@pytest.mark.parametrize('method', ['zero_internal', 'optimal'])
+@pytest.mark.parametrize("method", ["zero_internal", "optimal"])
 def test_torques_of_a_shifted_set_within_the_bound(pandas_move, method):
     """Two Pandas moving 5 cm and 0.1 rad in 0.5 s (|ddq| up to 6.5 rad/s^2): the left arm's state 0.7 ms older,
     brought forward with its velocities. Each torque differs from the synchronised one by at most the bound of
@@ -144,7 +155,7 @@ def test_torques_of_a_shifted_set_within_the_bound(pandas_move, method):
         worst = max(worst, float(err.max()))
         if checked % 4 == 0:
             jq, jdq = _jacobians(synced, traj.q[j], traj.dq[j], ref)
-            ddq = np.abs(traj.ddq[j - steps:j + 1]).max(axis=0)
+            ddq = np.abs(traj.ddq[j - steps : j + 1]).max(axis=0)
             moved = np.zeros(system.dof)
             moved[left] = 1.0
             bound = np.abs(jdq) @ (ddq * dt * moved) + np.abs(jq) @ (ddq * dt * dt / 2 * moved)
@@ -163,7 +174,7 @@ def test_a_silent_arm_leaves_only_the_newest_state_of_the_others_waiting():
     assert sets.queued() == [5, 0]
     assert sets.newly_silent(10.2, 0.1) == [1]  # arm 1 silent: arm 0's older states can wait no more
     assert sets.queued() == [1, 0] and sets.unpaired == [4, 0]
-    assert sets.store(0, np.zeros(3), np.zeros(3), 1.006, None, TOLERANCE, 0.1) == 'lagging'
+    assert sets.store(0, np.zeros(3), np.zeros(3), 1.006, None, TOLERANCE, 0.1) == "lagging"
     assert sets.queued() == [1, 0] and sets.unpaired == [5, 0]
     assert sets.arrived(1, 10.3, 0.1)  # back: its clock may restart
     assert sets.store(1, np.zeros(3), np.zeros(3), 1.006, None, TOLERANCE, 0.1) == PAIRED

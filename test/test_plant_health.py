@@ -1,4 +1,5 @@
 """The plant's energy balance (dynamics/plant_health.py) against an exact closed form and a real run."""
+
 from __future__ import annotations
 
 import numpy as np

@@ -3,32 +3,31 @@
 are real images drawn from the data, and the bag/CSV sources load what was recorded. ROS-free: bags are
 written with rosbags' own writer.
 """
+
 from __future__ import annotations
 
 import dataclasses
 from pathlib import Path
 
+import matplotlib  # noqa: E402,F401  (needed: fails, never skips)
 import numpy as np
 import pytest
-
-import matplotlib  # noqa: E402,F401  (needed: fails, never skips)
 import rosbags.rosbag2 as rosbags_rosbag2  # noqa: E402,F401
-
 from matplotlib.image import imread  # noqa: E402
 from rosbags.rosbag2 import StoragePlugin, Writer  # noqa: E402
 from rosbags.typesys import Stores, get_typestore  # noqa: E402
 
 from coop_dynamics.cli import main as cli  # noqa: E402
-from coop_dynamics.io import figure_arrays, figures, recorded_trajectory
-from coop_dynamics.load.capacity import load_capacity  # noqa: E402
-from coop_dynamics.load.envelope import torque_envelope
-from coop_dynamics.io.csvio import trajectory_header, write_trajectory  # noqa: E402
-from coop_dynamics.load.distribution import energy_cost  # noqa: E402
-from coop_dynamics.load.inverse import inverse_dynamics
-from coop_dynamics.errors import CoopDynamicsError, TrajectoryError  # noqa: E402
-from coop_dynamics.model.config import default_config_path, load_system  # noqa: E402
 from coop_dynamics.dynamics.simulation import Trajectory, simulate  # noqa: E402
 from coop_dynamics.dynamics.trajectory import object_path_from_joints  # noqa: E402
+from coop_dynamics.errors import CoopDynamicsError, TrajectoryError  # noqa: E402
+from coop_dynamics.io import figure_arrays, figures, recorded_trajectory
+from coop_dynamics.io.csvio import trajectory_header, write_trajectory  # noqa: E402
+from coop_dynamics.load.capacity import load_capacity  # noqa: E402
+from coop_dynamics.load.distribution import energy_cost  # noqa: E402
+from coop_dynamics.load.envelope import torque_envelope
+from coop_dynamics.load.inverse import inverse_dynamics
+from coop_dynamics.model.config import default_config_path, load_system  # noqa: E402
 
 CONFIG = Path(__file__).resolve().parents[1] / "config" / "paper.yaml"
 T0_NS = 1_700_000_000_000_000_000
@@ -43,6 +42,7 @@ MultiArrayLayout = STORE.types["std_msgs/msg/MultiArrayLayout"]
 # ------------------------------------------------------------------------------------------
 # fixtures and helpers
 # ------------------------------------------------------------------------------------------
+
 
 @pytest.fixture(scope="module")
 def system():
@@ -73,9 +73,13 @@ def _stamp(ns: int):
 
 
 def joint_state_cdr(stamp_ns: int, names, position, velocity, effort) -> bytes:
-    msg = JointState(header=Header(stamp=_stamp(stamp_ns), frame_id=""), name=list(names),
-                     position=np.asarray(position, float), velocity=np.asarray(velocity, float),
-                     effort=np.asarray(effort, float))
+    msg = JointState(
+        header=Header(stamp=_stamp(stamp_ns), frame_id=""),
+        name=list(names),
+        position=np.asarray(position, float),
+        velocity=np.asarray(velocity, float),
+        effort=np.asarray(effort, float),
+    )
     return bytes(STORE.serialize_cdr(msg, JointState.__msgtype__))
 
 
@@ -84,8 +88,9 @@ def command_cdr(values) -> bytes:
     return bytes(STORE.serialize_cdr(msg, Float64MultiArray.__msgtype__))
 
 
-def write_bag(path: Path, system, traj, *, commands=None, arms=None, stamp_offset_ns=None,
-              shuffle_names=False, velocity=True) -> Path:
+def write_bag(
+    path: Path, system, traj, *, commands=None, arms=None, stamp_offset_ns=None, shuffle_names=False, velocity=True
+) -> Path:
     """A rosbag2 MCAP bag of the trajectory's joint states (and effort commands), one topic per arm.
 
     Joint state k has stamp T0 + t_k and is received 1 ms later; the command computed from it is
@@ -94,12 +99,18 @@ def write_bag(path: Path, system, traj, *, commands=None, arms=None, stamp_offse
     arms = range(len(system.arms)) if arms is None else arms
     offsets = stamp_offset_ns or [0] * len(system.arms)
     with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
-        js = {k: writer.add_connection(f"/{system.arms[k].name}/joint_states", JointState.__msgtype__, typestore=STORE)
-              for k in arms}
+        js = {
+            k: writer.add_connection(f"/{system.arms[k].name}/joint_states", JointState.__msgtype__, typestore=STORE)
+            for k in arms
+        }
         cmd = {}
         if commands is not None:
-            cmd = {k: writer.add_connection(f"/{system.arms[k].name}/effort_commands", Float64MultiArray.__msgtype__,
-                                            typestore=STORE) for k in arms}
+            cmd = {
+                k: writer.add_connection(
+                    f"/{system.arms[k].name}/effort_commands", Float64MultiArray.__msgtype__, typestore=STORE
+                )
+                for k in arms
+            }
         for i, t in enumerate(traj.t):
             stamp = T0_NS + int(round(t * 1e9))
             for k in arms:
@@ -109,9 +120,17 @@ def write_bag(path: Path, system, traj, *, commands=None, arms=None, stamp_offse
                 if shuffle_names:
                     order = order[::-1]
                 pick = lambda a: np.asarray(a[i, sl])[order]  # noqa: E731
-                writer.write(js[k], stamp + 1_000_000 + k * 1000,
-                             joint_state_cdr(stamp + offsets[k], [names[j] for j in order], pick(traj.q),
-                                             pick(traj.dq) if velocity else [], pick(traj.tau)))
+                writer.write(
+                    js[k],
+                    stamp + 1_000_000 + k * 1000,
+                    joint_state_cdr(
+                        stamp + offsets[k],
+                        [names[j] for j in order],
+                        pick(traj.q),
+                        pick(traj.dq) if velocity else [],
+                        pick(traj.tau),
+                    ),
+                )
                 if commands is not None:
                     writer.write(cmd[k], stamp + 1_500_000 + k * 1000, command_cdr(commands[i, sl]))
     return path
@@ -137,11 +156,17 @@ def texts_of(fig) -> str:
 # the figures
 # ------------------------------------------------------------------------------------------
 
+
 def test_plot_trajectory_figures_writes_valid_non_blank_pngs(system, traj, tmp_path):
     paths = figures.plot_trajectory_figures(system, traj, tmp_path / "figs")
     assert [p.name for p in paths] == [f"{n}.png" for n in figures.FIGURES]
-    assert [p.name for p in paths] == ["joints.png", "object.png", "torques.png", "torque_norm_cost.png",
-                                       "envelopes.png"]
+    assert [p.name for p in paths] == [
+        "joints.png",
+        "object.png",
+        "torques.png",
+        "torque_norm_cost.png",
+        "envelopes.png",
+    ]
     for p in paths:
         assert p.is_file() and p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
         _, std, colours = png_stats(p)
@@ -245,9 +270,13 @@ def test_weights_enter_the_optimal_method_and_the_costs(system, traj):
 
 
 def test_infeasible_method_is_said_in_the_figure(system, traj, tmp_path):
-    weak = dataclasses.replace(system, arms=tuple(
-        dataclasses.replace(arm, motors=tuple(dataclasses.replace(m, stall_torque=1e-4) for m in arm.motors))
-        for arm in system.arms))
+    weak = dataclasses.replace(
+        system,
+        arms=tuple(
+            dataclasses.replace(arm, motors=tuple(dataclasses.replace(m, stall_torque=1e-4) for m in arm.motors))
+            for arm in system.arms
+        ),
+    )
     data = figure_arrays.figure_data(weak, traj)
     for md in data.methods.values():
         assert md.capacity is not None and not md.capacity.feasible
@@ -292,6 +321,7 @@ def test_output_path_that_is_a_file_is_an_error(system, traj, tmp_path):
 # sources
 # ------------------------------------------------------------------------------------------
 
+
 def test_load_source_csv(system, traj, csv_path):
     got = recorded_trajectory.load_source(csv_path, system)
     np.testing.assert_allclose(got.q, traj.q)
@@ -302,8 +332,14 @@ def test_load_source_csv(system, traj, csv_path):
 def test_load_source_csv_with_torque_columns(system, traj, tmp_path):
     path = tmp_path / "with_tau.csv"
     header = trajectory_header(system.joint_names) + [f"tau.{j}" for j in system.joint_names]
-    np.savetxt(path, np.column_stack([traj.t, traj.q, traj.dq, traj.ddq, traj.tau]), delimiter=",",
-               header=",".join(header), comments="", fmt="%.17g")
+    np.savetxt(
+        path,
+        np.column_stack([traj.t, traj.q, traj.dq, traj.ddq, traj.tau]),
+        delimiter=",",
+        header=",".join(header),
+        comments="",
+        fmt="%.17g",
+    )
     got = recorded_trajectory.load_source(path, system)
     np.testing.assert_allclose(got.tau, traj.tau)
 
@@ -339,7 +375,9 @@ def test_bag_arms_with_different_stamps_are_aligned(system, traj, tmp_path):
     np.testing.assert_allclose(got.t, traj.t[1:] - traj.t[1], atol=1e-9)
     sl1, sl2 = system.arm_slices
     np.testing.assert_allclose(got.q[:, sl1], traj.q[1:, sl1], atol=1e-15)
-    expect = np.column_stack([np.interp(traj.t[1:], traj.t + shift * 1e-9, traj.q[:, c]) for c in range(sl2.start, sl2.stop)])
+    expect = np.column_stack(
+        [np.interp(traj.t[1:], traj.t + shift * 1e-9, traj.q[:, c]) for c in range(sl2.start, sl2.stop)]
+    )
     np.testing.assert_allclose(got.q[:, sl2], expect, atol=1e-12)
 
 
@@ -366,6 +404,7 @@ def test_plot_from_bag_uses_commands_as_applied(system, traj, tmp_path):
 # the command line, in process
 # ------------------------------------------------------------------------------------------
 
+
 def test_cli_plot_csv(csv_path, tmp_path, capsys):
     out = tmp_path / "figs"
     assert cli.main(["plot", str(csv_path), "--out", str(out), "--config", str(CONFIG)]) == 0
@@ -383,11 +422,14 @@ def test_cli_plot_bag_default_config(system, traj, tmp_path, capsys):
     assert sorted(p.name for p in out.glob("*.png")) == sorted(f"{n}.png" for n in figures.FIGURES)
 
 
-@pytest.mark.parametrize("make_source, message", [
-    (lambda d, s, t: d / "missing.csv", "no such file or folder"),
-    (lambda d, s, t: write_bag(d / "arm1_only", s, t, arms=[0]), "no joint states of arm2"),
-    (lambda d, s, t: (d / "bad.csv").write_text("t,q.x\n0,1\n") and d / "bad.csv", "missing column"),
-])
+@pytest.mark.parametrize(
+    "make_source, message",
+    [
+        (lambda d, s, t: d / "missing.csv", "no such file or folder"),
+        (lambda d, s, t: write_bag(d / "arm1_only", s, t, arms=[0]), "no joint states of arm2"),
+        (lambda d, s, t: (d / "bad.csv").write_text("t,q.x\n0,1\n") and d / "bad.csv", "missing column"),
+    ],
+)
 def test_cli_plot_bad_input_exits_2_with_one_line(system, traj, tmp_path, capsys, make_source, message):
     source = make_source(tmp_path, system, traj)
     assert cli.main(["plot", str(source), "--out", str(tmp_path / "figs")]) == 2

@@ -9,6 +9,7 @@ empty set). On the test paths of test/test_time_optimal.py (both systems, both m
 without the speed term) and on random stages with the edge cases planted: x-only rows, flat rows,
 constant-limit joints, no speed bound, prescribed (fixed) ends, warm starts, empty controllable sets.
 """
+
 from __future__ import annotations
 
 import os
@@ -48,7 +49,11 @@ def _assert_same(ref, out):
         assert _close(x_r, x_c), np.max(np.abs(x_r - x_c))
     keep = slice(f_r + 1, None)  # the sets the backward pass reached
     assert _close(lo_r[keep], lo_c[keep]) and _close(hi_r[keep], hi_c[keep])
-    assert np.array_equal(u_r, act == 1) and np.array_equal(l_r, act == -1) and np.all((act == 1) | (act == -1) | (act == 0))
+    assert (
+        np.array_equal(u_r, act == 1)
+        and np.array_equal(l_r, act == -1)
+        and np.all((act == 1) | (act == -1) | (act == 0))
+    )
 
 
 _PATHS: dict = {}
@@ -205,8 +210,9 @@ def test_a_solve_beyond_the_stack_scratch(monkeypatch):
     s = np.linspace(0.0, 1.0, 401)
     sm = system.with_object(system.obj.with_mass(mass, system.payload))
     q, d1, d2 = path(s)
-    env = envelope_on_path(sm, *torque_coefficients(sm, q, d1, d2, "zero_internal"), d1, True,
-                           dq_bound=rate_bound(path, s))
+    env = envelope_on_path(
+        sm, *torque_coefficients(sm, q, d1, d2, "zero_internal"), d1, True, dq_bound=rate_bound(path, s)
+    )
     assert 21 * 400 * 8 * system.dof > 256 * 1024
     monkeypatch.setenv("COOP_DYNAMICS_PURE_PYTHON", "1")
     ref = ra.solve(s, env, 0.0, 0.0)
@@ -236,6 +242,7 @@ def test_the_solver_takes_the_compiled_pass_unless_told_not_to(monkeypatch):
         def wrapped(*args, **kwargs):
             calls.append(name)
             return fn(*args, **kwargs)
+
         return wrapped
 
     monkeypatch.setattr(ra, "compiled_pass", spy("compiled", ra.compiled_pass))
@@ -252,13 +259,28 @@ def test_the_solver_takes_the_compiled_pass_unless_told_not_to(monkeypatch):
 def test_reach_pass_checks_its_arguments():
     ck, k = kernel._ck, kernel.KERNEL_CONSTANTS
     p, n = 5, 2
-    good = dict(envelope=np.zeros(k["REACH_BLOCKS"] * p * n), x_max=np.ones(p), x_bar=np.zeros(p), fixed=np.zeros(p),
-                delta=np.full(p - 1, 0.25), hint=np.zeros(0), settings=ra._kernel_settings((0, 0), (0, 0)),
-                active=np.zeros((p - 1) * 8 * n), x_out=np.empty(p), sets_out=np.empty(2 * p),
-                info=np.empty(k["REACH_INFO"]))
+    good = dict(
+        envelope=np.zeros(k["REACH_BLOCKS"] * p * n),
+        x_max=np.ones(p),
+        x_bar=np.zeros(p),
+        fixed=np.zeros(p),
+        delta=np.full(p - 1, 0.25),
+        hint=np.zeros(0),
+        settings=ra._kernel_settings((0, 0), (0, 0)),
+        active=np.zeros((p - 1) * 8 * n),
+        x_out=np.empty(p),
+        sets_out=np.empty(2 * p),
+        info=np.empty(k["REACH_INFO"]),
+    )
     ck.reach_pass(*good.values())
-    for name, bad in (("envelope", np.zeros(7)), ("delta", np.zeros(p)), ("hint", np.zeros(3)),
-                      ("active", np.zeros(4)), ("settings", np.zeros(3)), ("x_max", np.ones(1))):
+    for name, bad in (
+        ("envelope", np.zeros(7)),
+        ("delta", np.zeros(p)),
+        ("hint", np.zeros(3)),
+        ("active", np.zeros(4)),
+        ("settings", np.zeros(3)),
+        ("x_max", np.ones(1)),
+    ):
         with pytest.raises(ValueError):
             ck.reach_pass(*{**good, name: bad}.values())
     with pytest.raises(TypeError):

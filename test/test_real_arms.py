@@ -19,10 +19,10 @@ checks our numpy reference:
 The oracle needs Pinocchio and the example-robot-data package: without them this file fails
 (it does not skip). Tolerances are a few times the errors measured (printed with ``-s``).
 """
+
 from __future__ import annotations
 
 import json
-
 import os
 import sys
 from dataclasses import dataclass
@@ -37,12 +37,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import oracles  # noqa: E402
 
 from coop_dynamics.dynamics.closed_chain import forward_dynamics  # noqa: E402
-from coop_dynamics.load.inverse import inverse_dynamics  # noqa: E402
-from coop_dynamics.errors import ConfigError  # noqa: E402
 from coop_dynamics.dynamics.gibbs_appell import arm_dynamics  # noqa: E402
-from coop_dynamics.model.kinematics import arm_frames, end_effector_jacobian, loop_closure_error  # noqa: E402
-from coop_dynamics.model.config import load_system, system_from_dict  # noqa: E402
 from coop_dynamics.dynamics.simulation import simulate  # noqa: E402
+from coop_dynamics.errors import ConfigError  # noqa: E402
+from coop_dynamics.load.inverse import inverse_dynamics  # noqa: E402
+from coop_dynamics.model.config import load_system, system_from_dict  # noqa: E402
+from coop_dynamics.model.kinematics import arm_frames, end_effector_jacobian, loop_closure_error  # noqa: E402
 from coop_dynamics.model.urdf import package_prefixes, read_urdf_chain, resolve_package_uri  # noqa: E402
 
 pytestmark = pytest.mark.oracle
@@ -64,11 +64,16 @@ class Spec:
 
 
 SPECS = {
-    "two_pandas": Spec("two_pandas.yaml", PANDA, "panda_link0", "panda_hand_tcp",
-                       tuple(f"panda_joint{i}" for i in range(1, 8))),
-    "two_ur5": Spec("two_ur5.yaml", UR5, "base_link", "tool0",
-                    ("shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint", "wrist_1_joint", "wrist_2_joint",
-                     "wrist_3_joint")),
+    "two_pandas": Spec(
+        "two_pandas.yaml", PANDA, "panda_link0", "panda_hand_tcp", tuple(f"panda_joint{i}" for i in range(1, 8))
+    ),
+    "two_ur5": Spec(
+        "two_ur5.yaml",
+        UR5,
+        "base_link",
+        "tool0",
+        ("shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint", "wrist_1_joint", "wrist_2_joint", "wrist_3_joint"),
+    ),
 }
 CASES = list(SPECS)
 PREFIXES = ("left_", "right_")
@@ -109,8 +114,9 @@ def urdf_arm_model(spec: Spec, prefix: str) -> pin.Model:
     full = pin.buildModelFromUrdf(str(resolve_package_uri(spec.uri)))
     lock = [full.getJointId(n) for n in full.names[1:] if n not in spec.joints]
     model = pin.buildReducedModel(full, lock, pin.neutral(full)) if lock else full
-    assert tuple(model.names[1:]) == spec.joints and model.nq == model.nv == len(spec.joints), \
+    assert tuple(model.names[1:]) == spec.joints and model.nq == model.nv == len(spec.joints), (
         "every arm joint is a 1-DOF revolute joint in Pinocchio"
+    )
     for i in range(1, model.njoints):
         model.names[i] = prefix + model.names[i]
     for i in range(1, model.nframes):  # unique frame names for two arms in one model
@@ -131,8 +137,9 @@ def place(model: pin.Model, arm_model: pin.Model, base_link: str, base: pin.SE3)
 def arm_oracle_model(system, spec: Spec, k: int) -> tuple[pin.Model, int]:
     """Pinocchio model of arm k alone, base at the config's pose; its tip frame id."""
     arm, prefix = system.arms[k], PREFIXES[k]
-    model = place(pin.Model(), urdf_arm_model(spec, prefix), prefix + spec.base_link,
-                  _se3(arm.base_rotation, arm.base_position))
+    model = place(
+        pin.Model(), urdf_arm_model(spec, prefix), prefix + spec.base_link, _se3(arm.base_rotation, arm.base_position)
+    )
     model.gravity.linear = np.asarray(system.gravity, float)
     return model, model.getFrameId(prefix + spec.tip_link)
 
@@ -147,21 +154,29 @@ def urdf_closed_chain(system, spec: Spec) -> oracles.ClosedChainOracle:
     """
     model = pin.Model()
     for k, arm in enumerate(system.arms):
-        model = place(model, urdf_arm_model(spec, PREFIXES[k]), PREFIXES[k] + spec.base_link,
-                      _se3(arm.base_rotation, arm.base_position))
+        model = place(
+            model,
+            urdf_arm_model(spec, PREFIXES[k]),
+            PREFIXES[k] + spec.base_link,
+            _se3(arm.base_rotation, arm.base_position),
+        )
     assert tuple(model.names[1:]) == system.joint_names
     ee_frames = [model.getFrameId(p + spec.tip_link) for p in PREFIXES]
     last = [model.frames[f].parentJoint for f in ee_frames]
-    grasps = [model.frames[f].placement * _se3(arm.grasp_rotation, arm.grasp_position)
-              for f, arm in zip(ee_frames, system.arms)]  # box frame in each arm's last joint frame
-    model.appendBodyToJoint(last[0], pin.Inertia(system.obj.mass, np.zeros(3), np.asarray(system.obj.inertia, float)),
-                            grasps[0])
+    grasps = [
+        model.frames[f].placement * _se3(arm.grasp_rotation, arm.grasp_position)
+        for f, arm in zip(ee_frames, system.arms)
+    ]  # box frame in each arm's last joint frame
+    model.appendBodyToJoint(
+        last[0], pin.Inertia(system.obj.mass, np.zeros(3), np.asarray(system.obj.inertia, float)), grasps[0]
+    )
     obj_frame = model.addFrame(pin.Frame("object", last[0], grasps[0], pin.FrameType.OP_FRAME))
     model.gravity.linear = np.asarray(system.gravity, float)
     constraints = pin.StdVec_RigidConstraintModel()
     for k in range(1, len(system.arms)):
-        cm = pin.RigidConstraintModel(pin.ContactType.CONTACT_6D, model, last[k], grasps[k], last[0], grasps[0],
-                                      pin.LOCAL)
+        cm = pin.RigidConstraintModel(
+            pin.ContactType.CONTACT_6D, model, last[k], grasps[k], last[0], grasps[0], pin.LOCAL
+        )
         cm.name = f"weld_{system.arms[k].name}"
         constraints.append(cm)
     datas = pin.StdVec_RigidConstraintData()
@@ -169,14 +184,16 @@ def urdf_closed_chain(system, spec: Spec) -> oracles.ClosedChainOracle:
         datas.append(cm.createData())
     data = model.createData()
     pin.initConstraintDynamics(model, data, constraints, datas)
-    return oracles.ClosedChainOracle(system, model, data, ee_frames, obj_frame, constraints, datas,
-                                     pin.ProximalSettings(1e-14, 1e-10, 50), last)
+    return oracles.ClosedChainOracle(
+        system, model, data, ee_frames, obj_frame, constraints, datas, pin.ProximalSettings(1e-14, 1e-10, 50), last
+    )
 
 
 def closed_states(system, oracle, count: int, seed: int, spread: float = 0.1):
     """Loop-closing (q, dq, tau) near the initial configuration: q0 perturbed and projected by Pinocchio."""
-    return oracles.closed_states(system, oracle, count, seed, spread, velocity_scale=0.5,
-                                 tau_offset=system.constant_torques, tau_scale=2.0)
+    return oracles.closed_states(
+        system, oracle, count, seed, spread, velocity_scale=0.5, tau_offset=system.constant_torques, tau_scale=2.0
+    )
 
 
 @pytest.fixture(scope="module")
@@ -190,8 +207,14 @@ def chain_oracle(case):
 
 def test_package_uri_resolves_into_the_wheels_share_folder():
     path = resolve_package_uri(PANDA)
-    assert path.is_file() and path.parts[-6:] == ("share", "example-robot-data", "robots", "panda_description", "urdf",
-                                                  "panda.urdf")
+    assert path.is_file() and path.parts[-6:] == (
+        "share",
+        "example-robot-data",
+        "robots",
+        "panda_description",
+        "urdf",
+        "panda.urdf",
+    )
     assert any(path.is_relative_to(p) for p in package_prefixes())
     # the Python API takes the URI too
     assert read_urdf_chain(UR5, "base_link", "tool0").source == str(resolve_package_uri(UR5))
@@ -209,8 +232,11 @@ def test_ament_prefix_path_comes_first(tmp_path, monkeypatch):
     assert package_prefixes()[:2] == [prefix, tmp_path / "elsewhere"]
     assert resolve_package_uri("package://example-robot-data/robots/x.urdf") == target
     # the first prefix holding the package is the package: ROS does not look further for the file
-    with pytest.raises(ConfigError, match=r"package 'example-robot-data' \(found in prefix .*install\) has no file "
-                                          r"'robots/panda_description/urdf/panda.urdf'"):
+    with pytest.raises(
+        ConfigError,
+        match=r"package 'example-robot-data' \(found in prefix .*install\) has no file "
+        r"'robots/panda_description/urdf/panda.urdf'",
+    ):
         resolve_package_uri(PANDA)
 
 
@@ -227,8 +253,11 @@ def test_an_unknown_package_is_a_config_error_naming_it_and_the_prefixes(monkeyp
     text = str(info.value)
     assert text.startswith("sys.yaml: arms[0].urdf.file: ") and "package 'nope' not found" in text
     assert "/opt/nowhere" in text and sys.prefix in text, text
-    with pytest.raises(ConfigError, match=r"arms\[0\]\.urdf\.file: .*package 'example-robot-data' .*has no file "
-                                          r"'robots/panda_description/urdf/nope.urdf'"):
+    with pytest.raises(
+        ConfigError,
+        match=r"arms\[0\]\.urdf\.file: .*package 'example-robot-data' .*has no file "
+        r"'robots/panda_description/urdf/nope.urdf'",
+    ):
         system_from_dict(_pandas_dict("package://example-robot-data/robots/panda_description/urdf/nope.urdf"))
     for bad in ("package://", "package://nope", "package://nope/"):
         with pytest.raises(ConfigError, match=r"arms\[0\]\.urdf\.file: .*must name a package and a file"):
@@ -306,13 +335,15 @@ def test_arms_match_pinocchio_from_the_urdf(case):
             dq = rng.normal(0.0, 1.0, arm.dof)
             ours = arm_dynamics(arm, q, dq, system.gravity)
             ref = oracles.arm_oracle(model, ee, q, dq)
-            worst = max(worst,
-                        assert_close(ours.inertia, ref.inertia, TOL_ARM, f"{what}: mass matrix"),
-                        assert_close(-ours.remaining, ref.bias, TOL_ARM, f"{what}: bias (rnea, ddq = 0)"),
-                        assert_close(ours.frames.ee_position, ref.ee_position, TOL_ARM, f"{what}: EE position"),
-                        assert_close(ours.frames.ee_rotation, ref.ee_rotation, TOL_ARM, f"{what}: EE rotation"),
-                        assert_close(ours.jacobian, ref.jacobian, TOL_ARM, f"{what}: J_m"),
-                        assert_close(ours.jdot_qdot, ref.jdot_qdot, TOL_ARM, f"{what}: Jdot dq"))
+            worst = max(
+                worst,
+                assert_close(ours.inertia, ref.inertia, TOL_ARM, f"{what}: mass matrix"),
+                assert_close(-ours.remaining, ref.bias, TOL_ARM, f"{what}: bias (rnea, ddq = 0)"),
+                assert_close(ours.frames.ee_position, ref.ee_position, TOL_ARM, f"{what}: EE position"),
+                assert_close(ours.frames.ee_rotation, ref.ee_rotation, TOL_ARM, f"{what}: EE rotation"),
+                assert_close(ours.jacobian, ref.jacobian, TOL_ARM, f"{what}: J_m"),
+                assert_close(ours.jdot_qdot, ref.jdot_qdot, TOL_ARM, f"{what}: Jdot dq"),
+            )
     print(f"\n{name}: arms vs Pinocchio, largest relative error {worst:.2g}")
 
 
@@ -326,11 +357,12 @@ def test_closed_chain_matches_pinocchio_constraint_dynamics(case, chain_oracle):
     for q, dq, tau in closed_states(system, chain_oracle, 4, 12):
         ours = forward_dynamics(system, q, dq, tau)
         ref = oracles.closed_chain_dynamics(chain_oracle, q, dq, tau)
-        worst = max(worst,
-                    assert_close(ours.ddq, ref.ddq, TOL_CHAIN, f"{name}: ddq"),
-                    assert_close(ours.grasp_wrenches, ref.grasp_wrenches, TOL_CHAIN, f"{name}: grasp wrenches"),
-                    assert_close(ours.object_acceleration, ref.object_acceleration, TOL_CHAIN,
-                                 f"{name}: box acceleration"))
+        worst = max(
+            worst,
+            assert_close(ours.ddq, ref.ddq, TOL_CHAIN, f"{name}: ddq"),
+            assert_close(ours.grasp_wrenches, ref.grasp_wrenches, TOL_CHAIN, f"{name}: grasp wrenches"),
+            assert_close(ours.object_acceleration, ref.object_acceleration, TOL_CHAIN, f"{name}: box acceleration"),
+        )
     print(f"\n{name}: closed chain vs Pinocchio, largest relative error {worst:.2g}")
 
 
@@ -394,8 +426,23 @@ def test_cli_takes_the_urdf_of_a_robot_description_config_from_a_file(tmp_path, 
     urdf = tmp_path / "robot.urdf"
     urdf.write_text(resolve_package_uri(spec.uri).read_text())
     run = tmp_path / "run.csv"
-    assert main(["simulate", "--config", str(cfg), "--robot-description", str(urdf), "--duration", "0.02",
-                 "--out", str(run), "--quiet"]) == 0
+    assert (
+        main(
+            [
+                "simulate",
+                "--config",
+                str(cfg),
+                "--robot-description",
+                str(urdf),
+                "--duration",
+                "0.02",
+                "--out",
+                str(run),
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     capsys.readouterr()
     results = []
     for extra in (["--config", str(cfg), "--robot-description", str(urdf)], ["--config", str(CONFIG / spec.config)]):
@@ -407,8 +454,23 @@ def test_cli_takes_the_urdf_of_a_robot_description_config_from_a_file(tmp_path, 
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "arms[0].urdf.source" in err[0] and "--robot-description FILE" in err[0], err
     missing = tmp_path / "missing.urdf"
-    assert main(["simulate", "--config", str(cfg), "--robot-description", str(missing), "--duration", "0.02",
-                 "--out", str(run), "--quiet"]) == 2
+    assert (
+        main(
+            [
+                "simulate",
+                "--config",
+                str(cfg),
+                "--robot-description",
+                str(missing),
+                "--duration",
+                "0.02",
+                "--out",
+                str(run),
+                "--quiet",
+            ]
+        )
+        == 2
+    )
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--robot-description" in err[0] and "missing.urdf" in err[0], err
 
@@ -423,14 +485,21 @@ def test_without_the_text_the_config_says_it_needs_robot_description():
 def test_a_bad_urdf_text_is_a_config_error_naming_what_is_wrong():
     good = resolve_package_uri(PANDA).read_text()
     d = _from_robot_description("two_pandas.yaml")
-    cases = {"": "<urdf>: is empty", "<robot name='x'>": "<urdf>: is not valid XML",
-             "<robt name='x'/>": "a URDF's root element is <robot>",
-             good.replace('link="panda_link3"', 'link="panda_link33"', 1):
-                 "joint 'panda_joint3'.*panda_link33.*broken chain",
-             good.replace('name="panda_hand_tcp"', 'name="tcp"'):
-                 "joint 'panda_hand_tcp_joint': refers to link 'panda_hand_tcp', which the URDF does not define"}
+    cases = {
+        "": "<urdf>: is empty",
+        "<robot name='x'>": "<urdf>: is not valid XML",
+        "<robt name='x'/>": "a URDF's root element is <robot>",
+        good.replace(
+            'link="panda_link3"', 'link="panda_link33"', 1
+        ): "joint 'panda_joint3'.*panda_link33.*broken chain",
+        good.replace(
+            'name="panda_hand_tcp"', 'name="tcp"'
+        ): "joint 'panda_hand_tcp_joint': refers to link 'panda_hand_tcp', which the URDF does not define",
+    }
     for text, words in cases.items():
-        with pytest.raises(ConfigError, match=rf"^robot_description: .*{words}.*arm entry arms\[0\]\.urdf of sys\.yaml"):
+        with pytest.raises(
+            ConfigError, match=rf"^robot_description: .*{words}.*arm entry arms\[0\]\.urdf of sys\.yaml"
+        ):
             system_from_dict(d, "sys.yaml", robot_description=text)
     both = _from_robot_description("two_pandas.yaml")
     both["arms"][1]["urdf"]["file"] = PANDA

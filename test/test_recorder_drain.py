@@ -5,10 +5,10 @@ nodes' callbacks come first, the recorder's messages after them. Counting idle e
 closed the demo's bag before the final state arrived (a CI run recorded 400 of 401 states); the
 drain waits for the counts, then for a quiet period in wall time.
 """
+
 from __future__ import annotations
 
 import time
-
 
 from coop_dynamics.nodes import bag_recorder  # noqa: E402  (needs rclpy: fails without it)
 
@@ -38,8 +38,10 @@ class _Executor:
                 self.recorder.counts[t] += 1
             self.state_time = time.monotonic()
             return
-        if self.recorder.counts["/arm1/effort_commands"] < self.recorder.counts["/clock"] and \
-                time.monotonic() - self.state_time >= self.answer_after_s:
+        if (
+            self.recorder.counts["/arm1/effort_commands"] < self.recorder.counts["/clock"]
+            and time.monotonic() - self.state_time >= self.answer_after_s
+        ):
             self.recorder.counts["/arm1/effort_commands"] += 1
             return
         time.sleep(min(timeout_sec, 0.005))

@@ -5,36 +5,44 @@ ROS-free except for rclpy's ``serialize_message``, which makes the real CDR that
 subscription would hand over (its buffers carry junk trailing bytes, so messages are compared
 decoded, never as bytes).
 """
+
 from __future__ import annotations
 
 import threading
 from pathlib import Path
 
 import pytest
-import yaml
-
 import rclpy  # noqa: E402,F401  (a missing ROS wheel fails here, never skips)
-from rclpy.serialization import serialize_message  # noqa: E402
-
+import yaml
+from bag_fixtures import (  # noqa: E402
+    DELIM,
+    FMA,
+    JS,
+    MDJT,
+    T0,
+    WS,
+    canon,
+    joint_state,
+    rosbags_decode,
+    share_text,
+    write_sample_bag,
+)
+from geometry_msgs.msg import Transform  # noqa: E402
 from mcap.reader import make_reader  # noqa: E402
 from mcap_ros2.decoder import DecoderFactory  # noqa: E402
+from rclpy.serialization import serialize_message  # noqa: E402
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime  # noqa: E402
 from rosbags.rosbag2 import Reader as RosbagsReader  # noqa: E402
 from rosbags.typesys import Stores, get_typestore  # noqa: E402
-
 from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint  # noqa: E402
-from geometry_msgs.msg import Transform  # noqa: E402
 
 from coop_dynamics.io import bag_reader, bag_schema  # noqa: E402
 from coop_dynamics.io.bag_writer import BagWriter  # noqa: E402
 
-from bag_fixtures import (DELIM, FMA, JS, MDJT, T0, WS, canon, joint_state, rosbags_decode,  # noqa: E402
-                          share_text, write_sample_bag)
-
-
 # ------------------------------------------------------------------------------------------
 # layout
 # ------------------------------------------------------------------------------------------
+
 
 def test_folder_layout_and_metadata_yaml(tmp_path):
     bag = tmp_path / "run1"
@@ -81,8 +89,17 @@ def test_mcap_header_schema_channel_metadata_record(tmp_path):
             assert ch.metadata["topic_type_hash"] == store.hash_rihs01(msgtype)  # independent computation
             qos = yaml.safe_load(ch.metadata["offered_qos_profiles"])
             assert isinstance(ch.metadata["offered_qos_profiles"], str) and isinstance(qos, list)
-            assert list(qos[0]) == ["history", "depth", "reliability", "durability", "deadline", "lifespan",
-                                    "liveliness", "liveliness_lease_duration", "avoid_ros_namespace_conventions"]
+            assert list(qos[0]) == [
+                "history",
+                "depth",
+                "reliability",
+                "durability",
+                "deadline",
+                "lifespan",
+                "liveliness",
+                "liveliness_lease_duration",
+                "avoid_ros_namespace_conventions",
+            ]
         assert summary.statistics.message_count == 30
         metadata = list(reader.iter_metadata())
     assert [m.name for m in metadata] == ["rosbag2"]
@@ -105,9 +122,16 @@ def test_schema_text_concatenates_nested_definitions():
     assert sections[0] == share_text(MDJT)
     names = [s.split("\n", 1)[0].removeprefix("MSG: ") for s in sections[1:]]
     assert len(names) == len(set(names))
-    assert {"std_msgs/Header", "builtin_interfaces/Time", "trajectory_msgs/MultiDOFJointTrajectoryPoint",
-            "geometry_msgs/Transform", "geometry_msgs/Twist", "geometry_msgs/Vector3",
-            "geometry_msgs/Quaternion", "builtin_interfaces/Duration"} <= set(names)
+    assert {
+        "std_msgs/Header",
+        "builtin_interfaces/Time",
+        "trajectory_msgs/MultiDOFJointTrajectoryPoint",
+        "geometry_msgs/Transform",
+        "geometry_msgs/Twist",
+        "geometry_msgs/Vector3",
+        "geometry_msgs/Quaternion",
+        "builtin_interfaces/Duration",
+    } <= set(names)
     for name, section in zip(names, sections[1:]):
         pkg, typ = name.split("/")
         assert section == f"MSG: {name}\n" + share_text(f"{pkg}/msg/{typ}")
@@ -123,22 +147,24 @@ def _fake_share(root: Path, files: dict[str, str]) -> Path:
 
 def test_definition_matches_rosbag2s_own_expectations(tmp_path):
     """The cases of rosbag2_cpp's test_local_message_definition_source.cpp, byte for byte."""
-    prefix = _fake_share(tmp_path, {
-        "rosbag2_test_msgdefs/msg/BasicMsg.msg": "float32 c\n",
-        "rosbag2_test_msgdefs/msg/ComplexMsg.msg": "rosbag2_test_msgdefs/BasicMsg b\n",
-        "rosbag2_test_msgdefs/msg/BasicIdl.idl":
-            "module rosbag2_test_msgdefs {\n  module msg {\n    struct BasicIdl {\n        float x;\n    };\n  };\n};\n",
-        "rosbag2_test_msgdefs/msg/ComplexIdl.idl":
-            '#include "rosbag2_test_msgdefs/msg/BasicIdl.idl"\n\nmodule rosbag2_test_msgdefs {\n  module msg {\n'
+    prefix = _fake_share(
+        tmp_path,
+        {
+            "rosbag2_test_msgdefs/msg/BasicMsg.msg": "float32 c\n",
+            "rosbag2_test_msgdefs/msg/ComplexMsg.msg": "rosbag2_test_msgdefs/BasicMsg b\n",
+            "rosbag2_test_msgdefs/msg/BasicIdl.idl": "module rosbag2_test_msgdefs {\n  module msg {\n    struct BasicIdl {\n        float x;\n    };\n  };\n};\n",
+            "rosbag2_test_msgdefs/msg/ComplexIdl.idl": '#include "rosbag2_test_msgdefs/msg/BasicIdl.idl"\n\nmodule rosbag2_test_msgdefs {\n  module msg {\n'
             "    struct ComplexIdl {\n      rosbag2_test_msgdefs::msg::BasicIdl a;\n    };\n  };\n};\n",
-    })
+        },
+    )
     assert bag_schema._message_definition("rosbag2_test_msgdefs/ComplexMsg", (prefix,)) == (
         "ros2msg",
         "rosbag2_test_msgdefs/BasicMsg b\n"
         "\n"
         "================================================================================\n"
         "MSG: rosbag2_test_msgdefs/BasicMsg\n"
-        "float32 c\n")
+        "float32 c\n",
+    )
     encoding, text = bag_schema._message_definition("rosbag2_test_msgdefs/msg/ComplexIdl", (prefix,))
     assert encoding == "ros2idl"
     assert text == (
@@ -151,8 +177,12 @@ def test_definition_matches_rosbag2s_own_expectations(tmp_path):
         "\n"
         "================================================================================\n"
         "IDL: rosbag2_test_msgdefs/msg/BasicIdl\n"
-        "module rosbag2_test_msgdefs {\n  module msg {\n    struct BasicIdl {\n        float x;\n    };\n  };\n};\n")
-    assert bag_schema._message_definition("rosbag2_test_msgdefs/action/BasicAction_SetGoal_Request", (prefix,))[0] == "unknown"
+        "module rosbag2_test_msgdefs {\n  module msg {\n    struct BasicIdl {\n        float x;\n    };\n  };\n};\n"
+    )
+    assert (
+        bag_schema._message_definition("rosbag2_test_msgdefs/action/BasicAction_SetGoal_Request", (prefix,))[0]
+        == "unknown"
+    )
 
 
 def test_definition_and_hash_fallbacks(monkeypatch, tmp_path):
@@ -168,17 +198,40 @@ def test_definition_and_hash_fallbacks(monkeypatch, tmp_path):
 def test_qos_profiles_forms():
     custom = {"history": "keep_last", "depth": 1, "reliability": "reliable", "durability": "transient_local"}
     [q] = bag_schema.qos_profiles(custom)
-    assert q["durability"] == "transient_local" and q["depth"] == 1 and q["deadline"] == {"sec": 9223372036, "nsec": 854775807}
-    rq = Qos(QosHistory.KEEP_ALL, 0, QosReliability.BEST_EFFORT, QosDurability.VOLATILE, QosTime(1, 2),
-             QosTime(0, 0), QosLiveliness.AUTOMATIC, QosTime(3, 4), False)
+    assert (
+        q["durability"] == "transient_local"
+        and q["depth"] == 1
+        and q["deadline"] == {"sec": 9223372036, "nsec": 854775807}
+    )
+    rq = Qos(
+        QosHistory.KEEP_ALL,
+        0,
+        QosReliability.BEST_EFFORT,
+        QosDurability.VOLATILE,
+        QosTime(1, 2),
+        QosTime(0, 0),
+        QosLiveliness.AUTOMATIC,
+        QosTime(3, 4),
+        False,
+    )
     [q] = bag_schema.qos_profiles(rq)
     assert (q["history"], q["reliability"], q["deadline"], q["liveliness_lease_duration"]) == (
-        "keep_all", "best_effort", {"sec": 1, "nsec": 2}, {"sec": 3, "nsec": 4})
+        "keep_all",
+        "best_effort",
+        {"sec": 1, "nsec": 2},
+        {"sec": 3, "nsec": 4},
+    )
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
-    [q] = bag_schema.qos_profiles(QoSProfile(depth=7, reliability=ReliabilityPolicy.BEST_EFFORT,
-                                            durability=DurabilityPolicy.TRANSIENT_LOCAL))
-    assert (q["history"], q["depth"], q["reliability"], q["durability"]) == ("keep_last", 7, "best_effort", "transient_local")
+    [q] = bag_schema.qos_profiles(
+        QoSProfile(depth=7, reliability=ReliabilityPolicy.BEST_EFFORT, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    )
+    assert (q["history"], q["depth"], q["reliability"], q["durability"]) == (
+        "keep_last",
+        7,
+        "best_effort",
+        "transient_local",
+    )
     assert bag_schema.qos_profiles(bag_schema.qos_yaml([q, q])) == [q, q]
 
 
@@ -203,6 +256,7 @@ def test_offered_qos_reaches_rosbags(tmp_path):
 # round trips
 # ------------------------------------------------------------------------------------------
 
+
 def test_round_trip_mcap_rosbags_and_read_messages_agree(tmp_path):
     bag = tmp_path / "rt"
     written = write_sample_bag(bag, n=600, chunk_size=4096)
@@ -210,8 +264,10 @@ def test_round_trip_mcap_rosbags_and_read_messages_agree(tmp_path):
 
     # (a) mcap reader + mcap-ros2-support decoder (parses our schema text)
     with open(bag / "rt_0.mcap", "rb") as f:
-        got_a = [(ch.topic, m.log_time, canon(d))
-                 for _, ch, m, d in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages()]
+        got_a = [
+            (ch.topic, m.log_time, canon(d))
+            for _, ch, m, d in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages()
+        ]
     # (b) rosbags: rosbag2 Reader on the folder, typestore deserialisation
     store = get_typestore(Stores.ROS2_JAZZY)
     with RosbagsReader(bag) as r:
@@ -223,9 +279,13 @@ def test_round_trip_mcap_rosbags_and_read_messages_agree(tmp_path):
     assert got_b == expected
     assert got_c == expected
     assert [(m.topic, m.msgtype, m.log_time_ns) for m in bag_reader.read_bag(bag)][:3] == [
-        ("/arm1/joint_states", JS, T0), ("/arm1/effort_commands", FMA, T0 + 1_000_000),
-        ("/object/internal_wrench", WS, T0 + 2_000_000)]
-    assert [m.topic for m in bag_reader.read_messages(bag, topics=["/arm1/effort_commands"])] == ["/arm1/effort_commands"] * 200
+        ("/arm1/joint_states", JS, T0),
+        ("/arm1/effort_commands", FMA, T0 + 1_000_000),
+        ("/object/internal_wrench", WS, T0 + 2_000_000),
+    ]
+    assert [m.topic for m in bag_reader.read_messages(bag, topics=["/arm1/effort_commands"])] == [
+        "/arm1/effort_commands"
+    ] * 200
 
 
 def test_publish_time_and_sequence_kept(tmp_path):
@@ -263,7 +323,10 @@ def test_bag_info(tmp_path):
     assert (info["start_ns"], info["end_ns"]) == (T0, written[-1][1])
     assert info["duration_ns"] == written[-1][1] - T0
     assert {t: v["message_count"] for t, v in info["topics"].items()} == {
-        "/arm1/joint_states": 30, "/arm1/effort_commands": 30, "/object/internal_wrench": 30}
+        "/arm1/joint_states": 30,
+        "/arm1/effort_commands": 30,
+        "/object/internal_wrench": 30,
+    }
     assert info["topics"]["/arm1/joint_states"]["type"] == JS
     assert bag_reader.bag_info(bag / "info_0.mcap")["message_count"] == 90
 
@@ -297,7 +360,7 @@ def test_empty_topic_and_context_manager_on_error(tmp_path):
             w.add_topic("/never", WS)
             w.add_topic("/once", JS)
             w.write("/once", serialize_message(joint_state(0)), T0)
-            1 / 0
+            raise ZeroDivisionError("the writer's user fails inside the with block")
     info = bag_reader.bag_info(bag)  # the bag was still closed properly
     assert info["complete"] and info["message_count"] == 1
     assert info["topics"]["/never"]["message_count"] == 0

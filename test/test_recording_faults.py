@@ -5,6 +5,7 @@ ROS-free except for rclpy's ``serialize_message``, which makes the real CDR that
 subscription would hand over (its buffers carry junk trailing bytes, so messages are compared
 decoded, never as bytes).
 """
+
 from __future__ import annotations
 
 import errno
@@ -16,27 +17,32 @@ import textwrap
 from pathlib import Path
 
 import pytest
-
 import rclpy  # noqa: E402,F401  (a missing ROS wheel fails here, never skips)
-from rclpy.serialization import serialize_message  # noqa: E402
-
+from bag_fixtures import (  # noqa: E402
+    JS,
+    T0,
+    WS,
+    canon,
+    chunk_message_counts,
+    joint_state,
+    rosbags_decode,
+    write_sample_bag,
+)
+from fakes import FillingFile  # noqa: E402
 from mcap.reader import make_reader  # noqa: E402
+from rclpy.serialization import serialize_message  # noqa: E402
 from rosbags.rosbag2 import Reader as RosbagsReader  # noqa: E402
 from rosbags.typesys import Stores, get_typestore  # noqa: E402
 
-from coop_dynamics.io import bag_reader, bag_recover, bag_writer  # noqa: E402
-from coop_dynamics.errors import RecordingError  # noqa: E402
-from coop_dynamics.io.bag_writer import BagWriter  # noqa: E402
 from coop_dynamics.cli.bag import main as cli_main  # noqa: E402
-from fakes import FillingFile  # noqa: E402
-
-from bag_fixtures import (JS, T0, WS, canon, chunk_message_counts, joint_state, rosbags_decode,  # noqa: E402
-                          write_sample_bag)
-
+from coop_dynamics.errors import RecordingError  # noqa: E402
+from coop_dynamics.io import bag_reader, bag_recover, bag_writer  # noqa: E402
+from coop_dynamics.io.bag_writer import BagWriter  # noqa: E402
 
 # ------------------------------------------------------------------------------------------
 # recovery
 # ------------------------------------------------------------------------------------------
+
 
 @pytest.fixture(scope="module")
 def chunked_bag(tmp_path_factory):
@@ -49,8 +55,22 @@ def chunked_bag(tmp_path_factory):
 def _cut_points(mcap_file: Path, chunks):
     size = mcap_file.stat().st_size
     ends = [e for e, _ in chunks]
-    return sorted({8, 20, ends[0] - 1, ends[0], ends[0] + 1, ends[3] - 100, ends[3] + 5,
-                   (ends[5] + ends[6]) // 2, ends[-1], ends[-1] + 3, size - 1} | {size * k // 7 for k in range(1, 7)})
+    return sorted(
+        {
+            8,
+            20,
+            ends[0] - 1,
+            ends[0],
+            ends[0] + 1,
+            ends[3] - 100,
+            ends[3] + 5,
+            (ends[5] + ends[6]) // 2,
+            ends[-1],
+            ends[-1] + 3,
+            size - 1,
+        }
+        | {size * k // 7 for k in range(1, 7)}
+    )
 
 
 def test_recover_truncated_at_many_offsets(tmp_path, chunked_bag):
@@ -80,8 +100,9 @@ def test_recover_truncated_at_many_offsets(tmp_path, chunked_bag):
             assert sum(1 for _ in reader.iter_messages()) == expected_n
         # topics, QoS, type hashes and schemas carried over even where no message survived
         info = bag_reader.bag_info(dst)
-        assert set(info["topics"]) == ({"/arm1/joint_states", "/arm1/effort_commands", "/object/internal_wrench"}
-                                       if cut >= chunks[0][0] else set())
+        assert set(info["topics"]) == (
+            {"/arm1/joint_states", "/arm1/effort_commands", "/object/internal_wrench"} if cut >= chunks[0][0] else set()
+        )
         for v in info["topics"].values():
             assert v["type_hash"].startswith("RIHS01_") and v["offered_qos_profiles"]
 
@@ -127,13 +148,18 @@ def test_recover_after_sigkill_of_a_writer(tmp_path):
                 w.flush()
         os.kill(os.getpid(), signal.SIGKILL)
     """)
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(Path(__file__).resolve().parents[1]), os.environ.get("PYTHONPATH", "")]))
+    env = dict(
+        os.environ,
+        PYTHONPATH=os.pathsep.join([str(Path(__file__).resolve().parents[1]), os.environ.get("PYTHONPATH", "")]),
+    )
     proc = subprocess.run([sys.executable, "-c", script], env=env, timeout=120)
     assert proc.returncode == -9
     assert not (bag / "metadata.yaml").exists()
     result = bag_recover.recover(bag, tmp_path / "saved")
     assert result.message_count == 700
-    assert [canon(m.data)["position"] for m in bag_reader.read_messages(tmp_path / "saved")] == [[float(i)] for i in range(700)]
+    assert [canon(m.data)["position"] for m in bag_reader.read_messages(tmp_path / "saved")] == [
+        [float(i)] for i in range(700)
+    ]
 
 
 def test_recover_rejects_non_mcap_and_existing_dst(tmp_path, chunked_bag):
@@ -153,6 +179,7 @@ def test_recover_rejects_non_mcap_and_existing_dst(tmp_path, chunked_bag):
 # ------------------------------------------------------------------------------------------
 # errors
 # ------------------------------------------------------------------------------------------
+
 
 def test_unwritable_path_raises_recording_error(tmp_path):
     a_file = tmp_path / "plain_file"
@@ -195,8 +222,14 @@ def _fill_until_error(w):
 
 def test_disk_full_simulated(tmp_path, monkeypatch):
     real_open = open
-    monkeypatch.setattr(bag_writer, "open", lambda p, mode="r", *a, **k: FillingFile(real_open(p, mode, *a, **k), 60_000)
-                        if "x" in mode else real_open(p, mode, *a, **k), raising=False)
+    monkeypatch.setattr(
+        bag_writer,
+        "open",
+        lambda p, mode="r", *a, **k: FillingFile(real_open(p, mode, *a, **k), 60_000)
+        if "x" in mode
+        else real_open(p, mode, *a, **k),
+        raising=False,
+    )
     w = BagWriter(tmp_path / "full")
     w.add_topic("/js", JS)
     err = _fill_until_error(w)
@@ -214,8 +247,13 @@ def test_disk_full_tmpfs(tmp_path):
     """The same on a real 256 KiB tmpfs (needs mount rights; skipped where there are none)."""
     mnt = tmp_path / "tiny"
     mnt.mkdir()
-    if shutil.which("mount") is None or subprocess.run(
-            ["mount", "-t", "tmpfs", "-o", "size=256k", "tmpfs", str(mnt)], capture_output=True).returncode != 0:
+    if (
+        shutil.which("mount") is None
+        or subprocess.run(
+            ["mount", "-t", "tmpfs", "-o", "size=256k", "tmpfs", str(mnt)], capture_output=True
+        ).returncode
+        != 0
+    ):
         pytest.skip("cannot mount a tmpfs here")
     try:
         w = BagWriter(mnt / "bag")
@@ -245,6 +283,7 @@ def test_read_errors_name_the_path(tmp_path):
 # ------------------------------------------------------------------------------------------
 # CLI hook
 # ------------------------------------------------------------------------------------------
+
 
 def test_cli_bag_info_and_recover(tmp_path, capsys, chunked_bag):
     _, mcap_file, chunks = chunked_bag

@@ -1,5 +1,6 @@
 """msg_adapters.reference_cdr: the serialized reference read as arrays equals rclpy's deserialization followed by
 reference_from_msg, bit for bit, errors included; any other layout is left to that path (None)."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -10,8 +11,15 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectory
 
 from msg_adapters import InvalidReference, reference_from_cdr, reference_from_msg
 
-FIELDS = ("t", "position", "quaternion", "linear_velocity", "angular_velocity", "linear_acceleration",
-          "angular_acceleration")
+FIELDS = (
+    "t",
+    "position",
+    "quaternion",
+    "linear_velocity",
+    "angular_velocity",
+    "linear_acceleration",
+    "angular_acceleration",
+)
 
 
 def _message(n, frame="world", name="object", velocities=True, accelerations=True, seed=0, stamp=(12, 345)):
@@ -31,7 +39,9 @@ def _message(n, frame="world", name="object", velocities=True, accelerations=Tru
         for flag, attr in ((velocities, "velocities"), (accelerations, "accelerations")):
             if flag:
                 tw = Twist()
-                tw.linear.x, tw.linear.y, tw.linear.z, tw.angular.x, tw.angular.y, tw.angular.z = rng.normal(size=6).tolist()
+                tw.linear.x, tw.linear.y, tw.linear.z, tw.angular.x, tw.angular.y, tw.angular.z = rng.normal(
+                    size=6
+                ).tolist()
                 setattr(p, attr, [tw])
         p.time_from_start.sec, p.time_from_start.nanosec = divmod(int(t_ns[k]), 1_000_000_000)
         msg.points.append(p)
@@ -51,8 +61,13 @@ def test_equals_the_deserialized_message(n, frame, twists):
     assert fast is not None
     for f in FIELDS:
         np.testing.assert_array_equal(getattr(fast, f), getattr(slow, f), err_msg=f)
-    assert (fast.stamp, fast.frame_id, fast.joint_name, fast.velocities_given, fast.accelerations_given) == \
-        (slow.stamp, slow.frame_id, slow.joint_name, slow.velocities_given, slow.accelerations_given)
+    assert (fast.stamp, fast.frame_id, fast.joint_name, fast.velocities_given, fast.accelerations_given) == (
+        slow.stamp,
+        slow.frame_id,
+        slow.joint_name,
+        slow.velocities_given,
+        slow.accelerations_given,
+    )
 
 
 def test_other_layouts_are_left_to_the_message_path():
@@ -71,13 +86,16 @@ def test_other_layouts_are_left_to_the_message_path():
     assert reference_from_cdr(b"") is None
 
 
-@pytest.mark.parametrize("spoil, field", [
-    (lambda m: setattr(m.points[5].transforms[0].translation, "y", float("nan")), "points.transforms.translation"),
-    (lambda m: setattr(m.points[2].transforms[0].rotation, "w", 3.0), "points.transforms.rotation"),
-    (lambda m: setattr(m.points[4].velocities[0].angular, "z", float("inf")), "points.velocities"),
-    (lambda m: setattr(m.points[6].accelerations[0].linear, "x", float("nan")), "points.accelerations"),
-    (lambda m: setattr(m.points[3], "time_from_start", m.points[2].time_from_start), "points.time_from_start"),
-])
+@pytest.mark.parametrize(
+    "spoil, field",
+    [
+        (lambda m: setattr(m.points[5].transforms[0].translation, "y", float("nan")), "points.transforms.translation"),
+        (lambda m: setattr(m.points[2].transforms[0].rotation, "w", 3.0), "points.transforms.rotation"),
+        (lambda m: setattr(m.points[4].velocities[0].angular, "z", float("inf")), "points.velocities"),
+        (lambda m: setattr(m.points[6].accelerations[0].linear, "x", float("nan")), "points.accelerations"),
+        (lambda m: setattr(m.points[3], "time_from_start", m.points[2].time_from_start), "points.time_from_start"),
+    ],
+)
 def test_bad_values_give_the_same_named_error(spoil, field):
     msg = _message(10)
     spoil(msg)
@@ -86,7 +104,11 @@ def test_bad_values_give_the_same_named_error(spoil, field):
         reference_from_cdr(raw)
     with pytest.raises(InvalidReference) as slow:
         reference_from_msg(deserialize_message(raw, MultiDOFJointTrajectory))
-    assert (fast.value.field, fast.value.index, str(fast.value)) == (slow.value.field, slow.value.index, str(slow.value))
+    assert (fast.value.field, fast.value.index, str(fast.value)) == (
+        slow.value.field,
+        slow.value.index,
+        str(slow.value),
+    )
     assert fast.value.field == field
 
 

@@ -1,13 +1,23 @@
 """coop_dynamics.model.rotations: skew, rpy, quaternions, exp/log (incl. near 0 and near pi), cross."""
+
 from __future__ import annotations
 
 import numpy as np
 import pytest
+from core_fixtures import assert_close
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from core_fixtures import assert_close
-from coop_dynamics.model.rotations import (axis_angle_matrix, cross, matrix_to_quaternion, quaternion_to_matrix, rotation_exp, rotation_log, rpy_to_matrix, skew)
+from coop_dynamics.model.rotations import (
+    axis_angle_matrix,
+    cross,
+    matrix_to_quaternion,
+    quaternion_to_matrix,
+    rotation_exp,
+    rotation_log,
+    rpy_to_matrix,
+    skew,
+)
 
 
 def _rx(a):
@@ -96,7 +106,9 @@ def test_quaternion_convention_and_round_trips():
         assert_close(matrix_to_quaternion(axis_angle_matrix(k, a)), q, 1e-13, "R -> q")
     # every branch of the matrix -> quaternion conversion: small angles, and near pi about x, y, z
     mats = list(_random_rotations(rng, 50))
-    mats += [axis_angle_matrix(_unit(v), np.pi - 1e-3) for v in ([1, .1, .1], [.1, 1, .1], [.1, .1, 1], [-1, .2, .3])]
+    mats += [
+        axis_angle_matrix(_unit(v), np.pi - 1e-3) for v in ([1, 0.1, 0.1], [0.1, 1, 0.1], [0.1, 0.1, 1], [-1, 0.2, 0.3])
+    ]
     mats += [axis_angle_matrix(e, np.pi) for e in np.eye(3)] + [np.eye(3), _rx(1e-9)]
     mats = np.array(mats)
     quats = matrix_to_quaternion(mats)
@@ -115,8 +127,27 @@ def test_quaternion_convention_and_round_trips():
         quaternion_to_matrix([np.nan, 0.0, 0.0, 1.0])
 
 
-@pytest.mark.parametrize("angle", [0.0, 1e-12, 1e-9, 1e-7, 1e-5, 1e-3, 0.5, 2.0, 3.0, np.pi - 1e-3, np.pi - 1e-4,
-                                   np.pi - 1e-5, np.pi - 1e-6, np.pi - 5e-7, np.pi - 1e-7, np.pi - 1e-9])
+@pytest.mark.parametrize(
+    "angle",
+    [
+        0.0,
+        1e-12,
+        1e-9,
+        1e-7,
+        1e-5,
+        1e-3,
+        0.5,
+        2.0,
+        3.0,
+        np.pi - 1e-3,
+        np.pi - 1e-4,
+        np.pi - 1e-5,
+        np.pi - 1e-6,
+        np.pi - 5e-7,
+        np.pi - 1e-7,
+        np.pi - 1e-9,
+    ],
+)
 @pytest.mark.parametrize("axis", [[1, 0, 0], [0, -1, 0], [-1, 0.3, 0.2], [0.2, -0.5, -0.9], [0.3, 0.4, 0.5]])
 def test_log_and_exp_are_inverse(angle, axis):
     v = _unit(axis) * angle
@@ -150,8 +181,10 @@ def test_log_batched_and_mixed():
 
 
 @settings(max_examples=200)
-@given(st.lists(st.floats(-1.0, 1.0), min_size=3, max_size=3).filter(lambda v: np.linalg.norm(v) > 1e-3),
-       st.floats(0.0, np.pi))
+@given(
+    st.lists(st.floats(-1.0, 1.0), min_size=3, max_size=3).filter(lambda v: np.linalg.norm(v) > 1e-3),
+    st.floats(0.0, np.pi),
+)
 def test_log_exp_property(axis, angle):
     v = _unit(axis) * angle
     r = rotation_exp(v)

@@ -5,12 +5,21 @@ W in the plain Euclidean sense (V^T F = 0, least ||F||), eq. 8's in the metric b
 (each arm carries 1/r of the wrench referred to C). Their capacities differ; both are affine in
 the payload, so the closed form must equal the bisection for each.
 """
+
 from __future__ import annotations
 
 import numpy as np
 import pytest
+from core_fixtures import (
+    assert_close,
+    assert_small,
+    consistent_state,
+    paper_run,
+    paper_system,
+    spatial_pair_system,
+    three_arm_system,
+)
 
-from core_fixtures import assert_close, assert_small, consistent_state, paper_run, paper_system, spatial_pair_system, three_arm_system
 from coop_dynamics.dynamics.closed_chain import chain_terms
 from coop_dynamics.load.capacity import load_capacity, load_capacity_bisection
 from coop_dynamics.load.distribution import SPLITS, validate_split
@@ -18,7 +27,9 @@ from coop_dynamics.load.inverse import inverse_dynamics
 from coop_dynamics.model.kinematics import grasp_matrix, grasp_moore_penrose, grasp_null_space, grasp_pseudo_inverse
 
 
-@pytest.mark.parametrize("make", [paper_system, three_arm_system, spatial_pair_system], ids=["paper", "three_arm", "spatial"])
+@pytest.mark.parametrize(
+    "make", [paper_system, three_arm_system, spatial_pair_system], ids=["paper", "three_arm", "spatial"]
+)
 def test_both_splits_are_right_inverses_orthogonal_each_in_its_metric(make):
     system = make()
     q, dq = consistent_state(system, seed=3)
@@ -32,8 +43,8 @@ def test_both_splits_are_right_inverses_orthogonal_each_in_its_metric(make):
     assert_small(v.T @ mp, 1e-12, "MP split orthogonal to null(W): V^T W_MP = 0")
     metric = np.zeros((len(system.arms) * d,) * 2)
     for k in range(len(system.arms)):
-        wk = w[:, k * d:(k + 1) * d]
-        metric[k * d:(k + 1) * d, k * d:(k + 1) * d] = wk.T @ wk
+        wk = w[:, k * d : (k + 1) * d]
+        metric[k * d : (k + 1) * d, k * d : (k + 1) * d] = wk.T @ wk
     assert_small(v.T @ metric @ eq8, 1e-12, "eq. 8 orthogonal to null(W) in blockdiag(W_m^T W_m)")
     assert np.max(np.abs(v.T @ eq8)) > 1e-3, "eq. 8 is not the Euclidean minimum-norm split"
     y = np.random.default_rng(0).normal(size=d)
@@ -68,8 +79,9 @@ def test_pseudo_inverse_capacity_closed_form_equals_bisection():
     traj = paper_run()
     res = {sp: load_capacity(system, traj.t, traj.q, traj.dq, traj.ddq, "zero_internal", split=sp) for sp in SPLITS}
     for sp in SPLITS:
-        bis = load_capacity_bisection(system, traj.t, traj.q, traj.dq, traj.ddq, "zero_internal",
-                                      tolerance=1e-8, split=sp)
+        bis = load_capacity_bisection(
+            system, traj.t, traj.q, traj.dq, traj.ddq, "zero_internal", tolerance=1e-8, split=sp
+        )
         assert res[sp].feasible
         assert abs(res[sp].capacity_kg - bis) < 1e-6, (sp, res[sp].capacity_kg, bis)
     # on the paper's example the Moore-Penrose split carries more (arm 2's joint 1 limits both)
@@ -82,8 +94,14 @@ def test_split_is_validated():
     with pytest.raises(ValueError, match="zero_internal_split"):
         validate_split("moore")
     with pytest.raises(ValueError, match="equal split only"):
-        inverse_dynamics(paper_system(), *consistent_state(paper_system(), 1), np.zeros(6), "zero_internal",
-                         shares=[0.5, 0.5], split="pseudo_inverse")
+        inverse_dynamics(
+            paper_system(),
+            *consistent_state(paper_system(), 1),
+            np.zeros(6),
+            "zero_internal",
+            shares=[0.5, 0.5],
+            split="pseudo_inverse",
+        )
 
 
 def test_cli_capacity_split(tmp_path, capsys):
@@ -105,5 +123,7 @@ def test_cli_capacity_split(tmp_path, capsys):
     assert out["equal"]["capacity_kg"] < out["pseudo_inverse"]["capacity_kg"]
     assert main(["capacity", "--trajectory", str(path), "--method", "optimal", "--split", "pseudo_inverse"]) == 2
     assert "only --method zero_internal" in capsys.readouterr().err
-    assert main(["inverse", "--trajectory", str(path), "--split", "pseudo_inverse", "--out", str(tmp_path / "t.csv")]) == 0
+    assert (
+        main(["inverse", "--trajectory", str(path), "--split", "pseudo_inverse", "--out", str(tmp_path / "t.csv")]) == 0
+    )
     assert "split = pseudo_inverse" in capsys.readouterr().out

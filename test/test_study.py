@@ -4,6 +4,7 @@ The grid is small (a dozen 0.5-1 s quintic moves at 50 ms steps, one goal out of
 cluster is started once for the module and used through its scheduler address, as
 ``--scheduler`` does.
 """
+
 from __future__ import annotations
 
 import os
@@ -14,8 +15,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from core_fixtures import REPO_ROOT, paper_system
+
 from coop_dynamics.errors import ConfigError, CoopDynamicsError
 from coop_dynamics.io.study_store import StudyStore, read_rows, without_timing
 from coop_dynamics.load.study import COLUMNS, expand_tasks, parse_spec, run_task
@@ -51,8 +52,9 @@ def cluster():
     distributed = pytest.importorskip("distributed")
     import logging
 
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
-                                  silence_logs=logging.ERROR) as c:
+    with distributed.LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None, silence_logs=logging.ERROR
+    ) as c:
         yield c
 
 
@@ -91,7 +93,7 @@ def test_tasks_and_batches():
     while p:
         sizes.append(len(p.next_batch(2)))
     assert sizes[0] == 47  # 1 s of measured work (47 x 21 ms), the target
-    assert sizes[-1] == 1 and sum(sizes) == 600 and max(sizes[len(sizes) // 2:]) < 47  # shrinking at the end
+    assert sizes[-1] == 1 and sum(sizes) == 600 and max(sizes[len(sizes) // 2 :]) < 47  # shrinking at the end
     # planned from the worker count given: the work left over 2 batches per worker, when below the target
     assert len(_planner(many, 1e-3, target_s=1.0).next_batch(40)) == 5  # 9.6 s / 80 = 0.12 s: 5 x 21 ms
     assert len(_planner(many, 1e-3, target_s=1.0).next_batch(1000)) == 1
@@ -102,7 +104,9 @@ def test_unreachable_goal_is_a_row_with_its_reason(serial_rows):
     assert list(serial_rows[0]) == list(COLUMNS)
     far = [r for r in serial_rows if r["dx"] == 5.0]
     assert far and all(not r["feasible"] and np.isnan(r["capacity_kg"]) for r in far)
-    assert all(r["reason"].startswith("trajectory: InverseKinematicsError") and "out of reach" in r["reason"] for r in far)
+    assert all(
+        r["reason"].startswith("trajectory: InverseKinematicsError") and "out of reach" in r["reason"] for r in far
+    )
     near = [r for r in serial_rows if r["dx"] != 5.0]
     # within reach: a capacity, or the envelope's reason (a fast move no payload allows)
     assert all(r["feasible"] or "envelope" in r["reason"] for r in near)
@@ -112,7 +116,7 @@ def test_unreachable_goal_is_a_row_with_its_reason(serial_rows):
     assert still and all(r["capacity_kg"] == np.inf and "do not grow" in r["reason"] for r in still)
     # optimal carries at least what either zero-internal split carries
     by = {(r["task_id"], r["method"], r["split"]): r["capacity_kg"] for r in finite}
-    for (tid, m, sp), cap in by.items():
+    for (tid, m, _sp), cap in by.items():
         if m == "optimal":
             assert cap >= by[(tid, "zero_internal", "equal")] and cap >= by[(tid, "zero_internal", "pseudo_inverse")]
 
@@ -180,8 +184,15 @@ def test_interrupted_study_resumes_without_recomputing(serial_rows, tmp_path):
     with pytest.raises(CoopDynamicsError, match="another study: spec changed"):
         run_study(spec(durations=[0.5]), tmp_path, workers=0, resume=True, progress=False, figures=False)
     seen = []
-    summary = run_study(spec(), tmp_path, workers=0, resume=True, progress=False, figures=False,
-                        task_fn=lambda s, sp, t: (seen.append(t.task_id), run_task(s, sp, t))[1])
+    summary = run_study(
+        spec(),
+        tmp_path,
+        workers=0,
+        resume=True,
+        progress=False,
+        figures=False,
+        task_fn=lambda s, sp, t: (seen.append(t.task_id), run_task(s, sp, t))[1],
+    )
     assert summary["skipped"] == 4 and summary["computed"] == 8
     assert sorted(seen) == [0, 1, 2, 3, 4, 5, 10, 11]
     assert without_timing(read_rows(tmp_path / "results.csv")) == without_timing(serial_rows)
@@ -193,8 +204,15 @@ def test_cli_study_writes_table_and_figures(tmp_path, capsys):
     from coop_dynamics.cli.main import main
 
     spec_file = tmp_path / "spec.yaml"
-    spec_file.write_text(yaml.safe_dump({**SPEC, "config": str(REPO_ROOT / "config" / "paper.yaml"),
-                                         "goals": {"grid": {"dx": [-0.01, 0.0], "dy": [0.0, 0.01]}}}))
+    spec_file.write_text(
+        yaml.safe_dump(
+            {
+                **SPEC,
+                "config": str(REPO_ROOT / "config" / "paper.yaml"),
+                "goals": {"grid": {"dx": [-0.01, 0.0], "dy": [0.0, 0.01]}},
+            }
+        )
+    )
     out = tmp_path / "out"
     assert main(["study", str(spec_file), "--out", str(out), "--workers", "0", "--quiet"]) == 0
     text = capsys.readouterr().out

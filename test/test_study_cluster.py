@@ -4,6 +4,7 @@ Starts the scheduler and the workers of the recipe, runs a study on them with ``
 and checks that every socket any of those processes listens on is on 127.0.0.1, and that the
 summary prints the dashboard link and the worker count.
 """
+
 from __future__ import annotations
 
 import os
@@ -17,7 +18,6 @@ import time
 from pathlib import Path
 
 import pytest
-
 from core_fixtures import REPO_ROOT
 
 psutil = pytest.importorskip("psutil")
@@ -57,8 +57,11 @@ def _listening(procs) -> list[tuple[str, int, int]]:
             continue
         for q in family:
             try:
-                out += [(c.laddr.ip, c.laddr.port, q.pid) for c in q.net_connections(kind="inet")
-                        if c.status == psutil.CONN_LISTEN]
+                out += [
+                    (c.laddr.ip, c.laddr.port, q.pid)
+                    for c in q.net_connections(kind="inet")
+                    if c.status == psutil.CONN_LISTEN
+                ]
             except psutil.NoSuchProcess:
                 pass
     return out
@@ -75,16 +78,31 @@ def test_readme_cluster_recipe_listens_on_loopback_only(tmp_path):
     env = {**os.environ, "PATH": f"{bin_dir}{os.pathsep}{os.environ.get('PATH', '')}"}
     procs = []
     spec = tmp_path / "spec.yaml"
-    spec.write_text(yaml.safe_dump({"name": "recipe", "config": str(REPO_ROOT / "config" / "paper.yaml"),
-                                    "goals": {"grid": {"dx": [-0.01, 0.0], "dy": [0.0, 0.01]}},
-                                    "durations": [1.0], "dt": 0.05}))
+    spec.write_text(
+        yaml.safe_dump(
+            {
+                "name": "recipe",
+                "config": str(REPO_ROOT / "config" / "paper.yaml"),
+                "goals": {"grid": {"dx": [-0.01, 0.0], "dy": [0.0, 0.01]}},
+                "durations": [1.0],
+                "dt": 0.05,
+            }
+        )
+    )
     try:
         for line in lines[:2]:
             words = shlex.split(re.sub(r"\b(8786|8787)\b", lambda m: subst[m.group(1)], line.rstrip("& ")))
             assignments = dict(w.split("=", 1) for w in words if re.match(r"^[A-Z_]+=", w))
             cmd = [w for w in words if not re.match(r"^[A-Z_]+=", w)]
-            procs.append(subprocess.Popen(cmd, env={**env, **assignments}, stdout=subprocess.DEVNULL,
-                                          stderr=subprocess.DEVNULL, start_new_session=True))
+            procs.append(
+                subprocess.Popen(
+                    cmd,
+                    env={**env, **assignments},
+                    stdout=subprocess.DEVNULL,
+                    stderr=subprocess.DEVNULL,
+                    start_new_session=True,
+                )
+            )
             if len(procs) == 1:  # the workers connect to a listening scheduler (they would retry anyway)
                 assert _wait_listening(port, procs[0], 60.0), "the scheduler did not listen within 60 s"
         words = shlex.split(lines[2].replace("8786", str(port)))
@@ -102,8 +120,14 @@ def test_readme_cluster_recipe_listens_on_loopback_only(tmp_path):
                 pass
             time.sleep(0.5)
         listening = _listening([psutil.Process(p.pid) for p in procs])
-        proc = subprocess.run([sys.executable, "-m", "coop_dynamics", *words[1:], "--quiet", "--no-figures"],
-                              cwd=REPO_ROOT, capture_output=True, text=True, timeout=300, env=env)
+        proc = subprocess.run(
+            [sys.executable, "-m", "coop_dynamics", *words[1:], "--quiet", "--no-figures"],
+            cwd=REPO_ROOT,
+            capture_output=True,
+            text=True,
+            timeout=300,
+            env=env,
+        )
         assert proc.returncode == 0, proc.stderr
         assert "4 tasks computed" in proc.stdout and "2 workers now" in proc.stdout
         assert f"dashboard: http://127.0.0.1:{dash}/status" in proc.stdout

@@ -3,6 +3,7 @@
 The study is test_study.py's small grid (12 quintic moves of 0.5-1 s at 50 ms steps on the
 paper's arms, one goal out of reach); the faults are injected through ``run_study(task_fn=...)``.
 """
+
 from __future__ import annotations
 
 import os
@@ -15,8 +16,8 @@ import time
 from pathlib import Path
 
 import pytest
-
 from core_fixtures import REPO_ROOT
+
 from coop_dynamics.errors import ConfigError, CoopDynamicsError
 from coop_dynamics.io.study_store import StudyStore, read_part, read_rows, without_timing, write_rows_atomic
 from coop_dynamics.load.study import parse_spec, run_task
@@ -64,8 +65,17 @@ def test_poison_and_hanging_tasks_become_failed_rows_and_the_study_goes_on(seria
 
     cloudpickle.register_pickle_by_value(sys.modules[__name__])  # the workers get `faulty` by value
     # (a timeout well above a task's 0.05-0.1 s, even on a loaded machine: only the hang reaches it)
-    s = run_study(spec(), tmp_path, workers=2, batch_size=4, retries=1, task_timeout=5.0, progress=False,
-                  figures=False, task_fn=faulty)
+    s = run_study(
+        spec(),
+        tmp_path,
+        workers=2,
+        batch_size=4,
+        retries=1,
+        task_timeout=5.0,
+        progress=False,
+        figures=False,
+        task_fn=faulty,
+    )
     rows = read_rows(tmp_path / "results.csv")
     assert s["computed"] == 12 and len(rows) == 24 and s["failed_tasks"] == 1
     failed = {r["task_id"]: r["reason"] for r in rows if r["reason"].startswith(("worker died", "timeout"))}
@@ -79,10 +89,12 @@ def test_poison_and_hanging_tasks_become_failed_rows_and_the_study_goes_on(seria
 
 def test_a_task_stuck_in_compiled_code_ends_its_process():
     # time.sleep is one C call: the TaskTimeout cannot be delivered, the watchdog exits the process
-    code = ("import time, sys\n"
-            "from coop_dynamics.load.study_worker import StudyContext, run_guarded\n"
-            "ctx = StudyContext(None, None, '', task_timeout_s=0.3, task_fn=lambda *a: time.sleep(60), hard_exit=True)\n"
-            "run_guarded(ctx, None)\n")
+    code = (
+        "import time, sys\n"
+        "from coop_dynamics.load.study_worker import StudyContext, run_guarded\n"
+        "ctx = StudyContext(None, None, '', task_timeout_s=0.3, task_fn=lambda *a: time.sleep(60), hard_exit=True)\n"
+        "run_guarded(ctx, None)\n"
+    )
     t0 = time.monotonic()
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, timeout=60)
     assert proc.returncode == 70 and time.monotonic() - t0 < 50
@@ -101,8 +113,9 @@ def test_resume_refuses_another_config_urdf_code_or_spec_naming_it(tmp_path):
     with pytest.raises(CoopDynamicsError, match="another study: config changed"):
         run_study(spec(**one), tmp_path / "out", workers=0, resume=True, progress=False, figures=False)
     config.write_text(text)  # the same bytes again: accepted, nothing to compute
-    assert run_study(spec(**one), tmp_path / "out", workers=0, resume=True, progress=False,
-                     figures=False)["computed"] == 0
+    assert (
+        run_study(spec(**one), tmp_path / "out", workers=0, resume=True, progress=False, figures=False)["computed"] == 0
+    )
     store = StudyStore(tmp_path / "out")
     ident = study_identity(spec(**one))
     with pytest.raises(CoopDynamicsError, match="code, kernel changed"):
@@ -129,8 +142,12 @@ def test_workers_running_other_code_are_refused(tmp_path):
     from coop_dynamics.load.study_worker import WorkerMismatch, make_context
     from coop_dynamics.model.config import load_system
 
-    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None,
-                                  silence_logs=logging.ERROR) as cluster, distributed.Client(cluster) as client:
+    with (
+        distributed.LocalCluster(
+            n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None, silence_logs=logging.ERROR
+        ) as cluster,
+        distributed.Client(cluster) as client,
+    ):
         check_workers(client, code_version())
         with pytest.raises(WorkerMismatch, match="1 of 1 workers run other code than this driver"):
             check_workers(client, "0.0.0+other")
@@ -163,20 +180,26 @@ def test_a_large_failed_batch_is_split_into_groups_then_single_tasks():
     s = spec(goals={"grid": {"dx": {"from": 0.0, "to": 0.01, "num": 300}}}, durations=[0.5])
     tasks = expand_tasks(s)
     assert [len(g) for g in split_failed(tasks)] == [17] * 17 + [11]  # ceil(sqrt(300)) = 18 groups, in order
-    assert sum(split_failed(tasks), []) == tasks and split_failed(tasks[:GROUPS_FROM - 1]) == [[t] for t in
-                                                                                              tasks[:GROUPS_FROM - 1]]
+    assert sum(split_failed(tasks), []) == tasks and split_failed(tasks[: GROUPS_FROM - 1]) == [
+        [t] for t in tasks[: GROUPS_FROM - 1]
+    ]
     got: list = []
     stats: dict = {}
     ctx = make_context(load_system(s.config), s, code_version(), task_fn=_raises_on_150)
-    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None,
-                                  silence_logs=logging.CRITICAL) as cluster, distributed.Client(cluster) as client:
+    with (
+        distributed.LocalCluster(
+            n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None, silence_logs=logging.CRITICAL
+        ) as cluster,
+        distributed.Client(cluster) as client,
+    ):
         run_dask(client, ctx, tasks, lambda r: got.extend(r["rows"]), attempts=1, batch_size=300, stats=stats)
     # the batch of 300, its 18 groups, the failed group's 17 tasks: 36 batches (one by one: 301), 2 splits
     assert stats["batches"] == 1 + 18 + 17 and stats["split"] == 2 and stats["failed_tasks"] == 1
     by_task = {r["task_id"]: r["reason"] for r in got}
     assert sorted(by_task) == list(range(300)) and len(got) == 300 * len(s.methods)
-    assert by_task[150] == "error: RuntimeError: poison" and all(v == "placeholder" for k, v in by_task.items()
-                                                                  if k != 150)
+    assert by_task[150] == "error: RuntimeError: poison" and all(
+        v == "placeholder" for k, v in by_task.items() if k != 150
+    )
 
 
 def _rewrite(path: Path, rows, fingerprint: str) -> None:
@@ -232,8 +255,10 @@ def test_a_truncated_part_is_named_not_a_traceback(serial, tmp_path):
     part.write_bytes(part.read_bytes()[:-40])
     warnings: list[str] = []
     run_study(spec(), out, workers=0, resume=True, progress=False, figures=False, warn=warnings.append)
-    assert warnings == [f"part rejected, its tasks computed again: {part.name}: edited or truncated "
-                        "(its content does not match its hash)"]
+    assert warnings == [
+        f"part rejected, its tasks computed again: {part.name}: edited or truncated "
+        "(its content does not match its hash)"
+    ]
 
 
 def test_spec_limits_are_refused_before_any_work():
@@ -246,14 +271,17 @@ def test_spec_limits_are_refused_before_any_work():
     with pytest.raises(ConfigError, match=r"dt: a 1 s task at dt 1e-06 s has 1000001 samples; at most 200000"):
         spec(dt=1e-6)
     with pytest.raises(ConfigError, match=r"GiB in the driver; at most 4 GiB"):
-        spec(goals={"grid": {"dx": big, "dy": {"from": 0, "to": 1, "num": 500}}},
-             methods=["zero_internal", "optimal", "bounded", "best"])
+        spec(
+            goals={"grid": {"dx": big, "dy": {"from": 0, "to": 1, "num": 500}}},
+            methods=["zero_internal", "optimal", "bounded", "best"],
+        )
     assert time.monotonic() - t0 < 30  # (generous: nothing was expanded; a built grid would take minutes)
 
 
 def _cli(*args, **kw):
-    return subprocess.run([sys.executable, "-m", "coop_dynamics", *args], capture_output=True, text=True,
-                          cwd=REPO_ROOT, **kw)
+    return subprocess.run(
+        [sys.executable, "-m", "coop_dynamics", *args], capture_output=True, text=True, cwd=REPO_ROOT, **kw
+    )
 
 
 def test_a_scheduler_that_is_not_dask_is_one_line_exit_2(tmp_path):
@@ -275,8 +303,18 @@ def test_a_scheduler_that_is_not_dask_is_one_line_exit_2(tmp_path):
     th.start()
     try:
         spec_file = REPO_ROOT / "config" / "studies" / "paper_workspace.yaml"
-        proc = _cli("study", str(spec_file), "--out", str(tmp_path / "o"), "--quiet", "--connect-timeout", "2",
-                    "--scheduler", f"tcp://127.0.0.1:{srv.getsockname()[1]}", timeout=120)
+        proc = _cli(
+            "study",
+            str(spec_file),
+            "--out",
+            str(tmp_path / "o"),
+            "--quiet",
+            "--connect-timeout",
+            "2",
+            "--scheduler",
+            f"tcp://127.0.0.1:{srv.getsockname()[1]}",
+            timeout=120,
+        )
     finally:
         stop.set()
         th.join()
@@ -291,13 +329,38 @@ def test_ctrl_c_of_a_dask_study_prints_one_line(tmp_path):
     import yaml
 
     spec_file = tmp_path / "spec.yaml"
-    spec_file.write_text(yaml.safe_dump({**SPEC, "goals": {"grid": {"dx": {"from": -0.01, "to": 0.01, "num": 6},
-                                                                     "dy": {"from": 0.0, "to": 0.01, "num": 6}}},
-                                         "durations": [1.0, 2.0], "batch_size": 1}))
+    spec_file.write_text(
+        yaml.safe_dump(
+            {
+                **SPEC,
+                "goals": {
+                    "grid": {"dx": {"from": -0.01, "to": 0.01, "num": 6}, "dy": {"from": 0.0, "to": 0.01, "num": 6}}
+                },
+                "durations": [1.0, 2.0],
+                "batch_size": 1,
+            }
+        )
+    )
     out = tmp_path / "out"
-    proc = subprocess.Popen([sys.executable, "-m", "coop_dynamics", "study", str(spec_file), "--out", str(out),
-                             "--workers", "2", "--quiet"], cwd=REPO_ROOT, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "coop_dynamics",
+            "study",
+            str(spec_file),
+            "--out",
+            str(out),
+            "--workers",
+            "2",
+            "--quiet",
+        ],
+        cwd=REPO_ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
     try:
         deadline = time.monotonic() + 120
         while time.monotonic() < deadline and not list((out / "parts").glob("part-*.csv")):

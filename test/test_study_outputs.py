@@ -1,4 +1,5 @@
 """A study's outputs and presets: Parquet beside the CSV, files as the umask says, study.json, ``motor`` weights."""
+
 from __future__ import annotations
 
 import json
@@ -6,8 +7,8 @@ import os
 
 import numpy as np
 import pytest
-
 from core_fixtures import REPO_ROOT, paper_system
+
 from coop_dynamics.io.study_store import read_rows
 from coop_dynamics.load.study import expand_tasks, parse_spec, run_task
 
@@ -44,8 +45,12 @@ def test_parquet_beside_csv_typed_files_as_the_umask_says_and_study_json(tmp_pat
     for k, r in enumerate(rows):
         for c, v in r.items():
             assert cols[c][k] == v or (isinstance(v, float) and np.isnan(v) and np.isnan(cols[c][k])), (c, k)
-    for f in [tmp_path / "results.csv", tmp_path / "results.parquet", tmp_path / "study.json",
-              *sorted((tmp_path / "parts").glob("part-*.csv"))]:
+    for f in [
+        tmp_path / "results.csv",
+        tmp_path / "results.parquet",
+        tmp_path / "study.json",
+        *sorted((tmp_path / "parts").glob("part-*.csv")),
+    ]:
         assert f.stat().st_mode & 0o777 == 0o664, f  # umask 002: group-writable, not 0600
     meta = json.loads((tmp_path / "study.json").read_text())
     assert meta["code_version"] == s["code_version"] and meta["code_version"].startswith("0.1.0+")
@@ -88,10 +93,13 @@ def test_motor_weights_preset_in_the_cli_the_study_and_the_node_parameters(tmp_p
 
     paper = paper_system()
     w = preset_weights(paper, "motor")
-    np.testing.assert_allclose(w, 1.0 / paper.stall_torques ** 2)
+    np.testing.assert_allclose(w, 1.0 / paper.stall_torques**2)
     # the study: {motor: motor} is the same as the explicit weights, and differs from equal weights
-    s = spec(weights={"motor": "motor", "explicit": [float(x) for x in w], "equal": None},
-             goals={"list": [{"displacement": [0.0, 0.01, 0.0]}]}, methods=["optimal"])
+    s = spec(
+        weights={"motor": "motor", "explicit": [float(x) for x in w], "equal": None},
+        goals={"list": [{"displacement": [0.0, 0.01, 0.0]}]},
+        methods=["optimal"],
+    )
     caps = {t.weights_label: run_task(paper, s, t)[0]["capacity_kg"] for t in expand_tasks(s, paper)}
     assert caps["motor"] == caps["explicit"]
     assert expand_tasks(s, paper)[0].weights == tuple(w)
@@ -125,10 +133,25 @@ def _synthetic_rows(nx, ny, payloads=("object",)):
                 d = float(np.hypot(dx, dy))
                 for method, top in (("zero_internal", 8.0), ("optimal", 40.0)):
                     cap = np.inf if d == 0 else (top * (1 - (d / 0.05) ** 2) if d < 0.05 else np.nan)
-                    out.append(dict(task_id=k, motion="quintic", dx=float(dx), dy=float(dy), dz=0.0, rx=0.0, ry=0.0,
-                                    rz=0.0, duration_s=2.0, payload=payload, weights="equal", method=method,
-                                    split="equal" if method == "zero_internal" else "", capacity_kg=cap,
-                                    feasible=bool(not np.isnan(cap))))
+                    out.append(
+                        dict(
+                            task_id=k,
+                            motion="quintic",
+                            dx=float(dx),
+                            dy=float(dy),
+                            dz=0.0,
+                            rx=0.0,
+                            ry=0.0,
+                            rz=0.0,
+                            duration_s=2.0,
+                            payload=payload,
+                            weights="equal",
+                            method=method,
+                            split="equal" if method == "zero_internal" else "",
+                            capacity_kg=cap,
+                            feasible=bool(not np.isnan(cap)),
+                        )
+                    )
                 k += 1
     return out
 
@@ -142,7 +165,9 @@ def test_maps_have_per_method_scales_cells_boundary_and_iso_capacity_lines(tmp_p
 
     figs = []
     real = matplotlib.figure.Figure.savefig
-    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", lambda self, *a, **k: (figs.append(self), real(self, *a, **k)))
+    monkeypatch.setattr(
+        matplotlib.figure.Figure, "savefig", lambda self, *a, **k: (figs.append(self), real(self, *a, **k))
+    )
     rows = _synthetic_rows(nx, ny)
     assert [p.name for p in plot_capacity_map(rows, tmp_path, "t", levels=[5.0])] == ["capacity_map_2s.png"]
     (fig,) = figs
@@ -150,8 +175,10 @@ def test_maps_have_per_method_scales_cells_boundary_and_iso_capacity_lines(tmp_p
     assert [ax.get_title() for ax in panels] == ["zero_internal (equal)", "optimal"]
     meshes = [next(c for c in ax.collections if isinstance(c, QuadMesh)) for ax in panels]
     assert all(m.get_array().shape == (ny, nx) for m in meshes)  # cells, not a block of markers
-    tops = [max(r["capacity_kg"] for r in rows if r["method"] == m and np.isfinite(r["capacity_kg"]))
-            for m in ("zero_internal", "optimal")]
+    tops = [
+        max(r["capacity_kg"] for r in rows if r["method"] == m and np.isfinite(r["capacity_kg"]))
+        for m in ("zero_internal", "optimal")
+    ]
     assert [m.norm.vmax for m in meshes] == pytest.approx(tops)  # each method its own colour scale
     from matplotlib.contour import ContourSet
 
@@ -165,8 +192,12 @@ def test_maps_have_per_method_scales_cells_boundary_and_iso_capacity_lines(tmp_p
     # a shared log scale, as an option: the same norm in every panel
     figs.clear()
     plot_capacity_map(rows, tmp_path, "t", scale="shared_log")
-    norms = {(m.norm.vmin, m.norm.vmax, type(m.norm).__name__) for ax in figs[0].axes for m in ax.collections
-             if isinstance(m, QuadMesh)}
+    norms = {
+        (m.norm.vmin, m.norm.vmax, type(m.norm).__name__)
+        for ax in figs[0].axes
+        for m in ax.collections
+        if isinstance(m, QuadMesh)
+    }
     assert len(norms) == 1 and next(iter(norms))[2] == "LogNorm"
 
 

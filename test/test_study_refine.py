@@ -4,25 +4,34 @@ Checked against a dense grid on the paper's arms (quintic moves of 2 s at 0.1 s 
 task): the refined study's boundary is the dense grid's, from a fraction of its tasks; its table
 is the same serially and on 2 workers, and a resumed study gives it again without recomputing.
 """
+
 from __future__ import annotations
 
 import random
 
 import numpy as np
 import pytest
-
 from core_fixtures import REPO_ROOT
+
 from coop_dynamics.errors import ConfigError, CoopDynamicsError
 from coop_dynamics.io.study_store import StudyStore, read_part, read_rows, without_timing, write_rows_atomic
 from coop_dynamics.load.study import GOAL_AXES, expand_tasks, parse_spec, run_task
 from coop_dynamics.load.study_refine import Refinement
 
 BOX = {"from": -0.08, "to": 0.08}
-BASE = {"name": "refine", "config": str(REPO_ROOT / "config" / "paper.yaml"), "durations": [2.0], "dt": 0.1,
-        "methods": ["zero_internal", "optimal"]}
+BASE = {
+    "name": "refine",
+    "config": str(REPO_ROOT / "config" / "paper.yaml"),
+    "durations": [2.0],
+    "dt": 0.1,
+    "methods": ["zero_internal", "optimal"],
+}
 #: the refined map: a 5 x 5 grid (4 cm), 4 rounds: the boundaries to 2.5 mm, as a 65 x 65 grid would find them
-REFINED = {**BASE, "goals": {"grid": {"dx": {**BOX, "num": 5}, "dy": {**BOX, "num": 5}}},
-           "refine": {"rounds": 4, "levels_kg": [5.0], "methods": ["zero_internal"]}}
+REFINED = {
+    **BASE,
+    "goals": {"grid": {"dx": {**BOX, "num": 5}, "dy": {**BOX, "num": 5}}},
+    "refine": {"rounds": 4, "levels_kg": [5.0], "methods": ["zero_internal"]},
+}
 DENSE = {**BASE, "goals": {"grid": {"dx": {**BOX, "num": 65}, "dy": {**BOX, "num": 65}}}}
 H = 0.0025  # the dense grid's cell
 #: the same with 2 rounds (179 tasks): scheduling and resume
@@ -96,8 +105,9 @@ def test_refined_boundaries_are_the_dense_grids_from_far_fewer_tasks(refined, de
     assert summary["tasks"] < 0.25 * n_dense, (summary["tasks"], n_dense)
     # every refined goal is a goal of the dense grid, and its rows are that goal's rows there, exactly
     by_goal = {(r["dx"], r["dy"], r["method"]): r for r in dense}
-    assert without_timing([dict(by_goal[(r["dx"], r["dy"], r["method"])], task_id=r["task_id"]) for r in rows]) \
-        == without_timing(rows)
+    assert without_timing(
+        [dict(by_goal[(r["dx"], r["dy"], r["method"])], task_id=r["task_id"]) for r in rows]
+    ) == without_timing(rows)
     for level in (None, 5.0):
         d, r = crossings(dense, "zero_internal", level), crossings(rows, "zero_internal", level)
         assert len(d) > 40 and len(r) == len(d)
@@ -114,8 +124,9 @@ def test_a_level_crossing_along_a_line_within_the_dense_grids_cell(tmp_path):
     s = spec(line, refine={"rounds": 4, "levels_kg": [60.0], "feasibility": False})
     summary = _run(s, tmp_path / "r", workers=0)
     rows = read_rows(tmp_path / "r" / "results.csv")
-    _run(spec(line, goals={"grid": {"dx": 0.02, "dy": {"from": 0.0, "to": 0.08, "num": 65}}}), tmp_path / "d",
-         workers=0)
+    _run(
+        spec(line, goals={"grid": {"dx": 0.02, "dy": {"from": 0.0, "to": 0.08, "num": 65}}}), tmp_path / "d", workers=0
+    )
     grid = read_rows(tmp_path / "d" / "results.csv")
 
     def crossing(rs):
@@ -153,8 +164,13 @@ def test_an_interrupted_refinement_resumes_without_recomputing(small, tmp_path):
     with pytest.raises(CoopDynamicsError, match="another study: spec changed"):
         _run(spec(SMALL, refine={**SMALL["refine"], "rounds": 3}), tmp_path, workers=0, resume=True)
     seen = []
-    summary = _run(spec(SMALL), tmp_path, workers=0, resume=True,
-                   task_fn=lambda s, sp, t: (seen.append(t.task_id), run_task(s, sp, t))[1])
+    summary = _run(
+        spec(SMALL),
+        tmp_path,
+        workers=0,
+        resume=True,
+        task_fn=lambda s, sp, t: (seen.append(t.task_id), run_task(s, sp, t))[1],
+    )
     assert sorted(seen) == sorted(set(range(small[0]["tasks"])) - done) and summary["skipped"] == len(done)
     assert summary["refine"] == small[0]["refine"]
     assert without_timing(read_rows(tmp_path / "results.csv")) == without_timing(small[1])
@@ -189,8 +205,9 @@ def _fake_rows(tasks, capacity):
     out = []
     for t in tasks:
         c = capacity(t.goal, t) if two else capacity(t.goal)
-        out.append({"task_id": t.task_id, "method": "optimal", "split": "", "feasible": bool(np.isfinite(c)),
-                    "capacity_kg": c})
+        out.append(
+            {"task_id": t.task_id, "method": "optimal", "split": "", "feasible": bool(np.isfinite(c)), "capacity_kg": c}
+        )
     return out
 
 
@@ -239,14 +256,22 @@ def test_rounds_split_only_the_cells_a_boundary_crosses_with_canonical_ids():
     flat, ref = _refine(s, lambda g: 30.0)
     assert len(flat) == 25 and ref.summary()["rounds"] == 0
     # levels only: the feasibility boundary alone is not refined, the 10 kg line is
-    lv = spec(BASE, goals=s_goals(), methods=["optimal"], refine={"rounds": 1, "levels_kg": [10.0], "feasibility": False})
+    lv = spec(
+        BASE, goals=s_goals(), methods=["optimal"], refine={"rounds": 1, "levels_kg": [10.0], "feasibility": False}
+    )
     only, _ = _refine(lv, capacity)
     assert sorted({t.goal[0] for t in only[25:]}) == [0.0, 0.005, 0.01]
 
 
 def test_each_duration_payload_and_weights_set_is_its_own_map():
-    s = spec(BASE, goals=s_goals(), methods=["optimal"], durations=[1.0, 2.0], payloads=["object", "point"],
-             refine={"rounds": 2})
+    s = spec(
+        BASE,
+        goals=s_goals(),
+        methods=["optimal"],
+        durations=[1.0, 2.0],
+        payloads=["object", "point"],
+        refine={"rounds": 2},
+    )
 
     def capacity(g, task):  # only the 2 s moves of the point payload have a boundary (at dx = 1.3 cm)
         return np.nan if task.duration == 2.0 and task.payload == "point" and g[0] > 0.013 else 5.0
@@ -274,23 +299,32 @@ def test_max_tasks_cuts_a_round_deterministically_and_ends_the_refinement():
 
 def test_refine_spec_errors_name_the_key():
     grid = {"grid": {"dx": {**BOX, "num": 3}, "dy": {**BOX, "num": 3}}}
-    bad = [({"goals": {"list": [{"displacement": [0.01, 0, 0]}]}}, "refine: needs goals: {grid: ...}"),
-           ({"goals": {"grid": {"dx": [0, 0.01], "dy": [0, 0.01], "dz": [0, 0.01]}}},
-            "varies along 3 (dx, dy, dz)"),
-           ({"goals": {"grid": {"dx": [0, 0.01, 0.01]}}}, "distinct values"),
-           ({"refine": {"rounds": 0}}, "refine.rounds: must be an integer from 1 to 12"),
-           ({"refine": {"rounds": 2, "levels_kg": [0]}}, "refine.levels_kg: must hold masses > 0"),
-           ({"refine": {"rounds": 2, "methods": ["best"]}}, "refine.methods: must be a non-empty list of the spec's"),
-           ({"refine": {"rounds": 2, "max_tasks": 5}}, "refine.max_tasks: is 5, fewer than the grid's 9 tasks"),
-           ({"refine": {"rounds": 2, "feasibility": False}}, "refine: has nothing to refine"),
-           ({"refine": {"rounds": 2, "speed": 1}}, "refine.speed: unknown key"),
-           ({"search": {"fastest": {"payload_kg": [1.0], "durations": {"from": 0.5, "to": 1.0}}}},
-            "refine: cannot be combined with search: fastest"),
-           ({"motion": "forward"}, "refine: needs motion: quintic")]
+    bad = [
+        ({"goals": {"list": [{"displacement": [0.01, 0, 0]}]}}, "refine: needs goals: {grid: ...}"),
+        ({"goals": {"grid": {"dx": [0, 0.01], "dy": [0, 0.01], "dz": [0, 0.01]}}}, "varies along 3 (dx, dy, dz)"),
+        ({"goals": {"grid": {"dx": [0, 0.01, 0.01]}}}, "distinct values"),
+        ({"refine": {"rounds": 0}}, "refine.rounds: must be an integer from 1 to 12"),
+        ({"refine": {"rounds": 2, "levels_kg": [0]}}, "refine.levels_kg: must hold masses > 0"),
+        ({"refine": {"rounds": 2, "methods": ["best"]}}, "refine.methods: must be a non-empty list of the spec's"),
+        ({"refine": {"rounds": 2, "max_tasks": 5}}, "refine.max_tasks: is 5, fewer than the grid's 9 tasks"),
+        ({"refine": {"rounds": 2, "feasibility": False}}, "refine: has nothing to refine"),
+        ({"refine": {"rounds": 2, "speed": 1}}, "refine.speed: unknown key"),
+        (
+            {"search": {"fastest": {"payload_kg": [1.0], "durations": {"from": 0.5, "to": 1.0}}}},
+            "refine: cannot be combined with search: fastest",
+        ),
+        ({"motion": "forward"}, "refine: needs motion: quintic"),
+    ]
     for change, message in bad:
         data = {**BASE, "goals": grid, "refine": {"rounds": 2}, **change}
-        with pytest.raises(ConfigError, match=message.replace("(", r"\(").replace(")", r"\)").replace("{", r"\{")
-                           .replace("}", r"\}").replace(".", r"\.")):
+        with pytest.raises(
+            ConfigError,
+            match=message.replace("(", r"\(")
+            .replace(")", r"\)")
+            .replace("{", r"\{")
+            .replace("}", r"\}")
+            .replace(".", r"\."),
+        ):
             parse_spec(data, "t")
     # levels default to the spec's levels (the maps' iso-capacity lines)
     assert parse_spec({**BASE, "goals": grid, "levels": [3.0], "refine": {"rounds": 1}}).refine["levels_kg"] == [3.0]
@@ -299,13 +333,25 @@ def test_refine_spec_errors_name_the_key():
 def test_the_spec_limits_count_the_refinements_maximum():
     big = {"grid": {"dx": {**BOX, "num": 100}, "dy": {**BOX, "num": 100}}}
     # 10^4 grid tasks; 6 rounds: a lattice of 6337^2 = 4.0e7 goals
-    with pytest.raises(ConfigError, match=r"goals: the spec may expand to 40157569 tasks when refined \(6 rounds; "
-                       r"lower refine.rounds or set refine.max_tasks\); at most 1000000"):
+    with pytest.raises(
+        ConfigError,
+        match=r"goals: the spec may expand to 40157569 tasks when refined \(6 rounds; "
+        r"lower refine.rounds or set refine.max_tasks\); at most 1000000",
+    ):
         parse_spec({**BASE, "goals": big, "refine": {"rounds": 6}})
-    assert parse_spec({**BASE, "goals": big, "refine": {"rounds": 6, "max_tasks": 500_000}}).refine["max_tasks"] == 500_000
+    assert (
+        parse_spec({**BASE, "goals": big, "refine": {"rounds": 6, "max_tasks": 500_000}}).refine["max_tasks"] == 500_000
+    )
     with pytest.raises(ConfigError, match=r"800000 tasks x 5 methods need about .* GiB in the driver; at most 4 GiB"):
-        parse_spec({**BASE, "goals": big, "methods": ["zero_internal", "optimal", "bounded", "best"],
-                    "zero_internal_splits": ["equal", "pseudo_inverse"], "refine": {"rounds": 6, "max_tasks": 800_000}})
+        parse_spec(
+            {
+                **BASE,
+                "goals": big,
+                "methods": ["zero_internal", "optimal", "bounded", "best"],
+                "zero_internal_splits": ["equal", "pseudo_inverse"],
+                "refine": {"rounds": 6, "max_tasks": 800_000},
+            }
+        )
 
 
 def test_refined_maps_draw_a_mesh_with_the_boundary_and_the_goals(refined, tmp_path, monkeypatch):
@@ -317,7 +363,9 @@ def test_refined_maps_draw_a_mesh_with_the_boundary_and_the_goals(refined, tmp_p
 
     figs = []
     real = matplotlib.figure.Figure.savefig
-    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", lambda self, *a, **k: (figs.append(self), real(self, *a, **k)))
+    monkeypatch.setattr(
+        matplotlib.figure.Figure, "savefig", lambda self, *a, **k: (figs.append(self), real(self, *a, **k))
+    )
     s = spec()
     rows = refined[1]
     assert [p.name for p in plot_study(rows, tmp_path, s)] == ["capacity_map_2s.png"]
@@ -328,7 +376,10 @@ def test_refined_maps_draw_a_mesh_with_the_boundary_and_the_goals(refined, tmp_p
         dots = [c for c in ax.collections if isinstance(c, PathCollection) and len(c.get_offsets()) == n_goals]
         assert dots, method  # every goal computed, refined ones included
         levels = [list(c.levels) for c in ax.collections if isinstance(c, ContourSet)]
-        assert ([0.5] in levels) == (method == "zero_internal") and [5.0] in levels, (method, levels)  # optimal: feasible everywhere
+        assert ([0.5] in levels) == (method == "zero_internal") and [5.0] in levels, (
+            method,
+            levels,
+        )  # optimal: feasible everywhere
     # the capacity-vs-duration figure's medians are over the grid's own goals only
     assert {(r["dx"], r["dy"]) for r in grid_rows(rows, s)} == {g[:2] for g in s.goals}
     assert grid_rows(rows, spec(DENSE)) == rows

@@ -2,19 +2,24 @@
 
 Each is checked against a dense grid of ordinary tasks on the paper's arms (1 cm moves, 40 samples).
 """
+
 from __future__ import annotations
 
 import math
 
 import numpy as np
 import pytest
-
 from core_fixtures import REPO_ROOT, paper_system
+
 from coop_dynamics.errors import ConfigError
 from coop_dynamics.load.study import expand_tasks, parse_spec, run_task
 
-BASE = {"config": str(REPO_ROOT / "config" / "paper.yaml"), "goals": {"list": [{"displacement": [0.0, 0.01, 0.0]}]},
-        "methods": ["zero_internal", "optimal"], "dt": 0.05}
+BASE = {
+    "config": str(REPO_ROOT / "config" / "paper.yaml"),
+    "goals": {"list": [{"displacement": [0.0, 0.01, 0.0]}]},
+    "methods": ["zero_internal", "optimal"],
+    "dt": 0.05,
+}
 
 
 def test_fastest_matches_a_dense_grid_of_durations(tmp_path):
@@ -22,8 +27,12 @@ def test_fastest_matches_a_dense_grid_of_durations(tmp_path):
     from coop_dynamics.io.study_store import read_rows
 
     paper = paper_system()
-    s = parse_spec({**BASE, "search": {"fastest": {"payload_kg": [10.0], "durations": {"from": 0.2, "to": 2.0},
-                                                   "tolerance_s": 0.005}}})
+    s = parse_spec(
+        {
+            **BASE,
+            "search": {"fastest": {"payload_kg": [10.0], "durations": {"from": 0.2, "to": 2.0}, "tolerance_s": 0.005}},
+        }
+    )
     summary = run_study(s, tmp_path, workers=0, progress=False, figures=False)
     rows = read_rows(tmp_path / "results.csv")
     assert summary["tasks"] == 1 and [r["method"] for r in rows] == ["zero_internal", "optimal"]
@@ -49,8 +58,14 @@ def test_fastest_says_when_not_even_the_slowest_move_carries_it():
     rows = run_task(paper, s, expand_tasks(s, paper)[0])
     assert all(not r["feasible"] and "10000 kg is not carried even in 1 s" in r["reason"] for r in rows)
     with pytest.raises(ConfigError, match="timing"):
-        parse_spec({**BASE, "search": {"fastest": {"payload_kg": [1.0], "durations": {"from": 0.5, "to": 1.0},
-                                                   "timing": "bang_bang"}}})
+        parse_spec(
+            {
+                **BASE,
+                "search": {
+                    "fastest": {"payload_kg": [1.0], "durations": {"from": 0.5, "to": 1.0}, "timing": "bang_bang"}
+                },
+            }
+        )
     with pytest.raises(ConfigError, match="search.fastest.durations.to: must be > from"):
         parse_spec({**BASE, "search": {"fastest": {"payload_kg": [1.0], "durations": {"from": 1.0, "to": 0.5}}}})
 
@@ -74,17 +89,24 @@ def test_time_optimal_fastest_is_no_slower_than_uniform_scaling_and_carries_the_
 def test_sobol_goals_cover_the_box_and_agree_with_a_dense_grid():
     paper = paper_system()
     box = {"dx": {"from": -0.02, "to": 0.02}, "dy": {"from": 0.0, "to": 0.02}}
-    s = parse_spec({**BASE, "goals": {"sobol": {"n": 32, "seed": 3, **box}}, "durations": [1.0], "dt": 0.1,
-                    "methods": ["optimal"]})
+    s = parse_spec(
+        {**BASE, "goals": {"sobol": {"n": 32, "seed": 3, **box}}, "durations": [1.0], "dt": 0.1, "methods": ["optimal"]}
+    )
     assert s.goals == parse_spec({**BASE, "goals": {"sobol": {"n": 32, "seed": 3, **box}}}).goals  # deterministic
     g = np.array(s.goals)
     assert g.shape == (32, 6) and np.all(g[:, 2:] == 0.0)
     assert np.all((-0.02 <= g[:, 0]) & (g[:, 0] <= 0.02) & (0.0 <= g[:, 1]) & (g[:, 1] <= 0.02))
     assert len(set(g[:, 0])) == 32  # 32 distinct values per axis (a 32-point grid: 5 or 6)
     sobol = [run_task(paper, s, t)[0]["capacity_kg"] for t in expand_tasks(s, paper)]
-    dense = parse_spec({**BASE, "goals": {"grid": {"dx": {"from": -0.02, "to": 0.02, "num": 9},
-                                                   "dy": {"from": 0.0, "to": 0.02, "num": 5}}},
-                        "durations": [1.0], "dt": 0.1, "methods": ["optimal"]})
+    dense = parse_spec(
+        {
+            **BASE,
+            "goals": {"grid": {"dx": {"from": -0.02, "to": 0.02, "num": 9}, "dy": {"from": 0.0, "to": 0.02, "num": 5}}},
+            "durations": [1.0],
+            "dt": 0.1,
+            "methods": ["optimal"],
+        }
+    )
     grid = [run_task(paper, dense, t)[0]["capacity_kg"] for t in expand_tasks(dense, paper)]
     grid = [c for c in grid if math.isfinite(c)]
     # the mean capacity over the box: Sobol's 32 points agree with the 45-point grid's trapezoid-free mean

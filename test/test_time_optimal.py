@@ -10,6 +10,7 @@
 * The maximal velocity profile touches a constraint at every grid point (bang-bang).
 Under CI a missing toppra fails the tests; elsewhere they are skipped with the reason.
 """
+
 from __future__ import annotations
 
 import os
@@ -38,8 +39,10 @@ needs_toppra = pytest.mark.skipif(toppra is None, reason="toppra (requirements/t
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 #: the measured agreement with toppra is 1e-7 (paper) and 1e-8 (Pandas); toppra shrinks each step by 0.9999
 TOPPRA_TOLERANCE = 2e-6
-MOVES = {"paper": ("paper.yaml", [0.02, 0.02, 0.0], [0.0, 0.0, 0.0], 20.0),
-         "two_pandas": ("two_pandas.yaml", [0.1, 0.0, 0.05], [0.0, 0.0, 0.2], 3.0)}
+MOVES = {
+    "paper": ("paper.yaml", [0.02, 0.02, 0.0], [0.0, 0.0, 0.0], 20.0),
+    "two_pandas": ("two_pandas.yaml", [0.1, 0.0, 0.05], [0.0, 0.0, 0.2], 3.0),
+}
 
 
 def _system(name):
@@ -91,8 +94,9 @@ def test_optimal_constant_limits_equals_toppra():
     system, path, mass = _move("paper")
     lean = LeanPinocchio(system.with_object(system.obj.with_mass(mass, "object")), system.source)
     s = np.linspace(0.0, 1.0, 81)
-    ref, _ = toppra_duration(lambda q, dq, ddq: lean.inverse_dynamics(q, dq, ddq, "optimal"), system.stall_torques,
-                             path, system.dof, s)
+    ref, _ = toppra_duration(
+        lambda q, dq, ddq: lean.inverse_dynamics(q, dq, ddq, "optimal"), system.stall_torques, path, system.dof, s
+    )
     ours = time_optimal_timing(system, path, mass, method="optimal", grid=80, speed_term=False, sample=False)
     assert abs(ours.duration_s / ref - 1) < TOPPRA_TOLERANCE
 
@@ -101,8 +105,10 @@ def _dlcc(system, traj, method, mass):
     return load_capacity(system, traj.t, traj.q, traj.dq, traj.ddq, method).capacity_kg
 
 
-@pytest.mark.parametrize("name,method", [("paper", "zero_internal"), ("paper", "optimal"),
-                                         ("two_pandas", "zero_internal"), ("two_pandas", "optimal")])
+@pytest.mark.parametrize(
+    "name,method",
+    [("paper", "zero_internal"), ("paper", "optimal"), ("two_pandas", "zero_internal"), ("two_pandas", "optimal")],
+)
 def test_speed_envelope_dlcc_and_uniform_scaling(name, method):
     system, path, mass = _move(name)
     res = time_optimal_timing(system, path, mass, method=method, grid=100, dt=1e-3)
@@ -262,8 +268,12 @@ def test_a_trajectory_that_stops_inside_times_as_its_two_halves():
     system, path, mass = _move("paper")
     a = quintic_timing(path, 1.0, 201)
     back = Trajectory(1.0 + a.t[1:], a.q[::-1][1:], -a.dq[::-1][1:], a.ddq[::-1][1:], a.joint_names)
-    joint = path_from_trajectory(np.concatenate([a.t, back.t]), np.concatenate([a.q, back.q]),
-                                 np.concatenate([a.dq, back.dq]), np.concatenate([a.ddq, back.ddq]))
+    joint = path_from_trajectory(
+        np.concatenate([a.t, back.t]),
+        np.concatenate([a.q, back.q]),
+        np.concatenate([a.dq, back.dq]),
+        np.concatenate([a.ddq, back.ddq]),
+    )
     one = time_optimal_timing(system, path_from_trajectory(a.t, a.q, a.dq, a.ddq), mass, grid=50, sample=False)
     both = time_optimal_timing(system, joint, mass, grid=100, sample=False)
     assert both.feasible and both.duration_s == pytest.approx(2 * one.duration_s, rel=1e-3)

@@ -1,19 +1,28 @@
 """coop_dynamics.dynamics.trajectory: object paths, and the closed-chain IK that turns them into joint motion."""
+
 from __future__ import annotations
 
 import re
 
 import numpy as np
 import pytest
+from core_fixtures import (
+    assert_close,
+    derivatives_fd,
+    paper_dict,
+    paper_run,
+    paper_system,
+    rotation_derivatives_fd,
+    spatial_pair_system,
+    three_arm_system,
+)
 
-from core_fixtures import (assert_close, derivatives_fd, paper_dict, paper_run, paper_system, rotation_derivatives_fd,
-                           spatial_pair_system, three_arm_system)
-from coop_dynamics.errors import SingularConfigurationError, TrajectoryError
-from coop_dynamics.model.kinematics import loop_closure_error, object_pose, object_poses_from_arms
-from coop_dynamics.model.config import system_from_dict
-from coop_dynamics.model.rotations import axis_angle_matrix, rotation_log
 from coop_dynamics.dynamics.inverse_kinematics import closed_chain_ik
 from coop_dynamics.dynamics.trajectory import ObjectPath, object_path_from_joints, quintic_path
+from coop_dynamics.errors import SingularConfigurationError, TrajectoryError
+from coop_dynamics.model.config import system_from_dict
+from coop_dynamics.model.kinematics import loop_closure_error, object_pose, object_poses_from_arms
+from coop_dynamics.model.rotations import axis_angle_matrix, rotation_log
 
 
 def test_object_path_of_a_simulated_run_matches_the_object_pose():
@@ -25,19 +34,23 @@ def test_object_path_of_a_simulated_run_matches_the_object_pose():
     # velocity and acceleration: differences of the sampled pose (dt = 5 ms; the motion is slow and smooth)
     dt = traj.t[1] - traj.t[0]
     v_fd = (path.position[2:] - path.position[:-2]) / (2 * dt)
-    a_fd = (path.position[2:] - 2 * path.position[1:-1] + path.position[:-2]) / dt ** 2
+    a_fd = (path.position[2:] - 2 * path.position[1:-1] + path.position[:-2]) / dt**2
     assert_close(path.velocity[1:-1, :3], v_fd, 1e-5, "v_C", scale=np.max(np.abs(path.velocity[:, :3])))
     assert_close(path.acceleration[1:-1, :3], a_fd, 1e-4, "a_C", scale=np.max(np.abs(path.acceleration[:, :3])))
     yaw = np.unwrap(np.arctan2(path.rotation[:, 1, 0], path.rotation[:, 0, 0]))
-    assert_close(path.velocity[1:-1, 5], (yaw[2:] - yaw[:-2]) / (2 * dt), 1e-5, "w_z",
-                 scale=np.max(np.abs(path.velocity[:, 5])))
+    assert_close(
+        path.velocity[1:-1, 5], (yaw[2:] - yaw[:-2]) / (2 * dt), 1e-5, "w_z", scale=np.max(np.abs(path.velocity[:, 5]))
+    )
 
 
-@pytest.mark.parametrize("make", [paper_system, three_arm_system, spatial_pair_system], ids=["paper", "three", "spatial"])
+@pytest.mark.parametrize(
+    "make", [paper_system, three_arm_system, spatial_pair_system], ids=["paper", "three", "spatial"]
+)
 def test_ik_of_the_object_path_reproduces_the_joint_motion(make):
     """object_path_from_joints -> closed_chain_ik gives back q, dq, ddq (to 1e-9) of a simulated run."""
-    from coop_dynamics.dynamics.simulation import simulate
     from core_fixtures import consistent_state
+
+    from coop_dynamics.dynamics.simulation import simulate
 
     system = make()
     if make is paper_system:
@@ -76,8 +89,12 @@ def test_quintic_path_endpoints():
     assert_close(path.acceleration[0], np.zeros(6), 0, "starts without acceleration")
     assert np.max(np.abs(path.velocity)) > 0.1  # it does move in between
     # rotations stay proper
-    assert_close(path.rotation @ np.swapaxes(path.rotation, -1, -2), np.broadcast_to(np.eye(3), path.rotation.shape),
-                 1e-14, "orthonormal")
+    assert_close(
+        path.rotation @ np.swapaxes(path.rotation, -1, -2),
+        np.broadcast_to(np.eye(3), path.rotation.shape),
+        1e-14,
+        "orthonormal",
+    )
     shifted = quintic_path(p0, r0, p1, r1, 1.2, 0.01, start_time=2.0)
     assert shifted.t[0] == 2.0
 
@@ -122,8 +139,9 @@ def test_ik_of_a_quintic_move_closes_the_loop_and_is_consistent():
     """A move planned for the object: the joint motion keeps the loop closed and moves the object as planned."""
     system = paper_system()
     p0, r0 = object_pose(system, system.initial_positions)
-    path = quintic_path(p0, r0, p0 + np.array([0.05, -0.04, 0.0]), axis_angle_matrix(np.array([0, 0, 1.0]), 0.1) @ r0,
-                        0.4, 0.02)
+    path = quintic_path(
+        p0, r0, p0 + np.array([0.05, -0.04, 0.0]), axis_angle_matrix(np.array([0, 0, 1.0]), 0.1) @ r0, 0.4, 0.02
+    )
     traj = closed_chain_ik(system, path)
     assert loop_closure_error(system, traj.q) <= 1e-11
     back = object_path_from_joints(system, traj)
@@ -153,8 +171,9 @@ def test_unreachable_pose_raises_trajectory_error_naming_the_sample():
     bases = np.array([arm.base_position for arm in system.arms])
     assert np.max(np.linalg.norm(tip_targets - bases, axis=1)) > reach - 0.05
     # and the samples before it were solvable
-    ok = closed_chain_ik(system, ObjectPath(path.t[:i], path.position[:i], path.rotation[:i], path.velocity[:i],
-                                            path.acceleration[:i]))
+    ok = closed_chain_ik(
+        system, ObjectPath(path.t[:i], path.position[:i], path.rotation[:i], path.velocity[:i], path.acceleration[:i])
+    )
     assert len(ok) == i
 
 
@@ -195,8 +214,9 @@ def test_path_rates_of_a_quintic_move_converge_to_its_twists():
         path = quintic_path(p0, r0, p1, r1, 1.0, dt)
         vel, acc = path_rates(path.t, path.position, path.rotation)
         inner = slice(2, -2)
-        errors.append((np.max(np.abs(vel[inner] - path.velocity[inner])),
-                       np.max(np.abs(acc[inner] - path.acceleration[inner]))))
+        errors.append(
+            (np.max(np.abs(vel[inner] - path.velocity[inner])), np.max(np.abs(acc[inner] - path.acceleration[inner])))
+        )
         assert errors[-1][0] < 5e-3 * np.max(np.abs(path.velocity))
     assert errors[1][0] < 0.35 * errors[0][0] and errors[1][1] < 0.35 * errors[0][1], errors
 

@@ -13,6 +13,7 @@ Then the shipped two-arm system (``config/urdf_two_arms.yaml``) goes through the
 oracle, the command line (simulate, inverse, capacity in-process) and bad files give one
 ConfigError naming the joint or link.
 """
+
 from __future__ import annotations
 
 import json
@@ -20,26 +21,25 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pinocchio as pin  # noqa: E402  (the oracle fails, never skips)
 import pytest
 import yaml
-
-import pinocchio as pin  # noqa: E402  (the oracle fails, never skips)
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import oracles  # noqa: E402
 
 from coop_dynamics.cli import main as cli  # noqa: E402
 from coop_dynamics.dynamics.closed_chain import forward_dynamics  # noqa: E402
-from coop_dynamics.io.csvio import read_torques, write_trajectory  # noqa: E402
-from coop_dynamics.load.inverse import inverse_dynamics  # noqa: E402
-from coop_dynamics.errors import ConfigError  # noqa: E402
 from coop_dynamics.dynamics.gibbs_appell import arm_dynamics  # noqa: E402
-from coop_dynamics.model.kinematics import object_pose  # noqa: E402
-from coop_dynamics.model.system import Motor  # noqa: E402
-from coop_dynamics.model.config import load_system, system_from_dict
-from coop_dynamics.model.rotations import rpy_to_matrix  # noqa: E402
 from coop_dynamics.dynamics.inverse_kinematics import closed_chain_ik  # noqa: E402
 from coop_dynamics.dynamics.trajectory import quintic_path  # noqa: E402
+from coop_dynamics.errors import ConfigError  # noqa: E402
+from coop_dynamics.io.csvio import read_torques, write_trajectory  # noqa: E402
+from coop_dynamics.load.inverse import inverse_dynamics  # noqa: E402
+from coop_dynamics.model.config import load_system, system_from_dict
+from coop_dynamics.model.kinematics import object_pose  # noqa: E402
+from coop_dynamics.model.rotations import rpy_to_matrix  # noqa: E402
+from coop_dynamics.model.system import Motor  # noqa: E402
 from coop_dynamics.model.urdf import arm_from_urdf, read_urdf_chain  # noqa: E402
 
 CONFIG = Path(__file__).resolve().parent.parent / "config"
@@ -63,7 +63,7 @@ def pin_configuration(model: pin.Model, q: np.ndarray, names) -> np.ndarray:
     for name, angle in zip(names, q):
         joint = model.joints[model.getJointId(name)]
         if joint.nq == 2:
-            out[joint.idx_q:joint.idx_q + 2] = np.cos(angle), np.sin(angle)
+            out[joint.idx_q : joint.idx_q + 2] = np.cos(angle), np.sin(angle)
         else:
             out[joint.idx_q] = angle
     return out
@@ -73,12 +73,21 @@ def chain_velocity_indices(model: pin.Model, names) -> list[int]:
     return [model.joints[model.getJointId(n)].idx_v for n in names]
 
 
-def compare_with_pinocchio(path: Path, base_link: str, tip_link: str, states: int, seed: int,
-                           base=(np.eye(3), np.zeros(3))) -> int:
+def compare_with_pinocchio(
+    path: Path, base_link: str, tip_link: str, states: int, seed: int, base: tuple[np.ndarray, np.ndarray] | None = None
+) -> int:
     """Our URDF arm vs buildModelFromUrdf of the same file at random states; returns the chain length."""
+    base = (np.eye(3), np.zeros(3)) if base is None else base
     chain = read_urdf_chain(path, base_link, tip_link)
-    arm = arm_from_urdf(path, base_link, tip_link, "u", motors=[Motor(1.0, 1.0)] * len(chain.links),
-                        base_rotation=base[0], base_position=base[1])
+    arm = arm_from_urdf(
+        path,
+        base_link,
+        tip_link,
+        "u",
+        motors=[Motor(1.0, 1.0)] * len(chain.links),
+        base_rotation=base[0],
+        base_position=base[1],
+    )
     model = pin.buildModelFromUrdf(str(path))
     model.gravity.linear = GRAVITY
     data = model.createData()
@@ -112,8 +121,14 @@ def test_shipped_arm_matches_pinocchio():
 
 def test_shipped_arm_limits_axes_and_folded_masses():
     chain = read_urdf_chain(ARM6, "base_link", "tool0")
-    assert chain.joint_names == ("shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint", "wrist_1_joint",
-                                 "wrist_2_joint", "wrist_3_joint")
+    assert chain.joint_names == (
+        "shoulder_pan_joint",
+        "shoulder_lift_joint",
+        "elbow_joint",
+        "wrist_1_joint",
+        "wrist_2_joint",
+        "wrist_3_joint",
+    )
     assert chain.effort.tolist() == [150, 150, 80, 28, 28, 12] and chain.velocity.tolist() == [2.5, 2.5, 3, 3.5, 3.5, 4]
     assert chain.lower[2] == -2.8 and chain.upper[2] == 2.8
     assert chain.lower[5] == -np.inf and chain.upper[5] == np.inf  # continuous
@@ -138,9 +153,11 @@ def _inertial_xml(rng, mass) -> str:
     principal = mass / 12 * np.array([b * b + c * c, a * a + c * c, a * a + b * b])
     r = rpy_to_matrix(rng.uniform(-np.pi, np.pi, 3))
     full = r @ np.diag(principal) @ r.T  # a full tensor, and the inertial frame rotated on top
-    return (f'<inertial><origin xyz="{_fmt(rng.uniform(-0.2, 0.2, 3))}" rpy="{_fmt(rng.uniform(-np.pi, np.pi, 3))}"/>'
-            f'<mass value="{mass:.17g}"/><inertia ixx="{full[0, 0]:.17g}" ixy="{full[0, 1]:.17g}" ixz="{full[0, 2]:.17g}" '
-            f'iyy="{full[1, 1]:.17g}" iyz="{full[1, 2]:.17g}" izz="{full[2, 2]:.17g}"/></inertial>')
+    return (
+        f'<inertial><origin xyz="{_fmt(rng.uniform(-0.2, 0.2, 3))}" rpy="{_fmt(rng.uniform(-np.pi, np.pi, 3))}"/>'
+        f'<mass value="{mass:.17g}"/><inertia ixx="{full[0, 0]:.17g}" ixy="{full[0, 1]:.17g}" ixz="{full[0, 2]:.17g}" '
+        f'iyy="{full[1, 1]:.17g}" iyz="{full[1, 2]:.17g}" izz="{full[2, 2]:.17g}"/></inertial>'
+    )
 
 
 def random_urdf(rng: np.random.Generator, n: int) -> tuple[str, tuple[np.ndarray, np.ndarray]]:
@@ -150,37 +167,53 @@ def random_urdf(rng: np.random.Generator, n: int) -> tuple[str, tuple[np.ndarray
     """
     mount_rot, mount_pos = rng.uniform(-np.pi, np.pi, 3), rng.uniform(-0.5, 0.5, 3)
     links = ['<link name="mount"/>', f'<link name="base_link">{_inertial_xml(rng, 3.0)}</link>']
-    joints = [f'<joint name="mount_joint" type="fixed"><parent link="mount"/><child link="base_link"/>'
-              f'<origin xyz="{_fmt(mount_pos)}" rpy="{_fmt(mount_rot)}"/></joint>']
+    joints = [
+        f'<joint name="mount_joint" type="fixed"><parent link="mount"/><child link="base_link"/>'
+        f'<origin xyz="{_fmt(mount_pos)}" rpy="{_fmt(mount_rot)}"/></joint>'
+    ]
     parent = "base_link"
     for i in range(n):
         if i in (1, 3):  # a fixed joint inside the chain, to a link with mass
             links.append(f'<link name="spacer{i}">{_inertial_xml(rng, 0.7)}</link>')
-            joints.append(f'<joint name="spacer{i}_joint" type="fixed"><parent link="{parent}"/><child link="spacer{i}"/>'
-                          f'<origin xyz="{_fmt(rng.uniform(-0.2, 0.2, 3))}" rpy="{_fmt(rng.uniform(-np.pi, np.pi, 3))}"/></joint>')
+            joints.append(
+                f'<joint name="spacer{i}_joint" type="fixed"><parent link="{parent}"/><child link="spacer{i}"/>'
+                f'<origin xyz="{_fmt(rng.uniform(-0.2, 0.2, 3))}" rpy="{_fmt(rng.uniform(-np.pi, np.pi, 3))}"/></joint>'
+            )
             parent = f"spacer{i}"
         kind = "continuous" if i == 4 else "revolute"
         axis = rng.normal(size=3) * rng.uniform(0.3, 3.0)  # neither aligned nor unit
-        limit = '<limit effort="5" velocity="2"/>' if kind == "continuous" else '<limit lower="-3" upper="3" effort="5" velocity="2"/>'
+        limit = (
+            '<limit effort="5" velocity="2"/>'
+            if kind == "continuous"
+            else '<limit lower="-3" upper="3" effort="5" velocity="2"/>'
+        )
         links.append(f'<link name="l{i}">{_inertial_xml(rng, float(rng.uniform(0.5, 4.0)))}</link>')
         axis_xml = "" if i == 5 else f'<axis xyz="{_fmt(axis)}"/>'  # no <axis>: URDF's default 1 0 0
-        joints.append(f'<joint name="j{i}" type="{kind}"><parent link="{parent}"/><child link="l{i}"/>'
-                      f'<origin xyz="{_fmt(rng.uniform(-0.4, 0.4, 3))}" rpy="{_fmt(rng.uniform(-np.pi, np.pi, 3))}"/>'
-                      f'{axis_xml}{limit}</joint>')
+        joints.append(
+            f'<joint name="j{i}" type="{kind}"><parent link="{parent}"/><child link="l{i}"/>'
+            f'<origin xyz="{_fmt(rng.uniform(-0.4, 0.4, 3))}" rpy="{_fmt(rng.uniform(-np.pi, np.pi, 3))}"/>'
+            f"{axis_xml}{limit}</joint>"
+        )
         parent = f"l{i}"
         if i == 2:  # side branches: a fixed sensor box, and a moving joint off the chain (held at 0)
             links.append(f'<link name="sensor">{_inertial_xml(rng, 0.9)}</link>')
-            joints.append(f'<joint name="sensor_joint" type="fixed"><parent link="l2"/><child link="sensor"/>'
-                          f'<origin xyz="{_fmt(rng.uniform(-0.2, 0.2, 3))}" rpy="{_fmt(rng.uniform(-np.pi, np.pi, 3))}"/></joint>')
+            joints.append(
+                f'<joint name="sensor_joint" type="fixed"><parent link="l2"/><child link="sensor"/>'
+                f'<origin xyz="{_fmt(rng.uniform(-0.2, 0.2, 3))}" rpy="{_fmt(rng.uniform(-np.pi, np.pi, 3))}"/></joint>'
+            )
             links.append(f'<link name="finger">{_inertial_xml(rng, 0.4)}</link>')
-            joints.append(f'<joint name="finger_joint" type="revolute"><parent link="sensor"/><child link="finger"/>'
-                          f'<origin xyz="{_fmt(rng.uniform(-0.2, 0.2, 3))}"/><axis xyz="0 1 0"/>'
-                          '<limit lower="-1" upper="1" effort="1" velocity="1"/></joint>')
+            joints.append(
+                f'<joint name="finger_joint" type="revolute"><parent link="sensor"/><child link="finger"/>'
+                f'<origin xyz="{_fmt(rng.uniform(-0.2, 0.2, 3))}"/><axis xyz="0 1 0"/>'
+                '<limit lower="-1" upper="1" effort="1" velocity="1"/></joint>'
+            )
     links += ['<link name="flange"/>', '<link name="tip"/>']
-    joints += [f'<joint name="flange_joint" type="fixed"><parent link="{parent}"/><child link="flange"/>'
-               f'<origin xyz="{_fmt(rng.uniform(-0.2, 0.2, 3))}" rpy="{_fmt(rng.uniform(-np.pi, np.pi, 3))}"/></joint>',
-               '<joint name="tip_joint" type="fixed"><parent link="flange"/><child link="tip"/>'
-               f'<origin xyz="{_fmt(rng.uniform(-0.2, 0.2, 3))}" rpy="{_fmt(rng.uniform(-np.pi, np.pi, 3))}"/></joint>']
+    joints += [
+        f'<joint name="flange_joint" type="fixed"><parent link="{parent}"/><child link="flange"/>'
+        f'<origin xyz="{_fmt(rng.uniform(-0.2, 0.2, 3))}" rpy="{_fmt(rng.uniform(-np.pi, np.pi, 3))}"/></joint>',
+        '<joint name="tip_joint" type="fixed"><parent link="flange"/><child link="tip"/>'
+        f'<origin xyz="{_fmt(rng.uniform(-0.2, 0.2, 3))}" rpy="{_fmt(rng.uniform(-np.pi, np.pi, 3))}"/></joint>',
+    ]
     text = '<?xml version="1.0"?>\n<robot name="random">\n' + "\n".join(links + joints) + "\n</robot>\n"
     return text, (rpy_to_matrix(mount_rot), mount_pos)
 
@@ -201,10 +234,16 @@ def test_fixed_subtrees_carry_mass_and_the_base_carries_its_own(tmp_path):
     path = tmp_path / "r.urdf"
     path.write_text(text)
     arm = arm_from_urdf(path, "base_link", "tip", "a", motors=[Motor(1.0, 1.0)] * 6)
-    masses = {e.get("name"): float(e.find("inertial/mass").get("value")) for e in _links(path) if e.find("inertial") is not None}
+    masses = {
+        e.get("name"): float(e.find("inertial/mass").get("value"))
+        for e in _links(path)
+        if e.find("inertial") is not None
+    }
     expected = sum(v for k, v in masses.items() if k != "base_link")
     assert sum(lk.mass for lk in arm.links) == pytest.approx(expected, rel=1e-14)
-    assert arm.links[2].mass == pytest.approx(masses["l2"] + masses["sensor"] + masses["finger"] + masses["spacer3"], rel=1e-14)
+    assert arm.links[2].mass == pytest.approx(
+        masses["l2"] + masses["sensor"] + masses["finger"] + masses["spacer3"], rel=1e-14
+    )
 
 
 def _links(path):
@@ -282,18 +321,24 @@ def test_two_arm_urdf_system_through_the_command_line(system, lift, tmp_path, ca
     caps = {}
     for method in ("zero_internal", "optimal"):
         out_csv = tmp_path / f"tau_{method}.csv"
-        _run_cli(["inverse", "--config", SYSTEM, "--trajectory", lift_csv, "--method", method, "--out", out_csv], capsys)
+        _run_cli(
+            ["inverse", "--config", SYSTEM, "--trajectory", lift_csv, "--method", method, "--out", out_csv], capsys
+        )
         _, tau = read_torques(out_csv, system.joint_names)
         fd = forward_dynamics(system, lift.q, lift.dq, tau)
         assert_close(fd.ddq, lift.ddq, 1e-8, f"{method} torques from the CLI produce the lift")
     for method in ("zero_internal", "optimal", "best"):
-        text = _run_cli(["capacity", "--config", SYSTEM, "--trajectory", lift_csv, "--method", method, "--json"], capsys)
+        text = _run_cli(
+            ["capacity", "--config", SYSTEM, "--trajectory", lift_csv, "--method", method, "--json"], capsys
+        )
         report = json.loads(text)
         assert report["method"] == method and report["feasible"]
         caps[method] = report["capacity_kg"]
     assert 0 < caps["zero_internal"] <= caps["best"] + 1e-6 and caps["optimal"] <= caps["best"] + 1e-6
-    print(f"\nURDF two-arm lift: capacity zero_internal {caps['zero_internal']:.3f} kg, optimal {caps['optimal']:.3f} kg, "
-          f"best {caps['best']:.3f} kg")
+    print(
+        f"\nURDF two-arm lift: capacity zero_internal {caps['zero_internal']:.3f} kg, optimal {caps['optimal']:.3f} kg, "
+        f"best {caps['best']:.3f} kg"
+    )
 
 
 # --------------------------------------------------------------------------- bad files
@@ -321,7 +366,9 @@ def _system_dict(urdf_file: str, prefixes=("left_", "right_")) -> dict:
 
 
 def test_a_prismatic_joint_is_a_config_error_naming_it(tmp_path):
-    path = _write_arm(tmp_path, ('<joint name="elbow_joint" type="revolute">', '<joint name="elbow_joint" type="prismatic">'))
+    path = _write_arm(
+        tmp_path, ('<joint name="elbow_joint" type="revolute">', '<joint name="elbow_joint" type="prismatic">')
+    )
     with pytest.raises(ConfigError, match=r"joint 'elbow_joint'.*'prismatic' is not supported"):
         arm_from_urdf(path, "base_link", "tool0", "a")
     with pytest.raises(ConfigError, match=r"elbow_joint.*prismatic.*arms\[0\]\.urdf"):
@@ -358,8 +405,13 @@ def test_other_bad_files_and_entries(tmp_path):
     with pytest.raises(ConfigError, match=r"joint 'wrist_3_joint' <limit>.*effort"):
         arm_from_urdf(path, "base_link", "tool0", "a")
     assert arm_from_urdf(path, "base_link", "tool0", "a", motors=[Motor(1.0, 2.0)] * 6).motors[5] == Motor(1.0, 2.0)
-    path = _write_arm(tmp_path, ('ixx="0.0061" ixy="0" ixz="0" iyy="0.0061" iyz="0" izz="0.0072"',
-                                 'ixx="0.0061" ixy="0" ixz="0" iyy="0.0061" iyz="0" izz="0.0272"'))
+    path = _write_arm(
+        tmp_path,
+        (
+            'ixx="0.0061" ixy="0" ixz="0" iyy="0.0061" iyz="0" izz="0.0072"',
+            'ixx="0.0061" ixy="0" ixz="0" iyy="0.0061" iyz="0" izz="0.0272"',
+        ),
+    )
     with pytest.raises(ConfigError, match=r"link 'shoulder_link' <inertial> <inertia>.*triangle"):
         arm_from_urdf(path, "base_link", "tool0", "a")
     # two arms from one file need different joint prefixes
@@ -367,7 +419,9 @@ def test_other_bad_files_and_entries(tmp_path):
         system_from_dict(_system_dict(str(ARM6), prefixes=(None, None)))
     d = _system_dict(str(ARM6))
     d["arms"][0]["links"] = []
-    with pytest.raises(ConfigError, match=r"arms\[0\]\.links: unknown key \(a URDF arm takes its links from the file\)"):
+    with pytest.raises(
+        ConfigError, match=r"arms\[0\]\.links: unknown key \(a URDF arm takes its links from the file\)"
+    ):
         system_from_dict(d)
     d = _system_dict("urdf/arm6.urdf")  # relative, and no source to resolve it against: not found from here
     with pytest.raises(ConfigError, match="cannot read the URDF"):

@@ -6,6 +6,7 @@ dynamics is one ``pin.rnea`` of a model in which every arm carries 1/r of the ob
 one robot. toppra states its torque constraint with constant limits (no speed term): the envelope
 without its speed term.
 """
+
 from __future__ import annotations
 
 import sys
@@ -55,13 +56,17 @@ def lean_inverse_dynamics(system, mass: float, payload: str | None = None):
     return lambda q, dq, ddq: lean.inverse_dynamics(np.asarray(q, float), np.asarray(dq, float), np.asarray(ddq, float))
 
 
-def toppra_duration(inv_dyn, torque_limits: np.ndarray, path, dof: int, s: np.ndarray,
-                    sd_start: float = 0.0, sd_end: float = 0.0) -> tuple[float, np.ndarray]:
+def toppra_duration(
+    inv_dyn, torque_limits: np.ndarray, path, dof: int, s: np.ndarray, sd_start: float = 0.0, sd_end: float = 0.0
+) -> tuple[float, np.ndarray]:
     """toppra's minimal duration on the grid ``s`` (interpolation scheme, seidel), and its ds/dt there."""
     lim = np.column_stack([-np.asarray(torque_limits, float), np.asarray(torque_limits, float)])
-    pc = toppra.constraint.JointTorqueConstraint(inv_dyn, lim, np.zeros(dof),
-                                                 discretization_scheme=toppra.constraint.DiscretizationType.Interpolation)
-    algo = toppra.algorithm.TOPPRA([pc], ToppraPath(path, dof), gridpoints=np.asarray(s, float), solver_wrapper="seidel")
+    pc = toppra.constraint.JointTorqueConstraint(
+        inv_dyn, lim, np.zeros(dof), discretization_scheme=toppra.constraint.DiscretizationType.Interpolation
+    )
+    algo = toppra.algorithm.TOPPRA(
+        [pc], ToppraPath(path, dof), gridpoints=np.asarray(s, float), solver_wrapper="seidel"
+    )
     _, sd, _ = algo.compute_parameterization(sd_start, sd_end)
     if sd is None:
         return float("nan"), np.full(len(s), np.nan)

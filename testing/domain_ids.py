@@ -6,6 +6,7 @@ Every process that starts ROS 2 nodes for a test or a benchmark first reserves a
 port ``32768 + id`` held until :func:`release_domain` or the end of the process, so two runs on
 one machine never share a domain. No rclpy import (pytest's conftest uses it before rclpy starts).
 """
+
 from __future__ import annotations
 
 from contextlib import AbstractContextManager

@@ -8,6 +8,7 @@ since a killed Fast DDS participant leaves segments in /dev/shm.
 
 No rclpy import: the pytest conftest uses this before any ``rclpy.init``.
 """
+
 from __future__ import annotations
 
 import os
@@ -19,7 +20,7 @@ import time
 from pathlib import Path
 from typing import Any, Callable, Mapping, Optional, Sequence
 
-PACKAGE = 'coop_dynamics'
+PACKAGE = "coop_dynamics"
 REPO_ROOT = Path(__file__).resolve().parents[1]
 
 #: s: how long :meth:`Process.stop` waits for the leader after SIGINT before it SIGKILLs the group
@@ -30,18 +31,18 @@ STOP_TIMEOUT = 10.0
 def install_prefix() -> Path:
     """The colcon install prefix of coop_dynamics: ``$COOP_INSTALL_PREFIX`` (exported by scripts/env.sh),
     else ``<repo>/install/coop_dynamics``."""
-    env = os.environ.get('COOP_INSTALL_PREFIX')
-    return Path(env) if env else REPO_ROOT / 'install' / PACKAGE
+    env = os.environ.get("COOP_INSTALL_PREFIX")
+    return Path(env) if env else REPO_ROOT / "install" / PACKAGE
 
 
 def executable_path(name: str) -> Path:
     """``<install prefix>/lib/coop_dynamics/<name>``: what ``ros2 run coop_dynamics <name>`` runs."""
-    return install_prefix() / 'lib' / PACKAGE / name
+    return install_prefix() / "lib" / PACKAGE / name
 
 
 def share_path(*parts: str) -> Path:
     """``<install prefix>/share/coop_dynamics/<parts...>`` (config/, bags/, package.xml)."""
-    return install_prefix().joinpath('share', PACKAGE, *parts)
+    return install_prefix().joinpath("share", PACKAGE, *parts)
 
 
 # ------------------------------------------------------------------------------------ environment
@@ -49,8 +50,8 @@ def child_environment(extra: Optional[Mapping[str, Optional[str]]] = None) -> di
     """This process's environment for a child: unbuffered Python, no colours, then ``extra`` on top
     (a value of None removes the variable)."""
     env = dict(os.environ)
-    env['PYTHONUNBUFFERED'] = '1'
-    env.setdefault('RCUTILS_COLORIZED_OUTPUT', '0')
+    env["PYTHONUNBUFFERED"] = "1"
+    env.setdefault("RCUTILS_COLORIZED_OUTPUT", "0")
     for key, value in (extra or {}).items():
         if value is None:
             env.pop(key, None)
@@ -62,24 +63,30 @@ def child_environment(extra: Optional[Mapping[str, Optional[str]]] = None) -> di
 def isolate_ros(domain_id: int, log_dir: str | os.PathLike[str]) -> None:
     """This process's (and its children's) ROS isolation: ``ROS_DOMAIN_ID``, discovery on this machine only,
     no static peers, a private ``ROS_LOG_DIR``."""
-    os.environ['ROS_DOMAIN_ID'] = str(domain_id)
-    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-    os.environ.pop('ROS_LOCALHOST_ONLY', None)  # deprecated; would conflict with the range
-    os.environ.pop('ROS_STATIC_PEERS', None)
-    os.environ['ROS_LOG_DIR'] = str(log_dir)
-    os.environ.setdefault('RCUTILS_COLORIZED_OUTPUT', '0')
+    os.environ["ROS_DOMAIN_ID"] = str(domain_id)
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    os.environ.pop("ROS_LOCALHOST_ONLY", None)  # deprecated; would conflict with the range
+    os.environ.pop("ROS_STATIC_PEERS", None)
+    os.environ["ROS_LOG_DIR"] = str(log_dir)
+    os.environ.setdefault("RCUTILS_COLORIZED_OUTPUT", "0")
 
 
 # ------------------------------------------------------------------------------------ processes
 def fastdds_shm_clean() -> None:
     """Run ``fastdds shm clean``: removes shared-memory segments left by killed processes."""
-    candidate = Path(sys.executable).parent / 'fastdds'
-    exe = str(candidate) if candidate.exists() else shutil.which('fastdds')
+    candidate = Path(sys.executable).parent / "fastdds"
+    exe = str(candidate) if candidate.exists() else shutil.which("fastdds")
     if not exe:
         return
     try:
-        subprocess.run([exe, 'shm', 'clean'], stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-                       stderr=subprocess.DEVNULL, timeout=30, check=False)
+        subprocess.run(
+            [exe, "shm", "clean"],
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+            timeout=30,
+            check=False,
+        )
     except (OSError, subprocess.TimeoutExpired):
         pass
 
@@ -99,8 +106,8 @@ def tail(text: str, lines: int) -> str:
     """The last ``lines`` lines of ``text`` (with how many came before)."""
     parts = text.splitlines()
     if len(parts) > lines:
-        parts = [f'... ({len(parts) - lines} lines before)'] + parts[-lines:]
-    return '\n'.join(parts)
+        parts = [f"... ({len(parts) - lines} lines before)"] + parts[-lines:]
+    return "\n".join(parts)
 
 
 class Process:
@@ -115,15 +122,31 @@ class Process:
         stdin: ``subprocess.DEVNULL`` (default) or ``subprocess.PIPE`` (a helper fed line by line).
     """
 
-    def __init__(self, name: str, cmd: Sequence[Any], stdout_path: Path, stderr_path: Path, *,
-                 env: Optional[Mapping[str, Optional[str]]] = None, cwd: Optional[os.PathLike[str] | str] = None,
-                 stdin: Any = subprocess.DEVNULL) -> None:
+    def __init__(
+        self,
+        name: str,
+        cmd: Sequence[Any],
+        stdout_path: Path,
+        stderr_path: Path,
+        *,
+        env: Optional[Mapping[str, Optional[str]]] = None,
+        cwd: Optional[os.PathLike[str] | str] = None,
+        stdin: Any = subprocess.DEVNULL,
+    ) -> None:
         self.name = name
         self.cmd = [str(c) for c in cmd]
         self.stdout_path, self.stderr_path = Path(stdout_path), Path(stderr_path)
-        with open(self.stdout_path, 'wb') as out, open(self.stderr_path, 'wb') as err:
-            self.popen = subprocess.Popen(self.cmd, stdin=stdin, stdout=out, stderr=err, env=child_environment(env),
-                                          cwd=cwd, start_new_session=True, text=stdin == subprocess.PIPE)
+        with open(self.stdout_path, "wb") as out, open(self.stderr_path, "wb") as err:
+            self.popen = subprocess.Popen(
+                self.cmd,
+                stdin=stdin,
+                stdout=out,
+                stderr=err,
+                env=child_environment(env),
+                cwd=cwd,
+                start_new_session=True,
+                text=stdin == subprocess.PIPE,
+            )
         self.killed = False  # True once stop() had to SIGKILL something
         self.rc: Optional[int] = None  # the exit code stop() saw
 
@@ -142,21 +165,23 @@ class Process:
     running = is_running
 
     def stdout(self) -> str:
-        return self.stdout_path.read_text(errors='replace') if self.stdout_path.exists() else ''
+        return self.stdout_path.read_text(errors="replace") if self.stdout_path.exists() else ""
 
     def stderr(self) -> str:
-        return self.stderr_path.read_text(errors='replace') if self.stderr_path.exists() else ''
+        return self.stderr_path.read_text(errors="replace") if self.stderr_path.exists() else ""
 
     def describe(self, lines: int = 40) -> str:
         """Name, command, status and the tails of stdout/stderr, for error messages."""
         rc = self.returncode
-        status = 'running' if rc is None else f'exited with {rc}'
+        status = "running" if rc is None else f"exited with {rc}"
         if self.killed:
-            status += ' (SIGKILLed by the harness)'
-        return (f'process {self.name!r} (pid {self.pid}) {status}\n'
-                f'  command: {" ".join(self.cmd)}\n'
-                f'--- stdout ({self.stdout_path}) ---\n{tail(self.stdout(), lines)}\n'
-                f'--- stderr ({self.stderr_path}) ---\n{tail(self.stderr(), lines)}')
+            status += " (SIGKILLed by the harness)"
+        return (
+            f"process {self.name!r} (pid {self.pid}) {status}\n"
+            f"  command: {' '.join(self.cmd)}\n"
+            f"--- stdout ({self.stdout_path}) ---\n{tail(self.stdout(), lines)}\n"
+            f"--- stderr ({self.stderr_path}) ---\n{tail(self.stderr(), lines)}"
+        )
 
     def assert_running(self) -> None:
         """Raise AssertionError with the process output if it has exited."""
@@ -239,7 +264,7 @@ class ProcessGroup:
                 if report is not None:
                     report(proc)
 
-    def __enter__(self) -> 'ProcessGroup':
+    def __enter__(self) -> "ProcessGroup":
         return self
 
     def __exit__(self, *exc: Any) -> None:

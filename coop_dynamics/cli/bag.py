@@ -13,6 +13,7 @@ Both commands print one error line (no traceback) and return 2 on bad input (a
 every other ``coop-dynamics`` command does.
 ``python -m coop_dynamics.cli.bag bag info BAG`` works stand-alone too.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -34,19 +35,26 @@ def add_bag_subcommands(subparsers: Any) -> argparse.ArgumentParser:
     Returns:
         The ``bag`` parser.
     """
-    bag = subparsers.add_parser("bag", help="inspect or repair a rosbag2 MCAP bag",
-                                description="Inspect or repair a rosbag2 (MCAP) bag.")
+    bag = subparsers.add_parser(
+        "bag", help="inspect or repair a rosbag2 MCAP bag", description="Inspect or repair a rosbag2 (MCAP) bag."
+    )
     sub = bag.add_subparsers(dest="bag_command", metavar="{info,recover}")
     sub.required = True
-    info = sub.add_parser("info", help="topics, message counts, duration of a bag",
-                          description="Print the topics, types, message counts and time span of a bag "
-                                      "folder or .mcap file (also of an interrupted recording).")
+    info = sub.add_parser(
+        "info",
+        help="topics, message counts, duration of a bag",
+        description="Print the topics, types, message counts and time span of a bag "
+        "folder or .mcap file (also of an interrupted recording).",
+    )
     info.add_argument("bag", metavar="BAG", help="bag folder or .mcap file")
     info.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     info.set_defaults(func=bag_info_command)
-    rec = sub.add_parser("recover", help="rebuild a complete bag from an interrupted recording",
-                         description="Copy every intact chunk of an interrupted recording (e.g. after SIGKILL "
-                                     "or a full disk) into a new, complete bag.")
+    rec = sub.add_parser(
+        "recover",
+        help="rebuild a complete bag from an interrupted recording",
+        description="Copy every intact chunk of an interrupted recording (e.g. after SIGKILL "
+        "or a full disk) into a new, complete bag.",
+    )
     rec.add_argument("src", metavar="SRC", help="the damaged .mcap file or its bag folder")
     rec.add_argument("dst", metavar="DST", help="new bag folder to create")
     rec.add_argument("--compression", choices=["zstd", "none"], default="zstd", help="chunk compression (zstd)")
@@ -67,8 +75,12 @@ def format_bag_info(info: dict[str, Any]) -> str:
         f"Files:        {', '.join(info['files'])}",
         f"Storage:      mcap (profile {info['profile']}, {info['library']})",
         f"Complete:     {'yes' if info['complete'] else 'no - incomplete recording'}"
-        + ("" if info["complete"] else f" (stopped at byte {info.get('stopped_at')}: {info.get('stop_reason')}; "
-                                       "counts are what `bag recover` keeps)"),
+        + (
+            ""
+            if info["complete"]
+            else f" (stopped at byte {info.get('stopped_at')}: {info.get('stop_reason')}; "
+            "counts are what `bag recover` keeps)"
+        ),
         f"Duration:     {info['duration_ns'] / 1e9:.9f} s",
         f"Start:        {_time(info['start_ns'])}",
         f"End:          {_time(info['end_ns'])}",

@@ -1,4 +1,5 @@
 """The system a CLI command works on: ``--config`` (default: the paper's) and ``--robot-description``."""
+
 from __future__ import annotations
 
 import argparse
@@ -15,9 +16,12 @@ MAX_WEIGHT_RATIO = 1e12
 def config_options(sp: argparse.ArgumentParser) -> None:
     """Add ``--config`` and ``--robot-description`` to a subcommand."""
     sp.add_argument("--config", help="system YAML (default: the installed config/paper.yaml)")
-    sp.add_argument("--robot-description", metavar="URDF",
-                    help="URDF file of the arms given as urdf: {source: robot_description} in the config "
-                         "(what robot_state_publisher publishes to the nodes)")
+    sp.add_argument(
+        "--robot-description",
+        metavar="URDF",
+        help="URDF file of the arms given as urdf: {source: robot_description} in the config "
+        "(what robot_state_publisher publishes to the nodes)",
+    )
 
 
 def load_config(args: argparse.Namespace) -> System:
@@ -32,8 +36,11 @@ def load_config(args: argparse.Namespace) -> System:
     try:
         return load_system(path, robot_description=text)
     except RobotDescriptionRequired as exc:
-        raise ConfigError(exc.key, "this arm takes its URDF from robot_description: give the URDF file with "
-                          "--robot-description FILE", exc.source) from None
+        raise ConfigError(
+            exc.key,
+            "this arm takes its URDF from robot_description: give the URDF file with --robot-description FILE",
+            exc.source,
+        ) from None
 
 
 def parse_weights(text: str | None, system: System) -> np.ndarray | None:
@@ -52,6 +59,8 @@ def parse_weights(text: str | None, system: System) -> np.ndarray | None:
 
     w = validate_weights(system, vals)
     if w.max() / w.min() > MAX_WEIGHT_RATIO:
-        raise ValueError(f"--weights: the largest weight is {w.max() / w.min():.3g} times the smallest; at most "
-                         f"{MAX_WEIGHT_RATIO:g} (beyond it Q is numerically singular)")
+        raise ValueError(
+            f"--weights: the largest weight is {w.max() / w.min():.3g} times the smallest; at most "
+            f"{MAX_WEIGHT_RATIO:g} (beyond it Q is numerically singular)"
+        )
     return w

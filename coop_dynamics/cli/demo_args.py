@@ -2,6 +2,7 @@
 parameters they give (one params file for reference_node, id_node and plant_node), the run's folder and the
 process environment. No ROS.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -36,26 +37,46 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="demo",
         description="The paper's two-arm example in closed loop (plant + reference + id_node + recorder): "
-                    "prints the tracking error, both distributions' energy and load capacity.")
+        "prints the tracking error, both distributions' energy and load capacity.",
+    )
     p.add_argument("--out", default="demo_output", help="output folder (default demo_output/)")
-    p.add_argument("--distribution", choices=("zero_internal", "optimal"), default="zero_internal",
-                   help="id_node's force distribution (default zero_internal)")
-    p.add_argument("--duration", type=float, default=1.0,
-                   help="duration of the point-to-point move, s (default 1.0; then --hold s at rest)")
+    p.add_argument(
+        "--distribution",
+        choices=("zero_internal", "optimal"),
+        default="zero_internal",
+        help="id_node's force distribution (default zero_internal)",
+    )
+    p.add_argument(
+        "--duration",
+        type=float,
+        default=1.0,
+        help="duration of the point-to-point move, s (default 1.0; then --hold s at rest)",
+    )
     p.add_argument("--hold", type=float, default=0.5, help="rest at the goal after the move, s (default 0.5)")
     p.add_argument("--dt", type=float, default=1e-3, help="plant step, s (default 0.001)")
-    p.add_argument("--max-torque-ratio", type=float, default=None, metavar="R",
-                   help="id_node's max_torque_ratio (default: the node's, 2 x stall): a fast move asks more of the "
-                        "paper's 0.55 N m motors; the simulated plant carries out any torque")
+    p.add_argument(
+        "--max-torque-ratio",
+        type=float,
+        default=None,
+        metavar="R",
+        help="id_node's max_torque_ratio (default: the node's, 2 x stall): a fast move asks more of the "
+        "paper's 0.55 N m motors; the simulated plant carries out any torque",
+    )
     p.add_argument("--config", help="system YAML (default: the installed config/paper.yaml)")
-    p.add_argument("--robot-description", metavar="URDF",
-                   help="URDF file of the arms given as urdf: {source: robot_description} in the config: published "
-                        "latched on /robot_description, as robot_state_publisher would, for every node")
+    p.add_argument(
+        "--robot-description",
+        metavar="URDF",
+        help="URDF file of the arms given as urdf: {source: robot_description} in the config: published "
+        "latched on /robot_description, as robot_state_publisher would, for every node",
+    )
     p.add_argument("--no-record", action="store_true", help="do not write the bag")
     p.add_argument("--no-figures", action="store_true", help="do not draw the figures")
-    p.add_argument("--isolated", action="store_true",
-                   help="no discovery outside this process (ROS_AUTOMATIC_DISCOVERY_RANGE=OFF): safe beside other "
-                        "ROS 2 processes on the same domain, but nothing outside can watch")
+    p.add_argument(
+        "--isolated",
+        action="store_true",
+        help="no discovery outside this process (ROS_AUTOMATIC_DISCOVERY_RANGE=OFF): safe beside other "
+        "ROS 2 processes on the same domain, but nothing outside can watch",
+    )
     return p
 
 
@@ -86,15 +107,32 @@ def write_params_file(folder: Path, args: argparse.Namespace, config: str) -> Pa
     params = {
         # every node but the plant on the plant's /clock (issue 24 item 8), as coop_team does: its states are stamped
         # in sim time (a wall-time id_node names the mismatch); the plant's own clock paces it (wall time)
-        "reference_node": {"ros__parameters": {
-            "config": config, "mode": "point_to_point", "move_duration": float(args.duration),
-            "hold": float(args.hold), "use_sim_time": True}},
-        "id_node": {"ros__parameters": {"config": config, "distribution": args.distribution, "use_sim_time": True,
-                                        **({} if args.max_torque_ratio is None
-                                           else {"max_torque_ratio": float(args.max_torque_ratio)})}},
-        "plant_node": {"ros__parameters": {
-            "config": config, "lockstep": True, "dt": float(args.dt), "start_time": PLANT_START_TIME,
-            "duration": float(round(total / args.dt) * args.dt)}},
+        "reference_node": {
+            "ros__parameters": {
+                "config": config,
+                "mode": "point_to_point",
+                "move_duration": float(args.duration),
+                "hold": float(args.hold),
+                "use_sim_time": True,
+            }
+        },
+        "id_node": {
+            "ros__parameters": {
+                "config": config,
+                "distribution": args.distribution,
+                "use_sim_time": True,
+                **({} if args.max_torque_ratio is None else {"max_torque_ratio": float(args.max_torque_ratio)}),
+            }
+        },
+        "plant_node": {
+            "ros__parameters": {
+                "config": config,
+                "lockstep": True,
+                "dt": float(args.dt),
+                "start_time": PLANT_START_TIME,
+                "duration": float(round(total / args.dt) * args.dt),
+            }
+        },
     }
     path = folder / "demo_params.yaml"
     path.write_text(yaml.safe_dump(params, sort_keys=False))

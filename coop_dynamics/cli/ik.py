@@ -11,6 +11,7 @@ the object's centre C (twists and accelerations by differences). ``--out`` gets 
 format ``inverse`` and ``capacity`` read. The joints start from the config's initial positions. An unreachable
 pose, a singular Jacobian, a joint past its limit or bad input is one line and exit 2.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -50,16 +51,19 @@ def object_path_of(args: argparse.Namespace, system):
     if args.from_pose is not None:
         pose = _numbers(args.from_pose, 7, "--from-pose")
         if abs(np.linalg.norm(pose[3:]) - 1.0) > 1e-6:
-            raise TrajectoryError(f"--from-pose: the quaternion (qx, qy, qz, qw) must have length 1, got "
-                                  f"{np.linalg.norm(pose[3:]):.6g}")
+            raise TrajectoryError(
+                f"--from-pose: the quaternion (qx, qy, qz, qw) must have length 1, got {np.linalg.norm(pose[3:]):.6g}"
+            )
         start = (pose[:3], quaternion_to_matrix(pose[3:]))
     for name, value, low in (("--duration", args.duration, 0.0), ("--dt", args.dt, 0.0)):
         if not (np.isfinite(value) and value > low):
             raise TrajectoryError(f"{name} must be a finite number > 0 s, got {value:g}")
     rows = int(round((args.duration + args.hold) / args.dt)) + 1 if np.isfinite(args.hold) else -1
     if not 0 < rows <= MAX_CSV_ROWS:
-        raise TrajectoryError(f"--duration {args.duration:g} s + --hold {args.hold:g} s at --dt {args.dt:g} s gives "
-                              f"{rows} rows; at most {MAX_CSV_ROWS} are written")
+        raise TrajectoryError(
+            f"--duration {args.duration:g} s + --hold {args.hold:g} s at --dt {args.dt:g} s gives "
+            f"{rows} rows; at most {MAX_CSV_ROWS} are written"
+        )
     return object_move(system, move[:3], move[3:], args.duration, args.dt, args.hold, start)
 
 
@@ -75,15 +79,23 @@ def cmd_ik(args: argparse.Namespace) -> int:
     elapsed = time.perf_counter() - t0
     loop = float(loop_closure_error(system, traj.q))
     write_trajectory(args.out, traj)
-    report = {"out": str(args.out), "samples": len(traj), "duration_s": float(traj.t[-1] - traj.t[0]),
-              "loop_error": loop, "ik_time_s": elapsed, "ik_us_per_sample": 1e6 * elapsed / len(traj),
-              "max_joint_speed_rad_s": float(np.max(np.abs(traj.dq))),
-              "compiled": _compiled(system)}
+    report = {
+        "out": str(args.out),
+        "samples": len(traj),
+        "duration_s": float(traj.t[-1] - traj.t[0]),
+        "loop_error": loop,
+        "ik_time_s": elapsed,
+        "ik_us_per_sample": 1e6 * elapsed / len(traj),
+        "max_joint_speed_rad_s": float(np.max(np.abs(traj.dq))),
+        "compiled": _compiled(system),
+    }
     if args.json:
         print(json.dumps(report, sort_keys=True))
     else:
-        print(f"wrote {args.out}: {len(traj)} rows, t = {traj.t[0]:g}..{traj.t[-1]:g} s, loop-closure error "
-              f"{loop:.2e}, IK {elapsed * 1e3:.1f} ms ({report['ik_us_per_sample']:.1f} us per sample)")
+        print(
+            f"wrote {args.out}: {len(traj)} rows, t = {traj.t[0]:g}..{traj.t[-1]:g} s, loop-closure error "
+            f"{loop:.2e}, IK {elapsed * 1e3:.1f} ms ({report['ik_us_per_sample']:.1f} us per sample)"
+        )
     return 0
 
 
@@ -96,16 +108,26 @@ def _compiled(system) -> bool:
 def add_ik_subcommand(sub) -> None:
     sp = sub.add_parser("ik", help="closed-chain inverse kinematics of an object move or pose path -> trajectory CSV")
     config_options(sp)
-    sp.add_argument("--to", metavar="DX,DY,DZ,RX,RY,RZ",
-                    help="the object's displacement (m) and rotation vector (rad), world frame: a quintic move")
-    sp.add_argument("--from-pose", metavar="X,Y,Z,QX,QY,QZ,QW",
-                    help="--to starts here (default: the object's pose at the config's initial joint positions)")
+    sp.add_argument(
+        "--to",
+        metavar="DX,DY,DZ,RX,RY,RZ",
+        help="the object's displacement (m) and rotation vector (rad), world frame: a quintic move",
+    )
+    sp.add_argument(
+        "--from-pose",
+        metavar="X,Y,Z,QX,QY,QZ,QW",
+        help="--to starts here (default: the object's pose at the config's initial joint positions)",
+    )
     sp.add_argument("--duration", type=float, default=2.0, help="--to: the move's duration, s (default 2.0)")
     sp.add_argument("--hold", type=float, default=0.0, help="--to: time at rest after the move, s (default 0)")
     sp.add_argument("--dt", type=float, default=0.001, help="--to: sample step, s (default 0.001)")
     sp.add_argument("--path", help="CSV t,x,y,z,qx,qy,qz,qw of the object's centre (instead of --to)")
-    sp.add_argument("--max-condition", type=float, default=1e8,
-                    help="a Jacobian at least this ill-conditioned is refused (default 1e8)")
+    sp.add_argument(
+        "--max-condition",
+        type=float,
+        default=1e8,
+        help="a Jacobian at least this ill-conditioned is refused (default 1e8)",
+    )
     sp.add_argument("--out", required=True, help="trajectory CSV t,q.*,dq.*,ddq.*")
     sp.add_argument("--json", action="store_true", help="print one JSON object")
     sp.add_argument("--quiet", action="store_true", help="(no progress bar: the IK is fast)")

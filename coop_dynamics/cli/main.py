@@ -13,6 +13,7 @@
 Errors in the input (config, CSV, bag, arguments), a non-finite result (nothing is written) and
 a write error (naming the file; no partial file is left) print one line and exit 2.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -24,15 +25,17 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from coop_dynamics.errors import CoopDynamicsError, NonFiniteError
-from coop_dynamics.load.distribution import SPLITS
-from coop_dynamics.model.system import System
-from coop_dynamics.cli.config_args import MAX_WEIGHT_RATIO, config_options, load_config  # noqa: F401 (MAX_WEIGHT_RATIO: re-exported)
+from coop_dynamics.cli.config_args import (  # noqa: F401 (MAX_WEIGHT_RATIO: re-exported)
+    MAX_WEIGHT_RATIO,
+    config_options,
+    load_config,
+)
 from coop_dynamics.cli.config_args import parse_weights as _parse_weights
+from coop_dynamics.errors import CoopDynamicsError, NonFiniteError
 from coop_dynamics.io.progress import Progress
+from coop_dynamics.load.distribution import SPLITS
 from coop_dynamics.load.report import capacity_report
-
-
+from coop_dynamics.model.system import System
 
 #: most RK4 steps one ``simulate`` runs (output rows x substeps): about a minute of the compiled kernel
 MAX_SIMULATION_STEPS = 2_000_000
@@ -44,8 +47,10 @@ def _require_finite(what: str, *values: float | np.ndarray) -> None:
     """Refuse a result that is inf or NaN (nothing is written from it)."""
     for v in values:
         if not np.all(np.isfinite(v)):
-            raise NonFiniteError(f"{what} is not finite: an input (velocity, acceleration, weight, ...) is beyond "
-                                 "the range the arithmetic carries; nothing was written")
+            raise NonFiniteError(
+                f"{what} is not finite: an input (velocity, acceleration, weight, ...) is beyond "
+                "the range the arithmetic carries; nothing was written"
+            )
 
 
 def _simulation_steps(duration: float, dt: float, substeps: int) -> int:
@@ -60,11 +65,14 @@ def _simulation_steps(duration: float, dt: float, substeps: int) -> int:
         raise ValueError(f"--substeps must be an integer from 1 to {MAX_SUBSTEPS}, got {substeps}")
     rows = int(np.floor(duration / dt * (1 + 1e-12))) + 1
     if rows > MAX_CSV_ROWS:
-        raise ValueError(f"--duration {duration:g} s at --dt {dt:g} s gives {rows} rows; at most {MAX_CSV_ROWS} "
-                         "are written (a larger --dt, or a shorter run)")
+        raise ValueError(
+            f"--duration {duration:g} s at --dt {dt:g} s gives {rows} rows; at most {MAX_CSV_ROWS} "
+            "are written (a larger --dt, or a shorter run)"
+        )
     if rows * substeps > MAX_SIMULATION_STEPS:
-        raise ValueError(f"{rows} rows x {substeps} substeps = {rows * substeps} RK4 steps; at most "
-                         f"{MAX_SIMULATION_STEPS} are run")
+        raise ValueError(
+            f"{rows} rows x {substeps} substeps = {rows * substeps} RK4 steps; at most {MAX_SIMULATION_STEPS} are run"
+        )
     return rows
 
 
@@ -90,23 +98,23 @@ def _trajectory_inputs(args: argparse.Namespace) -> tuple[System, Any, Any, str 
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
-    from coop_dynamics.io.csvio import read_torques, write_trajectory
     from coop_dynamics.dynamics.simulation import simulate
+    from coop_dynamics.io.csvio import read_torques, write_trajectory
 
     _simulation_steps(args.duration, args.dt, args.substeps)
     system = load_config(args)
     torques = None
     if args.torques:
         _, torques = read_torques(args.torques, system.joint_names)
-    traj = simulate(system, torques, args.duration, args.dt, substeps=args.substeps,
-                    progress=Progress("simulate", not args.quiet))
+    traj = simulate(
+        system, torques, args.duration, args.dt, substeps=args.substeps, progress=Progress("simulate", not args.quiet)
+    )
     from coop_dynamics.model.kinematics import loop_closure_error
 
     closure = loop_closure_error(system, traj.q)
     _require_finite("the simulated trajectory", traj.q, traj.dq, traj.ddq, closure)
     write_trajectory(args.out, traj)
-    print(f"wrote {args.out}: {len(traj)} rows, t = 0..{traj.t[-1]:g} s, "
-          f"loop-closure error {closure:.2e}")
+    print(f"wrote {args.out}: {len(traj)} rows, t = 0..{traj.t[-1]:g} s, loop-closure error {closure:.2e}")
     return 0
 
 
@@ -116,28 +124,45 @@ def cmd_inverse(args: argparse.Namespace) -> int:
     from coop_dynamics.load.inverse import inverse_dynamics
 
     system, traj, weights, split = _trajectory_inputs(args)
-    res = inverse_dynamics(system, traj.q, traj.dq, traj.ddq, args.method, weights,
-                           internal_force_bound=args.force_bound, internal_moment_bound=args.moment_bound, split=split)
+    res = inverse_dynamics(
+        system,
+        traj.q,
+        traj.dq,
+        traj.ddq,
+        args.method,
+        weights,
+        internal_force_bound=args.force_bound,
+        internal_moment_bound=args.moment_bound,
+        split=split,
+    )
     with np.errstate(over="ignore", invalid="ignore"):
         energy = energy_cost(res.tau, traj.t, weights)
         wrench = float(np.max(np.abs(res.internal_wrench)))
-    _require_finite(f"inverse dynamics ({args.method}): the torques, their energy or the internal wrench",
-                    res.tau, energy, wrench)
+    _require_finite(
+        f"inverse dynamics ({args.method}): the torques, their energy or the internal wrench", res.tau, energy, wrench
+    )
     write_torques(args.out, traj.t, res.tau, system.joint_names)
-    print(f"wrote {args.out}: {args.method}{', split = ' + split if split else ''}, energy (integral of 1/2 tau^T Q tau) = "
-          f"{energy:.6g}, max |internal wrench| = {wrench:.3g}")
+    print(
+        f"wrote {args.out}: {args.method}{', split = ' + split if split else ''}, energy (integral of 1/2 tau^T Q tau) = "
+        f"{energy:.6g}, max |internal wrench| = {wrench:.3g}"
+    )
     return 0
 
 
 def cmd_capacity(args: argparse.Namespace) -> int:
     system, traj, weights, split = _trajectory_inputs(args)
-    report = capacity_report(system, traj, args.method, weights, args.payload, args.force_bound, args.moment_bound,
-                             split=split)
+    report = capacity_report(
+        system, traj, args.method, weights, args.payload, args.force_bound, args.moment_bound, split=split
+    )
     if args.json:
         print(json.dumps(report, sort_keys=True))
     elif report["feasible"]:
-        where = (f"; {report['limiting_joint']} reaches its {report['limiting_bound']} torque at "
-                 f"t = {report['limiting_time_s']:.4f} s" if report["limiting_joint"] else "")
+        where = (
+            f"; {report['limiting_joint']} reaches its {report['limiting_bound']} torque at "
+            f"t = {report['limiting_time_s']:.4f} s"
+            if report["limiting_joint"]
+            else ""
+        )
         how = f"{args.method}, split = {split}" if split else args.method
         print(f"capacity ({how}, payload = {report['payload']}): {report['capacity_kg']:.4f} kg{where}")
     else:
@@ -147,30 +172,37 @@ def cmd_capacity(args: argparse.Namespace) -> int:
 
 def cmd_weights(args: argparse.Namespace) -> int:
     from coop_dynamics.io.csvio import read_trajectory
-    from coop_dynamics.model.kinematics import check_loop_closure
     from coop_dynamics.load.weights import optimise_weights
+    from coop_dynamics.model.kinematics import check_loop_closure
 
     system = load_config(args)
     traj = read_trajectory(args.trajectory, system.joint_names)
     check_loop_closure(system, traj.q, args.loop_tolerance)
     res = optimise_weights(system, traj.t, traj.q, traj.dq, traj.ddq, args.payload)
-    report: dict[str, Any] = {"weights": dict(zip(system.joint_names, res.weights.tolist())),
-              "capacity_kg": res.capacity.capacity_kg, "baseline_capacity_kg": res.baseline.capacity_kg,
-              "gain_kg": res.gain_kg, "limiting_joint": res.capacity.limiting_joint, "evaluations": res.evaluations}
+    report: dict[str, Any] = {
+        "weights": dict(zip(system.joint_names, res.weights.tolist())),
+        "capacity_kg": res.capacity.capacity_kg,
+        "baseline_capacity_kg": res.baseline.capacity_kg,
+        "gain_kg": res.gain_kg,
+        "limiting_joint": res.capacity.limiting_joint,
+        "evaluations": res.evaluations,
+    }
     if args.json:
         print(json.dumps(report, sort_keys=True))
     else:
         print("weights: " + ", ".join(f"{k} {v:.4g}" for k, v in report["weights"].items()))
-        print(f"optimal capacity {res.baseline.capacity_kg:.4f} kg with equal weights -> {res.capacity.capacity_kg:.4f} kg "
-              f"(+{res.gain_kg:.4f} kg); now {res.capacity.limiting_joint} limits")
+        print(
+            f"optimal capacity {res.baseline.capacity_kg:.4f} kg with equal weights -> {res.capacity.capacity_kg:.4f} kg "
+            f"(+{res.gain_kg:.4f} kg); now {res.capacity.limiting_joint} limits"
+        )
         print("--weights " + ",".join(f"{w:.6g}" for w in res.weights))
     return 0
 
 
 def cmd_capacity_curve(args: argparse.Namespace) -> int:
+    from coop_dynamics.io.csvio import read_trajectory
     from coop_dynamics.load.capacity import load_capacity
     from coop_dynamics.load.capacity_curve import capacity_curve, plot_capacity_curve
-    from coop_dynamics.io.csvio import read_trajectory
     from coop_dynamics.model.kinematics import check_loop_closure
 
     system = load_config(args)
@@ -223,27 +255,50 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--duration", type=float, default=2.0, help="s (default 2.0)")
     sp.add_argument("--dt", type=float, default=0.001, help="output step, s (default 0.001)")
     sp.add_argument("--substeps", type=int, default=1, help="RK4 steps per output step (default 1)")
-    sp.add_argument("--torques", help="CSV t,tau.<joint>... held over each step (default: the config's constant torques)")
+    sp.add_argument(
+        "--torques", help="CSV t,tau.<joint>... held over each step (default: the config's constant torques)"
+    )
     sp.add_argument("--out", required=True)
     sp.set_defaults(func=cmd_simulate)
 
-    for name, func, helptext in (("inverse", cmd_inverse, "inverse dynamics of a joint trajectory -> torque CSV"),
-                                 ("capacity", cmd_capacity, "dynamic load carrying capacity of a joint trajectory")):
+    for name, func, helptext in (
+        ("inverse", cmd_inverse, "inverse dynamics of a joint trajectory -> torque CSV"),
+        ("capacity", cmd_capacity, "dynamic load carrying capacity of a joint trajectory"),
+    ):
         sp = sub.add_parser(name, help=helptext)
         common(sp)
         sp.add_argument("--trajectory", required=True, help="CSV t,q.*,dq.*,ddq.*")
-        sp.add_argument("--method", choices=("zero_internal", "optimal", "zero_internal_inertial", "bounded")
-                        + (("best",) if name == "capacity" else ()), default="zero_internal")
-        sp.add_argument("--force-bound", type=float, default=None,
-                        help="bounded/best: largest internal force per component, N (default unbounded)")
-        sp.add_argument("--moment-bound", type=float, default=None,
-                        help="bounded/best: largest internal moment per component, N m (default unbounded)")
-        sp.add_argument("--weights", help="joint weights for optimal, comma-separated (one per joint), "
-                        "or the preset motor: Q = diag(1/stall torque^2)")
+        sp.add_argument(
+            "--method",
+            choices=("zero_internal", "optimal", "zero_internal_inertial", "bounded")
+            + (("best",) if name == "capacity" else ()),
+            default="zero_internal",
+        )
+        sp.add_argument(
+            "--force-bound",
+            type=float,
+            default=None,
+            help="bounded/best: largest internal force per component, N (default unbounded)",
+        )
+        sp.add_argument(
+            "--moment-bound",
+            type=float,
+            default=None,
+            help="bounded/best: largest internal moment per component, N m (default unbounded)",
+        )
+        sp.add_argument(
+            "--weights",
+            help="joint weights for optimal, comma-separated (one per joint), "
+            "or the preset motor: Q = diag(1/stall torque^2)",
+        )
         sp.add_argument("--loop-tolerance", type=float, default=1e-6, help="accepted loop-closure error (m/rad)")
-        sp.add_argument("--split", choices=SPLITS, default="equal",
-                        help="zero_internal's right inverse of W: equal (the paper's eq. 8, default) or "
-                             "pseudo_inverse (Moore-Penrose, least ||F||)")
+        sp.add_argument(
+            "--split",
+            choices=SPLITS,
+            default="equal",
+            help="zero_internal's right inverse of W: equal (the paper's eq. 8, default) or "
+            "pseudo_inverse (Moore-Penrose, least ||F||)",
+        )
         if name == "inverse":
             sp.add_argument("--out", required=True)
         else:
@@ -262,10 +317,17 @@ def build_parser() -> argparse.ArgumentParser:
     sp = sub.add_parser("capacity-curve", help="best capacity as a function of the allowed internal wrench")
     common(sp)
     sp.add_argument("--trajectory", required=True, help="CSV t,q.*,dq.*,ddq.*")
-    sp.add_argument("--force-bounds", default="0,0.25,0.5,1,2,4,8,16",
-                    help="allowed internal force per component, N, comma-separated (unbounded is added)")
-    sp.add_argument("--moment-per-force", type=float, default=0.2,
-                    help="moment bound = force bound x this length, m (default 0.2: half the paper's bar)")
+    sp.add_argument(
+        "--force-bounds",
+        default="0,0.25,0.5,1,2,4,8,16",
+        help="allowed internal force per component, N, comma-separated (unbounded is added)",
+    )
+    sp.add_argument(
+        "--moment-per-force",
+        type=float,
+        default=0.2,
+        help="moment bound = force bound x this length, m (default 0.2: half the paper's bar)",
+    )
     sp.add_argument("--payload", choices=("object", "point"), default=None)
     sp.add_argument("--loop-tolerance", type=float, default=1e-6)
     sp.add_argument("--out", help="PNG of the curve")

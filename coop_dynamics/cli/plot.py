@@ -1,4 +1,5 @@
 """``coop-dynamics plot``: paper-style figures of a recording (a trajectory CSV or an MCAP bag)."""
+
 from __future__ import annotations
 
 import argparse
@@ -22,15 +23,24 @@ def plot_main(args: argparse.Namespace) -> int:
     weights = getattr(args, "weights", None)
     if isinstance(weights, str):
         weights = [float(x) for x in weights.split(",") if x.strip()]
-    data = figure_data(system, rec.trajectory, forward_torques=rec.commands, weights=weights,
-                       title=f"{system.name} ({rec.source.name})")
+    data = figure_data(
+        system,
+        rec.trajectory,
+        forward_torques=rec.commands,
+        weights=weights,
+        title=f"{system.name} ({rec.source.name})",
+    )
     paths = save_figures(data, args.out)
     for md in data.methods.values():
         cap = md.capacity
         if cap is None:
             print(f"{md.method}: {md.error}")
         elif cap.feasible:
-            where = f", {cap.limiting_joint} saturates first at t = {cap.limiting_time_s:.4f} s" if cap.limiting_joint else ""
+            where = (
+                f", {cap.limiting_joint} saturates first at t = {cap.limiting_time_s:.4f} s"
+                if cap.limiting_joint
+                else ""
+            )
             print(f"{md.method}: energy {md.energy:.6g}, capacity {cap.capacity_kg:.4f} kg{where}")
         else:
             print(f"{md.method}: energy {md.energy:.6g}, capacity infeasible: {cap.reason}")

@@ -11,6 +11,7 @@ written CSV is the timed trajectory (``t, q.*, dq.*, ddq.*`` every ``--dt`` and 
 DLCC (the closed form of ``capacity``) is computed and checked to be >= the payload. A payload
 that cannot be carried along the path however slowly is a named answer, exit 2.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -73,10 +74,25 @@ def cmd_retime(args: argparse.Namespace) -> int:
     weights = _weights(args, system)
     start, end = _ends(args, source)
     split = None if args.split == "equal" else args.split
-    res = time_optimal_timing(system, path, args.payload_mass, args.payload, args.method, weights, args.grid, args.dt,
-                              not args.constant_limits, start, end, split, args.force_bound, args.moment_bound)
-    report = timing_report(system, res, weights, split, args.force_bound, args.moment_bound,
-                           check_capacity=not args.constant_limits)
+    res = time_optimal_timing(
+        system,
+        path,
+        args.payload_mass,
+        args.payload,
+        args.method,
+        weights,
+        args.grid,
+        args.dt,
+        not args.constant_limits,
+        start,
+        end,
+        split,
+        args.force_bound,
+        args.moment_bound,
+    )
+    report = timing_report(
+        system, res, weights, split, args.force_bound, args.moment_bound, check_capacity=not args.constant_limits
+    )
     report.update(dt_s=args.dt, out=args.out)
     if not res.feasible:
         if args.json:
@@ -86,18 +102,24 @@ def cmd_retime(args: argparse.Namespace) -> int:
     assert traj is not None
     cap = report.get("capacity_kg")
     if "capacity_ok" in report and not report["capacity_ok"]:
-        raise CoopDynamicsError(f"the timed trajectory's DLCC {cap} kg is below the payload "
-                                f"{args.payload_mass:g} kg ({res.reason or 'a finer --grid helps'}); nothing was written")
+        raise CoopDynamicsError(
+            f"the timed trajectory's DLCC {cap} kg is below the payload "
+            f"{args.payload_mass:g} kg ({res.reason or 'a finer --grid helps'}); nothing was written"
+        )
     if args.out:
         write_trajectory(args.out, traj)
     if args.json:
         print(json.dumps(report, sort_keys=True))
         return 0
-    print(f"minimal duration ({args.method}, {args.payload_mass:g} kg {res.payload}): {res.duration_s:.6f} s "
-          f"on {args.grid} grid intervals")
+    print(
+        f"minimal duration ({args.method}, {args.payload_mass:g} kg {res.payload}): {res.duration_s:.6f} s "
+        f"on {args.grid} grid intervals"
+    )
     for sg in res.segments:
-        print(f"  s {sg.s_from:.3f}-{sg.s_to:.3f}  t {sg.t_from:.4f}-{sg.t_to:.4f} s  {sg.phase:12s} "
-              f"{sg.joint} ({sg.bound})")
+        print(
+            f"  s {sg.s_from:.3f}-{sg.s_to:.3f}  t {sg.t_from:.4f}-{sg.t_to:.4f} s  {sg.phase:12s} "
+            f"{sg.joint} ({sg.bound})"
+        )
     if cap is not None:
         print(f"DLCC of the timed trajectory: {cap:.6g} kg >= {args.payload_mass:g} kg")
     if args.out:
@@ -123,8 +145,21 @@ def cmd_duration_curve(args: argparse.Namespace) -> int:
             raise ValueError(f"--methods: unknown method {m!r}")
     if not masses or any(not (np.isfinite(m) and m >= 0) for m in masses):
         raise ValueError(f"--masses: expected finite numbers >= 0, got {args.masses!r}")
-    points = payload_duration_curve(system, path, masses, methods, source, args.payload, weights, args.grid, args.dt,
-                                    start, end, args.force_bound, args.moment_bound)
+    points = payload_duration_curve(
+        system,
+        path,
+        masses,
+        methods,
+        source,
+        args.payload,
+        weights,
+        args.grid,
+        args.dt,
+        start,
+        end,
+        args.force_bound,
+        args.moment_bound,
+    )
     if args.out:
         plot_duration_curve(points, args.out)
     if args.json:
@@ -142,17 +177,23 @@ def _common(sp: argparse.ArgumentParser) -> None:
     config_options(sp)
     src = sp.add_mutually_exclusive_group(required=True)
     src.add_argument("--trajectory", help="CSV t,q.*,dq.*,ddq.*: its joint path is retimed")
-    src.add_argument("--path", help="CSV of object waypoints dx,dy,dz,rx,ry,rz from the initial pose (m, rad): "
-                                    "through the closed-chain IK")
+    src.add_argument(
+        "--path",
+        help="CSV of object waypoints dx,dy,dz,rx,ry,rz from the initial pose (m, rad): through the closed-chain IK",
+    )
     sp.add_argument("--payload", choices=("object", "point"), default=None)
     sp.add_argument("--weights", help="joint weights for optimal, comma-separated (one per joint)")
     sp.add_argument("--force-bound", type=float, default=None, help="bounded/best: largest internal force, N")
     sp.add_argument("--moment-bound", type=float, default=None, help="bounded/best: largest internal moment, N m")
     sp.add_argument("--grid", type=int, default=100, help="grid intervals along the path (default 100)")
     sp.add_argument("--dt", type=float, default=0.001, help="output step, s (default 0.001)")
-    sp.add_argument("--ends", choices=tuple(ENDS), default="rest",
-                    help="path speed at the ends: rest (default), input (the trajectory's own), free-end "
-                         "(start as the input, end free)")
+    sp.add_argument(
+        "--ends",
+        choices=tuple(ENDS),
+        default="rest",
+        help="path speed at the ends: rest (default), input (the trajectory's own), free-end "
+        "(start as the input, end free)",
+    )
     sp.add_argument("--ik-samples", type=int, default=2001, help="--path: IK samples along the path (default 2001)")
     sp.add_argument("--loop-tolerance", type=float, default=1e-6, help="accepted loop-closure error (m/rad)")
     sp.add_argument("--quiet", action="store_true", help="(accepted for symmetry; nothing is shown)")
@@ -166,15 +207,24 @@ def add_retime_subcommands(sub) -> None:
     _common(sp)
     sp.add_argument("--payload-mass", type=float, required=True, help="payload, kg")
     sp.add_argument("--method", choices=methods, default="zero_internal")
-    sp.add_argument("--split", choices=("equal", "pseudo_inverse"), default="equal",
-                    help="zero_internal's right inverse of W (default equal, eq. 8)")
-    sp.add_argument("--constant-limits", action="store_true",
-                    help="torque limits +-tau_s without the envelope's speed term and no speed limits")
+    sp.add_argument(
+        "--split",
+        choices=("equal", "pseudo_inverse"),
+        default="equal",
+        help="zero_internal's right inverse of W (default equal, eq. 8)",
+    )
+    sp.add_argument(
+        "--constant-limits",
+        action="store_true",
+        help="torque limits +-tau_s without the envelope's speed term and no speed limits",
+    )
     sp.add_argument("--out", help="the timed trajectory CSV")
     sp.set_defaults(func=cmd_retime)
     sp = sub.add_parser("duration-curve", help="minimal duration against payload, time-optimal and uniform scaling")
     _common(sp)
     sp.add_argument("--masses", required=True, help="payloads, kg, comma-separated")
-    sp.add_argument("--methods", default="zero_internal,optimal", help="comma-separated (default zero_internal,optimal)")
+    sp.add_argument(
+        "--methods", default="zero_internal,optimal", help="comma-separated (default zero_internal,optimal)"
+    )
     sp.add_argument("--out", help="PNG of the curve")
     sp.set_defaults(func=cmd_duration_curve)

@@ -14,6 +14,7 @@ and ``--resume`` computes only what is missing, after checking every part. ``--t
 ``distributed``, with ``bokeh`` for the dashboard and ``pyarrow`` for ``--format parquet``) is
 the optional extra ``study``: ``pip install 'coop_dynamics[study]'``.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -57,11 +58,25 @@ def machine_workers() -> int:
         return max(1, os.cpu_count() or 1)
 
 
-def run_study(spec: StudySpec, out: str | Path, *, resume: bool = False, scheduler: str | None = None,
-              workers: int | None = None, batch_size: int | None = None, retries: int = 2, progress: bool = True,
-              figures: bool = True, client=None, task_timeout: float | None = None, fmt: str = "csv",
-              connect_timeout: float = 20.0, target_batch_s: float = 2.0, task_fn: Callable | None = None,
-              warn: Callable[[str], None] | None = None) -> dict[str, Any]:
+def run_study(
+    spec: StudySpec,
+    out: str | Path,
+    *,
+    resume: bool = False,
+    scheduler: str | None = None,
+    workers: int | None = None,
+    batch_size: int | None = None,
+    retries: int = 2,
+    progress: bool = True,
+    figures: bool = True,
+    client=None,
+    task_timeout: float | None = None,
+    fmt: str = "csv",
+    connect_timeout: float = 20.0,
+    target_batch_s: float = 2.0,
+    task_fn: Callable | None = None,
+    warn: Callable[[str], None] | None = None,
+) -> dict[str, Any]:
     """Run (or continue) a study into ``out``; return its summary (also what the CLI prints, and study.json's ``run``).
 
     ``workers`` 0 runs in this process without Dask; ``client``: an existing ``distributed.Client``
@@ -147,10 +162,18 @@ def run_study(spec: StudySpec, out: str | Path, *, resume: bool = False, schedul
                 on_result(result)
             stats.update(workers_end=0, failed_tasks=0)
         else:
-            ctx = make_context(system, spec, identity["code"], task_timeout_s=timeout, task_fn=task_fn,
-                               hard_exit=True)
-            run_dask(client, ctx, todo, on_result, attempts=retries + 1, target_s=target_batch_s, batch_size=size,
-                     stats=stats, more=more if refinement is not None else None)
+            ctx = make_context(system, spec, identity["code"], task_timeout_s=timeout, task_fn=task_fn, hard_exit=True)
+            run_dask(
+                client,
+                ctx,
+                todo,
+                on_result,
+                attempts=retries + 1,
+                target_s=target_batch_s,
+                batch_size=size,
+                stats=stats,
+                more=more if refinement is not None else None,
+            )
         wall = time.perf_counter() - start
     except KeyboardInterrupt:
         logging.disable(logging.CRITICAL)  # Dask's shutdown would log one traceback per task in flight
@@ -174,18 +197,32 @@ def run_study(spec: StudySpec, out: str | Path, *, resume: bool = False, schedul
     computed = stats.get("computed", 0)
     n_end = stats.get("workers_end", 0) or n_workers
     slots = max(1, n_end)
-    summary = {"tasks": len(tasks), "skipped": len(tasks) - computed, "computed": computed, "rows": len(rows),
-               "wall_s": wall, "compute_s": stats["compute_s"], "cpu_s": stats["cpu_s"], "workers": n_end,
-               "workers_min": stats.get("workers_min", n_end), "workers_max": stats.get("workers_max", n_end),
-               "batch_size": size or "measured", "batches": stats.get("batches", 0),
-               "tasks_per_s": computed / wall if wall > 0 else float("nan"),
-               "efficiency_pct": 100.0 * stats["cpu_s"] / (slots * wall) if wall > 0 else float("nan"),
-               "overhead_pct": (100.0 * (slots * wall / stats["cpu_s"] - 1.0) if stats["cpu_s"] > 0 else float("nan")),
-               "failed_tasks": stats.get("failed_tasks", 0), "split_batches": stats.get("split", 0),
-               "rejected_parts": list(store.rejected),
-               "dashboard": dashboard, "code_version": identity["code"], "fingerprint": store.fingerprint,
-               "results": str(store.results if fmt != "parquet" else store.parquet), "figures": written,
-               "infeasible_rows": sum(1 for r in rows if not r["feasible"])}
+    summary = {
+        "tasks": len(tasks),
+        "skipped": len(tasks) - computed,
+        "computed": computed,
+        "rows": len(rows),
+        "wall_s": wall,
+        "compute_s": stats["compute_s"],
+        "cpu_s": stats["cpu_s"],
+        "workers": n_end,
+        "workers_min": stats.get("workers_min", n_end),
+        "workers_max": stats.get("workers_max", n_end),
+        "batch_size": size or "measured",
+        "batches": stats.get("batches", 0),
+        "tasks_per_s": computed / wall if wall > 0 else float("nan"),
+        "efficiency_pct": 100.0 * stats["cpu_s"] / (slots * wall) if wall > 0 else float("nan"),
+        "overhead_pct": (100.0 * (slots * wall / stats["cpu_s"] - 1.0) if stats["cpu_s"] > 0 else float("nan")),
+        "failed_tasks": stats.get("failed_tasks", 0),
+        "split_batches": stats.get("split", 0),
+        "rejected_parts": list(store.rejected),
+        "dashboard": dashboard,
+        "code_version": identity["code"],
+        "fingerprint": store.fingerprint,
+        "results": str(store.results if fmt != "parquet" else store.parquet),
+        "figures": written,
+        "infeasible_rows": sum(1 for r in rows if not r["feasible"]),
+    }
     if refinement is not None:
         summary["refine"] = refinement.summary()
     store.finish(summary)
@@ -203,26 +240,46 @@ def cmd_study(args: argparse.Namespace) -> int:
     if not args.connect_timeout > 0:
         raise ValueError("--connect-timeout must be > 0 s")
     try:
-        s = run_study(spec, args.out, resume=args.resume, scheduler=args.scheduler, workers=args.workers,
-                      batch_size=args.batch_size, retries=args.retries, progress=not args.quiet,
-                      figures=not args.no_figures, task_timeout=args.task_timeout, fmt=args.format,
-                      connect_timeout=args.connect_timeout,
-                      warn=lambda line: print(f"study {spec.name}: {line}", file=sys.stderr))
+        s = run_study(
+            spec,
+            args.out,
+            resume=args.resume,
+            scheduler=args.scheduler,
+            workers=args.workers,
+            batch_size=args.batch_size,
+            retries=args.retries,
+            progress=not args.quiet,
+            figures=not args.no_figures,
+            task_timeout=args.task_timeout,
+            fmt=args.format,
+            connect_timeout=args.connect_timeout,
+            warn=lambda line: print(f"study {spec.name}: {line}", file=sys.stderr),
+        )
     except KeyboardInterrupt:
-        print(f"\nstudy {spec.name}: interrupted; the finished batches are in {args.out}/parts, --resume continues",
-              file=sys.stderr)
+        print(
+            f"\nstudy {spec.name}: interrupted; the finished batches are in {args.out}/parts, --resume continues",
+            file=sys.stderr,
+        )
         return 130
-    where = f"on {args.scheduler}" if args.scheduler else ("in this process" if s["workers"] == 0 else "on a local cluster")
-    print(f"study {spec.name}: {s['computed']} tasks computed, {s['skipped']} already done, {s['rows']} rows "
-          f"({s['infeasible_rows']} infeasible, {s['failed_tasks']} tasks failed) -> {s['results']}")
+    where = (
+        f"on {args.scheduler}" if args.scheduler else ("in this process" if s["workers"] == 0 else "on a local cluster")
+    )
+    print(
+        f"study {spec.name}: {s['computed']} tasks computed, {s['skipped']} already done, {s['rows']} rows "
+        f"({s['infeasible_rows']} infeasible, {s['failed_tasks']} tasks failed) -> {s['results']}"
+    )
     if s["computed"]:
-        print(f"  {where}, {s['workers']} workers now ({s['workers_min']}-{s['workers_max']} during the run), "
-              f"{s['batches']} batches: {s['wall_s']:.2f} s, {s['tasks_per_s']:.2f} tasks/s, efficiency "
-              f"{s['efficiency_pct']:.1f} % (task CPU / workers x wall)")
+        print(
+            f"  {where}, {s['workers']} workers now ({s['workers_min']}-{s['workers_max']} during the run), "
+            f"{s['batches']} batches: {s['wall_s']:.2f} s, {s['tasks_per_s']:.2f} tasks/s, efficiency "
+            f"{s['efficiency_pct']:.1f} % (task CPU / workers x wall)"
+        )
     if "refine" in s:
         ref = s["refine"]
-        print(f"  refined: {ref['rounds']} round{'s' if ref['rounds'] != 1 else ''}, {ref['tasks']} tasks added near "
-              f"the boundaries{' (max_tasks cut the last round)' if ref['truncated'] else ''}")
+        print(
+            f"  refined: {ref['rounds']} round{'s' if ref['rounds'] != 1 else ''}, {ref['tasks']} tasks added near "
+            f"the boundaries{' (max_tasks cut the last round)' if ref['truncated'] else ''}"
+        )
     if s["dashboard"]:
         print(f"  dashboard: {s['dashboard']}")
     for f in s["figures"]:
@@ -235,23 +292,48 @@ def add_study_subcommands(sub: argparse._SubParsersAction) -> None:
     sp = sub.add_parser("study", help="a capacity study (goals x durations x payloads x methods x weights), on Dask")
     sp.add_argument("spec", help="study spec YAML (e.g. config/studies/paper_durations.yaml)")
     sp.add_argument("--out", required=True, help="output folder: results.csv, parts/, figures/")
-    sp.add_argument("--scheduler", help="address of an existing Dask scheduler, e.g. tcp://127.0.0.1:8786 "
-                    "(default: a local cluster, one worker per core)")
-    sp.add_argument("--connect-timeout", type=float, default=20.0,
-                    help="s to wait for --scheduler to answer as Dask (default 20)")
-    sp.add_argument("--workers", type=int, default=None,
-                    help="local cluster size (default: the machine's cores; 0: in this process, without Dask)")
-    sp.add_argument("--batch-size", type=int, default=None,
-                    help="tasks per Dask task (default: about 2 s of measured work each, shrinking at the end)")
-    sp.add_argument("--retries", type=int, default=2,
-                    help="retries of a single task whose worker died or that raised, after its batch was split "
-                    "(default 2); then it is a failed row")
-    sp.add_argument("--task-timeout", type=float, default=None,
-                    help="s: a task running longer is a failed row (default: the spec's task_timeout_s, else none)")
-    sp.add_argument("--format", choices=FORMATS, default="csv",
-                    help="results.csv, results.parquet (typed columns, pyarrow) or both (default csv)")
-    sp.add_argument("--resume", action="store_true",
-                    help="continue the study in --out: check every part, skip the tasks written")
+    sp.add_argument(
+        "--scheduler",
+        help="address of an existing Dask scheduler, e.g. tcp://127.0.0.1:8786 "
+        "(default: a local cluster, one worker per core)",
+    )
+    sp.add_argument(
+        "--connect-timeout", type=float, default=20.0, help="s to wait for --scheduler to answer as Dask (default 20)"
+    )
+    sp.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        help="local cluster size (default: the machine's cores; 0: in this process, without Dask)",
+    )
+    sp.add_argument(
+        "--batch-size",
+        type=int,
+        default=None,
+        help="tasks per Dask task (default: about 2 s of measured work each, shrinking at the end)",
+    )
+    sp.add_argument(
+        "--retries",
+        type=int,
+        default=2,
+        help="retries of a single task whose worker died or that raised, after its batch was split "
+        "(default 2); then it is a failed row",
+    )
+    sp.add_argument(
+        "--task-timeout",
+        type=float,
+        default=None,
+        help="s: a task running longer is a failed row (default: the spec's task_timeout_s, else none)",
+    )
+    sp.add_argument(
+        "--format",
+        choices=FORMATS,
+        default="csv",
+        help="results.csv, results.parquet (typed columns, pyarrow) or both (default csv)",
+    )
+    sp.add_argument(
+        "--resume", action="store_true", help="continue the study in --out: check every part, skip the tasks written"
+    )
     sp.add_argument("--no-figures", action="store_true", help="write the table only")
     sp.add_argument("--quiet", action="store_true", help="no progress bar")
     sp.set_defaults(func=cmd_study)

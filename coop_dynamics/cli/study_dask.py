@@ -22,6 +22,7 @@
 * **Same code**: every worker's :func:`~coop_dynamics.load.study_identity.code_version` is
   checked at start, and again inside every batch (a worker that joins later).
 """
+
 from __future__ import annotations
 
 import logging
@@ -35,8 +36,10 @@ from coop_dynamics.errors import CoopDynamicsError
 from coop_dynamics.load.study import StudyTask, failure_rows
 from coop_dynamics.load.study_worker import StudyContext, WorkerMismatch, run_context_batch, worker_identity
 
-DASK_MISSING = ("the study command runs on Dask: install the optional extra, pip install 'coop_dynamics[study]' "
-                "(dask==2026.8.0, distributed==2026.8.0), or run in this process with --workers 0")
+DASK_MISSING = (
+    "the study command runs on Dask: install the optional extra, pip install 'coop_dynamics[study]' "
+    "(dask==2026.8.0, distributed==2026.8.0), or run in this process with --workers 0"
+)
 OnResult = Callable[[dict[str, Any]], None]
 
 
@@ -47,8 +50,14 @@ def _samples(task: StudyTask, dt: float) -> float:
 class BatchPlanner:
     """The next batch of tasks from the measured seconds per sample (module docstring); no Dask in it."""
 
-    def __init__(self, tasks: Sequence[StudyTask], dt: float, target_s: float = 2.0, per_worker: int = 4,
-                 fixed_size: int | None = None) -> None:
+    def __init__(
+        self,
+        tasks: Sequence[StudyTask],
+        dt: float,
+        target_s: float = 2.0,
+        per_worker: int = 4,
+        fixed_size: int | None = None,
+    ) -> None:
         self.queue, self.dt, self.target_s, self.per_worker = deque(tasks), dt, target_s, per_worker
         self.fixed_size = fixed_size
         self.left = sum(_samples(t, dt) for t in tasks)  # samples not yet planned
@@ -100,7 +109,7 @@ def split_failed(batch: Sequence[StudyTask]) -> list[list[StudyTask]]:
     if n < GROUPS_FROM:
         return [[t] for t in batch]
     size = -(-n // (math.isqrt(n - 1) + 1))
-    return [list(batch[i:i + size]) for i in range(0, n, size)]
+    return [list(batch[i : i + size]) for i in range(0, n, size)]
 
 
 def dask_client(scheduler: str | None, workers: int, timeout_s: float = 20.0):
@@ -115,7 +124,6 @@ def dask_client(scheduler: str | None, workers: int, timeout_s: float = 20.0):
     """
     try:
         import dask
-
         from distributed import Client, LocalCluster
     except ImportError:
         raise CoopDynamicsError(DASK_MISSING) from None
@@ -124,9 +132,10 @@ def dask_client(scheduler: str | None, workers: int, timeout_s: float = 20.0):
             try:
                 return _connect(Client, scheduler, timeout_s), None
             except (OSError, TimeoutError) as exc:
-                raise CoopDynamicsError(f"--scheduler {scheduler}: no Dask scheduler answered within {timeout_s:g} s "
-                                        f"({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''})"
-                                        ) from None
+                raise CoopDynamicsError(
+                    f"--scheduler {scheduler}: no Dask scheduler answered within {timeout_s:g} s "
+                    f"({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''})"
+                ) from None
     try:
         import bokeh  # noqa: F401  (the dashboard)
 
@@ -139,10 +148,18 @@ def dask_client(scheduler: str | None, workers: int, timeout_s: float = 20.0):
     try:
         # a worker's death fails (allowed-failures 0) only the one task it was running (worker-saturation 1:
         # no other task waits on it), which the driver then isolates or retries
-        with dask.config.set({"distributed.scheduler.allowed-failures": 0, "distributed.scheduler.worker-saturation": 1.0}):
-            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
-                                   dashboard_address=dashboard, silence_logs=logging.ERROR,
-                                   env={"COOP_DYNAMICS_THREADS": "1"})
+        with dask.config.set(
+            {"distributed.scheduler.allowed-failures": 0, "distributed.scheduler.worker-saturation": 1.0}
+        ):
+            cluster = LocalCluster(
+                n_workers=workers,
+                threads_per_worker=1,
+                processes=True,
+                host="127.0.0.1",
+                dashboard_address=dashboard,
+                silence_logs=logging.ERROR,
+                env={"COOP_DYNAMICS_THREADS": "1"},
+            )
     finally:
         signal.signal(signal.SIGINT, old)
     return Client(cluster), cluster
@@ -175,13 +192,16 @@ def check_workers(client, version: str) -> None:
     try:
         seen = client.run(worker_identity)
     except Exception as exc:
-        raise WorkerMismatch(f"the workers cannot run coop_dynamics ({type(exc).__name__}: {exc}); install it "
-                             "on every worker") from None
+        raise WorkerMismatch(
+            f"the workers cannot run coop_dynamics ({type(exc).__name__}: {exc}); install it on every worker"
+        ) from None
     bad = {addr: v for addr, v in seen.items() if v != version}
     if bad:
         addr, v = next(iter(bad.items()))
-        raise WorkerMismatch(f"{len(bad)} of {len(seen)} workers run other code than this driver: {addr} runs "
-                             f"coop_dynamics {v}, the driver {version}; install the same code on every worker")
+        raise WorkerMismatch(
+            f"{len(bad)} of {len(seen)} workers run other code than this driver: {addr} runs "
+            f"coop_dynamics {v}, the driver {version}; install the same code on every worker"
+        )
 
 
 def worker_threads(client) -> dict[str, int]:
@@ -190,9 +210,19 @@ def worker_threads(client) -> dict[str, int]:
     return {addr: int(w.get("nthreads", 1)) for addr, w in info.items()}
 
 
-def run_dask(client, ctx: StudyContext, tasks: Sequence[StudyTask], on_result: OnResult, *, attempts: int = 3,
-             target_s: float = 2.0, batch_size: int | None = None, stats: dict[str, Any] | None = None,
-             no_worker_timeout_s: float = 120.0, more: Callable[[], Sequence[StudyTask]] | None = None) -> None:
+def run_dask(
+    client,
+    ctx: StudyContext,
+    tasks: Sequence[StudyTask],
+    on_result: OnResult,
+    *,
+    attempts: int = 3,
+    target_s: float = 2.0,
+    batch_size: int | None = None,
+    stats: dict[str, Any] | None = None,
+    no_worker_timeout_s: float = 120.0,
+    more: Callable[[], Sequence[StudyTask]] | None = None,
+) -> None:
     """Every task on the cluster of ``client``; ``on_result`` gets each batch's result as it finishes.
 
     ``more`` (a refined study): called when every task so far has finished and its result was
@@ -234,8 +264,16 @@ def run_dask(client, ctx: StudyContext, tasks: Sequence[StudyTask], on_result: O
 
     def submit(batch: list[StudyTask], attempt: int, addr: str) -> None:
         key = f"{tag}-{batch[0].task_id}-{len(batch)}-{attempt}-{stats['batches']}"
-        fut = client.submit(run_context_batch, ctx_future, batch, key=key, retries=0, pure=False, workers=[addr],
-                            allow_other_workers=True)
+        fut = client.submit(
+            run_context_batch,
+            ctx_future,
+            batch,
+            key=key,
+            retries=0,
+            pure=False,
+            workers=[addr],
+            allow_other_workers=True,
+        )
         inflight[fut.key], futures[fut.key] = (batch, attempt, addr), fut
         stats["batches"] += 1
         ac.add(fut)
@@ -282,8 +320,11 @@ def run_dask(client, ctx: StudyContext, tasks: Sequence[StudyTask], on_result: O
                 elif attempt + 1 < attempts:
                     retry.append((batch, attempt + 1))
                 else:
-                    reason = ("worker died (the task ended its worker process every time it ran)"
-                              if isinstance(exc, KilledWorker) else f"error: {type(exc).__name__}: {exc}")
+                    reason = (
+                        "worker died (the task ended its worker process every time it ran)"
+                        if isinstance(exc, KilledWorker)
+                        else f"error: {type(exc).__name__}: {exc}"
+                    )
                     stats["failed_tasks"] += 1
                     on_result({"rows": failure_rows(ctx.spec, batch[0], reason), "wall_s": 0.0, "cpu_s": 0.0})
             fut.release()

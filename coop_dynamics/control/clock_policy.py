@@ -26,6 +26,7 @@ A refusal changes nothing but the refusal counts: no floor, no last stamp, no pa
 stamps and clock readings are float seconds; ``clock()`` returns the node's clock (0 while it does
 not run, e.g. sim time before the first /clock message).
 """
+
 from __future__ import annotations
 
 from typing import Callable
@@ -50,27 +51,28 @@ class StampPolicy:
         tolerance: s a stamp may lie ahead of the clock.
     """
 
-    def __init__(self, r: int, clock: Callable[[], float], max_jump: float | None = 1.0,
-                 tolerance: float = FUTURE_TOLERANCE) -> None:
+    def __init__(
+        self, r: int, clock: Callable[[], float], max_jump: float | None = 1.0, tolerance: float = FUTURE_TOLERANCE
+    ) -> None:
         self.r = r
         self._clock = clock
         self.max_jump = max_jump or None
         self.tolerance = float(tolerance)
         self.floor: list[float | None] = [None] * r  # per arm: stamp in the last paired set
         self.last: list[float | None] = [None] * r  # per arm: last accepted stamp
-        self.refused = {'backwards': 0, 'future': 0, 'jump': 0}
+        self.refused = {"backwards": 0, "future": 0, "jump": 0}
         self.streak = [0] * r  # per arm: stamps refused in a row
-        self.mismatch = ''  # '' or one line naming how the stamps and the clock differ
+        self.mismatch = ""  # '' or one line naming how the stamps and the clock differ
         self.clock_reads = 0  # clock readings taken at a check (the slow path)
         self._now = 0.0
-        self._bound = float('-inf')  # a stamp up to this is within the clock bound (cached reading)
+        self._bound = float("-inf")  # a stamp up to this is within the clock bound (cached reading)
         self.refresh()
 
     def refresh(self) -> float:
         """Read the clock now (the caller's timer keeps the cached bound current); returns it."""
         now = float(self._clock())
         self._now = now
-        self._bound = now + self.tolerance if now > 0.0 else float('inf')
+        self._bound = now + self.tolerance if now > 0.0 else float("inf")
         return now
 
     def restart(self, k: int) -> None:
@@ -99,33 +101,43 @@ class StampPolicy:
     def _check(self, k: int, stamp: float) -> str | None:
         floor = self.floor[k]
         if floor is not None and stamp < floor:
-            self.refused['backwards'] += 1
-            return (f'went backwards: {stamp:.9f} s, before {floor:.9f} s of the last set computed from this '
-                    'arm; refused, nothing changes')
+            self.refused["backwards"] += 1
+            return (
+                f"went backwards: {stamp:.9f} s, before {floor:.9f} s of the last set computed from this "
+                "arm; refused, nothing changes"
+            )
         if stamp > self._bound:
             now = self.refresh()  # never refuse on a cached reading: read the clock at the check
             self.clock_reads += 1
             if stamp > self._bound:
-                self.refused['future'] += 1
+                self.refused["future"] += 1
                 if stamp - now > MISMATCH_S and self.streak[k] + 1 >= MISMATCH_STREAK:
-                    self.mismatch = (f'joint-state stamps ({stamp:.3f} s) lie {stamp - now:.6g} s ahead of the '
-                                     f"node's clock ({now:.3f} s): wall-time stamps while the node uses sim time? "
-                                     '(use_sim_time); every such state is refused')
-                return (f'in the future: {stamp:.9f} s, more than {self.tolerance:g} s after the node\'s clock '
-                        f'{now:.9f} s (read at this check); refused, nothing changes')
+                    self.mismatch = (
+                        f"joint-state stamps ({stamp:.3f} s) lie {stamp - now:.6g} s ahead of the "
+                        f"node's clock ({now:.3f} s): wall-time stamps while the node uses sim time? "
+                        "(use_sim_time); every such state is refused"
+                    )
+                return (
+                    f"in the future: {stamp:.9f} s, more than {self.tolerance:g} s after the node's clock "
+                    f"{now:.9f} s (read at this check); refused, nothing changes"
+                )
         now = self._now
         on_clock = now > 0.0 and stamp >= now - MISMATCH_S
         last = self.last[k]
         if not on_clock and self.max_jump is not None and last is not None and stamp - last > self.max_jump:
-            self.refused['jump'] += 1
-            return (f'jumped ahead: {stamp:.9f} s, {stamp - last:.6g} s after the last accepted stamp {last:.9f} s '
-                    f'(more than max_stamp_jump {self.max_jump:g} s, and the node\'s clock does not vouch for it); '
-                    'refused, never followed')
+            self.refused["jump"] += 1
+            return (
+                f"jumped ahead: {stamp:.9f} s, {stamp - last:.6g} s after the last accepted stamp {last:.9f} s "
+                f"(more than max_stamp_jump {self.max_jump:g} s, and the node's clock does not vouch for it); "
+                "refused, never followed"
+            )
         if on_clock:
             if self.mismatch:
-                self.mismatch = ''
+                self.mismatch = ""
         elif now > 0.0 and not self.mismatch:
-            self.mismatch = (f'joint-state stamps ({stamp:.3f} s) lie {now - stamp:.6g} s behind the node\'s clock '
-                             f'({now:.3f} s): sim-time stamps while the node runs on wall time? (set use_sim_time '
-                             'true); stamps are bounded by their own stream only')
+            self.mismatch = (
+                f"joint-state stamps ({stamp:.3f} s) lie {now - stamp:.6g} s behind the node's clock "
+                f"({now:.3f} s): sim-time stamps while the node runs on wall time? (set use_sim_time "
+                "true); stamps are bounded by their own stream only"
+            )
         return None

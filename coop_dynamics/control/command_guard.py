@@ -16,6 +16,7 @@ one zero set per stretch without a computed command.
 
 No ROS: torques are lists of floats (the node's hot path), times ``time.monotonic()`` values.
 """
+
 from __future__ import annotations
 
 from typing import Sequence
@@ -26,7 +27,7 @@ from coop_dynamics.load.envelope import envelope_slopes, torque_envelope
 from coop_dynamics.model.system import System
 
 #: verdicts of :meth:`CommandGuard.check`
-PUBLISH, REFUSE = 'publish', 'refuse'
+PUBLISH, REFUSE = "publish", "refuse"
 
 
 class CommandGuard:
@@ -43,28 +44,38 @@ class CommandGuard:
         self.max_torque_ratio = float(max_torque_ratio)
         self.limits = (self.max_torque_ratio * self.system.stall_torques).tolist()
 
-    def check(self, tau: np.ndarray, taul: list[float], dq: np.ndarray,
-              envelope_policy: str) -> tuple[str, list[float] | str, np.ndarray, str]:
+    def check(
+        self, tau: np.ndarray, taul: list[float], dq: np.ndarray, envelope_policy: str
+    ) -> tuple[str, list[float] | str, np.ndarray, str]:
         """``(PUBLISH, torques to publish, saturated joints, '')`` or ``(REFUSE, reason, saturated joints,
         one line)``; ``reason`` is ``non_physical_torque`` or ``envelope``. ``taul`` is ``tau.tolist()``."""
         limits = self.limits
         if any(abs(x) > lim for x, lim in zip(taul, limits)):  # never published, whatever the policy
             worst = max(range(len(taul)), key=lambda j: abs(taul[j]) / limits[j])
-            return (REFUSE, 'non_physical_torque', self.no_saturation,
-                    f'{self.system.joint_names[worst]}: {taul[worst]:.4g} N m, beyond max_torque_ratio '
-                    f'{self.max_torque_ratio:g} x its stall torque (near a singularity, or a reference beyond the arms?)')
+            return (
+                REFUSE,
+                "non_physical_torque",
+                self.no_saturation,
+                f"{self.system.joint_names[worst]}: {taul[worst]:.4g} N m, beyond max_torque_ratio "
+                f"{self.max_torque_ratio:g} x its stall torque (near a singularity, or a reference beyond the arms?)",
+            )
         # the envelope on Python floats, numpy only when outside it
         if not any(t > ts - k * v or t < -ts - k * v for t, v, ts, k in zip(taul, dq.tolist(), *self._envelope)):
-            return PUBLISH, taul, self.no_saturation, ''
+            return PUBLISH, taul, self.no_saturation, ""
         lo, hi = torque_envelope(self.system, dq)
         sat = (tau > hi) | (tau < lo)
-        if envelope_policy == 'refuse':
+        if envelope_policy == "refuse":
             names = [j for j, flag in zip(self.system.joint_names, sat) if flag]
-            return (REFUSE, 'envelope', sat, f'torques outside the motor envelope at {", ".join(names)} '
-                    f'(envelope_policy refuse): {tau[sat].tolist()} N m')
-        if envelope_policy == 'saturate':
-            return PUBLISH, np.clip(tau, lo, hi).tolist(), sat, ''
-        return PUBLISH, taul, sat, ''
+            return (
+                REFUSE,
+                "envelope",
+                sat,
+                f"torques outside the motor envelope at {', '.join(names)} "
+                f"(envelope_policy refuse): {tau[sat].tolist()} N m",
+            )
+        if envelope_policy == "saturate":
+            return PUBLISH, np.clip(tau, lo, hi).tolist(), sat, ""
+        return PUBLISH, taul, sat, ""
 
 
 class RefusalPolicy:
@@ -86,7 +97,7 @@ class RefusalPolicy:
     def refused(self, now: float, policy: str, hold_timeout: float, on_hold_timeout: str) -> bool:
         """An input was refused; True if the node publishes one zero set now."""
         self.refused_since_command += 1
-        if policy == 'zero':
+        if policy == "zero":
             return self._zero_once()
         return self.expired(now, policy, hold_timeout, on_hold_timeout)
 
@@ -94,12 +105,17 @@ class RefusalPolicy:
         """hold_last: True (once) when inputs were refused and no command computed for ``hold_timeout`` since
         the last one, and ``on_hold_timeout`` is ``zero``. Called on refusals and from the node's watchdog
         (the refusals may stop coming: a lockstep plant waits for the command that never comes)."""
-        if policy != 'hold_last' or self.gave_up or self.last_command is None or not self.refused_since_command \
-                or now - self.last_command < hold_timeout:
+        if (
+            policy != "hold_last"
+            or self.gave_up
+            or self.last_command is None
+            or not self.refused_since_command
+            or now - self.last_command < hold_timeout
+        ):
             return False
         self.gave_up = True
         self.give_ups += 1
-        return on_hold_timeout == 'zero' and self._zero_once()
+        return on_hold_timeout == "zero" and self._zero_once()
 
     def _zero_once(self) -> bool:
         if self.zero_sent:
@@ -110,17 +126,19 @@ class RefusalPolicy:
     def status(self, now: float, policy: str, hold_timeout: float) -> str:
         """What is held right now, one line ('' while commands flow)."""
         if self.last_command is None or not self.refused_since_command and not self.gave_up:
-            return ''
+            return ""
         age = now - self.last_command
         if self.gave_up:
-            return f'no computed command for {age:.3f} s: hold_last gave up after hold_timeout {hold_timeout:g} s'
-        if policy == 'hold_last':
-            return f'holding the last command for {age:.3f} s (hold_last; gives up after hold_timeout {hold_timeout:g} s)'
-        return f'no computed command for {age:.3f} s (on_invalid_input {policy})'
+            return f"no computed command for {age:.3f} s: hold_last gave up after hold_timeout {hold_timeout:g} s"
+        if policy == "hold_last":
+            return (
+                f"holding the last command for {age:.3f} s (hold_last; gives up after hold_timeout {hold_timeout:g} s)"
+            )
+        return f"no computed command for {age:.3f} s (on_invalid_input {policy})"
 
 
 def refusing_status(refused: int, commands: int, reasons: Sequence[str]) -> str:
     """'' unless every input since the last report was refused: then one line for ``id_node: control``."""
     if refused <= 0 or commands > 0:
-        return ''
-    return f'every input refused since the last report ({refused}: {", ".join(reasons) or "?"}); no command computed'
+        return ""
+    return f"every input refused since the last report ({refused}: {', '.join(reasons) or '?'}); no command computed"

@@ -9,6 +9,7 @@ The id_node's per-message computation, free of ROS:
    ``J_m ddq_m = W_m^T a_cmd - beta_m - Jdot_m dq_m``,
 4. the torques by the chosen distribution (:mod:`coop_dynamics.load.distribution`).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -16,15 +17,15 @@ from typing import Callable
 
 import numpy as np
 
-from coop_dynamics.dynamics.closed_chain import ChainTerms, chain_terms
-from coop_dynamics.load.distribution import METHODS, InverseDynamicsResult
-from coop_dynamics.load.inverse import inverse_dynamics
-from coop_dynamics.errors import SingularConfigurationError
 from coop_dynamics.dynamics.backend import CompiledBackend, backend_for
+from coop_dynamics.dynamics.closed_chain import ChainTerms, chain_terms
 from coop_dynamics.dynamics.kernel import KERNEL_CONSTANTS, bounded_settings
 from coop_dynamics.dynamics.kernel_layout import SINGULAR_GQG, SINGULAR_JACOBIAN, control_settings, warm_state
-from coop_dynamics.model.system import RigidObject, System
+from coop_dynamics.errors import SingularConfigurationError
+from coop_dynamics.load.distribution import METHODS, InverseDynamicsResult
+from coop_dynamics.load.inverse import inverse_dynamics
 from coop_dynamics.model.rotations import rotation_log
+from coop_dynamics.model.system import RigidObject, System
 
 
 @dataclass
@@ -52,14 +53,16 @@ def pose_error(p_ref: np.ndarray, r_ref: np.ndarray, p: np.ndarray, r: np.ndarra
     return np.concatenate([np.asarray(p_ref) - p, rotation_log(np.asarray(r_ref) @ np.swapaxes(r, -1, -2))], -1)
 
 
-def commanded_acceleration(ref_acc: np.ndarray, ref_vel: np.ndarray, vel: np.ndarray, error: np.ndarray,
-                           kp: np.ndarray, kd: np.ndarray) -> np.ndarray:
+def commanded_acceleration(
+    ref_acc: np.ndarray, ref_vel: np.ndarray, vel: np.ndarray, error: np.ndarray, kp: np.ndarray, kd: np.ndarray
+) -> np.ndarray:
     """``a_ref + K_d (v_ref - v) + K_p e`` (6-D; gains per axis, 1/s^2 and 1/s)."""
     return np.asarray(ref_acc) + np.asarray(kd) * (np.asarray(ref_vel) - vel) + np.asarray(kp) * error
 
 
-def joint_accelerations(system: System, terms: ChainTerms, dq: np.ndarray, object_acceleration: np.ndarray,
-                        max_condition: float = 1e8) -> np.ndarray:
+def joint_accelerations(
+    system: System, terms: ChainTerms, dq: np.ndarray, object_acceleration: np.ndarray, max_condition: float = 1e8
+) -> np.ndarray:
     """Joint accelerations giving the object the 6-D acceleration ``[a_C; dw]`` (eqs. 16, 24).
 
     Each arm solves ``J_m ddq_m = W_m^T a - beta_m - Jdot_m dq_m`` in the task space (least
@@ -97,10 +100,21 @@ class ControlOutput:
     jacobian_condition: float
 
 
-def control_step(system: System, q: np.ndarray, dq: np.ndarray, ref_position: np.ndarray, ref_rotation: np.ndarray,
-                 ref_velocity: np.ndarray, ref_acceleration: np.ndarray, kp: np.ndarray, kd: np.ndarray,
-                 method: str = "zero_internal", weights: np.ndarray | None = None,
-                 max_condition: float = 1e8, **method_options) -> ControlOutput:
+def control_step(
+    system: System,
+    q: np.ndarray,
+    dq: np.ndarray,
+    ref_position: np.ndarray,
+    ref_rotation: np.ndarray,
+    ref_velocity: np.ndarray,
+    ref_acceleration: np.ndarray,
+    kp: np.ndarray,
+    kd: np.ndarray,
+    method: str = "zero_internal",
+    weights: np.ndarray | None = None,
+    max_condition: float = 1e8,
+    **method_options,
+) -> ControlOutput:
     """One computed-torque step: joint state + object reference in, torques out (all 6-D world-frame refs)."""
     terms = chain_terms(system, q, dq)
     obj = object_state(system, terms)
@@ -135,8 +149,15 @@ class Controller:
     the old value.
     """
 
-    def __init__(self, system: System, method: str = "zero_internal", weights: np.ndarray | None = None,
-                 kp: np.ndarray | float = 0.0, kd: np.ndarray | float = 0.0, max_condition: float = 1e8) -> None:
+    def __init__(
+        self,
+        system: System,
+        method: str = "zero_internal",
+        weights: np.ndarray | None = None,
+        kp: np.ndarray | float = 0.0,
+        kd: np.ndarray | float = 0.0,
+        max_condition: float = 1e8,
+    ) -> None:
         self.system = system
         self.method = "zero_internal"
         self.weights = np.ones(system.dof)
@@ -150,8 +171,9 @@ class Controller:
         # numpy reference's (control_step). Its own: the payload and the warm start of the Jacobians' SVD are
         # state of this controller alone.
         self._backend = backend_for(system).own()
-        self._settings = control_settings(max_condition, self.kp, self.kd, bounded_settings(None, None),
-                                          self.weights)  # the kernel's settings, rewritten by configure
+        self._settings = control_settings(
+            max_condition, self.kp, self.kd, bounded_settings(None, None), self.weights
+        )  # the kernel's settings, rewritten by configure
         self._run: Callable[..., ControlOutput | CompiledControlOutput]
         if isinstance(self._backend, CompiledBackend):  # the one choice: the step, its layouts and warm start
             model = self._model = self._backend.model
@@ -199,16 +221,25 @@ class Controller:
         """True when :meth:`step` runs in the compiled kernel."""
         return self._backend.compiled
 
-    def configure(self, method: str | None = None, weights=None, kp=None, kd=None, internal_force_bound=...,
-                  internal_moment_bound=...) -> None:
+    def configure(
+        self,
+        method: str | None = None,
+        weights=None,
+        kp=None,
+        kd=None,
+        internal_force_bound=...,
+        internal_moment_bound=...,
+    ) -> None:
         """Validate and apply new settings atomically; on error nothing changes (ValueError names it).
 
         ``internal_force_bound`` / ``internal_moment_bound`` (N, N m; None = unbounded) are used by
         the ``bounded`` method.
         """
         bounds: list[float | None] = []
-        for name, val, old in (("internal_force_bound", internal_force_bound, self.internal_force_bound),
-                               ("internal_moment_bound", internal_moment_bound, self.internal_moment_bound)):
+        for name, val, old in (
+            ("internal_force_bound", internal_force_bound, self.internal_force_bound),
+            ("internal_moment_bound", internal_moment_bound, self.internal_moment_bound),
+        ):
             if val is ...:
                 bounds.append(old)
             elif val is None:
@@ -229,7 +260,11 @@ class Controller:
             if val is None:
                 gains.append(current)
                 continue
-            g = np.broadcast_to(np.asarray(val, dtype=float), (6,)).copy() if np.ndim(val) == 0 else np.asarray(val, dtype=float)
+            g = (
+                np.broadcast_to(np.asarray(val, dtype=float), (6,)).copy()
+                if np.ndim(val) == 0
+                else np.asarray(val, dtype=float)
+            )
             if g.shape != (6,):
                 raise ValueError(f"{name} must be a number or 6 numbers (x, y, z, rx, ry, rz), got {np.size(g)}")
             if not np.all(np.isfinite(g)) or np.any(g < 0):
@@ -237,11 +272,19 @@ class Controller:
             gains.append(g)
         self.method, self.weights, self.kp, self.kd = new_method, new_w, gains[0], gains[1]
         self.internal_force_bound, self.internal_moment_bound = bounds
-        self._settings[:] = control_settings(self.max_condition, self.kp, self.kd,
-                                             bounded_settings(bounds[0], bounds[1]), self.weights)
+        self._settings[:] = control_settings(
+            self.max_condition, self.kp, self.kd, bounded_settings(bounds[0], bounds[1]), self.weights
+        )
 
-    def step(self, q: np.ndarray, dq: np.ndarray, ref_position: np.ndarray, ref_rotation: np.ndarray,
-             ref_velocity: np.ndarray, ref_acceleration: np.ndarray) -> ControlOutput | CompiledControlOutput:
+    def step(
+        self,
+        q: np.ndarray,
+        dq: np.ndarray,
+        ref_position: np.ndarray,
+        ref_rotation: np.ndarray,
+        ref_velocity: np.ndarray,
+        ref_acceleration: np.ndarray,
+    ) -> ControlOutput | CompiledControlOutput:
         """Torques for joint state ``(q, dq)`` tracking the given object reference sample."""
         return self._run(q, dq, ref_position, ref_rotation, ref_velocity, ref_acceleration)
 
@@ -249,13 +292,29 @@ class Controller:
         """:func:`control_step`, the numpy reference, for the system carrying the payload."""
         options = {}
         if self.method == "bounded":
-            options = {"internal_force_bound": self.internal_force_bound,
-                       "internal_moment_bound": self.internal_moment_bound}
-        return control_step(self._backend.system, q, dq, ref_position, ref_rotation, ref_velocity, ref_acceleration,
-                            self.kp, self.kd, self.method, self.weights, self.max_condition, **options)
+            options = {
+                "internal_force_bound": self.internal_force_bound,
+                "internal_moment_bound": self.internal_moment_bound,
+            }
+        return control_step(
+            self._backend.system,
+            q,
+            dq,
+            ref_position,
+            ref_rotation,
+            ref_velocity,
+            ref_acceleration,
+            self.kp,
+            self.kd,
+            self.method,
+            self.weights,
+            self.max_condition,
+            **options,
+        )
 
-    def _step_compiled(self, q, dq, ref_position, ref_rotation, ref_velocity,
-                       ref_acceleration) -> CompiledControlOutput:
+    def _step_compiled(
+        self, q, dq, ref_position, ref_rotation, ref_velocity, ref_acceleration
+    ) -> CompiledControlOutput:
         """:func:`control_step` in the compiled kernel (:mod:`coop_dynamics.dynamics.kernel`; tested equal).
 
         ``bounded``: the kernel also solves the small QP of :mod:`coop_dynamics.load.bounded`.
@@ -265,8 +324,9 @@ class Controller:
         method = self.method
         size, sl = self._layouts[method]
         out = np.empty(size)
-        code = self._kernel.control_step(q, dq, ref_position, ref_rotation, ref_velocity, ref_acceleration, settings,
-                                         method, out, self._warm)
+        code = self._kernel.control_step(
+            q, dq, ref_position, ref_rotation, ref_velocity, ref_acceleration, settings, method, out, self._warm
+        )
         if code == SINGULAR_JACOBIAN:
             raise SingularConfigurationError(f"J[{self.system.arms[int(out[sl[11]][1])].name}]", float(out[sl[11]][0]))
         if code == SINGULAR_GQG:
@@ -302,6 +362,7 @@ class CompiledControlOutput(_CompiledResult):
     ddq = property(lambda self: self._out[self._sl[5]])
     object_acceleration = property(lambda self: self._out[self._sl[6]])  # the commanded one (6-D)
     error = property(lambda self: self._out[self._sl[7]])
-    object = property(lambda self: ObjectState(self._out[self._sl[8]], self._out[self._sl[9]].reshape(3, 3),
-                                               self._out[self._sl[10]]))
+    object = property(
+        lambda self: ObjectState(self._out[self._sl[8]], self._out[self._sl[9]].reshape(3, 3), self._out[self._sl[10]])
+    )
     jacobian_condition = property(lambda self: float(self._out[self._sl[11]][0]))

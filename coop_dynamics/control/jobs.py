@@ -9,6 +9,7 @@ this process from then on (:attr:`JobRunner.in_process` says so).
 Results travel as ``(ok, value)``: an exception travels as its text (some of the library's
 exception classes do not survive pickling), raised here as :class:`JobError`.
 """
+
 from __future__ import annotations
 
 import multiprocessing
@@ -21,8 +22,8 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from coop_dynamics.dynamics.simulation import Trajectory
 from coop_dynamics.dynamics.inverse_kinematics import closed_chain_ik
+from coop_dynamics.dynamics.simulation import Trajectory
 from coop_dynamics.dynamics.trajectory import ObjectPath
 from coop_dynamics.errors import CoopDynamicsError
 from coop_dynamics.load.report import capacity_report
@@ -39,8 +40,12 @@ def ik_job(system: System, path: ObjectPath, q_start: np.ndarray, max_condition:
 
 
 #: what a worker imports before its first job (the node adds its own job modules: :class:`JobRunner`'s ``warm``)
-WARM_MODULES = ('coop_dynamics.dynamics.inverse_kinematics', 'coop_dynamics.load.capacity',
-                'coop_dynamics.load.report', 'coop_dynamics.load.time_optimal')
+WARM_MODULES = (
+    "coop_dynamics.dynamics.inverse_kinematics",
+    "coop_dynamics.load.capacity",
+    "coop_dynamics.load.report",
+    "coop_dynamics.load.time_optimal",
+)
 
 
 def warm_job(*modules: str) -> str:
@@ -49,10 +54,10 @@ def warm_job(*modules: str) -> str:
 
     for name in modules or WARM_MODULES:
         importlib.import_module(name)
-    return 'warm'
+    return "warm"
 
 
-JOBS: dict[str, Callable[..., Any]] = {'ik': ik_job, 'capacity': capacity_report, 'warm': warm_job}
+JOBS: dict[str, Callable[..., Any]] = {"ik": ik_job, "capacity": capacity_report, "warm": warm_job}
 
 
 def run_job(job: str | Callable[..., Any], *args: Any) -> tuple[bool, Any]:
@@ -78,7 +83,7 @@ def _lower_priority(pool: ProcessPoolExecutor) -> None:
     """nice +10 for the pool's processes from the moment they exist: a spawned interpreter imports numpy,
     scipy, rclpy and the package (1-3 s of CPU) before its initializer runs, and at a node's start that
     would compete with the node's own first sets (_worker_init's os.nice comes too late for that)."""
-    for proc in list((getattr(pool, '_processes', None) or {}).values()):
+    for proc in list((getattr(pool, "_processes", None) or {}).values()):
         try:
             os.setpriority(os.PRIO_PROCESS, proc.pid, max(os.getpriority(os.PRIO_PROCESS, proc.pid), 10))
         except (OSError, AttributeError, TypeError):  # gone already, or not POSIX
@@ -93,20 +98,20 @@ class JobRunner:
         1-3 s to import numpy, scipy and the package), so the first reference is not kept waiting for it;
         True imports :data:`WARM_MODULES`, a sequence of module names those too (e.g. the node's job module)."""
         self._pool: ProcessPoolExecutor | None = None
-        self._thread = ThreadPoolExecutor(max_workers=1, thread_name_prefix='coop_jobs')
+        self._thread = ThreadPoolExecutor(max_workers=1, thread_name_prefix="coop_jobs")
         self._lock = threading.Lock()
         self._on_fallback = on_fallback
         self.in_process = False
         self.closed = False
         extra = tuple(warm) if not isinstance(warm, bool) else ()
-        self.warmed: Future | None = self.submit('warm', *WARM_MODULES, *extra) if warm else None
+        self.warmed: Future | None = self.submit("warm", *WARM_MODULES, *extra) if warm else None
 
     def submit(self, name: str | Callable[..., Any], *args: Any) -> Future:
         """Start a job; the future's result is the job's, or :class:`JobError`."""
         out: Future = Future()
         with self._lock:
             if self.closed:
-                out.set_exception(JobError('the node is shutting down'))
+                out.set_exception(JobError("the node is shutting down"))
                 return out
         self._thread.submit(self._run, out, name, args)
         return out
@@ -118,7 +123,7 @@ class JobRunner:
             out.set_exception(exc)
             return
         except Exception as exc:  # noqa: BLE001 - a bug must not end the node: the job fails
-            out.set_exception(JobError(f'unexpected {type(exc).__name__}: {exc}'))
+            out.set_exception(JobError(f"unexpected {type(exc).__name__}: {exc}"))
             return
         if ok:
             out.set_result(value)
@@ -131,12 +136,12 @@ class JobRunner:
             try:
                 with self._lock:
                     if self.closed:
-                        raise JobError('the node is shutting down')
+                        raise JobError("the node is shutting down")
                     started = self._pool is None
                     if self._pool is None:
                         self._pool = ProcessPoolExecutor(
-                            max_workers=1, mp_context=multiprocessing.get_context('spawn'),
-                            initializer=_worker_init)
+                            max_workers=1, mp_context=multiprocessing.get_context("spawn"), initializer=_worker_init
+                        )
                     pool: ProcessPoolExecutor = self._pool
                 future = pool.submit(run_job, name, *args)
                 if started:
@@ -144,11 +149,12 @@ class JobRunner:
                 return future.result()
             except (BrokenProcessPool, OSError, RuntimeError) as exc:
                 if self.closed:
-                    raise JobError('the node is shutting down') from None
+                    raise JobError("the node is shutting down") from None
                 self.in_process = True
                 if self._on_fallback is not None:
-                    self._on_fallback(f'worker process failed ({exc!r}); IK and capacity now run in a '
-                                      'thread of this process')
+                    self._on_fallback(
+                        f"worker process failed ({exc!r}); IK and capacity now run in a thread of this process"
+                    )
         return run_job(name, *args)
 
     def close(self) -> None:
@@ -161,11 +167,11 @@ class JobRunner:
             return
         # ProcessPoolExecutor.shutdown waits for a running job (an IK can take seconds);
         # Python >= 3.14 has terminate_workers(), before it the processes are ended directly
-        terminate = getattr(pool, 'terminate_workers', None)
+        terminate = getattr(pool, "terminate_workers", None)
         if terminate is not None:
             terminate()
             return
-        processes = list((getattr(pool, '_processes', None) or {}).values())
+        processes = list((getattr(pool, "_processes", None) or {}).values())
         pool.shutdown(wait=False, cancel_futures=True)
         for p in processes:
             if p.is_alive():

@@ -7,6 +7,7 @@ references are accepted and their IK runs, capacity queries are answered) but no
 or simulated; ``active`` commands flow (the plant steps and publishes its state and /clock);
 ``finalized`` the executable exits.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -14,9 +15,9 @@ from typing import Any
 
 #: what id_node does on deactivate: one zero command set (no torque stays commanded by a controller
 #: that stopped), or nothing (the drivers keep the last command, as on_invalid_input hold_last does)
-ON_DEACTIVATE = ('zero', 'hold_last')
+ON_DEACTIVATE = ("zero", "hold_last")
 #: per state: (inputs taken, outputs flow)
-FLOWS = {'unconfigured': (False, False), 'inactive': (True, False), 'active': (True, True), 'finalized': (False, False)}
+FLOWS = {"unconfigured": (False, False), "inactive": (True, False), "active": (True, True), "finalized": (False, False)}
 
 
 @dataclass(frozen=True)
@@ -29,12 +30,17 @@ class LifecycleParameter:
 
 
 LIFECYCLE_PARAMETERS = {
-    'autostart': LifecycleParameter(
-        True, 'configure and activate at start-up (ros2 run works alone); false: stay unconfigured for a '
-        'lifecycle manager (ros2 lifecycle set <node> configure, then activate)'),
-    'on_deactivate': LifecycleParameter(
-        'zero', 'id_node, on the deactivate transition: zero (one zero command set: no torque stays commanded) or '
-        'hold_last (nothing: the drivers keep the last command)', ON_DEACTIVATE),
+    "autostart": LifecycleParameter(
+        True,
+        "configure and activate at start-up (ros2 run works alone); false: stay unconfigured for a "
+        "lifecycle manager (ros2 lifecycle set <node> configure, then activate)",
+    ),
+    "on_deactivate": LifecycleParameter(
+        "zero",
+        "id_node, on the deactivate transition: zero (one zero command set: no torque stays commanded) or "
+        "hold_last (nothing: the drivers keep the last command)",
+        ON_DEACTIVATE,
+    ),
 }
 
 
@@ -45,5 +51,5 @@ def deactivation_zero(policy: str) -> bool:
         ValueError: another value, naming the parameter and the choices.
     """
     if policy not in ON_DEACTIVATE:
-        raise ValueError(f'on_deactivate must be one of {", ".join(ON_DEACTIVATE)}, got {policy!r}')
-    return policy == 'zero'
+        raise ValueError(f"on_deactivate must be one of {', '.join(ON_DEACTIVATE)}, got {policy!r}")
+    return policy == "zero"

@@ -21,6 +21,7 @@ knows at that moment: :class:`MoveView`). It ends, in this order of precedence:
 Progress is the trajectory time reached over its duration; the pose errors are those of the last control step
 (reference minus actual, world axes), their maxima taken over the feedback samples. No ROS: numpy only.
 """
+
 from __future__ import annotations
 
 import math
@@ -35,33 +36,38 @@ from coop_dynamics.model.system import RigidObject
 #: kg: the largest payload a goal may give (beyond any arm team; keeps the arithmetic finite)
 MAX_PAYLOAD_KG = 1e4
 #: what a goal's ``payload`` may say ('' = the node's payload parameter)
-PAYLOAD_CHOICES = ('object', 'point')
+PAYLOAD_CHOICES = ("object", "point")
 #: how a goal ends (action_msgs/GoalStatus: SUCCEEDED, CANCELED, ABORTED)
-SUCCEEDED, CANCELED, ABORTED = 'succeeded', 'canceled', 'aborted'
+SUCCEEDED, CANCELED, ABORTED = "succeeded", "canceled", "aborted"
 #: the reasons of the ends that are not a refusal
-DEACTIVATED = 'the node was deactivated'
-CLEANED_UP = 'the node was cleaned up'
-HELD = 'canceled: the object is held where it is'
-PREEMPTED_BY_GOAL = 'preempted by a new goal'
-PREEMPTED_BY_TOPIC = 'preempted by a reference on the reference topic'
+DEACTIVATED = "the node was deactivated"
+CLEANED_UP = "the node was cleaned up"
+HELD = "canceled: the object is held where it is"
+PREEMPTED_BY_GOAL = "preempted by a new goal"
+PREEMPTED_BY_TOPIC = "preempted by a reference on the reference topic"
 
 
-def goal_problem(active: bool, n_points: int, frame_id: str, world_frame: str, payload_mass: float,
-                 payload: str) -> str | None:
+def goal_problem(
+    active: bool, n_points: int, frame_id: str, world_frame: str, payload_mass: float, payload: str
+) -> str | None:
     """Why a goal is refused when it arrives (one line starting with the field), or None."""
     if not active:
-        return 'node: not active (lifecycle state): activate it first'
+        return "node: not active (lifecycle state): activate it first"
     if n_points < 1:
-        return 'trajectory.points: no point (one = a setpoint, more = a trajectory)'
+        return "trajectory.points: no point (one = a setpoint, more = a trajectory)"
     if n_points > MAX_REFERENCE_POINTS:
-        return f'trajectory.points: {n_points} points: more than {MAX_REFERENCE_POINTS}'
+        return f"trajectory.points: {n_points} points: more than {MAX_REFERENCE_POINTS}"
     if frame_id != world_frame:
-        return (f'trajectory.header.frame_id: {frame_id!r}: goals are given in the world frame {world_frame!r} '
-                '(parameter world_frame)')
+        return (
+            f"trajectory.header.frame_id: {frame_id!r}: goals are given in the world frame {world_frame!r} "
+            "(parameter world_frame)"
+        )
     if not (math.isfinite(payload_mass) and 0.0 <= payload_mass <= MAX_PAYLOAD_KG):
-        return (f"payload_mass_kg: {payload_mass!r}: give 0 (the config's object) or a finite mass in "
-                f'(0, {MAX_PAYLOAD_KG:g}] kg')
-    if payload not in ('', *PAYLOAD_CHOICES):
+        return (
+            f"payload_mass_kg: {payload_mass!r}: give 0 (the config's object) or a finite mass in "
+            f"(0, {MAX_PAYLOAD_KG:g}] kg"
+        )
+    if payload not in ("", *PAYLOAD_CHOICES):
         return f"payload: {payload!r}: use object, point or '' (the node's payload parameter)"
     return None
 
@@ -78,9 +84,13 @@ def goal_payload(obj: RigidObject, payload_mass: float, payload: str, default_pa
 def hold_reference(position: Any, rotation: Any) -> ActiveReference:
     """A setpoint at the object pose ``(position (3,), rotation (3, 3))`` with zero twist and acceleration: what
     a canceled goal leaves the control path (copies: the caller's arrays may be views of a step's output)."""
-    fixed = (np.array(position, dtype=float).reshape(3), np.array(rotation, dtype=float).reshape(3, 3),
-             np.zeros(6), np.zeros(6))
-    return ActiveReference('setpoint', fixed=fixed)
+    fixed = (
+        np.array(position, dtype=float).reshape(3),
+        np.array(rotation, dtype=float).reshape(3, 3),
+        np.zeros(6),
+        np.zeros(6),
+    )
+    return ActiveReference("setpoint", fixed=fixed)
 
 
 def pose_errors(error: Any) -> tuple[float, float]:
@@ -94,7 +104,7 @@ def wrench6(internal: Any, task_rows: Any) -> tuple[float, float, float, float, 
     ``/object/internal_wrench`` carries it; zeros where the system has no task row."""
     w = [0.0] * 6
     rows = list(task_rows)
-    for row, value in zip(rows, np.asarray(internal, dtype=float).ravel()[:len(rows)]):
+    for row, value in zip(rows, np.asarray(internal, dtype=float).ravel()[: len(rows)]):
         w[row] = float(value)
     return w[0], w[1], w[2], w[3], w[4], w[5]
 
@@ -142,7 +152,7 @@ class MoveUpdate:
 
     feedback: MoveSample | None = None
     status: str | None = None
-    reason: str = ''
+    reason: str = ""
     hold: bool = False
 
 
@@ -160,7 +170,7 @@ class MoveGoal:
         self.max_orientation_error = 0.0
         self.last: MoveSample | None = None
         self.status: str | None = None  # set when it ends
-        self.reason = ''
+        self.reason = ""
         self.samples = 0
 
     @property
@@ -208,7 +218,7 @@ class MoveGoal:
             return self._end(ABORTED, PREEMPTED_BY_TOPIC)
         sample = self.sample(view)
         if sample is not None and sample.progress >= 1.0:
-            update = self._end(SUCCEEDED, '')
+            update = self._end(SUCCEEDED, "")
             update.feedback = sample
             return update
         return MoveUpdate(feedback=sample)
@@ -219,7 +229,7 @@ class MoveGoal:
         if reference is None or view.following is not reference or view.error is None:
             return None
         duration = self.duration
-        t = 0.0 if reference.kind == 'setpoint' or not math.isfinite(view.t_ref) else max(0.0, float(view.t_ref))
+        t = 0.0 if reference.kind == "setpoint" or not math.isfinite(view.t_ref) else max(0.0, float(view.t_ref))
         progress = 1.0 if duration <= 0.0 else min(1.0, t / duration)
         pos, ori = pose_errors(view.error)
         self.max_position_error = max(self.max_position_error, pos)
@@ -233,9 +243,12 @@ class MoveGoal:
         """The result's fields (``MoveObject.Result``): the errors of the last sample (NaN: none was taken, the
         trajectory never followed), their maxima over the samples, the trajectory time covered."""
         last = self.last
-        return {'success': self.status == SUCCEEDED, 'reason': self.reason,
-                'final_position_error_m': last.position_error if last else float('nan'),
-                'final_orientation_error_rad': last.orientation_error if last else float('nan'),
-                'max_position_error_m': self.max_position_error,
-                'max_orientation_error_rad': self.max_orientation_error,
-                'time_from_start_s': last.time_from_start if last else 0.0}
+        return {
+            "success": self.status == SUCCEEDED,
+            "reason": self.reason,
+            "final_position_error_m": last.position_error if last else float("nan"),
+            "final_orientation_error_rad": last.orientation_error if last else float("nan"),
+            "max_position_error_m": self.max_position_error,
+            "max_orientation_error_rad": self.max_orientation_error,
+            "time_from_start_s": last.time_from_start if last else 0.0,
+        }

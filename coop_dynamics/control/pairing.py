@@ -25,6 +25,7 @@ No ROS: stamps are seconds, times ``time.monotonic()`` values; the stamp objects
 are kept opaque (the node stamps its outputs with them). The common case (each arm's newest state
 makes the set) is a few comparisons and the in-place copies of the set, with no allocation.
 """
+
 from __future__ import annotations
 
 import math
@@ -34,7 +35,7 @@ import numpy as np
 
 #: what :meth:`JointStateSets.store` says: waiting for states, a set is ready (``q``, ``dq``, ``time``),
 #: states were dropped unpaired (no set), states were dropped more than the input timeout apart
-PENDING, PAIRED, LAGGING, STALE = 'pending', 'paired', 'lagging', 'stale'
+PENDING, PAIRED, LAGGING, STALE = "pending", "paired", "lagging", "stale"
 #: states queued per arm: at 1 kHz 0.1 s of one arm's stream waiting for the others, as the node's subscription
 #: queues (a driver stalled 20 ms under load lost sets with 8)
 QUEUE_DEPTH = 100
@@ -107,8 +108,16 @@ class JointStateSets:
         discard: :class:`~coop_dynamics.control.clock_policy.StampPolicy` refusals change nothing.)"""
         self._drop(k, len(self._queue[k]), count=False)
 
-    def store(self, k: int, q: np.ndarray, dq: np.ndarray, stamp: float, stamp_object: Any = None,
-              tolerance: float = 5e-4, timeout: float = math.inf) -> str:
+    def store(
+        self,
+        k: int,
+        q: np.ndarray,
+        dq: np.ndarray,
+        stamp: float,
+        stamp_object: Any = None,
+        tolerance: float = 5e-4,
+        timeout: float = math.inf,
+    ) -> str:
         """Queue arm ``k``'s valid state and pair: :data:`PAIRED` (the set is in ``q``, ``dq``, ``time``,
         ``stamps``), :data:`PENDING`, :data:`LAGGING` or :data:`STALE` (states dropped, no set)."""
         queue = self._queue[k]
@@ -246,7 +255,8 @@ class JointStateSets:
                         continue
                     newest = st[i][queues[i][-1]]
                     if newest + interval[i] > t + tolerance and not any(
-                            abs(st[i][u] - t) <= tolerance for u in queues[i]):
+                        abs(st[i][u] - t) <= tolerance for u in queues[i]
+                    ):
                         dead = True
                         stale = stale or newest - t > timeout
                         break
@@ -337,4 +347,4 @@ class JointStateSets:
 
     def ages(self, now: float) -> list[float]:
         """Seconds since each arm's last message (inf before the first)."""
-        return [now - self.last_arrival[k] if self.received[k] else float('inf') for k in range(self.r)]
+        return [now - self.last_arrival[k] if self.received[k] else float("inf") for k in range(self.r)]

@@ -12,6 +12,7 @@
 The parameters these rules read are :mod:`coop_dynamics.control.plant_settings`; the step statistics and the
 energy balance :mod:`coop_dynamics.dynamics.plant_health`.
 """
+
 from __future__ import annotations
 
 import math
@@ -160,8 +161,14 @@ def catch_up_target_ns(rate_factor: float, sim_ns_at_start: int, wall_start: flo
     return math.inf if rate_factor == 0 else sim_ns_at_start + (now - wall_start) * rate_factor * _NS
 
 
-def take_step(integ: Integrator, tau: np.ndarray, stats: PlantStats, max_joint_speed: float,
-              saturate_to: System | None, t_next: float) -> tuple[np.ndarray, str | None]:
+def take_step(
+    integ: Integrator,
+    tau: np.ndarray,
+    stats: PlantStats,
+    max_joint_speed: float,
+    saturate_to: System | None,
+    t_next: float,
+) -> tuple[np.ndarray, str | None]:
     """Advance ``integ`` one step with ``tau`` held (clipped to ``saturate_to``'s envelope if given), recording it
     in ``stats``. Returns the torque held and None, or the reason the run diverged (the state is then unusable)."""
     if saturate_to is not None:

@@ -4,6 +4,7 @@ run it gives (:class:`PlantSettings`: the step in whole nanoseconds, the last st
 No ROS: the node declares every entry (read-only: read once at start; a range becomes the descriptor's
 FloatingPointRange / IntegerRange, :mod:`coop_dynamics.nodes.descriptors`) and hands the values here.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -42,19 +43,39 @@ PLANT_PARAMETERS: tuple[PlantParameter, ...] = (
     PlantParameter("saturate", False, "clip torques to the motor torque-speed envelope"),
     PlantParameter("start_time", 0.0, "sim time of the initial state, s", Range(0.0, 1e9)),
     PlantParameter("duration", 0.0, "sim s after which the node exits 0; 0 = forever", Range(0.0, 1e9)),
-    PlantParameter("republish_period", 0.2, "lockstep: wall s between republications of state 0 until every arm "
-                   "answered it; 0 = never", Range(0.0, MAX_PERIOD)),
-    PlantParameter("wait_for_subscribers", 0, "lockstep: hold state 0 back until every joint-state topic has "
-                   "this many subscriptions (0 = publish at once)", Range(0, 1000, 1, integer=True)),
-    PlantParameter("diagnostics_period", 0.5, "wall s between diagnostics (and energy checks)", Range(1e-3, MAX_PERIOD)),
+    PlantParameter(
+        "republish_period",
+        0.2,
+        "lockstep: wall s between republications of state 0 until every arm answered it; 0 = never",
+        Range(0.0, MAX_PERIOD),
+    ),
+    PlantParameter(
+        "wait_for_subscribers",
+        0,
+        "lockstep: hold state 0 back until every joint-state topic has this many subscriptions (0 = publish at once)",
+        Range(0, 1000, 1, integer=True),
+    ),
+    PlantParameter(
+        "diagnostics_period", 0.5, "wall s between diagnostics (and energy checks)", Range(1e-3, MAX_PERIOD)
+    ),
     PlantParameter("max_joint_speed", 1000.0, "rad/s beyond which the run diverged", Range(1e-3, 1e15)),
-    PlantParameter("energy_tolerance", 1.0, "J, energy balance tolerance (plus 1e-3 of the energy turnover)",
-                   Range(1e-9, 1e15)),
-    PlantParameter("command_timeout", 0.5, "wall s without a command from an arm after which on_command_timeout "
-                   "applies (free-running) or the missing arm is reported and an unanswered state 0 sent again "
-                   "(lockstep); 0 = off", Range(0.0, MAX_PERIOD)),
-    PlantParameter("on_command_timeout", "brake", "free-running: torque of an arm whose commands stopped: brake "
-                   "(its motors shorted: -(stall/no_load_speed) dq) | zero"),
+    PlantParameter(
+        "energy_tolerance", 1.0, "J, energy balance tolerance (plus 1e-3 of the energy turnover)", Range(1e-9, 1e15)
+    ),
+    PlantParameter(
+        "command_timeout",
+        0.5,
+        "wall s without a command from an arm after which on_command_timeout "
+        "applies (free-running) or the missing arm is reported and an unanswered state 0 sent again "
+        "(lockstep); 0 = off",
+        Range(0.0, MAX_PERIOD),
+    ),
+    PlantParameter(
+        "on_command_timeout",
+        "brake",
+        "free-running: torque of an arm whose commands stopped: brake "
+        "(its motors shorted: -(stall/no_load_speed) dq) | zero",
+    ),
 )
 
 
@@ -65,8 +86,9 @@ def plant_parameter_problem(values: dict[str, Any]) -> str | None:
         if p.range is not None and not p.range.contains(value):
             return f"parameter {p.name}: {value!r} is out of range ({p.range.text()})"
     if values["on_command_timeout"] not in TIMEOUT_ACTIONS:
-        return (f"parameter on_command_timeout: {values['on_command_timeout']!r}: use one of "
-                f"{', '.join(TIMEOUT_ACTIONS)}")
+        return (
+            f"parameter on_command_timeout: {values['on_command_timeout']!r}: use one of {', '.join(TIMEOUT_ACTIONS)}"
+        )
     return None
 
 
@@ -97,10 +119,20 @@ class PlantSettings:
 
     def describe(self) -> str:
         """``dt = 0.001 s, lockstep[, saturating torques][, stopping at t = ... s]`` (the start-up line)."""
-        mode = "lockstep" if self.lockstep else ("free-running as fast as possible" if self.rate_factor == 0
-                                                 else f"free-running at {self.rate_factor:g}x real time")
-        return (f"dt = {self.dt:g} s, {mode}" + (", saturating torques" if self.saturate else "")
-                + (f", stopping at t = {self.end_time:g} s" if self.end_time is not None else ""))
+        mode = (
+            "lockstep"
+            if self.lockstep
+            else (
+                "free-running as fast as possible"
+                if self.rate_factor == 0
+                else f"free-running at {self.rate_factor:g}x real time"
+            )
+        )
+        return (
+            f"dt = {self.dt:g} s, {mode}"
+            + (", saturating torques" if self.saturate else "")
+            + (f", stopping at t = {self.end_time:g} s" if self.end_time is not None else "")
+        )
 
     @property
     def end_time(self) -> float | None:
@@ -122,13 +154,22 @@ def plant_settings(values: dict[str, Any]) -> PlantSettings:
     if dt_ns <= 0 or abs(dt_ns - dt * _NS) > 1e-3:
         raise PlantSetupError(f"parameter dt: {dt!r} s is not a whole number of nanoseconds")
     return PlantSettings(
-        config=str(values["config"]), dt=dt, dt_ns=dt_ns, start_ns=int(round(float(values["start_time"]) * _NS)),
-        final_step=int(round(duration / dt)) if duration > 0 else None, rate_factor=float(values["rate_factor"]),
-        lockstep=bool(values["lockstep"]), saturate=bool(values["saturate"]),
-        republish_period=float(values["republish_period"]), diagnostics_period=float(values["diagnostics_period"]),
-        wait_for_subscribers=int(values["wait_for_subscribers"]), max_joint_speed=float(values["max_joint_speed"]),
-        energy_tolerance=float(values["energy_tolerance"]), command_timeout=float(values["command_timeout"]),
-        on_command_timeout=str(values["on_command_timeout"]))
+        config=str(values["config"]),
+        dt=dt,
+        dt_ns=dt_ns,
+        start_ns=int(round(float(values["start_time"]) * _NS)),
+        final_step=int(round(duration / dt)) if duration > 0 else None,
+        rate_factor=float(values["rate_factor"]),
+        lockstep=bool(values["lockstep"]),
+        saturate=bool(values["saturate"]),
+        republish_period=float(values["republish_period"]),
+        diagnostics_period=float(values["diagnostics_period"]),
+        wait_for_subscribers=int(values["wait_for_subscribers"]),
+        max_joint_speed=float(values["max_joint_speed"]),
+        energy_tolerance=float(values["energy_tolerance"]),
+        command_timeout=float(values["command_timeout"]),
+        on_command_timeout=str(values["on_command_timeout"]),
+    )
 
 
 def initial_positions(system: System, q0: Any) -> np.ndarray:
@@ -136,5 +177,6 @@ def initial_positions(system: System, q0: Any) -> np.ndarray:
     q = np.array(system.initial_positions if q0 is None or len(q0) == 0 else q0, dtype=float)
     if q.shape != (system.dof,) or not np.all(np.isfinite(q)):
         raise PlantSetupError(
-            f"parameter initial_positions: expected {system.dof} finite joint angles (rad), got {q.tolist()}")
+            f"parameter initial_positions: expected {system.dof} finite joint angles (rad), got {q.tolist()}"
+        )
     return q

@@ -14,6 +14,7 @@ No ROS: a reference is any object with the fields of :class:`msg_adapters.Object
 (``t``, ``position``, ``quaternion``, twists and accelerations, ``stamp``, ``duration``,
 ``sample(t).vector``).
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -32,8 +33,13 @@ from coop_dynamics.model.system import System
 MAX_REFERENCE_POINTS = 20_000
 #: bounds of a reference's values, far beyond any arm, so that no arithmetic can overflow:
 #: |position| m, |linear velocity| m/s, |angular velocity| rad/s, |linear acc.| m/s^2, |angular acc.| rad/s^2
-LIMITS = {'position': 1e3, 'linear_velocity': 1e2, 'angular_velocity': 1e3,
-          'linear_acceleration': 1e4, 'angular_acceleration': 1e5}
+LIMITS = {
+    "position": 1e3,
+    "linear_velocity": 1e2,
+    "angular_velocity": 1e3,
+    "linear_acceleration": 1e4,
+    "angular_acceleration": 1e5,
+}
 #: how far (m, rad, m/s, ...) a planar system's reference may leave its plane
 PLANE_TOLERANCE = 1e-6
 
@@ -56,39 +62,50 @@ def checked_reference(ref: Any, system: System) -> Any:
     zeros would make a moving reference look like one at rest (and its capacity unbounded).
     """
     if len(ref) > MAX_REFERENCE_POINTS:
-        raise ReferenceRefused('points', f'{len(ref)} points: more than {MAX_REFERENCE_POINTS}')
+        raise ReferenceRefused("points", f"{len(ref)} points: more than {MAX_REFERENCE_POINTS}")
     if len(ref) >= 2 and not (ref.velocities_given and ref.accelerations_given):
         vel, acc = path_rates(ref.t, ref.position, quaternion_to_matrix(ref.quaternion))
         if ref.velocities_given:  # accelerations from the given velocities
             given = np.hstack([ref.linear_velocity, ref.angular_velocity])
             acc = np.gradient(given, ref.t, axis=0, edge_order=1)
             vel = given
-        ref = dataclasses.replace(ref, linear_velocity=vel[:, :3], angular_velocity=vel[:, 3:],
-                                  linear_acceleration=acc[:, :3], angular_acceleration=acc[:, 3:],
-                                  velocities_given=True, accelerations_given=True)
+        ref = dataclasses.replace(
+            ref,
+            linear_velocity=vel[:, :3],
+            angular_velocity=vel[:, 3:],
+            linear_acceleration=acc[:, :3],
+            angular_acceleration=acc[:, 3:],
+            velocities_given=True,
+            accelerations_given=True,
+        )
     for name, limit in LIMITS.items():
         values = getattr(ref, name)
         norms = np.linalg.norm(values, axis=1)
         if not np.all(norms <= limit):
             k = int(np.argmax(~(norms <= limit)))
-            raise ReferenceRefused(f'points.{name}', f'point {k}: |{name}| = {norms[k]:.3g} beyond {limit:g}')
-    if system.workspace == 'planar':
+            raise ReferenceRefused(f"points.{name}", f"point {k}: |{name}| = {norms[k]:.3g} beyond {limit:g}")
+    if system.workspace == "planar":
         p0, r0 = object_pose(system, system.initial_positions)
         off = {
-            'position z': np.abs(ref.position[:, 2] - p0[2]),
-            'rotation about x, y': np.linalg.norm(
-                rotation_log(quaternion_to_matrix(ref.quaternion) @ r0.T)[:, :2], axis=1),
-            'linear velocity z': np.abs(ref.linear_velocity[:, 2]),
-            'angular velocity x, y': np.linalg.norm(ref.angular_velocity[:, :2], axis=1),
-            'linear acceleration z': np.abs(ref.linear_acceleration[:, 2]),
-            'angular acceleration x, y': np.linalg.norm(ref.angular_acceleration[:, :2], axis=1),
+            "position z": np.abs(ref.position[:, 2] - p0[2]),
+            "rotation about x, y": np.linalg.norm(
+                rotation_log(quaternion_to_matrix(ref.quaternion) @ r0.T)[:, :2], axis=1
+            ),
+            "linear velocity z": np.abs(ref.linear_velocity[:, 2]),
+            "angular velocity x, y": np.linalg.norm(ref.angular_velocity[:, :2], axis=1),
+            "linear acceleration z": np.abs(ref.linear_acceleration[:, 2]),
+            "angular acceleration x, y": np.linalg.norm(ref.angular_acceleration[:, :2], axis=1),
         }
         for what, dev in off.items():
             if np.any(dev > PLANE_TOLERANCE):
                 k = int(np.argmax(dev > PLANE_TOLERANCE))
-                raise ReferenceRefused('out_of_plane', f'{system.name} moves in a plane (x, y, rotation about z): '
-                                       f'point {k} has {what} {dev[k]:.3g} (beyond {PLANE_TOLERANCE:g})')
+                raise ReferenceRefused(
+                    "out_of_plane",
+                    f"{system.name} moves in a plane (x, y, rotation about z): "
+                    f"point {k} has {what} {dev[k]:.3g} (beyond {PLANE_TOLERANCE:g})",
+                )
     return ref
+
 
 Setpoint = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]  # position, rotation, twist, acceleration
 
@@ -112,19 +129,25 @@ class ActiveReference:
 def object_path_of(ref: Any) -> ObjectPath:
     """The :class:`ObjectPath` (what :func:`closed_chain_ik` follows) of a reference's points."""
     return ObjectPath(
-        np.array(ref.t), np.array(ref.position), quaternion_to_matrix(ref.quaternion),
+        np.array(ref.t),
+        np.array(ref.position),
+        quaternion_to_matrix(ref.quaternion),
         np.hstack([ref.linear_velocity, ref.angular_velocity]),
-        np.hstack([ref.linear_acceleration, ref.angular_acceleration]))
+        np.hstack([ref.linear_acceleration, ref.angular_acceleration]),
+    )
 
 
 def accepted_reference(ref: Any, trajectory: Trajectory, ik_seconds: float) -> ActiveReference:
     """The reference ``ref`` once its IK gave ``trajectory``: a setpoint if it has one point."""
     if len(ref) == 1:
-        fixed = (ref.position[0].copy(), quaternion_to_matrix(ref.quaternion[0]),
-                 np.concatenate([ref.linear_velocity[0], ref.angular_velocity[0]]),
-                 np.concatenate([ref.linear_acceleration[0], ref.angular_acceleration[0]]))
-        return ActiveReference('setpoint', ref, ref.stamp, fixed, None, ik_seconds)
-    return ActiveReference('trajectory', ref, ref.stamp, None, trajectory, ik_seconds)
+        fixed = (
+            ref.position[0].copy(),
+            quaternion_to_matrix(ref.quaternion[0]),
+            np.concatenate([ref.linear_velocity[0], ref.angular_velocity[0]]),
+            np.concatenate([ref.linear_acceleration[0], ref.angular_acceleration[0]]),
+        )
+        return ActiveReference("setpoint", ref, ref.stamp, fixed, None, ik_seconds)
+    return ActiveReference("trajectory", ref, ref.stamp, None, trajectory, ik_seconds)
 
 
 #: one quaternion's matrix on Python floats, once per joint-state set (the library's conversion)
@@ -140,7 +163,7 @@ class ReferenceSchedule:
         self.active: ActiveReference | None = None
         self._source: ActiveReference | None = None
         self.t0 = 0.0
-        self.t_ref = float('nan')
+        self.t_ref = float("nan")
 
     def setpoint(self, q: np.ndarray, t_js: float) -> Setpoint:
         """The object setpoint for the set at joint angles ``q``, time ``t_js`` (switching first if
@@ -159,7 +182,7 @@ class ReferenceSchedule:
         self._source = accepted
         if accepted is None:
             pos, rot = object_pose(self.system, q)
-            self.active = ActiveReference('hold', fixed=(np.array(pos), np.array(rot), np.zeros(6), np.zeros(6)))
+            self.active = ActiveReference("hold", fixed=(np.array(pos), np.array(rot), np.zeros(6), np.zeros(6)))
             return self.active
         self.active = accepted
         self.t0 = accepted.stamp if accepted.stamp != 0.0 else t_js
@@ -169,16 +192,16 @@ class ReferenceSchedule:
         """What /diagnostics reports about the references."""
         acc, active = self.accepted, self.active
         values: dict[str, Any] = {
-            'active': active.kind if active is not None else 'none (no joint states yet)',
-            'accepted': acc.kind if acc is not None else 'none',
+            "active": active.kind if active is not None else "none (no joint states yet)",
+            "accepted": acc.kind if acc is not None else "none",
         }
         if acc is not None and acc.ref is not None:
-            values['points'] = len(acc.ref)
-            values['duration_s'] = acc.ref.duration
-            values['header_stamp_s'] = acc.stamp
-        if active is not None and active.kind == 'trajectory':
-            values['t0_s'] = self.t0
-            values['t_ref_s'] = self.t_ref
-        if acc is not None and acc.kind == 'trajectory':
-            values['ik_seconds'] = acc.ik_seconds
+            values["points"] = len(acc.ref)
+            values["duration_s"] = acc.ref.duration
+            values["header_stamp_s"] = acc.stamp
+        if active is not None and active.kind == "trajectory":
+            values["t0_s"] = self.t0
+            values["t_ref_s"] = self.t_ref
+        if acc is not None and acc.kind == "trajectory":
+            values["ik_seconds"] = acc.ik_seconds
         return values

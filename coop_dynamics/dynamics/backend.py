@@ -22,6 +22,7 @@ the kernel does). :meth:`Backend.plant_step` and :meth:`Backend.object_state` ar
 plant's one-call step and its object state: ``None`` from the numpy backend (the integrator's own
 RK4 runs instead).
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -29,8 +30,14 @@ import dataclasses
 import numpy as np
 
 from coop_dynamics.dynamics import kernel
-from coop_dynamics.dynamics.closed_chain import (ChainTerms, chain_terms, constraint_violation, forward_dynamics,
-                                                 project_position, project_velocity)
+from coop_dynamics.dynamics.closed_chain import (
+    ChainTerms,
+    chain_terms,
+    constraint_violation,
+    forward_dynamics,
+    project_position,
+    project_velocity,
+)
 from coop_dynamics.model.kinematics import loop_closure_error
 from coop_dynamics.model.system import RigidObject, System
 
@@ -111,8 +118,18 @@ class Backend:
         """:meth:`kernel.Workspace.object_state`, or None."""
         return None
 
-    def inverse_dynamics(self, q, dq, ddq, method: str, weights: np.ndarray, split: str = "equal", shares=None,
-                         terms: ChainTerms | None = None, bounds: np.ndarray = kernel._NO_BOUNDS) -> tuple | None:
+    def inverse_dynamics(
+        self,
+        q,
+        dq,
+        ddq,
+        method: str,
+        weights: np.ndarray,
+        split: str = "equal",
+        shares=None,
+        terms: ChainTerms | None = None,
+        bounds: np.ndarray = kernel._NO_BOUNDS,
+    ) -> tuple | None:
         """(tau, grasp wrenches, internal wrench, Y, object acceleration[, feasible for ``bounded``]) of one
         sample ``(N,)`` or a trajectory ``(T, N)``, shaped as the reference's; or None.
 
@@ -120,13 +137,33 @@ class Backend:
         """
         return None
 
-    def payload_torques(self, q, dq, ddq, method: str, weights: np.ndarray, objects: tuple[RigidObject, ...],
-                        split: str = "equal", shares=None) -> np.ndarray | None:
+    def payload_torques(
+        self,
+        q,
+        dq,
+        ddq,
+        method: str,
+        weights: np.ndarray,
+        objects: tuple[RigidObject, ...],
+        split: str = "equal",
+        shares=None,
+    ) -> np.ndarray | None:
         """The kernel's inverse-dynamics output ``(T, P, L)`` of the trajectory at each of the P ``objects``, or None."""
         return None
 
-    def capacity(self, q, dq, ddq, method: str, weights: np.ndarray, objects: tuple[RigidObject, RigidObject],
-                 masses: tuple[float, float], eps: float, split: str = "equal", shares=None) -> np.ndarray | None:
+    def capacity(
+        self,
+        q,
+        dq,
+        ddq,
+        method: str,
+        weights: np.ndarray,
+        objects: tuple[RigidObject, RigidObject],
+        masses: tuple[float, float],
+        eps: float,
+        split: str = "equal",
+        shares=None,
+    ) -> np.ndarray | None:
         """:meth:`kernel.Workspace.capacity` of the trajectory at the two ``objects`` of ``masses``, or None."""
         return None
 
@@ -180,8 +217,9 @@ class CompiledBackend(Backend):
     def object_state(self, q, dq):
         return self.workspace.object_state(q, dq)
 
-    def inverse_dynamics(self, q, dq, ddq, method, weights, split="equal", shares=None, terms=None,
-                         bounds=kernel._NO_BOUNDS):
+    def inverse_dynamics(
+        self, q, dq, ddq, method, weights, split="equal", shares=None, terms=None, bounds=kernel._NO_BOUNDS
+    ):
         if terms is not None or shares is not None or split != "equal" or method not in KERNEL_METHODS:
             return None
         if type(q) is _ndarray and type(dq) is _ndarray and type(ddq) is _ndarray:  # the hot path, inline (0.3 us)

@@ -20,18 +20,19 @@ Notation (all in the task space of dimension d: rows ``system.task_rows`` of 6-D
 
 The two-arm text of the paper is the special case r = 2; here any r >= 2 is handled.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 import numpy as np
 
-from coop_dynamics.errors import SingularConfigurationError
 from coop_dynamics.dynamics.gibbs_appell import ArmDynamics, arm_dynamics
-from coop_dynamics.model.kinematics import grasp_matrix_6d, grasp_matrix_inverse_6d, loop_closure_residual
-from coop_dynamics.model.system import System
-from coop_dynamics.model.rotations import cross
 from coop_dynamics.dynamics.object_dynamics import object_bias_wrench, object_kinetic_energy, object_mass_matrix
+from coop_dynamics.errors import SingularConfigurationError
+from coop_dynamics.model.kinematics import grasp_matrix_6d, grasp_matrix_inverse_6d, loop_closure_residual
+from coop_dynamics.model.rotations import cross
+from coop_dynamics.model.system import System
 
 
 @dataclass
@@ -77,7 +78,9 @@ def chain_terms(system: System, q: np.ndarray, dq: np.ndarray) -> ChainTerms:
     q = np.asarray(q, dtype=float)
     dq = np.asarray(dq, dtype=float)
     rows = list(system.task_rows)
-    arms = [arm_dynamics(arm, q[..., sl], dq[..., sl], system.gravity) for arm, sl in zip(system.arms, system.arm_slices)]
+    arms = [
+        arm_dynamics(arm, q[..., sl], dq[..., sl], system.gravity) for arm, sl in zip(system.arms, system.arm_slices)
+    ]
     s = np.stack([a.frames.ee_rotation @ arm.grasp_position for a, arm in zip(arms, system.arms)], -2)
     w6 = grasp_matrix_6d(s)
     wi6 = grasp_matrix_inverse_6d(s)
@@ -96,8 +99,9 @@ def chain_terms(system: System, q: np.ndarray, dq: np.ndarray) -> ChainTerms:
     jc = w1_inv_t @ jac[0]
     c1 = np.einsum("...ij,...j->...i", w1_inv_t, jdq[0] + beta[..., 0, :])
     v_c = np.einsum("...ij,...j->...i", jc, dq[..., system.arm_slices[0]])
-    return ChainTerms(arms, s, grasp, grasp_inv, jac, jdq, beta, rot_c, omega, v_c,
-                      m6[..., rows, :][..., rows], h6[..., rows], jc, c1)
+    return ChainTerms(
+        arms, s, grasp, grasp_inv, jac, jdq, beta, rot_c, omega, v_c, m6[..., rows, :][..., rows], h6[..., rows], jc, c1
+    )
 
 
 def constraint_jacobian(system: System, terms: ChainTerms, dq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -127,8 +131,11 @@ def constraint_violation(system: System, terms: ChainTerms, dq: np.ndarray) -> f
     r0 = a0.frames.ee_rotation @ system.arms[0].grasp_rotation
     for k in range(1, len(system.arms)):
         ak = terms.arms[k]
-        worst = max(worst, float(np.max(np.abs(ak.frames.ee_position + terms.s[k] - p0))),
-                    float(np.max(np.abs(ak.frames.ee_rotation @ system.arms[k].grasp_rotation - r0))))
+        worst = max(
+            worst,
+            float(np.max(np.abs(ak.frames.ee_position + terms.s[k] - p0))),
+            float(np.max(np.abs(ak.frames.ee_rotation @ system.arms[k].grasp_rotation - r0))),
+        )
     return worst
 
 
@@ -180,8 +187,9 @@ def _solve(a: np.ndarray, b: np.ndarray, what: str) -> np.ndarray:
     return out
 
 
-def forward_dynamics(system: System, q: np.ndarray, dq: np.ndarray, tau: np.ndarray,
-                     terms: ChainTerms | None = None) -> ClosedChainState:
+def forward_dynamics(
+    system: System, q: np.ndarray, dq: np.ndarray, tau: np.ndarray, terms: ChainTerms | None = None
+) -> ClosedChainState:
     """Closed-chain forward dynamics (eqs. 26-27): joint torques in, accelerations and grasp wrenches out.
 
     Args:
@@ -201,8 +209,11 @@ def forward_dynamics(system: System, q: np.ndarray, dq: np.ndarray, tau: np.ndar
     both = _solve(inertia, np.concatenate([rhs[..., None], np.swapaxes(lam, -1, -2)], -1), "I~ (merged inertia)")
     inv_rhs, inv_lt = both[..., 0], both[..., 1:]
     schur = lam @ inv_lt
-    f_rest = _solve(schur, (np.einsum("...ij,...j->...i", lam, inv_rhs) - gam)[..., None],
-                    "Lambda I~^-1 Lambda^T (grasp constraint)")[..., 0]
+    f_rest = _solve(
+        schur,
+        (np.einsum("...ij,...j->...i", lam, inv_rhs) - gam)[..., None],
+        "Lambda I~^-1 Lambda^T (grasp constraint)",
+    )[..., 0]
     ddq = inv_rhs - np.einsum("...ij,...j->...i", inv_lt, f_rest)
     s1 = system.arm_slices[0]
     acc = np.einsum("...ij,...j->...i", terms.jc, ddq[..., s1]) + terms.c1

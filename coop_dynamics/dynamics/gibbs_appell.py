@@ -22,6 +22,7 @@ and split into the second derivative of S (the inertia matrix) and the rest:
 
 so that ``I_m ddq = Re_m + tau - J_m^T F_m`` (eq. 10), F_m the wrench of the end effector on the object.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass

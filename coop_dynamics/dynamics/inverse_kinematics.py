@@ -27,6 +27,7 @@ Per sample and arm:
 released) when it is built; :func:`closed_chain_ik_reference` is the readable numpy twin, the same steps in
 the same order (``test/test_inverse_kinematics.py`` holds them equal).
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -58,10 +59,12 @@ class InverseKinematicsError(TrajectoryError):
 
     def __init__(self, sample: int, time: float, arm: str, reason: str, pose_error: float, iterations: int) -> None:
         self.sample, self.time, self.arm, self.reason, self.pose_error = sample, float(time), arm, reason, pose_error
-        what = (f"the object pose is out of reach of arm {arm!r} (closest pose error {pose_error:.3g})"
-                if reason == "unreachable" else
-                f"inverse kinematics of arm {arm!r} did not converge in {iterations} iterations "
-                f"(pose error {pose_error:.3g}; the path passes a singularity or jumps)")
+        what = (
+            f"the object pose is out of reach of arm {arm!r} (closest pose error {pose_error:.3g})"
+            if reason == "unreachable"
+            else f"inverse kinematics of arm {arm!r} did not converge in {iterations} iterations "
+            f"(pose error {pose_error:.3g}; the path passes a singularity or jumps)"
+        )
         super().__init__(f"sample {sample} (t = {self.time:.4f} s): {what}")
 
 
@@ -73,11 +76,22 @@ class JointLimitError(TrajectoryError):
     """
 
     def __init__(self, joint: str, sample: int, time: float, value: float, lower: float, upper: float) -> None:
-        self.joint, self.sample, self.time, self.value, self.lower, self.upper = joint, sample, time, value, lower, upper
-        side = f"above its upper limit {np.degrees(upper):.2f} deg" if value > upper else \
-            f"below its lower limit {np.degrees(lower):.2f} deg"
-        super().__init__(f"joint {joint!r} at t = {time:.4f} s (sample {sample}) is at {np.degrees(value):.2f} deg, "
-                         f"{side}")
+        self.joint, self.sample, self.time, self.value, self.lower, self.upper = (
+            joint,
+            sample,
+            time,
+            value,
+            lower,
+            upper,
+        )
+        side = (
+            f"above its upper limit {np.degrees(upper):.2f} deg"
+            if value > upper
+            else f"below its lower limit {np.degrees(lower):.2f} deg"
+        )
+        super().__init__(
+            f"joint {joint!r} at t = {time:.4f} s (sample {sample}) is at {np.degrees(value):.2f} deg, {side}"
+        )
 
 
 def check_joint_limits(system: System, traj: Trajectory) -> None:
@@ -97,9 +111,16 @@ def check_joint_limits(system: System, traj: Trajectory) -> None:
     raise JointLimitError(system.joint_names[j], int(i), float(traj.t[i]), float(q[i, j]), float(lo[j]), float(hi[j]))
 
 
-def closed_chain_ik(system: System, path: ObjectPath, q_start: np.ndarray | None = None, tolerance: float = 1e-12,
-                    max_iterations: int = 50, damping: float = 1e-3, max_condition: float = 1e8,
-                    check_limits: bool = True) -> Trajectory:
+def closed_chain_ik(
+    system: System,
+    path: ObjectPath,
+    q_start: np.ndarray | None = None,
+    tolerance: float = 1e-12,
+    max_iterations: int = 50,
+    damping: float = 1e-3,
+    max_condition: float = 1e8,
+    check_limits: bool = True,
+) -> Trajectory:
     """Joint trajectory of every arm that follows the object path with the loop closed (module docstring).
 
     Args:
@@ -120,8 +141,9 @@ def closed_chain_ik(system: System, path: ObjectPath, q_start: np.ndarray | None
     """
     backend = backend_for(system)
     if not isinstance(backend, CompiledBackend):  # the numpy reference (a numpy backend: no kernel model)
-        return closed_chain_ik_reference(system, path, q_start, tolerance, max_iterations, damping, max_condition,
-                                         check_limits)
+        return closed_chain_ik_reference(
+            system, path, q_start, tolerance, max_iterations, damping, max_condition, check_limits
+        )
     model = backend.model
     k = KERNEL_CONSTANTS
     n_t, n = len(path.t), system.dof
@@ -131,10 +153,26 @@ def closed_chain_ik(system: System, path: ObjectPath, q_start: np.ndarray | None
         raise TrajectoryError(f"q_start must hold {n} joint positions, got {q0.size}")
     settings = np.empty(k["IK_SETTINGS"])
     settings[[k["IK_TOLERANCE"], k["IK_MAX_ITERATIONS"], k["IK_DAMPING"], k["IK_MAX_COND"]]] = (
-        tolerance, max_iterations, damping, max_condition)
+        tolerance,
+        max_iterations,
+        damping,
+        max_condition,
+    )
     q, dq, ddq, info = np.empty((n_t, n)), np.empty((n_t, n)), np.empty((n_t, n)), np.empty(k["IK_INFO"])
-    status = _ck.closed_chain_ik(model.consts, t, _f64(path.position), _f64(path.rotation), _f64(path.velocity),
-                                 _f64(path.acceleration), q0, settings, q, dq, ddq, info)
+    status = _ck.closed_chain_ik(
+        model.consts,
+        t,
+        _f64(path.position),
+        _f64(path.rotation),
+        _f64(path.velocity),
+        _f64(path.acceleration),
+        q0,
+        settings,
+        q,
+        dq,
+        ddq,
+        info,
+    )
     if status:
         i, a = int(info[k["IK_SAMPLE"]]), int(info[k["IK_ARM"]])
         _raise(system, path, status, i, a, float(info[k["IK_VALUE"]]), max_iterations)
@@ -168,8 +206,16 @@ def _pose_error(system: System, k: int, p_target: np.ndarray, r_target: np.ndarr
     return f, err, float(np.max(np.abs(err))), float(err @ err)
 
 
-def _arm_ik(system: System, k: int, p_target: np.ndarray, r_target: np.ndarray, q: np.ndarray, tolerance: float,
-            max_iterations: int, damping: float) -> tuple[np.ndarray, str, float]:
+def _arm_ik(
+    system: System,
+    k: int,
+    p_target: np.ndarray,
+    r_target: np.ndarray,
+    q: np.ndarray,
+    tolerance: float,
+    max_iterations: int,
+    damping: float,
+) -> tuple[np.ndarray, str, float]:
     """Damped least squares of arm k onto the end-effector pose, Levenberg-Marquardt style (module docstring):
     (q, status, last max|e|), status ``"ok"``, ``"unreachable"`` or ``"no_convergence"``."""
     rows = list(system.task_rows)
@@ -215,8 +261,9 @@ def jacobian_dot(frames, dq: np.ndarray) -> np.ndarray:
     return np.concatenate([(cross(zdot, pe - p) + cross(z, pedot - pdot)).T, zdot.T])
 
 
-def _arm_rates(system: System, k: int, f, jac: np.ndarray, v: np.ndarray, a: np.ndarray
-               ) -> tuple[np.ndarray, np.ndarray]:
+def _arm_rates(
+    system: System, k: int, f, jac: np.ndarray, v: np.ndarray, a: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """(dq, ddq) of arm k at its solved frames f (task-row Jacobian jac) for the object's twist v and acceleration a:
     the minimum-norm rate and its time derivative (for a redundant arm the minimum-norm acceleration plus
     ``(I - J^+ J) Jdot^T y`` with ``dq = J^T y``, eqs. 13-16)."""
@@ -244,9 +291,16 @@ def _solve_rows(jac: np.ndarray, rhs: np.ndarray) -> np.ndarray:
     return np.linalg.solve(jac.T @ jac, jac.T @ rhs)
 
 
-def closed_chain_ik_reference(system: System, path: ObjectPath, q_start: np.ndarray | None = None,
-                              tolerance: float = 1e-12, max_iterations: int = 50, damping: float = 1e-3,
-                              max_condition: float = 1e8, check_limits: bool = True) -> Trajectory:
+def closed_chain_ik_reference(
+    system: System,
+    path: ObjectPath,
+    q_start: np.ndarray | None = None,
+    tolerance: float = 1e-12,
+    max_iterations: int = 50,
+    damping: float = 1e-3,
+    max_condition: float = 1e8,
+    check_limits: bool = True,
+) -> Trajectory:
     """:func:`closed_chain_ik` in numpy, sample by sample (the reference; the same arguments and errors)."""
     n_t, n = len(path.t), system.dof
     t = np.asarray(path.t, dtype=float)
@@ -257,8 +311,9 @@ def closed_chain_ik_reference(system: System, path: ObjectPath, q_start: np.ndar
     for i in range(n_t):
         values = (path.position[i], path.rotation[i], path.velocity[i], path.acceleration[i], t[i])
         if not all(np.all(np.isfinite(x)) for x in values):
-            raise NonFiniteError(f"closed-chain IK: a non-finite value at sample {i} of the object path or its joint "
-                                 "motion")
+            raise NonFiniteError(
+                f"closed-chain IK: a non-finite value at sample {i} of the object path or its joint motion"
+            )
         h = t[i] - t[i - 1] if i else 0.0
         guess = start if i == 0 else q[i - 1] + h * (dq[i - 1] + 0.5 * h * ddq[i - 1])
         for k, (arm, sl) in enumerate(zip(system.arms, system.arm_slices)):

@@ -27,6 +27,7 @@ Model and data are split as in Pinocchio:
 time. Callers do not ask it: they ask the system's backend
 (:func:`coop_dynamics.dynamics.backend.backend_for`), the one place that chooses compiled or numpy.
 """
+
 from __future__ import annotations
 
 import os
@@ -36,8 +37,21 @@ import numpy as np
 
 from coop_dynamics.dynamics.kernel_batches import PARALLEL_FROM, batch_threads, map_chunks
 from coop_dynamics.dynamics.kernel_layout import (  # noqa: F401  (re-exported: the kernel's constants and buffers)
-    _NO_BOUNDS, _PAYLOAD, KERNEL_CONSTANTS, MAX_ARMS, MAX_JOINTS_PER_ARM, METHOD_CODES, PLANT_INFO, OutputLayout,
-    _ck, bounded_settings, pack_constants, pack_payload, split_output, split_parts)
+    _NO_BOUNDS,
+    _PAYLOAD,
+    KERNEL_CONSTANTS,
+    MAX_ARMS,
+    MAX_JOINTS_PER_ARM,
+    METHOD_CODES,
+    PLANT_INFO,
+    OutputLayout,
+    _ck,
+    bounded_settings,
+    pack_constants,
+    pack_payload,
+    split_output,
+    split_parts,
+)
 from coop_dynamics.errors import SingularConfigurationError
 from coop_dynamics.model.system import RigidObject, System
 
@@ -118,11 +132,15 @@ class ChainModel:
         self.n, self.r, self.d = system.dof, len(system.arms), system.task_dim
         self.arm_dofs = tuple(a.dof for a in system.arms)
         #: per method: where each value of one sample's inverse-dynamics output is (the kernel's own layout)
-        self.id_layouts = {meth: OutputLayout.from_kernel(_ck.id_layout(self.consts, code))
-                           for meth, code in METHOD_CODES.items()}
+        self.id_layouts = {
+            meth: OutputLayout.from_kernel(_ck.id_layout(self.consts, code)) for meth, code in METHOD_CODES.items()
+        }
         #: per method: (output size of one sample, slices of tau, F, F_I, Y, acc): the single-sample hot path's
-        self.layouts = {meth: (lay.size, tuple(lay.slices[f] for f in ("tau", "wrenches", "internal", "Y", "acc")))
-                        for meth, lay in self.id_layouts.items() if meth != "parts"}
+        self.layouts = {
+            meth: (lay.size, tuple(lay.slices[f] for f in ("tau", "wrenches", "internal", "Y", "acc")))
+            for meth, lay in self.id_layouts.items()
+            if meth != "parts"
+        }
         self.shared = Workspace(self)
         self.shared.payload.setflags(write=False)  # the system's own object, for every caller
 
@@ -169,10 +187,15 @@ class Workspace:
         out = np.empty(n * n + n + 6 * n + 24)
         _ck.arm_terms(self.model.consts, arm, _f64(q), _f64(dq), out)
         i = n * n + n
-        return {"inertia": out[: n * n].reshape(n, n), "remaining": out[n * n:i],
-                "jacobian": out[i:i + 6 * n].reshape(6, n), "jdot_qdot": out[i + 6 * n:i + 6 * n + 6],
-                "ee_position": out[i + 6 * n + 6:i + 6 * n + 9], "ee_rotation": out[i + 6 * n + 9:i + 6 * n + 18].reshape(3, 3),
-                "ee_velocity": out[i + 6 * n + 18:]}
+        return {
+            "inertia": out[: n * n].reshape(n, n),
+            "remaining": out[n * n : i],
+            "jacobian": out[i : i + 6 * n].reshape(6, n),
+            "jdot_qdot": out[i + 6 * n : i + 6 * n + 6],
+            "ee_position": out[i + 6 * n + 6 : i + 6 * n + 9],
+            "ee_rotation": out[i + 6 * n + 9 : i + 6 * n + 18].reshape(3, 3),
+            "ee_velocity": out[i + 6 * n + 18 :],
+        }
 
     # ------------------------------------------------------------------ forward dynamics
     def forward_dynamics(self, q: np.ndarray, dq: np.ndarray, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -191,7 +214,9 @@ class Workspace:
             raise _error(exc) from None
         return ddq, wr
 
-    def rk4_step(self, q: np.ndarray, dq: np.ndarray, tau: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray, float]:
+    def rk4_step(
+        self, q: np.ndarray, dq: np.ndarray, tau: np.ndarray, h: float
+    ) -> tuple[np.ndarray, np.ndarray, float]:
         """One classical RK4 step of ``h`` with ``tau`` held: (q, dq, violation of the new state).
 
         The violation is the largest disagreement of the arms on the object's position (m) and
@@ -207,8 +232,9 @@ class Workspace:
             raise _error(exc) from None
         return q_out, dq_out, viol
 
-    def plant_step(self, q: np.ndarray, dq: np.ndarray, tau: np.ndarray, h: float, trigger: float,
-                   tolerance: float = 1e-12) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def plant_step(
+        self, q: np.ndarray, dq: np.ndarray, tau: np.ndarray, h: float, trigger: float, tolerance: float = 1e-12
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """:meth:`rk4_step`, then :meth:`project` when the violation exceeds ``trigger`` (inf: never), in one call.
 
         Returns ``(q, dq, info)``, info = ``[violation after the RK4 step, 1 projected / 0 not
@@ -221,8 +247,19 @@ class Workspace:
         m = self.model
         q_out, dq_out, info = np.empty(m.n), np.empty(m.n), np.empty(PLANT_INFO)
         try:
-            _ck.plant_step(m.consts, self.payload, _f64(q), _f64(dq), _f64(tau), float(h), float(trigger),
-                           float(tolerance), q_out, dq_out, info)
+            _ck.plant_step(
+                m.consts,
+                self.payload,
+                _f64(q),
+                _f64(dq),
+                _f64(tau),
+                float(h),
+                float(trigger),
+                float(tolerance),
+                q_out,
+                dq_out,
+                info,
+            )
         except ArithmeticError as exc:
             raise _error(exc) from None
         return q_out, dq_out, info
@@ -259,9 +296,16 @@ class Workspace:
         return out[:3], out[3:12].reshape(3, 3), out[12:]
 
     # ------------------------------------------------------------------ inverse dynamics
-    def inverse_dynamics_raw(self, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray, method: str,
-                             weights: np.ndarray, payloads: np.ndarray | None = None,
-                             bounds: np.ndarray = _NO_BOUNDS) -> np.ndarray:
+    def inverse_dynamics_raw(
+        self,
+        q: np.ndarray,
+        dq: np.ndarray,
+        ddq: np.ndarray,
+        method: str,
+        weights: np.ndarray,
+        payloads: np.ndarray | None = None,
+        bounds: np.ndarray = _NO_BOUNDS,
+    ) -> np.ndarray:
         """The kernel's output ``(T, P, L)`` for T samples ``(T, N)`` and P payload buffers ``(P, 10)``.
 
         ``bounds``: :func:`bounded_settings`, for the ``bounded`` method.
@@ -278,14 +322,28 @@ class Workspace:
                 _ck.inverse_dynamics(m.consts, objs, q, dq, ddq, code, weights, bounds, out)
             else:  # runs of samples on the batch threads, each writing its own rows
                 q2, dq2, ddq2 = q.reshape(t_count, m.n), dq.reshape(t_count, m.n), ddq.reshape(t_count, m.n)
-                map_chunks(lambda a, b: _ck.inverse_dynamics(m.consts, objs, q2[a:b], dq2[a:b], ddq2[a:b], code,
-                                                             weights, bounds, out[a:b]), t_count, batch_threads())
+                map_chunks(
+                    lambda a, b: _ck.inverse_dynamics(
+                        m.consts, objs, q2[a:b], dq2[a:b], ddq2[a:b], code, weights, bounds, out[a:b]
+                    ),
+                    t_count,
+                    batch_threads(),
+                )
         except ArithmeticError as exc:
             raise _error(exc) from None
         return out
 
-    def capacity(self, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray, method: str, weights: np.ndarray,
-                 payloads: np.ndarray, masses: tuple[float, float], eps: float) -> np.ndarray:
+    def capacity(
+        self,
+        q: np.ndarray,
+        dq: np.ndarray,
+        ddq: np.ndarray,
+        method: str,
+        weights: np.ndarray,
+        payloads: np.ndarray,
+        masses: tuple[float, float],
+        eps: float,
+    ) -> np.ndarray:
         """The closed-form DLCC's bounds (eq. 36) of the trajectory ``(T, N)``: the torques at the two
         ``payloads`` ``(2, 10)`` of ``masses`` and :meth:`capacity_scan` of them, sample by sample in C,
         without the ``(T, 2, L)`` output (runs of samples on :func:`batch_threads` threads).
@@ -325,8 +383,9 @@ class Workspace:
             out[7] = part[7]
         return out
 
-    def capacity_scan(self, taus: np.ndarray, method: str, dq: np.ndarray, masses: tuple[float, float],
-                      eps: float) -> np.ndarray:
+    def capacity_scan(
+        self, taus: np.ndarray, method: str, dq: np.ndarray, masses: tuple[float, float], eps: float
+    ) -> np.ndarray:
         """The closed-form DLCC's bounds of torques at two payload masses (eq. 36), in one pass.
 
         ``taus``: :meth:`inverse_dynamics_raw`'s ``(T, 2, L)`` at the payloads of ``masses``
@@ -336,12 +395,27 @@ class Workspace:
         :func:`coop_dynamics.load.capacity.affine_bounds` (the reference).
         """
         out = np.empty(8)
-        _ck.capacity_scan(self.model.consts, _f64(taus), METHOD_CODES[method], _f64(dq), float(masses[0]),
-                          float(masses[1]), float(eps), out)
+        _ck.capacity_scan(
+            self.model.consts,
+            _f64(taus),
+            METHOD_CODES[method],
+            _f64(dq),
+            float(masses[0]),
+            float(masses[1]),
+            float(eps),
+            out,
+        )
         return out
 
-    def inverse_dynamics(self, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray, method: str, weights: np.ndarray,
-                         bounds: np.ndarray = _NO_BOUNDS) -> tuple[np.ndarray, ...]:
+    def inverse_dynamics(
+        self,
+        q: np.ndarray,
+        dq: np.ndarray,
+        ddq: np.ndarray,
+        method: str,
+        weights: np.ndarray,
+        bounds: np.ndarray = _NO_BOUNDS,
+    ) -> tuple[np.ndarray, ...]:
         """(tau, grasp wrenches, internal wrench, Y, object acceleration), shaped like the reference's.
 
         ``q``, ``dq``, ``ddq``: ``(N,)`` or ``(T, N)``. ``bounded`` adds a sixth item: per sample,
@@ -349,7 +423,9 @@ class Workspace:
         """
         m = self.model
         if (q.ndim if type(q) is np.ndarray else np.ndim(q)) != 1:
-            return split_output(m, self.inverse_dynamics_raw(q, dq, ddq, method, weights, None, bounds)[:, 0, :], method)
+            return split_output(
+                m, self.inverse_dynamics_raw(q, dq, ddq, method, weights, None, bounds)[:, 0, :], method
+            )
         size, (s_tau, s_f, s_fi, s_y, s_acc) = m.layouts[method]
         out = np.empty(size)
         code = METHOD_CODES[method]
@@ -357,8 +433,9 @@ class Workspace:
             try:
                 _ck.inverse_dynamics(m.consts, self.payload, q, dq, ddq, code, weights, bounds, out)
             except (TypeError, BufferError):  # not C-contiguous float64 buffers: convert and retry
-                _ck.inverse_dynamics(m.consts, self.payload, _f64(q), _f64(dq), _f64(ddq), code, _f64(weights),
-                                     _f64(bounds), out)
+                _ck.inverse_dynamics(
+                    m.consts, self.payload, _f64(q), _f64(dq), _f64(ddq), code, _f64(weights), _f64(bounds), out
+                )
         except ArithmeticError as exc:
             raise _error(exc) from None
         f = out[s_f]
@@ -379,8 +456,19 @@ class Workspace:
         return tuple(p[0] for p in parts) if single else parts
 
     # ------------------------------------------------------------------ control
-    def control_step(self, q: np.ndarray, dq: np.ndarray, ref_position, ref_rotation, ref_twist, ref_acceleration,
-                     settings: np.ndarray, method: str, out: np.ndarray, warm: np.ndarray | None = None) -> int:
+    def control_step(
+        self,
+        q: np.ndarray,
+        dq: np.ndarray,
+        ref_position,
+        ref_rotation,
+        ref_twist,
+        ref_acceleration,
+        settings: np.ndarray,
+        method: str,
+        out: np.ndarray,
+        warm: np.ndarray | None = None,
+    ) -> int:
         """id_node's computed-torque step (:func:`coop_dynamics.control.controller.control_step`) into ``out``.
 
         Args:
@@ -400,12 +488,34 @@ class Workspace:
         extra = () if warm is None else (warm,)
         try:
             try:
-                return _ck.control_step(consts, payload, q, dq, ref_position, ref_rotation, ref_twist, ref_acceleration,
-                                        settings, code, out, *extra)
+                return _ck.control_step(
+                    consts,
+                    payload,
+                    q,
+                    dq,
+                    ref_position,
+                    ref_rotation,
+                    ref_twist,
+                    ref_acceleration,
+                    settings,
+                    code,
+                    out,
+                    *extra,
+                )
             except (TypeError, BufferError):  # not C-contiguous float64 buffers: convert and retry
-                return _ck.control_step(consts, payload, _f64(q), _f64(dq), _f64(ref_position), _f64(ref_rotation),
-                                        _f64(ref_twist), _f64(ref_acceleration), _f64(settings), code, out, *extra)
+                return _ck.control_step(
+                    consts,
+                    payload,
+                    _f64(q),
+                    _f64(dq),
+                    _f64(ref_position),
+                    _f64(ref_rotation),
+                    _f64(ref_twist),
+                    _f64(ref_acceleration),
+                    _f64(settings),
+                    code,
+                    out,
+                    *extra,
+                )
         except ArithmeticError as exc:
             raise _error(exc) from None
-
-

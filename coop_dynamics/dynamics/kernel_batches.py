@@ -5,6 +5,7 @@ bit; the first failing chunk in sample order raises, as the serial loop (which s
 sample) would. ``COOP_DYNAMICS_THREADS`` sets the count (default: the CPUs this process may run on, at
 most 8); id_node's worker processes and a capacity study's Dask workers set 1.
 """
+
 from __future__ import annotations
 
 import os
@@ -59,4 +60,3 @@ def map_chunks(function: Callable[[int, int], Any], t_count: int, threads: int) 
         if err is not None:
             raise err
     return [f.result() for f in futures]
-

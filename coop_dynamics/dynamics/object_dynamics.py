@@ -5,12 +5,13 @@
 ``Y`` is the wrench the arms must apply at the object's centre C (world axes) to give it the
 acceleration ``[a_C; dw_c]``; ``K_c`` is the inertia about C in world axes (``R K R^T``).
 """
+
 from __future__ import annotations
 
 import numpy as np
 
-from coop_dynamics.model.system import RigidObject
 from coop_dynamics.model.rotations import cross
+from coop_dynamics.model.system import RigidObject
 
 
 def object_mass_matrix(obj: RigidObject, rotation: np.ndarray) -> np.ndarray:

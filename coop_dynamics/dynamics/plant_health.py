@@ -5,6 +5,7 @@ the work of the applied torques, ``W = sum tau . (q_{k+1} - q_k)`` (torques held
 up to the integration error. :func:`energy_balance` says whether that error stays within
 ``tolerance + 1e-3 (|E(t) - E(0)| + sum |tau . dq_step|)`` (the plant node's divergence check).
 """
+
 from __future__ import annotations
 
 import math
@@ -51,19 +52,26 @@ class PlantStats:
         wall = max(time.monotonic() - self.window_wall_start, 1e-9)
         (ke, pe), e0 = energy, sum(energy0)
         values: dict[str, Any] = {
-            "steps": self.steps, "kinetic_energy_J": ke, "potential_energy_J": pe, "energy_change_J": ke + pe - e0,
-            "work_J": self.work, "energy_balance_error_J": ke + pe - e0 - self.work,
+            "steps": self.steps,
+            "kinetic_energy_J": ke,
+            "potential_energy_J": pe,
+            "energy_change_J": ke + pe - e0,
+            "work_J": self.work,
+            "energy_balance_error_J": ke + pe - e0 - self.work,
             "step_time_mean_ms": 1e3 * self.step_time_sum / self.window_steps if self.window_steps else 0.0,
-            "step_time_max_ms": 1e3 * self.step_time_max, "real_time_factor": self.window_steps * dt / wall,
-            "saturated_steps": self.saturated_steps, "saturated_joints_last_step": self.saturated_joints,
+            "step_time_max_ms": 1e3 * self.step_time_max,
+            "real_time_factor": self.window_steps * dt / wall,
+            "saturated_steps": self.saturated_steps,
+            "saturated_joints_last_step": self.saturated_joints,
         }
         for arm, n in self.rejected.items():
             values[f"rejected_commands.{arm}"] = n
         return values
 
 
-def energy_balance(e0: float, energy: float, work: float, abs_work: float,
-                   tolerance: float) -> tuple[bool, float, float, float]:
+def energy_balance(
+    e0: float, energy: float, work: float, abs_work: float, tolerance: float
+) -> tuple[bool, float, float, float]:
     """``(ok, balance error, bound, energy change)`` of a run: error = E - E0 - W, J."""
     change = energy - e0
     balance = change - work
@@ -71,8 +79,9 @@ def energy_balance(e0: float, energy: float, work: float, abs_work: float,
     return math.isfinite(balance) and abs(balance) <= bound, balance, bound, change
 
 
-def plant_status(stats: PlantStats, sim_time: float, diverged: str | None, overdue: str,
-                 finished: bool) -> tuple[str, str]:
+def plant_status(
+    stats: PlantStats, sim_time: float, diverged: str | None, overdue: str, finished: bool
+) -> tuple[str, str]:
     """Level and line of the plant's /diagnostics: ERROR diverged; WARN commands overdue, rejected or
     saturated; else OK."""
     if diverged:
@@ -80,6 +89,8 @@ def plant_status(stats: PlantStats, sim_time: float, diverged: str | None, overd
     if overdue and not finished:
         return "WARN", f"t = {sim_time:.3f} s; {overdue}"
     if any(stats.rejected.values()) or stats.saturated_joints:
-        return "WARN", (f"t = {sim_time:.3f} s; rejected commands: {sum(stats.rejected.values())}; "
-                        f"saturated steps: {stats.saturated_steps}")
+        return "WARN", (
+            f"t = {sim_time:.3f} s; rejected commands: {sum(stats.rejected.values())}; "
+            f"saturated steps: {stats.saturated_steps}"
+        )
     return "OK", f"t = {sim_time:.3f} s" + (", finished" if finished else "")

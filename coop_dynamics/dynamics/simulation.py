@@ -7,10 +7,10 @@ followed by a projection back onto the constraint manifold (positions by Gauss-N
 loop residual, rates by the I~-weighted projection onto ``Lambda dq = 0``), so the loop stays
 closed to ~1e-12 m however long the run.
 """
+
 from __future__ import annotations
 
 import math
-
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Callable, Sequence, Union
 
@@ -54,7 +54,9 @@ class Trajectory:
         return len(self.t)
 
 
-def _torque_function(system: System, torques: TorqueInput | None, dt_out: float) -> Callable[[float, np.ndarray, np.ndarray], np.ndarray]:
+def _torque_function(
+    system: System, torques: TorqueInput | None, dt_out: float
+) -> Callable[[float, np.ndarray, np.ndarray], np.ndarray]:
     if torques is None:
         const = np.array(system.constant_torques, dtype=float)
         return lambda t, q, dq: const
@@ -86,8 +88,9 @@ class Integrator:
     exceed ``tolerance`` are positions and rates projected back onto the constraint manifold.
     """
 
-    def __init__(self, system: System, q0: np.ndarray, dq0: np.ndarray, dt: float, project: bool = True,
-                 tolerance: float = 1e-12) -> None:
+    def __init__(
+        self, system: System, q0: np.ndarray, dq0: np.ndarray, dt: float, project: bool = True, tolerance: float = 1e-12
+    ) -> None:
         if not dt > 0:
             raise ValueError(f"dt must be > 0, got {dt}")
         self.system = system
@@ -211,9 +214,17 @@ class Integrator:
         self._terms = terms
 
 
-def simulate(system: System, torques: TorqueInput | None = None, duration: float = 2.0, dt: float = 1e-3,
-             substeps: int = 1, q0: np.ndarray | None = None, dq0: np.ndarray | None = None,
-             project: bool = True, progress: Callable[[float], None] | None = None) -> Trajectory:
+def simulate(
+    system: System,
+    torques: TorqueInput | None = None,
+    duration: float = 2.0,
+    dt: float = 1e-3,
+    substeps: int = 1,
+    q0: np.ndarray | None = None,
+    dq0: np.ndarray | None = None,
+    project: bool = True,
+    progress: Callable[[float], None] | None = None,
+) -> Trajectory:
     """Forward simulation of the closed chain (eqs. 26-27) from rest or a given state.
 
     Args:
@@ -249,8 +260,7 @@ def simulate(system: System, torques: TorqueInput | None = None, duration: float
         if k == n_out - 1:
             break
         for _ in range(substeps):
-            integ.step(np.asarray(tau_fn(integ.t, integ.q, integ.dq), dtype=float),
-                       tau_fn if callable_torque else None)
+            integ.step(np.asarray(tau_fn(integ.t, integ.q, integ.dq), dtype=float), tau_fn if callable_torque else None)
         integ.t = (k + 1) * dt  # no drift of the output grid
         if progress is not None and (k % 100 == 0):
             progress(k / max(n_out - 1, 1))

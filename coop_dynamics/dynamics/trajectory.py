@@ -5,16 +5,17 @@ point-to-point move (:func:`quintic_path`), the path of a joint trajectory (:fun
 or the rates of a pose sequence (:func:`path_rates`). The joint motion that carries the object along it is
 :func:`coop_dynamics.dynamics.inverse_kinematics.closed_chain_ik`.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 import numpy as np
 
-from coop_dynamics.errors import TrajectoryError
-from coop_dynamics.model.system import System
-from coop_dynamics.model.rotations import cross, rotation_exp, rotation_log
 from coop_dynamics.dynamics.simulation import Trajectory
+from coop_dynamics.errors import TrajectoryError
+from coop_dynamics.model.rotations import cross, rotation_exp, rotation_log
+from coop_dynamics.model.system import System
 
 
 @dataclass
@@ -39,8 +40,16 @@ class ObjectPath:
         return len(self.t)
 
 
-def quintic_path(p0: np.ndarray, r0: np.ndarray, p1: np.ndarray, r1: np.ndarray, duration: float, dt: float,
-                 start_time: float = 0.0, hold: float = 0.0) -> ObjectPath:
+def quintic_path(
+    p0: np.ndarray,
+    r0: np.ndarray,
+    p1: np.ndarray,
+    r1: np.ndarray,
+    duration: float,
+    dt: float,
+    start_time: float = 0.0,
+    hold: float = 0.0,
+) -> ObjectPath:
     """Point-to-point move, quintic in pose: zero velocity and acceleration at both ends.
 
     Position ``p0 + s(tau) (p1 - p0)`` and orientation ``R0 exp(s(tau) log(R0^T R1))`` with
@@ -66,8 +75,15 @@ def quintic_path(p0: np.ndarray, r0: np.ndarray, p1: np.ndarray, r1: np.ndarray,
     return ObjectPath(t + start_time, pos, rot, vel, acc)
 
 
-def object_move(system: System, displacement, rotation, duration: float, dt: float, hold: float = 0.0,
-                start_pose: tuple[np.ndarray, np.ndarray] | None = None) -> ObjectPath:
+def object_move(
+    system: System,
+    displacement,
+    rotation,
+    duration: float,
+    dt: float,
+    hold: float = 0.0,
+    start_pose: tuple[np.ndarray, np.ndarray] | None = None,
+) -> ObjectPath:
     """A quintic move of the object by ``displacement`` (m, world) and ``rotation`` (rotation vector, rad, world:
     ``R1 = exp(rotation) R0``) over ``duration`` s, sampled every ``dt``, then ``hold`` s at rest; from
     ``start_pose`` (position, rotation of C) or the object's pose at the system's initial joint positions.
@@ -86,8 +102,10 @@ def object_move(system: System, displacement, rotation, duration: float, dt: flo
     if not (np.isfinite(duration) and np.isfinite(dt)):
         raise TrajectoryError("duration and dt must be finite")
     if system.workspace == "planar" and (d[2] != 0.0 or rot[0] != 0.0 or rot[1] != 0.0):
-        raise TrajectoryError(f"{system.name} moves in a plane (x, y, rotation about z): the z displacement and the "
-                              f"rotation about x and y must be 0, got {d.tolist()}, {rot.tolist()}")
+        raise TrajectoryError(
+            f"{system.name} moves in a plane (x, y, rotation about z): the z displacement and the "
+            f"rotation about x and y must be 0, got {d.tolist()}, {rot.tolist()}"
+        )
     p0, r0 = object_pose(system, system.initial_positions) if start_pose is None else start_pose
     return quintic_path(p0, r0, p0 + d, rotation_exp(rot) @ r0, float(duration), float(dt), hold=float(hold))
 
@@ -95,8 +113,9 @@ def object_move(system: System, displacement, rotation, duration: float, dt: flo
 def pose_path(t: np.ndarray, position: np.ndarray, rotation: np.ndarray) -> ObjectPath:
     """The :class:`ObjectPath` of poses only (e.g. a pose CSV): twists and accelerations by :func:`path_rates`."""
     vel, acc = path_rates(t, position, rotation)
-    return ObjectPath(np.asarray(t, dtype=float), np.asarray(position, dtype=float), np.asarray(rotation, dtype=float),
-                      vel, acc)
+    return ObjectPath(
+        np.asarray(t, dtype=float), np.asarray(position, dtype=float), np.asarray(rotation, dtype=float), vel, acc
+    )
 
 
 def object_path_from_joints(system: System, traj: Trajectory) -> ObjectPath:

@@ -5,6 +5,7 @@ as it was (absent, or the previous version) and no temporary file; the error nam
 (:class:`~coop_dynamics.errors.OutputFileError`). :func:`atomic_files` does the same for a set of
 files (``coop-dynamics paper`` on a full disk left 2 of its 4: issue 25): all or none.
 """
+
 from __future__ import annotations
 
 import contextlib

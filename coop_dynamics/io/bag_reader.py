@@ -12,6 +12,7 @@ A recording killed with SIGKILL leaves an MCAP file without summary or footer (a
 :class:`~coop_dynamics.io.mcap_scan.IntactScan` finds - the chunks that are complete and pass their
 CRC, past any truncated or corrupt record it can resynchronise after.
 """
+
 from __future__ import annotations
 
 import errno as _errno
@@ -83,8 +84,11 @@ def _mcap_files(path: str | os.PathLike[str]) -> list[Path]:
         except ConfigError as exc:
             raise RecordingError(meta, f"is not a rosbag2 metadata file ({str(exc).split(': <file>: ')[-1]})") from None
         except (KeyError, TypeError, ValueError) as exc:
-            raise RecordingError(meta, "is not a rosbag2 metadata file (rosbag2_bagfile_information."
-                                       f"relative_file_paths is missing or malformed: {type(exc).__name__})") from None
+            raise RecordingError(
+                meta,
+                "is not a rosbag2 metadata file (rosbag2_bagfile_information."
+                f"relative_file_paths is missing or malformed: {type(exc).__name__})",
+            ) from None
         if not files:
             raise RecordingError(meta, "lists no MCAP file")
         missing = [f for f in files if not f.is_file()]
@@ -110,7 +114,9 @@ def _open_summary(f: Any, path: Path) -> Any:
     return reader, summary
 
 
-def _iter_raw(path: str | os.PathLike[str], topics: Iterable[str] | None) -> Iterator[tuple[Schema | None, Channel, Message]]:
+def _iter_raw(
+    path: str | os.PathLike[str], topics: Iterable[str] | None
+) -> Iterator[tuple[Schema | None, Channel, Message]]:
     wanted = set(topics) if topics is not None else None
     for file in _mcap_files(path):
         try:

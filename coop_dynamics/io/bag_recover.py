@@ -7,6 +7,7 @@ that is complete and passes its CRC, resynchronises past a truncated or corrupt 
 chunk the summary indexes, else the next offset where a chunk parses and passes its CRC), and writes
 a new, complete bag with :class:`~coop_dynamics.io.bag_writer.BagWriter`.
 """
+
 from __future__ import annotations
 
 import errno as _errno

@@ -15,6 +15,7 @@
 rosbags' jazzy typestore is the fallback for definitions and type hashes of types whose
 ``.msg``/``.json`` files are not installed.
 """
+
 from __future__ import annotations
 
 import json
@@ -107,11 +108,7 @@ def _full_text(root: str, fmt: str, prefixes: tuple[Path, ...]) -> str:
             text = path.read_text(encoding="utf-8")
             if fmt == "msg":
                 pkg = _split_type(type_name)[0]
-                deps = {
-                    t if "/" in t else f"{pkg}/{t}"
-                    for t in _MSG_FIELD_TYPE.findall(text)
-                    if t not in _PRIMITIVES
-                }
+                deps = {t if "/" in t else f"{pkg}/{t}" for t in _MSG_FIELD_TYPE.findall(text) if t not in _PRIMITIVES}
             else:
                 deps = set(_IDL_INCLUDE.findall(text))
             cache[type_name] = (text, sorted(deps))
@@ -210,7 +207,14 @@ def _typestore() -> Any:
 _HISTORY = {0: "system_default", 1: "keep_last", 2: "keep_all", 3: "unknown"}
 _RELIABILITY = {0: "system_default", 1: "reliable", 2: "best_effort", 3: "unknown", 4: "best_available"}
 _DURABILITY = {0: "system_default", 1: "transient_local", 2: "volatile", 3: "unknown", 4: "best_available"}
-_LIVELINESS = {0: "system_default", 1: "automatic", 2: "manual_by_node", 3: "manual_by_topic", 4: "unknown", 5: "best_available"}
+_LIVELINESS = {
+    0: "system_default",
+    1: "automatic",
+    2: "manual_by_node",
+    3: "manual_by_topic",
+    4: "unknown",
+    5: "best_available",
+}
 
 #: what a ROS publisher created with the default profile offers (depth 10, reliable, volatile)
 DEFAULT_QOS: dict[str, Any] = {

@@ -25,6 +25,7 @@ Reading a bag folder back with ``rosbags.rosbag2.Reader`` is part of the tests; 
 reads bags with :mod:`coop_dynamics.io.bag_reader` and rebuilds interrupted ones with
 :mod:`coop_dynamics.io.bag_recover`.
 """
+
 from __future__ import annotations
 
 import os

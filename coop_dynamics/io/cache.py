@@ -12,6 +12,7 @@
   run's parameters) equals the expected one and whose arrays pass the caller's check. Anything else is
   a miss with a :class:`CacheWarning`: the caller computes again (and overwrites the entry).
 """
+
 from __future__ import annotations
 
 import json
@@ -60,8 +61,9 @@ def private_dir(folder: str | os.PathLike[str]) -> Path | None:
         path.mkdir(mode=0o700, parents=True, exist_ok=True)
         st = os.stat(path)
     except OSError as exc:
-        warnings.warn(f"cache folder {path}: cannot create it ({exc.strerror or exc}); not caching",
-                      CacheWarning, stacklevel=2)
+        warnings.warn(
+            f"cache folder {path}: cannot create it ({exc.strerror or exc}); not caching", CacheWarning, stacklevel=2
+        )
         return None
     if not stat.S_ISDIR(st.st_mode):
         warnings.warn(f"cache folder {path}: is not a folder; not caching", CacheWarning, stacklevel=2)
@@ -83,8 +85,11 @@ def store(file: str | os.PathLike[str], arrays: Mapping[str, np.ndarray], meta: 
     try:
         fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW | getattr(os, "O_CLOEXEC", 0), 0o600)
     except OSError as exc:
-        warnings.warn(f"cache entry {target}: cannot create a temporary file ({exc.strerror or exc}); not caching",
-                      CacheWarning, stacklevel=2)
+        warnings.warn(
+            f"cache entry {target}: cannot create a temporary file ({exc.strerror or exc}); not caching",
+            CacheWarning,
+            stacklevel=2,
+        )
         return False
     try:
         with os.fdopen(fd, "wb") as fh:
@@ -98,14 +103,19 @@ def store(file: str | os.PathLike[str], arrays: Mapping[str, np.ndarray], meta: 
             tmp.unlink()
         except OSError:
             pass
-        warnings.warn(f"cache entry {target}: cannot write it ({exc.strerror or exc}); not caching",
-                      CacheWarning, stacklevel=2)
+        warnings.warn(
+            f"cache entry {target}: cannot write it ({exc.strerror or exc}); not caching", CacheWarning, stacklevel=2
+        )
         return False
     return True
 
 
-def load(file: str | os.PathLike[str], meta: Mapping[str, Any], names: tuple[str, ...],
-         check: Callable[[dict[str, np.ndarray]], str | None] | None = None) -> dict[str, np.ndarray] | None:
+def load(
+    file: str | os.PathLike[str],
+    meta: Mapping[str, Any],
+    names: tuple[str, ...],
+    check: Callable[[dict[str, np.ndarray]], str | None] | None = None,
+) -> dict[str, np.ndarray] | None:
     """The arrays ``names`` of the entry ``file`` if it is present, private and matches; else None.
 
     Args:
@@ -133,7 +143,9 @@ def load(file: str | os.PathLike[str], meta: Mapping[str, Any], names: tuple[str
             with np.load(fh, allow_pickle=False) as data:
                 stored = json.loads(str(data[_META][()]))
                 if stored != json.loads(json.dumps(dict(meta), sort_keys=True)):
-                    return _refuse(target, "was stored for other inputs (its recorded config hash or parameters differ)")
+                    return _refuse(
+                        target, "was stored for other inputs (its recorded config hash or parameters differ)"
+                    )
                 arrays = {n: np.array(data[n]) for n in names}
         except (OSError, KeyError, ValueError, TypeError, EOFError, zipfile.BadZipFile) as exc:
             return _refuse(target, f"is unreadable ({type(exc).__name__})")

@@ -7,6 +7,7 @@ Radians (relative joint angles), seconds, newton-metres. A UTF-8 byte-order mark
 files over :data:`MAX_CSV_ROWS` rows or :data:`MAX_CSV_BYTES` bytes are refused. Files are
 written whole or not at all (:mod:`coop_dynamics.io.atomic`), and never with a non-finite value.
 """
+
 from __future__ import annotations
 
 import itertools
@@ -17,8 +18,8 @@ from typing import Sequence
 
 import numpy as np
 
-from coop_dynamics.errors import NonFiniteError, TrajectoryError
 from coop_dynamics.dynamics.simulation import Trajectory
+from coop_dynamics.errors import NonFiniteError, TrajectoryError
 from coop_dynamics.io.atomic import atomic_write
 
 #: most data rows a CSV may have (100 s at 1 ms); longer files are refused before they fill memory
@@ -44,9 +45,11 @@ def _write(path: str | Path, header: list[str], data: np.ndarray) -> None:
     bad = ~np.isfinite(data)
     if np.any(bad):
         row, col = (int(x) for x in np.argwhere(bad)[0])
-        raise NonFiniteError(f"{path}: refusing to write a non-finite value ({data[row, col]}) in column "
-                             f"{header[col]!r}, row {row + 1}: an input is beyond the range the arithmetic carries; "
-                             "nothing was written")
+        raise NonFiniteError(
+            f"{path}: refusing to write a non-finite value ({data[row, col]}) in column "
+            f"{header[col]!r}, row {row + 1}: an input is beyond the range the arithmetic carries; "
+            "nothing was written"
+        )
     with atomic_write(path, "w", encoding="utf-8", newline="") as fh:
         np.savetxt(fh, data, delimiter=",", header=",".join(header), comments="", fmt="%.17g")
 
@@ -86,8 +89,10 @@ def _read(path: str | Path) -> tuple[list[str], np.ndarray]:
     except ValueError as exc:
         raise TrajectoryError(f"{path}: not a numeric CSV ({str(exc)[:200]})") from None
     if data.shape[0] > MAX_CSV_ROWS:
-        raise TrajectoryError(f"{path}: more than {MAX_CSV_ROWS} data rows; longer files are refused "
-                              "(split the run, or sample it more coarsely)")
+        raise TrajectoryError(
+            f"{path}: more than {MAX_CSV_ROWS} data rows; longer files are refused "
+            "(split the run, or sample it more coarsely)"
+        )
     if data.size == 0:
         raise TrajectoryError(f"{path}: no rows")
     if data.shape[1] != len(header):
@@ -160,8 +165,9 @@ def read_pose_path(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray
     norm = np.linalg.norm(quat, axis=1)
     if not np.all(np.abs(norm - 1.0) <= 1e-6):
         row = int(np.argmax(np.abs(norm - 1.0) > 1e-6))
-        raise TrajectoryError(f"{path}: row {row + 1}: the quaternion (qx, qy, qz, qw) has length {norm[row]:.6g}, "
-                              "not 1")
+        raise TrajectoryError(
+            f"{path}: row {row + 1}: the quaternion (qx, qy, qz, qw) has length {norm[row]:.6g}, not 1"
+        )
     return t, np.column_stack([cols["x"], cols["y"], cols["z"]]), quaternion_to_matrix(quat)
 
 

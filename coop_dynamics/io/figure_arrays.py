@@ -7,6 +7,7 @@ eq. 30; ``optimal``, eqs. 31-35) its torques, ``||tau||``, running cost ``int 1/
 and dynamic load carrying capacity (eq. 36) with the torques at that payload; and the motors'
 torque-speed envelopes. No drawing: :mod:`coop_dynamics.io.figures` draws these arrays.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -14,13 +15,13 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from coop_dynamics.load.capacity import CapacityResult, load_capacity, payload_torque_terms
-from coop_dynamics.load.envelope import torque_envelope
-from coop_dynamics.load.distribution import energy_cost, validate_weights
-from coop_dynamics.load.inverse import inverse_dynamics
-from coop_dynamics.errors import CoopDynamicsError, NonFiniteError, TrajectoryError
-from coop_dynamics.model.system import System
 from coop_dynamics.dynamics.simulation import Trajectory
+from coop_dynamics.errors import CoopDynamicsError, NonFiniteError, TrajectoryError
+from coop_dynamics.load.capacity import CapacityResult, load_capacity, payload_torque_terms
+from coop_dynamics.load.distribution import energy_cost, validate_weights
+from coop_dynamics.load.envelope import torque_envelope
+from coop_dynamics.load.inverse import inverse_dynamics
+from coop_dynamics.model.system import System
 
 __all__ = ["METHODS", "FigureData", "MethodData", "figure_data"]
 
@@ -141,8 +142,10 @@ def _method_data(system: System, traj: Trajectory, method: str, weights: np.ndar
         out.error = f"inverse dynamics failed: {exc}"
         return out
     if not np.all(np.isfinite(out.tau)):
-        raise NonFiniteError(f"inverse dynamics ({method}) of the recording gives torques that are not finite: its velocities "
-                             "or accelerations, or the weights, are beyond the range the arithmetic carries")
+        raise NonFiniteError(
+            f"inverse dynamics ({method}) of the recording gives torques that are not finite: its velocities "
+            "or accelerations, or the weights, are beyond the range the arithmetic carries"
+        )
     out.norm = np.linalg.norm(out.tau, axis=-1)
     out.cumulative_cost = _cumulative_cost(out.tau, t, weights)
     out.energy = energy_cost(out.tau, t, weights)
@@ -167,8 +170,14 @@ def _method_data(system: System, traj: Trajectory, method: str, weights: np.ndar
     return out
 
 
-def figure_data(system: System, traj: Trajectory, *, forward_torques: Any = None,
-                weights: Sequence[float] | np.ndarray | None = None, title: str | None = None) -> FigureData:
+def figure_data(
+    system: System,
+    traj: Trajectory,
+    *,
+    forward_torques: Any = None,
+    weights: Sequence[float] | np.ndarray | None = None,
+    title: str | None = None,
+) -> FigureData:
     """Compute every array the figures show (no drawing).
 
     Args:
@@ -187,12 +196,15 @@ def figure_data(system: System, traj: Trajectory, *, forward_torques: Any = None
     from coop_dynamics.dynamics.trajectory import object_path_from_joints
 
     if tuple(traj.joint_names) != tuple(system.joint_names):
-        raise TrajectoryError(f"trajectory joints {list(traj.joint_names)} do not match the system's "
-                              f"{list(system.joint_names)}")
+        raise TrajectoryError(
+            f"trajectory joints {list(traj.joint_names)} do not match the system's {list(system.joint_names)}"
+        )
     t = np.asarray(traj.t, dtype=float)
     if t.ndim != 1 or len(t) == 0 or np.shape(traj.q) != (len(t), system.dof):
-        raise TrajectoryError(f"trajectory: expected t of shape (T,) and q of shape (T, {system.dof}), "
-                              f"got {np.shape(t)} and {np.shape(traj.q)}")
+        raise TrajectoryError(
+            f"trajectory: expected t of shape (T,) and q of shape (T, {system.dof}), "
+            f"got {np.shape(t)} and {np.shape(traj.q)}"
+        )
     w = validate_weights(system, weights)
     planar = system.workspace == "planar"
     path = object_path_from_joints(system, traj)
@@ -201,12 +213,22 @@ def figure_data(system: System, traj: Trajectory, *, forward_torques: Any = None
     angle_deg, angle_labels = _orientation(path.rotation, planar)
     lo, hi = torque_envelope(system, traj.dq)
     data = FigureData(
-        t=t, joint_names=tuple(system.joint_names), arm_names=tuple(a.name for a in system.arms),
-        arm_slices=tuple(system.arm_slices), q_deg=np.degrees(np.asarray(traj.q, dtype=float)),
-        dq=np.asarray(traj.dq, dtype=float), position=path.position[:, lin],
-        position_labels=("x", "y", "z")[: len(lin)], angle_deg=angle_deg, angle_labels=angle_labels,
-        velocity=path.velocity[:, lin], angular_velocity=path.velocity[:, 3:][:, ang],
-        envelope_min=lo, envelope_max=hi, weights=w, title=title if title is not None else system.name,
+        t=t,
+        joint_names=tuple(system.joint_names),
+        arm_names=tuple(a.name for a in system.arms),
+        arm_slices=tuple(system.arm_slices),
+        q_deg=np.degrees(np.asarray(traj.q, dtype=float)),
+        dq=np.asarray(traj.dq, dtype=float),
+        position=path.position[:, lin],
+        position_labels=("x", "y", "z")[: len(lin)],
+        angle_deg=angle_deg,
+        angle_labels=angle_labels,
+        velocity=path.velocity[:, lin],
+        angular_velocity=path.velocity[:, 3:][:, ang],
+        envelope_min=lo,
+        envelope_max=hi,
+        weights=w,
+        title=title if title is not None else system.name,
     )
     if forward_torques is not None:
         data.applied = _torque_array(forward_torques, traj, "forward_torques")
@@ -223,8 +245,10 @@ def figure_data(system: System, traj: Trajectory, *, forward_torques: Any = None
     for name in ("q_deg", "dq", "position", "angle_deg", "velocity", "angular_velocity", "applied"):
         value = getattr(data, name)
         if value is not None and not np.all(np.isfinite(value)):
-            raise NonFiniteError(f"the recording's {name} is not finite: its values are beyond the range the "
-                                 "arithmetic carries; no figure was drawn")
+            raise NonFiniteError(
+                f"the recording's {name} is not finite: its values are beyond the range the "
+                "arithmetic carries; no figure was drawn"
+            )
     for method in METHODS:
         data.methods[method] = _method_data(system, traj, method, w)
     return data

@@ -18,6 +18,7 @@ Matplotlib is used through its object-oriented API on the Agg canvas (no ``pyplo
 display, no global state), so figures can be made from worker threads and in tests. Recordings
 (trajectory CSVs, rosbag2 MCAP bags) become trajectories in :mod:`coop_dynamics.io.recorded_trajectory`.
 """
+
 from __future__ import annotations
 
 import os
@@ -29,11 +30,11 @@ from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from coop_dynamics.dynamics.simulation import Trajectory
 from coop_dynamics.errors import CoopDynamicsError
 from coop_dynamics.io.atomic import atomic_write
 from coop_dynamics.io.figure_arrays import FigureData, MethodData, figure_data
 from coop_dynamics.model.system import System
-from coop_dynamics.dynamics.simulation import Trajectory
 
 __all__ = ["FIGURES", "build_figures", "figure_lines", "plot_trajectory_figures", "save_figures"]
 
@@ -53,14 +54,30 @@ def _new_figure(width: float, height: float) -> Figure:
     return fig
 
 
-def _margins(fig: Figure, *, left: float = 0.85, right: float = 0.25, top: float = 0.75, bottom: float = 0.6,
-             hgap: float = 0.55, wgap: float = 0.85, rows: int = 1, cols: int = 1) -> None:
+def _margins(
+    fig: Figure,
+    *,
+    left: float = 0.85,
+    right: float = 0.25,
+    top: float = 0.75,
+    bottom: float = 0.6,
+    hgap: float = 0.55,
+    wgap: float = 0.85,
+    rows: int = 1,
+    cols: int = 1,
+) -> None:
     """Place the subplot grid with margins and gaps given in inches."""
     w, h = fig.get_size_inches()
     axes_h = (h - top - bottom - hgap * (rows - 1)) / rows
     axes_w = (w - left - right - wgap * (cols - 1)) / cols
-    fig.subplots_adjust(left=left / w, right=1 - right / w, top=1 - top / h, bottom=bottom / h,
-                        hspace=hgap / axes_h if rows > 1 else 0.2, wspace=wgap / axes_w if cols > 1 else 0.2)
+    fig.subplots_adjust(
+        left=left / w,
+        right=1 - right / w,
+        top=1 - top / h,
+        bottom=bottom / h,
+        hspace=hgap / axes_h if rows > 1 else 0.2,
+        wspace=wgap / axes_w if cols > 1 else 0.2,
+    )
 
 
 def _suptitle(fig: Figure, text: str) -> None:
@@ -141,15 +158,34 @@ def _torques_figure(data: FigureData) -> Figure:
     axes = _joint_grid(fig, data)
     for j, (ax, name) in enumerate(zip(axes, data.joint_names)):
         if data.applied is not None:
-            ax.plot(data.t, data.applied[:, j], color=APPLIED_COLOR, linestyle="--", linewidth=1.4,
-                    label=data.applied_label, gid=f"tau:applied:{name}")
+            ax.plot(
+                data.t,
+                data.applied[:, j],
+                color=APPLIED_COLOR,
+                linestyle="--",
+                linewidth=1.4,
+                label=data.applied_label,
+                gid=f"tau:applied:{name}",
+            )
         if data.recorded_effort is not None:
-            ax.plot(data.t, data.recorded_effort[:, j], color="gray", linewidth=0.9, alpha=0.8,
-                    label="recorded effort", gid=f"tau:effort:{name}")
+            ax.plot(
+                data.t,
+                data.recorded_effort[:, j],
+                color="gray",
+                linewidth=0.9,
+                alpha=0.8,
+                label="recorded effort",
+                gid=f"tau:effort:{name}",
+            )
         for method, md in data.methods.items():
             if md.tau is not None:
-                ax.plot(data.t, md.tau[:, j], color=METHOD_COLORS[method], label=METHOD_LABELS[method],
-                        gid=f"tau:{method}:{name}")
+                ax.plot(
+                    data.t,
+                    md.tau[:, j],
+                    color=METHOD_COLORS[method],
+                    label=METHOD_LABELS[method],
+                    gid=f"tau:{method}:{name}",
+                )
         ax.set_title(name)
         ax.set_ylabel("torque (N m)")
         ax.grid(True, alpha=0.3)
@@ -168,16 +204,28 @@ def _norm_cost_figure(data: FigureData) -> Figure:
     fig = _new_figure(10, 7)
     ax_n, ax_c = fig.subplots(2, 1, sharex=True)
     if data.applied_norm is not None:
-        ax_n.plot(data.t, data.applied_norm, color=APPLIED_COLOR, linestyle="--", label=data.applied_label,
-                  gid="norm:applied")
-        ax_c.plot(data.t, data.applied_cumulative_cost, color=APPLIED_COLOR, linestyle="--",
-                  label=f"{data.applied_label}: total {data.applied_energy:.4g}", gid="cost:applied")
+        ax_n.plot(
+            data.t, data.applied_norm, color=APPLIED_COLOR, linestyle="--", label=data.applied_label, gid="norm:applied"
+        )
+        ax_c.plot(
+            data.t,
+            data.applied_cumulative_cost,
+            color=APPLIED_COLOR,
+            linestyle="--",
+            label=f"{data.applied_label}: total {data.applied_energy:.4g}",
+            gid="cost:applied",
+        )
     for method, md in data.methods.items():
         if md.tau is None:
             continue
         ax_n.plot(data.t, md.norm, color=METHOD_COLORS[method], label=METHOD_LABELS[method], gid=f"norm:{method}")
-        ax_c.plot(data.t, md.cumulative_cost, color=METHOD_COLORS[method],
-                  label=f"{METHOD_LABELS[method]}: total {md.energy:.4g}", gid=f"cost:{method}")
+        ax_c.plot(
+            data.t,
+            md.cumulative_cost,
+            color=METHOD_COLORS[method],
+            label=f"{METHOD_LABELS[method]}: total {md.energy:.4g}",
+            gid=f"cost:{method}",
+        )
     ax_n.set(title="Torque norm", ylabel="||tau|| (N m)")
     title = "Cumulative cost int 1/2 tau^T Q tau dt"
     zi, op = data.methods.get("zero_internal"), data.methods.get("optimal")
@@ -204,8 +252,10 @@ def _capacity_header(md: MethodData) -> str:
         return f"{head}\nINFEASIBLE: no payload keeps the motors inside"
     if not np.isfinite(cap.capacity_kg):
         return f"{head}\ncapacity unbounded (shown at {md.payload_kg:.4g} kg)"
-    return (f"{head}\ncapacity {cap.capacity_kg:.4g} kg ({cap.payload}); "
-            f"{cap.limiting_joint} saturates first at t = {cap.limiting_time_s:.3f} s")
+    return (
+        f"{head}\ncapacity {cap.capacity_kg:.4g} kg ({cap.payload}); "
+        f"{cap.limiting_joint} saturates first at t = {cap.limiting_time_s:.3f} s"
+    )
 
 
 def _envelopes_figure(data: FigureData) -> Figure:
@@ -218,43 +268,98 @@ def _envelopes_figure(data: FigureData) -> Figure:
         for j, name in enumerate(data.joint_names):
             ax = grid[j, c]
             ax.fill_between(data.t, data.envelope_min[:, j], data.envelope_max[:, j], color="0.9", linewidth=0)
-            ax.plot(data.t, data.envelope_max[:, j], color="0.35", linestyle="--", linewidth=1.0,
-                    label="envelope tau_max", gid=f"envelope:{md.method}:max:{name}")
-            ax.plot(data.t, data.envelope_min[:, j], color="0.35", linestyle=":", linewidth=1.0,
-                    label="envelope tau_min", gid=f"envelope:{md.method}:min:{name}")
+            ax.plot(
+                data.t,
+                data.envelope_max[:, j],
+                color="0.35",
+                linestyle="--",
+                linewidth=1.0,
+                label="envelope tau_max",
+                gid=f"envelope:{md.method}:max:{name}",
+            )
+            ax.plot(
+                data.t,
+                data.envelope_min[:, j],
+                color="0.35",
+                linestyle=":",
+                linewidth=1.0,
+                label="envelope tau_min",
+                gid=f"envelope:{md.method}:min:{name}",
+            )
             if md.tau_at_capacity is not None:
-                ax.plot(data.t, md.tau_at_capacity[:, j], color=METHOD_COLORS[md.method],
-                        label=f"tau at {md.payload_kg:.4g} kg", gid=f"envelope:{md.method}:tau:{name}")
+                ax.plot(
+                    data.t,
+                    md.tau_at_capacity[:, j],
+                    color=METHOD_COLORS[md.method],
+                    label=f"tau at {md.payload_kg:.4g} kg",
+                    gid=f"envelope:{md.method}:tau:{name}",
+                )
             title = name
-            if (cap is not None and cap.feasible and cap.limiting_joint == name and md.limiting_sample is not None
-                    and md.tau_at_capacity is not None):
+            if (
+                cap is not None
+                and cap.feasible
+                and cap.limiting_joint == name
+                and md.limiting_sample is not None
+                and md.tau_at_capacity is not None
+            ):
                 k = md.limiting_sample
-                ax.plot([data.t[k]], [md.tau_at_capacity[k, j]], marker="o", markersize=9, color="red",
-                        markerfacecolor="none", markeredgewidth=2, linestyle="none",
-                        label="saturates first", gid=f"envelope:{md.method}:limit")
+                ax.plot(
+                    [data.t[k]],
+                    [md.tau_at_capacity[k, j]],
+                    marker="o",
+                    markersize=9,
+                    color="red",
+                    markerfacecolor="none",
+                    markeredgewidth=2,
+                    linestyle="none",
+                    label="saturates first",
+                    gid=f"envelope:{md.method}:limit",
+                )
                 ax.axvline(data.t[k], color="red", linewidth=0.8, alpha=0.6)
                 for spine in ax.spines.values():
                     spine.set_edgecolor("red")
                     spine.set_linewidth(2.0)
                 title = f"{name}: saturates first ({cap.limiting_bound}) at t = {cap.limiting_time_s:.3f} s"
                 ax.set_title(title, color="red", fontsize="medium", fontweight="bold")
-            elif (cap is not None and not cap.feasible and md.tau_at_capacity is not None
-                  and np.any((md.tau_at_capacity[:, j] > data.envelope_max[:, j])
-                             | (md.tau_at_capacity[:, j] < data.envelope_min[:, j]))):
-                ax.set_title(f"{name}: outside its envelope at {md.payload_kg:.4g} kg", color="red",
-                             fontsize="medium")
+            elif (
+                cap is not None
+                and not cap.feasible
+                and md.tau_at_capacity is not None
+                and np.any(
+                    (md.tau_at_capacity[:, j] > data.envelope_max[:, j])
+                    | (md.tau_at_capacity[:, j] < data.envelope_min[:, j])
+                )
+            ):
+                ax.set_title(f"{name}: outside its envelope at {md.payload_kg:.4g} kg", color="red", fontsize="medium")
             else:
                 ax.set_title(title, fontsize="medium")
             if j == 0 and (cap is None or not cap.feasible):
                 reason = md.error or (cap.reason if cap is not None else "") or "infeasible"
                 msg = "infeasible: " + reason if cap is not None and not cap.feasible else reason
-                ax.text(0.5, 0.5, _wrap(msg, 60), transform=ax.transAxes, ha="center", va="center",
-                        fontsize="small", color="red", bbox={"facecolor": "white", "alpha": 0.8, "edgecolor": "red"})
+                ax.text(
+                    0.5,
+                    0.5,
+                    _wrap(msg, 60),
+                    transform=ax.transAxes,
+                    ha="center",
+                    va="center",
+                    fontsize="small",
+                    color="red",
+                    bbox={"facecolor": "white", "alpha": 0.8, "edgecolor": "red"},
+                )
             ax.set_ylabel("N m")
             ax.grid(True, alpha=0.3)
-        grid[0, c].annotate(_capacity_header(md), xy=(0.5, 1.0), xytext=(0, 22), xycoords="axes fraction",
-                            textcoords="offset points", ha="center", va="bottom", fontsize="medium",
-                            fontweight="bold")
+        grid[0, c].annotate(
+            _capacity_header(md),
+            xy=(0.5, 1.0),
+            xytext=(0, 22),
+            xycoords="axes fraction",
+            textcoords="offset points",
+            ha="center",
+            va="bottom",
+            fontsize="medium",
+            fontweight="bold",
+        )
         grid[n - 1, c].set_xlabel("time (s)")
         grid[0, c].legend(loc="lower left", fontsize="x-small", ncol=2)
     _margins(fig, rows=n, cols=len(methods), top=1.25, hgap=0.5, wgap=0.9)
@@ -306,9 +411,16 @@ def figure_lines(fig: Figure) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     return out
 
 
-def plot_trajectory_figures(system: System, traj: Trajectory, out_dir: str | os.PathLike[str], *,
-                            forward_torques: Any = None, weights: Sequence[float] | np.ndarray | None = None,
-                            title: str | None = None, dpi: int = 100) -> list[Path]:
+def plot_trajectory_figures(
+    system: System,
+    traj: Trajectory,
+    out_dir: str | os.PathLike[str],
+    *,
+    forward_torques: Any = None,
+    weights: Sequence[float] | np.ndarray | None = None,
+    title: str | None = None,
+    dpi: int = 100,
+) -> list[Path]:
     """Write the paper-style figures of a joint trajectory as PNGs.
 
     Args:

@@ -9,6 +9,7 @@ intact (``mcap``'s seeking reader reads them), else every later offset holding a
 header is consistent (lengths, compression), each then parsed and CRC-checked like any chunk. The
 summary's schemas and channels stand in for records lost with a corrupt chunk.
 """
+
 from __future__ import annotations
 
 import mmap
@@ -171,7 +172,7 @@ def _plausible_chunk(data: Any, i: int, size: int) -> bool:
     if i + 9 + length > size:
         return False
     (clen,) = struct.unpack_from("<I", data, i + head - 4)
-    if clen > 8 or i + head + clen + 8 > size or bytes(data[i + head:i + head + clen]) not in COMPRESSIONS:
+    if clen > 8 or i + head + clen + 8 > size or bytes(data[i + head : i + head + clen]) not in COMPRESSIONS:
         return False
     (records_len,) = struct.unpack_from("<Q", data, i + head + clen)
     return head - 9 + clen + 8 + records_len == length

@@ -10,23 +10,24 @@ nothing before (``id_node:`` under ``namespace:=/team1``): :func:`unmatched_file
 
 No ROS here: the nodes (``coop_dynamics.nodes._startup``) and the team plan call these.
 """
+
 from __future__ import annotations
 
 import re
 from typing import Any, Iterable, Mapping
 
 #: the key the shipped parameter files use: every node that reads the file
-ANY_NODE = '/**'
-PARAMETERS_KEY = 'ros__parameters'
+ANY_NODE = "/**"
+PARAMETERS_KEY = "ros__parameters"
 
 
 def key_pattern(key: str) -> re.Pattern[str]:
     """The regular expression of a node-name key (``*``: one token, ``**``: any number)."""
-    name = key if key.startswith('/') else '/' + key
+    name = key if key.startswith("/") else "/" + key
     out = []
-    for token in name.split('/')[1:]:
-        out.append(r'(/\w+)*' if token == '**' else r'(/\w+)' if token == '*' else '/' + re.escape(token))
-    return re.compile(''.join(out) or '/')
+    for token in name.split("/")[1:]:
+        out.append(r"(/\w+)*" if token == "**" else r"(/\w+)" if token == "*" else "/" + re.escape(token))
+    return re.compile("".join(out) or "/")
 
 
 def key_matches(key: str, node_fqn: str) -> bool:
@@ -53,10 +54,12 @@ def unmatched_files(files: Iterable[tuple[str, Mapping[str, Any] | None]], node_
     for path, data in files:
         keys = [k for k in (data or {}) if isinstance(k, str)]
         if keys and not any(key_matches(k, node_fqn) for k in keys):
-            shown = ', '.join(repr(k) for k in keys[:4]) + (', ...' if len(keys) > 4 else '')
-            out.append(f'--params-file {path}: no key applies to this node {node_fqn} (keys {shown}): none of its '
-                       f"parameters is used; key them '{ANY_NODE}' (every node) or '/**/{node_fqn.rsplit('/', 1)[-1]}' "
-                       '(this node in any namespace)')
+            shown = ", ".join(repr(k) for k in keys[:4]) + (", ..." if len(keys) > 4 else "")
+            out.append(
+                f"--params-file {path}: no key applies to this node {node_fqn} (keys {shown}): none of its "
+                f"parameters is used; key them '{ANY_NODE}' (every node) or '/**/{node_fqn.rsplit('/', 1)[-1]}' "
+                "(this node in any namespace)"
+            )
     return out
 
 

@@ -1,4 +1,5 @@
 """Progress lines: a small text progress bar on stderr, tasks done of a study, a simulation's sim time."""
+
 from __future__ import annotations
 
 import sys
@@ -21,7 +22,9 @@ class Progress:
         width = 30
         filled = int(round(width * fraction))
         elapsed = now - self.start
-        sys.stderr.write(f"\r{self.label} [{'#' * filled}{'.' * (width - filled)}] {100 * fraction:5.1f}% {elapsed:6.1f} s")
+        sys.stderr.write(
+            f"\r{self.label} [{'#' * filled}{'.' * (width - filled)}] {100 * fraction:5.1f}% {elapsed:6.1f} s"
+        )
         if fraction >= 1.0:
             sys.stderr.write("\n")
         sys.stderr.flush()
@@ -48,8 +51,10 @@ class TaskProgress:
         frac = finished / self.total if self.total else 1.0
         width = 30
         filled = int(round(width * frac))
-        return (f"{self.label} [{'#' * filled}{'.' * (width - filled)}] {finished}/{self.total} tasks, "
-                f"{left} left, {elapsed:6.1f} s, {eta}")
+        return (
+            f"{self.label} [{'#' * filled}{'.' * (width - filled)}] {finished}/{self.total} tasks, "
+            f"{left} left, {elapsed:6.1f} s, {eta}"
+        )
 
     def update(self, done_now: int) -> None:
         """``done_now`` more tasks finished."""

@@ -8,6 +8,7 @@ optionally ``tau.*``, :mod:`coop_dynamics.io.csvio`), or a rosbag2 MCAP bag (a f
 read with the package's one bag reader, :mod:`coop_dynamics.io.bag_reader` (no ROS import); this
 module only turns the decoded messages into arm-aligned samples.
 """
+
 from __future__ import annotations
 
 import os
@@ -123,8 +124,9 @@ def _arm_series(bag: Path, topic: str, arm_name: str, joint_names: Sequence[str]
             index = {nm: i for i, nm in enumerate(names)}
             missing = [j for j in joint_names if j not in index]
             if missing:
-                raise TrajectoryError(f"{bag}: {topic} at log time {log} ns: joint {missing[0]!r} of {arm_name} "
-                                      f"is not in name {names}")
+                raise TrajectoryError(
+                    f"{bag}: {topic} at log time {log} ns: joint {missing[0]!r} of {arm_name} is not in name {names}"
+                )
             order: list[int] | np.ndarray = [index[j] for j in joint_names]
             size = len(names)
         else:
@@ -154,8 +156,9 @@ def _arm_series(bag: Path, topic: str, arm_name: str, joint_names: Sequence[str]
     if bad.any():
         k = int(np.argwhere(bad)[0][0])
         raise TrajectoryError(f"{bag}: {topic}: non-finite position at stamp {stamp[keep][k]} ns")
-    return _ArmSeries(stamp[keep], log_arr[keep], q, np.array(dqs)[sel] if has_v else None,
-                      np.array(efs)[sel] if has_e else None)
+    return _ArmSeries(
+        stamp[keep], log_arr[keep], q, np.array(dqs)[sel] if has_v else None, np.array(efs)[sel] if has_e else None
+    )
 
 
 def _resample(x_src: np.ndarray, y_src: np.ndarray, x_dst: np.ndarray) -> np.ndarray:
@@ -195,8 +198,10 @@ def read_bag_recording(path: str | os.PathLike[str], system: System) -> Recordin
         topic = _find_topic(topics, f"/{arm.name}/joint_states")
         if topic is None:
             present = ", ".join(sorted(t for t, ty in topics.items() if ty == JOINT_STATES)) or "none"
-            raise TrajectoryError(f"{bag}: no joint states of {arm.name}: topic /{arm.name}/joint_states "
-                                  f"({JOINT_STATES}) not in the bag (joint-state topics present: {present})")
+            raise TrajectoryError(
+                f"{bag}: no joint states of {arm.name}: topic /{arm.name}/joint_states "
+                f"({JOINT_STATES}) not in the bag (joint-state topics present: {present})"
+            )
         if topics[topic] != JOINT_STATES:
             raise TrajectoryError(f"{bag}: {topic} has type {topics[topic]}, expected {JOINT_STATES}")
         js_topics.append(topic)
@@ -215,8 +220,10 @@ def read_bag_recording(path: str | os.PathLike[str], system: System) -> Recordin
     hi = min(s.stamp[-1] for s in series)
     base = series[0].stamp[(series[0].stamp >= lo) & (series[0].stamp <= hi)]
     if len(base) < 2:
-        raise TrajectoryError(f"{bag}: the arms' joint states share fewer than 2 samples in time "
-                              f"(common interval {lo}..{hi} ns); cannot differentiate")
+        raise TrajectoryError(
+            f"{bag}: the arms' joint states share fewer than 2 samples in time "
+            f"(common interval {lo}..{hi} ns); cannot differentiate"
+        )
     t = (base - base[0]).astype(float) * 1e-9
     n = system.dof
     q, dq, effort = np.empty((len(base), n)), np.empty((len(base), n)), np.empty((len(base), n))
@@ -247,8 +254,9 @@ def read_bag_recording(path: str | os.PathLike[str], system: System) -> Recordin
             for lg, msg in by_topic[topic]:
                 v = _field(msg, "data")
                 if len(v) != arm.dof:
-                    raise TrajectoryError(f"{bag}: {topic} at log time {lg} ns: {len(v)} values for "
-                                          f"{arm.dof} joints of {arm.name}")
+                    raise TrajectoryError(
+                        f"{bag}: {topic} at log time {lg} ns: {len(v)} values for {arm.dof} joints of {arm.name}"
+                    )
                 values.append(v)
             order = np.argsort(logs, kind="stable")
             logs, vals = logs[order], np.array(values)[order]

@@ -1,6 +1,7 @@
 """The recorder's topics: the system's (per arm and team-wide), in the recorder's namespace, and the message
 packages whose types it may import for a discovered topic. No ROS import (the classes are imported by name).
 """
+
 from __future__ import annotations
 
 import importlib
@@ -44,12 +45,29 @@ def system_topics(arm_names: Iterable[str], namespace: str = "") -> dict[str, st
 
 #: the message packages the ROS 2 wheels provide (requirements/ros.txt): the only Python modules
 #: the recorder imports for a discovered topic's type; a topic of any other type is skipped
-KNOWN_MESSAGE_PACKAGES = frozenset({
-    "action_msgs", "actionlib_msgs", "builtin_interfaces", "diagnostic_msgs", "geometry_msgs", "lifecycle_msgs",
-    "nav_msgs", "rcl_interfaces", "rosgraph_msgs", "sensor_msgs", "service_msgs", "shape_msgs", "std_msgs",
-    "std_srvs", "stereo_msgs", "trajectory_msgs", "type_description_interfaces", "unique_identifier_msgs",
-    "visualization_msgs",
-})
+KNOWN_MESSAGE_PACKAGES = frozenset(
+    {
+        "action_msgs",
+        "actionlib_msgs",
+        "builtin_interfaces",
+        "diagnostic_msgs",
+        "geometry_msgs",
+        "lifecycle_msgs",
+        "nav_msgs",
+        "rcl_interfaces",
+        "rosgraph_msgs",
+        "sensor_msgs",
+        "service_msgs",
+        "shape_msgs",
+        "std_msgs",
+        "std_srvs",
+        "stereo_msgs",
+        "trajectory_msgs",
+        "type_description_interfaces",
+        "unique_identifier_msgs",
+        "visualization_msgs",
+    }
+)
 
 
 class UnknownMessageTypeError(ValueError):
@@ -68,8 +86,9 @@ def message_class(msgtype: str) -> type:
         raise UnknownMessageTypeError(f"{msgtype!r} is not a message type name of the form pkg/msg/Type")
     pkg, ns, name = parts
     if pkg not in KNOWN_MESSAGE_PACKAGES:
-        raise UnknownMessageTypeError(f"{msgtype} is not from a known ROS message package "
-                                      f"({', '.join(sorted(KNOWN_MESSAGE_PACKAGES))})")
+        raise UnknownMessageTypeError(
+            f"{msgtype} is not from a known ROS message package ({', '.join(sorted(KNOWN_MESSAGE_PACKAGES))})"
+        )
     cls = getattr(importlib.import_module(f"{pkg}.{ns}"), name)
     if not isinstance(cls, type):
         raise AttributeError(f"{msgtype} is not a message class")

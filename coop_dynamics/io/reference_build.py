@@ -7,6 +7,7 @@ values to :func:`build_reference` and publishes the path as a message. Both mode
 the config's initial joint angles (:func:`coop_dynamics.model.kinematics.object_pose`); in a planar workspace
 the displacement's z and the rotation's x, y must be zero.
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -75,9 +76,16 @@ def initial_object_pose(system: System) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(p0, float), np.asarray(r0, float)
 
 
-def point_to_point_path(system: System, displacement: Any, rotation: Any, move_duration: float,
-                        hold: float, sample_dt: float, fastest_payload: float = 0.0,
-                        fastest_method: str = "zero_internal") -> ObjectPath:
+def point_to_point_path(
+    system: System,
+    displacement: Any,
+    rotation: Any,
+    move_duration: float,
+    hold: float,
+    sample_dt: float,
+    fastest_payload: float = 0.0,
+    fastest_method: str = "zero_internal",
+) -> ObjectPath:
     """The point_to_point reference: a quintic move from the initial pose by ``displacement``
     (m, world) and ``rotation`` (rotation vector, rad, world: ``R1 = exp(rotation) R0``).
 
@@ -91,23 +99,35 @@ def point_to_point_path(system: System, displacement: Any, rotation: Any, move_d
     if system.workspace == "planar" and (d[2] != 0.0 or rot[0] != 0.0 or rot[1] != 0.0):
         raise ReferenceParameterError(
             f"{system.name} moves in a plane (x, y, rotation about z): displacement z and rotation x, y "
-            f"must be 0, got displacement {d.tolist()}, rotation {rot.tolist()}")
+            f"must be 0, got displacement {d.tolist()}, rotation {rot.tolist()}"
+        )
     p0, r0 = initial_object_pose(system)
     if fastest_payload > 0:
         _in_range("fastest_payload", fastest_payload)
         if fastest_method not in FASTEST_METHODS:
-            raise ReferenceParameterError(f"parameter fastest_method: {fastest_method!r} is not one of "
-                                          f"{', '.join(FASTEST_METHODS)}")
+            raise ReferenceParameterError(
+                f"parameter fastest_method: {fastest_method!r} is not one of {', '.join(FASTEST_METHODS)}"
+            )
         from coop_dynamics.load.time_optimal import fastest_object_path
 
         try:
-            return fastest_object_path(system, p0, r0, p0 + d, rotation_exp(rot) @ r0, float(fastest_payload),
-                                       fastest_method, float(sample_dt), float(hold))
+            return fastest_object_path(
+                system,
+                p0,
+                r0,
+                p0 + d,
+                rotation_exp(rot) @ r0,
+                float(fastest_payload),
+                fastest_method,
+                float(sample_dt),
+                float(hold),
+            )
         except CoopDynamicsError as exc:
             raise ReferenceParameterError(f"parameter fastest_payload: {exc}") from None
     _max_points(float(move_duration) + float(hold), float(sample_dt))
-    return quintic_path(p0, r0, p0 + d, rotation_exp(rot) @ r0, float(move_duration), float(sample_dt),
-                        hold=float(hold))
+    return quintic_path(
+        p0, r0, p0 + d, rotation_exp(rot) @ r0, float(move_duration), float(sample_dt), hold=float(hold)
+    )
 
 
 def default_cache_dir() -> Path:
@@ -128,12 +148,22 @@ def _paper_forward_meta(config_path: str | os.PathLike[str], duration: float, sa
     h.update(_CACHE_VERSION.encode())
     h.update(config_hash.encode())
     h.update(repr((float(duration), float(sample_dt), PAPER_FORWARD_DT)).encode())
-    return {"version": _CACHE_VERSION, "config_sha256": config_hash, "duration": float(duration),
-            "sample_dt": float(sample_dt), "dt": PAPER_FORWARD_DT, "key": h.hexdigest()}
+    return {
+        "version": _CACHE_VERSION,
+        "config_sha256": config_hash,
+        "duration": float(duration),
+        "sample_dt": float(sample_dt),
+        "dt": PAPER_FORWARD_DT,
+        "key": h.hexdigest(),
+    }
 
 
-def paper_forward_cache_file(config_path: str | os.PathLike[str], duration: float, sample_dt: float,
-                             cache_dir: str | os.PathLike[str] | None = None) -> Path:
+def paper_forward_cache_file(
+    config_path: str | os.PathLike[str],
+    duration: float,
+    sample_dt: float,
+    cache_dir: str | os.PathLike[str] | None = None,
+) -> Path:
     """Where :func:`paper_forward_path` keeps (or finds) the path for these inputs."""
     folder = Path(cache_dir) if cache_dir else default_cache_dir()
     return folder / f"paper_forward_{paper_forward_cache_key(config_path, duration, sample_dt)}.npz"
@@ -141,6 +171,7 @@ def paper_forward_cache_file(config_path: str | os.PathLike[str], duration: floa
 
 def _path_check(system: System, duration: float, sample_dt: float) -> Any:
     """The content check of a cached path: shapes, times 0..duration, first pose = the config's start."""
+
     def check(a: dict[str, np.ndarray]) -> str | None:
         n = len(a["t"]) if a["t"].ndim == 1 else 0
         shapes = {"t": (n,), "position": (n, 3), "rotation": (n, 3, 3), "velocity": (n, 6), "acceleration": (n, 6)}
@@ -153,11 +184,19 @@ def _path_check(system: System, duration: float, sample_dt: float) -> Any:
         if np.max(np.abs(a["position"][0] - p0)) > 1e-9 or np.max(np.abs(a["rotation"][0] - r0)) > 1e-9:
             return "does not start at the object's initial pose of this config"
         return None
+
     return check
 
 
-def paper_forward_path(system: System, config_path: str | os.PathLike[str], duration: float, sample_dt: float,
-                       cache_dir: str | os.PathLike[str] | None = None, *, used_cache: list[bool] | None = None) -> ObjectPath:
+def paper_forward_path(
+    system: System,
+    config_path: str | os.PathLike[str],
+    duration: float,
+    sample_dt: float,
+    cache_dir: str | os.PathLike[str] | None = None,
+    *,
+    used_cache: list[bool] | None = None,
+) -> ObjectPath:
     """Object path of the paper's forward run (constant config torques from rest), cached.
 
     The run is :func:`coop_dynamics.dynamics.simulation.simulate` at ``PAPER_FORWARD_DT`` steps with
@@ -176,7 +215,8 @@ def paper_forward_path(system: System, config_path: str | os.PathLike[str], dura
     substeps = max(1, int(round(sample_dt / PAPER_FORWARD_DT)))
     if substeps > 1 and abs(substeps * PAPER_FORWARD_DT - sample_dt) > 1e-12:
         raise ReferenceParameterError(
-            f"parameter sample_dt: {sample_dt!r} s must be a multiple of {PAPER_FORWARD_DT} s in paper_forward mode")
+            f"parameter sample_dt: {sample_dt!r} s must be a multiple of {PAPER_FORWARD_DT} s in paper_forward mode"
+        )
     file = paper_forward_cache_file(config_path, duration, sample_dt, cache_dir)
     meta = _paper_forward_meta(config_path, duration, sample_dt)
     names = ("t", "position", "rotation", "velocity", "acceleration")
@@ -224,11 +264,21 @@ def build_reference(values: Mapping[str, Any], system: System | None = None) -> 
     mode = v["mode"]
     if mode == "point_to_point":
         fastest = _number("fastest_payload", v)
-        path = point_to_point_path(system, v["displacement"], v["rotation"], _number("move_duration", v),
-                                   _number("hold", v), _number("sample_dt", v), fastest, str(v["fastest_method"]))
-        summary = (f"point_to_point by {np.asarray(v['displacement'], float).tolist()} m, "
-                   f"{np.asarray(v['rotation'], float).tolist()} rad"
-                   + (f", the fastest timing for {fastest:g} kg ({v['fastest_method']})" if fastest > 0 else ""))
+        path = point_to_point_path(
+            system,
+            v["displacement"],
+            v["rotation"],
+            _number("move_duration", v),
+            _number("hold", v),
+            _number("sample_dt", v),
+            fastest,
+            str(v["fastest_method"]),
+        )
+        summary = (
+            f"point_to_point by {np.asarray(v['displacement'], float).tolist()} m, "
+            f"{np.asarray(v['rotation'], float).tolist()} rad"
+            + (f", the fastest timing for {fastest:g} kg ({v['fastest_method']})" if fastest > 0 else "")
+        )
     elif mode == "paper_forward":
         duration, sample_dt = _number("duration", v), _number("sample_dt", v)
         _in_range("duration", duration)
@@ -236,7 +286,9 @@ def build_reference(values: Mapping[str, Any], system: System | None = None) -> 
         file = paper_forward_cache_file(config, duration, sample_dt, v["cache_dir"] or None)
         used: list[bool] = []
         path = paper_forward_path(system, config, duration, sample_dt, v["cache_dir"] or None, used_cache=used)
-        summary = f"paper_forward over {duration:g} s ({'from the cache' if any(used) else 'computed, cached in'} {file})"
+        summary = (
+            f"paper_forward over {duration:g} s ({'from the cache' if any(used) else 'computed, cached in'} {file})"
+        )
     else:
         raise ReferenceParameterError(f"parameter mode: {mode!r} is not one of {', '.join(MODES)}")
     start = _number("start_time", v)
@@ -268,7 +320,8 @@ def _max_points(span: float, sample_dt: float) -> None:
     n = int(round(span / sample_dt)) + 1
     if n > MAX_POINTS:
         raise ReferenceParameterError(
-            f"parameter sample_dt: {sample_dt!r} s over {span:g} s gives {n} points, more than {MAX_POINTS}")
+            f"parameter sample_dt: {sample_dt!r} s over {span:g} s gives {n} points, more than {MAX_POINTS}"
+        )
 
 
 def _in_range(name: str, value: float) -> None:

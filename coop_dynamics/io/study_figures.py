@@ -1,4 +1,5 @@
 """Figures of a study's table: the capacity over the workspace (one panel per method) and vs move duration."""
+
 from __future__ import annotations
 
 from collections import defaultdict
@@ -9,8 +10,14 @@ import numpy as np
 
 from coop_dynamics.load.study import GOAL_AXES
 
-_AXIS_LABEL = {"dx": "goal dx (m)", "dy": "goal dy (m)", "dz": "goal dz (m)",
-               "rx": "goal rx (rad)", "ry": "goal ry (rad)", "rz": "goal rz (rad)"}
+_AXIS_LABEL = {
+    "dx": "goal dx (m)",
+    "dy": "goal dy (m)",
+    "dz": "goal dz (m)",
+    "rx": "goal rx (rad)",
+    "ry": "goal ry (rad)",
+    "rz": "goal rz (rad)",
+}
 
 
 def method_label(row: dict[str, Any]) -> str:
@@ -81,8 +88,15 @@ def _refined_panel(ax, x, y, c, norm, levels: Sequence[float], cmap):
     if inside:
         cs = ax.tricontour(shown, cap, levels=inside, colors="w", linewidths=1.0, linestyles="--")
         ax.clabel(cs, fmt=lambda v: f"{v:g} kg", fontsize=7)
-    ax.scatter(x, y, s=float(np.clip(1000.0 / max(1, x.size), 0.3, 6.0)), marker="o", facecolors="k",
-               edgecolors="w", linewidths=0.25)  # each goal computed
+    ax.scatter(
+        x,
+        y,
+        s=float(np.clip(1000.0 / max(1, x.size), 0.3, 6.0)),
+        marker="o",
+        facecolors="k",
+        edgecolors="w",
+        linewidths=0.25,
+    )  # each goal computed
     _legend(ax, boundary, bool(inside))
     return mesh
 
@@ -95,16 +109,24 @@ def _panel(ax, fig, x, y, c, norm, levels: Sequence[float], cmap, refined: bool 
     mesh = _refined_panel(ax, x, y, c, norm, levels, cmap) if g is None and refined else None
     if mesh is None and g is not None:
         xs, ys, grid = g
-        mesh = ax.pcolormesh(_edges(xs), _edges(ys), np.ma.masked_invalid(grid), cmap=cmap, norm=norm,
-                             shading="flat", rasterized=True)
+        mesh = ax.pcolormesh(
+            _edges(xs), _edges(ys), np.ma.masked_invalid(grid), cmap=cmap, norm=norm, shading="flat", rasterized=True
+        )
         feasible = _grid(x, y, (finite | np.isposinf(c)).astype(float))[2]
         boundary = bool(0 < feasible.sum() < feasible.size)
         if boundary:  # the feasibility boundary (a contour of the 0/1 mask)
             ax.contour(xs, ys, feasible, levels=[0.5], colors="k", linewidths=1.2)
         inside = [lv for lv in levels if np.nanmin(grid) < lv < np.nanmax(grid)] if np.any(np.isfinite(grid)) else []
         if inside and min(grid.shape) >= 2:
-            cs = ax.contour(xs, ys, np.where(np.isfinite(grid), grid, np.nan), levels=sorted(inside),
-                            colors="w", linewidths=1.0, linestyles="--")
+            cs = ax.contour(
+                xs,
+                ys,
+                np.where(np.isfinite(grid), grid, np.nan),
+                levels=sorted(inside),
+                colors="w",
+                linewidths=1.0,
+                linestyles="--",
+            )
             ax.clabel(cs, fmt=lambda v: f"{v:g} kg", fontsize=7)
         _legend(ax, boundary, bool(inside and min(grid.shape) >= 2))
     elif mesh is None:  # scattered goals (a list, Sobol points): markers sized to the point density
@@ -118,8 +140,14 @@ def _panel(ax, fig, x, y, c, norm, levels: Sequence[float], cmap, refined: bool 
     fig.colorbar(mesh, ax=ax, label="capacity (kg)")
 
 
-def plot_capacity_map(rows: Sequence[dict[str, Any]], out: Path, title: str = "", levels: Sequence[float] = (),
-                      scale: str = "per_method", refined: bool = False) -> list[Path]:
+def plot_capacity_map(
+    rows: Sequence[dict[str, Any]],
+    out: Path,
+    title: str = "",
+    levels: Sequence[float] = (),
+    scale: str = "per_method",
+    refined: bool = False,
+) -> list[Path]:
     """One figure per move duration, payload model and weights set: the capacity at each goal, a panel per method.
 
     The two goal axes that vary most are the plot's axes (one varying axis: a line per method;
@@ -150,12 +178,16 @@ def plot_capacity_map(rows: Sequence[dict[str, Any]], out: Path, title: str = ""
         labels = _labels(sel)
         for dur in sorted({r["duration_s"] for r in sel}):
             sub = [r for r in sel if r["duration_s"] == dur]
-            fig, axs = plt.subplots(1, len(labels), figsize=(4.6 * len(labels), 3.9), squeeze=False,
-                                    constrained_layout=True)
+            fig, axs = plt.subplots(
+                1, len(labels), figsize=(4.6 * len(labels), 3.9), squeeze=False, constrained_layout=True
+            )
             allc = np.array([_capacity(r) for r in sub])
             pos = allc[np.isfinite(allc) & (allc > 0)]
-            shared = (LogNorm(vmin=pos.min(), vmax=max(pos.max(), pos.min() * 1.01))
-                      if scale == "shared_log" and pos.size else None)
+            shared = (
+                LogNorm(vmin=pos.min(), vmax=max(pos.max(), pos.min() * 1.01))
+                if scale == "shared_log" and pos.size
+                else None
+            )
             for ax, label in zip(axs[0], labels):
                 rs = [r for r in sub if method_label(r) == label]
                 c = np.array([_capacity(r) for r in rs])
@@ -172,7 +204,9 @@ def plot_capacity_map(rows: Sequence[dict[str, Any]], out: Path, title: str = ""
                 else:
                     y = np.array([r[axes_vary[1]] for r in rs])
                     vals = c[ok]
-                    norm = shared or Normalize(vmin=0.0, vmax=float(vals.max()) if vals.size and vals.max() > 0 else 1.0)
+                    norm = shared or Normalize(
+                        vmin=0.0, vmax=float(vals.max()) if vals.size and vals.max() > 0 else 1.0
+                    )
                     _panel(ax, fig, x, y, c, norm, levels, cmap, refined)
                     ax.set_ylabel(_AXIS_LABEL[axes_vary[1]])
                 ax.set_xlabel(_AXIS_LABEL[axes_vary[0]])
@@ -186,8 +220,9 @@ def plot_capacity_map(rows: Sequence[dict[str, Any]], out: Path, title: str = ""
     return written
 
 
-def plot_capacity_vs_duration(rows: Sequence[dict[str, Any]], out: Path, title: str = "",
-                              paper: dict[str, float] | None = None) -> Path | None:
+def plot_capacity_vs_duration(
+    rows: Sequence[dict[str, Any]], out: Path, title: str = "", paper: dict[str, float] | None = None
+) -> Path | None:
     """Capacity vs move duration, one line per method (and payload/weights when several).
 
     With one goal the line is that goal's capacity; with several, the median over the goals with
@@ -224,14 +259,23 @@ def plot_capacity_vs_duration(rows: Sequence[dict[str, Any]], out: Path, title: 
         ax.set_ylim(bottom=0.0)  # zeros (goals no payload allows): linear
     for label, kg in (paper or {}).items():
         ax.axhline(kg, color="0.4", ls=":", lw=1)
-        ax.annotate(label, (ax.get_xlim()[1], kg), xytext=(-4, 2), textcoords="offset points", fontsize=8,
-                    color="0.3", ha="right")
+        ax.annotate(
+            label,
+            (ax.get_xlim()[1], kg),
+            xytext=(-4, 2),
+            textcoords="offset points",
+            fontsize=8,
+            color="0.3",
+            ha="right",
+        )
     ax.set_xlabel("move duration (s)" if rows[0]["motion"] == "quintic" else "run length (s)")
     ax.set_ylabel("capacity (kg)")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8, loc="best")
-    ax.set_title(f"{title}: capacity vs {'move duration' if rows[0]['motion'] == 'quintic' else 'run length'}".strip(": "),
-                 fontsize=10)
+    ax.set_title(
+        f"{title}: capacity vs {'move duration' if rows[0]['motion'] == 'quintic' else 'run length'}".strip(": "),
+        fontsize=10,
+    )
     path = out / "capacity_vs_duration.png"
     fig.savefig(path, dpi=150)
     plt.close(fig)

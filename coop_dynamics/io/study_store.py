@@ -19,6 +19,7 @@ moved to ``parts/rejected/``, named in one line, and its tasks are computed agai
 written with ``repr`` (shortest round-trip form), so a table read back is bit-identical to the
 rows that were computed. Files are created as the user's umask says (not 0600).
 """
+
 from __future__ import annotations
 
 import csv
@@ -37,8 +38,22 @@ from coop_dynamics.load.study import COLUMNS, StudySpec, StudyTask
 
 _INT_COLUMNS = ("task_id", "samples")
 _BOOL_COLUMNS = ("feasible",)
-_FLOAT_COLUMNS = ("dx", "dy", "dz", "rx", "ry", "rz", "duration_s", "dt_s", "target_kg", "capacity_kg",
-                  "limiting_time_s", "minimum_kg", "ik_time_s", "compute_time_s")
+_FLOAT_COLUMNS = (
+    "dx",
+    "dy",
+    "dz",
+    "rx",
+    "ry",
+    "rz",
+    "duration_s",
+    "dt_s",
+    "target_kg",
+    "capacity_kg",
+    "limiting_time_s",
+    "minimum_kg",
+    "ik_time_s",
+    "compute_time_s",
+)
 _PART_TAG = "# coop-study part"
 #: formats of the merged table (``--format``)
 FORMATS = ("csv", "parquet", "both")
@@ -104,8 +119,9 @@ def _csv_text(rows: Iterable[dict[str, Any]], columns: Sequence[str] = COLUMNS) 
     return buf.getvalue()
 
 
-def write_rows_atomic(path: Path, rows: Iterable[dict[str, Any]], columns: Sequence[str] = COLUMNS,
-                      fingerprint: str | None = None) -> None:
+def write_rows_atomic(
+    path: Path, rows: Iterable[dict[str, Any]], columns: Sequence[str] = COLUMNS, fingerprint: str | None = None
+) -> None:
     """Write a CSV table all at once; with ``fingerprint``, as a part (its first line, module docstring)."""
     body = _csv_text(rows, columns)
     if fingerprint is not None:
@@ -152,11 +168,13 @@ def read_part(path: Path, fingerprint: str) -> list[dict[str, Any]]:
     except (OSError, UnicodeDecodeError) as exc:
         raise CoopDynamicsError(f"{path.name}: unreadable ({exc})") from None
     head, _, body = text.partition("\n")
-    fields = dict(f.split("=", 1) for f in head[len(_PART_TAG):].split() if "=" in f)
+    fields = dict(f.split("=", 1) for f in head[len(_PART_TAG) :].split() if "=" in f)
     if not head.startswith(_PART_TAG) or not {"fingerprint", "rows", "sha256"} <= set(fields):
         raise CoopDynamicsError(f"{path.name}: no part header (not written by this version)")
     if fields["fingerprint"] != fingerprint:
-        raise CoopDynamicsError(f"{path.name}: from another study (fingerprint {fields['fingerprint']} != {fingerprint})")
+        raise CoopDynamicsError(
+            f"{path.name}: from another study (fingerprint {fields['fingerprint']} != {fingerprint})"
+        )
     if _body_hash(body) != fields["sha256"]:
         raise CoopDynamicsError(f"{path.name}: edited or truncated (its content does not match its hash)")
     rows = _table(path, body)
@@ -179,8 +197,18 @@ def _check_rows(rows: list[dict[str, Any]], tasks: Sequence[StudyTask], spec: St
         t = tasks[tid]
         want = (spec.motion, *map(float, t.goal), spec.dt, t.payload, t.weights_label)
         for r in rs:
-            got = (r["motion"], r["dx"], r["dy"], r["dz"], r["rx"], r["ry"], r["rz"], r["dt_s"], r["payload"],
-                   r["weights"])
+            got = (
+                r["motion"],
+                r["dx"],
+                r["dy"],
+                r["dz"],
+                r["rx"],
+                r["ry"],
+                r["rz"],
+                r["dt_s"],
+                r["payload"],
+                r["weights"],
+            )
             if got != want or (not fastest and r["duration_s"] != t.duration):
                 raise CoopDynamicsError(f"task {tid}: its inputs are not the spec's")
     return set(by_task)
@@ -214,7 +242,9 @@ class StudyStore:
         self.fingerprint = combined(ident)
         existing = sorted(self.parts.glob("part-*.csv")) if self.parts.is_dir() else []
         if (existing or self.results.is_file()) and not resume:
-            raise CoopDynamicsError(f"{self.out} already holds results; pass --resume to continue it, or choose another --out")
+            raise CoopDynamicsError(
+                f"{self.out} already holds results; pass --resume to continue it, or choose another --out"
+            )
         if self.meta.is_file() and (existing or self.results.is_file()):
             try:
                 old = json.loads(self.meta.read_text(encoding="utf-8"))
@@ -222,11 +252,19 @@ class StudyStore:
                 raise CoopDynamicsError(f"{self.meta}: unreadable ({exc}); choose another --out") from None
             if old.get("fingerprint") != self.fingerprint:
                 changed = changed_parts(old.get("identity") or {}, ident) or ["fingerprint"]
-                raise CoopDynamicsError(f"{self.out} holds results of another study: {', '.join(changed)} changed "
-                                        f"since; choose another --out")
+                raise CoopDynamicsError(
+                    f"{self.out} holds results of another study: {', '.join(changed)} changed "
+                    f"since; choose another --out"
+                )
         self.parts.mkdir(parents=True, exist_ok=True)
-        self.meta_data = {"fingerprint": self.fingerprint, "identity": ident, "code_version": ident["code"],
-                          "config_hash": ident.get("config"), "tasks": n_tasks, "spec": asdict(spec)}
+        self.meta_data = {
+            "fingerprint": self.fingerprint,
+            "identity": ident,
+            "code_version": ident["code"],
+            "config_hash": ident.get("config"),
+            "tasks": n_tasks,
+            "spec": asdict(spec),
+        }
         self._write_meta()
         for stale in self.parts.glob(".part-*.tmp"):  # a write interrupted before its rename
             stale.unlink()
@@ -240,9 +278,16 @@ class StudyStore:
         self.meta_data["tasks"] = summary.get("tasks", self.meta_data.get("tasks"))  # a refined study's grew
         self._write_meta()
 
-    def load_parts(self, tasks: Sequence[StudyTask], spec: StudySpec, warn=None, *,
-                   paths: Sequence[Path] | None = None, defer: bool = False,
-                   on_rows: Callable[[list[dict[str, Any]]], None] | None = None) -> set[int]:
+    def load_parts(
+        self,
+        tasks: Sequence[StudyTask],
+        spec: StudySpec,
+        warn=None,
+        *,
+        paths: Sequence[Path] | None = None,
+        defer: bool = False,
+        on_rows: Callable[[list[dict[str, Any]]], None] | None = None,
+    ) -> set[int]:
         """The task ids done (:meth:`open` first): every part checked, a bad one set aside and named.
 
         ``paths``: the parts to check (default: every part in the folder). With ``defer`` (a
@@ -314,12 +359,20 @@ def write_parquet(path: Path, rows: Sequence[dict[str, Any]]) -> None:
         import pyarrow as pa
         import pyarrow.parquet as pq
     except ImportError:
-        raise CoopDynamicsError("--format parquet needs pyarrow: pip install 'coop_dynamics[study]' "
-                                "(pyarrow==26.0.1)") from None
+        raise CoopDynamicsError(
+            "--format parquet needs pyarrow: pip install 'coop_dynamics[study]' (pyarrow==26.0.1)"
+        ) from None
 
     def kind(c: str):
-        return (pa.int64() if c in _INT_COLUMNS else pa.bool_() if c in _BOOL_COLUMNS
-                else pa.float64() if c in _FLOAT_COLUMNS else pa.string())
+        return (
+            pa.int64()
+            if c in _INT_COLUMNS
+            else pa.bool_()
+            if c in _BOOL_COLUMNS
+            else pa.float64()
+            if c in _FLOAT_COLUMNS
+            else pa.string()
+        )
 
     schema = pa.schema([(c, kind(c)) for c in COLUMNS])
     table = pa.table({c: pa.array([r[c] for r in rows], type=kind(c)) for c in COLUMNS}, schema=schema)

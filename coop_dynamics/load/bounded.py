@@ -19,17 +19,25 @@ method). An infeasible sample (no z keeps every motor inside its envelope within
 is reported, and the envelope is then dropped for that sample so the torques still produce
 the motion with the internal wrench inside its bound.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 import numpy as np
 
-from coop_dynamics.load.envelope import torque_envelope
 from coop_dynamics.dynamics.backend import backend_for
-from coop_dynamics.dynamics.kernel import bounded_settings
 from coop_dynamics.dynamics.closed_chain import ChainTerms, chain_terms
-from coop_dynamics.load.distribution import (InverseDynamicsResult, arm_torques, distribute, internal_wrench_map, object_motion_wrench, validate_weights)
+from coop_dynamics.dynamics.kernel import bounded_settings
+from coop_dynamics.load.distribution import (
+    InverseDynamicsResult,
+    arm_torques,
+    distribute,
+    internal_wrench_map,
+    object_motion_wrench,
+    validate_weights,
+)
+from coop_dynamics.load.envelope import torque_envelope
 from coop_dynamics.model.kinematics import grasp_null_space
 from coop_dynamics.model.system import System
 
@@ -74,8 +82,16 @@ def least_distance_qp(h_mat: np.ndarray, c: np.ndarray, a: np.ndarray, b: np.nda
     return z, feasible
 
 
-def _sample_qp(g: np.ndarray, tau0: np.ndarray, w: np.ndarray, lo: np.ndarray, hi: np.ndarray, a_box: np.ndarray,
-               b_box: np.ndarray, envelope: bool) -> tuple[np.ndarray, bool]:
+def _sample_qp(
+    g: np.ndarray,
+    tau0: np.ndarray,
+    w: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    a_box: np.ndarray,
+    b_box: np.ndarray,
+    envelope: bool,
+) -> tuple[np.ndarray, bool]:
     """The internal wrench z of one sample: min 1/2 (tau0 + G z)^T Q (tau0 + G z) within the bounds."""
     wg = w[:, None] * g
     hq = g.T @ wg
@@ -113,9 +129,17 @@ def internal_bounds(system: System, force_bound: float | None, moment_bound: flo
     return np.tile(per, len(system.arms) - 1)
 
 
-def bounded_distribution(system: System, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray,
-                         weights=None, force_bound: float | None = None, moment_bound: float | None = None,
-                         envelope: bool = True, terms: ChainTerms | None = None) -> BoundedResult:
+def bounded_distribution(
+    system: System,
+    q: np.ndarray,
+    dq: np.ndarray,
+    ddq: np.ndarray,
+    weights=None,
+    force_bound: float | None = None,
+    moment_bound: float | None = None,
+    envelope: bool = True,
+    terms: ChainTerms | None = None,
+) -> BoundedResult:
     """Torques of minimum 1/2 tau^T Q tau within the motor envelopes and the internal-wrench bounds.
 
     Args:
@@ -143,8 +167,9 @@ def bounded_distribution(system: System, q: np.ndarray, dq: np.ndarray, ddq: np.
     d, r = system.task_dim, len(system.arms)
     batch_terms = terms is not None and terms.c1.ndim == 2  # the caller's batch of reference terms
     # every sample's QP in the compiled kernel (the same algorithm, tested equal); None: the reference below
-    done = backend.inverse_dynamics(q2, dq2, ddq2, "bounded", w, terms=terms if batch_terms else None,
-                                    bounds=bounded_settings(fb, mb, envelope))
+    done = backend.inverse_dynamics(
+        q2, dq2, ddq2, "bounded", w, terms=terms if batch_terms else None, bounds=bounded_settings(fb, mb, envelope)
+    )
     if done is not None:
         tau, f, z_all, y, acc, feasible = done
         out = BoundedResult(tau, f, z_all, y, acc, "bounded", feasible)
@@ -168,6 +193,13 @@ def bounded_distribution(system: System, q: np.ndarray, dq: np.ndarray, ddq: np.
         f = f0 + np.einsum("...ij,...j->...i", v, z_all)
         out = BoundedResult(tau, f.reshape(n_t, r, d), z_all, y, acc, "bounded", feasible)
     if single:
-        out = BoundedResult(out.tau[0], out.grasp_wrenches[0], out.internal_wrench[0], out.object_wrench[0],
-                            out.object_acceleration[0], "bounded", feasible[:1])
+        out = BoundedResult(
+            out.tau[0],
+            out.grasp_wrenches[0],
+            out.internal_wrench[0],
+            out.object_wrench[0],
+            out.object_acceleration[0],
+            "bounded",
+            feasible[:1],
+        )
     return out

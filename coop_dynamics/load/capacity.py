@@ -15,6 +15,7 @@ every sample and joint bounds m by a linear inequality, and the capacity is the 
 bound: an exact closed form (:func:`load_capacity`). :func:`load_capacity_bisection` finds the
 same number the usual way, re-solving the inverse dynamics for growing loads, as a cross-check.
 """
+
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
@@ -24,11 +25,10 @@ import numpy as np
 
 from coop_dynamics.dynamics.backend import backend_for
 from coop_dynamics.dynamics.closed_chain import chain_terms
-from coop_dynamics.load.inverse import inverse_dynamics
 from coop_dynamics.errors import NonFiniteError, TrajectoryError
-from coop_dynamics.model.system import System
 from coop_dynamics.load.envelope import envelope_violation, torque_envelope
-
+from coop_dynamics.load.inverse import inverse_dynamics
+from coop_dynamics.model.system import System
 
 
 @dataclass
@@ -81,7 +81,8 @@ def _require_finite(system: System, t: np.ndarray, **arrays: np.ndarray) -> None
             when = f" at t = {float(t[k]):.6g} s" if np.ndim(t) == 1 and k < len(t) else ""
             raise NonFiniteError(
                 f"capacity: the {name} of {system.joint_names[j]} is not finite{when} (sample {k}): the "
-                "trajectory's velocities or accelerations, or the weights, are beyond the range the arithmetic carries")
+                "trajectory's velocities or accelerations, or the weights, are beyond the range the arithmetic carries"
+            )
 
 
 #: |dtau/dm| (N m per kg) at or below which a joint's torque counts as independent of the payload
@@ -106,10 +107,17 @@ def _split_of(system: System, method: str, shares, split) -> tuple[np.ndarray | 
     return sh, (validate_split(split, sh) if method == "zero_internal" else "equal")
 
 
-def payload_torque_terms(system: System, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray, method: str,
-                         weights: Sequence[float] | np.ndarray | None = None, payload: str | None = None,
-                         shares: Sequence[float] | None = None,
-                         split: str | None = None) -> tuple[np.ndarray, np.ndarray]:
+def payload_torque_terms(
+    system: System,
+    q: np.ndarray,
+    dq: np.ndarray,
+    ddq: np.ndarray,
+    method: str,
+    weights: Sequence[float] | np.ndarray | None = None,
+    payload: str | None = None,
+    shares: Sequence[float] | None = None,
+    split: str | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
     """``(tau(0), dtau/dm)`` along a trajectory: ``tau(m) = tau(0) + m dtau/dm``, each ``(T, N)``.
 
     The torques are solved at two payloads (1 and 2 kg for ``object``: the inertia-weighted
@@ -137,7 +145,7 @@ def payload_torque_terms(system: System, q: np.ndarray, dq: np.ndarray, ddq: np.
     # the reference below (the numpy backend; shares, the pseudo-inverse split; non-finite input, which it carries)
     out = backend_for(system).payload_torques(q, dq, ddq, method, w, (obj_a, obj_b), sp, sh)
     if out is not None:
-        both = out[:, :, :system.dof]
+        both = out[:, :, : system.dof]
         slope = (both[:, 1] - both[:, 0]) / (m_b - m_a)
         return both[:, 0] - m_a * slope, slope
     terms = chain_terms(system.with_object(obj_a), q, dq)
@@ -165,11 +173,20 @@ def payload_torque_terms(system: System, q: np.ndarray, dq: np.ndarray, ddq: np.
     return taus[0] - m_a * slope, slope
 
 
-def load_capacity(system: System, t: np.ndarray, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray,
-                  method: str = "zero_internal", weights: Sequence[float] | np.ndarray | None = None,
-                  payload: str | None = None, shares: Sequence[float] | None = None,
-                  internal_force_bound: float | None = None,
-                  internal_moment_bound: float | None = None, split: str | None = None) -> CapacityResult:
+def load_capacity(
+    system: System,
+    t: np.ndarray,
+    q: np.ndarray,
+    dq: np.ndarray,
+    ddq: np.ndarray,
+    method: str = "zero_internal",
+    weights: Sequence[float] | np.ndarray | None = None,
+    payload: str | None = None,
+    shares: Sequence[float] | None = None,
+    internal_force_bound: float | None = None,
+    internal_moment_bound: float | None = None,
+    split: str | None = None,
+) -> CapacityResult:
     """Exact DLCC of a method along a joint trajectory (eq. 36, closed form).
 
     Args:
@@ -194,9 +211,18 @@ def load_capacity(system: System, t: np.ndarray, q: np.ndarray, dq: np.ndarray, 
     if method == "zero_internal_inertial" and payload == "point":
         cap = load_capacity_bisection(system, t, q, dq, ddq, method, weights, payload, tolerance=1e-9)
         feasible = bool(np.isfinite(cap))
-        return CapacityResult(cap, method, payload, feasible, None, None, None, 0.0 if feasible else float("nan"),
-                              None if weights is None else [float(x) for x in weights],
-                              "" if feasible else "no payload keeps every motor inside its envelope")
+        return CapacityResult(
+            cap,
+            method,
+            payload,
+            feasible,
+            None,
+            None,
+            None,
+            0.0 if feasible else float("nan"),
+            None if weights is None else [float(x) for x in weights],
+            "" if feasible else "no payload keeps every motor inside its envelope",
+        )
     from coop_dynamics.load.distribution import validate_weights
 
     t = np.asarray(t)
@@ -214,8 +240,9 @@ def load_capacity(system: System, t: np.ndarray, q: np.ndarray, dq: np.ndarray, 
     return _capacity_result(system, t, affine_bounds(a, b, lo_env, hi_env), method, payload, weights)
 
 
-def affine_bounds(a: np.ndarray, b: np.ndarray, lo_env: np.ndarray, hi_env: np.ndarray,
-                  eps: float = FLAT_SLOPE) -> np.ndarray:
+def affine_bounds(
+    a: np.ndarray, b: np.ndarray, lo_env: np.ndarray, hi_env: np.ndarray, eps: float = FLAT_SLOPE
+) -> np.ndarray:
     """The bounds ``tau(m) = a + m b`` inside ``[lo_env, hi_env]`` put on m, all ``(T, N)`` (eq. 36).
 
     Per sample and joint: ``b > eps`` gives ``m <= (hi - a) / b`` and ``m >= (lo - a) / b``,
@@ -242,8 +269,9 @@ def affine_bounds(a: np.ndarray, b: np.ndarray, lo_env: np.ndarray, hi_env: np.n
     return out
 
 
-def _capacity_result(system: System, t: np.ndarray, bounds: np.ndarray, method: str, payload: str,
-                     weights) -> CapacityResult:
+def _capacity_result(
+    system: System, t: np.ndarray, bounds: np.ndarray, method: str, payload: str, weights
+) -> CapacityResult:
     """The :class:`CapacityResult` of :func:`affine_bounds`' (or the kernel's) summary."""
     names = system.joint_names
     w_list = None if weights is None else [float(x) for x in weights]
@@ -251,22 +279,62 @@ def _capacity_result(system: System, t: np.ndarray, bounds: np.ndarray, method: 
     k, j = int(bounds[1]), int(bounds[2])
     if bounds[5] >= 0:
         kf, jf = int(bounds[5]), int(bounds[6])
-        return CapacityResult(float("nan"), method, payload, False, names[jf], float(t[kf]), None, float("nan"),
-                              w_list, f"{names[jf]} leaves its envelope at t = {t[kf]:.4f} s whatever the payload")
+        return CapacityResult(
+            float("nan"),
+            method,
+            payload,
+            False,
+            names[jf],
+            float(t[kf]),
+            None,
+            float("nan"),
+            w_list,
+            f"{names[jf]} leaves its envelope at t = {t[kf]:.4f} s whatever the payload",
+        )
     if cap < minimum or cap < 0:
-        return CapacityResult(float("nan"), method, payload, False, names[j], float(t[k]), None, float("nan"), w_list,
-                              f"no payload keeps every motor inside its envelope (first bound: {names[j]} at t = {t[k]:.4f} s)")
+        return CapacityResult(
+            float("nan"),
+            method,
+            payload,
+            False,
+            names[j],
+            float(t[k]),
+            None,
+            float("nan"),
+            w_list,
+            f"no payload keeps every motor inside its envelope (first bound: {names[j]} at t = {t[k]:.4f} s)",
+        )
     if not np.isfinite(cap):
-        return CapacityResult(float("inf"), method, payload, True, None, None, None, minimum, w_list,
-                              "the torques do not grow with the payload")
-    return CapacityResult(cap, method, payload, True, names[j], float(t[k]), "max" if bounds[3] else "min", minimum,
-                          w_list)
+        return CapacityResult(
+            float("inf"),
+            method,
+            payload,
+            True,
+            None,
+            None,
+            None,
+            minimum,
+            w_list,
+            "the torques do not grow with the payload",
+        )
+    return CapacityResult(
+        cap, method, payload, True, names[j], float(t[k]), "max" if bounds[3] else "min", minimum, w_list
+    )
 
 
-def load_capacity_bisection(system: System, t: np.ndarray, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray,
-                            method: str = "zero_internal", weights: Sequence[float] | np.ndarray | None = None,
-                            payload: str | None = None, tolerance: float = 1e-7,
-                            upper_start: float = 1.0, **method_options) -> float:
+def load_capacity_bisection(
+    system: System,
+    t: np.ndarray,
+    q: np.ndarray,
+    dq: np.ndarray,
+    ddq: np.ndarray,
+    method: str = "zero_internal",
+    weights: Sequence[float] | np.ndarray | None = None,
+    payload: str | None = None,
+    tolerance: float = 1e-7,
+    upper_start: float = 1.0,
+    **method_options,
+) -> float:
     """DLCC by re-solving the inverse dynamics with growing loads and bisecting (the usual method).
 
     Independent of the affine decomposition used by :func:`load_capacity`: each trial builds the
@@ -298,9 +366,17 @@ def load_capacity_bisection(system: System, t: np.ndarray, q: np.ndarray, dq: np
     return 0.5 * (lo + hi)
 
 
-def best_capacity(system: System, t: np.ndarray, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray,
-                  payload: str | None = None, force_bound: float | None = None,
-                  moment_bound: float | None = None, return_torques: bool = False):
+def best_capacity(
+    system: System,
+    t: np.ndarray,
+    q: np.ndarray,
+    dq: np.ndarray,
+    ddq: np.ndarray,
+    payload: str | None = None,
+    force_bound: float | None = None,
+    moment_bound: float | None = None,
+    return_torques: bool = False,
+):
     """The largest payload that *any* distribution could carry along the trajectory (beyond the paper).
 
     Every distribution is ``tau = tau_0(m) + G z_t`` with ``tau_0(m) = tau_0(0) + m dtau_0/dm`` (the
@@ -325,13 +401,16 @@ def best_capacity(system: System, t: np.ndarray, q: np.ndarray, dq: np.ndarray, 
     payload = payload or system.payload
     t = np.asarray(t, dtype=float)
     if len(t) > MAX_BEST_SAMPLES:
-        raise TrajectoryError(f"capacity (best, bounded): {len(t)} samples; its linear programme takes at most "
-                              f"{MAX_BEST_SAMPLES} (resample the trajectory more coarsely)")
+        raise TrajectoryError(
+            f"capacity (best, bounded): {len(t)} samples; its linear programme takes at most "
+            f"{MAX_BEST_SAMPLES} (resample the trajectory more coarsely)"
+        )
     a, b = payload_torque_terms(system, q, dq, ddq, "zero_internal", None, payload)
     g = internal_wrench_map(system, chain_terms(system, q, dq))  # (T, N, nz)
     lo, hi = torque_envelope(system, dq)
-    _require_finite(system, t, torque=a, payload_sensitivity=b, envelope=lo + hi,
-                    internal_wrench_map=np.sum(np.abs(g), axis=-1))
+    _require_finite(
+        system, t, torque=a, payload_sensitivity=b, envelope=lo + hi, internal_wrench_map=np.sum(np.abs(g), axis=-1)
+    )
     n_t, n = a.shape
     nz = g.shape[-1]
     zb = internal_bounds(system, force_bound, moment_bound)
@@ -339,20 +418,38 @@ def best_capacity(system: System, t: np.ndarray, q: np.ndarray, dq: np.ndarray, 
     rows_t = np.repeat(np.arange(n_t), n)
     base_row = np.arange(n_t * n)
     m_col = sparse.csr_matrix(b.reshape(-1, 1))
-    blocks = sparse.csr_matrix((g.reshape(-1), (np.repeat(base_row, nz), (rows_t[:, None] * nz + np.arange(nz)).reshape(-1))),
-                               shape=(n_t * n, n_t * nz))
+    blocks = sparse.csr_matrix(
+        (g.reshape(-1), (np.repeat(base_row, nz), (rows_t[:, None] * nz + np.arange(nz)).reshape(-1))),
+        shape=(n_t * n, n_t * nz),
+    )
     upper = sparse.hstack([m_col, blocks])
     a_ub = sparse.vstack([upper, -upper]).tocsr()
     b_ub = np.concatenate([(hi - a).reshape(-1), (a - lo).reshape(-1)])
     bounds = [(0.0, None)] + [(-zb[k], zb[k]) if np.isfinite(zb[k]) else (None, None) for k in range(nz)] * n_t
     cost = np.zeros(1 + n_t * nz)
     cost[0] = -1.0
-    res = linprog(cost, A_ub=a_ub, b_ub=b_ub, bounds=bounds, method="highs",
-                  options={"primal_feasibility_tolerance": 1e-10, "dual_feasibility_tolerance": 1e-10})
+    res = linprog(
+        cost,
+        A_ub=a_ub,
+        b_ub=b_ub,
+        bounds=bounds,
+        method="highs",
+        options={"primal_feasibility_tolerance": 1e-10, "dual_feasibility_tolerance": 1e-10},
+    )
     names = system.joint_names
     if res.status == 2:
-        out = CapacityResult(float("nan"), "best", payload, False, None, None, None, float("nan"), None,
-                             "no distribution keeps every motor inside its envelope, whatever the payload")
+        out = CapacityResult(
+            float("nan"),
+            "best",
+            payload,
+            False,
+            None,
+            None,
+            None,
+            float("nan"),
+            None,
+            "no distribution keeps every motor inside its envelope, whatever the payload",
+        )
         return (out, None) if return_torques else out
     if res.status == 3:
         out = CapacityResult(float("inf"), "best", payload, True, None, None, None, 0.0, None, "unbounded")

@@ -11,6 +11,7 @@ achievable one, non-decreasing in between (each larger bound only enlarges the f
     curve = capacity_curve(system, traj.t, traj.q, traj.dq, traj.ddq, [0, 1, 2, 5, 10, inf], 0.1)
     plot_capacity_curve(curve, {"zero_internal": 21.7, "optimal": 106.8}, "capacity_curve.png")
 """
+
 from __future__ import annotations
 
 import math
@@ -23,9 +24,16 @@ from coop_dynamics.load.capacity import best_capacity
 from coop_dynamics.model.system import System
 
 
-def capacity_curve(system: System, t: np.ndarray, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray,
-                   force_bounds: Sequence[float], moment_per_force: float,
-                   payload: str | None = None) -> list[tuple[float, float, float]]:
+def capacity_curve(
+    system: System,
+    t: np.ndarray,
+    q: np.ndarray,
+    dq: np.ndarray,
+    ddq: np.ndarray,
+    force_bounds: Sequence[float],
+    moment_per_force: float,
+    payload: str | None = None,
+) -> list[tuple[float, float, float]]:
     """Best achievable capacity for each allowed internal force (and proportional moment).
 
     Args:
@@ -63,8 +71,9 @@ def capacity_curve(system: System, t: np.ndarray, q: np.ndarray, dq: np.ndarray,
     return out
 
 
-def plot_capacity_curve(curve: Sequence[tuple[float, float, float]], named: Mapping[str, float],
-                        out_png: str | Path) -> Path:
+def plot_capacity_curve(
+    curve: Sequence[tuple[float, float, float]], named: Mapping[str, float], out_png: str | Path
+) -> Path:
     """Plot a :func:`capacity_curve` with the named methods' capacities as horizontal lines.
 
     The unbounded point (force bound ``inf``) cannot sit on the axis: it is drawn as a dashed
@@ -93,7 +102,9 @@ def plot_capacity_curve(curve: Sequence[tuple[float, float, float]], named: Mapp
         c = np.array([p[2] for p in pts])
         ax.plot(f, c, "o-", color="C0", label="best achievable within the bound")
     if unbounded and math.isfinite(unbounded[0]):
-        ax.axhline(unbounded[0], color="C0", ls="--", lw=1.0, label=f"best achievable, unbounded ({unbounded[0]:.2f} kg)")
+        ax.axhline(
+            unbounded[0], color="C0", ls="--", lw=1.0, label=f"best achievable, unbounded ({unbounded[0]:.2f} kg)"
+        )
     for i, (name, cap) in enumerate(named.items()):
         if cap is not None and math.isfinite(cap):
             ax.axhline(cap, color=f"C{i + 1}", ls=":", lw=1.2, label=f"{name} ({cap:.2f} kg)")

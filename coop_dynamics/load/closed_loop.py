@@ -4,6 +4,7 @@
 ROS-free: the ``demo`` (:mod:`coop_dynamics.nodes.demo`) hands in the plant's history and the reference
 sampled at the plant's times, and prints :func:`closed_loop_report` of the result.
 """
+
 from __future__ import annotations
 
 from typing import Any, Sequence
@@ -46,8 +47,9 @@ def closed_loop_trajectory(system: System, history: Sequence[HistoryEntry], t0: 
     return Trajectory(t, q, dq, ddq, system.joint_names, tau)
 
 
-def closed_loop_summary(system: System, traj: Trajectory, ref_position: np.ndarray,
-                        ref_rotation: np.ndarray) -> dict[str, Any]:
+def closed_loop_summary(
+    system: System, traj: Trajectory, ref_position: np.ndarray, ref_rotation: np.ndarray
+) -> dict[str, Any]:
     """Tracking error of the object against the reference (``ref_position (N, 3)``, ``ref_rotation (N, 3, 3)``
     at ``traj.t``), the energy of the applied torques and of both distributions, their capacities.
 
@@ -55,8 +57,9 @@ def closed_loop_summary(system: System, traj: Trajectory, ref_position: np.ndarr
         ClosedLoopError: fewer than two states.
     """
     if len(traj.t) < 2 or traj.tau is None:
-        raise ClosedLoopError("the plant produced fewer than two states" if len(traj.t) < 2
-                              else "the trajectory has no applied torques")
+        raise ClosedLoopError(
+            "the plant produced fewer than two states" if len(traj.t) < 2 else "the trajectory has no applied torques"
+        )
     p, r = object_pose(system, traj.q)
     pos_err = np.linalg.norm(p - ref_position, axis=-1)
     rot_err = np.linalg.norm(rotation_log(np.swapaxes(ref_rotation, -1, -2) @ r), axis=-1)
@@ -64,7 +67,8 @@ def closed_loop_summary(system: System, traj: Trajectory, ref_position: np.ndarr
         "samples": int(len(traj.t)),
         "sim_duration_s": float(traj.t[-1] - traj.t[0]),
         "tracking": {
-            "position_max_m": float(pos_err.max()), "position_rms_m": float(np.sqrt(np.mean(pos_err**2))),
+            "position_max_m": float(pos_err.max()),
+            "position_rms_m": float(np.sqrt(np.mean(pos_err**2))),
             "orientation_max_rad": float(rot_err.max()),
             "orientation_rms_rad": float(np.sqrt(np.mean(rot_err**2))),
         },
@@ -98,12 +102,16 @@ def closed_loop_report(summary: dict[str, Any]) -> str:
     ]
     for method, cap in summary["capacity"].items():
         if cap.get("feasible"):
-            lines.append(f"  {method:13s} {cap['capacity_kg']:.4f} kg (payload = {cap['payload']}; "
-                         f"{cap['limiting_joint']} reaches its {cap['limiting_bound']} torque at "
-                         f"t = {cap['limiting_time_s']:.3f} s)")
+            lines.append(
+                f"  {method:13s} {cap['capacity_kg']:.4f} kg (payload = {cap['payload']}; "
+                f"{cap['limiting_joint']} reaches its {cap['limiting_bound']} torque at "
+                f"t = {cap['limiting_time_s']:.3f} s)"
+            )
         else:
             lines.append(f"  {method:13s} no feasible payload ({cap.get('reason', '')})")
-    lines.append(f"left behind: bag {summary['bag'] or 'none (--no-record)'}; "
-                 f"figures {summary['figures'] or 'none'}; summary {summary['summary']}")
+    lines.append(
+        f"left behind: bag {summary['bag'] or 'none (--no-record)'}; "
+        f"figures {summary['figures'] or 'none'}; summary {summary['summary']}"
+    )
     lines.append(f"total {summary['wall_s']:.1f} s")
     return "\n".join(lines)

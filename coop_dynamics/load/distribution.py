@@ -42,6 +42,7 @@ Every function takes arrays ``(..., N)`` so a whole trajectory is solved in one 
 The compiled kernel (:mod:`coop_dynamics.dynamics.kernel`) computes the same per sample; this module is
 the readable reference and the fallback without it (``terms`` given = the reference path).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -173,7 +174,6 @@ def internal_wrench_map(system: System, terms: ChainTerms) -> np.ndarray:
     return _stack_jt(system, terms) @ grasp_null_space(system, terms.s)
 
 
-
 def arm_torques(system: System, terms: ChainTerms, ddq: np.ndarray) -> np.ndarray:
     """``I_m ddq_m - Re_m`` of every arm (eq. 28 without the grasp wrenches), ``(..., N)``."""
     tau_arm = np.empty(np.shape(ddq))
@@ -194,9 +194,16 @@ def internal_wrench_of(system: System, terms: ChainTerms, grasp_wrenches: np.nda
     return out.reshape(out.shape[:-2] + (-1,))
 
 
-def distribute(system: System, terms: ChainTerms, tau_arm: np.ndarray, y: np.ndarray, method: str,
-               weights: np.ndarray, shares: np.ndarray | None = None,
-               split: str = "equal") -> tuple[np.ndarray, np.ndarray]:
+def distribute(
+    system: System,
+    terms: ChainTerms,
+    tau_arm: np.ndarray,
+    y: np.ndarray,
+    method: str,
+    weights: np.ndarray,
+    shares: np.ndarray | None = None,
+    split: str = "equal",
+) -> tuple[np.ndarray, np.ndarray]:
     """Torques and stacked grasp wrenches ``(..., N)``, ``(..., r d)`` for arm torques and object wrench Y.
 
     ``tau_arm`` and ``y`` may carry extra leading dimensions beyond the terms' (they broadcast),
@@ -268,8 +275,9 @@ def inertial_split(system: System, terms: ChainTerms, y: np.ndarray, shares: np.
     return f.reshape(f.shape[:-2] + (-1,))
 
 
-def inertial_internal_wrench(system: System, terms: ChainTerms, grasp_wrenches: np.ndarray,
-                             shares: np.ndarray | None = None) -> np.ndarray:
+def inertial_internal_wrench(
+    system: System, terms: ChainTerms, grasp_wrenches: np.ndarray, shares: np.ndarray | None = None
+) -> np.ndarray:
     """Erhart-Hirche internal wrench ``(I - G_M W) F`` of grasp wrenches ``(..., r, d)``, same shape.
 
     ``G_M = M* W^T (W M* W^T)^-1`` is the non-squeezing inverse; the result is zero exactly when

@@ -11,6 +11,7 @@ A timing of the path is needed to scale: a trajectory's own, or for a path witho
 object path) the quintic rest-to-rest timing ``s = 10 tau^3 - 15 tau^4 + 6 tau^5`` that the
 capacity studies and reference_node use (:func:`quintic_timing`).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -40,8 +41,9 @@ def scaled(traj: Trajectory, k: float) -> Trajectory:
     return Trajectory(traj.t * k, traj.q, traj.dq / k, traj.ddq / (k * k), traj.joint_names)
 
 
-def _capacity(system: System, traj: Trajectory, method: str, weights, payload: str, split, force_bound,
-              moment_bound) -> float:
+def _capacity(
+    system: System, traj: Trajectory, method: str, weights, payload: str, split, force_bound, moment_bound
+) -> float:
     """The DLCC of ``traj`` (eq. 36 closed form; ``best``: the LP of any distribution), nan when none."""
     from coop_dynamics.load.capacity import load_capacity
 
@@ -50,15 +52,35 @@ def _capacity(system: System, traj: Trajectory, method: str, weights, payload: s
 
         res = best_capacity(system, traj.t, traj.q, traj.dq, traj.ddq, payload, force_bound, moment_bound)
     else:
-        res = load_capacity(system, traj.t, traj.q, traj.dq, traj.ddq, method, weights, payload,
-                            internal_force_bound=force_bound, internal_moment_bound=moment_bound, split=split)
+        res = load_capacity(
+            system,
+            traj.t,
+            traj.q,
+            traj.dq,
+            traj.ddq,
+            method,
+            weights,
+            payload,
+            internal_force_bound=force_bound,
+            internal_moment_bound=moment_bound,
+            split=split,
+        )
     return res.capacity_kg if res.feasible else float("nan")
 
 
-def uniform_scaling_duration(system: System, traj: Trajectory, mass: float, method: str = "zero_internal",
-                             weights=None, payload: str | None = None, split: str | None = None,
-                             force_bound: float | None = None, moment_bound: float | None = None,
-                             tolerance: float = 1e-5, max_factor: float = 1e4) -> float:
+def uniform_scaling_duration(
+    system: System,
+    traj: Trajectory,
+    mass: float,
+    method: str = "zero_internal",
+    weights=None,
+    payload: str | None = None,
+    split: str | None = None,
+    force_bound: float | None = None,
+    moment_bound: float | None = None,
+    tolerance: float = 1e-5,
+    max_factor: float = 1e4,
+) -> float:
     """The shortest duration ``k T`` of ``traj`` slowed uniformly whose DLCC is >= ``mass`` (bisection on k).
 
     Returns inf when even ``max_factor`` times slower does not carry it (e.g. it cannot be held
@@ -112,10 +134,21 @@ class CurvePoint:
         return {k: (None if isinstance(v, float) and not np.isfinite(v) else v) for k, v in out.items()}
 
 
-def payload_duration_curve(system: System, path: JointPath, masses: Sequence[float], methods: Sequence[str],
-                           base: Trajectory | None = None, payload: str | None = None, weights=None,
-                           grid: int = 100, dt: float = 0.001, start_speed=0.0, end_speed=0.0,
-                           force_bound: float | None = None, moment_bound: float | None = None) -> list[CurvePoint]:
+def payload_duration_curve(
+    system: System,
+    path: JointPath,
+    masses: Sequence[float],
+    methods: Sequence[str],
+    base: Trajectory | None = None,
+    payload: str | None = None,
+    weights=None,
+    grid: int = 100,
+    dt: float = 0.001,
+    start_speed=0.0,
+    end_speed=0.0,
+    force_bound: float | None = None,
+    moment_bound: float | None = None,
+) -> list[CurvePoint]:
     """Minimal duration per payload and method, time-optimal and by uniform scaling of ``base``
     (default: :func:`quintic_timing` of the path)."""
     from coop_dynamics.load.time_optimal import time_optimal_timing
@@ -125,11 +158,27 @@ def payload_duration_curve(system: System, path: JointPath, masses: Sequence[flo
     for method in methods:
         w = weights if method == "optimal" else None
         for m in masses:
-            res = time_optimal_timing(system, path, float(m), payload, method, w, grid, dt, True, start_speed,
-                                      end_speed, force_bound=force_bound, moment_bound=moment_bound)
+            res = time_optimal_timing(
+                system,
+                path,
+                float(m),
+                payload,
+                method,
+                w,
+                grid,
+                dt,
+                True,
+                start_speed,
+                end_speed,
+                force_bound=force_bound,
+                moment_bound=moment_bound,
+            )
             uni = uniform_scaling_duration(system, base, float(m), method, w, payload, None, force_bound, moment_bound)
-            out.append(CurvePoint(float(m), method, res.duration_s if res.feasible else float("nan"), uni,
-                                  res.feasible, res.reason))
+            out.append(
+                CurvePoint(
+                    float(m), method, res.duration_s if res.feasible else float("nan"), uni, res.feasible, res.reason
+                )
+            )
     return out
 
 

@@ -1,7 +1,8 @@
 """The motors' torque-speed envelopes (paper eq. 36): the limits every distribution and capacity respect.
 
-    tau_max = tau_s - (tau_s / w_s) dq,    tau_min = -tau_s - (tau_s / w_s) dq
+tau_max = tau_s - (tau_s / w_s) dq,    tau_min = -tau_s - (tau_s / w_s) dq
 """
+
 from __future__ import annotations
 
 import numpy as np

@@ -3,27 +3,46 @@
 Dispatches to :mod:`coop_dynamics.load.distribution` (zero_internal, zero_internal_inertial, optimal) or
 :mod:`coop_dynamics.load.bounded`; one sample or a trajectory through the compiled kernel when possible.
 """
+
 from __future__ import annotations
 
 from typing import Sequence
 
 import numpy as np
 
-from coop_dynamics.dynamics.closed_chain import ChainTerms, chain_terms
 from coop_dynamics.dynamics.backend import backend_for
-from coop_dynamics.model.system import System
+from coop_dynamics.dynamics.closed_chain import ChainTerms, chain_terms
 from coop_dynamics.load.bounded import bounded_distribution
-from coop_dynamics.load.distribution import (METHODS, InverseDynamicsResult, arm_torques, distribute, internal_wrench_of, object_motion_wrench, validate_shares, validate_split, validate_weights)
-
+from coop_dynamics.load.distribution import (
+    METHODS,
+    InverseDynamicsResult,
+    arm_torques,
+    distribute,
+    internal_wrench_of,
+    object_motion_wrench,
+    validate_shares,
+    validate_split,
+    validate_weights,
+)
+from coop_dynamics.model.system import System
 
 _LINEAR_METHODS = frozenset(("zero_internal", "optimal", "zero_internal_inertial"))
 
 
-def inverse_dynamics(system: System, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray,
-                     method: str = "zero_internal", weights: Sequence[float] | np.ndarray | None = None,
-                     shares: Sequence[float] | None = None, terms: ChainTerms | None = None,
-                     internal_force_bound: float | None = None, internal_moment_bound: float | None = None,
-                     envelope: bool = True, split: str | None = None) -> InverseDynamicsResult:
+def inverse_dynamics(
+    system: System,
+    q: np.ndarray,
+    dq: np.ndarray,
+    ddq: np.ndarray,
+    method: str = "zero_internal",
+    weights: Sequence[float] | np.ndarray | None = None,
+    shares: Sequence[float] | None = None,
+    terms: ChainTerms | None = None,
+    internal_force_bound: float | None = None,
+    internal_moment_bound: float | None = None,
+    envelope: bool = True,
+    split: str | None = None,
+) -> InverseDynamicsResult:
     """Joint torques that produce the motion ``(q, dq, ddq)`` of the closed chain.
 
     Args:
@@ -52,8 +71,9 @@ def inverse_dynamics(system: System, q: np.ndarray, dq: np.ndarray, ddq: np.ndar
         a = validate_shares(system, shares)
         sp = validate_split(split, a) if method == "zero_internal" else "equal"  # the others do not depend on it
         if method == "bounded":
-            return bounded_distribution(system, q, dq, ddq, w, internal_force_bound, internal_moment_bound, envelope,
-                                        terms)
+            return bounded_distribution(
+                system, q, dq, ddq, w, internal_force_bound, internal_moment_bound, envelope, terms
+            )
     # one sample or a trajectory through the compiled kernel (same equations, tested equal); None: the
     # reference below (the numpy backend; shares, the pseudo-inverse split, given terms; non-finite input,
     # which the reference carries through as numpy does)

@@ -21,6 +21,7 @@ and the timed trajectory breaks its limits inside the last intervals however fin
   output samples of a timing see one joint path, also for redundant arms whose IK depends on the
   sample sequence.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -170,12 +171,17 @@ class JointPath:
             _, d1, d2 = self.evaluate(inner)  # type: ignore[operator]
             return q, d1 * span, d2 * span * span
 
-        return JointPath(evaluate, self.joint_names, self.start_speed / span if a == 0.0 else 0.0,
-                         self.end_speed / span if b == 1.0 else 0.0)
+        return JointPath(
+            evaluate,
+            self.joint_names,
+            self.start_speed / span if a == 0.0 else 0.0,
+            self.end_speed / span if b == 1.0 else 0.0,
+        )
 
 
-def path_from_trajectory(t: np.ndarray, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray,
-                         joint_names: tuple[str, ...] = ()) -> JointPath:
+def path_from_trajectory(
+    t: np.ndarray, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray, joint_names: tuple[str, ...] = ()
+) -> JointPath:
     """The geometry of a sampled joint trajectory, by arc length (see the module docstring).
 
     Raises:
@@ -235,8 +241,9 @@ def path_from_trajectory(t: np.ndarray, q: np.ndarray, dq: np.ndarray, ddq: np.n
     at_rest = rates <= 1e-12 * np.max(rates)
     inside = sigma / length
     stops = sorted({round(float(x), 15) for x in inside[1:-1][at_rest[1:-1]] if 1e-6 < x < 1 - 1e-6})
-    return JointPath(evaluate, tuple(joint_names), float(v_ends[0]), float(v_ends[1]), float(t[-1] - t[0]),
-                     tuple(stops))
+    return JointPath(
+        evaluate, tuple(joint_names), float(v_ends[0]), float(v_ends[1]), float(t[-1] - t[0]), tuple(stops)
+    )
 
 
 def _left_jacobian(phi: np.ndarray) -> np.ndarray:
@@ -314,5 +321,8 @@ def path_from_object_path(system, pose, samples: int = 2001, q_start: np.ndarray
     pos, rot, vel, acc = pose(s)
     traj = closed_chain_ik(system, ObjectPath(s, pos, rot, vel, acc), q_start)
     herm = Hermite5(s, traj.q, traj.dq, traj.ddq)
-    return JointPath(lambda x: herm(np.clip(x, 0.0, 1.0)), tuple(system.joint_names),
-                     evaluate_rate=lambda x: herm.derivative(np.clip(x, 0.0, 1.0)))
+    return JointPath(
+        lambda x: herm(np.clip(x, 0.0, 1.0)),
+        tuple(system.joint_names),
+        evaluate_rate=lambda x: herm.derivative(np.clip(x, 0.0, 1.0)),
+    )

@@ -7,6 +7,7 @@ Along a joint path q(s) (:mod:`coop_dynamics.load.joint_path`) timed by s(t):
 Used by :mod:`coop_dynamics.load.time_optimal` (zero_internal, optimal) and
 :mod:`coop_dynamics.load.time_optimal_lp` (best, bounded).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -76,8 +77,15 @@ class TimeOptimalResult:
     repair_rounds: int = 0
 
 
-def torque_coefficients(system: System, q: np.ndarray, dq_ds: np.ndarray, ddq_ds: np.ndarray, method: str,
-                        weights=None, split: str | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def torque_coefficients(
+    system: System,
+    q: np.ndarray,
+    dq_ds: np.ndarray,
+    ddq_ds: np.ndarray,
+    method: str,
+    weights=None,
+    split: str | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``(a, b, c)`` ``(P, N)`` with ``tau = a dds + b ds^2 + c`` along the path (the system's payload).
 
     One batched inverse dynamics of ``3 P`` samples: ``c = ID(q, 0, 0)``, ``a = ID(q, 0, q') - c``,
@@ -87,16 +95,31 @@ def torque_coefficients(system: System, q: np.ndarray, dq_ds: np.ndarray, ddq_ds
 
     q = np.asarray(q, dtype=float)
     zero = np.zeros_like(q)
-    tau = inverse_dynamics(system, np.concatenate([q, q, q]), np.concatenate([zero, zero, dq_ds]),
-                           np.concatenate([zero, dq_ds, ddq_ds]), method, weights, split=split).tau
+    tau = inverse_dynamics(
+        system,
+        np.concatenate([q, q, q]),
+        np.concatenate([zero, zero, dq_ds]),
+        np.concatenate([zero, dq_ds, ddq_ds]),
+        method,
+        weights,
+        split=split,
+    ).tau
     n = len(q)
     c = tau[:n]
-    return tau[n:2 * n] - c, tau[2 * n:] - c, c
+    return tau[n : 2 * n] - c, tau[2 * n :] - c, c
 
 
-def envelope_on_path(system: System, a, b, c, dq_ds: np.ndarray, speed_term: bool = True,
-                     margin: np.ndarray | None = None, x_scale: np.ndarray | None = None,
-                     dq_bound: np.ndarray | None = None) -> Envelope:
+def envelope_on_path(
+    system: System,
+    a,
+    b,
+    c,
+    dq_ds: np.ndarray,
+    speed_term: bool = True,
+    margin: np.ndarray | None = None,
+    x_scale: np.ndarray | None = None,
+    dq_bound: np.ndarray | None = None,
+) -> Envelope:
     """The :class:`~coop_dynamics.load.reachability.Envelope` of the motors along the path.
 
     ``speed_term`` False: constant limits +-tau_s and no speed bound (the envelope without its
@@ -163,8 +186,9 @@ def segments(system: System, env: Envelope, s, x, u, t_grid, extra=None) -> list
         if out and out[-1].joint == joint and out[-1].bound == bound and out[-1].phase == phase:
             out[-1].s_to, out[-1].t_to = float(s[j + 1]), float(t_grid[j + 1])
         else:
-            out.append(Segment(float(s[j]), float(s[j + 1]), float(t_grid[j]), float(t_grid[j + 1]), joint, bound,
-                               phase))
+            out.append(
+                Segment(float(s[j]), float(s[j + 1]), float(t_grid[j]), float(t_grid[j + 1]), joint, bound, phase)
+            )
     return out
 
 

@@ -35,6 +35,7 @@ there (:func:`compiled_pass`, ``csrc/reachability.c``: the same arithmetic in th
 (:func:`numpy_pass`, the reference: :func:`point_rows`, :func:`stage_lines`, :func:`reach`);
 :func:`coop_dynamics.dynamics.kernel.available` decides (``COOP_DYNAMICS_PURE_PYTHON=1``: numpy).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -162,11 +163,12 @@ def _active_lists(a: np.ndarray, b: np.ndarray, mask: np.ndarray) -> list[list[t
     rows, cols = np.nonzero(mask)
     pairs = list(zip(a[rows, cols].tolist(), b[rows, cols].tolist()))
     cuts = np.searchsorted(rows, np.arange(mask.shape[0] + 1)).tolist()
-    return [pairs[cuts[j]:cuts[j + 1]] for j in range(mask.shape[0])]
+    return [pairs[cuts[j] : cuts[j + 1]] for j in range(mask.shape[0])]
 
 
-def backward(up, dn, x_lo: list, x_hi: list, end: tuple[float, float],
-             start: tuple[float, float]) -> tuple[list[float], list[float], int]:
+def backward(
+    up, dn, x_lo: list, x_hi: list, end: tuple[float, float], start: tuple[float, float]
+) -> tuple[list[float], list[float], int]:
     """Controllable sets ``[lo_j, hi_j]`` from K_N = ``end``; ``start`` bounds x_0. Returns (lo, hi,
     the interval where a set is empty or -1). ``up[j]``/``dn[j]``: interval j's lines ``x' <= a + b x``
     and ``x' >= a + b x``; ``[x_lo, x_hi]``: the x its x-only rows allow. K_j is the x in it with
@@ -247,8 +249,9 @@ def forward(up, dn, lo: list, hi: list) -> list[float]:
     return x
 
 
-def reach(lines: StageLines, end: tuple[float, float], start: tuple[float, float],
-          hint: np.ndarray | None = None, active=None) -> tuple[np.ndarray | None, int, tuple, tuple]:
+def reach(
+    lines: StageLines, end: tuple[float, float], start: tuple[float, float], hint: np.ndarray | None = None, active=None
+) -> tuple[np.ndarray | None, int, tuple, tuple]:
     """Backward and forward passes on an active set of lines, grown until the profile meets every row.
 
     The passes loop over intervals in Python on the few lines that matter (those on the envelopes
@@ -259,8 +262,11 @@ def reach(lines: StageLines, end: tuple[float, float], start: tuple[float, float
     controllable sets (lo, hi) ``(P,)`` each: those from the failed interval down left at 0).
     """
     up_a, up_b, lo_a, lo_b = lines.up_a, lines.up_b, lines.lo_a, lines.lo_b
-    act_u, act_l = (np.zeros(up_a.shape, dtype=bool), np.zeros(lo_a.shape, dtype=bool)) if active is None \
+    act_u, act_l = (
+        (np.zeros(up_a.shape, dtype=bool), np.zeros(lo_a.shape, dtype=bool))
+        if active is None
         else (active[0].copy(), active[1].copy())
+    )
     rows = np.arange(len(up_a))
     probes = [np.zeros(len(up_a)), np.where(np.isfinite(lines.x_hi), lines.x_hi, 0.0)]
     if hint is not None:
@@ -289,9 +295,16 @@ def reach(lines: StageLines, end: tuple[float, float], start: tuple[float, float
     return x, -1, (act_u, act_l), (np.array(lo), np.array(hi))
 
 
-def numpy_pass(env: Envelope, x_bar: np.ndarray, fixed: np.ndarray, delta: np.ndarray, end: tuple[float, float],
-               start: tuple[float, float], hint: np.ndarray | None = None,
-               active=None) -> tuple[np.ndarray | None, int, tuple, tuple]:
+def numpy_pass(
+    env: Envelope,
+    x_bar: np.ndarray,
+    fixed: np.ndarray,
+    delta: np.ndarray,
+    end: tuple[float, float],
+    start: tuple[float, float],
+    hint: np.ndarray | None = None,
+    active=None,
+) -> tuple[np.ndarray | None, int, tuple, tuple]:
     """One linearisation pass in numpy (the reference): :func:`reach` on the :func:`stage_lines` of the
     :func:`point_rows` at ``x_bar``. ``end``/``start``: K_N and the range of x_0; returns as :func:`reach`."""
     p, q, r = point_rows(env, x_bar, fixed)
@@ -302,11 +315,18 @@ def _kernel_settings(end: tuple[float, float], start: tuple[float, float]) -> np
     """reach_pass's settings buffer (``REACH_*`` in ``csrc/kernel.h``): the ends, then this module's constants."""
     k = kernel.KERNEL_CONSTANTS
     out = np.empty(k["REACH_SETTINGS"])
-    out[k["REACH_END"]:k["REACH_END"] + 2] = end
-    out[k["REACH_START"]:k["REACH_START"] + 2] = start
-    for name, value in (("CHORD_RATIO", CHORD_RATIO), ("FLAT", FLAT), ("X_CAP", X_CAP), ("TANGENT_FLOOR", TANGENT_FLOOR),
-                        ("EMPTY_TOLERANCE", EMPTY_TOLERANCE), ("FORWARD_TOLERANCE", FORWARD_TOLERANCE),
-                        ("ROW_TOLERANCE", ROW_TOLERANCE), ("MAX_ROUNDS", ACTIVE_ROUNDS)):
+    out[k["REACH_END"] : k["REACH_END"] + 2] = end
+    out[k["REACH_START"] : k["REACH_START"] + 2] = start
+    for name, value in (
+        ("CHORD_RATIO", CHORD_RATIO),
+        ("FLAT", FLAT),
+        ("X_CAP", X_CAP),
+        ("TANGENT_FLOOR", TANGENT_FLOOR),
+        ("EMPTY_TOLERANCE", EMPTY_TOLERANCE),
+        ("FORWARD_TOLERANCE", FORWARD_TOLERANCE),
+        ("ROW_TOLERANCE", ROW_TOLERANCE),
+        ("MAX_ROUNDS", ACTIVE_ROUNDS),
+    ):
         out[k["REACH_" + name]] = value
     return out
 
@@ -314,9 +334,16 @@ def _kernel_settings(end: tuple[float, float], start: tuple[float, float]) -> np
 _NO_HINT = np.zeros(0)
 
 
-def compiled_pass(env: Envelope, x_bar: np.ndarray, fixed: np.ndarray, delta: np.ndarray, end: tuple[float, float],
-                  start: tuple[float, float], hint: np.ndarray | None = None,
-                  active=None) -> tuple[np.ndarray | None, int, np.ndarray, tuple]:
+def compiled_pass(
+    env: Envelope,
+    x_bar: np.ndarray,
+    fixed: np.ndarray,
+    delta: np.ndarray,
+    end: tuple[float, float],
+    start: tuple[float, float],
+    hint: np.ndarray | None = None,
+    active=None,
+) -> tuple[np.ndarray | None, int, np.ndarray, tuple]:
     """:func:`numpy_pass` in the compiled kernel (``csrc/reachability.c``, Pham & Pham 2018's passes over the
     intervals in C, the GIL released from 16 intervals): the same rows, lines, probes, active sets and passes
     in the same order, so the same x and sets. The active lines are one float64 ``(S, 8 n)`` table of sides
@@ -333,9 +360,19 @@ def compiled_pass(env: Envelope, x_bar: np.ndarray, fixed: np.ndarray, delta: np
     if active is None:
         active = np.zeros((n_pts - 1, 8 * n))
     x, sets, info = np.empty(n_pts), np.empty(2 * n_pts), np.empty(kernel.KERNEL_CONSTANTS["REACH_INFO"])
-    kernel._ck.reach_pass(packed, f64(env.x_max, dtype=float), f64(x_bar, dtype=float), f64(fixed, dtype=float),
-                          f64(delta, dtype=float), _NO_HINT if hint is None else f64(hint, dtype=float),
-                          _kernel_settings(end, start), active, x, sets, info)
+    kernel._ck.reach_pass(
+        packed,
+        f64(env.x_max, dtype=float),
+        f64(x_bar, dtype=float),
+        f64(fixed, dtype=float),
+        f64(delta, dtype=float),
+        _NO_HINT if hint is None else f64(hint, dtype=float),
+        _kernel_settings(end, start),
+        active,
+        x,
+        sets,
+        info,
+    )
     failed = int(info[kernel.KERNEL_CONSTANTS["REACH_FAILED"]])
     return (None if failed >= 0 else x), failed, active, (sets[:n_pts], sets[n_pts:])
 
@@ -374,8 +411,15 @@ class Profile:
     iterations: int
 
 
-def solve(s: np.ndarray, env: Envelope, start: float | None = 0.0, end: float | None = 0.0,
-          tolerance: float = 1e-8, max_iterations: int = 60, x_init: np.ndarray | None = None) -> Profile:
+def solve(
+    s: np.ndarray,
+    env: Envelope,
+    start: float | None = 0.0,
+    end: float | None = 0.0,
+    tolerance: float = 1e-8,
+    max_iterations: int = 60,
+    x_init: np.ndarray | None = None,
+) -> Profile:
     """The time-optimal profile on the grid ``s`` (see the module docstring). ``start``/``end``: the
     prescribed x at s = 0 / 1 (None: free, within the speed bound). Iterates the linearisation until
     the duration changes by less than ``tolerance`` (relative), or the next change is predicted
@@ -414,8 +458,9 @@ def _solve_from(s, env, start, end, tolerance, max_iterations, x_bar) -> Profile
     k_start = (start, start) if start is not None else (0.0, float(xm[0]))
     one_pass = compiled_pass if kernel.available() else numpy_pass
     for it in range(1, max_iterations + 1):
-        x, failed, active, _ = one_pass(env, x_bar, fixed, delta, k_end, k_start, None if best is None else best.x,
-                                        active)
+        x, failed, active, _ = one_pass(
+            env, x_bar, fixed, delta, k_end, k_start, None if best is None else best.x, active
+        )
         if x is None:
             if best is not None:
                 return best
@@ -424,8 +469,11 @@ def _solve_from(s, env, start, end, tolerance, max_iterations, x_bar) -> Profile
         prof = Profile(x, np.diff(x) / (2 * delta), dur, bool(np.isfinite(dur)), -1, it)
         change = float("inf") if best is None else (best.duration - dur) / dur
         # quadratic convergence: the next change is about change^2 / the previous one
-        done = not speed_term or change <= tolerance or (
-            np.isfinite(last_change) and change * change <= tolerance * last_change)
+        done = (
+            not speed_term
+            or change <= tolerance
+            or (np.isfinite(last_change) and change * change <= tolerance * last_change)
+        )
         last_change = change
         if best is None or dur <= best.duration:
             best = prof

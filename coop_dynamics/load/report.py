@@ -1,13 +1,21 @@
 """The capacity report: the JSON document of ``coop-dynamics capacity --json`` and the id_node's capacity service."""
+
 from __future__ import annotations
 
 from coop_dynamics.load.capacity import best_capacity, load_capacity
 from coop_dynamics.model.system import System
 
 
-def capacity_report(system: System, traj, method: str, weights, payload: str | None,
-                    force_bound: float | None = None, moment_bound: float | None = None,
-                    split: str | None = None) -> dict:
+def capacity_report(
+    system: System,
+    traj,
+    method: str,
+    weights,
+    payload: str | None,
+    force_bound: float | None = None,
+    moment_bound: float | None = None,
+    split: str | None = None,
+) -> dict:
     """The JSON document of ``coop-dynamics capacity --json`` (also served by the id_node).
 
     ``method``: a distribution (closed form; ``bounded`` by bisection, its torques not being
@@ -18,8 +26,18 @@ def capacity_report(system: System, traj, method: str, weights, payload: str | N
     if method == "best":
         res = best_capacity(system, traj.t, traj.q, traj.dq, traj.ddq, payload, force_bound, moment_bound)
     elif method == "bounded":
-        res = load_capacity(system, traj.t, traj.q, traj.dq, traj.ddq, "bounded", weights, payload,
-                            internal_force_bound=force_bound, internal_moment_bound=moment_bound)
+        res = load_capacity(
+            system,
+            traj.t,
+            traj.q,
+            traj.dq,
+            traj.ddq,
+            "bounded",
+            weights,
+            payload,
+            internal_force_bound=force_bound,
+            internal_moment_bound=moment_bound,
+        )
     else:
         res = load_capacity(system, traj.t, traj.q, traj.dq, traj.ddq, method, weights, payload, split=split)
     out = res.to_dict()

@@ -16,6 +16,7 @@ The result rows are plain dicts of the columns :data:`COLUMNS`; everything excep
 ``*_time_s`` columns is a deterministic function of the spec, so a study gives the same table
 serially, on a local cluster or on a remote one.
 """
+
 from __future__ import annotations
 
 import itertools
@@ -36,10 +37,30 @@ STUDY_METHODS = ("zero_internal", "optimal", "bounded", "best")
 #: the goal axes: displacement of C (m) and rotation vector (rad), world frame
 GOAL_AXES = ("dx", "dy", "dz", "rx", "ry", "rz")
 #: columns of the result table, in order: the inputs, then the outputs
-INPUT_COLUMNS = ("task_id", "motion", *GOAL_AXES, "duration_s", "dt_s", "payload", "weights", "target_kg", "method",
-                 "split")
-OUTPUT_COLUMNS = ("capacity_kg", "feasible", "limiting_joint", "limiting_time_s", "limiting_bound", "minimum_kg",
-                  "samples", "reason", "ik_time_s", "compute_time_s")
+INPUT_COLUMNS = (
+    "task_id",
+    "motion",
+    *GOAL_AXES,
+    "duration_s",
+    "dt_s",
+    "payload",
+    "weights",
+    "target_kg",
+    "method",
+    "split",
+)
+OUTPUT_COLUMNS = (
+    "capacity_kg",
+    "feasible",
+    "limiting_joint",
+    "limiting_time_s",
+    "limiting_bound",
+    "minimum_kg",
+    "samples",
+    "reason",
+    "ik_time_s",
+    "compute_time_s",
+)
 COLUMNS = INPUT_COLUMNS + OUTPUT_COLUMNS
 #: columns that measure the run, not the result (left out when two runs are compared)
 TIMING_COLUMNS = ("ik_time_s", "compute_time_s")
@@ -133,13 +154,36 @@ def parse_spec(data: Any, source: str | None = None, base_dir: Path | None = Non
     from coop_dynamics.load.distribution import SPLITS
 
     r = Reader(data, "", source)
-    r.check_keys(("config", "name", "motion", "start", "goals", "durations", "dt", "payloads", "methods",
-                  "zero_internal_splits", "weights", "force_bound", "moment_bound", "batch_size", "references",
-                  "levels", "map_scale", "task_timeout_s", "search", "refine"))
+    r.check_keys(
+        (
+            "config",
+            "name",
+            "motion",
+            "start",
+            "goals",
+            "durations",
+            "dt",
+            "payloads",
+            "methods",
+            "zero_internal_splits",
+            "weights",
+            "force_bound",
+            "moment_bound",
+            "batch_size",
+            "references",
+            "levels",
+            "map_scale",
+            "task_timeout_s",
+            "search",
+            "refine",
+        )
+    )
     config = r.string("config")
     if base_dir is not None and not Path(config).is_absolute():
         config = str((base_dir / config).resolve())
-    spec = StudySpec(config=config, name=r.string("name", "study"), motion=r.string("motion", "quintic", ("quintic", "forward")))
+    spec = StudySpec(
+        config=config, name=r.string("name", "study"), motion=r.string("motion", "quintic", ("quintic", "forward"))
+    )
     if r.has("start"):
         s = r.child("start")
         s.check_keys(("position", "rotation"))
@@ -202,8 +246,9 @@ def _weights_entry(w: Reader, key: str) -> tuple[float, ...] | str | None:
         return None
     if isinstance(value, str):
         if value not in WEIGHT_PRESETS:
-            raise w.error(f"must be null, a list of weights or a preset ({', '.join(WEIGHT_PRESETS)}); got {value!r}",
-                          key)
+            raise w.error(
+                f"must be null, a list of weights or a preset ({', '.join(WEIGHT_PRESETS)}); got {value!r}", key
+            )
         return value
     return tuple(w.vector(key, None))
 
@@ -228,19 +273,26 @@ def check_limits(spec: StudySpec, n_goals: int | None = None) -> None:
         from coop_dynamics.load.study_refine import refine_bound
 
         n = refine_bound(spec.refine, n, len(spec.goals) if n_goals is None else n_goals)
-        what = (f"the spec may expand to {n} tasks when refined ({spec.refine['rounds']} rounds"
-                f"{'' if spec.refine['max_tasks'] is None else ', max_tasks ' + str(spec.refine['max_tasks'])}; "
-                "lower refine.rounds or set refine.max_tasks)")
+        what = (
+            f"the spec may expand to {n} tasks when refined ({spec.refine['rounds']} rounds"
+            f"{'' if spec.refine['max_tasks'] is None else ', max_tasks ' + str(spec.refine['max_tasks'])}; "
+            "lower refine.rounds or set refine.max_tasks)"
+        )
     if n > MAX_TASKS:
         raise ConfigError("goals", f"{what}; at most {MAX_TASKS}")
     longest = max(spec.durations + [float(spec.search.get("max_duration_s", 0.0))])
     samples = longest / spec.dt + 1
     if samples > MAX_SAMPLES:
-        raise ConfigError("dt", f"a {longest:g} s task at dt {spec.dt:g} s has {samples:.0f} samples; at most {MAX_SAMPLES}")
+        raise ConfigError(
+            "dt", f"a {longest:g} s task at dt {spec.dt:g} s has {samples:.0f} samples; at most {MAX_SAMPLES}"
+        )
     estimate = n * (TASK_BYTES + ROW_BYTES * len(spec.methods))
     if estimate > MAX_MEMORY_BYTES:
-        raise ConfigError("goals", f"{n} tasks x {len(spec.methods)} methods need about {estimate / 2**30:.1f} GiB "
-                          f"in the driver; at most {MAX_MEMORY_BYTES / 2**30:.0f} GiB")
+        raise ConfigError(
+            "goals",
+            f"{n} tasks x {len(spec.methods)} methods need about {estimate / 2**30:.1f} GiB "
+            f"in the driver; at most {MAX_MEMORY_BYTES / 2**30:.0f} GiB",
+        )
 
 
 def _string_list(r: Reader, key: str, choices: Sequence[str], default: list[str]) -> list[str]:
@@ -257,8 +309,10 @@ def _string_list(r: Reader, key: str, choices: Sequence[str], default: list[str]
 def _read_goals(g: Reader, spec: StudySpec) -> list[tuple[float, ...]]:
     g.require_mapping()
     if len(g.data) != 1 or next(iter(g.data)) not in ("grid", "list", "sobol"):
-        raise g.error("must be {grid: {dx: ..., ...}}, {list: [{displacement: [...], rotation: [...]}, ...]} "
-                      "or {sobol: {n: ..., dx: {from: ..., to: ...}, ...}}")
+        raise g.error(
+            "must be {grid: {dx: ..., ...}}, {list: [{displacement: [...], rotation: [...]}, ...]} "
+            "or {sobol: {n: ..., dx: {from: ..., to: ...}, ...}}"
+        )
     if "sobol" in g.data:
         from coop_dynamics.load.study_search import sobol_goals
 
@@ -288,9 +342,7 @@ def expand_tasks(spec: StudySpec, system: System | None = None) -> list[StudyTas
     With ``motion: forward`` the goals are not used (one task per duration, payload and weights).
     Weights are checked against the system when it is given.
     """
-    from coop_dynamics.load.distribution import validate_weights
-
-    from coop_dynamics.load.distribution import preset_weights
+    from coop_dynamics.load.distribution import preset_weights, validate_weights
 
     weights: dict[str, tuple[float, ...] | None] = {}
     for label, w in spec.weights.items():
@@ -307,17 +359,20 @@ def expand_tasks(spec: StudySpec, system: System | None = None) -> list[StudyTas
     goals = spec.goals if spec.motion == "quintic" else [(0.0,) * 6]
     if spec.search.get("kind") == "fastest":  # one task per payload level; its duration is searched
         combos = itertools.product(weights.items(), spec.payloads, spec.search["payload_kg"], goals)
-        return [StudyTask(i, tuple(goal), float(spec.search["max_duration_s"]), pay, label, w, float(kg))
-                for i, ((label, w), pay, kg, goal) in enumerate(combos)]
+        return [
+            StudyTask(i, tuple(goal), float(spec.search["max_duration_s"]), pay, label, w, float(kg))
+            for i, ((label, w), pay, kg, goal) in enumerate(combos)
+        ]
     combos = itertools.product(weights.items(), spec.payloads, spec.durations, goals)
-    return [StudyTask(i, tuple(goal), float(dur), pay, label, w)
-            for i, ((label, w), pay, dur, goal) in enumerate(combos)]
+    return [
+        StudyTask(i, tuple(goal), float(dur), pay, label, w) for i, ((label, w), pay, dur, goal) in enumerate(combos)
+    ]
 
 
 def task_trajectory(system: System, spec: StudySpec, task: StudyTask):
     """The joint trajectory of a task: IK of the quintic move, or the forward run (``motion: forward``)."""
-    from coop_dynamics.dynamics.simulation import simulate
     from coop_dynamics.dynamics.inverse_kinematics import closed_chain_ik
+    from coop_dynamics.dynamics.simulation import simulate
     from coop_dynamics.dynamics.trajectory import quintic_path
     from coop_dynamics.model.kinematics import object_pose
     from coop_dynamics.model.rotations import rotation_exp
@@ -339,14 +394,26 @@ def task_trajectory(system: System, spec: StudySpec, task: StudyTask):
 def _base_row(spec: StudySpec, task: StudyTask) -> dict[str, Any]:
     row: dict[str, Any] = {"task_id": task.task_id, "motion": spec.motion}
     row.update(zip(GOAL_AXES, (float(x) for x in task.goal)))
-    row.update(duration_s=task.duration, dt_s=spec.dt, payload=task.payload, weights=task.weights_label,
-               target_kg=task.target_kg)
+    row.update(
+        duration_s=task.duration,
+        dt_s=spec.dt,
+        payload=task.payload,
+        weights=task.weights_label,
+        target_kg=task.target_kg,
+    )
     return row
 
 
 def _failure(row: dict[str, Any], reason: str) -> dict[str, Any]:
-    row.update(capacity_kg=float("nan"), feasible=False, limiting_joint="", limiting_time_s=float("nan"),
-               limiting_bound="", minimum_kg=float("nan"), reason=reason)
+    row.update(
+        capacity_kg=float("nan"),
+        feasible=False,
+        limiting_joint="",
+        limiting_time_s=float("nan"),
+        limiting_bound="",
+        minimum_kg=float("nan"),
+        reason=reason,
+    )
     return row
 
 
@@ -385,18 +452,33 @@ def run_task(system: System, spec: StudySpec, task: StudyTask) -> list[dict[str,
 
                     run_fastest(system, spec, task, traj, method, split, row)
                 elif method == "best":
-                    res = best_capacity(system, traj.t, traj.q, traj.dq, traj.ddq, task.payload,
-                                        spec.force_bound, spec.moment_bound)
+                    res = best_capacity(
+                        system, traj.t, traj.q, traj.dq, traj.ddq, task.payload, spec.force_bound, spec.moment_bound
+                    )
                 else:
-                    res = load_capacity(system, traj.t, traj.q, traj.dq, traj.ddq, method, task.weights, task.payload,
-                                        internal_force_bound=spec.force_bound, internal_moment_bound=spec.moment_bound,
-                                        split=split or None)
+                    res = load_capacity(
+                        system,
+                        traj.t,
+                        traj.q,
+                        traj.dq,
+                        traj.ddq,
+                        method,
+                        task.weights,
+                        task.payload,
+                        internal_force_bound=spec.force_bound,
+                        internal_moment_bound=spec.moment_bound,
+                        split=split or None,
+                    )
                 if spec.search.get("kind") != "fastest":
-                    row.update(capacity_kg=float(res.capacity_kg), feasible=bool(res.feasible),
-                               limiting_joint=res.limiting_joint or "",
-                               limiting_time_s=math.nan if res.limiting_time_s is None else float(res.limiting_time_s),
-                               limiting_bound=res.limiting_bound or "", minimum_kg=float(res.minimum_kg),
-                               reason=res.reason)
+                    row.update(
+                        capacity_kg=float(res.capacity_kg),
+                        feasible=bool(res.feasible),
+                        limiting_joint=res.limiting_joint or "",
+                        limiting_time_s=math.nan if res.limiting_time_s is None else float(res.limiting_time_s),
+                        limiting_bound=res.limiting_bound or "",
+                        minimum_kg=float(res.minimum_kg),
+                        reason=res.reason,
+                    )
             except Exception as exc:  # e.g. a singular G^T Q G: a row with its reason
                 _failure(row, f"capacity: {type(exc).__name__}: {exc}")
         row["compute_time_s"] = time.perf_counter() - t0

@@ -9,6 +9,7 @@ part, so a refusal names what changed (:func:`changed_parts`), and the combined 
 (:func:`combined`) is written into every part file of the study. Paths are not hashed: moving a
 study or its config does not change its identity, editing a file does.
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -17,7 +18,6 @@ from dataclasses import asdict, replace
 from functools import lru_cache
 from pathlib import Path
 from typing import Any  # (a spec is a coop_dynamics.load.study.StudySpec: that module imports this one)
-
 
 #: spec fields that do not decide any result (presentation, scheduling, run limits)
 PRESENTATION_FIELDS = ("batch_size", "name", "references", "levels", "map_scale", "task_timeout_s", "config")

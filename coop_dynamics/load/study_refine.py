@@ -29,6 +29,7 @@ study, the grid included; default none: then the spec limits count the fully ref
 :class:`Refinement` is the driver's state; ``coop_dynamics.cli.study`` runs it, one round after
 another on the same cluster (its tasks added to the running ``as_completed``).
 """
+
 from __future__ import annotations
 
 import itertools
@@ -69,8 +70,10 @@ def read_refine(r: Reader, spec: StudySpec, grid: Reader | None, goal_axes: Sequ
     values = {a: sorted({g[k] for g in spec.goals}) for k, a in enumerate(goal_axes)}
     axes = [a for a in goal_axes if len(values[a]) > 1]
     if not 1 <= len(axes) <= MAX_AXES:
-        raise r.error(f"needs a grid whose values vary along 1 or {MAX_AXES} axes; this one varies along "
-                      f"{len(axes)}{' (' + ', '.join(axes) + ')' if axes else ''}")
+        raise r.error(
+            f"needs a grid whose values vary along 1 or {MAX_AXES} axes; this one varies along "
+            f"{len(axes)}{' (' + ', '.join(axes) + ')' if axes else ''}"
+        )
     if math.prod(len(v) for v in values.values()) != len(spec.goals):
         raise r.error("needs a grid of distinct values on every axis (a value given twice has no cell)")
     levels = [float(x) for x in r.vector("levels_kg", None)] if r.has("levels_kg") else list(spec.levels)
@@ -85,18 +88,26 @@ def read_refine(r: Reader, spec: StudySpec, grid: Reader | None, goal_axes: Sequ
     chosen = r.get("methods", list(dict.fromkeys(names)))
     chosen = [chosen] if isinstance(chosen, str) else chosen
     if not isinstance(chosen, list) or not chosen or any(m not in names for m in chosen):
-        raise r.error(f"must be a non-empty list of the spec's methods ({', '.join(dict.fromkeys(names))}); "
-                      f"got {chosen!r}", "methods")
+        raise r.error(
+            f"must be a non-empty list of the spec's methods ({', '.join(dict.fromkeys(names))}); got {chosen!r}",
+            "methods",
+        )
     max_tasks = r.get("max_tasks", None)
     if max_tasks is not None and (isinstance(max_tasks, bool) or not isinstance(max_tasks, int) or max_tasks < 1):
         raise r.error(f"must be an integer >= 1, got {max_tasks!r}", "max_tasks")
     coarse = len(spec.weights) * len(spec.payloads) * len(spec.durations) * len(spec.goals)
     if max_tasks is not None and max_tasks < coarse:
         raise r.error(f"is {max_tasks}, fewer than the grid's {coarse} tasks", "max_tasks")
-    return {"rounds": rounds, "levels_kg": levels, "feasibility": feasibility,
-            "methods": [list(m) for m in spec.methods if m[0] in chosen], "max_tasks": max_tasks,
-            "axes": axes, "values": [values[a] for a in axes],
-            "base": [values[a][0] for a in goal_axes]}  # the constant axes' values (varying ones replaced)
+    return {
+        "rounds": rounds,
+        "levels_kg": levels,
+        "feasibility": feasibility,
+        "methods": [list(m) for m in spec.methods if m[0] in chosen],
+        "max_tasks": max_tasks,
+        "axes": axes,
+        "values": [values[a] for a in axes],
+        "base": [values[a][0] for a in goal_axes],
+    }  # the constant axes' values (varying ones replaced)
 
 
 def lattice_size(cfg: dict[str, Any]) -> int:
@@ -136,7 +147,9 @@ class Refinement:
             m = self._map(t)
             self.ids[(m, tuple(index[k][t.goal[a]] * self.scale for k, a in enumerate(self.axes)))] = t.task_id
         starts = [range(0, (len(v) - 1) * self.scale, self.scale) for v in self.values]
-        self.cells: list[Cell] = [(m, lo, self.scale) for m in range(len(self.maps)) for lo in itertools.product(*starts)]
+        self.cells: list[Cell] = [
+            (m, lo, self.scale) for m in range(len(self.maps)) for lo in itertools.product(*starts)
+        ]
         self.next_id = len(tasks)
         self.per_round: list[int] = []  # tasks added by each round
         self.truncated, self.over = False, False
@@ -181,8 +194,11 @@ class Refinement:
     def _midpoints(cell: Cell) -> list[Point]:
         m, lo, side = cell
         h = side // 2
-        return [(m, tuple(a + b for a, b in zip(lo, off))) for off in itertools.product((0, h, side), repeat=len(lo))
-                if h in off]
+        return [
+            (m, tuple(a + b for a, b in zip(lo, off)))
+            for off in itertools.product((0, h, side), repeat=len(lo))
+            if h in off
+        ]
 
     def next_round(self) -> list[StudyTask]:
         """The next round's new tasks (ids after every task so far), from the rows recorded; [] when done.
@@ -214,8 +230,11 @@ class Refinement:
             tasks.append(replace(self.templates[m], task_id=self.next_id, goal=tuple(goal)))
             self.ids[(m, lat)] = self.next_id
             self.next_id += 1
-        self.cells = [(m, tuple(a + b for a, b in zip(lo, off)), side // 2) for m, lo, side in split
-                      for off in itertools.product((0, side // 2), repeat=len(lo))]
+        self.cells = [
+            (m, tuple(a + b for a, b in zip(lo, off)), side // 2)
+            for m, lo, side in split
+            for off in itertools.product((0, side // 2), repeat=len(lo))
+        ]
         if tasks:
             self.per_round.append(len(tasks))
         self.over = not tasks or self.truncated
@@ -223,5 +242,9 @@ class Refinement:
 
     def summary(self) -> dict[str, Any]:
         """``rounds`` run, ``tasks`` added (``per_round``), ``truncated`` (the last round cut by ``max_tasks``)."""
-        return {"rounds": len(self.per_round), "tasks": sum(self.per_round), "per_round": list(self.per_round),
-                "truncated": self.truncated}
+        return {
+            "rounds": len(self.per_round),
+            "tasks": sum(self.per_round),
+            "per_round": list(self.per_round),
+            "truncated": self.truncated,
+        }

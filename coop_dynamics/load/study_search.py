@@ -13,6 +13,7 @@
   both ends, 100 grid intervals, output at the spec's ``dt``): one retiming per task and method, the
   row's ``capacity_kg`` the exact DLCC of the timed trajectory (>= the level).
 """
+
 from __future__ import annotations
 
 import math
@@ -61,8 +62,10 @@ def sobol_goals(r: Reader, goal_axes: tuple[str, ...]) -> list[tuple[float, ...]
 
 
 #: retimings for ``search: fastest`` (``timing:``): name -> how the shortest duration is found
-TIMINGS: dict[str, str] = {"uniform": "bisection over a uniform scaling of time",
-                           "time_optimal": "the time-optimal retiming of the path for the payload"}
+TIMINGS: dict[str, str] = {
+    "uniform": "bisection over a uniform scaling of time",
+    "time_optimal": "the time-optimal retiming of the path for the payload",
+}
 
 
 def read_search(r: Reader) -> dict[str, Any]:
@@ -81,8 +84,14 @@ def read_search(r: Reader) -> dict[str, Any]:
     if hi <= lo:
         raise d.error(f"must be > from ({lo:g} s)", "to")
     timing = f.string("timing", "uniform", tuple(TIMINGS))
-    return {"kind": "fastest", "payload_kg": kg, "min_duration_s": lo, "max_duration_s": hi,
-            "tolerance_s": f.number("tolerance_s", 0.01, positive=True), "timing": timing}
+    return {
+        "kind": "fastest",
+        "payload_kg": kg,
+        "min_duration_s": lo,
+        "max_duration_s": hi,
+        "tolerance_s": f.number("tolerance_s", 0.01, positive=True),
+        "timing": timing,
+    }
 
 
 def scaled(t: np.ndarray, dq: np.ndarray, ddq: np.ndarray, s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -105,8 +114,7 @@ def fastest_duration(carries: Callable[[float], bool], lo: float, hi: float, tol
     return hi
 
 
-def run_fastest(system: System, spec: Any, task: Any, traj: Any, method: str, split: str,
-                row: dict[str, Any]) -> None:
+def run_fastest(system: System, spec: Any, task: Any, traj: Any, method: str, split: str, row: dict[str, Any]) -> None:
     """Fill ``row`` with the fastest duration of ``method`` for ``task.target_kg`` along ``traj`` (at T_max)."""
     from coop_dynamics.load.capacity import best_capacity, load_capacity
 
@@ -120,58 +128,114 @@ def run_fastest(system: System, spec: Any, task: Any, traj: Any, method: str, sp
         t, dq, ddq = scaled(traj.t, traj.dq, traj.ddq, duration / t_max)
         if method == "best":
             return best_capacity(system, t, traj.q, dq, ddq, task.payload, spec.force_bound, spec.moment_bound)
-        return load_capacity(system, t, traj.q, dq, ddq, method, task.weights, task.payload,
-                             internal_force_bound=spec.force_bound, internal_moment_bound=spec.moment_bound,
-                             split=split or None)
+        return load_capacity(
+            system,
+            t,
+            traj.q,
+            dq,
+            ddq,
+            method,
+            task.weights,
+            task.payload,
+            internal_force_bound=spec.force_bound,
+            internal_moment_bound=spec.moment_bound,
+            split=split or None,
+        )
 
     def carries(duration: float) -> bool:
         res = capacity(duration)
         return bool(res.feasible) and res.capacity_kg >= task.target_kg
 
     if not carries(t_max):
-        row.update(duration_s=t_max, capacity_kg=float(capacity(t_max).capacity_kg), feasible=False,
-                   limiting_joint="", limiting_time_s=math.nan, limiting_bound="", minimum_kg=math.nan,
-                   reason=f"fastest: {task.target_kg:g} kg is not carried even in {t_max:g} s")
+        row.update(
+            duration_s=t_max,
+            capacity_kg=float(capacity(t_max).capacity_kg),
+            feasible=False,
+            limiting_joint="",
+            limiting_time_s=math.nan,
+            limiting_bound="",
+            minimum_kg=math.nan,
+            reason=f"fastest: {task.target_kg:g} kg is not carried even in {t_max:g} s",
+        )
         return
     best = fastest_duration(carries, s_cfg["min_duration_s"], t_max, s_cfg["tolerance_s"])
     res = capacity(best)
-    row.update(duration_s=best, capacity_kg=float(res.capacity_kg), feasible=True,
-               limiting_joint=res.limiting_joint or "",
-               limiting_time_s=math.nan if res.limiting_time_s is None else float(res.limiting_time_s),
-               limiting_bound=res.limiting_bound or "", minimum_kg=float(res.minimum_kg),
-               reason=f"fastest: {task.target_kg:g} kg ({s_cfg['timing']})")
+    row.update(
+        duration_s=best,
+        capacity_kg=float(res.capacity_kg),
+        feasible=True,
+        limiting_joint=res.limiting_joint or "",
+        limiting_time_s=math.nan if res.limiting_time_s is None else float(res.limiting_time_s),
+        limiting_bound=res.limiting_bound or "",
+        minimum_kg=float(res.minimum_kg),
+        reason=f"fastest: {task.target_kg:g} kg ({s_cfg['timing']})",
+    )
 
 
 #: grid intervals of a study's time-optimal retiming
 TIME_OPTIMAL_GRID = 100
 
 
-def _run_time_optimal(system: System, spec: Any, task: Any, traj: Any, method: str, split: str,
-                      row: dict[str, Any]) -> None:
+def _run_time_optimal(
+    system: System, spec: Any, task: Any, traj: Any, method: str, split: str, row: dict[str, Any]
+) -> None:
     """``timing: time_optimal``: the fastest timing of the task's path carrying ``task.target_kg``, and its DLCC."""
     from coop_dynamics.load.capacity import best_capacity, load_capacity
     from coop_dynamics.load.joint_path import path_from_trajectory
     from coop_dynamics.load.time_optimal import time_optimal_timing
 
     path = path_from_trajectory(traj.t, traj.q, traj.dq, traj.ddq, tuple(system.joint_names))
-    res = time_optimal_timing(system, path, task.target_kg, task.payload, method, task.weights, TIME_OPTIMAL_GRID,
-                              spec.dt, split=split or None, force_bound=spec.force_bound,
-                              moment_bound=spec.moment_bound)
+    res = time_optimal_timing(
+        system,
+        path,
+        task.target_kg,
+        task.payload,
+        method,
+        task.weights,
+        TIME_OPTIMAL_GRID,
+        spec.dt,
+        split=split or None,
+        force_bound=spec.force_bound,
+        moment_bound=spec.moment_bound,
+    )
     timed = res.trajectory
     if not res.feasible or timed is None:
-        row.update(duration_s=math.nan, capacity_kg=math.nan, feasible=False, limiting_joint="",
-                   limiting_time_s=math.nan, limiting_bound="", minimum_kg=math.nan,
-                   reason=f"fastest: {task.target_kg:g} kg: {res.reason or 'no timing'} (time_optimal)")
+        row.update(
+            duration_s=math.nan,
+            capacity_kg=math.nan,
+            feasible=False,
+            limiting_joint="",
+            limiting_time_s=math.nan,
+            limiting_bound="",
+            minimum_kg=math.nan,
+            reason=f"fastest: {task.target_kg:g} kg: {res.reason or 'no timing'} (time_optimal)",
+        )
         return
     if method == "best":
-        cap = best_capacity(system, timed.t, timed.q, timed.dq, timed.ddq, task.payload, spec.force_bound,
-                            spec.moment_bound)
+        cap = best_capacity(
+            system, timed.t, timed.q, timed.dq, timed.ddq, task.payload, spec.force_bound, spec.moment_bound
+        )
     else:
-        cap = load_capacity(system, timed.t, timed.q, timed.dq, timed.ddq, method, task.weights, task.payload,
-                            internal_force_bound=spec.force_bound, internal_moment_bound=spec.moment_bound,
-                            split=split or None)
-    row.update(duration_s=float(res.duration_s), capacity_kg=float(cap.capacity_kg), feasible=bool(cap.feasible),
-               limiting_joint=cap.limiting_joint or "",
-               limiting_time_s=math.nan if cap.limiting_time_s is None else float(cap.limiting_time_s),
-               limiting_bound=cap.limiting_bound or "", minimum_kg=float(cap.minimum_kg),
-               reason=f"fastest: {task.target_kg:g} kg (time_optimal)")
+        cap = load_capacity(
+            system,
+            timed.t,
+            timed.q,
+            timed.dq,
+            timed.ddq,
+            method,
+            task.weights,
+            task.payload,
+            internal_force_bound=spec.force_bound,
+            internal_moment_bound=spec.moment_bound,
+            split=split or None,
+        )
+    row.update(
+        duration_s=float(res.duration_s),
+        capacity_kg=float(cap.capacity_kg),
+        feasible=bool(cap.feasible),
+        limiting_joint=cap.limiting_joint or "",
+        limiting_time_s=math.nan if cap.limiting_time_s is None else float(cap.limiting_time_s),
+        limiting_bound=cap.limiting_bound or "",
+        minimum_kg=float(cap.minimum_kg),
+        reason=f"fastest: {task.target_kg:g} kg (time_optimal)",
+    )

@@ -12,6 +12,7 @@ next bytecode) and the task becomes a ``feasible = false`` row whose reason says
 in compiled code cannot be interrupted: ``hard_exit`` (a Dask worker) then ends the process after
 as long again, and the driver treats the task as one that killed its worker (``worker died``).
 """
+
 from __future__ import annotations
 
 import ctypes
@@ -115,8 +116,9 @@ def run_context_batch(ctx: StudyContext, tasks: Sequence[StudyTask]) -> dict[str
 
     mine = code_version()
     if mine != ctx.code_version:
-        raise WorkerMismatch(f"a worker runs coop_dynamics {mine}, the driver {ctx.code_version}: "
-                             "install the same code on every worker")
+        raise WorkerMismatch(
+            f"a worker runs coop_dynamics {mine}, the driver {ctx.code_version}: install the same code on every worker"
+        )
     if ctx.task_timeout_s:  # a fresh worker's imports (scipy, the kernel) are not the first task's time
         import coop_dynamics.dynamics.simulation  # noqa: F401
         import coop_dynamics.dynamics.trajectory  # noqa: F401

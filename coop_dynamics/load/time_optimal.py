@@ -26,6 +26,7 @@ at both ends by default.
 ``best`` and ``bounded`` (the internal wrench a decision variable per stage) are in
 :mod:`coop_dynamics.load.time_optimal_lp`.
 """
+
 from __future__ import annotations
 
 from typing import Any, Sequence
@@ -35,8 +36,17 @@ import numpy as np
 from coop_dynamics.dynamics.simulation import Trajectory
 from coop_dynamics.load.envelope import envelope_slopes
 from coop_dynamics.load.joint_path import JointPath
-from coop_dynamics.load.path_timing import (MARGIN, REPAIR_ROUNDS, TimeOptimalResult, envelope_on_path, rate_bound,
-                                            sample_timing, segments, timed_trajectory, torque_coefficients)
+from coop_dynamics.load.path_timing import (
+    MARGIN,
+    REPAIR_ROUNDS,
+    TimeOptimalResult,
+    envelope_on_path,
+    rate_bound,
+    sample_timing,
+    segments,
+    timed_trajectory,
+    torque_coefficients,
+)
 from coop_dynamics.load.reachability import exact_slack, solve
 from coop_dynamics.model.system import System
 
@@ -58,12 +68,23 @@ def _ends(path: JointPath, start_speed: float | str | None, end_speed: float | s
     return tuple(out)
 
 
-def time_optimal_timing(system: System, path: JointPath, mass: float, payload: str | None = None,
-                        method: str = "zero_internal", weights: Sequence[float] | None = None, grid: int = 100,
-                        dt: float = 0.001, speed_term: bool = True, start_speed: float | str | None = 0.0,
-                        end_speed: float | str | None = 0.0, split: str | None = None,
-                        force_bound: float | None = None, moment_bound: float | None = None,
-                        sample: bool = True) -> TimeOptimalResult:
+def time_optimal_timing(
+    system: System,
+    path: JointPath,
+    mass: float,
+    payload: str | None = None,
+    method: str = "zero_internal",
+    weights: Sequence[float] | None = None,
+    grid: int = 100,
+    dt: float = 0.001,
+    speed_term: bool = True,
+    start_speed: float | str | None = 0.0,
+    end_speed: float | str | None = 0.0,
+    split: str | None = None,
+    force_bound: float | None = None,
+    moment_bound: float | None = None,
+    sample: bool = True,
+) -> TimeOptimalResult:
     """The fastest timing of ``path`` carrying ``mass`` kg (see the module docstring).
 
     Args:
@@ -90,16 +111,47 @@ def time_optimal_timing(system: System, path: JointPath, mass: float, payload: s
         raise ValueError(f"dt must be a finite number > 0 s, got {dt}")
     x_start, x_end = _ends(path, start_speed, end_speed)
     if path.stops:
-        return _piecewise(system, path, float(mass), payload, method, weights, int(grid), dt, speed_term,
-                          x_start, x_end, split, force_bound, moment_bound, sample)
+        return _piecewise(
+            system,
+            path,
+            float(mass),
+            payload,
+            method,
+            weights,
+            int(grid),
+            dt,
+            speed_term,
+            x_start,
+            x_end,
+            split,
+            force_bound,
+            moment_bound,
+            sample,
+        )
     sys_m = system.with_object(system.obj.with_mass(float(mass), payload))
     s = np.linspace(0.0, 1.0, int(grid) + 1)
     q, dq_ds, ddq_ds = path(s)
     if method in ("best", "bounded"):
         from coop_dynamics.load.time_optimal_lp import time_optimal_lp
 
-        return time_optimal_lp(sys_m, path, float(mass), payload, method, s, q, dq_ds, ddq_ds, x_start, x_end, dt,
-                               speed_term, force_bound, moment_bound, sample)
+        return time_optimal_lp(
+            sys_m,
+            path,
+            float(mass),
+            payload,
+            method,
+            s,
+            q,
+            dq_ds,
+            ddq_ds,
+            x_start,
+            x_end,
+            dt,
+            speed_term,
+            force_bound,
+            moment_bound,
+            sample,
+        )
     a, b, c = torque_coefficients(sys_m, q, dq_ds, ddq_ds, method, weights, split)
     base: dict[str, Any] = dict(method=method, payload=payload, mass_kg=float(mass))
     dq_bound = rate_bound(path, s) if speed_term else None
@@ -107,9 +159,13 @@ def time_optimal_timing(system: System, path: JointPath, mass: float, payload: s
     static = np.abs(c) > env.limit
     if np.any(static):
         j, k = (int(v) for v in np.argwhere(static)[0])
-        return TimeOptimalResult(**base, feasible=False, duration_s=float("nan"),
-                                 reason=f"the payload cannot be held even at rest: {system.joint_names[k]} needs "
-                                        f"{c[j, k]:.4g} N m at s = {s[j]:.4f} (stall torque {system.stall_torques[k]:g})")
+        return TimeOptimalResult(
+            **base,
+            feasible=False,
+            duration_s=float("nan"),
+            reason=f"the payload cannot be held even at rest: {system.joint_names[k]} needs "
+            f"{c[j, k]:.4g} N m at s = {s[j]:.4f} (stall torque {system.stall_torques[k]:g})",
+        )
     margin = np.zeros_like(a)
     x_scale = np.ones(len(s))
     prof = solve(s, env, x_start, x_end)
@@ -118,10 +174,16 @@ def time_optimal_timing(system: System, path: JointPath, mass: float, payload: s
     samples, traj = None, None
     while True:
         if not prof.feasible:
-            return TimeOptimalResult(**base, feasible=False, duration_s=float("nan"), s=s, iterations=prof.iterations,
-                                     reason=f"no timing reaches the end speed{'s' if x_start is not None else ''} "
-                                            f"within the envelopes (controllable set empty at s = "
-                                            f"{s[max(prof.failed_at, 0)]:.4f})")
+            return TimeOptimalResult(
+                **base,
+                feasible=False,
+                duration_s=float("nan"),
+                s=s,
+                iterations=prof.iterations,
+                reason=f"no timing reaches the end speed{'s' if x_start is not None else ''} "
+                f"within the envelopes (controllable set empty at s = "
+                f"{s[max(prof.failed_at, 0)]:.4f})",
+            )
         if not sample:
             break
         samples = sample_timing(s, prof.x, prof.u, dt)
@@ -141,26 +203,54 @@ def time_optimal_timing(system: System, path: JointPath, mass: float, payload: s
         prof = solve(s, env, x_start, x_end, x_init=prof.x)
     v = np.sqrt(np.maximum(prof.x, 0.0))
     t_grid = np.concatenate([[0.0], np.cumsum(2 * np.diff(s) / (v[:-1] + v[1:]))])
-    slack = np.minimum(exact_slack(env, np.append(prof.u, prof.u[-1]), prof.x),
-                       exact_slack(env, np.insert(prof.u, 0, prof.u[0]), prof.x))
+    slack = np.minimum(
+        exact_slack(env, np.append(prof.u, prof.u[-1]), prof.x),
+        exact_slack(env, np.insert(prof.u, 0, prof.u[0]), prof.x),
+    )
     grid_excess = float(np.max(-slack - margin[..., None]))
-    res = TimeOptimalResult(**base, feasible=True, duration_s=float(t_grid[-1]), s=s, speed=v, acceleration=prof.u,
-                            t_grid=t_grid, segments=segments(sys_m, env, s, prof.x, prof.u, t_grid),
-                            grid_duration_s=grid_duration, iterations=prof.iterations, repair_rounds=rounds)
+    res = TimeOptimalResult(
+        **base,
+        feasible=True,
+        duration_s=float(t_grid[-1]),
+        s=s,
+        speed=v,
+        acceleration=prof.u,
+        t_grid=t_grid,
+        segments=segments(sys_m, env, s, prof.x, prof.u, t_grid),
+        grid_duration_s=grid_duration,
+        iterations=prof.iterations,
+        repair_rounds=rounds,
+    )
     if traj is not None:
         res.trajectory = traj  # (the last check's output samples)
         res.max_violation = max(worst, grid_excess)
         if worst > 0:
-            res.reason = (f"after {rounds} repair rounds an output sample is still {worst:.3g} N m outside its "
-                          "envelope (a finer --grid helps)")
+            res.reason = (
+                f"after {rounds} repair rounds an output sample is still {worst:.3g} N m outside its "
+                "envelope (a finer --grid helps)"
+            )
     else:
         res.max_violation = grid_excess
     return res
 
 
-def _piecewise(system: System, path: JointPath, mass: float, payload: str, method: str, weights, grid: int,
-               dt: float, speed_term: bool, x_start, x_end, split, force_bound, moment_bound,
-               sample: bool) -> TimeOptimalResult:
+def _piecewise(
+    system: System,
+    path: JointPath,
+    mass: float,
+    payload: str,
+    method: str,
+    weights,
+    grid: int,
+    dt: float,
+    speed_term: bool,
+    x_start,
+    x_end,
+    split,
+    force_bound,
+    moment_bound,
+    sample: bool,
+) -> TimeOptimalResult:
     """A path with stops inside (``path.stops``): each piece between them timed at rest at the stops
     (:meth:`~coop_dynamics.load.joint_path.JointPath.piece`, its share of the grid by its length in s),
     the results joined end to end (times and s offset; the timed trajectories' junction rows once)."""
@@ -171,9 +261,23 @@ def _piecewise(system: System, path: JointPath, mass: float, payload: str, metho
         span = b - a
         v0 = None if k == 0 and x_start is None else (np.sqrt(x_start) / span if k == 0 else 0.0)
         v1 = None if k == len(cuts) - 2 and x_end is None else (np.sqrt(x_end) / span if k == len(cuts) - 2 else 0.0)
-        res = time_optimal_timing(system, path.piece(a, b), mass, payload, method, weights,
-                                  max(2, int(round(grid * span))), dt, speed_term, v0, v1, split, force_bound,
-                                  moment_bound, sample)
+        res = time_optimal_timing(
+            system,
+            path.piece(a, b),
+            mass,
+            payload,
+            method,
+            weights,
+            max(2, int(round(grid * span))),
+            dt,
+            speed_term,
+            v0,
+            v1,
+            split,
+            force_bound,
+            moment_bound,
+            sample,
+        )
         if not res.feasible:
             res.reason = f"between the stops at s = {a:.4f} and {b:.4f}: {res.reason}"
             return res
@@ -187,8 +291,11 @@ def _piecewise(system: System, path: JointPath, mass: float, payload: str, metho
         u_all.append(res.acceleration * span)
         tg_all.append(t0 + res.t_grid[drop])
         for sg in res.segments:
-            segs.append(type(sg)(a + span * sg.s_from, a + span * sg.s_to, t0 + sg.t_from, t0 + sg.t_to, sg.joint,
-                                 sg.bound, sg.phase))
+            segs.append(
+                type(sg)(
+                    a + span * sg.s_from, a + span * sg.s_to, t0 + sg.t_from, t0 + sg.t_to, sg.joint, sg.bound, sg.phase
+                )
+            )
         if res.trajectory is not None:
             tr = res.trajectory
             trajs.append(Trajectory(t0 + tr.t[drop], tr.q[drop], tr.dq[drop], tr.ddq[drop], tr.joint_names))
@@ -198,15 +305,29 @@ def _piecewise(system: System, path: JointPath, mass: float, payload: str, metho
     if trajs:
         t_, q_, dq_, ddq_ = (np.concatenate([getattr(tr, f) for tr in trajs]) for f in ("t", "q", "dq", "ddq"))
         traj = Trajectory(t_, q_, dq_, ddq_, trajs[0].joint_names)
-    return TimeOptimalResult(method, payload, mass, True, t0, "; ".join(r.reason for r in results if r.reason),
-                             np.concatenate(s_all), np.concatenate(v_all), np.concatenate(u_all),
-                             np.concatenate(tg_all), traj, segs, max(r.max_violation for r in results),
-                             sum(r.grid_duration_s for r in results), max(r.iterations for r in results),
-                             sum(r.repair_rounds for r in results))
+    return TimeOptimalResult(
+        method,
+        payload,
+        mass,
+        True,
+        t0,
+        "; ".join(r.reason for r in results if r.reason),
+        np.concatenate(s_all),
+        np.concatenate(v_all),
+        np.concatenate(u_all),
+        np.concatenate(tg_all),
+        traj,
+        segs,
+        max(r.max_violation for r in results),
+        sum(r.grid_duration_s for r in results),
+        max(r.iterations for r in results),
+        sum(r.repair_rounds for r in results),
+    )
 
 
-def _output_excess(system: System, path: JointPath, samples, method, weights, split,
-                   speed_term) -> tuple[np.ndarray, np.ndarray, Trajectory]:
+def _output_excess(
+    system: System, path: JointPath, samples, method, weights, split, speed_term
+) -> tuple[np.ndarray, np.ndarray, Trajectory]:
     """The timed trajectory at the output samples: exact envelope excess ``(T, N)`` (N m, <= 0 inside),
     the largest ``|dq| / w_s`` per sample ``(T,)`` (<= 1: within the no-load speeds), and the trajectory."""
     from coop_dynamics.load.inverse import inverse_dynamics
@@ -221,9 +342,19 @@ def _output_excess(system: System, path: JointPath, samples, method, weights, sp
     return over, np.max(np.abs(traj.dq) / system.no_load_speeds, axis=1), traj
 
 
-def fastest_object_path(system: System, p0: np.ndarray, r0: np.ndarray, p1: np.ndarray, r1: np.ndarray,
-                        mass: float, method: str = "zero_internal", sample_dt: float = 0.01, hold: float = 0.0,
-                        grid: int = 100, ik_samples: int = 501):
+def fastest_object_path(
+    system: System,
+    p0: np.ndarray,
+    r0: np.ndarray,
+    p1: np.ndarray,
+    r1: np.ndarray,
+    mass: float,
+    method: str = "zero_internal",
+    sample_dt: float = 0.01,
+    hold: float = 0.0,
+    grid: int = 100,
+    ik_samples: int = 501,
+):
     """The straight object move from pose (p0, r0) to (p1, r1), at rest at both ends, timed fastest
     for ``mass`` kg: an :class:`~coop_dynamics.dynamics.trajectory.ObjectPath` every ``sample_dt``
     (and at the end), then ``hold`` s at rest (what reference_node publishes with ``fastest_payload``).
@@ -239,8 +370,9 @@ def fastest_object_path(system: System, p0: np.ndarray, r0: np.ndarray, p1: np.n
     from coop_dynamics.load.joint_path import path_from_object_path, pose_waypoint_path
 
     pose = pose_waypoint_path(np.array([p0, p1], dtype=float), np.array([r0, r1], dtype=float))
-    res = time_optimal_timing(system, path_from_object_path(system, pose, ik_samples), mass, method=method,
-                              grid=grid, dt=sample_dt)
+    res = time_optimal_timing(
+        system, path_from_object_path(system, pose, ik_samples), mass, method=method, grid=grid, dt=sample_dt
+    )
     if not res.feasible or res.trajectory is None:
         raise TrajectoryError(f"no timing carries {mass:g} kg ({method}): {res.reason}")
     obj = object_path_from_joints(system, res.trajectory)
@@ -249,14 +381,24 @@ def fastest_object_path(system: System, p0: np.ndarray, r0: np.ndarray, p1: np.n
         return obj
     t_hold = obj.t[-1] + sample_dt * np.arange(1, extra + 1)
     rest = np.zeros((extra, 6))
-    return ObjectPath(np.concatenate([obj.t, t_hold]), np.concatenate([obj.position, np.repeat(obj.position[-1:], extra, 0)]),
-                      np.concatenate([obj.rotation, np.repeat(obj.rotation[-1:], extra, 0)]),
-                      np.concatenate([obj.velocity, rest]), np.concatenate([obj.acceleration, rest]))
+    return ObjectPath(
+        np.concatenate([obj.t, t_hold]),
+        np.concatenate([obj.position, np.repeat(obj.position[-1:], extra, 0)]),
+        np.concatenate([obj.rotation, np.repeat(obj.rotation[-1:], extra, 0)]),
+        np.concatenate([obj.velocity, rest]),
+        np.concatenate([obj.acceleration, rest]),
+    )
 
 
-def timing_report(system: System, res: TimeOptimalResult, weights=None, split: str | None = None,
-                  force_bound: float | None = None, moment_bound: float | None = None,
-                  check_capacity: bool = True) -> dict[str, Any]:
+def timing_report(
+    system: System,
+    res: TimeOptimalResult,
+    weights=None,
+    split: str | None = None,
+    force_bound: float | None = None,
+    moment_bound: float | None = None,
+    check_capacity: bool = True,
+) -> dict[str, Any]:
     """The JSON report of a timing (``coop-dynamics retime --json``; id_node's ~/minimal_duration).
 
     With ``check_capacity`` the DLCC of the timed trajectory (the closed form of
@@ -266,19 +408,44 @@ def timing_report(system: System, res: TimeOptimalResult, weights=None, split: s
     """
     from coop_dynamics.load.capacity import load_capacity
 
-    out: dict[str, Any] = {"feasible": res.feasible, "method": res.method, "payload": res.payload,
-                           "payload_mass_kg": res.mass_kg, "grid": len(res.s) - 1 if len(res.s) else None,
-                           "reason": res.reason, "duration_s": res.duration_s}
+    out: dict[str, Any] = {
+        "feasible": res.feasible,
+        "method": res.method,
+        "payload": res.payload,
+        "payload_mass_kg": res.mass_kg,
+        "grid": len(res.s) - 1 if len(res.s) else None,
+        "reason": res.reason,
+        "duration_s": res.duration_s,
+    }
     traj = res.trajectory
     if res.feasible and traj is not None:
-        out.update(grid_duration_s=res.grid_duration_s, samples=len(traj.t), max_violation_nm=res.max_violation,
-                   repair_rounds=res.repair_rounds, iterations=res.iterations,
-                   segments=[sg.to_dict() for sg in res.segments])
+        out.update(
+            grid_duration_s=res.grid_duration_s,
+            samples=len(traj.t),
+            max_violation_nm=res.max_violation,
+            repair_rounds=res.repair_rounds,
+            iterations=res.iterations,
+            segments=[sg.to_dict() for sg in res.segments],
+        )
         if check_capacity:
             method = "bounded" if res.method == "best" else res.method
-            c = load_capacity(system, traj.t, traj.q, traj.dq, traj.ddq, method, weights, res.payload,
-                              internal_force_bound=force_bound, internal_moment_bound=moment_bound, split=split)
+            c = load_capacity(
+                system,
+                traj.t,
+                traj.q,
+                traj.dq,
+                traj.ddq,
+                method,
+                weights,
+                res.payload,
+                internal_force_bound=force_bound,
+                internal_moment_bound=moment_bound,
+                split=split,
+            )
             cap = c.capacity_kg if c.feasible else float("nan")
-            out.update(capacity_kg=cap, capacity_limiting_joint=c.limiting_joint,
-                       capacity_ok=bool(cap >= res.mass_kg * (1 - 1e-9)))
+            out.update(
+                capacity_kg=cap,
+                capacity_limiting_joint=c.limiting_joint,
+                capacity_ok=bool(cap >= res.mass_kg * (1 - 1e-9)),
+            )
     return {k: (None if isinstance(v, float) and not np.isfinite(v) else v) for k, v in out.items()}

@@ -14,6 +14,7 @@ envelope-aware distribution (:func:`coop_dynamics.load.bounded.bounded_distribut
 feasible when some internal wrench within the bounds keeps every motor inside its envelope) and
 repaired as in :mod:`coop_dynamics.load.time_optimal`.
 """
+
 from __future__ import annotations
 
 from typing import Any
@@ -58,10 +59,10 @@ class _Stage:
         a = np.zeros((2 * m, 2 + 2 * nz))
         a[:m, 0] = q[j] - p[j] * h
         a[:m, 1] = p[j] * h
-        a[:m, 2:2 + nz] = gz[j]
+        a[:m, 2 : 2 + nz] = gz[j]
         a[m:, 0] = -p[j + 1] * h
         a[m:, 1] = q[j + 1] + p[j + 1] * h
-        a[m:, 2 + nz:] = gz[j + 1]
+        a[m:, 2 + nz :] = gz[j + 1]
         self.a, self.b = a, np.concatenate([r[j], r[j + 1]])
 
 
@@ -69,13 +70,20 @@ def _lp(cost, stage: _Stage, bounds):
     """The solution of one stage LP (HiGHS, feasibility tolerances 1e-10), or None when it has none."""
     from scipy.optimize import linprog
 
-    res = linprog(cost, A_ub=stage.a, b_ub=stage.b, bounds=bounds, method="highs",
-                  options={"primal_feasibility_tolerance": 1e-10, "dual_feasibility_tolerance": 1e-10})
+    res = linprog(
+        cost,
+        A_ub=stage.a,
+        b_ub=stage.b,
+        bounds=bounds,
+        method="highs",
+        options={"primal_feasibility_tolerance": 1e-10, "dual_feasibility_tolerance": 1e-10},
+    )
     return res.x if res.status == 0 else None
 
 
-def solve_lp(s: np.ndarray, env: Envelope, g: np.ndarray, zb: np.ndarray, start, end, x_init=None,
-             tolerance: float = 1e-9):
+def solve_lp(
+    s: np.ndarray, env: Envelope, g: np.ndarray, zb: np.ndarray, start, end, x_init=None, tolerance: float = 1e-9
+):
     """The profile (x, u, duration, feasible, failed stage, passes, z) of the stage LPs (module docstring);
     z ``(S, 2 nz)``: the internal wrench at each interval's start and end."""
     delta = np.diff(s)
@@ -140,8 +148,8 @@ def _least_excess(system: System, traj, samples: np.ndarray, zb: np.ndarray) -> 
     out = np.zeros(traj.q.shape)
     if samples.size == 0:
         return out
-    from coop_dynamics.load.distribution import arm_torques, internal_wrench_map, object_motion_wrench, distribute
     from coop_dynamics.dynamics.closed_chain import chain_terms
+    from coop_dynamics.load.distribution import arm_torques, distribute, internal_wrench_map, object_motion_wrench
 
     q, dq, ddq = traj.q[samples], traj.dq[samples], traj.ddq[samples]
     terms = chain_terms(system, q, dq)
@@ -161,13 +169,37 @@ def _least_excess(system: System, traj, samples: np.ndarray, zb: np.ndarray) -> 
     return out
 
 
-def time_optimal_lp(system: System, path, mass: float, payload: str, method: str, s, q, dq_ds, ddq_ds, x_start,
-                    x_end, dt: float, speed_term: bool, force_bound, moment_bound, sample: bool):
+def time_optimal_lp(
+    system: System,
+    path,
+    mass: float,
+    payload: str,
+    method: str,
+    s,
+    q,
+    dq_ds,
+    ddq_ds,
+    x_start,
+    x_end,
+    dt: float,
+    speed_term: bool,
+    force_bound,
+    moment_bound,
+    sample: bool,
+):
     """``coop_dynamics.load.time_optimal.time_optimal_timing`` for ``best`` / ``bounded`` (``system``
     carries the payload)."""
     from coop_dynamics.load.bounded import bounded_distribution, internal_bounds
-    from coop_dynamics.load.path_timing import (REPAIR_ROUNDS, TimeOptimalResult, envelope_on_path, rate_bound,
-                                                sample_timing, segments, timed_trajectory, torque_coefficients)
+    from coop_dynamics.load.path_timing import (
+        REPAIR_ROUNDS,
+        TimeOptimalResult,
+        envelope_on_path,
+        rate_bound,
+        sample_timing,
+        segments,
+        timed_trajectory,
+        torque_coefficients,
+    )
 
     fb, mb = (None, None) if method == "best" else (force_bound, moment_bound)
     zb = internal_bounds(system, fb, mb)
@@ -198,21 +230,45 @@ def time_optimal_lp(system: System, path, mass: float, payload: str, method: str
         env = envelope_on_path(system, a, b, c, dq_ds, speed_term, margin, x_scale, dq_bound)
         x, u, dur, ok, failed, passes, z = solve_lp(s, env, g, zb, x_start, x_end, x_init=x)
     if not ok:
-        return TimeOptimalResult(**base, feasible=False, duration_s=float("nan"), s=s, iterations=passes,
-                                 reason=f"no distribution{' within the bounds' if method == 'bounded' else ''} "
-                                        f"times the path within the envelopes (stage LP infeasible at "
-                                        f"s = {s[max(failed, 0)]:.4f})")
+        return TimeOptimalResult(
+            **base,
+            feasible=False,
+            duration_s=float("nan"),
+            s=s,
+            iterations=passes,
+            reason=f"no distribution{' within the bounds' if method == 'bounded' else ''} "
+            f"times the path within the envelopes (stage LP infeasible at "
+            f"s = {s[max(failed, 0)]:.4f})",
+        )
     v = np.sqrt(np.maximum(x, 0.0))
     t_grid = np.concatenate([[0.0], np.cumsum(2 * np.diff(s) / (v[:-1] + v[1:]))])
-    out = TimeOptimalResult(**base, feasible=True, duration_s=float(t_grid[-1]), s=s, speed=v, acceleration=u,
-                            grid_duration_s=grid_duration, iterations=passes, repair_rounds=rounds)
+    out = TimeOptimalResult(
+        **base,
+        feasible=True,
+        duration_s=float(t_grid[-1]),
+        s=s,
+        speed=v,
+        acceleration=u,
+        grid_duration_s=grid_duration,
+        iterations=passes,
+        repair_rounds=rounds,
+    )
     nz = g.shape[-1]
-    out.segments = segments(system, env, s, x, u, t_grid, (np.einsum("jkz,jz->jk", g[:-1], z[:, :nz]),
-                                                             np.einsum("jkz,jz->jk", g[1:], z[:, nz:])))
+    out.segments = segments(
+        system,
+        env,
+        s,
+        x,
+        u,
+        t_grid,
+        (np.einsum("jkz,jz->jk", g[:-1], z[:, :nz]), np.einsum("jkz,jz->jk", g[1:], z[:, nz:])),
+    )
     if samples is not None:
         out.trajectory = timed_trajectory(path, samples, system.joint_names)
         out.max_violation = worst
         if worst > 0:
-            out.reason = (f"after {rounds} repair rounds an output sample is still {worst:.3g} N m outside its "
-                          "envelope (a finer --grid helps)")
+            out.reason = (
+                f"after {rounds} repair rounds an output sample is still {worst:.3g} N m outside its "
+                "envelope (a finer --grid helps)"
+            )
     return out

@@ -9,6 +9,7 @@ For fixed kinematics every optimal solution is ``tau = P_Q tau_0(m)`` with
 affine in the payload m), so one evaluation is a few batched small solves plus the closed-form
 capacity; the final weights are re-checked by the plain :func:`~coop_dynamics.load.capacity.load_capacity`.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -16,11 +17,16 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import minimize
 
-from coop_dynamics.load.capacity import (CapacityResult, _capacity_result, affine_bounds, load_capacity,
-                                         payload_torque_terms)
-from coop_dynamics.load.envelope import torque_envelope
 from coop_dynamics.dynamics.closed_chain import chain_terms
+from coop_dynamics.load.capacity import (
+    CapacityResult,
+    _capacity_result,
+    affine_bounds,
+    load_capacity,
+    payload_torque_terms,
+)
 from coop_dynamics.load.distribution import internal_wrench_map
+from coop_dynamics.load.envelope import torque_envelope
 from coop_dynamics.model.system import System
 
 
@@ -38,9 +44,17 @@ class WeightResult:
         return self.capacity.capacity_kg - self.baseline.capacity_kg
 
 
-def optimise_weights(system: System, t: np.ndarray, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray,
-                     payload: str | None = None, initial: np.ndarray | None = None, max_evaluations: int = 600,
-                     log_range: float = 6.0) -> WeightResult:
+def optimise_weights(
+    system: System,
+    t: np.ndarray,
+    q: np.ndarray,
+    dq: np.ndarray,
+    ddq: np.ndarray,
+    payload: str | None = None,
+    initial: np.ndarray | None = None,
+    max_evaluations: int = 600,
+    log_range: float = 6.0,
+) -> WeightResult:
     """Joint weights that maximise the ``optimal`` method's capacity along the trajectory.
 
     Args:
@@ -59,7 +73,9 @@ def optimise_weights(system: System, t: np.ndarray, q: np.ndarray, dq: np.ndarra
         gtq = gt * w
         z = -np.linalg.solve(gtq @ g, gtq @ ab)  # (T, nz, 2)
         proj = ab + g @ z
-        return _capacity_result(system, t, affine_bounds(proj[..., 0], proj[..., 1], lo, hi), "optimal", payload, list(w))
+        return _capacity_result(
+            system, t, affine_bounds(proj[..., 0], proj[..., 1], lo, hi), "optimal", payload, list(w)
+        )
 
     def weights_of(u: np.ndarray) -> np.ndarray:
         u = np.clip(u - u.mean(), -log_range, log_range)
@@ -73,8 +89,12 @@ def optimise_weights(system: System, t: np.ndarray, q: np.ndarray, dq: np.ndarra
         return -res.capacity_kg if res.feasible and np.isfinite(res.capacity_kg) else 1e6
 
     u0 = np.log(np.ones(system.dof) if initial is None else np.asarray(initial, dtype=float))
-    best = minimize(objective, u0, method="Nelder-Mead",
-                    options={"maxfev": max_evaluations, "xatol": 1e-4, "fatol": 1e-6, "adaptive": True})
+    best = minimize(
+        objective,
+        u0,
+        method="Nelder-Mead",
+        options={"maxfev": max_evaluations, "xatol": 1e-4, "fatol": 1e-6, "adaptive": True},
+    )
     w = weights_of(best.x)
     baseline = load_capacity(system, t, q, dq, ddq, "optimal", None, payload)
     checked = load_capacity(system, t, q, dq, ddq, "optimal", w, payload)  # the plain computation

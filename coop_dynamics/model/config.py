@@ -8,13 +8,25 @@ from typing import Any, Mapping
 import numpy as np
 
 from coop_dynamics.errors import ConfigError
-
+from coop_dynamics.model.reader import Reader, read_angles, read_limits, read_mass_properties, read_motors, read_pose
 from coop_dynamics.model.system import Arm, Link, RigidObject, System
-from coop_dynamics.model.reader import read_limits, Reader, read_angles, read_mass_properties, read_motors, read_pose
 
-
-_ARM_KEYS = ("name", "base", "joints", "links", "tool", "motors", "initial_positions", "initial_positions_deg",
-             "initial_velocities", "initial_velocities_deg", "constant_torques", "grasp", "limits", "limits_deg")
+_ARM_KEYS = (
+    "name",
+    "base",
+    "joints",
+    "links",
+    "tool",
+    "motors",
+    "initial_positions",
+    "initial_positions_deg",
+    "initial_velocities",
+    "initial_velocities_deg",
+    "constant_torques",
+    "grasp",
+    "limits",
+    "limits_deg",
+)
 _LINK_KEYS = ("length", "origin", "axis", "box", "density", "mass", "com", "inertia")
 _OBJECT_KEYS = ("box", "density", "mass", "com", "inertia")
 #: most arms and joints per arm a config may have: the compiled kernel's MAXR and MAXN
@@ -23,8 +35,9 @@ MAX_ARMS = 8
 MAX_JOINTS_PER_ARM = 16
 
 
-def _arm(r: Reader, density: float | None, names_seen: set[str],
-         robot_description: str | None = None) -> tuple[Arm, np.ndarray, np.ndarray, np.ndarray, bool]:
+def _arm(
+    r: Reader, density: float | None, names_seen: set[str], robot_description: str | None = None
+) -> tuple[Arm, np.ndarray, np.ndarray, np.ndarray, bool]:
     if r.has("urdf"):  # links, tool and motors from a URDF file (relative to the YAML's folder) or text
         from coop_dynamics.model.urdf_entry import arm_entry  # local: urdf imports model
 
@@ -94,8 +107,12 @@ def _arm(r: Reader, density: float | None, names_seen: set[str],
     return arm, q0, dq0, tau, derive
 
 
-def system_from_dict(data: Mapping[str, Any], source: str | None = None, loop_tolerance: float = 1e-9,
-                     robot_description: str | None = None) -> System:
+def system_from_dict(
+    data: Mapping[str, Any],
+    source: str | None = None,
+    loop_tolerance: float = 1e-9,
+    robot_description: str | None = None,
+) -> System:
     """Build and validate a :class:`System` from a parsed YAML mapping.
 
     Args:
@@ -164,9 +181,13 @@ def system_from_dict(data: Mapping[str, Any], source: str | None = None, loop_to
     grasp_mode = r.get("grasps", "derive" if any(derives) else "given")
     if any(derives):
         if grasp_mode not in ("derive", "midpoint"):
-            raise r.error("must be 'midpoint' (object centre at the mean of the end-effector origins) "
-                          "when an arm gives no grasp", "grasps")
-        tmp = System(name, tuple(arms), obj, gravity, workspace, q0, dq0, np.concatenate(taus), payload, source, dict(notes))
+            raise r.error(
+                "must be 'midpoint' (object centre at the mean of the end-effector origins) when an arm gives no grasp",
+                "grasps",
+            )
+        tmp = System(
+            name, tuple(arms), obj, gravity, workspace, q0, dq0, np.concatenate(taus), payload, source, dict(notes)
+        )
         poses = end_effector_poses(tmp, q0)
         centre = np.mean([p for p, _ in poses], axis=0)
         new_arms = []
@@ -175,8 +196,19 @@ def system_from_dict(data: Mapping[str, Any], source: str | None = None, loop_to
                 arm = arm.with_grasp(rot.T @ (centre - p), rot.T)
             new_arms.append(arm)
         arms = new_arms
-    system = System(name, tuple(arms), obj, gravity, workspace, q0, dq0, np.concatenate(taus), payload, source,
-                    {str(k): str(v) for k, v in dict(notes).items()})
+    system = System(
+        name,
+        tuple(arms),
+        obj,
+        gravity,
+        workspace,
+        q0,
+        dq0,
+        np.concatenate(taus),
+        payload,
+        source,
+        {str(k): str(v) for k, v in dict(notes).items()},
+    )
     from coop_dynamics.model.kinematics import loop_closure_error
 
     err = loop_closure_error(system, q0)

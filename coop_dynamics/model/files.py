@@ -5,6 +5,7 @@ folder read forever or failed obscurely, and a 60 MB URDF took 76 s: :func:`read
 without blocking, refuses anything but a regular file and anything over the limit before reading
 it, and the error names the file and what is wrong (:class:`~coop_dynamics.errors.ConfigError`).
 """
+
 from __future__ import annotations
 
 import os
@@ -15,7 +16,9 @@ from coop_dynamics.errors import ConfigError
 __all__ = ["read_regular_file"]
 
 
-def read_regular_file(path: str | os.PathLike[str], max_bytes: int, key: str = "<file>", what: str = "the file") -> bytes:
+def read_regular_file(
+    path: str | os.PathLike[str], max_bytes: int, key: str = "<file>", what: str = "the file"
+) -> bytes:
     """The bytes of ``path``, at most ``max_bytes`` of them (``what`` names it in the "cannot read" error).
 
     Raises:
@@ -29,8 +32,13 @@ def read_regular_file(path: str | os.PathLike[str], max_bytes: int, key: str = "
     try:
         st = os.fstat(fd)
         if not stat.S_ISREG(st.st_mode):
-            kind = "a FIFO" if stat.S_ISFIFO(st.st_mode) else "a folder" if stat.S_ISDIR(st.st_mode) else \
-                "a device or socket"
+            kind = (
+                "a FIFO"
+                if stat.S_ISFIFO(st.st_mode)
+                else "a folder"
+                if stat.S_ISDIR(st.st_mode)
+                else "a device or socket"
+            )
             raise ConfigError(key, f"is {kind}, not a regular file", source)
         if st.st_size > max_bytes:
             raise ConfigError(key, f"is {st.st_size} bytes, more than {max_bytes}: refused unread", source)

@@ -10,6 +10,7 @@ Frames and ordering:
 All functions take joint arrays shaped ``(..., n)`` and return arrays with the same leading
 batch dimensions, so one call serves one sample or a whole trajectory.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -17,8 +18,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from coop_dynamics.errors import LoopClosureError
-from coop_dynamics.model.system import Arm, System
 from coop_dynamics.model.rotations import axis_angle_matrix, cross, rotation_log, skew
+from coop_dynamics.model.system import Arm, System
 
 
 @dataclass
@@ -116,7 +117,9 @@ class ArmMotion:
     ee_acceleration: np.ndarray
 
 
-def propagate_motion(frames: ArmFrames, dq: np.ndarray, ddq: np.ndarray | None, base_acceleration: np.ndarray) -> ArmMotion:
+def propagate_motion(
+    frames: ArmFrames, dq: np.ndarray, ddq: np.ndarray | None, base_acceleration: np.ndarray
+) -> ArmMotion:
     """Recursive propagation of angular velocity/acceleration and point accelerations.
 
     For link i with joint axis z_i at origin p_i (world frame):
@@ -153,9 +156,13 @@ def propagate_motion(frames: ArmFrames, dq: np.ndarray, ddq: np.ndarray | None, 
     w_e, al_e = w[..., idx, :], al[..., idx, :]
     a_pts = a_p[..., idx, :] + cross(al_e, pts) + cross(w_e, cross(w_e, pts))
     v_ee = np.sum(cross(z, frames.ee_position[..., None, :] - p) * dq[..., None], axis=-2)
-    return ArmMotion(w, al, a_pts[..., :n, :],
-                     np.concatenate([v_ee, w[..., -1, :]], -1),
-                     np.concatenate([a_pts[..., n, :], al[..., -1, :]], -1))
+    return ArmMotion(
+        w,
+        al,
+        a_pts[..., :n, :],
+        np.concatenate([v_ee, w[..., -1, :]], -1),
+        np.concatenate([a_pts[..., n, :], al[..., -1, :]], -1),
+    )
 
 
 def jacobian_dot_qdot(frames: ArmFrames, dq: np.ndarray) -> np.ndarray:
@@ -300,12 +307,13 @@ def check_loop_closure(system: System, q: np.ndarray, tolerance: float) -> None:
     err = loop_closure_error(system, q)
     if not err <= tolerance:
         raise LoopClosureError(
-            f"joint positions do not close the loop through the object: error {err:.3g} "
-            f"(tolerance {tolerance:g})"
+            f"joint positions do not close the loop through the object: error {err:.3g} (tolerance {tolerance:g})"
         )
 
 
-def object_pose_and_twist(system: System, q: np.ndarray, dq: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def object_pose_and_twist(
+    system: System, q: np.ndarray, dq: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Pose and world-frame twist of the object's centre C through arm 1 (eq. 13).
 
     The pose is computed exactly as :func:`coop_dynamics.model.kinematics.object_pose`

@@ -9,6 +9,7 @@ validators call :meth:`Range.check` too, so a value of the other type (an intege
 double: rcl applies a ``FloatingPointRange`` to doubles only), an element of an array parameter
 and a value given at start-up are held to the same bounds.
 """
+
 from __future__ import annotations
 
 import math
@@ -35,8 +36,12 @@ class Range:
     integer: bool = False
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.minimum) and math.isfinite(self.maximum) and self.minimum <= self.maximum
-                and self.step >= 0):
+        if not (
+            math.isfinite(self.minimum)
+            and math.isfinite(self.maximum)
+            and self.minimum <= self.maximum
+            and self.step >= 0
+        ):
             raise ValueError(f"bad range {self}")
 
     def contains(self, value: Any) -> bool:

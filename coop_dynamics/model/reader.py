@@ -67,7 +67,11 @@ class Reader:
         if not isinstance(self.data, Mapping):
             raise self.error(f"must be a mapping, got {type(self.data).__name__}")
 
-    def get(self, key: str, default: Any = ..., ) -> Any:
+    def get(
+        self,
+        key: str,
+        default: Any = ...,
+    ) -> Any:
         self.require_mapping()
         if key not in self.data:
             if default is ...:
@@ -163,7 +167,9 @@ def read_inertia(r: Reader, key: str) -> np.ndarray:
     return tensor
 
 
-def read_mass_properties(r: Reader, default_density: float | None, length: float | None) -> tuple[float, np.ndarray, np.ndarray, tuple | None]:
+def read_mass_properties(
+    r: Reader, default_density: float | None, length: float | None
+) -> tuple[float, np.ndarray, np.ndarray, tuple | None]:
     """mass, com, inertia (about COM) from explicit values or a box shape + density."""
     if r.has("box"):
         dims = r.vector("box", 3)

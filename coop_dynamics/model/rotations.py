@@ -4,6 +4,7 @@ All functions accept arrays with leading batch dimensions (``(..., 3)`` vectors,
 ``(..., 3, 3)`` matrices) so one call serves a single sample or a whole trajectory.
 Quaternions are ``(x, y, z, w)`` as in ROS ``geometry_msgs/Quaternion``.
 """
+
 from __future__ import annotations
 
 import math
@@ -79,9 +80,13 @@ def quaternion_matrix_of(x: float, y: float, z: float, w: float) -> np.ndarray:
     if not (n >= 1e-12 and math.isfinite(n)):
         raise ValueError("quaternion is zero or not finite")
     x, y, z, w = x / n, y / n, z / n, w / n
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
 
 
 def quaternion_to_matrix(quat: np.ndarray) -> np.ndarray:

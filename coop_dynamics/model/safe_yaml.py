@@ -13,6 +13,7 @@ from the constructor. :func:`load_yaml` refuses, with a :class:`ConfigError` nam
 * a file that is not a regular file (a FIFO hung the reader), read by :func:`load_yaml_file`;
 * anything else PyYAML cannot parse or construct (the line and column, when known).
 """
+
 from __future__ import annotations
 
 import os
@@ -99,15 +100,18 @@ def _refuse_duplicate_keys(root: yaml.Node) -> None:
             for k, v in node.value:
                 if isinstance(k, yaml.ScalarNode) and k.tag != "tag:yaml.org,2002:merge":
                     if k.value in keys:
-                        raise _Refused(f"repeats the key {k.value[:40]!r} in one mapping (line {k.start_mark.line + 1})")
+                        raise _Refused(
+                            f"repeats the key {k.value[:40]!r} in one mapping (line {k.start_mark.line + 1})"
+                        )
                     keys.add(k.value)
                 stack.extend((k, v))
         elif isinstance(node, yaml.SequenceNode):
             stack.extend(node.value)
 
 
-def load_yaml(text: str, source: str | None = None, *, max_bytes: int = MAX_YAML_BYTES,
-              max_aliases: int = MAX_YAML_ALIASES) -> Any:
+def load_yaml(
+    text: str, source: str | None = None, *, max_bytes: int = MAX_YAML_BYTES, max_aliases: int = MAX_YAML_ALIASES
+) -> Any:
     """Parse one YAML document within the limits above (``None`` for an empty document).
 
     Raises:
@@ -134,15 +138,17 @@ def load_yaml(text: str, source: str | None = None, *, max_bytes: int = MAX_YAML
         where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
         raise ConfigError("<file>", f"is not valid YAML{where}", source) from None
     except (ValueError, OverflowError, RecursionError, TypeError) as exc:  # e.g. an integer of > 4300 digits
-        raise ConfigError("<file>", f"holds a value YAML cannot represent ({type(exc).__name__}: "
-                                    f"{str(exc)[:120]})", source) from None
+        raise ConfigError(
+            "<file>", f"holds a value YAML cannot represent ({type(exc).__name__}: {str(exc)[:120]})", source
+        ) from None
     finally:
         if loader is not None:
             loader.dispose()
 
 
-def load_yaml_file(path: str | os.PathLike[str], *, max_bytes: int = MAX_YAML_BYTES,
-                   max_aliases: int = MAX_YAML_ALIASES) -> Any:
+def load_yaml_file(
+    path: str | os.PathLike[str], *, max_bytes: int = MAX_YAML_BYTES, max_aliases: int = MAX_YAML_ALIASES
+) -> Any:
     """Read (at most ``max_bytes`` + 1 bytes of) a UTF-8 file and :func:`load_yaml` it.
 
     Raises:

@@ -16,6 +16,7 @@ Conventions (the paper's, section 2):
   end-effector frame (``grasp_position`` = C in the end-effector frame).
 * Units: SI throughout; angles in radians unless a key says ``_deg``.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -23,7 +24,6 @@ from functools import cached_property
 from typing import Mapping
 
 import numpy as np
-
 
 #: rows of a 6-D twist ``[v; w]`` / wrench ``[f; n]`` kept by each workspace
 TASK_ROWS = {"planar": (0, 1, 5), "spatial": (0, 1, 2, 3, 4, 5)}
@@ -108,8 +108,18 @@ class Arm:
 
     def with_grasp(self, grasp_position: np.ndarray, grasp_rotation: np.ndarray) -> "Arm":
         """The same arm holding the object at another grasp."""
-        return Arm(self.name, self.base_position, self.base_rotation, self.links, self.tool_position,
-                   self.tool_rotation, self.motors, grasp_position, grasp_rotation, self.position_limits)
+        return Arm(
+            self.name,
+            self.base_position,
+            self.base_rotation,
+            self.links,
+            self.tool_position,
+            self.tool_rotation,
+            self.motors,
+            grasp_position,
+            grasp_rotation,
+            self.position_limits,
+        )
 
     @property
     def joint_names(self) -> tuple[str, ...]:
@@ -236,6 +246,15 @@ class System:
     def with_object(self, obj: RigidObject) -> "System":
         """The same system holding another object (e.g. a different payload)."""
         return System(
-            self.name, self.arms, obj, self.gravity, self.workspace, self.initial_positions,
-            self.initial_velocities, self.constant_torques, self.payload, self.source, self.notes,
+            self.name,
+            self.arms,
+            obj,
+            self.gravity,
+            self.workspace,
+            self.initial_positions,
+            self.initial_velocities,
+            self.constant_torques,
+            self.payload,
+            self.source,
+            self.notes,
         )

@@ -36,6 +36,7 @@ origin * Rot(axis, q)``, see :mod:`coop_dynamics.model.system`):
 Parsed with the standard library's ``xml.etree`` (the kinematic and inertial elements are all
 that is needed; no mesh, no ROS, no extra dependency). Units: SI, as in URDF.
 """
+
 from __future__ import annotations
 
 import math
@@ -50,8 +51,8 @@ import numpy as np
 
 from coop_dynamics.errors import ConfigError
 from coop_dynamics.model.files import read_regular_file
-from coop_dynamics.model.system import Arm, Link, Motor
 from coop_dynamics.model.rotations import rpy_to_matrix
+from coop_dynamics.model.system import Arm, Link, Motor
 
 MOVING = ("revolute", "continuous")
 PACKAGE_SCHEME = "package://"
@@ -115,7 +116,7 @@ def resolve_package_uri(uri: str, key: str = "file", source: str | None = None) 
     """
     if not isinstance(uri, str) or not uri.startswith(PACKAGE_SCHEME):
         raise ConfigError(key, f"must be a package://<package>/<path> URI, got {uri!r}", source)
-    package, _, rest = uri[len(PACKAGE_SCHEME):].partition("/")
+    package, _, rest = uri[len(PACKAGE_SCHEME) :].partition("/")
     rest = rest.lstrip("/")
     if not package or not rest:
         raise ConfigError(key, f"{uri!r} must name a package and a file in it: package://<package>/<path>", source)
@@ -126,17 +127,25 @@ def resolve_package_uri(uri: str, key: str = "file", source: str | None = None) 
             path = share / rest
             inside = os.path.realpath(path).startswith(os.path.join(os.path.realpath(share), ""))
             if not inside:  # package://pkg/../ (or a link out of it) named any file (issue 25)
-                raise ConfigError(key, f"{uri!r} leaves the package {package!r}: a package:// URI names a file "
-                                  f"inside {share}", source)
+                raise ConfigError(
+                    key, f"{uri!r} leaves the package {package!r}: a package:// URI names a file inside {share}", source
+                )
             if not path.is_file():
-                raise ConfigError(key, f"{uri!r}: package {package!r} (found in prefix {prefix}) has no file {rest!r} "
-                                  f"(looked for {path})", source)
+                raise ConfigError(
+                    key,
+                    f"{uri!r}: package {package!r} (found in prefix {prefix}) has no file {rest!r} (looked for {path})",
+                    source,
+                )
             return path
     searched = ", ".join(str(p) for p in prefixes) or "none"
-    raise ConfigError(key, f"{uri!r}: package {package!r} not found in any install prefix (searched, in order: "
-                      f"{searched}; "
-                      "from AMENT_PREFIX_PATH, sys.prefix and the cmeel.prefix folders on sys.path): source a ROS "
-                      "setup file, set AMENT_PREFIX_PATH or install the package", source)
+    raise ConfigError(
+        key,
+        f"{uri!r}: package {package!r} not found in any install prefix (searched, in order: "
+        f"{searched}; "
+        "from AMENT_PREFIX_PATH, sys.prefix and the cmeel.prefix folders on sys.path): source a ROS "
+        "setup file, set AMENT_PREFIX_PATH or install the package",
+        source,
+    )
 
 
 @dataclass(frozen=True)
@@ -247,14 +256,17 @@ def _inertial(link: ET.Element, source: str) -> tuple[float, np.ndarray, np.ndar
         tensor = np.zeros((3, 3))
     else:
         v = {k: _number(i_el, k, f"{what} <inertia>", source, 0.0) for k in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")}
-        tensor = np.array([[v["ixx"], v["ixy"], v["ixz"]], [v["ixy"], v["iyy"], v["iyz"]], [v["ixz"], v["iyz"], v["izz"]]])
+        tensor = np.array(
+            [[v["ixx"], v["ixy"], v["ixz"]], [v["ixy"], v["iyy"], v["iyz"]], [v["ixz"], v["iyz"], v["izz"]]]
+        )
     eig = np.linalg.eigvalsh(tensor)
     scale = max(1e-12, float(np.max(np.abs(eig))))
     if eig[0] < -1e-9 * scale:
         raise ConfigError(f"{what} <inertia>", "is not positive semi-definite", source)
     if eig[0] + eig[1] < eig[2] - 1e-6 * scale:
-        raise ConfigError(f"{what} <inertia>", "violates the triangle inequality of principal moments (physically impossible)",
-                          source)
+        raise ConfigError(
+            f"{what} <inertia>", "violates the triangle inequality of principal moments (physically impossible)", source
+        )
     return mass, com, rot @ tensor @ rot.T
 
 
@@ -319,10 +331,13 @@ def _chain(root: ET.Element, base_link: str, tip_link: str, source: str) -> Urdf
             raise ConfigError(what, "needs <parent link=...> and <child link=...>", source)
         for end in (p, c):
             if end not in links:
-                raise ConfigError(what, f"refers to link {end!r}, which the URDF does not define (broken chain)", source)
+                raise ConfigError(
+                    what, f"refers to link {end!r}, which the URDF does not define (broken chain)", source
+                )
         if c in parent_joint:
-            raise ConfigError(what, f"link {c!r} already has parent joint {parent_joint[c].get('name')!r} (not a tree)",
-                              source)
+            raise ConfigError(
+                what, f"link {c!r} already has parent joint {parent_joint[c].get('name')!r} (not a tree)", source
+            )
         parent_joint[c] = joint
         children.setdefault(p, []).append(joint)
     for name, what in ((base_link, "base_link"), (tip_link, "tip_link")):
@@ -334,8 +349,12 @@ def _chain(root: ET.Element, base_link: str, tip_link: str, source: str) -> Urdf
     while current != base_link:
         parent = parent_joint.get(current)
         if parent is None:
-            raise ConfigError("base_link", f"no chain from {base_link!r} to {tip_link!r}: going up from {tip_link!r} "
-                              f"ends at the root link {current!r} (broken chain)", source)
+            raise ConfigError(
+                "base_link",
+                f"no chain from {base_link!r} to {tip_link!r}: going up from {tip_link!r} "
+                f"ends at the root link {current!r} (broken chain)",
+                source,
+            )
         chain.append(parent)
         current = _joint_link(parent, "parent")
         if current in seen:
@@ -346,8 +365,11 @@ def _chain(root: ET.Element, base_link: str, tip_link: str, source: str) -> Urdf
     for joint in chain:
         jtype = joint.get("type")
         if jtype not in MOVING + ("fixed",):
-            raise ConfigError(f"joint {joint.get('name')!r}", f"type {jtype!r} is not supported: an arm's chain may hold "
-                              "revolute, continuous and fixed joints only", source)
+            raise ConfigError(
+                f"joint {joint.get('name')!r}",
+                f"type {jtype!r} is not supported: an arm's chain may hold revolute, continuous and fixed joints only",
+                source,
+            )
 
     bodies: list[_Body] = []
     body: _Body | None = None  # None: rigid with the base (carried by the ground)
@@ -382,7 +404,9 @@ def _chain(root: ET.Element, base_link: str, tip_link: str, source: str) -> Urdf
             if not jn:
                 raise ConfigError(what, "a revolute or continuous joint needs a name", source)
             axis_el = joint.find("axis")
-            axis = _floats(None if axis_el is None else axis_el.get("xyz"), 3, (1.0, 0.0, 0.0), f"{what} <axis xyz>", source)
+            axis = _floats(
+                None if axis_el is None else axis_el.get("xyz"), 3, (1.0, 0.0, 0.0), f"{what} <axis xyz>", source
+            )
             norm = float(np.linalg.norm(axis))
             if norm < 1e-12:
                 raise ConfigError(f"{what} <axis xyz>", "must be non-zero", source)
@@ -390,7 +414,10 @@ def _chain(root: ET.Element, base_link: str, tip_link: str, source: str) -> Urdf
             if joint.get("type") == "revolute":
                 if lim is None:
                     raise ConfigError(what, "a revolute joint needs a <limit> (URDF)", source)
-                lo, hi = _number(lim, "lower", f"{what} <limit>", source, 0.0), _number(lim, "upper", f"{what} <limit>", source, 0.0)
+                lo, hi = (
+                    _number(lim, "lower", f"{what} <limit>", source, 0.0),
+                    _number(lim, "upper", f"{what} <limit>", source, 0.0),
+                )
                 if lo > hi:
                     raise ConfigError(f"{what} <limit>", f"lower {lo} > upper {hi}", source)
             else:
@@ -413,8 +440,19 @@ def _chain(root: ET.Element, base_link: str, tip_link: str, source: str) -> Urdf
     for (jn, p, r, axis), b in zip(out_links, bodies):
         mass, com, inertia = b.about_com()
         model_links.append(Link(jn, p, r, axis, mass, com, inertia))
-    return UrdfChain(source, base_link, tip_link, tuple(names), tuple(model_links), pend_p, pend_r,
-                     np.array(lower), np.array(upper), np.array(effort), np.array(velocity))
+    return UrdfChain(
+        source,
+        base_link,
+        tip_link,
+        tuple(names),
+        tuple(model_links),
+        pend_p,
+        pend_r,
+        np.array(lower),
+        np.array(upper),
+        np.array(effort),
+        np.array(velocity),
+    )
 
 
 def motors_from_limits(chain: UrdfChain) -> tuple[Motor, ...]:
@@ -426,16 +464,28 @@ def motors_from_limits(chain: UrdfChain) -> tuple[Motor, ...]:
     out = []
     for name, eff, vel in zip(chain.joint_names, chain.effort, chain.velocity):
         if not (eff > 0 and vel > 0):
-            raise ConfigError(f"joint {name!r} <limit>", f"needs effort > 0 and velocity > 0 for its motor (got effort={eff}, "
-                              f"velocity={vel}); or give the arm's motors explicitly", chain.source)
+            raise ConfigError(
+                f"joint {name!r} <limit>",
+                f"needs effort > 0 and velocity > 0 for its motor (got effort={eff}, "
+                f"velocity={vel}); or give the arm's motors explicitly",
+                chain.source,
+            )
         out.append(Motor(float(eff), float(vel)))
     return tuple(out)
 
 
-def arm_from_urdf(path: str | Path, base_link: str, tip_link: str, name: str, motors: Sequence[Motor] | None = None,
-                  base_position: np.ndarray | None = None, base_rotation: np.ndarray | None = None,
-                  joint_prefix: str = "", grasp_position: np.ndarray | None = None,
-                  grasp_rotation: np.ndarray | None = None) -> Arm:
+def arm_from_urdf(
+    path: str | Path,
+    base_link: str,
+    tip_link: str,
+    name: str,
+    motors: Sequence[Motor] | None = None,
+    base_position: np.ndarray | None = None,
+    base_rotation: np.ndarray | None = None,
+    joint_prefix: str = "",
+    grasp_position: np.ndarray | None = None,
+    grasp_rotation: np.ndarray | None = None,
+) -> Arm:
     """An :class:`~coop_dynamics.model.system.Arm` from the chain ``base_link -> tip_link`` of a URDF file.
 
     Args:
@@ -452,28 +502,52 @@ def arm_from_urdf(path: str | Path, base_link: str, tip_link: str, name: str, mo
     Raises:
         ConfigError: see :func:`read_urdf_chain`; wrong number of motors.
     """
-    return arm_from_chain(read_urdf_chain(path, base_link, tip_link), name, motors, base_position, base_rotation,
-                          joint_prefix, grasp_position, grasp_rotation)
+    return arm_from_chain(
+        read_urdf_chain(path, base_link, tip_link),
+        name,
+        motors,
+        base_position,
+        base_rotation,
+        joint_prefix,
+        grasp_position,
+        grasp_rotation,
+    )
 
 
-def arm_from_chain(chain: UrdfChain, name: str, motors: Sequence[Motor] | None = None,
-                   base_position: np.ndarray | None = None, base_rotation: np.ndarray | None = None,
-                   joint_prefix: str = "", grasp_position: np.ndarray | None = None,
-                   grasp_rotation: np.ndarray | None = None) -> Arm:
+def arm_from_chain(
+    chain: UrdfChain,
+    name: str,
+    motors: Sequence[Motor] | None = None,
+    base_position: np.ndarray | None = None,
+    base_rotation: np.ndarray | None = None,
+    joint_prefix: str = "",
+    grasp_position: np.ndarray | None = None,
+    grasp_rotation: np.ndarray | None = None,
+) -> Arm:
     """:func:`arm_from_urdf` of a chain already read (from a file or from text)."""
     base_link, tip_link = chain.base_link, chain.tip_link
     if motors is None:
         motors = motors_from_limits(chain)
     motors = tuple(motors)
     if len(motors) != len(chain.links):
-        raise ConfigError("motors", f"expected {len(chain.links)} motors (one per joint of {base_link} -> {tip_link}), "
-                          f"got {len(motors)}", chain.source)
-    links = tuple(Link(joint_prefix + lk.joint_name, lk.origin_position, lk.origin_rotation, lk.axis, lk.mass, lk.com,
-                       lk.inertia) for lk in chain.links)
-    return Arm(name,
-               np.zeros(3) if base_position is None else np.asarray(base_position, float),
-               np.eye(3) if base_rotation is None else np.asarray(base_rotation, float),
-               links, chain.tool_position, chain.tool_rotation, motors,
-               np.zeros(3) if grasp_position is None else np.asarray(grasp_position, float),
-               np.eye(3) if grasp_rotation is None else np.asarray(grasp_rotation, float),
-               np.stack([chain.lower, chain.upper], axis=1).astype(float))
+        raise ConfigError(
+            "motors",
+            f"expected {len(chain.links)} motors (one per joint of {base_link} -> {tip_link}), got {len(motors)}",
+            chain.source,
+        )
+    links = tuple(
+        Link(joint_prefix + lk.joint_name, lk.origin_position, lk.origin_rotation, lk.axis, lk.mass, lk.com, lk.inertia)
+        for lk in chain.links
+    )
+    return Arm(
+        name,
+        np.zeros(3) if base_position is None else np.asarray(base_position, float),
+        np.eye(3) if base_rotation is None else np.asarray(base_rotation, float),
+        links,
+        chain.tool_position,
+        chain.tool_rotation,
+        motors,
+        np.zeros(3) if grasp_position is None else np.asarray(grasp_position, float),
+        np.eye(3) if grasp_rotation is None else np.asarray(grasp_rotation, float),
+        np.stack([chain.lower, chain.upper], axis=1).astype(float),
+    )

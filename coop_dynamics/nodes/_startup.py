@@ -6,6 +6,7 @@ rcl reports a missing or malformed ``--params-file`` (or ``-p`` rule) by raising
 first (so the usual mistakes give exactly one line) and turns any other rcl failure into one
 line as well. The caller prints it and exits non-zero.
 """
+
 from __future__ import annotations
 
 import re
@@ -82,9 +83,15 @@ def init_ros(args: Sequence[str] | None = None, **kwargs: Any) -> str | None:
     return None
 
 
-def run_node(name: str, make_node: Callable[[], Any], spin: Callable[[Any], int], *,
-             setup_errors: tuple[type[BaseException], ...], error_exit: int = 2,
-             args: Sequence[str] | None = None) -> int:
+def run_node(
+    name: str,
+    make_node: Callable[[], Any],
+    spin: Callable[[Any], int],
+    *,
+    setup_errors: tuple[type[BaseException], ...],
+    error_exit: int = 2,
+    args: Sequence[str] | None = None,
+) -> int:
     """The ``main()`` of a node executable: start ROS, build the node, spin it, always clean up.
 
     Args:

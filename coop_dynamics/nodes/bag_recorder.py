@@ -2,6 +2,7 @@
 one-process demo's recording. The bag itself is :mod:`coop_dynamics.io.bag_writer`; the topic names and the
 message-type allow-list :mod:`coop_dynamics.io.recorder_topics`.
 """
+
 from __future__ import annotations
 
 import time
@@ -142,7 +143,8 @@ class BagRecorder:
             # receive time on the node clock: the middleware's reception stamp is that reading
             # (system time) unless sim time is active, where the clock is read on taking
             now = (None if sim_time else info.get("received_timestamp")) or (
-                clock.now().nanoseconds if sim_time else time.time_ns())  # (the node clock is system time then)
+                clock.now().nanoseconds if sim_time else time.time_ns()
+            )  # (the node clock is system time then)
             write(topic, data, now, info.get("source_timestamp") or now, info.get("publication_sequence_number") or 0)
             counts[topic] += 1
 
@@ -213,8 +215,14 @@ def record_to_bag(
     return BagRecorder(node, writer, topics, **options)
 
 
-def drain(executor: Any, counts: Mapping[str, int], expected: Mapping[str, int] | None = None,
-          quiet_s: float = 0.1, limit_s: float = 2.0, ok: Callable[[], bool] = rclpy.ok) -> None:
+def drain(
+    executor: Any,
+    counts: Mapping[str, int],
+    expected: Mapping[str, int] | None = None,
+    quiet_s: float = 0.1,
+    limit_s: float = 2.0,
+    ok: Callable[[], bool] = rclpy.ok,
+) -> None:
     """Take what is still in flight before a bag is closed.
 
     Spins ``executor`` until ``counts`` (the recorder's per-topic message counts, updated by its

@@ -26,6 +26,7 @@ very first command already tracks the reference from its first point.
 
 Exit status 0 on success; otherwise one line ``demo: error: ...`` on stderr and status 1.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -38,8 +39,15 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from coop_dynamics.cli.demo_args import (PLANT_START_TIME, DemoError, build_parser, check_args,
-                                         new_run_dir, prepare_environment, write_params_file)
+from coop_dynamics.cli.demo_args import (
+    PLANT_START_TIME,
+    DemoError,
+    build_parser,
+    check_args,
+    new_run_dir,
+    prepare_environment,
+    write_params_file,
+)
 
 IK_TIMEOUT_S = 120.0
 RUN_TIMEOUT_S = 900.0
@@ -55,12 +63,12 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     from rclpy.task import Future
 
     from coop_dynamics.errors import RobotDescriptionRequired
+    from coop_dynamics.io.progress import SimProgress
     from coop_dynamics.model.config import default_config_path, load_system
     from coop_dynamics.model.urdf_entry import robot_description_file
-    from coop_dynamics.io.progress import SimProgress
-    from coop_dynamics.nodes.rclpy_compat import executor_choice, make_executor, shutdown_executor
     from coop_dynamics.nodes.id_node import IdNode
     from coop_dynamics.nodes.plant_node import PlantNode
+    from coop_dynamics.nodes.rclpy_compat import executor_choice, make_executor, shutdown_executor
     from coop_dynamics.nodes.reference_node import ReferenceNode
     from msg_adapters import status_values
 
@@ -122,12 +130,19 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             from coop_dynamics.nodes.bag_recorder import drain, record_to_bag
 
             bag_path = run_dir / "bag"
-            recorder = record_to_bag(watcher, BagWriter(bag_path), system_topics(a.name for a in system.arms),
-                                     message_info=choice != "events")
+            recorder = record_to_bag(
+                watcher,
+                BagWriter(bag_path),
+                system_topics(a.name for a in system.arms),
+                message_info=choice != "events",
+            )
         executor.add_node(watcher)
 
-        print(f"demo: {system.name}, point-to-point move of {args.duration:g} s + {args.hold:g} s hold, "
-              f"{args.distribution}, plant dt {args.dt:g} s (lockstep)", flush=True)
+        print(
+            f"demo: {system.name}, point-to-point move of {args.duration:g} s + {args.hold:g} s hold, "
+            f"{args.distribution}, plant dt {args.dt:g} s (lockstep)",
+            flush=True,
+        )
         # spin in slices (the future is never done): the executor dispatches callbacks without a
         # return to Python between them (one spin_once per callback cost ~30 us each, ~15
         # callbacks per step; the EventsExecutor's spin_once also returns at once when idle)
@@ -154,9 +169,11 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         if not args.no_record:
             topics += ["/object/state", "/clock"]
         deadline = time.monotonic() + 30.0
-        while not (plant.subscribers_ready(subscribers) if not args.no_record else all(
-                p.get_subscription_count() >= 1 for p in plant.joint_pubs)) \
-                or not all(watcher.count_publishers(t) >= 1 for t in topics):
+        while not (
+            plant.subscribers_ready(subscribers)
+            if not args.no_record
+            else all(p.get_subscription_count() >= 1 for p in plant.joint_pubs)
+        ) or not all(watcher.count_publishers(t) >= 1 for t in topics):
             if time.monotonic() > deadline:
                 raise DemoError("the plant's topics were not matched within 30 s")
             executor.spin_once(timeout_sec=0.01)
@@ -169,15 +186,19 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         moved = (plant.k, time.monotonic())
         while not plant.finished:
             if time.monotonic() > deadline:
-                raise DemoError(f"the closed loop did not finish within {RUN_TIMEOUT_S:g} s "
-                                f"(sim time {plant.sim_time - PLANT_START_TIME:.3f} s)")
+                raise DemoError(
+                    f"the closed loop did not finish within {RUN_TIMEOUT_S:g} s "
+                    f"(sim time {plant.sim_time - PLANT_START_TIME:.3f} s)"
+                )
             if plant.k != moved[0]:
                 moved = (plant.k, time.monotonic())
             elif time.monotonic() - moved[1] > STUCK_S:  # lockstep: id_node answers no more (it refuses)
                 rejected = ", ".join(f"{k} {n}" for k, n in id_node._counters.rejected.items()) or "none"
-                raise DemoError(f"the closed loop stopped in state {plant.k} (sim time "
-                                f"{plant.sim_time - PLANT_START_TIME:.3f} s): id_node answers no more (refused: "
-                                f"{rejected}; a move too fast for the motors? see --max-torque-ratio)")
+                raise DemoError(
+                    f"the closed loop stopped in state {plant.k} (sim time "
+                    f"{plant.sim_time - PLANT_START_TIME:.3f} s): id_node answers no more (refused: "
+                    f"{rejected}; a move too fast for the motors? see --max-torque-ratio)"
+                )
             executor.spin_until_future_complete(slice_end, timeout_sec=0.1)
             progress.update(plant.sim_time - PLANT_START_TIME)
         progress.done()
@@ -235,8 +256,9 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     return summary
 
 
-def analyse(system: Any, history: Sequence[tuple[float, np.ndarray, np.ndarray, np.ndarray]], ref: Any,
-            args: argparse.Namespace) -> dict[str, Any]:
+def analyse(
+    system: Any, history: Sequence[tuple[float, np.ndarray, np.ndarray, np.ndarray]], ref: Any, args: argparse.Namespace
+) -> dict[str, Any]:
     """Tracking error, energies and capacities of the closed-loop run (:mod:`coop_dynamics.load.closed_loop`),
     against the reference ``ref`` (the msg_adapters ObjectReference reference_node published) sampled at the
     plant's times (it starts at the plant's first state)."""

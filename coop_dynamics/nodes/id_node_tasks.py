@@ -6,6 +6,7 @@ executor keeps serving joint states, parameters and timers meanwhile. A capacity
 arrives while a new reference's IK runs is answered once it is done, for the reference accepted
 then. Mixed into :class:`coop_dynamics.nodes.id_node.IdNode` (whose ``_setup`` creates the state).
 """
+
 from __future__ import annotations
 
 import json
@@ -22,20 +23,26 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 from coop_dynamics.control import status as st
 from coop_dynamics.control.capacity_query import CapacityQuery
 from coop_dynamics.control.jobs import JobError, ik_job
+from coop_dynamics.control.reference_schedule import (
+    MAX_REFERENCE_POINTS,
+    ReferenceRefused,
+    accepted_reference,
+    checked_reference,
+    object_path_of,
+)
 from coop_dynamics.errors import CoopDynamicsError
-from coop_dynamics.control.reference_schedule import (MAX_REFERENCE_POINTS, ReferenceRefused, accepted_reference,
-                                                      checked_reference, object_path_of)
 from msg_adapters import InvalidReference, diagnostic_array, diagnostic_status, reference_from_cdr, reference_from_msg
 
-NODE_NAME = 'id_node'
+NODE_NAME = "id_node"
 #: capacity queries waiting at most; beyond it a query is answered "busy" at once
 MAX_PENDING_CAPACITY = 64
 #: bytes of a serialized reference of MAX_REFERENCE_POINTS points with every field (and a margin)
 MAX_REFERENCE_BYTES = 200 * MAX_REFERENCE_POINTS + 4096
 
 
-def reference_job(raw: bytes, system: Any, q_start: np.ndarray, max_condition: float,
-                  world_frame: str = 'world') -> tuple[Any, ...]:
+def reference_job(
+    raw: bytes, system: Any, q_start: np.ndarray, max_condition: float, world_frame: str = "world"
+) -> tuple[Any, ...]:
     """In the worker: a serialized reference -> ``('ok', reference, joint trajectory)`` or
     ``('refused', field, reason)`` or ``('ik_failed', what, reason)`` (counted ``reference.ik``).
 
@@ -44,26 +51,29 @@ def reference_job(raw: bytes, system: Any, q_start: np.ndarray, max_condition: f
     try:  # the common layout read as arrays (10 001 points: 36 ms, not 0.9 s of message objects)
         fast = reference_from_cdr(raw, MAX_REFERENCE_POINTS)
     except InvalidReference as exc:
-        return 'refused', exc.field, str(exc)
+        return "refused", exc.field, str(exc)
     if fast is None:
         msg = deserialize_message(raw, MultiDOFJointTrajectory)
         frame = msg.header.frame_id
         if len(msg.points) > MAX_REFERENCE_POINTS:
-            return 'refused', 'points', f'{len(msg.points)} points: more than {MAX_REFERENCE_POINTS}'
+            return "refused", "points", f"{len(msg.points)} points: more than {MAX_REFERENCE_POINTS}"
     else:
         frame = fast.frame_id
     if frame != world_frame:
-        return 'refused', 'header.frame_id', (f'frame {frame!r}: references are given in the world '
-                                              f'frame {world_frame!r} (parameter world_frame)')
+        return (
+            "refused",
+            "header.frame_id",
+            (f"frame {frame!r}: references are given in the world frame {world_frame!r} (parameter world_frame)"),
+        )
     try:
         ref = checked_reference(fast if fast is not None else reference_from_msg(msg), system)
     except (InvalidReference, ReferenceRefused) as exc:
-        return 'refused', exc.field, str(exc)
+        return "refused", exc.field, str(exc)
     try:
-        return 'ok', ref, ik_job(system, object_path_of(ref), q_start, max_condition)
+        return "ok", ref, ik_job(system, object_path_of(ref), q_start, max_condition)
     except (CoopDynamicsError, ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
-        what = 'setpoint' if len(ref) == 1 else f'trajectory of {len(ref)} points'
-        return 'ik_failed', what, str(exc)
+        what = "setpoint" if len(ref) == 1 else f"trajectory of {len(ref)} points"
+        return "ik_failed", what, str(exc)
 
 
 class IdNodeTasks:
@@ -81,8 +91,9 @@ class IdNodeTasks:
         large one never holds this process (a 20,000-point message takes ~0.4 s to parse in Python)."""
         self._ref_received += 1
         if len(raw) > MAX_REFERENCE_BYTES:
-            self._refuse_reference('points', f'{len(raw)} bytes: larger than any reference of at most '
-                                   f'{MAX_REFERENCE_POINTS} points')
+            self._refuse_reference(
+                "points", f"{len(raw)} bytes: larger than any reference of at most {MAX_REFERENCE_POINTS} points"
+            )
             return
         # a setpoint's pose, like every point of a trajectory, must be reachable: closed-chain IK
         # (in the worker) before it is accepted, so an unreachable reference is refused up front
@@ -90,51 +101,55 @@ class IdNodeTasks:
         self._ik_running = True
         t = time.perf_counter()
         try:
-            outcome = await self._job(reference_job, raw, self.system, np.array(q_start), self._settings.max_condition,
-                                      self.world_frame)
+            outcome = await self._job(
+                reference_job, raw, self.system, np.array(q_start), self._settings.max_condition, self.world_frame
+            )
         except JobError as exc:
             if self._jobs.closed:
                 return
-            outcome = ('ik_failed', 'reference', str(exc))
+            outcome = ("ik_failed", "reference", str(exc))
         finally:
             self._ik_running = False
-        if outcome[0] == 'refused':
+        if outcome[0] == "refused":
             self._refuse_reference(outcome[1], outcome[2])
             return
-        if outcome[0] == 'ik_failed':
+        if outcome[0] == "ik_failed":
             self._ik_error = outcome[2]
-            self._ref_rejected['reference.ik'] = self._ref_rejected.get('reference.ik', 0) + 1
-            self.get_logger().error(f'reference {outcome[1]} rejected, closed-chain IK failed: {outcome[2]}; '
-                                    'keeping the previous reference')
+            self._ref_rejected["reference.ik"] = self._ref_rejected.get("reference.ik", 0) + 1
+            self.get_logger().error(
+                f"reference {outcome[1]} rejected, closed-chain IK failed: {outcome[2]}; keeping the previous reference"
+            )
             self._diag_pub.publish(diagnostic_array([self._reference_status()], self.get_clock().now()))
             return
         _, ref, traj = outcome
-        self._ik_error = ''
+        self._ik_error = ""
         accepted = self._schedule.accepted = accepted_reference(ref, traj, time.perf_counter() - t)
-        if accepted.kind == 'setpoint':
-            self.get_logger().info(f'setpoint reference: position {accepted.fixed[0].tolist()}')
+        if accepted.kind == "setpoint":
+            self.get_logger().info(f"setpoint reference: position {accepted.fixed[0].tolist()}")
         else:
             self.get_logger().info(
-                f'trajectory reference: {len(ref)} points over {ref.duration:.3f} s (t0 = '
-                f'{"header stamp " + format(ref.stamp, ".9f") if ref.stamp else "first joint-state set"}), '
-                f'IK in {accepted.ik_seconds:.2f} s')
+                f"trajectory reference: {len(ref)} points over {ref.duration:.3f} s (t0 = "
+                f"{'header stamp ' + format(ref.stamp, '.9f') if ref.stamp else 'first joint-state set'}), "
+                f"IK in {accepted.ik_seconds:.2f} s"
+            )
 
     def _refuse_reference(self, field: str, text: str) -> None:
-        key = 'reference.' + field
+        key = "reference." + field
         self._ref_rejected[key] = self._ref_rejected.get(key, 0) + 1
-        self._warn(key, f'rejected reference: {text}; keeping the previous reference')
+        self._warn(key, f"rejected reference: {text}; keeping the previous reference")
 
     def _queue_capacity(self, request: Trigger.Request, reply: Any) -> None:
         """A Trigger capacity query (``~/query_capacity``)."""
-        self._queue_capacity_task(self._answer_capacity, request, reply,
-                                  lambda text: Trigger.Response(success=False, message=text))
+        self._queue_capacity_task(
+            self._answer_capacity, request, reply, lambda text: Trigger.Response(success=False, message=text)
+        )
 
     def _queue_capacity_task(self, answer: Any, request: Any, reply: Any, refusal: Any) -> None:
         """A capacity query of either service: ``answer(request)`` (a coroutine giving the response)
         queued behind the tasks before it, or ``refusal(text)`` "busy" when MAX_PENDING_CAPACITY wait."""
         if self._capacity_pending >= MAX_PENDING_CAPACITY:
             self._capacity_busy += 1
-            reply(refusal(f'busy: {self._capacity_pending} capacity queries are waiting; ask again later'))
+            reply(refusal(f"busy: {self._capacity_pending} capacity queries are waiting; ask again later"))
             return
         self._capacity_pending += 1
         self._serialized(self._answer_query, answer, request, reply, refusal)
@@ -145,14 +160,14 @@ class IdNodeTasks:
         try:
             response = await answer(request)
         except Exception as exc:  # noqa: BLE001 - the client still gets an answer
-            text = f'capacity computation failed: {type(exc).__name__}: {exc}'
+            text = f"capacity computation failed: {type(exc).__name__}: {exc}"
             self.get_logger().error(text)
             response = refusal(text)
         try:
             reply(response)
         except Exception as exc:  # noqa: BLE001 - the client is gone, or the node is shutting down
             if self.context.ok():
-                self.get_logger().warn(f'capacity response not sent: {exc}')
+                self.get_logger().warn(f"capacity response not sent: {exc}")
 
     async def _answer_capacity(self, request: Trigger.Request) -> Trigger.Response:
         """The Trigger service's answer: the node's settings, the reference's IK trajectory."""
@@ -165,22 +180,25 @@ class IdNodeTasks:
         (cached per reference and query), or ``(False, why not)``."""
         ref = self._schedule.accepted
         if ref is None or ref.trajectory is None:
-            what = 'no reference has arrived' if ref is None else 'the current reference is a one-point setpoint'
-            return False, (f'no whole-trajectory reference yet ({what}): publish a trajectory of two or more '
-                           'points on the reference topic')
+            what = "no reference has arrived" if ref is None else "the current reference is a one-point setpoint"
+            return False, (
+                f"no whole-trajectory reference yet ({what}): publish a trajectory of two or more "
+                "points on the reference topic"
+            )
         key = query.key
         cached = self._capacity_cache
         if cached is not None and cached[0] is ref and cached[1] == key:
             return True, cached[2]
         try:
-            report = await self._job('capacity', self.system, ref.trajectory, query.method, query.weights,
-                                     query.payload)
+            report = await self._job(
+                "capacity", self.system, ref.trajectory, query.method, query.weights, query.payload
+            )
         except JobError as exc:
-            return False, f'capacity computation failed: {exc}'
+            return False, f"capacity computation failed: {exc}"
         message = json.dumps(report, sort_keys=True)
         self._capacity_cache = (ref, key, message)
         level, text = st.capacity_status(report, query.method, query.payload)
-        self._capacity_status = self._status('capacity', level, text, {'json': message})
+        self._capacity_status = self._status("capacity", level, text, {"json": message})
         self._diag_pub.publish(diagnostic_array([self._capacity_status], self.get_clock().now()))
         return True, message
 
@@ -213,7 +231,8 @@ class IdNodeTasks:
                 await coroutine_function(*args)
             except Exception as exc:  # noqa: BLE001 - a bug must not end the node
                 self.get_logger().error(
-                    f'{getattr(coroutine_function, "__name__", "task")} failed: {type(exc).__name__}: {exc}')
+                    f"{getattr(coroutine_function, '__name__', 'task')} failed: {type(exc).__name__}: {exc}"
+                )
             finally:
                 mine.set_result(None)
                 self._kick(executor)  # the next task may go on
@@ -222,18 +241,21 @@ class IdNodeTasks:
 
     def _reference_status(self) -> DiagnosticStatus:
         values = self._schedule.status_values()
-        values['received'] = self._ref_received
-        values['ik_running'] = self._ik_running
+        values["received"] = self._ref_received
+        values["ik_running"] = self._ik_running
         for key, count in sorted(dict(self._ref_rejected).items()):
-            values[f'rejected.{key}'] = count
+            values[f"rejected.{key}"] = count
         if self._ik_error:
-            values['ik_error'] = self._ik_error
-            return self._status('reference', 'ERROR', f'last trajectory rejected: {self._ik_error}', values)
+            values["ik_error"] = self._ik_error
+            return self._status("reference", "ERROR", f"last trajectory rejected: {self._ik_error}", values)
         active = self._schedule.active
-        return self._status('reference', 'OK', active.kind if active is not None else 'waiting for joint states', values)
+        return self._status(
+            "reference", "OK", active.kind if active is not None else "waiting for joint states", values
+        )
 
     def _status(self, task: str, level: Any, message: str, values: Any = None) -> DiagnosticStatus:
         """A /diagnostics status named ``<the node's fully qualified name>: <task>`` (diagnostic_updater's
         ``use_fqn``: two teams in different namespaces never clash), ``hardware_id`` the system's name."""
-        return diagnostic_status(f'{self.get_fully_qualified_name()}: {task}', level, message, values,
-                                 hardware_id=self.system.name)
+        return diagnostic_status(
+            f"{self.get_fully_qualified_name()}: {task}", level, message, values, hardware_id=self.system.name
+        )

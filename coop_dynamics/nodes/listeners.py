@@ -5,6 +5,7 @@ rcl for a topic's subscription count costs ~2 us: at a 1 kHz step with four topi
 as much as the step's own bookkeeping. :class:`Listeners` keeps the answer for ``refresh``
 seconds of wall time, so a new subscriber gets messages from at most that much later.
 """
+
 from __future__ import annotations
 
 import time

@@ -24,6 +24,7 @@ cleans up first; :attr:`finalized` then tells ``main()`` to exit.
 :class:`ManagedStartupError` with the reason (the executable prints it and exits 2). ``autostart:=false``
 leaves it unconfigured for a lifecycle manager (``ros2 lifecycle set /id_node configure``).
 """
+
 from __future__ import annotations
 
 from typing import Any, Callable
@@ -36,9 +37,15 @@ from coop_dynamics.nodes.descriptors import descriptor
 from coop_dynamics.nodes.rclpy_compat import complete_get_parameters
 
 SUCCESS, FAILURE = TransitionCallbackReturn.SUCCESS, TransitionCallbackReturn.FAILURE
-_KINDS = ('publishers', 'subscriptions', 'timers', 'services', 'clients', 'guards')
-_DESTROY = {'publishers': 'destroy_publisher', 'subscriptions': 'destroy_subscription', 'timers': 'destroy_timer',
-            'services': 'destroy_service', 'clients': 'destroy_client', 'guards': 'destroy_guard_condition'}
+_KINDS = ("publishers", "subscriptions", "timers", "services", "clients", "guards")
+_DESTROY = {
+    "publishers": "destroy_publisher",
+    "subscriptions": "destroy_subscription",
+    "timers": "destroy_timer",
+    "services": "destroy_service",
+    "clients": "destroy_client",
+    "guards": "destroy_guard_condition",
+}
 
 
 class ManagedStartupError(CoopDynamicsError):
@@ -62,19 +69,20 @@ class ManagedNode(LifecycleNode):
         self.active = False
         self.configured = False
         self.finalized = False
-        self.transition_error = ''
+        self.transition_error = ""
         self._baseline: dict[str, set[Any]] | None = None
         self._param_callbacks: list[Callable[..., Any]] = []
         self._kept: set[Any] = set()
         self._starting = False
         self._guard_change_state()
-        spec = LIFECYCLE_PARAMETERS['autostart']
+        spec = LIFECYCLE_PARAMETERS["autostart"]
         try:
-            self.autostart = bool(self.declare_parameter('autostart', spec.default, descriptor(
-                spec.description, read_only=True)).value)
+            self.autostart = bool(
+                self.declare_parameter("autostart", spec.default, descriptor(spec.description, read_only=True)).value
+            )
         except Exception as exc:  # rclpy's InvalidParameterTypeException (autostart:=maybe)
             self.destroy_node()
-            raise ManagedStartupError(f'parameter autostart: {exc}') from None
+            raise ManagedStartupError(f"parameter autostart: {exc}") from None
 
     def _guard_change_state(self) -> None:
         """rclpy 7.1.6 raises from the ``~/change_state`` callback for a transition the current state lacks (e.g.
@@ -82,7 +90,7 @@ class ManagedNode(LifecycleNode):
         it instead (``success: false``), with a WARN naming the transition and the state."""
         from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 
-        service = getattr(self, '_service_change_state', None)
+        service = getattr(self, "_service_change_state", None)
         if service is None:
             return
         inner = service.callback
@@ -92,8 +100,10 @@ class ManagedNode(LifecycleNode):
                 return inner(request, response)
             except _rclpy.RCLError:
                 t = request.transition
-                self.get_logger().warn(f'transition {t.label or t.id} refused: not one of state '
-                                       f'{self.lifecycle_state} (ros2 lifecycle list {self.get_name()})')
+                self.get_logger().warn(
+                    f"transition {t.label or t.id} refused: not one of state "
+                    f"{self.lifecycle_state} (ros2 lifecycle list {self.get_name()})"
+                )
                 response.success = False
                 return response
 
@@ -103,14 +113,14 @@ class ManagedNode(LifecycleNode):
     def start(self) -> None:
         """End of the subclass's constructor: with ``autostart``, configure and activate (or raise)."""
         if not self.autostart:
-            self.get_logger().info('unconfigured (autostart false): waiting for the configure transition')
+            self.get_logger().info("unconfigured (autostart false): waiting for the configure transition")
             return
         self._starting = True  # (a failure is the executable's one error line, not logged as well)
         try:
             for trigger in (self.trigger_configure, self.trigger_activate):
                 if trigger() != SUCCESS:
                     self.destroy_node()
-                    raise ManagedStartupError(self.transition_error or 'the node could not start')
+                    raise ManagedStartupError(self.transition_error or "the node could not start")
         finally:
             self._starting = False
 
@@ -156,45 +166,45 @@ class ManagedNode(LifecycleNode):
         except self.transition_errors as exc:
             self.transition_error = str(exc)
             if not self._starting:
-                self.get_logger().error(f'{name} failed: {exc}; the node stays as it was and keeps running')
+                self.get_logger().error(f"{name} failed: {exc}; the node stays as it was and keeps running")
             return FAILURE
         except Exception as exc:  # noqa: BLE001 - a bug: named, then on_error cleans up (rclpy would say nothing)
-            self.transition_error = f'{name} failed unexpectedly: {type(exc).__name__}: {exc}'
+            self.transition_error = f"{name} failed unexpectedly: {type(exc).__name__}: {exc}"
             self.get_logger().error(self.transition_error)
             return TransitionCallbackReturn.ERROR
-        self.transition_error = ''
+        self.transition_error = ""
         return SUCCESS
 
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
         """Build everything (``_configure``); FAILURE with the reason logged: nothing is left behind."""
         self._baseline = self._entities()
-        result = self._run('configure', self._configure)
+        result = self._run("configure", self._configure)
         if result != SUCCESS:
             self._safe_cleanup()
         else:
             self.configured = True
-            self.get_logger().info('configured (inactive: inputs taken, no output)')
+            self.get_logger().info("configured (inactive: inputs taken, no output)")
         return result
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
         """Outputs flow."""
-        result = self._run('activate', self._activate)
+        result = self._run("activate", self._activate)
         if result == SUCCESS:
             self.active = True
-            self.get_logger().info('active')
+            self.get_logger().info("active")
         return result
 
     def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
         """Outputs stop (the subclass's ``_deactivate`` says what goes out last)."""
         self.active = False
-        result = self._run('deactivate', self._deactivate)
-        self.get_logger().info('inactive')
+        result = self._run("deactivate", self._deactivate)
+        self.get_logger().info("inactive")
         return result
 
     def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
         """Back to unconfigured: every entity of configure destroyed."""
         self._safe_cleanup()
-        self.get_logger().info('unconfigured (cleaned up)')
+        self.get_logger().info("unconfigured (cleaned up)")
         return SUCCESS
 
     def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
@@ -204,12 +214,12 @@ class ManagedNode(LifecycleNode):
         if self.configured:
             self._safe_cleanup()
         self.finalized = True
-        self.get_logger().info('finalized (shut down)')
+        self.get_logger().info("finalized (shut down)")
         return SUCCESS
 
     def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
         """A hook raised something unexpected: log it, clean up, back to unconfigured."""
-        self.get_logger().error(f'transition from {state.label} raised an unexpected error; cleaning up')
+        self.get_logger().error(f"transition from {state.label} raised an unexpected error; cleaning up")
         self.active = False
         self._safe_cleanup()
         return SUCCESS

@@ -9,6 +9,7 @@ protocol and divergence handling: ``docs/plant_node.md``. ROS glue only: the set
 :mod:`coop_dynamics.control.plant_rules`, the step statistics and the energy balance
 :mod:`coop_dynamics.dynamics.plant_health`, the messages :mod:`msg_adapters`.
 """
+
 from __future__ import annotations
 
 import sys
@@ -26,19 +27,25 @@ from std_msgs.msg import Float64MultiArray
 
 from coop_dynamics.control import plant_rules as rules
 from coop_dynamics.control.plant_settings import PLANT_PARAMETERS, PlantSetupError, initial_positions, plant_settings
-from coop_dynamics.errors import CoopDynamicsError
 from coop_dynamics.dynamics.plant_health import PlantStats
+from coop_dynamics.dynamics.simulation import Integrator
+from coop_dynamics.errors import CoopDynamicsError
 from coop_dynamics.model.config import default_config_path
+from coop_dynamics.nodes._startup import run_node
+from coop_dynamics.nodes.descriptors import declare_table, descriptor
 from coop_dynamics.nodes.managed import ManagedNode, ManagedStartupError
 from coop_dynamics.nodes.plant_node_health import NODE_NAME, PlantNodeHealth
 from coop_dynamics.nodes.plant_state_output import PlantStateOutput
-from coop_dynamics.nodes.rclpy_compat import (Kick, executor_choice, make_executor, quiet_at_shutdown,
-                                              shutdown_executor, spin_in_bounded_waits)
-from coop_dynamics.nodes._startup import run_node
-from coop_dynamics.nodes.descriptors import declare_table, descriptor
 from coop_dynamics.nodes.qos import PUBLISH_QOS, STREAM_QOS, overridable
+from coop_dynamics.nodes.rclpy_compat import (
+    Kick,
+    executor_choice,
+    make_executor,
+    quiet_at_shutdown,
+    shutdown_executor,
+    spin_in_bounded_waits,
+)
 from coop_dynamics.nodes.robot_description import load_system_for
-from coop_dynamics.dynamics.simulation import Integrator
 from msg_adapters import AdapterError, effort_from_msg
 
 #: environment variable choosing the executor: ``events`` (default) or ``single``
@@ -76,8 +83,11 @@ class PlantNode(PlantNodeHealth, ManagedNode):
         keep_history, hold_start = self._keep_history, self._hold_start
         values = declare_table(self, PLANT_PARAMETERS, error=PlantSetupError, any_number=True)
         try:
-            q0 = self.declare_parameter("initial_positions", Parameter.Type.DOUBLE_ARRAY, descriptor(
-                "joint angles at t = 0, rad, config order (unset = the config's)", read_only=True)).value
+            q0 = self.declare_parameter(
+                "initial_positions",
+                Parameter.Type.DOUBLE_ARRAY,
+                descriptor("joint angles at t = 0, rad, config order (unset = the config's)", read_only=True),
+            ).value
         except Exception as exc:  # e.g. integers given: [1, 2, ...]
             raise PlantSetupError(f"parameter initial_positions: {exc} (give floats, e.g. [1.0, 0.5, ...])") from None
         self.settings = st = plant_settings(values)
@@ -116,16 +126,24 @@ class PlantNode(PlantNodeHealth, ManagedNode):
 
         group = MutuallyExclusiveCallbackGroup()  # every callback of the plant runs alone
         self.group = group
-        self.joint_pubs = [overridable(self, "publisher", JointState, f"{a}/joint_states", PUBLISH_QOS)
-                           for a in self.arm_names]
+        self.joint_pubs = [
+            overridable(self, "publisher", JointState, f"{a}/joint_states", PUBLISH_QOS) for a in self.arm_names
+        ]
         self.object_pub = self.create_publisher(Odometry, "object/state", PUBLISH_QOS)
         self.clock_pub = self.create_publisher(Clock, "/clock", PUBLISH_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", STREAM_QOS)
         # messages built once and refilled per step; subscription counts read from the rcl handles directly
         self._output = PlantStateOutput(system, self.integrator, self.joint_pubs, self.object_pub, self.clock_pub)
         self.command_subs = [
-            overridable(self, "subscription", Float64MultiArray, f"{a}/effort_commands", STREAM_QOS,
-                        quiet_at_shutdown(self, self._command_callback(i)), callback_group=group)
+            overridable(
+                self,
+                "subscription",
+                Float64MultiArray,
+                f"{a}/effort_commands",
+                STREAM_QOS,
+                quiet_at_shutdown(self, self._command_callback(i)),
+                callback_group=group,
+            )
             for i, a in enumerate(self.arm_names)
         ]
         self.create_timer(st.diagnostics_period, quiet_at_shutdown(self, self._diagnostics_tick), callback_group=group)
@@ -135,7 +153,12 @@ class PlantNode(PlantNodeHealth, ManagedNode):
         self._remember()
         self.get_logger().info(
             f"{system.name}: {len(system.arms)} arms, {system.dof} joints, {st.describe()}"
-            + (f"; waiting for {self.wait_for_subscribers} subscribers per joint-state topic" if not self.released else ""))
+            + (
+                f"; waiting for {self.wait_for_subscribers} subscribers per joint-state topic"
+                if not self.released
+                else ""
+            )
+        )
 
     def _activate(self) -> None:
         """Start (or resume) the run: the mode's timers; the current state goes out (state 0 once released)."""
@@ -214,7 +237,9 @@ class PlantNode(PlantNodeHealth, ManagedNode):
                 self.stats.rejected[arm] += 1
                 logger.warning(
                     f"rejected effort command for {arm} ({self.stats.rejected[arm]} so far): {exc}; "
-                    "holding the last valid command", throttle_duration_sec=1.0)
+                    "holding the last valid command",
+                    throttle_duration_sec=1.0,
+                )
                 return
             self.commands.set(i, cmd)
             self.got_first_command = True
@@ -228,9 +253,11 @@ class PlantNode(PlantNodeHealth, ManagedNode):
 
     def subscribers_ready(self, n: int) -> bool:
         """Every ``/<arm>/joint_states`` has ``n`` subscriptions, ``/object/state`` and ``/clock`` one."""
-        return (all(pub.get_subscription_count() >= n for pub in self.joint_pubs)
-                and self.object_pub.get_subscription_count() >= min(n, 1)
-                and self.clock_pub.get_subscription_count() >= min(n, 1))
+        return (
+            all(pub.get_subscription_count() >= n for pub in self.joint_pubs)
+            and self.object_pub.get_subscription_count() >= min(n, 1)
+            and self.clock_pub.get_subscription_count() >= min(n, 1)
+        )
 
     def release(self) -> None:
         """Publish state 0 now and start the lockstep protocol (if it was held back)."""
@@ -271,8 +298,9 @@ class PlantNode(PlantNodeHealth, ManagedNode):
             self._report_overdue(overdue, now, "applying " + self.on_command_timeout)
         while not (self.finished or self.diverged) and self.sim_time_ns + self.dt_ns <= target_ns:
             # the silent arms' motors are shorted (brake) or off (zero)
-            tau = rules.timeout_torque(self.system, self.commands.torque(), self.integrator.dq, overdue,
-                                       self.on_command_timeout)
+            tau = rules.timeout_torque(
+                self.system, self.commands.torque(), self.integrator.dq, overdue, self.on_command_timeout
+            )
             if not self._step(tau):
                 break
             if time.monotonic() >= deadline:
@@ -295,16 +323,27 @@ def main(args: list[str] | None = None) -> int:
         executor, node.executor_kind = make_executor(node, choice[0])
         try:
             # bounded waits (the EventsExecutor's spin() busy-waits in rclpy 7.1.6); SIGINT shuts the context
-            spin_in_bounded_waits(executor, node.executor_kind, Kick(), period=0.1, context=node.context,
-                                  until=lambda: node.finished or node.finalized)
+            spin_in_bounded_waits(
+                executor,
+                node.executor_kind,
+                Kick(),
+                period=0.1,
+                context=node.context,
+                until=lambda: node.finished or node.finalized,
+            )
             if node.configured:  # (after the shutdown transition nothing is left to flush)
                 node.flush()
             return node.exit_code
         finally:
             shutdown_executor(executor)
 
-    return run_node(NODE_NAME, make, spin, setup_errors=(CoopDynamicsError, ValueError, FileNotFoundError,
-                                                         ManagedStartupError), args=args)
+    return run_node(
+        NODE_NAME,
+        make,
+        spin,
+        setup_errors=(CoopDynamicsError, ValueError, FileNotFoundError, ManagedStartupError),
+        args=args,
+    )
 
 
 if __name__ == "__main__":

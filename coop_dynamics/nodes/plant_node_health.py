@@ -1,6 +1,7 @@
 """The plant node's health: diagnostics, the energy balance check, divergence and the end of a run (a mixin of
 PlantNode, whose configure creates the state; the statistics and balance are ROS-free:
 :mod:`coop_dynamics.dynamics.plant_health`)."""
+
 from __future__ import annotations
 
 import time
@@ -9,8 +10,8 @@ from typing import Any
 import numpy as np
 from rclpy.duration import Duration
 
-from coop_dynamics.dynamics.closed_chain import kinetic_energy, potential_energy
 from coop_dynamics.control.plant_rules import state0_unanswered
+from coop_dynamics.dynamics.closed_chain import kinetic_energy, potential_energy
 from coop_dynamics.dynamics.plant_health import energy_balance, plant_status
 from coop_dynamics.errors import CoopDynamicsError
 from coop_dynamics.model.kinematics import loop_closure_error
@@ -44,19 +45,33 @@ class PlantNodeHealth:
             self._check_energy()
             now = time.monotonic()
             timeout = self.watchdog.timeout
-            if self.lockstep and self.released and self.got_first_command and timeout > 0 \
-                    and now - self._last_step_wall > timeout:
-                self._report_overdue(self.gate.missing(), now, f"lockstep waits in state {self.k}", since=self._last_step_wall)
-            if self.lockstep and state0_unanswered(self.k, self.released, False) and self._republish_timer is None \
-                    and timeout > 0 \
-                    and now - self._released_wall > timeout:
+            if (
+                self.lockstep
+                and self.released
+                and self.got_first_command
+                and timeout > 0
+                and now - self._last_step_wall > timeout
+            ):
+                self._report_overdue(
+                    self.gate.missing(), now, f"lockstep waits in state {self.k}", since=self._last_step_wall
+                )
+            if (
+                self.lockstep
+                and state0_unanswered(self.k, self.released, False)
+                and self._republish_timer is None
+                and timeout > 0
+                and now - self._released_wall > timeout
+            ):
                 # an answer to state 0 can be lost (the controller's publisher not yet matched to this plant;
                 # seen once in CI: the team froze in state 0). A controller slower than command_timeout would
                 # answer state 0 twice, its later commands one state late: for a lost answer the only way on.
                 missing = ", ".join(self.arm_names[k] for k in self.gate.missing())
                 self.state0_republished += 1
-                self.get_logger().warning(f"lockstep: no command from {missing} {now - self._released_wall:.2f} s "
-                                          "after state 0 went out: publishing state 0 again", throttle_duration_sec=5.0)
+                self.get_logger().warning(
+                    f"lockstep: no command from {missing} {now - self._released_wall:.2f} s "
+                    "after state 0 went out: publishing state 0 again",
+                    throttle_duration_sec=5.0,
+                )
                 self._publish_state()
         self.publish_diagnostics()
 
@@ -76,11 +91,14 @@ class PlantNodeHealth:
             self._diverge(f"energy evaluation failed at t = {self.sim_time:.6f} s: {exc}")
             return
         self._last_energy = (ke, pe)
-        ok, balance, bound, change = energy_balance(sum(self._energy0), ke + pe, self.stats.work,
-                                                    self.stats.abs_work, self.energy_tolerance)
+        ok, balance, bound, change = energy_balance(
+            sum(self._energy0), ke + pe, self.stats.work, self.stats.abs_work, self.energy_tolerance
+        )
         if not ok:
-            self._diverge(f"energy balance error {balance:.4g} J exceeds {bound:.4g} J at t = {self.sim_time:.6f} s "
-                          f"(energy change {change:.4g} J, work of the torques {self.stats.work:.4g} J)")
+            self._diverge(
+                f"energy balance error {balance:.4g} J exceeds {bound:.4g} J at t = {self.sim_time:.6f} s "
+                f"(energy change {change:.4g} J, work of the torques {self.stats.work:.4g} J)"
+            )
 
     def _diverge(self, reason: str) -> None:
         self.diverged = reason
@@ -100,18 +118,27 @@ class PlantNodeHealth:
         self.publish_diagnostics()
         self.get_logger().info(
             f"reached t = {self.sim_time:g} s after {self.stats.steps} steps"
-            + (f"; diverged: {self.diverged}" if self.diverged else ""))
+            + (f"; diverged: {self.diverged}" if self.diverged else "")
+        )
 
     def diagnostic_values(self) -> dict[str, Any]:
         """The values reported on /diagnostics (also handy in-process)."""
         values = self.stats.values(self._energy0, self._last_energy, self.dt)
-        values.update({
-            "sim_time_s": self.sim_time, "dt_s": self.dt, "mode": "lockstep" if self.lockstep else "free_running",
-            "executor": self.executor_kind, "compiled_kernel": self.integrator.compiled,
-            "waiting_for_commands": bool(self.lockstep and self.gate.waiting),
-            "loop_closure_error": loop_closure_error(self.system, self.integrator.q), "saturate": self.saturate,
-            "command_timeout_s": self.watchdog.timeout, "on_command_timeout": self.on_command_timeout,
-            "state0_republished": self.state0_republished})
+        values.update(
+            {
+                "sim_time_s": self.sim_time,
+                "dt_s": self.dt,
+                "mode": "lockstep" if self.lockstep else "free_running",
+                "executor": self.executor_kind,
+                "compiled_kernel": self.integrator.compiled,
+                "waiting_for_commands": bool(self.lockstep and self.gate.waiting),
+                "loop_closure_error": loop_closure_error(self.system, self.integrator.q),
+                "saturate": self.saturate,
+                "command_timeout_s": self.watchdog.timeout,
+                "on_command_timeout": self.on_command_timeout,
+                "state0_republished": self.state0_republished,
+            }
+        )
         values.update(self.watchdog.values(self.arm_names, time.monotonic()))
         return values
 
@@ -122,8 +149,9 @@ class PlantNodeHealth:
         level, message = plant_status(st, self.sim_time, self.diverged, self.command_timeout_text, self.finished)
         self.command_timeout_text = ""
         # named after the node's fully qualified name (two teams never clash), hardware_id the system
-        status = diagnostic_status(f"{self.get_fully_qualified_name()}: simulation", level, message, values,
-                                   hardware_id=self.system.name)
+        status = diagnostic_status(
+            f"{self.get_fully_qualified_name()}: simulation", level, message, values, hardware_id=self.system.name
+        )
         self.diag_pub.publish(diagnostic_array([status], stamp=sim_time_msg(self.sim_time_ns)))
         st.new_window(time.monotonic())
 

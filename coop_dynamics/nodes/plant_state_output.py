@@ -6,6 +6,7 @@ is skipped (volatile: the middleware would drop it), the subscription counts rea
 state comes from the compiled step when it ran (:meth:`Integrator.object_state`), else from
 :func:`~coop_dynamics.model.kinematics.object_pose_and_twist`.
 """
+
 from __future__ import annotations
 
 from typing import Any, Sequence
@@ -26,8 +27,9 @@ class PlantStateOutput:
     """Publish the state of a plant's integrator on its publishers (``joint_pubs`` in arm order, the object's, the
     clock's)."""
 
-    def __init__(self, system: System, integ: Integrator, joint_pubs: Sequence[Any], object_pub: Any,
-                 clock_pub: Any) -> None:
+    def __init__(
+        self, system: System, integ: Integrator, joint_pubs: Sequence[Any], object_pub: Any, clock_pub: Any
+    ) -> None:
         self.system, self.integ = system, integ
         self.joint_pubs, self.object_pub, self.clock_pub = list(joint_pubs), object_pub, clock_pub
         self.listeners = Listeners((*self.joint_pubs, object_pub, clock_pub), refresh=0.01)
@@ -44,7 +46,8 @@ class PlantStateOutput:
         for i, sl in enumerate(self.system.arm_slices):
             if counts[i]:
                 self.joint_pubs[i].publish(
-                    self._joint_out[i].fill(t_ns, q[sl].tolist(), dq[sl].tolist(), applied[sl].tolist()))
+                    self._joint_out[i].fill(t_ns, q[sl].tolist(), dq[sl].tolist(), applied[sl].tolist())
+                )
         if counts[-2]:
             if self._odometry_out is not None:
                 pos, rot, twist = integ.object_state()  # the compiled kernel's, as object_pose_and_twist

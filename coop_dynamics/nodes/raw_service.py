@@ -16,6 +16,7 @@ The C layouts are those of rosidl's C structs (``rosidl_runtime_c__String`` = da
 capacity; sequences likewise; ``rmw_service_info_t``, ``rmw_request_id_t`` of Jazzy's rmw with a
 16-byte GUID); ``test/ros/test_raw_service.py`` checks them against rclpy's own conversion.
 """
+
 from __future__ import annotations
 
 import collections
@@ -35,51 +36,67 @@ c_size = ctypes.c_size_t
 
 class String(ctypes.Structure):
     """``rosidl_runtime_c__String``."""
-    _fields_ = [('data', ctypes.c_void_p), ('size', c_size), ('capacity', c_size)]
+
+    _fields_ = [("data", ctypes.c_void_p), ("size", c_size), ("capacity", c_size)]
 
     def text(self) -> bytes:
-        return ctypes.string_at(self.data, self.size) if self.size else b''
+        return ctypes.string_at(self.data, self.size) if self.size else b""
 
 
 class Sequence(ctypes.Structure):
     """Any ``rosidl_runtime_c__*__Sequence``."""
-    _fields_ = [('data', ctypes.c_void_p), ('size', c_size), ('capacity', c_size)]
+
+    _fields_ = [("data", ctypes.c_void_p), ("size", c_size), ("capacity", c_size)]
 
     def doubles(self) -> list[float]:
         return list((ctypes.c_double * self.size).from_address(self.data)) if self.size else []
 
 
 class Time(ctypes.Structure):
-    _fields_ = [('sec', ctypes.c_int32), ('nanosec', ctypes.c_uint32)]
+    _fields_ = [("sec", ctypes.c_int32), ("nanosec", ctypes.c_uint32)]
 
 
 class Header(ctypes.Structure):
-    _fields_ = [('stamp', Time), ('frame_id', String)]
+    _fields_ = [("stamp", Time), ("frame_id", String)]
 
 
 class JointTrajectory(ctypes.Structure):
     """``trajectory_msgs__msg__JointTrajectory``."""
-    _fields_ = [('header', Header), ('joint_names', Sequence), ('points', Sequence)]
+
+    _fields_ = [("header", Header), ("joint_names", Sequence), ("points", Sequence)]
 
 
 class _RequestId(ctypes.Structure):
-    _fields_ = [('writer_guid', ctypes.c_int8 * 16), ('sequence_number', ctypes.c_int64)]
+    _fields_ = [("writer_guid", ctypes.c_int8 * 16), ("sequence_number", ctypes.c_int64)]
 
 
 class _ServiceInfo(ctypes.Structure):
-    _fields_ = [('source_timestamp', ctypes.c_int64), ('received_timestamp', ctypes.c_int64),
-                ('request_id', _RequestId)]
+    _fields_ = [
+        ("source_timestamp", ctypes.c_int64),
+        ("received_timestamp", ctypes.c_int64),
+        ("request_id", _RequestId),
+    ]
 
 
 class _Allocator(ctypes.Structure):
-    _fields_ = [('allocate', ctypes.c_void_p), ('deallocate', ctypes.c_void_p), ('reallocate', ctypes.c_void_p),
-                ('zero_allocate', ctypes.c_void_p), ('state', ctypes.c_void_p)]
+    _fields_ = [
+        ("allocate", ctypes.c_void_p),
+        ("deallocate", ctypes.c_void_p),
+        ("reallocate", ctypes.c_void_p),
+        ("zero_allocate", ctypes.c_void_p),
+        ("state", ctypes.c_void_p),
+    ]
 
 
 class _Bytes(ctypes.Structure):
     """``rcutils_uint8_array_t`` (= ``rmw_serialized_message_t``)."""
-    _fields_ = [('buffer', ctypes.c_void_p), ('buffer_length', c_size), ('buffer_capacity', c_size),
-                ('allocator', _Allocator)]
+
+    _fields_ = [
+        ("buffer", ctypes.c_void_p),
+        ("buffer_length", c_size),
+        ("buffer_capacity", c_size),
+        ("allocator", _Allocator),
+    ]
 
 
 _lib: Any = None
@@ -89,7 +106,7 @@ def _rcl() -> Any:
     """librcl (already loaded by rclpy; its dependencies resolve rmw and rcutils symbols)."""
     global _lib
     if _lib is None:
-        lib = ctypes.CDLL('librcl.so')
+        lib = ctypes.CDLL("librcl.so")
         lib.rcl_take_request_with_info.argtypes = [ctypes.c_void_p, ctypes.POINTER(_ServiceInfo), ctypes.c_void_p]
         lib.rcl_send_response.argtypes = [ctypes.c_void_p, ctypes.POINTER(_RequestId), ctypes.c_void_p]
         lib.rcutils_get_default_allocator.restype = _Allocator
@@ -120,7 +137,8 @@ class MessageType:
         self.destroy = ctypes.CFUNCTYPE(None, ctypes.c_void_p)(_pointer(meta._DESTROY_ROS_MESSAGE))
         # touches Python objects: PYFUNCTYPE keeps the GIL
         self.from_py = ctypes.PYFUNCTYPE(ctypes.c_bool, ctypes.py_object, ctypes.c_void_p)(
-            _pointer(meta._CONVERT_FROM_PY))
+            _pointer(meta._CONVERT_FROM_PY)
+        )
 
 
 class SharedBytes:
@@ -161,11 +179,11 @@ def read_shared(ref: Any) -> bytes:
 
     shm = shared_memory.SharedMemory(name=ref.name)
     try:
-        return bytes(shm.buf[:ref.size])
+        return bytes(shm.buf[: ref.size])
     finally:
         shm.close()
         try:  # (attaching registered it with the resource tracker, Python < 3.13: the creator unlinks it)
-            resource_tracker.unregister(shm._name, 'shared_memory')  # type: ignore[attr-defined]
+            resource_tracker.unregister(shm._name, "shared_memory")  # type: ignore[attr-defined]
         except Exception:  # noqa: BLE001 - in the creator's own process it is registered once only
             pass
 
@@ -185,10 +203,10 @@ def serialize_c(address: int, message_type: MessageType, shared: bool = False) -
     out = _Bytes()
     allocator = lib.rcutils_get_default_allocator()
     if lib.rcutils_uint8_array_init(ctypes.byref(out), 0, ctypes.byref(allocator)) != 0:
-        raise MemoryError('rcutils_uint8_array_init failed')
+        raise MemoryError("rcutils_uint8_array_init failed")
     try:
         if lib.rmw_serialize(address, message_type.type_support, ctypes.byref(out)) != 0:
-            raise ValueError('rmw_serialize failed')
+            raise ValueError("rmw_serialize failed")
         if not shared:
             return ctypes.string_at(out.buffer, out.buffer_length)
         data = SharedBytes(out.buffer_length)
@@ -221,8 +239,16 @@ class RawService:
         period: s between the taking thread's looks for a request, and the executor's for a taken one.
     """
 
-    def __init__(self, node: Any, srv_type: Any, name: str, qos: Any, reader: Callable[[int], Any],
-                 handler: Callable[[Any, Callable[[Any], None]], None], period: float = 0.01) -> None:
+    def __init__(
+        self,
+        node: Any,
+        srv_type: Any,
+        name: str,
+        qos: Any,
+        reader: Callable[[int], Any],
+        handler: Callable[[Any, Callable[[Any], None]], None],
+        period: float = 0.01,
+    ) -> None:
         check_is_valid_srv_type(srv_type)
         self._request = MessageType(srv_type.Request)
         self._response = MessageType(srv_type.Response)
@@ -237,9 +263,10 @@ class RawService:
         self._send_lock = threading.Lock()
         self.taken = 0
         # (quiet_at_shutdown: a SIGINT raised inside it while the context goes down is a normal stop, not [FATAL])
-        self._timer = node.create_timer(period, quiet_at_shutdown(node, self._drain),
-                                        clock=Clock(clock_type=ClockType.STEADY_TIME))
-        self._thread = threading.Thread(target=self._take_loop, name=f'take {self.name}', daemon=True)
+        self._timer = node.create_timer(
+            period, quiet_at_shutdown(node, self._drain), clock=Clock(clock_type=ClockType.STEADY_TIME)
+        )
+        self._thread = threading.Thread(target=self._take_loop, name=f"take {self.name}", daemon=True)
         self._thread.start()
 
     def _take_loop(self) -> None:
@@ -259,7 +286,7 @@ class RawService:
             finally:
                 self._request.destroy(message)  # (a large one: freed in C, without the GIL)
                 message = 0
-            if getattr(item, 'large', False):
+            if getattr(item, "large", False):
                 _trim_heap()
             self.taken += 1
             self._taken.append((item, _RequestId.from_buffer_copy(info.request_id)))
@@ -276,13 +303,13 @@ class RawService:
         message = self._response.create()
         try:
             if not self._response.from_py(response, message):
-                raise ValueError(f'cannot convert the response of {self.name}')
+                raise ValueError(f"cannot convert the response of {self.name}")
             with self._send_lock:
                 if self._stop.is_set():
                     return
                 ret = _rcl().rcl_send_response(self._address, ctypes.byref(request_id), message)
             if ret != 0:
-                raise RuntimeError(f'rcl_send_response failed ({ret})')
+                raise RuntimeError(f"rcl_send_response failed ({ret})")
         finally:
             self._response.destroy(message)
 

@@ -30,6 +30,7 @@ GetParameters.srv says: "If a parameter was not yet set, the value will have PAR
 Each node executable reads its executor choice from an environment variable (``events`` or
 ``single``) so a user can fall back.
 """
+
 from __future__ import annotations
 
 import os
@@ -67,8 +68,9 @@ def make_executor(node: Any, choice: str = "events") -> tuple[Any, str]:
         try:
             from rclpy.experimental import EventsExecutor
         except ImportError:
-            node.get_logger().warn("this rclpy has no rclpy.experimental.EventsExecutor: "
-                                   "using the SingleThreadedExecutor")
+            node.get_logger().warn(
+                "this rclpy has no rclpy.experimental.EventsExecutor: using the SingleThreadedExecutor"
+            )
         else:
             executor, kind = EventsExecutor(), "events"
     if executor is None:
@@ -105,8 +107,14 @@ class Kick:
             pass
 
 
-def spin_in_bounded_waits(executor: Any, kind: str, kick: Kick, period: float = 1.0, context: Any = None,
-                          until: Callable[[], bool] | None = None) -> None:
+def spin_in_bounded_waits(
+    executor: Any,
+    kind: str,
+    kick: Kick,
+    period: float = 1.0,
+    context: Any = None,
+    until: Callable[[], bool] | None = None,
+) -> None:
     """Spin until ``context`` (or the default context) shuts down (or ExternalShutdownException, KeyboardInterrupt),
     or ``until()`` holds (checked after every callback of the SingleThreadedExecutor, every wait of the other).
 
@@ -197,6 +205,7 @@ def complete_get_parameters(node: Any) -> bool:
     names = (node.get_name() + "/get_parameters", node.get_fully_qualified_name() + "/get_parameters")
     for service in node.services:  # (rclpy's ParameterService names it "<node name>/get_parameters")
         if service.srv_type is GetParameters and service.srv_name in names:
+
             def get_parameters(request: Any, response: Any) -> Any:
                 values = []
                 for name in request.names:
@@ -218,6 +227,7 @@ def quiet_at_shutdown(node: Any, callback: Callable[..., Any]) -> Callable[..., 
     shut the context down; a publish then raises "publisher's context is invalid" and the executor
     logs it as [FATAL] with a traceback (seen in 4 of 14 shutdowns of id_node). While the context
     is fine, exceptions pass as usual."""
+
     def wrapped(*args: Any) -> Any:
         try:
             return callback(*args)

@@ -33,6 +33,7 @@ names the file and the OS error and says how to recover what is on disk (every c
 :func:`~coop_dynamics.nodes.bag_recorder.record_to_bag` attach it to any node (this node and the
 one-process demo record that way).
 """
+
 from __future__ import annotations
 
 import signal
@@ -51,16 +52,16 @@ from coop_dynamics.errors import CoopDynamicsError
 from coop_dynamics.io.bag_writer import BagWriter
 from coop_dynamics.io.recorder_settings import RECORDER_PARAMETERS
 from coop_dynamics.io.recorder_topics import ARM_TOPICS, SYSTEM_TOPICS, in_namespace, system_topics
+from coop_dynamics.nodes._startup import init_ros, set_up_or_destroy, warn_unmatched_params_files
 from coop_dynamics.nodes.bag_recorder import drain, record_to_bag
-from coop_dynamics.nodes._startup import init_ros, warn_unmatched_params_files, set_up_or_destroy
 from coop_dynamics.nodes.descriptors import declare_entry
 from coop_dynamics.nodes.rclpy_compat import Kick, spin_in_bounded_waits
 
 NODE_NAME = "recorder_node"
 
+
 class RecorderParameterError(CoopDynamicsError):
     """A recorder parameter has the wrong type or value (the message names it)."""
-
 
 
 class RecorderNode(Node):
@@ -90,8 +91,13 @@ class RecorderNode(Node):
         topics = self._topics_parameter(config)
         self.writer = BagWriter(output, compression=compression, chunk_size=chunk_size)
         self.recorder = record_to_bag(
-            self, self.writer, topics, record_all=record_all, qos_depth=qos_depth,
-            discovery_period=discovery_period, flush_interval=flush_interval,
+            self,
+            self.writer,
+            topics,
+            record_all=record_all,
+            qos_depth=qos_depth,
+            discovery_period=discovery_period,
+            flush_interval=flush_interval,
         )
         waiting = self.recorder.waiting
         self.get_logger().info(
@@ -112,8 +118,11 @@ class RecorderNode(Node):
             names = []
         if not names:
             return dict(self._system_topics(config, self.get_namespace()))
-        return {in_namespace(t, self.get_namespace() if not t.startswith("/") else ""):  # relative: in the namespace
-                SYSTEM_TOPICS.get(t) or ARM_TOPICS.get(t.rsplit("/", 1)[-1]) for t in names}
+        return {
+            in_namespace(t, self.get_namespace() if not t.startswith("/") else ""):  # relative: in the namespace
+            SYSTEM_TOPICS.get(t) or ARM_TOPICS.get(t.rsplit("/", 1)[-1])
+            for t in names
+        }
 
     @staticmethod
     def _system_topics(config: str, namespace: str = "") -> dict[str, str]:
@@ -130,15 +139,14 @@ class RecorderNode(Node):
         """Close the bag and log the per-topic message counts."""
         counts = self.recorder.close()
         lines = ", ".join(f"{t}: {n}" for t, n in counts.items()) or "no topic had a publisher"
-        what = ("stopped after the failed write; on disk in" if self.writer.failed is not None else "closed")
+        what = "stopped after the failed write; on disk in" if self.writer.failed is not None else "closed"
         self.get_logger().info(f"{what} {self.writer.path}: {sum(counts.values())} messages ({lines})")
         return counts
 
 
 def recovery_hint(writer: BagWriter) -> str:
     """How to get back what a failed bag holds on disk."""
-    return (f"every complete chunk on disk is readable: coop-dynamics bag recover {writer.mcap_path} "
-            f"<new bag folder>")
+    return f"every complete chunk on disk is readable: coop-dynamics bag recover {writer.mcap_path} <new bag folder>"
 
 
 class _StopSignals:
@@ -180,8 +188,11 @@ def main(args: list[str] | None = None) -> int:
         pass
     except (CoopDynamicsError, FileNotFoundError) as exc:
         failed = node is not None and node.writer.failed is not None
-        print(f"{NODE_NAME}: error: {exc}" + (f"; {recovery_hint(node.writer)}" if failed else ""),
-              file=sys.stderr, flush=True)
+        print(
+            f"{NODE_NAME}: error: {exc}" + (f"; {recovery_hint(node.writer)}" if failed else ""),
+            file=sys.stderr,
+            flush=True,
+        )
         status = 2 if node is None else 1
     finally:
         if node is not None:

@@ -42,6 +42,7 @@ Both modes start at the object's pose at the config's initial joint angles
 (:func:`coop_dynamics.model.kinematics.object_pose`). In a planar workspace the displacement's z and
 the rotation's x, y must be zero.
 """
+
 from __future__ import annotations
 
 import sys
@@ -55,8 +56,7 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from coop_dynamics.dynamics.trajectory import ObjectPath
 from coop_dynamics.errors import CoopDynamicsError
-from coop_dynamics.io.reference_build import (DEFAULTS, RANGES, BuiltReference, ReferenceParameterError,
-                                              build_reference)
+from coop_dynamics.io.reference_build import DEFAULTS, RANGES, BuiltReference, ReferenceParameterError, build_reference
 from coop_dynamics.model.config import default_config_path
 from coop_dynamics.model.rotations import matrix_to_quaternion
 from coop_dynamics.model.system import System
@@ -92,9 +92,16 @@ DESCRIPTIONS = {
 def object_reference(path: ObjectPath, stamp: float = 0.0) -> ObjectReference:
     """The :class:`msg_adapters.ObjectReference` of an object path (world frame, joint 'object')."""
     return ObjectReference(
-        np.asarray(path.t, float), path.position, matrix_to_quaternion(path.rotation),
-        path.velocity[:, :3], path.velocity[:, 3:], path.acceleration[:, :3], path.acceleration[:, 3:],
-        stamp=float(stamp), frame_id="world", joint_name="object",
+        np.asarray(path.t, float),
+        path.position,
+        matrix_to_quaternion(path.rotation),
+        path.velocity[:, :3],
+        path.velocity[:, 3:],
+        path.acceleration[:, :3],
+        path.acceleration[:, 3:],
+        stamp=float(stamp),
+        frame_id="world",
+        joint_name="object",
     )
 
 
@@ -117,9 +124,17 @@ class ReferenceNode(Node):
     def _setup(self) -> None:
         for name, default in DEFAULTS.items():
             # dynamic typing: 1 and 1.0 (or [0, 0, 0.1]) are both accepted; build_reference checks values
-            declare_entry(self, name, default, DESCRIPTIONS[name], range=RANGES.get(name), error=ReferenceParameterError,
-                          read_only=name in READ_ONLY, dynamic_typing=name not in READ_ONLY + ("fastest_method",),
-                          check_range=False)
+            declare_entry(
+                self,
+                name,
+                default,
+                DESCRIPTIONS[name],
+                range=RANGES.get(name),
+                error=ReferenceParameterError,
+                read_only=name in READ_ONLY,
+                dynamic_typing=name not in READ_ONLY + ("fastest_method",),
+                check_range=False,
+            )
         values = self._values()  # the system may take its URDF from robot_description: wait for it
         self.built = build_reference(values, load_system_for(self, str(values["config"] or default_config_path())))
         self._reference = object_reference(self.built.path, self.built.start_time)
@@ -147,8 +162,11 @@ class ReferenceNode(Node):
         except (CoopDynamicsError, ValueError, TypeError, OSError) as exc:  # e.g. the cache: said here only
             self._pending = None
             self.get_logger().error(f"parameters {', '.join(overrides)} refused: {exc}")
-            return SetParametersResult(successful=False, reason="the reference cannot be built from the configured "
-                                       "files with these values (the node's log says why)")
+            return SetParametersResult(
+                successful=False,
+                reason="the reference cannot be built from the configured "
+                "files with these values (the node's log says why)",
+            )
         return SetParametersResult(successful=True)
 
     def _apply(self, params: list[Any]) -> None:
@@ -174,7 +192,8 @@ class ReferenceNode(Node):
         self.publish_count += 1
         self.get_logger().info(
             f"published {self.publisher.topic_name}: {self.built.summary}; {len(ref)} points over {ref.duration:g} s, "
-            f"header stamp {ref.stamp:g} s")
+            f"header stamp {ref.stamp:g} s"
+        )
 
 
 def main(args: list[str] | None = None) -> int:
@@ -183,6 +202,7 @@ def main(args: list[str] | None = None) -> int:
     Exit codes: 0 on SIGINT/SIGTERM, 2 on bad parameters, config or ROS arguments (one line on
     stderr).
     """
+
     def spin(node: ReferenceNode) -> int:
         executor = SingleThreadedExecutor()
         executor.add_node(node)
@@ -192,8 +212,9 @@ def main(args: list[str] | None = None) -> int:
             shutdown_executor(executor)
         return 0
 
-    return run_node(NODE_NAME, ReferenceNode, spin, setup_errors=(CoopDynamicsError, ValueError, FileNotFoundError),
-                    args=args)
+    return run_node(
+        NODE_NAME, ReferenceNode, spin, setup_errors=(CoopDynamicsError, ValueError, FileNotFoundError), args=args
+    )
 
 
 if __name__ == "__main__":

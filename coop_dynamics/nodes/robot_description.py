@@ -12,6 +12,7 @@ what is wrong, and the node waits for the next one: it keeps running. Once the s
 a different URDF on the topic is logged (WARN, once per text): the node keeps the one it started
 with until it is restarted.
 """
+
 from __future__ import annotations
 
 import time
@@ -26,7 +27,7 @@ from coop_dynamics.model.config import load_system
 from coop_dynamics.model.system import System
 from coop_dynamics.nodes.qos import reliable_qos
 
-TOPIC = 'robot_description'
+TOPIC = "robot_description"
 #: robot_state_publisher's: reliable, transient local, keep last 1
 QOS = reliable_qos(1, latched=True)
 #: wall s between "still waiting" lines
@@ -37,7 +38,7 @@ def publish_robot_description(node: Any, text: str, relative: bool = False) -> A
     """Publish ``text`` latched on ``/robot_description`` (``relative``: on ``robot_description`` in the node's
     namespace) from ``node``, as robot_state_publisher does (the demo's and coop_team's ``--robot-description
     FILE``); returns the publisher (it lives with the node)."""
-    pub = node.create_publisher(String, TOPIC if relative else '/' + TOPIC, QOS)
+    pub = node.create_publisher(String, TOPIC if relative else "/" + TOPIC, QOS)
     pub.publish(String(data=text))
     return pub
 
@@ -58,8 +59,9 @@ class _Description:
         elif msg.data != self.used and hash(msg.data) not in self.warned:
             self.warned.add(hash(msg.data))
             self.node.get_logger().warn(
-                f'a different URDF arrived on {self.sub.topic_name} ({len(msg.data)} characters): the arms keep '
-                'the one this node started with; restart the node to use the new one')
+                f"a different URDF arrived on {self.sub.topic_name} ({len(msg.data)} characters): the arms keep "
+                "the one this node started with; restart the node to use the new one"
+            )
 
 
 def load_system_for(node: Any, config: str) -> System:
@@ -77,13 +79,15 @@ def load_system_for(node: Any, config: str) -> System:
         return load_system(config)
     except RobotDescriptionRequired as exc:
         needs = exc.key
-    if getattr(node, 'executor', None) is not None:
+    if getattr(node, "executor", None) is not None:
         return _from_received(node, config, needs)
     desc = _Description(node)
     log = node.get_logger()
     topic = desc.sub.topic_name
-    log.info(f'waiting for the URDF on {topic} (std_msgs/String, reliable, transient local, as robot_state_publisher '
-             f'publishes it): the config {config} takes its arms from it ({needs}, ...)')
+    log.info(
+        f"waiting for the URDF on {topic} (std_msgs/String, reliable, transient local, as robot_state_publisher "
+        f"publishes it): the config {config} takes its arms from it ({needs}, ...)"
+    )
     executor = SingleThreadedExecutor(context=node.context)
     started = reminded = time.monotonic()
     rejected = 0
@@ -98,37 +102,46 @@ def load_system_for(node: Any, config: str) -> System:
                     system = load_system(config, robot_description=text)
                 except ConfigError as error:
                     rejected += 1
-                    log.error(f'refused the URDF on {topic} ({len(text)} characters): {error}; waiting for a '
-                              'corrected one')
+                    log.error(
+                        f"refused the URDF on {topic} ({len(text)} characters): {error}; waiting for a corrected one"
+                    )
                     continue
                 desc.used = text
-                log.info(f'URDF from {topic} ({len(text)} characters) after {time.monotonic() - started:.2f} s'
-                         + (f' and {rejected} refused' if rejected else ''))
+                log.info(
+                    f"URDF from {topic} ({len(text)} characters) after {time.monotonic() - started:.2f} s"
+                    + (f" and {rejected} refused" if rejected else "")
+                )
                 return system
             now = time.monotonic()
             if now - reminded >= REMIND_PERIOD:
                 reminded = now
-                log.info(f'still waiting for the URDF on {topic} ({now - started:.0f} s; publishers: '
-                         f'{node.count_publishers(topic)}' + (f'; {rejected} refused' if rejected else '') + ')')
+                log.info(
+                    f"still waiting for the URDF on {topic} ({now - started:.0f} s; publishers: "
+                    f"{node.count_publishers(topic)}" + (f"; {rejected} refused" if rejected else "") + ")"
+                )
     finally:
         executor.shutdown(timeout_sec=0.1)
 
 
 def _from_received(node: Any, config: str, needs: str) -> System:
     """The system from a URDF already received on the node's (kept) subscription, or ConfigError."""
-    desc = getattr(node, '_robot_description_wait', None)
+    desc = getattr(node, "_robot_description_wait", None)
     if desc is None:
         desc = node._robot_description_wait = _Description(node)
-        if hasattr(node, 'keep'):  # a managed node: the subscription outlives a failed configure
+        if hasattr(node, "keep"):  # a managed node: the subscription outlives a failed configure
             node.keep(desc.sub)
     while desc.pending:
         text = desc.pending.pop(0)
         try:
             system = load_system(config, robot_description=text)
         except ConfigError as error:
-            node.get_logger().error(f'refused the URDF on {desc.sub.topic_name} ({len(text)} characters): {error}')
+            node.get_logger().error(f"refused the URDF on {desc.sub.topic_name} ({len(text)} characters): {error}")
             continue
         desc.used = text
         return system
-    raise ConfigError(needs, f'no usable URDF has arrived on {desc.sub.topic_name} yet (the config takes its arms '
-                             'from it): publish it (robot_state_publisher), then configure again', config)
+    raise ConfigError(
+        needs,
+        f"no usable URDF has arrived on {desc.sub.topic_name} yet (the config takes its arms "
+        "from it): publish it (robot_state_publisher), then configure again",
+        config,
+    )

@@ -21,6 +21,7 @@ own after that much sim time and the rest follow. The plan's parameter dicts go 
 parameter files (``/**:`` keys) in a temporary folder, in the plan's order, as launch_ros does.
 Exit code: 0 when every node exited 0, else 1 (which one is printed); 2 for a bad argument.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -49,8 +50,10 @@ def executable(name: str) -> str:
             return str(path)
     found = shutil.which(name)
     if found is None:
-        raise FileNotFoundError(f"{name}: not found in AMENT_PREFIX_PATH/lib/coop_dynamics or on PATH "
-                                "(source the workspace's setup, e.g. scripts/env.sh)")
+        raise FileNotFoundError(
+            f"{name}: not found in AMENT_PREFIX_PATH/lib/coop_dynamics or on PATH "
+            "(source the workspace's setup, e.g. scripts/env.sh)"
+        )
     return found
 
 
@@ -109,8 +112,9 @@ class RobotDescription:
 
         self._context = rclpy.Context()
         rclpy.init(context=self._context, signal_handler_options=SignalHandlerOptions.NO)  # Ctrl-C stays ours
-        self._node = rclpy.create_node("coop_team_robot_description", namespace=namespace or None,
-                                       context=self._context)
+        self._node = rclpy.create_node(
+            "coop_team_robot_description", namespace=namespace or None, context=self._context
+        )
         publish_robot_description(self._node, text, relative=True)
 
     def close(self) -> None:
@@ -139,8 +143,7 @@ def run(commands: list[tuple[str, list[str]]], robot_description: str | None = N
             time.sleep(0.1)  # waiting on processes, not on a ROS event
         dead = [(n, p.returncode) for n, p in procs if p.poll() is not None]
         if dead and not interrupted:
-            print("coop_team: " + ", ".join(f"{n} exited {c}" for n, c in dead) + "; stopping the others",
-                  flush=True)
+            print("coop_team: " + ", ".join(f"{n} exited {c}" for n, c in dead) + "; stopping the others", flush=True)
     finally:
         stop(procs)
         if describer is not None:
@@ -158,9 +161,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--config", default="", help=ARGUMENTS["config"][1])
     parser.add_argument("--params-file", default="", help=ARGUMENTS["params_file"][1])
     parser.add_argument("--use-sim-time", default="auto", help=ARGUMENTS["use_sim_time"][1])
-    parser.add_argument("--robot-description", metavar="URDF", default="",
-                        help="URDF file of the arms given as urdf: {source: robot_description} in the config, "
-                             "published latched on robot_description from this process for the nodes")
+    parser.add_argument(
+        "--robot-description",
+        metavar="URDF",
+        default="",
+        help="URDF file of the arms given as urdf: {source: robot_description} in the config, "
+        "published latched on robot_description from this process for the nodes",
+    )
     parser.add_argument("--namespace", default="", help=ARGUMENTS["namespace"][1])
     parser.add_argument("--plant", default="true", help=ARGUMENTS["plant"][1])
     parser.add_argument("--output", default="", help="bag folder (default: recordings/run_<stamp>)")
@@ -170,10 +177,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--markers", action="store_true", help=ARGUMENTS["markers"][1])
     parser.add_argument("id_args", nargs="*", help="more id_node ROS arguments, after --")
     args = parser.parse_args(argv)
-    names = {"config": args.config, "params_file": args.params_file, "use_sim_time": args.use_sim_time,
-             "robot_description": args.robot_description, "namespace": args.namespace, "plant": args.plant,
-             "record": not args.no_record, "output": args.output, "duration": args.duration,
-             "distribution": args.distribution, "markers": args.markers}
+    names = {
+        "config": args.config,
+        "params_file": args.params_file,
+        "use_sim_time": args.use_sim_time,
+        "robot_description": args.robot_description,
+        "namespace": args.namespace,
+        "plant": args.plant,
+        "record": not args.no_record,
+        "output": args.output,
+        "duration": args.duration,
+        "distribution": args.distribution,
+        "markers": args.markers,
+    }
     try:
         plan = team_plan(names, share_folder())
     except (FileNotFoundError, CoopDynamicsError) as exc:

@@ -30,6 +30,7 @@ come from the config), the team's wiring (config, use_sim_time, the plant's lock
 user's ``params_file``, then the arguments given explicitly (``distribution``; the plant's
 ``use_sim_time`` false). No ROS here.
 """
+
 from __future__ import annotations
 
 import re
@@ -39,23 +40,23 @@ from typing import Any, Mapping
 
 from coop_dynamics.errors import CoopDynamicsError
 
-PACKAGE = 'coop_dynamics'
-USE_SIM_TIME_CHOICES = ('auto', 'true', 'false')
+PACKAGE = "coop_dynamics"
+USE_SIM_TIME_CHOICES = ("auto", "true", "false")
 #: the launch arguments and their defaults (strings, as launch hands them over)
 ARGUMENTS: dict[str, tuple[str, str]] = {
-    'config': ('', "system YAML ('' = the installed config/paper.yaml)"),
-    'params_file': ('', "parameter file for every node, after the shipped ones ('' = none)"),
-    'use_sim_time': ('auto', 'auto (true with the plant, false without) | true | false: every node but the plant'),
-    'robot_description': ('', "URDF file published latched on robot_description for the nodes ('' = none)"),
-    'namespace': ('', "namespace of every node ('' = the root)"),
-    'plant': ('true', 'run the simulated plant (false on a real robot)'),
-    'record': ('true', 'run the recorder'),
-    'output': ('', "bag folder ('' = recordings/run_<stamp>)"),
-    'duration': ('0.0', 'sim s after which the plant stops (0 = until Ctrl-C)'),
-    'distribution': ('', "id_node's distribution ('' = the parameter files' or the node's default)"),
-    'markers': ('false', 'run marker_node (visualization_msgs/MarkerArray of the object, grasps and internal wrench)'),
+    "config": ("", "system YAML ('' = the installed config/paper.yaml)"),
+    "params_file": ("", "parameter file for every node, after the shipped ones ('' = none)"),
+    "use_sim_time": ("auto", "auto (true with the plant, false without) | true | false: every node but the plant"),
+    "robot_description": ("", "URDF file published latched on robot_description for the nodes ('' = none)"),
+    "namespace": ("", "namespace of every node ('' = the root)"),
+    "plant": ("true", "run the simulated plant (false on a real robot)"),
+    "record": ("true", "run the recorder"),
+    "output": ("", "bag folder ('' = recordings/run_<stamp>)"),
+    "duration": ("0.0", "sim s after which the plant stops (0 = until Ctrl-C)"),
+    "distribution": ("", "id_node's distribution ('' = the parameter files' or the node's default)"),
+    "markers": ("false", "run marker_node (visualization_msgs/MarkerArray of the object, grasps and internal wrench)"),
 }
-_TOKEN = re.compile(r'[A-Za-z_][A-Za-z0-9_]*')
+_TOKEN = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
 
 
 class TeamError(CoopDynamicsError):
@@ -87,30 +88,32 @@ def flag(name: str, text: Any) -> bool:
     if isinstance(text, bool):
         return text
     value = str(text).strip().lower()
-    if value in ('true', '1', 'yes', 'on'):
+    if value in ("true", "1", "yes", "on"):
         return True
-    if value in ('false', '0', 'no', 'off'):
+    if value in ("false", "0", "no", "off"):
         return False
-    raise TeamError(f'{name}: {text!r}: use true or false')
+    raise TeamError(f"{name}: {text!r}: use true or false")
 
 
 def namespace_of(text: str) -> str:
     """A namespace argument as a fully qualified namespace ('' or '/' = the root; 'team1' = '/team1')."""
     text = str(text).strip()
-    if text in ('', '/'):
-        return ''
-    name = text if text.startswith('/') else '/' + text
-    tokens = name.strip('/').split('/') if name != '/' else []
-    if name.endswith('/') or not all(_TOKEN.fullmatch(t) for t in tokens):
-        raise TeamError(f'namespace: {text!r}: not a ROS namespace (tokens of letters, digits and underscores, '
-                        'each starting with a letter or an underscore, separated by /)')
+    if text in ("", "/"):
+        return ""
+    name = text if text.startswith("/") else "/" + text
+    tokens = name.strip("/").split("/") if name != "/" else []
+    if name.endswith("/") or not all(_TOKEN.fullmatch(t) for t in tokens):
+        raise TeamError(
+            f"namespace: {text!r}: not a ROS namespace (tokens of letters, digits and underscores, "
+            "each starting with a letter or an underscore, separated by /)"
+        )
     return name
 
 
 def _regular_file(name: str, path: str) -> str:
     p = Path(path).expanduser()
     if not p.is_file():
-        raise TeamError(f'{name}: {path}: ' + ('not a regular file' if p.exists() else 'no such file'))
+        raise TeamError(f"{name}: {path}: " + ("not a regular file" if p.exists() else "no such file"))
     return str(p.resolve())
 
 
@@ -123,64 +126,77 @@ def team_plan(args: Mapping[str, Any], share: Path | str) -> TeamPlan:
     """
     unknown = sorted(set(args) - set(ARGUMENTS))
     if unknown:
-        raise TeamError(f'unknown argument(s) {", ".join(unknown)}: use {", ".join(ARGUMENTS)}')
+        raise TeamError(f"unknown argument(s) {', '.join(unknown)}: use {', '.join(ARGUMENTS)}")
     a = {name: args.get(name, default) for name, (default, _) in ARGUMENTS.items()}
-    a = {k: ('' if v is None else v) for k, v in a.items()}
+    a = {k: ("" if v is None else v) for k, v in a.items()}
     share = Path(share)
-    config = _regular_file('config', str(a['config'])) if str(a['config']) else ''
-    params_file = _regular_file('params_file', str(a['params_file'])) if str(a['params_file']) else ''
+    config = _regular_file("config", str(a["config"])) if str(a["config"]) else ""
+    params_file = _regular_file("params_file", str(a["params_file"])) if str(a["params_file"]) else ""
     if params_file:
         from coop_dynamics.nodes._startup import params_file_problem
 
-        problem = params_file_problem(['--params-file', params_file])
+        problem = params_file_problem(["--params-file", params_file])
         if problem:
-            raise TeamError(f'params_file: {problem.split(": ", 1)[-1]}')
+            raise TeamError(f"params_file: {problem.split(': ', 1)[-1]}")
     urdf = None
-    if str(a['robot_description']):
+    if str(a["robot_description"]):
         from coop_dynamics.model.urdf_entry import robot_description_file
 
         try:
-            urdf = robot_description_file(_regular_file('robot_description', str(a['robot_description'])))
+            urdf = robot_description_file(_regular_file("robot_description", str(a["robot_description"])))
         except CoopDynamicsError as exc:
-            raise TeamError(f'robot_description: {exc}') from None
-    namespace = namespace_of(a['namespace'])
-    plant, record, markers = flag('plant', a['plant']), flag('record', a['record']), flag('markers', a['markers'])
-    sim = str(a['use_sim_time']).strip().lower()
+            raise TeamError(f"robot_description: {exc}") from None
+    namespace = namespace_of(a["namespace"])
+    plant, record, markers = flag("plant", a["plant"]), flag("record", a["record"]), flag("markers", a["markers"])
+    sim = str(a["use_sim_time"]).strip().lower()
     if sim not in USE_SIM_TIME_CHOICES:
-        raise TeamError(f'use_sim_time: {a["use_sim_time"]!r}: use one of {", ".join(USE_SIM_TIME_CHOICES)}')
-    use_sim_time = plant if sim == 'auto' else sim == 'true'
+        raise TeamError(f"use_sim_time: {a['use_sim_time']!r}: use one of {', '.join(USE_SIM_TIME_CHOICES)}")
+    use_sim_time = plant if sim == "auto" else sim == "true"
     try:
-        duration = float(a['duration'])
+        duration = float(a["duration"])
     except (TypeError, ValueError):
-        raise TeamError(f'duration: {a["duration"]!r}: not a number of seconds') from None
-    if not duration >= 0.0 or duration == float('inf'):
-        raise TeamError(f'duration: {a["duration"]!r}: give 0 (until Ctrl-C) or a finite number of seconds > 0')
-    distribution = str(a['distribution'])
+        raise TeamError(f"duration: {a['duration']!r}: not a number of seconds") from None
+    if not duration >= 0.0 or duration == float("inf"):
+        raise TeamError(f"duration: {a['duration']!r}: give 0 (until Ctrl-C) or a finite number of seconds > 0")
+    distribution = str(a["distribution"])
     notes = []
     if use_sim_time and not plant:
-        notes.append('use_sim_time true without the plant: something else must publish /clock')
+        notes.append("use_sim_time true without the plant: something else must publish /clock")
 
-    common: dict[str, Any] = {'use_sim_time': use_sim_time, **({'config': config} if config else {})}
+    common: dict[str, Any] = {"use_sim_time": use_sim_time, **({"config": config} if config else {})}
     user = (params_file,) if params_file else ()
 
-    def spec(name: str, wiring: Mapping[str, Any], last: Mapping[str, Any] | None = None,
-             shipped: bool = True) -> NodeSpec:
-        files = (str(share / 'config' / f'{name}.yaml'),) if shipped else ()
+    def spec(
+        name: str, wiring: Mapping[str, Any], last: Mapping[str, Any] | None = None, shipped: bool = True
+    ) -> NodeSpec:
+        files = (str(share / "config" / f"{name}.yaml"),) if shipped else ()
         return NodeSpec(name, namespace, (*files, dict(wiring), *user, *((dict(last),) if last else ())))
 
     nodes = []
     if record:
-        nodes.append(spec('recorder_node', {**common, **({'output': str(a['output'])} if str(a['output']) else {})},
-                          shipped=False))
-    nodes.append(spec('reference_node', common))
-    nodes.append(spec('id_node', common, {'distribution': distribution} if distribution else None))
+        nodes.append(
+            spec(
+                "recorder_node", {**common, **({"output": str(a["output"])} if str(a["output"]) else {})}, shipped=False
+            )
+        )
+    nodes.append(spec("reference_node", common))
+    nodes.append(spec("id_node", common, {"distribution": distribution} if distribution else None))
     if markers:
-        nodes.append(spec('marker_node', common, shipped=False))
+        nodes.append(spec("marker_node", common, shipped=False))
     if plant:
         # lockstep: state 0 goes out once id_node and the recorder listen; its own clock is wall time (it makes /clock).
         # No recorder: no wait (the plant also waits for an /object/state subscriber, which only the recorder is: with
         # 1, coop_team --no-record froze in state 0); republish_period brings state 0 to a late id_node
-        nodes.append(spec('plant_node', {**({'config': config} if config else {}), 'lockstep': True,
-                                         'wait_for_subscribers': 2 if record else 0, 'duration': duration},
-                          {'use_sim_time': False}))
+        nodes.append(
+            spec(
+                "plant_node",
+                {
+                    **({"config": config} if config else {}),
+                    "lockstep": True,
+                    "wait_for_subscribers": 2 if record else 0,
+                    "duration": duration,
+                },
+                {"use_sim_time": False},
+            )
+        )
     return TeamPlan(tuple(nodes), urdf, use_sim_time, tuple(notes))

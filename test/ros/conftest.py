@@ -27,20 +27,20 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-import pytest
-
 import launch_utils
+import pytest
 from launch_utils import ProcessLauncher, RosTestNode
 
-_IN_CI = os.environ.get('CI', '').strip().lower() in ('1', 'true', 'yes', 'on')
+_IN_CI = os.environ.get("CI", "").strip().lower() in ("1", "true", "yes", "on")
 
 
 def _rclpy_error() -> str | None:
     try:
         import rclpy  # noqa: F401
+
         return None
     except Exception as exc:  # noqa: BLE001
-        return f'{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else exc}'
+        return f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else exc}"
 
 
 _RCLPY_ERROR = _rclpy_error()
@@ -50,8 +50,10 @@ if _RCLPY_ERROR is not None and not _IN_CI:
     # failing their import. In CI nothing is skipped: there rclpy must import.
     class _SkippedRosModule(pytest.Module):
         def collect(self):
-            pytest.skip(f'rclpy is not importable ({_RCLPY_ERROR}); run scripts/test.sh, or '
-                        f'source scripts/env.sh and use the venv python')
+            pytest.skip(
+                f"rclpy is not importable ({_RCLPY_ERROR}); run scripts/test.sh, or "
+                f"source scripts/env.sh and use the venv python"
+            )
 
     def pytest_pycollect_makemodule(module_path, parent):
         return _SkippedRosModule.from_parent(parent, path=module_path)
@@ -66,7 +68,7 @@ def install_prefix() -> Path:
 @pytest.fixture
 def launcher(tmp_path):
     """Process launcher of this test; stops (and reports) everything at teardown."""
-    procs = ProcessLauncher(tmp_path / 'processes')
+    procs = ProcessLauncher(tmp_path / "processes")
     yield procs
     procs.stop_all()
 
@@ -87,43 +89,44 @@ def start_process(launcher):
 @pytest.fixture
 def ros_node(request):
     """An rclpy context + node (named after the test) + executor, shut down at teardown."""
-    harness = RosTestNode(name='test_' + request.node.name)
+    harness = RosTestNode(name="test_" + request.node.name)
     yield harness
     harness.shutdown()
 
 
 # --- the installed id_node configuration (test_id_node, test_hardening_id_node, test_hardening_fuzz)
 
-@pytest.fixture(scope='module')
+
+@pytest.fixture(scope="module")
 def paper():
     """The installed config/paper.yaml (plant, reference, closed-loop and recorder tests)."""
-    path = launch_utils.share_path('config', 'paper.yaml')
-    assert path.is_file(), f'{path} is not installed (run scripts/setup.sh)'
+    path = launch_utils.share_path("config", "paper.yaml")
+    assert path.is_file(), f"{path} is not installed (run scripts/setup.sh)"
     return path
 
 
-@pytest.fixture(scope='module')
+@pytest.fixture(scope="module")
 def paths():
     """Installed config files (what the node reads): ``{'paper': paper.yaml, 'params': id_node.yaml}``."""
-    paper = launch_utils.share_path('config', 'paper.yaml')
-    params = launch_utils.share_path('config', 'id_node.yaml')
-    assert paper.is_file() and params.is_file(), f'not installed: {paper}, {params} (run scripts/setup.sh)'
-    return {'paper': paper, 'params': params}
+    paper = launch_utils.share_path("config", "paper.yaml")
+    params = launch_utils.share_path("config", "id_node.yaml")
+    assert paper.is_file() and params.is_file(), f"not installed: {paper}, {params} (run scripts/setup.sh)"
+    return {"paper": paper, "params": params}
 
 
-@pytest.fixture(scope='module')
+@pytest.fixture(scope="module")
 def system(paths):
     """The installed paper system (modules with their own ``system`` fixture override it)."""
     from coop_dynamics.model.config import load_system
 
-    return load_system(str(paths['paper']))
+    return load_system(str(paths["paper"]))
 
 
-@pytest.fixture(scope='module')
+@pytest.fixture(scope="module")
 def defaults(paths):
     """The parameter values of the installed config/id_node.yaml."""
     import yaml
 
     from coop_dynamics.io.params_file import node_parameters
 
-    return node_parameters(yaml.safe_load(paths['params'].read_text()), '/id_node')
+    return node_parameters(yaml.safe_load(paths["params"].read_text()), "/id_node")

@@ -29,8 +29,17 @@ from pathlib import Path
 from typing import Any, Callable, Mapping, Optional, Sequence
 
 from testing import domain_ids
-from testing.processes import (PACKAGE, REPO_ROOT, STOP_TIMEOUT, Process, ProcessGroup,  # noqa: F401 (re-exported)
-                               executable_path, fastdds_shm_clean, install_prefix, share_path)
+from testing.processes import (  # noqa: F401 (re-exported)
+    PACKAGE,
+    REPO_ROOT,
+    STOP_TIMEOUT,
+    Process,
+    ProcessGroup,
+    executable_path,
+    fastdds_shm_clean,
+    install_prefix,
+    share_path,
+)
 
 #: ROS domain ids handed to test processes; 0 (everybody's default) is never used.
 DOMAIN_ID_MIN = 1
@@ -44,18 +53,19 @@ DISCOVERY_TIMEOUT = 10.0
 # Where the installed package is, processes: the shared harness (testing.processes)
 # --------------------------------------------------------------------------------------------
 
-def robot_description_config(folder: Path, name: str = 'urdf_two_arms.yaml') -> tuple[Path, Path]:
+
+def robot_description_config(folder: Path, name: str = "urdf_two_arms.yaml") -> tuple[Path, Path]:
     """The installed config ``name`` with its arms' ``urdf: {file: ...}`` turned into ``source: robot_description``
     (written to ``folder``), and the URDF file it named (one for every arm)."""
     import yaml
 
-    config = share_path('config', name)
+    config = share_path("config", name)
     d = yaml.safe_load(config.read_text())
-    files = {arm['urdf'].pop('file') for arm in d['arms']}
-    for arm in d['arms']:
-        arm['urdf']['source'] = 'robot_description'
+    files = {arm["urdf"].pop("file") for arm in d["arms"]}
+    for arm in d["arms"]:
+        arm["urdf"]["source"] = "robot_description"
     assert len(files) == 1, files
-    out = Path(folder) / f'from_topic_{name}'
+    out = Path(folder) / f"from_topic_{name}"
     out.write_text(yaml.safe_dump(d))
     return out, config.parent / files.pop()
 
@@ -63,6 +73,7 @@ def robot_description_config(folder: Path, name: str = 'urdf_two_arms.yaml') -> 
 # --------------------------------------------------------------------------------------------
 # ROS domain ids: one per test process, machine-wide
 # --------------------------------------------------------------------------------------------
+
 
 def allocate_domain_id(start: Optional[int] = None) -> int:
     """Reserve a ROS domain id in [DOMAIN_ID_MIN, DOMAIN_ID_MAX] for this process.
@@ -78,14 +89,15 @@ def allocate_domain_id(start: Optional[int] = None) -> int:
         RuntimeError: every id in the range is held.
     """
     if start is None:
-        worker = os.environ.get('PYTEST_XDIST_WORKER', 'gw0')
+        worker = os.environ.get("PYTEST_XDIST_WORKER", "gw0")
         worker_index = int(worker[2:]) if worker[2:].isdigit() else 0
         start = os.getpid() + 37 * worker_index
     domain_id = domain_ids.reserve_in_range(DOMAIN_ID_MIN, DOMAIN_ID_MAX, start)
     if domain_id is None:
         raise RuntimeError(
-            f'all ROS domain ids {DOMAIN_ID_MIN}..{DOMAIN_ID_MAX} are held by other test processes '
-            '(domain_coordinator ports 32768 + id)')
+            f"all ROS domain ids {DOMAIN_ID_MIN}..{DOMAIN_ID_MAX} are held by other test processes "
+            "(domain_coordinator ports 32768 + id)"
+        )
     return domain_id
 
 
@@ -97,12 +109,13 @@ held_domain_ids = domain_ids.held_domains
 # Processes
 # --------------------------------------------------------------------------------------------
 
+
 def format_ros_value(value: Any) -> str:
     """A Python value as a ``-p name:=value`` parameter value (YAML syntax)."""
     if isinstance(value, bool):
-        return 'true' if value else 'false'
+        return "true" if value else "false"
     if isinstance(value, (list, tuple)):
-        return '[' + ','.join(format_ros_value(v) for v in value) + ']'
+        return "[" + ",".join(format_ros_value(v) for v in value) + "]"
     if isinstance(value, str):
         return value
     return repr(value)
@@ -112,16 +125,16 @@ class NodeProcess(Process):
     """A process started by :class:`ProcessLauncher` (:class:`testing.processes.Process`: own session,
     output in ``stdout_path`` / ``stderr_path``, :meth:`describe` for a failure message, :meth:`stop`)."""
 
-    def wait_for_output(self, text: str, timeout: float = DISCOVERY_TIMEOUT,
-                        stream: str = 'any') -> bool:
+    def wait_for_output(self, text: str, timeout: float = DISCOVERY_TIMEOUT, stream: str = "any") -> bool:
         """Wait until ``text`` appears in stdout/stderr ('stdout', 'stderr' or 'any'), spinning the test's
         executor meanwhile. Returns False on timeout, or as soon as the process has exited without printing it.
         """
+
         def seen() -> bool:
-            out = ''
-            if stream in ('stdout', 'any'):
+            out = ""
+            if stream in ("stdout", "any"):
                 out += self.stdout()
-            if stream in ('stderr', 'any'):
+            if stream in ("stderr", "any"):
                 out += self.stderr()
             return text in out
 
@@ -139,9 +152,14 @@ class ProcessLauncher(ProcessGroup):
     def __init__(self, log_dir: Path) -> None:
         super().__init__(log_dir, NodeProcess)
 
-    def start_process(self, cmd: Sequence[str], *, name: Optional[str] = None,
-                      env: Optional[Mapping[str, Optional[str]]] = None,
-                      cwd: Optional[os.PathLike] = None) -> NodeProcess:
+    def start_process(
+        self,
+        cmd: Sequence[str],
+        *,
+        name: Optional[str] = None,
+        env: Optional[Mapping[str, Optional[str]]] = None,
+        cwd: Optional[os.PathLike] = None,
+    ) -> NodeProcess:
         """Start ``cmd`` in its own session with this test's environment.
 
         Args:
@@ -152,15 +170,20 @@ class ProcessLauncher(ProcessGroup):
             cwd: working directory (default: the current one).
         """
         name = name or Path(cmd[0]).name
-        label = f'{self.started:02d}_' + re.sub(r'[^A-Za-z0-9_.-]', '_', name)
-        return self.spawn(name, cmd, f'{label}.stdout.txt', f'{label}.stderr.txt', env=env, cwd=cwd)
+        label = f"{self.started:02d}_" + re.sub(r"[^A-Za-z0-9_.-]", "_", name)
+        return self.spawn(name, cmd, f"{label}.stdout.txt", f"{label}.stderr.txt", env=env, cwd=cwd)
 
-    def start_node(self, executable_name: str, args: Sequence[str] = (),
-                   ros_args: Sequence[str] = (), *,
-                   parameters: Optional[Mapping[str, Any]] = None,
-                   remappings: Optional[Mapping[str, str]] = None,
-                   env: Optional[Mapping[str, Optional[str]]] = None,
-                   name: Optional[str] = None) -> NodeProcess:
+    def start_node(
+        self,
+        executable_name: str,
+        args: Sequence[str] = (),
+        ros_args: Sequence[str] = (),
+        *,
+        parameters: Optional[Mapping[str, Any]] = None,
+        remappings: Optional[Mapping[str, str]] = None,
+        env: Optional[Mapping[str, Optional[str]]] = None,
+        name: Optional[str] = None,
+    ) -> NodeProcess:
         """Start the INSTALLED executable ``<install prefix>/lib/coop_dynamics/<executable_name>``.
 
         The command is ``<exe> *args [--ros-args *ros_args -p k:=v... -r from:=to...]``.
@@ -180,16 +203,17 @@ class ProcessLauncher(ProcessGroup):
         exe = executable_path(executable_name)
         if not exe.exists():
             raise FileNotFoundError(
-                f'{exe} does not exist: build and install the package with scripts/setup.sh '
-                f'(install prefix from COOP_INSTALL_PREFIX={os.environ.get("COOP_INSTALL_PREFIX")!r})')
+                f"{exe} does not exist: build and install the package with scripts/setup.sh "
+                f"(install prefix from COOP_INSTALL_PREFIX={os.environ.get('COOP_INSTALL_PREFIX')!r})"
+            )
         ros = list(ros_args)
         for key, value in (parameters or {}).items():
-            ros += ['-p', f'{key}:={format_ros_value(value)}']
+            ros += ["-p", f"{key}:={format_ros_value(value)}"]
         for src, dst in (remappings or {}).items():
-            ros += ['-r', f'{src}:={dst}']
+            ros += ["-r", f"{src}:={dst}"]
         cmd = [str(exe), *args]
         if ros:
-            cmd += ['--ros-args', *ros]
+            cmd += ["--ros-args", *ros]
         return self.start_process(cmd, name=name or executable_name, env=env)
 
     def stop_all(self, timeout: float = STOP_TIMEOUT, report: bool = True) -> None:
@@ -206,8 +230,9 @@ class ProcessLauncher(ProcessGroup):
 _default_executor: Any = None
 
 
-def wait_for(predicate: Callable[[], bool], timeout: float = DISCOVERY_TIMEOUT, *,
-             executor: Any = None, period: float = 0.05) -> bool:
+def wait_for(
+    predicate: Callable[[], bool], timeout: float = DISCOVERY_TIMEOUT, *, executor: Any = None, period: float = 0.05
+) -> bool:
     """Spin until ``predicate()`` is true or ``timeout`` seconds pass.
 
     Spins ``executor`` (default: the one of the current ``ros_node`` fixture) with
@@ -231,26 +256,24 @@ def wait_for(predicate: Callable[[], bool], timeout: float = DISCOVERY_TIMEOUT, 
             time.sleep(min(period, remaining))
 
 
-def wait_for_subscriber(pub: Any, n: int = 1, timeout: float = DISCOVERY_TIMEOUT, *,
-                        executor: Any = None) -> bool:
+def wait_for_subscriber(pub: Any, n: int = 1, timeout: float = DISCOVERY_TIMEOUT, *, executor: Any = None) -> bool:
     """Wait until publisher ``pub`` is matched by at least ``n`` subscriptions."""
     return wait_for(lambda: pub.get_subscription_count() >= n, timeout, executor=executor)
 
 
-def wait_for_publisher(sub: Any, n: int = 1, timeout: float = DISCOVERY_TIMEOUT, *,
-                       executor: Any = None) -> bool:
+def wait_for_publisher(sub: Any, n: int = 1, timeout: float = DISCOVERY_TIMEOUT, *, executor: Any = None) -> bool:
     """Wait until subscription ``sub`` is matched by at least ``n`` publishers."""
     return wait_for(lambda: sub.get_publisher_count() >= n, timeout, executor=executor)
 
 
-def wait_for_service(client: Any, timeout: float = DISCOVERY_TIMEOUT, *,
-                     executor: Any = None) -> bool:
+def wait_for_service(client: Any, timeout: float = DISCOVERY_TIMEOUT, *, executor: Any = None) -> bool:
     """Wait until the service of ``client`` is available."""
     return wait_for(client.service_is_ready, timeout, executor=executor)
 
 
-def call_service(client: Any, request: Any, timeout: float = DISCOVERY_TIMEOUT, *,
-                 executor: Any = None, resend_after: float = 5.0) -> Any:
+def call_service(
+    client: Any, request: Any, timeout: float = DISCOVERY_TIMEOUT, *, executor: Any = None, resend_after: float = 5.0
+) -> Any:
     """Call a service and spin until the answer (instead of spin_until_future_complete).
 
     A request unanswered after ``resend_after`` seconds is sent again (every service the tests
@@ -273,7 +296,7 @@ def call_service(client: Any, request: Any, timeout: float = DISCOVERY_TIMEOUT, 
         except Exception:  # noqa: BLE001 - best effort clean-up
             pass
         if time.monotonic() >= deadline:
-            raise TimeoutError(f'no answer from service {client.srv_name!r} within {timeout} s')
+            raise TimeoutError(f"no answer from service {client.srv_name!r} within {timeout} s")
 
 
 def parameter_value(value: Any) -> Any:
@@ -291,17 +314,19 @@ def plain_parameter(v: Any) -> Any:
     """The Python value of an ``rcl_interfaces/ParameterValue`` (GetParameters); None if unset or another type."""
     from rcl_interfaces.msg import ParameterType
 
-    return {ParameterType.PARAMETER_STRING: lambda: v.string_value,
-            ParameterType.PARAMETER_DOUBLE: lambda: v.double_value,
-            ParameterType.PARAMETER_INTEGER: lambda: v.integer_value,
-            ParameterType.PARAMETER_BOOL: lambda: v.bool_value,
-            ParameterType.PARAMETER_DOUBLE_ARRAY: lambda: list(v.double_array_value),
-            }.get(v.type, lambda: None)()
+    return {
+        ParameterType.PARAMETER_STRING: lambda: v.string_value,
+        ParameterType.PARAMETER_DOUBLE: lambda: v.double_value,
+        ParameterType.PARAMETER_INTEGER: lambda: v.integer_value,
+        ParameterType.PARAMETER_BOOL: lambda: v.bool_value,
+        ParameterType.PARAMETER_DOUBLE_ARRAY: lambda: list(v.double_array_value),
+    }.get(v.type, lambda: None)()
 
 
 # --------------------------------------------------------------------------------------------
 # The test's own node
 # --------------------------------------------------------------------------------------------
+
 
 class RosTestNode:
     """An rclpy context + node + SingleThreadedExecutor for a test (the ``ros_node`` fixture).
@@ -314,7 +339,7 @@ class RosTestNode:
         domain_id: ROS domain (default: ``$ROS_DOMAIN_ID``, i.e. the test process's own).
     """
 
-    def __init__(self, name: str = 'coop_test', domain_id: Optional[int] = None) -> None:
+    def __init__(self, name: str = "coop_test", domain_id: Optional[int] = None) -> None:
         global _default_executor
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
@@ -322,8 +347,7 @@ class RosTestNode:
 
         self.context = rclpy.Context()
         # No rclpy signal handlers: Ctrl-C must reach pytest, not shut the context.
-        rclpy.init(args=[], context=self.context, domain_id=domain_id,
-                   signal_handler_options=SignalHandlerOptions.NO)
+        rclpy.init(args=[], context=self.context, domain_id=domain_id, signal_handler_options=SignalHandlerOptions.NO)
         self.node = rclpy.create_node(_node_name(name), context=self.context)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
@@ -376,9 +400,9 @@ class RosTestNode:
 
 def _node_name(text: str) -> str:
     """A valid ROS node name made from ``text`` (e.g. a test name)."""
-    name = re.sub(r'[^A-Za-z0-9_]', '_', text).strip('_') or 'coop_test'
-    if not re.match(r'[A-Za-z_]', name[0]):
-        name = 'n_' + name
+    name = re.sub(r"[^A-Za-z0-9_]", "_", text).strip("_") or "coop_test"
+    if not re.match(r"[A-Za-z_]", name[0]):
+        name = "n_" + name
     return name[:60]
 
 
@@ -388,9 +412,25 @@ def sanitize_topic(text: str) -> str:
 
 
 __all__ = [
-    'DISCOVERY_TIMEOUT', 'DOMAIN_ID_MAX', 'DOMAIN_ID_MIN', 'NodeProcess', 'ProcessLauncher',
-    'REPO_ROOT', 'RosTestNode', 'allocate_domain_id', 'call_service', 'executable_path',
-    'fastdds_shm_clean', 'format_ros_value', 'held_domain_ids', 'install_prefix',
-    'release_domain_id', 'sanitize_topic', 'share_path', 'wait_for', 'wait_for_publisher',
-    'wait_for_service', 'wait_for_subscriber',
+    "DISCOVERY_TIMEOUT",
+    "DOMAIN_ID_MAX",
+    "DOMAIN_ID_MIN",
+    "NodeProcess",
+    "ProcessLauncher",
+    "REPO_ROOT",
+    "RosTestNode",
+    "allocate_domain_id",
+    "call_service",
+    "executable_path",
+    "fastdds_shm_clean",
+    "format_ros_value",
+    "held_domain_ids",
+    "install_prefix",
+    "release_domain_id",
+    "sanitize_topic",
+    "share_path",
+    "wait_for",
+    "wait_for_publisher",
+    "wait_for_service",
+    "wait_for_subscriber",
 ]

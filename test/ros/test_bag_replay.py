@@ -5,18 +5,18 @@ arms and every effort command id_node answered (lockstep: one command set per st
 Publishing the reference and then the recorded joint states, set by set, into a fresh id_node
 with the demo's parameters must give back the recorded commands.
 """
+
 from __future__ import annotations
 
 import time
 from pathlib import Path
 
+import launch_utils
 import numpy as np
 import pytest
+from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
-
-import launch_utils
-from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import MultiDOFJointTrajectory
@@ -27,8 +27,12 @@ from msg_adapters import status_values
 pytestmark = [pytest.mark.ros]
 
 BAG = Path(__file__).resolve().parents[2] / "bags" / "closed_loop"
-LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+LATCHED = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
 RELIABLE = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE)
 ARMS = ("arm1", "arm2")
 SETS = 400  # replayed state sets (of 1501): enough to cover the move's start, keeps the test short
@@ -65,15 +69,19 @@ def test_replayed_joint_states_give_the_recorded_torques(start_node, ros_node):
     answers = {a: [] for a in ARMS}
     subs = [ros_node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 50)]
     for a in ARMS:
-        subs.append(ros_node.create_subscription(Float64MultiArray, f"/{a}/effort_commands",
-                                                 lambda m, a=a: answers[a].append(np.array(m.data)), RELIABLE))
+        subs.append(
+            ros_node.create_subscription(
+                Float64MultiArray, f"/{a}/effort_commands", lambda m, a=a: answers[a].append(np.array(m.data)), RELIABLE
+            )
+        )
     ref_pub = ros_node.create_publisher(MultiDOFJointTrajectory, "/object/reference", LATCHED)
     js_pub = {a: ros_node.create_publisher(JointState, f"/{a}/joint_states", RELIABLE) for a in ARMS}
     ref_pub.publish(rec["/object/reference"][0])
 
     config = launch_utils.share_path("config", "paper.yaml")
-    node = start_node("id_node", parameters={"config": str(config), "distribution": "zero_internal",
-                                             "joint_state_qos": "reliable"})  # test_id_node.RELIABLE_STATES
+    node = start_node(
+        "id_node", parameters={"config": str(config), "distribution": "zero_internal", "joint_state_qos": "reliable"}
+    )  # test_id_node.RELIABLE_STATES
     assert ros_node.wait_for(lambda: accepted, timeout=60), node.describe()
     for a in ARMS:
         assert ros_node.wait_for_subscriber(js_pub[a], timeout=15), node.describe()
@@ -82,8 +90,9 @@ def test_replayed_joint_states_give_the_recorded_torques(start_node, ros_node):
     for k in range(SETS):
         for a in ARMS:
             js_pub[a].publish(rec[f"/{a}/joint_states"][k])
-        assert ros_node.wait_for(lambda: all(len(answers[a]) > k for a in ARMS), timeout=10), \
+        assert ros_node.wait_for(lambda: all(len(answers[a]) > k for a in ARMS), timeout=10), (
             f"no answer to state set {k}\n" + node.describe()
+        )
     for a in ARMS:
         got = np.array(answers[a][:SETS])
         want = np.array([np.array(m.data) for m in rec[f"/{a}/effort_commands"][:SETS]])
@@ -111,8 +120,9 @@ def test_a_replay_at_five_times_with_its_clock_gives_the_recorded_torques(start_
     types = {"/object/reference": MultiDOFJointTrajectory, "/clock": Clock}
     for a in ARMS:
         types[f"/{a}/joint_states"] = JointState
-    played = [(m.log_time_ns, m.topic, deserialize_message(bytes(m.data), types[m.topic]))
-              for m in read_bag(BAG, list(types))]
+    played = [
+        (m.log_time_ns, m.topic, deserialize_message(bytes(m.data), types[m.topic])) for m in read_bag(BAG, list(types))
+    ]
     recorded = _load()
     clock_ns = [msg.clock.sec * 10**9 + msg.clock.nanosec for _, topic, msg in played if topic == "/clock"]
     assert len(clock_ns) > 1000 and clock_ns == sorted(clock_ns)
@@ -135,23 +145,34 @@ def test_a_replay_at_five_times_with_its_clock_gives_the_recorded_torques(start_
     sub = ros_node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 50)
     # the player's writers keep every sample until the node has it (a KEEP_LAST 100 writer ahead of a
     # busy reader drops whole sets silently, as a player would not)
-    pubs = {"/object/reference": ros_node.create_publisher(MultiDOFJointTrajectory, "/object/reference", LATCHED),
-            "/clock": ros_node.create_publisher(Clock, "/clock", deep)}
+    pubs = {
+        "/object/reference": ros_node.create_publisher(MultiDOFJointTrajectory, "/object/reference", LATCHED),
+        "/clock": ros_node.create_publisher(Clock, "/clock", deep),
+    }
     for a in ARMS:
         pubs[f"/{a}/joint_states"] = ros_node.create_publisher(JointState, f"/{a}/joint_states", deep)
 
     config = launch_utils.share_path("config", "paper.yaml")
     # on_invalid_input stop: a set refused on a starved machine (an input timeout) sends nothing, so the
     # k-th command of each arm is the k-th computed one, the one of the k-th internal wrench's stamp
-    node = start_node("id_node", parameters={"config": str(config), "distribution": "zero_internal",
-                                             "use_sim_time": True, "on_invalid_input": "stop",
-                                             "joint_state_qos": "reliable"})
+    node = start_node(
+        "id_node",
+        parameters={
+            "config": str(config),
+            "distribution": "zero_internal",
+            "use_sim_time": True,
+            "on_invalid_input": "stop",
+            "joint_state_qos": "reliable",
+        },
+    )
     for topic, pub in pubs.items():
         assert ros_node.wait_for_subscriber(pub, timeout=15), f"{topic}\n" + node.describe()
     assert ros_node.wait_for_publisher(sub, timeout=15), node.describe()
     # the recorder has subscribed to each of id_node's outputs
-    assert ros_node.wait_for(lambda: all(ros_node.count_subscribers(t) >= 1 and ros_node.count_publishers(t) >= 1
-                                         for t in outputs), timeout=20), recorder.describe()
+    assert ros_node.wait_for(
+        lambda: all(ros_node.count_subscribers(t) >= 1 and ros_node.count_publishers(t) >= 1 for t in outputs),
+        timeout=20,
+    ), recorder.describe()
     # the bag's first message is the latched reference: the player waits for the node to take it
     # (its IK), as a user starts `ros2 bag play` once the node is up. (Its log line, not /diagnostics:
     # on use_sim_time the node's timers wait for /clock to move.)
@@ -182,16 +203,21 @@ def test_a_replay_at_five_times_with_its_clock_gives_the_recorded_torques(start_
     assert recorder.stop() == 0, recorder.describe()
     got = {t: [] for t in outputs}
     for m in read_bag(out_bag, outputs):
-        got[m.topic].append(deserialize_message(bytes(m.data), WrenchStamped if "wrench" in m.topic
-                                                else Float64MultiArray))
+        got[m.topic].append(
+            deserialize_message(bytes(m.data), WrenchStamped if "wrench" in m.topic else Float64MultiArray)
+        )
     answers = {a: [np.array(m.data) for m in got[f"/{a}/effort_commands"]] for a in ARMS}
     wrench_stamps = [stamp_ns(m.header.stamp) for m in got["/object/internal_wrench"]]
 
     recorded_span = (played[-1][0] - first) * 1e-9
     assert took < recorded_span / RATE * 1.5 + 1.0, f"the replay took {took:.2f} s of {recorded_span:.2f} s at {RATE}x"
     count = len(wrench_stamps)
-    assert all(len(answers[a]) == count for a in ARMS) and count == commands, \
-        ([len(answers[a]) for a in ARMS], count, commands, report)
+    assert all(len(answers[a]) == count for a in ARMS) and count == commands, (
+        [len(answers[a]) for a in ARMS],
+        count,
+        commands,
+        report,
+    )
     assert count >= 0.5 * n_sets, f"{count} of {n_sets} sets answered at {RATE}x; {report}"
     sets = [set_of_stamp[s] for s in wrench_stamps]
     assert sets == sorted(set(sets)), "answers out of order or twice"
@@ -203,6 +229,9 @@ def test_a_replay_at_five_times_with_its_clock_gives_the_recorded_torques(start_
     # the node's clock followed /clock: its diagnostics are stamped in the bag's time or at the ticks
     # after it, never today's (on a busy machine the timer may first fire at a tick, not within the 1.5 s)
     last_tick = clock_ns[-1] + 20 * 10**9
-    assert diag_stamps and all(clock_ns[0] <= s <= last_tick for s in diag_stamps), \
-        (diag_stamps[:3], clock_ns[0], clock_ns[-1])
+    assert diag_stamps and all(clock_ns[0] <= s <= last_tick for s in diag_stamps), (
+        diag_stamps[:3],
+        clock_ns[0],
+        clock_ns[-1],
+    )
     node.assert_running()

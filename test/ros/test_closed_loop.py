@@ -10,17 +10,16 @@ reports on /diagnostics that it accepted the trajectory, the plant (lockstep, ho
 back until both id_node and this test subscribe to every joint-state topic). Sim time starts
 at ``START`` (a parameter of the plant); the unstamped reference starts at the first state.
 """
+
 from __future__ import annotations
 
+import launch_utils
 import numpy as np
 import pytest
-
-import launch_utils
-
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from nav_msgs.msg import Odometry  # noqa: E402
-from rosgraph_msgs.msg import Clock  # noqa: E402
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
+from rosgraph_msgs.msg import Clock  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import Float64MultiArray  # noqa: E402
 from trajectory_msgs.msg import MultiDOFJointTrajectory  # noqa: E402
@@ -31,8 +30,12 @@ from msg_adapters import odometry_from_msg, reference_from_msg, status_values  #
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
-LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+LATCHED = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
 DEPTH = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 TIMEOUT = 15.0
 MOVE, HOLD = 0.3, 0.1
@@ -55,26 +58,40 @@ class Run:
         self.states = {a: {} for a in self.arms}
         self.subs = []
         for a in self.arms:
-            self.subs.append(ros_node.create_subscription(
-                Float64MultiArray, f'/{a}/effort_commands', lambda m, a=a: self.commands[a].append(tuple(m.data)),
-                DEPTH))
-            self.subs.append(ros_node.create_subscription(
-                JointState, f'/{a}/joint_states', lambda m, a=a: self._on_state(a, m), DEPTH))
+            self.subs.append(
+                ros_node.create_subscription(
+                    Float64MultiArray,
+                    f"/{a}/effort_commands",
+                    lambda m, a=a: self.commands[a].append(tuple(m.data)),
+                    DEPTH,
+                )
+            )
+            self.subs.append(
+                ros_node.create_subscription(
+                    JointState, f"/{a}/joint_states", lambda m, a=a: self._on_state(a, m), DEPTH
+                )
+            )
         self.objects = {}
-        self.subs.append(ros_node.create_subscription(
-            Odometry, '/object/state', lambda m: self.objects.setdefault(stamp_ns(m), m), DEPTH))
+        self.subs.append(
+            ros_node.create_subscription(
+                Odometry, "/object/state", lambda m: self.objects.setdefault(stamp_ns(m), m), DEPTH
+            )
+        )
         self.clocks = []
-        self.subs.append(ros_node.create_subscription(
-            Clock, '/clock', lambda m: self.clocks.append(m.clock.sec * 1_000_000_000 + m.clock.nanosec), DEPTH))
+        self.subs.append(
+            ros_node.create_subscription(
+                Clock, "/clock", lambda m: self.clocks.append(m.clock.sec * 1_000_000_000 + m.clock.nanosec), DEPTH
+            )
+        )
         self.accepted = False
-        self.subs.append(ros_node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 50))
+        self.subs.append(ros_node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 50))
 
     def _on_state(self, arm, msg) -> None:
         self.states[arm].setdefault(stamp_ns(msg), (tuple(msg.position), tuple(msg.velocity), tuple(msg.effort)))
 
     def _on_diag(self, msg) -> None:
         for st in msg.status:
-            if st.name == '/id_node: reference' and status_values(st).get('accepted') == 'trajectory':
+            if st.name == "/id_node: reference" and status_values(st).get("accepted") == "trajectory":
                 self.accepted = True
 
     def close(self) -> None:
@@ -86,19 +103,29 @@ def one_run(start_node, ros_node, paper, system, reference_proc):
     run = Run(ros_node, system)
     # the 0.3 s move asks up to 2.14 x stall at arm2_joint1 (outside the envelope: reported, published as
     # computed); the default max_torque_ratio 2 would refuse it and the lockstep plant would wait there
-    id_node = start_node('id_node', parameters={'config': str(paper), 'distribution': 'zero_internal',
-                                                'max_torque_ratio': 100.0})
+    id_node = start_node(
+        "id_node", parameters={"config": str(paper), "distribution": "zero_internal", "max_torque_ratio": 100.0}
+    )
     assert ros_node.wait_for(lambda: run.accepted, timeout=60), id_node.describe()
     for sub in run.subs[:4:2]:  # effort command subscriptions matched id_node
         assert ros_node.wait_for_publisher(sub, timeout=TIMEOUT), id_node.describe()
-    plant = start_node('plant_node', parameters={
-        'config': str(paper), 'lockstep': True, 'start_time': START, 'duration': MOVE + HOLD,
-        'wait_for_subscribers': 2})
+    plant = start_node(
+        "plant_node",
+        parameters={
+            "config": str(paper),
+            "lockstep": True,
+            "start_time": START,
+            "duration": MOVE + HOLD,
+            "wait_for_subscribers": 2,
+        },
+    )
     final = int(START * 1e9) + STEPS * DT_NS
     assert launch_utils.wait_for(lambda: not plant.is_running(), timeout=90), plant.describe() + id_node.describe()
     assert plant.returncode == 0, plant.describe() + id_node.describe()
-    assert ros_node.wait_for(lambda: all(final in run.states[a] for a in run.arms) and final in run.objects
-                             and final in run.clocks, timeout=TIMEOUT), plant.describe()
+    assert ros_node.wait_for(
+        lambda: all(final in run.states[a] for a in run.arms) and final in run.objects and final in run.clocks,
+        timeout=TIMEOUT,
+    ), plant.describe()
     # one command per arm per state 0 .. STEPS-1 (plus possibly one for the final state)
     assert ros_node.wait_for(lambda: all(len(run.commands[a]) >= STEPS for a in run.arms), timeout=TIMEOUT)
     id_node.stop()
@@ -110,9 +137,10 @@ def one_run(start_node, ros_node, paper, system, reference_proc):
 @pytest.mark.timeout(240)
 def test_closed_loop_tracks_the_reference_and_is_deterministic(start_node, ros_node, paper):
     system = load_system(str(paper))
-    reference_proc = start_node('reference_node', parameters={
-        'config': str(paper), 'move_duration': MOVE, 'hold': HOLD, 'sample_dt': 0.01})
-    refs, sub = ros_node.collect(MultiDOFJointTrajectory, '/object/reference', LATCHED)
+    reference_proc = start_node(
+        "reference_node", parameters={"config": str(paper), "move_duration": MOVE, "hold": HOLD, "sample_dt": 0.01}
+    )
+    refs, sub = ros_node.collect(MultiDOFJointTrajectory, "/object/reference", LATCHED)
     assert ros_node.wait_for(lambda: refs, timeout=30), reference_proc.describe()
     ref = reference_from_msg(refs[0])
     ros_node.destroy_subscription(sub)
@@ -136,8 +164,9 @@ def test_closed_loop_tracks_the_reference_and_is_deterministic(start_node, ros_n
     assert moved > 5e-3  # the move is not trivial
     final = odometry_from_msg(first.objects[stamps[-1]])
     assert np.linalg.norm(final.position - ref.position[-1]) < 1e-4
-    print(f'tracking error over {STEPS} steps: position max {max(pos_err):.3e} m, '
-          f'orientation max {max(rot_err):.3e} rad')
+    print(
+        f"tracking error over {STEPS} steps: position max {max(pos_err):.3e} m, orientation max {max(rot_err):.3e} rad"
+    )
     # the exact model tracks to 2.0e-5 m / 9.8e-5 rad here; ~5x that. The same loop offline with the
     # controller's object mass 25 % off gives 3.1e-4 m / 8.1e-4 rad, with its link masses 10 % off
     # 7.5e-5 m / 6.9e-4 rad: both fail here (both passed the old 1 mm / 1 mrad)

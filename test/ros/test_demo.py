@@ -3,15 +3,16 @@
 Short runs keep CI fast: the paper's example, and the two URDF 6-joint arms carrying a box
 (the spatial case through the nodes).
 """
+
 from __future__ import annotations
 
 import json
 import subprocess
 from pathlib import Path
 
+import launch_utils
 import pytest
 
-import launch_utils
 from coop_dynamics.io.bag_reader import bag_info
 
 pytestmark = [pytest.mark.ros]
@@ -19,8 +20,9 @@ pytestmark = [pytest.mark.ros]
 
 def _run_demo(tmp_path: Path, *args: str) -> dict:
     exe = launch_utils.executable_path("demo")
-    proc = subprocess.run([str(exe), "--out", str(tmp_path), "--isolated", *args], capture_output=True, text=True,
-                          timeout=240)
+    proc = subprocess.run(
+        [str(exe), "--out", str(tmp_path), "--isolated", *args], capture_output=True, text=True, timeout=240
+    )
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     assert "Traceback" not in proc.stderr
     runs = sorted(tmp_path.glob("run_*"))
@@ -53,8 +55,15 @@ def test_demo_paper_example(tmp_path):
     assert info["complete"]
     counts = {t: v["message_count"] for t, v in info["topics"].items()}
     # every state (0.4 s at 1 ms) and id_node's answer to each, the last one included
-    for topic in ("/arm1/joint_states", "/arm2/joint_states", "/object/state", "/clock",
-                  "/arm1/effort_commands", "/arm2/effort_commands", "/object/internal_wrench"):
+    for topic in (
+        "/arm1/joint_states",
+        "/arm2/joint_states",
+        "/object/state",
+        "/clock",
+        "/arm1/effort_commands",
+        "/arm2/effort_commands",
+        "/object/internal_wrench",
+    ):
         assert counts[topic] == 401, (topic, counts)
     figures = sorted(p.name for p in (s["_run"] / "figures").glob("*.png"))
     assert figures == ["envelopes.png", "joints.png", "object.png", "torque_norm_cost.png", "torques.png"]
@@ -65,8 +74,12 @@ def test_demo_stops_with_a_reason_when_id_node_refuses(tmp_path):
     """Issue 25: a refused state is not answered (nothing repeated), so a lockstep plant waits there; the
     demo says so in one line instead of waiting for its timeout."""
     exe = launch_utils.executable_path("demo")
-    proc = subprocess.run([str(exe), "--out", str(tmp_path), "--isolated", "--duration", "0.3", "--hold", "0.1",
-                           "--no-figures"], capture_output=True, text=True, timeout=240)
+    proc = subprocess.run(
+        [str(exe), "--out", str(tmp_path), "--isolated", "--duration", "0.3", "--hold", "0.1", "--no-figures"],
+        capture_output=True,
+        text=True,
+        timeout=240,
+    )
     assert proc.returncode == 1, proc.stdout + proc.stderr
     last = proc.stderr.strip().splitlines()[-1]
     assert "the closed loop stopped in state" in last and "non_physical_torque" in last, last
@@ -87,14 +100,28 @@ def test_demo_with_the_urdf_on_robot_description(tmp_path):
     --robot-description latched on /robot_description, and every node builds its arms from it; without the
     file, one line naming the option, before anything starts."""
     config, urdf = launch_utils.robot_description_config(tmp_path)
-    s = _run_demo(tmp_path / "run", "--config", str(config), "--robot-description", str(urdf), "--duration", "0.1",
-                  "--hold", "0.02", "--no-figures")
+    s = _run_demo(
+        tmp_path / "run",
+        "--config",
+        str(config),
+        "--robot-description",
+        str(urdf),
+        "--duration",
+        "0.1",
+        "--hold",
+        "0.02",
+        "--no-figures",
+    )
     # as test_demo_urdf_spatial_arms (the same arms from the file): the exact model tracks to 2.2e-4 m
     assert s["tracking"]["position_max_m"] < 1e-3 and s["tracking"]["orientation_max_rad"] < 5e-3, s["tracking"]
     assert bag_info(s["_run"] / "bag")["complete"]
     exe = launch_utils.executable_path("demo")
-    proc = subprocess.run([str(exe), "--config", str(config), "--out", str(tmp_path / "none"), "--isolated"],
-                          capture_output=True, text=True, timeout=120)
+    proc = subprocess.run(
+        [str(exe), "--config", str(config), "--out", str(tmp_path / "none"), "--isolated"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert proc.returncode != 0 and "Traceback" not in proc.stderr
     assert "--robot-description FILE" in proc.stderr and "arms[0].urdf.source" in proc.stderr, proc.stderr
 
@@ -103,8 +130,12 @@ def test_demo_bad_config_is_one_line(tmp_path):
     bad = tmp_path / "bad.yaml"
     bad.write_text("arms: [1, 2\n")
     exe = launch_utils.executable_path("demo")
-    proc = subprocess.run([str(exe), "--config", str(bad), "--out", str(tmp_path), "--isolated"], capture_output=True,
-                          text=True, timeout=120)
+    proc = subprocess.run(
+        [str(exe), "--config", str(bad), "--out", str(tmp_path), "--isolated"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert proc.returncode != 0
     assert "Traceback" not in proc.stderr
     assert "bad.yaml" in proc.stderr

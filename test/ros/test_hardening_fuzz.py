@@ -10,6 +10,7 @@ by its policy (``hold_last``: nothing is re-sent, issue 25; each batch is follow
 whose command paces the publisher and shows that the batch sent nothing) and never publish a
 non-finite value.
 """
+
 from __future__ import annotations
 
 import math
@@ -20,15 +21,12 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, Phase, assume, given, settings
 from hypothesis import strategies as st
-
+from sensor_msgs.msg import JointState  # noqa: E402
 from test_id_node import RELIABLE_STATES, UNGUARDED, IdNodeClient, consistent_rates, oracle
 
 from coop_dynamics.io.params_file import node_parameters
-
-from sensor_msgs.msg import JointState  # noqa: E402
-
-from coop_dynamics.model.kinematics import object_pose  # noqa: E402
 from coop_dynamics.model.config import load_system  # noqa: E402
+from coop_dynamics.model.kinematics import object_pose  # noqa: E402
 from msg_adapters import InvalidJointState, JointStateMapper  # noqa: E402
 
 MESSAGES = 10_000
@@ -110,17 +108,30 @@ def malformed_joint_states(draw, arms: list[list[str]]) -> tuple[int, JointState
 
 @pytest.mark.timeout(300)
 def test_ten_thousand_malformed_joint_states_into_msg_adapters_and_a_live_id_node(
-        start_node, ros_node, paths, record_property):
+    start_node, ros_node, paths, record_property
+):
     import yaml
 
-    system = load_system(str(paths['paper']))
-    defaults = node_parameters(yaml.safe_load(paths['params'].read_text()), '/id_node')
+    system = load_system(str(paths["paper"]))
+    defaults = node_parameters(yaml.safe_load(paths["params"].read_text()), "/id_node")
     # input_timeout so long that no silence resets an arm's clock: the node's view of stamps is
     # then exactly the adapters' (same mapper, same messages, same order)
     # (hold_timeout: no give-up zero set while the test process is slow between a batch and its valid set)
-    proc = start_node('id_node', ros_args=['--params-file', str(paths['params']), '-p', f'config:={paths["paper"]}',
-                                           '-p', 'input_timeout:=100000.0', '-p', 'hold_timeout:=3600.0', *UNGUARDED,
-                                           *RELIABLE_STATES])
+    proc = start_node(
+        "id_node",
+        ros_args=[
+            "--params-file",
+            str(paths["params"]),
+            "-p",
+            f"config:={paths['paper']}",
+            "-p",
+            "input_timeout:=100000.0",
+            "-p",
+            "hold_timeout:=3600.0",
+            *UNGUARDED,
+            *RELIABLE_STATES,
+        ],
+    )
     node = IdNodeClient(ros_node, system, proc)
     node.wait_connected()
     arms = [list(a.joint_names) for a in system.arms]
@@ -134,16 +145,22 @@ def test_ten_thousand_malformed_joint_states_into_msg_adapters_and_a_live_id_nod
         node.js_pubs[k].publish(msg)
     good = node.wait_commands([0] * len(arms))
     p0, r0 = object_pose(system, q)
-    np.testing.assert_allclose(good, oracle(system, defaults).step(q, dq, p0, r0, np.zeros(6), np.zeros(6)).result.tau,
-                               rtol=0, atol=1e-9)
+    np.testing.assert_allclose(
+        good, oracle(system, defaults).step(q, dq, p0, r0, np.zeros(6), np.zeros(6)).result.tau, rtol=0, atol=1e-9
+    )
 
     expected: dict[str, int] = {}
     sent = [0]
     pacing = [float(WARM_SEC)]  # stamps of the valid sets after each batch (each moves the floor a little)
     t0 = time.perf_counter()
 
-    @settings(max_examples=MESSAGES // BATCH // 4, deadline=None, database=None, phases=[Phase.generate],
-              suppress_health_check=list(HealthCheck))
+    @settings(
+        max_examples=MESSAGES // BATCH // 4,
+        deadline=None,
+        database=None,
+        phases=[Phase.generate],
+        suppress_health_check=list(HealthCheck),
+    )
     @given(batch=st.lists(malformed_joint_states(arms), min_size=BATCH, max_size=BATCH))
     def publish_batch(batch):
         bad = []
@@ -164,26 +181,29 @@ def test_ten_thousand_malformed_joint_states_into_msg_adapters_and_a_live_id_nod
         sent[0] += len(bad)
         pacing[0] = round(pacing[0] + 1e-3, 9)
         node.publish_set(q, dq, pacing[0])  # after the batch in each arm's queue: answered once, nothing else
-        assert node.ros.wait_for(lambda: node.command_counts() >= [n + 1 for n in before], TIMEOUT), \
-            f'the valid set after {len(bad)} malformed states was not answered\n{proc.describe()}'
-        assert node.command_counts() == [n + 1 for n in before], 'a refused state made the node publish'
+        assert node.ros.wait_for(lambda: node.command_counts() >= [n + 1 for n in before], TIMEOUT), (
+            f"the valid set after {len(bad)} malformed states was not answered\n{proc.describe()}"
+        )
+        assert node.command_counts() == [n + 1 for n in before], "a refused state made the node publish"
 
     while sent[0] < MESSAGES:
         publish_batch()
     wall = time.perf_counter() - t0
 
     total = sent[0]
-    inputs = node.status('inputs', lambda v: int(v.get('rejected', 0)) >= total, timeout=TIMEOUT)
-    counted = {f: int(inputs.get(f'rejected.joint_state.{f}', 0)) for f in _FIELDS}
-    summary = (f'{total} malformed joint states in {wall:.1f} s: sent {dict(sorted(expected.items()))}, '
-               f'id_node counted {counted}')
+    inputs = node.status("inputs", lambda v: int(v.get("rejected", 0)) >= total, timeout=TIMEOUT)
+    counted = {f: int(inputs.get(f"rejected.joint_state.{f}", 0)) for f in _FIELDS}
+    summary = (
+        f"{total} malformed joint states in {wall:.1f} s: sent {dict(sorted(expected.items()))}, "
+        f"id_node counted {counted}"
+    )
     print(summary)
-    record_property('fuzz', summary)
-    assert int(inputs['rejected']) == total, summary
+    record_property("fuzz", summary)
+    assert int(inputs["rejected"]) == total, summary
     assert counted == {f: expected.get(f, 0) for f in _FIELDS}, summary
-    assert int(inputs['policy_publishes']) == 0
+    assert int(inputs["policy_publishes"]) == 0
     batches = round((pacing[0] - WARM_SEC) * 1e3)
-    assert int(inputs['commands']) == 1 + batches  # the warm-up set and one valid set per batch, nothing else
+    assert int(inputs["commands"]) == 1 + batches  # the warm-up set and one valid set per batch, nothing else
 
     # every command is that of a valid set (all the same state), finite
     for got in node.commands:
@@ -191,8 +211,7 @@ def test_ten_thousand_malformed_joint_states_into_msg_adapters_and_a_live_id_nod
     sent_cmds = np.array([np.concatenate([np.asarray(c[i].data) for c in node.commands]) for i in range(batches + 1)])
     assert np.isfinite(sent_cmds).all()
     np.testing.assert_allclose(sent_cmds, np.tile(good, (batches + 1, 1)), rtol=0, atol=1e-9)
-    assert all(math.isfinite(v) for w in node.wrenches for v in (w.wrench.force.x, w.wrench.force.y,
-                                                                 w.wrench.torque.z))
+    assert all(math.isfinite(v) for w in node.wrenches for v in (w.wrench.force.x, w.wrench.force.y, w.wrench.torque.z))
     before = node.command_counts()
     node.publish_set(q, dq, pacing[0] + 1e-3)
     np.testing.assert_allclose(node.wait_commands(before), good, rtol=0, atol=1e-9)
@@ -205,21 +224,39 @@ def test_random_stamp_patterns_never_capture_a_live_id_node(start_node, ros_node
     before each valid set of a wall-time stream into a wall-time id_node: every valid set is answered by
     exactly one command per arm (a refusal re-sends nothing) and every injected state is refused, by a
     clock read at the check. (Off the clock, the same patterns: test_fuzz_round3.py.)"""
-    system = load_system(str(paths['paper']))
-    proc = start_node('id_node', ros_args=['--params-file', str(paths['params']), '-p', f'config:={paths["paper"]}',
-                                           '-p', 'input_timeout:=100000.0', '-p', 'hold_timeout:=3600.0', *UNGUARDED,
-                                           *RELIABLE_STATES])
+    system = load_system(str(paths["paper"]))
+    proc = start_node(
+        "id_node",
+        ros_args=[
+            "--params-file",
+            str(paths["params"]),
+            "-p",
+            f"config:={paths['paper']}",
+            "-p",
+            "input_timeout:=100000.0",
+            "-p",
+            "hold_timeout:=3600.0",
+            *UNGUARDED,
+            *RELIABLE_STATES,
+        ],
+    )
     node = IdNodeClient(ros_node, system, proc)
     node.wait_connected()
     q = system.initial_positions
     dq = consistent_rates(system, seed=12)
     sent, sets = [0], [0]
 
-    @settings(max_examples=150, deadline=None, database=None, phases=[Phase.generate],
-              suppress_health_check=list(HealthCheck))
+    @settings(
+        max_examples=150, deadline=None, database=None, phases=[Phase.generate], suppress_health_check=list(HealthCheck)
+    )
     # (+0.9 s, not less: a state the node takes 50 ms late is only 0.25 s ahead of its clock, and taken)
-    @given(st.lists(st.tuples(st.integers(0, 1), st.sampled_from([1000.0, 0.9, -0.5, -40.0, 3600.0, 1e6]),
-                              st.integers(1, 6)), min_size=1, max_size=4))
+    @given(
+        st.lists(
+            st.tuples(st.integers(0, 1), st.sampled_from([1000.0, 0.9, -0.5, -40.0, 3600.0, 1e6]), st.integers(1, 6)),
+            min_size=1,
+            max_size=4,
+        )
+    )
     def one_set(injections):
         t = round(time.time(), 6)
         if sets[0]:  # (the first set has no floor yet: a state behind it would be accepted as a first state)
@@ -234,8 +271,8 @@ def test_random_stamp_patterns_never_capture_a_live_id_node(start_node, ros_node
         sets[0] += 1
 
     one_set()
-    inputs = node.status('inputs', lambda v: int(v.get('commands', 0)) >= sets[0], timeout=TIMEOUT)
-    assert int(inputs['commands']) == sets[0], inputs  # no injected state made a command
-    assert int(inputs.get('rejected.joint_state.header.stamp', 0)) == int(inputs['rejected']) == sent[0], inputs
-    assert int(inputs['policy_publishes']) == 0, inputs
+    inputs = node.status("inputs", lambda v: int(v.get("commands", 0)) >= sets[0], timeout=TIMEOUT)
+    assert int(inputs["commands"]) == sets[0], inputs  # no injected state made a command
+    assert int(inputs.get("rejected.joint_state.header.stamp", 0)) == int(inputs["rejected"]) == sent[0], inputs
+    assert int(inputs["policy_publishes"]) == 0, inputs
     proc.assert_running()

@@ -6,6 +6,7 @@ capacity service under load. Every test starts the INSTALLED id_node (installed 
 paper.yaml) and checks the torques it does publish against :class:`coop_dynamics.control.controller.Controller`
 fed the same numbers (Float64 fields carry them exactly).
 """
+
 from __future__ import annotations
 
 import json
@@ -17,7 +18,7 @@ import time
 
 import numpy as np
 import pytest
-
+from sensor_msgs.msg import JointState  # noqa: E402
 from test_id_node import (  # helpers only (no fixtures): the same client as the id_node tests
     RELIABLE_STATES,
     UNGUARDED,
@@ -27,8 +28,6 @@ from test_id_node import (  # helpers only (no fixtures): the same client as the
     sample_args,
     trajectory_reference,
 )
-
-from sensor_msgs.msg import JointState  # noqa: E402
 
 from coop_dynamics.load.envelope import torque_envelope  # noqa: E402
 from coop_dynamics.model.kinematics import object_pose  # noqa: E402
@@ -80,13 +79,24 @@ def _stop(proc: subprocess.Popen) -> None:
 @pytest.fixture
 def start_id_node(start_node, ros_node, system, paths):
     """``start_id_node(**parameters) -> IdNodeClient`` of a running installed id_node."""
+
     def start(**parameters) -> IdNodeClient:
-        proc = start_node('id_node', ros_args=['--params-file', str(paths['params']),
-                                               '-p', f'config:={paths["paper"]}', *UNGUARDED, *RELIABLE_STATES],
-                          parameters=parameters)
+        proc = start_node(
+            "id_node",
+            ros_args=[
+                "--params-file",
+                str(paths["params"]),
+                "-p",
+                f"config:={paths['paper']}",
+                *UNGUARDED,
+                *RELIABLE_STATES,
+            ],
+            parameters=parameters,
+        )
         client = IdNodeClient(ros_node, system, proc)
         client.wait_connected()
         return client
+
     return start
 
 
@@ -116,8 +126,18 @@ def raw_js(names, position, velocity, stamp: float = 0.0, effort=(), nanosec: in
 
 def all_finite(client: IdNodeClient) -> bool:
     cmds = [v for got in client.commands for m in got for v in m.data]
-    wr = [v for w in client.wrenches for v in (w.wrench.force.x, w.wrench.force.y, w.wrench.force.z,
-                                               w.wrench.torque.x, w.wrench.torque.y, w.wrench.torque.z)]
+    wr = [
+        v
+        for w in client.wrenches
+        for v in (
+            w.wrench.force.x,
+            w.wrench.force.y,
+            w.wrench.force.z,
+            w.wrench.torque.x,
+            w.wrench.torque.y,
+            w.wrench.torque.z,
+        )
+    ]
     return all(math.isfinite(v) for v in cmds + wr)
 
 
@@ -155,20 +175,20 @@ def test_joint_state_faults_are_counted_logged_and_answered_by_the_policy(start_
     good = node.wait_commands(before)
     np.testing.assert_allclose(good, expected, rtol=0, atol=1e-9)
 
-    nan, inf = float('nan'), float('inf')
+    nan, inf = float("nan"), float("inf")
     faults = [  # (what, message for arm 1, counter)
-        ('missing joint', raw_js(arm1[:2], p1[:2], v1[:2], stamp()), 'joint_state.name'),
-        ('duplicate name', raw_js(arm1 + arm1[:1], p1 + p1[:1], v1 + v1[:1], stamp()), 'joint_state.name'),
-        ('unknown name', raw_js(arm1[:2] + ['arm1_wrist'], p1, v1, stamp()), 'joint_state.name'),
-        ('empty message', JointState(), 'joint_state.name'),
-        ('position length', raw_js(arm1, p1[:2], v1, stamp()), 'joint_state.position'),
-        ('no velocities', raw_js(arm1, p1, [], stamp()), 'joint_state.velocity'),
-        ('effort length', raw_js(arm1, p1, v1, stamp(), effort=[0.0]), 'joint_state.effort'),
-        ('NaN position', raw_js(arm1, [p1[0], nan, p1[2]], v1, stamp()), 'joint_state.position'),
-        ('Inf velocity', raw_js(arm1, p1, [v1[0], v1[1], -inf], stamp()), 'joint_state.velocity'),
-        ('huge position', raw_js(arm1, [1e6, p1[1], p1[2]], v1, stamp()), 'joint_state.position'),
-        ('huge velocity', raw_js(arm1, p1, [v1[0], 3e4, v1[2]], stamp()), 'joint_state.velocity'),
-        ('bad nanosec', raw_js(arm1, p1, v1, nanosec=1_500_000_000), 'joint_state.header.stamp'),
+        ("missing joint", raw_js(arm1[:2], p1[:2], v1[:2], stamp()), "joint_state.name"),
+        ("duplicate name", raw_js(arm1 + arm1[:1], p1 + p1[:1], v1 + v1[:1], stamp()), "joint_state.name"),
+        ("unknown name", raw_js(arm1[:2] + ["arm1_wrist"], p1, v1, stamp()), "joint_state.name"),
+        ("empty message", JointState(), "joint_state.name"),
+        ("position length", raw_js(arm1, p1[:2], v1, stamp()), "joint_state.position"),
+        ("no velocities", raw_js(arm1, p1, [], stamp()), "joint_state.velocity"),
+        ("effort length", raw_js(arm1, p1, v1, stamp(), effort=[0.0]), "joint_state.effort"),
+        ("NaN position", raw_js(arm1, [p1[0], nan, p1[2]], v1, stamp()), "joint_state.position"),
+        ("Inf velocity", raw_js(arm1, p1, [v1[0], v1[1], -inf], stamp()), "joint_state.velocity"),
+        ("huge position", raw_js(arm1, [1e6, p1[1], p1[2]], v1, stamp()), "joint_state.position"),
+        ("huge velocity", raw_js(arm1, p1, [v1[0], 3e4, v1[2]], stamp()), "joint_state.velocity"),
+        ("bad nanosec", raw_js(arm1, p1, v1, nanosec=1_500_000_000), "joint_state.header.stamp"),
     ]
     expected_counts: dict[str, int] = {}
     for what, msg, key in faults:
@@ -185,48 +205,53 @@ def test_joint_state_faults_are_counted_logged_and_answered_by_the_policy(start_
     before = node.command_counts()
     node.js_pubs[0].publish(raw_js(arm1, p1, v1, t - 0.5))
     assert no_new_command(node, before, q, dq, stamp())  # refused: nothing sent for it
-    expected_counts['joint_state.header.stamp'] += 1
+    expected_counts["joint_state.header.stamp"] += 1
 
-    inputs = node.status('inputs', lambda v: count(v, 'rejected') >= len(faults) + 1)
+    inputs = node.status("inputs", lambda v: count(v, "rejected") >= len(faults) + 1)
     for key, n in expected_counts.items():
-        assert count(inputs, f'rejected.{key}') == n, (key, inputs)
-    assert count(inputs, 'rejected') == len(faults) + 1
-    assert count(inputs, 'policy_publishes') == 0
-    assert count(inputs, 'commands') == node.command_counts()[0] == len(faults) + 3  # one per computed set
+        assert count(inputs, f"rejected.{key}") == n, (key, inputs)
+    assert count(inputs, "rejected") == len(faults) + 1
+    assert count(inputs, "policy_publishes") == 0
+    assert count(inputs, "commands") == node.command_counts()[0] == len(faults) + 3  # one per computed set
     err = node.proc.stderr()
-    for text in ('rejected input (joint_state.name): arm1: name (joint ', 'missing from the message',
-                 'rejected input (joint_state.position): arm1: position', 'rejected input (joint_state.velocity)',
-                 'rejected input (joint_state.effort)', 'rejected input (joint_state.header.stamp)'):
+    for text in (
+        "rejected input (joint_state.name): arm1: name (joint ",
+        "missing from the message",
+        "rejected input (joint_state.position): arm1: position",
+        "rejected input (joint_state.velocity)",
+        "rejected input (joint_state.effort)",
+        "rejected input (joint_state.header.stamp)",
+    ):
         assert text in err, (text, node.proc.describe())
 
-    assert count(inputs, 'arm1.input_timeouts') == 0 and count(inputs, 'arm2.input_timeouts') == 0
+    assert count(inputs, "arm1.input_timeouts") == 0 and count(inputs, "arm2.input_timeouts") == 0
 
     # one arm without the other: arm 1 keeps sending, arm 2 falls silent -> no command at all,
     # arm 1's states are counted unpaired, arm 2 times out (logged naming who still sends)
-    assert node.set_parameter('input_timeout', 0.5).successful
+    assert node.set_parameter("input_timeout", 0.5).successful
     before = node.command_counts()
     t_end = time.monotonic() + 1.2
     while time.monotonic() < t_end:
         node.js_pubs[0].publish(node.joint_state(0, q, dq, stamp()))
         node.ros.wait_for(lambda: False, 0.01)
-    inputs = node.status('inputs', lambda v: count(v, 'arm2.input_timeouts') == 1 and count(v, 'arm1.unpaired') >= 1)
+    inputs = node.status("inputs", lambda v: count(v, "arm2.input_timeouts") == 1 and count(v, "arm1.unpaired") >= 1)
     # counted, not waited for: the node's own count of command sets, after it took arm 1's stream
-    assert count(inputs, 'commands') + count(inputs, 'policy_publishes') == before[0] == node.command_counts()[0]
+    assert count(inputs, "commands") + count(inputs, "policy_publishes") == before[0] == node.command_counts()[0]
     err = node.proc.stderr()
-    assert 'arm2: no joint state for' in err and 'while arm1 still send' in err, node.proc.describe()
-    assert 'joint states dropped unpaired (arm1: ' in err and 'before arm2 sent one' in err, node.proc.describe()
+    assert "arm2: no joint state for" in err and "while arm1 still send" in err, node.proc.describe()
+    assert "joint states dropped unpaired (arm1: " in err and "before arm2 sent one" in err, node.proc.describe()
 
     # then both silent: reported once per arm; a stream that resumes after a silence may restart
     # its clock (a stamp far before the last one is accepted again)
-    inputs = node.status('inputs', lambda v: count(v, 'arm1.input_timeouts') == 1)
-    assert count(inputs, 'arm2.input_timeouts') == 1
+    inputs = node.status("inputs", lambda v: count(v, "arm1.input_timeouts") == 1)
+    assert count(inputs, "arm2.input_timeouts") == 1
     before = node.command_counts()
     stamp.t = 0.5
     node.publish_set(q, dq, stamp())
     np.testing.assert_allclose(node.wait_commands(before), expected, rtol=0, atol=1e-9)
 
     # policy zero: zeros for a rejected input, and once when an arm falls silent
-    assert node.set_parameter('on_invalid_input', 'zero').successful
+    assert node.set_parameter("on_invalid_input", "zero").successful
     before = node.command_counts()
     node.publish_set(q, dq, stamp())  # both arms back: a normal command (arm 1's was waiting)
     node.wait_commands(before)
@@ -243,12 +268,13 @@ def test_joint_state_faults_are_counted_logged_and_answered_by_the_policy(start_
     while time.monotonic() < t_end:  # arm 2 goes silent again
         node.js_pubs[0].publish(node.joint_state(0, q, dq, stamp()))
         node.ros.wait_for(lambda: False, 0.01)
-    assert node.ros.wait_for(lambda: all(any(not any(m.data) for m in got[n:])
-                                         for got, n in zip(node.commands, before)), TIMEOUT), node.proc.describe()
-    assert 'publishing zero torques (on_invalid_input zero)' in node.proc.stderr()
+    assert node.ros.wait_for(
+        lambda: all(any(not any(m.data) for m in got[n:]) for got, n in zip(node.commands, before)), TIMEOUT
+    ), node.proc.describe()
+    assert "publishing zero torques (on_invalid_input zero)" in node.proc.stderr()
 
     # policy stop: nothing for a rejected input
-    assert node.set_parameter('on_invalid_input', 'stop').successful
+    assert node.set_parameter("on_invalid_input", "stop").successful
     node.publish_set(q, dq, stamp())
     node.ros.wait_for(lambda: False, 0.05)
     before = node.command_counts()
@@ -257,13 +283,13 @@ def test_joint_state_faults_are_counted_logged_and_answered_by_the_policy(start_
 
     assert all_finite(node)
     node.proc.assert_running()
-    assert node.get_parameter('on_invalid_input') == 'stop'  # still answering
+    assert node.get_parameter("on_invalid_input") == "stop"  # still answering
 
 
 def _bad_reference_messages(system, good: ObjectReference):
     """(what, message, counter) of references that must be refused."""
     nan_q = reference_msg(good)
-    nan_q.points[0].transforms[0].rotation.w = float('nan')
+    nan_q.points[0].transforms[0].rotation.w = float("nan")
     long_q = reference_msg(good)
     r = long_q.points[0].transforms[0].rotation
     r.x, r.y, r.z, r.w = (1.5 * v for v in (r.x, r.y, r.z, r.w))
@@ -276,12 +302,12 @@ def _bad_reference_messages(system, good: ObjectReference):
     p0, r0 = object_pose(system, system.initial_positions)
     far_point = reference_msg(ObjectReference.setpoint(p0 + np.array([3.0, 0.0, 0.0]), matrix_to_quaternion(r0)))
     return [
-        ('NaN quaternion', nan_q, 'reference.points.transforms.rotation'),
-        ('quaternion of norm 1.5', long_q, 'reference.points.transforms.rotation'),
-        ('empty trajectory', empty, 'reference.points'),
-        ('repeated time', repeated, 'reference.points.time_from_start'),
-        ('trajectory out of reach', far_traj, 'reference.ik'),
-        ('setpoint out of reach', far_point, 'reference.ik'),
+        ("NaN quaternion", nan_q, "reference.points.transforms.rotation"),
+        ("quaternion of norm 1.5", long_q, "reference.points.transforms.rotation"),
+        ("empty trajectory", empty, "reference.points"),
+        ("repeated time", repeated, "reference.points.time_from_start"),
+        ("trajectory out of reach", far_traj, "reference.ik"),
+        ("setpoint out of reach", far_point, "reference.ik"),
     ]
 
 
@@ -293,25 +319,28 @@ def test_bad_references_are_refused_before_use_and_the_previous_one_stays(start_
     p0, r0 = object_pose(system, q)
     good = ObjectReference.setpoint(p0 + np.array([0.0005, 0.0, 0.0]), matrix_to_quaternion(r0))
     node.publish_reference(good)
-    node.status('reference', lambda v: v.get('accepted') == 'setpoint', timeout=30.0)
+    node.status("reference", lambda v: v.get("accepted") == "setpoint", timeout=30.0)
     expected = oracle(system, defaults).step(q, dq, *sample_args(good, 0.0)).result.tau
 
     seen: dict[str, int] = {}
     for what, msg, key in _bad_reference_messages(system, good):
         node.ref_pub.publish(msg)
         seen[key] = seen.get(key, 0) + 1
-        values = node.status('reference', lambda v: count(v, f'rejected.{key}') >= seen[key], timeout=30.0)
-        assert values.get('accepted') == 'setpoint', (what, values)
-        if key == 'reference.ik':  # refused on arrival, naming the sample that is out of reach
-            assert values['_level'] == 2 and 'sample' in values['ik_error'], (what, values)
+        values = node.status("reference", lambda v: count(v, f"rejected.{key}") >= seen[key], timeout=30.0)
+        assert values.get("accepted") == "setpoint", (what, values)
+        if key == "reference.ik":  # refused on arrival, naming the sample that is out of reach
+            assert values["_level"] == 2 and "sample" in values["ik_error"], (what, values)
         before = node.command_counts()  # ... and the previous reference is still the one used
         node.publish_set(q, dq, stamp())
         np.testing.assert_allclose(node.wait_commands(before), expected, rtol=0, atol=1e-9, err_msg=what)
     err = node.proc.stderr()
-    for text in ('rejected reference: points.transforms.rotation (index 0)', 'rejected reference: points: empty',
-                 'rejected reference: points.time_from_start (index 3)',
-                 'reference trajectory of 11 points rejected, closed-chain IK failed: sample',
-                 'reference setpoint rejected, closed-chain IK failed'):
+    for text in (
+        "rejected reference: points.transforms.rotation (index 0)",
+        "rejected reference: points: empty",
+        "rejected reference: points.time_from_start (index 3)",
+        "reference trajectory of 11 points rejected, closed-chain IK failed: sample",
+        "reference setpoint rejected, closed-chain IK failed",
+    ):
         assert text in err, (text, node.proc.describe())
     assert all_finite(node)
     node.proc.assert_running()
@@ -337,34 +366,33 @@ def test_states_that_break_the_model_loop_singularity_envelope(start_id_node, sy
     q_open[0] += 0.01
     before = node.command_counts()
     node.publish_set(q_open, dq, stamp())
-    node.status('inputs', lambda v: count(v, 'rejected.loop_closure') == 1)
-    control = node.status('control', lambda v: float(v.get('loop_closure_error', 0)) > 1e-3)
+    node.status("inputs", lambda v: count(v, "rejected.loop_closure") == 1)
+    control = node.status("control", lambda v: float(v.get("loop_closure_error", 0)) > 1e-3)
     assert node.command_counts() == before  # hold_last: nothing re-sent
-    assert 1e-3 < float(control['loop_closure_error']) < 0.05
-    assert 'rejected input (loop_closure): the joint states do not close the loop' in node.proc.stderr()
-    assert node.set_parameter('loop_tolerance', 0.05).successful  # now tolerated: computed
+    assert 1e-3 < float(control["loop_closure_error"]) < 0.05
+    assert "rejected input (loop_closure): the joint states do not close the loop" in node.proc.stderr()
+    assert node.set_parameter("loop_tolerance", 0.05).successful  # now tolerated: computed
     before = node.command_counts()
     node.publish_set(q_open, dq, stamp())
-    np.testing.assert_allclose(node.wait_commands(before), ctrl.step(q_open, dq, *hold).result.tau,
-                               rtol=0, atol=1e-9)
-    assert node.set_parameter('loop_tolerance', 1e-3).successful
+    np.testing.assert_allclose(node.wait_commands(before), ctrl.step(q_open, dq, *hold).result.tau, rtol=0, atol=1e-9)
+    assert node.set_parameter("loop_tolerance", 1e-3).successful
 
     # 2. singular: a condition bound below the arms' actual condition number
-    assert node.set_parameter('max_condition', 1.5).successful
+    assert node.set_parameter("max_condition", 1.5).successful
     before = node.command_counts()
     node.publish_set(q, dq, stamp())
-    control = node.status('control', lambda v: 'singular.last_condition' in v)
+    control = node.status("control", lambda v: "singular.last_condition" in v)
     assert node.command_counts() == before  # hold_last: nothing re-sent
-    assert float(control['singular.last_condition']) > 1.5 and control['singular.last_matrix'].startswith('J[')
-    assert count(node.status('inputs', lambda v: count(v, 'rejected.singular') == 1), 'rejected.singular') == 1
-    assert 'rejected input (singular): J[arm' in node.proc.stderr()
-    assert 'condition number' in node.proc.stderr()
-    assert node.set_parameter('max_condition', 1e8).successful
+    assert float(control["singular.last_condition"]) > 1.5 and control["singular.last_matrix"].startswith("J[")
+    assert count(node.status("inputs", lambda v: count(v, "rejected.singular") == 1), "rejected.singular") == 1
+    assert "rejected input (singular): J[arm" in node.proc.stderr()
+    assert "condition number" in node.proc.stderr()
+    assert node.set_parameter("max_condition", 1e8).successful
 
     # 3. the motor envelope: a setpoint 5 cm off asks for far more than 0.55 / 0.96 N m
     far = ObjectReference.setpoint(p0 + np.array([0.05, 0.0, 0.0]), matrix_to_quaternion(r0))
     node.publish_reference(far)
-    node.status('reference', lambda v: v.get('accepted') == 'setpoint', timeout=30.0)
+    node.status("reference", lambda v: v.get("accepted") == "setpoint", timeout=30.0)
     tau = ctrl.step(q, dq, *sample_args(far, 0.0)).result.tau
     lo, hi = torque_envelope(system, dq)
     outside = (tau < lo) | (tau > hi)
@@ -372,25 +400,25 @@ def test_states_that_break_the_model_loop_singularity_envelope(start_id_node, sy
     before = node.command_counts()
     node.publish_set(q, dq, stamp())
     np.testing.assert_allclose(node.wait_commands(before), tau, rtol=0, atol=1e-9)  # report: as computed
-    names = ', '.join(j for j, o in zip(system.joint_names, outside) if o)
-    control = node.status('control', lambda v: v.get('saturated_joints') == names)
-    assert control['_level'] == 2 and 'outside the motor envelope' in control['_message']  # report: ERROR
+    names = ", ".join(j for j, o in zip(system.joint_names, outside) if o)
+    control = node.status("control", lambda v: v.get("saturated_joints") == names)
+    assert control["_level"] == 2 and "outside the motor envelope" in control["_message"]  # report: ERROR
 
-    assert node.set_parameter('envelope_policy', 'saturate').successful
+    assert node.set_parameter("envelope_policy", "saturate").successful
     before = node.command_counts()
     node.publish_set(q, dq, stamp())
     clipped = node.wait_commands(before)
     np.testing.assert_allclose(clipped, np.clip(tau, lo, hi), rtol=0, atol=1e-12)
     assert np.all(clipped >= lo - 1e-12) and np.all(clipped <= hi + 1e-12)
 
-    assert node.set_parameter('envelope_policy', 'refuse').successful
+    assert node.set_parameter("envelope_policy", "refuse").successful
     before = node.command_counts()
     node.publish_set(q, dq, stamp())
-    node.status('inputs', lambda v: count(v, 'rejected.envelope') == 1)
+    node.status("inputs", lambda v: count(v, "rejected.envelope") == 1)
     assert node.command_counts() == before  # refused; hold_last: nothing re-sent
-    assert 'rejected input (envelope): torques outside the motor envelope at' in node.proc.stderr()
-    control = node.status('control', lambda v: '(refused)' in v['_message'])
-    assert control['envelope_policy'] == 'refuse'
+    assert "rejected input (envelope): torques outside the motor envelope at" in node.proc.stderr()
+    control = node.status("control", lambda v: "(refused)" in v["_message"])
+    assert control["envelope_policy"] == "refuse"
     assert all_finite(node)
     node.proc.assert_running()
 
@@ -402,15 +430,20 @@ def test_capacity_service_before_during_and_under_load(start_id_node, system, ro
     node = start_id_node()
     # the burst comes from another process, so that answering it costs this one (which drives
     # the control loop) nothing
-    querier = subprocess.Popen([sys.executable, '-c', QUERIER], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                               text=True, start_new_session=True)
+    querier = subprocess.Popen(
+        [sys.executable, "-c", QUERIER],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
     request.addfinalizer(lambda: _stop(querier))
     early = node.query_capacity()
-    assert not early.success and 'no whole-trajectory reference' in early.message
+    assert not early.success and "no whole-trajectory reference" in early.message
 
     first = trajectory_reference(system, duration=1.0, dt=0.02)
     node.publish_reference(first)
-    node.status('reference', lambda v: v.get('accepted') == 'trajectory', timeout=30.0)
+    node.status("reference", lambda v: v.get("accepted") == "trajectory", timeout=30.0)
     answer = node.query_capacity()
     assert answer.success, answer.message
     report_first = json.loads(answer.message)
@@ -421,11 +454,14 @@ def test_capacity_service_before_during_and_under_load(start_id_node, system, ro
     during = node.query_capacity()
     assert during.success, during.message
     report = json.loads(during.message)
-    assert report['samples'] in (len(first), len(second)) and report['capacity_kg'] > 0
-    node.status('reference', lambda v: v.get('accepted') == 'trajectory' and int(v.get('points', 0)) == len(second),
-                timeout=30.0)
+    assert report["samples"] in (len(first), len(second)) and report["capacity_kg"] > 0
+    node.status(
+        "reference",
+        lambda v: v.get("accepted") == "trajectory" and int(v.get("points", 0)) == len(second),
+        timeout=30.0,
+    )
     again = node.query_capacity()
-    assert again.success and json.loads(again.message)['samples'] == len(second)
+    assert again.success and json.loads(again.message)["samples"] == len(second)
     assert json.loads(again.message) != report_first
 
     # the load test: joint-state sets at up to 1 kHz (at most IN_FLIGHT unanswered, as a plant
@@ -434,7 +470,7 @@ def test_capacity_service_before_during_and_under_load(start_id_node, system, ro
     msgs = [[node.joint_state(k, q, consistent_rates(system, seed=s), 0.0) for k in range(2)] for s in range(5)]
     for sub in node.cmd_subs:  # only the wrench (one per set) is needed here: less work for this process
         ros_node.destroy_subscription(sub)
-    assert node.set_parameter('distribution', 'optimal').successful  # not cached yet: computed once
+    assert node.set_parameter("distribution", "optimal").successful  # not cached yet: computed once
     stamp_ns = [100 * 1_000_000_000]
     wrenches = node.wrenches
 
@@ -444,6 +480,7 @@ def test_capacity_service_before_during_and_under_load(start_id_node, system, ro
         A set counts as done once a wrench with its stamp or a later one came back (the
         multi-threaded executor may take arm 1's next state before arm 2's: that set is then
         never answered, counted ``unpaired``, and the next one is)."""
+
         def newest() -> int:
             w = wrenches[-1].header.stamp if len(wrenches) > received0 else None
             return w.sec * 1_000_000_000 + w.nanosec if w is not None else first - 1_000_000
@@ -451,7 +488,7 @@ def test_capacity_service_before_during_and_under_load(start_id_node, system, ro
         received0 = len(wrenches)
         first = stamp_ns[0] + 1_000_000
         if queries:
-            querier.stdin.write(f'{queries}\n')
+            querier.stdin.write(f"{queries}\n")
             querier.stdin.flush()
         t0 = time.perf_counter()
         next_t = t0
@@ -475,10 +512,10 @@ def test_capacity_service_before_during_and_under_load(start_id_node, system, ro
     def answered() -> dict:
         """The querier's report of its last burst (every query answered, or it says so)."""
         ready, _, _ = select.select([querier.stdout], [], [], 60.0)
-        assert ready, 'the querier did not report within 60 s'
+        assert ready, "the querier did not report within 60 s"
         return json.loads(querier.stdout.readline())
 
-    assert answered() == {'ready': True}
+    assert answered() == {"ready": True}
     # three rounds of baseline, 50 queries at once, baseline again (the mean of the two baselines
     # follows a slow drift of the machine's load); every round counts, the median ratio is judged:
     # on a shared machine one round can be disturbed (the other xdist worker's demo or closed loop
@@ -489,21 +526,22 @@ def test_capacity_service_before_during_and_under_load(start_id_node, system, ro
         before = drive(WINDOW)
         loaded = drive(WINDOW, queries=50)
         burst = answered()
-        assert burst['answered'] == 50 and burst['failed'] == [], burst
-        assert burst['distinct'] == 1 and burst['method'] == 'optimal', burst
+        assert burst["answered"] == 50 and burst["failed"] == [], burst
+        assert burst["distinct"] == 1 and burst["method"] == "optimal", burst
         after = drive(WINDOW)
         rounds.append(((before + after) / 2, loaded))
     ratios = sorted(v / b for b, v in rounds)
-    summary = ('control loop at up to 1 kHz, sets/s without -> with 50 capacity queries at once: '
-               + '; '.join(f'{b:.0f} -> {v:.0f} ({100 * v / b:.1f} %)' for b, v in rounds))
+    summary = "control loop at up to 1 kHz, sets/s without -> with 50 capacity queries at once: " + "; ".join(
+        f"{b:.0f} -> {v:.0f} ({100 * v / b:.1f} %)" for b, v in rounds
+    )
     print(summary)
-    record_property('capacity_under_load', summary)
+    record_property("capacity_under_load", summary)
     # median >= 0.7: a round's rate is noisy by +-10-20 % here (alone on the machine: 84 %, 107 %,
     # 91 % in one run; beside a benchmark 82 %, 76 %, 114 %), so this only catches a gross stall
     # (issue 14's probe saw 46-80 % before the fixes). The >= 95 % goal itself is a benchmark, on a
     # quiet machine: benchmarks/bench_capacity_load.py
     assert ratios[1] >= 0.7, summary
-    inputs = node.status('inputs', lambda v: True)
-    assert count(inputs, 'rejected') == 0, inputs
+    inputs = node.status("inputs", lambda v: True)
+    assert count(inputs, "rejected") == 0, inputs
     assert all_finite(node)
     node.proc.assert_running()

@@ -9,15 +9,14 @@ the new plant): the plant stopped republishing state 0 at the first command of a
   context: a new plant's endpoints are matched by the running participants, as a plant process started
   after id_node is), each run to its end.
 """
+
 from __future__ import annotations
 
 import time
 
 import numpy as np
-
-from test_plant_node import DT_NS, PlantClient, start_plant
-
 from std_msgs.msg import Float64MultiArray  # noqa: E402
+from test_plant_node import DT_NS, PlantClient, start_plant
 
 TIMEOUT = 15.0
 STARTS = 50
@@ -31,10 +30,11 @@ def test_state_0_answered_by_one_arm_only_is_sent_again(start_node, ros_node, pa
     plant.wait_state(0)
     tau = np.array([0.3, -0.05, 0.01, -0.12, 0.02, 0.0])
     plant.pubs[0].publish(Float64MultiArray(data=tau[:3].tolist()))  # arm 2's first answer is lost
-    n = len(plant.joint_states['arm1'][0])
-    assert ros_node.wait_for(lambda: len(plant.joint_states['arm1'][0]) >= n + 2, TIMEOUT), \
-        'state 0 was not sent again after one arm answered\n' + proc.describe()
-    assert DT_NS not in plant.joint_states['arm1']  # no step on a partial set
+    n = len(plant.joint_states["arm1"][0])
+    assert ros_node.wait_for(lambda: len(plant.joint_states["arm1"][0]) >= n + 2, TIMEOUT), (
+        "state 0 was not sent again after one arm answered\n" + proc.describe()
+    )
+    assert DT_NS not in plant.joint_states["arm1"]  # no step on a partial set
     plant.command(tau)  # both arms answer the state 0 sent again
     plant.wait_state(DT_NS)
     plant.run_lockstep(tau, 3)
@@ -49,15 +49,21 @@ def test_fifty_plants_started_after_id_node_all_run(start_node, ros_node, paths)
 
     from coop_dynamics.nodes.plant_node import PlantNode
 
-    proc = start_node('id_node', ros_args=['--params-file', str(paths['params']), '-p', f'config:={paths["paper"]}'])
-    assert proc.wait_for_output('ready:', timeout=60), proc.describe()
+    proc = start_node("id_node", ros_args=["--params-file", str(paths["params"]), "-p", f"config:={paths['paper']}"])
+    assert proc.wait_for_output("ready:", timeout=60), proc.describe()
     frozen, republished, t0 = [], 0, time.monotonic()
     for i in range(STARTS):
         start = 0.5 * i
-        plant = PlantNode(parameter_overrides=[
-            Parameter('config', value=str(paths['paper'])), Parameter('lockstep', value=True),
-            Parameter('start_time', value=start), Parameter('duration', value=STEPS * 1e-3),
-            Parameter('diagnostics_period', value=5.0)], context=ros_node.context)
+        plant = PlantNode(
+            parameter_overrides=[
+                Parameter("config", value=str(paths["paper"])),
+                Parameter("lockstep", value=True),
+                Parameter("start_time", value=start),
+                Parameter("duration", value=STEPS * 1e-3),
+                Parameter("diagnostics_period", value=5.0),
+            ],
+            context=ros_node.context,
+        )
         ros_node.executor.add_node(plant)
         try:
             if not ros_node.wait_for(lambda: plant.finished, TIMEOUT):
@@ -66,6 +72,6 @@ def test_fifty_plants_started_after_id_node_all_run(start_node, ros_node, paths)
         finally:
             ros_node.executor.remove_node(plant)
             plant.destroy_node()
-    print(f'{STARTS} starts in {time.monotonic() - t0:.1f} s; state 0 sent again {republished} times')
-    assert not frozen, f'starts frozen (start, state): {frozen}\n' + proc.describe()
+    print(f"{STARTS} starts in {time.monotonic() - t0:.1f} s; state 0 sent again {republished} times")
+    assert not frozen, f"starts frozen (start, state): {frozen}\n" + proc.describe()
     proc.assert_running()

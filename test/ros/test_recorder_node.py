@@ -6,6 +6,7 @@ group) in this test process's ROS domain. Until the installed executable exists 
 executable there) the installed ``lib/coop_dynamics/recorder_node`` is run instead: see
 :func:`recorder_command`. Process helpers are local to this file for now.
 """
+
 from __future__ import annotations
 
 import array
@@ -19,7 +20,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 import rclpy  # noqa: E402
 from rclpy.context import Context  # noqa: E402
 from rclpy.duration import Duration  # noqa: E402
@@ -42,6 +42,7 @@ RATE_HZ = 1000.0
 # ------------------------------------------------------------------------------------------
 # process helpers (local for now; the shared harness is test/ros/conftest.py)
 # ------------------------------------------------------------------------------------------
+
 
 def recorder_command(ros_args: list[str]) -> list[str]:
     """The command that starts recorder_node: the installed executable when
@@ -77,8 +78,13 @@ class Recorder:
         self.out_path, self.err_path = log_dir / "stdout.txt", log_dir / "stderr.txt"
         self._out, self._err = open(self.out_path, "wb"), open(self.err_path, "wb")
         self.proc = subprocess.Popen(
-            recorder_command(ros_args), env=env, stdout=self._out, stderr=self._err,
-            stdin=subprocess.DEVNULL, start_new_session=True, cwd=log_dir,
+            recorder_command(ros_args),
+            env=env,
+            stdout=self._out,
+            stderr=self._err,
+            stdin=subprocess.DEVNULL,
+            start_new_session=True,
+            cwd=log_dir,
         )
 
     def send(self, sig: int) -> None:
@@ -93,7 +99,7 @@ class Recorder:
         except subprocess.TimeoutExpired:
             self.send(signal.SIGKILL)
             self.proc.wait(10)
-            raise AssertionError(f"recorder_node did not stop within {timeout} s\n{self.describe()}")
+            raise AssertionError(f"recorder_node did not stop within {timeout} s\n{self.describe()}") from None
 
     def stop(self, sig: int = signal.SIGINT, timeout: float = 30.0) -> int:
         self.send(sig)
@@ -102,8 +108,10 @@ class Recorder:
     def describe(self) -> str:
         for f in (self._out, self._err):
             f.flush()
-        return (f"--- recorder stdout ---\n{self.out_path.read_text(errors='replace')}"
-                f"--- recorder stderr ---\n{self.err_path.read_text(errors='replace')}")
+        return (
+            f"--- recorder stdout ---\n{self.out_path.read_text(errors='replace')}"
+            f"--- recorder stderr ---\n{self.err_path.read_text(errors='replace')}"
+        )
 
     def close(self) -> None:
         if self.proc.poll() is None:
@@ -212,6 +220,7 @@ def publish_stream(node, executor, recorder: Recorder, n: int, *, stop_after: in
 # tests
 # ------------------------------------------------------------------------------------------
 
+
 @pytest.mark.timeout(180)
 @pytest.mark.parametrize("stop_signal", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_records_every_message_in_order(ros, recorders, tmp_path, stop_signal):
@@ -312,7 +321,9 @@ def test_topics_parameter_and_record_all(ros, recorders, tmp_path):
     text = node.create_publisher(String, "/custom/text", qos)
     other = node.create_publisher(UInt32, "/other/count", qos)
     hidden = node.create_publisher(UInt32, "/_hidden/count", qos)
-    assert spin_until(executor, lambda: text.get_subscription_count() >= 1 and other.get_subscription_count() >= 1, 20.0), rec.describe()
+    assert spin_until(
+        executor, lambda: text.get_subscription_count() >= 1 and other.get_subscription_count() >= 1, 20.0
+    ), rec.describe()
     for i in range(20):
         text.publish(String(data=f"hello {i}"))
         other.publish(UInt32(data=i))

@@ -8,14 +8,13 @@ second id_node reading the file-based config (in its own namespace) on the same 
 A bad URDF is refused with an error naming what is wrong, the node keeps running and takes the
 corrected URDF when it comes.
 """
+
 from __future__ import annotations
 
+import launch_utils
 import numpy as np
 import pytest
 import yaml
-
-import launch_utils
-
 from rcl_interfaces.srv import ListParameters  # noqa: E402
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
@@ -27,27 +26,31 @@ from msg_adapters import joint_state_msg  # noqa: E402
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 TIMEOUT = 20.0
-PANDA = 'package://example-robot-data/robots/panda_description/urdf/panda.urdf'
-LATCHED = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
-                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+PANDA = "package://example-robot-data/robots/panda_description/urdf/panda.urdf"
+LATCHED = QoSProfile(
+    depth=1,
+    history=HistoryPolicy.KEEP_LAST,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
 DEPTH = QoSProfile(depth=100, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE)
 
 
 @pytest.fixture
 def configs(tmp_path):
     """(file-based config, the same with source: robot_description, the file-based system)."""
-    file_config = launch_utils.share_path('config', 'two_pandas.yaml')
+    file_config = launch_utils.share_path("config", "two_pandas.yaml")
     data = yaml.safe_load(file_config.read_text())
-    for arm in data['arms']:
-        assert arm['urdf'].pop('file') == PANDA
-        arm['urdf']['source'] = 'robot_description'
-    topic_config = tmp_path / 'two_pandas_from_topic.yaml'
+    for arm in data["arms"]:
+        assert arm["urdf"].pop("file") == PANDA
+        arm["urdf"]["source"] = "robot_description"
+    topic_config = tmp_path / "two_pandas_from_topic.yaml"
     topic_config.write_text(yaml.safe_dump(data))
     return file_config, topic_config, load_system(str(file_config))
 
 
 def _latched_description(ros_node, text: str):
-    pub = ros_node.create_publisher(String, '/robot_description', LATCHED)
+    pub = ros_node.create_publisher(String, "/robot_description", LATCHED)
     pub.publish(String(data=text))
     return pub
 
@@ -55,13 +58,19 @@ def _latched_description(ros_node, text: str):
 class Team:
     """Joint-state publishers and effort-command collectors of one namespace."""
 
-    def __init__(self, ros_node, system, ns: str = '') -> None:
+    def __init__(self, ros_node, system, ns: str = "") -> None:
         self.ros, self.system = ros_node, system
-        self.pubs = [ros_node.create_publisher(JointState, f'{ns}/{a.name}/joint_states', DEPTH) for a in system.arms]
+        self.pubs = [ros_node.create_publisher(JointState, f"{ns}/{a.name}/joint_states", DEPTH) for a in system.arms]
         self.commands = [[] for _ in system.arms]
-        self.subs = [ros_node.create_subscription(Float64MultiArray, f'{ns}/{a.name}/effort_commands',
-                                                  lambda m, k=k: self.commands[k].append(np.array(m.data)), DEPTH)
-                     for k, a in enumerate(system.arms)]
+        self.subs = [
+            ros_node.create_subscription(
+                Float64MultiArray,
+                f"{ns}/{a.name}/effort_commands",
+                lambda m, k=k: self.commands[k].append(np.array(m.data)),
+                DEPTH,
+            )
+            for k, a in enumerate(system.arms)
+        ]
 
     def wait_connected(self, proc) -> None:
         for pub in self.pubs:
@@ -82,15 +91,19 @@ def test_id_node_from_robot_description_equals_the_file_config(start_node, ros_n
     file_config, topic_config, system = configs
     text = resolve_package_uri(PANDA).read_text()
     _latched_description(ros_node, text)  # before id_node starts
-    from_topic = start_node('id_node', parameters={'config': str(topic_config), 'distribution': 'optimal',
-                                                   'joint_state_qos': 'reliable'})  # single sets: test_id_node.RELIABLE_STATES
-    from_file = start_node('id_node', parameters={'config': str(file_config), 'distribution': 'optimal',
-                                                  'joint_state_qos': 'reliable'},
-                           ros_args=['-r', '__ns:=/file'], name='id_node_file')
-    assert from_topic.wait_for_output('waiting for the URDF on /robot_description', TIMEOUT), from_topic.describe()
-    assert from_topic.wait_for_output('ready:', 90), from_topic.describe()
-    assert f'URDF from /robot_description ({len(text)} characters)' in from_topic.stderr(), from_topic.describe()
-    teams = [Team(ros_node, system), Team(ros_node, system, '/file')]
+    from_topic = start_node(
+        "id_node", parameters={"config": str(topic_config), "distribution": "optimal", "joint_state_qos": "reliable"}
+    )  # single sets: test_id_node.RELIABLE_STATES
+    from_file = start_node(
+        "id_node",
+        parameters={"config": str(file_config), "distribution": "optimal", "joint_state_qos": "reliable"},
+        ros_args=["-r", "__ns:=/file"],
+        name="id_node_file",
+    )
+    assert from_topic.wait_for_output("waiting for the URDF on /robot_description", TIMEOUT), from_topic.describe()
+    assert from_topic.wait_for_output("ready:", 90), from_topic.describe()
+    assert f"URDF from /robot_description ({len(text)} characters)" in from_topic.stderr(), from_topic.describe()
+    teams = [Team(ros_node, system), Team(ros_node, system, "/file")]
     teams[0].wait_connected(from_topic)
     teams[1].wait_connected(from_file)
     q = system.initial_positions
@@ -99,8 +112,9 @@ def test_id_node_from_robot_description_equals_the_file_config(start_node, ros_n
         dq = rng.normal(size=system.dof) * 0.05 if k else np.zeros(system.dof)
         for team in teams:
             team.send(q, dq, stamp=1.0 + 0.001 * k)
-        assert ros_node.wait_for(lambda: all(len(c) > k for t in teams for c in t.commands), TIMEOUT), \
+        assert ros_node.wait_for(lambda: all(len(c) > k for t in teams for c in t.commands), TIMEOUT), (
             from_topic.describe() + from_file.describe()
+        )
     got, expected = teams[0].sets(4), teams[1].sets(4)
     for a, b in zip(got, expected):
         assert a.shape == (system.dof,) and np.all(np.isfinite(a)) and np.max(np.abs(a)) > 1.0  # holds 3 kg up
@@ -110,38 +124,40 @@ def test_id_node_from_robot_description_equals_the_file_config(start_node, ros_n
 
 
 @pytest.mark.timeout(240)
-def test_a_bad_urdf_is_refused_by_name_the_node_keeps_running_and_takes_a_corrected_one(
-        start_node, ros_node, configs):
+def test_a_bad_urdf_is_refused_by_name_the_node_keeps_running_and_takes_a_corrected_one(start_node, ros_node, configs):
     file_config, topic_config, system = configs
     good = resolve_package_uri(PANDA).read_text()
     bad = good.replace('link="panda_link3"', 'link="panda_link33"', 1)  # a joint's link the URDF lacks
     pub = _latched_description(ros_node, bad)
-    proc = start_node('id_node', parameters={'config': str(topic_config), 'joint_state_qos': 'reliable'})
-    assert proc.wait_for_output('refused the URDF on /robot_description', TIMEOUT), proc.describe()
+    proc = start_node("id_node", parameters={"config": str(topic_config), "joint_state_qos": "reliable"})
+    assert proc.wait_for_output("refused the URDF on /robot_description", TIMEOUT), proc.describe()
     err = proc.stderr()
     assert "joint 'panda_joint3': refers to link 'panda_link33', which the URDF does not define" in err, err
-    assert '[ERROR]' in err and 'waiting for a corrected one' in err, err
+    assert "[ERROR]" in err and "waiting for a corrected one" in err, err
     # still running and answering (its parameter services)
-    client = ros_node.create_client(ListParameters, '/id_node/list_parameters')
+    client = ros_node.create_client(ListParameters, "/id_node/list_parameters")
     assert ros_node.wait_for_service(client, timeout=TIMEOUT), proc.describe()
     names = ros_node.call_service(client, ListParameters.Request(), timeout=TIMEOUT).result.names
-    assert 'config' in names and 'distribution' not in names  # the system is not built yet
+    assert "config" in names and "distribution" not in names  # the system is not built yet
     proc.assert_running()
-    for text, words in (('not a URDF', 'is not valid XML'), ('<robot name="x"/>', "link 'panda_link0' is not in the URDF")):
+    for text, words in (
+        ("not a URDF", "is not valid XML"),
+        ('<robot name="x"/>', "link 'panda_link0' is not in the URDF"),
+    ):
         pub.publish(String(data=text))
         assert proc.wait_for_output(words, TIMEOUT), proc.describe()
     # the corrected URDF: the node starts and computes
     pub.publish(String(data=good))
-    assert proc.wait_for_output('ready:', 90), proc.describe()
-    assert '3 refused' in proc.stderr(), proc.describe()
+    assert proc.wait_for_output("ready:", 90), proc.describe()
+    assert "3 refused" in proc.stderr(), proc.describe()
     team = Team(ros_node, system)
     team.wait_connected(proc)
     team.send(system.initial_positions, np.zeros(system.dof), stamp=1.0)
     assert ros_node.wait_for(lambda: all(team.commands), TIMEOUT), proc.describe()
     assert np.all(np.isfinite(team.sets(1)[0]))
     # a different URDF now is only reported (the node keeps its arms)
-    pub.publish(String(data=good + '\n<!-- changed -->'))
-    assert proc.wait_for_output('a different URDF arrived on /robot_description', TIMEOUT), proc.describe()
+    pub.publish(String(data=good + "\n<!-- changed -->"))
+    assert proc.wait_for_output("a different URDF arrived on /robot_description", TIMEOUT), proc.describe()
     proc.assert_running()
 
 
@@ -149,10 +165,10 @@ def test_a_bad_urdf_is_refused_by_name_the_node_keeps_running_and_takes_a_correc
 def test_plant_node_from_robot_description_starts_at_the_configs_initial_state(start_node, ros_node, configs):
     _, topic_config, system = configs
     _latched_description(ros_node, resolve_package_uri(PANDA).read_text())
-    states, sub = ros_node.collect(JointState, '/left/joint_states', DEPTH)
-    proc = start_node('plant_node', parameters={'config': str(topic_config), 'lockstep': True})
+    states, sub = ros_node.collect(JointState, "/left/joint_states", DEPTH)
+    proc = start_node("plant_node", parameters={"config": str(topic_config), "lockstep": True})
     assert ros_node.wait_for(lambda: states, 60), proc.describe()
-    assert proc.wait_for_output('URDF from /robot_description', TIMEOUT), proc.describe()
+    assert proc.wait_for_output("URDF from /robot_description", TIMEOUT), proc.describe()
     np.testing.assert_allclose(states[0].position, system.initial_positions[system.arm_slices[0]], atol=1e-9)
     assert list(states[0].name) == list(system.arms[0].joint_names)
 
@@ -160,7 +176,7 @@ def test_plant_node_from_robot_description_starts_at_the_configs_initial_state(s
 @pytest.mark.timeout(120)
 def test_sigint_while_waiting_for_the_urdf_is_a_clean_stop(start_node, configs):
     _, topic_config, _ = configs
-    proc = start_node('id_node', parameters={'config': str(topic_config)})
-    assert proc.wait_for_output('waiting for the URDF on /robot_description', TIMEOUT), proc.describe()
+    proc = start_node("id_node", parameters={"config": str(topic_config)})
+    assert proc.wait_for_output("waiting for the URDF on /robot_description", TIMEOUT), proc.describe()
     assert proc.stop() == 0, proc.describe()
-    assert 'Traceback' not in proc.stderr() + proc.stdout(), proc.describe()
+    assert "Traceback" not in proc.stderr() + proc.stdout(), proc.describe()

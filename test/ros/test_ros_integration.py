@@ -5,16 +5,15 @@
   tools expect them;
 * a reference whose header.frame_id is not the world frame is refused by name.
 """
+
 from __future__ import annotations
 
-import numpy as np
-
 import launch_utils
-from test_hardening_id_node import Stamps, count, start_id_node  # noqa: F401 (a fixture)
-from test_id_node import consistent_rates, trajectory_reference
-
+import numpy as np
 from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import Float64MultiArray  # noqa: E402
+from test_hardening_id_node import Stamps, count, start_id_node  # noqa: F401 (a fixture)
+from test_id_node import consistent_rates, trajectory_reference
 
 from coop_dynamics.model.config import load_system  # noqa: E402
 from msg_adapters import reference_msg  # noqa: E402
@@ -23,34 +22,44 @@ TIMEOUT = 15.0
 
 
 def test_a_namespace_moves_the_nodes_topics(start_node, ros_node, paths):
-    system = load_system(paths['paper'])
-    ns = '/team1'
-    start_node('id_node', ros_args=['--params-file', str(paths['params']), '-p', f'config:={paths["paper"]}',
-                                    '-r', f'__ns:={ns}'])
-    start_node('plant_node', parameters={'config': str(paths['paper']), 'lockstep': True},
-               ros_args=['-r', f'__ns:={ns}'])
+    system = load_system(paths["paper"])
+    ns = "/team1"
+    start_node(
+        "id_node",
+        ros_args=["--params-file", str(paths["params"]), "-p", f"config:={paths['paper']}", "-r", f"__ns:={ns}"],
+    )
+    start_node(
+        "plant_node", parameters={"config": str(paths["paper"]), "lockstep": True}, ros_args=["-r", f"__ns:={ns}"]
+    )
     arms = [a.name for a in system.arms]
-    commands = {a: ros_node.collect(Float64MultiArray, f'{ns}/{a}/effort_commands', 100)[0] for a in arms}
-    states = {a: ros_node.collect(JointState, f'{ns}/{a}/joint_states', 100)[0] for a in arms}
+    commands = {a: ros_node.collect(Float64MultiArray, f"{ns}/{a}/effort_commands", 100)[0] for a in arms}
+    states = {a: ros_node.collect(JointState, f"{ns}/{a}/joint_states", 100)[0] for a in arms}
     # the plant's states reach the id_node under /team1 and its commands come back: the loop runs
     assert ros_node.wait_for(lambda: all(len(commands[a]) >= 5 for a in arms), TIMEOUT)
     assert ros_node.wait_for(lambda: all(len(states[a]) >= 5 for a in arms), TIMEOUT)
     names = dict(ros_node.get_topic_names_and_types())
-    for topic in (f'{ns}/arm1/joint_states', f'{ns}/arm1/effort_commands', f'{ns}/object/state',
-                  f'{ns}/object/internal_wrench', f'{ns}/object/reference', '/clock', '/diagnostics'):
+    for topic in (
+        f"{ns}/arm1/joint_states",
+        f"{ns}/arm1/effort_commands",
+        f"{ns}/object/state",
+        f"{ns}/object/internal_wrench",
+        f"{ns}/object/reference",
+        "/clock",
+        "/diagnostics",
+    ):
         assert topic in names, (topic, sorted(names))
-    assert '/arm1/joint_states' not in names and '/arm1/effort_commands' not in names
+    assert "/arm1/joint_states" not in names and "/arm1/effort_commands" not in names
 
 
 def test_a_reference_in_another_frame_is_refused(start_id_node, system):  # noqa: F811
     node = start_id_node()
-    for n, frame in enumerate(('map', ''), start=1):  # one at a time: the topic keeps the last one only
+    for n, frame in enumerate(("map", ""), start=1):  # one at a time: the topic keeps the last one only
         node.ref_pub.publish(reference_msg(trajectory_reference(system), frame_id=frame))
-        status = node.status('reference', lambda v: count(v, 'rejected.reference.header.frame_id') == n, timeout=30.0)
-    assert status.get('accepted') == 'none', status
+        status = node.status("reference", lambda v: count(v, "rejected.reference.header.frame_id") == n, timeout=30.0)
+    assert status.get("accepted") == "none", status
     assert "frame 'map'" in node.proc.stderr() and "world frame 'world'" in node.proc.stderr()
-    node.ref_pub.publish(reference_msg(trajectory_reference(system), frame_id='world'))
-    node.status('reference', lambda v: v.get('accepted') == 'trajectory', timeout=30.0)
+    node.ref_pub.publish(reference_msg(trajectory_reference(system), frame_id="world"))
+    node.status("reference", lambda v: v.get("accepted") == "trajectory", timeout=30.0)
     q = system.initial_positions
     before = node.command_counts()
     node.publish_set(q, consistent_rates(system, seed=1), Stamps()())
@@ -62,9 +71,10 @@ def test_sensor_data_qos_takes_a_best_effort_driver(start_id_node, ros_node, sys
     joint_state_qos sensor_data; its commands come back."""
     from rclpy.qos import qos_profile_sensor_data
 
-    node = start_id_node(joint_state_qos='sensor_data')
-    pubs = [ros_node.create_publisher(JointState, f'/{a.name}/joint_states', qos_profile_sensor_data)
-            for a in system.arms]
+    node = start_id_node(joint_state_qos="sensor_data")
+    pubs = [
+        ros_node.create_publisher(JointState, f"/{a.name}/joint_states", qos_profile_sensor_data) for a in system.arms
+    ]
     for pub in pubs:
         assert ros_node.wait_for_subscriber(pub, timeout=TIMEOUT)
     q, dq = system.initial_positions, consistent_rates(system, seed=4)
@@ -99,13 +109,20 @@ def test_one_joint_states_topic_in_and_ros2_control_commands_out(start_node, ros
 
     from coop_dynamics.model.kinematics import object_pose
 
-    controllers = ['left_effort_controller', 'right_effort_controller']
-    proc = start_node('id_node', ros_args=['--params-file', str(paths['params']), '-p', f'config:={paths["paper"]}'],
-                      parameters={'joint_states_topic': 'joint_states', 'effort_controllers': controllers,
-                                  'max_torque_ratio': 100.0, 'joint_state_qos': 'reliable'})
+    controllers = ["left_effort_controller", "right_effort_controller"]
+    proc = start_node(
+        "id_node",
+        ros_args=["--params-file", str(paths["params"]), "-p", f"config:={paths['paper']}"],
+        parameters={
+            "joint_states_topic": "joint_states",
+            "effort_controllers": controllers,
+            "max_torque_ratio": 100.0,
+            "joint_state_qos": "reliable",
+        },
+    )
     # (the oracle's states ask 2-6 x stall: UNGUARDED; single sets: test_id_node.RELIABLE_STATES)
-    pub = ros_node.create_publisher(JointState, '/joint_states', 100)
-    collected = {c: ros_node.collect(Float64MultiArray, f'/{c}/commands', 100) for c in controllers}
+    pub = ros_node.create_publisher(JointState, "/joint_states", 100)
+    collected = {c: ros_node.collect(Float64MultiArray, f"/{c}/commands", 100) for c in controllers}
     got = {c: v[0] for c, v in collected.items()}
     assert ros_node.wait_for_subscriber(pub, timeout=TIMEOUT), proc.describe()
     for _, sub in collected.values():
@@ -113,9 +130,11 @@ def test_one_joint_states_topic_in_and_ros2_control_commands_out(start_node, ros
     q, dq = system.initial_positions, consistent_rates(system, seed=6)
     names = list(system.joint_names)
     order = list(reversed(range(len(names))))  # any order, plus a joint of another device
-    msg = JointState(name=[names[i] for i in order] + ['gripper_finger'],
-                     position=[float(q[i]) for i in order] + [0.01],
-                     velocity=[float(dq[i]) for i in order] + [0.0])
+    msg = JointState(
+        name=[names[i] for i in order] + ["gripper_finger"],
+        position=[float(q[i]) for i in order] + [0.01],
+        velocity=[float(dq[i]) for i in order] + [0.0],
+    )
     msg.header.stamp.sec = 3
     pub.publish(msg)
     assert ros_node.wait_for(lambda: all(got[c] for c in controllers), TIMEOUT), proc.describe()
