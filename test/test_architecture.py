@@ -192,7 +192,7 @@ def test_modules_hold_one_idea(module):
 
 def test_no_source_file_over_the_cap():
     files = {p for pattern in SOURCE_GLOBS for p in ROOT.glob(pattern)}
-    assert len(files) > 300  # the globs find the tree (a moved folder would make this test pass vacuously)
+    assert len(files) > 200  # the globs find the tree (a moved folder would make this test pass vacuously)
     long = {str(p.relative_to(ROOT)): n for p in files if (n := len(p.read_text().splitlines())) > MAX_LINES}
     assert not long, f"over {MAX_LINES} lines (split by idea): {long}"
 

@@ -9,8 +9,8 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+from bag_fixtures import chunk_message_counts, write_sample_bag
 from mcap.reader import make_reader
-from test_recording import chunk_message_counts, write_sample_bag
 
 from coop_dynamics.io import bag_reader, bag_recover  # noqa: E402
 

@@ -56,6 +56,19 @@ def test_a_burst_of_stamps_far_ahead_is_refused_and_never_followed(burst):
     assert "behind the node's clock" in policy.mismatch and "use_sim_time" in policy.mismatch
 
 
+@pytest.mark.parametrize("back", [40.0, 1e4])
+def test_one_stamp_far_back_before_the_first_set_freezes_nothing(back):
+    """Found by test_fuzz_round3: before any set was paired, one state of arm 1 stamped 40 s back was accepted
+    (no floor yet) and became the anchor of the jump rule; every valid state after it was 'jumped ahead', for
+    ever. The jump is measured from the floor (the last paired set), which that state never moves."""
+    policy = StampPolicy(2, Clock(1.8e9), max_jump=1.0)
+    assert policy.check(0, 1.0 - back) is None  # accepted: nothing to compare it with yet
+    valid = stream(policy, [1.0 + 1e-3 * i for i in range(50)])
+    assert valid == [[None, None]] * 50
+    assert policy.refused["jump"] == 0 and policy.floor == [pytest.approx(1.049)] * 2
+    assert "jumped ahead" in policy.check(0, 1001.0)  # and the rule still holds once a set is paired
+
+
 def test_a_stamp_within_the_tolerance_ahead_does_not_refuse_the_valid_stream():
     """+0.9 s (within max_stamp_jump) used to become the floor: 0.9 s of valid states refused."""
     policy = StampPolicy(2, Clock(1.8e9), max_jump=1.0)

@@ -87,8 +87,8 @@ def test_a_refusal_never_repeats_a_command(events, policy, on_timeout):
 
 @pytest.fixture(scope="module")
 def bag_file(tmp_path_factory):
+    from bag_fixtures import chunk_message_counts, write_sample_bag
     from mcap.reader import make_reader
-    from test_recording import chunk_message_counts, write_sample_bag
 
     path = tmp_path_factory.mktemp("fuzzbag") / "b"
     write_sample_bag(path, n=600, chunk_size=3000)

@@ -13,9 +13,10 @@ starved under load (after a stall, hundreds of valid states were "in the future"
 * **Ahead of the clock**: a stamp later than the node's clock + :data:`FUTURE_TOLERANCE` is refused.
   The bound is a clock reading; a cached one (refreshed by the caller's timer) only ever lets a
   stamp through: before anything is refused the clock is read again, at the check.
-* **Jumps**: a stamp more than ``max_jump`` ahead of the arm's last accepted one is refused unless
-  the clock vouches for it (it lies within :data:`MISMATCH_S` of the clock). Never followed:
-  however many agree.
+* **Jumps**: a stamp more than ``max_jump`` ahead of the arm's floor (its stamp in the last paired set)
+  is refused unless the clock vouches for it (it lies within :data:`MISMATCH_S` of the clock). Never
+  followed: however many agree. (Not from the arm's last accepted stamp: a single stamp far in the
+  past before the first set became that anchor and froze the stream.)
 * **Mismatch**: accepted stamps more than :data:`MISMATCH_S` behind the node's clock (sim-time
   stamps while the node runs on wall time), or :data:`MISMATCH_STREAK` refusals in a row of stamps
   that far ahead of it (wall-time stamps while the node uses sim time), are named
@@ -123,11 +124,14 @@ class StampPolicy:
                 )
         now = self._now
         on_clock = now > 0.0 and stamp >= now - MISMATCH_S
-        last = self.last[k]
+        # the jump is measured from the arm's floor (its stamp in the last paired set, which every arm's state
+        # confirmed), not from its last accepted stamp: one message stamped far back before the first set (no
+        # floor yet) became the anchor and every valid state after it was a "jump", forever (the fuzz test)
+        last = floor
         if not on_clock and self.max_jump is not None and last is not None and stamp - last > self.max_jump:
             self.refused["jump"] += 1
             return (
-                f"jumped ahead: {stamp:.9f} s, {stamp - last:.6g} s after the last accepted stamp {last:.9f} s "
+                f"jumped ahead: {stamp:.9f} s, {stamp - last:.6g} s after the last set's stamp {last:.9f} s "
                 f"(more than max_stamp_jump {self.max_jump:g} s, and the node's clock does not vouch for it); "
                 "refused, never followed"
             )
