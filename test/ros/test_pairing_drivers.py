@@ -7,6 +7,8 @@ in flight, so the node's queues never overflow on a slow machine: the count meas
 
 from __future__ import annotations
 
+import time
+
 import launch_utils
 import numpy as np
 import pytest
@@ -22,6 +24,8 @@ from msg_adapters import status_values  # noqa: E402
 pytestmark = pytest.mark.ros
 SETS = 1250
 IN_FLIGHT = 20
+#: how far a set's stamp may lead the wall clock when it is sent (id_node refuses more than 0.25 s ahead)
+AHEAD_NS = 100_000_000
 OFFSET_NS = 700_000
 
 
@@ -60,7 +64,11 @@ def test_two_drivers_0_7_ms_apart_are_answered(start_node, ros_node):
     t0 = ros_node.get_clock().now().nanoseconds
     answered = lambda: min(len(c) for c in commands.values())  # noqa: E731
     for i in range(SETS):
-        assert ros_node.wait_for(lambda: i - answered() < IN_FLIGHT, timeout=20), (i, answered(), proc.describe())
+        # never more than AHEAD_NS ahead of the wall clock: sent as fast as answered, the stamps (1 ms apart) ran
+        # ahead of it on a quiet machine and id_node rightly refused them as "in the future" (0.25 s)
+        due = t0 + i * 1_000_000 - AHEAD_NS
+        ready = lambda: i - answered() < IN_FLIGHT and time.time_ns() >= due  # noqa: E731
+        assert ros_node.wait_for(ready, timeout=20), (i, answered(), proc.describe())
         for k in (1, 0):  # the later-stamped arm first
             stamp = t0 + i * 1_000_000 + k * OFFSET_NS
             msgs[k].header.stamp.sec, msgs[k].header.stamp.nanosec = divmod(stamp, 1_000_000_000)
