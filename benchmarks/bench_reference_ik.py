@@ -70,6 +70,7 @@ def main(argv=None) -> int:
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     recv: list[float] = []
+    sent: list[float] = []  # this driver's own publish times: its pauses are not id_node's
     pubs = [node.create_publisher(JointState, f"/{name}/joint_states", br.qos(100)) for name, _, _ in arms]
     subs = [
         node.create_subscription(
@@ -90,6 +91,7 @@ def main(argv=None) -> int:
         def drive(seconds: float, until=None) -> None:
             t_start = time.perf_counter()
             j = 0
+            t_check = t_start
             while True:
                 t_due = t_start + j * period
                 while True:
@@ -97,8 +99,13 @@ def main(argv=None) -> int:
                     if now >= t_due:
                         break
                     executor.spin_once(timeout_sec=t_due - now)
-                if now - t_start >= seconds and (until is None or until()):
+                # ``until`` reads id_node's whole log: at most every 20 ms, not every period (reading it every
+                # period made this driver skip its own sets, which read as id_node's gaps)
+                if now - t_start >= seconds and (until is None or (now - t_check >= 0.02 and until())):
                     return
+                if until is not None and now - t_check >= 0.02:
+                    t_check = now
+                sent.append(now)
                 ns = time.time_ns()
                 for pub, m in zip(pubs, msgs):
                     m.header.stamp.sec, m.header.stamp.nanosec = divmod(ns, 1_000_000_000)
@@ -131,10 +138,18 @@ def main(argv=None) -> int:
             window = [t for t in recv if t >= t_pub]
             gap = max(np.diff(window)) / period if len(window) > 1 else float("inf")
             gap0 = max(np.diff(base)) / period if len(base) > 1 else float("inf")
+            where = ""
+            if len(window) > 1:  # when the largest gap began, from the publish and from the acceptance
+                g = int(np.argmax(np.diff(window)))
+                t_gap = window[g] - t_pub
+                where = f", it began {1e3 * t_gap:.0f} ms after the publish ({1e3 * (t_gap - t_acc):+.0f} ms from acceptance)"
+            own = [t for t in sent if t >= t_pub]
+            own_gap = max(np.diff(own)) / period if len(own) > 1 else float("inf")
             results.append((t_acc, gap, gap0))
             print(
                 f"round {rnd + 1}: accepted {t_acc:.3f} s after the publish; largest command gap {gap:.1f} periods "
-                f"(steady control before: {gap0:.1f})",
+                f"(steady control before: {gap0:.1f}; this driver's own largest send gap in the window: "
+                f"{own_gap:.1f}){where}",
                 flush=True,
             )
     node.destroy_node()
