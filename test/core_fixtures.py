@@ -27,6 +27,7 @@ import copy
 import functools
 import sys
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -298,3 +299,26 @@ def consistent_state(
 def paper_run(duration: float = 0.5, dt: float = 0.005) -> Trajectory:
     """The paper's forward run under its constant torques (Table 1), short and coarse, read-only."""
     return freeze_trajectory(simulate(paper_system(), None, duration, dt))
+
+
+class FakeReference(SimpleNamespace):
+    """An ObjectReference-like object without ROS (msg_adapters' type needs it): the fields and the ``sample``
+    the reference schedule and the move goal read (the nearest later sample, no interpolation)."""
+
+    def __len__(self):
+        return len(self.t)
+
+    def sample(self, t):
+        i = int(np.clip(np.searchsorted(self.t, t), 0, len(self.t) - 1))
+        return SimpleNamespace(
+            vector=np.concatenate(
+                [
+                    self.position[i],
+                    self.quaternion[i],
+                    self.linear_velocity[i],
+                    self.angular_velocity[i],
+                    self.linear_acceleration[i],
+                    self.angular_acceleration[i],
+                ]
+            )
+        )

@@ -7,10 +7,10 @@ the ROS tests then check the node glues them together.
 from __future__ import annotations
 
 import time
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from core_fixtures import FakeReference
 
 from coop_dynamics.control.controller import Controller
 from coop_dynamics.control.jobs import JobError, JobRunner, run_job
@@ -104,33 +104,13 @@ def test_silence_is_reported_once_and_lets_the_clock_restart():
 
 
 # ------------------------------------------------------------------------ reference schedule
-class _Ref(SimpleNamespace):
-    """An ObjectReference-like object: the fields the schedule reads."""
-
-    def __len__(self):
-        return len(self.t)
-
-    def sample(self, t):
-        i = int(np.clip(np.searchsorted(self.t, t), 0, len(self.t) - 1))
-        return SimpleNamespace(
-            vector=np.concatenate(
-                [
-                    self.position[i],
-                    self.quaternion[i],
-                    self.linear_velocity[i],
-                    self.angular_velocity[i],
-                    self.linear_acceleration[i],
-                    self.angular_acceleration[i],
-                ]
-            )
-        )
 
 
 def _reference(path, stamp=0.0, points=None):
     from coop_dynamics.model.rotations import matrix_to_quaternion
 
     k = slice(None) if points is None else slice(0, points)
-    return _Ref(
+    return FakeReference(
         t=path.t[k],
         position=path.position[k],
         quaternion=matrix_to_quaternion(path.rotation)[k],

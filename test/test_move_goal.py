@@ -10,10 +10,10 @@ reference topic, deactivation. test/ros/test_move_action.py checks the node glue
 from __future__ import annotations
 
 import math
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from core_fixtures import FakeReference
 
 from coop_dynamics.control.controller import Controller
 from coop_dynamics.control.move_goal import (
@@ -45,34 +45,12 @@ def paper():
     return load_system(default_config_path())
 
 
-class _Ref(SimpleNamespace):
-    """An ObjectReference-like object (msg_adapters needs ROS): the fields the schedule reads."""
-
-    def __len__(self):
-        return len(self.t)
-
-    def sample(self, t):
-        i = int(np.clip(np.searchsorted(self.t, t), 0, len(self.t) - 1))
-        return SimpleNamespace(
-            vector=np.concatenate(
-                [
-                    self.position[i],
-                    self.quaternion[i],
-                    self.linear_velocity[i],
-                    self.angular_velocity[i],
-                    self.linear_acceleration[i],
-                    self.angular_acceleration[i],
-                ]
-            )
-        )
-
-
 def _move(system, dp=(0.05, 0.0, 0.0), duration=2.0, points=None):
     """A quintic move of the object from its initial pose, as an accepted reference."""
     p0, r0 = object_pose(system, system.initial_positions)
     path = quintic_path(p0, r0, p0 + np.asarray(dp), r0, duration, 0.01)
     k = slice(None) if points is None else slice(0, points)
-    ref = _Ref(
+    ref = FakeReference(
         t=path.t[k],
         position=path.position[k],
         quaternion=matrix_to_quaternion(path.rotation)[k],
