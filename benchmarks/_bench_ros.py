@@ -273,6 +273,22 @@ def fingerprint_line(fp: dict[str, Any]) -> str:
     )
 
 
+def run_record(domain: int, log_dir: Path, **fields: Any) -> dict[str, Any]:
+    """A benchmark's results record: its ``domain``, ``fields``, the machine's load (``uptime_before``) and the
+    installed code's fingerprint; the header line every benchmark prints (domain, logs, load, code) is printed here."""
+    res: dict[str, Any] = {
+        "domain": domain,
+        **fields,
+        "uptime_before": uptime_line(),
+        "fingerprint": install_fingerprint(),
+    }
+    print(
+        f"domain {domain}, logs in {log_dir}\n{res['uptime_before']}\n{fingerprint_line(res['fingerprint'])}",
+        flush=True,
+    )
+    return res
+
+
 def cpu_times() -> list[int]:
     """The machine's CPU time counters (``/proc/stat`` line ``cpu``: user nice system idle iowait
     irq softirq steal ...), in clock ticks; [] if unreadable."""

@@ -59,17 +59,7 @@ def main(argv: list[str] | None = None) -> int:
     from coop_dynamics.io.bag_reader import bag_info, read_messages
 
     bag = log_dir / "bag"
-    res: dict = {
-        "domain": domain,
-        "duration_s": a.duration,
-        "rate_hz": a.rate,
-        "uptime_before": br.uptime_line(),
-        "fingerprint": br.install_fingerprint(),
-    }
-    print(
-        f"domain {domain}, logs in {log_dir}\n{res['uptime_before']}\n{br.fingerprint_line(res['fingerprint'])}",
-        flush=True,
-    )
+    res = br.run_record(domain, log_dir, duration_s=a.duration, rate_hz=a.rate)
     status = 0
     with br.Processes(log_dir) as procs:
         try:

@@ -109,17 +109,7 @@ def main(argv: list[str] | None = None) -> int:
     from std_msgs.msg import Float64MultiArray
     from trajectory_msgs.msg import MultiDOFJointTrajectory
 
-    res: dict = {
-        "domain": domain,
-        "duration_s": a.duration,
-        "rate_hz": a.rate,
-        "uptime_before": br.uptime_line(),
-        "fingerprint": br.install_fingerprint(),
-    }
-    print(
-        f"domain {domain}, logs in {log_dir}\n{res['uptime_before']}\n{br.fingerprint_line(res['fingerprint'])}",
-        flush=True,
-    )
+    res = br.run_record(domain, log_dir, duration_s=a.duration, rate_hz=a.rate)
     system, q, dqs = br.paper_inputs(config)
     rng = np.random.default_rng(a.seed)
     rclpy.init()
