@@ -205,10 +205,19 @@ def test_after_a_stall_valid_states_are_not_future(start_id, system):
             node.ros.wait_for(lambda: False, 0.005)  # pacing the publisher (nothing asserted on it)
     finally:
         os.killpg(node.proc.pid, signal.SIGCONT)
-    for _ in range(50):  # after the backlog, 50 more (counted, not timed: the backlog's size is the writers')
+
+    # After the backlog, fresh sets until id_node reports 52 received on arm 1 (counted, not timed: the
+    # backlog's size is the writers', and a KEEP_LAST 10 writer overwrites sets a busy reader has not
+    # acknowledged, so a fixed number of sends may arrive as fewer on a loaded machine).
+    def enough(values: dict) -> bool:
+        return count(values, "arm1.received") >= 52
+
+    end = time.monotonic() + 30.0
+    while time.monotonic() < end and not node.ros.wait_for(
+        lambda: node.newest_status("inputs", enough) is not None, 0.005
+    ):
         node.publish_set(q, dq, round(time.time(), 6))
-        node.ros.wait_for(lambda: False, 0.005)
-    inputs = node.status("inputs", lambda v: count(v, "arm1.received") >= 52)
+    inputs = node.status("inputs", enough)
     assert count(inputs, "rejected.joint_state.header.stamp") == 0, inputs
 
 

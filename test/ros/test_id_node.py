@@ -119,25 +119,31 @@ class IdNodeClient:
         assert ok, f"no effort commands (got {self.command_counts()}, had {counts})\n{self.proc.describe()}"
         return np.concatenate([np.asarray(c[-1].data) for c in self.commands])
 
+    def newest_status(self, name: str, predicate=lambda values: True) -> dict | None:
+        """Values of the newest /diagnostics status ``id_node: <name>`` received so far if it satisfies
+        ``predicate``, else None (no waiting, nothing asserted)."""
+        for arr in reversed(self.diagnostics):
+            for st in arr.status:
+                if st.name == f"/id_node: {name}":
+                    values = status_values(st)
+                    values["_level"] = st.level[0] if isinstance(st.level, bytes) else st.level
+                    values["_message"] = st.message
+                    return values if predicate(values) else None
+        return None
+
     def status(self, name: str, predicate=lambda values: True, timeout: float = TIMEOUT) -> dict:
         """Values of the newest /diagnostics status ``id_node: <name>`` satisfying ``predicate``."""
         found = {}
 
         def check() -> bool:
-            for arr in reversed(self.diagnostics):
-                for st in arr.status:
-                    if st.name == f"/id_node: {name}":
-                        values = status_values(st)
-                        values["_level"] = st.level[0] if isinstance(st.level, bytes) else st.level
-                        values["_message"] = st.message
-                        if predicate(values):
-                            found.update(values)
-                            return True
-                        return False
-            return False
+            values = self.newest_status(name, predicate)
+            if values is not None:
+                found.update(values)
+            return values is not None
 
         assert self.ros.wait_for(check, timeout), (
-            f"no matching id_node: {name} status on /diagnostics\n{self.proc.describe()}"
+            f"no matching id_node: {name} status on /diagnostics in {timeout} s; the newest: "
+            f"{self.newest_status(name)} ({len(self.diagnostics)} arrays received)\n{self.proc.describe()}"
         )
         return found
 
