@@ -118,7 +118,11 @@ def main(argv: list[str] | None = None) -> int:
     executor.add_node(node)
     procs = br.Processes(log_dir)
     with br.Session("soak_id_node", procs, node, say_interrupted=False) as run:
-        idp = procs.start("id_node", [id_exe, "--ros-args", "-p", f"config:={config}"])
+        # max_torque_ratio: the driver's states stand still while the reference moves 1 cm, so the PD asks
+        # for more than the default 2x stall and id_node refused 19548 of 19596 valid sets (20 s run): the
+        # soak is of the control path under bad inputs, not of the torque guard (as bench_nodes)
+        id_args = ["--ros-args", "-p", f"config:={config}", "-p", "max_torque_ratio:=1000000.0"]
+        idp = procs.start("id_node", [id_exe, *id_args])
         js_pubs = [node.create_publisher(JointState, f"/{arm}/joint_states", br.qos(100)) for arm in ARMS]
         ref_pub = node.create_publisher(MultiDOFJointTrajectory, "/object/reference", br.qos(1, latched=True))
         ref_pub.publish(br.reference_message(system))
@@ -140,6 +144,10 @@ def main(argv: list[str] | None = None) -> int:
             "diag_time": 0.0,
         }
         backwards_stamps: dict[int, int] = {}  # stamp ns -> set index
+        # Set k is stamped epoch_ns + k periods: on id_node's clock (wall time, its default) and never
+        # ahead of it, since set k is sent at or after t_start + k periods (stamps from 0 made id_node
+        # report a clock mismatch at ERROR through the whole soak).
+        epoch_ns = time.time_ns() // period_ns * period_ns
         perf = time.perf_counter
 
         def effort_cb(i: int):
@@ -161,7 +169,7 @@ def main(argv: list[str] | None = None) -> int:
                 if len(st["nonfinite_examples"]) < 5:
                     st["nonfinite_examples"].append(("internal_wrench", [f.x, f.y, f.z, m.x, m.y, m.z]))
             t = ns(msg)
-            k = t // period_ns if t % period_ns == 0 else -1
+            k = (t - epoch_ns) // period_ns if (t - epoch_ns) % period_ns == 0 else -1
             if t in backwards_stamps:
                 k = backwards_stamps[t]
             if 0 <= k < n_total:
@@ -235,7 +243,7 @@ def main(argv: list[str] | None = None) -> int:
         next_rss = t_start
         next_ref = t_start + a.ref_period
         spin = executor.spin_once
-        last_stamp = 0
+        last_stamp = epoch_ns
         for k in range(n_total):
             due = t_start + k / a.rate
             spin(timeout_sec=0.0)  # take answers every cycle, also when behind schedule
@@ -257,7 +265,7 @@ def main(argv: list[str] | None = None) -> int:
                 ref_bad_sent += 1
                 next_ref += a.ref_period
             pair = valid_msgs[k % len(valid_msgs)]
-            stamp = k * period_ns
+            stamp = epoch_ns + k * period_ns
             kind = BAD_KINDS[int(rng.integers(len(BAD_KINDS)))] if rng.random() < a.bad_fraction else None
             msgs = []
             for m in pair:
@@ -389,6 +397,14 @@ def main(argv: list[str] | None = None) -> int:
         report(res, a)
         if res["nonfinite_published"]:
             status = status or 3
+        if res["answered_fraction"] < 0.5:  # a soak that answered nothing measured nothing
+            top = max(res["diag_rejected"].items(), key=lambda kv: kv[1], default=("none", 0))
+            print(
+                f"soak_id_node: error: only {100 * res['answered_fraction']:.1f} % of the valid sets were "
+                f"answered (id_node's largest refusal counter: {top[0]} = {top[1]})",
+                file=sys.stderr,
+            )
+            status = status or 4
     br.write_json(a.json, res)
     br.cleanup(log_dir, a.keep_logs or status != 0)
     return status
