@@ -12,8 +12,9 @@ waiting queries a caller is answered ``busy`` at once.
 
 What it does:
 
-1. Starts the INSTALLED ``id_node`` with the installed ``id_node.yaml`` (every default) and
-   ``config:=<installed paper.yaml>`` in its own process, publishes the reference_node's default
+1. Starts the INSTALLED ``id_node`` with the installed ``id_node.yaml`` (every default but
+   ``max_torque_ratio:=1000000.0``: the driver's still states under the moving reference ask for
+   more than the guard's 2x stall) and ``config:=<installed paper.yaml>`` in its own process, publishes the reference_node's default
    whole trajectory (quintic move, 151 points) latched on ``/object/reference`` and waits until
    id_node's /diagnostics ``id_node: reference`` says ``accepted: trajectory``.
 2. Starts a querier process (``bench_capacity_load.py querier``, so this process's driver is not
@@ -405,9 +406,11 @@ def main(argv: list[str] | None = None) -> int:
     executor.add_node(node)
     procs = br.Processes(log_dir)
     with br.Session("bench_capacity_load", procs, node) as run:
-        id_proc = procs.start(
-            "id_node", [id_exe, "--ros-args", "--params-file", params_file, "-p", f"config:={config}"]
-        )
+        # max_torque_ratio: the driver's still states under the moving reference ask for more than the
+        # default 2x stall, and id_node refused every set (commands/s 0 in every block): this times
+        # control beside capacity queries, not the torque guard (as bench_nodes and soak_id_node)
+        id_args = ["--params-file", params_file, "-p", f"config:={config}", "-p", "max_torque_ratio:=1000000.0"]
+        id_proc = procs.start("id_node", [id_exe, "--ros-args", *id_args])
         ref_pub = node.create_publisher(MultiDOFJointTrajectory, "/object/reference", br.qos(1, latched=True))
         ref_pub.publish(br.reference_message(system))
         drv = make_driver(node, executor, system, q, dqs)
