@@ -27,6 +27,10 @@ Parameters: rclpy 7.1.6's GetParameters service answers an empty list as soon as
 :func:`complete_get_parameters` answers every name, the unset ones as ``PARAMETER_NOT_SET`` (what
 GetParameters.srv says: "If a parameter was not yet set, the value will have PARAMETER_NOT_SET").
 
+Shutdown: rclpy 7.1.6's ``Executor.__init__`` fails on a context a SIGINT has just shut (its guard
+condition), and the half-built executor's ``__del__`` then prints a Traceback: :func:`executor_on`
+answers ``ExternalShutdownException`` instead, as every other wait of a stopping node does.
+
 Each node executable reads its executor choice from an environment variable (``events`` or
 ``single``) so a user can fall back.
 """
@@ -37,7 +41,7 @@ import os
 from typing import Any, Callable
 
 from rclpy.exceptions import InvalidHandle
-from rclpy.executors import SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.task import Future
 
 #: the choices of the executor environment variables
@@ -77,6 +81,26 @@ def make_executor(node: Any, choice: str = "events") -> tuple[Any, str]:
         executor = SingleThreadedExecutor()
     executor.add_node(node)
     return executor, kind
+
+
+class _ExecutorSafeToDrop(SingleThreadedExecutor):
+    #: rclpy 7.1.6's ``Executor.__del__`` reads ``_sigint_gc``, which ``__init__`` sets last: an executor
+    #: whose ``__init__`` failed (its guard condition on a context a SIGINT had just shut) printed a
+    #: Traceback (``no attribute '_sigint_gc'``) when collected. Its own value replaces this one.
+    _sigint_gc = None
+
+
+def executor_on(context: Any) -> SingleThreadedExecutor:
+    """A SingleThreadedExecutor on ``context``; ``ExternalShutdownException`` if the context is (or, while
+    the executor is built, becomes) shut down: a SIGINT/SIGTERM, a clean stop, not an error."""
+    if not context.ok():
+        raise ExternalShutdownException()
+    try:
+        return _ExecutorSafeToDrop(context=context)
+    except Exception as exc:  # noqa: BLE001 - rcl's RCLError: "failed to create guard_condition"
+        if not context.ok():
+            raise ExternalShutdownException() from exc
+        raise
 
 
 def shutdown_executor(executor: Any) -> None:

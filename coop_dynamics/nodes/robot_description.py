@@ -19,13 +19,14 @@ import time
 from typing import Any
 
 import rclpy
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
 from std_msgs.msg import String
 
 from coop_dynamics.errors import ConfigError, RobotDescriptionRequired
 from coop_dynamics.model.config import load_system
 from coop_dynamics.model.system import System
 from coop_dynamics.nodes.qos import reliable_qos
+from coop_dynamics.nodes.rclpy_compat import executor_on
 
 TOPIC = "robot_description"
 #: robot_state_publisher's: reliable, transient local, keep last 1
@@ -88,7 +89,7 @@ def load_system_for(node: Any, config: str) -> System:
         f"waiting for the URDF on {topic} (std_msgs/String, reliable, transient local, as robot_state_publisher "
         f"publishes it): the config {config} takes its arms from it ({needs}, ...)"
     )
-    executor = SingleThreadedExecutor(context=node.context)
+    executor = executor_on(node.context)  # the node's context, or ExternalShutdownException if a SIGINT shut it
     started = reminded = time.monotonic()
     rejected = 0
     try:
