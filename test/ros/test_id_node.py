@@ -48,6 +48,11 @@ from msg_adapters import (  # noqa: E402
 
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 TIMEOUT = 10.0
+#: the history of IdNodeClient's joint-state writers (reliable, KEEP_LAST), as deep as id_node's reader: tests send
+#: bursts of single states without waiting (a streak of 12, 50 far ahead, up to 24 injected before a set), and a
+#: reliable KEEP_LAST writer drops its oldest sample when its history is full, acknowledged or not: with 10, such a
+#: burst into a reader slowed by a loaded machine arrived as fewer and the exact counts after it were never reached
+JS_DEPTH = 100
 
 
 # ------------------------------------------------------------------------------------------
@@ -63,7 +68,7 @@ class IdNodeClient:
         self.system = system
         self.proc = proc
         arms = system.arms
-        self.js_pubs = [ros_node.create_publisher(JointState, f"/{a.name}/joint_states", 10) for a in arms]
+        self.js_pubs = [ros_node.create_publisher(JointState, f"/{a.name}/joint_states", JS_DEPTH) for a in arms]
         self.ref_pub = ros_node.create_publisher(MultiDOFJointTrajectory, "/object/reference", LATCHED)
         self.commands = []
         self.cmd_subs = []
