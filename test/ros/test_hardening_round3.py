@@ -164,7 +164,7 @@ def test_a_burst_of_stamps_far_ahead_never_captures_the_stream(start_id, system)
     q, dq, stamps = system.initial_positions, consistent_rates(system, seed=33), Stamps(1.0)
     round_trip(node, q, dq, stamps())
     arm1 = list(system.arms[0].joint_names)
-    for k in range(50):
+    for k in range(50):  # (a burst: IdNodeClient's writers keep 100, JS_DEPTH)
         node.js_pubs[0].publish(raw_js(arm1, q[:3], dq[:3], stamps.t + 1000.0 + 1e-3 * k))
     for _ in range(100):  # every valid set answered, exactly once
         round_trip(node, q, dq, stamps())
@@ -207,7 +207,7 @@ def test_after_a_stall_valid_states_are_not_future(start_id, system):
         os.killpg(node.proc.pid, signal.SIGCONT)
 
     # After the backlog, fresh sets until id_node reports 52 received on arm 1 (counted, not timed: the
-    # backlog's size is the writers', and a KEEP_LAST 10 writer overwrites sets a busy reader has not
+    # backlog's size is the writers', and a KEEP_LAST writer overwrites sets a busy reader has not
     # acknowledged, so a fixed number of sends may arrive as fewer on a loaded machine).
     def enough(values: dict) -> bool:
         return count(values, "arm1.received") >= 52
@@ -228,8 +228,19 @@ def test_every_input_refused_is_an_error_and_hold_last_gives_up(start_id, system
     q, dq, stamps = system.initial_positions, consistent_rates(system, seed=36), Stamps(50.0)
     round_trip(node, q, dq, stamps())
     before = node.command_counts()
-    k, end = 0, time.monotonic() + 1.5  # a clock that went back 40 s, for longer than a diagnostics period
+
+    def in_flight() -> int:  # sets sent (one before the loop) that id_node has not reported received on both arms
+        v = node.newest_status("inputs") or {}
+        return 1 + k - min(count(v, "arm1.received"), count(v, "arm2.received"))
+
+    # a clock that went back 40 s, for longer than a diagnostics period. Every set must reach the node (each is
+    # counted below), so at most 50 are sent ahead of what it reported received: neither the writers' histories
+    # (JS_DEPTH) nor its reader's (100) overflow while it is starved (unbounded, ~750 sets went out in the 1.5 s)
+    k, end = 0, time.monotonic() + 1.5
     while time.monotonic() < end:
+        if in_flight() >= 50:
+            assert node.ros.wait_for(lambda: in_flight() < 50, TIMEOUT), node.proc.describe()
+            continue
         node.publish_set(q, dq, 10.0 + 1e-3 * k)
         node.ros.wait_for(lambda: False, 0.002)  # pacing the publisher (nothing asserted on it)
         k += 1
