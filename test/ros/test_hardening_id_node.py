@@ -275,8 +275,9 @@ def test_joint_state_faults_are_counted_logged_and_answered_by_the_policy(start_
 
     # policy stop: nothing for a rejected input
     assert node.set_parameter("on_invalid_input", "stop").successful
+    before = node.command_counts()
     node.publish_set(q, dq, stamp())
-    node.ros.wait_for(lambda: False, 0.05)
+    node.wait_commands(before)  # its command in before the counts are taken (a late one would pass for the next)
     before = node.command_counts()
     node.js_pubs[0].publish(raw_js(arm1, [nan, 0.0, 0.0], v1, stamp()))
     assert no_new_command(node, before, q, dq, stamp())
