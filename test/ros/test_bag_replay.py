@@ -15,6 +15,7 @@ import launch_utils
 import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.duration import Duration
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
@@ -188,15 +189,28 @@ def test_a_replay_at_five_times_with_its_clock_gives_the_recorded_torques(start_
             ros_node.executor.spin_once(timeout_sec=wait)
         pubs[topic].publish(msg)
     took = time.monotonic() - start
-    # one more /clock tick, a diagnostics period on: the node reports what it received and computed
+    # every state in the node's reader history (taken, or dropped there as the docstring says), then /clock ticks,
+    # a diagnostics period on each, until the node's report stands still: its counts the same after two ticks. (The
+    # first report after the replay came while a starved node was still taking its last sets: 1005 commands counted,
+    # 1195 recorded. A tick or a timer event may come late on a busy machine: a tick without a report is no report.)
+    for topic, pub in pubs.items():
+        assert pub.wait_for_all_acked(Duration(seconds=30)), f"{topic} not acknowledged\n" + node.describe()
+    counts = lambda v: (v["commands"], v["arm1.received"], v["arm2.received"])  # noqa: E731
     inputs.clear()
-    for k in range(1, 21):  # (a tick or a timer event may come late on a busy machine: tick until it reports)
+    reports: list = []
+    for k in range(1, 21):
+        n = len(inputs)
         tick = Clock()
         tick.clock.sec, tick.clock.nanosec = divmod(clock_ns[-1] + k * 10**9, 10**9)
         pubs["/clock"].publish(tick)
-        if ros_node.wait_for(lambda: inputs, timeout=1.0):
-            break
-    assert inputs, node.describe()
+        if ros_node.wait_for(lambda: len(inputs) > n, timeout=1.0):
+            reports.append(inputs[-1])
+            if len(reports) >= 2 and counts(reports[-2]) == counts(reports[-1]):
+                break
+    assert len(reports) >= 2 and counts(reports[-2]) == counts(reports[-1]), (
+        [counts(r) for r in reports],
+        node.describe(),
+    )
     commands = int(inputs[-1]["commands"])
     report = f"id_node: {inputs[-1]}\n" + node.describe() + recorder.describe()
     # every command the node sent is in the recorder's queues once it is acknowledged; SIGINT then drains them
