@@ -34,7 +34,12 @@ def test_two_drivers_0_7_ms_apart_are_answered(start_node, ros_node):
     config = launch_utils.share_path("config", "two_pandas.yaml")
     system = load_system(str(config))
     # reliable: the first sets go out right after the publishers saw the match (test_id_node.RELIABLE_STATES)
-    proc = start_node("id_node", ros_args=["-p", f"config:={config}", "-p", "joint_state_qos:=reliable"])
+    # input_timeout 5 s: the count measures the pairing, so a stall of this process beyond the default 0.1 s (0.13 s
+    # seen under load: both arms timed out, 13 sets unanswered) must not make the node restart the streams
+    proc = start_node(
+        "id_node",
+        ros_args=["-p", f"config:={config}", "-p", "joint_state_qos:=reliable", "-p", "input_timeout:=5.0"],
+    )
     arms = system.arms
     pubs = [ros_node.create_publisher(JointState, f"/{a.name}/joint_states", 100) for a in arms]
     commands = {a.name: [] for a in arms}
