@@ -17,6 +17,7 @@ from visualization_msgs.msg import Marker, MarkerArray  # noqa: E402
 from coop_dynamics.control.markers import grasp_frames  # noqa: E402
 from coop_dynamics.model.config import load_system  # noqa: E402
 from coop_dynamics.model.rotations import quaternion_to_matrix  # noqa: E402
+from coop_dynamics.nodes.rclpy_compat import take_queued  # noqa: E402
 
 pytestmark = pytest.mark.ros
 TIMEOUT = 60.0
@@ -39,9 +40,17 @@ def test_markers_follow_the_object_at_their_rate(start_node, ros_node):
     system = load_system(paper)
     states: dict[int, Odometry] = {}
     arrays: list[tuple[float, MarkerArray]] = []
-    ros_node.create_subscription(
-        Odometry, "/object/state", lambda m: states.__setitem__(_stamp(m.header.stamp), m), 1000
-    )
+
+    def on_state(msg: Odometry) -> None:
+        # then every state already queued: one executor callback per state fell behind the loop on a loaded machine
+        # (34 states/s taken while the plant stepped on: none of the last markers' states seen, its queue overflowed)
+        while msg is not None:
+            states[_stamp(msg.header.stamp)] = msg
+            ok, msg = take_queued(state_sub)
+            if not ok:
+                break
+
+    state_sub = ros_node.create_subscription(Odometry, "/object/state", on_state, 1000)
     sub = ros_node.create_subscription(
         MarkerArray, "/object/markers", lambda m: arrays.append((time.monotonic(), m)), 100
     )
