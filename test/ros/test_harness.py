@@ -45,6 +45,12 @@ def main():
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except Exception:
+        # SIGINT shut the context between two waits: rclpy 7.1.6 then fails to make the next wait set
+        # (RCLError "the given context is not valid") instead of raising ExternalShutdownException, as the
+        # package's nodes know (nodes._startup); a loaded machine makes that window wide enough to hit
+        if rclpy.ok():
+            raise
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
