@@ -350,7 +350,9 @@ def test_bad_references_are_refused_before_use_and_the_previous_one_stays(start_
 def test_states_that_break_the_model_loop_singularity_envelope(start_id_node, system, defaults):
     """An open loop (loop_tolerance), a singular Jacobian (max_condition; the condition number is
     reported) and torques beyond the motors (envelope_policy report | saturate | refuse)."""
-    node = start_id_node(max_torque_ratio=1000.0)  # the envelope part asks ~160x stall on purpose
+    # (the envelope part asks ~160x stall on purpose; hold_timeout: no give-up zero set while this process waits for
+    # a diagnostics period after a refusal on a busy machine: seen, [2, 2] commands where "nothing re-sent" expects 1)
+    node = start_id_node(max_torque_ratio=1000.0, hold_timeout=3600.0)
     q = system.initial_positions
     dq = consistent_rates(system, seed=3)
     stamp = Stamps(20.0)
