@@ -16,8 +16,11 @@ import subprocess
 import sys
 import time
 
+import launch_utils
 import numpy as np
 import pytest
+from rcl_interfaces.msg import Parameter as ParameterMsg  # noqa: E402
+from rcl_interfaces.srv import SetParameters  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from test_id_node import (  # helpers only (no fixtures): the same client as the id_node tests
     RELIABLE_STATES,
@@ -228,12 +231,21 @@ def test_joint_state_faults_are_counted_logged_and_answered_by_the_policy(start_
 
     # one arm without the other: arm 1 keeps sending, arm 2 falls silent -> no command at all,
     # arm 1's states are counted unpaired, arm 2 times out (logged naming who still sends)
-    assert node.set_parameter("input_timeout", 0.5).successful
+    # (arm 1 already sending when the short timeout takes effect: set after the last set, it timed both arms out at
+    # once on a busy machine, and arm 2's line then named no arm that still sends)
+    request = SetParameters.Request(
+        parameters=[ParameterMsg(name="input_timeout", value=launch_utils.parameter_value(0.5))]
+    )
+    future = node.set_client.call_async(request)
     before = node.command_counts()
-    t_end = time.monotonic() + 1.2
+    t_end, t_set = math.inf, time.monotonic() + TIMEOUT
     while time.monotonic() < t_end:
         node.js_pubs[0].publish(node.joint_state(0, q, dq, stamp()))
         node.ros.wait_for(lambda: False, 0.01)
+        if t_end == math.inf and future.done():
+            assert future.result().results[0].successful, future.result()
+            t_end = time.monotonic() + 1.2
+        assert future.done() or time.monotonic() < t_set, "input_timeout not set\n" + node.proc.describe()
     inputs = node.status("inputs", lambda v: count(v, "arm2.input_timeouts") == 1 and count(v, "arm1.unpaired") >= 1)
     # counted, not waited for: the node's own count of command sets, after it took arm 1's stream
     assert count(inputs, "commands") + count(inputs, "policy_publishes") == before[0] == node.command_counts()[0]
