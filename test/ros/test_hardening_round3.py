@@ -27,6 +27,10 @@ TIMEOUT = 15.0
 #: a control round trip while a large message is handled may take this many times the baseline median
 #: (the old code: ~650 for a 10**6-name joint state, ~1500 for a 2*10**5-point typed request)
 PAUSE_RATIO = 100.0
+#: large messages sent, one after the other, until one is handled within PAUSE_RATIO: 100 baseline medians
+#: are ~0.2 s, and one scheduling stall of id_node on a loaded 2-core machine alone is that long (a ratio of
+#: 270 was seen once, 0.54 s); the old code's pause is its own work, in every trial, so it fails all three
+PAUSE_TRIALS = 3
 
 
 @pytest.fixture
@@ -118,12 +122,17 @@ def test_a_million_name_joint_state_is_refused_by_its_size_unconverted(start_id,
     sender, executor = other
     big_pub = sender.create_publisher(JointState, "/arm1/joint_states", 1)
     assert launch_utils.wait_for_subscriber(big_pub, 1, TIMEOUT, executor=executor)
-    big_pub.publish(big)
-    trips = trips_until(node, q, dq, stamps, lambda: rejected(node, "joint_state.size") >= 1)  # every set answered
-    ratio = max(trips) / statistics.median(baseline)  # (the 28 MB take itself: ~30 ms)
-    assert ratio < PAUSE_RATIO, (ratio, max(trips), statistics.median(baseline))
-    grown = vm_rss_mb(node.proc.pid) - rss
-    assert grown < 150.0, f"RSS grew by {grown:.0f} MB (the 28 MB message and its copies: well under 150)"
+    ratios = []
+    for k in range(1, PAUSE_TRIALS + 1):
+        big_pub.publish(big)
+        trips = trips_until(node, q, dq, stamps, lambda k=k: rejected(node, "joint_state.size") >= k)  # all answered
+        ratios.append(max(trips) / statistics.median(baseline))  # (the 28 MB take itself: ~30 ms)
+        if k == 1:
+            grown = vm_rss_mb(node.proc.pid) - rss
+            assert grown < 150.0, f"RSS grew by {grown:.0f} MB (the 28 MB message and its copies: well under 150)"
+        if ratios[-1] < PAUSE_RATIO:
+            break
+    assert min(ratios) < PAUSE_RATIO, (ratios, statistics.median(baseline))
     assert "more than 65536: refused unread" in node.proc.stderr()
     assert rejected(node, "joint_state.name") == 0
     node.proc.assert_running()
@@ -146,13 +155,17 @@ def test_an_oversized_typed_capacity_request_is_refused_before_conversion(start_
     request.joint_trajectory.joint_names = list(system.joint_names)
     point = JointTrajectoryPoint()
     request.joint_trajectory.points = [point] * 200_001
-    future = client.call_async(request)
-    trips = trips_until(node, q, dq, stamps, lambda: executor.spin_once(timeout_sec=0) or future.done())
-    response = future.result()
-    ratio = max(trips) / statistics.median(baseline)
-    assert ratio < PAUSE_RATIO, (ratio, max(trips), statistics.median(baseline))  # the old code: ~1500
-    assert not response.success and response.reason.startswith("joint_trajectory.points: 200001 points"), response
-    assert "refused before conversion" in response.reason
+    ratios = []
+    for _ in range(PAUSE_TRIALS):
+        future = client.call_async(request)
+        trips = trips_until(node, q, dq, stamps, lambda f=future: executor.spin_once(timeout_sec=0) or f.done())
+        response = future.result()
+        assert not response.success and response.reason.startswith("joint_trajectory.points: 200001 points"), response
+        assert "refused before conversion" in response.reason
+        ratios.append(max(trips) / statistics.median(baseline))
+        if ratios[-1] < PAUSE_RATIO:
+            break
+    assert min(ratios) < PAUSE_RATIO, (ratios, statistics.median(baseline))  # the old code: ~1500
     node.proc.assert_running()
 
 
