@@ -249,8 +249,10 @@ def quiet_at_shutdown(node: Any, callback: Callable[..., Any]) -> Callable[..., 
     """``callback`` for a subscription or timer: an exception raised once the node's context is
     shutting down is dropped. rclpy 7.1.6 (both executors) still runs callbacks after SIGINT has
     shut the context down; a publish then raises "publisher's context is invalid" and the executor
-    logs it as [FATAL] with a traceback (seen in 4 of 14 shutdowns of id_node). While the context
-    is fine, exceptions pass as usual."""
+    logs it as [FATAL] with a traceback (seen in 4 of 14 shutdowns of id_node). Likewise an entity
+    destroyed (``InvalidHandle``) once a managed node is no longer configured: a lifecycle shutdown's
+    teardown ran between a timer falling due and its callback (seen once: plant_node exited 1).
+    While the context is fine and the node configured, exceptions pass as usual."""
 
     def wrapped(*args: Any) -> Any:
         try:
@@ -266,6 +268,12 @@ def quiet_at_shutdown(node: Any, callback: Callable[..., Any]) -> Callable[..., 
             except RuntimeError:
                 if node.context.ok():
                     raise
+            return None
+        except InvalidHandle:
+            # a publisher destroyed by a lifecycle cleanup or shutdown under a callback that was already due
+            # (the EventsExecutor runs it after the teardown): its output belongs to a configuration gone
+            if node.context.ok() and getattr(node, "configured", True):
+                raise
             return None
         except Exception:
             if node.context.ok():

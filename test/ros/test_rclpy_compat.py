@@ -64,3 +64,35 @@ def test_executor_on_a_live_context_spins():
         executor.shutdown()
     finally:
         ctx.shutdown()
+
+
+class _Node:
+    """What quiet_at_shutdown reads of a node: its context and (a managed node's) ``configured``."""
+
+    def __init__(self, ok: bool, configured: bool | None):
+        self.context = type("Ctx", (), {"ok": lambda _self: ok})()
+        if configured is not None:
+            self.configured = configured
+
+
+def _raises(exc: Exception):
+    def callback():
+        raise exc
+
+    return callback
+
+
+def test_quiet_at_shutdown_drops_a_destroyed_publisher_once_the_node_is_cleaned_up():
+    """A lifecycle shutdown's teardown between a timer falling due and its callback (plant_node exited 1)."""
+    from rclpy.exceptions import InvalidHandle
+
+    destroyed = InvalidHandle("cannot use Destroyable because destruction was requested")
+    assert rclpy_compat.quiet_at_shutdown(_Node(ok=True, configured=False), _raises(destroyed))() is None
+    with pytest.raises(InvalidHandle):  # configured: a destroyed entity is a bug, not a shutdown
+        rclpy_compat.quiet_at_shutdown(_Node(ok=True, configured=True), _raises(destroyed))()
+    with pytest.raises(InvalidHandle):  # not a managed node, context fine
+        rclpy_compat.quiet_at_shutdown(_Node(ok=True, configured=None), _raises(destroyed))()
+    assert rclpy_compat.quiet_at_shutdown(_Node(ok=False, configured=True), _raises(destroyed))() is None
+    with pytest.raises(ValueError):  # other errors of a cleaned-up node still pass
+        rclpy_compat.quiet_at_shutdown(_Node(ok=True, configured=False), _raises(ValueError("x")))()
+    assert rclpy_compat.quiet_at_shutdown(_Node(ok=True, configured=True), lambda: 7)() == 7
