@@ -92,6 +92,29 @@ def test_bytes_inserted_between_chunks(tmp_path, bag, complete):
     assert result.stopped_at == at
 
 
+#: where a Chunk record's data length (u64) sits: opcode, record length, start and end time, uncompressed
+#: size, uncompressed CRC, compression string ("zstd", length-prefixed)
+CHUNK_DATA_LENGTH = 1 + 8 + 8 + 8 + 8 + 4 + 4 + 4
+
+
+@pytest.mark.parametrize("complete", [True, False], ids=["complete", "interrupted"])
+@pytest.mark.parametrize("byte", [3, 7], ids=["past-the-end", "past-2**63"])
+def test_a_chunk_whose_data_length_is_flipped_costs_one_chunk(tmp_path, bag, byte, complete):
+    """A flipped byte in a chunk's data length, its record length intact (test_fuzz_round3's "436 of 570
+    kept": chunk 15's, so 1 + 15 * 29 messages kept). mcap's StreamReader read that length from the file, past
+    the record's end to the end of the file; zstd decompressed the chunk's frame and ignored what followed
+    it, the CRC passed, and every later chunk was lost. A flipped top byte raised OverflowError out of
+    recover. Now the record's own bytes are parsed, and a field that runs past them makes it corrupt."""
+    data, chunks, total = bag
+    s, e, n = chunks[8]
+    broken = _flip(data, s + CHUNK_DATA_LENGTH + byte)
+    cut = len(broken) if complete else chunks[-3][1]
+    result = _recover(tmp_path, broken[:cut], "length")
+    kept = sum(k for _, end, k in chunks if end <= cut) - n
+    assert result.message_count == kept, (result.message_count, kept, result.reason)
+    assert result.stopped_at == s and "runs past the record's length" in result.reason, result.reason
+
+
 def test_bag_info_counts_what_recover_keeps(tmp_path, bag):
     data, chunks, total = bag
     broken = _flip(data, (chunks[9][0] + chunks[9][1]) // 2)[: chunks[-2][1]]  # interrupted: no summary

@@ -1,23 +1,26 @@
 """What of an MCAP file is intact: every complete, CRC-valid chunk, resynchronising past corrupt records (no ROS).
 
-:class:`IntactScan` reads the file front to back with ``mcap``'s ``StreamReader``; a chunk is used
-only when the whole record is in the file and its records match their CRC (``breakup_chunk``). At a
-truncated or corrupt record it does not stop (issue 25: ``bag recover`` kept 3 and 0 of 10,556
-messages that ``bag info`` and ``plot`` could still read): it goes on at the next chunk that is
-intact. Where to look: the chunk offsets of the file's summary, when its footer and summary are
-intact (``mcap``'s seeking reader reads them), else every later offset holding a chunk opcode whose
+:class:`IntactScan` reads the file front to back, record by record, each parsed by ``mcap``'s
+``StreamReader`` from exactly the bytes its length spans (a field inside that runs past them makes the
+record corrupt); a chunk is used only when the whole record is in the file and its records match their
+CRC (``breakup_chunk``). At a truncated or corrupt record it does not stop (issue 25: ``bag recover``
+kept 3 and 0 of 10,556 messages that ``bag info`` and ``plot`` could still read): it goes on at the next
+chunk that is intact. Where to look: the chunk offsets of the file's summary, when its footer and summary
+are intact (``mcap``'s seeking reader reads them), else every later offset holding a chunk opcode whose
 header is consistent (lengths, compression), each then parsed and CRC-checked like any chunk. The
 summary's schemas and channels stand in for records lost with a corrupt chunk.
 """
 
 from __future__ import annotations
 
+import io
 import mmap
 import struct
 from pathlib import Path
 from typing import Any, Generator, Iterator
 
 from mcap.exceptions import McapError
+from mcap.opcode import Opcode
 from mcap.reader import make_reader
 from mcap.records import Channel, Chunk, DataEnd, Footer, Message, Schema
 from mcap.stream_reader import StreamReader, breakup_chunk
@@ -31,7 +34,18 @@ MCAP_MAGIC = b"\x89MCAP0\r\n"
 CHUNK_OPCODE = 0x06
 COMPRESSIONS = (b"", b"zstd", b"lz4")
 #: what a record may raise when its bytes are not what its header says
-PARSE_ERRORS = (McapError, struct.error, ValueError, UnicodeDecodeError, KeyError, MemoryError, EOFError)
+PARSE_ERRORS = (
+    McapError,
+    struct.error,
+    ValueError,
+    UnicodeDecodeError,
+    KeyError,
+    MemoryError,
+    EOFError,
+    OverflowError,  # a length field near 2**64 (a flipped high byte)
+)
+#: the record types ``StreamReader`` parses (others it skips)
+KNOWN_OPCODES = frozenset(int(op) for op in Opcode)
 
 
 class IntactScan:
@@ -92,28 +106,44 @@ class IntactScan:
 
     def _stream(self, f: Any, pos: int, size: int) -> Generator[tuple[str, Any], None, tuple[int, str] | None]:
         """Records from ``pos`` on; returns None at the end of the file (or its DataEnd/Footer), or
-        ``(offset, what)`` of the first record that is not intact."""
+        ``(offset, what)`` of the first record that is not intact.
+
+        Each record is parsed from exactly the bytes its header's length spans: ``StreamReader`` reads a
+        record's fields from the file itself, so a corrupt length field inside a record (a chunk's data
+        length, a string's) read on into the records after it, and a chunk that swallowed the rest of the
+        file still passed its CRC (zstd ignores what follows its frame) and took every later chunk with it."""
         f.seek(pos)
-        records = StreamReader(f, skip_magic=True, emit_chunks=True, record_size_limit=max(size, 1)).records
         while True:
+            head = f.read(9)
+            if len(head) < 9:  # (at the very end of a file without DataEnd too: truncated there)
+                return pos, "record header cut short"
+            (length,) = struct.unpack_from("<Q", head, 1)
+            if length > size - pos - 9:
+                return pos, f"record length {length} runs past the end of the file"
+            end = pos + 9 + length
+            if head[0] not in KNOWN_OPCODES:  # a record type StreamReader does not know: skipped, as it does
+                f.seek(end)
+                pos = end
+                continue
+            record_bytes = _RecordBytes(head + f.read(length))
             try:
-                record = next(records)
-            except StopIteration:
-                return None
-            except PARSE_ERRORS as exc:  # (at the very end of a file without DataEnd too: truncated there)
+                record = next(StreamReader(record_bytes, skip_magic=True, emit_chunks=True).records)
+            except PARSE_ERRORS as exc:
                 return pos, f"{type(exc).__name__}: {exc}"
+            if record_bytes.overrun:
+                return pos, f"{type(record).__name__}: a field runs past the record's length {length}"
             if isinstance(record, Chunk):
                 try:
                     inner = breakup_chunk(record, validate_crc=True)
                 except Exception as exc:  # noqa: BLE001 - decompression, CRC or framing failure: a torn chunk
                     return pos, f"chunk: {type(exc).__name__}: {exc}"
-                pos = f.tell()
+                pos = end
                 self.chunks += 1
                 yield "chunk", record
                 for r in inner:
                     yield from self._record(r)
                 continue
-            pos = f.tell()
+            pos = end
             if isinstance(record, (DataEnd, Footer)):
                 self.reason = "complete file"
                 return None
@@ -161,6 +191,21 @@ class IntactScan:
                     return i
                 i = data.find(bytes([CHUNK_OPCODE]), i + 1)
         return None
+
+
+class _RecordBytes(io.BytesIO):
+    """One record's bytes, remembering whether a field inside it asked for more than the record holds."""
+
+    def __init__(self, data: bytes) -> None:
+        super().__init__(data)
+        self.size = len(data)
+        self.overrun = False
+
+    def read(self, n: int | None = -1, /) -> bytes:
+        if n is not None and n >= 0 and self.tell() + n > self.size:
+            self.overrun = True
+            n = max(self.size - self.tell(), 0)
+        return super().read(n)
 
 
 def _plausible_chunk(data: Any, i: int, size: int) -> bool:
