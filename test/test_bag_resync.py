@@ -115,6 +115,30 @@ def test_a_chunk_whose_data_length_is_flipped_costs_one_chunk(tmp_path, bag, byt
     assert result.stopped_at == s and "runs past the record's length" in result.reason, result.reason
 
 
+@pytest.mark.parametrize("complete", [True, False], ids=["complete", "interrupted"])
+@pytest.mark.parametrize("opcode", [0x07, 0x00, 0x80, 0x0F], ids=["MessageIndex", "reserved", "private", "DataEnd"])
+def test_a_record_that_hides_the_next_chunk(tmp_path, bag, opcode, complete):
+    """After a zeroed range the stream reads on out of step, and what it reads as a record header may span
+    an intact chunk (skipped: an unknown opcode, or padding after a known record's fields) or end the file
+    early (a DataEnd): test_fuzz_round3's property, run on many layouts, lost one or two untouched chunks so
+    (e.g. 571 of 599 kept: 131 bytes zeroed in the message indexes after chunk 7 hid chunk 8). Here the
+    header of the first message index after chunk 8 is rewritten: a length reaching into chunk 9 (its own
+    opcode, or an unknown one), or a DataEnd record."""
+    data, chunks, total = bag
+    _, e, _ = chunks[8]
+    s9, e9, _ = chunks[9]
+    if opcode == 0x0F:
+        header = bytes([opcode]) + (4).to_bytes(8, "little") + bytes(4)  # DataEnd: its data section CRC
+    else:
+        header = bytes([opcode]) + ((s9 + e9) // 2 - (e + 9)).to_bytes(8, "little")
+    broken = data[:e] + header + data[e + len(header) :]
+    cut = len(broken) if complete else chunks[-3][1]
+    result = _recover(tmp_path, broken[:cut], "hidden")
+    kept = sum(k for _, end, k in chunks if end <= cut)
+    assert result.message_count == kept, (result.message_count, kept, result.reason)
+    assert result.stopped_at == e and f"hides a chunk at byte {s9}" in result.reason, result.reason
+
+
 def test_bag_info_counts_what_recover_keeps(tmp_path, bag):
     data, chunks, total = bag
     broken = _flip(data, (chunks[9][0] + chunks[9][1]) // 2)[: chunks[-2][1]]  # interrupted: no summary

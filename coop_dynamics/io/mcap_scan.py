@@ -8,7 +8,10 @@ kept 3 and 0 of 10,556 messages that ``bag info`` and ``plot`` could still read)
 chunk that is intact. Where to look: the chunk offsets of the file's summary, when its footer and summary
 are intact (``mcap``'s seeking reader reads them), else every later offset holding a chunk opcode whose
 header is consistent (lengths, compression), each then parsed and CRC-checked like any chunk. The
-summary's schemas and channels stand in for records lost with a corrupt chunk.
+summary's schemas and channels stand in for records lost with a corrupt chunk. Only chunks carry a
+CRC: any other record (or an unknown record type, which is skipped) in which a chunk may begin, or a
+DataEnd or Footer after which one may, is taken as corrupt, so that bytes read out of step (after a
+zeroed range, in the middle of records) never hide an intact chunk.
 """
 
 from __future__ import annotations
@@ -71,10 +74,9 @@ class IntactScan:
         self.orphans = 0
         self._notes: list[str] = []
 
-    def _classify(self, f: Any, pos: int, size: int, what: str) -> str:
+    def _classify(self, data: Any, pos: int, size: int, what: str) -> str:
         """Why the record at ``pos`` could not be read: truncated (it runs past the end) or corrupt."""
-        f.seek(pos)
-        head = f.read(9)
+        head = data[pos : pos + 9]
         if len(head) < 9 or pos + 9 + struct.unpack("<Q", head[1:])[0] > size:
             return "truncated record"
         return f"corrupt record ({what})"
@@ -86,52 +88,57 @@ class IntactScan:
             if f.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
                 raise RecordingError(self.path, "is not an MCAP file (bad magic)")
             offsets = self._summary_chunk_offsets(f)
-            pos: int | None = len(MCAP_MAGIC)
-            while pos is not None:
-                bad = yield from self._stream(f, pos, size)
-                if bad is None:
-                    break
-                bad_pos, what = bad
-                if self.stopped_at is None:
-                    self.stopped_at = bad_pos
-                self.reason = self._classify(f, bad_pos, size, what)
-                pos = self._next_chunk(f, bad_pos + 1, size, offsets)
-                if pos is not None:
-                    self.skipped.append((bad_pos, pos))
-                    self._notes.append(f"{self.reason} at byte {bad_pos}, skipped {pos - bad_pos} bytes")
+            with mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as data:
+                pos: int | None = len(MCAP_MAGIC)
+                while pos is not None:
+                    bad = yield from self._stream(data, pos, size, offsets)
+                    if bad is None:
+                        break
+                    bad_pos, what = bad
+                    if self.stopped_at is None:
+                        self.stopped_at = bad_pos
+                    self.reason = self._classify(data, bad_pos, size, what)
+                    pos = _next_chunk(data, bad_pos + 1, size, offsets)
+                    if pos is not None:
+                        self.skipped.append((bad_pos, pos))
+                        self._notes.append(f"{self.reason} at byte {bad_pos}, skipped {pos - bad_pos} bytes")
         if self._notes:
             self.reason = "; ".join(self._notes) + f"; then {self.reason}"
         if self.orphans:
             self.reason += f"; {self.orphans} intact messages dropped: their channel records lost"
 
-    def _stream(self, f: Any, pos: int, size: int) -> Generator[tuple[str, Any], None, tuple[int, str] | None]:
+    def _stream(
+        self, data: Any, pos: int, size: int, offsets: list[int] | None
+    ) -> Generator[tuple[str, Any], None, tuple[int, str] | None]:
         """Records from ``pos`` on; returns None at the end of the file (or its DataEnd/Footer), or
         ``(offset, what)`` of the first record that is not intact.
 
         Each record is parsed from exactly the bytes its header's length spans: ``StreamReader`` reads a
         record's fields from the file itself, so a corrupt length field inside a record (a chunk's data
         length, a string's) read on into the records after it, and a chunk that swallowed the rest of the
-        file still passed its CRC (zstd ignores what follows its frame) and took every later chunk with it."""
-        f.seek(pos)
+        file still passed its CRC (zstd ignores what follows its frame) and took every later chunk with it.
+
+        Only a chunk is checked (its CRC); any other record may be bytes that merely look like one (after a
+        zeroed range the stream reads on out of step, in the middle of records). So a record that is not a
+        chunk is taken as corrupt when a chunk may begin inside it, and a DataEnd or Footer when one may
+        begin after it: skipped (an unknown record type) or stopped at, it would hide that chunk."""
         while True:
-            head = f.read(9)
+            head = data[pos : pos + 9]
             if len(head) < 9:  # (at the very end of a file without DataEnd too: truncated there)
                 return pos, "record header cut short"
             (length,) = struct.unpack_from("<Q", head, 1)
             if length > size - pos - 9:
                 return pos, f"record length {length} runs past the end of the file"
             end = pos + 9 + length
-            if head[0] not in KNOWN_OPCODES:  # a record type StreamReader does not know: skipped, as it does
-                f.seek(end)
-                pos = end
-                continue
-            record_bytes = _RecordBytes(head + f.read(length))
-            try:
-                record = next(StreamReader(record_bytes, skip_magic=True, emit_chunks=True).records)
-            except PARSE_ERRORS as exc:
-                return pos, f"{type(exc).__name__}: {exc}"
-            if record_bytes.overrun:
-                return pos, f"{type(record).__name__}: a field runs past the record's length {length}"
+            record: Any = None
+            if head[0] in KNOWN_OPCODES:  # (StreamReader skips the others)
+                record_bytes = _RecordBytes(data[pos:end])
+                try:
+                    record = next(StreamReader(record_bytes, skip_magic=True, emit_chunks=True).records)
+                except PARSE_ERRORS as exc:
+                    return pos, f"{type(exc).__name__}: {exc}"
+                if record_bytes.overrun:
+                    return pos, f"{type(record).__name__}: a field runs past the record's length {length}"
             if isinstance(record, Chunk):
                 try:
                     inner = breakup_chunk(record, validate_crc=True)
@@ -143,8 +150,13 @@ class IntactScan:
                 for r in inner:
                     yield from self._record(r)
                 continue
+            last = isinstance(record, (DataEnd, Footer))
+            hidden = _next_chunk(data, pos + 1, size, offsets, stop=size if last else end)
+            if hidden is not None:
+                name = type(record).__name__ if record is not None else f"opcode {head[0]:#04x}"
+                return pos, f"{name} of {length} bytes hides a chunk at byte {hidden}"
             pos = end
-            if isinstance(record, (DataEnd, Footer)):
+            if last:
                 self.reason = "complete file"
                 return None
             yield from self._record(record)
@@ -176,21 +188,23 @@ class IntactScan:
         self.channels.update(summary.channels)
         return sorted(ci.chunk_start_offset for ci in summary.chunk_indexes)
 
-    def _next_chunk(self, f: Any, start: int, size: int, offsets: list[int] | None) -> int | None:
-        """The first offset >= ``start`` where a chunk may begin: a plausible one of the summary's, else the
-        first plausible one of a byte scan (the stream then checks its CRC)."""
-        if start >= size:
-            return None
-        with mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as data:
-            for o in offsets or ():  # (bytes inserted or cut shift them: then the scan)
-                if o >= start and _plausible_chunk(data, o, size):
-                    return o
-            i = data.find(bytes([CHUNK_OPCODE]), start)
-            while i != -1:
-                if _plausible_chunk(data, i, size):
-                    return i
-                i = data.find(bytes([CHUNK_OPCODE]), i + 1)
+
+def _next_chunk(data: Any, start: int, size: int, offsets: list[int] | None, stop: int | None = None) -> int | None:
+    """The first offset in ``[start, stop)`` (``stop``: the end of the file) where a chunk may begin: a
+    plausible one of the summary's, else the first plausible one of a byte scan (the stream then checks its
+    CRC)."""
+    stop = size if stop is None else min(stop, size)
+    if start >= stop:
         return None
+    for o in offsets or ():  # (bytes inserted or cut shift them: then the scan)
+        if start <= o < stop and _plausible_chunk(data, o, size):
+            return o
+    i = data.find(bytes([CHUNK_OPCODE]), start, stop)
+    while i != -1:
+        if _plausible_chunk(data, i, size):
+            return i
+        i = data.find(bytes([CHUNK_OPCODE]), i + 1, stop)
+    return None
 
 
 class _RecordBytes(io.BytesIO):
