@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import array
 import dataclasses
+import functools
 from pathlib import Path
 
 import numpy as np
@@ -83,8 +84,11 @@ def wrench(i: int) -> WrenchStamped:
     return m
 
 
-def write_sample_bag(path: Path, n: int = 300, **kwargs):
-    """Three topics, interleaved; returns the list of (topic, log_time, rclpy message)."""
+def write_sample_bag(path: Path, n: int = 300, *, zero_padding: bool = False, **kwargs):
+    """Three topics, interleaved; returns the list of (topic, log_time, rclpy message).
+
+    ``zero_padding``: write :func:`zeroed_padding` of rclpy's bytes, so that the file is the same, byte for
+    byte, in every run (rclpy's bytes are not: see there)."""
     written = []
     makers = [
         ("/arm1/joint_states", JS, joint_state),
@@ -95,12 +99,33 @@ def write_sample_bag(path: Path, n: int = 300, **kwargs):
         for topic, msgtype, _ in makers:
             w.add_topic(topic, msgtype)
         for i in range(n):
-            topic, _, make = makers[i % 3]
+            topic, msgtype, make = makers[i % 3]
             msg = make(i)
             t = T0 + i * 1_000_000
-            w.write(topic, serialize_message(msg), t, publish_time_ns=t - 500)
+            raw = serialize_message(msg)
+            w.write(topic, zeroed_padding(raw, msgtype) if zero_padding else raw, t, publish_time_ns=t - 500)
             written.append((topic, t, msg))
     return written
+
+
+def zeroed_padding(raw: bytes, msgtype: str) -> bytes:
+    """rclpy's CDR bytes of a message with the bytes it leaves uninitialised set to zero: the alignment
+    padding between fields and the 4 bytes it may append. They hold whatever the buffer held, so the same
+    message serialises differently from run to run; in a bag that changes the compressed chunks' sizes and
+    every byte offset after the first chunk (test_fuzz_round3 damages the sample bag at fixed fractions of
+    its length: another layout, other records hit). rosbags' serialiser writes the same fields with zero
+    padding; rclpy's length is kept."""
+    store = _typestore()
+    out = bytes(store.serialize_cdr(rosbags_decode(store, raw, msgtype), msgtype))
+    assert len(out) <= len(raw) and len(raw) - len(out) < 8, (msgtype, len(raw), len(out))
+    return out + bytes(len(raw) - len(out))
+
+
+@functools.lru_cache(maxsize=1)
+def _typestore():
+    from rosbags.typesys import Stores, get_typestore
+
+    return get_typestore(Stores.ROS2_JAZZY)
 
 
 def rosbags_decode(store, raw, msgtype):

@@ -14,7 +14,7 @@ from __future__ import annotations
 from datetime import timedelta
 
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from coop_dynamics.control.clock_policy import StampPolicy
@@ -91,7 +91,7 @@ def bag_file(tmp_path_factory):
     from mcap.reader import make_reader
 
     path = tmp_path_factory.mktemp("fuzzbag") / "b"
-    write_sample_bag(path, n=600, chunk_size=3000)
+    write_sample_bag(path, n=600, chunk_size=3000, zero_padding=True)  # the same bytes in every run
     f = path / "b_0.mcap"
     with open(f, "rb") as fh:
         starts = [ci.chunk_start_offset for ci in make_reader(fh).get_summary().chunk_indexes]
@@ -112,6 +112,11 @@ def bag_file(tmp_path_factory):
     ),
     cut=st.one_of(st.none(), st.floats(0.2, 1.0)),
 )
+# On the fixture's bag (its layout the same in every run since zero_padding; 41,990 bytes, 22 chunks with the
+# installed mcap/zstd), the cases that failed before (test_bag_resync has them on any layout):
+@example(damage=[("flip", 0.498547, 1)], cut=None)  # chunk 15's data length, byte 3: 436 of 570 kept, as in CI
+@example(damage=[("flip", 0.00285, 1)], cut=None)  # chunk 0's data length, top byte: OverflowError
+@example(damage=[("zero", 0.6425725562357453, 1620)], cut=None)  # read out of step after it: chunk 21 hidden
 def test_recover_keeps_every_untouched_chunk(tmp_path_factory, bag_file, damage, cut):
     data, chunks = bag_file
     out = bytearray(data)
