@@ -34,7 +34,7 @@ from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackRet
 from coop_dynamics.control.lifecycle import LIFECYCLE_PARAMETERS
 from coop_dynamics.errors import CoopDynamicsError
 from coop_dynamics.nodes.descriptors import descriptor
-from coop_dynamics.nodes.rclpy_compat import complete_get_parameters
+from coop_dynamics.nodes.rclpy_compat import complete_get_parameters, quiet_at_shutdown
 
 SUCCESS, FAILURE = TransitionCallbackReturn.SUCCESS, TransitionCallbackReturn.FAILURE
 _KINDS = ("publishers", "subscriptions", "timers", "services", "clients", "guards")
@@ -127,6 +127,18 @@ class ManagedNode(LifecycleNode):
     def keep(self, entity: Any) -> None:
         """An entity made during configure that cleanup leaves (robot_description's subscription)."""
         self._kept.add(entity)
+
+    def mode_timer(self, period: float, callback: Callable[[], Any], **kwargs: Any) -> Any:
+        """A timer of the active state (made by ``_activate``, destroyed by ``_deactivate``) whose callback
+        does nothing once the node is inactive: the executor may still run a tick that was due when
+        deactivate or shutdown destroyed the timer (for the plant: one step and state too many, and a
+        publish on a publisher the shutdown had destroyed: exit 1). Quiet at shutdown, as every callback."""
+
+        def tick() -> None:
+            if self.active:
+                callback()
+
+        return self.create_timer(period, quiet_at_shutdown(self, tick), **kwargs)
 
     def managed_parameter_callback(self, callback: Callable[..., Any]) -> None:
         """``add_on_set_parameters_callback`` that cleanup removes again."""

@@ -162,9 +162,7 @@ class PlantNode(PlantNodeHealth, ManagedNode):
 
     def _activate(self) -> None:
         """Start (or resume) the run: the mode's timers; the current state goes out (state 0 once released)."""
-        timer = lambda period, cb: self.create_timer(
-            period, quiet_at_shutdown(self, self._while_active(cb)), callback_group=self.group
-        )  # noqa: E731
+        timer = lambda period, cb: self.mode_timer(period, cb, callback_group=self.group)  # noqa: E731
         if self.lockstep:
             # republishing state 0 is for controllers that join late; with a start that waits
             # for the subscribers it could only make a slow controller answer state 0 twice
@@ -182,16 +180,6 @@ class PlantNode(PlantNodeHealth, ManagedNode):
             self._publish_state()
         if self.final_step == 0 and not self.finished:
             self._finish()
-
-    def _while_active(self, callback: Any) -> Any:
-        """A mode timer's callback that does nothing once the node is inactive: the executor may still run a
-        tick that was due when the timer was destroyed (deactivate, shutdown), one step and state too many."""
-
-        def tick() -> None:
-            if self.active:
-                callback()
-
-        return tick
 
     def _deactivate(self) -> None:
         """Pause: the mode's timers go (no step, no state); the state and the commands stay."""

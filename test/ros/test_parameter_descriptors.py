@@ -12,6 +12,7 @@ value is one error line and a non-zero exit.
 from __future__ import annotations
 
 import subprocess
+import time
 
 import launch_utils
 import numpy as np
@@ -167,9 +168,13 @@ def test_an_out_of_range_set_is_refused_with_a_reason_and_the_node_keeps_answeri
         assert ros_node.wait_for_subscriber(pub, timeout=TIMEOUT), procs["id_node"].describe()
     assert ros_node.wait_for_publisher(sub, timeout=TIMEOUT), procs["id_node"].describe()
     q = system.initial_positions
-    for arm, sl, pub in zip(system.arms, system.arm_slices, pubs):
-        pub.publish(joint_state_msg(list(arm.joint_names), q[sl].tolist(), [0.0] * arm.dof, stamp=1.0))
-    assert ros_node.wait_for(lambda: commands, timeout=TIMEOUT), procs["id_node"].describe()
+    end, k = time.monotonic() + TIMEOUT, 0  # a stream of sets, as drivers send: a single set can be lost on
+    while not commands and time.monotonic() < end:  # the way to id_node's best-effort reader (its default)
+        for arm, sl, pub in zip(system.arms, system.arm_slices, pubs):
+            pub.publish(joint_state_msg(list(arm.joint_names), q[sl].tolist(), [0.0] * arm.dof, stamp=1.0 + 1e-3 * k))
+        ros_node.wait_for(lambda: bool(commands), 0.01)
+        k += 1
+    assert commands, procs["id_node"].describe()
     assert len(commands[0].data) == system.arms[0].dof and np.all(np.isfinite(commands[0].data))
     for proc in procs.values():
         proc.assert_running()

@@ -86,17 +86,21 @@ class Team:
         return [np.concatenate([c[k] for c in self.commands]) for k in range(n)]
 
 
+#: single sets (test_id_node.RELIABLE_STATES), answered one by one: input_timeout 30 s, since a stall of
+#: the test process longer than the default 0.1 s (0.13 s seen under load) timed both arms out between two
+#: sets and the next set restarted the streams unanswered
+PARAMS = {"distribution": "optimal", "joint_state_qos": "reliable", "input_timeout": 30.0}
+
+
 @pytest.mark.timeout(240)
 def test_id_node_from_robot_description_equals_the_file_config(start_node, ros_node, configs):
     file_config, topic_config, system = configs
     text = resolve_package_uri(PANDA).read_text()
     _latched_description(ros_node, text)  # before id_node starts
-    from_topic = start_node(
-        "id_node", parameters={"config": str(topic_config), "distribution": "optimal", "joint_state_qos": "reliable"}
-    )  # single sets: test_id_node.RELIABLE_STATES
+    from_topic = start_node("id_node", parameters={"config": str(topic_config), **PARAMS})
     from_file = start_node(
         "id_node",
-        parameters={"config": str(file_config), "distribution": "optimal", "joint_state_qos": "reliable"},
+        parameters={"config": str(file_config), **PARAMS},
         ros_args=["-r", "__ns:=/file"],
         name="id_node_file",
     )
