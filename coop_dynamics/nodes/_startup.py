@@ -110,7 +110,10 @@ def run_node(
     import rclpy
     from rclpy.executors import ExternalShutdownException
 
+    signalled = quiet_sigint()
     error = init_ros(args)
+    if signalled and error is None:
+        rclpy.try_shutdown()  # a Ctrl-C before rclpy's handler was in place: stop as after one
     if error is not None:
         print(f"{name}: error: {error}", file=sys.stderr, flush=True)
         return error_exit
@@ -138,6 +141,28 @@ def run_node(
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+
+
+def quiet_sigint() -> list[int]:
+    """Make SIGINT's Python-level handler record the signal instead of raising KeyboardInterrupt; the
+    list it appends to is returned. Called before ``rclpy.init``: rclpy's own handler (installed
+    there) shuts the contexts down and then chains to this one, so the spin loops end on the shutdown
+    (``ExternalShutdownException``) and no KeyboardInterrupt is ever raised inside a callback. Raised
+    there, it could land on any bytecode, even the first line of a callback's guard before its
+    ``try`` (a coop_team stop under load: id_node logged "[FATAL] Exception in 'timers' callback").
+    A signal before ``rclpy.init`` is in the list; the caller then stops. A second SIGINT raises
+    KeyboardInterrupt as Python's default does, to leave anything stuck."""
+    import signal
+
+    seen: list[int] = []
+
+    def record(signum: int, frame: Any) -> None:
+        seen.append(signum)
+        if len(seen) > 1:
+            raise KeyboardInterrupt
+
+    signal.signal(signal.SIGINT, record)
+    return seen
 
 
 def _shut_down_within(seconds: float) -> bool:

@@ -96,3 +96,65 @@ def test_quiet_at_shutdown_drops_a_destroyed_publisher_once_the_node_is_cleaned_
     with pytest.raises(ValueError):  # other errors of a cleaned-up node still pass
         rclpy_compat.quiet_at_shutdown(_Node(ok=True, configured=False), _raises(ValueError("x")))()
     assert rclpy_compat.quiet_at_shutdown(_Node(ok=True, configured=True), lambda: 7)() == 7
+
+
+SIGINT_PROBE = r"""
+import os, signal, sys
+import rclpy
+from coop_dynamics.nodes import _startup
+from coop_dynamics.nodes.rclpy_compat import executor_on
+
+when = sys.argv[1]
+trace = []
+if when == "before_init":  # the signal after run_node began, before rclpy's handler is in place
+    real_init = _startup.init_ros
+    _startup.init_ros = lambda args: (os.kill(os.getpid(), signal.SIGINT), real_init(args))[1]
+
+
+def make():
+    node = rclpy.create_node("sigint_probe")
+
+    def tick():
+        trace.append("in")
+        os.kill(os.getpid(), signal.SIGINT)  # delivered inside the callback
+        total = 0
+        for i in range(200_000):  # bytecodes after it: where a KeyboardInterrupt would be raised
+            total += i
+        trace.append("out")
+
+    node.create_timer(0.01, tick)
+    return node
+
+
+def spin(node):
+    executor = executor_on(node.context)
+    executor.add_node(node)
+    for _ in range(100):  # 10 s at most
+        executor.spin_once(timeout_sec=0.1)  # ExternalShutdownException once the signal shut the context
+    return 3  # never shut down
+
+
+code = _startup.run_node("probe", make, spin, setup_errors=(), args=[])
+print(",".join(trace), code)
+sys.exit(code)
+"""
+
+
+@pytest.mark.parametrize("when", ["in_a_callback", "before_init"])
+def test_a_sigint_is_a_clean_stop_and_never_raises_inside_a_callback(tmp_path, when):
+    """run_node's SIGINT handler (``_startup.quiet_sigint``): rclpy's handler shuts the context down and
+    chains to it, which records the signal instead of raising KeyboardInterrupt, so a callback the signal
+    lands in runs to its end (Python's default raised inside it: a [FATAL] 'Exception in timers callback'
+    when it hit a guard's first line), the node stops with 0, and a signal before rclpy.init stops it too."""
+    import os
+    import subprocess
+
+    script = tmp_path / "probe.py"
+    script.write_text(SIGINT_PROBE)
+    proc = subprocess.run(
+        [sys.executable, str(script), when], capture_output=True, text=True, timeout=60, env=dict(os.environ)
+    )
+    out = proc.stdout.strip().splitlines()
+    assert proc.returncode == 0, (proc.returncode, proc.stdout, proc.stderr)
+    assert "Traceback" not in proc.stderr and "KeyboardInterrupt" not in proc.stderr, proc.stderr
+    assert out[-1] == ("in,out 0" if when == "in_a_callback" else "0"), out  # (before init: no callback ran)
