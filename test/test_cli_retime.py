@@ -149,3 +149,34 @@ def test_duration_curve_json_and_figure(move, tmp_path, capsys):
         assert p["feasible"] and p["time_optimal_s"] < p["uniform_s"]
     zi = sorted((p for p in pts if p["method"] == "zero_internal"), key=lambda p: p["mass_kg"])
     assert zi[0]["time_optimal_s"] < zi[1]["time_optimal_s"]
+
+
+def test_the_ik_commands_pose_path_is_retimed_as_its_waypoints(tmp_path, capsys):
+    """``--path`` also takes the ``ik`` command's pose file (t,x,y,z,qx,qy,qz,qw, absolute, here 201 poses of a
+    quintic 2 cm move and a hold): its geometry is the same straight move as the two waypoints ``dx``,
+    so the minimal duration is the same; a pose file the reader refuses is one line, exit 2."""
+    from coop_dynamics import load_system
+    from coop_dynamics.dynamics.trajectory import object_move
+    from coop_dynamics.io.csvio import POSE_PATH_HEADER
+    from coop_dynamics.model.rotations import matrix_to_quaternion
+
+    system = load_system(os.path.join(ROOT, "config", "paper.yaml"))
+    path = object_move(system, np.array([0.02, 0.0, 0.0]), np.zeros(3), 1.0, 0.005, 0.2)
+    poses = tmp_path / "poses.csv"
+    rows = np.column_stack([path.t, path.position, matrix_to_quaternion(path.rotation)])
+    np.savetxt(poses, rows, delimiter=",", header=",".join(POSE_PATH_HEADER), comments="")
+    waypoints = tmp_path / "waypoints.csv"
+    waypoints.write_text("dx\n0\n0.02\n")
+    durations = []
+    for src in (poses, waypoints):
+        args = ["retime", "--path", str(src), "--payload-mass", "20", "--grid", "50", "--ik-samples", "201", "--json"]
+        assert main(args) == 0
+        durations.append(json.loads(capsys.readouterr().out)["duration_s"])
+    assert durations[0] == pytest.approx(durations[1], rel=1e-6)
+    assert durations[0] > 0.1
+
+    bad = tmp_path / "bad_poses.csv"
+    bad.write_text("t,x,y,z,qx,qy,qz,qw\n0,0,0,0,0,0,0,2\n1,0,0,0,0,0,0,1\n")
+    assert main(["retime", "--path", str(bad), "--payload-mass", "5"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "quaternion" in err and "row 1" in err

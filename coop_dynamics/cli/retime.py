@@ -2,7 +2,7 @@
 
     coop-dynamics retime --trajectory run.csv --payload-mass 20 --method optimal --grid 100 --dt 0.001 \
                          --out timed.csv [--json]
-    coop-dynamics retime --path poses.csv --payload-mass 3 ...          # object waypoints, through the IK
+    coop-dynamics retime --path poses.csv --payload-mass 3 ...          # an object path, through the IK
     coop-dynamics duration-curve --path poses.csv --masses 5,10,20 --methods zero_internal,optimal \
                          [--out curve.png] [--json]
 
@@ -42,13 +42,21 @@ def _path(args: argparse.Namespace, system):
         traj = read_trajectory(args.trajectory, system.joint_names)
         check_loop_closure(system, traj.q, args.loop_tolerance)
         return path_from_trajectory(traj.t, traj.q, traj.dq, traj.ddq, system.joint_names), traj
-    from coop_dynamics.io.csvio import read_pose_waypoints
+    from coop_dynamics.io.csvio import read_object_path
     from coop_dynamics.model.kinematics import object_pose
     from coop_dynamics.model.rotations import rotation_exp
 
-    goals = read_pose_waypoints(args.path)
-    p0, r0 = object_pose(system, np.asarray(system.initial_positions, dtype=float))
-    pose = pose_waypoint_path(p0 + goals[:, :3], rotation_exp(goals[:, 3:]) @ r0)
+    kind, data = read_object_path(args.path)
+    if kind == "poses":  # the ik command's t,x,y,z,qx,qy,qz,qw: its geometry (its timing is what is replaced)
+        _, positions, rotations = data
+        step = np.linalg.norm(np.diff(positions, axis=0), axis=1) + np.linalg.norm(
+            np.diff(rotations, axis=0), axis=(1, 2)
+        )
+        keep = np.concatenate([[True], step > 1e-12])  # a pose held for a while is one waypoint
+        pose = pose_waypoint_path(positions[keep], rotations[keep])
+    else:
+        p0, r0 = object_pose(system, np.asarray(system.initial_positions, dtype=float))
+        pose = pose_waypoint_path(p0 + data[:, :3], rotation_exp(data[:, 3:]) @ r0)
     if not 2 <= args.ik_samples <= 100_000:
         raise ValueError(f"--ik-samples must be from 2 to 100000, got {args.ik_samples}")
     return path_from_object_path(system, pose, args.ik_samples), None
@@ -179,7 +187,8 @@ def _common(sp: argparse.ArgumentParser) -> None:
     src.add_argument("--trajectory", help="CSV t,q.*,dq.*,ddq.*: its joint path is retimed")
     src.add_argument(
         "--path",
-        help="CSV of object waypoints dx,dy,dz,rx,ry,rz from the initial pose (m, rad): through the closed-chain IK",
+        help="CSV of the object's path through the closed-chain IK: poses t,x,y,z,qx,qy,qz,qw (as the ik command "
+        "reads; their timing is replaced) or waypoints dx,dy,dz,rx,ry,rz from the initial pose (m, rad)",
     )
     sp.add_argument("--payload", choices=("object", "point"), default=None)
     sp.add_argument("--weights", help="joint weights for optimal, comma-separated (one per joint)")

@@ -14,7 +14,7 @@ import itertools
 import stat
 import warnings
 from pathlib import Path
-from typing import Sequence
+from typing import Any, Sequence
 
 import numpy as np
 
@@ -147,9 +147,12 @@ def read_pose_path(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray
         TrajectoryError: a missing column (named), fewer than two rows, time not increasing, or a quaternion
             that is not of unit length (to 1e-6; the row named).
     """
+    return _pose_path(path, *_read(path))
+
+
+def _pose_path(path: str | Path, header: list[str], data: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     from coop_dynamics.model.rotations import quaternion_to_matrix
 
-    header, data = _read(path)
     index = {h: i for i, h in enumerate(header)}
     for key in POSE_PATH_HEADER:
         if key not in index:
@@ -183,7 +186,10 @@ def read_pose_waypoints(path: str | Path) -> np.ndarray:
     Raises:
         TrajectoryError: no known column, fewer than two rows, non-numeric or non-finite data.
     """
-    header, data = _read(path)
+    return _pose_waypoints(path, *_read(path))
+
+
+def _pose_waypoints(path: str | Path, header: list[str], data: np.ndarray) -> np.ndarray:
     index = {h: i for i, h in enumerate(header)}
     if not any(c in index for c in POSE_COLUMNS):
         raise TrajectoryError(f"{path}: no pose column; expected some of {', '.join(POSE_COLUMNS)}")
@@ -194,3 +200,20 @@ def read_pose_waypoints(path: str | Path) -> np.ndarray:
         row = int(np.argwhere(~np.isfinite(out))[0][0])
         raise TrajectoryError(f"{path}: a non-finite value in row {row + 1}")
     return out
+
+
+def read_object_path(path: str | Path) -> tuple[str, Any]:
+    """Read an object path file of either form, told apart by its header (the file is read once):
+
+    - ``("poses", (t, position, rotation))``: the ``ik`` command's pose path, :data:`POSE_PATH_HEADER`
+      (:func:`read_pose_path`), e.g. what a planner wrote;
+    - ``("waypoints", (K, 6))``: displacements and rotation vectors from the initial pose,
+      :data:`POSE_COLUMNS` (:func:`read_pose_waypoints`).
+
+    Raises:
+        TrajectoryError: as the two readers (a header with ``qw`` is read as a pose path).
+    """
+    header, data = _read(path)
+    if "qw" in header:
+        return "poses", _pose_path(path, header, data)
+    return "waypoints", _pose_waypoints(path, header, data)
