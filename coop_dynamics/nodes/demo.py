@@ -151,7 +151,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         while not accepted["ok"]:  # (id_node's diagnostics wait for /clock: its own state says it)
             ref = id_node._schedule.accepted
             accepted["ok"] = accepted["ok"] or (ref is not None and ref.kind == "trajectory")
-            accepted["error"] = accepted["error"] or id_node._ik_error
+            accepted["error"] = accepted["error"] or id_node._tasks.ik_error
             if accepted["ok"]:
                 break
             if accepted["error"]:

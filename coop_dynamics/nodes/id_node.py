@@ -13,11 +13,10 @@ import time
 from typing import Any
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.parameter import Parameter
-from rclpy.task import Future
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
@@ -39,7 +38,7 @@ from coop_dynamics.nodes.descriptors import declare_once
 from coop_dynamics.nodes.id_node_control import IdNodeControl
 from coop_dynamics.nodes.id_node_diagnostics import IdNodeDiagnostics
 from coop_dynamics.nodes.id_node_move import serve_move
-from coop_dynamics.nodes.id_node_tasks import NODE_NAME, IdNodeTasks
+from coop_dynamics.nodes.id_node_tasks import NODE_NAME, IdNodeTasks, TaskState
 from coop_dynamics.nodes.id_node_timing import serve_minimal_duration
 from coop_dynamics.nodes.id_node_typed import serve_typed_capacity
 from coop_dynamics.nodes.listeners import Listeners
@@ -167,21 +166,13 @@ class IdNode(IdNodeControl, IdNodeTasks, IdNodeDiagnostics, ManagedNode):
         self._arm_bounds = [(sl.start, sl.stop) for sl in system.arm_slices]
         self._diag_prev = (time.monotonic(), [0] * self._r, 0, 0)
         # reference / capacity (tasks, one after the other)
-        self._ref_rejected: dict[str, int] = {}
-        self._ref_received = 0
-        self._ik_running = False
-        self._ik_error = ""
-        self._capacity_status: DiagnosticStatus | None = None
-        self._capacity_cache: tuple[Any, tuple[Any, ...], str] | None = None  # (reference, settings, JSON)
-        self._capacity_pending = 0
-        self._capacity_busy = 0
+        self._tasks = TaskState()
         self._refused_queries = 0  # typed capacity queries refused by field
         self._jobs = JobRunner(on_fallback=lambda text: self.get_logger().warn(text))
         clock = self._clock = self.get_clock()
         self._stamps = StampPolicy(self._r, lambda: clock.now().nanoseconds * 1e-9, self._settings.max_stamp_jump)
         self._mismatch_logged = ""
 
-        self._serial_tail: Future | None = None  # done when the last started task has finished
         self._cmd_msgs = [effort_command_msg(np.zeros(arm.dof)) for arm in arms]
         self._zero_msgs = [effort_command_msg(np.zeros(arm.dof)) for arm in arms]
         command_topics = (

@@ -49,7 +49,7 @@ class IdNodeDiagnostics:
             values["singular.last_matrix"] = self._last_singular.what
             values["singular.last_condition"] = self._last_singular.condition_number
         values.update(self._timing.values())
-        values["capacity_busy"] = self._capacity_busy
+        values["capacity_busy"] = self._tasks.capacity_busy
         values["capacity_refused"] = self._refused_queries
         values["capacity_typed_service"] = self._typed_capacity is not None
         refusing = refusing_status(rejected - prev_rejected, c.commands - prev_cmds, self._counters.recent())
@@ -87,6 +87,6 @@ class IdNodeDiagnostics:
             self._status("clock", *clock),
             self._reference_status(),
         ]
-        if self._capacity_status is not None:
-            statuses.append(self._capacity_status)
+        if self._tasks.capacity_status is not None:
+            statuses.append(self._tasks.capacity_status)
         self._diag_pub.publish(diagnostic_array(statuses, self.get_clock().now()))

@@ -4,13 +4,14 @@ They run as executor tasks one after the other in arrival order (:meth:`IdNodeTa
 each handing its job to :class:`coop_dynamics.control.jobs.JobRunner` and awaiting it, so the
 executor keeps serving joint states, parameters and timers meanwhile. A capacity query that
 arrives while a new reference's IK runs is answered once it is done, for the reference accepted
-then. Mixed into :class:`coop_dynamics.nodes.id_node.IdNode` (whose ``_setup`` creates the state).
+then. Mixed into :class:`coop_dynamics.nodes.id_node.IdNode`; their state is one :class:`TaskState`.
 """
 
 from __future__ import annotations
 
 import json
 import time
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -76,10 +77,31 @@ def reference_job(
         return "ik_failed", what, str(exc)
 
 
+@dataclass
+class TaskState:
+    """What the reference and capacity tasks keep between them (the node holds one, ``IdNode._tasks``):
+    their counters and last outcomes, read by the node's diagnostics, and the tail of the task queue."""
+
+    received: int = 0  #: references received
+    rejected: dict[str, int] = field(default_factory=dict)  #: references refused, per ``reference.<field>``
+    ik_running: bool = False  #: a reference's IK is in the worker now
+    ik_error: str = ""  #: why the last trajectory's IK failed ("" once one is accepted)
+    capacity_pending: int = 0  #: capacity queries queued (at most MAX_PENDING_CAPACITY)
+    capacity_busy: int = 0  #: queries answered "busy" at once
+    capacity_status: DiagnosticStatus | None = None  #: the last capacity answer's /diagnostics status
+    capacity_cache: tuple[Any, tuple[Any, ...], str] | None = None  #: (reference, query key, JSON report)
+    serial_tail: Future | None = None  #: done when the last started task has finished
+
+    def reject(self, key: str) -> None:
+        self.rejected[key] = self.rejected.get(key, 0) + 1
+
+
 class IdNodeTasks:
-    """Reference and capacity tasks of the id_node (a mixin of :class:`rclpy.node.Node`)."""
+    """Reference and capacity tasks of the id_node (a mixin of :class:`rclpy.node.Node`; its state is
+    :class:`TaskState`, ``self._tasks``)."""
 
     system: Any
+    _tasks: TaskState
     _schedule: Any
     _settings: Any
     _jobs: Any
@@ -89,7 +111,7 @@ class IdNodeTasks:
     async def _on_reference(self, raw: bytes) -> None:
         """A reference, as the serialized message: parsed, checked and solved (IK) in the worker, so a
         large one never holds this process (a 20,000-point message takes ~0.4 s to parse in Python)."""
-        self._ref_received += 1
+        self._tasks.received += 1
         if len(raw) > MAX_REFERENCE_BYTES:
             self._refuse_reference(
                 "points", f"{len(raw)} bytes: larger than any reference of at most {MAX_REFERENCE_POINTS} points"
@@ -98,7 +120,7 @@ class IdNodeTasks:
         # a setpoint's pose, like every point of a trajectory, must be reachable: closed-chain IK
         # (in the worker) before it is accepted, so an unreachable reference is refused up front
         q_start = self._q_last if self._q_last is not None else self.system.initial_positions
-        self._ik_running = True
+        self._tasks.ik_running = True
         t = time.perf_counter()
         try:
             outcome = await self._job(
@@ -109,20 +131,20 @@ class IdNodeTasks:
                 return
             outcome = ("ik_failed", "reference", str(exc))
         finally:
-            self._ik_running = False
+            self._tasks.ik_running = False
         if outcome[0] == "refused":
             self._refuse_reference(outcome[1], outcome[2])
             return
         if outcome[0] == "ik_failed":
-            self._ik_error = outcome[2]
-            self._ref_rejected["reference.ik"] = self._ref_rejected.get("reference.ik", 0) + 1
+            self._tasks.ik_error = outcome[2]
+            self._tasks.reject("reference.ik")
             self.get_logger().error(
                 f"reference {outcome[1]} rejected, closed-chain IK failed: {outcome[2]}; keeping the previous reference"
             )
             self._diag_pub.publish(diagnostic_array([self._reference_status()], self.get_clock().now()))
             return
         _, ref, traj = outcome
-        self._ik_error = ""
+        self._tasks.ik_error = ""
         accepted = self._schedule.accepted = accepted_reference(ref, traj, time.perf_counter() - t)
         if accepted.kind == "setpoint":
             self.get_logger().info(f"setpoint reference: position {accepted.fixed[0].tolist()}")
@@ -135,7 +157,7 @@ class IdNodeTasks:
 
     def _refuse_reference(self, field: str, text: str) -> None:
         key = "reference." + field
-        self._ref_rejected[key] = self._ref_rejected.get(key, 0) + 1
+        self._tasks.reject(key)
         self._warn(key, f"rejected reference: {text}; keeping the previous reference")
 
     def _queue_capacity(self, request: Trigger.Request, reply: Any) -> None:
@@ -147,16 +169,16 @@ class IdNodeTasks:
     def _queue_capacity_task(self, answer: Any, request: Any, reply: Any, refusal: Any) -> None:
         """A capacity query of either service: ``answer(request)`` (a coroutine giving the response)
         queued behind the tasks before it, or ``refusal(text)`` "busy" when MAX_PENDING_CAPACITY wait."""
-        if self._capacity_pending >= MAX_PENDING_CAPACITY:
-            self._capacity_busy += 1
-            reply(refusal(f"busy: {self._capacity_pending} capacity queries are waiting; ask again later"))
+        if self._tasks.capacity_pending >= MAX_PENDING_CAPACITY:
+            self._tasks.capacity_busy += 1
+            reply(refusal(f"busy: {self._tasks.capacity_pending} capacity queries are waiting; ask again later"))
             return
-        self._capacity_pending += 1
+        self._tasks.capacity_pending += 1
         self._serialized(self._answer_query, answer, request, reply, refusal)
 
     async def _answer_query(self, answer: Any, request: Any, reply: Any, refusal: Any) -> None:
         """A capacity query's task: compute (or take from the cache), then send the response."""
-        self._capacity_pending -= 1
+        self._tasks.capacity_pending -= 1
         try:
             response = await answer(request)
         except Exception as exc:  # noqa: BLE001 - the client still gets an answer
@@ -186,7 +208,7 @@ class IdNodeTasks:
                 "points on the reference topic"
             )
         key = query.key
-        cached = self._capacity_cache
+        cached = self._tasks.capacity_cache
         if cached is not None and cached[0] is ref and cached[1] == key:
             return True, cached[2]
         try:
@@ -196,10 +218,10 @@ class IdNodeTasks:
         except JobError as exc:
             return False, f"capacity computation failed: {exc}"
         message = json.dumps(report, sort_keys=True)
-        self._capacity_cache = (ref, key, message)
+        self._tasks.capacity_cache = (ref, key, message)
         level, text = st.capacity_status(report, query.method, query.payload)
-        self._capacity_status = self._status("capacity", level, text, {"json": message})
-        self._diag_pub.publish(diagnostic_array([self._capacity_status], self.get_clock().now()))
+        self._tasks.capacity_status = self._status("capacity", level, text, {"json": message})
+        self._diag_pub.publish(diagnostic_array([self._tasks.capacity_status], self.get_clock().now()))
         return True, message
 
     def _job(self, name: str, *args: Any) -> Future:
@@ -221,8 +243,8 @@ class IdNodeTasks:
         executor = self.executor
         if executor is None:
             return None
-        previous, mine = self._serial_tail, Future()
-        self._serial_tail = mine
+        previous, mine = self._tasks.serial_tail, Future()
+        self._tasks.serial_tail = mine
 
         async def run() -> None:
             try:
@@ -241,13 +263,13 @@ class IdNodeTasks:
 
     def _reference_status(self) -> DiagnosticStatus:
         values = self._schedule.status_values()
-        values["received"] = self._ref_received
-        values["ik_running"] = self._ik_running
-        for key, count in sorted(dict(self._ref_rejected).items()):
+        values["received"] = self._tasks.received
+        values["ik_running"] = self._tasks.ik_running
+        for key, count in sorted(dict(self._tasks.rejected).items()):
             values[f"rejected.{key}"] = count
-        if self._ik_error:
-            values["ik_error"] = self._ik_error
-            return self._status("reference", "ERROR", f"last trajectory rejected: {self._ik_error}", values)
+        if self._tasks.ik_error:
+            values["ik_error"] = self._tasks.ik_error
+            return self._status("reference", "ERROR", f"last trajectory rejected: {self._tasks.ik_error}", values)
         active = self._schedule.active
         return self._status(
             "reference", "OK", active.kind if active is not None else "waiting for joint states", values

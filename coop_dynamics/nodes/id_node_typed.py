@@ -228,9 +228,9 @@ class TypedCapacityService:
         except CapacityQueryRefused as exc:
             self._refuse(exc.field, str(exc), reply)
             return
-        pending = node._capacity_pending
+        pending = node._tasks.capacity_pending
         node._queue_capacity_task(self._answer, (query, taken.raw), reply, lambda text: self.response(False, text))
-        self._queued = node._capacity_pending > pending  # (else answered busy at once)
+        self._queued = node._tasks.capacity_pending > pending  # (else answered busy at once)
 
     async def _answer(self, args: tuple[Any, bytes | None]) -> Any:
         query, raw = args
