@@ -6,7 +6,8 @@
 Starts the installed id_node (its defaults, wall clock) and two driver PROCESSES, one per arm, as two controller
 managers would be: each publishes its arm's JointState on its own schedule at 1 kHz, stamped with the scheduled
 time of its loop, the second arm ``--offset-ms`` after the first (both from one shared start time on the wall
-clock, so the offset holds over the run). Nothing waits for the answers (open loop). Counted in this process:
+clock, given to both once both are matched, so the offset holds over the run). Nothing waits for the answers
+(open loop). Counted in this process:
 the command sets received per arm (answered = the fewer of the two) against the sets sent; from id_node's
 /diagnostics: sets computed and shifted, states dropped unpaired, the largest shift. With ``--base-prefix`` the
 same run follows against that install's id_node (its Python path from the prefix), in the same domain.
@@ -30,10 +31,12 @@ import _bench_ros as br  # noqa: E402
 
 
 def _driver(argv: list[str]) -> int:
-    """One arm's driver: ``--arm K --t0-ns T --offset-ns D --sets N --config C``."""
+    """One arm's driver: ``--arm K --go FILE --offset-ns D --sets N --config C``. Once its publisher is matched
+    it writes ``FILE.ready<K>`` and waits for FILE, which holds the shared start time (ns, wall clock)."""
     p = argparse.ArgumentParser()
-    for name in ("--arm", "--t0-ns", "--offset-ns", "--sets"):
+    for name in ("--arm", "--offset-ns", "--sets"):
         p.add_argument(name, type=int, required=True)
+    p.add_argument("--go", required=True)
     p.add_argument("--config", required=True)
     a = p.parse_args(argv)
     import rclpy
@@ -49,9 +52,13 @@ def _driver(argv: list[str]) -> int:
     pub = node.create_publisher(JointState, f"/{arm.name}/joint_states", br.qos(1000))
     br.wait_matched(executor, [pub], timeout=30, what="driver publisher")
     msg = JointState(name=list(arm.joint_names), position=q[sl].tolist(), velocity=dqs[0][sl].tolist())
+    Path(f"{a.go}.ready{a.arm}").touch()
+    while not os.path.exists(a.go):
+        time.sleep(0.001)
+    t0_ns = int(Path(a.go).read_text())
     late = 0
     for i in range(a.sets):
-        due = a.t0_ns + i * 1_000_000 + a.offset_ns
+        due = t0_ns + i * 1_000_000 + a.offset_ns
         wait = (due - time.time_ns()) * 1e-9
         if wait > 0:
             time.sleep(wait)
@@ -112,7 +119,7 @@ def run_once(
     try:
         br.wait_matched(executor, subs=subs, timeout=30, what=f"{label} id_node commands")
         sets = int(round(seconds * 1000))
-        t0 = time.time_ns() + 3_000_000_000  # the drivers' shared start, after their discovery
+        go = procs.log_dir / f"go_{label}"
         drivers = [
             procs.start(
                 f"driver{k}_{label}",
@@ -122,8 +129,8 @@ def run_once(
                     "--driver",
                     "--arm",
                     str(k),
-                    "--t0-ns",
-                    str(t0),
+                    "--go",
+                    str(go),
                     "--offset-ns",
                     str(int(round(k * offset_ms * 1e6))),
                     "--sets",
@@ -134,6 +141,15 @@ def run_once(
             )
             for k in range(len(names))
         ]
+        # the shared start once every driver is matched (a fixed lead, 3 s, was too short on a busy machine: a
+        # driver that started late sent its first ~600 sets at once, and id_node's reader dropped what overflowed)
+        ready = [Path(f"{go}.ready{k}") for k in range(len(names))]
+        br.spin_until(executor, lambda: all(r.exists() for r in ready), timeout=60)
+        if not all(r.exists() for r in ready):
+            raise br.BenchError(f"{label}: the drivers were not matched within 60 s")
+        tmp = go.with_suffix(".tmp")
+        tmp.write_text(str(time.time_ns() + 200_000_000))
+        tmp.rename(go)
         deadline = time.monotonic() + seconds + 60
         while any(d.running() for d in drivers) and time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.05)
