@@ -11,6 +11,8 @@ corrected URDF when it comes.
 
 from __future__ import annotations
 
+import time
+
 import launch_utils
 import numpy as np
 import pytest
@@ -78,6 +80,20 @@ class Team:
         for sub in self.subs:
             assert self.ros.wait_for_publisher(sub, timeout=TIMEOUT), proc.describe()
 
+    def send_until_answered(self, q, stamp: float, timeout: float) -> float:
+        """Send sets at rest (``q``, zero rates; stamps from ``stamp``, 1 ms apart) until every arm has a command;
+        the next free stamp. A reader that sees the node's command publisher (wait_connected) does not mean the
+        publisher has matched the reader yet: a command published before that is lost (discovery runs on both
+        sides; a single set went unanswered that way once in a full run)."""
+        dq = np.zeros(self.system.dof)
+        deadline = time.monotonic() + timeout
+        while not all(self.commands) and time.monotonic() < deadline:
+            self.send(q, dq, stamp)
+            stamp = round(stamp + 0.001, 9)
+            self.ros.wait_for(lambda: all(self.commands), 0.05)
+        assert all(self.commands), f"no command for sets at rest within {timeout} s"
+        return stamp
+
     def send(self, q, dq, stamp: float) -> None:
         for arm, sl, pub in zip(self.system.arms, self.system.arm_slices, self.pubs):
             pub.publish(joint_state_msg(list(arm.joint_names), q[sl].tolist(), dq[sl].tolist(), stamp=stamp))
@@ -111,6 +127,9 @@ def test_id_node_from_robot_description_equals_the_file_config(start_node, ros_n
     teams[0].wait_connected(from_topic)
     teams[1].wait_connected(from_file)
     q = system.initial_positions
+    for team in teams:  # both command publishers matched to this process's readers (then forget those sets)
+        team.send_until_answered(q, 0.5, TIMEOUT)
+        team.commands[:] = [[] for _ in team.commands]
     rng = np.random.default_rng(11)
     for k in range(4):  # the same joint states to both; velocities make the torques differ per set
         dq = rng.normal(size=system.dof) * 0.05 if k else np.zeros(system.dof)
@@ -133,7 +152,10 @@ def test_a_bad_urdf_is_refused_by_name_the_node_keeps_running_and_takes_a_correc
     good = resolve_package_uri(PANDA).read_text()
     bad = good.replace('link="panda_link3"', 'link="panda_link33"', 1)  # a joint's link the URDF lacks
     pub = _latched_description(ros_node, bad)
-    proc = start_node("id_node", parameters={"config": str(topic_config), "joint_state_qos": "reliable"})
+    # (input_timeout as PARAMS: its sets are sent one by one, answered or not)
+    proc = start_node(
+        "id_node", parameters={"config": str(topic_config), "joint_state_qos": "reliable", "input_timeout": 30.0}
+    )
     assert proc.wait_for_output("refused the URDF on /robot_description", TIMEOUT), proc.describe()
     err = proc.stderr()
     assert "joint 'panda_joint3': refers to link 'panda_link33', which the URDF does not define" in err, err
@@ -156,8 +178,7 @@ def test_a_bad_urdf_is_refused_by_name_the_node_keeps_running_and_takes_a_correc
     assert "3 refused" in proc.stderr(), proc.describe()
     team = Team(ros_node, system)
     team.wait_connected(proc)
-    team.send(system.initial_positions, np.zeros(system.dof), stamp=1.0)
-    assert ros_node.wait_for(lambda: all(team.commands), TIMEOUT), proc.describe()
+    team.send_until_answered(system.initial_positions, 1.0, TIMEOUT)
     assert np.all(np.isfinite(team.sets(1)[0]))
     # a different URDF now is only reported (the node keeps its arms)
     pub.publish(String(data=good + "\n<!-- changed -->"))
