@@ -127,18 +127,27 @@ def test_id_node_from_robot_description_equals_the_file_config(start_node, ros_n
     teams[0].wait_connected(from_topic)
     teams[1].wait_connected(from_file)
     q = system.initial_positions
-    for team in teams:  # both command publishers matched to this process's readers (then forget those sets)
+    # both command publishers matched to this process's readers first: sets at rest until answered (answers to
+    # those sets can still arrive after the first one, so the moving sets below are told apart by their torques)
+    at_rest = []
+    for team in teams:
         team.send_until_answered(q, 0.5, TIMEOUT)
-        team.commands[:] = [[] for _ in team.commands]
+        at_rest.append([c[0] for c in team.commands])
+    np.testing.assert_array_equal(np.concatenate(at_rest[0]), np.concatenate(at_rest[1]))
+
+    def moving(k: int) -> list[list[np.ndarray]]:  # each arm's commands for the moving sets
+        return [[m for m in c if np.max(np.abs(m - r)) > 1e-6] for c, r in zip(teams[k].commands, at_rest[k])]
+
     rng = np.random.default_rng(11)
     for k in range(4):  # the same joint states to both; velocities make the torques differ per set
-        dq = rng.normal(size=system.dof) * 0.05 if k else np.zeros(system.dof)
+        dq = rng.normal(size=system.dof) * 0.05
         for team in teams:
             team.send(q, dq, stamp=1.0 + 0.001 * k)
-        assert ros_node.wait_for(lambda: all(len(c) > k for t in teams for c in t.commands), TIMEOUT), (
+        assert ros_node.wait_for(lambda: all(len(c) > k for t in (0, 1) for c in moving(t)), TIMEOUT), (
             from_topic.describe() + from_file.describe()
         )
-    got, expected = teams[0].sets(4), teams[1].sets(4)
+    got, expected = ([np.concatenate([c[k] for c in moving(t)]) for k in range(4)] for t in (0, 1))
+    assert all(len(c) == 4 for t in (0, 1) for c in moving(t))
     for a, b in zip(got, expected):
         assert a.shape == (system.dof,) and np.all(np.isfinite(a)) and np.max(np.abs(a)) > 1.0  # holds 3 kg up
         np.testing.assert_array_equal(a, b)
