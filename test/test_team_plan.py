@@ -104,6 +104,17 @@ def test_without_the_recorder_the_plant_does_not_wait():
     assert plant.executable == "plant_node" and _merged(plant, "/plant_node")["wait_for_subscribers"] == 0
 
 
+def test_id_node_takes_joint_states_reliably_beside_the_lockstep_plant():
+    """One state lost on a best-effort reader stops a lockstep run (the plant waits for its answer): with the plant,
+    id_node's joint_state_qos is reliable; on a real robot the node's default."""
+
+    def idn(args):
+        return _merged(next(n for n in team_plan(args, ROOT).nodes if n.executable == "id_node"), "/id_node")
+
+    assert idn({})["joint_state_qos"] == "reliable"
+    assert idn({"plant": "false"})["joint_state_qos"] == "sensor_data"  # the shipped id_node.yaml's
+
+
 def test_markers_are_optional_and_on_the_plants_clock():
     """Issue 24 items 7, 8: markers:=true adds marker_node (after id_node, before the plant), with the team's config
     and sim time; off by default."""

@@ -121,6 +121,7 @@ def write_params_file(folder: Path, args: argparse.Namespace, config: str) -> Pa
                 "config": config,
                 "distribution": args.distribution,
                 "use_sim_time": True,
+                "joint_state_qos": "reliable",  # lockstep: a state lost on a best-effort reader would stop the run
                 **({} if args.max_torque_ratio is None else {"max_torque_ratio": float(args.max_torque_ratio)}),
             }
         },

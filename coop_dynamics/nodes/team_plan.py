@@ -180,7 +180,10 @@ def team_plan(args: Mapping[str, Any], share: Path | str) -> TeamPlan:
             )
         )
     nodes.append(spec("reference_node", common))
-    nodes.append(spec("id_node", common, {"distribution": distribution} if distribution else None))
+    # lockstep: the plant's next state waits for id_node's answer, so one joint state lost on a best-effort reader
+    # (the node's default) would stop the run (seen under load: "lockstep waits in state 63"): reliable with the plant
+    wiring = {**common, "joint_state_qos": "reliable"} if plant else common
+    nodes.append(spec("id_node", wiring, {"distribution": distribution} if distribution else None))
     if markers:
         nodes.append(spec("marker_node", common, shipped=False))
     if plant:

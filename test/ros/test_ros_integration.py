@@ -26,7 +26,18 @@ def test_a_namespace_moves_the_nodes_topics(start_node, ros_node, paths):
     ns = "/team1"
     start_node(
         "id_node",
-        ros_args=["--params-file", str(paths["params"]), "-p", f"config:={paths['paper']}", "-r", f"__ns:={ns}"],
+        # (reliable joint states, as coop_team and the demo give id_node beside a lockstep plant: one state lost on the
+        # best-effort default stopped this loop in state 63 under load)
+        ros_args=[
+            "--params-file",
+            str(paths["params"]),
+            "-p",
+            f"config:={paths['paper']}",
+            "-p",
+            "joint_state_qos:=reliable",
+            "-r",
+            f"__ns:={ns}",
+        ],
     )
     start_node(
         "plant_node", parameters={"config": str(paths["paper"]), "lockstep": True}, ros_args=["-r", f"__ns:={ns}"]
