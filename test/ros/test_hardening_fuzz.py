@@ -245,6 +245,16 @@ def test_random_stamp_patterns_never_capture_a_live_id_node(start_node, ros_node
     q = system.initial_positions
     dq = consistent_rates(system, seed=12)
     sent, sets = [0], [0]
+    # a first valid set until it is answered (then the floor stands): the reader seeing id_node's command publisher
+    # does not mean the publisher has matched it yet, and a command published before that is lost (seen once under
+    # load: the first example got no command); the node counts each of these sets' commands
+    for _ in range(5):
+        before = node.command_counts()
+        node.publish_set(q, dq, round(time.time(), 6))
+        sets[0] += 1
+        if node.ros.wait_for(lambda: all(c > n for c, n in zip(node.command_counts(), before)), 5.0):
+            break
+    assert all(c > n for c, n in zip(node.command_counts(), before)), proc.describe()
 
     @settings(
         max_examples=150, deadline=None, database=None, phases=[Phase.generate], suppress_health_check=list(HealthCheck)
