@@ -36,6 +36,11 @@ from testing import processes as harness  # noqa: E402
 PACKAGE = "coop_dynamics"
 DOMAIN_MIN, DOMAIN_MAX = 80, 101
 DISCOVERY_TIMEOUT = 15.0
+#: id_node's ROS arguments that put issue 25's torque guard out of the way: the benchmark drivers' states stand
+#: still while the reference moves, so the task-space PD soon asks for more than the default 2x stall and every set
+#: was refused (bench_nodes: 0 of 1500 answered; soak_id_node: 19548 of 19596 refused; bench_capacity_load:
+#: 0 commands/s). The benchmarks time the control path, publish included, not the guard.
+UNGUARDED = ("-p", "max_torque_ratio:=1000000.0")
 _CLK_TCK = os.sysconf("SC_CLK_TCK")
 
 

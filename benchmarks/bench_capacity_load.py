@@ -406,10 +406,7 @@ def main(argv: list[str] | None = None) -> int:
     executor.add_node(node)
     procs = br.Processes(log_dir)
     with br.Session("bench_capacity_load", procs, node) as run:
-        # max_torque_ratio: the driver's still states under the moving reference ask for more than the
-        # default 2x stall, and id_node refused every set (commands/s 0 in every block): this times
-        # control beside capacity queries, not the torque guard (as bench_nodes and soak_id_node)
-        id_args = ["--params-file", params_file, "-p", f"config:={config}", "-p", "max_torque_ratio:=1000000.0"]
+        id_args = ["--params-file", params_file, "-p", f"config:={config}", *br.UNGUARDED]  # (not the guard)
         id_proc = procs.start("id_node", [id_exe, "--ros-args", *id_args])
         ref_pub = node.create_publisher(MultiDOFJointTrajectory, "/object/reference", br.qos(1, latched=True))
         ref_pub.publish(br.reference_message(system))

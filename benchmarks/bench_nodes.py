@@ -129,16 +129,12 @@ def _remapped(name: str) -> list[str]:
 
 
 def _id_params(config: Path, target: str) -> list:
-    # max_torque_ratio: the driver's states stand still while the reference moves, so the task-space PD soon asks
-    # for more than 2x stall (issue 25's torque guard, its default since harden3) and every set was refused (0 of
-    # 1500 answered at 1 kHz): the benchmark times the whole control path, publish included, not the guard
     return [
         "-p",
         f"config:={config}",
         "-p",
         f"distribution:={DISTRIBUTION.get(target, DEFAULT_DISTRIBUTION)}",
-        "-p",
-        "max_torque_ratio:=1000000.0",
+        *br.UNGUARDED,
     ]
 
 

@@ -118,10 +118,7 @@ def main(argv: list[str] | None = None) -> int:
     executor.add_node(node)
     procs = br.Processes(log_dir)
     with br.Session("soak_id_node", procs, node, say_interrupted=False) as run:
-        # max_torque_ratio: the driver's states stand still while the reference moves 1 cm, so the PD asks
-        # for more than the default 2x stall and id_node refused 19548 of 19596 valid sets (20 s run): the
-        # soak is of the control path under bad inputs, not of the torque guard (as bench_nodes)
-        id_args = ["--ros-args", "-p", f"config:={config}", "-p", "max_torque_ratio:=1000000.0"]
+        id_args = ["--ros-args", "-p", f"config:={config}", *br.UNGUARDED]  # (the control path, not the guard)
         idp = procs.start("id_node", [id_exe, *id_args])
         js_pubs = [node.create_publisher(JointState, f"/{arm}/joint_states", br.qos(100)) for arm in ARMS]
         ref_pub = node.create_publisher(MultiDOFJointTrajectory, "/object/reference", br.qos(1, latched=True))

@@ -13,7 +13,7 @@ import numpy as np
 from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import Float64MultiArray  # noqa: E402
 from test_hardening_id_node import Stamps, count, start_id_node  # noqa: F401 (a fixture)
-from test_id_node import consistent_rates, trajectory_reference
+from test_id_node import RELIABLE_STATES, consistent_rates, trajectory_reference
 
 from coop_dynamics.model.config import load_system  # noqa: E402
 from msg_adapters import reference_msg  # noqa: E402
@@ -28,16 +28,8 @@ def test_a_namespace_moves_the_nodes_topics(start_node, ros_node, paths):
         "id_node",
         # (reliable joint states, as coop_team and the demo give id_node beside a lockstep plant: one state lost on the
         # best-effort default stopped this loop in state 63 under load)
-        ros_args=[
-            "--params-file",
-            str(paths["params"]),
-            "-p",
-            f"config:={paths['paper']}",
-            "-p",
-            "joint_state_qos:=reliable",
-            "-r",
-            f"__ns:={ns}",
-        ],
+        ros_args=["--params-file", str(paths["params"]), "-p", f"config:={paths['paper']}", *RELIABLE_STATES]
+        + ["-r", f"__ns:={ns}"],
     )
     start_node(
         "plant_node", parameters={"config": str(paths["paper"]), "lockstep": True}, ros_args=["-r", f"__ns:={ns}"]
